@@ -1,0 +1,14 @@
+"""Datasets: the registry (``load("plaza1")``), loaders and converters per source, the simulator,
+and file I/O for :class:`~slamkit.types.Log` and :class:`~slamkit.types.Estimate`."""
+
+from slamkit.datasets import builtin as _builtin  # noqa: F401  (registers the built-in datasets)
+from slamkit.datasets.registry import (
+    DatasetInfo,
+    find_data_file,
+    get,
+    list_datasets,
+    load,
+    register,
+)
+
+__all__ = ["DatasetInfo", "find_data_file", "get", "list_datasets", "load", "register"]

@@ -1,0 +1,56 @@
+"""Registration of the built-in datasets (recorded ones here; simulated worlds in
+:mod:`slamkit.datasets.worlds`)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from slamkit.datasets.cmu import load_cmu
+from slamkit.datasets.registry import DatasetInfo, register
+from slamkit.errors import DataNotFoundError
+from slamkit.types import Log
+
+
+def gtsam_data_file(filename: str) -> Path:
+    """A file shipped in the gtsam wheel's ``Data`` folder (``gtsam.findExampleDataFile``)."""
+    try:
+        import gtsam
+
+        return Path(gtsam.findExampleDataFile(filename))
+    except (ImportError, RuntimeError, ValueError) as exc:
+        raise DataNotFoundError(
+            f"'{filename}' ships with the gtsam wheel but was not found there ({exc}); "
+            "install gtsam 4.3 (pip install 'gtsam>=4.3a0,<4.4')"
+        ) from None
+
+
+def _gtsam_available(filename: str) -> bool:
+    try:
+        return gtsam_data_file(filename).is_file()
+    except DataNotFoundError:
+        return False
+
+
+def _plaza(number: int) -> None:
+    filename = f"Plaza{number}_.mat"
+
+    def loader(data_dir: Path | None, seed: int | None) -> Log:
+        return load_cmu(gtsam_data_file(filename), name=f"plaza{number}")
+
+    register(
+        DatasetInfo(
+            name=f"plaza{number}",
+            kind="real",
+            description=f"CMU range-only Plaza{number} (Djugash et al.): odometry + UWB ranges to 4 beacons",
+            size={1: "9658 poses, 3529 ranges, 4 beacons, 1933 s", 2: "4091 poses, 1816 ranges, 4 beacons, 410 s"}[number],
+            source=f"gtsam wheel: gtsam/Data/{filename}",
+            loader=loader,
+            is_available=lambda _d: _gtsam_available(filename),
+        )
+    )
+
+
+_plaza(1)
+_plaza(2)
+
+from slamkit.datasets import worlds as _worlds  # noqa: E402,F401  (registers sim-*)

@@ -1,0 +1,1 @@
+"""Simulated worlds (registered as sim-*); filled in by the simulator work."""

@@ -1,0 +1,1 @@
+"""slamkit.evaluation (see DESIGN §1)."""

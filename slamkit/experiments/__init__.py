@@ -1,0 +1,1 @@
+"""slamkit.experiments (see DESIGN §1)."""

@@ -1,0 +1,1 @@
+"""slamkit.filtering (see DESIGN §1)."""

@@ -1,0 +1,1 @@
+"""slamkit.smoothing (see DESIGN §1)."""

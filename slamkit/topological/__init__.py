@@ -1,0 +1,1 @@
+"""slamkit.topological (see DESIGN §1)."""
