@@ -94,10 +94,16 @@ def pose_residual(a: ArrayLike, b: ArrayLike) -> FloatArray:
     return d
 
 
-def circular_mean(angles: ArrayLike, weights: ArrayLike | None = None, axis: int = -1) -> FloatArray:
+def circular_mean(
+    angles: ArrayLike, weights: ArrayLike | None = None, axis: int = -1
+) -> FloatArray:
     """Weighted circular mean ``atan2(Σ w sin θ, Σ w cos θ)`` along ``axis``."""
     th = np.asarray(angles, dtype=float)
-    w = np.ones_like(th) if weights is None else np.broadcast_to(np.asarray(weights, float), th.shape)
+    w = (
+        np.ones_like(th)
+        if weights is None
+        else np.broadcast_to(np.asarray(weights, float), th.shape)
+    )
     return np.arctan2((w * np.sin(th)).sum(axis), (w * np.cos(th)).sum(axis))
 
 
@@ -133,7 +139,9 @@ class SE2Alignment:
         return J @ cov @ J.T
 
 
-def align_se2(estimated: ArrayLike, true: ArrayLike, weights: ArrayLike | None = None) -> SE2Alignment:
+def align_se2(
+    estimated: ArrayLike, true: ArrayLike, weights: ArrayLike | None = None
+) -> SE2Alignment:
     """Least-squares rigid alignment of ``estimated`` positions onto ``true`` positions.
 
     Minimises ``Σ w_k ‖R p̂_k + t − p_k‖²`` over rotations ``R`` and translations ``t`` (no scale):
@@ -154,7 +162,9 @@ def align_se2(estimated: ArrayLike, true: ArrayLike, weights: ArrayLike | None =
     p = np.asarray(estimated, dtype=float)
     q = np.asarray(true, dtype=float)
     if p.shape != q.shape or p.ndim != 2 or p.shape[1] != 2:
-        raise SlamkitError(f"align_se2: need two (N, 2) arrays of equal shape, got {p.shape}, {q.shape}")
+        raise SlamkitError(
+            f"align_se2: need two (N, 2) arrays of equal shape, got {p.shape}, {q.shape}"
+        )
     w = np.ones(len(p)) if weights is None else np.asarray(weights, dtype=float)
     if len(p) < 2 or w.sum() <= 0:
         raise SlamkitError("align_se2: need at least two weighted correspondences")

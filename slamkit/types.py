@@ -1,4 +1,4 @@
-"""The data that flows between every part of slamkit: :class:`Log`, :class:`Truth`, :class:`Estimate`.
+"""The data flowing between every part of slamkit: :class:`Log`, :class:`Truth`, :class:`Estimate`.
 
 Conventions (one for the whole project, DESIGN §2):
 
@@ -77,7 +77,10 @@ def _array(
         arr = np.array(value, dtype=dtype, copy=True)
     except (TypeError, ValueError, OverflowError) as exc:
         raise _fail(source, f"field '{name}' is not a numeric array ({exc})") from None
-    if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape)):
+    mismatch = arr.ndim != len(shape) or any(
+        s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)
+    )
+    if mismatch:
         want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
         raise _fail(source, f"field '{name}' has shape {arr.shape}, expected {want}")
     if arr.dtype.kind == "f":
@@ -101,7 +104,7 @@ def _increasing(source: str, name: str, t: FloatArray) -> None:
 
 
 def _covariance(source: str, name: str, value: ArrayLike, n: int, count: int | None) -> FloatArray:
-    """A covariance ``(n, n)`` or a stack ``(count, n, n)``; symmetric and positive semi-definite."""
+    """A covariance ``(n, n)`` or a stack ``(count, n, n)``, symmetric positive semi-definite."""
     arr = np.asarray(value, dtype=float)
     shape: tuple[int | None, ...] = (n, n) if arr.ndim == 2 else (count, n, n)
     arr = _array(source, name, arr, shape)
@@ -189,7 +192,9 @@ class Measurements:
             raise _fail(s, f"field 'range' is negative in row {row}: {rng[row]}")
         if (lid < -1).any():
             row = int(np.argmax(lid < -1))
-            raise _fail(s, f"field 'landmark_id' must be ≥ -1 (−1 = unknown); row {row}: {lid[row]}")
+            raise _fail(
+                s, f"field 'landmark_id' must be ≥ -1 (−1 = unknown); row {row}: {lid[row]}"
+            )
         if (pi < 0).any():
             row = int(np.argmax(pi < 0))
             raise _fail(s, f"field 'pose_index' is negative in row {row}: {pi[row]}")
@@ -250,7 +255,9 @@ class Truth:
         _increasing(s, "truth.times", t)
         object.__setattr__(self, "times", t)
         object.__setattr__(self, "poses", p)
-        object.__setattr__(self, "landmarks", _landmark_map(s, "truth.landmarks", self.landmarks, (2,)))
+        object.__setattr__(
+            self, "landmarks", _landmark_map(s, "truth.landmarks", self.landmarks, (2,))
+        )
 
     @property
     def has_headings(self) -> bool:
@@ -334,8 +341,9 @@ class Log:
         off = _array(s, "sensor_offset", self.sensor_offset, (3,))
         if self.truth is not None and not isinstance(self.truth, Truth):
             raise _fail(s, "field 'truth' must be a Truth or None")
-        for name, val in [("times", t), ("controls", u), ("control_cov", Q), ("meas_cov", R),
-                          ("initial_pose", x0), ("initial_cov", P0), ("sensor_offset", off)]:  # fmt: skip
+        checked = {"times": t, "controls": u, "control_cov": Q, "meas_cov": R,
+                   "initial_pose": x0, "initial_cov": P0, "sensor_offset": off}  # fmt: skip
+        for name, val in checked.items():
             object.__setattr__(self, name, val)
         object.__setattr__(self, "meta", _json_safe(s, "meta", self.meta))
 
@@ -418,7 +426,9 @@ class Estimate:
             cov = _array(s, "pose_covariances", self.pose_covariances, (n, 3, 3), allow_nan=True)
             object.__setattr__(self, "pose_covariances", cov)
         if self.online_poses is not None:
-            object.__setattr__(self, "online_poses", _array(s, "online_poses", self.online_poses, (n, 3)))
+            object.__setattr__(
+                self, "online_poses", _array(s, "online_poses", self.online_poses, (n, 3))
+            )
         if self.step_seconds is not None:
             secs = _array(s, "step_seconds", self.step_seconds, (max(n - 1, 0),))
             object.__setattr__(self, "step_seconds", secs)

@@ -41,8 +41,11 @@ def _plaza(number: int) -> None:
         DatasetInfo(
             name=f"plaza{number}",
             kind="real",
-            description=f"CMU range-only Plaza{number} (Djugash et al.): odometry + UWB ranges to 4 beacons",
-            size={1: "9658 poses, 3529 ranges, 4 beacons, 1933 s", 2: "4091 poses, 1816 ranges, 4 beacons, 410 s"}[number],
+            description=f"CMU range-only Plaza{number} (Djugash et al.): odometry + UWB ranges",
+            size={
+                1: "9658 poses, 3529 ranges, 4 beacons, 1933 s",
+                2: "4091 poses, 1816 ranges, 4 beacons, 410 s",
+            }[number],
             source=f"gtsam wheel: gtsam/Data/{filename}",
             loader=loader,
             is_available=lambda _d: _gtsam_available(filename),

@@ -60,7 +60,9 @@ def _read_mat(path: Path) -> dict[str, Any]:
     except FileNotFoundError:
         raise DatasetError(f"{path}: no such file") from None
     except Exception as exc:  # scipy raises several unrelated types for a corrupt file
-        raise DatasetError(f"{path}: not a readable MATLAB .mat file ({type(exc).__name__}: {exc})") from None
+        raise DatasetError(
+            f"{path}: not a readable MATLAB .mat file ({type(exc).__name__}: {exc})"
+        ) from None
 
 
 def _field(mat: dict[str, Any], source: str, names: tuple[str, ...], cols: int,
@@ -73,7 +75,9 @@ def _field(mat: dict[str, Any], source: str, names: tuple[str, ...], cols: int,
     if found is None:
         if not required:
             return None
-        raise DatasetError(f"{source}: missing field '{names[0]}' (file has: {', '.join(keys) or 'no fields'})")
+        raise DatasetError(
+            f"{source}: missing field '{names[0]}' (file has: {', '.join(keys) or 'no fields'})"
+        )
     try:
         arr = np.asarray(mat[found], dtype=float)
     except (TypeError, ValueError):
@@ -83,7 +87,9 @@ def _field(mat: dict[str, Any], source: str, names: tuple[str, ...], cols: int,
     bad = ~np.isfinite(arr)
     if bad.any():
         row = int(np.argwhere(bad)[0][0])
-        raise DatasetError(f"{source}: field '{found}' has a non-finite value in row {row}: {arr[row]}")
+        raise DatasetError(
+            f"{source}: field '{found}' has a non-finite value in row {row}: {arr[row]}"
+        )
     return arr
 
 
@@ -144,8 +150,8 @@ def load_cmu_arrays(
         raise DatasetError(f"{source}: needs 'DRp' (or 'DR_PROC') or 'GT' to place the first pose")
     if first[0, 0] >= dr[0, 0]:
         raise DatasetError(
-            f"{source}: the first pose time {first[0, 0]!r} is not before the first 'DR' row's time "
-            f"{dr[0, 0]!r} (row 0)"
+            f"{source}: the first pose time {first[0, 0]!r} is not before the time of 'DR' row 0 "
+            f"({dr[0, 0]!r})"
         )
     times = np.concatenate([[first[0, 0]], dr[:, 0]])
     controls = np.column_stack([dr[:, 1], np.zeros(len(dr)), dr[:, 2]])
@@ -181,7 +187,9 @@ def load_cmu_arrays(
     after = np.clip(np.searchsorted(times, t_meas), 1, len(times) - 1)
     nearer_before = (t_meas - times[after - 1]) <= (times[after] - t_meas)
     pose_index = np.where(nearer_before, after - 1, after)
-    meta["range_pose_dt_max"] = float(np.abs(t_meas - times[pose_index]).max()) if len(t_meas) else 0.0
+    meta["range_pose_dt_max"] = (
+        float(np.abs(t_meas - times[pose_index]).max()) if len(t_meas) else 0.0
+    )
     order = np.argsort(pose_index, kind="stable")
     meas = Measurements(
         pose_index[order], td[keep, bcol][order].astype(np.int64), td[keep, 3][order],

@@ -124,7 +124,9 @@ def find_data_file(
         candidate = root / relative
         if candidate.is_file():
             return candidate
-    looked = ", ".join(str(r / relative) for r in roots) or "nowhere (no data_dir, $SLAMKIT_DATA unset)"
+    looked = (
+        ", ".join(str(r / relative) for r in roots) or "nowhere (no data_dir, $SLAMKIT_DATA unset)"
+    )
     what = f"dataset {dataset!r} needs " if dataset else ""
     hint = f" {how_to_get}" if how_to_get else ""
     raise DataNotFoundError(

@@ -122,7 +122,9 @@ class BearingRangeSensor(SensorModel):
         sp = self.sensor_pose(pose)
         z = np.asarray(z, dtype=float)
         a = sp[..., 2] + z[..., 1]
-        return np.stack([sp[..., 0] + z[..., 0] * np.cos(a), sp[..., 1] + z[..., 0] * np.sin(a)], -1)
+        return np.stack(
+            [sp[..., 0] + z[..., 0] * np.cos(a), sp[..., 1] + z[..., 0] * np.sin(a)], -1
+        )
 
     def inverse_jacobians(self, pose: ArrayLike, z: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """``(∂m/∂pose (..., 2, 3), ∂m/∂z (..., 2, 2))`` of :meth:`inverse`."""
