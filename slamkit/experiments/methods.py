@@ -1,0 +1,134 @@
+"""The method registry: every estimator as ``run(log, rng, config) -> Estimate``.
+
+A method is a name, a family (``baseline``, ``filter``, ``smoother``, ``topological``), a config
+dataclass whose fields are its options (the command line sets them with ``--set key=value``, and a
+few common ones by their own flags, e.g. ``--particles``), and the function that runs it. Methods
+never touch global random state: all randomness comes from the ``numpy.random.Generator`` passed in.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import typing
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+
+from slamkit.errors import SlamkitError
+from slamkit.types import Estimate, Log
+
+__all__ = [
+    "MethodInfo",
+    "get_method",
+    "list_methods",
+    "make_config",
+    "register_method",
+    "run_method",
+]
+
+Family = Literal["baseline", "filter", "smoother", "topological"]
+
+
+@dataclass(frozen=True)
+class MethodInfo:
+    """A registered estimator."""
+
+    name: str
+    family: Family
+    description: str
+    config_type: type
+    run: Callable[[Log, np.random.Generator, Any], Estimate]
+    applies: Callable[[Log], bool] = lambda log: True
+    stochastic: bool = False
+
+
+_METHODS: dict[str, MethodInfo] = {}
+
+
+def register_method(info: MethodInfo) -> MethodInfo:
+    if info.name in _METHODS:
+        raise ValueError(f"method {info.name!r} is already registered")
+    if not dataclasses.is_dataclass(info.config_type):
+        raise TypeError(f"method {info.name!r}: config_type must be a dataclass")
+    _METHODS[info.name] = info
+    return info
+
+
+def _load_builtin() -> None:
+    from slamkit.experiments import builtin  # noqa: F401  (registers the built-in methods)
+
+
+def list_methods() -> list[MethodInfo]:
+    _load_builtin()
+    order = {"baseline": 0, "filter": 1, "smoother": 2, "topological": 3}
+    return sorted(_METHODS.values(), key=lambda m: (order[m.family], m.name))
+
+
+def get_method(name: str) -> MethodInfo:
+    _load_builtin()
+    try:
+        return _METHODS[name]
+    except KeyError:
+        known = ", ".join(sorted(_METHODS))
+        raise SlamkitError(f"unknown method {name!r}; known methods: {known}") from None
+
+
+def _coerce(name: str, text: Any, annotation: Any) -> Any:
+    """Convert a command-line string to the type of a config field."""
+    if not isinstance(text, str):
+        return text
+    origin = typing.get_origin(annotation)
+    args = typing.get_args(annotation)
+    if origin is Literal:
+        if text not in [str(a) for a in args]:
+            raise SlamkitError(f"option {name}: {text!r} is not one of {', '.join(map(str, args))}")
+        return next(a for a in args if str(a) == text)
+    if type(None) in args:  # Optional[X]
+        if text.lower() in ("none", ""):
+            return None
+        annotation = next(a for a in args if a is not type(None))
+    try:
+        if annotation is bool:
+            if text.lower() in ("1", "true", "yes", "on"):
+                return True
+            if text.lower() in ("0", "false", "no", "off"):
+                return False
+            raise ValueError(text)
+        if annotation in (int, float, str):
+            return annotation(text)
+    except ValueError:
+        raise SlamkitError(
+            f"option {name}: cannot read {text!r} as {annotation.__name__}"
+        ) from None
+    return text
+
+
+def make_config(info: MethodInfo, options: Mapping[str, Any] | None = None) -> Any:
+    """The method's config with ``options`` (strings from the command line, or values) applied."""
+    options = dict(options or {})
+    hints = typing.get_type_hints(info.config_type)
+    fields = {f.name for f in dataclasses.fields(info.config_type)}
+    unknown = sorted(set(options) - fields)
+    if unknown:
+        raise SlamkitError(
+            f"method {info.name!r} has no option {', '.join(unknown)}; "
+            f"its options: {', '.join(sorted(fields)) or 'none'}"
+        )
+    values = {k: _coerce(k, v, hints[k]) for k, v in options.items()}
+    return info.config_type(**values)
+
+
+def run_method(
+    name: str, log: Log, seed: int | None = None, options: Mapping[str, Any] | None = None
+) -> Estimate:
+    """Run a registered method on ``log`` with a fresh ``default_rng(seed)``."""
+    info = get_method(name)
+    if not info.applies(log):
+        raise SlamkitError(f"method {name!r} does not apply to dataset {log.name!r}")
+    config = make_config(info, options)
+    est = info.run(log, np.random.default_rng(seed), config)
+    if seed is not None and est.seed is None:
+        est = dataclasses.replace(est, seed=seed)
+    return est
