@@ -14,3 +14,6 @@ register_method(
         run=lambda log, rng, cfg: dead_reckoning(log, cfg),
     )
 )
+
+from slamkit.experiments import register_filters as _filters  # noqa: E402,F401
+from slamkit.experiments import register_smoothing as _smoothing  # noqa: E402,F401

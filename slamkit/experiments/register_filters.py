@@ -1,0 +1,1 @@
+"""Registration of the filtering methods (ekf, fastslam1, fastslam2, ro-fastslam, ...)."""

@@ -1,0 +1,1 @@
+"""Registration of the smoothing methods (sam, isam2)."""
