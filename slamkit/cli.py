@@ -1,0 +1,272 @@
+"""The ``slamkit`` command.
+
+``slamkit datasets``             what data there is, and whether it is here
+``slamkit methods``              the estimators and their options
+``slamkit show NAME``            a dataset's summary and a picture of its truth and dead reckoning
+``slamkit convert cmu PATH -o OUT.npz``   a Djugash-layout .mat file (Gesling, UAH, Plaza) to a Log
+``slamkit run METHOD --dataset NAME``     run an estimator; writes the Estimate and its metrics
+``slamkit evaluate ESTIMATE --dataset NAME``  score a saved Estimate against a dataset's truth
+
+Errors a user can cause print one line (``slamkit: error: ...``) and exit with status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from slamkit import __version__
+from slamkit.errors import SlamkitError
+from slamkit.types import Estimate, Log
+
+__all__ = ["main"]
+
+
+def _table(rows: list[list[str]], header: list[str]) -> str:
+    widths = [max(len(str(r[i])) for r in [header, *rows]) for i in range(len(header))]
+    line = "  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))
+    out = [line, "  ".join("-" * w for w in widths)]
+    out += ["  ".join(str(c).ljust(w) for c, w in zip(r, widths, strict=True)) for r in rows]
+    return "\n".join(out)
+
+
+def _load(args: argparse.Namespace) -> Log:
+    from slamkit.datasets import load
+
+    return load(args.dataset, data_dir=args.data_dir, seed=args.seed)
+
+
+def summarise_log(log: Log) -> dict[str, Any]:
+    """The facts ``slamkit show`` prints about a Log."""
+    m = log.measurements
+    out: dict[str, Any] = {
+        "name": log.name,
+        "poses": log.num_poses,
+        "duration_s": float(log.times[-1] - log.times[0]),
+        "motion": log.motion.kind,
+        "measurements": len(m),
+        "range_only": log.range_only,
+        "landmarks_observed": len(m.landmark_ids),
+        "unknown_association": int((m.landmark_id < 0).sum()),
+    }
+    if log.truth is not None:
+        known = log.truth.known
+        xy = log.truth.poses[known, :2]
+        out["truth_rows"] = len(log.truth.times)
+        out["truth_landmarks"] = len(log.truth.landmarks)
+        out["truth_path_length_m"] = (
+            float(np.hypot(*np.diff(xy, axis=0).T).sum()) if len(xy) > 1 else 0.0
+        )
+    return out
+
+
+# ---------------------------------------------------------------------------- subcommands
+
+
+def cmd_datasets(args: argparse.Namespace) -> int:
+    from slamkit.datasets import list_datasets
+
+    rows = [
+        [d.name, d.kind, d.size, d.source, "yes" if d.available(args.data_dir) else "no"]
+        for d in list_datasets()
+    ]
+    print(_table(rows, ["name", "kind", "size", "source", "available"]))
+    return 0
+
+
+def cmd_methods(args: argparse.Namespace) -> int:
+    from slamkit.experiments.methods import list_methods
+
+    rows = []
+    for m in list_methods():
+        opts = ", ".join(f"{f.name}={f.default!r}" for f in dataclasses.fields(m.config_type))
+        rows.append([m.name, m.family, m.description, opts or "-"])
+    print(_table(rows, ["name", "family", "description", "options (--set key=value)"]))
+    return 0
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    from slamkit.filtering.dead_reckoning import DeadReckoningConfig, dead_reckoning
+
+    log = _load(args)
+    for key, value in summarise_log(log).items():
+        print(f"{key:>22}: {value:.3f}" if isinstance(value, float) else f"{key:>22}: {value}")
+    for key, value in log.meta.items():
+        print(f"{'meta.' + key:>22}: {value}")
+    out = Path(args.out) if args.out else Path(f"{log.name}.png")
+    dr = dead_reckoning(log, DeadReckoningConfig(covariance=False))
+    from slamkit import plotting
+
+    plotting.save_dataset_overview(log, dr, out)
+    print(f"{'figure':>22}: {out}")
+    return 0
+
+
+def cmd_convert(args: argparse.Namespace) -> int:
+    from slamkit.datasets.cmu import load_cmu
+
+    if args.source != "cmu":  # argparse restricts choices; this guards future additions
+        raise SlamkitError(f"unknown source {args.source!r}")
+    log = load_cmu(args.path, name=args.name)
+    written = log.save(args.output)
+    s = summarise_log(log)
+    print(
+        f"wrote {written}: {s['poses']} poses, {s['measurements']} ranges, {s['landmarks_observed']} beacons"
+    )
+    return 0
+
+
+def _parse_sets(pairs: Sequence[str]) -> dict[str, str]:
+    out: dict[str, str] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise SlamkitError(f"--set expects key=value, got {pair!r}")
+        out[key.strip().replace("-", "_")] = value.strip()
+    return out
+
+
+def _evaluate(est: Estimate, log: Log) -> dict[str, Any] | None:
+    """Metrics of ``est`` against ``log``'s truth, or None when there is no evaluator or truth."""
+    if log.truth is None:
+        return None
+    try:
+        from slamkit.evaluation import evaluate
+    except ImportError:
+        return None
+    return evaluate(est, log).to_dict()
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from slamkit.datasets.io import write_tum
+    from slamkit.experiments.methods import get_method, make_config
+
+    info = get_method(args.method)
+    options = _parse_sets(args.set or [])
+    if args.particles is not None:
+        options["particles"] = str(args.particles)
+    make_config(info, options)  # reject bad options before loading data
+    log = _load(args)
+    out = Path(args.out) if args.out else Path("runs") / f"{log.name}-{info.name}"
+    out.mkdir(parents=True, exist_ok=True)
+    print(
+        f"running {info.name} on {log.name} ({log.num_poses} poses, {len(log.measurements)} measurements)"
+    )
+    from slamkit.experiments.methods import run_method
+
+    t0 = time.perf_counter()
+    est = run_method(info.name, log, seed=args.seed, options=options)
+    wall = time.perf_counter() - t0
+    est.save(out / "estimate.npz")
+    write_tum(out / "trajectory.tum", est.times, est.poses)
+    config = {"method": info.name, "dataset": log.name, "seed": args.seed, "params": dict(est.params),
+              "wall_s": wall, "slamkit": __version__}  # fmt: skip
+    (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
+    print(f"wall time {wall:.2f} s; wrote {out / 'estimate.npz'}, {out / 'trajectory.tum'}")
+    metrics = _evaluate(est, log)
+    if metrics is not None:
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        _print_metrics(metrics)
+        print(f"wrote {out / 'metrics.json'}")
+    return 0
+
+
+def _print_metrics(metrics: dict[str, Any]) -> None:
+    for key in ("ate_mean", "ate_rmse", "ate_p90", "ate_abs_mean", "rel_trans_mean", "rel_rot_mean",
+                "map_mean", "nees_mean", "ci_mean", "runtime_s"):  # fmt: skip
+        value = metrics.get(key)
+        text = f"{value:.4f}" if isinstance(value, float) else str(value)
+        print(f"{key:>16}: {text}")
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    est = Estimate.load(args.estimate)
+    log = _load(args)
+    if log.truth is None:
+        raise SlamkitError(f"dataset {log.name!r} has no truth to evaluate against")
+    metrics = _evaluate(est, log)
+    if metrics is None:
+        raise SlamkitError("the evaluator (slamkit.evaluation) is not available in this install")
+    _print_metrics(metrics)
+    if args.out:
+        Path(args.out).write_text(json.dumps(metrics, indent=2) + "\n")
+        print(f"wrote {args.out}")
+    return 0
+
+
+# ---------------------------------------------------------------------------- parser
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="slamkit", description=__doc__.split("\n\n")[0])
+    p.add_argument("--version", action="version", version=f"slamkit {__version__}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    def data_args(sp: argparse.ArgumentParser, dataset: bool = True) -> None:
+        if dataset:
+            sp.add_argument("--dataset", required=True, help="a name from `slamkit datasets`")
+        sp.add_argument(
+            "--data-dir", default=None, help="folder with data files (else $SLAMKIT_DATA)"
+        )
+        sp.add_argument("--seed", type=int, default=None, help="seed of a simulated run / a method")
+
+    sp = sub.add_parser("datasets", help="list datasets and whether they are available")
+    sp.add_argument("--data-dir", default=None)
+    sp.set_defaults(func=cmd_datasets)
+
+    sp = sub.add_parser("methods", help="list estimators and their options")
+    sp.set_defaults(func=cmd_methods)
+
+    sp = sub.add_parser("show", help="summary and a PNG of truth and dead reckoning")
+    sp.add_argument("dataset", metavar="NAME")
+    data_args(sp, dataset=False)
+    sp.add_argument("--out", default=None, help="PNG to write (default NAME.png)")
+    sp.set_defaults(func=cmd_show)
+
+    sp = sub.add_parser("convert", help="convert a recorded dataset to a Log .npz")
+    sp.add_argument(
+        "source", choices=["cmu"], help="cmu: Djugash-layout .mat (Plaza, Gesling, UAH)"
+    )
+    sp.add_argument("path", help="input file")
+    sp.add_argument("-o", "--output", required=True, help="output .npz")
+    sp.add_argument("--name", default=None, help="name of the Log (default: the file's stem)")
+    sp.set_defaults(func=cmd_convert)
+
+    sp = sub.add_parser("run", help="run an estimator on a dataset")
+    sp.add_argument("method", help="a name from `slamkit methods`")
+    data_args(sp)
+    sp.add_argument("--out", default=None, help="output folder (default runs/DATASET-METHOD)")
+    sp.add_argument("--particles", type=int, default=None, help="particle count (particle filters)")
+    sp.add_argument(
+        "--set", action="append", metavar="KEY=VALUE", help="a method option (repeatable)"
+    )
+    sp.set_defaults(func=cmd_run)
+
+    sp = sub.add_parser("evaluate", help="score a saved estimate against a dataset's truth")
+    sp.add_argument("estimate", help="estimate.npz written by `slamkit run`")
+    data_args(sp)
+    sp.add_argument("--out", default=None, help="write the metrics as JSON here")
+    sp.set_defaults(func=cmd_evaluate)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except SlamkitError as exc:
+        print(f"slamkit: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

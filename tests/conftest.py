@@ -1,0 +1,49 @@
+"""Shared fixtures: where the real data lives, and seeded generators."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+
+def _shared_data_dir() -> Path | None:
+    """The project's shared data folder: $SLAMKIT_SHARED_DATA, else ``../shared/data`` beside the
+    repository (where CI lays it), else None."""
+    env = os.environ.get("SLAMKIT_SHARED_DATA")
+    candidates = [Path(env)] if env else []
+    candidates.append(Path(__file__).resolve().parents[2] / "shared" / "data")
+    return next((c for c in candidates if c.is_dir()), None)
+
+
+SHARED_DATA = _shared_data_dir()
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """Path of ``shared/data``; the test is skipped (with the reason) when it is absent."""
+    if SHARED_DATA is None:
+        pytest.skip("shared/data not found beside the repository (set SLAMKIT_SHARED_DATA)")
+    return SHARED_DATA
+
+
+@pytest.fixture
+def rng() -> np.random.Generator:
+    """A fresh generator with a fixed seed for each test."""
+    return np.random.default_rng(20261213)
+
+
+@pytest.fixture(scope="session")
+def plaza1():
+    from slamkit.datasets import load
+
+    return load("plaza1")
+
+
+@pytest.fixture(scope="session")
+def plaza2():
+    from slamkit.datasets import load
+
+    return load("plaza2")
