@@ -84,6 +84,8 @@ def _field(mat: dict[str, Any], source: str, names: tuple[str, ...], cols: int,
         raise DatasetError(f"{source}: field '{found}' is not numeric") from None
     if arr.ndim != 2 or arr.shape[1] != cols:
         raise DatasetError(f"{source}: field '{found}' has shape {arr.shape}, expected (N, {cols})")
+    if arr.shape[0] == 0:
+        raise DatasetError(f"{source}: field '{found}' is empty")
     bad = ~np.isfinite(arr)
     if bad.any():
         row = int(np.argwhere(bad)[0][0])
@@ -142,11 +144,9 @@ def load_cmu_arrays(
     td = _field(mat, source, ("TD",), 4)
     tl = _field(mat, source, ("TL",), 3)
     assert dr is not None and td is not None and tl is not None
-    if len(dr) == 0:
-        raise DatasetError(f"{source}: field 'DR' is empty")
     _check_increasing(source, "DR", dr[:, 0])
     first = drp if drp is not None else gt
-    if first is None or len(first) == 0:
+    if first is None:
         raise DatasetError(f"{source}: needs 'DRp' (or 'DR_PROC') or 'GT' to place the first pose")
     if first[0, 0] >= dr[0, 0]:
         raise DatasetError(
