@@ -34,7 +34,7 @@ def small_log(**changes) -> Log:
             np.array([3.0, 2.5, 4.0, 1.0]),
             np.array([0.1, np.nan, -0.3, 0.0]),
             np.array([0.0, 2.1, 2.0, 5.0]),
-        ),  # fmt: skip
+        ),
         meas_cov=np.diag([0.01, 0.001]),
         initial_pose=np.zeros(3),
         initial_cov=np.eye(3) * 1e-6,
