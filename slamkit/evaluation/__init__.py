@@ -1,1 +1,83 @@
-"""slamkit.evaluation (see DESIGN §1)."""
+"""slamkit.evaluation: one evaluator for filters and smoothers (DESIGN §3).
+
+:func:`evaluate` scores an :class:`~slamkit.types.Estimate` against a
+:class:`~slamkit.types.Truth` (or a :class:`~slamkit.types.Log` carrying one) into a
+:class:`Metrics` record: absolute trajectory error aligned and unaligned, relative error
+(consecutive and by travelled distance), map error, NEES / ANEES / consistency index, runtime.
+Records go to JSON (:meth:`Metrics.to_json`), a DataFrame (:func:`records_to_frame`), CSV
+(:func:`records_to_csv`) and markdown (:func:`markdown_table`).
+"""
+
+from __future__ import annotations
+
+from slamkit.evaluation.consistency import (
+    NeesResult,
+    anees,
+    chi2_bounds,
+    chi2_upper,
+    consistency_index,
+    covariance_status,
+    nees,
+    weighted_covariance,
+)
+from slamkit.evaluation.metrics import (
+    FIELDS,
+    KEY_FIELDS,
+    Metrics,
+    Series,
+    evaluate,
+    evaluate_runs,
+    markdown_table,
+    records_to_csv,
+    records_to_frame,
+)
+from slamkit.evaluation.trajectory import (
+    ALIGNMENTS,
+    Alignment,
+    ErrorStats,
+    Matched,
+    Matching,
+    RelativeError,
+    absolute_errors,
+    align,
+    error_stats,
+    map_errors,
+    match_truth,
+    pairs_by_distance,
+    pairs_consecutive,
+    relative_errors,
+)
+
+__all__ = [
+    "ALIGNMENTS",
+    "FIELDS",
+    "KEY_FIELDS",
+    "Alignment",
+    "ErrorStats",
+    "Matched",
+    "Matching",
+    "Metrics",
+    "NeesResult",
+    "RelativeError",
+    "Series",
+    "absolute_errors",
+    "align",
+    "anees",
+    "chi2_bounds",
+    "chi2_upper",
+    "consistency_index",
+    "covariance_status",
+    "error_stats",
+    "evaluate",
+    "evaluate_runs",
+    "map_errors",
+    "markdown_table",
+    "match_truth",
+    "nees",
+    "pairs_by_distance",
+    "pairs_consecutive",
+    "records_to_csv",
+    "records_to_frame",
+    "relative_errors",
+    "weighted_covariance",
+]

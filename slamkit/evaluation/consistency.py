@@ -1,0 +1,199 @@
+"""Consistency: NEES per pose, ANEES over Monte Carlo runs with χ² bounds, the consistency index,
+and the covariance of a weighted particle set (DESIGN §3).
+
+Covariances come from every family: an EKF's ``P``, the weighted sample covariance of particles
+(:func:`weighted_covariance`), GTSAM marginals. A singular or missing covariance is not turned into
+``inf`` or ``NaN`` silently: :func:`nees` marks each such pose invalid and the report counts them
+and names the first.
+
+References
+----------
+.. [003] seed 003, eqs. 25-27 (NEES ``D² = (x − x̂)ᵀ P⁻¹ (x − x̂)``, the χ² test
+   ``D² ≤ χ²_{r,1−α}`` and the consistency index ``CI = D² / χ²_{r,1−α}``).
+.. [BS01] Y. Bar-Shalom, X. R. Li, T. Kirubarajan, *Estimation with Applications to Tracking and
+   Navigation*, Wiley 2001, §5.4 (ANEES over M runs and its two-sided χ²_{Mn} interval).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy.special import logsumexp
+from scipy.stats import chi2
+
+from slamkit.errors import EvaluationError
+from slamkit.geometry import FloatArray, circular_mean, wrap
+
+__all__ = [
+    "NeesResult",
+    "anees",
+    "chi2_bounds",
+    "chi2_upper",
+    "consistency_index",
+    "covariance_status",
+    "nees",
+    "weighted_covariance",
+]
+
+#: A covariance whose smallest eigenvalue is below this fraction of its largest is singular.
+SINGULAR_RTOL = 1e-12
+
+
+def chi2_bounds(runs: int, dof: int, alpha: float = 0.05) -> tuple[float, float]:
+    """Two-sided ``1 − α`` interval of the ANEES over ``runs`` Monte Carlo runs of a
+    ``dof``-dimensional state: ``(χ²_{Mn}(α/2) / M, χ²_{Mn}(1 − α/2) / M)`` ([BS01] §5.4).
+
+    ``chi2_bounds(50, 3)`` is ``(2.360, 3.716)`` to the printed precision (DESIGN §3).
+    """
+    if runs < 1 or dof < 1:
+        raise EvaluationError(f"chi2_bounds: need runs ≥ 1 and dof ≥ 1, got {runs}, {dof}")
+    if not 0 < alpha < 1:
+        raise EvaluationError(f"chi2_bounds: alpha must be in (0, 1), got {alpha}")
+    k = runs * dof
+    return float(chi2.ppf(alpha / 2, k) / runs), float(chi2.ppf(1 - alpha / 2, k) / runs)
+
+
+def chi2_upper(dof: ArrayLike, alpha: float = 0.05) -> FloatArray:
+    """``χ²_{r,1−α}``, the one-sided threshold of seed 003 eq. 26, per entry of ``dof``."""
+    return np.asarray(chi2.ppf(1 - alpha, np.asarray(dof)), dtype=float)
+
+
+def covariance_status(cov: ArrayLike) -> np.ndarray:
+    """Per matrix of a stack ``(..., n, n)``: 0 usable, 1 missing (non-finite), 2 singular or not
+    positive definite (smallest eigenvalue ≤ ``SINGULAR_RTOL`` × largest)."""
+    P = np.asarray(cov, dtype=float)
+    finite = np.isfinite(P).all(axis=(-1, -2))
+    status = np.where(finite, 0, 1)
+    if finite.any():
+        w = np.linalg.eigvalsh(np.where(finite[..., None, None], P, np.eye(P.shape[-1])))
+        bad = (w[..., 0] <= SINGULAR_RTOL * np.abs(w[..., -1])) | (w[..., -1] <= 0)
+        status = np.where(finite & bad, 2, status)
+    return status
+
+
+@dataclass(frozen=True, eq=False)
+class NeesResult:
+    """NEES per pose.
+
+    ``values[k]`` is ``e_kᵀ P_k⁻¹ e_k`` where ``valid[k]``, NaN elsewhere (and only there: the
+    invalid poses are counted in :attr:`n_missing` and :attr:`n_singular`); ``dof[k]`` is 3 for the
+    pose form, 2 for the position form.
+    """
+
+    values: FloatArray
+    dof: np.ndarray
+    status: np.ndarray
+
+    @property
+    def valid(self) -> np.ndarray:
+        return self.status == 0
+
+    @property
+    def n_missing(self) -> int:
+        return int((self.status == 1).sum())
+
+    @property
+    def n_singular(self) -> int:
+        return int((self.status == 2).sum())
+
+    @property
+    def first_invalid(self) -> int | None:
+        bad = np.flatnonzero(~self.valid)
+        return int(bad[0]) if bad.size else None
+
+
+def nees(errors: ArrayLike, covariances: ArrayLike) -> NeesResult:
+    """NEES ``ε_k = e_kᵀ P_k⁻¹ e_k`` (seed 003 eq. 25) for a stack of errors and covariances.
+
+    Parameters
+    ----------
+    errors : (N, n) array
+        ``e = (Δx, Δy, wrap Δθ)`` (n = 3) or ``(Δx, Δy)`` (n = 2); wrap headings before calling
+        (:func:`slamkit.geometry.pose_residual`).
+    covariances : (N, n, n) array
+        Missing entries may be NaN; singular matrices are allowed: both are reported in
+        ``status`` rather than producing ``inf``.
+    """
+    e = np.asarray(errors, dtype=float)
+    P = np.asarray(covariances, dtype=float)
+    if e.ndim != 2 or P.shape != (*e.shape, e.shape[1]):
+        raise EvaluationError(
+            f"nees: need errors (N, n) and covariances (N, n, n); got {e.shape}, {P.shape}"
+        )
+    status = covariance_status(P)
+    status = np.where(np.isfinite(e).all(axis=1), status, 1)
+    out = np.full(len(e), np.nan)
+    ok = status == 0
+    if ok.any():
+        sol = np.linalg.solve(P[ok], e[ok][..., None])[..., 0]
+        out[ok] = np.einsum("ki,ki->k", e[ok], sol)
+    return NeesResult(values=out, dof=np.full(len(e), e.shape[1]), status=status)
+
+
+def consistency_index(nees_values: ArrayLike, dof: ArrayLike, alpha: float = 0.05) -> FloatArray:
+    """``CI = D² / χ²_{r,1−α}`` per pose (seed 003 eq. 27): < 1 consistent, > 1 optimistic."""
+    return np.asarray(nees_values, dtype=float) / chi2_upper(dof, alpha)
+
+
+def anees(nees_runs: ArrayLike) -> FloatArray:
+    """Per-step ANEES ``(1/M) Σ_m ε_k^(m)`` over M Monte Carlo runs ([BS01] §5.4).
+
+    Parameters
+    ----------
+    nees_runs : (M, K) array
+        NEES of run m at step k; every entry must be finite (a run with an invalid covariance at a
+        step cannot be averaged there).
+    """
+    a = np.asarray(nees_runs, dtype=float)
+    if a.ndim != 2 or a.shape[0] < 1 or a.shape[1] < 1:
+        raise EvaluationError(f"anees: need an (M, K) array of NEES values, got shape {a.shape}")
+    bad = ~np.isfinite(a)
+    if bad.any():
+        m, k = (int(v) for v in np.argwhere(bad)[0])
+        raise EvaluationError(
+            f"anees: {int(bad.sum())} NEES values are missing (first: run {m}, step {k}); "
+            "a run without a usable covariance there cannot be averaged"
+        )
+    return a.mean(axis=0)
+
+
+def weighted_covariance(
+    particles: ArrayLike, log_weights: ArrayLike, angle_index: int | None = 2
+) -> tuple[FloatArray, FloatArray]:
+    """Weighted mean and covariance of a particle set, the heading handled on the circle.
+
+    Parameters
+    ----------
+    particles : (N, d) array
+        States (default ``(x, y, θ)``).
+    log_weights : (N,) array
+        Unnormalised log weights (normalised here by log-sum-exp).
+    angle_index : int or None
+        The component that is an angle: its mean is the weighted circular mean and its residuals
+        are wrapped before forming ``Σ_i w_i r_i r_iᵀ``.
+
+    Returns
+    -------
+    mean : (d,) array
+    cov : (d, d) array
+        The weighted (biased, ``Σ w = 1``) sample covariance, symmetrised.
+    """
+    x = np.asarray(particles, dtype=float)
+    lw = np.asarray(log_weights, dtype=float)
+    if x.ndim != 2 or lw.shape != (len(x),) or len(x) == 0:
+        raise EvaluationError(
+            f"weighted_covariance: need particles (N, d) and log_weights (N,), got {x.shape}, "
+            f"{lw.shape}"
+        )
+    if not np.isfinite(x).all() or np.isnan(lw).any() or not np.isfinite(lw).any():
+        raise EvaluationError("weighted_covariance: non-finite particles or no finite log weight")
+    w = np.exp(lw - logsumexp(lw))
+    mean = w @ x
+    r = x - mean
+    if angle_index is not None:
+        mean[angle_index] = circular_mean(x[:, angle_index], w)
+        r[:, angle_index] = wrap(x[:, angle_index] - mean[angle_index])
+    cov = (r * w[:, None]).T @ r
+    return mean, 0.5 * (cov + cov.T)
