@@ -1,0 +1,228 @@
+"""2D particle filters for range-only beacons, vectorised over any leading axes.
+
+A beacon filter is a cloud of ``B`` points ``(..., B, 2)`` with log-weights ``(..., B)``. The EKF
+(seed 003 Alg. 1 lines 6-13) keeps one per beacon not yet in its state; range-only FastSLAM
+(seed 003 Alg. 2 lines 12-17) keeps one per beacon per path particle, ``(N, L, B, 2)``.
+
+- **Ring initialisation** from the first range ``r``: points at angles spread uniformly round the
+  sensor (stratified, so the ring is covered evenly) and radii ``r − b + σ_r ε`` (``b`` a known
+  range bias, default 0).
+- **Update** with a later range: ``log w += log N(r; ‖m − s‖ + b, σ²)``; the filter's predictive
+  likelihood ``p(r | past ranges) = Σ w_i N(r; ‖m_i − s‖ + b, σ²)`` is returned as well, since it
+  is the importance weight of a FastSLAM path particle (seed 003 Alg. 2 line 17).
+- **Resampling** when ``N_eff < threshold · B``, systematic, followed by a Gaussian kernel jitter
+  of bandwidth ``h = jitter · (4 / (B (d + 2)))^{1/(d+4)}`` times the cloud's Cholesky factor (the
+  regularised particle filter of Musso, Oudjane & Le Gland 2001, Silverman's rule with d = 2):
+  without it a static beacon's cloud collapses onto a few points after a few resamplings.
+- **Convergence** (seed 003 §4.1): one cluster, and Mardia's multivariate skewness and kurtosis
+  test does not reject normality.
+
+References
+----------
+K. V. Mardia, "Measures of multivariate skewness and kurtosis with applications", Biometrika
+57(3), 1970.
+C. Musso, N. Oudjane, F. Le Gland, "Improving regularised particle filters", in *Sequential Monte
+Carlo Methods in Practice*, Springer 2001.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+from scipy import stats
+from scipy.special import logsumexp
+
+from slamkit.filtering.common import LOG_2PI, weighted_mean_cov
+from slamkit.filtering.resampling import (
+    effective_sample_size,
+    normalize_log_weights,
+    systematic_from_uniforms,
+)
+from slamkit.geometry import FloatArray
+
+__all__ = [
+    "MardiaResult",
+    "beacon_converged",
+    "mardia_test",
+    "resample_regularized",
+    "ring_init",
+    "single_cluster",
+    "update_ranges",
+]
+
+
+def ring_init(
+    sensor_xy: ArrayLike,
+    r: ArrayLike,
+    sigma_r: float,
+    n_points: int,
+    rng: np.random.Generator,
+    bias: ArrayLike = 0.0,
+) -> tuple[FloatArray, FloatArray]:
+    """Points ``(..., B, 2)`` on the ring of radius ``r − bias`` round ``sensor_xy`` ``(..., 2)``
+    with radial spread ``σ_r``, and equal log-weights ``(..., B)``."""
+    s = np.asarray(sensor_xy, dtype=float)
+    lead = s.shape[:-1]
+    r_eff = np.asarray(r, dtype=float) - np.asarray(bias, dtype=float)
+    r_eff = np.broadcast_to(r_eff, lead)
+    u = rng.random((*lead, n_points))
+    angle = 2.0 * np.pi * (np.arange(n_points) + u) / n_points  # stratified round the ring
+    radius = np.abs(r_eff[..., None] + sigma_r * rng.standard_normal((*lead, n_points)))
+    pts = np.stack(
+        [
+            s[..., None, 0] + radius * np.cos(angle),
+            s[..., None, 1] + radius * np.sin(angle),
+        ],
+        -1,
+    )
+    log_w = np.full((*lead, n_points), -np.log(n_points))
+    return pts, log_w
+
+
+def update_ranges(
+    points: ArrayLike,
+    log_w: ArrayLike,
+    sensor_xy: ArrayLike,
+    r: ArrayLike,
+    var: ArrayLike,
+    bias: ArrayLike = 0.0,
+) -> tuple[FloatArray, FloatArray]:
+    """Weight the clouds by a range; returns ``(normalised log-weights (..., B),
+    predictive log-likelihood (...))``.
+
+    ``var`` is the range variance σ² ``(...)`` (it may include the bias's variance).
+    """
+    pts = np.asarray(points, dtype=float)
+    s = np.asarray(sensor_xy, dtype=float)
+    d = pts - s[..., None, :]
+    pred = np.hypot(d[..., 0], d[..., 1]) + np.asarray(bias, dtype=float)[..., None]
+    var = np.asarray(var, dtype=float)[..., None]
+    nu = np.asarray(r, dtype=float)[..., None] - pred
+    loglik = -0.5 * (nu**2 / var + np.log(var) + LOG_2PI)
+    lw = normalize_log_weights(log_w) + loglik
+    pred_ll = logsumexp(lw, axis=-1)
+    return lw - pred_ll[..., None], pred_ll
+
+
+def resample_regularized(
+    points: ArrayLike,
+    log_w: ArrayLike,
+    threshold: float,
+    jitter: float,
+    rng: np.random.Generator,
+) -> tuple[FloatArray, FloatArray]:
+    """Resample (systematic) and jitter the clouds whose ``N_eff < threshold · B``; the others
+    are returned unchanged. All clouds are processed in one vectorised pass."""
+    pts_in = np.asarray(points, dtype=float)
+    lw_in = np.asarray(log_w, dtype=float)
+    B = lw_in.shape[-1]
+    pts = pts_in.reshape(-1, B, 2)
+    lw = lw_in.reshape(-1, B)
+    need = effective_sample_size(lw) < threshold * B
+    if not need.any():
+        return pts_in, lw_in
+    sel_pts, sel_lw = pts[need], lw[need]  # (n, B, 2), (n, B)
+    idx = systematic_from_uniforms(np.exp(normalize_log_weights(sel_lw)), rng.random(len(sel_lw)))
+    new = np.take_along_axis(sel_pts, idx[..., None], axis=-2)
+    if jitter > 0:
+        _, cov = weighted_mean_cov(sel_pts, sel_lw, axis=-2)
+        h = jitter * (4.0 / (B * 4.0)) ** (1.0 / 6.0)  # Silverman, d = 2
+        L = np.linalg.cholesky(cov + 1e-9 * np.eye(2))
+        eps = rng.standard_normal(new.shape)
+        new = new + h * np.einsum("...ij,...bj->...bi", L, eps)
+    out_pts = pts.copy()
+    out_lw = lw.copy()
+    out_pts[need] = new
+    out_lw[need] = -np.log(B)
+    return out_pts.reshape(pts_in.shape), out_lw.reshape(lw_in.shape)
+
+
+@dataclass(frozen=True)
+class MardiaResult:
+    """Mardia's statistics of a weighted 2D cloud and their p-values."""
+
+    skewness: float
+    kurtosis: float
+    p_skewness: float
+    p_kurtosis: float
+    n_eff: float
+
+    def normal(self, alpha: float) -> bool:
+        """Neither test rejects normality at level ``alpha``."""
+        return self.p_skewness >= alpha and self.p_kurtosis >= alpha
+
+
+def mardia_test(points: ArrayLike, log_w: ArrayLike | None = None) -> MardiaResult:
+    """Mardia's multivariate skewness and kurtosis test (Mardia 1970) of one cloud ``(B, d)``.
+
+    ``b₁ = Σ_ij w_i w_j (d_i ᵀ S⁻¹ d_j)³``, ``b₂ = Σ_i w_i (d_i ᵀ S⁻¹ d_i)²`` with ``S`` the
+    weighted (biased) covariance; ``n b₁ / 6 ~ χ²_{d(d+1)(d+2)/6}`` and
+    ``(b₂ − d(d+2)) / √(8 d(d+2) / n) ~ N(0, 1)`` under normality (two-sided). For weighted
+    particles the sample size ``n`` is taken as ``N_eff`` (equal to ``B`` for equal weights).
+    """
+    p = np.asarray(points, dtype=float)
+    B, d = p.shape
+    lw = np.full(B, -np.log(B)) if log_w is None else normalize_log_weights(log_w)
+    w = np.exp(lw)
+    n = float(1.0 / np.sum(w**2))
+    mean, cov = weighted_mean_cov(p, lw, axis=0)
+    c = p - mean
+    try:
+        Sinv = np.linalg.inv(cov)
+    except np.linalg.LinAlgError:
+        return MardiaResult(np.inf, np.inf, 0.0, 0.0, n)
+    G = c @ Sinv @ c.T  # (B, B) Mahalanobis inner products
+    b1 = float(w @ (G**3) @ w)
+    b2 = float(w @ np.diag(G) ** 2)
+    dof = d * (d + 1) * (d + 2) / 6.0
+    skew_stat = n * b1 / 6.0
+    kurt_z = (b2 - d * (d + 2)) / np.sqrt(8.0 * d * (d + 2) / n)
+    p_skew = float(stats.chi2.sf(skew_stat, dof))
+    p_kurt = float(2.0 * stats.norm.sf(abs(kurt_z)))
+    return MardiaResult(b1, b2, p_skew, p_kurt, n)
+
+
+def single_cluster(points: ArrayLike, log_w: ArrayLike, separation: float = 8.0) -> bool:
+    """Whether a weighted 2D cloud forms one cluster.
+
+    The cloud is split in two by 2-means along its principal axis (10 Lloyd iterations in 1D);
+    it is one cluster unless the split's separation ``(c₁ − c₂)² / (σ₁² + σ₂²)`` exceeds
+    ``separation``. For a Gaussian the statistic is ``(2·0.798)² / (2(1 − 2/π)) ≈ 3.5``; for two
+    well-separated modes it grows without bound.
+    """
+    p = np.asarray(points, dtype=float)
+    lw = normalize_log_weights(log_w)
+    w = np.exp(lw)
+    mean, cov = weighted_mean_cov(p, lw, axis=0)
+    _, vecs = np.linalg.eigh(cov)
+    t = (p - mean) @ vecs[:, -1]
+    split = 0.0
+    for _ in range(10):  # 1D Lloyd iterations
+        left = t < split
+        wl, wr = w[left].sum(), w[~left].sum()
+        if wl <= 0 or wr <= 0:
+            return True
+        c1 = (w[left] @ t[left]) / wl
+        c2 = (w[~left] @ t[~left]) / wr
+        split = 0.5 * (c1 + c2)
+    left = t < split
+    wl, wr = w[left].sum(), w[~left].sum()
+    if wl <= 0 or wr <= 0:
+        return True
+    c1 = (w[left] @ t[left]) / wl
+    c2 = (w[~left] @ t[~left]) / wr
+    v1 = (w[left] @ (t[left] - c1) ** 2) / wl
+    v2 = (w[~left] @ (t[~left] - c2) ** 2) / wr
+    stat = (c1 - c2) ** 2 / max(v1 + v2, 1e-300)
+    return bool(stat <= separation)
+
+
+def beacon_converged(
+    points: ArrayLike, log_w: ArrayLike, alpha: float, separation: float = 8.0
+) -> bool:
+    """Seed 003 §4.1: a single cluster and Mardia's test not rejecting normality at ``alpha``."""
+    if not single_cluster(points, log_w, separation):
+        return False
+    return mardia_test(points, log_w).normal(alpha)

@@ -1,0 +1,169 @@
+"""Pieces every filter shares: Kalman updates in Joseph form, symmetrisation, Gaussian
+log-densities and weighted pose statistics, all vectorised over leading axes.
+
+References
+----------
+Y. Bar-Shalom, X. R. Li, T. Kirubarajan, *Estimation with Applications to Tracking and
+Navigation*, Wiley 2001, §5.2 (Joseph form, eq. 5.2.3-18).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from slamkit.errors import EstimatorError
+from slamkit.geometry import FloatArray, circular_mean, wrap
+from slamkit.types import Log
+
+__all__ = [
+    "KalmanUpdate",
+    "gaussian_logpdf",
+    "joseph_update",
+    "noise_overrides",
+    "symmetrize",
+    "weighted_mean_cov",
+    "weighted_pose_mean_cov",
+]
+
+LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+def symmetrize(P: ArrayLike) -> FloatArray:
+    """``(P + Pᵀ) / 2`` over the last two axes."""
+    P = np.asarray(P, dtype=float)
+    return 0.5 * (P + np.swapaxes(P, -1, -2))
+
+
+@dataclass(frozen=True)
+class KalmanUpdate:
+    """Result of :func:`joseph_update`: new mean, covariance, innovation and its covariance."""
+
+    x: FloatArray
+    P: FloatArray
+    nu: FloatArray
+    S: FloatArray
+    K: FloatArray
+
+
+def joseph_update(
+    x: ArrayLike, P: ArrayLike, H: ArrayLike, R: ArrayLike, nu: ArrayLike
+) -> KalmanUpdate:
+    """Kalman measurement update with the covariance in Joseph form, vectorised.
+
+    ``S = H P Hᵀ + R``, ``K = P Hᵀ S⁻¹``, ``x⁺ = x + K ν``,
+    ``P⁺ = (I − K H) P (I − K H)ᵀ + K R Kᵀ`` (Bar-Shalom et al. eq. 5.2.3-18; seed 003 Alg. 1
+    lines 15-19 with line 17 replaced by the Joseph form, which keeps P symmetric positive
+    semi-definite under rounding), then symmetrised.
+
+    Shapes: ``x (..., n)``, ``P (..., n, n)``, ``H (..., m, n)``, ``R (..., m, m)``,
+    ``nu (..., m)`` (the innovation ``z − h(x)``, angles already wrapped).
+    """
+    x = np.asarray(x, dtype=float)
+    P = np.asarray(P, dtype=float)
+    H = np.asarray(H, dtype=float)
+    R = np.asarray(R, dtype=float)
+    nu = np.asarray(nu, dtype=float)
+    PHt = P @ np.swapaxes(H, -1, -2)
+    S = symmetrize(H @ PHt + R)
+    try:
+        K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, -1, -2)), -1, -2)
+    except np.linalg.LinAlgError:
+        raise EstimatorError("Kalman update: innovation covariance S is singular") from None
+    n = P.shape[-1]
+    IKH = np.eye(n) - K @ H
+    P_new = IKH @ P @ np.swapaxes(IKH, -1, -2) + K @ R @ np.swapaxes(K, -1, -2)
+    x_new = x + (K @ nu[..., None])[..., 0]
+    return KalmanUpdate(x_new, symmetrize(P_new), nu, S, K)
+
+
+def gaussian_logpdf(nu: ArrayLike, S: ArrayLike) -> FloatArray:
+    """``log N(ν; 0, S)`` over leading axes; ``ν (..., m)``, ``S (..., m, m)``."""
+    nu = np.asarray(nu, dtype=float)
+    S = np.asarray(S, dtype=float)
+    m = nu.shape[-1]
+    if m == 1:
+        s = S[..., 0, 0]
+        return -0.5 * (nu[..., 0] ** 2 / s + np.log(s) + LOG_2PI)
+    if m == 2:
+        a, b, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 1]
+        det = a * d - b * b
+        q = (d * nu[..., 0] ** 2 - 2 * b * nu[..., 0] * nu[..., 1] + a * nu[..., 1] ** 2) / det
+        return -0.5 * (q + np.log(det) + 2 * LOG_2PI)
+    L = np.linalg.cholesky(S)
+    y = np.linalg.solve(L, nu[..., None])[..., 0]
+    logdet = 2.0 * np.log(np.diagonal(L, axis1=-2, axis2=-1)).sum(-1)
+    return -0.5 * ((y**2).sum(-1) + logdet + m * LOG_2PI)
+
+
+def weighted_mean_cov(
+    points: ArrayLike, log_w: ArrayLike, axis: int = 0
+) -> tuple[FloatArray, FloatArray]:
+    """Weighted mean ``(..., d)`` and covariance ``(..., d, d)`` of ``points`` along ``axis``.
+
+    ``log_w`` are (possibly unnormalised) log-weights with the shape of ``points`` minus its last
+    axis. The covariance is the weighted second central moment ``Σ w_i (p_i − p̄)(p_i − p̄)ᵀ``.
+    """
+    p = np.asarray(points, dtype=float)
+    ax = axis % p.ndim  # the particle axis, counted from the front in both arrays
+    p = np.moveaxis(p, ax, -2)
+    lw = np.moveaxis(np.asarray(log_w, dtype=float), ax, -1)
+    w = np.exp(lw - lw.max(-1, keepdims=True))
+    w /= w.sum(-1, keepdims=True)
+    mean = (w[..., None] * p).sum(-2)
+    d = p - mean[..., None, :]
+    cov = np.einsum("...i,...ij,...ik->...jk", w, d, d)
+    return mean, symmetrize(cov)
+
+
+def weighted_pose_mean_cov(poses: ArrayLike, log_w: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Weighted mean pose (heading on the circle) and covariance of particles ``(N, 3)``.
+
+    The heading mean is the circular mean; residuals are ``(Δx, Δy, wrap Δθ)`` about the mean.
+    """
+    poses = np.asarray(poses, dtype=float)
+    lw = np.asarray(log_w, dtype=float)
+    w = np.exp(lw - lw.max())
+    w /= w.sum()
+    mean = np.empty(3)
+    mean[:2] = w @ poses[:, :2]
+    mean[2] = circular_mean(poses[:, 2], w)
+    d = poses - mean
+    d[:, 2] = wrap(d[:, 2])
+    cov = (w[:, None] * d).T @ d
+    return mean, symmetrize(cov)
+
+
+def noise_overrides(
+    log: Log,
+    control_sigmas: tuple[float, ...] | None,
+    range_sigma: float | None,
+    bearing_sigma: float | None,
+) -> tuple[FloatArray, FloatArray]:
+    """Q ``(K, c, c)`` and R ``(M, 2, 2)`` of a log with optional σ overrides applied.
+
+    ``control_sigmas`` replaces Q by ``diag(σ²)`` (one σ per control component);
+    ``range_sigma``/``bearing_sigma`` replace the diagonal entries of R.
+    """
+    K = log.num_steps
+    c = log.motion.control_dim
+    if control_sigmas is not None:
+        if len(control_sigmas) != c:
+            raise EstimatorError(
+                f"control_sigmas has {len(control_sigmas)} values but the {log.motion.kind} "
+                f"model of '{log.name}' has {c} control components"
+            )
+        Q = np.broadcast_to(np.diag(np.square(control_sigmas)), (K, c, c)).copy()
+    else:
+        Q = np.broadcast_to(log.control_cov, (K, c, c)).copy()
+    M = len(log.measurements)
+    R = np.broadcast_to(log.meas_cov, (M, 2, 2)).copy()
+    if range_sigma is not None:
+        R[:, 0, 0] = range_sigma**2
+        R[:, 0, 1] = R[:, 1, 0] = 0.0
+    if bearing_sigma is not None:
+        R[:, 1, 1] = bearing_sigma**2
+        R[:, 0, 1] = R[:, 1, 0] = 0.0
+    return Q, R

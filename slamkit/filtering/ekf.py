@@ -1,0 +1,377 @@
+"""EKF-SLAM with bearing-range or range-only measurements (seed 003 Alg. 1).
+
+The state is ``(x, y, θ, [b], m₁x, m₁y, …)``: the pose, optionally a global range bias ``b`` (the
+CMU ranges read ~2.8 m long, DESIGN §5; ``range_bias="global"`` estimates it instead of assuming
+0), and the landmarks in the order they entered. The filter core is pure functions that take and
+return ``(x, P)`` (:func:`ekf_predict`, :func:`ekf_update`, :func:`augment_inverse`,
+:func:`augment_anchored`); :class:`EKFSlam` is the thin stateful wrapper exposing :meth:`step`;
+:func:`run_ekf` runs a whole :class:`~slamkit.types.Log`.
+
+Landmark initialisation:
+
+- **bearing-range**: the inverse observation model ``m = g(x, z)`` with
+  ``P_mm = G_x P_xx G_xᵀ + G_z R G_zᵀ`` and ``P_m· = G_x P_x·`` (the standard augmentation).
+- **range-only** (seed 003 Alg. 1 lines 6-13): a 2D particle filter per new beacon
+  (:mod:`slamkit.filtering.beacon_pf`), ring-initialised from the first range round the predicted
+  sensor position and updated with each later range from the current predicted pose. When it is
+  one cluster and Mardia's test does not reject normality, the beacon enters the state. The
+  cross-covariance: the particle filter treated the poses as known, so its spread ``Σ_pf`` is the
+  uncertainty of the beacon *relative to the robot*. The beacon is entered anchored to the current
+  position, ``m = p + d`` with ``d = m̂_pf − p̂`` independent of the state and ``Cov d = Σ_pf``:
+  ``P_mm = P_pp + Σ_pf``, ``P_m· = P_p·``. This carries the pose uncertainty into the beacon and
+  correlates them as an inverse-model augmentation would; none of the ranges the particle filter
+  used is applied to the EKF again. A beacon whose filter never converges stays out.
+
+Q is the control noise covariance, R the measurement noise covariance (project convention).
+
+References
+----------
+seed 003: "WiFi SLAM algorithms: an experimental comparison", Alg. 1 and eqs. 3-14.
+H. Durrant-Whyte, T. Bailey, "Simultaneous localization and mapping: part I", IEEE RAM 2006.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from slamkit.errors import EstimatorError
+from slamkit.filtering.beacon_pf import (
+    beacon_converged,
+    resample_regularized,
+    ring_init,
+    update_ranges,
+)
+from slamkit.filtering.common import noise_overrides, symmetrize, weighted_mean_cov
+from slamkit.geometry import FloatArray, wrap
+from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor, motion_model
+from slamkit.types import Estimate, Log
+
+__all__ = [
+    "EKFConfig",
+    "EKFSlam",
+    "augment_anchored",
+    "augment_inverse",
+    "ekf_predict",
+    "ekf_update",
+    "run_ekf",
+]
+
+RangeBias = Literal["none", "global"]
+
+
+@dataclass(frozen=True)
+class EKFConfig:
+    """Options of :func:`run_ekf`.
+
+    control_sigmas, range_sigma, bearing_sigma : optional
+        Override the log's Q (``diag σ²`` per control component) and R.
+    range_bias : {"none", "global"}
+        Estimate one additive range bias ``b`` in the state (range-only data); prior
+        ``N(0, range_bias_sigma²)``.
+    gate : float or None
+        Reject a measurement whose innovation's Mahalanobis distance² exceeds the χ² quantile
+        of this probability (e.g. 0.999); ``None`` accepts everything.
+    beacon_particles : int
+        Particles per beacon initialisation filter (range-only).
+    beacon_alpha : float
+        Level of Mardia's test; the beacon enters once neither statistic rejects at this level.
+    beacon_separation : float
+        One-cluster threshold of :func:`~slamkit.filtering.beacon_pf.single_cluster`.
+    beacon_min_updates : int
+        Ranges a beacon filter must have seen before its convergence is tested.
+    beacon_resample_threshold : float
+        Resample a beacon filter when ``N_eff < threshold · B``.
+    beacon_jitter : float
+        Multiplier of the regularisation kernel's bandwidth after resampling.
+    particles : int
+        Unused by the EKF (kept so ``--particles`` can be passed to every filter).
+    """
+
+    control_sigmas: tuple[float, ...] | None = None
+    range_sigma: float | None = None
+    bearing_sigma: float | None = None
+    range_bias: RangeBias = "none"
+    range_bias_sigma: float = 3.0
+    gate: float | None = None
+    beacon_particles: int = 500
+    beacon_alpha: float = 0.05
+    beacon_separation: float = 8.0
+    beacon_min_updates: int = 3
+    beacon_resample_threshold: float = 0.5
+    beacon_jitter: float = 1.0
+    particles: int = 0
+
+
+# ----------------------------------------------------------------------------- pure core
+
+
+def ekf_predict(
+    x: FloatArray, P: FloatArray, model: MotionModel, u: ArrayLike, Q: ArrayLike, dt: float
+) -> tuple[FloatArray, FloatArray]:
+    """Prediction (seed 003 Alg. 1 lines 3-4): ``x⁻ = f(x, u)``, ``P⁻ = F P Fᵀ + G Q Gᵀ`` on the
+    pose block, ``P⁻_x· = F P_x·``; the map is static. Cost O(n)."""
+    pose = x[:3]
+    F, G = model.jacobians(pose, u, dt)
+    x_new = x.copy()
+    x_new[:3] = model.predict(pose, u, dt)
+    P_new = P.copy()
+    P_new[:3, :] = F @ P[:3, :]
+    P_new[:, :3] = P_new[:, :3] @ F.T
+    P_new[:3, :3] += G @ np.asarray(Q, dtype=float) @ G.T
+    return x_new, symmetrize(P_new)
+
+
+def ekf_update(
+    x: FloatArray,
+    P: FloatArray,
+    cols: ArrayLike,
+    Hc: FloatArray,
+    nu: FloatArray,
+    R: FloatArray,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Measurement update whose Jacobian is non-zero only on the state columns ``cols``.
+
+    ``H`` is ``Hc`` ``(m, len(cols))`` on ``cols`` and 0 elsewhere. ``S = H P Hᵀ + R``,
+    ``K = P Hᵀ S⁻¹`` (seed 003 Alg. 1 lines 15-16, 18-19) and the Joseph form
+    ``P⁺ = (I − KH) P (I − KH)ᵀ + K R Kᵀ`` expanded as
+    ``P − K (HP) − (HP)ᵀ Kᵀ + K (H P Hᵀ + R) Kᵀ`` so it costs O(n² m), not O(n³).
+    Returns ``(x⁺, P⁺, S)``.
+    """
+    cols = np.asarray(cols)
+    PHt = P[:, cols] @ Hc.T  # (n, m)
+    HPHt = Hc @ PHt[cols, :]
+    S = symmetrize(HPHt + R)
+    try:
+        K = np.linalg.solve(S, PHt.T).T  # (n, m)
+    except np.linalg.LinAlgError:
+        raise EstimatorError("EKF update: innovation covariance is singular") from None
+    KHP = K @ PHt.T
+    P_new = P - KHP - KHP.T + K @ S @ K.T
+    return x + K @ nu, symmetrize(P_new), S
+
+
+def augment_inverse(
+    x: FloatArray, P: FloatArray, m: FloatArray, Gx: FloatArray, Gz: FloatArray, R: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Append a landmark ``m = g(pose, z)``: ``P_mm = Gx P_pp Gxᵀ + Gz R Gzᵀ``,
+    ``P_m· = Gx P_p·`` (``Gx (2, 3)`` by the pose, ``Gz (2, 2)`` by the measurement)."""
+    n = len(x)
+    P_new = np.zeros((n + 2, n + 2))
+    P_new[:n, :n] = P
+    cross = Gx @ P[:3, :]
+    P_new[n:, :n] = cross
+    P_new[:n, n:] = cross.T
+    P_new[n:, n:] = Gx @ P[:3, :3] @ Gx.T + Gz @ R @ Gz.T
+    return np.concatenate([x, m]), symmetrize(P_new)
+
+
+def augment_anchored(
+    x: FloatArray, P: FloatArray, m: FloatArray, sigma_rel: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Append a beacon anchored to the current position: ``m = p + d``, ``Cov d = sigma_rel``
+    independent of the state, so ``P_mm = P_pp + sigma_rel`` and ``P_m· = P_p·``."""
+    Gx = np.zeros((2, 3))
+    Gx[0, 0] = Gx[1, 1] = 1.0
+    return augment_inverse(x, P, m, Gx, np.eye(2), sigma_rel)
+
+
+# ----------------------------------------------------------------------------- stateful wrapper
+
+
+@dataclass
+class _BeaconFilter:
+    points: FloatArray
+    log_w: FloatArray
+    updates: int
+
+
+class EKFSlam:
+    """Online EKF-SLAM: call :meth:`predict` with each control and :meth:`update` with each
+    measurement (or :meth:`step` for both). ``x``, ``P`` and ``index`` (landmark id → state
+    column) are the current state."""
+
+    def __init__(
+        self,
+        motion: MotionModel,
+        sensor_offset: ArrayLike,
+        x0: ArrayLike,
+        P0: ArrayLike,
+        config: EKFConfig,
+        rng: np.random.Generator,
+    ) -> None:
+        self.motion = motion
+        self.config = config
+        self.rng = rng
+        self.range_sensor = RangeSensor(sensor_offset)
+        self.br_sensor = BearingRangeSensor(sensor_offset)
+        self.bias_col: int | None = 3 if config.range_bias == "global" else None
+        n0 = 4 if self.bias_col is not None else 3
+        self.x = np.zeros(n0)
+        self.x[:3] = x0
+        self.P = np.zeros((n0, n0))
+        self.P[:3, :3] = P0
+        if self.bias_col is not None:
+            self.P[3, 3] = config.range_bias_sigma**2
+        self.index: dict[int, int] = {}
+        self.beacons: dict[int, _BeaconFilter] = {}
+        self.rejected = 0
+        if config.gate is not None:
+            from scipy.stats import chi2
+
+            self._gate = {m: float(chi2.ppf(config.gate, m)) for m in (1, 2)}
+
+    # ---------------------------------------------------------------- steps
+
+    def predict(self, u: ArrayLike, Q: ArrayLike, dt: float) -> None:
+        self.x, self.P = ekf_predict(self.x, self.P, self.motion, u, Q, dt)
+
+    def _bias(self) -> tuple[float, float]:
+        if self.bias_col is None:
+            return 0.0, 0.0
+        return float(self.x[self.bias_col]), float(self.P[self.bias_col, self.bias_col])
+
+    def _apply(self, cols: list[int], Hc: FloatArray, nu: FloatArray, R: FloatArray) -> None:
+        if self.config.gate is not None:
+            c = np.asarray(cols)
+            S = Hc @ self.P[np.ix_(c, c)] @ Hc.T + R
+            if float(nu @ np.linalg.solve(S, nu)) > self._gate[len(nu)]:
+                self.rejected += 1
+                return
+        self.x, self.P, _ = ekf_update(self.x, self.P, cols, Hc, nu, R)
+
+    def update(self, landmark_id: int, r: float, bearing: float, R: FloatArray) -> None:
+        """One measurement of landmark ``landmark_id`` (bearing NaN for range-only)."""
+        if landmark_id < 0:
+            raise EstimatorError(
+                "EKF-SLAM needs known data association; got landmark id -1 "
+                "(unknown association is not supported yet)"
+            )
+        if np.isnan(bearing):
+            self._update_range(landmark_id, r, float(R[0, 0]))
+        else:
+            self._update_bearing_range(landmark_id, np.array([r, bearing]), R)
+
+    def _update_bearing_range(self, lid: int, z: FloatArray, R: FloatArray) -> None:
+        pose = self.x[:3]
+        if lid not in self.index:
+            m = self.br_sensor.inverse(pose, z)
+            Gx, Gz = self.br_sensor.inverse_jacobians(pose, z)
+            self.index[lid] = len(self.x)
+            self.x, self.P = augment_inverse(self.x, self.P, m, Gx, Gz, R)
+            return
+        c = self.index[lid]
+        m = self.x[c : c + 2]
+        z_hat = self.br_sensor.h(pose, m)
+        Hx, Hm = self.br_sensor.jacobians(pose, m)
+        nu = self.br_sensor.residual(z, z_hat)
+        self._apply([0, 1, 2, c, c + 1], np.concatenate([Hx, Hm], 1), nu, R)
+        self.x[2] = wrap(self.x[2])
+
+    def _update_range(self, lid: int, r: float, var: float) -> None:
+        pose = self.x[:3]
+        cfg = self.config
+        b, var_b = self._bias()
+        if lid not in self.index:
+            bf = self.beacons.get(lid)
+            sensor_xy = self.range_sensor.sensor_pose(pose)[:2]
+            if bf is None:  # seed 003 Alg. 1 line 7
+                pts, lw = ring_init(
+                    sensor_xy, r, np.sqrt(var + var_b), cfg.beacon_particles, self.rng, bias=b
+                )
+                self.beacons[lid] = _BeaconFilter(pts, lw, 1)
+                return
+            if bf.updates >= cfg.beacon_min_updates and beacon_converged(
+                bf.points, bf.log_w, cfg.beacon_alpha, cfg.beacon_separation
+            ):  # lines 9-10: hand the beacon to the EKF, then update with z_k below
+                mean, cov = weighted_mean_cov(bf.points, bf.log_w, axis=0)
+                self.index[lid] = len(self.x)
+                self.x, self.P = augment_anchored(self.x, self.P, mean, cov)
+                del self.beacons[lid]
+            else:  # line 12
+                lw, _ = update_ranges(bf.points, bf.log_w, sensor_xy, r, var + var_b, b)
+                pts, lw = resample_regularized(
+                    bf.points, lw, cfg.beacon_resample_threshold, cfg.beacon_jitter, self.rng
+                )
+                self.beacons[lid] = _BeaconFilter(pts, lw, bf.updates + 1)
+                return
+        c = self.index[lid]
+        m = self.x[c : c + 2]
+        z_hat = float(self.range_sensor.h(pose, m)[0]) + b
+        Hx, Hm = self.range_sensor.jacobians(pose, m)
+        cols = [0, 1, 2, c, c + 1]
+        Hc = np.concatenate([Hx, Hm], 1)
+        if self.bias_col is not None:
+            cols.append(self.bias_col)
+            Hc = np.concatenate([Hc, np.ones((1, 1))], 1)
+        self._apply(cols, Hc, np.array([r - z_hat]), np.array([[var]]))
+
+    def step(
+        self,
+        u: ArrayLike,
+        Q: ArrayLike,
+        dt: float,
+        ids: ArrayLike,
+        ranges: ArrayLike,
+        bearings: ArrayLike,
+        Rs: ArrayLike,
+    ) -> None:
+        """Predict with ``u`` and apply the measurements taken at the new pose, in order."""
+        self.predict(u, Q, dt)
+        self.observe(ids, ranges, bearings, Rs)
+
+    def observe(
+        self, ids: ArrayLike, ranges: ArrayLike, bearings: ArrayLike, Rs: ArrayLike
+    ) -> None:
+        for lid, r, brg, R in zip(
+            np.asarray(ids), np.asarray(ranges), np.asarray(bearings), np.asarray(Rs), strict=True
+        ):  # a few measurements per step, applied sequentially
+            self.update(int(lid), float(r), float(brg), R)
+
+    # ---------------------------------------------------------------- read-out
+
+    def landmarks(self) -> tuple[dict[int, FloatArray], dict[int, FloatArray]]:
+        means = {i: self.x[c : c + 2].copy() for i, c in self.index.items()}
+        covs = {i: self.P[c : c + 2, c : c + 2].copy() for i, c in self.index.items()}
+        return means, covs
+
+
+def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None) -> Estimate:
+    """Run EKF-SLAM over a whole log (seed 003 Alg. 1); poses, covariances and landmarks."""
+    config = config or EKFConfig()
+    Q, R = noise_overrides(log, config.control_sigmas, config.range_sigma, config.bearing_sigma)
+    f = EKFSlam(motion_model(log.motion), log.sensor_offset, log.initial_pose, log.initial_cov,
+                config, rng)  # fmt: skip
+    meas = log.measurements
+    n = log.num_poses
+    poses = np.empty((n, 3))
+    covs = np.empty((n, 3, 3))
+    secs = np.empty(n - 1)
+    dt = log.dt
+
+    def observe(k: int) -> None:
+        sl = meas.at_pose(k)
+        f.observe(meas.landmark_id[sl], meas.range[sl], meas.bearing[sl], R[sl])
+
+    observe(0)
+    poses[0], covs[0] = f.x[:3], f.P[:3, :3]
+    for k in range(n - 1):  # recursion in time
+        t0 = time.perf_counter()
+        f.predict(log.controls[k], Q[k], dt[k])
+        observe(k + 1)
+        poses[k + 1], covs[k + 1] = f.x[:3], f.P[:3, :3]
+        secs[k] = time.perf_counter() - t0
+    lms, lcovs = f.landmarks()
+    params = {k: v for k, v in config.__dict__.items() if k != "particles"}
+    params["range_bias_estimate"] = f._bias()[0] if f.bias_col is not None else None
+    params["rejected"] = f.rejected
+    params["beacons_not_converged"] = sorted(f.beacons)
+    return Estimate(
+        times=log.times, poses=poses, method="ekf", pose_covariances=covs,
+        landmarks=lms, landmark_covariances=lcovs, online_poses=poses,
+        step_seconds=secs, params=params,
+    )  # fmt: skip
