@@ -1,0 +1,279 @@
+"""Closed-form tests of the evaluator (DESIGN §3) and its error handling."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from slamkit.errors import EvaluationError
+from slamkit.evaluation import (
+    FIELDS,
+    KEY_FIELDS,
+    Metrics,
+    evaluate,
+    markdown_table,
+    match_truth,
+    pairs_by_distance,
+    records_to_csv,
+    records_to_frame,
+    relative_errors,
+)
+from slamkit.geometry import compose, wrap
+from slamkit.types import Estimate, Truth
+
+
+def integrate(increments: np.ndarray, start: np.ndarray | None = None) -> np.ndarray:
+    """Poses from body-frame increments (a reference loop, independent of the evaluator)."""
+    poses = [np.zeros(3) if start is None else np.asarray(start, float)]
+    for u in increments:
+        poses.append(compose(poses[-1], u))
+    return np.array(poses)
+
+
+def random_walk(rng: np.random.Generator, n: int = 200) -> np.ndarray:
+    inc = np.column_stack([rng.uniform(0.5, 1.5, n - 1), rng.normal(0, 0.05, n - 1),
+                           rng.normal(0, 0.2, n - 1)])  # fmt: skip
+    return integrate(inc)
+
+
+def make_estimate(poses: np.ndarray, times: np.ndarray | None = None, **kw) -> Estimate:
+    t = np.arange(len(poses), dtype=float) if times is None else times
+    return Estimate(times=t, poses=poses, method=kw.pop("method", "test"), **kw)
+
+
+# --------------------------------------------------------------------------------------------
+# seed 003 Fig. 3: one heading error at step k
+
+
+@pytest.mark.parametrize("k", [1, 5, 17, 30, 48])
+def test_single_heading_error_is_one_relation_whatever_k(k: int) -> None:
+    n, phi = 50, 0.1
+    true_inc = np.tile([1.0, 0.0, 0.0], (n - 1, 1))
+    est_inc = true_inc.copy()
+    est_inc[k - 1, 2] = phi  # the heading goes wrong on the step into pose k
+    x, x_hat = integrate(true_inc), integrate(est_inc)
+
+    rel = relative_errors(x_hat, x, "consecutive")
+    nonzero = np.flatnonzero((rel.trans > 1e-12) | (rel.rot > 1e-12))
+    assert nonzero.tolist() == [k - 1]  # only the relation (k-1, k)
+    assert rel.rot[k - 1] == pytest.approx(phi, abs=1e-12)
+    assert rel.trans[k - 1] == pytest.approx(0.0, abs=1e-12)
+    assert rel.eps == pytest.approx(phi**2 / (n - 1), rel=1e-12)
+
+    # the absolute (unaligned) error grows with the distance travelled after k
+    m = evaluate(make_estimate(x_hat), Truth(np.arange(n, dtype=float), x), alignment="none")
+    assert m.series is not None
+    e = m.series.ate_abs
+    np.testing.assert_allclose(e[: k + 1], 0.0, atol=1e-12)
+    expected = (np.arange(n) - k).clip(0) * 2 * np.sin(phi / 2)  # chord of the turned path
+    np.testing.assert_allclose(e, expected, atol=1e-9)
+    assert m.rel_rot_max == pytest.approx(phi)
+
+
+@pytest.mark.parametrize("k", [3, 20, 41])
+def test_single_heading_error_in_distance_relations_is_one_relation(k: int) -> None:
+    n = 50
+    true_inc = np.tile([1.0, 0.0, 0.0], (n - 1, 1))
+    est_inc = true_inc.copy()
+    est_inc[k - 1, 2] = 0.05
+    rel = relative_errors(integrate(est_inc), integrate(true_inc), "distance", delta=4.0)
+    assert rel.i.tolist() == list(range(0, 45, 4)) and rel.j.tolist() == list(range(4, 49, 4))
+    bad = (rel.trans > 1e-12) | (rel.rot > 1e-12)
+    assert bad.sum() == 1
+    assert rel.i[bad][0] < k <= rel.j[bad][0]
+
+
+def test_pairs_by_distance_semantics() -> None:
+    # steps of 1, 2, 0.5, 0.5, 3 m; delta 2 m: 0 -> 2 (3 m), 2 -> 5 (4 m)
+    x = np.cumsum([0, 1, 2, 0.5, 0.5, 3])
+    i, j = pairs_by_distance(np.column_stack([x, 0 * x]), 2.0)
+    assert i.tolist() == [0, 2] and j.tolist() == [2, 5]
+    with pytest.raises(EvaluationError, match="positive"):
+        pairs_by_distance(np.zeros((3, 2)), 0.0)
+
+
+# --------------------------------------------------------------------------------------------
+# a rigid motion of the estimate
+
+
+@pytest.mark.parametrize("alignment", ["se2", "first"])
+def test_rigid_motion_gives_zero_aligned_error(alignment: str) -> None:
+    rng = np.random.default_rng(1)
+    x = random_walk(rng)
+    T = np.array([12.0, -7.0, 2.5])
+    x_hat = compose(T, x)
+    lm_true = {3: np.array([5.0, 5.0]), 9: np.array([-20.0, 40.0])}
+    lm_est = {b: compose(T, np.r_[p, 0.0])[:2] for b, p in lm_true.items()}
+    truth = Truth(np.arange(len(x), dtype=float), x, lm_true)
+    m = evaluate(make_estimate(x_hat, landmarks=lm_est), truth, alignment=alignment)
+    assert m.ate_max == pytest.approx(0.0, abs=1e-9)
+    assert m.map_max == pytest.approx(0.0, abs=1e-9)
+    assert m.rel_trans_max == pytest.approx(0.0, abs=1e-9)
+    assert m.rel_rot_max == pytest.approx(0.0, abs=1e-9)
+    assert m.ate_abs_mean > 1.0  # unaligned, the motion shows
+    # the alignment found is the inverse of T
+    assert wrap(m.align_theta + T[2]) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_map_error_after_alignment() -> None:
+    rng = np.random.default_rng(2)
+    x = random_walk(rng)
+    T = np.array([3.0, 1.0, -0.7])
+    lm_true = {0: np.array([1.0, 2.0]), 1: np.array([10.0, -3.0]), 7: np.array([0.0, 9.0])}
+    offset = {0: np.array([0.3, 0.4]), 1: np.array([0.0, -1.0]), 7: np.zeros(2)}
+    # offsets in the truth's frame, then the whole estimate moved by T
+    lm_est = {b: compose(T, np.r_[lm_true[b] + offset[b], 0.0])[:2] for b in lm_true}
+    lm_est[42] = np.zeros(2)  # no truth for it
+    truth = Truth(np.arange(len(x), dtype=float), x, {**lm_true, 5: np.ones(2)})
+    m = evaluate(make_estimate(compose(T, x), landmarks=lm_est), truth)
+    assert m.map_n == 3 and m.map_n_missing == 1 and m.map_n_extra == 1
+    assert m.map_mean == pytest.approx((0.5 + 1.0 + 0.0) / 3, abs=1e-9)
+    assert m.map_max == pytest.approx(1.0, abs=1e-9)
+
+
+def test_ate_statistics_closed_form() -> None:
+    x = integrate(np.tile([1.0, 0.0, 0.0], (9, 1)))
+    shift = np.arange(10, dtype=float)  # error k at pose k, sideways
+    x_hat = x + np.column_stack([0 * shift, shift, 0 * shift])
+    m = evaluate(make_estimate(x_hat), Truth(np.arange(10.0), x), alignment="none")
+    assert m.ate_mean == pytest.approx(4.5)
+    assert m.ate_rmse == pytest.approx(np.sqrt(np.mean(shift**2)))
+    assert m.ate_median == pytest.approx(4.5)
+    assert m.ate_p90 == pytest.approx(8.1)
+    assert m.ate_max == pytest.approx(9.0)
+    assert m.ate_abs_mean == m.ate_mean
+
+
+# --------------------------------------------------------------------------------------------
+# sparse truth (GPS): interpolation, exclusion, 2-dof NEES
+
+
+def test_sparse_positions_are_interpolated_and_counted() -> None:
+    t_est = np.arange(0.0, 100.0, 0.1)
+    v = np.array([1.5, -0.5])
+    poses = np.column_stack(
+        [v[0] * t_est, v[1] * t_est, np.full_like(t_est, np.arctan2(-0.5, 1.5))]
+    )
+    covs = np.tile(np.diag([0.04, 0.04, 0.01]), (len(t_est), 1, 1))
+    est = make_estimate(poses, t_est, pose_covariances=covs)
+    t_gps = np.arange(-5.3, 110.0, 1.0)  # some rows before and after the run
+    gps = np.column_stack([v[0] * t_gps + 0.2, v[1] * t_gps, np.full_like(t_gps, np.nan)])
+    gps[50, :2] = np.nan  # a gap
+    m = evaluate(est, Truth(t_gps, gps, source="gps"), alignment="none")
+    inside = (t_gps >= 0) & (t_gps <= t_est[-1])
+    assert m.matching == "time"
+    assert m.n_truth_outside == int((~inside).sum()) and m.n_truth_unknown == 1
+    assert m.n_matched == int(inside.sum()) - 1
+    assert m.ate_abs_mean == pytest.approx(0.2, abs=1e-9)  # linear interpolation is exact here
+    assert m.nees_dof == "2"
+    assert m.nees_mean == pytest.approx(0.2**2 / 0.04, rel=1e-9)
+    assert m.rel_trans_mean is None and "heading" in m.reasons["rel_trans_mean"]
+
+
+def test_heading_interpolated_on_the_circle() -> None:
+    poses = np.array([[0.0, 0.0, np.pi - 0.1], [1.0, 0.0, -np.pi + 0.1]])
+    est = make_estimate(poses, np.array([0.0, 1.0]))
+    truth = Truth(np.array([0.5]), np.array([[0.5, 0.0, np.pi]]))
+    mt = match_truth(est, truth, check_units=False)
+    assert abs(wrap(mt.est[0, 2] - np.pi)) < 1e-12  # not 0, the average of the two numbers
+
+
+# --------------------------------------------------------------------------------------------
+# covariances: missing and singular are reported, not hidden
+
+
+def test_missing_and_singular_covariances_are_counted() -> None:
+    rng = np.random.default_rng(3)
+    x = random_walk(rng, 30)
+    covs = np.tile(np.eye(3) * 0.1, (30, 1, 1))
+    covs[4] = 0.0  # singular
+    covs[9] = np.nan  # missing
+    covs[20] = np.diag([1.0, 1.0, 0.0])  # singular, rank 2
+    est = make_estimate(x + 0.1, pose_covariances=covs)
+    m = evaluate(est, Truth(np.arange(30.0), x))
+    assert m.nees_n_singular == 2 and m.nees_n_missing == 1
+    assert m.nees_first_invalid == 4 and "first" in m.reasons["nees_first_invalid"]
+    assert m.nees_n == 27
+    assert np.isfinite(m.nees_mean)
+    assert m.series is not None and np.isnan(m.series.nees[[4, 9, 20]]).all()
+
+    no_cov = evaluate(make_estimate(x + 0.1), Truth(np.arange(30.0), x))
+    for name in ("nees_mean", "anees", "ci_mean"):
+        assert no_cov[name] is None and "covariance" in no_cov.reasons[name]
+
+
+# --------------------------------------------------------------------------------------------
+# errors a user can make
+
+
+def test_errors_are_clear() -> None:
+    x = random_walk(np.random.default_rng(4), 50)
+    est = make_estimate(x)
+    with pytest.raises(EvaluationError, match="mismatched lengths: 50 .* 40"):
+        evaluate(est, Truth(np.arange(40.0), x[:40]), matching="index")
+    with pytest.raises(EvaluationError, match="no time overlap"):
+        evaluate(est, Truth(np.arange(100.0, 140.0), x[:40]))
+    with pytest.raises(EvaluationError, match="truth is empty"):
+        evaluate(est, Truth(np.zeros(0), np.zeros((0, 3))))
+    with pytest.raises(EvaluationError, match="radians"):
+        deg = x.copy()
+        deg[:, 2] = np.degrees(deg[:, 2]) + 400.0
+        evaluate(est, Truth(np.arange(50.0), deg))
+    with pytest.raises(EvaluationError, match="time units"):
+        evaluate(est, Truth(np.arange(50.0) * 1000.0, x))
+    with pytest.raises(EvaluationError, match="length units"):
+        mm = x.copy()
+        mm[:, :2] *= 1000.0
+        evaluate(est, Truth(np.arange(50.0), mm))
+    with pytest.raises(EvaluationError, match="no known position"):
+        evaluate(est, Truth(np.arange(50.0), np.full((50, 3), np.nan)))
+    with pytest.raises(EvaluationError, match="unknown alignment"):
+        evaluate(est, Truth(np.arange(50.0), x), alignment="sim3")  # type: ignore[arg-type]
+    with pytest.raises(EvaluationError, match="online"):
+        evaluate(est, Truth(np.arange(50.0), x), poses="online")
+
+
+# --------------------------------------------------------------------------------------------
+# the record: JSON, CSV, DataFrame, markdown
+
+
+def test_record_round_trips(tmp_path) -> None:
+    rng = np.random.default_rng(5)
+    x = random_walk(rng, 80)
+    covs = np.tile(np.eye(3) * 0.05, (80, 1, 1))
+    est = make_estimate(x + rng.normal(0, 0.1, x.shape), pose_covariances=covs,
+                        step_seconds=np.full(79, 0.001), seed=7)  # fmt: skip
+    m = evaluate(est, Truth(np.arange(80.0), x), dataset="walk")
+    d = m.to_dict()
+    assert list(d)[:-1] == list(FIELDS) and set(KEY_FIELDS) <= set(d)
+    # every None has a reason, every number is finite
+    for k in FIELDS:
+        if d[k] is None:
+            assert k == "seed" or k in d["reasons"] or k == "nees_first_invalid", k
+        elif isinstance(d[k], float):
+            assert np.isfinite(d[k])
+    assert d["map_mean"] is None and "landmarks" in d["reasons"]["map_mean"]
+    assert d["runtime_s"] == pytest.approx(0.079)
+    path = tmp_path / "metrics.json"
+    m.to_json(path)
+    back = Metrics.from_json(path)
+    assert back.to_dict() == json.loads(path.read_text())
+    assert back.ate_rmse == m.ate_rmse
+
+    other = evaluate(est, Truth(np.arange(80.0), x), alignment="none", dataset="walk")
+    df = records_to_frame([m, other])
+    assert isinstance(df, pd.DataFrame) and df.shape == (2, len(FIELDS) + 1)
+    assert df["alignment"].tolist() == ["se2", "none"]
+    csv = records_to_csv([m, other], tmp_path / "m.csv")
+    back_df = pd.read_csv(csv)
+    np.testing.assert_allclose(back_df["ate_mean"], df["ate_mean"])
+    assert back_df["map_mean"].isna().all() and "map_mean: " in back_df["unavailable"][0]
+
+    table = markdown_table([m, other]).splitlines()
+    assert table[0].split(" | ")[2] == "ate_mean"
+    assert len(table) == 4 and "–" in table[2]  # map_mean unavailable
+    with pytest.raises(EvaluationError, match="unknown columns"):
+        markdown_table([m], columns=("nope",))
