@@ -1,0 +1,62 @@
+"""The slamkit command end to end (in-process: ``main(argv)``)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from slamkit.cli import main
+from slamkit.datasets.io import read_tum
+from slamkit.types import Estimate
+
+
+def test_datasets_lists_plaza_as_available_without_network_or_data(monkeypatch, capsys):
+    monkeypatch.delenv("SLAMKIT_DATA", raising=False)
+    assert main(["datasets"]) == 0
+    out = capsys.readouterr().out
+    rows = {line.split()[0]: line for line in out.splitlines()[2:]}
+    assert rows["plaza1"].rstrip().endswith("yes")
+    assert rows["plaza2"].rstrip().endswith("yes")
+
+
+def test_methods_lists_dead_reckoning(capsys):
+    assert main(["methods"]) == 0
+    assert "dead-reckoning" in capsys.readouterr().out
+
+
+def test_run_writes_estimate_trajectory_and_config(tmp_path, capsys):
+    out = tmp_path / "dr"
+    assert (
+        main(["run", "dead-reckoning", "--dataset", "plaza2", "--out", str(out), "--seed", "5"])
+        == 0
+    )
+    est = Estimate.load(out / "estimate.npz")
+    assert est.poses.shape == (4091, 3) and est.seed == 5
+    times, poses = read_tum(out / "trajectory.tum")
+    np.testing.assert_allclose(times, est.times, atol=1e-6)
+    np.testing.assert_allclose(poses[:, :2], est.poses[:, :2], atol=1e-6)
+    config = json.loads((out / "config.json").read_text())
+    assert config["method"] == "dead-reckoning" and config["dataset"] == "plaza2"
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["run", "no-such-method", "--dataset", "plaza1"], "unknown method 'no-such-method'"),
+        (["run", "dead-reckoning", "--dataset", "nowhere"], "unknown dataset 'nowhere'"),
+        (
+            ["run", "dead-reckoning", "--dataset", "plaza1", "--set", "bogus=1"],
+            "has no option bogus",
+        ),
+        (["run", "dead-reckoning", "--dataset", "plaza1", "--set", "novalue"], "expects key=value"),
+        (["convert", "cmu", "/no/such/file.mat", "-o", "x.npz"], "no such file"),
+    ],
+)
+def test_user_errors_exit_2_with_one_line(argv, message, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert (
+        err.startswith("slamkit: error: ") and message in err and len(err.strip().splitlines()) == 1
+    )
