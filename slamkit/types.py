@@ -74,7 +74,7 @@ def _array(
     ``None`` in ``shape`` matches any length.
     """
     try:
-        arr = np.array(value, dtype=dtype, copy=True)
+        arr: NDArray[Any] = np.array(value, dtype=dtype, copy=True)
     except (TypeError, ValueError, OverflowError) as exc:
         raise _fail(source, f"field '{name}' is not a numeric array ({exc})") from None
     mismatch = arr.ndim != len(shape) or any(
@@ -267,7 +267,7 @@ class Truth:
     @property
     def known(self) -> NDArray[np.bool_]:
         """Rows whose position is known."""
-        return np.isfinite(self.poses[:, :2]).all(axis=1)
+        return np.asarray(np.isfinite(self.poses[:, :2]).all(axis=1))
 
 
 @dataclass(frozen=True, eq=False)
