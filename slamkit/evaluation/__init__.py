@@ -13,6 +13,7 @@ from __future__ import annotations
 from slamkit.evaluation.consistency import (
     NeesResult,
     anees,
+    body_to_world_covariance,
     chi2_bounds,
     chi2_upper,
     consistency_index,
@@ -63,6 +64,7 @@ __all__ = [
     "absolute_errors",
     "align",
     "anees",
+    "body_to_world_covariance",
     "chi2_bounds",
     "chi2_upper",
     "consistency_index",

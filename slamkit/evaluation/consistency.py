@@ -29,6 +29,7 @@ from slamkit.geometry import FloatArray, circular_mean, wrap
 __all__ = [
     "NeesResult",
     "anees",
+    "body_to_world_covariance",
     "chi2_bounds",
     "chi2_upper",
     "consistency_index",
@@ -197,3 +198,30 @@ def weighted_covariance(
         r[:, angle_index] = wrap(x[:, angle_index] - mean[angle_index])
     cov = (r * w[:, None]).T @ r
     return mean, 0.5 * (cov + cov.T)
+
+
+def body_to_world_covariance(poses: ArrayLike, covariances: ArrayLike) -> FloatArray:
+    """Pose covariances in the body (tangent) frame → the world-frame ``(Δx, Δy, Δθ)`` of NEES.
+
+    GTSAM's ``Marginals.marginalCovariance`` of a ``Pose2`` is in the pose's local coordinates:
+    the position part is expressed along the robot's own axes. The NEES error here is taken in the
+    world frame, so ``P_world = J P_body Jᵀ`` with ``J = blockdiag(R(θ), 1)`` (first order, the
+    Jacobian of ``x ⊕ ξ`` with respect to ``ξ`` at ``ξ = 0``).
+
+    Parameters
+    ----------
+    poses : (..., 3) array
+    covariances : (..., 3, 3) array
+    """
+    p = np.asarray(poses, dtype=float)
+    P = np.asarray(covariances, dtype=float)
+    if p.shape[-1] != 3 or P.shape != (*p.shape, 3):
+        raise EvaluationError(
+            f"body_to_world_covariance: need poses (..., 3) and covariances (..., 3, 3), got "
+            f"{p.shape}, {P.shape}"
+        )
+    c, s = np.cos(p[..., 2]), np.sin(p[..., 2])
+    J = np.zeros((*p.shape[:-1], 3, 3))
+    J[..., 0, 0], J[..., 0, 1], J[..., 1, 0], J[..., 1, 1], J[..., 2, 2] = c, -s, s, c, 1.0
+    out = J @ P @ np.swapaxes(J, -1, -2)
+    return 0.5 * (out + np.swapaxes(out, -1, -2))
