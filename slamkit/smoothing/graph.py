@@ -1,0 +1,578 @@
+"""Factor-graph building from a :class:`~slamkit.types.Log` (seed 003 §4.3, Alg. 3 lines 1-16).
+
+The graph of seed 003 eq. 16: a prior ``φ₀(x₀)`` on the first pose, between factors ``ψ(k−1, k)``
+from the odometry, and one factor ``ψ(k_n, b_n)`` per measurement. Its negative log is the
+least-squares problem of eq. 19.
+
+- **Prior**: ``log.initial_pose`` with ``log.initial_cov``.
+- **Odometry**: :func:`slamkit.smoothing.odometry.odometry_factors` — increments through the motion
+  model, covariance ``G Q Gᵀ`` propagated through the composition when steps are merged.
+- **Ranges** are taken from ``pose ⊕ log.sensor_offset``: GTSAM's ``RangeFactor2D`` when the
+  offset is zero, ``RangeFactorWithTransform2D`` otherwise; with a range-bias variable,
+  ``RangeFactorWithTransformBias2D`` (error ``‖m − s‖ + b − z``). The CMU loader attaches each
+  range to the nearest pose in time (its own timestamp is kept in ``Measurements.time``); that
+  approximation is accepted here (≤ half a step, ~0.1 s on Plaza).
+- **Bearing-range**: ``BearingRangeFactor2D`` with zero offset, a ``CustomFactor`` on
+  :class:`~slamkit.models.BearingRangeSensor` (analytic Jacobians) otherwise.
+- **Robust kernels** (Huber, Cauchy, Tukey) wrap the measurement factors, never the odometry.
+- **Range bias**: one scalar variable per beacon or for the whole sensor, prior ``N(0, σ_b²)``.
+  The CMU ranges read ~2.8 m long (DESIGN §5); the graph estimates that instead of a constant.
+- **Decimation**: keep every pose (``none``), the poses where a measurement arrives plus every
+  ``decimate_every``-th (``measurements``), or every ``decimate_every``-th pose (``every``; each
+  measurement then moves to the nearest kept pose).
+
+Before solving, :func:`check_observability` reports, by variable name, every variable not connected
+to the prior, every range-only beacon observed from fewer than three non-collinear positions (four
+with a bias per beacon) and every bearing-range landmark seen once — instead of GTSAM's
+``IndeterminateSystem`` in the middle of an optimisation.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import gtsam
+import networkx as nx
+import numpy as np
+from gtsam.symbol_shorthand import B, L, X
+
+from slamkit.errors import EstimatorError
+from slamkit.geometry import FloatArray, compose, rotation
+from slamkit.models import BearingRangeSensor, motion_model
+from slamkit.smoothing.init import RangeInit, init_range_landmark
+from slamkit.smoothing.odometry import OdometryFactors, odometry_factors
+from slamkit.types import IntArray, Log
+
+__all__ = [
+    "SENSOR_BIAS_KEY",
+    "Decimation",
+    "GraphOptions",
+    "GraphProblem",
+    "ObservabilityReport",
+    "RangeBias",
+    "Robust",
+    "build_graph",
+    "build_problem",
+    "check_observability",
+    "key_name",
+]
+
+Robust = Literal["none", "huber", "cauchy", "tukey"]
+RangeBias = Literal["none", "beacon", "sensor"]
+Decimation = Literal["none", "measurements", "every"]
+Unobservable = Literal["drop", "raise"]
+
+#: Key of the one range-bias variable shared by every beacon (``range_bias="sensor"``).
+SENSOR_BIAS_KEY = gtsam.symbol("c", 0)
+
+#: Default tuning constants: 95 % efficiency under Gaussian noise.
+ROBUST_DEFAULT_K = {"huber": 1.345, "cauchy": 2.3849, "tukey": 4.6851}
+
+
+@dataclass(frozen=True)
+class GraphOptions:
+    """How a Log becomes a factor graph (options shared by ``sam`` and ``isam2``).
+
+    decimation, decimate_every
+        Which poses are variables (see the module docstring).
+    landmark_init, init_window
+        Range-only beacon initialisation (:mod:`slamkit.smoothing.init`) over the first
+        ``init_window`` observations (0: all).
+    robust, robust_k
+        M-estimator on the measurement factors; ``robust_k = 0`` takes the kernel's default.
+    range_bias, bias_prior_mean, bias_prior_sigma
+        Range-bias variables and their prior ``N(mean, σ²)`` [m] (mean 0: nothing assumed).
+    range_sigma
+        σ of a range [m]; ``None`` reads the Log's R.
+    control_scale, control_sigmas
+        Multiplies the control noise σ of the Log (1: as recorded); ``control_sigmas`` replaces
+        it by a diagonal Q with these σ per step (one per control component; on the command
+        line ``"0.01,0.01,0.001"``).
+    odometry_floor_sigma
+        Added to every odometry factor's σ (variance floor, see :mod:`.odometry`).
+    unobservable
+        ``drop`` leaves weakly observed landmarks out (and lists them); ``raise`` stops.
+    collinearity_tol
+        RMS distance [m] of the observation positions from their best line below which a
+        range-only beacon counts as observed from collinear positions.
+    """
+
+    decimation: Decimation = "none"
+    decimate_every: int = 10
+    landmark_init: RangeInit = "grid"
+    init_window: int = 0
+    robust: Robust = "none"
+    robust_k: float = 0.0
+    range_bias: RangeBias = "none"
+    bias_prior_sigma: float = 10.0
+    bias_prior_mean: float = 0.0
+    range_sigma: float | None = None
+    control_scale: float = 1.0
+    control_sigmas: tuple[float, ...] | None = None
+    odometry_floor_sigma: float = 1e-4
+    unobservable: Unobservable = "drop"
+    collinearity_tol: float = 0.1
+
+    def __post_init__(self) -> None:
+        sig = self.control_sigmas
+        if isinstance(sig, str):  # from the command line: "0.01,0.01,0.001"
+            try:
+                sig = tuple(float(v) for v in sig.split(",") if v.strip())
+            except ValueError:
+                raise EstimatorError(f"control_sigmas: cannot read {sig!r} as numbers") from None
+        if sig is not None:
+            sig = tuple(float(v) for v in sig)
+            if any(v <= 0 for v in sig):
+                raise EstimatorError(f"control_sigmas must be positive, got {sig}")
+        object.__setattr__(self, "control_sigmas", sig)
+
+
+def key_name(key: int) -> str:
+    """``x12``, ``l5``, ``b5``, ``c0``: the readable name of a GTSAM key."""
+    return str(gtsam.Symbol(key).string())
+
+
+@dataclass
+class ObservabilityReport:
+    """What :func:`check_observability` found: variable name → reason."""
+
+    weak: dict[str, str] = field(default_factory=dict)
+    disconnected: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.weak and not self.disconnected
+
+    def as_params(self) -> dict[str, Any]:
+        return {"weak": dict(self.weak), "disconnected": list(self.disconnected)}
+
+
+@dataclass
+class GraphProblem:
+    """A Log turned into factor-graph pieces, before GTSAM objects are built.
+
+    ``dead_reckoning`` is the initial estimate of every pose (Alg. 3 lines 9-12),
+    ``rows`` the measurement rows used (after dropping weak landmarks), ``row_pose`` the kept pose
+    each row attaches to.
+    """
+
+    log: Log
+    options: GraphOptions
+    kept: IntArray
+    odometry: OdometryFactors
+    dead_reckoning: FloatArray
+    rows: IntArray
+    row_pose: IntArray
+    range_only: NDArrayBool
+    landmark_init: dict[int, FloatArray]
+    report: ObservabilityReport
+    R: FloatArray  # (M, 2, 2) measurement covariance per used row (range, bearing)
+
+    @property
+    def landmark_ids(self) -> list[int]:
+        return sorted(self.landmark_init)
+
+    def bias_key(self, landmark: int) -> int | None:
+        if self.options.range_bias == "beacon":
+            return int(B(landmark))
+        if self.options.range_bias == "sensor":
+            return int(SENSOR_BIAS_KEY)
+        return None
+
+    @property
+    def bias_keys(self) -> list[int]:
+        if self.options.range_bias == "none":
+            return []
+        ro = {int(self.log.measurements.landmark_id[r]) for r in self.rows[self.range_only]}
+        keys = {self.bias_key(i) for i in ro}
+        return sorted(k for k in keys if k is not None)
+
+
+NDArrayBool = np.ndarray
+
+
+# ------------------------------------------------------------------------------------------------
+# decimation, scaling, observability
+
+
+def kept_poses(log: Log, options: GraphOptions) -> IntArray:
+    """Pose indices that become variables (always 0 and K)."""
+    K = log.num_steps
+    every = max(int(options.decimate_every), 1)
+    if options.decimation == "none":
+        return np.arange(K + 1)
+    base = np.arange(0, K + 1, every)
+    parts = [base, [0, K]]
+    if options.decimation == "measurements":
+        parts.append(log.measurements.pose_index)
+    return np.unique(np.concatenate(parts).astype(np.int64))
+
+
+def _scaled_log(log: Log, options: GraphOptions) -> Log:
+    Q = log.control_cov
+    if options.control_sigmas is not None:
+        if len(options.control_sigmas) != log.motion.control_dim:
+            raise EstimatorError(
+                f"{log.name}: control_sigmas has {len(options.control_sigmas)} values, the "
+                f"{log.motion.kind} model reads {log.motion.control_dim} controls"
+            )
+        Q = np.diag(np.square(options.control_sigmas))
+    if options.control_scale == 1.0 and Q is log.control_cov:
+        return log
+    return log.replace(control_cov=Q * options.control_scale**2)
+
+
+def _row_covariances(log: Log, options: GraphOptions) -> FloatArray:
+    M = len(log.measurements)
+    R = np.array(np.broadcast_to(log.meas_cov, (M, 2, 2)), dtype=float)
+    if options.range_sigma is not None:
+        R[:, 0, :] = 0.0
+        R[:, :, 0] = 0.0
+        R[:, 0, 0] = options.range_sigma**2
+    return R
+
+
+def _spread(points: FloatArray) -> float:
+    """RMS distance of ``points`` from their least-squares line."""
+    if len(points) < 3:
+        return 0.0
+    c = points - points.mean(0)
+    sv = np.linalg.svd(c, compute_uv=False)
+    return float(sv[-1] / np.sqrt(len(points)))
+
+
+def weak_landmarks(
+    landmark_ids: IntArray,
+    range_only: NDArrayBool,
+    sensor_xy: FloatArray,
+    options: GraphOptions,
+) -> dict[int, str]:
+    """Landmarks whose observations cannot fix them: id → reason.
+
+    A range-only beacon needs at least three distinct, non-collinear observation positions
+    (four with its own bias variable); a bearing-range landmark needs two observations to be more
+    than its one measurement.
+    """
+    need = 4 if options.range_bias == "beacon" else 3
+    out: dict[int, str] = {}
+    for lid in np.unique(landmark_ids):
+        sel = landmark_ids == lid
+        if range_only[sel].all():
+            pts = np.unique(np.round(sensor_xy[sel], 6), axis=0)
+            if len(pts) < need:
+                out[int(lid)] = (
+                    f"range-only beacon observed from {len(pts)} distinct position(s), needs {need}"
+                )
+            elif _spread(pts) < options.collinearity_tol:
+                out[int(lid)] = (
+                    f"range-only beacon observed from collinear positions (spread "
+                    f"{_spread(pts):.3g} m < {options.collinearity_tol} m)"
+                )
+        elif sel.sum() < 2:
+            out[int(lid)] = "bearing-range landmark seen once"
+    return out
+
+
+def check_observability(problem: GraphProblem) -> ObservabilityReport:
+    """Connectivity to the prior (networkx) on the variables the problem's factors create.
+
+    Every factor is a clique over its variables; a node ``prior`` stands for the prior factors.
+    Landmark-level weaknesses found while building (:func:`weak_landmarks`) are already in
+    ``problem.report``; this adds the variables not connected to the prior.
+    """
+    g = nx.Graph()
+    g.add_node("prior")
+    kept = problem.kept
+    names = [f"x{k}" for k in kept]
+    g.add_nodes_from(names)
+    g.add_edge("prior", names[0])
+    g.add_edges_from(itertools.pairwise(names))
+    lids = problem.log.measurements.landmark_id[problem.rows]
+    for p, lid, ro in zip(problem.row_pose, lids, problem.range_only, strict=True):
+        lname = f"l{lid}"
+        g.add_edge(f"x{p}", lname)
+        bk = problem.bias_key(int(lid)) if ro else None
+        if bk is not None:
+            bname = key_name(bk)
+            g.add_edge(lname, bname)
+            g.add_edge("prior", bname)
+    for lid in problem.landmark_ids:
+        g.add_node(f"l{lid}")
+    reach = nx.node_connected_component(g, "prior")
+    problem.report.disconnected = sorted(str(n) for n in g.nodes if n not in reach)
+    return problem.report
+
+
+def build_problem(log: Log, options: GraphOptions | None = None) -> GraphProblem:
+    """Decimate, propagate the odometry, check the landmarks and initialise them (no truth used).
+
+    Raises
+    ------
+    EstimatorError
+        With ``unobservable="raise"`` when a landmark is weakly observed, and always when a
+        variable is not connected to the prior; the message names the variables.
+    """
+    options = options or GraphOptions()
+    slog = _scaled_log(log, options)
+    kept = kept_poses(log, options)
+    odo = odometry_factors(slog, kept, options.odometry_floor_sigma)
+    model = motion_model(log.motion)
+    dr = model.integrate(log.initial_pose, log.controls, log.dt)
+
+    meas = log.measurements
+    rows = np.arange(len(meas))
+    row_pose = meas.pose_index.copy()
+    if options.decimation == "every":  # move each measurement to the nearest kept pose
+        j = np.clip(np.searchsorted(kept, row_pose), 1, len(kept) - 1)
+        before = (row_pose - kept[j - 1]) <= (kept[j] - row_pose)
+        row_pose = np.where(before, kept[j - 1], kept[j])
+    known = meas.landmark_id >= 0
+    rows, row_pose = rows[known], row_pose[known]
+    range_only = np.isnan(meas.bearing[rows])
+    sensor = compose(dr[row_pose], log.sensor_offset)
+    lids = meas.landmark_id[rows]
+    weak = weak_landmarks(lids, range_only, sensor[:, :2], options)
+    report = ObservabilityReport(weak={f"l{k}": v for k, v in weak.items()})
+    if weak and options.unobservable == "raise":
+        raise EstimatorError(
+            f"{log.name}: weakly observed landmark(s) — "
+            + "; ".join(f"{k}: {v}" for k, v in report.weak.items())
+            + " (set unobservable=drop to leave them out)"
+        )
+    keep = ~np.isin(lids, list(weak))
+    rows, row_pose, range_only, sensor = rows[keep], row_pose[keep], range_only[keep], sensor[keep]
+    lids = lids[keep]
+    R = _row_covariances(log, options)[rows]
+
+    init: dict[int, FloatArray] = {}
+    window = options.init_window if options.init_window > 0 else None
+    sensor_model = BearingRangeSensor(log.sensor_offset)
+    for lid in np.unique(lids):
+        sel = np.flatnonzero(lids == lid)
+        if range_only[sel].all():
+            use = sel[:window]
+            init[int(lid)] = init_range_landmark(
+                options.landmark_init,
+                sensor[use, :2],
+                meas.range[rows[use]],
+                float(sensor[use[0], 2]),
+            )
+        else:
+            first = sel[~range_only[sel]][0]
+            z = np.array([meas.range[rows[first]], meas.bearing[rows[first]]])
+            init[int(lid)] = sensor_model.inverse(dr[row_pose[first]], z)
+
+    problem = GraphProblem(
+        slog, options, kept, odo, dr, rows, row_pose, range_only, init, report, R
+    )
+    check_observability(problem)
+    if problem.report.disconnected:
+        raise EstimatorError(
+            f"{log.name}: variable(s) not connected to the prior: "
+            + ", ".join(problem.report.disconnected)
+        )
+    return problem
+
+
+# ------------------------------------------------------------------------------------------------
+# GTSAM factors
+
+
+def _robust(options: GraphOptions, base: gtsam.noiseModel.Base) -> gtsam.noiseModel.Base:
+    if options.robust == "none":
+        return base
+    k = options.robust_k or ROBUST_DEFAULT_K[options.robust]
+    est = {
+        "huber": gtsam.noiseModel.mEstimator.Huber,
+        "cauchy": gtsam.noiseModel.mEstimator.Cauchy,
+        "tukey": gtsam.noiseModel.mEstimator.Tukey,
+    }[options.robust].Create(k)
+    return gtsam.noiseModel.Robust.Create(est, base)
+
+
+def _body_jacobian(H_world: FloatArray, theta: float) -> FloatArray:
+    """∂h/∂δ for GTSAM's right perturbation ``x ⊕ δ`` from the world-frame ``∂h/∂(x, y, θ)``."""
+    J = np.eye(3)
+    J[:2, :2] = rotation(theta)
+    return H_world @ J
+
+
+def bearing_range_offset_factor(
+    pose_key: int, point_key: int, z: FloatArray, R: FloatArray, offset: FloatArray,
+    noise: gtsam.noiseModel.Base,
+) -> gtsam.CustomFactor:  # fmt: skip
+    """Bearing-range factor measured from ``pose ⊕ offset`` (error ``z_hat − z``, range first)."""
+    sensor = BearingRangeSensor(offset)
+    z = np.asarray(z, dtype=float)
+
+    def error(
+        this: gtsam.CustomFactor, values: gtsam.Values, H: list[FloatArray] | None
+    ) -> FloatArray:
+        pose = values.atPose2(this.keys()[0])
+        m = values.atPoint2(this.keys()[1])
+        x = np.array([pose.x(), pose.y(), pose.theta()])
+        zh = sensor.h(x, m)
+        e = zh - z
+        e[1] = (e[1] + np.pi) % (2 * np.pi) - np.pi
+        if H is not None:
+            Hx, Hm = sensor.jacobians(x, m)
+            H[0] = _body_jacobian(Hx, x[2])
+            H[1] = Hm
+        return e
+
+    del R
+    return gtsam.CustomFactor(noise, [pose_key, point_key], error)
+
+
+class FactorFactory:
+    """Builds the GTSAM factors of a :class:`GraphProblem`, one piece at a time (for iSAM2) or
+    all at once (:func:`build_graph`)."""
+
+    def __init__(self, problem: GraphProblem) -> None:
+        self.p = problem
+        off = problem.log.sensor_offset
+        self.offset = gtsam.Pose2(float(off[0]), float(off[1]), float(off[2]))
+        self.zero_offset = not np.any(off)
+
+    def prior(self) -> list[gtsam.NonlinearFactor]:
+        log = self.p.log
+        x0 = log.initial_pose
+        out: list[gtsam.NonlinearFactor] = [
+            gtsam.PriorFactorPose2(
+                X(0),
+                gtsam.Pose2(*map(float, x0)),
+                # the prior's covariance is in the world frame; GTSAM's tangent is the body frame
+                gtsam.noiseModel.Gaussian.Covariance(_world_to_body(log.initial_cov, x0[2])),
+            )
+        ]
+        sigma = self.p.options.bias_prior_sigma
+        mean = float(self.p.options.bias_prior_mean)
+        for key in self.p.bias_keys:
+            noise = gtsam.noiseModel.Isotropic.Sigma(1, sigma)
+            out.append(gtsam.PriorFactorDouble(key, mean, noise))
+        return out
+
+    def odometry(self, i: int) -> gtsam.BetweenFactorPose2:
+        o = self.p.odometry
+        d = o.delta[i]
+        return gtsam.BetweenFactorPose2(
+            X(int(o.kept[i])),
+            X(int(o.kept[i + 1])),
+            gtsam.Pose2(float(d[0]), float(d[1]), float(d[2])),
+            gtsam.noiseModel.Gaussian.Covariance(o.cov[i]),
+        )
+
+    def measurement(self, j: int) -> gtsam.NonlinearFactor:
+        """Factor of used row ``j`` (an index into ``problem.rows``)."""
+        p = self.p
+        meas = p.log.measurements
+        row = int(p.rows[j])
+        lid = int(meas.landmark_id[row])
+        xk, lk = X(int(p.row_pose[j])), L(lid)
+        R = p.R[j]
+        z = float(meas.range[row])
+        if p.range_only[j]:
+            noise = _robust(p.options, gtsam.noiseModel.Isotropic.Sigma(1, float(np.sqrt(R[0, 0]))))
+            bk = p.bias_key(lid)
+            if bk is not None:
+                return gtsam.RangeFactorWithTransformBias2D(xk, lk, bk, z, noise, self.offset)
+            if self.zero_offset:
+                return gtsam.RangeFactor2D(xk, lk, z, noise)
+            return gtsam.RangeFactorWithTransform2D(xk, lk, z, noise, self.offset)
+        b = float(meas.bearing[row])
+        if self.zero_offset:
+            Rbr = R[::-1, ::-1]  # GTSAM orders (bearing, range)
+            noise = _robust(
+                p.options, gtsam.noiseModel.Gaussian.Covariance(np.ascontiguousarray(Rbr))
+            )
+            return gtsam.BearingRangeFactor2D(xk, lk, gtsam.Rot2(b), z, noise)
+        noise = _robust(p.options, gtsam.noiseModel.Gaussian.Covariance(R))
+        return bearing_range_offset_factor(xk, lk, np.array([z, b]), R, p.log.sensor_offset, noise)
+
+
+def _world_to_body(P: FloatArray, theta: float) -> FloatArray:
+    J = np.eye(3)
+    J[:2, :2] = rotation(theta).T
+    S = J @ P @ J.T
+    return 0.5 * (S + S.T)
+
+
+def body_to_world(P: FloatArray, theta: FloatArray) -> FloatArray:
+    """Pose covariances from GTSAM's body-frame tangent to world ``(Δx, Δy, Δθ)`` (for NEES)."""
+    J = np.zeros((*np.shape(theta), 3, 3))
+    J[..., :2, :2] = rotation(theta)
+    J[..., 2, 2] = 1.0
+    S = J @ P @ np.swapaxes(J, -1, -2)
+    return 0.5 * (S + np.swapaxes(S, -1, -2))
+
+
+def insert_pose(values: gtsam.Values, k: int, pose: FloatArray) -> None:
+    values.insert(X(int(k)), gtsam.Pose2(float(pose[0]), float(pose[1]), float(pose[2])))
+
+
+def build_graph(
+    problem: GraphProblem,
+) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
+    """The whole graph and its initial values (dead reckoning, initialised landmarks, zero bias)."""
+    f = FactorFactory(problem)
+    graph = gtsam.NonlinearFactorGraph()
+    for fac in f.prior():
+        graph.add(fac)
+    for i in range(len(problem.odometry)):
+        graph.add(f.odometry(i))
+    for j in range(len(problem.rows)):
+        graph.add(f.measurement(j))
+    values = gtsam.Values()
+    for k in problem.kept:
+        insert_pose(values, int(k), problem.dead_reckoning[k])
+    for lid, m in problem.landmark_init.items():
+        values.insert(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
+    for key in problem.bias_keys:
+        values.insert(key, float(problem.options.bias_prior_mean))
+    return graph, values
+
+
+def read_poses(values: gtsam.Values, kept: IntArray) -> FloatArray:
+    """Poses ``(n, 3)`` of the kept pose keys."""
+    out = np.empty((len(kept), 3))
+    for i, k in enumerate(kept):
+        p = values.atPose2(X(int(k)))
+        out[i] = (p.x(), p.y(), p.theta())
+    return out
+
+
+def read_landmarks(values: gtsam.Values, ids: list[int]) -> dict[int, FloatArray]:
+    return {
+        lid: np.asarray(values.atPoint2(L(lid)), dtype=float)
+        for lid in ids
+        if values.exists(L(lid))
+    }
+
+
+def read_biases(values: gtsam.Values, keys: list[int]) -> dict[str, float]:
+    return {key_name(k): float(values.atDouble(k)) for k in keys if values.exists(k)}
+
+
+def fill_skipped(problem: GraphProblem, kept_poses_est: FloatArray) -> FloatArray:
+    """All K+1 poses: kept ones as estimated, skipped ones composed from the nearest kept pose with
+    the odometry in between (forwards from the previous one or backwards from the next)."""
+    from slamkit.smoothing.odometry import compose_from_anchor
+
+    K1 = problem.log.num_poses
+    kept = problem.kept
+    if len(kept) == K1:
+        return kept_poses_est
+    idx = np.arange(K1)
+    j = np.clip(np.searchsorted(kept, idx), 1, len(kept) - 1)
+    prev, nxt = kept[j - 1], kept[j]
+    use_next = (nxt - idx) < (idx - prev)
+    anchor_pos = np.where(use_next, j, j - 1)
+    anchor_pos = np.where(np.isin(idx, kept), np.searchsorted(kept, idx), anchor_pos)
+    anchor = kept[anchor_pos]
+    return compose_from_anchor(kept_poses_est[anchor_pos], anchor, problem.dead_reckoning)
+
+
+ErrorFunction = Callable[[gtsam.CustomFactor, gtsam.Values, Any], FloatArray]

@@ -1,0 +1,140 @@
+"""Landmark initialisation without ground truth.
+
+Range-only beacons need a first guess before the graph can be linearised; the truth is never used.
+
+- ``first_seen`` — seed 003 Alg. 3 lines 13-15: the robot position where the beacon was first
+  seen. The point is nudged 1 mm along the robot's heading, because the range Jacobian
+  ``(m − p)/‖m − p‖`` is undefined at zero distance.
+- ``multilateration`` — nonlinear least squares over the first ``window`` observations, from the
+  positions the caller passes (dead reckoning for SAM, the online estimate for iSAM2). Started from
+  the linear difference-of-squares solution, then Gauss-Newton on ``Σ (‖m − s_i‖ − z_i)²``.
+  With a near-straight approach this has a mirror ambiguity the linear solution may pick wrongly;
+- ``grid`` — a coarse grid vote resolves it: every grid point around the observation positions is
+  scored by a robust (Cauchy) cost of the range residuals, the best is refined by Gauss-Newton.
+  Vectorised over the grid.
+
+Bearing-range landmarks are initialised by the inverse sensor model from their first observation.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, get_args
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from slamkit.geometry import FloatArray
+
+__all__ = [
+    "RANGE_INITS",
+    "RangeInit",
+    "gauss_newton_range",
+    "grid_vote",
+    "init_range_landmark",
+    "multilaterate",
+]
+
+RangeInit = Literal["first_seen", "multilateration", "grid"]
+RANGE_INITS: tuple[str, ...] = get_args(RangeInit)
+
+
+def multilaterate(positions: ArrayLike, ranges: ArrayLike) -> FloatArray:
+    """Linear least-squares position from ranges (differences of squared range equations).
+
+    ``‖m − s_i‖² = z_i²`` minus the mean equation gives ``2 (s̄ − s_i)ᵀ m = z_i² − z̄² − ‖s_i‖² + mean‖s‖²``,
+    linear in ``m``; solved by least squares (needs 3 non-collinear positions).
+    """
+    s = np.asarray(positions, dtype=float)
+    z = np.asarray(ranges, dtype=float)
+    sq = (s**2).sum(1)
+    A = 2.0 * (s.mean(0) - s)
+    b = z**2 - (z**2).mean() - sq + sq.mean()
+    m, *_ = np.linalg.lstsq(A, b, rcond=None)
+    return m
+
+
+def gauss_newton_range(
+    m0: ArrayLike, positions: ArrayLike, ranges: ArrayLike, iterations: int = 20
+) -> FloatArray:
+    """Refine ``m`` by Gauss-Newton on ``Σ (‖m − s_i‖ − z_i)²`` (with a step halving guard)."""
+    m = np.asarray(m0, dtype=float).copy()
+    s = np.asarray(positions, dtype=float)
+    z = np.asarray(ranges, dtype=float)
+
+    def cost(p: FloatArray) -> float:
+        return float(((np.linalg.norm(p - s, axis=1) - z) ** 2).sum())
+
+    c = cost(m)
+    for _ in range(iterations):
+        d = m - s
+        r = np.linalg.norm(d, axis=1)
+        r = np.maximum(r, 1e-9)
+        J = d / r[:, None]
+        e = r - z
+        step, *_ = np.linalg.lstsq(J, -e, rcond=None)
+        t = 1.0
+        while t > 1e-4:
+            cand = m + t * step
+            cc = cost(cand)
+            if cc <= c:
+                break
+            t *= 0.5
+        else:
+            break
+        m, c_old, c = cand, c, cc
+        if c_old - c < 1e-10 * (1.0 + c_old):
+            break
+    return m
+
+
+def grid_vote(
+    positions: ArrayLike, ranges: ArrayLike, cell: float = 1.0, scale: float = 2.0
+) -> FloatArray:
+    """The grid point minimising the Cauchy cost ``Σ log(1 + (r_i/scale)²)`` of the range residuals.
+
+    The grid covers the observation positions' bounding box grown by the largest range, in cells of
+    ``cell`` metres (at most ~250 000 points; the cell grows when the box is larger).
+    """
+    s = np.asarray(positions, dtype=float)
+    z = np.asarray(ranges, dtype=float)
+    lo = s.min(0) - z.max()
+    hi = s.max(0) + z.max()
+    span = hi - lo
+    cell = max(cell, float(np.sqrt(span[0] * span[1] / 250_000.0)))
+    gx = np.arange(lo[0], hi[0] + cell, cell)
+    gy = np.arange(lo[1], hi[1] + cell, cell)
+    G = np.stack(np.meshgrid(gx, gy, indexing="ij"), -1).reshape(-1, 2)
+    cost = np.zeros(len(G))
+    for i in range(0, len(s), 64):  # chunks of observations bound the memory, grid stays vectorised
+        d = np.linalg.norm(G[:, None, :] - s[None, i : i + 64], axis=-1) - z[None, i : i + 64]
+        cost += np.log1p((d / scale) ** 2).sum(1)
+    return G[int(np.argmin(cost))]
+
+
+def init_range_landmark(
+    method: RangeInit,
+    positions: ArrayLike,
+    ranges: ArrayLike,
+    first_heading: float = 0.0,
+) -> FloatArray:
+    """Initial position of a range-only beacon from its observations (in time order).
+
+    Parameters
+    ----------
+    method : {'first_seen', 'multilateration', 'grid'}
+    positions : (n, 2)
+        Sensor positions of the observations (the caller chooses the window).
+    ranges : (n,)
+    first_heading : float
+        Heading at the first observation (only ``first_seen`` reads it).
+    """
+    s = np.asarray(positions, dtype=float)
+    z = np.asarray(ranges, dtype=float)
+    if method == "first_seen":
+        return s[0] + 1e-3 * np.array([np.cos(first_heading), np.sin(first_heading)])
+    if method == "multilateration":
+        m0 = multilaterate(s, z) if len(s) >= 3 else s.mean(0) + 1.0
+        return gauss_newton_range(m0, s, z)
+    if method == "grid":
+        return gauss_newton_range(grid_vote(s, z), s, z)
+    raise ValueError(f"unknown range initialisation {method!r}; known: {RANGE_INITS}")

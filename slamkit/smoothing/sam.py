@@ -1,0 +1,203 @@
+"""SAM: batch smoothing and mapping on GTSAM (seed 003 §4.3, Alg. 3).
+
+The whole graph (:mod:`slamkit.smoothing.graph`) is solved at once: the MAP estimate of eq. 18 as
+the nonlinear least-squares problem of eq. 19/20, linearised (eq. 21) and solved by
+Levenberg-Marquardt or Gauss-Newton with a COLAMD ordering (Alg. 3 lines 17-20). Marginal
+covariances come from ``gtsam.Marginals`` (the inverse of the Hessian, seed 003 eq. 25) and are
+returned in the world frame ``(Δx, Δy, Δθ)`` that the NEES of DESIGN §3 reads.
+
+References
+----------
+F. Dellaert, M. Kaess, "Square Root SAM: simultaneous localization and mapping via square root
+information smoothing", IJRR 25(12), 2006.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import re
+import time
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import L, X
+
+from slamkit.errors import EstimatorError
+from slamkit.geometry import FloatArray
+from slamkit.smoothing.graph import (
+    GraphOptions,
+    GraphProblem,
+    body_to_world,
+    build_graph,
+    build_problem,
+    fill_skipped,
+    read_biases,
+    read_landmarks,
+    read_poses,
+)
+from slamkit.types import Estimate, Log
+
+__all__ = ["Covariances", "SamConfig", "marginal_covariances", "sam", "solve_batch"]
+
+Covariances = Literal["none", "landmarks", "poses", "all"]
+
+
+@dataclass(frozen=True)
+class SamConfig(GraphOptions):
+    """Options of :func:`sam` (graph options: :class:`~slamkit.smoothing.graph.GraphOptions`).
+
+    optimizer
+        ``lm`` (Levenberg-Marquardt) or ``gn`` (Gauss-Newton); COLAMD ordering either way.
+    max_iterations, relative_tolerance
+        Stopping rule of the optimiser.
+    covariances, covariance_stride
+        Which marginals to compute (``gtsam.Marginals``), and every how many poses.
+    """
+
+    optimizer: Literal["lm", "gn"] = "lm"
+    max_iterations: int = 100
+    relative_tolerance: float = 1e-7
+    covariances: Covariances = "all"
+    covariance_stride: int = 1
+
+
+_SYMBOL = re.compile(r"\(Symbol: ([a-zA-Z]\d+)\)")
+
+
+def gtsam_failure(exc: Exception, where: str) -> EstimatorError:
+    """An :class:`EstimatorError` naming the variable GTSAM complained about."""
+    text = str(exc)
+    m = _SYMBOL.search(text)
+    var = m.group(1) if m else "unknown variable"
+    first = next((line for line in text.strip().splitlines() if line.strip()), type(exc).__name__)
+    return EstimatorError(f"{where}: GTSAM failed near variable {var}: {first.strip()}")
+
+
+def failing_variable(err: EstimatorError) -> str | None:
+    m = re.search(r"near variable (\w+)", str(err))
+    return m.group(1) if m else None
+
+
+def solve_batch(
+    graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, config: SamConfig, where: str
+) -> tuple[gtsam.Values, int]:
+    """Optimise with COLAMD ordering; returns the result and the number of iterations."""
+    if config.optimizer == "lm":
+        params = gtsam.LevenbergMarquardtParams()
+        params.setOrderingType("COLAMD")
+        params.setMaxIterations(config.max_iterations)
+        params.setRelativeErrorTol(config.relative_tolerance)
+        params.setAbsoluteErrorTol(0.0)
+        opt: Any = gtsam.LevenbergMarquardtOptimizer(graph, initial, params)
+    else:
+        params = gtsam.GaussNewtonParams()
+        params.setOrderingType("COLAMD")
+        params.setMaxIterations(config.max_iterations)
+        params.setRelativeErrorTol(config.relative_tolerance)
+        params.setAbsoluteErrorTol(0.0)
+        opt = gtsam.GaussNewtonOptimizer(graph, initial, params)
+    try:
+        result = opt.optimize()
+    except RuntimeError as exc:
+        raise gtsam_failure(exc, where) from None
+    return result, int(opt.iterations())
+
+
+def marginal_covariances(
+    graph: gtsam.NonlinearFactorGraph,
+    values: gtsam.Values,
+    problem: GraphProblem,
+    which: Covariances,
+    stride: int = 1,
+) -> tuple[FloatArray | None, dict[int, FloatArray]]:
+    """World-frame pose covariances ``(K+1, 3, 3)`` (NaN where not computed) and landmark ones."""
+    if which == "none":
+        return None, {}
+    try:
+        marg = gtsam.Marginals(graph, values)
+    except RuntimeError as exc:
+        raise gtsam_failure(exc, f"{problem.log.name}: marginals") from None
+    lm_cov: dict[int, FloatArray] = {}
+    if which in ("landmarks", "all"):
+        for lid in problem.landmark_ids:
+            lm_cov[lid] = np.asarray(marg.marginalCovariance(L(lid)))
+    pose_cov = None
+    if which in ("poses", "all"):
+        pose_cov = np.full((problem.log.num_poses, 3, 3), np.nan)
+        kept = problem.kept
+        sel = kept[:: max(int(stride), 1)]
+        if sel[-1] != kept[-1]:
+            sel = np.append(sel, kept[-1])
+        body = np.stack([np.asarray(marg.marginalCovariance(X(int(k)))) for k in sel])
+        theta = np.array([values.atPose2(X(int(k))).theta() for k in sel])
+        pose_cov[sel] = body_to_world(body, theta)
+    return pose_cov, lm_cov
+
+
+def total_error(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> float:
+    """``Σ ½‖e‖²_Σ`` (robust-weighted where kernels are set), GTSAM's ``graph.error``."""
+    return float(graph.error(values))
+
+
+def estimate_params(config: Any, problem: GraphProblem, extra: dict[str, Any]) -> dict[str, Any]:
+    params: dict[str, Any] = dataclasses.asdict(config)
+    params.update(
+        {
+            "num_pose_variables": len(problem.kept),
+            "num_measurement_factors": len(problem.rows),
+            "landmarks": problem.landmark_ids,
+            "observability": problem.report.as_params(),
+            "range_time_attachment": "nearest pose (Measurements.time keeps the true time)",
+        }
+    )
+    params.update(extra)
+    return params
+
+
+def sam(log: Log, config: SamConfig | None = None) -> Estimate:
+    """Batch SAM on ``log`` (seed 003 Alg. 3).
+
+    Poses start from dead reckoning (lines 9-12), range-only beacons from
+    ``config.landmark_init`` (lines 13-16; the seed's own rule is ``first_seen``), then the graph is
+    optimised (lines 17-20). Skipped poses under decimation are composed from the nearest kept pose
+    with the odometry in between. ``step_seconds`` spreads the total wall time evenly over the steps
+    (a batch method has no per-step cost).
+
+    Raises
+    ------
+    EstimatorError
+        For an unobservable variable (named) or a numerical failure in GTSAM (the variable named).
+    """
+    config = config or SamConfig()
+    t0 = time.perf_counter()
+    problem = build_problem(log, config)
+    graph, initial = build_graph(problem)
+    t_build = time.perf_counter() - t0
+    result, iterations = solve_batch(graph, initial, config, f"{log.name}: sam")
+    t_solve = time.perf_counter() - t0 - t_build
+    poses = fill_skipped(problem, read_poses(result, problem.kept))
+    pose_cov, lm_cov = marginal_covariances(
+        graph, result, problem, config.covariances, config.covariance_stride
+    )
+    total = time.perf_counter() - t0
+    K = log.num_steps
+    extra = {
+        "iterations": iterations,
+        "initial_error": total_error(graph, initial),
+        "final_error": total_error(graph, result),
+        "range_bias_estimate": read_biases(result, problem.bias_keys),
+        "seconds": {"build": t_build, "solve": t_solve, "total": total},
+    }
+    return Estimate(
+        times=log.times,
+        poses=poses,
+        method="sam",
+        pose_covariances=pose_cov,
+        landmarks=read_landmarks(result, problem.landmark_ids),
+        landmark_covariances=lm_cov,
+        online_poses=None,
+        step_seconds=np.full(K, total / max(K, 1)),
+        params=estimate_params(config, problem, extra),
+    )
