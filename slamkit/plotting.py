@@ -1,0 +1,284 @@
+"""Figures of evaluation results; the only slamkit module that imports matplotlib.
+
+Every function returns a :class:`matplotlib.figure.Figure` built without ``pyplot`` (no global
+figure state, no window: safe under any backend, ``Agg`` included) and saves it when given
+``path``. Inputs are :class:`~slamkit.evaluation.Metrics` records from
+:func:`~slamkit.evaluation.evaluate`, whose :attr:`~slamkit.evaluation.Metrics.series` hold the
+per-row arrays.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from numpy.typing import ArrayLike
+
+from slamkit.errors import EvaluationError
+from slamkit.evaluation import Metrics, Series, chi2_bounds
+
+__all__ = [
+    "ErrorKind",
+    "plot_anees",
+    "plot_error_cdf",
+    "plot_error_over_time",
+    "plot_nees",
+    "plot_trajectories",
+    "save_figure",
+]
+
+ErrorKind = Literal["ate", "ate_abs", "rel_trans", "rel_rot"]
+_ERROR_LABELS: dict[str, str] = {
+    "ate": "absolute position error, aligned [m]",
+    "ate_abs": "absolute position error, unaligned [m]",
+    "rel_trans": "relative translation error, consecutive poses [m]",
+    "rel_rot": "relative rotation error, consecutive poses [rad]",
+}
+
+
+def save_figure(fig: Figure, path: str | Path, dpi: int = 120) -> Path:
+    """Write ``fig`` (format from the suffix, e.g. ``.png``, ``.pdf``) and return the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")
+    return path
+
+
+def _as_list(results: Metrics | Sequence[Metrics]) -> list[Metrics]:
+    out = [results] if isinstance(results, Metrics) else list(results)
+    if not out:
+        raise EvaluationError("plotting: no results given")
+    return out
+
+
+def _series(m: Metrics) -> Series:
+    if m.series is None:
+        raise EvaluationError(
+            f"plotting: the record of {m.values.get('method')} has no per-row series "
+            "(records read back from JSON, or Monte Carlo summaries, carry numbers only)"
+        )
+    return m.series
+
+
+def _labels(results: list[Metrics], labels: Sequence[str] | None) -> list[str]:
+    if labels is not None:
+        if len(labels) != len(results):
+            raise EvaluationError(f"plotting: {len(labels)} labels for {len(results)} results")
+        return list(labels)
+    return [str(m.values.get("method")) for m in results]
+
+
+def _figure(ax: Axes | None, size: tuple[float, float]) -> tuple[Figure, Axes]:
+    if ax is not None:
+        fig = ax.get_figure()
+        assert isinstance(fig, Figure)
+        return fig, ax
+    fig = Figure(figsize=size, layout="constrained")
+    return fig, fig.subplots()
+
+
+def _error_label(results: list[Metrics], kind: str) -> str:
+    """Axis label; for ``ate`` it names the records' alignment (``none`` makes it unaligned)."""
+    if kind != "ate":
+        return _ERROR_LABELS[kind]
+    used = sorted({str(m.values.get("alignment")) for m in results})
+    return f"absolute position error, alignment {'/'.join(used)} [m]"
+
+
+def _error_values(s: Series, kind: str) -> tuple[np.ndarray, np.ndarray]:
+    if kind in ("ate", "ate_abs"):
+        return s.times, s.ate if kind == "ate" else s.ate_abs
+    if kind in ("rel_trans", "rel_rot"):
+        if s.rel_times is None or s.rel_trans is None or s.rel_rot is None:
+            raise EvaluationError(f"plotting: no relative error in this record ({kind})")
+        return s.rel_times, s.rel_trans if kind == "rel_trans" else s.rel_rot
+    raise EvaluationError(
+        f"plotting: unknown error kind {kind!r}; use one of {list(_ERROR_LABELS)}"
+    )
+
+
+def plot_trajectories(
+    results: Metrics | Sequence[Metrics],
+    *,
+    labels: Sequence[str] | None = None,
+    aligned: bool = True,
+    title: str | None = None,
+    ax: Axes | None = None,
+    path: str | Path | None = None,
+) -> Figure:
+    """Estimated trajectories and maps over the truth (in the truth's frame when ``aligned``).
+
+    The true trajectory (and landmarks, if any) are taken from the first record.
+    """
+    rs = _as_list(results)
+    names = _labels(rs, labels)
+    fig, ax = _figure(ax, (7.0, 6.0))
+    s0 = _series(rs[0])
+    ax.plot(s0.true[:, 0], s0.true[:, 1], color="black", lw=1.5, label="truth")
+    if s0.true_landmarks:
+        lm = np.array(list(s0.true_landmarks.values()))
+        ax.scatter(lm[:, 0], lm[:, 1], marker="*", s=140, color="black", label="true landmarks",
+                   zorder=3)  # fmt: skip
+    for m, name in zip(rs, names, strict=True):
+        s = _series(m)
+        p = s.est_aligned if aligned else s.est
+        (line,) = ax.plot(p[:, 0], p[:, 1], lw=1.0, label=name)
+        if s.landmarks and aligned:
+            e = np.array(list(s.landmarks.values()))
+            ax.scatter(e[:, 0], e[:, 1], marker="x", s=60, color=line.get_color(),
+                       label=f"{name} landmarks", zorder=3)  # fmt: skip
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    align = str(rs[0].values.get("alignment")) if aligned else "none"
+    ax.set_title(title or f"{rs[0].values.get('dataset')}: trajectories (alignment: {align})")
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def plot_error_over_time(
+    results: Metrics | Sequence[Metrics],
+    kind: ErrorKind = "ate",
+    *,
+    labels: Sequence[str] | None = None,
+    title: str | None = None,
+    ax: Axes | None = None,
+    path: str | Path | None = None,
+) -> Figure:
+    """One error (``ate``, ``ate_abs``, ``rel_trans``, ``rel_rot``) against time, per method."""
+    rs = _as_list(results)
+    names = _labels(rs, labels)
+    fig, ax = _figure(ax, (8.0, 4.0))
+    for m, name in zip(rs, names, strict=True):
+        t, e = _error_values(_series(m), kind)
+        ax.plot(t - t[0] if len(t) else t, e, lw=1.0, label=name)
+    ax.set_xlabel("time since the first matched pose [s]")
+    ax.set_ylabel(_error_label(rs, kind))
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    ax.set_title(title or f"{rs[0].values.get('dataset')}: {_ERROR_LABELS[kind].split(' [')[0]}")
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def _bounds_per_row(dof: np.ndarray, runs: int, alpha: float) -> tuple[np.ndarray, np.ndarray]:
+    table = {int(n): chi2_bounds(runs, int(n), alpha) for n in np.unique(dof)}
+    lo = np.array([table[int(n)][0] for n in dof])
+    hi = np.array([table[int(n)][1] for n in dof])
+    return lo, hi
+
+
+def plot_anees(
+    times: ArrayLike,
+    values: ArrayLike,
+    *,
+    runs: int,
+    dof: int | ArrayLike = 3,
+    alpha: float = 0.05,
+    label: str = "ANEES",
+    title: str | None = None,
+    log_scale: bool = True,
+    ax: Axes | None = None,
+    path: str | Path | None = None,
+) -> Figure:
+    """Per-step (A)NEES over ``runs`` Monte Carlo runs against time, with the two-sided
+    ``1 − α`` bounds ``χ²_{Mn}(α/2)/M``, ``χ²_{Mn}(1−α/2)/M`` (dashed) and the expected value
+    ``n`` (dotted)."""
+    t = np.asarray(times, dtype=float)
+    v = np.asarray(values, dtype=float)
+    d = np.broadcast_to(np.asarray(dof), t.shape)
+    if v.shape != t.shape:
+        raise EvaluationError(f"plot_anees: times {t.shape} and values {v.shape} differ")
+    fig, ax = _figure(ax, (8.0, 4.0))
+    rel = t - t[0] if len(t) else t
+    ax.plot(rel, v, lw=1.0, label=label)
+    lo, hi = _bounds_per_row(d, runs, alpha)
+    ax.plot(rel, hi, "k--", lw=1.0, label=f"{100 * (1 - alpha):g} % χ² bounds (M={runs})")
+    ax.plot(rel, lo, "k--", lw=1.0)
+    ax.plot(rel, d.astype(float), "k:", lw=1.0, label="expected (state dimension)")
+    if log_scale:
+        ax.set_yscale("log")
+    ax.set_xlabel("time since the first matched pose [s]")
+    ax.set_ylabel("NEES [-]" if runs == 1 else f"ANEES over {runs} runs [-]")
+    ax.grid(True, alpha=0.3, which="both")
+    ax.legend(loc="best", fontsize="small")
+    ax.set_title(title or "consistency: NEES against time")
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def plot_nees(
+    results: Metrics | Sequence[Metrics],
+    *,
+    labels: Sequence[str] | None = None,
+    alpha: float = 0.05,
+    title: str | None = None,
+    log_scale: bool = True,
+    ax: Axes | None = None,
+    path: str | Path | None = None,
+) -> Figure:
+    """NEES per pose against time for each record (a single run each), with the single-run χ²
+    bounds of the first record's state dimension(s). Rows without a usable covariance are gaps."""
+    rs = _as_list(results)
+    names = _labels(rs, labels)
+    fig, ax = _figure(ax, (8.0, 4.0))
+    s0 = _series(rs[0])
+    for m, name in zip(rs, names, strict=True):
+        s = _series(m)
+        if s.nees is None:
+            raise EvaluationError(f"plot_nees: {name} has no pose covariances, so no NEES")
+        ax.plot(s.times - s.times[0], s.nees, lw=1.0, label=name)
+    if s0.nees_dof is None:
+        raise EvaluationError("plot_nees: the first record has no NEES")
+    rel = s0.times - s0.times[0]
+    lo, hi = _bounds_per_row(s0.nees_dof, 1, alpha)
+    ax.plot(rel, hi, "k--", lw=1.0, label=f"{100 * (1 - alpha):g} % χ² bounds (one run)")
+    ax.plot(rel, lo, "k--", lw=1.0)
+    ax.plot(rel, s0.nees_dof.astype(float), "k:", lw=1.0, label="expected (state dimension)")
+    if log_scale:
+        ax.set_yscale("log")
+    ax.set_xlabel("time since the first matched pose [s]")
+    ax.set_ylabel("NEES [-]")
+    ax.grid(True, alpha=0.3, which="both")
+    ax.legend(loc="best", fontsize="small")
+    ax.set_title(title or f"{rs[0].values.get('dataset')}: NEES against time")
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def plot_error_cdf(
+    results: Metrics | Sequence[Metrics],
+    kind: ErrorKind = "ate",
+    *,
+    labels: Sequence[str] | None = None,
+    title: str | None = None,
+    ax: Axes | None = None,
+    path: str | Path | None = None,
+) -> Figure:
+    """Empirical CDFs of one error for several methods on one axis."""
+    rs = _as_list(results)
+    names = _labels(rs, labels)
+    fig, ax = _figure(ax, (6.0, 4.5))
+    for m, name in zip(rs, names, strict=True):
+        _, e = _error_values(_series(m), kind)
+        x = np.sort(e)
+        ax.step(x, np.arange(1, len(x) + 1) / len(x), where="post", lw=1.2, label=name)
+    ax.set_xlabel(_error_label(rs, kind))
+    ax.set_ylabel("fraction of poses with a smaller error")
+    ax.set_ylim(0, 1.02)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="lower right", fontsize="small")
+    ax.set_title(title or f"{rs[0].values.get('dataset')}: error CDF")
+    if path is not None:
+        save_figure(fig, path)
+    return fig
