@@ -252,11 +252,12 @@ def test_record_round_trips(tmp_path) -> None:
     # every None has a reason, every number is finite
     for k in FIELDS:
         if d[k] is None:
-            assert k == "seed" or k in d["reasons"] or k == "nees_first_invalid", k
+            assert k in d["reasons"], k
         elif isinstance(d[k], float):
             assert np.isfinite(d[k])
     assert d["map_mean"] is None and "landmarks" in d["reasons"]["map_mean"]
     assert d["runtime_s"] == pytest.approx(0.079)
+    assert d["nees_first_invalid"] is None and "usable" in d["reasons"]["nees_first_invalid"]
     path = tmp_path / "metrics.json"
     m.to_json(path)
     back = Metrics.from_json(path)

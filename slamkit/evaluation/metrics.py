@@ -287,6 +287,9 @@ def evaluate(
         "n_truth_outside": matched.n_outside, "n_truth_unknown": matched.n_unknown,
     })  # fmt: skip
 
+    if estimate.seed is None:
+        rec.reasons["seed"] = "the estimate records no seed (deterministic, or not given)"
+
     # absolute trajectory error
     T: SE2Alignment = align(matched, alignment)
     rec.update({"align_theta": T.theta, "align_tx": T.t[0], "align_ty": T.t[1]})
@@ -359,7 +362,9 @@ def evaluate(
             "nees_dof": "/".join(map(str, dofs)), "nees_n_missing": nr.n_missing,
             "nees_n_singular": nr.n_singular, "nees_first_invalid": nr.first_invalid,
         })  # fmt: skip
-        if nr.first_invalid is not None:
+        if nr.first_invalid is None:
+            rec.reasons["nees_first_invalid"] = "every covariance is usable"
+        else:
             rec.reasons["nees_first_invalid"] = (
                 f"{nr.n_missing} missing and {nr.n_singular} singular covariances excluded; "
                 f"first at matched row {nr.first_invalid} (t={matched.times[nr.first_invalid]:.6g} s)"
@@ -447,8 +452,7 @@ def evaluate_runs(
             rec.set(k, vals[0])
         else:
             rec.unavailable([k], "differs between runs (or missing in some)")
-    rec.set("seed", None)
-    rec.reasons.pop("seed", None)
+    rec.unavailable(["seed"], "a summary over runs with their own seeds")
     for k, why in runs[0].reasons.items():
         if rec.values.get(k) is None:
             rec.reasons.setdefault(k, why)

@@ -187,7 +187,8 @@ def _check_units(est: Estimate, truth: Truth, where: str) -> None:
         if finite.size and np.abs(finite).max() > 2 * np.pi + 1e-6:
             raise EvaluationError(
                 f"{where}: {name} headings reach {np.abs(finite).max():.4g}, outside [-2π, 2π]: "
-                "headings must be in radians (degrees given?)"
+                "headings must be in radians (degrees given?); wrap unwrapped headings with "
+                "slamkit.geometry.wrap, or pass check_units=False"
             )
     span_e = float(est.times[-1] - est.times[0])
     span_t = float(truth.times[-1] - truth.times[0])
