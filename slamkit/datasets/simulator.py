@@ -297,8 +297,9 @@ class SimConfig:
     """Options of one simulated run.
 
     control_noise, sensor_noise : bool
-        Add the noise (Bailey's ``SWITCH_CONTROL_NOISE``/``SWITCH_SENSOR_NOISE``). With both off the
-        recorded controls integrate to the truth and the measurements are ``h(truth)`` exactly.
+        Add the noise (Bailey's ``SWITCH_CONTROL_NOISE``/``SWITCH_SENSOR_NOISE``; the control
+        noise includes a world's ``control_bias``). With both off the recorded controls integrate
+        to the truth and the measurements are ``h(truth)`` exactly.
     declared_noise : {"true", "filter"}
         What ``control_cov``/``meas_cov`` hold: the true noise (default) or the world's
         ``filter_*_sigmas`` where it has them.
@@ -373,7 +374,8 @@ def _drive_waypoints(world: World, n_loops: int) -> Trajectory:
         steer = min(max(steer + delta, -veh.max_steer), veh.max_steer)
         u = (veh.speed, steer)
         commanded.append(u)
-        poses.append(model.predict(poses[-1], u, dt))
+        step = (k + 1) * dt - k * dt  # = np.diff(times)[k], the dt the filters read from the Log
+        poses.append(model.predict(poses[-1], u, step))
         k += 1
     return Trajectory(
         times=np.arange(len(poses), dtype=np.float64) * dt,
@@ -392,19 +394,18 @@ def _drive_open_loop(world: World) -> Trajectory:
     starts = np.array([s[0] for s in ctl.segments])
     values = np.array([[0.0, 0.0]] + [[s[1], s[2]] for s in ctl.segments])
     commanded = values[np.searchsorted(starts, t_end, side="left")]
-    model = world.vehicle.model()
-    poses = model.integrate(world.initial_pose, commanded, dt)
-    return Trajectory(
-        times=np.arange(ctl.n_steps + 1, dtype=np.float64) * dt, poses=poses, commanded=commanded
-    )
+    times = np.arange(ctl.n_steps + 1, dtype=np.float64) * dt
+    poses = world.vehicle.model().integrate(world.initial_pose, commanded, np.diff(times))
+    return Trajectory(times=times, poses=poses, commanded=commanded)
 
 
 def drive(world: World, n_loops: int | None = None) -> Trajectory:
     """The true trajectory of ``world``: deterministic, independent of any seed.
 
     The commanded controls are integrated with the vehicle's motion model one step at a time
-    (``model.predict``), exactly as :meth:`MotionModel.integrate` does, so integrating the
-    commanded controls reproduces ``poses`` bit for bit.
+    (``model.predict``) over the step durations ``np.diff(times)`` (``times = k · dt``), exactly
+    as :meth:`MotionModel.integrate` does with ``Log.dt``, so integrating the commanded controls
+    reproduces ``poses`` bit for bit.
     """
     if isinstance(world.controller, OpenLoop):
         return _drive_open_loop(world)
@@ -499,9 +500,10 @@ def simulate(
     traj = trajectory if trajectory is not None else drive(world, config.n_loops)
     K = len(traj.commanded)
     sig = np.asarray(world.control_sigmas, dtype=float)
-    controls = traj.commanded + np.asarray(world.control_bias, dtype=float)
-    if config.control_noise:
-        controls = controls + sig * rng.standard_normal((K, 2))  # Bailey add_control_noise
+    controls = traj.commanded
+    if config.control_noise:  # Bailey add_control_noise (PythonRobotics adds its bias there too)
+        noise = sig * rng.standard_normal((K, 2))
+        controls = controls + np.asarray(world.control_bias, dtype=float) + noise
     meas, dropped = _observe(world, traj, rng if config.sensor_noise else None)
 
     Q_true = world.control_cov
