@@ -1,0 +1,304 @@
+"""iSAM2: the graph of :mod:`slamkit.smoothing.graph`, updated incrementally as the run unfolds.
+
+At kept pose ``k`` the odometry factor into ``x_k`` and the measurements taken at ``k`` are added;
+``x_k`` starts at the current estimate of the previous pose composed with the odometry. A landmark
+enters only once it is constrained (the rule of :func:`~slamkit.smoothing.graph.weak_landmarks`,
+evaluated on the online pose estimates): until then its measurements wait, and when it enters it
+is initialised (``landmark_init``, on the online estimates of the observation poses) and every
+waiting factor is added with it. GTSAM's ISAM2 (Bayes tree, fluid relinearisation) does the rest.
+
+``online_poses[k]`` is what is known at time ``k``: the estimate of the newest pose right after the
+last update at or before ``k``, composed with the odometry up to ``k`` (the same as the estimate
+right after the update at ``k`` when updating every pose). ``poses`` is the final smoothed
+estimate, after ``final_iterations`` extra relinearisation rounds.
+
+A numerical failure inside GTSAM is caught: the estimate so far (online poses, then dead reckoning
+onwards) is returned with ``params['failure']`` naming the variable, or, with
+``on_failure="raise"``, an :class:`~slamkit.errors.EstimatorError` carrying it as ``.partial``.
+
+References
+----------
+M. Kaess, H. Johannsson, R. Roberts, V. Ila, J. Leonard, F. Dellaert, "iSAM2: Incremental
+smoothing and mapping using the Bayes tree", IJRR 31(2), 2012.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Literal
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import L, X
+
+from slamkit.errors import EstimatorError
+from slamkit.geometry import FloatArray, between, compose
+from slamkit.models import BearingRangeSensor
+from slamkit.smoothing.graph import (
+    FactorFactory,
+    GraphOptions,
+    GraphProblem,
+    build_problem,
+    fill_skipped,
+    insert_pose,
+    read_biases,
+    read_landmarks,
+    read_poses,
+    weak_landmarks,
+)
+from slamkit.smoothing.init import init_range_landmark
+from slamkit.smoothing.sam import (
+    Covariances,
+    estimate_params,
+    gtsam_failure,
+    marginal_covariances,
+    total_error,
+)
+from slamkit.types import Estimate, Log
+
+__all__ = ["Isam2Config", "isam2", "isam2_params"]
+
+
+@dataclass(frozen=True)
+class Isam2Config(GraphOptions):
+    """Options of :func:`isam2` (graph options: :class:`~slamkit.smoothing.graph.GraphOptions`).
+
+    update_every
+        Update after every this many kept poses (1: per pose); the last pose always updates.
+    update_on_measurement
+        Also update at every pose where a measurement factor was added.
+    relinearize_threshold, relinearize_skip
+        ISAM2Params: relinearise a variable whose delta exceeds the threshold, check every
+        ``relinearize_skip`` updates.
+    final_iterations
+        Extra ``update()`` rounds after the last pose (relinearisation to convergence).
+    covariances, covariance_stride
+        Marginals of the final estimate, as in :class:`~slamkit.smoothing.sam.SamConfig`.
+    on_failure
+        ``return`` the estimate so far with ``params['failure']``, or ``raise``.
+    """
+
+    update_every: int = 1
+    update_on_measurement: bool = False
+    relinearize_threshold: float = 0.01
+    relinearize_skip: int = 1
+    final_iterations: int = 10
+    covariances: Covariances = "all"
+    covariance_stride: int = 1
+    on_failure: Literal["return", "raise"] = "return"
+
+
+def isam2_params(config: Isam2Config) -> gtsam.ISAM2Params:
+    params = gtsam.ISAM2Params()
+    params.setRelinearizeThreshold(config.relinearize_threshold)
+    params.relinearizeSkip = int(config.relinearize_skip)
+    return params
+
+
+class _Online:
+    """Bookkeeping of what is known when: the updates' newest-pose estimates."""
+
+    def __init__(self, problem: GraphProblem) -> None:
+        self.dr = problem.dead_reckoning
+        self.update_pose: list[int] = [0]
+        self.update_est: list[FloatArray] = [np.asarray(problem.log.initial_pose, float)]
+
+    def record(self, k: int, est: FloatArray) -> None:
+        self.update_pose.append(int(k))
+        self.update_est.append(est)
+
+    def poses(self, n: int) -> FloatArray:
+        up = np.asarray(self.update_pose)
+        est = np.asarray(self.update_est)
+        idx = np.arange(n)
+        u = np.searchsorted(up, idx, side="right") - 1
+        return compose(est[u], between(self.dr[up[u]], self.dr[idx]))
+
+
+def isam2(log: Log, config: Isam2Config | None = None) -> Estimate:
+    """Incremental smoothing (iSAM2) over ``log``; see the module docstring.
+
+    Raises
+    ------
+    EstimatorError
+        When the graph cannot be built (unobservable variable, named), or with
+        ``on_failure="raise"`` on a numerical failure (``.partial`` holds the estimate so far).
+    """
+    config = config or Isam2Config()
+    t_start = time.perf_counter()
+    problem = build_problem(log, config)
+    fac = FactorFactory(problem)
+    meas = problem.log.measurements
+    kept = problem.kept
+    odo = problem.odometry
+    K1 = log.num_poses
+    sensor_model = BearingRangeSensor(log.sensor_offset)
+
+    isam = gtsam.ISAM2(isam2_params(config))
+    all_factors = gtsam.NonlinearFactorGraph()
+    online = _Online(problem)
+    guess = np.array(problem.dead_reckoning, copy=True)  # latest known estimate of every pose
+    rows_at = {int(k): [] for k in kept}
+    for j, k in enumerate(problem.row_pose):
+        rows_at[int(k)].append(j)
+    active: set[int] = set()
+    pending: dict[int, list[int]] = {}
+    bias_in: set[int] = set()
+    step_seconds = np.zeros(max(K1 - 1, 0))
+    new_f = gtsam.NonlinearFactorGraph()
+    new_v = gtsam.Values()
+    for f0 in fac.prior()[:1]:
+        new_f.add(f0)
+    insert_pose(new_v, 0, log.initial_pose)
+    guess[0] = log.initial_pose
+    failure: EstimatorError | None = None
+    since_update = 0
+    window = config.init_window if config.init_window > 0 else None
+    bias_prior = {key: f for key, f in zip(problem.bias_keys, fac.prior()[1:], strict=True)}
+
+    def add_measurement(j: int) -> None:
+        lid = int(meas.landmark_id[problem.rows[j]])
+        new_f.add(fac.measurement(j))
+        bk = problem.bias_key(lid) if problem.range_only[j] else None
+        if bk is not None and bk not in bias_in:
+            bias_in.add(bk)
+            new_f.add(bias_prior[bk])
+            new_v.insert(bk, float(config.bias_prior_mean))
+
+    def try_enter(lid: int) -> bool:
+        js = np.asarray(pending[lid])
+        ro = problem.range_only[js]
+        sensor = compose(guess[problem.row_pose[js]], log.sensor_offset)
+        weak = weak_landmarks(np.full(len(js), lid), ro, sensor[:, :2], config)
+        if weak:
+            return False
+        if ro.all():
+            use = js[:window]
+            s = compose(guess[problem.row_pose[use]], log.sensor_offset)
+            m = init_range_landmark(
+                config.landmark_init, s[:, :2], meas.range[problem.rows[use]], float(s[0, 2])
+            )
+        else:
+            first = js[~ro][0]
+            row = problem.rows[first]
+            z = np.array([meas.range[row], meas.bearing[row]])
+            m = sensor_model.inverse(guess[problem.row_pose[first]], z)
+        new_v.insert(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
+        for j in js:
+            add_measurement(int(j))
+        active.add(lid)
+        del pending[lid]
+        return True
+
+    t_setup = time.perf_counter() - t_start
+    n_updates = 0
+    for i in range(len(kept)):
+        t0 = time.perf_counter()
+        k = int(kept[i])
+        if i > 0:
+            new_f.add(fac.odometry(i - 1))
+            guess[k] = compose(guess[int(kept[i - 1])], odo.delta[i - 1])
+            insert_pose(new_v, k, guess[k])
+        added_meas = False
+        for j in rows_at[k]:
+            lid = int(meas.landmark_id[problem.rows[j]])
+            if lid in active:
+                add_measurement(j)
+                added_meas = True
+            else:
+                pending.setdefault(lid, []).append(j)
+                added_meas |= try_enter(lid)
+        since_update += 1
+        due = (
+            since_update >= max(config.update_every, 1)
+            or i == len(kept) - 1
+            or (config.update_on_measurement and added_meas)
+        )
+        if due:
+            try:
+                isam.update(new_f, new_v)
+            except RuntimeError as exc:
+                failure = gtsam_failure(exc, f"{log.name}: isam2 update at pose {k}")
+                break
+            all_factors.push_back(new_f)
+            new_f = gtsam.NonlinearFactorGraph()
+            new_v = gtsam.Values()
+            p = isam.calculateEstimatePose2(X(k))
+            guess[k] = (p.x(), p.y(), p.theta())
+            online.record(k, guess[k].copy())
+            since_update = 0
+            n_updates += 1
+        if k > 0:
+            step_seconds[k - 1] += time.perf_counter() - t0
+
+    online_poses = online.poses(K1)
+    extra: dict[str, object] = {"updates": n_updates, "pending_landmarks": sorted(pending)}
+    if failure is None:
+        t0 = time.perf_counter()
+        try:
+            for _ in range(config.final_iterations):
+                isam.update()
+            result = isam.calculateEstimate()
+        except RuntimeError as exc:
+            failure = gtsam_failure(exc, f"{log.name}: isam2 final relinearisation")
+        if step_seconds.size:
+            step_seconds[-1] += time.perf_counter() - t0
+    if failure is not None:
+        est = Estimate(
+            times=log.times,
+            poses=online_poses,
+            method="isam2",
+            online_poses=online_poses,
+            step_seconds=step_seconds,
+            params=estimate_params(config, problem, {**extra, "failure": str(failure)}),
+        )
+        if config.on_failure == "raise":
+            failure.partial = est  # type: ignore[attr-defined]
+            raise failure
+        return est
+
+    poses = fill_skipped(problem, read_poses(result, kept))
+    t0 = time.perf_counter()
+    pose_cov, lm_cov = marginal_covariances(
+        all_factors, result, problem, config.covariances, config.covariance_stride
+    )
+    landmarks = read_landmarks(result, problem.landmark_ids)
+    extra.update(
+        {
+            "final_error": total_error(all_factors, result),
+            "range_bias_estimate": read_biases(result, problem.bias_keys),
+            "seconds": {
+                "setup": t_setup,
+                "updates": float(step_seconds.sum()),
+                "marginals": time.perf_counter() - t0,
+                "total": time.perf_counter() - t_start,
+            },
+        }
+    )
+    return Estimate(
+        times=log.times,
+        poses=poses,
+        method="isam2",
+        pose_covariances=pose_cov,
+        landmarks=landmarks,
+        landmark_covariances=lm_cov,
+        online_poses=online_poses,
+        step_seconds=step_seconds,
+        params=estimate_params(config, problem, extra),
+    )
+
+
+def failure_variable(est: Estimate) -> str | None:
+    """The variable named in an iSAM2 failure, if the estimate records one."""
+    msg = est.params.get("failure")
+    if not msg:
+        return None
+    import re
+
+    m = re.search(r"near variable (\w+)", str(msg))
+    return m.group(1) if m else None
+
+
+__all__ += ["failure_variable"]
+_ = EstimatorError
