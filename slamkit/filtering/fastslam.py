@@ -284,7 +284,7 @@ def _proposal(
     any_seen = seen.any(1)
     # log N(ν; 0, S) over the mapped rows only: the unmapped ones are N(0; 0, 1) factors.
     dlogw = gaussian_logpdf(nu, S) + 0.5 * unseen_rows.sum(1) * np.log(2 * np.pi)
-    return drawn, np.where(any_seen, dlogw, 0.0), any_seen
+    return drawn, np.where(any_seen, dlogw, 0.0), np.asarray(any_seen)
 
 
 def _unique_batches(cols: np.ndarray) -> list[np.ndarray]:
@@ -352,7 +352,7 @@ def landmark_estimates(
     mean = np.einsum("n,nlk->lk", w, ps.mu)
     d = ps.mu - mean[None]
     cov = np.einsum("n,nlij->lij", w, ps.Sigma) + np.einsum("n,nli,nlj->lij", w, d, d)
-    return mean, symmetrize(cov), ps.seen.any(0)
+    return mean, symmetrize(cov), np.asarray(ps.seen.any(0))
 
 
 # ----------------------------------------------------------------------------- stateful wrapper
