@@ -364,7 +364,7 @@ def _drive_waypoints(world: World, n_loops: int) -> Trajectory:
         if k >= ctl.max_steps:
             raise _fail(
                 world.name,
-                f"the vehicle did not reach waypoint {iwp} {tuple(wp[iwp])} within "
+                f"the vehicle did not reach waypoint {iwp} ({wx:.6g}, {wy:.6g}) within "
                 f"{ctl.max_steps} steps (inside its turning circle? lower the speed or raise "
                 "max_steer)",
             )
@@ -551,6 +551,11 @@ def simulate(
         "max_steer_rate": world.vehicle.max_steer_rate,
         "num_landmarks": len(world.landmarks),
         "num_waypoints": len(world.waypoints),
+        "n_loops": (
+            None
+            if isinstance(world.controller, OpenLoop)
+            else config.n_loops or world.controller.n_loops
+        ),
         "waypoint_hits": traj.waypoint_hits.tolist(),
         "dropped_negative_ranges": dropped,
     }

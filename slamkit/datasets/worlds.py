@@ -142,8 +142,10 @@ def floor_world(speed: float = 1.0) -> World:
     the features beside it at 1-2 m, alternately left and right. Seed 000's noise and steering
     limits; all-round field of view (PythonRobotics' sensor).
 
-    ``speed`` is 1 m/s, below seed 000's 3 m/s maximum: at 3 m/s a car steering at 15°/s cannot
-    follow waypoints 2.2 m apart and orbits out of the area (measured with :func:`drive`).
+    ``speed`` is 1 m/s, below seed 000's 3 m/s maximum: a car steering at 15°/s cannot follow
+    waypoints 2.2 m apart that fast. Measured with :func:`drive`: at 3 m/s it overshoots the
+    corners and circles back, leaving the area by 4 m (x from −4.3 to 18.4 m); at 2 m/s it orbits
+    waypoint 9 for ever; at 1.5 and 1 m/s it follows the tour (270 and 398 steps).
     """
     wp, features, start = _tour_world_layout(
         _superellipse((8.0, 8.5), 5.5, 6.0, 4.0), 18, 17, (1.5, 2.0, 1.0)
