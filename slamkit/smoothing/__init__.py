@@ -1,1 +1,30 @@
-"""slamkit.smoothing (see DESIGN §1)."""
+"""Factor-graph smoothing on GTSAM (DESIGN §4, seed 003 §4.3 and Alg. 3): graph building from a
+:class:`~slamkit.types.Log` (:mod:`.graph`, :mod:`.odometry`), range-only landmark initialisation
+without truth (:mod:`.init`), batch SAM (:mod:`.sam`) and incremental iSAM2 (:mod:`.isam2`)."""
+
+from slamkit.smoothing.graph import (
+    GraphOptions,
+    GraphProblem,
+    ObservabilityReport,
+    build_graph,
+    build_problem,
+    check_observability,
+)
+from slamkit.smoothing.isam2 import Isam2Config, isam2
+from slamkit.smoothing.odometry import compose_covariance, odometry_factors
+from slamkit.smoothing.sam import SamConfig, sam
+
+__all__ = [
+    "GraphOptions",
+    "GraphProblem",
+    "Isam2Config",
+    "ObservabilityReport",
+    "SamConfig",
+    "build_graph",
+    "build_problem",
+    "check_observability",
+    "compose_covariance",
+    "isam2",
+    "odometry_factors",
+    "sam",
+]

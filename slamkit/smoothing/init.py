@@ -88,19 +88,27 @@ def gauss_newton_range(
 
 
 def grid_vote(
-    positions: ArrayLike, ranges: ArrayLike, cell: float = 1.0, scale: float = 2.0
+    positions: ArrayLike,
+    ranges: ArrayLike,
+    cell: float = 1.0,
+    scale: float = 2.0,
+    max_votes: int = 200,
 ) -> FloatArray:
     """The grid point minimising the Cauchy cost ``Σ log(1 + (r_i/scale)²)`` of the range residuals.
 
     The grid covers the observation positions' bounding box grown by the largest range, in cells of
-    ``cell`` metres (at most ~250 000 points; the cell grows when the box is larger).
+    ``cell`` metres (at most ~40 000 points; the cell grows when the box is larger). At most
+    ``max_votes`` observations vote, evenly spaced over the ones given.
     """
     s = np.asarray(positions, dtype=float)
     z = np.asarray(ranges, dtype=float)
+    if len(s) > max_votes:
+        pick = np.linspace(0, len(s) - 1, max_votes).round().astype(int)
+        s, z = s[pick], z[pick]
     lo = s.min(0) - z.max()
     hi = s.max(0) + z.max()
     span = hi - lo
-    cell = max(cell, float(np.sqrt(span[0] * span[1] / 250_000.0)))
+    cell = max(cell, float(np.sqrt(span[0] * span[1] / 40_000.0)))
     gx = np.arange(lo[0], hi[0] + cell, cell)
     gy = np.arange(lo[1], hi[1] + cell, cell)
     G = np.stack(np.meshgrid(gx, gy, indexing="ij"), -1).reshape(-1, 2)
