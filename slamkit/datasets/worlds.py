@@ -217,7 +217,8 @@ def pythonrobotics_world() -> World:
     """``sim-pythonrobotics``: PythonRobotics' FastSLAM simulation (``PARAMS.md``).
 
     Unicycle, DT = 0.1 s, 500 steps; ``(v, ω) = 0`` for ``t ≤ 3 s`` then ``(1 m/s, 0.1 rad/s)``
-    (a circle); 8 landmarks with known ids; range-bearing, 20 m range, all round, every step.
+    (a circle; here the first 30 steps are still, with ``t_k = k · DT``; PythonRobotics' summed
+    ``time += DT`` passes 3.0 one step earlier, so it has 29); 8 landmarks with known ids; range-bearing, 20 m range, all round, every step.
     PythonRobotics names the noises the other way round (its R is our Q):
 
     - true control noise (their ``R_SIM``) Q = diag(0.5 m/s, 10°/s)², plus their constant yaw-rate
