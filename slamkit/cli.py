@@ -134,15 +134,15 @@ def _parse_sets(pairs: Sequence[str]) -> dict[str, str]:
     return out
 
 
-def _evaluate(est: Estimate, log: Log) -> dict[str, Any] | None:
-    """Metrics of ``est`` against ``log``'s truth, or None when there is no evaluator or truth."""
+def _evaluate(
+    est: Estimate, log: Log, alignment: str = "se2", poses: str = "poses"
+) -> dict[str, Any] | None:
+    """Metrics of ``est`` against ``log``'s truth (None when the log has no truth)."""
     if log.truth is None:
         return None
-    try:
-        from slamkit.evaluation import evaluate
-    except ImportError:
-        return None
-    return evaluate(est, log).to_dict()
+    from slamkit.evaluation import evaluate
+
+    return evaluate(est, log, alignment, poses=poses, dataset=log.name).to_dict()  # type: ignore[arg-type]
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -171,8 +171,10 @@ def cmd_run(args: argparse.Namespace) -> int:
               "wall_s": wall, "slamkit": __version__}  # fmt: skip
     (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     print(f"wall time {wall:.2f} s; wrote {out / 'estimate.npz'}, {out / 'trajectory.tum'}")
-    metrics = _evaluate(est, log)
-    if metrics is not None:
+    metrics = _evaluate(est, log, args.alignment)
+    if metrics is None:
+        print(f"{log.name} has no truth: no metrics written")
+    else:
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         _print_metrics(metrics)
         print(f"wrote {out / 'metrics.json'}")
@@ -180,10 +182,14 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _print_metrics(metrics: dict[str, Any]) -> None:
+    reasons = metrics.get("reasons") or {}
     for key in ("ate_mean", "ate_rmse", "ate_p90", "ate_abs_mean", "rel_trans_mean", "rel_rot_mean",
                 "map_mean", "nees_mean", "ci_mean", "runtime_s"):  # fmt: skip
         value = metrics.get(key)
-        text = f"{value:.4f}" if isinstance(value, float) else str(value)
+        if value is None:
+            text = f"- ({reasons.get(key, 'not computed')})"
+        else:
+            text = f"{value:.4f}" if isinstance(value, float) else str(value)
         print(f"{key:>16}: {text}")
 
 
@@ -192,9 +198,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     log = _load(args)
     if log.truth is None:
         raise SlamkitError(f"dataset {log.name!r} has no truth to evaluate against")
-    metrics = _evaluate(est, log)
-    if metrics is None:
-        raise SlamkitError("the evaluator (slamkit.evaluation) is not available in this install")
+    metrics = _evaluate(est, log, args.alignment, args.poses)
+    assert metrics is not None
     _print_metrics(metrics)
     if args.out:
         Path(args.out).write_text(json.dumps(metrics, indent=2) + "\n")
@@ -217,6 +222,10 @@ def build_parser() -> argparse.ArgumentParser:
             "--data-dir", default=None, help="folder with data files (else $SLAMKIT_DATA)"
         )
         sp.add_argument("--seed", type=int, default=None, help="seed of a simulated run / a method")
+
+    def alignment_arg(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--alignment", choices=["se2", "first", "none"], default="se2",
+                        help="how the estimate is aligned to the truth for ate_* and map_*")  # fmt: skip
 
     sp = sub.add_parser("datasets", help="list datasets and whether they are available")
     sp.add_argument("--data-dir", default=None)
@@ -248,12 +257,16 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument(
         "--set", action="append", metavar="KEY=VALUE", help="a method option (repeatable)"
     )
+    alignment_arg(sp)
     sp.set_defaults(func=cmd_run)
 
     sp = sub.add_parser("evaluate", help="score a saved estimate against a dataset's truth")
     sp.add_argument("estimate", help="estimate.npz written by `slamkit run`")
     data_args(sp)
     sp.add_argument("--out", default=None, help="write the metrics as JSON here")
+    alignment_arg(sp)
+    sp.add_argument("--poses", choices=["poses", "online"], default="poses",
+                    help="score the final (smoothed) poses or the online ones")  # fmt: skip
     sp.set_defaults(func=cmd_evaluate)
     return p
 

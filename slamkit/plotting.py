@@ -20,14 +20,17 @@ from numpy.typing import ArrayLike
 
 from slamkit.errors import EvaluationError
 from slamkit.evaluation import Metrics, Series, chi2_bounds
+from slamkit.types import Estimate, Log
 
 __all__ = [
     "ErrorKind",
     "plot_anees",
+    "plot_dataset_overview",
     "plot_error_cdf",
     "plot_error_over_time",
     "plot_nees",
     "plot_trajectories",
+    "save_dataset_overview",
     "save_figure",
 ]
 
@@ -282,3 +285,55 @@ def plot_error_cdf(
     if path is not None:
         save_figure(fig, path)
     return fig
+
+
+def plot_dataset_overview(log: Log, dead_reckoning: Estimate) -> Figure:
+    """What ``slamkit show`` draws: the true path, dead reckoning and the landmarks (left), and
+    every measurement's range over time, one colour per landmark (right)."""
+    fig = Figure(figsize=(13.0, 5.5))
+    ax_map, ax_rng = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.1, 1.0]})
+    truth = log.truth
+    if truth is not None and truth.known.any():
+        xy = truth.poses[truth.known, :2]
+        ax_map.plot(xy[:, 0], xy[:, 1], color="black", lw=1.2, label="truth")
+    p = dead_reckoning.poses
+    ax_map.plot(p[:, 0], p[:, 1], lw=1.0, color="tab:red", label="dead reckoning")
+    ax_map.plot(*log.initial_pose[:2], "o", color="tab:green", label="start")
+    if truth is not None and truth.landmarks:
+        ids = list(truth.landmarks)
+        lm = np.array([truth.landmarks[i] for i in ids])
+        ax_map.scatter(lm[:, 0], lm[:, 1], marker="*", s=120, color="black", zorder=3,
+                       label="true landmarks")  # fmt: skip
+        if len(ids) <= 30:
+            for i, (x, y) in zip(ids, lm, strict=True):
+                ax_map.annotate(str(i), (x, y), textcoords="offset points", xytext=(5, 5))
+    ax_map.set_xlabel("x [m]")
+    ax_map.set_ylabel("y [m]")
+    ax_map.set_aspect("equal", adjustable="datalim")
+    ax_map.grid(True, alpha=0.3)
+    ax_map.legend(loc="best", fontsize="small")
+    ax_map.set_title(f"{log.name}: {log.num_poses} poses, {log.motion.kind} motion")
+    m = log.measurements
+    t0 = log.times[0]
+    if len(m):
+        ids = np.unique(m.landmark_id)
+        if len(ids) <= 20:
+            for i in ids:
+                sel = m.landmark_id == i
+                ax_rng.plot(m.time[sel] - t0, m.range[sel], ".", ms=2,
+                            label="unknown id" if i < 0 else f"landmark {i}")  # fmt: skip
+            ax_rng.legend(loc="best", fontsize="small", markerscale=4)
+        else:
+            ax_rng.scatter(m.time - t0, m.range, c=m.landmark_id, s=1, cmap="tab20")
+    ax_rng.set_xlabel(f"time since start [s] (t0 = {t0:.2f} s)")
+    ax_rng.set_ylabel("measured range [m]")
+    ax_rng.grid(True, alpha=0.3)
+    kind = "range-only" if log.range_only else "bearing-range"
+    ax_rng.set_title(f"{len(m)} {kind} measurements")
+    fig.tight_layout()
+    return fig
+
+
+def save_dataset_overview(log: Log, dead_reckoning: Estimate, path: str | Path) -> Path:
+    """Draw :func:`plot_dataset_overview` and write it to ``path``."""
+    return save_figure(plot_dataset_overview(log, dead_reckoning), path)

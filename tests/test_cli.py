@@ -60,3 +60,52 @@ def test_user_errors_exit_2_with_one_line(argv, message, capsys):
     assert (
         err.startswith("slamkit: error: ") and message in err and len(err.strip().splitlines()) == 1
     )
+
+
+def test_run_writes_metrics_with_every_field_valued_or_explained(tmp_path, capsys):
+    out = tmp_path / "dr1"
+    assert main(["run", "dead-reckoning", "--dataset", "plaza1", "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    names = ["ate_mean", "ate_rmse", "ate_p90", "ate_abs_mean", "rel_trans_mean", "rel_trans_p90",
+             "rel_rot_mean", "rel_rot_p90", "map_mean", "nees_mean", "anees", "ci_mean", "runtime_s"]  # fmt: skip
+    for name in names:
+        assert metrics[name] is not None or name in metrics["reasons"], name
+    assert metrics["map_mean"] is None  # dead reckoning makes no map, and says so
+    assert "no landmarks" in metrics["reasons"]["map_mean"]
+    assert metrics["ate_mean"] < metrics["ate_abs_mean"]  # alignment can only help
+    assert "map_mean: - (the estimate has no landmarks)" in capsys.readouterr().out
+
+
+def test_evaluate_a_saved_estimate(tmp_path, capsys):
+    out = tmp_path / "dr2"
+    main(["run", "dead-reckoning", "--dataset", "plaza2", "--out", str(out)])
+    saved = json.loads((out / "metrics.json").read_text())
+    capsys.readouterr()
+    target = tmp_path / "again.json"
+    assert (
+        main(["evaluate", str(out / "estimate.npz"), "--dataset", "plaza2", "--out", str(target)])
+        == 0
+    )
+    assert json.loads(target.read_text())["ate_mean"] == saved["ate_mean"]
+    main(
+        [
+            "evaluate",
+            str(out / "estimate.npz"),
+            "--dataset",
+            "plaza2",
+            "--alignment",
+            "none",
+            "--out",
+            str(target),
+        ]
+    )
+    assert json.loads(target.read_text())["ate_mean"] == saved["ate_abs_mean"]
+
+
+def test_show_prints_the_summary_and_writes_a_png(tmp_path, capsys):
+    png = tmp_path / "plaza2.png"
+    assert main(["show", "plaza2", "--out", str(png)]) == 0
+    out = capsys.readouterr().out
+    assert "poses: 4091" in out and "measurements: 1816" in out
+    assert "meta.truth_heading_correction: 3.14159" in out
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
