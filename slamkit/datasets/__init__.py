@@ -10,5 +10,19 @@ from slamkit.datasets.registry import (
     load,
     register,
 )
+from slamkit.datasets.simulator import SimConfig, World, drive, simulate
+from slamkit.datasets.worlds import beacon_field
 
-__all__ = ["DatasetInfo", "find_data_file", "get", "list_datasets", "load", "register"]
+__all__ = [
+    "DatasetInfo",
+    "SimConfig",
+    "World",
+    "beacon_field",
+    "drive",
+    "find_data_file",
+    "get",
+    "list_datasets",
+    "load",
+    "register",
+    "simulate",
+]
