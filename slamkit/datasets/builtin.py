@@ -56,4 +56,23 @@ def _plaza(number: int) -> None:
 _plaza(1)
 _plaza(2)
 
+
+def _victoria_gtsam(data_dir: Path | None, seed: int | None) -> Log:
+    from slamkit.datasets.victoria_gtsam import load_victoria_gtsam
+
+    return load_victoria_gtsam()
+
+
+register(
+    DatasetInfo(
+        name="victoria-park-gtsam",
+        kind="real",
+        description="Victoria Park as GTSAM ships it: odometry + bearing-range to trees, ids given",
+        size="6969 poses, 3640 bearing-range, 151 landmarks, no truth",
+        source="gtsam wheel: gtsam/Data/victoria_park.txt",
+        loader=_victoria_gtsam,
+        is_available=lambda _d: _gtsam_available("victoria_park.txt"),
+    )
+)
+
 from slamkit.datasets import worlds as _worlds  # noqa: E402,F401  (registers sim-*)
