@@ -1,0 +1,349 @@
+"""Tests of slamkit.smoothing: closed forms, equivalences, seeded Monte Carlo with stated bounds."""
+
+from __future__ import annotations
+
+import gtsam
+import numpy as np
+import pytest
+from gtsam.symbol_shorthand import L, X
+
+from slamkit.errors import EstimatorError
+from slamkit.geometry import between, compose, wrap
+from slamkit.models import BearingRangeSensor, motion_model
+from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
+from slamkit.smoothing.graph import (
+    GraphOptions,
+    bearing_range_offset_factor,
+    build_graph,
+    build_problem,
+)
+from slamkit.smoothing.init import grid_vote, init_range_landmark, multilaterate
+from slamkit.smoothing.odometry import compose_covariance, odometry_factors
+from slamkit.types import Log, Measurements, MotionSpec, Truth
+
+BEACONS = {0: (-5.0, -5.0), 1: (25.0, -4.0), 2: (24.0, 22.0), 3: (-4.0, 23.0), 4: (10.0, 9.0)}
+
+
+def simulate(
+    rng: np.random.Generator,
+    steps: int = 240,
+    range_only: bool = True,
+    bias: float = 0.0,
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0),
+    sigmas: tuple[float, float, float] = (0.02, 0.005, 0.004),
+    range_sigma: float = 0.3,
+    every: int = 2,
+) -> Log:
+    """A robot driving a rounded square around beacons, odometry controls ``(d, 0, dθ)`` with
+    diagonal noise, a range (or range-bearing) to every beacon each ``every`` steps."""
+    model = motion_model(MotionSpec("odometry"))
+    side = steps // 4
+    turn = np.zeros(steps)
+    for c in range(4):
+        turn[c * side + side - 6 : c * side + side] = (np.pi / 2) / 6
+    u_true = np.column_stack([np.full(steps, 0.4), np.zeros(steps), turn])
+    x0 = np.array([0.0, 0.0, 0.0])
+    truth = model.integrate(x0, u_true, np.ones(steps))
+    Q = np.diag(np.square(sigmas))
+    u_meas = u_true + rng.multivariate_normal(np.zeros(3), Q, size=steps)
+    sensor = BearingRangeSensor(offset)
+    rows = []
+    for k in range(0, steps + 1, every):
+        for lid, m in BEACONS.items():
+            z = sensor.h(truth[k], np.array(m))
+            r = z[0] + bias + range_sigma * rng.standard_normal()
+            b = np.nan if range_only else wrap(z[1] + 0.02 * rng.standard_normal())
+            rows.append((k, lid, r, b))
+    rows_a = np.array(rows)
+    meas = Measurements(
+        rows_a[:, 0].astype(np.int64), rows_a[:, 1].astype(np.int64), rows_a[:, 2], rows_a[:, 3],
+        rows_a[:, 0].astype(float),
+    )  # fmt: skip
+    return Log(
+        name="sim-square",
+        times=np.arange(steps + 1, dtype=float),
+        controls=u_meas,
+        motion=MotionSpec("odometry"),
+        control_cov=Q,
+        measurements=meas,
+        meas_cov=np.diag([range_sigma**2, 0.02**2]),
+        initial_pose=x0,
+        initial_cov=np.diag([1e-6, 1e-6, 1e-6]),
+        sensor_offset=np.asarray(offset),
+        truth=Truth(
+            np.arange(steps + 1, dtype=float), truth, {k: np.array(v) for k, v in BEACONS.items()}
+        ),
+    )
+
+
+def _unicycle_log(rng: np.random.Generator, steps: int = 30) -> Log:
+    u = np.column_stack([np.full(steps, 1.0), 0.2 * np.sin(np.arange(steps) / 3.0)])
+    return Log(
+        name="uni", times=np.arange(steps + 1) * 0.5, controls=u, motion=MotionSpec("velocity"),
+        control_cov=np.diag([0.05**2, 0.02**2]), measurements=Measurements.empty(),
+        meas_cov=np.eye(2), initial_pose=np.zeros(3), initial_cov=np.eye(3) * 1e-6,
+    )  # fmt: skip
+
+
+# ------------------------------------------------------------------------------------ closed forms
+
+
+def test_single_step_odometry_covariance_is_rotated_Q() -> None:
+    """One odometry step: Σ_e = R(dθ)ᵀ Q R(dθ) (G = I at the identity, noise moved to the right)."""
+    log = simulate(np.random.default_rng(0), steps=40)
+    odo = odometry_factors(log, np.arange(log.num_poses))
+    k = 35  # inside a turn
+    c, s = np.cos(log.controls[k, 2]), np.sin(log.controls[k, 2])
+    Rt = np.array([[c, s, 0], [-s, c, 0], [0, 0, 1]])
+    np.testing.assert_allclose(odo.cov[k], Rt @ log.control_cov @ Rt.T, atol=1e-15)
+    np.testing.assert_allclose(odo.delta[k], log.controls[k])
+
+
+def test_multilateration_exact_without_noise() -> None:
+    rng = np.random.default_rng(1)
+    s = rng.uniform(-10, 10, size=(8, 2))
+    m = np.array([3.0, -4.0])
+    z = np.linalg.norm(s - m, axis=1)
+    np.testing.assert_allclose(multilaterate(s, z), m, atol=1e-9)
+    np.testing.assert_allclose(init_range_landmark("grid", s, z), m, atol=1e-6)
+
+
+def test_grid_vote_resolves_mirror_of_a_straight_approach() -> None:
+    """Positions on a line with one small detour: the grid picks the right side of the line."""
+    x = np.linspace(0, 20, 40)
+    s = np.column_stack([x, np.where(x > 18, 2.0, 0.0)])
+    m = np.array([10.0, 8.0])
+    z = np.linalg.norm(s - m, axis=1)
+    est = init_range_landmark("grid", s, z)
+    assert np.linalg.norm(est - m) < 0.05
+    assert np.linalg.norm(grid_vote(s, z) - m) < 2.0
+
+
+def test_noise_free_offset_sensor_recovers_truth() -> None:
+    """Sensor offset handled: with (almost) noise-free data SAM returns the true poses and map."""
+    rng = np.random.default_rng(2)
+    for range_only in (True, False):
+        log = simulate(rng, steps=120, range_only=range_only, offset=(0.5, 0.2, 0.3),
+                       sigmas=(1e-4, 1e-4, 1e-5), range_sigma=1e-3)  # fmt: skip
+        est = sam(log, SamConfig(covariances="none", landmark_init="multilateration"))
+        assert np.abs(est.poses[:, :2] - log.truth.poses[:, :2]).max() < 0.01
+        for lid, m in BEACONS.items():
+            assert np.linalg.norm(est.landmarks[lid] - m) < 0.01
+
+
+def test_bearing_range_offset_factor_jacobians_match_numerical() -> None:
+    off = np.array([0.4, -0.2, 0.3])
+    noise = gtsam.noiseModel.Isotropic.Sigma(2, 1.0)
+    f = bearing_range_offset_factor(X(0), L(0), np.array([5.0, 0.3]), np.eye(2), off, noise)
+    v = gtsam.Values()
+    pose = gtsam.Pose2(1.0, 2.0, 0.7)
+    pt = gtsam.Point2(4.0, 6.0)
+    v.insert(X(0), pose)
+    v.insert(L(0), pt)
+    H = f.linearize(v).jacobian()[0]  # whitened = unwhitened here (σ = 1): [A_x A_l]
+    eps = 1e-6
+    num = np.zeros((2, 5))
+    e0 = f.unwhitenedError(v)
+    for i in range(5):
+        d = np.zeros(5)
+        d[i] = eps
+        w = gtsam.Values()
+        w.insert(X(0), pose.retract(d[:3]))
+        w.insert(L(0), pt + d[3:])
+        de = f.unwhitenedError(w) - e0
+        de[1] = wrap(de[1])
+        num[:, i] = de / eps
+    np.testing.assert_allclose(H, num, atol=1e-5)
+
+
+# ------------------------------------------------------------------------------------ Monte Carlo
+
+
+@pytest.mark.parametrize("kind", ["odometry", "velocity"])
+def test_merged_odometry_covariance_matches_monte_carlo(kind: str) -> None:
+    """Composed noisy increments over 12 steps: the sample covariance of e = between(Δ, Δ_noisy)
+    matches Σ_e. Whitened sample covariance W = Σ^{-1/2} S Σ^{-1/2} ≈ I: each entry of W has std
+    ≈ √(2/N) ≤ 0.0072 (N = 40 000); the bound 0.045 (> 6 std, plus the small linearisation error)
+    gives a false-alarm rate below 1e-8 per entry."""
+    rng = np.random.default_rng(3)
+    log = simulate(rng, steps=40) if kind == "odometry" else _unicycle_log(rng)
+    a, b = 4, 16
+    delta, _ = compose_covariance(log, [a], [b])
+    odo = odometry_factors(log, np.array([0, a, b, log.num_steps]))
+    Sigma = odo.cov[1]
+    N = 40_000
+    c = log.motion.control_dim
+    model = motion_model(log.motion)
+    pose = np.zeros((N, 3))
+    Q = log.control_cov
+    for k in range(a, b):
+        u = log.controls[k] + rng.multivariate_normal(np.zeros(c), Q, size=N)
+        pose = model.predict(pose, u, log.dt[k])
+    np.testing.assert_allclose(odo.delta[1], delta[0], atol=1e-12)
+    e = between(np.broadcast_to(delta[0], pose.shape), pose)
+    S = np.cov(e.T)
+    w, V = np.linalg.eigh(Sigma)
+    Wh = V @ np.diag(w**-0.5) @ V.T
+    W = Wh @ S @ Wh
+    assert np.abs(W - np.eye(3)).max() < 0.045, W
+
+
+def test_range_bias_estimated_in_graph() -> None:
+    """A 2 m range bias on a simulated beacon field: the per-sensor bias variable recovers it and
+    the poses improve on ignoring it. Over 2000 ranges with σ 0.3 the bias is fixed to ~0.02 m;
+    the bound 0.15 m is > 6 σ (false alarm < 1e-8)."""
+    log = simulate(np.random.default_rng(4), bias=2.0)
+    with_bias = sam(log, SamConfig(covariances="none", range_bias="sensor"))
+    without = sam(log, SamConfig(covariances="none"))
+    assert abs(with_bias.params["range_bias_estimate"]["c0"] - 2.0) < 0.15
+    err = [np.linalg.norm(e.poses[:, :2] - log.truth.poses[:, :2], axis=1).mean()
+           for e in (with_bias, without)]  # fmt: skip
+    assert err[0] < 0.5 * err[1]
+
+
+@pytest.mark.slow
+def test_anees_of_sam_on_simulated_range_only_world() -> None:
+    """ANEES of the SAM pose marginals over 50 seeded runs, against the two-sided χ² bounds for
+    M=50, n=3, α=0.05: [2.360, 3.716] (DESIGN §3). Checked at every 20th pose; a run-averaged
+    NEES outside the bounds at more than 20 % of them fails (expected ~5 % when consistent)."""
+    from slamkit.geometry import pose_residual
+
+    runs = 50
+    ks = np.arange(0, 241, 20)[1:]
+    nees = np.zeros((runs, len(ks)))
+    for r in range(runs):
+        log = simulate(np.random.default_rng(100 + r))
+        est = sam(log, SamConfig(covariances="poses", covariance_stride=20))
+        e = pose_residual(est.poses[ks], log.truth.poses[ks])
+        P = est.pose_covariances[ks]
+        nees[r] = np.einsum("ki,kij,kj->k", e, np.linalg.inv(P), e)
+    anees = nees.mean(0)
+    outside = (anees < 2.360) | (anees > 3.716)
+    assert outside.mean() <= 0.2, anees
+
+
+# ------------------------------------------------------------------------------------ equivalences
+
+
+def test_isam2_equals_batch_sam_on_simulated_run() -> None:
+    """iSAM2's final estimate equals batch SAM's: every pose within 1 cm."""
+    log = simulate(np.random.default_rng(5), range_only=True, bias=1.0)
+    opts = dict(covariances="none", range_bias="sensor")
+    s = sam(log, SamConfig(**opts))
+    i = isam2(log, Isam2Config(**opts))
+    assert "failure" not in i.params
+    assert np.linalg.norm(s.poses[:, :2] - i.poses[:, :2], axis=1).max() < 0.01
+    assert np.abs(wrap(s.poses[:, 2] - i.poses[:, 2])).max() < 1e-3
+    assert i.online_poses is not None
+    # the online estimate at k uses only data up to k: it differs from the smoothed one
+    assert np.linalg.norm(i.online_poses[:, :2] - i.poses[:, :2], axis=1).max() > 1e-3
+
+
+def test_isam2_batched_updates_equal_batch() -> None:
+    log = simulate(np.random.default_rng(6), range_only=False)
+    s = sam(log, SamConfig(covariances="none"))
+    i = isam2(log, Isam2Config(covariances="none", update_every=7, update_on_measurement=False))
+    assert np.linalg.norm(s.poses[:, :2] - i.poses[:, :2], axis=1).max() < 0.01
+    assert i.params["updates"] < log.num_poses / 5
+
+
+def test_decimation_keeps_measurement_poses_and_fills_the_rest() -> None:
+    log = simulate(np.random.default_rng(7), every=6)
+    full = sam(log, SamConfig(covariances="none"))
+    dec = sam(log, SamConfig(covariances="none", decimation="measurements", decimate_every=12))
+    assert dec.params["num_pose_variables"] < log.num_poses / 4
+    # merged odometry with its propagated covariance: the decimated solution stays close
+    assert np.linalg.norm(dec.poses[:, :2] - full.poses[:, :2], axis=1).max() < 0.1
+
+
+def test_robust_kernels_resist_outliers() -> None:
+    rng = np.random.default_rng(8)
+    log = simulate(rng)
+    m = log.measurements
+    r = np.array(m.range)
+    bad = rng.choice(len(r), size=len(r) // 20, replace=False)
+    r[bad] += 15.0
+    log = log.replace(measurements=Measurements(m.pose_index, m.landmark_id, r, m.bearing, m.time))
+    err = {}
+    for kernel in ("none", "huber", "cauchy", "tukey"):
+        e = sam(log, SamConfig(covariances="none", robust=kernel))
+        err[kernel] = np.linalg.norm(e.poses[:, :2] - log.truth.poses[:, :2], axis=1).mean()
+    for kernel in ("huber", "cauchy", "tukey"):
+        assert err[kernel] < err["none"], err
+
+
+# ------------------------------------------------------------------------------------ observability
+
+
+def _with_weak_beacon(log: Log) -> Log:
+    m = log.measurements
+    extra_k = np.array([10, 11])
+    keep = m.pose_index >= 0
+    pi = np.concatenate([m.pose_index[keep], extra_k])
+    order = np.argsort(pi, kind="stable")
+    cat = lambda a, b: np.concatenate([a, b])[order]  # noqa: E731
+    meas = Measurements(pi[order], cat(m.landmark_id, [7, 7]), cat(m.range, [5.0, 5.1]),
+                        cat(m.bearing, [np.nan, np.nan]), cat(m.time, extra_k.astype(float)))  # fmt: skip
+    return log.replace(measurements=meas, meas_cov=log.meas_cov)
+
+
+def test_weak_beacon_is_reported_by_name() -> None:
+    log = _with_weak_beacon(simulate(np.random.default_rng(9), steps=80))
+    with pytest.raises(EstimatorError, match="l7"):
+        sam(log, SamConfig(covariances="none", unobservable="raise"))
+    est = sam(log, SamConfig(covariances="none"))
+    assert "l7" in est.params["observability"]["weak"]
+    assert 7 not in est.landmarks
+
+
+def test_gtsam_failure_names_the_variable() -> None:
+    """Without the check, GTSAM's IndeterminateSystem becomes an EstimatorError naming l7."""
+    from slamkit.smoothing.sam import solve_batch
+
+    log = simulate(np.random.default_rng(10), steps=80)
+    graph, values = build_graph(build_problem(log, GraphOptions()))
+    # one range: the beacon lies anywhere on a ring, the linear system is singular
+    graph.add(gtsam.RangeFactor2D(X(10), L(7), 5.0, gtsam.noiseModel.Isotropic.Sigma(1, 0.1)))
+    p = log.truth.poses[10]
+    values.insert(L(7), gtsam.Point2(*compose(p, [5.0, 0.0, 0.0])[:2]))
+    with pytest.raises(EstimatorError, match="l7"):
+        solve_batch(graph, values, SamConfig(optimizer="gn"), "test")
+
+
+# ------------------------------------------------------------------------------------ real data
+
+
+def test_victoria_park_file_reads() -> None:
+    from slamkit.datasets.victoria_gtsam import load_victoria_gtsam
+
+    log = load_victoria_gtsam()
+    assert log.num_poses == 6969
+    assert len(log.measurements.landmark_ids) == 151
+    assert log.control_cov.shape == (6968, 3, 3)
+    assert log.meas_cov.shape == (len(log.measurements), 2, 2)
+    # the first sighting: LANDMARK 4 5 11.5387 -3.2007 (body x, y) from pose 4
+    m = log.measurements
+    assert m.pose_index[0] == 4 and m.landmark_id[0] == 5
+    np.testing.assert_allclose(m.range[0], np.hypot(11.5387, -3.2007))
+    np.testing.assert_allclose(m.bearing[0], np.arctan2(-3.2007, 11.5387))
+
+
+def test_victoria_malformed_line_names_file_and_line(tmp_path) -> None:
+    from slamkit.datasets.victoria_gtsam import load_victoria_gtsam
+    from slamkit.errors import DatasetError
+
+    p = tmp_path / "v.txt"
+    p.write_text("ODOMETRY 0 1 1 0 0 0.01 0 0 0.01 0 0.01\nLANDMARK 1 5 3 4 0.4 0\n")
+    with pytest.raises(DatasetError, match="line 2"):
+        load_victoria_gtsam(p)
+
+
+@pytest.mark.slow
+def test_isam2_equals_sam_on_plaza2() -> None:
+    import slamkit.datasets as ds
+
+    log = ds.load("plaza2")
+    opts = dict(covariances="none", range_bias="sensor", control_sigmas=(0.01, 0.01, 0.001))
+    s = sam(log, SamConfig(**opts))
+    i = isam2(log, Isam2Config(update_every=5, **opts))
+    assert np.linalg.norm(s.poses[:, :2] - i.poses[:, :2], axis=1).max() < 0.01
