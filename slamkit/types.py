@@ -241,12 +241,15 @@ class Measurements:
 @dataclass(frozen=True, eq=False)
 class Truth:
     """Ground truth: poses at ``times`` (heading NaN where only positions are known, e.g. GPS;
-    a whole row NaN where nothing is known) and landmark positions by id."""
+    a whole row NaN where nothing is known), landmark positions by id, and optionally the true
+    landmark id of every measurement row (``association``, aligned with ``Log.measurements``), for
+    scoring data association when the measurements' own ids are hidden (−1)."""
 
     times: FloatArray
     poses: FloatArray
     landmarks: Mapping[int, FloatArray] = field(default_factory=dict)
     source: str = "truth"
+    association: IntArray | None = None
 
     def __post_init__(self) -> None:
         s = self.source
@@ -258,6 +261,9 @@ class Truth:
         object.__setattr__(
             self, "landmarks", _landmark_map(s, "truth.landmarks", self.landmarks, (2,))
         )
+        if self.association is not None:
+            assoc = _array(s, "truth.association", self.association, (None,), np.int64)
+            object.__setattr__(self, "association", assoc)
 
     @property
     def has_headings(self) -> bool:
@@ -341,6 +347,12 @@ class Log:
         off = _array(s, "sensor_offset", self.sensor_offset, (3,))
         if self.truth is not None and not isinstance(self.truth, Truth):
             raise _fail(s, "field 'truth' must be a Truth or None")
+        if self.truth is not None and self.truth.association is not None:
+            if len(self.truth.association) != len(meas):
+                raise _fail(
+                    s, f"field 'truth.association' has {len(self.truth.association)} rows but "
+                    f"there are {len(meas)} measurements",
+                )  # fmt: skip
         checked = {"times": t, "controls": u, "control_cov": Q, "meas_cov": R,
                    "initial_pose": x0, "initial_cov": P0, "sensor_offset": off}  # fmt: skip
         for name, val in checked.items():

@@ -134,6 +134,17 @@ def test_truth_validation():
     assert not gps.has_headings and gps.known.all()
 
 
+def test_truth_association_must_match_the_measurements(tmp_path):
+    log = small_log()
+    truth = Truth(log.truth.times, log.truth.poses, log.truth.landmarks, association=[7, 7, 8, 8])
+    hidden = log.measurements.select(np.arange(4))
+    back = load_log(save_log(log.replace(truth=truth, measurements=hidden), tmp_path / "a.npz"))
+    np.testing.assert_array_equal(back.truth.association, [7, 7, 8, 8])
+    short = Truth(log.truth.times, log.truth.poses, association=[7, 7])
+    with pytest.raises(DatasetError, match="'truth.association' has 2 rows but there are 4"):
+        log.replace(truth=short)
+
+
 def test_estimate_validation():
     with pytest.raises(DatasetError, match=r"estimate of x: field 'poses' has shape"):
         Estimate(np.arange(3.0), np.zeros((2, 3)), "x")

@@ -129,6 +129,8 @@ def save_log(log: Log, path: str | Path) -> Path:
             truth_landmark_ids=ids,
             truth_landmarks=xy,
         )
+        if log.truth.association is not None:
+            arrays["truth_association"] = log.truth.association
     return _write_npz(path, arrays)
 
 
@@ -152,6 +154,7 @@ def load_log(path: str | Path) -> Log:
             f.array("truth_poses"),
             dict(zip(ids.tolist(), xy, strict=True)),
             source=src,
+            association=f.optional("truth_association"),
         )
     meta = f.json("meta")
     if not isinstance(meta, dict):
