@@ -347,12 +347,12 @@ class Log:
         off = _array(s, "sensor_offset", self.sensor_offset, (3,))
         if self.truth is not None and not isinstance(self.truth, Truth):
             raise _fail(s, "field 'truth' must be a Truth or None")
-        if self.truth is not None and self.truth.association is not None:
-            if len(self.truth.association) != len(meas):
-                raise _fail(
-                    s, f"field 'truth.association' has {len(self.truth.association)} rows but "
-                    f"there are {len(meas)} measurements",
-                )  # fmt: skip
+        assoc = None if self.truth is None else self.truth.association
+        if assoc is not None and len(assoc) != len(meas):
+            raise _fail(
+                s, f"field 'truth.association' has {len(assoc)} rows but there are {len(meas)} "
+                "measurements",
+            )  # fmt: skip
         checked = {"times": t, "controls": u, "control_cov": Q, "meas_cov": R,
                    "initial_pose": x0, "initial_cov": P0, "sensor_offset": off}  # fmt: skip
         for name, val in checked.items():
