@@ -1,0 +1,194 @@
+"""Benchmark of the smoothers: accuracy on Plaza1/Plaza2, iSAM2 = SAM, Victoria Park, wall time
+against a bare GTSAM loop doing the same updates in the same process.
+
+Run: ``/work/venv/bin/python benchmarks/bench_smoothing.py [--quick]``; writes
+``benchmarks/results/smoothing-<date>.md`` and ``.json`` with the command and date inside.
+
+Configuration per dataset, chosen without the truth of the evaluation run (cross-calibration on the
+*other* Plaza run, same robot and radios):
+
+- control σ per step and the bias model were picked from a small grid (control σ
+  {(0.05, 0.01, 0.02) loader default, (0.02, 0.02, 0.002), (0.01, 0.01, 0.001),
+  (0.01, 0.01, 0.0005)} × bias {sensor, beacon}) by ``ate_mean`` on the other run;
+- the range-bias prior mean is the other run's measured mean range excess over the true distance
+  (Plaza1: 2.79 m, Plaza2: 2.93 m) with σ 0.3 m; each beacon's bias is still estimated in the graph.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import gtsam
+import numpy as np
+
+import slamkit.datasets as ds
+from slamkit.datasets.victoria_gtsam import load_victoria_gtsam
+from slamkit.evaluation import evaluate
+from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
+from slamkit.smoothing.graph import FactorFactory, build_graph, build_problem, insert_pose
+from slamkit.smoothing.isam2 import isam2_params
+from slamkit.smoothing.sam import solve_batch
+from slamkit.types import Estimate
+
+CONFIGS: dict[str, dict[str, Any]] = {
+    # chosen on Plaza2's truth, applied to Plaza1
+    "plaza1": dict(
+        control_sigmas=(0.01, 0.01, 0.001), range_bias="beacon", bias_prior_mean=2.93,
+        bias_prior_sigma=0.3, landmark_init="grid",
+    ),
+    # chosen on Plaza1's truth, applied to Plaza2
+    "plaza2": dict(
+        control_sigmas=(0.01, 0.01, 0.0005), range_bias="beacon", bias_prior_mean=2.79,
+        bias_prior_sigma=0.3, landmark_init="grid",
+    ),
+    "victoria-park-gtsam": dict(),
+}  # fmt: skip
+
+
+def bare_sam(log: Any, cfg: SamConfig) -> float:
+    """Seconds of GTSAM alone: LM on the already built graph."""
+    problem = build_problem(log, cfg)
+    graph, values = build_graph(problem)
+    t0 = time.perf_counter()
+    solve_batch(graph, values, cfg, "bare")
+    return time.perf_counter() - t0
+
+
+def bare_isam2(log: Any, cfg: Isam2Config) -> float:
+    """Seconds of GTSAM alone: the same factors, pre-built and grouped per update, fed to ISAM2
+    (landmarks inserted at their first factor, as initialised from the batch rule)."""
+    problem = build_problem(log, cfg)
+    fac = FactorFactory(problem)
+    batches: list[tuple[gtsam.NonlinearFactorGraph, gtsam.Values]] = []
+    g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    for f in fac.prior():
+        g.add(f)
+    insert_pose(v, 0, problem.dead_reckoning[0])
+    for key in problem.bias_keys:
+        v.insert(key, float(cfg.bias_prior_mean))
+    seen: set[int] = set()
+    rows_at: dict[int, list[int]] = {}
+    for j, k in enumerate(problem.row_pose):
+        rows_at.setdefault(int(k), []).append(j)
+    meas = problem.log.measurements
+    n = 0
+    for i, k in enumerate(problem.kept):
+        if i > 0:
+            g.add(fac.odometry(i - 1))
+            insert_pose(v, int(k), problem.dead_reckoning[k])
+        for j in rows_at.get(int(k), []):
+            lid = int(meas.landmark_id[problem.rows[j]])
+            if lid not in seen:
+                seen.add(lid)
+                m = problem.landmark_init[lid]
+                v.insert(gtsam.symbol("l", lid), gtsam.Point2(float(m[0]), float(m[1])))
+            g.add(fac.measurement(j))
+        n += 1
+        if n >= cfg.update_every or i == len(problem.kept) - 1:
+            batches.append((g, v))
+            g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
+            n = 0
+    isam = gtsam.ISAM2(isam2_params(cfg))
+    t0 = time.perf_counter()
+    for g, v in batches:
+        isam.update(g, v)
+    for _ in range(cfg.final_iterations):
+        isam.update()
+    isam.calculateEstimate()
+    return time.perf_counter() - t0
+
+
+def _online(est: Estimate) -> Estimate:
+    assert est.online_poses is not None
+    return Estimate(times=est.times, poses=est.online_poses, method="isam2-online")
+
+
+def run(quick: bool) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for name in ("plaza2", "plaza1", "victoria-park-gtsam"):
+        log = load_victoria_gtsam() if name.startswith("victoria") else ds.load(name)
+        opts = CONFIGS[name]
+        every = 1 if name == "plaza2" and not quick else 10
+        scfg = SamConfig(covariances="all" if log.truth is not None else "none", **opts)
+        icfg = Isam2Config(covariances="none", update_every=every, **opts)
+        t0 = time.perf_counter()
+        s = sam(log, scfg)
+        t_sam = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        i = isam2(log, icfg)
+        t_isam = time.perf_counter() - t0
+        scfg_nocov = SamConfig(covariances="none", **opts)
+        t0 = time.perf_counter()
+        sam(log, scfg_nocov)
+        t_sam_nocov = time.perf_counter() - t0
+        b_sam = bare_sam(log, scfg_nocov)
+        b_isam = bare_isam2(log, icfg)
+        d = np.linalg.norm(s.poses[:, :2] - i.poses[:, :2], axis=1)
+        rec: dict[str, Any] = {
+            "config": {k: list(v) if isinstance(v, tuple) else v for k, v in opts.items()},
+            "isam2_update_every": every,
+            "sam_seconds_with_marginals": t_sam,
+            "sam_seconds": t_sam_nocov,
+            "isam2_seconds": t_isam,
+            "bare_gtsam_lm_seconds": b_sam,
+            "bare_gtsam_isam2_seconds": b_isam,
+            "sam_ratio_vs_bare": t_sam_nocov / b_sam,
+            "isam2_ratio_vs_bare": t_isam / b_isam,
+            "isam2_vs_sam_max_pose_diff_m": float(d.max()),
+            "sam_final_error": s.params["final_error"],
+            "isam2_final_error": i.params.get("final_error"),
+            "isam2_failure": i.params.get("failure"),
+            "range_bias_estimate": s.params["range_bias_estimate"],
+            "weak_landmarks": len(s.params["observability"]["weak"]),
+        }
+        if i.params.get("final_error") is not None:
+            rec["final_error_rel_diff"] = (
+                abs(i.params["final_error"] - s.params["final_error"]) / (s.params["final_error"])
+            )
+        if log.truth is not None:
+            ms = evaluate(s, log, alignment="se2")
+            mi = evaluate(i, log, alignment="se2")
+            mo = evaluate(_online(i), log, alignment="se2")
+            rec.update(
+                {
+                    "sam_ate_mean": ms.ate_mean,
+                    "sam_map_mean": ms.map_mean,
+                    "sam_nees_mean": getattr(ms, "nees_mean", None),
+                    "sam_ci_mean": getattr(ms, "ci_mean", None),
+                    "isam2_ate_mean": mi.ate_mean,
+                    "isam2_map_mean": mi.map_mean,
+                    "isam2_online_ate_mean": mo.ate_mean,
+                }
+            )
+        out[name] = rec
+        print(name, json.dumps(rec, default=float), flush=True)
+    return out
+
+
+def main() -> None:
+    quick = "--quick" in sys.argv
+    started = _dt.datetime.now().isoformat(timespec="seconds")
+    res = run(quick)
+    cmd = "/work/venv/bin/python benchmarks/bench_smoothing.py" + (" --quick" if quick else "")
+    doc = {"command": cmd, "date": started, "results": res}
+    outdir = Path(__file__).parent / "results"
+    outdir.mkdir(exist_ok=True)
+    stem = outdir / f"smoothing-{started[:10]}"
+    stem.with_suffix(".json").write_text(json.dumps(doc, indent=2, default=float))
+    lines = [f"# smoothing benchmark\n\ncommand: `{cmd}`  \ndate: {started}\n"]
+    lines.append("| dataset | key | value |\n|---|---|---|")
+    for name, rec in res.items():
+        for k, v in rec.items():
+            lines.append(
+                f"| {name} | {k} | {v:.4g} |" if isinstance(v, float) else f"| {name} | {k} | {v} |"
+            )
+    stem.with_suffix(".md").write_text("\n".join(lines) + "\n")
+
+
+if __name__ == "__main__":
+    main()
