@@ -3,7 +3,7 @@
 ``slamkit datasets``             what data there is, and whether it is here
 ``slamkit methods``              the estimators and their options
 ``slamkit show NAME``            a dataset's summary and a picture of its truth and dead reckoning
-``slamkit convert cmu PATH -o OUT.npz``   a Djugash-layout .mat file (Gesling, UAH, Plaza) to a Log
+``slamkit convert SOURCE PATH... -o OUT.npz``   a recorded dataset (e.g. cmu: a Djugash .mat) to a Log
 ``slamkit run METHOD --dataset NAME``     run an estimator; writes the Estimate and its metrics
 ``slamkit evaluate ESTIMATE --dataset NAME``  score a saved Estimate against a dataset's truth
 
@@ -111,15 +111,19 @@ def cmd_show(args: argparse.Namespace) -> int:
 
 
 def cmd_convert(args: argparse.Namespace) -> int:
-    from slamkit.datasets.cmu import load_cmu
+    from slamkit.datasets.converters import CONVERTERS
 
-    if args.source != "cmu":  # argparse restricts choices; this guards future additions
-        raise SlamkitError(f"unknown source {args.source!r}")
-    log = load_cmu(args.path, name=args.name)
+    conv = CONVERTERS[args.source]
+    if len(args.paths) != len(conv.inputs):
+        raise SlamkitError(
+            f"convert {conv.name} takes {len(conv.inputs)} input(s): {' '.join(conv.inputs)}"
+        )
+    log = conv.run([Path(p) for p in args.paths], args.name)
     written = log.save(args.output)
     s = summarise_log(log)
     print(
-        f"wrote {written}: {s['poses']} poses, {s['measurements']} ranges, {s['landmarks_observed']} beacons"
+        f"wrote {written}: {s['poses']} poses, {s['measurements']} measurements, "
+        f"{s['landmarks_observed']} landmarks observed"
     )
     return 0
 
@@ -240,13 +244,20 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--out", default=None, help="PNG to write (default NAME.png)")
     sp.set_defaults(func=cmd_show)
 
-    sp = sub.add_parser("convert", help="convert a recorded dataset to a Log .npz")
-    sp.add_argument(
-        "source", choices=["cmu"], help="cmu: Djugash-layout .mat (Plaza, Gesling, UAH)"
+    from slamkit.datasets.converters import CONVERTERS
+
+    sp = sub.add_parser(
+        "convert",
+        help="convert a recorded dataset to a Log .npz",
+        epilog="sources: "
+        + "; ".join(
+            f"{c.name} {' '.join(c.inputs)}: {c.description}" for c in CONVERTERS.values()
+        ),
     )
-    sp.add_argument("path", help="input file")
+    sp.add_argument("source", choices=sorted(CONVERTERS), help="the kind of input")
+    sp.add_argument("paths", nargs="+", metavar="PATH", help="input file(s), in the order listed")
     sp.add_argument("-o", "--output", required=True, help="output .npz")
-    sp.add_argument("--name", default=None, help="name of the Log (default: the file's stem)")
+    sp.add_argument("--name", default=None, help="name of the Log (default: from the input)")
     sp.set_defaults(func=cmd_convert)
 
     sp = sub.add_parser("run", help="run an estimator on a dataset")

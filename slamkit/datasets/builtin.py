@@ -75,4 +75,6 @@ register(
     )
 )
 
+from slamkit.datasets import acfr as _acfr  # noqa: E402,F401  (registers victoria-park, carpark)
+from slamkit.datasets import home as _home  # noqa: E402,F401  (registers sim-home)
 from slamkit.datasets import worlds as _worlds  # noqa: E402,F401  (registers sim-*)

@@ -17,3 +17,5 @@ register_method(
 
 from slamkit.experiments import register_filters as _filters  # noqa: E402,F401
 from slamkit.experiments import register_smoothing as _smoothing  # noqa: E402,F401
+from slamkit.experiments import register_topological as _topological  # noqa: E402,F401
+from slamkit.experiments import register_unscented as _unscented  # noqa: E402,F401

@@ -1,0 +1,1 @@
+"""ACFR recorded datasets (Victoria Park, Sydney Car Park): converters and registration."""

@@ -1,0 +1,1 @@
+"""Registration of the topological methods (hmm, dual-hmm)."""

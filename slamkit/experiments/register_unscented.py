@@ -1,0 +1,1 @@
+"""Registration of the unscented filters (ufastslam, iufastslam, hfslam)."""
