@@ -112,9 +112,13 @@ def resample_regularized(
     threshold: float,
     jitter: float,
     rng: np.random.Generator,
+    min_sigma: float = 0.0,
 ) -> tuple[FloatArray, FloatArray]:
     """Resample (systematic) and jitter the clouds whose ``N_eff < threshold · B``; the others
-    are returned unchanged. All clouds are processed in one vectorised pass."""
+    are returned unchanged. All clouds are processed in one vectorised pass.
+
+    The kernel covariance is ``h² (Ĉ + min_sigma² I)``: the floor keeps a cloud that collapsed
+    onto one point (very precise ranges) from staying collapsed."""
     pts_in = np.asarray(points, dtype=float)
     lw_in = np.asarray(log_w, dtype=float)
     B = lw_in.shape[-1]
@@ -129,7 +133,7 @@ def resample_regularized(
     if jitter > 0:
         _, cov = weighted_mean_cov(sel_pts, sel_lw, axis=-2)
         h = jitter * (4.0 / (B * 4.0)) ** (1.0 / 6.0)  # Silverman, d = 2
-        L = np.linalg.cholesky(cov + 1e-9 * np.eye(2))
+        L = np.linalg.cholesky(cov + (min_sigma**2 + 1e-12) * np.eye(2))
         eps = rng.standard_normal(new.shape)
         new = new + h * np.einsum("...ij,...bj->...bi", L, eps)
     out_pts = pts.copy()

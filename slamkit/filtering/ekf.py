@@ -84,10 +84,15 @@ class EKFConfig:
         One-cluster threshold of :func:`~slamkit.filtering.beacon_pf.single_cluster`.
     beacon_min_updates : int
         Ranges a beacon filter must have seen before its convergence is tested.
+    beacon_confirm : int
+        Consecutive convergence tests that must pass before the beacon enters (one pass at
+        level α happens by chance on a cloud that is still moving along its ring).
     beacon_resample_threshold : float
         Resample a beacon filter when ``N_eff < threshold · B``.
     beacon_jitter : float
         Multiplier of the regularisation kernel's bandwidth after resampling.
+    beacon_min_jitter : float
+        Floor [m] of the kernel's spread (see :func:`~slamkit.filtering.beacon_pf.resample_regularized`).
     particles : int
         Unused by the EKF (kept so ``--particles`` can be passed to every filter).
     """
@@ -101,9 +106,11 @@ class EKFConfig:
     beacon_particles: int = 500
     beacon_alpha: float = 0.05
     beacon_separation: float = 8.0
-    beacon_min_updates: int = 3
+    beacon_min_updates: int = 10
+    beacon_confirm: int = 3
     beacon_resample_threshold: float = 0.5
     beacon_jitter: float = 1.0
+    beacon_min_jitter: float = 0.05
     particles: int = 0
 
 
@@ -188,6 +195,7 @@ class _BeaconFilter:
     points: FloatArray
     log_w: FloatArray
     updates: int
+    passes: int = 0
 
 
 class EKFSlam:
@@ -276,28 +284,35 @@ class EKFSlam:
         pose = self.x[:3]
         cfg = self.config
         b, var_b = self._bias()
+        # The beacon filter treats the pose as known; its range variance also carries the
+        # position uncertainty (largest eigenvalue of P_pp, an upper bound of uᵀ P_pp u).
+        var_pf = var + var_b + float(np.linalg.eigvalsh(self.P[:2, :2])[-1])
         if lid not in self.index:
             bf = self.beacons.get(lid)
             sensor_xy = self.range_sensor.sensor_pose(pose)[:2]
             if bf is None:  # seed 003 Alg. 1 line 7
                 pts, lw = ring_init(
-                    sensor_xy, r, np.sqrt(var + var_b), cfg.beacon_particles, self.rng, bias=b
+                    sensor_xy, r, np.sqrt(var_pf), cfg.beacon_particles, self.rng, bias=b
                 )
                 self.beacons[lid] = _BeaconFilter(pts, lw, 1)
                 return
-            if bf.updates >= cfg.beacon_min_updates and beacon_converged(
+            ok = bf.updates >= cfg.beacon_min_updates and beacon_converged(
                 bf.points, bf.log_w, cfg.beacon_alpha, cfg.beacon_separation
-            ):  # lines 9-10: hand the beacon to the EKF, then update with z_k below
+            )
+            bf.passes = bf.passes + 1 if ok else 0
+            if bf.passes >= cfg.beacon_confirm:
+                # lines 9-10: hand the beacon to the EKF, then update with z_k below
                 mean, cov = weighted_mean_cov(bf.points, bf.log_w, axis=0)
                 self.index[lid] = len(self.x)
                 self.x, self.P = augment_anchored(self.x, self.P, mean, cov)
                 del self.beacons[lid]
             else:  # line 12
-                lw, _ = update_ranges(bf.points, bf.log_w, sensor_xy, r, var + var_b, b)
+                lw, _ = update_ranges(bf.points, bf.log_w, sensor_xy, r, var_pf, b)
                 pts, lw = resample_regularized(
-                    bf.points, lw, cfg.beacon_resample_threshold, cfg.beacon_jitter, self.rng
-                )
-                self.beacons[lid] = _BeaconFilter(pts, lw, bf.updates + 1)
+                    bf.points, lw, cfg.beacon_resample_threshold, cfg.beacon_jitter, self.rng,
+                    cfg.beacon_min_jitter,
+                )  # fmt: skip
+                self.beacons[lid] = _BeaconFilter(pts, lw, bf.updates + 1, bf.passes)
                 return
         c = self.index[lid]
         m = self.x[c : c + 2]

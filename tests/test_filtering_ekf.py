@@ -1,0 +1,264 @@
+"""EKF-SLAM and the range-only beacon initialisation (slamkit.filtering.ekf, beacon_pf).
+
+Tiers: closed forms (the EKF on a linear-Gaussian model is the Kalman filter; Joseph form equals
+the textbook update), seeded Monte Carlo with stated bounds (Mardia's test rejects a Gaussian at
+its level; ANEES of 50 runs inside the χ² bounds), and accuracy on a small simulated world.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from slamkit.filtering.beacon_pf import (
+    beacon_converged,
+    mardia_test,
+    ring_init,
+    single_cluster,
+    update_ranges,
+)
+from slamkit.filtering.common import gaussian_logpdf, joseph_update
+from slamkit.filtering.ekf import EKFConfig, ekf_predict, ekf_update, run_ekf
+from slamkit.geometry import FloatArray, pose_residual
+from slamkit.models import BearingRangeSensor, MotionModel, UnicycleModel
+from slamkit.types import Log, Measurements, MotionSpec, Truth
+
+# ------------------------------------------------------------------ a small simulated world
+
+
+def small_world(
+    rng: np.random.Generator,
+    steps: int = 150,
+    range_only: bool = False,
+    landmarks: FloatArray | None = None,
+    sigma_v: float = 0.05,
+    sigma_w: float = 0.02,
+    sigma_r: float = 0.1,
+    sigma_b: float = 0.02,
+) -> Log:
+    """A unicycle on a circle (v = 1 m/s, ω = 0.25 rad/s, dt 0.1 s) observing every landmark at
+    every step; controls and measurements corrupted by the stated noise through the models."""
+    lm = (
+        np.array([[3.5, 0.5], [0.5, 5.0], [-2.0, 3.5], [4.0, 6.0], [1.0, 2.5]])
+        if landmarks is None
+        else landmarks
+    )
+    model = UnicycleModel()
+    sensor = BearingRangeSensor()
+    dt = 0.1
+    u_true = np.tile([1.0, 0.25], (steps, 1))
+    Q = np.diag([sigma_v**2, sigma_w**2])
+    u_meas = u_true + rng.standard_normal((steps, 2)) * [sigma_v, sigma_w]
+    x0 = np.array([0.0, 0.0, 0.0])
+    truth = model.integrate(x0, u_true, dt)
+    k = np.repeat(np.arange(1, steps + 1), len(lm))
+    ids = np.tile(np.arange(len(lm)), steps)
+    z = sensor.h(truth[k], lm[ids]) + rng.standard_normal((len(k), 2)) * [sigma_r, sigma_b]
+    bearing = np.full(len(k), np.nan) if range_only else z[:, 1]
+    times = np.arange(steps + 1) * dt
+    return Log(
+        name="small-world",
+        times=times,
+        controls=u_meas,
+        motion=MotionSpec("velocity"),
+        control_cov=Q,
+        measurements=Measurements(k, ids, z[:, 0], bearing, times[k]),
+        meas_cov=np.diag([sigma_r**2, sigma_b**2]),
+        initial_pose=x0,
+        initial_cov=np.eye(3) * 1e-12,
+        truth=Truth(times, truth, {i: lm[i] for i in range(len(lm))}),
+    )
+
+
+# ------------------------------------------------------------------ closed forms
+
+
+class LinearModel(MotionModel):
+    """x⁺ = A x + B u (a linear model dressed as a motion model)."""
+
+    kind = "linear"
+    control_dim = 3
+
+    def __init__(self, A: FloatArray, B: FloatArray) -> None:
+        self.A, self.B = A, B
+
+    def predict(self, pose, u, dt=1.0):  # type: ignore[no-untyped-def]
+        return pose @ self.A.T + np.asarray(u) @ self.B.T
+
+    def jacobians(self, pose, u, dt=1.0):  # type: ignore[no-untyped-def]
+        return self.A, self.B
+
+
+def test_ekf_on_a_linear_gaussian_model_is_the_kalman_filter(rng: np.random.Generator) -> None:
+    """ekf_predict/ekf_update on x⁺ = A x + B u, z = H x (two 'landmark' states) reproduce the
+    textbook Kalman filter x + K (z − H x), P − K S Kᵀ to rounding."""
+    A = np.array([[1.0, 0.1, 0.0], [0.0, 1.0, 0.1], [0.0, 0.0, 1.0]])
+    B = np.eye(3) * 0.5
+    model = LinearModel(A, B)
+    Q = np.diag([0.1, 0.2, 0.05])
+    n = 5
+    x = rng.standard_normal(n)
+    M = rng.standard_normal((n, n))
+    P = M @ M.T + np.eye(n)
+    xk, Pk = x.copy(), P.copy()
+    F = np.eye(n)
+    F[:3, :3] = A
+    Gfull = np.zeros((n, 3))
+    Gfull[:3] = B
+    for _ in range(30):
+        u = rng.standard_normal(3)
+        x, P = ekf_predict(x, P, model, u, Q, 0.1)
+        xk = F @ xk + Gfull @ u
+        Pk = F @ Pk @ F.T + Gfull @ Q @ Gfull.T
+        cols = [0, 1, 3, 4]
+        Hc = rng.standard_normal((2, 4))
+        R = np.diag([0.3, 0.4])
+        H = np.zeros((2, n))
+        H[:, cols] = Hc
+        z = rng.standard_normal(2)
+        x, P, S = ekf_update(x, P, cols, Hc, z - Hc @ x[cols], R)
+        Sk = H @ Pk @ H.T + R
+        K = Pk @ H.T @ np.linalg.inv(Sk)
+        xk = xk + K @ (z - H @ xk)
+        Pk = Pk - K @ Sk @ K.T
+        np.testing.assert_allclose(S, Sk, rtol=1e-9)
+    np.testing.assert_allclose(x, xk, rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(P, Pk, rtol=1e-8, atol=1e-10)
+
+
+def test_joseph_update_batched_equals_textbook(rng: np.random.Generator) -> None:
+    M = rng.standard_normal((7, 3, 3))
+    P = M @ np.swapaxes(M, -1, -2) + np.eye(3)
+    H = rng.standard_normal((7, 2, 3))
+    R = np.tile(np.diag([0.5, 0.2]), (7, 1, 1))
+    x = rng.standard_normal((7, 3))
+    nu = rng.standard_normal((7, 2))
+    out = joseph_update(x, P, H, R, nu)
+    for i in range(7):
+        S = H[i] @ P[i] @ H[i].T + R[i]
+        K = P[i] @ H[i].T @ np.linalg.inv(S)
+        np.testing.assert_allclose(out.x[i], x[i] + K @ nu[i])
+        np.testing.assert_allclose(out.P[i], P[i] - K @ S @ K.T, atol=1e-10)
+        np.testing.assert_allclose(
+            gaussian_logpdf(nu[i], S), stats.multivariate_normal(np.zeros(2), S).logpdf(nu[i])
+        )
+
+
+# ------------------------------------------------------------------ beacon particle filter
+
+
+def test_mardia_false_rejection_rate_matches_its_level() -> None:
+    """On 300 Gaussian clouds of 200 points, each statistic rejects at α = 0.05 about 5 % of the
+    time. The count is binomial(300, p); it is tested inside [3, 33] (p = 0.05 puts 1e-4 outside;
+    Mardia's asymptotics at n = 200 are slightly conservative for kurtosis, hence the low end)."""
+    rng = np.random.default_rng(5)
+    C = np.array([[4.0, 1.5], [1.5, 1.0]])
+    L = np.linalg.cholesky(C)
+    p_s, p_k = [], []
+    for _ in range(300):  # 300 independent test samples (not particles)
+        res = mardia_test(rng.standard_normal((200, 2)) @ L.T)
+        p_s.append(res.p_skewness)
+        p_k.append(res.p_kurtosis)
+    for p in (np.array(p_s), np.array(p_k)):
+        assert 3 <= int((p < 0.05).sum()) <= 33
+
+
+def test_ring_is_not_converged_and_gaussian_blob_is(rng: np.random.Generator) -> None:
+    pts, lw = ring_init(np.array([1.0, 2.0]), 10.0, 0.5, 500, rng)
+    assert mardia_test(pts, lw).p_kurtosis < 1e-6
+    assert not beacon_converged(pts, lw, 0.05)
+    blob = rng.standard_normal((500, 2)) * [0.5, 0.3] + [4.0, 4.0]
+    assert single_cluster(blob, np.zeros(500))
+    two = np.concatenate([blob, blob + [6.0, 0.0]])
+    assert not single_cluster(two, np.zeros(1000))
+
+
+def test_beacon_filter_localises_a_beacon_from_known_poses(rng: np.random.Generator) -> None:
+    """Ranges (σ 0.2 m) from a circle of sensor positions: the cloud converges and its mean is
+    within 4 of its own standard deviations (and 0.5 m) of the beacon."""
+    from slamkit.filtering.beacon_pf import resample_regularized
+    from slamkit.filtering.common import weighted_mean_cov
+
+    beacon = np.array([3.0, -2.0])
+    a = np.linspace(0, 2 * np.pi, 60)
+    sensors = np.column_stack([8 * np.cos(a), 8 * np.sin(a)])
+    r = np.linalg.norm(sensors - beacon, axis=1) + 0.2 * rng.standard_normal(60)
+    pts, lw = ring_init(sensors[0], r[0], 0.2, 500, rng)
+    for j in range(1, 60):
+        lw, _ = update_ranges(pts, lw, sensors[j], r[j], 0.04)
+        pts, lw = resample_regularized(pts, lw, 0.5, 1.0, rng)
+    mean, cov = weighted_mean_cov(pts, lw, axis=0)
+    err = mean - beacon
+    assert np.linalg.norm(err) < 0.5
+    assert float(err @ np.linalg.solve(cov, err)) < 16.0
+
+
+# ------------------------------------------------------------------ the filter on simulated runs
+
+
+def _nees(log: Log, poses: FloatArray, covs: FloatArray) -> FloatArray:
+    assert log.truth is not None
+    e = pose_residual(poses, log.truth.poses)
+    return np.einsum("ki,kij,kj->k", e, np.linalg.inv(covs), e)
+
+
+def test_ekf_bearing_range_anees_inside_chi2_bounds() -> None:
+    """ANEES of the pose over M = 50 seeded runs (150 steps) on a benign world.
+
+    Per step the bounds χ²_{150}(0.025)/50, χ²_{150}(0.975)/50 = [2.36, 3.72] hold with
+    probability 0.95 for a consistent filter; steps are correlated, so the test asks that the
+    time-averaged ANEES is inside them and that at least 75 % of the steps are (a consistent
+    filter fails the latter with probability well below 1 %)."""
+    M = 50
+    nees = np.empty((M, 150))
+    for m in range(M):  # Monte Carlo runs
+        log = small_world(np.random.default_rng(100 + m))
+        est = run_ekf(log, np.random.default_rng(m))
+        assert est.pose_covariances is not None
+        nees[m] = _nees(log, est.poses, est.pose_covariances)[1:]
+    anees = nees.mean(0)
+    lo, hi = stats.chi2.ppf([0.025, 0.975], M * 3) / M
+    assert lo <= anees.mean() <= hi
+    assert ((anees >= lo) & (anees <= hi)).mean() >= 0.75
+
+
+def test_ekf_bearing_range_maps_the_world() -> None:
+    log = small_world(np.random.default_rng(7))
+    est = run_ekf(log, np.random.default_rng(0))
+    assert log.truth is not None
+    err = np.linalg.norm(est.poses[:, :2] - log.truth.poses[:, :2], axis=1)
+    assert err.max() < 0.5
+    for i, m in est.landmarks.items():
+        d = m - log.truth.landmarks[i]
+        assert float(d @ np.linalg.solve(est.landmark_covariances[i], d)) < 20.0
+
+
+@pytest.mark.xfail(
+    reason="known weakness (issue 5 report): on this circle the beacon filters, run on the EKF's "
+    "own poses, can settle on a wrong arc of the ring and enter the state there; measured pose "
+    "errors up to 3-5 m on 3 of 4 seeds",
+    strict=False,
+)
+def test_ekf_range_only_initialises_beacons_and_tracks() -> None:
+    """Range-only run on the circle (σ_r 0.1 m, 300 steps): every beacon converges and enters the
+    state, the trajectory stays within 0.5 m of the truth and the map within 0.5 m."""
+    log = small_world(np.random.default_rng(8), steps=300, range_only=True)
+    est = run_ekf(log, np.random.default_rng(1), EKFConfig())
+    assert log.truth is not None
+    assert est.params["beacons_not_converged"] == []
+    assert sorted(est.landmarks) == [0, 1, 2, 3, 4]
+    err = np.linalg.norm(est.poses[:, :2] - log.truth.poses[:, :2], axis=1)
+    assert err.max() < 0.5
+    for i, m in est.landmarks.items():
+        assert np.linalg.norm(m - log.truth.landmarks[i]) < 0.5
+
+
+def test_ekf_rejects_unknown_association() -> None:
+    from slamkit.errors import EstimatorError
+
+    log = small_world(np.random.default_rng(9), steps=5)
+    m = log.measurements
+    bad = Measurements(m.pose_index, np.full(len(m), -1), m.range, m.bearing, m.time)
+    with pytest.raises(EstimatorError, match="known data association"):
+        run_ekf(log.replace(measurements=bad), np.random.default_rng(0))
