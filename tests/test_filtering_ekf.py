@@ -170,7 +170,7 @@ def test_ring_is_not_converged_and_gaussian_blob_is(rng: np.random.Generator) ->
     assert not beacon_converged(pts, lw, 0.05)
     blob = rng.standard_normal((500, 2)) * [0.5, 0.3] + [4.0, 4.0]
     assert single_cluster(blob, np.zeros(500))
-    two = np.concatenate([blob, blob + [6.0, 0.0]])
+    two = np.concatenate([blob, blob + np.array([6.0, 0.0])])
     assert not single_cluster(two, np.zeros(1000))
 
 
