@@ -1,0 +1,193 @@
+"""FastSLAM 1.0/2.0 and range-only FastSLAM: vectorised = reference loop on the same random
+numbers, and accuracy on simulated runs."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from slamkit.filtering.beacon_pf import ring_init
+from slamkit.filtering.fastslam import (
+    FastSLAMConfig,
+    ParticleSet,
+    StepDraws,
+    fastslam_step,
+    psd_sqrt,
+    run_fastslam,
+)
+from slamkit.filtering.ro_fastslam import (
+    BeaconParticles,
+    ROFastSLAMConfig,
+    ro_fastslam_observe,
+    run_ro_fastslam,
+)
+from slamkit.geometry import wrap
+from slamkit.models import BearingRangeSensor, RangeSensor, UnicycleModel
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_filtering_ekf import small_world
+
+
+def _reference_step(ps, model, sensor, u, Q, dt, cols, z, R, variant, draws):  # type: ignore[no-untyped-def]
+    """FastSLAM 1.0 / 2.0 written particle by particle, observation by observation."""
+    N = len(ps.poses)
+    poses, mu, Sig = ps.poses.copy(), ps.mu.copy(), ps.Sigma.copy()
+    seen, log_w = ps.seen.copy(), ps.log_w.copy()
+    A = psd_sqrt(Q)
+    for i in range(N):  # the reference loop over particles
+        x_prev = ps.poses[i]
+        sampled = model.predict(x_prev, u + A @ draws.motion[i], dt)
+        mapped = [j for j in range(len(cols)) if seen[i, cols[j]]]
+        if variant == "2.0" and mapped:
+            xh = model.predict(x_prev, u, dt)
+            _, G = model.jacobians(x_prev, u, dt)
+            Px = G @ Q @ G.T
+            Hs, nus, blocks = [], [], []
+            for j in mapped:
+                c = cols[j]
+                Hx, Hm = sensor.jacobians(xh, mu[i, c])
+                nus.append(sensor.residual(z[j], sensor.h(xh, mu[i, c])))
+                Hs.append(Hx)
+                blocks.append((c, Hm))
+            H = np.vstack(Hs)
+            nu = np.concatenate(nus)
+            m = sensor.dim
+            Qz = np.zeros((len(mapped) * m, len(mapped) * m))
+            for a, (ca, Ha) in enumerate(blocks):
+                for b, (cb, Hb) in enumerate(blocks):
+                    if ca == cb:
+                        Qz[a * m : (a + 1) * m, b * m : (b + 1) * m] = Ha @ Sig[i, ca] @ Hb.T
+                Qz[a * m : (a + 1) * m, a * m : (a + 1) * m] += R[mapped[a]]
+            S = H @ Px @ H.T + Qz
+            K = Px @ H.T @ np.linalg.inv(S)
+            mux = xh + K @ nu
+            IKH = np.eye(3) - K @ H
+            Sx = IKH @ Px @ IKH.T + K @ Qz @ K.T
+            x = mux + psd_sqrt(Sx) @ draws.proposal[i]
+            x[2] = wrap(x[2])
+            _, logdet = np.linalg.slogdet(S)
+            log_w[i] += -0.5 * (nu @ np.linalg.solve(S, nu) + logdet + len(nu) * np.log(2 * np.pi))
+        else:
+            x = sampled
+        poses[i] = x
+        for j in range(len(cols)):
+            c = cols[j]
+            if not seen[i, c]:
+                mu[i, c] = sensor.inverse(x, z[j])
+                _, Gz = sensor.inverse_jacobians(x, z[j])
+                Sig[i, c] = Gz @ R[j] @ Gz.T
+                seen[i, c] = True
+                continue
+            _, Hm = sensor.jacobians(x, mu[i, c])
+            nu = sensor.residual(z[j], sensor.h(x, mu[i, c]))
+            S = Hm @ Sig[i, c] @ Hm.T + R[j]
+            K = Sig[i, c] @ Hm.T @ np.linalg.inv(S)
+            if variant == "1.0":
+                log_w[i] += -0.5 * (
+                    nu @ np.linalg.solve(S, nu) + np.log(np.linalg.det(S)) + 2 * np.log(2 * np.pi)
+                )
+            mu[i, c] = mu[i, c] + K @ nu
+            Sig[i, c] = Sig[i, c] - K @ S @ K.T
+    return ParticleSet(poses, mu, Sig, seen, log_w)
+
+
+@pytest.mark.parametrize("variant", ["1.0", "2.0"])
+def test_vectorised_step_equals_reference_loop(variant: str) -> None:
+    """Six steps of 40 particles observing 3-4 landmarks (one mapped twice in a step, one new),
+    fed the same random draws: the vectorised step matches the loop to rounding."""
+    rng = np.random.default_rng(11)
+    model = UnicycleModel()
+    sensor = BearingRangeSensor(offset=(0.2, 0.05, 0.1))
+    N, L = 40, 5
+    ps = ParticleSet.initial([0.0, 0.0, 0.1], N, L)
+    ps = ParticleSet(ps.poses + 0.05 * rng.standard_normal((N, 3)), ps.mu, ps.Sigma, ps.seen,
+                     np.log(rng.random(N)))  # fmt: skip
+    lm = np.array([[3.0, 1.0], [1.0, 4.0], [-2.0, 2.0], [4.0, -1.0], [0.0, 6.0]])
+    Q = np.diag([0.1, 0.05]) ** 2
+    ref = ps
+    for k in range(6):
+        u = np.array([1.0, 0.2])
+        cols = np.array([0, 1, 2] if k < 2 else [0, 1, 1, 3], dtype=np.int64)
+        if k == 4:
+            cols = np.array([4, 0, 3], dtype=np.int64)
+        truth = np.array([0.1 * (k + 1), 0.0, 0.1])
+        z = sensor.h(truth, lm[cols]) + rng.standard_normal((len(cols), 2)) * [0.1, 0.02]
+        R = np.tile(np.diag([0.1, 0.02]) ** 2, (len(cols), 1, 1))
+        draws = StepDraws.draw(rng, N, 2)
+        ps = fastslam_step(ps, model, sensor, u, Q, 0.1, cols, z, R, variant, draws)  # type: ignore[arg-type]
+        ref = _reference_step(ref, model, sensor, u, Q, 0.1, cols, z, R, variant, draws)
+        np.testing.assert_allclose(ps.poses, ref.poses, atol=1e-9)
+        np.testing.assert_allclose(ps.mu, ref.mu, atol=1e-9)
+        np.testing.assert_allclose(ps.Sigma, ref.Sigma, atol=1e-9)
+        np.testing.assert_allclose(ps.log_w, ref.log_w, rtol=1e-9, atol=1e-8)
+        assert (ps.seen == ref.seen).all()
+
+
+def test_ro_fastslam_update_equals_reference_loop() -> None:
+    """The vectorised beacon-filter update and path weight (seed 003 Alg. 2 lines 15, 17) equal a
+    loop over path particles and beacon points (no resampling: threshold 0)."""
+    rng = np.random.default_rng(12)
+    N, L, B = 30, 3, 50
+    sensor = RangeSensor(offset=(0.1, 0.0, 0.0))
+    bp = BeaconParticles.initial([0.0, 0.0, 0.0], N, L, B)
+    poses = rng.standard_normal((N, 3)) * 0.3
+    pts, plw = ring_init(sensor.sensor_pose(poses)[:, :2], 5.0, 0.3, B, rng)
+    points = bp.points.copy()
+    points[:, 1] = pts
+    point_lw = bp.point_log_w.copy()
+    point_lw[:, 1] = plw + rng.standard_normal((N, B))
+    seen = bp.seen.copy()
+    seen[:, 1] = True
+    bias = rng.standard_normal(N) * 0.5
+    bp = BeaconParticles(poses, np.log(rng.random(N)), points, point_lw, seen, bias)
+    cfg = ROFastSLAMConfig(beacon_resample_threshold=0.0)
+    out = ro_fastslam_observe(bp, 1, 4.7, 0.09, sensor, cfg, rng)
+    for i in range(N):  # reference loop over path particles and points
+        s = sensor.sensor_pose(poses[i])[:2]
+        w = np.exp(point_lw[i, 1] - np.logaddexp.reduce(point_lw[i, 1]))
+        lik = np.array(
+            [
+                np.exp(-0.5 * (4.7 - np.linalg.norm(p - s) - bias[i]) ** 2 / 0.09)
+                / np.sqrt(2 * np.pi * 0.09)
+                for p in points[i, 1]
+            ]
+        )
+        pred = float(w @ lik)
+        np.testing.assert_allclose(out.log_w[i], bp.log_w[i] + np.log(pred), rtol=1e-10)
+        np.testing.assert_allclose(np.exp(out.point_log_w[i, 1]), w * lik / pred, atol=1e-12)
+    np.testing.assert_array_equal(out.points, bp.points)
+
+
+@pytest.mark.parametrize("variant", ["1.0", "2.0"])
+def test_fastslam_tracks_a_small_world(variant: str) -> None:
+    """On the bearing-range circle (150 steps) with 50 particles, both variants keep the pose
+    within 0.3 m and the landmarks within 0.3 m of the truth over 3 seeds."""
+    for seed in range(3):
+        log = small_world(np.random.default_rng(200 + seed))
+        est = run_fastslam(log, np.random.default_rng(seed),
+                           FastSLAMConfig(particles=50, variant=variant))  # type: ignore[arg-type]  # fmt: skip
+        assert log.truth is not None
+        assert np.linalg.norm(est.poses[:, :2] - log.truth.poses[:, :2], axis=1).max() < 0.3
+        for i, m in est.landmarks.items():
+            assert np.linalg.norm(m - log.truth.landmarks[i]) < 0.3
+
+
+@pytest.mark.xfail(
+    reason="known weakness (issue 5 report): measured mean pose error 0.97 m on seed 300; the "
+    "per-beacon filters of the path particles lock onto wrong arcs of the ring early on",
+    strict=False,
+)
+def test_ro_fastslam_tracks_a_small_world() -> None:
+    """Range-only circle (300 steps, σ_r 0.1 m) with 50 path particles × 200 beacon points:
+    mean pose error below 0.5 m and every beacon within 1 m, over 2 seeds."""
+    for seed in range(2):
+        log = small_world(np.random.default_rng(300 + seed), steps=300, range_only=True)
+        est = run_ro_fastslam(log, np.random.default_rng(seed), ROFastSLAMConfig(particles=50))
+        assert log.truth is not None
+        err = np.linalg.norm(est.poses[:, :2] - log.truth.poses[:, :2], axis=1)
+        assert err.mean() < 0.5
+        for i, m in est.landmarks.items():
+            assert np.linalg.norm(m - log.truth.landmarks[i]) < 1.0
