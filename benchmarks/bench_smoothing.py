@@ -72,6 +72,7 @@ def bare_isam2(log: Any, cfg: Isam2Config) -> float:
     for key in problem.bias_keys:
         v.insert(key, float(cfg.bias_prior_mean))
     seen: set[int] = set()
+    pending: dict[int, list[int]] = {}
     rows_at: dict[int, list[int]] = {}
     for j, k in enumerate(problem.row_pose):
         rows_at.setdefault(int(k), []).append(j)
@@ -83,11 +84,17 @@ def bare_isam2(log: Any, cfg: Isam2Config) -> float:
             insert_pose(v, int(k), problem.dead_reckoning[k])
         for j in rows_at.get(int(k), []):
             lid = int(meas.landmark_id[problem.rows[j]])
-            if lid not in seen:
+            if lid in seen:
+                g.add(fac.measurement(j))
+                continue
+            wait = pending.setdefault(lid, [])
+            wait.append(j)
+            if len(wait) >= 50:  # enter once well constrained, like isam2() does
                 seen.add(lid)
                 m = problem.landmark_init[lid]
                 v.insert(gtsam.symbol("l", lid), gtsam.Point2(float(m[0]), float(m[1])))
-            g.add(fac.measurement(j))
+                for jj in pending.pop(lid):
+                    g.add(fac.measurement(jj))
         n += 1
         if n >= cfg.update_every or i == len(problem.kept) - 1:
             batches.append((g, v))
