@@ -1,0 +1,741 @@
+"""UFastSLAM (seed 000 §2.3; Kim et al. 2008) and IUFastSLAM (seed 001; Yan et al. 2011),
+vectorised over particles and sigma points.
+
+Every particle carries a pose mean ``x (N, 3)`` and covariance ``P (N, 3, 3)``, landmark means
+``μ (N, L, 2)`` and covariances ``Σ (N, L, 2, 2)``, a seen mask ``(N, L)`` and a log-weight.
+One step:
+
+1. **Prediction** (seed 000 eqs. 21-25): augmented state ``[x; q]`` with covariance
+   ``blockdiag(P, Q)``; ``2n+1`` sigma points (``n = 3 + c``) through ``f(x_i, u + q_i)``; the mean
+   (heading on the circle) and covariance of the transformed points. Between observations the
+   prediction repeats and ``P`` grows ("several prediction steps and one update step compose one
+   modified UKF loop", seed 001 §II.A); a particle whose pose was just sampled has ``P = 0``.
+2. **Proposal** (eqs. 27-29), repeated per observed (already mapped) landmark, each update starting
+   from the previous one's mean and covariance: sigma points of ``N(x, P)``, ``ζ_i = h(x_i, μ)``,
+   ``P_vv = Σ w_c (ζ_i − ẑ)(ζ_i − ẑ)ᵀ + R_v``, ``P_xv``, ``K = P_xv P_vv⁻¹``, ``x += K ν``,
+   ``P −= K P_vv Kᵀ``. By option ``proposal_noise``, the sigma points are drawn either over the
+   pose alone with the landmark at its mean (the paper's literal eq. 27, ``"R"``) or (default,
+   ``"landmark"``) jointly over ``[pose; landmark]`` with covariance ``blockdiag(P, Σ)``, so that
+   ``P_vv`` also holds the landmark's own uncertainty (seed 001 eqs. 18, 23): with ``R`` alone a
+   freshly mapped landmark pulls the pose as if it were known exactly (FastSLAM 2.0 uses the same
+   ``Q_z = R + H_m Σ H_mᵀ``). The sigma points of each update are drawn from the current
+   ``(x, P)``; for the first update the paper reuses the propagated points, which have the same
+   mean and covariance.
+3. **Sampling** (eq. 30): ``x ~ N(x, P)``, then ``P = 0``.
+4. **Weight** (eq. 37 / seed 001 eqs. 22-23): ``w ∝ Π_j N(ν_j; 0, L_j)`` with
+   ``L_j = P_xvᵀ P⁻¹ P_xv + P_zz`` — computed as ``P_vv`` above, i.e.
+   ``Σ w_c (ζ_i − ẑ)(ζ_i − ẑ)ᵀ`` (which equals ``P_xvᵀ P⁻¹ P_xv`` for a linear ``h`` and needs no
+   inverse of a possibly singular ``P``) plus the landmark-marginalised ``P_zz``. The sequential
+   product is the chain rule ``p(z_1 … z_J | x_{t−1}) = Π_j p(z_j | z_<j)``; for a linear-Gaussian
+   model it equals the ratio ``p(z|x) p(x|x_{t−1}, u) / q(x)`` of eq. 37 at any sampled ``x``.
+5. **Landmark update** (eqs. 31-35) at the sampled pose, batched over the step's landmarks.
+6. **Landmark initialisation** (eq. 36): sigma points of ``N(z, R)`` through the inverse model.
+7. **Resampling** when ``N_eff < resample_threshold · N``.
+
+**IUFastSLAM** (seed 001 eqs. 24-30, restated in DESIGN §4): the path and landmark updates are
+iterated like an iterated EKF. From ``x_0 = x_{t|t−1}``: sigma points around ``x_i`` with covariance
+``P_{t|t−1}``, ``n̂``, ``P_xn``, ``P_nn``; ``K = P_xn (P_nn + R)⁻¹``;
+``x_{i+1} = x_{t|t−1} + K (z − n̂ − P_xnᵀ P_{t|t−1}⁻¹ (x_{t|t−1} − x_i))``; after the last iteration
+``P = P_{t|t−1} − K (P_nn + R) Kᵀ``. One iteration is the UKF. ``P_{t|t−1}⁻¹`` is the
+pseudo-inverse (``P`` can be singular). The landmark update is iterated the same way (seed 001 eq.
+30). The weight uses the first iteration's innovation (the marginal likelihood at the prior mean).
+
+References
+----------
+C. Kim, R. Sakthivel, W. K. Chung, "Unscented FastSLAM: a robust and efficient solution to the
+SLAM problem", IEEE T-RO 24(4), 2008.
+X. Yan, C. Zhao, J. Xiao, "A novel FastSLAM algorithm based on iterated unscented Kalman filter",
+ROBIO 2011.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from slamkit.errors import EstimatorError
+from slamkit.filtering.common import LOG_2PI, noise_overrides, symmetrize
+from slamkit.filtering.resampling import (
+    ResamplingScheme,
+    effective_sample_size,
+    normalize_log_weights,
+    resample,
+)
+from slamkit.filtering.unscented import (
+    SigmaWeights,
+    SqrtMethod,
+    matrix_sqrt,
+    sigma_weights,
+    unscented_mean,
+)
+from slamkit.geometry import FloatArray, circular_mean, wrap
+from slamkit.models import BearingRangeSensor, MotionModel, motion_model
+from slamkit.models.sensors import SensorModel
+from slamkit.types import Estimate, Log
+
+__all__ = [
+    "Iterate",
+    "ProposalNoise",
+    "UFastSLAMConfig",
+    "UParticles",
+    "UnscentedSet",
+    "init_landmarks",
+    "landmark_update",
+    "pose_mean_cov",
+    "pose_update",
+    "predict",
+    "run_ufastslam",
+    "sample_poses",
+    "ufastslam_step",
+]
+
+ProposalNoise = Literal["landmark", "R"]
+Iterate = Literal["both", "path", "landmark"]
+
+
+@dataclass(frozen=True)
+class UFastSLAMConfig:
+    """Options of :func:`run_ufastslam`.
+
+    particles : int
+        Number of path particles ``N`` (``--particles``).
+    iterations : int
+        IUKF iterations of the updates (1 = UFastSLAM; IUFastSLAM uses 3, seed 001 §III.A).
+    iterate : {"both", "path", "landmark"}
+        Which updates are iterated when ``iterations > 1`` (seed 001 §IV.C allows either).
+    alpha, beta, kappa : float
+        Scaled-UT parameters (seed 000 eq. 26); the defaults α = 1, β = 2, κ = 0 keep every
+        covariance weight positive.
+    sqrt_method : {"clip", "cholesky"}
+        Square root of the covariances (see :func:`~slamkit.filtering.unscented.matrix_sqrt`):
+        ``"cholesky"`` raises on a matrix that is not positive definite, naming the particle and
+        the step; ``"clip"`` (default) clips its eigenvalues at zero.
+    proposal_noise : {"landmark", "R"}
+        The measurement covariance in the proposal (see the module docstring).
+    resampling, resample_threshold
+        Scheme, and resample when ``N_eff < resample_threshold · N``.
+    control_sigmas, range_sigma, bearing_sigma : optional
+        Override the log's Q and R.
+    meas_cov_scale : float
+        Multiply R by this factor (misspecified-noise experiments).
+    """
+
+    particles: int = 100
+    iterations: int = 1
+    iterate: Iterate = "both"
+    alpha: float = 1.0
+    beta: float = 2.0
+    kappa: float = 0.0
+    sqrt_method: SqrtMethod = "clip"
+    proposal_noise: ProposalNoise = "landmark"
+    resampling: ResamplingScheme = "systematic"
+    resample_threshold: float = 0.5
+    control_sigmas: tuple[float, ...] | None = None
+    range_sigma: float | None = None
+    bearing_sigma: float | None = None
+    meas_cov_scale: float = 1.0
+
+
+@dataclass(frozen=True)
+class UParticles:
+    """The particle state (leading particle axis ``N``; ``L`` landmark slots)."""
+
+    x: FloatArray  # (N, 3) pose means
+    P: FloatArray  # (N, 3, 3) pose covariances (0 right after sampling)
+    mu: FloatArray  # (N, L, 2)
+    Sigma: FloatArray  # (N, L, 2, 2)
+    seen: np.ndarray  # (N, L) bool
+    log_w: FloatArray  # (N,)
+
+    @classmethod
+    def initial(
+        cls, pose: ArrayLike, n: int, n_landmarks: int, P0: ArrayLike | None = None
+    ) -> UParticles:
+        P = np.zeros((3, 3)) if P0 is None else np.asarray(P0, dtype=float)
+        return cls(
+            np.tile(np.asarray(pose, dtype=float), (n, 1)),
+            np.tile(P, (n, 1, 1)),
+            np.zeros((n, n_landmarks, 2)),
+            np.tile(np.eye(2), (n, n_landmarks, 1, 1)),
+            np.zeros((n, n_landmarks), dtype=bool),
+            np.full(n, -np.log(n)),
+        )
+
+    def take(self, idx: np.ndarray) -> UParticles:
+        """The particles ``idx`` (resampling), with equal weights."""
+        n = len(idx)
+        return UParticles(self.x[idx], self.P[idx], self.mu[idx], self.Sigma[idx],
+                          self.seen[idx], np.full(n, -np.log(n)))  # fmt: skip
+
+    def grow(self, extra: int) -> UParticles:
+        """Add ``extra`` empty landmark slots."""
+        N = len(self.x)
+        return replace(
+            self,
+            mu=np.concatenate([self.mu, np.zeros((N, extra, 2))], 1),
+            Sigma=np.concatenate([self.Sigma, np.tile(np.eye(2), (N, extra, 1, 1))], 1),
+            seen=np.concatenate([self.seen, np.zeros((N, extra), bool)], 1),
+        )
+
+
+@dataclass(frozen=True)
+class UnscentedSet:
+    """The sigma-point weights a filter needs: augmented prediction, pose, landmark/measurement."""
+
+    aug: SigmaWeights
+    pose: SigmaWeights
+    joint: SigmaWeights
+    lm: SigmaWeights
+    method: SqrtMethod = "clip"
+
+    @classmethod
+    def create(
+        cls, c: int, alpha: float, beta: float, kappa: float, method: SqrtMethod
+    ) -> UnscentedSet:
+        return cls(
+            sigma_weights(3 + c, alpha, beta, kappa),
+            sigma_weights(3, alpha, beta, kappa),
+            sigma_weights(5, alpha, beta, kappa),
+            sigma_weights(2, alpha, beta, kappa),
+            method,
+        )
+
+
+# ----------------------------------------------------------------------------- small helpers
+
+
+def _wsum_outer(w: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    """``Σ_s w_s a_s b_sᵀ`` over the sigma axis (second to last): ``(..., S, p), (..., S, q)``."""
+    return np.swapaxes(a * w[:, None], -1, -2) @ b
+
+
+def _inv_small(S: FloatArray) -> FloatArray:
+    """Inverse of ``(..., m, m)`` with m ≤ 2 in closed form (else ``np.linalg.inv``)."""
+    m = S.shape[-1]
+    if m == 1:
+        return 1.0 / S
+    if m == 2:
+        a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
+        det = a * d - b * c
+        out = np.empty_like(S)
+        out[..., 0, 0], out[..., 0, 1] = d / det, -b / det
+        out[..., 1, 0], out[..., 1, 1] = -c / det, a / det
+        return out
+    return np.linalg.inv(S)
+
+
+def _logpdf(nu: FloatArray, S: FloatArray, Sinv: FloatArray) -> FloatArray:
+    """``log N(ν; 0, S)`` with ``S⁻¹`` given (m ≤ 2)."""
+    m = nu.shape[-1]
+    q = np.einsum("...i,...ij,...j->...", nu, Sinv, nu)
+    det = S[..., 0, 0] if m == 1 else S[..., 0, 0] * S[..., 1, 1] - S[..., 0, 1] * S[..., 1, 0]
+    return -0.5 * (q + np.log(det) + m * LOG_2PI)
+
+
+def _zdims(sensor: SensorModel) -> tuple[int, ...]:
+    return (1,) if isinstance(sensor, BearingRangeSensor) else ()
+
+
+def _z_stats(
+    Z: FloatArray, w: SigmaWeights, sensor: SensorModel
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Mean ``ẑ``, residuals ``ζ_i − ẑ`` and covariance of predicted measurements ``(…, S, m)``."""
+    zhat = unscented_mean(Z, w.wm, _zdims(sensor))
+    dZ = sensor.residual(Z, zhat[..., None, :])
+    return zhat, dZ, _wsum_outer(w.wc, dZ, dZ)
+
+
+# ----------------------------------------------------------------------------- pure core
+
+
+def predict(
+    st: UParticles,
+    model: MotionModel,
+    u: ArrayLike,
+    Q_root: FloatArray,
+    dt: float,
+    us: UnscentedSet,
+) -> UParticles:
+    """Augmented-state UKF prediction of every particle's pose (seed 000 eqs. 21-25).
+
+    ``Q_root (c, c)`` is a square root of the control noise Q; the augmented root is
+    ``blockdiag(√P, √Q)`` (a zero ``P`` gives a zero block).
+    """
+    N = len(st.x)
+    c = Q_root.shape[-1]
+    w = us.aug
+    root = np.zeros((N, 3 + c, 3 + c))
+    if st.P.any():
+        root[:, :3, :3] = matrix_sqrt(st.P, us.method, "UFastSLAM prediction: pose covariance")
+    root[:, 3:, 3:] = Q_root
+    cols = w.gamma * np.swapaxes(root, -1, -2)  # (N, n, n)
+    xa = np.concatenate([st.x, np.zeros((N, c))], 1)[:, None, :]
+    X = np.concatenate([xa, xa + cols, xa - cols], 1)  # (N, 2n+1, n): eq. 22
+    Xp = model.predict(X[..., :3], np.asarray(u, dtype=float) + X[..., 3:], dt)  # eq. 24
+    x = unscented_mean(Xp, w.wm, (2,))  # eq. 25
+    d = Xp - x[:, None, :]
+    d[..., 2] = wrap(d[..., 2])
+    return replace(st, x=x, P=symmetrize(_wsum_outer(w.wc, d, d)))
+
+
+def pose_update(
+    x: FloatArray,
+    P: FloatArray,
+    mu: FloatArray,
+    R: FloatArray,
+    z: FloatArray,
+    sensor: SensorModel,
+    us: UnscentedSet,
+    iterations: int = 1,
+    lm_root: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """One (iterated) UKF update of pose means ``x (N, 3)``, covariances ``P (N, 3, 3)`` by one
+    observation ``z (m,)`` of landmarks at ``mu (N, 2)`` with measurement covariance ``R (m, m)``
+    (seed 000 eqs. 27-29; seed 001 eqs. 24-29 when ``iterations > 1``).
+
+    With ``lm_root (N, 2, 2)``, a square root of the landmark covariance Σ, the sigma points are
+    drawn jointly over ``[pose; landmark]`` with covariance ``blockdiag(P, Σ)`` (``n = 5``), so
+    ``P_vv`` holds the landmark's uncertainty as well (``proposal_noise="landmark"``, seed 001
+    eq. 23); without it, over the pose alone with the landmark at its mean (``"R"``).
+
+    Returns ``(x⁺, P⁺, log N(ν_0; 0, P_vv,0))``, the last being the weight factor (eq. 37).
+    """
+    N = len(x)
+    A = matrix_sqrt(P, us.method, "UFastSLAM proposal: pose covariance")
+    if lm_root is None:
+        w = us.pose
+        cols = w.gamma * np.swapaxes(A, -1, -2)  # (N, 3, 3)
+        cols_m = np.zeros((N, 3, 2))
+    else:
+        w = us.joint
+        cols = np.zeros((N, 5, 3))
+        cols_m = np.zeros((N, 5, 2))
+        cols[:, :3] = w.gamma * np.swapaxes(A, -1, -2)
+        cols_m[:, 3:] = w.gamma * np.swapaxes(lm_root, -1, -2)
+    m0 = mu[:, None, :]
+    M = np.concatenate([m0, m0 + cols_m, m0 - cols_m], 1)
+    dX = np.concatenate([np.zeros((N, 1, 3)), cols, -cols], 1)
+    Pinv = np.linalg.pinv(P, hermitian=True) if iterations > 1 else None
+    xi = x
+    logw = np.zeros(N)
+    for it in range(iterations):  # IUKF iterations (a few), not a loop over particles
+        X = xi[:, None, :] + dX  # eq. 22 around x_i
+        zhat, dZ, Pzz = _z_stats(sensor.h(X, M), w, sensor)  # eq. 27
+        Pxz = _wsum_outer(w.wc, dX, dZ)  # eq. 28
+        Pvv = Pzz + R
+        Pvv_inv = _inv_small(Pvv)
+        K = Pxz @ Pvv_inv
+        nu = sensor.residual(z, zhat)
+        if it == 0:
+            logw = _logpdf(nu, Pvv, Pvv_inv)
+            xi = x + (K @ nu[..., None])[..., 0]  # eq. 29
+        else:  # seed 001 eq. 29 / DESIGN §4
+            dx = x - xi
+            dx[:, 2] = wrap(dx[:, 2])
+            corr = np.swapaxes(Pxz, -1, -2) @ (Pinv @ dx[..., None])  # type: ignore[operator]
+            xi = x + (K @ (nu[..., None] - corr))[..., 0]
+    xi = xi.copy()
+    xi[:, 2] = wrap(xi[:, 2])
+    P_new = symmetrize(P - K @ Pvv @ np.swapaxes(K, -1, -2))
+    return xi, P_new, logw
+
+
+def sample_poses(x: FloatArray, P: FloatArray, normal: FloatArray, us: UnscentedSet) -> FloatArray:
+    """Draw ``x ~ N(x, P)`` from standard normals ``(N, 3)`` (eq. 30)."""
+    A = matrix_sqrt(P, us.method, "UFastSLAM sampling: pose covariance")
+    out = x + (A @ normal[..., None])[..., 0]
+    out[:, 2] = wrap(out[:, 2])
+    return out
+
+
+def landmark_update(
+    x: FloatArray,
+    mu: FloatArray,
+    Sigma: FloatArray,
+    z: FloatArray,
+    R: FloatArray,
+    sensor: SensorModel,
+    us: UnscentedSet,
+    iterations: int = 1,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """(Iterated) UKF update of landmarks ``N(μ, Σ)`` ``(N, J, 2)`` seen from poses ``x (N, 3)``
+    by measurements ``z (J, m)`` with covariance ``R (J, m, m)`` (seed 000 eqs. 31-35; seed 001
+    eq. 30). Returns ``(μ⁺, Σ⁺, ν, S)``, the innovation and its covariance at the prior mean."""
+    w = us.lm
+    cols = w.gamma * np.swapaxes(matrix_sqrt(Sigma, us.method, "landmark covariance"), -1, -2)
+    pose = x[:, None, None, :]
+    Sinv_prior = _inv_small(Sigma) if iterations > 1 else None
+    mi = mu
+    nu0 = S0 = None
+    for it in range(iterations):
+        m0 = mi[..., None, :]
+        chi = np.concatenate([m0, m0 + cols, m0 - cols], -2)  # eq. 31: (N, J, 5, 2)
+        zhat, dZ, Pzz = _z_stats(sensor.h(pose, chi), w, sensor)  # eq. 32
+        dM = np.concatenate([np.zeros_like(m0), cols, -cols], -2)
+        Pmz = _wsum_outer(w.wc, dM, dZ)  # eq. 33
+        S = Pzz + R[None]
+        S_inv = _inv_small(S)
+        K = Pmz @ S_inv
+        nu = sensor.residual(z[None], zhat)
+        if it == 0:
+            nu0, S0 = nu, S
+            mi = mu + (K @ nu[..., None])[..., 0]  # eq. 34
+        else:  # seed 001 eq. 30
+            corr = np.swapaxes(Pmz, -1, -2) @ (Sinv_prior @ (mu - mi)[..., None])  # type: ignore[operator]
+            mi = mu + (K @ (nu[..., None] - corr))[..., 0]
+    Sig_new = symmetrize(Sigma - K @ S @ np.swapaxes(K, -1, -2))  # eq. 35
+    assert nu0 is not None and S0 is not None
+    return mi, Sig_new, nu0, S0
+
+
+def init_landmarks(
+    x: FloatArray, z: FloatArray, R: FloatArray, sensor: BearingRangeSensor, us: UnscentedSet
+) -> tuple[FloatArray, FloatArray]:
+    """Landmarks from measurements ``z (J, 2)``, ``R (J, 2, 2)`` at poses ``x (N, 3)`` through the
+    inverse model (seed 000 eq. 36): means and covariances ``(N, J, 2)``, ``(N, J, 2, 2)``."""
+    w = us.lm
+    cols = w.gamma * np.swapaxes(matrix_sqrt(R, us.method, "measurement covariance R"), -1, -2)
+    z0 = z[:, None, :]
+    psi = np.concatenate([z0, z0 + cols, z0 - cols], 1)  # (J, 5, 2)
+    M = sensor.inverse(x[:, None, None, :], psi[None])  # (N, J, 5, 2)
+    mean = np.einsum("s,...sd->...d", w.wm, M)
+    d = M - mean[..., None, :]
+    return mean, symmetrize(_wsum_outer(w.wc, d, d))
+
+
+def _unique_batches(cols: np.ndarray) -> list[np.ndarray]:
+    """Split row indices into consecutive batches in which no landmark repeats."""
+    batches: list[list[int]] = [[]]
+    used: set[int] = set()
+    for i, c in enumerate(cols.tolist()):
+        if c in used:
+            batches.append([])
+            used = set()
+        batches[-1].append(i)
+        used.add(c)
+    return [np.asarray(b, dtype=np.int64) for b in batches if b]
+
+
+@dataclass(frozen=True)
+class StepInnovations:
+    """What the landmark updates of one step saw, per batch: slots, rows, ``ν (N, J, m)``,
+    ``S (N, J, m, m)`` and which particles had each landmark ``(N, J)``."""
+
+    rows: list[np.ndarray] = field(default_factory=list)
+    nu: list[FloatArray] = field(default_factory=list)
+    S: list[FloatArray] = field(default_factory=list)
+    had: list[np.ndarray] = field(default_factory=list)
+
+
+def proposal(
+    st: UParticles,
+    cols: np.ndarray,
+    z: FloatArray,
+    R: FloatArray,
+    sensor: SensorModel,
+    us: UnscentedSet,
+    iterations: int,
+    proposal_noise: ProposalNoise,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Sequential UKF pose updates over the step's observations of mapped landmarks (eqs.
+    27-29, "repeated per observed landmark"). Returns ``(x, P, Δ log w)``."""
+    x, P = st.x, st.P
+    dlogw = np.zeros(len(x))
+    roots = None
+    if proposal_noise == "landmark":  # Σ does not change during the proposal: roots once
+        roots = matrix_sqrt(st.Sigma[:, cols], us.method, "landmark covariance")
+    for j, c in enumerate(cols.tolist()):  # the observations of one step, in order
+        has = st.seen[:, c]
+        if not has.any():
+            continue
+        lm_root = None if roots is None else roots[:, j]
+        xn, Pn, lw = pose_update(x, P, st.mu[:, c], R[j], z[j], sensor, us, iterations, lm_root)
+        x = np.where(has[:, None], xn, x)
+        P = np.where(has[:, None, None], Pn, P)
+        dlogw = dlogw + np.where(has, lw, 0.0)
+    return x, P, dlogw
+
+
+def observe_landmarks(
+    st: UParticles,
+    cols: np.ndarray,
+    z: FloatArray,
+    R: FloatArray,
+    sensor: SensorModel,
+    us: UnscentedSet,
+    iterations: int,
+) -> tuple[UParticles, StepInnovations]:
+    """Update the mapped landmarks observed (eqs. 31-35) and initialise the new ones (eq. 36) at
+    the particles' (sampled) poses ``st.x``, in batches of distinct landmarks."""
+    inn = StepInnovations()
+    for b in _unique_batches(cols):
+        c, zb, Rb = cols[b], z[b], R[b]
+        had = st.seen[:, c]  # (N, J)
+        mu, Sig = st.mu.copy(), st.Sigma.copy()
+        if had.any():
+            m_new, S_new, nu, S = landmark_update(
+                st.x, st.mu[:, c], st.Sigma[:, c], zb, Rb, sensor, us, iterations
+            )
+            mu[:, c] = np.where(had[..., None], m_new, st.mu[:, c])
+            Sig[:, c] = np.where(had[..., None, None], S_new, st.Sigma[:, c])
+            inn.rows.append(b)
+            inn.nu.append(nu)
+            inn.S.append(S)
+            inn.had.append(had)
+        seen = st.seen
+        if isinstance(sensor, BearingRangeSensor) and not had.all():
+            m0, S0 = init_landmarks(st.x, zb, Rb, sensor, us)
+            mu[:, c] = np.where(had[..., None], mu[:, c], m0)
+            Sig[:, c] = np.where(had[..., None, None], Sig[:, c], S0)
+            seen = st.seen.copy()
+            seen[:, c] = True
+        st = replace(st, mu=mu, Sigma=Sig, seen=seen)
+    return st, inn
+
+
+def ufastslam_step(
+    st: UParticles,
+    model: MotionModel,
+    sensor: SensorModel,
+    u: ArrayLike,
+    Q_root: FloatArray,
+    dt: float,
+    cols: np.ndarray,
+    z: FloatArray,
+    R: FloatArray,
+    us: UnscentedSet,
+    normal: FloatArray,
+    iterations_path: int = 1,
+    iterations_landmark: int = 1,
+    proposal_noise: ProposalNoise = "landmark",
+) -> UParticles:
+    """One UFastSLAM/IUFastSLAM step without resampling: predict; with observations, propose,
+    sample (``normal (N, 3)`` standard normals), weight and update the map."""
+    st = predict(st, model, u, Q_root, dt, us)
+    if len(cols) == 0:
+        return st
+    x, P, dlogw = proposal(st, cols, z, R, sensor, us, iterations_path, proposal_noise)
+    xs = sample_poses(x, P, normal, us)
+    st = replace(st, x=xs, P=np.zeros_like(P), log_w=st.log_w + dlogw)
+    st, _ = observe_landmarks(st, cols, z, R, sensor, us, iterations_landmark)
+    return st
+
+
+def pose_mean_cov(st: UParticles) -> tuple[FloatArray, FloatArray]:
+    """Weighted mean pose (heading circular) and the mixture covariance
+    ``Σ w_i (P_i + (x_i − x̄)(x_i − x̄)ᵀ)``."""
+    lw = normalize_log_weights(st.log_w)
+    w = np.exp(lw)
+    mean = np.empty(3)
+    mean[:2] = w @ st.x[:, :2]
+    mean[2] = circular_mean(st.x[:, 2], w)
+    d = st.x - mean
+    d[:, 2] = wrap(d[:, 2])
+    cov = (w[:, None] * d).T @ d + np.einsum("n,nij->ij", w, st.P)
+    return mean, symmetrize(cov)
+
+
+def landmark_mean_cov(st: UParticles) -> tuple[FloatArray, FloatArray, np.ndarray]:
+    """Weighted landmark means ``(L, 2)``, mixture covariances ``(L, 2, 2)``, seen by any."""
+    w = np.exp(normalize_log_weights(st.log_w))
+    mean = np.einsum("n,nlk->lk", w, st.mu)
+    d = st.mu - mean[None]
+    cov = np.einsum("n,nlij->lij", w, st.Sigma) + np.einsum("n,nli,nlj->lij", w, d, d)
+    return mean, symmetrize(cov), np.asarray(st.seen.any(0))
+
+
+# ----------------------------------------------------------------------------- runner
+
+
+StepFn = Callable[
+    ["UFastSLAMRunner", ArrayLike, FloatArray, float, np.ndarray, FloatArray, FloatArray],
+    UParticles,
+]
+
+
+@dataclass
+class UFastSLAMRunner:
+    """Online UFastSLAM/IUFastSLAM: :meth:`step` per control with the measurements at the new
+    pose. Subclasses (Hf SLAM) override :meth:`update`."""
+
+    motion: MotionModel
+    sensor: SensorModel
+    config: UFastSLAMConfig
+    rng: np.random.Generator
+    particles: UParticles
+    us: UnscentedSet
+    index: dict[int, int] = field(default_factory=dict)
+    resample_count: int = 0
+    k: int = 0
+
+    @classmethod
+    def create(
+        cls,
+        motion: MotionModel,
+        sensor: SensorModel,
+        x0: ArrayLike,
+        config: UFastSLAMConfig,
+        rng: np.random.Generator,
+        landmark_ids: list[int] | None = None,
+        P0: ArrayLike | None = None,
+    ) -> UFastSLAMRunner:
+        if config.particles < 1:
+            raise EstimatorError(f"UFastSLAM needs at least one particle, got {config.particles}")
+        if config.iterations < 1:
+            raise EstimatorError(f"UFastSLAM: iterations must be ≥ 1, got {config.iterations}")
+        ids = list(landmark_ids or [])
+        st = UParticles.initial(x0, config.particles, max(len(ids), 1), P0)
+        us = UnscentedSet.create(
+            motion.control_dim, config.alpha, config.beta, config.kappa, config.sqrt_method
+        )
+        return cls(motion, sensor, config, rng, st, us, {lid: i for i, lid in enumerate(ids)})
+
+    @property
+    def iterations_path(self) -> int:
+        c = self.config
+        return c.iterations if c.iterate in ("both", "path") else 1
+
+    @property
+    def iterations_landmark(self) -> int:
+        c = self.config
+        return c.iterations if c.iterate in ("both", "landmark") else 1
+
+    def slot(self, lid: int) -> int:
+        if lid < 0:
+            raise EstimatorError(
+                "UFastSLAM needs known data association; got landmark id -1 at step "
+                f"{self.k} (unknown association is not supported)"
+            )
+        if lid not in self.index:
+            L = self.particles.mu.shape[1]
+            if len(self.index) >= L:
+                self.particles = self.particles.grow(L)
+            self.index[lid] = len(self.index)
+        return self.index[lid]
+
+    def update(
+        self, u: ArrayLike, Q_root: FloatArray, dt: float, cols: np.ndarray, z: FloatArray,
+        R: FloatArray,
+    ) -> UParticles:  # fmt: skip
+        """The filter's step without resampling (UFastSLAM; Hf SLAM overrides)."""
+        normal = self.rng.standard_normal((len(self.particles.x), 3))
+        return ufastslam_step(
+            self.particles, self.motion, self.sensor, u, Q_root, dt, cols, z, R, self.us,
+            normal, self.iterations_path, self.iterations_landmark, self.config.proposal_noise,
+        )  # fmt: skip
+
+    def step(
+        self, u: ArrayLike, Q_root: FloatArray, dt: float, ids: ArrayLike, z: FloatArray,
+        R: FloatArray,
+    ) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+        """Predict, update with ``z (J, m)`` of landmarks ``ids`` and resample if needed; returns
+        the pose estimate (weighted mean, covariance) before resampling."""
+        self.k += 1
+        ids = np.asarray(ids, dtype=np.int64)
+        cols = np.array([self.slot(int(i)) for i in ids], dtype=np.int64)
+        try:
+            self.particles = self.update(u, Q_root, dt, cols, z, R)
+        except EstimatorError as exc:
+            raise EstimatorError(f"{type(self).__name__} at step {self.k}: {exc}") from None
+        return self.finish(resample_now=len(cols) > 0)
+
+    def finish(self, resample_now: bool = True) -> tuple[FloatArray, FloatArray]:
+        """Normalise the weights, read out the pose, resample if ``N_eff`` is low (only after an
+        observation: between observations the particles carry their predicted ``P``)."""
+        st = replace(self.particles, log_w=normalize_log_weights(self.particles.log_w))
+        mean, cov = pose_mean_cov(st)
+        n = len(st.x)
+        if resample_now and effective_sample_size(st.log_w) < self.config.resample_threshold * n:
+            st = st.take(resample(self.config.resampling, np.exp(st.log_w), self.rng))
+            self.resample_count += 1
+        self.particles = st
+        return mean, cov
+
+
+def prepare(
+    log: Log, config: UFastSLAMConfig
+) -> tuple[SensorModel, FloatArray, FloatArray, FloatArray]:
+    """Sensor, square roots of Q per step ``(K, c, c)``, measurements ``(M, m)`` and R
+    ``(M, m, m)`` of a log with the config's overrides."""
+    Q, R = noise_overrides(log, config.control_sigmas, config.range_sigma, config.bearing_sigma)
+    R = R * config.meas_cov_scale
+    meas = log.measurements
+    ro = meas.range_only
+    if len(meas) and ro.any() and not ro.all():
+        raise EstimatorError(
+            f"UFastSLAM on '{log.name}': mixed range-only and bearing-range measurements are "
+            "not supported"
+        )
+    if len(meas) and ro.all():
+        raise EstimatorError(
+            f"UFastSLAM on '{log.name}': range-only measurements need a landmark initialiser "
+            "(eq. 36 inverts a bearing-range model); not supported yet"
+        )
+    sensor: SensorModel = BearingRangeSensor(log.sensor_offset)
+    zall = np.column_stack([meas.range, meas.bearing])
+    # Q is one matrix per step; take roots only of the distinct ones.
+    if (Q[:1] == Q).all():
+        Qr = np.broadcast_to(matrix_sqrt(Q[0], config.sqrt_method, "control noise Q"), Q.shape)
+    else:
+        Qr = matrix_sqrt(Q, config.sqrt_method, "control noise Q")
+    return sensor, Qr, zall, R
+
+
+def run_filter(
+    log: Log,
+    runner: UFastSLAMRunner,
+    zall: FloatArray,
+    R: FloatArray,
+    Q_root: FloatArray,
+    method: str,
+    params: dict[str, object],
+) -> Estimate:
+    """Run an unscented filter over a whole log and package the :class:`Estimate`."""
+    meas = log.measurements
+    n = log.num_poses
+    poses = np.empty((n, 3))
+    covs = np.empty((n, 3, 3))
+    secs = np.empty(n - 1)
+    dt = log.dt
+    sl = meas.at_pose(0)
+    if sl.stop > sl.start:  # map the landmarks seen at pose 0 from the initial particles
+        cols = np.array([runner.slot(int(i)) for i in meas.landmark_id[sl]], dtype=np.int64)
+        st, _ = observe_landmarks(runner.particles, cols, zall[sl], R[sl], runner.sensor,
+                                  runner.us, runner.iterations_landmark)  # fmt: skip
+        runner.particles = st
+    poses[0], covs[0] = runner.finish(resample_now=False)
+    for k in range(n - 1):  # recursion in time
+        t0 = time.perf_counter()
+        sl = meas.at_pose(k + 1)
+        poses[k + 1], covs[k + 1] = runner.step(
+            log.controls[k], Q_root[k], dt[k], meas.landmark_id[sl], zall[sl], R[sl]
+        )
+        secs[k] = time.perf_counter() - t0
+    mean, cov, seen = landmark_mean_cov(runner.particles)
+    lms = {lid: mean[c] for lid, c in runner.index.items() if seen[c]}
+    lcovs = {lid: cov[c] for lid, c in runner.index.items() if seen[c]}
+    params = dict(params)
+    params["resample_count"] = runner.resample_count
+    return Estimate(
+        times=log.times, poses=poses, method=method, pose_covariances=covs, landmarks=lms,
+        landmark_covariances=lcovs, online_poses=poses, step_seconds=secs, params=params,
+    )  # fmt: skip
+
+
+def run_ufastslam(
+    log: Log, rng: np.random.Generator, config: UFastSLAMConfig | None = None
+) -> Estimate:
+    """Run UFastSLAM (``iterations = 1``) or IUFastSLAM (``iterations > 1``) over a whole log."""
+    config = config or UFastSLAMConfig()
+    sensor, Qr, zall, R = prepare(log, config)
+    runner = UFastSLAMRunner.create(
+        motion_model(log.motion), sensor, log.initial_pose, config, rng,
+        log.measurements.landmark_ids, log.initial_cov,
+    )  # fmt: skip
+    name = "ufastslam" if config.iterations == 1 else "iufastslam"
+    return run_filter(log, runner, zall, R, Qr, name, dict(config.__dict__))

@@ -1,0 +1,191 @@
+"""The scaled unscented transform, vectorised over leading axes (particles).
+
+Sigma points of a Gaussian ``N(x, P)`` in ``n`` dimensions (seed 000 eq. 22; Julier 2002):
+
+``χ_0 = x``, ``χ_i = x + (γ A)_i``, ``χ_{n+i} = x − (γ A)_i`` with ``A Aᵀ = P``,
+``γ = √(n + λ)``, ``λ = α² (n + κ) − n``,
+
+and the weights of seed 000 eq. 26:
+
+``w_m^0 = λ / (n + λ)``, ``w_c^0 = λ / (n + λ) + (1 − α² + β)``,
+``w_m^i = w_c^i = 1 / (2 (n + λ))``.
+
+Angles are not vectors: the dimensions listed in ``angle_dims`` are averaged on the circle
+(``atan2(Σ w sin, Σ w cos)``) and their residuals wrapped (CONVENTIONS §6). With negative
+``w_m^0`` (α < 1) the circular mean is still well defined as long as the points are not spread
+over half a turn.
+
+Square roots (:func:`matrix_sqrt`): Cholesky. A matrix that is not positive definite either
+raises :class:`~slamkit.errors.EstimatorError` naming the first offending leading index
+(``method="cholesky"``) or is symmetrised and its negative eigenvalues clipped to zero, the root
+then being ``V √Λ`` for the whole stack (``method="clip"``). A positive
+semi-definite but singular covariance — e.g. the pose covariance ``G Q Gᵀ`` of a two-input motion
+model after one prediction from a sampled pose — needs ``"clip"``.
+
+References
+----------
+S. J. Julier, "The scaled unscented transformation", ACC 2002.
+R. van der Merwe, *Sigma-point Kalman filters for probabilistic inference in dynamic state-space
+models*, PhD thesis, OGI 2004, §3.2.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from slamkit.errors import EstimatorError
+from slamkit.geometry import FloatArray, wrap
+
+__all__ = [
+    "SigmaWeights",
+    "SqrtMethod",
+    "matrix_sqrt",
+    "sigma_points",
+    "sigma_weights",
+    "unscented_mean",
+    "unscented_residual",
+    "unscented_transform",
+]
+
+SqrtMethod = Literal["cholesky", "clip"]
+
+
+@dataclass(frozen=True)
+class SigmaWeights:
+    """Weights and spread of a scaled sigma-point set in ``n`` dimensions (seed 000 eq. 26)."""
+
+    n: int
+    lam: float
+    gamma: float
+    wm: FloatArray  # (2n+1,)
+    wc: FloatArray  # (2n+1,)
+
+
+def sigma_weights(
+    n: int, alpha: float = 1.0, beta: float = 2.0, kappa: float = 0.0
+) -> SigmaWeights:
+    """The scaled-UT weights of seed 000 eq. 26 for an ``n``-dimensional state.
+
+    ``λ = α² (n + κ) − n``; ``n + λ`` must be positive.
+    """
+    if n < 1:
+        raise EstimatorError(f"sigma_weights: dimension must be ≥ 1, got {n}")
+    if not 0.0 < alpha <= 1.0:
+        raise EstimatorError(f"sigma_weights: alpha must be in (0, 1], got {alpha}")
+    lam = alpha**2 * (n + kappa) - n
+    if n + lam <= 0:
+        raise EstimatorError(f"sigma_weights: n + λ = {n + lam} ≤ 0 (α={alpha}, κ={kappa})")
+    wm = np.full(2 * n + 1, 0.5 / (n + lam))
+    wc = wm.copy()
+    wm[0] = lam / (n + lam)
+    wc[0] = lam / (n + lam) + (1.0 - alpha**2 + beta)
+    wm.flags.writeable = False
+    wc.flags.writeable = False
+    return SigmaWeights(n, float(lam), float(np.sqrt(n + lam)), wm, wc)
+
+
+def matrix_sqrt(P: ArrayLike, method: SqrtMethod = "cholesky", where: str = "") -> FloatArray:
+    """A square root ``A`` with ``A Aᵀ = P`` of matrices ``(..., n, n)``.
+
+    ``"cholesky"``: the lower Cholesky factor; a matrix that is not positive definite raises
+    :class:`EstimatorError` naming ``where`` and its leading index. ``"clip"``: the Cholesky factor
+    where it exists, else ``V √max(Λ, 0)`` of the symmetrised matrix (eigenvalue clip).
+    """
+    P = np.asarray(P, dtype=float)
+    S = 0.5 * (P + np.swapaxes(P, -1, -2))
+    try:
+        return np.linalg.cholesky(S)
+    except np.linalg.LinAlgError:
+        pass
+    # Find the failing matrices (np.linalg.cholesky does not say which).
+    vals, vecs = np.linalg.eigh(S)
+    scale = np.abs(S).max(axis=(-1, -2)) + 1e-300
+    bad = vals.min(-1) <= 1e-12 * scale
+    if method == "cholesky":
+        idx = np.unravel_index(int(np.argmax(bad)), bad.shape) if bad.ndim else ()
+        smallest = float(vals[idx].min())
+        raise EstimatorError(
+            f"{where or 'matrix_sqrt'}: matrix at index {tuple(int(i) for i in idx)} is not "
+            f"positive definite (smallest eigenvalue {smallest:.3g}); "
+            "use sqrt_method='clip' to clip its eigenvalues instead"
+        )
+    if method != "clip":
+        raise EstimatorError(f"matrix_sqrt: unknown method {method!r}; known: cholesky, clip")
+    # Any root serves the sigma points: V sqrt(max(L, 0)) for the whole stack.
+    out: FloatArray = vecs * np.sqrt(np.clip(vals, 0.0, None))[..., None, :]
+    return out
+
+
+def sigma_points(
+    x: ArrayLike,
+    P: ArrayLike | None,
+    w: SigmaWeights,
+    method: SqrtMethod = "cholesky",
+    *,
+    root: ArrayLike | None = None,
+    where: str = "",
+) -> FloatArray:
+    """Sigma points ``(..., 2n+1, n)`` of ``N(x, P)`` (seed 000 eq. 22).
+
+    ``x (..., n)``; ``P (..., n, n)``, or pass its square root ``root`` directly (then ``P`` is
+    ignored; a zero root gives ``2n+1`` copies of ``x``). Angles are left unwrapped: the models
+    wrap what they return.
+    """
+    x = np.asarray(x, dtype=float)
+    A = matrix_sqrt(P, method, where) if root is None else np.asarray(root, dtype=float)  # type: ignore[arg-type]
+    cols = w.gamma * np.swapaxes(A, -1, -2)  # (..., n, n): row i = column i of γA
+    cols = np.broadcast_to(cols, (*np.broadcast_shapes(x.shape[:-1], cols.shape[:-2]), w.n, w.n))
+    xb = np.broadcast_to(x[..., None, :], cols.shape)
+    return np.concatenate([xb[..., :1, :], xb + cols, xb - cols], axis=-2)
+
+
+def unscented_mean(Y: ArrayLike, wm: ArrayLike, angle_dims: Sequence[int] = ()) -> FloatArray:
+    """Weighted mean of sigma points ``Y (..., 2n+1, d)`` over the sigma axis (eq. 25); the
+    ``angle_dims`` on the circle."""
+    Y = np.asarray(Y, dtype=float)
+    wm = np.asarray(wm, dtype=float)
+    mean = np.einsum("s,...sd->...d", wm, Y)
+    for d in angle_dims:
+        mean[..., d] = np.arctan2(
+            np.einsum("s,...s->...", wm, np.sin(Y[..., d])),
+            np.einsum("s,...s->...", wm, np.cos(Y[..., d])),
+        )
+    return mean
+
+
+def unscented_residual(Y: ArrayLike, mean: ArrayLike, angle_dims: Sequence[int] = ()) -> FloatArray:
+    """``Y − mean`` with the ``angle_dims`` wrapped; ``mean`` broadcasts over the sigma axis."""
+    d = np.asarray(Y, dtype=float) - np.asarray(mean, dtype=float)[..., None, :]
+    for a in angle_dims:
+        d[..., a] = wrap(d[..., a])
+    return d
+
+
+def unscented_transform(
+    f: Callable[[FloatArray], FloatArray],
+    x: ArrayLike,
+    P: ArrayLike,
+    w: SigmaWeights,
+    *,
+    angle_dims_in: Sequence[int] = (),
+    angle_dims_out: Sequence[int] = (),
+    method: SqrtMethod = "cholesky",
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Mean ``(..., d)``, covariance ``(..., d, d)`` and cross-covariance ``(..., n, d)`` of
+    ``y = f(x)`` for ``x ~ N(x, P)`` (seed 000 eqs. 22-28 without the additive noise).
+
+    ``f`` maps sigma points ``(..., 2n+1, n)`` to ``(..., 2n+1, d)``.
+    """
+    X = sigma_points(x, P, w, method)
+    Y = f(X)
+    y = unscented_mean(Y, w.wm, angle_dims_out)
+    dY = unscented_residual(Y, y, angle_dims_out)
+    dX = unscented_residual(X, np.asarray(x, dtype=float), angle_dims_in)
+    Pyy = np.einsum("s,...si,...sj->...ij", w.wc, dY, dY)
+    Pxy = np.einsum("s,...si,...sj->...ij", w.wc, dX, dY)
+    return y, Pyy, Pxy
