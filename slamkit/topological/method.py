@@ -1,0 +1,117 @@
+"""The ``hmm`` and ``dual-hmm`` methods: train on separate exploration runs of the same world,
+localise the evaluation run with no initial state, return an :class:`~slamkit.types.Estimate`.
+
+``Estimate.poses`` come from the whole-run Viterbi paths (the smoother), ``online_poses`` from the
+online decoder (the filter); both are state centroids with the odometry correction of
+:func:`~slamkit.topological.localise.correct_odometry`. The training runs are ``sim-home`` runs
+with seeds ``training_seed, training_seed + 1, …`` (the evaluation run's own seed is skipped), so
+the model depends on the config only; it is cached per config.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from slamkit.datasets.home import WORLD_NAME, load_home, scans_for
+from slamkit.errors import EstimatorError
+from slamkit.topological.localise import Decoder, localise
+from slamkit.topological.training import LabelSource, TopologicalModel, TrainingConfig, train
+from slamkit.types import Estimate, Log
+
+__all__ = ["HMMConfig", "applies", "run_hmm", "trained_home_model"]
+
+
+@dataclass(frozen=True)
+class HMMConfig:
+    """Options of the ``hmm`` / ``dual-hmm`` methods.
+
+    n_states, n_symbols, theta_scale, labels : see :class:`TrainingConfig`.
+    n_training_runs, training_rooms : exploration runs (random routes of ``training_rooms``
+        destinations) used for training.
+    training_seed : int
+        Seed of the first training run and of the training's own generator.
+    decoder : {"forward", "viterbi-buffer"}
+        Online decoder; ``buffer`` its Viterbi buffer length.
+    dual : bool
+        Use the dual HMM (k-means + affinity propagation); set by the method name.
+    """
+
+    n_states: int = 40
+    n_symbols: int = 32
+    theta_scale: float = 1.0
+    labels: LabelSource = "truth"
+    n_training_runs: int = 5
+    training_rooms: int = 15
+    training_seed: int = 10_000
+    decoder: Decoder = "forward"
+    buffer: int = 20
+    dual: bool = False
+
+
+@dataclass(frozen=True)
+class DualHMMConfig(HMMConfig):
+    """Options of ``dual-hmm`` (see :class:`HMMConfig`)."""
+
+    dual: bool = True
+
+
+def applies(log: Log) -> bool:
+    """The HMM methods need scans: a ``sim-home`` log with its seed in ``meta``."""
+    return log.meta.get("world") == WORLD_NAME and log.meta.get("seed") is not None
+
+
+@functools.lru_cache(maxsize=4)
+def trained_home_model(
+    config: TrainingConfig, n_runs: int, n_rooms: int, seed: int, skip: int | None
+) -> TopologicalModel:
+    """The model trained on ``n_runs`` ``sim-home`` exploration runs (seeds from ``seed``,
+    skipping ``skip``), with ``default_rng(seed)`` for the training's own draws."""
+    seeds = [s for s in range(seed, seed + n_runs + 1) if s != skip][:n_runs]
+    runs = [load_home(s, n_rooms=n_rooms) for s in seeds]
+    return train(runs, config, np.random.default_rng(seed))
+
+
+def run_hmm(log: Log, rng: np.random.Generator, config: HMMConfig) -> Estimate:
+    """Localise a ``sim-home`` log with the single or dual HMM (``rng`` is unused: the method is
+    deterministic given its config)."""
+    if not applies(log):
+        raise EstimatorError(f"{log.name}: the HMM methods need a {WORLD_NAME} log (with scans)")
+    run = scans_for(log)
+    seed = int(log.meta["seed"])
+    quantisers = ("kmeans", "affinity") if config.dual else ("kmeans",)
+    tcfg = TrainingConfig(
+        n_states=config.n_states,
+        n_symbols=config.n_symbols,
+        theta_scale=config.theta_scale,
+        quantisers=quantisers,
+        labels=config.labels,
+    )
+    skip = (
+        seed
+        if config.training_seed <= seed < config.training_seed + config.n_training_runs + 1
+        else None
+    )
+    model = trained_home_model(
+        tcfg, config.n_training_runs, config.training_rooms, config.training_seed, skip
+    )
+    loc = localise(
+        log, run.scans, model, n_hmms=2 if config.dual else 1, decoder=config.decoder,
+        buffer=config.buffer,
+    )  # fmt: skip
+    name = "dual-hmm" if config.dual else "hmm"
+    return Estimate(
+        times=log.times,
+        poses=loc.smoothed_poses,
+        method=name,
+        online_poses=loc.online_poses,
+        step_seconds=loc.step_seconds,
+        params={
+            **asdict(config),
+            "online_resets": int(loc.online_resets.sum()),
+            "smoothed_resets": int(loc.smoothed_resets.sum()),
+            "online_trusted_share": float(loc.online_trusted.mean()),
+        },
+    )
