@@ -1,1 +1,80 @@
-"""ACFR recorded datasets (Victoria Park, Sydney Car Park): converters and registration."""
+"""ACFR recorded datasets: registration of ``victoria-park`` (the preprocessed tree detections with
+GPS, :mod:`slamkit.datasets.victoria`) and ``carpark`` (the Sydney Car Park with beacon detections
+from the laser intensity, :mod:`slamkit.datasets.carpark`). Both read from the shared data folder
+(``--data-dir`` or ``$SLAMKIT_DATA``); ``victoria-park-gtsam`` is registered in
+:mod:`slamkit.datasets.builtin`."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from slamkit.datasets.registry import DatasetInfo, find_data_file, register
+from slamkit.types import Log
+
+__all__ = ["CARPARK_FILES", "VICTORIA_FILES"]
+
+VICTORIA_FILES = (
+    "victoria_park_acfr/rfs_slam_preprocessed/measurements.dat",
+    "victoria_park_acfr/rfs_slam_preprocessed/inputs.dat",
+    "victoria_park_acfr/rfs_slam_preprocessed/gps.dat",
+)
+CARPARK_FILES = ("sydney_carpark/data_set.mat", "sydney_carpark/beac_juan3.mat")
+
+_VICTORIA_HOW = (
+    "The preprocessed Victoria Park files (measurements.dat, inputs.dat, gps.dat) are in "
+    "github.com/kykleung/RFS-SLAM under data/VictoriaPark/; put them in "
+    "victoria_park_acfr/rfs_slam_preprocessed/."
+)
+_CARPARK_HOW = (
+    "The ACFR Car Park files data_set.mat and beac_juan3.mat (Nebot's Sydney car park run) go in "
+    "sydney_carpark/."
+)
+
+
+def _victoria(data_dir: Path | None, seed: int | None) -> Log:
+    from slamkit.datasets.victoria import load_victoria_preprocessed
+
+    m, u, g = (
+        find_data_file(f, data_dir, dataset="victoria-park", how_to_get=_VICTORIA_HOW)
+        for f in VICTORIA_FILES
+    )
+    return load_victoria_preprocessed(m, u, g, name="victoria-park")
+
+
+def _carpark(data_dir: Path | None, seed: int | None) -> Log:
+    from slamkit.datasets.carpark import load_carpark
+
+    d, b = (
+        find_data_file(f, data_dir, dataset="carpark", how_to_get=_CARPARK_HOW)
+        for f in CARPARK_FILES
+    )
+    return load_carpark(d, b, name="carpark")
+
+
+register(
+    DatasetInfo(
+        name="victoria-park",
+        kind="real",
+        description="Victoria Park (ACFR): Ackermann speed/steering, laser tree detections "
+        "(ids unknown), GPS truth",
+        size="68889 poses (61945 inputs + scan times), 52966 detections, 4466 GPS fixes, 1549 s",
+        source="shared/data: victoria_park_acfr/rfs_slam_preprocessed (kykleung/RFS-SLAM)",
+        loader=_victoria,
+        needs=VICTORIA_FILES,
+        how_to_get=_VICTORIA_HOW,
+    )
+)
+
+register(
+    DatasetInfo(
+        name="carpark",
+        kind="real",
+        description="Sydney Car Park (ACFR): Ackermann speed/steering, beacon detections from "
+        "laser intensity (ids unknown), GPS truth, 15 surveyed beacons",
+        size="5486 poses (5001 inputs + scan times), 961 detections, 626 GPS fixes, 125 s",
+        source="shared/data: sydney_carpark (data_set.mat, beac_juan3.mat)",
+        loader=_carpark,
+        needs=CARPARK_FILES,
+        how_to_get=_CARPARK_HOW,
+    )
+)
