@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from slamkit.datasets.home import ScanLog
 from slamkit.errors import EstimatorError
 from slamkit.models import motion_model
-from slamkit.topological.hmm import HMM
+from slamkit.topological.hmm import HMM, SufficientStats
 from slamkit.topological.quantise import Codebook, QuantiserKind, fit_codebook, kmeans
 
 __all__ = [
@@ -196,6 +196,23 @@ class TopologicalModel:
     def tpoints(self) -> FloatArray:
         """Mean pose of each ``i → j`` crossing (N, N, 3), NaN where never seen."""
         return mean_transition_points(self.tp_sums, self.tp_counts)
+
+    def stats(self, q: int = 0) -> SufficientStats:
+        """The smoothed counts HMM ``q`` was built from, as Baum-Welch sufficient statistics, so
+        :func:`~slamkit.topological.hmm.m_step` of them gives the model back and
+        :func:`~slamkit.topological.hmm.online_update` refines it from the training counts."""
+        cfg = self.config
+        n = self.n_states
+        trans = self.trans_counts + cfg.pseudocount * (
+            (self.trans_counts > 0) | np.eye(n, dtype=bool)
+        )
+        return SufficientStats(
+            start=np.full(n, 1.0 / n),
+            trans=trans + cfg.floor,
+            obs=self.emission_counts[q] + cfg.pseudocount,
+            loglik=float("nan"),
+            n_steps=int(self.trans_counts.sum()),
+        )
 
     def encode(self, scans: ArrayLike) -> tuple[IntArray, ...]:
         """Symbols of ``scans`` (T, B) in every code book."""
