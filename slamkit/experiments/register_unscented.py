@@ -1,1 +1,64 @@
-"""Registration of the unscented filters (ufastslam, iufastslam, hfslam)."""
+"""Registration of the unscented filters: ``ufastslam``, ``iufastslam``, ``hfslam``.
+
+``--particles N`` sets ``particles``; Hf SLAM's ablation switches are the options ``ifls`` and
+``cso`` (``--set ifls=false`` / ``--set cso=false``; the CLI flags ``--no-ifls``/``--no-cso`` map to
+them).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from slamkit.experiments.methods import MethodInfo, register_method
+from slamkit.filtering.hfslam import HfSLAMConfig, run_hfslam
+from slamkit.filtering.ufastslam import UFastSLAMConfig, run_ufastslam
+from slamkit.types import Log
+
+
+@dataclasses.dataclass(frozen=True)
+class IUFastSLAMConfig(UFastSLAMConfig):
+    """IUFastSLAM options: UFastSLAM with 3 IUKF iterations (seed 001 §III.A)."""
+
+    iterations: int = 3
+
+
+def _applies(log: Log) -> bool:
+    meas = log.measurements
+    return bool((meas.landmark_id >= 0).all() and not meas.range_only.any())
+
+
+register_method(
+    MethodInfo(
+        name="ufastslam",
+        family="filter",
+        description="UFastSLAM (seed 000 §2.3, Kim et al. 2008): UKF proposal and landmark "
+        "updates, vectorised over particles and sigma points",
+        config_type=UFastSLAMConfig,
+        run=lambda log, rng, cfg: run_ufastslam(log, rng, cfg),
+        applies=_applies,
+        stochastic=True,
+    )
+)
+register_method(
+    MethodInfo(
+        name="iufastslam",
+        family="filter",
+        description="IUFastSLAM (seed 001): UFastSLAM with iterated UKF path and landmark updates",
+        config_type=IUFastSLAMConfig,
+        run=lambda log, rng, cfg: run_ufastslam(log, rng, cfg),
+        applies=_applies,
+        stochastic=True,
+    )
+)
+register_method(
+    MethodInfo(
+        name="hfslam",
+        family="filter",
+        description="Hf SLAM (seed 000 §3): UFastSLAM + IT2 intuitionistic fuzzy R adaptation "
+        "(ifls) + cuckoo search before weighting (cso)",
+        config_type=HfSLAMConfig,
+        run=lambda log, rng, cfg: run_hfslam(log, rng, cfg),
+        applies=_applies,
+        stochastic=True,
+    )
+)

@@ -226,7 +226,7 @@ def _inv_small(S: FloatArray) -> FloatArray:
         out[..., 0, 0], out[..., 0, 1] = d / det, -b / det
         out[..., 1, 0], out[..., 1, 1] = -c / det, a / det
         return out
-    return np.linalg.inv(S)
+    return np.asarray(np.linalg.inv(S), dtype=float)
 
 
 def _logpdf(nu: FloatArray, S: FloatArray, Sinv: FloatArray) -> FloatArray:

@@ -1,0 +1,318 @@
+"""Hf SLAM (seed 000 §3, Algorithm 1): UFastSLAM with measurement-noise adaptation by interval
+type-2 intuitionistic fuzzy systems (:mod:`slamkit.filtering.ifls`) and cuckoo search moving the
+particles toward high likelihood before weighting (:mod:`slamkit.filtering.cuckoo`).
+
+One step (Algorithm 1):
+
+1. UFastSLAM prediction and proposal (:mod:`slamkit.filtering.ufastslam`) with the current,
+   adapted R; sample the poses (eq. 30).
+2. **Cuckoo search** (``cso``, eqs. 54-55): the sampled poses are the nests; fitness
+   ``exp(−½ Σ_j ν_jᵀ R⁻¹ ν_j)`` (eq. 54 over the step's observations of mapped landmarks, each
+   particle with its own map); bounds (eq. 17) the box spanned by the sampled poses; stop after
+   ``cso_iterations`` or when the best ``−2 log f`` is below ``cso_threshold``.
+3. Landmark update and initialisation at the (moved) poses (eqs. 31-36).
+4. **Weight**: with ``cso`` the weight is ``w_{t−1} p(z | x)`` (eq. 56) with ``p(z | x)`` the
+   landmark-marginalised likelihood ``Π_j N(ν_j; 0, S_j)`` of the landmark update (``S_j`` is eq.
+   33's innovation covariance); eq. 56's cancellation of ``p(x | x_{t−1}) / q`` is the paper's. Without
+   ``cso``, UFastSLAM's weight. Normalise (57), resample.
+5. **Noise adaptation** (``ifls``, eqs. 38-41): over a moving window of the last ``ifls_window``
+   landmark-update innovations ``r`` (weighted over particles), ``Ĉ = mean(r rᵀ)`` (eq. 38), the
+   theoretical ``X`` = the particle-weighted innovation covariance ``S`` of the step (eq. 33),
+   mismatch ``M = X − Ĉ`` (39), ``ΔM`` (40); one IFLS per diagonal element gives ``ΔR_ii``
+   and ``R_ii ← max(R_ii + ΔR_ii, floor)`` (41) with ``floor = ifls_floor · R_ii(0)``.
+
+The IFLS parameters are trained offline (:func:`collect_ifls_samples`, :func:`train_hfslam_ifls`)
+on a run that is not the evaluation run and read from a ``.npz`` (``ifls_params``; default the
+file shipped in ``slamkit/filtering/data``, written by ``benchmarks/bench_unscented.py
+--train-ifls``).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from slamkit.errors import EstimatorError
+from slamkit.filtering.cuckoo import CuckooConfig, cuckoo_search
+from slamkit.filtering.ifls import IFLSParams, ifls_output, load_ifls, train_ifls
+from slamkit.filtering.resampling import normalize_log_weights
+from slamkit.filtering.ufastslam import (
+    StepInnovations,
+    UFastSLAMConfig,
+    UFastSLAMRunner,
+    UParticles,
+    _inv_small,
+    _logpdf,
+    observe_landmarks,
+    predict,
+    prepare,
+    proposal,
+    run_filter,
+    sample_poses,
+)
+from slamkit.geometry import FloatArray
+from slamkit.models import motion_model
+from slamkit.types import Estimate, Log
+
+__all__ = [
+    "DEFAULT_IFLS_FILE",
+    "HfSLAMConfig",
+    "HfSLAMRunner",
+    "collect_ifls_samples",
+    "run_hfslam",
+    "train_hfslam_ifls",
+]
+
+DEFAULT_IFLS_FILE = Path(__file__).parent / "data" / "ifls_sim_floor.npz"
+
+
+@dataclass(frozen=True)
+class HfSLAMConfig(UFastSLAMConfig):
+    """Options of :func:`run_hfslam` (plus every UFastSLAM option).
+
+    ifls, cso : bool
+        Switch the noise adaptation and the cuckoo search (ablation).
+    ifls_params : str, optional
+        ``.npz`` of trained IFLS parameters (default :data:`DEFAULT_IFLS_FILE`).
+    ifls_window : int
+        Innovations in the moving window of eq. 38.
+    ifls_min_rows : int
+        Innovations needed before the first adaptation.
+    ifls_floor : float
+        R is kept ≥ ``ifls_floor`` times its initial value (positive).
+    cso_iterations, cso_pa, cso_c1, cso_levy_beta : cuckoo search options (eqs. 11-16).
+    cso_threshold : float, optional
+        Stop when the best nest's ``Σ νᵀ R⁻¹ ν`` falls below this.
+    """
+
+    ifls: bool = True
+    cso: bool = True
+    ifls_params: str | None = None
+    ifls_window: int = 100
+    ifls_min_rows: int = 20
+    ifls_floor: float = 1e-3
+    cso_iterations: int = 10
+    cso_pa: float = 0.25
+    cso_c1: float = 0.01
+    cso_levy_beta: float = 1.5
+    cso_threshold: float | None = None
+
+
+@dataclass
+class _Adaptation:
+    """State of the noise adaptation: R's diagonal, the innovation window and the last M."""
+
+    R: FloatArray  # (m, m) the adapted R
+    R0: FloatArray
+    window: deque[FloatArray] = field(default_factory=deque)
+    M_prev: FloatArray | None = None
+    history: list[list[float]] = field(default_factory=list)
+    samples: list[tuple[FloatArray, FloatArray]] = field(default_factory=list)
+
+
+@dataclass
+class HfSLAMRunner(UFastSLAMRunner):
+    """Online Hf SLAM (see the module docstring)."""
+
+    systems: list[IFLSParams] = field(default_factory=list)
+    adapt: _Adaptation | None = None
+    cso_iterations_run: int = 0
+
+    def _R_rows(self, R: FloatArray) -> FloatArray:
+        cfg = self.config
+        assert isinstance(cfg, HfSLAMConfig)
+        if not cfg.ifls or self.adapt is None:
+            return R
+        return np.broadcast_to(self.adapt.R, R.shape)
+
+    def update(
+        self, u: ArrayLike, Q_root: FloatArray, dt: float, cols: np.ndarray, z: FloatArray,
+        R: FloatArray,
+    ) -> UParticles:  # fmt: skip
+        cfg = self.config
+        assert isinstance(cfg, HfSLAMConfig)
+        if self.adapt is None and len(R):
+            self.adapt = _Adaptation(np.diag(np.diag(R[0])).copy(), np.diag(np.diag(R[0])).copy())
+        R = self._R_rows(R)
+        st = predict(self.particles, self.motion, u, Q_root, dt, self.us)
+        if len(cols) == 0:
+            self._record()
+            return st
+        x, P, dlogw = proposal(st, cols, z, R, self.sensor, self.us, self.iterations_path,
+                               cfg.proposal_noise)  # fmt: skip
+        normal = self.rng.standard_normal((len(x), 3))
+        xs = sample_poses(x, P, normal, self.us)
+        if cfg.cso:
+            xs = self._cuckoo(st, xs, cols, z, R)
+            st = replace(st, x=xs, P=np.zeros_like(P))
+        else:
+            st = replace(st, x=xs, P=np.zeros_like(P), log_w=st.log_w + dlogw)
+        st, inn = observe_landmarks(st, cols, z, R, self.sensor, self.us,
+                                    self.iterations_landmark)  # fmt: skip
+        if cfg.cso:  # eq. 56 with the landmark-marginalised likelihood
+            st = replace(st, log_w=st.log_w + _likelihood(inn, len(st.x)))
+        if self.adapt is not None and inn.rows:
+            self._adapt(st, inn)
+        self._record()
+        return st
+
+    def _record(self) -> None:
+        if self.adapt is not None:
+            self.adapt.history.append([float(v) for v in np.diag(self.adapt.R)])
+
+    def _cuckoo(
+        self, st: UParticles, xs: FloatArray, cols: np.ndarray, z: FloatArray, R: FloatArray
+    ) -> FloatArray:
+        """Cuckoo search over the sampled poses with the fitness of eq. 54."""
+        cfg = self.config
+        assert isinstance(cfg, HfSLAMConfig)
+        seen = st.seen[:, cols]  # (N, J)
+        if not seen.any():
+            return xs
+        mu = st.mu[:, cols]  # (N, J, 2)
+        Rinv = _inv_small(R)  # (J, m, m)
+        sensor = self.sensor
+
+        def log_f(poses: FloatArray) -> FloatArray:
+            nu = sensor.residual(z[None], sensor.h(poses[:, None, :], mu))  # (N, J, m)
+            q = np.einsum("nji,jik,njk->nj", nu, Rinv, nu)
+            return -0.5 * np.where(seen, q, 0.0).sum(-1)
+
+        thr = None if cfg.cso_threshold is None else -0.5 * cfg.cso_threshold
+        cc = CuckooConfig(cfg.cso_iterations, cfg.cso_pa, cfg.cso_c1, cfg.cso_levy_beta, thr)
+        res = cuckoo_search(log_f, xs, self.rng, cc, xs.min(0), xs.max(0))
+        self.cso_iterations_run += res.iterations
+        return res.nests
+
+    def _adapt(self, st: UParticles, inn: StepInnovations) -> None:
+        """Eqs. 38-41 on the step's innovations (weighted over the particles)."""
+        cfg = self.config
+        assert isinstance(cfg, HfSLAMConfig) and self.adapt is not None
+        a = self.adapt
+        w = np.exp(normalize_log_weights(st.log_w))  # (N,)
+        X_rows = []
+        for nu, S, had in zip(inn.nu, inn.S, inn.had, strict=True):
+            wj = w[:, None] * had  # (N, J)
+            wj = wj / np.maximum(wj.sum(0, keepdims=True), 1e-300)
+            rr = np.einsum("nj,nji->ji", wj, nu**2)  # diag(r rᵀ) per row
+            X_rows.append(np.einsum("nj,njii->ji", wj, S))
+            for row in rr[had.any(0)]:
+                a.window.append(row)
+        while len(a.window) > cfg.ifls_window:
+            a.window.popleft()
+        if len(a.window) < cfg.ifls_min_rows:
+            return
+        C_hat = np.mean(np.asarray(a.window), 0)  # eq. 38 (diagonal)
+        X = np.concatenate(X_rows, 0).mean(0)  # theoretical innovation covariance (diagonal)
+        M = X - C_hat  # eq. 39
+        dM = np.zeros_like(M) if a.M_prev is None else M - a.M_prev  # eq. 40
+        a.M_prev = M
+        r = np.diag(a.R).copy()
+        inputs = np.stack([M / r, dM / r], -1)  # (m, 2), relative (see ifls module)
+        a.samples.append((inputs, M / r))
+        if not self.systems:
+            return
+        dR = np.array([r[i] * float(ifls_output(p, inputs[i])) for i, p in enumerate(self.systems)])
+        r_new = np.maximum(r + dR, cfg.ifls_floor * np.diag(a.R0))  # eq. 41, kept positive
+        a.R = np.diag(r_new)
+
+
+def _likelihood(inn: StepInnovations, n: int) -> FloatArray:
+    """``Σ_j log N(ν_j; 0, S_j)`` per particle over the landmark updates of a step."""
+    out = np.zeros(n)
+    for nu, S, had in zip(inn.nu, inn.S, inn.had, strict=True):
+        out = out + np.where(had, _logpdf(nu, S, _inv_small(S)), 0.0).sum(-1)
+    return out
+
+
+def _systems(config: HfSLAMConfig, m: int) -> list[IFLSParams]:
+    if not config.ifls:
+        return []
+    path = Path(config.ifls_params) if config.ifls_params else DEFAULT_IFLS_FILE
+    if not path.exists():
+        raise EstimatorError(
+            f"Hf SLAM: IFLS parameter file {path} not found; train one with "
+            "'python benchmarks/bench_unscented.py --train-ifls' or set ifls_params"
+        )
+    systems = load_ifls(path)
+    if len(systems) != m:
+        raise EstimatorError(f"{path}: {len(systems)} IFLS systems for an R with {m} diagonals")
+    return systems
+
+
+def _make_runner(
+    log: Log, rng: np.random.Generator, config: HfSLAMConfig, systems: list[IFLSParams]
+) -> tuple[HfSLAMRunner, FloatArray, FloatArray, FloatArray]:
+    sensor, Qr, zall, R = prepare(log, config)
+    base = UFastSLAMRunner.create(
+        motion_model(log.motion), sensor, log.initial_pose, config, rng,
+        log.measurements.landmark_ids, log.initial_cov,
+    )  # fmt: skip
+    runner = HfSLAMRunner(base.motion, base.sensor, config, rng, base.particles, base.us,
+                          base.index, systems=systems)  # fmt: skip
+    return runner, Qr, zall, R
+
+
+def run_hfslam(log: Log, rng: np.random.Generator, config: HfSLAMConfig | None = None) -> Estimate:
+    """Run Hf SLAM over a whole log; ``params`` carry ``R_diag_history`` (per step) and
+    ``R_final``."""
+    config = config or HfSLAMConfig()
+    systems = _systems(config, 2)
+    runner, Qr, zall, R = _make_runner(log, rng, config, systems)
+    est = run_filter(log, runner, zall, R, Qr, "hfslam", dict(config.__dict__))
+    params = dict(est.params)
+    if runner.adapt is not None:
+        params["R_final"] = [float(v) for v in np.diag(runner.adapt.R)]
+        params["R_diag_history"] = runner.adapt.history
+    params["cso_iterations_run"] = runner.cso_iterations_run
+    return replace(est, params=params)
+
+
+def collect_ifls_samples(
+    log: Log, rng: np.random.Generator, config: HfSLAMConfig, scales: tuple[float, ...]
+) -> tuple[FloatArray, FloatArray]:
+    """Training data for the IFLS from a (training) log: UFastSLAM with R scaled by each of
+    ``scales`` (no adaptation), recording the relative inputs ``(M/R, ΔM/R)`` and mismatches
+    ``e = M/R`` per adaptation step and diagonal element. Returns ``X (B, m, 2)``, ``e (B, m)``."""
+    Xs, es = [], []
+    for s in scales:
+        cfg = replace(config, ifls=True, cso=False, meas_cov_scale=config.meas_cov_scale * s)
+        runner, Qr, zall, R = _make_runner(log, rng, cfg, systems=[])
+        run_filter(log, runner, zall, R, Qr, "hfslam-train", {})
+        assert runner.adapt is not None
+        for inputs, e in runner.adapt.samples:
+            Xs.append(inputs)
+            es.append(e)
+    if not Xs:
+        raise EstimatorError(f"IFLS training on '{log.name}': no landmark re-observations")
+    return np.asarray(Xs), np.asarray(es)
+
+
+def train_hfslam_ifls(
+    logs: list[Log],
+    rng: np.random.Generator,
+    config: HfSLAMConfig | None = None,
+    scales: tuple[float, ...] = (0.25, 0.5, 1.0, 2.0, 4.0),
+    epochs: int = 500,
+    eta: float = 0.05,
+) -> tuple[list[IFLSParams], list[FloatArray]]:
+    """Train one IFLS per diagonal of R on training logs (eqs. 49-53); returns the systems and
+    their cost per epoch."""
+    config = config or HfSLAMConfig()
+    X_all, e_all = [], []
+    for log in logs:
+        X, e = collect_ifls_samples(log, rng, config, scales)
+        X_all.append(X)
+        e_all.append(e)
+    X = np.concatenate(X_all)
+    e = np.concatenate(e_all)
+    out, costs = [], []
+    for i in range(X.shape[1]):
+        res = train_ifls(IFLSParams.grid(), X[:, i], e[:, i], epochs=epochs, eta=eta)
+        out.append(res.params)
+        costs.append(res.cost)
+    return out, costs
