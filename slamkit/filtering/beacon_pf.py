@@ -32,11 +32,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy import stats
-from scipy.special import logsumexp
 
+from slamkit.errors import EstimatorError
 from slamkit.filtering.common import LOG_2PI, weighted_mean_cov
 from slamkit.filtering.resampling import (
-    effective_sample_size,
     normalize_log_weights,
     systematic_from_uniforms,
 )
@@ -53,6 +52,19 @@ __all__ = [
 ]
 
 
+def _logsumexp(lw: FloatArray) -> FloatArray:
+    top = lw.max(-1, keepdims=True)
+    out: FloatArray = np.log(np.exp(lw - top).sum(-1)) + top[..., 0]
+    return out
+
+
+def _normalized(lw: FloatArray) -> FloatArray:
+    total = _logsumexp(lw)
+    if not np.isfinite(total).all():
+        raise EstimatorError("beacon filter: every weight of a cloud is zero (or NaN)")
+    return lw - total[..., None]
+
+
 def ring_init(
     sensor_xy: ArrayLike,
     r: ArrayLike,
@@ -60,23 +72,29 @@ def ring_init(
     n_points: int,
     rng: np.random.Generator,
     bias: ArrayLike = 0.0,
+    bias_sigma: float | None = None,
 ) -> tuple[FloatArray, FloatArray]:
-    """Points ``(..., B, 2)`` on the ring of radius ``r − bias`` round ``sensor_xy`` ``(..., 2)``
-    with radial spread ``σ_r``, and equal log-weights ``(..., B)``."""
+    """Points on the ring of radius ``r − bias`` round ``sensor_xy`` ``(..., 2)`` with radial
+    spread ``σ_r``, and equal log-weights ``(..., B)``.
+
+    With ``bias_sigma`` the filter also estimates the beacon's own range bias: each point is
+    ``(x, y, b)`` ``(..., B, 3)`` with ``b ~ N(bias, bias_sigma²)`` drawn first and the point put
+    at radius ``r − b + σ_r ε`` (the ring of that bias). Without it the points are ``(..., B, 2)``
+    and ``bias`` is a known offset."""
     s = np.asarray(sensor_xy, dtype=float)
     lead = s.shape[:-1]
-    r_eff = np.asarray(r, dtype=float) - np.asarray(bias, dtype=float)
-    r_eff = np.broadcast_to(r_eff, lead)
+    b0 = np.broadcast_to(np.asarray(bias, dtype=float), lead)
     u = rng.random((*lead, n_points))
     angle = 2.0 * np.pi * (np.arange(n_points) + u) / n_points  # stratified round the ring
-    radius = np.abs(r_eff[..., None] + sigma_r * rng.standard_normal((*lead, n_points)))
-    pts = np.stack(
-        [
-            s[..., None, 0] + radius * np.cos(angle),
-            s[..., None, 1] + radius * np.sin(angle),
-        ],
-        -1,
-    )
+    b = np.broadcast_to(b0[..., None], (*lead, n_points))
+    if bias_sigma is not None:
+        b = b + bias_sigma * rng.standard_normal((*lead, n_points))
+    r_eff = np.broadcast_to(np.asarray(r, dtype=float), lead)[..., None] - b
+    radius = np.abs(r_eff + sigma_r * rng.standard_normal((*lead, n_points)))
+    cols = [s[..., None, 0] + radius * np.cos(angle), s[..., None, 1] + radius * np.sin(angle)]
+    if bias_sigma is not None:
+        cols.append(b)
+    pts = np.stack(cols, -1)
     log_w = np.full((*lead, n_points), -np.log(n_points))
     return pts, log_w
 
@@ -92,17 +110,23 @@ def update_ranges(
     """Weight the clouds by a range; returns ``(normalised log-weights (..., B),
     predictive log-likelihood (...))``.
 
-    ``var`` is the range variance σ² ``(...)`` (it may include the bias's variance).
+    ``var`` is the range variance σ² ``(...)`` (it may include the bias's variance). Points with
+    a third column carry their own bias, added to ``bias``.
     """
     pts = np.asarray(points, dtype=float)
     s = np.asarray(sensor_xy, dtype=float)
-    d = pts - s[..., None, :]
-    pred = np.hypot(d[..., 0], d[..., 1]) + np.asarray(bias, dtype=float)[..., None]
+    dx = pts[..., 0] - s[..., None, 0]
+    dy = pts[..., 1] - s[..., None, 1]
+    pred = np.sqrt(dx * dx + dy * dy) + np.asarray(bias, dtype=float)[..., None]
+    if pts.shape[-1] == 3:
+        pred = pred + pts[..., 2]
     var = np.asarray(var, dtype=float)[..., None]
     nu = np.asarray(r, dtype=float)[..., None] - pred
-    loglik = -0.5 * (nu**2 / var + np.log(var) + LOG_2PI)
-    lw = normalize_log_weights(log_w) + loglik
-    pred_ll = logsumexp(lw, axis=-1)
+    loglik = -0.5 * (nu * nu / var + np.log(var) + LOG_2PI)
+    lw = _normalized(np.asarray(log_w, dtype=float)) + loglik
+    pred_ll = _logsumexp(lw)
+    if not np.isfinite(pred_ll).all():
+        raise EstimatorError("beacon filter: every point has zero likelihood for a range")
     return lw - pred_ll[..., None], pred_ll
 
 
@@ -117,25 +141,32 @@ def resample_regularized(
     """Resample (systematic) and jitter the clouds whose ``N_eff < threshold · B``; the others
     are returned unchanged. All clouds are processed in one vectorised pass.
 
-    The kernel covariance is ``h² (Ĉ + min_sigma² I)``: the floor keeps a cloud that collapsed
-    onto one point (very precise ranges) from staying collapsed."""
+    The kernel covariance is ``h² (Ĉ + min_sigma² I)`` with ``h`` Silverman's factor for the
+    points' dimension ``d`` (2, or 3 with a bias column): the floor keeps a cloud that
+    collapsed onto one point (very precise ranges) from staying collapsed."""
     pts_in = np.asarray(points, dtype=float)
     lw_in = np.asarray(log_w, dtype=float)
     B = lw_in.shape[-1]
-    pts = pts_in.reshape(-1, B, 2)
+    d = pts_in.shape[-1]
+    pts = pts_in.reshape(-1, B, d)
     lw = lw_in.reshape(-1, B)
-    need = effective_sample_size(lw) < threshold * B
+    w = np.exp(lw - lw.max(-1, keepdims=True))
+    w /= w.sum(-1, keepdims=True)
+    need = 1.0 / (w * w).sum(-1) < threshold * B
     if not need.any():
         return pts_in, lw_in
-    sel_pts, sel_lw = pts[need], lw[need]  # (n, B, 2), (n, B)
-    idx = systematic_from_uniforms(np.exp(normalize_log_weights(sel_lw)), rng.random(len(sel_lw)))
+    sel_pts, sel_w = pts[need], w[need]  # (n, B, d), (n, B)
+    idx = systematic_from_uniforms(sel_w, rng.random(len(sel_w)))
     new = np.take_along_axis(sel_pts, idx[..., None], axis=-2)
     if jitter > 0:
-        _, cov = weighted_mean_cov(sel_pts, sel_lw, axis=-2)
-        h = jitter * (4.0 / (B * 4.0)) ** (1.0 / 6.0)  # Silverman, d = 2
-        L = np.linalg.cholesky(cov + (min_sigma**2 + 1e-12) * np.eye(2))
+        mean = np.einsum("nb,nbi->ni", sel_w, sel_pts)
+        c = sel_pts - mean[:, None]
+        cov = np.einsum("nb,nbi,nbj->nij", sel_w, c, c)
+        h = jitter * (4.0 / (B * (d + 2.0))) ** (1.0 / (d + 4.0))  # Silverman
+        floor = np.full(d, min_sigma**2 + 1e-12)
+        L = np.linalg.cholesky(cov + np.diag(floor))
         eps = rng.standard_normal(new.shape)
-        new = new + h * np.einsum("...ij,...bj->...bi", L, eps)
+        new = new + h * np.einsum("nij,nbj->nbi", L, eps)
     out_pts = pts.copy()
     out_lw = lw.copy()
     out_pts[need] = new

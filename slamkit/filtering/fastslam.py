@@ -159,9 +159,32 @@ class StepDraws:
 
 def psd_sqrt(P: ArrayLike) -> FloatArray:
     """A square root ``A`` with ``A Aᵀ = P`` of PSD matrices ``(..., n, n)`` (eigen-decomposition,
-    so singular ones such as ``G Q Gᵀ`` of a 2-input model work)."""
+    so singular ones such as ``G Q Gᵀ`` of a 2-input model, and the FastSLAM 2.0 proposal
+    covariance built from it, work; a Cholesky factor is not defined for them)."""
     vals, vecs = np.linalg.eigh(symmetrize(P))
     return vecs * np.sqrt(np.clip(vals, 0.0, None))[..., None, :]
+
+
+def _inv2(S: FloatArray) -> FloatArray:
+    """Inverses of 2×2 matrices ``(..., 2, 2)`` by the explicit formula."""
+    a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
+    det = a * d - b * c
+    out = np.empty_like(S)
+    out[..., 0, 0] = d / det
+    out[..., 0, 1] = -b / det
+    out[..., 1, 0] = -c / det
+    out[..., 1, 1] = a / det
+    return out
+
+
+def _gain(PHt: FloatArray, S: FloatArray) -> FloatArray:
+    """``K = P Hᵀ S⁻¹`` for stacks; explicit inverse for m ≤ 2 (no np.linalg on tiny matrices)."""
+    m = S.shape[-1]
+    if m == 1:
+        return PHt / S[..., 0:1, 0:1]
+    if m == 2:
+        return PHt @ _inv2(S)
+    return np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, -1, -2)), -1, -2)
 
 
 # ----------------------------------------------------------------------------- pure core
@@ -185,6 +208,9 @@ def _init_landmarks(
 ) -> ParticleSet:
     """Start the EKFs of landmarks ``cols`` (J,) from measurements ``z (J, 2)`` in every particle
     that has not seen them (inverse model; ``Σ = G_z R G_zᵀ``)."""
+    new = ~ps.seen[:, cols]  # (N, J)
+    if not new.any():
+        return ps
     m = sensor.inverse(ps.poses[:, None, :], z[None])  # (N, J, 2)
     _, Gz = sensor.inverse_jacobians(ps.poses[:, None, :], z[None])
     S0 = Gz @ R[None] @ np.swapaxes(Gz, -1, -2)
@@ -215,7 +241,7 @@ def _update_landmarks(
     HmT = np.swapaxes(Hm, -1, -2)
     PHt = Sig @ HmT
     S = symmetrize(Hm @ PHt + R[None])
-    K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, -1, -2)), -1, -2)  # (N, J, 2, m)
+    K = _gain(PHt, S)  # (N, J, 2, m)
     IKH = np.eye(2) - K @ Hm
     Sig_new = symmetrize(
         IKH @ Sig @ np.swapaxes(IKH, -1, -2) + K @ R[None] @ np.swapaxes(K, -1, -2)
@@ -258,6 +284,27 @@ def _proposal(
     z_hat = sensor.h(pose, mu)  # (N, J, m)
     Hx, Hm = sensor.jacobians(pose, mu)  # (N, J, m, 3), (N, J, m, 2)
     seen = ps.seen[:, cols]  # (N, J)
+    any_seen = seen.any(1)
+    if len(np.unique(cols)) == J:
+        # Distinct landmarks: Q_z is block-diagonal, so the stacked update equals J sequential
+        # m-dimensional updates with the Jacobians fixed at x̂ (the chain rule of the Gaussian
+        # marginal, N(ν; 0, S) = Π_j N(ν_j − H_j (μ_{j−1} − x̂); 0, S_j)); only 2×2 algebra.
+        nu0 = sensor.residual(z[None], z_hat)  # (N, J, m)
+        Qzj = symmetrize(Hm @ Sig @ np.swapaxes(Hm, -1, -2) + R[None])  # (N, J, m, m)
+        mux, Sx = x_hat, Px
+        dlogw = np.zeros(N)
+        for j in range(J):  # observations of this step, not particles
+            H = np.where(seen[:, j, None, None], Hx[:, j], 0.0)  # (N, m, 3)
+            innov = nu0[:, j] - (H @ (mux - x_hat)[..., None])[..., 0]
+            PHt = Sx @ np.swapaxes(H, -1, -2)  # (N, 3, m)
+            S = symmetrize(H @ PHt + Qzj[:, j])
+            K = _gain(PHt, S)
+            Sx = Sx - K @ np.swapaxes(PHt, -1, -2)  # P − K S Kᵀ; symmetrised below
+            mux = mux + (K @ innov[..., None])[..., 0]
+            dlogw = dlogw + np.where(seen[:, j], gaussian_logpdf(innov, S), 0.0)
+        drawn = mux + (psd_sqrt(Sx) @ normal[..., None])[..., 0]  # psd_sqrt symmetrises
+        drawn[:, 2] = wrap(drawn[:, 2])
+        return drawn, dlogw, np.asarray(any_seen)
     nu = np.where(seen[..., None], sensor.residual(z[None], z_hat), 0.0).reshape(N, J * m)
     Hx = np.where(seen[..., None, None], Hx, 0.0).reshape(N, J * m, 3)
     # Q_z: R_j on the diagonal blocks, H_m,i Σ_l H_m,jᵀ where rows i, j observe the same l.
@@ -281,7 +328,6 @@ def _proposal(
     mux = x_hat + (K @ nu[..., None])[..., 0]
     drawn = mux + (psd_sqrt(Sx) @ normal[..., None])[..., 0]
     drawn[:, 2] = wrap(drawn[:, 2])
-    any_seen = seen.any(1)
     # log N(ν; 0, S) over the mapped rows only: the unmapped ones are N(0; 0, 1) factors.
     dlogw = gaussian_logpdf(nu, S) + 0.5 * unseen_rows.sum(1) * np.log(2 * np.pi)
     return drawn, np.where(any_seen, dlogw, 0.0), np.asarray(any_seen)

@@ -22,7 +22,6 @@ from typing import Literal, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.special import logsumexp
 
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray
@@ -47,22 +46,31 @@ ResamplingScheme = Literal["multinomial", "systematic", "stratified", "residual"
 RESAMPLING_SCHEMES: tuple[str, ...] = get_args(ResamplingScheme)
 
 
+def _logsumexp(log_w: FloatArray) -> FloatArray:
+    """``log Σ exp`` along the last axis (plain numpy; scipy's is slow on small arrays)."""
+    top = log_w.max(-1, keepdims=True)
+    top = np.where(np.isfinite(top), top, 0.0)
+    with np.errstate(divide="ignore"):
+        out: FloatArray = np.log(np.exp(log_w - top).sum(-1)) + top[..., 0]
+    return out
+
+
 def normalize_log_weights(log_w: ArrayLike) -> FloatArray:
     """Log-weights shifted so that ``logsumexp(log_w, axis=-1) == 0`` along the last axis."""
     log_w = np.asarray(log_w, dtype=float)
-    total = logsumexp(log_w, axis=-1, keepdims=True)
+    total = _logsumexp(log_w)
     if not np.isfinite(total).all():
         raise EstimatorError(
             "normalize_log_weights: every weight of a filter is zero (or NaN); "
             "the measurements are incompatible with all particles"
         )
-    return log_w - total
+    return log_w - total[..., None]
 
 
 def effective_sample_size(log_w: ArrayLike) -> FloatArray:
     """``N_eff = 1 / Σ w_i²`` of normalised weights, along the last axis (Liu & Chen 1998)."""
     lw = normalize_log_weights(log_w)
-    return np.exp(-logsumexp(2.0 * lw, axis=-1))
+    return np.exp(-_logsumexp(2.0 * lw))
 
 
 def _weights(weights: ArrayLike) -> FloatArray:
