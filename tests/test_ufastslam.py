@@ -1,0 +1,255 @@
+"""UFastSLAM / IUFastSLAM: vectorised step = per-particle loop reference on the same random
+numbers; the UKF pose update on a linear sensor = the Kalman filter, and iterating it changes
+nothing there; seeded runs on sim-floor beat dead reckoning; clear failures."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from slamkit.errors import EstimatorError
+from slamkit.filtering.ufastslam import (
+    UFastSLAMConfig,
+    UnscentedSet,
+    UParticles,
+    matrix_sqrt,
+    pose_update,
+    run_ufastslam,
+    ufastslam_step,
+)
+from slamkit.geometry import wrap
+from slamkit.models import AckermannModel, BearingRangeSensor
+from slamkit.models.sensors import SensorModel
+
+# ------------------------------------------------------------------ a per-particle reference
+
+
+def _ut_points(x, A, gamma):
+    n = len(x)
+    return [x] + [x + gamma * A[:, i] for i in range(n)] + [x - gamma * A[:, i] for i in range(n)]
+
+
+def _zmean(Z, wm):
+    z = sum(w * zi for w, zi in zip(wm, Z, strict=True))
+    z[1] = np.arctan2(sum(w * np.sin(zi[1]) for w, zi in zip(wm, Z, strict=True)),
+                      sum(w * np.cos(zi[1]) for w, zi in zip(wm, Z, strict=True)))  # fmt: skip
+    return z
+
+
+def _res(a, b):
+    d = a - b
+    d[1] = wrap(d[1])
+    return d
+
+
+def reference_step(x, P, mu, Sig, seen, logw, model, sensor, u, Qr, dt, cols, z, R, us, normal):
+    """One UFastSLAM step, one particle and one sigma point at a time (seed 000 eqs. 21-36)."""
+    N = len(x)
+    x, P, mu, Sig, seen, logw = x.copy(), P.copy(), mu.copy(), Sig.copy(), seen.copy(), logw.copy()
+    for p in range(N):
+        wa = us.aug
+        c = Qr.shape[0]
+        A = np.zeros((3 + c, 3 + c))
+        if P[p].any():
+            A[:3, :3] = matrix_sqrt(P[p], "clip")
+        A[3:, 3:] = Qr
+        pts = _ut_points(np.concatenate([x[p], np.zeros(c)]), A, wa.gamma)
+        Xp = [model.predict(s[:3], u + s[3:], dt) for s in pts]
+        xm = sum(w * s for w, s in zip(wa.wm, Xp, strict=True))
+        xm[2] = np.arctan2(sum(w * np.sin(s[2]) for w, s in zip(wa.wm, Xp, strict=True)),
+                           sum(w * np.cos(s[2]) for w, s in zip(wa.wm, Xp, strict=True)))  # fmt: skip
+        Pm = np.zeros((3, 3))
+        for w, s in zip(wa.wc, Xp, strict=True):
+            d = s - xm
+            d[2] = wrap(d[2])
+            Pm += w * np.outer(d, d)
+        x[p], P[p] = xm, Pm
+        if len(cols) == 0:
+            continue
+        # proposal, one observation after the other (joint pose+landmark sigma points)
+        wj = us.joint
+        for j, col in enumerate(cols):
+            if not seen[p, col]:
+                continue
+            A5 = np.zeros((5, 5))
+            A5[:3, :3] = matrix_sqrt(P[p], "clip")
+            A5[3:, 3:] = matrix_sqrt(Sig[p, col], "clip")
+            pts = _ut_points(np.concatenate([x[p], mu[p, col]]), A5, wj.gamma)
+            Z = [sensor.h(s[:3], s[3:]) for s in pts]
+            zh = _zmean(Z, wj.wm)
+            Pzz = sum(
+                w * np.outer(_res(zi, zh), _res(zi, zh)) for w, zi in zip(wj.wc, Z, strict=True)
+            )
+            Pxz = sum(w * np.outer(s[:3] - x[p], _res(zi, zh))
+                      for w, s, zi in zip(wj.wc, pts, Z, strict=True))  # fmt: skip
+            Pvv = Pzz + R[j]
+            K = Pxz @ np.linalg.inv(Pvv)
+            nu = _res(z[j], zh)
+            logw[p] += -0.5 * (
+                nu @ np.linalg.solve(Pvv, nu) + np.log(np.linalg.det(2 * np.pi * Pvv))
+            )
+            x[p] = x[p] + K @ nu
+            x[p, 2] = wrap(x[p, 2])
+            P[p] = P[p] - K @ Pvv @ K.T
+            P[p] = 0.5 * (P[p] + P[p].T)
+        x[p] = x[p] + matrix_sqrt(P[p], "clip") @ normal[p]
+        x[p, 2] = wrap(x[p, 2])
+        P[p] = 0.0
+        # landmarks
+        wl = us.lm
+        for j, col in enumerate(cols):
+            if seen[p, col]:
+                pts = _ut_points(mu[p, col], matrix_sqrt(Sig[p, col], "clip"), wl.gamma)
+                Z = [sensor.h(x[p], s) for s in pts]
+                zh = _zmean(Z, wl.wm)
+                S = (
+                    sum(
+                        w * np.outer(_res(zi, zh), _res(zi, zh))
+                        for w, zi in zip(wl.wc, Z, strict=True)
+                    )
+                    + R[j]
+                )
+                Pmz = sum(w * np.outer(s - mu[p, col], _res(zi, zh))
+                          for w, s, zi in zip(wl.wc, pts, Z, strict=True))  # fmt: skip
+                K = Pmz @ np.linalg.inv(S)
+                mu[p, col] = mu[p, col] + K @ _res(z[j], zh)
+                Sig[p, col] = Sig[p, col] - K @ S @ K.T
+            else:
+                pts = _ut_points(z[j], matrix_sqrt(R[j], "clip"), wl.gamma)
+                M = [sensor.inverse(x[p], s) for s in pts]
+                m = sum(w * s for w, s in zip(wl.wm, M, strict=True))
+                mu[p, col] = m
+                Sig[p, col] = sum(w * np.outer(s - m, s - m) for w, s in zip(wl.wc, M, strict=True))
+                seen[p, col] = True
+    return x, P, mu, Sig, seen, logw
+
+
+def test_vectorised_step_equals_loop_reference(rng: np.random.Generator) -> None:
+    N, L = 6, 4
+    model = AckermannModel(1.0)
+    sensor = BearingRangeSensor((0.2, 0.1, 0.05))
+    us = UnscentedSet.create(2, 1.0, 2.0, 0.0, "clip")
+    x = np.column_stack([rng.normal(0, 0.1, (N, 2)), rng.normal(0.3, 0.05, N)])
+    B = rng.normal(0, 0.05, (N, 3, 3))
+    P = B @ np.swapaxes(B, -1, -2)
+    mu = rng.uniform(2, 8, (N, L, 2))
+    C = rng.normal(0, 0.2, (N, L, 2, 2))
+    Sig = C @ np.swapaxes(C, -1, -2) + 0.01 * np.eye(2)
+    seen = np.ones((N, L), bool)
+    seen[:, 3] = False
+    seen[2, 1] = False
+    logw = np.log(rng.dirichlet(np.ones(N)))
+    st = UParticles(x, P, mu, Sig, seen, logw)
+    u, dt = np.array([1.0, 0.1]), 0.1
+    Qr = np.linalg.cholesky(np.diag([0.2**2, (3 * np.pi / 180) ** 2]))
+    cols = np.array([0, 1, 3, 2])
+    true_pose = np.array([0.1, 0.0, 0.3])
+    z = np.array([sensor.h(true_pose, mu[0, c]) for c in cols]) + rng.normal(0, 0.05, (4, 2))
+    R = np.tile(np.diag([0.1**2, (np.pi / 180) ** 2]), (4, 1, 1))
+    normal = rng.standard_normal((N, 3))
+    out = ufastslam_step(st, model, sensor, u, Qr, dt, cols, z, R, us, normal)
+    ref = reference_step(
+        x, P, mu, Sig, seen, logw, model, sensor, u, Qr, dt, cols, z, R, us, normal
+    )
+    for a, b in zip([out.x, out.P, out.mu, out.Sigma, out.seen, out.log_w], ref, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-10)
+
+
+class LinearSensor(SensorModel):
+    """``h = m − p`` (position difference): a linear model, where the UKF is the Kalman filter."""
+
+    dim = 2
+
+    def h(self, pose, landmark):
+        return np.asarray(landmark, float) - np.asarray(pose, float)[..., :2]
+
+    def jacobians(self, pose, landmark):  # pragma: no cover - not used
+        raise NotImplementedError
+
+
+def test_ukf_pose_update_is_kalman_on_linear_model_and_iterations_change_nothing(
+    rng: np.random.Generator,
+) -> None:
+    N = 5
+    us = UnscentedSet.create(2, 1.0, 2.0, 0.0, "clip")
+    x = rng.normal(size=(N, 3))
+    B = rng.normal(0, 0.3, (N, 3, 3))
+    P = B @ np.swapaxes(B, -1, -2) + 0.01 * np.eye(3)
+    mu = rng.normal(size=(N, 2))
+    R = np.diag([0.04, 0.09])
+    z = rng.normal(size=2)
+    sensor = LinearSensor()
+    H = np.array([[-1.0, 0, 0], [0, -1.0, 0]])
+    S = H @ P @ H.T + R
+    K = P @ H.T @ np.linalg.inv(S)
+    nu = z - (mu - x[:, :2])
+    x_kf = x + (K @ nu[..., None])[..., 0]
+    P_kf = P - K @ S @ np.swapaxes(K, -1, -2)
+    for it in (1, 3):
+        xu, Pu, lw = pose_update(x, P, mu, R, z, sensor, us, iterations=it)
+        np.testing.assert_allclose(xu[:, :2], x_kf[:, :2], atol=1e-10)
+        np.testing.assert_allclose(wrap(xu[:, 2] - x_kf[:, 2]), 0, atol=1e-10)
+        np.testing.assert_allclose(Pu, P_kf, atol=1e-10)
+    ll = [
+        -0.5 * (n @ np.linalg.solve(s, n) + np.log(np.linalg.det(2 * np.pi * s)))
+        for n, s in zip(nu, S, strict=True)
+    ]
+    np.testing.assert_allclose(lw, ll, atol=1e-10)
+
+
+@pytest.fixture(scope="module")
+def floor_logs():
+    from slamkit.datasets import load
+
+    return [load("sim-floor", seed=s) for s in (11, 12, 13)]
+
+
+@pytest.mark.slow
+def test_beats_dead_reckoning_on_sim_floor(floor_logs) -> None:
+    """3 seeded runs, 10 particles: UFastSLAM's ATE RMSE is below 0.1 m (measured ≈ 0.02 m,
+    FastSLAM 2.0 ≈ 0.02 m) and below dead reckoning's on every run."""
+    from slamkit.evaluation import evaluate
+    from slamkit.filtering.dead_reckoning import dead_reckoning
+
+    for i, log in enumerate(floor_logs):
+        est = run_ufastslam(log, np.random.default_rng(i), UFastSLAMConfig(particles=10))
+        e = evaluate(est, log).values
+        dr = evaluate(dead_reckoning(log), log).values
+        assert e["ate_rmse"] < 0.1
+        assert e["ate_rmse"] < dr["ate_rmse"]
+        assert e["map_mean"] < 0.1
+
+
+def test_strict_cholesky_names_the_step(floor_logs) -> None:
+    """A two-input motion model makes the predicted pose covariance from a sampled pose
+    (rank 2 + curvature) lose definiteness: sqrt_method='cholesky' says where."""
+    with pytest.raises(EstimatorError, match=r"step \d+: .*not positive definite"):
+        run_ufastslam(floor_logs[0], np.random.default_rng(0),
+                      UFastSLAMConfig(particles=5, sqrt_method="cholesky"))  # fmt: skip
+
+
+def test_registered_methods(floor_logs) -> None:
+    from slamkit.experiments.methods import get_method, run_method
+
+    log = floor_logs[0].replace(times=floor_logs[0].times[:41], controls=floor_logs[0].controls[:40],
+                                measurements=floor_logs[0].measurements.select(floor_logs[0].measurements.pose_index <= 40),
+                                truth=None)  # fmt: skip
+    est = run_method("iufastslam", log, seed=1, options={"particles": "7"})
+    assert (
+        est.method == "iufastslam"
+        and est.params["iterations"] == 3
+        and est.params["particles"] == 7
+    )
+    assert get_method("ufastslam").config_type().iterations == 1
+    assert get_method("hfslam").config_type().ifls and get_method("hfslam").config_type().cso
+
+
+def test_unknown_association_is_refused(floor_logs) -> None:
+    log = floor_logs[0]
+    meas = log.measurements
+    hidden = type(meas)(
+        meas.pose_index, np.full(len(meas), -1), meas.range, meas.bearing, meas.time
+    )
+    with pytest.raises(EstimatorError, match="known data association"):
+        run_ufastslam(log.replace(measurements=hidden, truth=None), np.random.default_rng(0),
+                      UFastSLAMConfig(particles=3))  # fmt: skip
