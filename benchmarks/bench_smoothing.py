@@ -25,14 +25,15 @@ from typing import Any
 
 import gtsam
 import numpy as np
+from gtsam.symbol_shorthand import X
 
 import slamkit.datasets as ds
 from slamkit.datasets.victoria_gtsam import load_victoria_gtsam
 from slamkit.evaluation import evaluate
 from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
-from slamkit.smoothing.graph import FactorFactory, build_graph, build_problem, insert_pose
-from slamkit.smoothing.isam2 import isam2_params
-from slamkit.smoothing.sam import solve_batch
+from slamkit.smoothing.graph import build_graph, build_problem
+from slamkit.smoothing.isam2 import Update, isam2_params
+from slamkit.smoothing.sam import incremental_initial, solve_batch
 from slamkit.types import Estimate
 
 CONFIGS: dict[str, dict[str, Any]] = {
@@ -51,59 +52,31 @@ CONFIGS: dict[str, dict[str, Any]] = {
 
 
 def bare_sam(log: Any, cfg: SamConfig) -> float:
-    """Seconds of GTSAM alone: LM on the already built graph."""
+    """Seconds of GTSAM alone: the same optimiser on the same graph from the same start (the
+    graph is built first, outside the clock; an incremental start's prefix solves are included,
+    as the seconds GTSAM spent in them inside :func:`sam`)."""
     problem = build_problem(log, cfg)
-    graph, values = build_graph(problem)
+    if cfg.initial == "incremental":
+        t0 = time.perf_counter()
+        graph, values, _ = incremental_initial(problem, cfg)
+        t_prefix = time.perf_counter() - t0
+    else:
+        graph, values = build_graph(problem)
+        t_prefix = 0.0
     t0 = time.perf_counter()
     solve_batch(graph, values, cfg, "bare")
-    return time.perf_counter() - t0
+    return time.perf_counter() - t0 + t_prefix
 
 
-def bare_isam2(log: Any, cfg: Isam2Config) -> float:
-    """Seconds of GTSAM alone: the same factors, pre-built and grouped per update, fed to ISAM2
-    (landmarks inserted at their first factor, as initialised from the batch rule)."""
-    problem = build_problem(log, cfg)
-    fac = FactorFactory(problem)
-    batches: list[tuple[gtsam.NonlinearFactorGraph, gtsam.Values]] = []
-    g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
-    for f in fac.prior():
-        g.add(f)
-    insert_pose(v, 0, problem.dead_reckoning[0])
-    for key in problem.bias_keys:
-        v.insert(key, float(cfg.bias_prior_mean))
-    seen: set[int] = set()
-    pending: dict[int, list[int]] = {}
-    rows_at: dict[int, list[int]] = {}
-    for j, k in enumerate(problem.row_pose):
-        rows_at.setdefault(int(k), []).append(j)
-    meas = problem.log.measurements
-    n = 0
-    for i, k in enumerate(problem.kept):
-        if i > 0:
-            g.add(fac.odometry(i - 1))
-            insert_pose(v, int(k), problem.dead_reckoning[k])
-        for j in rows_at.get(int(k), []):
-            lid = int(meas.landmark_id[problem.rows[j]])
-            if lid in seen:
-                g.add(fac.measurement(j))
-                continue
-            wait = pending.setdefault(lid, [])
-            wait.append(j)
-            if len(wait) >= 50:  # enter once well constrained, like isam2() does
-                seen.add(lid)
-                m = problem.landmark_init[lid]
-                v.insert(gtsam.symbol("l", lid), gtsam.Point2(float(m[0]), float(m[1])))
-                for jj in pending.pop(lid):
-                    g.add(fac.measurement(jj))
-        n += 1
-        if n >= cfg.update_every or i == len(problem.kept) - 1:
-            batches.append((g, v))
-            g, v = gtsam.NonlinearFactorGraph(), gtsam.Values()
-            n = 0
+def bare_isam2(updates: list[Update], cfg: Isam2Config) -> float:
+    """Seconds of GTSAM alone: the exact ``(factors, values)`` batches that :func:`isam2` handed to
+    ``ISAM2.update`` (recorded by it), replayed on a fresh ISAM2 with the same parameters, with the
+    same newest-pose read after each update and the same final relinearisation rounds."""
     isam = gtsam.ISAM2(isam2_params(cfg))
     t0 = time.perf_counter()
-    for g, v in batches:
+    for g, v, k in updates:
         isam.update(g, v)
+        isam.calculateEstimatePose2(X(k))
     for _ in range(cfg.final_iterations):
         isam.update()
     isam.calculateEstimate()
@@ -126,15 +99,17 @@ def run(quick: bool) -> dict[str, Any]:
         t0 = time.perf_counter()
         s = sam(log, scfg)
         t_sam = time.perf_counter() - t0
+        updates: list[Update] = []
         t0 = time.perf_counter()
-        i = isam2(log, icfg)
+        i = isam2(log, icfg, record=updates)
         t_isam = time.perf_counter() - t0
         scfg_nocov = SamConfig(covariances="none", **opts)
         t0 = time.perf_counter()
         sam(log, scfg_nocov)
         t_sam_nocov = time.perf_counter() - t0
         b_sam = bare_sam(log, scfg_nocov)
-        b_isam = bare_isam2(log, icfg)
+        b_isam = bare_isam2(updates, icfg)
+        del updates
         d = np.linalg.norm(s.poses[:, :2] - i.poses[:, :2], axis=1)
         rec: dict[str, Any] = {
             "config": {k: list(v) if isinstance(v, tuple) else v for k, v in opts.items()},

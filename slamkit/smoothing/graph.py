@@ -57,6 +57,7 @@ __all__ = [
     "build_graph",
     "build_problem",
     "check_observability",
+    "entry_position",
     "key_name",
 ]
 
@@ -274,6 +275,39 @@ def weak_landmarks(
         elif sel.sum() < 2:
             out[int(lid)] = "bearing-range landmark seen once"
     return out
+
+
+def entry_position(
+    problem: GraphProblem, lid: int, js: IntArray, poses: FloatArray
+) -> FloatArray | None:
+    """Where landmark ``lid`` enters a growing graph, or ``None`` while it is still weak.
+
+    ``js`` are its used rows so far (indices into ``problem.rows``), ``poses`` the current estimate
+    of every pose. The rule of iSAM2 and of SAM's incremental start: the landmark must pass
+    :func:`weak_landmarks` on the observation positions of ``poses``; a range-only beacon is then
+    initialised by ``options.landmark_init`` over the first ``init_window`` observations, a
+    bearing-range landmark by the inverse sensor model from its first bearing-range sighting.
+    """
+    log, options = problem.log, problem.options
+    meas = log.measurements
+    js = np.asarray(js, dtype=np.int64)
+    ro = problem.range_only[js]
+    sensor = compose(poses[problem.row_pose[js]], log.sensor_offset)
+    if weak_landmarks(np.full(len(js), lid), ro, sensor[:, :2], options):
+        return None
+    if ro.all():
+        window = options.init_window if options.init_window > 0 else None
+        use = slice(0, window)
+        return init_range_landmark(
+            options.landmark_init,
+            sensor[use, :2],
+            meas.range[problem.rows[js[use]]],
+            float(sensor[0, 2]),
+        )
+    first = js[~ro][0]
+    row = problem.rows[first]
+    z = np.array([meas.range[row], meas.bearing[row]])
+    return BearingRangeSensor(log.sensor_offset).inverse(poses[problem.row_pose[first]], z)
 
 
 def check_observability(problem: GraphProblem) -> ObservabilityReport:

@@ -87,18 +87,38 @@ def gauss_newton_range(
     return m
 
 
+def _cauchy_cost(G: FloatArray, s: FloatArray, z: FloatArray, scale: float) -> FloatArray:
+    """``Σ_i log(1 + ((‖G − s_i‖ − z_i)/scale)²)`` for every point of ``G`` (n, 2)."""
+    gx, gy = G[:, :1], G[:, 1:]
+    cost = np.zeros(len(G))
+    for i in range(0, len(s), 64):  # chunks of observations bound the memory, grid stays vectorised
+        c = slice(i, i + 64)
+        d = np.hypot(gx - s[None, c, 0], gy - s[None, c, 1])
+        d -= z[None, c]
+        d *= 1.0 / scale
+        np.square(d, out=d)
+        cost += np.log1p(d, out=d).sum(1)
+    return cost
+
+
 def grid_vote(
     positions: ArrayLike,
     ranges: ArrayLike,
     cell: float = 1.0,
     scale: float = 2.0,
     max_votes: int = 200,
+    coarse: int = 4,
+    keep: float = 0.02,
 ) -> FloatArray:
     """The grid point minimising the Cauchy cost ``Σ log(1 + (r_i/scale)²)`` of the range residuals.
 
     The grid covers the observation positions' bounding box grown by the largest range, in cells of
     ``cell`` metres (at most ~40 000 points; the cell grows when the box is larger). At most
-    ``max_votes`` observations vote, evenly spaced over the ones given.
+    ``max_votes`` observations vote, evenly spaced over the ones given. Coarse to fine: the cost is
+    first evaluated on a grid ``coarse`` times coarser; the fine grid is evaluated only in the
+    coarse cells (and their half-cell margins) whose cost is among the lowest ``keep`` fraction
+    (at least 16 cells), so every basin the coarse grid resolves is searched at full resolution.
+    ``coarse=1`` evaluates the whole fine grid.
     """
     s = np.asarray(positions, dtype=float)
     z = np.asarray(ranges, dtype=float)
@@ -109,14 +129,21 @@ def grid_vote(
     hi = s.max(0) + z.max()
     span = hi - lo
     cell = max(cell, float(np.sqrt(span[0] * span[1] / 40_000.0)))
-    gx = np.arange(lo[0], hi[0] + cell, cell)
-    gy = np.arange(lo[1], hi[1] + cell, cell)
+    big = cell * max(int(coarse), 1)
+    gx = np.arange(lo[0], hi[0] + big, big)
+    gy = np.arange(lo[1], hi[1] + big, big)
     G = np.stack(np.meshgrid(gx, gy, indexing="ij"), -1).reshape(-1, 2)
-    cost = np.zeros(len(G))
-    for i in range(0, len(s), 64):  # chunks of observations bound the memory, grid stays vectorised
-        d = np.linalg.norm(G[:, None, :] - s[None, i : i + 64], axis=-1) - z[None, i : i + 64]
-        cost += np.log1p((d / scale) ** 2).sum(1)
-    return G[int(np.argmin(cost))]
+    cost = _cauchy_cost(G, s, z, scale)
+    if coarse <= 1:
+        return G[int(np.argmin(cost))]
+    n_keep = min(len(G), max(16, int(np.ceil(keep * len(G)))))
+    best = G[np.argpartition(cost, n_keep - 1)[:n_keep]]
+    h = int(coarse) // 2 + 1
+    off = cell * np.arange(-h, h + 1)
+    offsets = np.stack(np.meshgrid(off, off, indexing="ij"), -1).reshape(-1, 2)
+    F = (best[:, None, :] + offsets[None]).reshape(-1, 2)
+    fine = _cauchy_cost(F, s, z, scale)
+    return F[int(np.argmin(fine))]
 
 
 def init_range_landmark(

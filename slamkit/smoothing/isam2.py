@@ -34,20 +34,18 @@ from gtsam.symbol_shorthand import L, X
 
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, between, compose
-from slamkit.models import BearingRangeSensor
 from slamkit.smoothing.graph import (
     FactorFactory,
     GraphOptions,
     GraphProblem,
     build_problem,
+    entry_position,
     fill_skipped,
     insert_pose,
     read_biases,
     read_landmarks,
     read_poses,
-    weak_landmarks,
 )
-from slamkit.smoothing.init import init_range_landmark
 from slamkit.smoothing.sam import (
     Covariances,
     estimate_params,
@@ -116,8 +114,17 @@ class _Online:
         return compose(est[u], between(self.dr[up[u]], self.dr[idx]))
 
 
-def isam2(log: Log, config: Isam2Config | None = None) -> Estimate:
+Update = tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int]
+
+
+def isam2(
+    log: Log, config: Isam2Config | None = None, *, record: list[Update] | None = None
+) -> Estimate:
     """Incremental smoothing (iSAM2) over ``log``; see the module docstring.
+
+    ``record``, when given, receives every ``(new_factors, new_values, pose)`` handed to
+    ``ISAM2.update`` in order, so the same updates can be replayed on a bare GTSAM loop
+    (``benchmarks/bench_smoothing.py`` times that).
 
     Raises
     ------
@@ -133,7 +140,6 @@ def isam2(log: Log, config: Isam2Config | None = None) -> Estimate:
     kept = problem.kept
     odo = problem.odometry
     K1 = log.num_poses
-    sensor_model = BearingRangeSensor(log.sensor_offset)
 
     isam = gtsam.ISAM2(isam2_params(config))
     all_factors = gtsam.NonlinearFactorGraph()
@@ -154,7 +160,6 @@ def isam2(log: Log, config: Isam2Config | None = None) -> Estimate:
     guess[0] = log.initial_pose
     failure: EstimatorError | None = None
     since_update = 0
-    window = config.init_window if config.init_window > 0 else None
     bias_prior = {key: f for key, f in zip(problem.bias_keys, fac.prior()[1:], strict=True)}
 
     def add_measurement(j: int) -> None:
@@ -168,22 +173,9 @@ def isam2(log: Log, config: Isam2Config | None = None) -> Estimate:
 
     def try_enter(lid: int) -> bool:
         js = np.asarray(pending[lid])
-        ro = problem.range_only[js]
-        sensor = compose(guess[problem.row_pose[js]], log.sensor_offset)
-        weak = weak_landmarks(np.full(len(js), lid), ro, sensor[:, :2], config)
-        if weak:
+        m = entry_position(problem, lid, js, guess)
+        if m is None:
             return False
-        if ro.all():
-            use = js[:window]
-            s = compose(guess[problem.row_pose[use]], log.sensor_offset)
-            m = init_range_landmark(
-                config.landmark_init, s[:, :2], meas.range[problem.rows[use]], float(s[0, 2])
-            )
-        else:
-            first = js[~ro][0]
-            row = problem.rows[first]
-            z = np.array([meas.range[row], meas.bearing[row]])
-            m = sensor_model.inverse(guess[problem.row_pose[first]], z)
         new_v.insert(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
         for j in js:
             add_measurement(int(j))
@@ -216,6 +208,8 @@ def isam2(log: Log, config: Isam2Config | None = None) -> Estimate:
             or (config.update_on_measurement and added_meas)
         )
         if due:
+            if record is not None:
+                record.append((new_f, new_v, k))
             try:
                 isam.update(new_f, new_v)
             except RuntimeError as exc:

@@ -25,23 +25,35 @@ import numpy as np
 from gtsam.symbol_shorthand import L, X
 
 from slamkit.errors import EstimatorError
-from slamkit.geometry import FloatArray
+from slamkit.geometry import FloatArray, compose
 from slamkit.smoothing.graph import (
+    FactorFactory,
     GraphOptions,
     GraphProblem,
     body_to_world,
     build_graph,
     build_problem,
+    entry_position,
     fill_skipped,
+    insert_pose,
     read_biases,
     read_landmarks,
     read_poses,
 )
 from slamkit.types import Estimate, Log
 
-__all__ = ["Covariances", "SamConfig", "marginal_covariances", "sam", "solve_batch"]
+__all__ = [
+    "Covariances",
+    "Initial",
+    "SamConfig",
+    "incremental_initial",
+    "marginal_covariances",
+    "sam",
+    "solve_batch",
+]
 
 Covariances = Literal["none", "landmarks", "poses", "all"]
+Initial = Literal["dead_reckoning", "incremental"]
 
 
 @dataclass(frozen=True)
@@ -54,6 +66,11 @@ class SamConfig(GraphOptions):
         Stopping rule of the optimiser.
     covariances, covariance_stride
         Which marginals to compute (``gtsam.Marginals``), and every how many poses.
+    initial, initial_chunk
+        Where the optimisation starts: ``dead_reckoning`` (seed 003 Alg. 3 lines 9-16) or
+        ``incremental`` (:func:`incremental_initial`: growing prefixes of the graph, every
+        ``initial_chunk`` kept poses, each solved by the same optimiser and extended by the
+        odometry). The final solve is always one batch solve of the whole graph.
     """
 
     optimizer: Literal["lm", "gn"] = "lm"
@@ -61,6 +78,8 @@ class SamConfig(GraphOptions):
     relative_tolerance: float = 1e-7
     covariances: Covariances = "all"
     covariance_stride: int = 1
+    initial: Initial = "dead_reckoning"
+    initial_chunk: int = 200
 
 
 _SYMBOL = re.compile(r"\(Symbol: ([a-zA-Z]\d+)\)")
@@ -122,6 +141,8 @@ def marginal_covariances(
     lm_cov: dict[int, FloatArray] = {}
     if which in ("landmarks", "all"):
         for lid in problem.landmark_ids:
+            if not values.exists(L(lid)):  # never entered (incremental start)
+                continue
             lm_cov[lid] = np.asarray(marg.marginalCovariance(L(lid)))
     pose_cov = None
     if which in ("poses", "all"):
@@ -156,6 +177,80 @@ def estimate_params(config: Any, problem: GraphProblem, extra: dict[str, Any]) -
     return params
 
 
+def incremental_initial(
+    problem: GraphProblem, config: SamConfig
+) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int]:
+    """A starting point for the batch solve from growing prefixes of the graph.
+
+    Dead reckoning over a long run can start LM in the wrong basin (on Victoria Park it stops at a
+    total error ~40× iSAM2's). Here the graph grows by ``initial_chunk`` kept poses at a time: new
+    poses are composed from the last solved pose with the odometry, a landmark enters by
+    :func:`~slamkit.smoothing.graph.entry_position` (iSAM2's rule, on the current estimate), and
+    the prefix is solved by ``config.optimizer``. The last prefix is the whole graph; its start is
+    returned (the caller solves it once more, as the batch solve).
+
+    Returns
+    -------
+    graph, values, solves
+        The whole graph (only entered landmarks: a landmark still weak at the end is dropped,
+        as in iSAM2), its starting values and the number of prefix solves.
+    """
+    fac = FactorFactory(problem)
+    odo, kept = problem.odometry, problem.kept
+    meas = problem.log.measurements
+    lids = meas.landmark_id[problem.rows]
+    chunk = max(int(config.initial_chunk), 1)
+    ends = np.unique(np.append(kept[chunk::chunk], kept[-1]))
+    guess = np.array(problem.dead_reckoning, copy=True)
+    guess[0] = problem.log.initial_pose
+    graph = gtsam.NonlinearFactorGraph()
+    prior = fac.prior()
+    graph.add(prior[0])
+    bias_prior = dict(zip(problem.bias_keys, prior[1:], strict=True))
+    values = gtsam.Values()
+    insert_pose(values, 0, guess[0])
+    pending: dict[int, list[int]] = {}
+    active: set[int] = set()
+    n_odo = n_meas = solves = 0
+
+    def add(j: int) -> None:
+        graph.add(fac.measurement(j))
+        bk = problem.bias_key(int(lids[j])) if problem.range_only[j] else None
+        if bk is not None and not values.exists(bk):
+            graph.add(bias_prior[bk])
+            values.insert(bk, float(config.bias_prior_mean))
+
+    for e in ends:
+        while n_odo < len(odo) and kept[n_odo + 1] <= e:
+            graph.add(fac.odometry(n_odo))
+            k, prev = int(kept[n_odo + 1]), int(kept[n_odo])
+            guess[k] = compose(guess[prev], odo.delta[n_odo])
+            insert_pose(values, k, guess[k])
+            n_odo += 1
+        stop = int(np.searchsorted(problem.row_pose, e, side="right"))
+        for j in range(n_meas, stop):
+            lid = int(lids[j])
+            if lid in active:
+                add(j)
+            else:
+                pending.setdefault(lid, []).append(j)
+        n_meas = stop
+        for lid in list(pending):
+            m = entry_position(problem, lid, np.asarray(pending[lid]), guess)
+            if m is None:
+                continue
+            values.insert(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
+            for j in pending.pop(lid):
+                add(j)
+            active.add(lid)
+        if e == kept[-1]:
+            break
+        values, _ = solve_batch(graph, values, config, f"{problem.log.name}: sam prefix to x{e}")
+        solves += 1
+        guess[kept[kept <= e]] = read_poses(values, kept[kept <= e])
+    return graph, values, solves
+
+
 def sam(log: Log, config: SamConfig | None = None) -> Estimate:
     """Batch SAM on ``log`` (seed 003 Alg. 3).
 
@@ -173,7 +268,11 @@ def sam(log: Log, config: SamConfig | None = None) -> Estimate:
     config = config or SamConfig()
     t0 = time.perf_counter()
     problem = build_problem(log, config)
-    graph, initial = build_graph(problem)
+    solves = 0
+    if config.initial == "incremental":
+        graph, initial, solves = incremental_initial(problem, config)
+    else:
+        graph, initial = build_graph(problem)
     t_build = time.perf_counter() - t0
     result, iterations = solve_batch(graph, initial, config, f"{log.name}: sam")
     t_solve = time.perf_counter() - t0 - t_build
@@ -185,6 +284,7 @@ def sam(log: Log, config: SamConfig | None = None) -> Estimate:
     K = log.num_steps
     extra = {
         "iterations": iterations,
+        "initial_prefix_solves": solves,
         "initial_error": total_error(graph, initial),
         "final_error": total_error(graph, result),
         "range_bias_estimate": read_biases(result, problem.bias_keys),
