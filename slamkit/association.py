@@ -1,0 +1,731 @@
+"""Data association when landmark ids are unknown: the one module both families call.
+
+Every function works on *predicted* measurements, so it does not care where they came from (an
+EKF's joint state, one particle's landmark EKFs, iSAM2's marginals):
+
+- :func:`predict` — ``ẑ``, Jacobians and the innovation covariance without R for landmarks
+  ``(…, L, 2)`` seen from a pose with covariance, optionally with pose-landmark cross terms.
+- :func:`mahalanobis2` — individual compatibility ``D²_ij = ν_ijᵀ S_ij⁻¹ ν_ij``,
+  ``ν_ij = z_i − ẑ_j`` with the bearing wrapped, vectorised over any leading axes (particles).
+- :func:`gates` — χ² gates for a ``d``-dimensional innovation.
+- :func:`greedy_assign` — exclusive assignment (each landmark at most once per scan) by best
+  score first, vectorised over a leading particle axis.
+- :func:`nearest_neighbour` — NN with a Mahalanobis gate: a measurement within ``accept`` of a
+  landmark is paired with it, one farther than ``new`` from every landmark starts a new landmark
+  (:data:`NEW`), anything in between is rejected (:data:`REJECT`) as ambiguous (Bailey's
+  ``gate_reject``/``gate_augment``).
+- :func:`jcbb` — joint compatibility branch and bound (Neira & Tardós 2001) on the joint
+  innovation covariance of an EKF-style state.
+- :func:`ml_per_particle` — per-particle maximum-likelihood association for the FastSLAM family
+  (Montemerlo 2003 §4: each particle picks its own, ``argmax_j N(z; ẑ_j, S_j)``), vectorised
+  over particles ``(N, L)``.
+- :class:`OnlineAssociator` — a stateful front end for smoothers (iSAM2) or filters that keep a
+  global landmark list: marginal covariances in, global landmark ids out, new ids allocated,
+  tentative landmarks pruned by :func:`update_counters`.
+- :func:`update_counters` — Montemerlo's landmark pruning: a tentative landmark's counter goes up
+  when seen, down when predicted visible but not seen; below zero it is removed.
+- :func:`hide_associations` and :func:`score_association` — hide a Log's ids (keeping them in
+  ``Truth.association``) and score an association against them.
+
+Conventions: measurement ``z = (range, bearing)``; R is the measurement noise covariance (the
+project's convention); the result of an association is, per measurement, the index of the
+landmark among the candidates passed in, :data:`NEW` (−1) or :data:`REJECT` (−2).
+
+References
+----------
+J. Neira, J. D. Tardós, "Data association in stochastic mapping using the joint compatibility
+test", IEEE T-RA 17(6), 2001. M. Montemerlo, "FastSLAM: a factored solution to the simultaneous
+localization and mapping problem with unknown data association", PhD thesis, CMU, 2003 (§4.3
+data association, §4.3.4 feature elimination). T. Bailey, SLAM simulator (``data_associate.m``:
+``gate_reject``, ``gate_augment``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.stats import chi2
+
+from slamkit.errors import EstimatorError, EvaluationError
+from slamkit.geometry import FloatArray, wrap
+from slamkit.models.sensors import BearingRangeSensor
+from slamkit.types import IntArray, Log, Truth
+
+__all__ = [
+    "NEW",
+    "REJECT",
+    "AssociationConfig",
+    "AssociationMethod",
+    "AssociationScore",
+    "OnlineAssociator",
+    "associate_known_poses",
+    "gates",
+    "greedy_assign",
+    "hide_associations",
+    "innovations",
+    "jcbb",
+    "mahalanobis2",
+    "ml_per_particle",
+    "nearest_neighbour",
+    "predict",
+    "predicted_visible",
+    "score_association",
+    "update_counters",
+]
+
+#: Start a new landmark with this measurement.
+NEW = -1
+#: Ignore this measurement (ambiguous, or a landmark already taken in this scan).
+REJECT = -2
+
+AssociationMethod = Literal["known", "nn", "jcbb", "ml"]
+
+
+@dataclass(frozen=True)
+class AssociationConfig:
+    """Options of an association.
+
+    method : {"known", "nn", "jcbb", "ml"}
+        ``known`` uses the ids in the Log; ``nn`` nearest neighbour, ``jcbb`` joint compatibility
+        (EKF), ``ml`` per-particle maximum likelihood (FastSLAM family).
+    accept_prob : float
+        χ² probability of the acceptance gate (``D² ≤ χ²_d(accept_prob)`` pairs).
+    new_prob : float
+        χ² probability of the new-landmark gate (``D² > χ²_d(new_prob)`` for every landmark
+        starts a new one); between the two gates a measurement is rejected.
+    exclusive : bool
+        Each landmark takes at most one measurement per scan.
+    prune : bool
+        Remove tentative landmarks whose counter drops below zero (:func:`update_counters`).
+    """
+
+    method: AssociationMethod = "nn"
+    accept_prob: float = 0.999
+    new_prob: float = 0.99999
+    exclusive: bool = True
+    prune: bool = True
+
+    def __post_init__(self) -> None:
+        if self.method not in ("known", "nn", "jcbb", "ml"):
+            raise EstimatorError(f"association: unknown method {self.method!r}")
+        if not 0 < self.accept_prob <= self.new_prob < 1:
+            raise EstimatorError(
+                f"association: need 0 < accept_prob ≤ new_prob < 1, got {self.accept_prob}, "
+                f"{self.new_prob}"
+            )
+
+
+def gates(dof: int, accept_prob: float = 0.999, new_prob: float = 0.99999) -> tuple[float, float]:
+    """``(accept, new)`` χ² thresholds for a ``dof``-dimensional innovation."""
+    return float(chi2.ppf(accept_prob, dof)), float(chi2.ppf(new_prob, dof))
+
+
+# --------------------------------------------------------------------------------------------
+# prediction and individual compatibility
+
+
+def predict(
+    sensor: BearingRangeSensor,
+    pose: ArrayLike,
+    landmarks: ArrayLike,
+    P_pose: ArrayLike | None = None,
+    P_landmarks: ArrayLike | None = None,
+    P_cross: ArrayLike | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Predicted measurements of landmarks and their covariance without R.
+
+    Parameters
+    ----------
+    pose : (..., 3)
+        Robot pose(s); leading axes broadcast against the landmarks' (e.g. particles ``(N, 1, 3)``
+        against ``(N, L, 2)``).
+    landmarks : (..., L, 2)
+    P_pose : (..., 3, 3), optional
+        Pose covariance (zero when omitted: a particle's pose is exact).
+    P_landmarks : (..., L, 2, 2), optional
+    P_cross : (..., L, 3, 2), optional
+        Pose-landmark cross-covariance (an EKF has it; marginals do not).
+
+    Returns
+    -------
+    z_hat (..., L, 2), Hx (..., L, 2, 3), Hm (..., L, 2, 2), C (..., L, 2, 2)
+        ``C = Hx Pxx Hxᵀ + Hm Pll Hmᵀ + Hx Pxl Hmᵀ + (Hx Pxl Hmᵀ)ᵀ``; the innovation covariance
+        is ``S = C + R``.
+    """
+    pose = np.asarray(pose, dtype=float)
+    lm = np.asarray(landmarks, dtype=float)
+    p = pose[..., None, :] if pose.ndim == lm.ndim - 1 else pose
+    z_hat = sensor.h(p, lm)
+    Hx, Hm = sensor.jacobians(p, lm)
+    C = np.zeros((*z_hat.shape, 2))
+    if P_pose is not None:
+        Pxx = np.asarray(P_pose, dtype=float)
+        Pxx = Pxx[..., None, :, :] if Pxx.ndim == lm.ndim else Pxx
+        C = C + Hx @ Pxx @ np.swapaxes(Hx, -1, -2)
+    if P_landmarks is not None:
+        C = C + Hm @ np.asarray(P_landmarks, dtype=float) @ np.swapaxes(Hm, -1, -2)
+    if P_cross is not None:
+        X = Hx @ np.asarray(P_cross, dtype=float) @ np.swapaxes(Hm, -1, -2)
+        C = C + X + np.swapaxes(X, -1, -2)
+    return z_hat, Hx, Hm, 0.5 * (C + np.swapaxes(C, -1, -2))
+
+
+def innovations(z: ArrayLike, z_hat: ArrayLike) -> FloatArray:
+    """``ν[..., i, j, :] = z_i − ẑ_j`` with the bearing (component 1) wrapped.
+
+    ``z`` (M, 2), ``z_hat`` (..., L, 2) → (..., M, L, 2).
+    """
+    z = np.asarray(z, dtype=float)
+    zh = np.asarray(z_hat, dtype=float)
+    nu = z[:, None, :] - zh[..., None, :, :]
+    nu[..., 1] = wrap(nu[..., 1])
+    return nu
+
+
+def mahalanobis2(z: ArrayLike, z_hat: ArrayLike, S: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Individual compatibility of every measurement with every landmark.
+
+    ``z`` (M, 2); ``z_hat`` (..., L, 2); ``S`` (..., L, 2, 2) (the innovation covariance
+    ``C + R``, the same for every measurement) or (..., M, L, 2, 2).
+
+    Returns
+    -------
+    D2 (..., M, L), logdet (..., M, L)
+        ``νᵀ S⁻¹ ν`` and ``log det(2π S)``, by Cholesky (``EstimatorError`` naming the landmark
+        when an S is not positive definite).
+    """
+    nu = innovations(z, z_hat)
+    S = np.asarray(S, dtype=float)
+    if S.ndim == nu.ndim:  # (..., L, 2, 2): the same for every measurement
+        S = S[..., None, :, :, :]
+    S = np.broadcast_to(S, (*nu.shape, 2))
+    try:
+        Lc = np.linalg.cholesky(S)
+    except np.linalg.LinAlgError:
+        eig = np.linalg.eigvalsh(S.reshape(-1, 2, 2)).min(-1)
+        bad = int(np.argmax(eig <= 0)) % S.shape[-3]
+        raise EstimatorError(
+            f"association: innovation covariance of landmark {bad} is not positive definite"
+        ) from None
+    # solve L y = ν for 2×2 lower-triangular L
+    y0 = nu[..., 0] / Lc[..., 0, 0]
+    y1 = (nu[..., 1] - Lc[..., 1, 0] * y0) / Lc[..., 1, 1]
+    D2 = y0**2 + y1**2
+    logdet = 2.0 * np.log(Lc[..., 0, 0] * Lc[..., 1, 1]) + 2.0 * np.log(2.0 * np.pi)
+    return D2, logdet
+
+
+# --------------------------------------------------------------------------------------------
+# assignment
+
+
+def greedy_assign(score: ArrayLike, allowed: ArrayLike) -> IntArray:
+    """Exclusive assignment, best score first: each measurement gets at most one landmark and each
+    landmark at most one measurement.
+
+    ``score`` (..., M, L), lower is better; ``allowed`` (..., M, L) bool. Returns (..., M) landmark
+    indices or −1 (unassigned). Vectorised over the leading axes; the loop runs M times.
+    """
+    s = np.array(score, dtype=float)
+    ok = np.asarray(allowed, dtype=bool)
+    lead, (M, L) = s.shape[:-2], s.shape[-2:]
+    s = np.where(ok, s, np.inf).reshape(-1, M, L)
+    out = np.full((s.shape[0], M), -1, np.int64)
+    if L == 0 or M == 0:
+        return out.reshape(*lead, M)
+    rows = np.arange(s.shape[0])
+    for _ in range(M):  # at most M pairs per particle
+        flat = s.reshape(len(s), -1)
+        best = flat.argmin(1)
+        live = np.isfinite(flat[rows, best])
+        if not live.any():
+            break
+        i, j = best // L, best % L
+        r = rows[live]
+        out[r, i[live]] = j[live]
+        s[r, i[live], :] = np.inf
+        s[r, :, j[live]] = np.inf
+    return out.reshape(*lead, M)
+
+
+def _decide(assigned: IntArray, D2: FloatArray, new_gate: float) -> IntArray:
+    """Unassigned measurements: NEW when beyond the new-landmark gate of every landmark, else
+    REJECT."""
+    far = (new_gate < D2).all(-1) if D2.shape[-1] else np.ones(assigned.shape, bool)
+    return np.where(assigned >= 0, assigned, np.where(far, NEW, REJECT)).astype(np.int64)
+
+
+def nearest_neighbour(D2: ArrayLike, accept: float, new: float, exclusive: bool = True) -> IntArray:
+    """Nearest neighbour with a Mahalanobis gate and new-landmark creation.
+
+    ``D2`` (..., M, L) from :func:`mahalanobis2`. Returns (..., M): landmark index, :data:`NEW`
+    or :data:`REJECT`. With ``exclusive``, a landmark goes to its closest measurement and the
+    others fall back to their next candidate (greedy by D²).
+    """
+    D2 = np.asarray(D2, dtype=float)
+    allowed = accept >= D2
+    if exclusive:
+        a = greedy_assign(D2, allowed)
+    elif D2.shape[-1] == 0:
+        a = np.full(D2.shape[:-1], -1, np.int64)
+    else:
+        j = D2.argmin(-1)
+        a = np.where(np.take_along_axis(allowed, j[..., None], -1)[..., 0], j, -1)
+    return _decide(a, D2, new)
+
+
+def ml_per_particle(
+    D2: ArrayLike, logdet: ArrayLike, accept: float, new: float, exclusive: bool = True,
+    valid: ArrayLike | None = None,
+) -> tuple[IntArray, FloatArray]:  # fmt: skip
+    """Per-particle maximum-likelihood association (Montemerlo 2003 §4.3), vectorised over
+    particles.
+
+    ``D2``, ``logdet`` (N, M, L) from :func:`mahalanobis2` with per-particle ``ẑ``, ``S``;
+    ``valid`` (N, L) marks the landmarks a particle has (its map may be shorter than L).
+    Each particle takes ``argmax_j log N(z_i; ẑ_j, S_j) = −½ (D² + log det 2πS)`` among the
+    landmarks inside the acceptance gate (exclusive: greedy by likelihood).
+
+    Returns
+    -------
+    assoc (N, M)
+        Landmark index, :data:`NEW` or :data:`REJECT`, per particle.
+    loglik (N, M)
+        ``log N(z; ẑ, S)`` of the chosen landmark (NaN for NEW/REJECT), for the weights.
+    """
+    D2 = np.asarray(D2, dtype=float)
+    ll = -0.5 * (D2 + np.asarray(logdet, dtype=float))
+    if valid is not None:
+        v = np.asarray(valid, dtype=bool)[:, None, :]
+        D2 = np.where(v, D2, np.inf)
+        ll = np.where(v, ll, -np.inf)
+    allowed = accept >= D2
+    if exclusive:
+        a = greedy_assign(-ll, allowed)
+    elif D2.shape[-1] == 0:
+        a = np.full(D2.shape[:-1], -1, np.int64)
+    else:
+        j = np.where(allowed, ll, -np.inf).argmax(-1)
+        a = np.where(np.take_along_axis(allowed, j[..., None], -1)[..., 0], j, -1)
+    out = _decide(a, D2, new)
+    chosen = np.take_along_axis(ll, np.maximum(out, 0)[..., None], -1)[..., 0] if ll.shape[-1] else (
+        np.zeros(out.shape)
+    )  # fmt: skip
+    return out, np.where(out >= 0, chosen, np.nan)
+
+
+def jcbb(
+    z: ArrayLike,
+    z_hat: ArrayLike,
+    C_joint: ArrayLike,
+    R: ArrayLike,
+    accept_prob: float = 0.999,
+    new_prob: float = 0.99999,
+    max_nodes: int = 100_000,
+) -> IntArray:
+    """Joint compatibility branch and bound (Neira & Tardós 2001).
+
+    Finds the hypothesis ``H = (j_1 … j_M)`` (landmark or none per measurement) with the most
+    pairings — ties broken by the smallest joint D² — whose joint innovation passes
+    ``D²_H = ν_Hᵀ S_H⁻¹ ν_H ≤ χ²_{2k}(accept_prob)`` (k pairings), with
+    ``S_H = C_joint[J, J] + blockdiag(R_i)``: the joint test sees the correlation every
+    prediction shares through the robot pose, which individual gating ignores.
+
+    Parameters
+    ----------
+    z : (M, 2)
+    z_hat : (L, 2)
+    C_joint : (2L, 2L)
+        Joint covariance of the predicted measurements without R (``H P Hᵀ`` of the EKF, rows
+        ``2j, 2j+1`` for landmark j).
+    R : (2, 2) or (M, 2, 2)
+    max_nodes : int
+        Bound on the nodes visited; beyond it the best hypothesis so far is returned.
+
+    Returns
+    -------
+    (M,) landmark index, :data:`NEW` or :data:`REJECT` (unpaired measurements: NEW when outside the
+    individual new-landmark gate of every landmark).
+    """
+    z = np.asarray(z, dtype=float)
+    zh = np.asarray(z_hat, dtype=float)
+    C = np.asarray(C_joint, dtype=float)
+    M, L = len(z), len(zh)
+    Rm = np.broadcast_to(np.asarray(R, dtype=float), (M, 2, 2))
+    if C.shape != (2 * L, 2 * L):
+        raise EstimatorError(f"jcbb: C_joint has shape {C.shape}, expected {(2 * L, 2 * L)}")
+    if M == 0:
+        return np.zeros(0, np.int64)
+    diag = np.stack([C[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] for j in range(L)]) if L else (
+        np.zeros((0, 2, 2))
+    )  # fmt: skip
+    S_ind = diag[None, :, :, :] + Rm[:, None, :, :]  # (M, L, 2, 2)
+    D2, _ = mahalanobis2(z, zh, S_ind) if L else (np.zeros((M, 0)), None)
+    acc1, new1 = gates(2, accept_prob, new_prob)
+    nu_all = innovations(z, zh)  # (M, L, 2)
+    thresholds = [0.0] + [float(chi2.ppf(accept_prob, 2 * k)) for k in range(1, M + 1)]
+    order = np.argsort(D2, axis=1)
+    cands = [[int(j) for j in order[i] if D2[i, j] <= acc1] for i in range(M)]
+
+    best: dict[str, object] = {"pairs": 0, "d2": np.inf, "H": [-1] * M}
+    nodes = 0
+
+    def joint_d2(H: Sequence[int]) -> float:
+        idx = [(i, j) for i, j in enumerate(H) if j >= 0]
+        if not idx:
+            return 0.0
+        rows = np.concatenate([[2 * j, 2 * j + 1] for _, j in idx])
+        S = C[np.ix_(rows, rows)].copy()
+        for k, (i, _) in enumerate(idx):
+            S[2 * k : 2 * k + 2, 2 * k : 2 * k + 2] += Rm[i]
+        nu = np.concatenate([nu_all[i, j] for i, j in idx])
+        try:
+            cf = np.linalg.cholesky(S)
+        except np.linalg.LinAlgError:
+            return np.inf
+        y = np.linalg.solve(cf, nu)
+        return float(y @ y)
+
+    def recurse(H: list[int], i: int, pairs: int) -> None:
+        nonlocal nodes
+        nodes += 1
+        if nodes > max_nodes:
+            return
+        if i == M:
+            d2 = joint_d2(H)
+            if pairs > best["pairs"] or (pairs == best["pairs"] and d2 < best["d2"]):  # type: ignore[operator]
+                best.update(pairs=pairs, d2=d2, H=list(H))
+            return
+        used = {j for j in H if j >= 0}
+        for j in cands[i]:
+            if j in used:
+                continue
+            H[i] = int(j)
+            if joint_d2(H) <= thresholds[pairs + 1]:
+                recurse(H, i + 1, pairs + 1)
+            H[i] = -1
+        if pairs + (M - i - 1) >= best["pairs"]:  # type: ignore[operator]
+            recurse(H, i + 1, pairs)
+
+    recurse([-1] * M, 0, 0)
+    H = np.asarray(best["H"], dtype=np.int64)
+    return _decide(H, D2, new1)
+
+
+# --------------------------------------------------------------------------------------------
+# pruning
+
+
+def predicted_visible(z_hat: ArrayLike, max_range: float, fov: float = np.pi) -> NDArray[np.bool_]:
+    """Landmarks the sensor should see: predicted range ≤ ``max_range`` and |bearing| ≤ ``fov``."""
+    zh = np.asarray(z_hat, dtype=float)
+    return np.asarray((zh[..., 0] <= max_range) & (np.abs(zh[..., 1]) <= fov))
+
+
+def update_counters(
+    counts: ArrayLike, seen: ArrayLike, visible: ArrayLike, exists: ArrayLike | None = None
+) -> tuple[IntArray, NDArray[np.bool_]]:
+    """Montemerlo's feature elimination (2003 §4.3.4), vectorised over particles.
+
+    ``counts`` (..., L) int; ``seen`` (..., L) landmarks paired with a measurement this scan;
+    ``visible`` (..., L) those predicted inside the sensor's range and field of view. A seen
+    landmark's counter goes up by one, a visible but unseen one's down by one.
+
+    Returns
+    -------
+    counts (..., L), remove (..., L)
+        The new counters and the (existing) landmarks whose counter dropped below zero.
+    """
+    c = np.asarray(counts, dtype=np.int64)
+    s = np.asarray(seen, dtype=bool)
+    v = np.asarray(visible, dtype=bool)
+    c = c + s.astype(np.int64) - (v & ~s).astype(np.int64)
+    remove = c < 0
+    if exists is not None:
+        remove &= np.asarray(exists, dtype=bool)
+    return c, remove
+
+
+# --------------------------------------------------------------------------------------------
+# an online front end with a global landmark list
+
+
+@dataclass
+class OnlineAssociator:
+    """Association front end for an estimator that keeps one global landmark list (iSAM2 from its
+    marginals, or an EKF): give it the current estimate, get global landmark ids back.
+
+    Each call :meth:`associate` predicts every landmark with :func:`predict` (pose and landmark
+    marginals, cross terms if the estimator has them), pairs by NN or JCBB (the joint
+    covariance built from the shared pose marginal: ``C_jk = Hx_j Pxx Hx_kᵀ`` off the diagonal),
+    allocates a new id for each :data:`NEW` measurement (``next_id`` onwards), and with
+    ``config.prune`` updates the counters of the landmarks created from then on; :meth:`associate`
+    returns the ids to remove as well. Ids are never reused.
+
+    Parameters
+    ----------
+    sensor : BearingRangeSensor
+    R : (2, 2)
+        Measurement noise covariance.
+    config : AssociationConfig
+    max_range, fov : float
+        For predicting which landmarks should have been seen (pruning).
+    """
+
+    sensor: BearingRangeSensor
+    R: FloatArray
+    config: AssociationConfig = field(default_factory=AssociationConfig)
+    max_range: float = np.inf
+    fov: float = np.pi
+    next_id: int = 0
+    counters: dict[int, int] = field(default_factory=dict)
+
+    def associate(
+        self,
+        z: ArrayLike,
+        pose: ArrayLike,
+        P_pose: ArrayLike,
+        ids: Sequence[int],
+        landmarks: ArrayLike,
+        P_landmarks: ArrayLike,
+        P_cross: ArrayLike | None = None,
+    ) -> tuple[IntArray, list[int]]:
+        """Global landmark id per measurement (a fresh id for a new landmark, −2 for rejected)
+        and the ids whose counter fell below zero (to be removed by the caller)."""
+        z = np.asarray(z, dtype=float).reshape(-1, 2)
+        lm = np.asarray(landmarks, dtype=float).reshape(-1, 2)
+        ids = [int(i) for i in ids]
+        if self.config.method not in ("nn", "jcbb"):
+            raise EstimatorError(
+                f"OnlineAssociator: method must be 'nn' or 'jcbb', got {self.config.method!r}"
+            )
+        acc, new = gates(2, self.config.accept_prob, self.config.new_prob)
+        local: IntArray
+        z_hat = np.zeros((0, 2))
+        if len(lm) == 0:
+            local = np.full(len(z), NEW, np.int64)
+        else:
+            Pl = np.asarray(P_landmarks, dtype=float).reshape(-1, 2, 2)
+            z_hat, Hx, _, Cd = predict(self.sensor, pose, lm, P_pose, Pl, P_cross)
+            if self.config.method == "nn":
+                D2, _ = mahalanobis2(z, z_hat, Cd + self.R)
+                local = nearest_neighbour(D2, acc, new, self.config.exclusive)
+            else:
+                Pxx = np.asarray(P_pose, dtype=float)
+                Cj = np.einsum("jab,bc,kdc->jakd", Hx, Pxx, Hx).reshape(2 * len(lm), 2 * len(lm))
+                for j in range(len(lm)):  # diagonal blocks: the full marginal prediction
+                    Cj[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = Cd[j]
+                local = jcbb(z, z_hat, Cj, self.R, self.config.accept_prob, self.config.new_prob)
+        out = np.full(len(z), REJECT, np.int64)
+        for i, a in enumerate(local):  # per measurement of one scan
+            if a >= 0:
+                out[i] = ids[a]
+            elif a == NEW:
+                out[i] = self.next_id
+                self.counters[self.next_id] = 0  # raised to 1 below: seen once
+                self.next_id += 1
+        removed: list[int] = []
+        if self.config.prune and self.counters and len(lm):
+            tracked = [k for k, i in enumerate(ids) if i in self.counters]
+            if tracked:
+                seen = np.isin(np.asarray(ids)[tracked], out)
+                vis = predicted_visible(z_hat[tracked], self.max_range, self.fov)
+                c0 = np.array([self.counters[ids[k]] for k in tracked])
+                c1, rm = update_counters(c0, seen, vis)
+                for k, c, r in zip(tracked, c1, rm, strict=True):
+                    self.counters[ids[k]] = int(c)
+                    if r:
+                        removed.append(ids[k])
+                        del self.counters[ids[k]]
+        for i in out[out >= 0]:  # the new ones are seen once
+            if int(i) in self.counters and int(i) not in ids:
+                self.counters[int(i)] += 1
+        return out, removed
+
+
+# --------------------------------------------------------------------------------------------
+# hiding and scoring
+
+
+def hide_associations(log: Log) -> Log:
+    """The Log with every landmark id set to −1 and the true ids kept in ``truth.association``."""
+    meas = log.measurements
+    truth = log.truth
+    true_ids = meas.landmark_id.copy()
+    if truth is None:
+        truth = Truth(np.zeros(0), np.zeros((0, 3)), source=log.name, association=true_ids)
+    elif truth.association is None:
+        truth = dataclasses.replace(truth, association=true_ids)
+    hidden = dataclasses.replace(meas, landmark_id=np.full(len(meas), -1, np.int64))
+    meta = {**log.meta, "associations_hidden": True}
+    return log.replace(measurements=hidden, truth=truth, meta=meta)
+
+
+@dataclass(frozen=True)
+class AssociationScore:
+    """How an association compares with the true ids.
+
+    Estimated ids are matched one-to-one to true ids maximising the number of agreeing rows
+    (Hungarian algorithm on the contingency table); ``accuracy`` is the fraction of all rows whose
+    estimated id is matched to their true id (rejected rows count as wrong; ``accuracy_accepted``
+    leaves them out).
+    """
+
+    n: int
+    n_correct: int
+    n_rejected: int
+    accuracy: float
+    accuracy_accepted: float
+    n_landmarks_true: int
+    n_landmarks_estimated: int
+
+
+def score_association(estimated: ArrayLike, true_ids: ArrayLike) -> AssociationScore:
+    """Score per-row estimated landmark ids (``< 0`` = rejected) against the true ids."""
+    from scipy.optimize import linear_sum_assignment
+
+    est = np.asarray(estimated, dtype=np.int64)
+    tru = np.asarray(true_ids, dtype=np.int64)
+    if est.shape != tru.shape:
+        raise EvaluationError(
+            f"score_association: {len(est)} estimated ids but {len(tru)} true ids"
+        )
+    acc = est >= 0
+    n_rej = int((~acc).sum())
+    if not acc.any():
+        return AssociationScore(len(est), 0, n_rej, 0.0, float("nan"), len(np.unique(tru)), 0)
+    e_u, e_i = np.unique(est[acc], return_inverse=True)
+    t_u, t_i = np.unique(tru[acc], return_inverse=True)
+    table = np.zeros((len(e_u), len(t_u)), np.int64)
+    np.add.at(table, (e_i, t_i), 1)
+    r, c = linear_sum_assignment(-table)
+    correct = int(table[r, c].sum())
+    return AssociationScore(
+        n=len(est),
+        n_correct=correct,
+        n_rejected=n_rej,
+        accuracy=correct / len(est),
+        accuracy_accepted=correct / int(acc.sum()),
+        n_landmarks_true=len(np.unique(tru)),
+        n_landmarks_estimated=len(e_u),
+    )
+
+
+# --------------------------------------------------------------------------------------------
+# association along given poses (isolates the association from the estimator)
+
+
+def associate_known_poses(
+    log: Log,
+    poses: ArrayLike,
+    config: AssociationConfig,
+    *,
+    pose_cov: ArrayLike | None = None,
+    n_particles: int = 1,
+    rng: np.random.Generator | None = None,
+    max_landmarks: int | None = None,
+) -> IntArray:
+    """Associate a Log's measurements while mapping from given poses (e.g. the true ones).
+
+    Landmarks are 2-D EKFs initialised by the inverse sensor model and updated with each paired
+    measurement (R = ``log.R``). ``nn``/``jcbb`` keep one map; ``pose_cov`` (3, 3), if given, is
+    the pose uncertainty entered into the prediction (the shared term JCBB exploits). ``ml``
+    keeps ``n_particles`` maps, each particle at ``poses[k]`` plus its own draw from
+    ``N(0, pose_cov)`` (``rng`` required then), vectorised over particles; the first particle's
+    association is returned. Measurement ids of the Log are not read.
+
+    Returns
+    -------
+    (M,) int
+        Per measurement row, the id of the landmark it was assigned to (ids in order of creation)
+        or :data:`REJECT`.
+    """
+    poses = np.asarray(poses, dtype=float)
+    meas = log.measurements
+    if len(poses) != log.num_poses:
+        raise EstimatorError(f"associate_known_poses: {len(poses)} poses for {log.num_poses}")
+    if config.method == "known":
+        return meas.landmark_id.copy()
+    sensor = BearingRangeSensor(log.sensor_offset)
+    R = np.asarray(log.R(), dtype=float).reshape(-1, 2, 2)
+    acc, new = gates(2, config.accept_prob, config.new_prob)
+    N = n_particles if config.method == "ml" else 1
+    Pp = None if pose_cov is None else np.asarray(pose_cov, dtype=float)
+    if config.method == "ml" and N > 1 and Pp is not None and rng is None:
+        raise EstimatorError("associate_known_poses: ml with pose_cov needs rng")
+    cap = max_landmarks or max(16, len(meas))
+    mu = np.zeros((N, 16, 2))
+    P = np.tile(np.eye(2), (N, 16, 1, 1))
+    n_lm = np.zeros(N, np.int64)
+    out = np.full(len(meas), REJECT, np.int64)
+    ks = np.unique(meas.pose_index)
+    for k in ks:  # a recursion in time
+        sl = meas.at_pose(int(k))
+        z = np.column_stack([meas.range[sl], meas.bearing[sl]])
+        Rk = R[0] if len(R) == 1 else R[sl][0]
+        pose = np.broadcast_to(poses[k], (N, 3)).copy()
+        if config.method == "ml" and Pp is not None and N > 1:
+            pose += rng.multivariate_normal(np.zeros(3), Pp, size=N)  # type: ignore[union-attr]
+        L = int(n_lm.max())
+        if L:
+            z_hat, _, _, C = predict(sensor, pose, mu[:, :L], Pp, P[:, :L])
+            valid = np.arange(L)[None, :] < n_lm[:, None]
+            D2, logdet = mahalanobis2(z, z_hat, C + Rk)
+            D2 = np.where(valid[:, None, :], D2, np.inf)
+            if config.method == "nn":
+                a = nearest_neighbour(D2, acc, new, config.exclusive)
+            elif config.method == "ml":
+                a, _ = ml_per_particle(D2, logdet, acc, new, config.exclusive, valid)
+            else:
+                _, Hx, _, _ = predict(sensor, pose[0], mu[0, :L])
+                Cj = np.zeros((2 * L, 2 * L))
+                if Pp is not None:
+                    Cj = np.einsum("jab,bc,kdc->jakd", Hx, Pp, Hx).reshape(2 * L, 2 * L)
+                for j in range(L):
+                    Cj[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = C[0, j]
+                a = jcbb(z, z_hat[0], Cj, Rk, config.accept_prob, config.new_prob)[None, :]
+        else:
+            a = np.full((N, len(z)), NEW, np.int64)
+        # EKF update of the paired landmarks, vectorised over (particle, measurement)
+        n_i, m_i = np.nonzero(a >= 0)
+        if len(n_i):
+            lj = a[n_i, m_i]
+            zh = sensor.h(pose[n_i], mu[n_i, lj])
+            _, Hm_ = sensor.jacobians(pose[n_i], mu[n_i, lj])
+            Pj = P[n_i, lj]
+            S = Hm_ @ Pj @ np.swapaxes(Hm_, -1, -2) + Rk
+            K = Pj @ np.swapaxes(Hm_, -1, -2) @ np.linalg.inv(S)
+            nu = sensor.residual(z[m_i], zh)
+            mu[n_i, lj] = mu[n_i, lj] + (K @ nu[..., None])[..., 0]
+            IKH = np.eye(2) - K @ Hm_
+            Pn = IKH @ Pj @ np.swapaxes(IKH, -1, -2) + K @ Rk @ np.swapaxes(K, -1, -2)  # Joseph
+            P[n_i, lj] = 0.5 * (Pn + np.swapaxes(Pn, -1, -2))
+        # new landmarks, in measurement order per particle
+        is_new = a == NEW
+        count = is_new.sum(1)
+        need = int((n_lm + count).max())
+        if need > mu.shape[1]:
+            grow = max(need, 2 * mu.shape[1])
+            if grow > cap:
+                raise EstimatorError(
+                    f"associate_known_poses: more than {cap} landmarks at pose {k}"
+                )
+            mu = np.concatenate([mu, np.zeros((N, grow - mu.shape[1], 2))], 1)
+            P = np.concatenate([P, np.tile(np.eye(2), (N, grow - P.shape[1], 1, 1))], 1)
+        n_i, m_i = np.nonzero(is_new)
+        if len(n_i):
+            slot = n_lm[n_i] + (np.cumsum(is_new, 1) - 1)[n_i, m_i]
+            mu[n_i, slot] = sensor.inverse(pose[n_i], z[m_i])
+            _, Jz = sensor.inverse_jacobians(pose[n_i], z[m_i])
+            P[n_i, slot] = Jz @ Rk @ np.swapaxes(Jz, -1, -2)
+            a = a.copy()
+            a[n_i, m_i] = slot
+        n_lm = n_lm + count
+        first = a[0]
+        out[sl] = np.where(first >= 0, first, REJECT)
+    return out
