@@ -80,7 +80,9 @@ class LidarSpec:
         if self.n_beams == 1:
             return np.zeros(1)
         if math.isclose(self.fov, 2 * math.pi):  # all round: do not repeat the first beam
-            return -math.pi + np.arange(self.n_beams) * (2 * math.pi / self.n_beams)
+            return np.asarray(
+                -math.pi + np.arange(self.n_beams) * (2 * math.pi / self.n_beams), dtype=np.float64
+            )
         return np.linspace(-self.fov / 2, self.fov / 2, self.n_beams)
 
 

@@ -101,7 +101,9 @@ def carpark_check(
     c = counts + pseudocount * ((counts > 0) | np.eye(n_states, dtype=bool)) + floor
     A = c / c.sum(axis=1, keepdims=True)
     pi = np.full(n_states, 1.0 / n_states)
-    online, smoothed, sizes = {}, {}, {}
+    online: dict[str, NDArray[np.int64]] = {}
+    smoothed: dict[str, NDArray[np.int64]] = {}
+    sizes: dict[str, int] = {}
     for q in quantisers:
         cb = fit_codebook(scans[:n_tr], q, n_symbols, rng, max_samples=n_tr)
         sym = cb.encode(scans)

@@ -18,6 +18,7 @@ import numpy as np
 from slamkit.datasets.home import WORLD_NAME, load_home, scans_for
 from slamkit.errors import EstimatorError
 from slamkit.topological.localise import Decoder, localise
+from slamkit.topological.quantise import QuantiserKind
 from slamkit.topological.training import LabelSource, TopologicalModel, TrainingConfig, train
 from slamkit.types import Estimate, Log
 
@@ -81,7 +82,7 @@ def run_hmm(log: Log, rng: np.random.Generator, config: HMMConfig) -> Estimate:
         raise EstimatorError(f"{log.name}: the HMM methods need a {WORLD_NAME} log (with scans)")
     run = scans_for(log)
     seed = int(log.meta["seed"])
-    quantisers = ("kmeans", "affinity") if config.dual else ("kmeans",)
+    quantisers: tuple[QuantiserKind, ...] = ("kmeans", "affinity") if config.dual else ("kmeans",)
     tcfg = TrainingConfig(
         n_states=config.n_states,
         n_symbols=config.n_symbols,

@@ -81,7 +81,9 @@ def kmeans(
         sums = np.zeros_like(centres)
         np.add.at(sums, labels, x)
         new = np.where(counts[:, None] > 0, sums / np.maximum(counts, 1)[:, None], centres)
-        for j in np.flatnonzero(counts == 0):  # re-seed an empty cluster at the worst-fit point
+        for j in np.flatnonzero(
+            counts == 0
+        ).tolist():  # re-seed an empty cluster at the worst-fit point
             far = int(np.argmax(dist[np.arange(n), labels]))
             new[j] = x[far]
             labels[far] = j
