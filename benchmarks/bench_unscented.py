@@ -1,0 +1,229 @@
+"""Benchmark of the unscented filters against FastSLAM 2.0 (issue 6).
+
+Parts (each writes ``benchmarks/results/unscented-<part>.md`` and ``.json`` with the command and
+date):
+
+- ``floor``: sim-floor, FastSLAM 2.0 / UFastSLAM / IUFastSLAM / Hf SLAM at 10, 30, 50 particles,
+  ATE RMSE and wall time per run (seed 000 Table 2).
+- ``webmap``: sim-webmap, first 20 s, 100 particles, base noise and noise inflated 1.5-4×
+  (seed 001 Table I, Fig. 2).
+- ``misspec``: Hf SLAM and UFastSLAM started with R × 4 and R / 4 on sim-floor; R over the run.
+- ``anees``: ANEES over time, UFastSLAM and IUFastSLAM, 100 and 500 particles (seed 001 Fig. 3).
+
+``--train-ifls`` trains the Hf SLAM fuzzy systems on sim-floor runs with seeds 1000-1001 (never
+evaluation seeds, which are 0..runs-1) and writes ``slamkit/filtering/data/ifls_sim_floor.npz``.
+
+Usage: ``python benchmarks/bench_unscented.py --part floor --runs 10``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime as dt
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from slamkit.datasets import load
+from slamkit.datasets.simulator import SimConfig, simulate
+from slamkit.datasets.worlds import webmap_world
+from slamkit.evaluation import anees, chi2_bounds, evaluate
+from slamkit.experiments.methods import run_method
+from slamkit.filtering.hfslam import DEFAULT_IFLS_FILE, HfSLAMConfig, train_hfslam_ifls
+from slamkit.filtering.ifls import save_ifls
+from slamkit.types import Log
+
+RESULTS = Path(__file__).parent / "results"
+SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
+METHODS = ("fastslam2", "ufastslam", "iufastslam", "hfslam")
+TRAIN_SEEDS = (1000, 1001)
+
+
+def _stamp() -> dict[str, str]:
+    return {"command": " ".join(["python", *sys.argv]), "date": dt.datetime.now().isoformat()}
+
+
+def _write(part: str, md: str, data: dict) -> None:
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    head = _stamp()
+    (RESULTS / f"unscented-{part}.md").write_text(
+        f"# unscented benchmark: {part}\n\nCommand: `{head['command']}`  \nDate: {head['date']}\n\n"
+        + md
+    )
+    (RESULTS / f"unscented-{part}.json").write_text(json.dumps({**head, **data}, indent=1))
+
+
+def train(out: Path = DEFAULT_IFLS_FILE) -> None:
+    logs = [load("sim-floor", seed=s) for s in TRAIN_SEEDS]
+    systems, costs = train_hfslam_ifls(logs, np.random.default_rng(7), HfSLAMConfig(particles=10))
+    save_ifls(systems, out)
+    print(f"wrote {out}; cost first/last epoch: {[(c[0], c[-1]) for c in costs]}")
+
+
+def _run(name: str, log: Log, seed: int, opts: dict) -> tuple[dict, float]:
+    t0 = time.perf_counter()
+    est = run_method(name, log, seed=seed, options=opts)
+    wall = time.perf_counter() - t0
+    return evaluate(est, log).to_dict() | {"params": est.params}, wall
+
+
+def _summary(vals: list[float]) -> str:
+    a = np.asarray(vals, dtype=float)
+    return f"{a.mean():.4f} ± {a.std(ddof=1) if len(a) > 1 else 0:.4f}"
+
+
+def part_floor(runs: int, particles: tuple[int, ...]) -> None:
+    rows, data = [], {}
+    logs = [load("sim-floor", seed=s) for s in range(runs)]
+    for n in particles:
+        for m in METHODS:
+            rmse, walls = [], []
+            for s, log in enumerate(logs):
+                r, w = _run(m, log, s, {"particles": n})
+                rmse.append(r["ate_rmse"])
+                walls.append(w)
+            data[f"{m}/{n}"] = {"ate_rmse": rmse, "wall_s": walls}
+            rows.append(f"| {n} | {m} | {_summary(rmse)} | {np.median(rmse):.4f} | "
+                        f"{_summary(walls)} | {max(walls):.2f} |")  # fmt: skip
+            print(rows[-1], flush=True)
+    md = (f"sim-floor, {runs} seeded runs (seeds 0..{runs - 1}), aligned ATE RMSE of position.\n"
+          "Paper (seed 000 Table 2, 30 particles): FastSLAM 0.735, UFastSLAM 0.519, Hf SLAM 0.198 m.\n\n"
+          "| particles | method | ATE RMSE [m] mean ± sd | median | wall [s] mean ± sd | max wall |\n"
+          "|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")  # fmt: skip
+    _write("floor", md, data)
+
+
+def _webmap_log(seed: int, scale: float, seconds: float = 20.0) -> Log:
+    w = webmap_world(SHARED)
+    sens = dataclasses.replace(
+        w.sensor,
+        sigma_range=w.sensor.sigma_range * scale,
+        sigma_bearing=w.sensor.sigma_bearing * scale,
+    )
+    w = dataclasses.replace(
+        w, sensor=sens, control_sigmas=tuple(s * scale for s in w.control_sigmas)
+    )
+    log = simulate(w, np.random.default_rng(seed), SimConfig(), seed=seed)
+    k = int(np.searchsorted(log.times, log.times[0] + seconds, side="right"))
+    meas = log.measurements.select(log.measurements.pose_index < k)
+    truth = log.truth
+    assert truth is not None
+    tr = dataclasses.replace(truth, times=truth.times[:k], poses=truth.poses[:k],
+                             association=None if truth.association is None else truth.association[: len(meas)])  # fmt: skip
+    return log.replace(times=log.times[:k], controls=log.controls[: k - 1],
+                       control_cov=log.control_cov if log.control_cov.ndim == 2 else log.control_cov[: k - 1],
+                       measurements=meas, meas_cov=log.meas_cov if log.meas_cov.ndim == 2 else log.meas_cov[: len(meas)],
+                       truth=tr)  # fmt: skip
+
+
+def part_webmap(runs: int, scales: tuple[float, ...], particles: int = 100) -> None:
+    rows, data = [], {}
+    ifls_file = RESULTS / "ifls-sim-webmap.npz"
+    if not ifls_file.exists():  # train on webmap seeds that are not evaluation seeds
+        tr = [_webmap_log(s, 1.0) for s in TRAIN_SEEDS]
+        systems, _ = train_hfslam_ifls(tr, np.random.default_rng(7), HfSLAMConfig(particles=10))
+        save_ifls(systems, ifls_file)
+    for sc in scales:
+        logs = [_webmap_log(s, sc) for s in range(runs)]
+        for m in METHODS:
+            opts: dict = {"particles": particles, "resample_threshold": 0.75}
+            if m == "hfslam":
+                opts["ifls_params"] = str(ifls_file)
+            err, walls = [], []
+            for s, log in enumerate(logs):
+                r, w = _run(m, log, s, opts)
+                err.append(r["ate_abs_mean"])
+                walls.append(w)
+            data[f"{m}/{sc}"] = {"ate_abs_mean": err, "wall_s": walls}
+            rows.append(f"| {sc} | {m} | {_summary(err)} | {_summary(walls)} |")
+            print(rows[-1], flush=True)
+    md = (f"sim-webmap first 20 s, {particles} particles, {runs} runs, resample at N_eff < 0.75 N; "
+          "mean unaligned position error (seed 001 measures Euclidean error to the true pose).\n"
+          "Paper (seed 001 Table I, base noise): FastSLAM2.0 0.2705, UFastSLAM 0.2626, IUFastSLAM 0.2458 m.\n\n"
+          "| noise × | method | mean error [m] mean ± sd | wall [s] |\n|---|---|---|---|\n"
+          + "\n".join(rows) + "\n")  # fmt: skip
+    _write("webmap", md, data)
+
+
+def part_misspec(runs: int, particles: int = 30) -> None:
+    rows, data = [], {}
+    logs = [load("sim-floor", seed=s) for s in range(runs)]
+    true_R = np.diag(logs[0].meas_cov if logs[0].meas_cov.ndim == 2 else logs[0].meas_cov[0])
+    for sc in (4.0, 0.25):
+        for m, opts in (("ufastslam", {}), ("hfslam", {}), ("hfslam", {"cso": False})):
+            label = m + ("" if opts.get("cso", True) else " (no cso)")
+            err, finals, hist = [], [], []
+            for s, log in enumerate(logs):
+                r, _ = _run(m, log, s, {"particles": particles, "meas_cov_scale": sc, **opts})
+                err.append(r["ate_rmse"])
+                if "R_final" in r["params"]:
+                    finals.append(r["params"]["R_final"])
+                    hist.append(r["params"]["R_diag_history"])
+            fin = np.asarray(finals) / true_R if finals else None
+            data[f"{label}/{sc}"] = {"ate_rmse": err, "R_final_over_true": None if fin is None else fin.tolist(),
+                                     "R_history_run0": hist[0] if hist else None}  # fmt: skip
+            rf = "—" if fin is None else f"{fin[:, 0].mean():.2f} / {fin[:, 1].mean():.2f}"
+            rows.append(f"| {sc} | {label} | {_summary(err)} | {rf} |")
+            print(rows[-1], flush=True)
+    md = (f"sim-floor, {runs} runs, {particles} particles, the filter's R = scale × true R.\n"
+          f"True R diagonal: {true_R.tolist()}.\n\n"
+          "| R scale | method | ATE RMSE [m] | final R / true R (range / bearing) |\n|---|---|---|---|\n"
+          + "\n".join(rows) + "\n")  # fmt: skip
+    _write("misspec", md, data)
+
+
+def part_anees(runs: int, particles: tuple[int, ...] = (100, 500)) -> None:
+    rows, data = [], {}
+    logs = [_webmap_log(s, 1.0) for s in range(runs)]
+    lo, hi = chi2_bounds(runs, 3)
+    for n in particles:
+        for m in ("fastslam2", "ufastslam", "iufastslam"):
+            nees_runs = []
+            for s, log in enumerate(logs):
+                est = run_method(
+                    m, log, seed=s, options={"particles": n, "resample_threshold": 0.75}
+                )
+                assert log.truth is not None and est.pose_covariances is not None
+                e = est.poses - log.truth.poses
+                e[:, 2] = (e[:, 2] + np.pi) % (2 * np.pi) - np.pi
+                P = est.pose_covariances
+                nees_runs.append(np.einsum("ki,kij,kj->k", e, np.linalg.pinv(P), e))
+            a = anees(np.asarray(nees_runs))
+            inside = float(np.mean((a >= lo) & (a <= hi)))
+            data[f"{m}/{n}"] = {"anees": a.tolist()}
+            rows.append(f"| {n} | {m} | {np.median(a):.2f} | {a[-1]:.2f} | {inside:.2f} |")
+            print(rows[-1], flush=True)
+    md = (f"sim-webmap first 20 s, {runs} runs; ANEES over time against the two-sided 95% bounds "
+          f"[{lo:.3f}, {hi:.3f}] (n = 3).\n\n| particles | method | median ANEES | final ANEES | "
+          "fraction of steps inside |\n|---|---|---|---|---|\n" + "\n".join(rows) + "\n")  # fmt: skip
+    _write("anees", md, data)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument(
+        "--part", choices=["floor", "webmap", "misspec", "anees", "all"], default="floor"
+    )
+    ap.add_argument("--runs", type=int, default=10)
+    ap.add_argument("--particles", type=int, nargs="*", default=[10, 30, 50])
+    ap.add_argument("--train-ifls", action="store_true")
+    a = ap.parse_args()
+    if a.train_ifls:
+        train()
+        return
+    if a.part in ("floor", "all"):
+        part_floor(a.runs, tuple(a.particles))
+    if a.part in ("webmap", "all"):
+        part_webmap(a.runs, (1.0, 1.5, 2.0, 3.0, 4.0))
+    if a.part in ("misspec", "all"):
+        part_misspec(a.runs)
+    if a.part in ("anees", "all"):
+        part_anees(a.runs)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,183 @@
+"""Hf SLAM pieces: the IT2 intuitionistic fuzzy system (output, gradients = finite differences,
+training, file round trip), cuckoo search (finds a known optimum, bounds, stopping), and Hf SLAM
+itself (both switches off = UFastSLAM bit for bit; R converges toward the truth from 4× and ¼)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from slamkit.errors import EstimatorError
+from slamkit.filtering.cuckoo import CuckooConfig, cuckoo_search, mantegna_sigma, mantegna_steps
+from slamkit.filtering.hfslam import DEFAULT_IFLS_FILE, HfSLAMConfig, run_hfslam
+from slamkit.filtering.ifls import (
+    IFLSParams,
+    ifls_gradients,
+    ifls_output,
+    load_ifls,
+    save_ifls,
+    train_ifls,
+)
+from slamkit.filtering.ufastslam import UFastSLAMConfig, run_ufastslam
+
+
+def _random_params(rng: np.random.Generator) -> IFLSParams:
+    p = IFLSParams.grid(beta=0.3)
+    v = p.to_vector()
+    v = v + rng.normal(0, 0.2, v.shape)
+    p = p.from_vector(v)
+    return dataclasses.replace(
+        p,
+        s_mu_up=np.abs(p.s_mu_up) + 0.5, s_mu_lo=np.abs(p.s_mu_lo) + 0.3,
+        s_nu_up=np.abs(p.s_nu_up) + 0.3, s_nu_lo=np.abs(p.s_nu_lo) + 0.5,
+    )  # fmt: skip
+
+
+def test_output_is_eq48_by_hand(rng: np.random.Generator) -> None:
+    p = _random_params(rng)
+    x = np.array([0.4, -0.7])
+    h = 1 - p.pi
+
+    def g(m, s):
+        return np.exp(-0.5 * ((x - m) / s) ** 2)
+
+    num_mu = den_mu = num_nu = den_nu = 0.0
+    for k in range(len(p.b_mu)):  # rule by rule
+        f_mu = np.prod(h * g(p.m_mu[k], p.s_mu_up[k])) + np.prod(h * g(p.m_mu[k], p.s_mu_lo[k]))
+        f_nu = np.prod(h * (1 - g(p.m_nu[k], p.s_nu_up[k]))) + np.prod(
+            h * (1 - g(p.m_nu[k], p.s_nu_lo[k]))
+        )
+        num_mu += f_mu * (p.w_mu[k] @ x + p.b_mu[k])
+        den_mu += f_mu
+        num_nu += f_nu * (p.w_nu[k] @ x + p.b_nu[k])
+        den_nu += f_nu
+    want = (1 - p.beta) * num_mu / den_mu + p.beta * num_nu / den_nu
+    assert ifls_output(p, x) == pytest.approx(want, rel=1e-12)
+
+
+def test_gradients_match_finite_differences(rng: np.random.Generator) -> None:
+    p = _random_params(rng)
+    X = rng.normal(0, 1.5, (7, 2))
+    F, J = ifls_gradients(p, X)
+    np.testing.assert_allclose(F, ifls_output(p, X), rtol=1e-12)
+    v = p.to_vector()
+    eps = 1e-6
+    num = np.empty_like(J)
+    for i in range(len(v)):  # parameters, for the check
+        d = np.zeros_like(v)
+        d[i] = eps
+        num[:, i] = (
+            ifls_output(p.from_vector(v + d), X) - ifls_output(p.from_vector(v - d), X)
+        ) / (2 * eps)
+    np.testing.assert_allclose(J, num, atol=1e-7, rtol=1e-5)
+
+
+def test_initial_grid_is_an_interval_intuitionistic_set(rng: np.random.Generator) -> None:
+    """Lower ≤ upper for both MF and NMF and μ + ν ≤ 1 (Definition 4) on the initial grid."""
+    from slamkit.filtering.ifls import _forward
+
+    p = IFLSParams.grid()
+    q = _forward(p, rng.normal(0, 3, (200, 2)))
+    assert (q["mu_lo"] <= q["mu_up"] + 1e-15).all() and (q["nu_lo"] <= q["nu_up"] + 1e-15).all()
+    assert (q["mu_up"] + q["nu_lo"] <= 1 + 1e-12).all() and (
+        q["mu_lo"] + q["nu_up"] <= 1 + 1e-12
+    ).all()
+    assert (ifls_output(p, rng.normal(size=(5, 2))) == 0).all()  # zero consequents
+
+
+def test_training_learns_the_one_step_correction(rng: np.random.Generator) -> None:
+    """With e = x₁ + noise the ideal output is F = −x₁ (eqs. 49-52): GD lowers E and the
+    trained system's error on fresh inputs is a small fraction of the untrained one."""
+    X = np.column_stack([rng.uniform(-3, 1, 400), rng.normal(0, 0.3, 400)])
+    e = X[:, 0] + rng.normal(0, 0.05, 400)
+    res = train_ifls(IFLSParams.grid(), X, e, epochs=400, eta=0.1)
+    assert res.cost[-1] < 0.1 * res.cost[0]
+    assert np.all(np.diff(res.cost[:50]) <= 1e-12)  # small steps: monotone at first
+    Xt = np.column_stack([rng.uniform(-2.5, 0.5, 100), rng.normal(0, 0.3, 100)])
+    err = ifls_output(res.params, Xt) + Xt[:, 0]
+    assert np.sqrt(np.mean(err**2)) < 0.2 * np.sqrt(np.mean(Xt[:, 0] ** 2))
+
+
+def test_file_round_trip(tmp_path: Path, rng: np.random.Generator) -> None:
+    ps = [_random_params(rng), _random_params(rng)]
+    path = save_ifls(ps, tmp_path / "p.npz")
+    back = load_ifls(path)
+    X = rng.normal(size=(4, 2))
+    for a, b in zip(ps, back, strict=True):
+        np.testing.assert_array_equal(ifls_output(a, X), ifls_output(b, X))
+    with pytest.raises(EstimatorError, match="not found"):
+        load_ifls(tmp_path / "missing.npz")
+
+
+def test_mantegna_sigma_closed_form() -> None:
+    # β = 1.5: Γ(2.5) sin(0.75π) / (Γ(1.25) · 1.5 · 2^0.25), to the power 2/3
+    from math import gamma, pi, sin
+
+    want = (gamma(2.5) * sin(0.75 * pi) / (gamma(1.25) * 1.5 * 2**0.25)) ** (1 / 1.5)
+    assert mantegna_sigma(1.5) == pytest.approx(want)
+    assert mantegna_sigma(1.5) == pytest.approx(0.6966, abs=1e-4)
+
+
+def test_levy_steps_are_heavy_tailed(rng: np.random.Generator) -> None:
+    """Mantegna steps with β = 1.5 have P(|s| > 10) ≈ 2.6 % (far above a Gaussian's ~0); with
+    10⁵ draws the bounds [1 %, 5 %] fail with probability far below 1e-6."""
+    s = mantegna_steps(rng, (100_000,), 1.5)
+    frac = np.mean(np.abs(s) > 10)
+    assert 0.01 < frac < 0.05
+
+
+def test_cuckoo_finds_a_known_optimum(rng: np.random.Generator) -> None:
+    """Maximise −‖x − c‖² (2-D) from 25 nests in [−5, 5]²: the best nest ends within 1e-2 of c,
+    inside the bounds."""
+    c = np.array([1.3, -2.1])
+    nests = rng.uniform(-5, 5, (25, 2))
+    res = cuckoo_search(lambda x: -((x - c) ** 2).sum(-1), nests, rng,
+                        CuckooConfig(iterations=300), -5.0, 5.0)  # fmt: skip
+    best = res.nests[np.argmax(res.log_fitness)]
+    assert np.linalg.norm(best - c) < 1e-2
+    assert (res.nests >= -5).all() and (res.nests <= 5).all()
+    assert res.log_fitness.max() >= (-((nests - c) ** 2).sum(-1)).max()  # greedy: never worse
+
+
+def test_cuckoo_stops_at_threshold(rng: np.random.Generator) -> None:
+    nests = rng.uniform(-5, 5, (25, 2))
+    res = cuckoo_search(lambda x: -(x**2).sum(-1), nests, rng,
+                        CuckooConfig(iterations=500, threshold=-0.5))  # fmt: skip
+    assert res.iterations < 500 and res.log_fitness.max() >= -0.5
+
+
+@pytest.fixture(scope="module")
+def floor_log():
+    from slamkit.datasets import load
+
+    return load("sim-floor", seed=21)
+
+
+def test_both_switches_off_equals_ufastslam(floor_log) -> None:
+    log = floor_log.replace(
+        times=floor_log.times[:61], controls=floor_log.controls[:60],
+        measurements=floor_log.measurements.select(floor_log.measurements.pose_index <= 60),
+        truth=None,
+    )  # fmt: skip
+    a = run_ufastslam(log, np.random.default_rng(3), UFastSLAMConfig(particles=8))
+    b = run_hfslam(log, np.random.default_rng(3), HfSLAMConfig(particles=8, ifls=False, cso=False))
+    np.testing.assert_array_equal(a.poses, b.poses)
+    np.testing.assert_array_equal(a.pose_covariances, b.pose_covariances)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not DEFAULT_IFLS_FILE.exists(), reason="no trained IFLS file")
+@pytest.mark.parametrize("scale", [4.0, 0.25])
+def test_R_converges_toward_truth(floor_log, scale: float) -> None:
+    """Started with R × 4 or R / 4 on an evaluation seed (21; training used 1000-1001), the
+    adapted diagonal ends within a factor 1.5 of the true R (measured: within ~5 %)."""
+    est = run_hfslam(floor_log, np.random.default_rng(0),
+                     HfSLAMConfig(particles=10, cso=False, meas_cov_scale=scale))  # fmt: skip
+    true = np.diag(floor_log.meas_cov)
+    ratio = np.asarray(est.params["R_final"]) / true
+    assert (ratio > 1 / 1.5).all() and (ratio < 1.5).all()
+    start = np.asarray(est.params["R_diag_history"][0]) / true
+    assert np.allclose(start, scale)
