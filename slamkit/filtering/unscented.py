@@ -17,8 +17,8 @@ over half a turn.
 
 Square roots (:func:`matrix_sqrt`): Cholesky. A matrix that is not positive definite either
 raises :class:`~slamkit.errors.EstimatorError` naming the first offending leading index
-(``method="cholesky"``) or is symmetrised and its negative eigenvalues clipped to zero, the root
-then being ``V √Λ`` for the whole stack (``method="clip"``). A positive
+(``method="cholesky"``); or every matrix is symmetrised and its root taken as ``V √max(Λ, 0)``
+from its eigen-decomposition, negative eigenvalues clipped to zero (``method="clip"``). A positive
 semi-definite but singular covariance — e.g. the pose covariance ``G Q Gᵀ`` of a two-input motion
 model after one prediction from a sampled pose — needs ``"clip"``.
 
@@ -93,32 +93,33 @@ def matrix_sqrt(P: ArrayLike, method: SqrtMethod = "cholesky", where: str = "") 
     """A square root ``A`` with ``A Aᵀ = P`` of matrices ``(..., n, n)``.
 
     ``"cholesky"``: the lower Cholesky factor; a matrix that is not positive definite raises
-    :class:`EstimatorError` naming ``where`` and its leading index. ``"clip"``: the Cholesky factor
-    where it exists, else ``V √max(Λ, 0)`` of the symmetrised matrix (eigenvalue clip).
+    :class:`EstimatorError` naming ``where`` and its leading index. ``"clip"``: ``V √max(Λ, 0)``
+    of the symmetrised matrix's eigen-decomposition, for every matrix (positive definite or
+    not), so the result does not switch between two kinds of root.
     """
     P = np.asarray(P, dtype=float)
     S = 0.5 * (P + np.swapaxes(P, -1, -2))
+    if method == "clip":  # any root serves the sigma points: V sqrt(max(L, 0)) for every matrix
+        vals, vecs = np.linalg.eigh(S)
+        out: FloatArray = vecs * np.sqrt(np.clip(vals, 0.0, None))[..., None, :]
+        return out
+    if method != "cholesky":
+        raise EstimatorError(f"matrix_sqrt: unknown method {method!r}; known: cholesky, clip")
     try:
         return np.linalg.cholesky(S)
     except np.linalg.LinAlgError:
         pass
-    # Find the failing matrices (np.linalg.cholesky does not say which).
-    vals, vecs = np.linalg.eigh(S)
+    # Find the first failing matrix (np.linalg.cholesky does not say which).
+    vals = np.linalg.eigvalsh(S)
     scale = np.abs(S).max(axis=(-1, -2)) + 1e-300
     bad = vals.min(-1) <= 1e-12 * scale
-    if method == "cholesky":
-        idx = np.unravel_index(int(np.argmax(bad)), bad.shape) if bad.ndim else ()
-        smallest = float(vals[idx].min())
-        raise EstimatorError(
-            f"{where or 'matrix_sqrt'}: matrix at index {tuple(int(i) for i in idx)} is not "
-            f"positive definite (smallest eigenvalue {smallest:.3g}); "
-            "use sqrt_method='clip' to clip its eigenvalues instead"
-        )
-    if method != "clip":
-        raise EstimatorError(f"matrix_sqrt: unknown method {method!r}; known: cholesky, clip")
-    # Any root serves the sigma points: V sqrt(max(L, 0)) for the whole stack.
-    out: FloatArray = vecs * np.sqrt(np.clip(vals, 0.0, None))[..., None, :]
-    return out
+    idx = np.unravel_index(int(np.argmax(bad)), bad.shape) if bad.ndim else ()
+    smallest = float(vals[idx].min())
+    raise EstimatorError(
+        f"{where or 'matrix_sqrt'}: matrix at index {tuple(int(i) for i in idx)} is not "
+        f"positive definite (smallest eigenvalue {smallest:.3g}); "
+        "use sqrt_method='clip' to clip its eigenvalues instead"
+    )
 
 
 def sigma_points(
