@@ -6,6 +6,7 @@
 ``slamkit convert SOURCE PATH... -o OUT.npz``   a recorded dataset (e.g. cmu: a Djugash .mat) to a Log
 ``slamkit run METHOD --dataset NAME``     run an estimator; writes the Estimate and its metrics
 ``slamkit evaluate ESTIMATE --dataset NAME``  score a saved Estimate against a dataset's truth
+``slamkit compare --dataset NAME``  every applicable method × seeded runs: table, CSV, JSON, figures
 
 Errors a user can cause print one line (``slamkit: error: ...``) and exit with status 2.
 """
@@ -211,6 +212,77 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _compare_options(
+    pairs: Sequence[str], particles: int | None, methods: Sequence[str]
+) -> dict[str, dict[str, str]]:
+    """``--set METHOD.KEY=VALUE`` for one method, ``--set KEY=VALUE`` for every method that has
+    the option (at least one must), ``--particles`` for every method with a ``particles`` option."""
+    from slamkit.experiments.methods import get_method
+
+    fields = {m: {f.name for f in dataclasses.fields(get_method(m).config_type)} for m in methods}
+    out: dict[str, dict[str, str]] = {}
+    for key, value in _parse_sets(pairs).items():
+        method, dot, opt = key.rpartition(".")
+        if dot:
+            method = method.replace("_", "-")
+            if method not in fields:
+                raise SlamkitError(f"--set {key}: {method!r} is not among the methods compared")
+            out.setdefault(method, {})[opt] = value
+            continue
+        having = [m for m in methods if key in fields[m]]
+        if not having:
+            raise SlamkitError(f"--set {key}: none of the methods compared has this option")
+        for m in having:
+            out.setdefault(m, {})[key] = value
+    if particles is not None:
+        for m in methods:
+            if "particles" in fields[m]:
+                out.setdefault(m, {})["particles"] = str(particles)
+    return out
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from slamkit.experiments.compare import (
+        CompareConfig,
+        default_workers,
+        load_first_log,
+        resolve_methods,
+        run_compare,
+        summary_table,
+    )
+    from slamkit.experiments.runner import Backend, import_modules
+
+    import_modules(args.imports or [])
+    backend: Backend = "dask" if args.scheduler else args.backend
+    names = [m.strip() for m in (args.methods or "").split(",") if m.strip()]
+    base = CompareConfig(
+        dataset=args.dataset, methods=tuple(names) or None,
+        runs=args.runs, seed=args.seed, data_dir=args.data_dir, alignment=args.alignment,
+        steps=args.steps, backend=backend, workers=args.workers or default_workers(),
+        scheduler=args.scheduler, keep_estimates=args.keep_estimates,
+        retry_failed=args.retry_failed, imports=tuple(args.imports or ()),
+        figures=not args.no_figures,
+    )  # fmt: skip
+    log = load_first_log(base)
+    methods = resolve_methods(base, log)
+    options = _compare_options(args.set or [], args.particles, methods)
+    cfg = dataclasses.replace(base, methods=tuple(methods), options=options)
+    out = Path(args.out) if args.out else Path("runs") / f"compare-{log.name}"
+    where = args.scheduler or (f"{cfg.workers} worker(s)" if backend == "local" else
+                               f"a local Dask cluster of {cfg.workers} worker(s)")  # fmt: skip
+    print(f"comparing {', '.join(methods)} on {log.name} ({log.num_poses} poses, "
+          f"{len(log.measurements)} measurements), {cfg.runs} run(s), seed {cfg.seed}, on {where}",
+          flush=True)  # fmt: skip
+    t0 = time.perf_counter()
+    res = run_compare(cfg, out, progress=not args.no_progress)
+    wall = time.perf_counter() - t0
+    print(summary_table(res.summary))
+    print(f"\n{len(res.executed)} run(s) executed, {res.skipped} already in {out}; {wall:.1f} s")
+    print(f"wrote {out / 'results.csv'}, {out / 'summary.json'}"
+          + (f", {len(res.figures)} figures in {out / 'figures'}" if res.figures else ""))  # fmt: skip
+    return 0
+
+
 # ---------------------------------------------------------------------------- parser
 
 
@@ -279,6 +351,40 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--poses", choices=["poses", "online"], default="poses",
                     help="score the final (smoothed) poses or the online ones")  # fmt: skip
     sp.set_defaults(func=cmd_evaluate)
+
+    sp = sub.add_parser(
+        "compare", help="run many methods × seeded runs on one dataset; table, CSV, figures"
+    )
+    sp.add_argument("--dataset", required=True, help="a name from `slamkit datasets`")
+    sp.add_argument("--data-dir", default=None, help="folder with data files (else $SLAMKIT_DATA)")
+    sp.add_argument("--methods", default=None,
+                    help="comma-separated names (default: every method that applies)")  # fmt: skip
+    sp.add_argument("--runs", type=int, default=1, help="Monte Carlo runs per method")
+    sp.add_argument("--seed", type=int, default=0,
+                    help="base seed; run i of method m is seeded from (seed, m, i)")  # fmt: skip
+    sp.add_argument("--workers", type=int, default=None,
+                    help="worker processes (default: CPU count; 1 = in this process)")  # fmt: skip
+    sp.add_argument("--backend", choices=["local", "dask"], default="local",
+                    help="local process pool, or Dask (a LocalCluster on 127.0.0.1 of --workers "
+                    "workers unless --scheduler is given)")  # fmt: skip
+    sp.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="a Dask scheduler, e.g. tcp://10.0.0.5:8786 (implies --backend dask)")  # fmt: skip
+    sp.add_argument("--out", default=None, help="output folder (default runs/compare-DATASET); "
+                    "rerunning into it resumes the sweep")  # fmt: skip
+    sp.add_argument("--set", action="append", metavar="[METHOD.]KEY=VALUE",
+                    help="a method option, for one method or every method having it (repeatable)")  # fmt: skip
+    sp.add_argument("--particles", type=int, default=None,
+                    help="particle count of every particle filter")  # fmt: skip
+    sp.add_argument("--steps", type=int, default=None, help="use only the first N steps")
+    sp.add_argument("--keep-estimates", choices=["all", "first", "none"], default="all",
+                    help="which runs' estimates to store (figures and ANEES need them)")  # fmt: skip
+    sp.add_argument("--retry-failed", action="store_true", help="rerun runs recorded as failed")
+    sp.add_argument("--no-figures", action="store_true", help="skip the figures")
+    sp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sp.add_argument("--import", dest="imports", action="append", metavar="MODULE",
+                    help="import MODULE first, here and on every worker (extra methods)")  # fmt: skip
+    alignment_arg(sp)
+    sp.set_defaults(func=cmd_compare)
     return p
 
 

@@ -1,0 +1,481 @@
+"""``slamkit compare``: every applicable method on one dataset, M seeded runs each, one table.
+
+:func:`run_compare` plans the runs (:func:`plan`), skips those already in the output folder,
+executes the rest on the chosen backend (:func:`slamkit.experiments.runner.execute`), appends each
+row to ``results.csv`` as it arrives, then writes ``summary.json`` and the figures and returns a
+:class:`CompareResult` whose :func:`summary_table` is what the command prints.
+
+Runs per method: a stochastic method (``MethodInfo.stochastic``) runs M times; a deterministic one
+runs M times on a simulated dataset (each run has its own data seed) but only once on a recorded
+dataset, where every repetition would give the same estimate (the summary says so).
+
+The summary over runs is the mean and the sample standard deviation (``ddof=1``) of each per-run
+metric of DESIGN §3; ``anees`` over M > 1 runs is the time mean of the per-step ANEES
+(``(1/M) Σ_i ε_ik``, seed 003 eq. 26) with the two-sided bounds ``χ²_{Mn}(α/2)/M``,
+``χ²_{Mn}(1−α/2)/M`` (DESIGN §3), computed from the stored estimates.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+
+from slamkit.errors import SlamkitError
+from slamkit.evaluation import KEY_FIELDS, Metrics, anees, chi2_bounds, evaluate
+from slamkit.experiments.runner import (
+    Backend,
+    RunResult,
+    RunSpec,
+    data_seed,
+    execute,
+    import_modules,
+    load_run_log,
+    run_seed,
+)
+from slamkit.experiments.store import ResultsStore
+from slamkit.types import Log
+
+__all__ = [
+    "CompareConfig",
+    "CompareResult",
+    "KeepEstimates",
+    "load_first_log",
+    "plan",
+    "resolve_methods",
+    "run_compare",
+    "summarise",
+    "summary_table",
+]
+
+KeepEstimates = Literal["all", "first", "none"]
+
+
+@dataclass(frozen=True)
+class CompareConfig:
+    """What to compare and how to run it.
+
+    Parameters
+    ----------
+    dataset : str
+        A registered dataset name.
+    methods : tuple of str, optional
+        Default: every registered method that applies to the dataset.
+    runs : int
+        Monte Carlo runs M per method (see the module docstring for deterministic methods).
+    seed : int
+        Base seed; run seeds come from (seed, method, run) and data seeds from (seed, run).
+    options : mapping
+        Per-method option strings ``{method: {key: value}}`` (as ``--set`` gives them).
+    steps : int, optional
+        Use only the first ``steps`` steps of the dataset (quick looks).
+    backend, workers, scheduler
+        See :func:`slamkit.experiments.runner.execute`.
+    keep_estimates : {"all", "first", "none"}
+        Which estimates to store (needed for the figures and the ANEES over runs).
+    retry_failed : bool
+        Run again the runs that failed in an earlier invocation (default: keep their error row).
+    imports : tuple of str
+        Modules to import first, in this process and on every worker (methods registered outside
+        slamkit).
+    figures : bool
+        Write the figures.
+    """
+
+    dataset: str
+    methods: tuple[str, ...] | None = None
+    runs: int = 1
+    seed: int = 0
+    options: Mapping[str, Mapping[str, str]] = field(default_factory=dict)
+    data_dir: str | None = None
+    alignment: Literal["se2", "first", "none"] = "se2"
+    steps: int | None = None
+    backend: Backend = "local"
+    workers: int = 1
+    scheduler: str | None = None
+    keep_estimates: KeepEstimates = "all"
+    retry_failed: bool = False
+    imports: tuple[str, ...] = ()
+    figures: bool = True
+
+    def __post_init__(self) -> None:
+        if self.runs < 1:
+            raise SlamkitError(f"compare: --runs must be at least 1, got {self.runs}")
+        if self.workers < 1:
+            raise SlamkitError(f"compare: --workers must be at least 1, got {self.workers}")
+        if self.seed < 0:
+            raise SlamkitError(f"compare: --seed must be non-negative, got {self.seed}")
+        if self.keep_estimates not in ("all", "first", "none"):
+            raise SlamkitError(f"compare: keep_estimates {self.keep_estimates!r} unknown")
+
+
+@dataclass(frozen=True, eq=False)
+class CompareResult:
+    """What :func:`run_compare` did and found."""
+
+    out: Path
+    methods: tuple[str, ...]
+    rows: list[dict[str, Any]]
+    summary: dict[str, Any]
+    executed: list[tuple[str, int]]
+    skipped: int
+    figures: list[Path]
+
+
+def _simulated(dataset: str) -> bool:
+    from slamkit.datasets import registry
+
+    return registry.get(dataset).kind == "simulated"
+
+
+def _data_seed(cfg: CompareConfig, run: int) -> int | None:
+    return data_seed(cfg.seed, run) if _simulated(cfg.dataset) else None
+
+
+def load_first_log(cfg: CompareConfig) -> Log:
+    """The Log of run 0 (what ``applies`` is decided on)."""
+    spec = RunSpec(cfg.dataset, "-", 0, 0, _data_seed(cfg, 0), data_dir=cfg.data_dir,
+                   steps=cfg.steps)  # fmt: skip
+    return load_run_log(spec)
+
+
+def resolve_methods(cfg: CompareConfig, log: Log) -> list[str]:
+    """The methods to run: ``cfg.methods`` (checked) or every registered one that applies."""
+    from slamkit.experiments.methods import get_method, list_methods, make_config
+
+    import_modules(cfg.imports)
+    if cfg.methods is None:
+        names = [m.name for m in list_methods() if m.applies(log)]
+    else:
+        names = list(dict.fromkeys(cfg.methods))
+        for name in names:
+            if not get_method(name).applies(log):
+                raise SlamkitError(f"method {name!r} does not apply to dataset {log.name!r}")
+    unknown = sorted(set(cfg.options) - set(names))
+    if unknown:
+        raise SlamkitError(f"options given for {', '.join(unknown)}, which is not being run")
+    for name in names:
+        make_config(get_method(name), cfg.options.get(name, {}))  # reject bad options early
+    return names
+
+
+def _runs_of(cfg: CompareConfig, method: str) -> int:
+    from slamkit.experiments.methods import get_method
+
+    if get_method(method).stochastic or _simulated(cfg.dataset):
+        return cfg.runs
+    return 1
+
+
+def plan(cfg: CompareConfig, methods: Sequence[str]) -> list[RunSpec]:
+    """Every run of the sweep, run index first (so run 0 of every method comes early)."""
+    specs = []
+    counts = {m: _runs_of(cfg, m) for m in methods}
+    for run in range(cfg.runs):
+        for m in methods:
+            if run >= counts[m]:
+                continue
+            opts = tuple(sorted((k, str(v)) for k, v in cfg.options.get(m, {}).items()))
+            specs.append(RunSpec(
+                dataset=cfg.dataset, method=m, run=run, seed=run_seed(cfg.seed, m, run),
+                data_seed=_data_seed(cfg, run), options=opts, data_dir=cfg.data_dir,
+                alignment=cfg.alignment, steps=cfg.steps, imports=tuple(cfg.imports),
+            ))  # fmt: skip
+    return specs
+
+
+def _manifest(cfg: CompareConfig, methods: Sequence[str]) -> dict[str, Any]:
+    from slamkit import __version__
+
+    return {
+        "dataset": cfg.dataset, "base_seed": cfg.seed, "alignment": cfg.alignment,
+        "steps": cfg.steps, "runs": cfg.runs, "methods": list(methods),
+        "options": {m: dict(sorted(cfg.options.get(m, {}).items())) for m in methods},
+        "slamkit": __version__,
+    }  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------
+# summary
+
+
+def _stats(values: list[float]) -> dict[str, Any]:
+    a = np.asarray(values, dtype=float)
+    return {
+        "n": len(a), "mean": float(a.mean()),
+        "std": float(a.std(ddof=1)) if len(a) > 1 else 0.0,
+        "min": float(a.min()), "max": float(a.max()),
+    }  # fmt: skip
+
+
+def _stored_metrics(
+    store: ResultsStore, cfg: CompareConfig, method: str, run: int
+) -> Metrics | None:
+    """Evaluate a stored estimate again (with its series, for figures and ANEES)."""
+    est = store.load_estimate(method, run)
+    if est is None:
+        return None
+    spec = RunSpec(cfg.dataset, method, run, 0, _data_seed(cfg, run), data_dir=cfg.data_dir,
+                   steps=cfg.steps)  # fmt: skip
+    log = load_run_log(spec)
+    if log.truth is None:
+        return None
+    return evaluate(est, log, cfg.alignment, dataset=log.name)
+
+
+def _anees_over_runs(
+    store: ResultsStore, cfg: CompareConfig, method: str, runs: list[int], alpha: float = 0.05
+) -> dict[str, Any]:
+    """ANEES over the stored runs of one method (DESIGN §3), or the reason it is unavailable."""
+    if len(runs) < 2:
+        return {"reason": "fewer than two successful runs"}
+    series = []
+    for r in runs:
+        m = _stored_metrics(store, cfg, method, r)
+        if m is None or m.series is None:
+            return {"reason": f"run {r}: no stored estimate or no truth to score it against"}
+        if m.series.nees is None or m.series.nees_dof is None:
+            return {"reason": "the method has no pose covariances"}
+        series.append(m.series)
+    lengths = {len(s.nees) for s in series if s.nees is not None}
+    if len(lengths) != 1:
+        return {"reason": f"the runs have different numbers of scored poses {sorted(lengths)}"}
+    stack = np.stack([s.nees for s in series if s.nees is not None])
+    dof = series[0].nees_dof
+    assert dof is not None
+    ok = np.isfinite(stack).all(axis=0)
+    if not ok.any():
+        return {"reason": "no step has a usable covariance in every run"}
+    a = anees(stack[:, ok])
+    M = len(runs)
+    table = {int(n): chi2_bounds(M, int(n), alpha) for n in np.unique(dof[ok])}
+    b = np.array([table[int(n)] for n in dof[ok]])
+    return {
+        "value": float(a.mean()), "runs": M, "lo": float(b[:, 0].mean()),
+        "hi": float(b[:, 1].mean()), "frac_inside": float(np.mean((a >= b[:, 0]) & (a <= b[:, 1]))),
+        "steps_excluded": int((~ok).sum()),
+        "times": series[0].times[ok].tolist(), "per_step": a.tolist(), "dof": dof[ok].tolist(),
+    }  # fmt: skip
+
+
+def summarise(
+    rows: Sequence[Mapping[str, Any]],
+    methods: Sequence[str],
+    anees_by_method: Mapping[str, Mapping[str, Any]] | None = None,
+) -> dict[str, dict[str, Any]]:
+    """Per method: runs, failures, the configuration, and for each DESIGN §3 metric
+    ``{n, mean, std, min, max}`` over the successful runs (``None`` where no run has it)."""
+    out: dict[str, dict[str, Any]] = {}
+    for m in methods:
+        mine = [r for r in rows if r["method"] == m]
+        ok = [r for r in mine if r["status"] == "ok"]
+        metrics: dict[str, Any] = {}
+        for key in KEY_FIELDS:
+            vals = [float(r[key]) for r in ok if r.get(key) is not None]
+            metrics[key] = _stats(vals) if vals else None
+        for key in ("online_ate_mean", "wall_s"):
+            vals = [float(r[key]) for r in ok if r.get(key) is not None]
+            metrics[key] = _stats(vals) if vals else None
+        entry: dict[str, Any] = {
+            "family": next((r["family"] for r in mine if r.get("family")), None),
+            "runs": len(mine), "ok": len(ok), "failed": len(mine) - len(ok),
+            "errors": [f"run {r['run']}: {r['error']}" for r in mine if r["status"] != "ok"][:5],
+            "config": json.loads(ok[0]["config"]) if ok and ok[0].get("config") else None,
+            "metrics": metrics,
+        }  # fmt: skip
+        if anees_by_method and m in anees_by_method:
+            a = {k: v for k, v in anees_by_method[m].items()
+                 if k not in ("times", "per_step", "dof")}  # fmt: skip
+            entry["anees_over_runs"] = a
+        out[m] = entry
+    return out
+
+
+def _fmt(x: float, digits: int = 3) -> str:
+    """Three significant digits, no exponent between 1e-4 and 1e5."""
+    if x == 0 or 1e-4 <= abs(x) < 1e5:
+        return f"{x:.{digits}g}" if abs(x) < 10**digits else f"{x:.0f}"
+    return f"{x:.{digits - 1}e}"
+
+
+TABLE_FIELDS: tuple[str, ...] = KEY_FIELDS
+
+
+def summary_table(summary: Mapping[str, Any], fields: Sequence[str] = TABLE_FIELDS) -> str:
+    """The terminal table: methods × metrics, ``mean ± std`` over the successful runs (the std
+    only when there are two or more), ``–`` where unavailable; ``anees`` is the ANEES over the
+    runs when there are several."""
+    methods = summary["methods"]
+    header = ["method", "runs", *fields]
+    body = []
+    for name, entry in methods.items():
+        cells = [name, f"{entry['ok']}/{entry['runs']}"]
+        for key in fields:
+            over = entry.get("anees_over_runs", {})
+            if key == "anees" and "value" in over:
+                cells.append(f"{_fmt(over['value'])} (M={over['runs']})")
+                continue
+            s = entry["metrics"].get(key)
+            if s is None:
+                cells.append("–")
+            elif s["n"] > 1:
+                cells.append(f"{_fmt(s['mean'])} ± {_fmt(s['std'], 2)}")
+            else:
+                cells.append(_fmt(s["mean"]))
+        body.append(cells)
+    widths = [max(len(r[i]) for r in [header, *body]) for i in range(len(header))]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))]
+    lines.append("  ".join("-" * w for w in widths))
+    lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in body]
+    notes = []
+    for name, entry in methods.items():
+        over = entry.get("anees_over_runs", {})
+        if "value" in over:
+            notes.append(f"{name}: ANEES {over['value']:.3f}, 95 % bounds [{over['lo']:.3f}, "
+                         f"{over['hi']:.3f}], inside at {100 * over['frac_inside']:.0f} % of steps")  # fmt: skip
+        for err in entry["errors"]:
+            notes.append(f"{name} failed: {err}")
+    if summary.get("note"):
+        notes.append(str(summary["note"]))
+    return "\n".join(lines + (["", *notes] if notes else []))
+
+
+# --------------------------------------------------------------------------------------------
+# the command
+
+
+def run_compare(
+    cfg: CompareConfig,
+    out: str | Path,
+    *,
+    progress: bool = False,
+    on_result: Callable[[RunResult], None] | None = None,
+) -> CompareResult:
+    """Run the sweep into ``out`` (resuming what is there), then summarise and draw it.
+
+    Writes ``out/results.csv``, ``out/summary.json``, ``out/figures/*.png`` (see
+    :mod:`slamkit.experiments.store` for the layout). ``on_result`` is called in this process
+    after each run is stored.
+    """
+    out = Path(out)
+    log0 = load_first_log(cfg)
+    methods = resolve_methods(cfg, log0)
+    store = ResultsStore(out)
+    store.open(_manifest(cfg, methods))
+    done = store.finished(cfg.retry_failed)
+    specs = plan(cfg, methods)
+    todo = [s for s in specs if s.key not in done]
+    executed: list[tuple[str, int]] = []
+
+    from tqdm import tqdm
+
+    bar = tqdm(total=len(todo), desc=f"compare {cfg.dataset}", unit="run", disable=not progress,
+               file=None, dynamic_ncols=True)  # fmt: skip
+    failed = 0
+
+    def store_one(result: RunResult) -> None:
+        nonlocal failed
+        keep = cfg.keep_estimates == "all" or (
+            cfg.keep_estimates == "first" and result.spec.run == 0
+        )
+        store.append(result, keep_estimate=keep)
+        executed.append(result.spec.key)
+        failed += 0 if result.ok else 1
+        bar.set_postfix_str(f"last {result.spec.method} #{result.spec.run}, failed {failed}")
+        bar.update(1)
+        if on_result is not None:
+            on_result(result)
+
+    try:
+        execute(todo, store_one, backend=cfg.backend, workers=cfg.workers,
+                scheduler=cfg.scheduler)  # fmt: skip
+    finally:
+        bar.close()
+    rows = store.finalise(methods)
+    rows = [r for r in rows if r["method"] in methods]
+    anees_by: dict[str, dict[str, Any]] = {}
+    if log0.truth is not None:
+        for m in methods:
+            ok_runs = sorted(
+                int(r["run"]) for r in rows if r["method"] == m and r["status"] == "ok"
+            )
+            if len(ok_runs) > 1:
+                anees_by[m] = _anees_over_runs(store, cfg, m, ok_runs)
+    per_method = summarise(rows, methods, anees_by)
+    note = None
+    if log0.truth is None:
+        note = f"{log0.name} has no truth: only runtimes are scored"
+    single = [m for m in methods if _runs_of(cfg, m) == 1 and cfg.runs > 1]
+    if single:
+        note = (note + "; " if note else "") + (
+            f"deterministic on recorded data, run once: {', '.join(single)}"
+        )
+    summary: dict[str, Any] = {
+        "dataset": cfg.dataset, "base_seed": cfg.seed, "runs": cfg.runs, "steps": cfg.steps,
+        "alignment": cfg.alignment, "date": _dt.datetime.now().isoformat(timespec="seconds"),
+        "backend": cfg.backend, "workers": cfg.workers, "methods": per_method, "note": note,
+    }  # fmt: skip
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    figures: list[Path] = []
+    if cfg.figures:
+        figures = _write_figures(store, cfg, methods, rows, anees_by, log0)
+    return CompareResult(out, tuple(methods), rows, summary, executed, len(specs) - len(todo),
+                         figures)  # fmt: skip
+
+
+def _write_figures(
+    store: ResultsStore,
+    cfg: CompareConfig,
+    methods: Sequence[str],
+    rows: Sequence[Mapping[str, Any]],
+    anees_by: Mapping[str, Mapping[str, Any]],
+    log0: Log,
+) -> list[Path]:
+    from slamkit import plotting
+    from slamkit.experiments import figures as figs
+
+    d = store.root / "figures"
+    d.mkdir(exist_ok=True)
+    written: list[Path] = []
+    ok0 = [m for m in methods
+           if any(r["method"] == m and r["run"] == 0 and r["status"] == "ok" for r in rows)]  # fmt: skip
+    figs.plot_runtime_bars(summarise(rows, methods), path=d / "runtime.png")
+    written.append(d / "runtime.png")
+    if log0.truth is None:
+        ests = [e for e in (store.load_estimate(m, 0) for m in ok0) if e is not None]
+        if ests:
+            figs.plot_estimates(ests, title=f"{log0.name}: estimates (no truth)",
+                                path=d / "trajectories.png")  # fmt: skip
+            written.append(d / "trajectories.png")
+        return written
+    records = [(m, _stored_metrics(store, cfg, m, 0)) for m in ok0]
+    recs = [(m, r) for m, r in records if r is not None]
+    if not recs:
+        return written
+    names = [m for m, _ in recs]
+    ms = [r for _, r in recs]
+    plotting.plot_trajectories(ms, labels=names, path=d / "trajectories.png")
+    plotting.plot_error_over_time(ms, "ate", labels=names, path=d / "error-time.png")
+    plotting.plot_error_cdf(ms, "ate", labels=names, path=d / "error-cdf.png")
+    written += [d / "trajectories.png", d / "error-time.png", d / "error-cdf.png"]
+    with_cov = [(m, r) for m, r in recs if r.series is not None and r.series.nees is not None]
+    if with_cov:
+        plotting.plot_nees([r for _, r in with_cov], labels=[m for m, _ in with_cov],
+                           path=d / "nees.png")  # fmt: skip
+        written.append(d / "nees.png")
+    curves = {m: a for m, a in anees_by.items() if "value" in a}
+    if curves:
+        figs.plot_anees_panels(curves, path=d / "anees.png")
+        written.append(d / "anees.png")
+    return written
+
+
+def default_workers() -> int:
+    """Worker processes by default: the CPU count."""
+    return max(1, os.cpu_count() or 1)

@@ -1,0 +1,247 @@
+"""The results store of a sweep: one folder, appended to as each run finishes.
+
+::
+
+    OUT/sweep.json                   what the sweep is (dataset, base seed, alignment, steps,
+                                     each method's options); a rerun must agree with it
+    OUT/results.csv                  one row per (method, run): identity, status, error, the
+                                     method's configuration (JSON), every evaluation field
+    OUT/estimates/METHOD/run-NNNN.npz   the estimates (for figures and ANEES), when kept
+    OUT/errors/METHOD-run-NNNN.txt   the traceback of a failed run
+
+Rows are written one line at a time (flushed and fsync'ed) so an interrupted sweep leaves every
+finished run on disk; a torn last line (the process killed mid-write) is dropped when the file is
+read again. Floats are written with ``repr`` so they read back bit for bit, and empty cells mean
+"not available" (the ``unavailable`` column says why).
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from slamkit.errors import SlamkitError
+from slamkit.evaluation import FIELDS
+from slamkit.experiments.runner import ONLINE_FIELDS, RunResult
+from slamkit.types import Estimate
+
+__all__ = [
+    "COLUMNS",
+    "ID_COLUMNS",
+    "TIMING_COLUMNS",
+    "ResultsStore",
+    "comparable",
+    "format_cell",
+    "parse_cell",
+]
+
+#: Identity and outcome of a run.
+ID_COLUMNS: tuple[str, ...] = (
+    "dataset", "method", "family", "run", "seed", "data_seed", "steps", "status", "error", "config",
+)  # fmt: skip
+#: Every column of ``results.csv``, in order.
+COLUMNS: tuple[str, ...] = (
+    *ID_COLUMNS,
+    *(f for f in FIELDS if f not in ("method", "dataset", "seed")),
+    *ONLINE_FIELDS,
+    "wall_s",
+    "unavailable",
+)
+#: Columns that measure time: they differ between repetitions of the same run, nothing else does.
+TIMING_COLUMNS: tuple[str, ...] = (
+    "runtime_s", "runtime_step_mean", "runtime_step_median", "runtime_step_p90",
+    "runtime_step_max", "wall_s",
+)  # fmt: skip
+
+_INT_COLUMNS = {"run", "seed", "data_seed", "steps"}
+
+
+def format_cell(value: Any) -> str:
+    """A CSV cell: ``""`` for None/NaN, ``repr`` for floats (exact round trip)."""
+    if isinstance(value, np.generic):
+        value = value.item()
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else ""
+    return str(value)
+
+
+def parse_cell(column: str, text: str) -> Any:
+    """The inverse of :func:`format_cell` for the known columns (numbers back to int/float)."""
+    if text == "":
+        return None
+    if column in _INT_COLUMNS:
+        return int(text)
+    try:
+        return int(text) if text.lstrip("-").isdigit() else float(text)
+    except ValueError:
+        return text
+
+
+class ResultsStore:
+    """The files of one sweep under ``root`` (see the module docstring)."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.root = Path(root)
+        self.results_path = self.root / "results.csv"
+        self.manifest_path = self.root / "sweep.json"
+
+    # ------------------------------------------------------------------ manifest
+
+    def open(self, manifest: Mapping[str, Any]) -> None:
+        """Create the folder, or check that an existing sweep there is the same sweep.
+
+        The dataset, base seed, alignment and steps must match, and a method already in the sweep
+        must have the same options; new methods and more runs extend it.
+        """
+        self.root.mkdir(parents=True, exist_ok=True)
+        new = json.loads(json.dumps(dict(manifest)))
+        if self.manifest_path.exists():
+            try:
+                old = json.loads(self.manifest_path.read_text())
+            except json.JSONDecodeError as exc:
+                raise SlamkitError(f"{self.manifest_path}: unreadable ({exc})") from None
+            for key in ("dataset", "base_seed", "alignment", "steps"):
+                if old.get(key) != new.get(key):
+                    raise SlamkitError(
+                        f"{self.root} holds a sweep with {key}={old.get(key)!r}, not "
+                        f"{new.get(key)!r}: use another --out (or delete the folder)"
+                    )
+            for method, opts in new.get("options", {}).items():
+                before = old.get("options", {}).get(method)
+                if before is not None and before != opts:
+                    raise SlamkitError(
+                        f"{self.root}: {method} ran there with options {before}, not {opts}: "
+                        "use another --out"
+                    )
+            merged = dict(old)
+            merged["options"] = {**old.get("options", {}), **new.get("options", {})}
+            merged["methods"] = list(dict.fromkeys([*old.get("methods", []),
+                                                    *new.get("methods", [])]))  # fmt: skip
+            merged["runs"] = max(int(old.get("runs", 0)), int(new.get("runs", 0)))
+            new = merged
+        self._write_atomic(self.manifest_path, json.dumps(new, indent=2) + "\n")
+
+    def manifest(self) -> dict[str, Any]:
+        if not self.manifest_path.exists():
+            raise SlamkitError(f"{self.root}: no sweep.json (not a slamkit compare folder)")
+        data: dict[str, Any] = json.loads(self.manifest_path.read_text())
+        return data
+
+    # ------------------------------------------------------------------ rows
+
+    def _repair(self) -> None:
+        """Drop a torn last line (no trailing newline) left by a killed process."""
+        p = self.results_path
+        if not p.exists():
+            return
+        data = p.read_bytes()
+        if data and not data.endswith(b"\n"):
+            cut = data.rfind(b"\n") + 1
+            with p.open("r+b") as f:
+                f.truncate(cut)
+
+    def rows(self) -> list[dict[str, Any]]:
+        """Every row, parsed; for a (method, run) recorded twice (a retried failure) the last."""
+        self._repair()
+        p = self.results_path
+        if not p.exists() or p.stat().st_size == 0:
+            return []
+        with p.open(newline="") as f:
+            reader = csv.reader(f)
+            header = next(reader, None)
+            if header is None:
+                return []
+            if tuple(header) != COLUMNS:
+                raise SlamkitError(
+                    f"{p} was written with other columns (another slamkit version?): use "
+                    "another --out"
+                )
+            latest: dict[tuple[str, int], dict[str, Any]] = {}
+            for i, cells in enumerate(reader, start=2):
+                if len(cells) != len(COLUMNS):
+                    raise SlamkitError(f"{p}: line {i} has {len(cells)} cells, not {len(COLUMNS)}")
+                row = {c: parse_cell(c, t) for c, t in zip(COLUMNS, cells, strict=True)}
+                latest[(str(row["method"]), int(row["run"]))] = row
+        return list(latest.values())
+
+    def finished(self, retry_failed: bool = False) -> set[tuple[str, int]]:
+        """The (method, run) pairs not to run again: every recorded one, or only the successful
+        ones with ``retry_failed``."""
+        return {
+            (str(r["method"]), int(r["run"]))
+            for r in self.rows()
+            if not retry_failed or r["status"] == "ok"
+        }
+
+    @staticmethod
+    def _line(row: Mapping[str, Any]) -> str:
+        unknown = set(row) - set(COLUMNS)
+        if unknown:
+            raise SlamkitError(f"results row has unknown columns {sorted(unknown)}")
+        buf = io.StringIO()
+        csv.writer(buf, lineterminator="\n").writerow([format_cell(row.get(c)) for c in COLUMNS])
+        return buf.getvalue()
+
+    def append(self, result: RunResult, keep_estimate: bool = True) -> None:
+        """Store one finished run: its estimate and traceback first, then its row (so a row on
+        disk always has its files)."""
+        spec = result.spec
+        if result.estimate is not None and keep_estimate:
+            self.estimate_path(spec.method, spec.run).parent.mkdir(parents=True, exist_ok=True)
+            result.estimate.save(self.estimate_path(spec.method, spec.run))
+        if result.traceback:
+            err = self.root / "errors" / f"{spec.method}-run-{spec.run:04d}.txt"
+            err.parent.mkdir(parents=True, exist_ok=True)
+            err.write_text(result.traceback)
+        self._repair()
+        new_file = not self.results_path.exists() or self.results_path.stat().st_size == 0
+        with self.results_path.open("a", newline="") as f:
+            if new_file:
+                f.write(",".join(COLUMNS) + "\n")
+            f.write(self._line(result.row))
+            f.flush()
+            os.fsync(f.fileno())
+
+    def finalise(self, method_order: Sequence[str]) -> list[dict[str, Any]]:
+        """Rewrite ``results.csv`` sorted by (method order, run), one row per pair; returns the
+        rows. Completion order depends on the backend; this order does not."""
+        rows = self.rows()
+        rank = {m: i for i, m in enumerate(method_order)}
+        rows.sort(key=lambda r: (rank.get(str(r["method"]), len(rank)), str(r["method"]),
+                                 int(r["run"])))  # fmt: skip
+        header = ",".join(COLUMNS) + "\n"
+        self._write_atomic(self.results_path, header + "".join(self._line(r) for r in rows))
+        return rows
+
+    # ------------------------------------------------------------------ estimates
+
+    def estimate_path(self, method: str, run: int) -> Path:
+        return self.root / "estimates" / method / f"run-{run:04d}.npz"
+
+    def load_estimate(self, method: str, run: int) -> Estimate | None:
+        p = self.estimate_path(method, run)
+        return Estimate.load(p) if p.exists() else None
+
+    @staticmethod
+    def _write_atomic(path: Path, text: str) -> None:
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text(text)
+        os.replace(tmp, path)
+
+
+def comparable(rows: Iterable[Mapping[str, Any]]) -> list[tuple[Any, ...]]:
+    """The rows without their timing columns, sorted: equal for two backends running one sweep."""
+    cols = [c for c in COLUMNS if c not in TIMING_COLUMNS]
+    return sorted(tuple(format_cell(r.get(c)) for c in cols) for r in rows)
