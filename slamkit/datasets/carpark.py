@@ -27,9 +27,9 @@ from typing import Any
 
 import numpy as np
 
+from slamkit.datasets.matfile import read_mat
 from slamkit.datasets.scans import LASER_DELTA, detect_beacons
 from slamkit.datasets.vehicle_log import Frame, LaserTimes, VehicleGeometry, build_vehicle_log
-from slamkit.datasets.victoria import read_mat
 from slamkit.errors import DatasetError
 from slamkit.geometry import FloatArray
 from slamkit.types import Log

@@ -40,8 +40,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import scipy.io
 
+from slamkit.datasets.matfile import check_time, load_mat
 from slamkit.errors import DatasetError
 from slamkit.geometry import FloatArray, circular_mean, wrap
 from slamkit.types import Log, Measurements, MotionSpec, Truth
@@ -52,17 +52,6 @@ DEFAULT_CONTROL_SIGMAS = (0.05, 0.01, 0.02)
 DEFAULT_RANGE_SIGMA = 1.5
 #: Prior on the first pose (σ of x, y [m], θ [rad]): the estimators' frame is anchored there.
 INITIAL_SIGMAS = (0.01, 0.01, 0.01)
-
-
-def _read_mat(path: Path) -> dict[str, Any]:
-    try:
-        return scipy.io.loadmat(str(path))
-    except FileNotFoundError:
-        raise DatasetError(f"{path}: no such file") from None
-    except Exception as exc:  # scipy raises several unrelated types for a corrupt file
-        raise DatasetError(
-            f"{path}: not a readable MATLAB .mat file ({type(exc).__name__}: {exc})"
-        ) from None
 
 
 def _field(mat: dict[str, Any], source: str, names: tuple[str, ...], cols: int,
@@ -93,17 +82,6 @@ def _field(mat: dict[str, Any], source: str, names: tuple[str, ...], cols: int,
             f"{source}: field '{found}' has a non-finite value in row {row}: {arr[row]}"
         )
     return arr
-
-
-def _check_increasing(source: str, name: str, t: FloatArray, strict: bool = True) -> None:
-    d = np.diff(t)
-    bad = d <= 0 if strict else d < 0
-    if bad.any():
-        row = int(np.argmax(bad)) + 1
-        raise DatasetError(
-            f"{source}: field '{name}' time goes backwards at row {row} "
-            f"(t={t[row]!r} after t={t[row - 1]!r})"
-        )
 
 
 def heading_offset(poses: FloatArray, forward: FloatArray | None = None,
@@ -144,7 +122,7 @@ def load_cmu_arrays(
     td = _field(mat, source, ("TD",), 4)
     tl = _field(mat, source, ("TL",), 3)
     assert dr is not None and td is not None and tl is not None
-    _check_increasing(source, "DR", dr[:, 0])
+    check_time(source, "DR", dr[:, 0])
     first = drp if drp is not None else gt
     if first is None:
         raise DatasetError(f"{source}: needs 'DRp' (or 'DR_PROC') or 'GT' to place the first pose")
@@ -200,7 +178,7 @@ def load_cmu_arrays(
     truth = None
     x0 = drp[0, 1:4].copy() if drp is not None else None
     if gt is not None:
-        _check_increasing(source, "GT", gt[:, 0])
+        check_time(source, "GT", gt[:, 0])
         gt_t, gt_p = gt[:, 0], gt[:, 1:4].copy()
         if len(gt) == len(times):
             mismatch = float(np.abs(gt_t - times).max())
@@ -251,4 +229,4 @@ def load_cmu(path: str | Path, name: str | None = None, **kwargs: Any) -> Log:
         or a range to a beacon that ``TL`` does not list; the message names file, field and row.
     """
     path = Path(path)
-    return load_cmu_arrays(_read_mat(path), str(path), name, **kwargs)
+    return load_cmu_arrays(load_mat(path), str(path), name, **kwargs)

@@ -35,6 +35,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
+from slamkit.datasets.matfile import check_time
 from slamkit.errors import DatasetError
 from slamkit.geometry import FloatArray, wrap
 from slamkit.models.motion import AckermannModel
@@ -79,17 +80,6 @@ def check_column(
     return arr
 
 
-def _check_time(source: str, name: str, t: FloatArray, strict: bool) -> None:
-    d = np.diff(t)
-    bad = d <= 0 if strict else d < 0
-    if bad.any():
-        row = int(np.argmax(bad)) + 1
-        raise DatasetError(
-            f"{source}: field '{name}' time goes backwards at row {row} "
-            f"(t={t[row]!r} after t={t[row - 1]!r})"
-        )
-
-
 def _same_length(source: str, **cols: FloatArray) -> None:
     lengths = {k: len(v) for k, v in cols.items()}
     if len(set(lengths.values())) > 1:
@@ -132,7 +122,7 @@ def build_vehicle_log(
     v = check_column(src["input"], "speed", speed)
     alpha = check_column(src["input"], "steering", steering)
     _same_length(src["input"], time=t_in, speed=v, steering=alpha)
-    _check_time(src["input"], "input time", t_in, strict=True)
+    check_time(src["input"], "input time", t_in, strict=True)
     if len(t_in) < 2:
         raise DatasetError(f"{src['input']}: needs at least two speed/steering samples")
     if (np.abs(alpha) >= np.pi / 2).any():
@@ -145,7 +135,7 @@ def build_vehicle_log(
         r_d = check_column(src["laser"], "range", det_range)
         b_d = check_column(src["laser"], "bearing", det_bearing_laser)
         _same_length(src["laser"], time=t_d, range=r_d, bearing=b_d)
-        _check_time(src["laser"], "detection time", t_d, strict=False)
+        check_time(src["laser"], "detection time", t_d, strict=False)
         if (r_d < 0).any():
             row = int(np.argmax(r_d < 0))
             raise DatasetError(f"{src['laser']}: field 'range' row {row} is negative: {r_d[row]}")
@@ -200,7 +190,7 @@ def build_vehicle_log(
         gx = check_column(src["gps"], "gps x", xy[:, 0], allow_nan=True)
         gy = check_column(src["gps"], "gps y", xy[:, 1], allow_nan=True)
         _same_length(src["gps"], time=t_g, x=gx, y=gy)
-        _check_time(src["gps"], "gps time", t_g, strict=False)
+        check_time(src["gps"], "gps time", t_g, strict=False)
         finite = np.isfinite(gx) & np.isfinite(gy)
         first = np.ones(len(t_g), dtype=bool)
         first[1:] = np.diff(t_g) > 0

@@ -38,8 +38,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import scipy.io
 
+from slamkit.datasets.matfile import read_mat
 from slamkit.datasets.scans import LASER_DELTA, detect_trees
 from slamkit.datasets.vehicle_log import (
     Frame,
@@ -98,26 +98,6 @@ def read_table(path: str | Path, columns: int, what: str = "") -> FloatArray:
             except ValueError:
                 raise DatasetError(f"{path}: row {i} is not numeric: {' '.join(r)!r}") from None
         raise
-
-
-def read_mat(path: str | Path, fields: tuple[str, ...]) -> dict[str, Any]:
-    """The named variables of a MATLAB file; DatasetError naming a missing one and those present."""
-    path = Path(path)
-    try:
-        mat = scipy.io.loadmat(str(path))
-    except FileNotFoundError:
-        raise DatasetError(f"{path}: no such file") from None
-    except Exception as exc:  # scipy raises several unrelated types for a corrupt file
-        raise DatasetError(
-            f"{path}: not a readable MATLAB .mat file ({type(exc).__name__}: {exc})"
-        ) from None
-    have = [k for k in mat if not k.startswith("__")]
-    for f in fields:
-        if f not in mat:
-            raise DatasetError(
-                f"{path}: missing field '{f}' (file has: {', '.join(have) or 'none'})"
-            )
-    return {f: mat[f] for f in fields}
 
 
 def _noise(kwargs: dict[str, Any]) -> dict[str, Any]:

@@ -40,21 +40,18 @@ def load_carpark_scans(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Scan times (T,), scans (T, 361) clipped at ``clip`` m (no return → ``clip``) and GPS
     positions (T, 2) interpolated at the scan times (scans outside the GPS span are dropped)."""
-    from scipy.io import loadmat
+    from slamkit.datasets.matfile import read_mat
 
     path = Path(path)
+    d = read_mat(path, ("Laser", "TimeLaser", "TimeGPS", "GPSLon", "GPSLat"))
     try:
-        d = loadmat(path)
         laser = np.asarray(d["Laser"], dtype=float)
         t = np.asarray(d["TimeLaser"], dtype=float).ravel()
         tg = np.asarray(d["TimeGPS"], dtype=float).ravel()
         gx = np.asarray(d["GPSLon"], dtype=float).ravel()
         gy = np.asarray(d["GPSLat"], dtype=float).ravel()
-    except (OSError, ValueError) as exc:
-        raise DatasetError(f"{path}: cannot read the Car Park file ({exc})") from None
-    except KeyError as exc:
-        raise DatasetError(f"{path}: field {exc} missing (need Laser, TimeLaser, TimeGPS, "
-                           "GPSLat, GPSLon)") from None  # fmt: skip
+    except (TypeError, ValueError) as exc:
+        raise DatasetError(f"{path}: a Car Park field is not numeric ({exc})") from None
     if laser.shape[0] != len(t):
         raise DatasetError(f"{path}: Laser has {laser.shape[0]} rows but TimeLaser {len(t)}")
     keep = (t >= tg[0]) & (t <= tg[-1])
