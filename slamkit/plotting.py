@@ -316,9 +316,9 @@ def plot_dataset_overview(log: Log, dead_reckoning: Estimate) -> Figure:
     m = log.measurements
     t0 = log.times[0]
     if len(m):
-        ids = np.unique(m.landmark_id)
-        if len(ids) <= 20:
-            for i in ids:
+        seen = np.unique(m.landmark_id)
+        if len(seen) <= 20:
+            for i in seen:
                 sel = m.landmark_id == i
                 ax_rng.plot(m.time[sel] - t0, m.range[sel], ".", ms=2,
                             label="unknown id" if i < 0 else f"landmark {i}")  # fmt: skip
