@@ -12,6 +12,13 @@ Configuration per dataset, chosen without the truth of the evaluation run (cross
   (0.01, 0.01, 0.0005)} × bias {sensor, beacon}) by ``ate_mean`` on the other run;
 - the range-bias prior mean is the other run's measured mean range excess over the true distance
   (Plaza1: 2.79 m, Plaza2: 2.93 m) with σ 0.3 m; each beacon's bias is still estimated in the graph.
+
+Victoria Park has no truth; SAM starts from growing prefixes (``initial="incremental"``) because
+LM from dead reckoning stops in a worse basin. The iSAM2 wall time is compared with a bare GTSAM
+loop replaying exactly the ``(factors, values)`` batches isam2 recorded (``isam2(record=...)``).
+
+Consistency: ANEES of SAM over 50 seeded runs of sim-beacons (seeds 1000-1049) against the χ²
+bounds, and NEES / CI of SAM on Plaza1/2.
 """
 
 from __future__ import annotations
@@ -29,7 +36,8 @@ from gtsam.symbol_shorthand import X
 
 import slamkit.datasets as ds
 from slamkit.datasets.victoria_gtsam import load_victoria_gtsam
-from slamkit.evaluation import evaluate
+from slamkit.datasets.worlds import DEFAULT_BEACONS, beacon_field
+from slamkit.evaluation import chi2_bounds, evaluate
 from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
 from slamkit.smoothing.graph import build_graph, build_problem
 from slamkit.smoothing.isam2 import Update, isam2_params
@@ -47,7 +55,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
         control_sigmas=(0.01, 0.01, 0.0005), range_bias="beacon", bias_prior_mean=2.79,
         bias_prior_sigma=0.3, landmark_init="grid",
     ),
-    "victoria-park-gtsam": dict(),
+    # no truth: nothing to tune on; the incremental start because LM from dead reckoning stops in
+    # a worse basin (total error ~1.0e5 against 2.3e3)
+    "victoria-park-gtsam": dict(initial="incremental", initial_chunk=200),
 }  # fmt: skip
 
 
@@ -92,9 +102,10 @@ def run(quick: bool) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for name in ("plaza2", "plaza1", "victoria-park-gtsam"):
         log = load_victoria_gtsam() if name.startswith("victoria") else ds.load(name)
-        opts = CONFIGS[name]
+        opts = dict(CONFIGS[name])
+        sam_only = {k: opts.pop(k) for k in ("initial", "initial_chunk") if k in opts}
         every = 1 if name == "plaza2" and not quick else 10
-        scfg = SamConfig(covariances="all" if log.truth is not None else "none", **opts)
+        scfg = SamConfig(covariances="all" if log.truth is not None else "none", **opts, **sam_only)
         icfg = Isam2Config(covariances="none", update_every=every, **opts)
         t0 = time.perf_counter()
         s = sam(log, scfg)
@@ -103,7 +114,7 @@ def run(quick: bool) -> dict[str, Any]:
         t0 = time.perf_counter()
         i = isam2(log, icfg, record=updates)
         t_isam = time.perf_counter() - t0
-        scfg_nocov = SamConfig(covariances="none", **opts)
+        scfg_nocov = SamConfig(covariances="none", **opts, **sam_only)
         t0 = time.perf_counter()
         sam(log, scfg_nocov)
         t_sam_nocov = time.perf_counter() - t0
@@ -112,7 +123,9 @@ def run(quick: bool) -> dict[str, Any]:
         del updates
         d = np.linalg.norm(s.poses[:, :2] - i.poses[:, :2], axis=1)
         rec: dict[str, Any] = {
-            "config": {k: list(v) if isinstance(v, tuple) else v for k, v in opts.items()},
+            "config": {
+                k: list(v) if isinstance(v, tuple) else v for k, v in {**opts, **sam_only}.items()
+            },
             "isam2_update_every": every,
             "sam_seconds_with_marginals": t_sam,
             "sam_seconds": t_sam_nocov,
@@ -149,7 +162,45 @@ def run(quick: bool) -> dict[str, Any]:
             )
         out[name] = rec
         print(name, json.dumps(rec, default=float), flush=True)
+    out["anees-sim-beacons"] = anees_report(10 if quick else 50)
+    print("anees", json.dumps(out["anees-sim-beacons"], default=float), flush=True)
     return out
+
+
+def anees_report(runs: int) -> dict[str, Any]:
+    """ANEES of SAM's pose marginals over ``runs`` seeded runs of sim-beacons (range-only, 16
+    beacons, true noise declared), against the two-sided χ² bounds (DESIGN §3), every 20th pose.
+
+    Seed 003 Fig. 8 claims SAM stays consistent where filters do not; this measures it.
+    """
+    world = beacon_field(DEFAULT_BEACONS)
+    traj = ds.drive(world)
+    cfg = SamConfig(covariances="poses", covariance_stride=20)
+    ests, logs = [], []
+    for r in range(runs):
+        log = ds.simulate(world, np.random.default_rng(1000 + r), seed=1000 + r, trajectory=traj)
+        ests.append(sam(log, cfg))
+        logs.append(log)
+    per_run = [evaluate(e, lg, alignment="se2") for e, lg in zip(ests, logs, strict=True)]
+    nees = np.stack([np.asarray(m.series.nees) for m in per_run])
+    valid = np.isfinite(nees).all(0)
+    an = nees[:, valid].mean(0)
+    lo, hi = chi2_bounds(runs, 3)
+    return {
+        "world": world.name,
+        "runs": runs,
+        "seeds": [1000, 1000 + runs - 1],
+        "poses_checked": int(valid.sum()),
+        "anees_mean": float(an.mean()),
+        "anees_median": float(np.median(an)),
+        "chi2_bounds": [lo, hi],
+        "frac_inside": float(((an >= lo) & (an <= hi)).mean()),
+        "frac_above": float((an > hi).mean()),
+        "ate_mean": float(np.mean([m.ate_mean for m in per_run])),
+        "map_mean": float(np.mean([m.map_mean for m in per_run])),
+        "map_median_of_runs": float(np.median([m.map_mean for m in per_run])),
+        "ci_mean": float(np.mean([m.ci_mean for m in per_run])),
+    }
 
 
 def main() -> None:

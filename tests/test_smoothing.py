@@ -347,3 +347,31 @@ def test_isam2_equals_sam_on_plaza2() -> None:
     s = sam(log, SamConfig(**opts))
     i = isam2(log, Isam2Config(update_every=5, **opts))
     assert np.linalg.norm(s.poses[:, :2] - i.poses[:, :2], axis=1).max() < 0.01
+
+
+def _prefix(log: Log, n: int) -> Log:
+    """The first ``n`` poses of ``log`` and the measurements taken at them."""
+    keep = np.flatnonzero(log.measurements.pose_index < n)
+    Q = log.control_cov if log.control_cov.ndim == 2 else log.control_cov[: n - 1]
+    R = log.meas_cov if log.meas_cov.ndim == 2 else log.meas_cov[keep]
+    return log.replace(
+        times=log.times[:n], controls=log.controls[: n - 1], control_cov=Q,
+        measurements=log.measurements.select(keep), meas_cov=R,
+    )  # fmt: skip
+
+
+def test_isam2_reaches_batch_minimum_on_victoria_prefix() -> None:
+    """Victoria Park, first 1200 poses: iSAM2 runs to the end without a
+    numerical failure and its final total factor error is within 1 % of batch SAM's (from the
+    incremental start); the two estimates agree pose by pose. From dead reckoning, LM stops in a
+    worse basin on the full run; the test also records that the incremental start is no worse."""
+    from slamkit.datasets.victoria_gtsam import load_victoria_gtsam
+
+    log = _prefix(load_victoria_gtsam(), 1200)
+    s = sam(log, SamConfig(covariances="none", initial="incremental", initial_chunk=200))
+    d = sam(log, SamConfig(covariances="none"))
+    i = isam2(log, Isam2Config(covariances="none", update_every=10))
+    assert "failure" not in i.params
+    assert abs(i.params["final_error"] - s.params["final_error"]) <= 0.01 * s.params["final_error"]
+    assert s.params["final_error"] <= d.params["final_error"] * (1 + 1e-6)
+    assert np.linalg.norm(s.poses[:, :2] - i.poses[:, :2], axis=1).max() < 0.05

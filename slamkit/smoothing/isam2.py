@@ -69,8 +69,15 @@ class Isam2Config(GraphOptions):
     relinearize_threshold, relinearize_skip
         ISAM2Params: relinearise a variable whose delta exceeds the threshold, check every
         ``relinearize_skip`` updates.
-    final_iterations
-        Extra ``update()`` rounds after the last pose (relinearisation to convergence).
+    final_iterations, final_force_relinearize, final_tolerance
+        Extra ``update()`` rounds after the last pose. Fluid relinearisation never relinearises a
+        variable whose delta stays under ``relinearize_threshold``, so the threshold alone can
+        stop short of the batch minimum (Victoria Park: total error 2386 against SAM's 2334);
+        with ``final_force_relinearize`` each round relinearises every variable (one Gauss-Newton
+        step on the whole Bayes tree, ``ISAM2UpdateParams.force_relinearize``), and the rounds stop
+        once the total error changes by less than ``final_tolerance`` (relative). The final
+        estimate is ``calculateBestEstimate`` (full back-substitution; ``calculateEstimate`` stops
+        propagating deltas under the wildfire threshold).
     covariances, covariance_stride
         Marginals of the final estimate, as in :class:`~slamkit.smoothing.sam.SamConfig`.
     on_failure
@@ -82,6 +89,8 @@ class Isam2Config(GraphOptions):
     relinearize_threshold: float = 0.01
     relinearize_skip: int = 1
     final_iterations: int = 10
+    final_force_relinearize: bool = True
+    final_tolerance: float = 1e-7
     covariances: Covariances = "all"
     covariance_stride: int = 1
     on_failure: Literal["return", "raise"] = "return"
@@ -228,12 +237,24 @@ def isam2(
 
     online_poses = online.poses(K1)
     extra: dict[str, object] = {"updates": n_updates, "pending_landmarks": sorted(pending)}
+    final_rounds = 0
     if failure is None:
         t0 = time.perf_counter()
         try:
+            result = isam.calculateBestEstimate()
+            err = total_error(all_factors, result)
             for _ in range(config.final_iterations):
-                isam.update()
-            result = isam.calculateEstimate()
+                final_rounds += 1
+                if config.final_force_relinearize:
+                    up = gtsam.ISAM2UpdateParams()
+                    up.force_relinearize = True
+                    isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), up)
+                else:
+                    isam.update()
+                result = isam.calculateBestEstimate()
+                err, prev = total_error(all_factors, result), err
+                if abs(prev - err) <= config.final_tolerance * max(prev, 1e-300):
+                    break
         except RuntimeError as exc:
             failure = gtsam_failure(exc, f"{log.name}: isam2 final relinearisation")
         if step_seconds.size:
@@ -261,6 +282,7 @@ def isam2(
     extra.update(
         {
             "final_error": total_error(all_factors, result),
+            "final_rounds": final_rounds,
             "range_bias_estimate": read_biases(result, problem.bias_keys),
             "seconds": {
                 "setup": t_setup,
