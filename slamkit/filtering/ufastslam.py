@@ -51,7 +51,6 @@ ROBIO 2011.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -59,7 +58,13 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from slamkit.errors import EstimatorError
-from slamkit.filtering.common import LOG_2PI, noise_overrides, symmetrize
+from slamkit.filtering.beacon_pf import (
+    beacon_converged,
+    resample_regularized,
+    ring_init,
+    update_ranges,
+)
+from slamkit.filtering.common import LOG_2PI, noise_overrides, symmetrize, weighted_mean_cov
 from slamkit.filtering.resampling import (
     ResamplingScheme,
     effective_sample_size,
@@ -74,7 +79,7 @@ from slamkit.filtering.unscented import (
     unscented_mean,
 )
 from slamkit.geometry import FloatArray, circular_mean, wrap
-from slamkit.models import BearingRangeSensor, MotionModel, motion_model
+from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor, motion_model
 from slamkit.models.sensors import SensorModel
 from slamkit.types import Estimate, Log
 
@@ -123,6 +128,10 @@ class UFastSLAMConfig:
         Override the log's Q and R.
     meas_cov_scale : float
         Multiply R by this factor (misspecified-noise experiments).
+    beacon_* : range-only beacon initialisation, as FastSLAM's (a shared 2D particle filter per
+        new beacon on the weighted-mean pose until it converges, then every particle's landmark
+        starts at its own position plus the filter's offset; see
+        :mod:`slamkit.filtering.fastslam`): eq. 36 needs a bearing.
     """
 
     particles: int = 100
@@ -139,6 +148,12 @@ class UFastSLAMConfig:
     range_sigma: float | None = None
     bearing_sigma: float | None = None
     meas_cov_scale: float = 1.0
+    beacon_particles: int = 500
+    beacon_alpha: float = 0.05
+    beacon_separation: float = 8.0
+    beacon_min_updates: int = 3
+    beacon_resample_threshold: float = 0.5
+    beacon_jitter: float = 1.0
 
 
 @dataclass(frozen=True)
@@ -306,7 +321,19 @@ def pose_update(
     Returns ``(x⁺, P⁺, log N(ν_0; 0, P_vv,0))``, the last being the weight factor (eq. 37).
     """
     N = len(x)
-    A = matrix_sqrt(P, us.method, "UFastSLAM proposal: pose covariance")
+    Pinv = None
+    if us.method == "clip":  # one eigen-decomposition gives the root and the pseudo-inverse
+        vals, vecs = np.linalg.eigh(symmetrize(P))
+        vals = np.clip(vals, 0.0, None)
+        A = vecs * np.sqrt(vals)[..., None, :]
+        if iterations > 1:
+            tol = 1e-12 * vals.max(-1, keepdims=True) + 1e-300
+            inv = np.where(vals > tol, 1.0 / np.where(vals > tol, vals, 1.0), 0.0)
+            Pinv = (vecs * inv[..., None, :]) @ np.swapaxes(vecs, -1, -2)
+    else:
+        A = matrix_sqrt(P, us.method, "UFastSLAM proposal: pose covariance")
+        if iterations > 1:
+            Pinv = np.linalg.inv(P)
     if lm_root is None:
         w = us.pose
         cols = w.gamma * np.swapaxes(A, -1, -2)  # (N, 3, 3)
@@ -320,7 +347,6 @@ def pose_update(
     m0 = mu[:, None, :]
     M = np.concatenate([m0, m0 + cols_m, m0 - cols_m], 1)
     dX = np.concatenate([np.zeros((N, 1, 3)), cols, -cols], 1)
-    Pinv = np.linalg.pinv(P, hermitian=True) if iterations > 1 else None
     xi = x
     logw = np.zeros(N)
     for it in range(iterations):  # IUKF iterations (a few), not a loop over particles
@@ -552,10 +578,11 @@ def landmark_mean_cov(st: UParticles) -> tuple[FloatArray, FloatArray, np.ndarra
 # ----------------------------------------------------------------------------- runner
 
 
-StepFn = Callable[
-    ["UFastSLAMRunner", ArrayLike, FloatArray, float, np.ndarray, FloatArray, FloatArray],
-    UParticles,
-]
+@dataclass
+class _Beacon:
+    points: FloatArray
+    log_w: FloatArray
+    updates: int
 
 
 @dataclass
@@ -572,6 +599,7 @@ class UFastSLAMRunner:
     index: dict[int, int] = field(default_factory=dict)
     resample_count: int = 0
     k: int = 0
+    beacons: dict[int, _Beacon] = field(default_factory=dict)
 
     @classmethod
     def create(
@@ -638,11 +666,54 @@ class UFastSLAMRunner:
         self.k += 1
         ids = np.asarray(ids, dtype=np.int64)
         cols = np.array([self.slot(int(i)) for i in ids], dtype=np.int64)
+        if isinstance(self.sensor, RangeSensor) and len(cols):
+            keep = self._range_only_init(cols, z, R, u, dt)
+            cols, z, R = cols[keep], z[keep], R[keep]
         try:
             self.particles = self.update(u, Q_root, dt, cols, z, R)
         except EstimatorError as exc:
             raise EstimatorError(f"{type(self).__name__} at step {self.k}: {exc}") from None
         return self.finish(resample_now=len(cols) > 0)
+
+    def _range_only_init(
+        self, cols: np.ndarray, z: FloatArray, R: FloatArray, u: ArrayLike, dt: float
+    ) -> np.ndarray:
+        """Shared beacon filters for range-only data (as FastSLAM's); returns the rows the
+        landmark filters process."""
+        cfg = self.config
+        st = self.particles
+        keep = np.ones(len(cols), dtype=bool)
+        mean_pose, _ = pose_mean_cov(replace(st, x=self.motion.predict(st.x, u, dt)))
+        s = self.sensor.sensor_pose(mean_pose)[:2]
+        for j, c in enumerate(cols.tolist()):  # a few measurements per step
+            if st.seen[:, c].all():
+                continue
+            keep[j] = False
+            r, var = float(z[j, 0]), float(R[j, 0, 0])
+            bf = self.beacons.get(c)
+            if bf is None:
+                pts, lw = ring_init(s, r, np.sqrt(var), cfg.beacon_particles, self.rng)
+                self.beacons[c] = _Beacon(pts, lw, 1)
+                continue
+            if bf.updates >= cfg.beacon_min_updates and beacon_converged(
+                bf.points, bf.log_w, cfg.beacon_alpha, cfg.beacon_separation
+            ):
+                m, cov = weighted_mean_cov(bf.points, bf.log_w, axis=0)
+                mu, Sig, seen = st.mu.copy(), st.Sigma.copy(), st.seen.copy()
+                mu[:, c] = st.x[:, :2] + (m - mean_pose[:2])
+                Sig[:, c] = cov
+                seen[:, c] = True
+                st = replace(st, mu=mu, Sigma=Sig, seen=seen)
+                self.particles = st
+                del self.beacons[c]
+                keep[j] = True
+                continue
+            lw, _ = update_ranges(bf.points, bf.log_w, s, r, var)
+            pts, lw = resample_regularized(
+                bf.points, lw, cfg.beacon_resample_threshold, cfg.beacon_jitter, self.rng
+            )
+            self.beacons[c] = _Beacon(pts, lw, bf.updates + 1)
+        return keep
 
     def finish(self, resample_now: bool = True) -> tuple[FloatArray, FloatArray]:
         """Normalise the weights, read out the pose, resample if ``N_eff`` is low (only after an
@@ -671,13 +742,14 @@ def prepare(
             f"UFastSLAM on '{log.name}': mixed range-only and bearing-range measurements are "
             "not supported"
         )
+    sensor: SensorModel
     if len(meas) and ro.all():
-        raise EstimatorError(
-            f"UFastSLAM on '{log.name}': range-only measurements need a landmark initialiser "
-            "(eq. 36 inverts a bearing-range model); not supported yet"
-        )
-    sensor: SensorModel = BearingRangeSensor(log.sensor_offset)
-    zall = np.column_stack([meas.range, meas.bearing])
+        sensor = RangeSensor(log.sensor_offset)
+        zall = meas.range[:, None]
+        R = R[:, :1, :1]
+    else:
+        sensor = BearingRangeSensor(log.sensor_offset)
+        zall = np.column_stack([meas.range, meas.bearing])
     # Q is one matrix per step; take roots only of the distinct ones.
     if (Q[:1] == Q).all():
         Qr = np.broadcast_to(matrix_sqrt(Q[0], config.sqrt_method, "control noise Q"), Q.shape)
@@ -703,7 +775,8 @@ def run_filter(
     secs = np.empty(n - 1)
     dt = log.dt
     sl = meas.at_pose(0)
-    if sl.stop > sl.start:  # map the landmarks seen at pose 0 from the initial particles
+    if sl.stop > sl.start and isinstance(runner.sensor, BearingRangeSensor):
+        # map the landmarks seen at pose 0 from the initial particles
         cols = np.array([runner.slot(int(i)) for i in meas.landmark_id[sl]], dtype=np.int64)
         st, _ = observe_landmarks(runner.particles, cols, zall[sl], R[sl], runner.sensor,
                                   runner.us, runner.iterations_landmark)  # fmt: skip
