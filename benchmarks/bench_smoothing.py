@@ -7,9 +7,12 @@ Run: ``/work/venv/bin/python benchmarks/bench_smoothing.py [--quick]``; writes
 Configuration per dataset, chosen without the truth of the evaluation run (cross-calibration on the
 *other* Plaza run, same robot and radios):
 
-- control σ per step and the bias model were picked from a small grid (control σ
-  {(0.05, 0.01, 0.02) loader default, (0.02, 0.02, 0.002), (0.01, 0.01, 0.001),
-  (0.01, 0.01, 0.0005)} × bias {sensor, beacon}) by ``ate_mean`` on the other run;
+- control noise per metre travelled (``control_noise_unit="metre"``: a standing robot does not
+  diffuse), floor σ (0.001, 0.001, 0.0001) per step, per-beacon bias; σ per metre picked by
+  ``ate_mean`` on the other run from the grid σ_xy ∈ {0.03, 0.06, 0.12} × σ_θ ∈ {0.0025, 0.005,
+  0.01} (the 0.12 row and Plaza1 at (0.06, 0.01) were not reached; measured: Plaza2 ate 0.338 /
+  0.335 / 0.391 at σ_xy 0.03, 0.596 / 0.596 / 0.632 at 0.06; Plaza1 0.920 / 0.929 / 0.939 at 0.03,
+  0.922 / 0.926 at 0.06). The previous helper's per-step grid gave Plaza1 0.914, Plaza2 0.676;
 - the range-bias prior mean is the other run's measured mean range excess over the true distance
   (Plaza1: 2.79 m, Plaza2: 2.93 m) with σ 0.3 m; each beacon's bias is still estimated in the graph.
 
@@ -45,14 +48,16 @@ from slamkit.smoothing.sam import incremental_initial, solve_batch
 from slamkit.types import Estimate
 
 CONFIGS: dict[str, dict[str, Any]] = {
-    # chosen on Plaza2's truth, applied to Plaza1
+    # chosen on Plaza2's truth (best Plaza2 ate_mean 0.335 in the per-metre grid), applied to Plaza1
     "plaza1": dict(
-        control_sigmas=(0.01, 0.01, 0.001), range_bias="beacon", bias_prior_mean=2.93,
+        control_sigmas=(0.03, 0.03, 0.005), control_noise_unit="metre",
+        control_floor_sigmas=(0.001, 0.001, 0.0001), range_bias="beacon", bias_prior_mean=2.93,
         bias_prior_sigma=0.3, landmark_init="grid",
     ),
-    # chosen on Plaza1's truth, applied to Plaza2
+    # chosen on Plaza1's truth (best Plaza1 ate_mean 0.920 in the per-metre grid), applied to Plaza2
     "plaza2": dict(
-        control_sigmas=(0.01, 0.01, 0.0005), range_bias="beacon", bias_prior_mean=2.79,
+        control_sigmas=(0.03, 0.03, 0.0025), control_noise_unit="metre",
+        control_floor_sigmas=(0.001, 0.001, 0.0001), range_bias="beacon", bias_prior_mean=2.79,
         bias_prior_sigma=0.3, landmark_init="grid",
     ),
     # no truth: nothing to tune on; the incremental start because LM from dead reckoning stops in

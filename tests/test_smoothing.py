@@ -375,3 +375,21 @@ def test_isam2_reaches_batch_minimum_on_victoria_prefix() -> None:
     assert abs(i.params["final_error"] - s.params["final_error"]) <= 0.01 * s.params["final_error"]
     assert s.params["final_error"] <= d.params["final_error"] * (1 + 1e-6)
     assert np.linalg.norm(s.poses[:, :2] - i.poses[:, :2], axis=1).max() < 0.05
+
+
+def test_control_noise_per_metre_is_proportional_to_distance() -> None:
+    """``control_noise_unit="metre"``: a step's σ is σ_per_metre · d + floor (in quadrature), so a
+    standing step keeps only the floor and a 0.4 m step gets 0.4 σ (one step, noise in its frame)."""
+    log = simulate(np.random.default_rng(11), steps=40)
+    u = np.array(log.controls)
+    u[5] = 0.0  # standing still
+    log = log.replace(controls=u)
+    opts = GraphOptions(control_sigmas=(0.05, 0.05, 0.01), control_noise_unit="metre",
+                        control_floor_sigmas=(1e-3, 1e-3, 1e-4), odometry_floor_sigma=0.0)  # fmt: skip
+    p = build_problem(log, opts)
+    np.testing.assert_allclose(np.diag(p.odometry.cov[5]), [1e-6, 1e-6, 1e-8], rtol=1e-9)
+    d = np.hypot(*u[3, :2])
+    want = (np.array([0.05, 0.05, 0.01]) * d) ** 2 + np.array([1e-6, 1e-6, 1e-8])
+    np.testing.assert_allclose(np.diag(p.odometry.cov[3]), want, rtol=1e-6)
+    with pytest.raises(EstimatorError, match="control_sigmas"):
+        build_problem(log, GraphOptions(control_noise_unit="metre"))

@@ -92,6 +92,11 @@ class GraphOptions:
         Multiplies the control noise σ of the Log (1: as recorded); ``control_sigmas`` replaces
         it by a diagonal Q with these σ per step (one per control component; on the command
         line ``"0.01,0.01,0.001"``).
+    control_noise_unit, control_floor_sigmas
+        ``step``: ``control_sigmas`` are per step. ``metre``: per metre travelled in the step,
+        ``σ_k = control_sigmas · d_k`` with ``d_k`` the step's distance (odometry ``‖(dx, dy)‖``,
+        velocity models ``|v| dt``), plus ``control_floor_sigmas`` in quadrature, so a robot
+        standing still does not diffuse (needs ``control_sigmas``).
     odometry_floor_sigma
         Added to every odometry factor's σ (variance floor, see :mod:`.odometry`).
     unobservable
@@ -113,6 +118,8 @@ class GraphOptions:
     range_sigma: float | None = None
     control_scale: float = 1.0
     control_sigmas: tuple[float, ...] | None = None
+    control_noise_unit: Literal["step", "metre"] = "step"
+    control_floor_sigmas: tuple[float, ...] | None = None
     odometry_floor_sigma: float = 1e-4
     unobservable: Unobservable = "drop"
     collinearity_tol: float = 0.1
@@ -129,6 +136,12 @@ class GraphOptions:
             if any(v <= 0 for v in sig):
                 raise EstimatorError(f"control_sigmas must be positive, got {sig}")
         object.__setattr__(self, "control_sigmas", sig)
+        floor = self.control_floor_sigmas
+        if isinstance(floor, str):
+            floor = tuple(float(v) for v in floor.split(",") if v.strip())
+        if floor is not None:
+            floor = tuple(float(v) for v in floor)
+        object.__setattr__(self, "control_floor_sigmas", floor)
 
 
 def key_name(key: int) -> str:
@@ -221,6 +234,20 @@ def _scaled_log(log: Log, options: GraphOptions) -> Log:
                 f"{log.motion.kind} model reads {log.motion.control_dim} controls"
             )
         Q = np.diag(np.square(options.control_sigmas))
+        if options.control_noise_unit == "metre":
+            u = log.controls
+            dist = (
+                np.hypot(u[:, 0], u[:, 1])
+                if log.motion.kind == "odometry"
+                else np.abs(u[:, 0]) * log.dt
+            )
+            floor = np.zeros(len(options.control_sigmas))
+            if options.control_floor_sigmas is not None:
+                floor = np.asarray(options.control_floor_sigmas, dtype=float)
+            var = (np.asarray(options.control_sigmas) * dist[:, None]) ** 2 + floor**2
+            Q = var[:, :, None] * np.eye(len(floor))[None]
+    elif options.control_noise_unit == "metre":
+        raise EstimatorError(f"{log.name}: control_noise_unit='metre' needs control_sigmas")
     if options.control_scale == 1.0 and Q is log.control_cov:
         return log
     return log.replace(control_cov=Q * options.control_scale**2)
