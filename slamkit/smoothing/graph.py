@@ -219,7 +219,7 @@ def kept_poses(log: Log, options: GraphOptions) -> IntArray:
     if options.decimation == "none":
         return np.arange(K + 1)
     base = np.arange(0, K + 1, every)
-    parts = [base, [0, K]]
+    parts: list[Any] = [base, [0, K]]
     if options.decimation == "measurements":
         parts.append(log.measurements.pose_index)
     return np.unique(np.concatenate(parts).astype(np.int64))
@@ -446,11 +446,12 @@ def _robust(options: GraphOptions, base: gtsam.noiseModel.Base) -> gtsam.noiseMo
     if options.robust == "none":
         return base
     k = options.robust_k or ROBUST_DEFAULT_K[options.robust]
-    est = {
+    kernels: dict[str, Any] = {
         "huber": gtsam.noiseModel.mEstimator.Huber,
         "cauchy": gtsam.noiseModel.mEstimator.Cauchy,
         "tukey": gtsam.noiseModel.mEstimator.Tukey,
-    }[options.robust].Create(k)
+    }
+    est = kernels[options.robust].Create(k)
     return gtsam.noiseModel.Robust.Create(est, base)
 
 

@@ -154,7 +154,7 @@ def isam2(
     all_factors = gtsam.NonlinearFactorGraph()
     online = _Online(problem)
     guess = np.array(problem.dead_reckoning, copy=True)  # latest known estimate of every pose
-    rows_at = {int(k): [] for k in kept}
+    rows_at: dict[int, list[int]] = {int(k): [] for k in kept}
     for j, k in enumerate(problem.row_pose):
         rows_at[int(k)].append(j)
     active: set[int] = set()

@@ -104,7 +104,7 @@ def solve_batch(
 ) -> tuple[gtsam.Values, int]:
     """Optimise with COLAMD ordering; returns the result and the number of iterations."""
     if config.optimizer == "lm":
-        params = gtsam.LevenbergMarquardtParams()
+        params: Any = gtsam.LevenbergMarquardtParams()
         params.setOrderingType("COLAMD")
         params.setMaxIterations(config.max_iterations)
         params.setRelativeErrorTol(config.relative_tolerance)
