@@ -253,3 +253,27 @@ def test_unknown_association_is_refused(floor_logs) -> None:
     with pytest.raises(EstimatorError, match="known data association"):
         run_ufastslam(log.replace(measurements=hidden, truth=None), np.random.default_rng(0),
                       UFastSLAMConfig(particles=3))  # fmt: skip
+
+
+def test_joint_proposal_equals_sequential_on_linear_model(rng: np.random.Generator) -> None:
+    """Stacking J observations into one update equals J sequential updates when h is linear
+    (proposal_mode='joint' vs the paper's 'sequential'), mean, covariance and weight."""
+    from slamkit.filtering.ufastslam import proposal
+
+    N, L = 4, 3
+    us = UnscentedSet.create(2, 1.0, 2.0, 0.0, "clip")
+    B = rng.normal(0, 0.3, (N, 3, 3))
+    C = rng.normal(0, 0.3, (N, L, 2, 2))
+    seen = np.ones((N, L), bool)
+    seen[1, 2] = False
+    st = UParticles(rng.normal(size=(N, 3)), B @ np.swapaxes(B, -1, -2) + 0.01 * np.eye(3),
+                    rng.normal(size=(N, L, 2)), C @ np.swapaxes(C, -1, -2) + 0.01 * np.eye(2),
+                    seen, np.zeros(N))  # fmt: skip
+    cols = np.array([0, 2, 1])
+    z = rng.normal(size=(3, 2))
+    R = np.tile(np.diag([0.04, 0.09]), (3, 1, 1))
+    for noise in ("landmark", "R"):
+        a = proposal(st, cols, z, R, LinearSensor(), us, 1, noise, "sequential")
+        b = proposal(st, cols, z, R, LinearSensor(), us, 1, noise, "joint")
+        for u, v in zip(a, b, strict=True):
+            np.testing.assert_allclose(u, v, atol=1e-10)

@@ -143,7 +143,7 @@ class HfSLAMRunner(UFastSLAMRunner):
             self._record()
             return st
         x, P, dlogw = proposal(st, cols, z, R, self.sensor, self.us, self.iterations_path,
-                               cfg.proposal_noise)  # fmt: skip
+                               cfg.proposal_noise, cfg.proposal_mode)  # fmt: skip
         normal = self.rng.standard_normal((len(x), 3))
         xs = sample_poses(x, P, normal, self.us)
         if cfg.cso:

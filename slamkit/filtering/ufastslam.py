@@ -64,7 +64,13 @@ from slamkit.filtering.beacon_pf import (
     ring_init,
     update_ranges,
 )
-from slamkit.filtering.common import LOG_2PI, noise_overrides, symmetrize, weighted_mean_cov
+from slamkit.filtering.common import (
+    LOG_2PI,
+    gaussian_logpdf,
+    noise_overrides,
+    symmetrize,
+    weighted_mean_cov,
+)
 from slamkit.filtering.resampling import (
     ResamplingScheme,
     effective_sample_size,
@@ -85,6 +91,7 @@ from slamkit.types import Estimate, Log
 
 __all__ = [
     "Iterate",
+    "ProposalMode",
     "ProposalNoise",
     "UFastSLAMConfig",
     "UParticles",
@@ -93,6 +100,7 @@ __all__ = [
     "landmark_update",
     "pose_mean_cov",
     "pose_update",
+    "pose_update_joint",
     "predict",
     "run_ufastslam",
     "sample_poses",
@@ -100,6 +108,7 @@ __all__ = [
 ]
 
 ProposalNoise = Literal["landmark", "R"]
+ProposalMode = Literal["sequential", "joint"]
 Iterate = Literal["both", "path", "landmark"]
 
 
@@ -122,6 +131,9 @@ class UFastSLAMConfig:
         the step; ``"clip"`` (default) clips its eigenvalues at zero.
     proposal_noise : {"landmark", "R"}
         The measurement covariance in the proposal (see the module docstring).
+    proposal_mode : {"sequential", "joint"}
+        The paper's update per observed landmark (default), or one stacked update per batch of
+        distinct landmarks (equal for a linear model; faster with many observations per step).
     resampling, resample_threshold
         Scheme, and resample when ``N_eff < resample_threshold · N``.
     control_sigmas, range_sigma, bearing_sigma : optional
@@ -142,6 +154,7 @@ class UFastSLAMConfig:
     kappa: float = 0.0
     sqrt_method: SqrtMethod = "clip"
     proposal_noise: ProposalNoise = "landmark"
+    proposal_mode: ProposalMode = "sequential"
     resampling: ResamplingScheme = "systematic"
     resample_threshold: float = 0.5
     control_sigmas: tuple[float, ...] | None = None
@@ -458,6 +471,82 @@ class StepInnovations:
     had: list[np.ndarray] = field(default_factory=list)
 
 
+def pose_update_joint(
+    x: FloatArray,
+    P: FloatArray,
+    mu: FloatArray,
+    Sigma: FloatArray,
+    has: np.ndarray,
+    z: FloatArray,
+    R: FloatArray,
+    sensor: SensorModel,
+    us: UnscentedSet,
+    iterations: int = 1,
+    proposal_noise: ProposalNoise = "landmark",
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """One (iterated) UKF pose update by the stacked observations ``z (J, m)`` of ``J`` distinct
+    landmarks ``N(μ, Σ)`` ``(N, J, 2)`` at once (``proposal_mode="joint"``): pose sigma points,
+    ``ẑ`` of all ``J``, ``P_vv = P_zz + blockdiag(R_v,j)`` with ``R_v,j`` the landmark-marginalised
+    covariance of each (or ``R``). For a linear model this equals the sequential updates exactly;
+    it costs one ``Jm × Jm`` solve instead of ``J`` small updates. Rows a particle has not mapped
+    (``has`` false) get zero innovation, cross-covariance and unit noise, and do not count in the
+    weight. Returns ``(x⁺, P⁺, Δ log w)``."""
+    N, J = has.shape
+    m = sensor.dim
+    vals, vecs = np.linalg.eigh(symmetrize(P))
+    vals = np.clip(vals, 0.0, None)
+    if us.method == "cholesky":
+        A = matrix_sqrt(P, "cholesky", "UFastSLAM proposal: pose covariance")
+    else:
+        A = vecs * np.sqrt(vals)[..., None, :]
+    Pinv = None
+    if iterations > 1:
+        tol = 1e-12 * vals.max(-1, keepdims=True) + 1e-300
+        inv = np.where(vals > tol, 1.0 / np.where(vals > tol, vals, 1.0), 0.0)
+        Pinv = (vecs * inv[..., None, :]) @ np.swapaxes(vecs, -1, -2)
+    w = us.pose
+    cols = w.gamma * np.swapaxes(A, -1, -2)
+    dX = np.concatenate([np.zeros((N, 1, 3)), cols, -cols], 1)  # (N, 7, 3)
+    if proposal_noise == "landmark":
+        wl = us.lm
+        lc = wl.gamma * np.swapaxes(matrix_sqrt(Sigma, us.method, "landmark covariance"), -1, -2)
+        m0 = mu[..., None, :]
+        chi = np.concatenate([m0, m0 + lc, m0 - lc], -2)  # (N, J, 5, 2)
+        _, _, Plm = _z_stats(sensor.h(x[:, None, None, :], chi), wl, sensor)
+        noise = Plm + R[None]  # (N, J, m, m)
+    else:
+        noise = np.broadcast_to(R[None], (N, J, m, m))
+    noise = np.where(has[..., None, None], noise, np.eye(m))
+    Rb = np.zeros((N, J, m, J, m))
+    Rb[:, np.arange(J), :, np.arange(J), :] = np.moveaxis(noise, 1, 0)
+    Rb = Rb.reshape(N, J * m, J * m)
+    rows = np.repeat(has, m, axis=1)  # (N, J m)
+    xi = x
+    logw = np.zeros(N)
+    for it in range(iterations):  # IUKF iterations (a few), not a loop over particles
+        X = xi[:, None, :] + dX
+        Z = sensor.h(X[:, :, None, :], mu[:, None])  # (N, 7, J, m)
+        zhat = unscented_mean(np.moveaxis(Z, 1, 2), w.wm, _zdims(sensor))  # (N, J, m)
+        dZ = sensor.residual(Z, zhat[:, None]).reshape(N, 2 * 3 + 1, J * m) * rows[:, None, :]
+        Pzz = _wsum_outer(w.wc, dZ, dZ)
+        Pxz = _wsum_outer(w.wc, dX, dZ)  # (N, 3, J m)
+        Pvv = symmetrize(Pzz + Rb)
+        K = np.swapaxes(np.linalg.solve(Pvv, np.swapaxes(Pxz, -1, -2)), -1, -2)
+        nu = sensor.residual(z[None], zhat).reshape(N, J * m) * rows
+        if it == 0:
+            logw = gaussian_logpdf(nu, Pvv) + 0.5 * (~rows).sum(1) * LOG_2PI
+            xi = x + (K @ nu[..., None])[..., 0]
+        else:
+            dx = x - xi
+            dx[:, 2] = wrap(dx[:, 2])
+            corr = np.swapaxes(Pxz, -1, -2) @ (Pinv @ dx[..., None])  # type: ignore[operator]
+            xi = x + (K @ (nu[..., None] - corr))[..., 0]
+    xi = xi.copy()
+    xi[:, 2] = wrap(xi[:, 2])
+    P_new = symmetrize(P - K @ Pvv @ np.swapaxes(K, -1, -2))
+    return xi, P_new, logw
+
+
 def proposal(
     st: UParticles,
     cols: np.ndarray,
@@ -467,11 +556,26 @@ def proposal(
     us: UnscentedSet,
     iterations: int,
     proposal_noise: ProposalNoise,
+    mode: ProposalMode = "sequential",
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Sequential UKF pose updates over the step's observations of mapped landmarks (eqs.
-    27-29, "repeated per observed landmark"). Returns ``(x, P, Δ log w)``."""
+    """UKF pose updates over the step's observations of mapped landmarks: one after the other
+    (``"sequential"``, eqs. 27-29, "repeated per observed landmark") or stacked per batch of
+    distinct landmarks (``"joint"``, :func:`pose_update_joint`). Returns ``(x, P, Δ log w)``."""
     x, P = st.x, st.P
     dlogw = np.zeros(len(x))
+    if mode == "joint":
+        for b in _unique_batches(cols):
+            c = cols[b]
+            has = st.seen[:, c]
+            if not has.any():
+                continue
+            xn, Pn, lw = pose_update_joint(x, P, st.mu[:, c], st.Sigma[:, c], has, z[b], R[b],
+                                           sensor, us, iterations, proposal_noise)  # fmt: skip
+            anyh = has.any(1)
+            x = np.where(anyh[:, None], xn, x)
+            P = np.where(anyh[:, None, None], Pn, P)
+            dlogw = dlogw + np.where(anyh, lw, 0.0)
+        return x, P, dlogw
     roots = None
     if proposal_noise == "landmark":  # Σ does not change during the proposal: roots once
         roots = matrix_sqrt(st.Sigma[:, cols], us.method, "landmark covariance")
@@ -539,13 +643,15 @@ def ufastslam_step(
     iterations_path: int = 1,
     iterations_landmark: int = 1,
     proposal_noise: ProposalNoise = "landmark",
+    proposal_mode: ProposalMode = "sequential",
 ) -> UParticles:
     """One UFastSLAM/IUFastSLAM step without resampling: predict; with observations, propose,
     sample (``normal (N, 3)`` standard normals), weight and update the map."""
     st = predict(st, model, u, Q_root, dt, us)
     if len(cols) == 0:
         return st
-    x, P, dlogw = proposal(st, cols, z, R, sensor, us, iterations_path, proposal_noise)
+    x, P, dlogw = proposal(st, cols, z, R, sensor, us, iterations_path, proposal_noise,
+                           proposal_mode)  # fmt: skip
     xs = sample_poses(x, P, normal, us)
     st = replace(st, x=xs, P=np.zeros_like(P), log_w=st.log_w + dlogw)
     st, _ = observe_landmarks(st, cols, z, R, sensor, us, iterations_landmark)
@@ -655,6 +761,7 @@ class UFastSLAMRunner:
         return ufastslam_step(
             self.particles, self.motion, self.sensor, u, Q_root, dt, cols, z, R, self.us,
             normal, self.iterations_path, self.iterations_landmark, self.config.proposal_noise,
+            self.config.proposal_mode,
         )  # fmt: skip
 
     def step(

@@ -99,6 +99,18 @@ def matrix_sqrt(P: ArrayLike, method: SqrtMethod = "cholesky", where: str = "") 
     """
     P = np.asarray(P, dtype=float)
     S = 0.5 * (P + np.swapaxes(P, -1, -2))
+    if method == "clip" and S.shape[-1] == 2:  # closed-form symmetric 2×2 eigen-decomposition
+        a, b, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 1]
+        half = 0.5 * (a + d)
+        rad = np.hypot(0.5 * (a - d), b)
+        phi = 0.5 * np.arctan2(2.0 * b, a - d)
+        c, s = np.cos(phi), np.sin(phi)
+        r1 = np.sqrt(np.clip(half + rad, 0.0, None))
+        r2 = np.sqrt(np.clip(half - rad, 0.0, None))
+        out2 = np.empty_like(S)
+        out2[..., 0, 0], out2[..., 0, 1] = c * r1, -s * r2
+        out2[..., 1, 0], out2[..., 1, 1] = s * r1, c * r2
+        return out2
     if method == "clip":  # any root serves the sigma points: V sqrt(max(L, 0)) for every matrix
         vals, vecs = np.linalg.eigh(S)
         out: FloatArray = vecs * np.sqrt(np.clip(vals, 0.0, None))[..., None, :]
