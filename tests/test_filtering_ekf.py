@@ -194,6 +194,45 @@ def test_beacon_filter_localises_a_beacon_from_known_poses(rng: np.random.Genera
     assert float(err @ np.linalg.solve(cov, err)) < 16.0
 
 
+def test_refine_beacon_finds_the_mirror_basin_and_reports_the_gap(rng: np.random.Generator) -> None:
+    """Ranges from a straight path cannot tell a beacon from its mirror image (gap ≈ 0); from an
+    L-shaped path they can, and a start on the wrong side still ends at the true beacon."""
+    from slamkit.filtering.beacon_pf import mirror_point, refine_beacon
+
+    beacon = np.array([4.0, 3.0])
+    line = np.column_stack([np.linspace(-5, 5, 40), np.zeros(40)])
+    r = np.linalg.norm(line - beacon, axis=1) + 0.05 * rng.standard_normal(40)
+    fit = refine_beacon(line, r, 0.05**2, [4.2, -2.8])
+    np.testing.assert_allclose(mirror_point(line, beacon), [4.0, -3.0], atol=1e-9)
+    assert fit.gap < 1.0  # the data cannot decide
+    ell = np.concatenate([line, np.column_stack([np.full(20, 5.0), np.linspace(0, 8, 20)])])
+    r = np.linalg.norm(ell - beacon, axis=1) + 0.05 * rng.standard_normal(60)
+    fit = refine_beacon(ell, r, 0.05**2, [4.2, -2.8])  # started in the wrong basin
+    assert np.linalg.norm(fit.state - beacon) < 0.1
+    assert fit.gap > 100.0
+    err = fit.state - beacon
+    assert float(err @ np.linalg.solve(fit.cov, err)) < 13.8  # χ²₂ 0.999
+
+
+def test_refine_beacon_with_bias_is_the_linear_least_squares_at_the_optimum(
+    rng: np.random.Generator,
+) -> None:
+    """With a bias column the Gauss-Newton fit recovers (m, b) from ranges all round the beacon
+    (noise-free: exactly), and its covariance is (JᵀWJ + prior)⁻¹ at the optimum."""
+    from slamkit.filtering.beacon_pf import refine_beacon
+
+    beacon, b = np.array([1.0, -2.0]), 2.5
+    a = np.linspace(0, 2 * np.pi, 30, endpoint=False)
+    s = np.column_stack([10 * np.cos(a), 6 * np.sin(a)])
+    r = np.linalg.norm(s - beacon, axis=1) + b
+    fit = refine_beacon(s, r, 0.25, np.add(beacon, (1.5, 1.0)), bias_sigma=3.0)
+    np.testing.assert_allclose(fit.state, [*beacon, b], atol=5e-3)  # the prior pulls b by ~2e-3
+    d = beacon - s
+    J = np.column_stack([d / np.linalg.norm(d, axis=1)[:, None], np.ones(30)])
+    info = J.T @ J / 0.25 + np.diag([0, 0, 1 / 9])
+    np.testing.assert_allclose(fit.cov, np.linalg.inv(info), rtol=1e-3)
+
+
 # ------------------------------------------------------------------ the filter on simulated runs
 
 
@@ -234,16 +273,16 @@ def test_ekf_bearing_range_maps_the_world() -> None:
         assert float(d @ np.linalg.solve(est.landmark_covariances[i], d)) < 20.0
 
 
-@pytest.mark.xfail(
-    reason="known weakness (issue 5 report): on this circle the beacon filters, run on the EKF's "
-    "own poses, can settle on a wrong arc of the ring and enter the state there; measured pose "
-    "errors up to 3-5 m on 3 of 4 seeds",
-    strict=False,
-)
-def test_ekf_range_only_initialises_beacons_and_tracks() -> None:
+@pytest.mark.parametrize("seed", [8, 9, 10, 11])
+def test_ekf_range_only_initialises_beacons_and_tracks(seed: int) -> None:
     """Range-only run on the circle (σ_r 0.1 m, 300 steps): every beacon converges and enters the
-    state, the trajectory stays within 0.5 m of the truth and the map within 0.5 m."""
-    log = small_world(np.random.default_rng(8), steps=300, range_only=True)
+    state, the trajectory stays within 0.5 m of the truth and the map within 0.5 m.
+
+    Before the mirror test of :func:`refine_beacon` three of these four seeds failed (pose
+    errors 3-5.5 m): after a short arc a beacon's cloud collapsed onto the mirror image of the
+    beacon across the path and passed Mardia's test there (measured: beacon 4 of seed 8 entered
+    5.1 m off with σ 0.14 m)."""
+    log = small_world(np.random.default_rng(seed), steps=300, range_only=True)
     est = run_ekf(log, np.random.default_rng(1), EKFConfig())
     assert log.truth is not None
     assert est.params["beacons_not_converged"] == []

@@ -45,6 +45,7 @@ __all__ = [
     "MardiaResult",
     "beacon_converged",
     "mardia_test",
+    "refine_beacon",
     "resample_regularized",
     "ring_init",
     "single_cluster",
@@ -261,3 +262,99 @@ def beacon_converged(
     if not single_cluster(points, log_w, separation):
         return False
     return mardia_test(points, log_w).normal(alpha)
+
+
+@dataclass(frozen=True)
+class BeaconFit:
+    """A beacon refined from its ranges (:func:`refine_beacon`): ``state`` ``(x, y[, b])``, its
+    covariance, the weighted squared residual ``cost`` at the optimum, and ``gap``: how much
+    worse (in the same units, a log-likelihood ratio × 2) the best fit from the mirror image of
+    the start is; ``inf`` when the mirror start converges to the same point."""
+
+    state: FloatArray
+    cov: FloatArray
+    cost: float
+    gap: float
+
+
+def _gauss_newton(
+    s: FloatArray, r: FloatArray, w: FloatArray, x0: FloatArray, bias_sigma: float | None,
+    iterations: int,
+) -> tuple[FloatArray, FloatArray, float]:  # fmt: skip
+    with_bias = bias_sigma is not None
+    n = 3 if with_bias else 2
+    x = np.zeros(n)
+    x[:2] = x0[:2]
+    prior = np.zeros((n, n))
+    if with_bias:
+        prior[2, 2] = 1.0 / float(bias_sigma) ** 2
+    info = prior
+    for _ in range(iterations):  # Gauss-Newton iterations
+        d = x[:2] - s
+        dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-9)
+        J = np.empty((len(r), n))
+        J[:, :2] = d / dist[:, None]
+        if with_bias:
+            J[:, 2] = 1.0
+        res = r - dist - (x[2] if with_bias else 0.0)
+        info = J.T @ (w[:, None] * J) + prior
+        grad = J.T @ (w * res) - prior @ x
+        try:
+            step = np.linalg.solve(info, grad)
+        except np.linalg.LinAlgError:
+            raise EstimatorError(
+                "refine_beacon: the ranges do not constrain the beacon (singular normal equations)"
+            ) from None
+        x = x + step
+        if float(np.abs(step).max()) < 1e-6:
+            break
+    d = x[:2] - s
+    res = r - np.hypot(d[:, 0], d[:, 1]) - (x[2] if with_bias else 0.0)
+    cost = float(w @ res**2 + x @ prior @ x)
+    return x, np.linalg.inv(info), cost
+
+
+def mirror_point(sensors: ArrayLike, m: ArrayLike) -> FloatArray:
+    """The reflection of ``m`` across the line fitted (principal axis) to the sensor positions
+    ``(n, 2)``: for ranges taken along a nearly straight path both points fit them equally well
+    (the mirror ambiguity of range-only initialisation)."""
+    s = np.asarray(sensors, dtype=float).reshape(-1, 2)
+    c = s.mean(0)
+    _, vecs = np.linalg.eigh(np.cov((s - c).T) + 1e-12 * np.eye(2))
+    u = vecs[:, -1]
+    d = np.asarray(m, dtype=float)[:2] - c
+    out: FloatArray = c + 2.0 * (d @ u) * u - d
+    return out
+
+
+def refine_beacon(
+    sensors: ArrayLike,
+    ranges: ArrayLike,
+    var: ArrayLike,
+    m0: ArrayLike,
+    bias_sigma: float | None = None,
+    iterations: int = 10,
+) -> BeaconFit:
+    """Gauss-Newton refinement of a beacon from the ranges its particle filter used, with a test
+    of the mirror ambiguity.
+
+    Minimises ``Σ_i (r_i − ‖m − s_i‖ − b)² / σ_i² + b² / σ_b²`` over ``m`` (and the beacon's own
+    range bias ``b`` when ``bias_sigma`` is given, with the prior ``N(0, σ_b²)``), once from the
+    particle filter's mean ``m0`` and once from its mirror image (:func:`mirror_point`), and
+    keeps the better fit. The particle filter finds the basin; a cloud that collapsed onto one
+    of two mirror modes by chance is caught by ``gap`` (the other basin's extra cost), which the
+    caller can require to be large before trusting the beacon. The covariance
+    ``(JᵀWJ + prior)⁻¹`` at the optimum carries the position-bias correlation a 2D cloud
+    cannot.
+    """
+    s = np.asarray(sensors, dtype=float).reshape(-1, 2)
+    r = np.asarray(ranges, dtype=float).ravel()
+    w = 1.0 / np.broadcast_to(np.asarray(var, dtype=float), r.shape)
+    m0 = np.asarray(m0, dtype=float)
+    x1, c1, cost1 = _gauss_newton(s, r, w, m0, bias_sigma, iterations)
+    x2, c2, cost2 = _gauss_newton(s, r, w, mirror_point(s, m0), bias_sigma, iterations)
+    if np.linalg.norm(x1[:2] - x2[:2]) < 1e-3 * (1.0 + np.linalg.norm(x1[:2])):
+        return BeaconFit(x1, c1, cost1, np.inf)
+    if cost2 < cost1:
+        x1, c1, cost1, cost2 = x2, c2, cost2, cost1
+    return BeaconFit(x1, c1, cost1, cost2 - cost1)

@@ -33,7 +33,7 @@ H. Durrant-Whyte, T. Bailey, "Simultaneous localization and mapping: part I", IE
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -42,6 +42,7 @@ from numpy.typing import ArrayLike
 from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import (
     beacon_converged,
+    refine_beacon,
     resample_regularized,
     ring_init,
     update_ranges,
@@ -61,7 +62,7 @@ __all__ = [
     "run_ekf",
 ]
 
-RangeBias = Literal["none", "global"]
+RangeBias = Literal["none", "global", "beacon"]
 
 
 @dataclass(frozen=True)
@@ -70,9 +71,11 @@ class EKFConfig:
 
     control_sigmas, range_sigma, bearing_sigma : optional
         Override the log's Q (``diag σ²`` per control component) and R.
-    range_bias : {"none", "global"}
-        Estimate one additive range bias ``b`` in the state (range-only data); prior
-        ``N(0, range_bias_sigma²)``.
+    range_bias : {"none", "global", "beacon"}
+        Range-only data: ``"global"`` estimates one additive range bias ``b`` in the state,
+        ``"beacon"`` one per beacon (entered with the beacon, see ``beacon_refine``); prior
+        ``N(0, range_bias_sigma²)``. With ``"beacon"`` the initialisation filter, which cannot
+        carry the bias, treats it as extra range noise of variance ``range_bias_sigma²``.
     gate : float or None
         Reject a measurement whose innovation's Mahalanobis distance² exceeds the χ² quantile
         of this probability (e.g. 0.999); ``None`` accepts everything.
@@ -93,6 +96,16 @@ class EKFConfig:
         Multiplier of the regularisation kernel's bandwidth after resampling.
     beacon_min_jitter : float
         Floor [m] of the kernel's spread (see :func:`~slamkit.filtering.beacon_pf.resample_regularized`).
+    beacon_refine : bool
+        On convergence, refine the beacon (and its bias, with ``range_bias="beacon"``) by
+        Gauss-Newton on the ranges the filter used, from the filter's mean
+        (:func:`~slamkit.filtering.beacon_pf.refine_beacon`), and enter that estimate and
+        covariance instead of the cloud's moments.
+    beacon_mirror_gap : float
+        With ``beacon_refine``: the beacon enters only once the fit from the mirror image of the
+        cloud's mean is worse by at least this much (twice the log-likelihood ratio; 13.8 is
+        χ²₂'s 0.999 quantile), so a cloud that collapsed onto the wrong one of two mirror modes
+        keeps waiting for ranges that tell them apart.
     particles : int
         Unused by the EKF (kept so ``--particles`` can be passed to every filter).
     """
@@ -111,6 +124,8 @@ class EKFConfig:
     beacon_resample_threshold: float = 0.5
     beacon_jitter: float = 1.0
     beacon_min_jitter: float = 0.05
+    beacon_refine: bool = True
+    beacon_mirror_gap: float = 13.8
     particles: int = 0
 
 
@@ -166,9 +181,11 @@ def augment_inverse(
     x: FloatArray, P: FloatArray, m: FloatArray, Gx: FloatArray, Gz: FloatArray, R: FloatArray
 ) -> tuple[FloatArray, FloatArray]:
     """Append a landmark ``m = g(pose, z)``: ``P_mm = Gx P_pp Gxᵀ + Gz R Gzᵀ``,
-    ``P_m· = Gx P_p·`` (``Gx (2, 3)`` by the pose, ``Gz (2, 2)`` by the measurement)."""
+    ``P_m· = Gx P_p·`` (``Gx (k, 3)`` by the pose, ``Gz (k, k)`` by the measurement; k = 2, or
+    3 for a beacon entered with its own range bias)."""
     n = len(x)
-    P_new = np.zeros((n + 2, n + 2))
+    k = len(m)  # 2, or 3 for a beacon with its own range bias
+    P_new = np.zeros((n + k, n + k))
     P_new[:n, :n] = P
     cross = Gx @ P[:3, :]
     P_new[n:, :n] = cross
@@ -196,6 +213,9 @@ class _BeaconFilter:
     log_w: FloatArray
     updates: int
     passes: int = 0
+    sensors: list[FloatArray] = field(default_factory=list)
+    ranges: list[float] = field(default_factory=list)
+    P_start: FloatArray = field(default_factory=lambda: np.zeros((2, 2)))
 
 
 class EKFSlam:
@@ -226,6 +246,7 @@ class EKFSlam:
         if self.bias_col is not None:
             self.P[3, 3] = config.range_bias_sigma**2
         self.index: dict[int, int] = {}
+        self.bias_index: dict[int, int] = {}  # range_bias="beacon": beacon id → bias column
         self.beacons: dict[int, _BeaconFilter] = {}
         self.rejected = 0
         if config.gate is not None:
@@ -238,10 +259,12 @@ class EKFSlam:
     def predict(self, u: ArrayLike, Q: ArrayLike, dt: float) -> None:
         self.x, self.P = ekf_predict(self.x, self.P, self.motion, u, Q, dt)
 
-    def _bias(self) -> tuple[float, float]:
-        if self.bias_col is None:
+    def _bias(self, lid: int | None = None) -> tuple[float, float]:
+        """Current range bias estimate and variance (global, or beacon ``lid``'s own)."""
+        col = self.bias_col if lid is None else self.bias_index.get(lid, self.bias_col)
+        if col is None:
             return 0.0, 0.0
-        return float(self.x[self.bias_col]), float(self.P[self.bias_col, self.bias_col])
+        return float(self.x[col]), float(self.P[col, col])
 
     def _apply(self, cols: list[int], Hc: FloatArray, nu: FloatArray, R: FloatArray) -> None:
         if self.config.gate is not None:
@@ -283,36 +306,74 @@ class EKFSlam:
     def _update_range(self, lid: int, r: float, var: float) -> None:
         pose = self.x[:3]
         cfg = self.config
-        b, var_b = self._bias()
-        # The beacon filter treats the pose as known; its range variance also carries the
-        # position uncertainty (largest eigenvalue of P_pp, an upper bound of uᵀ P_pp u).
-        var_pf = var + var_b + float(np.linalg.eigvalsh(self.P[:2, :2])[-1])
+        per_beacon = cfg.range_bias == "beacon"
+        b, var_b = self._bias(lid)
+        if per_beacon and lid not in self.index:
+            b, var_b = 0.0, cfg.range_bias_sigma**2  # the bias's prior, as extra noise
         if lid not in self.index:
             bf = self.beacons.get(lid)
             sensor_xy = self.range_sensor.sensor_pose(pose)[:2]
+            # The beacon filter treats the poses as known, so its range variance also carries
+            # the position uncertainty accrued since the filter started (largest eigenvalue of
+            # P_pp(now) − P_pp(start), a bound of uᵀ ΔP u): the uncertainty the robot had
+            # already is common to all the filter's ranges (it moves the whole cloud with the
+            # robot, which the anchored entry below accounts for), not noise between them.
+            P_start = self.P[:2, :2] if bf is None else bf.P_start
+            drift = max(float(np.linalg.eigvalsh(self.P[:2, :2] - P_start)[-1]), 0.0)
+            var_pf = var + var_b + drift
             if bf is None:  # seed 003 Alg. 1 line 7
                 pts, lw = ring_init(
                     sensor_xy, r, np.sqrt(var_pf), cfg.beacon_particles, self.rng, bias=b
                 )
-                self.beacons[lid] = _BeaconFilter(pts, lw, 1)
+                self.beacons[lid] = _BeaconFilter(
+                    pts, lw, 1, 0, [sensor_xy], [r - b], self.P[:2, :2].copy()
+                )  # fmt: skip
                 return
             ok = bf.updates >= cfg.beacon_min_updates and beacon_converged(
                 bf.points, bf.log_w, cfg.beacon_alpha, cfg.beacon_separation
             )
             bf.passes = bf.passes + 1 if ok else 0
+            fit = None
+            if bf.passes >= cfg.beacon_confirm and cfg.beacon_refine:
+                # the ranges' own noise, plus the pose uncertainty at entry (as above)
+                var_gn = var + drift
+                mean, _ = weighted_mean_cov(bf.points, bf.log_w, axis=0)
+                fit = refine_beacon(
+                    np.array(bf.sensors), np.array(bf.ranges), var_gn, mean,
+                    cfg.range_bias_sigma if per_beacon else None,
+                )  # fmt: skip
+                if fit.gap < cfg.beacon_mirror_gap:  # the mirror image is not excluded yet
+                    bf.passes = 0
             if bf.passes >= cfg.beacon_confirm:
                 # lines 9-10: hand the beacon to the EKF, then update with z_k below
-                mean, cov = weighted_mean_cov(bf.points, bf.log_w, axis=0)
+                if fit is not None:
+                    mean, cov = fit.state, fit.cov
+                else:
+                    mean, cov = weighted_mean_cov(bf.points, bf.log_w, axis=0)
                 self.index[lid] = len(self.x)
-                self.x, self.P = augment_anchored(self.x, self.P, mean, cov)
+                if per_beacon:
+                    if fit is None:  # no bias estimate from the cloud: the prior
+                        mean = np.append(mean, 0.0)
+                        cov = np.pad(cov, (0, 1))
+                        cov[2, 2] = cfg.range_bias_sigma**2
+                    self.bias_index[lid] = len(self.x) + 2
+                    Gx = np.zeros((3, 3))
+                    Gx[0, 0] = Gx[1, 1] = 1.0
+                    self.x, self.P = augment_inverse(self.x, self.P, mean, Gx, np.eye(3), cov)
+                else:
+                    self.x, self.P = augment_anchored(self.x, self.P, mean[:2], cov[:2, :2])
                 del self.beacons[lid]
+                b, var_b = self._bias(lid)
             else:  # line 12
                 lw, _ = update_ranges(bf.points, bf.log_w, sensor_xy, r, var_pf, b)
                 pts, lw = resample_regularized(
                     bf.points, lw, cfg.beacon_resample_threshold, cfg.beacon_jitter, self.rng,
                     cfg.beacon_min_jitter,
                 )  # fmt: skip
-                self.beacons[lid] = _BeaconFilter(pts, lw, bf.updates + 1, bf.passes)
+                self.beacons[lid] = _BeaconFilter(
+                    pts, lw, bf.updates + 1, bf.passes, [*bf.sensors, sensor_xy],
+                    [*bf.ranges, r - b], bf.P_start,
+                )  # fmt: skip
                 return
         c = self.index[lid]
         m = self.x[c : c + 2]
@@ -320,8 +381,9 @@ class EKFSlam:
         Hx, Hm = self.range_sensor.jacobians(pose, m)
         cols = [0, 1, 2, c, c + 1]
         Hc = np.concatenate([Hx, Hm], 1)
-        if self.bias_col is not None:
-            cols.append(self.bias_col)
+        bcol = self.bias_index.get(lid, self.bias_col)
+        if bcol is not None:
+            cols.append(bcol)
             Hc = np.concatenate([Hc, np.ones((1, 1))], 1)
         self._apply(cols, Hc, np.array([r - z_hat]), np.array([[var]]))
 
@@ -383,6 +445,7 @@ def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None)
     lms, lcovs = f.landmarks()
     params = {k: v for k, v in config.__dict__.items() if k != "particles"}
     params["range_bias_estimate"] = f._bias()[0] if f.bias_col is not None else None
+    params["beacon_bias_estimates"] = {str(i): float(f.x[c]) for i, c in f.bias_index.items()}
     params["rejected"] = f.rejected
     params["beacons_not_converged"] = sorted(f.beacons)
     return Estimate(
