@@ -40,6 +40,12 @@ from slamkit.types import Log
 RESULTS = Path(__file__).parent / "results"
 SHARED = Path(__file__).resolve().parents[2] / "shared" / "data"
 METHODS = ("fastslam2", "ufastslam", "iufastslam", "hfslam")
+#: Extra rows: (label, method, options) — the non-default joint proposal, Hf SLAM ablations.
+FLOOR_EXTRA: tuple[tuple[str, str, dict[str, object]], ...] = (
+    ("ufastslam joint", "ufastslam", {"proposal_mode": "joint"}),
+    ("hfslam no-cso", "hfslam", {"cso": False}),
+    ("hfslam no-ifls", "hfslam", {"ifls": False}),
+)
 TRAIN_SEEDS = (1000, 1001)
 
 
@@ -80,14 +86,15 @@ def part_floor(runs: int, particles: tuple[int, ...]) -> None:
     rows, data = [], {}
     logs = [load("sim-floor", seed=s) for s in range(runs)]
     for n in particles:
-        for m in METHODS:
+        runs_of: list[tuple[str, str, dict[str, object]]] = [(m, m, {}) for m in METHODS]
+        for label, m, opts in runs_of + list(FLOOR_EXTRA):
             rmse, walls = [], []
             for s, log in enumerate(logs):
-                r, w = _run(m, log, s, {"particles": n})
+                r, w = _run(m, log, s, {"particles": n, **opts})
                 rmse.append(r["ate_rmse"])
                 walls.append(w)
-            data[f"{m}/{n}"] = {"ate_rmse": rmse, "wall_s": walls}
-            rows.append(f"| {n} | {m} | {_summary(rmse)} | {np.median(rmse):.4f} | "
+            data[f"{label}/{n}"] = {"ate_rmse": rmse, "wall_s": walls}
+            rows.append(f"| {n} | {label} | {_summary(rmse)} | {np.median(rmse):.4f} | "
                         f"{_summary(walls)} | {max(walls):.2f} |")  # fmt: skip
             print(rows[-1], flush=True)
     md = (f"sim-floor, {runs} seeded runs (seeds 0..{runs - 1}), aligned ATE RMSE of position.\n"
@@ -104,9 +111,8 @@ def _webmap_log(seed: int, scale: float, seconds: float = 20.0) -> Log:
         sigma_range=w.sensor.sigma_range * scale,
         sigma_bearing=w.sensor.sigma_bearing * scale,
     )
-    w = dataclasses.replace(
-        w, sensor=sens, control_sigmas=tuple(s * scale for s in w.control_sigmas)
-    )
+    cs = w.control_sigmas
+    w = dataclasses.replace(w, sensor=sens, control_sigmas=(cs[0] * scale, cs[1] * scale))
     log = simulate(w, np.random.default_rng(seed), SimConfig(), seed=seed)
     k = int(np.searchsorted(log.times, log.times[0] + seconds, side="right"))
     meas = log.measurements.select(log.measurements.pose_index < k)
