@@ -517,9 +517,9 @@ def pose_update_joint(
     else:
         noise = np.broadcast_to(R[None], (N, J, m, m))
     noise = np.where(has[..., None, None], noise, np.eye(m))
-    Rb = np.zeros((N, J, m, J, m))
-    Rb[:, np.arange(J), :, np.arange(J), :] = np.moveaxis(noise, 1, 0)
-    Rb = Rb.reshape(N, J * m, J * m)
+    Rb5 = np.zeros((N, J, m, J, m))
+    Rb5[:, np.arange(J), :, np.arange(J), :] = np.moveaxis(noise, 1, 0)
+    Rb = Rb5.reshape(N, J * m, J * m)
     rows = np.repeat(has, m, axis=1)  # (N, J m)
     xi = x
     logw = np.zeros(N)
@@ -571,7 +571,7 @@ def proposal(
                 continue
             xn, Pn, lw = pose_update_joint(x, P, st.mu[:, c], st.Sigma[:, c], has, z[b], R[b],
                                            sensor, us, iterations, proposal_noise)  # fmt: skip
-            anyh = has.any(1)
+            anyh = np.asarray(has.any(1))
             x = np.where(anyh[:, None], xn, x)
             P = np.where(anyh[:, None, None], Pn, P)
             dlogw = dlogw + np.where(anyh, lw, 0.0)
