@@ -273,6 +273,7 @@ def test_ekf_bearing_range_maps_the_world() -> None:
         assert float(d @ np.linalg.solve(est.landmark_covariances[i], d)) < 20.0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("seed", [8, 9, 10, 11])
 def test_ekf_range_only_initialises_beacons_and_tracks(seed: int) -> None:
     """Range-only run on the circle (σ_r 0.1 m, 300 steps): every beacon converges and enters the
