@@ -37,6 +37,8 @@ def test_compare_prints_the_table_and_writes_the_files(tmp_path, capsys):
     summary = json.loads((out / "summary.json").read_text())
     assert set(summary["methods"]) == {"dead-reckoning", "sam"}
     assert summary["methods"]["sam"]["metrics"]["ate_mean"]["n"] == 2
+    md = (out / "summary.md").read_text().splitlines()
+    assert md[0].startswith("| method | runs | ate_mean") and len(md) == 4
     for name in ("trajectories", "error-time", "error-cdf", "nees", "runtime", "anees"):
         assert (out / "figures" / f"{name}.png").stat().st_size > 1000
     # the same command again finds everything done

@@ -307,10 +307,13 @@ def _fmt(x: float, digits: int = 3) -> str:
 TABLE_FIELDS: tuple[str, ...] = KEY_FIELDS
 
 
-def summary_table(summary: Mapping[str, Any], fields: Sequence[str] = TABLE_FIELDS) -> str:
+def summary_table(
+    summary: Mapping[str, Any], fields: Sequence[str] = TABLE_FIELDS, *, markdown: bool = False
+) -> str:
     """The terminal table: methods × metrics, ``mean ± std`` over the successful runs (the std
     only when there are two or more), ``–`` where unavailable; ``anees`` is the ANEES over the
-    runs when there are several."""
+    runs when there are several. ``markdown``: a GitHub table without the notes (what
+    ``summary.md`` holds, for a README)."""
     methods = summary["methods"]
     header = ["method", "runs", *fields]
     body = []
@@ -329,6 +332,11 @@ def summary_table(summary: Mapping[str, Any], fields: Sequence[str] = TABLE_FIEL
             else:
                 cells.append(_fmt(s["mean"]))
         body.append(cells)
+    if markdown:
+        rule = "|" + "|".join("---" if i == 0 else "---:" for i in range(len(header))) + "|"
+        md = ["| " + " | ".join(header) + " |", rule]
+        md += ["| " + " | ".join(r) + " |" for r in body]
+        return "\n".join(md)
     widths = [max(len(r[i]) for r in [header, *body]) for i in range(len(header))]
     lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))]
     lines.append("  ".join("-" * w for w in widths))
@@ -422,6 +430,7 @@ def run_compare(
         "backend": cfg.backend, "workers": cfg.workers, "methods": per_method, "note": note,
     }  # fmt: skip
     (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    (out / "summary.md").write_text(summary_table(summary, markdown=True) + "\n")
     figures: list[Path] = []
     if cfg.figures:
         figures = _write_figures(store, cfg, methods, rows, anees_by, log0)
