@@ -158,6 +158,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     options = _parse_sets(args.set or [])
     if args.particles is not None:
         options["particles"] = str(args.particles)
+    if args.association is not None:
+        options["association"] = args.association
     make_config(info, options)  # reject bad options before loading data
     log = _load(args)
     out = Path(args.out) if args.out else Path("runs") / f"{log.name}-{info.name}"
@@ -322,9 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
         "convert",
         help="convert a recorded dataset to a Log .npz",
         epilog="sources: "
-        + "; ".join(
-            f"{c.name} {' '.join(c.inputs)}: {c.description}" for c in CONVERTERS.values()
-        ),
+        + "; ".join(f"{c.name} {' '.join(c.inputs)}: {c.description}" for c in CONVERTERS.values()),
     )
     sp.add_argument("source", choices=sorted(CONVERTERS), help="the kind of input")
     sp.add_argument("paths", nargs="+", metavar="PATH", help="input file(s), in the order listed")
@@ -337,6 +337,12 @@ def build_parser() -> argparse.ArgumentParser:
     data_args(sp)
     sp.add_argument("--out", default=None, help="output folder (default runs/DATASET-METHOD)")
     sp.add_argument("--particles", type=int, default=None, help="particle count (particle filters)")
+    sp.add_argument(
+        "--association",
+        choices=["known", "nn", "jcbb", "ml"],
+        default=None,
+        help="data association, where the method has the option (default: the method's)",
+    )
     sp.add_argument(
         "--set", action="append", metavar="KEY=VALUE", help="a method option (repeatable)"
     )
