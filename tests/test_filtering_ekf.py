@@ -148,6 +148,24 @@ def test_joseph_update_batched_equals_textbook(rng: np.random.Generator) -> None
 # ------------------------------------------------------------------ beacon particle filter
 
 
+def test_mardia_skewness_equals_the_pairwise_sum() -> None:
+    """The O(B d³) tensor form of b₁ equals Mardia's Σ_ij w_i w_j (d_iᵀ S⁻¹ d_j)³ and b₂ equals
+    Σ_i w_i (d_iᵀ S⁻¹ d_i)², on a skewed weighted cloud."""
+    rng = np.random.default_rng(11)
+    p = rng.standard_normal((300, 2)) @ np.array([[2.0, 0.3], [0.0, 0.5]])
+    p[:, 0] += p[:, 1] ** 2
+    lw = rng.standard_normal(300)
+    w = np.exp(lw - lw.max())
+    w /= w.sum()
+    m = w @ p
+    d = p - m
+    S = (w[:, None] * d).T @ d
+    G = d @ np.linalg.inv(S) @ d.T
+    res = mardia_test(p, lw)
+    assert res.skewness == pytest.approx(float(w @ G**3 @ w), rel=1e-10)
+    assert res.kurtosis == pytest.approx(float(w @ np.diag(G) ** 2), rel=1e-10)
+
+
 def test_mardia_false_rejection_rate_matches_its_level() -> None:
     """On 300 Gaussian clouds of 200 points, each statistic rejects at α = 0.05 about 5 % of the
     time. The count is binomial(300, p); it is tested inside [3, 33] (p = 0.05 puts 1e-4 outside;

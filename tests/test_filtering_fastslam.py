@@ -175,14 +175,11 @@ def test_fastslam_tracks_a_small_world(variant: str) -> None:
             assert np.linalg.norm(m - log.truth.landmarks[i]) < 0.3
 
 
-@pytest.mark.xfail(
-    reason="known weakness (issue 5 report): measured mean pose error 0.97 m on seed 300; the "
-    "per-beacon filters of the path particles lock onto wrong arcs of the ring early on",
-    strict=False,
-)
 def test_ro_fastslam_tracks_a_small_world() -> None:
     """Range-only circle (300 steps, σ_r 0.1 m) with 50 path particles × 200 beacon points:
-    mean pose error below 0.5 m and every beacon within 1 m, over 2 seeds."""
+    mean pose error below 0.5 m and every beacon within 1 m, over 2 seeds. (Measured with the
+    shared, mirror-tested start-up: 0.03 / 0.10 m mean pose error, beacons within 0.13 m; with
+    ``beacon_init="ring"``, seed 003 Alg. 2 as written, 0.97 / 0.58 m and beacons 4-11 m off.)"""
     for seed in range(2):
         log = small_world(np.random.default_rng(300 + seed), steps=300, range_only=True)
         est = run_ro_fastslam(log, np.random.default_rng(seed), ROFastSLAMConfig(particles=50))

@@ -209,9 +209,15 @@ def mardia_test(points: ArrayLike, log_w: ArrayLike | None = None) -> MardiaResu
         Sinv = np.linalg.inv(cov)
     except np.linalg.LinAlgError:
         return MardiaResult(np.inf, np.inf, 0.0, 0.0, n)
-    G = c @ Sinv @ c.T  # (B, B) Mahalanobis inner products
-    b1 = float(w @ (G**3) @ w)
-    b2 = float(w @ np.diag(G) ** 2)
+    # b₁ without the (B, B) matrix of inner products: with y = S^{-1/2} d,
+    # Σ_ij w_i w_j (y_i·y_j)³ = ‖Σ_i w_i y_i ⊗ y_i ⊗ y_i‖²_F, O(B d³) instead of O(B² d)
+    evals, evecs = np.linalg.eigh(cov)
+    if evals[0] <= 0:
+        return MardiaResult(np.inf, np.inf, 0.0, 0.0, n)
+    y = (c @ evecs) / np.sqrt(evals)
+    T = np.einsum("b,bi,bj,bk->ijk", w, y, y, y)
+    b1 = float(np.sum(T * T))
+    b2 = float(w @ np.einsum("bi,ij,bj->b", c, Sinv, c) ** 2)
     dof = d * (d + 1) * (d + 2) / 6.0
     skew_stat = n * b1 / 6.0
     kurt_z = (b2 - d * (d + 2)) / np.sqrt(8.0 * d * (d + 2) / n)

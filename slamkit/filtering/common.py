@@ -10,6 +10,7 @@ Navigation*, Wiley 2001, §5.2 (Joseph form, eq. 5.2.3-18).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -19,7 +20,10 @@ from slamkit.geometry import FloatArray, circular_mean, wrap
 from slamkit.types import Log
 
 __all__ = [
+    "ControlNoiseUnit",
     "KalmanUpdate",
+    "control_noise_per_metre",
+    "filter_noise",
     "gaussian_logpdf",
     "joseph_update",
     "noise_overrides",
@@ -166,4 +170,47 @@ def noise_overrides(
     if bearing_sigma is not None:
         R[:, 1, 1] = bearing_sigma**2
         R[:, 0, 1] = R[:, 1, 0] = 0.0
+    return Q, R
+
+
+ControlNoiseUnit = Literal["step", "metre"]
+
+
+def control_noise_per_metre(
+    log: Log,
+    control_sigmas: tuple[float, ...] | None,
+    floor_sigmas: tuple[float, ...] | None = None,
+) -> FloatArray:
+    """Q ``(K, c, c)`` with σ per metre travelled in each step plus a floor in quadrature:
+    ``Q_k = diag((σ d_k)² + σ_floor²)`` with ``d_k`` the step's length (``‖(Δx, Δy)‖`` for the
+    odometry model, ``|v| dt`` for velocity models). A robot standing still then does not
+    diffuse (the same rule as the smoothers' ``control_noise_unit='metre'``)."""
+    if control_sigmas is None:
+        raise EstimatorError(f"{log.name}: control noise per metre needs control_sigmas")
+    c = log.motion.control_dim
+    if len(control_sigmas) != c:
+        raise EstimatorError(
+            f"control_sigmas has {len(control_sigmas)} values but the {log.motion.kind} "
+            f"model of '{log.name}' has {c} control components"
+        )
+    u = np.asarray(log.controls, dtype=float)
+    dist = np.hypot(u[:, 0], u[:, 1]) if log.motion.kind == "odometry" else np.abs(u[:, 0]) * log.dt
+    floor = np.zeros(c) if floor_sigmas is None else np.asarray(floor_sigmas, dtype=float)
+    var = (np.asarray(control_sigmas, dtype=float) * dist[:, None]) ** 2 + floor**2
+    out: FloatArray = var[:, :, None] * np.eye(c)[None]
+    return out
+
+
+def filter_noise(
+    log: Log,
+    control_sigmas: tuple[float, ...] | None,
+    range_sigma: float | None,
+    bearing_sigma: float | None,
+    unit: ControlNoiseUnit = "step",
+    floor_sigmas: tuple[float, ...] | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """:func:`noise_overrides`, with Q per metre travelled when ``unit == "metre"``."""
+    Q, R = noise_overrides(log, control_sigmas, range_sigma, bearing_sigma)
+    if unit == "metre":
+        Q = control_noise_per_metre(log, control_sigmas, floor_sigmas)
     return Q, R

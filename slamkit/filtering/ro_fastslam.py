@@ -35,7 +35,7 @@ probabilistic range-only SLAM", IROS 2008 (ref. [11] of seed 003).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -43,8 +43,20 @@ from numpy.typing import ArrayLike
 from scipy.special import logsumexp
 
 from slamkit.errors import EstimatorError
-from slamkit.filtering.beacon_pf import resample_regularized, ring_init, update_ranges
-from slamkit.filtering.common import noise_overrides, symmetrize, weighted_pose_mean_cov
+from slamkit.filtering.beacon_pf import (
+    beacon_converged,
+    refine_beacon,
+    resample_regularized,
+    ring_init,
+    update_ranges,
+)
+from slamkit.filtering.common import (
+    ControlNoiseUnit,
+    filter_noise,
+    symmetrize,
+    weighted_mean_cov,
+    weighted_pose_mean_cov,
+)
 from slamkit.filtering.fastslam import fastslam_predict
 from slamkit.filtering.resampling import (
     ResamplingScheme,
@@ -59,9 +71,14 @@ from slamkit.types import Estimate, Log
 __all__ = [
     "BeaconParticles",
     "ROFastSLAMConfig",
+    "SharedBeacon",
     "ro_fastslam_observe",
     "run_ro_fastslam",
+    "shared_beacon_observe",
 ]
+
+
+BeaconInit = Literal["shared", "ring"]
 
 
 @dataclass(frozen=True)
@@ -75,7 +92,24 @@ class ROFastSLAMConfig:
     resampling, resample_threshold : path-particle resampling (see FastSLAM).
     beacon_resample_threshold, beacon_jitter : beacon-filter resampling and regularisation.
     control_sigmas, range_sigma : optional overrides of Q and R.
-    range_bias : {"none", "particle"}; range_bias_sigma, range_bias_walk : its prior and jitter.
+    control_noise_unit, control_floor_sigmas : ``"metre"``: ``control_sigmas`` are per metre
+        travelled, plus the floor in quadrature (:func:`~slamkit.filtering.common.filter_noise`).
+    range_bias : {"none", "particle", "beacon"}
+        ``"particle"``: one bias per path particle (prior ``N(0, range_bias_sigma²)``, jittered
+        by ``range_bias_walk`` per update); ``"beacon"``: every beacon point carries its own
+        bias, ``(x, y, b)`` (points ``(N, L, B, 3)``), with the same prior.
+    beacon_init : {"shared", "ring"}
+        ``"ring"``: seed 003 Alg. 2 line 13 as written, a ring per beacon per path particle from
+        the first range. ``"shared"`` (default): one 2D filter per beacon on the weighted-mean
+        pose, as the EKF's (:class:`~slamkit.filtering.ekf.EKFConfig`): once it is one cluster,
+        passes Mardia's test ``beacon_confirm`` times, and its Gauss-Newton fit beats the fit
+        from the mirror image by ``beacon_mirror_gap``, every path particle's filter starts as
+        ``B`` draws from ``N(m̂ + (p^j − p̄), Σ̂)`` (anchored to that particle's position). The
+        ranges before entry do not weight the path particles. Independent per-particle rings
+        lock onto the wrong mirror arc in many particles at once (measured: 0.97 m mean pose
+        error on the range-only test circle, beacons 4-11 m off).
+    beacon_init_particles, beacon_alpha, beacon_separation, beacon_min_updates, beacon_confirm,
+    beacon_min_jitter, beacon_mirror_gap : the shared filter's options (as the EKF's).
     """
 
     particles: int = 100
@@ -86,9 +120,19 @@ class ROFastSLAMConfig:
     beacon_jitter: float = 1.0
     control_sigmas: tuple[float, ...] | None = None
     range_sigma: float | None = None
-    range_bias: Literal["none", "particle"] = "none"
+    control_noise_unit: ControlNoiseUnit = "step"
+    control_floor_sigmas: tuple[float, ...] | None = None
+    range_bias: Literal["none", "particle", "beacon"] = "none"
     range_bias_sigma: float = 3.0
     range_bias_walk: float = 0.01
+    beacon_init: BeaconInit = "shared"
+    beacon_init_particles: int = 500
+    beacon_alpha: float = 0.05
+    beacon_separation: float = 8.0
+    beacon_min_updates: int = 10
+    beacon_confirm: int = 3
+    beacon_min_jitter: float = 0.05
+    beacon_mirror_gap: float = 13.8
 
 
 @dataclass(frozen=True)
@@ -103,11 +147,13 @@ class BeaconParticles:
     bias: FloatArray  # (N,)
 
     @classmethod
-    def initial(cls, pose: ArrayLike, n: int, n_beacons: int, n_points: int) -> BeaconParticles:
+    def initial(
+        cls, pose: ArrayLike, n: int, n_beacons: int, n_points: int, dim: int = 2
+    ) -> BeaconParticles:
         return cls(
             np.tile(np.asarray(pose, dtype=float), (n, 1)),
             np.full(n, -np.log(n)),
-            np.zeros((n, n_beacons, n_points, 2)),
+            np.zeros((n, n_beacons, n_points, dim)),
             np.full((n, n_beacons, n_points), -np.log(n_points)),
             np.zeros((n, n_beacons), dtype=bool),
             np.zeros(n),
@@ -134,8 +180,9 @@ def ro_fastslam_observe(
     points, plw = bp.points.copy(), bp.point_log_w.copy()
     log_w = bp.log_w
     if (~seen).any():  # line 13: new beacon in these particles
+        bias_sigma = config.range_bias_sigma if config.range_bias == "beacon" else None
         new_pts, new_lw = ring_init(s[~seen], r, np.sqrt(var), plw.shape[-1], rng,
-                                    bias=bp.bias[~seen])  # fmt: skip
+                                    bias=bp.bias[~seen], bias_sigma=bias_sigma)  # fmt: skip
         points[~seen, col] = new_pts
         plw[~seen, col] = new_lw
     if seen.any():  # lines 15, 17: update the beacon filters and weight the path particles
@@ -157,13 +204,85 @@ def ro_fastslam_observe(
     return BeaconParticles(bp.poses, log_w, points, plw, new_seen, bias)
 
 
+@dataclass
+class SharedBeacon:
+    """The shared start-up filter of one beacon (``beacon_init="shared"``): its cloud, the sensor
+    positions and (bias-corrected) ranges it used, and the position covariance at its start."""
+
+    points: FloatArray
+    log_w: FloatArray
+    updates: int
+    passes: int = 0
+    sensors: list[FloatArray] = field(default_factory=list)
+    ranges: list[float] = field(default_factory=list)
+    P_start: FloatArray = field(default_factory=lambda: np.zeros((2, 2)))
+
+
+def shared_beacon_observe(
+    bp: BeaconParticles,
+    col: int,
+    r: float,
+    var: float,
+    sensor: RangeSensor,
+    config: ROFastSLAMConfig,
+    rng: np.random.Generator,
+    state: SharedBeacon | None,
+) -> tuple[BeaconParticles, SharedBeacon | None]:
+    """One range to a beacon not yet in the path particles (``beacon_init="shared"``).
+
+    Updates the beacon's shared filter on the weighted-mean pose, or, once it has converged and
+    the mirror image is excluded, starts every path particle's filter from the Gauss-Newton fit
+    anchored to that particle's position (see :class:`ROFastSLAMConfig`). Returns the particles
+    and the shared filter (``None`` once the beacon has entered; the caller then applies ``r``
+    with :func:`ro_fastslam_observe`). The path weights are not changed here."""
+    cfg = config
+    mean, cov = weighted_pose_mean_cov(bp.poses, bp.log_w)
+    s = sensor.sensor_pose(mean)[:2]
+    per_beacon = cfg.range_bias == "beacon"
+    w = np.exp(normalize_log_weights(bp.log_w))
+    b = float(w @ bp.bias)
+    var_b = cfg.range_bias_sigma**2 if per_beacon else float(w @ (bp.bias - b) ** 2)
+    # the filter treats the mean pose as known: the position spread accrued since it started
+    # is noise between its ranges (the EKF's rule, slamkit.filtering.ekf)
+    P_start = cov[:2, :2] if state is None else state.P_start
+    drift = max(float(np.linalg.eigvalsh(cov[:2, :2] - P_start)[-1]), 0.0)
+    var_pf = var + var_b + drift
+    if state is None:
+        pts, lw = ring_init(s, r, np.sqrt(var_pf), cfg.beacon_init_particles, rng, bias=b)
+        return bp, SharedBeacon(pts, lw, 1, 0, [s], [r - b], cov[:2, :2].copy())
+    ok = state.updates >= cfg.beacon_min_updates and beacon_converged(
+        state.points, state.log_w, cfg.beacon_alpha, cfg.beacon_separation
+    )
+    passes = state.passes + 1 if ok else 0
+    if passes >= cfg.beacon_confirm:
+        m0, _ = weighted_mean_cov(state.points, state.log_w, axis=0)
+        fit = refine_beacon(np.array(state.sensors), np.array(state.ranges), var + drift, m0,
+                            cfg.range_bias_sigma if per_beacon else None)  # fmt: skip
+        if fit.gap >= cfg.beacon_mirror_gap:  # enter: per-particle clouds from the fit
+            N, _, B, D = bp.points.shape
+            L = np.linalg.cholesky(symmetrize(fit.cov) + 1e-12 * np.eye(D))
+            pts = fit.state + rng.standard_normal((N, B, D)) @ L.T
+            pts[..., :2] += (bp.poses[:, :2] - mean[:2])[:, None]
+            points, plw, seen = bp.points.copy(), bp.point_log_w.copy(), bp.seen.copy()
+            points[:, col] = pts
+            plw[:, col] = -np.log(B)
+            seen[:, col] = True
+            return replace(bp, points=points, point_log_w=plw, seen=seen), None
+        passes = 0
+    lw, _ = update_ranges(state.points, state.log_w, s, r, var_pf, b)
+    pts, lw = resample_regularized(state.points, lw, cfg.beacon_resample_threshold,
+                                   cfg.beacon_jitter, rng, cfg.beacon_min_jitter)  # fmt: skip
+    return bp, SharedBeacon(pts, lw, state.updates + 1, passes, [*state.sensors, s],
+                            [*state.ranges, r - b], state.P_start)  # fmt: skip
+
+
 def beacon_estimates(bp: BeaconParticles) -> tuple[FloatArray, FloatArray, np.ndarray]:
     """Mean ``(L, 2)`` and covariance ``(L, 2, 2)`` of each beacon over all ``N × B`` points
     (weights ``w_j w_{j,b}``), and which beacons have been seen ``(L,)``."""
     lw = normalize_log_weights(bp.log_w)[:, None, None] + normalize_log_weights(bp.point_log_w)
-    N, L, B, _ = bp.points.shape
+    N, L, B = bp.point_log_w.shape
     flat_lw = np.moveaxis(lw, 1, 0).reshape(L, N * B)
-    flat_pts = np.moveaxis(bp.points, 1, 0).reshape(L, N * B, 2)
+    flat_pts = np.moveaxis(bp.points[..., :2], 1, 0).reshape(L, N * B, 2)
     w = np.exp(flat_lw - logsumexp(flat_lw, axis=-1, keepdims=True))
     mean = np.einsum("lk,lkd->ld", w, flat_pts)
     d = flat_pts - mean[:, None]
@@ -186,13 +305,16 @@ def run_ro_fastslam(
         raise EstimatorError("ro-fastslam needs known beacon ids (landmark id -1 found)")
     if config.particles < 1 or config.beacon_particles < 2:
         raise EstimatorError("ro-fastslam needs particles ≥ 1 and beacon_particles ≥ 2")
-    Q, R = noise_overrides(log, config.control_sigmas, config.range_sigma, None)
+    Q, R = filter_noise(log, config.control_sigmas, config.range_sigma, None,
+                        config.control_noise_unit, config.control_floor_sigmas)  # fmt: skip
     model: MotionModel = motion_model(log.motion)
     sensor = RangeSensor(log.sensor_offset)
     ids = meas.landmark_ids
     index = {lid: i for i, lid in enumerate(ids)}
+    dim = 3 if config.range_bias == "beacon" else 2
     bp = BeaconParticles.initial(log.initial_pose, config.particles, max(len(ids), 1),
-                                 config.beacon_particles)  # fmt: skip
+                                 config.beacon_particles, dim)  # fmt: skip
+    shared: dict[int, SharedBeacon | None] = {}
     if config.range_bias == "particle":
         bp = replace(bp, bias=config.range_bias_sigma * rng.standard_normal(config.particles))
     n = log.num_poses
@@ -206,8 +328,13 @@ def run_ro_fastslam(
     def observe(bp: BeaconParticles, k: int) -> BeaconParticles:
         sl = meas.at_pose(k)
         for j in range(sl.start, sl.stop):  # a few ranges per step, in order
-            bp = ro_fastslam_observe(bp, index[int(meas.landmark_id[j])], float(meas.range[j]),
-                                     float(R[j, 0, 0]), sensor, config, rng)  # fmt: skip
+            col, r, var = index[int(meas.landmark_id[j])], float(meas.range[j]), float(R[j, 0, 0])
+            if config.beacon_init == "shared" and not bp.seen[:, col].all():
+                bp, shared[col] = shared_beacon_observe(bp, col, r, var, sensor, config, rng,
+                                                        shared.get(col))  # fmt: skip
+                if shared[col] is not None:
+                    continue
+            bp = ro_fastslam_observe(bp, col, r, var, sensor, config, rng)
         return bp
 
     def finish(bp: BeaconParticles) -> tuple[BeaconParticles, FloatArray, FloatArray, bool]:
@@ -234,6 +361,12 @@ def run_ro_fastslam(
     params["resample_count"] = int(resamples)
     w = np.exp(normalize_log_weights(bp.log_w))
     params["range_bias_estimate"] = float(w @ bp.bias)
+    if dim == 3:
+        pw = np.exp(normalize_log_weights(bp.log_w)[:, None, None] + bp.point_log_w)
+        bias_l = np.einsum("nlb,nlb->l", pw, bp.points[..., 2])
+        params["beacon_bias_estimates"] = {str(lid): float(bias_l[i]) for lid, i in index.items()
+                                           if seen[i]}  # fmt: skip
+    params["beacons_not_converged"] = sorted(lid for lid, i in index.items() if not seen[i])
     return Estimate(
         times=log.times, poses=poses, method="ro-fastslam", pose_covariances=covs,
         landmarks=lms, landmark_covariances=lcovs, online_poses=poses, step_seconds=secs,
