@@ -47,7 +47,12 @@ from slamkit.filtering.beacon_pf import (
     ring_init,
     update_ranges,
 )
-from slamkit.filtering.common import noise_overrides, symmetrize, weighted_mean_cov
+from slamkit.filtering.common import (
+    ControlNoiseUnit,
+    filter_noise,
+    symmetrize,
+    weighted_mean_cov,
+)
 from slamkit.geometry import FloatArray, wrap
 from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor, motion_model
 from slamkit.types import Estimate, Log
@@ -74,8 +79,11 @@ class EKFConfig:
     range_bias : {"none", "global", "beacon"}
         Range-only data: ``"global"`` estimates one additive range bias ``b`` in the state,
         ``"beacon"`` one per beacon (entered with the beacon, see ``beacon_refine``); prior
-        ``N(0, range_bias_sigma²)``. With ``"beacon"`` the initialisation filter, which cannot
+        ``N(range_bias_mean, range_bias_sigma²)`` (mean 0 unless calibrated on another run). With ``"beacon"`` the initialisation filter, which cannot
         carry the bias, treats it as extra range noise of variance ``range_bias_sigma²``.
+    control_noise_unit, control_floor_sigmas : ``"metre"``: ``control_sigmas`` are per metre
+        travelled plus the floor in quadrature (:func:`~slamkit.filtering.common.filter_noise`),
+        so a standing robot does not diffuse.
     gate : float or None
         Reject a measurement whose innovation's Mahalanobis distance² exceeds the χ² quantile
         of this probability (e.g. 0.999); ``None`` accepts everything.
@@ -115,6 +123,9 @@ class EKFConfig:
     bearing_sigma: float | None = None
     range_bias: RangeBias = "none"
     range_bias_sigma: float = 3.0
+    range_bias_mean: float = 0.0
+    control_noise_unit: ControlNoiseUnit = "step"
+    control_floor_sigmas: tuple[float, ...] | None = None
     gate: float | None = None
     beacon_particles: int = 500
     beacon_alpha: float = 0.05
@@ -244,6 +255,7 @@ class EKFSlam:
         self.P = np.zeros((n0, n0))
         self.P[:3, :3] = P0
         if self.bias_col is not None:
+            self.x[3] = config.range_bias_mean
             self.P[3, 3] = config.range_bias_sigma**2
         self.index: dict[int, int] = {}
         self.bias_index: dict[int, int] = {}  # range_bias="beacon": beacon id → bias column
@@ -309,7 +321,7 @@ class EKFSlam:
         per_beacon = cfg.range_bias == "beacon"
         b, var_b = self._bias(lid)
         if per_beacon and lid not in self.index:
-            b, var_b = 0.0, cfg.range_bias_sigma**2  # the bias's prior, as extra noise
+            b, var_b = cfg.range_bias_mean, cfg.range_bias_sigma**2  # the prior, as extra noise
         if lid not in self.index:
             bf = self.beacons.get(lid)
             sensor_xy = self.range_sensor.sensor_pose(pose)[:2]
@@ -356,6 +368,8 @@ class EKFSlam:
                         mean = np.append(mean, 0.0)
                         cov = np.pad(cov, (0, 1))
                         cov[2, 2] = cfg.range_bias_sigma**2
+                    mean = mean.copy()
+                    mean[2] += b  # the fit's bias is relative to b (ranges stored r − b)
                     self.bias_index[lid] = len(self.x) + 2
                     Gx = np.zeros((3, 3))
                     Gx[0, 0] = Gx[1, 1] = 1.0
@@ -420,7 +434,8 @@ class EKFSlam:
 def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None) -> Estimate:
     """Run EKF-SLAM over a whole log (seed 003 Alg. 1); poses, covariances and landmarks."""
     config = config or EKFConfig()
-    Q, R = noise_overrides(log, config.control_sigmas, config.range_sigma, config.bearing_sigma)
+    Q, R = filter_noise(log, config.control_sigmas, config.range_sigma, config.bearing_sigma,
+                        config.control_noise_unit, config.control_floor_sigmas)  # fmt: skip
     f = EKFSlam(motion_model(log.motion), log.sensor_offset, log.initial_pose, log.initial_cov,
                 config, rng)  # fmt: skip
     meas = log.measurements

@@ -124,6 +124,7 @@ class ROFastSLAMConfig:
     control_floor_sigmas: tuple[float, ...] | None = None
     range_bias: Literal["none", "particle", "beacon"] = "none"
     range_bias_sigma: float = 3.0
+    range_bias_mean: float = 0.0
     range_bias_walk: float = 0.01
     beacon_init: BeaconInit = "shared"
     beacon_init_particles: int = 500
@@ -180,9 +181,11 @@ def ro_fastslam_observe(
     points, plw = bp.points.copy(), bp.point_log_w.copy()
     log_w = bp.log_w
     if (~seen).any():  # line 13: new beacon in these particles
-        bias_sigma = config.range_bias_sigma if config.range_bias == "beacon" else None
+        per_beacon = config.range_bias == "beacon"
+        bias_sigma = config.range_bias_sigma if per_beacon else None
+        b0 = config.range_bias_mean if per_beacon else bp.bias[~seen]
         new_pts, new_lw = ring_init(s[~seen], r, np.sqrt(var), plw.shape[-1], rng,
-                                    bias=bp.bias[~seen], bias_sigma=bias_sigma)  # fmt: skip
+                                    bias=b0, bias_sigma=bias_sigma)  # fmt: skip
         points[~seen, col] = new_pts
         plw[~seen, col] = new_lw
     if seen.any():  # lines 15, 17: update the beacon filters and weight the path particles
@@ -240,7 +243,7 @@ def shared_beacon_observe(
     s = sensor.sensor_pose(mean)[:2]
     per_beacon = cfg.range_bias == "beacon"
     w = np.exp(normalize_log_weights(bp.log_w))
-    b = float(w @ bp.bias)
+    b = cfg.range_bias_mean if per_beacon else float(w @ bp.bias)
     var_b = cfg.range_bias_sigma**2 if per_beacon else float(w @ (bp.bias - b) ** 2)
     # the filter treats the mean pose as known: the position spread accrued since it started
     # is noise between its ranges (the EKF's rule, slamkit.filtering.ekf)
@@ -262,6 +265,8 @@ def shared_beacon_observe(
             N, _, B, D = bp.points.shape
             L = np.linalg.cholesky(symmetrize(fit.cov) + 1e-12 * np.eye(D))
             pts = fit.state + rng.standard_normal((N, B, D)) @ L.T
+            if per_beacon:  # the fit's bias is relative to the prior mean (ranges stored r − b)
+                pts[..., 2] += b
             pts[..., :2] += (bp.poses[:, :2] - mean[:2])[:, None]
             points, plw, seen = bp.points.copy(), bp.point_log_w.copy(), bp.seen.copy()
             points[:, col] = pts
@@ -316,7 +321,10 @@ def run_ro_fastslam(
                                  config.beacon_particles, dim)  # fmt: skip
     shared: dict[int, SharedBeacon | None] = {}
     if config.range_bias == "particle":
-        bp = replace(bp, bias=config.range_bias_sigma * rng.standard_normal(config.particles))
+        bias = config.range_bias_mean + config.range_bias_sigma * rng.standard_normal(
+            config.particles
+        )
+        bp = replace(bp, bias=bias)
     n = log.num_poses
     poses = np.empty((n, 3))
     covs = np.empty((n, 3, 3))
