@@ -242,10 +242,9 @@ def _update_landmarks(
     PHt = Sig @ HmT
     S = symmetrize(Hm @ PHt + R[None])
     K = _gain(PHt, S)  # (N, J, 2, m)
-    IKH = np.eye(2) - K @ Hm
-    Sig_new = symmetrize(
-        IKH @ Sig @ np.swapaxes(IKH, -1, -2) + K @ R[None] @ np.swapaxes(K, -1, -2)
-    )
+    # Σ − K S Kᵀ = Σ − K (Σ Hᵀ)ᵀ for the optimal gain (one product instead of the Joseph form's
+    # four; the 2×2 landmark covariances stay well conditioned, R > 0)
+    Sig_new = symmetrize(Sig - K @ np.swapaxes(PHt, -1, -2))
     mu_new = mu + (K @ nu[..., None])[..., 0]
     seen = ps.seen[:, cols]  # (N, J): only update landmarks this particle has
     mu_all, Sig_all = ps.mu.copy(), ps.Sigma.copy()
