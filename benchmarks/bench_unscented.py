@@ -97,11 +97,14 @@ def part_floor(runs: int, particles: tuple[int, ...]) -> None:
             rows.append(f"| {n} | {label} | {_summary(rmse)} | {np.median(rmse):.4f} | "
                         f"{_summary(walls)} | {max(walls):.2f} |")  # fmt: skip
             print(rows[-1], flush=True)
-    md = (f"sim-floor, {runs} seeded runs (seeds 0..{runs - 1}), aligned ATE RMSE of position.\n"
+            _write("floor", _floor_md(runs, rows), data)  # after every row: nothing is lost
+
+
+def _floor_md(runs: int, rows: list[str]) -> str:
+    return (f"sim-floor, {runs} seeded runs (seeds 0..{runs - 1}), aligned ATE RMSE of position.\n"
           "Paper (seed 000 Table 2, 30 particles): FastSLAM 0.735, UFastSLAM 0.519, Hf SLAM 0.198 m.\n\n"
           "| particles | method | ATE RMSE [m] mean ± sd | median | wall [s] mean ± sd | max wall |\n"
           "|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")  # fmt: skip
-    _write("floor", md, data)
 
 
 def _webmap_log(seed: int, scale: float, seconds: float = 20.0) -> Log:
