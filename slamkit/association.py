@@ -494,9 +494,16 @@ class OnlineAssociator:
         landmarks: ArrayLike,
         P_landmarks: ArrayLike,
         P_cross: ArrayLike | None = None,
+        P_landmark_joint: ArrayLike | None = None,
     ) -> tuple[IntArray, list[int]]:
         """Global landmark id per measurement (a fresh id for a new landmark, −2 for rejected)
-        and the ids whose counter fell below zero (to be removed by the caller)."""
+        and the ids whose counter fell below zero (to be removed by the caller).
+
+        ``P_cross`` (L, 3, 2) pose-landmark and ``P_landmark_joint`` (L, L, 2, 2) landmark-landmark
+        covariances, when the estimator has them (a joint marginal), make JCBB's joint
+        prediction covariance exact: ``C_jk = Hx_j Pxx Hx_kᵀ + Hx_j Pxl_k Hm_kᵀ +
+        Hm_j Plx_j Hx_kᵀ + Hm_j Pl_jl_k Hm_kᵀ`` (Neira & Tardós 2001 eq. 9); without them only the
+        shared pose term is off the diagonal."""
         z = np.asarray(z, dtype=float).reshape(-1, 2)
         lm = np.asarray(landmarks, dtype=float).reshape(-1, 2)
         ids = [int(i) for i in ids]
@@ -517,9 +524,20 @@ class OnlineAssociator:
                 local = nearest_neighbour(D2, acc, new, self.config.exclusive)
             else:
                 Pxx = np.asarray(P_pose, dtype=float)
-                Cj = np.einsum("jab,bc,kdc->jakd", Hx, Pxx, Hx).reshape(2 * len(lm), 2 * len(lm))
-                for j in range(len(lm)):  # diagonal blocks: the full marginal prediction
-                    Cj[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = Cd[j]
+                n2 = 2 * len(lm)
+                Cj = np.einsum("jab,bc,kdc->jakd", Hx, Pxx, Hx)
+                if P_cross is not None and P_landmark_joint is not None:
+                    Pxl = np.asarray(P_cross, dtype=float)
+                    Pll = np.asarray(P_landmark_joint, dtype=float)
+                    _, _, Hm, _ = predict(self.sensor, pose, lm)
+                    X = np.einsum("jab,kbc,kdc->jakd", Hx, Pxl, Hm)
+                    Cj = Cj + X + np.einsum("jakd->kdja", X)
+                    Cj = (Cj + np.einsum("jab,jkbc,kdc->jakd", Hm, Pll, Hm)).reshape(n2, n2)
+                    Cj = 0.5 * (Cj + Cj.T)
+                else:
+                    Cj = Cj.reshape(n2, n2)
+                    for j in range(len(lm)):  # diagonal blocks: the full marginal prediction
+                        Cj[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = Cd[j]
                 local = jcbb(z, z_hat, Cj, self.R, self.config.accept_prob, self.config.new_prob)
         out = np.full(len(z), REJECT, np.int64)
         for i, a in enumerate(local):  # per measurement of one scan

@@ -62,6 +62,11 @@ __all__ = [
 ]
 
 Robust = Literal["none", "huber", "cauchy", "tukey"]
+#: Data association of a smoother: the Log's ids, or the online front end of
+#: :mod:`slamkit.smoothing.frontend` (nearest neighbour or JCBB on iSAM2's marginals). ``ml`` is
+#: accepted by the type (one ``--association`` for every method) and rejected with a message: it is
+#: per-particle association, for the FastSLAM family.
+SmootherAssociation = Literal["known", "nn", "jcbb", "ml"]
 RangeBias = Literal["none", "beacon", "sensor"]
 Decimation = Literal["none", "measurements", "every"]
 Unobservable = Literal["drop", "raise"]
@@ -101,6 +106,26 @@ class GraphOptions:
         Added to every odometry factor's σ (variance floor, see :mod:`.odometry`).
     unobservable
         ``drop`` leaves weakly observed landmarks out (and lists them); ``raise`` stops.
+    association
+        ``known``: the Log's landmark ids. ``nn`` / ``jcbb``: ids unknown, found online by
+        :mod:`slamkit.smoothing.frontend` (iSAM2 marginals; SAM solves in batch with the ids the
+        iSAM2 front end found). ``ml`` raises (per-particle, FastSLAM only).
+    assoc_accept_prob, assoc_new_prob, assoc_prune
+        The front end's χ² gates and Montemerlo counter pruning
+        (:class:`~slamkit.association.AssociationConfig`).
+    assoc_max_range
+        Bearing-range rows farther than this [m] are not used when associating (``None``: all);
+        also the range inside which a landmark is predicted visible for the pruning counter
+        (``None``: the largest range in the Log).
+    marginal_every, gate_margin
+        Landmark marginals are recomputed when older than ``marginal_every`` updates (the pose
+        marginal every ``marginal_every`` updates, propagated through the odometry in between);
+        only landmarks within ``max range + gate_margin`` [m] of the sensor are candidates.
+    assoc_marginals
+        ``joint``: one joint marginal of the last updated pose and the candidates
+        (``ISAM2.jointMarginalCovariance``), so the prediction has its pose-landmark cross terms;
+        ``independent``: separate marginals (cheaper, but without the cross terms the gate is
+        wrong for landmarks correlated with the pose: 98.8 % on sim-large against 99+ % joint).
     collinearity_tol
         RMS distance [m] of the observation positions from their best line below which a
         range-only beacon counts as observed from collinear positions.
@@ -123,8 +148,33 @@ class GraphOptions:
     odometry_floor_sigma: float = 1e-4
     unobservable: Unobservable = "drop"
     collinearity_tol: float = 0.1
+    association: SmootherAssociation = "known"
+    assoc_accept_prob: float = 0.999
+    assoc_new_prob: float = 0.99999
+    assoc_prune: bool = True
+    assoc_max_range: float | None = None
+    marginal_every: int = 1
+    gate_margin: float = 5.0
+    assoc_marginals: Literal["joint", "independent"] = "joint"
 
     def __post_init__(self) -> None:
+        if self.association == "ml":
+            raise EstimatorError(
+                "association='ml' is per-particle maximum likelihood (FastSLAM family); a "
+                "smoother keeps one map: use 'known', 'nn' or 'jcbb'"
+            )
+        if self.association not in ("known", "nn", "jcbb"):
+            raise EstimatorError(
+                f"association must be 'known', 'nn' or 'jcbb' for a smoother, got "
+                f"{self.association!r}"
+            )
+        if not 0 < self.assoc_accept_prob <= self.assoc_new_prob < 1:
+            raise EstimatorError(
+                "need 0 < assoc_accept_prob ≤ assoc_new_prob < 1, got "
+                f"{self.assoc_accept_prob}, {self.assoc_new_prob}"
+            )
+        if self.marginal_every < 1:
+            raise EstimatorError(f"marginal_every must be ≥ 1, got {self.marginal_every}")
         sig = self.control_sigmas
         if isinstance(sig, str):  # from the command line: "0.01,0.01,0.001"
             try:
@@ -530,13 +580,20 @@ class FactorFactory:
     def measurement(self, j: int) -> gtsam.NonlinearFactor:
         """Factor of used row ``j`` (an index into ``problem.rows``)."""
         p = self.p
-        meas = p.log.measurements
         row = int(p.rows[j])
-        lid = int(meas.landmark_id[row])
-        xk, lk = X(int(p.row_pose[j])), L(lid)
-        R = p.R[j]
+        lid = int(p.log.measurements.landmark_id[row])
+        return self.factor(row, lid, int(p.row_pose[j]), p.R[j], bool(p.range_only[j]))
+
+    def factor(
+        self, row: int, lid: int, pose: int, R: FloatArray, range_only: bool
+    ) -> gtsam.NonlinearFactor:
+        """Factor of measurement ``row`` of the Log on pose ``pose`` and landmark ``lid`` (the id
+        given here, e.g. by a data-association front end, not read from the Log)."""
+        p = self.p
+        meas = p.log.measurements
+        xk, lk = X(int(pose)), L(int(lid))
         z = float(meas.range[row])
-        if p.range_only[j]:
+        if range_only:
             noise = _robust(p.options, gtsam.noiseModel.Isotropic.Sigma(1, float(np.sqrt(R[0, 0]))))
             bk = p.bias_key(lid)
             if bk is not None:

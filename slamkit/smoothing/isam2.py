@@ -55,7 +55,7 @@ from slamkit.smoothing.sam import (
 )
 from slamkit.types import Estimate, Log
 
-__all__ = ["Isam2Config", "isam2", "isam2_params"]
+__all__ = ["Isam2Config", "finish", "isam2", "isam2_params"]
 
 
 @dataclass(frozen=True)
@@ -126,6 +126,30 @@ class _Online:
 Update = tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int]
 
 
+def finish(
+    isam: gtsam.ISAM2, graph: gtsam.NonlinearFactorGraph, config: Isam2Config
+) -> tuple[gtsam.Values, int]:
+    """The final relinearisation rounds of :class:`Isam2Config` (``final_iterations``,
+    ``final_force_relinearize``, ``final_tolerance``); returns the best estimate and the number of
+    rounds. ``graph`` holds every factor in ``isam`` (for the total error)."""
+    result = isam.calculateBestEstimate()
+    err = total_error(graph, result)
+    rounds = 0
+    for _ in range(config.final_iterations):
+        rounds += 1
+        if config.final_force_relinearize:
+            up = gtsam.ISAM2UpdateParams()
+            up.force_relinearize = True
+            isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), up)
+        else:
+            isam.update()
+        result = isam.calculateBestEstimate()
+        err, prev = total_error(graph, result), err
+        if abs(prev - err) <= config.final_tolerance * max(prev, 1e-300):
+            break
+    return result, rounds
+
+
 def isam2(
     log: Log, config: Isam2Config | None = None, *, record: list[Update] | None = None
 ) -> Estimate:
@@ -142,6 +166,10 @@ def isam2(
         ``on_failure="raise"`` on a numerical failure (``.partial`` holds the estimate so far).
     """
     config = config or Isam2Config()
+    if config.association != "known":
+        from slamkit.smoothing.frontend import isam2_unknown
+
+        return isam2_unknown(log, config)
     t_start = time.perf_counter()
     problem = build_problem(log, config)
     fac = FactorFactory(problem)
@@ -241,20 +269,7 @@ def isam2(
     if failure is None:
         t0 = time.perf_counter()
         try:
-            result = isam.calculateBestEstimate()
-            err = total_error(all_factors, result)
-            for _ in range(config.final_iterations):
-                final_rounds += 1
-                if config.final_force_relinearize:
-                    up = gtsam.ISAM2UpdateParams()
-                    up.force_relinearize = True
-                    isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), up)
-                else:
-                    isam.update()
-                result = isam.calculateBestEstimate()
-                err, prev = total_error(all_factors, result), err
-                if abs(prev - err) <= config.final_tolerance * max(prev, 1e-300):
-                    break
+            result, final_rounds = finish(isam, all_factors, config)
         except RuntimeError as exc:
             failure = gtsam_failure(exc, f"{log.name}: isam2 final relinearisation")
         if step_seconds.size:

@@ -266,6 +266,10 @@ def sam(log: Log, config: SamConfig | None = None) -> Estimate:
         For an unobservable variable (named) or a numerical failure in GTSAM (the variable named).
     """
     config = config or SamConfig()
+    if config.association != "known":
+        from slamkit.smoothing.frontend import sam_unknown
+
+        return sam_unknown(log, config)
     t0 = time.perf_counter()
     problem = build_problem(log, config)
     solves = 0

@@ -1,0 +1,410 @@
+"""Unknown data association for the smoothers: an online front end inside the iSAM2 loop.
+
+The ids of the Log are not read. At every kept pose with measurements:
+
+1. The pose is predicted by the odometry from the last iSAM2 estimate, its world-frame covariance
+   propagated from iSAM2's marginal of the last updated pose (``P ← F P Fᵀ + W Σ Wᵀ`` with ``F``
+   the Jacobian of ``x ⊕ Δ`` by ``x`` and ``Σ`` the odometry factor's covariance, rotated to the
+   world by ``W``); the pose marginal is refreshed every ``marginal_every`` updates.
+2. **Candidates** are the landmarks whose last known position lies within ``max range +
+   gate_margin`` of the sensor (computing marginals of every landmark every step would be too
+   slow); their current positions are read from iSAM2 and their marginals
+   (``ISAM2.marginalCovariance``) recomputed when older than ``marginal_every`` updates.
+3. :class:`~slamkit.association.OnlineAssociator` pairs the measurements by nearest neighbour or
+   JCBB on ``S = Hx Pxx Hxᵀ + Hm Pll Hmᵀ + R`` (marginals: no pose-landmark cross term, so the gate
+   is conservative for a landmark correlated with the pose), allocates a new landmark for every
+   measurement beyond the new-landmark gate of all candidates (initialised by the inverse sensor
+   model from the predicted pose), and updates Montemerlo's counters (Montemerlo 2003 §4.3.4): a
+   landmark predicted visible (inside the max range and the sensor's field of view) but not seen
+   loses one, seen gains one; below zero its factors are removed from iSAM2
+   (``removeFactorIndices``; GTSAM then drops the variable) and its rows count as rejected.
+4. The bearing-range factors are added and iSAM2 updated (every pose with measurements updates,
+   so the next association sees them).
+
+A bearing-range landmark seen once is determined by its one factor (two equations, two unknowns),
+so a new landmark enters the graph at once, unlike a range-only beacon (range-only rows are
+refused: nearest neighbour on a scalar range cannot tell beacons apart).
+
+Batch SAM with unknown association (:func:`sam_unknown`) runs this front end (iSAM2 in the loop)
+for the associations, then solves the whole graph with those ids in batch.
+
+References
+----------
+M. Montemerlo, "FastSLAM: a factored solution to the SLAM problem with unknown data association",
+PhD thesis, CMU, 2003 (§4.3). J. Neira, J. D. Tardós, "Data association in stochastic mapping
+using the joint compatibility test", IEEE T-RA 17(6), 2001. M. Kaess et al., "iSAM2", IJRR 31(2),
+2012 (marginal covariances from the Bayes tree).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+import gtsam
+import numpy as np
+from gtsam.symbol_shorthand import L, X
+
+from slamkit.association import REJECT, AssociationConfig, OnlineAssociator
+from slamkit.errors import EstimatorError
+from slamkit.geometry import FloatArray, compose, rotation
+from slamkit.models import BearingRangeSensor
+from slamkit.smoothing.graph import (
+    FactorFactory,
+    GraphOptions,
+    _row_covariances,
+    body_to_world,
+    build_problem,
+    fill_skipped,
+    insert_pose,
+    read_landmarks,
+    read_poses,
+)
+from slamkit.smoothing.isam2 import Isam2Config, _Online, finish, isam2_params
+from slamkit.smoothing.sam import (
+    SamConfig,
+    estimate_params,
+    gtsam_failure,
+    marginal_covariances,
+    total_error,
+)
+from slamkit.types import IntArray, Log
+
+__all__ = ["associations", "isam2_unknown", "propagate_pose_covariance", "sam_unknown"]
+
+
+def _compose_jacobian(pose: FloatArray, delta: FloatArray) -> FloatArray:
+    """``∂(pose ⊕ delta)/∂pose`` in world coordinates."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    F = np.eye(3)
+    F[0, 2] = -s * delta[0] - c * delta[1]
+    F[1, 2] = c * delta[0] - s * delta[1]
+    return F
+
+
+def propagate_pose_covariance(
+    P: FloatArray, pose: FloatArray, delta: FloatArray, cov: FloatArray
+) -> FloatArray:
+    """World-frame covariance of ``pose ⊕ delta`` with ``delta`` noisy on the right.
+
+    ``P`` (3, 3) world-frame ``(Δx, Δy, Δθ)`` of ``pose``; ``cov`` the between factor's covariance
+    (noise in the frame at the end of the increment, :mod:`slamkit.smoothing.odometry`).
+    """
+    F = _compose_jacobian(pose, delta)
+    W = np.eye(3)
+    W[:2, :2] = rotation(pose[2] + delta[2])
+    out = F @ P @ F.T + W @ cov @ W.T
+    return 0.5 * (out + out.T)
+
+
+def _hidden(log: Log) -> Log:
+    meas = log.measurements
+    unknown = dataclasses.replace(meas, landmark_id=np.full(len(meas), -1, np.int64))
+    return log.replace(measurements=unknown)
+
+
+def _row_pose(kept: IntArray, pose_index: IntArray, options: GraphOptions) -> IntArray:
+    """The kept pose each row attaches to (its own, or the nearest with ``decimation='every'``)."""
+    if options.decimation != "every":
+        return pose_index.copy()
+    j = np.clip(np.searchsorted(kept, pose_index), 1, len(kept) - 1)
+    before = (pose_index - kept[j - 1]) <= (kept[j] - pose_index)
+    return np.where(before, kept[j - 1], kept[j])
+
+
+def isam2_unknown(log: Log, config: Isam2Config) -> Any:
+    """iSAM2 with the online association front end (module docstring); ids in the Log unused.
+
+    The estimate's ``params['association_ids']`` holds, per measurement row, the landmark id it was
+    given (ids in order of creation) or ``-2`` (rejected, beyond ``assoc_max_range``, or on a
+    pruned landmark); read it with :func:`associations`.
+
+    Raises
+    ------
+    EstimatorError
+        For range-only rows, or with ``on_failure="raise"`` on a numerical failure in GTSAM.
+    """
+    from slamkit.types import Estimate
+
+    t_start = time.perf_counter()
+    meas = log.measurements
+    if meas.range_only.any():
+        raise EstimatorError(
+            f"{log.name}: association={config.association!r} needs bearing-range measurements; "
+            f"{int(meas.range_only.sum())} rows are range-only (use association='known')"
+        )
+    ulog = _hidden(log)
+    problem = build_problem(ulog, config)
+    fac = FactorFactory(problem)
+    kept, odo = problem.kept, problem.odometry
+    K1 = log.num_poses
+    sensor = BearingRangeSensor(log.sensor_offset)
+    R_rows = _row_covariances(log, config)
+    use = np.ones(len(meas), bool)
+    if config.assoc_max_range is not None:
+        use &= meas.range <= config.assoc_max_range
+    max_range = (
+        float(config.assoc_max_range)
+        if config.assoc_max_range is not None
+        else float(meas.range.max(initial=0.0))
+    )
+    fov = float(np.abs(meas.bearing[use]).max(initial=np.pi))
+    assoc = OnlineAssociator(
+        sensor,
+        R_rows[0] if len(R_rows) else np.eye(2),
+        AssociationConfig(
+            config.association,
+            config.assoc_accept_prob,
+            config.assoc_new_prob,
+            exclusive=True,
+            prune=config.assoc_prune,
+        ),
+        max_range=max_range,
+        fov=fov,
+    )
+    row_pose = _row_pose(kept, meas.pose_index, config)
+    rows = np.flatnonzero(use)
+    pos_in_kept = np.searchsorted(kept, row_pose[rows])
+    starts = np.searchsorted(pos_in_kept, np.arange(len(kept)), side="left")
+    stops = np.searchsorted(pos_in_kept, np.arange(len(kept)), side="right")
+
+    isam = gtsam.ISAM2(isam2_params(config))
+    online = _Online(problem)
+    guess = np.array(problem.dead_reckoning, copy=True)
+    guess[0] = log.initial_pose
+    P_pose = np.asarray(log.initial_cov, dtype=float)
+    last_pose, F_acc, N_acc = 0, np.eye(3), np.zeros((3, 3))  # odometry since the last update
+    new_f = gtsam.NonlinearFactorGraph()
+    new_v = gtsam.Values()
+    tags: list[int] = []  # landmark id of each factor in new_f (−1: prior/odometry)
+    factors: dict[int, gtsam.NonlinearFactor] = {}  # iSAM2 factor index → factor
+    pending: list[gtsam.NonlinearFactor] = []
+    factor_index: dict[int, list[int]] = {}
+    lm_pos: dict[int, FloatArray] = {}
+    lm_cov: dict[int, tuple[FloatArray, int]] = {}
+    assigned = np.full(len(meas), REJECT, np.int64)
+    pruned: set[int] = set()
+    remove: list[int] = []
+    failure: EstimatorError | None = None
+    step_seconds = np.zeros(max(K1 - 1, 0))
+    n_updates = since_update = 0
+    seconds = {"association": 0.0, "marginals": 0.0, "update": 0.0}
+
+    def add(f: gtsam.NonlinearFactor, tag: int) -> None:
+        new_f.add(f)
+        pending.append(f)
+        tags.append(tag)
+
+    add(fac.prior()[0], -1)
+    insert_pose(new_v, 0, guess[0])
+    t_setup = time.perf_counter() - t_start
+    for i in range(len(kept)):
+        t0 = time.perf_counter()
+        k = int(kept[i])
+        if i > 0:
+            prev = int(kept[i - 1])
+            add(fac.odometry(i - 1), -1)
+            guess[k] = compose(guess[prev], odo.delta[i - 1])
+            P_pose = propagate_pose_covariance(
+                P_pose, guess[prev], odo.delta[i - 1], odo.cov[i - 1]
+            )
+            F_acc = _compose_jacobian(guess[prev], odo.delta[i - 1]) @ F_acc
+            N_acc = propagate_pose_covariance(N_acc, guess[prev], odo.delta[i - 1], odo.cov[i - 1])
+            insert_pose(new_v, k, guess[k])
+        sl = rows[starts[i] : stops[i]]
+        observed: list[int] = []
+        if len(sl):
+            ta = time.perf_counter()
+            z = np.column_stack([meas.range[sl], meas.bearing[sl]])
+            s_xy = sensor.sensor_pose(guess[k])[:2]
+            ids = np.fromiter(lm_pos, np.int64, len(lm_pos))
+            cand: list[int] = []
+            if len(ids):
+                pos = np.stack([lm_pos[int(j)] for j in ids])
+                near = np.hypot(*(pos - s_xy).T) <= max_range + config.gate_margin
+                cand = [int(j) for j in ids[near]]
+            tm = time.perf_counter()
+            for j in cand:
+                lm_pos[j] = np.asarray(isam.calculateEstimatePoint2(L(j)), dtype=float)
+            P_x, P_cross, P_ll = P_pose, None, None
+            if config.assoc_marginals == "joint" and cand:
+                # joint marginal of the last updated pose and the candidates, carried to pose k
+                # through the odometry since: Pxx' = F Pxx Fᵀ + N, Pxl' = F Pxl
+                keys = gtsam.KeyVector([X(last_pose), *[L(j) for j in cand]])
+                full = np.asarray(isam.jointMarginalCovariance(keys).fullMatrix())
+                J = np.eye(3)
+                J[:2, :2] = rotation(guess[last_pose][2])
+                TJ = F_acc @ J
+                P_x = TJ @ full[:3, :3] @ TJ.T + N_acc
+                P_cross = (TJ @ full[:3, 3:]).reshape(3, len(cand), 2).transpose(1, 0, 2)
+                nc = len(cand)
+                P_ll = full[3:, 3:].reshape(nc, 2, nc, 2).transpose(0, 2, 1, 3)
+                for n, j in enumerate(cand):
+                    b = 3 + 2 * n
+                    lm_cov[j] = (full[b : b + 2, b : b + 2], n_updates)
+            else:
+                for j in cand:
+                    cov = lm_cov.get(j)
+                    if cov is None or n_updates - cov[1] >= config.marginal_every:
+                        lm_cov[j] = (np.asarray(isam.marginalCovariance(L(j))), n_updates)
+            seconds["marginals"] += time.perf_counter() - tm
+            assoc.R = R_rows[sl[0]]
+            out, removed = assoc.associate(
+                z,
+                guess[k],
+                P_x,
+                cand,
+                np.array([lm_pos[j] for j in cand]).reshape(-1, 2),
+                np.array([lm_cov[j][0] for j in cand]).reshape(-1, 2, 2),
+                P_cross,
+                P_ll,
+            )
+            for row, gid, zr in zip(sl, out, z, strict=True):
+                gid = int(gid)
+                if gid == REJECT:
+                    continue
+                if gid not in lm_pos:  # a new landmark, from the inverse sensor model
+                    m = sensor.inverse(guess[k], zr)
+                    new_v.insert(L(gid), gtsam.Point2(float(m[0]), float(m[1])))
+                    lm_pos[gid] = m
+                add(fac.factor(int(row), gid, k, R_rows[row], False), gid)
+                assigned[row] = gid
+                observed.append(gid)
+            for gid in removed:
+                remove.extend(factor_index.pop(gid, []))
+                lm_pos.pop(gid, None)
+                lm_cov.pop(gid, None)
+                pruned.add(gid)
+            seconds["association"] += time.perf_counter() - ta
+        since_update += 1
+        due = bool(len(sl)) or since_update >= max(config.update_every, 1) or i == len(kept) - 1
+        if due:
+            tu = time.perf_counter()
+            try:
+                res = isam.update(new_f, new_v, remove)
+            except RuntimeError as exc:
+                failure = gtsam_failure(exc, f"{log.name}: isam2 update at pose {k}")
+                break
+            for fi in remove:
+                factors.pop(fi, None)
+            for tag, fi, f in zip(tags, res.getNewFactorsIndices(), pending, strict=True):
+                factors[int(fi)] = f
+                if tag >= 0:
+                    factor_index.setdefault(tag, []).append(int(fi))
+            new_f, new_v = gtsam.NonlinearFactorGraph(), gtsam.Values()
+            tags, pending, remove = [], [], []
+            p = isam.calculateEstimatePose2(X(k))
+            guess[k] = (p.x(), p.y(), p.theta())
+            online.record(k, guess[k].copy())
+            last_pose, F_acc, N_acc = k, np.eye(3), np.zeros((3, 3))
+            for gid in set(observed):
+                lm_pos[gid] = np.asarray(isam.calculateEstimatePoint2(L(gid)), dtype=float)
+            n_updates += 1
+            since_update = 0
+            if n_updates % config.marginal_every == 0:
+                tm = time.perf_counter()
+                P_pose = body_to_world(np.asarray(isam.marginalCovariance(X(k))), guess[k][2])
+                seconds["marginals"] += time.perf_counter() - tm
+            seconds["update"] += time.perf_counter() - tu
+        if k > 0:
+            step_seconds[k - 1] += time.perf_counter() - t0
+
+    assigned[np.isin(assigned, list(pruned))] = REJECT
+    online_poses = online.poses(K1)
+    extra: dict[str, Any] = {
+        "updates": n_updates,
+        "association_ids": assigned.tolist(),
+        "landmarks_created": int(assoc.next_id),
+        "landmarks_pruned": len(pruned),
+        "rows_rejected": int((assigned == REJECT).sum()),
+        "association_max_range": max_range,
+        "association_fov": fov,
+    }
+    graph = gtsam.NonlinearFactorGraph()
+    for fi in sorted(factors):
+        graph.add(factors[fi])
+    final_rounds = 0
+    if failure is None:
+        t0 = time.perf_counter()
+        try:
+            result, final_rounds = finish(isam, graph, config)
+        except RuntimeError as exc:
+            failure = gtsam_failure(exc, f"{log.name}: isam2 final relinearisation")
+        if step_seconds.size:
+            step_seconds[-1] += time.perf_counter() - t0
+    problem.landmark_init = dict(lm_pos)
+    if failure is not None:
+        est = Estimate(
+            times=log.times, poses=online_poses, method="isam2", online_poses=online_poses,
+            step_seconds=step_seconds,
+            params=estimate_params(config, problem, {**extra, "failure": str(failure)}),
+        )  # fmt: skip
+        if config.on_failure == "raise":
+            failure.partial = est  # type: ignore[attr-defined]
+            raise failure
+        return est
+    poses = fill_skipped(problem, read_poses(result, kept))
+    t0 = time.perf_counter()
+    pose_cov, lm_covs = marginal_covariances(
+        graph, result, problem, config.covariances, config.covariance_stride
+    )
+    extra.update(
+        {
+            "num_measurement_factors": int((assigned >= 0).sum()),
+            "final_error": total_error(graph, result),
+            "final_rounds": final_rounds,
+            "seconds": {
+                "setup": t_setup,
+                **seconds,
+                "updates": float(step_seconds.sum()),
+                "final_marginals": time.perf_counter() - t0,
+                "total": time.perf_counter() - t_start,
+            },
+        }
+    )
+    return Estimate(
+        times=log.times,
+        poses=poses,
+        method="isam2",
+        pose_covariances=pose_cov,
+        landmarks=read_landmarks(result, problem.landmark_ids),
+        landmark_covariances=lm_covs,
+        online_poses=online_poses,
+        step_seconds=step_seconds,
+        params=estimate_params(config, problem, extra),
+    )
+
+
+def associations(estimate: Any) -> IntArray:
+    """Per-row landmark ids a smoother's front end chose (``-2`` rejected)."""
+    a = estimate.params.get("association_ids")
+    if not isinstance(a, list):
+        raise EstimatorError(
+            f"estimate of {estimate.method}: no per-row association in its params (ids known?)"
+        )
+    return np.asarray(a, dtype=np.int64)
+
+
+def sam_unknown(log: Log, config: SamConfig) -> Any:
+    """Batch SAM with unknown association: the iSAM2 front end (:func:`isam2_unknown`, same graph
+    and association options) finds the ids, then the whole graph with those ids is solved in
+    batch by :func:`~slamkit.smoothing.sam.sam` (rejected rows left out)."""
+    from slamkit.smoothing.sam import sam
+
+    t0 = time.perf_counter()
+    fields = {f.name for f in dataclasses.fields(GraphOptions)}
+    graph_opts = {n: getattr(config, n) for n in fields}
+    front = isam2_unknown(log, Isam2Config(**graph_opts, covariances="none"))
+    ids = associations(front)
+    meas = dataclasses.replace(log.measurements, landmark_id=np.where(ids >= 0, ids, -1))
+    t_front = time.perf_counter() - t0
+    est = sam(log.replace(measurements=meas), dataclasses.replace(config, association="known"))
+    params = {
+        **est.params,
+        "association_ids": ids.tolist(),
+        "association_source": "iSAM2 online front end (slamkit.smoothing.frontend)",
+        "front_end_seconds": t_front,
+        "landmarks_pruned": front.params["landmarks_pruned"],
+    }
+    return dataclasses.replace(est, params=params)

@@ -1,0 +1,177 @@
+"""Unknown data association in the smoothers (slamkit.smoothing.frontend): closed cases,
+equivalence with known ids, seeded accuracy on sim-large with stated false-alarm rates."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pytest
+
+from slamkit.association import hide_associations, score_association
+from slamkit.errors import EstimatorError
+from slamkit.geometry import compose, wrap
+from slamkit.models import BearingRangeSensor, motion_model
+from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
+from slamkit.smoothing.frontend import associations, propagate_pose_covariance
+from slamkit.smoothing.graph import SmootherAssociation
+from slamkit.types import Log, Measurements, MotionSpec, Truth
+
+LANDMARKS = np.array([[-6.0, -6.0], [26.0, -5.0], [25.0, 23.0], [-5.0, 24.0], [10.0, 9.0]])
+
+
+def square_run(rng: np.random.Generator, steps: int = 200, clutter: int = 0) -> Log:
+    """Odometry around a rounded square, bearing-range to every landmark within 25 m each second
+    step; ``clutter`` extra detections at random places (each seen once, id 99+)."""
+    model = motion_model(MotionSpec("odometry"))
+    side = steps // 4
+    turn = np.zeros(steps)
+    for c in range(4):
+        turn[c * side + side - 6 : c * side + side] = (np.pi / 2) / 6
+    u_true = np.column_stack([np.full(steps, 0.4), np.zeros(steps), turn])
+    truth = model.integrate(np.zeros(3), u_true, np.ones(steps))
+    sig = np.array([0.02, 0.005, 0.004])
+    u = u_true + sig * rng.standard_normal((steps, 3))
+    sensor = BearingRangeSensor()
+    rows: list[tuple[Any, ...]] = []
+    clutter_at = set(rng.choice(np.arange(2, steps, 2), size=clutter, replace=False).tolist())
+    for k in range(0, steps + 1, 2):
+        for lid, m in enumerate(LANDMARKS):
+            z = sensor.h(truth[k], m)
+            if z[0] <= 25.0:
+                rows.append((k, lid, z[0] + 0.1 * rng.standard_normal(),
+                             wrap(z[1] + 0.01 * rng.standard_normal())))  # fmt: skip
+        if k in clutter_at:
+            rows.append((k, 99 + k, rng.uniform(2, 20), rng.uniform(-np.pi, np.pi)))
+    a = np.array(rows)
+    meas = Measurements(a[:, 0].astype(np.int64), a[:, 1].astype(np.int64), a[:, 2], a[:, 3],
+                        a[:, 0].astype(float))  # fmt: skip
+    return Log(
+        name="square", times=np.arange(steps + 1, dtype=float), controls=u,
+        motion=MotionSpec("odometry"), control_cov=np.diag(sig**2), measurements=meas,
+        meas_cov=np.diag([0.1**2, 0.01**2]), initial_pose=np.zeros(3),
+        initial_cov=np.diag([1e-6, 1e-6, 1e-8]),
+        truth=Truth(np.arange(steps + 1, dtype=float), truth,
+                    {i: m for i, m in enumerate(LANDMARKS)}),
+    )  # fmt: skip
+
+
+def _true_ids(log: Log) -> np.ndarray:
+    assert log.truth is not None and log.truth.association is not None
+    return log.truth.association
+
+
+def test_ml_and_unknown_values_are_rejected_for_smoothers() -> None:
+    with pytest.raises(EstimatorError, match="per-particle"):
+        Isam2Config(association="ml")
+    with pytest.raises(EstimatorError, match="'known', 'nn' or 'jcbb'"):
+        SamConfig(association="mhn")  # type: ignore[arg-type]
+
+
+def test_range_only_rows_refused_with_unknown_association(rng: np.random.Generator) -> None:
+    log = square_run(rng)
+    m = log.measurements
+    ro = Measurements(m.pose_index, m.landmark_id, m.range, np.full(len(m), np.nan), m.time)
+    with pytest.raises(EstimatorError, match="range-only"):
+        isam2(log.replace(measurements=ro), Isam2Config(association="nn"))
+
+
+def test_pose_covariance_propagation_matches_monte_carlo(rng: np.random.Generator) -> None:
+    """Closed form against 20 000 samples of (pose ⊕ Δ ⊕ e); tolerance ≈ 6 standard errors."""
+    pose, delta = np.array([1.0, 2.0, 0.7]), np.array([1.5, 0.3, 0.4])
+    P = np.diag([0.04, 0.02, 0.01])
+    cov = np.diag([0.01, 0.005, 0.002])
+    n = 20_000
+    x = pose + rng.multivariate_normal(np.zeros(3), P, n)
+    e = rng.multivariate_normal(np.zeros(3), cov, n)
+    y = compose(compose(x, np.broadcast_to(delta, (n, 3))), e)
+    d = y - compose(pose, delta)
+    d[:, 2] = wrap(d[:, 2])
+    want = propagate_pose_covariance(P, pose, delta, cov)
+    sd = np.sqrt(np.outer(np.diag(want), np.diag(want)) * 2 / n)
+    assert np.all(np.abs(np.cov(d.T) - want) < 6 * sd + 2e-4)
+
+
+@pytest.mark.parametrize("method", ["nn", "jcbb"])
+def test_perfect_association_gives_the_known_id_solution(
+    rng: np.random.Generator, method: SmootherAssociation
+) -> None:
+    """Equivalence: with every row associated correctly the graph equals the known-id graph up to
+    the landmark labels, so the iSAM2 estimates agree."""
+    log = square_run(rng)
+    hidden = hide_associations(log)
+    est = isam2(hidden, Isam2Config(association=method, covariances="none"))
+    score = score_association(associations(est), _true_ids(hidden))
+    assert score.accuracy == 1.0 and score.n_landmarks_estimated == len(LANDMARKS)
+    ref = isam2(log, Isam2Config(covariances="none"))
+    assert np.abs(est.poses - ref.poses).max() < 1e-6
+    got = sorted(map(tuple, np.round(list(est.landmarks.values()), 5)))
+    want = sorted(map(tuple, np.round(list(ref.landmarks.values()), 5)))
+    np.testing.assert_allclose(got, want, atol=1e-4)
+
+
+def test_spurious_detections_are_pruned(rng: np.random.Generator) -> None:
+    """Clutter seen once starts a tentative landmark; predicted visible and not seen again, its
+    counter drops below zero and its factor is removed (Montemerlo 2003 §4.3.4)."""
+    log = square_run(rng, clutter=8)
+    hidden = hide_associations(log)
+    est = isam2(hidden, Isam2Config(association="nn", covariances="none"))
+    ids = associations(est)
+    true = _true_ids(hidden)
+    real = true < 99
+    assert (ids[~real] == -2).all()  # every clutter row ends rejected (its landmark pruned)
+    # a real row is lost only to the χ²(0.999) gate (p = 0.001 each; > 6 of ~300: tail < 1e-6)
+    score = score_association(ids[real], true[real])
+    assert score.accuracy_accepted == 1.0 and score.n_rejected <= 6
+    assert est.params["landmarks_pruned"] >= 8 and len(est.landmarks) == len(LANDMARKS)
+
+
+def test_sam_with_unknown_association_uses_the_front_end_ids(rng: np.random.Generator) -> None:
+    log = square_run(rng)
+    hidden = hide_associations(log)
+    s = sam(hidden, SamConfig(association="nn", covariances="none"))
+    ref = sam(log, SamConfig(covariances="none"))
+    assert s.params["association_source"].startswith("iSAM2")
+    assert np.abs(s.poses - ref.poses).max() < 1e-6
+
+
+def _sim_large_prefix(n: int) -> Log:
+    from slamkit.datasets import load
+
+    log = load("sim-large")
+    if n >= log.num_poses:
+        return log
+    m = log.measurements
+    t = log.truth
+    assert t is not None
+    return log.replace(
+        times=log.times[:n], controls=log.controls[: n - 1], measurements=m.select(m.pose_index < n),
+        truth=Truth(t.times[:n], t.poses[:n], t.landmarks),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("method", ["nn", "jcbb"])
+def test_isam2_association_accuracy_on_sim_large_prefix(method: SmootherAssociation) -> None:
+    """≥ 99 % on the first 600 poses of sim-large (standard noise, true Q and R declared).
+
+    With the χ²(0.999) acceptance gate a correct pairing is rejected with probability 0.001; over
+    the ~3200 rows, failing the 1 % bound needs > 32 such misses: binomial tail < 1e-12.
+    (The Ackermann odometry needs a 1 mm floor σ: with the default 1e-4 iSAM2 reports an
+    indeterminate system at pose 268 with the known ids too.)
+    """
+    log = hide_associations(_sim_large_prefix(600))
+    cfg = Isam2Config(association=method, covariances="none", odometry_floor_sigma=1e-3)
+    est = isam2(log, cfg)
+    score = score_association(associations(est), _true_ids(log))
+    assert score.accuracy >= 0.99
+    assert score.accuracy_accepted >= 0.999
+
+
+@pytest.mark.slow
+def test_isam2_association_accuracy_on_full_sim_large() -> None:
+    """The issue's bound on the whole run (13 718 rows, ~50 s); same false-alarm argument."""
+    log = hide_associations(_sim_large_prefix(10**9))
+    cfg = Isam2Config(association="nn", covariances="none", odometry_floor_sigma=1e-3)
+    est = isam2(log, cfg)
+    score = score_association(associations(est), _true_ids(log))
+    assert score.accuracy >= 0.99
