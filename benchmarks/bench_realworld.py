@@ -1,13 +1,14 @@
 """Real-world runs with unknown data association: Victoria Park and the Sydney Car Park.
 
-For each dataset: dead reckoning, iSAM2 with the online association front end
+For each dataset: dead reckoning, iSAM2 with the online association front end (with the pruning counter as configured and the
+other way round, both reported)
 (:mod:`slamkit.smoothing.frontend`, nearest neighbour on joint marginals) and batch SAM on the
 front end's ids. Trajectory error against GPS after SE(2) alignment (and unaligned); on the Car
 Park also the map error against the 15 surveyed beacons (after the trajectory's alignment).
 
 Noise: the loaders' hand-chosen defaults (Victoria σ_v 0.5 m/s, σ_α 0.05 rad, σ_r 1 m,
 σ_b 3°), nothing fitted to the GPS of the evaluation run. The smoother's own choices (decimation,
-the 1 mm odometry floor, the association range, pruning off on Victoria) are fixed below before
+the 1 mm odometry floor, the association range, pruning off on both) are fixed below before
 the run and written into the output; the pruning switch was decided on the first 300 s of
 Victoria (measured: with Montemerlo's counter 447 of 478 landmarks were pruned — the tree
 detector misses trunks that are in range, so "predicted visible, not seen" is not evidence of a
@@ -52,7 +53,7 @@ COMMON: dict[str, Any] = {
 CONFIGS: dict[str, dict[str, Any]] = {
     "victoria-park": {**COMMON, "decimate_every": 40, "assoc_max_range": 30.0,
                       "assoc_prune": False},
-    "carpark": {**COMMON, "decimate_every": 40, "assoc_prune": True},
+    "carpark": {**COMMON, "decimate_every": 40, "assoc_prune": False},
 }  # fmt: skip
 SAM_EXTRA = {"initial": "incremental", "initial_chunk": 400}
 
@@ -86,6 +87,8 @@ def row(name: str, method: str, est: Any, log: Log, seconds: float) -> dict[str,
         "landmarks": len(est.landmarks),
         "wall_s": seconds,
     }
+    if log.truth is not None and log.truth.landmarks and est.landmarks:
+        out.update(map_error(est, log, d))
     for k in ("landmarks_created", "landmarks_pruned", "rows_rejected", "num_pose_variables"):
         if k in est.params:
             out[k] = est.params[k]
@@ -97,16 +100,35 @@ def row(name: str, method: str, est: Any, log: Log, seconds: float) -> dict[str,
     return out
 
 
+def map_error(est: Any, log: Log, d: dict[str, Any]) -> dict[str, Any]:
+    """Map error when the estimated ids are the front end's own: the estimated landmarks, moved by
+    the trajectory's SE(2) alignment, matched one-to-one to the surveyed ones (Hungarian on the
+    distances); mean distance of the matched pairs, and how many are matched within 5 m."""
+    from scipy.optimize import linear_sum_assignment
+
+    assert log.truth is not None
+    c, s = np.cos(d["align_theta"]), np.sin(d["align_theta"])
+    est_xy = np.array(list(est.landmarks.values()))
+    est_xy = est_xy @ np.array([[c, -s], [s, c]]).T + [d["align_tx"], d["align_ty"]]
+    true_xy = np.array(list(log.truth.landmarks.values()))
+    dist = np.linalg.norm(est_xy[:, None] - true_xy[None], axis=-1)
+    r, k = linear_sum_assignment(dist)
+    dd = dist[r, k]
+    return {"map_mean": float(dd.mean()), "map_n": len(dd), "map_within_5m": int((dd < 5).sum())}
+
+
 def run(name: str, log: Log) -> list[dict[str, Any]]:
     rows = []
     t0 = time.perf_counter()
     dr = dead_reckoning(log)
     rows.append(row(name, "dead-reckoning", dr, log, time.perf_counter() - t0))
     cfg = Isam2Config(**CONFIGS[name])
-    t0 = time.perf_counter()
-    est = isam2(log, cfg)
-    rows.append(row(name, "isam2 (nn)", est, log, time.perf_counter() - t0))
-    rows[-1]["failure"] = est.params.get("failure")
+    for prune in (cfg.assoc_prune, not cfg.assoc_prune):
+        t0 = time.perf_counter()
+        est = isam2(log, dataclasses.replace(cfg, assoc_prune=prune))
+        label = f"isam2 (nn, prune {'on' if prune else 'off'})"
+        rows.append(row(name, label, est, log, time.perf_counter() - t0))
+        rows[-1]["failure"] = est.params.get("failure")
     scfg = SamConfig(**CONFIGS[name], **SAM_EXTRA)  # type: ignore[arg-type]
     t0 = time.perf_counter()
     try:
@@ -138,7 +160,7 @@ def main() -> None:
     for name, log in logs.items():
         rows += run(name, log)
     cols = ["dataset", "method", "ate_rmse", "ate_mean", "ate_max", "ate_abs_rmse", "map_mean",
-            "map_n", "landmarks", "landmarks_created", "landmarks_pruned", "rows_rejected",
+            "map_n", "map_within_5m", "landmarks", "landmarks_created", "landmarks_pruned", "rows_rejected",
             "num_pose_variables", "wall_s", "failure"]  # fmt: skip
     cmd = "/work/venv/bin/python benchmarks/bench_realworld.py" + (" --quick" if quick else "")
     lines = [
@@ -148,7 +170,7 @@ def main() -> None:
         "shared 2-core machine (wall times under load from other sessions).",
         "",
         "ATE after SE(2) alignment onto GPS (`ate_*`), unaligned (`ate_abs_rmse`); map error "
-        "against the 15 surveyed beacons (Car Park only). Seed 000 Table 3 (Victoria, 30 "
+        "against the 15 surveyed beacons (Car Park only; estimated landmarks matched one-to-one to the surveyed ones after the trajectory's alignment, Hungarian on distance). Seed 000 Table 3 (Victoria, 30 "
         "particles): FastSLAM 6.523 m, UFastSLAM 4.418 m, Hf SLAM 2.712 m; no smoother row.",
         "",
         "| " + " | ".join(cols) + " |",
@@ -167,6 +189,5 @@ def main() -> None:
     print("\n".join(lines))
 
 
-_ = dataclasses
 if __name__ == "__main__":
     main()
