@@ -447,7 +447,7 @@ def _write_figures(
     log0: Log,
 ) -> list[Path]:
     from slamkit import plotting
-    from slamkit.experiments import figures as figs
+    from slamkit import plotting as figs
 
     d = store.root / "figures"
     d.mkdir(exist_ok=True)
