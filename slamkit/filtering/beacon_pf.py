@@ -292,7 +292,7 @@ def _gauss_newton(
     x = np.zeros(n)
     x[:2] = x0[:2]
     prior = np.zeros((n, n))
-    if with_bias:
+    if bias_sigma is not None:
         prior[2, 2] = 1.0 / float(bias_sigma) ** 2
     info = prior
     for _ in range(iterations):  # Gauss-Newton iterations
@@ -317,7 +317,8 @@ def _gauss_newton(
     d = x[:2] - s
     res = r - np.hypot(d[:, 0], d[:, 1]) - (x[2] if with_bias else 0.0)
     cost = float(w @ res**2 + x @ prior @ x)
-    return x, np.linalg.inv(info), cost
+    cov: FloatArray = np.linalg.inv(info)
+    return x, cov, cost
 
 
 def mirror_point(sensors: ArrayLike, m: ArrayLike) -> FloatArray:
