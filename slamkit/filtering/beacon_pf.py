@@ -317,7 +317,7 @@ def _gauss_newton(
     d = x[:2] - s
     res = r - np.hypot(d[:, 0], d[:, 1]) - (x[2] if with_bias else 0.0)
     cost = float(w @ res**2 + x @ prior @ x)
-    cov: FloatArray = np.linalg.inv(info)
+    cov: FloatArray = np.asarray(np.linalg.inv(info), dtype=float)
     return x, cov, cost
 
 
