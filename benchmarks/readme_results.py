@@ -1,0 +1,67 @@
+"""Regenerate the README's results table from `slamkit compare` runs (never typed by hand).
+
+    python benchmarks/readme_results.py [--datasets plaza1 plaza2] [--runs 3] [--seed 0]
+
+For each dataset it runs ``slamkit compare --dataset NAME --runs R --seed S`` into
+``benchmarks/results/readme-NAME/`` (a rerun resumes: finished runs are not redone; delete the
+folder to start again), then writes the ``summary.md`` tables, with the command and the date,
+between the ``<!-- results:begin -->`` and ``<!-- results:end -->`` markers of README.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--datasets", nargs="+", default=["plaza1", "plaza2"])
+    p.add_argument("--runs", type=int, default=3, help="Monte Carlo runs of stochastic methods")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=None)
+    args = p.parse_args(argv)
+
+    from slamkit.cli import main as slamkit
+
+    sections = []
+    for name in args.datasets:
+        out = ROOT / "benchmarks" / "results" / f"readme-{name}"
+        cmd = ["compare", "--dataset", name, "--runs", str(args.runs), "--seed", str(args.seed),
+               "--out", str(out), "--no-progress"]  # fmt: skip
+        if args.workers:
+            cmd += ["--workers", str(args.workers)]
+        status = slamkit(cmd)
+        if status != 0:
+            print(f"readme_results: slamkit {' '.join(cmd)} failed ({status})", file=sys.stderr)
+            return status
+        table = (out / "summary.md").read_text().strip()
+        shown = " ".join(c if c != str(out) else f"benchmarks/results/readme-{name}" for c in cmd)
+        sections.append(f"**{name}** — `slamkit {shown}`\n\n{table}")
+
+    stamp = dt.datetime.now().strftime("%Y-%m-%d %H:%M")
+    block = "\n\n".join(
+        [f"Generated {stamp} by `python benchmarks/readme_results.py "
+         f"--datasets {' '.join(args.datasets)} --runs {args.runs} --seed {args.seed}` "
+         "(default configuration of every method; alignment se2; metres and radians; "
+         "mean ± std over runs where a method is stochastic).", *sections]
+    )  # fmt: skip
+    readme = ROOT / "README.md"
+    text = readme.read_text()
+    if BEGIN not in text or END not in text:
+        print("readme_results: README.md has no results markers", file=sys.stderr)
+        return 1
+    head, rest = text.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    readme.write_text(f"{head}{BEGIN}\n{block}\n{END}{tail}")
+    print(f"wrote the results of {', '.join(args.datasets)} into {readme}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
