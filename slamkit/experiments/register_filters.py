@@ -1,7 +1,7 @@
 """Registration of the filtering methods: ``ekf``, ``fastslam1``, ``fastslam2``, ``ro-fastslam``.
 
-Each config dataclass has a ``particles`` field, which ``slamkit run --particles N`` sets; every
-other option (noise overrides, resampling scheme, thresholds) is set with ``--set key=value``.
+Each config dataclass has a ``particles`` field, which ``slamkit run --particles N`` sets, and
+(ekf, fastslam1/2) an ``association`` field, which ``--association`` sets; every other option (noise overrides, resampling scheme, thresholds) is set with ``--set key=value``.
 """
 
 from __future__ import annotations
@@ -33,6 +33,11 @@ def _has_known_ids(log: Log) -> bool:
     return bool((log.measurements.landmark_id >= 0).all())
 
 
+def _associable(log: Log) -> bool:
+    """Known ids, or bearing-range data the filter can associate itself (``association``)."""
+    return _has_known_ids(log) or not log.range_only
+
+
 register_method(
     MethodInfo(
         name="ekf",
@@ -41,7 +46,7 @@ register_method(
         "filter converges (one cluster, Mardia's test)",
         config_type=EKFConfig,
         run=lambda log, rng, cfg: run_ekf(log, rng, cfg),
-        applies=_has_known_ids,
+        applies=_associable,
         stochastic=True,
     )
 )
@@ -52,7 +57,7 @@ register_method(
         description="FastSLAM 1.0 (Montemerlo 2002), vectorised over particles",
         config_type=FastSLAM1Config,
         run=lambda log, rng, cfg: run_fastslam(log, rng, cfg),
-        applies=_has_known_ids,
+        applies=_associable,
         stochastic=True,
     )
 )
@@ -63,7 +68,7 @@ register_method(
         description="FastSLAM 2.0 (Montemerlo 2003): observation-informed pose proposal",
         config_type=FastSLAM2Config,
         run=lambda log, rng, cfg: run_fastslam(log, rng, cfg),
-        applies=_has_known_ids,
+        applies=_associable,
         stochastic=True,
     )
 )

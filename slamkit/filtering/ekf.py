@@ -22,12 +22,28 @@ Landmark initialisation:
   correlates them as an inverse-model augmentation would; none of the ranges the particle filter
   used is applied to the EKF again. A beacon whose filter never converges stays out.
 
+Unknown data association (``association="nn"`` or ``"jcbb"``, bearing-range data): each scan is
+associated as a whole against the landmarks in the state (:mod:`slamkit.association`). The
+individual compatibility of measurement i with landmark j uses the EKF's own prediction
+covariance ``C_j = H_j P H_jᵀ`` (pose, landmark and their cross terms); nearest neighbour pairs by
+it, JCBB (Neira & Tardós 2001) tests the joint innovation with the full ``H P Hᵀ`` over the
+candidate landmarks, which sees that every prediction shares the pose error. Paired measurements
+update the state in order; one outside the new-landmark gate of every landmark enters a new
+landmark by the inverse model (above); one in between is rejected. Montemerlo's counter
+(2003 §4.3.4) prunes spurious landmarks: +1 when seen, −1 when predicted inside the sensor's range
+and field of view but not seen, removed (its rows and columns marginalised out of ``x``, ``P``)
+below zero.
+
 Q is the control noise covariance, R the measurement noise covariance (project convention).
 
 References
 ----------
 seed 003: "WiFi SLAM algorithms: an experimental comparison", Alg. 1 and eqs. 3-14.
 H. Durrant-Whyte, T. Bailey, "Simultaneous localization and mapping: part I", IEEE RAM 2006.
+J. Neira, J. D. Tardós, "Data association in stochastic mapping using the joint compatibility
+test", IEEE T-RA 17(6), 2001.
+M. Montemerlo, "FastSLAM: a factored solution to the SLAM problem with unknown data
+association", PhD thesis, CMU 2003, §4.3.4 (feature elimination).
 """
 
 from __future__ import annotations
@@ -39,7 +55,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
-from slamkit.errors import EstimatorError
+from slamkit import association as da
+from slamkit.errors import EstimatorError, SlamkitError
 from slamkit.filtering.beacon_pf import (
     beacon_converged,
     refine_beacon,
@@ -68,6 +85,8 @@ __all__ = [
 ]
 
 RangeBias = Literal["none", "global", "beacon"]
+EKFAssociation = Literal["known", "nn", "jcbb"]
+EKF_ASSOCIATIONS: tuple[str, ...] = ("known", "nn", "jcbb")
 
 
 @dataclass(frozen=True)
@@ -116,6 +135,22 @@ class EKFConfig:
         keeps waiting for ranges that tell them apart.
     particles : int
         Unused by the EKF (kept so ``--particles`` can be passed to every filter).
+    association : {"known", "nn", "jcbb"}
+        ``known`` reads the Log's landmark ids; ``nn`` (nearest neighbour) and ``jcbb`` (joint
+        compatibility) associate each scan themselves (bearing-range data; see the module
+        docstring). The ids of the estimate's landmarks are then the filter's own, in order of
+        creation, and ``params["association_ids"]`` gives the id each measurement row went to
+        (−2 rejected).
+    assoc_accept_prob, assoc_new_prob : float
+        χ² probabilities of the acceptance and new-landmark gates (2 dof).
+    assoc_prune : bool
+        Montemerlo's counter pruning (needs a sensor range: ``assoc_max_range`` or the Log's
+        ``meta["max_range"]``; without one nothing is pruned).
+    assoc_max_range : float or None
+        Predicted range beyond which a landmark is neither a candidate nor expected to be seen
+        (default: the Log's ``meta["max_range"]`` if any, else unlimited).
+    assoc_fov : float
+        Half-angle of the field of view for "expected to be seen" (π = all round).
     """
 
     control_sigmas: tuple[float, ...] | None = None
@@ -138,6 +173,24 @@ class EKFConfig:
     beacon_refine: bool = True
     beacon_mirror_gap: float = 13.8
     particles: int = 0
+    association: EKFAssociation = "known"
+    assoc_accept_prob: float = 0.999
+    assoc_new_prob: float = 0.99999
+    assoc_prune: bool = True
+    assoc_max_range: float | None = None
+    assoc_fov: float = float(np.pi)
+
+    def __post_init__(self) -> None:
+        if self.association not in EKF_ASSOCIATIONS:
+            raise SlamkitError(
+                f"EKFConfig: association must be one of {EKF_ASSOCIATIONS}, got "
+                f"{self.association!r} (per-particle 'ml' is for the FastSLAM family)"
+            )
+        if not 0 < self.assoc_accept_prob <= self.assoc_new_prob < 1:
+            raise SlamkitError(
+                "EKFConfig: need 0 < assoc_accept_prob ≤ assoc_new_prob < 1, got "
+                f"{self.assoc_accept_prob}, {self.assoc_new_prob}"
+            )
 
 
 # ----------------------------------------------------------------------------- pure core
@@ -242,8 +295,20 @@ class EKFSlam:
         P0: ArrayLike,
         config: EKFConfig,
         rng: np.random.Generator,
+        *,
+        max_range: float | None = None,
     ) -> None:
         self.motion = motion
+        #: sensor range for association candidates' visibility (pruning); None = unlimited
+        self.max_range = config.assoc_max_range if config.assoc_max_range is not None else (
+            max_range
+        )  # fmt: skip
+        self.next_id = 0  # unknown association: the filter's own landmark ids
+        self.counters: dict[int, int] = {}
+        self.created = 0
+        self.pruned = 0
+        self.rows_rejected = 0
+        self._assoc_gates = da.gates(2, config.assoc_accept_prob, config.assoc_new_prob)
         self.config = config
         self.rng = rng
         self.range_sensor = RangeSensor(sensor_offset)
@@ -269,7 +334,18 @@ class EKFSlam:
     # ---------------------------------------------------------------- steps
 
     def predict(self, u: ArrayLike, Q: ArrayLike, dt: float) -> None:
-        self.x, self.P = ekf_predict(self.x, self.P, self.motion, u, Q, dt)
+        """:func:`ekf_predict` done in place: only the pose rows and columns change, so this costs
+        O(n) instead of copying the n × n covariance (the same numbers, bit for bit)."""
+        pose = self.x[:3]
+        F, G = self.motion.jacobians(pose, u, dt)
+        self.x[:3] = self.motion.predict(pose, u, dt)
+        P = self.P
+        P[:3, :] = F @ P[:3, :]
+        P[:, :3] = P[:, :3] @ F.T
+        P[:3, :3] += G @ np.asarray(Q, dtype=float) @ G.T
+        # symmetrise the rows/columns that changed (the rest is exactly symmetric already)
+        P[:3, :] = 0.5 * (P[:3, :] + P[:, :3].T)
+        P[:, :3] = P[:3, :].T
 
     def _bias(self, lid: int | None = None) -> tuple[float, float]:
         """Current range bias estimate and variance (global, or beacon ``lid``'s own)."""
@@ -292,7 +368,7 @@ class EKFSlam:
         if landmark_id < 0:
             raise EstimatorError(
                 "EKF-SLAM needs known data association; got landmark id -1 "
-                "(unknown association is not supported yet)"
+                "(set association='nn' or 'jcbb' to associate unknown ids)"
             )
         if np.isnan(bearing):
             self._update_range(landmark_id, r, float(R[0, 0]))
@@ -417,11 +493,120 @@ class EKFSlam:
 
     def observe(
         self, ids: ArrayLike, ranges: ArrayLike, bearings: ArrayLike, Rs: ArrayLike
-    ) -> None:
+    ) -> np.ndarray:
+        """Apply one scan; returns the landmark id each row went to (the given ids with
+        ``association="known"``, the filter's own with ``nn``/``jcbb``, −2 for rejected)."""
+        if self.config.association != "known":
+            return self.observe_unknown(ranges, bearings, Rs)
+        ids = np.asarray(ids)
         for lid, r, brg, R in zip(
-            np.asarray(ids), np.asarray(ranges), np.asarray(bearings), np.asarray(Rs), strict=True
+            ids, np.asarray(ranges), np.asarray(bearings), np.asarray(Rs), strict=True
         ):  # a few measurements per step, applied sequentially
             self.update(int(lid), float(r), float(brg), R)
+        return ids.astype(np.int64)
+
+    # ---------------------------------------------------------------- unknown association
+
+    def _landmark_blocks(
+        self, lids: list[int]
+    ) -> tuple[np.ndarray, FloatArray, FloatArray, FloatArray]:
+        """State columns ``(L, 2)``, means ``(L, 2)``, covariances ``(L, 2, 2)`` and pose cross
+        covariances ``(L, 3, 2)`` of landmarks ``lids``."""
+        c2 = np.array([self.index[i] for i in lids], dtype=np.int64)[:, None] + np.arange(2)
+        Pll = self.P[c2[:, :, None], c2[:, None, :]]
+        Pxl = np.moveaxis(self.P[:3][:, c2], 0, 1)  # (L, 3, 2)
+        return c2, self.x[c2], Pll, Pxl
+
+    def associate(self, z: FloatArray, R: FloatArray) -> tuple[np.ndarray, list[int], FloatArray]:
+        """Associate a scan ``z (M, 2)`` (R ``(M, 2, 2)``) with the landmarks in the state.
+
+        Returns the per-row result among the current landmarks (index into the returned id list,
+        :data:`~slamkit.association.NEW` or :data:`~slamkit.association.REJECT`), that id list
+        and the predicted measurements ``(L, 2)``.
+        """
+        M = len(z)
+        lids = list(self.index)
+        if not lids:
+            return np.full(M, da.NEW, np.int64), lids, np.zeros((0, 2))
+        acc, new = self._assoc_gates
+        c2, lm, Pll, Pxl = self._landmark_blocks(lids)
+        pose, Pxx = self.x[:3], self.P[:3, :3]
+        # C_j = H_j P H_jᵀ with the pose, landmark and cross blocks (Neira & Tardós eq. 9)
+        z_hat, Hx, Hm, C = da.predict(self.br_sensor, pose, lm, Pxx, Pll, Pxl)
+        D2, _ = da.mahalanobis2(z, z_hat, C[None] + R[:, None])  # (M, L) individual compat.
+        if self.max_range is not None:  # a landmark beyond the sensor's range cannot be seen
+            D2 = np.where(z_hat[None, :, 0] <= self.max_range + 5.0 * np.sqrt(R[:, None, 0, 0]),
+                          D2, np.inf)  # fmt: skip
+        if self.config.association == "nn":
+            return da.nearest_neighbour(D2, acc, new, exclusive=True), lids, z_hat
+        cand = np.nonzero((new >= D2).any(0))[0]  # the others are beyond every gate
+        if len(cand) == 0:
+            return np.full(M, da.NEW, np.int64), lids, z_hat
+        # joint prediction covariance H P Hᵀ over the candidates: H is [Hx_j, Hm_j] on the pose
+        # and landmark j's columns, so H P Hᵀ needs only the (3 + 2J) sub-block of P
+        J = len(cand)
+        sub = np.concatenate([np.arange(3), c2[cand].ravel()])
+        H = np.zeros((2 * J, 3 + 2 * J))
+        for k, j in enumerate(cand):  # candidate landmarks of one scan
+            H[2 * k : 2 * k + 2, :3] = Hx[j]
+            H[2 * k : 2 * k + 2, 3 + 2 * k : 5 + 2 * k] = Hm[j]
+        Cj = symmetrize(H @ self.P[np.ix_(sub, sub)] @ H.T)
+        local = da.jcbb(z, z_hat[cand], Cj, R, self.config.assoc_accept_prob,
+                        self.config.assoc_new_prob)  # fmt: skip
+        out = np.where(local >= 0, cand[np.maximum(local, 0)], local)
+        # jcbb decided NEW from the candidates only; the others are beyond the new gate anyway
+        return out.astype(np.int64), lids, z_hat
+
+    def observe_unknown(self, ranges: ArrayLike, bearings: ArrayLike, Rs: ArrayLike) -> np.ndarray:
+        """One scan with unknown ids (``nn``/``jcbb``): associate, update with the paired rows in
+        order, enter the new landmarks, then update the pruning counters."""
+        r = np.asarray(ranges, dtype=float)
+        b = np.asarray(bearings, dtype=float)
+        R = np.asarray(Rs, dtype=float).reshape(len(r), 2, 2)
+        if len(r) == 0:
+            return np.zeros(0, np.int64)
+        if np.isnan(b).any():
+            raise EstimatorError(
+                f"EKF-SLAM association={self.config.association!r} needs bearing-range "
+                "measurements; range-only rows need known ids"
+            )
+        z = np.column_stack([r, b])
+        local, lids, z_hat = self.associate(z, R)
+        out = np.full(len(r), da.REJECT, np.int64)
+        for i in np.nonzero(local >= 0)[0]:  # paired rows first, in order (Bailey's order)
+            out[i] = lids[local[i]]
+            self._update_bearing_range(int(out[i]), z[i], R[i])
+        for i in np.nonzero(local == da.NEW)[0]:  # then the new landmarks
+            out[i] = self.next_id
+            self.counters[self.next_id] = 0  # +1 below: seen once
+            self._update_bearing_range(self.next_id, z[i], R[i])
+            self.next_id += 1
+            self.created += 1
+        self.rows_rejected += int((out == da.REJECT).sum())
+        seen_ids = {int(i) for i in out if i >= 0}
+        for lid in seen_ids:
+            self.counters[lid] = self.counters.get(lid, 0) + 1
+        if self.config.assoc_prune and self.max_range is not None and lids:
+            # Montemerlo 2003 §4.3.4: predicted visible but not seen → −1; below 0 → removed
+            vis = da.predicted_visible(z_hat, self.max_range, self.config.assoc_fov)
+            for lid, v in zip(lids, vis, strict=True):  # landmarks of the scan's prediction
+                if v and lid not in seen_ids:
+                    self.counters[lid] -= 1
+                    if self.counters[lid] < 0:
+                        self.remove_landmark(lid)
+        return out
+
+    def remove_landmark(self, lid: int) -> None:
+        """Drop landmark ``lid`` from the state (marginalise it: delete its rows and columns)."""
+        c = self.index.pop(lid)
+        keep = np.r_[0:c, c + 2 : len(self.x)]
+        self.x = self.x[keep]
+        self.P = self.P[np.ix_(keep, keep)]
+        for i, col in self.index.items():
+            if col > c:
+                self.index[i] = col - 2
+        self.counters.pop(lid, None)
+        self.pruned += 1
 
     # ---------------------------------------------------------------- read-out
 
@@ -434,10 +619,17 @@ class EKFSlam:
 def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None) -> Estimate:
     """Run EKF-SLAM over a whole log (seed 003 Alg. 1); poses, covariances and landmarks."""
     config = config or EKFConfig()
+    unknown = config.association != "known"
+    if not unknown and (log.measurements.landmark_id < 0).any():
+        raise EstimatorError(
+            f"EKF-SLAM on '{log.name}' with association='known' needs known data association; "
+            "the log has landmark id -1 rows (use association='nn' or 'jcbb')"
+        )
     Q, R = filter_noise(log, config.control_sigmas, config.range_sigma, config.bearing_sigma,
                         config.control_noise_unit, config.control_floor_sigmas)  # fmt: skip
+    meta_range = log.meta.get("max_range")
     f = EKFSlam(motion_model(log.motion), log.sensor_offset, log.initial_pose, log.initial_cov,
-                config, rng)  # fmt: skip
+                config, rng, max_range=None if meta_range is None else float(meta_range))  # fmt: skip
     meas = log.measurements
     n = log.num_poses
     poses = np.empty((n, 3))
@@ -445,9 +637,11 @@ def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None)
     secs = np.empty(n - 1)
     dt = log.dt
 
+    assoc = np.full(len(meas), da.REJECT, np.int64)
+
     def observe(k: int) -> None:
         sl = meas.at_pose(k)
-        f.observe(meas.landmark_id[sl], meas.range[sl], meas.bearing[sl], R[sl])
+        assoc[sl] = f.observe(meas.landmark_id[sl], meas.range[sl], meas.bearing[sl], R[sl])
 
     observe(0)
     poses[0], covs[0] = f.x[:3], f.P[:3, :3]
@@ -463,6 +657,12 @@ def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None)
     params["beacon_bias_estimates"] = {str(i): float(f.x[c]) for i, c in f.bias_index.items()}
     params["rejected"] = f.rejected
     params["beacons_not_converged"] = sorted(f.beacons)
+    if unknown:
+        params["association_ids"] = assoc.tolist()
+        params["landmarks_created"] = f.created
+        params["landmarks_pruned"] = f.pruned
+        params["rows_rejected"] = f.rows_rejected
+        params["assoc_max_range_used"] = f.max_range
     return Estimate(
         times=log.times, poses=poses, method="ekf", pose_covariances=covs,
         landmarks=lms, landmark_covariances=lcovs, online_poses=poses,
