@@ -26,6 +26,23 @@ every particle starts its EKF at its own position plus the filter's offset from 
 ``μ^i = p^i + (m̂ − p̄)``, ``Σ^i = Σ_pf``. The full per-particle treatment is
 :mod:`slamkit.filtering.ro_fastslam`.
 
+Unknown data association (``association="ml"``, bearing-range data; Montemerlo 2003 §4.3):
+each particle associates on its own. Landmark arrays have a fixed capacity ``L`` with an existence
+mask (``seen``), so particles may hold different maps; the capacity doubles when a particle needs
+more slots. Per scan and per particle the predicted measurements of all its landmarks give
+``D²`` and ``log N(z; ẑ, S)`` with ``S = H_x P_x H_xᵀ + H_m Σ H_mᵀ + R`` (``P_x = G Q Gᵀ`` around
+the predicted pose for 2.0, 0 at the sampled pose for 1.0), and
+:func:`~slamkit.association.ml_per_particle` picks the most likely landmark inside the gate
+(exclusive within the scan). The paired rows then go through the same proposal and landmark
+updates as with known ids, gathered per particle (``take_along_axis``); a row outside the
+new-landmark gate of every landmark starts a new landmark in a free slot and weighs the particle by
+Montemerlo's ``p₀``, here the density at the new-landmark gate, ``log p₀ = −½ (χ²_new +
+log det 2πR)``; a rejected (ambiguous) row weighs it by its best candidate's likelihood. A
+counter per landmark per particle (+1 seen, −1 predicted visible and not seen, removed below 0;
+Montemerlo 2003 §4.3.4) prunes spurious landmarks. The estimate's map is that of the most likely
+particle, with ids unique over the run, and ``params["association_ids"]`` that particle's
+association of every row, traced back through its resampling ancestry.
+
 Estimate read-out: pose per step = weighted mean (heading circular) and weighted sample
 covariance of the particles *before* resampling; landmark = weighted mean over particles of the
 landmark means, covariance = the mixture's ``Σ w_i (Σ_i + (μ_i − μ̄)(μ_i − μ̄)ᵀ)``.
@@ -47,7 +64,8 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
-from slamkit.errors import EstimatorError
+from slamkit import association as da
+from slamkit.errors import EstimatorError, SlamkitError
 from slamkit.filtering.beacon_pf import (
     beacon_converged,
     resample_regularized,
@@ -85,6 +103,8 @@ __all__ = [
 ]
 
 Variant = Literal["1.0", "2.0"]
+FastSLAMAssociation = Literal["known", "ml"]
+FASTSLAM_ASSOCIATIONS: tuple[str, ...] = ("known", "ml")
 
 
 @dataclass(frozen=True)
@@ -100,6 +120,18 @@ class FastSLAMConfig:
     control_sigmas, range_sigma, bearing_sigma : optional
         Override the log's Q and R.
     beacon_* : range-only beacon initialisation (see :class:`~slamkit.filtering.ekf.EKFConfig`).
+    association : {"known", "ml"}
+        ``known`` reads the Log's ids; ``ml`` is per-particle maximum likelihood (module
+        docstring), for bearing-range data.
+    assoc_accept_prob, assoc_new_prob : float
+        χ² probabilities of the acceptance and new-landmark gates (2 dof).
+    assoc_prune : bool
+        Montemerlo's counter pruning (needs a sensor range: ``assoc_max_range`` or the Log's
+        ``meta["max_range"]``; without one nothing is pruned).
+    assoc_max_range : float or None
+        Sensor range for "predicted visible" (default: the Log's ``meta["max_range"]``).
+    assoc_fov : float
+        Half-angle of the field of view for "predicted visible".
     """
 
     particles: int = 100
@@ -115,6 +147,24 @@ class FastSLAMConfig:
     beacon_min_updates: int = 3
     beacon_resample_threshold: float = 0.5
     beacon_jitter: float = 1.0
+    association: FastSLAMAssociation = "known"
+    assoc_accept_prob: float = 0.999
+    assoc_new_prob: float = 0.99999
+    assoc_prune: bool = True
+    assoc_max_range: float | None = None
+    assoc_fov: float = float(np.pi)
+
+    def __post_init__(self) -> None:
+        if self.association not in FASTSLAM_ASSOCIATIONS:
+            raise SlamkitError(
+                f"FastSLAMConfig: association must be one of {FASTSLAM_ASSOCIATIONS}, got "
+                f"{self.association!r} (nn/jcbb are the EKF's)"
+            )
+        if not 0 < self.assoc_accept_prob <= self.assoc_new_prob < 1:
+            raise SlamkitError(
+                "FastSLAMConfig: need 0 < assoc_accept_prob ≤ assoc_new_prob < 1, got "
+                f"{self.assoc_accept_prob}, {self.assoc_new_prob}"
+            )
 
 
 @dataclass(frozen=True)
@@ -126,6 +176,9 @@ class ParticleSet:
     Sigma: FloatArray  # (N, L, 2, 2)
     seen: np.ndarray  # (N, L) bool
     log_w: FloatArray  # (N,)
+    #: unknown association only: pruning counters (N, L) and landmark ids unique over the run
+    counts: np.ndarray | None = None
+    ids: np.ndarray | None = None
 
     @classmethod
     def initial(cls, pose: ArrayLike, n: int, n_landmarks: int) -> ParticleSet:
@@ -141,7 +194,26 @@ class ParticleSet:
         """The particles ``idx`` (resampling), with equal weights."""
         n = len(idx)
         return ParticleSet(self.poses[idx], self.mu[idx], self.Sigma[idx], self.seen[idx],
-                           np.full(n, -np.log(n)))  # fmt: skip
+                           np.full(n, -np.log(n)),
+                           None if self.counts is None else self.counts[idx],
+                           None if self.ids is None else self.ids[idx])  # fmt: skip
+
+    def grow(self, capacity: int) -> ParticleSet:
+        """The same particles with ``capacity`` landmark slots (new slots empty)."""
+        N, L = self.seen.shape
+        extra = capacity - L
+        if extra <= 0:
+            return self
+        return ParticleSet(
+            self.poses,
+            np.concatenate([self.mu, np.zeros((N, extra, 2))], 1),
+            np.concatenate([self.Sigma, np.tile(np.eye(2), (N, extra, 1, 1))], 1),
+            np.concatenate([self.seen, np.zeros((N, extra), bool)], 1),
+            self.log_w,
+            None if self.counts is None else np.pad(self.counts, ((0, 0), (0, extra))),
+            None if self.ids is None else np.pad(self.ids, ((0, 0), (0, extra)),
+                                                 constant_values=-1),
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -387,6 +459,135 @@ def fastslam_step(
     return fastslam_observe(ps, cols, z, R, sensor, weight=False)
 
 
+@dataclass(frozen=True)
+class MLStepResult:
+    """Result of :func:`fastslam_step_ml`: the particles (not resampled), the landmark id every
+    row went to in every particle ``(N, M)`` (−2 rejected), the per-particle association among
+    the slots before the step ``(N, M)`` (slot, NEW or REJECT), and the next free landmark id."""
+
+    particles: ParticleSet
+    rows: np.ndarray
+    assoc: np.ndarray
+    next_id: int
+
+
+def fastslam_step_ml(
+    ps: ParticleSet,
+    model: MotionModel,
+    sensor: BearingRangeSensor,
+    u: ArrayLike,
+    Q: FloatArray,
+    dt: float,
+    z: FloatArray,
+    R: FloatArray,
+    variant: Variant,
+    draws: StepDraws,
+    *,
+    next_id: int,
+    accept_prob: float = 0.999,
+    new_prob: float = 0.99999,
+    max_range: float | None = None,
+    fov: float = float(np.pi),
+    prune: bool = True,
+) -> MLStepResult:
+    """One FastSLAM step with per-particle maximum-likelihood association (module docstring;
+    Montemerlo 2003 §4.3), vectorised over particles: no resampling.
+
+    ``ps`` must carry ``counts`` and ``ids`` (see :meth:`FastSLAM.create` with
+    ``unknown=True``); ``z (M, 2)``, ``R (M, 2, 2)``.
+    """
+    if ps.counts is None or ps.ids is None:
+        raise EstimatorError("fastslam_step_ml: the particle set has no counters/ids")
+    N, L = ps.seen.shape
+    M = len(z)
+    sampled = fastslam_predict(ps.poses, model, u, Q, dt, draws.motion)
+    if M == 0:
+        empty = np.zeros((N, 0), np.int64)
+        return MLStepResult(replace(ps, poses=sampled), empty, empty, next_id)
+    acc, new = da.gates(2, accept_prob, new_prob)
+    Px: FloatArray | None
+    if variant == "2.0":  # associate at the predicted pose with its uncertainty G Q Gᵀ
+        pose_a = model.predict(ps.poses, u, dt)
+        _, G = model.jacobians(ps.poses, u, dt)
+        Px = symmetrize(G @ Q @ np.swapaxes(G, -1, -2))
+    else:  # 1.0: at the sampled pose, which is exact for the particle
+        pose_a, Px = sampled, None
+    valid = ps.seen
+    # empty slots are parked far away (their values are never used, only kept finite)
+    lm = np.where(valid[..., None], ps.mu, pose_a[:, None, :2] + np.array([1e6, 0.0]))
+    z_hat, _, _, C = da.predict(sensor, pose_a, lm, Px, ps.Sigma)  # (N, L, 2), (N, L, 2, 2)
+    D2, logdet = da.mahalanobis2(z, z_hat, C[:, None] + R[None, :, None])  # (N, M, L)
+    assoc, _ = da.ml_per_particle(D2, logdet, acc, new, True, valid)
+    ll = np.where(valid[:, None, :], -0.5 * (D2 + logdet), -np.inf)
+    # the paired rows, gathered per particle: row j of particle n is landmark assoc[n, j]
+    mapped = assoc >= 0
+    cols = np.maximum(assoc, 0)
+    mu_g = np.take_along_axis(ps.mu, cols[..., None], 1)
+    Sig_g = np.take_along_axis(ps.Sigma, cols[..., None, None], 1)
+    filler = sensor.inverse(pose_a[:, None, :], z[None])  # finite stand-ins for unpaired rows
+    mu_g = np.where(mapped[..., None], mu_g, filler)
+    Sig_g = np.where(mapped[..., None, None], Sig_g, np.eye(2))
+    rows_j = np.arange(M)
+    g = ParticleSet(ps.poses, mu_g, Sig_g, mapped, ps.log_w)
+    if variant == "2.0":
+        drawn, dlogw, any_seen = _proposal(g, model, u, Q, dt, rows_j, z, R, sensor,
+                                           draws.proposal)  # fmt: skip
+        g = replace(g, poses=np.where(any_seen[:, None], drawn, sampled), log_w=g.log_w + dlogw)
+    else:
+        g = replace(g, poses=sampled)
+    g = _update_landmarks(g, rows_j, z, R, sensor, weight=variant == "1.0")
+    # rows not paired: p₀ for a new landmark, the best candidate's likelihood for a rejected one
+    _, ld = np.linalg.slogdet(2.0 * np.pi * R)
+    log_p0 = -0.5 * (new + ld)  # (M,)
+    best = ll.max(-1) if L else np.full((N, M), -np.inf)
+    extra = np.where(assoc == da.NEW, log_p0[None], np.where(assoc == da.REJECT, best, 0.0))
+    log_w = g.log_w + extra.sum(1)
+    # scatter the updated landmark EKFs back (exclusive: one row per landmark per particle)
+    mu, Sig = ps.mu.copy(), ps.Sigma.copy()
+    n_i, m_i = np.nonzero(mapped)
+    l_i = assoc[n_i, m_i]
+    mu[n_i, l_i] = g.mu[n_i, m_i]
+    Sig[n_i, l_i] = g.Sigma[n_i, m_i]
+    seen = ps.seen.copy()
+    counts = ps.counts.copy()
+    ids = ps.ids.copy()
+    rows = np.full((N, M), da.REJECT, np.int64)
+    rows[n_i, m_i] = ids[n_i, l_i]
+    paired = np.zeros((N, L), bool)
+    paired[n_i, l_i] = True
+    if prune and max_range is not None:  # Montemerlo 2003 §4.3.4
+        vis = da.predicted_visible(z_hat, max_range, fov) & valid
+        counts, remove = da.update_counters(counts, paired, vis, exists=valid)
+        seen &= ~remove
+    else:
+        counts = counts + paired
+    out = ParticleSet(g.poses, mu, Sig, seen, log_w, counts, ids)
+    # new landmarks into free slots (growing the capacity when a particle has too few)
+    is_new = assoc == da.NEW
+    need = is_new.sum(1)
+    short = int((need - (~seen).sum(1)).max())
+    if short > 0:
+        out = out.grow(max(2 * L, L + short))
+    n_i, m_i = np.nonzero(is_new)
+    if len(n_i):
+        order = np.argsort(out.seen, axis=1, kind="stable")  # free slots first
+        rank = (np.cumsum(is_new, 1) - 1)[n_i, m_i]
+        slot = order[n_i, rank]
+        pose_n = out.poses[n_i]
+        _, Gz = sensor.inverse_jacobians(pose_n, z[m_i])
+        mu, Sig = out.mu, out.Sigma  # already copies
+        mu[n_i, slot] = sensor.inverse(pose_n, z[m_i])
+        Sig[n_i, slot] = symmetrize(Gz @ R[m_i] @ np.swapaxes(Gz, -1, -2))
+        assert out.counts is not None and out.ids is not None
+        out.seen[n_i, slot] = True
+        out.counts[n_i, slot] = 1
+        new_ids = next_id + np.arange(len(n_i))
+        out.ids[n_i, slot] = new_ids
+        rows[n_i, m_i] = new_ids
+        next_id += len(n_i)
+    return MLStepResult(out, rows, assoc, next_id)
+
+
 def landmark_estimates(
     ps: ParticleSet, log_w: FloatArray | None = None
 ) -> tuple[FloatArray, FloatArray, np.ndarray]:
@@ -422,6 +623,13 @@ class FastSLAM:
     index: dict[int, int] = field(default_factory=dict)
     beacons: dict[int, _SharedBeacon] = field(default_factory=dict)
     resample_count: int = 0
+    #: unknown association: next landmark id, sensor range for pruning
+    next_id: int = 0
+    max_range: float | None = None
+    #: resampling indices of the last :meth:`finish` (None: not resampled) and the normalised
+    #: log-weights it resampled from
+    last_resample: np.ndarray | None = None
+    last_log_w: FloatArray | None = None
 
     @classmethod
     def create(
@@ -432,8 +640,19 @@ class FastSLAM:
         config: FastSLAMConfig,
         rng: np.random.Generator,
         landmark_ids: list[int] | None = None,
+        *,
+        unknown: bool = False,
+        capacity: int = 16,
     ) -> FastSLAM:
+        """``unknown=True``: maps per particle for :meth:`step_unknown` (``capacity`` initial
+        landmark slots, counters and ids)."""
         ids = list(landmark_ids or [])
+        if unknown:
+            ps = ParticleSet.initial(x0, config.particles, capacity)
+            n = config.particles
+            ps = replace(ps, counts=np.zeros((n, capacity), np.int64),
+                         ids=np.full((n, capacity), -1, np.int64))  # fmt: skip
+            return cls(motion, sensor, config, rng, ps)
         ps = ParticleSet.initial(x0, config.particles, max(len(ids), 1))
         return cls(motion, sensor, config, rng, ps, {lid: i for i, lid in enumerate(ids)})
 
@@ -441,7 +660,7 @@ class FastSLAM:
         if lid < 0:
             raise EstimatorError(
                 "FastSLAM needs known data association; got landmark id -1 "
-                "(unknown association is not supported yet)"
+                "(set association='ml' to associate unknown ids)"
             )
         if lid not in self.index:
             L = self.particles.mu.shape[1]
@@ -480,12 +699,37 @@ class FastSLAM:
         ps = replace(self.particles, log_w=normalize_log_weights(self.particles.log_w))
         mean, cov = weighted_pose_mean_cov(ps.poses, ps.log_w)
         n = len(ps.poses)
+        self.last_log_w = ps.log_w
+        self.last_resample = None
         if effective_sample_size(ps.log_w) < self.config.resample_threshold * n:
             idx = resample(self.config.resampling, np.exp(ps.log_w), self.rng)
             ps = ps.take(idx)
             self.resample_count += 1
+            self.last_resample = idx
         self.particles = ps
         return mean, cov
+
+    def step_unknown(
+        self, u: ArrayLike, Q: FloatArray, dt: float, z: FloatArray, R: FloatArray
+    ) -> tuple[FloatArray, FloatArray, np.ndarray]:
+        """:meth:`step` with per-particle ML association (:func:`fastslam_step_ml`); returns the
+        pose estimate and the landmark id of every row in every particle ``(N, M)`` (before
+        resampling; :attr:`last_resample` maps the new particles to these rows)."""
+        if not isinstance(self.sensor, BearingRangeSensor):
+            raise EstimatorError("FastSLAM association='ml' needs bearing-range measurements")
+        z = np.asarray(z, dtype=float).reshape(-1, 2)
+        R = np.asarray(R, dtype=float).reshape(len(z), 2, 2)
+        draws = StepDraws.draw(self.rng, len(self.particles.poses), self.motion.control_dim)
+        cfg = self.config
+        res = fastslam_step_ml(
+            self.particles, self.motion, self.sensor, u, Q, dt, z, R, cfg.variant, draws,
+            next_id=self.next_id, accept_prob=cfg.assoc_accept_prob,
+            new_prob=cfg.assoc_new_prob, max_range=self.max_range, fov=cfg.assoc_fov,
+            prune=cfg.assoc_prune,
+        )  # fmt: skip
+        self.particles, self.next_id = res.particles, res.next_id
+        mean, cov = self.finish()
+        return mean, cov, res.rows
 
     def _range_only_init(
         self, cols: np.ndarray, z: FloatArray, R: FloatArray, u: ArrayLike, Q: FloatArray,
@@ -539,6 +783,13 @@ def run_fastslam(
     config = config or FastSLAMConfig()
     if config.particles < 1:
         raise EstimatorError(f"FastSLAM needs at least one particle, got {config.particles}")
+    if config.association == "ml":
+        return _run_fastslam_ml(log, rng, config)
+    if (log.measurements.landmark_id < 0).any():
+        raise EstimatorError(
+            f"FastSLAM on '{log.name}' with association='known' needs known data association; "
+            "the log has landmark id -1 rows (use association='ml')"
+        )
     Q, R = noise_overrides(log, config.control_sigmas, config.range_sigma, config.bearing_sigma)
     meas = log.measurements
     ro = meas.range_only
@@ -584,6 +835,86 @@ def run_fastslam(
     params = dict(config.__dict__)
     params["resample_count"] = f.resample_count
     params["beacons_not_converged"] = sorted(lid for lid, c in f.index.items() if c in f.beacons)
+    return Estimate(
+        times=log.times, poses=poses, method=f"fastslam{config.variant[0]}",
+        pose_covariances=covs, landmarks=lms, landmark_covariances=lcovs, online_poses=poses,
+        step_seconds=secs, params=params,
+    )  # fmt: skip
+
+
+def _run_fastslam_ml(log: Log, rng: np.random.Generator, config: FastSLAMConfig) -> Estimate:
+    """:func:`run_fastslam` with ``association="ml"`` (module docstring)."""
+    Q, R = noise_overrides(log, config.control_sigmas, config.range_sigma, config.bearing_sigma)
+    meas = log.measurements
+    if len(meas) and meas.range_only.any():
+        raise EstimatorError(
+            f"FastSLAM on '{log.name}': association='ml' needs bearing-range measurements "
+            "(range-only rows need known ids)"
+        )
+    sensor = BearingRangeSensor(log.sensor_offset)
+    zall = np.column_stack([meas.range, meas.bearing])
+    f = FastSLAM.create(motion_model(log.motion), sensor, log.initial_pose, config, rng,
+                        unknown=True)  # fmt: skip
+    meta_range = log.meta.get("max_range")
+    f.max_range = config.assoc_max_range if config.assoc_max_range is not None else (
+        None if meta_range is None else float(meta_range)
+    )  # fmt: skip
+    n = log.num_poses
+    poses = np.empty((n, 3))
+    covs = np.empty((n, 3, 3))
+    secs = np.empty(n - 1)
+    dt = log.dt
+    # per step: the rows' ids in every particle and the resampling that followed (for tracing
+    # the chosen particle's association back through its ancestry)
+    history: list[tuple[slice, np.ndarray, np.ndarray | None]] = []
+    sl = meas.at_pose(0)
+    if sl.stop > sl.start:  # measurements at pose 0: zero control over zero time (no motion)
+        c = log.motion.control_dim
+        zero = np.zeros((config.particles, c))
+        draws = StepDraws(zero, np.zeros((config.particles, 3)))
+        res = fastslam_step_ml(
+            f.particles, f.motion, sensor, np.zeros(c), np.zeros((c, c)), 0.0,
+            zall[sl], R[sl], "1.0", draws, next_id=0, accept_prob=config.assoc_accept_prob,
+            new_prob=config.assoc_new_prob, max_range=f.max_range, fov=config.assoc_fov,
+            prune=config.assoc_prune,
+        )  # fmt: skip
+        f.particles, f.next_id = res.particles, res.next_id
+        poses[0], covs[0] = f.finish()
+        history.append((sl, res.rows, f.last_resample))
+    else:
+        poses[0], covs[0] = f.finish()
+    for k in range(n - 1):  # recursion in time
+        t0 = time.perf_counter()
+        sl = meas.at_pose(k + 1)
+        poses[k + 1], covs[k + 1], rows = f.step_unknown(
+            log.controls[k], Q[k], dt[k], zall[sl], R[sl]
+        )
+        if sl.stop > sl.start or f.last_resample is not None:
+            history.append((sl, rows, f.last_resample))
+        secs[k] = time.perf_counter() - t0
+    # the most likely particle: by the weights of the last step (through the last resampling)
+    assert f.last_log_w is not None
+    parent_w = f.last_log_w if f.last_resample is None else f.last_log_w[f.last_resample]
+    b = int(np.argmax(parent_w))
+    ps = f.particles
+    assert ps.ids is not None
+    assoc = np.full(len(meas), da.REJECT, np.int64)
+    for slc, rows, idx in reversed(history):  # back through the ancestry, one step at a time
+        if idx is not None:
+            b = int(idx[b])
+        if rows.shape[1]:
+            assoc[slc] = rows[b]
+    best = int(np.argmax(parent_w))
+    keep = np.nonzero(ps.seen[best])[0]
+    lms = {int(ps.ids[best, j]): ps.mu[best, j] for j in keep}
+    lcovs = {int(ps.ids[best, j]): ps.Sigma[best, j] for j in keep}
+    params = dict(config.__dict__)
+    params["resample_count"] = f.resample_count
+    params["association_ids"] = assoc.tolist()
+    params["landmarks_created"] = f.next_id
+    params["rows_rejected"] = int((assoc == da.REJECT).sum())
+    params["assoc_max_range_used"] = f.max_range
+    params["map"] = "most likely particle"
     return Estimate(
         times=log.times, poses=poses, method=f"fastslam{config.variant[0]}",
         pose_covariances=covs, landmarks=lms, landmark_covariances=lcovs, online_poses=poses,
