@@ -160,6 +160,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         options["particles"] = str(args.particles)
     if args.association is not None:
         options["association"] = args.association
+    if args.no_ifls:
+        options["ifls"] = "false"
+    if args.no_cso:
+        options["cso"] = "false"
     make_config(info, options)  # reject bad options before loading data
     log = _load(args)
     out = Path(args.out) if args.out else Path("runs") / f"{log.name}-{info.name}"
@@ -343,6 +347,8 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="data association, where the method has the option (default: the method's)",
     )
+    sp.add_argument("--no-ifls", action="store_true", help="hfslam: no fuzzy noise adaptation")
+    sp.add_argument("--no-cso", action="store_true", help="hfslam: no cuckoo search")
     sp.add_argument(
         "--set", action="append", metavar="KEY=VALUE", help="a method option (repeatable)"
     )

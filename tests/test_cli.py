@@ -109,3 +109,14 @@ def test_show_prints_the_summary_and_writes_a_png(tmp_path, capsys):
     assert "poses: 4091" in out and "measurements: 1816" in out
     assert "meta.truth_heading_correction: 3.14159" in out
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+
+
+def test_hfslam_ablation_flags_reach_the_config(tmp_path):
+    from slamkit.datasets.io import load_estimate
+
+    out = tmp_path / "hf"
+    argv = ["run", "hfslam", "--dataset", "sim-pythonrobotics", "--particles", "5", "--no-ifls",
+            "--no-cso", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    params = load_estimate(out / "estimate.npz").params
+    assert params["ifls"] is False and params["cso"] is False and params["particles"] == 5
