@@ -40,8 +40,8 @@ from slamkit.models import BearingRangeSensor, UnicycleModel
 from slamkit.types import Log, Measurements, Truth
 
 sys.path.insert(0, str(Path(__file__).parent))
-from test_filtering_ekf import small_world  # noqa: E402
-from test_filtering_fastslam import _reference_step  # noqa: E402
+from test_filtering_ekf import small_world
+from test_filtering_fastslam import _reference_step
 
 
 def test_configs_reject_association_values_they_do_not_have() -> None:
@@ -65,8 +65,9 @@ def _two_landmark_ekf(association: str) -> tuple[EKFSlam, np.ndarray]:
     f = EKFSlam(UnicycleModel(), np.zeros(3), np.zeros(3), np.diag([1e-8, 1e-8, 0.05**2]),
                 cfg, np.random.default_rng(0))  # fmt: skip
     sensor = BearingRangeSensor()
-    lm = np.array([[10 * np.cos(-0.05), 10 * np.sin(-0.05)], [10 * np.cos(0.05), 10 * np.sin(0.05)]])
-    R = np.diag([0.01**2, 0.002**2])
+    lm = np.array(
+        [[10 * np.cos(-0.05), 10 * np.sin(-0.05)], [10 * np.cos(0.05), 10 * np.sin(0.05)]]
+    )
     for i, m in enumerate(lm):  # put both landmarks in the state with tiny covariance
         f.index[i] = len(f.x)
         f.x, f.P = augment_inverse(f.x, f.P, m, np.zeros((2, 3)), np.eye(2), np.eye(2) * 1e-6)

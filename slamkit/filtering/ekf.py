@@ -147,8 +147,9 @@ class EKFConfig:
         Montemerlo's counter pruning (needs a sensor range: ``assoc_max_range`` or the Log's
         ``meta["max_range"]``; without one nothing is pruned).
     assoc_max_range : float or None
-        Predicted range beyond which a landmark is neither a candidate nor expected to be seen
-        (default: the Log's ``meta["max_range"]`` if any, else unlimited).
+        Rows measured beyond it are rejected, landmarks predicted beyond it are neither
+        candidates nor expected to be seen (default: the Log's ``meta["max_range"]`` if any,
+        else unlimited).
     assoc_fov : float
         Half-angle of the field of view for "expected to be seen" (π = all round).
     """
@@ -570,9 +571,15 @@ class EKFSlam:
                 f"EKF-SLAM association={self.config.association!r} needs bearing-range "
                 "measurements; range-only rows need known ids"
             )
+        out = np.full(len(r), da.REJECT, np.int64)
+        use = np.ones(len(r), bool) if self.max_range is None else r <= self.max_range
+        if not use.all():  # beyond the association range: rejected (as the iSAM2 front end)
+            sub = self.observe_unknown(r[use], b[use], R[use])
+            out[use] = sub
+            self.rows_rejected += int((~use).sum())
+            return out
         z = np.column_stack([r, b])
         local, lids, z_hat = self.associate(z, R)
-        out = np.full(len(r), da.REJECT, np.int64)
         for i in np.nonzero(local >= 0)[0]:  # paired rows first, in order (Bailey's order)
             out[i] = lids[local[i]]
             self._update_bearing_range(int(out[i]), z[i], R[i])

@@ -129,7 +129,8 @@ class FastSLAMConfig:
         Montemerlo's counter pruning (needs a sensor range: ``assoc_max_range`` or the Log's
         ``meta["max_range"]``; without one nothing is pruned).
     assoc_max_range : float or None
-        Sensor range for "predicted visible" (default: the Log's ``meta["max_range"]``).
+        Rows measured beyond it are rejected; the sensor range for "predicted visible"
+        (default: the Log's ``meta["max_range"]``).
     assoc_fov : float
         Half-angle of the field of view for "predicted visible".
     """
@@ -499,6 +500,16 @@ def fastslam_step_ml(
     if ps.counts is None or ps.ids is None:
         raise EstimatorError("fastslam_step_ml: the particle set has no counters/ids")
     N, L = ps.seen.shape
+    if max_range is not None and (np.asarray(z)[:, 0] > max_range).any():
+        # rows beyond the association range are rejected (as the iSAM2 front end does)
+        use = np.asarray(z)[:, 0] <= max_range
+        res = fastslam_step_ml(ps, model, sensor, u, Q, dt, z[use], R[use], variant, draws,
+                               next_id=next_id, accept_prob=accept_prob, new_prob=new_prob,
+                               max_range=max_range, fov=fov, prune=prune)  # fmt: skip
+        rows = np.full((N, len(z)), da.REJECT, np.int64)
+        assoc = np.full((N, len(z)), da.REJECT, np.int64)
+        rows[:, use], assoc[:, use] = res.rows, res.assoc
+        return MLStepResult(res.particles, rows, assoc, res.next_id)
     M = len(z)
     sampled = fastslam_predict(ps.poses, model, u, Q, dt, draws.motion)
     if M == 0:

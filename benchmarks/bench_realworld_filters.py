@@ -1,0 +1,129 @@
+"""Real-world runs of the filters with unknown data association: Victoria Park and the Car Park.
+
+Methods: EKF-SLAM with nearest neighbour and with JCBB (deterministic on bearing-range data, one
+run each), FastSLAM 2.0 with per-particle maximum-likelihood association, 30 particles (seed 000
+Table 3's count), several seeds. Trajectory error against GPS after SE(2) alignment (and
+unaligned); on the Car Park also the map error against the 15 surveyed beacons (estimated
+landmarks moved by the trajectory's alignment, matched one-to-one by the Hungarian algorithm,
+as in ``bench_realworld.py``). Seed 000 Table 3 (Victoria vs GPS, 30 particles, RMSE): FastSLAM
+6.523 m, UFastSLAM 4.418 m, Hf SLAM 2.712 m.
+
+Settings, fixed before the runs and written into the output; nothing fitted to the GPS of the run
+evaluated: the loaders' hand-chosen noise (Victoria σ_v 0.5 m/s, σ_α 0.05 rad, σ_r 1 m, σ_b 3°;
+Car Park the loader's), the association gates' defaults (χ² 0.999 accept, 0.99999 new). On
+Victoria the association range is 30 m, the value ``bench_realworld.py`` uses for iSAM2 (chosen
+there on the first 300 s, a choice that looked at that prefix's GPS error — a stated limitation
+shared with that benchmark); detections beyond it are rejected. Pruning (Montemerlo's counter,
+visible = predicted within 30 m and the laser's front half-plane) is reported both on and off
+for the EKF. On the Car Park no sensor range is set, so nothing is pruned there.
+
+Run: ``/work/venv/bin/python benchmarks/bench_realworld_filters.py [--quick] [--seeds 0 1 2]``
+(``--quick``: the first 300 s of Victoria). Writes
+``benchmarks/results/realworld-filters-<date>[-quick].md/json`` after every row.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import slamkit.datasets as ds
+from slamkit.filtering.dead_reckoning import dead_reckoning
+from slamkit.filtering.ekf import EKFConfig, run_ekf
+from slamkit.filtering.fastslam import FastSLAMConfig, run_fastslam
+from slamkit.types import Log
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_realworld import DATA, OUT, prefix, row
+
+HALF_PLANE = float(np.pi / 2)
+SETTINGS: dict[str, dict[str, dict[str, Any]]] = {
+    "victoria-park": {
+        "ekf-nn": {"association": "nn", "assoc_max_range": 30.0, "assoc_fov": HALF_PLANE},
+        "ekf-nn-noprune": {"association": "nn", "assoc_max_range": 30.0, "assoc_prune": False},
+        "ekf-jcbb": {"association": "jcbb", "assoc_max_range": 30.0, "assoc_fov": HALF_PLANE},
+        "fastslam2-ml": {"association": "ml", "particles": 30, "variant": "2.0",
+                         "assoc_max_range": 30.0, "assoc_fov": HALF_PLANE},
+    },
+    "carpark": {
+        "ekf-nn": {"association": "nn"},
+        "ekf-jcbb": {"association": "jcbb"},
+        "fastslam2-ml": {"association": "ml", "particles": 30, "variant": "2.0"},
+    },
+}  # fmt: skip
+
+
+def run_one(log: Log, method: str, options: dict[str, Any], seed: int) -> Any:
+    rng = np.random.default_rng(seed)
+    if method.startswith("ekf"):
+        return run_ekf(log, rng, EKFConfig(**options))
+    return run_fastslam(log, rng, FastSLAMConfig(**options))
+
+
+def write(rows: list[dict[str, Any]], path: Path, header: dict[str, Any]) -> None:
+    path.with_suffix(".json").write_text(json.dumps({**header, "rows": rows}, indent=1) + "\n")
+    cols = ["dataset", "method", "seed", "ate_rmse", "ate_mean", "ate_max", "ate_abs_rmse",
+            "map_mean", "map_within_5m", "landmarks", "landmarks_created", "landmarks_pruned",
+            "rows_rejected", "wall_s"]  # fmt: skip
+    lines = [f"# {header['title']}", "", f"Command: `{header['command']}`  ", f"Date: {header['date']}",
+             "", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]  # fmt: skip
+    for r in rows:
+        cells = []
+        for c in cols:
+            v = r.get(c, "")
+            cells.append(f"{v:.3f}" if isinstance(v, float) else str(v))
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "Settings per method (dataclass options):", "", "```",
+              json.dumps(header["settings"], indent=1), "```", ""]  # fmt: skip
+    path.with_suffix(".md").write_text("\n".join(lines))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--datasets", nargs="+", default=["victoria-park", "carpark"])
+    args = ap.parse_args()
+    date = _dt.date.today().isoformat()
+    path = OUT / f"realworld-filters-{date}{'-quick' if args.quick else ''}"
+    header = {
+        "title": "Filters with unknown data association on real data"
+        + (" (quick: Victoria first 300 s)" if args.quick else ""),
+        "command": "/work/venv/bin/python benchmarks/bench_realworld_filters.py "
+        + " ".join(sys.argv[1:]),
+        "date": date,
+        "settings": SETTINGS,
+        "paper_victoria_rmse_m": {"FastSLAM": 6.523, "UFastSLAM": 4.418, "Hf SLAM": 2.712},
+    }
+    rows: list[dict[str, Any]] = []
+    for name in args.datasets:
+        log = ds.load(name, data_dir=DATA)
+        if args.quick and name == "victoria-park":
+            log = prefix(log, 300.0)
+        t0 = time.perf_counter()
+        est = dead_reckoning(log)
+        rows.append({**row(name, "dead-reckoning", est, log, time.perf_counter() - t0),
+                     "seed": ""})  # fmt: skip
+        write(rows, path, header)
+        for method, options in SETTINGS[name].items():
+            seeds = args.seeds if method.startswith("fastslam") else [0]
+            for seed in seeds:
+                t0 = time.perf_counter()
+                est = run_one(log, method, options, seed)
+                r = row(name, method, est, log, time.perf_counter() - t0)
+                r["seed"] = seed
+                rows.append(r)
+                print(name, method, seed, f"{r['ate_rmse']:.3f} m", f"{r['wall_s']:.0f} s",
+                      flush=True)  # fmt: skip
+                write(rows, path, header)
+
+
+if __name__ == "__main__":
+    main()
