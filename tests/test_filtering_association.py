@@ -259,8 +259,9 @@ def _prefix(log: Log, n: int) -> Log:
 @pytest.mark.slow
 def test_fastslam2_ml_association_accuracy_on_sim_large_prefix(sim_large: Log) -> None:
     """FastSLAM 2.0, 30 particles, the first 1500 poses of sim-large (of 2548; before the tour
-    returns to its start), ids hidden: ≥ 99% (measured 99.8% here). Over the full run the loop
-    closure is not made (the start's landmarks are re-created: 98.0%), see the next test."""
+    returns to its start), ids hidden: ≥ 99% (measured 99.78%, 99.76%, 99.76% on rng seeds 0-2).
+    Over the full run the loop closure is not made (the start's landmarks are re-created:
+    98.0%), see the next test."""
     log = _prefix(hide_associations(sim_large), 1500)
     cfg = FastSLAMConfig(particles=30, variant="2.0", association="ml")
     est = run_fastslam(log, np.random.default_rng(0), cfg)
