@@ -2,7 +2,8 @@
 
 ``--particles N`` sets ``particles``; Hf SLAM's ablation switches are the options ``ifls`` and
 ``cso`` (``--set ifls=false`` / ``--set cso=false``; the CLI flags ``--no-ifls``/``--no-cso`` map to
-them).
+them). ``--association ml`` sets ``association`` (per-particle maximum likelihood; default
+``known``).
 """
 
 from __future__ import annotations
@@ -23,8 +24,10 @@ class IUFastSLAMConfig(UFastSLAMConfig):
 
 
 def _applies(log: Log) -> bool:
+    """Bearing-range logs (with or without ids: ``association="ml"`` associates them), or
+    range-only ones with known ids."""
     meas = log.measurements
-    return bool((meas.landmark_id >= 0).all() and not meas.range_only.any())
+    return bool(not meas.range_only.any() or (meas.landmark_id >= 0).all())
 
 
 register_method(

@@ -47,6 +47,7 @@ from slamkit.filtering.ufastslam import (
     UParticles,
     _inv_small,
     _logpdf,
+    make_runner,
     observe_landmarks,
     predict,
     prepare,
@@ -55,7 +56,6 @@ from slamkit.filtering.ufastslam import (
     sample_poses,
 )
 from slamkit.geometry import FloatArray
-from slamkit.models import motion_model
 from slamkit.types import Estimate, Log
 
 __all__ = [
@@ -129,19 +129,33 @@ class HfSLAMRunner(UFastSLAMRunner):
             return R
         return np.broadcast_to(self.adapt.R, R.shape)
 
+    def prepare_R(self, R: FloatArray) -> FloatArray:
+        """Start the adaptation from the first rows' R; the adapted R for every row."""
+        if self.adapt is None and len(R):
+            self.adapt = _Adaptation(np.diag(np.diag(R[0])).copy(), np.diag(np.diag(R[0])).copy())
+        return self._R_rows(R)
+
+    def after_step(self) -> None:
+        self._record()
+
     def update(
         self, u: ArrayLike, Q_root: FloatArray, dt: float, cols: np.ndarray, z: FloatArray,
         R: FloatArray,
     ) -> UParticles:  # fmt: skip
+        R = self.prepare_R(R)
+        st = predict(self.particles, self.motion, u, Q_root, dt, self.us)
+        if len(cols):
+            st, _ = self.correct(st, cols, z, R)
+        self._record()
+        return st
+
+    def correct(
+        self, st: UParticles, cols: np.ndarray, z: FloatArray, R: FloatArray
+    ) -> tuple[UParticles, StepInnovations]:
+        """Algorithm 1 after the prediction: proposal, sampling, cuckoo search, landmark
+        update, weight (eq. 56 with ``cso``), noise adaptation (eqs. 38-41)."""
         cfg = self.config
         assert isinstance(cfg, HfSLAMConfig)
-        if self.adapt is None and len(R):
-            self.adapt = _Adaptation(np.diag(np.diag(R[0])).copy(), np.diag(np.diag(R[0])).copy())
-        R = self._R_rows(R)
-        st = predict(self.particles, self.motion, u, Q_root, dt, self.us)
-        if len(cols) == 0:
-            self._record()
-            return st
         x, P, dlogw = proposal(st, cols, z, R, self.sensor, self.us, self.iterations_path,
                                cfg.proposal_noise, cfg.proposal_mode)  # fmt: skip
         normal = self.rng.standard_normal((len(x), 3))
@@ -157,8 +171,7 @@ class HfSLAMRunner(UFastSLAMRunner):
             st = replace(st, log_w=st.log_w + _likelihood(inn, len(st.x)))
         if self.adapt is not None and inn.rows:
             self._adapt(st, inn)
-        self._record()
-        return st
+        return st, inn
 
     def _record(self) -> None:
         if self.adapt is not None:
@@ -248,10 +261,7 @@ def _make_runner(
     log: Log, rng: np.random.Generator, config: HfSLAMConfig, systems: list[IFLSParams]
 ) -> tuple[HfSLAMRunner, FloatArray, FloatArray, FloatArray]:
     sensor, Qr, zall, R = prepare(log, config)
-    base = UFastSLAMRunner.create(
-        motion_model(log.motion), sensor, log.initial_pose, config, rng,
-        log.measurements.landmark_ids, log.initial_cov,
-    )  # fmt: skip
+    base = make_runner(log, rng, config, sensor)
     runner = HfSLAMRunner(base.motion, base.sensor, config, rng, base.particles, base.us,
                           base.index, systems=systems)  # fmt: skip
     return runner, Qr, zall, R

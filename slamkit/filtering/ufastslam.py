@@ -51,13 +51,15 @@ ROBIO 2011.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from slamkit.errors import EstimatorError
+from slamkit import association as da
+from slamkit.errors import EstimatorError, SlamkitError
 from slamkit.filtering.beacon_pf import (
     beacon_converged,
     resample_regularized,
@@ -91,6 +93,7 @@ from slamkit.types import Estimate, Log
 
 __all__ = [
     "Iterate",
+    "MLStepResult",
     "ProposalMode",
     "ProposalNoise",
     "UFastSLAMConfig",
@@ -98,18 +101,25 @@ __all__ = [
     "UnscentedSet",
     "init_landmarks",
     "landmark_update",
+    "make_runner",
+    "ml_gate",
+    "ml_step",
     "pose_mean_cov",
     "pose_update",
     "pose_update_joint",
     "predict",
+    "run_filter_ml",
     "run_ufastslam",
     "sample_poses",
+    "ufastslam_correct",
     "ufastslam_step",
 ]
 
 ProposalNoise = Literal["landmark", "R"]
 ProposalMode = Literal["sequential", "joint"]
 Iterate = Literal["both", "path", "landmark"]
+UAssociation = Literal["known", "ml"]
+U_ASSOCIATIONS: tuple[str, ...] = ("known", "ml")
 
 
 @dataclass(frozen=True)
@@ -144,6 +154,19 @@ class UFastSLAMConfig:
         new beacon on the weighted-mean pose until it converges, then every particle's landmark
         starts at its own position plus the filter's offset; see
         :mod:`slamkit.filtering.fastslam`): eq. 36 needs a bearing.
+    association : {"known", "ml"}
+        ``known`` reads the Log's ids; ``ml`` is per-particle maximum-likelihood association
+        (see :func:`ml_step`), bearing-range data only.
+    assoc_accept_prob, assoc_new_prob : float
+        χ² probabilities of the acceptance and new-landmark gates (2 dof).
+    assoc_prune : bool
+        Montemerlo's counter pruning (needs a sensor range: ``assoc_max_range`` or the Log's
+        ``meta["max_range"]``; without one nothing is pruned).
+    assoc_max_range : float or None
+        Rows with a larger range are not associated (rejected), and the range of "predicted
+        visible" for pruning (default: the Log's ``meta["max_range"]``).
+    assoc_fov : float
+        Half-angle of the field of view for "predicted visible".
     """
 
     particles: int = 100
@@ -167,6 +190,24 @@ class UFastSLAMConfig:
     beacon_min_updates: int = 3
     beacon_resample_threshold: float = 0.5
     beacon_jitter: float = 1.0
+    association: UAssociation = "known"
+    assoc_accept_prob: float = 0.999
+    assoc_new_prob: float = 0.99999
+    assoc_prune: bool = True
+    assoc_max_range: float | None = None
+    assoc_fov: float = float(np.pi)
+
+    def __post_init__(self) -> None:
+        if self.association not in U_ASSOCIATIONS:
+            raise SlamkitError(
+                f"{type(self).__name__}: association must be one of {U_ASSOCIATIONS}, got "
+                f"{self.association!r} (nn/jcbb are the EKF's)"
+            )
+        if not 0 < self.assoc_accept_prob <= self.assoc_new_prob < 1:
+            raise SlamkitError(
+                f"{type(self).__name__}: need 0 < assoc_accept_prob ≤ assoc_new_prob < 1, got "
+                f"{self.assoc_accept_prob}, {self.assoc_new_prob}"
+            )
 
 
 @dataclass(frozen=True)
@@ -179,6 +220,9 @@ class UParticles:
     Sigma: FloatArray  # (N, L, 2, 2)
     seen: np.ndarray  # (N, L) bool
     log_w: FloatArray  # (N,)
+    #: unknown association only: pruning counters (N, L) and landmark ids unique over the run
+    counts: np.ndarray | None = None
+    ids: np.ndarray | None = None
 
     @classmethod
     def initial(
@@ -198,7 +242,9 @@ class UParticles:
         """The particles ``idx`` (resampling), with equal weights."""
         n = len(idx)
         return UParticles(self.x[idx], self.P[idx], self.mu[idx], self.Sigma[idx],
-                          self.seen[idx], np.full(n, -np.log(n)))  # fmt: skip
+                          self.seen[idx], np.full(n, -np.log(n)),
+                          None if self.counts is None else self.counts[idx],
+                          None if self.ids is None else self.ids[idx])  # fmt: skip
 
     def grow(self, extra: int) -> UParticles:
         """Add ``extra`` empty landmark slots."""
@@ -208,7 +254,10 @@ class UParticles:
             mu=np.concatenate([self.mu, np.zeros((N, extra, 2))], 1),
             Sigma=np.concatenate([self.Sigma, np.tile(np.eye(2), (N, extra, 1, 1))], 1),
             seen=np.concatenate([self.seen, np.zeros((N, extra), bool)], 1),
-        )
+            counts=None if self.counts is None else np.pad(self.counts, ((0, 0), (0, extra))),
+            ids=None if self.ids is None else np.pad(self.ids, ((0, 0), (0, extra)),
+                                                     constant_values=-1),
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -650,12 +699,168 @@ def ufastslam_step(
     st = predict(st, model, u, Q_root, dt, us)
     if len(cols) == 0:
         return st
+    st, _ = ufastslam_correct(st, cols, z, R, sensor, us, normal, iterations_path,
+                              iterations_landmark, proposal_noise, proposal_mode)  # fmt: skip
+    return st
+
+
+def ufastslam_correct(
+    st: UParticles,
+    cols: np.ndarray,
+    z: FloatArray,
+    R: FloatArray,
+    sensor: SensorModel,
+    us: UnscentedSet,
+    normal: FloatArray,
+    iterations_path: int = 1,
+    iterations_landmark: int = 1,
+    proposal_noise: ProposalNoise = "landmark",
+    proposal_mode: ProposalMode = "sequential",
+) -> tuple[UParticles, StepInnovations]:
+    """The update half of a step on predicted particles: UKF proposal over the mapped landmarks
+    ``cols`` (eqs. 27-29), sampling (eq. 30, ``normal (N, 3)``), weight (eq. 37), landmark update
+    and initialisation (eqs. 31-36)."""
     x, P, dlogw = proposal(st, cols, z, R, sensor, us, iterations_path, proposal_noise,
                            proposal_mode)  # fmt: skip
     xs = sample_poses(x, P, normal, us)
     st = replace(st, x=xs, P=np.zeros_like(P), log_w=st.log_w + dlogw)
-    st, _ = observe_landmarks(st, cols, z, R, sensor, us, iterations_landmark)
-    return st
+    return observe_landmarks(st, cols, z, R, sensor, us, iterations_landmark)
+
+
+# ----------------------------------------------------------------------------- unknown association
+
+
+Correct = Callable[[UParticles, np.ndarray, FloatArray, FloatArray],
+                   tuple[UParticles, StepInnovations]]  # fmt: skip
+
+
+@dataclass(frozen=True)
+class MLStepResult:
+    """Result of :func:`ml_step`: the particles (not resampled), the landmark id every row went to
+    in every particle ``(N, M)`` (−2 rejected), the association among the slots before the step
+    ``(N, M)`` (slot, NEW or REJECT), the next free landmark id and the landmark-update
+    innovations of the gathered rows (for Hf SLAM's adaptation)."""
+
+    particles: UParticles
+    rows: np.ndarray
+    assoc: np.ndarray
+    next_id: int
+    innovations: StepInnovations
+
+
+def ml_gate(
+    st: UParticles, z: FloatArray, R: FloatArray, sensor: BearingRangeSensor
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Individual compatibility of rows ``z (M, 2)`` with every particle's landmarks, at the
+    predicted pose mean ``st.x`` with its UKF covariance ``st.P``.
+
+    The gate is *linearised* (stated choice): ``S = H_x P H_xᵀ + H_m Σ H_mᵀ + R`` at the means,
+    as FastSLAM 2.0's and the EKF's; the sigma-point ``P_vv`` of eq. 27 per candidate would cost
+    ``2n+1`` sensor evaluations for each of the ``N × L`` pairs at every step, and the gate only
+    ranks candidates (the chosen rows then go through the unscented updates). Empty slots are
+    parked far away. Returns ``ẑ (N, L, 2)``, ``D² (N, M, L)`` and ``log det 2πS (N, M, L)``.
+    """
+    lm = np.where(st.seen[..., None], st.mu, st.x[:, None, :2] + np.array([1e6, 0.0]))
+    z_hat, _, _, C = da.predict(sensor, st.x, lm, st.P, st.Sigma)  # (N, L, 2), (N, L, 2, 2)
+    D2, logdet = da.mahalanobis2(z, z_hat, C[:, None] + R[None, :, None])
+    return z_hat, D2, logdet
+
+
+def ml_step(
+    st: UParticles,
+    z: FloatArray,
+    R: FloatArray,
+    sensor: BearingRangeSensor,
+    correct: Correct,
+    *,
+    next_id: int,
+    accept_prob: float = 0.999,
+    new_prob: float = 0.99999,
+    max_range: float | None = None,
+    fov: float = float(np.pi),
+    prune: bool = True,
+) -> MLStepResult:
+    """The update half of a step with per-particle maximum-likelihood association (Montemerlo 2003
+    §4.3; seed 000 §2.3 for the updates), vectorised over particles.
+
+    ``st`` are predicted particles (:func:`predict`) with ``counts`` and ``ids``. Per particle,
+    each row ``z_j`` goes to ``argmax_l log N(z_j; ẑ_l, S_l)`` inside the acceptance gate
+    (:func:`ml_gate`, exclusive within the scan, :func:`~slamkit.association.ml_per_particle`);
+    rows beyond ``max_range`` are rejected. The paired landmarks are gathered per particle into
+    ``M`` slots (``take_along_axis``) and ``correct`` (UFastSLAM's :func:`ufastslam_correct` or Hf
+    SLAM's) runs on them exactly as with known ids: unpaired rows are "not mapped" there, so they
+    neither move the proposal nor weigh the particle, and get an eq. 36 initialisation at the
+    sampled pose. Then: a NEW row weighs the particle by Montemerlo's ``p₀``, the density at the
+    new-landmark gate, ``log p₀ = −½ (χ²_new + log det 2πR)``, and its landmark goes into a free
+    slot (capacity doubles when short); a rejected (ambiguous) row weighs it by its best
+    candidate's likelihood; the updated landmarks are scattered back; counters (+1 paired, −1
+    predicted visible and not paired, removed below 0; Montemerlo 2003 §4.3.4) when ``prune`` and
+    ``max_range`` are set.
+    """
+    if st.counts is None or st.ids is None:
+        raise EstimatorError("UFastSLAM ml_step: the particle set has no counters/ids")
+    N, L = st.seen.shape
+    M = len(z)
+    valid = st.seen
+    acc, new = da.gates(2, accept_prob, new_prob)
+    z_hat, D2, logdet = ml_gate(st, z, R, sensor)
+    assoc, _ = da.ml_per_particle(D2, logdet, acc, new, True, valid)
+    far = np.zeros(M, bool) if max_range is None else z[:, 0] > max_range
+    assoc[:, far] = da.REJECT
+    ll = np.where(valid[:, None, :], -0.5 * (D2 + logdet), -np.inf)
+    mapped = assoc >= 0
+    cols = np.maximum(assoc, 0)
+    mu_g = np.take_along_axis(st.mu, cols[..., None], 1)  # (N, M, 2)
+    Sig_g = np.take_along_axis(st.Sigma, cols[..., None, None], 1)
+    filler = sensor.inverse(st.x[:, None, :], z[None])  # finite stand-ins for unpaired rows
+    mu_g = np.where(mapped[..., None], mu_g, filler)
+    Sig_g = np.where(mapped[..., None, None], Sig_g, np.eye(2))
+    g = UParticles(st.x, st.P, mu_g, Sig_g, mapped, st.log_w)
+    g, inn = correct(g, np.arange(M), z, R)
+    _, ld = np.linalg.slogdet(2.0 * np.pi * R)
+    log_p0 = -0.5 * (new + ld)  # (M,)
+    best = ll.max(-1)  # finite for every REJECT row that is not beyond max_range
+    rej = (assoc == da.REJECT) & ~far[None]
+    extra = np.where(assoc == da.NEW, log_p0[None], np.where(rej, best, 0.0))
+    log_w = g.log_w + extra.sum(1)
+    mu, Sig = st.mu.copy(), st.Sigma.copy()
+    n_i, m_i = np.nonzero(mapped)
+    l_i = assoc[n_i, m_i]
+    mu[n_i, l_i] = g.mu[n_i, m_i]  # exclusive: one row per landmark per particle
+    Sig[n_i, l_i] = g.Sigma[n_i, m_i]
+    seen = st.seen.copy()
+    counts = st.counts.copy()
+    ids = st.ids.copy()
+    rows = np.full((N, M), da.REJECT, np.int64)
+    rows[n_i, m_i] = ids[n_i, l_i]
+    paired = np.zeros((N, L), bool)
+    paired[n_i, l_i] = True
+    if prune and max_range is not None:  # Montemerlo 2003 §4.3.4
+        vis = da.predicted_visible(z_hat, max_range, fov) & valid
+        counts, remove = da.update_counters(counts, paired, vis, exists=valid)
+        seen &= ~remove
+    else:
+        counts = counts + paired
+    out = UParticles(g.x, g.P, mu, Sig, seen, log_w, counts, ids)
+    is_new = assoc == da.NEW
+    short = int((is_new.sum(1) - (~seen).sum(1)).max())
+    if short > 0:
+        out = out.grow(max(L, short))
+    n_i, m_i = np.nonzero(is_new)
+    if len(n_i):
+        order = np.argsort(out.seen, axis=1, kind="stable")  # free slots first
+        rank = (np.cumsum(is_new, 1) - 1)[n_i, m_i]
+        slot = order[n_i, rank]
+        assert out.counts is not None and out.ids is not None
+        out.mu[n_i, slot] = g.mu[n_i, m_i]  # eq. 36 at the sampled pose (in ``correct``)
+        out.Sigma[n_i, slot] = g.Sigma[n_i, m_i]
+        out.seen[n_i, slot] = True
+        out.counts[n_i, slot] = 1
+        new_ids = next_id + np.arange(len(n_i))
+        out.ids[n_i, slot] = new_ids
+        rows[n_i, m_i] = new_ids
+        next_id += len(n_i)
+    return MLStepResult(out, rows, assoc, next_id, inn)
 
 
 def pose_mean_cov(st: UParticles) -> tuple[FloatArray, FloatArray]:
@@ -706,6 +911,13 @@ class UFastSLAMRunner:
     resample_count: int = 0
     k: int = 0
     beacons: dict[int, _Beacon] = field(default_factory=dict)
+    #: unknown association: next landmark id, sensor range (gating and pruning)
+    next_id: int = 0
+    max_range: float | None = None
+    #: resampling indices of the last :meth:`finish` (None: not resampled) and the normalised
+    #: log-weights it resampled from
+    last_resample: np.ndarray | None = None
+    last_log_w: FloatArray | None = None
 
     @classmethod
     def create(
@@ -717,16 +929,27 @@ class UFastSLAMRunner:
         rng: np.random.Generator,
         landmark_ids: list[int] | None = None,
         P0: ArrayLike | None = None,
+        *,
+        unknown: bool = False,
+        capacity: int = 16,
     ) -> UFastSLAMRunner:
+        """``unknown=True``: maps per particle for :meth:`step_unknown` (``capacity`` initial
+        landmark slots, counters and ids)."""
         if config.particles < 1:
             raise EstimatorError(f"UFastSLAM needs at least one particle, got {config.particles}")
         if config.iterations < 1:
             raise EstimatorError(f"UFastSLAM: iterations must be ≥ 1, got {config.iterations}")
         ids = list(landmark_ids or [])
-        st = UParticles.initial(x0, config.particles, max(len(ids), 1), P0)
         us = UnscentedSet.create(
             motion.control_dim, config.alpha, config.beta, config.kappa, config.sqrt_method
         )
+        if unknown:
+            n = config.particles
+            st = UParticles.initial(x0, n, capacity, P0)
+            st = replace(st, counts=np.zeros((n, capacity), np.int64),
+                         ids=np.full((n, capacity), -1, np.int64))  # fmt: skip
+            return cls(motion, sensor, config, rng, st, us)
+        st = UParticles.initial(x0, config.particles, max(len(ids), 1), P0)
         return cls(motion, sensor, config, rng, st, us, {lid: i for i, lid in enumerate(ids)})
 
     @property
@@ -742,8 +965,8 @@ class UFastSLAMRunner:
     def slot(self, lid: int) -> int:
         if lid < 0:
             raise EstimatorError(
-                "UFastSLAM needs known data association; got landmark id -1 at step "
-                f"{self.k} (unknown association is not supported)"
+                "UFastSLAM with association='known' needs known data association; got "
+                f"landmark id -1 at step {self.k} (set association='ml')"
             )
         if lid not in self.index:
             L = self.particles.mu.shape[1]
@@ -763,6 +986,51 @@ class UFastSLAMRunner:
             normal, self.iterations_path, self.iterations_landmark, self.config.proposal_noise,
             self.config.proposal_mode,
         )  # fmt: skip
+
+    def prepare_R(self, R: FloatArray) -> FloatArray:
+        """The measurement covariance the step uses (UFastSLAM: the log's; Hf SLAM: adapted)."""
+        return R
+
+    def after_step(self) -> None:
+        """Hook at the end of every step (Hf SLAM records its R)."""
+
+    def correct(
+        self, st: UParticles, cols: np.ndarray, z: FloatArray, R: FloatArray
+    ) -> tuple[UParticles, StepInnovations]:
+        """The update half of a step on predicted particles (:func:`ufastslam_correct`)."""
+        normal = self.rng.standard_normal((len(st.x), 3))
+        return ufastslam_correct(
+            st, cols, z, R, self.sensor, self.us, normal, self.iterations_path,
+            self.iterations_landmark, self.config.proposal_noise, self.config.proposal_mode,
+        )  # fmt: skip
+
+    def step_unknown(
+        self, u: ArrayLike, Q_root: FloatArray, dt: float, z: FloatArray, R: FloatArray
+    ) -> tuple[FloatArray, FloatArray, np.ndarray]:
+        """:meth:`step` with per-particle ML association (:func:`ml_step`); returns the pose
+        estimate and the landmark id of every row in every particle ``(N, M)`` (before
+        resampling; :attr:`last_resample` maps the new particles to these rows)."""
+        self.k += 1
+        cfg = self.config
+        z = np.asarray(z, dtype=float).reshape(-1, 2)
+        R = self.prepare_R(np.asarray(R, dtype=float).reshape(len(z), 2, 2))
+        try:
+            st = predict(self.particles, self.motion, u, Q_root, dt, self.us)
+            rows = np.zeros((len(st.x), 0), np.int64)
+            if len(z):
+                assert isinstance(self.sensor, BearingRangeSensor)
+                res = ml_step(
+                    st, z, R, self.sensor, self.correct, next_id=self.next_id,
+                    accept_prob=cfg.assoc_accept_prob, new_prob=cfg.assoc_new_prob,
+                    max_range=self.max_range, fov=cfg.assoc_fov, prune=cfg.assoc_prune,
+                )  # fmt: skip
+                st, rows, self.next_id = res.particles, res.rows, res.next_id
+        except EstimatorError as exc:
+            raise EstimatorError(f"{type(self).__name__} at step {self.k}: {exc}") from None
+        self.particles = st
+        self.after_step()
+        mean, cov = self.finish(resample_now=len(z) > 0)
+        return mean, cov, rows
 
     def step(
         self, u: ArrayLike, Q_root: FloatArray, dt: float, ids: ArrayLike, z: FloatArray,
@@ -828,9 +1096,13 @@ class UFastSLAMRunner:
         st = replace(self.particles, log_w=normalize_log_weights(self.particles.log_w))
         mean, cov = pose_mean_cov(st)
         n = len(st.x)
+        self.last_log_w = st.log_w
+        self.last_resample = None
         if resample_now and effective_sample_size(st.log_w) < self.config.resample_threshold * n:
-            st = st.take(resample(self.config.resampling, np.exp(st.log_w), self.rng))
+            idx = resample(self.config.resampling, np.exp(st.log_w), self.rng)
+            st = st.take(idx)
             self.resample_count += 1
+            self.last_resample = idx
         self.particles = st
         return mean, cov
 
@@ -874,7 +1146,10 @@ def run_filter(
     method: str,
     params: dict[str, object],
 ) -> Estimate:
-    """Run an unscented filter over a whole log and package the :class:`Estimate`."""
+    """Run an unscented filter over a whole log and package the :class:`Estimate`
+    (:func:`run_filter_ml` when the config's ``association`` is ``"ml"``)."""
+    if runner.config.association == "ml":
+        return run_filter_ml(log, runner, zall, R, Q_root, method, params)
     meas = log.measurements
     n = log.num_poses
     poses = np.empty((n, 3))
@@ -907,15 +1182,103 @@ def run_filter(
     )  # fmt: skip
 
 
+def run_filter_ml(
+    log: Log,
+    runner: UFastSLAMRunner,
+    zall: FloatArray,
+    R: FloatArray,
+    Q_root: FloatArray,
+    method: str,
+    params: dict[str, object],
+) -> Estimate:
+    """:func:`run_filter` with per-particle ML association (``runner`` made with
+    ``unknown=True``). The map is the most likely particle's (ids unique over the run) and
+    ``params["association_ids"]`` that particle's association of every row, traced back through
+    its resampling ancestry (as :mod:`slamkit.filtering.fastslam`'s)."""
+    meas = log.measurements
+    if not isinstance(runner.sensor, BearingRangeSensor):
+        raise EstimatorError(
+            f"{method} on '{log.name}': association='ml' needs bearing-range measurements "
+            "(range-only rows need known ids)"
+        )
+    cfg = runner.config
+    meta_range = log.meta.get("max_range")
+    runner.max_range = cfg.assoc_max_range if cfg.assoc_max_range is not None else (
+        None if meta_range is None else float(meta_range)
+    )  # fmt: skip
+    n = log.num_poses
+    poses = np.empty((n, 3))
+    covs = np.empty((n, 3, 3))
+    secs = np.empty(n - 1)
+    dt = log.dt
+    history: list[tuple[slice, np.ndarray, np.ndarray | None]] = []
+    sl = meas.at_pose(0)
+    if sl.stop > sl.start:  # pose 0: map the rows from the initial particles (no proposal)
+        sensor, us, it_lm = runner.sensor, runner.us, runner.iterations_landmark
+        res = ml_step(
+            runner.particles, zall[sl], R[sl], sensor,
+            lambda g, c, z, Rr: observe_landmarks(g, c, z, Rr, sensor, us, it_lm),
+            next_id=0, accept_prob=cfg.assoc_accept_prob, new_prob=cfg.assoc_new_prob,
+            max_range=runner.max_range, fov=cfg.assoc_fov, prune=cfg.assoc_prune,
+        )  # fmt: skip
+        runner.particles, runner.next_id = res.particles, res.next_id
+        poses[0], covs[0] = runner.finish(resample_now=False)
+        history.append((sl, res.rows, None))
+    else:
+        poses[0], covs[0] = runner.finish(resample_now=False)
+    for k in range(n - 1):  # recursion in time
+        t0 = time.perf_counter()
+        sl = meas.at_pose(k + 1)
+        poses[k + 1], covs[k + 1], rows = runner.step_unknown(
+            log.controls[k], Q_root[k], dt[k], zall[sl], R[sl]
+        )
+        if sl.stop > sl.start or runner.last_resample is not None:
+            history.append((sl, rows, runner.last_resample))
+        secs[k] = time.perf_counter() - t0
+    assert runner.last_log_w is not None
+    lw = runner.last_log_w
+    parent_w = lw if runner.last_resample is None else lw[runner.last_resample]
+    b = best = int(np.argmax(parent_w))
+    st = runner.particles
+    assert st.ids is not None
+    assoc = np.full(len(meas), da.REJECT, np.int64)
+    for slc, rows_k, idx in reversed(history):  # back through the ancestry, one step at a time
+        if idx is not None:
+            b = int(idx[b])
+        if rows_k.shape[1]:
+            assoc[slc] = rows_k[b]
+    keep = np.nonzero(st.seen[best])[0]
+    params = dict(params)
+    params.update(
+        resample_count=runner.resample_count, association_ids=assoc.tolist(),
+        landmarks_created=runner.next_id, rows_rejected=int((assoc == da.REJECT).sum()),
+        assoc_max_range_used=runner.max_range, map="most likely particle",
+    )  # fmt: skip
+    return Estimate(
+        times=log.times, poses=poses, method=method, pose_covariances=covs,
+        landmarks={int(st.ids[best, j]): st.mu[best, j] for j in keep},
+        landmark_covariances={int(st.ids[best, j]): st.Sigma[best, j] for j in keep},
+        online_poses=poses, step_seconds=secs, params=params,
+    )  # fmt: skip
+
+
+def make_runner(
+    log: Log, rng: np.random.Generator, config: UFastSLAMConfig, sensor: SensorModel
+) -> UFastSLAMRunner:
+    """The runner for a log: known ids from the log, or empty per-particle maps for ``ml``."""
+    return UFastSLAMRunner.create(
+        motion_model(log.motion), sensor, log.initial_pose, config, rng,
+        log.measurements.landmark_ids, log.initial_cov, unknown=config.association == "ml",
+    )  # fmt: skip
+
+
 def run_ufastslam(
     log: Log, rng: np.random.Generator, config: UFastSLAMConfig | None = None
 ) -> Estimate:
-    """Run UFastSLAM (``iterations = 1``) or IUFastSLAM (``iterations > 1``) over a whole log."""
+    """Run UFastSLAM (``iterations = 1``) or IUFastSLAM (``iterations > 1``) over a whole log,
+    with known ids or (``association="ml"``) per-particle ML association."""
     config = config or UFastSLAMConfig()
     sensor, Qr, zall, R = prepare(log, config)
-    runner = UFastSLAMRunner.create(
-        motion_model(log.motion), sensor, log.initial_pose, config, rng,
-        log.measurements.landmark_ids, log.initial_cov,
-    )  # fmt: skip
+    runner = make_runner(log, rng, config, sensor)
     name = "ufastslam" if config.iterations == 1 else "iufastslam"
     return run_filter(log, runner, zall, R, Qr, name, dict(config.__dict__))
