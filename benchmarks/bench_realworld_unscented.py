@@ -1,0 +1,162 @@
+"""Victoria Park vs GPS for the unscented filters with unknown data association (issue 7).
+
+UFastSLAM and Hf SLAM (and, for reference, FastSLAM 2.0) with per-particle maximum-likelihood
+association on ``victoria-park`` (the preprocessed tree detections, ids unknown), 30 particles as
+in seed 000 Table 3 (RMSE against GPS: FastSLAM 6.523 m, UFastSLAM 4.418 m, Hf SLAM 2.712 m),
+a few seeds. Trajectory error against the sparse GPS after SE(2) alignment (``ate_*``) and
+unaligned (``ate_abs_rmse``), by :func:`slamkit.evaluation.evaluate`.
+
+Choices fixed before the run (written into the output), nothing fitted to this run's GPS:
+- noise: the loader's hand-chosen defaults (σ_v 0.5 m/s, σ_α 0.05 rad, σ_r 1 m, σ_b 3°);
+- association: χ² gates 0.999 / 0.99999 (the defaults), rows beyond 30 m not associated (the
+  iSAM2 benchmark's range), Montemerlo pruning off — taken over from ``bench_realworld.py``, where
+  it was decided on the first 300 s of Victoria with iSAM2 (the tree detector misses trunks in
+  range, so "predicted visible, not seen" is no evidence of a spurious landmark); that decision
+  looked at the GPS error of that prefix, a limitation stated there and here;
+- Hf SLAM's IFLS: the parameters shipped in ``slamkit/filtering/data`` (trained on sim-floor
+  runs, not on Victoria), so no part of Victoria is used for training and the whole run is scored.
+
+Run: ``/work/venv/bin/python benchmarks/bench_realworld_unscented.py [--seconds S] [--seeds 0 1 2]
+[--methods ufastslam hfslam fastslam2] [--tag TAG]``. Writes
+``benchmarks/results/realworld-unscented-<tag>.md/json`` (tag default: ``full`` or ``<S>s``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import slamkit.datasets as ds
+from slamkit.evaluation import evaluate
+from slamkit.experiments.methods import make_config, get_method
+from slamkit.types import Log, Truth
+
+ROOT = Path(__file__).resolve().parents[1]
+DATA = Path(os.environ.get("SLAMKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
+OUT = ROOT / "benchmarks" / "results"
+PAPER = {"fastslam2": 6.523, "ufastslam": 4.418, "hfslam": 2.712}
+
+ASSOC: dict[str, Any] = {"association": "ml", "assoc_max_range": 30.0, "assoc_prune": False}
+CONFIGS: dict[str, dict[str, Any]] = {
+    "ufastslam": {"particles": 30, **ASSOC},
+    "hfslam": {"particles": 30, **ASSOC},
+    "fastslam2": {"particles": 30, **ASSOC},
+}
+
+
+def prefix(log: Log, seconds: float | None) -> Log:
+    """The first ``seconds`` of a log (all of it for None)."""
+    if seconds is None:
+        return log
+    n = int(np.searchsorted(log.times, log.times[0] + seconds))
+    if n >= log.num_poses:
+        return log
+    m, t = log.measurements, log.truth
+    assert t is not None
+    keep = t.times <= log.times[n - 1]
+    return log.replace(
+        times=log.times[:n],
+        controls=log.controls[: n - 1],
+        measurements=m.select(m.pose_index < n),
+        truth=Truth(t.times[keep], t.poses[keep], t.landmarks),
+    )
+
+
+def run_one(log: Log, method: str, seed: int) -> dict[str, Any]:
+    info = get_method(method)
+    cfg = make_config(info, CONFIGS[method])
+    t0 = time.perf_counter()
+    row: dict[str, Any] = {"method": method, "seed": seed}
+    try:
+        est = info.run(log, np.random.default_rng(seed), cfg)
+    except Exception as exc:  # a failed run is a result, recorded
+        row.update(failure=f"{type(exc).__name__}: {exc}", wall_s=time.perf_counter() - t0)
+        return row
+    row["wall_s"] = time.perf_counter() - t0
+    d = evaluate(est, log).to_dict()
+    for k in ("ate_rmse", "ate_mean", "ate_p90", "ate_max", "ate_abs_rmse"):
+        v = d.get(k)
+        row[k] = None if v is None else float(v)
+    p = est.params
+    row.update(landmarks=len(est.landmarks), landmarks_created=p.get("landmarks_created"),
+               rows_rejected=p.get("rows_rejected"), resample_count=p.get("resample_count"),
+               failure=None)  # fmt: skip
+    if "R_final" in p:
+        row["R_final"] = p["R_final"]
+    return row
+
+
+def fmt(v: Any) -> str:
+    if v is None:
+        return "–"
+    if isinstance(v, float):
+        return f"{v:.3f}"
+    return str(v)
+
+
+def write(rows: list[dict[str, Any]], args: argparse.Namespace, log: Log, tag: str) -> None:
+    cols = ["method", "seed", "ate_rmse", "ate_mean", "ate_p90", "ate_max", "ate_abs_rmse",
+            "landmarks", "landmarks_created", "rows_rejected", "resample_count", "wall_s",
+            "failure"]  # fmt: skip
+    cmd = "/work/venv/bin/python benchmarks/bench_realworld_unscented.py " + " ".join(sys.argv[1:])
+    now = _dt.datetime.now().isoformat(timespec="seconds")
+    part = "full run" if args.seconds is None else f"first {args.seconds:g} s"
+    span = f"{log.times[-1] - log.times[0]:.0f} s, {log.num_poses} poses, " \
+        f"{len(log.measurements)} detections"  # fmt: skip
+    lines = [
+        f"# Victoria Park vs GPS, unscented filters with unknown association ({tag})", "",
+        f"Command: `{cmd}`; run at {now} on the shared 2-core machine (wall times under load "
+        "from other sessions).", "",
+        f"Data: `victoria-park` ({part}: {span}). ATE against GPS after SE(2) alignment; "
+        "`ate_abs_rmse` unaligned. Seed 000 Table 3 (30 particles, RMSE): FastSLAM 6.523 m, "
+        "UFastSLAM 4.418 m, Hf SLAM 2.712 m. Dead reckoning on the full run: 93.1 m "
+        "(benchmarks/results/realworld-2026-12-13.md).", "",
+        "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols),
+    ]  # fmt: skip
+    for r in rows:
+        lines.append("| " + " | ".join(fmt(r.get(c)) for c in cols) + " |")
+    lines += ["", "Per method over the seeds (runs without failure):", "",
+              "| method | runs | ate_rmse mean | ate_rmse min | ate_rmse max | paper |",
+              "|---|---|---|---|---|---|"]  # fmt: skip
+    for m in args.methods:
+        v = [r["ate_rmse"] for r in rows if r["method"] == m and not r.get("failure")]
+        if v:
+            lines.append(f"| {m} | {len(v)} | {np.mean(v):.3f} | {min(v):.3f} | {max(v):.3f} | "
+                         f"{PAPER.get(m, '–')} |")  # fmt: skip
+    lines += ["", "Configs:", "", "```json", json.dumps(
+        {m: CONFIGS[m] for m in args.methods}, indent=1), "```", ""]  # fmt: skip
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / f"realworld-unscented-{tag}.md").write_text("\n".join(lines))
+    payload = {"command": cmd, "date": now, "configs": {m: CONFIGS[m] for m in args.methods},
+               "seconds": args.seconds, "rows": rows}  # fmt: skip
+    (OUT / f"realworld-unscented-{tag}.json").write_text(json.dumps(payload, indent=1))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seconds", type=float, default=None, help="prefix length (default: all)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    ap.add_argument("--methods", nargs="+", default=["ufastslam", "hfslam"],
+                    choices=sorted(CONFIGS))  # fmt: skip
+    ap.add_argument("--tag", default=None)
+    args = ap.parse_args()
+    tag = args.tag or ("full" if args.seconds is None else f"{args.seconds:g}s")
+    log = prefix(ds.load("victoria-park", data_dir=DATA), args.seconds)
+    rows: list[dict[str, Any]] = []
+    for seed in args.seeds:
+        for m in args.methods:
+            rows.append(run_one(log, m, seed))
+            write(rows, args, log, tag)  # after every row: a partial table survives a kill
+            print(json.dumps(rows[-1]), flush=True)
+
+
+if __name__ == "__main__":
+    main()
