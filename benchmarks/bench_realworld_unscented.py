@@ -36,7 +36,7 @@ import numpy as np
 
 import slamkit.datasets as ds
 from slamkit.evaluation import evaluate
-from slamkit.experiments.methods import make_config, get_method
+from slamkit.experiments.methods import get_method, make_config
 from slamkit.types import Log, Truth
 
 ROOT = Path(__file__).resolve().parents[1]
