@@ -24,10 +24,14 @@ class IUFastSLAMConfig(UFastSLAMConfig):
 
 
 def _applies(log: Log) -> bool:
-    """Bearing-range logs (with or without ids: ``association="ml"`` associates them), or
-    range-only ones with known ids."""
-    meas = log.measurements
-    return bool(not meas.range_only.any() or (meas.landmark_id >= 0).all())
+    """Bearing-range logs, with or without ids (``association="ml"`` associates them).
+
+    The filters also run on range-only data (beacons started by a shared particle filter), but
+    that path measured poor and slow (sim-beacons seed 1, 30 particles: ATE 3.0 m against dead
+    reckoning's 0.96 m, 69 s a run), so range-only logs are not offered to ``run``/``compare``;
+    call :func:`~slamkit.filtering.ufastslam.run_ufastslam` directly to use it.
+    """
+    return not log.measurements.range_only.any()
 
 
 register_method(
