@@ -10,12 +10,12 @@ Navigation*, Wiley 2001, §5.2 (Joseph form, eq. 5.2.3-18).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-from slamkit.errors import EstimatorError
+from slamkit.errors import EstimatorError, SlamkitError
 from slamkit.geometry import FloatArray, circular_mean, wrap
 from slamkit.types import Log
 
@@ -28,11 +28,27 @@ __all__ = [
     "joseph_update",
     "noise_overrides",
     "symmetrize",
+    "validate_association_options",
     "weighted_mean_cov",
     "weighted_pose_mean_cov",
 ]
 
 LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+def validate_association_options(config: Any, allowed: tuple[str, ...], hint: str) -> None:
+    """Check a filter config's ``association`` (one of ``allowed``; ``hint`` says where the other
+    kinds live) and its gate probabilities ``0 < assoc_accept_prob ≤ assoc_new_prob < 1``."""
+    name = type(config).__name__
+    if config.association not in allowed:
+        raise SlamkitError(
+            f"{name}: association must be one of {allowed}, got {config.association!r} ({hint})"
+        )
+    if not 0 < config.assoc_accept_prob <= config.assoc_new_prob < 1:
+        raise SlamkitError(
+            f"{name}: need 0 < assoc_accept_prob ≤ assoc_new_prob < 1, got "
+            f"{config.assoc_accept_prob}, {config.assoc_new_prob}"
+        )
 
 
 def symmetrize(P: ArrayLike) -> FloatArray:

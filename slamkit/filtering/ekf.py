@@ -56,7 +56,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from slamkit import association as da
-from slamkit.errors import EstimatorError, SlamkitError
+from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import (
     beacon_converged,
     refine_beacon,
@@ -68,6 +68,7 @@ from slamkit.filtering.common import (
     ControlNoiseUnit,
     filter_noise,
     symmetrize,
+    validate_association_options,
     weighted_mean_cov,
 )
 from slamkit.geometry import FloatArray, wrap
@@ -182,16 +183,9 @@ class EKFConfig:
     assoc_fov: float = float(np.pi)
 
     def __post_init__(self) -> None:
-        if self.association not in EKF_ASSOCIATIONS:
-            raise SlamkitError(
-                f"EKFConfig: association must be one of {EKF_ASSOCIATIONS}, got "
-                f"{self.association!r} (per-particle 'ml' is for the FastSLAM family)"
-            )
-        if not 0 < self.assoc_accept_prob <= self.assoc_new_prob < 1:
-            raise SlamkitError(
-                "EKFConfig: need 0 < assoc_accept_prob ≤ assoc_new_prob < 1, got "
-                f"{self.assoc_accept_prob}, {self.assoc_new_prob}"
-            )
+        validate_association_options(
+            self, EKF_ASSOCIATIONS, "per-particle 'ml' is for the FastSLAM family"
+        )
 
 
 # ----------------------------------------------------------------------------- pure core

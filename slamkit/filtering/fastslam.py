@@ -65,7 +65,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from slamkit import association as da
-from slamkit.errors import EstimatorError, SlamkitError
+from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import (
     beacon_converged,
     resample_regularized,
@@ -76,6 +76,7 @@ from slamkit.filtering.common import (
     gaussian_logpdf,
     noise_overrides,
     symmetrize,
+    validate_association_options,
     weighted_mean_cov,
     weighted_pose_mean_cov,
 )
@@ -156,16 +157,7 @@ class FastSLAMConfig:
     assoc_fov: float = float(np.pi)
 
     def __post_init__(self) -> None:
-        if self.association not in FASTSLAM_ASSOCIATIONS:
-            raise SlamkitError(
-                f"FastSLAMConfig: association must be one of {FASTSLAM_ASSOCIATIONS}, got "
-                f"{self.association!r} (nn/jcbb are the EKF's)"
-            )
-        if not 0 < self.assoc_accept_prob <= self.assoc_new_prob < 1:
-            raise SlamkitError(
-                "FastSLAMConfig: need 0 < assoc_accept_prob ≤ assoc_new_prob < 1, got "
-                f"{self.assoc_accept_prob}, {self.assoc_new_prob}"
-            )
+        validate_association_options(self, FASTSLAM_ASSOCIATIONS, "nn/jcbb are the EKF's")
 
 
 @dataclass(frozen=True)

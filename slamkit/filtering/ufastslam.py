@@ -59,7 +59,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from slamkit import association as da
-from slamkit.errors import EstimatorError, SlamkitError
+from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import (
     beacon_converged,
     resample_regularized,
@@ -71,6 +71,7 @@ from slamkit.filtering.common import (
     gaussian_logpdf,
     noise_overrides,
     symmetrize,
+    validate_association_options,
     weighted_mean_cov,
 )
 from slamkit.filtering.resampling import (
@@ -198,16 +199,7 @@ class UFastSLAMConfig:
     assoc_fov: float = float(np.pi)
 
     def __post_init__(self) -> None:
-        if self.association not in U_ASSOCIATIONS:
-            raise SlamkitError(
-                f"{type(self).__name__}: association must be one of {U_ASSOCIATIONS}, got "
-                f"{self.association!r} (nn/jcbb are the EKF's)"
-            )
-        if not 0 < self.assoc_accept_prob <= self.assoc_new_prob < 1:
-            raise SlamkitError(
-                f"{type(self).__name__}: need 0 < assoc_accept_prob ≤ assoc_new_prob < 1, got "
-                f"{self.assoc_accept_prob}, {self.assoc_new_prob}"
-            )
+        validate_association_options(self, U_ASSOCIATIONS, "nn/jcbb are the EKF's")
 
 
 @dataclass(frozen=True)
