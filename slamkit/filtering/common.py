@@ -25,9 +25,11 @@ __all__ = [
     "control_noise_per_metre",
     "filter_noise",
     "gaussian_logpdf",
+    "inv2",
     "joseph_update",
     "noise_overrides",
     "symmetrize",
+    "unique_batches",
     "validate_association_options",
     "weighted_mean_cov",
     "weighted_pose_mean_cov",
@@ -49,6 +51,31 @@ def validate_association_options(config: Any, allowed: tuple[str, ...], hint: st
             f"{name}: need 0 < assoc_accept_prob ≤ assoc_new_prob < 1, got "
             f"{config.assoc_accept_prob}, {config.assoc_new_prob}"
         )
+
+
+def inv2(S: FloatArray) -> FloatArray:
+    """Inverses of 2×2 matrices ``(..., 2, 2)`` by the explicit formula."""
+    a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
+    det = a * d - b * c
+    out = np.empty_like(S)
+    out[..., 0, 0] = d / det
+    out[..., 0, 1] = -b / det
+    out[..., 1, 0] = -c / det
+    out[..., 1, 1] = a / det
+    return out
+
+
+def unique_batches(cols: np.ndarray) -> list[np.ndarray]:
+    """Split row indices into consecutive batches in which no landmark repeats."""
+    batches: list[list[int]] = [[]]
+    used: set[int] = set()
+    for i, c in enumerate(cols.tolist()):
+        if c in used:
+            batches.append([])
+            used = set()
+        batches[-1].append(i)
+        used.add(c)
+    return [np.asarray(b, dtype=np.int64) for b in batches if b]
 
 
 def symmetrize(P: ArrayLike) -> FloatArray:

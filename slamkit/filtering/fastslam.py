@@ -74,8 +74,10 @@ from slamkit.filtering.beacon_pf import (
 )
 from slamkit.filtering.common import (
     gaussian_logpdf,
+    inv2,
     noise_overrides,
     symmetrize,
+    unique_batches,
     validate_association_options,
     weighted_mean_cov,
     weighted_pose_mean_cov,
@@ -230,25 +232,13 @@ def psd_sqrt(P: ArrayLike) -> FloatArray:
     return vecs * np.sqrt(np.clip(vals, 0.0, None))[..., None, :]
 
 
-def _inv2(S: FloatArray) -> FloatArray:
-    """Inverses of 2×2 matrices ``(..., 2, 2)`` by the explicit formula."""
-    a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
-    det = a * d - b * c
-    out = np.empty_like(S)
-    out[..., 0, 0] = d / det
-    out[..., 0, 1] = -b / det
-    out[..., 1, 0] = -c / det
-    out[..., 1, 1] = a / det
-    return out
-
-
 def _gain(PHt: FloatArray, S: FloatArray) -> FloatArray:
     """``K = P Hᵀ S⁻¹`` for stacks; explicit inverse for m ≤ 2 (no np.linalg on tiny matrices)."""
     m = S.shape[-1]
     if m == 1:
         return PHt / S[..., 0:1, 0:1]
     if m == 2:
-        return PHt @ _inv2(S)
+        return PHt @ inv2(S)
     return np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, -1, -2)), -1, -2)
 
 
@@ -397,19 +387,6 @@ def _proposal(
     return drawn, np.where(any_seen, dlogw, 0.0), np.asarray(any_seen)
 
 
-def _unique_batches(cols: np.ndarray) -> list[np.ndarray]:
-    """Split row indices into consecutive batches in which no landmark repeats."""
-    batches: list[list[int]] = [[]]
-    used: set[int] = set()
-    for i, c in enumerate(cols.tolist()):
-        if c in used:
-            batches.append([])
-            used = set()
-        batches[-1].append(i)
-        used.add(c)
-    return [np.asarray(b, dtype=np.int64) for b in batches if b]
-
-
 def fastslam_observe(
     ps: ParticleSet,
     cols: np.ndarray,
@@ -420,7 +397,7 @@ def fastslam_observe(
 ) -> ParticleSet:
     """Apply the observations ``z (J, m)`` of landmark slots ``cols (J,)``: start the unseen
     landmarks (bearing-range), update the seen ones, in batches of distinct landmarks."""
-    for b in _unique_batches(cols):
+    for b in unique_batches(cols):
         c, zb, Rb = cols[b], z[b], R[b]
         ps = _update_landmarks(ps, c, zb, Rb, sensor, weight)
         if isinstance(sensor, BearingRangeSensor):

@@ -69,8 +69,10 @@ from slamkit.filtering.beacon_pf import (
 from slamkit.filtering.common import (
     LOG_2PI,
     gaussian_logpdf,
+    inv2,
     noise_overrides,
     symmetrize,
+    unique_batches,
     validate_association_options,
     weighted_mean_cov,
 )
@@ -289,12 +291,7 @@ def _inv_small(S: FloatArray) -> FloatArray:
     if m == 1:
         return 1.0 / S
     if m == 2:
-        a, b, c, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 0], S[..., 1, 1]
-        det = a * d - b * c
-        out = np.empty_like(S)
-        out[..., 0, 0], out[..., 0, 1] = d / det, -b / det
-        out[..., 1, 0], out[..., 1, 1] = -c / det, a / det
-        return out
+        return inv2(S)
     return np.asarray(np.linalg.inv(S), dtype=float)
 
 
@@ -488,19 +485,6 @@ def init_landmarks(
     return mean, symmetrize(_wsum_outer(w.wc, d, d))
 
 
-def _unique_batches(cols: np.ndarray) -> list[np.ndarray]:
-    """Split row indices into consecutive batches in which no landmark repeats."""
-    batches: list[list[int]] = [[]]
-    used: set[int] = set()
-    for i, c in enumerate(cols.tolist()):
-        if c in used:
-            batches.append([])
-            used = set()
-        batches[-1].append(i)
-        used.add(c)
-    return [np.asarray(b, dtype=np.int64) for b in batches if b]
-
-
 @dataclass(frozen=True)
 class StepInnovations:
     """What the landmark updates of one step saw, per batch: slots, rows, ``ν (N, J, m)``,
@@ -605,7 +589,7 @@ def proposal(
     x, P = st.x, st.P
     dlogw = np.zeros(len(x))
     if mode == "joint":
-        for b in _unique_batches(cols):
+        for b in unique_batches(cols):
             c = cols[b]
             has = st.seen[:, c]
             if not has.any():
@@ -644,7 +628,7 @@ def observe_landmarks(
     """Update the mapped landmarks observed (eqs. 31-35) and initialise the new ones (eq. 36) at
     the particles' (sampled) poses ``st.x``, in batches of distinct landmarks."""
     inn = StepInnovations()
-    for b in _unique_batches(cols):
+    for b in unique_batches(cols):
         c, zb, Rb = cols[b], z[b], R[b]
         had = st.seen[:, c]  # (N, J)
         mu, Sig = st.mu.copy(), st.Sigma.copy()
