@@ -340,22 +340,34 @@ def _proposal(
     seen = ps.seen[:, cols]  # (N, J)
     any_seen = seen.any(1)
     if len(np.unique(cols)) == J:
-        # Distinct landmarks: Q_z is block-diagonal, so the stacked update equals J sequential
-        # m-dimensional updates with the Jacobians fixed at x̂ (the chain rule of the Gaussian
-        # marginal, N(ν; 0, S) = Π_j N(ν_j − H_j (μ_{j−1} − x̂); 0, S_j)); only 2×2 algebra.
+        # Distinct landmarks: Q_z = blockdiag(D_j), D_j = H_m,j Σ_j H_m,jᵀ + R_j. With
+        # P_x = A Aᵀ, A = G chol(Q) (N, 3, c), the matrix inversion lemma turns the stacked
+        # update into sums over the rows of c×c terms (one expression for all rows, no loop):
+        # M = I + Σ_j B_jᵀ D_j⁻¹ B_j, B_j = H_x,j A, b = Σ_j B_jᵀ D_j⁻¹ ν_j;
+        # μ = x̂ + A M⁻¹ b, Σ = A M⁻¹ Aᵀ (= P_x − K S Kᵀ), and (determinant lemma)
+        # log N(ν; 0, S) = Σ_j log N(ν_j; 0, D_j) + ½ bᵀ M⁻¹ b − ½ log det M.
+        # M ⪰ I, so M⁻¹ is well conditioned even where P_x is singular (c < 3).
         nu0 = sensor.residual(z[None], z_hat)  # (N, J, m)
         Qzj = symmetrize(Hm @ Sig @ np.swapaxes(Hm, -1, -2) + R[None])  # (N, J, m, m)
-        mux, Sx = x_hat, Px
-        dlogw = np.zeros(N)
-        for j in range(J):  # observations of this step, not particles
-            H = np.where(seen[:, j, None, None], Hx[:, j], 0.0)  # (N, m, 3)
-            innov = nu0[:, j] - (H @ (mux - x_hat)[..., None])[..., 0]
-            PHt = Sx @ np.swapaxes(H, -1, -2)  # (N, 3, m)
-            S = symmetrize(H @ PHt + Qzj[:, j])
-            K = _gain(PHt, S)
-            Sx = Sx - K @ np.swapaxes(PHt, -1, -2)  # P − K S Kᵀ; symmetrised below
-            mux = mux + (K @ innov[..., None])[..., 0]
-            dlogw = dlogw + np.where(seen[:, j], gaussian_logpdf(innov, S), 0.0)
+        A = G @ psd_sqrt(Q)  # (N, 3, c)
+        c = A.shape[-1]
+        Dinv = 1.0 / Qzj if m == 1 else inv2(Qzj)
+        B = np.where(seen[..., None, None], Hx, 0.0) @ A[:, None]  # (N, J, m, c)
+        W = Dinv @ B  # D_j⁻¹ B_j
+        Mx = np.eye(c) + (np.swapaxes(B, -1, -2) @ W).sum(1)  # (N, c, c)
+        b = (np.swapaxes(W, -1, -2) @ nu0[..., None]).sum(1)  # (N, c, 1)
+        if c == 2:
+            Minv = inv2(Mx)
+            logdet_M = np.log(Mx[:, 0, 0] * Mx[:, 1, 1] - Mx[:, 0, 1] * Mx[:, 1, 0])
+        else:
+            Minv = np.linalg.inv(Mx)
+            logdet_M = np.linalg.slogdet(Mx)[1]
+        AMinv = A @ Minv  # (N, 3, c)
+        Sx = AMinv @ np.swapaxes(A, -1, -2)
+        mux = x_hat + (AMinv @ b)[..., 0]
+        quad = (np.swapaxes(b, -1, -2) @ Minv @ b)[:, 0, 0]
+        ll = np.where(seen, gaussian_logpdf(nu0, Qzj), 0.0).sum(1)
+        dlogw = np.where(any_seen, ll + 0.5 * quad - 0.5 * logdet_M, 0.0)
         drawn = mux + (psd_sqrt(Sx) @ normal[..., None])[..., 0]  # psd_sqrt symmetrises
         drawn[:, 2] = wrap(drawn[:, 2])
         return drawn, dlogw, np.asarray(any_seen)
