@@ -59,6 +59,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from typing import Literal
 
 import numpy as np
@@ -88,7 +89,7 @@ from slamkit.filtering.resampling import (
     normalize_log_weights,
     resample,
 )
-from slamkit.geometry import FloatArray, wrap
+from slamkit.geometry import FloatArray, circular_mean, wrap
 from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor, motion_model
 from slamkit.models.sensors import SensorModel
 from slamkit.types import Estimate, Log
@@ -232,6 +233,20 @@ def psd_sqrt(P: ArrayLike) -> FloatArray:
     return vecs * np.sqrt(np.clip(vals, 0.0, None))[..., None, :]
 
 
+@lru_cache(maxsize=8)
+def _sqrt_cached(key: bytes, n: int) -> FloatArray:
+    out = psd_sqrt(np.frombuffer(key).reshape(n, n))
+    out.flags.writeable = False
+    return out
+
+
+def _control_sqrt(Q: ArrayLike) -> FloatArray:
+    """:func:`psd_sqrt` of a control covariance ``(c, c)``, memoised: Q is usually the same at
+    every step, and an eigen-decomposition per step is a noticeable share of a step's time."""
+    Q = np.ascontiguousarray(Q, dtype=float)
+    return _sqrt_cached(Q.tobytes(), Q.shape[-1])
+
+
 def _gain(PHt: FloatArray, S: FloatArray) -> FloatArray:
     """``K = P Hᵀ S⁻¹`` for stacks; explicit inverse for m ≤ 2 (no np.linalg on tiny matrices)."""
     m = S.shape[-1]
@@ -254,7 +269,7 @@ def fastslam_predict(
     eps: FloatArray,
 ) -> FloatArray:
     """Sample ``x^i = f(x^i, u + ε^i)``, ``ε^i = chol(Q) eps^i`` (the motion-model proposal)."""
-    u_noisy = np.asarray(u, dtype=float) + eps @ psd_sqrt(Q).T
+    u_noisy = np.asarray(u, dtype=float) + eps @ _control_sqrt(Q).T
     return model.predict(poses, u_noisy, dt)
 
 
@@ -303,8 +318,12 @@ def _update_landmarks(
     mu_new = mu + (K @ nu[..., None])[..., 0]
     seen = ps.seen[:, cols]  # (N, J): only update landmarks this particle has
     mu_all, Sig_all = ps.mu.copy(), ps.Sigma.copy()
-    mu_all[:, cols] = np.where(seen[..., None], mu_new, mu)
-    Sig_all[:, cols] = np.where(seen[..., None, None], Sig_new, Sig)
+    if seen.all():  # the usual case: every particle has every observed landmark
+        mu_all[:, cols] = mu_new
+        Sig_all[:, cols] = Sig_new
+    else:
+        mu_all[:, cols] = np.where(seen[..., None], mu_new, mu)
+        Sig_all[:, cols] = np.where(seen[..., None, None], Sig_new, Sig)
     log_w = ps.log_w
     if weight:
         log_w = log_w + np.where(seen, gaussian_logpdf(nu, S), 0.0).sum(-1)
@@ -349,7 +368,7 @@ def _proposal(
         # M ⪰ I, so M⁻¹ is well conditioned even where P_x is singular (c < 3).
         nu0 = sensor.residual(z[None], z_hat)  # (N, J, m)
         Qzj = symmetrize(Hm @ Sig @ np.swapaxes(Hm, -1, -2) + R[None])  # (N, J, m, m)
-        A = G @ psd_sqrt(Q)  # (N, 3, c)
+        A = G @ _control_sqrt(Q)  # (N, 3, c)
         c = A.shape[-1]
         Dinv = 1.0 / Qzj if m == 1 else inv2(Qzj)
         B = np.where(seen[..., None, None], Hx, 0.0) @ A[:, None]  # (N, J, m, c)
@@ -580,6 +599,20 @@ def fastslam_step_ml(
     return MLStepResult(out, rows, assoc, next_id)
 
 
+def _pose_mean_cov_batch(poses: FloatArray, log_w: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """:func:`~slamkit.filtering.common.weighted_pose_mean_cov` of many particle sets at once:
+    ``poses (K, N, 3)``, ``log_w (K, N)`` → means ``(K, 3)`` and covariances ``(K, 3, 3)``."""
+    w = np.exp(log_w - log_w.max(-1, keepdims=True))
+    w /= w.sum(-1, keepdims=True)
+    mean = np.empty((len(poses), 3))
+    mean[:, :2] = (w[:, None, :] @ poses[..., :2])[:, 0]
+    mean[:, 2] = circular_mean(poses[..., 2], w, axis=-1)
+    d = poses - mean[:, None]
+    d[..., 2] = wrap(d[..., 2])
+    cov = np.swapaxes(w[..., None] * d, -1, -2) @ d
+    return mean, symmetrize(cov)
+
+
 def landmark_estimates(
     ps: ParticleSet, log_w: FloatArray | None = None
 ) -> tuple[FloatArray, FloatArray, np.ndarray]:
@@ -674,6 +707,13 @@ class FastSLAM:
     ) -> tuple[FloatArray, FloatArray]:
         """Predict, update with the measurements ``z (J, m)`` of landmarks ``ids``, and resample
         if needed. Returns the pose estimate (weighted mean, covariance) before resampling."""
+        self._advance(u, Q, dt, ids, z, R)
+        return self.finish()
+
+    def _advance(
+        self, u: ArrayLike, Q: FloatArray, dt: float, ids: ArrayLike, z: FloatArray, R: FloatArray
+    ) -> None:
+        """:meth:`step` without the weight normalisation, read-out and resampling."""
         ids = np.asarray(ids, dtype=np.int64)
         z = np.asarray(z, dtype=float).reshape(len(ids), self.sensor.dim)
         R = np.asarray(R, dtype=float).reshape(len(ids), self.sensor.dim, self.sensor.dim)
@@ -684,12 +724,18 @@ class FastSLAM:
             cols, z, R = cols[keep], z[keep], R[keep]
         self.particles = fastslam_step(self.particles, self.motion, self.sensor, u, Q, dt, cols,
                                        z, R, self.config.variant, draws)  # fmt: skip
-        return self.finish()
 
     def finish(self) -> tuple[FloatArray, FloatArray]:
         """Normalise the weights, read out the pose estimate, resample if ``N_eff`` is low."""
+        poses, log_w = self._finish_particles()
+        return weighted_pose_mean_cov(poses, log_w)
+
+    def _finish_particles(self) -> tuple[FloatArray, FloatArray]:
+        """:meth:`finish` without the read-out: the poses and normalised log-weights it would
+        read the estimate from (for a read-out of a whole run in one call,
+        :func:`_pose_mean_cov_batch`)."""
         ps = replace(self.particles, log_w=normalize_log_weights(self.particles.log_w))
-        mean, cov = weighted_pose_mean_cov(ps.poses, ps.log_w)
+        poses, log_w = ps.poses, ps.log_w
         n = len(ps.poses)
         self.last_log_w = ps.log_w
         self.last_resample = None
@@ -699,7 +745,7 @@ class FastSLAM:
             self.resample_count += 1
             self.last_resample = idx
         self.particles = ps
-        return mean, cov
+        return poses, log_w
 
     def step_unknown(
         self, u: ArrayLike, Q: FloatArray, dt: float, z: FloatArray, R: FloatArray
@@ -803,8 +849,6 @@ def run_fastslam(
     known = [i for i in meas.landmark_ids]
     f = FastSLAM.create(motion_model(log.motion), sensor, log.initial_pose, config, rng, known)
     n = log.num_poses
-    poses = np.empty((n, 3))
-    covs = np.empty((n, 3, 3))
     secs = np.empty(n - 1)
     dt = log.dt
     # Measurements at pose 0: map them from the initial particles (no motion).
@@ -813,14 +857,20 @@ def run_fastslam(
         cols = np.array([f._slot(int(i)) for i in meas.landmark_id[sl]], dtype=np.int64)
         if not range_only:
             f.particles = fastslam_observe(f.particles, cols, zall[sl], Rall[sl], sensor, True)
-    poses[0], covs[0] = f.finish()
+    # the particles and weights of every step, read out in one call at the end (the same weighted
+    # mean and covariance per step as FastSLAM.step returns)
+    P = np.empty((n, config.particles, 3))
+    LW = np.empty((n, config.particles))
+    P[0], LW[0] = f._finish_particles()
     for k in range(n - 1):  # recursion in time
         t0 = time.perf_counter()
         sl = meas.at_pose(k + 1)
-        poses[k + 1], covs[k + 1] = f.step(
-            log.controls[k], Q[k], dt[k], meas.landmark_id[sl], zall[sl], Rall[sl]
-        )
+        f._advance(log.controls[k], Q[k], dt[k], meas.landmark_id[sl], zall[sl], Rall[sl])
+        P[k + 1], LW[k + 1] = f._finish_particles()
         secs[k] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    poses, covs = _pose_mean_cov_batch(P, LW)
+    secs += (time.perf_counter() - t0) / max(n - 1, 1)  # the read-out's share of every step
     mean, cov, seen = landmark_estimates(f.particles)
     lms = {lid: mean[c] for lid, c in f.index.items() if seen[c]}
     lcovs = {lid: cov[c] for lid, c in f.index.items() if seen[c]}
