@@ -349,6 +349,34 @@ def predict(
     return replace(st, x=x, P=symmetrize(_wsum_outer(w.wc, d, d)))
 
 
+def _iukf_pose_mean(
+    x: FloatArray,
+    xi: FloatArray,
+    K: FloatArray,
+    nu: FloatArray,
+    Pxz: FloatArray,
+    Pinv: FloatArray | None,
+    first: bool,
+) -> FloatArray:
+    """The pose mean after one (I)UKF pass: seed 000 eq. 29 on the first pass, then seed 001
+    eq. 29 (DESIGN §4) ``x + K (ν − P_xzᵀ P⁻¹ (x − x_i))``."""
+    if first:
+        return x + (K @ nu[..., None])[..., 0]
+    dx = x - xi
+    dx[:, 2] = wrap(dx[:, 2])
+    corr = np.swapaxes(Pxz, -1, -2) @ (Pinv @ dx[..., None])  # type: ignore[operator]
+    return x + (K @ (nu[..., None] - corr))[..., 0]
+
+
+def _pose_posterior(
+    xi: FloatArray, P: FloatArray, K: FloatArray, Pvv: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """The updated pose (heading wrapped) and ``P − K P_vv Kᵀ``, symmetrised."""
+    xi = xi.copy()
+    xi[:, 2] = wrap(xi[:, 2])
+    return xi, symmetrize(P - K @ Pvv @ np.swapaxes(K, -1, -2))
+
+
 def pose_update(
     x: FloatArray,
     P: FloatArray,
@@ -410,16 +438,8 @@ def pose_update(
         nu = sensor.residual(z, zhat)
         if it == 0:
             logw = _logpdf(nu, Pvv, Pvv_inv)
-            xi = x + (K @ nu[..., None])[..., 0]  # eq. 29
-        else:  # seed 001 eq. 29 / DESIGN §4
-            dx = x - xi
-            dx[:, 2] = wrap(dx[:, 2])
-            corr = np.swapaxes(Pxz, -1, -2) @ (Pinv @ dx[..., None])  # type: ignore[operator]
-            xi = x + (K @ (nu[..., None] - corr))[..., 0]
-    xi = xi.copy()
-    xi[:, 2] = wrap(xi[:, 2])
-    P_new = symmetrize(P - K @ Pvv @ np.swapaxes(K, -1, -2))
-    return xi, P_new, logw
+        xi = _iukf_pose_mean(x, xi, K, nu, Pxz, Pinv, first=it == 0)
+    return (*_pose_posterior(xi, P, K, Pvv), logw)
 
 
 def sample_poses(x: FloatArray, P: FloatArray, normal: FloatArray, us: UnscentedSet) -> FloatArray:
@@ -560,16 +580,8 @@ def pose_update_joint(
         nu = sensor.residual(z[None], zhat).reshape(N, J * m) * rows
         if it == 0:
             logw = gaussian_logpdf(nu, Pvv) + 0.5 * (~rows).sum(1) * LOG_2PI
-            xi = x + (K @ nu[..., None])[..., 0]
-        else:
-            dx = x - xi
-            dx[:, 2] = wrap(dx[:, 2])
-            corr = np.swapaxes(Pxz, -1, -2) @ (Pinv @ dx[..., None])  # type: ignore[operator]
-            xi = x + (K @ (nu[..., None] - corr))[..., 0]
-    xi = xi.copy()
-    xi[:, 2] = wrap(xi[:, 2])
-    P_new = symmetrize(P - K @ Pvv @ np.swapaxes(K, -1, -2))
-    return xi, P_new, logw
+        xi = _iukf_pose_mean(x, xi, K, nu, Pxz, Pinv, first=it == 0)
+    return (*_pose_posterior(xi, P, K, Pvv), logw)
 
 
 def proposal(
