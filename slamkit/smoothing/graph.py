@@ -53,11 +53,13 @@ __all__ = [
     "GraphProblem",
     "ObservabilityReport",
     "RangeBias",
+    "RangeModelFit",
     "Robust",
     "build_graph",
     "build_problem",
     "check_observability",
     "entry_position",
+    "fit_range_model",
     "key_name",
 ]
 
@@ -93,6 +95,14 @@ class GraphOptions:
         Range-bias variables and their prior ``N(mean, σ²)`` [m] (mean 0: nothing assumed).
     range_sigma
         σ of a range [m]; ``None`` reads the Log's R.
+    range_scale
+        Known multiplicative calibration of the ranger: a range reads ``z = s·d + n`` with ``d``
+        the true distance, so each range factor uses ``z / s`` with σ ``σ_z / s`` (and landmark
+        initialisation the same corrected ranges). 1: ranges as recorded. On CMU Plaza the ranges
+        read ``1.070 d`` (a time-of-flight scale, not an offset: a fit ``z = a d + c`` on either
+        run gives ``c`` < 0.04 m); the value is calibrated on the *other* run by
+        :func:`fit_range_model`. A bias variable then absorbs what an offset remains, in
+        corrected metres.
     control_scale, control_sigmas
         Multiplies the control noise σ of the Log (1: as recorded); ``control_sigmas`` replaces
         it by a diagonal Q with these σ per step (one per control component; on the command
@@ -141,6 +151,7 @@ class GraphOptions:
     bias_prior_sigma: float = 10.0
     bias_prior_mean: float = 0.0
     range_sigma: float | None = None
+    range_scale: float = 1.0
     control_scale: float = 1.0
     control_sigmas: tuple[float, ...] | None = None
     control_noise_unit: Literal["step", "metre"] = "step"
@@ -173,6 +184,8 @@ class GraphOptions:
                 "need 0 < assoc_accept_prob ≤ assoc_new_prob < 1, got "
                 f"{self.assoc_accept_prob}, {self.assoc_new_prob}"
             )
+        if not self.range_scale > 0:
+            raise EstimatorError(f"range_scale must be positive, got {self.range_scale}")
         if self.marginal_every < 1:
             raise EstimatorError(f"marginal_every must be ≥ 1, got {self.marginal_every}")
         sig = self.control_sigmas
@@ -313,6 +326,67 @@ def _row_covariances(log: Log, options: GraphOptions) -> FloatArray:
     return R
 
 
+@dataclass(frozen=True)
+class RangeModelFit:
+    """Least-squares range model ``z = scale · d + offset + n`` of a Log against its truth.
+
+    ``scale_only`` is the fit through the origin (``z = s d``), ``sigma`` and ``sigma_scale_only``
+    the residual standard deviations of each fit, ``n`` the number of ranges used.
+    """
+
+    scale: float
+    offset: float
+    sigma: float
+    scale_only: float
+    sigma_scale_only: float
+    n: int
+
+
+def fit_range_model(log: Log) -> RangeModelFit:
+    """Fit the range model of a *calibration* run (never the evaluation run) against its truth.
+
+    The true distance of each range-only row is taken from the true sensor position at the
+    range's own timestamp (truth positions interpolated linearly in time, heading from the
+    nearest truth pose) to the surveyed beacon. Used to calibrate
+    :attr:`GraphOptions.range_scale` and ``range_sigma`` of one run on another run of the same
+    sensor.
+
+    Raises
+    ------
+    EstimatorError
+        If the Log has no truth, no surveyed landmarks or no range-only row with a known id.
+    """
+    truth = log.truth
+    meas = log.measurements
+    if truth is None or not truth.landmarks:
+        raise EstimatorError(f"{log.name}: fit_range_model needs truth poses and landmarks")
+    known = truth.known
+    tt, tp = truth.times[known], truth.poses[known]
+    sel = np.flatnonzero(np.isnan(meas.bearing) & np.isin(meas.landmark_id, list(truth.landmarks)))
+    if len(sel) == 0:
+        raise EstimatorError(f"{log.name}: no range-only row of a surveyed landmark to fit")
+    t = meas.time[sel]
+    near = np.clip(np.searchsorted(tt, t), 0, len(tt) - 1)
+    heading = tp[near, 2]
+    heading = np.where(np.isfinite(heading), heading, 0.0)
+    pose = np.column_stack([np.interp(t, tt, tp[:, 0]), np.interp(t, tt, tp[:, 1]), heading])
+    sensor = compose(pose, log.sensor_offset)
+    m = np.array([truth.landmarks[int(i)] for i in meas.landmark_id[sel]], dtype=float)
+    d = np.hypot(m[:, 0] - sensor[:, 0], m[:, 1] - sensor[:, 1])
+    z = meas.range[sel]
+    A = np.column_stack([d, np.ones_like(d)])
+    (a, c), *_ = np.linalg.lstsq(A, z, rcond=None)
+    s0 = float(d @ z / (d @ d))
+    return RangeModelFit(
+        scale=float(a),
+        offset=float(c),
+        sigma=float(np.std(z - A @ np.array([a, c]), ddof=2)),
+        scale_only=s0,
+        sigma_scale_only=float(np.std(z - s0 * d, ddof=1)),
+        n=len(sel),
+    )
+
+
 def _spread(points: FloatArray) -> float:
     """RMS distance of ``points`` from their least-squares line."""
     if len(points) < 3:
@@ -378,7 +452,7 @@ def entry_position(
         return init_range_landmark(
             options.landmark_init,
             sensor[use, :2],
-            meas.range[problem.rows[js[use]]],
+            meas.range[problem.rows[js[use]]] / options.range_scale,
             float(sensor[0, 2]),
         )
     first = js[~ro][0]
@@ -468,7 +542,7 @@ def build_problem(log: Log, options: GraphOptions | None = None) -> GraphProblem
             init[int(lid)] = init_range_landmark(
                 options.landmark_init,
                 sensor[use, :2],
-                meas.range[rows[use]],
+                meas.range[rows[use]] / options.range_scale,
                 float(sensor[use[0], 2]),
             )
         else:
@@ -594,7 +668,11 @@ class FactorFactory:
         xk, lk = X(int(pose)), L(int(lid))
         z = float(meas.range[row])
         if range_only:
-            noise = _robust(p.options, gtsam.noiseModel.Isotropic.Sigma(1, float(np.sqrt(R[0, 0]))))
+            # a calibrated scale s: z / s = d + n / s (see GraphOptions.range_scale)
+            s = float(p.options.range_scale)
+            z /= s
+            sigma = float(np.sqrt(R[0, 0])) / s
+            noise = _robust(p.options, gtsam.noiseModel.Isotropic.Sigma(1, sigma))
             bk = p.bias_key(lid)
             if bk is not None:
                 return gtsam.RangeFactorWithTransformBias2D(xk, lk, bk, z, noise, self.offset)
