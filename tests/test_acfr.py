@@ -161,7 +161,7 @@ def test_victoria_counts_spans_units(victoria, shared_data):
     assert log.motion.kind == "ackermann" and log.motion.params["a"] == pytest.approx(3.78)
     # GPS as sparse truth: positions only
     t = log.truth
-    assert t is not None and len(t.times) == 4466 and not t.has_headings
+    assert t is not None and len(t.times) == 4465 and not t.has_headings  # one jump dropped
     assert 100 < np.ptp(t.poses[:, 0]) < 1000 and 100 < np.ptp(t.poses[:, 1]) < 1000
 
 
@@ -184,7 +184,7 @@ def test_victoria_acfr_originals(shared_data):
     assert log.num_poses == 61945 and len(log.measurements) == 0
     assert log.times[0] == pytest.approx(21.940) and log.times[-1] == pytest.approx(1570.540)
     np.testing.assert_allclose(np.median(log.dt), 0.025)
-    assert log.truth is not None and len(log.truth.times) == 4466
+    assert log.truth is not None and len(log.truth.times) == 4465  # one jump dropped
 
 
 def test_laser_offset_decided_by_the_data(victoria, shared_data):

@@ -30,12 +30,25 @@ value. On the Car Park the same check gives 0.03/0.07/0.19 m at (3.78, 0.5) agai
 ``tests/test_acfr.py`` re-runs that
 comparison. The rear-axle speed correction of seed 000 eq. 61 uses H (the encoder is on the left
 rear wheel), done by the motion model.
+
+**GPS jumps** (:func:`gps_jumps`, ``gps_outliers="drop"``, the default of both loaders). The GPS
+(4466 fixes, 5 Hz when it has a fix) contains one fix that no vehicle could have produced: at
+t = 1223.284 s (``gps.dat``; ``timeGps`` 1244251 ms in ``aa3_gpsx.mat``), 141 m from the fix 2.2 s
+before it and 125 m from the fix 4.4 s after it (implied 64 and 28 m/s; the encoder never reads
+more than 6.63 m/s), between two gaps of the receiver. Every estimator's error against GPS peaked
+at ~137 m there, and that one point alone added ~2 m to a 4466-fix RMSE. The rule is data-only and
+decided before looking at any estimate: a fix is dropped when it is farther from *both* of its
+neighbours than the vehicle could have driven in the time between at the top speed of its own
+encoder (max |speed| in the inputs), plus a tolerance for the GPS's own error (5 m). On this run it
+drops exactly that fix for any tolerance from 3 to 96 m (1 m: 4 fixes; 2 m: 2); ``"keep"`` gives the
+raw fixes, and the Log's meta records what was dropped (``gps_dropped_jumps``,
+``gps_dropped_jump_times``).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -53,7 +66,10 @@ from slamkit.geometry import FloatArray
 from slamkit.types import Log
 
 __all__ = [
+    "GPS_JUMP_TOLERANCE",
     "VICTORIA_VEHICLE",
+    "GpsOutliers",
+    "gps_jumps",
     "load_victoria_acfr",
     "load_victoria_preprocessed",
     "read_mat",
@@ -63,6 +79,86 @@ __all__ = [
 
 #: The laser at L + 0.95 = 3.78 m ahead of the rear axle, 0.5 m left (module docstring).
 VICTORIA_VEHICLE = VehicleGeometry(L=2.83, H=0.76, a=2.83 + 0.95, b=0.5)
+
+#: ``"drop"``: remove the GPS fixes :func:`gps_jumps` finds impossible; ``"keep"``: the raw fixes.
+GpsOutliers = Literal["drop", "keep"]
+
+#: Allowance for the GPS's own position error in :func:`gps_jumps` [m] (module docstring).
+GPS_JUMP_TOLERANCE = 5.0
+
+
+def gps_jumps(
+    t: FloatArray, xy: FloatArray, v_max: float, tolerance: float = GPS_JUMP_TOLERANCE
+) -> np.ndarray:
+    """Which GPS fixes are physically impossible: farther from both neighbours than the vehicle
+    could have driven.
+
+    Fix ``i`` is flagged when ``|p_i − p_{i−1}| > v_max (t_i − t_{i−1}) + tolerance`` and
+    ``|p_{i+1} − p_i| > v_max (t_{i+1} − t_i) + tolerance``, the neighbours being the nearest
+    *finite* fixes before and after it. A jump followed by a return is one bad fix; a lasting
+    offset (a step in the GPS) fails only one side and is kept. The first and last fix have one
+    neighbour, which cannot tell which of the two is wrong, and are never flagged. Non-finite
+    fixes are not flagged (the log builder drops them anyway).
+
+    Parameters
+    ----------
+    t : (M,) array
+        Fix times [s], non-decreasing.
+    xy : (M, 2) array
+        Fix positions [m] (NaN allowed).
+    v_max : float
+        The vehicle's top speed [m/s]; the loaders use the largest |speed| its encoder recorded.
+    tolerance : float
+        Allowance for the GPS's own position error [m] (≥ 0).
+
+    Returns
+    -------
+    (M,) bool array
+        True for the fixes to drop.
+    """
+    t = np.asarray(t, dtype=float)
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    if len(t) != len(xy):
+        raise DatasetError(f"gps_jumps: {len(t)} times but {len(xy)} positions")
+    if not (np.isfinite(v_max) and v_max >= 0 and np.isfinite(tolerance) and tolerance >= 0):
+        raise DatasetError(f"gps_jumps: v_max={v_max!r} and tolerance={tolerance!r} must be ≥ 0")
+    out = np.zeros(len(t), dtype=bool)
+    ok = np.flatnonzero(np.isfinite(xy).all(axis=1) & np.isfinite(t))
+    if len(ok) < 2:
+        return out
+    step = np.linalg.norm(np.diff(xy[ok], axis=0), axis=1)
+    bad = step > v_max * np.diff(t[ok]) + tolerance  # segment k joins fixes ok[k], ok[k+1]
+    out[ok[1:-1]] = bad[:-1] & bad[1:]  # both sides of an interior fix fail
+    return out
+
+
+def _clean_gps(
+    t: FloatArray | None,
+    xy: FloatArray | None,
+    speed: FloatArray,
+    mode: GpsOutliers,
+    tolerance: float,
+    where: str,
+) -> tuple[FloatArray | None, FloatArray | None, dict[str, Any]]:
+    """Apply :func:`gps_jumps` with the encoder's top speed; the meta entries that record it."""
+    if mode not in ("drop", "keep"):
+        raise DatasetError(f"{where}: gps_outliers must be 'drop' or 'keep', got {mode!r}")
+    if t is None or xy is None:
+        return t, xy, {}
+    s = np.abs(np.asarray(speed, dtype=float))
+    v_max = float(s[np.isfinite(s)].max()) if np.isfinite(s).any() else 0.0
+    jump = gps_jumps(t, xy, v_max, tolerance)
+    meta: dict[str, Any] = {
+        "gps_outliers": mode,
+        "gps_jump_rule": f"farther from both neighbours than {v_max:.2f} m/s (encoder max) × dt "
+        f"+ {tolerance:g} m",
+        "gps_jumps_found": int(jump.sum()),
+        "gps_jump_times": [float(x) for x in np.asarray(t, dtype=float)[jump]],
+        "gps_dropped_jumps": int(jump.sum()) if mode == "drop" else 0,
+    }
+    if mode == "drop":
+        t, xy = np.asarray(t, dtype=float)[~jump], np.asarray(xy, dtype=float)[~jump]
+    return t, xy, meta
 
 
 def read_table(path: str | Path, columns: int, what: str = "") -> FloatArray:
@@ -118,6 +214,8 @@ def load_victoria_preprocessed(
     min_diameter: float = 0.0,
     laser_times: LaserTimes = "insert",
     frame: Frame = "gps",
+    gps_outliers: GpsOutliers = "drop",
+    gps_jump_tolerance: float = GPS_JUMP_TOLERANCE,
     **options: Any,
 ) -> Log:
     """The preprocessed Victoria Park run (``measurements.dat``, ``inputs.dat``, ``gps.dat``).
@@ -126,6 +224,9 @@ def load_victoria_preprocessed(
     ----------
     min_diameter : float
         Drop detections of trunks thinner than this [m] (0: keep all).
+    gps_outliers, gps_jump_tolerance
+        ``"drop"`` (default) removes the fixes :func:`gps_jumps` finds impossible (one on this
+        run, module docstring), ``"keep"`` gives the raw GPS; the tolerance is in metres.
     laser_times, frame, options
         See :func:`slamkit.datasets.vehicle_log.build_vehicle_log` (``control_sigmas``,
         ``meas_sigmas``, ``heading_distance``, ``initial_sigmas``).
@@ -139,6 +240,10 @@ def load_victoria_preprocessed(
     m = read_table(measurements, 4, "t, range, bearing, diameter")
     u = read_table(inputs, 3, "t, speed, steering")
     g = read_table(gps, 3, "t, x, y") if gps is not None else None
+    g_t, g_xy, gps_meta = _clean_gps(
+        None if g is None else g[:, 0], None if g is None else g[:, 1:3], u[:, 1],
+        gps_outliers, gps_jump_tolerance, str(gps),
+    )  # fmt: skip
     ms = str(measurements)
     diam = check_column(ms, "diameter", m[:, 3])
     b = check_column(ms, "bearing", m[:, 2])
@@ -155,6 +260,7 @@ def load_victoria_preprocessed(
         "detections_thinner_dropped": int((~keep).sum()),
         "diameter_median": float(np.median(diam[keep])) if keep.any() else None,
         "files": [str(measurements), str(inputs), str(gps)],
+        **gps_meta,
     }
     return build_vehicle_log(
         name=name,
@@ -162,8 +268,7 @@ def load_victoria_preprocessed(
         geometry=VICTORIA_VEHICLE,
         input_time=u[:, 0], speed=u[:, 1], steering=u[:, 2],
         det_time=m[keep, 0], det_range=m[keep, 1], det_bearing_laser=m[keep, 2],
-        gps_time=None if g is None else g[:, 0],
-        gps_xy=None if g is None else g[:, 1:3],
+        gps_time=g_t, gps_xy=g_xy,
         laser_times=laser_times, frame=frame, meta=meta,
         sources={"input": str(inputs), "laser": ms, "gps": str(gps)},
         **_noise(options),
@@ -200,13 +305,16 @@ def load_victoria_acfr(
     tree_options: dict[str, float] | None = None,
     laser_times: LaserTimes = "insert",
     frame: Frame = "gps",
+    gps_outliers: GpsOutliers = "drop",
+    gps_jump_tolerance: float = GPS_JUMP_TOLERANCE,
     **options: Any,
 ) -> Log:
     """The ACFR originals: ``aa3_dr.mat``, ``aa3_gpsx.mat`` and, if given, ``aa3_lsr2.mat``.
 
     Trunks are detected in every scan by :func:`~slamkit.datasets.scans.detect_trees` (options in
     ``tree_options``; default ``max_range`` 80 m, the file's no-return level).
-    Times are ``ms / 1000`` [s]. GPS: x = ``Lo_m`` (east), y = ``La_m`` (north).
+    Times are ``ms / 1000`` [s]. GPS: x = ``Lo_m`` (east), y = ``La_m`` (north); impossible
+    jumps dropped as in :func:`load_victoria_preprocessed` (``gps_outliers``).
     """
     d = read_mat(dr, ("speed", "steering", "time"))
     t_in = check_column(str(dr), "time", d["time"]) / 1000.0
@@ -229,6 +337,9 @@ def load_victoria_acfr(
         ])  # fmt: skip
         if len(g_xy) != len(g_t):
             raise DatasetError(f"{gps}: 'timeGps' has {len(g_t)} rows but 'Lo_m' has {len(g_xy)}")
+        g_t, g_xy, gps_meta = _clean_gps(g_t, g_xy, np.asarray(d["speed"], dtype=float).ravel(),
+                                         gps_outliers, gps_jump_tolerance, str(gps))  # fmt: skip
+        meta.update(gps_meta)
     return build_vehicle_log(
         name=name,
         source=str(dr),
