@@ -68,6 +68,29 @@ with contextlib.suppress(ValueError):  # already registered (imported twice unde
                    stochastic=True)
     )  # fmt: skip
 
+
+@dataclasses.dataclass(frozen=True)
+class SleepyConfig:
+    pid_dir: str = ""
+    seconds: float = 120.0
+
+
+def _sleepy(log, rng, cfg):
+    """Writes its worker's pid to ``pid_dir`` and sleeps: a run that outlives its parent."""
+    import os
+    import time
+    from pathlib import Path
+
+    Path(cfg.pid_dir, f"{os.getpid()}.pid").write_text("")
+    time.sleep(cfg.seconds)
+    return dead_reckoning(log, DeadReckoningConfig())
+
+
+with contextlib.suppress(ValueError):
+    register_method(
+        MethodInfo("test-sleepy", "baseline", "sleeps (orphan test)", SleepyConfig, _sleepy)
+    )
+
 CHEAP = ("dead-reckoning", "sam", "ekf")
 
 
@@ -266,6 +289,63 @@ def test_a_different_sweep_in_the_same_folder_is_refused(tmp_path):
     # more runs and new methods extend it
     res = run_compare(_cfg(methods=("dead-reckoning", "sam"), runs=2), tmp_path)
     assert sorted(res.executed) == [("dead-reckoning", 1), ("sam", 0), ("sam", 1)]
+
+
+def test_a_resume_after_the_method_defaults_changed_is_refused(tmp_path):
+    cfg = _cfg(methods=("dead-reckoning",), runs=1)
+    run_compare(cfg, tmp_path)
+    manifest = json.loads((tmp_path / "sweep.json").read_text())
+    assert "dead-reckoning" in manifest["configs"]
+    # what an edit of DeadReckoningConfig's defaults between two invocations looks like on disk
+    key = next(iter(manifest["configs"]["dead-reckoning"]))
+    manifest["configs"]["dead-reckoning"][key] = "an older default"
+    (tmp_path / "sweep.json").write_text(json.dumps(manifest))
+    with pytest.raises(SlamkitError, match=f"configuration differs.*{key}"):
+        run_compare(dataclasses.replace(cfg, runs=2), tmp_path)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/status") as fh:
+            state = next(line for line in fh if line.startswith("State:"))
+    except FileNotFoundError:
+        return False
+    return "Z" not in state.split()[1]  # a zombie has exited
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("how", ["SIGKILL", "SIGTERM"])
+def test_killing_a_sweep_ends_its_pool_workers(tmp_path, how):
+    import os
+    import signal
+    import time
+    from pathlib import Path
+
+    pids = tmp_path / "pids"
+    pids.mkdir()
+    code = (
+        "import sys; from slamkit.cli import main; "
+        f"sys.exit(main(['compare', '--dataset', 'sim-floor', '--methods', 'test-sleepy', "
+        f"'--runs', '2', '--workers', '2', '--steps', '20', '--no-progress', '--no-figures', "
+        f"'--import', '{THIS}', '--set', 'test-sleepy.pid_dir={pids}', '--out', "
+        f"'{tmp_path / 'out'}']))"
+    )
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent)}
+    parent = subprocess.Popen([sys.executable, "-c", code], env=env, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    while len(list(pids.iterdir())) < 2:
+        assert parent.poll() is None, parent.stderr.read().decode()
+        assert time.monotonic() < deadline, "the workers never started"
+        time.sleep(0.2)
+    workers = [int(p.stem) for p in pids.iterdir()]
+    parent.send_signal(getattr(signal, how))
+    rc = parent.wait(timeout=30)
+    assert rc == (-signal.SIGKILL if how == "SIGKILL" else 128 + signal.SIGTERM)
+    deadline = time.monotonic() + 20  # the runs would sleep 120 s more
+    while any(_alive(pid) for pid in workers):
+        assert time.monotonic() < deadline, f"orphaned workers {workers} still running"
+        time.sleep(0.2)
 
 
 # --------------------------------------------------------------------------------------------

@@ -33,6 +33,7 @@ from slamkit.experiments.runner import (
     Backend,
     RunResult,
     RunSpec,
+    config_json,
     data_seed,
     execute,
     import_modules,
@@ -197,6 +198,9 @@ def _manifest(cfg: CompareConfig, methods: Sequence[str]) -> dict[str, Any]:
         "dataset": cfg.dataset, "base_seed": cfg.seed, "alignment": cfg.alignment,
         "steps": cfg.steps, "runs": cfg.runs, "methods": list(methods),
         "options": {m: dict(sorted(cfg.options.get(m, {}).items())) for m in methods},
+        # the resolved configurations (defaults included): a resume after the code's defaults
+        # changed would otherwise mix rows of two configurations under one method name
+        "configs": {m: json.loads(config_json(m, cfg.options.get(m, {}))) for m in methods},
         "slamkit": __version__,
     }  # fmt: skip
 

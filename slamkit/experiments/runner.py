@@ -47,6 +47,7 @@ __all__ = [
     "Backend",
     "RunResult",
     "RunSpec",
+    "config_json",
     "data_seed",
     "derive_seed",
     "execute",
@@ -186,7 +187,8 @@ def import_modules(modules: Iterable[str]) -> None:
             raise SlamkitError(f"--import {name}: cannot import it ({exc})") from None
 
 
-def _config_json(method: str, options: Mapping[str, str]) -> str:
+def config_json(method: str, options: Mapping[str, str]) -> str:
+    """The method's resolved configuration (its defaults with ``options`` applied) as JSON."""
     from slamkit.experiments.methods import get_method, make_config
 
     cfg = make_config(get_method(method), options)
@@ -234,7 +236,7 @@ def execute_run(spec: RunSpec) -> RunResult:
         info = get_method(spec.method)
         row["family"] = info.family
         options = dict(spec.options)
-        row["config"] = _config_json(spec.method, options)
+        row["config"] = config_json(spec.method, options)
         log = load_run_log(spec)
         t0 = time.perf_counter()
         est = run_method(spec.method, log, seed=spec.seed, options=options)
@@ -252,14 +254,49 @@ def execute_run(spec: RunSpec) -> RunResult:
 # backends
 
 
+#: Seconds between a pool worker's checks that the process that started it is still alive.
+PARENT_POLL_S = 0.5
+
+
+def _exit_with_parent(parent: int) -> None:
+    """Pool-worker initialiser: leave as soon as the parent process is gone.
+
+    A parent killed outright (SIGKILL, or SIGTERM with no handler) runs no clean-up, and a worker
+    in the middle of a long run would otherwise go on for minutes as an orphan.
+    """
+    import os
+    import threading
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(PARENT_POLL_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="slamkit-parent-watch", daemon=True).start()
+
+
+def _stop_now(pool: ProcessPoolExecutor) -> None:
+    """Cancel what has not started and end the running workers at once (on an interrupt)."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())  # shutdown forgets them
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        if proc.is_alive():
+            proc.terminate()
+
+
 def _local(specs: Sequence[RunSpec], workers: int, on_result: Callable[[RunResult], None]) -> None:
     if workers <= 1:
         for spec in specs:
             on_result(execute_run(spec))
         return
+    import os
+
     # spawn: a clean interpreter per worker (no forked locks or BLAS threads), as on macOS/Windows
     ctx = multiprocessing.get_context("spawn")
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+    pool = ProcessPoolExecutor(
+        max_workers=workers, mp_context=ctx, initializer=_exit_with_parent,
+        initargs=(os.getpid(),),
+    )  # fmt: skip
     pending: dict[Future[RunResult], RunSpec] = {}
     try:
         for spec in specs:
@@ -277,8 +314,12 @@ def _local(specs: Sequence[RunSpec], workers: int, on_result: Callable[[RunResul
                         "resume"
                     ) from None
                 on_result(result)
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+    except BaseException:
+        # Ctrl-C, SIGTERM (the command turns it into SystemExit) or a failed store: the finished
+        # runs are on disk already, so do not wait minutes for the running ones
+        _stop_now(pool)
+        raise
+    pool.shutdown(wait=True)
 
 
 def _dask(

@@ -103,7 +103,8 @@ class ResultsStore:
         """Create the folder, or check that an existing sweep there is the same sweep.
 
         The dataset, base seed, alignment and steps must match, and a method already in the sweep
-        must have the same options; new methods and more runs extend it.
+        must have the same options and the same resolved configuration (so a change of the
+        method's defaults in the code is caught too); new methods and more runs extend it.
         """
         self.root.mkdir(parents=True, exist_ok=True)
         new = json.loads(json.dumps(dict(manifest)))
@@ -125,8 +126,20 @@ class ResultsStore:
                         f"{self.root}: {method} ran there with options {before}, not {opts}: "
                         "use another --out"
                     )
+            for method, conf in new.get("configs", {}).items():
+                before = old.get("configs", {}).get(method)
+                if before is not None and before != conf:
+                    changed = sorted(k for k in {*before, *conf} if before.get(k) != conf.get(k))
+                    diff = ", ".join(
+                        f"{k}: {before.get(k)!r} there, {conf.get(k)!r} now" for k in changed
+                    )
+                    raise SlamkitError(
+                        f"{self.root}: {method}'s configuration differs from the one its finished "
+                        f"runs used ({diff}; the method's defaults changed?): use another --out"
+                    )
             merged = dict(old)
             merged["options"] = {**old.get("options", {}), **new.get("options", {})}
+            merged["configs"] = {**old.get("configs", {}), **new.get("configs", {})}
             merged["methods"] = list(dict.fromkeys([*old.get("methods", []),
                                                     *new.get("methods", [])]))  # fmt: skip
             merged["runs"] = max(int(old.get("runs", 0)), int(new.get("runs", 0)))
