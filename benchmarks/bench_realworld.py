@@ -15,8 +15,12 @@ detector misses trunks that are in range, so "predicted visible, not seen" is no
 spurious landmark there — 1.41 m RMSE on that prefix without pruning, 3.27 m with it); that
 prefix choice looked at its GPS error, which is stated here as a limitation.
 
-Run: ``/work/venv/bin/python benchmarks/bench_realworld.py [--quick]`` (``--quick``: the first
-300 s of Victoria). Writes ``benchmarks/results/realworld-2026-12-13.md/json``.
+GPS: the loader drops physically impossible fixes (``slamkit.datasets.victoria.gps_jumps``: one
+Victoria fix, t = 1223.284 s, 141 m off; none on the Car Park); ``*_raw`` columns score the same
+estimate against the raw GPS (``gps_outliers="keep"``).
+
+Run: ``/work/venv/bin/python benchmarks/bench_realworld.py [--quick] [--tag TAG]`` (``--quick``:
+the first 300 s of Victoria). Writes ``benchmarks/results/realworld-<date>[-TAG][-quick].md/json``.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ import json
 import os
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -42,7 +47,34 @@ from slamkit.types import Log, Truth
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("SLAMKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
 OUT = ROOT / "benchmarks" / "results"
-DATE = "2026-12-13"
+DATE = _dt.date.today().isoformat()
+
+
+def raw_truth(name: str) -> Truth | None:
+    """The raw GPS of ``name`` (Victoria: ``gps_outliers="keep"``); None where nothing is dropped."""
+    if name != "victoria-park":
+        return None
+    from slamkit.datasets.acfr import VICTORIA_FILES
+    from slamkit.datasets.victoria import load_victoria_preprocessed
+
+    files = [DATA / f for f in VICTORIA_FILES]
+    return load_victoria_preprocessed(*files, gps_outliers="keep").truth
+
+
+RAW: dict[str, Truth | None] = {}
+
+
+def raw_metrics(name: str, est: Any, log: Log) -> dict[str, Any]:
+    """``ate_rmse_raw``/``ate_max_raw``: the estimate against the raw GPS (up to the log's end)."""
+    if name not in RAW:
+        RAW[name] = raw_truth(name)
+    raw = RAW[name]
+    if raw is None:
+        return {}
+    keep = raw.times <= log.times[-1]
+    d = evaluate(est, Truth(raw.times[keep], raw.poses[keep], raw.landmarks)).to_dict()
+    return {"ate_rmse_raw": d["ate_rmse"], "ate_max_raw": d["ate_max"]}
+
 
 COMMON: dict[str, Any] = {
     "association": "nn",
@@ -86,6 +118,7 @@ def row(name: str, method: str, est: Any, log: Log, seconds: float) -> dict[str,
         "map_n": d["map_n"],
         "landmarks": len(est.landmarks),
         "wall_s": seconds,
+        **raw_metrics(name, est, log),
     }
     if log.truth is not None and log.truth.landmarks and est.landmarks:
         out.update(map_error(est, log, d))
@@ -117,27 +150,25 @@ def map_error(est: Any, log: Log, d: dict[str, Any]) -> dict[str, Any]:
     return {"map_mean": float(dd.mean()), "map_n": len(dd), "map_within_5m": int((dd < 5).sum())}
 
 
-def run(name: str, log: Log) -> list[dict[str, Any]]:
-    rows = []
+def run(name: str, log: Log, emit: Callable[[dict[str, Any]], None]) -> None:
+    """Every row of ``name``, each handed to ``emit`` as soon as it is measured."""
     t0 = time.perf_counter()
     dr = dead_reckoning(log)
-    rows.append(row(name, "dead-reckoning", dr, log, time.perf_counter() - t0))
+    emit(row(name, "dead-reckoning", dr, log, time.perf_counter() - t0))
     cfg = Isam2Config(**CONFIGS[name])
     for prune in (cfg.assoc_prune, not cfg.assoc_prune):
         t0 = time.perf_counter()
         est = isam2(log, dataclasses.replace(cfg, assoc_prune=prune))
         label = f"isam2 (nn, prune {'on' if prune else 'off'})"
-        rows.append(row(name, label, est, log, time.perf_counter() - t0))
-        rows[-1]["failure"] = est.params.get("failure")
+        emit({**row(name, label, est, log, time.perf_counter() - t0),
+              "failure": est.params.get("failure")})  # fmt: skip
     scfg = SamConfig(**CONFIGS[name], **SAM_EXTRA)  # type: ignore[arg-type]
     t0 = time.perf_counter()
     try:
         s = sam(log, scfg)
-        rows.append(row(name, "sam (nn ids from the iSAM2 front end)", s, log,
-                        time.perf_counter() - t0))  # fmt: skip
+        emit(row(name, "sam (nn ids from the iSAM2 front end)", s, log, time.perf_counter() - t0))
     except Exception as exc:  # reported, not hidden
-        rows.append({"dataset": name, "method": "sam", "failure": str(exc)})
-    return rows
+        emit({"dataset": name, "method": "sam", "failure": str(exc)})
 
 
 def fmt(v: Any) -> str:
@@ -150,26 +181,42 @@ def fmt(v: Any) -> str:
 
 def main() -> None:
     quick = "--quick" in sys.argv
+    tag = sys.argv[sys.argv.index("--tag") + 1] if "--tag" in sys.argv else ""
     logs = {
-        "victoria-park": ds.load("victoria-park", data_dir=DATA),
         "carpark": ds.load("carpark", data_dir=DATA),
+        "victoria-park": ds.load("victoria-park", data_dir=DATA),
     }
     if quick:
         logs["victoria-park"] = prefix(logs["victoria-park"], 300.0)
     rows: list[dict[str, Any]] = []
+
+    def emit(r: dict[str, Any]) -> None:
+        rows.append(r)
+        write(rows, quick, tag)  # after every row: a partial table survives a kill
+
     for name, log in logs.items():
-        rows += run(name, log)
-    cols = ["dataset", "method", "ate_rmse", "ate_mean", "ate_max", "ate_abs_rmse", "map_mean",
+        run(name, log, emit)
+    print((OUT / f"realworld-{DATE}{suffix(quick, tag)}.md").read_text())
+
+
+def suffix(quick: bool, tag: str) -> str:
+    return (f"-{tag}" if tag else "") + ("-quick" if quick else "")
+
+
+def write(rows: list[dict[str, Any]], quick: bool, tag: str) -> None:
+    cols = ["dataset", "method", "ate_rmse", "ate_mean", "ate_max", "ate_abs_rmse", "ate_rmse_raw",
+            "ate_max_raw", "map_mean",
             "map_n", "map_within_5m", "landmarks", "landmarks_created", "landmarks_pruned", "rows_rejected",
             "num_pose_variables", "wall_s", "failure"]  # fmt: skip
-    cmd = "/work/venv/bin/python benchmarks/bench_realworld.py" + (" --quick" if quick else "")
+    cmd = "/work/venv/bin/python benchmarks/bench_realworld.py " + " ".join(sys.argv[1:])
     lines = [
         f"# Real-world runs with unknown association ({DATE})",
         "",
         f"Command: `{cmd}`; run at {_dt.datetime.now().isoformat(timespec='seconds')} on the "
         "shared 2-core machine (wall times under load from other sessions).",
         "",
-        "ATE after SE(2) alignment onto GPS (`ate_*`), unaligned (`ate_abs_rmse`); map error "
+        "ATE after SE(2) alignment onto GPS without its impossible fixes (`ate_*`), unaligned "
+        "(`ate_abs_rmse`), aligned onto the raw GPS (`*_raw`); map error "
         "against the 15 surveyed beacons (Car Park only; estimated landmarks matched one-to-one to the surveyed ones after the trajectory's alignment, Hungarian on distance). Seed 000 Table 3 (Victoria, 30 "
         "particles): FastSLAM 6.523 m, UFastSLAM 4.418 m, Hf SLAM 2.712 m; no smoother row.",
         "",
@@ -180,13 +227,11 @@ def main() -> None:
     cfgs = {n: {"isam2": c, "sam": {**c, **SAM_EXTRA}} for n, c in CONFIGS.items()}
     lines += ["", "Configs:", "", "```json", json.dumps(cfgs, indent=1), "```", ""]
     lines += [(__doc__ or "").split("Run:")[0].strip(), ""]
-    suffix = "-quick" if quick else ""
     OUT.mkdir(parents=True, exist_ok=True)
-    (OUT / f"realworld-{DATE}{suffix}.md").write_text("\n".join(lines))
-    (OUT / f"realworld-{DATE}{suffix}.json").write_text(
+    (OUT / f"realworld-{DATE}{suffix(quick, tag)}.md").write_text("\n".join(lines))
+    (OUT / f"realworld-{DATE}{suffix(quick, tag)}.json").write_text(
         json.dumps({"command": cmd, "date": DATE, "configs": cfgs, "rows": rows}, indent=1)
     )
-    print("\n".join(lines))
 
 
 if __name__ == "__main__":

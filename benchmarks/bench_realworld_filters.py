@@ -15,11 +15,16 @@ Victoria the association range is 30 m, the value ``bench_realworld.py`` uses fo
 there on the first 300 s, a choice that looked at that prefix's GPS error — a stated limitation
 shared with that benchmark); detections beyond it are rejected. Pruning (Montemerlo's counter,
 visible = predicted within 30 m and the laser's front half-plane) is reported both on and off
-for the EKF. On the Car Park no sensor range is set, so nothing is pruned there.
+for the EKF. On the Car Park no sensor range is set, so nothing is pruned there. The Car Park
+also has UFastSLAM and Hf SLAM (with and without its IFLS noise adaptation; IFLS parameters as
+shipped, trained on sim-floor), ML association, 30 particles, pruning off.
 
-Run: ``/work/venv/bin/python benchmarks/bench_realworld_filters.py [--quick] [--seeds 0 1 2]``
-(``--quick``: the first 300 s of Victoria). Writes
-``benchmarks/results/realworld-filters-<date>[-quick].md/json`` after every row.
+GPS: the Victoria loader drops its one physically impossible fix (``gps_jumps``); ``*_raw``
+columns score the same estimate against the raw GPS.
+
+Run: ``/work/venv/bin/python benchmarks/bench_realworld_filters.py [--quick] [--seeds 0 1 2]
+[--datasets ...] [--tag TAG]`` (``--quick``: the first 300 s of Victoria). Writes
+``benchmarks/results/realworld-filters-<date>[-TAG][-quick].md/json`` after every row.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ from typing import Any
 import numpy as np
 
 import slamkit.datasets as ds
+from slamkit.experiments.methods import get_method, make_config
 from slamkit.filtering.dead_reckoning import dead_reckoning
 from slamkit.filtering.ekf import EKFConfig, run_ekf
 from slamkit.filtering.fastslam import FastSLAMConfig, run_fastslam
@@ -56,21 +62,29 @@ SETTINGS: dict[str, dict[str, dict[str, Any]]] = {
         "ekf-nn": {"association": "nn"},
         "ekf-jcbb": {"association": "jcbb"},
         "fastslam2-ml": {"association": "ml", "particles": 30, "variant": "2.0"},
+        "ufastslam-ml": {"association": "ml", "particles": 30, "assoc_prune": False},
+        "hfslam-ml": {"association": "ml", "particles": 30, "assoc_prune": False},
+        "hfslam-noifls-ml": {"association": "ml", "particles": 30, "assoc_prune": False,
+                             "ifls": False},
     },
 }  # fmt: skip
+STOCHASTIC = ("fastslam", "ufastslam", "hfslam")
 
 
 def run_one(log: Log, method: str, options: dict[str, Any], seed: int) -> Any:
     rng = np.random.default_rng(seed)
     if method.startswith("ekf"):
         return run_ekf(log, rng, EKFConfig(**options))
-    return run_fastslam(log, rng, FastSLAMConfig(**options))
+    if method.startswith("fastslam"):
+        return run_fastslam(log, rng, FastSLAMConfig(**options))
+    info = get_method(method.split("-")[0])
+    return info.run(log, rng, make_config(info, options))
 
 
 def write(rows: list[dict[str, Any]], path: Path, header: dict[str, Any]) -> None:
     path.with_suffix(".json").write_text(json.dumps({**header, "rows": rows}, indent=1) + "\n")
     cols = ["dataset", "method", "seed", "ate_rmse", "ate_mean", "ate_max", "ate_abs_rmse",
-            "map_mean", "map_within_5m", "landmarks", "landmarks_created", "landmarks_pruned",
+            "ate_rmse_raw", "ate_max_raw", "map_mean", "map_within_5m", "landmarks", "landmarks_created", "landmarks_pruned",
             "rows_rejected", "wall_s"]  # fmt: skip
     lines = [f"# {header['title']}", "", f"Command: `{header['command']}`  ", f"Date: {header['date']}",
              "", "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]  # fmt: skip
@@ -90,9 +104,12 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--datasets", nargs="+", default=["victoria-park", "carpark"])
+    ap.add_argument("--methods", nargs="+", default=None, help="subset of SETTINGS' keys")
+    ap.add_argument("--tag", default="")
     args = ap.parse_args()
     date = _dt.date.today().isoformat()
-    path = OUT / f"realworld-filters-{date}{'-quick' if args.quick else ''}"
+    tag = f"-{args.tag}" if args.tag else ""
+    path = OUT / f"realworld-filters-{date}{tag}{'-quick' if args.quick else ''}"
     header = {
         "title": "Filters with unknown data association on real data"
         + (" (quick: Victoria first 300 s)" if args.quick else ""),
@@ -113,7 +130,9 @@ def main() -> None:
                      "seed": ""})  # fmt: skip
         write(rows, path, header)
         for method, options in SETTINGS[name].items():
-            seeds = args.seeds if method.startswith("fastslam") else [0]
+            if args.methods is not None and method not in args.methods:
+                continue
+            seeds = args.seeds if method.startswith(STOCHASTIC) else [0]
             for seed in seeds:
                 t0 = time.perf_counter()
                 est = run_one(log, method, options, seed)

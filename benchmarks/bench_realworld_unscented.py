@@ -14,10 +14,16 @@ Choices fixed before the run (written into the output), nothing fitted to this r
   range, so "predicted visible, not seen" is no evidence of a spurious landmark); that decision
   looked at the GPS error of that prefix, a limitation stated there and here;
 - Hf SLAM's IFLS: the parameters shipped in ``slamkit/filtering/data`` (trained on sim-floor
-  runs, not on Victoria), so no part of Victoria is used for training and the whole run is scored.
+  runs, not on Victoria), so no part of Victoria is used for training and the whole run is scored;
+  ``hfslam-noifls`` is Hf SLAM without that adaptation (R stays the loader's), since the sim-floor
+  IFLS drove R to its floor on Victoria.
+
+GPS: the loader drops the one physically impossible fix (``slamkit.datasets.victoria.gps_jumps``,
+t = 1223.284 s, 141 m off); ``ate_rmse_raw``/``ate_max_raw`` score the same estimate against the
+raw GPS.
 
 Run: ``/work/venv/bin/python benchmarks/bench_realworld_unscented.py [--seconds S] [--seeds 0 1 2]
-[--methods ufastslam hfslam fastslam2] [--tag TAG]``. Writes
+[--methods ufastslam hfslam hfslam-noifls fastslam2] [--tag TAG]``. Writes
 ``benchmarks/results/realworld-unscented-<tag>.md/json`` (tag default: ``full`` or ``<S>s``).
 """
 
@@ -42,12 +48,13 @@ from slamkit.types import Log, Truth
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("SLAMKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
 OUT = ROOT / "benchmarks" / "results"
-PAPER = {"fastslam2": 6.523, "ufastslam": 4.418, "hfslam": 2.712}
+PAPER = {"fastslam2": 6.523, "ufastslam": 4.418, "hfslam": 2.712, "hfslam-noifls": 2.712}
 
 ASSOC: dict[str, Any] = {"association": "ml", "assoc_max_range": 30.0, "assoc_prune": False}
 CONFIGS: dict[str, dict[str, Any]] = {
     "ufastslam": {"particles": 30, **ASSOC},
     "hfslam": {"particles": 30, **ASSOC},
+    "hfslam-noifls": {"particles": 30, **ASSOC, "ifls": False},
     "fastslam2": {"particles": 30, **ASSOC},
 }
 
@@ -70,8 +77,8 @@ def prefix(log: Log, seconds: float | None) -> Log:
     )
 
 
-def run_one(log: Log, method: str, seed: int) -> dict[str, Any]:
-    info = get_method(method)
+def run_one(log: Log, method: str, seed: int, raw: Truth | None) -> dict[str, Any]:
+    info = get_method(method.split("-")[0])
     cfg = make_config(info, CONFIGS[method])
     t0 = time.perf_counter()
     row: dict[str, Any] = {"method": method, "seed": seed}
@@ -85,6 +92,10 @@ def run_one(log: Log, method: str, seed: int) -> dict[str, Any]:
     for k in ("ate_rmse", "ate_mean", "ate_p90", "ate_max", "ate_abs_rmse"):
         v = d.get(k)
         row[k] = None if v is None else float(v)
+    if raw is not None:
+        keep = raw.times <= log.times[-1]
+        r = evaluate(est, Truth(raw.times[keep], raw.poses[keep], raw.landmarks)).to_dict()
+        row.update(ate_rmse_raw=float(r["ate_rmse"]), ate_max_raw=float(r["ate_max"]))
     p = est.params
     row.update(landmarks=len(est.landmarks), landmarks_created=p.get("landmarks_created"),
                rows_rejected=p.get("rows_rejected"), resample_count=p.get("resample_count"),
@@ -104,6 +115,7 @@ def fmt(v: Any) -> str:
 
 def write(rows: list[dict[str, Any]], args: argparse.Namespace, log: Log, tag: str) -> None:
     cols = ["method", "seed", "ate_rmse", "ate_mean", "ate_p90", "ate_max", "ate_abs_rmse",
+            "ate_rmse_raw", "ate_max_raw",
             "landmarks", "landmarks_created", "rows_rejected", "resample_count", "wall_s",
             "failure"]  # fmt: skip
     cmd = "/work/venv/bin/python benchmarks/bench_realworld_unscented.py " + " ".join(sys.argv[1:])
@@ -150,10 +162,14 @@ def main() -> None:
     args = ap.parse_args()
     tag = args.tag or ("full" if args.seconds is None else f"{args.seconds:g}s")
     log = prefix(ds.load("victoria-park", data_dir=DATA), args.seconds)
+    from slamkit.datasets.acfr import VICTORIA_FILES
+    from slamkit.datasets.victoria import load_victoria_preprocessed
+
+    raw = load_victoria_preprocessed(*[DATA / f for f in VICTORIA_FILES], gps_outliers="keep")
     rows: list[dict[str, Any]] = []
     for seed in args.seeds:
         for m in args.methods:
-            rows.append(run_one(log, m, seed))
+            rows.append(run_one(log, m, seed, raw.truth))
             write(rows, args, log, tag)  # after every row: a partial table survives a kill
             print(json.dumps(rows[-1]), flush=True)
 
