@@ -320,3 +320,84 @@ def test_ekf_rejects_unknown_association() -> None:
     bad = Measurements(m.pose_index, np.full(len(m), -1), m.range, m.bearing, m.time)
     with pytest.raises(EstimatorError, match="known data association"):
         run_ekf(log.replace(measurements=bad), np.random.default_rng(0))
+
+
+# ------------------------------------------------------------------ range scale (ranges read long)
+
+
+def test_update_ranges_with_scale_is_the_update_on_the_implied_distance(
+    rng: np.random.Generator,
+) -> None:
+    """``r = a d + b + ε`` with σ² is ``(r − b)/a = d + ε/a`` with σ²/a²: the same normalised
+    weights, and a predictive density larger by the Jacobian ``a`` (log-likelihood + log a)."""
+    a, b, var = 1.07, 0.3, 0.3
+    pts = rng.standard_normal((4, 50, 2)) * 5.0
+    lw = rng.standard_normal((4, 50))
+    s = rng.standard_normal((4, 2))
+    r = np.array([3.0, 5.5, 7.0, 2.0])
+    lw1, ll1 = update_ranges(pts, lw, s, r, var, b, scale=a)
+    lw2, ll2 = update_ranges(pts, lw, s, (r - b) / a, var / a**2)
+    np.testing.assert_allclose(lw1, lw2, atol=1e-10)
+    np.testing.assert_allclose(ll1, ll2 - np.log(a), atol=1e-10)
+
+
+def test_ring_init_with_scale_divides_the_radii() -> None:
+    s = np.array([1.0, -2.0])
+    p1, _ = ring_init(s, 10.0, 0.5, 200, np.random.default_rng(3), bias=0.4, scale=1.07)
+    p0, _ = ring_init(s, 10.0, 0.5, 200, np.random.default_rng(3), bias=0.4)
+    np.testing.assert_allclose(
+        np.linalg.norm(p1 - s, axis=1), np.linalg.norm(p0 - s, axis=1) / 1.07, rtol=1e-12
+    )
+
+
+def _scaled_ranges(log: Log, a: float) -> Log:
+    m = log.measurements
+    return log.replace(
+        measurements=Measurements(m.pose_index, m.landmark_id, a * m.range, m.bearing, m.time)
+    )
+
+
+@pytest.mark.parametrize("seed", [10, 12])
+def test_ekf_range_scale_maps_ranges_that_read_long(seed: int) -> None:
+    """Range-only circle with every range 7 % long (the CMU Plaza sensor's scale, σ 0.107 m):
+    with ``range_scale=1.07`` the trajectory and every beacon stay within 0.5 m (the bounds of
+    the unscaled test above), and the map is better than when the filter ignores the scale
+    (measured on seeds 8-12: max beacon error 0.08-0.19 m with the scale, 0.41-0.95 m without)."""
+    log = _scaled_ranges(small_world(np.random.default_rng(seed), steps=300, range_only=True), 1.07)
+    assert log.truth is not None
+    worst = {}
+    for a in (1.0, 1.07):
+        est = run_ekf(log, np.random.default_rng(1), EKFConfig(range_scale=a, range_sigma=0.107))
+        worst[a] = max(np.linalg.norm(m - log.truth.landmarks[i]) for i, m in est.landmarks.items())
+        if a == 1.07:
+            assert est.params["beacons_not_converged"] == []
+            err = np.linalg.norm(est.poses[:, :2] - log.truth.poses[:, :2], axis=1)
+            assert err.max() < 0.5
+            assert worst[a] < 0.5
+    assert worst[1.07] < worst[1.0]
+
+
+def test_ro_fastslam_range_scale_tracks_ranges_that_read_long() -> None:
+    """The same long ranges through range-only FastSLAM (50 path particles, 100 per beacon):
+    mean pose error below 0.2 m with the scale (measured 0.07-0.14 m on seeds 8-12; without it
+    0.21-0.41 m), and below the run that ignores the scale on the same random numbers."""
+    from slamkit.filtering.ro_fastslam import ROFastSLAMConfig, run_ro_fastslam
+
+    log = _scaled_ranges(small_world(np.random.default_rng(11), steps=300, range_only=True), 1.07)
+    assert log.truth is not None
+    mean_err = {}
+    for a in (1.0, 1.07):
+        cfg = ROFastSLAMConfig(particles=50, beacon_particles=100, range_scale=a, range_sigma=0.107)
+        est = run_ro_fastslam(log, np.random.default_rng(1), cfg)
+        mean_err[a] = float(
+            np.linalg.norm(est.poses[:, :2] - log.truth.poses[:, :2], axis=1).mean()
+        )
+    assert mean_err[1.07] < 0.2
+    assert mean_err[1.07] < mean_err[1.0]
+
+
+def test_range_scale_must_be_positive() -> None:
+    from slamkit.errors import EstimatorError
+
+    with pytest.raises(EstimatorError, match="range_scale"):
+        EKFConfig(range_scale=0.0)

@@ -4,11 +4,14 @@ A beacon filter is a cloud of ``B`` points ``(..., B, 2)`` with log-weights ``(.
 (seed 003 Alg. 1 lines 6-13) keeps one per beacon not yet in its state; range-only FastSLAM
 (seed 003 Alg. 2 lines 12-17) keeps one per beacon per path particle, ``(N, L, B, 2)``.
 
+- **Range model** ``r = a ‖m − s‖ + b + ε``, ``ε ~ N(0, σ²)``: ``b`` a known range bias and ``a``
+  a known range scale (both default to the ideal 0 and 1). The CMU Plaza ranges follow
+  ``a ≈ 1.07, b ≈ 0`` with residual σ ≈ 0.55 m on both runs (measured on the ground truth,
+  ``benchmarks/bench_filters.py``): their "2.8 m bias" is a 7 % scale error.
 - **Ring initialisation** from the first range ``r``: points at angles spread uniformly round the
-  sensor (stratified, so the ring is covered evenly) and radii ``r − b + σ_r ε`` (``b`` a known
-  range bias, default 0).
-- **Update** with a later range: ``log w += log N(r; ‖m − s‖ + b, σ²)``; the filter's predictive
-  likelihood ``p(r | past ranges) = Σ w_i N(r; ‖m_i − s‖ + b, σ²)`` is returned as well, since it
+  sensor (stratified, so the ring is covered evenly) and radii ``(r − b + σ_r ε) / a``.
+- **Update** with a later range: ``log w += log N(r; a ‖m − s‖ + b, σ²)``; the filter's predictive
+  likelihood ``p(r | past ranges) = Σ w_i N(r; a ‖m_i − s‖ + b, σ²)`` is returned as well, since it
   is the importance weight of a FastSLAM path particle (seed 003 Alg. 2 line 17).
 - **Resampling** when ``N_eff < threshold · B``, systematic, followed by a Gaussian kernel jitter
   of bandwidth ``h = jitter · (4 / (B (d + 2)))^{1/(d+4)}`` times the cloud's Cholesky factor (the
@@ -74,9 +77,10 @@ def ring_init(
     rng: np.random.Generator,
     bias: ArrayLike = 0.0,
     bias_sigma: float | None = None,
+    scale: float = 1.0,
 ) -> tuple[FloatArray, FloatArray]:
-    """Points on the ring of radius ``r − bias`` round ``sensor_xy`` ``(..., 2)`` with radial
-    spread ``σ_r``, and equal log-weights ``(..., B)``.
+    """Points on the ring of radius ``(r − bias) / scale`` round ``sensor_xy`` ``(..., 2)`` with
+    radial spread ``σ_r / scale``, and equal log-weights ``(..., B)``.
 
     With ``bias_sigma`` the filter also estimates the beacon's own range bias: each point is
     ``(x, y, b)`` ``(..., B, 3)`` with ``b ~ N(bias, bias_sigma²)`` drawn first and the point put
@@ -92,6 +96,8 @@ def ring_init(
         b = b + bias_sigma * rng.standard_normal((*lead, n_points))
     r_eff = np.broadcast_to(np.asarray(r, dtype=float), lead)[..., None] - b
     radius = np.abs(r_eff + sigma_r * rng.standard_normal((*lead, n_points)))
+    if scale != 1.0:
+        radius = radius / scale
     cols = [s[..., None, 0] + radius * np.cos(angle), s[..., None, 1] + radius * np.sin(angle)]
     if bias_sigma is not None:
         cols.append(b)
@@ -107,18 +113,23 @@ def update_ranges(
     r: ArrayLike,
     var: ArrayLike,
     bias: ArrayLike = 0.0,
+    scale: float = 1.0,
 ) -> tuple[FloatArray, FloatArray]:
     """Weight the clouds by a range; returns ``(normalised log-weights (..., B),
     predictive log-likelihood (...))``.
 
-    ``var`` is the range variance σ² ``(...)`` (it may include the bias's variance). Points with
-    a third column carry their own bias, added to ``bias``.
+    ``var`` is the range variance σ² ``(...)`` (it may include the bias's variance). The
+    predicted range is ``scale · ‖m − s‖ + bias``; points with a third column carry their own
+    bias, added to ``bias``.
     """
     pts = np.asarray(points, dtype=float)
     s = np.asarray(sensor_xy, dtype=float)
     dx = pts[..., 0] - s[..., None, 0]
     dy = pts[..., 1] - s[..., None, 1]
-    pred = np.sqrt(dx * dx + dy * dy) + np.asarray(bias, dtype=float)[..., None]
+    dist = np.sqrt(dx * dx + dy * dy)
+    if scale != 1.0:
+        dist = scale * dist
+    pred = dist + np.asarray(bias, dtype=float)[..., None]
     if pts.shape[-1] == 3:
         pred = pred + pts[..., 2]
     var = np.asarray(var, dtype=float)[..., None]

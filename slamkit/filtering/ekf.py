@@ -101,6 +101,11 @@ class EKFConfig:
         ``"beacon"`` one per beacon (entered with the beacon, see ``beacon_refine``); prior
         ``N(range_bias_mean, range_bias_sigma²)`` (mean 0 unless calibrated on another run). With ``"beacon"`` the initialisation filter, which cannot
         carry the bias, treats it as extra range noise of variance ``range_bias_sigma²``.
+    range_scale : float
+        Range-only data: the known scale ``a`` of the range model ``r = a ‖m − s‖ + b + ε``
+        (1 = ideal). The CMU Plaza ranges read ~7 % long (``a ≈ 1.07``, offset ≈ 0, residual σ
+        ≈ 0.55 m on both runs; the constant "2.8 m bias" is this scale at the typical 30-40 m
+        range), so a scale calibrated on one run serves the other.
     control_noise_unit, control_floor_sigmas : ``"metre"``: ``control_sigmas`` are per metre
         travelled plus the floor in quadrature (:func:`~slamkit.filtering.common.filter_noise`),
         so a standing robot does not diffuse.
@@ -161,6 +166,7 @@ class EKFConfig:
     range_bias: RangeBias = "none"
     range_bias_sigma: float = 3.0
     range_bias_mean: float = 0.0
+    range_scale: float = 1.0
     control_noise_unit: ControlNoiseUnit = "step"
     control_floor_sigmas: tuple[float, ...] | None = None
     gate: float | None = None
@@ -186,6 +192,8 @@ class EKFConfig:
         validate_association_options(
             self, EKF_ASSOCIATIONS, "per-particle 'ml' is for the FastSLAM family"
         )
+        if not self.range_scale > 0:
+            raise EstimatorError(f"EKFConfig: range_scale must be > 0, got {self.range_scale}")
 
 
 # ----------------------------------------------------------------------------- pure core
@@ -389,6 +397,7 @@ class EKFSlam:
     def _update_range(self, lid: int, r: float, var: float) -> None:
         pose = self.x[:3]
         cfg = self.config
+        a = cfg.range_scale  # range model r = a ‖m − s‖ + b + ε
         per_beacon = cfg.range_bias == "beacon"
         b, var_b = self._bias(lid)
         if per_beacon and lid not in self.index:
@@ -403,13 +412,14 @@ class EKFSlam:
             # robot, which the anchored entry below accounts for), not noise between them.
             P_start = self.P[:2, :2] if bf is None else bf.P_start
             drift = max(float(np.linalg.eigvalsh(self.P[:2, :2] - P_start)[-1]), 0.0)
-            var_pf = var + var_b + drift
+            var_pf = var + var_b + a * a * drift  # a position variance is a² of range variance
+            r_geo = (r - b) / a  # the geometric distance the range implies
             if bf is None:  # seed 003 Alg. 1 line 7
                 pts, lw = ring_init(
-                    sensor_xy, r, np.sqrt(var_pf), cfg.beacon_particles, self.rng, bias=b
+                    sensor_xy, r, np.sqrt(var_pf), cfg.beacon_particles, self.rng, bias=b, scale=a
                 )
                 self.beacons[lid] = _BeaconFilter(
-                    pts, lw, 1, 0, [sensor_xy], [r - b], self.P[:2, :2].copy()
+                    pts, lw, 1, 0, [sensor_xy], [r_geo], self.P[:2, :2].copy()
                 )  # fmt: skip
                 return
             ok = bf.updates >= cfg.beacon_min_updates and beacon_converged(
@@ -418,12 +428,13 @@ class EKFSlam:
             bf.passes = bf.passes + 1 if ok else 0
             fit = None
             if bf.passes >= cfg.beacon_confirm and cfg.beacon_refine:
-                # the ranges' own noise, plus the pose uncertainty at entry (as above)
-                var_gn = var + drift
+                # the ranges' own noise, plus the pose uncertainty at entry (as above), in the
+                # units of the stored geometric distances (r − b) / a
+                var_gn = var / (a * a) + drift
                 mean, _ = weighted_mean_cov(bf.points, bf.log_w, axis=0)
                 fit = refine_beacon(
                     np.array(bf.sensors), np.array(bf.ranges), var_gn, mean,
-                    cfg.range_bias_sigma if per_beacon else None,
+                    cfg.range_bias_sigma / a if per_beacon else None,
                 )  # fmt: skip
                 if fit.gap < cfg.beacon_mirror_gap:  # the mirror image is not excluded yet
                     bf.passes = 0
@@ -438,9 +449,12 @@ class EKFSlam:
                     if fit is None:  # no bias estimate from the cloud: the prior
                         mean = np.append(mean, 0.0)
                         cov = np.pad(cov, (0, 1))
-                        cov[2, 2] = cfg.range_bias_sigma**2
-                    mean = mean.copy()
-                    mean[2] += b  # the fit's bias is relative to b (ranges stored r − b)
+                        cov[2, 2] = (cfg.range_bias_sigma / a) ** 2
+                    # the fit's bias is in geometric units relative to b (ranges (r − b) / a)
+                    T = np.diag([1.0, 1.0, a])
+                    mean = T @ mean
+                    mean[2] += b
+                    cov = T @ cov @ T
                     self.bias_index[lid] = len(self.x) + 2
                     Gx = np.zeros((3, 3))
                     Gx[0, 0] = Gx[1, 1] = 1.0
@@ -450,22 +464,22 @@ class EKFSlam:
                 del self.beacons[lid]
                 b, var_b = self._bias(lid)
             else:  # line 12
-                lw, _ = update_ranges(bf.points, bf.log_w, sensor_xy, r, var_pf, b)
+                lw, _ = update_ranges(bf.points, bf.log_w, sensor_xy, r, var_pf, b, scale=a)
                 pts, lw = resample_regularized(
                     bf.points, lw, cfg.beacon_resample_threshold, cfg.beacon_jitter, self.rng,
                     cfg.beacon_min_jitter,
                 )  # fmt: skip
                 self.beacons[lid] = _BeaconFilter(
                     pts, lw, bf.updates + 1, bf.passes, [*bf.sensors, sensor_xy],
-                    [*bf.ranges, r - b], bf.P_start,
+                    [*bf.ranges, r_geo], bf.P_start,
                 )  # fmt: skip
                 return
         c = self.index[lid]
         m = self.x[c : c + 2]
-        z_hat = float(self.range_sensor.h(pose, m)[0]) + b
+        z_hat = a * float(self.range_sensor.h(pose, m)[0]) + b
         Hx, Hm = self.range_sensor.jacobians(pose, m)
         cols = [0, 1, 2, c, c + 1]
-        Hc = np.concatenate([Hx, Hm], 1)
+        Hc = a * np.concatenate([Hx, Hm], 1)
         bcol = self.bias_index.get(lid, self.bias_col)
         if bcol is not None:
             cols.append(bcol)

@@ -98,6 +98,9 @@ class ROFastSLAMConfig:
         ``"particle"``: one bias per path particle (prior ``N(0, range_bias_sigma²)``, jittered
         by ``range_bias_walk`` per update); ``"beacon"``: every beacon point carries its own
         bias, ``(x, y, b)`` (points ``(N, L, B, 3)``), with the same prior.
+    range_scale : float
+        Known scale ``a`` of the range model ``r = a ‖m − s‖ + β + ε`` (1 = ideal; the CMU
+        Plaza ranges read ~7 % long, see :class:`~slamkit.filtering.ekf.EKFConfig`).
     beacon_init : {"shared", "ring"}
         ``"ring"``: seed 003 Alg. 2 line 13 as written, a ring per beacon per path particle from
         the first range. ``"shared"`` (default): one 2D filter per beacon on the weighted-mean
@@ -126,6 +129,7 @@ class ROFastSLAMConfig:
     range_bias_sigma: float = 3.0
     range_bias_mean: float = 0.0
     range_bias_walk: float = 0.01
+    range_scale: float = 1.0
     beacon_init: BeaconInit = "shared"
     beacon_init_particles: int = 500
     beacon_alpha: float = 0.05
@@ -185,12 +189,13 @@ def ro_fastslam_observe(
         bias_sigma = config.range_bias_sigma if per_beacon else None
         b0 = config.range_bias_mean if per_beacon else bp.bias[~seen]
         new_pts, new_lw = ring_init(s[~seen], r, np.sqrt(var), plw.shape[-1], rng,
-                                    bias=b0, bias_sigma=bias_sigma)  # fmt: skip
+                                    bias=b0, bias_sigma=bias_sigma, scale=config.range_scale)  # fmt: skip
         points[~seen, col] = new_pts
         plw[~seen, col] = new_lw
     if seen.any():  # lines 15, 17: update the beacon filters and weight the path particles
         lw_new, pred_ll = update_ranges(bp.points[seen, col], bp.point_log_w[seen, col], s[seen],
-                                        r, np.full(int(seen.sum()), var), bp.bias[seen])  # fmt: skip
+                                        r, np.full(int(seen.sum()), var), bp.bias[seen],
+                                        scale=config.range_scale)  # fmt: skip
         pts_new, lw_new = resample_regularized(
             bp.points[seen, col], lw_new, config.beacon_resample_threshold, config.beacon_jitter,
             rng,
@@ -249,24 +254,28 @@ def shared_beacon_observe(
     # is noise between its ranges (the EKF's rule, slamkit.filtering.ekf)
     P_start = cov[:2, :2] if state is None else state.P_start
     drift = max(float(np.linalg.eigvalsh(cov[:2, :2] - P_start)[-1]), 0.0)
-    var_pf = var + var_b + drift
+    a = cfg.range_scale
+    var_pf = var + var_b + a * a * drift  # a position variance is a² of range variance
+    r_geo = (r - b) / a  # the geometric distance the range implies
     if state is None:
-        pts, lw = ring_init(s, r, np.sqrt(var_pf), cfg.beacon_init_particles, rng, bias=b)
-        return bp, SharedBeacon(pts, lw, 1, 0, [s], [r - b], cov[:2, :2].copy())
+        pts, lw = ring_init(s, r, np.sqrt(var_pf), cfg.beacon_init_particles, rng, bias=b,
+                            scale=a)  # fmt: skip
+        return bp, SharedBeacon(pts, lw, 1, 0, [s], [r_geo], cov[:2, :2].copy())
     ok = state.updates >= cfg.beacon_min_updates and beacon_converged(
         state.points, state.log_w, cfg.beacon_alpha, cfg.beacon_separation
     )
     passes = state.passes + 1 if ok else 0
     if passes >= cfg.beacon_confirm:
         m0, _ = weighted_mean_cov(state.points, state.log_w, axis=0)
-        fit = refine_beacon(np.array(state.sensors), np.array(state.ranges), var + drift, m0,
-                            cfg.range_bias_sigma if per_beacon else None)  # fmt: skip
+        fit = refine_beacon(np.array(state.sensors), np.array(state.ranges),
+                            var / (a * a) + drift, m0,
+                            cfg.range_bias_sigma / a if per_beacon else None)  # fmt: skip
         if fit.gap >= cfg.beacon_mirror_gap:  # enter: per-particle clouds from the fit
             N, _, B, D = bp.points.shape
             L = np.linalg.cholesky(symmetrize(fit.cov) + 1e-12 * np.eye(D))
             pts = fit.state + rng.standard_normal((N, B, D)) @ L.T
-            if per_beacon:  # the fit's bias is relative to the prior mean (ranges stored r − b)
-                pts[..., 2] += b
+            if per_beacon:  # the fit's bias: geometric units, relative to b (ranges (r − b) / a)
+                pts[..., 2] = b + a * pts[..., 2]
             pts[..., :2] += (bp.poses[:, :2] - mean[:2])[:, None]
             points, plw, seen = bp.points.copy(), bp.point_log_w.copy(), bp.seen.copy()
             points[:, col] = pts
@@ -274,11 +283,11 @@ def shared_beacon_observe(
             seen[:, col] = True
             return replace(bp, points=points, point_log_w=plw, seen=seen), None
         passes = 0
-    lw, _ = update_ranges(state.points, state.log_w, s, r, var_pf, b)
+    lw, _ = update_ranges(state.points, state.log_w, s, r, var_pf, b, scale=a)
     pts, lw = resample_regularized(state.points, lw, cfg.beacon_resample_threshold,
                                    cfg.beacon_jitter, rng, cfg.beacon_min_jitter)  # fmt: skip
     return bp, SharedBeacon(pts, lw, state.updates + 1, passes, [*state.sensors, s],
-                            [*state.ranges, r - b], state.P_start)  # fmt: skip
+                            [*state.ranges, r_geo], state.P_start)  # fmt: skip
 
 
 def beacon_estimates(bp: BeaconParticles) -> tuple[FloatArray, FloatArray, np.ndarray]:
@@ -310,6 +319,8 @@ def run_ro_fastslam(
         raise EstimatorError("ro-fastslam needs known beacon ids (landmark id -1 found)")
     if config.particles < 1 or config.beacon_particles < 2:
         raise EstimatorError("ro-fastslam needs particles ≥ 1 and beacon_particles ≥ 2")
+    if not config.range_scale > 0:
+        raise EstimatorError(f"ro-fastslam: range_scale must be > 0, got {config.range_scale}")
     Q, R = filter_noise(log, config.control_sigmas, config.range_sigma, None,
                         config.control_noise_unit, config.control_floor_sigmas)  # fmt: skip
     model: MotionModel = motion_model(log.motion)
