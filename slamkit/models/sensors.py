@@ -51,9 +51,32 @@ class SensorModel(ABC):
     def jacobians(self, pose: ArrayLike, landmark: ArrayLike) -> tuple[FloatArray, FloatArray]:
         """``(H_x (..., dim, 3), H_m (..., dim, 2))``: derivatives of :meth:`h`."""
 
+    def h_and_jacobians(
+        self, pose: ArrayLike, landmark: ArrayLike
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(ẑ, H_x, H_m)``: :meth:`h` and :meth:`jacobians` in one call (the subclasses share
+        the sensor pose and the offset to the landmark between the three)."""
+        return (self.h(pose, landmark), *self.jacobians(pose, landmark))
+
     def residual(self, z: ArrayLike, z_hat: ArrayLike) -> FloatArray:
         """Innovation ``z − ẑ`` (angles wrapped)."""
         return np.asarray(z, dtype=float) - np.asarray(z_hat, dtype=float)
+
+    def _terms(
+        self, pose: ArrayLike, landmark: ArrayLike
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Componentwise ``(Δx, Δy, θ_s, lever_x, lever_y)``: the landmark's offset from the
+        sensor, the sensor heading and the offset's lever arm ∂(s_x, s_y)/∂θ, each with the
+        pose's or the broadcast leading shape (no stacked temporaries)."""
+        pose = np.asarray(pose, dtype=float)
+        lm = np.asarray(landmark, dtype=float)
+        th = pose[..., 2]
+        c, s = np.cos(th), np.sin(th)
+        ox, oy, ot = self.offset
+        lx, ly = -s * ox - c * oy, c * ox - s * oy  # ∂(s_x, s_y)/∂θ
+        dx = lm[..., 0] - (pose[..., 0] + ly)  # s_x = x + c ox − s oy = x + lever_y
+        dy = lm[..., 1] - (pose[..., 1] - lx)  # s_y = y + s ox + c oy = y − lever_x
+        return dx, dy, th + ot, lx, ly
 
 
 class RangeSensor(SensorModel):
@@ -74,6 +97,17 @@ class RangeSensor(SensorModel):
         lever = self._dsensor_dpose(np.broadcast_to(pose, (*d.shape[:-1], 3)))
         Hx = np.concatenate([-u, -(u * lever).sum(-1, keepdims=True)], -1)[..., None, :]
         return Hx, Hm
+
+    def h_and_jacobians(
+        self, pose: ArrayLike, landmark: ArrayLike
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        dx, dy, _, lx, ly = self._terms(pose, landmark)
+        r = np.sqrt(dx * dx + dy * dy)
+        ux, uy = dx / r, dy / r
+        Hx = np.empty((*r.shape, 1, 3))
+        Hx[..., 0, 0], Hx[..., 0, 1], Hx[..., 0, 2] = -ux, -uy, -(ux * lx + uy * ly)
+        Hm = np.stack([ux, uy], -1)[..., None, :]
+        return r[..., None], Hx, Hm
 
     def inverse(self, pose: ArrayLike, r: ArrayLike, angle: ArrayLike) -> FloatArray:
         """Points at range ``r`` and world-frame direction ``angle`` from the sensor: the ring a
@@ -111,6 +145,24 @@ class BearingRangeSensor(SensorModel):
         Hx[..., :, 2] = -(Hm @ lever[..., None])[..., 0]
         Hx[..., 1, 2] -= 1.0
         return Hx, Hm
+
+    def h_and_jacobians(
+        self, pose: ArrayLike, landmark: ArrayLike
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        dx, dy, th_s, lx, ly = self._terms(pose, landmark)
+        q = dx * dx + dy * dy
+        r = np.sqrt(q)
+        lead = r.shape
+        z_hat = np.empty((*lead, 2))
+        z_hat[..., 0] = r
+        z_hat[..., 1] = wrap(np.arctan2(dy, dx) - th_s)
+        a, b, c, d = dx / r, dy / r, -dy / q, dx / q  # H_m = [[a, b], [c, d]]
+        Hm = np.empty((*lead, 2, 2))
+        Hm[..., 0, 0], Hm[..., 0, 1], Hm[..., 1, 0], Hm[..., 1, 1] = a, b, c, d
+        Hx = np.empty((*lead, 2, 3))
+        Hx[..., 0, 0], Hx[..., 0, 1], Hx[..., 0, 2] = -a, -b, -(a * lx + b * ly)
+        Hx[..., 1, 0], Hx[..., 1, 1], Hx[..., 1, 2] = -c, -d, -(c * lx + d * ly) - 1.0
+        return z_hat, Hx, Hm
 
     def residual(self, z: ArrayLike, z_hat: ArrayLike) -> FloatArray:
         d = np.asarray(z, dtype=float) - np.asarray(z_hat, dtype=float)
