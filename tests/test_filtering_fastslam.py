@@ -25,7 +25,7 @@ from slamkit.filtering.ro_fastslam import (
     run_ro_fastslam,
 )
 from slamkit.geometry import wrap
-from slamkit.models import BearingRangeSensor, RangeSensor, UnicycleModel
+from slamkit.models import BearingRangeSensor, OdometryModel, RangeSensor, UnicycleModel
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_filtering_ekf import small_world
@@ -66,7 +66,13 @@ def _reference_step(ps, model, sensor, u, Q, dt, cols, z, R, variant, draws):  #
             mux = xh + K @ nu
             IKH = np.eye(3) - K @ H
             Sx = IKH @ Px @ IKH.T + K @ Qz @ K.T
-            x = mux + psd_sqrt(Sx) @ draws.proposal[i]
+            # the draw: x = μ + A L ε with A = G chol(Q), L Lᵀ = M⁻¹, M = I + Aᵀ Hᵀ Q_z⁻¹ H A
+            # (A M⁻¹ Aᵀ = Sx by the matrix inversion lemma, checked here too)
+            Ag = G @ A
+            Mx = np.eye(Ag.shape[1]) + Ag.T @ H.T @ np.linalg.solve(Qz, H @ Ag)
+            root = Ag @ np.linalg.cholesky(np.linalg.inv(Mx))
+            np.testing.assert_allclose(root @ root.T, Sx, atol=1e-12)
+            x = mux + root @ draws.proposal[i][: Ag.shape[1]]
             x[2] = wrap(x[2])
             _, logdet = np.linalg.slogdet(S)
             log_w[i] += -0.5 * (nu @ np.linalg.solve(S, nu) + logdet + len(nu) * np.log(2 * np.pi))
@@ -94,29 +100,33 @@ def _reference_step(ps, model, sensor, u, Q, dt, cols, z, R, variant, draws):  #
     return ParticleSet(poses, mu, Sig, seen, log_w)
 
 
+@pytest.mark.parametrize("motion", ["unicycle", "odometry"])
 @pytest.mark.parametrize("variant", ["1.0", "2.0"])
-def test_vectorised_step_equals_reference_loop(variant: str) -> None:
+def test_vectorised_step_equals_reference_loop(variant: str, motion: str) -> None:
     """Six steps of 40 particles observing 3-4 landmarks (one mapped twice in a step, one new),
-    fed the same random draws: the vectorised step matches the loop to rounding."""
+    fed the same random draws: the vectorised step matches the loop to rounding. The unicycle
+    (2 controls) takes the explicit 2×2 proposal on steps with distinct landmarks, odometry (3
+    controls) the matrix form."""
     rng = np.random.default_rng(11)
-    model = UnicycleModel()
+    model = UnicycleModel() if motion == "unicycle" else OdometryModel()
+    c = model.control_dim
     sensor = BearingRangeSensor(offset=(0.2, 0.05, 0.1))
     N, L = 40, 5
     ps = ParticleSet.initial([0.0, 0.0, 0.1], N, L)
     ps = ParticleSet(ps.poses + 0.05 * rng.standard_normal((N, 3)), ps.mu, ps.Sigma, ps.seen,
                      np.log(rng.random(N)))  # fmt: skip
     lm = np.array([[3.0, 1.0], [1.0, 4.0], [-2.0, 2.0], [4.0, -1.0], [0.0, 6.0]])
-    Q = np.diag([0.1, 0.05]) ** 2
+    Q = np.diag([0.1, 0.05] if c == 2 else [0.01, 0.005, 0.005]) ** 2
     ref = ps
     for k in range(6):
-        u = np.array([1.0, 0.2])
+        u = np.array([1.0, 0.2] if c == 2 else [0.1, 0.0, 0.02])
         cols = np.array([0, 1, 2] if k < 2 else [0, 1, 1, 3], dtype=np.int64)
         if k == 4:
             cols = np.array([4, 0, 3], dtype=np.int64)
         truth = np.array([0.1 * (k + 1), 0.0, 0.1])
         z = sensor.h(truth, lm[cols]) + rng.standard_normal((len(cols), 2)) * [0.1, 0.02]
         R = np.tile(np.diag([0.1, 0.02]) ** 2, (len(cols), 1, 1))
-        draws = StepDraws.draw(rng, N, 2)
+        draws = StepDraws.draw(rng, N, c)
         ps = fastslam_step(ps, model, sensor, u, Q, 0.1, cols, z, R, variant, draws)  # type: ignore[arg-type]
         ref = _reference_step(ref, model, sensor, u, Q, 0.1, cols, z, R, variant, draws)
         np.testing.assert_allclose(ps.poses, ref.poses, atol=1e-9)
@@ -188,3 +198,21 @@ def test_ro_fastslam_tracks_a_small_world() -> None:
         assert err.mean() < 0.5
         for i, m in est.landmarks.items():
             assert np.linalg.norm(m - log.truth.landmarks[i]) < 1.0
+
+
+@pytest.mark.parametrize("sensor_type", [BearingRangeSensor, RangeSensor])
+def test_fused_prediction_equals_h_and_jacobians(
+    sensor_type: type, rng: np.random.Generator
+) -> None:
+    """``h_and_jacobians`` (one shared offset computation, used by FastSLAM) returns what
+    ``h`` and ``jacobians`` return, with an offset sensor, broadcast over particles × landmarks
+    and for a single pose."""
+    sensor = sensor_type(offset=(0.3, -0.2, 0.4))
+    pose = rng.normal(size=(6, 1, 3))
+    lm = rng.normal(size=(6, 4, 2)) * 5.0
+    for p, m in ((pose, lm), (pose[0, 0], lm[0, 0])):
+        fused = sensor.h_and_jacobians(p, m)
+        separate = (sensor.h(p, m), *sensor.jacobians(p, m))
+        for a, b in zip(fused, separate, strict=True):
+            assert a.shape == b.shape
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14)

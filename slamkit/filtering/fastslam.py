@@ -16,6 +16,10 @@ landmarks observed at that step; there is no Python loop over particles.
   ``Σ = (I − K H_x) P_x (…)ᵀ + K Q_z Kᵀ``; draw ``x ~ N(μ, Σ)``; weight by the linearised
   marginal ``w ∝ N(ν; 0, S)`` (eq. 16), then update the landmark EKFs at the drawn pose. A
   particle with no mapped landmark observed in the step is drawn from the motion model as in 1.0.
+  Computed in information form (:func:`_proposal`): with ``P_x = A Aᵀ``, ``Σ = A M⁻¹ Aᵀ`` and
+  the draw is ``μ + A L ε``, ``L Lᵀ = M⁻¹``; for bearing-range data and two controls, in
+  explicit 2×2 algebra over ``(N, J)`` component arrays (stacked ``np.matmul`` of 2×2 matrices
+  costs more than the arithmetic).
 - New landmarks: bearing-range ones from the inverse model, ``Σ = G_z R G_zᵀ``; no weight change.
 - Resampling when ``N_eff < resample_threshold · N`` with the configured scheme.
 
@@ -74,6 +78,7 @@ from slamkit.filtering.beacon_pf import (
     update_ranges,
 )
 from slamkit.filtering.common import (
+    LOG_2PI,
     gaussian_logpdf,
     inv2,
     noise_overrides,
@@ -292,6 +297,54 @@ def _init_landmarks(
     return ParticleSet(ps.poses, mu, Sigma, seen, ps.log_w)
 
 
+def _sandwich2(
+    Hm: FloatArray, Sig: FloatArray, R: FloatArray
+) -> tuple[tuple[FloatArray, ...], tuple[FloatArray, FloatArray, FloatArray]]:
+    """``P = Σ H_mᵀ`` (components ``p00, p01, p10, p11``) and ``S = H_m Σ H_mᵀ + R`` (``S00,
+    S01, S11``) of stacks of 2×2 matrices in explicit algebra: stacked ``np.matmul`` on
+    ``(N, J, 2, 2)`` costs ten to forty elementwise operations of the same arrays."""
+    h00, h01, h10, h11 = Hm[..., 0, 0], Hm[..., 0, 1], Hm[..., 1, 0], Hm[..., 1, 1]
+    s00, s01, s11 = Sig[..., 0, 0], Sig[..., 0, 1], Sig[..., 1, 1]
+    p00, p01 = s00 * h00 + s01 * h01, s00 * h10 + s01 * h11
+    p10, p11 = s01 * h00 + s11 * h01, s01 * h10 + s11 * h11
+    S00 = h00 * p00 + h01 * p10 + R[..., 0, 0]
+    S01 = h00 * p01 + h01 * p11 + R[..., 0, 1]
+    S11 = h10 * p01 + h11 * p11 + R[..., 1, 1]
+    return (p00, p01, p10, p11), (S00, S01, S11)
+
+
+def _logpdf2(
+    n0: FloatArray, n1: FloatArray, S00: FloatArray, S01: FloatArray, S11: FloatArray,
+    det: FloatArray,
+) -> FloatArray:  # fmt: skip
+    """``log N(ν; 0, S)`` of 2-vectors from components (``det = det S``)."""
+    q = (S11 * n0 * n0 - 2.0 * S01 * n0 * n1 + S00 * n1 * n1) / det
+    return -0.5 * (q + np.log(det)) - LOG_2PI
+
+
+def _ekf_update2(
+    mu: FloatArray, Sig: FloatArray, Hm: FloatArray, nu: FloatArray, R: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Landmark EKF update for 2-D measurements in explicit 2×2 algebra: ``S = H_m Σ H_mᵀ + R``,
+    ``K = Σ H_mᵀ S⁻¹``, ``μ⁺ = μ + K ν``, ``Σ⁺ = Σ − K (Σ H_mᵀ)ᵀ`` (seed 003 Alg. 1 lines
+    15-19; Montemerlo 2002 eq. 7-9). Returns ``(μ⁺, Σ⁺, log N(ν; 0, S))``; Σ⁺ is exactly
+    symmetric (one off-diagonal component)."""
+    (p00, p01, p10, p11), (S00, S01, S11) = _sandwich2(Hm, Sig, R)
+    det = S00 * S11 - S01 * S01
+    i00, i01, i11 = S11 / det, -S01 / det, S00 / det
+    K00, K01 = p00 * i00 + p01 * i01, p00 * i01 + p01 * i11
+    K10, K11 = p10 * i00 + p11 * i01, p10 * i01 + p11 * i11
+    n0, n1 = nu[..., 0], nu[..., 1]
+    mu_new = np.empty_like(mu)
+    mu_new[..., 0] = mu[..., 0] + K00 * n0 + K01 * n1
+    mu_new[..., 1] = mu[..., 1] + K10 * n0 + K11 * n1
+    Sig_new = np.empty_like(Sig)
+    Sig_new[..., 0, 0] = Sig[..., 0, 0] - (K00 * p00 + K01 * p01)
+    Sig_new[..., 0, 1] = Sig_new[..., 1, 0] = Sig[..., 0, 1] - (K00 * p10 + K01 * p11)
+    Sig_new[..., 1, 1] = Sig[..., 1, 1] - (K10 * p10 + K11 * p11)
+    return mu_new, Sig_new, _logpdf2(n0, n1, S00, S01, S11, det)
+
+
 def _update_landmarks(
     ps: ParticleSet,
     cols: np.ndarray,
@@ -305,20 +358,24 @@ def _update_landmarks(
     pose = ps.poses[:, None, :]
     mu = ps.mu[:, cols]  # (N, J, 2)
     Sig = ps.Sigma[:, cols]
-    z_hat = sensor.h(pose, mu)  # (N, J, m)
-    _, Hm = sensor.jacobians(pose, mu)  # (N, J, m, 2)
+    z_hat, _, Hm = sensor.h_and_jacobians(pose, mu)  # (N, J, m), (N, J, m, 2)
     nu = sensor.residual(z[None], z_hat)
-    HmT = np.swapaxes(Hm, -1, -2)
-    PHt = Sig @ HmT
-    S = symmetrize(Hm @ PHt + R[None])
-    K = _gain(PHt, S)  # (N, J, 2, m)
-    # Σ − K S Kᵀ = Σ − K (Σ Hᵀ)ᵀ for the optimal gain (one product instead of the Joseph form's
-    # four; the 2×2 landmark covariances stay well conditioned, R > 0)
-    Sig_new = symmetrize(Sig - K @ np.swapaxes(PHt, -1, -2))
-    mu_new = mu + (K @ nu[..., None])[..., 0]
+    if sensor.dim == 2:  # bearing-range: explicit 2×2 algebra
+        mu_new, Sig_new, ll = _ekf_update2(mu, Sig, Hm, nu, R)
+    else:
+        HmT = np.swapaxes(Hm, -1, -2)
+        PHt = Sig @ HmT
+        S = symmetrize(Hm @ PHt + R[None])
+        K = _gain(PHt, S)  # (N, J, 2, m)
+        # Σ − K S Kᵀ = Σ − K (Σ Hᵀ)ᵀ for the optimal gain (one product instead of the Joseph
+        # form's four; the 2×2 landmark covariances stay well conditioned, R > 0)
+        Sig_new = symmetrize(Sig - K @ np.swapaxes(PHt, -1, -2))
+        mu_new = mu + (K @ nu[..., None])[..., 0]
+        ll = gaussian_logpdf(nu, S)
     seen = ps.seen[:, cols]  # (N, J): only update landmarks this particle has
     mu_all, Sig_all = ps.mu.copy(), ps.Sigma.copy()
-    if seen.all():  # the usual case: every particle has every observed landmark
+    all_seen = bool(seen.all())
+    if all_seen:  # the usual case: every particle has every observed landmark
         mu_all[:, cols] = mu_new
         Sig_all[:, cols] = Sig_new
     else:
@@ -326,8 +383,17 @@ def _update_landmarks(
         Sig_all[:, cols] = np.where(seen[..., None, None], Sig_new, Sig)
     log_w = ps.log_w
     if weight:
-        log_w = log_w + np.where(seen, gaussian_logpdf(nu, S), 0.0).sum(-1)
+        log_w = log_w + (ll if all_seen else np.where(seen, ll, 0.0)).sum(-1)
     return ParticleSet(ps.poses, mu_all, Sig_all, ps.seen, log_w)
+
+
+def _proposal_draw(A: FloatArray, Minv: FloatArray, normal: FloatArray) -> FloatArray:
+    """``A L ε`` with ``L Lᵀ = M⁻¹`` (Cholesky; ``M ⪰ I``): a draw from ``N(0, A M⁻¹ Aᵀ)``, the
+    proposal covariance, from the first ``c`` of the step's proposal normals (no
+    eigen-decomposition of the singular 3×3 covariance when ``c < 3``)."""
+    c = A.shape[-1]
+    Lc = np.linalg.cholesky(symmetrize(Minv))
+    return (A @ (Lc @ normal[:, :c, None]))[..., 0]
 
 
 def _proposal(
@@ -344,32 +410,38 @@ def _proposal(
 ) -> tuple[FloatArray, FloatArray, np.ndarray]:
     """FastSLAM 2.0 proposal (Montemerlo 2003 eqs. 11-13, 16) over the stacked observations of
     ``cols`` that each particle has mapped. Returns ``(drawn poses, log-weight increments,
-    particles with at least one mapped observation)``."""
+    particles with at least one mapped observation)``.
+
+    With ``P_x = A Aᵀ``, ``A = G chol(Q)`` ``(N, 3, c)``, the proposal covariance is
+    ``Σ = P_x − K S Kᵀ = A M⁻¹ Aᵀ``, ``M = I + Bᵀ Q_z⁻¹ B``, ``B = H_x A`` (matrix inversion
+    lemma), and the pose is drawn as ``x = μ + A L ε``, ``L Lᵀ = M⁻¹``, ``ε`` the first ``c``
+    proposal normals of the step.
+    """
     N = len(ps.poses)
     J = len(cols)
     m = sensor.dim
     x_hat = model.predict(ps.poses, u, dt)  # (N, 3)
     _, G = model.jacobians(ps.poses, u, dt)
-    Px = symmetrize(G @ Q @ np.swapaxes(G, -1, -2))  # (N, 3, 3)
+    A = G @ _control_sqrt(Q)  # (N, 3, c)
+    c = A.shape[-1]
     pose = x_hat[:, None, :]
     mu = ps.mu[:, cols]
     Sig = ps.Sigma[:, cols]
-    z_hat = sensor.h(pose, mu)  # (N, J, m)
-    Hx, Hm = sensor.jacobians(pose, mu)  # (N, J, m, 3), (N, J, m, 2)
+    z_hat, Hx, Hm = sensor.h_and_jacobians(pose, mu)  # (N, J, m), (N, J, m, 3), (N, J, m, 2)
     seen = ps.seen[:, cols]  # (N, J)
     any_seen = seen.any(1)
-    if len(np.unique(cols)) == J:
-        # Distinct landmarks: Q_z = blockdiag(D_j), D_j = H_m,j Σ_j H_m,jᵀ + R_j. With
-        # P_x = A Aᵀ, A = G chol(Q) (N, 3, c), the matrix inversion lemma turns the stacked
-        # update into sums over the rows of c×c terms (one expression for all rows, no loop):
-        # M = I + Σ_j B_jᵀ D_j⁻¹ B_j, B_j = H_x,j A, b = Σ_j B_jᵀ D_j⁻¹ ν_j;
-        # μ = x̂ + A M⁻¹ b, Σ = A M⁻¹ Aᵀ (= P_x − K S Kᵀ), and (determinant lemma)
+    all_seen = bool(seen.all())
+    if len(set(cols.tolist())) == J:
+        # Distinct landmarks: Q_z = blockdiag(D_j), D_j = H_m,j Σ_j H_m,jᵀ + R_j, and the
+        # stacked update becomes sums over the rows of c×c terms (one expression for all rows,
+        # no loop): M = I + Σ_j B_jᵀ D_j⁻¹ B_j, b = Σ_j B_jᵀ D_j⁻¹ ν_j; μ = x̂ + A M⁻¹ b,
+        # Σ = A M⁻¹ Aᵀ, and (determinant lemma)
         # log N(ν; 0, S) = Σ_j log N(ν_j; 0, D_j) + ½ bᵀ M⁻¹ b − ½ log det M.
         # M ⪰ I, so M⁻¹ is well conditioned even where P_x is singular (c < 3).
         nu0 = sensor.residual(z[None], z_hat)  # (N, J, m)
+        if m == 2 and c == 2:
+            return _proposal_2x2(x_hat, A, Hx, Hm, Sig, nu0, R, seen, all_seen, normal)
         Qzj = symmetrize(Hm @ Sig @ np.swapaxes(Hm, -1, -2) + R[None])  # (N, J, m, m)
-        A = G @ _control_sqrt(Q)  # (N, 3, c)
-        c = A.shape[-1]
         Dinv = 1.0 / Qzj if m == 1 else inv2(Qzj)
         B = np.where(seen[..., None, None], Hx, 0.0) @ A[:, None]  # (N, J, m, c)
         W = Dinv @ B  # D_j⁻¹ B_j
@@ -381,13 +453,11 @@ def _proposal(
         else:
             Minv = np.linalg.inv(Mx)
             logdet_M = np.linalg.slogdet(Mx)[1]
-        AMinv = A @ Minv  # (N, 3, c)
-        Sx = AMinv @ np.swapaxes(A, -1, -2)
-        mux = x_hat + (AMinv @ b)[..., 0]
+        mux = x_hat + (A @ Minv @ b)[..., 0]
         quad = (np.swapaxes(b, -1, -2) @ Minv @ b)[:, 0, 0]
         ll = np.where(seen, gaussian_logpdf(nu0, Qzj), 0.0).sum(1)
         dlogw = np.where(any_seen, ll + 0.5 * quad - 0.5 * logdet_M, 0.0)
-        drawn = mux + (psd_sqrt(Sx) @ normal[..., None])[..., 0]  # psd_sqrt symmetrises
+        drawn = mux + _proposal_draw(A, Minv, normal)
         drawn[:, 2] = wrap(drawn[:, 2])
         return drawn, dlogw, np.asarray(any_seen)
     nu = np.where(seen[..., None], sensor.residual(z[None], z_hat), 0.0).reshape(N, J * m)
@@ -405,17 +475,70 @@ def _proposal(
     Qz = Qz + Rb[None]
     Qz = np.where(unseen_rows[:, :, None] | unseen_rows[:, None, :], 0.0, Qz)
     Qz = Qz + np.eye(J * m)[None] * unseen_rows[:, :, None]
+    Px = symmetrize(A @ np.swapaxes(A, -1, -2))  # (N, 3, 3) = G Q Gᵀ
     PHt = Px @ np.swapaxes(Hx, -1, -2)  # (N, 3, J m)
     S = symmetrize(Hx @ PHt + Qz)
     K = np.swapaxes(np.linalg.solve(S, np.swapaxes(PHt, -1, -2)), -1, -2)  # (N, 3, J m)
-    IKH = np.eye(3) - K @ Hx
-    Sx = symmetrize(IKH @ Px @ np.swapaxes(IKH, -1, -2) + K @ Qz @ np.swapaxes(K, -1, -2))
     mux = x_hat + (K @ nu[..., None])[..., 0]
-    drawn = mux + (psd_sqrt(Sx) @ normal[..., None])[..., 0]
+    B = Hx @ A  # (N, J m, c)
+    Mx = np.eye(c) + np.swapaxes(B, -1, -2) @ np.linalg.solve(Qz, B)
+    drawn = mux + _proposal_draw(A, np.asarray(np.linalg.inv(Mx), float), normal)
     drawn[:, 2] = wrap(drawn[:, 2])
     # log N(ν; 0, S) over the mapped rows only: the unmapped ones are N(0; 0, 1) factors.
     dlogw = gaussian_logpdf(nu, S) + 0.5 * unseen_rows.sum(1) * np.log(2 * np.pi)
     return drawn, np.where(any_seen, dlogw, 0.0), np.asarray(any_seen)
+
+
+def _proposal_2x2(
+    x_hat: FloatArray,
+    A: FloatArray,
+    Hx: FloatArray,
+    Hm: FloatArray,
+    Sig: FloatArray,
+    nu: FloatArray,
+    R: FloatArray,
+    seen: np.ndarray,
+    all_seen: bool,
+    normal: FloatArray,
+) -> tuple[FloatArray, FloatArray, np.ndarray]:
+    """:func:`_proposal` for distinct landmarks, 2-D measurements and 2 controls (bearing-range
+    data with a unicycle or Ackermann model) in explicit 2×2 algebra: the same ``M``, ``b``,
+    mean, draw and weight as the matrix form, elementwise over ``(N, J)`` components, so that
+    a step costs a few dozen array operations and no stacked ``np.matmul``."""
+    _, (D00, D01, D11) = _sandwich2(Hm, Sig, R)  # D_j = H_m Σ H_mᵀ + R_j
+    det = D00 * D11 - D01 * D01
+    i00, i01, i11 = D11 / det, -D01 / det, D00 / det  # D_j⁻¹
+    a = [[A[:, r, k, None] for k in range(2)] for r in range(3)]  # (N, 1) components of A
+    hx = [[Hx[..., i, r] for r in range(3)] for i in range(2)]
+    if not all_seen:  # rows of unmapped landmarks contribute nothing
+        hx = [[np.where(seen, h, 0.0) for h in row] for row in hx]
+    # B_j = H_x,j A, W_j = D_j⁻¹ B_j
+    B = [[hx[i][0] * a[0][k] + hx[i][1] * a[1][k] + hx[i][2] * a[2][k] for k in range(2)]
+         for i in range(2)]  # fmt: skip
+    W = [[i00 * B[0][k] + i01 * B[1][k] for k in range(2)],
+         [i01 * B[0][k] + i11 * B[1][k] for k in range(2)]]  # fmt: skip
+    n0, n1 = nu[..., 0], nu[..., 1]
+    M00 = 1.0 + (B[0][0] * W[0][0] + B[1][0] * W[1][0]).sum(1)  # M = I + Σ_j B_jᵀ D_j⁻¹ B_j
+    M01 = (B[0][0] * W[0][1] + B[1][0] * W[1][1]).sum(1)
+    M11 = 1.0 + (B[0][1] * W[0][1] + B[1][1] * W[1][1]).sum(1)
+    b0 = (W[0][0] * n0 + W[1][0] * n1).sum(1)  # b = Σ_j B_jᵀ D_j⁻¹ ν_j
+    b1 = (W[0][1] * n0 + W[1][1] * n1).sum(1)
+    detM = M00 * M11 - M01 * M01
+    m00, m01, m11 = M11 / detM, -M01 / detM, M00 / detM  # M⁻¹
+    g0, g1 = m00 * b0 + m01 * b1, m01 * b0 + m11 * b1  # M⁻¹ b
+    ll = _logpdf2(n0, n1, D00, D01, D11, det)
+    ll = (ll if all_seen else np.where(seen, ll, 0.0)).sum(1)
+    any_seen = seen.any(1)
+    dlogw = np.where(any_seen, ll + 0.5 * (b0 * g0 + b1 * g1) - 0.5 * np.log(detM), 0.0)
+    # x = x̂ + A (M⁻¹ b + L ε), L Lᵀ = M⁻¹ (2×2 Cholesky)
+    L00 = np.sqrt(m00)
+    L10 = m01 / L00
+    L11 = np.sqrt(m11 - L10 * L10)
+    e0 = g0 + L00 * normal[:, 0]
+    e1 = g1 + L10 * normal[:, 0] + L11 * normal[:, 1]
+    drawn = x_hat + A[..., 0] * e0[:, None] + A[..., 1] * e1[:, None]
+    drawn[:, 2] = wrap(drawn[:, 2])
+    return drawn, dlogw, np.asarray(any_seen)
 
 
 def fastslam_observe(
@@ -450,12 +573,16 @@ def fastslam_step(
     draws: StepDraws,
 ) -> ParticleSet:
     """One predict-and-update step of FastSLAM 1.0 or 2.0 (no resampling)."""
-    sampled = fastslam_predict(ps.poses, model, u, Q, dt, draws.motion)
     if variant == "1.0" or len(cols) == 0:
+        sampled = fastslam_predict(ps.poses, model, u, Q, dt, draws.motion)
         ps = replace(ps, poses=sampled)
         return fastslam_observe(ps, cols, z, R, sensor, weight=True)
     drawn, dlogw, any_seen = _proposal(ps, model, u, Q, dt, cols, z, R, sensor, draws.proposal)
-    poses = np.where(any_seen[:, None], drawn, sampled)
+    if any_seen.all():  # every particle drew from the proposal (the motion draws go unused)
+        poses = drawn
+    else:
+        sampled = fastslam_predict(ps.poses, model, u, Q, dt, draws.motion)
+        poses = np.where(any_seen[:, None], drawn, sampled)
     ps = replace(ps, poses=poses, log_w=ps.log_w + dlogw)
     return fastslam_observe(ps, cols, z, R, sensor, weight=False)
 
