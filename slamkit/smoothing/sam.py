@@ -40,6 +40,7 @@ from slamkit.smoothing.graph import (
     read_landmarks,
     read_poses,
 )
+from slamkit.smoothing.init import gauss_newton_range, grid_vote
 from slamkit.types import Estimate, Log
 
 __all__ = [
@@ -48,6 +49,7 @@ __all__ = [
     "SamConfig",
     "incremental_initial",
     "marginal_covariances",
+    "revote_beacons",
     "sam",
     "solve_batch",
 ]
@@ -71,6 +73,13 @@ class SamConfig(GraphOptions):
         ``incremental`` (:func:`incremental_initial`: growing prefixes of the graph, every
         ``initial_chunk`` kept poses, each solved by the same optimiser and extended by the
         odometry). The final solve is always one batch solve of the whole graph.
+    revote_rounds, revote_min_gain
+        Escape from a wrong basin of a range-only beacon (:func:`revote_beacons`): after a
+        solve, every beacon's grid vote is repeated on the *solved* sensor positions; where it
+        lowers that beacon's range cost by more than ``revote_min_gain`` (in units of
+        ``Σ r²/σ²``), the beacon is moved there and the graph solved again, at most
+        ``revote_rounds`` times (0: off, the seed's single solve). A re-solve is kept only if
+        it lowers the total error.
     """
 
     optimizer: Literal["lm", "gn"] = "lm"
@@ -80,6 +89,8 @@ class SamConfig(GraphOptions):
     covariance_stride: int = 1
     initial: Initial = "dead_reckoning"
     initial_chunk: int = 200
+    revote_rounds: int = 0
+    revote_min_gain: float = 10.0
 
 
 _SYMBOL = re.compile(r"\(Symbol: ([a-zA-Z]\d+)\)")
@@ -251,6 +262,54 @@ def incremental_initial(
     return graph, values, solves
 
 
+def _range_rows(problem: GraphProblem, values: gtsam.Values) -> dict[int, tuple[Any, Any, float]]:
+    """Per range-only beacon: solved sensor positions, corrected ranges (``z/s − b``), σ."""
+    log, options = problem.log, problem.options
+    meas = log.measurements
+    poses = read_poses(values, problem.kept)
+    pos_of = np.full(log.num_poses, -1, dtype=np.int64)
+    pos_of[problem.kept] = np.arange(len(problem.kept))
+    ro = np.flatnonzero(problem.range_only)
+    sensor = compose(poses[pos_of[problem.row_pose[ro]]], log.sensor_offset)[:, :2]
+    lids = meas.landmark_id[problem.rows[ro]]
+    z = meas.range[problem.rows[ro]] / options.range_scale
+    sigma = np.sqrt(problem.R[ro, 0, 0]) / options.range_scale
+    out: dict[int, tuple[Any, Any, float]] = {}
+    for lid in np.unique(lids):
+        sel = lids == lid
+        bk = problem.bias_key(int(lid))
+        b = float(values.atDouble(bk)) if bk is not None and values.exists(bk) else 0.0
+        out[int(lid)] = (sensor[sel], z[sel] - b, float(np.median(sigma[sel])))
+    return out
+
+
+def revote_beacons(
+    problem: GraphProblem, values: gtsam.Values, min_gain: float
+) -> dict[int, FloatArray]:
+    """Range-only beacons whose grid vote on the solved poses beats their solved position.
+
+    A range-only beacon initialised from drifted dead reckoning can settle in the mirror image of
+    its true position (observed from near-collinear positions the two are local minima of eq. 19).
+    With the other beacons' help the solved poses are better than dead reckoning, so the grid vote
+    of :func:`~slamkit.smoothing.init.grid_vote` (refined by Gauss-Newton) is repeated on them,
+    the poses held fixed. Returns ``{id: new position}`` for the beacons whose range cost
+    ``Σ (‖m − s_i‖ − z_i)²/σ²`` drops by more than ``min_gain`` there.
+    """
+    out: dict[int, FloatArray] = {}
+    for lid, (s, z, sigma) in _range_rows(problem, values).items():
+        if not values.exists(L(lid)):
+            continue
+        cur = np.asarray(values.atPoint2(L(lid)), dtype=float)
+        new = gauss_newton_range(grid_vote(s, z), s, z)
+
+        def cost(m: FloatArray, s: Any = s, z: Any = z, sigma: float = sigma) -> float:
+            return float((((np.linalg.norm(m - s, axis=1) - z) / sigma) ** 2).sum())
+
+        if cost(cur) - cost(new) > min_gain:
+            out[lid] = new
+    return out
+
+
 def sam(log: Log, config: SamConfig | None = None) -> Estimate:
     """Batch SAM on ``log`` (seed 003 Alg. 3).
 
@@ -279,6 +338,20 @@ def sam(log: Log, config: SamConfig | None = None) -> Estimate:
         graph, initial = build_graph(problem)
     t_build = time.perf_counter() - t0
     result, iterations = solve_batch(graph, initial, config, f"{log.name}: sam")
+    moved: list[dict[str, Any]] = []
+    for r in range(max(int(config.revote_rounds), 0)):
+        new = revote_beacons(problem, result, config.revote_min_gain)
+        if not new:
+            break
+        start = gtsam.Values(result)
+        for lid, m in new.items():
+            start.update(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
+        cand, it = solve_batch(graph, start, config, f"{log.name}: sam re-vote {r + 1}")
+        gain = total_error(graph, result) - total_error(graph, cand)
+        moved.append({"round": r + 1, "beacons": sorted(new), "error_gain": gain})
+        if gain <= 0:
+            break
+        result, iterations = cand, iterations + it
     t_solve = time.perf_counter() - t0 - t_build
     poses = fill_skipped(problem, read_poses(result, problem.kept))
     pose_cov, lm_cov = marginal_covariances(
@@ -289,6 +362,7 @@ def sam(log: Log, config: SamConfig | None = None) -> Estimate:
     extra = {
         "iterations": iterations,
         "initial_prefix_solves": solves,
+        "revotes": moved,
         "initial_error": total_error(graph, initial),
         "final_error": total_error(graph, result),
         "range_bias_estimate": read_biases(result, problem.bias_keys),
