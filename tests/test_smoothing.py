@@ -16,9 +16,11 @@ from slamkit.smoothing.graph import (
     bearing_range_offset_factor,
     build_graph,
     build_problem,
+    fit_range_model,
 )
 from slamkit.smoothing.init import grid_vote, init_range_landmark, multilaterate
 from slamkit.smoothing.odometry import compose_covariance, odometry_factors
+from slamkit.smoothing.sam import solve_batch
 from slamkit.types import Log, Measurements, MotionSpec, Truth
 
 BEACONS = {0: (-5.0, -5.0), 1: (25.0, -4.0), 2: (24.0, 22.0), 3: (-4.0, 23.0), 4: (10.0, 9.0)}
@@ -393,3 +395,66 @@ def test_control_noise_per_metre_is_proportional_to_distance() -> None:
     np.testing.assert_allclose(np.diag(p.odometry.cov[3]), want, rtol=1e-6)
     with pytest.raises(EstimatorError, match="control_sigmas"):
         build_problem(log, GraphOptions(control_noise_unit="metre"))
+
+
+# ------------------------------------------------------------------------------ range scale model
+
+
+def _scaled_ranges(log: Log, scale: float) -> Log:
+    m = log.measurements
+    meas = Measurements(m.pose_index, m.landmark_id, m.range * scale, m.bearing, m.time)
+    return log.replace(measurements=meas)
+
+
+def test_fit_range_model_recovers_a_noise_free_scale() -> None:
+    """Closed form: noise-free ranges times 1.07 (the robot and its truth coincide, sensor at the
+    body origin) give scale 1.07, offset 0 and zero residual, for both fits."""
+    log = simulate(np.random.default_rng(21), steps=80, range_sigma=0.0)
+    fit = fit_range_model(_scaled_ranges(log, 1.07))
+    assert fit.scale == pytest.approx(1.07, abs=1e-9)
+    assert fit.scale_only == pytest.approx(1.07, abs=1e-9)
+    assert abs(fit.offset) < 1e-8
+    assert fit.sigma < 1e-8 and fit.n == len(log.measurements)
+
+
+def test_range_scale_equals_the_unscaled_problem() -> None:
+    """Equivalence: ranges multiplied by s, solved with ``range_scale=s`` and σ·s, give the same
+    estimate as the original ranges with σ (the factor divides z and σ by s exactly)."""
+    log = simulate(np.random.default_rng(22), steps=120)
+    s = 1.07
+    a = sam(log, SamConfig(covariances="none", range_sigma=0.3))
+    b = sam(_scaled_ranges(log, s), SamConfig(covariances="none", range_sigma=0.3 * s,
+                                              range_scale=s))  # fmt: skip
+    np.testing.assert_allclose(a.poses, b.poses, atol=1e-7)
+    for lid, m in a.landmarks.items():
+        np.testing.assert_allclose(m, b.landmarks[lid], atol=1e-7)
+    with pytest.raises(EstimatorError, match="range_scale"):
+        SamConfig(range_scale=0.0)
+
+
+def test_revote_takes_a_beacon_out_of_its_mirror_basin() -> None:
+    """sim-beacons seed 1000: from dead reckoning, the grid vote puts beacon 11 ~10 m off and LM
+    stays there (total error ~2.1x the minimum reached from the truth). Re-voting on the solved
+    poses must reach the truth-start minimum to 1 % and move beacon 11 within 1 m (its error from
+    the truth start is ~0.3 m); without it the error stays > 1.5x (deterministic, one seed)."""
+    import slamkit.datasets as ds
+    from slamkit.datasets.worlds import DEFAULT_BEACONS, beacon_field
+
+    world = beacon_field(DEFAULT_BEACONS)
+    log = ds.simulate(world, np.random.default_rng(1000), seed=1000)
+    cfg = SamConfig(covariances="none")
+    problem = build_problem(log, cfg)
+    graph, _ = build_graph(problem)
+    start = gtsam.Values()
+    for k in problem.kept:
+        start.insert(X(int(k)), gtsam.Pose2(*map(float, log.truth.poses[k])))
+    for lid in problem.landmark_ids:
+        start.insert(L(lid), gtsam.Point2(*map(float, log.truth.landmarks[lid])))
+    best, _ = solve_batch(graph, start, cfg, "truth start")
+    floor = graph.error(best)
+    plain = sam(log, cfg)
+    revoted = sam(log, SamConfig(covariances="none", revote_rounds=3))
+    assert plain.params["final_error"] > 1.5 * floor
+    assert revoted.params["final_error"] <= 1.01 * floor
+    assert np.linalg.norm(revoted.landmarks[11] - log.truth.landmarks[11]) < 1.0
+    assert revoted.params["revotes"][0]["beacons"][0] == 11
