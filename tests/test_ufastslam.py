@@ -51,7 +51,7 @@ def reference_step(x, P, mu, Sig, seen, logw, model, sensor, u, Qr, dt, cols, z,
         c = Qr.shape[0]
         A = np.zeros((3 + c, 3 + c))
         if P[p].any():
-            A[:3, :3] = matrix_sqrt(P[p], "clip")
+            A[:3, :3] = matrix_sqrt(P[p], us.method)
         A[3:, 3:] = Qr
         pts = _ut_points(np.concatenate([x[p], np.zeros(c)]), A, wa.gamma)
         Xp = [model.predict(s[:3], u + s[3:], dt) for s in pts]
@@ -72,8 +72,8 @@ def reference_step(x, P, mu, Sig, seen, logw, model, sensor, u, Qr, dt, cols, z,
             if not seen[p, col]:
                 continue
             A5 = np.zeros((5, 5))
-            A5[:3, :3] = matrix_sqrt(P[p], "clip")
-            A5[3:, 3:] = matrix_sqrt(Sig[p, col], "clip")
+            A5[:3, :3] = matrix_sqrt(P[p], us.method)
+            A5[3:, 3:] = matrix_sqrt(Sig[p, col], us.method)
             pts = _ut_points(np.concatenate([x[p], mu[p, col]]), A5, wj.gamma)
             Z = [sensor.h(s[:3], s[3:]) for s in pts]
             zh = _zmean(Z, wj.wm)
@@ -92,14 +92,14 @@ def reference_step(x, P, mu, Sig, seen, logw, model, sensor, u, Qr, dt, cols, z,
             x[p, 2] = wrap(x[p, 2])
             P[p] = P[p] - K @ Pvv @ K.T
             P[p] = 0.5 * (P[p] + P[p].T)
-        x[p] = x[p] + matrix_sqrt(P[p], "clip") @ normal[p]
+        x[p] = x[p] + matrix_sqrt(P[p], us.method) @ normal[p]
         x[p, 2] = wrap(x[p, 2])
         P[p] = 0.0
         # landmarks
         wl = us.lm
         for j, col in enumerate(cols):
             if seen[p, col]:
-                pts = _ut_points(mu[p, col], matrix_sqrt(Sig[p, col], "clip"), wl.gamma)
+                pts = _ut_points(mu[p, col], matrix_sqrt(Sig[p, col], us.method), wl.gamma)
                 Z = [sensor.h(x[p], s) for s in pts]
                 zh = _zmean(Z, wl.wm)
                 S = (
@@ -115,7 +115,7 @@ def reference_step(x, P, mu, Sig, seen, logw, model, sensor, u, Qr, dt, cols, z,
                 mu[p, col] = mu[p, col] + K @ _res(z[j], zh)
                 Sig[p, col] = Sig[p, col] - K @ S @ K.T
             else:
-                pts = _ut_points(z[j], matrix_sqrt(R[j], "clip"), wl.gamma)
+                pts = _ut_points(z[j], matrix_sqrt(R[j], us.method), wl.gamma)
                 M = [sensor.inverse(x[p], s) for s in pts]
                 m = sum(w * s for w, s in zip(wl.wm, M, strict=True))
                 mu[p, col] = m
@@ -124,11 +124,12 @@ def reference_step(x, P, mu, Sig, seen, logw, model, sensor, u, Qr, dt, cols, z,
     return x, P, mu, Sig, seen, logw
 
 
-def test_vectorised_step_equals_loop_reference(rng: np.random.Generator) -> None:
+@pytest.mark.parametrize("method", ["clip", "cholesky-psd"])
+def test_vectorised_step_equals_loop_reference(rng: np.random.Generator, method: str) -> None:
     N, L = 6, 4
     model = AckermannModel(1.0)
     sensor = BearingRangeSensor((0.2, 0.1, 0.05))
-    us = UnscentedSet.create(2, 1.0, 2.0, 0.0, "clip")
+    us = UnscentedSet.create(2, 1.0, 2.0, 0.0, method)  # type: ignore[arg-type]
     x = np.column_stack([rng.normal(0, 0.1, (N, 2)), rng.normal(0.3, 0.05, N)])
     B = rng.normal(0, 0.05, (N, 3, 3))
     P = B @ np.swapaxes(B, -1, -2)
@@ -153,6 +154,37 @@ def test_vectorised_step_equals_loop_reference(rng: np.random.Generator) -> None
     )
     for a, b in zip([out.x, out.P, out.mu, out.Sigma, out.seen, out.log_w], ref, strict=True):
         np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-10)
+
+
+@pytest.mark.parametrize("method", ["clip", "cholesky-psd"])
+@pytest.mark.parametrize("offset", [(0.0, 0.0, 0.0), (0.2, 0.1, 0.05)])
+def test_bearing_range_update_equals_the_general_code(
+    rng: np.random.Generator, method: str, offset: tuple[float, float, float]
+) -> None:
+    """The explicit-algebra bearing-range pose update (reordered sigma points, the IUKF iterate
+    carried as ``x_i = x + A y_i``) = the general stacked-sigma-point code with its
+    pseudo-inverse, UKF and 3 IUKF iterations, pose-only and joint sigma points, on a singular
+    (rank-2) pose covariance and headings near ±π."""
+    from slamkit.filtering.ufastslam import _pose_update_general
+
+    N = 7
+    sensor = BearingRangeSensor(offset)
+    us = UnscentedSet.create(2, 1.0, 2.0, 0.0, method)  # type: ignore[arg-type]
+    x = np.column_stack([rng.normal(0, 0.1, (N, 2)), rng.normal(3.1, 0.05, N)])
+    B = rng.normal(0, 0.05, (N, 3, 2))
+    P = B @ np.swapaxes(B, -1, -2)
+    mu = rng.uniform(2, 8, (N, 2))
+    C = rng.normal(0, 0.2, (N, 2, 2))
+    root = matrix_sqrt(C @ np.swapaxes(C, -1, -2) + 0.01 * np.eye(2), us.method)
+    z, R = np.array([5.0, 2.0]), np.diag([0.01, 0.0003])
+    for it in (1, 3):
+        for lm_root in (None, root):
+            fast = pose_update(x, P, mu, R, z, sensor, us, it, lm_root)
+            ref = _pose_update_general(x, P, mu, R, z, sensor, us, it, lm_root)
+            np.testing.assert_allclose(fast[0], ref[0], rtol=1e-10, atol=1e-12)
+            np.testing.assert_allclose(fast[1], ref[1], rtol=1e-9, atol=1e-14)
+            np.testing.assert_allclose(fast[2], ref[2], rtol=1e-10)
+            assert not np.allclose(fast[0], x)  # the update moved the poses
 
 
 class LinearSensor(SensorModel):

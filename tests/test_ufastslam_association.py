@@ -143,8 +143,8 @@ def test_known_association_equals_the_pure_core_run_by_hand() -> None:
     est = run_ufastslam(log, np.random.default_rng(7), cfg)
     rng = np.random.default_rng(7)
     model, sensor = UnicycleModel(), BearingRangeSensor()
-    us = UnscentedSet.create(2, 1.0, 2.0, 0.0, "clip")
-    Qr = matrix_sqrt(log.control_cov, "clip")
+    us = UnscentedSet.create(2, 1.0, 2.0, 0.0, cfg.sqrt_method)
+    Qr = matrix_sqrt(log.control_cov, cfg.sqrt_method)
     R = np.tile(log.meas_cov, (5, 1, 1))
     st = UParticles.initial(log.initial_pose, 8, 5, log.initial_cov)
     m = log.measurements

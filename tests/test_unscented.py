@@ -96,3 +96,20 @@ def test_matrix_sqrt_cholesky_and_failure(rng: np.random.Generator) -> None:
     np.testing.assert_allclose(
         (A @ np.swapaxes(A, -1, -2))[1], np.diag([1.0, 0.0, 2.0]), atol=1e-12
     )
+
+
+def test_semidefinite_cholesky(rng: np.random.Generator) -> None:
+    """``cholesky-psd``: the Cholesky factor of positive definite matrices; a lower-triangular
+    root of rank-deficient ones (where ``np.linalg.cholesky`` fails) and of zero."""
+    B = rng.normal(size=(20, 5, 5))
+    P = B @ np.swapaxes(B, -1, -2) + 0.1 * np.eye(5)
+    np.testing.assert_allclose(matrix_sqrt(P, "cholesky-psd"), np.linalg.cholesky(P), atol=1e-12)
+    for n, r in ((3, 2), (3, 1), (5, 3), (2, 1)):
+        B = rng.normal(size=(20, n, r))
+        P = B @ np.swapaxes(B, -1, -2)
+        A = matrix_sqrt(P, "cholesky-psd")
+        np.testing.assert_allclose(A @ np.swapaxes(A, -1, -2), P, atol=1e-10)
+        np.testing.assert_array_equal(np.triu(A, 1), 0.0)
+        with pytest.raises(np.linalg.LinAlgError):
+            np.linalg.cholesky(P)
+    assert not matrix_sqrt(np.zeros((4, 3, 3)), "cholesky-psd").any()

@@ -24,6 +24,7 @@ processes", Phys. Rev. E 49, 1994.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -57,6 +58,7 @@ class CuckooResult:
     iterations: int
 
 
+@functools.lru_cache(maxsize=8)
 def mantegna_sigma(beta: float) -> float:
     """``σ_u`` of Mantegna's method (seed 000 eq. 12)."""
     if not 0.0 < beta <= 2.0:

@@ -30,6 +30,7 @@ file shipped in ``slamkit/filtering/data``, written by ``benchmarks/bench_unscen
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -47,6 +48,7 @@ from slamkit.filtering.ufastslam import (
     UParticles,
     _inv_small,
     _logpdf,
+    _wrap_residual,
     make_runner,
     observe_landmarks,
     predict,
@@ -55,7 +57,8 @@ from slamkit.filtering.ufastslam import (
     run_filter,
     sample_poses,
 )
-from slamkit.geometry import FloatArray
+from slamkit.geometry import FloatArray, compose
+from slamkit.models import BearingRangeSensor
 from slamkit.types import Estimate, Log
 
 __all__ = [
@@ -189,11 +192,27 @@ class HfSLAMRunner(UFastSLAMRunner):
         mu = st.mu[:, cols]  # (N, J, 2)
         Rinv = _inv_small(R)  # (J, m, m)
         sensor = self.sensor
+        log_f: Callable[[FloatArray], FloatArray]
+        if isinstance(sensor, BearingRangeSensor):  # the same in explicit algebra (2 × 2 R⁻¹)
+            mx, my, w = mu[..., 0], mu[..., 1], seen.astype(float)
+            i00, i01, i11 = Rinv[:, 0, 0], Rinv[:, 0, 1] + Rinv[:, 1, 0], Rinv[:, 1, 1]
+            zr, zb = z[:, 0], z[:, 1]
+            offset = sensor.offset if sensor.offset.any() else None
 
-        def log_f(poses: FloatArray) -> FloatArray:
-            nu = sensor.residual(z[None], sensor.h(poses[:, None, :], mu))  # (N, J, m)
-            q = np.einsum("nji,jik,njk->nj", nu, Rinv, nu)
-            return -0.5 * np.where(seen, q, 0.0).sum(-1)
+            def log_f(poses: FloatArray) -> FloatArray:
+                sp = poses if offset is None else compose(poses, offset)
+                dx, dy = mx - sp[:, None, 0], my - sp[:, None, 1]
+                nr = zr - np.hypot(dx, dy)
+                nb = _wrap_residual(zb - np.arctan2(dy, dx) + sp[:, None, 2])
+                q = nr * nr * i00 + nr * nb * i01 + nb * nb * i11
+                return -0.5 * (q * w).sum(-1)
+
+        else:
+
+            def log_f(poses: FloatArray) -> FloatArray:
+                nu = sensor.residual(z[None], sensor.h(poses[:, None, :], mu))  # (N, J, m)
+                q = np.einsum("nji,jik,njk->nj", nu, Rinv, nu)
+                return -0.5 * np.where(seen, q, 0.0).sum(-1)
 
         thr = None if cfg.cso_threshold is None else -0.5 * cfg.cso_threshold
         cc = CuckooConfig(cfg.cso_iterations, cfg.cso_pa, cfg.cso_c1, cfg.cso_levy_beta, thr)

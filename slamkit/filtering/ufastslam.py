@@ -85,11 +85,12 @@ from slamkit.filtering.resampling import (
 from slamkit.filtering.unscented import (
     SigmaWeights,
     SqrtMethod,
+    cholesky_psd,
     matrix_sqrt,
     sigma_weights,
     unscented_mean,
 )
-from slamkit.geometry import FloatArray, circular_mean, wrap
+from slamkit.geometry import FloatArray, circular_mean, compose, wrap
 from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor, motion_model
 from slamkit.models.sensors import SensorModel
 from slamkit.types import Estimate, Log
@@ -178,7 +179,7 @@ class UFastSLAMConfig:
     alpha: float = 1.0
     beta: float = 2.0
     kappa: float = 0.0
-    sqrt_method: SqrtMethod = "clip"
+    sqrt_method: SqrtMethod = "cholesky-psd"
     proposal_noise: ProposalNoise = "landmark"
     proposal_mode: ProposalMode = "sequential"
     resampling: ResamplingScheme = "systematic"
@@ -398,7 +399,32 @@ def pose_update(
     eq. 23); without it, over the pose alone with the landmark at its mean (``"R"``).
 
     Returns ``(x⁺, P⁺, log N(ν_0; 0, P_vv,0))``, the last being the weight factor (eq. 37).
+    A bearing-range sensor goes through :func:`_pose_update_br` (the same update in explicit
+    algebra); any other sensor through the general code below.
     """
+    if isinstance(sensor, BearingRangeSensor):
+        A = _root(P, us.method, "UFastSLAM proposal: pose covariance")
+        if lm_root is None:
+            return _pose_update_br(x, P, A, mu, None, R, z, sensor, us.pose, iterations)
+        lc = us.joint.gamma * np.swapaxes(lm_root, -1, -2)
+        dl = np.concatenate([lc, -lc], 1)
+        return _pose_update_br(x, P, A, mu, dl, R, z, sensor, us.joint, iterations)
+    return _pose_update_general(x, P, mu, R, z, sensor, us, iterations, lm_root)
+
+
+def _pose_update_general(
+    x: FloatArray,
+    P: FloatArray,
+    mu: FloatArray,
+    R: FloatArray,
+    z: FloatArray,
+    sensor: SensorModel,
+    us: UnscentedSet,
+    iterations: int = 1,
+    lm_root: FloatArray | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`pose_update` for any sensor model, on stacked sigma points (and the reference the
+    bearing-range path is tested against)."""
     N = len(x)
     Pinv = None
     if us.method == "clip":  # one eigen-decomposition gives the root and the pseudo-inverse
@@ -411,8 +437,8 @@ def pose_update(
             Pinv = (vecs * inv[..., None, :]) @ np.swapaxes(vecs, -1, -2)
     else:
         A = matrix_sqrt(P, us.method, "UFastSLAM proposal: pose covariance")
-        if iterations > 1:
-            Pinv = np.linalg.inv(P)
+        if iterations > 1:  # P may be singular with "cholesky-psd"
+            Pinv = np.linalg.inv(P) if us.method == "cholesky" else np.linalg.pinv(P)
     if lm_root is None:
         w = us.pose
         cols = w.gamma * np.swapaxes(A, -1, -2)  # (N, 3, 3)
@@ -440,6 +466,107 @@ def pose_update(
             logw = _logpdf(nu, Pvv, Pvv_inv)
         xi = _iukf_pose_mean(x, xi, K, nu, Pxz, Pinv, first=it == 0)
     return (*_pose_posterior(xi, P, K, Pvv), logw)
+
+
+#: joint sigma points [centre, pose ± (6), landmark ± (4)]: the heading of each (the landmark
+#: points sit at the centre pose)
+_JOINT_HEADING = np.array([0, 1, 2, 3, 4, 5, 6, 0, 0, 0, 0])
+
+
+_TWO_PI = 2.0 * np.pi
+
+
+def _wrap_residual(a: FloatArray) -> FloatArray:
+    """``a`` wrapped to ``[−π, π]`` as ``a − 2π rint(a / 2π)`` (the same angle as
+    :func:`~slamkit.geometry.wrap`, ±π aside; three times faster than its ``%``), for residuals
+    that only enter squares and products."""
+    return a - _TWO_PI * np.rint(a * (1.0 / _TWO_PI))
+
+
+def _root(P: FloatArray, method: SqrtMethod, where: str) -> FloatArray:
+    """A square root of covariances that are already symmetric (the filter symmetrises every
+    covariance it produces)."""
+    if method == "cholesky-psd":
+        return cholesky_psd(P)
+    return matrix_sqrt(P, method, where)
+
+
+def _pose_update_br(
+    x: FloatArray,
+    P: FloatArray,
+    A: FloatArray,
+    mu: FloatArray,
+    dl: FloatArray | None,
+    R: FloatArray,
+    z: FloatArray,
+    sensor: BearingRangeSensor,
+    w: SigmaWeights,
+    iterations: int,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """:func:`pose_update` for a bearing-range sensor in explicit small-matrix algebra: the same
+    sigma points (reordered: centre, pose ±, landmark ±) and the same equations, written on the
+    components of the 2 × 2 ``P_vv`` so that one update is a few dozen array operations.
+
+    ``A (N, 3, 3)`` is a square root of ``P``; ``dl (N, 4, 2)`` the landmark sigma offsets
+    ``±γ √Σ`` (joint points, ``w`` the 5-dimensional weights) or None (pose points only). With
+    ``P_xz = A G``, ``G = γ w_c (Δζ⁺ − Δζ⁻)`` (3 × 2, one row per column of ``A``), the IUKF
+    correction ``P_xzᵀ P⁻¹ (x − x_i)`` of seed 001 eq. 29 is ``−Gᵀ y_i`` where ``x_i = x + A y_i``:
+    the iterate is carried as ``y`` and ``P`` is never inverted (equal to the pseudo-inverse form
+    when ``P`` is singular: a zero column of ``A`` has a zero row of ``G``).
+    """
+    N = len(x)
+    g, wm, wc = w.gamma, w.wm, w.wc
+    gw = g * float(wc[1])
+    C = g * np.swapaxes(A, -1, -2)  # row k: γ A_k
+    dX = np.empty((N, 7, 3))
+    dX[:, 0] = 0.0
+    dX[:, 1:4] = C
+    np.negative(C, out=dX[:, 4:7])
+    offset = sensor.offset if sensor.offset.any() else None
+    r00, r01, r11 = float(R[0, 0]), float(R[0, 1]), float(R[1, 1])
+    y: FloatArray | None = None
+    logw = np.zeros(N)
+    a = b = d = det = Gr = Gb = np.zeros(0)
+    for it in range(iterations):  # IUKF iterations (a few), not a loop over particles
+        xc = x if y is None else x + (A @ y[..., None])[..., 0]
+        X = xc[:, None, :] + dX  # eq. 22 around x_i
+        if offset is not None:
+            X = compose(X, offset)  # sensor poses
+        D = mu[:, None, :] - X[..., :2]
+        th = X[..., 2]
+        if dl is not None:
+            D = np.concatenate([D, D[:, :1] + dl], 1)
+            th = th[:, _JOINT_HEADING]
+        r = np.hypot(D[..., 0], D[..., 1])  # eq. 27: ζ_i = h(χ_i)
+        br = np.arctan2(D[..., 1], D[..., 0]) - th
+        rh = r @ wm
+        bh = np.arctan2(np.sin(br) @ wm, np.cos(br) @ wm)  # bearing mean on the circle
+        dr = r - rh[:, None]
+        db = _wrap_residual(br - bh[:, None])
+        a = (dr * dr) @ wc + r00  # P_vv = P_zz + R (eq. 27)
+        b = (dr * db) @ wc + r01
+        d = (db * db) @ wc + r11
+        det = a * d - b * b
+        Gr = gw * (dr[:, 1:4] - dr[:, 4:7])  # P_xz = A G (eq. 28)
+        Gb = gw * (db[:, 1:4] - db[:, 4:7])
+        er = z[0] - rh  # ν (+ Gᵀ y on later iterations, seed 001 eq. 29)
+        eb = _wrap_residual(z[1] - bh)
+        if y is not None:
+            er = er + (Gr * y).sum(1)
+            eb = eb + (Gb * y).sum(1)
+        sr = (d * er - b * eb) / det  # P_vv⁻¹ e
+        sb = (a * eb - b * er) / det
+        if it == 0:
+            logw = -0.5 * (er * sr + eb * sb + np.log(det) + 2.0 * LOG_2PI)
+        y = Gr * sr[:, None] + Gb * sb[:, None]  # x_{i+1} = x + A y (eq. 29)
+    assert y is not None
+    xn = x + (A @ y[..., None])[..., 0]
+    xn[:, 2] = wrap(xn[:, 2])
+    Gir = (Gr * d[:, None] - Gb * b[:, None]) / det[:, None]  # G P_vv⁻¹
+    Gib = (Gb * a[:, None] - Gr * b[:, None]) / det[:, None]
+    H = Gir[:, :, None] * Gr[:, None, :] + Gib[:, :, None] * Gb[:, None, :]
+    Pn = P - A @ H @ np.swapaxes(A, -1, -2)  # P − K P_vv Kᵀ (eq. 29)
+    return xn, symmetrize(Pn), logw
 
 
 def sample_poses(x: FloatArray, P: FloatArray, normal: FloatArray, us: UnscentedSet) -> FloatArray:
@@ -615,16 +742,36 @@ def proposal(
         return x, P, dlogw
     roots = None
     if proposal_noise == "landmark":  # Σ does not change during the proposal: roots once
-        roots = matrix_sqrt(st.Sigma[:, cols], us.method, "landmark covariance")
+        roots = _root(st.Sigma[:, cols], us.method, "landmark covariance")
+    fast = isinstance(sensor, BearingRangeSensor)
+    if fast and roots is not None:  # landmark sigma offsets ±γ √Σ of every row at once
+        lc = us.joint.gamma * np.swapaxes(roots, -1, -2)  # (N, J, 2, 2)
+        dl_all = np.concatenate([lc, -lc], 2)  # (N, J, 4, 2)
+    seen = st.seen[:, cols]
+    every = np.asarray(seen.all(0))
     for j, c in enumerate(cols.tolist()):  # the observations of one step, in order
-        has = st.seen[:, c]
-        if not has.any():
+        has = seen[:, j]
+        if not every[j] and not has.any():
             continue
-        lm_root = None if roots is None else roots[:, j]
-        xn, Pn, lw = pose_update(x, P, st.mu[:, c], R[j], z[j], sensor, us, iterations, lm_root)
-        x = np.where(has[:, None], xn, x)
-        P = np.where(has[:, None, None], Pn, P)
-        dlogw = dlogw + np.where(has, lw, 0.0)
+        mu = st.mu[:, c]
+        if fast:
+            assert isinstance(sensor, BearingRangeSensor)
+            A = _root(P, us.method, "UFastSLAM proposal: pose covariance")
+            if roots is None:
+                xn, Pn, lw = _pose_update_br(x, P, A, mu, None, R[j], z[j], sensor, us.pose,
+                                             iterations)  # fmt: skip
+            else:
+                xn, Pn, lw = _pose_update_br(x, P, A, mu, dl_all[:, j], R[j], z[j], sensor,
+                                             us.joint, iterations)  # fmt: skip
+        else:
+            lm_root = None if roots is None else roots[:, j]
+            xn, Pn, lw = pose_update(x, P, mu, R[j], z[j], sensor, us, iterations, lm_root)
+        if every[j]:  # every particle has the landmark: no masking
+            x, P, dlogw = xn, Pn, dlogw + lw
+        else:
+            x = np.where(has[:, None], xn, x)
+            P = np.where(has[:, None, None], Pn, P)
+            dlogw = dlogw + np.where(has, lw, 0.0)
     return x, P, dlogw
 
 

@@ -18,9 +18,15 @@ over half a turn.
 Square roots (:func:`matrix_sqrt`): Cholesky. A matrix that is not positive definite either
 raises :class:`~slamkit.errors.EstimatorError` naming the first offending leading index
 (``method="cholesky"``); or every matrix is symmetrised and its root taken as ``V √max(Λ, 0)``
-from its eigen-decomposition, negative eigenvalues clipped to zero (``method="clip"``). A positive
-semi-definite but singular covariance — e.g. the pose covariance ``G Q Gᵀ`` of a two-input motion
-model after one prediction from a sampled pose — needs ``"clip"``.
+from its eigen-decomposition, negative eigenvalues clipped to zero (``method="clip"``); or the
+*semi-definite* Cholesky factor is taken in explicit column-by-column algebra, pivots at or below
+``1e-12 · max diag`` set to zero with their columns (``method="cholesky-psd"``; equal to the
+Cholesky factor for a positive definite matrix, and a root of a singular positive semi-definite
+one). A positive semi-definite but singular covariance — e.g. the pose covariance ``G Q Gᵀ`` of
+a two-input motion model after one prediction from a sampled pose — needs ``"clip"`` or
+``"cholesky-psd"``. The Cholesky root is continuous in ``P``; the eigen root is not (the order and
+signs of eigenvectors are LAPACK's), and a batched 3 × 3 ``eigh`` costs about three times the
+explicit factor.
 
 References
 ----------
@@ -42,8 +48,11 @@ from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, wrap
 
 __all__ = [
+    "PSD_PIVOT_TOL",
+    "SQRT_METHODS",
     "SigmaWeights",
     "SqrtMethod",
+    "cholesky_psd",
     "matrix_sqrt",
     "sigma_points",
     "sigma_weights",
@@ -52,7 +61,10 @@ __all__ = [
     "unscented_transform",
 ]
 
-SqrtMethod = Literal["cholesky", "clip"]
+SqrtMethod = Literal["cholesky", "clip", "cholesky-psd"]
+SQRT_METHODS: tuple[str, ...] = ("cholesky", "clip", "cholesky-psd")
+#: relative pivot tolerance of the semi-definite Cholesky factor
+PSD_PIVOT_TOL = 1e-12
 
 
 @dataclass(frozen=True)
@@ -89,16 +101,45 @@ def sigma_weights(
     return SigmaWeights(n, float(lam), float(np.sqrt(n + lam)), wm, wc)
 
 
+def cholesky_psd(S: FloatArray, tol: float = PSD_PIVOT_TOL) -> FloatArray:
+    """Lower semi-definite Cholesky factor ``L (..., n, n)``, ``L Lᵀ = S``, of symmetric positive
+    semi-definite matrices in explicit algebra, vectorised over the leading axes. A pivot
+    ``S_jj − Σ_k L_jk²`` at or below ``tol · max_i S_ii`` is taken as zero and its column set to
+    zero (exact for a semi-definite matrix, whose Schur complement column vanishes with its
+    pivot); a direction of negative curvature is clipped the same way. For a positive definite
+    matrix this is the Cholesky factor (to rounding)."""
+    n = S.shape[-1]
+    L = np.zeros_like(S)
+    floor = tol * np.max(np.diagonal(S, axis1=-2, axis2=-1), axis=-1)
+    for j in range(n):  # columns of the factor (n ≤ 5 here), not a loop over particles
+        d = S[..., j, j]
+        for k in range(j):
+            d = d - L[..., j, k] * L[..., j, k]
+        piv = np.sqrt(np.where(d > floor, d, 0.0))
+        L[..., j, j] = piv
+        if j + 1 < n:
+            inv = np.divide(1.0, piv, out=np.zeros_like(piv), where=piv > 0.0)
+            for i in range(j + 1, n):
+                num = S[..., i, j]
+                for k in range(j):
+                    num = num - L[..., i, k] * L[..., j, k]
+                L[..., i, j] = num * inv
+    return L
+
+
 def matrix_sqrt(P: ArrayLike, method: SqrtMethod = "cholesky", where: str = "") -> FloatArray:
     """A square root ``A`` with ``A Aᵀ = P`` of matrices ``(..., n, n)``.
 
     ``"cholesky"``: the lower Cholesky factor; a matrix that is not positive definite raises
     :class:`EstimatorError` naming ``where`` and its leading index. ``"clip"``: ``V √max(Λ, 0)``
     of the symmetrised matrix's eigen-decomposition, for every matrix (positive definite or
-    not), so the result does not switch between two kinds of root.
+    not), so the result does not switch between two kinds of root. ``"cholesky-psd"``:
+    :func:`cholesky_psd` of the symmetrised matrix.
     """
     P = np.asarray(P, dtype=float)
     S = 0.5 * (P + np.swapaxes(P, -1, -2))
+    if method == "cholesky-psd":
+        return cholesky_psd(S)
     if method == "clip" and S.shape[-1] == 2:  # closed-form symmetric 2×2 eigen-decomposition
         a, b, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 1]
         half = 0.5 * (a + d)
@@ -116,7 +157,9 @@ def matrix_sqrt(P: ArrayLike, method: SqrtMethod = "cholesky", where: str = "") 
         out: FloatArray = vecs * np.sqrt(np.clip(vals, 0.0, None))[..., None, :]
         return out
     if method != "cholesky":
-        raise EstimatorError(f"matrix_sqrt: unknown method {method!r}; known: cholesky, clip")
+        raise EstimatorError(
+            f"matrix_sqrt: unknown method {method!r}; known: {', '.join(SQRT_METHODS)}"
+        )
     try:
         return np.linalg.cholesky(S)
     except np.linalg.LinAlgError:
