@@ -1,32 +1,50 @@
 """Benchmark of the smoothers: accuracy on Plaza1/Plaza2, iSAM2 = SAM, Victoria Park, wall time
-against a bare GTSAM loop doing the same updates in the same process.
+against a bare GTSAM loop doing the same updates in the same process, and SAM's consistency.
 
-Run: ``/work/venv/bin/python benchmarks/bench_smoothing.py [--quick]``; writes
-``benchmarks/results/smoothing-<date>.md`` and ``.json`` with the command and date inside.
+Run: ``/work/venv/bin/python benchmarks/bench_smoothing.py [--quick] [--parts plaza,victoria,anees]``;
+writes ``benchmarks/results/smoothing-<date>.md`` and ``.json`` (``smoothing-<parts>-<date>`` when
+only some parts run) with the command, the date and every configuration inside.
 
-Configuration per dataset, chosen without the truth of the evaluation run (cross-calibration on the
-*other* Plaza run, same robot and radios):
+**Plaza: the configuration of each run is calibrated on the other run** (same robot and radios),
+never on the truth of the evaluation run (:func:`calibrate`):
 
-- control noise per metre travelled (``control_noise_unit="metre"``: a standing robot does not
-  diffuse), floor σ (0.001, 0.001, 0.0001) per step, per-beacon bias; σ per metre picked by
-  ``ate_mean`` on the other run from the grid σ_xy ∈ {0.03, 0.06, 0.12} × σ_θ ∈ {0.0025, 0.005,
-  0.01} (the 0.12 row and Plaza1 at (0.06, 0.01) were not reached; measured: Plaza2 ate 0.338 /
-  0.335 / 0.391 at σ_xy 0.03, 0.596 / 0.596 / 0.632 at 0.06; Plaza1 0.920 / 0.929 / 0.939 at 0.03,
-  0.922 / 0.926 at 0.06). The previous helper's per-step grid gave Plaza1 0.914, Plaza2 0.676;
-- the range-bias prior mean is the other run's measured mean range excess over the true distance
-  (Plaza1: 2.79 m, Plaza2: 2.93 m) with σ 0.3 m; each beacon's bias is still estimated in the graph.
+1. Range model, by :func:`~slamkit.smoothing.graph.fit_range_model` on the calibration run's
+   truth. The CMU ranges are not ``d + 2.8 m``: they read ``s · d`` with ``s`` = 1.0701 (Plaza1)
+   and 1.0697 (Plaza2); a fit ``z = a d + c`` gives ``c`` = 0.03 / 0.007 m, and the residual σ
+   is 0.54 / 0.56 m against 1.15 / 1.56 m around a constant offset. The "2.8 m bias" of DESIGN
+   §5 is this scale at the runs' mean distance (~40 m). So ``range_scale = s`` and
+   ``range_sigma`` = the residual σ of the calibration run, and no bias variable.
+2. Control noise per metre travelled (``control_noise_unit="metre"``, floor σ (0.001, 0.001,
+   0.0001) per step), picked by SAM's ``ate_mean`` on the calibration run (with its own range
+   model) from the grid σ_xy ∈ {0.01, 0.03, 0.06} × σ_θ ∈ {0.0025, 0.005, 0.01}; the whole grid
+   and its results are in the output (``calibration_grid``).
+
+Also reported per Plaza run: the range residuals at SAM's solution (σ-normalised; whether a robust
+kernel has anything to reject), the error of SAM started from the true poses and beacons (is the
+solution in the best basin?), the map error of the beacons solved with the poses fixed at the
+truth (the floor the range model allows), and the time gap between a range and the pose it is
+attached to (the loader attaches to the nearest pose; the fit with the truth interpolated at the
+range's own time against the truth at the attached pose). ``revote_rounds=3`` (SAM only; see
+:class:`~slamkit.smoothing.SamConfig`).
+
+Measured history (same script): last session's configuration (per-beacon bias variable, prior
+mean = the other run's mean range excess 2.79 / 2.93 m, σ 0.3; ranges as recorded) gave SAM
+Plaza1 ate 0.936 / map 0.822 m and Plaza2 0.343 / 0.926 m (results/smoothing-2026-12-13.md).
 
 Victoria Park has no truth; SAM starts from growing prefixes (``initial="incremental"``) because
 LM from dead reckoning stops in a worse basin. The iSAM2 wall time is compared with a bare GTSAM
 loop replaying exactly the ``(factors, values)`` batches isam2 recorded (``isam2(record=...)``).
 
-Consistency: ANEES of SAM over 50 seeded runs of sim-beacons (seeds 1000-1049) against the χ²
-bounds, and NEES / CI of SAM on Plaza1/2.
+Consistency: ANEES of SAM over 50 seeded runs of sim-beacons (seeds 1000-1049, true noise
+declared) against the χ² bounds, with and without the beacon re-vote, and NEES / CI of SAM on
+Plaza1/2. The NEES is unaligned (the estimator's frame, anchored by the prior at the true first
+pose) and in world-frame ``(Δx, Δy, Δθ)`` covariances.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
+import itertools
 import json
 import sys
 import time
@@ -35,35 +53,115 @@ from typing import Any
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import X
+from gtsam.symbol_shorthand import L, X
 
 import slamkit.datasets as ds
 from slamkit.datasets.victoria_gtsam import load_victoria_gtsam
 from slamkit.datasets.worlds import DEFAULT_BEACONS, beacon_field
 from slamkit.evaluation import chi2_bounds, evaluate
+from slamkit.geometry import compose
 from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
-from slamkit.smoothing.graph import build_graph, build_problem
+from slamkit.smoothing.graph import build_graph, build_problem, fit_range_model
+from slamkit.smoothing.init import gauss_newton_range
 from slamkit.smoothing.isam2 import Update, isam2_params
 from slamkit.smoothing.sam import incremental_initial, solve_batch
-from slamkit.types import Estimate
+from slamkit.types import Estimate, Log
 
+CALIBRATION_RUN = {"plaza1": "plaza2", "plaza2": "plaza1"}
+CONTROL_GRID = list(itertools.product((0.01, 0.03, 0.06), (0.0025, 0.005, 0.01)))
+PLAZA_FIXED: dict[str, Any] = dict(
+    control_noise_unit="metre", control_floor_sigmas=(0.001, 0.001, 0.0001), range_bias="none",
+    landmark_init="grid",
+)  # fmt: skip
+SAM_ONLY = ("initial", "initial_chunk", "revote_rounds", "revote_min_gain")
 CONFIGS: dict[str, dict[str, Any]] = {
-    # chosen on Plaza2's truth (best Plaza2 ate_mean 0.335 in the per-metre grid), applied to Plaza1
-    "plaza1": dict(
-        control_sigmas=(0.03, 0.03, 0.005), control_noise_unit="metre",
-        control_floor_sigmas=(0.001, 0.001, 0.0001), range_bias="beacon", bias_prior_mean=2.93,
-        bias_prior_sigma=0.3, landmark_init="grid",
-    ),
-    # chosen on Plaza1's truth (best Plaza1 ate_mean 0.920 in the per-metre grid), applied to Plaza2
-    "plaza2": dict(
-        control_sigmas=(0.03, 0.03, 0.0025), control_noise_unit="metre",
-        control_floor_sigmas=(0.001, 0.001, 0.0001), range_bias="beacon", bias_prior_mean=2.79,
-        bias_prior_sigma=0.3, landmark_init="grid",
-    ),
     # no truth: nothing to tune on; the incremental start because LM from dead reckoning stops in
     # a worse basin (total error ~1.0e5 against 2.3e3)
     "victoria-park-gtsam": dict(initial="incremental", initial_chunk=200),
-}  # fmt: skip
+}
+
+
+def range_model_options(cal: Log) -> tuple[dict[str, Any], dict[str, Any]]:
+    """``range_scale`` and ``range_sigma`` from the calibration run, and the fit itself."""
+    fit = fit_range_model(cal)
+    opts = {"range_scale": fit.scale_only, "range_sigma": fit.sigma_scale_only}
+    return opts, dict(vars(fit))
+
+
+def calibrate(cal: Log, quick: bool) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The configuration for the *other* run, chosen on ``cal`` (see the module docstring)."""
+    own, fit = range_model_options(cal)
+    grid = CONTROL_GRID[::4] if quick else CONTROL_GRID
+    results = []
+    for sxy, sth in grid:
+        cfg = SamConfig(covariances="none", control_sigmas=(sxy, sxy, sth), revote_rounds=3,
+                        **PLAZA_FIXED, **own)  # fmt: skip
+        m = evaluate(sam(cal, cfg), cal, alignment="se2")
+        results.append({"control_sigmas": [sxy, sxy, sth], "ate_mean": m.ate_mean,
+                        "map_mean": m.map_mean})  # fmt: skip
+    best = min(results, key=lambda r: r["ate_mean"])
+    config = dict(PLAZA_FIXED, control_sigmas=tuple(best["control_sigmas"]), **own,
+                  revote_rounds=3)  # fmt: skip
+    return config, {"calibration_run": cal.name, "range_fit": fit, "calibration_grid": results}
+
+
+def range_diagnostics(log: Log, est: Estimate, scale: float, sigma: float) -> dict[str, Any]:
+    """Residuals ``z/s − ‖m̂ − ŝ‖`` at the solution (σ-normalised), and the time-gap facts."""
+    meas = log.measurements
+    sensor = compose(est.poses[meas.pose_index], log.sensor_offset)
+    m = np.array([est.landmarks[int(i)] for i in meas.landmark_id])
+    r = (meas.range / scale - np.hypot(*(m - sensor[:, :2]).T)) / (sigma / scale)
+    gap = np.abs(meas.time - log.times[meas.pose_index])
+    assert log.truth is not None
+    tp = log.truth.poses
+    b = np.array([log.truth.landmarks[int(i)] for i in meas.landmark_id])
+    d_pose = np.hypot(*(b - compose(tp[meas.pose_index], log.sensor_offset)[:, :2]).T)
+    fit = fit_range_model(log)
+    return {
+        "range_residual_std_sigmas": float(r.std()),
+        "range_residual_abs_p99_sigmas": float(np.percentile(np.abs(r), 99)),
+        "range_residual_frac_beyond_3sigma": float((np.abs(r) > 3).mean()),
+        "range_pose_gap_mean_s": float(gap.mean()),
+        "range_pose_gap_max_s": float(gap.max()),
+        "range_fit_sigma_truth_at_range_time": fit.sigma_scale_only,
+        "range_fit_sigma_truth_at_attached_pose": float(
+            np.std(meas.range - fit.scale_only * d_pose, ddof=1)
+        ),
+    }
+
+
+def floors(log: Log, config: dict[str, Any]) -> dict[str, Any]:
+    """SAM from the true poses and beacons; beacons alone on the true sensor positions."""
+    cfg = SamConfig(covariances="none", **{k: v for k, v in config.items() if k not in SAM_ONLY})
+    problem = build_problem(log, cfg)
+    graph, _ = build_graph(problem)
+    assert log.truth is not None
+    start = gtsam.Values()
+    for k in problem.kept:
+        start.insert(X(int(k)), gtsam.Pose2(*map(float, log.truth.poses[k])))
+    for lid in problem.landmark_ids:
+        start.insert(L(lid), gtsam.Point2(*map(float, log.truth.landmarks[lid])))
+    res, _ = solve_batch(graph, start, cfg, "truth start")
+    poses = np.array([[res.atPose2(X(int(k))).x(), res.atPose2(X(int(k))).y(),
+                       res.atPose2(X(int(k))).theta()] for k in problem.kept])  # fmt: skip
+    est = Estimate(times=log.times, poses=poses, method="sam-truth-start",
+                   landmarks={lid: np.asarray(res.atPoint2(L(lid))) for lid in problem.landmark_ids})  # fmt: skip
+    m = evaluate(est, log, alignment="se2")
+    meas = log.measurements
+    sensor = compose(log.truth.poses[meas.pose_index], log.sensor_offset)[:, :2]
+    z = meas.range / cfg.range_scale
+    errs = []
+    for lid in np.unique(meas.landmark_id):
+        sel = meas.landmark_id == lid
+        truth_m = np.asarray(log.truth.landmarks[int(lid)])
+        mb = gauss_newton_range(truth_m, sensor[sel], z[sel])
+        errs.append(float(np.linalg.norm(mb - truth_m)))
+    return {
+        "truth_start_final_error": float(graph.error(res)),
+        "truth_start_ate_mean": m.ate_mean,
+        "truth_start_map_mean": m.map_mean,
+        "map_floor_poses_at_truth": float(np.mean(errs)),
+    }
 
 
 def bare_sam(log: Any, cfg: SamConfig) -> float:
@@ -103,12 +201,20 @@ def _online(est: Estimate) -> Estimate:
     return Estimate(times=est.times, poses=est.online_poses, method="isam2-online")
 
 
-def run(quick: bool) -> dict[str, Any]:
+def run(quick: bool, parts: set[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
-    for name in ("plaza2", "plaza1", "victoria-park-gtsam"):
+    names = [n for n in ("plaza2", "plaza1") if "plaza" in parts]
+    if "victoria" in parts:
+        names.append("victoria-park-gtsam")
+    for name in names:
         log = load_victoria_gtsam() if name.startswith("victoria") else ds.load(name)
-        opts = dict(CONFIGS[name])
-        sam_only = {k: opts.pop(k) for k in ("initial", "initial_chunk") if k in opts}
+        rec: dict[str, Any] = {}
+        if name in CALIBRATION_RUN:
+            opts, cal = calibrate(ds.load(CALIBRATION_RUN[name]), quick)
+            rec.update(cal)
+        else:
+            opts = dict(CONFIGS[name])
+        sam_only = {k: opts.pop(k) for k in SAM_ONLY if k in opts}
         every = 1 if name == "plaza2" and not quick else 10
         scfg = SamConfig(covariances="all" if log.truth is not None else "none", **opts, **sam_only)
         icfg = Isam2Config(covariances="none", update_every=every, **opts)
@@ -127,10 +233,11 @@ def run(quick: bool) -> dict[str, Any]:
         b_isam = bare_isam2(updates, icfg)
         del updates
         d = np.linalg.norm(s.poses[:, :2] - i.poses[:, :2], axis=1)
-        rec: dict[str, Any] = {
+        rec = {
             "config": {
                 k: list(v) if isinstance(v, tuple) else v for k, v in {**opts, **sam_only}.items()
             },
+            **rec,
             "isam2_update_every": every,
             "sam_seconds_with_marginals": t_sam,
             "sam_seconds": t_sam_nocov,
@@ -143,6 +250,7 @@ def run(quick: bool) -> dict[str, Any]:
             "sam_final_error": s.params["final_error"],
             "isam2_final_error": i.params.get("final_error"),
             "isam2_failure": i.params.get("failure"),
+            "sam_revotes": s.params.get("revotes"),
             "range_bias_estimate": s.params["range_bias_estimate"],
             "weak_landmarks": len(s.params["observability"]["weak"]),
         }
@@ -157,36 +265,46 @@ def run(quick: bool) -> dict[str, Any]:
             rec.update(
                 {
                     "sam_ate_mean": ms.ate_mean,
+                    "sam_ate_rmse": ms.ate_rmse,
                     "sam_map_mean": ms.map_mean,
                     "sam_nees_mean": getattr(ms, "nees_mean", None),
                     "sam_ci_mean": getattr(ms, "ci_mean", None),
                     "isam2_ate_mean": mi.ate_mean,
                     "isam2_map_mean": mi.map_mean,
                     "isam2_online_ate_mean": mo.ate_mean,
+                    **floors(log, {**opts, **sam_only}),
+                    **range_diagnostics(log, s, scfg.range_scale, float(scfg.range_sigma or 0)),
                 }
             )
         out[name] = rec
         print(name, json.dumps(rec, default=float), flush=True)
-    out["anees-sim-beacons"] = anees_report(10 if quick else 50)
-    print("anees", json.dumps(out["anees-sim-beacons"], default=float), flush=True)
+    if "anees" in parts:
+        runs = 10 if quick else 50
+        for rounds in (0, 3):
+            key = f"anees-sim-beacons-revote{rounds}"
+            out[key] = anees_report(runs, rounds)
+            print(key, json.dumps(out[key], default=float), flush=True)
     return out
 
 
-def anees_report(runs: int) -> dict[str, Any]:
+def anees_report(runs: int, revote_rounds: int) -> dict[str, Any]:
     """ANEES of SAM's pose marginals over ``runs`` seeded runs of sim-beacons (range-only, 16
     beacons, true noise declared), against the two-sided χ² bounds (DESIGN §3), every 20th pose.
 
-    Seed 003 Fig. 8 claims SAM stays consistent where filters do not; this measures it.
+    Seed 003 Fig. 8 claims SAM stays consistent where filters do not; this measures it. Also
+    counted: runs whose final total error exceeds that of SAM started from the truth by > 1 %
+    (a wrong basin, which no covariance can cover).
     """
     world = beacon_field(DEFAULT_BEACONS)
     traj = ds.drive(world)
-    cfg = SamConfig(covariances="poses", covariance_stride=20)
-    ests, logs = [], []
+    cfg = SamConfig(covariances="poses", covariance_stride=20, revote_rounds=revote_rounds)
+    per_run, wrong_basin = [], 0
     for r in range(runs):
         log = ds.simulate(world, np.random.default_rng(1000 + r), seed=1000 + r, trajectory=traj)
-        ests.append(sam(log, cfg))
-        logs.append(log)
-    per_run = [evaluate(e, lg, alignment="se2") for e, lg in zip(ests, logs, strict=True)]
+        est = sam(log, cfg)
+        per_run.append(evaluate(est, log, alignment="se2"))
+        fl = floors(log, {})
+        wrong_basin += int(est.params["final_error"] > 1.01 * fl["truth_start_final_error"])
     nees = np.stack([np.asarray(m.series.nees) for m in per_run])
     valid = np.isfinite(nees).all(0)
     an = nees[:, valid].mean(0)
@@ -195,12 +313,15 @@ def anees_report(runs: int) -> dict[str, Any]:
         "world": world.name,
         "runs": runs,
         "seeds": [1000, 1000 + runs - 1],
+        "revote_rounds": revote_rounds,
+        "runs_in_wrong_basin": wrong_basin,
         "poses_checked": int(valid.sum()),
         "anees_mean": float(an.mean()),
         "anees_median": float(np.median(an)),
         "chi2_bounds": [lo, hi],
         "frac_inside": float(((an >= lo) & (an <= hi)).mean()),
         "frac_above": float((an > hi).mean()),
+        "frac_below": float((an < lo).mean()),
         "ate_mean": float(np.mean([m.ate_mean for m in per_run])),
         "map_mean": float(np.mean([m.map_mean for m in per_run])),
         "map_median_of_runs": float(np.median([m.map_mean for m in per_run])),
@@ -210,13 +331,20 @@ def anees_report(runs: int) -> dict[str, Any]:
 
 def main() -> None:
     quick = "--quick" in sys.argv
+    all_parts = {"plaza", "victoria", "anees"}
+    parts = set(all_parts)
+    if "--parts" in sys.argv:
+        parts = set(sys.argv[sys.argv.index("--parts") + 1].split(","))
+        if not parts <= all_parts:
+            raise SystemExit(f"--parts: choose from {sorted(all_parts)}, got {sorted(parts)}")
     started = _dt.datetime.now().isoformat(timespec="seconds")
-    res = run(quick)
-    cmd = "/work/venv/bin/python benchmarks/bench_smoothing.py" + (" --quick" if quick else "")
+    res = run(quick, parts)
+    cmd = "/work/venv/bin/python benchmarks/bench_smoothing.py" + " ".join(["", *sys.argv[1:]])
     doc = {"command": cmd, "date": started, "results": res}
     outdir = Path(__file__).parent / "results"
     outdir.mkdir(exist_ok=True)
-    stem = outdir / f"smoothing-{started[:10]}"
+    tag = "" if parts == all_parts else "-" + "-".join(sorted(parts))
+    stem = outdir / f"smoothing{tag}{'-quick' if quick else ''}-{started[:10]}"
     stem.with_suffix(".json").write_text(json.dumps(doc, indent=2, default=float))
     lines = [f"# smoothing benchmark\n\ncommand: `{cmd}`  \ndate: {started}\n"]
     lines.append("| dataset | key | value |\n|---|---|---|")
