@@ -17,6 +17,7 @@ from slamkit.smoothing.graph import (
     build_graph,
     build_problem,
     fit_range_model,
+    range_scale_factor,
 )
 from slamkit.smoothing.init import grid_vote, init_range_landmark, multilaterate
 from slamkit.smoothing.odometry import compose_covariance, odometry_factors
@@ -458,3 +459,46 @@ def test_revote_takes_a_beacon_out_of_its_mirror_basin() -> None:
     assert revoted.params["final_error"] <= 1.01 * floor
     assert np.linalg.norm(revoted.landmarks[11] - log.truth.landmarks[11]) < 1.0
     assert revoted.params["revotes"][0]["beacons"][0] == 11
+
+
+def test_range_scale_factor_jacobians_match_numerical() -> None:
+    off = np.array([0.4, -0.2, 0.3])
+    noise = gtsam.noiseModel.Isotropic.Sigma(1, 1.0)
+    f = range_scale_factor(X(0), L(0), gtsam.symbol("s", 0), 7.0, off, noise)
+    v = gtsam.Values()
+    pose, pt, eps_s = gtsam.Pose2(1.0, 2.0, 0.7), gtsam.Point2(4.0, 6.0), 0.07
+    v.insert(X(0), pose)
+    v.insert(L(0), pt)
+    v.insert(gtsam.symbol("s", 0), eps_s)
+    H = f.linearize(v).jacobian()[0]  # [A_x A_l A_s], σ = 1
+    sensor = compose(np.array([1.0, 2.0, 0.7]), off)
+    assert f.unwhitenedError(v)[0] == pytest.approx(
+        1.07 * np.hypot(*(np.array(pt) - sensor[:2])) - 7
+    )
+    h, num = 1e-6, np.zeros((1, 6))
+    e0 = f.unwhitenedError(v)
+    for i in range(6):
+        d = np.zeros(6)
+        d[i] = h
+        w = gtsam.Values()
+        w.insert(X(0), pose.retract(d[:3]))
+        w.insert(L(0), pt + d[3:5])
+        w.insert(gtsam.symbol("s", 0), eps_s + d[5])
+        num[:, i] = (f.unwhitenedError(w) - e0) / h
+    np.testing.assert_allclose(H, num, atol=1e-5)
+
+
+def test_range_scale_variable_estimated_in_graph() -> None:
+    """Ranges 7 % long (``z = 1.07 d + n``, σ 0.3 m): the scale variable recovers ε = 0.07 and the
+    poses beat ignoring it. Measured over seeds 20-29: ε̂ in [0.063, 0.084], spread σ ≈ 0.006
+    (the scale trades off with the odometry's noise); the bound 0.02 is > 3 σ of that spread
+    (false alarm ~0.3 % per seed; this seed gives 0.064), and the mean pose error improves
+    2.5-10x on every one of those seeds (the bound asks for 2x)."""
+    log = _scaled_ranges(simulate(np.random.default_rng(23), range_sigma=0.3), 1.07)
+    with_scale = sam(log, SamConfig(covariances="none", range_bias="scale", bias_prior_sigma=0.2,
+                                    revote_rounds=3))  # fmt: skip
+    without = sam(log, SamConfig(covariances="none", revote_rounds=3))
+    assert abs(with_scale.params["range_bias_estimate"]["s0"] - 0.07) < 0.02
+    err = [np.linalg.norm(e.poses[:, :2] - log.truth.poses[:, :2], axis=1).mean()
+           for e in (with_scale, without)]  # fmt: skip
+    assert err[0] < 0.5 * err[1]

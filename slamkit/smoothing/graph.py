@@ -48,6 +48,7 @@ from slamkit.types import IntArray, Log
 
 __all__ = [
     "SENSOR_BIAS_KEY",
+    "SENSOR_SCALE_KEY",
     "Decimation",
     "GraphOptions",
     "GraphProblem",
@@ -69,12 +70,14 @@ Robust = Literal["none", "huber", "cauchy", "tukey"]
 #: accepted by the type (one ``--association`` for every method) and rejected with a message: it is
 #: per-particle association, for the FastSLAM family.
 SmootherAssociation = Literal["known", "nn", "jcbb", "ml"]
-RangeBias = Literal["none", "beacon", "sensor"]
+RangeBias = Literal["none", "beacon", "sensor", "scale"]
 Decimation = Literal["none", "measurements", "every"]
 Unobservable = Literal["drop", "raise"]
 
 #: Key of the one range-bias variable shared by every beacon (``range_bias="sensor"``).
 SENSOR_BIAS_KEY = gtsam.symbol("c", 0)
+#: Key of the one range-scale variable ``ε`` (``range_bias="scale"``: ``z = (1 + ε) d``).
+SENSOR_SCALE_KEY = gtsam.symbol("s", 0)
 
 #: Default tuning constants: 95 % efficiency under Gaussian noise.
 ROBUST_DEFAULT_K = {"huber": 1.345, "cauchy": 2.3849, "tukey": 4.6851}
@@ -92,7 +95,11 @@ class GraphOptions:
     robust, robust_k
         M-estimator on the measurement factors; ``robust_k = 0`` takes the kernel's default.
     range_bias, bias_prior_mean, bias_prior_sigma
-        Range-bias variables and their prior ``N(mean, σ²)`` [m] (mean 0: nothing assumed).
+        Range-bias variables and their prior ``N(mean, σ²)`` [m] (mean 0: nothing assumed):
+        ``beacon`` (one offset per beacon), ``sensor`` (one offset), or ``scale``: one relative
+        scale error ``ε`` of the ranger, ``z = (1 + ε)·d`` (:func:`range_scale_factor`; prior
+        ``N(mean, σ²)`` on ``ε``, dimensionless), which is what the CMU ranges carry. With a
+        calibrated ``range_scale`` the variable is the scale error left after it.
     range_sigma
         σ of a range [m]; ``None`` reads the Log's R.
     range_scale
@@ -257,6 +264,8 @@ class GraphProblem:
             return int(B(landmark))
         if self.options.range_bias == "sensor":
             return int(SENSOR_BIAS_KEY)
+        if self.options.range_bias == "scale":
+            return int(SENSOR_SCALE_KEY)
         return None
 
     @property
@@ -613,6 +622,41 @@ def bearing_range_offset_factor(
     return gtsam.CustomFactor(noise, [pose_key, point_key], error)
 
 
+def range_scale_factor(
+    pose_key: int, point_key: int, scale_key: int, z: float, offset: FloatArray,
+    noise: gtsam.noiseModel.Base,
+) -> gtsam.CustomFactor:  # fmt: skip
+    """Range with a scale-error variable: error ``(1 + ε)·‖m − s(x)‖ − z``, ``s = x ⊕ offset``.
+
+    Analytic Jacobians for GTSAM's body-frame pose perturbation: with ``u = (m − s)/‖m − s‖``,
+    ``∂e/∂δ_xy = −(1 + ε) uᵀ R(θ)``, ``∂e/∂δ_θ = −(1 + ε) uᵀ R(θ) J o`` (``J`` the 90° turn,
+    ``o`` the offset's translation), ``∂e/∂m = (1 + ε) uᵀ``, ``∂e/∂ε = ‖m − s‖``.
+    """
+    o = np.asarray(offset, dtype=float)[:2]
+    Jo = np.array([-o[1], o[0]])
+
+    def error(
+        this: gtsam.CustomFactor, values: gtsam.Values, H: list[FloatArray] | None
+    ) -> FloatArray:
+        keys = this.keys()
+        pose = values.atPose2(keys[0])
+        m = np.asarray(values.atPoint2(keys[1]), dtype=float)
+        k = 1.0 + values.atDouble(keys[2])
+        Rt = rotation(pose.theta())
+        sensor = np.array([pose.x(), pose.y()]) + Rt @ o
+        diff = m - sensor
+        d = float(np.hypot(diff[0], diff[1]))
+        if H is not None:
+            u = diff / max(d, 1e-12)
+            uR = u @ Rt
+            H[0] = -k * np.array([[uR[0], uR[1], uR @ Jo]])
+            H[1] = k * u[None, :]
+            H[2] = np.array([[d]])
+        return np.array([k * d - z])
+
+    return gtsam.CustomFactor(noise, [pose_key, point_key, scale_key], error)
+
+
 class FactorFactory:
     """Builds the GTSAM factors of a :class:`GraphProblem`, one piece at a time (for iSAM2) or
     all at once (:func:`build_graph`)."""
@@ -674,6 +718,8 @@ class FactorFactory:
             sigma = float(np.sqrt(R[0, 0])) / s
             noise = _robust(p.options, gtsam.noiseModel.Isotropic.Sigma(1, sigma))
             bk = p.bias_key(lid)
+            if bk is not None and p.options.range_bias == "scale":
+                return range_scale_factor(xk, lk, bk, z, p.log.sensor_offset, noise)
             if bk is not None:
                 return gtsam.RangeFactorWithTransformBias2D(xk, lk, bk, z, noise, self.offset)
             if self.zero_offset:

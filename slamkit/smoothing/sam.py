@@ -263,7 +263,8 @@ def incremental_initial(
 
 
 def _range_rows(problem: GraphProblem, values: gtsam.Values) -> dict[int, tuple[Any, Any, float]]:
-    """Per range-only beacon: solved sensor positions, corrected ranges (``z/s − b``), σ."""
+    """Per range-only beacon: solved sensor positions, corrected ranges (``z/s − b``, or
+    ``z/s/(1 + ε)`` with a scale variable) and their σ."""
     log, options = problem.log, problem.options
     meas = log.measurements
     poses = read_poses(values, problem.kept)
@@ -279,7 +280,11 @@ def _range_rows(problem: GraphProblem, values: gtsam.Values) -> dict[int, tuple[
         sel = lids == lid
         bk = problem.bias_key(int(lid))
         b = float(values.atDouble(bk)) if bk is not None and values.exists(bk) else 0.0
-        out[int(lid)] = (sensor[sel], z[sel] - b, float(np.median(sigma[sel])))
+        if options.range_bias == "scale":  # z = (1 + ε) d
+            zc, sc = z[sel] / (1.0 + b), sigma[sel] / (1.0 + b)
+        else:
+            zc, sc = z[sel] - b, sigma[sel]
+        out[int(lid)] = (sensor[sel], zc, float(np.median(sc)))
     return out
 
 
