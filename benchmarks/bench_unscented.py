@@ -4,7 +4,9 @@ Parts (each writes ``benchmarks/results/unscented-<part>.md`` and ``.json`` with
 date):
 
 - ``floor``: sim-floor, FastSLAM 2.0 / UFastSLAM / IUFastSLAM / Hf SLAM at 10, 30, 50 particles,
-  ATE RMSE and wall time per run (seed 000 Table 2).
+  ATE RMSE and wall time per run (seed 000 Table 2); ``--extra`` adds the ablation rows.
+- ``speed``: UFastSLAM / IUFastSLAM / Hf SLAM now against the code at ``--baseline`` (loaded from
+  ``git show``), interleaved in one process: the speed-up ratio and absolute seconds.
 - ``webmap``: sim-webmap, first 20 s, 100 particles, base noise and noise inflated 1.5-4×
   (seed 001 Table I, Fig. 2).
 - ``misspec``: Hf SLAM and UFastSLAM started with R × 4 and R / 4 on sim-floor; R over the run.
@@ -22,8 +24,11 @@ import argparse
 import dataclasses
 import datetime as dt
 import json
+import os
+import subprocess
 import sys
 import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -82,29 +87,106 @@ def _summary(vals: list[float]) -> str:
     return f"{a.mean():.4f} ± {a.std(ddof=1) if len(a) > 1 else 0:.4f}"
 
 
-def part_floor(runs: int, particles: tuple[int, ...]) -> None:
-    rows, data = [], {}
-    logs = [load("sim-floor", seed=s) for s in range(runs)]
-    for n in particles:
-        runs_of: list[tuple[str, str, dict[str, object]]] = [(m, m, {}) for m in METHODS]
-        for label, m, opts in runs_of + list(FLOOR_EXTRA):
-            rmse, walls = [], []
-            for s, log in enumerate(logs):
+def part_floor(runs: int, particles: tuple[int, ...], extra: bool = False) -> None:
+    """Seeds in the outer loop, so that the table holds the same number of runs in every cell
+    when the sweep is cut short (it is rewritten after every seed)."""
+    labels: list[tuple[str, str, dict[str, object]]] = [(m, m, {}) for m in METHODS]
+    if extra:
+        labels += list(FLOOR_EXTRA)
+    data: dict[str, dict[str, list[float]]] = {
+        f"{label}/{n}": {"ate_rmse": [], "wall_s": []} for n in particles for label, _, _ in labels
+    }
+    load0 = os.getloadavg()
+    for s in range(runs):
+        log = load("sim-floor", seed=s)
+        for n in particles:
+            for label, m, opts in labels:
                 r, w = _run(m, log, s, {"particles": n, **opts})
-                rmse.append(r["ate_rmse"])
-                walls.append(w)
-            data[f"{label}/{n}"] = {"ate_rmse": rmse, "wall_s": walls}
-            rows.append(f"| {n} | {label} | {_summary(rmse)} | {np.median(rmse):.4f} | "
-                        f"{_summary(walls)} | {max(walls):.2f} |")  # fmt: skip
+                data[f"{label}/{n}"]["ate_rmse"].append(r["ate_rmse"])
+                data[f"{label}/{n}"]["wall_s"].append(w)
+        rows = []
+        for n in particles:
+            for label, _, _ in labels:
+                d = data[f"{label}/{n}"]
+                rmse, walls = d["ate_rmse"], d["wall_s"]
+                rows.append(f"| {n} | {label} | {len(rmse)} | {_summary(rmse)} | "
+                            f"{np.median(rmse):.4f} | {_summary(walls)} | {max(walls):.2f} |")  # fmt: skip
+        loads = f"load average (1 min) at the start {load0[0]:.1f}, now {os.getloadavg()[0]:.1f}"
+        _write("floor", _floor_md(s + 1, rows, loads), {"runs_done": s + 1, **data})
+        print(f"seed {s} done", flush=True)
+
+
+def _floor_md(runs: int, rows: list[str], loads: str) -> str:
+    return (f"sim-floor, {runs} seeded runs per cell (seeds 0..{runs - 1}), aligned ATE RMSE of "
+            "position; wall = the whole run in this process (`run_method`), on the shared 2-core "
+            f"machine ({loads}; other sessions were running).\n"
+            "Paper (seed 000 Table 2, 30 particles): FastSLAM 0.735, UFastSLAM 0.519, Hf SLAM "
+            "0.198 m; runtimes 38.2 / 36.7 / 35.2 s.\n\n"
+            "| particles | method | runs | ATE RMSE [m] mean ± sd | median | wall [s] mean ± sd | "
+            "max wall |\n|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")  # fmt: skip
+
+
+def _load_baseline(rev: str) -> dict[str, types.ModuleType]:
+    """The unscented filters at git revision ``rev`` as separate modules (their imports of each
+    other redirected), for a speed ratio in the same process."""
+    mods: dict[str, types.ModuleType] = {}
+    root = Path(__file__).resolve().parents[1]
+    for name in ("unscented", "cuckoo", "ufastslam", "hfslam"):
+        src = subprocess.run(["git", "show", f"{rev}:slamkit/filtering/{name}.py"], cwd=root,
+                             capture_output=True, text=True, check=True).stdout  # fmt: skip
+        for dep in mods:
+            src = src.replace(f"slamkit.filtering.{dep} import", f"_baseline_{dep} import")
+        mod = types.ModuleType(f"_baseline_{name}")
+        mod.__file__ = str(root / "slamkit" / "filtering" / f"{name}.py")
+        sys.modules[mod.__name__] = mod  # dataclasses look their module up
+        exec(compile(src, f"{name}.py@{rev}", "exec"), mod.__dict__)
+        mods[name] = mod
+    return mods
+
+
+def part_speed(runs: int, particles: tuple[int, ...], rev: str) -> None:
+    """Current code against the code at ``rev``, interleaved per seed in one process."""
+    from slamkit.filtering import hfslam as cur_hf
+    from slamkit.filtering import ufastslam as cur_uf
+
+    base = _load_baseline(rev)
+    buf, bhf = base["ufastslam"], base["hfslam"]
+    variants = {
+        "ufastslam": (lambda mod, n: mod.UFastSLAMConfig(particles=n), buf, cur_uf, "run_ufastslam"),
+        "iufastslam": (lambda mod, n: mod.UFastSLAMConfig(particles=n, iterations=3), buf, cur_uf,
+                       "run_ufastslam"),
+        "hfslam": (lambda mod, n: mod.HfSLAMConfig(particles=n), bhf, cur_hf, "run_hfslam"),
+    }  # fmt: skip
+    logs = [load("sim-floor", seed=s) for s in range(runs)]
+    rows, data = [], {}
+    load0 = os.getloadavg()
+    for n in particles:
+        for name, (make, bmod, cmod, fn) in variants.items():
+            tb, tc, eb, ec = [], [], [], []
+            for s, log in enumerate(logs):  # interleaved: both see the same machine load
+                for mod, times, errs in ((bmod, tb, eb), (cmod, tc, ec)):
+                    t0 = time.perf_counter()
+                    est = getattr(mod, fn)(log, np.random.default_rng(s), make(mod, n))
+                    times.append(time.perf_counter() - t0)
+                    errs.append(float(evaluate(est, log).to_dict()["ate_rmse"]))
+            b, c = np.asarray(tb), np.asarray(tc)
+            data[f"{name}/{n}"] = {"baseline_s": tb, "current_s": tc, "ate_baseline": eb,
+                                   "ate_current": ec}  # fmt: skip
+            rows.append(f"| {n} | {name} | {np.median(b):.2f} | {np.median(c):.2f} | "
+                        f"{c.min():.2f}-{c.max():.2f} | {np.median(b / c):.2f}× | "
+                        f"{_summary(eb)} | {_summary(ec)} |")  # fmt: skip
             print(rows[-1], flush=True)
-            _write("floor", _floor_md(runs, rows), data)  # after every row: nothing is lost
-
-
-def _floor_md(runs: int, rows: list[str]) -> str:
-    return (f"sim-floor, {runs} seeded runs (seeds 0..{runs - 1}), aligned ATE RMSE of position.\n"
-          "Paper (seed 000 Table 2, 30 particles): FastSLAM 0.735, UFastSLAM 0.519, Hf SLAM 0.198 m.\n\n"
-          "| particles | method | ATE RMSE [m] mean ± sd | median | wall [s] mean ± sd | max wall |\n"
-          "|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")  # fmt: skip
+    md = (f"sim-floor seeds 0..{runs - 1}; baseline = the unscented filters at git {rev}, current "
+          "= the working tree, run interleaved per seed in one process on the shared 2-core "
+          f"machine (load average (1 min) at the start {load0[0]:.1f}, at the end "
+          f"{os.getloadavg()[0]:.1f}: absolute seconds vary with the other sessions' load, the "
+          "ratio less so). The baseline used the eigen root ('clip'), the current default is the "
+          "semi-definite Cholesky root, so the two runs draw different (equally valid) sigma points "
+          "and samples: ATE differs by more than rounding.\n\n"
+          "| particles | method | baseline s (median) | current s (median) | current min-max s | "
+          "speed-up (median of per-seed ratios) | ATE RMSE baseline | ATE RMSE current |\n"
+          "|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")  # fmt: skip
+    _write("speed", md, data)
 
 
 def _webmap_log(seed: int, scale: float, seconds: float = 20.0) -> Log:
@@ -215,8 +297,10 @@ def part_anees(runs: int, particles: tuple[int, ...] = (100, 500)) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument(
-        "--part", choices=["floor", "webmap", "misspec", "anees", "all"], default="floor"
+        "--part", choices=["floor", "speed", "webmap", "misspec", "anees", "all"], default="floor"
     )
+    ap.add_argument("--extra", action="store_true", help="floor: also the ablation rows")
+    ap.add_argument("--baseline", default="00bf825", help="speed: git revision of the baseline")
     ap.add_argument("--runs", type=int, default=10)
     ap.add_argument("--particles", type=int, nargs="*", default=[10, 30, 50])
     ap.add_argument("--train-ifls", action="store_true")
@@ -225,7 +309,9 @@ def main() -> None:
         train()
         return
     if a.part in ("floor", "all"):
-        part_floor(a.runs, tuple(a.particles))
+        part_floor(a.runs, tuple(a.particles), a.extra)
+    if a.part == "speed":
+        part_speed(a.runs, tuple(a.particles), a.baseline)
     if a.part in ("webmap", "all"):
         part_webmap(a.runs, (1.0, 1.5, 2.0, 3.0, 4.0))
     if a.part in ("misspec", "all"):

@@ -113,3 +113,9 @@ def test_semidefinite_cholesky(rng: np.random.Generator) -> None:
         with pytest.raises(np.linalg.LinAlgError):
             np.linalg.cholesky(P)
     assert not matrix_sqrt(np.zeros((4, 3, 3)), "cholesky-psd").any()
+    # the explicit factor (the fallback) is a root of the same rank-deficient matrices
+    from slamkit.filtering.unscented import cholesky_psd
+
+    A = cholesky_psd(P)
+    np.testing.assert_allclose(A @ np.swapaxes(A, -1, -2), P, atol=1e-10)
+    np.testing.assert_allclose(A, matrix_sqrt(P, "cholesky-psd"), atol=1e-5)

@@ -85,7 +85,7 @@ from slamkit.filtering.resampling import (
 from slamkit.filtering.unscented import (
     SigmaWeights,
     SqrtMethod,
-    cholesky_psd,
+    cholesky_psd_fast,
     matrix_sqrt,
     sigma_weights,
     unscented_mean,
@@ -487,7 +487,7 @@ def _root(P: FloatArray, method: SqrtMethod, where: str) -> FloatArray:
     """A square root of covariances that are already symmetric (the filter symmetrises every
     covariance it produces)."""
     if method == "cholesky-psd":
-        return cholesky_psd(P)
+        return cholesky_psd_fast(P)
     return matrix_sqrt(P, method, where)
 
 

@@ -19,10 +19,11 @@ Square roots (:func:`matrix_sqrt`): Cholesky. A matrix that is not positive defi
 raises :class:`~slamkit.errors.EstimatorError` naming the first offending leading index
 (``method="cholesky"``); or every matrix is symmetrised and its root taken as ``V √max(Λ, 0)``
 from its eigen-decomposition, negative eigenvalues clipped to zero (``method="clip"``); or the
-*semi-definite* Cholesky factor is taken in explicit column-by-column algebra, pivots at or below
-``1e-12 · max diag`` set to zero with their columns (``method="cholesky-psd"``; equal to the
-Cholesky factor for a positive definite matrix, and a root of a singular positive semi-definite
-one). A positive semi-definite but singular covariance — e.g. the pose covariance ``G Q Gᵀ`` of
+Cholesky factor of ``P + 10⁻¹² max_i P_ii I`` is taken, which exists for a singular positive
+semi-definite ``P`` too, and where even that fails the *semi-definite* Cholesky factor in explicit
+column-by-column algebra, pivots at or below ``10⁻¹² · max diag`` set to zero with their columns
+(``method="cholesky-psd"``: the Cholesky factor for a positive definite matrix, to within the
+relative jitter, and a root of a singular positive semi-definite one). A positive semi-definite but singular covariance — e.g. the pose covariance ``G Q Gᵀ`` of
 a two-input motion model after one prediction from a sampled pose — needs ``"clip"`` or
 ``"cholesky-psd"``. The Cholesky root is continuous in ``P``; the eigen root is not (the order and
 signs of eigenvectors are LAPACK's), and a batched 3 × 3 ``eigh`` costs about three times the
@@ -48,11 +49,13 @@ from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, wrap
 
 __all__ = [
+    "PSD_JITTER",
     "PSD_PIVOT_TOL",
     "SQRT_METHODS",
     "SigmaWeights",
     "SqrtMethod",
     "cholesky_psd",
+    "cholesky_psd_fast",
     "matrix_sqrt",
     "sigma_points",
     "sigma_weights",
@@ -65,6 +68,8 @@ SqrtMethod = Literal["cholesky", "clip", "cholesky-psd"]
 SQRT_METHODS: tuple[str, ...] = ("cholesky", "clip", "cholesky-psd")
 #: relative pivot tolerance of the semi-definite Cholesky factor
 PSD_PIVOT_TOL = 1e-12
+#: relative diagonal jitter of :func:`cholesky_psd_fast`
+PSD_JITTER = 1e-12
 
 
 @dataclass(frozen=True)
@@ -127,6 +132,21 @@ def cholesky_psd(S: FloatArray, tol: float = PSD_PIVOT_TOL) -> FloatArray:
     return L
 
 
+def cholesky_psd_fast(S: FloatArray, jitter: float = PSD_JITTER) -> FloatArray:
+    """The root ``"cholesky-psd"`` uses: LAPACK's batched Cholesky factor of
+    ``S + jitter · max_i S_ii · I``, which exists for every positive semi-definite ``S`` (the
+    jitter is ~10⁴ times the rounding noise of a rank-deficient covariance) and is a root of ``S``
+    to within that relative jitter; where it fails (a matrix with a negative eigenvalue beyond
+    rounding, or a zero matrix), :func:`cholesky_psd` of those matrices. About four times faster
+    than :func:`cholesky_psd` on (N, 3, 3)."""
+    n = S.shape[-1]
+    scale = jitter * np.max(np.diagonal(S, axis1=-2, axis2=-1), axis=-1)
+    try:
+        return np.linalg.cholesky(S + scale[..., None, None] * np.eye(n))
+    except np.linalg.LinAlgError:
+        return cholesky_psd(S)
+
+
 def matrix_sqrt(P: ArrayLike, method: SqrtMethod = "cholesky", where: str = "") -> FloatArray:
     """A square root ``A`` with ``A Aᵀ = P`` of matrices ``(..., n, n)``.
 
@@ -139,7 +159,7 @@ def matrix_sqrt(P: ArrayLike, method: SqrtMethod = "cholesky", where: str = "") 
     P = np.asarray(P, dtype=float)
     S = 0.5 * (P + np.swapaxes(P, -1, -2))
     if method == "cholesky-psd":
-        return cholesky_psd(S)
+        return cholesky_psd_fast(S)
     if method == "clip" and S.shape[-1] == 2:  # closed-form symmetric 2×2 eigen-decomposition
         a, b, d = S[..., 0, 0], S[..., 0, 1], S[..., 1, 1]
         half = 0.5 * (a + d)
