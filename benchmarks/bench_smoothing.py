@@ -25,7 +25,9 @@ solution in the best basin?), the map error of the beacons solved with the poses
 truth (the floor the range model allows), and the time gap between a range and the pose it is
 attached to (the loader attaches to the nearest pose; the fit with the truth interpolated at the
 range's own time against the truth at the attached pose). ``revote_rounds=3`` (SAM only; see
-:class:`~slamkit.smoothing.SamConfig`).
+:class:`~slamkit.smoothing.SamConfig`). And ``scale_in_graph_*``: the same configuration with no
+calibrated scale, the scale estimated in the graph instead (``range_bias="scale"``, a variable
+``ε``, ``z = (1 + ε) d``, prior ``N(0, 0.1²)``) — what a run without a calibration run can do.
 
 Measured history (same script): last session's configuration (per-beacon bias variable, prior
 mean = the other run's mean range excess 2.79 / 2.93 m, σ 0.3; ranges as recorded) gave SAM
@@ -164,6 +166,24 @@ def floors(log: Log, config: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def scale_in_graph(log: Log, config: dict[str, Any]) -> dict[str, Any]:
+    """The same configuration with the range scale estimated in the graph instead of calibrated:
+    ``range_scale=1``, ``range_bias="scale"`` with prior ``ε ~ N(0, 0.1²)`` (SAM only; a Python
+    ``CustomFactor``, hence the time)."""
+    cfg = SamConfig(**{**config, "covariances": "none", "range_scale": 1.0,
+                       "range_bias": "scale", "bias_prior_mean": 0.0, "bias_prior_sigma": 0.1})  # fmt: skip
+    t0 = time.perf_counter()
+    est = sam(log, cfg)
+    seconds = time.perf_counter() - t0
+    m = evaluate(est, log, alignment="se2")
+    return {
+        "scale_in_graph_sam_ate_mean": m.ate_mean,
+        "scale_in_graph_sam_map_mean": m.map_mean,
+        "scale_in_graph_estimate_1_plus_eps": 1.0 + est.params["range_bias_estimate"]["s0"],
+        "scale_in_graph_sam_seconds": seconds,
+    }
+
+
 def bare_sam(log: Any, cfg: SamConfig) -> float:
     """Seconds of GTSAM alone: the same optimiser on the same graph from the same start (the
     graph is built first, outside the clock; an incremental start's prefix solves are included,
@@ -273,6 +293,7 @@ def run(quick: bool, parts: set[str]) -> dict[str, Any]:
                     "isam2_map_mean": mi.map_mean,
                     "isam2_online_ate_mean": mo.ate_mean,
                     **floors(log, {**opts, **sam_only}),
+                    **scale_in_graph(log, {**opts, **sam_only}),
                     **range_diagnostics(log, s, scfg.range_scale, float(scfg.range_sigma or 0)),
                 }
             )
