@@ -25,10 +25,12 @@ landmarks observed at that step; there is no Python loop over particles.
 
 Range-only data: a landmark EKF needs a first estimate that one range cannot give. As Blanco et
 al. suggest (seed 003 §4.2), a 2D particle filter for the new beacon runs on the weighted-mean
-pose until it converges (one cluster, Mardia's test; :mod:`slamkit.filtering.beacon_pf`), then
-every particle starts its EKF at its own position plus the filter's offset from the mean position,
-``μ^i = p^i + (m̂ − p̄)``, ``Σ^i = Σ_pf``. The full per-particle treatment is
-:mod:`slamkit.filtering.ro_fastslam`.
+pose until it converges (one cluster, Mardia's test; :mod:`slamkit.filtering.beacon_pf`) on
+``beacon_confirm`` consecutive ranges and the Gauss-Newton fit of its ranges excludes the mirror
+image (the EKF's start-up rule, with the particle cloud's position covariance for the pose
+uncertainty), then every particle starts its EKF at its own position plus the estimate's offset
+from the mean position, ``μ^i = x̂^i + (m̂ − x̄)``, ``Σ^i = Σ_fit``. The full per-particle
+treatment is :mod:`slamkit.filtering.ro_fastslam`.
 
 Unknown data association (``association="ml"``, bearing-range data; Montemerlo 2003 §4.3):
 each particle associates on its own. Landmark arrays have a fixed capacity ``L`` with an existence
@@ -73,15 +75,17 @@ from slamkit import association as da
 from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import (
     beacon_converged,
+    refine_beacon,
     resample_regularized,
     ring_init,
     update_ranges,
 )
 from slamkit.filtering.common import (
     LOG_2PI,
+    ControlNoiseUnit,
+    filter_noise,
     gaussian_logpdf,
     inv2,
-    noise_overrides,
     symmetrize,
     unique_batches,
     validate_association_options,
@@ -128,6 +132,9 @@ class FastSLAMConfig:
         Resample when ``N_eff < resample_threshold · N`` (1 = every step, 0 = never).
     control_sigmas, range_sigma, bearing_sigma : optional
         Override the log's Q and R.
+    control_noise_unit, control_floor_sigmas : ``"metre"``: ``control_sigmas`` are per metre
+        travelled, plus the floor in quadrature (as the EKF's and ro-fastslam's options;
+        :func:`~slamkit.filtering.common.control_noise_per_metre`).
     beacon_* : range-only beacon initialisation (see :class:`~slamkit.filtering.ekf.EKFConfig`).
     association : {"known", "ml"}
         ``known`` reads the Log's ids; ``ml`` is per-particle maximum likelihood (module
@@ -151,12 +158,18 @@ class FastSLAMConfig:
     control_sigmas: tuple[float, ...] | None = None
     range_sigma: float | None = None
     bearing_sigma: float | None = None
+    control_noise_unit: ControlNoiseUnit = "step"
+    control_floor_sigmas: tuple[float, ...] | None = None
     beacon_particles: int = 500
     beacon_alpha: float = 0.05
     beacon_separation: float = 8.0
-    beacon_min_updates: int = 3
+    beacon_min_updates: int = 10
+    beacon_confirm: int = 3
     beacon_resample_threshold: float = 0.5
     beacon_jitter: float = 1.0
+    beacon_min_jitter: float = 0.05
+    beacon_refine: bool = True
+    beacon_mirror_gap: float = 13.8
     association: FastSLAMAssociation = "known"
     assoc_accept_prob: float = 0.999
     assoc_new_prob: float = 0.99999
@@ -758,9 +771,17 @@ def landmark_estimates(
 
 @dataclass
 class _SharedBeacon:
+    """The shared start-up filter of one range-only beacon: its cloud, how many ranges it used,
+    consecutive passed convergence tests, the sensor positions and ranges (for the Gauss-Newton
+    refinement) and the position covariance of the particles when it started."""
+
     points: FloatArray
     log_w: FloatArray
     updates: int
+    passes: int = 0
+    sensors: list[FloatArray] = field(default_factory=list)
+    ranges: list[float] = field(default_factory=list)
+    P_start: FloatArray = field(default_factory=lambda: np.zeros((2, 2)))
 
 
 @dataclass
@@ -901,13 +922,23 @@ class FastSLAM:
         dt: float,
     ) -> np.ndarray:  # fmt: skip
         """Shared beacon filters for range-only data (see the module docstring); returns the rows
-        the landmark EKFs should process."""
+        the landmark EKFs should process.
+
+        The same start-up as the EKF's and ro-fastslam's ``beacon_init="shared"`` (seed 003
+        §4.1-4.2): the filter treats the particles' weighted-mean pose as known, so its range
+        variance also carries the position uncertainty accrued since it started (largest
+        eigenvalue of the particle cloud's ``P_pp(now) − P_pp(start)``); the beacon enters after
+        ``beacon_confirm`` consecutive passed convergence tests, and with ``beacon_refine`` only
+        once the Gauss-Newton fit of its ranges excludes the mirror image by
+        ``beacon_mirror_gap`` (:func:`~slamkit.filtering.beacon_pf.refine_beacon`). Every
+        particle then starts its EKF at its own predicted position plus the estimate's offset
+        from the mean, ``μ^i = x̂^i + (m̂ − x̄)``, ``Σ^i = Σ_fit`` (the beacon relative to the
+        robot)."""
         cfg = self.config
         ps = self.particles
         keep = np.ones(len(cols), dtype=bool)
-        mean_pose, _ = weighted_pose_mean_cov(
-            self.motion.predict(ps.poses, u, dt), ps.log_w
-        )  # the predicted mean pose
+        pred = self.motion.predict(ps.poses, u, dt)
+        mean_pose, cov = weighted_pose_mean_cov(pred, ps.log_w)  # the predicted mean pose
         s = self.sensor.sensor_pose(mean_pose)[:2]
         for j, c in enumerate(cols.tolist()):  # a few measurements per step
             if ps.seen[:, c].all():
@@ -915,29 +946,39 @@ class FastSLAM:
             keep[j] = False
             r, var = float(z[j, 0]), float(R[j, 0, 0])
             bf = self.beacons.get(c)
-            if bf is None:
-                pts, lw = ring_init(s, r, np.sqrt(var), cfg.beacon_particles, self.rng)
-                self.beacons[c] = _SharedBeacon(pts, lw, 1)
+            P_start = cov[:2, :2] if bf is None else bf.P_start
+            drift = max(float(np.linalg.eigvalsh(cov[:2, :2] - P_start)[-1]), 0.0)
+            var_pf = var + drift
+            if bf is None:  # seed 003 Alg. 1 line 7
+                pts, lw = ring_init(s, r, np.sqrt(var_pf), cfg.beacon_particles, self.rng)
+                self.beacons[c] = _SharedBeacon(pts, lw, 1, 0, [s], [r], cov[:2, :2].copy())
                 continue
-            if bf.updates >= cfg.beacon_min_updates and beacon_converged(
+            ok = bf.updates >= cfg.beacon_min_updates and beacon_converged(
                 bf.points, bf.log_w, cfg.beacon_alpha, cfg.beacon_separation
-            ):
-                m, cov = weighted_mean_cov(bf.points, bf.log_w, axis=0)
-                offset = m - mean_pose[:2]
-                mu, Sig, seen = ps.mu.copy(), ps.Sigma.copy(), ps.seen.copy()
-                mu[:, c] = ps.poses[:, :2] + offset
-                Sig[:, c] = cov
-                seen[:, c] = True
-                ps = ParticleSet(ps.poses, mu, Sig, seen, ps.log_w)
-                self.particles = ps
-                del self.beacons[c]
-                keep[j] = True
-                continue
-            lw, _ = update_ranges(bf.points, bf.log_w, s, r, var)
-            pts, lw = resample_regularized(
-                bf.points, lw, cfg.beacon_resample_threshold, cfg.beacon_jitter, self.rng
             )
-            self.beacons[c] = _SharedBeacon(pts, lw, bf.updates + 1)
+            passes = bf.passes + 1 if ok else 0
+            if passes >= cfg.beacon_confirm:
+                m, Sig0 = weighted_mean_cov(bf.points, bf.log_w, axis=0)
+                if cfg.beacon_refine:
+                    fit = refine_beacon(np.array(bf.sensors), np.array(bf.ranges), var_pf, m)
+                    m, Sig0 = fit.state[:2], fit.cov[:2, :2]
+                    if fit.gap < cfg.beacon_mirror_gap:  # the mirror image is not excluded yet
+                        passes = 0
+                if passes:  # enter (lines 9-10), then update with this range
+                    mu, Sig, seen = ps.mu.copy(), ps.Sigma.copy(), ps.seen.copy()
+                    mu[:, c] = pred[:, :2] + (m - mean_pose[:2])
+                    Sig[:, c] = symmetrize(Sig0)
+                    seen[:, c] = True
+                    ps = ParticleSet(ps.poses, mu, Sig, seen, ps.log_w)
+                    self.particles = ps
+                    del self.beacons[c]
+                    keep[j] = True
+                    continue
+            lw, _ = update_ranges(bf.points, bf.log_w, s, r, var_pf)  # line 12
+            pts, lw = resample_regularized(bf.points, lw, cfg.beacon_resample_threshold,
+                                           cfg.beacon_jitter, self.rng, cfg.beacon_min_jitter)  # fmt: skip
+            self.beacons[c] = _SharedBeacon(pts, lw, bf.updates + 1, passes, [*bf.sensors, s],
+                                            [*bf.ranges, r], bf.P_start)  # fmt: skip
         return keep
 
 
@@ -955,7 +996,8 @@ def run_fastslam(
             f"FastSLAM on '{log.name}' with association='known' needs known data association; "
             "the log has landmark id -1 rows (use association='ml')"
         )
-    Q, R = noise_overrides(log, config.control_sigmas, config.range_sigma, config.bearing_sigma)
+    Q, R = filter_noise(log, config.control_sigmas, config.range_sigma, config.bearing_sigma,
+                        config.control_noise_unit, config.control_floor_sigmas)  # fmt: skip
     meas = log.measurements
     ro = meas.range_only
     if len(meas) and ro.any() and not ro.all():
@@ -982,7 +1024,10 @@ def run_fastslam(
     sl = meas.at_pose(0)
     if sl.stop > sl.start:
         cols = np.array([f._slot(int(i)) for i in meas.landmark_id[sl]], dtype=np.int64)
-        if not range_only:
+        if range_only:  # into the beacons' start-up filters (zero control, no motion)
+            c = log.motion.control_dim
+            f._range_only_init(cols, zall[sl], Rall[sl], np.zeros(c), np.zeros((c, c)), 0.0)
+        else:
             f.particles = fastslam_observe(f.particles, cols, zall[sl], Rall[sl], sensor, True)
     # the particles and weights of every step, read out in one call at the end (the same weighted
     # mean and covariance per step as FastSLAM.step returns)
@@ -1013,7 +1058,8 @@ def run_fastslam(
 
 def _run_fastslam_ml(log: Log, rng: np.random.Generator, config: FastSLAMConfig) -> Estimate:
     """:func:`run_fastslam` with ``association="ml"`` (module docstring)."""
-    Q, R = noise_overrides(log, config.control_sigmas, config.range_sigma, config.bearing_sigma)
+    Q, R = filter_noise(log, config.control_sigmas, config.range_sigma, config.bearing_sigma,
+                        config.control_noise_unit, config.control_floor_sigmas)  # fmt: skip
     meas = log.measurements
     if len(meas) and meas.range_only.any():
         raise EstimatorError(

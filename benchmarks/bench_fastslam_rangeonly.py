@@ -1,0 +1,120 @@
+"""Range-only data through FastSLAM 1.0 / 2.0 (issue 5): sim-beacons and Plaza1, the shared
+beacon start-up of ``fastslam.py`` against an earlier revision of it, with dead reckoning, the
+EKF and ro-fastslam on the same logs for reference.
+
+Every variant runs on the same seeds; the table gives the mean and the spread of the aligned
+``ate_mean`` and ``map_mean`` and how many beacons entered the map.
+
+Usage::
+
+    python benchmarks/bench_fastslam_rangeonly.py --seeds 5 --baseline 5fc92d7 \\
+        --out benchmarks/results/fastslam-rangeonly-2026-12-13
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import numpy as np
+
+import slamkit.datasets as ds
+from slamkit.evaluation import evaluate
+from slamkit.experiments.methods import run_method
+from slamkit.experiments.runner import head
+from slamkit.filtering import fastslam as current
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def load_revision(rev: str) -> types.ModuleType:
+    src = subprocess.run(
+        ["git", "show", f"{rev}:slamkit/filtering/fastslam.py"],
+        cwd=ROOT, capture_output=True, text=True, check=True,
+    ).stdout  # fmt: skip
+    mod = types.ModuleType(f"_fastslam_{rev}")
+    sys.modules[mod.__name__] = mod  # dataclasses look their module up
+    exec(compile(src, f"fastslam.py@{rev}", "exec"), mod.__dict__)
+    return mod
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument("--particles", type=int, default=100)
+    ap.add_argument("--baseline", default="5fc92d7", help="git revision of fastslam.py")
+    ap.add_argument("--datasets", nargs="+", default=["sim-beacons", "plaza1:3000", "plaza1"],
+                    help="name or name:steps (a prefix)")  # fmt: skip
+    ap.add_argument("--reference", nargs="*", default=["dead-reckoning", "ekf", "ro-fastslam"])
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args()
+    impls = {args.baseline: load_revision(args.baseline), "current": current}
+    rows = []
+    for spec in args.datasets:
+        name, _, steps = spec.partition(":")
+        log = ds.load(name, seed=0)
+        if steps:
+            log = head(log, int(steps))
+        cases: list[tuple[str, object]] = []
+        for variant in ("1.0", "2.0"):
+            for code, mod in impls.items():
+                cases.append((f"fastslam{variant[0]} @ {code}", (mod, variant)))
+        cases += [(m, m) for m in args.reference]
+        for label, what in cases:
+            ate, mp, nb = [], [], []
+            for seed in range(args.seeds):
+                if isinstance(what, tuple):
+                    mod, variant = what
+                    cfg = mod.FastSLAMConfig(particles=args.particles, variant=variant)
+                    est = mod.run_fastslam(log, np.random.default_rng(seed), cfg)
+                else:
+                    est = run_method(str(what), log, seed, {})
+                m = evaluate(est, log).to_dict()
+                ate.append(float(m["ate_mean"]))
+                mp.append(np.nan if m.get("map_mean") is None else float(m["map_mean"]))
+                nb.append(len(est.landmarks))
+                if label == "dead-reckoning":
+                    break  # deterministic
+            rows.append({"dataset": spec, "method": label, "ate_mean": ate, "map_mean": mp,
+                         "beacons": nb})  # fmt: skip
+            print(spec, label, np.mean(ate), np.nanmean(mp) if not np.isnan(mp).all() else "-",
+                  np.mean(nb), flush=True)  # fmt: skip
+    cmd = "python " + " ".join(sys.argv)
+    lines = [
+        "# Range-only data through FastSLAM 1.0 / 2.0 (issue 5)",
+        "",
+        f"Command: `{cmd}`  ",
+        f"Date: {datetime.datetime.now().isoformat(timespec='seconds')}  ",
+        f"{args.particles} particles, seeds 0-{args.seeds - 1} (dead reckoning: one run); "
+        f"`@ {args.baseline}` is fastslam.py at that revision, `@ current` the working tree; "
+        "aligned (SE(2)) `ate_mean` and `map_mean` in m, mean [min-max] over the seeds.",
+        "",
+        "| dataset | method | ate_mean | map_mean | beacons in map |",
+        "|---|---|---|---|---|",
+    ]
+
+    def cell(v: list[float]) -> str:
+        a = np.asarray(v, float)
+        if np.isnan(a).all():
+            return "–"
+        return f"{np.nanmean(a):.2f} [{np.nanmin(a):.2f}-{np.nanmax(a):.2f}]"
+
+    for r in rows:
+        lines.append(f"| {r['dataset']} | {r['method']} | {cell(r['ate_mean'])} | "
+                     f"{cell(r['map_mean'])} | {np.mean(r['beacons']):.1f} |")  # fmt: skip
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.out is not None:
+        args.out.with_suffix(".md").write_text(text)
+        args.out.with_suffix(".json").write_text(
+            json.dumps({"command": cmd, "rows": rows}, indent=1)
+        )
+
+
+if __name__ == "__main__":
+    main()
