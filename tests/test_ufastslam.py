@@ -187,6 +187,31 @@ def test_bearing_range_update_equals_the_general_code(
             assert not np.allclose(fast[0], x)  # the update moved the poses
 
 
+@pytest.mark.parametrize("method", ["clip", "cholesky-psd"])
+@pytest.mark.parametrize("offset", [(0.0, 0.0, 0.0), (0.2, 0.1, 0.05)])
+def test_bearing_range_landmark_update_equals_the_general_code(
+    rng: np.random.Generator, method: str, offset: tuple[float, float, float]
+) -> None:
+    """The explicit-algebra landmark update (eqs. 31-35; iterated, seed 001 eq. 30, with the
+    iterate carried as ``μ_i = μ + B y_i``) = the general code with ``Σ⁻¹``."""
+    from slamkit.filtering.ufastslam import _landmark_update_general, landmark_update
+
+    N, J = 6, 4
+    sensor = BearingRangeSensor(offset)
+    us = UnscentedSet.create(2, 1.0, 2.0, 0.0, method)  # type: ignore[arg-type]
+    x = np.column_stack([rng.normal(0, 0.1, (N, 2)), rng.normal(3.1, 0.05, N)])
+    mu = rng.uniform(2, 8, (N, J, 2))
+    C = rng.normal(0, 0.2, (N, J, 2, 2))
+    Sig = C @ np.swapaxes(C, -1, -2) + 0.01 * np.eye(2)
+    z = np.column_stack([rng.uniform(3, 8, J), rng.uniform(-3, 3, J)])
+    R = np.tile(np.diag([0.01, 0.0003]), (J, 1, 1))
+    for it in (1, 3):
+        fast = landmark_update(x, mu, Sig, z, R, sensor, us, it)
+        ref = _landmark_update_general(x, mu, Sig, z, R, sensor, us, it)
+        for u, v in zip(fast, ref, strict=True):
+            np.testing.assert_allclose(u, v, rtol=1e-9, atol=1e-12)
+
+
 class LinearSensor(SensorModel):
     """``h = m − p`` (position difference): a linear model, where the UKF is the Kalman filter."""
 

@@ -95,27 +95,30 @@ def cuckoo_search(
     P, d = x.shape
     lo = np.full(d, -np.inf) if lower is None else np.broadcast_to(np.asarray(lower, float), (d,))
     hi = np.full(d, np.inf) if upper is None else np.broadcast_to(np.asarray(upper, float), (d,))
-    f = np.asarray(log_fitness(x), dtype=float)
+    f = np.array(log_fitness(x), dtype=float)
+    sigma_u = mantegna_sigma(cfg.levy_beta)
+    inv_beta = 1.0 / cfg.levy_beta
     it = 0
     for it in range(1, cfg.iterations + 1):  # iterations of the search, not particles
         if cfg.threshold is not None and f.max() >= cfg.threshold:
             it -= 1
             break
         best = x[int(np.argmax(f))]
-        # Lévy flight (eq. 15/55), bounds (eq. 17), greedy replacement.
-        step = mantegna_steps(rng, (P, d), cfg.levy_beta)
-        new = np.clip(x + cfg.c1 * step * (x - best) * rng.standard_normal((P, d)), lo, hi)
+        # Lévy flight (eq. 15/55; Mantegna's steps, eq. 11), bounds (eq. 17), greedy replacement.
+        step = rng.normal(0.0, sigma_u, (P, d)) / np.abs(rng.standard_normal((P, d))) ** inv_beta
+        new = np.minimum(np.maximum(x + cfg.c1 * step * (x - best) * rng.standard_normal((P, d)),
+                                    lo), hi)  # fmt: skip
         fn = np.asarray(log_fitness(new), dtype=float)
         better = fn > f
-        x = np.where(better[:, None], new, x)
-        f = np.where(better, fn, f)
+        np.copyto(x, new, where=better[:, None])
+        np.copyto(f, fn, where=better)
         # Abandonment of discovered nests (eq. 16).
         found = rng.random((P, d)) < cfg.pa
         r1 = rng.random((P, 1))
         move = r1 * (x[rng.permutation(P)] - x[rng.permutation(P)])
-        new = np.clip(x + move * found, lo, hi)
+        new = np.minimum(np.maximum(x + move * found, lo), hi)
         fn = np.asarray(log_fitness(new), dtype=float)
         better = fn > f
-        x = np.where(better[:, None], new, x)
-        f = np.where(better, fn, f)
+        np.copyto(x, new, where=better[:, None])
+        np.copyto(f, fn, where=better)
     return CuckooResult(x, f, it)

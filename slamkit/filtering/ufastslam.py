@@ -589,7 +589,89 @@ def landmark_update(
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """(Iterated) UKF update of landmarks ``N(μ, Σ)`` ``(N, J, 2)`` seen from poses ``x (N, 3)``
     by measurements ``z (J, m)`` with covariance ``R (J, m, m)`` (seed 000 eqs. 31-35; seed 001
-    eq. 30). Returns ``(μ⁺, Σ⁺, ν, S)``, the innovation and its covariance at the prior mean."""
+    eq. 30). Returns ``(μ⁺, Σ⁺, ν, S)``, the innovation and its covariance at the prior mean.
+    A bearing-range sensor goes through :func:`_landmark_update_br` (the same in explicit
+    algebra)."""
+    if isinstance(sensor, BearingRangeSensor):
+        return _landmark_update_br(x, mu, Sigma, z, R, sensor, us, iterations)
+    return _landmark_update_general(x, mu, Sigma, z, R, sensor, us, iterations)
+
+
+def _landmark_update_br(
+    x: FloatArray,
+    mu: FloatArray,
+    Sigma: FloatArray,
+    z: FloatArray,
+    R: FloatArray,
+    sensor: BearingRangeSensor,
+    us: UnscentedSet,
+    iterations: int = 1,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """:func:`landmark_update` for a bearing-range sensor in explicit 2 × 2 algebra, as
+    :func:`_pose_update_br`: with ``P_mz = B G`` (``B`` the root of Σ), the iterate of seed 001
+    eq. 30 is carried as ``μ_i = μ + B y_i`` and Σ is never inverted."""
+    w = us.lm
+    wm, wc = w.wm, w.wc
+    gw = w.gamma * float(wc[1])
+    B = _root(Sigma, us.method, "landmark covariance")  # (N, J, 2, 2)
+    C = w.gamma * np.swapaxes(B, -1, -2)  # row k: γ B_k
+    dM = np.concatenate([C, -C], -2)  # (N, J, 4, 2): eq. 31 offsets
+    sp = x if not sensor.offset.any() else compose(x, sensor.offset)
+    s_xy, s_th = sp[:, None, :2], sp[:, None, None, 2]
+    r00, r01, r11 = R[:, 0, 0], R[:, 0, 1], R[:, 1, 1]
+    y: FloatArray | None = None
+    nu0 = S0 = None
+    a = b = d = det = Gr = Gb = np.zeros(0)
+    for it in range(iterations):  # IUKF iterations (a few)
+        mc = mu if y is None else mu + (B @ y[..., None])[..., 0]
+        D0 = (mc - s_xy)[..., None, :]  # (N, J, 1, 2)
+        D = np.concatenate([D0, D0 + dM], -2)  # (N, J, 5, 2)
+        r = np.hypot(D[..., 0], D[..., 1])  # eq. 32
+        br = np.arctan2(D[..., 1], D[..., 0]) - s_th
+        rh = r @ wm
+        bh = np.arctan2(np.sin(br) @ wm, np.cos(br) @ wm)
+        dr = r - rh[..., None]
+        db = _wrap_residual(br - bh[..., None])
+        a = (dr * dr) @ wc + r00  # S = P_zz + R (eq. 33)
+        b = (dr * db) @ wc + r01
+        d = (db * db) @ wc + r11
+        det = a * d - b * b
+        Gr = gw * (dr[..., 1:3] - dr[..., 3:5])  # P_mz = B G (eq. 33)
+        Gb = gw * (db[..., 1:3] - db[..., 3:5])
+        er = z[:, 0] - rh
+        eb = _wrap_residual(z[:, 1] - bh)
+        if it == 0:
+            nu0 = np.empty((*er.shape, 2))
+            nu0[..., 0], nu0[..., 1] = er, eb
+            S0 = np.empty((*er.shape, 2, 2))
+            S0[..., 0, 0], S0[..., 1, 1] = a, d
+            S0[..., 0, 1] = S0[..., 1, 0] = b
+        if y is not None:  # seed 001 eq. 30: ν − P_mzᵀ Σ⁻¹ (μ − μ_i) = ν + Gᵀ y
+            er = er + (Gr * y).sum(-1)
+            eb = eb + (Gb * y).sum(-1)
+        sr = (d * er - b * eb) / det
+        sb = (a * eb - b * er) / det
+        y = Gr * sr[..., None] + Gb * sb[..., None]  # μ_{i+1} = μ + B y (eq. 34)
+    assert y is not None and nu0 is not None and S0 is not None
+    mu_new = mu + (B @ y[..., None])[..., 0]
+    Gir = (Gr * d[..., None] - Gb * b[..., None]) / det[..., None]  # G S⁻¹
+    Gib = (Gb * a[..., None] - Gr * b[..., None]) / det[..., None]
+    H = Gir[..., :, None] * Gr[..., None, :] + Gib[..., :, None] * Gb[..., None, :]
+    Sig_new = symmetrize(Sigma - B @ H @ np.swapaxes(B, -1, -2))  # eq. 35
+    return mu_new, Sig_new, nu0, S0
+
+
+def _landmark_update_general(
+    x: FloatArray,
+    mu: FloatArray,
+    Sigma: FloatArray,
+    z: FloatArray,
+    R: FloatArray,
+    sensor: SensorModel,
+    us: UnscentedSet,
+    iterations: int = 1,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """:func:`landmark_update` for any sensor model, on stacked sigma points."""
     w = us.lm
     cols = w.gamma * np.swapaxes(matrix_sqrt(Sigma, us.method, "landmark covariance"), -1, -2)
     pose = x[:, None, None, :]
