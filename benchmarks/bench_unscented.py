@@ -55,15 +55,19 @@ TRAIN_SEEDS = (1000, 1001)
 
 
 def _stamp() -> dict[str, str]:
-    return {"command": " ".join(["python", *sys.argv]), "date": dt.datetime.now().isoformat()}
+    root = Path(__file__).resolve().parents[1]
+    rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True,
+                         text=True).stdout.strip()  # fmt: skip
+    return {"command": " ".join(["python", *sys.argv]), "date": dt.datetime.now().isoformat(),
+            "code": rev}  # fmt: skip
 
 
 def _write(part: str, md: str, data: dict) -> None:
     RESULTS.mkdir(parents=True, exist_ok=True)
     head = _stamp()
     (RESULTS / f"unscented-{part}.md").write_text(
-        f"# unscented benchmark: {part}\n\nCommand: `{head['command']}`  \nDate: {head['date']}\n\n"
-        + md
+        f"# unscented benchmark: {part}\n\nCommand: `{head['command']}`  \nDate: {head['date']}  \n"
+        f"Code: git {head['code']}\n\n" + md
     )
     (RESULTS / f"unscented-{part}.json").write_text(json.dumps({**head, **data}, indent=1))
 
