@@ -40,6 +40,7 @@ from slamkit.evaluation import anees, chi2_bounds, evaluate
 from slamkit.experiments.methods import run_method
 from slamkit.filtering.hfslam import DEFAULT_IFLS_FILE, HfSLAMConfig, train_hfslam_ifls
 from slamkit.filtering.ifls import save_ifls
+from slamkit.plotting import plot_noise_adaptation
 from slamkit.types import Log
 
 RESULTS = Path(__file__).parent / "results"
@@ -248,6 +249,7 @@ def part_misspec(runs: int, particles: int = 30) -> None:
     rows, data = [], {}
     logs = [load("sim-floor", seed=s) for s in range(runs)]
     true_R = np.diag(logs[0].meas_cov if logs[0].meas_cov.ndim == 2 else logs[0].meas_cov[0])
+    histories: dict[str, list] = {}
     for sc in (4.0, 0.25):
         for m, opts in (("ufastslam", {}), ("hfslam", {}), ("hfslam", {"cso": False})):
             label = m + ("" if opts.get("cso", True) else " (no cso)")
@@ -260,14 +262,23 @@ def part_misspec(runs: int, particles: int = 30) -> None:
                     hist.append(r["params"]["R_diag_history"])
             fin = np.asarray(finals) / true_R if finals else None
             data[f"{label}/{sc}"] = {"ate_rmse": err, "R_final_over_true": None if fin is None else fin.tolist(),
-                                     "R_history_run0": hist[0] if hist else None}  # fmt: skip
+                                     "R_history": hist or None}  # fmt: skip
+            if hist:
+                histories[f"{label}, R₀ = {sc:g} R"] = hist
             rf = "—" if fin is None else f"{fin[:, 0].mean():.2f} / {fin[:, 1].mean():.2f}"
             rows.append(f"| {sc} | {label} | {_summary(err)} | {rf} |")
             print(rows[-1], flush=True)
+    fig_name = "unscented-misspec-R.png"
+    plot_noise_adaptation(
+        histories, true_R, times=logs[0].times[1:], path=RESULTS / fig_name,
+        title=f"Hf SLAM: adapted R diagonal on sim-floor ({runs} runs: median, 10-90 % band)",
+    )  # fmt: skip
     md = (f"sim-floor, {runs} runs, {particles} particles, the filter's R = scale × true R.\n"
           f"True R diagonal: {true_R.tolist()}.\n\n"
           "| R scale | method | ATE RMSE [m] | final R / true R (range / bearing) |\n|---|---|---|---|\n"
-          + "\n".join(rows) + "\n")  # fmt: skip
+          + "\n".join(rows) + "\n\n"
+          f"R over time (Hf SLAM, both starts, with and without cuckoo search; the true value "
+          f"dashed): [{fig_name}]({fig_name})\n\n![R over time]({fig_name})\n")  # fmt: skip
     _write("misspec", md, data)
 
 

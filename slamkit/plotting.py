@@ -31,6 +31,7 @@ __all__ = [
     "plot_error_over_time",
     "plot_estimates",
     "plot_nees",
+    "plot_noise_adaptation",
     "plot_runtime_bars",
     "plot_trajectories",
     "save_dataset_overview",
@@ -431,6 +432,61 @@ def plot_estimates(
     ax.grid(True, alpha=0.3)
     ax.legend(loc="best", fontsize="small")
     ax.set_title(title)
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
+def plot_noise_adaptation(
+    histories: Mapping[str, ArrayLike],
+    true_diag: ArrayLike,
+    *,
+    times: ArrayLike | None = None,
+    names: Sequence[str] = ("range variance [m²]", "bearing variance [rad²]"),
+    title: str | None = None,
+    path: str | Path | None = None,
+) -> Figure:
+    """An adapted measurement covariance against time: one panel per diagonal element of R.
+
+    ``histories`` maps a label (e.g. "Hf SLAM, R₀ = 4 R") to its diagonal per step, ``(steps,
+    m)`` for one run or ``(runs, steps, m)`` for several (then the median over the runs is drawn
+    with the band of the 10th-90th percentiles); ``true_diag (m,)`` is marked as a dashed line;
+    ``times (steps,)`` defaults to the step index. Log-scaled value axis.
+    """
+    true = np.asarray(true_diag, dtype=float).reshape(-1)
+    m = len(true)
+    if not histories:
+        raise EvaluationError("plot_noise_adaptation: no histories given")
+    if len(names) < m:
+        raise EvaluationError(f"plot_noise_adaptation: {len(names)} names for {m} diagonals")
+    fig = Figure(figsize=(5.0 * m, 3.6), layout="constrained")
+    axes = np.atleast_1d(fig.subplots(1, m, squeeze=False)[0])
+    for label, h in histories.items():
+        arr = np.asarray(h, dtype=float)
+        arr = arr[None] if arr.ndim == 2 else arr
+        if arr.ndim != 3 or arr.shape[2] != m:
+            raise EvaluationError(
+                f"plot_noise_adaptation: history {label!r} has shape {np.shape(h)}; "
+                f"expected (steps, {m}) or (runs, steps, {m})"
+            )
+        t = np.arange(arr.shape[1]) if times is None else np.asarray(times, dtype=float)
+        if len(t) != arr.shape[1]:
+            raise EvaluationError(
+                f"plot_noise_adaptation: {len(t)} times for {arr.shape[1]} steps ({label!r})"
+            )
+        for i, ax in enumerate(axes):
+            (line,) = ax.plot(t, np.median(arr[:, :, i], 0), lw=1.2, label=label)
+            if len(arr) > 1:
+                lo, hi = np.percentile(arr[:, :, i], [10, 90], axis=0)
+                ax.fill_between(t, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+    for i, ax in enumerate(axes):
+        ax.axhline(true[i], color="k", ls="--", lw=1.0, label="true")
+        ax.set_yscale("log")
+        ax.set_xlabel("time [s]" if times is not None else "step")
+        ax.set_ylabel(names[i])
+        ax.grid(True, which="both", alpha=0.3)
+    axes[0].legend(loc="best", fontsize="small")
+    fig.suptitle(title or "adapted measurement noise R (diagonal) over time")
     if path is not None:
         save_figure(fig, path)
     return fig

@@ -181,3 +181,23 @@ def test_R_converges_toward_truth(floor_log, scale: float) -> None:
     assert (ratio > 1 / 1.5).all() and (ratio < 1.5).all()
     start = np.asarray(est.params["R_diag_history"][0]) / true
     assert np.allclose(start, scale)
+
+
+def test_plot_noise_adaptation_draws_every_diagonal_and_the_truth(rng: np.random.Generator) -> None:
+    """One panel per diagonal of R, one line per history (median over runs) and the true value;
+    a history of the wrong shape is refused with its label."""
+    from matplotlib.figure import Figure
+
+    from slamkit.errors import EvaluationError
+    from slamkit.plotting import plot_noise_adaptation
+
+    true = np.array([0.01, 3e-4])
+    runs = true * np.exp(rng.normal(0, 0.1, (5, 40, 2)))
+    fig = plot_noise_adaptation({"a": runs, "b": runs[0]}, true, times=np.arange(40) * 0.1)
+    assert isinstance(fig, Figure) and len(fig.axes) == 2
+    for ax, t in zip(fig.axes, true, strict=True):
+        ys = [line.get_ydata() for line in ax.get_lines()]
+        assert len(ys) == 3  # two histories and the true value
+        np.testing.assert_allclose(ys[-1], t)
+    with pytest.raises(EvaluationError, match="'bad'"):
+        plot_noise_adaptation({"bad": np.ones((40, 3))}, true)
