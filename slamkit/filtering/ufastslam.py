@@ -873,18 +873,22 @@ def observe_landmarks(
         c, zb, Rb = cols[b], z[b], R[b]
         had = st.seen[:, c]  # (N, J)
         mu, Sig = st.mu.copy(), st.Sigma.copy()
-        if had.any():
+        every = bool(had.all())
+        if every or had.any():
             m_new, S_new, nu, S = landmark_update(
                 st.x, st.mu[:, c], st.Sigma[:, c], zb, Rb, sensor, us, iterations
             )
-            mu[:, c] = np.where(had[..., None], m_new, st.mu[:, c])
-            Sig[:, c] = np.where(had[..., None, None], S_new, st.Sigma[:, c])
+            if every:  # no masking needed
+                mu[:, c], Sig[:, c] = m_new, S_new
+            else:
+                mu[:, c] = np.where(had[..., None], m_new, st.mu[:, c])
+                Sig[:, c] = np.where(had[..., None, None], S_new, st.Sigma[:, c])
             inn.rows.append(b)
             inn.nu.append(nu)
             inn.S.append(S)
             inn.had.append(had)
         seen = st.seen
-        if isinstance(sensor, BearingRangeSensor) and not had.all():
+        if isinstance(sensor, BearingRangeSensor) and not every:
             m0, S0 = init_landmarks(st.x, zb, Rb, sensor, us)
             mu[:, c] = np.where(had[..., None], mu[:, c], m0)
             Sig[:, c] = np.where(had[..., None, None], Sig[:, c], S0)

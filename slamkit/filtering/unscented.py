@@ -136,11 +136,11 @@ def cholesky_psd_fast(S: FloatArray, jitter: float = PSD_JITTER) -> FloatArray:
     """The root ``"cholesky-psd"`` uses: LAPACK's batched Cholesky factor of
     ``S + jitter · max_i S_ii · I``, which exists for every positive semi-definite ``S`` (the
     jitter is ~10⁴ times the rounding noise of a rank-deficient covariance) and is a root of ``S``
-    to within that relative jitter; where it fails (a matrix with a negative eigenvalue beyond
-    rounding, or a zero matrix), :func:`cholesky_psd` of those matrices. About four times faster
-    than :func:`cholesky_psd` on (N, 3, 3)."""
+    to within that relative jitter; where it fails for any matrix of the batch (a negative
+    eigenvalue beyond rounding, or a zero matrix), :func:`cholesky_psd` of the whole batch. About
+    four times faster than :func:`cholesky_psd` on (N, 3, 3)."""
     n = S.shape[-1]
-    scale = jitter * np.max(np.diagonal(S, axis1=-2, axis2=-1), axis=-1)
+    scale = jitter * S.diagonal(0, -2, -1).max(-1)
     try:
         return np.linalg.cholesky(S + scale[..., None, None] * np.eye(n))
     except np.linalg.LinAlgError:
