@@ -55,12 +55,17 @@ FLOOR_EXTRA: tuple[tuple[str, str, dict[str, object]], ...] = (
 TRAIN_SEEDS = (1000, 1001)
 
 
+#: the git revision of the code this process imported (read once, at the start)
+CODE_REV = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=Path(__file__).resolve().parents[1],
+                          capture_output=True, text=True).stdout.strip() + (
+    " (+ uncommitted changes)" if subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "slamkit"],
+                                                 cwd=Path(__file__).resolve().parents[1]).returncode else ""
+)  # fmt: skip
+
+
 def _stamp() -> dict[str, str]:
-    root = Path(__file__).resolve().parents[1]
-    rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True,
-                         text=True).stdout.strip()  # fmt: skip
     return {"command": " ".join(["python", *sys.argv]), "date": dt.datetime.now().isoformat(),
-            "code": rev}  # fmt: skip
+            "code": CODE_REV}  # fmt: skip
 
 
 def _write(part: str, md: str, data: dict) -> None:
@@ -81,10 +86,10 @@ def train(out: Path = DEFAULT_IFLS_FILE) -> None:
 
 
 def _run(name: str, log: Log, seed: int, opts: dict) -> tuple[dict, float]:
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     est = run_method(name, log, seed=seed, options=opts)
-    wall = time.perf_counter() - t0
-    return evaluate(est, log).to_dict() | {"params": est.params}, wall
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return evaluate(est, log).to_dict() | {"params": est.params, "cpu_s": cpu}, wall
 
 
 def _summary(vals: list[float]) -> str:
@@ -99,7 +104,9 @@ def part_floor(runs: int, particles: tuple[int, ...], extra: bool = False) -> No
     if extra:
         labels += list(FLOOR_EXTRA)
     data: dict[str, dict[str, list[float]]] = {
-        f"{label}/{n}": {"ate_rmse": [], "wall_s": []} for n in particles for label, _, _ in labels
+        f"{label}/{n}": {"ate_rmse": [], "wall_s": [], "cpu_s": []}
+        for n in particles
+        for label, _, _ in labels
     }
     load0 = os.getloadavg()
     for s in range(runs):
@@ -109,13 +116,15 @@ def part_floor(runs: int, particles: tuple[int, ...], extra: bool = False) -> No
                 r, w = _run(m, log, s, {"particles": n, **opts})
                 data[f"{label}/{n}"]["ate_rmse"].append(r["ate_rmse"])
                 data[f"{label}/{n}"]["wall_s"].append(w)
+                data[f"{label}/{n}"]["cpu_s"].append(r["cpu_s"])
         rows = []
         for n in particles:
             for label, _, _ in labels:
                 d = data[f"{label}/{n}"]
-                rmse, walls = d["ate_rmse"], d["wall_s"]
+                rmse, walls, cpus = d["ate_rmse"], d["wall_s"], d["cpu_s"]
                 rows.append(f"| {n} | {label} | {len(rmse)} | {_summary(rmse)} | "
-                            f"{np.median(rmse):.4f} | {_summary(walls)} | {max(walls):.2f} |")  # fmt: skip
+                            f"{np.median(rmse):.4f} | {_summary(walls)} | {max(walls):.2f} | "
+                            f"{_summary(cpus)} | {max(cpus):.2f} |")  # fmt: skip
         loads = f"load average (1 min) at the start {load0[0]:.1f}, now {os.getloadavg()[0]:.1f}"
         _write("floor", _floor_md(s + 1, rows, loads), {"runs_done": s + 1, **data})
         print(f"seed {s} done", flush=True)
@@ -124,11 +133,14 @@ def part_floor(runs: int, particles: tuple[int, ...], extra: bool = False) -> No
 def _floor_md(runs: int, rows: list[str], loads: str) -> str:
     return (f"sim-floor, {runs} seeded runs per cell (seeds 0..{runs - 1}), aligned ATE RMSE of "
             "position; wall = the whole run in this process (`run_method`), on the shared 2-core "
-            f"machine ({loads}; other sessions were running).\n"
+            f"machine ({loads}; other sessions were running); CPU = the process's CPU time over "
+            "the run (`time.process_time`), which the other sessions' load inflates far less "
+            "than the wall time.\n"
             "Paper (seed 000 Table 2, 30 particles): FastSLAM 0.735, UFastSLAM 0.519, Hf SLAM "
             "0.198 m; runtimes 38.2 / 36.7 / 35.2 s.\n\n"
             "| particles | method | runs | ATE RMSE [m] mean ± sd | median | wall [s] mean ± sd | "
-            "max wall |\n|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")  # fmt: skip
+            "max wall | CPU [s] mean ± sd | max CPU |\n|---|---|---|---|---|---|---|---|---|\n"
+            + "\n".join(rows) + "\n")  # fmt: skip
 
 
 def _load_baseline(rev: str) -> dict[str, types.ModuleType]:
