@@ -179,18 +179,21 @@ def part_speed(runs: int, particles: tuple[int, ...], rev: str) -> None:
     load0 = os.getloadavg()
     for n in particles:
         for name, (make, bmod, cmod, fn) in variants.items():
-            tb, tc, eb, ec = [], [], [], []
+            tb, tc, eb, ec, cb, cc = [], [], [], [], [], []
             for s, log in enumerate(logs):  # interleaved: both see the same machine load
-                for mod, times, errs in ((bmod, tb, eb), (cmod, tc, ec)):
-                    t0 = time.perf_counter()
+                for mod, times, errs, cpus in ((bmod, tb, eb, cb), (cmod, tc, ec, cc)):
+                    t0, c0 = time.perf_counter(), time.process_time()
                     est = getattr(mod, fn)(log, np.random.default_rng(s), make(mod, n))
                     times.append(time.perf_counter() - t0)
+                    cpus.append(time.process_time() - c0)
                     errs.append(float(evaluate(est, log).to_dict()["ate_rmse"]))
             b, c = np.asarray(tb), np.asarray(tc)
             data[f"{name}/{n}"] = {"baseline_s": tb, "current_s": tc, "ate_baseline": eb,
-                                   "ate_current": ec}  # fmt: skip
+                                   "ate_current": ec, "baseline_cpu_s": cb, "current_cpu_s": cc}  # fmt: skip
             rows.append(f"| {n} | {name} | {np.median(b):.2f} | {np.median(c):.2f} | "
                         f"{c.min():.2f}-{c.max():.2f} | {np.median(b / c):.2f}× | "
+                        f"{np.median(cb):.2f} | {np.median(cc):.2f} | "
+                        f"{np.median(np.asarray(cb) / np.asarray(cc)):.2f}× | "
                         f"{_summary(eb)} | {_summary(ec)} |")  # fmt: skip
             print(rows[-1], flush=True)
     md = (f"sim-floor seeds 0..{runs - 1}; baseline = the unscented filters at git {rev}, current "
@@ -200,9 +203,10 @@ def part_speed(runs: int, particles: tuple[int, ...], rev: str) -> None:
           "ratio less so). The baseline used the eigen root ('clip'), the current default is the "
           "semi-definite Cholesky root, so the two runs draw different (equally valid) sigma points "
           "and samples: ATE differs by more than rounding.\n\n"
-          "| particles | method | baseline s (median) | current s (median) | current min-max s | "
-          "speed-up (median of per-seed ratios) | ATE RMSE baseline | ATE RMSE current |\n"
-          "|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")  # fmt: skip
+          "| particles | method | baseline wall s (median) | current wall s (median) | current "
+          "min-max wall s | wall speed-up (median of per-seed ratios) | baseline CPU s | current "
+          "CPU s | CPU speed-up | ATE RMSE baseline | ATE RMSE current |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|\n" + "\n".join(rows) + "\n")  # fmt: skip
     _write("speed", md, data)
 
 
