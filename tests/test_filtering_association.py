@@ -272,8 +272,18 @@ def test_fastslam2_ml_association_accuracy_on_sim_large_prefix(sim_large: Log) -
 
 @pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="FastSLAM 2.0 (30 particles) does not close sim-large's "
-                   "loop by ML association: the start's landmarks are re-created (98.0%)")  # fmt: skip
+                   "loop by ML association: the start's landmarks are re-created (97.9%)")  # fmt: skip
 def test_fastslam2_ml_association_accuracy_on_full_sim_large(sim_large: Log) -> None:
+    """Measured (2026-12-13, rng seed 0, 30 particles): 97.89%, 79 landmarks for 73. Every wrong
+    row but the rejected ones is at the loop closure: from pose ~2360 on, the rows of the six
+    landmarks seen first (true ids 0-2, 70-72) start new landmarks in every particle. The
+    particles' unaligned error reaches ~6 m mid-tour and, by the time the start's landmarks are
+    re-observed (σ_r 0.1 m, σ_b 1°, up to 30 m), no particle predicts them inside the
+    new-landmark gate (χ² 2 dof, 0.99999): the per-particle association sees only the one-step
+    pose uncertainty G Q Gᵀ, and the cloud's spread is far smaller than its error (the
+    inconsistency of FastSLAM, Bailey et al. 2006). With 100 particles the loop closes on two
+    rng seeds of three (99.74%, 99.73%, and 97.49% on seed 2), so more particles are not a fix
+    either; the test stays a strict xfail at the issue's configuration."""
     log = hide_associations(sim_large)
     cfg = FastSLAMConfig(particles=30, variant="2.0", association="ml")
     est = run_fastslam(log, np.random.default_rng(0), cfg)
