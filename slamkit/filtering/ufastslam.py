@@ -139,10 +139,14 @@ class UFastSLAMConfig:
     alpha, beta, kappa : float
         Scaled-UT parameters (seed 000 eq. 26); the defaults α = 1, β = 2, κ = 0 keep every
         covariance weight positive.
-    sqrt_method : {"clip", "cholesky"}
+    sqrt_method : {"cholesky-psd", "clip", "cholesky"}
         Square root of the covariances (see :func:`~slamkit.filtering.unscented.matrix_sqrt`):
-        ``"cholesky"`` raises on a matrix that is not positive definite, naming the particle and
-        the step; ``"clip"`` (default) clips its eigenvalues at zero.
+        ``"cholesky-psd"`` (default) the Cholesky factor of ``P + 10⁻¹² max_i P_ii I``, which
+        exists for the singular (rank-2) pose covariance after a prediction from a sampled pose,
+        and is continuous in ``P``; ``"clip"`` the eigen root with eigenvalues clipped at zero
+        (the default before; a batched 3 × 3 ``eigh`` costs about three times the factor, and the
+        order and signs of eigenvectors make it jump); ``"cholesky"`` raises on a matrix that is
+        not positive definite, naming the particle and the step.
     proposal_noise : {"landmark", "R"}
         The measurement covariance in the proposal (see the module docstring).
     proposal_mode : {"sequential", "joint"}
@@ -263,7 +267,7 @@ class UnscentedSet:
     pose: SigmaWeights
     joint: SigmaWeights
     lm: SigmaWeights
-    method: SqrtMethod = "clip"
+    method: SqrtMethod = "cholesky-psd"
 
     @classmethod
     def create(
