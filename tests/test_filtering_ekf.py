@@ -401,3 +401,27 @@ def test_range_scale_must_be_positive() -> None:
 
     with pytest.raises(EstimatorError, match="range_scale"):
         EKFConfig(range_scale=0.0)
+
+
+def test_ro_fastslam_heading_bias_follows_a_gyro_drift() -> None:
+    """Range-only circle whose odometry under-reads ω by γ = 0.05 rad/s: with a per-particle
+    heading-rate bias (prior σ 0.1 rad/s) the weighted estimate of γ lands in (0.01, 0.1) and the
+    mean pose error is below 0.8 × that of the filter without it (measured on seeds 8-11 with these
+    random numbers: γ̂ 0.017-0.044, error ratio 0.16-0.79)."""
+    from slamkit.filtering.ro_fastslam import ROFastSLAMConfig, run_ro_fastslam
+
+    log = small_world(np.random.default_rng(9), steps=300, range_only=True)
+    assert log.truth is not None
+    controls = log.controls.copy()
+    controls[:, 1] -= 0.05
+    drifting = log.replace(controls=controls)
+    err = {}
+    for hb in (0.0, 0.1):
+        cfg = ROFastSLAMConfig(particles=50, beacon_particles=100, heading_bias_sigma=hb)
+        est = run_ro_fastslam(drifting, np.random.default_rng(1), cfg)
+        err[hb] = float(np.linalg.norm(est.poses[:, :2] - log.truth.poses[:, :2], axis=1).mean())
+        if hb > 0:
+            assert 0.01 < est.params["heading_bias_estimate"] < 0.1
+        else:
+            assert "heading_bias_estimate" not in est.params
+    assert err[0.1] < 0.8 * err[0.0]

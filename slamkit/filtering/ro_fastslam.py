@@ -21,6 +21,14 @@ particle carries its own constant bias drawn from ``N(0, range_bias_sigma²)`` a
 jittered by ``range_bias_walk`` per update (a static parameter in a particle filter needs a little
 artificial dynamics to avoid degeneracy). The estimated bias is the weighted mean over particles.
 
+Optional heading-rate bias ``γ`` of the odometry (``heading_bias_sigma > 0``), a gyro-like drift:
+each path particle carries its own ``γ ~ N(0, heading_bias_sigma²)`` [rad/s], the heading
+increment it applies is ``Δθ + γ dt`` (odometry; ``ω + γ`` for the velocity model), and ``γ``
+takes a random walk of ``heading_bias_walk`` per step. The particles' weights select the drift
+the ranges support, as they do the range bias. (Plaza2's odometry turns 0.005 rad/s more than
+the truth, −2.2 rad over the run, while its per-step heading noise is ~3e-4 rad; Plaza1's shows
+no drift; measured in ``benchmarks/bench_filters.py``.)
+
 Estimate read-out: pose = weighted mean (circular heading) and weighted covariance of the path
 particles before resampling; beacon = the weighted mean over path particles of each beacon
 filter's mean, covariance = the mixture covariance of all ``N × B`` points with weights
@@ -98,6 +106,9 @@ class ROFastSLAMConfig:
         ``"particle"``: one bias per path particle (prior ``N(0, range_bias_sigma²)``, jittered
         by ``range_bias_walk`` per update); ``"beacon"``: every beacon point carries its own
         bias, ``(x, y, b)`` (points ``(N, L, B, 3)``), with the same prior.
+    heading_bias_sigma, heading_bias_walk : float
+        Prior σ [rad/s] of the per-particle heading-rate bias (0 = none) and its random walk
+        [rad/s per step] (see the module docstring).
     range_scale : float
         Known scale ``a`` of the range model ``r = a ‖m − s‖ + β + ε`` (1 = ideal; the CMU
         Plaza ranges read ~7 % long, see :class:`~slamkit.filtering.ekf.EKFConfig`).
@@ -130,6 +141,8 @@ class ROFastSLAMConfig:
     range_bias_mean: float = 0.0
     range_bias_walk: float = 0.01
     range_scale: float = 1.0
+    heading_bias_sigma: float = 0.0
+    heading_bias_walk: float = 1e-5
     beacon_init: BeaconInit = "shared"
     beacon_init_particles: int = 500
     beacon_alpha: float = 0.05
@@ -150,6 +163,7 @@ class BeaconParticles:
     point_log_w: FloatArray  # (N, L, B)
     seen: np.ndarray  # (N, L)
     bias: FloatArray  # (N,)
+    heading_bias: FloatArray | None = None  # (N,) rad/s, or None without heading_bias_sigma
 
     @classmethod
     def initial(
@@ -166,8 +180,9 @@ class BeaconParticles:
 
     def take(self, idx: np.ndarray) -> BeaconParticles:
         n = len(idx)
+        hb = None if self.heading_bias is None else self.heading_bias[idx]
         return BeaconParticles(self.poses[idx], np.full(n, -np.log(n)), self.points[idx],
-                               self.point_log_w[idx], self.seen[idx], self.bias[idx])  # fmt: skip
+                               self.point_log_w[idx], self.seen[idx], self.bias[idx], hb)  # fmt: skip
 
 
 def ro_fastslam_observe(
@@ -209,7 +224,7 @@ def ro_fastslam_observe(
     bias = bp.bias
     if config.range_bias == "particle" and seen.any():
         bias = bias + config.range_bias_walk * rng.standard_normal(len(bias))
-    return BeaconParticles(bp.poses, log_w, points, plw, new_seen, bias)
+    return replace(bp, log_w=log_w, points=points, point_log_w=plw, seen=new_seen, bias=bias)
 
 
 @dataclass
@@ -319,6 +334,11 @@ def run_ro_fastslam(
         raise EstimatorError("ro-fastslam needs known beacon ids (landmark id -1 found)")
     if config.particles < 1 or config.beacon_particles < 2:
         raise EstimatorError("ro-fastslam needs particles ≥ 1 and beacon_particles ≥ 2")
+    if config.heading_bias_sigma > 0 and log.motion.kind not in ("odometry", "velocity"):
+        raise EstimatorError(
+            f"ro-fastslam on '{log.name}': heading_bias_sigma needs the odometry or velocity "
+            f"model (the log's is {log.motion.kind!r})"
+        )
     if not config.range_scale > 0:
         raise EstimatorError(f"ro-fastslam: range_scale must be > 0, got {config.range_scale}")
     Q, R = filter_noise(log, config.control_sigmas, config.range_sigma, None,
@@ -336,6 +356,11 @@ def run_ro_fastslam(
             config.particles
         )
         bp = replace(bp, bias=bias)
+    heading_col = 2 if log.motion.kind == "odometry" else 1  # Δθ, or ω
+    if config.heading_bias_sigma > 0:
+        bp = replace(
+            bp, heading_bias=config.heading_bias_sigma * rng.standard_normal(config.particles)
+        )
     n = log.num_poses
     poses = np.empty((n, 3))
     covs = np.empty((n, 3, 3))
@@ -368,7 +393,13 @@ def run_ro_fastslam(
     for k in range(n - 1):  # recursion in time
         t0 = time.perf_counter()
         eps = rng.standard_normal((config.particles, c))
-        bp = replace(bp, poses=fastslam_predict(bp.poses, model, log.controls[k], Q[k], dt[k], eps))
+        u: FloatArray = log.controls[k]
+        if bp.heading_bias is not None:  # per-particle drift: Δθ + γ dt (or ω + γ)
+            u = np.tile(u, (config.particles, 1))
+            u[:, heading_col] += bp.heading_bias * (dt[k] if heading_col == 2 else 1.0)
+            walk = config.heading_bias_walk * rng.standard_normal(config.particles)
+            bp = replace(bp, heading_bias=bp.heading_bias + walk)
+        bp = replace(bp, poses=fastslam_predict(bp.poses, model, u, Q[k], dt[k], eps))
         bp = observe(bp, k + 1)
         bp, poses[k + 1], covs[k + 1], did = finish(bp)
         resamples += did
@@ -380,6 +411,8 @@ def run_ro_fastslam(
     params["resample_count"] = int(resamples)
     w = np.exp(normalize_log_weights(bp.log_w))
     params["range_bias_estimate"] = float(w @ bp.bias)
+    if bp.heading_bias is not None:
+        params["heading_bias_estimate"] = float(w @ bp.heading_bias)
     if dim == 3:
         pw = np.exp(normalize_log_weights(bp.log_w)[:, None, None] + bp.point_log_w)
         bias_l = np.einsum("nlb,nlb->l", pw, bp.points[..., 2])
