@@ -2,10 +2,12 @@
 
 The state is ``(x, y, θ, [b], m₁x, m₁y, …)``: the pose, optionally a global range bias ``b`` (the
 CMU ranges read ~2.8 m long, DESIGN §5; ``range_bias="global"`` estimates it instead of assuming
-0), and the landmarks in the order they entered. The filter core is pure functions that take and
-return ``(x, P)`` (:func:`ekf_predict`, :func:`ekf_update`, :func:`augment_inverse`,
-:func:`augment_anchored`); :class:`EKFSlam` is the thin stateful wrapper exposing :meth:`step`;
-:func:`run_ekf` runs a whole :class:`~slamkit.types.Log`.
+0), and the landmarks in the order they entered. A range is modelled as
+``r = a ‖m − s‖ + b + ε`` with a known scale ``a`` (``range_scale``, 1 by default; the CMU ranges'
+excess is in fact ~7 % of the distance, see :mod:`slamkit.filtering.beacon_pf`). The filter
+core is pure functions that take and return ``(x, P)`` (:func:`ekf_predict`, :func:`ekf_update`,
+:func:`augment_inverse`, :func:`augment_anchored`); :class:`EKFSlam` is the thin stateful
+wrapper exposing :meth:`step`; :func:`run_ekf` runs a whole :class:`~slamkit.types.Log`.
 
 Landmark initialisation:
 

@@ -25,9 +25,10 @@ Optional heading-rate bias ``γ`` of the odometry (``heading_bias_sigma > 0``), 
 each path particle carries its own ``γ ~ N(0, heading_bias_sigma²)`` [rad/s], the heading
 increment it applies is ``Δθ + γ dt`` (odometry; ``ω + γ`` for the velocity model), and ``γ``
 takes a random walk of ``heading_bias_walk`` per step. The particles' weights select the drift
-the ranges support, as they do the range bias. (Plaza2's odometry turns 0.005 rad/s more than
-the truth, −2.2 rad over the run, while its per-step heading noise is ~3e-4 rad; Plaza1's shows
-no drift; measured in ``benchmarks/bench_filters.py``.)
+the ranges support, as they do the range bias. (Plaza2's true heading rate exceeds its
+odometry's by 0.0054 rad/s, 2.2 rad over the run, while the per-step heading noise about that
+drift is ~3e-4 rad; Plaza1's truth heading is its odometry heading; measured in
+``benchmarks/bench_filters.py``.)
 
 Estimate read-out: pose = weighted mean (circular heading) and weighted covariance of the path
 particles before resampling; beacon = the weighted mean over path particles of each beacon
