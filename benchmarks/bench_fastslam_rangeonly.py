@@ -7,7 +7,8 @@ Every variant runs on the same seeds; the table gives the mean and the spread of
 
 Usage::
 
-    python benchmarks/bench_fastslam_rangeonly.py --seeds 5 --baseline 5fc92d7 \\
+    python benchmarks/bench_fastslam_rangeonly.py --seeds 3 --baseline 5fc92d7 \\
+        --datasets sim-beacons plaza1:3000 plaza1 plaza2 --noise step metre-0.05 metre-0.1 \\
         --out benchmarks/results/fastslam-rangeonly-2026-12-13
 """
 
@@ -20,6 +21,7 @@ import subprocess
 import sys
 import types
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -30,6 +32,15 @@ from slamkit.experiments.runner import head
 from slamkit.filtering import fastslam as current
 
 ROOT = Path(__file__).resolve().parents[1]
+#: the control-noise grid of benchmarks/bench_filters.py (not chosen on these runs): the loader's
+#: per-step σ, or σ per metre travelled plus a floor (odometry logs: Plaza)
+NOISE: dict[str, dict[str, Any]] = {
+    "step": {},
+    "metre-0.05": {"control_noise_unit": "metre", "control_sigmas": (0.05, 0.05, 0.01),
+                   "control_floor_sigmas": (0.001, 0.001, 0.0001)},
+    "metre-0.1": {"control_noise_unit": "metre", "control_sigmas": (0.1, 0.1, 0.02),
+                  "control_floor_sigmas": (0.001, 0.001, 0.0001)},
+}  # fmt: skip
 
 
 def load_revision(rev: str) -> types.ModuleType:
@@ -51,9 +62,16 @@ def main() -> None:
     ap.add_argument("--datasets", nargs="+", default=["sim-beacons", "plaza1:3000", "plaza1"],
                     help="name or name:steps (a prefix)")  # fmt: skip
     ap.add_argument("--reference", nargs="*", default=["dead-reckoning", "ekf", "ro-fastslam"])
+    ap.add_argument(
+        "--noise",
+        nargs="+",
+        default=["step"],
+        choices=sorted(NOISE),
+        help="control-noise settings for the current code (bench_filters' grid)",
+    )
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
-    impls = {args.baseline: load_revision(args.baseline), "current": current}
+    base = load_revision(args.baseline)
     rows = []
     for spec in args.datasets:
         name, _, steps = spec.partition(":")
@@ -62,15 +80,21 @@ def main() -> None:
             log = head(log, int(steps))
         cases: list[tuple[str, object]] = []
         for variant in ("1.0", "2.0"):
-            for code, mod in impls.items():
-                cases.append((f"fastslam{variant[0]} @ {code}", (mod, variant)))
+            cases.append((f"fastslam{variant[0]} @ {args.baseline}", (base, variant, {})))
+            for noise in args.noise:
+                if noise != "step" and log.motion.kind != "odometry":
+                    continue  # the grid's σ are for the odometry model's (dx, dy, dθ)
+                label = f"fastslam{variant[0]} @ current" + (
+                    "" if noise == "step" else f", {noise}"
+                )
+                cases.append((label, (current, variant, NOISE[noise])))
         cases += [(m, m) for m in args.reference]
         for label, what in cases:
             ate, mp, nb = [], [], []
             for seed in range(args.seeds):
                 if isinstance(what, tuple):
-                    mod, variant = what
-                    cfg = mod.FastSLAMConfig(particles=args.particles, variant=variant)
+                    mod, variant, kw = what
+                    cfg = mod.FastSLAMConfig(particles=args.particles, variant=variant, **kw)
                     est = mod.run_fastslam(log, np.random.default_rng(seed), cfg)
                 else:
                     est = run_method(str(what), log, seed, {})
