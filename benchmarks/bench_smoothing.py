@@ -1,7 +1,7 @@
 """Benchmark of the smoothers: accuracy on Plaza1/Plaza2, iSAM2 = SAM, Victoria Park, wall time
 against a bare GTSAM loop doing the same updates in the same process, and SAM's consistency.
 
-Run: ``/work/venv/bin/python benchmarks/bench_smoothing.py [--quick] [--parts plaza,victoria,anees]``;
+Run: ``/work/venv/bin/python benchmarks/bench_smoothing.py [--quick] [--parts plaza,victoria,anees,nees]``;
 writes ``benchmarks/results/smoothing-<date>.md`` and ``.json`` (``smoothing-<parts>-<date>`` when
 only some parts run) with the command, the date and every configuration inside.
 
@@ -40,7 +40,8 @@ loop replaying exactly the ``(factors, values)`` batches isam2 recorded (``isam2
 Consistency: ANEES of SAM over 50 seeded runs of sim-beacons (seeds 1000-1049, true noise
 declared) against the χ² bounds, with and without the beacon re-vote, and NEES / CI of SAM on
 Plaza1/2. The NEES is unaligned (the estimator's frame, anchored by the prior at the true first
-pose) and in world-frame ``(Δx, Δy, Δθ)`` covariances.
+pose) and in world-frame ``(Δx, Δy, Δθ)`` covariances. Part ``nees`` (:func:`nees_diagnostics`)
+splits SAM's Plaza NEES into the global SE(2) offset of the solution and the rest.
 """
 
 from __future__ import annotations
@@ -184,6 +185,41 @@ def scale_in_graph(log: Log, config: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+def nees_diagnostics(log: Log, config: dict[str, Any]) -> dict[str, Any]:
+    """Where SAM's Plaza NEES comes from: the SE(2) alignment between estimate and truth against
+    the marginal heading σ, and the NEES before and after applying that alignment to the
+    estimate and its covariances (every 10th pose). Evaluation-only (the estimate is unchanged)."""
+    from slamkit.geometry import align_se2, pose_residual, rotation
+
+    cfg = SamConfig(covariances="poses", covariance_stride=10, **config)
+    est = sam(log, cfg)
+    assert log.truth is not None and est.pose_covariances is not None
+    ok = np.isfinite(est.pose_covariances[:, 0, 0])
+    P, x, t = est.pose_covariances[ok], est.poses[ok], log.truth.poses[ok]
+    T = align_se2(est.poses[:, :2], log.truth.poses[:, :2])
+    R = rotation(T.theta)
+    xa = x.copy()
+    xa[:, :2] = x[:, :2] @ R.T + np.asarray(T.t)
+    xa[:, 2] = x[:, 2] + T.theta
+    J = np.eye(3)
+    J[:2, :2] = R
+
+    def nees(e: Any, P: Any) -> Any:
+        r = pose_residual(e, t)
+        return np.einsum("ki,kij,kj->k", r, np.linalg.inv(P), r)
+
+    n0, n1 = nees(x, P), nees(xa, J @ P @ J.T)
+    return {
+        "alignment_theta_rad": float(T.theta),
+        "alignment_translation_m": float(np.hypot(*T.t)),
+        "marginal_heading_sigma_median_rad": float(np.median(np.sqrt(P[:, 2, 2]))),
+        "nees_unaligned_mean": float(n0.mean()),
+        "nees_unaligned_median": float(np.median(n0)),
+        "nees_after_se2_alignment_mean": float(n1.mean()),
+        "nees_after_se2_alignment_median": float(np.median(n1)),
+    }
+
+
 def bare_sam(log: Any, cfg: SamConfig) -> float:
     """Seconds of GTSAM alone: the same optimiser on the same graph from the same start (the
     graph is built first, outside the clock; an incremental start's prefix solves are included,
@@ -299,6 +335,14 @@ def run(quick: bool, parts: set[str]) -> dict[str, Any]:
             )
         out[name] = rec
         print(name, json.dumps(rec, default=float), flush=True)
+    if "nees" in parts:
+        for name in ("plaza2", "plaza1"):
+            opts, cal = calibrate(ds.load(CALIBRATION_RUN[name]), quick)
+            rec = {"config": {k: list(v) if isinstance(v, tuple) else v for k, v in opts.items()},
+                   "calibration_run": cal["calibration_run"]}  # fmt: skip
+            rec.update(nees_diagnostics(ds.load(name), opts))
+            out[f"{name}-nees"] = rec
+            print(f"{name}-nees", json.dumps(rec, default=float), flush=True)
     if "anees" in parts:
         runs = 10 if quick else 50
         for rounds in (0, 3):
@@ -352,7 +396,7 @@ def anees_report(runs: int, revote_rounds: int) -> dict[str, Any]:
 
 def main() -> None:
     quick = "--quick" in sys.argv
-    all_parts = {"plaza", "victoria", "anees"}
+    all_parts = {"plaza", "victoria", "anees", "nees"}
     parts = set(all_parts)
     if "--parts" in sys.argv:
         parts = set(sys.argv[sys.argv.index("--parts") + 1].split(","))
