@@ -10,6 +10,9 @@ Usage::
     python benchmarks/bench_fastslam_rangeonly.py --seeds 3 --baseline 5fc92d7 \\
         --datasets sim-beacons plaza1:3000 plaza1 plaza2 --noise step metre-0.05 metre-0.1 \\
         --out benchmarks/results/fastslam-rangeonly-2026-12-13
+    python benchmarks/bench_fastslam_rangeonly.py --seeds 3 --datasets plaza1 plaza2 \\
+        --noise metre-0.05 metre-0.1 --calibrated --reference \\
+        --out benchmarks/results/fastslam-rangeonly-calibrated-2026-12-13
 """
 
 from __future__ import annotations
@@ -41,6 +44,17 @@ NOISE: dict[str, dict[str, Any]] = {
     "metre-0.1": {"control_noise_unit": "metre", "control_sigmas": (0.1, 0.1, 0.02),
                   "control_floor_sigmas": (0.001, 0.001, 0.0001)},
 }  # fmt: skip
+#: the range model r = a d + b + ε fitted on one Plaza run's ground truth (range_sigma: the fit's
+#: residual σ), applied to the *other* run: benchmarks/bench_filters.py's ``calibrate``, values
+#: from benchmarks/results/filters-2026-12-13-smoke.md (cal-plaza2 for plaza1 and vice versa)
+CALIBRATION: dict[str, tuple[str, dict[str, float]]] = {
+    "plaza1": ("cal-plaza2", {"range_scale": 1.0696717731168413,
+                              "range_bias_mean": 0.0039003655455323197,
+                              "range_sigma": 0.5657838798226229}),
+    "plaza2": ("cal-plaza1", {"range_scale": 1.0693995518764805,
+                              "range_bias_mean": 0.03208642548054794,
+                              "range_sigma": 0.5434072011541254}),
+}  # fmt: skip
 
 
 def load_revision(rev: str) -> types.ModuleType:
@@ -69,6 +83,11 @@ def main() -> None:
         choices=sorted(NOISE),
         help="control-noise settings for the current code (bench_filters' grid)",
     )
+    ap.add_argument(
+        "--calibrated",
+        action="store_true",
+        help="also run the current code on Plaza with the other run's range model",
+    )
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
     base = load_revision(args.baseline)
@@ -88,6 +107,9 @@ def main() -> None:
                     "" if noise == "step" else f", {noise}"
                 )
                 cases.append((label, (current, variant, NOISE[noise])))
+                if args.calibrated and name in CALIBRATION:
+                    tag, cal = CALIBRATION[name]
+                    cases.append((f"{label}, {tag}", (current, variant, {**NOISE[noise], **cal})))
         cases += [(m, m) for m in args.reference]
         for label, what in cases:
             ate, mp, nb = [], [], []
@@ -116,7 +138,10 @@ def main() -> None:
         f"Date: {datetime.datetime.now().isoformat(timespec='seconds')}  ",
         f"{args.particles} particles, seeds 0-{args.seeds - 1} (dead reckoning: one run); "
         f"`@ {args.baseline}` is fastslam.py at that revision, `@ current` the working tree; "
-        "aligned (SE(2)) `ate_mean` and `map_mean` in m, mean [min-max] over the seeds.",
+        "aligned (SE(2)) `ate_mean` and `map_mean` in m, mean [min-max] over the seeds. "
+        "`metre-*`: control noise per metre travelled (bench_filters' grid, both points shown, "
+        "none selected); `cal-<run>`: the range model r = a d + b + ε fitted on the other run's "
+        "ground truth (`range_scale`, `range_bias_mean`, `range_sigma`).",
         "",
         "| dataset | method | ate_mean | map_mean | beacons in map |",
         "|---|---|---|---|---|",

@@ -4,6 +4,7 @@ then tracks the path and maps the beacons."""
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -62,3 +63,25 @@ def test_range_only_fastslam_beats_dead_reckoning_on_sim_beacons(variant: Varian
         ate.append(float(evaluate(est, log).to_dict()["ate_mean"]))
         assert len(est.landmarks) >= 5
     assert np.mean(ate) < dr_ate
+
+
+@pytest.mark.parametrize("variant", ["1.0", "2.0"])
+def test_range_model_equals_geometric_ranges(variant: Variant) -> None:
+    """A known range model ``r = a d + b + ε``: FastSLAM with ``range_scale=a``,
+    ``range_bias_mean=b`` on the raw ranges gives the same estimate as on the log whose ranges
+    are ``(r − b) / a`` with σ_r / a, on the same random numbers."""
+    a, b = 1.07, 0.4
+    geo = small_world(np.random.default_rng(7), steps=120, range_only=True)
+    m = geo.measurements
+    raw = geo.replace(
+        measurements=dataclasses.replace(m, range=a * m.range + b),
+        meas_cov=geo.meas_cov * np.diag([a * a, 1.0]),
+    )
+    cfg = FastSLAMConfig(particles=20, variant=variant, beacon_particles=200)
+    ref = run_fastslam(geo, np.random.default_rng(3), cfg)
+    est = run_fastslam(raw, np.random.default_rng(3),
+                       dataclasses.replace(cfg, range_scale=a, range_bias_mean=b))  # fmt: skip
+    np.testing.assert_allclose(est.poses, ref.poses, atol=1e-9)
+    assert sorted(est.landmarks) == sorted(ref.landmarks) and len(ref.landmarks) > 0
+    for i in ref.landmarks:
+        np.testing.assert_allclose(est.landmarks[i], ref.landmarks[i], atol=1e-9)

@@ -135,6 +135,11 @@ class FastSLAMConfig:
     control_noise_unit, control_floor_sigmas : ``"metre"``: ``control_sigmas`` are per metre
         travelled, plus the floor in quadrature (as the EKF's and ro-fastslam's options;
         :func:`~slamkit.filtering.common.control_noise_per_metre`).
+    range_scale, range_bias_mean : float
+        A known range model ``r = a ‖m − s‖ + b + ε`` (a calibration, e.g. from another run, as
+        the EKF's options of these names; no online bias estimate): the filter uses the
+        geometric range ``(r − b) / a`` with variance ``σ_r² / a²``, the same likelihood up to
+        a factor common to all particles.
     beacon_* : range-only beacon initialisation (see :class:`~slamkit.filtering.ekf.EKFConfig`).
     association : {"known", "ml"}
         ``known`` reads the Log's ids; ``ml`` is per-particle maximum likelihood (module
@@ -160,6 +165,8 @@ class FastSLAMConfig:
     bearing_sigma: float | None = None
     control_noise_unit: ControlNoiseUnit = "step"
     control_floor_sigmas: tuple[float, ...] | None = None
+    range_scale: float = 1.0
+    range_bias_mean: float = 0.0
     beacon_particles: int = 500
     beacon_alpha: float = 0.05
     beacon_separation: float = 8.0
@@ -179,6 +186,8 @@ class FastSLAMConfig:
 
     def __post_init__(self) -> None:
         validate_association_options(self, FASTSLAM_ASSOCIATIONS, "nn/jcbb are the EKF's")
+        if not self.range_scale > 0:
+            raise EstimatorError(f"FastSLAMConfig: range_scale must be > 0, got {self.range_scale}")
 
 
 @dataclass(frozen=True)
@@ -982,6 +991,21 @@ class FastSLAM:
         return keep
 
 
+def _geometric_ranges(
+    config: FastSLAMConfig, z: FloatArray, R: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Measurements ``z (M, m)`` (range first) and ``R (M, m, m)`` with the known range model
+    undone: ``r' = (r − b) / a``, ``R' = T R T``, ``T = diag(1/a, 1, …)``."""
+    a, b = config.range_scale, config.range_bias_mean
+    if a == 1.0 and b == 0.0:
+        return z, R
+    z = z.copy()
+    z[:, 0] = (z[:, 0] - b) / a
+    t = np.ones(z.shape[1])
+    t[0] = 1.0 / a
+    return z, R * t[None, :, None] * t[None, None, :]
+
+
 def run_fastslam(
     log: Log, rng: np.random.Generator, config: FastSLAMConfig | None = None
 ) -> Estimate:
@@ -1015,6 +1039,7 @@ def run_fastslam(
     else:
         zall = np.column_stack([meas.range, meas.bearing])
         Rall = R
+    zall, Rall = _geometric_ranges(config, zall, Rall)
     known = [i for i in meas.landmark_ids]
     f = FastSLAM.create(motion_model(log.motion), sensor, log.initial_pose, config, rng, known)
     n = log.num_poses
@@ -1067,7 +1092,7 @@ def _run_fastslam_ml(log: Log, rng: np.random.Generator, config: FastSLAMConfig)
             "(range-only rows need known ids)"
         )
     sensor = BearingRangeSensor(log.sensor_offset)
-    zall = np.column_stack([meas.range, meas.bearing])
+    zall, R = _geometric_ranges(config, np.column_stack([meas.range, meas.bearing]), R)
     f = FastSLAM.create(motion_model(log.motion), sensor, log.initial_pose, config, rng,
                         unknown=True)  # fmt: skip
     meta_range = log.meta.get("max_range")
