@@ -141,7 +141,8 @@ def calibrate(
                 sc = [_score(log, run_method(method, log, seed=s, options=opts))
                       for s in range(n_seeds)]  # fmt: skip
                 a = float(np.mean([v["ate_mean"] for v in sc]))
-                m = float(np.mean([v["map_mean"] for v in sc]))
+                # a run that mapped no beacon has no map_mean: that grid point cannot be chosen
+                m = float(np.mean([np.inf if v["map_mean"] is None else v["map_mean"] for v in sc]))
                 trials.append((a + m, a, m, "/".join(filter(None, (bias, cname, xname)))))
     best = min(trials)[3].split("/")
     bias, cname = best[:2]
