@@ -502,3 +502,25 @@ def test_range_scale_variable_estimated_in_graph() -> None:
     err = [np.linalg.norm(e.poses[:, :2] - log.truth.poses[:, :2], axis=1).mean()
            for e in (with_scale, without)]  # fmt: skip
     assert err[0] < 0.5 * err[1]
+
+
+def test_heading_bias_profile_finds_a_gyro_drift() -> None:
+    """Odometry whose Δθ under-reads by 0.002 rad per 1 s step (0.48 rad over the run): SAM's
+    profile likelihood over a grid of biases lands near it without the truth, and beats ignoring
+    it. Deterministic (one seed); measured b̂ = −0.00213 here and −0.00203 / −0.00207 / −0.00192
+    on seeds 25-27; the bound 0.0005 (half the grid step) is > 3x the largest miss seen."""
+    log = simulate(np.random.default_rng(24))
+    u = np.array(log.controls)
+    u[:, 2] -= 0.002 * log.dt
+    log = log.replace(controls=u)
+    grid = tuple(np.round(np.arange(-0.004, 0.0041, 0.001), 6))
+    est = sam(log, SamConfig(covariances="none", heading_bias_grid=grid))
+    plain = sam(log, SamConfig(covariances="none"))
+    b = est.params["heading_rate_bias"]
+    assert abs(b - (-0.002)) < 0.0005, b
+    assert len(est.params["heading_bias_profile"]) == len(grid)
+    err = [np.linalg.norm(e.poses[:, :2] - log.truth.poses[:, :2], axis=1).mean()
+           for e in (est, plain)]  # fmt: skip
+    assert err[0] < err[1]
+    with pytest.raises(EstimatorError, match="heading_bias_grid"):
+        SamConfig(heading_bias_grid=(0.0, 0.1))

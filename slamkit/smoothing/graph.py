@@ -121,6 +121,10 @@ class GraphOptions:
         standing still does not diffuse (needs ``control_sigmas``).
     odometry_floor_sigma
         Added to every odometry factor's σ (variance floor, see :mod:`.odometry`).
+    heading_rate_bias
+        A gyro-like heading drift [rad/s] taken out of the controls before anything else:
+        odometry ``Δθ_k − b·dt_k``, velocity ``ω_k − b`` (0: controls as recorded). SAM can pick it
+        by profile likelihood (``SamConfig.heading_bias_grid``).
     unobservable
         ``drop`` leaves weakly observed landmarks out (and lists them); ``raise`` stops.
     association
@@ -164,6 +168,7 @@ class GraphOptions:
     control_noise_unit: Literal["step", "metre"] = "step"
     control_floor_sigmas: tuple[float, ...] | None = None
     odometry_floor_sigma: float = 1e-4
+    heading_rate_bias: float = 0.0
     unobservable: Unobservable = "drop"
     collinearity_tol: float = 0.1
     association: SmootherAssociation = "known"
@@ -295,6 +300,20 @@ def kept_poses(log: Log, options: GraphOptions) -> IntArray:
     if options.decimation == "measurements":
         parts.append(log.measurements.pose_index)
     return np.unique(np.concatenate(parts).astype(np.int64))
+
+
+def _debiased(log: Log, options: GraphOptions) -> Log:
+    b = float(options.heading_rate_bias)
+    if b == 0.0:
+        return log
+    if log.motion.kind not in ("odometry", "velocity"):
+        raise EstimatorError(
+            f"{log.name}: heading_rate_bias needs odometry or velocity controls, not "
+            f"{log.motion.kind}"
+        )
+    u = np.array(log.controls, dtype=float)
+    u[:, -1] -= b * log.dt if log.motion.kind == "odometry" else b
+    return log.replace(controls=u)
 
 
 def _scaled_log(log: Log, options: GraphOptions) -> Log:
@@ -510,6 +529,7 @@ def build_problem(log: Log, options: GraphOptions | None = None) -> GraphProblem
         variable is not connected to the prior; the message names the variables.
     """
     options = options or GraphOptions()
+    log = _debiased(log, options)
     slog = _scaled_log(log, options)
     kept = kept_poses(log, options)
     odo = odometry_factors(slog, kept, options.odometry_floor_sigma)

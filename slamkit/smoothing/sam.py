@@ -49,6 +49,7 @@ __all__ = [
     "SamConfig",
     "incremental_initial",
     "marginal_covariances",
+    "profile_heading_bias",
     "revote_beacons",
     "sam",
     "solve_batch",
@@ -80,6 +81,13 @@ class SamConfig(GraphOptions):
         ``Σ r²/σ²``), the beacon is moved there and the graph solved again, at most
         ``revote_rounds`` times (0: off, the seed's single solve). A re-solve is kept only if
         it lowers the total error.
+    heading_bias_grid
+        Candidate heading-rate biases [rad/s] (``GraphOptions.heading_rate_bias``) for a profile
+        likelihood: SAM is solved once per candidate, the one with the lowest total error (the
+        negative log-likelihood; the noise models do not depend on the bias) and its two
+        neighbours are fitted by a parabola, and the final solve uses its vertex (clipped to the
+        neighbours). ``None``: off, ``heading_rate_bias`` as given. No truth is read. On the command
+        line ``"-0.01,-0.008,...,0.01"``.
     """
 
     optimizer: Literal["lm", "gn"] = "lm"
@@ -91,6 +99,21 @@ class SamConfig(GraphOptions):
     initial_chunk: int = 200
     revote_rounds: int = 0
     revote_min_gain: float = 10.0
+    heading_bias_grid: tuple[float, ...] | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        grid = self.heading_bias_grid
+        if isinstance(grid, str):
+            try:
+                grid = tuple(float(v) for v in grid.split(",") if v.strip())
+            except ValueError:
+                raise EstimatorError(f"heading_bias_grid: cannot read {grid!r}") from None
+        if grid is not None:
+            grid = tuple(sorted(float(v) for v in grid))
+            if len(grid) < 3:
+                raise EstimatorError(f"heading_bias_grid needs ≥ 3 candidates, got {grid}")
+        object.__setattr__(self, "heading_bias_grid", grid)
 
 
 _SYMBOL = re.compile(r"\(Symbol: ([a-zA-Z]\d+)\)")
@@ -315,6 +338,27 @@ def revote_beacons(
     return out
 
 
+def profile_heading_bias(log: Log, config: SamConfig) -> tuple[float, list[dict[str, float]]]:
+    """The heading-rate bias of ``config.heading_bias_grid`` that SAM's total error prefers, refined
+    by a parabola through the best candidate and its neighbours (see :class:`SamConfig`)."""
+    grid = config.heading_bias_grid
+    assert grid is not None
+    base = dataclasses.replace(config, heading_bias_grid=None, covariances="none")
+    errors = []
+    for b in grid:
+        est = sam(log, dataclasses.replace(base, heading_rate_bias=b))
+        errors.append(float(est.params["final_error"]))
+    i = int(np.argmin(errors))
+    trace = [{"heading_rate_bias": b, "final_error": e} for b, e in zip(grid, errors, strict=True)]
+    if i == 0 or i == len(grid) - 1:
+        return float(grid[i]), trace
+    x = np.array(grid[i - 1 : i + 2])
+    y = np.array(errors[i - 1 : i + 2])
+    a, bq, _ = np.polyfit(x, y, 2)
+    vertex = -bq / (2 * a) if a > 0 else x[1]
+    return float(np.clip(vertex, x[0], x[2])), trace
+
+
 def sam(log: Log, config: SamConfig | None = None) -> Estimate:
     """Batch SAM on ``log`` (seed 003 Alg. 3).
 
@@ -335,6 +379,10 @@ def sam(log: Log, config: SamConfig | None = None) -> Estimate:
 
         return sam_unknown(log, config)
     t0 = time.perf_counter()
+    profile: list[dict[str, float]] = []
+    if config.heading_bias_grid is not None:
+        b, profile = profile_heading_bias(log, config)
+        config = dataclasses.replace(config, heading_rate_bias=b)
     problem = build_problem(log, config)
     solves = 0
     if config.initial == "incremental":
@@ -368,6 +416,7 @@ def sam(log: Log, config: SamConfig | None = None) -> Estimate:
         "iterations": iterations,
         "initial_prefix_solves": solves,
         "revotes": moved,
+        "heading_bias_profile": profile,
         "initial_error": total_error(graph, initial),
         "final_error": total_error(graph, result),
         "range_bias_estimate": read_biases(result, problem.bias_keys),
