@@ -23,7 +23,8 @@ t = 1223.284 s, 141 m off); ``ate_rmse_raw``/``ate_max_raw`` score the same esti
 raw GPS.
 
 Run: ``/work/venv/bin/python benchmarks/bench_realworld_unscented.py [--seconds S] [--seeds 0 1 2]
-[--methods ufastslam hfslam hfslam-noifls fastslam2] [--tag TAG]``. Writes
+[--methods ufastslam ufastslam-clip hfslam hfslam-noifls fastslam2] [--tag TAG]``
+(``ufastslam-clip``: the sigma-point root UFastSLAM used before commit 66f2c3a). Writes
 ``benchmarks/results/realworld-unscented-<tag>.md/json`` (tag default: ``full`` or ``<S>s``).
 """
 
@@ -48,13 +49,16 @@ from slamkit.types import Log, Truth
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("SLAMKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
 OUT = ROOT / "benchmarks" / "results"
-PAPER = {"fastslam2": 6.523, "ufastslam": 4.418, "hfslam": 2.712, "hfslam-noifls": 2.712}
+PAPER = {"fastslam2": 6.523, "ufastslam": 4.418, "ufastslam-clip": 4.418, "hfslam": 2.712,
+         "hfslam-noifls": 2.712}  # fmt: skip
 
 ASSOC: dict[str, Any] = {"association": "ml", "assoc_max_range": 30.0, "assoc_prune": False}
 CONFIGS: dict[str, dict[str, Any]] = {
     "ufastslam": {"particles": 30, **ASSOC},
     "hfslam": {"particles": 30, **ASSOC},
     "hfslam-noifls": {"particles": 30, **ASSOC, "ifls": False},
+    # the square root of the sigma points before commit 66f2c3a (eigh, eigenvalues clipped)
+    "ufastslam-clip": {"particles": 30, **ASSOC, "sqrt_method": "clip"},
     "fastslam2": {"particles": 30, **ASSOC},
 }
 
