@@ -41,7 +41,9 @@ Consistency: ANEES of SAM over 50 seeded runs of sim-beacons (seeds 1000-1049, t
 declared) against the χ² bounds, with and without the beacon re-vote, and NEES / CI of SAM on
 Plaza1/2. The NEES is unaligned (the estimator's frame, anchored by the prior at the true first
 pose) and in world-frame ``(Δx, Δy, Δθ)`` covariances. Part ``nees`` (:func:`nees_diagnostics`)
-splits SAM's Plaza NEES into the global SE(2) offset of the solution and the rest.
+splits SAM's Plaza NEES into the global SE(2) offset of the solution and the rest, and repeats it
+with a heading-rate (gyro) bias chosen by SAM's profile likelihood over ``HEADING_BIAS_GRID``
+(``SamConfig.heading_bias_grid``; no truth read): Plaza2's odometry heading drifts.
 """
 
 from __future__ import annotations
@@ -76,6 +78,8 @@ PLAZA_FIXED: dict[str, Any] = dict(
     control_noise_unit="metre", control_floor_sigmas=(0.001, 0.001, 0.0001), range_bias="none",
     landmark_init="grid",
 )  # fmt: skip
+#: candidate heading-rate biases [rad/s] for SAM's profile likelihood (part ``nees``)
+HEADING_BIAS_GRID = tuple(float(b) for b in np.round(np.linspace(-0.01, 0.01, 11), 6))
 SAM_ONLY = ("initial", "initial_chunk", "revote_rounds", "revote_min_gain")
 CONFIGS: dict[str, dict[str, Any]] = {
     # no truth: nothing to tune on; the incremental start because LM from dead reckoning stops in
@@ -340,9 +344,27 @@ def run(quick: bool, parts: set[str]) -> dict[str, Any]:
             opts, cal = calibrate(ds.load(CALIBRATION_RUN[name]), quick)
             rec = {"config": {k: list(v) if isinstance(v, tuple) else v for k, v in opts.items()},
                    "calibration_run": cal["calibration_run"]}  # fmt: skip
-            rec.update(nees_diagnostics(ds.load(name), opts))
+            log = ds.load(name)
+            rec.update(nees_diagnostics(log, opts))
             out[f"{name}-nees"] = rec
             print(f"{name}-nees", json.dumps(rec, default=float), flush=True)
+            # the same with a heading-rate bias picked by SAM's profile likelihood (no truth)
+            hb = dict(opts, heading_bias_grid=HEADING_BIAS_GRID)
+            est = sam(log, SamConfig(covariances="none", **hb))
+            m = evaluate(est, log, alignment="se2")
+            rec = {
+                "heading_bias_grid": list(HEADING_BIAS_GRID),
+                "heading_rate_bias_chosen": est.params["heading_rate_bias"],
+                "heading_bias_profile": est.params["heading_bias_profile"],
+                "sam_ate_mean": m.ate_mean,
+                "sam_ate_abs_mean": m.ate_abs_mean,
+                "sam_map_mean": m.map_mean,
+                **nees_diagnostics(
+                    log, dict(opts, heading_rate_bias=est.params["heading_rate_bias"])
+                ),
+            }
+            out[f"{name}-nees-heading-bias"] = rec
+            print(f"{name}-nees-heading-bias", json.dumps(rec, default=float), flush=True)
     if "anees" in parts:
         runs = 10 if quick else 50
         for rounds in (0, 3):
