@@ -11,12 +11,20 @@ least-squares problem of eq. 19.
   offset is zero, ``RangeFactorWithTransform2D`` otherwise; with a range-bias variable,
   ``RangeFactorWithTransformBias2D`` (error ``‖m − s‖ + b − z``). The CMU loader attaches each
   range to the nearest pose in time (its own timestamp is kept in ``Measurements.time``); that
-  approximation is accepted here (≤ half a step, ~0.1 s on Plaza).
+  approximation is accepted here (≤ half a step, ≤ 0.15 s on Plaza). Measured: the σ of the
+  range residual against the truth is 0.5436 m at the attached pose and 0.5407 m at the range's
+  own time on Plaza1 (0.5659 / 0.5611 m on Plaza2), so an interpolated-pose factor would gain
+  < 0.01 m of σ (``benchmarks/bench_smoothing.py``).
 - **Bearing-range**: ``BearingRangeFactor2D`` with zero offset, a ``CustomFactor`` on
   :class:`~slamkit.models.BearingRangeSensor` (analytic Jacobians) otherwise.
 - **Robust kernels** (Huber, Cauchy, Tukey) wrap the measurement factors, never the odometry.
-- **Range bias**: one scalar variable per beacon or for the whole sensor, prior ``N(0, σ_b²)``.
-  The CMU ranges read ~2.8 m long (DESIGN §5); the graph estimates that instead of a constant.
+- **Range bias**: one scalar offset per beacon or for the whole sensor, prior ``N(μ_b, σ_b²)``,
+  or one relative scale error ``ε`` (``z = (1 + ε) d``, :func:`range_scale_factor`). The CMU
+  ranges read ~2.8 m long on average (DESIGN §5), but as a 7 % scale, not an offset; a known
+  scale (``range_scale``, calibrated by :func:`fit_range_model` on another run) divides it out
+  with GTSAM's own range factors.
+- **Heading drift**: ``heading_rate_bias`` [rad/s] is taken out of the controls (SAM can choose
+  it by profile likelihood, ``SamConfig.heading_bias_grid``).
 - **Decimation**: keep every pose (``none``), the poses where a measurement arrives plus every
   ``decimate_every``-th (``measurements``), or every ``decimate_every``-th pose (``every``; each
   measurement then moves to the nearest kept pose).
