@@ -15,6 +15,7 @@ import slamkit.datasets as ds
 from slamkit.evaluation import evaluate
 from slamkit.filtering.dead_reckoning import dead_reckoning
 from slamkit.filtering.fastslam import FastSLAMConfig, Variant, run_fastslam
+from slamkit.smoothing.graph import fit_range_model
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_filtering_ekf import small_world
@@ -85,3 +86,35 @@ def test_range_model_equals_geometric_ranges(variant: Variant) -> None:
     assert sorted(est.landmarks) == sorted(ref.landmarks) and len(ref.landmarks) > 0
     for i in ref.landmarks:
         np.testing.assert_allclose(est.landmarks[i], ref.landmarks[i], atol=1e-9)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("variant", ["1.0", "2.0"])
+def test_range_only_fastslam_on_plaza1_with_plaza2_range_model(variant: Variant) -> None:
+    """Plaza1 (real ranges, 4 beacons), 100 particles, seeds 0-2, with the range model fitted on
+    *Plaza2*'s truth (``fit_range_model``: scale 1.070, σ 0.56 m) and the control noise per metre
+    travelled (benchmarks/bench_filters.py's grid point σ = (0.05, 0.05, 0.01) per metre): the
+    mean aligned ``ate_mean`` and ``map_mean`` beat the published FastSLAM row (seed 003 Table V:
+    1.09 / 1.44 m).
+
+    Measured (benchmarks/results/fastslam-rangeonly-calibrated-2026-12-13.md, with
+    bench_filters' fit of the same model, 1.0697 / 0.004 / 0.566 m): 1.0 0.60 (0.34-
+    0.99) / 0.35 m, 2.0 0.50 (0.35-0.68) / 0.28 m; the grid's other point (0.1, 0.1, 0.02) gives
+    0.50 / 0.25 and 0.65 / 0.58 m, so the choice between them is not what passes. With a per-seed
+    spread ≤ 0.33 m the 1.0 mean sits ~2.6 standard errors below the ATE bound (false-alarm rate
+    ~0.5% under a normal approximation), 2.0 further. Without the range model (loader defaults)
+    the same runs score 1.1-1.3 / 2.9-3.0 m."""
+    cal = fit_range_model(ds.load("plaza2", seed=0))
+    log = ds.load("plaza1", seed=0)
+    cfg = FastSLAMConfig(
+        particles=100, variant=variant, range_scale=cal.scale, range_bias_mean=cal.offset,
+        range_sigma=cal.sigma, control_noise_unit="metre", control_sigmas=(0.05, 0.05, 0.01),
+        control_floor_sigmas=(0.001, 0.001, 0.0001),
+    )  # fmt: skip
+    ate, mp = [], []
+    for seed in range(3):
+        m = evaluate(run_fastslam(log, np.random.default_rng(seed), cfg), log).to_dict()
+        ate.append(float(m["ate_mean"]))
+        mp.append(float(m["map_mean"]))
+    assert np.mean(ate) < 1.09
+    assert np.mean(mp) < 1.44
