@@ -531,16 +531,23 @@ def _pose_update_br(
     y: FloatArray | None = None
     logw = np.zeros(N)
     a = b = d = det = Gr = Gb = np.zeros(0)
+    D0 = th0 = np.zeros(0)
     for it in range(iterations):  # IUKF iterations (a few), not a loop over particles
-        xc = x if y is None else x + (A @ y[..., None])[..., 0]
-        X = xc[:, None, :] + dX  # eq. 22 around x_i
-        if offset is not None:
-            X = compose(X, offset)  # sensor poses
-        D = mu[:, None, :] - X[..., :2]
-        th = X[..., 2]
-        if dl is not None:
-            D = np.concatenate([D, D[:, :1] + dl], 1)
-            th = th[:, _JOINT_HEADING]
+        if y is not None and offset is None:  # the points moved rigidly by A y (no lever arm)
+            shift = (A @ y[..., None])[..., 0]
+            D = D0 - shift[:, None, :2]
+            th = th0 + shift[:, 2:]
+        else:
+            xc = x if y is None else x + (A @ y[..., None])[..., 0]
+            X = xc[:, None, :] + dX  # eq. 22 around x_i
+            if offset is not None:
+                X = compose(X, offset)  # sensor poses
+            D = mu[:, None, :] - X[..., :2]
+            th = X[..., 2]
+            if dl is not None:
+                D = np.concatenate([D, D[:, :1] + dl], 1)
+                th = th[:, _JOINT_HEADING]
+            D0, th0 = D, th
         r = np.hypot(D[..., 0], D[..., 1])  # eq. 27: ζ_i = h(χ_i)
         br = np.arctan2(D[..., 1], D[..., 0]) - th
         rh = r @ wm
