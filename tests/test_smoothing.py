@@ -524,3 +524,42 @@ def test_heading_bias_profile_finds_a_gyro_drift() -> None:
     assert err[0] < err[1]
     with pytest.raises(EstimatorError, match="heading_bias_grid"):
         SamConfig(heading_bias_grid=(0.0, 0.1))
+
+
+def test_isam2_equals_sam_with_the_range_scale_variable() -> None:
+    """The scale variable rides iSAM2's bias path: iSAM2's final estimate equals SAM's (1 cm)."""
+    log = _scaled_ranges(simulate(np.random.default_rng(25), range_sigma=0.3), 1.07)
+    opts = dict(covariances="none", range_bias="scale", bias_prior_sigma=0.2)
+    s = sam(log, SamConfig(**opts))
+    i = isam2(log, Isam2Config(**opts))
+    assert "failure" not in i.params
+    assert np.linalg.norm(s.poses[:, :2] - i.poses[:, :2], axis=1).max() < 0.01
+    assert abs(s.params["range_bias_estimate"]["s0"] - i.params["range_bias_estimate"]["s0"]) < 1e-3
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("run", "other", "sigmas", "goal"),
+    [
+        ("plaza1", "plaza2", (0.01, 0.01, 0.01), (0.45, 0.60)),
+        ("plaza2", "plaza1", (0.06, 0.06, 0.0025), (0.30, 0.45)),
+    ],
+)
+def test_sam_meets_the_plaza_goals_calibrated_on_the_other_run(
+    run: str, other: str, sigmas: tuple[float, float, float], goal: tuple[float, float]
+) -> None:
+    """Issue 4's goals (ate_mean, map_mean) with the range model fitted on the *other* run's truth
+    and the per-metre control σ that ``benchmarks/bench_smoothing.py`` chose on that run (its
+    grid); measured 0.259 / 0.065 m (Plaza1) and 0.163 / 0.040 m (Plaza2)."""
+    import slamkit.datasets as ds
+    from slamkit.evaluation import evaluate
+
+    fit = fit_range_model(ds.load(other))
+    log = ds.load(run)
+    cfg = SamConfig(
+        covariances="none", control_sigmas=sigmas, control_noise_unit="metre",
+        control_floor_sigmas=(0.001, 0.001, 0.0001), range_scale=fit.scale_only,
+        range_sigma=fit.sigma_scale_only, revote_rounds=3,
+    )  # fmt: skip
+    m = evaluate(sam(log, cfg), log, alignment="se2")
+    assert m.ate_mean <= goal[0] and m.map_mean <= goal[1], (m.ate_mean, m.map_mean)
