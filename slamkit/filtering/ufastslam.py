@@ -531,25 +531,26 @@ def _pose_update_br(
     y: FloatArray | None = None
     logw = np.zeros(N)
     a = b = d = det = Gr = Gb = np.zeros(0)
-    D0 = th0 = np.zeros(0)
+    Dx0 = Dy0 = th0 = np.zeros(0)
     for it in range(iterations):  # IUKF iterations (a few), not a loop over particles
         if y is not None and offset is None:  # the points moved rigidly by A y (no lever arm)
             shift = (A @ y[..., None])[..., 0]
-            D = D0 - shift[:, None, :2]
+            Dx, Dy = Dx0 - shift[:, 0:1], Dy0 - shift[:, 1:2]
             th = th0 + shift[:, 2:]
         else:
             xc = x if y is None else x + (A @ y[..., None])[..., 0]
             X = xc[:, None, :] + dX  # eq. 22 around x_i
             if offset is not None:
                 X = compose(X, offset)  # sensor poses
-            D = mu[:, None, :] - X[..., :2]
+            Dx, Dy = mu[:, 0:1] - X[..., 0], mu[:, 1:2] - X[..., 1]  # landmark − sensor
             th = X[..., 2]
             if dl is not None:
-                D = np.concatenate([D, D[:, :1] + dl], 1)
+                Dx = np.concatenate([Dx, Dx[:, :1] + dl[..., 0]], 1)
+                Dy = np.concatenate([Dy, Dy[:, :1] + dl[..., 1]], 1)
                 th = th[:, _JOINT_HEADING]
-            D0, th0 = D, th
-        r = np.hypot(D[..., 0], D[..., 1])  # eq. 27: ζ_i = h(χ_i)
-        br = np.arctan2(D[..., 1], D[..., 0]) - th
+            Dx0, Dy0, th0 = Dx, Dy, th
+        r = np.hypot(Dx, Dy)  # eq. 27: ζ_i = h(χ_i)
+        br = np.arctan2(Dy, Dx) - th
         rh = r @ wm
         bh = np.arctan2(np.sin(br) @ wm, np.cos(br) @ wm)  # bearing mean on the circle
         dr = r - rh[:, None]
