@@ -279,8 +279,10 @@ def test_fastslam2_ml_association_accuracy_on_full_sim_large(sim_large: Log) -> 
     landmarks seen first (true ids 0-2, 70-72) start new landmarks in every particle. The
     particles' unaligned error reaches ~6 m mid-tour and, by the time the start's landmarks are
     re-observed (σ_r 0.1 m, σ_b 1°, up to 30 m), no particle predicts them inside the
-    new-landmark gate (χ² 2 dof, 0.99999): the per-particle association sees only the one-step
-    pose uncertainty G Q Gᵀ, and the cloud's spread is far smaller than its error (the
+    new-landmark gate (χ² 2 dof, 0.99999, D² 23): over poses 2360-2375 the best of the 30
+    particles has D² 83-123 to its nearest start landmark for the rows of true id 70 (so a
+    looser gate would not be a faithful fix). The per-particle association sees only the
+    one-step pose uncertainty G Q Gᵀ, and the cloud's spread is far smaller than its error (the
     inconsistency of FastSLAM, Bailey et al. 2006). With 100 particles the loop closes on two
     rng seeds of three (99.74%, 99.73%, and 97.49% on seed 2), so more particles are not a fix
     either; the test stays a strict xfail at the issue's configuration."""
