@@ -563,3 +563,81 @@ def test_sam_meets_the_plaza_goals_calibrated_on_the_other_run(
     )  # fmt: skip
     m = evaluate(sam(log, cfg), log, alignment="se2")
     assert m.ate_mean <= goal[0] and m.map_mean <= goal[1], (m.ate_mean, m.map_mean)
+
+
+# ------------------------------------------------------- speed paths equal their reference (issue 4)
+
+
+@pytest.mark.parametrize("kind", ["odometry", "velocity", "ackermann"])
+def test_cumulative_dead_reckoning_equals_the_stepwise_recursion(
+    kind: str, rng: np.random.Generator
+) -> None:
+    """``integrate_cumulative`` (one cumulative composition) = ``integrate`` (a loop over steps)
+    to rounding, over 3000 steps with headings running past ±π many times."""
+    params = {"wheelbase": 2.8, "H": 0.7, "a": 3.7, "b": 0.5} if kind == "ackermann" else {}
+    model = motion_model(MotionSpec(kind, params))
+    K = 3000
+    if kind == "odometry":
+        u = np.column_stack([rng.uniform(0, 1, K), rng.normal(0, 0.1, K), rng.normal(0.05, 0.2, K)])
+    else:
+        u = np.column_stack([rng.uniform(0, 3, K), rng.normal(0.1, 0.2, K)])
+    dt = rng.uniform(0.05, 0.3, K)
+    x0 = np.array([3.0, -2.0, 3.1])
+    ref = model.integrate(x0, u, dt)
+    fast = model.integrate_cumulative(x0, u, dt)
+    assert abs(wrap(ref[:, 2] - fast[:, 2])).max() < 1e-9
+    assert abs(ref[:, :2] - fast[:, :2]).max() < 1e-8 * (1 + abs(ref[:, :2]).max())
+    assert (fast[:, 2] >= -np.pi).all() and (fast[:, 2] < np.pi).all()
+
+
+def test_read_poses_in_one_call_equals_pose_by_pose() -> None:
+    """``read_poses`` reads every pose with GTSAM's ``extractPose2`` when the Values hold exactly
+    the kept poses, and pose by pose otherwise; both give the same array."""
+    from slamkit.smoothing.graph import read_poses
+
+    values = gtsam.Values()
+    kept = np.array([0, 3, 4, 10, 11])
+    for k in kept:
+        values.insert(X(int(k)), gtsam.Pose2(0.5 * k, -float(k), wrap(0.7 * k)))
+    values.insert(L(4), gtsam.Point2(1.0, 2.0))
+    values.insert(gtsam.symbol("s", 0), 0.07)
+    want = np.array([[0.5 * k, -float(k), wrap(0.7 * k)] for k in kept])
+    assert np.allclose(read_poses(values, kept), want, atol=1e-12)  # the one-call path
+    assert np.allclose(read_poses(values, kept[[0, 2, 4]]), want[[0, 2, 4]], atol=1e-12)  # loop
+
+
+def test_grid_cost_equals_the_hypot_reference(rng: np.random.Generator) -> None:
+    """The in-place ``sqrt(dx² + dy²)`` Cauchy cost equals the plain formula to rounding."""
+    from slamkit.smoothing.init import _cauchy_cost
+
+    s = rng.uniform(0, 50, (150, 2))
+    z = rng.uniform(5, 60, 150)
+    G = rng.uniform(-40, 90, (500, 2))
+    ref = np.log1p(((np.hypot(*(G[:, None] - s[None]).transpose(2, 0, 1)) - z) / 2.0) ** 2).sum(1)
+    assert np.allclose(_cauchy_cost(G, s, z, 2.0), ref, rtol=1e-12, atol=1e-9)
+
+
+def test_recorded_solves_replay_to_the_same_result() -> None:
+    """``sam(record=...)`` hands out exactly the optimiser runs it made (here the solve and the
+    re-vote re-solves on sim-beacons seed 1000, where beacon 11 moves): replaying the last one
+    on a bare GTSAM optimiser reaches SAM's final error to 1e-9 (relative)."""
+    import slamkit.datasets as ds
+    from slamkit.datasets.worlds import DEFAULT_BEACONS, beacon_field
+
+    log = ds.simulate(beacon_field(DEFAULT_BEACONS), np.random.default_rng(1000), seed=1000)
+    cfg = SamConfig(covariances="none", revote_rounds=3)
+    record: list = []
+    est = sam(log, cfg, record=record)
+    moved = est.params["revotes"]
+    assert len(record) == 1 + len(moved) >= 2
+    kept_rounds = [m for m in moved if m["error_gain"] > 0]
+    graph, start = record[len(kept_rounds)]
+    params = gtsam.LevenbergMarquardtParams()
+    params.setOrderingType("COLAMD")
+    params.setMaxIterations(cfg.max_iterations)
+    params.setRelativeErrorTol(cfg.relative_tolerance)
+    params.setAbsoluteErrorTol(0.0)
+    res = gtsam.LevenbergMarquardtOptimizer(graph, start, params).optimize()
+    assert abs(graph.error(res) - est.params["final_error"]) <= 1e-9 * est.params["final_error"]
+    sec = est.params["seconds"]
+    assert sec["optimize"] + sec["revote"] + sec["landmark_init"] <= sec["total"]

@@ -22,8 +22,34 @@ __all__ = [
     "MotionModel",
     "OdometryModel",
     "UnicycleModel",
+    "cumulative_compose",
     "motion_model",
 ]
+
+
+def cumulative_compose(x0: ArrayLike, delta: ArrayLike) -> FloatArray:
+    """Poses ``(K+1, 3)``: ``x_0 = x0``, ``x_{k+1} = x_k ⊕ δ_k``, by cumulative sums.
+
+    The heading before step ``k`` is ``θ_0 + Σ_{i<k} δθ_i`` (wrapped at the end only); the
+    position adds ``R(θ_k) δp_k`` with a cumulative sum, the same additions in the same order as
+    the recursion. Equal to composing step by step to rounding.
+    """
+    x0 = np.asarray(x0, dtype=float)
+    delta = np.asarray(delta, dtype=float)
+    K = len(delta)
+    theta = np.empty(K + 1)
+    theta[0] = x0[2]
+    np.cumsum(delta[:, 2], out=theta[1:])
+    theta[1:] += x0[2]
+    c, s = np.cos(theta[:-1]), np.sin(theta[:-1])
+    out = np.empty((K + 1, 3))
+    out[0, :2] = x0[:2]
+    out[1:, 0] = c * delta[:, 0] - s * delta[:, 1]
+    out[1:, 1] = s * delta[:, 0] + c * delta[:, 1]
+    np.cumsum(out[:, 0], out=out[:, 0])
+    np.cumsum(out[:, 1], out=out[:, 1])
+    out[:, 2] = wrap(theta)
+    return out
 
 
 def _broadcast(pose: ArrayLike, u: ArrayLike, c: int) -> tuple[FloatArray, FloatArray]:
@@ -58,6 +84,22 @@ class MotionModel(ABC):
         for k in range(len(controls)):  # a recursion in time; not a loop over particles
             out[k + 1] = self.predict(out[k], controls[k], dt[k])
         return out
+
+    def integrate_cumulative(self, x0: ArrayLike, controls: ArrayLike, dt: ArrayLike) -> FloatArray:
+        """:meth:`integrate` without the per-step loop: equal to it to rounding.
+
+        Every model here is invariant to where it starts, ``f(x, u, dt) = x ⊕ f(0, u, dt)``
+        (the step is a body-frame increment rotated by the current heading), so dead reckoning
+        is one cumulative composition of the increments ``δ_k = f(0, u_k, dt_k)``, computed for
+        all steps at once: ``θ_k = θ_0 + Σ_{i<k} δθ_i`` and ``p_{k+1} = p_k + R(θ_k) δp_k`` by
+        cumulative sums (:func:`cumulative_compose`). The headings are summed unwrapped and
+        wrapped once, so they differ from the stepwise recursion only by rounding (~1e-12 rad
+        over 10⁴ steps).
+        """
+        controls = np.asarray(controls, dtype=float)
+        dt = np.broadcast_to(np.asarray(dt, dtype=float), controls.shape[:1])
+        delta = self.predict(np.zeros((len(controls), 3)), controls, dt)
+        return cumulative_compose(np.asarray(x0, dtype=float), delta)
 
 
 class OdometryModel(MotionModel):

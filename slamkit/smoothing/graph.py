@@ -37,7 +37,7 @@ with a bias per beacon) and every bearing-range landmark seen once — instead o
 
 from __future__ import annotations
 
-import itertools
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
@@ -267,6 +267,9 @@ class GraphProblem:
     landmark_init: dict[int, FloatArray]
     report: ObservabilityReport
     R: FloatArray  # (M, 2, 2) measurement covariance per used row (range, bearing)
+    #: wall time of the pieces of :func:`build_problem` (``dead_reckoning``, ``landmark_init``,
+    #: ``problem``: the rest)
+    seconds: dict[str, float] = field(default_factory=dict)
 
     @property
     def landmark_ids(self) -> list[int]:
@@ -503,22 +506,23 @@ def check_observability(problem: GraphProblem) -> ObservabilityReport:
     Every factor is a clique over its variables; a node ``prior`` stands for the prior factors.
     Landmark-level weaknesses found while building (:func:`weak_landmarks`) are already in
     ``problem.report``; this adds the variables not connected to the prior.
+
+    The pose chain is one node ``poses``: the prior holds the first pose and an odometry factor
+    joins every pair of consecutive kept poses, so the chain is one connected block by
+    construction, and a landmark is connected through any of its rows. The graph is then one
+    edge per (landmark, bias) pair instead of one per row (the same components).
     """
     g = nx.Graph()
     g.add_node("prior")
-    kept = problem.kept
-    names = [f"x{k}" for k in kept]
-    g.add_nodes_from(names)
-    g.add_edge("prior", names[0])
-    g.add_edges_from(itertools.pairwise(names))
+    g.add_edge("prior", "poses")  # prior on x0, odometry x_{k-1} -> x_k for every kept pose
     lids = problem.log.measurements.landmark_id[problem.rows]
-    for p, lid, ro in zip(problem.row_pose, lids, problem.range_only, strict=True):
-        lname = f"l{lid}"
-        g.add_edge(f"x{p}", lname)
-        bk = problem.bias_key(int(lid)) if ro else None
+    for lid in np.unique(lids):
+        g.add_edge("poses", f"l{lid}")
+    for lid in np.unique(lids[problem.range_only]):
+        bk = problem.bias_key(int(lid))
         if bk is not None:
             bname = key_name(bk)
-            g.add_edge(lname, bname)
+            g.add_edge(f"l{lid}", bname)
             g.add_edge("prior", bname)
     for lid in problem.landmark_ids:
         g.add_node(f"l{lid}")
@@ -537,12 +541,15 @@ def build_problem(log: Log, options: GraphOptions | None = None) -> GraphProblem
         variable is not connected to the prior; the message names the variables.
     """
     options = options or GraphOptions()
+    t_start = time.perf_counter()
     log = _debiased(log, options)
     slog = _scaled_log(log, options)
     kept = kept_poses(log, options)
     odo = odometry_factors(slog, kept, options.odometry_floor_sigma)
     model = motion_model(log.motion)
-    dr = model.integrate(log.initial_pose, log.controls, log.dt)
+    t0 = time.perf_counter()
+    dr = model.integrate_cumulative(log.initial_pose, log.controls, log.dt)  # = integrate
+    t_dr = time.perf_counter() - t0
 
     meas = log.measurements
     rows = np.arange(len(meas))
@@ -569,6 +576,7 @@ def build_problem(log: Log, options: GraphOptions | None = None) -> GraphProblem
     lids = lids[keep]
     R = _row_covariances(log, options)[rows]
 
+    t0 = time.perf_counter()
     init: dict[int, FloatArray] = {}
     window = options.init_window if options.init_window > 0 else None
     sensor_model = BearingRangeSensor(log.sensor_offset)
@@ -587,10 +595,16 @@ def build_problem(log: Log, options: GraphOptions | None = None) -> GraphProblem
             z = np.array([meas.range[rows[first]], meas.bearing[rows[first]]])
             init[int(lid)] = sensor_model.inverse(dr[row_pose[first]], z)
 
+    t_init = time.perf_counter() - t0
     problem = GraphProblem(
         slog, options, kept, odo, dr, rows, row_pose, range_only, init, report, R
     )
     check_observability(problem)
+    problem.seconds = {
+        "dead_reckoning": t_dr,
+        "landmark_init": t_init,
+        "problem": time.perf_counter() - t_start - t_dr - t_init,
+    }
     if problem.report.disconnected:
         raise EstimatorError(
             f"{log.name}: variable(s) not connected to the prior: "
@@ -694,6 +708,28 @@ class FactorFactory:
         off = problem.log.sensor_offset
         self.offset = gtsam.Pose2(float(off[0]), float(off[1]), float(off[2]))
         self.zero_offset = not np.any(off)
+        # one noise model per distinct covariance (per-step odometry noise repeats while the
+        # robot stands still; range σ is usually one value): built once, shared by the factors
+        self._noise: dict[tuple[str, bytes], gtsam.noiseModel.Base] = {}
+
+    def _gaussian(self, cov: FloatArray, robust: bool) -> gtsam.noiseModel.Base:
+        cov = np.ascontiguousarray(cov, dtype=float)
+        key = ("r" if robust else "g", cov.tobytes())
+        noise = self._noise.get(key)
+        if noise is None:
+            noise = gtsam.noiseModel.Gaussian.Covariance(cov)
+            if robust:
+                noise = _robust(self.p.options, noise)
+            self._noise[key] = noise
+        return noise
+
+    def _range_noise(self, sigma: float) -> gtsam.noiseModel.Base:
+        key = ("s", np.float64(sigma).tobytes())
+        noise = self._noise.get(key)
+        if noise is None:
+            noise = _robust(self.p.options, gtsam.noiseModel.Isotropic.Sigma(1, sigma))
+            self._noise[key] = noise
+        return noise
 
     def prior(self) -> list[gtsam.NonlinearFactor]:
         log = self.p.log
@@ -720,7 +756,7 @@ class FactorFactory:
             X(int(o.kept[i])),
             X(int(o.kept[i + 1])),
             gtsam.Pose2(float(d[0]), float(d[1]), float(d[2])),
-            gtsam.noiseModel.Gaussian.Covariance(o.cov[i]),
+            self._gaussian(o.cov[i], robust=False),
         )
 
     def measurement(self, j: int) -> gtsam.NonlinearFactor:
@@ -744,7 +780,7 @@ class FactorFactory:
             s = float(p.options.range_scale)
             z /= s
             sigma = float(np.sqrt(R[0, 0])) / s
-            noise = _robust(p.options, gtsam.noiseModel.Isotropic.Sigma(1, sigma))
+            noise = self._range_noise(sigma)
             bk = p.bias_key(lid)
             if bk is not None and p.options.range_bias == "scale":
                 return range_scale_factor(xk, lk, bk, z, p.log.sensor_offset, noise)
@@ -756,11 +792,9 @@ class FactorFactory:
         b = float(meas.bearing[row])
         if self.zero_offset:
             Rbr = R[::-1, ::-1]  # GTSAM orders (bearing, range)
-            noise = _robust(
-                p.options, gtsam.noiseModel.Gaussian.Covariance(np.ascontiguousarray(Rbr))
-            )
+            noise = self._gaussian(Rbr, robust=True)
             return gtsam.BearingRangeFactor2D(xk, lk, gtsam.Rot2(b), z, noise)
-        noise = _robust(p.options, gtsam.noiseModel.Gaussian.Covariance(R))
+        noise = self._gaussian(R, robust=True)
         return bearing_range_offset_factor(xk, lk, np.array([z, b]), R, p.log.sensor_offset, noise)
 
 
@@ -806,8 +840,23 @@ def build_graph(
     return graph, values
 
 
+_X_TAG = np.uint64(ord("x") << 56)  # gtsam.symbol("x", k) == (ord("x") << 56) | k
+
+
 def read_poses(values: gtsam.Values, kept: IntArray) -> FloatArray:
-    """Poses ``(n, 3)`` of the kept pose keys."""
+    """Poses ``(n, 3)`` of the kept pose keys.
+
+    When ``values`` holds exactly these poses (every Pose2 in our graphs is an ``x`` key, kept is
+    increasing and Values are ordered by key), GTSAM's ``extractPose2`` reads them in one call;
+    otherwise pose by pose.
+    """
+    kept = np.asarray(kept, dtype=np.uint64)
+    keys = np.asarray(values.keys(), dtype=np.uint64)
+    pose_keys = keys[(keys >> np.uint64(56)) == np.uint64(ord("x"))]
+    if np.array_equal(pose_keys, _X_TAG | kept):
+        allp = gtsam.utilities.extractPose2(values)
+        if len(allp) == len(kept):
+            return np.array(allp, dtype=float).reshape(len(kept), 3)
     out = np.empty((len(kept), 3))
     for i, k in enumerate(kept):
         p = values.atPose2(X(int(k)))

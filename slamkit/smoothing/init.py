@@ -91,11 +91,18 @@ def _cauchy_cost(G: FloatArray, s: FloatArray, z: FloatArray, scale: float) -> F
     """``Σ_i log(1 + ((‖G − s_i‖ − z_i)/scale)²)`` for every point of ``G`` (n, 2)."""
     gx, gy = G[:, :1], G[:, 1:]
     cost = np.zeros(len(G))
+    inv = 1.0 / scale
     for i in range(0, len(s), 64):  # chunks of observations bound the memory, grid stays vectorised
         c = slice(i, i + 64)
-        d = np.hypot(gx - s[None, c, 0], gy - s[None, c, 1])
+        # ‖G − s_i‖ as sqrt(dx² + dy²) in place (np.hypot is ~3x slower; equal to rounding)
+        d = gx - s[None, c, 0]
+        dy = gy - s[None, c, 1]
+        np.multiply(d, d, out=d)
+        np.multiply(dy, dy, out=dy)
+        d += dy
+        np.sqrt(d, out=d)
         d -= z[None, c]
-        d *= 1.0 / scale
+        d *= inv
         np.square(d, out=d)
         cost += np.log1p(d, out=d).sum(1)
     return cost
@@ -142,6 +149,9 @@ def grid_vote(
     off = cell * np.arange(-h, h + 1)
     offsets = np.stack(np.meshgrid(off, off, indexing="ij"), -1).reshape(-1, 2)
     F = (best[:, None, :] + offsets[None]).reshape(-1, 2)
+    # neighbouring kept cells share fine points (the margins overlap): score each point once
+    _, first = np.unique(np.round((F - lo) / cell).astype(np.int64), axis=0, return_index=True)
+    F = F[np.sort(first)]
     fine = _cauchy_cost(F, s, z, scale)
     return F[int(np.argmin(fine))]
 

@@ -137,7 +137,9 @@ def relative_dead_reckoning(log: Log) -> FloatArray:
     """Dead-reckoned poses ``(K+1, 3)`` from the identity (for composing skipped poses)."""
     delta, _, _ = step_increments(log)
     model = motion_model(log.motion)
-    return model.integrate(np.zeros(3), log.controls, log.dt) if len(delta) else np.zeros((1, 3))
+    if not len(delta):
+        return np.zeros((1, 3))
+    return model.integrate_cumulative(np.zeros(3), log.controls, log.dt)  # = integrate, rounding
 
 
 def compose_from_anchor(

@@ -26,6 +26,7 @@ from gtsam.symbol_shorthand import L, X
 
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, compose
+from slamkit.models.motion import cumulative_compose
 from slamkit.smoothing.graph import (
     FactorFactory,
     GraphOptions,
@@ -57,6 +58,8 @@ __all__ = [
 
 Covariances = Literal["none", "landmarks", "poses", "all"]
 Initial = Literal["dead_reckoning", "incremental"]
+#: One optimiser run: the graph and the start values handed to GTSAM (see ``sam(record=...)``).
+Solve = tuple[gtsam.NonlinearFactorGraph, gtsam.Values]
 
 
 @dataclass(frozen=True)
@@ -134,9 +137,17 @@ def failing_variable(err: EstimatorError) -> str | None:
 
 
 def solve_batch(
-    graph: gtsam.NonlinearFactorGraph, initial: gtsam.Values, config: SamConfig, where: str
+    graph: gtsam.NonlinearFactorGraph,
+    initial: gtsam.Values,
+    config: SamConfig,
+    where: str,
+    record: list[Solve] | None = None,
 ) -> tuple[gtsam.Values, int]:
-    """Optimise with COLAMD ordering; returns the result and the number of iterations."""
+    """Optimise with COLAMD ordering; returns the result and the number of iterations.
+
+    ``record`` receives ``(graph, initial)`` (the same objects; neither is modified here)."""
+    if record is not None:
+        record.append((graph, initial))
     if config.optimizer == "lm":
         params: Any = gtsam.LevenbergMarquardtParams()
         params.setOrderingType("COLAMD")
@@ -212,7 +223,10 @@ def estimate_params(config: Any, problem: GraphProblem, extra: dict[str, Any]) -
 
 
 def incremental_initial(
-    problem: GraphProblem, config: SamConfig
+    problem: GraphProblem,
+    config: SamConfig,
+    record: list[Solve] | None = None,
+    seconds: dict[str, float] | None = None,
 ) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int]:
     """A starting point for the batch solve from growing prefixes of the graph.
 
@@ -221,7 +235,8 @@ def incremental_initial(
     poses are composed from the last solved pose with the odometry, a landmark enters by
     :func:`~slamkit.smoothing.graph.entry_position` (iSAM2's rule, on the current estimate), and
     the prefix is solved by ``config.optimizer``. The last prefix is the whole graph; its start is
-    returned (the caller solves it once more, as the batch solve).
+    returned (the caller solves it once more, as the batch solve). ``record`` receives the prefix
+    solves (:func:`solve_batch`), ``seconds["prefix_optimize"]`` their time inside GTSAM.
 
     Returns
     -------
@@ -255,12 +270,15 @@ def incremental_initial(
             values.insert(bk, float(config.bias_prior_mean))
 
     for e in ends:
-        while n_odo < len(odo) and kept[n_odo + 1] <= e:
-            graph.add(fac.odometry(n_odo))
-            k, prev = int(kept[n_odo + 1]), int(kept[n_odo])
-            guess[k] = compose(guess[prev], odo.delta[n_odo])
+        stop_odo = int(np.searchsorted(kept, e, side="right")) - 1  # odometry factors up to x_e
+        if stop_odo > n_odo:  # new poses: the last solved pose composed with the odometry
+            new = kept[n_odo + 1 : stop_odo + 1]
+            guess[new] = cumulative_compose(guess[kept[n_odo]], odo.delta[n_odo:stop_odo])[1:]
+        for i in range(n_odo, stop_odo):
+            graph.add(fac.odometry(i))
+            k = int(kept[i + 1])
             insert_pose(values, k, guess[k])
-            n_odo += 1
+        n_odo = max(n_odo, stop_odo)
         stop = int(np.searchsorted(problem.row_pose, e, side="right"))
         for j in range(n_meas, stop):
             lid = int(lids[j])
@@ -279,7 +297,14 @@ def incremental_initial(
             active.add(lid)
         if e == kept[-1]:
             break
-        values, _ = solve_batch(graph, values, config, f"{problem.log.name}: sam prefix to x{e}")
+        t0 = time.perf_counter()
+        values, _ = solve_batch(
+            graph, values, config, f"{problem.log.name}: sam prefix to x{e}", record
+        )
+        if seconds is not None:
+            seconds["prefix_optimize"] = seconds.get("prefix_optimize", 0.0) + (
+                time.perf_counter() - t0
+            )
         solves += 1
         guess[kept[kept <= e]] = read_poses(values, kept[kept <= e])
     return graph, values, solves
@@ -338,7 +363,9 @@ def revote_beacons(
     return out
 
 
-def profile_heading_bias(log: Log, config: SamConfig) -> tuple[float, list[dict[str, float]]]:
+def profile_heading_bias(
+    log: Log, config: SamConfig, record: list[Solve] | None = None
+) -> tuple[float, list[dict[str, float]]]:
     """The heading-rate bias of ``config.heading_bias_grid`` that SAM's total error prefers, refined
     by a parabola through the best candidate and its neighbours (see :class:`SamConfig`)."""
     grid = config.heading_bias_grid
@@ -346,7 +373,7 @@ def profile_heading_bias(log: Log, config: SamConfig) -> tuple[float, list[dict[
     base = dataclasses.replace(config, heading_bias_grid=None, covariances="none")
     errors = []
     for b in grid:
-        est = sam(log, dataclasses.replace(base, heading_rate_bias=b))
+        est = sam(log, dataclasses.replace(base, heading_rate_bias=b), record=record)
         errors.append(float(est.params["final_error"]))
     i = int(np.argmin(errors))
     trace = [{"heading_rate_bias": b, "final_error": e} for b, e in zip(grid, errors, strict=True)]
@@ -359,7 +386,9 @@ def profile_heading_bias(log: Log, config: SamConfig) -> tuple[float, list[dict[
     return float(np.clip(vertex, x[0], x[2])), trace
 
 
-def sam(log: Log, config: SamConfig | None = None) -> Estimate:
+def sam(
+    log: Log, config: SamConfig | None = None, *, record: list[Solve] | None = None
+) -> Estimate:
     """Batch SAM on ``log`` (seed 003 Alg. 3).
 
     Poses start from dead reckoning (lines 9-12), range-only beacons from
@@ -367,6 +396,16 @@ def sam(log: Log, config: SamConfig | None = None) -> Estimate:
     optimised (lines 17-20). Skipped poses under decimation are composed from the nearest kept pose
     with the odometry in between. ``step_seconds`` spreads the total wall time evenly over the steps
     (a batch method has no per-step cost).
+
+    ``record``, when given, receives every ``(graph, start values)`` handed to the optimiser, in
+    order (prefix solves of an incremental start, the solve, the re-vote solves; with a heading
+    bias grid, those of every candidate), so a bare GTSAM loop can replay the same work
+    (``benchmarks/bench_smoothing.py``). ``params['seconds']`` splits the wall time:
+    ``dead_reckoning``, ``landmark_init`` (beacon grid votes), ``problem`` (the rest of
+    :func:`~slamkit.smoothing.graph.build_problem`: odometry covariances, observability), ``graph``
+    (GTSAM factors and values), ``optimize`` (inside GTSAM's optimiser, prefix solves included),
+    ``revote`` (the re-vote's grid votes and costs, outside GTSAM), ``marginals``, and
+    ``build`` / ``solve`` / ``total`` as before.
 
     Raises
     ------
@@ -381,46 +420,76 @@ def sam(log: Log, config: SamConfig | None = None) -> Estimate:
     t0 = time.perf_counter()
     profile: list[dict[str, float]] = []
     if config.heading_bias_grid is not None:
-        b, profile = profile_heading_bias(log, config)
+        b, profile = profile_heading_bias(log, config, record)
         config = dataclasses.replace(config, heading_rate_bias=b)
+    t_profile = time.perf_counter() - t0
     problem = build_problem(log, config)
     solves = 0
+    solve_log: list[Solve] = []  # every optimiser run of this call
+    prefix: dict[str, float] = {"prefix_optimize": 0.0}
+    t1 = time.perf_counter()
     if config.initial == "incremental":
-        graph, initial, solves = incremental_initial(problem, config)
+        graph, initial, solves = incremental_initial(problem, config, solve_log, prefix)
     else:
         graph, initial = build_graph(problem)
     t_build = time.perf_counter() - t0
-    result, iterations = solve_batch(graph, initial, config, f"{log.name}: sam")
+    t_graph = time.perf_counter() - t1
+    t_opt = prefix["prefix_optimize"]
+    t_revote = 0.0
+    t2 = time.perf_counter()
+    result, iterations = solve_batch(graph, initial, config, f"{log.name}: sam", solve_log)
+    t_opt += time.perf_counter() - t2
     moved: list[dict[str, Any]] = []
+    err_result = total_error(graph, result)
     for r in range(max(int(config.revote_rounds), 0)):
+        t2 = time.perf_counter()
         new = revote_beacons(problem, result, config.revote_min_gain)
+        t_revote += time.perf_counter() - t2
         if not new:
             break
         start = gtsam.Values(result)
         for lid, m in new.items():
             start.update(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
-        cand, it = solve_batch(graph, start, config, f"{log.name}: sam re-vote {r + 1}")
-        gain = total_error(graph, result) - total_error(graph, cand)
+        t2 = time.perf_counter()
+        cand, it = solve_batch(graph, start, config, f"{log.name}: sam re-vote {r + 1}", solve_log)
+        t_opt += time.perf_counter() - t2
+        err_cand = total_error(graph, cand)
+        gain = err_result - err_cand
         moved.append({"round": r + 1, "beacons": sorted(new), "error_gain": gain})
         if gain <= 0:
             break
-        result, iterations = cand, iterations + it
+        result, iterations, err_result = cand, iterations + it, err_cand
     t_solve = time.perf_counter() - t0 - t_build
     poses = fill_skipped(problem, read_poses(result, problem.kept))
+    t2 = time.perf_counter()
     pose_cov, lm_cov = marginal_covariances(
         graph, result, problem, config.covariances, config.covariance_stride
     )
+    t_marg = time.perf_counter() - t2
     total = time.perf_counter() - t0
+    if record is not None:
+        record.extend(solve_log)
     K = log.num_steps
+    seconds = {
+        "heading_bias_profile": t_profile,
+        **problem.seconds,
+        "graph": t_graph - prefix["prefix_optimize"],
+        "optimize": t_opt,
+        "revote": t_revote,
+        "marginals": t_marg,
+        "build": t_build,
+        "solve": t_solve,
+        "total": total,
+    }
     extra = {
         "iterations": iterations,
         "initial_prefix_solves": solves,
         "revotes": moved,
         "heading_bias_profile": profile,
         "initial_error": total_error(graph, initial),
-        "final_error": total_error(graph, result),
+        "final_error": err_result,
         "range_bias_estimate": read_biases(result, problem.bias_keys),
-        "seconds": {"build": t_build, "solve": t_solve, "total": total},
+        "seconds": seconds,
     }
     return Estimate(
         times=log.times,
