@@ -1,7 +1,8 @@
 """Benchmark of the smoothers: accuracy on Plaza1/Plaza2, iSAM2 = SAM, Victoria Park, wall time
 against a bare GTSAM loop doing the same updates in the same process, and SAM's consistency.
 
-Run: ``/work/venv/bin/python benchmarks/bench_smoothing.py [--quick] [--parts plaza,victoria,anees,nees]``;
+Run: ``/work/venv/bin/python benchmarks/bench_smoothing.py [--quick] [--repeats N]
+[--parts plaza,victoria,anees,nees,speed]``;
 writes ``benchmarks/results/smoothing-<date>.md`` and ``.json`` (``smoothing-<parts>-<date>`` when
 only some parts run) with the command, the date and every configuration inside.
 
@@ -34,8 +35,16 @@ mean = the other run's mean range excess 2.79 / 2.93 m, σ 0.3; ranges as record
 Plaza1 ate 0.936 / map 0.822 m and Plaza2 0.343 / 0.926 m (results/smoothing-2026-12-13.md).
 
 Victoria Park has no truth; SAM starts from growing prefixes (``initial="incremental"``) because
-LM from dead reckoning stops in a worse basin. The iSAM2 wall time is compared with a bare GTSAM
-loop replaying exactly the ``(factors, values)`` batches isam2 recorded (``isam2(record=...)``).
+LM from dead reckoning stops in a worse basin.
+
+Wall time (:func:`speed`; part ``speed`` alone times all three datasets without the accuracy
+extras): ``sam`` against a bare GTSAM loop replaying every optimiser run SAM made
+(``sam(record=...)``: prefix solves, the solve, the re-vote re-solves) from the same start values
+on the same graphs, median of ``--repeats`` interleaved rounds (default 5); the extras of our
+algorithm (grid-vote initialisation, re-vote) count in our time and are also shown apart, with
+the minimal Python graph build (:func:`bare_build`) beside it. ``isam2`` against a bare ISAM2
+replaying exactly the ``(factors, values)`` batches isam2 recorded (``isam2(record=...)``) and
+the same number of final relinearisation rounds, once.
 
 Consistency: ANEES of SAM over 50 seeded runs of sim-beacons (seeds 1000-1049, true noise
 declared) against the χ² bounds, with and without the beacon re-vote, and NEES / CI of SAM on
@@ -66,10 +75,10 @@ from slamkit.datasets.worlds import DEFAULT_BEACONS, beacon_field
 from slamkit.evaluation import chi2_bounds, evaluate
 from slamkit.geometry import compose
 from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
-from slamkit.smoothing.graph import build_graph, build_problem, fit_range_model
+from slamkit.smoothing.graph import GraphProblem, build_graph, build_problem, fit_range_model
 from slamkit.smoothing.init import gauss_newton_range
 from slamkit.smoothing.isam2 import Update, isam2_params
-from slamkit.smoothing.sam import incremental_initial, solve_batch
+from slamkit.smoothing.sam import Solve, solve_batch
 from slamkit.types import Estimate, Log
 
 CALIBRATION_RUN = {"plaza1": "plaza2", "plaza2": "plaza1"}
@@ -224,36 +233,163 @@ def nees_diagnostics(log: Log, config: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def bare_sam(log: Any, cfg: SamConfig) -> float:
-    """Seconds of GTSAM alone: the same optimiser on the same graph from the same start (the
-    graph is built first, outside the clock; an incremental start's prefix solves are included,
-    as the seconds GTSAM spent in them inside :func:`sam`)."""
-    problem = build_problem(log, cfg)
-    if cfg.initial == "incremental":
-        t0 = time.perf_counter()
-        graph, values, _ = incremental_initial(problem, cfg)
-        t_prefix = time.perf_counter() - t0
-    else:
-        graph, values = build_graph(problem)
-        t_prefix = 0.0
+def bare_sam(solves: list[Solve], cfg: SamConfig) -> float:
+    """Seconds of GTSAM alone: every optimiser run :func:`sam` made (recorded by it: an incremental
+    start's prefix solves, the solve, the re-vote re-solves), replayed from the same start values
+    on the same graphs by a bare ``LevenbergMarquardtOptimizer`` (or Gauss-Newton) with the same
+    parameters. The graphs exist already (built outside the clock; :func:`bare_build` times a
+    minimal Python loop building the same factors)."""
     t0 = time.perf_counter()
-    solve_batch(graph, values, cfg, "bare")
-    return time.perf_counter() - t0 + t_prefix
+    for graph, values in solves:
+        if cfg.optimizer == "lm":
+            params: Any = gtsam.LevenbergMarquardtParams()
+        else:
+            params = gtsam.GaussNewtonParams()
+        params.setOrderingType("COLAMD")
+        params.setMaxIterations(cfg.max_iterations)
+        params.setRelativeErrorTol(cfg.relative_tolerance)
+        params.setAbsoluteErrorTol(0.0)
+        if cfg.optimizer == "lm":
+            gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+        else:
+            gtsam.GaussNewtonOptimizer(graph, values, params).optimize()
+    return time.perf_counter() - t0
 
 
-def bare_isam2(updates: list[Update], cfg: Isam2Config) -> float:
+def bare_build(problem: GraphProblem) -> float | None:
+    """Seconds of a minimal Python loop building the same graph and start values with GTSAM's own
+    factors (prior, ``BetweenFactorPose2`` with each step's covariance, ``RangeFactor2D`` /
+    ``BearingRangeFactor2D`` with one shared noise model per distinct σ) from the problem's
+    arrays: the floor of the binding cost any Python user of GTSAM pays. ``None`` for what it does
+    not cover (sensor offset, bias variables, robust kernels, incremental start)."""
+    log, opt = problem.log, problem.options
+    if np.any(log.sensor_offset) or opt.range_bias != "none" or opt.robust != "none":
+        return None
+    meas = log.measurements
+    t0 = time.perf_counter()
+    graph = gtsam.NonlinearFactorGraph()
+    x0 = log.initial_pose
+    J = np.eye(3)
+    J[:2, :2] = [[np.cos(x0[2]), np.sin(x0[2])], [-np.sin(x0[2]), np.cos(x0[2])]]
+    graph.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(*x0.tolist()),
+                                     gtsam.noiseModel.Gaussian.Covariance(J @ log.initial_cov @ J.T)))  # fmt: skip
+    keys = [X(int(k)) for k in problem.kept]
+    o = problem.odometry
+    for i, d in enumerate(o.delta.tolist()):
+        graph.add(gtsam.BetweenFactorPose2(keys[i], keys[i + 1], gtsam.Pose2(*d),
+                                           gtsam.noiseModel.Gaussian.Covariance(o.cov[i])))  # fmt: skip
+    noise: dict[Any, Any] = {}
+    s = opt.range_scale
+    for j, row in enumerate(problem.rows.tolist()):
+        xk, lk = X(int(problem.row_pose[j])), L(int(meas.landmark_id[row]))
+        if problem.range_only[j]:
+            sig = float(np.sqrt(problem.R[j, 0, 0])) / s
+            if sig not in noise:
+                noise[sig] = gtsam.noiseModel.Isotropic.Sigma(1, sig)
+            graph.add(gtsam.RangeFactor2D(xk, lk, float(meas.range[row]) / s, noise[sig]))
+        else:
+            Rbr = np.ascontiguousarray(problem.R[j][::-1, ::-1])
+            key = Rbr.tobytes()
+            if key not in noise:
+                noise[key] = gtsam.noiseModel.Gaussian.Covariance(Rbr)
+            graph.add(gtsam.BearingRangeFactor2D(xk, lk, gtsam.Rot2(float(meas.bearing[row])),
+                                                 float(meas.range[row]), noise[key]))  # fmt: skip
+    values = gtsam.Values()
+    for key, pose in zip(keys, problem.dead_reckoning[problem.kept].tolist(), strict=True):
+        values.insert(key, gtsam.Pose2(*pose))
+    for lid, m in problem.landmark_init.items():
+        values.insert(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
+    return time.perf_counter() - t0
+
+
+def bare_isam2(updates: list[Update], cfg: Isam2Config, final_rounds: int) -> float:
     """Seconds of GTSAM alone: the exact ``(factors, values)`` batches that :func:`isam2` handed to
     ``ISAM2.update`` (recorded by it), replayed on a fresh ISAM2 with the same parameters, with the
-    same newest-pose read after each update and the same final relinearisation rounds."""
+    same newest-pose read after each update, and the same ``final_rounds`` final relinearisation
+    rounds as :func:`~slamkit.smoothing.isam2.finish` ran (forced when
+    ``final_force_relinearize``), each followed by ``calculateBestEstimate``. Not replayed: the
+    total error that ``finish`` evaluates to decide when to stop (ours)."""
     isam = gtsam.ISAM2(isam2_params(cfg))
     t0 = time.perf_counter()
     for g, v, k in updates:
         isam.update(g, v)
         isam.calculateEstimatePose2(X(k))
-    for _ in range(cfg.final_iterations):
-        isam.update()
-    isam.calculateEstimate()
+    isam.calculateBestEstimate()
+    for _ in range(final_rounds):
+        if cfg.final_force_relinearize:
+            up = gtsam.ISAM2UpdateParams()
+            up.force_relinearize = True
+            isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), up)
+        else:
+            isam.update()
+        isam.calculateBestEstimate()
     return time.perf_counter() - t0
+
+
+def speed(
+    log: Log, scfg: SamConfig, icfg: Isam2Config, repeats: int
+) -> tuple[dict[str, Any], Estimate]:
+    """Wall time of ``sam`` and ``isam2`` against bare GTSAM replays of the same work, in the same
+    process, interleaved: ``repeats`` rounds of (sam, its bare replay, the bare graph build), then
+    one round of (isam2, its bare replay) (an iSAM2 run on Plaza takes a minute). Ratios are of
+    medians; the minima are given too (the machine is shared: the minimum is the least loaded
+    run). SAM's own time is split into its pieces (``sam_pieces_median``, from
+    ``params['seconds']``): the extras of our algorithm (``landmark_init``: the beacons' grid
+    votes; ``revote``: the re-vote's grid votes) are in our time, never in the bare one, and
+    ``sam_ratio_vs_bare_without_init_revote`` takes them out to show the wrapper's own cost."""
+    ours, bare, build, pieces = [], [], [], []
+    n_solves = 0
+    for _ in range(repeats):
+        solves: list[Solve] = []
+        t0 = time.perf_counter()
+        est = sam(log, scfg, record=solves)
+        ours.append(time.perf_counter() - t0)
+        pieces.append(est.params["seconds"])
+        bare.append(bare_sam(solves, scfg))
+        n_solves = len(solves)
+        del solves
+        if scfg.initial == "dead_reckoning" and scfg.heading_bias_grid is None:
+            b = bare_build(build_problem(log, scfg))
+            if b is not None:
+                build.append(b)
+    med = {k: float(np.median([p[k] for p in pieces])) for k in pieces[0]}
+    extras = med["landmark_init"] + med["revote"]
+    out: dict[str, Any] = {
+        "repeats": repeats,
+        "sam_seconds": float(np.median(ours)),
+        "sam_seconds_min": float(np.min(ours)),
+        "bare_gtsam_lm_seconds": float(np.median(bare)),
+        "bare_gtsam_lm_seconds_min": float(np.min(bare)),
+        "sam_solves_replayed": n_solves,
+        "sam_ratio_vs_bare": float(np.median(ours) / np.median(bare)),
+        "sam_ratio_vs_bare_of_minima": float(np.min(ours) / np.min(bare)),
+        "sam_ratio_vs_bare_without_init_revote": float(
+            (np.median(ours) - extras) / np.median(bare)
+        ),
+        "sam_pieces_median": med,
+    }
+    if build:
+        out["bare_graph_build_seconds"] = float(np.median(build))
+        out["sam_ratio_vs_bare_build_plus_lm"] = float(
+            np.median(ours) / (np.median(build) + np.median(bare))
+        )
+    updates: list[Update] = []
+    t0 = time.perf_counter()
+    i = isam2(log, icfg, record=updates)
+    t_isam = time.perf_counter() - t0
+    b_isam = bare_isam2(updates, icfg, int(i.params.get("final_rounds", 0)))
+    del updates
+    out.update(
+        {
+            "isam2_update_every": icfg.update_every,
+            "isam2_seconds": t_isam,
+            "bare_gtsam_isam2_seconds": b_isam,
+            "isam2_ratio_vs_bare": t_isam / b_isam,
+            "isam2_final_rounds": i.params.get("final_rounds"),
+            "isam2_pieces": i.params.get("seconds"),
+        }
+    )
+    return out, i
 
 
 def _online(est: Estimate) -> Estimate:
@@ -261,8 +397,27 @@ def _online(est: Estimate) -> Estimate:
     return Estimate(times=est.times, poses=est.online_poses, method="isam2-online")
 
 
-def run(quick: bool, parts: set[str]) -> dict[str, Any]:
+def run(quick: bool, parts: set[str], repeats: int = 5) -> dict[str, Any]:
     out: dict[str, Any] = {}
+    if "speed" in parts:  # timing only, every dataset (the accuracy parts time it too)
+        for name in ("plaza2", "plaza1", "victoria-park-gtsam"):
+            log = load_victoria_gtsam() if name.startswith("victoria") else ds.load(name)
+            if name in CALIBRATION_RUN:
+                opts, _ = calibrate(ds.load(CALIBRATION_RUN[name]), quick)
+            else:
+                opts = dict(CONFIGS[name])
+            sam_only = {k: opts.pop(k) for k in SAM_ONLY if k in opts}
+            every = 1 if name == "plaza2" and not quick else 10
+            rec, _ = speed(
+                log,
+                SamConfig(covariances="none", **opts, **sam_only),
+                Isam2Config(covariances="none", update_every=every, **opts),
+                repeats,
+            )
+            rec = {"config": {k: list(v) if isinstance(v, tuple) else v
+                              for k, v in {**opts, **sam_only}.items()}, **rec}  # fmt: skip
+            out[f"{name}-speed"] = rec
+            print(f"{name}-speed", json.dumps(rec, default=float), flush=True)
     names = [n for n in ("plaza2", "plaza1") if "plaza" in parts]
     if "victoria" in parts:
         names.append("victoria-park-gtsam")
@@ -281,31 +436,16 @@ def run(quick: bool, parts: set[str]) -> dict[str, Any]:
         t0 = time.perf_counter()
         s = sam(log, scfg)
         t_sam = time.perf_counter() - t0
-        updates: list[Update] = []
-        t0 = time.perf_counter()
-        i = isam2(log, icfg, record=updates)
-        t_isam = time.perf_counter() - t0
         scfg_nocov = SamConfig(covariances="none", **opts, **sam_only)
-        t0 = time.perf_counter()
-        sam(log, scfg_nocov)
-        t_sam_nocov = time.perf_counter() - t0
-        b_sam = bare_sam(log, scfg_nocov)
-        b_isam = bare_isam2(updates, icfg)
-        del updates
+        timing, i = speed(log, scfg_nocov, icfg, 1 if quick else repeats)
         d = np.linalg.norm(s.poses[:, :2] - i.poses[:, :2], axis=1)
         rec = {
             "config": {
                 k: list(v) if isinstance(v, tuple) else v for k, v in {**opts, **sam_only}.items()
             },
             **rec,
-            "isam2_update_every": every,
             "sam_seconds_with_marginals": t_sam,
-            "sam_seconds": t_sam_nocov,
-            "isam2_seconds": t_isam,
-            "bare_gtsam_lm_seconds": b_sam,
-            "bare_gtsam_isam2_seconds": b_isam,
-            "sam_ratio_vs_bare": t_sam_nocov / b_sam,
-            "isam2_ratio_vs_bare": t_isam / b_isam,
+            **timing,
             "isam2_vs_sam_max_pose_diff_m": float(d.max()),
             "sam_final_error": s.params["final_error"],
             "isam2_final_error": i.params.get("final_error"),
@@ -418,19 +558,20 @@ def anees_report(runs: int, revote_rounds: int) -> dict[str, Any]:
 
 def main() -> None:
     quick = "--quick" in sys.argv
-    all_parts = {"plaza", "victoria", "anees", "nees"}
-    parts = set(all_parts)
+    repeats = int(sys.argv[sys.argv.index("--repeats") + 1]) if "--repeats" in sys.argv else 5
+    all_parts = {"plaza", "victoria", "anees", "nees", "speed"}
+    parts = all_parts - {"speed"}  # the accuracy parts time sam and isam2 as well
     if "--parts" in sys.argv:
         parts = set(sys.argv[sys.argv.index("--parts") + 1].split(","))
         if not parts <= all_parts:
             raise SystemExit(f"--parts: choose from {sorted(all_parts)}, got {sorted(parts)}")
     started = _dt.datetime.now().isoformat(timespec="seconds")
-    res = run(quick, parts)
+    res = run(quick, parts, repeats)
     cmd = "/work/venv/bin/python benchmarks/bench_smoothing.py" + " ".join(["", *sys.argv[1:]])
     doc = {"command": cmd, "date": started, "results": res}
     outdir = Path(__file__).parent / "results"
     outdir.mkdir(exist_ok=True)
-    tag = "" if parts == all_parts else "-" + "-".join(sorted(parts))
+    tag = "" if parts == all_parts - {"speed"} else "-" + "-".join(sorted(parts))
     stem = outdir / f"smoothing{tag}{'-quick' if quick else ''}-{started[:10]}"
     stem.with_suffix(".json").write_text(json.dumps(doc, indent=2, default=float))
     lines = [f"# smoothing benchmark\n\ncommand: `{cmd}`  \ndate: {started}\n"]

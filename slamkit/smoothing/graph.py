@@ -87,6 +87,8 @@ SENSOR_BIAS_KEY = gtsam.symbol("c", 0)
 #: Key of the one range-scale variable ``ε`` (``range_bias="scale"``: ``z = (1 + ε) d``).
 SENSOR_SCALE_KEY = gtsam.symbol("s", 0)
 
+_X_TAG = np.uint64(ord("x") << 56)  # gtsam.symbol("x", k) == (ord("x") << 56) | k
+
 #: Default tuning constants: 95 % efficiency under Gaussian noise.
 ROBUST_DEFAULT_K = {"huber": 1.345, "cauchy": 2.3849, "tukey": 4.6851}
 
@@ -711,6 +713,8 @@ class FactorFactory:
         # one noise model per distinct covariance (per-step odometry noise repeats while the
         # robot stands still; range σ is usually one value): built once, shared by the factors
         self._noise: dict[tuple[str, bytes], gtsam.noiseModel.Base] = {}
+        self._odo_keys: list[int] | None = None
+        self._odo_delta: list[list[float]] = []
 
     def _gaussian(self, cov: FloatArray, robust: bool) -> gtsam.noiseModel.Base:
         cov = np.ascontiguousarray(cov, dtype=float)
@@ -750,13 +754,17 @@ class FactorFactory:
         return out
 
     def odometry(self, i: int) -> gtsam.BetweenFactorPose2:
+        # every step's covariance differs (rotated by its own Δθ): no noise model to share
         o = self.p.odometry
-        d = o.delta[i]
+        if self._odo_keys is None:  # Python ints and floats once, not per factor
+            self._odo_keys = (_X_TAG | o.kept.astype(np.uint64)).tolist()
+            self._odo_delta = o.delta.tolist()
+        keys = self._odo_keys
         return gtsam.BetweenFactorPose2(
-            X(int(o.kept[i])),
-            X(int(o.kept[i + 1])),
-            gtsam.Pose2(float(d[0]), float(d[1]), float(d[2])),
-            self._gaussian(o.cov[i], robust=False),
+            keys[i],
+            keys[i + 1],
+            gtsam.Pose2(*self._odo_delta[i]),
+            gtsam.noiseModel.Gaussian.Covariance(o.cov[i]),
         )
 
     def measurement(self, j: int) -> gtsam.NonlinearFactor:
@@ -831,16 +839,18 @@ def build_graph(
     for j in range(len(problem.rows)):
         graph.add(f.measurement(j))
     values = gtsam.Values()
-    for k in problem.kept:
-        insert_pose(values, int(k), problem.dead_reckoning[k])
+    kept = problem.kept
+    for key, pose in zip(
+        (_X_TAG | kept.astype(np.uint64)).tolist(),
+        problem.dead_reckoning[kept].tolist(),
+        strict=True,
+    ):
+        values.insert(key, gtsam.Pose2(*pose))
     for lid, m in problem.landmark_init.items():
         values.insert(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
     for key in problem.bias_keys:
         values.insert(key, float(problem.options.bias_prior_mean))
     return graph, values
-
-
-_X_TAG = np.uint64(ord("x") << 56)  # gtsam.symbol("x", k) == (ord("x") << 56) | k
 
 
 def read_poses(values: gtsam.Values, kept: IntArray) -> FloatArray:
