@@ -53,15 +53,18 @@ CONTROL_GRID: dict[str, dict[str, object]] = {
                   "control_floor_sigmas": (0.001, 0.001, 0.0001)},
 }  # fmt: skip
 BIAS_GRID = {"ekf": ("global", "none"), "ro-fastslam": ("particle", "none")}
-#: per-method grid: control noise names, and extra options (ro-fastslam: the odometry's
-#: heading-rate bias per particle, off or with a 0.01 rad/s prior). The per-step control noise
+#: per-method grid: control noise names, and extra options. The per-step control noise
 #: ("step") is left out for ro-fastslam: it scored 3.7 / 5.3 (range bias on Plaza1 / Plaza2,
-#: ate + map) and 5.9 / 7.1 (none) in this benchmark's 1-seed grid, 2026-12-13T02:43.
+#: ate + map) and 5.9 / 7.1 (none) in this benchmark's 1-seed grid, 2026-12-13T02:43. The
+#: per-particle heading-rate bias (``heading_bias_sigma=0.01``, ``--heading-bias``) is off the
+#: grid by default: in results/filters-2026-12-13-range-scale.md Plaza2's grid chose it and it
+#: failed on Plaza1 (17.4 m, no beacon entered; 15-20 m in Plaza1's own grid): its heading
+#: spread grows before any beacon is mapped and the shared start-up filter never converges.
 METHOD_GRID: dict[str, tuple[tuple[str, ...], dict[str, dict[str, object]]]] = {
     "ekf": (("step", "metre-0.05", "metre-0.1"), {"": {}}),
-    "ro-fastslam": (("metre-0.05", "metre-0.1"),
-                    {"": {}, "hb0.01": {"heading_bias_sigma": 0.01}}),
+    "ro-fastslam": (("metre-0.05", "metre-0.1"), {"": {}}),
 }  # fmt: skip
+HEADING_BIAS_GRID: dict[str, dict[str, object]] = {"hb0.01": {"heading_bias_sigma": 0.01}}
 BIAS_SIGMA = 0.5  # prior σ of the bias round the calibrated mean [m]
 GOALS = {  # issue 5: aligned ate_mean / map_mean
     ("plaza1", "ekf"): (0.9, 1.0),
@@ -167,7 +170,11 @@ def main() -> None:
     ap.add_argument("--skip-speed", action="store_true")
     ap.add_argument("--particles", type=int, default=100, help="ro-fastslam path particles")
     ap.add_argument("--tag", default="", help="suffix of the output file name")
+    ap.add_argument("--heading-bias", action="store_true",
+                    help="put ro-fastslam's heading-rate bias on the calibration grid")  # fmt: skip
     args = ap.parse_args()
+    if args.heading_bias:
+        METHOD_GRID["ro-fastslam"][1].update(HEADING_BIAS_GRID)
     rows = []
     if not args.skip_speed:
         log = load("sim-pythonrobotics")
