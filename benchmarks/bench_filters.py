@@ -58,8 +58,10 @@ BIAS_GRID = {"ekf": ("global", "none"), "ro-fastslam": ("particle", "none")}
 #: ate + map) and 5.9 / 7.1 (none) in this benchmark's 1-seed grid, 2026-12-13T02:43. The
 #: per-particle heading-rate bias (``heading_bias_sigma=0.01``, ``--heading-bias``) is off the
 #: grid by default: in results/filters-2026-12-13-range-scale.md Plaza2's grid chose it and it
-#: failed on Plaza1 (17.4 m, no beacon entered; 15-20 m in Plaza1's own grid): its heading
-#: spread grows before any beacon is mapped and the shared start-up filter never converges.
+#: failed on Plaza1 (ate 17.4 ± 3.8 m over 20 seeds; in 9 no beacon ever entered, in the others
+#: the map was ~31 m off; 15-20 m in Plaza1's own grid): the particles' heading spread grows
+#: before the beacons are mapped, and the start-up filter on the mean pose stalls or misplaces
+#: them.
 METHOD_GRID: dict[str, tuple[tuple[str, ...], dict[str, dict[str, object]]]] = {
     "ekf": (("step", "metre-0.05", "metre-0.1"), {"": {}}),
     "ro-fastslam": (("metre-0.05", "metre-0.1"), {"": {}}),
