@@ -28,7 +28,10 @@ takes a random walk of ``heading_bias_walk`` per step. The particles' weights se
 the ranges support, as they do the range bias. (Plaza2's true heading rate exceeds its
 odometry's by 0.0054 rad/s, 2.2 rad over the run, while the per-step heading noise about that
 drift is ~3e-4 rad; Plaza1's truth heading is its odometry heading; measured in
-``benchmarks/bench_filters.py``.)
+``benchmarks/bench_filters.py``.) Off by default, and not safe yet: with a 0.01 rad/s prior it
+failed on Plaza1 (ate 17 m; in 9 of 20 seeds no beacon entered), because the particles' heading
+spread grows before any beacon is mapped and the shared start-up filter, which runs on the mean
+pose, stalls or misplaces the beacons (``benchmarks/results/filters-2026-12-13-range-scale.md``).
 
 Estimate read-out: pose = weighted mean (circular heading) and weighted covariance of the path
 particles before resampling; beacon = the weighted mean over path particles of each beacon
