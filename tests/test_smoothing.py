@@ -641,3 +641,20 @@ def test_recorded_solves_replay_to_the_same_result() -> None:
     assert abs(graph.error(res) - est.params["final_error"]) <= 1e-9 * est.params["final_error"]
     sec = est.params["seconds"]
     assert sec["optimize"] + sec["revote"] + sec["landmark_init"] <= sec["total"]
+
+
+@pytest.mark.parametrize("n", [1, 16, 60])
+def test_bounded_grid_selection_equals_full_evaluation(n: int, rng: np.random.Generator) -> None:
+    """``_lowest`` (most points scored on a quarter of the votes, pruned by a bound) returns the
+    same ``n`` lowest-cost points as scoring every point on every vote, with the same costs."""
+    from slamkit.smoothing.init import _cauchy_cost, _lowest
+
+    t = np.linspace(0, 1, 180)
+    s = np.column_stack([40 * t, 3 * np.sin(2 * t)]) + rng.normal(0, 0.2, (180, 2))
+    z = np.linalg.norm(s - [25.0, 18.0], axis=1) + rng.normal(0, 0.8, 180)
+    G = rng.uniform(-40, 90, (3000, 2))
+    full = _cauchy_cost(G, s, z, 2.0)
+    idx, c = _lowest(G, s, z, 2.0, n)
+    want = np.argsort(full)[:n]
+    assert set(idx.tolist()) == set(want.tolist())
+    assert np.allclose(np.sort(c), full[want], rtol=1e-12)

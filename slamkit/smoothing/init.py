@@ -24,6 +24,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from slamkit.geometry import FloatArray
+from slamkit.types import IntArray
 
 __all__ = [
     "RANGE_INITS",
@@ -108,6 +109,37 @@ def _cauchy_cost(G: FloatArray, s: FloatArray, z: FloatArray, scale: float) -> F
     return cost
 
 
+def _lowest(
+    G: FloatArray, s: FloatArray, z: FloatArray, scale: float, n: int
+) -> tuple[IntArray, FloatArray]:
+    """Indices of the ``n`` points of ``G`` with the lowest Cauchy cost, and their costs: the set a
+    full evaluation finds (ties aside), with most points scored on a quarter of the votes only.
+
+    Every vote adds a non-negative term, so a point's cost over a subset of the votes is a lower
+    bound of its full cost. The ``n`` points lowest on every fourth vote are scored in full; the
+    largest of those full costs, ``T``, bounds the true ``n``-th lowest cost from above, so a point
+    whose partial cost exceeds ``T`` cannot be among the ``n`` lowest; the rest are scored in full.
+    """
+    m = len(s)
+    if m < 8 or len(G) <= 4 * n:
+        c = _cauchy_cost(G, s, z, scale)
+        idx = np.argpartition(c, n - 1)[:n]
+        return idx, c[idx]
+    part = np.zeros(m, dtype=bool)
+    part[::4] = True
+    p = _cauchy_cost(G, s[part], z[part], scale)
+    sr, zr = s[~part], z[~part]
+    cand = np.argpartition(p, n - 1)[:n]
+    c_cand = p[cand] + _cauchy_cost(G[cand], sr, zr, scale)
+    alive = p <= c_cand.max()
+    alive[cand] = False
+    rest = np.flatnonzero(alive)
+    idx = np.concatenate([cand, rest])
+    c = np.concatenate([c_cand, p[rest] + _cauchy_cost(G[rest], sr, zr, scale)])
+    k = np.argpartition(c, n - 1)[:n]
+    return idx[k], c[k]
+
+
 def grid_vote(
     positions: ArrayLike,
     ranges: ArrayLike,
@@ -125,7 +157,8 @@ def grid_vote(
     first evaluated on a grid ``coarse`` times coarser; the fine grid is evaluated only in the
     coarse cells (and their half-cell margins) whose cost is among the lowest ``keep`` fraction
     (at least 16 cells), so every basin the coarse grid resolves is searched at full resolution.
-    ``coarse=1`` evaluates the whole fine grid.
+    ``coarse=1`` evaluates the whole fine grid. Both stages select by :func:`_lowest` (exact
+    bounds that skip most of the votes for points that cannot win).
     """
     s = np.asarray(positions, dtype=float)
     z = np.asarray(ranges, dtype=float)
@@ -140,11 +173,10 @@ def grid_vote(
     gx = np.arange(lo[0], hi[0] + big, big)
     gy = np.arange(lo[1], hi[1] + big, big)
     G = np.stack(np.meshgrid(gx, gy, indexing="ij"), -1).reshape(-1, 2)
-    cost = _cauchy_cost(G, s, z, scale)
     if coarse <= 1:
-        return G[int(np.argmin(cost))]
+        return G[int(_lowest(G, s, z, scale, 1)[0][0])]
     n_keep = min(len(G), max(16, int(np.ceil(keep * len(G)))))
-    best = G[np.argpartition(cost, n_keep - 1)[:n_keep]]
+    best = G[_lowest(G, s, z, scale, n_keep)[0]]
     h = int(coarse) // 2 + 1
     off = cell * np.arange(-h, h + 1)
     offsets = np.stack(np.meshgrid(off, off, indexing="ij"), -1).reshape(-1, 2)
@@ -152,8 +184,7 @@ def grid_vote(
     # neighbouring kept cells share fine points (the margins overlap): score each point once
     _, first = np.unique(np.round((F - lo) / cell).astype(np.int64), axis=0, return_index=True)
     F = F[np.sort(first)]
-    fine = _cauchy_cost(F, s, z, scale)
-    return F[int(np.argmin(fine))]
+    return F[int(_lowest(F, s, z, scale, 1)[0][0])]
 
 
 def init_range_landmark(
