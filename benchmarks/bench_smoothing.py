@@ -296,7 +296,7 @@ def bare_build(problem: GraphProblem) -> float | None:
                                                  float(meas.range[row]), noise[key]))  # fmt: skip
     values = gtsam.Values()
     for key, pose in zip(keys, problem.dead_reckoning[problem.kept].tolist(), strict=True):
-        values.insert(key, gtsam.Pose2(*pose))
+        values.insert(key, pose2=gtsam.Pose2(*pose))  # the fast overload (see insert_pose)
     for lid, m in problem.landmark_init.items():
         values.insert(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
     return time.perf_counter() - t0

@@ -823,7 +823,9 @@ def body_to_world(P: FloatArray, theta: FloatArray) -> FloatArray:
 
 
 def insert_pose(values: gtsam.Values, k: int, pose: FloatArray) -> None:
-    values.insert(X(int(k)), gtsam.Pose2(float(pose[0]), float(pose[1]), float(pose[2])))
+    """Insert pose ``x_k``. By keyword: ``Values.insert`` has ~50 overloads and a positional Pose2
+    is tried against four numpy-array overloads first (4-6x slower after a large iSAM2 update)."""
+    values.insert(X(int(k)), pose2=gtsam.Pose2(float(pose[0]), float(pose[1]), float(pose[2])))
 
 
 def build_graph(
@@ -845,7 +847,7 @@ def build_graph(
         problem.dead_reckoning[kept].tolist(),
         strict=True,
     ):
-        values.insert(key, gtsam.Pose2(*pose))
+        values.insert(key, pose2=gtsam.Pose2(*pose))  # by keyword: see insert_pose
     for lid, m in problem.landmark_init.items():
         values.insert(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
     for key in problem.bias_keys:

@@ -24,6 +24,7 @@ smoothing and mapping using the Bayes tree", IJRR 31(2), 2012.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 from typing import Literal
@@ -124,6 +125,16 @@ class _Online:
 
 
 Update = tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int]
+
+
+def _compose1(a: FloatArray, b: FloatArray) -> tuple[float, float, float]:
+    """:func:`slamkit.geometry.compose` of one pose pair in scalar ``math`` (the same formula and
+    wrap; ~30x less overhead than numpy on 3-vectors, called once per pose)."""
+    x, y, t = float(a[0]), float(a[1]), float(a[2])
+    c, s = math.cos(t), math.sin(t)
+    bx, by = float(b[0]), float(b[1])
+    th = (t + float(b[2]) + math.pi) % (2.0 * math.pi) - math.pi
+    return x + c * bx - s * by, y + s * bx + c * by, th
 
 
 def finish(
@@ -227,7 +238,7 @@ def isam2(
         k = int(kept[i])
         if i > 0:
             new_f.add(fac.odometry(i - 1))
-            guess[k] = compose(guess[int(kept[i - 1])], odo.delta[i - 1])
+            guess[k] = _compose1(guess[int(kept[i - 1])], odo.delta[i - 1])
             insert_pose(new_v, k, guess[k])
         added_meas = False
         for j in rows_at[k]:
