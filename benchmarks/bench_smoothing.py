@@ -2,7 +2,7 @@
 against a bare GTSAM loop doing the same updates in the same process, and SAM's consistency.
 
 Run: ``/work/venv/bin/python benchmarks/bench_smoothing.py [--quick] [--repeats N]
-[--parts plaza,victoria,anees,nees,speed]``;
+[--parts plaza,victoria,anees,nees,speed] [--baseline REV]``;
 writes ``benchmarks/results/smoothing-<date>.md`` and ``.json`` (``smoothing-<parts>-<date>`` when
 only some parts run) with the command, the date and every configuration inside.
 
@@ -326,8 +326,51 @@ def bare_isam2(updates: list[Update], cfg: Isam2Config, final_rounds: int) -> fl
     return time.perf_counter() - t0
 
 
+#: run in a subprocess on an older tree (``--baseline REV``): the seconds of that tree's ``sam``
+_BASELINE_SNIPPET = """
+import json, sys, time
+import slamkit.datasets as ds
+from slamkit.datasets.victoria_gtsam import load_victoria_gtsam
+from slamkit.smoothing import SamConfig, sam
+name, cfg = sys.argv[1], json.loads(sys.argv[2])
+log = load_victoria_gtsam() if name.startswith("victoria") else ds.load(name)
+cfg = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items()}
+t0 = time.perf_counter()
+sam(log, SamConfig(**cfg))
+print(json.dumps([time.perf_counter() - t0]))
+"""
+
+
+def baseline_tree(rev: str) -> Path:
+    """``slamkit/`` of git revision ``rev`` unpacked into a temporary folder (``git archive``)."""
+    import subprocess
+    import tempfile
+
+    root = Path(__file__).resolve().parents[1]
+    d = Path(tempfile.mkdtemp(prefix=f"slamkit-{rev[:8]}-"))
+    tar = subprocess.run(["git", "-C", str(root), "archive", rev, "slamkit"], check=True,
+                         capture_output=True).stdout  # fmt: skip
+    subprocess.run(["tar", "-x", "-C", str(d)], input=tar, check=True)
+    return d
+
+
+def baseline_sam_seconds(tree: Path, name: str, cfg: dict[str, Any]) -> float:
+    """Seconds of one ``sam`` run of the code in ``tree`` (a subprocess with it first on the path)."""
+    import os
+    import subprocess
+
+    env = dict(os.environ, PYTHONPATH=str(tree))
+    res = subprocess.run([sys.executable, "-c", _BASELINE_SNIPPET, name, json.dumps(cfg)],
+                         env=env, check=True, capture_output=True, text=True)  # fmt: skip
+    return float(json.loads(res.stdout.strip().splitlines()[-1])[0])
+
+
 def speed(
-    log: Log, scfg: SamConfig, icfg: Isam2Config, repeats: int
+    log: Log,
+    scfg: SamConfig,
+    icfg: Isam2Config,
+    repeats: int,
+    baseline: tuple[Path, str, dict[str, Any]] | None = None,
 ) -> tuple[dict[str, Any], Estimate]:
     """Wall time of ``sam`` and ``isam2`` against bare GTSAM replays of the same work, in the same
     process, interleaved: ``repeats`` rounds of (sam, its bare replay, the bare graph build), then
@@ -336,8 +379,10 @@ def speed(
     run). SAM's own time is split into its pieces (``sam_pieces_median``, from
     ``params['seconds']``): the extras of our algorithm (``landmark_init``: the beacons' grid
     votes; ``revote``: the re-vote's grid votes) are in our time, never in the bare one, and
-    ``sam_ratio_vs_bare_without_init_revote`` takes them out to show the wrapper's own cost."""
-    ours, bare, build, pieces = [], [], [], []
+    ``sam_ratio_vs_bare_without_init_revote`` takes them out to show the wrapper's own cost.
+    ``baseline = (tree, name, config)``: each round also times the ``sam`` of an older tree
+    (:func:`baseline_sam_seconds`), for the before/after ratio in the same command."""
+    ours, bare, build, pieces, base = [], [], [], [], []
     n_solves = 0
     for _ in range(repeats):
         solves: list[Solve] = []
@@ -352,6 +397,8 @@ def speed(
             b = bare_build(build_problem(log, scfg))
             if b is not None:
                 build.append(b)
+        if baseline is not None:
+            base.append(baseline_sam_seconds(*baseline))
     med = {k: float(np.median([p[k] for p in pieces])) for k in pieces[0]}
     extras = med["landmark_init"] + med["revote"]
     out: dict[str, Any] = {
@@ -368,6 +415,9 @@ def speed(
         ),
         "sam_pieces_median": med,
     }
+    if base:
+        out["baseline_sam_seconds"] = float(np.median(base))
+        out["baseline_sam_ratio_vs_bare"] = float(np.median(base) / np.median(bare))
     if build:
         out["bare_graph_build_seconds"] = float(np.median(build))
         out["sam_ratio_vs_bare_build_plus_lm"] = float(
@@ -397,8 +447,11 @@ def _online(est: Estimate) -> Estimate:
     return Estimate(times=est.times, poses=est.online_poses, method="isam2-online")
 
 
-def run(quick: bool, parts: set[str], repeats: int = 5) -> dict[str, Any]:
+def run(
+    quick: bool, parts: set[str], repeats: int = 5, baseline: str | None = None
+) -> dict[str, Any]:
     out: dict[str, Any] = {}
+    tree = baseline_tree(baseline) if baseline else None
     if "speed" in parts:  # timing only, every dataset (the accuracy parts time it too)
         for name in ("plaza2", "plaza1", "victoria-park-gtsam"):
             log = load_victoria_gtsam() if name.startswith("victoria") else ds.load(name)
@@ -408,16 +461,22 @@ def run(quick: bool, parts: set[str], repeats: int = 5) -> dict[str, Any]:
                 opts = dict(CONFIGS[name])
             sam_only = {k: opts.pop(k) for k in SAM_ONLY if k in opts}
             every = 1 if name == "plaza2" and not quick else 10
+            config = {k: list(v) if isinstance(v, tuple) else v
+                      for k, v in {**opts, **sam_only, "covariances": "none"}.items()}  # fmt: skip
             rec, _ = speed(
                 log,
                 SamConfig(covariances="none", **opts, **sam_only),
                 Isam2Config(covariances="none", update_every=every, **opts),
                 repeats,
+                (tree, name, config) if tree is not None else None,
             )
-            rec = {"config": {k: list(v) if isinstance(v, tuple) else v
-                              for k, v in {**opts, **sam_only}.items()}, **rec}  # fmt: skip
+            rec = {"config": config, "baseline_revision": baseline, **rec}
             out[f"{name}-speed"] = rec
             print(f"{name}-speed", json.dumps(rec, default=float), flush=True)
+    if tree is not None:
+        import shutil
+
+        shutil.rmtree(tree, ignore_errors=True)
     names = [n for n in ("plaza2", "plaza1") if "plaza" in parts]
     if "victoria" in parts:
         names.append("victoria-park-gtsam")
@@ -566,7 +625,8 @@ def main() -> None:
         if not parts <= all_parts:
             raise SystemExit(f"--parts: choose from {sorted(all_parts)}, got {sorted(parts)}")
     started = _dt.datetime.now().isoformat(timespec="seconds")
-    res = run(quick, parts, repeats)
+    baseline = sys.argv[sys.argv.index("--baseline") + 1] if "--baseline" in sys.argv else None
+    res = run(quick, parts, repeats, baseline)
     cmd = "/work/venv/bin/python benchmarks/bench_smoothing.py" + " ".join(["", *sys.argv[1:]])
     doc = {"command": cmd, "date": started, "results": res}
     outdir = Path(__file__).parent / "results"
