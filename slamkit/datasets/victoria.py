@@ -36,13 +36,14 @@ rear wheel), done by the motion model.
 t = 1223.284 s (``gps.dat``; ``timeGps`` 1244251 ms in ``aa3_gpsx.mat``), 141 m from the fix 2.2 s
 before it and 125 m from the fix 4.4 s after it (implied 64 and 28 m/s; the encoder never reads
 more than 6.63 m/s), between two gaps of the receiver. Every estimator's error against GPS peaked
-at ~137 m there, and that one point alone added ~2 m to a 4466-fix RMSE. The rule is data-only and
+at ~137 m there, and that one point alone raised the EKF's RMSE from 2.50 to 3.23 m
+(``benchmarks/results/realworld-filters-2026-12-13-gpsclean.md``). The rule is data-only and
 decided before looking at any estimate: a fix is dropped when it is farther from *both* of its
 neighbours than the vehicle could have driven in the time between at the top speed of its own
 encoder (max |speed| in the inputs), plus a tolerance for the GPS's own error (5 m). On this run it
 drops exactly that fix for any tolerance from 3 to 96 m (1 m: 4 fixes; 2 m: 2); ``"keep"`` gives the
-raw fixes, and the Log's meta records what was dropped (``gps_dropped_jumps``,
-``gps_dropped_jump_times``).
+raw fixes, and the Log's meta records what was found and dropped (``gps_jumps_found``,
+``gps_jump_times``, ``gps_dropped_jumps``).
 """
 
 from __future__ import annotations
