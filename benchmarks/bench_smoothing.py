@@ -239,8 +239,16 @@ def bare_sam(solves: list[Solve], cfg: SamConfig) -> float:
     on the same graphs by a bare ``LevenbergMarquardtOptimizer`` (or Gauss-Newton) with the same
     parameters. The graphs exist already (built outside the clock; :func:`bare_build` times a
     minimal Python loop building the same factors)."""
+    runs = []
+    for graph, values, n in solves:  # a prefix solve saw the graph's first n factors
+        if n < graph.size():
+            prefix = gtsam.NonlinearFactorGraph()
+            for i in range(n):
+                prefix.add(graph.at(i))
+            graph = prefix
+        runs.append((graph, values))
     t0 = time.perf_counter()
-    for graph, values in solves:
+    for graph, values in runs:
         if cfg.optimizer == "lm":
             params: Any = gtsam.LevenbergMarquardtParams()
         else:

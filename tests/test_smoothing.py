@@ -631,7 +631,8 @@ def test_recorded_solves_replay_to_the_same_result() -> None:
     moved = est.params["revotes"]
     assert len(record) == 1 + len(moved) >= 2
     kept_rounds = [m for m in moved if m["error_gain"] > 0]
-    graph, start = record[len(kept_rounds)]
+    graph, start, n = record[len(kept_rounds)]
+    assert n == graph.size()
     params = gtsam.LevenbergMarquardtParams()
     params.setOrderingType("COLAMD")
     params.setMaxIterations(cfg.max_iterations)

@@ -58,8 +58,10 @@ __all__ = [
 
 Covariances = Literal["none", "landmarks", "poses", "all"]
 Initial = Literal["dead_reckoning", "incremental"]
-#: One optimiser run: the graph and the start values handed to GTSAM (see ``sam(record=...)``).
-Solve = tuple[gtsam.NonlinearFactorGraph, gtsam.Values]
+#: One optimiser run: the graph, the start values handed to GTSAM and the number of factors the
+#: graph held then (an incremental start keeps adding to the same graph; its first ``n`` factors
+#: are the prefix solved), see ``sam(record=...)``.
+Solve = tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int]
 
 
 @dataclass(frozen=True)
@@ -145,9 +147,10 @@ def solve_batch(
 ) -> tuple[gtsam.Values, int]:
     """Optimise with COLAMD ordering; returns the result and the number of iterations.
 
-    ``record`` receives ``(graph, initial)`` (the same objects; neither is modified here)."""
+    ``record`` receives ``(graph, initial, graph.size())`` (the same objects; neither is modified
+    here, but a caller may add factors to ``graph`` later)."""
     if record is not None:
-        record.append((graph, initial))
+        record.append((graph, initial, int(graph.size())))
     if config.optimizer == "lm":
         params: Any = gtsam.LevenbergMarquardtParams()
         params.setOrderingType("COLAMD")
