@@ -337,6 +337,7 @@ def bare_isam2(updates: list[Update], cfg: Isam2Config, final_rounds: int) -> fl
 #: run in a subprocess on an older tree (``--baseline REV``): the seconds of that tree's ``sam``
 _BASELINE_SNIPPET = """
 import json, sys, time
+import slamkit
 import slamkit.datasets as ds
 from slamkit.datasets.victoria_gtsam import load_victoria_gtsam
 from slamkit.smoothing import SamConfig, sam
@@ -345,7 +346,7 @@ log = load_victoria_gtsam() if name.startswith("victoria") else ds.load(name)
 cfg = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items()}
 t0 = time.perf_counter()
 sam(log, SamConfig(**cfg))
-print(json.dumps([time.perf_counter() - t0]))
+print(json.dumps([time.perf_counter() - t0, slamkit.__file__]))
 """
 
 
@@ -368,9 +369,13 @@ def baseline_sam_seconds(tree: Path, name: str, cfg: dict[str, Any]) -> float:
     import subprocess
 
     env = dict(os.environ, PYTHONPATH=str(tree))
+    # cwd = the tree: ``python -c`` puts the working directory first on sys.path
     res = subprocess.run([sys.executable, "-c", _BASELINE_SNIPPET, name, json.dumps(cfg)],
-                         env=env, check=True, capture_output=True, text=True)  # fmt: skip
-    return float(json.loads(res.stdout.strip().splitlines()[-1])[0])
+                         env=env, cwd=tree, check=True, capture_output=True, text=True)  # fmt: skip
+    seconds, where = json.loads(res.stdout.strip().splitlines()[-1])
+    if not Path(where).resolve().is_relative_to(tree.resolve()):
+        raise SystemExit(f"baseline imported slamkit from {where}, not from {tree}")
+    return float(seconds)
 
 
 def speed(
