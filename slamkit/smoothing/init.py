@@ -113,29 +113,33 @@ def _lowest(
     G: FloatArray, s: FloatArray, z: FloatArray, scale: float, n: int
 ) -> tuple[IntArray, FloatArray]:
     """Indices of the ``n`` points of ``G`` with the lowest Cauchy cost, and their costs: the set a
-    full evaluation finds (ties aside), with most points scored on a quarter of the votes only.
+    full evaluation finds (ties aside), with most points scored on part of the votes only.
 
     Every vote adds a non-negative term, so a point's cost over a subset of the votes is a lower
     bound of its full cost. The ``n`` points lowest on every fourth vote are scored in full; the
     largest of those full costs, ``T``, bounds the true ``n``-th lowest cost from above, so a point
-    whose partial cost exceeds ``T`` cannot be among the ``n`` lowest; the rest are scored in full.
+    whose partial cost exceeds ``T`` cannot be among the ``n`` lowest. The other points get the
+    remaining votes a quarter at a time, dropped as soon as their partial cost passes ``T``.
     """
     m = len(s)
     if m < 8 or len(G) <= 4 * n:
         c = _cauchy_cost(G, s, z, scale)
         idx = np.argpartition(c, n - 1)[:n]
         return idx, c[idx]
-    part = np.zeros(m, dtype=bool)
-    part[::4] = True
-    p = _cauchy_cost(G, s[part], z[part], scale)
-    sr, zr = s[~part], z[~part]
+    quarters = [np.arange(q, m, 4) for q in range(4)]
+    p = _cauchy_cost(G, s[quarters[0]], z[quarters[0]], scale)
+    rest = np.concatenate(quarters[1:])
     cand = np.argpartition(p, n - 1)[:n]
-    c_cand = p[cand] + _cauchy_cost(G[cand], sr, zr, scale)
-    alive = p <= c_cand.max()
-    alive[cand] = False
-    rest = np.flatnonzero(alive)
-    idx = np.concatenate([cand, rest])
-    c = np.concatenate([c_cand, p[rest] + _cauchy_cost(G[rest], sr, zr, scale)])
+    c_cand = p[cand] + _cauchy_cost(G[cand], s[rest], z[rest], scale)
+    T = c_cand.max()
+    keep = p <= T
+    keep[cand] = False
+    alive = np.flatnonzero(keep)
+    for q in quarters[1:]:
+        p[alive] += _cauchy_cost(G[alive], s[q], z[q], scale)
+        alive = alive[p[alive] <= T]
+    idx = np.concatenate([cand, alive])
+    c = np.concatenate([c_cand, p[alive]])
     k = np.argpartition(c, n - 1)[:n]
     return idx[k], c[k]
 
