@@ -28,6 +28,7 @@ import numpy as np
 
 from slamkit import __version__
 from slamkit.errors import SlamkitError
+from slamkit.experiments.calibration import RangeCalibration, calibrated_options, range_calibration
 from slamkit.types import Estimate, Log
 
 __all__ = ["main"]
@@ -152,6 +153,13 @@ def _evaluate(
     return evaluate(est, log, alignment, poses=poses, dataset=log.name).to_dict()  # type: ignore[arg-type]
 
 
+def _calibration(args: argparse.Namespace, evaluated: Log) -> RangeCalibration:
+    from slamkit.datasets import load
+
+    calibration = load(args.calibrate_on, data_dir=args.data_dir, seed=args.seed)
+    return range_calibration(calibration, evaluated)
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from slamkit.datasets.io import write_tum
     from slamkit.experiments.methods import get_method, make_config
@@ -168,6 +176,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         options["cso"] = "false"
     make_config(info, options)  # reject bad options before loading data
     log = _load(args)
+    if args.calibrate_on:
+        cal = _calibration(args, log)
+        calibrated, took = calibrated_options(cal, [info.name], {info.name: options})
+        if not took:
+            raise SlamkitError(f"--calibrate-on: {info.name} has no range_scale option to take it")
+        options = calibrated[info.name]
+        print(cal.describe())
     out = Path(args.out) if args.out else Path("runs") / f"{log.name}-{info.name}"
     out.mkdir(parents=True, exist_ok=True)
     print(
@@ -274,6 +289,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     log = load_first_log(base)
     methods = resolve_methods(base, log)
     options = _compare_options(args.set or [], args.particles, methods)
+    if args.calibrate_on:
+        cal = _calibration(args, log)
+        options, took = calibrated_options(cal, methods, options)
+        print(f"{cal.describe()}; taken by {', '.join(took) or 'no method'}", flush=True)
     cfg = dataclasses.replace(base, methods=tuple(methods), options=options)
     out = Path(args.out) if args.out else Path("runs") / f"compare-{log.name}"
     where = args.scheduler or (f"{cfg.workers} worker(s)" if backend == "local" else
@@ -343,6 +362,9 @@ def build_parser() -> argparse.ArgumentParser:
     data_args(sp)
     sp.add_argument("--out", default=None, help="output folder (default runs/DATASET-METHOD)")
     sp.add_argument("--particles", type=int, default=None, help="particle count (particle filters)")
+    sp.add_argument("--calibrate-on", metavar="DATASET", default=None,
+                    help="fit the range model (scale, sigma) on this other run's truth and give it to every "
+         "method with a range_scale option (never the run being scored)")  # fmt: skip
     sp.add_argument(
         "--association",
         choices=["known", "nn", "jcbb", "ml"],
@@ -387,6 +409,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "rerunning into it resumes the sweep")  # fmt: skip
     sp.add_argument("--set", action="append", metavar="[METHOD.]KEY=VALUE",
                     help="a method option, for one method or every method having it (repeatable)")  # fmt: skip
+    sp.add_argument("--calibrate-on", metavar="DATASET", default=None,
+                    help="fit the range model (scale, sigma) on this other run's truth and give it to every "
+         "method with a range_scale option (never the run being scored)")  # fmt: skip
     sp.add_argument("--particles", type=int, default=None,
                     help="particle count of every particle filter")  # fmt: skip
     sp.add_argument("--steps", type=int, default=None, help="use only the first N steps")
