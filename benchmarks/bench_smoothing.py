@@ -233,7 +233,7 @@ def nees_diagnostics(log: Log, config: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def bare_sam(solves: list[Solve], cfg: SamConfig) -> float:
+def bare_sam(solves: list[Solve], cfg: SamConfig, cpu: list[float] | None = None) -> float:
     """Seconds of GTSAM alone: every optimiser run :func:`sam` made (recorded by it: an incremental
     start's prefix solves, the solve, the re-vote re-solves), replayed from the same start values
     on the same graphs by a bare ``LevenbergMarquardtOptimizer`` (or Gauss-Newton) with the same
@@ -247,6 +247,7 @@ def bare_sam(solves: list[Solve], cfg: SamConfig) -> float:
                 prefix.add(graph.at(i))
             graph = prefix
         runs.append((graph, values))
+    c0 = time.process_time()
     t0 = time.perf_counter()
     for graph, values in runs:
         if cfg.optimizer == "lm":
@@ -261,6 +262,8 @@ def bare_sam(solves: list[Solve], cfg: SamConfig) -> float:
             gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
         else:
             gtsam.GaussNewtonOptimizer(graph, values, params).optimize()
+    if cpu is not None:
+        cpu.append(time.process_time() - c0)
     return time.perf_counter() - t0
 
 
@@ -310,7 +313,9 @@ def bare_build(problem: GraphProblem) -> float | None:
     return time.perf_counter() - t0
 
 
-def bare_isam2(updates: list[Update], cfg: Isam2Config, final_rounds: int) -> float:
+def bare_isam2(
+    updates: list[Update], cfg: Isam2Config, final_rounds: int, cpu: list[float] | None = None
+) -> float:
     """Seconds of GTSAM alone: the exact ``(factors, values)`` batches that :func:`isam2` handed to
     ``ISAM2.update`` (recorded by it), replayed on a fresh ISAM2 with the same parameters, with the
     same newest-pose read after each update, and the same ``final_rounds`` final relinearisation
@@ -318,6 +323,7 @@ def bare_isam2(updates: list[Update], cfg: Isam2Config, final_rounds: int) -> fl
     ``final_force_relinearize``), each followed by ``calculateBestEstimate``. Not replayed: the
     total error that ``finish`` evaluates to decide when to stop (ours)."""
     isam = gtsam.ISAM2(isam2_params(cfg))
+    c0 = time.process_time()
     t0 = time.perf_counter()
     for g, v, k in updates:
         isam.update(g, v)
@@ -331,6 +337,8 @@ def bare_isam2(updates: list[Update], cfg: Isam2Config, final_rounds: int) -> fl
         else:
             isam.update()
         isam.calculateBestEstimate()
+    if cpu is not None:
+        cpu.append(time.process_time() - c0)
     return time.perf_counter() - t0
 
 
@@ -344,9 +352,9 @@ from slamkit.smoothing import SamConfig, sam
 name, cfg = sys.argv[1], json.loads(sys.argv[2])
 log = load_victoria_gtsam() if name.startswith("victoria") else ds.load(name)
 cfg = {k: tuple(v) if isinstance(v, list) else v for k, v in cfg.items()}
-t0 = time.perf_counter()
+c0, t0 = time.process_time(), time.perf_counter()
 sam(log, SamConfig(**cfg))
-print(json.dumps([time.perf_counter() - t0, slamkit.__file__]))
+print(json.dumps([time.perf_counter() - t0, slamkit.__file__, time.process_time() - c0]))
 """
 
 
@@ -363,8 +371,9 @@ def baseline_tree(rev: str) -> Path:
     return d
 
 
-def baseline_sam_seconds(tree: Path, name: str, cfg: dict[str, Any]) -> float:
-    """Seconds of one ``sam`` run of the code in ``tree`` (a subprocess with it first on the path)."""
+def baseline_sam_seconds(tree: Path, name: str, cfg: dict[str, Any]) -> tuple[float, float]:
+    """Wall and CPU seconds of one ``sam`` run of the code in ``tree`` (a subprocess with it first
+    on the path)."""
     import os
     import subprocess
 
@@ -372,10 +381,10 @@ def baseline_sam_seconds(tree: Path, name: str, cfg: dict[str, Any]) -> float:
     # cwd = the tree: ``python -c`` puts the working directory first on sys.path
     res = subprocess.run([sys.executable, "-c", _BASELINE_SNIPPET, name, json.dumps(cfg)],
                          env=env, cwd=tree, check=True, capture_output=True, text=True)  # fmt: skip
-    seconds, where = json.loads(res.stdout.strip().splitlines()[-1])
+    seconds, where, cpu = json.loads(res.stdout.strip().splitlines()[-1])
     if not Path(where).resolve().is_relative_to(tree.resolve()):
         raise SystemExit(f"baseline imported slamkit from {where}, not from {tree}")
-    return float(seconds)
+    return float(seconds), float(cpu)
 
 
 def speed(
@@ -396,14 +405,19 @@ def speed(
     ``baseline = (tree, name, config)``: each round also times the ``sam`` of an older tree
     (:func:`baseline_sam_seconds`), for the before/after ratio in the same command."""
     ours, bare, build, pieces, base = [], [], [], [], []
+    ours_cpu: list[float] = []
+    bare_cpu: list[float] = []
+    base_cpu: list[float] = []
     n_solves = 0
     for _ in range(repeats):
         solves: list[Solve] = []
+        c0 = time.process_time()
         t0 = time.perf_counter()
         est = sam(log, scfg, record=solves)
         ours.append(time.perf_counter() - t0)
+        ours_cpu.append(time.process_time() - c0)
         pieces.append(est.params["seconds"])
-        bare.append(bare_sam(solves, scfg))
+        bare.append(bare_sam(solves, scfg, bare_cpu))
         n_solves = len(solves)
         del solves
         if scfg.initial == "dead_reckoning" and scfg.heading_bias_grid is None:
@@ -411,7 +425,9 @@ def speed(
             if b is not None:
                 build.append(b)
         if baseline is not None:
-            base.append(baseline_sam_seconds(*baseline))
+            wall, cpu = baseline_sam_seconds(*baseline)
+            base.append(wall)
+            base_cpu.append(cpu)
     med = {k: float(np.median([p[k] for p in pieces])) for k in pieces[0]}
     extras = med["landmark_init"] + med["revote"]
     out: dict[str, Any] = {
@@ -427,20 +443,30 @@ def speed(
             (np.median(ours) - extras) / np.median(bare)
         ),
         "sam_pieces_median": med,
+        # CPU seconds of the process (GTSAM runs single-threaded here): insensitive to the
+        # other jobs on the shared machine, unlike the wall time
+        "sam_cpu_seconds": float(np.median(ours_cpu)),
+        "bare_gtsam_lm_cpu_seconds": float(np.median(bare_cpu)),
+        "sam_cpu_ratio_vs_bare": float(np.median(ours_cpu) / np.median(bare_cpu)),
     }
     if base:
         out["baseline_sam_seconds"] = float(np.median(base))
         out["baseline_sam_ratio_vs_bare"] = float(np.median(base) / np.median(bare))
+        out["baseline_sam_cpu_seconds"] = float(np.median(base_cpu))
+        out["baseline_sam_cpu_ratio_vs_bare"] = float(np.median(base_cpu) / np.median(bare_cpu))
     if build:
         out["bare_graph_build_seconds"] = float(np.median(build))
         out["sam_ratio_vs_bare_build_plus_lm"] = float(
             np.median(ours) / (np.median(build) + np.median(bare))
         )
     updates: list[Update] = []
+    c0 = time.process_time()
     t0 = time.perf_counter()
     i = isam2(log, icfg, record=updates)
     t_isam = time.perf_counter() - t0
-    b_isam = bare_isam2(updates, icfg, int(i.params.get("final_rounds", 0)))
+    c_isam = time.process_time() - c0
+    b_cpu: list[float] = []
+    b_isam = bare_isam2(updates, icfg, int(i.params.get("final_rounds", 0)), b_cpu)
     del updates
     out.update(
         {
@@ -448,6 +474,9 @@ def speed(
             "isam2_seconds": t_isam,
             "bare_gtsam_isam2_seconds": b_isam,
             "isam2_ratio_vs_bare": t_isam / b_isam,
+            "isam2_cpu_seconds": c_isam,
+            "bare_gtsam_isam2_cpu_seconds": b_cpu[0],
+            "isam2_cpu_ratio_vs_bare": c_isam / b_cpu[0],
             "isam2_final_rounds": i.params.get("final_rounds"),
             "isam2_pieces": i.params.get("seconds"),
         }
