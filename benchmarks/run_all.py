@@ -42,9 +42,12 @@ PY = sys.executable
 
 #: Arguments of each benchmark script: (quick, full).
 ARGS: dict[str, tuple[list[str], list[str]]] = {
-    "bench_filters.py": (["--seeds", "1", "--datasets", "plaza2"], []),
+    "bench_filters.py": (
+        ["--seeds", "1", "--cal-seeds", "1", "--datasets", "plaza2", "--tag", "quick"],
+        [],
+    ),
     "bench_smoothing.py": (["--quick"], []),
-    "bench_unscented.py": (["floor", "--runs", "2"], ["floor"]),
+    "bench_unscented.py": (["--part", "floor", "--runs", "2"], ["--part", "floor"]),
     "bench_association.py": (["--quick"], []),
     "bench_topological.py": (["--runs", "10"], []),
 }

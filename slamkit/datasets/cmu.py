@@ -30,8 +30,11 @@ What the loader does with it, and why:
 - Which end of ``TD`` is the beacon: the column whose ids are all in ``TL``.
 
 Noise: the files carry none. ``control_sigmas`` (per-step σ of Δd, lateral slip, Δθ) and
-``range_sigma`` are configuration defaults chosen by hand, not fitted to the ground truth; methods
-that need better values estimate them (e.g. the range bias of issue 4).
+``range_sigma`` are configuration defaults chosen by hand, not fitted to the ground truth. The
+ranges read about 7 % long (``r ≈ 1.07 d``, σ ≈ 0.55 m about that, on both runs and every
+beacon; the "2.8 m bias" of DESIGN §5 is this scale at the runs' mean distance): methods take a
+``range_scale`` fitted on the *other* run (``slamkit run/compare --calibrate-on plaza2``) or
+estimate it (SAM's ``range_bias="scale"``). See docs/design.md.
 """
 
 from __future__ import annotations
