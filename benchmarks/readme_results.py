@@ -1,8 +1,10 @@
 """Regenerate the README's results table from `slamkit compare` runs (never typed by hand).
 
     python benchmarks/readme_results.py [--datasets plaza1 plaza2] [--runs 3] [--seed 0]
+        [--calibrate-on plaza1=plaza2 plaza2=plaza1]
 
-For each dataset it runs ``slamkit compare --dataset NAME --runs R --seed S`` into
+For each dataset it runs ``slamkit compare --dataset NAME --calibrate-on OTHER --runs R --seed S``
+(the range model fitted on the *other* Plaza run, as the README's main command does) into
 ``benchmarks/results/readme-NAME/`` (a rerun resumes: finished runs are not redone; delete the
 folder to start again), then writes the ``summary.md`` tables, with the command and the date,
 between the ``<!-- results:begin -->`` and ``<!-- results:end -->`` markers of README.md.
@@ -25,7 +27,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", type=int, default=3, help="Monte Carlo runs of stochastic methods")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--calibrate-on", nargs="*", default=["plaza1=plaza2", "plaza2=plaza1"],
+                   metavar="DATASET=CALIBRATION",
+                   help="calibrate DATASET's range model on CALIBRATION (none: defaults)")  # fmt: skip
     args = p.parse_args(argv)
+    calibrate = dict(pair.split("=", 1) for pair in args.calibrate_on)
 
     from slamkit.cli import main as slamkit
 
@@ -36,6 +42,8 @@ def main(argv: list[str] | None = None) -> int:
                "--out", str(out), "--no-progress"]  # fmt: skip
         if args.workers:
             cmd += ["--workers", str(args.workers)]
+        if name in calibrate:
+            cmd += ["--calibrate-on", calibrate[name]]
         status = slamkit(cmd)
         if status != 0:
             print(f"readme_results: slamkit {' '.join(cmd)} failed ({status})", file=sys.stderr)
@@ -47,9 +55,11 @@ def main(argv: list[str] | None = None) -> int:
     stamp = dt.datetime.now().strftime("%Y-%m-%d %H:%M")
     block = "\n\n".join(
         [f"Generated {stamp} by `python benchmarks/readme_results.py "
-         f"--datasets {' '.join(args.datasets)} --runs {args.runs} --seed {args.seed}` "
-         "(default configuration of every method; alignment se2; metres and radians; "
-         "mean ± std over runs where a method is stochastic).", *sections]
+         f"--datasets {' '.join(args.datasets)} --runs {args.runs} --seed {args.seed} "
+         f"--calibrate-on {' '.join(args.calibrate_on)}` (default configuration of every method "
+         "except the range model, fitted on the other run's truth for the methods with a "
+         "range_scale option; alignment se2; metres and radians; mean ± std over runs where a "
+         "method is stochastic).", *sections]
     )  # fmt: skip
     readme = ROOT / "README.md"
     text = readme.read_text()

@@ -57,7 +57,7 @@ register(
         kind="real",
         description="Victoria Park (ACFR): Ackermann speed/steering, laser tree detections "
         "(ids unknown), GPS truth",
-        size="68889 poses (61945 inputs + scan times), 52966 detections, 4466 GPS fixes, 1549 s",
+        size="68889 poses (61945 inputs + scan times), 52966 detections, 4465 GPS fixes (4466 raw; one impossible jump dropped), 1549 s",
         source="shared/data: victoria_park_acfr/rfs_slam_preprocessed (kykleung/RFS-SLAM)",
         loader=_victoria,
         needs=VICTORIA_FILES,
