@@ -34,27 +34,24 @@ from slamkit.experiments.methods import run_method
 from slamkit.experiments.runner import head
 from slamkit.filtering import fastslam as current
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_filters import CONTROL_GRID, range_model
+
 ROOT = Path(__file__).resolve().parents[1]
 #: the control-noise grid of benchmarks/bench_filters.py (not chosen on these runs): the loader's
 #: per-step σ, or σ per metre travelled plus a floor (odometry logs: Plaza)
-NOISE: dict[str, dict[str, Any]] = {
-    "step": {},
-    "metre-0.05": {"control_noise_unit": "metre", "control_sigmas": (0.05, 0.05, 0.01),
-                   "control_floor_sigmas": (0.001, 0.001, 0.0001)},
-    "metre-0.1": {"control_noise_unit": "metre", "control_sigmas": (0.1, 0.1, 0.02),
-                  "control_floor_sigmas": (0.001, 0.001, 0.0001)},
-}  # fmt: skip
-#: the range model r = a d + b + ε fitted on one Plaza run's ground truth (range_sigma: the fit's
-#: residual σ), applied to the *other* run: benchmarks/bench_filters.py's ``calibrate``, values
-#: from benchmarks/results/filters-2026-12-13-smoke.md (cal-plaza2 for plaza1 and vice versa)
-CALIBRATION: dict[str, tuple[str, dict[str, float]]] = {
-    "plaza1": ("cal-plaza2", {"range_scale": 1.0696717731168413,
-                              "range_bias_mean": 0.0039003655455323197,
-                              "range_sigma": 0.5657838798226229}),
-    "plaza2": ("cal-plaza1", {"range_scale": 1.0693995518764805,
-                              "range_bias_mean": 0.03208642548054794,
-                              "range_sigma": 0.5434072011541254}),
-}  # fmt: skip
+NOISE: dict[str, dict[str, Any]] = dict(CONTROL_GRID)
+#: the other Plaza run, whose ground truth the range model of a run is fitted on
+OTHER_RUN = {"plaza1": "plaza2", "plaza2": "plaza1"}
+
+
+def calibration(name: str) -> tuple[str, dict[str, float]]:
+    """The range model r = a d + b + ε fitted on the *other* Plaza run's ground truth
+    (bench_filters.py's ``range_model``; range_sigma: the fit's residual σ)."""
+    other = OTHER_RUN[name]
+    rm = range_model(ds.load(other))
+    return f"cal-{other}", {"range_scale": rm["scale"], "range_bias_mean": rm["offset"],
+                            "range_sigma": rm["sd"]}  # fmt: skip
 
 
 def load_revision(rev: str) -> types.ModuleType:
@@ -107,8 +104,8 @@ def main() -> None:
                     "" if noise == "step" else f", {noise}"
                 )
                 cases.append((label, (current, variant, NOISE[noise])))
-                if args.calibrated and name in CALIBRATION:
-                    tag, cal = CALIBRATION[name]
+                if args.calibrated and name in OTHER_RUN:
+                    tag, cal = calibration(name)
                     cases.append((f"{label}, {tag}", (current, variant, {**NOISE[noise], **cal})))
         cases += [(m, m) for m in args.reference]
         for label, what in cases:
