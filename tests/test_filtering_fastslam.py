@@ -216,3 +216,84 @@ def test_fused_prediction_equals_h_and_jacobians(
         for a, b in zip(fused, separate, strict=True):
             assert a.shape == b.shape
             np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-14)
+
+
+def _proposal_closed_form(x0, model, sensor, u, Q, dt, cols, z, R, mu, Sig):  # type: ignore[no-untyped-def]
+    """Montemerlo 2003 eqs. 11-13 in covariance form for one particle: the stacked observations
+    of ``cols`` (a landmark observed twice shares its Σ in Q_z), ``K = P_x H_xᵀ S⁻¹``,
+    ``μ = x̂ + K ν``, ``Σ = (I − K H_x) P_x (I − K H_x)ᵀ + K Q_z Kᵀ``."""
+    xh = model.predict(x0, u, dt)
+    _, G = model.jacobians(x0, u, dt)
+    Px = G @ Q @ G.T
+    m = sensor.dim
+    Hx = np.vstack([sensor.jacobians(xh, mu[c])[0] for c in cols])
+    Hm = [sensor.jacobians(xh, mu[c])[1] for c in cols]
+    nu = np.concatenate([sensor.residual(z[j], sensor.h(xh, mu[c])) for j, c in enumerate(cols)])
+    Qz = np.zeros((len(cols) * m, len(cols) * m))
+    for a, ca in enumerate(cols):
+        for b, cb in enumerate(cols):
+            if ca == cb:
+                Qz[a * m : (a + 1) * m, b * m : (b + 1) * m] = Hm[a] @ Sig[ca] @ Hm[b].T
+        Qz[a * m : (a + 1) * m, a * m : (a + 1) * m] += R[a]
+    S = Hx @ Px @ Hx.T + Qz
+    K = Px @ Hx.T @ np.linalg.inv(S)
+    IKH = np.eye(3) - K @ Hx
+    return xh + K @ nu, IKH @ Px @ IKH.T + K @ Qz @ K.T, Px
+
+
+@pytest.mark.parametrize(
+    ("motion", "cols"),
+    [("unicycle", [0, 1, 2]), ("odometry", [0, 1, 2]), ("unicycle", [0, 1, 1])],
+    ids=["2x2-form", "3-controls", "repeated-landmark"],
+)
+def test_proposal_draw_has_the_proposal_mean_and_covariance(
+    motion: str, cols: list[int], rng: np.random.Generator
+) -> None:
+    """Monte Carlo check of the FastSLAM 2.0 pose draw ``μ + A L ε`` (5fc92d7): n = 20000
+    copies of one particle take one step; the drawn poses must follow ``N(μ, Σ)`` of the
+    covariance-form proposal (:func:`_proposal_closed_form`, computed independently). Σ is
+    singular for two controls, so the draws are whitened on its range ``y = Λ^-½ Uᵀ (x − μ)``
+    (rank r) and must have no component in its null space (to 1e-9 rad/m). Then with μ and Σ
+    known, ``n ȳᵀȳ ~ χ²_r`` exactly, and the likelihood-ratio statistic for ``Cov y = I``,
+    ``n (tr S − log det S − r)`` with ``S = (1/n) Σ y yᵀ``, is asymptotically ``χ²_{r(r+1)/2}``;
+    each is bounded by its 1 − 1e-4 quantile: false-alarm rate ≤ 2e-4 per case (Bonferroni),
+    6e-4 over the three cases. The cases cover the explicit 2×2 path (unicycle, distinct
+    landmarks), the matrix information form (odometry, 3 controls) and the stacked covariance
+    form (a landmark observed twice). The proposal is made informative (landmarks known to
+    ~2 cm, P_x ~ 0.3 m), so the motion-model draw or a transposed root would fail."""
+    from scipy import stats
+
+    model = UnicycleModel() if motion == "unicycle" else OdometryModel()
+    c = model.control_dim
+    sensor = BearingRangeSensor(offset=(0.2, 0.05, 0.1))
+    n, dt = 20000, 0.5
+    x0 = np.array([0.3, -0.2, 0.4])
+    lm = np.array([[3.0, 1.0], [1.0, 4.0], [-2.0, 2.0]])
+    Sig_l = np.array([[[4e-4, 1e-4], [1e-4, 3e-4]], [[2e-4, 0.0], [0.0, 5e-4]], [[3e-4, -1e-4], [-1e-4, 4e-4]]])  # fmt: skip
+    Q = (np.array([[0.5, 0.1], [0.1, 0.3]]) if c == 2 else np.diag([0.3, 0.2, 0.1])) ** 2
+    u = np.array([1.0, 0.3] if c == 2 else [0.4, 0.1, 0.15])
+    colsa = np.array(cols, dtype=np.int64)
+    R = np.tile(np.diag([0.1, 0.03]) ** 2, (len(cols), 1, 1))
+    truth = model.predict(x0, u, dt) + np.array([0.15, -0.1, 0.05])  # the observations disagree
+    z = sensor.h(truth, lm[colsa]) + rng.standard_normal((len(cols), 2)) * [0.1, 0.03]
+    ps = ParticleSet(np.tile(x0, (n, 1)), np.tile(lm, (n, 1, 1)), np.tile(Sig_l, (n, 1, 1, 1)),
+                     np.ones((n, 3), bool), np.full(n, -np.log(n)))  # fmt: skip
+    out = fastslam_step(ps, model, sensor, u, Q, dt, colsa, z, R, "2.0", StepDraws.draw(rng, n, c))
+    mu, Sx, Px = _proposal_closed_form(x0, model, sensor, u, Q, dt, colsa, z, R, lm, Sig_l)
+    assert np.trace(Sx) < 0.5 * np.trace(Px)  # informative
+    e = out.poses - mu
+    e[:, 2] = wrap(e[:, 2])
+    lam, U = np.linalg.eigh(Sx)
+    keep = lam > 1e-12 * lam.max()
+    r = int(keep.sum())
+    assert r == min(c, 3)
+    assert np.abs(e @ U[:, ~keep]).max(initial=0.0) < 1e-9  # in the range of Σ
+    y = (e @ U[:, keep]) / np.sqrt(lam[keep])
+    bound = stats.chi2.ppf(1 - 1e-4, r)
+    shift = (model.predict(x0, u, dt) - mu) @ U[:, keep] / np.sqrt(lam[keep])
+    assert n * shift @ shift > 100 * bound  # the predicted pose as the mean would fail
+    ybar = y.mean(0)
+    assert n * ybar @ ybar < bound
+    S = y.T @ y / n
+    lr = n * (np.trace(S) - np.linalg.slogdet(S)[1] - r)
+    assert lr < stats.chi2.ppf(1 - 1e-4, r * (r + 1) // 2)
