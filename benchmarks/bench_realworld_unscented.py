@@ -26,15 +26,27 @@ Run: ``/work/venv/bin/python benchmarks/bench_realworld_unscented.py [--seconds 
 [--methods ufastslam ufastslam-clip hfslam hfslam-noifls fastslam2] [--tag TAG]``
 (``ufastslam-clip``: the sigma-point root UFastSLAM used before commit 66f2c3a). Writes
 ``benchmarks/results/realworld-unscented-<tag>.md/json`` (tag default: ``full`` or ``<S>s``).
+
+``--baseline REV``: same-seed equivalence against the code at git revision ``REV`` (a clean
+``git archive`` in a temporary directory, run in a subprocess that imports only that tree): each
+(seed, method) runs at ``REV`` and here on the same prefix with the same ``default_rng(seed)``;
+the table gives both ATEs, the largest position difference between the two trajectories and the
+first pose where it exceeds 1 mm (a faithful rewrite agrees to rounding until a resampling or
+association decision flips on a rounding difference, after which the runs are different draws).
+Options the baseline's config does not have are dropped there and listed (e.g. ``sqrt_method``
+before 66f2c3a, whose default was ``clip``).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime as _dt
 import json
 import os
+import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -156,6 +168,103 @@ def write(rows: list[dict[str, Any]], args: argparse.Namespace, log: Log, tag: s
     (OUT / f"realworld-unscented-{tag}.json").write_text(json.dumps(payload, indent=1))
 
 
+_BASELINE_RUN = """
+import dataclasses, json, sys
+import numpy as np
+import slamkit.datasets as ds
+from slamkit.experiments.methods import get_method, make_config
+from slamkit.types import Truth
+data, seconds, method, seed, opts, out = sys.argv[1:7]
+log = ds.load("victoria-park", data_dir=data)
+if seconds != "None":
+    n = int(np.searchsorted(log.times, log.times[0] + float(seconds)))
+    if n < log.num_poses:
+        m = log.measurements
+        log = log.replace(times=log.times[:n], controls=log.controls[: n - 1],
+                          measurements=m.select(m.pose_index < n), truth=None)
+info = get_method(method)
+opts = json.loads(opts)
+names = {f.name for f in dataclasses.fields(info.config_type)}
+dropped = sorted(k for k in opts if k not in names)
+cfg = make_config(info, {k: v for k, v in opts.items() if k in names})
+est = info.run(log, np.random.default_rng(int(seed)), cfg)
+np.save(out, est.poses)
+print(json.dumps({"dropped": dropped, "sqrt_method": getattr(cfg, "sqrt_method", None)}))
+"""
+
+
+def run_baseline(rev: str, log: Log, seconds: float | None, seeds: list[int],
+                 methods: list[str], tag: str, cmd_args: list[str]) -> None:  # fmt: skip
+    """Same-seed runs at git ``rev`` (subprocess on a clean archive) and here; see the module
+    docstring."""
+    rows: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory() as tmp:
+        tree = Path(tmp) / "tree"
+        tree.mkdir()
+        arch = subprocess.run(["git", "archive", rev], cwd=ROOT, capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", str(tree)], input=arch.stdout, check=True)
+        env = {**os.environ, "PYTHONPATH": str(tree)}
+        for seed in seeds:
+            for m in methods:
+                out = Path(tmp) / f"{m}-{seed}.npy"
+                t0 = time.perf_counter()
+                res = subprocess.run(
+                    [sys.executable, "-c", _BASELINE_RUN, str(DATA), str(seconds),
+                     m.split("-")[0], str(seed), json.dumps(CONFIGS[m]), str(out)],
+                    cwd=tree, env=env, capture_output=True, text=True, check=True,
+                )  # fmt: skip
+                wall_b = time.perf_counter() - t0
+                info_b = json.loads(res.stdout.strip().splitlines()[-1])
+                poses_b = np.load(out)
+                info = get_method(m.split("-")[0])
+                t0 = time.perf_counter()
+                est = info.run(log, np.random.default_rng(seed), make_config(info, CONFIGS[m]))
+                wall_c = time.perf_counter() - t0
+                d = np.hypot(*(est.poses[:, :2] - poses_b[:, :2]).T)
+                over = np.nonzero(d > 1e-3)[0]
+                base_est = dataclasses.replace(est, poses=poses_b, online_poses=None)
+                rows.append({"method": m, "seed": seed,
+                             "ate_rmse_baseline": float(evaluate(base_est, log).to_dict()["ate_rmse"]),
+                             "ate_rmse_current": float(evaluate(est, log).to_dict()["ate_rmse"]),
+                             "max_dpos": float(d.max()),
+                             "first_diverge": int(over[0]) if len(over) else None,
+                             "poses": len(d), "baseline_dropped": info_b["dropped"],
+                             "baseline_sqrt_method": info_b["sqrt_method"],
+                             "wall_baseline_s": wall_b, "wall_current_s": wall_c})  # fmt: skip
+                print(json.dumps(rows[-1]), flush=True)
+                _write_baseline(rows, rev, log, seconds, tag, cmd_args)
+
+
+def _write_baseline(rows: list[dict[str, Any]], rev: str, log: Log, seconds: float | None,
+                    tag: str, cmd_args: list[str]) -> None:  # fmt: skip
+    cols = ["method", "seed", "ate_rmse_baseline", "ate_rmse_current", "max_dpos",
+            "first_diverge", "poses", "baseline_sqrt_method", "baseline_dropped",
+            "wall_baseline_s", "wall_current_s"]  # fmt: skip
+    cmd = "/work/venv/bin/python benchmarks/bench_realworld_unscented.py " + " ".join(cmd_args)
+    now = _dt.datetime.now().isoformat(timespec="seconds")
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
+                          text=True).stdout.strip()  # fmt: skip
+    part = "full run" if seconds is None else f"first {seconds:g} s"
+    lines = [
+        f"# Victoria Park, same-seed equivalence: code at {rev} vs current ({tag})", "",
+        f"Command: `{cmd}`; run at {now}; current code: git {head} (working tree). "
+        f"`victoria-park` {part} ({log.num_poses} poses, {len(log.measurements)} detections). "
+        "ATE against the cleaned GPS after SE(2) alignment; `max_dpos` the largest position "
+        "difference [m] between the two trajectories, `first_diverge` the first pose index "
+        "where it exceeds 1 mm (– never).", "",
+        "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols),
+    ]  # fmt: skip
+    for r in rows:
+        lines.append("| " + " | ".join(fmt(r.get(c)) for c in cols) + " |")
+    lines += ["", "Configs:", "", "```json", json.dumps(
+        {m: CONFIGS[m] for m in sorted({r["method"] for r in rows})}, indent=1), "```", ""]  # fmt: skip
+    OUT.mkdir(parents=True, exist_ok=True)
+    (OUT / f"realworld-unscented-{tag}.md").write_text("\n".join(lines))
+    (OUT / f"realworld-unscented-{tag}.json").write_text(json.dumps(
+        {"command": cmd, "date": now, "baseline": rev, "current": head, "seconds": seconds,
+         "rows": rows}, indent=1))  # fmt: skip
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=None, help="prefix length (default: all)")
@@ -163,9 +272,14 @@ def main() -> None:
     ap.add_argument("--methods", nargs="+", default=["ufastslam", "hfslam"],
                     choices=sorted(CONFIGS))  # fmt: skip
     ap.add_argument("--tag", default=None)
+    ap.add_argument("--baseline", default=None, help="git revision: same-seed equivalence run")
     args = ap.parse_args()
     tag = args.tag or ("full" if args.seconds is None else f"{args.seconds:g}s")
     log = prefix(ds.load("victoria-park", data_dir=DATA), args.seconds)
+    if args.baseline is not None:
+        run_baseline(args.baseline, log, args.seconds, args.seeds, args.methods,
+                     args.tag or f"equiv-{args.baseline}", sys.argv[1:])  # fmt: skip
+        return
     from slamkit.datasets.acfr import VICTORIA_FILES
     from slamkit.datasets.victoria import load_victoria_preprocessed
 

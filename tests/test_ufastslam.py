@@ -20,6 +20,7 @@ from slamkit.filtering.ufastslam import (
 from slamkit.geometry import wrap
 from slamkit.models import AckermannModel, BearingRangeSensor
 from slamkit.models.sensors import SensorModel
+from slamkit.types import Log, Measurements, MotionSpec, Truth
 
 # ------------------------------------------------------------------ a per-particle reference
 
@@ -334,3 +335,86 @@ def test_joint_proposal_equals_sequential_on_linear_model(rng: np.random.Generat
         b = proposal(st, cols, z, R, LinearSensor(), us, 1, noise, "joint")
         for u, v in zip(a, b, strict=True):
             np.testing.assert_allclose(u, v, atol=1e-10)
+
+
+# ------------------------------------------------------------------ fast path = general code, ML
+
+
+def _lever_arm_world(rng: np.random.Generator, steps: int = 60) -> Log:
+    """A unicycle on a circle seeing 7 landmarks (two of them 0.8 m apart) through a sensor
+    mounted 0.4 m ahead and 0.2 m left, ids hidden: the per-particle ML association then makes
+    particles disagree about which landmarks they have, so the masked update paths run; the
+    filter is told half the true measurement sigmas, so the gate splits the particles more
+    often."""
+    from slamkit.models import UnicycleModel
+
+    lm = np.array([[3.5, 0.5], [0.5, 5.0], [-2.0, 3.5], [4.0, 6.0], [1.0, 2.5], [1.8, 2.5],
+                   [-1.0, 0.5]])  # fmt: skip
+    offset = (0.4, 0.2, 0.0)
+    sensor, model, dt = BearingRangeSensor(offset), UnicycleModel(), 0.1
+    sv, sw, sr, sb = 0.1, 0.05, 0.3, 0.05
+    truth = model.integrate(np.zeros(3), np.tile([1.0, 0.25], (steps, 1)), dt)
+    u = np.tile([1.0, 0.25], (steps, 1)) + rng.standard_normal((steps, 2)) * [sv, sw]
+    k = np.repeat(np.arange(1, steps + 1), len(lm))
+    ids = np.tile(np.arange(len(lm)), steps)
+    z = sensor.h(truth[k], lm[ids]) + rng.standard_normal((len(k), 2)) * [sr, sb]
+    times = np.arange(steps + 1) * dt
+    return Log(
+        name="lever-arm-world", times=times, controls=u, motion=MotionSpec("velocity"),
+        control_cov=np.diag([sv**2, sw**2]),
+        measurements=Measurements(k, np.full(len(k), -1), z[:, 0], z[:, 1], times[k]),
+        meas_cov=np.diag([(sr / 2) ** 2, (sb / 2) ** 2]), initial_pose=np.zeros(3),
+        initial_cov=np.eye(3) * 1e-12, sensor_offset=np.asarray(offset),
+        truth=Truth(times, truth, {i: lm[i] for i in range(len(lm))}),
+    )  # fmt: skip
+
+
+@pytest.mark.parametrize("method", ["clip", "cholesky-psd"])
+@pytest.mark.parametrize("iterations", [1, 3])
+def test_fast_path_equals_general_code_with_ml_association(
+    rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch, method: str, iterations: int
+) -> None:
+    """Whole runs with unknown association (``association="ml"``, per-particle maps that differ,
+    a sensor lever arm): the explicit-algebra bearing-range pose and landmark updates (the
+    speed-ups of 66f2c3a, 786de7e, 09e035b, 25f9587) give the trajectory, map and association
+    ids of the general stacked-sigma-point code on the same random numbers."""
+    import slamkit.filtering.ufastslam as uf
+
+    log = _lever_arm_world(rng)
+    cfg = UFastSLAMConfig(particles=15, association="ml", iterations=iterations,
+                          sqrt_method=method)  # type: ignore[arg-type]  # fmt: skip
+    fast = run_ufastslam(log, np.random.default_rng(3), cfg)
+
+    def pose_general(x, P, A, mu, dl, R, z, sensor, w, its):
+        us = UnscentedSet(w, w, w, w, method)  # type: ignore[arg-type]
+        root = None if dl is None else np.swapaxes(dl[:, :2] / w.gamma, -1, -2)
+        return uf._pose_update_general(x, P, mu, R, z, sensor, us, its, root)
+
+    calls = {"pose": 0, "lm": 0}
+
+    def count(name, f):
+        def g(*a):
+            calls[name] += 1
+            return f(*a)
+
+        return g
+
+    mixed = []  # steps where some particles have a row's landmark and others do not
+    proposal = uf.proposal
+
+    def spy(st, cols, *a):
+        seen = st.seen[:, cols]
+        mixed.append(bool((seen.any(0) & ~seen.all(0)).any()))
+        return proposal(st, cols, *a)
+
+    monkeypatch.setattr(uf, "proposal", spy)
+    monkeypatch.setattr(uf, "_pose_update_br", count("pose", pose_general))
+    monkeypatch.setattr(uf, "_landmark_update_br", count("lm", uf._landmark_update_general))
+    slow = run_ufastslam(log, np.random.default_rng(3), cfg)
+    assert calls["pose"] > 50 and calls["lm"] > 50  # the general code did run
+    assert sum(mixed) >= 5  # and on particle sets that disagree
+    np.testing.assert_allclose(fast.poses, slow.poses, rtol=0, atol=1e-8)
+    assert sorted(fast.landmarks) == sorted(slow.landmarks)
+    for i in fast.landmarks:
+        np.testing.assert_allclose(fast.landmarks[i], slow.landmarks[i], rtol=0, atol=1e-8)
+    np.testing.assert_array_equal(fast.params["association_ids"], slow.params["association_ids"])
