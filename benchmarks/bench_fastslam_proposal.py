@@ -23,6 +23,8 @@ Usage::
 
     /work/venv/bin/python benchmarks/bench_fastslam_proposal.py --seeds 20 \
         --out benchmarks/results/fastslam-proposal-2026-12-13
+
+``--first-seed K`` runs filter seeds ``K … K+n-1`` (more seeds on one dataset in a second file).
 """
 
 from __future__ import annotations
@@ -98,6 +100,7 @@ def summary(v: np.ndarray, fail: float) -> dict[str, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--baseline", default="2f3be6a")
     ap.add_argument("--datasets", nargs="+", default=list(SETTINGS))
     ap.add_argument("--out", type=Path, default=None)
@@ -111,7 +114,9 @@ def main() -> None:
         options, fail = SETTINGS[name]
         log = load_log(name)
         unknown = options.get("association") == "ml"
-        for seed in range(args.seeds):  # interleaved: both codes see the same machine load
+        for seed in range(
+            args.first_seed, args.first_seed + args.seeds
+        ):  # interleaved: both codes see the same machine load
             for code, mod in impls.items():
                 t0 = time.perf_counter()
                 est = mod.run_fastslam(
@@ -142,7 +147,7 @@ def write(args: argparse.Namespace, cmd: str, started: str, impls: dict[str, Any
         "",
         f"Command: `{cmd}`  ",
         f"Date: {started} - {datetime.datetime.now(datetime.UTC).isoformat(timespec='seconds')}  ",
-        f"Filter seeds 0-{args.seeds - 1} per dataset and code (data fixed), baseline = "
+        f"Filter seeds {args.first_seed}-{args.first_seed + args.seeds - 1} per dataset and code (data fixed), baseline = "
         f"fastslam.py at {args.baseline}, run interleaved in one process. ATE RMSE [m] after "
         "SE(2) alignment; 'failed' = runs above the threshold; p-values two-sided "
         "(Mann-Whitney U on the ATE RMSE samples, Fisher exact on the failure counts).",
