@@ -125,7 +125,7 @@ def fmt(v: Any) -> str:
     if v is None:
         return "–"
     if isinstance(v, float):
-        return f"{v:.3f}"
+        return f"{v:.1e}" if 0.0 < abs(v) < 1e-3 else f"{v:.3f}"
     return str(v)
 
 
@@ -168,9 +168,30 @@ def write(rows: list[dict[str, Any]], args: argparse.Namespace, log: Log, tag: s
     (OUT / f"realworld-unscented-{tag}.json").write_text(json.dumps(payload, indent=1))
 
 
+#: ``--sign-canonical``: UFastSLAM's pose sampling (eq. 30) with the ``clip`` eigen root's column
+#: signs fixed (largest entry of each column positive). The sigma-point updates do not depend on
+#: those signs (the set ±γ a_i is the same), but the sample ``x + A n`` does, and LAPACK's ``eigh``
+#: flips a column's sign under rounding-level changes of ``P``; with the signs fixed, a rewrite that
+#: only changes rounding gives the same draws. A diagnostic for equivalence, not a filter change.
+_SIGN_CANONICAL = """
+import numpy as _np
+import slamkit.filtering.ufastslam as _uf
+def _sample(x, P, normal, us):
+    A = _uf.matrix_sqrt(P, us.method, "sampling")
+    if us.method == "clip":
+        idx = _np.abs(A).argmax(-2)[..., None, :]
+        A = A * _np.where(_np.take_along_axis(A, idx, -2) < 0.0, -1.0, 1.0)
+    out = x + (A @ normal[..., None])[..., 0]
+    out[:, 2] = _uf.wrap(out[:, 2])
+    return out
+_uf.sample_poses = _sample
+"""
+
 _BASELINE_RUN = """
 import dataclasses, json, sys
 import numpy as np
+if sys.argv[7] == "1":
+    exec(sys.argv[8])
 import slamkit.datasets as ds
 from slamkit.experiments.methods import get_method, make_config
 from slamkit.types import Truth
@@ -194,9 +215,12 @@ print(json.dumps({"dropped": dropped, "sqrt_method": getattr(cfg, "sqrt_method",
 
 
 def run_baseline(rev: str, log: Log, seconds: float | None, seeds: list[int],
-                 methods: list[str], tag: str, cmd_args: list[str]) -> None:  # fmt: skip
+                 methods: list[str], tag: str, cmd_args: list[str],
+                 canonical: bool = False) -> None:  # fmt: skip
     """Same-seed runs at git ``rev`` (subprocess on a clean archive) and here; see the module
     docstring."""
+    if canonical:
+        exec(_SIGN_CANONICAL, {})
     rows: list[dict[str, Any]] = []
     with tempfile.TemporaryDirectory() as tmp:
         tree = Path(tmp) / "tree"
@@ -210,7 +234,8 @@ def run_baseline(rev: str, log: Log, seconds: float | None, seeds: list[int],
                 t0 = time.perf_counter()
                 res = subprocess.run(
                     [sys.executable, "-c", _BASELINE_RUN, str(DATA), str(seconds),
-                     m.split("-")[0], str(seed), json.dumps(CONFIGS[m]), str(out)],
+                     m.split("-")[0], str(seed), json.dumps(CONFIGS[m]), str(out),
+                     "1" if canonical else "0", _SIGN_CANONICAL],
                     cwd=tree, env=env, capture_output=True, text=True, check=True,
                 )  # fmt: skip
                 wall_b = time.perf_counter() - t0
@@ -273,12 +298,15 @@ def main() -> None:
                     choices=sorted(CONFIGS))  # fmt: skip
     ap.add_argument("--tag", default=None)
     ap.add_argument("--baseline", default=None, help="git revision: same-seed equivalence run")
+    ap.add_argument("--sign-canonical", action="store_true",
+                    help="with --baseline: fix the clip root's column signs in pose sampling")  # fmt: skip
     args = ap.parse_args()
     tag = args.tag or ("full" if args.seconds is None else f"{args.seconds:g}s")
     log = prefix(ds.load("victoria-park", data_dir=DATA), args.seconds)
     if args.baseline is not None:
         run_baseline(args.baseline, log, args.seconds, args.seeds, args.methods,
-                     args.tag or f"equiv-{args.baseline}", sys.argv[1:])  # fmt: skip
+                     args.tag or f"equiv-{args.baseline}", sys.argv[1:],
+                     args.sign_canonical)  # fmt: skip
         return
     from slamkit.datasets.acfr import VICTORIA_FILES
     from slamkit.datasets.victoria import load_victoria_preprocessed
