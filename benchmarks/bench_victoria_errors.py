@@ -153,6 +153,79 @@ def episodes(t: np.ndarray, e: np.ndarray, xy: np.ndarray, thr: float) -> list[d
     return out
 
 
+def scan_pairs(
+    log: Log, poses: np.ndarray, dt: float, gate: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Detections of the same trunk in two scans ``dt`` s apart (mutual nearest neighbours within
+    ``gate`` m in the world, placed through the dead-reckoned ``poses``): index pairs into the
+    measurement rows. Laser and odometry only."""
+    m = log.measurements
+    scans = np.unique(m.pose_index)
+    ts = log.times[scans]
+    starts = np.searchsorted(m.pose_index, scans)
+    ends = np.searchsorted(m.pose_index, scans, side="right")
+    w = world_points(log, poses, np.arange(len(m.range)))
+    jj = np.searchsorted(ts, ts + dt)
+    a_out, b_out = [], []
+    for s in np.flatnonzero(jj < len(scans)):
+        j = jj[s]
+        if abs(ts[j] - ts[s] - dt) > 0.15:
+            continue
+        ia, ib = np.arange(starts[s], ends[s]), np.arange(starts[j], ends[j])
+        d = np.linalg.norm(w[ia, None] - w[None, ib], axis=-1)
+        nn = d.argmin(1)
+        ok = (d.argmin(0)[nn] == np.arange(len(ia))) & (d[np.arange(len(ia)), nn] < gate)
+        a_out.append(ia[ok])
+        b_out.append(ib[nn[ok]])
+    return np.concatenate(a_out), np.concatenate(b_out)
+
+
+def world_points(log: Log, poses: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """World position of measurement ``rows`` seen from ``poses`` (pose = the laser's position)."""
+    m = log.measurements
+    p = poses[m.pose_index[rows]]
+    ang = p[:, 2] + m.bearing[rows]
+    return p[:, :2] + m.range[rows, None] * np.column_stack([np.cos(ang), np.sin(ang)])
+
+
+def with_steering_offset(log: Log, offset: float) -> Log:
+    c = np.array(log.controls, dtype=float)
+    c[:, 1] += offset
+    return log.replace(controls=c)
+
+
+def steering_offset(
+    log: Log, grid: np.ndarray, dt: float = 2.0, gate: float = 1.5
+) -> tuple[float, list[dict[str, float]]]:
+    """Steering-encoder offset from the laser, without the GPS.
+
+    A constant offset δ of the steering reading turns the dead-reckoned heading by ``v tan(δ)/L``
+    per second (seed 000 eq. 60's heading row), so the same trunk seen in two scans ``dt`` s apart
+    lands in two different world places. δ̂ = the grid value with the smallest median distance
+    between those two placements (trunks paired by :func:`scan_pairs`; ``grid`` first, then
+    re-paired at its best value and refined on ±2 mrad in 0.5 mrad steps). Returns δ̂ and the
+    refined table of (δ, median, rms of the distances under the gate).
+    """
+
+    def table(a: np.ndarray, b: np.ndarray, values: np.ndarray) -> list[dict[str, float]]:
+        rows = []
+        for d in values:
+            P = dead_reckoning(with_steering_offset(log, float(d))).poses
+            e = np.linalg.norm(world_points(log, P, a) - world_points(log, P, b), axis=1)
+            rows.append({"offset_rad": float(d), "median_m": float(np.median(e)),
+                         "rms_under_gate_m": float(np.sqrt(np.mean(e[e < gate] ** 2))),
+                         "pairs": len(a)})  # fmt: skip
+        return rows
+
+    a, b = scan_pairs(log, dead_reckoning(log).poses, dt, gate)
+    first = table(a, b, grid)
+    d0 = first[int(np.argmin([r["median_m"] for r in first]))]["offset_rad"]
+    a, b = scan_pairs(log, dead_reckoning(with_steering_offset(log, d0)).poses, dt, gate)
+    second = table(a, b, np.round(d0 + np.arange(-0.002, 0.00201, 0.0005), 5))
+    best = second[int(np.argmin([r["median_m"] for r in second]))]["offset_rad"]
+    return best, second
+
+
 def get_estimate(log: Log, cache: Path | None) -> tuple[Estimate, float, str]:
     if cache is not None and cache.exists():
         with cache.open("rb") as f:
@@ -174,6 +247,12 @@ def main() -> None:
     log = ds.load("victoria-park", data_dir=br.DATA)
     if quick:
         log = br.prefix(log, 300.0)
+    calib: dict[str, Any] = {}
+    if "--steering-offset" in sys.argv:
+        grid = np.round(np.arange(-0.01, 0.01501, 0.0025), 4)
+        off, tab = steering_offset(log, grid)
+        calib = {"steering_offset_rad": off, "grid": tab, "rule": steering_offset.__doc__}
+        log = with_steering_offset(log, off)
     est, wall, source = get_estimate(log, cache)
     m = evaluate(est, log)
     s = m.series
@@ -231,7 +310,8 @@ def main() -> None:
         for k, d in cand.items()
     ]  # fmt: skip
 
-    tag = "-quick" if quick else ""
+    res["steering_calibration"] = calib
+    tag = ("-steer" if calib else "") + ("-quick" if quick else "")
     stem = OUT / f"victoria-errors-{DATE}{tag}"
     plot_error_over_time(m, labels=["isam2 (nn, prune off)"], path=f"{stem}-time.png",
                          title="Victoria Park: iSAM2 error against the cleaned GPS")  # fmt: skip
@@ -317,6 +397,15 @@ def markdown(res: dict[str, Any], stem: str) -> str:
     ]
     lines += [f"| {a['point']} | {f(a['rmse_second_half_m'])} | {f(a['rmse_all_m'])} |"
               for a in res["antenna_point"]]  # fmt: skip
+    cal = res.get("steering_calibration") or {}
+    if cal:
+        lines += ["", "## Steering offset from the laser (no GPS)", "",
+                  f"The Log's steering readings were shifted by δ̂ = {cal['steering_offset_rad']:+.4f} rad "
+                  "before the run, δ̂ chosen by the rule below on laser and odometry only:", "",
+                  "| δ [rad] | median [m] | rms under gate [m] | pairs |", "|---|---|---|---|"]  # fmt: skip
+        lines += [f"| {g['offset_rad']:+.4f} | {g['median_m']:.4f} | {g['rms_under_gate_m']:.4f} | "
+                  f"{g['pairs']} |" for g in cal["grid"]]  # fmt: skip
+        lines += ["", " ".join((cal["rule"] or "").split())]
     lines += ["", "Config (bench_realworld.py):", "", "```json",
               json.dumps(res["config"], indent=1), "```", "",
               (__doc__ or "").split("Run:")[0].strip(), ""]  # fmt: skip
