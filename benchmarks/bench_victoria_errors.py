@@ -28,6 +28,7 @@ if the file exists, else save it there). Writes ``benchmarks/results/victoria-er
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import json
 import pickle
@@ -226,6 +227,57 @@ def steering_offset(
     return best, second
 
 
+def joint_offsets(
+    log: Log, deltas: np.ndarray, yaws: np.ndarray, dt: float = 2.0, gate: float = 1.5
+) -> tuple[list[list[float]], int]:
+    """Median trunk-placement distance (as :func:`steering_offset`) over a grid of steering
+    offsets δ (rows) and laser yaw offsets ε added to every bearing (columns): can a rotated
+    laser explain what the steering offset explains? Pairs from the δ̂ of :func:`steering_offset`
+    are not used; they are formed once at δ = the middle of ``deltas``."""
+    m = log.measurements
+    mid = float(deltas[len(deltas) // 2])
+    a, b = scan_pairs(log, dead_reckoning(with_steering_offset(log, mid)).poses, dt, gate)
+    out = []
+    for d in deltas:
+        P = dead_reckoning(with_steering_offset(log, float(d))).poses
+        row = []
+        for eps in yaws:
+            lg = log.replace(measurements=dataclasses.replace(m, bearing=m.bearing + eps))
+            e = np.linalg.norm(world_points(lg, P, a) - world_points(lg, P, b), axis=1)
+            row.append(float(np.median(e)))
+        out.append(row)
+    return out, len(a)
+
+
+def calibration_only() -> None:
+    """``--calibrate-only``: the steering / laser-yaw table, no estimator run."""
+    log = ds.load("victoria-park", data_dir=br.DATA)
+    deltas = np.round(np.arange(0.0, 0.00801, 0.001), 4)
+    yaws = np.round(np.arange(-0.04, 0.01001, 0.01), 3)
+    tab, pairs = joint_offsets(log, deltas, yaws)
+    i, j = np.unravel_index(int(np.argmin(tab)), (len(deltas), len(yaws)))
+    cmd = "/work/venv/bin/python benchmarks/bench_victoria_errors.py " + " ".join(sys.argv[1:])
+    lines = [
+        "# Victoria Park: steering offset and laser yaw from the laser alone (no GPS)",
+        "",
+        f"Command: `{cmd}`; run at {_dt.datetime.now().isoformat(timespec='seconds')}.",
+        "",
+        f"Median distance [m] between the world placements of the same trunk seen 2 s apart "
+        f"({pairs} pairs, mutual nearest neighbours within 1.5 m), through dead reckoning with "
+        "the steering readings shifted by δ (rows) and every bearing by ε (columns). Smallest: "
+        f"δ = {deltas[i]:+.4f} rad, ε = {yaws[j]:+.3f} rad ({tab[i][j]:.4f} m); at (0, 0) "
+        f"{tab[0][list(yaws).index(0.0)]:.4f} m.",
+        "",
+        "| δ \\ ε | " + " | ".join(f"{y:+.3f}" for y in yaws) + " |",
+        "|---|" + "---|" * len(yaws),
+    ]
+    lines += [f"| {d:+.4f} | " + " | ".join(f"{v:.4f}" for v in r) + " |"
+              for d, r in zip(deltas, tab, strict=True)]  # fmt: skip
+    lines += ["", " ".join((joint_offsets.__doc__ or "").split()), ""]
+    (OUT / f"victoria-steering-calibration-{DATE}.md").write_text("\n".join(lines))
+    print("\n".join(lines))
+
+
 def get_estimate(log: Log, cache: Path | None) -> tuple[Estimate, float, str]:
     if cache is not None and cache.exists():
         with cache.open("rb") as f:
@@ -242,6 +294,9 @@ def get_estimate(log: Log, cache: Path | None) -> tuple[Estimate, float, str]:
 
 
 def main() -> None:
+    if "--calibrate-only" in sys.argv:
+        calibration_only()
+        return
     quick = "--quick" in sys.argv
     cache = Path(sys.argv[sys.argv.index("--cache") + 1]) if "--cache" in sys.argv else None
     log = ds.load("victoria-park", data_dir=br.DATA)
