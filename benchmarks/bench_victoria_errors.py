@@ -109,21 +109,31 @@ def offset_points(poses: np.ndarray, offset: np.ndarray) -> np.ndarray:
 
 
 def fit_offset(poses: np.ndarray, gps: np.ndarray) -> np.ndarray:
-    """Least-squares body offset and SE(2) alignment of ``poses`` onto ``gps`` (alternating).
+    """Least-squares body offset ``d`` and SE(2) alignment ``(φ, t)`` of ``poses`` onto ``gps``.
 
-    With the alignment fixed the offset is linear: ``R (p + R_θ d) + t ≈ g``.
+    ``g = R_φ p + t + R_φ R_θ d``; plane rotations commute, so with ``u = R_φ d`` the model is
+    linear in ``(t, u)`` for fixed φ: a bounded 1-D search over φ (around the Umeyama angle of
+    the bare positions) with the linear least squares inside.
     """
-    d = np.zeros(2)
-    for _ in range(20):
-        T = align_se2(offset_points(poses, d), gps)
-        th = poses[:, 2] + T.theta
-        c, s = np.cos(th), np.sin(th)
-        base = T.apply_points(poses[:, :2])
-        r = gps - base
-        A = np.zeros((2 * len(th), 2))
-        A[0::2, 0], A[0::2, 1], A[1::2, 0], A[1::2, 1] = c, -s, s, c
-        d = np.linalg.lstsq(A, r.reshape(-1), rcond=None)[0]
-    return d
+    from scipy.optimize import minimize_scalar
+
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    A = np.zeros((2 * len(c), 4))
+    A[0::2, 0] = A[1::2, 1] = 1.0
+    A[0::2, 2], A[0::2, 3], A[1::2, 2], A[1::2, 3] = c, -s, s, c
+
+    def solve(phi: float) -> tuple[float, np.ndarray]:
+        cp, sp = np.cos(phi), np.sin(phi)
+        b = (gps - poses[:, :2] @ np.array([[cp, -sp], [sp, cp]]).T).reshape(-1)
+        sol = np.linalg.lstsq(A, b, rcond=None)[0]
+        return float(np.sum((A @ sol - b) ** 2)), sol
+
+    phi0 = align_se2(poses[:, :2], gps).theta
+    phi = float(minimize_scalar(lambda f: solve(f)[0], bounds=(phi0 - 0.5, phi0 + 0.5),
+                                method="bounded", options={"xatol": 1e-12}).x)  # fmt: skip
+    u = solve(phi)[1][2:]
+    cp, sp = np.cos(phi), np.sin(phi)
+    return np.array([cp * u[0] + sp * u[1], -sp * u[0] + cp * u[1]])
 
 
 def aligned_rmse(points: np.ndarray, gps: np.ndarray) -> float:
