@@ -31,11 +31,8 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
-import subprocess
 import sys
 import time
-import types
 from pathlib import Path
 from typing import Any
 
@@ -49,7 +46,10 @@ from slamkit.filtering import fastslam as current
 from slamkit.types import Log
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _revision import module_at_revision, write_result
 from bench_realworld import DATA, map_error, prefix
+
+FASTSLAM = "slamkit/filtering/fastslam.py"
 
 ROOT = Path(__file__).resolve().parents[1]
 #: dataset -> (FastSLAMConfig options, ATE RMSE above which a run counts as failed [m])
@@ -58,17 +58,6 @@ SETTINGS: dict[str, tuple[dict[str, Any], float]] = {
     "sim-large-1000": ({"association": "ml", "particles": 30, "variant": "2.0"}, 1.0),
     "sim-pythonrobotics": ({"particles": 100, "variant": "2.0"}, 1.0),
 }
-
-
-def load_baseline(rev: str) -> types.ModuleType:
-    src = subprocess.run(
-        ["git", "show", f"{rev}:slamkit/filtering/fastslam.py"],
-        cwd=ROOT, capture_output=True, text=True, check=True,
-    ).stdout  # fmt: skip
-    mod = types.ModuleType("_fastslam_baseline")
-    sys.modules[mod.__name__] = mod  # dataclasses look their module up
-    exec(compile(src, f"fastslam.py@{rev}", "exec"), mod.__dict__)
-    return mod
 
 
 def load_log(name: str) -> Log:
@@ -105,7 +94,7 @@ def main() -> None:
     ap.add_argument("--datasets", nargs="+", default=list(SETTINGS))
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
-    impls = {"current": current, args.baseline: load_baseline(args.baseline)}
+    impls = {"current": current, args.baseline: module_at_revision(FASTSLAM, args.baseline)}
     cmd = "/work/venv/bin/python " + " ".join(sys.argv)
     started = datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds")
     runs: list[dict[str, Any]] = []
@@ -172,10 +161,8 @@ def write(args: argparse.Namespace, cmd: str, started: str, impls: dict[str, Any
             lines.append(f"- {name} {code}: " + " ".join(f"{x:.3f}" for x in v))
     text = "\n".join(lines) + "\n"
     print(text, flush=True)
-    if args.out is not None:
-        args.out.with_suffix(".md").write_text(text)
-        payload = {"command": cmd, "started": started, "tables": tables, "runs": runs}
-        args.out.with_suffix(".json").write_text(json.dumps(payload, indent=1))
+    payload = {"command": cmd, "started": started, "tables": tables, "runs": runs}
+    write_result(args.out, text, payload)
 
 
 if __name__ == "__main__":

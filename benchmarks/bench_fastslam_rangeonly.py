@@ -19,10 +19,7 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
-import subprocess
 import sys
-import types
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +32,10 @@ from slamkit.experiments.runner import head
 from slamkit.filtering import fastslam as current
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _revision import module_at_revision, write_result
 from bench_filters import CONTROL_GRID, range_model
+
+FASTSLAM = "slamkit/filtering/fastslam.py"
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the control-noise grid of benchmarks/bench_filters.py (not chosen on these runs): the loader's
@@ -52,17 +52,6 @@ def calibration(name: str) -> tuple[str, dict[str, float]]:
     rm = range_model(ds.load(other))
     return f"cal-{other}", {"range_scale": rm["scale"], "range_bias_mean": rm["offset"],
                             "range_sigma": rm["sd"]}  # fmt: skip
-
-
-def load_revision(rev: str) -> types.ModuleType:
-    src = subprocess.run(
-        ["git", "show", f"{rev}:slamkit/filtering/fastslam.py"],
-        cwd=ROOT, capture_output=True, text=True, check=True,
-    ).stdout  # fmt: skip
-    mod = types.ModuleType(f"_fastslam_{rev}")
-    sys.modules[mod.__name__] = mod  # dataclasses look their module up
-    exec(compile(src, f"fastslam.py@{rev}", "exec"), mod.__dict__)
-    return mod
 
 
 def main() -> None:
@@ -87,7 +76,7 @@ def main() -> None:
     )
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
-    base = load_revision(args.baseline)
+    base = module_at_revision(FASTSLAM, args.baseline)
     rows = []
     for spec in args.datasets:
         name, _, steps = spec.partition(":")
@@ -155,11 +144,7 @@ def main() -> None:
                      f"{cell(r['map_mean'])} | {np.mean(r['beacons']):.1f} |")  # fmt: skip
     text = "\n".join(lines) + "\n"
     print(text)
-    if args.out is not None:
-        args.out.with_suffix(".md").write_text(text)
-        args.out.with_suffix(".json").write_text(
-            json.dumps({"command": cmd, "rows": rows}, indent=1)
-        )
+    write_result(args.out, text, {"command": cmd, "rows": rows})
 
 
 if __name__ == "__main__":

@@ -19,11 +19,8 @@ from __future__ import annotations
 
 import argparse
 import datetime
-import json
-import subprocess
 import sys
 import time
-import types
 from pathlib import Path
 
 import numpy as np
@@ -32,18 +29,12 @@ import slamkit.datasets as ds
 from slamkit.evaluation import evaluate
 from slamkit.filtering import fastslam as current
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _revision import module_at_revision, write_result
+
+FASTSLAM = "slamkit/filtering/fastslam.py"
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def load_baseline(rev: str) -> types.ModuleType:
-    src = subprocess.run(
-        ["git", "show", f"{rev}:slamkit/filtering/fastslam.py"],
-        cwd=ROOT, capture_output=True, text=True, check=True,
-    ).stdout  # fmt: skip
-    mod = types.ModuleType("_fastslam_baseline")
-    sys.modules[mod.__name__] = mod  # dataclasses look their module up
-    exec(compile(src, f"fastslam.py@{rev}", "exec"), mod.__dict__)
-    return mod
 
 
 def main() -> None:
@@ -60,7 +51,7 @@ def main() -> None:
     args = ap.parse_args()
     log = ds.load("sim-pythonrobotics", seed=0)
     revs = args.baseline or ["2f3be6a"]
-    impls = {rev: load_baseline(rev) for rev in revs}
+    impls = {rev: module_at_revision(FASTSLAM, rev) for rev in revs}
     impls["current"] = current
     rows = []
     for variant in ("1.0", "2.0"):
@@ -111,11 +102,7 @@ def main() -> None:
         )
     text = "\n".join(lines) + "\n"
     print(text)
-    if args.out is not None:
-        args.out.with_suffix(".md").write_text(text)
-        args.out.with_suffix(".json").write_text(
-            json.dumps({"command": cmd, "rows": rows}, indent=1)
-        )
+    write_result(args.out, text, {"command": cmd, "rows": rows})
 
 
 if __name__ == "__main__":
