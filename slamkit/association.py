@@ -63,6 +63,7 @@ __all__ = [
     "AssociationMethod",
     "AssociationScore",
     "OnlineAssociator",
+    "PairedLandmarks",
     "associate_known_poses",
     "gates",
     "greedy_assign",
@@ -72,8 +73,10 @@ __all__ = [
     "mahalanobis2",
     "ml_per_particle",
     "nearest_neighbour",
+    "place_new_landmarks",
     "predict",
     "predicted_visible",
+    "scatter_paired",
     "score_association",
     "update_counters",
 ]
@@ -449,6 +452,93 @@ def update_counters(
     if exists is not None:
         remove &= np.asarray(exists, dtype=bool)
     return c, remove
+
+
+# --------------------------------------------------------------------------------------------
+# per-particle landmark bookkeeping after ML association (the FastSLAM family)
+
+
+@dataclass(frozen=True)
+class PairedLandmarks:
+    """The landmark arrays of every particle after its paired rows were folded in (copies)."""
+
+    mu: FloatArray  # (N, L, 2)
+    Sigma: FloatArray  # (N, L, 2, 2)
+    seen: NDArray[np.bool_]  # (N, L)
+    counts: IntArray  # (N, L)
+    ids: IntArray  # (N, L)
+    rows: IntArray  # (N, M): each row's landmark id, REJECT where unpaired (new ones come later)
+
+
+def scatter_paired(
+    mu: FloatArray,
+    Sigma: FloatArray,
+    seen: NDArray[np.bool_],
+    counts: IntArray,
+    ids: IntArray,
+    assoc: IntArray,
+    updated_mu: FloatArray,
+    updated_Sigma: FloatArray,
+    *,
+    prune: bool,
+    z_hat: FloatArray,
+    valid: NDArray[np.bool_],
+    max_range: float | None,
+    fov: float,
+) -> PairedLandmarks:
+    """Write each paired row's updated landmark ``updated_mu/Sigma (N, M, ...)`` back into slot
+    ``assoc (N, M)`` of its particle (pairing is exclusive: one row per landmark per particle),
+    and update the counters: +1 for a paired landmark; with ``prune`` (and a ``max_range``)
+    Montemerlo's elimination (2003 §4.3.4) — −1 for a landmark ``z_hat (N, L, 2)`` predicts
+    visible but no row paired, removed below zero."""
+    N, M = assoc.shape
+    L = seen.shape[1]
+    mu, Sigma = mu.copy(), Sigma.copy()
+    n_i, m_i = np.nonzero(assoc >= 0)
+    l_i = assoc[n_i, m_i]
+    mu[n_i, l_i] = updated_mu[n_i, m_i]
+    Sigma[n_i, l_i] = updated_Sigma[n_i, m_i]
+    seen = seen.copy()
+    rows = np.full((N, M), REJECT, np.int64)
+    rows[n_i, m_i] = ids[n_i, l_i]
+    paired = np.zeros((N, L), bool)
+    paired[n_i, l_i] = True
+    if prune and max_range is not None:
+        visible = predicted_visible(z_hat, max_range, fov) & valid
+        counts, remove = update_counters(counts, paired, visible, exists=valid)
+        seen &= ~remove
+    else:
+        counts = counts + paired
+    return PairedLandmarks(mu, Sigma, seen, counts, ids.copy(), rows)
+
+
+def place_new_landmarks(
+    seen: NDArray[np.bool_],
+    counts: IntArray,
+    ids: IntArray,
+    rows: IntArray,
+    is_new: NDArray[np.bool_],
+    next_id: int,
+) -> tuple[IntArray, IntArray, IntArray, int]:
+    """Give every ``is_new (N, M)`` row a free slot of its particle (free slots in order; the
+    caller has made room), mark it seen with count 1 and a fresh id (``next_id`` onwards, also
+    written to ``rows``). Changes ``seen``, ``counts``, ``ids`` and ``rows`` in place.
+
+    Returns ``(particle, row, slot, next_id)``: where the caller puts each new landmark's mean
+    and covariance, and the next unused id.
+    """
+    n_i, m_i = np.nonzero(is_new)
+    if len(n_i) == 0:
+        return n_i, m_i, n_i, next_id
+    order = np.argsort(seen, axis=1, kind="stable")  # free slots first
+    rank = (np.cumsum(is_new, 1) - 1)[n_i, m_i]
+    slot = order[n_i, rank]
+    seen[n_i, slot] = True
+    counts[n_i, slot] = 1
+    new_ids = next_id + np.arange(len(n_i))
+    ids[n_i, slot] = new_ids
+    rows[n_i, m_i] = new_ids
+    return n_i, m_i, slot, next_id + len(n_i)
 
 
 # --------------------------------------------------------------------------------------------

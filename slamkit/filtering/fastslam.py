@@ -702,49 +702,25 @@ def fastslam_step_ml(
     best = ll.max(-1) if L else np.full((N, M), -np.inf)
     extra = np.where(assoc == da.NEW, log_p0[None], np.where(assoc == da.REJECT, best, 0.0))
     log_w = g.log_w + extra.sum(1)
-    # scatter the updated landmark EKFs back (exclusive: one row per landmark per particle)
-    mu, Sig = ps.mu.copy(), ps.Sigma.copy()
-    n_i, m_i = np.nonzero(mapped)
-    l_i = assoc[n_i, m_i]
-    mu[n_i, l_i] = g.mu[n_i, m_i]
-    Sig[n_i, l_i] = g.Sigma[n_i, m_i]
-    seen = ps.seen.copy()
-    counts = ps.counts.copy()
-    ids = ps.ids.copy()
-    rows = np.full((N, M), da.REJECT, np.int64)
-    rows[n_i, m_i] = ids[n_i, l_i]
-    paired = np.zeros((N, L), bool)
-    paired[n_i, l_i] = True
-    if prune and max_range is not None:  # Montemerlo 2003 §4.3.4
-        vis = da.predicted_visible(z_hat, max_range, fov) & valid
-        counts, remove = da.update_counters(counts, paired, vis, exists=valid)
-        seen &= ~remove
-    else:
-        counts = counts + paired
-    out = ParticleSet(g.poses, mu, Sig, seen, log_w, counts, ids)
+    # scatter the updated landmark EKFs back, counters (Montemerlo 2003 §4.3.4)
+    assert ps.counts is not None and ps.ids is not None
+    pl = da.scatter_paired(ps.mu, ps.Sigma, ps.seen, ps.counts, ps.ids, assoc, g.mu, g.Sigma,
+                           prune=prune, z_hat=z_hat, valid=valid, max_range=max_range, fov=fov)  # fmt: skip
+    rows = pl.rows
+    out = ParticleSet(g.poses, pl.mu, pl.Sigma, pl.seen, log_w, pl.counts, pl.ids)
     # new landmarks into free slots (growing the capacity when a particle has too few)
     is_new = assoc == da.NEW
-    need = is_new.sum(1)
-    short = int((need - (~seen).sum(1)).max())
+    short = int((is_new.sum(1) - (~pl.seen).sum(1)).max())
     if short > 0:
         out = out.grow(max(2 * L, L + short))
-    n_i, m_i = np.nonzero(is_new)
+    assert out.counts is not None and out.ids is not None
+    n_i, m_i, slot, next_id = da.place_new_landmarks(out.seen, out.counts, out.ids, rows, is_new,
+                                                     next_id)  # fmt: skip
     if len(n_i):
-        order = np.argsort(out.seen, axis=1, kind="stable")  # free slots first
-        rank = (np.cumsum(is_new, 1) - 1)[n_i, m_i]
-        slot = order[n_i, rank]
         pose_n = out.poses[n_i]
         _, Gz = sensor.inverse_jacobians(pose_n, z[m_i])
-        mu, Sig = out.mu, out.Sigma  # already copies
-        mu[n_i, slot] = sensor.inverse(pose_n, z[m_i])
-        Sig[n_i, slot] = symmetrize(Gz @ R[m_i] @ np.swapaxes(Gz, -1, -2))
-        assert out.counts is not None and out.ids is not None
-        out.seen[n_i, slot] = True
-        out.counts[n_i, slot] = 1
-        new_ids = next_id + np.arange(len(n_i))
-        out.ids[n_i, slot] = new_ids
-        rows[n_i, m_i] = new_ids
-        next_id += len(n_i)
+        out.mu[n_i, slot] = sensor.inverse(pose_n, z[m_i])
+        out.Sigma[n_i, slot] = symmetrize(Gz @ R[m_i] @ np.swapaxes(Gz, -1, -2))
     return MLStepResult(out, rows, assoc, next_id)
 
 

@@ -1032,7 +1032,7 @@ def ml_step(
     """
     if st.counts is None or st.ids is None:
         raise EstimatorError("UFastSLAM ml_step: the particle set has no counters/ids")
-    N, L = st.seen.shape
+    L = st.seen.shape[1]
     M = len(z)
     valid = st.seen
     acc, new = da.gates(2, accept_prob, new_prob)
@@ -1056,43 +1056,21 @@ def ml_step(
     rej = (assoc == da.REJECT) & ~far[None]
     extra = np.where(assoc == da.NEW, log_p0[None], np.where(rej, best, 0.0))
     log_w = g.log_w + extra.sum(1)
-    mu, Sig = st.mu.copy(), st.Sigma.copy()
-    n_i, m_i = np.nonzero(mapped)
-    l_i = assoc[n_i, m_i]
-    mu[n_i, l_i] = g.mu[n_i, m_i]  # exclusive: one row per landmark per particle
-    Sig[n_i, l_i] = g.Sigma[n_i, m_i]
-    seen = st.seen.copy()
-    counts = st.counts.copy()
-    ids = st.ids.copy()
-    rows = np.full((N, M), da.REJECT, np.int64)
-    rows[n_i, m_i] = ids[n_i, l_i]
-    paired = np.zeros((N, L), bool)
-    paired[n_i, l_i] = True
-    if prune and max_range is not None:  # Montemerlo 2003 §4.3.4
-        vis = da.predicted_visible(z_hat, max_range, fov) & valid
-        counts, remove = da.update_counters(counts, paired, vis, exists=valid)
-        seen &= ~remove
-    else:
-        counts = counts + paired
-    out = UParticles(g.x, g.P, mu, Sig, seen, log_w, counts, ids)
+    assert st.counts is not None and st.ids is not None
+    pl = da.scatter_paired(st.mu, st.Sigma, st.seen, st.counts, st.ids, assoc, g.mu, g.Sigma,
+                           prune=prune, z_hat=z_hat, valid=valid, max_range=max_range, fov=fov)  # fmt: skip
+    rows = pl.rows
+    out = UParticles(g.x, g.P, pl.mu, pl.Sigma, pl.seen, log_w, pl.counts, pl.ids)
     is_new = assoc == da.NEW
-    short = int((is_new.sum(1) - (~seen).sum(1)).max())
+    short = int((is_new.sum(1) - (~pl.seen).sum(1)).max())
     if short > 0:
         out = out.grow(max(L, short))
-    n_i, m_i = np.nonzero(is_new)
-    if len(n_i):
-        order = np.argsort(out.seen, axis=1, kind="stable")  # free slots first
-        rank = (np.cumsum(is_new, 1) - 1)[n_i, m_i]
-        slot = order[n_i, rank]
-        assert out.counts is not None and out.ids is not None
-        out.mu[n_i, slot] = g.mu[n_i, m_i]  # eq. 36 at the sampled pose (in ``correct``)
-        out.Sigma[n_i, slot] = g.Sigma[n_i, m_i]
-        out.seen[n_i, slot] = True
-        out.counts[n_i, slot] = 1
-        new_ids = next_id + np.arange(len(n_i))
-        out.ids[n_i, slot] = new_ids
-        rows[n_i, m_i] = new_ids
-        next_id += len(n_i)
+    assert out.counts is not None and out.ids is not None
+    n_i, m_i, slot, next_id = da.place_new_landmarks(out.seen, out.counts, out.ids, rows, is_new,
+                                                     next_id)  # fmt: skip
+    # eq. 36 at the sampled pose (in ``correct``)
+    out.mu[n_i, slot] = g.mu[n_i, m_i]
+    out.Sigma[n_i, slot] = g.Sigma[n_i, m_i]
     return MLStepResult(out, rows, assoc, next_id, inn)
 
 
