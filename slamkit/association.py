@@ -64,6 +64,7 @@ __all__ = [
     "AssociationScore",
     "OnlineAssociator",
     "PairedLandmarks",
+    "StepAssociation",
     "associate_known_poses",
     "gates",
     "greedy_assign",
@@ -71,6 +72,7 @@ __all__ = [
     "innovations",
     "jcbb",
     "mahalanobis2",
+    "ml_max_range",
     "ml_per_particle",
     "nearest_neighbour",
     "place_new_landmarks",
@@ -78,6 +80,7 @@ __all__ = [
     "predicted_visible",
     "scatter_paired",
     "score_association",
+    "trace_associations",
     "update_counters",
 ]
 
@@ -539,6 +542,33 @@ def place_new_landmarks(
     ids[n_i, slot] = new_ids
     rows[n_i, m_i] = new_ids
     return n_i, m_i, slot, next_id + len(n_i)
+
+
+def ml_max_range(configured: float | None, log: Log) -> float | None:
+    """The sensor range the ML association predicts visibility with: the configured one, else
+    the Log's ``meta['max_range']``, else none."""
+    if configured is not None:
+        return configured
+    meta = log.meta.get("max_range")
+    return None if meta is None else float(meta)
+
+
+#: One filter step of an ML run: its measurement rows, each particle's landmark id for every
+#: row ``(N, M)``, and the resampling indices that followed (None: no resampling).
+StepAssociation = tuple[slice, IntArray, IntArray | None]
+
+
+def trace_associations(history: list[StepAssociation], n_rows: int, best: int) -> IntArray:
+    """Each measurement row's landmark id in the ancestry of particle ``best`` of the last step:
+    back through the steps, following each resampling to the parent (REJECT where unpaired)."""
+    assoc = np.full(n_rows, REJECT, np.int64)
+    b = best
+    for rows_slice, rows, parents in reversed(history):
+        if parents is not None:
+            b = int(parents[b])
+        if rows.shape[1]:
+            assoc[rows_slice] = rows[b]
+    return assoc
 
 
 # --------------------------------------------------------------------------------------------

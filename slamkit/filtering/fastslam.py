@@ -1071,10 +1071,7 @@ def _run_fastslam_ml(log: Log, rng: np.random.Generator, config: FastSLAMConfig)
     zall, R = _geometric_ranges(config, np.column_stack([meas.range, meas.bearing]), R)
     f = FastSLAM.create(motion_model(log.motion), sensor, log.initial_pose, config, rng,
                         unknown=True)  # fmt: skip
-    meta_range = log.meta.get("max_range")
-    f.max_range = config.assoc_max_range if config.assoc_max_range is not None else (
-        None if meta_range is None else float(meta_range)
-    )  # fmt: skip
+    f.max_range = da.ml_max_range(config.assoc_max_range, log)
     n = log.num_poses
     poses = np.empty((n, 3))
     covs = np.empty((n, 3, 3))
@@ -1082,7 +1079,7 @@ def _run_fastslam_ml(log: Log, rng: np.random.Generator, config: FastSLAMConfig)
     dt = log.dt
     # per step: the rows' ids in every particle and the resampling that followed (for tracing
     # the chosen particle's association back through its ancestry)
-    history: list[tuple[slice, np.ndarray, np.ndarray | None]] = []
+    history: list[da.StepAssociation] = []
     sl = meas.at_pose(0)
     if sl.stop > sl.start:  # measurements at pose 0: zero control over zero time (no motion)
         c = log.motion.control_dim
@@ -1111,16 +1108,10 @@ def _run_fastslam_ml(log: Log, rng: np.random.Generator, config: FastSLAMConfig)
     # the most likely particle: by the weights of the last step (through the last resampling)
     assert f.last_log_w is not None
     parent_w = f.last_log_w if f.last_resample is None else f.last_log_w[f.last_resample]
-    b = int(np.argmax(parent_w))
+    best = int(np.argmax(parent_w))
     ps = f.particles
     assert ps.ids is not None
-    assoc = np.full(len(meas), da.REJECT, np.int64)
-    for slc, rows, idx in reversed(history):  # back through the ancestry, one step at a time
-        if idx is not None:
-            b = int(idx[b])
-        if rows.shape[1]:
-            assoc[slc] = rows[b]
-    best = int(np.argmax(parent_w))
+    assoc = da.trace_associations(history, len(meas), best)
     keep = np.nonzero(ps.seen[best])[0]
     lms = {int(ps.ids[best, j]): ps.mu[best, j] for j in keep}
     lcovs = {int(ps.ids[best, j]): ps.Sigma[best, j] for j in keep}

@@ -1413,16 +1413,13 @@ def run_filter_ml(
             "(range-only rows need known ids)"
         )
     cfg = runner.config
-    meta_range = log.meta.get("max_range")
-    runner.max_range = cfg.assoc_max_range if cfg.assoc_max_range is not None else (
-        None if meta_range is None else float(meta_range)
-    )  # fmt: skip
+    runner.max_range = da.ml_max_range(cfg.assoc_max_range, log)
     n = log.num_poses
     poses = np.empty((n, 3))
     covs = np.empty((n, 3, 3))
     secs = np.empty(n - 1)
     dt = log.dt
-    history: list[tuple[slice, np.ndarray, np.ndarray | None]] = []
+    history: list[da.StepAssociation] = []
     sl = meas.at_pose(0)
     if sl.stop > sl.start:  # pose 0: map the rows from the initial particles (no proposal)
         sensor, us, it_lm = runner.sensor, runner.us, runner.iterations_landmark
@@ -1449,15 +1446,10 @@ def run_filter_ml(
     assert runner.last_log_w is not None
     lw = runner.last_log_w
     parent_w = lw if runner.last_resample is None else lw[runner.last_resample]
-    b = best = int(np.argmax(parent_w))
+    best = int(np.argmax(parent_w))
     st = runner.particles
     assert st.ids is not None
-    assoc = np.full(len(meas), da.REJECT, np.int64)
-    for slc, rows_k, idx in reversed(history):  # back through the ancestry, one step at a time
-        if idx is not None:
-            b = int(idx[b])
-        if rows_k.shape[1]:
-            assoc[slc] = rows_k[b]
+    assoc = da.trace_associations(history, len(meas), best)
     keep = np.nonzero(st.seen[best])[0]
     params = dict(params)
     params.update(
