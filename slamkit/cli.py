@@ -42,10 +42,17 @@ def _table(rows: list[list[str]], header: list[str]) -> str:
     return "\n".join(out)
 
 
+def _dataset_options(args: argparse.Namespace) -> dict[str, str]:
+    from slamkit.datasets.registry import parse_options
+
+    return parse_options(getattr(args, "dataset_option", None))
+
+
 def _load(args: argparse.Namespace) -> Log:
     from slamkit.datasets import load
 
-    return load(args.dataset, data_dir=args.data_dir, seed=args.seed)
+    return load(args.dataset, data_dir=args.data_dir, seed=args.seed,
+                options=_dataset_options(args))  # fmt: skip
 
 
 def summarise_log(log: Log) -> dict[str, Any]:
@@ -83,6 +90,12 @@ def cmd_datasets(args: argparse.Namespace) -> int:
         for d in list_datasets()
     ]
     print(_table(rows, ["name", "kind", "size", "source", "available"]))
+    with_options = [d for d in list_datasets() if d.options]
+    if with_options:
+        print("\ndataset options (--dataset-option KEY=VALUE):")
+        for d in with_options:
+            for key, what in d.options.items():
+                print(f"  {d.name} {key}: {what}")
     return 0
 
 
@@ -195,7 +208,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     wall = time.perf_counter() - t0
     est.save(out / "estimate.npz")
     write_tum(out / "trajectory.tum", est.times, est.poses)
-    config = {"method": info.name, "dataset": log.name, "seed": args.seed, "params": dict(est.params),
+    config = {"method": info.name, "dataset": log.name, "dataset_options": _dataset_options(args),
+              "seed": args.seed, "params": dict(est.params),
               "wall_s": wall, "slamkit": __version__}  # fmt: skip
     (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     print(f"wall time {wall:.2f} s; wrote {out / 'estimate.npz'}, {out / 'trajectory.tum'}")
@@ -284,7 +298,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
         steps=args.steps, backend=backend, workers=args.workers or default_workers(),
         scheduler=args.scheduler, keep_estimates=args.keep_estimates,
         retry_failed=args.retry_failed, imports=tuple(args.imports or ()),
-        figures=not args.no_figures,
+        figures=not args.no_figures, dataset_options=_dataset_options(args),
     )  # fmt: skip
     log = load_first_log(base)
     methods = resolve_methods(base, log)
@@ -318,12 +332,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--version", action="version", version=f"slamkit {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
+    def dataset_option_arg(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument("--dataset-option", action="append", metavar="KEY=VALUE",
+                        help="a dataset loader option (repeatable; `slamkit datasets` lists them)")  # fmt: skip
+
     def data_args(sp: argparse.ArgumentParser, dataset: bool = True) -> None:
         if dataset:
             sp.add_argument("--dataset", required=True, help="a name from `slamkit datasets`")
         sp.add_argument(
             "--data-dir", default=None, help="folder with data files (else $SLAMKIT_DATA)"
         )
+        dataset_option_arg(sp)
         sp.add_argument("--seed", type=int, default=None, help="seed of a simulated run / a method")
 
     def alignment_arg(sp: argparse.ArgumentParser) -> None:
@@ -393,6 +412,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sp.add_argument("--dataset", required=True, help="a name from `slamkit datasets`")
     sp.add_argument("--data-dir", default=None, help="folder with data files (else $SLAMKIT_DATA)")
+    dataset_option_arg(sp)
     sp.add_argument("--methods", default=None,
                     help="comma-separated names (default: every method that applies)")  # fmt: skip
     sp.add_argument("--runs", type=int, default=1, help="Monte Carlo runs per method")

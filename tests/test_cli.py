@@ -15,10 +15,12 @@ from slamkit.types import Estimate
 def test_datasets_lists_plaza_as_available_without_network_or_data(monkeypatch, capsys):
     monkeypatch.delenv("SLAMKIT_DATA", raising=False)
     assert main(["datasets"]) == 0
-    out = capsys.readouterr().out
-    rows = {line.split()[0]: line for line in out.splitlines()[2:]}
+    table, _, options = capsys.readouterr().out.partition("\n\n")
+    rows = {line.split()[0]: line for line in table.splitlines()[2:]}
     assert rows["plaza1"].rstrip().endswith("yes")
     assert rows["plaza2"].rstrip().endswith("yes")
+    assert options.startswith("dataset options (--dataset-option KEY=VALUE):")
+    assert "  victoria-park steering_offset: " in options
 
 
 def test_methods_lists_dead_reckoning(capsys):

@@ -210,3 +210,17 @@ def test_registered_variant_is_the_laser_option(victoria_pair, shared_data: Path
     assert v.name == "victoria-park-steer"
     assert v.meta["steering_offset"] == "laser"
     np.testing.assert_array_equal(v.controls, cal.controls)
+
+
+def test_registry_option_is_the_loader_argument(victoria_pair, shared_data: Path) -> None:
+    """``load("victoria-park", options=...)`` (the CLI's ``--dataset-option``) gives what the
+    loader's keyword gives: strings parsed to an offset in radians or ``"laser"``."""
+    raw, cal = victoria_pair
+    v = load("victoria-park", data_dir=shared_data, options={"steering_offset": "0.003"})
+    np.testing.assert_allclose(v.controls[:, 1] - raw.controls[:, 1], 0.003, atol=1e-12)
+    assert v.meta["steering_offset_rad"] == 0.003
+    laser = load("victoria-park", data_dir=shared_data, options={"steering_offset": "laser"})
+    np.testing.assert_array_equal(laser.controls, cal.controls)
+    for key, value in (("steering_offset", "left"), ("gps_outliers", "some")):
+        with pytest.raises(DatasetError, match=key):
+            load("victoria-park", data_dir=shared_data, options={key: value})

@@ -7,11 +7,13 @@ from the laser intensity, :mod:`slamkit.datasets.carpark`). Both read from the s
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from slamkit.datasets.registry import DatasetInfo, find_data_file, register
+from slamkit.errors import DatasetError
 from slamkit.types import Log
 
-__all__ = ["CARPARK_FILES", "VICTORIA_FILES"]
+__all__ = ["CARPARK_FILES", "VICTORIA_FILES", "VICTORIA_OPTIONS", "victoria_options"]
 
 VICTORIA_FILES = (
     "victoria_park_acfr/rfs_slam_preprocessed/measurements.dat",
@@ -31,25 +33,59 @@ _CARPARK_HOW = (
 )
 
 
-def _victoria(data_dir: Path | None, seed: int | None) -> Log:
+#: ``victoria-park``'s loader options (``--dataset-option KEY=VALUE``), passed to
+#: :func:`~slamkit.datasets.victoria.load_victoria_preprocessed`.
+VICTORIA_OPTIONS = {
+    "steering_offset": "added to every steering reading: 'laser' (calibrated from the run's own "
+    "detections, no GPS) or radians (default 0: the raw data)",
+    "min_diameter": "drop detections of trunks thinner than this [m] (default 0: keep all)",
+    "gps_outliers": "'drop' (default) the impossible GPS fixes, or 'keep' the raw GPS",
+}
+
+
+def _float_option(dataset: str, key: str, value: str) -> float:
+    try:
+        return float(value)
+    except ValueError:
+        raise DatasetError(f"dataset {dataset!r}: option {key}={value!r} is not a number") from None
+
+
+def victoria_options(dataset: str, options: dict[str, str]) -> dict[str, Any]:
+    """The string ``options`` of :data:`VICTORIA_OPTIONS` as the loader's keyword arguments."""
+    out: dict[str, Any] = {}
+    if "steering_offset" in options:
+        v = options["steering_offset"]
+        out["steering_offset"] = v if v == "laser" else _float_option(dataset, "steering_offset", v)
+    if "min_diameter" in options:
+        out["min_diameter"] = _float_option(dataset, "min_diameter", options["min_diameter"])
+    if "gps_outliers" in options:
+        if options["gps_outliers"] not in ("drop", "keep"):
+            raise DatasetError(f"dataset {dataset!r}: option gps_outliers must be 'drop' or "
+                               f"'keep', got {options['gps_outliers']!r}")  # fmt: skip
+        out["gps_outliers"] = options["gps_outliers"]
+    return out
+
+
+def _victoria_files(dataset: str, data_dir: Path | None) -> list[Path]:
+    return [find_data_file(f, data_dir, dataset=dataset, how_to_get=_VICTORIA_HOW)
+            for f in VICTORIA_FILES]  # fmt: skip
+
+
+def _victoria(data_dir: Path | None, seed: int | None, **options: str) -> Log:
     from slamkit.datasets.victoria import load_victoria_preprocessed
 
-    m, u, g = (
-        find_data_file(f, data_dir, dataset="victoria-park", how_to_get=_VICTORIA_HOW)
-        for f in VICTORIA_FILES
-    )
-    return load_victoria_preprocessed(m, u, g, name="victoria-park")
+    kw = victoria_options("victoria-park", options)
+    return load_victoria_preprocessed(*_victoria_files("victoria-park", data_dir),
+                                      name="victoria-park", **kw)  # fmt: skip
 
 
 def _victoria_steer(data_dir: Path | None, seed: int | None) -> Log:
-    """``victoria-park`` with ``steering_offset="laser"`` (the registry takes no options)."""
+    """``victoria-park`` with ``steering_offset="laser"`` (kept as a name of its own for sweeps
+    that predate the dataset options)."""
     from slamkit.datasets.victoria import load_victoria_preprocessed
 
-    m, u, g = (
-        find_data_file(f, data_dir, dataset="victoria-park-steer", how_to_get=_VICTORIA_HOW)
-        for f in VICTORIA_FILES
-    )
-    return load_victoria_preprocessed(m, u, g, name="victoria-park-steer", steering_offset="laser")
+    return load_victoria_preprocessed(*_victoria_files("victoria-park-steer", data_dir),
+                                      name="victoria-park-steer", steering_offset="laser")  # fmt: skip
 
 
 def _carpark(data_dir: Path | None, seed: int | None) -> Log:
@@ -73,6 +109,7 @@ register(
         loader=_victoria,
         needs=VICTORIA_FILES,
         how_to_get=_VICTORIA_HOW,
+        options=VICTORIA_OPTIONS,
     )
 )
 

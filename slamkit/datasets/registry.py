@@ -1,25 +1,37 @@
 """The dataset registry: ``load("plaza1")`` and friends.
 
-A dataset is a name, a description and a loader ``(data_dir, seed) -> Log``. Datasets read from
-files look in ``data_dir``, then in ``$SLAMKIT_DATA``; a missing file raises
+A dataset is a name, a description and a loader ``(data_dir, seed, **options) -> Log``. Datasets
+read from files look in ``data_dir``, then in ``$SLAMKIT_DATA``; a missing file raises
 :class:`~slamkit.DataNotFoundError` saying what to get and where to put it. Simulated datasets take
-``seed`` (default 0) and are bit-identical for the same seed.
+``seed`` (default 0) and are bit-identical for the same seed. A dataset may declare loader
+options (``DatasetInfo.options``: name → what it means); ``load(name, options={...})`` and the
+command line's ``--dataset-option KEY=VALUE`` pass them as strings, which the loader parses, and
+an option the dataset does not declare is a :class:`~slamkit.DatasetError` naming those it does.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from slamkit.errors import DataNotFoundError, DatasetError
 from slamkit.types import Log
 
-__all__ = ["DatasetInfo", "find_data_file", "get", "list_datasets", "load", "register"]
+__all__ = [
+    "DatasetInfo",
+    "check_options",
+    "find_data_file",
+    "get",
+    "list_datasets",
+    "load",
+    "parse_options",
+    "register",
+]
 
-Loader = Callable[[Path | None, int | None], Log]
+Loader = Callable[..., Log]  # (data_dir, seed, **options) -> Log
 
 
 @dataclass(frozen=True)
@@ -29,6 +41,8 @@ class DatasetInfo:
     ``needs`` lists the files (relative to the data directory) the loader reads; an empty tuple
     means the data ships with an installed package (gtsam) or is simulated.
     ``is_available`` overrides the file check where availability is decided otherwise.
+    ``options`` names the loader's options (keyword arguments taking a string) and says what each
+    means; a dataset without any takes none.
     """
 
     name: str
@@ -40,6 +54,7 @@ class DatasetInfo:
     needs: tuple[str, ...] = ()
     how_to_get: str = ""
     is_available: Callable[[Path | None], bool] | None = field(default=None, compare=False)
+    options: Mapping[str, str] = field(default_factory=dict, compare=False)
 
     def available(self, data_dir: str | Path | None = None) -> bool:
         """Whether :meth:`load` can run without raising DataNotFoundError."""
@@ -52,8 +67,42 @@ class DatasetInfo:
             return False
         return True
 
-    def load(self, data_dir: str | Path | None = None, seed: int | None = None) -> Log:
-        return self.loader(_as_path(data_dir), seed)
+    def load(
+        self,
+        data_dir: str | Path | None = None,
+        seed: int | None = None,
+        options: Mapping[str, str] | None = None,
+    ) -> Log:
+        opts = check_options(self, options)
+        return self.loader(_as_path(data_dir), seed, **opts)
+
+
+def check_options(info: DatasetInfo, options: Mapping[str, Any] | None) -> dict[str, str]:
+    """``options`` as strings, after checking that ``info`` declares every one of them."""
+    opts = {str(k): str(v) for k, v in (options or {}).items()}
+    unknown = sorted(set(opts) - set(info.options))
+    if unknown:
+        known = ", ".join(sorted(info.options)) or "none"
+        raise DatasetError(f"dataset {info.name!r} has no option {', '.join(map(repr, unknown))}; "
+                           f"its options: {known}")  # fmt: skip
+    return opts
+
+
+def parse_options(pairs: list[str] | tuple[str, ...] | None) -> dict[str, str]:
+    """``["KEY=VALUE", ...]`` (the command line's ``--dataset-option``) as a dict; a later KEY wins.
+
+    Raises
+    ------
+    DatasetError
+        For an item without ``=`` or with an empty key.
+    """
+    out: dict[str, str] = {}
+    for item in pairs or ():
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            raise DatasetError(f"dataset option {item!r}: expected KEY=VALUE")
+        out[key.strip()] = value.strip()
+    return out
 
 
 _REGISTRY: dict[str, DatasetInfo] = {}
@@ -85,7 +134,12 @@ def get(name: str) -> DatasetInfo:
         raise DatasetError(f"unknown dataset {name!r}; known datasets: {known}") from None
 
 
-def load(name: str, data_dir: str | Path | None = None, seed: int | None = None) -> Log:
+def load(
+    name: str,
+    data_dir: str | Path | None = None,
+    seed: int | None = None,
+    options: Mapping[str, str] | None = None,
+) -> Log:
     """Load the registered dataset ``name`` as a :class:`~slamkit.types.Log`.
 
     Parameters
@@ -96,8 +150,16 @@ def load(name: str, data_dir: str | Path | None = None, seed: int | None = None)
         Where file-based datasets look first; then ``$SLAMKIT_DATA``.
     seed : int, optional
         Seed of a simulated run (default 0); ignored by recorded datasets.
+    options : mapping, optional
+        Loader options as strings (``DatasetInfo.options`` lists a dataset's), e.g.
+        ``{"steering_offset": "laser"}`` for ``victoria-park``.
+
+    Raises
+    ------
+    DatasetError
+        For an unknown name, an option the dataset does not have, or a value its loader rejects.
     """
-    return get(name).load(data_dir, seed)
+    return get(name).load(data_dir, seed, options)
 
 
 def find_data_file(

@@ -87,6 +87,8 @@ class CompareConfig:
         slamkit).
     figures : bool
         Write the figures.
+    dataset_options : mapping
+        The dataset loader's option strings (``--dataset-option``; ``DatasetInfo.options``).
     """
 
     dataset: str
@@ -104,6 +106,7 @@ class CompareConfig:
     retry_failed: bool = False
     imports: tuple[str, ...] = ()
     figures: bool = True
+    dataset_options: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.runs < 1:
@@ -139,11 +142,19 @@ def _data_seed(cfg: CompareConfig, run: int) -> int | None:
     return data_seed(cfg.seed, run) if _simulated(cfg.dataset) else None
 
 
+def _dataset_options(cfg: CompareConfig) -> tuple[tuple[str, str], ...]:
+    return tuple(sorted((str(k), str(v)) for k, v in cfg.dataset_options.items()))
+
+
+def _log_of(cfg: CompareConfig, method: str, run: int) -> Log:
+    spec = RunSpec(cfg.dataset, method, run, 0, _data_seed(cfg, run), data_dir=cfg.data_dir,
+                   steps=cfg.steps, dataset_options=_dataset_options(cfg))  # fmt: skip
+    return load_run_log(spec)
+
+
 def load_first_log(cfg: CompareConfig) -> Log:
     """The Log of run 0 (what ``applies`` is decided on)."""
-    spec = RunSpec(cfg.dataset, "-", 0, 0, _data_seed(cfg, 0), data_dir=cfg.data_dir,
-                   steps=cfg.steps)  # fmt: skip
-    return load_run_log(spec)
+    return _log_of(cfg, "-", 0)
 
 
 def resolve_methods(cfg: CompareConfig, log: Log) -> list[str]:
@@ -187,6 +198,7 @@ def plan(cfg: CompareConfig, methods: Sequence[str]) -> list[RunSpec]:
                 dataset=cfg.dataset, method=m, run=run, seed=run_seed(cfg.seed, m, run),
                 data_seed=_data_seed(cfg, run), options=opts, data_dir=cfg.data_dir,
                 alignment=cfg.alignment, steps=cfg.steps, imports=tuple(cfg.imports),
+                dataset_options=_dataset_options(cfg),
             ))  # fmt: skip
     return specs
 
@@ -197,6 +209,7 @@ def _manifest(cfg: CompareConfig, methods: Sequence[str]) -> dict[str, Any]:
     return {
         "dataset": cfg.dataset, "base_seed": cfg.seed, "alignment": cfg.alignment,
         "steps": cfg.steps, "runs": cfg.runs, "methods": list(methods),
+        "dataset_options": dict(_dataset_options(cfg)),
         "options": {m: dict(sorted(cfg.options.get(m, {}).items())) for m in methods},
         # the resolved configurations (defaults included): a resume after the code's defaults
         # changed would otherwise mix rows of two configurations under one method name
@@ -225,9 +238,7 @@ def _stored_metrics(
     est = store.load_estimate(method, run)
     if est is None:
         return None
-    spec = RunSpec(cfg.dataset, method, run, 0, _data_seed(cfg, run), data_dir=cfg.data_dir,
-                   steps=cfg.steps)  # fmt: skip
-    log = load_run_log(spec)
+    log = _log_of(cfg, method, run)
     if log.truth is None:
         return None
     return evaluate(est, log, cfg.alignment, dataset=log.name)
@@ -429,7 +440,8 @@ def run_compare(
             f"deterministic on recorded data, run once: {', '.join(single)}"
         )
     summary: dict[str, Any] = {
-        "dataset": cfg.dataset, "base_seed": cfg.seed, "runs": cfg.runs, "steps": cfg.steps,
+        "dataset": cfg.dataset, "dataset_options": dict(_dataset_options(cfg)),
+        "base_seed": cfg.seed, "runs": cfg.runs, "steps": cfg.steps,
         "alignment": cfg.alignment, "date": _dt.datetime.now().isoformat(timespec="seconds"),
         "backend": cfg.backend, "workers": cfg.workers, "methods": per_method, "note": note,
     }  # fmt: skip

@@ -101,7 +101,8 @@ class RunSpec:
 
     ``options`` are the method's option strings (as ``--set`` gives them); ``imports`` are modules
     the worker imports first (to register methods defined outside slamkit); ``steps`` keeps only
-    the first ``steps`` steps of the log (quick looks; ``None`` = the whole run).
+    the first ``steps`` steps of the log (quick looks; ``None`` = the whole run);
+    ``dataset_options`` are the dataset loader's option strings (``--dataset-option``).
     """
 
     dataset: str
@@ -114,6 +115,7 @@ class RunSpec:
     alignment: str = "se2"
     steps: int | None = None
     imports: tuple[str, ...] = ()
+    dataset_options: tuple[tuple[str, str], ...] = ()
 
     @property
     def key(self) -> tuple[str, int]:
@@ -176,17 +178,24 @@ def head_seconds(log: Log, seconds: float | None) -> Log:
 
 
 @functools.lru_cache(maxsize=4)
-def _load_cached(name: str, data_dir: str | None, seed: int | None, steps: int | None) -> Log:
+def _load_cached(
+    name: str,
+    data_dir: str | None,
+    seed: int | None,
+    steps: int | None,
+    options: tuple[tuple[str, str], ...] = (),
+) -> Log:
     from slamkit.datasets import load
 
-    log = load(name, data_dir=data_dir, seed=seed)
+    log = load(name, data_dir=data_dir, seed=seed, options=dict(options))
     return log if steps is None else head(log, steps)
 
 
 def load_run_log(spec: RunSpec) -> Log:
     """The Log run ``spec`` reads (cached per process: consecutive runs on one recorded dataset
     load it once)."""
-    return _load_cached(spec.dataset, spec.data_dir, spec.data_seed, spec.steps)
+    return _load_cached(spec.dataset, spec.data_dir, spec.data_seed, spec.steps,
+                        spec.dataset_options)  # fmt: skip
 
 
 def import_modules(modules: Iterable[str]) -> None:

@@ -102,7 +102,7 @@ class ResultsStore:
     def open(self, manifest: Mapping[str, Any]) -> None:
         """Create the folder, or check that an existing sweep there is the same sweep.
 
-        The dataset, base seed, alignment and steps must match, and a method already in the sweep
+        The dataset, its loader options, base seed, alignment and steps must match, and a method already in the sweep
         must have the same options and the same resolved configuration (so a change of the
         method's defaults in the code is caught too); new methods and more runs extend it.
         """
@@ -113,11 +113,13 @@ class ResultsStore:
                 old = json.loads(self.manifest_path.read_text())
             except json.JSONDecodeError as exc:
                 raise SlamkitError(f"{self.manifest_path}: unreadable ({exc})") from None
-            for key in ("dataset", "base_seed", "alignment", "steps"):
-                if old.get(key) != new.get(key):
+            absent: dict[str, Any] = {"dataset_options": {}}  # a sweep from before dataset options had none
+            for key in ("dataset", "dataset_options", "base_seed", "alignment", "steps"):
+                was, now = old.get(key, absent.get(key)), new.get(key, absent.get(key))
+                if was != now:
                     raise SlamkitError(
-                        f"{self.root} holds a sweep with {key}={old.get(key)!r}, not "
-                        f"{new.get(key)!r}: use another --out (or delete the folder)"
+                        f"{self.root} holds a sweep with {key}={was!r}, not {now!r}: "
+                        "use another --out (or delete the folder)"
                     )
             for method, opts in new.get("options", {}).items():
                 before = old.get("options", {}).get(method)
