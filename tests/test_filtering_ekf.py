@@ -425,3 +425,45 @@ def test_ro_fastslam_heading_bias_follows_a_gyro_drift() -> None:
         else:
             assert "heading_bias_estimate" not in est.params
     assert err[0.1] < 0.8 * err[0.0]
+
+
+def test_innovation_stats_closed_form() -> None:
+    """One 2-D innovation: NIS, −log p and the component sums by hand."""
+    from slamkit.filtering.ekf import InnovationStats
+
+    s = InnovationStats()
+    nu, S = np.array([0.3, -0.1]), np.diag([0.04, 0.01])
+    s.add(nu, S)
+    d = s.to_dict()
+    q = 0.3**2 / 0.04 + 0.1**2 / 0.01
+    assert d["nis_per_dof"] == pytest.approx(q / 2)
+    assert d["nll_per_update"] == pytest.approx(0.5 * (q + np.log((2 * np.pi) ** 2 * 0.04 * 0.01)))
+    assert d["range_innovation_mean"] == pytest.approx(0.3)
+    assert d["bearing_innovation_rms"] == pytest.approx(0.1)
+    assert InnovationStats().to_dict()["nis_per_dof"] is None
+
+
+def test_ekf_innovations_are_chi2_and_the_true_noise_has_the_highest_likelihood() -> None:
+    """Seeded Monte Carlo, M = 20 runs of the benign world with known association.
+
+    A consistent filter's innovations are white with covariance S, so the NIS summed over all
+    D = 29 800 innovation components is χ²_D: its mean per component lies in
+    χ²_D(0.0005)/D .. χ²_D(0.9995)/D (a consistent filter fails this with probability 0.001).
+    With the measurement σ doubled the mean falls below 0.5, and the filter's negative
+    log-likelihood of the data is lowest at the true σ (against σ/2 and 2σ)."""
+    totals: dict[float, list[float]] = {}
+    for scale in (0.5, 1.0, 2.0):
+        nis = dof = nll = 0.0
+        for m in range(20):  # Monte Carlo runs
+            log = small_world(np.random.default_rng(300 + m))
+            cfg = EKFConfig(range_sigma=0.1 * scale, bearing_sigma=0.02 * scale)
+            d = run_ekf(log, np.random.default_rng(m), cfg).params["innovations"]
+            nis += d["nis_per_dof"] * 2 * d["updates"]
+            dof += 2 * d["updates"]
+            nll += d["nll_per_update"] * d["updates"]
+        totals[scale] = [nis / dof, dof, nll]
+    mean, D, _ = totals[1.0]
+    lo, hi = stats.chi2.ppf([0.0005, 0.9995], D) / D
+    assert lo <= mean <= hi
+    assert totals[2.0][0] < 0.5
+    assert totals[1.0][2] < min(totals[0.5][2], totals[2.0][2])

@@ -80,6 +80,7 @@ from slamkit.types import Estimate, Log
 __all__ = [
     "EKFConfig",
     "EKFSlam",
+    "InnovationStats",
     "augment_anchored",
     "augment_inverse",
     "ekf_predict",
@@ -196,6 +197,51 @@ class EKFConfig:
         )
         if not self.range_scale > 0:
             raise EstimatorError(f"EKFConfig: range_scale must be > 0, got {self.range_scale}")
+
+
+@dataclass
+class InnovationStats:
+    """Running sums over the updates an EKF applied: a consistency check that needs no truth.
+
+    With a right noise model the normalised innovation squared ``νᵀ S⁻¹ ν`` averages the
+    measurement dimension (χ², Bar-Shalom, Li & Kirubarajan 2001 §5.4), and
+    ``−log p(ν) = ½ (νᵀ S⁻¹ ν + log det 2πS)`` summed over the updates is the filter's negative
+    log-likelihood of the data (the prediction-error decomposition), so two settings of a model
+    can be compared on the data alone — for the same associations. ``to_dict`` gives the means
+    and, for bearing-range updates, the mean and RMS of each innovation component.
+    """
+
+    updates: int = 0
+    dof: int = 0
+    nis: float = 0.0
+    nll: float = 0.0
+    br_updates: int = 0
+    br_sum: FloatArray = field(default_factory=lambda: np.zeros(2))
+    br_sq: FloatArray = field(default_factory=lambda: np.zeros(2))
+
+    def add(self, nu: FloatArray, S: FloatArray) -> None:
+        q = float(nu @ np.linalg.solve(S, nu))
+        self.updates += 1
+        self.dof += len(nu)
+        self.nis += q
+        self.nll += 0.5 * (q + np.linalg.slogdet(2.0 * np.pi * S)[1])
+        if len(nu) == 2:
+            self.br_updates += 1
+            self.br_sum += nu
+            self.br_sq += nu * nu
+
+    def to_dict(self) -> dict[str, float | int | None]:
+        n, nb = max(self.updates, 1), max(self.br_updates, 1)
+        mean, rms = self.br_sum / nb, np.sqrt(self.br_sq / nb)
+        return {
+            "updates": self.updates,
+            "nis_per_dof": self.nis / max(self.dof, 1) if self.updates else None,
+            "nll_per_update": self.nll / n if self.updates else None,
+            "range_innovation_mean": float(mean[0]) if self.br_updates else None,
+            "range_innovation_rms": float(rms[0]) if self.br_updates else None,
+            "bearing_innovation_mean": float(mean[1]) if self.br_updates else None,
+            "bearing_innovation_rms": float(rms[1]) if self.br_updates else None,
+        }
 
 
 # ----------------------------------------------------------------------------- pure core
@@ -328,6 +374,7 @@ class EKFSlam:
             self.x[3] = config.range_bias_mean
             self.P[3, 3] = config.range_bias_sigma**2
         self.index: dict[int, int] = {}
+        self.innovations = InnovationStats()
         self.bias_index: dict[int, int] = {}  # range_bias="beacon": beacon id → bias column
         self.beacons: dict[int, _BeaconFilter] = {}
         self.rejected = 0
@@ -366,7 +413,8 @@ class EKFSlam:
             if float(nu @ np.linalg.solve(S, nu)) > self._gate[len(nu)]:
                 self.rejected += 1
                 return
-        self.x, self.P, _ = ekf_update(self.x, self.P, cols, Hc, nu, R)
+        self.x, self.P, S = ekf_update(self.x, self.P, cols, Hc, nu, R)
+        self.innovations.add(nu, S)
 
     def update(self, landmark_id: int, r: float, bearing: float, R: FloatArray) -> None:
         """One measurement of landmark ``landmark_id`` (bearing NaN for range-only)."""
@@ -673,6 +721,7 @@ def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None)
     params["range_bias_estimate"] = f._bias()[0] if f.bias_col is not None else None
     params["beacon_bias_estimates"] = {str(i): float(f.x[c]) for i, c in f.bias_index.items()}
     params["rejected"] = f.rejected
+    params["innovations"] = f.innovations.to_dict()
     params["beacons_not_converged"] = sorted(f.beacons)
     if unknown:
         params["association_ids"] = assoc.tolist()
