@@ -359,9 +359,9 @@ def test_carpark_malformed(shared_data, tmp_path):
 # the raw-laser path end to end, on files written here
 
 
-def test_victoria_acfr_with_synthetic_laser(tmp_path, rng):
-    """aa3_dr/aa3_gpsx/aa3_lsr2 written from a known drive past known trees: the converter's trees,
-    placed through the Log's own dead reckoning, land on the true trunks."""
+def _synthetic_acfr(tmp_path, rng, steering_error: float = 0.0):
+    """aa3_dr/aa3_gpsx/aa3_lsr2 of a known 30 s drive past 40 known trees (the recorded steering
+    is the true one plus ``steering_error``); returns the trees and the three paths."""
     dt, n = 0.025, 1200  # 30 s
     speed = np.full(n, 3.0)
     steer = 0.05 * np.sin(np.linspace(0, 3 * np.pi, n))
@@ -382,15 +382,20 @@ def test_victoria_acfr_with_synthetic_laser(tmp_path, rng):
         scans.append(ray_trace(np.column_stack([-left, fwd, trees[:, 2]])))
     laser = np.round(np.array(scans) * 100).astype(np.uint16)
     laser[laser > 8000] = 8191
-    scipy.io.savemat(tmp_path / "aa3_dr.mat", {"speed": speed[:, None], "steering": steer[:, None],
-                                               "time": t_ms[:, None]})  # fmt: skip
+    scipy.io.savemat(tmp_path / "aa3_dr.mat", {"speed": speed[:, None],
+                     "steering": steer[:, None] + steering_error, "time": t_ms[:, None]})  # fmt: skip
     g_ms = t_ms[::8]
     scipy.io.savemat(tmp_path / "aa3_gpsx.mat", {"timeGps": g_ms[:, None] - 3,
                      "Lo_m": truth[::8, :1], "La_m": truth[::8, 1:2]})  # fmt: skip
     scipy.io.savemat(tmp_path / "aa3_lsr2.mat", {"LASER": laser, "TLsr": t_ms[scan_idx, None] + 5})
-    conv = CONVERTERS["victoria-acfr-laser"]
-    paths = [tmp_path / f for f in ("aa3_dr.mat", "aa3_gpsx.mat", "aa3_lsr2.mat")]
-    log = conv.run(paths, None)
+    return trees, [tmp_path / f for f in ("aa3_dr.mat", "aa3_gpsx.mat", "aa3_lsr2.mat")]
+
+
+def test_victoria_acfr_with_synthetic_laser(tmp_path, rng):
+    """The converter's trees, placed through the Log's own dead reckoning, land on the true
+    trunks."""
+    trees, paths = _synthetic_acfr(tmp_path, rng)
+    log = CONVERTERS["victoria-acfr-laser"].run(paths, None)
     from slamkit.filtering.dead_reckoning import DeadReckoningConfig, dead_reckoning
 
     poses = dead_reckoning(log, DeadReckoningConfig(covariance=False)).poses
@@ -402,6 +407,22 @@ def test_victoria_acfr_with_synthetic_laser(tmp_path, rng):
     d = np.linalg.norm(X[:, None] - trees[None, :, :2], axis=-1).min(1)
     # errors: the GPS-chord heading of the prior, 5 ms laser/pose offset, 0.5° beams
     assert np.median(d) < 0.15 and np.percentile(d, 95) < 0.5
+
+
+def test_victoria_acfr_steering_offset_from_the_laser(tmp_path, rng):
+    """A steering reading 4 mrad low: ``steering_offset="laser"`` finds +4 mrad from the trunks
+    alone, a given offset is added as it is, and "laser" without a laser file is an error."""
+    _, (dr, gps, lsr) = _synthetic_acfr(tmp_path, rng, steering_error=-0.004)
+    raw = load_victoria_acfr(dr, gps, lsr)
+    cal = load_victoria_acfr(dr, gps, lsr, steering_offset="laser")
+    assert cal.meta["steering_offset"] == "laser"
+    assert cal.meta["steering_offset_rad"] == pytest.approx(0.004, abs=0.001)
+    np.testing.assert_allclose(cal.controls[:, 1] - raw.controls[:, 1],
+                               cal.meta["steering_offset_rad"], atol=1e-12)  # fmt: skip
+    given = load_victoria_acfr(dr, gps, lsr, steering_offset=0.002)
+    np.testing.assert_allclose(given.controls[:, 1] - raw.controls[:, 1], 0.002, atol=1e-12)
+    with pytest.raises(DatasetError, match="pass the laser file"):
+        load_victoria_acfr(dr, gps, steering_offset="laser")
 
 
 # --------------------------------------------------------------------------------------------

@@ -57,6 +57,7 @@ value is laser-only. The Log's meta records what was applied (``steering_offset`
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Literal
 
@@ -322,6 +323,13 @@ def load_victoria_preprocessed(
             **opts,
         )  # fmt: skip
 
+    return _steered(steer, build)
+
+
+def _steered(steer: float | Literal["laser"], build: Callable[[float, bool, dict[str, Any]], Log]
+             ) -> Log:  # fmt: skip
+    """``build(offset, with_gps, extra_meta)`` at the steering offset ``steer`` asks for: given,
+    or (``"laser"``) calibrated on a GPS-free build of the same run (module docstring)."""
     if steer == "laser":
         cal = calibrate_steering(build(0.0, False, {}))  # the GPS is not passed to it
         offset, extra = cal.offset, {"steering_offset": "laser",
@@ -363,6 +371,7 @@ def load_victoria_acfr(
     frame: Frame = "gps",
     gps_outliers: GpsOutliers = "drop",
     gps_jump_tolerance: float = GPS_JUMP_TOLERANCE,
+    steering_offset: SteeringOffset = 0.0,
     **options: Any,
 ) -> Log:
     """The ACFR originals: ``aa3_dr.mat``, ``aa3_gpsx.mat`` and, if given, ``aa3_lsr2.mat``.
@@ -371,7 +380,12 @@ def load_victoria_acfr(
     ``tree_options``; default ``max_range`` 80 m, the file's no-return level).
     Times are ``ms / 1000`` [s]. GPS: x = ``Lo_m`` (east), y = ``La_m`` (north); impossible
     jumps dropped as in :func:`load_victoria_preprocessed` (``gps_outliers``).
+    ``steering_offset`` as in :func:`load_victoria_preprocessed`; ``"laser"`` needs ``laser``.
     """
+    steer = check_steering_offset(steering_offset, str(dr))
+    if steer == "laser" and laser is None:
+        raise DatasetError(f"{dr}: steering_offset='laser' calibrates from the laser's trunks; "
+                           "pass the laser file (aa3_lsr2.mat)")  # fmt: skip
     d = read_mat(dr, ("speed", "steering", "time"))
     t_in = check_column(str(dr), "time", d["time"]) / 1000.0
     det_t = det_r = det_b = np.zeros(0)
@@ -396,13 +410,20 @@ def load_victoria_acfr(
         g_t, g_xy, gps_meta = _clean_gps(g_t, g_xy, np.asarray(d["speed"], dtype=float).ravel(),
                                          gps_outliers, gps_jump_tolerance, str(gps))  # fmt: skip
         meta.update(gps_meta)
-    return build_vehicle_log(
-        name=name,
-        source=str(dr),
-        geometry=VICTORIA_VEHICLE,
-        input_time=t_in, speed=d["speed"], steering=d["steering"],
-        det_time=det_t, det_range=det_r, det_bearing_laser=det_b,
-        gps_time=g_t, gps_xy=g_xy, laser_times=laser_times, frame=frame, meta=meta,
-        sources={"input": str(dr), "laser": str(laser), "gps": str(gps)},
-        **_noise(options),
-    )  # fmt: skip
+    noise = _noise(options)
+    steering = check_column(str(dr), "steering", d["steering"])
+
+    def build(offset: float, with_gps: bool, extra: dict[str, Any]) -> Log:
+        return build_vehicle_log(
+            name=name,
+            source=str(dr),
+            geometry=VICTORIA_VEHICLE,
+            input_time=t_in, speed=d["speed"], steering=steering + offset,
+            det_time=det_t, det_range=det_r, det_bearing_laser=det_b,
+            gps_time=g_t if with_gps else None, gps_xy=g_xy if with_gps else None,
+            laser_times=laser_times, frame=frame, meta={**meta, **extra},
+            sources={"input": str(dr), "laser": str(laser), "gps": str(gps)},
+            **noise,
+        )  # fmt: skip
+
+    return _steered(steer, build)

@@ -113,7 +113,9 @@ class ResultsStore:
                 old = json.loads(self.manifest_path.read_text())
             except json.JSONDecodeError as exc:
                 raise SlamkitError(f"{self.manifest_path}: unreadable ({exc})") from None
-            absent: dict[str, Any] = {"dataset_options": {}}  # a sweep from before dataset options had none
+            absent: dict[str, Any] = {
+                "dataset_options": {}
+            }  # a sweep from before dataset options had none
             for key in ("dataset", "dataset_options", "base_seed", "alignment", "steps"):
                 was, now = old.get(key, absent.get(key)), new.get(key, absent.get(key))
                 if was != now:
