@@ -51,8 +51,10 @@ def _synthetic_files(
     rng: np.random.Generator | None,
     T: float = 200.0,
     sigmas: tuple[float, float] = (0.05, 0.003),
+    yaw_error: float = 0.0,
 ) -> tuple[Path, Path]:
-    """``measurements.dat``/``inputs.dat`` of a synthetic run whose steering reads α − δ.
+    """``measurements.dat``/``inputs.dat`` of a synthetic run whose steering reads α − δ and
+    whose bearings read ``yaw_error`` too large (a rotated laser: the loader must add −it).
 
     Trees on a 10 m grid jittered by ±2 m; seen within 30 m in the laser's front half-plane;
     range and bearing noise ``sigmas`` (none when ``rng`` is None)."""
@@ -70,10 +72,11 @@ def _synthetic_files(
     b = (b + np.pi) % (2 * np.pi) - np.pi  # body frame
     seen = (r < 30.0) & (np.abs(b) < np.pi / 2 - 0.01)
     si, _ = np.nonzero(seen)
-    rr, bb = r[seen], b[seen] + np.pi / 2  # laser frame 0..π
+    rr, bb = r[seen], b[seen] + np.pi / 2 + yaw_error  # laser frame 0..π
     if rng is not None:
         rr = rr + sigmas[0] * rng.standard_normal(rr.shape)
-        bb = np.clip(bb + sigmas[1] * rng.standard_normal(bb.shape), 0.0, np.pi)
+        bb = bb + sigmas[1] * rng.standard_normal(bb.shape)
+    bb = np.clip(bb, 0.0, np.pi)
     meas = np.column_stack([t[scan][si], rr, bb, np.full(len(rr), 0.3)])
     inputs = np.column_stack([t, v, alpha - delta])
     mp, ip = tmp_path / "measurements.dat", tmp_path / "inputs.dat"
@@ -135,6 +138,37 @@ def test_loader_recovers_a_planted_offset_from_noisy_detections(
     )
     raw = load_victoria_preprocessed(mp, ip, frame="origin")
     np.testing.assert_allclose(log.controls[:, 1] - raw.controls[:, 1], got, atol=1e-12)
+
+
+@pytest.mark.parametrize(("delta", "yaw_error"), [(0.004, 0.02), (-0.002, -0.03)])
+def test_loader_recovers_a_planted_steering_offset_and_laser_yaw(
+    tmp_path: Path, rng: np.random.Generator, delta: float, yaw_error: float
+) -> None:
+    """``steering_offset="laser", laser_yaw="laser"``: both from the noisy detections, δ̂ within
+    one fine step (0.5 mrad) and ε̂ within one fine step (2.5 mrad) of the planted values; the
+    bearings are the recorded ones + ε̂."""
+    mp, ip = _synthetic_files(tmp_path, delta, rng, yaw_error=yaw_error)
+    log = load_victoria_preprocessed(mp, ip, steering_offset="laser", laser_yaw="laser",
+                                     frame="origin")  # fmt: skip
+    assert log.meta["steering_offset"] == "laser" and log.meta["laser_yaw"] == "laser"
+    assert abs(log.meta["steering_offset_rad"] - delta) <= 0.0005 + 1e-9
+    assert abs(log.meta["laser_yaw_rad"] + yaw_error) <= 0.0025 + 1e-9
+    raw = load_victoria_preprocessed(mp, ip, frame="origin")
+    db = np.angle(np.exp(1j * (log.measurements.bearing - raw.measurements.bearing)))
+    np.testing.assert_allclose(db, log.meta["laser_yaw_rad"], atol=1e-9)
+    # the steering-only calibration on the same rotated laser is pulled off the planted δ
+    alone = load_victoria_preprocessed(mp, ip, steering_offset="laser", frame="origin")
+    assert abs(alone.meta["steering_offset_rad"] - delta) > 0.0005
+
+
+def test_laser_yaw_laser_needs_the_steering_calibration(tmp_path: Path) -> None:
+    mp, ip = _synthetic_files(tmp_path, 0.0, None, T=30.0)
+    with pytest.raises(DatasetError, match="pass steering_offset='laser' too"):
+        load_victoria_preprocessed(mp, ip, laser_yaw="laser")
+    with pytest.raises(DatasetError, match="laser_yaw must be"):
+        load_victoria_preprocessed(mp, ip, laser_yaw=0.5)
+    given = load_victoria_preprocessed(mp, ip, laser_yaw=-0.01, frame="origin")
+    assert given.meta["laser_yaw"] == "given" and given.meta["laser_yaw_rad"] == -0.01
 
 
 def test_calibration_refuses_a_minimum_at_the_grid_end(tmp_path: Path) -> None:

@@ -38,6 +38,8 @@ _CARPARK_HOW = (
 VICTORIA_OPTIONS = {
     "steering_offset": "added to every steering reading: 'laser' (calibrated from the run's own "
     "detections, no GPS) or radians (default 0: the raw data)",
+    "laser_yaw": "added to every bearing [rad] (a rotated laser), or 'laser': calibrated jointly "
+    "with steering_offset=laser from the run's own detections, no GPS (default 0)",
     "min_diameter": "drop detections of trunks thinner than this [m] (default 0: keep all)",
     "gps_outliers": "'drop' (default) the impossible GPS fixes, or 'keep' the raw GPS",
 }
@@ -56,6 +58,9 @@ def victoria_options(dataset: str, options: dict[str, str]) -> dict[str, Any]:
     if "steering_offset" in options:
         v = options["steering_offset"]
         out["steering_offset"] = v if v == "laser" else _float_option(dataset, "steering_offset", v)
+    if "laser_yaw" in options:
+        v = options["laser_yaw"]
+        out["laser_yaw"] = v if v == "laser" else _float_option(dataset, "laser_yaw", v)
     if "min_diameter" in options:
         out["min_diameter"] = _float_option(dataset, "min_diameter", options["min_diameter"])
     if "gps_outliers" in options:

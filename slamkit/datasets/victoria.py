@@ -72,7 +72,7 @@ from slamkit.datasets.vehicle_log import (
     build_vehicle_log,
     check_column,
 )
-from slamkit.datasets.victoria_calibration import calibrate_steering
+from slamkit.datasets.victoria_calibration import calibrate_steering, calibrate_steering_and_yaw
 from slamkit.errors import DatasetError
 from slamkit.geometry import FloatArray
 from slamkit.types import Log
@@ -110,20 +110,38 @@ SteeringOffset = float | Literal["laser"]
 MAX_STEERING_OFFSET = 0.1
 
 
-def check_steering_offset(value: object, where: str) -> float | Literal["laser"]:
-    """``value`` as a :data:`SteeringOffset`; DatasetError saying what is accepted otherwise."""
+#: Largest laser yaw accepted [rad] (0.2 rad ≈ 11°; Victoria's joint calibration gives −0.02).
+MAX_LASER_YAW = 0.2
+
+
+def _check_offset(value: object, where: str, name: str, limit: float) -> float | Literal["laser"]:
     if value == "laser" and isinstance(value, str):
         return "laser"
     if isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(
         value, (bool, np.bool_)
     ):  # fmt: skip
         x = float(value)
-        if np.isfinite(x) and abs(x) <= MAX_STEERING_OFFSET:
+        if np.isfinite(x) and abs(x) <= limit:
             return x
     raise DatasetError(
-        f"{where}: steering_offset must be 'laser' or a finite offset in radians with "
-        f"|offset| ≤ {MAX_STEERING_OFFSET:g}, got {value!r}"
+        f"{where}: {name} must be 'laser' or a finite offset in radians with "
+        f"|offset| ≤ {limit:g}, got {value!r}"
     )
+
+
+def check_steering_offset(value: object, where: str) -> float | Literal["laser"]:
+    """``value`` as a :data:`SteeringOffset`; DatasetError saying what is accepted otherwise."""
+    return _check_offset(value, where, "steering_offset", MAX_STEERING_OFFSET)
+
+
+def check_laser_yaw(value: object, steer: float | Literal["laser"], where: str
+                    ) -> float | Literal["laser"]:  # fmt: skip
+    """``value`` as a laser yaw (``"laser"`` only together with ``steering_offset="laser"``)."""
+    yaw = _check_offset(value, where, "laser_yaw", MAX_LASER_YAW)
+    if yaw == "laser" and steer != "laser":
+        raise DatasetError(f"{where}: laser_yaw='laser' is calibrated jointly with the steering "
+                           "offset; pass steering_offset='laser' too")  # fmt: skip
+    return yaw
 
 
 def gps_jumps(
@@ -256,6 +274,7 @@ def load_victoria_preprocessed(
     gps_outliers: GpsOutliers = "drop",
     gps_jump_tolerance: float = GPS_JUMP_TOLERANCE,
     steering_offset: SteeringOffset = 0.0,
+    laser_yaw: SteeringOffset = 0.0,
     **options: Any,
 ) -> Log:
     """The preprocessed Victoria Park run (``measurements.dat``, ``inputs.dat``, ``gps.dat``).
@@ -271,6 +290,11 @@ def load_victoria_preprocessed(
         Added to every steering reading [rad]: ``0.0`` (default) the raw data, a float that
         offset, ``"laser"`` the offset calibrated from this run's detections without the GPS
         (module docstring); recorded in ``meta['steering_offset_rad']``.
+    laser_yaw : float or "laser"
+        Added to every bearing [rad] (a laser mounted rotated): ``0.0`` (default) none, a float
+        that angle, ``"laser"`` calibrated jointly with the steering offset (needs
+        ``steering_offset="laser"``; :func:`~slamkit.datasets.victoria_calibration.
+        calibrate_steering_and_yaw`); recorded in ``meta['laser_yaw_rad']``.
     laser_times, frame, options
         See :func:`slamkit.datasets.vehicle_log.build_vehicle_log` (``control_sigmas``,
         ``meas_sigmas``, ``heading_distance``, ``initial_sigmas``).
@@ -279,10 +303,12 @@ def load_victoria_preprocessed(
     ------
     DatasetError
         For a short, long or non-numeric line (file and row named), a non-finite value, time going
-        backwards, a negative range, a steering angle outside (−π/2, π/2), or a
-        ``steering_offset`` that is neither ``"laser"`` nor a float with |δ| ≤ 0.1 rad.
+        backwards, a negative range, a steering angle outside (−π/2, π/2), a
+        ``steering_offset`` that is neither ``"laser"`` nor a float with |δ| ≤ 0.1 rad, or a
+        ``laser_yaw`` that is neither (|ε| ≤ 0.2 rad) or is ``"laser"`` alone.
     """
     steer = check_steering_offset(steering_offset, str(inputs))
+    yaw = check_laser_yaw(laser_yaw, steer, str(measurements))
     m = read_table(measurements, 4, "t, range, bearing, diameter")
     u = read_table(inputs, 3, "t, speed, steering")
     g = read_table(gps, 3, "t, x, y") if gps is not None else None
@@ -310,33 +336,44 @@ def load_victoria_preprocessed(
     }
     opts = _noise(options)
 
-    def build(offset: float, with_gps: bool, extra: dict[str, Any]) -> Log:
+    def build(offset: float, eps: float, with_gps: bool, extra: dict[str, Any]) -> Log:
         return build_vehicle_log(
             name=name,
             source=str(Path(measurements).parent),
             geometry=VICTORIA_VEHICLE,
             input_time=u[:, 0], speed=u[:, 1], steering=u[:, 2] + offset,
-            det_time=m[keep, 0], det_range=m[keep, 1], det_bearing_laser=m[keep, 2],
+            det_time=m[keep, 0], det_range=m[keep, 1], det_bearing_laser=m[keep, 2] + eps,
             gps_time=g_t if with_gps else None, gps_xy=g_xy if with_gps else None,
             laser_times=laser_times, frame=frame, meta={**meta, **extra},
             sources={"input": str(inputs), "laser": ms, "gps": str(gps)},
             **opts,
         )  # fmt: skip
 
-    return _steered(steer, build)
+    return _steered(steer, yaw, build)
 
 
-def _steered(steer: float | Literal["laser"], build: Callable[[float, bool, dict[str, Any]], Log]
-             ) -> Log:  # fmt: skip
-    """``build(offset, with_gps, extra_meta)`` at the steering offset ``steer`` asks for: given,
-    or (``"laser"``) calibrated on a GPS-free build of the same run (module docstring)."""
-    if steer == "laser":
-        cal = calibrate_steering(build(0.0, False, {}))  # the GPS is not passed to it
-        offset, extra = cal.offset, {"steering_offset": "laser",
-                                     "steering_calibration": cal.to_meta()}  # fmt: skip
+Build = Callable[[float, float, bool, dict[str, Any]], Log]
+
+
+def _steered(steer: float | Literal["laser"], yaw: float | Literal["laser"], build: Build) -> Log:
+    """``build(steering offset, laser yaw, with_gps, extra_meta)`` at the offsets asked for:
+    given, or (``"laser"``) calibrated on a GPS-free build of the same run (module docstring)."""
+    if steer == "laser" and yaw == "laser":
+        joint = calibrate_steering_and_yaw(build(0.0, 0.0, False, {}))  # no GPS passed
+        offset, eps = joint.offset, joint.yaw
+        extra = {"steering_offset": "laser", "laser_yaw": "laser",
+                 "steering_calibration": joint.to_meta()}  # fmt: skip
     else:
-        offset, extra = steer, {"steering_offset": "given" if steer != 0.0 else "none"}
-    return build(offset, True, {**extra, "steering_offset_rad": offset})
+        eps = float(yaw)  # "laser" alone was refused by check_laser_yaw
+        extra = {"laser_yaw": "given" if eps != 0.0 else "none"}
+        if steer == "laser":
+            cal = calibrate_steering(build(0.0, eps, False, {}))  # the GPS is not passed to it
+            offset = cal.offset
+            extra |= {"steering_offset": "laser", "steering_calibration": cal.to_meta()}
+        else:
+            offset = steer
+            extra["steering_offset"] = "given" if steer != 0.0 else "none"
+    return build(offset, eps, True, {**extra, "steering_offset_rad": offset, "laser_yaw_rad": eps})
 
 
 def read_victoria_laser(path: str | Path) -> tuple[FloatArray, FloatArray]:
@@ -372,6 +409,7 @@ def load_victoria_acfr(
     gps_outliers: GpsOutliers = "drop",
     gps_jump_tolerance: float = GPS_JUMP_TOLERANCE,
     steering_offset: SteeringOffset = 0.0,
+    laser_yaw: SteeringOffset = 0.0,
     **options: Any,
 ) -> Log:
     """The ACFR originals: ``aa3_dr.mat``, ``aa3_gpsx.mat`` and, if given, ``aa3_lsr2.mat``.
@@ -380,9 +418,11 @@ def load_victoria_acfr(
     ``tree_options``; default ``max_range`` 80 m, the file's no-return level).
     Times are ``ms / 1000`` [s]. GPS: x = ``Lo_m`` (east), y = ``La_m`` (north); impossible
     jumps dropped as in :func:`load_victoria_preprocessed` (``gps_outliers``).
-    ``steering_offset`` as in :func:`load_victoria_preprocessed`; ``"laser"`` needs ``laser``.
+    ``steering_offset`` and ``laser_yaw`` as in :func:`load_victoria_preprocessed`; ``"laser"``
+    needs ``laser``.
     """
     steer = check_steering_offset(steering_offset, str(dr))
+    yaw = check_laser_yaw(laser_yaw, steer, str(dr))
     if steer == "laser" and laser is None:
         raise DatasetError(f"{dr}: steering_offset='laser' calibrates from the laser's trunks; "
                            "pass the laser file (aa3_lsr2.mat)")  # fmt: skip
@@ -413,17 +453,17 @@ def load_victoria_acfr(
     noise = _noise(options)
     steering = check_column(str(dr), "steering", d["steering"])
 
-    def build(offset: float, with_gps: bool, extra: dict[str, Any]) -> Log:
+    def build(offset: float, eps: float, with_gps: bool, extra: dict[str, Any]) -> Log:
         return build_vehicle_log(
             name=name,
             source=str(dr),
             geometry=VICTORIA_VEHICLE,
             input_time=t_in, speed=d["speed"], steering=steering + offset,
-            det_time=det_t, det_range=det_r, det_bearing_laser=det_b,
+            det_time=det_t, det_range=det_r, det_bearing_laser=det_b + eps,
             gps_time=g_t if with_gps else None, gps_xy=g_xy if with_gps else None,
             laser_times=laser_times, frame=frame, meta={**meta, **extra},
             sources={"input": str(dr), "laser": str(laser), "gps": str(gps)},
             **noise,
         )  # fmt: skip
 
-    return _steered(steer, build)
+    return _steered(steer, yaw, build)

@@ -20,11 +20,13 @@ against the GPS (``benchmarks/bench_victoria_errors.py``, docs/design.md); the *
 use the GPS. A laser yaw offset ε (every bearing + ε) moves the placements in a similar way: on
 Victoria Park the median over a (δ, ε) grid has a long shallow valley (best +4 mrad / −20 mrad,
 ``benchmarks/results/victoria-steering-calibration-2026-12-13.md``), so the two are only weakly
-separable from this criterion; the calibration estimates δ alone with the laser's mounting taken
-as given. Measured on Victoria (docs/design.md, ``benchmarks/results/*-s3-*``): δ alone improves
-dead reckoning and iSAM2 but makes every filter worse (EKF 2.50 → 5.92 m, monotone in δ), while
-the joint optimum (δ, ε) = (+4, −20) mrad brings the EKF to 2.01 m — so δ alone is not enough for
-the filters, and a joint (δ, ε) option is the likely next step.
+separable from this criterion. :func:`calibrate_steering` estimates δ alone with the laser's
+mounting taken as given; :func:`calibrate_steering_and_yaw` estimates both on a (δ, ε) grid, with
+the bearings rotated by ε before the placements. Measured on Victoria (docs/design.md,
+``benchmarks/results/*-s3-*``, ``victoria-innovations-*-s4*``): δ alone improves dead reckoning
+and iSAM2 but makes every filter worse (EKF 2.50 → 5.92 m, monotone in δ); the joint optimum
+(δ, ε) = (+4, −20) mrad brings the EKF to 2.01 m, and it is also where the EKF's own likelihood of
+the detections (same pairing, no GPS) is highest on the grid tried — two GPS-free criteria agree.
 
 References
 ----------
@@ -34,6 +36,7 @@ for real-time implementation", IEEE T-RA 17(3), 2001 (seed 000; the vehicle mode
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -46,8 +49,10 @@ from slamkit.types import Log
 
 __all__ = [
     "COARSE_GRID",
+    "JointCalibration",
     "SteeringCalibration",
     "calibrate_steering",
+    "calibrate_steering_and_yaw",
     "dead_reckon_offsets",
     "placement_spread",
     "scan_pairs",
@@ -109,16 +114,19 @@ def dead_reckon_offsets(log: Log, offsets: ArrayLike) -> FloatArray:
     return out
 
 
-def world_points(log: Log, poses: FloatArray, rows: ArrayLike | None = None) -> FloatArray:
+def world_points(
+    log: Log, poses: FloatArray, rows: ArrayLike | None = None, yaw: float = 0.0
+) -> FloatArray:
     """World positions of measurement ``rows`` (all by default) seen from ``poses``.
 
     ``poses`` is ``(K+1, 3)`` or ``(G, K+1, 3)``; the pose is the sensor's position (the ACFR
-    loaders' convention, zero sensor offset). Returns ``(..., len(rows), 2)``.
+    loaders' convention, zero sensor offset); ``yaw`` [rad] is added to every bearing (a rotated
+    laser). Returns ``(..., len(rows), 2)``.
     """
     m = log.measurements
     idx = np.arange(len(m)) if rows is None else np.asarray(rows, dtype=np.int64)
     p = poses[..., m.pose_index[idx], :]
-    ang = p[..., 2] + m.bearing[idx]
+    ang = p[..., 2] + m.bearing[idx] + yaw
     r = m.range[idx]
     return p[..., :2] + np.stack([r * np.cos(ang), r * np.sin(ang)], axis=-1)
 
@@ -162,14 +170,15 @@ def scan_pairs(
 
 
 def placement_spread(
-    log: Log, a: np.ndarray, b: np.ndarray, offsets: ArrayLike
+    log: Log, a: np.ndarray, b: np.ndarray, offsets: ArrayLike, yaw: float = 0.0
 ) -> tuple[FloatArray, FloatArray]:
-    """Median and RMS distance between the two placements of each pair, per steering offset.
+    """Median and RMS distance between the two placements of each pair, per steering offset
+    (every bearing + ``yaw``).
 
     Returns two ``(G,)`` arrays (median [m], RMS [m]) for the G ``offsets``.
     """
     P = dead_reckon_offsets(log, offsets)
-    e = np.linalg.norm(world_points(log, P, a) - world_points(log, P, b), axis=-1)  # (G, pairs)
+    e = np.linalg.norm(world_points(log, P, a, yaw) - world_points(log, P, b, yaw), axis=-1)
     return np.median(e, axis=1), np.sqrt(np.mean(e**2, axis=1))
 
 
@@ -260,4 +269,101 @@ def calibrate_steering(
     return SteeringCalibration(
         offset=float(fine[int(np.argmin(med))]), offsets=fine, median=med, rms=rms,
         coarse_offsets=coarse, coarse_median=cmed, pairs=len(a), dt=dt, gate=gate,
+    )  # fmt: skip
+
+
+#: The coarse grid of laser yaw offsets [rad] for :func:`calibrate_steering_and_yaw`:
+#: −60 .. +40 mrad in 10 mrad steps.
+COARSE_YAW_GRID = np.round(np.arange(-0.06, 0.04001, 0.01), 4)
+
+
+@dataclass(frozen=True)
+class JointCalibration:
+    """The result of :func:`calibrate_steering_and_yaw`: ``offset`` δ̂ and ``yaw`` ε̂ [rad];
+    ``median`` the fine grid's scores [m] (rows ``offsets``, columns ``yaws``); ``pairs``, ``dt``
+    and ``gate`` as in :class:`SteeringCalibration`."""
+
+    offset: float
+    yaw: float
+    offsets: FloatArray
+    yaws: FloatArray
+    median: FloatArray
+    pairs: int
+    dt: float
+    gate: float
+
+    def to_meta(self) -> dict[str, Any]:
+        """JSON-ready summary for a Log's meta."""
+        return {
+            "rule": "laser only, no GPS: median distance between the dead-reckoned world "
+            f"placements of the same trunk seen {self.dt:g} s apart (mutual nearest neighbours "
+            f"within {self.gate:g} m), minimised over the steering offset and the laser yaw",
+            "pairs": self.pairs,
+            "offsets_rad": [float(x) for x in self.offsets],
+            "yaws_rad": [float(x) for x in self.yaws],
+            "median_m": [[round(float(x), 6) for x in r] for r in self.median],
+        }
+
+
+def _grid_median(log: Log, a: np.ndarray, b: np.ndarray, offsets: FloatArray,
+                 yaws: FloatArray) -> FloatArray:  # fmt: skip
+    """Median placement distance on the grid, ``(len(offsets), len(yaws))``."""
+    return np.array([placement_spread(log, a, b, offsets, float(e))[0] for e in yaws]).T
+
+
+def calibrate_steering_and_yaw(
+    log: Log,
+    coarse: ArrayLike = COARSE_GRID,
+    coarse_yaw: ArrayLike = COARSE_YAW_GRID,
+    fine_step: float = 0.0005,
+    fine_yaw_step: float = 0.0025,
+    dt: float = 2.0,
+    gate: float = 1.5,
+) -> JointCalibration:
+    """Steering offset δ̂ and laser yaw ε̂ from the laser and the odometry alone.
+
+    As :func:`calibrate_steering` on a (δ, ε) grid: pairs formed through the raw dead reckoning,
+    the coarse grid scored, pairs formed again at the coarse optimum (bearings rotated by its ε),
+    and a fine grid of ± two coarse steps around it (steps ``fine_step``, ``fine_yaw_step``)
+    decides. Its truth is not read.
+
+    Raises
+    ------
+    DatasetError
+        As :func:`calibrate_steering`; also when the coarse minimum is on an edge of either grid.
+    """
+    if log.motion.kind != "ackermann":
+        raise DatasetError(f"{log.name}: steering calibration needs Ackermann controls, "
+                           f"not {log.motion.kind!r}")  # fmt: skip
+    grids = [np.asarray(g, dtype=float) for g in (coarse, coarse_yaw)]
+    for g in grids:
+        if g.ndim != 1 or len(g) < 3 or (np.diff(g) <= 0).any():
+            raise DatasetError(f"{log.name}: calibration grids must be ≥ 3 increasing values")
+    d_grid, e_grid = grids
+    a, b = scan_pairs(log, dead_reckon_offsets(log, [0.0])[0], dt, gate)
+    if len(a) == 0:
+        raise DatasetError(f"{log.name}: steering calibration found no trunk seen twice "
+                           f"{dt:g} s apart within {gate:g} m")  # fmt: skip
+    cmed = _grid_median(log, a, b, d_grid, e_grid)
+    i, j = np.unravel_index(int(np.argmin(cmed)), cmed.shape)
+    if i in (0, len(d_grid) - 1) or j in (0, len(e_grid) - 1):
+        raise DatasetError(
+            f"{log.name}: steering/yaw calibration minimum on the grid edge (δ {d_grid[i]:+.4f}, "
+            f"ε {e_grid[j]:+.4f} rad); widen the grids"
+        )
+    d0, e0 = float(d_grid[i]), float(e_grid[j])
+    m = log.measurements
+    rotated = log.replace(measurements=dataclasses.replace(m, bearing=m.bearing + e0))
+    a, b = scan_pairs(rotated, dead_reckon_offsets(log, [d0])[0], dt, gate)
+    hd = np.diff(d_grid).max()
+    he = np.diff(e_grid).max()
+    fine_d = np.round(d0 + fine_step * np.arange(-round(2 * hd / fine_step),
+                                                 round(2 * hd / fine_step) + 1), 7)  # fmt: skip
+    fine_e = np.round(e0 + fine_yaw_step * np.arange(-round(2 * he / fine_yaw_step),
+                                                     round(2 * he / fine_yaw_step) + 1), 7)  # fmt: skip
+    med = _grid_median(log, a, b, fine_d, fine_e)
+    i, j = np.unravel_index(int(np.argmin(med)), med.shape)
+    return JointCalibration(
+        offset=float(fine_d[i]), yaw=float(fine_e[j]), offsets=fine_d, yaws=fine_e, median=med,
+        pairs=len(a), dt=dt, gate=gate,
     )  # fmt: skip
