@@ -66,39 +66,32 @@ def raw_truth(name: str) -> Truth | None:
 RAW: dict[str, Truth | None] = {}
 
 
-def victoria_log(steering: str = "0") -> Log:
-    """``victoria-park`` with the loader's ``steering_offset``: ``"laser"`` (calibrated from the
-    run's own detections, no GPS) or an offset in radians (``"0"``: the raw data). The Log keeps
-    the name ``victoria-park``; its meta records the offset used (``steering_offset_rad``)."""
+def victoria_log(steering: str = "0", laser_yaw: str = "0") -> Log:
+    """``victoria-park`` with the loader's ``steering_offset`` and ``laser_yaw``: ``"laser"``
+    (calibrated from the run's own detections, no GPS; ``laser_yaw="laser"`` jointly with the
+    steering) or radians (``"0"``: the raw data). The Log keeps the name ``victoria-park``; its
+    meta records what was used (``steering_offset_rad``, ``laser_yaw_rad``)."""
     from slamkit.datasets.acfr import VICTORIA_FILES
     from slamkit.datasets.victoria import load_victoria_preprocessed
 
-    off: float | str = steering if steering == "laser" else float(steering)
+    def value(text: str) -> float | str:
+        return text if text == "laser" else float(text)
+
     return load_victoria_preprocessed(
         *[DATA / f for f in VICTORIA_FILES],
         name="victoria-park",
-        steering_offset=off,  # type: ignore[arg-type]  # checked by the loader
+        steering_offset=value(steering),  # type: ignore[arg-type]  # checked by the loader
+        laser_yaw=value(laser_yaw),  # type: ignore[arg-type]
     )
-
-
-def with_laser_yaw(log: Log, yaw: float) -> Log:
-    """Diagnostic: ``log`` with ``yaw`` [rad] added to every bearing (a rotated laser), recorded in
-    its meta as ``laser_yaw_rad``. Not a loader option: the value tried is the laser-only joint
-    (steering, yaw) optimum of ``victoria-steering-calibration-*.md``."""
-    from slamkit.geometry import wrap
-
-    if not yaw:
-        return log
-    m = log.measurements
-    return log.replace(measurements=dataclasses.replace(m, bearing=wrap(m.bearing + yaw)),
-                       meta={**log.meta, "laser_yaw_rad": yaw})  # fmt: skip
 
 
 def steering_note(log: Log) -> str:
     """One sentence for a result file: which steering offset the Victoria Log carries."""
     src = log.meta.get("steering_offset", "none")
     yaw = log.meta.get("laser_yaw_rad")
-    extra = f" Diagnostic: every bearing + {yaw:+.4f} rad (laser yaw)." if yaw else ""
+    how_yaw = "calibrated jointly from the laser, no GPS" if log.meta.get("laser_yaw") == "laser" \
+        else "given"  # fmt: skip
+    extra = f" Every bearing + {yaw:+.4f} rad (laser yaw, {how_yaw})." if yaw else ""
     if src == "none":
         return "Victoria steering: raw readings (no offset)." + extra
     how = "calibrated from the run's own laser detections, no GPS" if src == "laser" else "given"

@@ -58,7 +58,6 @@ from bench_realworld import (
     row,
     steering_note,
     victoria_log,
-    with_laser_yaw,
 )
 
 HALF_PLANE = float(np.pi / 2)
@@ -147,8 +146,9 @@ def main() -> None:
     ap.add_argument("--datasets", nargs="+", default=["victoria-park", "carpark"])
     ap.add_argument("--methods", nargs="+", default=None, help="subset of SETTINGS' keys")
     ap.add_argument("--tag", default="")
-    ap.add_argument("--laser-yaw", type=float, default=0.0, metavar="RAD",
-                    help="diagnostic: add this to every Victoria bearing (a laser yaw offset)")  # fmt: skip
+    ap.add_argument("--laser-yaw", default="0", metavar="laser|RAD",
+                    help="Victoria loader's laser_yaw: added to every bearing; 'laser' = "
+                    "calibrated jointly with --steering-offset laser")  # fmt: skip
     ap.add_argument("--series", type=float, default=None, metavar="SECONDS",
                     help="also the ATE RMSE per window of this many seconds")  # fmt: skip
     ap.add_argument("--steering-offset", nargs="+", default=["0"],
@@ -174,9 +174,9 @@ def main() -> None:
             for s in (args.steering_offset if n == "victoria-park" else ["0"])]  # fmt: skip
     notes: list[str] = []
     for name, steer in runs:
-        log = victoria_log(steer) if name == "victoria-park" else ds.load(name, data_dir=DATA)
+        log = victoria_log(steer, args.laser_yaw) if name == "victoria-park" else ds.load(
+            name, data_dir=DATA)  # fmt: skip
         if name == "victoria-park":
-            log = with_laser_yaw(log, args.laser_yaw)
             notes.append(steering_note(log))
             header["steering"] = " ".join(notes)
         steer_rad = log.meta.get("steering_offset_rad")

@@ -60,7 +60,7 @@ from slamkit.experiments.runner import head_seconds
 from slamkit.types import Log, Truth
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_realworld import DATA, OUT, ROOT, revision, steering_note, victoria_log, with_laser_yaw
+from bench_realworld import DATA, OUT, ROOT, revision, steering_note, victoria_log
 
 PAPER = {"fastslam2": 6.523, "ufastslam": 4.418, "ufastslam-clip": 4.418, "hfslam": 2.712,
          "hfslam-noifls": 2.712}  # fmt: skip
@@ -286,15 +286,15 @@ def main() -> None:
     ap.add_argument("--tag", default=None)
     ap.add_argument("--steering-offset", default="0",
                     help="the loader's steering_offset: laser or radians (default 0 = raw data)")  # fmt: skip
-    ap.add_argument("--laser-yaw", type=float, default=0.0, metavar="RAD",
-                    help="diagnostic: add this to every bearing (a laser yaw offset)")  # fmt: skip
+    ap.add_argument("--laser-yaw", default="0", metavar="laser|RAD",
+                    help="the loader's laser_yaw: added to every bearing; 'laser' = calibrated "
+                    "jointly with --steering-offset laser")  # fmt: skip
     ap.add_argument("--baseline", default=None, help="git revision: same-seed equivalence run")
     ap.add_argument("--sign-canonical", action="store_true",
                     help="with --baseline: fix the clip root's column signs in pose sampling")  # fmt: skip
     args = ap.parse_args()
     tag = args.tag or ("full" if args.seconds is None else f"{args.seconds:g}s")
-    log = head_seconds(victoria_log(args.steering_offset), args.seconds)
-    log = with_laser_yaw(log, args.laser_yaw)
+    log = head_seconds(victoria_log(args.steering_offset, args.laser_yaw), args.seconds)
     if args.baseline is not None:
         if log.meta["steering_offset"] != "none":
             raise SystemExit(

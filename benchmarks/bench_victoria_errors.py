@@ -24,7 +24,8 @@ Run: ``/work/venv/bin/python benchmarks/bench_victoria_errors.py [--quick] [--ca
 [--steering-offset laser|RAD] [--laser-yaw RAD] [--tag TAG]`` (``--quick``: the first 300 s; ``--cache``: reuse a
 pickled estimate of the same configuration if the file exists, else save it there;
 ``--steering-offset``: the loader's ``steering_offset``, default 0 = raw data; ``--laser-yaw``:
-diagnostic, every bearing rotated (``bench_realworld.with_laser_yaw``);
+the loader's ``laser_yaw`` (every bearing rotated; ``laser`` with ``--steering-offset laser``: both
+calibrated jointly from the laser);
 ``--calibrate-only``: the steering / laser-yaw table, no estimator run). Writes ``benchmarks/results/victoria-errors-<date>.md``,
 ``.json`` and two figures.
 """
@@ -245,8 +246,8 @@ def main() -> None:
     cache = Path(sys.argv[sys.argv.index("--cache") + 1]) if "--cache" in sys.argv else None
     steer = sys.argv[sys.argv.index("--steering-offset") + 1] if (
         "--steering-offset" in sys.argv) else "0"  # fmt: skip
-    yaw = float(sys.argv[sys.argv.index("--laser-yaw") + 1]) if "--laser-yaw" in sys.argv else 0.0
-    log = br.with_laser_yaw(br.victoria_log(steer), yaw)
+    yaw = sys.argv[sys.argv.index("--laser-yaw") + 1] if "--laser-yaw" in sys.argv else "0"
+    log = br.victoria_log(steer, yaw)
     if quick:
         log = head_seconds(log, 300.0)
     calib: dict[str, Any] = {}
@@ -314,7 +315,7 @@ def main() -> None:
     ]  # fmt: skip
 
     res["steering_calibration"] = calib
-    res["laser_yaw_rad"] = yaw
+    res["laser_yaw_rad"] = log.meta["laser_yaw_rad"]
     user_tag = sys.argv[sys.argv.index("--tag") + 1] if "--tag" in sys.argv else ""
     tag = (f"-{user_tag}" if user_tag else "-steer" if calib else "") + ("-quick" if quick else "")
     stem = OUT / f"victoria-errors-{DATE}{tag}"

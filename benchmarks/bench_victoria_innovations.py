@@ -21,7 +21,8 @@ setting fit the data better, and sets that beside the GPS error:
 
 A configuration is ``STEER:YAW:SIGMA_R:SIGMA_B_DEG:SIGMA_V:SIGMA_STEER``: the Victoria loader's
 ``steering_offset`` (``laser`` or radians), a laser yaw added to every bearing [rad]
-(``bench_realworld.with_laser_yaw``; a diagnostic, not a loader option), the measurement σ (range
+(the loader's ``laser_yaw``; ``laser`` with ``STEER`` ``laser``: both calibrated jointly from the
+laser), the measurement σ (range
 [m], bearing [°]) and the control σ (speed [m/s], steering [rad]); ``-`` keeps the loader's value
 (σ_r 1 m, σ_b 3°, σ_v 0.5 m/s, σ_α 0.05 rad). The GPS enters only the ATE and drift columns.
 
@@ -49,7 +50,7 @@ from slamkit.types import Estimate, Log
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _revision import write_result
-from bench_realworld import OUT, revision, row, victoria_log, with_laser_yaw
+from bench_realworld import OUT, revision, row, victoria_log
 
 HALF_PLANE = float(np.pi / 2)
 DEFAULT_CONFIGS = (
@@ -64,7 +65,7 @@ class Setting:
 
     text: str
     steer: str
-    yaw: float
+    yaw: str
     sigma_r: float | None
     sigma_b: float | None
     sigma_v: float | None
@@ -77,7 +78,7 @@ class Setting:
             raise SystemExit(f"--config {text!r}: expected STEER:YAW:SIGMA_R:SIGMA_B_DEG:SIGMA_V:"
                              "SIGMA_STEER")  # fmt: skip
         f = [None if p == "-" else float(p) for p in parts[2:]]
-        return cls(text, parts[0], float(parts[1]), f[0],
+        return cls(text, parts[0], parts[1], f[0],
                    None if f[1] is None else float(np.deg2rad(f[1])), f[2], f[3])  # fmt: skip
 
     def ekf(self, log: Log, **kw: Any) -> EKFConfig:
@@ -135,12 +136,12 @@ def main() -> None:
         "date": _dt.datetime.now().isoformat(timespec="seconds"),
         "revision": revision(),
     }
-    logs: dict[tuple[str, float], Log] = {}
+    logs: dict[tuple[str, str], Log] = {}
     rows: list[dict[str, Any]] = []
     fixed: tuple[np.ndarray, set[int]] | None = None
     for s in settings:
         if (s.steer, s.yaw) not in logs:
-            logs[s.steer, s.yaw] = with_laser_yaw(victoria_log(s.steer), s.yaw)
+            logs[s.steer, s.yaw] = victoria_log(s.steer, s.yaw)
         log = logs[s.steer, s.yaw]
         c0 = time.process_time()
         est = run_ekf(log, np.random.default_rng(0), s.ekf(
@@ -155,7 +156,8 @@ def main() -> None:
         cpu_known = time.process_time() - c0
         inn, kin = est.params["innovations"], known.params["innovations"]
         rows.append({
-            "config": s.text, "steer_rad": log.meta.get("steering_offset_rad"), "yaw_rad": s.yaw,
+            "config": s.text, "steer_rad": log.meta.get("steering_offset_rad"),
+            "yaw_rad": log.meta.get("laser_yaw_rad"),
             "ate_rmse": r["ate_rmse"], "ate_max": r["ate_max"], "landmarks": r["landmarks"],
             "created": est.params["landmarks_created"], "nn": inn,
             "known_updates": kin["updates"], "known_nis_per_dof": kin["nis_per_dof"],
@@ -181,16 +183,17 @@ def markdown(header: dict[str, Any], rows: list[dict[str, Any]], reference: str)
         f"reference `{reference}` fixed as known ids (rows of later-pruned landmarks dropped), "
         "minus the reference's; negative = the data fit better. `drift`: rotation of the "
         "200-s windows' GPS alignment minus the whole run's, min / max [mrad].", "",
-        "| config | steer [mrad] | ATE [m] | ATE max | landmarks | NIS/dof | −log p/upd | "
+        "| config | steer [mrad] | yaw [mrad] | ATE [m] | ATE max | landmarks | NIS/dof | −log p/upd | "
         "ν_b mean [mrad] | ν_b RMS | ν_r RMS [m] | fixed: NIS/dof | Δ −log L (fixed) | "
         "drift min / max | CPU s |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]  # fmt: skip
     for r in rows:
         nn = r["nn"]
         d = [x for x in r["drift_mrad"] if x is not None]
         lines.append(
-            f"| `{r['config']}` | {1000 * (r['steer_rad'] or 0):+.1f} | {r['ate_rmse']:.3f} | "
+            f"| `{r['config']}` | {1000 * (r['steer_rad'] or 0):+.1f} | "
+            f"{1000 * (r['yaw_rad'] or 0):+.1f} | {r['ate_rmse']:.3f} | "
             f"{r['ate_max']:.1f} | {r['landmarks']} | {nn['nis_per_dof']:.3f} | "
             f"{nn['nll_per_update']:.3f} | {1000 * nn['bearing_innovation_mean']:+.2f} | "
             f"{1000 * nn['bearing_innovation_rms']:.1f} | {nn['range_innovation_rms']:.3f} | "
