@@ -149,6 +149,9 @@ def main() -> None:
     ap.add_argument("--laser-yaw", default="0", metavar="laser|RAD",
                     help="Victoria loader's laser_yaw: added to every bearing; 'laser' = "
                     "calibrated jointly with --steering-offset laser")  # fmt: skip
+    ap.add_argument("--control-sigmas", default=None, metavar="V,A",
+                    help="diagnostic: the Victoria filters' control σ (speed m/s, steering rad) "
+                    "instead of the loader's 0.5, 0.05")  # fmt: skip
     ap.add_argument("--series", type=float, default=None, metavar="SECONDS",
                     help="also the ATE RMSE per window of this many seconds")  # fmt: skip
     ap.add_argument("--steering-offset", nargs="+", default=["0"],
@@ -191,6 +194,11 @@ def main() -> None:
             if args.methods is not None and method not in args.methods:
                 continue
             seeds = args.seeds if method.startswith(STOCHASTIC) else [0]
+            if args.control_sigmas and name == "victoria-park":
+                sig = tuple(float(x) for x in args.control_sigmas.split(","))
+                options = {**options, "control_sigmas": sig}
+                header["settings"] = json.loads(json.dumps(SETTINGS))
+                header["settings"][name][method] = options
             for seed in seeds:
                 t0, c0 = time.perf_counter(), time.process_time()
                 est = run_one(log, method, options, seed)

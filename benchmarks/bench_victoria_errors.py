@@ -26,7 +26,8 @@ pickled estimate of the same configuration if the file exists, else save it ther
 ``--steering-offset``: the loader's ``steering_offset``, default 0 = raw data; ``--laser-yaw``:
 the loader's ``laser_yaw`` (every bearing rotated; ``laser`` with ``--steering-offset laser``: both
 calibrated jointly from the laser);
-``--calibrate-only``: the steering / laser-yaw table, no estimator run). Writes ``benchmarks/results/victoria-errors-<date>.md``,
+``--calibrate-only``: the steering / laser-yaw table, no estimator run; ``--render FILE.json``:
+write that result's ``.md`` again from its ``.json``). Writes ``benchmarks/results/victoria-errors-<date>.md``,
 ``.json`` and two figures.
 """
 
@@ -242,6 +243,10 @@ def main() -> None:
     if "--calibrate-only" in sys.argv:
         calibration_only()
         return
+    if "--render" in sys.argv:  # write the .md of a result .json again (the same numbers)
+        src = Path(sys.argv[sys.argv.index("--render") + 1])
+        src.with_suffix(".md").write_text(markdown(json.loads(src.read_text()), src.stem))
+        return
     quick = "--quick" in sys.argv
     cache = Path(sys.argv[sys.argv.index("--cache") + 1]) if "--cache" in sys.argv else None
     steer = sys.argv[sys.argv.index("--steering-offset") + 1] if (
@@ -416,8 +421,18 @@ def markdown(res: dict[str, Any], stem: str) -> str:
                   f"by δ̂ = {cal['steering_offset_rad']:+.4f} rad, chosen on laser and odometry only "
                   f"({c['rule']}; {c['pairs']} pairs in the fine pass):", "",
                   "| δ [rad] | median [m] | rms [m] |", "|---|---|---|"]  # fmt: skip
-        lines += [f"| {d:+.4f} | {md:.4f} | {r:.4f} |"
-                  for d, md, r in zip(c["offsets_rad"], c["median_m"], c["rms_m"], strict=True)]  # fmt: skip
+        if "yaws_rad" in c:  # the joint (steering, laser yaw) calibration: a grid
+            lines[-4] = (f"Loaded with `steering_offset=\"laser\", laser_yaw=\"laser\"`: steering "
+                         f"+ δ̂ = {cal['steering_offset_rad']:+.4f} rad and every bearing + ε̂ = "
+                         f"{res['laser_yaw_rad']:+.4f} rad, chosen on laser and odometry only "
+                         f"({c['rule']}; {c['pairs']} pairs in the fine pass); median [m]:")
+            lines[-2:] = ["| δ \\ ε [rad] | " + " | ".join(f"{e:+.4f}" for e in c["yaws_rad"])
+                          + " |", "|---|" + "---|" * len(c["yaws_rad"])]  # fmt: skip
+            lines += [f"| {d:+.4f} | " + " | ".join(f"{v:.4f}" for v in row) + " |"
+                      for d, row in zip(c["offsets_rad"], c["median_m"], strict=True)]  # fmt: skip
+        else:
+            lines += [f"| {d:+.4f} | {md:.4f} | {r:.4f} |" for d, md, r in
+                      zip(c["offsets_rad"], c["median_m"], c["rms_m"], strict=True)]  # fmt: skip
         lines += ["", " ".join((cal["rule"] or "").split("References")[0].split())]
     elif cal:
         lines += ["", f"Steering offset given: {cal['steering_offset_rad']:+.4f} rad."]
