@@ -1,0 +1,162 @@
+"""Victoria Park replayed in simulation: does a filter turn the map when the controls are exact?
+
+On the real run FastSLAM 2.0 scores better with the raw steering than with the laser-calibrated
+one (steering +3.5 mrad, laser yaw −20 mrad: 2.1 against 12.2 m, seed 0), while the EKF scores
+better calibrated. A filter that *samples* the control noise pushes every draw through the
+Ackermann model (seed 000 eqs. 60-61), whose yaw rate ``ω = v tan α / (L (1 − H tan α / L))`` is
+convex in α; so with the loaders' σ_α = 0.05 rad per 25 ms step the mean sampled yaw rate exceeds
+the noise-free one, a steady left turn no measurement pins down globally. The EKF propagates the
+mean to first order and does not see it. This benchmark measures both sides:
+
+- **The closed-form side**: ``E[ω(v + ε_v, α + ε_α)] − ω(v, α)`` over the run's own controls
+  (Monte Carlo over the noise, ``--mc`` draws per step), as total heading [rad] and as the
+  steering offset that would turn the car as much.
+- **The estimators**: a simulated Victoria (``bench_hfslam_victoria.victoria_sim``: the real
+  speed/steering as truth, the tree map of a truth-free UFastSLAM run re-anchored on the dead
+  reckoning, the real detection times and range histogram) with small true noise
+  (``--sim-control-sigmas``, ``--sim-meas-sigmas``), filtered with the loader's noise model as on
+  the real run (or ``--filter-control-sigmas``), optionally with the recorded steering shifted
+  (``--offsets``). Scored against the simulation's truth: ATE and the heading error at the end
+  and on average (estimate minus truth, unwrapped; positive = the estimate turned more to the
+  left).
+
+No GPS is read. Run: ``/work/venv/bin/python benchmarks/bench_victoria_sim_heading.py [--seeds 1 2]
+[--methods fastslam2-ml ekf-nn] [--filter-control-sigmas loader 0.5,0.01] [--offsets 0 -0.0035]
+[--tag T]``; writes ``benchmarks/results/victoria-sim-heading-<date>[-T].md/json`` after each run.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from slamkit.datasets.victoria_calibration import with_steering_offset
+from slamkit.evaluation import evaluate
+from slamkit.types import Log
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _revision import write_result
+from bench_hfslam_victoria import MAP_FILE, victoria_sim
+from bench_realworld import OUT, revision, victoria_log
+from bench_realworld_filters import SETTINGS, run_one
+
+
+def yaw_rate(log: Log, v: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """The Ackermann yaw rate of seed 000 eq. 60 with the eq. 61 encoder correction."""
+    p = log.motion.params
+    L, H = p["wheelbase"], p.get("H", 0.0)
+    t = np.tan(alpha)
+    return v / (1.0 - H / L * t) * t / L
+
+
+def sampling_bias(log: Log, draws: int, rng: np.random.Generator) -> dict[str, float]:
+    """Mean sampled yaw rate minus the noise-free one, over the run's controls."""
+    v, a = log.controls[:, 0], log.controls[:, 1]
+    Q = log.control_cov if log.control_cov.ndim == 2 else log.control_cov[0]
+    sv, sa = np.sqrt(np.diag(Q))
+    acc = np.zeros(len(v))
+    for _ in range(draws):  # Monte Carlo draws of the noise, each vectorised over the steps
+        acc += yaw_rate(log, v + sv * rng.standard_normal(len(v)),
+                        a + sa * rng.standard_normal(len(a)))  # fmt: skip
+    bias = acc / draws - yaw_rate(log, v, a)
+    moving = v > 0.5
+    L = log.motion.params["wheelbase"]
+    return {"sigma_v": float(sv), "sigma_alpha": float(sa),
+            "heading_rad_over_run": float((bias * log.dt).sum()),
+            "yaw_rate_bias_mrad_s": 1000.0 * float((bias * log.dt).sum() / log.dt.sum()),
+            "steering_equivalent_mrad": 1000.0 * float(np.mean(bias[moving] * L / v[moving]))}  # fmt: skip
+
+
+def heading_error(est: Any, log: Log) -> tuple[float, float]:
+    """Estimate minus truth heading (unwrapped, relative to the start) at the end and on average."""
+    assert log.truth is not None
+    d = np.unwrap(est.poses[:, 2]) - np.unwrap(log.truth.poses[:, 2])
+    d = d - d[0]
+    return float(d[-1]), float(d.mean())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--methods", nargs="+", default=["fastslam2-ml", "ekf-nn"])
+    ap.add_argument("--sim-control-sigmas", default="0.05,0.005", metavar="V,A")
+    ap.add_argument("--sim-meas-sigmas", default="0.15,0.5", metavar="R_M,B_DEG")
+    ap.add_argument("--filter-control-sigmas", nargs="+", default=["loader"], metavar="loader|V,A")
+    ap.add_argument("--offsets", type=float, nargs="+", default=[0.0], metavar="RAD",
+                    help="added to the simulated log's recorded steering")  # fmt: skip
+    ap.add_argument("--mc", type=int, default=200, help="noise draws for the closed-form side")
+    ap.add_argument("--tag", default="")
+    args = ap.parse_args()
+    real = victoria_log("0")
+    sq = [float(x) for x in args.sim_control_sigmas.split(",")]
+    sm = [float(x) for x in args.sim_meas_sigmas.split(",")]
+    base = real.replace(control_cov=np.diag(np.square(sq)),
+                        meas_cov=np.diag([sm[0] ** 2, np.deg2rad(sm[1]) ** 2]))  # fmt: skip
+    with np.load(MAP_FILE) as d:
+        mp = {k: d[k] for k in d.files}
+    path = OUT / f"victoria-sim-heading-{_dt.date.today().isoformat()}"
+    path = path.with_name(path.name + (f"-{args.tag}" if args.tag else ""))
+    header = {"command": "/work/venv/bin/python benchmarks/bench_victoria_sim_heading.py "
+              + " ".join(sys.argv[1:]), "date": _dt.datetime.now().isoformat(timespec="seconds"),
+              "revision": revision(), "sim_control_sigmas": sq, "sim_meas_sigmas": sm,
+              "bias": {}}  # fmt: skip
+    for fq in args.filter_control_sigmas:
+        filt = real if fq == "loader" else real.replace(
+            control_cov=np.diag(np.square([float(x) for x in fq.split(",")])))  # fmt: skip
+        header["bias"][fq] = sampling_bias(filt, args.mc, np.random.default_rng(0))
+    rows: list[dict[str, Any]] = []
+    for seed in args.seeds:
+        sim = victoria_sim(base, mp, seed)
+        for fq in args.filter_control_sigmas:
+            Q = real.control_cov if fq == "loader" else np.diag(
+                np.square([float(x) for x in fq.split(",")]))  # fmt: skip
+            seen = sim.replace(control_cov=Q, meas_cov=real.meas_cov)  # the filter's noise model
+            for off in args.offsets:
+                log = with_steering_offset(seen, off) if off else seen
+                for method in args.methods:
+                    c0 = time.process_time()
+                    est = run_one(log, method, SETTINGS["victoria-park"][method], 0)
+                    end, mean = heading_error(est, log)
+                    rows.append({"seed": seed, "filter_q": fq, "offset_mrad": 1000 * off,
+                                 "method": method, "ate_rmse": evaluate(est, log).to_dict()["ate_rmse"],
+                                 "heading_end_mrad": 1000 * end, "heading_mean_mrad": 1000 * mean,
+                                 "landmarks": len(est.landmarks),
+                                 "cpu_s": time.process_time() - c0})  # fmt: skip
+                    print(rows[-1], flush=True)
+                    write_result(path, markdown(header, rows), {**header, "rows": rows})
+
+
+def markdown(header: dict[str, Any], rows: list[dict[str, Any]]) -> str:
+    lines = ["# Simulated Victoria: heading drift of the filters with exact controls", "",
+             f"Command: `{header['command']}`; run at {header['date']} at code revision "
+             f"{header['revision']} on the shared 2-core machine.", "",
+             f"Simulation: true control noise σ = {header['sim_control_sigmas']} (m/s, rad per "
+             f"25 ms step), true measurement noise σ = {header['sim_meas_sigmas']} (m, °); the "
+             "filters use the loader's noise model (σ_v 0.5 m/s, σ_α 0.05 rad, σ_r 1 m, σ_b 3°) "
+             "unless `filter_q` says otherwise. Heading error = estimate − truth, unwrapped, from "
+             "the start; positive = turned more to the left.", "",
+             "Sampling bias of the yaw rate over the run's controls (closed-form side):", "",
+             "| filter_q | σ_v | σ_α | heading over the run [rad] | mean bias [mrad/s] | "
+             "steering equivalent [mrad] |", "|---|---|---|---|---|---|"]  # fmt: skip
+    for fq, b in header["bias"].items():
+        lines.append(f"| {fq} | {b['sigma_v']:g} | {b['sigma_alpha']:g} | "
+                     f"{b['heading_rad_over_run']:+.3f} | {b['yaw_rate_bias_mrad_s']:+.3f} | "
+                     f"{b['steering_equivalent_mrad']:+.2f} |")  # fmt: skip
+    lines += ["", "| seed | filter_q | steering offset [mrad] | method | ATE [m] | heading end "
+              "[mrad] | heading mean [mrad] | landmarks | CPU s |",
+              "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        lines.append(f"| {r['seed']} | {r['filter_q']} | {r['offset_mrad']:+.1f} | {r['method']} "
+                     f"| {r['ate_rmse']:.3f} | {r['heading_end_mrad']:+.1f} | "
+                     f"{r['heading_mean_mrad']:+.1f} | {r['landmarks']} | {r['cpu_s']:.0f} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+if __name__ == "__main__":
+    main()
