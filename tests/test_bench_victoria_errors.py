@@ -71,3 +71,22 @@ def test_episodes_split_on_threshold() -> None:
     eps = b.episodes(t, e, np.zeros((10, 2)), 5.0)
     assert [(x["t_start"], x["t_end"], x["fixes"]) for x in eps] == [(1.0, 2.0, 2), (5.0, 5.0, 1)]
     assert abs(sum(x["share_of_sse"] for x in eps) - 1.0) < 1e-12
+
+
+def test_markdown_renders_steering_only_and_joint_calibrations() -> None:
+    """The result page of a joint (steering, laser yaw) run: its δ × ε grid, from the committed
+    session-4 result (the run's own page write once failed on it); a steering-only result keeps
+    its one-column table."""
+    import json
+
+    b = _bench()
+    results = BENCH / "results"
+    joint = json.loads((results / "victoria-errors-2026-12-13-s4-joint-laser.json").read_text())
+    text = b.markdown(joint, "x")
+    assert 'steering_offset="laser", laser_yaw="laser"' in text
+    c = joint["steering_calibration"]["calibration"]
+    assert "| δ \\ ε [rad] | " + " | ".join(f"{e:+.4f}" for e in c["yaws_rad"]) + " |" in text
+    for d, row in zip(c["offsets_rad"], c["median_m"], strict=True):
+        assert f"\n| {d:+.4f} | " + " | ".join(f"{v:.4f}" for v in row) + " |" in text
+    steer = json.loads((results / "victoria-errors-2026-12-13-s3-steer.json").read_text())
+    assert "| δ [rad] | median [m] | rms [m] |" in b.markdown(steer, "y")
