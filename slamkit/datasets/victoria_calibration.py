@@ -182,6 +182,31 @@ def placement_spread(
     return np.median(e, axis=1), np.sqrt(np.mean(e**2, axis=1))
 
 
+def _rule(dt: float, gate: float, over: str) -> str:
+    return ("laser only, no GPS: median distance between the dead-reckoned world placements of "
+            f"the same trunk seen {dt:g} s apart (mutual nearest neighbours within {gate:g} m), "
+            f"minimised over {over}")  # fmt: skip
+
+
+def _start(log: Log, grids: list[ArrayLike], dt: float, gate: float
+           ) -> tuple[list[FloatArray], tuple[np.ndarray, np.ndarray]]:  # fmt: skip
+    """Checks shared by the calibrations, the grids as arrays, and the trunk pairs formed through
+    the raw dead reckoning."""
+    if log.motion.kind != "ackermann":
+        raise DatasetError(f"{log.name}: steering calibration needs Ackermann controls, "
+                           f"not {log.motion.kind!r}")  # fmt: skip
+    out = [np.asarray(g, dtype=float) for g in grids]
+    for g in out:
+        if g.ndim != 1 or len(g) < 3 or (np.diff(g) <= 0).any():
+            raise DatasetError(f"{log.name}: steering calibration grid must be ≥ 3 increasing "
+                               "values")  # fmt: skip
+    a, b = scan_pairs(log, dead_reckon_offsets(log, [0.0])[0], dt, gate)
+    if len(a) == 0:
+        raise DatasetError(f"{log.name}: steering calibration found no trunk seen twice "
+                           f"{dt:g} s apart within {gate:g} m")  # fmt: skip
+    return out, (a, b)
+
+
 @dataclass(frozen=True)
 class SteeringCalibration:
     """The result of :func:`calibrate_steering`.
@@ -204,9 +229,7 @@ class SteeringCalibration:
     def to_meta(self) -> dict[str, Any]:
         """JSON-ready summary for a Log's meta."""
         return {
-            "rule": "laser only, no GPS: median distance between the dead-reckoned world "
-            f"placements of the same trunk seen {self.dt:g} s apart (mutual nearest neighbours "
-            f"within {self.gate:g} m), minimised over the steering offset",
+            "rule": _rule(self.dt, self.gate, "the steering offset"),
             "pairs": self.pairs,
             "offsets_rad": [float(x) for x in self.offsets],
             "median_m": [round(float(x), 6) for x in self.median],
@@ -244,16 +267,7 @@ def calibrate_steering(
         When no trunk is seen twice ``dt`` apart, or the coarse minimum is at an end of
         ``coarse`` (the minimum may lie outside it: widen the grid).
     """
-    if log.motion.kind != "ackermann":
-        raise DatasetError(f"{log.name}: steering calibration needs Ackermann controls, "
-                           f"not {log.motion.kind!r}")  # fmt: skip
-    coarse = np.asarray(coarse, dtype=float)
-    if coarse.ndim != 1 or len(coarse) < 3 or (np.diff(coarse) <= 0).any():
-        raise DatasetError(f"{log.name}: steering calibration grid must be ≥ 3 increasing values")
-    a, b = scan_pairs(log, dead_reckon_offsets(log, [0.0])[0], dt, gate)
-    if len(a) == 0:
-        raise DatasetError(f"{log.name}: steering calibration found no trunk seen twice "
-                           f"{dt:g} s apart within {gate:g} m")  # fmt: skip
+    (coarse,), (a, b) = _start(log, [coarse], dt, gate)
     cmed, _ = placement_spread(log, a, b, coarse)
     i = int(np.argmin(cmed))
     if i in (0, len(coarse) - 1):
@@ -295,9 +309,7 @@ class JointCalibration:
     def to_meta(self) -> dict[str, Any]:
         """JSON-ready summary for a Log's meta."""
         return {
-            "rule": "laser only, no GPS: median distance between the dead-reckoned world "
-            f"placements of the same trunk seen {self.dt:g} s apart (mutual nearest neighbours "
-            f"within {self.gate:g} m), minimised over the steering offset and the laser yaw",
+            "rule": _rule(self.dt, self.gate, "the steering offset and the laser yaw"),
             "pairs": self.pairs,
             "offsets_rad": [float(x) for x in self.offsets],
             "yaws_rad": [float(x) for x in self.yaws],
@@ -332,18 +344,7 @@ def calibrate_steering_and_yaw(
     DatasetError
         As :func:`calibrate_steering`; also when the coarse minimum is on an edge of either grid.
     """
-    if log.motion.kind != "ackermann":
-        raise DatasetError(f"{log.name}: steering calibration needs Ackermann controls, "
-                           f"not {log.motion.kind!r}")  # fmt: skip
-    grids = [np.asarray(g, dtype=float) for g in (coarse, coarse_yaw)]
-    for g in grids:
-        if g.ndim != 1 or len(g) < 3 or (np.diff(g) <= 0).any():
-            raise DatasetError(f"{log.name}: calibration grids must be ≥ 3 increasing values")
-    d_grid, e_grid = grids
-    a, b = scan_pairs(log, dead_reckon_offsets(log, [0.0])[0], dt, gate)
-    if len(a) == 0:
-        raise DatasetError(f"{log.name}: steering calibration found no trunk seen twice "
-                           f"{dt:g} s apart within {gate:g} m")  # fmt: skip
+    (d_grid, e_grid), (a, b) = _start(log, [coarse, coarse_yaw], dt, gate)
     cmed = _grid_median(log, a, b, d_grid, e_grid)
     i, j = np.unravel_index(int(np.argmin(cmed)), cmed.shape)
     if i in (0, len(d_grid) - 1) or j in (0, len(e_grid) - 1):
