@@ -16,7 +16,9 @@ mean to first order and does not see it. This benchmark measures both sides:
   reckoning, the real detection times and range histogram) with small true noise
   (``--sim-control-sigmas``, ``--sim-meas-sigmas``), filtered with the loader's noise model as on
   the real run (or ``--filter-control-sigmas``), optionally with the recorded steering shifted
-  (``--offsets``). Scored against the simulation's truth: ATE and the heading error at the end
+  (``--offsets``), or with it moved so that the mean sampled yaw rate is the noise-free one
+  (``--debias``, :func:`debiased`: if the sampling bias turns the map, this removes the turn).
+  Scored against the simulation's truth: ATE and the heading error at the end
   and on average (estimate minus truth, unwrapped; positive = the estimate turned more to the
   left).
 
@@ -73,6 +75,25 @@ def sampling_bias(log: Log, draws: int, rng: np.random.Generator) -> dict[str, f
             "steering_equivalent_mrad": 1000.0 * float(np.mean(bias[moving] * L / v[moving]))}  # fmt: skip
 
 
+def debiased(log: Log) -> Log:
+    """``log`` with each steering reading moved so that the *mean* yaw rate of a draw with the
+    log's own control noise equals the noise-free yaw rate (second order:
+    ``E[ω(α + ε)] ≈ ω(α) + ½ σ_α² ω''(α)``, so ``α' = α − ½ σ_α² ω''(α) / ω'(α)``; derivatives
+    by central differences). A diagnostic: a filter that samples the noise then turns, on
+    average, as the recorded controls say."""
+    v, a = log.controls[:, 0], log.controls[:, 1]
+    Q = log.control_cov if log.control_cov.ndim == 2 else log.control_cov[0]
+    sa = float(np.sqrt(Q[1, 1]))
+    h = 1e-3
+    w_m, w_0, w_p = (yaw_rate(log, v, a + d) for d in (-h, 0.0, h))
+    d1 = (w_p - w_m) / (2 * h)
+    d2 = (w_p - 2 * w_0 + w_m) / h**2
+    shift = np.where(np.abs(d1) > 1e-9, 0.5 * sa**2 * d2 / np.where(d1 == 0, 1.0, d1), 0.0)
+    c = np.array(log.controls, dtype=float)
+    c[:, 1] = a - shift
+    return log.replace(controls=c)
+
+
 def heading_error(est: Any, log: Log) -> tuple[float, float]:
     """Estimate minus truth heading (unwrapped, relative to the start) at the end and on average."""
     assert log.truth is not None
@@ -91,6 +112,8 @@ def main() -> None:
     ap.add_argument("--offsets", type=float, nargs="+", default=[0.0], metavar="RAD",
                     help="added to the simulated log's recorded steering")  # fmt: skip
     ap.add_argument("--mc", type=int, default=200, help="noise draws for the closed-form side")
+    ap.add_argument("--debias", action="store_true",
+                    help="also run each filter on the debiased steering (see debiased())")  # fmt: skip
     ap.add_argument("--tag", default="")
     args = ap.parse_args()
     real = victoria_log("0")
@@ -117,13 +140,17 @@ def main() -> None:
             Q = real.control_cov if fq == "loader" else np.diag(
                 np.square([float(x) for x in fq.split(",")]))  # fmt: skip
             seen = sim.replace(control_cov=Q, meas_cov=real.meas_cov)  # the filter's noise model
-            for off in args.offsets:
+            variants = [(off, False) for off in args.offsets] + (
+                [(0.0, True)] if args.debias else [])  # fmt: skip
+            for off, debias in variants:
                 log = with_steering_offset(seen, off) if off else seen
+                log = debiased(log) if debias else log
                 for method in args.methods:
                     c0 = time.process_time()
                     est = run_one(log, method, SETTINGS["victoria-park"][method], 0)
                     end, mean = heading_error(est, log)
                     rows.append({"seed": seed, "filter_q": fq, "offset_mrad": 1000 * off,
+                                 "debiased": debias,
                                  "method": method, "ate_rmse": evaluate(est, log).to_dict()["ate_rmse"],
                                  "heading_end_mrad": 1000 * end, "heading_mean_mrad": 1000 * mean,
                                  "landmarks": len(est.landmarks),
@@ -148,11 +175,12 @@ def markdown(header: dict[str, Any], rows: list[dict[str, Any]]) -> str:
         lines.append(f"| {fq} | {b['sigma_v']:g} | {b['sigma_alpha']:g} | "
                      f"{b['heading_rad_over_run']:+.3f} | {b['yaw_rate_bias_mrad_s']:+.3f} | "
                      f"{b['steering_equivalent_mrad']:+.2f} |")  # fmt: skip
-    lines += ["", "| seed | filter_q | steering offset [mrad] | method | ATE [m] | heading end "
-              "[mrad] | heading mean [mrad] | landmarks | CPU s |",
-              "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    lines += ["", "| seed | filter_q | steering offset [mrad] | debiased | method | ATE [m] | "
+              "heading end [mrad] | heading mean [mrad] | landmarks | CPU s |",
+              "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
-        lines.append(f"| {r['seed']} | {r['filter_q']} | {r['offset_mrad']:+.1f} | {r['method']} "
+        lines.append(f"| {r['seed']} | {r['filter_q']} | {r['offset_mrad']:+.1f} | "
+                     f"{'yes' if r.get('debiased') else 'no'} | {r['method']} "
                      f"| {r['ate_rmse']:.3f} | {r['heading_end_mrad']:+.1f} | "
                      f"{r['heading_mean_mrad']:+.1f} | {r['landmarks']} | {r['cpu_s']:.0f} |")  # fmt: skip
     return "\n".join(lines) + "\n"
