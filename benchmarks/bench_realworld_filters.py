@@ -152,6 +152,10 @@ def main() -> None:
     ap.add_argument("--control-sigmas", default=None, metavar="V,A",
                     help="diagnostic: the Victoria filters' control σ (speed m/s, steering rad) "
                     "instead of the loader's 0.5, 0.05")  # fmt: skip
+    ap.add_argument("--debias-steering", action="store_true",
+                    help="diagnostic: Victoria's steering moved so the mean sampled yaw rate is "
+                    "the noise-free one (bench_victoria_sim_heading.debiased); meant for the "
+                    "sampling filters")  # fmt: skip
     ap.add_argument("--series", type=float, default=None, metavar="SECONDS",
                     help="also the ATE RMSE per window of this many seconds")  # fmt: skip
     ap.add_argument("--steering-offset", nargs="+", default=["0"],
@@ -179,6 +183,12 @@ def main() -> None:
     for name, steer in runs:
         log = victoria_log(steer, args.laser_yaw) if name == "victoria-park" else ds.load(
             name, data_dir=DATA)  # fmt: skip
+        if name == "victoria-park" and args.debias_steering:
+            from bench_victoria_sim_heading import debiased
+
+            log = debiased(log)
+            notes.append("Diagnostic: steering debiased for the sampled yaw rate "
+                         "(`bench_victoria_sim_heading.debiased`).")  # fmt: skip
         if name == "victoria-park":
             notes.append(steering_note(log))
             header["steering"] = " ".join(notes)
