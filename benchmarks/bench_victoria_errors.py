@@ -422,10 +422,12 @@ def markdown(res: dict[str, Any], stem: str) -> str:
                   f"({c['rule']}; {c['pairs']} pairs in the fine pass):", "",
                   "| δ [rad] | median [m] | rms [m] |", "|---|---|---|"]  # fmt: skip
         if "yaws_rad" in c:  # the joint (steering, laser yaw) calibration: a grid
-            lines[-4] = (f"Loaded with `steering_offset=\"laser\", laser_yaw=\"laser\"`: steering "
-                         f"+ δ̂ = {cal['steering_offset_rad']:+.4f} rad and every bearing + ε̂ = "
-                         f"{res['laser_yaw_rad']:+.4f} rad, chosen on laser and odometry only "
-                         f"({c['rule']}; {c['pairs']} pairs in the fine pass); median [m]:")
+            lines[-4] = (
+                f'Loaded with `steering_offset="laser", laser_yaw="laser"`: steering '
+                f"+ δ̂ = {cal['steering_offset_rad']:+.4f} rad and every bearing + ε̂ = "
+                f"{res['laser_yaw_rad']:+.4f} rad, chosen on laser and odometry only "
+                f"({c['rule']}; {c['pairs']} pairs in the fine pass); median [m]:"
+            )
             lines[-2:] = ["| δ \\ ε [rad] | " + " | ".join(f"{e:+.4f}" for e in c["yaws_rad"])
                           + " |", "|---|" + "---|" * len(c["yaws_rad"])]  # fmt: skip
             lines += [f"| {d:+.4f} | " + " | ".join(f"{v:.4f}" for v in row) + " |"

@@ -40,6 +40,8 @@ import numpy as np
 
 from slamkit.datasets.victoria_calibration import with_steering_offset
 from slamkit.evaluation import evaluate
+from slamkit.models import motion_model
+from slamkit.models.motion import AckermannModel
 from slamkit.types import Log
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -51,10 +53,9 @@ from bench_realworld_filters import SETTINGS, run_one
 
 def yaw_rate(log: Log, v: np.ndarray, alpha: np.ndarray) -> np.ndarray:
     """The Ackermann yaw rate of seed 000 eq. 60 with the eq. 61 encoder correction."""
-    p = log.motion.params
-    L, H = p["wheelbase"], p.get("H", 0.0)
-    t = np.tan(alpha)
-    return v / (1.0 - H / L * t) * t / L
+    model = motion_model(log.motion)
+    assert isinstance(model, AckermannModel)
+    return model.yaw_rate(np.stack([v, alpha], axis=-1))
 
 
 def sampling_bias(log: Log, draws: int, rng: np.random.Generator) -> dict[str, float]:

@@ -155,6 +155,8 @@ def test_ackermann_closed_forms():
     v = 2.0 / (1 - 0.76 / 2.83 * np.tan(alpha))
     out = m.predict([0.0, 0.0, 0.0], [2.0, alpha], 0.1)
     assert out[2] == pytest.approx(0.1 * v * np.tan(alpha) / 2.83)
+    assert m.yaw_rate([2.0, alpha]) == pytest.approx(v * np.tan(alpha) / 2.83)
+    np.testing.assert_allclose(m.yaw_rate([[2.0, alpha], [2.0, 0.0]]), [out[2] / 0.1, 0.0])
     bike = AckermannModel(2.0)
     out = bike.predict([0.0, 0.0, 0.7], [3.0, 0.1], 0.05)
     np.testing.assert_allclose(

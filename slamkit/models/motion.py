@@ -219,6 +219,11 @@ class AckermannModel(MotionModel):
         w = v * ta / self.L
         return ta, g, v, w
 
+    def yaw_rate(self, u: ArrayLike) -> FloatArray:
+        """``ω = v tan α / L`` for controls ``u = (v_e, α)`` (``(..., 2)``), ``v`` the eq. 61
+        rear-axle speed."""
+        return self._terms(np.asarray(u, dtype=float))[3]
+
     def predict(self, pose: ArrayLike, u: ArrayLike, dt: ArrayLike = 1.0) -> FloatArray:
         x, u = _broadcast(pose, u, 2)
         dt = np.asarray(dt, dtype=float)
