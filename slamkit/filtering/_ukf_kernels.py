@@ -79,6 +79,14 @@ def _wrap_residual(a: float) -> float:
 
 
 @_jit
+def _sensor_pose(p0: float, p1: float, p2: float, o0: float, o1: float, o2: float
+                 ) -> tuple[float, float, float]:  # fmt: skip
+    """The sensor's pose ``(p0, p1, p2) ⊕ (o0, o1, o2)`` (``geometry.compose``)."""
+    c, sn = math.cos(p2), math.sin(p2)
+    return p0 + c * o0 - sn * o1, p1 + sn * o0 + c * o1, _wrap(p2 + o2)
+
+
+@_jit
 def _chol_jitter(S: np.ndarray, jitter: float, L: np.ndarray) -> bool:
     """Cholesky factor of ``S + jitter · max_i S_ii · I`` into ``L``; False where a pivot is not
     positive (LAPACK's failure)."""
@@ -233,12 +241,8 @@ def _pose_update_one(
                     p0 = xc0 + sg * (g * A[n, 0, k])
                     p1 = xc1 + sg * (g * A[n, 1, k])
                     p2 = xc2 + sg * (g * A[n, 2, k])
-                if use_offset:  # sensor pose (geometry.compose)
-                    c, sn = math.cos(p2), math.sin(p2)
-                    q0 = p0 + c * oc0 - sn * oc1
-                    q1 = p1 + sn * oc0 + c * oc1
-                    p2 = _wrap(p2 + oc2)
-                    p0, p1 = q0, q1
+                if use_offset:
+                    p0, p1, p2 = _sensor_pose(p0, p1, p2, oc0, oc1, oc2)
                 work[0, s] = m0 - p0  # landmark − sensor
                 work[1, s] = m1 - p1
                 work[2, s] = p2
@@ -434,12 +438,8 @@ def landmark_update_br(
     db = np.empty(5)
     for n in range(N):
         s0, s1, s2 = x[n, 0], x[n, 1], x[n, 2]
-        if use_offset:  # sensor pose (geometry.compose)
-            c, sn = math.cos(s2), math.sin(s2)
-            q0 = s0 + c * offset[0] - sn * offset[1]
-            q1 = s1 + sn * offset[0] + c * offset[1]
-            s2 = _wrap(s2 + offset[2])
-            s0, s1 = q0, q1
+        if use_offset:
+            s0, s1, s2 = _sensor_pose(s0, s1, s2, offset[0], offset[1], offset[2])
         cth, sth = math.cos(s2), math.sin(s2)
         for j in range(J):
             nj = n * J + j
@@ -555,12 +555,8 @@ def br_log_fitness(
     out = np.empty(P)
     for k in range(P):
         s0, s1, s2 = poses[k, 0], poses[k, 1], poses[k, 2]
-        if use_offset:  # sensor pose (geometry.compose)
-            c, sn = math.cos(s2), math.sin(s2)
-            q0 = s0 + c * offset[0] - sn * offset[1]
-            q1 = s1 + sn * offset[0] + c * offset[1]
-            s2 = _wrap(s2 + offset[2])
-            s0, s1 = q0, q1
+        if use_offset:
+            s0, s1, s2 = _sensor_pose(s0, s1, s2, offset[0], offset[1], offset[2])
         acc = 0.0
         for j in range(J):
             dx, dy = mx[k, j] - s0, my[k, j] - s1
