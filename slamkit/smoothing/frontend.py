@@ -141,6 +141,11 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
     K1 = log.num_poses
     sensor = BearingRangeSensor(log.sensor_offset)
     R_rows = _row_covariances(log, config)
+    R_gate = R_rows  # the gates' R: the factors' unless assoc_meas_scale says otherwise
+    if config.assoc_meas_scale is not None:
+        R_gate = _row_covariances(
+            log, dataclasses.replace(config, meas_scale=config.assoc_meas_scale)
+        )
     use = np.ones(len(meas), bool)
     if config.assoc_max_range is not None:
         use &= meas.range <= config.assoc_max_range
@@ -152,7 +157,7 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
     fov = float(np.abs(meas.bearing[use]).max(initial=np.pi))
     assoc = OnlineAssociator(
         sensor,
-        R_rows[0] if len(R_rows) else np.eye(2),
+        R_gate[0] if len(R_gate) else np.eye(2),
         AssociationConfig(
             config.association,
             config.assoc_accept_prob,
@@ -249,7 +254,7 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
                     if cov is None or n_updates - cov[1] >= config.marginal_every:
                         lm_cov[j] = (np.asarray(isam.marginalCovariance(L(j))), n_updates)
             seconds["marginals"] += time.perf_counter() - tm
-            assoc.R = R_rows[sl[0]]
+            assoc.R = R_gate[sl[0]]
             out, removed = assoc.associate(
                 z,
                 guess[k],

@@ -112,6 +112,9 @@ class GraphOptions:
         calibrated ``range_scale`` the variable is the scale error left after it.
     range_sigma
         σ of a range [m]; ``None`` reads the Log's R.
+    meas_scale
+        Multiplies every measurement σ of the Log's R (after ``range_sigma``; 1: as recorded). A
+        truth-free value comes from :func:`slamkit.smoothing.noise_fit.fit_noise_scales`.
     range_scale
         Known multiplicative calibration of the ranger: a range reads ``z = s·d + n`` with ``d``
         the true distance, so each range factor uses ``z / s`` with σ ``σ_z / s`` (and landmark
@@ -144,6 +147,11 @@ class GraphOptions:
     assoc_accept_prob, assoc_new_prob, assoc_prune
         The front end's χ² gates and Montemerlo counter pruning
         (:class:`~slamkit.association.AssociationConfig`).
+    assoc_meas_scale
+        σ multiplier of the Log's R in the front end's gates only (``None``: the factors' R, i.e.
+        ``meas_scale``). Gating with the stated R while the factors use a fitted, smaller one
+        keeps the associations from selecting the residuals the fit is made on (see
+        :mod:`.noise_fit`).
     assoc_max_range
         Bearing-range rows farther than this [m] are not used when associating (``None``: all);
         also the range inside which a landmark is predicted visible for the pruning counter
@@ -172,6 +180,7 @@ class GraphOptions:
     bias_prior_sigma: float = 10.0
     bias_prior_mean: float = 0.0
     range_sigma: float | None = None
+    meas_scale: float = 1.0
     range_scale: float = 1.0
     control_scale: float = 1.0
     control_sigmas: tuple[float, ...] | None = None
@@ -186,6 +195,7 @@ class GraphOptions:
     assoc_new_prob: float = 0.99999
     assoc_prune: bool = True
     assoc_max_range: float | None = None
+    assoc_meas_scale: float | None = None
     marginal_every: int = 1
     gate_margin: float = 5.0
     assoc_marginals: Literal["joint", "independent"] = "joint"
@@ -206,6 +216,14 @@ class GraphOptions:
                 "need 0 < assoc_accept_prob ≤ assoc_new_prob < 1, got "
                 f"{self.assoc_accept_prob}, {self.assoc_new_prob}"
             )
+        if not self.meas_scale > 0:
+            raise EstimatorError(f"meas_scale must be positive, got {self.meas_scale}")
+        if self.assoc_meas_scale is not None and not self.assoc_meas_scale > 0:
+            raise EstimatorError(
+                f"assoc_meas_scale must be positive or None, got {self.assoc_meas_scale}"
+            )
+        if not self.control_scale > 0:
+            raise EstimatorError(f"control_scale must be positive, got {self.control_scale}")
         if not self.range_scale > 0:
             raise EstimatorError(f"range_scale must be positive, got {self.range_scale}")
         if self.marginal_every < 1:
@@ -364,6 +382,8 @@ def _row_covariances(log: Log, options: GraphOptions) -> FloatArray:
         R[:, 0, :] = 0.0
         R[:, :, 0] = 0.0
         R[:, 0, 0] = options.range_sigma**2
+    if options.meas_scale != 1.0:
+        R *= options.meas_scale**2
     return R
 
 

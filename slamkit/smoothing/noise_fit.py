@@ -1,0 +1,246 @@
+"""Truth-free noise scales for a factor graph: variance component estimation (VCE).
+
+A smoother's MAP depends on how the odometry is weighted against the measurements, i.e. on the
+ratio of the two noise levels the Log states. When a dataset's stated noise is a guess (Victoria
+Park's 1 m / 3° and 0.05 rad per step are conventions, not measurements), the data can say how
+large each group's noise is, with no ground truth involved.
+
+**Model.** Factor group ``g`` (``odometry``: the between factors, noise ``c_o² Σ`` from the
+control noise ``Q``; ``measurement``: the landmark factors, noise ``c_m² R``) has its covariance
+known up to a factor ``c_g²``. At the least-squares solution with the current factors, with ``A``
+the whitened Jacobian of the linearised graph, ``e`` the whitened residual and ``N = AᵀA``,
+
+``E[e_gᵀ e_g] = r_g``,  ``r_g = m_g − tr(A_g N⁻¹ A_gᵀ)``,
+
+the group's *redundancy* (its share of the ``m − n`` degrees of freedom; ``m_g`` its rows). The
+Förstner iteration rescales ``c_g² ← c_g² · e_gᵀe_g / r_g``, re-solves, and repeats until the
+scales settle; for a linear Gauss-Markov model its fixed point is the REML estimate of the
+variance components (Koch 1999 §3.6). Here the graph is re-linearised at every solution.
+
+The priors (first pose, bias variables) are not rescaled and not in any group. The odometry
+factors' variance floor (``odometry_floor_sigma``) is added after ``Q`` is scaled, so ``c_o``
+scales ``Q`` only. Robust kernels re-weight the residuals, which this model does not describe:
+they are refused.
+
+**Traces.** ``tr(A_g N⁻¹ A_gᵀ)`` is computed exactly (dense ``N⁻¹``) up to ``exact_max``
+variables; above, by Hutchinson's estimator ``E[vᵀ A_g N⁻¹ A_gᵀ v]`` over Rademacher probes ``v``
+(a seeded :class:`numpy.random.Generator`), with one sparse LU of ``N`` (SciPy) solving all
+probes at once. Its standard error is reported per group.
+
+References
+----------
+W. Förstner, "Ein Verfahren zur Schätzung von Varianz- und Kovarianzkomponenten",
+Allgemeine Vermessungs-Nachrichten 86, 1979. K.-R. Koch, *Parameter Estimation and Hypothesis
+Testing in Linear Models*, 2nd ed., Springer, 1999 (§3.6, variance components). M. F. Hutchinson,
+"A stochastic estimator of the trace of the influence matrix", Commun. Stat. Simul. 18(3), 1989.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import gtsam
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from gtsam.symbol_shorthand import L, X
+
+from slamkit.errors import EstimatorError
+from slamkit.geometry import FloatArray
+from slamkit.smoothing.graph import GraphProblem, build_graph, build_problem
+from slamkit.smoothing.sam import SamConfig, solve_batch
+from slamkit.types import Estimate, Log
+
+__all__ = ["GROUPS", "NoiseFit", "NoiseFitStep", "fit_noise_scales", "group_rows",
+           "group_traces", "whitened_system"]  # fmt: skip
+
+GROUPS = ("odometry", "measurement")
+
+
+@dataclass(frozen=True)
+class NoiseFitStep:
+    """One solve of the iteration: the scales it used and what the residuals said."""
+
+    control_scale: float
+    meas_scale: float
+    rows: dict[str, int]
+    chi2: dict[str, float]
+    redundancy: dict[str, float]
+    #: standard error of each redundancy (0 when the traces were exact)
+    redundancy_se: dict[str, float]
+
+    def variance_factor(self, group: str) -> float:
+        """``e_gᵀe_g / r_g``: 1 when the group's noise is what the factors state."""
+        return self.chi2[group] / self.redundancy[group]
+
+
+@dataclass(frozen=True)
+class NoiseFit:
+    """Result of :func:`fit_noise_scales`: σ multipliers relative to the Log's ``Q`` and ``R``."""
+
+    control_scale: float
+    meas_scale: float
+    converged: bool
+    steps: list[NoiseFitStep] = field(default_factory=list)
+    exact_traces: bool = True
+
+    def as_options(self) -> dict[str, float]:
+        """The scales as :class:`~slamkit.smoothing.graph.GraphOptions` fields."""
+        return {"control_scale": self.control_scale, "meas_scale": self.meas_scale}
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def whitened_system(
+    graph: gtsam.NonlinearFactorGraph, values: gtsam.Values
+) -> tuple[sp.csr_matrix, FloatArray]:
+    """Whitened Jacobian ``A`` (m × n, sparse) and residual ``b`` of ``graph`` linearised at
+    ``values``; rows in factor order (GTSAM's ``sparseJacobian_``, whose last column is ``b``).
+    ``‖b‖² = 2 · graph.error(values)`` for Gaussian noise models."""
+    lin = graph.linearize(values)
+    i, j, v = lin.sparseJacobian_()
+    i = i.astype(np.int64) - 1
+    j = j.astype(np.int64) - 1
+    n = int(values.dim())
+    m = int(sum(graph.at(k).dim() for k in range(graph.size())))
+    is_b = j == n
+    A = sp.csr_matrix((v[~is_b], (i[~is_b], j[~is_b])), shape=(m, n))
+    b = np.zeros(m)
+    np.add.at(b, i[is_b], v[is_b])
+    return A, b
+
+
+def group_rows(problem: GraphProblem) -> dict[str, slice]:
+    """Row slices of the groups in :func:`~slamkit.smoothing.graph.build_graph`'s factor order
+    (priors, odometry, measurements)."""
+    n_prior = 3 + len(problem.bias_keys)
+    n_odo = 3 * len(problem.odometry)
+    n_meas = int(np.where(problem.range_only, 1, 2).sum())
+    return {
+        "odometry": slice(n_prior, n_prior + n_odo),
+        "measurement": slice(n_prior + n_odo, n_prior + n_odo + n_meas),
+    }
+
+
+def group_traces(
+    A: sp.csr_matrix,
+    groups: dict[str, slice],
+    rng: np.random.Generator,
+    *,
+    probes: int = 100,
+    exact_max: int = 3000,
+) -> tuple[dict[str, float], dict[str, float], bool]:
+    """``tr(A_g N⁻¹ A_gᵀ)`` per group, its standard error, and whether it is exact."""
+    A = A.tocsr()
+    N = (A.T @ A).tocsc()
+    n = N.shape[0]
+    if n <= exact_max:
+        Ad = A.toarray()
+        H = np.linalg.solve(N.toarray(), Ad.T).T  # A N⁻¹
+        lev = np.einsum("ij,ij->i", H, Ad)
+        return ({g: float(lev[s].sum()) for g, s in groups.items()},
+                dict.fromkeys(groups, 0.0), True)  # fmt: skip
+    try:
+        lu = spla.splu(N, permc_spec="COLAMD")
+    except RuntimeError as exc:  # singular normal matrix
+        raise EstimatorError(f"noise fit: the normal matrix cannot be factorised ({exc})") from None
+    tr: dict[str, float] = {}
+    se: dict[str, float] = {}
+    for g, s in groups.items():
+        Ag = A[s]
+        V = rng.choice(np.array([-1.0, 1.0]), size=(Ag.shape[0], probes))
+        Y = np.asarray(Ag.T @ V)
+        samples = np.einsum("ij,ij->j", Y, lu.solve(Y))
+        tr[g] = float(samples.mean())
+        se[g] = float(samples.std(ddof=1) / math.sqrt(probes))
+    return tr, se, False
+
+
+def _start_values(initial: gtsam.Values, problem: GraphProblem, start: Estimate) -> gtsam.Values:
+    values = gtsam.Values(initial)
+    for k in problem.kept:
+        p = start.poses[int(k)]
+        values.update(X(int(k)), gtsam.Pose2(float(p[0]), float(p[1]), float(p[2])))
+    for lid in problem.landmark_ids:
+        m = start.landmarks.get(lid)
+        if m is not None:
+            values.update(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
+    return values
+
+
+def fit_noise_scales(
+    log: Log,
+    config: SamConfig | None = None,
+    *,
+    rng: np.random.Generator,
+    max_iterations: int = 20,
+    tol: float = 0.005,
+    probes: int = 100,
+    exact_max: int = 3000,
+    start: Estimate | None = None,
+) -> NoiseFit:
+    """Förstner's iteration (module docstring) for ``control_scale`` and ``meas_scale``.
+
+    Starts from ``config``'s scales, solves the batch graph, rescales each group by
+    ``√(e_gᵀe_g / r_g)`` and stops when neither scale moves by more than ``tol`` (relative).
+    The Log's landmark ids are used as given (association ``known``): for unknown association,
+    fit on the ids a front end found. ``start``: an estimate on those ids to start the first
+    solve from (its kept poses and landmarks) instead of dead reckoning, which on a long run can
+    be far from the solution.
+
+    Raises
+    ------
+    EstimatorError
+        For unknown association, robust kernels, a group without redundancy, or a failed solve.
+    """
+    config = config or SamConfig(covariances="none")
+    if config.association != "known":
+        raise EstimatorError(
+            "fit_noise_scales needs landmark ids (association='known'); for unknown association "
+            "fit on the ids a front end found (slamkit.smoothing.frontend.associations)"
+        )
+    if config.robust != "none":
+        raise EstimatorError(
+            f"fit_noise_scales: robust={config.robust!r} re-weights the residuals, which the "
+            "variance-component model does not describe; fit with robust='none'"
+        )
+    c_o, c_m = float(config.control_scale), float(config.meas_scale)
+    steps: list[NoiseFitStep] = []
+    values: gtsam.Values | None = None
+    exact = True
+    for it in range(max_iterations):
+        cfg = dataclasses.replace(config, control_scale=c_o, meas_scale=c_m)
+        problem = build_problem(log, cfg)
+        graph, initial = build_graph(problem)
+        if values is None and start is not None:
+            initial = _start_values(initial, problem, start)
+        values, _ = solve_batch(
+            graph, initial if values is None else values, cfg, f"{log.name}: noise fit {it + 1}"
+        )
+        A, b = whitened_system(graph, values)
+        rows = group_rows(problem)
+        if A.shape[0] != rows["measurement"].stop:
+            raise EstimatorError(  # the factor order of build_graph changed: say so, never guess
+                f"noise fit: {A.shape[0]} whitened rows, the groups account for "
+                f"{rows['measurement'].stop}"
+            )
+        tr, se, exact = group_traces(A, rows, rng, probes=probes, exact_max=exact_max)
+        m = {g: s.stop - s.start for g, s in rows.items()}
+        chi2 = {g: float(b[s] @ b[s]) for g, s in rows.items()}
+        red = {g: m[g] - tr[g] for g in rows}
+        bad = [g for g in rows if not red[g] > 0]
+        if bad:
+            raise EstimatorError(f"noise fit: no redundancy in group(s) {bad} (m_g = {m})")
+        step = NoiseFitStep(c_o, c_m, m, chi2, red, se)
+        steps.append(step)
+        new_o = c_o * math.sqrt(step.variance_factor("odometry"))
+        new_m = c_m * math.sqrt(step.variance_factor("measurement"))
+        moved = max(abs(new_o / c_o - 1.0), abs(new_m / c_m - 1.0))
+        c_o, c_m = new_o, new_m
+        if moved <= tol:
+            return NoiseFit(c_o, c_m, True, steps, exact)
+    return NoiseFit(c_o, c_m, False, steps, exact)
