@@ -14,7 +14,8 @@ same iSAM2 is run again with them:
    them?).
 5. iSAM2 with the fitted scales in the factors but the loader's R in the association gates
    (``assoc_meas_scale=1``), and the fit again on its associations.
-6. Batch SAM on each run's ids at its noise (``bench_realworld.SAM_EXTRA`` start).
+6. Batch SAM on each run's ids at its noise (``bench_realworld.SAM_EXTRA`` start), and on the
+   first run's ids at the fitted noise: the weighting alone, associations held fixed.
 
 Every estimate is scored against the cleaned GPS after SE(2) alignment, after the fact; the GPS
 plays no part in any choice.
@@ -163,6 +164,8 @@ def main() -> None:
     fits[f"fit again on the ids of the run that gated at the loader's R ({w:.0f} s wall)"] = fit3
     write(path, header, rows, fits)
     for label, est, scales in (("sam on the loader-noise run's ids", est0, loader),
+                               ("sam on the loader-noise run's ids, fitted noise", est0,
+                                fit1.as_options()),
                                ("sam on the fitted-noise run's ids", est1, fit1.as_options()),
                                ("sam on the loader-R-gated run's ids", est2, fit1.as_options())):  # fmt: skip
         scfg = SamConfig(**graph_opts, **SAM_EXTRA, **scales)  # type: ignore[arg-type]
