@@ -8,7 +8,8 @@ same iSAM2 is run again with them:
 
 1. iSAM2 with the NN front end and the loader's noise (``bench_realworld.CONFIGS``).
 2. The fit on that run's associations (batch, started from its estimate): the scales per iteration,
-   each group's χ², rows and redundancy.
+   each group's χ², rows and redundancy, and the lag-one correlation of the measurement residuals
+   (consecutive observations of one landmark; ≈ 0 for the white errors the fit assumes).
 3. iSAM2 again, front end included, with the fitted ``control_scale`` and ``meas_scale``.
 4. The fit again on the second run's associations (do the scales hold when the front end uses
    them?).
@@ -63,7 +64,8 @@ def fit_rows(label: str, fit: NoiseFit) -> list[str]:
            f"Result: **control_scale {fit.control_scale:.4f}, meas_scale {fit.meas_scale:.4f}** "
            "(σ multipliers of the loader's Q and R).", "",
            "| solve | control_scale | meas_scale | odometry χ² / rows / r | measurement χ² / rows / r "
-           "| χ²/r odometry | χ²/r measurement |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+           "| χ²/r odometry | χ²/r measurement | lag-one ρ, measurements |",
+           "|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for i, s in enumerate(fit.steps):
         cells = []
         for g in ("odometry", "measurement"):
@@ -72,7 +74,8 @@ def fit_rows(label: str, fit: NoiseFit) -> list[str]:
                          + (f" ± {se:.1f}" if se else ""))  # fmt: skip
         out.append(f"| {i + 1} | {s.control_scale:.4f} | {s.meas_scale:.4f} | {cells[0]} | "
                    f"{cells[1]} | {s.variance_factor('odometry'):.3f} | "
-                   f"{s.variance_factor('measurement'):.3f} |")  # fmt: skip
+                   f"{s.variance_factor('measurement'):.3f} | "
+                   f"{s.lag_one.get('measurement', float('nan')):.3f} |")  # fmt: skip
     return [*out, ""]
 
 

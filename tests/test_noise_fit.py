@@ -139,3 +139,32 @@ def test_gates_follow_the_factors_unless_told_otherwise() -> None:
     assert gap[0.8] < 1e-3 and gap[1.0] > 10.0 * gap[0.8], gap
     with pytest.raises(EstimatorError, match="assoc_meas_scale"):
         Isam2Config(assoc_meas_scale=-1.0)
+
+
+def test_lag_one_correlation_tells_persistent_errors_from_white_ones() -> None:
+    """White measurement noise: the residuals' lag-one correlation is near zero (|ρ| below 4/√n
+    of its pairs). Ranges with an added AR(1) error per landmark (ρ 0.9, σ 0.3 m): clearly
+    positive, and the white-model fit inflates R to cover it."""
+    import dataclasses
+
+    from slamkit.smoothing.noise_fit import lag_one_correlation
+
+    for seed in range(3):
+        log = small_world(np.random.default_rng(seed))
+        problem, graph, values = _solved(log)
+        _, b = whitened_system(graph, values)
+        rho = lag_one_correlation(b, problem)["measurement"]
+        pairs = 2 * (len(problem.rows) - 5)  # components × consecutive pairs of 5 landmarks
+        assert abs(rho) < 4.0 / np.sqrt(pairs), (seed, rho)
+        rng = np.random.default_rng(50 + seed)
+        m = log.measurements
+        ar = np.zeros(len(m))
+        for lid in np.unique(m.landmark_id):
+            e = 0.0
+            for i in np.flatnonzero(m.landmark_id == lid):  # a recursion in time, per landmark
+                e = 0.9 * e + np.sqrt(1 - 0.81) * 0.3 * rng.standard_normal()
+                ar[i] = e
+        persistent = log.replace(measurements=dataclasses.replace(m, range=m.range + ar))
+        fit = fit_noise_scales(persistent, CFG, rng=np.random.default_rng(0))
+        assert fit.steps[-1].lag_one["measurement"] > 0.5, fit.steps[-1].lag_one
+        assert fit.meas_scale > 1.5

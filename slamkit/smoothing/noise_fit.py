@@ -55,7 +55,7 @@ from slamkit.smoothing.sam import SamConfig, solve_batch
 from slamkit.types import Estimate, Log
 
 __all__ = ["GROUPS", "NoiseFit", "NoiseFitStep", "fit_noise_scales", "group_rows",
-           "group_traces", "whitened_system"]  # fmt: skip
+           "group_traces", "lag_one_correlation", "whitened_system"]  # fmt: skip
 
 GROUPS = ("odometry", "measurement")
 
@@ -71,6 +71,8 @@ class NoiseFitStep:
     redundancy: dict[str, float]
     #: standard error of each redundancy (0 when the traces were exact)
     redundancy_se: dict[str, float]
+    #: lag-one correlation of the whitened residuals (:func:`lag_one_correlation`)
+    lag_one: dict[str, float] = field(default_factory=dict)
 
     def variance_factor(self, group: str) -> float:
         """``e_gᵀe_g / r_g``: 1 when the group's noise is what the factors state."""
@@ -160,6 +162,36 @@ def group_traces(
     return tr, se, False
 
 
+def lag_one_correlation(b: FloatArray, problem: GraphProblem) -> dict[str, float]:
+    """Pooled lag-one correlation of the whitened measurement residuals ``b`` (rows of
+    :func:`group_rows`): ``Σ e_t e_{t+1} / √(Σ e_t² Σ e_{t+1}²)`` over each component paired with
+    the same component of the next observation of the same landmark in time.
+
+    The fit's model has independent errors, and least-squares residuals of independent errors
+    are close to uncorrelated where the group's redundancy is near its row count (measurements:
+    each landmark takes 2 of many rows), slightly negative. A clearly positive value says the
+    errors persist from one observation to the next (a biased trunk centre, a slowly varying
+    pose error): more observations then carry less information than the white model gives them.
+    Not computed for the odometry: its redundancy is a small share of its rows where the
+    landmarks fix the poses, and its residuals are then correlated by the fit itself, whatever
+    the errors (measured on the white-noise world of the tests: lag-one 0.7-0.85).
+    Bearing-range measurements only (empty otherwise).
+    """
+    rows = group_rows(problem)
+    if not len(problem.rows) or problem.range_only.any():
+        return {}
+    meas = b[rows["measurement"]].reshape(-1, 2)
+    lid = problem.log.measurements.landmark_id[problem.rows]
+    order = np.lexsort((problem.row_pose, lid))  # by landmark, then in time
+    same = lid[order][1:] == lid[order][:-1]
+    return {"measurement": _pooled(meas[order][:-1][same], meas[order][1:][same])}
+
+
+def _pooled(a: FloatArray, b: FloatArray) -> float:
+    den = math.sqrt(float((a * a).sum()) * float((b * b).sum()))
+    return float((a * b).sum() / den) if den > 0 else float("nan")
+
+
 def _start_values(initial: gtsam.Values, problem: GraphProblem, start: Estimate) -> gtsam.Values:
     values = gtsam.Values(initial)
     for k in problem.kept:
@@ -235,7 +267,7 @@ def fit_noise_scales(
         bad = [g for g in rows if not red[g] > 0]
         if bad:
             raise EstimatorError(f"noise fit: no redundancy in group(s) {bad} (m_g = {m})")
-        step = NoiseFitStep(c_o, c_m, m, chi2, red, se)
+        step = NoiseFitStep(c_o, c_m, m, chi2, red, se, lag_one_correlation(b, problem))
         steps.append(step)
         new_o = c_o * math.sqrt(step.variance_factor("odometry"))
         new_m = c_m * math.sqrt(step.variance_factor("measurement"))
