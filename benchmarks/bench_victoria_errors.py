@@ -26,6 +26,7 @@ pickled estimate of the same configuration if the file exists, else save it ther
 ``--steering-offset``: the loader's ``steering_offset``, default 0 = raw data; ``--laser-yaw``:
 the loader's ``laser_yaw`` (every bearing rotated; ``laser`` with ``--steering-offset laser``: both
 calibrated jointly from the laser);
+``--set KEY=VALUE``: override one iSAM2 option of that configuration (repeatable);
 ``--calibrate-only``: the steering / laser-yaw table, no estimator run; ``--render FILE.json``:
 write that result's ``.md`` again from its ``.json``). Writes ``benchmarks/results/victoria-errors-<date>.md``,
 ``.json`` and two figures.
@@ -225,7 +226,7 @@ def get_estimate(log: Log, cache: Path | None) -> tuple[Estimate, float, str]:
             d = pickle.load(f)
         CPU_S.append(float(d.get("cpu", float("nan"))))
         return d["est"], float(d["wall"]), f"cached estimate {cache}"
-    cfg = Isam2Config(**br.CONFIGS["victoria-park"])
+    cfg = Isam2Config(**config())
     t0, c0 = time.perf_counter(), time.process_time()
     est = isam2(log, cfg)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
@@ -237,6 +238,23 @@ def get_estimate(log: Log, cache: Path | None) -> tuple[Estimate, float, str]:
 
 
 CPU_S: list[float] = []  # process CPU seconds of the iSAM2 run (time.process_time)
+
+
+def config() -> dict[str, Any]:
+    """``bench_realworld``'s Victoria configuration with ``--set KEY=VALUE`` overrides (values
+    read as Python literals where they parse, else kept as text), e.g. ``--set association=jcbb``."""
+    import ast
+
+    out = dict(br.CONFIGS["victoria-park"])
+    argv = sys.argv[1:]
+    for i, a in enumerate(argv[:-1]):
+        if a == "--set":
+            key, _, text = argv[i + 1].partition("=")
+            try:
+                out[key] = ast.literal_eval(text)
+            except (ValueError, SyntaxError):
+                out[key] = text
+    return out
 
 
 def main() -> None:
@@ -332,7 +350,7 @@ def main() -> None:
     commit = br.revision()
     cmd = "/work/venv/bin/python benchmarks/bench_victoria_errors.py " + " ".join(sys.argv[1:])
     res.update(command=cmd, date=_dt.datetime.now().isoformat(timespec="seconds"), commit=commit,
-               config=br.CONFIGS["victoria-park"])  # fmt: skip
+               config=config())  # fmt: skip
     Path(f"{stem}.json").write_text(json.dumps(res, indent=1))
     Path(f"{stem}.md").write_text(markdown(res, stem.name))
     print(Path(f"{stem}.md").read_text())
