@@ -12,6 +12,7 @@ from slamkit.smoothing.noise_fit import (
     fit_noise_scales,
     group_rows,
     group_traces,
+    lag_one_correlation,
     whitened_system,
 )
 from slamkit.smoothing.sam import solve_batch
@@ -147,8 +148,6 @@ def test_lag_one_correlation_tells_persistent_errors_from_white_ones() -> None:
     positive, and the white-model fit inflates R to cover it."""
     import dataclasses
 
-    from slamkit.smoothing.noise_fit import lag_one_correlation
-
     for seed in range(3):
         log = small_world(np.random.default_rng(seed))
         problem, graph, values = _solved(log)
@@ -168,3 +167,11 @@ def test_lag_one_correlation_tells_persistent_errors_from_white_ones() -> None:
         fit = fit_noise_scales(persistent, CFG, rng=np.random.default_rng(0))
         assert fit.steps[-1].lag_one["measurement"] > 0.5, fit.steps[-1].lag_one
         assert fit.meas_scale > 1.5
+
+
+def test_lag_one_correlation_of_range_only_rows() -> None:
+    log = small_world(np.random.default_rng(6), range_only=True)
+    problem, graph, values = _solved(log)
+    _, b = whitened_system(graph, values)
+    rho = lag_one_correlation(b, problem)["measurement"]
+    assert abs(rho) < 4.0 / np.sqrt(len(problem.rows) - 5), rho

@@ -1,6 +1,8 @@
 """Factor-graph smoothing on GTSAM (DESIGN §4, seed 003 §4.3 and Alg. 3): graph building from a
 :class:`~slamkit.types.Log` (:mod:`.graph`, :mod:`.odometry`), range-only landmark initialisation
-without truth (:mod:`.init`), batch SAM (:mod:`.sam`) and incremental iSAM2 (:mod:`.isam2`)."""
+without truth (:mod:`.init`), batch SAM (:mod:`.sam`) and incremental iSAM2 (:mod:`.isam2`), the
+unknown-association front end (:mod:`.frontend`) and truth-free noise scales from the smoother's
+own residuals (:mod:`.noise_fit`)."""
 
 from slamkit.smoothing.graph import (
     GraphOptions,

@@ -175,12 +175,13 @@ def lag_one_correlation(b: FloatArray, problem: GraphProblem) -> dict[str, float
     Not computed for the odometry: its redundancy is a small share of its rows where the
     landmarks fix the poses, and its residuals are then correlated by the fit itself, whatever
     the errors (measured on the white-noise world of the tests: lag-one 0.7-0.85).
-    Bearing-range measurements only (empty otherwise).
+    Empty when range-only and bearing-range rows are mixed.
     """
     rows = group_rows(problem)
-    if not len(problem.rows) or problem.range_only.any():
+    dims = np.where(problem.range_only, 1, 2)
+    if not len(dims) or (dims != dims[0]).any():
         return {}
-    meas = b[rows["measurement"]].reshape(-1, 2)
+    meas = b[rows["measurement"]].reshape(-1, int(dims[0]))
     lid = problem.log.measurements.landmark_id[problem.rows]
     order = np.lexsort((problem.row_pose, lid))  # by landmark, then in time
     same = lid[order][1:] == lid[order][:-1]
