@@ -25,7 +25,8 @@ columns score the same estimate against the raw GPS.
 Run: ``/work/venv/bin/python benchmarks/bench_realworld_filters.py [--quick] [--seeds 0 1 2]
 [--datasets ...] [--methods ...] [--tag TAG] [--steering-offset laser|RAD]`` (``--quick``: the
 first 300 s of Victoria; ``--steering-offset``: the Victoria loader's ``steering_offset``, default
-0 = raw data). Writes
+0 = raw data; ``--help`` lists the diagnostics: ``--laser-yaw``, ``--control-sigmas``,
+``--meas-scale``, ``--debias-steering``, ``--series``). Writes
 ``benchmarks/results/realworld-filters-<date>[-TAG][-quick].md/json`` after every row.
 """
 
@@ -158,6 +159,9 @@ def main() -> None:
                     "sampling filters")  # fmt: skip
     ap.add_argument("--series", type=float, default=None, metavar="SECONDS",
                     help="also the ATE RMSE per window of this many seconds")  # fmt: skip
+    ap.add_argument("--meas-scale", type=float, default=None, metavar="S",
+                    help="Victoria: every measurement σ of the Log × S (e.g. the smoother's "
+                    "fitted meas_scale, bench_victoria_noise); gates and updates alike")  # fmt: skip
     ap.add_argument("--steering-offset", nargs="+", default=["0"],
                     help="Victoria loader's steering_offset: laser or radians (default 0 = raw); "
                     "several values: Victoria once per value (column steer_rad)")  # fmt: skip
@@ -189,6 +193,9 @@ def main() -> None:
             log = debiased(log)
             notes.append("Diagnostic: steering debiased for the sampled yaw rate "
                          "(`bench_victoria_sim_heading.debiased`).")  # fmt: skip
+        if name == "victoria-park" and args.meas_scale is not None:
+            log = log.replace(meas_cov=log.meas_cov * args.meas_scale**2)
+            notes.append(f"Measurement σ × {args.meas_scale:g} (R × {args.meas_scale**2:.4g}).")
         if name == "victoria-park":
             notes.append(steering_note(log))
             header["steering"] = " ".join(notes)
