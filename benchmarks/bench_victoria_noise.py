@@ -16,7 +16,9 @@ same iSAM2 is run again with them:
 5. iSAM2 with the fitted scales in the factors but the loader's R in the association gates
    (``assoc_meas_scale=1``), and the fit again on its associations.
 6. Batch SAM on each run's ids at its noise (``bench_realworld.SAM_EXTRA`` start), and on the
-   first run's ids at the fitted noise: the weighting alone, associations held fixed.
+   first run's ids at the fitted noise: the weighting alone, associations held fixed
+   (``--robust KERNEL...``: that SAM with each kernel too, right after step 2; ``--first-only``:
+   stop after those rows).
 
 Every estimate is scored against the cleaned GPS after SE(2) alignment, after the fact; the GPS
 plays no part in any choice.
@@ -112,6 +114,16 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--tag", default="")
     ap.add_argument("--probes", type=int, default=100)
+    ap.add_argument(
+        "--robust",
+        nargs="*",
+        default=[],
+        metavar="KERNEL",
+        help="also SAM on the first run's ids at the fitted noise with each of these "
+        "kernels on the measurement factors (huber, cauchy, tukey; default k)",
+    )
+    ap.add_argument("--first-only", action="store_true",
+                    help="only steps 1-2 and the SAM rows on the first run's ids")  # fmt: skip
     args = ap.parse_args()
     log = victoria_log(args.steering_offset, args.laser_yaw)
     note = steering_note(log)
@@ -151,6 +163,17 @@ def main() -> None:
         probes=args.probes, start=est0))  # fmt: skip
     fits[f"fit on the loader-noise run's ids ({w:.0f} s wall)"] = fit1
     write(path, header, rows, fits)
+    fitted = fit1.as_options()
+    for kernel in args.robust:
+        scfg = SamConfig(**graph_opts, **SAM_EXTRA, **fitted, robust=kernel)  # type: ignore[arg-type]
+        s, w, c = timed(sam, with_ids(log, est0), scfg)
+        score(f"sam on the loader-noise run's ids, fitted noise, {kernel}", s, w, c, fitted)
+    if args.first_only:
+        scfg = SamConfig(**graph_opts, **SAM_EXTRA, **fitted)  # type: ignore[arg-type]
+        s, w, c = timed(sam, with_ids(log, est0), scfg)
+        score("sam on the loader-noise run's ids, fitted noise", s, w, c, fitted)
+        print(path.with_suffix(".md").read_text())
+        return
     est1, w, c = timed(isam2, log, dataclasses.replace(cfg0, **fit1.as_options()))
     score("isam2, fitted noise", est1, w, c, fit1.as_options())
     fit2, w, c = timed(lambda: fit_noise_scales(
