@@ -30,7 +30,7 @@ from slamkit.smoothing.graph import fit_range_model
 from slamkit.smoothing.noise_fit import fit_noise_scales
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_realworld import OUT, revision
+from bench_realworld import OUT, md_table, revision
 
 
 def main() -> None:
@@ -69,10 +69,7 @@ def main() -> None:
              "Range scale calibrated on the other run's truth; `control_scale` / `meas_scale` are "
              "σ multipliers of the Log's Q and R chosen by the fit (no truth); ATE RMSE [m] "
              "against the run's own truth after SE(2) alignment.", "",
-             "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]  # fmt: skip
-    for r in rows:
-        lines.append("| " + " | ".join(
-            f"{r[c]:.4f}" if isinstance(r[c], float) else str(r[c]) for c in cols) + " |")  # fmt: skip
+             *md_table(cols, rows, digits=4)]  # fmt: skip
     lines += ["", "Redundancy / rows of the last solve: " + "; ".join(
         f"{r['run']}: odometry {r['redundancy']['odometry']:.1f} / {r['rows']['odometry']}, "
         f"measurement {r['redundancy']['measurement']:.1f} / {r['rows']['measurement']}"

@@ -207,6 +207,17 @@ def run(name: str, log: Log, emit: Callable[[dict[str, Any]], None]) -> None:
         emit({"dataset": name, "method": "sam", "failure": str(exc)})
 
 
+def md_table(cols: list[str], rows: list[dict[str, Any]], digits: int = 3) -> list[str]:
+    """Markdown table lines: a header of ``cols``, then one line per row (floats to ``digits``
+    places, a missing cell as "–")."""
+    out = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in rows:
+        cells = (f"{r[c]:.{digits}f}" if isinstance(r.get(c), float) else str(r.get(c, "–"))
+                 for c in cols)  # fmt: skip
+        out.append("| " + " | ".join(cells) + " |")
+    return out
+
+
 def fmt(v: Any) -> str:
     if v is None:
         return "–"

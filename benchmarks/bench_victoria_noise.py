@@ -49,7 +49,16 @@ from slamkit.smoothing.noise_fit import NoiseFit, fit_noise_scales
 from slamkit.types import Estimate, Log
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_realworld import CONFIGS, OUT, SAM_EXTRA, revision, row, steering_note, victoria_log
+from bench_realworld import (
+    CONFIGS,
+    OUT,
+    SAM_EXTRA,
+    md_table,
+    revision,
+    row,
+    steering_note,
+    victoria_log,
+)
 
 
 def with_ids(log: Log, est: Estimate) -> Log:
@@ -94,11 +103,7 @@ def write(path: Path, header: dict[str, Any], rows: list[dict[str, Any]],
              f"Date: {header['date']}; code revision {header['revision']}; wall times under load "
              "from other sessions on the shared 2-core machine, `cpu_s` the process CPU seconds.",
              "", header["note"], "", "## Estimates against the cleaned GPS (SE(2)-aligned)", "",
-             "| " + " | ".join(COLS) + " |", "|" + "---|" * len(COLS)]  # fmt: skip
-    for r in rows:
-        lines.append("| " + " | ".join(
-            f"{r[c]:.3f}" if isinstance(r.get(c), float) else str(r.get(c, "–")) for c in COLS)
-            + " |")  # fmt: skip
+             *md_table(COLS, rows)]  # fmt: skip
     lines += ["", "## The fits", ""]
     for label, fit in fits.items():
         lines += fit_rows(label, fit)

@@ -39,7 +39,15 @@ from slamkit.smoothing.frontend import associations
 from slamkit.types import Estimate, Log
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_realworld import CONFIGS, OUT, SAM_EXTRA, revision, steering_note, victoria_log
+from bench_realworld import (
+    CONFIGS,
+    OUT,
+    SAM_EXTRA,
+    md_table,
+    revision,
+    steering_note,
+    victoria_log,
+)
 
 
 def scores(est: Estimate, log: Log, t0: float, t1: float) -> dict[str, float]:
@@ -125,12 +133,8 @@ def markdown(header: dict[str, Any], rows: list[dict[str, Any]]) -> str:
              "there get a new id, SAM re-solved (ids otherwise the iSAM2 run's). Errors in m "
              "against the cleaned GPS, SE(2)-aligned on the whole run; `stretch_*` over the "
              "stretch's fixes.", "",
-             "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]  # fmt: skip
-    for r in rows:
-        lines.append("| " + " | ".join(
-            f"{r[c]:.2f}" if isinstance(r.get(c), float) else str(r.get(c, "–")) for c in cols)
-            + " |")  # fmt: skip
-    return "\n".join([*lines, ""])
+             *md_table(cols, rows, digits=2), ""]  # fmt: skip
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":
