@@ -8,7 +8,8 @@ so the test is counterfactual, with the front end's ids held fixed:
 1. batch SAM on the iSAM2 run's ids (the baseline; ``bench_realworld.SAM_EXTRA`` start);
 2. every landmark observed in the stretch (± ``--margin`` s) that was first seen more than
    ``--revisit`` s before it, i.e. every loop closure the stretch makes: its observations inside
-   the stretch are given a new id (the closure broken, nothing else changed) and SAM solved again.
+   the stretch are given a new id (the closure broken, nothing else changed) and SAM solved again;
+   first all of them at once (a group of closures wrong together), then one at a time.
 
 Per landmark: first and last sighting, observations inside the stretch, and the error of the
 re-solved estimate against the cleaned GPS (whole run and inside the stretch). A closure whose
@@ -102,11 +103,20 @@ def main() -> None:
     lo, hi = args.start - args.margin, args.end + args.margin
     near = (times >= lo) & (times <= hi) & (ids >= 0)
     fresh = int(ids.max()) + 1
-    for lid in np.unique(ids[near]):
+    first_seen = {int(j): float(times[ids == j].min()) for j in np.unique(ids[near])}
+    closing = [j for j, t0 in first_seen.items() if t0 <= lo - args.revisit]  # loop closures
+    every = ids.copy()
+    for n, lid in enumerate(closing):  # all at once: a group of closures wrong together
+        every[(ids == lid) & near] = fresh + n
+    t = time.perf_counter()
+    est = sam(with_ids(log, every), scfg)
+    rows.append({"case": f"all {len(closing)} closures split", "obs_inside":
+                 int(np.isin(ids[near], closing).sum()), **scores(est, log, args.start, args.end),
+                 "wall_s": time.perf_counter() - t})  # fmt: skip
+    write()
+    for lid in closing:
         rows_l = ids == lid
         first, last = float(times[rows_l].min()), float(times[rows_l].max())
-        if first > lo - args.revisit:
-            continue  # first seen in or just before the stretch: not a loop closure
         split = ids.copy()
         split[rows_l & near] = fresh
         t = time.perf_counter()
