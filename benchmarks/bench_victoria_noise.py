@@ -44,7 +44,7 @@ import numpy as np
 
 from slamkit.experiments.runner import head_seconds
 from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
-from slamkit.smoothing.frontend import associations
+from slamkit.smoothing.frontend import associations, with_associations
 from slamkit.smoothing.noise_fit import NoiseFit, fit_noise_scales
 from slamkit.types import Estimate, Log
 
@@ -62,10 +62,8 @@ from bench_realworld import (
 
 
 def with_ids(log: Log, est: Estimate) -> Log:
-    """The Log with the front end's ids as its landmark ids (rejected rows: unassociated)."""
-    ids = associations(est)
-    meas = dataclasses.replace(log.measurements, landmark_id=np.where(ids >= 0, ids, -1))
-    return log.replace(measurements=meas)
+    """The Log with the front end's ids of ``est`` as its landmark ids."""
+    return with_associations(log, associations(est))
 
 
 def fit_rows(label: str, fit: NoiseFit) -> list[str]:

@@ -36,7 +36,7 @@ import numpy as np
 
 from slamkit.evaluation import evaluate
 from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
-from slamkit.smoothing.frontend import associations
+from slamkit.smoothing.frontend import associations, with_associations
 from slamkit.types import Estimate, Log
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -58,11 +58,6 @@ def scores(est: Estimate, log: Log, t0: float, t1: float) -> dict[str, float]:
     return {"ate_rmse": float(np.sqrt(np.mean(s.ate**2))),
             "stretch_rmse": float(np.sqrt(np.mean(s.ate[inside] ** 2))),
             "stretch_max": float(s.ate[inside].max())}  # fmt: skip
-
-
-def with_ids(log: Log, ids: np.ndarray) -> Log:
-    meas = dataclasses.replace(log.measurements, landmark_id=np.where(ids >= 0, ids, -1))
-    return log.replace(measurements=meas)
 
 
 def main() -> None:
@@ -95,7 +90,7 @@ def main() -> None:
     scfg = SamConfig(**CONFIGS["victoria-park"], **SAM_EXTRA)  # type: ignore[arg-type]
     scfg = dataclasses.replace(scfg, association="known")
     t = time.perf_counter()
-    base = sam(with_ids(log, ids), scfg)
+    base = sam(with_associations(log, ids), scfg)
     rows.append({"case": "sam on those ids", **scores(base, log, args.start, args.end),
                  "wall_s": time.perf_counter() - t})  # fmt: skip
     write()
@@ -109,7 +104,7 @@ def main() -> None:
     for n, lid in enumerate(closing):  # all at once: a group of closures wrong together
         every[(ids == lid) & near] = fresh + n
     t = time.perf_counter()
-    est = sam(with_ids(log, every), scfg)
+    est = sam(with_associations(log, every), scfg)
     rows.append({"case": f"all {len(closing)} closures split", "obs_inside":
                  int(np.isin(ids[near], closing).sum()), **scores(est, log, args.start, args.end),
                  "wall_s": time.perf_counter() - t})  # fmt: skip
@@ -120,7 +115,7 @@ def main() -> None:
         split = ids.copy()
         split[rows_l & near] = fresh
         t = time.perf_counter()
-        est = sam(with_ids(log, split), scfg)
+        est = sam(with_associations(log, split), scfg)
         rows.append({"case": f"l{int(lid)} split", "landmark": int(lid), "first_seen_s": first,
                      "last_seen_s": last, "obs_inside": int((rows_l & near).sum()),
                      "obs_total": int(rows_l.sum()), **scores(est, log, args.start, args.end),

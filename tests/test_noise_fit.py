@@ -118,7 +118,7 @@ def test_gates_follow_the_factors_unless_told_otherwise() -> None:
     import dataclasses
 
     from slamkit.smoothing import Isam2Config, isam2, sam
-    from slamkit.smoothing.frontend import associations
+    from slamkit.smoothing.frontend import associations, with_associations
 
     log = small_world(np.random.default_rng(5), steps=60)
     meas = log.measurements
@@ -128,10 +128,7 @@ def test_gates_follow_the_factors_unless_told_otherwise() -> None:
     b = isam2(hidden, dataclasses.replace(base, assoc_meas_scale=0.8))
     np.testing.assert_array_equal(a.poses, b.poses)
     wide = isam2(hidden, dataclasses.replace(base, assoc_meas_scale=1.0))
-    ids = associations(wide)
-    known = log.replace(
-        measurements=dataclasses.replace(meas, landmark_id=np.where(ids >= 0, ids, -1))
-    )
+    known = with_associations(log, associations(wide))
     gap = {
         s: float(np.abs(sam(known, SamConfig(covariances="none", meas_scale=s)).poses
                         - wide.poses).max())

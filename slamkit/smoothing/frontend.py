@@ -71,7 +71,13 @@ from slamkit.smoothing.sam import (
 )
 from slamkit.types import IntArray, Log
 
-__all__ = ["associations", "isam2_unknown", "propagate_pose_covariance", "sam_unknown"]
+__all__ = [
+    "associations",
+    "isam2_unknown",
+    "propagate_pose_covariance",
+    "sam_unknown",
+    "with_associations",
+]
 
 
 def _compose_jacobian(pose: FloatArray, delta: FloatArray) -> FloatArray:
@@ -391,6 +397,14 @@ def associations(estimate: Any) -> IntArray:
     return np.asarray(a, dtype=np.int64)
 
 
+def with_associations(log: Log, ids: IntArray) -> Log:
+    """The Log with a front end's per-row ids (:func:`associations`) as its landmark ids; rejected
+    rows (``< 0``) become unassociated, so a known-association estimator leaves them out."""
+    ids = np.asarray(ids, dtype=np.int64)
+    meas = dataclasses.replace(log.measurements, landmark_id=np.where(ids >= 0, ids, -1))
+    return log.replace(measurements=meas)
+
+
 def sam_unknown(log: Log, config: SamConfig) -> Any:
     """Batch SAM with unknown association: the iSAM2 front end (:func:`isam2_unknown`, same graph
     and association options) finds the ids, then the whole graph with those ids is solved in
@@ -402,9 +416,8 @@ def sam_unknown(log: Log, config: SamConfig) -> Any:
     graph_opts = {n: getattr(config, n) for n in fields}
     front = isam2_unknown(log, Isam2Config(**graph_opts, covariances="none"))
     ids = associations(front)
-    meas = dataclasses.replace(log.measurements, landmark_id=np.where(ids >= 0, ids, -1))
     t_front = time.perf_counter() - t0
-    est = sam(log.replace(measurements=meas), dataclasses.replace(config, association="known"))
+    est = sam(with_associations(log, ids), dataclasses.replace(config, association="known"))
     params = {
         **est.params,
         "association_ids": ids.tolist(),
