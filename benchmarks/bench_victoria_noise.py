@@ -157,49 +157,44 @@ def main() -> None:
     def score(label: str, est: Estimate, wall: float, cpu: float, scales: dict[str, float]) -> None:
         emit({**row("victoria-park", label, est, log, wall), **scales, "cpu_s": cpu})
 
+    def sam_row(label: str, est: Estimate, scales: dict[str, float], **extra: Any) -> None:
+        """Batch SAM on ``est``'s ids at ``scales`` (``extra``: more SamConfig options)."""
+        scfg = SamConfig(**graph_opts, **SAM_EXTRA, **scales, **extra)  # type: ignore[arg-type]
+        s, w, c = timed(sam, with_ids(log, est), scfg)
+        score(label, s, w, c, scales)
+
+    def refit(label: str, est: Estimate, scales: dict[str, float]) -> NoiseFit:
+        """The fit on ``est``'s ids, started from its estimate and ``scales``."""
+        fit, w, _ = timed(lambda: fit_noise_scales(
+            with_ids(log, est), SamConfig(**graph_opts, **scales), rng=rng,
+            probes=args.probes, start=est))  # fmt: skip
+        fits[f"{label} ({w:.0f} s wall)"] = fit
+        write(path, header, rows, fits)
+        return fit
+
     loader = {"control_scale": 1.0, "meas_scale": 1.0}
     cfg0 = Isam2Config(**settings)
     est0, w, c = timed(isam2, log, cfg0)
     score("isam2, loader noise", est0, w, c, loader)
-    fit1, w, c = timed(lambda: fit_noise_scales(
-        with_ids(log, est0), SamConfig(**graph_opts), rng=rng,
-        probes=args.probes, start=est0))  # fmt: skip
-    fits[f"fit on the loader-noise run's ids ({w:.0f} s wall)"] = fit1
-    write(path, header, rows, fits)
-    fitted = fit1.as_options()
+    fitted = refit("fit on the loader-noise run's ids", est0, {}).as_options()
     for kernel in args.robust:
-        scfg = SamConfig(**graph_opts, **SAM_EXTRA, **fitted, robust=kernel)  # type: ignore[arg-type]
-        s, w, c = timed(sam, with_ids(log, est0), scfg)
-        score(f"sam on the loader-noise run's ids, fitted noise, {kernel}", s, w, c, fitted)
+        sam_row(f"sam on the loader-noise run's ids, fitted noise, {kernel}", est0, fitted,
+                robust=kernel)  # fmt: skip
     if args.first_only:
-        scfg = SamConfig(**graph_opts, **SAM_EXTRA, **fitted)  # type: ignore[arg-type]
-        s, w, c = timed(sam, with_ids(log, est0), scfg)
-        score("sam on the loader-noise run's ids, fitted noise", s, w, c, fitted)
+        sam_row("sam on the loader-noise run's ids, fitted noise", est0, fitted)
         print(path.with_suffix(".md").read_text())
         return
-    est1, w, c = timed(isam2, log, dataclasses.replace(cfg0, **fit1.as_options()))
-    score("isam2, fitted noise", est1, w, c, fit1.as_options())
-    fit2, w, c = timed(lambda: fit_noise_scales(
-        with_ids(log, est1), SamConfig(**graph_opts, **fit1.as_options()),
-        rng=rng, probes=args.probes, start=est1))  # fmt: skip
-    fits[f"fit again on the fitted-noise run's ids, from its scales ({w:.0f} s wall)"] = fit2
-    write(path, header, rows, fits)
-    gated = {**fit1.as_options(), "assoc_meas_scale": 1.0}
+    est1, w, c = timed(isam2, log, dataclasses.replace(cfg0, **fitted))
+    score("isam2, fitted noise", est1, w, c, fitted)
+    refit("fit again on the fitted-noise run's ids, from its scales", est1, fitted)
+    gated = {**fitted, "assoc_meas_scale": 1.0}
     est2, w, c = timed(isam2, log, dataclasses.replace(cfg0, **gated))
     score("isam2, fitted noise, gates at the loader's R", est2, w, c, gated)
-    fit3, w, c = timed(lambda: fit_noise_scales(
-        with_ids(log, est2), SamConfig(**graph_opts, **fit1.as_options()), rng=rng,
-        probes=args.probes, start=est2))  # fmt: skip
-    fits[f"fit again on the ids of the run that gated at the loader's R ({w:.0f} s wall)"] = fit3
-    write(path, header, rows, fits)
-    for label, est, scales in (("sam on the loader-noise run's ids", est0, loader),
-                               ("sam on the loader-noise run's ids, fitted noise", est0,
-                                fit1.as_options()),
-                               ("sam on the fitted-noise run's ids", est1, fit1.as_options()),
-                               ("sam on the loader-R-gated run's ids", est2, fit1.as_options())):  # fmt: skip
-        scfg = SamConfig(**graph_opts, **SAM_EXTRA, **scales)  # type: ignore[arg-type]
-        s, w, c = timed(sam, with_ids(log, est), scfg)
-        score(label, s, w, c, scales)
+    refit("fit again on the ids of the run that gated at the loader's R", est2, fitted)
+    sam_row("sam on the loader-noise run's ids", est0, loader)
+    sam_row("sam on the loader-noise run's ids, fitted noise", est0, fitted)
+    sam_row("sam on the fitted-noise run's ids", est1, fitted)
+    sam_row("sam on the loader-R-gated run's ids", est2, fitted)
     print(path.with_suffix(".md").read_text())
 
 

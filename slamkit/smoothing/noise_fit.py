@@ -54,10 +54,8 @@ from slamkit.smoothing.graph import GraphProblem, build_graph, build_problem
 from slamkit.smoothing.sam import SamConfig, solve_batch
 from slamkit.types import Estimate, Log
 
-__all__ = ["GROUPS", "NoiseFit", "NoiseFitStep", "fit_noise_scales", "group_rows",
+__all__ = ["NoiseFit", "NoiseFitStep", "fit_noise_scales", "group_rows",
            "group_traces", "lag_one_correlation", "whitened_system"]  # fmt: skip
-
-GROUPS = ("odometry", "measurement")
 
 
 @dataclass(frozen=True)
