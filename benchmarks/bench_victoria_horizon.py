@@ -140,8 +140,14 @@ def main() -> None:
         cut = head_seconds(fixed, h - float(log.times[0]))
         t = time.perf_counter()
         est = sam(cut, scfg)
-        rows.append({"case": f"sam, data to {h:g} s", "horizon_s": h,
-                     **stretch_scores(est, log, a, b, final), "wall_s": time.perf_counter() - t})
+        rows.append(
+            {
+                "case": f"sam, data to {h:g} s",
+                "horizon_s": h,
+                **stretch_scores(est, log, a, b, final),
+                "wall_s": time.perf_counter() - t,
+            }
+        )
         print(rows[-1]["case"], f"{rows[-1]['common_rmse']:.2f} m", flush=True)
         write()
     print(path.with_suffix(".md").read_text())
