@@ -7,6 +7,7 @@
 ``slamkit run METHOD --dataset NAME``     run an estimator; writes the Estimate and its metrics
 ``slamkit evaluate ESTIMATE --dataset NAME``  score a saved Estimate against a dataset's truth
 ``slamkit compare --dataset NAME``  every applicable method × seeded runs: table, CSV, JSON, figures
+``slamkit noise-fit --dataset NAME``  truth-free σ multipliers of Q and R from the batch graph
 
 Errors a user can cause print one line (``slamkit: error: ...``) and exit with status 2.
 """
@@ -15,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import itertools
 import json
 import signal
 import sys
@@ -324,6 +326,76 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+#: |lag-one correlation| of the measurement residuals above which the fit's white-noise model is
+#: flagged (white errors give ≈ 0 or slightly negative; Victoria's trunks +0.35, Plaza −0.04)
+LAG_ONE_WARN = 0.2
+
+
+def cmd_noise_fit(args: argparse.Namespace) -> int:
+    from slamkit.experiments.methods import get_method, make_config
+    from slamkit.smoothing.frontend import associations, with_associations
+    from slamkit.smoothing.noise_fit import NoiseFitStep, fit_noise_scales
+
+    options = {"covariances": "none", **_parse_sets(args.set or []), "association": "known"}
+    config = make_config(get_method("sam"), options)  # reject bad options before loading data
+    log = _load(args)
+    if args.ids:
+        ids = associations(Estimate.load(args.ids))
+        if len(ids) != len(log.measurements):
+            raise SlamkitError(
+                f"--ids {args.ids}: {len(ids)} per-row ids for {len(log.measurements)} "
+                f"measurements of {log.name}: not an estimate of this dataset"
+            )
+        log = with_associations(log, ids)
+    if not (log.measurements.landmark_id >= 0).any():
+        raise SlamkitError(
+            f"{log.name} has no landmark ids: fit on the ids a front end found, e.g. "
+            f"`slamkit run isam2 --dataset {args.dataset} --association nn` then "
+            f"--ids runs/{log.name}-isam2/estimate.npz"
+        )
+    print(f"fitting the noise of {log.name} ({log.num_poses} poses, "
+          f"{int((log.measurements.landmark_id >= 0).sum())} associated measurements)", flush=True)  # fmt: skip
+    head = ["solve", "control_scale", "meas_scale", "s2_odometry", "s2_measurement",
+            "r_odometry", "r_measurement"]  # fmt: skip
+    print("  ".join(head), flush=True)
+
+    solves = itertools.count(1)
+
+    def show(step: NoiseFitStep) -> None:
+        cells = [next(solves), step.control_scale, step.meas_scale,
+                 step.variance_factor("odometry"), step.variance_factor("measurement"),
+                 step.redundancy["odometry"], step.redundancy["measurement"]]  # fmt: skip
+        print("  ".join(f"{c:.4g}".ljust(len(h)) for c, h in zip(cells, head, strict=True)),
+              flush=True)  # fmt: skip
+
+    t0 = time.perf_counter()
+    fit = fit_noise_scales(log, config, rng=np.random.default_rng(args.seed or 0),
+                           max_iterations=args.max_iterations, probes=args.probes,
+                           progress=show)  # fmt: skip
+    wall = time.perf_counter() - t0
+    state = "converged" if fit.converged else f"NOT converged in {args.max_iterations} solves"
+    print(f"\n{state}: control_scale={fit.control_scale:.4g} meas_scale={fit.meas_scale:.4g} "
+          f"(σ multipliers of the Log's Q and R; {wall:.1f} s)")  # fmt: skip
+    lag = fit.steps[-1].lag_one.get("measurement")
+    if lag is not None:
+        print(f"lag-one correlation of the measurement residuals: {lag:+.3f}")
+        if abs(lag) > LAG_ONE_WARN:
+            print(f"warning: |lag-one| > {LAG_ONE_WARN}: the errors persist from one observation "
+                  "to the next, which the fit's white-noise model does not describe; the scales "
+                  "are then not the noise that scores best (docs/design.md, 'Noise levels the "
+                  "data choose')")  # fmt: skip
+    print(f"use: --set control_scale={fit.control_scale:.4g} --set meas_scale={fit.meas_scale:.4g}")
+    if args.out:
+        out = Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        record = {"dataset": log.name, "dataset_options": _dataset_options(args),
+                  "options": options, "ids": args.ids, "wall_s": wall, "slamkit": __version__,
+                  **fit.to_dict()}  # fmt: skip
+        out.write_text(json.dumps(record, indent=2) + "\n")
+        print(f"wrote {out}")
+    return 0
+
+
 # ---------------------------------------------------------------------------- parser
 
 
@@ -444,6 +516,21 @@ def build_parser() -> argparse.ArgumentParser:
                     help="import MODULE first, here and on every worker (extra methods)")  # fmt: skip
     alignment_arg(sp)
     sp.set_defaults(func=cmd_compare)
+
+    sp = sub.add_parser(
+        "noise-fit", help="truth-free σ multipliers of Q and R (variance components, batch SAM)"
+    )
+    data_args(sp)
+    sp.add_argument("--ids", default=None, metavar="ESTIMATE",
+                    help="estimate.npz of a front end (e.g. `slamkit run isam2 --association nn`) "
+                    "whose per-row ids to fit on, for data without landmark ids")  # fmt: skip
+    sp.add_argument("--set", action="append", metavar="KEY=VALUE",
+                    help="a sam option (repeatable), e.g. the starting control_scale")  # fmt: skip
+    sp.add_argument("--max-iterations", type=int, default=20, help="solves at most")
+    sp.add_argument("--probes", type=int, default=100,
+                    help="Hutchinson probes when the graph is too large for exact traces")  # fmt: skip
+    sp.add_argument("--out", default=None, help="write the fit (every solve) as JSON here")
+    sp.set_defaults(func=cmd_noise_fit)
     return p
 
 

@@ -122,3 +122,44 @@ def test_hfslam_ablation_flags_reach_the_config(tmp_path):
     assert main(argv) == 0
     params = load_estimate(out / "estimate.npz").params
     assert params["ifls"] is False and params["cso"] is False and params["particles"] == 5
+
+
+# ------------------------------------------------------------------ noise-fit
+
+
+def test_noise_fit_prints_and_writes_what_fit_noise_scales_finds(tmp_path, capsys):
+    """The subcommand is fit_noise_scales on the loaded dataset (same scales, same solves)."""
+    from slamkit.datasets import load
+    from slamkit.smoothing import SamConfig
+    from slamkit.smoothing.noise_fit import fit_noise_scales
+
+    out = tmp_path / "fit.json"
+    argv = ["noise-fit", "--dataset", "sim-floor", "--seed", "3", "--set", "control_scale=2",
+            "--max-iterations", "3", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    record = json.loads(out.read_text())
+    cfg = SamConfig(covariances="none", control_scale=2.0)
+    log = load("sim-floor", seed=3)
+    direct = fit_noise_scales(log, cfg, rng=np.random.default_rng(3), max_iterations=3)
+    assert record["control_scale"] == pytest.approx(direct.control_scale, rel=1e-9)
+    assert record["meas_scale"] == pytest.approx(direct.meas_scale, rel=1e-9)
+    assert len(record["steps"]) == len(direct.steps) and record["converged"] == direct.converged
+    assert record["steps"][0]["control_scale"] == 2.0  # the --set start reached the fit
+    assert f"control_scale={direct.control_scale:.4g}" in text
+    assert len([ln for ln in text.splitlines() if ln[:1].isdigit()]) == len(direct.steps)
+
+
+def test_noise_fit_rejects_ids_of_another_run_and_data_without_ids(tmp_path, capsys):
+    from slamkit.datasets import load
+
+    plaza2 = len(load("plaza2").measurements)
+    est = lambda ids: Estimate(np.array([0.0, 1.0]), np.zeros((2, 3)), "isam2",  # noqa: E731
+                               params={"association_ids": ids})  # fmt: skip
+    short, none = tmp_path / "short.npz", tmp_path / "none.npz"
+    est([0, 1, 2]).save(short)
+    est([-2] * plaza2).save(none)
+    for path, message in [(short, "3 per-row ids for"), (none, "has no landmark ids")]:
+        assert main(["noise-fit", "--dataset", "plaza2", "--ids", str(path)]) == 2
+        err = capsys.readouterr().err
+        assert err.startswith("slamkit: error: ") and message in err

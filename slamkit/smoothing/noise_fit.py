@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -213,6 +214,7 @@ def fit_noise_scales(
     probes: int = 100,
     exact_max: int = 3000,
     start: Estimate | None = None,
+    progress: Callable[[NoiseFitStep], None] | None = None,
 ) -> NoiseFit:
     """Förstner's iteration (module docstring) for ``control_scale`` and ``meas_scale``.
 
@@ -221,7 +223,7 @@ def fit_noise_scales(
     The Log's landmark ids are used as given (association ``known``): for unknown association,
     fit on the ids a front end found. ``start``: an estimate on those ids to start the first
     solve from (its kept poses and landmarks) instead of dead reckoning, which on a long run can
-    be far from the solution.
+    be far from the solution. ``progress`` is called with each solve's step as it ends.
 
     Raises
     ------
@@ -268,6 +270,8 @@ def fit_noise_scales(
             raise EstimatorError(f"noise fit: no redundancy in group(s) {bad} (m_g = {m})")
         step = NoiseFitStep(c_o, c_m, m, chi2, red, se, lag_one_correlation(b, problem))
         steps.append(step)
+        if progress is not None:
+            progress(step)
         new_o = c_o * math.sqrt(step.variance_factor("odometry"))
         new_m = c_m * math.sqrt(step.variance_factor("measurement"))
         moved = max(abs(new_o / c_o - 1.0), abs(new_m / c_m - 1.0))
