@@ -10,7 +10,9 @@ smoother does. So, with the iSAM2 run's ids held fixed:
 1. iSAM2's own online trajectory (the estimate of each pose right after it was added: what a
    filter would report) and its final one;
 2. the EKF-NN of ``bench_realworld_filters`` (its own associations);
-3. batch SAM on the data up to a horizon T only (``runner.head_seconds``), for T from the
+3. each family on the other's associations: the EKF with the iSAM2 ids as known, batch SAM on
+   the EKF's ids (data to the stretch's end, and the whole run);
+4. batch SAM on the data up to a horizon T only (``runner.head_seconds``), for T from the
    stretch's end to the end of the run.
 
 Every trajectory is scored over the stretch's GPS fixes two ways: aligned by one SE(2) fit on
@@ -76,7 +78,8 @@ def stretch_scores(
 
     common = absolute_errors(pick(inside), align(pick(upto)))
     local = absolute_errors(pick(inside), align(pick(inside)))
-    out = {"fixes": int(inside.sum()),
+    run = absolute_errors(m, align(m))  # the usual score: aligned on every fix it covers
+    out = {"fixes": int(inside.sum()), "run_rmse": float(np.sqrt(np.mean(run**2))),
            "common_rmse": float(np.sqrt(np.mean(common**2))), "common_max": float(common.max()),
            "local_rmse": float(np.sqrt(np.mean(local**2))), "local_max": float(local.max())}  # fmt: skip
     if final is not None:
@@ -136,6 +139,18 @@ def main() -> None:
     rows.append({"case": "ekf-nn (its own ids)", **stretch_scores(est_e, log, a, b, final),
                  "wall_s": time.perf_counter() - t})  # fmt: skip
     write()
+    # which half of the difference is association: each family on the other's ids
+    t = time.perf_counter()
+    ekf_on_i = run_ekf(fixed, np.random.default_rng(0), EKFConfig(association="known"))
+    rows.append({"case": "ekf on the iSAM2 ids", **stretch_scores(ekf_on_i, log, a, b, final),
+                 "wall_s": time.perf_counter() - t})  # fmt: skip
+    on_e = with_associations(log, associations(est_e))
+    for h in (b, float(log.times[-1])):
+        t = time.perf_counter()
+        est = sam(head_seconds(on_e, h - float(log.times[0])), scfg)
+        rows.append({"case": f"sam on the EKF's ids, data to {h:g} s", "horizon_s": h,
+                     **stretch_scores(est, log, a, b, final), "wall_s": time.perf_counter() - t})  # fmt: skip
+        write()
     for h in horizons:
         cut = head_seconds(fixed, h - float(log.times[0]))
         t = time.perf_counter()
@@ -154,14 +169,16 @@ def main() -> None:
 
 
 def markdown(header: dict[str, Any], rows: list[dict[str, Any]]) -> str:
-    cols = ["case", "horizon_s", "fixes", "common_rmse", "common_max", "local_rmse", "local_max",
-            "vs_final_rmse", "vs_final_max", "wall_s"]  # fmt: skip
+    cols = ["case", "horizon_s", "fixes", "run_rmse", "common_rmse", "common_max", "local_rmse",
+            "local_max", "vs_final_rmse", "vs_final_max", "wall_s"]  # fmt: skip
     a, b = header["stretch_s"]
     lines = ["# Victoria Park: iSAM2's worst stretch against the data horizon", "",
              f"Command: `{header['command']}`  ",
              f"Date: {header['date']}; code revision {header['revision']}; shared 2-core machine.",
              "", header["note"], "",
-             f"Stretch {a:g}-{b:g} s. Errors in m over its GPS fixes: `common_*` after one SE(2) "
+             f"Stretch {a:g}-{b:g} s. `run_rmse`: the ATE RMSE over every fix the trajectory "
+             "covers (SE(2)-aligned on them, as `evaluate`). Errors in m over the stretch's GPS "
+             "fixes: `common_*` after one SE(2) "
              f"alignment on every fix up to {b:g} s, `local_*` after aligning on the stretch "
              "alone; `vs_final_*` the distance to the full-run SAM solution over the stretch "
              "(estimator frame, no GPS). SAM rows: batch SAM on the iSAM2 run's ids, data up "
