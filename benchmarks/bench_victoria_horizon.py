@@ -24,7 +24,7 @@ because it never sees that data; if it is already there at T = the stretch's end
 the smoothing. A diagnostic: the GPS scores it and chooses nothing in any estimator.
 
 Run: ``/work/venv/bin/python benchmarks/bench_victoria_horizon.py [--start 1286 --end 1329]
-[--horizons 1329,1349,...] [--tag T]``; writes ``benchmarks/results/victoria-horizon-<date>[-T]``
+[--horizons 1329,1349,...] [--tag T] [--isam2-cache NPZ]``; writes ``benchmarks/results/victoria-horizon-<date>[-T]``
 ``.md`` and ``.json`` after every solve.
 """
 
@@ -93,6 +93,13 @@ def stretch_scores(
     return out
 
 
+def associated(log: Log) -> Log:
+    """The rows with a landmark id only (a known-association EKF refuses unassociated rows)."""
+    keep = log.measurements.landmark_id >= 0
+    cov = log.meas_cov if log.meas_cov.ndim == 2 else log.meas_cov[keep]
+    return log.replace(measurements=log.measurements.select(keep), meas_cov=cov)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--start", type=float, default=1286.0)
@@ -100,6 +107,8 @@ def main() -> None:
     ap.add_argument("--horizons", default=",".join(f"{h:g}" for h in HORIZONS),
                     help="comma-separated horizons T [s]; the full run is always added")  # fmt: skip
     ap.add_argument("--tag", default="")
+    ap.add_argument("--isam2-cache", default=None, metavar="NPZ",
+                    help="load the iSAM2 estimate from here if it exists, else save it there")  # fmt: skip
     args = ap.parse_args()
     a, b = args.start, args.end
     horizons = sorted(float(h) for h in args.horizons.split(",") if h)
@@ -119,7 +128,13 @@ def main() -> None:
         path.with_suffix(".md").write_text(markdown(header, rows))
 
     t = time.perf_counter()
-    est_i = isam2(log, Isam2Config(**CONFIGS["victoria-park"]))
+    cache = Path(args.isam2_cache) if args.isam2_cache else None
+    if cache is not None and cache.exists():  # a rerun of the cheap rows (the 6-min run once)
+        est_i = Estimate.load(cache)
+    else:
+        est_i = isam2(log, Isam2Config(**CONFIGS["victoria-park"]))
+        if cache is not None:
+            est_i.save(cache)
     wall_i = time.perf_counter() - t
     ids = associations(est_i)
     fixed = with_associations(log, ids)
@@ -141,10 +156,12 @@ def main() -> None:
     write()
     # which half of the difference is association: each family on the other's ids
     t = time.perf_counter()
-    ekf_on_i = run_ekf(fixed, np.random.default_rng(0), EKFConfig(association="known"))
+    known = EKFConfig(association="known")
+    ekf_on_i = run_ekf(associated(fixed), np.random.default_rng(0), known)
     rows.append({"case": "ekf on the iSAM2 ids", **stretch_scores(ekf_on_i, log, a, b, final),
                  "wall_s": time.perf_counter() - t})  # fmt: skip
-    on_e = with_associations(log, associations(est_e))
+    ids_e = associations(est_e)  # rows of landmarks the EKF pruned left out: its final map's
+    on_e = with_associations(log, np.where(np.isin(ids_e, list(est_e.landmarks)), ids_e, -2))
     for h in (b, float(log.times[-1])):
         t = time.perf_counter()
         est = sam(head_seconds(on_e, h - float(log.times[0])), scfg)
