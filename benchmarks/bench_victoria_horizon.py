@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from slamkit.evaluation.trajectory import absolute_errors, align, match_truth
+from slamkit.evaluation.trajectory import Matched, absolute_errors, align, match_truth
 from slamkit.experiments.runner import head_seconds
 from slamkit.filtering.ekf import EKFConfig, run_ekf
 from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
@@ -63,21 +63,22 @@ from bench_realworld_filters import SETTINGS
 HORIZONS = (1329.0, 1349.0, 1380.0, 1420.0, 1460.0, 1500.0)
 
 
+def subset(m: Matched, mask: np.ndarray) -> Matched:
+    """The matched rows under ``mask``."""
+    cov = None if m.est_cov is None else m.est_cov[mask]
+    return dataclasses.replace(m, times=m.times[mask], est=m.est[mask], true=m.true[mask],
+                               est_cov=cov, est_index=m.est_index[mask])  # fmt: skip
+
+
 def stretch_scores(
     est: Estimate, log: Log, t0: float, t1: float, final: Estimate | None, online: bool = False
 ) -> dict[str, float]:
     """Errors over the GPS fixes in [t0, t1] (module docstring): common-frame and local."""
     m = match_truth(est, log, poses="online" if online else "poses")
     upto, inside = m.times <= t1, (m.times >= t0) & (m.times <= t1)
-    sub = dataclasses.replace  # Matched is a frozen dataclass: one field set per selection
 
-    def pick(mask: np.ndarray) -> Any:
-        cov = None if m.est_cov is None else m.est_cov[mask]
-        return sub(m, times=m.times[mask], est=m.est[mask], true=m.true[mask], est_cov=cov,
-                   est_index=m.est_index[mask])  # fmt: skip
-
-    common = absolute_errors(pick(inside), align(pick(upto)))
-    local = absolute_errors(pick(inside), align(pick(inside)))
+    common = absolute_errors(subset(m, inside), align(subset(m, upto)))
+    local = absolute_errors(subset(m, inside), align(subset(m, inside)))
     run = absolute_errors(m, align(m))  # the usual score: aligned on every fix it covers
     out = {"fixes": int(inside.sum()), "run_rmse": float(np.sqrt(np.mean(run**2))),
            "common_rmse": float(np.sqrt(np.mean(common**2))), "common_max": float(common.max()),
@@ -168,6 +169,9 @@ def main() -> None:
         rows.append({"case": f"sam on the EKF's ids, data to {h:g} s", "horizon_s": h,
                      **stretch_scores(est, log, a, b, final), "wall_s": time.perf_counter() - t})  # fmt: skip
         write()
+    figure({"isam2 (final)": (est_i, False), "isam2 (online)": (est_i, True),
+            "ekf-nn": (est_e, False), "ekf on the iSAM2 ids": (ekf_on_i, False)},
+           log, a, b, path.with_suffix(".png"))  # fmt: skip
     for h in horizons:
         cut = head_seconds(fixed, h - float(log.times[0]))
         t = time.perf_counter()
@@ -183,6 +187,50 @@ def main() -> None:
         print(rows[-1]["case"], f"{rows[-1]['common_rmse']:.2f} m", flush=True)
         write()
     print(path.with_suffix(".md").read_text())
+
+
+def figure(
+    curves: dict[str, tuple[Estimate, bool]],
+    log: Log,
+    a: float,
+    b: float,
+    path: Path,
+    before: float = 120.0,
+    after: float = 40.0,
+) -> None:
+    """The stretch and the ``before`` / ``after`` seconds around it, each trajectory in the GPS
+    frame by its common alignment (fixes up to ``b``); right: its error over time there."""
+    from matplotlib.figure import Figure
+
+    from slamkit.plotting import save_figure
+
+    fig = Figure(figsize=(13.0, 5.5))
+    ax, ax_e = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.1, 1.0]})
+    first = True
+    for name, (est, online) in curves.items():
+        m = match_truth(est, log, poses="online" if online else "poses")
+        T = align(subset(m, m.times <= b))
+        win = (m.times >= a - before) & (m.times <= b + after)
+        p = T.apply_points(m.est[win, :2])
+        if first:  # the GPS once (every curve is matched at the same fixes)
+            g = m.true[win, :2]
+            inside = (m.times[win] >= a) & (m.times[win] <= b)
+            ax.scatter(g[:, 0], g[:, 1], s=6, color="0.6", label="GPS")
+            ax.scatter(g[inside, 0], g[inside, 1], s=8, color="black",
+                       label=f"GPS {a:g}-{b:g} s")  # fmt: skip
+            first = False
+        (line,) = ax.plot(p[:, 0], p[:, 1], lw=1.2, label=name)
+        ax_e.plot(m.times[win], np.hypot(*(p - m.true[win, :2]).T), lw=1.0,
+                  color=line.get_color(), label=name)  # fmt: skip
+    ax.set(xlabel="x [m]", ylabel="y [m]", title=f"{log.name}: aligned on every fix up to {b:g} s")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    ax_e.axvspan(a, b, color="0.9")
+    ax_e.set(xlabel="time [s]", ylabel="distance to the GPS fix [m]", title="error (same frames)")
+    ax_e.grid(True, alpha=0.3)
+    ax_e.legend(loc="best", fontsize="small")
+    save_figure(fig, path)
 
 
 def markdown(header: dict[str, Any], rows: list[dict[str, Any]]) -> str:
