@@ -76,7 +76,6 @@ def stretch_scores(
     """Errors over the GPS fixes in [t0, t1] (module docstring): common-frame and local."""
     m = match_truth(est, log, poses="online" if online else "poses")
     upto, inside = m.times <= t1, (m.times >= t0) & (m.times <= t1)
-
     common = absolute_errors(subset(m, inside), align(subset(m, upto)))
     local = absolute_errors(subset(m, inside), align(subset(m, inside)))
     run = absolute_errors(m, align(m))  # the usual score: aligned on every fix it covers
@@ -92,6 +91,16 @@ def stretch_scores(
         d = np.hypot(*(here - ref).T)
         out |= {"vs_final_rmse": float(np.sqrt(np.mean(d**2))), "vs_final_max": float(d.max())}
     return out
+
+
+def gps_steps(log: Log, a: float, b: float, n: int = 3) -> list[dict[str, float]]:
+    """The ``n`` largest moves between consecutive GPS fixes in [a, b] (facts, no threshold)."""
+    assert log.truth is not None
+    t, p = log.truth.times, log.truth.poses[:, :2]
+    k = np.where((t[:-1] >= a) & (t[1:] <= b))[0]
+    d = np.hypot(*(p[k + 1] - p[k]).T)
+    return [{"from_s": float(t[k[i]]), "to_s": float(t[k[i] + 1]), "metres": float(d[i])}
+            for i in np.argsort(-d)[:n]]  # fmt: skip
 
 
 def associated(log: Log) -> Log:
@@ -118,7 +127,7 @@ def main() -> None:
         f"{'-' + args.tag if args.tag else ''}"  # fmt: skip
     cmd = "/work/venv/bin/python benchmarks/bench_victoria_horizon.py " + " ".join(sys.argv[1:])
     ekf_opts = SETTINGS["victoria-park"]["ekf-nn"]
-    header = {"command": cmd, "date": _dt.datetime.now().isoformat(timespec="seconds"),
+    header = {"gps_steps": gps_steps(log, a, b), "command": cmd, "date": _dt.datetime.now().isoformat(timespec="seconds"),
               "revision": revision(), "note": steering_note(log), "stretch_s": [a, b],
               "settings": {"isam2": CONFIGS["victoria-park"], "sam_extra": SAM_EXTRA,
                            "ekf": ekf_opts}}  # fmt: skip
@@ -130,7 +139,9 @@ def main() -> None:
 
     t = time.perf_counter()
     cache = Path(args.isam2_cache) if args.isam2_cache else None
-    if cache is not None and cache.exists():  # a rerun of the cheap rows (the 6-min run once)
+    loaded = cache is not None and cache.exists()
+    if loaded:  # a rerun of the cheap rows (the 6-min run once)
+        assert cache is not None
         est_i = Estimate.load(cache)
     else:
         est_i = isam2(log, Isam2Config(**CONFIGS["victoria-park"]))
@@ -146,8 +157,9 @@ def main() -> None:
     wall_f = time.perf_counter() - t
     rows.append({"case": "sam, full run (reference)", "horizon_s": float(log.times[-1]),
                  **stretch_scores(final, log, a, b, None), "wall_s": wall_f})  # fmt: skip
-    rows.append({"case": "isam2, final", **stretch_scores(est_i, log, a, b, final),
-                 "wall_s": wall_i})  # fmt: skip
+    rows.append({"case": "isam2, final" + (" (from --isam2-cache)" if loaded else ""),
+                 **stretch_scores(est_i, log, a, b, final),
+                 **({} if loaded else {"wall_s": wall_i})})  # fmt: skip
     rows.append({"case": "isam2, online", **stretch_scores(est_i, log, a, b, final, online=True)})
     write()
     t = time.perf_counter()
@@ -249,6 +261,9 @@ def markdown(header: dict[str, Any], rows: list[dict[str, Any]]) -> str:
              "(estimator frame, no GPS). SAM rows: batch SAM on the iSAM2 run's ids, data up "
              "to the horizon only.", "",
              *md_table(cols, rows, digits=2), "",
+             "Largest steps between consecutive GPS fixes in the stretch: " + "; ".join(
+                 f"{g['from_s']:.1f} → {g['to_s']:.1f} s: {g['metres']:.1f} m"
+                 for g in header["gps_steps"]) + ".", "",
              "Settings:", "", "```", json.dumps(header["settings"], indent=1), "```", ""]  # fmt: skip
     return "\n".join(lines)
 
