@@ -47,8 +47,11 @@ from slamkit.types import Log
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _revision import write_result
 from bench_hfslam_victoria import MAP_FILE, victoria_sim
-from bench_realworld import OUT, revision, victoria_log
+from bench_realworld import CONFIGS, OUT, revision, victoria_log
 from bench_realworld_filters import SETTINGS, run_one
+
+#: the filters of ``bench_realworld_filters`` and iSAM2 as ``bench_realworld`` runs it (NN front end)
+METHODS = {**SETTINGS["victoria-park"], "isam2-nn": CONFIGS["victoria-park"]}
 
 
 def yaw_rate(log: Log, v: np.ndarray, alpha: np.ndarray) -> np.ndarray:
@@ -97,8 +100,9 @@ def debiased(log: Log) -> Log:
 
 def heading_error(est: Any, log: Log) -> tuple[float, float]:
     """Estimate minus truth heading (unwrapped, relative to the start) at the end and on average."""
-    assert log.truth is not None
-    d = np.unwrap(est.poses[:, 2]) - np.unwrap(log.truth.poses[:, 2])
+    assert log.truth is not None  # at the estimate's times (a smoother keeps fewer poses)
+    true = np.interp(est.times, log.truth.times, np.unwrap(log.truth.poses[:, 2]))
+    d = np.unwrap(est.poses[:, 2]) - true
     d = d - d[0]
     return float(d[-1]), float(d.mean())
 
@@ -106,7 +110,8 @@ def heading_error(est: Any, log: Log) -> tuple[float, float]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--methods", nargs="+", default=["fastslam2-ml", "ekf-nn"])
+    ap.add_argument("--methods", nargs="+", default=["fastslam2-ml", "ekf-nn"],
+                    choices=sorted(METHODS))  # fmt: skip
     ap.add_argument("--sim-control-sigmas", default="0.05,0.005", metavar="V,A")
     ap.add_argument("--sim-meas-sigmas", default="0.15,0.5", metavar="R_M,B_DEG")
     ap.add_argument("--filter-control-sigmas", nargs="+", default=["loader"], metavar="loader|V,A")
@@ -148,7 +153,7 @@ def main() -> None:
                 log = debiased(log) if debias else log
                 for method in args.methods:
                     c0 = time.process_time()
-                    est = run_one(log, method, SETTINGS["victoria-park"][method], 0)
+                    est = run_one(log, method, METHODS[method], 0)
                     end, mean = heading_error(est, log)
                     rows.append({"seed": seed, "filter_q": fq, "offset_mrad": 1000 * off,
                                  "debiased": debias,
