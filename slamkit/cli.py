@@ -31,6 +31,7 @@ import numpy as np
 from slamkit import __version__
 from slamkit.errors import SlamkitError
 from slamkit.experiments.calibration import RangeCalibration, calibrated_options, range_calibration
+from slamkit.experiments.methods import describe_associations, unknown_association_options
 from slamkit.types import Estimate, Log
 
 __all__ = ["main"]
@@ -191,6 +192,10 @@ def cmd_run(args: argparse.Namespace) -> int:
         options["cso"] = "false"
     make_config(info, options)  # reject bad options before loading data
     log = _load(args)
+    by_method, chosen = unknown_association_options(log, [info.name], {info.name: options})
+    if chosen:
+        options = by_method[info.name]
+        print(describe_associations(log, chosen))
     if args.calibrate_on:
         cal = _calibration(args, log)
         calibrated, took = calibrated_options(cal, [info.name], {info.name: options})
@@ -305,6 +310,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
     log = load_first_log(base)
     methods = resolve_methods(base, log)
     options = _compare_options(args.set or [], args.particles, methods)
+    options, chosen = unknown_association_options(log, methods, options)
+    if chosen:
+        print(describe_associations(log, chosen), flush=True)
     if args.calibrate_on:
         cal = _calibration(args, log)
         options, took = calibrated_options(cal, methods, options)

@@ -163,3 +163,65 @@ def test_noise_fit_rejects_ids_of_another_run_and_data_without_ids(tmp_path, cap
         assert main(["noise-fit", "--dataset", "plaza2", "--ids", str(path)]) == 2
         err = capsys.readouterr().err
         assert err.startswith("slamkit: error: ") and message in err
+
+
+# ------------------------------------------------------------------ data without landmark ids
+
+
+def test_every_method_with_an_association_option_says_what_to_use_without_ids():
+    import dataclasses
+    import typing
+
+    from slamkit.experiments.methods import list_methods
+
+    for m in list_methods():
+        hints = typing.get_type_hints(m.config_type)
+        fields = {f.name for f in dataclasses.fields(m.config_type)}
+        if "association" in fields:
+            assert m.unknown_association in typing.get_args(hints["association"]), m.name
+            assert m.unknown_association != "known", m.name
+        else:
+            assert m.unknown_association is None, m.name
+
+
+def test_unknown_association_is_filled_in_only_where_ids_are_missing_and_unset():
+    from slamkit.association import hide_associations
+    from slamkit.datasets import load
+    from slamkit.experiments.methods import unknown_association_options
+
+    log = load("sim-floor", seed=1)
+    methods = ["dead-reckoning", "ekf", "fastslam2", "isam2"]
+    user = {"ekf": {"association": "jcbb"}, "isam2": {"decimate_every": "5"}}
+    assert unknown_association_options(log, methods, user) == (user, {})  # ids known: as given
+    out, chosen = unknown_association_options(hide_associations(log), methods, user)
+    assert chosen == {"fastslam2": "ml", "isam2": "nn"}  # the user's jcbb stays
+    assert out == {"ekf": {"association": "jcbb"}, "fastslam2": {"association": "ml"},
+                   "isam2": {"decimate_every": "5", "association": "nn"}}  # fmt: skip
+
+
+def test_compare_on_victoria_runs_each_method_with_an_association_it_can_use(
+    shared_data, tmp_path, capsys
+):
+    out = tmp_path / "cmp"
+    argv = ["compare", "--dataset", "victoria-park", "--data-dir", str(shared_data),
+            "--methods", "ekf,isam2", "--steps", "300", "--workers", "1", "--no-figures",
+            "--no-progress", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    assert "association nn for ekf, isam2" in text
+    methods = json.loads((out / "summary.json").read_text())["methods"]
+    for name in ("ekf", "isam2"):
+        assert methods[name]["ok"] == 1 and methods[name]["failed"] == 0, methods[name]["errors"]
+        assert methods[name]["config"]["association"] == "nn"
+
+
+def test_smoothers_refuse_known_association_on_a_log_without_ids():
+    from slamkit.association import hide_associations
+    from slamkit.datasets import load
+    from slamkit.errors import EstimatorError
+    from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
+
+    log = hide_associations(load("sim-floor", seed=1))
+    for run in (lambda: sam(log, SamConfig()), lambda: isam2(log, Isam2Config())):
+        with pytest.raises(EstimatorError, match="none of its .* measurements has a landmark id"):
+            run()

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import typing
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -42,6 +42,9 @@ class MethodInfo:
     run: Callable[[Log, np.random.Generator, Any], Estimate]
     applies: Callable[[Log], bool] = lambda log: True
     stochastic: bool = False
+    #: the ``association`` option to use when a Log has rows without landmark ids (None: the
+    #: method has no such option)
+    unknown_association: str | None = None
 
 
 _METHODS: dict[str, MethodInfo] = {}
@@ -132,3 +135,32 @@ def run_method(
     if seed is not None and est.seed is None:
         est = dataclasses.replace(est, seed=seed)
     return est
+
+
+def unknown_association_options(
+    log: Log, methods: Sequence[str], options: Mapping[str, Mapping[str, Any]]
+) -> tuple[dict[str, dict[str, Any]], dict[str, str]]:
+    """``options`` with each method's :attr:`MethodInfo.unknown_association` filled in where
+    ``log`` has measurements without a landmark id (Victoria Park, the Car Park) and the caller
+    set no ``association``: the known-id default would refuse such a Log (the filters) or leave
+    those rows out (the smoothers). Returns the options and ``{method: association chosen}``."""
+    out = {m: dict(options.get(m, {})) for m in methods}
+    if not (log.measurements.landmark_id < 0).any():
+        return {m: o for m, o in out.items() if o}, {}
+    chosen = {}
+    for m in methods:
+        a = get_method(m).unknown_association
+        if a is not None and "association" not in out[m]:
+            out[m]["association"] = chosen[m] = a
+    return {m: o for m, o in out.items() if o}, chosen
+
+
+def describe_associations(log: Log, chosen: Mapping[str, str]) -> str:
+    """One line saying which association each method was given (``unknown_association_options``)."""
+    by: dict[str, list[str]] = {}
+    for m, a in chosen.items():
+        by.setdefault(a, []).append(m)
+    n = int((log.measurements.landmark_id < 0).sum())
+    return (f"{log.name}: {n} of {len(log.measurements)} measurements have no landmark id; "
+            "association " + "; ".join(f"{a} for {', '.join(ms)}" for a, ms in by.items())
+            + " (override with --set [METHOD.]association=...)")  # fmt: skip

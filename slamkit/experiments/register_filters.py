@@ -48,6 +48,7 @@ register_method(
         run=lambda log, rng, cfg: run_ekf(log, rng, cfg),
         applies=_associable,
         stochastic=True,
+        unknown_association="nn",
     )
 )
 register_method(
@@ -59,6 +60,7 @@ register_method(
         run=lambda log, rng, cfg: run_fastslam(log, rng, cfg),
         applies=_associable,
         stochastic=True,
+        unknown_association="ml",
     )
 )
 register_method(
@@ -70,6 +72,7 @@ register_method(
         run=lambda log, rng, cfg: run_fastslam(log, rng, cfg),
         applies=_associable,
         stochastic=True,
+        unknown_association="ml",
     )
 )
 register_method(

@@ -12,6 +12,7 @@ register_method(
         description="batch SAM on GTSAM (seed 003 Alg. 3): LM/GN with COLAMD, marginals",
         config_type=SamConfig,
         run=lambda log, rng, cfg: sam(log, cfg),
+        unknown_association="nn",
     )
 )
 
@@ -22,5 +23,6 @@ register_method(
         description="iSAM2 on GTSAM: incremental updates, online and smoothed estimates",
         config_type=Isam2Config,
         run=lambda log, rng, cfg: isam2(log, cfg),
+        unknown_association="nn",
     )
 )

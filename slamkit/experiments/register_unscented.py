@@ -44,6 +44,7 @@ register_method(
         run=lambda log, rng, cfg: run_ufastslam(log, rng, cfg),
         applies=_applies,
         stochastic=True,
+        unknown_association="ml",
     )
 )
 register_method(
@@ -55,6 +56,7 @@ register_method(
         run=lambda log, rng, cfg: run_ufastslam(log, rng, cfg),
         applies=_applies,
         stochastic=True,
+        unknown_association="ml",
     )
 )
 register_method(
@@ -67,5 +69,6 @@ register_method(
         run=lambda log, rng, cfg: run_hfslam(log, rng, cfg),
         applies=_applies,
         stochastic=True,
+        unknown_association="ml",
     )
 )

@@ -553,6 +553,18 @@ def check_observability(problem: GraphProblem) -> ObservabilityReport:
     return problem.report
 
 
+def require_ids(log: Log, method: str) -> None:
+    """``association="known"`` leaves rows without a landmark id out (a front end's rejections);
+    a Log none of whose measurements has an id would silently give dead reckoning: refuse it."""
+    m = log.measurements
+    if len(m) and not (m.landmark_id >= 0).any():
+        raise EstimatorError(
+            f"{method} on '{log.name}' with association='known': none of its {len(m)} "
+            "measurements has a landmark id, so the graph would be the odometry alone; use "
+            "association='nn' or 'jcbb'"
+        )
+
+
 def build_problem(log: Log, options: GraphOptions | None = None) -> GraphProblem:
     """Decimate, propagate the odometry, check the landmarks and initialise them (no truth used).
 

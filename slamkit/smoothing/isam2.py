@@ -46,6 +46,7 @@ from slamkit.smoothing.graph import (
     read_biases,
     read_landmarks,
     read_poses,
+    require_ids,
 )
 from slamkit.smoothing.sam import (
     Covariances,
@@ -181,6 +182,7 @@ def isam2(
         from slamkit.smoothing.frontend import isam2_unknown
 
         return isam2_unknown(log, config)
+    require_ids(log, "iSAM2")
     t_start = time.perf_counter()
     problem = build_problem(log, config)
     fac = FactorFactory(problem)

@@ -40,6 +40,7 @@ from slamkit.smoothing.graph import (
     read_biases,
     read_landmarks,
     read_poses,
+    require_ids,
 )
 from slamkit.smoothing.init import gauss_newton_range, grid_vote
 from slamkit.types import Estimate, Log
@@ -420,6 +421,7 @@ def sam(
         from slamkit.smoothing.frontend import sam_unknown
 
         return sam_unknown(log, config)
+    require_ids(log, "SAM")
     t0 = time.perf_counter()
     profile: list[dict[str, float]] = []
     if config.heading_bias_grid is not None:
