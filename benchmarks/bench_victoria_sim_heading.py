@@ -160,6 +160,7 @@ def main() -> None:
                                  "method": method, "ate_rmse": evaluate(est, log).to_dict()["ate_rmse"],
                                  "heading_end_mrad": 1000 * end, "heading_mean_mrad": 1000 * mean,
                                  "landmarks": len(est.landmarks),
+                                 "failure": est.params.get("failure"),
                                  "cpu_s": time.process_time() - c0})  # fmt: skip
                     print(rows[-1], flush=True)
                     write_result(path, markdown(header, rows), {**header, "rows": rows})
@@ -187,8 +188,14 @@ def markdown(header: dict[str, Any], rows: list[dict[str, Any]]) -> str:
     for r in rows:
         lines.append(f"| {r['seed']} | {r['filter_q']} | {r['offset_mrad']:+.1f} | "
                      f"{'yes' if r.get('debiased') else 'no'} | {r['method']} "
-                     f"| {r['ate_rmse']:.3f} | {r['heading_end_mrad']:+.1f} | "
+                     f"| {r['ate_rmse']:.3f}{' (failed)' if r.get('failure') else ''} "
+                     f"| {r['heading_end_mrad']:+.1f} | "
                      f"{r['heading_mean_mrad']:+.1f} | {r['landmarks']} | {r['cpu_s']:.0f} |")  # fmt: skip
+    failed = [r for r in rows if r.get("failure")]
+    if failed:
+        lines += ["", "Failed runs (scored on the estimate up to the failure and dead reckoning "
+                  "after it, not a result):", ""]  # fmt: skip
+        lines += [f"- seed {r['seed']}, {r['method']}: {r['failure']}" for r in failed]
     return "\n".join(lines) + "\n"
 
 

@@ -92,6 +92,19 @@ with contextlib.suppress(ValueError):
         MethodInfo("test-sleepy", "baseline", "sleeps (orphan test)", SleepyConfig, _sleepy)
     )
 
+
+def _stops_early(log, rng, cfg):
+    """Dead reckoning that says it failed, as iSAM2 does with ``on_failure='return'``."""
+    est = dead_reckoning(log, DeadReckoningConfig())
+    return dataclasses.replace(est, params={**est.params, "failure": "injected: stopped at pose 3"})
+
+
+with contextlib.suppress(ValueError):
+    register_method(
+        MethodInfo("test-stops-early", "baseline", "returns a failed estimate",
+                   DeadReckoningConfig, _stops_early)
+    )  # fmt: skip
+
 CHEAP = ("dead-reckoning", "sam", "ekf")
 
 
@@ -209,6 +222,14 @@ def test_a_run_repeated_alone_gives_its_row(tmp_path):
     stored = ResultsStore(tmp_path / "sweep").load_estimate("ekf", 2)
     assert stored is not None
     np.testing.assert_array_equal(stored.poses, alone.estimate.poses)
+
+
+def test_an_estimate_that_says_it_failed_is_a_failed_run_not_a_score():
+    spec = RunSpec("sim-floor", "test-stops-early", 0, 1, 1, steps=50, imports=(THIS,))
+    res = execute_run(spec)
+    assert not res.ok and res.estimate is None
+    assert res.row["error"] == "EstimatorFailure: injected: stopped at pose 3"
+    assert "ate_rmse" not in res.row
 
 
 def test_pool_of_two_workers_gives_the_in_process_rows(tmp_path):

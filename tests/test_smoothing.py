@@ -250,6 +250,17 @@ def test_isam2_batched_updates_equal_batch() -> None:
     assert i.params["updates"] < log.num_poses / 5
 
 
+def test_isam2_with_qr_elimination_equals_batch_sam() -> None:
+    """The factorization changes how the Bayes tree is eliminated, not the minimum."""
+    log = simulate(np.random.default_rng(6), range_only=False)
+    s = sam(log, SamConfig(covariances="none"))
+    q = isam2(log, Isam2Config(covariances="none", factorization="qr"))
+    assert "failure" not in q.params
+    assert np.linalg.norm(s.poses[:, :2] - q.poses[:, :2], axis=1).max() < 0.01
+    with pytest.raises(EstimatorError, match="factorization must be"):
+        isam2(log, Isam2Config(factorization="lu"))  # type: ignore[arg-type]
+
+
 def test_decimation_keeps_measurement_poses_and_fills_the_rest() -> None:
     log = simulate(np.random.default_rng(7), every=6)
     full = sam(log, SamConfig(covariances="none"))

@@ -241,7 +241,9 @@ def execute_run(spec: RunSpec) -> RunResult:
     """Run one method once on one dataset and score it; never raises an ``Exception``.
 
     A failure (in loading, the method or the evaluation) gives a row with ``status="error"`` and
-    the error's type and message; ``KeyboardInterrupt`` and ``SystemExit`` still propagate.
+    the error's type and message; so does an estimate whose ``params['failure']`` says the
+    method stopped early (iSAM2's ``on_failure="return"``): the poses after the failure are dead
+    reckoning, not a result. ``KeyboardInterrupt`` and ``SystemExit`` still propagate.
     """
     from slamkit.experiments.methods import get_method, run_method
 
@@ -260,6 +262,10 @@ def execute_run(spec: RunSpec) -> RunResult:
         t0 = time.perf_counter()
         est = run_method(spec.method, log, seed=spec.seed, options=options)
         row["wall_s"] = time.perf_counter() - t0
+        failure = est.params.get("failure")
+        if failure:  # a smoother that returned the estimate up to a numerical failure
+            row["error"] = f"EstimatorFailure: {' '.join(str(failure).split())}"[:2000]
+            return RunResult(spec, row, None)
         row.update(_metric_values(est, log, spec.alignment))
         row["status"] = "ok"
         return RunResult(spec, row, est)

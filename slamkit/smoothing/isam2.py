@@ -80,6 +80,10 @@ class Isam2Config(GraphOptions):
         once the total error changes by less than ``final_tolerance`` (relative). The final
         estimate is ``calculateBestEstimate`` (full back-substitution; ``calculateEstimate`` stops
         propagating deltas under the wildfire threshold).
+    factorization
+        ISAM2Params' elimination: ``cholesky`` (GTSAM's default, fastest) or ``qr``, which
+        factors the Jacobian instead of forming the information matrix and so survives worse
+        conditioning (Cholesky squares the condition number).
     covariances, covariance_stride
         Marginals of the final estimate, as in :class:`~slamkit.smoothing.sam.SamConfig`.
     on_failure
@@ -93,6 +97,7 @@ class Isam2Config(GraphOptions):
     final_iterations: int = 10
     final_force_relinearize: bool = True
     final_tolerance: float = 1e-7
+    factorization: Literal["cholesky", "qr"] = "cholesky"
     covariances: Covariances = "all"
     covariance_stride: int = 1
     on_failure: Literal["return", "raise"] = "return"
@@ -102,6 +107,11 @@ def isam2_params(config: Isam2Config) -> gtsam.ISAM2Params:
     params = gtsam.ISAM2Params()
     params.setRelinearizeThreshold(config.relinearize_threshold)
     params.relinearizeSkip = int(config.relinearize_skip)
+    if config.factorization not in ("cholesky", "qr"):
+        raise EstimatorError(
+            f"isam2: factorization must be 'cholesky' or 'qr', got {config.factorization!r}"
+        )
+    params.setFactorization(config.factorization.upper())
     return params
 
 
