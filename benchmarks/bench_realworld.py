@@ -141,6 +141,12 @@ CONFIGS: dict[str, dict[str, Any]] = {
 SAM_EXTRA = {"initial": "incremental", "initial_chunk": 400}
 
 
+def sam_on_ids_config(name: str) -> SamConfig:
+    """Batch SAM as ``run`` solves it, on ids held fixed (a front end's, ``with_associations``)."""
+    cfg = SamConfig(**CONFIGS[name], **SAM_EXTRA)  # type: ignore[arg-type]
+    return dataclasses.replace(cfg, association="known")
+
+
 def row(name: str, method: str, est: Any, log: Log, seconds: float) -> dict[str, Any]:
     d = evaluate(est, log).to_dict()
     out = {

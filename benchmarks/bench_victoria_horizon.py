@@ -44,7 +44,7 @@ import numpy as np
 from slamkit.evaluation.trajectory import Matched, absolute_errors, align, match_truth
 from slamkit.experiments.runner import head_seconds
 from slamkit.filtering.ekf import EKFConfig, run_ekf
-from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
+from slamkit.smoothing import Isam2Config, isam2, sam
 from slamkit.smoothing.frontend import associations, with_associations
 from slamkit.types import Estimate, Log
 
@@ -55,6 +55,7 @@ from bench_realworld import (
     SAM_EXTRA,
     md_table,
     revision,
+    sam_on_ids_config,
     steering_note,
     victoria_log,
 )
@@ -127,8 +128,8 @@ def main() -> None:
         f"{'-' + args.tag if args.tag else ''}"  # fmt: skip
     cmd = "/work/venv/bin/python benchmarks/bench_victoria_horizon.py " + " ".join(sys.argv[1:])
     ekf_opts = SETTINGS["victoria-park"]["ekf-nn"]
-    header = {"gps_steps": gps_steps(log, a, b), "command": cmd, "date": _dt.datetime.now().isoformat(timespec="seconds"),
-              "revision": revision(), "note": steering_note(log), "stretch_s": [a, b],
+    header = {"command": cmd, "date": _dt.datetime.now().isoformat(timespec="seconds"),
+              "gps_steps": gps_steps(log, a, b), "revision": revision(), "note": steering_note(log), "stretch_s": [a, b],
               "settings": {"isam2": CONFIGS["victoria-park"], "sam_extra": SAM_EXTRA,
                            "ekf": ekf_opts}}  # fmt: skip
     rows: list[dict[str, Any]] = []
@@ -150,8 +151,7 @@ def main() -> None:
     wall_i = time.perf_counter() - t
     ids = associations(est_i)
     fixed = with_associations(log, ids)
-    scfg = SamConfig(**CONFIGS["victoria-park"], **SAM_EXTRA)  # type: ignore[arg-type]
-    scfg = dataclasses.replace(scfg, association="known")
+    scfg = sam_on_ids_config("victoria-park")
     t = time.perf_counter()
     final = sam(fixed, scfg)
     wall_f = time.perf_counter() - t

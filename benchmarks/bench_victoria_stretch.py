@@ -24,7 +24,6 @@ Run: ``/work/venv/bin/python benchmarks/bench_victoria_stretch.py [--start 1286 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import datetime as _dt
 import json
 import sys
@@ -35,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from slamkit.evaluation import evaluate
-from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
+from slamkit.smoothing import Isam2Config, isam2, sam
 from slamkit.smoothing.frontend import associations, with_associations
 from slamkit.types import Estimate, Log
 
@@ -43,9 +42,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_realworld import (
     CONFIGS,
     OUT,
-    SAM_EXTRA,
     md_table,
     revision,
+    sam_on_ids_config,
     steering_note,
     victoria_log,
 )
@@ -87,8 +86,7 @@ def main() -> None:
     ids = associations(est0)
     rows.append({"case": "isam2 (its own ids)", **scores(est0, log, args.start, args.end),
                  "wall_s": time.perf_counter() - t})  # fmt: skip
-    scfg = SamConfig(**CONFIGS["victoria-park"], **SAM_EXTRA)  # type: ignore[arg-type]
-    scfg = dataclasses.replace(scfg, association="known")
+    scfg = sam_on_ids_config("victoria-park")
     t = time.perf_counter()
     base = sam(with_associations(log, ids), scfg)
     rows.append({"case": "sam on those ids", **scores(base, log, args.start, args.end),
