@@ -22,6 +22,10 @@ mean to first order and does not see it. This benchmark measures both sides:
   and on average (estimate minus truth, unwrapped; positive = the estimate turned more to the
   left).
 
+``--methods`` takes any key of ``METHODS``: the filters, iSAM2 (NN; ``-qr`` with QR elimination)
+and, on the simulation's true ids, the EKF and batch SAM (``ekf-known``, ``sam-known``): the
+smoother against the filter with association taken out.
+
 No GPS is read. Run: ``/work/venv/bin/python benchmarks/bench_victoria_sim_heading.py [--seeds 1 2]
 [--methods fastslam2-ml ekf-nn] [--filter-control-sigmas loader 0.5,0.01] [--offsets 0 -0.0035]
 [--tag T]``; writes ``benchmarks/results/victoria-sim-heading-<date>[-T].md/json`` after each run.
@@ -47,11 +51,15 @@ from slamkit.types import Log
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _revision import write_result
 from bench_hfslam_victoria import MAP_FILE, victoria_sim
-from bench_realworld import CONFIGS, OUT, revision, victoria_log
+from bench_realworld import CONFIGS, OUT, SAM_EXTRA, revision, victoria_log
 from bench_realworld_filters import SETTINGS, run_one
 
-#: the filters of ``bench_realworld_filters`` and iSAM2 as ``bench_realworld`` runs it (NN front end)
-METHODS = {**SETTINGS["victoria-park"], "isam2-nn": CONFIGS["victoria-park"]}
+#: the filters of ``bench_realworld_filters``; iSAM2 as ``bench_realworld`` runs it (NN front
+#: end; ``-qr``: QR elimination); the EKF and batch SAM on the simulation's true ids
+METHODS = {**SETTINGS["victoria-park"], "isam2-nn": CONFIGS["victoria-park"],
+           "isam2-nn-qr": {**CONFIGS["victoria-park"], "factorization": "qr"},
+           "ekf-known": {"association": "known"},
+           "sam-known": {**CONFIGS["victoria-park"], **SAM_EXTRA, "association": "known"}}  # fmt: skip
 
 
 def yaw_rate(log: Log, v: np.ndarray, alpha: np.ndarray) -> np.ndarray:
