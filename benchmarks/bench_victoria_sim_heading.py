@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from slamkit.association import score_association
 from slamkit.datasets.victoria_calibration import with_steering_offset
 from slamkit.evaluation import evaluate
 from slamkit.models import motion_model
@@ -115,6 +116,16 @@ def heading_error(est: Any, log: Log) -> tuple[float, float]:
     return float(d[-1]), float(d.mean())
 
 
+def association_accuracy(est: Any, log: Log, method: str) -> dict[str, float]:
+    """Rows given their true landmark (``score_association``; rejected rows count as wrong) and
+    the share of the rows it accepted, for a method that associated them itself."""
+    ids = est.params.get("association_ids")
+    if ids is None or method.endswith("-known"):
+        return {}
+    s = score_association(np.asarray(ids), log.measurements.landmark_id)
+    return {"assoc_accuracy": s.accuracy, "assoc_accuracy_accepted": s.accuracy_accepted}
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
@@ -169,9 +180,16 @@ def main() -> None:
                                  "heading_end_mrad": 1000 * end, "heading_mean_mrad": 1000 * mean,
                                  "landmarks": len(est.landmarks),
                                  "failure": est.params.get("failure"),
+                                 **association_accuracy(est, log, method),
                                  "cpu_s": time.process_time() - c0})  # fmt: skip
                     print(rows[-1], flush=True)
                     write_result(path, markdown(header, rows), {**header, "rows": rows})
+
+
+def accuracy(r: dict[str, Any]) -> str:
+    if "assoc_accuracy" not in r:
+        return "–"
+    return f"{100 * r['assoc_accuracy']:.1f} % ({100 * r['assoc_accuracy_accepted']:.1f} %)"
 
 
 def markdown(header: dict[str, Any], rows: list[dict[str, Any]]) -> str:
@@ -191,14 +209,15 @@ def markdown(header: dict[str, Any], rows: list[dict[str, Any]]) -> str:
                      f"{b['heading_rad_over_run']:+.3f} | {b['yaw_rate_bias_mrad_s']:+.3f} | "
                      f"{b['steering_equivalent_mrad']:+.2f} |")  # fmt: skip
     lines += ["", "| seed | filter_q | steering offset [mrad] | debiased | method | ATE [m] | "
-              "heading end [mrad] | heading mean [mrad] | landmarks | CPU s |",
-              "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+              "heading end [mrad] | heading mean [mrad] | landmarks | association (accepted) | "
+              "CPU s |", "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         lines.append(f"| {r['seed']} | {r['filter_q']} | {r['offset_mrad']:+.1f} | "
                      f"{'yes' if r.get('debiased') else 'no'} | {r['method']} "
                      f"| {r['ate_rmse']:.3f}{' (failed)' if r.get('failure') else ''} "
                      f"| {r['heading_end_mrad']:+.1f} | "
-                     f"{r['heading_mean_mrad']:+.1f} | {r['landmarks']} | {r['cpu_s']:.0f} |")  # fmt: skip
+                     f"{r['heading_mean_mrad']:+.1f} | {r['landmarks']} | {accuracy(r)} | "
+                     f"{r['cpu_s']:.0f} |")  # fmt: skip
     failed = [r for r in rows if r.get("failure")]
     if failed:
         lines += ["", "Failed runs (scored on the estimate up to the failure and dead reckoning "
