@@ -219,13 +219,13 @@ def cmd_run(args: argparse.Namespace) -> int:
               "seed": args.seed, "params": dict(est.params),
               "wall_s": wall, "slamkit": __version__}  # fmt: skip
     (out / "config.json").write_text(json.dumps(config, indent=2) + "\n")
-    print(f"wall time {wall:.2f} s; wrote {out / 'estimate.npz'}, {out / 'trajectory.tum'}")
     failure = est.params.get("failure")
     if failure:  # the estimate up to a numerical failure: kept for a look, not scored
         raise SlamkitError(
             f"{info.name} failed: {failure}; the estimate up to the failure (dead reckoning "
             f"after it) is in {out}, not scored"
         )
+    print(f"wall time {wall:.2f} s; wrote {out / 'estimate.npz'}, {out / 'trajectory.tum'}")
     metrics = _evaluate(est, log, args.alignment)
     if metrics is None:
         print(f"{log.name} has no truth: no metrics written")

@@ -225,3 +225,25 @@ def test_smoothers_refuse_known_association_on_a_log_without_ids():
     for run in (lambda: sam(log, SamConfig()), lambda: isam2(log, Isam2Config())):
         with pytest.raises(EstimatorError, match="none of its .* measurements has a landmark id"):
             run()
+
+
+def test_run_of_an_estimate_that_says_it_failed_keeps_it_but_scores_nothing(tmp_path, capsys):
+    import contextlib
+    import dataclasses
+
+    from slamkit.experiments.methods import MethodInfo, register_method
+    from slamkit.filtering.dead_reckoning import DeadReckoningConfig, dead_reckoning
+
+    def stops_early(log, rng, cfg):
+        est = dead_reckoning(log, cfg)
+        return dataclasses.replace(est, params={**est.params, "failure": "injected at pose 3"})
+
+    with contextlib.suppress(ValueError):
+        register_method(MethodInfo("test-cli-stops-early", "baseline", "fails",
+                                   DeadReckoningConfig, stops_early))  # fmt: skip
+    out = tmp_path / "run"
+    assert main(["run", "test-cli-stops-early", "--dataset", "plaza2", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "test-cli-stops-early failed: injected at pose 3" in err and "not scored" in err
+    assert (out / "estimate.npz").exists() and (out / "config.json").exists()
+    assert not (out / "metrics.json").exists()
