@@ -145,13 +145,12 @@ def unknown_association_options(
     set no ``association``: the known-id default would refuse such a Log (the filters) or leave
     those rows out (the smoothers). Returns the options and ``{method: association chosen}``."""
     out = {m: dict(options.get(m, {})) for m in methods}
-    if not (log.measurements.landmark_id < 0).any():
-        return {m: o for m, o in out.items() if o}, {}
-    chosen = {}
-    for m in methods:
-        a = get_method(m).unknown_association
-        if a is not None and "association" not in out[m]:
-            out[m]["association"] = chosen[m] = a
+    chosen: dict[str, str] = {}
+    if (log.measurements.landmark_id < 0).any():
+        for m in methods:
+            a = get_method(m).unknown_association
+            if a is not None and "association" not in out[m]:
+                out[m]["association"] = chosen[m] = a
     return {m: o for m, o in out.items() if o}, chosen
 
 
