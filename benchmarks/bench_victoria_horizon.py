@@ -106,9 +106,7 @@ def gps_steps(log: Log, a: float, b: float, n: int = 3) -> list[dict[str, float]
 
 def associated(log: Log) -> Log:
     """The rows with a landmark id only (a known-association EKF refuses unassociated rows)."""
-    keep = log.measurements.landmark_id >= 0
-    cov = log.meas_cov if log.meas_cov.ndim == 2 else log.meas_cov[keep]
-    return log.replace(measurements=log.measurements.select(keep), meas_cov=cov)
+    return log.select_measurements(log.measurements.landmark_id >= 0)
 
 
 def main() -> None:

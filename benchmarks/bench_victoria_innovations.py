@@ -113,10 +113,9 @@ def heading_drift(est: Estimate, log: Log, window: float) -> dict[str, Any]:
 def fixed_association(log: Log, ids: np.ndarray, keep_ids: set[int]) -> Log:
     """``log`` restricted to the rows paired with a landmark in ``keep_ids``, those ids known."""
     rows = np.array([i in keep_ids for i in ids.tolist()])
-    m = log.measurements.select(rows)
-    m = dataclasses.replace(m, landmark_id=ids[rows].astype(np.int64))
-    cov = log.meas_cov if log.meas_cov.ndim == 2 else log.meas_cov[rows]
-    return log.replace(measurements=m, meas_cov=cov, truth=None)
+    kept = log.replace(truth=None).select_measurements(rows)
+    m = dataclasses.replace(kept.measurements, landmark_id=ids[rows].astype(np.int64))
+    return kept.replace(measurements=m)
 
 
 def main() -> None:

@@ -393,6 +393,16 @@ class Log:
         """A copy with some fields changed (validated again)."""
         return dataclasses.replace(self, **changes)
 
+    def select_measurements(self, mask: ArrayLike) -> Log:
+        """The log with only the measurement rows under ``mask`` (a boolean mask or row
+        indices), their per-row R and their true ids with them; poses and controls unchanged."""
+        idx = np.asarray(mask)
+        cov = self.meas_cov if self.meas_cov.ndim == 2 else self.meas_cov[idx]
+        truth = self.truth
+        if truth is not None and truth.association is not None:
+            truth = dataclasses.replace(truth, association=truth.association[idx])
+        return self.replace(measurements=self.measurements.select(idx), meas_cov=cov, truth=truth)
+
     def save(self, path: str | Path) -> Path:
         """Write to one ``.npz`` (no pickles); see :func:`slamkit.datasets.io.save_log`."""
         from slamkit.datasets.io import save_log

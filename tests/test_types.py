@@ -236,3 +236,22 @@ def test_tum_round_trip_and_evo_reads_it(tmp_path, rng):
     np.testing.assert_allclose(traj.positions_xyz[:, :2], poses[:, :2], atol=1e-8)
     yaw = np.array([np.arctan2(m[1, 0], m[0, 0]) for m in traj.poses_se3])
     np.testing.assert_allclose(np.angle(np.exp(1j * (yaw - poses[:, 2]))), 0, atol=1e-8)
+
+
+def test_select_measurements_keeps_each_rows_r_and_true_id_with_it():
+    from slamkit.datasets import load
+
+    log = load("sim-floor", seed=2)
+    n = len(log.measurements)
+    R = np.tile(np.diag([0.1, 0.01]), (n, 1, 1)) * (1 + np.arange(n))[:, None, None]
+    t = log.truth
+    assert t is not None
+    log = log.replace(meas_cov=R, truth=dataclasses.replace(t, association=np.arange(n)))
+    rows = np.flatnonzero(np.arange(n) % 3 == 1)
+    for mask in (rows, np.isin(np.arange(n), rows)):  # indices or a boolean mask: the same rows
+        sub = log.select_measurements(mask)
+        np.testing.assert_array_equal(sub.measurements.range, log.measurements.range[rows])
+        np.testing.assert_array_equal(sub.meas_cov, R[rows])
+        np.testing.assert_array_equal(sub.truth.association, rows)
+        assert sub.num_poses == log.num_poses
+        np.testing.assert_array_equal(sub.truth.poses, t.poses)

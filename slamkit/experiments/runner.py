@@ -148,23 +148,20 @@ def head(log: Log, steps: int) -> Log:
         raise SlamkitError(f"head: steps must be at least 1, got {steps}")
     if steps >= log.num_steps:
         return log
-    from slamkit.types import Measurements, Truth
+    from slamkit.types import Truth
 
     n = steps + 1
-    keep = log.measurements.pose_index < n
-    meas = log.measurements.select(keep)
-    cov_m = log.meas_cov if log.meas_cov.ndim == 2 else log.meas_cov[keep]
+    log = log.select_measurements(log.measurements.pose_index < n)
     cov_q = log.control_cov if log.control_cov.ndim == 2 else log.control_cov[:steps]
     truth = log.truth
     if truth is not None:
         rows = truth.times <= log.times[steps]
-        assoc = None if truth.association is None else truth.association[keep]
-        truth = Truth(truth.times[rows], truth.poses[rows], truth.landmarks, truth.source, assoc)
-    assert isinstance(meas, Measurements)
+        truth = Truth(truth.times[rows], truth.poses[rows], truth.landmarks, truth.source,
+                      truth.association)  # fmt: skip
     meta = {**log.meta, "head_steps": steps}
     return log.replace(
-        times=log.times[:n], controls=log.controls[:steps], control_cov=cov_q,
-        measurements=meas, meas_cov=cov_m, truth=truth, meta=meta,
+        times=log.times[:n], controls=log.controls[:steps], control_cov=cov_q, truth=truth,
+        meta=meta,
     )  # fmt: skip
 
 
