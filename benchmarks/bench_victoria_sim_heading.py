@@ -56,9 +56,11 @@ from bench_realworld import CONFIGS, OUT, SAM_EXTRA, revision, victoria_log
 from bench_realworld_filters import SETTINGS, run_one
 
 #: the filters of ``bench_realworld_filters``; iSAM2 as ``bench_realworld`` runs it (NN front
-#: end; ``-qr``: QR elimination); the EKF and batch SAM on the simulation's true ids
+#: end, or JCBB; ``-qr``: QR elimination); the EKF and batch SAM on the simulation's true ids
 METHODS = {**SETTINGS["victoria-park"], "isam2-nn": CONFIGS["victoria-park"],
            "isam2-nn-qr": {**CONFIGS["victoria-park"], "factorization": "qr"},
+           "isam2-jcbb-qr": {**CONFIGS["victoria-park"], "factorization": "qr",
+                             "association": "jcbb"},
            "ekf-known": {"association": "known"},
            "sam-known": {**CONFIGS["victoria-park"], **SAM_EXTRA, "association": "known"}}  # fmt: skip
 
