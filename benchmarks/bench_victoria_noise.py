@@ -20,6 +20,12 @@ same iSAM2 is run again with them:
    (``--robust KERNEL...``: that SAM with each kernel too, right after step 2; ``--first-only``:
    stop after those rows).
 
+``--accept-at-fitted`` replaces steps 3-6 by the converse of step 5: iSAM2 with the loader's noise
+in the factors and in the new-landmark gate, and the *acceptance* gate at the fitted R
+(``assoc_accept_scale`` = the fitted ``meas_scale``: a measurement pairs only where the residuals'
+own scale says a right pairing lands; one between the two gates is rejected, not made a new
+landmark); then the fit on its ids and batch SAM on them at the loader's noise.
+
 Every estimate is scored against the cleaned GPS after SE(2) alignment, after the fact; the GPS
 plays no part in any choice.
 
@@ -88,7 +94,7 @@ def fit_rows(label: str, fit: NoiseFit) -> list[str]:
     return [*out, ""]
 
 
-COLS = ["method", "control_scale", "meas_scale", "assoc_meas_scale", "ate_rmse", "ate_mean", "ate_max", "ate_rmse_raw",
+COLS = ["method", "control_scale", "meas_scale", "assoc_meas_scale", "assoc_accept_scale", "ate_rmse", "ate_mean", "ate_max", "ate_rmse_raw",
         "landmarks", "landmarks_created", "rows_rejected", "wall_s", "cpu_s"]  # fmt: skip
 
 
@@ -127,6 +133,8 @@ def main() -> None:
     )
     ap.add_argument("--first-only", action="store_true",
                     help="only steps 1-2 and the SAM rows on the first run's ids")  # fmt: skip
+    ap.add_argument("--accept-at-fitted", action="store_true",
+                    help="after step 2: the acceptance gate at the fitted R (module docstring)")  # fmt: skip
     args = ap.parse_args()
     log = victoria_log(args.steering_offset, args.laser_yaw)
     note = steering_note(log)
@@ -182,6 +190,15 @@ def main() -> None:
                 robust=kernel)  # fmt: skip
     if args.first_only:
         sam_row("sam on the loader-noise run's ids, fitted noise", est0, fitted)
+        print(path.with_suffix(".md").read_text())
+        return
+    if args.accept_at_fitted:
+        tight = {**loader, "assoc_accept_scale": fitted["meas_scale"]}
+        est3, w, c = timed(isam2, log, dataclasses.replace(cfg0, **tight))
+        score("isam2, loader noise, acceptance gate at the fitted R", est3, w, c, tight)
+        refit("fit on the ids of the run that accepted at the fitted R", est3, {})
+        sam_row("sam on the loader-noise run's ids", est0, loader)
+        sam_row("sam on the fitted-R-accepting run's ids", est3, loader)
         print(path.with_suffix(".md").read_text())
         return
     est1, w, c = timed(isam2, log, dataclasses.replace(cfg0, **fitted))

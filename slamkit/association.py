@@ -13,7 +13,9 @@ EKF's joint state, one particle's landmark EKFs, iSAM2's marginals):
 - :func:`nearest_neighbour` — NN with a Mahalanobis gate: a measurement within ``accept`` of a
   landmark is paired with it, one farther than ``new`` from every landmark starts a new landmark
   (:data:`NEW`), anything in between is rejected (:data:`REJECT`) as ambiguous (Bailey's
-  ``gate_reject``/``gate_augment``).
+  ``gate_reject``/``gate_augment``). The two tests may use different R
+  (:attr:`AssociationConfig.accept_scale`): pairing at a tighter R than the new-landmark test
+  rejects a near miss instead of pairing it with a neighbouring landmark or starting a duplicate.
 - :func:`jcbb` — joint compatibility branch and bound (Neira & Tardós 2001) on the joint
   innovation covariance of an EKF-style state.
 - :func:`ml_per_particle` — per-particle maximum-likelihood association for the FastSLAM family
@@ -66,6 +68,7 @@ __all__ = [
     "PairedLandmarks",
     "StepAssociation",
     "associate_known_poses",
+    "check_accept_scale",
     "gates",
     "greedy_assign",
     "hide_associations",
@@ -108,6 +111,13 @@ class AssociationConfig:
         Each landmark takes at most one measurement per scan.
     prune : bool
         Remove tentative landmarks whose counter drops below zero (:func:`update_counters`).
+    accept_scale : float
+        σ multiplier of R in the acceptance test only: a measurement pairs when its D² with
+        ``C + accept_scale² R`` is within the accept gate, while the new-landmark test keeps
+        ``C + R``. ``1`` (default) is the single-R NN above. Below 1 it pairs only what a smaller
+        R accepts (e.g. the R a noise fit finds on the estimator's own residuals,
+        :mod:`slamkit.smoothing.noise_fit`) without creating more landmarks: the measurements
+        in between are rejected.
     """
 
     method: AssociationMethod = "nn"
@@ -115,6 +125,7 @@ class AssociationConfig:
     new_prob: float = 0.99999
     exclusive: bool = True
     prune: bool = True
+    accept_scale: float = 1.0
 
     def __post_init__(self) -> None:
         if self.method not in ("known", "nn", "jcbb", "ml"):
@@ -124,6 +135,17 @@ class AssociationConfig:
                 f"association: need 0 < accept_prob ≤ new_prob < 1, got {self.accept_prob}, "
                 f"{self.new_prob}"
             )
+        check_accept_scale(self.accept_scale)
+        if self.accept_scale != 1.0 and self.method not in ("nn", "jcbb"):
+            raise EstimatorError(
+                f"association: accept_scale applies to 'nn' and 'jcbb', not {self.method!r}"
+            )
+
+
+def check_accept_scale(scale: float, name: str = "accept_scale") -> None:
+    """``EstimatorError`` unless ``scale`` is a finite positive σ multiplier."""
+    if not (np.isfinite(scale) and scale > 0):
+        raise EstimatorError(f"association: {name} must be a finite positive number, got {scale}")
 
 
 def gates(dof: int, accept_prob: float = 0.999, new_prob: float = 0.99999) -> tuple[float, float]:
@@ -266,14 +288,22 @@ def _decide(assigned: IntArray, D2: FloatArray, new_gate: float) -> IntArray:
     return np.where(assigned >= 0, assigned, np.where(far, NEW, REJECT)).astype(np.int64)
 
 
-def nearest_neighbour(D2: ArrayLike, accept: float, new: float, exclusive: bool = True) -> IntArray:
+def nearest_neighbour(
+    D2: ArrayLike, accept: float, new: float, exclusive: bool = True,
+    D2_new: ArrayLike | None = None,
+) -> IntArray:  # fmt: skip
     """Nearest neighbour with a Mahalanobis gate and new-landmark creation.
 
     ``D2`` (..., M, L) from :func:`mahalanobis2`. Returns (..., M): landmark index, :data:`NEW`
     or :data:`REJECT`. With ``exclusive``, a landmark goes to its closest measurement and the
-    others fall back to their next candidate (greedy by D²).
+    others fall back to their next candidate (greedy by D²). ``D2_new`` (same shape): the D²
+    the new-landmark test uses, when it is made at another R than the pairing
+    (:attr:`AssociationConfig.accept_scale`); ``None``: ``D2``.
     """
     D2 = np.asarray(D2, dtype=float)
+    D2n = D2 if D2_new is None else np.asarray(D2_new, dtype=float)
+    if D2n.shape != D2.shape:
+        raise EstimatorError(f"nearest_neighbour: D2_new has shape {D2n.shape}, D2 {D2.shape}")
     allowed = accept >= D2
     if exclusive:
         a = greedy_assign(D2, allowed)
@@ -282,7 +312,7 @@ def nearest_neighbour(D2: ArrayLike, accept: float, new: float, exclusive: bool 
     else:
         j = D2.argmin(-1)
         a = np.where(np.take_along_axis(allowed, j[..., None], -1)[..., 0], j, -1)
-    return _decide(a, D2, new)
+    return _decide(a, D2n, new)
 
 
 def ml_per_particle(
@@ -333,6 +363,7 @@ def jcbb(
     accept_prob: float = 0.999,
     new_prob: float = 0.99999,
     max_nodes: int = 100_000,
+    R_new: ArrayLike | None = None,
 ) -> IntArray:
     """Joint compatibility branch and bound (Neira & Tardós 2001).
 
@@ -352,6 +383,9 @@ def jcbb(
     R : (2, 2) or (M, 2, 2)
     max_nodes : int
         Bound on the nodes visited; beyond it the best hypothesis so far is returned.
+    R_new : (2, 2) or (M, 2, 2), optional
+        The R of the individual new-landmark test when it differs from the pairing's ``R``
+        (:attr:`AssociationConfig.accept_scale`); ``None``: ``R``.
 
     Returns
     -------
@@ -420,6 +454,9 @@ def jcbb(
 
     recurse([-1] * M, 0, 0)
     H = np.asarray(best["H"], dtype=np.int64)
+    if R_new is not None and L:
+        Rn = np.broadcast_to(np.asarray(R_new, dtype=float), (M, 2, 2))
+        D2, _ = mahalanobis2(z, zh, diag[None, :, :, :] + Rn[:, None, :, :])
     return _decide(H, D2, new1)
 
 
@@ -639,9 +676,12 @@ class OnlineAssociator:
         else:
             Pl = np.asarray(P_landmarks, dtype=float).reshape(-1, 2, 2)
             z_hat, Hx, _, Cd = predict(self.sensor, pose, lm, P_pose, Pl, P_cross)
+            R_acc = self.config.accept_scale**2 * self.R
             if self.config.method == "nn":
-                D2, _ = mahalanobis2(z, z_hat, Cd + self.R)
-                local = nearest_neighbour(D2, acc, new, self.config.exclusive)
+                D2, _ = mahalanobis2(z, z_hat, Cd + R_acc)
+                D2n = None if self.config.accept_scale == 1.0 else (
+                    mahalanobis2(z, z_hat, Cd + self.R)[0])  # fmt: skip
+                local = nearest_neighbour(D2, acc, new, self.config.exclusive, D2n)
             else:
                 Pxx = np.asarray(P_pose, dtype=float)
                 n2 = 2 * len(lm)
@@ -658,7 +698,8 @@ class OnlineAssociator:
                     Cj = Cj.reshape(n2, n2)
                     for j in range(len(lm)):  # diagonal blocks: the full marginal prediction
                         Cj[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = Cd[j]
-                local = jcbb(z, z_hat, Cj, self.R, self.config.accept_prob, self.config.new_prob)
+                local = jcbb(z, z_hat, Cj, R_acc, self.config.accept_prob, self.config.new_prob,
+                             R_new=None if self.config.accept_scale == 1.0 else self.R)  # fmt: skip
         out = np.full(len(z), REJECT, np.int64)
         for i, a in enumerate(local):  # per measurement of one scan
             if a >= 0:
@@ -813,10 +854,13 @@ def associate_known_poses(
         if L:
             z_hat, _, _, C = predict(sensor, pose, mu[:, :L], Pp, P[:, :L])
             valid = np.arange(L)[None, :] < n_lm[:, None]
-            D2, logdet = mahalanobis2(z, z_hat, C + Rk)
+            s2 = config.accept_scale**2
+            D2, logdet = mahalanobis2(z, z_hat, C + s2 * Rk)
             D2 = np.where(valid[:, None, :], D2, np.inf)
             if config.method == "nn":
-                a = nearest_neighbour(D2, acc, new, config.exclusive)
+                D2n = None if s2 == 1.0 else np.where(
+                    valid[:, None, :], mahalanobis2(z, z_hat, C + Rk)[0], np.inf)  # fmt: skip
+                a = nearest_neighbour(D2, acc, new, config.exclusive, D2n)
             elif config.method == "ml":
                 a, _ = ml_per_particle(D2, logdet, acc, new, config.exclusive, valid)
             else:
@@ -826,7 +870,8 @@ def associate_known_poses(
                     Cj = np.einsum("jab,bc,kdc->jakd", Hx, Pp, Hx).reshape(2 * L, 2 * L)
                 for j in range(L):
                     Cj[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = C[0, j]
-                a = jcbb(z, z_hat[0], Cj, Rk, config.accept_prob, config.new_prob)[None, :]
+                a = jcbb(z, z_hat[0], Cj, s2 * Rk, config.accept_prob, config.new_prob,
+                         R_new=None if s2 == 1.0 else Rk)[None, :]  # fmt: skip
         else:
             a = np.full((N, len(z)), NEW, np.int64)
         # EKF update of the paired landmarks, vectorised over (particle, measurement)

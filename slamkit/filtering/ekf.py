@@ -152,6 +152,9 @@ class EKFConfig:
         (−2 rejected).
     assoc_accept_prob, assoc_new_prob : float
         χ² probabilities of the acceptance and new-landmark gates (2 dof).
+    assoc_accept_scale : float
+        σ multiplier of R in the acceptance test only (the update and the new-landmark test keep
+        R; :attr:`slamkit.association.AssociationConfig.accept_scale`).
     assoc_prune : bool
         Montemerlo's counter pruning (needs a sensor range: ``assoc_max_range`` or the Log's
         ``meta["max_range"]``; without one nothing is pruned).
@@ -187,6 +190,7 @@ class EKFConfig:
     association: EKFAssociation = "known"
     assoc_accept_prob: float = 0.999
     assoc_new_prob: float = 0.99999
+    assoc_accept_scale: float = 1.0
     assoc_prune: bool = True
     assoc_max_range: float | None = None
     assoc_fov: float = float(np.pi)
@@ -195,6 +199,7 @@ class EKFConfig:
         validate_association_options(
             self, EKF_ASSOCIATIONS, "per-particle 'ml' is for the FastSLAM family"
         )
+        da.check_accept_scale(self.assoc_accept_scale, "EKFConfig.assoc_accept_scale")
         if not self.range_scale > 0:
             raise EstimatorError(f"EKFConfig: range_scale must be > 0, got {self.range_scale}")
 
@@ -592,13 +597,15 @@ class EKFSlam:
         pose, Pxx = self.x[:3], self.P[:3, :3]
         # C_j = H_j P H_jᵀ with the pose, landmark and cross blocks (Neira & Tardós eq. 9)
         z_hat, Hx, Hm, C = da.predict(self.br_sensor, pose, lm, Pxx, Pll, Pxl)
-        D2, _ = da.mahalanobis2(z, z_hat, C[None] + R[:, None])  # (M, L) individual compat.
+        s2 = self.config.assoc_accept_scale**2
+        D2, _ = da.mahalanobis2(z, z_hat, C[None] + s2 * R[:, None])  # (M, L) individual compat.
+        D2n = D2 if s2 == 1.0 else da.mahalanobis2(z, z_hat, C[None] + R[:, None])[0]
         if self.max_range is not None:  # a landmark beyond the sensor's range cannot be seen
-            D2 = np.where(z_hat[None, :, 0] <= self.max_range + 5.0 * np.sqrt(R[:, None, 0, 0]),
-                          D2, np.inf)  # fmt: skip
+            seen = z_hat[None, :, 0] <= self.max_range + 5.0 * np.sqrt(R[:, None, 0, 0])
+            D2, D2n = np.where(seen, D2, np.inf), np.where(seen, D2n, np.inf)
         if self.config.association == "nn":
-            return da.nearest_neighbour(D2, acc, new, exclusive=True), lids, z_hat
-        cand = np.nonzero((new >= D2).any(0))[0]  # the others are beyond every gate
+            return da.nearest_neighbour(D2, acc, new, exclusive=True, D2_new=D2n), lids, z_hat
+        cand = np.nonzero((new >= D2n).any(0))[0]  # the others are beyond every gate
         if len(cand) == 0:
             return np.full(M, da.NEW, np.int64), lids, z_hat
         # joint prediction covariance H P Hᵀ over the candidates: H is [Hx_j, Hm_j] on the pose
@@ -610,8 +617,8 @@ class EKFSlam:
             H[2 * k : 2 * k + 2, :3] = Hx[j]
             H[2 * k : 2 * k + 2, 3 + 2 * k : 5 + 2 * k] = Hm[j]
         Cj = symmetrize(H @ self.P[np.ix_(sub, sub)] @ H.T)
-        local = da.jcbb(z, z_hat[cand], Cj, R, self.config.assoc_accept_prob,
-                        self.config.assoc_new_prob)  # fmt: skip
+        local = da.jcbb(z, z_hat[cand], Cj, s2 * R, self.config.assoc_accept_prob,
+                        self.config.assoc_new_prob, R_new=None if s2 == 1.0 else R)  # fmt: skip
         out = np.where(local >= 0, cand[np.maximum(local, 0)], local)
         # jcbb decided NEW from the candidates only; the others are beyond the new gate anyway
         return out.astype(np.int64), lids, z_hat

@@ -170,6 +170,7 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
             config.assoc_new_prob,
             exclusive=True,
             prune=config.assoc_prune,
+            accept_scale=config.assoc_accept_scale,
         ),
         max_range=max_range,
         fov=fov,

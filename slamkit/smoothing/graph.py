@@ -47,6 +47,7 @@ import networkx as nx
 import numpy as np
 from gtsam.symbol_shorthand import B, L, X
 
+from slamkit.association import check_accept_scale
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, compose, rotation
 from slamkit.models import BearingRangeSensor, motion_model
@@ -152,6 +153,12 @@ class GraphOptions:
         ``meas_scale``). Gating with the stated R while the factors use a fitted, smaller one
         keeps the associations from selecting the residuals the fit is made on (see
         :mod:`.noise_fit`).
+    assoc_accept_scale
+        σ multiplier of the gates' R in the acceptance test only; the new-landmark test keeps
+        the gates' R (:attr:`slamkit.association.AssociationConfig.accept_scale`). With a noise
+        fit's ``meas_scale`` here and the factors at the stated R, a measurement pairs only
+        within the fitted gate, and one between the two gates is rejected rather than starting
+        a landmark.
     assoc_max_range
         Bearing-range rows farther than this [m] are not used when associating (``None``: all);
         also the range inside which a landmark is predicted visible for the pruning counter
@@ -196,6 +203,7 @@ class GraphOptions:
     assoc_prune: bool = True
     assoc_max_range: float | None = None
     assoc_meas_scale: float | None = None
+    assoc_accept_scale: float = 1.0
     marginal_every: int = 1
     gate_margin: float = 5.0
     assoc_marginals: Literal["joint", "independent"] = "joint"
@@ -222,6 +230,7 @@ class GraphOptions:
             raise EstimatorError(
                 f"assoc_meas_scale must be positive or None, got {self.assoc_meas_scale}"
             )
+        check_accept_scale(self.assoc_accept_scale, "assoc_accept_scale")
         if not self.control_scale > 0:
             raise EstimatorError(f"control_scale must be positive, got {self.control_scale}")
         if not self.range_scale > 0:
