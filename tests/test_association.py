@@ -213,6 +213,44 @@ def test_jcbb_front_end_matches_nn_when_unambiguous():
     assert out["nn"] == out["jcbb"] == [9, 7]
 
 
+@pytest.mark.parametrize("method", ["nn", "jcbb"])
+def test_accept_scale_rejects_a_near_miss_instead_of_pairing_or_creating(method):
+    """Closed case. One landmark, pose and map (almost) exact, so ``S ≈ R``: a measurement 3 σ_r
+    off in range has D² ≈ 9 at R, inside the accept gate (13.8). With the acceptance test at
+    half the σ (``accept_scale = 0.5``) its D² is ≈ 36: not paired; at R it is inside the
+    new-landmark gate (23.0), so it is rejected, not made a landmark. One 6 σ_r off (D² ≈ 36 at
+    R) is new either way."""
+    lm = np.array([[10.0, 0.0]])
+    pose, Pxx, Pl = np.zeros(3), np.diag([1e-8, 1e-8, 1e-10]), np.eye(2)[None] * 1e-8
+    sr = np.sqrt(R_SMALL[0, 0])
+    z_hat = _z(pose, lm)
+    near, far = z_hat + np.array([3 * sr, 0.0]), z_hat + np.array([6 * sr, 0.0])
+    got = {}
+    for scale in (1.0, 0.5):
+        front = OnlineAssociator(SENSOR, R_SMALL, AssociationConfig(method, accept_scale=scale),
+                                 next_id=1)  # fmt: skip
+        got[scale] = [front.associate(z, pose, Pxx, [0], lm, Pl)[0].tolist() for z in (near, far)]
+    assert got[1.0] == [[0], [1]]
+    assert got[0.5] == [[REJECT], [1]]
+    # the same decision from nearest_neighbour's two D² directly
+    D2, _ = mahalanobis2(near, z_hat, R_SMALL[None])
+    D2t, _ = mahalanobis2(near, z_hat, 0.25 * R_SMALL[None])
+    acc, new = gates(2)
+    assert 8.9 < D2[0, 0] < 9.1 and nearest_neighbour(D2, acc, new).tolist() == [0]
+    assert nearest_neighbour(D2t, acc, new, D2_new=D2).tolist() == [REJECT]
+    assert nearest_neighbour(D2t, acc, new).tolist() == [NEW]  # one R for both: a duplicate
+
+
+def test_accept_scale_is_checked():
+    for bad in (0.0, -1.0, float("nan"), float("inf")):
+        with pytest.raises(EstimatorError, match="accept_scale"):
+            AssociationConfig("nn", accept_scale=bad)
+    with pytest.raises(EstimatorError, match="'nn' and 'jcbb'"):
+        AssociationConfig("ml", accept_scale=0.5)
+    with pytest.raises(EstimatorError, match="D2_new has shape"):
+        nearest_neighbour(np.zeros((2, 3)), 1.0, 2.0, D2_new=np.zeros((2, 2)))
+
+
 # --------------------------------------------------------------------------------------------
 # scoring
 

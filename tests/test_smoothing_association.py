@@ -135,6 +135,27 @@ def test_sam_with_unknown_association_uses_the_front_end_ids(rng: np.random.Gene
     assert np.abs(s.poses - ref.poses).max() < 1e-6
 
 
+def test_isam2_acceptance_gate_at_its_own_r_rejects_rather_than_creating(
+    rng: np.random.Generator,
+) -> None:
+    """``assoc_accept_scale`` reaches the front end: at 1/4 of the stated σ (R the data's own),
+    re-observations whose innovation is large against ``C + R/16`` fail the acceptance test but
+    pass the new-landmark test at ``C + R``, so they are rejected and no landmark is added; what
+    pairs is right. How many fail depends on the prediction covariance C (measured: 54 of 305
+    rows on this seed, none at scale 1); the bound is 5 %."""
+    hidden = hide_associations(square_run(rng))
+    base = isam2(hidden, Isam2Config(association="nn", covariances="none"))
+    tight = isam2(hidden, Isam2Config(association="nn", covariances="none",
+                                      assoc_accept_scale=0.25))  # fmt: skip
+    true = _true_ids(hidden)
+    s0 = score_association(associations(base), true)
+    s1 = score_association(associations(tight), true)
+    assert s0.n_rejected <= 6 and s1.n_rejected > 0.05 * s1.n
+    assert s1.accuracy_accepted == 1.0 and s1.n_landmarks_estimated == len(LANDMARKS)
+    with pytest.raises(EstimatorError, match="assoc_accept_scale"):
+        Isam2Config(association="nn", assoc_accept_scale=-1.0)
+
+
 def _sim_large_prefix(n: int) -> Log:
     from slamkit.datasets import load
 
