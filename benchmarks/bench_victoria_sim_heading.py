@@ -26,6 +26,12 @@ mean to first order and does not see it. This benchmark measures both sides:
 and, on the simulation's true ids, the EKF and batch SAM (``ekf-known``, ``sam-known``): the
 smoother against the filter with association taken out.
 
+``--accept-at-fitted``: after each NN/JCBB method, the noise fit on its own ids (batch SAM on them,
+then :func:`~slamkit.smoothing.noise_fit.fit_noise_scales`; no truth read) and the method again
+with its acceptance gate at the fitted R (``assoc_accept_scale`` = the fitted ``meas_scale``; the
+updates and the new-landmark gate keep the loader's R); batch SAM on each pass's ids is scored
+too.
+
 No GPS is read. Run: ``/work/venv/bin/python benchmarks/bench_victoria_sim_heading.py [--seeds 1 2]
 [--methods fastslam2-ml ekf-nn] [--filter-control-sigmas loader 0.5,0.01] [--offsets 0 -0.0035]
 [--tag T]``; writes ``benchmarks/results/victoria-sim-heading-<date>[-T].md/json`` after each run.
@@ -47,12 +53,15 @@ from slamkit.datasets.victoria_calibration import with_steering_offset
 from slamkit.evaluation import evaluate
 from slamkit.models import motion_model
 from slamkit.models.motion import AckermannModel
+from slamkit.smoothing import sam
+from slamkit.smoothing.frontend import with_associations
+from slamkit.smoothing.noise_fit import fit_noise_scales
 from slamkit.types import Log
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _revision import write_result
 from bench_hfslam_victoria import MAP_FILE, victoria_sim
-from bench_realworld import CONFIGS, OUT, SAM_EXTRA, revision, victoria_log
+from bench_realworld import CONFIGS, OUT, SAM_EXTRA, revision, sam_on_ids_config, victoria_log
 from bench_realworld_filters import SETTINGS, run_one
 
 #: the filters of ``bench_realworld_filters``; iSAM2 as ``bench_realworld`` runs it (NN front
@@ -128,6 +137,41 @@ def association_accuracy(est: Any, log: Log, method: str) -> dict[str, float]:
     return {"assoc_accuracy": s.accuracy, "assoc_accuracy_accepted": s.accuracy_accepted}
 
 
+def score(est: Any, log: Log, method: str, cpu: float, **extra: Any) -> dict[str, Any]:
+    """One result row: ATE and heading against the simulation's truth, association accuracy."""
+    end, mean = heading_error(est, log)
+    return {**extra, "method": method, "ate_rmse": evaluate(est, log).to_dict()["ate_rmse"],
+            "heading_end_mrad": 1000 * end, "heading_mean_mrad": 1000 * mean,
+            "landmarks": len(est.landmarks), "failure": est.params.get("failure"),
+            **association_accuracy(est, log, method), "cpu_s": cpu}  # fmt: skip
+
+
+def sam_on_own_ids(log: Log, est: Any) -> tuple[Any, Log]:
+    """Batch SAM as ``run`` solves it, on the association ids ``est`` found (no truth read)."""
+    fixed = with_associations(log, np.asarray(est.params["association_ids"]))
+    return sam(fixed, sam_on_ids_config("victoria-park")), fixed
+
+
+def accept_at_fitted(log: Log, method: str, est: Any, rng: np.random.Generator,
+                     **extra: Any) -> list[dict[str, Any]]:  # fmt: skip
+    """``--accept-at-fitted`` (module docstring): SAM on ``est``'s ids, the fit on them, the method
+    again with its acceptance gate at the fitted R, SAM on the new ids; one row for each solve."""
+    c0 = time.process_time()
+    s0, fixed = sam_on_own_ids(log, est)
+    rows = [score(s0, log, f"sam on {method}'s ids", time.process_time() - c0, **extra)]
+    fit = fit_noise_scales(fixed, sam_on_ids_config("victoria-park"), rng=rng, probes=50, start=s0)
+    scale = fit.meas_scale
+    label = f"{method}, acceptance at the fitted R (×{scale:.3f}; Q ×{fit.control_scale:.3f})"
+    c0 = time.process_time()
+    est2 = run_one(log, method, {**METHODS[method], "assoc_accept_scale": scale}, 0)
+    rows.append(score(est2, log, label, time.process_time() - c0, **extra,
+                      fitted_meas_scale=scale, fitted_control_scale=fit.control_scale))  # fmt: skip
+    c0 = time.process_time()
+    s2, _ = sam_on_own_ids(log, est2)
+    rows.append(score(s2, log, f"sam on the ids of {label}", time.process_time() - c0, **extra))
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
@@ -141,6 +185,9 @@ def main() -> None:
     ap.add_argument("--mc", type=int, default=200, help="noise draws for the closed-form side")
     ap.add_argument("--debias", action="store_true",
                     help="also run each filter on the debiased steering (see debiased())")  # fmt: skip
+    ap.add_argument("--accept-at-fitted", action="store_true",
+                    help="refit on each NN/JCBB method's ids and rerun with the acceptance gate "
+                    "at the fitted R (module docstring)")  # fmt: skip
     ap.add_argument("--tag", default="")
     args = ap.parse_args()
     real = victoria_log("0")
@@ -173,19 +220,19 @@ def main() -> None:
                 log = with_steering_offset(seen, off) if off else seen
                 log = debiased(log) if debias else log
                 for method in args.methods:
+                    where = {"seed": seed, "filter_q": fq, "offset_mrad": 1000 * off,
+                             "debiased": debias}  # fmt: skip
                     c0 = time.process_time()
                     est = run_one(log, method, METHODS[method], 0)
-                    end, mean = heading_error(est, log)
-                    rows.append({"seed": seed, "filter_q": fq, "offset_mrad": 1000 * off,
-                                 "debiased": debias,
-                                 "method": method, "ate_rmse": evaluate(est, log).to_dict()["ate_rmse"],
-                                 "heading_end_mrad": 1000 * end, "heading_mean_mrad": 1000 * mean,
-                                 "landmarks": len(est.landmarks),
-                                 "failure": est.params.get("failure"),
-                                 **association_accuracy(est, log, method),
-                                 "cpu_s": time.process_time() - c0})  # fmt: skip
-                    print(rows[-1], flush=True)
-                    write_result(path, markdown(header, rows), {**header, "rows": rows})
+                    new = [score(est, log, method, time.process_time() - c0, **where)]
+                    if args.accept_at_fitted and METHODS[method].get("association") in (
+                            "nn", "jcbb") and not est.params.get("failure"):  # fmt: skip
+                        new += accept_at_fitted(log, method, est, np.random.default_rng(0),
+                                                **where)  # fmt: skip
+                    for r in new:
+                        rows.append(r)
+                        print(r, flush=True)
+                        write_result(path, markdown(header, rows), {**header, "rows": rows})
 
 
 def accuracy(r: dict[str, Any]) -> str:
