@@ -75,6 +75,7 @@ __all__ = [
     "innovations",
     "jcbb",
     "mahalanobis2",
+    "match_landmark_ids",
     "ml_max_range",
     "ml_per_particle",
     "nearest_neighbour",
@@ -764,26 +765,48 @@ class AssociationScore:
     n_landmarks_estimated: int
 
 
-def score_association(estimated: ArrayLike, true_ids: ArrayLike) -> AssociationScore:
-    """Score per-row estimated landmark ids (``< 0`` = rejected) against the true ids."""
+def _contingency(est: IntArray, tru: IntArray) -> tuple[IntArray, IntArray, IntArray, IntArray]:
+    """Estimated and true ids of the rows both give (``≥ 0``), their contingency table and its
+    one-to-one matching maximising agreeing rows (Hungarian): ``(e_u, t_u, table, pairs)``,
+    ``pairs`` (P, 2) indices into ``e_u`` and ``t_u``."""
     from scipy.optimize import linear_sum_assignment
 
+    ok = (est >= 0) & (tru >= 0)
+    e_u, e_i = np.unique(est[ok], return_inverse=True)
+    t_u, t_i = np.unique(tru[ok], return_inverse=True)
+    table = np.zeros((len(e_u), len(t_u)), np.int64)
+    np.add.at(table, (e_i, t_i), 1)
+    r, c = linear_sum_assignment(-table)
+    return e_u, t_u, table, np.column_stack([r, c]).astype(np.int64)
+
+
+def _row_ids(estimated: ArrayLike, true_ids: ArrayLike, who: str) -> tuple[IntArray, IntArray]:
     est = np.asarray(estimated, dtype=np.int64)
     tru = np.asarray(true_ids, dtype=np.int64)
     if est.shape != tru.shape:
-        raise EvaluationError(
-            f"score_association: {len(est)} estimated ids but {len(tru)} true ids"
-        )
+        raise EvaluationError(f"{who}: {len(est)} estimated ids but {len(tru)} true ids")
+    return est, tru
+
+
+def match_landmark_ids(estimated: ArrayLike, true_ids: ArrayLike) -> dict[int, int]:
+    """The true landmark id of each estimated one, from the rows' ids: the one-to-one matching
+    that maximises the rows on which they agree (as :func:`score_association` scores it).
+    Estimated ids left unmatched (duplicates of a landmark, spurious ones) are not in the dict.
+    Rows rejected (``< 0``) or without a true id (``< 0``) take no part."""
+    est, tru = _row_ids(estimated, true_ids, "match_landmark_ids")
+    e_u, t_u, table, pairs = _contingency(est, tru)
+    return {int(e_u[r]): int(t_u[c]) for r, c in pairs if table[r, c] > 0}
+
+
+def score_association(estimated: ArrayLike, true_ids: ArrayLike) -> AssociationScore:
+    """Score per-row estimated landmark ids (``< 0`` = rejected) against the true ids."""
+    est, tru = _row_ids(estimated, true_ids, "score_association")
     acc = est >= 0
     n_rej = int((~acc).sum())
     if not acc.any():
         return AssociationScore(len(est), 0, n_rej, 0.0, float("nan"), len(np.unique(tru)), 0)
-    e_u, e_i = np.unique(est[acc], return_inverse=True)
-    t_u, t_i = np.unique(tru[acc], return_inverse=True)
-    table = np.zeros((len(e_u), len(t_u)), np.int64)
-    np.add.at(table, (e_i, t_i), 1)
-    r, c = linear_sum_assignment(-table)
-    correct = int(table[r, c].sum())
+    e_u, _, table, pairs = _contingency(est, tru)
+    correct = int(table[pairs[:, 0], pairs[:, 1]].sum())
     return AssociationScore(
         n=len(est),
         n_correct=correct,

@@ -134,6 +134,32 @@ def test_map_error_after_alignment() -> None:
     assert m.map_max == pytest.approx(1.0, abs=1e-9)
 
 
+def test_map_error_of_an_estimator_that_numbered_its_own_landmarks() -> None:
+    """Equivalence: an estimate whose landmarks carry the estimator's own ids (unknown
+    association, ``params['association_ids']``) scores the same map error as the same landmarks
+    under their true ids, once matched through the rows; an extra id (a duplicate) counts as
+    extra. Without a true id per row the map error is unavailable, not an id-by-id comparison."""
+    rng = np.random.default_rng(3)
+    x = random_walk(rng)
+    lm_true = {0: np.array([1.0, 2.0]), 1: np.array([10.0, -3.0]), 7: np.array([0.0, 9.0])}
+    lm_est = {b: lm_true[b] + rng.normal(0.0, 0.3, 2) for b in lm_true}
+    rows_true = np.array([0, 1, 7, 0, 1, 7, 7, 0])
+    own_of = {0: 5, 1: 3, 7: 0}  # the estimator's numbering
+    rows_own = np.array([own_of[b] for b in rows_true])
+    rows_own[-1] = 9  # one row of landmark 0 went to a duplicate the estimator started
+    own = {own_of[b]: v for b, v in lm_est.items()} | {9: lm_true[0] + 5.0}
+    times = np.arange(len(x), dtype=float)
+    ref = evaluate(make_estimate(x, landmarks=lm_est), Truth(times, x, lm_true))
+    truth = Truth(times, x, lm_true, association=rows_true)
+    got = evaluate(make_estimate(x, landmarks=own, params={"association_ids": rows_own.tolist()}),
+                   truth)  # fmt: skip
+    assert got.map_n == 3 and got.map_mean == pytest.approx(ref.map_mean, abs=1e-12)
+    assert got.map_n_extra == 1 and "matched" in got.reasons["map_mean"]
+    blind = evaluate(make_estimate(x, landmarks=own, params={"association_ids": rows_own.tolist()}),
+                     Truth(times, x, lm_true))  # fmt: skip
+    assert blind.map_mean is None and "own" in blind.reasons["map_mean"]
+
+
 def test_ate_statistics_closed_form() -> None:
     x = integrate(np.tile([1.0, 0.0, 0.0], (9, 1)))
     shift = np.arange(10, dtype=float)  # error k at pose k, sideways

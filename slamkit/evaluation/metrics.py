@@ -223,6 +223,37 @@ def _nees_of(matched: Matched) -> NeesResult | None:
     return NeesResult(values=values, dof=dof, status=status)
 
 
+def _landmarks_by_true_id(
+    estimate: Estimate, truth: Truth | Log, tr: Truth
+) -> tuple[dict[int, Any], int, str]:
+    """The estimate's landmarks keyed by true id, how many were left unmatched, and why.
+
+    An estimator that associated the rows itself (``params['association_ids']``) numbers its
+    landmarks in its own order, so comparing ids with the truth's is meaningless. With a true id
+    per row (``Truth.association``, or a Log's own ids) its ids are matched to the true ones by
+    the rows (:func:`~slamkit.association.match_landmark_ids`); without one no landmark is
+    matched and the map error is unavailable, with the reason."""
+    own = estimate.params.get("association_ids")
+    if own is None:
+        return dict(estimate.landmarks), 0, ""
+    rows = tr.association
+    if rows is None and isinstance(truth, Log):
+        rows = truth.measurements.landmark_id
+    if rows is None or len(rows) != len(own) or not (np.asarray(rows) >= 0).any():
+        return {}, len(estimate.landmarks), (
+            "the estimate's landmark ids are its own (it associated the rows itself) and the "
+            "truth gives no true id per row to match them by"
+        )  # fmt: skip
+    from slamkit.association import match_landmark_ids
+
+    relabel = match_landmark_ids(own, rows)
+    matched = {relabel[k]: v for k, v in estimate.landmarks.items() if k in relabel}
+    return matched, len(estimate.landmarks) - len(matched), (
+        "estimated landmarks matched to true ids through the rows' associations (one-to-one, "
+        "most agreeing rows)"
+    )  # fmt: skip
+
+
 def evaluate(
     estimate: Estimate,
     truth: Truth | Log,
@@ -336,14 +367,17 @@ def evaluate(
 
     # map error, after the trajectory's alignment
     map_names = _prefixed("map")
-    m = map_errors(estimate.landmarks, tr.landmarks, T)
-    rec.update({"map_n_missing": len(m.missing), "map_n_extra": len(m.extra)})
+    landmarks, unmatched, why = _landmarks_by_true_id(estimate, truth, tr)
+    m = map_errors(landmarks, tr.landmarks, T)
+    rec.update({"map_n_missing": len(m.missing), "map_n_extra": len(m.extra) + unmatched})
+    if why:
+        rec.reasons["map_mean"] = why
     if not tr.landmarks:
         rec.unavailable(map_names, "the truth has no landmarks")
     elif not estimate.landmarks:
         rec.unavailable(map_names, "the estimate has no landmarks")
     elif m.ids.size == 0:
-        rec.unavailable(map_names, "no estimated landmark id has a true position")
+        rec.unavailable(map_names, why or "no estimated landmark id has a true position")
     else:
         rec.update(_stats_values("map", m.errors))
 
