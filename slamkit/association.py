@@ -137,10 +137,8 @@ class AssociationConfig:
                 f"{self.new_prob}"
             )
         check_accept_scale(self.accept_scale)
-        if self.accept_scale != 1.0 and self.method not in ("nn", "jcbb"):
-            raise EstimatorError(
-                f"association: accept_scale applies to 'nn' and 'jcbb', not {self.method!r}"
-            )
+        if self.accept_scale != 1.0 and self.method == "known":
+            raise EstimatorError("association: accept_scale has no effect with known ids")
 
 
 def check_accept_scale(scale: float, name: str = "accept_scale") -> None:
@@ -318,7 +316,7 @@ def nearest_neighbour(
 
 def ml_per_particle(
     D2: ArrayLike, logdet: ArrayLike, accept: float, new: float, exclusive: bool = True,
-    valid: ArrayLike | None = None,
+    valid: ArrayLike | None = None, D2_accept: ArrayLike | None = None,
 ) -> tuple[IntArray, FloatArray]:  # fmt: skip
     """Per-particle maximum-likelihood association (Montemerlo 2003 §4.3), vectorised over
     particles.
@@ -326,7 +324,10 @@ def ml_per_particle(
     ``D2``, ``logdet`` (N, M, L) from :func:`mahalanobis2` with per-particle ``ẑ``, ``S``;
     ``valid`` (N, L) marks the landmarks a particle has (its map may be shorter than L).
     Each particle takes ``argmax_j log N(z_i; ẑ_j, S_j) = −½ (D² + log det 2πS)`` among the
-    landmarks inside the acceptance gate (exclusive: greedy by likelihood).
+    landmarks inside the acceptance gate (exclusive: greedy by likelihood). ``D2_accept``
+    (same shape): the D² of the acceptance test when it is made at another R
+    (:attr:`AssociationConfig.accept_scale`); the likelihoods and the new-landmark test keep
+    ``D2``.
 
     Returns
     -------
@@ -336,12 +337,16 @@ def ml_per_particle(
         ``log N(z; ẑ, S)`` of the chosen landmark (NaN for NEW/REJECT), for the weights.
     """
     D2 = np.asarray(D2, dtype=float)
+    D2a = D2 if D2_accept is None else np.asarray(D2_accept, dtype=float)
+    if D2a.shape != D2.shape:
+        raise EstimatorError(f"ml_per_particle: D2_accept has shape {D2a.shape}, D2 {D2.shape}")
     ll = -0.5 * (D2 + np.asarray(logdet, dtype=float))
     if valid is not None:
         v = np.asarray(valid, dtype=bool)[:, None, :]
         D2 = np.where(v, D2, np.inf)
+        D2a = np.where(v, D2a, np.inf)
         ll = np.where(v, ll, -np.inf)
-    allowed = accept >= D2
+    allowed = accept >= D2a
     if exclusive:
         a = greedy_assign(-ll, allowed)
     elif D2.shape[-1] == 0:
@@ -878,14 +883,14 @@ def associate_known_poses(
             z_hat, _, _, C = predict(sensor, pose, mu[:, :L], Pp, P[:, :L])
             valid = np.arange(L)[None, :] < n_lm[:, None]
             s2 = config.accept_scale**2
-            D2, logdet = mahalanobis2(z, z_hat, C + s2 * Rk)
+            D2, logdet = mahalanobis2(z, z_hat, C + Rk)  # the new test and likelihoods: R
             D2 = np.where(valid[:, None, :], D2, np.inf)
+            D2a = None if s2 == 1.0 else np.where(
+                valid[:, None, :], mahalanobis2(z, z_hat, C + s2 * Rk)[0], np.inf)  # fmt: skip
             if config.method == "nn":
-                D2n = None if s2 == 1.0 else np.where(
-                    valid[:, None, :], mahalanobis2(z, z_hat, C + Rk)[0], np.inf)  # fmt: skip
-                a = nearest_neighbour(D2, acc, new, config.exclusive, D2n)
+                a = nearest_neighbour(D2 if D2a is None else D2a, acc, new, config.exclusive, D2)
             elif config.method == "ml":
-                a, _ = ml_per_particle(D2, logdet, acc, new, config.exclusive, valid)
+                a, _ = ml_per_particle(D2, logdet, acc, new, config.exclusive, valid, D2a)
             else:
                 _, Hx, _, _ = predict(sensor, pose[0], mu[0, :L])
                 Cj = np.zeros((2 * L, 2 * L))

@@ -239,14 +239,20 @@ def test_accept_scale_rejects_a_near_miss_instead_of_pairing_or_creating(method)
     assert 8.9 < D2[0, 0] < 9.1 and nearest_neighbour(D2, acc, new).tolist() == [0]
     assert nearest_neighbour(D2t, acc, new, D2_new=D2).tolist() == [REJECT]
     assert nearest_neighbour(D2t, acc, new).tolist() == [NEW]  # one R for both: a duplicate
+    # per particle (ML): the gate at the tight R, the likelihood of a pairing at R
+    D2f, logdet = mahalanobis2(np.vstack([near, z_hat]), z_hat, R_SMALL[None])
+    D2ft, _ = mahalanobis2(np.vstack([near, z_hat]), z_hat, 0.25 * R_SMALL[None])
+    ml, ll = ml_per_particle(D2f[None], logdet[None], acc, new, D2_accept=D2ft[None])
+    assert ml[0].tolist() == [REJECT, 0]
+    assert ll[0, 1] == pytest.approx(-0.5 * (D2f[1, 0] + logdet[1, 0]))
 
 
 def test_accept_scale_is_checked():
     for bad in (0.0, -1.0, float("nan"), float("inf")):
         with pytest.raises(EstimatorError, match="accept_scale"):
             AssociationConfig("nn", accept_scale=bad)
-    with pytest.raises(EstimatorError, match="'nn' and 'jcbb'"):
-        AssociationConfig("ml", accept_scale=0.5)
+    with pytest.raises(EstimatorError, match="known ids"):
+        AssociationConfig("known", accept_scale=0.5)
     with pytest.raises(EstimatorError, match="D2_new has shape"):
         nearest_neighbour(np.zeros((2, 3)), 1.0, 2.0, D2_new=np.zeros((2, 2)))
 

@@ -15,6 +15,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
+from slamkit.association import check_accept_scale
 from slamkit.errors import EstimatorError, SlamkitError
 from slamkit.geometry import FloatArray, circular_mean, wrap
 from slamkit.types import Log
@@ -51,6 +52,7 @@ def validate_association_options(config: Any, allowed: tuple[str, ...], hint: st
             f"{name}: need 0 < assoc_accept_prob ≤ assoc_new_prob < 1, got "
             f"{config.assoc_accept_prob}, {config.assoc_new_prob}"
         )
+    check_accept_scale(config.assoc_accept_scale, f"{name}.assoc_accept_scale")
 
 
 def inv2(S: FloatArray) -> FloatArray:

@@ -199,7 +199,6 @@ class EKFConfig:
         validate_association_options(
             self, EKF_ASSOCIATIONS, "per-particle 'ml' is for the FastSLAM family"
         )
-        da.check_accept_scale(self.assoc_accept_scale, "EKFConfig.assoc_accept_scale")
         if not self.range_scale > 0:
             raise EstimatorError(f"EKFConfig: range_scale must be > 0, got {self.range_scale}")
 

@@ -146,6 +146,9 @@ class FastSLAMConfig:
         docstring), for bearing-range data.
     assoc_accept_prob, assoc_new_prob : float
         χ² probabilities of the acceptance and new-landmark gates (2 dof).
+    assoc_accept_scale : float
+        σ multiplier of R in the acceptance test only; the likelihoods, the new-landmark test and
+        the updates keep R (:attr:`slamkit.association.AssociationConfig.accept_scale`).
     assoc_prune : bool
         Montemerlo's counter pruning (needs a sensor range: ``assoc_max_range`` or the Log's
         ``meta["max_range"]``; without one nothing is pruned).
@@ -180,6 +183,7 @@ class FastSLAMConfig:
     association: FastSLAMAssociation = "known"
     assoc_accept_prob: float = 0.999
     assoc_new_prob: float = 0.99999
+    assoc_accept_scale: float = 1.0
     assoc_prune: bool = True
     assoc_max_range: float | None = None
     assoc_fov: float = float(np.pi)
@@ -636,6 +640,7 @@ def fastslam_step_ml(
     next_id: int,
     accept_prob: float = 0.999,
     new_prob: float = 0.99999,
+    accept_scale: float = 1.0,
     max_range: float | None = None,
     fov: float = float(np.pi),
     prune: bool = True,
@@ -654,7 +659,8 @@ def fastslam_step_ml(
         use = np.asarray(z)[:, 0] <= max_range
         res = fastslam_step_ml(ps, model, sensor, u, Q, dt, z[use], R[use], variant, draws,
                                next_id=next_id, accept_prob=accept_prob, new_prob=new_prob,
-                               max_range=max_range, fov=fov, prune=prune)  # fmt: skip
+                               accept_scale=accept_scale, max_range=max_range, fov=fov,
+                               prune=prune)  # fmt: skip
         rows = np.full((N, len(z)), da.REJECT, np.int64)
         assoc = np.full((N, len(z)), da.REJECT, np.int64)
         rows[:, use], assoc[:, use] = res.rows, res.assoc
@@ -677,7 +683,9 @@ def fastslam_step_ml(
     lm = np.where(valid[..., None], ps.mu, pose_a[:, None, :2] + np.array([1e6, 0.0]))
     z_hat, _, _, C = da.predict(sensor, pose_a, lm, Px, ps.Sigma)  # (N, L, 2), (N, L, 2, 2)
     D2, logdet = da.mahalanobis2(z, z_hat, C[:, None] + R[None, :, None])  # (N, M, L)
-    assoc, _ = da.ml_per_particle(D2, logdet, acc, new, True, valid)
+    D2a = None if accept_scale == 1.0 else (
+        da.mahalanobis2(z, z_hat, C[:, None] + accept_scale**2 * R[None, :, None])[0])  # fmt: skip
+    assoc, _ = da.ml_per_particle(D2, logdet, acc, new, True, valid, D2a)
     ll = np.where(valid[:, None, :], -0.5 * (D2 + logdet), -np.inf)
     # the paired rows, gathered per particle: row j of particle n is landmark assoc[n, j]
     mapped = assoc >= 0
@@ -895,7 +903,8 @@ class FastSLAM:
         res = fastslam_step_ml(
             self.particles, self.motion, self.sensor, u, Q, dt, z, R, cfg.variant, draws,
             next_id=self.next_id, accept_prob=cfg.assoc_accept_prob,
-            new_prob=cfg.assoc_new_prob, max_range=self.max_range, fov=cfg.assoc_fov,
+            new_prob=cfg.assoc_new_prob, accept_scale=cfg.assoc_accept_scale,
+            max_range=self.max_range, fov=cfg.assoc_fov,
             prune=cfg.assoc_prune,
         )  # fmt: skip
         self.particles, self.next_id = res.particles, res.next_id
@@ -1088,7 +1097,8 @@ def _run_fastslam_ml(log: Log, rng: np.random.Generator, config: FastSLAMConfig)
         res = fastslam_step_ml(
             f.particles, f.motion, sensor, np.zeros(c), np.zeros((c, c)), 0.0,
             zall[sl], R[sl], "1.0", draws, next_id=0, accept_prob=config.assoc_accept_prob,
-            new_prob=config.assoc_new_prob, max_range=f.max_range, fov=config.assoc_fov,
+            new_prob=config.assoc_new_prob, accept_scale=config.assoc_accept_scale,
+            max_range=f.max_range, fov=config.assoc_fov,
             prune=config.assoc_prune,
         )  # fmt: skip
         f.particles, f.next_id = res.particles, res.next_id

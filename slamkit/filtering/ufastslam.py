@@ -174,6 +174,9 @@ class UFastSLAMConfig:
         (see :func:`ml_step`), bearing-range data only.
     assoc_accept_prob, assoc_new_prob : float
         χ² probabilities of the acceptance and new-landmark gates (2 dof).
+    assoc_accept_scale : float
+        σ multiplier of R in the acceptance test only; the likelihoods, the new-landmark test and
+        the updates keep R (:attr:`slamkit.association.AssociationConfig.accept_scale`).
     assoc_prune : bool
         Montemerlo's counter pruning (needs a sensor range: ``assoc_max_range`` or the Log's
         ``meta["max_range"]``; without one nothing is pruned).
@@ -213,6 +216,7 @@ class UFastSLAMConfig:
     association: UAssociation = "known"
     assoc_accept_prob: float = 0.999
     assoc_new_prob: float = 0.99999
+    assoc_accept_scale: float = 1.0
     assoc_prune: bool = True
     assoc_max_range: float | None = None
     assoc_fov: float = float(np.pi)
@@ -1121,6 +1125,7 @@ def ml_step(
     next_id: int,
     accept_prob: float = 0.999,
     new_prob: float = 0.99999,
+    accept_scale: float = 1.0,
     max_range: float | None = None,
     fov: float = float(np.pi),
     prune: bool = True,
@@ -1149,7 +1154,8 @@ def ml_step(
     valid = st.seen
     acc, new = da.gates(2, accept_prob, new_prob)
     z_hat, D2, logdet = ml_gate(st, z, R, sensor)
-    assoc, _ = da.ml_per_particle(D2, logdet, acc, new, True, valid)
+    D2a = None if accept_scale == 1.0 else ml_gate(st, z, accept_scale**2 * R, sensor)[1]
+    assoc, _ = da.ml_per_particle(D2, logdet, acc, new, True, valid, D2a)
     far = np.zeros(M, bool) if max_range is None else z[:, 0] > max_range
     assoc[:, far] = da.REJECT
     ll = np.where(valid[:, None, :], -0.5 * (D2 + logdet), -np.inf)
@@ -1346,7 +1352,8 @@ class UFastSLAMRunner:
                 res = ml_step(
                     st, z, R, self.sensor, self.correct, next_id=self.next_id,
                     accept_prob=cfg.assoc_accept_prob, new_prob=cfg.assoc_new_prob,
-                    max_range=self.max_range, fov=cfg.assoc_fov, prune=cfg.assoc_prune,
+                    accept_scale=cfg.assoc_accept_scale, max_range=self.max_range,
+                    fov=cfg.assoc_fov, prune=cfg.assoc_prune,
                 )  # fmt: skip
                 st, rows, self.next_id = res.particles, res.rows, res.next_id
         except EstimatorError as exc:
@@ -1540,7 +1547,8 @@ def run_filter_ml(
             runner.particles, zall[sl], R[sl], sensor,
             lambda g, c, z, Rr: observe_landmarks(g, c, z, Rr, sensor, us, it_lm),
             next_id=0, accept_prob=cfg.assoc_accept_prob, new_prob=cfg.assoc_new_prob,
-            max_range=runner.max_range, fov=cfg.assoc_fov, prune=cfg.assoc_prune,
+            accept_scale=cfg.assoc_accept_scale, max_range=runner.max_range, fov=cfg.assoc_fov,
+            prune=cfg.assoc_prune,
         )  # fmt: skip
         runner.particles, runner.next_id = res.particles, res.next_id
         poses[0], covs[0] = runner.finish(resample_now=False)
