@@ -79,8 +79,8 @@ def fit_rows(label: str, fit: NoiseFit) -> list[str]:
            f"Result: **control_scale {fit.control_scale:.4f}, meas_scale {fit.meas_scale:.4f}** "
            "(σ multipliers of the loader's Q and R).", "",
            "| solve | control_scale | meas_scale | odometry χ² / rows / r | measurement χ² / rows / r "
-           "| χ²/r odometry | χ²/r measurement | lag-one ρ, measurements |",
-           "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+           "| χ²/r odometry | χ²/r measurement | lag-one ρ, measurements | rows beyond χ²(0.999) |",
+           "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for i, s in enumerate(fit.steps):
         cells = []
         for g in ("odometry", "measurement"):
@@ -90,7 +90,8 @@ def fit_rows(label: str, fit: NoiseFit) -> list[str]:
         out.append(f"| {i + 1} | {s.control_scale:.4f} | {s.meas_scale:.4f} | {cells[0]} | "
                    f"{cells[1]} | {s.variance_factor('odometry'):.3f} | "
                    f"{s.variance_factor('measurement'):.3f} | "
-                   f"{s.lag_one.get('measurement', float('nan')):.3f} |")  # fmt: skip
+                   f"{s.lag_one.get('measurement', float('nan')):.3f} | "
+                   f"{100 * s.tail.get('measurement', float('nan')):.2f} % |")  # fmt: skip
     return [*out, ""]
 
 

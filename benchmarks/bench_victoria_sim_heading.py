@@ -161,11 +161,15 @@ def accept_at_fitted(log: Log, method: str, est: Any, rng: np.random.Generator,
     rows = [score(s0, log, f"sam on {method}'s ids", time.process_time() - c0, **extra)]
     fit = fit_noise_scales(fixed, sam_on_ids_config("victoria-park"), rng=rng, probes=50, start=s0)
     scale = fit.meas_scale
-    label = f"{method}, acceptance at the fitted R (×{scale:.3f}; Q ×{fit.control_scale:.3f})"
+    tail = 100 * fit.steps[-1].tail.get("measurement", float("nan"))
+    label = (f"{method}, acceptance at the fitted R (×{scale:.3f}; Q ×{fit.control_scale:.3f}; "
+             f"{tail:.2f} % of rows beyond χ²(0.999))")  # fmt: skip
     c0 = time.process_time()
     est2 = run_one(log, method, {**METHODS[method], "assoc_accept_scale": scale}, 0)
     rows.append(score(est2, log, label, time.process_time() - c0, **extra,
-                      fitted_meas_scale=scale, fitted_control_scale=fit.control_scale))  # fmt: skip
+                      fitted_meas_scale=scale, fitted_control_scale=fit.control_scale,
+                      fitted_tail=fit.steps[-1].tail.get("measurement"),
+                      fitted_lag_one=fit.steps[-1].lag_one.get("measurement")))  # fmt: skip
     c0 = time.process_time()
     s2, _ = sam_on_own_ids(log, est2)
     rows.append(score(s2, log, f"sam on the ids of {label}", time.process_time() - c0, **extra))

@@ -343,6 +343,9 @@ def cmd_compare(args: argparse.Namespace) -> int:
 #: |lag-one correlation| of the measurement residuals above which the fit's white-noise model is
 #: flagged (white errors give ≈ 0 or slightly negative; Victoria's trunks +0.35, Plaza −0.04)
 LAG_ONE_WARN = 0.2
+#: share of measurement rows beyond χ²(0.999) at the fitted scale above which heavy tails are
+#: flagged (Gaussian errors: ≤ 0.1 %; Victoria's trunks 2.9 %)
+TAIL_WARN = 0.01
 
 
 def cmd_noise_fit(args: argparse.Namespace) -> int:
@@ -398,6 +401,13 @@ def cmd_noise_fit(args: argparse.Namespace) -> int:
                   "to the next, which the fit's white-noise model does not describe; the scales "
                   "are then not the noise that scores best (docs/design.md, 'Noise levels the "
                   "data choose')")  # fmt: skip
+    tail = fit.steps[-1].tail.get("measurement")
+    if tail is not None:
+        print(f"measurement rows beyond the χ²(0.999) gate: {100 * tail:.2f} % (Gaussian ≤ 0.1 %)")
+        if tail > TAIL_WARN:
+            print(f"warning: more than {100 * TAIL_WARN:g} %: the errors have heavier tails than "
+                  "the fit's Gaussian model; an association gate at the fitted R "
+                  "(assoc_accept_scale) would reject about that share of the right pairings")  # fmt: skip
     print(f"use: --set control_scale={fit.control_scale:.4g} --set meas_scale={fit.meas_scale:.4g}")
     if args.out:
         out = Path(args.out)

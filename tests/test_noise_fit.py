@@ -13,6 +13,7 @@ from slamkit.smoothing.noise_fit import (
     group_rows,
     group_traces,
     lag_one_correlation,
+    tail_fraction,
     whitened_system,
 )
 from slamkit.smoothing.sam import solve_batch
@@ -164,6 +165,32 @@ def test_lag_one_correlation_tells_persistent_errors_from_white_ones() -> None:
         fit = fit_noise_scales(persistent, CFG, rng=np.random.default_rng(0))
         assert fit.steps[-1].lag_one["measurement"] > 0.5, fit.steps[-1].lag_one
         assert fit.meas_scale > 1.5
+
+
+def test_tail_fraction_tells_heavy_tails_from_gaussian_errors() -> None:
+    """Gaussian measurement noise: at most 0.1 % of the rows beyond χ²₂(0.999) in expectation
+    (residuals are a little smaller than the errors); the bound, 0.1 % + 4 binomial SD of the
+    rows, is missed with probability < 1e-4. With 5 % of the rows given a 10 σ range error the
+    fit's R grows to cover part of them, yet the share beyond the gate at the fitted R stays
+    ≥ 2.5 % (those rows are 7-10 σ out: nearly all of the 5 % should remain beyond it; measured
+    4.8-4.9 % with R's σ fitted × 1.84-1.89)."""
+    import dataclasses
+
+    for seed in range(3):
+        log = small_world(np.random.default_rng(seed))
+        problem, graph, values = _solved(log)
+        _, b = whitened_system(graph, values)
+        n = len(problem.rows)
+        share = tail_fraction(b, problem)["measurement"]
+        assert share <= 1e-3 + 4.0 * np.sqrt(1e-3 / n), (seed, share, n)
+        m = log.measurements
+        rng = np.random.default_rng(70 + seed)
+        hit = rng.random(len(m)) < 0.05
+        sr = np.sqrt(log.meas_cov[0, 0])
+        bad = m.range + np.where(hit, 10.0 * sr, 0.0)  # long, so no range goes negative
+        fit = fit_noise_scales(log.replace(measurements=dataclasses.replace(m, range=bad)), CFG,
+                               rng=np.random.default_rng(0))  # fmt: skip
+        assert fit.steps[-1].tail["measurement"] >= 0.025, (seed, fit.steps[-1].tail, hit.mean())
 
 
 def test_lag_one_correlation_of_range_only_rows() -> None:

@@ -48,6 +48,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from gtsam.symbol_shorthand import L, X
+from scipy import stats
 
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray
@@ -56,7 +57,7 @@ from slamkit.smoothing.sam import SamConfig, solve_batch
 from slamkit.types import Estimate, Log
 
 __all__ = ["NoiseFit", "NoiseFitStep", "fit_noise_scales", "group_rows",
-           "group_traces", "lag_one_correlation", "whitened_system"]  # fmt: skip
+           "group_traces", "lag_one_correlation", "tail_fraction", "whitened_system"]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -72,6 +73,8 @@ class NoiseFitStep:
     redundancy_se: dict[str, float]
     #: lag-one correlation of the whitened residuals (:func:`lag_one_correlation`)
     lag_one: dict[str, float] = field(default_factory=dict)
+    #: share of measurement rows beyond the χ²(TAIL_PROB) gate (:func:`tail_fraction`)
+    tail: dict[str, float] = field(default_factory=dict)
 
     def variance_factor(self, group: str) -> float:
         """``e_gᵀe_g / r_g``: 1 when the group's noise is what the factors state."""
@@ -187,6 +190,31 @@ def lag_one_correlation(b: FloatArray, problem: GraphProblem) -> dict[str, float
     return {"measurement": _pooled(meas[order][:-1][same], meas[order][1:][same])}
 
 
+#: the gate of :func:`tail_fraction` (the association's default acceptance probability)
+TAIL_PROB = 0.999
+
+
+def tail_fraction(
+    b: FloatArray, problem: GraphProblem, prob: float = TAIL_PROB
+) -> dict[str, float]:
+    """Share of the measurement rows whose whitened residual ``‖b_i‖²`` exceeds ``χ²_d(prob)``
+    (``d`` the row's dimension: 2 bearing-range, 1 range-only).
+
+    Gaussian errors at the stated scale put at most ``1 − prob`` of the rows there (least-squares
+    residuals are a little smaller than the errors). A share many times that says the errors
+    have heavier tails than the fit's Gaussian model (outliers, wrong pairings): the fitted R
+    then describes the core of the residuals, and an association gate at it
+    (``assoc_accept_scale``) rejects about this share of the right pairings."""
+    rows = group_rows(problem)
+    dims = np.where(problem.range_only, 1, 2)
+    if not len(dims):
+        return {}
+    e2 = b[rows["measurement"]] ** 2
+    starts = np.concatenate([[0], np.cumsum(dims)[:-1]])
+    d2 = np.add.reduceat(e2, starts)
+    return {"measurement": float((d2 > stats.chi2.ppf(prob, dims)).mean())}
+
+
 def _pooled(a: FloatArray, b: FloatArray) -> float:
     den = math.sqrt(float((a * a).sum()) * float((b * b).sum()))
     return float((a * b).sum() / den) if den > 0 else float("nan")
@@ -268,7 +296,8 @@ def fit_noise_scales(
         bad = [g for g in rows if not red[g] > 0]
         if bad:
             raise EstimatorError(f"noise fit: no redundancy in group(s) {bad} (m_g = {m})")
-        step = NoiseFitStep(c_o, c_m, m, chi2, red, se, lag_one_correlation(b, problem))
+        step = NoiseFitStep(c_o, c_m, m, chi2, red, se, lag_one_correlation(b, problem),
+                            tail_fraction(b, problem))  # fmt: skip
         steps.append(step)
         if progress is not None:
             progress(step)
