@@ -251,16 +251,19 @@ def map_run(log: Log, seed: int) -> dict[str, Any]:
     return out
 
 
-def victoria_sim(real: Log, mp: dict[str, Any], seed: int) -> Log:
+def victoria_sim(real: Log, mp: dict[str, Any], seed: int, outlier_fraction: float = 0.0,
+                 outlier_scale: float = 10.0) -> Log:  # fmt: skip
     """A seeded simulated Victoria (module docstring): the map re-anchored onto the dead
-    reckoning, the real laser's range span and 180° field of view, detections matched."""
+    reckoning, the real laser's range span and 180° field of view, detections matched; optional
+    heavy-tailed measurement errors (``simulate_replay``'s contaminated Gaussian)."""
     dr = motion_model(real.motion).integrate(real.initial_pose, real.controls, real.dt)
     k = int(mp["pose_stride"])  # the map file keeps every k-th estimated pose
     trees = reanchor_landmarks(mp["landmarks"], mp["est_poses"], dr[::k])
     r = real.measurements.range
     return simulate_replay(real, trees, np.random.default_rng(seed),
                            max_range=float(r.max()), min_range=float(r.min()), fov=np.pi / 2,
-                           detection_probability="match-range", name="victoria-sim", seed=seed)  # fmt: skip
+                           detection_probability="match-range", outlier_fraction=outlier_fraction,
+                           outlier_scale=outlier_scale, name="victoria-sim", seed=seed)  # fmt: skip
 
 
 def _sensor_stats(log: Log) -> dict[str, Any]:

@@ -183,6 +183,9 @@ def main() -> None:
                     choices=sorted(METHODS))  # fmt: skip
     ap.add_argument("--sim-control-sigmas", default="0.05,0.005", metavar="V,A")
     ap.add_argument("--sim-meas-sigmas", default="0.15,0.5", metavar="R_M,B_DEG")
+    ap.add_argument("--sim-outliers", default="0,10", metavar="FRACTION,SCALE",
+                    help="heavy-tailed measurement errors: this share of rows has its error "
+                    "multiplied by SCALE (simulate_replay's contaminated Gaussian)")  # fmt: skip
     ap.add_argument("--filter-control-sigmas", nargs="+", default=["loader"], metavar="loader|V,A")
     ap.add_argument("--offsets", type=float, nargs="+", default=[0.0], metavar="RAD",
                     help="added to the simulated log's recorded steering")  # fmt: skip
@@ -197,6 +200,7 @@ def main() -> None:
     real = victoria_log("0")
     sq = [float(x) for x in args.sim_control_sigmas.split(",")]
     sm = [float(x) for x in args.sim_meas_sigmas.split(",")]
+    out_f, out_k = (float(x) for x in args.sim_outliers.split(","))
     base = real.replace(control_cov=np.diag(np.square(sq)),
                         meas_cov=np.diag([sm[0] ** 2, np.deg2rad(sm[1]) ** 2]))  # fmt: skip
     with np.load(MAP_FILE) as d:
@@ -206,6 +210,7 @@ def main() -> None:
     header = {"command": "/work/venv/bin/python benchmarks/bench_victoria_sim_heading.py "
               + " ".join(sys.argv[1:]), "date": _dt.datetime.now().isoformat(timespec="seconds"),
               "revision": revision(), "sim_control_sigmas": sq, "sim_meas_sigmas": sm,
+              "sim_outliers": [out_f, out_k],
               "bias": {}}  # fmt: skip
     for fq in args.filter_control_sigmas:
         filt = real if fq == "loader" else real.replace(
@@ -213,7 +218,7 @@ def main() -> None:
         header["bias"][fq] = sampling_bias(filt, args.mc, np.random.default_rng(0))
     rows: list[dict[str, Any]] = []
     for seed in args.seeds:
-        sim = victoria_sim(base, mp, seed)
+        sim = victoria_sim(base, mp, seed, out_f, out_k)
         for fq in args.filter_control_sigmas:
             Q = real.control_cov if fq == "loader" else np.diag(
                 np.square([float(x) for x in fq.split(",")]))  # fmt: skip
@@ -245,12 +250,18 @@ def accuracy(r: dict[str, Any]) -> str:
     return f"{100 * r['assoc_accuracy']:.1f} % ({100 * r['assoc_accuracy_accepted']:.1f} %)"
 
 
+def outliers_note(outliers: list[float]) -> str:
+    f, k = outliers
+    return f", with {100 * f:g} % of the rows' errors × {k:g} (heavy tails)" if f else ""
+
+
 def markdown(header: dict[str, Any], rows: list[dict[str, Any]]) -> str:
     lines = ["# Simulated Victoria: heading drift of the filters with exact controls", "",
              f"Command: `{header['command']}`; run at {header['date']} at code revision "
              f"{header['revision']} on the shared 2-core machine.", "",
              f"Simulation: true control noise σ = {header['sim_control_sigmas']} (m/s, rad per "
-             f"25 ms step), true measurement noise σ = {header['sim_meas_sigmas']} (m, °); the "
+             f"25 ms step), true measurement noise σ = {header['sim_meas_sigmas']} (m, °)"
+             + outliers_note(header.get("sim_outliers", [0.0, 10.0])) + "; the "
              "filters use the loader's noise model (σ_v 0.5 m/s, σ_α 0.05 rad, σ_r 1 m, σ_b 3°) "
              "unless `filter_q` says otherwise. Heading error = estimate − truth, unwrapped, from "
              "the start; positive = turned more to the left.", "",

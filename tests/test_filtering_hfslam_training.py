@@ -105,6 +105,31 @@ def test_replay_detection_probability(recording: Log, trees: np.ndarray) -> None
     assert abs(len(log.measurements) - len(thin.measurements)) < 5 * np.sqrt(n * p * (1 - p))
 
 
+def test_replay_outliers_are_a_contaminated_gaussian(recording: Log, trees: np.ndarray) -> None:
+    """``outlier_fraction`` f, ``outlier_scale`` k: the rows and detections are the replay
+    without outliers (same seed, drawn before them); each row's error is that one, or k times
+    it for a binomial(f) share (±5 σ)."""
+    kw = dict(max_range=25.0, min_range=8.0, fov=np.pi / 2)  # 8 σ of an outlier's range error
+    plain = simulate_replay(recording, trees, np.random.default_rng(8), **kw)
+    heavy = simulate_replay(recording, trees, np.random.default_rng(8), outlier_fraction=0.05,
+                            outlier_scale=10.0, **kw)  # fmt: skip
+    pm, hm = plain.measurements, heavy.measurements
+    m = len(pm)
+    assert len(hm) == m and heavy.meta["outlier_rows"] > 0  # no range went negative
+    sp = compose(plain.truth.poses[pm.pose_index], recording.sensor_offset)
+    z = BearingRangeSensor().h(sp, trees[pm.landmark_id])
+    e_plain = np.column_stack([pm.range - z[:, 0], wrap(pm.bearing - z[:, 1])])
+    e_heavy = np.column_stack([hm.range - z[:, 0], wrap(hm.bearing - z[:, 1])])
+    ratio = e_heavy / e_plain  # row for row: the same error, or 10 times it in both components
+    assert np.all(np.isclose(ratio[:, 0], ratio[:, 1], rtol=1e-6))
+    assert np.all(np.isclose(ratio[:, 0], 1.0) | np.isclose(ratio[:, 0], 10.0))
+    share = float(np.isclose(ratio[:, 0], 10.0).mean())
+    assert abs(share - 0.05) < 5 * np.sqrt(0.05 * 0.95 / m)
+    assert heavy.meta["outlier_rows"] == int(np.isclose(ratio[:, 0], 10.0).sum())
+    with pytest.raises(DatasetError, match="outlier_fraction"):
+        simulate_replay(recording, trees, np.random.default_rng(0), outlier_fraction=1.0, **kw)
+
+
 def test_replay_refuses_bad_options(recording: Log, trees: np.ndarray) -> None:
     with pytest.raises(DatasetError, match="detection_probability"):
         _replay(recording, trees, 0, 1.5)

@@ -597,6 +597,8 @@ def simulate_replay(
     fov: float = math.pi,
     detection_probability: float | Literal["match", "match-range"] = 1.0,
     range_bin: float = 2.0,
+    outlier_fraction: float = 0.0,
+    outlier_scale: float = 10.0,
     name: str | None = None,
     seed: int | None = None,
 ) -> Log:
@@ -618,10 +620,14 @@ def simulate_replay(
        ``range_bin`` [m], so the replay's ranges follow the recording's histogram (a detector
        that misses distant trunks more often). Range and bearing get ``N(0, R)`` noise with
        ``R = log.meas_cov`` (one 2 × 2 R; a per-row R is rejected). Rows carry the true
-       landmark ids (a filter with unknown association ignores them). No clutter.
+       landmark ids (a filter with unknown association ignores them). No clutter. With
+       ``outlier_fraction > 0`` the noise is a contaminated Gaussian: each row, with that
+       probability, has its ``N(0, R)`` error multiplied by ``outlier_scale`` (heavy tails, as
+       a detector's occasional bad trunk centre; ``meta['outlier_rows']`` counts them).
 
-    Randomness from ``rng`` only, in this order: control noise ``(K, c)``, detection draws, then
-    measurement noise — a seed gives bit-identical logs.
+    Randomness from ``rng`` only, in this order: control noise ``(K, c)``, detection draws,
+    measurement noise, then (only when ``outlier_fraction > 0``) the outlier draws — a seed
+    gives bit-identical logs, and the same log as before the option without outliers.
 
     Returns
     -------
@@ -689,10 +695,17 @@ def simulate_replay(
         p_row = np.full(len(r), p_d)
     keep = rng.random(len(r)) < p_row
     p_i, l_i, r, b = p_i[keep], l_i[keep], r[keep], b[keep]
+    if not (0.0 <= outlier_fraction < 1.0 and outlier_scale > 0):
+        raise DatasetError(f"{where}: need 0 ≤ outlier_fraction < 1 and outlier_scale > 0, got "
+                           f"{outlier_fraction!r}, {outlier_scale!r}")  # fmt: skip
     e = rng.standard_normal((len(r), 2)) @ np.linalg.cholesky(R).T
+    outliers = np.zeros(len(r), bool)
+    if outlier_fraction > 0:
+        outliers = rng.random(len(r)) < outlier_fraction
+        e[outliers] *= outlier_scale
     r, b = r + e[:, 0], wrap(b + e[:, 1])
     ok = r >= 0
-    p_i, l_i, r, b = p_i[ok], l_i[ok], r[ok], b[ok]
+    p_i, l_i, r, b, outliers = p_i[ok], l_i[ok], r[ok], b[ok], outliers[ok]
     label = name or f"{log.name}-replay"
     meas = Measurements(p_i.astype(np.int64), l_i.astype(np.int64), r, b, log.times[p_i],
                         source=label)  # fmt: skip
@@ -711,6 +724,9 @@ def simulate_replay(
         "num_landmarks": len(lm),
         "dropped_negative_ranges": int((~ok).sum()),
         "clutter": "none",
+        "outlier_fraction": outlier_fraction,
+        "outlier_scale": outlier_scale,
+        "outlier_rows": int(outliers.sum()),
     }
     return Log(
         name=label,
