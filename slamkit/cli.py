@@ -344,7 +344,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 #: flagged (white errors give ≈ 0 or slightly negative; Victoria's trunks +0.35, Plaza −0.04)
 LAG_ONE_WARN = 0.2
 #: share of measurement rows beyond χ²(0.999) at the fitted scale above which heavy tails are
-#: flagged (Gaussian errors: ≤ 0.1 %; Victoria's trunks 2.9 %)
+#: flagged (Gaussian errors: ≤ 0.1 %; Victoria's trunks 2.7 % at the fitted R)
 TAIL_WARN = 0.01
 
 
