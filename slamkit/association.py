@@ -118,7 +118,8 @@ class AssociationConfig:
         ``C + R``. ``1`` (default) is the single-R NN above. Below 1 it pairs only what a smaller
         R accepts (e.g. the R a noise fit finds on the estimator's own residuals,
         :mod:`slamkit.smoothing.noise_fit`) without creating more landmarks: the measurements
-        in between are rejected.
+        in between are rejected. It also rejects the right pairings in the errors' tails, so it
+        suits errors that are Gaussian at that R (the noise fit's ``tail`` share says).
     """
 
     method: AssociationMethod = "nn"
