@@ -118,8 +118,9 @@ class AssociationConfig:
         ``C + R``. ``1`` (default) is the single-R NN above. Below 1 it pairs only what a smaller
         R accepts (e.g. the R a noise fit finds on the estimator's own residuals,
         :mod:`slamkit.smoothing.noise_fit`) without creating more landmarks: the measurements
-        in between are rejected. It also rejects the right pairings in the errors' tails, so it
-        suits errors that are Gaussian at that R (the noise fit's ``tail`` share says).
+        in between are rejected. It also rejects the right pairings in the errors' tails (the
+        noise fit's ``tail`` share); on the real Victoria run it breaks the loop closures
+        (docs/design.md, "An acceptance gate at the fitted R").
     """
 
     method: AssociationMethod = "nn"

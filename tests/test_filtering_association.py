@@ -337,6 +337,21 @@ def test_ekf_nn_pairs_fewer_wrong_rows_with_the_acceptance_gate_at_the_true_r(se
     assert made[0.2] <= made[1.0]
 
 
+@pytest.mark.parametrize("variant", ["1.0", "2.0"])
+def test_fastslam_acceptance_gate_at_a_small_r_rejects_rather_than_creating(variant: str) -> None:
+    """``assoc_accept_scale`` reaches FastSLAM's per-particle ML: at 0.1 of R's σ a right pairing
+    passes only when its innovation is small against ``C + R/100``, so the chosen particle
+    rejects more rows than at 1; the new-landmark test is still at R, so no landmark is added."""
+    log = hide_associations(small_world(np.random.default_rng(4), steps=80))
+    got = {}
+    for scale in (1.0, 0.1):
+        cfg = FastSLAMConfig(particles=20, variant=variant, association="ml",  # type: ignore[arg-type]
+                             assoc_accept_scale=scale)  # fmt: skip
+        est = run_fastslam(log, np.random.default_rng(0), cfg)
+        got[scale] = (est.params["rows_rejected"], len(est.landmarks))
+    assert got[0.1][0] > got[1.0][0] + 10 and got[0.1][1] <= got[1.0][1], got
+
+
 def test_ekf_accept_scale_is_checked() -> None:
     with pytest.raises(SlamkitError, match="assoc_accept_scale"):
         EKFConfig(association="nn", assoc_accept_scale=0.0)

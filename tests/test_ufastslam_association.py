@@ -226,6 +226,22 @@ def test_a_spurious_detection_is_pruned(method: str) -> None:
 # ------------------------------------------------------------------ accuracy on sim-large
 
 
+@pytest.mark.parametrize("method", ["ufastslam", "hfslam"])
+def test_acceptance_gate_at_a_small_r_rejects_rather_than_creating(method: str) -> None:
+    """``assoc_accept_scale`` reaches the unscented filters' ML gate (as FastSLAM's test): far
+    more rows rejected (measured 0 → 242 / 244 of 400). A row between the gates is rejected, not
+    made a landmark, but with fewer updates the maps differ, so a later row can still start a
+    duplicate (measured 5 → 5 landmarks UFastSLAM, 5 → 6 Hf SLAM, whose fuzzy adaptation also
+    moves R); the bound is one."""
+    log = hide_associations(small_world(np.random.default_rng(4), steps=80))
+    got = {}
+    for scale in (1.0, 0.1):
+        cfg = {"particles": 20, "association": "ml", "assoc_accept_scale": scale}
+        est = run_method(method, log, 0, cfg)
+        got[scale] = (est.params["rows_rejected"], len(est.landmarks))
+    assert got[0.1][0] > got[1.0][0] + 100 and got[0.1][1] <= got[1.0][1] + 1, got
+
+
 def _prefix(log: Log, n: int) -> Log:
     m, t = log.measurements, log.truth
     assert t is not None and t.association is not None

@@ -1098,8 +1098,9 @@ class MLStepResult:
 
 
 def ml_gate(
-    st: UParticles, z: FloatArray, R: FloatArray, sensor: BearingRangeSensor
-) -> tuple[FloatArray, FloatArray, FloatArray]:
+    st: UParticles, z: FloatArray, R: FloatArray, sensor: BearingRangeSensor,
+    accept_scale: float = 1.0,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]:  # fmt: skip
     """Individual compatibility of rows ``z (M, 2)`` with every particle's landmarks, at the
     predicted pose mean ``st.x`` with its UKF covariance ``st.P``.
 
@@ -1107,12 +1108,15 @@ def ml_gate(
     as FastSLAM 2.0's and the EKF's; the sigma-point ``P_vv`` of eq. 27 per candidate would cost
     ``2n+1`` sensor evaluations for each of the ``N × L`` pairs at every step, and the gate only
     ranks candidates (the chosen rows then go through the unscented updates). Empty slots are
-    parked far away. Returns ``ẑ (N, L, 2)``, ``D² (N, M, L)`` and ``log det 2πS (N, M, L)``.
+    parked far away. Returns ``ẑ (N, L, 2)``, ``D² (N, M, L)``, ``log det 2πS (N, M, L)`` and,
+    when ``accept_scale ≠ 1``, the acceptance test's D² with ``accept_scale² R`` (else None).
     """
     lm = np.where(st.seen[..., None], st.mu, st.x[:, None, :2] + np.array([1e6, 0.0]))
     z_hat, _, _, C = da.predict(sensor, st.x, lm, st.P, st.Sigma)  # (N, L, 2), (N, L, 2, 2)
     D2, logdet = da.mahalanobis2(z, z_hat, C[:, None] + R[None, :, None])
-    return z_hat, D2, logdet
+    D2a = None if accept_scale == 1.0 else (
+        da.mahalanobis2(z, z_hat, C[:, None] + accept_scale**2 * R[None, :, None])[0])  # fmt: skip
+    return z_hat, D2, logdet, D2a
 
 
 def ml_step(
@@ -1153,8 +1157,7 @@ def ml_step(
     M = len(z)
     valid = st.seen
     acc, new = da.gates(2, accept_prob, new_prob)
-    z_hat, D2, logdet = ml_gate(st, z, R, sensor)
-    D2a = None if accept_scale == 1.0 else ml_gate(st, z, accept_scale**2 * R, sensor)[1]
+    z_hat, D2, logdet, D2a = ml_gate(st, z, R, sensor, accept_scale)
     assoc, _ = da.ml_per_particle(D2, logdet, acc, new, True, valid, D2a)
     far = np.zeros(M, bool) if max_range is None else z[:, 0] > max_range
     assoc[:, far] = da.REJECT

@@ -158,9 +158,9 @@ class GraphOptions:
         the gates' R (:attr:`slamkit.association.AssociationConfig.accept_scale`). With a noise
         fit's ``meas_scale`` here and the factors at the stated R, a measurement pairs only
         within the fitted gate, and one between the two gates is rejected rather than starting
-        a landmark. Safe only where the errors are Gaussian at the fitted R (the noise fit's
-        ``tail``): it cures the simulated Victoria and breaks the real one (docs/design.md,
-        "An acceptance gate at the fitted R").
+        a landmark. Measured: it cures the simulated Victoria (Gaussian or heavy-tailed errors)
+        and breaks the real run (docs/design.md, "An acceptance gate at the fitted R"), so the
+        default is 1.
     assoc_max_range
         Bearing-range rows farther than this [m] are not used when associating (``None``: all);
         also the range inside which a landmark is predicted visible for the pruning counter
