@@ -341,7 +341,8 @@ def test_ekf_nn_pairs_fewer_wrong_rows_with_the_acceptance_gate_at_the_true_r(se
 def test_fastslam_acceptance_gate_at_a_small_r_rejects_rather_than_creating(variant: str) -> None:
     """``assoc_accept_scale`` reaches FastSLAM's per-particle ML: at 0.1 of R's σ a right pairing
     passes only when its innovation is small against ``C + R/100``, so the chosen particle
-    rejects more rows than at 1; the new-landmark test is still at R, so no landmark is added."""
+    rejects more rows than at 1; the new-landmark test is still at R, so a row between the gates
+    is rejected, not made a landmark (no landmark was added here, on both variants)."""
     log = hide_associations(small_world(np.random.default_rng(4), steps=80))
     got = {}
     for scale in (1.0, 0.1):
