@@ -252,10 +252,11 @@ def map_run(log: Log, seed: int) -> dict[str, Any]:
 
 
 def victoria_sim(real: Log, mp: dict[str, Any], seed: int, outlier_fraction: float = 0.0,
-                 outlier_scale: float = 10.0) -> Log:  # fmt: skip
+                 outlier_scale: float = 10.0, pass_offset_sigma: float = 0.0) -> Log:  # fmt: skip
     """A seeded simulated Victoria (module docstring): the map re-anchored onto the dead
     reckoning, the real laser's range span and 180° field of view, detections matched; optional
-    heavy-tailed measurement errors (``simulate_replay``'s contaminated Gaussian)."""
+    heavy-tailed measurement errors (``simulate_replay``'s contaminated Gaussian) and per-pass
+    landmark offsets (its ``pass_offset_sigma``, passes split at 30 s gaps)."""
     dr = motion_model(real.motion).integrate(real.initial_pose, real.controls, real.dt)
     k = int(mp["pose_stride"])  # the map file keeps every k-th estimated pose
     trees = reanchor_landmarks(mp["landmarks"], mp["est_poses"], dr[::k])
@@ -263,7 +264,8 @@ def victoria_sim(real: Log, mp: dict[str, Any], seed: int, outlier_fraction: flo
     return simulate_replay(real, trees, np.random.default_rng(seed),
                            max_range=float(r.max()), min_range=float(r.min()), fov=np.pi / 2,
                            detection_probability="match-range", outlier_fraction=outlier_fraction,
-                           outlier_scale=outlier_scale, name="victoria-sim", seed=seed)  # fmt: skip
+                           outlier_scale=outlier_scale, pass_offset_sigma=pass_offset_sigma,
+                           name="victoria-sim", seed=seed)  # fmt: skip
 
 
 def _sensor_stats(log: Log) -> dict[str, Any]:

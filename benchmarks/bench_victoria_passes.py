@@ -124,13 +124,26 @@ def main() -> None:
     ap.add_argument("--min-rows", type=int, default=5)
     ap.add_argument("--seeds", type=int, nargs="*", default=[1], help="simulated Victoria seeds")
     ap.add_argument("--skip-real", action="store_true", help="only the simulated runs")
+    ap.add_argument(
+        "--sim-pass-offset",
+        type=float,
+        default=0.0,
+        metavar="SIGMA_M",
+        help="the simulation's per-pass tree offsets (victoria_sim)",
+    )
+    ap.add_argument(
+        "--true-ids-only",
+        action="store_true",
+        help="simulated runs on their true ids only (no iSAM2 front end)",
+    )
     ap.add_argument("--tag", default="")
     args = ap.parse_args()
     path = OUT / f"victoria-passes-{_dt.date.today().isoformat()}"
     path = path.with_name(path.name + (f"-{args.tag}" if args.tag else ""))
     header = {"command": "/work/venv/bin/python benchmarks/bench_victoria_passes.py "
               + " ".join(sys.argv[1:]), "date": _dt.datetime.now().isoformat(timespec="seconds"),
-              "revision": revision(), "gap": args.gap, "min_rows": args.min_rows}  # fmt: skip
+              "revision": revision(), "gap": args.gap, "min_rows": args.min_rows,
+              "sim_pass_offset": args.sim_pass_offset}  # fmt: skip
     rows: list[dict[str, Any]] = []
     runs: list[tuple[str, Log]] = []
     if not args.skip_real:
@@ -142,7 +155,7 @@ def main() -> None:
         with np.load(MAP_FILE) as d:
             mp = {k: d[k] for k in d.files}
         for seed in args.seeds:  # the estimators' view: the loader's noise model
-            sim = victoria_sim(base, mp, seed)
+            sim = victoria_sim(base, mp, seed, pass_offset_sigma=args.sim_pass_offset)
             runs.append(
                 (
                     f"simulated Victoria, seed {seed}",
@@ -151,11 +164,11 @@ def main() -> None:
             )
     for name, log in runs:
         c0 = time.process_time()
-        cfg = Isam2Config(**CONFIGS["victoria-park"], factorization="qr")  # type: ignore[arg-type]
-        fixed = with_associations(log, associations(isam2(log, cfg)))
-        sets = [("iSAM2 NN", fixed)]
-        if log.truth is not None and (log.measurements.landmark_id >= 0).all():
-            sets.append(("true", log))
+        known = log.truth is not None and bool((log.measurements.landmark_id >= 0).all())
+        sets = [("true", log)] if known else []
+        if not (known and args.true_ids_only):
+            cfg = Isam2Config(**CONFIGS["victoria-park"], factorization="qr")  # type: ignore[arg-type]
+            sets.insert(0, ("iSAM2 NN", with_associations(log, associations(isam2(log, cfg)))))
         for label, lg in sets:
             est = sam(lg, sam_on_ids_config("victoria-park"))
             stats = pass_statistics(*residuals(lg, est), args.gap, args.min_rows)

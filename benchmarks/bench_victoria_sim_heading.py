@@ -186,6 +186,9 @@ def main() -> None:
     ap.add_argument("--sim-outliers", default="0,10", metavar="FRACTION,SCALE",
                     help="heavy-tailed measurement errors: this share of rows has its error "
                     "multiplied by SCALE (simulate_replay's contaminated Gaussian)")  # fmt: skip
+    ap.add_argument("--sim-pass-offset", type=float, default=0.0, metavar="SIGMA_M",
+                    help="each tree measured, on each pass (30 s gaps), at its position plus "
+                    "an offset N(0, SIGMA_M² I) drawn for that pass")  # fmt: skip
     ap.add_argument("--filter-control-sigmas", nargs="+", default=["loader"], metavar="loader|V,A")
     ap.add_argument("--offsets", type=float, nargs="+", default=[0.0], metavar="RAD",
                     help="added to the simulated log's recorded steering")  # fmt: skip
@@ -210,7 +213,7 @@ def main() -> None:
     header = {"command": "/work/venv/bin/python benchmarks/bench_victoria_sim_heading.py "
               + " ".join(sys.argv[1:]), "date": _dt.datetime.now().isoformat(timespec="seconds"),
               "revision": revision(), "sim_control_sigmas": sq, "sim_meas_sigmas": sm,
-              "sim_outliers": [out_f, out_k],
+              "sim_outliers": [out_f, out_k], "sim_pass_offset": args.sim_pass_offset,
               "bias": {}}  # fmt: skip
     for fq in args.filter_control_sigmas:
         filt = real if fq == "loader" else real.replace(
@@ -218,7 +221,7 @@ def main() -> None:
         header["bias"][fq] = sampling_bias(filt, args.mc, np.random.default_rng(0))
     rows: list[dict[str, Any]] = []
     for seed in args.seeds:
-        sim = victoria_sim(base, mp, seed, out_f, out_k)
+        sim = victoria_sim(base, mp, seed, out_f, out_k, args.sim_pass_offset)
         for fq in args.filter_control_sigmas:
             Q = real.control_cov if fq == "loader" else np.diag(
                 np.square([float(x) for x in fq.split(",")]))  # fmt: skip
@@ -261,7 +264,9 @@ def markdown(header: dict[str, Any], rows: list[dict[str, Any]]) -> str:
              f"{header['revision']} on the shared 2-core machine.", "",
              f"Simulation: true control noise σ = {header['sim_control_sigmas']} (m/s, rad per "
              f"25 ms step), true measurement noise σ = {header['sim_meas_sigmas']} (m, °)"
-             + outliers_note(header.get("sim_outliers", [0.0, 10.0])) + "; the "
+             + outliers_note(header.get("sim_outliers", [0.0, 10.0]))
+             + (f", trees offset per pass by N(0, {header['sim_pass_offset']:g}² I) m"
+                if header.get("sim_pass_offset") else "") + "; the "
              "filters use the loader's noise model (σ_v 0.5 m/s, σ_α 0.05 rad, σ_r 1 m, σ_b 3°) "
              "unless `filter_q` says otherwise. Heading error = estimate − truth, unwrapped, from "
              "the start; positive = turned more to the left.", "",

@@ -130,6 +130,37 @@ def test_replay_outliers_are_a_contaminated_gaussian(recording: Log, trees: np.n
         simulate_replay(recording, trees, np.random.default_rng(0), outlier_fraction=1.0, **kw)
 
 
+def test_replay_pass_offsets_persist_within_a_pass(recording: Log, trees: np.ndarray) -> None:
+    """``pass_offset_sigma``: same rows as without it (drawn last); each row's error, minus the
+    plain replay's noise, is the measurement of its landmark moved by one offset per pass
+    (consecutive rows ≤ ``pass_gap`` apart), and the offsets are N(0, σ² I) (variance ±5 SD)."""
+    kw = dict(max_range=25.0, min_range=8.0, fov=np.pi / 2)
+    plain = simulate_replay(recording, trees, np.random.default_rng(9), **kw)
+    moved = simulate_replay(recording, trees, np.random.default_rng(9), pass_offset_sigma=0.5,
+                            pass_gap=5.0, **kw)  # fmt: skip
+    pm, mm = plain.measurements, moved.measurements
+    assert len(mm) == len(pm) and np.array_equal(mm.landmark_id, pm.landmark_id)
+    sp = compose(plain.truth.poses[pm.pose_index], recording.sensor_offset)
+    sensor = BearingRangeSensor()
+    z_true = sensor.h(sp, trees[pm.landmark_id])
+    noise = np.column_stack([pm.range - z_true[:, 0], wrap(pm.bearing - z_true[:, 1])])
+    z_seen = np.column_stack([mm.range, mm.bearing]) - noise  # the offset landmark, noise-free
+    offsets = []
+    for lid in np.unique(pm.landmark_id):  # per landmark, its passes in time
+        rows = np.flatnonzero(pm.landmark_id == lid)
+        t = recording.times[pm.pose_index[rows]]
+        for g in np.split(rows, np.flatnonzero(np.diff(t) > 5.0) + 1):
+            pts = sensor.inverse(sp[g], z_seen[g])  # where each row saw the landmark
+            np.testing.assert_allclose(pts, np.broadcast_to(pts[0], pts.shape), atol=1e-6)
+            offsets.append(pts[0] - trees[lid])
+    o = np.asarray(offsets)
+    assert moved.meta["passes"] == len(o)
+    v, n = 0.25, o.size
+    assert abs(np.mean(o**2) - v) < 5 * v * np.sqrt(2 / n)
+    with pytest.raises(DatasetError, match="pass_offset_sigma"):
+        simulate_replay(recording, trees, np.random.default_rng(0), pass_offset_sigma=-1.0, **kw)
+
+
 def test_replay_refuses_bad_options(recording: Log, trees: np.ndarray) -> None:
     with pytest.raises(DatasetError, match="detection_probability"):
         _replay(recording, trees, 0, 1.5)

@@ -599,6 +599,8 @@ def simulate_replay(
     range_bin: float = 2.0,
     outlier_fraction: float = 0.0,
     outlier_scale: float = 10.0,
+    pass_offset_sigma: float = 0.0,
+    pass_gap: float = 30.0,
     name: str | None = None,
     seed: int | None = None,
 ) -> Log:
@@ -623,11 +625,17 @@ def simulate_replay(
        landmark ids (a filter with unknown association ignores them). No clutter. With
        ``outlier_fraction > 0`` the noise is a contaminated Gaussian: each row, with that
        probability, has its ``N(0, R)`` error multiplied by ``outlier_scale`` (heavy tails, as
-       a detector's occasional bad trunk centre; ``meta['outlier_rows']`` counts them).
+       a detector's occasional bad trunk centre; ``meta['outlier_rows']`` counts them). With
+       ``pass_offset_sigma > 0`` each landmark is measured, on each *pass* (its rows split where
+       consecutive ones are more than ``pass_gap`` s apart), at its position plus an offset
+       ``N(0, pass_offset_sigma² I)`` [m] drawn for that pass: errors that persist for a pass
+       and differ between passes (as a trunk's detected centre moving with the side it is seen
+       from); ``meta['passes']`` counts the passes.
 
     Randomness from ``rng`` only, in this order: control noise ``(K, c)``, detection draws,
-    measurement noise, then (only when ``outlier_fraction > 0``) the outlier draws — a seed
-    gives bit-identical logs, and the same log as before the option without outliers.
+    measurement noise, then (only when ``outlier_fraction > 0``) the outlier draws and (only
+    when ``pass_offset_sigma > 0``) the pass offsets — a seed gives bit-identical logs, and the
+    same log as before these options without them.
 
     Returns
     -------
@@ -695,6 +703,9 @@ def simulate_replay(
         p_row = np.full(len(r), p_d)
     keep = rng.random(len(r)) < p_row
     p_i, l_i, r, b = p_i[keep], l_i[keep], r[keep], b[keep]
+    if not (pass_offset_sigma >= 0 and pass_gap > 0):
+        raise DatasetError(f"{where}: need pass_offset_sigma ≥ 0 and pass_gap > 0, got "
+                           f"{pass_offset_sigma!r}, {pass_gap!r}")  # fmt: skip
     if not (0.0 <= outlier_fraction < 1.0 and outlier_scale > 0):
         raise DatasetError(f"{where}: need 0 ≤ outlier_fraction < 1 and outlier_scale > 0, got "
                            f"{outlier_fraction!r}, {outlier_scale!r}")  # fmt: skip
@@ -703,6 +714,17 @@ def simulate_replay(
     if outlier_fraction > 0:
         outliers = rng.random(len(r)) < outlier_fraction
         e[outliers] *= outlier_scale
+    n_passes = 0
+    if pass_offset_sigma > 0 and len(r):
+        order = np.lexsort((p_i, l_i))  # by landmark, then in time
+        t_o, l_o = log.times[p_i[order]], l_i[order]
+        new = np.r_[True, (l_o[1:] != l_o[:-1]) | (np.diff(t_o) > pass_gap)]
+        pass_of = np.empty(len(r), np.int64)
+        pass_of[order] = np.cumsum(new) - 1
+        n_passes = int(new.sum())
+        offset = pass_offset_sigma * rng.standard_normal((n_passes, 2))
+        z = sensor.h(poses[p_i], lm[l_i] + offset[pass_of])  # the pass's centre, seen from there
+        r, b = z[:, 0], z[:, 1]
     r, b = r + e[:, 0], wrap(b + e[:, 1])
     ok = r >= 0
     p_i, l_i, r, b, outliers = p_i[ok], l_i[ok], r[ok], b[ok], outliers[ok]
@@ -727,6 +749,9 @@ def simulate_replay(
         "outlier_fraction": outlier_fraction,
         "outlier_scale": outlier_scale,
         "outlier_rows": int(outliers.sum()),
+        "pass_offset_sigma": pass_offset_sigma,
+        "pass_gap": pass_gap,
+        "passes": n_passes,
     }
     return Log(
         name=label,
