@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 from scipy.stats import f as f_dist
 
+from slamkit.datasets.simulator import pass_index
 from slamkit.geometry import wrap
 from slamkit.models.sensors import BearingRangeSensor
 from slamkit.smoothing import Isam2Config, isam2, sam
@@ -70,11 +71,11 @@ def pass_statistics(ids: np.ndarray, t: np.ndarray, nu: np.ndarray, gap: float,
     F: list[list[float]] = [[], []]
     above: list[list[bool]] = [[], []]
     n_pass = []
+    pass_of, _ = pass_index(ids, t, gap)  # the simulator's split, so both count passes alike
     for lid in np.unique(ids):  # per landmark: a few hundred, each a handful of passes
         sel = np.flatnonzero(ids == lid)
-        sel = sel[np.argsort(t[sel], kind="stable")]
-        cut = np.flatnonzero(np.diff(t[sel]) > gap) + 1
-        groups = [g for g in np.split(sel, cut) if len(g) >= min_rows]
+        groups = [sel[pass_of[sel] == p] for p in np.unique(pass_of[sel])]
+        groups = [g for g in groups if len(g) >= min_rows]
         if len(groups) < 2:
             continue
         n_pass.append(len(groups))

@@ -60,6 +60,7 @@ __all__ = [
     "WaypointFollower",
     "World",
     "drive",
+    "pass_index",
     "reanchor_landmarks",
     "simulate",
     "simulate_replay",
@@ -587,6 +588,22 @@ def simulate(
 # replaying a recorded run's controls through a landmark map
 
 
+def pass_index(landmark_id: ArrayLike, times: ArrayLike, gap: float) -> tuple[IntArray, int]:
+    """The *pass* of each row and the number of passes: a landmark's rows, in time order, split
+    where consecutive ones are more than ``gap`` [s] apart. Passes are numbered in landmark,
+    then time order (ties keep the rows' order)."""
+    lid = np.asarray(landmark_id)
+    t = np.asarray(times, dtype=float)
+    order = np.lexsort((t, lid))  # by landmark, then in time (stable)
+    t_o, l_o = t[order], lid[order]
+    new = (
+        np.r_[True, (l_o[1:] != l_o[:-1]) | (np.diff(t_o) > gap)] if len(lid) else np.zeros(0, bool)
+    )
+    out = np.empty(len(lid), np.int64)
+    out[order] = np.cumsum(new) - 1
+    return out, int(new.sum())
+
+
 def simulate_replay(
     log: Log,
     landmarks: ArrayLike,
@@ -716,12 +733,7 @@ def simulate_replay(
         e[outliers] *= outlier_scale
     n_passes = 0
     if pass_offset_sigma > 0 and len(r):
-        order = np.lexsort((p_i, l_i))  # by landmark, then in time
-        t_o, l_o = log.times[p_i[order]], l_i[order]
-        new = np.r_[True, (l_o[1:] != l_o[:-1]) | (np.diff(t_o) > pass_gap)]
-        pass_of = np.empty(len(r), np.int64)
-        pass_of[order] = np.cumsum(new) - 1
-        n_passes = int(new.sum())
+        pass_of, n_passes = pass_index(l_i, log.times[p_i], pass_gap)
         offset = pass_offset_sigma * rng.standard_normal((n_passes, 2))
         z = sensor.h(poses[p_i], lm[l_i] + offset[pass_of])  # the pass's centre, seen from there
         r, b = z[:, 0], z[:, 1]
