@@ -49,6 +49,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _revision import write_result
 from bench_hfslam_victoria import MAP_FILE, victoria_sim
 from bench_realworld import CONFIGS, OUT, revision, sam_on_ids_config, victoria_log
+from bench_victoria_sim_heading import sim_base
 
 
 def residuals(log: Log, est: Estimate) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -151,8 +152,7 @@ def main() -> None:
         runs.append(("real victoria-park", victoria_log("laser", "laser")))
     if args.seeds:  # as bench_victoria_sim_heading builds it (its default true noise)
         raw = victoria_log("0")
-        base = raw.replace(control_cov=np.diag([0.05**2, 0.005**2]),
-                           meas_cov=np.diag([0.15**2, np.deg2rad(0.5) ** 2]))  # fmt: skip
+        base = sim_base(raw)
         with np.load(MAP_FILE) as d:
             mp = {k: d[k] for k in d.files}
         for seed in args.seeds:  # the estimators' view: the loader's noise model

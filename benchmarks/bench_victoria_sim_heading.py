@@ -74,6 +74,20 @@ METHODS = {**SETTINGS["victoria-park"], "isam2-nn": CONFIGS["victoria-park"],
            "sam-known": {**CONFIGS["victoria-park"], **SAM_EXTRA, "association": "known"}}  # fmt: skip
 
 
+#: the simulation's default true noise: control σ (m/s, rad per step), measurement σ (m, °)
+SIM_CONTROL_SIGMAS = "0.05,0.005"
+SIM_MEAS_SIGMAS = "0.15,0.5"
+
+
+def sim_base(real: Log, control_sigmas: str = SIM_CONTROL_SIGMAS,
+             meas_sigmas: str = SIM_MEAS_SIGMAS) -> Log:  # fmt: skip
+    """The recording to replay: ``real`` with the simulation's true noise ("V,A" and "R_M,B_DEG")."""
+    sq = [float(x) for x in control_sigmas.split(",")]
+    sm = [float(x) for x in meas_sigmas.split(",")]
+    return real.replace(control_cov=np.diag(np.square(sq)),
+                        meas_cov=np.diag([sm[0] ** 2, np.deg2rad(sm[1]) ** 2]))  # fmt: skip
+
+
 def yaw_rate(log: Log, v: np.ndarray, alpha: np.ndarray) -> np.ndarray:
     """The Ackermann yaw rate of seed 000 eq. 60 with the eq. 61 encoder correction."""
     model = motion_model(log.motion)
@@ -181,8 +195,8 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--methods", nargs="+", default=["fastslam2-ml", "ekf-nn"],
                     choices=sorted(METHODS))  # fmt: skip
-    ap.add_argument("--sim-control-sigmas", default="0.05,0.005", metavar="V,A")
-    ap.add_argument("--sim-meas-sigmas", default="0.15,0.5", metavar="R_M,B_DEG")
+    ap.add_argument("--sim-control-sigmas", default=SIM_CONTROL_SIGMAS, metavar="V,A")
+    ap.add_argument("--sim-meas-sigmas", default=SIM_MEAS_SIGMAS, metavar="R_M,B_DEG")
     ap.add_argument("--sim-outliers", default="0,10", metavar="FRACTION,SCALE",
                     help="heavy-tailed measurement errors: this share of rows has its error "
                     "multiplied by SCALE (simulate_replay's contaminated Gaussian)")  # fmt: skip
@@ -204,8 +218,7 @@ def main() -> None:
     sq = [float(x) for x in args.sim_control_sigmas.split(",")]
     sm = [float(x) for x in args.sim_meas_sigmas.split(",")]
     out_f, out_k = (float(x) for x in args.sim_outliers.split(","))
-    base = real.replace(control_cov=np.diag(np.square(sq)),
-                        meas_cov=np.diag([sm[0] ** 2, np.deg2rad(sm[1]) ** 2]))  # fmt: skip
+    base = sim_base(real, args.sim_control_sigmas, args.sim_meas_sigmas)
     with np.load(MAP_FILE) as d:
         mp = {k: d[k] for k in d.files}
     path = OUT / f"victoria-sim-heading-{_dt.date.today().isoformat()}"
