@@ -19,6 +19,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from slamkit.association import match_landmark_ids
 from slamkit.errors import EvaluationError
 from slamkit.evaluation.consistency import (
     NeesResult,
@@ -244,8 +245,6 @@ def _landmarks_by_true_id(
             "the estimate's landmark ids are its own (it associated the rows itself) and the "
             "truth gives no true id per row to match them by"
         )  # fmt: skip
-    from slamkit.association import match_landmark_ids
-
     relabel = match_landmark_ids(own, rows)
     matched = {relabel[k]: v for k, v in estimate.landmarks.items() if k in relabel}
     return matched, len(estimate.landmarks) - len(matched), (
