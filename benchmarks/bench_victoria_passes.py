@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from scipy.stats import f as f_dist
 
-from slamkit.datasets.simulator import pass_index
+from slamkit.association import pass_index
 from slamkit.geometry import wrap
 from slamkit.models.sensors import BearingRangeSensor
 from slamkit.smoothing import Isam2Config, isam2, sam

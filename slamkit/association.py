@@ -79,6 +79,7 @@ __all__ = [
     "ml_max_range",
     "ml_per_particle",
     "nearest_neighbour",
+    "pass_index",
     "place_new_landmarks",
     "predict",
     "predicted_visible",
@@ -942,3 +943,19 @@ def associate_known_poses(
         first = a[0]
         out[sl] = np.where(first >= 0, first, REJECT)
     return out
+
+
+def pass_index(landmark_id: ArrayLike, times: ArrayLike, gap: float) -> tuple[IntArray, int]:
+    """The *pass* of each row and the number of passes: a landmark's rows, in time order, split
+    where consecutive ones are more than ``gap`` [s] apart. Passes are numbered in landmark,
+    then time order (ties keep the rows' order)."""
+    lid = np.asarray(landmark_id)
+    t = np.asarray(times, dtype=float)
+    order = np.lexsort((t, lid))  # by landmark, then in time (stable)
+    t_o, l_o = t[order], lid[order]
+    new = (
+        np.r_[True, (l_o[1:] != l_o[:-1]) | (np.diff(t_o) > gap)] if len(lid) else np.zeros(0, bool)
+    )
+    out = np.empty(len(lid), np.int64)
+    out[order] = np.cumsum(new) - 1
+    return out, int(new.sum())

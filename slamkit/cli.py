@@ -374,6 +374,9 @@ def cmd_noise_fit(args: argparse.Namespace) -> int:
           f"{int((log.measurements.landmark_id >= 0).sum())} associated measurements)", flush=True)  # fmt: skip
     head = ["solve", "control_scale", "meas_scale", "s2_odometry", "s2_measurement",
             "r_odometry", "r_measurement"]  # fmt: skip
+    passes = config.pass_offset_sigma > 0  # the third group: per-pass landmark offsets
+    if passes:
+        head += ["pass_offset_sigma", "s2_pass", "r_pass"]
     print("  ".join(head), flush=True)
 
     solves = itertools.count(1)
@@ -382,6 +385,8 @@ def cmd_noise_fit(args: argparse.Namespace) -> int:
         cells = [next(solves), step.control_scale, step.meas_scale,
                  step.variance_factor("odometry"), step.variance_factor("measurement"),
                  step.redundancy["odometry"], step.redundancy["measurement"]]  # fmt: skip
+        if passes:
+            cells += [step.pass_offset_sigma, step.variance_factor("pass"), step.redundancy["pass"]]
         print("  ".join(f"{c:.4g}".ljust(len(h)) for c, h in zip(cells, head, strict=True)),
               flush=True)  # fmt: skip
 
@@ -393,6 +398,10 @@ def cmd_noise_fit(args: argparse.Namespace) -> int:
     state = "converged" if fit.converged else f"NOT converged in {args.max_iterations} solves"
     print(f"\n{state}: control_scale={fit.control_scale:.4g} meas_scale={fit.meas_scale:.4g} "
           f"(σ multipliers of the Log's Q and R; {wall:.1f} s)")  # fmt: skip
+    if passes:
+        print(f"pass_offset_sigma={fit.pass_offset_sigma:.4g} m: a landmark's offset from pass to "
+              f"pass (passes split at gaps > {config.pass_gap:g} s); meas_scale is then the "
+              "scatter within a pass")  # fmt: skip
     lag = fit.steps[-1].lag_one.get("measurement")
     if lag is not None:
         print(f"lag-one correlation of the measurement residuals: {lag:+.3f}")
@@ -408,7 +417,8 @@ def cmd_noise_fit(args: argparse.Namespace) -> int:
             print(f"warning: more than {100 * TAIL_WARN:g} %: the errors have heavier tails than "
                   "the fit's Gaussian model; an association gate at the fitted R "
                   "(assoc_accept_scale) would reject about that share of the right pairings")  # fmt: skip
-    print(f"use: --set control_scale={fit.control_scale:.4g} --set meas_scale={fit.meas_scale:.4g}")
+    use = " ".join(f"--set {k}={v:.4g}" for k, v in fit.as_options().items())
+    print(f"use: {use}" + (f" --set pass_gap={config.pass_gap:g}" if passes else ""))
     if args.out:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)

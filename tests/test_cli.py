@@ -150,6 +150,28 @@ def test_noise_fit_prints_and_writes_what_fit_noise_scales_finds(tmp_path, capsy
     assert len([ln for ln in text.splitlines() if ln[:1].isdigit()]) == len(direct.steps)
 
 
+def test_noise_fit_fits_and_prints_the_pass_offsets(monkeypatch, capsys):
+    """With ``--set pass_offset_sigma`` the fit has the pass group; the σ it prints is the fit's
+    and the ``use:`` line carries it with the gap."""
+    from test_smoothing_passes import GAP, pass_world
+
+    import slamkit.cli as cli
+    from slamkit.smoothing import SamConfig
+    from slamkit.smoothing.noise_fit import fit_noise_scales
+
+    log = pass_world(np.random.default_rng(7), laps=6, sigma_p=0.3)
+    monkeypatch.setattr(cli, "_load", lambda args: log)
+    argv = ["noise-fit", "--dataset", "sim-floor", "--seed", "2", "--set", "pass_offset_sigma=0.1",
+            "--set", f"pass_gap={GAP}", "--max-iterations", "4"]  # fmt: skip
+    assert main(argv) == 0
+    text = capsys.readouterr().out
+    cfg = SamConfig(covariances="none", pass_offset_sigma=0.1, pass_gap=GAP)
+    direct = fit_noise_scales(log, cfg, rng=np.random.default_rng(2), max_iterations=4)
+    assert f"pass_offset_sigma={direct.pass_offset_sigma:.4g} m" in text
+    assert f"--set pass_offset_sigma={direct.pass_offset_sigma:.4g} --set pass_gap={GAP:g}" in text
+    assert "r_pass" in text.splitlines()[1]
+
+
 def test_noise_fit_rejects_ids_of_another_run_and_data_without_ids(tmp_path, capsys):
     from slamkit.datasets import load
 

@@ -45,6 +45,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
+from slamkit.association import pass_index
 from slamkit.errors import DatasetError
 from slamkit.geometry import FloatArray, wrap
 from slamkit.models import AckermannModel, BearingRangeSensor, UnicycleModel
@@ -586,22 +587,6 @@ def simulate(
 
 # --------------------------------------------------------------------------------------------
 # replaying a recorded run's controls through a landmark map
-
-
-def pass_index(landmark_id: ArrayLike, times: ArrayLike, gap: float) -> tuple[IntArray, int]:
-    """The *pass* of each row and the number of passes: a landmark's rows, in time order, split
-    where consecutive ones are more than ``gap`` [s] apart. Passes are numbered in landmark,
-    then time order (ties keep the rows' order)."""
-    lid = np.asarray(landmark_id)
-    t = np.asarray(times, dtype=float)
-    order = np.lexsort((t, lid))  # by landmark, then in time (stable)
-    t_o, l_o = t[order], lid[order]
-    new = (
-        np.r_[True, (l_o[1:] != l_o[:-1]) | (np.diff(t_o) > gap)] if len(lid) else np.zeros(0, bool)
-    )
-    out = np.empty(len(lid), np.int64)
-    out[order] = np.cumsum(new) - 1
-    return out, int(new.sum())
 
 
 def simulate_replay(

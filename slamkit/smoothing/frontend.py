@@ -140,6 +140,12 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
             f"{log.name}: association={config.association!r} needs bearing-range measurements; "
             f"{int(meas.range_only.sum())} rows are range-only (use association='known')"
         )
+    if config.pass_offset_sigma > 0:
+        raise EstimatorError(
+            f"{log.name}: pass_offset_sigma with association={config.association!r} is not "
+            "built yet (the front end would gate every pass at the landmark); use it with "
+            "association='known', e.g. on a front end's ids (with_associations)"
+        )
     ulog = _hidden(log)
     problem = build_problem(ulog, config)
     fac = FactorFactory(problem)

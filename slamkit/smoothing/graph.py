@@ -37,6 +37,7 @@ with a bias per beacon) and every bearing-range landmark seen once — instead o
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -45,9 +46,9 @@ from typing import Any, Literal
 import gtsam
 import networkx as nx
 import numpy as np
-from gtsam.symbol_shorthand import B, L, X
+from gtsam.symbol_shorthand import B, L, P, X
 
-from slamkit.association import check_accept_scale
+from slamkit.association import check_accept_scale, pass_index
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, compose, rotation
 from slamkit.models import BearingRangeSensor, motion_model
@@ -177,6 +178,17 @@ class GraphOptions:
     collinearity_tol
         RMS distance [m] of the observation positions from their best line below which a
         range-only beacon counts as observed from collinear positions.
+    pass_offset_sigma, pass_gap
+        Landmarks seen with a per-pass offset (0: off). A landmark's rows split into *passes*
+        where consecutive ones are more than ``pass_gap`` [s] apart
+        (:func:`slamkit.association.pass_index`); the rows of pass ``p`` observe their own
+        variable ``o_p`` (key ``p<n>``), tied to the landmark ``l`` by ``o_p − l ~ N(0, σ² I)``
+        with ``σ = pass_offset_sigma`` [m]. So an error that persists through a pass (a trunk's
+        detected centre, seen from one side) counts once per pass, not once per row, and a
+        re-observation on a later pass is expected to be off by ``σ`` more. The landmark's
+        position is ``l``, the mean over its passes. Bearing-range rows only. A truth-free σ:
+        :func:`slamkit.smoothing.noise_fit.fit_noise_scales` (its third group). ``0`` is the
+        plain graph, factor for factor.
     """
 
     decimation: Decimation = "none"
@@ -209,6 +221,8 @@ class GraphOptions:
     marginal_every: int = 1
     gate_margin: float = 5.0
     assoc_marginals: Literal["joint", "independent"] = "joint"
+    pass_offset_sigma: float = 0.0
+    pass_gap: float = 30.0
 
     def __post_init__(self) -> None:
         if self.association == "ml":
@@ -233,6 +247,12 @@ class GraphOptions:
                 f"assoc_meas_scale must be positive or None, got {self.assoc_meas_scale}"
             )
         check_accept_scale(self.assoc_accept_scale, "assoc_accept_scale")
+        if not (math.isfinite(self.pass_offset_sigma) and self.pass_offset_sigma >= 0):
+            raise EstimatorError(
+                f"pass_offset_sigma must be ≥ 0 [m] (0: off), got {self.pass_offset_sigma}"
+            )
+        if not self.pass_gap > 0:
+            raise EstimatorError(f"pass_gap must be positive [s], got {self.pass_gap}")
         if not self.control_scale > 0:
             raise EstimatorError(f"control_scale must be positive, got {self.control_scale}")
         if not self.range_scale > 0:
@@ -298,6 +318,10 @@ class GraphProblem:
     landmark_init: dict[int, FloatArray]
     report: ObservabilityReport
     R: FloatArray  # (M, 2, 2) measurement covariance per used row (range, bearing)
+    #: with ``pass_offset_sigma > 0``: the pass of each used row and the landmark of each pass
+    #: (:func:`pass_index` order); ``None`` otherwise
+    row_pass: IntArray | None = None
+    pass_owner: IntArray | None = None
     #: wall time of the pieces of :func:`build_problem` (``dead_reckoning``, ``landmark_init``,
     #: ``problem``: the rest)
     seconds: dict[str, float] = field(default_factory=dict)
@@ -644,6 +668,15 @@ def build_problem(log: Log, options: GraphOptions | None = None) -> GraphProblem
     problem = GraphProblem(
         slog, options, kept, odo, dr, rows, row_pose, range_only, init, report, R
     )
+    if options.pass_offset_sigma > 0:
+        if range_only.any():
+            raise EstimatorError(
+                f"{log.name}: pass_offset_sigma needs bearing-range rows; "
+                f"{int(range_only.sum())} are range-only"
+            )
+        problem.row_pass, n_pass = pass_index(lids, meas.time[rows], options.pass_gap)
+        problem.pass_owner = np.empty(n_pass, np.int64)
+        problem.pass_owner[problem.row_pass] = lids
     check_observability(problem)
     problem.seconds = {
         "dead_reckoning": t_dr,
@@ -758,6 +791,9 @@ class FactorFactory:
         self._noise: dict[tuple[str, bytes], gtsam.noiseModel.Base] = {}
         self._odo_keys: list[int] | None = None
         self._odo_delta: list[list[float]] = []
+        sigma = problem.options.pass_offset_sigma
+        self._pass_noise = gtsam.noiseModel.Isotropic.Sigma(2, sigma) if sigma > 0 else None
+        self._entered: set[int] = set()  # passes already in a growing graph (entering_pass)
 
     def _gaussian(self, cov: FloatArray, robust: bool) -> gtsam.noiseModel.Base:
         cov = np.ascontiguousarray(cov, dtype=float)
@@ -811,20 +847,50 @@ class FactorFactory:
         )
 
     def measurement(self, j: int) -> gtsam.NonlinearFactor:
-        """Factor of used row ``j`` (an index into ``problem.rows``)."""
+        """Factor of used row ``j`` (an index into ``problem.rows``); on its pass's variable
+        when the problem has passes."""
         p = self.p
         row = int(p.rows[j])
         lid = int(p.log.measurements.landmark_id[row])
-        return self.factor(row, lid, int(p.row_pose[j]), p.R[j], bool(p.range_only[j]))
+        pass_ = None if p.row_pass is None else int(p.row_pass[j])
+        return self.factor(row, lid, int(p.row_pose[j]), p.R[j], bool(p.range_only[j]), pass_)
+
+    def entering_pass(self, j: int) -> int | None:
+        """The pass of used row ``j`` if the row is its pass's first to enter a growing graph
+        (the caller then adds :meth:`pass_link` and a start for ``P(pass)``), else ``None``."""
+        if self.p.row_pass is None:
+            return None
+        pass_ = int(self.p.row_pass[j])
+        if pass_ in self._entered:
+            return None
+        self._entered.add(pass_)
+        return pass_
+
+    def pass_link(self, pass_: int, lid: int) -> gtsam.NonlinearFactor:
+        """``o_p − l ~ N(0, σ² I)``: pass ``pass_``'s variable tied to its landmark ``lid``
+        (:attr:`GraphOptions.pass_offset_sigma`)."""
+        if self._pass_noise is None:
+            raise EstimatorError("pass_link: the problem has no passes (pass_offset_sigma = 0)")
+        return gtsam.BetweenFactorPoint2(
+            L(int(lid)), P(int(pass_)), gtsam.Point2(0.0, 0.0), self._pass_noise
+        )
 
     def factor(
-        self, row: int, lid: int, pose: int, R: FloatArray, range_only: bool
+        self,
+        row: int,
+        lid: int,
+        pose: int,
+        R: FloatArray,
+        range_only: bool,
+        pass_: int | None = None,
     ) -> gtsam.NonlinearFactor:
         """Factor of measurement ``row`` of the Log on pose ``pose`` and landmark ``lid`` (the id
-        given here, e.g. by a data-association front end, not read from the Log)."""
+        given here, e.g. by a data-association front end, not read from the Log), or on pass
+        ``pass_``'s variable of that landmark."""
         p = self.p
         meas = p.log.measurements
-        xk, lk = X(int(pose)), L(int(lid))
+        xk = X(int(pose))
+        lk = L(int(lid)) if pass_ is None else P(int(pass_))
         z = float(meas.range[row])
         if range_only:
             # a calibrated scale s: z / s = d + n / s (see GraphOptions.range_scale)
@@ -883,6 +949,9 @@ def build_graph(
         graph.add(f.odometry(i))
     for j in range(len(problem.rows)):
         graph.add(f.measurement(j))
+    owner = [] if problem.pass_owner is None else problem.pass_owner.tolist()
+    for p, lid in enumerate(owner):  # after the measurements (noise_fit.group_rows' order)
+        graph.add(f.pass_link(p, lid))
     values = gtsam.Values()
     kept = problem.kept
     for key, pose in zip(
@@ -893,6 +962,9 @@ def build_graph(
         values.insert(key, pose2=gtsam.Pose2(*pose))  # by keyword: see insert_pose
     for lid, m in problem.landmark_init.items():
         values.insert(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
+    for p, lid in enumerate(owner):
+        m = problem.landmark_init[lid]
+        values.insert(P(p), gtsam.Point2(float(m[0]), float(m[1])))
     for key in problem.bias_keys:
         values.insert(key, float(problem.options.bias_prior_mean))
     return graph, values

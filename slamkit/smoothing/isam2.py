@@ -31,7 +31,7 @@ from typing import Literal
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import L, X
+from gtsam.symbol_shorthand import L, P, X
 
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, between, compose
@@ -224,6 +224,12 @@ def isam2(
 
     def add_measurement(j: int) -> None:
         lid = int(meas.landmark_id[problem.rows[j]])
+        pk = fac.entering_pass(j)
+        if pk is not None:  # a pass's first row: its variable starts at the landmark's estimate
+            lk = L(lid)
+            at = new_v.atPoint2(lk) if new_v.exists(lk) else isam.calculateEstimatePoint2(lk)
+            new_v.insert(P(pk), gtsam.Point2(float(at[0]), float(at[1])))
+            new_f.add(fac.pass_link(pk, lid))
         new_f.add(fac.measurement(j))
         bk = problem.bias_key(lid) if problem.range_only[j] else None
         if bk is not None and bk not in bias_in:

@@ -17,6 +17,12 @@ Förstner iteration rescales ``c_g² ← c_g² · e_gᵀe_g / r_g``, re-solves, 
 scales settle; for a linear Gauss-Markov model its fixed point is the REML estimate of the
 variance components (Koch 1999 §3.6). Here the graph is re-linearised at every solution.
 
+With ``pass_offset_sigma > 0`` the graph has per-pass landmark variables
+(:attr:`~slamkit.smoothing.graph.GraphOptions.pass_offset_sigma`) and a third group, ``pass``:
+the links ``o_p − l ~ N(0, σ_p² I)``, whose σ_p is fitted the same way (a variance component of
+a random effect, as in a one-way ANOVA with unequal group sizes: the measurement group is then
+the within-pass scatter, the pass group the between-pass one).
+
 The priors (first pose, bias variables) are not rescaled and not in any group. The odometry
 factors' variance floor (``odometry_floor_sigma``) is added after ``Q`` is scaled, so ``c_o``
 scales ``Q`` only. Robust kernels re-weight the residuals, which this model does not describe:
@@ -47,7 +53,7 @@ import gtsam
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from gtsam.symbol_shorthand import L, X
+from gtsam.symbol_shorthand import L, P, X
 from scipy import stats
 
 from slamkit.errors import EstimatorError
@@ -75,6 +81,8 @@ class NoiseFitStep:
     lag_one: dict[str, float] = field(default_factory=dict)
     #: share of measurement rows beyond the χ²(TAIL_PROB) gate (:func:`tail_fraction`)
     tail: dict[str, float] = field(default_factory=dict)
+    #: σ of the per-pass landmark offsets [m] this solve used (0: no pass group)
+    pass_offset_sigma: float = 0.0
 
     def variance_factor(self, group: str) -> float:
         """``e_gᵀe_g / r_g``: 1 when the group's noise is what the factors state."""
@@ -90,10 +98,15 @@ class NoiseFit:
     converged: bool
     steps: list[NoiseFitStep] = field(default_factory=list)
     exact_traces: bool = True
+    #: fitted σ of the per-pass landmark offsets [m] (0: the fit had no pass group)
+    pass_offset_sigma: float = 0.0
 
     def as_options(self) -> dict[str, float]:
         """The scales as :class:`~slamkit.smoothing.graph.GraphOptions` fields."""
-        return {"control_scale": self.control_scale, "meas_scale": self.meas_scale}
+        out = {"control_scale": self.control_scale, "meas_scale": self.meas_scale}
+        if self.pass_offset_sigma > 0:
+            out["pass_offset_sigma"] = self.pass_offset_sigma
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -120,14 +133,18 @@ def whitened_system(
 
 def group_rows(problem: GraphProblem) -> dict[str, slice]:
     """Row slices of the groups in :func:`~slamkit.smoothing.graph.build_graph`'s factor order
-    (priors, odometry, measurements)."""
+    (priors, odometry, measurements, and with passes the pass links, group ``pass``)."""
     n_prior = 3 + len(problem.bias_keys)
     n_odo = 3 * len(problem.odometry)
     n_meas = int(np.where(problem.range_only, 1, 2).sum())
-    return {
+    end = n_prior + n_odo + n_meas
+    out = {
         "odometry": slice(n_prior, n_prior + n_odo),
-        "measurement": slice(n_prior + n_odo, n_prior + n_odo + n_meas),
+        "measurement": slice(n_prior + n_odo, end),
     }
+    if problem.pass_owner is not None:
+        out["pass"] = slice(end, end + 2 * len(problem.pass_owner))
+    return out
 
 
 def group_traces(
@@ -229,6 +246,11 @@ def _start_values(initial: gtsam.Values, problem: GraphProblem, start: Estimate)
         m = start.landmarks.get(lid)
         if m is not None:
             values.update(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
+    owner = [] if problem.pass_owner is None else problem.pass_owner.tolist()
+    for p, lid in enumerate(owner):  # a pass starts at its landmark
+        m = start.landmarks.get(lid)
+        if m is not None:
+            values.update(P(p), gtsam.Point2(float(m[0]), float(m[1])))
     return values
 
 
@@ -270,11 +292,12 @@ def fit_noise_scales(
             "variance-component model does not describe; fit with robust='none'"
         )
     c_o, c_m = float(config.control_scale), float(config.meas_scale)
+    c_p = float(config.pass_offset_sigma)  # fitted as the third group when > 0
     steps: list[NoiseFitStep] = []
     values: gtsam.Values | None = None
     exact = True
     for it in range(max_iterations):
-        cfg = dataclasses.replace(config, control_scale=c_o, meas_scale=c_m)
+        cfg = dataclasses.replace(config, control_scale=c_o, meas_scale=c_m, pass_offset_sigma=c_p)
         problem = build_problem(log, cfg)
         graph, initial = build_graph(problem)
         if values is None and start is not None:
@@ -284,10 +307,10 @@ def fit_noise_scales(
         )
         A, b = whitened_system(graph, values)
         rows = group_rows(problem)
-        if A.shape[0] != rows["measurement"].stop:
+        last = max(s.stop for s in rows.values())
+        if A.shape[0] != last:
             raise EstimatorError(  # the factor order of build_graph changed: say so, never guess
-                f"noise fit: {A.shape[0]} whitened rows, the groups account for "
-                f"{rows['measurement'].stop}"
+                f"noise fit: {A.shape[0]} whitened rows, the groups account for {last}"
             )
         tr, se, exact = group_traces(A, rows, rng, probes=probes, exact_max=exact_max)
         m = {g: s.stop - s.start for g, s in rows.items()}
@@ -295,16 +318,26 @@ def fit_noise_scales(
         red = {g: m[g] - tr[g] for g in rows}
         bad = [g for g in rows if not red[g] > 0]
         if bad:
-            raise EstimatorError(f"noise fit: no redundancy in group(s) {bad} (m_g = {m})")
+            hint = ""
+            if "pass" in bad and problem.pass_owner is not None:
+                n_lm = len(np.unique(problem.pass_owner))
+                hint = (
+                    f"; {len(problem.pass_owner)} passes of {n_lm} landmarks: the pass "
+                    f"offsets need landmarks seen on several passes (pass_gap "
+                    f"{cfg.pass_gap:g} s)"
+                )
+            raise EstimatorError(f"noise fit: no redundancy in group(s) {bad} (m_g = {m}){hint}")
         step = NoiseFitStep(c_o, c_m, m, chi2, red, se, lag_one_correlation(b, problem),
-                            tail_fraction(b, problem))  # fmt: skip
+                            tail_fraction(b, problem), c_p)  # fmt: skip
         steps.append(step)
         if progress is not None:
             progress(step)
         new_o = c_o * math.sqrt(step.variance_factor("odometry"))
         new_m = c_m * math.sqrt(step.variance_factor("measurement"))
-        moved = max(abs(new_o / c_o - 1.0), abs(new_m / c_m - 1.0))
-        c_o, c_m = new_o, new_m
+        new_p = c_p * math.sqrt(step.variance_factor("pass")) if "pass" in rows else c_p
+        moved = max(abs(new_o / c_o - 1.0), abs(new_m / c_m - 1.0),
+                    abs(new_p / c_p - 1.0) if c_p > 0 else 0.0)  # fmt: skip
+        c_o, c_m, c_p = new_o, new_m, new_p
         if moved <= tol:
-            return NoiseFit(c_o, c_m, True, steps, exact)
-    return NoiseFit(c_o, c_m, False, steps, exact)
+            return NoiseFit(c_o, c_m, True, steps, exact, c_p)
+    return NoiseFit(c_o, c_m, False, steps, exact, c_p)

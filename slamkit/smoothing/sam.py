@@ -22,7 +22,7 @@ from typing import Any, Literal
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import L, X
+from gtsam.symbol_shorthand import L, P, X
 
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, compose
@@ -267,6 +267,10 @@ def incremental_initial(
     n_odo = n_meas = solves = 0
 
     def add(j: int) -> None:
+        pk = fac.entering_pass(j)
+        if pk is not None:  # a pass's first row: its variable starts at the landmark's estimate
+            values.insert(P(pk), values.atPoint2(L(int(lids[j]))))
+            graph.add(fac.pass_link(pk, int(lids[j])))
         graph.add(fac.measurement(j))
         bk = problem.bias_key(int(lids[j])) if problem.range_only[j] else None
         if bk is not None and not values.exists(bk):
