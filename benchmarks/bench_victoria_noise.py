@@ -26,6 +26,13 @@ in the factors and in the new-landmark gate, and the *acceptance* gate at the fi
 own scale says a right pairing lands; one between the two gates is rejected, not made a new
 landmark); then the fit on its ids and batch SAM on them at the loader's noise.
 
+``--passes GAP`` replaces steps 3-6 by the model the trunks' between-pass ANOVA points to
+(``bench_victoria_passes.py``): per-pass landmark variables (``pass_offset_sigma``, passes split
+at gaps > GAP s). The fit on the first run's ids gets a third group, the pass offsets' σ; batch SAM
+on those ids with the fitted pass model (the weighting alone); iSAM2 again with it, front end
+included (a new pass is gated with the offset's covariance added); the fit again on its ids; batch
+SAM on them.
+
 Every estimate is scored against the cleaned GPS after SE(2) alignment, after the fact; the GPS
 plays no part in any choice.
 
@@ -81,21 +88,32 @@ def fit_rows(label: str, fit: NoiseFit) -> list[str]:
            "| solve | control_scale | meas_scale | odometry χ² / rows / r | measurement χ² / rows / r "
            "| χ²/r odometry | χ²/r measurement | lag-one ρ, measurements | rows beyond χ²(0.999) |",
            "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    if fit.pass_offset_sigma > 0:
+        out[2] += f" Pass offsets: **σ_p {fit.pass_offset_sigma:.4f} m**."
+        out[4] = out[4].replace(
+            "| χ²/r odometry", "| pass χ² / rows / r | σ_p [m] | χ²/r pass | χ²/r odometry"
+        )
+        out[5] = "|---|---|---|---|---|---|---|---|---|---|---|---|"
     for i, s in enumerate(fit.steps):
         cells = []
-        for g in ("odometry", "measurement"):
+        for g in ("odometry", "measurement", "pass"):
+            if g not in s.rows:
+                continue
             se = s.redundancy_se[g]
             cells.append(f"{s.chi2[g]:.1f} / {s.rows[g]} / {s.redundancy[g]:.1f}"
                          + (f" ± {se:.1f}" if se else ""))  # fmt: skip
+        extra = (f"{cells[2]} | {s.pass_offset_sigma:.4f} | {s.variance_factor('pass'):.3f} | "
+                 if "pass" in s.rows else "")  # fmt: skip
         out.append(f"| {i + 1} | {s.control_scale:.4f} | {s.meas_scale:.4f} | {cells[0]} | "
-                   f"{cells[1]} | {s.variance_factor('odometry'):.3f} | "
+                   f"{cells[1]} | {extra}{s.variance_factor('odometry'):.3f} | "
                    f"{s.variance_factor('measurement'):.3f} | "
                    f"{s.lag_one.get('measurement', float('nan')):.3f} | "
                    f"{100 * s.tail.get('measurement', float('nan')):.2f} % |")  # fmt: skip
     return [*out, ""]
 
 
-COLS = ["method", "control_scale", "meas_scale", "assoc_meas_scale", "assoc_accept_scale", "ate_rmse", "ate_mean", "ate_max", "ate_rmse_raw",
+COLS = ["method", "control_scale", "meas_scale", "assoc_meas_scale", "assoc_accept_scale",
+        "pass_offset_sigma", "ate_rmse", "ate_mean", "ate_max", "ate_rmse_raw",
         "landmarks", "landmarks_created", "rows_rejected", "wall_s", "cpu_s"]  # fmt: skip
 
 
@@ -136,6 +154,9 @@ def main() -> None:
                     help="only steps 1-2 and the SAM rows on the first run's ids")  # fmt: skip
     ap.add_argument("--accept-at-fitted", action="store_true",
                     help="after step 2: the acceptance gate at the fitted R (module docstring)")  # fmt: skip
+    ap.add_argument("--passes", type=float, default=None, metavar="GAP",
+                    help="after step 1: the per-pass landmark model, passes split at gaps > GAP "
+                    "s (module docstring)")  # fmt: skip
     args = ap.parse_args()
     log = victoria_log(args.steering_offset, args.laser_yaw)
     note = steering_note(log)
@@ -185,6 +206,17 @@ def main() -> None:
     cfg0 = Isam2Config(**settings)
     est0, w, c = timed(isam2, log, cfg0)
     score("isam2, loader noise", est0, w, c, loader)
+    if args.passes is not None:
+        start = {"pass_offset_sigma": 0.1, "pass_gap": args.passes}
+        fit = refit("fit with pass offsets on the loader-noise run's ids", est0, start)
+        model = {**fit.as_options(), "pass_gap": args.passes}
+        sam_row("sam on the loader-noise run's ids, fitted pass model", est0, model)
+        est1, w, c = timed(isam2, log, dataclasses.replace(cfg0, **model))
+        score("isam2, fitted pass model (factors and gates)", est1, w, c, model)
+        refit("fit with pass offsets on the pass-model run's ids", est1, model)
+        sam_row("sam on the pass-model run's ids, fitted pass model", est1, model)
+        print(path.with_suffix(".md").read_text())
+        return
     fitted = refit("fit on the loader-noise run's ids", est0, {}).as_options()
     for kernel in args.robust:
         sam_row(f"sam on the loader-noise run's ids, fitted noise, {kernel}", est0, fitted,

@@ -12,6 +12,7 @@ from slamkit.association import pass_index
 from slamkit.errors import EstimatorError
 from slamkit.models import BearingRangeSensor
 from slamkit.smoothing import Isam2Config, SamConfig, build_graph, build_problem, isam2, sam
+from slamkit.smoothing.frontend import associations, with_associations
 from slamkit.smoothing.noise_fit import fit_noise_scales, group_rows
 from slamkit.types import Log, Measurements
 
@@ -163,3 +164,41 @@ def test_the_pass_model_places_the_poses_better_when_passes_are_offset() -> None
             err[name] = float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
         wins.append(err["passes"] < err["plain"])
     assert all(wins), wins
+
+
+# ------------------------------------------------------------------ unknown association
+
+
+def _front_end(log: Log, sigma_p: float) -> Isam2Config:
+    return Isam2Config(covariances="none", association="nn", assoc_prune=False,
+                       pass_offset_sigma=sigma_p, pass_gap=GAP)  # fmt: skip
+
+
+def test_front_end_with_passes_equals_batch_sam_on_its_ids() -> None:
+    """The online front end opens a pass by ``pass_index``'s rule, so batch SAM on the ids it
+    found (with the same passes) reaches its minimum."""
+    log = pass_world(np.random.default_rng(5), laps=4, sigma_p=0.3)
+    est = isam2(log, _front_end(log, 0.3))
+    assert "failure" not in est.params
+    ids = associations(est)
+    batch = sam(with_associations(log, ids), SamConfig(covariances="none", pass_offset_sigma=0.3,
+                                                      pass_gap=GAP))  # fmt: skip
+    np.testing.assert_allclose(est.poses, batch.poses, atol=1e-3)
+
+
+@pytest.mark.slow
+def test_front_end_with_passes_pairs_the_reobservations_the_plain_gate_splits() -> None:
+    """Offsets of 0.3 m per pass against a 0.1 m range σ: the plain front end's gate (C + R)
+    leaves many re-observations outside and starts duplicates; with the pass model a new pass
+    is predicted with C + σ_p² I + R and every world keeps its six landmarks (measured: 15-22
+    landmarks plain, 6 with passes; pose RMSE 0.26-0.42 m plain, 0.10-0.15 m with passes)."""
+    for seed in range(3):
+        log = pass_world(np.random.default_rng(300 + seed), laps=8, sigma_p=0.3)
+        plain = isam2(log, _front_end(log, 0.0))
+        passes = isam2(log, _front_end(log, 0.3))
+        assert len(passes.landmarks) == len(RING) < len(plain.landmarks), seed
+        err = {}
+        for name, est in (("plain", plain), ("passes", passes)):
+            d = est.poses[:, :2] - log.truth.poses[:, :2]
+            err[name] = float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
+        assert err["passes"] < err["plain"], (seed, err)

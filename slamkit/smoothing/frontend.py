@@ -21,6 +21,13 @@ The ids of the Log are not read. At every kept pose with measurements:
 4. The bearing-range factors are added and iSAM2 updated (every pose with measurements updates,
    so the next association sees them).
 
+With per-pass landmark variables (``pass_offset_sigma > 0``, :class:`GraphOptions`), a candidate
+last seen within ``pass_gap`` is predicted from its current pass's variable; otherwise a new pass
+begins, predicted from the landmark with the offset's ``σ² I`` added to its marginal (the new
+pass's offset is independent of everything so far). A row paired after a gap opens the pass
+variable (at the landmark's estimate) and its link to the landmark: ``pass_index``'s rule, so batch
+SAM on the ids found has the same passes.
+
 A bearing-range landmark seen once is determined by its one factor (two equations, two unknowns),
 so a new landmark enters the graph at once, unlike a range-only beacon (range-only rows are
 refused: nearest neighbour on a scalar range cannot tell beacons apart).
@@ -44,7 +51,7 @@ from typing import Any
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import L, X
+from gtsam.symbol_shorthand import L, P, X
 
 from slamkit.association import REJECT, AssociationConfig, OnlineAssociator
 from slamkit.errors import EstimatorError
@@ -140,12 +147,6 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
             f"{log.name}: association={config.association!r} needs bearing-range measurements; "
             f"{int(meas.range_only.sum())} rows are range-only (use association='known')"
         )
-    if config.pass_offset_sigma > 0:
-        raise EstimatorError(
-            f"{log.name}: pass_offset_sigma with association={config.association!r} is not "
-            "built yet (the front end would gate every pass at the landmark); use it with "
-            "association='known', e.g. on a front end's ids (with_associations)"
-        )
     ulog = _hidden(log)
     problem = build_problem(ulog, config)
     fac = FactorFactory(problem)
@@ -200,7 +201,7 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
     pending: list[gtsam.NonlinearFactor] = []
     factor_index: dict[int, list[int]] = {}
     lm_pos: dict[int, FloatArray] = {}
-    lm_cov: dict[int, tuple[FloatArray, int]] = {}
+    lm_cov: dict[int, tuple[FloatArray, int, int]] = {}  # covariance, update, variable
     assigned = np.full(len(meas), REJECT, np.int64)
     pruned: set[int] = set()
     remove: list[int] = []
@@ -208,6 +209,20 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
     step_seconds = np.zeros(max(K1 - 1, 0))
     n_updates = since_update = 0
     seconds = {"association": 0.0, "marginals": 0.0, "update": 0.0}
+    # per-pass landmark variables (GraphOptions.pass_offset_sigma): a landmark seen within
+    # pass_gap of its last row is predicted from its current pass's variable, otherwise from the
+    # landmark with the new pass's offset covariance σ² I added
+    passes = config.pass_offset_sigma > 0
+    var_p = float(config.pass_offset_sigma) ** 2
+    last_seen: dict[int, float] = {}
+    cur_pass: dict[int, int] = {}
+    n_pass = 0
+
+    def key_of(j: int, t: float) -> int:
+        """The variable landmark ``j`` is predicted from at time ``t``."""
+        if passes and t - last_seen[j] <= config.pass_gap:
+            return int(P(cur_pass[j]))
+        return int(L(j))
 
     def add(f: gtsam.NonlinearFactor, tag: int) -> None:
         new_f.add(f)
@@ -243,13 +258,18 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
                 near = np.hypot(*(pos - s_xy).T) <= max_range + config.gate_margin
                 cand = [int(j) for j in ids[near]]
             tm = time.perf_counter()
-            for j in cand:
-                lm_pos[j] = np.asarray(isam.calculateEstimatePoint2(L(j)), dtype=float)
+            t_scan = float(meas.time[sl[0]])
+            ckeys = [key_of(j, t_scan) for j in cand]
+            new_pass = (
+                [ck == int(L(j)) for j, ck in zip(cand, ckeys, strict=True)] if passes else []
+            )
+            for j, ck in zip(cand, ckeys, strict=True):
+                lm_pos[j] = np.asarray(isam.calculateEstimatePoint2(ck), dtype=float)
             P_x, P_cross, P_ll = P_pose, None, None
             if config.assoc_marginals == "joint" and cand:
                 # joint marginal of the last updated pose and the candidates, carried to pose k
                 # through the odometry since: Pxx' = F Pxx Fᵀ + N, Pxl' = F Pxl
-                keys = gtsam.KeyVector([X(last_pose), *[L(j) for j in cand]])
+                keys = gtsam.KeyVector([X(last_pose), *ckeys])
                 full = np.asarray(isam.jointMarginalCovariance(keys).fullMatrix())
                 J = np.eye(3)
                 J[:2, :2] = rotation(guess[last_pose][2])
@@ -257,15 +277,19 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
                 P_x = TJ @ full[:3, :3] @ TJ.T + N_acc
                 P_cross = (TJ @ full[:3, 3:]).reshape(3, len(cand), 2).transpose(1, 0, 2)
                 nc = len(cand)
-                P_ll = full[3:, 3:].reshape(nc, 2, nc, 2).transpose(0, 2, 1, 3)
+                P_ll = full[3:, 3:].reshape(nc, 2, nc, 2).transpose(0, 2, 1, 3).copy()
                 for n, j in enumerate(cand):
-                    b = 3 + 2 * n
-                    lm_cov[j] = (full[b : b + 2, b : b + 2], n_updates)
+                    if passes and new_pass[n]:  # a new pass: its own offset, independent
+                        P_ll[n, n] += var_p * np.eye(2)
+                    lm_cov[j] = (P_ll[n, n], n_updates, ckeys[n])
             else:
-                for j in cand:
+                for n, (j, ck) in enumerate(zip(cand, ckeys, strict=True)):
                     cov = lm_cov.get(j)
-                    if cov is None or n_updates - cov[1] >= config.marginal_every:
-                        lm_cov[j] = (np.asarray(isam.marginalCovariance(L(j))), n_updates)
+                    if cov is None or n_updates - cov[1] >= config.marginal_every or cov[2] != ck:
+                        c = np.asarray(isam.marginalCovariance(ck))
+                        if passes and new_pass[n]:
+                            c = c + var_p * np.eye(2)
+                        lm_cov[j] = (c, n_updates, ck)
             seconds["marginals"] += time.perf_counter() - tm
             assoc.R = R_gate[sl[0]]
             out, removed = assoc.associate(
@@ -282,11 +306,22 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
                 gid = int(gid)
                 if gid == REJECT:
                     continue
+                pass_ = None
+                t_row = float(meas.time[row])
                 if gid not in lm_pos:  # a new landmark, from the inverse sensor model
                     m = sensor.inverse(guess[k], zr)
                     new_v.insert(L(gid), gtsam.Point2(float(m[0]), float(m[1])))
                     lm_pos[gid] = m
-                add(fac.factor(int(row), gid, k, R_rows[row], False), gid)
+                    last_seen[gid] = -np.inf
+                if passes:  # the rule of pass_index: a new pass after a gap > pass_gap
+                    if t_row - last_seen[gid] > config.pass_gap:
+                        cur_pass[gid], n_pass = n_pass, n_pass + 1
+                        m = lm_pos[gid]  # the landmark as predicted (or just created)
+                        new_v.insert(P(cur_pass[gid]), gtsam.Point2(float(m[0]), float(m[1])))
+                        add(fac.pass_link(cur_pass[gid], gid), gid)
+                    pass_ = cur_pass[gid]
+                last_seen[gid] = t_row
+                add(fac.factor(int(row), gid, k, R_rows[row], False, pass_), gid)
                 assigned[row] = gid
                 observed.append(gid)
             for gid in removed:
@@ -317,7 +352,8 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
             online.record(k, guess[k].copy())
             last_pose, F_acc, N_acc = k, np.eye(3), np.zeros((3, 3))
             for gid in set(observed):
-                lm_pos[gid] = np.asarray(isam.calculateEstimatePoint2(L(gid)), dtype=float)
+                ck = int(P(cur_pass[gid])) if passes else int(L(gid))
+                lm_pos[gid] = np.asarray(isam.calculateEstimatePoint2(ck), dtype=float)
             n_updates += 1
             since_update = 0
             if n_updates % config.marginal_every == 0:
