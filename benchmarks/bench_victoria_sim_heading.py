@@ -32,6 +32,11 @@ with its acceptance gate at the fitted R (``assoc_accept_scale`` = the fitted ``
 updates and the new-landmark gate keep the loader's R); batch SAM on each pass's ids is scored
 too.
 
+``--passes GAP``: after each iSAM2 method, the same fit with a third group, the σ of per-pass
+landmark offsets (``GraphOptions.pass_offset_sigma``, passes split at gaps > GAP s), then the
+method again with the fitted pass model in its factors and gates, and batch SAM on its ids with
+that model (``passes_at_fitted``).
+
 No GPS is read. Run: ``/work/venv/bin/python benchmarks/bench_victoria_sim_heading.py [--seeds 1 2]
 [--methods fastslam2-ml ekf-nn] [--filter-control-sigmas loader 0.5,0.01] [--offsets 0 -0.0035]
 [--tag T]``; writes ``benchmarks/results/victoria-sim-heading-<date>[-T].md/json`` after each run.
@@ -40,6 +45,7 @@ No GPS is read. Run: ``/work/venv/bin/python benchmarks/bench_victoria_sim_headi
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime as _dt
 import sys
 import time
@@ -190,6 +196,32 @@ def accept_at_fitted(log: Log, method: str, est: Any, rng: np.random.Generator,
     return rows
 
 
+def passes_at_fitted(log: Log, method: str, est: Any, rng: np.random.Generator, gap: float,
+                     **extra: Any) -> list[dict[str, Any]]:  # fmt: skip
+    """``--passes GAP`` (module docstring): SAM on ``est``'s ids, the fit with the pass group on
+    them, the method again with the fitted pass model (factors and gates), SAM on its ids with
+    that model; one row for each solve."""
+    c0 = time.process_time()
+    s0, fixed = sam_on_own_ids(log, est)
+    rows = [score(s0, log, f"sam on {method}'s ids", time.process_time() - c0, **extra)]
+    start = dataclasses.replace(sam_on_ids_config("victoria-park"), pass_offset_sigma=0.1,
+                                pass_gap=gap)  # fmt: skip
+    fit = fit_noise_scales(fixed, start, rng=rng, probes=50, start=s0)
+    model = {**fit.as_options(), "pass_gap": gap}
+    label = (f"{method}, fitted pass model (σ_p {fit.pass_offset_sigma:.3f} m; R ×"
+             f"{fit.meas_scale:.3f}; Q ×{fit.control_scale:.3f})")  # fmt: skip
+    c0 = time.process_time()
+    est2 = run_one(log, method, {**METHODS[method], **model}, 0)
+    rows.append(score(est2, log, label, time.process_time() - c0, **extra,
+                      fitted_meas_scale=fit.meas_scale, fitted_control_scale=fit.control_scale,
+                      fitted_pass_offset_sigma=fit.pass_offset_sigma))  # fmt: skip
+    c0 = time.process_time()
+    fixed2 = with_associations(log, np.asarray(est2.params["association_ids"]))
+    s2 = sam(fixed2, dataclasses.replace(sam_on_ids_config("victoria-park"), **model))
+    rows.append(score(s2, log, f"sam on the ids of {label}", time.process_time() - c0, **extra))
+    return rows
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2])
@@ -212,6 +244,10 @@ def main() -> None:
     ap.add_argument("--accept-at-fitted", action="store_true",
                     help="refit on each NN/JCBB method's ids and rerun with the acceptance gate "
                     "at the fitted R (module docstring)")  # fmt: skip
+    ap.add_argument("--passes", type=float, default=None, metavar="GAP",
+                    help="after each iSAM2 NN/JCBB method: the fit with per-pass landmark "
+                    "offsets (passes split at gaps > GAP s) and the method again with that "
+                    "model (module docstring)")  # fmt: skip
     ap.add_argument("--tag", default="")
     args = ap.parse_args()
     real = victoria_log("0")
@@ -254,6 +290,10 @@ def main() -> None:
                             "nn", "jcbb") and not est.params.get("failure"):  # fmt: skip
                         new += accept_at_fitted(log, method, est, np.random.default_rng(0),
                                                 **where)  # fmt: skip
+                    if args.passes is not None and method.startswith("isam2") and not (
+                            est.params.get("failure")):  # fmt: skip
+                        new += passes_at_fitted(log, method, est, np.random.default_rng(0),
+                                                args.passes, **where)  # fmt: skip
                     for r in new:
                         rows.append(r)
                         print(r, flush=True)
