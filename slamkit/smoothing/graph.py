@@ -188,7 +188,8 @@ class GraphOptions:
         re-observation on a later pass is expected to be off by ``σ`` more. The landmark's
         position is ``l``, the mean over its passes. Bearing-range rows only. A truth-free σ:
         :func:`slamkit.smoothing.noise_fit.fit_noise_scales` (its third group). ``0`` is the
-        plain graph, factor for factor.
+        plain graph, factor for factor. Measured on Victoria: docs/design.md, "Per-pass landmark
+        offsets" (the fit finds σ_p 0.45 m; no better trajectory than the loader's R).
     """
 
     decimation: Decimation = "none"
