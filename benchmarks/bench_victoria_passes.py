@@ -164,7 +164,7 @@ def main() -> None:
                 )
             )
     for name, log in runs:
-        c0 = time.process_time()
+        c0 = time.process_time()  # a row's CPU: its SAM, and for NN ids the iSAM2 run before it
         known = log.truth is not None and bool((log.measurements.landmark_id >= 0).all())
         sets = [("true", log)] if known else []
         if not (known and args.true_ids_only):
@@ -174,6 +174,7 @@ def main() -> None:
             est = sam(lg, sam_on_ids_config("victoria-park"))
             stats = pass_statistics(*residuals(lg, est), args.gap, args.min_rows)
             rows.append({"run": name, "ids": label, **stats, "cpu_s": time.process_time() - c0})
+            c0 = time.process_time()
             print(rows[-1], flush=True)
             write_result(path, markdown(header, rows), {**header, "rows": rows})
 
