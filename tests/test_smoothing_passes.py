@@ -186,6 +186,19 @@ def test_front_end_with_passes_equals_batch_sam_on_its_ids() -> None:
     np.testing.assert_allclose(est.poses, batch.poses, atol=1e-3)
 
 
+@pytest.mark.parametrize("marginals", ["joint", "independent"])
+def test_front_end_predicts_a_new_pass_with_the_offset_covariance(marginals: str) -> None:
+    """Either marginal mode: with the offset's covariance added to a new pass's prediction the
+    six landmarks stay six; without it, re-observations fall outside the gate and start
+    duplicates (measured on this world: 15 plain, 6 with passes, both modes)."""
+    log = pass_world(np.random.default_rng(5), laps=4, sigma_p=0.3)
+    n = {}
+    for sigma in (0.0, 0.3):
+        cfg = dataclasses.replace(_front_end(log, sigma), assoc_marginals=marginals)
+        n[sigma] = len(isam2(log, cfg).landmarks)
+    assert n[0.3] == len(RING) < n[0.0], n
+
+
 @pytest.mark.slow
 def test_front_end_with_passes_pairs_the_reobservations_the_plain_gate_splits() -> None:
     """Offsets of 0.3 m per pass against a 0.1 m range σ: the plain front end's gate (C + R)
