@@ -266,7 +266,8 @@ def fit_noise_scales(
     start: Estimate | None = None,
     progress: Callable[[NoiseFitStep], None] | None = None,
 ) -> NoiseFit:
-    """Förstner's iteration (module docstring) for ``control_scale`` and ``meas_scale``.
+    """Förstner's iteration (module docstring) for ``control_scale`` and ``meas_scale``, and
+    for ``pass_offset_sigma`` when ``config`` starts it above 0 (the third group, ``pass``).
 
     Starts from ``config``'s scales, solves the batch graph, rescales each group by
     ``√(e_gᵀe_g / r_g)`` and stops when neither scale moves by more than ``tol`` (relative).
