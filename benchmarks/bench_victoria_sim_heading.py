@@ -166,10 +166,11 @@ def score(est: Any, log: Log, method: str, cpu: float, **extra: Any) -> dict[str
             **association_accuracy(est, log, method), "cpu_s": cpu}  # fmt: skip
 
 
-def sam_on_own_ids(log: Log, est: Any) -> tuple[Any, Log]:
-    """Batch SAM as ``run`` solves it, on the association ids ``est`` found (no truth read)."""
+def sam_on_own_ids(log: Log, est: Any, **options: Any) -> tuple[Any, Log]:
+    """Batch SAM as ``run`` solves it (with ``options`` on top), on the association ids ``est``
+    found (no truth read)."""
     fixed = with_associations(log, np.asarray(est.params["association_ids"]))
-    return sam(fixed, sam_on_ids_config("victoria-park")), fixed
+    return sam(fixed, dataclasses.replace(sam_on_ids_config("victoria-park"), **options)), fixed
 
 
 def accept_at_fitted(log: Log, method: str, est: Any, rng: np.random.Generator,
@@ -216,8 +217,7 @@ def passes_at_fitted(log: Log, method: str, est: Any, rng: np.random.Generator, 
                       fitted_meas_scale=fit.meas_scale, fitted_control_scale=fit.control_scale,
                       fitted_pass_offset_sigma=fit.pass_offset_sigma))  # fmt: skip
     c0 = time.process_time()
-    fixed2 = with_associations(log, np.asarray(est2.params["association_ids"]))
-    s2 = sam(fixed2, dataclasses.replace(sam_on_ids_config("victoria-park"), **model))
+    s2, _ = sam_on_own_ids(log, est2, **model)
     rows.append(score(s2, log, f"sam on the ids of {label}", time.process_time() - c0, **extra))
     return rows
 
