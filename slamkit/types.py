@@ -423,7 +423,9 @@ class Estimate:
 
     ``online_poses[k]`` is the estimate of pose k available at time k from data up to k: equal to
     ``poses`` for a filter, the estimate right after the update at k for iSAM2, ``None`` for batch
-    SAM. ``step_seconds[k]`` is the wall time spent on step k.
+    SAM. ``online_pose_covariances[k]`` is its world-frame ``(x, y, θ)`` covariance as known at
+    time k (a filter's ``pose_covariances``; NaN rows where the estimator computed none).
+    ``step_seconds[k]`` is the wall time spent on step k.
     """
 
     times: FloatArray
@@ -436,6 +438,7 @@ class Estimate:
     step_seconds: FloatArray | None = None
     params: Mapping[str, Any] = field(default_factory=dict)
     seed: int | None = None
+    online_pose_covariances: FloatArray | None = None
 
     def __post_init__(self) -> None:
         s = f"estimate of {self.method}"
@@ -451,6 +454,17 @@ class Estimate:
             object.__setattr__(
                 self, "online_poses", _array(s, "online_poses", self.online_poses, (n, 3))
             )
+        if self.online_pose_covariances is not None:
+            if self.online_poses is None:
+                raise DatasetError(f"{s}: online_pose_covariances given without online_poses")
+            oc = _array(
+                s,
+                "online_pose_covariances",
+                self.online_pose_covariances,
+                (n, 3, 3),
+                allow_nan=True,
+            )
+            object.__setattr__(self, "online_pose_covariances", oc)
         if self.step_seconds is not None:
             secs = _array(s, "step_seconds", self.step_seconds, (max(n - 1, 0),))
             object.__setattr__(self, "step_seconds", secs)

@@ -231,6 +231,27 @@ def test_missing_and_singular_covariances_are_counted() -> None:
         assert no_cov[name] is None and "covariance" in no_cov.reasons[name]
 
 
+def test_online_nees_uses_the_online_covariances() -> None:
+    """Scoring ``online_poses`` takes ``online_pose_covariances`` (what the estimator claimed at
+    the time), not the smoothed ones: 4× the covariance gives ¼ of the NEES, row by row."""
+    rng = np.random.default_rng(5)
+    x = random_walk(rng, 40)
+    truth = Truth(np.arange(40.0), x)
+    err = x + rng.normal(0, 0.1, x.shape)
+    covs = np.tile(np.diag([0.01, 0.01, 0.01]), (40, 1, 1))
+    est = make_estimate(x, pose_covariances=covs, online_poses=err,
+                        online_pose_covariances=4 * covs)  # fmt: skip
+    smoothed = make_estimate(err, pose_covariances=covs)
+    on, ref = evaluate(est, truth, poses="online"), evaluate(smoothed, truth)
+    assert on.series is not None and ref.series is not None
+    np.testing.assert_allclose(on.series.nees, ref.series.nees / 4, rtol=1e-12)
+    assert evaluate(est, truth)["nees_mean"] == 0.0  # the smoothed poses are exact here
+    no_online = evaluate(make_estimate(x, pose_covariances=covs, online_poses=err), truth,
+                         poses="online")  # fmt: skip
+    assert no_online["nees_mean"] is None
+    assert "online pose covariances" in no_online.reasons["nees_mean"]
+
+
 # --------------------------------------------------------------------------------------------
 # errors a user can make
 

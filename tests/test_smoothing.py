@@ -225,6 +225,34 @@ def test_anees_of_sam_on_simulated_range_only_world() -> None:
     assert outside.mean() <= 0.2, anees
 
 
+@pytest.mark.slow
+def test_online_anees_of_isam2_is_consistent_and_flags_a_stated_noise_too_small() -> None:
+    """ANEES of iSAM2's online poses (``online_pose_covariances``) over 50 seeded bearing-range
+    runs, every 20th pose, against the χ² bounds for M = 50, n = 3, α = 0.05: outside at ≤ 20 %
+    of the checks (~5 % expected). The same runs with the Log stating half the true σ (Q and R
+    × ¼) must lie above the M = 20 upper bound at every check (NEES ≈ 4 × 3)."""
+    from slamkit.evaluation.consistency import chi2_bounds
+    from slamkit.geometry import pose_residual
+
+    ks = np.arange(0, 241, 20)[1:]
+
+    def online_nees(runs: int, scale: float) -> np.ndarray:
+        out = np.zeros((runs, len(ks)))
+        for r in range(runs):
+            log = simulate(np.random.default_rng(100 + r), range_only=False)
+            log = log.replace(control_cov=scale * log.control_cov, meas_cov=scale * log.meas_cov)
+            cfg = Isam2Config(covariances="none", online_covariances=True, final_iterations=0)
+            est = isam2(log, cfg)
+            e = pose_residual(est.online_poses[ks], log.truth.poses[ks])
+            out[r] = np.einsum("ki,kij,kj->k", e, np.linalg.inv(est.online_pose_covariances[ks]), e)
+        return out.mean(0)
+
+    lo, hi = chi2_bounds(50, 3)
+    a = online_nees(50, 1.0)
+    assert ((a < lo) | (a > hi)).mean() <= 0.2, a
+    assert (online_nees(20, 0.25) > chi2_bounds(20, 3)[1]).all()
+
+
 # ------------------------------------------------------------------------------------ equivalences
 
 
@@ -389,6 +417,27 @@ def test_isam2_reaches_batch_minimum_on_victoria_prefix() -> None:
     assert abs(i.params["final_error"] - s.params["final_error"]) <= 0.01 * s.params["final_error"]
     assert s.params["final_error"] <= d.params["final_error"] * (1 + 1e-6)
     assert np.linalg.norm(s.poses[:, :2] - i.poses[:, :2], axis=1).max() < 0.05
+
+
+def test_online_covariance_is_the_batch_marginal_of_the_data_so_far() -> None:
+    """``online_covariances``: the covariance of iSAM2's online pose k is batch SAM's marginal of
+    pose k on the data up to k (what a filter would hold), within 1 % (iSAM2 relinearises only
+    past its threshold). With ``decimation="measurements"`` the poses between kept ones are
+    interpolated: within 3 % of the every-pose run (2.2 % at a turn)."""
+    log = simulate(np.random.default_rng(7), range_only=False)
+    e = isam2(log, Isam2Config(covariances="none", online_covariances=True))
+    oc = e.online_pose_covariances
+    assert oc is not None and np.isfinite(oc).all()
+    for k in (2, 60, 121, 180, 240):
+        s = sam(_prefix(log, k + 1), SamConfig(covariances="poses"))
+        P = s.pose_covariances[k]
+        assert np.abs(oc[k] - P).max() <= 0.01 * np.abs(P).max(), k
+    dec = isam2(log, Isam2Config(covariances="none", online_covariances=True,
+                                 decimation="measurements"))  # fmt: skip
+    assert dec.params["updates"] < 0.6 * e.params["updates"]
+    d = np.abs(dec.online_pose_covariances - oc).max(axis=(1, 2))
+    assert (d <= 0.03 * np.abs(oc).max(axis=(1, 2))).all()
+    assert isam2(log, Isam2Config(covariances="none")).online_pose_covariances is None
 
 
 def test_control_noise_per_metre_is_proportional_to_distance() -> None:

@@ -103,11 +103,16 @@ def test_perfect_association_gives_the_known_id_solution(
     est = isam2(hidden, Isam2Config(association=method, covariances="none"))
     score = score_association(associations(est), _true_ids(hidden))
     assert score.accuracy == 1.0 and score.n_landmarks_estimated == len(LANDMARKS)
-    ref = isam2(log, Isam2Config(covariances="none"))
+    ref = isam2(log, Isam2Config(covariances="none", online_covariances=True))
     assert np.abs(est.poses - ref.poses).max() < 1e-6
     got = sorted(map(tuple, np.round(list(est.landmarks.values()), 5)))
     want = sorted(map(tuple, np.round(list(ref.landmarks.values()), 5)))
     np.testing.assert_allclose(got, want, atol=1e-4)
+    # the front end records the pose covariance it gates with: the known-id run's online one
+    assert est.online_pose_covariances is not None and ref.online_pose_covariances is not None
+    scale = np.abs(ref.online_pose_covariances).max(axis=(1, 2), keepdims=True)
+    diff = np.abs(est.online_pose_covariances - ref.online_pose_covariances)
+    assert (diff / scale).max() < 1e-6
 
 
 def test_spurious_detections_are_pruned(rng: np.random.Generator) -> None:

@@ -150,6 +150,12 @@ def test_estimate_validation():
         Estimate(np.arange(3.0), np.zeros((2, 3)), "x")
     with pytest.raises(DatasetError, match=r"'step_seconds' has shape"):
         Estimate(np.arange(3.0), np.zeros((3, 3)), "x", step_seconds=np.zeros(3))
+    cov = np.tile(np.eye(3), (3, 1, 1))
+    with pytest.raises(DatasetError, match="online_pose_covariances given without online_poses"):
+        Estimate(np.arange(3.0), np.zeros((3, 3)), "x", online_pose_covariances=cov)
+    with pytest.raises(DatasetError, match=r"'online_pose_covariances' has shape"):
+        Estimate(np.arange(3.0), np.zeros((3, 3)), "x", online_poses=np.zeros((3, 3)),
+                 online_pose_covariances=cov[:2])  # fmt: skip
 
 
 def test_log_npz_round_trip(tmp_path):
@@ -212,6 +218,7 @@ def test_estimate_round_trip(tmp_path, rng):
         landmarks={3: [1.0, 2.0]},
         landmark_covariances={3: np.eye(2)},
         online_poses=rng.normal(size=(n, 3)),
+        online_pose_covariances=np.tile(2 * np.eye(3), (n, 1, 1)),
         step_seconds=np.ones(n - 1),
         params={"particles": 10},
         seed=4,
@@ -220,6 +227,7 @@ def test_estimate_round_trip(tmp_path, rng):
     np.testing.assert_array_equal(back.poses, est.poses)
     np.testing.assert_array_equal(back.online_poses, est.online_poses)
     np.testing.assert_array_equal(back.pose_covariances, est.pose_covariances)
+    np.testing.assert_array_equal(back.online_pose_covariances, est.online_pose_covariances)
     assert back.seed == 4 and back.params == {"particles": 10} and back.runtime_s == 5.0
     np.testing.assert_array_equal(back.landmark_covariances[3], np.eye(2))
 

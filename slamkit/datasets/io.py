@@ -195,7 +195,7 @@ def save_estimate(est: Estimate, path: str | Path) -> Path:
         "params": np.array(json.dumps(dict(est.params))),
         "seed": np.array(-1 if est.seed is None else est.seed, dtype=np.int64),
     }
-    for key in ("pose_covariances", "online_poses", "step_seconds"):
+    for key in ("pose_covariances", "online_poses", "online_pose_covariances", "step_seconds"):
         value = getattr(est, key)
         if value is not None:
             arrays[key] = value
@@ -218,6 +218,7 @@ def load_estimate(path: str | Path) -> Estimate:
         landmarks=dict(zip(ids.tolist(), xy, strict=True)),
         landmark_covariances=dict(zip(cov_ids.tolist(), covs, strict=True)),
         online_poses=f.optional("online_poses"),
+        online_pose_covariances=f.optional("online_pose_covariances"),
         step_seconds=f.optional("step_seconds"),
         params=f.json("params"),
         seed=None if seed < 0 else seed,

@@ -279,7 +279,8 @@ def evaluate(
         unaligned ATE (``ate_abs_*``) and the NEES are always computed in the estimator's frame.
     matching : {"auto", "index", "time"}
     poses : {"poses", "online"}
-        Score the smoothed trajectory or the online one (``Estimate.online_poses``).
+        Score the smoothed trajectory or the online one (``Estimate.online_poses``; its NEES then
+        uses ``online_pose_covariances``, what the estimator claimed at the time).
     delta_m : float
         Travelled distance [m] of the ``rel_dist_*`` relations.
     alpha : float
@@ -388,7 +389,8 @@ def evaluate(
     nr = _nees_of(matched)
     ci = None
     if nr is None:
-        rec.unavailable(nees_names, "the estimate has no pose covariances")
+        what = "online pose covariances" if poses == "online" else "pose covariances"
+        rec.unavailable(nees_names, f"the estimate has no {what}")
     else:
         dofs = sorted({int(d) for d in nr.dof})
         rec.update({

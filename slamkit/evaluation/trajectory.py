@@ -129,7 +129,8 @@ class Matched:
     true : (N, 3) array
         The truth; heading NaN where unknown (e.g. GPS).
     est_cov : (N, 3, 3) array or None
-        The estimate's pose covariance at ``times`` (element-wise linear interpolation between
+        The covariance of ``est`` (``online_pose_covariances`` when scoring the online poses) at
+        ``times`` (element-wise linear interpolation between
         the two neighbouring poses when interpolated, a convex combination, so still PSD).
     est_index : (N,) array
         Fractional index into the estimate's poses of each matched row.
@@ -254,9 +255,9 @@ def match_truth(
     if poses == "online":
         if estimate.online_poses is None:
             raise EvaluationError(f"{where}: the estimate has no online poses")
-        est_poses = estimate.online_poses
+        est_poses, cov = estimate.online_poses, estimate.online_pose_covariances
     elif poses == "poses":
-        est_poses = estimate.poses
+        est_poses, cov = estimate.poses, estimate.pose_covariances
     else:
         raise EvaluationError(f"{where}: unknown poses {poses!r}; use 'poses' or 'online'")
     if check_units:
@@ -270,7 +271,6 @@ def match_truth(
             f"{where}: mismatched lengths: {len(estimate.times)} estimated poses but "
             f"{n_truth} truth rows (matching='index' pairs them one to one; use matching='time')"
         )
-    cov = estimate.pose_covariances
     if matching == "index" or (matching == "auto" and same_times):
         known = tr.known
         idx = np.flatnonzero(known)

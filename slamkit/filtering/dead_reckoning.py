@@ -51,6 +51,7 @@ def dead_reckoning(log: Log, config: DeadReckoningConfig | None = None) -> Estim
         method="dead-reckoning",
         pose_covariances=covs,
         online_poses=poses,
+        online_pose_covariances=covs,
         step_seconds=secs,
         params={"covariance": config.covariance},
     )

@@ -738,5 +738,5 @@ def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None)
     return Estimate(
         times=log.times, poses=poses, method="ekf", pose_covariances=covs,
         landmarks=lms, landmark_covariances=lcovs, online_poses=poses,
-        step_seconds=secs, params=params,
+        online_pose_covariances=covs, step_seconds=secs, params=params,
     )  # fmt: skip

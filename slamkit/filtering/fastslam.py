@@ -1062,7 +1062,7 @@ def run_fastslam(
     return Estimate(
         times=log.times, poses=poses, method=f"fastslam{config.variant[0]}",
         pose_covariances=covs, landmarks=lms, landmark_covariances=lcovs, online_poses=poses,
-        step_seconds=secs, params=params,
+        online_pose_covariances=covs, step_seconds=secs, params=params,
     )  # fmt: skip
 
 
@@ -1135,5 +1135,5 @@ def _run_fastslam_ml(log: Log, rng: np.random.Generator, config: FastSLAMConfig)
     return Estimate(
         times=log.times, poses=poses, method=f"fastslam{config.variant[0]}",
         pose_covariances=covs, landmarks=lms, landmark_covariances=lcovs, online_poses=poses,
-        step_seconds=secs, params=params,
+        online_pose_covariances=covs, step_seconds=secs, params=params,
     )  # fmt: skip

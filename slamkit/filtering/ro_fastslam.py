@@ -425,6 +425,6 @@ def run_ro_fastslam(
     params["beacons_not_converged"] = sorted(lid for lid, i in index.items() if not seen[i])
     return Estimate(
         times=log.times, poses=poses, method="ro-fastslam", pose_covariances=covs,
-        landmarks=lms, landmark_covariances=lcovs, online_poses=poses, step_seconds=secs,
-        params=params,
+        landmarks=lms, landmark_covariances=lcovs, online_poses=poses,
+        online_pose_covariances=covs, step_seconds=secs, params=params,
     )  # fmt: skip

@@ -1512,7 +1512,8 @@ def run_filter(
     params["resample_count"] = runner.resample_count
     return Estimate(
         times=log.times, poses=poses, method=method, pose_covariances=covs, landmarks=lms,
-        landmark_covariances=lcovs, online_poses=poses, step_seconds=secs, params=params,
+        landmark_covariances=lcovs, online_poses=poses, online_pose_covariances=covs,
+        step_seconds=secs, params=params,
     )  # fmt: skip
 
 
@@ -1585,7 +1586,7 @@ def run_filter_ml(
         times=log.times, poses=poses, method=method, pose_covariances=covs,
         landmarks={int(st.ids[best, j]): st.mu[best, j] for j in keep},
         landmark_covariances={int(st.ids[best, j]): st.Sigma[best, j] for j in keep},
-        online_poses=poses, step_seconds=secs, params=params,
+        online_poses=poses, online_pose_covariances=covs, step_seconds=secs, params=params,
     )  # fmt: skip
 
 

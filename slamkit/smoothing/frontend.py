@@ -5,7 +5,9 @@ The ids of the Log are not read. At every kept pose with measurements:
 1. The pose is predicted by the odometry from the last iSAM2 estimate, its world-frame covariance
    propagated from iSAM2's marginal of the last updated pose (``P ← F P Fᵀ + W Σ Wᵀ`` with ``F``
    the Jacobian of ``x ⊕ Δ`` by ``x`` and ``Σ`` the odometry factor's covariance, rotated to the
-   world by ``W``); the pose marginal is refreshed every ``marginal_every`` updates.
+   world by ``W``); the pose marginal is refreshed every ``marginal_every`` updates. Both are
+   kept, per pose, as ``Estimate.online_pose_covariances`` (the covariance the gates believed,
+   for the online estimate's NEES).
 2. **Candidates** are the landmarks whose last known position lies within ``max range +
    gate_margin`` of the sensor (computing marginals of every landmark every step would be too
    slow); their current positions are read from iSAM2 and their marginals
@@ -68,7 +70,14 @@ from slamkit.smoothing.graph import (
     read_landmarks,
     read_poses,
 )
-from slamkit.smoothing.isam2 import Isam2Config, _Online, finish, isam2_params
+from slamkit.smoothing.isam2 import (
+    Isam2Config,
+    _compose_jacobian,
+    _Online,
+    finish,
+    isam2_params,
+    propagate_pose_covariance,
+)
 from slamkit.smoothing.sam import (
     SamConfig,
     estimate_params,
@@ -85,30 +94,6 @@ __all__ = [
     "sam_unknown",
     "with_associations",
 ]
-
-
-def _compose_jacobian(pose: FloatArray, delta: FloatArray) -> FloatArray:
-    """``∂(pose ⊕ delta)/∂pose`` in world coordinates."""
-    c, s = np.cos(pose[2]), np.sin(pose[2])
-    F = np.eye(3)
-    F[0, 2] = -s * delta[0] - c * delta[1]
-    F[1, 2] = c * delta[0] - s * delta[1]
-    return F
-
-
-def propagate_pose_covariance(
-    P: FloatArray, pose: FloatArray, delta: FloatArray, cov: FloatArray
-) -> FloatArray:
-    """World-frame covariance of ``pose ⊕ delta`` with ``delta`` noisy on the right.
-
-    ``P`` (3, 3) world-frame ``(Δx, Δy, Δθ)`` of ``pose``; ``cov`` the between factor's covariance
-    (noise in the frame at the end of the increment, :mod:`slamkit.smoothing.odometry`).
-    """
-    F = _compose_jacobian(pose, delta)
-    W = np.eye(3)
-    W[:2, :2] = rotation(pose[2] + delta[2])
-    out = F @ P @ F.T + W @ cov @ W.T
-    return 0.5 * (out + out.T)
 
 
 def _hidden(log: Log) -> Log:
@@ -245,6 +230,7 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
             F_acc = _compose_jacobian(guess[prev], odo.delta[i - 1]) @ F_acc
             N_acc = propagate_pose_covariance(N_acc, guess[prev], odo.delta[i - 1], odo.cov[i - 1])
             insert_pose(new_v, k, guess[k])
+        P_pred = P_pose
         sl = rows[starts[i] : stops[i]]
         observed: list[int] = []
         if len(sl):
@@ -361,11 +347,12 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
                 P_pose = body_to_world(np.asarray(isam.marginalCovariance(X(k))), guess[k][2])
                 seconds["marginals"] += time.perf_counter() - tm
             seconds["update"] += time.perf_counter() - tu
+        online.record_covariance(P_pred, P_pose)
         if k > 0:
             step_seconds[k - 1] += time.perf_counter() - t0
 
     assigned[np.isin(assigned, list(pruned))] = REJECT
-    online_poses = online.poses(K1)
+    online_poses, online_covs = online.poses(K1), online.covariances(K1)
     extra: dict[str, Any] = {
         "updates": n_updates,
         "association_ids": assigned.tolist(),
@@ -391,7 +378,7 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
     if failure is not None:
         est = Estimate(
             times=log.times, poses=online_poses, method="isam2", online_poses=online_poses,
-            step_seconds=step_seconds,
+            online_pose_covariances=online_covs, step_seconds=step_seconds,
             params=estimate_params(config, problem, {**extra, "failure": str(failure)}),
         )  # fmt: skip
         if config.on_failure == "raise":
@@ -425,6 +412,7 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
         landmarks=read_landmarks(result, problem.landmark_ids),
         landmark_covariances=lm_covs,
         online_poses=online_poses,
+        online_pose_covariances=online_covs,
         step_seconds=step_seconds,
         params=estimate_params(config, problem, extra),
     )

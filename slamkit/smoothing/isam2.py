@@ -34,11 +34,12 @@ import numpy as np
 from gtsam.symbol_shorthand import L, P, X
 
 from slamkit.errors import EstimatorError
-from slamkit.geometry import FloatArray, between, compose
+from slamkit.geometry import FloatArray, between, compose, rotation
 from slamkit.smoothing.graph import (
     FactorFactory,
     GraphOptions,
     GraphProblem,
+    body_to_world,
     build_problem,
     entry_position,
     fill_skipped,
@@ -57,7 +58,7 @@ from slamkit.smoothing.sam import (
 )
 from slamkit.types import Estimate, Log
 
-__all__ = ["Isam2Config", "finish", "isam2", "isam2_params"]
+__all__ = ["Isam2Config", "finish", "isam2", "isam2_params", "propagate_pose_covariance"]
 
 
 @dataclass(frozen=True)
@@ -86,6 +87,12 @@ class Isam2Config(GraphOptions):
         conditioning (Cholesky squares the condition number).
     covariances, covariance_stride
         Marginals of the final estimate, as in :class:`~slamkit.smoothing.sam.SamConfig`.
+    online_covariances
+        Also compute each update's pose marginal (``ISAM2.marginalCovariance`` of the newest pose,
+        propagated through the odometry between updates) into
+        ``Estimate.online_pose_covariances``, the covariance of ``online_poses`` (what the online
+        estimate claims, for its NEES). Costs one marginal per update; the association front end
+        computes it anyway and always records it.
     on_failure
         ``return`` the estimate so far with ``params['failure']``, or ``raise``.
     """
@@ -100,6 +107,7 @@ class Isam2Config(GraphOptions):
     factorization: Literal["cholesky", "qr"] = "cholesky"
     covariances: Covariances = "all"
     covariance_stride: int = 1
+    online_covariances: bool = False
     on_failure: Literal["return", "raise"] = "return"
 
 
@@ -115,17 +123,49 @@ def isam2_params(config: Isam2Config) -> gtsam.ISAM2Params:
     return params
 
 
+def _compose_jacobian(pose: FloatArray, delta: FloatArray) -> FloatArray:
+    """``∂(pose ⊕ delta)/∂pose`` in world coordinates."""
+    c, s = np.cos(pose[2]), np.sin(pose[2])
+    F = np.eye(3)
+    F[0, 2] = -s * delta[0] - c * delta[1]
+    F[1, 2] = c * delta[0] - s * delta[1]
+    return F
+
+
+def propagate_pose_covariance(
+    P: FloatArray, pose: FloatArray, delta: FloatArray, cov: FloatArray
+) -> FloatArray:
+    """World-frame covariance of ``pose ⊕ delta`` with ``delta`` noisy on the right.
+
+    ``P`` (3, 3) world-frame ``(Δx, Δy, Δθ)`` of ``pose``; ``cov`` the between factor's covariance
+    (noise in the frame at the end of the increment, :mod:`slamkit.smoothing.odometry`).
+    """
+    F = _compose_jacobian(pose, delta)
+    W = np.eye(3)
+    W[:2, :2] = rotation(pose[2] + delta[2])
+    out = F @ P @ F.T + W @ cov @ W.T
+    return 0.5 * (out + out.T)
+
+
 class _Online:
-    """Bookkeeping of what is known when: the updates' newest-pose estimates."""
+    """Bookkeeping of what is known when: the updates' newest-pose estimates and, when the loop
+    records them (:meth:`record_covariance`, once per kept pose), their covariances."""
 
     def __init__(self, problem: GraphProblem) -> None:
         self.dr = problem.dead_reckoning
+        self.kept = problem.kept
         self.update_pose: list[int] = [0]
         self.update_est: list[FloatArray] = [np.asarray(problem.log.initial_pose, float)]
+        self.pred: list[FloatArray] = []  # per kept pose: before its update (odometry only)
+        self.post: list[FloatArray] = []  # and after it (the pose marginal), or the same
 
     def record(self, k: int, est: FloatArray) -> None:
         self.update_pose.append(int(k))
         self.update_est.append(est)
+
+    def record_covariance(self, pred: FloatArray, post: FloatArray) -> None:
+        self.pred.append(np.array(pred, dtype=float))
+        self.post.append(np.array(post, dtype=float))
 
     def poses(self, n: int) -> FloatArray:
         up = np.asarray(self.update_pose)
@@ -133,6 +173,31 @@ class _Online:
         idx = np.arange(n)
         u = np.searchsorted(up, idx, side="right") - 1
         return compose(est[u], between(self.dr[up[u]], self.dr[idx]))
+
+    def covariances(self, n: int) -> FloatArray | None:
+        """World-frame covariance of :meth:`poses` (``None`` if none was recorded).
+
+        A kept pose gets its covariance after its update; a pose between two kept ones the
+        element-wise interpolation, by index, from the first's after-update covariance to the
+        second's before-update one (the odometry's growth in between, a convex combination, so
+        PSD). Kept poses after a failure, and poses after the last kept one, are NaN.
+        """
+        if not self.post:
+            return None
+        m = len(self.post)
+        kept = self.kept[:m]
+        pred, post = np.stack(self.pred), np.stack(self.post)
+        out = np.full((n, 3, 3), np.nan)
+        out[kept] = post
+        idx = np.arange(n)
+        nxt = np.searchsorted(kept, idx, side="left")  # first kept pose at or after idx
+        between_ = (nxt > 0) & (nxt < m)
+        between_ &= kept[np.minimum(nxt, m - 1)] != idx
+        i1 = nxt[between_]
+        k0, k1 = kept[i1 - 1], kept[i1]
+        w = ((idx[between_] - k0) / (k1 - k0))[:, None, None]
+        out[between_] = (1.0 - w) * post[i1 - 1] + w * pred[i1]
+        return out
 
 
 Update = tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int]
@@ -251,13 +316,20 @@ def isam2(
 
     t_setup = time.perf_counter() - t_start
     n_updates = 0
+    P_pose = np.asarray(log.initial_cov, dtype=float)  # only with config.online_covariances
     for i in range(len(kept)):
         t0 = time.perf_counter()
         k = int(kept[i])
         if i > 0:
+            prev = int(kept[i - 1])
             new_f.add(fac.odometry(i - 1))
-            guess[k] = _compose1(guess[int(kept[i - 1])], odo.delta[i - 1])
+            if config.online_covariances:
+                P_pose = propagate_pose_covariance(
+                    P_pose, guess[prev], odo.delta[i - 1], odo.cov[i - 1]
+                )
+            guess[k] = _compose1(guess[prev], odo.delta[i - 1])
             insert_pose(new_v, k, guess[k])
+        P_pred = P_pose
         added_meas = False
         for j in rows_at[k]:
             lid = int(meas.landmark_id[problem.rows[j]])
@@ -287,12 +359,16 @@ def isam2(
             p = isam.calculateEstimatePose2(X(k))
             guess[k] = (p.x(), p.y(), p.theta())
             online.record(k, guess[k].copy())
+            if config.online_covariances:
+                P_pose = body_to_world(np.asarray(isam.marginalCovariance(X(k))), guess[k][2])
             since_update = 0
             n_updates += 1
+        if config.online_covariances:
+            online.record_covariance(P_pred, P_pose)
         if k > 0:
             step_seconds[k - 1] += time.perf_counter() - t0
 
-    online_poses = online.poses(K1)
+    online_poses, online_covs = online.poses(K1), online.covariances(K1)
     extra: dict[str, object] = {"updates": n_updates, "pending_landmarks": sorted(pending)}
     final_rounds = 0
     if failure is None:
@@ -309,6 +385,7 @@ def isam2(
             poses=online_poses,
             method="isam2",
             online_poses=online_poses,
+            online_pose_covariances=online_covs,
             step_seconds=step_seconds,
             params=estimate_params(config, problem, {**extra, "failure": str(failure)}),
         )
@@ -344,6 +421,7 @@ def isam2(
         landmarks=landmarks,
         landmark_covariances=lm_cov,
         online_poses=online_poses,
+        online_pose_covariances=online_covs,
         step_seconds=step_seconds,
         params=estimate_params(config, problem, extra),
     )
