@@ -26,14 +26,18 @@ OUT = Path(os.environ.get("SLAMKIT_NOTEBOOK_OUT") or tempfile.mkdtemp(prefix="sl
 DATA_DIR = os.environ.get("SLAMKIT_DATA")  # shared/data, for the ACFR and webmap datasets
 """
 
-COMMON = """\
-import json
 
-import numpy as np
-import pandas as pd
-from IPython.display import Image, Markdown, display
+def common(*, numpy: bool = False, markdown: bool = False, compare: bool = True) -> str:
+    """The set-up cell every notebook shares, importing only what that notebook uses."""
+    display = "Image, Markdown, display" if markdown else "Image, display"
+    names = "CompareConfig, default_workers, run_compare, summary_table" if compare else (
+        "default_workers")  # fmt: skip
+    head = "import numpy as np\n" if numpy else ""
+    return f"""\
+{head}import pandas as pd
+from IPython.display import {display}
 
-from slamkit.experiments.compare import CompareConfig, default_workers, run_compare, summary_table
+from slamkit.experiments.compare import {names}
 
 WORKERS = default_workers() if FULL else 1
 
@@ -46,6 +50,7 @@ def metric(res, method, key):
     s = res.summary["methods"][method]["metrics"].get(key)
     return None if s is None else s["mean"]
 """
+
 
 NOTEBOOKS: dict[str, list[tuple[str, str]]] = {}
 
@@ -68,7 +73,7 @@ its numbers are **not** comparable to the paper's full-run table. `FULL = True`:
 5 runs of the stochastic filters, default particles.""",
     ),
     ("code", PARAMS),
-    ("code", COMMON),
+    ("code", common()),
     (
         "code",
         """\
@@ -135,6 +140,7 @@ for name, res in results.items():
         "code",
         """\
 for name, res in results.items():
+    print(f"== {name}")
     show(res.out / "figures" / "trajectories.png", 600)
     show(res.out / "figures" / "error-cdf.png", 500)
 """,
@@ -156,7 +162,7 @@ Small size: Plaza2's first 1500 steps; 5 runs of the first 200 steps of `sim-flo
 whole of Plaza2 and 50 runs of the whole floor.""",
     ),
     ("code", PARAMS),
-    ("code", COMMON),
+    ("code", common()),
     (
         "code",
         """\
@@ -244,11 +250,12 @@ Timings are of this machine, one process, and include nothing but the method's o
 size: 3 field sizes, 300 steps. Full: 6 sizes, 2000 steps.""",
     ),
     ("code", PARAMS),
-    ("code", COMMON),
+    ("code", common(compare=False, numpy=True)),
     (
         "code",
         """\
 from slamkit.datasets import beacon_field, simulate
+from slamkit.errors import SlamkitError
 from slamkit.evaluation import evaluate
 from slamkit.experiments.methods import run_method
 from slamkit.experiments.runner import head
@@ -260,8 +267,6 @@ STEPS = 2000 if FULL else 600
 BPF = "500" if FULL else "100"
 OPTS = {"ro-fastslam": {"particles": "50", "beacon_particles": BPF},
         "ekf": {"beacon_particles": BPF}}
-
-from slamkit.errors import SlamkitError
 
 rows = []
 for n in BEACONS:
@@ -347,7 +352,7 @@ Small size: 3 runs of the first 150 steps of `sim-floor`, 20 particles. Full: 20
 floor and 5 of `sim-large`, default particles.""",
     ),
     ("code", PARAMS),
-    ("code", COMMON),
+    ("code", common()),
     (
         "code",
         """\
@@ -410,7 +415,7 @@ Small size: the first 800 steps of the GTSAM form, and the first 3000 steps of t
 dead reckoning only. Full: the whole runs and every applicable method.""",
     ),
     ("code", PARAMS),
-    ("code", COMMON),
+    ("code", common(numpy=True, markdown=True)),
     (
         "code",
         """\
