@@ -19,6 +19,7 @@ import slamkit.datasets as ds
 from slamkit import association as da
 from slamkit.association import hide_associations, score_association
 from slamkit.errors import SlamkitError
+from slamkit.experiments.runner import head
 from slamkit.filtering.ekf import (
     EKFConfig,
     EKFSlam,
@@ -246,23 +247,13 @@ def test_ekf_association_accuracy_on_sim_large(method: str, sim_large: Log) -> N
     assert s.n_landmarks_estimated <= 75
 
 
-def _prefix(log: Log, n: int) -> Log:
-    m, t = log.measurements, log.truth
-    assert t is not None and t.association is not None
-    keep = m.pose_index < n
-    return log.replace(
-        times=log.times[:n], controls=log.controls[: n - 1], measurements=m.select(keep),
-        truth=Truth(t.times[:n], t.poses[:n], t.landmarks, association=t.association[keep]),
-    )  # fmt: skip
-
-
 @pytest.mark.slow
 def test_fastslam2_ml_association_accuracy_on_sim_large_prefix(sim_large: Log) -> None:
     """FastSLAM 2.0, 30 particles, the first 1500 poses of sim-large (of 2548; before the tour
     returns to its start), ids hidden: ≥ 99% (measured 99.78%, 99.76%, 99.76% on rng seeds 0-2).
     Over the full run the loop closure is not made (the start's landmarks are re-created:
     98.0%), see the next test."""
-    log = _prefix(hide_associations(sim_large), 1500)
+    log = head(hide_associations(sim_large), 1499)
     cfg = FastSLAMConfig(particles=30, variant="2.0", association="ml")
     est = run_fastslam(log, np.random.default_rng(0), cfg)
     assert log.truth is not None and log.truth.association is not None

@@ -8,6 +8,7 @@ import pytest
 from gtsam.symbol_shorthand import L, X
 
 from slamkit.errors import EstimatorError
+from slamkit.experiments.runner import head
 from slamkit.geometry import between, compose, wrap
 from slamkit.models import BearingRangeSensor, motion_model
 from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
@@ -391,17 +392,6 @@ def test_isam2_equals_sam_on_plaza2() -> None:
     assert np.linalg.norm(s.poses[:, :2] - i.poses[:, :2], axis=1).max() < 0.01
 
 
-def _prefix(log: Log, n: int) -> Log:
-    """The first ``n`` poses of ``log`` and the measurements taken at them."""
-    keep = np.flatnonzero(log.measurements.pose_index < n)
-    Q = log.control_cov if log.control_cov.ndim == 2 else log.control_cov[: n - 1]
-    R = log.meas_cov if log.meas_cov.ndim == 2 else log.meas_cov[keep]
-    return log.replace(
-        times=log.times[:n], controls=log.controls[: n - 1], control_cov=Q,
-        measurements=log.measurements.select(keep), meas_cov=R,
-    )  # fmt: skip
-
-
 def test_isam2_reaches_batch_minimum_on_victoria_prefix() -> None:
     """Victoria Park, first 1200 poses: iSAM2 runs to the end without a
     numerical failure and its final total factor error is within 1 % of batch SAM's (from the
@@ -409,7 +399,7 @@ def test_isam2_reaches_batch_minimum_on_victoria_prefix() -> None:
     worse basin on the full run; the test also records that the incremental start is no worse."""
     from slamkit.datasets.victoria_gtsam import load_victoria_gtsam
 
-    log = _prefix(load_victoria_gtsam(), 1200)
+    log = head(load_victoria_gtsam(), 1199)
     s = sam(log, SamConfig(covariances="none", initial="incremental", initial_chunk=200))
     d = sam(log, SamConfig(covariances="none"))
     i = isam2(log, Isam2Config(covariances="none", update_every=10))
@@ -429,7 +419,7 @@ def test_online_covariance_is_the_batch_marginal_of_the_data_so_far() -> None:
     oc = e.online_pose_covariances
     assert oc is not None and np.isfinite(oc).all()
     for k in (2, 60, 121, 180, 240):
-        s = sam(_prefix(log, k + 1), SamConfig(covariances="poses"))
+        s = sam(head(log, k), SamConfig(covariances="poses"))
         P = s.pose_covariances[k]
         assert np.abs(oc[k] - P).max() <= 0.01 * np.abs(P).max(), k
     dec = isam2(log, Isam2Config(covariances="none", online_covariances=True,

@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from slamkit.association import hide_associations, score_association
+from slamkit.datasets import load
 from slamkit.errors import EstimatorError
+from slamkit.experiments.runner import head
 from slamkit.geometry import compose, wrap
 from slamkit.models import BearingRangeSensor, motion_model
 from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
@@ -161,21 +163,6 @@ def test_isam2_acceptance_gate_at_its_own_r_rejects_rather_than_creating(
         Isam2Config(association="nn", assoc_accept_scale=-1.0)
 
 
-def _sim_large_prefix(n: int) -> Log:
-    from slamkit.datasets import load
-
-    log = load("sim-large")
-    if n >= log.num_poses:
-        return log
-    m = log.measurements
-    t = log.truth
-    assert t is not None
-    return log.replace(
-        times=log.times[:n], controls=log.controls[: n - 1], measurements=m.select(m.pose_index < n),
-        truth=Truth(t.times[:n], t.poses[:n], t.landmarks),
-    )  # fmt: skip
-
-
 @pytest.mark.parametrize("method", ["nn", "jcbb"])
 def test_isam2_association_accuracy_on_sim_large_prefix(method: SmootherAssociation) -> None:
     """≥ 99 % on the first 600 poses of sim-large (standard noise, true Q and R declared).
@@ -185,7 +172,7 @@ def test_isam2_association_accuracy_on_sim_large_prefix(method: SmootherAssociat
     (The Ackermann odometry needs a 1 mm floor σ: with the default 1e-4 iSAM2 reports an
     indeterminate system at pose 268 with the known ids too.)
     """
-    log = hide_associations(_sim_large_prefix(600))
+    log = hide_associations(head(load("sim-large"), 599))
     cfg = Isam2Config(association=method, covariances="none", odometry_floor_sigma=1e-3)
     est = isam2(log, cfg)
     score = score_association(associations(est), _true_ids(log))
@@ -196,7 +183,7 @@ def test_isam2_association_accuracy_on_sim_large_prefix(method: SmootherAssociat
 @pytest.mark.slow
 def test_isam2_association_accuracy_on_full_sim_large() -> None:
     """The issue's bound on the whole run (13 718 rows, ~50 s); same false-alarm argument."""
-    log = hide_associations(_sim_large_prefix(10**9))
+    log = hide_associations(load("sim-large"))
     cfg = Isam2Config(association="nn", covariances="none", odometry_floor_sigma=1e-3)
     est = isam2(log, cfg)
     score = score_association(associations(est), _true_ids(log))

@@ -17,6 +17,7 @@ from slamkit import association as da
 from slamkit.association import hide_associations, score_association
 from slamkit.errors import EstimatorError, SlamkitError
 from slamkit.experiments.methods import run_method
+from slamkit.experiments.runner import head
 from slamkit.filtering.hfslam import HfSLAMConfig
 from slamkit.filtering.resampling import effective_sample_size, normalize_log_weights, resample
 from slamkit.filtering.ufastslam import (
@@ -242,16 +243,6 @@ def test_acceptance_gate_at_a_small_r_rejects_rather_than_creating(method: str) 
     assert got[0.1][0] > got[1.0][0] + 100 and got[0.1][1] <= got[1.0][1] + 1, got
 
 
-def _prefix(log: Log, n: int) -> Log:
-    m, t = log.measurements, log.truth
-    assert t is not None and t.association is not None
-    keep = m.pose_index < n
-    return log.replace(
-        times=log.times[:n], controls=log.controls[: n - 1], measurements=m.select(keep),
-        truth=Truth(t.times[:n], t.poses[:n], t.landmarks, association=t.association[keep]),
-    )  # fmt: skip
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("method", ["ufastslam", "hfslam"])
 def test_ml_association_accuracy_on_sim_large_prefix(method: str) -> None:
@@ -259,7 +250,7 @@ def test_ml_association_accuracy_on_sim_large_prefix(method: str) -> None:
     the tour returns to its start), ids hidden: ≥ 99% of the rows go to their true landmark
     (measured 99.79% UFastSLAM, 99.55% Hf SLAM on this seed; one seed, so no Monte Carlo
     false-alarm rate — the margin is 0.5-0.8 points)."""
-    log = _prefix(hide_associations(ds.load("sim-large", seed=1)), 1500)
+    log = head(hide_associations(ds.load("sim-large", seed=1)), 1499)
     cfg = {"particles": 30, "association": "ml"}
     est = run_method(method, log, 0, cfg)
     assert log.truth is not None and log.truth.association is not None
