@@ -46,6 +46,7 @@ from slamkit.datasets.simulator import SimConfig, simulate
 from slamkit.datasets.worlds import webmap_world
 from slamkit.evaluation import anees, chi2_bounds, evaluate
 from slamkit.experiments.methods import run_method
+from slamkit.experiments.runner import head as log_head
 from slamkit.filtering.hfslam import DEFAULT_IFLS_FILE, HfSLAMConfig, train_hfslam_ifls
 from slamkit.filtering.ifls import save_ifls
 from slamkit.plotting import plot_noise_adaptation
@@ -395,15 +396,7 @@ def _webmap_log(seed: int, scale: float, seconds: float = 20.0) -> Log:
     w = dataclasses.replace(w, sensor=sens, control_sigmas=(cs[0] * scale, cs[1] * scale))
     log = simulate(w, np.random.default_rng(seed), SimConfig(), seed=seed)
     k = int(np.searchsorted(log.times, log.times[0] + seconds, side="right"))
-    meas = log.measurements.select(log.measurements.pose_index < k)
-    truth = log.truth
-    assert truth is not None
-    tr = dataclasses.replace(truth, times=truth.times[:k], poses=truth.poses[:k],
-                             association=None if truth.association is None else truth.association[: len(meas)])  # fmt: skip
-    return log.replace(times=log.times[:k], controls=log.controls[: k - 1],
-                       control_cov=log.control_cov if log.control_cov.ndim == 2 else log.control_cov[: k - 1],
-                       measurements=meas, meas_cov=log.meas_cov if log.meas_cov.ndim == 2 else log.meas_cov[: len(meas)],
-                       truth=tr)  # fmt: skip
+    return log_head(log, k - 1)  # the k poses stamped up to times[0] + seconds
 
 
 def part_webmap(runs: int, scales: tuple[float, ...], particles: int = 100) -> None:
