@@ -84,3 +84,33 @@ def test_run_writes_the_options_into_its_config(
     assert "13 poses" in capsys.readouterr().out
     assert main([*argv[:5], "nope=1", "--out", str(out)]) == 2
     assert "no option 'nope'" in capsys.readouterr().err
+
+
+def test_run_compare_in_python_fills_in_the_association_as_the_command_does(
+    tmp_path: Path,
+) -> None:
+    """A Log whose rows carry no landmark id: ``run_compare`` gives a method with no
+    ``association`` its unknown-association default (the EKF's ``nn``), records it in the
+    manifest, and the run is scored, not refused; an explicit choice is kept."""
+    from slamkit.association import hide_associations
+    from slamkit.experiments.compare import CompareConfig, run_compare
+
+    def hidden(data_dir: Path | None, seed: int | None, **options: str) -> Log:
+        return hide_associations(head(load("sim-floor", seed=seed), 60))
+
+    info = register(DatasetInfo(name="test-hidden-ids", kind="simulated",
+                                description="sim-floor, ids hidden", size="-", source="test",
+                                loader=hidden))  # fmt: skip
+    try:
+        res = run_compare(CompareConfig(dataset=info.name, methods=("ekf",), runs=1, seed=0,
+                                        figures=False), tmp_path / "a")  # fmt: skip
+        assert res.summary["methods"]["ekf"]["ok"] == 1
+        manifest = json.loads((tmp_path / "a" / "sweep.json").read_text())
+        assert manifest["options"]["ekf"] == {"association": "nn"}
+        cfg = CompareConfig(dataset=info.name, methods=("ekf",), runs=1, seed=0, figures=False,
+                            options={"ekf": {"association": "jcbb"}})  # fmt: skip
+        run_compare(cfg, tmp_path / "b")
+        manifest = json.loads((tmp_path / "b" / "sweep.json").read_text())
+        assert manifest["options"]["ekf"] == {"association": "jcbb"}
+    finally:
+        _REGISTRY.pop(info.name)

@@ -17,6 +17,7 @@ metric of DESIGN §3; ``anees`` over M > 1 runs is the time mean of the per-step
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import json
 import os
@@ -384,11 +385,18 @@ def run_compare(
 
     Writes ``out/results.csv``, ``out/summary.json``, ``out/figures/*.png`` (see
     :mod:`slamkit.experiments.store` for the layout). ``on_result`` is called in this process
-    after each run is stored.
+    after each run is stored. On a Log with measurements that carry no landmark id, a method
+    given no ``association`` gets its unknown-association default
+    (:func:`~slamkit.experiments.methods.unknown_association_options`, as ``slamkit compare``
+    does), recorded in the manifest's options.
     """
     out = Path(out)
     log0 = load_first_log(cfg)
     methods = resolve_methods(cfg, log0)
+    from slamkit.experiments.methods import unknown_association_options
+
+    options, _ = unknown_association_options(log0, methods, cfg.options)
+    cfg = dataclasses.replace(cfg, options={**cfg.options, **options})
     store = ResultsStore(out)
     store.open(_manifest(cfg, methods))
     done = store.finished(cfg.retry_failed)
