@@ -31,8 +31,11 @@ simulated Victoria of ``bench_victoria_sim_heading`` (truth exact, its true nois
 ``SIM_CONTROL_SIGMAS``), each with the loader's Q and, for the simulation, its true Q: a check
 of the procedure (ratio ≈ 1 at every T).
 
+``--sam-reference``: the real run also against batch SAM's trajectory on the loader-noise
+iSAM2-NN's ids (no GPS; dense, so every window counts, where the GPS's gaps leave few long ones).
+
 Run: ``/work/venv/bin/python benchmarks/bench_victoria_odometry.py [--horizons 2 5 10 20 50 100
-200] [--draws 30] [--tag T]``; writes ``benchmarks/results/victoria-odometry-<date>[-T].md/.json``.
+200] [--draws 30] [--sam-reference] [--tag T]``; writes ``benchmarks/results/victoria-odometry-<date>[-T].md/.json``.
 """
 
 from __future__ import annotations
@@ -47,13 +50,20 @@ import numpy as np
 
 from slamkit.geometry import align_se2, rotation, wrap
 from slamkit.models import motion_model
-from slamkit.types import Log
+from slamkit.types import Log, Truth
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _revision import write_result
 from bench_hfslam_victoria import MAP_FILE
 from bench_realworld import OUT, revision, victoria_log
-from bench_victoria_sim_heading import SIM_CONTROL_SIGMAS, sim_base, victoria_sim
+from bench_realworld_filters import run_one
+from bench_victoria_sim_heading import (
+    METHODS,
+    SIM_CONTROL_SIGMAS,
+    sam_on_own_ids,
+    sim_base,
+    victoria_sim,
+)
 
 CHORD = 1.0  # half-length [s] of the chords whose direction is the heading
 MAX_GAP = 1.0  # a truth position is interpolated only between fixes at most this far apart [s]
@@ -106,6 +116,14 @@ def gps_local_scatter(log: Log, half: float = 3.0) -> tuple[float, float]:
         res.append(T.apply_points(d[i : i + 1])[0] - g[i])
     r = np.asarray(res)
     return robust_sigma(r[:, 0]), robust_sigma(r[:, 1])
+
+
+def smoothed_reference(log: Log) -> Log:
+    """``log`` with batch SAM's trajectory on the loader-noise iSAM2's ids as its truth: a
+    reference from the laser, not the GPS (dense; its own error is not in the prediction)."""
+    est = run_one(log, "isam2-nn", METHODS["isam2-nn"], 0)
+    s, _ = sam_on_own_ids(log, est)
+    return log.replace(truth=Truth(log.times, s.poses, source="batch SAM on iSAM2-NN's ids"))
 
 
 def windows(log: Log, T: float, spacing: float) -> np.ndarray:
@@ -209,6 +227,8 @@ def main() -> None:
     ap.add_argument("--gps-sigma", type=float, default=None,
                     help="the GPS's error σ per axis [m] (default: gps_local_scatter's)")  # fmt: skip
     ap.add_argument("--seed", type=int, default=1, help="the simulated Victoria's seed")
+    ap.add_argument("--sam-reference", action="store_true",
+                    help="also the real run against batch SAM's trajectory (no GPS)")  # fmt: skip
     ap.add_argument("--tag", default="")
     args = ap.parse_args()
     path = OUT / f"victoria-odometry-{_dt.date.today().isoformat()}"
@@ -242,6 +262,11 @@ def main() -> None:
         (f"sim seed {args.seed}, loader Q", sim, real.control_cov, 0.0,
          "The same simulation predicted with the loader's Q (10× its true σ)."),
     ]  # fmt: skip
+    if args.sam_reference:
+        plan.insert(1, ("real, loader Q, against SAM", smoothed_reference(real), real.control_cov,
+                        0.0, "The real run against batch SAM on the loader-noise iSAM2-NN's ids "
+                        "(`sam_on_own_ids`): a reference from the laser, no GPS; SAM's own error "
+                        "is not in the prediction."))  # fmt: skip
     runs: list[dict[str, Any]] = []
     for label, log, Q, sg, about in plan:
         rng = np.random.default_rng(0)
