@@ -24,7 +24,9 @@ N(0, σ_g² I) is added to the clean positions at the six instants each statisti
 axis at the time of writing, measured by :func:`gps_local_scatter`). Each horizon reports the
 robust σ (1.4826 × MAD) of the measured and the predicted errors, and their ratio. A ratio
 constant in T says the model has the right form (its size can be off); one growing with T says
-the real errors are correlated in time beyond what white noise can give.
+the real errors are correlated in time beyond what white noise can give. The heading error's
+median per metre driven, in each half of the run, says whether a turn is a constant
+calibration error (the same in both halves) or one that drifts.
 
 Runs on the real Log (loader's joint laser calibration; truth = cleaned GPS) and on the
 simulated Victoria of ``bench_victoria_sim_heading`` (truth exact, its true noise white at
@@ -165,7 +167,7 @@ def horizon(log: Log, T: float, Q: np.ndarray, sigma_g: float, draws: int, spaci
     t_ref, xy = reference_positions(log)
     starts = windows(log, T, spacing)
     offs = np.array([-CHORD, 0, CHORD, T - CHORD, T, T + CHORD])
-    meas_l, meas_h, pred_l, pred_h = [], [], [], []
+    meas_l, meas_h, pred_l, pred_h, dist = [], [], [], [], []
     sq = np.sqrt(np.diag(Q))
     for s in starts:  # one window at a time, the draws vectorised
         k0 = int(np.searchsorted(log.times, s - CHORD))
@@ -182,6 +184,7 @@ def horizon(log: Log, T: float, Q: np.ndarray, sigma_g: float, draws: int, spaci
         Lt, Ht = statistics(truth_p)
         meas_l.append(Ld - Lt)
         meas_h.append(wrap(Hd - Ht))
+        dist.append(float(np.sum(np.abs(u[:, 0]) * log.dt[k0:k1])))
         # the model: noisy dead reckoning against clean, the truth's own error added
         ref = positions_at(tw, clean, q)[None] + sigma_g * rng.standard_normal((draws, 6, 2))
         Ln, Hn = statistics(positions_at(tw, noisy, q))
@@ -198,6 +201,12 @@ def horizon(log: Log, T: float, Q: np.ndarray, sigma_g: float, draws: int, spaci
            "heading_bias": float(np.median(mh)) if len(mh) else float("nan")}  # fmt: skip
     out["along_ratio"] = out["along_measured"] / out["along_predicted"]
     out["heading_ratio"] = out["heading_measured"] / out["heading_predicted"]
+    # is the turn a constant calibration? heading error per metre driven, by half of the run
+    half = starts < log.times[0] + 0.5 * (log.times[-1] - log.times[0])
+    per_m = mh / np.maximum(np.asarray(dist), 1.0)
+    for name, sel in (("first", half), ("second", ~half)):
+        out[f"turn_mrad_per_m_{name}_half"] = 1e3 * float(np.median(per_m[sel])) if sel.any() else (
+            float("nan"))  # fmt: skip
     return out
 
 
@@ -208,14 +217,16 @@ def markdown(header: dict[str, Any], runs: list[dict[str, Any]]) -> str:
     for r in runs:
         lines += ["", f"## {r['label']}", "", r["about"], "",
                   "| T [s] | windows | along: measured σ [m] | predicted σ [m] | ratio | median [m] | "
-                  "heading: measured σ [mrad] | predicted σ [mrad] | ratio | median [mrad] |",
-                  "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+                  "heading: measured σ [mrad] | predicted σ [mrad] | ratio | median [mrad] | "
+                  "turn per metre, 1st / 2nd half [mrad/m] |",
+                  "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for h in r["horizons"]:
             lines.append(
                 f"| {h['T']:g} | {h['windows']} | {h['along_measured']:.3f} | "
                 f"{h['along_predicted']:.3f} | {h['along_ratio']:.2f} | {h['along_bias']:+.3f} | "
                 f"{1e3 * h['heading_measured']:.1f} | {1e3 * h['heading_predicted']:.1f} | "
-                f"{h['heading_ratio']:.2f} | {1e3 * h['heading_bias']:+.1f} |"
+                f"{h['heading_ratio']:.2f} | {1e3 * h['heading_bias']:+.1f} | "
+                f"{h['turn_mrad_per_m_first_half']:+.2f} / {h['turn_mrad_per_m_second_half']:+.2f} |"
             )
     return "\n".join(lines) + "\n"
 
