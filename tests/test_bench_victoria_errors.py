@@ -2,27 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
-import sys
+from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
 BENCH = Path(__file__).resolve().parents[1] / "benchmarks"
-
-
-def _bench():
-    sys.path.insert(0, str(BENCH))
-    try:
-        spec = importlib.util.spec_from_file_location(
-            "bench_victoria_errors", BENCH / "bench_victoria_errors.py"
-        )
-        assert spec is not None and spec.loader is not None
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-        return mod
-    finally:
-        sys.path.remove(str(BENCH))
+Loader = Callable[[str], ModuleType]
 
 
 def _track(n: int = 400) -> tuple[np.ndarray, np.ndarray]:
@@ -35,9 +22,9 @@ def _track(n: int = 400) -> tuple[np.ndarray, np.ndarray]:
     return t, np.column_stack([x, y, th])
 
 
-def test_fit_offset_recovers_a_known_antenna_offset() -> None:
+def test_fit_offset_recovers_a_known_antenna_offset(bench_module: Loader) -> None:
     """GPS made exactly from a body point (1.2, -0.4) of a rigidly moved track: fitted back."""
-    b = _bench()
+    b = bench_module("bench_victoria_errors")
     _, poses = _track()
     d = np.array([1.2, -0.4])
     c, s = np.cos(0.7), np.sin(0.7)
@@ -46,10 +33,12 @@ def test_fit_offset_recovers_a_known_antenna_offset() -> None:
     assert b.aligned_rmse(b.offset_points(poses, d), gps) < 1e-9
 
 
-def test_gps_residual_flags_a_step_and_not_the_clean_fixes(rng: np.random.Generator) -> None:
+def test_gps_residual_flags_a_step_and_not_the_clean_fixes(
+    rng: np.random.Generator, bench_module: Loader
+) -> None:
     """Clean fixes (σ = 5 cm white noise around a rigid copy of the track) stay under 0.5 m (10 σ;
     a false alarm has probability far below 1e-9); a fix moved 8 m reads over 5 m."""
-    b = _bench()
+    b = bench_module("bench_victoria_errors")
     t, poses = _track()
     c, s = np.cos(-1.1), np.sin(-1.1)
     gps = poses[:, :2] @ np.array([[c, -s], [s, c]]).T + [3.0, 4.0]
@@ -64,8 +53,8 @@ def test_gps_residual_flags_a_step_and_not_the_clean_fixes(rng: np.random.Genera
     assert np.nanmedian(clean) < 0.2
 
 
-def test_episodes_split_on_threshold() -> None:
-    b = _bench()
+def test_episodes_split_on_threshold(bench_module: Loader) -> None:
+    b = bench_module("bench_victoria_errors")
     t = np.arange(10.0)
     e = np.array([0, 6, 7, 0, 0, 9, 0, 0, 0, 0], dtype=float)
     eps = b.episodes(t, e, np.zeros((10, 2)), 5.0)
@@ -73,13 +62,13 @@ def test_episodes_split_on_threshold() -> None:
     assert abs(sum(x["share_of_sse"] for x in eps) - 1.0) < 1e-12
 
 
-def test_markdown_renders_steering_only_and_joint_calibrations() -> None:
+def test_markdown_renders_steering_only_and_joint_calibrations(bench_module: Loader) -> None:
     """The result page of a joint (steering, laser yaw) run: its δ × ε grid, from the committed
     session-4 result (the run's own page write once failed on it); a steering-only result keeps
     its one-column table."""
     import json
 
-    b = _bench()
+    b = bench_module("bench_victoria_errors")
     results = BENCH / "results"
     joint = json.loads((results / "victoria-errors-2026-12-13-s4-joint-laser.json").read_text())
     text = b.markdown(joint, "x")
