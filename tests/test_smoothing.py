@@ -709,3 +709,23 @@ def test_bounded_grid_selection_equals_full_evaluation(n: int, rng: np.random.Ge
     want = np.argsort(full)[:n]
     assert set(idx.tolist()) == set(want.tolist())
     assert np.allclose(np.sort(c), full[want], rtol=1e-12)
+
+
+def test_measurement_decimation_leaves_out_a_grid_pose_a_fraction_of_a_step_away() -> None:
+    """A scan stamped 1 ms after the control step on the grid (Victoria Park's laser times): the
+    grid pose goes, the measurement pose stays, and no two kept poses are closer than half the
+    median step; grid poses elsewhere, 0 and K stay."""
+    from slamkit.smoothing.graph import kept_poses
+
+    log = simulate(np.random.default_rng(3), steps=200, range_only=False, every=200)
+    t = np.arange(201, dtype=float)
+    t[41:] += 0.001 - 1.0  # pose 41 is 1 ms after pose 40 (a grid pose of decimate_every=20)
+    t[42:] += 1.0 - 0.001
+    meas = log.measurements
+    rows = Measurements(np.full(2, 41), np.array([0, 1]), meas.range[:2], meas.bearing[:2],
+                        np.full(2, t[41]))  # fmt: skip
+    tiny = log.replace(times=t, measurements=rows, meas_cov=log.meas_cov, truth=None)
+    k = kept_poses(tiny, GraphOptions(decimation="measurements", decimate_every=20))
+    assert 41 in k and 40 not in k
+    assert {0, 20, 60, 200} <= set(k.tolist())
+    assert np.diff(t[k]).min() >= 0.5

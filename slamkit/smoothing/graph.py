@@ -27,7 +27,12 @@ least-squares problem of eq. 19.
   it by profile likelihood, ``SamConfig.heading_bias_grid``).
 - **Decimation**: keep every pose (``none``), the poses where a measurement arrives plus every
   ``decimate_every``-th (``measurements``), or every ``decimate_every``-th pose (``every``; each
-  measurement then moves to the nearest kept pose).
+  measurement then moves to the nearest kept pose). With ``measurements`` a grid pose closer in
+  time to a measurement pose than half the median step is left out: a laser scan stamped 1 ms
+  after a control step (Victoria Park has 72 such pairs on the 40-pose grid) would otherwise tie
+  two variables by a 1 ms odometry factor, and at pose 47401 GTSAM's Cholesky elimination
+  reported an indeterminate system there (the simulated Victoria, which replays those times, and
+  the real run with Q × 2).
 
 Before solving, :func:`check_observability` reports, by variable name, every variable not connected
 to the prior, every range-only beacon observed from fewer than three non-collinear positions (four
@@ -365,6 +370,14 @@ def kept_poses(log: Log, options: GraphOptions) -> IntArray:
     base = np.arange(0, K + 1, every)
     parts: list[Any] = [base, [0, K]]
     if options.decimation == "measurements":
+        at = log.times[np.unique(log.measurements.pose_index)]
+        if len(at) and K > 0:  # no grid pose a fraction of a step from a measurement pose
+            tb = log.times[base]
+            i = np.searchsorted(at, tb)
+            lo, hi = at[np.clip(i - 1, 0, len(at) - 1)], at[np.clip(i, 0, len(at) - 1)]
+            near = np.minimum(np.abs(tb - lo), np.abs(tb - hi))
+            base = base[(near == 0) | (near >= 0.5 * float(np.median(log.dt)))]
+        parts[0] = base
         parts.append(log.measurements.pose_index)
     return np.unique(np.concatenate(parts).astype(np.int64))
 
