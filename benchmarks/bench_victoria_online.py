@@ -23,7 +23,10 @@ compared with the truth relative to the covariance the method claimed at the tim
   prediction a gate sees when the loop closes.
 - ``--accept-scales S``: on the real run, each iSAM2 method again with its acceptance gate at
   ``C + S²R`` (session 7's ``assoc_accept_scale``, 0.308 the fitted value there), to see whether
-  that run's online estimate claimed too little just before it broke.
+  that run's online estimate claimed too little just before it broke. ``--control-scales Q``:
+  each of those with the control noise's σ × Q (``control_scale``), a white stand-in for the
+  odometry's correlated error (``bench_victoria_odometry``): does a covariance that claims more
+  let the gate at the fitted R close the loops?
 - Windows of ``--window`` s: median error, median σ (the square root of the largest eigenvalue of
   ``P_xy``) and median NEES.
 
@@ -228,6 +231,9 @@ def main() -> None:
     ap.add_argument("--detail", type=float, nargs=2, default=[650.0, 760.0], metavar=("T0", "T1"))
     ap.add_argument("--accept-scales", type=float, nargs="*", default=[], metavar="S",
                     help="real run: each iSAM2 method again with its acceptance gate at R × S")  # fmt: skip
+    ap.add_argument("--control-scales", type=float, nargs="+", default=[1.0], metavar="Q",
+                    help="real run: each iSAM2 method with the control σ × Q (every value), each "
+                    "with and without every --accept-scales")  # fmt: skip
     ap.add_argument("--seconds", type=float, default=None,
                     help="only the first SECONDS of each run")  # fmt: skip
     ap.add_argument("--tag", default="")
@@ -264,11 +270,14 @@ def main() -> None:
     if "real" in args.runs:
         log = head_seconds(victoria_log("laser", "laser"), args.seconds)
         for method in args.methods:
-            variants = [(method, METHODS[method])] + [
-                (f"{method}, acceptance at R × {s:g}", {**METHODS[method], "assoc_accept_scale": s})
-                for s in args.accept_scales
-                if method.startswith("isam2")
-            ]
+            variants = []
+            for q in args.control_scales if method.startswith("isam2") else [1.0]:
+                for a in [1.0, *args.accept_scales] if method.startswith("isam2") else [1.0]:
+                    name = method + (f", Q σ × {q:g}" if q != 1.0 else "") + (
+                        f", acceptance at R × {a:g}" if a != 1.0 else "")  # fmt: skip
+                    extra = {"control_scale": q, "assoc_accept_scale": a}
+                    options = {**METHODS[method], **(extra if method.startswith("isam2") else {})}
+                    variants.append((name, options))
             for label, options in variants:
                 c0 = time.process_time()
                 est = run_one(log, method, options, 0)
