@@ -26,7 +26,8 @@ compared with the truth relative to the covariance the method claimed at the tim
   that run's online estimate claimed too little just before it broke. ``--control-scales Q``:
   each of those with the control noise's σ × Q (``control_scale``), a white stand-in for the
   odometry's correlated error (``bench_victoria_odometry``): does a covariance that claims more
-  let the gate at the fitted R close the loops?
+  let the gate at the fitted R close the loops? ``--set KEY=VALUE``: a numeric graph option for
+  every iSAM2 run of the real Log (e.g. session 8's fitted pass model).
 - Windows of ``--window`` s: median error, median σ (the square root of the largest eigenvalue of
   ``P_xy``) and median NEES.
 
@@ -160,6 +161,25 @@ def summarise(est: Any, log: Log, label: str, cpu: float, args: argparse.Namespa
     return row, series
 
 
+def real_variants(method: str, control_scales: list[float], accept_scales: list[float],
+                  sets: dict[str, float]) -> list[tuple[str, dict[str, Any]]]:  # fmt: skip
+    """(label, options) of each real-run variant of ``method``: for iSAM2 every control scale
+    (multiplying a ``control_scale`` in ``sets``) with the plain gate and with each acceptance
+    scale, ``sets`` on top; another method runs once, as configured."""
+    if not method.startswith("isam2"):
+        return [(method, dict(METHODS[method]))]
+    base = method + "".join(f", {k}={v:g}" for k, v in sets.items())
+    out = []
+    for q in control_scales:
+        for a in [1.0, *accept_scales]:
+            label = base + (f", Q σ × {q:g}" if q != 1.0 else "") + (
+                f", acceptance at R × {a:g}" if a != 1.0 else "")  # fmt: skip
+            options = {**METHODS[method], **sets, "assoc_accept_scale": a,
+                       "control_scale": sets.get("control_scale", 1.0) * q}  # fmt: skip
+            out.append((label, options))
+    return out
+
+
 def markdown(header: dict[str, Any], rows: list[dict[str, Any]]) -> str:
     lines = [f"# {header['title']}", "", f"Command: `{header['command']}`  ",
              f"Date: {header['date']}  ", f"Code revision: {header['revision']}", "",
@@ -231,6 +251,8 @@ def main() -> None:
     ap.add_argument("--detail", type=float, nargs=2, default=[650.0, 760.0], metavar=("T0", "T1"))
     ap.add_argument("--accept-scales", type=float, nargs="*", default=[], metavar="S",
                     help="real run: each iSAM2 method again with its acceptance gate at R × S")  # fmt: skip
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="real run: a numeric graph option for every iSAM2 run (repeatable)")  # fmt: skip
     ap.add_argument("--control-scales", type=float, nargs="+", default=[1.0], metavar="Q",
                     help="real run: each iSAM2 method with the control σ × Q (every value), each "
                     "with and without every --accept-scales")  # fmt: skip
@@ -267,17 +289,11 @@ def main() -> None:
         write_result(path, markdown(header, rows), {**header, "rows": rows})
         plot(path, series)
 
+    sets = {k: float(v) for k, v in (kv.split("=", 1) for kv in args.set)}
     if "real" in args.runs:
         log = head_seconds(victoria_log("laser", "laser"), args.seconds)
         for method in args.methods:
-            variants = []
-            for q in args.control_scales if method.startswith("isam2") else [1.0]:
-                for a in [1.0, *args.accept_scales] if method.startswith("isam2") else [1.0]:
-                    name = method + (f", Q σ × {q:g}" if q != 1.0 else "") + (
-                        f", acceptance at R × {a:g}" if a != 1.0 else "")  # fmt: skip
-                    extra = {"control_scale": q, "assoc_accept_scale": a}
-                    options = {**METHODS[method], **(extra if method.startswith("isam2") else {})}
-                    variants.append((name, options))
+            variants = real_variants(method, args.control_scales, args.accept_scales, sets)
             for label, options in variants:
                 c0 = time.process_time()
                 est = run_one(log, method, options, 0)
