@@ -64,27 +64,35 @@ HALF_WINDOW = 10.0  # s, the dead-reckoning window of the GPS self-consistency c
 EPISODE_M = 5.0  # m, an "episode" is a run of fixes with aligned error above this
 
 
-def gps_odometry_residual(
+def gps_odometry_residuals(
     t: np.ndarray, xy: np.ndarray, dr_t: np.ndarray, dr_xy: np.ndarray, half: float = HALF_WINDOW
 ) -> np.ndarray:
-    """Leave-one-out residual of each GPS fix against the dead-reckoned track around it.
+    """Leave-one-out residual vector ``(N, 2)`` of each GPS fix against the dead-reckoned track
+    around it.
 
     For fix k: the dead-reckoned positions at the fixes within ``±half`` s (k excluded) are fitted
-    rigidly onto those fixes; the residual is the distance of fix k from the fitted track at t_k.
-    NaN where fewer than 5 other fixes fall in the window. A loop over fixes (each a 2-D
-    Procrustes on ≤ 100 points), not over particles.
+    rigidly onto those fixes; the residual is fix k minus the fitted track at t_k. NaN where
+    fewer than 5 other fixes fall in the window. A loop over fixes (each a 2-D Procrustes on
+    ≤ 100 points), not over particles.
     """
     p = np.column_stack([np.interp(t, dr_t, dr_xy[:, 0]), np.interp(t, dr_t, dr_xy[:, 1])])
     lo = np.searchsorted(t, t - half)
     hi = np.searchsorted(t, t + half, side="right")
-    out = np.full(len(t), np.nan)
+    out = np.full((len(t), 2), np.nan)
     for k in range(len(t)):
         j = np.r_[lo[k] : k, k + 1 : hi[k]]
         if len(j) < 5:
             continue
         T = align_se2(p[j], xy[j])
-        out[k] = float(np.linalg.norm(T.apply_points(p[k : k + 1])[0] - xy[k]))
+        out[k] = xy[k] - T.apply_points(p[k : k + 1])[0]
     return out
+
+
+def gps_odometry_residual(
+    t: np.ndarray, xy: np.ndarray, dr_t: np.ndarray, dr_xy: np.ndarray, half: float = HALF_WINDOW
+) -> np.ndarray:
+    """The distance of :func:`gps_odometry_residuals` (NaN where it is NaN)."""
+    return np.hypot(*gps_odometry_residuals(t, xy, dr_t, dr_xy, half).T)
 
 
 def gps_lag(t: np.ndarray, xy: np.ndarray, log: Log) -> dict[str, Any]:

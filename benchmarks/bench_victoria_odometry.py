@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 
-from slamkit.geometry import align_se2, rotation, wrap
+from slamkit.geometry import rotation, wrap
 from slamkit.models import motion_model
 from slamkit.types import Log, Truth
 
@@ -59,6 +59,7 @@ from _revision import write_result
 from bench_hfslam_victoria import MAP_FILE
 from bench_realworld import OUT, revision, victoria_log
 from bench_realworld_filters import run_one
+from bench_victoria_errors import gps_odometry_residuals
 from bench_victoria_sim_heading import (
     METHODS,
     SIM_CONTROL_SIGMAS,
@@ -104,19 +105,11 @@ def statistics(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def gps_local_scatter(log: Log, half: float = 3.0) -> tuple[float, float]:
     """Robust σ per axis of each GPS fix about dead reckoning over ``±half`` s, SE(2)-fitted to
-    the fixes there (windows where the vehicle moves ≥ 5 m): an upper bound on the GPS's white
-    error (it includes 2·half s of dead-reckoning drift)."""
+    the other fixes there (``bench_victoria_errors.gps_odometry_residuals``): an upper bound on
+    the GPS's white error (it includes 2·half s of dead-reckoning drift)."""
     dr = motion_model(log.motion).integrate_cumulative(log.initial_pose, log.controls, log.dt)
     t, g = reference_positions(log)
-    d = np.stack([np.interp(t, log.times, dr[:, 0]), np.interp(t, log.times, dr[:, 1])], -1)
-    res = []
-    for i in range(len(t)):  # one small fit per fix, a few thousand
-        w = np.abs(t - t[i]) <= half
-        if w.sum() < 5 or np.ptp(d[w], axis=0).max() < 5.0:
-            continue
-        T = align_se2(d[w], g[w])
-        res.append(T.apply_points(d[i : i + 1])[0] - g[i])
-    r = np.asarray(res)
+    r = gps_odometry_residuals(t, g, log.times, dr[:, :2], half)
     return robust_sigma(r[:, 0]), robust_sigma(r[:, 1])
 
 

@@ -388,7 +388,7 @@ def run_compare(
     after each run is stored. On a Log with measurements that carry no landmark id, a method
     given no ``association`` gets its unknown-association default
     (:func:`~slamkit.experiments.methods.unknown_association_options`, as ``slamkit compare``
-    does), recorded in the manifest's options.
+    does), recorded in the sweep's options (``sweep.json``).
     """
     out = Path(out)
     log0 = load_first_log(cfg)
