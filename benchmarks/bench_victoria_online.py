@@ -141,8 +141,8 @@ def summarise(est: Any, log: Log, label: str, cpu: float, args: argparse.Namespa
     for s, v in nees_by.items():
         row["nees"][f"{s:g}"] = stats(v)
         row["nees_at_onsets"][f"{s:g}"] = stats(v[before])
-    show = nees_by[sigmas[min(1, len(sigmas) - 1)]]
-    row["windows_sigma_g"] = sigmas[min(1, len(sigmas) - 1)]
+    row["windows_sigma_g"] = shown = sigmas[min(1, len(sigmas) - 1)]  # the second, 0.5 m
+    show = nees_by[shown]
     for w0 in np.arange(0.0, t[-1], args.window):
         w = (t >= w0) & (t < w0 + args.window)
         if w.sum() < 3:
