@@ -28,11 +28,11 @@ least-squares problem of eq. 19.
 - **Decimation**: keep every pose (``none``), the poses where a measurement arrives plus every
   ``decimate_every``-th (``measurements``), or every ``decimate_every``-th pose (``every``; each
   measurement then moves to the nearest kept pose). With ``measurements`` a grid pose closer in
-  time to a measurement pose than half the median step is left out: a laser scan stamped 1 ms
-  after a control step (Victoria Park has 72 such pairs on the 40-pose grid) would otherwise tie
-  two variables by a 1 ms odometry factor, and at pose 47401 GTSAM's Cholesky elimination
-  reported an indeterminate system there (the simulated Victoria, which replays those times, and
-  the real run with Q × 2).
+  time to a measurement pose than half the median step is left out: a laser scan stamped a few
+  ms after a control step (Victoria Park has 72 pairs under 5 ms apart on the 40-pose grid)
+  would otherwise tie two variables by a tiny odometry factor; at poses 47400-47401, 1 ms apart,
+  GTSAM's Cholesky elimination reported an indeterminate system (the simulated Victoria, which
+  replays those times, and the real run with Q × 2).
 
 Before solving, :func:`check_observability` reports, by variable name, every variable not connected
 to the prior, every range-only beacon observed from fewer than three non-collinear positions (four
