@@ -368,18 +368,16 @@ def kept_poses(log: Log, options: GraphOptions) -> IntArray:
     if options.decimation == "none":
         return np.arange(K + 1)
     base = np.arange(0, K + 1, every)
-    parts: list[Any] = [base, [0, K]]
-    if options.decimation == "measurements":
-        at = log.times[np.unique(log.measurements.pose_index)]
-        if len(at) and K > 0:  # no grid pose a fraction of a step from a measurement pose
-            tb = log.times[base]
-            i = np.searchsorted(at, tb)
-            lo, hi = at[np.clip(i - 1, 0, len(at) - 1)], at[np.clip(i, 0, len(at) - 1)]
-            near = np.minimum(np.abs(tb - lo), np.abs(tb - hi))
-            base = base[(near == 0) | (near >= 0.5 * float(np.median(log.dt)))]
-        parts[0] = base
-        parts.append(log.measurements.pose_index)
-    return np.unique(np.concatenate(parts).astype(np.int64))
+    if options.decimation != "measurements":
+        return np.unique(np.r_[base, 0, K]).astype(np.int64)
+    at = log.times[np.unique(log.measurements.pose_index)]
+    if len(at) and K > 0:  # no grid pose a fraction of a step from a measurement pose
+        tb = log.times[base]
+        i = np.searchsorted(at, tb)
+        lo, hi = at[np.clip(i - 1, 0, len(at) - 1)], at[np.clip(i, 0, len(at) - 1)]
+        near = np.minimum(np.abs(tb - lo), np.abs(tb - hi))
+        base = base[near >= 0.5 * float(np.median(log.dt))]  # a measurement pose comes back below
+    return np.unique(np.r_[base, 0, K, log.measurements.pose_index]).astype(np.int64)
 
 
 def _debiased(log: Log, options: GraphOptions) -> Log:
