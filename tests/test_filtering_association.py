@@ -128,7 +128,7 @@ def test_known_association_equals_the_pure_core_run_by_hand() -> None:
 # ------------------------------------------------------------------ ML step = reference loop
 
 
-def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new):  # type: ignore[no-untyped-def]
+def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new, motion_noise):  # type: ignore[no-untyped-def]
     """Per-particle ML association written particle by particle and landmark by landmark, then
     the particle's step by the known-id reference on its paired and new rows."""
     N, L = ps.seen.shape
@@ -140,6 +140,11 @@ def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new): 
             xa = model.predict(ps.poses[i], u, dt)
             _, G = model.jacobians(ps.poses[i], u, dt)
             Px = G @ Q @ G.T
+        elif motion_noise == "pose":
+            _, G = model.jacobians(ps.poses[i], u, dt)
+            xa = model.predict(ps.poses[i], u, dt) + G @ psd_sqrt(Q) @ draws.motion[i]
+            xa[2] = wrap(xa[2])
+            Px = np.zeros((3, 3))
         else:
             xa = model.predict(ps.poses[i], u + psd_sqrt(Q) @ draws.motion[i], dt)
             Px = np.zeros((3, 3))
@@ -178,7 +183,7 @@ def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new): 
         )
         d = StepDraws(draws.motion[i : i + 1], draws.proposal[i : i + 1])
         r = _reference_step(one, model, sensor, u, Q, dt, np.arange(len(rows)), z[rows],
-                            R[rows], variant, d)  # fmt: skip
+                            R[rows], variant, d, motion_noise)  # fmt: skip
         lw = float(r.log_w[0])
         for m in range(M):  # rows not paired: p0 for new, best candidate for rejected
             if assoc[i, m] == da.NEW:
@@ -189,8 +194,11 @@ def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new): 
     return assoc, out
 
 
+@pytest.mark.parametrize("motion_noise", ["control", "pose"])
 @pytest.mark.parametrize("variant", ["1.0", "2.0"])
-def test_ml_step_equals_reference_loop(variant: str, rng: np.random.Generator) -> None:
+def test_ml_step_equals_reference_loop(
+    variant: str, motion_noise: str, rng: np.random.Generator
+) -> None:
     N, L = 7, 6
     model, sensor = UnicycleModel(), BearingRangeSensor()
     lm_true = rng.uniform(-8, 8, (L, 2))
@@ -211,8 +219,9 @@ def test_ml_step_equals_reference_loop(variant: str, rng: np.random.Generator) -
     draws = StepDraws.draw(rng, N, 2)
     acc, new = da.gates(2)
     res = fastslam_step_ml(ps, model, sensor, u, Q, dt, z, R, variant, draws,  # type: ignore[arg-type]
-                           next_id=1000, prune=False)  # fmt: skip
-    assoc, ref = _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new)
+                           next_id=1000, prune=False, motion_noise=motion_noise)  # type: ignore[arg-type]  # fmt: skip
+    assoc, ref = _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new,
+                               motion_noise)  # fmt: skip
     np.testing.assert_array_equal(res.assoc, assoc)
     assert (assoc >= 0).any() and (assoc == da.NEW).any()  # the test exercises both kinds
     out = res.particles

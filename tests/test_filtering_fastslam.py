@@ -14,6 +14,8 @@ from slamkit.filtering.fastslam import (
     FastSLAMConfig,
     ParticleSet,
     StepDraws,
+    fastslam_predict,
+    fastslam_predict_pose,
     fastslam_step,
     psd_sqrt,
     run_fastslam,
@@ -26,12 +28,13 @@ from slamkit.filtering.ro_fastslam import (
 )
 from slamkit.geometry import wrap
 from slamkit.models import BearingRangeSensor, OdometryModel, RangeSensor, UnicycleModel
+from slamkit.models.motion import AckermannModel
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_filtering_ekf import small_world
 
 
-def _reference_step(ps, model, sensor, u, Q, dt, cols, z, R, variant, draws):  # type: ignore[no-untyped-def]
+def _reference_step(ps, model, sensor, u, Q, dt, cols, z, R, variant, draws, motion_noise="control"):  # type: ignore[no-untyped-def]  # fmt: skip
     """FastSLAM 1.0 / 2.0 written particle by particle, observation by observation."""
     N = len(ps.poses)
     poses, mu, Sig = ps.poses.copy(), ps.mu.copy(), ps.Sigma.copy()
@@ -39,7 +42,12 @@ def _reference_step(ps, model, sensor, u, Q, dt, cols, z, R, variant, draws):  #
     A = psd_sqrt(Q)
     for i in range(N):  # the reference loop over particles
         x_prev = ps.poses[i]
-        sampled = model.predict(x_prev, u + A @ draws.motion[i], dt)
+        if motion_noise == "pose":  # x = f(x, u) + w, w ~ N(0, G Q Gᵀ) drawn as G chol(Q) ε
+            _, G = model.jacobians(x_prev, u, dt)
+            sampled = model.predict(x_prev, u, dt) + G @ A @ draws.motion[i]
+            sampled[2] = wrap(sampled[2])
+        else:
+            sampled = model.predict(x_prev, u + A @ draws.motion[i], dt)
         mapped = [j for j in range(len(cols)) if seen[i, cols[j]]]
         if variant == "2.0" and mapped:
             xh = model.predict(x_prev, u, dt)
@@ -100,13 +108,16 @@ def _reference_step(ps, model, sensor, u, Q, dt, cols, z, R, variant, draws):  #
     return ParticleSet(poses, mu, Sig, seen, log_w)
 
 
+@pytest.mark.parametrize("motion_noise", ["control", "pose"])
 @pytest.mark.parametrize("motion", ["unicycle", "odometry"])
 @pytest.mark.parametrize("variant", ["1.0", "2.0"])
-def test_vectorised_step_equals_reference_loop(variant: str, motion: str) -> None:
+def test_vectorised_step_equals_reference_loop(
+    variant: str, motion: str, motion_noise: str
+) -> None:
     """Six steps of 40 particles observing 3-4 landmarks (one mapped twice in a step, one new),
     fed the same random draws: the vectorised step matches the loop to rounding. The unicycle
     (2 controls) takes the explicit 2×2 proposal on steps with distinct landmarks, odometry (3
-    controls) the matrix form."""
+    controls) the matrix form; both ways of drawing the motion noise."""
     rng = np.random.default_rng(11)
     model = UnicycleModel() if motion == "unicycle" else OdometryModel()
     c = model.control_dim
@@ -127,8 +138,11 @@ def test_vectorised_step_equals_reference_loop(variant: str, motion: str) -> Non
         z = sensor.h(truth, lm[cols]) + rng.standard_normal((len(cols), 2)) * [0.1, 0.02]
         R = np.tile(np.diag([0.1, 0.02]) ** 2, (len(cols), 1, 1))
         draws = StepDraws.draw(rng, N, c)
-        ps = fastslam_step(ps, model, sensor, u, Q, 0.1, cols, z, R, variant, draws)  # type: ignore[arg-type]
-        ref = _reference_step(ref, model, sensor, u, Q, 0.1, cols, z, R, variant, draws)
+        if k == 5:  # a step without observations: every particle draws from the motion model
+            cols, z, R = cols[:0], z[:0], R[:0]
+        ps = fastslam_step(ps, model, sensor, u, Q, 0.1, cols, z, R, variant, draws, motion_noise)  # type: ignore[arg-type]
+        ref = _reference_step(ref, model, sensor, u, Q, 0.1, cols, z, R, variant, draws,
+                              motion_noise)  # fmt: skip
         np.testing.assert_allclose(ps.poses, ref.poses, atol=1e-9)
         np.testing.assert_allclose(ps.mu, ref.mu, atol=1e-9)
         np.testing.assert_allclose(ps.Sigma, ref.Sigma, atol=1e-9)
@@ -171,14 +185,16 @@ def test_ro_fastslam_update_equals_reference_loop() -> None:
     np.testing.assert_array_equal(out.points, bp.points)
 
 
+@pytest.mark.parametrize("motion_noise", ["control", "pose"])
 @pytest.mark.parametrize("variant", ["1.0", "2.0"])
-def test_fastslam_tracks_a_small_world(variant: str) -> None:
-    """On the bearing-range circle (150 steps) with 50 particles, both variants keep the pose
-    within 0.3 m and the landmarks within 0.3 m of the truth over 3 seeds."""
+def test_fastslam_tracks_a_small_world(variant: str, motion_noise: str) -> None:
+    """On the bearing-range circle (150 steps) with 50 particles, both variants with either
+    motion-noise draw keep the pose within 0.3 m and the landmarks within 0.3 m of the truth
+    over 3 seeds."""
     for seed in range(3):
         log = small_world(np.random.default_rng(200 + seed))
-        est = run_fastslam(log, np.random.default_rng(seed),
-                           FastSLAMConfig(particles=50, variant=variant))  # type: ignore[arg-type]  # fmt: skip
+        cfg = FastSLAMConfig(particles=50, variant=variant, motion_noise=motion_noise)  # type: ignore[arg-type]
+        est = run_fastslam(log, np.random.default_rng(seed), cfg)
         assert log.truth is not None
         assert np.linalg.norm(est.poses[:, :2] - log.truth.poses[:, :2], axis=1).max() < 0.3
         for i, m in est.landmarks.items():
@@ -281,19 +297,90 @@ def test_proposal_draw_has_the_proposal_mean_and_covariance(
     out = fastslam_step(ps, model, sensor, u, Q, dt, colsa, z, R, "2.0", StepDraws.draw(rng, n, c))
     mu, Sx, Px = _proposal_closed_form(x0, model, sensor, u, Q, dt, colsa, z, R, lm, Sig_l)
     assert np.trace(Sx) < 0.5 * np.trace(Px)  # informative
-    e = out.poses - mu
+    mean_test = _assert_draws_follow(out.poses, mu, Sx, rank=min(c, 3))
+    bound = stats.chi2.ppf(1 - 1e-4, min(c, 3))
+    assert mean_test(model.predict(x0, u, dt)) > 100 * bound  # the predicted pose would fail
+
+
+def _assert_draws_follow(x: np.ndarray, mu: np.ndarray, Sx: np.ndarray, rank: int):  # type: ignore[no-untyped-def]
+    """Assert that the draws ``x (n, 3)`` follow ``N(mu, Sx)``, Sx possibly singular: whitened
+    on its range, ``y = Λ^-½ Uᵀ (x − μ)`` (rank r, checked), with no component in its null
+    space (1e-9); ``n ȳᵀȳ ~ χ²_r`` and the likelihood-ratio statistic for ``Cov y = I``,
+    ``n (tr S − log det S − r)``, asymptotically ``χ²_{r(r+1)/2}``, each below its 1 − 1e-4
+    quantile. Returns the mean statistic ``n ȳᵀȳ`` of another candidate mean (for checking
+    that a wrong mean would fail)."""
+    from scipy import stats
+
+    n = len(x)
+    e = x - mu
     e[:, 2] = wrap(e[:, 2])
     lam, U = np.linalg.eigh(Sx)
     keep = lam > 1e-12 * lam.max()
     r = int(keep.sum())
-    assert r == min(c, 3)
+    assert r == rank
     assert np.abs(e @ U[:, ~keep]).max(initial=0.0) < 1e-9  # in the range of Σ
     y = (e @ U[:, keep]) / np.sqrt(lam[keep])
-    bound = stats.chi2.ppf(1 - 1e-4, r)
-    shift = (model.predict(x0, u, dt) - mu) @ U[:, keep] / np.sqrt(lam[keep])
-    assert n * shift @ shift > 100 * bound  # the predicted pose as the mean would fail
     ybar = y.mean(0)
-    assert n * ybar @ ybar < bound
+    assert n * ybar @ ybar < stats.chi2.ppf(1 - 1e-4, r)
     S = y.T @ y / n
     lr = n * (np.trace(S) - np.linalg.slogdet(S)[1] - r)
     assert lr < stats.chi2.ppf(1 - 1e-4, r * (r + 1) // 2)
+
+    def mean_statistic(other: np.ndarray) -> float:
+        d = (other - mu) @ U[:, keep] / np.sqrt(lam[keep])
+        return float(n * d @ d)
+
+    return mean_statistic
+
+
+def _ackermann_step() -> tuple[AckermannModel, np.ndarray, np.ndarray, np.ndarray, float]:
+    """A Victoria-like Ackermann step (the laser 3.78 m ahead and 0.5 m left of the rear axle,
+    the speed read on a wheel 0.76 m to the side), turning: model, pose, control, Q, dt."""
+    model = AckermannModel(wheelbase=2.83, H=0.76, a=3.78, b=0.5)
+    return (model, np.array([1.0, -2.0, 0.3]), np.array([3.0, 0.25]),
+            np.diag([0.5, 0.08]) ** 2, 0.5)  # fmt: skip
+
+
+def test_pose_motion_noise_draws_the_linearised_gaussian(rng: np.random.Generator) -> None:
+    """``motion_noise="pose"``: the draws of one step from one pose follow ``N(f(x, u), G Q
+    Gᵀ)`` (n = 200000, the tests of :func:`_assert_draws_follow`), while the control draws of
+    the same step are off ``f(x, u)`` by the Ackermann yaw rate's curvature in α (the same
+    mean test exceeds its bound 5-fold; 24-fold with rng seed 0), as the module docstring says."""
+    from scipy import stats
+
+    model, x0, u, Q, dt = _ackermann_step()
+    n = 200000
+    poses = np.tile(x0, (n, 1))
+    eps = rng.standard_normal((n, 2))
+    _, G = model.jacobians(x0, u, dt)
+    mean_test = _assert_draws_follow(fastslam_predict_pose(poses, model, u, Q, dt, eps),
+                                     model.predict(x0, u, dt), G @ Q @ G.T, rank=2)  # fmt: skip
+    x_hat = model.predict(x0, u, dt)
+    off = fastslam_predict(poses, model, u, Q, dt, eps) - x_hat
+    off[:, 2] = wrap(off[:, 2])
+    assert mean_test(x_hat + off.mean(0)) > 5 * stats.chi2.ppf(1 - 1e-4, 2)
+
+
+def test_pose_and_control_draws_agree_to_first_order_in_the_noise() -> None:
+    """The same normals through both ways of drawing: the difference is second order in the
+    noise, so halving every σ quarters it as σ → 0 (the ratio at σ/8 against σ/4 and at σ/16
+    against σ/8 within 3.8-4.4 and nearer 4 at the smaller σ; measured 4.22, 4.08, and 4.57 at
+    σ/2 against σ), while the pose draws move off ``f(x, u)`` at first order."""
+    model, x0, u, Q, dt = _ackermann_step()
+    eps = np.random.default_rng(7).standard_normal((2000, 2))
+    poses = np.tile(x0, (len(eps), 1))
+
+    def gap(scale: float) -> tuple[float, float]:
+        a = fastslam_predict_pose(poses, model, u, scale**2 * Q, dt, eps)
+        b = fastslam_predict(poses, model, u, scale**2 * Q, dt, eps)
+        d = a - b
+        d[:, 2] = wrap(d[:, 2])
+        spread = a - model.predict(x0, u, dt)
+        return float(np.abs(d).max()), float(np.abs(spread).max())
+
+    (_, s1), (_, s2), (d4, _), (d8, _), (d16, _) = (
+        gap(s) for s in (1, 1 / 2, 1 / 4, 1 / 8, 1 / 16)
+    )
+    assert 3.8 < d4 / d8 < 4.4 and 3.8 < d8 / d16 < 4.4
+    assert abs(d8 / d16 - 4) < abs(d4 / d8 - 4)
+    assert 1.9 < s1 / s2 < 2.1

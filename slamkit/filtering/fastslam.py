@@ -15,7 +15,14 @@ landmarks observed at that step; there is no Python loop over particles.
   give ``K = P_x H_xᵀ S⁻¹``, ``S = H_x P_x H_xᵀ + Q_z``, ``μ = x̂ + K ν``,
   ``Σ = (I − K H_x) P_x (…)ᵀ + K Q_z Kᵀ``; draw ``x ~ N(μ, Σ)``; weight by the linearised
   marginal ``w ∝ N(ν; 0, S)`` (eq. 16), then update the landmark EKFs at the drawn pose. A
-  particle with no mapped landmark observed in the step is drawn from the motion model as in 1.0.
+  particle with no mapped landmark observed in the step is drawn from the motion model.
+- **The motion model's noise** (``motion_noise``): ``"control"`` draws it on the control and
+  pushes the draw through ``f`` (as above); ``"pose"`` draws ``x = f(x, u) + w``,
+  ``w ~ N(0, G Q Gᵀ)`` (seed 002 §2's additive model, with the state-space covariance the
+  2.0 proposal linearises to, so a 2.0 step with and without observations assumes the same
+  motion model). The two agree to first order in the noise; where ``f`` is curved in the
+  control (the Ackermann yaw rate in the steering angle) the control draws' mean moves off
+  ``f(x, u)`` by ``½ tr(∇²f Q)`` per step and the pose draws' does not.
   Computed in information form (:func:`_proposal`): with ``P_x = A Aᵀ``, ``Σ = A M⁻¹ Aᵀ`` and
   the draw is ``μ + A L ε``, ``L Lᵀ = M⁻¹``; for bearing-range data and two controls, in
   explicit 2×2 algebra over ``(N, J)`` component arrays (stacked ``np.matmul`` of 2×2 matrices
@@ -110,12 +117,14 @@ __all__ = [
     "StepDraws",
     "fastslam_observe",
     "fastslam_predict",
+    "fastslam_predict_pose",
     "landmark_estimates",
     "psd_sqrt",
     "run_fastslam",
 ]
 
 Variant = Literal["1.0", "2.0"]
+MotionNoise = Literal["control", "pose"]
 FastSLAMAssociation = Literal["known", "ml"]
 FASTSLAM_ASSOCIATIONS: tuple[str, ...] = ("known", "ml")
 
@@ -141,6 +150,9 @@ class FastSLAMConfig:
         geometric range ``(r − b) / a`` with variance ``σ_r² / a²``, the same likelihood up to
         a factor common to all particles.
     beacon_* : range-only beacon initialisation (see :class:`~slamkit.filtering.ekf.EKFConfig`).
+    motion_noise : {"control", "pose"}
+        Where the motion model's noise is drawn (module docstring): on the control, through
+        ``f`` (default), or additive in the pose with covariance ``G Q Gᵀ``.
     association : {"known", "ml"}
         ``known`` reads the Log's ids; ``ml`` is per-particle maximum likelihood (module
         docstring), for bearing-range data.
@@ -168,6 +180,7 @@ class FastSLAMConfig:
     bearing_sigma: float | None = None
     control_noise_unit: ControlNoiseUnit = "step"
     control_floor_sigmas: tuple[float, ...] | None = None
+    motion_noise: MotionNoise = "control"
     range_scale: float = 1.0
     range_bias_mean: float = 0.0
     beacon_particles: int = 500
@@ -190,6 +203,9 @@ class FastSLAMConfig:
 
     def __post_init__(self) -> None:
         validate_association_options(self, FASTSLAM_ASSOCIATIONS, "nn/jcbb are the EKF's")
+        if self.motion_noise not in ("control", "pose"):
+            raise EstimatorError(f"FastSLAMConfig: motion_noise must be 'control' or 'pose', "
+                                 f"got {self.motion_noise!r}")  # fmt: skip
         if not self.range_scale > 0:
             raise EstimatorError(f"FastSLAMConfig: range_scale must be > 0, got {self.range_scale}")
 
@@ -302,6 +318,38 @@ def fastslam_predict(
     """Sample ``x^i = f(x^i, u + ε^i)``, ``ε^i = chol(Q) eps^i`` (the motion-model proposal)."""
     u_noisy = np.asarray(u, dtype=float) + eps @ _control_sqrt(Q).T
     return model.predict(poses, u_noisy, dt)
+
+
+def fastslam_predict_pose(
+    poses: FloatArray,
+    model: MotionModel,
+    u: ArrayLike,
+    Q: ArrayLike,
+    dt: float,
+    eps: FloatArray,
+) -> FloatArray:
+    """Sample ``x^i = f(x^i, u) + A^i eps^i``, ``A^i = G^i chol(Q)``: the additive Gaussian motion
+    model ``N(f(x, u), G Q Gᵀ)`` (seed 002 §2), with the same normals as
+    :func:`fastslam_predict`."""
+    x_hat = model.predict(poses, u, dt)
+    _, G = model.jacobians(poses, u, dt)
+    out = x_hat + (G @ _control_sqrt(Q) @ np.asarray(eps)[..., None])[..., 0]
+    out[:, 2] = wrap(out[:, 2])
+    return out
+
+
+def _sample_motion(
+    poses: FloatArray,
+    model: MotionModel,
+    u: ArrayLike,
+    Q: ArrayLike,
+    dt: float,
+    eps: FloatArray,
+    motion_noise: MotionNoise,
+) -> FloatArray:
+    """The motion-model draw of ``motion_noise`` (module docstring)."""
+    sample = fastslam_predict_pose if motion_noise == "pose" else fastslam_predict
+    return sample(poses, model, u, Q, dt, eps)
 
 
 def _init_landmarks(
@@ -597,17 +645,18 @@ def fastslam_step(
     R: FloatArray,
     variant: Variant,
     draws: StepDraws,
+    motion_noise: MotionNoise = "control",
 ) -> ParticleSet:
     """One predict-and-update step of FastSLAM 1.0 or 2.0 (no resampling)."""
     if variant == "1.0" or len(cols) == 0:
-        sampled = fastslam_predict(ps.poses, model, u, Q, dt, draws.motion)
+        sampled = _sample_motion(ps.poses, model, u, Q, dt, draws.motion, motion_noise)
         ps = replace(ps, poses=sampled)
         return fastslam_observe(ps, cols, z, R, sensor, weight=True)
     drawn, dlogw, any_seen = _proposal(ps, model, u, Q, dt, cols, z, R, sensor, draws.proposal)
     if any_seen.all():  # every particle drew from the proposal (the motion draws go unused)
         poses = drawn
     else:
-        sampled = fastslam_predict(ps.poses, model, u, Q, dt, draws.motion)
+        sampled = _sample_motion(ps.poses, model, u, Q, dt, draws.motion, motion_noise)
         poses = np.where(any_seen[:, None], drawn, sampled)
     ps = replace(ps, poses=poses, log_w=ps.log_w + dlogw)
     return fastslam_observe(ps, cols, z, R, sensor, weight=False)
@@ -644,6 +693,7 @@ def fastslam_step_ml(
     max_range: float | None = None,
     fov: float = float(np.pi),
     prune: bool = True,
+    motion_noise: MotionNoise = "control",
 ) -> MLStepResult:
     """One FastSLAM step with per-particle maximum-likelihood association (module docstring;
     Montemerlo 2003 §4.3), vectorised over particles: no resampling.
@@ -660,13 +710,13 @@ def fastslam_step_ml(
         res = fastslam_step_ml(ps, model, sensor, u, Q, dt, z[use], R[use], variant, draws,
                                next_id=next_id, accept_prob=accept_prob, new_prob=new_prob,
                                accept_scale=accept_scale, max_range=max_range, fov=fov,
-                               prune=prune)  # fmt: skip
+                               prune=prune, motion_noise=motion_noise)  # fmt: skip
         rows = np.full((N, len(z)), da.REJECT, np.int64)
         assoc = np.full((N, len(z)), da.REJECT, np.int64)
         rows[:, use], assoc[:, use] = res.rows, res.assoc
         return MLStepResult(res.particles, rows, assoc, res.next_id)
     M = len(z)
-    sampled = fastslam_predict(ps.poses, model, u, Q, dt, draws.motion)
+    sampled = _sample_motion(ps.poses, model, u, Q, dt, draws.motion, motion_noise)
     if M == 0:
         empty = np.zeros((N, 0), np.int64)
         return MLStepResult(replace(ps, poses=sampled), empty, empty, next_id)
@@ -864,7 +914,8 @@ class FastSLAM:
             keep = self._range_only_init(cols, z, R, u, Q, dt)
             cols, z, R = cols[keep], z[keep], R[keep]
         self.particles = fastslam_step(self.particles, self.motion, self.sensor, u, Q, dt, cols,
-                                       z, R, self.config.variant, draws)  # fmt: skip
+                                       z, R, self.config.variant, draws,
+                                       self.config.motion_noise)  # fmt: skip
 
     def finish(self) -> tuple[FloatArray, FloatArray]:
         """Normalise the weights, read out the pose estimate, resample if ``N_eff`` is low."""
@@ -905,7 +956,7 @@ class FastSLAM:
             next_id=self.next_id, accept_prob=cfg.assoc_accept_prob,
             new_prob=cfg.assoc_new_prob, accept_scale=cfg.assoc_accept_scale,
             max_range=self.max_range, fov=cfg.assoc_fov,
-            prune=cfg.assoc_prune,
+            prune=cfg.assoc_prune, motion_noise=cfg.motion_noise,
         )  # fmt: skip
         self.particles, self.next_id = res.particles, res.next_id
         mean, cov = self.finish()
