@@ -2,7 +2,8 @@
 
 Methods: EKF-SLAM with nearest neighbour and with JCBB (deterministic on bearing-range data, one
 run each), FastSLAM 2.0 with per-particle maximum-likelihood association, 30 particles (seed 000
-Table 3's count), several seeds. Trajectory error against GPS after SE(2) alignment (and
+Table 3's count), several seeds, with the motion noise drawn on the control (``fastslam2-ml``)
+and additive in the pose (``-pose``: ``FastSLAMConfig.motion_noise="pose"``). Trajectory error against GPS after SE(2) alignment (and
 unaligned); on the Car Park also the map error against the 15 surveyed beacons (estimated
 landmarks moved by the trajectory's alignment, matched one-to-one by the Hungarian algorithm,
 as in ``bench_realworld.py``). Seed 000 Table 3 (Victoria vs GPS, 30 particles, RMSE): FastSLAM
@@ -69,11 +70,16 @@ SETTINGS: dict[str, dict[str, dict[str, Any]]] = {
         "ekf-jcbb": {"association": "jcbb", "assoc_max_range": 30.0, "assoc_fov": HALF_PLANE},
         "fastslam2-ml": {"association": "ml", "particles": 30, "variant": "2.0",
                          "assoc_max_range": 30.0, "assoc_fov": HALF_PLANE},
+        "fastslam2-ml-pose": {"association": "ml", "particles": 30, "variant": "2.0",
+                              "assoc_max_range": 30.0, "assoc_fov": HALF_PLANE,
+                              "motion_noise": "pose"},
     },
     "carpark": {
         "ekf-nn": {"association": "nn"},
         "ekf-jcbb": {"association": "jcbb"},
         "fastslam2-ml": {"association": "ml", "particles": 30, "variant": "2.0"},
+        "fastslam2-ml-pose": {"association": "ml", "particles": 30, "variant": "2.0",
+                              "motion_noise": "pose"},
         "ufastslam-ml": {"association": "ml", "particles": 30, "assoc_prune": False},
         "hfslam-ml": {"association": "ml", "particles": 30, "assoc_prune": False},
         "hfslam-noifls-ml": {"association": "ml", "particles": 30, "assoc_prune": False,
