@@ -18,7 +18,8 @@
 
 Run: ``/work/venv/bin/python benchmarks/bench_association.py [--quick]``; writes
 ``benchmarks/results/association-<date>.md`` with the command and date inside;
-``... --fastslam-closure [--quick]`` writes ``association-fastslam-closure-s3-<date>.md``.
+``... --fastslam-closure [--quick] [--q-scale S] [--motion-noise pose]`` writes
+``association-fastslam-closure-s3-[q<S>-][pose-]<date>.md``.
 """
 
 from __future__ import annotations
@@ -167,23 +168,28 @@ def _ancestry(parents: list[np.ndarray | None], n: int) -> tuple[int, dict[int, 
     return tmrca, at
 
 
-def _closure_config(log: Log, particles: int, threshold: float, q_scale: float) -> FastSLAMConfig:
-    """FastSLAM 2.0 with ML association; ``q_scale ≠ 1`` scales the Log's control sigmas."""
+def _closure_config(
+    log: Log, particles: int, threshold: float, q_scale: float, motion_noise: str = "control"
+) -> FastSLAMConfig:
+    """FastSLAM 2.0 with ML association; ``q_scale ≠ 1`` scales the Log's control sigmas;
+    ``motion_noise`` as :class:`FastSLAMConfig`'s."""
     sig = None
     if q_scale != 1.0:
         C = log.control_cov if log.control_cov.ndim == 2 else log.control_cov[0]
         sig = tuple(float(q_scale * v) for v in np.sqrt(np.diag(C)))
     return FastSLAMConfig(particles=particles, variant="2.0", association="ml",
-                          resample_threshold=threshold, control_sigmas=sig)  # fmt: skip
+                          resample_threshold=threshold, control_sigmas=sig,
+                          motion_noise=motion_noise)  # type: ignore[arg-type]  # fmt: skip
 
 
 def fastslam_closure_run(
-    log: Log, particles: int, seed: int, threshold: float, q_scale: float = 1.0
-) -> dict:
+    log: Log, particles: int, seed: int, threshold: float, q_scale: float = 1.0,
+    motion_noise: str = "control",
+) -> dict:  # fmt: skip
     """One FastSLAM 2.0 ML run over the whole hidden-id ``log`` — the same calls as
     ``run_fastslam(association="ml")`` (checked against it by :func:`closure_rows`) — with the
     loop-closure diagnosis taken before the step into the first closure row's pose."""
-    cfg = _closure_config(log, particles, threshold, q_scale)
+    cfg = _closure_config(log, particles, threshold, q_scale, motion_noise)
     Q, R = filter_noise(log, cfg.control_sigmas, None, None)
     m = log.measurements
     if m.at_pose(0).stop > 0:
@@ -224,8 +230,9 @@ def fastslam_closure_run(
 
 
 def closure_rows(
-    datasets: list[int], cases: list[tuple[int, float, list[int], list[int]]], q_scale: float = 1.0
-) -> list[str]:
+    datasets: list[int], cases: list[tuple[int, float, list[int], list[int]]], q_scale: float = 1.0,
+    motion_noise: str = "control",
+) -> list[str]:  # fmt: skip
     """Rows per data seed and case ``(particles, N_eff threshold, rng seeds, data seeds)``."""
     head = ("| data seed | particles | N_eff thr | rng seed | accuracy | landmarks (73) | "
             "closure pose | best pose err m | cloud sd xy m | cloud sd θ rad | D² min / median "
@@ -238,9 +245,9 @@ def closure_rows(
         assert log.truth is not None and log.truth.association is not None
         for n, thr, seeds, on in cases:
             for seed in seeds if d in on else []:
-                r = fastslam_closure_run(log, n, seed, thr, q_scale)
+                r = fastslam_closure_run(log, n, seed, thr, q_scale, motion_noise)
                 if not checked:  # the replicated loop is run_fastslam's
-                    cfg = _closure_config(log, n, thr, q_scale)
+                    cfg = _closure_config(log, n, thr, q_scale, motion_noise)
                     est = run_fastslam(log, np.random.default_rng(seed), cfg)
                     if est.params["association_ids"] != r["assoc"].tolist():
                         raise AssertionError("closure run differs from run_fastslam")
@@ -281,13 +288,17 @@ def closure_main(argv: list[str]) -> int:
     tag = "quick-" if quick else ""
     if q_scale != 1.0:  # inflated control noise, on data seed 2 only (not the test's)
         datasets, cases, tag = [2], [(30, 0.5, s3, [2]), (100, 0.5, s3, [2])], f"q{q_scale:g}-"
+    motion_noise = argv[argv.index("--motion-noise") + 1] if "--motion-noise" in argv else "control"
+    if motion_noise != "control":  # the issue's configuration, both data seeds
+        cases, tag = [(30, 0.5, s3, both)], f"{tag}{motion_noise}-"
     date = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     cmd = (
         "/work/venv/bin/python benchmarks/bench_association.py --fastslam-closure"
         + (" --quick" if quick else "")
         + (f" --q-scale {q_scale:g}" if q_scale != 1.0 else "")
+        + (f" --motion-noise {motion_noise}" if motion_noise != "control" else "")
     )
-    rows = closure_rows(datasets, cases, q_scale)
+    rows = closure_rows(datasets, cases, q_scale, motion_noise)
     lines = [
         f"# FastSLAM 2.0 ML association: the sim-large loop closure — {date}",
         "",
@@ -305,6 +316,11 @@ def closure_main(argv: list[str]) -> int:
         + (
             f" Control noise in the filter: σ_u × {q_scale:g} (the Log's Q is the simulator's)."
             if q_scale != 1.0
+            else ""
+        )
+        + (
+            f" Motion noise drawn in the {motion_noise} (`FastSLAMConfig.motion_noise`)."
+            if motion_noise != "control"
             else ""
         ),
         "",
