@@ -40,6 +40,7 @@ from slamkit.association import (
     score_association,
 )
 from slamkit.evaluation import evaluate
+from slamkit.experiments.runner import head
 from slamkit.filtering.common import filter_noise, symmetrize, weighted_pose_mean_cov
 from slamkit.filtering.dead_reckoning import DeadReckoningConfig, dead_reckoning
 from slamkit.filtering.ekf import EKFConfig, run_ekf
@@ -234,11 +235,11 @@ def closure_rows(
     motion_noise: str = "control",
 ) -> list[str]:  # fmt: skip
     """Rows per data seed and case ``(particles, N_eff threshold, rng seeds, data seeds)``."""
-    head = ("| data seed | particles | N_eff thr | rng seed | accuracy | landmarks (73) | "
+    header = ("| data seed | particles | N_eff thr | rng seed | accuracy | landmarks (73) | "
             "closure pose | best pose err m | cloud sd xy m | cloud sd θ rad | D² min / median "
             "(new gate 23.0) | ν_r best m | √S_rr m | steps to 1 ancestor | ancestors 10/50/200 "
             "back | resamples | CPU s | wall s |")  # fmt: skip
-    rows = [head, "|" + "---|" * 18]
+    rows = [header, "|" + "---|" * 18]
     checked = False
     for d in datasets:
         log = hide_associations(ds.load("sim-large", seed=d))
