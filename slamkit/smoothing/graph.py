@@ -336,6 +336,11 @@ class GraphProblem:
     def landmark_ids(self) -> list[int]:
         return sorted(self.landmark_init)
 
+    @property
+    def pass_owners(self) -> list[int]:
+        """The landmark of each per-pass variable, in pass order (empty without a pass model)."""
+        return [] if self.pass_owner is None else self.pass_owner.tolist()
+
     def bias_key(self, landmark: int) -> int | None:
         if self.options.range_bias == "beacon":
             return int(B(landmark))
@@ -961,8 +966,7 @@ def build_graph(
         graph.add(f.odometry(i))
     for j in range(len(problem.rows)):
         graph.add(f.measurement(j))
-    owner = [] if problem.pass_owner is None else problem.pass_owner.tolist()
-    for p, lid in enumerate(owner):  # after the measurements (noise_fit.group_rows' order)
+    for p, lid in enumerate(problem.pass_owners):  # after the rows (noise_fit.group_rows' order)
         graph.add(f.pass_link(p, lid))
     values = gtsam.Values()
     kept = problem.kept
@@ -974,7 +978,7 @@ def build_graph(
         values.insert(key, pose2=gtsam.Pose2(*pose))  # by keyword: see insert_pose
     for lid, m in problem.landmark_init.items():
         values.insert(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
-    for p, lid in enumerate(owner):
+    for p, lid in enumerate(problem.pass_owners):
         m = problem.landmark_init[lid]
         values.insert(P(p), gtsam.Point2(float(m[0]), float(m[1])))
     for key in problem.bias_keys:

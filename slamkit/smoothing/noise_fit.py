@@ -246,8 +246,7 @@ def _start_values(initial: gtsam.Values, problem: GraphProblem, start: Estimate)
         m = start.landmarks.get(lid)
         if m is not None:
             values.update(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
-    owner = [] if problem.pass_owner is None else problem.pass_owner.tolist()
-    for p, lid in enumerate(owner):  # a pass starts at its landmark
+    for p, lid in enumerate(problem.pass_owners):  # a pass starts at its landmark
         m = start.landmarks.get(lid)
         if m is not None:
             values.update(P(p), gtsam.Point2(float(m[0]), float(m[1])))
