@@ -15,7 +15,6 @@ from slamkit.filtering.fastslam import (
     ParticleSet,
     StepDraws,
     fastslam_predict,
-    fastslam_predict_pose,
     fastslam_step,
     psd_sqrt,
     run_fastslam,
@@ -353,7 +352,7 @@ def test_pose_motion_noise_draws_the_linearised_gaussian(rng: np.random.Generato
     poses = np.tile(x0, (n, 1))
     eps = rng.standard_normal((n, 2))
     _, G = model.jacobians(x0, u, dt)
-    mean_test = _assert_draws_follow(fastslam_predict_pose(poses, model, u, Q, dt, eps),
+    mean_test = _assert_draws_follow(fastslam_predict(poses, model, u, Q, dt, eps, "pose"),
                                      model.predict(x0, u, dt), G @ Q @ G.T, rank=2)  # fmt: skip
     x_hat = model.predict(x0, u, dt)
     off = fastslam_predict(poses, model, u, Q, dt, eps) - x_hat
@@ -371,7 +370,7 @@ def test_pose_and_control_draws_agree_to_first_order_in_the_noise() -> None:
     poses = np.tile(x0, (len(eps), 1))
 
     def gap(scale: float) -> tuple[float, float]:
-        a = fastslam_predict_pose(poses, model, u, scale**2 * Q, dt, eps)
+        a = fastslam_predict(poses, model, u, scale**2 * Q, dt, eps, "pose")
         b = fastslam_predict(poses, model, u, scale**2 * Q, dt, eps)
         d = a - b
         d[:, 2] = wrap(d[:, 2])

@@ -117,7 +117,6 @@ __all__ = [
     "StepDraws",
     "fastslam_observe",
     "fastslam_predict",
-    "fastslam_predict_pose",
     "landmark_estimates",
     "psd_sqrt",
     "run_fastslam",
@@ -314,42 +313,18 @@ def fastslam_predict(
     Q: ArrayLike,
     dt: float,
     eps: FloatArray,
+    motion_noise: MotionNoise = "control",
 ) -> FloatArray:
-    """Sample ``x^i = f(x^i, u + ε^i)``, ``ε^i = chol(Q) eps^i`` (the motion-model proposal)."""
-    u_noisy = np.asarray(u, dtype=float) + eps @ _control_sqrt(Q).T
-    return model.predict(poses, u_noisy, dt)
-
-
-def fastslam_predict_pose(
-    poses: FloatArray,
-    model: MotionModel,
-    u: ArrayLike,
-    Q: ArrayLike,
-    dt: float,
-    eps: FloatArray,
-) -> FloatArray:
-    """Sample ``x^i = f(x^i, u) + A^i eps^i``, ``A^i = G^i chol(Q)``: the additive Gaussian motion
-    model ``N(f(x, u), G Q Gᵀ)`` (seed 002 §2), with the same normals as
-    :func:`fastslam_predict`."""
-    x_hat = model.predict(poses, u, dt)
+    """Draw from the motion model with standard normals ``eps (N, c)``: ``"control"``:
+    ``x^i = f(x^i, u + ε^i)``, ``ε^i = chol(Q) eps^i``; ``"pose"``: ``x^i = f(x^i, u) + A^i eps^i``,
+    ``A^i = G^i chol(Q)``, the additive Gaussian model ``N(f(x, u), G Q Gᵀ)`` (seed 002 §2)."""
+    root = _control_sqrt(Q)
+    if motion_noise == "control":
+        return model.predict(poses, np.asarray(u, dtype=float) + eps @ root.T, dt)
     _, G = model.jacobians(poses, u, dt)
-    out = x_hat + (G @ _control_sqrt(Q) @ np.asarray(eps)[..., None])[..., 0]
+    out = model.predict(poses, u, dt) + (G @ root @ np.asarray(eps)[..., None])[..., 0]
     out[:, 2] = wrap(out[:, 2])
     return out
-
-
-def _sample_motion(
-    poses: FloatArray,
-    model: MotionModel,
-    u: ArrayLike,
-    Q: ArrayLike,
-    dt: float,
-    eps: FloatArray,
-    motion_noise: MotionNoise,
-) -> FloatArray:
-    """The motion-model draw of ``motion_noise`` (module docstring)."""
-    sample = fastslam_predict_pose if motion_noise == "pose" else fastslam_predict
-    return sample(poses, model, u, Q, dt, eps)
 
 
 def _init_landmarks(
@@ -649,14 +624,14 @@ def fastslam_step(
 ) -> ParticleSet:
     """One predict-and-update step of FastSLAM 1.0 or 2.0 (no resampling)."""
     if variant == "1.0" or len(cols) == 0:
-        sampled = _sample_motion(ps.poses, model, u, Q, dt, draws.motion, motion_noise)
+        sampled = fastslam_predict(ps.poses, model, u, Q, dt, draws.motion, motion_noise)
         ps = replace(ps, poses=sampled)
         return fastslam_observe(ps, cols, z, R, sensor, weight=True)
     drawn, dlogw, any_seen = _proposal(ps, model, u, Q, dt, cols, z, R, sensor, draws.proposal)
     if any_seen.all():  # every particle drew from the proposal (the motion draws go unused)
         poses = drawn
     else:
-        sampled = _sample_motion(ps.poses, model, u, Q, dt, draws.motion, motion_noise)
+        sampled = fastslam_predict(ps.poses, model, u, Q, dt, draws.motion, motion_noise)
         poses = np.where(any_seen[:, None], drawn, sampled)
     ps = replace(ps, poses=poses, log_w=ps.log_w + dlogw)
     return fastslam_observe(ps, cols, z, R, sensor, weight=False)
@@ -716,7 +691,7 @@ def fastslam_step_ml(
         rows[:, use], assoc[:, use] = res.rows, res.assoc
         return MLStepResult(res.particles, rows, assoc, res.next_id)
     M = len(z)
-    sampled = _sample_motion(ps.poses, model, u, Q, dt, draws.motion, motion_noise)
+    sampled = fastslam_predict(ps.poses, model, u, Q, dt, draws.motion, motion_noise)
     if M == 0:
         empty = np.zeros((N, 0), np.int64)
         return MLStepResult(replace(ps, poses=sampled), empty, empty, next_id)
