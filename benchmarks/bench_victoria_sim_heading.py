@@ -37,6 +37,9 @@ landmark offsets (``GraphOptions.pass_offset_sigma``, passes split at gaps > GAP
 method again with the fitted pass model in its factors and gates, and batch SAM on its ids with
 that model (``passes_at_fitted``).
 
+``--windows W``: per W-second window the heading error at its end, the largest position error and
+the accepted rows paired with another landmark than their own (where a run turns).
+
 No GPS is read. Run: ``/work/venv/bin/python benchmarks/bench_victoria_sim_heading.py [--seeds 1 2]
 [--methods fastslam2-ml ekf-nn] [--filter-control-sigmas loader 0.5,0.01] [--offsets 0 -0.0035]
 [--tag T]``; writes ``benchmarks/results/victoria-sim-heading-<date>[-T].md/json`` after each run.
@@ -54,7 +57,7 @@ from typing import Any
 
 import numpy as np
 
-from slamkit.association import score_association
+from slamkit.association import match_landmark_ids, score_association
 from slamkit.datasets.victoria_calibration import with_steering_offset
 from slamkit.evaluation import evaluate
 from slamkit.models import motion_model
@@ -145,6 +148,40 @@ def heading_error(est: Any, log: Log) -> tuple[float, float]:
     d = np.unwrap(est.poses[:, 2]) - true
     d = d - d[0]
     return float(d[-1]), float(d.mean())
+
+
+def windows(est: Any, log: Log, width: float) -> dict[str, list[float]]:
+    """``--windows``: per ``width``-second window of the run, the heading error at its end (as
+    :func:`heading_error`), the largest position error in it (unaligned, against the truth at the
+    estimate's times), and the accepted rows in it given a landmark other than their true one's
+    match (``match_landmark_ids``, the matching :func:`score_association` scores by)."""
+    assert log.truth is not None
+    true = np.interp(est.times, log.truth.times, np.unwrap(log.truth.poses[:, 2]))
+    dh = np.unwrap(est.poses[:, 2]) - true
+    dh = dh - dh[0]
+    xy = np.column_stack([np.interp(est.times, log.truth.times, log.truth.poses[:, i])
+                          for i in (0, 1)])  # fmt: skip
+    pos = np.linalg.norm(est.poses[:, :2] - xy, axis=1)
+    t = est.times - est.times[0]
+    m = log.measurements
+    tm = log.times[m.pose_index] - est.times[0]
+    ids = np.asarray(est.params.get("association_ids", m.landmark_id), dtype=np.int64)
+    match = match_landmark_ids(ids, m.landmark_id)
+    wrong = np.array([e >= 0 and match.get(int(e)) != int(k) for e, k in zip(ids, m.landmark_id,
+                                                                           strict=True)])  # fmt: skip
+    out: dict[str, list[float]] = {"start_s": [], "heading_end_mrad": [], "pos_err_max_m": [],
+                                   "wrong_rows": [], "rows": []}  # fmt: skip
+    for w0 in np.arange(0.0, t[-1], width):
+        end = np.inf if w0 + width >= t[-1] else w0 + width  # the last window keeps the end
+        k, km = (t >= w0) & (t < end), (tm >= w0) & (tm < end)
+        if not k.any():
+            continue
+        out["start_s"].append(float(w0))
+        out["heading_end_mrad"].append(1000 * float(dh[k][-1]))
+        out["pos_err_max_m"].append(float(pos[k].max()))
+        out["wrong_rows"].append(int(wrong[km].sum()))
+        out["rows"].append(int(km.sum()))
+    return out
 
 
 def association_accuracy(est: Any, log: Log, method: str) -> dict[str, float]:
@@ -248,6 +285,8 @@ def main() -> None:
                     help="after each iSAM2 NN/JCBB method: the fit with per-pass landmark "
                     "offsets (passes split at gaps > GAP s) and the method again with that "
                     "model (module docstring)")  # fmt: skip
+    ap.add_argument("--windows", type=float, default=None, metavar="SECONDS",
+                    help="also the heading error, position error and wrong rows per window")  # fmt: skip
     ap.add_argument("--tag", default="")
     args = ap.parse_args()
     real = victoria_log("0")
@@ -286,6 +325,8 @@ def main() -> None:
                     c0 = time.process_time()
                     est = run_one(log, method, METHODS[method], 0)
                     new = [score(est, log, method, time.process_time() - c0, **where)]
+                    if args.windows:
+                        new[0]["windows"] = windows(est, log, args.windows)
                     if args.accept_at_fitted and METHODS[method].get("association") in (
                             "nn", "jcbb") and not est.params.get("failure"):  # fmt: skip
                         new += accept_at_fitted(log, method, est, np.random.default_rng(0),
@@ -340,6 +381,15 @@ def markdown(header: dict[str, Any], rows: list[dict[str, Any]]) -> str:
                      f"| {r['heading_end_mrad']:+.1f} | "
                      f"{r['heading_mean_mrad']:+.1f} | {r['landmarks']} | {accuracy(r)} | "
                      f"{r['cpu_s']:.0f} |")  # fmt: skip
+    for r in (r for r in rows if r.get("windows")):
+        w = r["windows"]
+        lines += ["", f"Per window (`--windows`), seed {r['seed']}, {r['method']}"
+                  f"{' (debiased)' if r.get('debiased') else ''}:", "",
+                  "| window start [s] | heading error at its end [mrad] | position error max [m] "
+                  "| wrong accepted rows / rows |", "|---|---|---|---|"]  # fmt: skip
+        lines += [f"| {a:.0f} | {h:+.1f} | {p:.2f} | {e} / {n} |" for a, h, p, e, n in
+                  zip(w["start_s"], w["heading_end_mrad"], w["pos_err_max_m"], w["wrong_rows"],
+                      w["rows"], strict=True)]  # fmt: skip
     failed = [r for r in rows if r.get("failure")]
     if failed:
         lines += ["", "Failed runs (scored on the estimate up to the failure and dead reckoning "
