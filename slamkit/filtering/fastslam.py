@@ -22,7 +22,8 @@ landmarks observed at that step; there is no Python loop over particles.
   2.0 proposal linearises to, so a 2.0 step with and without observations assumes the same
   motion model). The two agree to first order in the noise; where ``f`` is curved in the
   control (the Ackermann yaw rate in the steering angle) the control draws' mean moves off
-  ``f(x, u)`` by ``½ tr(∇²f Q)`` per step and the pose draws' does not.
+  ``f(x, u)`` by ``½ tr(∇²_u f_i Q)`` in each component ``i`` per step, and the pose draws'
+  does not.
   Computed in information form (:func:`_proposal`): with ``P_x = A Aᵀ``, ``Σ = A M⁻¹ Aᵀ`` and
   the draw is ``μ + A L ε``, ``L Lᵀ = M⁻¹``; for bearing-range data and two controls, in
   explicit 2×2 algebra over ``(N, J)`` component arrays (stacked ``np.matmul`` of 2×2 matrices
