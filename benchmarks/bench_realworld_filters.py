@@ -3,10 +3,10 @@
 Methods: EKF-SLAM with nearest neighbour and with JCBB (deterministic on bearing-range data, one
 run each), FastSLAM 2.0 with per-particle maximum-likelihood association, 30 particles (seed 000
 Table 3's count), several seeds, with the motion noise drawn on the control (``fastslam2-ml``)
-and additive in the pose (``-pose``: ``FastSLAMConfig.motion_noise="pose"``). Trajectory error against GPS after SE(2) alignment (and
-unaligned); on the Car Park also the map error against the 15 surveyed beacons (estimated
-landmarks moved by the trajectory's alignment, matched one-to-one by the Hungarian algorithm,
-as in ``bench_realworld.py``). Seed 000 Table 3 (Victoria vs GPS, 30 particles, RMSE): FastSLAM
+and additive in the pose (``-pose``: ``FastSLAMConfig.motion_noise="pose"``). Trajectory error
+against GPS after SE(2) alignment (and unaligned); on the Car Park also the map error against
+the 15 surveyed beacons (estimated landmarks moved by the trajectory's alignment, matched
+one-to-one by the Hungarian algorithm, as in ``bench_realworld.py``). Seed 000 Table 3 (Victoria vs GPS, 30 particles, RMSE): FastSLAM
 6.523 m, UFastSLAM 4.418 m, Hf SLAM 2.712 m.
 
 Settings, fixed before the runs and written into the output; nothing fitted to the GPS of the run

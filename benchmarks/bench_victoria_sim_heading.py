@@ -141,24 +141,28 @@ def debiased(log: Log) -> Log:
     return log.replace(controls=c)
 
 
-def heading_error(est: Any, log: Log) -> tuple[float, float]:
-    """Estimate minus truth heading (unwrapped, relative to the start) at the end and on average."""
-    assert log.truth is not None  # at the estimate's times (a smoother keeps fewer poses)
+def heading_error_series(est: Any, log: Log) -> np.ndarray:
+    """Estimate minus truth heading at the estimate's times (a smoother keeps fewer poses),
+    unwrapped, relative to the start."""
+    assert log.truth is not None
     true = np.interp(est.times, log.truth.times, np.unwrap(log.truth.poses[:, 2]))
     d = np.unwrap(est.poses[:, 2]) - true
-    d = d - d[0]
+    return d - d[0]
+
+
+def heading_error(est: Any, log: Log) -> tuple[float, float]:
+    """:func:`heading_error_series` at the end and on average."""
+    d = heading_error_series(est, log)
     return float(d[-1]), float(d.mean())
 
 
 def windows(est: Any, log: Log, width: float) -> dict[str, list[float]]:
-    """``--windows``: per ``width``-second window of the run, the heading error at its end (as
-    :func:`heading_error`), the largest position error in it (unaligned, against the truth at the
-    estimate's times), and the accepted rows in it given a landmark other than their true one's
-    match (``match_landmark_ids``, the matching :func:`score_association` scores by)."""
+    """``--windows``: per ``width``-second window of the run, the heading error at its end
+    (:func:`heading_error_series`), the largest position error in it (unaligned, against the
+    truth at the estimate's times), and the accepted rows in it given a landmark other than their
+    true one's match (``match_landmark_ids``, the matching :func:`score_association` scores by)."""
     assert log.truth is not None
-    true = np.interp(est.times, log.truth.times, np.unwrap(log.truth.poses[:, 2]))
-    dh = np.unwrap(est.poses[:, 2]) - true
-    dh = dh - dh[0]
+    dh = heading_error_series(est, log)
     xy = np.column_stack([np.interp(est.times, log.truth.times, log.truth.poses[:, i])
                           for i in (0, 1)])  # fmt: skip
     pos = np.linalg.norm(est.poses[:, :2] - xy, axis=1)
