@@ -132,6 +132,16 @@ def write(rows: list[dict[str, Any]], path: Path, header: dict[str, Any]) -> Non
     path.with_suffix(".md").write_text("\n".join(lines))
 
 
+def window_edges(t0: float, t1: float, width: float) -> np.ndarray:
+    """Edges of consecutive ``width``-second windows from ``t0`` covering ``t1``."""
+    return t0 + width * np.arange(int(np.ceil((t1 - t0) / width)) + 1)
+
+
+def window_index(edges: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """The window of each time (the last window keeps its end, times outside go to the nearest)."""
+    return np.clip(np.searchsorted(edges, times, side="right") - 1, 0, len(edges) - 2)
+
+
 def window_rmse(est: Any, log: Log, width: float) -> dict[str, Any]:
     """RMSE of the (once-aligned) ATE per ``width``-second window: where the error grows."""
     from slamkit.evaluation import evaluate
@@ -139,8 +149,8 @@ def window_rmse(est: Any, log: Log, width: float) -> dict[str, Any]:
     s = evaluate(est, log).series
     assert s is not None
     t0 = float(log.times[0])
-    edges = t0 + width * np.arange(int(np.ceil((log.times[-1] - t0) / width)) + 1)
-    k = np.clip(np.searchsorted(edges, s.times, side="right") - 1, 0, len(edges) - 2)
+    edges = window_edges(t0, float(log.times[-1]), width)
+    k = window_index(edges, s.times)
     out = [float(np.sqrt(np.mean(s.ate[k == i] ** 2))) if (k == i).any() else float("nan")
            for i in range(len(edges) - 1)]  # fmt: skip
     return {"window_edges_s": [float(e - t0) for e in edges], "window_rmse": out}

@@ -71,7 +71,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _revision import write_result
 from bench_hfslam_victoria import MAP_FILE, victoria_sim
 from bench_realworld import CONFIGS, OUT, SAM_EXTRA, revision, sam_on_ids_config, victoria_log
-from bench_realworld_filters import SETTINGS, run_one
+from bench_realworld_filters import SETTINGS, run_one, window_edges, window_index
 
 #: the filters of ``bench_realworld_filters``; iSAM2 as ``bench_realworld`` runs it (NN front
 #: end, or JCBB; ``-qr``: QR elimination); the EKF and batch SAM on the simulation's true ids
@@ -175,12 +175,11 @@ def windows(est: Any, log: Log, width: float) -> dict[str, list[float]]:
                                                                            strict=True)])  # fmt: skip
     out: dict[str, list[float]] = {"start_s": [], "heading_end_mrad": [], "pos_err_max_m": [],
                                    "wrong_rows": [], "rows": []}  # fmt: skip
-    for w0 in np.arange(0.0, t[-1], width):
-        end = np.inf if w0 + width >= t[-1] else w0 + width  # the last window keeps the end
-        k, km = (t >= w0) & (t < end), (tm >= w0) & (tm < end)
-        if not k.any():
-            continue
-        out["start_s"].append(float(w0))
+    edges = window_edges(0.0, float(t[-1]), width)
+    kp, kr = window_index(edges, t), window_index(edges, tm)
+    for i in np.unique(kp):  # the windows with poses
+        k, km = kp == i, kr == i
+        out["start_s"].append(float(edges[i]))
         out["heading_end_mrad"].append(1000 * float(dh[k][-1]))
         out["pos_err_max_m"].append(float(pos[k].max()))
         out["wrong_rows"].append(int(wrong[km].sum()))
