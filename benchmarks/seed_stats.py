@@ -1,0 +1,182 @@
+"""Statistics over seeds for the particle filters' Victoria runs, from their result files.
+
+Reads the JSON files that ``bench_realworld_filters.py`` and ``bench_realworld_unscented.py``
+write and, per (dataset, method), summarises one column (default ``ate_rmse``) over the seeds:
+the number of runs, their mean with its standard error and two-sided 95 % Student-t interval,
+the median and range, and how many runs are at or below seed 000's Table 3 figure for the method
+(FastSLAM 6.523 m, UFastSLAM 4.418 m, Hf SLAM 2.712 m; `bench_realworld_unscented.PAPER`). With
+``--compare A B``, the two-sided Mann-Whitney U test of A's runs against B's on the same dataset
+(the runs are independent: the two methods draw their random numbers differently, so equal
+seeds do not pair them).
+
+A run with a ``failure`` is listed as failed and left out of the statistics. A (dataset, method,
+seed) found in more than one file must have the same value in each (the same code and seed
+reproduce), or the script stops; it is counted once.
+
+Run: ``/work/venv/bin/python benchmarks/seed_stats.py FILE.json... [--compare A B]...
+[--column ate_rmse] [--tag TAG]``. Writes ``benchmarks/results/seed-stats-<date>[-TAG].md/json``
+with the command and the source files' revisions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import json
+import math
+import sys
+from collections import defaultdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_realworld import OUT
+from bench_realworld_unscented import PAPER
+
+Key = tuple[str, str]  # (dataset, method)
+
+
+def paper_figure(method: str) -> float | None:
+    """Seed 000's figure for ``method``: the longest key of ``PAPER`` that the method's name
+    starts with (``fastslam2-ml-pose`` → ``fastslam2``); None for a method the paper has not."""
+    keys = [k for k in PAPER if method == k or method.startswith(k + "-")]
+    return PAPER[max(keys, key=len)] if keys else None
+
+
+def collect(files: list[dict[str, Any]], column: str) -> dict[Key, dict[int, float | None]]:
+    """Per (dataset, method), each seed's ``column``; None for a failed run. Rows without a seed
+    (dead reckoning) are skipped; a seed repeated with another value raises ``ValueError``."""
+    runs: dict[Key, dict[int, float | None]] = defaultdict(dict)
+    for data in files:
+        for row in data["rows"]:
+            if row.get("seed") in (None, ""):
+                continue
+            key = (row.get("dataset", "victoria-park"), row["method"])
+            value = None if row.get("failure") else float(row[column])
+            seed = int(row["seed"])
+            if seed in runs[key] and runs[key][seed] != value:
+                raise ValueError(f"{key[1]} on {key[0]}, seed {seed}: {runs[key][seed]} in one "
+                                 f"file, {value} in another")  # fmt: skip
+            runs[key][seed] = value
+    return dict(runs)
+
+
+def summarise(values: np.ndarray, figure: float | None) -> dict[str, Any]:
+    """n, mean, standard error, 95 % t interval, median, range and the count at or below
+    ``figure`` of the runs ``values``."""
+    n = len(values)
+    mean = float(np.mean(values))
+    se = float(np.std(values, ddof=1) / math.sqrt(n)) if n > 1 else math.nan
+    half = float(stats.t.ppf(0.975, n - 1)) * se if n > 1 else math.nan
+    return {
+        "n": n, "mean": mean, "se": se, "ci_low": mean - half, "ci_high": mean + half,
+        "median": float(np.median(values)), "min": float(np.min(values)),
+        "max": float(np.max(values)), "paper": figure,
+        "at_or_below_paper": None if figure is None else int(np.sum(values <= figure)),
+    }  # fmt: skip
+
+
+def mann_whitney(a: np.ndarray, b: np.ndarray) -> float:
+    """Two-sided Mann-Whitney U p-value of ``a`` against ``b``."""
+    return float(stats.mannwhitneyu(a, b, alternative="two-sided").pvalue)
+
+
+def analyse(
+    runs: dict[Key, dict[int, float | None]], pairs: list[tuple[str, str]]
+) -> dict[str, Any]:
+    """The per-method summaries and the requested comparisons (on every dataset both have)."""
+    ok = {k: np.array([v for _, v in sorted(s.items()) if v is not None]) for k, s in runs.items()}
+    summaries = []
+    for (dataset, method), seeds in sorted(runs.items()):
+        failed = sorted(s for s, v in seeds.items() if v is None)
+        row = {"dataset": dataset, "method": method, "seeds": sorted(seeds), "failed": failed}
+        if len(ok[(dataset, method)]):
+            row |= summarise(ok[(dataset, method)], paper_figure(method))
+        summaries.append(row)
+    comparisons = []
+    for a, b in pairs:
+        datasets = sorted({d for d, m in ok if m == a} & {d for d, m in ok if m == b})
+        if not datasets:
+            raise ValueError(f"--compare {a} {b}: no dataset has runs of both")
+        for d in datasets:
+            x, y = ok[(d, a)], ok[(d, b)]
+            comparisons.append({"dataset": d, "a": a, "b": b, "n_a": len(x), "n_b": len(y),
+                                "mean_diff": float(np.mean(x) - np.mean(y)),
+                                "p_mann_whitney": mann_whitney(x, y)})  # fmt: skip
+    return {"summaries": summaries, "comparisons": comparisons}
+
+
+def seed_ranges(seeds: list[int]) -> str:
+    """``[0, 1, 2, 5]`` → ``0-2, 5``."""
+    parts, start = [], None
+    for i, s in enumerate(seeds):
+        start = s if start is None else start
+        if i + 1 == len(seeds) or seeds[i + 1] != s + 1:
+            parts.append(f"{start}" if start == s else f"{start}-{s}")
+            start = None
+    return ", ".join(parts)
+
+
+def markdown(result: dict[str, Any], header: dict[str, Any]) -> str:
+    lines = [
+        f"# {header['column']} over seeds", "",
+        f"Command: `{header['command']}`  ", f"Date: {header['date']}", "",
+        "Source files (their code revision):", "",
+        *(f"- `{name}` ({rev})" for name, rev in header["sources"]), "",
+        "Mean ± standard error, the 95 % Student-t interval of the mean, and the runs at or "
+        "below seed 000's Table 3 figure. Failed runs are listed and left out.", "",
+        "| dataset | method | seeds | n | mean ± SE | 95 % interval | median | min-max | paper "
+        "| at or below | failed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]  # fmt: skip
+    for s in result["summaries"]:
+        if "n" not in s:
+            lines.append(f"| {s['dataset']} | {s['method']} | {seed_ranges(s['seeds'])} | 0 | – "
+                         f"| – | – | – | – | – | {seed_ranges(s['failed'])} |")  # fmt: skip
+            continue
+        paper = "–" if s["paper"] is None else f"{s['paper']:.3f}"
+        below = "–" if s["paper"] is None else f"{s['at_or_below_paper']}/{s['n']}"
+        lines.append(
+            f"| {s['dataset']} | {s['method']} | {seed_ranges(s['seeds'])} | {s['n']} "
+            f"| {s['mean']:.3f} ± {s['se']:.3f} | {s['ci_low']:.3f} to {s['ci_high']:.3f} "
+            f"| {s['median']:.3f} | {s['min']:.3f}-{s['max']:.3f} | {paper} | {below} "
+            f"| {seed_ranges(s['failed']) or '–'} |"
+        )
+    if result["comparisons"]:
+        lines += ["", "Mann-Whitney U, two-sided (independent runs):", "",
+                  "| dataset | A | B | n A / n B | mean A − mean B | p |", "|---|---|---|---|---|---|"]  # fmt: skip
+        for c in result["comparisons"]:
+            lines.append(f"| {c['dataset']} | {c['a']} | {c['b']} | {c['n_a']} / {c['n_b']} "
+                         f"| {c['mean_diff']:+.3f} | {c['p_mann_whitney']:.3f} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> Path:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("files", nargs="+", type=Path, help="result JSON files")
+    parser.add_argument("--column", default="ate_rmse")
+    parser.add_argument("--compare", nargs=2, action="append", default=[], metavar=("A", "B"))
+    parser.add_argument("--tag", default="")
+    parser.add_argument("--out", type=Path, default=OUT, help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    files = [json.loads(p.read_text()) for p in args.files]
+    result = analyse(collect(files, args.column), [tuple(p) for p in args.compare])
+    date = _dt.date.today().isoformat()
+    header = {
+        "command": "/work/venv/bin/python benchmarks/seed_stats.py "
+        + " ".join(sys.argv[1:] if argv is None else argv),
+        "date": date, "column": args.column,
+        "sources": [(p.name, d.get("revision", "?")) for p, d in zip(args.files, files, strict=True)],
+    }  # fmt: skip
+    path = args.out / f"seed-stats-{date}{'-' + args.tag if args.tag else ''}"
+    path.with_suffix(".json").write_text(json.dumps(header | result, indent=1) + "\n")
+    path.with_suffix(".md").write_text(markdown(result, header))
+    print(markdown(result, header))
+    return path.with_suffix(".md")
+
+
+if __name__ == "__main__":
+    main()

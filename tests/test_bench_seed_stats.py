@@ -1,0 +1,96 @@
+"""``benchmarks/seed_stats.py``: the statistics over seeds that the notes quote."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+import pytest
+from scipy import stats
+
+
+@pytest.fixture
+def seed_stats(bench_module: Callable[[str], ModuleType]) -> ModuleType:
+    return bench_module("seed_stats")
+
+
+def test_paper_figure_by_method_family(seed_stats: ModuleType) -> None:
+    """A configuration's name maps to its family's Table 3 figure; a method the paper lacks
+    (and a name that only shares a prefix) to None."""
+    assert seed_stats.paper_figure("fastslam2-ml-pose") == 6.523
+    assert seed_stats.paper_figure("ufastslam") == 4.418
+    assert seed_stats.paper_figure("hfslam-noifls") == 2.712
+    assert seed_stats.paper_figure("ekf-nn") is None
+    assert seed_stats.paper_figure("hfslamx") is None
+
+
+def test_summary_closed_form(seed_stats: ModuleType) -> None:
+    """On 1, 2, 3, 4: mean 2.5, SE √(5/3)/2, the t interval with 3 degrees of freedom, and two
+    runs at or below 2.5."""
+    s = seed_stats.summarise(np.array([4.0, 1.0, 3.0, 2.0]), 2.5)
+    se = math.sqrt(5 / 3) / 2
+    assert s["mean"] == pytest.approx(2.5)
+    assert s["se"] == pytest.approx(se)
+    assert s["ci_high"] - s["mean"] == pytest.approx(3.182446 * se, rel=1e-6)
+    assert (s["median"], s["min"], s["max"], s["at_or_below_paper"]) == (2.5, 1.0, 4.0, 2)
+
+
+def test_interval_covers_the_mean_at_its_level(seed_stats: ModuleType) -> None:
+    """Seeded Monte Carlo: over 400 samples of ten normal draws, the 95 % interval covers the
+    true mean in 0.95 of them, within the binomial's 99.9 % range."""
+    rng = np.random.default_rng(11)
+    covered = 0
+    for _ in range(400):
+        s = seed_stats.summarise(rng.normal(3.0, 2.0, size=10), None)
+        covered += s["ci_low"] <= 3.0 <= s["ci_high"]
+    lo, hi = stats.binom.ppf([0.0005, 0.9995], 400, 0.95)
+    assert lo <= covered <= hi
+
+
+def files(*rows: list[dict]) -> list[dict]:
+    return [{"revision": "abc1234", "rows": r} for r in rows]
+
+
+def test_collect_counts_a_reproduced_seed_once_and_refuses_a_conflict(
+    seed_stats: ModuleType,
+) -> None:
+    a = [{"method": "ufastslam", "seed": 0, "ate_rmse": 3.0, "failure": None},
+         {"dataset": "victoria-park", "method": "dead-reckoning", "seed": "", "ate_rmse": 49.0}]  # fmt: skip
+    b = [{"method": "ufastslam", "seed": 0, "ate_rmse": 3.0, "failure": None},
+         {"method": "ufastslam", "seed": 1, "ate_rmse": 9.0, "failure": "diverged"}]  # fmt: skip
+    runs = seed_stats.collect(files(a, b), "ate_rmse")
+    assert runs == {("victoria-park", "ufastslam"): {0: 3.0, 1: None}}
+    b[0]["ate_rmse"] = 3.5
+    with pytest.raises(ValueError, match="seed 0"):
+        seed_stats.collect(files(a, b), "ate_rmse")
+
+
+def test_analysis_leaves_failed_runs_out_and_compares_on_shared_datasets(
+    seed_stats: ModuleType, tmp_path: Path
+) -> None:
+    rows = [{"dataset": "victoria-park", "method": m, "seed": s, "ate_rmse": v, "failure": f}
+            for m, s, v, f in [("fastslam2-ml", 0, 7.0, None), ("fastslam2-ml", 1, 9.0, None),
+                               ("fastslam2-ml", 2, 99.0, "lost"), ("fastslam2-ml-pose", 0, 5.0, None),
+                               ("fastslam2-ml-pose", 1, 6.0, None)]]  # fmt: skip
+    paths = [tmp_path / "r.json"]
+    paths[0].write_text(json.dumps({"revision": "abc1234", "rows": rows}))
+    md = seed_stats.main([str(paths[0]), "--compare", "fastslam2-ml-pose", "fastslam2-ml",
+                          "--tag", "t", "--out", str(tmp_path)])  # fmt: skip
+    out = json.loads(md.with_suffix(".json").read_text())
+    base = next(s for s in out["summaries"] if s["method"] == "fastslam2-ml")
+    assert (base["n"], base["mean"], base["failed"], base["at_or_below_paper"]) == (2, 8.0, [2], 0)
+    (c,) = out["comparisons"]
+    assert c["mean_diff"] == pytest.approx(-2.5)
+    assert 0 < c["p_mann_whitney"] <= 1
+    assert "| 2 |" in md.read_text() and "abc1234" in md.read_text()
+    with pytest.raises(ValueError, match="no dataset"):
+        seed_stats.analyse(seed_stats.collect(files(rows), "ate_rmse"), [("fastslam2-ml", "ekf")])
+
+
+def test_seed_ranges(seed_stats: ModuleType) -> None:
+    assert seed_stats.seed_ranges([0, 1, 2, 5, 7, 8]) == "0-2, 5, 7-8"
+    assert seed_stats.seed_ranges([]) == ""
