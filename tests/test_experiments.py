@@ -453,3 +453,17 @@ def test_anees_over_runs_matches_evaluate_runs_on_one_recorded_log(tmp_path):
     assert over["value"] == pytest.approx(summary.anees, rel=1e-12)
     assert over["lo"] == pytest.approx(summary.anees_lo) and over["runs"] == 3
     json.dumps(res.summary)  # serialisable
+
+
+def test_tuple_options_from_the_command_line() -> None:
+    """``--set name=a,b`` gives a tuple of the field's element type, for every tuple field; a
+    value that is not a number is refused by name."""
+    from slamkit.errors import SlamkitError
+    from slamkit.experiments.methods import get_method, make_config
+
+    info = get_method("fastslam2")
+    cfg = make_config(info, {"control_bias_sigmas": "0,1e-4", "control_sigmas": "0.5,0.05"})
+    assert cfg.control_bias_sigmas == (0.0, 1e-4) and cfg.control_sigmas == (0.5, 0.05)
+    assert make_config(info, {"control_bias_sigmas": "none"}).control_bias_sigmas is None
+    with pytest.raises(SlamkitError, match="control_sigmas.*comma-separated float"):
+        make_config(info, {"control_sigmas": "0.5,fast"})

@@ -4,11 +4,14 @@ numbers, and accuracy on simulated runs."""
 from __future__ import annotations
 
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy import stats
 
+from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import ring_init
 from slamkit.filtering.fastslam import (
     FastSLAMConfig,
@@ -18,6 +21,7 @@ from slamkit.filtering.fastslam import (
     fastslam_step,
     psd_sqrt,
     run_fastslam,
+    walk_bias,
 )
 from slamkit.filtering.ro_fastslam import (
     BeaconParticles,
@@ -39,8 +43,10 @@ def _reference_step(ps, model, sensor, u, Q, dt, cols, z, R, variant, draws, mot
     poses, mu, Sig = ps.poses.copy(), ps.mu.copy(), ps.Sigma.copy()
     seen, log_w = ps.seen.copy(), ps.log_w.copy()
     A = psd_sqrt(Q)
+    U = np.broadcast_to(np.asarray(u, dtype=float), (N, np.shape(u)[-1]))
     for i in range(N):  # the reference loop over particles
         x_prev = ps.poses[i]
+        u = U[i]  # one control for all particles, or each its own (a control offset)
         if motion_noise == "pose":  # x = f(x, u) + w, w ~ N(0, G Q Gᵀ) drawn as G chol(Q) ε
             _, G = model.jacobians(x_prev, u, dt)
             sampled = model.predict(x_prev, u, dt) + G @ A @ draws.motion[i]
@@ -107,16 +113,19 @@ def _reference_step(ps, model, sensor, u, Q, dt, cols, z, R, variant, draws, mot
     return ParticleSet(poses, mu, Sig, seen, log_w)
 
 
+@pytest.mark.parametrize("offset", [False, True])
 @pytest.mark.parametrize("motion_noise", ["control", "pose"])
 @pytest.mark.parametrize("motion", ["unicycle", "odometry"])
 @pytest.mark.parametrize("variant", ["1.0", "2.0"])
 def test_vectorised_step_equals_reference_loop(
-    variant: str, motion: str, motion_noise: str
+    variant: str, motion: str, motion_noise: str, offset: bool
 ) -> None:
     """Six steps of 40 particles observing 3-4 landmarks (one mapped twice in a step, one new),
     fed the same random draws: the vectorised step matches the loop to rounding. The unicycle
     (2 controls) takes the explicit 2×2 proposal on steps with distinct landmarks, odometry (3
-    controls) the matrix form; both ways of drawing the motion noise."""
+    controls) the matrix form; both ways of drawing the motion noise; one control for all
+    particles, or (``offset``) each particle's own after a random-walk step of its control
+    offset (:func:`walk_bias`)."""
     rng = np.random.default_rng(11)
     model = UnicycleModel() if motion == "unicycle" else OdometryModel()
     c = model.control_dim
@@ -127,6 +136,7 @@ def test_vectorised_step_equals_reference_loop(
                      np.log(rng.random(N)))  # fmt: skip
     lm = np.array([[3.0, 1.0], [1.0, 4.0], [-2.0, 2.0], [4.0, -1.0], [0.0, 6.0]])
     Q = np.diag([0.1, 0.05] if c == 2 else [0.01, 0.005, 0.005]) ** 2
+    ps = replace(ps, bias=0.05 * rng.standard_normal((N, c)))
     ref = ps
     for k in range(6):
         u = np.array([1.0, 0.2] if c == 2 else [0.1, 0.0, 0.02])
@@ -136,7 +146,11 @@ def test_vectorised_step_equals_reference_loop(
         truth = np.array([0.1 * (k + 1), 0.0, 0.1])
         z = sensor.h(truth, lm[cols]) + rng.standard_normal((len(cols), 2)) * [0.1, 0.02]
         R = np.tile(np.diag([0.1, 0.02]) ** 2, (len(cols), 1, 1))
-        draws = StepDraws.draw(rng, N, c)
+        draws = StepDraws.draw(rng, N, c, bias=offset)
+        if offset:
+            assert draws.bias is not None
+            ps, u = walk_bias(ps, u, 0.1, [0.02] * c, draws.bias)
+            assert u.shape == (N, c)
         if k == 5:  # a step without observations: every particle draws from the motion model
             cols, z, R = cols[:0], z[:0], R[:0]
         ps = fastslam_step(ps, model, sensor, u, Q, 0.1, cols, z, R, variant, draws, motion_noise)  # type: ignore[arg-type]
@@ -383,3 +397,62 @@ def test_pose_and_control_draws_agree_to_first_order_in_the_noise() -> None:
     assert 3.8 < d4 / d8 < 4.4 and 3.8 < d8 / d16 < 4.4
     assert abs(d8 / d16 - 4) < abs(d4 / d8 - 4)
     assert 1.9 < s1 / s2 < 2.1
+
+
+def test_control_offset_walks_with_its_stated_intensity() -> None:
+    """Without observations the particles' control offsets after K steps of Δt are
+    ``N(0, σ_b² K Δt)`` per component: the sample variance of 4000 particles lies inside the χ²
+    distribution's 99.9 % range (seeded Monte Carlo), and the weights stay equal."""
+    sig, K, dt, N = np.array([0.1, 0.02]), 50, 0.1, 4000
+    model, sensor = UnicycleModel(), BearingRangeSensor()
+    rng = np.random.default_rng(5)
+    ps = replace(ParticleSet.initial([0.0, 0.0, 0.0], N, 1), bias=np.zeros((N, 2)))
+    empty = np.zeros(0, np.int64)
+    for _ in range(K):
+        draws = StepDraws.draw(rng, N, 2, bias=True)
+        assert draws.bias is not None
+        ps, u = walk_bias(ps, [1.0, 0.1], dt, sig, draws.bias)
+        ps = fastslam_step(ps, model, sensor, u, np.diag([0.01, 0.001]), dt, empty,
+                           np.zeros((0, 2)), np.zeros((0, 2, 2)), "2.0", draws)  # fmt: skip
+    assert ps.bias is not None
+    ratio = ps.bias.var(axis=0, ddof=1) / (sig**2 * K * dt)
+    lo, hi = stats.chi2.ppf([0.0005, 0.9995], N - 1) / (N - 1)
+    assert ((lo < ratio) & (ratio < hi)).all(), ratio
+    np.testing.assert_allclose(ps.log_w, -np.log(N))
+
+
+def test_control_offset_learns_an_unmodelled_yaw_rate_offset() -> None:
+    """The small world's odometry reports 0.05 rad/s more yaw rate than was driven (σ_ω is
+    0.02 rad/s per step): FastSLAM 2.0 without a control offset turns too far (pose RMSE
+    0.76-0.98 m on these seeds when written), with ``control_bias_sigmas = (0, 0.02)`` its
+    offset's weighted mean over the last 100 steps is within 0.01 rad/s of −0.05 on each of
+    3 seeds (measured 0.001-0.003 off) and its pose RMSE under half the plain filter's
+    (measured 0.04-0.11 m)."""
+    for seed in range(3):
+        log = small_world(np.random.default_rng(400 + seed), steps=300)
+        log = log.replace(controls=log.controls + np.array([0.0, 0.05]))
+        assert log.truth is not None
+        rmse = []
+        for sigmas in (None, (0.0, 0.02)):
+            cfg = FastSLAMConfig(particles=50, variant="2.0", control_bias_sigmas=sigmas)
+            est = run_fastslam(log, np.random.default_rng(seed), cfg)
+            err = np.linalg.norm(est.poses[:, :2] - log.truth.poses[:, :2], axis=1)
+            rmse.append(float(np.sqrt(np.mean(err**2))))
+        b = np.asarray(est.params["control_bias_mean"])
+        assert b.shape == (log.num_poses, 2)
+        assert abs(b[-100:, 1].mean() + 0.05) < 0.01
+        assert rmse[1] < 0.5 * rmse[0], rmse
+
+
+def test_control_offset_options_are_checked() -> None:
+    with pytest.raises(EstimatorError, match="control_bias_sigmas"):
+        FastSLAMConfig(control_bias_sigmas=(0.0, -1.0))
+    log = small_world(np.random.default_rng(0), steps=5)
+    with pytest.raises(EstimatorError, match="3 values for 2 controls"):
+        run_fastslam(log, np.random.default_rng(0), FastSLAMConfig(control_bias_sigmas=(0, 0, 1)))
+    # all zeros is no offset: the plain filter's random numbers and estimate
+    plain = run_fastslam(log, np.random.default_rng(0), FastSLAMConfig(particles=10))
+    zero = run_fastslam(log, np.random.default_rng(0),
+                        FastSLAMConfig(particles=10, control_bias_sigmas=(0.0, 0.0)))  # fmt: skip
+    np.testing.assert_array_equal(plain.poses, zero.poses)
+    assert "control_bias_mean" not in zero.params

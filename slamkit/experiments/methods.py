@@ -92,6 +92,13 @@ def _coerce(name: str, text: Any, annotation: Any) -> Any:
         if text.lower() in ("none", ""):
             return None
         annotation = next(a for a in args if a is not type(None))
+    if typing.get_origin(annotation) is tuple:  # "0.1,0.02" (--set control_sigmas=0.1,0.02)
+        kind = typing.get_args(annotation)[0]
+        try:
+            return tuple(kind(v) for v in text.split(","))
+        except ValueError:
+            raise SlamkitError(f"option {name}: cannot read {text!r} as comma-separated "
+                               f"{kind.__name__} values") from None  # fmt: skip
     try:
         if annotation is bool:
             if text.lower() in ("1", "true", "yes", "on"):

@@ -28,6 +28,15 @@ landmarks observed at that step; there is no Python loop over particles.
   the draw is ``μ + A L ε``, ``L Lᵀ = M⁻¹``; for bearing-range data and two controls, in
   explicit 2×2 algebra over ``(N, J)`` component arrays (stacked ``np.matmul`` of 2×2 matrices
   costs more than the arithmetic).
+- **Control offset** (``control_bias_sigmas``, default off; not in seeds 000-002): each
+  particle carries an offset ``b`` on the controls that walks at random,
+  ``b_k = b_{k−1} + σ_b √Δt ε``, and every step of that particle (motion draw, proposal,
+  association) uses ``u + b`` instead of ``u``. The offset is part of the particle's path
+  (sampled from its random-walk prior, so the weights are unchanged; resampling selects the
+  offsets that explain the observations). It models a slowly drifting calibration error, such as
+  the steering offset whose turn drifts over the Victoria run (docs/design.md, issue 7, session
+  9), which white per-step noise cannot represent. ``params["control_bias_mean"]`` holds its
+  weighted mean at every step.
 - New landmarks: bearing-range ones from the inverse model, ``Σ = G_z R G_zᵀ``; no weight change.
 - Resampling when ``N_eff < resample_threshold · N`` with the configured scheme.
 
@@ -153,6 +162,10 @@ class FastSLAMConfig:
     motion_noise : {"control", "pose"}
         Where the motion model's noise is drawn (module docstring): on the control, through
         ``f`` (default), or additive in the pose with covariance ``G Q Gᵀ``.
+    control_bias_sigmas : tuple of float, optional
+        Random-walk intensity per control component [unit/√s] of a control offset that every
+        particle carries and samples (module docstring, "Control offset"). Not in the papers;
+        None (default) or all zeros: no offset, the papers' filters and random numbers.
     association : {"known", "ml"}
         ``known`` reads the Log's ids; ``ml`` is per-particle maximum likelihood (module
         docstring), for bearing-range data.
@@ -181,6 +194,7 @@ class FastSLAMConfig:
     control_noise_unit: ControlNoiseUnit = "step"
     control_floor_sigmas: tuple[float, ...] | None = None
     motion_noise: MotionNoise = "control"
+    control_bias_sigmas: tuple[float, ...] | None = None
     range_scale: float = 1.0
     range_bias_mean: float = 0.0
     beacon_particles: int = 500
@@ -208,6 +222,15 @@ class FastSLAMConfig:
                                  f"got {self.motion_noise!r}")  # fmt: skip
         if not self.range_scale > 0:
             raise EstimatorError(f"FastSLAMConfig: range_scale must be > 0, got {self.range_scale}")
+        b = self.control_bias_sigmas
+        if b is not None and not (np.isfinite(b).all() and (np.asarray(b) >= 0).all()):
+            raise EstimatorError(f"FastSLAMConfig: control_bias_sigmas must be finite and >= 0, "
+                                 f"got {b}")  # fmt: skip
+
+    @property
+    def walks_bias(self) -> bool:
+        """Whether the particles carry a control offset (``control_bias_sigmas`` not all 0)."""
+        return self.control_bias_sigmas is not None and any(self.control_bias_sigmas)
 
 
 @dataclass(frozen=True)
@@ -222,6 +245,8 @@ class ParticleSet:
     #: unknown association only: pruning counters (N, L) and landmark ids unique over the run
     counts: np.ndarray | None = None
     ids: np.ndarray | None = None
+    #: ``control_bias_sigmas`` only: each particle's control offset (N, c)
+    bias: FloatArray | None = None
 
     @classmethod
     def initial(cls, pose: ArrayLike, n: int, n_landmarks: int) -> ParticleSet:
@@ -239,7 +264,8 @@ class ParticleSet:
         return ParticleSet(self.poses[idx], self.mu[idx], self.Sigma[idx], self.seen[idx],
                            np.full(n, -np.log(n)),
                            None if self.counts is None else self.counts[idx],
-                           None if self.ids is None else self.ids[idx])  # fmt: skip
+                           None if self.ids is None else self.ids[idx],
+                           None if self.bias is None else self.bias[idx])  # fmt: skip
 
     def grow(self, capacity: int) -> ParticleSet:
         """The same particles with ``capacity`` landmark slots (new slots empty)."""
@@ -256,20 +282,25 @@ class ParticleSet:
             None if self.counts is None else np.pad(self.counts, ((0, 0), (0, extra))),
             None if self.ids is None else np.pad(self.ids, ((0, 0), (0, extra)),
                                                  constant_values=-1),
+            self.bias,
         )  # fmt: skip
 
 
 @dataclass(frozen=True)
 class StepDraws:
     """The random numbers of one step, drawn up front so a reference implementation can be fed
-    the same ones: ``motion (N, c)`` and ``proposal (N, 3)`` standard normals."""
+    the same ones: ``motion (N, c)`` and ``proposal (N, 3)`` standard normals, and with a
+    control offset its random-walk step ``bias (N, c)`` (drawn last, so the others' stream is
+    the same without one)."""
 
     motion: FloatArray
     proposal: FloatArray
+    bias: FloatArray | None = None
 
     @classmethod
-    def draw(cls, rng: np.random.Generator, n: int, c: int) -> StepDraws:
-        return cls(rng.standard_normal((n, c)), rng.standard_normal((n, 3)))
+    def draw(cls, rng: np.random.Generator, n: int, c: int, bias: bool = False) -> StepDraws:
+        motion, proposal = rng.standard_normal((n, c)), rng.standard_normal((n, 3))
+        return cls(motion, proposal, rng.standard_normal((n, c)) if bias else None)
 
 
 def psd_sqrt(P: ArrayLike) -> FloatArray:
@@ -316,7 +347,8 @@ def fastslam_predict(
     eps: FloatArray,
     motion_noise: MotionNoise = "control",
 ) -> FloatArray:
-    """Draw from the motion model with standard normals ``eps (N, c)``: ``"control"``:
+    """Draw from the motion model with standard normals ``eps (N, c)`` (``u`` one control
+    ``(c,)`` or one per particle ``(N, c)``): ``"control"``:
     ``x^i = f(x^i, u + ε^i)``, ``ε^i = chol(Q) eps^i``; ``"pose"``: ``x^i = f(x^i, u) + A^i eps^i``,
     ``A^i = G^i chol(Q)``, the additive Gaussian model ``N(f(x, u), G Q Gᵀ)`` (seed 002 §2)."""
     root = _control_sqrt(Q)
@@ -326,6 +358,17 @@ def fastslam_predict(
     out = model.predict(poses, u, dt) + (G @ root @ np.asarray(eps)[..., None])[..., 0]
     out[:, 2] = wrap(out[:, 2])
     return out
+
+
+def walk_bias(
+    ps: ParticleSet, u: ArrayLike, dt: float, sigmas: ArrayLike, normal: FloatArray
+) -> tuple[ParticleSet, FloatArray]:
+    """One random-walk step of the particles' control offsets, ``b ← b + σ √dt ε`` (``normal``
+    the step's ``(N, c)`` standard normals), and the controls ``u + b (N, c)`` the step then
+    uses in every motion draw, proposal and association."""
+    assert ps.bias is not None
+    b = ps.bias + np.sqrt(dt) * np.asarray(sigmas, dtype=float) * normal
+    return replace(ps, bias=b), np.asarray(u, dtype=float) + b
 
 
 def _init_landmarks(
@@ -344,7 +387,7 @@ def _init_landmarks(
     mu[:, cols] = np.where(new[..., None], m, ps.mu[:, cols])
     Sigma[:, cols] = np.where(new[..., None, None], S0, ps.Sigma[:, cols])
     seen[:, cols] = True
-    return ParticleSet(ps.poses, mu, Sigma, seen, ps.log_w)
+    return replace(ps, mu=mu, Sigma=Sigma, seen=seen)
 
 
 def _sandwich2(
@@ -434,7 +477,7 @@ def _update_landmarks(
     log_w = ps.log_w
     if weight:
         log_w = log_w + (ll if all_seen else np.where(seen, ll, 0.0)).sum(-1)
-    return ParticleSet(ps.poses, mu_all, Sig_all, ps.seen, log_w)
+    return replace(ps, mu=mu_all, Sigma=Sig_all, log_w=log_w)
 
 
 def _proposal_draw(A: FloatArray, Minv: FloatArray, normal: FloatArray) -> FloatArray:
@@ -741,7 +784,7 @@ def fastslam_step_ml(
     pl = da.scatter_paired(ps.mu, ps.Sigma, ps.seen, ps.counts, ps.ids, assoc, g.mu, g.Sigma,
                            prune=prune, z_hat=z_hat, valid=valid, max_range=max_range, fov=fov)  # fmt: skip
     rows = pl.rows
-    out = ParticleSet(g.poses, pl.mu, pl.Sigma, pl.seen, log_w, pl.counts, pl.ids)
+    out = ParticleSet(g.poses, pl.mu, pl.Sigma, pl.seen, log_w, pl.counts, pl.ids, ps.bias)
     # new landmarks into free slots (growing the capacity when a particle has too few)
     is_new = assoc == da.NEW
     short = int((is_new.sum(1) - (~pl.seen).sum(1)).max())
@@ -822,6 +865,8 @@ class FastSLAM:
     #: log-weights it resampled from
     last_resample: np.ndarray | None = None
     last_log_w: FloatArray | None = None
+    #: with a control offset: its weighted mean over the particles at every :meth:`finish`
+    bias_means: list[FloatArray] = field(default_factory=list)
 
     @classmethod
     def create(
@@ -839,14 +884,31 @@ class FastSLAM:
         """``unknown=True``: maps per particle for :meth:`step_unknown` (``capacity`` initial
         landmark slots, counters and ids)."""
         ids = list(landmark_ids or [])
+        n = config.particles
+        ps = ParticleSet.initial(x0, n, capacity if unknown else max(len(ids), 1))
+        if config.walks_bias:
+            assert config.control_bias_sigmas is not None
+            if len(config.control_bias_sigmas) != motion.control_dim:
+                raise EstimatorError(f"FastSLAM: control_bias_sigmas has "
+                                     f"{len(config.control_bias_sigmas)} values for "
+                                     f"{motion.control_dim} controls")  # fmt: skip
+            ps = replace(ps, bias=np.zeros((n, motion.control_dim)))
         if unknown:
-            ps = ParticleSet.initial(x0, config.particles, capacity)
-            n = config.particles
             ps = replace(ps, counts=np.zeros((n, capacity), np.int64),
                          ids=np.full((n, capacity), -1, np.int64))  # fmt: skip
             return cls(motion, sensor, config, rng, ps)
-        ps = ParticleSet.initial(x0, config.particles, max(len(ids), 1))
         return cls(motion, sensor, config, rng, ps, {lid: i for i, lid in enumerate(ids)})
+
+    def _draw_step(self, u: ArrayLike, dt: float) -> tuple[StepDraws, ArrayLike]:
+        """The step's random numbers and the controls it uses: ``u``, or with a control offset
+        ``u + b`` per particle after the offset's random-walk step (:func:`walk_bias`)."""
+        draws = StepDraws.draw(self.rng, len(self.particles.poses), self.motion.control_dim,
+                               bias=self.config.walks_bias)  # fmt: skip
+        if draws.bias is None:
+            return draws, u
+        self.particles, u = walk_bias(self.particles, u, dt, self.config.control_bias_sigmas or (),
+                                      draws.bias)  # fmt: skip
+        return draws, u
 
     def _slot(self, lid: int) -> int:
         if lid < 0:
@@ -857,15 +919,7 @@ class FastSLAM:
         if lid not in self.index:
             L = self.particles.mu.shape[1]
             if len(self.index) >= L:  # grow the landmark axis (doubling)
-                ps = self.particles
-                N = len(ps.poses)
-                self.particles = ParticleSet(
-                    ps.poses,
-                    np.concatenate([ps.mu, np.zeros((N, L, 2))], 1),
-                    np.concatenate([ps.Sigma, np.tile(np.eye(2), (N, L, 1, 1))], 1),
-                    np.concatenate([ps.seen, np.zeros((N, L), bool)], 1),
-                    ps.log_w,
-                )
+                self.particles = self.particles.grow(2 * L)
             self.index[lid] = len(self.index)
         return self.index[lid]
 
@@ -885,7 +939,7 @@ class FastSLAM:
         z = np.asarray(z, dtype=float).reshape(len(ids), self.sensor.dim)
         R = np.asarray(R, dtype=float).reshape(len(ids), self.sensor.dim, self.sensor.dim)
         cols = np.array([self._slot(int(i)) for i in ids], dtype=np.int64)
-        draws = StepDraws.draw(self.rng, len(self.particles.poses), self.motion.control_dim)
+        draws, u = self._draw_step(u, dt)
         if isinstance(self.sensor, RangeSensor):
             keep = self._range_only_init(cols, z, R, u, Q, dt)
             cols, z, R = cols[keep], z[keep], R[keep]
@@ -907,6 +961,8 @@ class FastSLAM:
         n = len(ps.poses)
         self.last_log_w = ps.log_w
         self.last_resample = None
+        if ps.bias is not None:
+            self.bias_means.append(np.exp(ps.log_w) @ ps.bias)
         if effective_sample_size(ps.log_w) < self.config.resample_threshold * n:
             idx = resample(self.config.resampling, np.exp(ps.log_w), self.rng)
             ps = ps.take(idx)
@@ -925,7 +981,7 @@ class FastSLAM:
             raise EstimatorError("FastSLAM association='ml' needs bearing-range measurements")
         z = np.asarray(z, dtype=float).reshape(-1, 2)
         R = np.asarray(R, dtype=float).reshape(len(z), 2, 2)
-        draws = StepDraws.draw(self.rng, len(self.particles.poses), self.motion.control_dim)
+        draws, u = self._draw_step(u, dt)
         cfg = self.config
         res = fastslam_step_ml(
             self.particles, self.motion, self.sensor, u, Q, dt, z, R, cfg.variant, draws,
@@ -990,7 +1046,7 @@ class FastSLAM:
                     mu[:, c] = pred[:, :2] + (m - mean_pose[:2])
                     Sig[:, c] = symmetrize(Sig0)
                     seen[:, c] = True
-                    ps = ParticleSet(ps.poses, mu, Sig, seen, ps.log_w)
+                    ps = replace(ps, mu=mu, Sigma=Sig, seen=seen)
                     self.particles = ps
                     del self.beacons[c]
                     keep[j] = True
@@ -1085,6 +1141,8 @@ def run_fastslam(
     lcovs = {lid: cov[c] for lid, c in f.index.items() if seen[c]}
     params = dict(config.__dict__)
     params["resample_count"] = f.resample_count
+    if f.bias_means:
+        params["control_bias_mean"] = np.array(f.bias_means).tolist()
     params["beacons_not_converged"] = sorted(lid for lid, c in f.index.items() if c in f.beacons)
     return Estimate(
         times=log.times, poses=poses, method=f"fastslam{config.variant[0]}",
@@ -1154,6 +1212,8 @@ def _run_fastslam_ml(log: Log, rng: np.random.Generator, config: FastSLAMConfig)
     lcovs = {int(ps.ids[best, j]): ps.Sigma[best, j] for j in keep}
     params = dict(config.__dict__)
     params["resample_count"] = f.resample_count
+    if f.bias_means:
+        params["control_bias_mean"] = np.array(f.bias_means).tolist()
     params["association_ids"] = assoc.tolist()
     params["landmarks_created"] = f.next_id
     params["rows_rejected"] = int((assoc == da.REJECT).sum())
