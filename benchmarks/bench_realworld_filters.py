@@ -103,7 +103,7 @@ def write(rows: list[dict[str, Any]], path: Path, header: dict[str, Any]) -> Non
     path.with_suffix(".json").write_text(json.dumps({**header, "rows": rows}, indent=1) + "\n")
     cols = ["dataset", "steer_rad", "method", "seed", "ate_rmse", "ate_mean", "ate_max", "ate_abs_rmse",
             "ate_rmse_raw", "ate_max_raw", "map_mean", "map_within_5m", "landmarks", "landmarks_created", "landmarks_pruned",
-            "rows_rejected", "wall_s", "cpu_s"]  # fmt: skip
+            "rows_rejected", "offset_final_mrad", "offset_min_mrad", "offset_max_mrad", "wall_s", "cpu_s"]  # fmt: skip
     lines = [f"# {header['title']}", "", f"Command: `{header['command']}`  ", f"Date: {header['date']}",
              "", f"Code revision {header.get('revision', '?')}; wall times under load from other "
              "sessions on the shared 2-core machine, `cpu_s` the process CPU seconds "
@@ -130,6 +130,19 @@ def write(rows: list[dict[str, Any]], path: Path, header: dict[str, Any]) -> Non
     lines += ["", "Settings per method (dataclass options):", "", "```",
               json.dumps(header["settings"], indent=1), "```", ""]  # fmt: skip
     path.with_suffix(".md").write_text("\n".join(lines))
+
+
+def steering_walk_sigma(spec: str) -> float:
+    """``--steering-walk``: a number, or the choice in a ``bench_victoria_steering_walk`` result
+    file (its real run's robust fit at the window the choice is made on)."""
+    if not spec.endswith(".json"):
+        return float(spec)
+    from bench_victoria_steering_walk import CHOICE_T
+
+    run = json.loads(Path(spec).read_text())["runs"][0]
+    if not run["label"].startswith("real"):
+        raise ValueError(f"{spec}: its first run is {run['label']!r}, not the real one")
+    return float(next(v for v in run["result"]["windows"] if v["T"] == CHOICE_T)["robust_sigma_b"])
 
 
 def window_edges(t0: float, t1: float, width: float) -> np.ndarray:
@@ -173,6 +186,10 @@ def main() -> None:
                     help="diagnostic: Victoria's steering moved so the mean sampled yaw rate is "
                     "the noise-free one (bench_victoria_sim_heading.debiased); meant for the "
                     "sampling filters")  # fmt: skip
+    ap.add_argument("--steering-walk", default=None, metavar="SIGMA|FILE",
+                    help="Victoria's FastSLAM runs with control_bias_sigmas = (0, SIGMA) "
+                    "[rad/√s]: a number, or a bench_victoria_steering_walk result (.json), "
+                    "whose real run's choice it takes")  # fmt: skip
     ap.add_argument("--series", type=float, default=None, metavar="SECONDS",
                     help="also the ATE RMSE per window of this many seconds")  # fmt: skip
     ap.add_argument("--meas-scale", type=float, default=None, metavar="S",
@@ -227,10 +244,15 @@ def main() -> None:
             if args.methods is not None and method not in args.methods:
                 continue
             seeds = args.seeds if method.startswith(STOCHASTIC) else [0]
+            extra: dict[str, Any] = {}
             if args.control_sigmas and name == "victoria-park":
-                sig = tuple(float(x) for x in args.control_sigmas.split(","))
-                options = {**options, "control_sigmas": sig}
-                header["settings"] = json.loads(json.dumps(SETTINGS))
+                extra["control_sigmas"] = tuple(float(x) for x in args.control_sigmas.split(","))
+            if args.steering_walk and name == "victoria-park" and method.startswith("fastslam"):
+                extra["control_bias_sigmas"] = (0.0, steering_walk_sigma(args.steering_walk))
+            if extra:
+                options = {**options, **extra}
+                if header["settings"] is SETTINGS:
+                    header["settings"] = json.loads(json.dumps(SETTINGS))
                 header["settings"][name][method] = options
             for seed in seeds:
                 t0, c0 = time.perf_counter(), time.process_time()
@@ -238,6 +260,10 @@ def main() -> None:
                 r = row(name, method, est, log, time.perf_counter() - t0)
                 r["seed"], r["cpu_s"] = seed, time.process_time() - c0
                 r["steer_rad"] = steer_rad
+                if "control_bias_mean" in est.params:  # the steering offset it carried [mrad]
+                    b = 1e3 * np.asarray(est.params["control_bias_mean"])[:, 1]
+                    r |= {"offset_final_mrad": float(b[-1]), "offset_min_mrad": float(b.min()),
+                          "offset_max_mrad": float(b.max())}  # fmt: skip
                 if args.series:
                     r.update(window_rmse(est, log, args.series))
                 rows.append(r)
