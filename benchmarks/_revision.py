@@ -3,7 +3,9 @@ current code against it in one process), and writing a result's ``.md`` and ``.j
 
 from __future__ import annotations
 
+import datetime as _dt
 import json
+import os
 import subprocess
 import sys
 import types
@@ -11,6 +13,30 @@ from pathlib import Path
 from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
+OUT = ROOT / "benchmarks" / "results"
+
+
+def revision() -> str:
+    """``git rev-parse --short HEAD`` plus ``+dirty`` when tracked files differ from it;
+    ``$SLAMKIT_REVISION`` when set (a run from a clean ``git archive`` export, no .git)."""
+    if os.environ.get("SLAMKIT_REVISION"):
+        return os.environ["SLAMKIT_REVISION"]
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
+                          text=True, cwd=ROOT).stdout.strip()  # fmt: skip
+    dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "slamkit", "benchmarks"],
+                           cwd=ROOT).returncode  # fmt: skip
+    return head + ("+dirty" if dirty else "")
+
+
+def run_record(stem: str, tag: str = "") -> tuple[Path, dict[str, Any]]:
+    """Where a run's result goes, ``benchmarks/results/<stem>-<date>[-<tag>]`` (no suffix), and
+    what every result records about its run: the command line, the start time and the code
+    revision."""
+    path = OUT / f"{stem}-{_dt.date.today().isoformat()}{'-' + tag if tag else ''}"
+    header = {"command": f"/work/venv/bin/python benchmarks/{Path(sys.argv[0]).name} "
+              + " ".join(sys.argv[1:]), "date": _dt.datetime.now().isoformat(timespec="seconds"),
+              "revision": revision()}  # fmt: skip
+    return path, header
 
 
 def module_at_revision(path: str, rev: str) -> types.ModuleType:

@@ -46,6 +46,9 @@ from slamkit.filtering.dead_reckoning import dead_reckoning
 from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
 from slamkit.types import Log, Truth
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _revision import revision  # the benchmarks import it from here too
+
 ROOT = Path(__file__).resolve().parents[1]
 DATA = Path(os.environ.get("SLAMKIT_SHARED_DATA", ROOT.parent / "shared" / "data"))
 OUT = ROOT / "benchmarks" / "results"
@@ -99,20 +102,6 @@ def steering_note(log: Log) -> str:
         f"Victoria steering: offset {log.meta['steering_offset_rad']:+.4f} rad added ({how})."
         + extra
     )
-
-
-def revision() -> str:
-    """``git rev-parse --short HEAD`` plus ``+dirty`` when tracked files differ from it;
-    ``$SLAMKIT_REVISION`` when set (a run from a clean ``git archive`` export, no .git)."""
-    import subprocess
-
-    if os.environ.get("SLAMKIT_REVISION"):
-        return os.environ["SLAMKIT_REVISION"]
-    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True,
-                          text=True, cwd=ROOT).stdout.strip()  # fmt: skip
-    dirty = subprocess.run(["git", "diff", "--quiet", "HEAD", "--", "slamkit", "benchmarks"],
-                           cwd=ROOT).returncode  # fmt: skip
-    return head + ("+dirty" if dirty else "")
 
 
 def raw_metrics(name: str, est: Any, log: Log) -> dict[str, Any]:

@@ -43,7 +43,6 @@ Run: ``/work/venv/bin/python benchmarks/bench_victoria_odometry.py [--horizons 2
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import sys
 from pathlib import Path
 from typing import Any
@@ -55,9 +54,9 @@ from slamkit.models import motion_model
 from slamkit.types import Log, Truth
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _revision import write_result
+from _revision import run_record, write_result
 from bench_hfslam_victoria import MAP_FILE
-from bench_realworld import OUT, revision, victoria_log
+from bench_realworld import victoria_log
 from bench_realworld_filters import run_one
 from bench_victoria_errors import gps_odometry_residuals
 from bench_victoria_sim_heading import (
@@ -235,16 +234,12 @@ def main() -> None:
                     help="also the real run against batch SAM's trajectory (no GPS)")  # fmt: skip
     ap.add_argument("--tag", default="")
     args = ap.parse_args()
-    path = OUT / f"victoria-odometry-{_dt.date.today().isoformat()}"
-    path = path.with_name(path.name + (f"-{args.tag}" if args.tag else ""))
+    path, header = run_record("victoria-odometry", args.tag)
     real = victoria_log("laser", "laser")
     scatter = gps_local_scatter(real)
     sigma_g = float(np.mean(scatter)) if args.gps_sigma is None else args.gps_sigma
-    header = {
+    header |= {
         "title": "Victoria Park: dead-reckoning error against the white control-noise model",
-        "command": "/work/venv/bin/python benchmarks/bench_victoria_odometry.py "
-        + " ".join(sys.argv[1:]),
-        "date": _dt.datetime.now().isoformat(timespec="seconds"), "revision": revision(),
         "gps_local_scatter": scatter, "sigma_g": sigma_g,
         "note": (f"Statistics and prediction: module docstring. Windows every max(T/4, 1) s. GPS "
                  f"scatter about ±3 s of dead reckoning (robust σ per axis): {scatter[0]:.3f} / "

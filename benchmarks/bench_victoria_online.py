@@ -42,7 +42,6 @@ Run: ``/work/venv/bin/python benchmarks/bench_victoria_online.py [--runs real si
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import sys
 import time
 from pathlib import Path
@@ -58,9 +57,9 @@ from slamkit.geometry import align_se2, rotation
 from slamkit.types import Log
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _revision import write_result
+from _revision import run_record, write_result
 from bench_hfslam_victoria import MAP_FILE
-from bench_realworld import OUT, revision, victoria_log
+from bench_realworld import victoria_log
 from bench_realworld_filters import run_one
 from bench_victoria_sim_heading import METHODS, sim_base, victoria_sim
 
@@ -260,13 +259,9 @@ def main() -> None:
                     help="only the first SECONDS of each run")  # fmt: skip
     ap.add_argument("--tag", default="")
     args = ap.parse_args()
-    path = OUT / f"victoria-online-{_dt.date.today().isoformat()}"
-    path = path.with_name(path.name + (f"-{args.tag}" if args.tag else ""))
-    header = {
+    path, header = run_record("victoria-online", args.tag)
+    header |= {
         "title": "Victoria Park: the online estimate's consistency at the loop closures",
-        "command": "/work/venv/bin/python benchmarks/bench_victoria_online.py "
-        + " ".join(sys.argv[1:]),
-        "date": _dt.datetime.now().isoformat(timespec="seconds"), "revision": revision(),
         "window": args.window, "detail": args.detail,
         "note": ("Position NEES of the online poses against the covariance each method claimed at "
                  "the time (module docstring). Real: the loader's joint laser calibration and "

@@ -29,7 +29,6 @@ Run: ``/work/venv/bin/python benchmarks/bench_victoria_passes.py [--gap 30] [--m
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import sys
 import time
 from pathlib import Path
@@ -46,9 +45,9 @@ from slamkit.smoothing.frontend import associations, with_associations
 from slamkit.types import Estimate, Log
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _revision import write_result
+from _revision import run_record, write_result
 from bench_hfslam_victoria import MAP_FILE, victoria_sim
-from bench_realworld import CONFIGS, OUT, revision, sam_on_ids_config, victoria_log
+from bench_realworld import CONFIGS, sam_on_ids_config, victoria_log
 from bench_victoria_sim_heading import sim_base
 
 
@@ -140,11 +139,8 @@ def main() -> None:
     )
     ap.add_argument("--tag", default="")
     args = ap.parse_args()
-    path = OUT / f"victoria-passes-{_dt.date.today().isoformat()}"
-    path = path.with_name(path.name + (f"-{args.tag}" if args.tag else ""))
-    header = {"command": "/work/venv/bin/python benchmarks/bench_victoria_passes.py "
-              + " ".join(sys.argv[1:]), "date": _dt.datetime.now().isoformat(timespec="seconds"),
-              "revision": revision(), "gap": args.gap, "min_rows": args.min_rows,
+    path, header = run_record("victoria-passes", args.tag)
+    header |= {"gap": args.gap, "min_rows": args.min_rows,
               "sim_pass_offset": args.sim_pass_offset}  # fmt: skip
     rows: list[dict[str, Any]] = []
     runs: list[tuple[str, Log]] = []

@@ -49,7 +49,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import datetime as _dt
 import sys
 import time
 from pathlib import Path
@@ -68,9 +67,9 @@ from slamkit.smoothing.noise_fit import fit_noise_scales
 from slamkit.types import Log
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _revision import write_result
+from _revision import run_record, write_result
 from bench_hfslam_victoria import MAP_FILE, victoria_sim
-from bench_realworld import CONFIGS, OUT, SAM_EXTRA, revision, sam_on_ids_config, victoria_log
+from bench_realworld import CONFIGS, SAM_EXTRA, sam_on_ids_config, victoria_log
 from bench_realworld_filters import SETTINGS, run_one, window_edges, window_index
 
 #: the filters of ``bench_realworld_filters``; iSAM2 as ``bench_realworld`` runs it (NN front
@@ -299,11 +298,8 @@ def main() -> None:
     base = sim_base(real, args.sim_control_sigmas, args.sim_meas_sigmas)
     with np.load(MAP_FILE) as d:
         mp = {k: d[k] for k in d.files}
-    path = OUT / f"victoria-sim-heading-{_dt.date.today().isoformat()}"
-    path = path.with_name(path.name + (f"-{args.tag}" if args.tag else ""))
-    header = {"command": "/work/venv/bin/python benchmarks/bench_victoria_sim_heading.py "
-              + " ".join(sys.argv[1:]), "date": _dt.datetime.now().isoformat(timespec="seconds"),
-              "revision": revision(), "sim_control_sigmas": sq, "sim_meas_sigmas": sm,
+    path, header = run_record("victoria-sim-heading", args.tag)
+    header |= {"sim_control_sigmas": sq, "sim_meas_sigmas": sm,
               "sim_outliers": [out_f, out_k], "sim_pass_offset": args.sim_pass_offset,
               "bias": {}}  # fmt: skip
     for fq in args.filter_control_sigmas:

@@ -37,7 +37,6 @@ saved to / read from an ``.npz``; the reference takes minutes). Writes
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import sys
 from pathlib import Path
 from typing import Any
@@ -50,9 +49,9 @@ from slamkit.models.motion import AckermannModel
 from slamkit.types import Log
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _revision import write_result
+from _revision import run_record, write_result
 from bench_hfslam_victoria import MAP_FILE
-from bench_realworld import OUT, revision, victoria_log
+from bench_realworld import victoria_log
 from bench_victoria_sim_heading import sim_base, victoria_sim
 
 CHOICE_T = 10.0  # the window the filter's σ_b is taken from (module docstring, step 3)
@@ -196,13 +195,9 @@ def main() -> None:
     args = ap.parse_args()
     if CHOICE_T not in args.windows:
         ap.error(f"--windows must include {CHOICE_T:g} (the window the choice is made on)")
-    path = OUT / f"victoria-steering-walk-{_dt.date.today().isoformat()}"
-    path = path.with_name(path.name + (f"-{args.tag}" if args.tag else ""))
-    header = {
+    path, header = run_record("victoria-steering-walk", args.tag)
+    header |= {
         "title": "Victoria Park: the steering offset's drift as a random walk, from the laser",
-        "command": "/work/venv/bin/python benchmarks/bench_victoria_steering_walk.py "
-        + " ".join(sys.argv[1:]),
-        "date": _dt.datetime.now().isoformat(timespec="seconds"), "revision": revision(),
         "note": (f"Method: module docstring. Windows with ∫ ∂ω/∂α dt < {args.min_gain:g} left "
                  f"out; lags 1-{args.lags} windows. The filter's σ_b is the robust fit's at "
                  f"T = {CHOICE_T:g} s (chosen before the run). b̂ is the offset to add to the "
