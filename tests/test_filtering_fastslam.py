@@ -421,9 +421,10 @@ def test_control_offset_walks_with_its_stated_intensity() -> None:
     np.testing.assert_allclose(ps.log_w, -np.log(N))
 
 
-def test_control_offset_learns_an_unmodelled_yaw_rate_offset() -> None:
+@pytest.mark.parametrize("association", ["known", "ml"])
+def test_control_offset_learns_an_unmodelled_yaw_rate_offset(association: str) -> None:
     """The small world's odometry reports 0.05 rad/s more yaw rate than was driven (σ_ω is
-    0.02 rad/s per step): FastSLAM 2.0 without a control offset turns too far (pose RMSE
+    0.02 rad/s per step; known ids, and ML association): FastSLAM 2.0 without a control offset turns too far (pose RMSE
     0.76-0.98 m on these seeds when written), with ``control_bias_sigmas = (0, 0.02)`` its
     offset's weighted mean over the last 100 steps is within 0.01 rad/s of −0.05 on each of
     3 seeds (measured 0.001-0.003 off) and its pose RMSE under half the plain filter's
@@ -434,7 +435,9 @@ def test_control_offset_learns_an_unmodelled_yaw_rate_offset() -> None:
         assert log.truth is not None
         rmse = []
         for sigmas in (None, (0.0, 0.02)):
-            cfg = FastSLAMConfig(particles=50, variant="2.0", control_bias_sigmas=sigmas)
+            cfg = FastSLAMConfig(
+                particles=50, variant="2.0", control_bias_sigmas=sigmas, association=association
+            )  # type: ignore[arg-type]
             est = run_fastslam(log, np.random.default_rng(seed), cfg)
             err = np.linalg.norm(est.poses[:, :2] - log.truth.poses[:, :2], axis=1)
             rmse.append(float(np.sqrt(np.mean(err**2))))

@@ -44,8 +44,10 @@ def _res(a, b):
 
 
 def reference_step(x, P, mu, Sig, seen, logw, model, sensor, u, Qr, dt, cols, z, R, us, normal):
-    """One UFastSLAM step, one particle and one sigma point at a time (seed 000 eqs. 21-36)."""
+    """One UFastSLAM step, one particle and one sigma point at a time (seed 000 eqs. 21-36);
+    ``u`` one control, or one per particle (a control offset)."""
     N = len(x)
+    U = np.broadcast_to(np.asarray(u, dtype=float), (N, np.shape(u)[-1]))
     x, P, mu, Sig, seen, logw = x.copy(), P.copy(), mu.copy(), Sig.copy(), seen.copy(), logw.copy()
     for p in range(N):
         wa = us.aug
@@ -55,7 +57,7 @@ def reference_step(x, P, mu, Sig, seen, logw, model, sensor, u, Qr, dt, cols, z,
             A[:3, :3] = matrix_sqrt(P[p], us.method)
         A[3:, 3:] = Qr
         pts = _ut_points(np.concatenate([x[p], np.zeros(c)]), A, wa.gamma)
-        Xp = [model.predict(s[:3], u + s[3:], dt) for s in pts]
+        Xp = [model.predict(s[:3], U[p] + s[3:], dt) for s in pts]
         xm = sum(w * s for w, s in zip(wa.wm, Xp, strict=True))
         xm[2] = np.arctan2(sum(w * np.sin(s[2]) for w, s in zip(wa.wm, Xp, strict=True)),
                            sum(w * np.cos(s[2]) for w, s in zip(wa.wm, Xp, strict=True)))  # fmt: skip
@@ -125,8 +127,13 @@ def reference_step(x, P, mu, Sig, seen, logw, model, sensor, u, Qr, dt, cols, z,
     return x, P, mu, Sig, seen, logw
 
 
+@pytest.mark.parametrize("per_particle", [False, True])
 @pytest.mark.parametrize("method", ["clip", "cholesky-psd"])
-def test_vectorised_step_equals_loop_reference(rng: np.random.Generator, method: str) -> None:
+def test_vectorised_step_equals_loop_reference(
+    rng: np.random.Generator, method: str, per_particle: bool
+) -> None:
+    """One step of 6 particles = the per-particle, per-sigma-point reference; with one control
+    for all, or (``per_particle``) each particle's own, as a control offset gives them."""
     N, L = 6, 4
     model = AckermannModel(1.0)
     sensor = BearingRangeSensor((0.2, 0.1, 0.05))
@@ -143,6 +150,8 @@ def test_vectorised_step_equals_loop_reference(rng: np.random.Generator, method:
     logw = np.log(rng.dirichlet(np.ones(N)))
     st = UParticles(x, P, mu, Sig, seen, logw)
     u, dt = np.array([1.0, 0.1]), 0.1
+    if per_particle:
+        u = u + rng.normal(0.0, [0.1, 0.02], (N, 2))
     Qr = np.linalg.cholesky(np.diag([0.2**2, (3 * np.pi / 180) ** 2]))
     cols = np.array([0, 1, 3, 2])
     true_pose = np.array([0.1, 0.0, 0.3])
@@ -421,3 +430,37 @@ def test_fast_path_equals_general_code_with_ml_association(
     for i in fast.landmarks:
         np.testing.assert_allclose(fast.landmarks[i], slow.landmarks[i], rtol=0, atol=1e-8)
     np.testing.assert_array_equal(fast.params["association_ids"], slow.params["association_ids"])
+
+
+@pytest.mark.parametrize(("method", "association"),
+                         [("ufastslam", "known"), ("ufastslam", "ml"), ("hfslam", "known")])  # fmt: skip
+def test_control_offset_learns_an_unmodelled_yaw_rate_offset(method: str, association: str) -> None:
+    """As FastSLAM's test: the small world's odometry reports 0.05 rad/s more yaw rate than was
+    driven (known ids, and UFastSLAM also with ML association). Without a control offset the pose RMSE was 0.57-0.96 m on these seeds when written;
+    with ``control_bias_sigmas = (0, 0.02)`` the offset's weighted mean over the last 100 steps is
+    within 0.01 rad/s of −0.05 on each of 3 seeds (measured 0.000-0.004 off) and the RMSE under
+    half the plain filter's (0.02-0.14 m)."""
+    import sys
+    from pathlib import Path
+
+    from slamkit.filtering.hfslam import HfSLAMConfig, run_hfslam
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_filtering_ekf import small_world
+
+    run, config = (run_ufastslam, UFastSLAMConfig) if method == "ufastslam" else (
+        run_hfslam, HfSLAMConfig)  # fmt: skip
+    for seed in range(3):
+        log = small_world(np.random.default_rng(400 + seed), steps=300)
+        log = log.replace(controls=log.controls + np.array([0.0, 0.05]))
+        assert log.truth is not None
+        rmse = []
+        for sigmas in (None, (0.0, 0.02)):
+            est = run(log, np.random.default_rng(seed),
+                      config(particles=50, control_bias_sigmas=sigmas, association=association))  # type: ignore[operator]  # fmt: skip
+            err = np.linalg.norm(est.poses[:, :2] - log.truth.poses[:, :2], axis=1)
+            rmse.append(float(np.sqrt(np.mean(err**2))))
+        b = np.asarray(est.params["control_bias_mean"])
+        assert b.shape == (log.num_poses, 2)
+        assert abs(b[-100:, 1].mean() + 0.05) < 0.01
+        assert rmse[1] < 0.5 * rmse[0], rmse

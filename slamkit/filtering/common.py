@@ -259,3 +259,33 @@ def filter_noise(
     if unit == "metre":
         Q = control_noise_per_metre(log, control_sigmas, floor_sigmas)
     return Q, R
+
+
+def check_control_bias(sigmas: tuple[float, ...] | None, who: str) -> bool:
+    """Validate a filter's ``control_bias_sigmas`` (finite, ≥ 0); whether the particles carry a
+    control offset at all (not None, not all zero)."""
+    if sigmas is None:
+        return False
+    b = np.asarray(sigmas, dtype=float)
+    if not (np.isfinite(b).all() and (b >= 0).all()):
+        raise EstimatorError(f"{who}: control_bias_sigmas must be finite and >= 0, got {sigmas}")
+    return bool(b.any())
+
+
+def initial_control_bias(sigmas: tuple[float, ...] | None, n: int, c: int, who: str) -> FloatArray:
+    """The particles' control offsets at the start, zero ``(n, c)``; ``sigmas`` must have one
+    intensity per control."""
+    if sigmas is None or len(sigmas) != c:
+        raise EstimatorError(f"{who}: control_bias_sigmas has {len(sigmas or ())} values for {c} "
+                             "controls")  # fmt: skip
+    return np.zeros((n, c))
+
+
+def walk_control_bias(
+    bias: FloatArray, u: ArrayLike, dt: float, sigmas: ArrayLike, normal: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """One random-walk step of the particles' control offsets, ``b ← b + σ √dt ε`` (``normal``
+    the step's ``(N, c)`` standard normals), and the controls ``u + b (N, c)`` the step then uses
+    (a control offset per particle: FastSLAM's and UFastSLAM's ``control_bias_sigmas``)."""
+    b = bias + np.sqrt(dt) * np.asarray(sigmas, dtype=float) * normal
+    return b, np.asarray(u, dtype=float) + b

@@ -100,12 +100,15 @@ from slamkit.filtering.beacon_pf import (
 from slamkit.filtering.common import (
     LOG_2PI,
     ControlNoiseUnit,
+    check_control_bias,
     filter_noise,
     gaussian_logpdf,
+    initial_control_bias,
     inv2,
     symmetrize,
     unique_batches,
     validate_association_options,
+    walk_control_bias,
     weighted_mean_cov,
     weighted_pose_mean_cov,
 )
@@ -222,15 +225,12 @@ class FastSLAMConfig:
                                  f"got {self.motion_noise!r}")  # fmt: skip
         if not self.range_scale > 0:
             raise EstimatorError(f"FastSLAMConfig: range_scale must be > 0, got {self.range_scale}")
-        b = self.control_bias_sigmas
-        if b is not None and not (np.isfinite(b).all() and (np.asarray(b) >= 0).all()):
-            raise EstimatorError(f"FastSLAMConfig: control_bias_sigmas must be finite and >= 0, "
-                                 f"got {b}")  # fmt: skip
+        check_control_bias(self.control_bias_sigmas, "FastSLAMConfig")
 
     @property
     def walks_bias(self) -> bool:
         """Whether the particles carry a control offset (``control_bias_sigmas`` not all 0)."""
-        return self.control_bias_sigmas is not None and any(self.control_bias_sigmas)
+        return check_control_bias(self.control_bias_sigmas, "FastSLAMConfig")
 
 
 @dataclass(frozen=True)
@@ -367,8 +367,8 @@ def walk_bias(
     the step's ``(N, c)`` standard normals), and the controls ``u + b (N, c)`` the step then
     uses in every motion draw, proposal and association."""
     assert ps.bias is not None
-    b = ps.bias + np.sqrt(dt) * np.asarray(sigmas, dtype=float) * normal
-    return replace(ps, bias=b), np.asarray(u, dtype=float) + b
+    b, u = walk_control_bias(ps.bias, u, dt, sigmas, normal)
+    return replace(ps, bias=b), u
 
 
 def _init_landmarks(
@@ -887,12 +887,8 @@ class FastSLAM:
         n = config.particles
         ps = ParticleSet.initial(x0, n, capacity if unknown else max(len(ids), 1))
         if config.walks_bias:
-            assert config.control_bias_sigmas is not None
-            if len(config.control_bias_sigmas) != motion.control_dim:
-                raise EstimatorError(f"FastSLAM: control_bias_sigmas has "
-                                     f"{len(config.control_bias_sigmas)} values for "
-                                     f"{motion.control_dim} controls")  # fmt: skip
-            ps = replace(ps, bias=np.zeros((n, motion.control_dim)))
+            ps = replace(ps, bias=initial_control_bias(config.control_bias_sigmas, n,
+                                                       motion.control_dim, "FastSLAM"))  # fmt: skip
         if unknown:
             ps = replace(ps, counts=np.zeros((n, capacity), np.int64),
                          ids=np.full((n, capacity), -1, np.int64))  # fmt: skip

@@ -32,6 +32,10 @@ One step:
 6. **Landmark initialisation** (eq. 36): sigma points of ``N(z, R)`` through the inverse model.
 7. **Resampling** when ``N_eff < resample_threshold · N``.
 
+With ``control_bias_sigmas`` (not in seeds 000/001) every particle also carries a control offset
+that walks at random, and step 1 of that particle predicts with ``u + b``, as FastSLAM's
+(:mod:`slamkit.filtering.fastslam`, "Control offset").
+
 **IUFastSLAM** (seed 001 eqs. 24-30, restated in DESIGN §4): the path and landmark updates are
 iterated like an iterated EKF. From ``x_0 = x_{t|t−1}``: sigma points around ``x_i`` with covariance
 ``P_{t|t−1}``, ``n̂``, ``P_xn``, ``P_nn``; ``K = P_xn (P_nn + R)⁻¹``;
@@ -69,12 +73,15 @@ from slamkit.filtering.beacon_pf import (
 )
 from slamkit.filtering.common import (
     LOG_2PI,
+    check_control_bias,
     gaussian_logpdf,
+    initial_control_bias,
     inv2,
     noise_overrides,
     symmetrize,
     unique_batches,
     validate_association_options,
+    walk_control_bias,
     weighted_mean_cov,
 )
 from slamkit.filtering.resampling import (
@@ -163,6 +170,11 @@ class UFastSLAMConfig:
         Scheme, and resample when ``N_eff < resample_threshold · N``.
     control_sigmas, range_sigma, bearing_sigma : optional
         Override the log's Q and R.
+    control_bias_sigmas : tuple of float, optional
+        Random-walk intensity per control component [unit/√s] of a control offset every particle
+        carries and samples, as FastSLAM's (:mod:`slamkit.filtering.fastslam`, "Control
+        offset"): each step's prediction of that particle uses ``u + b``. Not in seeds 000/001;
+        None (default) or all zeros: no offset, the papers' filters and random numbers.
     meas_cov_scale : float
         Multiply R by this factor (misspecified-noise experiments).
     beacon_* : range-only beacon initialisation, as FastSLAM's (a shared 2D particle filter per
@@ -206,6 +218,7 @@ class UFastSLAMConfig:
     control_sigmas: tuple[float, ...] | None = None
     range_sigma: float | None = None
     bearing_sigma: float | None = None
+    control_bias_sigmas: tuple[float, ...] | None = None
     meas_cov_scale: float = 1.0
     beacon_particles: int = 500
     beacon_alpha: float = 0.05
@@ -228,6 +241,12 @@ class UFastSLAMConfig:
             raise EstimatorError(
                 f"UFastSLAM: unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}"
             )
+        check_control_bias(self.control_bias_sigmas, "UFastSLAMConfig")
+
+    @property
+    def walks_bias(self) -> bool:
+        """Whether the particles carry a control offset (``control_bias_sigmas`` not all 0)."""
+        return check_control_bias(self.control_bias_sigmas, "UFastSLAMConfig")
 
 
 @dataclass(frozen=True)
@@ -243,6 +262,8 @@ class UParticles:
     #: unknown association only: pruning counters (N, L) and landmark ids unique over the run
     counts: np.ndarray | None = None
     ids: np.ndarray | None = None
+    #: ``control_bias_sigmas`` only: each particle's control offset (N, c)
+    bias: FloatArray | None = None
 
     @classmethod
     def initial(
@@ -264,7 +285,8 @@ class UParticles:
         return UParticles(self.x[idx], self.P[idx], self.mu[idx], self.Sigma[idx],
                           self.seen[idx], np.full(n, -np.log(n)),
                           None if self.counts is None else self.counts[idx],
-                          None if self.ids is None else self.ids[idx])  # fmt: skip
+                          None if self.ids is None else self.ids[idx],
+                          None if self.bias is None else self.bias[idx])  # fmt: skip
 
     def grow(self, extra: int) -> UParticles:
         """Add ``extra`` empty landmark slots."""
@@ -364,7 +386,8 @@ def predict(
     """Augmented-state UKF prediction of every particle's pose (seed 000 eqs. 21-25).
 
     ``Q_root (c, c)`` is a square root of the control noise Q; the augmented root is
-    ``blockdiag(√P, √Q)`` (a zero ``P`` gives a zero block).
+    ``blockdiag(√P, √Q)`` (a zero ``P`` gives a zero block). ``u`` is one control ``(c,)`` or one
+    per particle ``(N, c)`` (a control offset).
     """
     N = len(st.x)
     c = Q_root.shape[-1]
@@ -376,7 +399,8 @@ def predict(
     cols = w.gamma * np.swapaxes(root, -1, -2)  # (N, n, n)
     xa = np.concatenate([st.x, np.zeros((N, c))], 1)[:, None, :]
     X = np.concatenate([xa, xa + cols, xa - cols], 1)  # (N, 2n+1, n): eq. 22
-    Xp = model.predict(X[..., :3], np.asarray(u, dtype=float) + X[..., 3:], dt)  # eq. 24
+    u = np.asarray(u, dtype=float)
+    Xp = model.predict(X[..., :3], (u[:, None] if u.ndim == 2 else u) + X[..., 3:], dt)  # eq. 24
     x = unscented_mean(Xp, w.wm, (2,))  # eq. 25
     d = Xp - x[:, None, :]
     d[..., 2] = wrap(d[..., 2])
@@ -1181,7 +1205,7 @@ def ml_step(
     pl = da.scatter_paired(st.mu, st.Sigma, st.seen, st.counts, st.ids, assoc, g.mu, g.Sigma,
                            prune=prune, z_hat=z_hat, valid=valid, max_range=max_range, fov=fov)  # fmt: skip
     rows = pl.rows
-    out = UParticles(g.x, g.P, pl.mu, pl.Sigma, pl.seen, log_w, pl.counts, pl.ids)
+    out = UParticles(g.x, g.P, pl.mu, pl.Sigma, pl.seen, log_w, pl.counts, pl.ids, st.bias)
     is_new = assoc == da.NEW
     short = int((is_new.sum(1) - (~pl.seen).sum(1)).max())
     if short > 0:
@@ -1250,6 +1274,8 @@ class UFastSLAMRunner:
     #: log-weights it resampled from
     last_resample: np.ndarray | None = None
     last_log_w: FloatArray | None = None
+    #: with a control offset: its weighted mean over the particles at every :meth:`finish`
+    bias_means: list[FloatArray] = field(default_factory=list)
 
     @classmethod
     def create(
@@ -1276,14 +1302,28 @@ class UFastSLAMRunner:
             motion.control_dim, config.alpha, config.beta, config.kappa, config.sqrt_method,
             config.backend,
         )  # fmt: skip
+        n = config.particles
+        st = UParticles.initial(x0, n, capacity if unknown else max(len(ids), 1), P0)
+        if config.walks_bias:
+            st = replace(st, bias=initial_control_bias(config.control_bias_sigmas, n,
+                                                       motion.control_dim, "UFastSLAM"))  # fmt: skip
         if unknown:
-            n = config.particles
-            st = UParticles.initial(x0, n, capacity, P0)
             st = replace(st, counts=np.zeros((n, capacity), np.int64),
                          ids=np.full((n, capacity), -1, np.int64))  # fmt: skip
             return cls(motion, sensor, config, rng, st, us)
-        st = UParticles.initial(x0, config.particles, max(len(ids), 1), P0)
         return cls(motion, sensor, config, rng, st, us, {lid: i for i, lid in enumerate(ids)})
+
+    def walk(self, u: ArrayLike, dt: float) -> ArrayLike:
+        """The controls of this step: ``u``, or with a control offset ``u + b`` per particle
+        after the offset's random-walk step (its normals drawn first in the step)."""
+        st = self.particles
+        if not self.config.walks_bias:
+            return u
+        assert st.bias is not None, "the particles lost their control offsets"
+        normal = self.rng.standard_normal(st.bias.shape)
+        b, u = walk_control_bias(st.bias, u, dt, self.config.control_bias_sigmas or (), normal)
+        self.particles = replace(st, bias=b)
+        return u
 
     @property
     def iterations_path(self) -> int:
@@ -1345,6 +1385,7 @@ class UFastSLAMRunner:
         resampling; :attr:`last_resample` maps the new particles to these rows)."""
         self.k += 1
         cfg = self.config
+        u = self.walk(u, dt)
         z = np.asarray(z, dtype=float).reshape(-1, 2)
         R = self.prepare_R(np.asarray(R, dtype=float).reshape(len(z), 2, 2))
         try:
@@ -1373,6 +1414,7 @@ class UFastSLAMRunner:
         """Predict, update with ``z (J, m)`` of landmarks ``ids`` and resample if needed; returns
         the pose estimate (weighted mean, covariance) before resampling."""
         self.k += 1
+        u = self.walk(u, dt)
         ids = np.asarray(ids, dtype=np.int64)
         cols = np.array([self.slot(int(i)) for i in ids], dtype=np.int64)
         if isinstance(self.sensor, RangeSensor) and len(cols):
@@ -1432,6 +1474,8 @@ class UFastSLAMRunner:
         n = len(st.x)
         self.last_log_w = st.log_w
         self.last_resample = None
+        if st.bias is not None:
+            self.bias_means.append(np.exp(st.log_w) @ st.bias)
         if resample_now and effective_sample_size(st.log_w) < self.config.resample_threshold * n:
             idx = resample(self.config.resampling, np.exp(st.log_w), self.rng)
             st = st.take(idx)
@@ -1510,6 +1554,8 @@ def run_filter(
     lcovs = {lid: cov[c] for lid, c in runner.index.items() if seen[c]}
     params = dict(params)
     params["resample_count"] = runner.resample_count
+    if runner.bias_means:
+        params["control_bias_mean"] = np.array(runner.bias_means).tolist()
     return Estimate(
         times=log.times, poses=poses, method=method, pose_covariances=covs, landmarks=lms,
         landmark_covariances=lcovs, online_poses=poses, online_pose_covariances=covs,
@@ -1582,6 +1628,8 @@ def run_filter_ml(
         landmarks_created=runner.next_id, rows_rejected=int((assoc == da.REJECT).sum()),
         assoc_max_range_used=runner.max_range, map="most likely particle",
     )  # fmt: skip
+    if runner.bias_means:
+        params["control_bias_mean"] = np.array(runner.bias_means).tolist()
     return Estimate(
         times=log.times, poses=poses, method=method, pose_covariances=covs,
         landmarks={int(st.ids[best, j]): st.mu[best, j] for j in keep},
