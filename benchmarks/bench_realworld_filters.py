@@ -132,19 +132,6 @@ def write(rows: list[dict[str, Any]], path: Path, header: dict[str, Any]) -> Non
     path.with_suffix(".md").write_text("\n".join(lines))
 
 
-def steering_walk_sigma(spec: str) -> float:
-    """``--steering-walk``: a number, or the choice in a ``bench_victoria_steering_walk`` result
-    file (its real run's robust fit at the window the choice is made on)."""
-    if not spec.endswith(".json"):
-        return float(spec)
-    from bench_victoria_steering_walk import CHOICE_T
-
-    run = json.loads(Path(spec).read_text())["runs"][0]
-    if not run["label"].startswith("real"):
-        raise ValueError(f"{spec}: its first run is {run['label']!r}, not the real one")
-    return float(next(v for v in run["result"]["windows"] if v["T"] == CHOICE_T)["robust_sigma_b"])
-
-
 def window_edges(t0: float, t1: float, width: float) -> np.ndarray:
     """Edges of consecutive ``width``-second windows from ``t0`` covering ``t1``."""
     return t0 + width * np.arange(int(np.ceil((t1 - t0) / width)) + 1)
@@ -248,7 +235,9 @@ def main() -> None:
             if args.control_sigmas and name == "victoria-park":
                 extra["control_sigmas"] = tuple(float(x) for x in args.control_sigmas.split(","))
             if args.steering_walk and name == "victoria-park" and method.startswith("fastslam"):
-                extra["control_bias_sigmas"] = (0.0, steering_walk_sigma(args.steering_walk))
+                from bench_victoria_steering_walk import chosen_sigma
+
+                extra["control_bias_sigmas"] = (0.0, chosen_sigma(args.steering_walk))
             if extra:
                 options = {**options, **extra}
                 if header["settings"] is SETTINGS:

@@ -76,9 +76,11 @@ CONFIGS: dict[str, dict[str, Any]] = {
 }
 
 
-def run_one(log: Log, method: str, seed: int, raw: Truth | None) -> dict[str, Any]:
+def run_one(log: Log, method: str, seed: int, raw: Truth | None,
+            options: dict[str, Any] | None = None) -> dict[str, Any]:  # fmt: skip
+    """One run of ``method`` with ``options`` (default its ``CONFIGS`` entry), scored."""
     info = get_method(method.split("-")[0])
-    cfg = make_config(info, CONFIGS[method])
+    cfg = make_config(info, CONFIGS[method] if options is None else options)
     t0, c0 = time.perf_counter(), time.process_time()
     row: dict[str, Any] = {"method": method, "seed": seed}
     try:
@@ -102,6 +104,10 @@ def run_one(log: Log, method: str, seed: int, raw: Truth | None) -> dict[str, An
                failure=None)  # fmt: skip
     if "R_final" in p:
         row["R_final"] = p["R_final"]
+    if "control_bias_mean" in p:  # the steering offset it carried [mrad]
+        b = 1e3 * np.asarray(p["control_bias_mean"])[:, 1]
+        row |= {"offset_final_mrad": float(b[-1]), "offset_min_mrad": float(b.min()),
+                "offset_max_mrad": float(b.max())}  # fmt: skip
     return row
 
 
@@ -113,11 +119,14 @@ def fmt(v: Any) -> str:
     return str(v)
 
 
-def write(rows: list[dict[str, Any]], args: argparse.Namespace, log: Log, tag: str) -> None:
+def write(rows: list[dict[str, Any]], args: argparse.Namespace, log: Log, tag: str,
+          configs: dict[str, dict[str, Any]]) -> None:  # fmt: skip
     cols = ["method", "seed", "ate_rmse", "ate_mean", "ate_p90", "ate_max", "ate_abs_rmse",
             "ate_rmse_raw", "ate_max_raw",
-            "landmarks", "landmarks_created", "rows_rejected", "resample_count", "wall_s",
-            "cpu_s", "failure"]  # fmt: skip
+            "landmarks", "landmarks_created", "rows_rejected", "resample_count",
+            *(["offset_final_mrad", "offset_min_mrad", "offset_max_mrad"]
+              if any("offset_final_mrad" in r for r in rows) else []),
+            "wall_s", "cpu_s", "failure"]  # fmt: skip
     cmd = "/work/venv/bin/python benchmarks/bench_realworld_unscented.py " + " ".join(sys.argv[1:])
     now = _dt.datetime.now().isoformat(timespec="seconds")
     part = "full run" if args.seconds is None else f"first {args.seconds:g} s"
@@ -145,10 +154,10 @@ def write(rows: list[dict[str, Any]], args: argparse.Namespace, log: Log, tag: s
             lines.append(f"| {m} | {len(v)} | {np.mean(v):.3f} | {min(v):.3f} | {max(v):.3f} | "
                          f"{PAPER.get(m, '–')} |")  # fmt: skip
     lines += ["", "Configs:", "", "```json", json.dumps(
-        {m: CONFIGS[m] for m in args.methods}, indent=1), "```", ""]  # fmt: skip
+        {m: configs[m] for m in args.methods}, indent=1), "```", ""]  # fmt: skip
     OUT.mkdir(parents=True, exist_ok=True)
     (OUT / f"realworld-unscented-{tag}.md").write_text("\n".join(lines))
-    payload = {"command": cmd, "date": now, "configs": {m: CONFIGS[m] for m in args.methods},
+    payload = {"command": cmd, "date": now, "configs": {m: configs[m] for m in args.methods},
                "seconds": args.seconds, "revision": revision(),
                "steering_offset_rad": log.meta.get("steering_offset_rad"), "rows": rows}  # fmt: skip
     (OUT / f"realworld-unscented-{tag}.json").write_text(json.dumps(payload, indent=1))
@@ -289,6 +298,9 @@ def main() -> None:
     ap.add_argument("--laser-yaw", default="0", metavar="laser|RAD",
                     help="the loader's laser_yaw: added to every bearing; 'laser' = calibrated "
                     "jointly with --steering-offset laser")  # fmt: skip
+    ap.add_argument("--steering-walk", default=None, metavar="SIGMA|FILE",
+                    help="every method with control_bias_sigmas = (0, SIGMA) [rad/√s]: a number, "
+                    "or a bench_victoria_steering_walk result (.json), whose choice it takes")  # fmt: skip
     ap.add_argument("--baseline", default=None, help="git revision: same-seed equivalence run")
     ap.add_argument("--sign-canonical", action="store_true",
                     help="with --baseline: fix the clip root's column signs in pose sampling")  # fmt: skip
@@ -308,11 +320,17 @@ def main() -> None:
     from slamkit.datasets.victoria import load_victoria_preprocessed
 
     raw = load_victoria_preprocessed(*[DATA / f for f in VICTORIA_FILES], gps_outliers="keep")
+    extra: dict[str, Any] = {}
+    if args.steering_walk:
+        from bench_victoria_steering_walk import chosen_sigma
+
+        extra["control_bias_sigmas"] = (0.0, chosen_sigma(args.steering_walk))
+    configs = {m: {**CONFIGS[m], **extra} for m in args.methods}
     rows: list[dict[str, Any]] = []
     for seed in args.seeds:
         for m in args.methods:
-            rows.append(run_one(log, m, seed, raw.truth))
-            write(rows, args, log, tag)  # after every row: a partial table survives a kill
+            rows.append(run_one(log, m, seed, raw.truth, configs[m]))
+            write(rows, args, log, tag, configs)  # after every row: a partial table survives a kill
             print(json.dumps(rows[-1]), flush=True)
 
 

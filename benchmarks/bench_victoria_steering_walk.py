@@ -37,6 +37,7 @@ saved to / read from an ``.npz``; the reference takes minutes). Writes
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -119,6 +120,17 @@ def analyse(log: Log, ref_heading: np.ndarray, windows: list[float], lags: int,
             out["series"] = {"start": w["start"].tolist(), "offset": w["offset"].tolist()}
         out["windows"].append(v)
     return out
+
+
+def chosen_sigma(spec: str) -> float:
+    """The filters' ``--steering-walk``: a number [rad/√s], or the choice in a result file of
+    this benchmark (its real run's robust fit at ``CHOICE_T``, module docstring step 3)."""
+    if not spec.endswith(".json"):
+        return float(spec)
+    run = json.loads(Path(spec).read_text())["runs"][0]
+    if not run["label"].startswith("real"):
+        raise ValueError(f"{spec}: its first run is {run['label']!r}, not the real one")
+    return float(next(v for v in run["result"]["windows"] if v["T"] == CHOICE_T)["robust_sigma_b"])
 
 
 def sam_reference_heading(log: Log, cache: Path | None) -> np.ndarray:

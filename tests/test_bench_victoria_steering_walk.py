@@ -68,19 +68,16 @@ def test_variogram_recovers_a_random_walks_intensity(walk: ModuleType) -> None:
     assert walk.variogram(w["offset"], 10.0, 20)["robust_sigma_b"] < 0.2 * sb
 
 
-def test_the_filters_take_the_choice_from_the_result_file(
-    walk: ModuleType, bench_module: Callable[[str], ModuleType], tmp_path
-) -> None:
-    """``bench_realworld_filters --steering-walk FILE`` takes the real run's robust fit at the
+def test_the_filters_take_the_choice_from_the_result_file(walk: ModuleType, tmp_path) -> None:
+    """The filter benchmarks' ``--steering-walk FILE`` takes the real run's robust fit at the
     choice's window, and refuses a file whose first run is not the real one."""
-    filters = bench_module("bench_realworld_filters")
     runs = [{"label": "real, against SAM", "result": {"windows": [
         {"T": 5.0, "robust_sigma_b": 1.0}, {"T": walk.CHOICE_T, "robust_sigma_b": 2e-4}]}}]  # fmt: skip
     f = tmp_path / "walk.json"
     f.write_text(json.dumps({"runs": runs}))
-    assert filters.steering_walk_sigma(str(f)) == 2e-4
-    assert filters.steering_walk_sigma("3e-4") == 3e-4
+    assert walk.chosen_sigma(str(f)) == 2e-4
+    assert walk.chosen_sigma("3e-4") == 3e-4
     runs[0]["label"] = "sim seed 1"
     f.write_text(json.dumps({"runs": runs}))
     with pytest.raises(ValueError, match="not the real one"):
-        filters.steering_walk_sigma(str(f))
+        walk.chosen_sigma(str(f))
