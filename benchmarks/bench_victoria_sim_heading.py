@@ -289,8 +289,16 @@ def main() -> None:
                     "model (module docstring)")  # fmt: skip
     ap.add_argument("--windows", type=float, default=None, metavar="SECONDS",
                     help="also the heading error, position error and wrong rows per window")  # fmt: skip
+    ap.add_argument("--steering-walk", default=None, metavar="SIGMA|FILE",
+                    help="the FastSLAM methods with control_bias_sigmas = (0, SIGMA) [rad/√s]: "
+                    "a number or a bench_victoria_steering_walk result (its choice)")  # fmt: skip
     ap.add_argument("--tag", default="")
     args = ap.parse_args()
+    walk: dict[str, Any] = {}
+    if args.steering_walk:
+        from bench_victoria_steering_walk import chosen_sigma
+
+        walk["control_bias_sigmas"] = (0.0, chosen_sigma(args.steering_walk))
     real = victoria_log("0")
     sq = [float(x) for x in args.sim_control_sigmas.split(",")]
     sm = [float(x) for x in args.sim_meas_sigmas.split(",")]
@@ -322,7 +330,11 @@ def main() -> None:
                     where = {"seed": seed, "filter_q": fq, "offset_mrad": 1000 * off,
                              "debiased": debias}  # fmt: skip
                     c0 = time.process_time()
-                    est = run_one(log, method, METHODS[method], 0)
+                    walks = bool(walk) and method.startswith("fastslam")
+                    est = run_one(log, method, {**METHODS[method], **(walk if walks else {})}, 0)
+                    where["control_bias_sigmas"] = (
+                        walk.get("control_bias_sigmas") if walks else None
+                    )
                     new = [score(est, log, method, time.process_time() - c0, **where)]
                     if args.windows:
                         new[0]["windows"] = windows(est, log, args.windows)
