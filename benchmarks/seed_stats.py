@@ -9,11 +9,15 @@ the median and range, and how many runs are at or below seed 000's Table 3 figur
 (the runs are independent: the two methods draw their random numbers differently, so equal
 seeds do not pair them).
 
+A file given as ``FILE.json:LABEL`` has ``+LABEL`` appended to every method name in it, for runs of
+one method under another configuration (``--steering-walk``: ``fastslam2-ml+walk``), which the
+result rows do not name.
+
 A run with a ``failure`` is listed as failed and left out of the statistics. A (dataset, method,
 seed) found in more than one file must have the same value in each (the same code and seed
 reproduce), or the script stops; it is counted once.
 
-Run: ``/work/venv/bin/python benchmarks/seed_stats.py FILE.json... [--compare A B]...
+Run: ``/work/venv/bin/python benchmarks/seed_stats.py FILE.json[:LABEL]... [--compare A B]...
 [--column ate_rmse] [--tag TAG]``. Writes ``benchmarks/results/seed-stats-<date>[-TAG].md/json``
 with the command and the source files' revisions.
 """
@@ -41,20 +45,27 @@ Key = tuple[str, str]  # (dataset, method)
 
 def paper_figure(method: str) -> float | None:
     """Seed 000's figure for ``method``: the longest key of ``PAPER`` that the method's name
-    starts with (``fastslam2-ml-pose`` → ``fastslam2``); None for a method the paper has not."""
+    starts with (``fastslam2-ml-pose`` → ``fastslam2``; a ``+label`` ignored); None for a method
+    the paper has not."""
+    method = method.split("+")[0]
     keys = [k for k in PAPER if method == k or method.startswith(k + "-")]
     return PAPER[max(keys, key=len)] if keys else None
 
 
-def collect(files: list[dict[str, Any]], column: str) -> dict[Key, dict[int, float | None]]:
+def collect(
+    files: list[dict[str, Any]], column: str, labels: list[str] | None = None
+) -> dict[Key, dict[int, float | None]]:
     """Per (dataset, method), each seed's ``column``; None for a failed run. Rows without a seed
-    (dead reckoning) are skipped; a seed repeated with another value raises ``ValueError``."""
+    (dead reckoning) are skipped; a seed repeated with another value raises ``ValueError``.
+    ``labels[i]`` (if not empty) is appended to file ``i``'s method names as ``+label``."""
     runs: dict[Key, dict[int, float | None]] = defaultdict(dict)
-    for data in files:
+    for i, data in enumerate(files):
+        label = labels[i] if labels else ""
         for row in data["rows"]:
             if row.get("seed") in (None, ""):
                 continue
-            key = (row.get("dataset", "victoria-park"), row["method"])
+            method = row["method"] + (f"+{label}" if label else "")
+            key = (row.get("dataset", "victoria-park"), method)
             value = None if row.get("failure") else float(row[column])
             seed = int(row["seed"])
             if seed in runs[key] and runs[key][seed] != value:
@@ -156,20 +167,23 @@ def markdown(result: dict[str, Any], header: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> Path:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("files", nargs="+", type=Path, help="result JSON files")
+    parser.add_argument("files", nargs="+", help="result JSON files, each FILE or FILE:LABEL")
     parser.add_argument("--column", default="ate_rmse")
     parser.add_argument("--compare", nargs=2, action="append", default=[], metavar=("A", "B"))
     parser.add_argument("--tag", default="")
     parser.add_argument("--out", type=Path, default=OUT, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
-    files = [json.loads(p.read_text()) for p in args.files]
-    result = analyse(collect(files, args.column), [tuple(p) for p in args.compare])
+    paths = [Path(f.rsplit(":", 1)[0] if f.count(":") else f) for f in args.files]
+    labels = [f.rsplit(":", 1)[1] if f.count(":") else "" for f in args.files]
+    files = [json.loads(p.read_text()) for p in paths]
+    result = analyse(collect(files, args.column, labels), [tuple(p) for p in args.compare])
     date = _dt.date.today().isoformat()
     header = {
         "command": "/work/venv/bin/python benchmarks/seed_stats.py "
         + " ".join(sys.argv[1:] if argv is None else argv),
         "date": date, "column": args.column,
-        "sources": [(p.name, d.get("revision", "?")) for p, d in zip(args.files, files, strict=True)],
+        "sources": [(p.name + (f" (as +{lab})" if lab else ""), d.get("revision", "?"))
+                    for p, lab, d in zip(paths, labels, files, strict=True)],
     }  # fmt: skip
     path = args.out / f"seed-stats-{date}{'-' + args.tag if args.tag else ''}"
     path.with_suffix(".json").write_text(json.dumps(header | result, indent=1) + "\n")

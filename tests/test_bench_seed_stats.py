@@ -94,3 +94,18 @@ def test_analysis_leaves_failed_runs_out_and_compares_on_shared_datasets(
 def test_seed_ranges(seed_stats: ModuleType) -> None:
     assert seed_stats.seed_ranges([0, 1, 2, 5, 7, 8]) == "0-2, 5, 7-8"
     assert seed_stats.seed_ranges([]) == ""
+
+
+def test_a_label_keeps_a_configurations_runs_apart(seed_stats: ModuleType) -> None:
+    """The same method and seed from two configurations: refused as a conflict, counted apart
+    with a label; the label does not change the paper's figure."""
+    a = [{"method": "fastslam2-ml", "seed": 0, "ate_rmse": 7.0}]
+    b = [{"method": "fastslam2-ml", "seed": 0, "ate_rmse": 5.0}]
+    with pytest.raises(ValueError):
+        seed_stats.collect(files(a, b), "ate_rmse")
+    runs = seed_stats.collect(files(a, b), "ate_rmse", ["", "walk"])
+    assert set(runs) == {("victoria-park", "fastslam2-ml"), ("victoria-park", "fastslam2-ml+walk")}
+    assert (
+        seed_stats.paper_figure("fastslam2-ml+walk")
+        == seed_stats.paper_figure("hfslam+walk") + 3.811
+    )
