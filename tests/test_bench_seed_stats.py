@@ -105,7 +105,5 @@ def test_a_label_keeps_a_configurations_runs_apart(seed_stats: ModuleType) -> No
         seed_stats.collect(files(a, b), "ate_rmse")
     runs = seed_stats.collect(files(a, b), "ate_rmse", ["", "walk"])
     assert set(runs) == {("victoria-park", "fastslam2-ml"), ("victoria-park", "fastslam2-ml+walk")}
-    assert (
-        seed_stats.paper_figure("fastslam2-ml+walk")
-        == seed_stats.paper_figure("hfslam+walk") + 3.811
-    )
+    assert seed_stats.paper_figure("fastslam2-ml+walk") == 6.523
+    assert seed_stats.paper_figure("hfslam+walk") == 2.712
