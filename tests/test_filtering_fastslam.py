@@ -4,6 +4,7 @@ numbers, and accuracy on simulated runs."""
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -32,6 +33,7 @@ from slamkit.filtering.ro_fastslam import (
 from slamkit.geometry import wrap
 from slamkit.models import BearingRangeSensor, OdometryModel, RangeSensor, UnicycleModel
 from slamkit.models.motion import AckermannModel
+from slamkit.types import Estimate, Log
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_filtering_ekf import small_world
@@ -421,30 +423,41 @@ def test_control_offset_walks_with_its_stated_intensity() -> None:
     np.testing.assert_allclose(ps.log_w, -np.log(N))
 
 
-@pytest.mark.parametrize("association", ["known", "ml"])
-def test_control_offset_learns_an_unmodelled_yaw_rate_offset(association: str) -> None:
+def check_learns_a_yaw_rate_offset(
+    run: Callable[[Log, np.random.Generator, tuple[float, ...] | None], Estimate],
+) -> None:
     """The small world's odometry reports 0.05 rad/s more yaw rate than was driven (σ_ω is
-    0.02 rad/s per step; known ids, and ML association): FastSLAM 2.0 without a control offset turns too far (pose RMSE
-    0.76-0.98 m on these seeds when written), with ``control_bias_sigmas = (0, 0.02)`` its
-    offset's weighted mean over the last 100 steps is within 0.01 rad/s of −0.05 on each of
-    3 seeds (measured 0.001-0.003 off) and its pose RMSE under half the plain filter's
-    (measured 0.04-0.11 m)."""
+    0.02 rad/s per step). ``run(log, rng, control_bias_sigmas)`` without a control offset and
+    with ``(0, 0.02)``: with it, the offset's weighted mean over the last 100 steps is within
+    0.01 rad/s of −0.05 on each of 3 seeds, and the pose RMSE under half the plain filter's
+    (FastSLAM's and UFastSLAM's tests)."""
     for seed in range(3):
         log = small_world(np.random.default_rng(400 + seed), steps=300)
         log = log.replace(controls=log.controls + np.array([0.0, 0.05]))
         assert log.truth is not None
         rmse = []
         for sigmas in (None, (0.0, 0.02)):
-            cfg = FastSLAMConfig(
-                particles=50, variant="2.0", control_bias_sigmas=sigmas, association=association
-            )  # type: ignore[arg-type]
-            est = run_fastslam(log, np.random.default_rng(seed), cfg)
+            est = run(log, np.random.default_rng(seed), sigmas)
             err = np.linalg.norm(est.poses[:, :2] - log.truth.poses[:, :2], axis=1)
             rmse.append(float(np.sqrt(np.mean(err**2))))
         b = np.asarray(est.params["control_bias_mean"])
         assert b.shape == (log.num_poses, 2)
         assert abs(b[-100:, 1].mean() + 0.05) < 0.01
         assert rmse[1] < 0.5 * rmse[0], rmse
+
+
+@pytest.mark.parametrize("association", ["known", "ml"])
+def test_control_offset_learns_an_unmodelled_yaw_rate_offset(association: str) -> None:
+    """:func:`check_learns_a_yaw_rate_offset` for FastSLAM 2.0, known ids and ML. Without the
+    offset it turns too far (pose RMSE 0.76-0.98 m on these seeds when written, known ids); with
+    it the offset was 0.001-0.003 rad/s off and the RMSE 0.04-0.11 m."""
+
+    def run(log: Log, rng: np.random.Generator, sigmas: tuple[float, ...] | None) -> Estimate:
+        cfg = FastSLAMConfig(particles=50, variant="2.0", control_bias_sigmas=sigmas,
+                             association=association)  # type: ignore[arg-type]  # fmt: skip
+        return run_fastslam(log, rng, cfg)
+
+    check_learns_a_yaw_rate_offset(run)
 
 
 def test_control_offset_options_are_checked() -> None:

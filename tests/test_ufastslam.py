@@ -20,7 +20,7 @@ from slamkit.filtering.ufastslam import (
 from slamkit.geometry import wrap
 from slamkit.models import AckermannModel, BearingRangeSensor
 from slamkit.models.sensors import SensorModel
-from slamkit.types import Log, Measurements, MotionSpec, Truth
+from slamkit.types import Estimate, Log, Measurements, MotionSpec, Truth
 
 # ------------------------------------------------------------------ a per-particle reference
 
@@ -435,32 +435,22 @@ def test_fast_path_equals_general_code_with_ml_association(
 @pytest.mark.parametrize(("method", "association"),
                          [("ufastslam", "known"), ("ufastslam", "ml"), ("hfslam", "known")])  # fmt: skip
 def test_control_offset_learns_an_unmodelled_yaw_rate_offset(method: str, association: str) -> None:
-    """As FastSLAM's test: the small world's odometry reports 0.05 rad/s more yaw rate than was
-    driven (known ids, and UFastSLAM also with ML association). Without a control offset the pose RMSE was 0.57-0.96 m on these seeds when written;
-    with ``control_bias_sigmas = (0, 0.02)`` the offset's weighted mean over the last 100 steps is
-    within 0.01 rad/s of −0.05 on each of 3 seeds (measured 0.000-0.004 off) and the RMSE under
-    half the plain filter's (0.02-0.14 m)."""
+    """FastSLAM's planted-offset test (``check_learns_a_yaw_rate_offset``) for UFastSLAM (known
+    ids and ML) and Hf SLAM. Measured when written (known ids): without the offset a pose RMSE
+    of 0.57-0.96 m, with it the offset 0.000-0.004 rad/s off and the RMSE 0.02-0.14 m."""
     import sys
     from pathlib import Path
 
     from slamkit.filtering.hfslam import HfSLAMConfig, run_hfslam
 
     sys.path.insert(0, str(Path(__file__).parent))
-    from test_filtering_ekf import small_world
+    from test_filtering_fastslam import check_learns_a_yaw_rate_offset
 
     run, config = (run_ufastslam, UFastSLAMConfig) if method == "ufastslam" else (
         run_hfslam, HfSLAMConfig)  # fmt: skip
-    for seed in range(3):
-        log = small_world(np.random.default_rng(400 + seed), steps=300)
-        log = log.replace(controls=log.controls + np.array([0.0, 0.05]))
-        assert log.truth is not None
-        rmse = []
-        for sigmas in (None, (0.0, 0.02)):
-            est = run(log, np.random.default_rng(seed),
-                      config(particles=50, control_bias_sigmas=sigmas, association=association))  # type: ignore[operator]  # fmt: skip
-            err = np.linalg.norm(est.poses[:, :2] - log.truth.poses[:, :2], axis=1)
-            rmse.append(float(np.sqrt(np.mean(err**2))))
-        b = np.asarray(est.params["control_bias_mean"])
-        assert b.shape == (log.num_poses, 2)
-        assert abs(b[-100:, 1].mean() + 0.05) < 0.01
-        assert rmse[1] < 0.5 * rmse[0], rmse
+
+    def run_with(log: Log, rng: np.random.Generator, sigmas: tuple[float, ...] | None) -> Estimate:
+        cfg = config(particles=50, control_bias_sigmas=sigmas, association=association)  # type: ignore[arg-type]
+        return run(log, rng, cfg)  # type: ignore[arg-type]
+
+    check_learns_a_yaw_rate_offset(run_with)
