@@ -235,9 +235,9 @@ def main() -> None:
             if args.control_sigmas and name == "victoria-park":
                 extra["control_sigmas"] = tuple(float(x) for x in args.control_sigmas.split(","))
             if args.steering_walk and name == "victoria-park" and method.startswith("fastslam"):
-                from bench_victoria_steering_walk import chosen_sigma
+                from bench_victoria_steering_walk import chosen_walk
 
-                extra["control_bias_sigmas"] = (0.0, chosen_sigma(args.steering_walk))
+                extra |= chosen_walk(args.steering_walk)
             if extra:
                 options = {**options, **extra}
                 if header["settings"] is SETTINGS:

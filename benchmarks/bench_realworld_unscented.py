@@ -322,9 +322,9 @@ def main() -> None:
     raw = load_victoria_preprocessed(*[DATA / f for f in VICTORIA_FILES], gps_outliers="keep")
     extra: dict[str, Any] = {}
     if args.steering_walk:
-        from bench_victoria_steering_walk import chosen_sigma
+        from bench_victoria_steering_walk import chosen_walk
 
-        extra["control_bias_sigmas"] = (0.0, chosen_sigma(args.steering_walk))
+        extra |= chosen_walk(args.steering_walk)
     configs = {m: {**CONFIGS[m], **extra} for m in args.methods}
     rows: list[dict[str, Any]] = []
     for seed in args.seeds:

@@ -296,9 +296,9 @@ def main() -> None:
     args = ap.parse_args()
     walk: dict[str, Any] = {}
     if args.steering_walk:
-        from bench_victoria_steering_walk import chosen_sigma
+        from bench_victoria_steering_walk import chosen_walk
 
-        walk["control_bias_sigmas"] = (0.0, chosen_sigma(args.steering_walk))
+        walk |= chosen_walk(args.steering_walk)
     real = victoria_log("0")
     sq = [float(x) for x in args.sim_control_sigmas.split(",")]
     sm = [float(x) for x in args.sim_meas_sigmas.split(",")]
@@ -332,9 +332,8 @@ def main() -> None:
                     c0 = time.process_time()
                     walks = bool(walk) and method.startswith("fastslam")
                     est = run_one(log, method, {**METHODS[method], **(walk if walks else {})}, 0)
-                    where["control_bias_sigmas"] = (
-                        walk.get("control_bias_sigmas") if walks else None
-                    )
+                    for key in ("control_bias_sigmas", "control_bias_tau"):
+                        where[key] = walk.get(key) if walks else None
                     new = [score(est, log, method, time.process_time() - c0, **where)]
                     if args.windows:
                         new[0]["windows"] = windows(est, log, args.windows)

@@ -22,6 +22,12 @@ carry such an offset as a random walk ``b_k = b_{k−1} + σ_b √Δt ε``. This
 3. The **choice** for the filter, fixed before the fit was run: ``σ_b`` of the robust
    variogram's fit at ``T = 10`` s, since a few windows of wheel slip could dominate the mean
    square.
+4. **Gauss-Markov** (added after step 3's run showed a variogram that levels off, before any
+   filter ran with it): ``2γ(τ) = c + σ_b² τ_c (1 − e^{−τ/τ_c})``, the variogram of a
+   first-order Gauss-Markov offset of intensity ``σ_b`` and correlation time ``τ_c`` (stationary
+   SD ``σ_b √(τ_c/2)``; the window averaging is ignored), fitted by weighted nonlinear least
+   squares to the same robust variogram at ``T = 10`` s. Its ``(σ_b, τ_c)`` is the choice for
+   ``control_bias_tau``.
 
 The reference is batch SAM on the loader-noise iSAM2-NN's ids (``bench_victoria_odometry
 .smoothed_reference``: the trunks, no GPS), at the loader's joint laser calibration. As a check
@@ -93,6 +99,7 @@ def variogram(offsets: np.ndarray, T: float, lags: int) -> dict[str, Any]:
     out: dict[str, Any] = {"T": T, "lags": rows}
     tau = np.array([r["lag_s"] for r in rows])
     w = np.sqrt([r["pairs"] for r in rows])
+    out |= markov_fit(tau, np.array([r["robust"] for r in rows]), w)
     for name in ("mean_square", "robust"):
         y = np.array([r[name] for r in rows])
         (slope, c), *_ = np.linalg.lstsq(np.column_stack([tau, np.ones_like(tau)]) * w[:, None],
@@ -101,6 +108,27 @@ def variogram(offsets: np.ndarray, T: float, lags: int) -> dict[str, Any]:
         out[f"{name}_slope"] = float(slope)
         out[f"{name}_nugget"] = float(c)
     return out
+
+
+def markov_fit(tau: np.ndarray, y: np.ndarray, w: np.ndarray) -> dict[str, float]:
+    """Weighted least squares of ``y = c + σ_b² τ_c (1 − e^{−τ/τ_c})`` (module docstring, step
+    4), ``c, σ_b² τ_c ≥ 0``, ``τ_c`` between a tenth of the shortest lag and ten times the
+    longest; the intensity ``σ_b`` and ``τ_c``."""
+    from scipy.optimize import curve_fit
+
+    def model(t: np.ndarray, c: float, sill: float, tc: float) -> np.ndarray:
+        return c + sill * -np.expm1(-t / tc)
+
+    lo, hi = tau.min() / 10, tau.max() * 10
+    scale = float(y.max())  # fitted on y / scale (rad² are ~1e-6: the solver's tolerances)
+    ys = y / scale
+    p0 = (ys[0] / 2, max(1 - ys[0] / 2, 1e-6), float(np.clip(np.median(tau), lo, hi)))
+    (c, sill, tc), _ = curve_fit(model, tau, ys, p0=p0, sigma=1 / w,
+                                 bounds=([0, 0, lo], [np.inf, np.inf, hi]))  # fmt: skip
+    c, sill = c * scale, sill * scale
+    return {"markov_nugget": float(c), "markov_tau_s": float(tc),
+            "markov_sigma_b": float(np.sqrt(sill / tc)),
+            "markov_sd": float(np.sqrt(sill / 2))}  # fmt: skip
 
 
 def analyse(log: Log, ref_heading: np.ndarray, windows: list[float], lags: int,
@@ -122,15 +150,26 @@ def analyse(log: Log, ref_heading: np.ndarray, windows: list[float], lags: int,
     return out
 
 
-def chosen_sigma(spec: str) -> float:
-    """The filters' ``--steering-walk``: a number [rad/√s], or the choice in a result file of
-    this benchmark (its real run's robust fit at ``CHOICE_T``, module docstring step 3)."""
-    if not spec.endswith(".json"):
-        return float(spec)
-    run = json.loads(Path(spec).read_text())["runs"][0]
+def chosen_walk(spec: str) -> dict[str, Any]:
+    """The filters' options for ``--steering-walk``: ``SIGMA`` [rad/√s] or ``SIGMA,TAU`` [s], or
+    the choice in a result file of this benchmark, its real run at ``CHOICE_T``: ``FILE.json``
+    the random walk's robust fit (module docstring, step 3), ``FILE.json:markov`` the
+    Gauss-Markov fit (step 4)."""
+    path, _, kind = spec.partition(":")
+    if not path.endswith(".json"):
+        sigma, _, tau = spec.partition(",")
+        return {"control_bias_sigmas": (0.0, float(sigma)),
+                **({"control_bias_tau": float(tau)} if tau else {})}  # fmt: skip
+    run = json.loads(Path(path).read_text())["runs"][0]
     if not run["label"].startswith("real"):
-        raise ValueError(f"{spec}: its first run is {run['label']!r}, not the real one")
-    return float(next(v for v in run["result"]["windows"] if v["T"] == CHOICE_T)["robust_sigma_b"])
+        raise ValueError(f"{path}: its first run is {run['label']!r}, not the real one")
+    v = next(v for v in run["result"]["windows"] if v["T"] == CHOICE_T)
+    if kind == "markov":
+        return {"control_bias_sigmas": (0.0, float(v["markov_sigma_b"])),
+                "control_bias_tau": float(v["markov_tau_s"])}  # fmt: skip
+    if kind:
+        raise ValueError(f"--steering-walk {spec}: ':{kind}' is not ':markov'")
+    return {"control_bias_sigmas": (0.0, float(v["robust_sigma_b"]))}
 
 
 def sam_reference_heading(log: Log, cache: Path | None) -> np.ndarray:
@@ -156,13 +195,15 @@ def markdown(header: dict[str, Any], runs: list[dict[str, Any]]) -> str:
         lines += [f"## {run['label']}", "", run["about"], "",
                   "| T [s] | windows kept | offset median [mrad] | offset robust SD [mrad] | "
                   "σ_b robust [rad/√s] | nugget robust [rad²] | σ_b mean-square | "
-                  "nugget mean-square |", "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+                  "nugget mean-square | Gauss-Markov σ_b [rad/√s] | τ_c [s] | stationary SD "
+                  "[mrad] |", "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
         for v in run["result"]["windows"]:
             lines.append(
                 f"| {v['T']:g} | {v['kept']}/{v['total']} | {1e3 * v['offset_median']:+.2f} "
                 f"| {1e3 * v['offset_robust_sd']:.2f} | {v['robust_sigma_b']:.2e} "
                 f"| {v['robust_nugget']:.2e} | {v['mean_square_sigma_b']:.2e} "
-                f"| {v['mean_square_nugget']:.2e} |"
+                f"| {v['mean_square_nugget']:.2e} | {v['markov_sigma_b']:.2e} "
+                f"| {v['markov_tau_s']:.1f} | {1e3 * v['markov_sd']:.2f} |"
             )
         v = next(v for v in run["result"]["windows"] if v["T"] == CHOICE_T)
         lines += ["", f"Variogram at T = {CHOICE_T:g} s (2γ in mrad²):", "",

@@ -69,15 +69,34 @@ def test_variogram_recovers_a_random_walks_intensity(walk: ModuleType) -> None:
 
 
 def test_the_filters_take_the_choice_from_the_result_file(walk: ModuleType, tmp_path) -> None:
-    """The filter benchmarks' ``--steering-walk FILE`` takes the real run's robust fit at the
-    choice's window, and refuses a file whose first run is not the real one."""
+    """The filter benchmarks' ``--steering-walk``: numbers, or the real run's fits at the
+    choice's window from a result file (the random walk's, or with ``:markov`` the
+    Gauss-Markov one's); a file whose first run is not the real one is refused."""
+    fits = {"robust_sigma_b": 2e-4, "markov_sigma_b": 5e-4, "markov_tau_s": 20.0}
     runs = [{"label": "real, against SAM", "result": {"windows": [
-        {"T": 5.0, "robust_sigma_b": 1.0}, {"T": walk.CHOICE_T, "robust_sigma_b": 2e-4}]}}]  # fmt: skip
+        {"T": 5.0, "robust_sigma_b": 1.0}, {"T": walk.CHOICE_T, **fits}]}}]  # fmt: skip
     f = tmp_path / "walk.json"
     f.write_text(json.dumps({"runs": runs}))
-    assert walk.chosen_sigma(str(f)) == 2e-4
-    assert walk.chosen_sigma("3e-4") == 3e-4
+    assert walk.chosen_walk(str(f)) == {"control_bias_sigmas": (0.0, 2e-4)}
+    assert walk.chosen_walk(f"{f}:markov") == {"control_bias_sigmas": (0.0, 5e-4),
+                                               "control_bias_tau": 20.0}  # fmt: skip
+    assert walk.chosen_walk("3e-4") == {"control_bias_sigmas": (0.0, 3e-4)}
+    assert walk.chosen_walk("3e-4,15") == {"control_bias_sigmas": (0.0, 3e-4),
+                                           "control_bias_tau": 15.0}  # fmt: skip
+    with pytest.raises(ValueError, match="not ':markov'"):
+        walk.chosen_walk(f"{f}:gm")
     runs[0]["label"] = "sim seed 1"
     f.write_text(json.dumps({"runs": runs}))
     with pytest.raises(ValueError, match="not the real one"):
-        walk.chosen_sigma(str(f))
+        walk.chosen_walk(str(f))
+
+
+def test_markov_fit_recovers_a_planted_variogram(walk: ModuleType) -> None:
+    """Closed form: the variogram of a Gauss-Markov process of intensity 3e-4 rad/√s and
+    τ_c = 25 s plus a nugget, sampled at 10-200 s lags, gives back its parameters."""
+    tau = np.arange(10.0, 210.0, 10.0)
+    y = 8e-6 + (3e-4) ** 2 * 25.0 * -np.expm1(-tau / 25.0)
+    fit = walk.markov_fit(tau, y, np.ones_like(tau))
+    np.testing.assert_allclose([fit["markov_sigma_b"], fit["markov_tau_s"], fit["markov_nugget"]],
+                               [3e-4, 25.0, 8e-6], rtol=1e-4)  # fmt: skip
+    np.testing.assert_allclose(fit["markov_sd"], 3e-4 * np.sqrt(12.5), rtol=1e-4)

@@ -401,10 +401,13 @@ def test_pose_and_control_draws_agree_to_first_order_in_the_noise() -> None:
     assert 1.9 < s1 / s2 < 2.1
 
 
-def test_control_offset_walks_with_its_stated_intensity() -> None:
+@pytest.mark.parametrize("tau", [float("inf"), 2.0])
+def test_control_offset_walks_with_its_stated_intensity(tau: float) -> None:
     """Without observations the particles' control offsets after K steps of Δt are
-    ``N(0, σ_b² K Δt)`` per component: the sample variance of 4000 particles lies inside the χ²
-    distribution's 99.9 % range (seeded Monte Carlo), and the weights stay equal."""
+    ``N(0, σ_b² K Δt)`` per component (a random walk), or with correlation time τ
+    ``N(0, σ_b² τ/2 (1 − e^{−2KΔt/τ}))`` (Gauss-Markov, here 5 s against τ = 2 s): the sample
+    variance of 4000 particles lies inside the χ² distribution's 99.9 % range (seeded Monte
+    Carlo), and the weights stay equal."""
     sig, K, dt, N = np.array([0.1, 0.02]), 50, 0.1, 4000
     model, sensor = UnicycleModel(), BearingRangeSensor()
     rng = np.random.default_rng(5)
@@ -413,11 +416,12 @@ def test_control_offset_walks_with_its_stated_intensity() -> None:
     for _ in range(K):
         draws = StepDraws.draw(rng, N, 2, bias=True)
         assert draws.bias is not None
-        ps, u = walk_bias(ps, [1.0, 0.1], dt, sig, draws.bias)
+        ps, u = walk_bias(ps, [1.0, 0.1], dt, sig, draws.bias, tau)
         ps = fastslam_step(ps, model, sensor, u, np.diag([0.01, 0.001]), dt, empty,
                            np.zeros((0, 2)), np.zeros((0, 2, 2)), "2.0", draws)  # fmt: skip
     assert ps.bias is not None
-    ratio = ps.bias.var(axis=0, ddof=1) / (sig**2 * K * dt)
+    expected = sig**2 * (K * dt if np.isinf(tau) else tau / 2 * -np.expm1(-2 * K * dt / tau))
+    ratio = ps.bias.var(axis=0, ddof=1) / expected
     lo, hi = stats.chi2.ppf([0.0005, 0.9995], N - 1) / (N - 1)
     assert ((lo < ratio) & (ratio < hi)).all(), ratio
     np.testing.assert_allclose(ps.log_w, -np.log(N))
@@ -463,6 +467,8 @@ def test_control_offset_learns_an_unmodelled_yaw_rate_offset(association: str) -
 def test_control_offset_options_are_checked() -> None:
     with pytest.raises(EstimatorError, match="control_bias_sigmas"):
         FastSLAMConfig(control_bias_sigmas=(0.0, -1.0))
+    with pytest.raises(EstimatorError, match="control_bias_tau"):
+        FastSLAMConfig(control_bias_sigmas=(0.0, 1.0), control_bias_tau=0.0)
     log = small_world(np.random.default_rng(0), steps=5)
     with pytest.raises(EstimatorError, match="3 values for 2 controls"):
         run_fastslam(log, np.random.default_rng(0), FastSLAMConfig(control_bias_sigmas=(0, 0, 1)))

@@ -261,9 +261,13 @@ def filter_noise(
     return Q, R
 
 
-def check_control_bias(sigmas: tuple[float, ...] | None, who: str) -> bool:
-    """Validate a filter's ``control_bias_sigmas`` (finite, ≥ 0); whether the particles carry a
-    control offset at all (not None, not all zero)."""
+def check_control_bias(
+    sigmas: tuple[float, ...] | None, who: str, tau: float = float("inf")
+) -> bool:
+    """Validate a filter's ``control_bias_sigmas`` (finite, ≥ 0) and ``control_bias_tau``
+    (> 0); whether the particles carry a control offset at all (not None, not all zero)."""
+    if not tau > 0:
+        raise EstimatorError(f"{who}: control_bias_tau must be > 0 [s], got {tau}")
     if sigmas is None:
         return False
     b = np.asarray(sigmas, dtype=float)
@@ -282,10 +286,19 @@ def initial_control_bias(sigmas: tuple[float, ...] | None, n: int, c: int, who: 
 
 
 def walk_control_bias(
-    bias: FloatArray, u: ArrayLike, dt: float, sigmas: ArrayLike, normal: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """One random-walk step of the particles' control offsets, ``b ← b + σ √dt ε`` (``normal``
-    the step's ``(N, c)`` standard normals), and the controls ``u + b (N, c)`` the step then uses
-    (a control offset per particle: FastSLAM's and UFastSLAM's ``control_bias_sigmas``)."""
-    b = bias + np.sqrt(dt) * np.asarray(sigmas, dtype=float) * normal
+    bias: FloatArray, u: ArrayLike, dt: float, sigmas: ArrayLike, normal: FloatArray,
+    tau: float = float("inf"),
+) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+    """One step of the particles' control offsets (``normal`` the step's ``(N, c)`` standard
+    normals), and the controls ``u + b (N, c)`` the step then uses (a control offset per
+    particle: FastSLAM's and UFastSLAM's ``control_bias_sigmas``). With ``tau = ∞`` a random
+    walk, ``b ← b + σ √Δt ε``; with a finite correlation time a first-order Gauss-Markov process
+    of the same intensity, ``b ← a b + σ √((1 − a²) τ / 2) ε``, ``a = e^{−Δt/τ}``, whose
+    stationary SD is ``σ √(τ / 2)`` (and which is the walk for ``Δt ≪ τ``)."""
+    sig = np.asarray(sigmas, dtype=float)
+    if np.isinf(tau):
+        b = bias + np.sqrt(dt) * sig * normal
+    else:
+        a = np.exp(-dt / tau)
+        b = a * bias + sig * np.sqrt(-np.expm1(-2 * dt / tau) * tau / 2) * normal
     return b, np.asarray(u, dtype=float) + b

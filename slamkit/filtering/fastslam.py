@@ -36,7 +36,8 @@ landmarks observed at that step; there is no Python loop over particles.
   offsets that explain the observations). It models a slowly drifting calibration error, such as
   the steering offset whose turn drifts over the Victoria run (docs/design.md, issue 7, session
   9), which white per-step noise cannot represent. ``params["control_bias_mean"]`` holds its
-  weighted mean at every step.
+  weighted mean at every step. With a finite ``control_bias_tau`` the offset is a first-order
+  Gauss-Markov process instead (it decorrelates within ``τ`` and stays within ``σ_b √(τ/2)``).
 - New landmarks: bearing-range ones from the inverse model, ``Σ = G_z R G_zᵀ``; no weight change.
 - Resampling when ``N_eff < resample_threshold · N`` with the configured scheme.
 
@@ -169,6 +170,9 @@ class FastSLAMConfig:
         Random-walk intensity per control component [unit/√s] of a control offset that every
         particle carries and samples (module docstring, "Control offset"). Not in the papers;
         None (default) or all zeros: no offset, the papers' filters and random numbers.
+    control_bias_tau : float
+        The offset's correlation time [s]: ∞ (default) a random walk, finite a first-order
+        Gauss-Markov process of the same intensity (:func:`~slamkit.filtering.common.walk_control_bias`).
     association : {"known", "ml"}
         ``known`` reads the Log's ids; ``ml`` is per-particle maximum likelihood (module
         docstring), for bearing-range data.
@@ -198,6 +202,7 @@ class FastSLAMConfig:
     control_floor_sigmas: tuple[float, ...] | None = None
     motion_noise: MotionNoise = "control"
     control_bias_sigmas: tuple[float, ...] | None = None
+    control_bias_tau: float = float("inf")
     range_scale: float = 1.0
     range_bias_mean: float = 0.0
     beacon_particles: int = 500
@@ -225,12 +230,12 @@ class FastSLAMConfig:
                                  f"got {self.motion_noise!r}")  # fmt: skip
         if not self.range_scale > 0:
             raise EstimatorError(f"FastSLAMConfig: range_scale must be > 0, got {self.range_scale}")
-        check_control_bias(self.control_bias_sigmas, "FastSLAMConfig")
+        check_control_bias(self.control_bias_sigmas, "FastSLAMConfig", self.control_bias_tau)
 
     @property
     def walks_bias(self) -> bool:
         """Whether the particles carry a control offset (``control_bias_sigmas`` not all 0)."""
-        return check_control_bias(self.control_bias_sigmas, "FastSLAMConfig")
+        return check_control_bias(self.control_bias_sigmas, "FastSLAMConfig", self.control_bias_tau)
 
 
 @dataclass(frozen=True)
@@ -361,13 +366,15 @@ def fastslam_predict(
 
 
 def walk_bias(
-    ps: ParticleSet, u: ArrayLike, dt: float, sigmas: ArrayLike, normal: FloatArray
-) -> tuple[ParticleSet, FloatArray]:
-    """One random-walk step of the particles' control offsets, ``b ← b + σ √dt ε`` (``normal``
-    the step's ``(N, c)`` standard normals), and the controls ``u + b (N, c)`` the step then
-    uses in every motion draw, proposal and association."""
+    ps: ParticleSet, u: ArrayLike, dt: float, sigmas: ArrayLike, normal: FloatArray,
+    tau: float = float("inf"),
+) -> tuple[ParticleSet, FloatArray]:  # fmt: skip
+    """One step of the particles' control offsets (:func:`~slamkit.filtering.common
+    .walk_control_bias`: a random walk, or Gauss-Markov with correlation time ``tau``), and the
+    controls ``u + b (N, c)`` the step then uses in every motion draw, proposal and
+    association."""
     assert ps.bias is not None
-    b, u = walk_control_bias(ps.bias, u, dt, sigmas, normal)
+    b, u = walk_control_bias(ps.bias, u, dt, sigmas, normal, tau)
     return replace(ps, bias=b), u
 
 
@@ -903,7 +910,7 @@ class FastSLAM:
         if draws.bias is None:
             return draws, u
         self.particles, u = walk_bias(self.particles, u, dt, self.config.control_bias_sigmas or (),
-                                      draws.bias)  # fmt: skip
+                                      draws.bias, self.config.control_bias_tau)  # fmt: skip
         return draws, u
 
     def _slot(self, lid: int) -> int:

@@ -175,6 +175,9 @@ class UFastSLAMConfig:
         carries and samples, as FastSLAM's (:mod:`slamkit.filtering.fastslam`, "Control
         offset"): each step's prediction of that particle uses ``u + b``. Not in seeds 000/001;
         None (default) or all zeros: no offset, the papers' filters and random numbers.
+    control_bias_tau : float
+        The offset's correlation time [s]: ∞ (default) a random walk, finite a first-order
+        Gauss-Markov process of the same intensity (:func:`~slamkit.filtering.common.walk_control_bias`).
     meas_cov_scale : float
         Multiply R by this factor (misspecified-noise experiments).
     beacon_* : range-only beacon initialisation, as FastSLAM's (a shared 2D particle filter per
@@ -219,6 +222,7 @@ class UFastSLAMConfig:
     range_sigma: float | None = None
     bearing_sigma: float | None = None
     control_bias_sigmas: tuple[float, ...] | None = None
+    control_bias_tau: float = float("inf")
     meas_cov_scale: float = 1.0
     beacon_particles: int = 500
     beacon_alpha: float = 0.05
@@ -241,12 +245,14 @@ class UFastSLAMConfig:
             raise EstimatorError(
                 f"UFastSLAM: unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}"
             )
-        check_control_bias(self.control_bias_sigmas, "UFastSLAMConfig")
+        check_control_bias(self.control_bias_sigmas, "UFastSLAMConfig", self.control_bias_tau)
 
     @property
     def walks_bias(self) -> bool:
         """Whether the particles carry a control offset (``control_bias_sigmas`` not all 0)."""
-        return check_control_bias(self.control_bias_sigmas, "UFastSLAMConfig")
+        return check_control_bias(
+            self.control_bias_sigmas, "UFastSLAMConfig", self.control_bias_tau
+        )
 
 
 @dataclass(frozen=True)
@@ -1321,7 +1327,9 @@ class UFastSLAMRunner:
             return u
         assert st.bias is not None, "the particles lost their control offsets"
         normal = self.rng.standard_normal(st.bias.shape)
-        b, u = walk_control_bias(st.bias, u, dt, self.config.control_bias_sigmas or (), normal)
+        cfg = self.config
+        b, u = walk_control_bias(st.bias, u, dt, cfg.control_bias_sigmas or (), normal,
+                                 cfg.control_bias_tau)  # fmt: skip
         self.particles = replace(st, bias=b)
         return u
 
