@@ -167,7 +167,7 @@ class FastSLAMConfig:
         Where the motion model's noise is drawn (module docstring): on the control, through
         ``f`` (default), or additive in the pose with covariance ``G Q Gᵀ``.
     control_bias_sigmas : tuple of float, optional
-        Random-walk intensity per control component [unit/√s] of a control offset that every
+        Intensity per control component [unit/√s] of a control offset that every
         particle carries and samples (module docstring, "Control offset"). Not in the papers;
         None (default) or all zeros: no offset, the papers' filters and random numbers.
     control_bias_tau : float
@@ -235,7 +235,7 @@ class FastSLAMConfig:
     @property
     def walks_bias(self) -> bool:
         """Whether the particles carry a control offset (``control_bias_sigmas`` not all 0)."""
-        return check_control_bias(self.control_bias_sigmas, "FastSLAMConfig", self.control_bias_tau)
+        return self.control_bias_sigmas is not None and any(self.control_bias_sigmas)
 
 
 @dataclass(frozen=True)
@@ -904,7 +904,7 @@ class FastSLAM:
 
     def _draw_step(self, u: ArrayLike, dt: float) -> tuple[StepDraws, ArrayLike]:
         """The step's random numbers and the controls it uses: ``u``, or with a control offset
-        ``u + b`` per particle after the offset's random-walk step (:func:`walk_bias`)."""
+        ``u + b`` per particle after the offset's step (:func:`walk_bias`)."""
         draws = StepDraws.draw(self.rng, len(self.particles.poses), self.motion.control_dim,
                                bias=self.config.walks_bias)  # fmt: skip
         if draws.bias is None:

@@ -33,8 +33,9 @@ One step:
 7. **Resampling** when ``N_eff < resample_threshold · N``.
 
 With ``control_bias_sigmas`` (not in seeds 000/001) every particle also carries a control offset
-that walks at random, and step 1 of that particle predicts with ``u + b``, as FastSLAM's
-(:mod:`slamkit.filtering.fastslam`, "Control offset").
+that walks at random (or, with ``control_bias_tau``, a Gauss-Markov one), and step 1 of that
+particle predicts with ``u + b``, as FastSLAM's (:mod:`slamkit.filtering.fastslam`, "Control
+offset").
 
 **IUFastSLAM** (seed 001 eqs. 24-30, restated in DESIGN §4): the path and landmark updates are
 iterated like an iterated EKF. From ``x_0 = x_{t|t−1}``: sigma points around ``x_i`` with covariance
@@ -171,7 +172,7 @@ class UFastSLAMConfig:
     control_sigmas, range_sigma, bearing_sigma : optional
         Override the log's Q and R.
     control_bias_sigmas : tuple of float, optional
-        Random-walk intensity per control component [unit/√s] of a control offset every particle
+        Intensity per control component [unit/√s] of a control offset every particle
         carries and samples, as FastSLAM's (:mod:`slamkit.filtering.fastslam`, "Control
         offset"): each step's prediction of that particle uses ``u + b``. Not in seeds 000/001;
         None (default) or all zeros: no offset, the papers' filters and random numbers.
@@ -250,9 +251,7 @@ class UFastSLAMConfig:
     @property
     def walks_bias(self) -> bool:
         """Whether the particles carry a control offset (``control_bias_sigmas`` not all 0)."""
-        return check_control_bias(
-            self.control_bias_sigmas, "UFastSLAMConfig", self.control_bias_tau
-        )
+        return self.control_bias_sigmas is not None and any(self.control_bias_sigmas)
 
 
 @dataclass(frozen=True)
@@ -1321,7 +1320,8 @@ class UFastSLAMRunner:
 
     def walk(self, u: ArrayLike, dt: float) -> ArrayLike:
         """The controls of this step: ``u``, or with a control offset ``u + b`` per particle
-        after the offset's random-walk step (its normals drawn first in the step)."""
+        after the offset's step (random walk or Gauss-Markov; its normals drawn first in the
+        step)."""
         st = self.particles
         if not self.config.walks_bias:
             return u
