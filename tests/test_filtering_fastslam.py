@@ -401,8 +401,8 @@ def test_pose_and_control_draws_agree_to_first_order_in_the_noise() -> None:
     assert 1.9 < s1 / s2 < 2.1
 
 
-@pytest.mark.parametrize("tau", [float("inf"), 2.0])
-def test_control_offset_walks_with_its_stated_intensity(tau: float) -> None:
+@pytest.mark.parametrize("tau", [None, 2.0])
+def test_control_offset_walks_with_its_stated_intensity(tau: float | None) -> None:
     """Without observations the particles' control offsets after K steps of Δt are
     ``N(0, σ_b² K Δt)`` per component (a random walk), or with correlation time τ
     ``N(0, σ_b² τ/2 (1 − e^{−2KΔt/τ}))`` (Gauss-Markov, here 5 s against τ = 2 s): the sample
@@ -420,7 +420,7 @@ def test_control_offset_walks_with_its_stated_intensity(tau: float) -> None:
         ps = fastslam_step(ps, model, sensor, u, np.diag([0.01, 0.001]), dt, empty,
                            np.zeros((0, 2)), np.zeros((0, 2, 2)), "2.0", draws)  # fmt: skip
     assert ps.bias is not None
-    expected = sig**2 * (K * dt if np.isinf(tau) else tau / 2 * -np.expm1(-2 * K * dt / tau))
+    expected = sig**2 * (K * dt if tau is None else tau / 2 * -np.expm1(-2 * K * dt / tau))
     ratio = ps.bias.var(axis=0, ddof=1) / expected
     lo, hi = stats.chi2.ppf([0.0005, 0.9995], N - 1) / (N - 1)
     assert ((lo < ratio) & (ratio < hi)).all(), ratio

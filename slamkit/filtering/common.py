@@ -262,11 +262,12 @@ def filter_noise(
 
 
 def check_control_bias(
-    sigmas: tuple[float, ...] | None, who: str, tau: float = float("inf")
+    sigmas: tuple[float, ...] | None, who: str, tau: float | None = None
 ) -> bool:
     """Validate a filter's ``control_bias_sigmas`` (finite, ≥ 0) and ``control_bias_tau``
-    (> 0); whether the particles carry a control offset at all (not None, not all zero)."""
-    if not tau > 0:
+    (None or > 0); whether the particles carry a control offset at all (not None, not all
+    zero)."""
+    if tau is not None and not tau > 0:
         raise EstimatorError(f"{who}: control_bias_tau must be > 0 [s], got {tau}")
     if sigmas is None:
         return False
@@ -287,16 +288,16 @@ def initial_control_bias(sigmas: tuple[float, ...] | None, n: int, c: int, who: 
 
 def walk_control_bias(
     bias: FloatArray, u: ArrayLike, dt: float, sigmas: ArrayLike, normal: FloatArray,
-    tau: float = float("inf"),
+    tau: float | None = None,
 ) -> tuple[FloatArray, FloatArray]:  # fmt: skip
     """One step of the particles' control offsets (``normal`` the step's ``(N, c)`` standard
     normals), and the controls ``u + b (N, c)`` the step then uses (a control offset per
-    particle: FastSLAM's and UFastSLAM's ``control_bias_sigmas``). With ``tau = ∞`` a random
+    particle: FastSLAM's and UFastSLAM's ``control_bias_sigmas``). With ``tau`` None a random
     walk, ``b ← b + σ √Δt ε``; with a finite correlation time a first-order Gauss-Markov process
     of the same intensity, ``b ← a b + σ √((1 − a²) τ / 2) ε``, ``a = e^{−Δt/τ}``, whose
     stationary SD is ``σ √(τ / 2)`` (and which is the walk for ``Δt ≪ τ``)."""
     sig = np.asarray(sigmas, dtype=float)
-    if np.isinf(tau):
+    if tau is None:
         b = bias + np.sqrt(dt) * sig * normal
     else:
         a = np.exp(-dt / tau)

@@ -36,7 +36,7 @@ landmarks observed at that step; there is no Python loop over particles.
   offsets that explain the observations). It models a slowly drifting calibration error, such as
   the steering offset whose turn drifts over the Victoria run (docs/design.md, issue 7, session
   9), which white per-step noise cannot represent. ``params["control_bias_mean"]`` holds its
-  weighted mean at every step. With a finite ``control_bias_tau`` the offset is a first-order
+  weighted mean at every step. With ``control_bias_tau`` set the offset is a first-order
   Gauss-Markov process instead (it decorrelates within ``τ`` and stays within ``σ_b √(τ/2)``).
 - New landmarks: bearing-range ones from the inverse model, ``Σ = G_z R G_zᵀ``; no weight change.
 - Resampling when ``N_eff < resample_threshold · N`` with the configured scheme.
@@ -170,8 +170,8 @@ class FastSLAMConfig:
         Intensity per control component [unit/√s] of a control offset that every
         particle carries and samples (module docstring, "Control offset"). Not in the papers;
         None (default) or all zeros: no offset, the papers' filters and random numbers.
-    control_bias_tau : float
-        The offset's correlation time [s]: ∞ (default) a random walk, finite a first-order
+    control_bias_tau : float, optional
+        The offset's correlation time [s]: None (default) a random walk, a value a first-order
         Gauss-Markov process of the same intensity (:func:`~slamkit.filtering.common.walk_control_bias`).
     association : {"known", "ml"}
         ``known`` reads the Log's ids; ``ml`` is per-particle maximum likelihood (module
@@ -202,7 +202,7 @@ class FastSLAMConfig:
     control_floor_sigmas: tuple[float, ...] | None = None
     motion_noise: MotionNoise = "control"
     control_bias_sigmas: tuple[float, ...] | None = None
-    control_bias_tau: float = float("inf")
+    control_bias_tau: float | None = None
     range_scale: float = 1.0
     range_bias_mean: float = 0.0
     beacon_particles: int = 500
@@ -367,7 +367,7 @@ def fastslam_predict(
 
 def walk_bias(
     ps: ParticleSet, u: ArrayLike, dt: float, sigmas: ArrayLike, normal: FloatArray,
-    tau: float = float("inf"),
+    tau: float | None = None,
 ) -> tuple[ParticleSet, FloatArray]:  # fmt: skip
     """One step of the particles' control offsets (:func:`~slamkit.filtering.common
     .walk_control_bias`: a random walk, or Gauss-Markov with correlation time ``tau``), and the

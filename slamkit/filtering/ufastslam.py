@@ -176,8 +176,8 @@ class UFastSLAMConfig:
         carries and samples, as FastSLAM's (:mod:`slamkit.filtering.fastslam`, "Control
         offset"): each step's prediction of that particle uses ``u + b``. Not in seeds 000/001;
         None (default) or all zeros: no offset, the papers' filters and random numbers.
-    control_bias_tau : float
-        The offset's correlation time [s]: ∞ (default) a random walk, finite a first-order
+    control_bias_tau : float, optional
+        The offset's correlation time [s]: None (default) a random walk, a value a first-order
         Gauss-Markov process of the same intensity (:func:`~slamkit.filtering.common.walk_control_bias`).
     meas_cov_scale : float
         Multiply R by this factor (misspecified-noise experiments).
@@ -223,7 +223,7 @@ class UFastSLAMConfig:
     range_sigma: float | None = None
     bearing_sigma: float | None = None
     control_bias_sigmas: tuple[float, ...] | None = None
-    control_bias_tau: float = float("inf")
+    control_bias_tau: float | None = None
     meas_cov_scale: float = 1.0
     beacon_particles: int = 500
     beacon_alpha: float = 0.05
