@@ -467,3 +467,14 @@ def test_tuple_options_from_the_command_line() -> None:
     assert make_config(info, {"control_bias_sigmas": "none"}).control_bias_sigmas is None
     with pytest.raises(SlamkitError, match="control_sigmas.*comma-separated float"):
         make_config(info, {"control_sigmas": "0.5,fast"})
+
+
+def test_every_default_config_writes_as_strict_json() -> None:
+    """``compare`` writes each method's options into ``summary.json`` without NaN or ∞ (strict
+    JSON): every registered method's default config must be finite (a default of ∞ stopped the
+    README's main command)."""
+    from slamkit.experiments.methods import list_methods, make_config
+
+    for info in list_methods():
+        cfg = make_config(info)
+        json.dumps(dataclasses.asdict(cfg), allow_nan=False, default=str)
