@@ -136,6 +136,24 @@ def sam_on_ids_config(name: str) -> SamConfig:
     return dataclasses.replace(cfg, association="known")
 
 
+#: ``--steering-walk`` of the filter benchmarks (``bench_victoria_steering_walk.chosen_walk``)
+STEERING_WALK_HELP = (
+    "a control offset per particle (control_bias_sigmas = (0, SIGMA) [rad/√s], with TAU [s] "
+    "Gauss-Markov): SIGMA or SIGMA,TAU, or a bench_victoria_steering_walk result, FILE.json "
+    "(its random-walk choice) or FILE.json:markov (its Gauss-Markov choice)"
+)
+
+
+def offset_columns(params: dict[str, Any]) -> dict[str, float]:
+    """The steering offset a filter's particles carried (``params["control_bias_mean"]``, the
+    weighted mean per step), in mrad: at the end, its least and its largest; {} without one."""
+    if "control_bias_mean" not in params:
+        return {}
+    b = 1e3 * np.asarray(params["control_bias_mean"])[:, 1]
+    return {"offset_final_mrad": float(b[-1]), "offset_min_mrad": float(b.min()),
+            "offset_max_mrad": float(b.max())}  # fmt: skip
+
+
 def row(name: str, method: str, est: Any, log: Log, seconds: float) -> dict[str, Any]:
     d = evaluate(est, log).to_dict()
     out = {

@@ -56,6 +56,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_realworld import (
     DATA,
     OUT,
+    STEERING_WALK_HELP,
+    offset_columns,
     revision,
     row,
     steering_note,
@@ -173,10 +175,8 @@ def main() -> None:
                     help="diagnostic: Victoria's steering moved so the mean sampled yaw rate is "
                     "the noise-free one (bench_victoria_sim_heading.debiased); meant for the "
                     "sampling filters")  # fmt: skip
-    ap.add_argument("--steering-walk", default=None, metavar="SIGMA|FILE",
-                    help="Victoria's FastSLAM runs with control_bias_sigmas = (0, SIGMA) "
-                    "[rad/√s]: a number, or a bench_victoria_steering_walk result (.json), "
-                    "whose real run's choice it takes")  # fmt: skip
+    ap.add_argument("--steering-walk", default=None, metavar="SPEC",
+                    help="Victoria's FastSLAM runs with " + STEERING_WALK_HELP)  # fmt: skip
     ap.add_argument("--series", type=float, default=None, metavar="SECONDS",
                     help="also the ATE RMSE per window of this many seconds")  # fmt: skip
     ap.add_argument("--meas-scale", type=float, default=None, metavar="S",
@@ -249,10 +249,7 @@ def main() -> None:
                 r = row(name, method, est, log, time.perf_counter() - t0)
                 r["seed"], r["cpu_s"] = seed, time.process_time() - c0
                 r["steer_rad"] = steer_rad
-                if "control_bias_mean" in est.params:  # the steering offset it carried [mrad]
-                    b = 1e3 * np.asarray(est.params["control_bias_mean"])[:, 1]
-                    r |= {"offset_final_mrad": float(b[-1]), "offset_min_mrad": float(b.min()),
-                          "offset_max_mrad": float(b.max())}  # fmt: skip
+                r |= offset_columns(est.params)
                 if args.series:
                     r.update(window_rmse(est, log, args.series))
                 rows.append(r)

@@ -60,7 +60,16 @@ from slamkit.experiments.runner import head_seconds
 from slamkit.types import Log, Truth
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_realworld import DATA, OUT, ROOT, revision, steering_note, victoria_log
+from bench_realworld import (
+    DATA,
+    OUT,
+    ROOT,
+    STEERING_WALK_HELP,
+    offset_columns,
+    revision,
+    steering_note,
+    victoria_log,
+)
 
 PAPER = {"fastslam2": 6.523, "ufastslam": 4.418, "ufastslam-clip": 4.418, "hfslam": 2.712,
          "hfslam-noifls": 2.712}  # fmt: skip
@@ -104,10 +113,7 @@ def run_one(log: Log, method: str, seed: int, raw: Truth | None,
                failure=None)  # fmt: skip
     if "R_final" in p:
         row["R_final"] = p["R_final"]
-    if "control_bias_mean" in p:  # the steering offset it carried [mrad]
-        b = 1e3 * np.asarray(p["control_bias_mean"])[:, 1]
-        row |= {"offset_final_mrad": float(b[-1]), "offset_min_mrad": float(b.min()),
-                "offset_max_mrad": float(b.max())}  # fmt: skip
+    row |= offset_columns(p)
     return row
 
 
@@ -298,9 +304,8 @@ def main() -> None:
     ap.add_argument("--laser-yaw", default="0", metavar="laser|RAD",
                     help="the loader's laser_yaw: added to every bearing; 'laser' = calibrated "
                     "jointly with --steering-offset laser")  # fmt: skip
-    ap.add_argument("--steering-walk", default=None, metavar="SIGMA|FILE",
-                    help="every method with control_bias_sigmas = (0, SIGMA) [rad/√s]: a number, "
-                    "or a bench_victoria_steering_walk result (.json), whose choice it takes")  # fmt: skip
+    ap.add_argument("--steering-walk", default=None, metavar="SPEC",
+                    help="every method with " + STEERING_WALK_HELP)  # fmt: skip
     ap.add_argument("--baseline", default=None, help="git revision: same-seed equivalence run")
     ap.add_argument("--sign-canonical", action="store_true",
                     help="with --baseline: fix the clip root's column signs in pose sampling")  # fmt: skip

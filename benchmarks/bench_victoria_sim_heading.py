@@ -69,7 +69,13 @@ from slamkit.types import Log
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _revision import run_record, write_result
 from bench_hfslam_victoria import MAP_FILE, victoria_sim
-from bench_realworld import CONFIGS, SAM_EXTRA, sam_on_ids_config, victoria_log
+from bench_realworld import (
+    CONFIGS,
+    SAM_EXTRA,
+    STEERING_WALK_HELP,
+    sam_on_ids_config,
+    victoria_log,
+)
 from bench_realworld_filters import SETTINGS, run_one, window_edges, window_index
 
 #: the filters of ``bench_realworld_filters``; iSAM2 as ``bench_realworld`` runs it (NN front
@@ -289,9 +295,8 @@ def main() -> None:
                     "model (module docstring)")  # fmt: skip
     ap.add_argument("--windows", type=float, default=None, metavar="SECONDS",
                     help="also the heading error, position error and wrong rows per window")  # fmt: skip
-    ap.add_argument("--steering-walk", default=None, metavar="SIGMA|FILE",
-                    help="the FastSLAM methods with control_bias_sigmas = (0, SIGMA) [rad/√s]: "
-                    "a number or a bench_victoria_steering_walk result (its choice)")  # fmt: skip
+    ap.add_argument("--steering-walk", default=None, metavar="SPEC",
+                    help="the FastSLAM methods with " + STEERING_WALK_HELP)  # fmt: skip
     ap.add_argument("--tag", default="")
     args = ap.parse_args()
     walk: dict[str, Any] = {}

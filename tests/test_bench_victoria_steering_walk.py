@@ -100,3 +100,15 @@ def test_markov_fit_recovers_a_planted_variogram(walk: ModuleType) -> None:
     np.testing.assert_allclose([fit["markov_sigma_b"], fit["markov_tau_s"], fit["markov_nugget"]],
                                [3e-4, 25.0, 8e-6], rtol=1e-4)  # fmt: skip
     np.testing.assert_allclose(fit["markov_sd"], 3e-4 * np.sqrt(12.5), rtol=1e-4)
+
+
+def test_offset_columns_read_the_carried_steering_offset(
+    bench_module: Callable[[str], ModuleType],
+) -> None:
+    """The filter benchmarks' offset columns: the weighted-mean steering offset's end, least and
+    largest value in mrad; nothing for a run without an offset."""
+    rw = bench_module("bench_realworld")
+    params = {"control_bias_mean": [[0.3, 0.001], [0.3, -0.002], [0.3, 0.0005]]}
+    assert rw.offset_columns(params) == pytest.approx(
+        {"offset_final_mrad": 0.5, "offset_min_mrad": -2.0, "offset_max_mrad": 1.0})  # fmt: skip
+    assert rw.offset_columns({}) == {}
