@@ -9,7 +9,9 @@ Conventions (one for the whole project, DESIGN §2):
   seed 000 (Kim et al.'s UFastSLAM) and Bailey's simulator. (Thrun's *Probabilistic Robotics*,
   PythonRobotics and filterpy swap the letters; slamkit does not.)
 - A measurement is one row: pose index, landmark id (``-1`` when association is unknown), range,
-  bearing (NaN for a range-only measurement), and the time it was taken.
+  bearing (NaN for a range-only measurement), and the time it was taken; optionally a
+  *descriptor*, one scalar the sensor measures of the landmark itself (Victoria Park: the trunk's
+  diameter [m]), NaN where a row has none, which association can use as a cue.
 
 Every container validates itself on construction and raises :class:`~slamkit.DatasetError` naming
 the source, the field and the first offending row. Arrays are copied and made read-only.
@@ -178,6 +180,7 @@ class Measurements:
     bearing: FloatArray
     time: FloatArray
     source: str = "measurements"
+    descriptor: FloatArray | None = None
 
     def __post_init__(self) -> None:
         s = self.source
@@ -204,6 +207,9 @@ class Measurements:
         for name, arr in [("pose_index", pi), ("landmark_id", lid), ("range", rng),
                           ("bearing", brg), ("time", t)]:  # fmt: skip
             object.__setattr__(self, name, arr)
+        if self.descriptor is not None:
+            d = _array(s, "descriptor", self.descriptor, (m,), allow_nan=True)
+            object.__setattr__(self, "descriptor", d)
 
     def __len__(self) -> int:
         return len(self.pose_index)
@@ -235,6 +241,7 @@ class Measurements:
         return Measurements(
             self.pose_index[idx], self.landmark_id[idx], self.range[idx], self.bearing[idx],
             self.time[idx], self.source,
+            None if self.descriptor is None else self.descriptor[idx],
         )  # fmt: skip
 
 

@@ -121,6 +121,8 @@ def save_log(log: Log, path: str | Path) -> Path:
         "sensor_offset": log.sensor_offset,
         "meta": np.array(json.dumps(dict(log.meta))),
     }
+    if m.descriptor is not None:
+        arrays["meas_descriptor"] = m.descriptor
     if log.truth is not None:
         ids, xy = _landmarks_to_arrays(log.truth.landmarks, (2,))
         arrays.update(
@@ -162,6 +164,7 @@ def load_log(path: str | Path) -> Log:
     meas = Measurements(
         f.array("meas_pose_index"), f.array("meas_landmark_id"), f.array("meas_range"),
         f.array("meas_bearing"), f.array("meas_time"), source=src,
+        descriptor=f.optional("meas_descriptor"),
     )  # fmt: skip
     return Log(
         name=f.text("name"),

@@ -109,11 +109,13 @@ def build_vehicle_log(
     initial_sigmas: tuple[float, float, float] = (0.1, 0.1, 0.05),
     meta: dict[str, Any] | None = None,
     sources: dict[str, str] | None = None,
+    det_descriptor: ArrayLike | None = None,
 ) -> Log:
     """The Log of one ACFR run (see the module docstring).
 
     ``sources`` names the file each field came from (``{"input": ..., "laser": ..., "gps": ...}``)
-    for error messages; by default every message names ``source``.
+    for error messages; by default every message names ``source``. ``det_descriptor``, one value
+    per detection (Victoria: the trunk's diameter [m]), becomes ``Measurements.descriptor``.
     """
     if frame not in ("gps", "origin"):
         raise DatasetError(f"{source}: frame must be 'gps' or 'origin', got {frame!r}")
@@ -135,15 +137,19 @@ def build_vehicle_log(
         r_d = check_column(src["laser"], "range", det_range)
         b_d = check_column(src["laser"], "bearing", det_bearing_laser)
         _same_length(src["laser"], time=t_d, range=r_d, bearing=b_d)
+        if det_descriptor is not None:
+            d_d = check_column(src["laser"], "descriptor", det_descriptor)
+            _same_length(src["laser"], time=t_d, descriptor=d_d)
         check_time(src["laser"], "detection time", t_d, strict=False)
         if (r_d < 0).any():
             row = int(np.argmax(r_d < 0))
             raise DatasetError(f"{src['laser']}: field 'range' row {row} is negative: {r_d[row]}")
     else:
-        t_d = r_d = b_d = np.zeros(0)
+        t_d = r_d = b_d = d_d = np.zeros(0)
     inside = (t_d >= t_in[0]) & (t_d <= t_in[-1])
     dropped = int((~inside).sum())
     t_d, r_d, b_d = t_d[inside], r_d[inside], b_d[inside]
+    descriptor = None if det_descriptor is None else d_d[inside]
 
     out_meta: dict[str, Any] = {
         "source": source,
@@ -179,6 +185,7 @@ def build_vehicle_log(
     meas = Measurements(
         pose_index[order].astype(np.int64), np.full(len(t_d), -1, np.int64), r_d[order],
         wrap(b_d[order] - np.pi / 2), t_d[order], source=src["laser"],
+        descriptor=None if descriptor is None else descriptor[order],
     )  # fmt: skip
 
     truth = None

@@ -331,6 +331,7 @@ def load_victoria_preprocessed(
         "detections": int(keep.sum()),
         "detections_thinner_dropped": int((~keep).sum()),
         "diameter_median": float(np.median(diam[keep])) if keep.any() else None,
+        "descriptor": "trunk diameter [m]",
         "files": [str(measurements), str(inputs), str(gps)],
         **gps_meta,
     }
@@ -343,6 +344,7 @@ def load_victoria_preprocessed(
             geometry=VICTORIA_VEHICLE,
             input_time=u[:, 0], speed=u[:, 1], steering=u[:, 2] + offset,
             det_time=m[keep, 0], det_range=m[keep, 1], det_bearing_laser=m[keep, 2] + eps,
+            det_descriptor=diam[keep],
             gps_time=g_t if with_gps else None, gps_xy=g_xy if with_gps else None,
             laser_times=laser_times, frame=frame, meta={**meta, **extra},
             sources={"input": str(inputs), "laser": ms, "gps": str(gps)},
@@ -429,14 +431,16 @@ def load_victoria_acfr(
     d = read_mat(dr, ("speed", "steering", "time"))
     t_in = check_column(str(dr), "time", d["time"]) / 1000.0
     det_t = det_r = det_b = np.zeros(0)
+    det_d: FloatArray | None = None
     meta: dict[str, Any] = {"layout": "ACFR originals (aa3_dr, aa3_gpsx, aa3_lsr2)",
                             "clock": "ms / 1000", "laser": "none" if laser is None else str(laser)}  # fmt: skip
     if laser is not None:
         t_scan, ranges = read_victoria_laser(laser)
         opts = {"max_range": 80.0, **(tree_options or {})}
         f = detect_trees(ranges, delta=LASER_DELTA, **opts)
-        det_t, det_r, det_b = t_scan[f.scan], f.range, f.bearing
-        meta.update(scans=len(t_scan), detections=len(f), tree_options=opts)
+        det_t, det_r, det_b, det_d = t_scan[f.scan], f.range, f.bearing, f.diameter
+        meta.update(scans=len(t_scan), detections=len(f), tree_options=opts,
+                    descriptor="trunk diameter [m]")  # fmt: skip
     g_t = g_xy = None
     if gps is not None:
         g = read_mat(gps, ("timeGps", "La_m", "Lo_m"))
@@ -459,7 +463,7 @@ def load_victoria_acfr(
             source=str(dr),
             geometry=VICTORIA_VEHICLE,
             input_time=t_in, speed=d["speed"], steering=steering + offset,
-            det_time=det_t, det_range=det_r, det_bearing_laser=det_b + eps,
+            det_time=det_t, det_range=det_r, det_bearing_laser=det_b + eps, det_descriptor=det_d,
             gps_time=g_t if with_gps else None, gps_xy=g_xy if with_gps else None,
             laser_times=laser_times, frame=frame, meta={**meta, **extra},
             sources={"input": str(dr), "laser": str(laser), "gps": str(gps)},
