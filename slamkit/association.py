@@ -8,6 +8,10 @@ EKF's joint state, one particle's landmark EKFs, iSAM2's marginals):
 - :func:`mahalanobis2` — individual compatibility ``D²_ij = ν_ijᵀ S_ij⁻¹ ν_ij``,
   ``ν_ij = z_i − ẑ_j`` with the bearing wrapped, vectorised over any leading axes (particles).
 - :func:`gates` — χ² gates for a ``d``-dimensional innovation.
+- :func:`descriptor_d2` — the same test for a scalar the sensor measures of the landmark itself
+  (a *descriptor*: Victoria Park's trunk diameter), added to the geometric ``D²``; the gates then
+  count one more degree of freedom for each pair that has one (:func:`descriptor_gates`). A
+  landmark's descriptor is the mean of the values paired with it (:class:`DescriptorMeans`).
 - :func:`greedy_assign` — exclusive assignment (each landmark at most once per scan) by best
   score first, vectorised over a leading particle axis.
 - :func:`nearest_neighbour` — NN with a Mahalanobis gate: a measurement within ``accept`` of a
@@ -64,11 +68,16 @@ __all__ = [
     "AssociationConfig",
     "AssociationMethod",
     "AssociationScore",
+    "DescriptorMeans",
     "OnlineAssociator",
     "PairedLandmarks",
     "StepAssociation",
     "associate_known_poses",
     "check_accept_scale",
+    "check_descriptor_sigma",
+    "descriptor_d2",
+    "descriptor_gates",
+    "descriptor_scatter",
     "gates",
     "greedy_assign",
     "hide_associations",
@@ -122,6 +131,10 @@ class AssociationConfig:
         in between are rejected. It also rejects the right pairings in the errors' tails (the
         noise fit's ``tail`` share); on the real Victoria run it breaks the loop closures
         (docs/design.md, "An acceptance gate at the fitted R").
+    descriptor_sigma : float or None
+        σ of one measured descriptor (``Measurements.descriptor``; Victoria: the trunk diameter
+        [m]). Set, a pair's ``D²`` gains :func:`descriptor_d2` and its gates a degree of freedom
+        (:func:`descriptor_gates`); ``None`` (default) ignores descriptors. NN only.
     """
 
     method: AssociationMethod = "nn"
@@ -130,6 +143,7 @@ class AssociationConfig:
     exclusive: bool = True
     prune: bool = True
     accept_scale: float = 1.0
+    descriptor_sigma: float | None = None
 
     def __post_init__(self) -> None:
         if self.method not in ("known", "nn", "jcbb", "ml"):
@@ -142,12 +156,27 @@ class AssociationConfig:
         check_accept_scale(self.accept_scale)
         if self.accept_scale != 1.0 and self.method == "known":
             raise EstimatorError("association: accept_scale has no effect with known ids")
+        check_descriptor_sigma(self.descriptor_sigma, self.method)
 
 
 def check_accept_scale(scale: float, name: str = "accept_scale") -> None:
     """``EstimatorError`` unless ``scale`` is a finite positive σ multiplier."""
     if not (np.isfinite(scale) and scale > 0):
         raise EstimatorError(f"association: {name} must be a finite positive number, got {scale}")
+
+
+def check_descriptor_sigma(
+    sigma: float | None, method: str, name: str = "descriptor_sigma"
+) -> None:  # fmt: skip
+    """``EstimatorError`` unless ``sigma`` is None or a finite positive σ, used with NN."""
+    if sigma is None:
+        return
+    if not (np.isfinite(sigma) and sigma > 0):
+        raise EstimatorError(f"association: {name} must be a finite positive σ or None, got "
+                             f"{sigma}")  # fmt: skip
+    if method != "nn":
+        raise EstimatorError(f"association: {name} is used by nearest neighbour only, not "
+                             f"{method!r}")  # fmt: skip
 
 
 def gates(dof: int, accept_prob: float = 0.999, new_prob: float = 0.99999) -> tuple[float, float]:
@@ -250,6 +279,85 @@ def mahalanobis2(z: ArrayLike, z_hat: ArrayLike, S: ArrayLike) -> tuple[FloatArr
     return D2, logdet
 
 
+def descriptor_d2(
+    d: ArrayLike, d_hat: ArrayLike, var_hat: ArrayLike, sigma: float
+) -> tuple[FloatArray, NDArray[np.bool_]]:  # fmt: skip
+    """The descriptor's share of the compatibility test, and where it applies.
+
+    ``d`` (M,) measured descriptors, ``d_hat`` (L,) the landmarks' and ``var_hat`` (L,) their
+    variances; ``sigma`` the σ of one measured value. Returns ``(M, L)``: ``(d_i − d̂_j)² /
+    (σ² + var_j)`` (the squared innovation over its variance, a χ²₁ term when the descriptor is
+    Gaussian and independent of range and bearing), 0 where ``d_i`` or ``d̂_j`` is NaN; and the
+    mask of the pairs that have both.
+    """
+    d = np.asarray(d, dtype=float)
+    dh = np.asarray(d_hat, dtype=float)
+    both = np.isfinite(d)[:, None] & np.isfinite(dh)[None, :]
+    nu = np.where(both, d[:, None] - dh[None, :], 0.0)
+    return nu**2 / (sigma**2 + np.asarray(var_hat, dtype=float)[None, :]), both
+
+
+def descriptor_gates(
+    both: NDArray[np.bool_], accept_prob: float, new_prob: float
+) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+    """``(accept, new)`` χ² thresholds per pair ``(M, L)``: three degrees of freedom where the pair
+    has a descriptor term (``both``, from :func:`descriptor_d2`), two where it has not."""
+    a2, n2 = gates(2, accept_prob, new_prob)
+    a3, n3 = gates(3, accept_prob, new_prob)
+    return np.where(both, a3, a2), np.where(both, n3, n2)
+
+
+@dataclass
+class DescriptorMeans:
+    """Each landmark's descriptor: the mean of the finite values paired with it, with variance
+    ``σ² / n`` (independent measurements of a constant). A landmark without one is NaN."""
+
+    sigma: float
+    sums: dict[int, float] = field(default_factory=dict)
+    counts: dict[int, int] = field(default_factory=dict)
+
+    def estimate(self, ids: Sequence[int]) -> tuple[FloatArray, FloatArray]:
+        """``(d̂, var)`` of ``ids``, each ``(L,)``; NaN and ∞ for a landmark without a value."""
+        n = np.array([self.counts.get(int(i), 0) for i in ids], dtype=float)
+        tot = np.array([self.sums.get(int(i), 0.0) for i in ids], dtype=float)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(n > 0, tot / n, np.nan), np.where(n > 0, self.sigma**2 / n, np.inf)
+
+    def add(self, ids: ArrayLike, values: ArrayLike) -> None:
+        """Pair measured ``values`` with landmark ``ids`` (negative ids and NaN values skipped)."""
+        for i, v in zip(np.asarray(ids).tolist(), np.asarray(values, dtype=float).tolist(),
+                        strict=True):  # fmt: skip
+            if i >= 0 and np.isfinite(v):
+                self.sums[i] = self.sums.get(i, 0.0) + v
+                self.counts[i] = self.counts.get(i, 0) + 1
+
+    def remove(self, i: int) -> None:
+        self.sums.pop(i, None)
+        self.counts.pop(i, None)
+
+
+def descriptor_scatter(ids: ArrayLike, descriptors: ArrayLike) -> tuple[float, int]:
+    """The pooled within-landmark SD of the descriptors, and its degrees of freedom.
+
+    ``ids`` (M,) an association's landmark id per row (negative: unpaired, skipped), ``descriptors``
+    (M,) the rows' values (NaN skipped). ``sqrt(Σ_j Σ_i (d_ij − d̄_j)² / Σ_j (n_j − 1))``: the
+    one-way ANOVA's within-group estimate of the σ of one measured value, the
+    ``descriptor_sigma`` an association on those ids says. No truth is read; a wrong pairing
+    inflates it. ``EvaluationError`` when no landmark has two values.
+    """
+    i = np.asarray(ids, dtype=np.int64)
+    d = np.asarray(descriptors, dtype=float)
+    if i.shape != d.shape:
+        raise EvaluationError(f"descriptor_scatter: {len(i)} ids for {len(d)} descriptors")
+    ok = (i >= 0) & np.isfinite(d)
+    _, g, n = np.unique(i[ok], return_inverse=True, return_counts=True)
+    dof = int((n - 1).sum())
+    if dof == 0:
+        raise EvaluationError("descriptor_scatter: no landmark has two descriptor values")
+    mean = np.bincount(g, d[ok]) / n
+    return float(np.sqrt(np.sum((d[ok] - mean[g]) ** 2) / dof)), dof
+
+
 # --------------------------------------------------------------------------------------------
 # assignment
 
@@ -283,7 +391,7 @@ def greedy_assign(score: ArrayLike, allowed: ArrayLike) -> IntArray:
     return out.reshape(*lead, M)
 
 
-def _decide(assigned: IntArray, D2: FloatArray, new_gate: float) -> IntArray:
+def _decide(assigned: IntArray, D2: FloatArray, new_gate: float | ArrayLike) -> IntArray:
     """Unassigned measurements: NEW when beyond the new-landmark gate of every landmark, else
     REJECT."""
     far = (new_gate < D2).all(-1) if D2.shape[-1] else np.ones(assigned.shape, bool)
@@ -291,7 +399,7 @@ def _decide(assigned: IntArray, D2: FloatArray, new_gate: float) -> IntArray:
 
 
 def nearest_neighbour(
-    D2: ArrayLike, accept: float, new: float, exclusive: bool = True,
+    D2: ArrayLike, accept: float | ArrayLike, new: float | ArrayLike, exclusive: bool = True,
     D2_new: ArrayLike | None = None,
 ) -> IntArray:  # fmt: skip
     """Nearest neighbour with a Mahalanobis gate and new-landmark creation.
@@ -300,7 +408,8 @@ def nearest_neighbour(
     or :data:`REJECT`. With ``exclusive``, a landmark goes to its closest measurement and the
     others fall back to their next candidate (greedy by D²). ``D2_new`` (same shape): the D²
     the new-landmark test uses, when it is made at another R than the pairing
-    (:attr:`AssociationConfig.accept_scale`); ``None``: ``D2``.
+    (:attr:`AssociationConfig.accept_scale`); ``None``: ``D2``. ``accept`` and ``new`` are
+    scalars or broadcast against ``D2`` (per-pair gates, :func:`descriptor_gates`).
     """
     D2 = np.asarray(D2, dtype=float)
     D2n = D2 if D2_new is None else np.asarray(D2_new, dtype=float)
@@ -650,6 +759,11 @@ class OnlineAssociator:
     fov: float = np.pi
     next_id: int = 0
     counters: dict[int, int] = field(default_factory=dict)
+    descriptor_means: DescriptorMeans | None = None
+
+    def __post_init__(self) -> None:
+        if self.config.descriptor_sigma is not None and self.descriptor_means is None:
+            self.descriptor_means = DescriptorMeans(self.config.descriptor_sigma)
 
     def associate(
         self,
@@ -661,6 +775,7 @@ class OnlineAssociator:
         P_landmarks: ArrayLike,
         P_cross: ArrayLike | None = None,
         P_landmark_joint: ArrayLike | None = None,
+        descriptors: ArrayLike | None = None,
     ) -> tuple[IntArray, list[int]]:
         """Global landmark id per measurement (a fresh id for a new landmark, −2 for rejected)
         and the ids whose counter fell below zero (to be removed by the caller).
@@ -669,7 +784,12 @@ class OnlineAssociator:
         covariances, when the estimator has them (a joint marginal), make JCBB's joint
         prediction covariance exact: ``C_jk = Hx_j Pxx Hx_kᵀ + Hx_j Pxl_k Hm_kᵀ +
         Hm_j Plx_j Hx_kᵀ + Hm_j Pl_jl_k Hm_kᵀ`` (Neira & Tardós 2001 eq. 9); without them only the
-        shared pose term is off the diagonal."""
+        shared pose term is off the diagonal.
+
+        ``descriptors`` (M,), the rows' measured descriptors, are needed when
+        ``config.descriptor_sigma`` is set: each pair's test then includes :func:`descriptor_d2`
+        against the landmark's mean so far (:attr:`descriptor_means`), which the paired and new
+        rows update."""
         z = np.asarray(z, dtype=float).reshape(-1, 2)
         lm = np.asarray(landmarks, dtype=float).reshape(-1, 2)
         ids = [int(i) for i in ids]
@@ -677,6 +797,12 @@ class OnlineAssociator:
             raise EstimatorError(
                 f"OnlineAssociator: method must be 'nn' or 'jcbb', got {self.config.method!r}"
             )
+        dm = self.descriptor_means
+        if dm is not None:
+            if descriptors is None:
+                raise EstimatorError("OnlineAssociator: descriptor_sigma is set but no descriptors "
+                                     "were passed")  # fmt: skip
+            descriptors = np.asarray(descriptors, dtype=float).reshape(len(z))
         acc, new = gates(2, self.config.accept_prob, self.config.new_prob)
         local: IntArray
         z_hat = np.zeros((0, 2))
@@ -690,7 +816,15 @@ class OnlineAssociator:
                 D2, _ = mahalanobis2(z, z_hat, Cd + R_acc)
                 D2n = None if self.config.accept_scale == 1.0 else (
                     mahalanobis2(z, z_hat, Cd + self.R)[0])  # fmt: skip
-                local = nearest_neighbour(D2, acc, new, self.config.exclusive, D2n)
+                acc_g: float | FloatArray = acc
+                new_g: float | FloatArray = new
+                if dm is not None:
+                    Dd, both = descriptor_d2(descriptors, *dm.estimate(ids), dm.sigma)
+                    acc_g, new_g = descriptor_gates(both, self.config.accept_prob,
+                                                    self.config.new_prob)  # fmt: skip
+                    D2 = D2 + Dd
+                    D2n = None if D2n is None else D2n + Dd
+                local = nearest_neighbour(D2, acc_g, new_g, self.config.exclusive, D2n)
             else:
                 Pxx = np.asarray(P_pose, dtype=float)
                 n2 = 2 * len(lm)
@@ -717,6 +851,8 @@ class OnlineAssociator:
                 out[i] = self.next_id
                 self.counters[self.next_id] = 0  # raised to 1 below: seen once
                 self.next_id += 1
+        if dm is not None:
+            dm.add(out, descriptors)
         removed: list[int] = []
         if self.config.prune and self.counters and len(lm):
             tracked = [k for k, i in enumerate(ids) if i in self.counters]
@@ -730,6 +866,8 @@ class OnlineAssociator:
                     if r:
                         removed.append(ids[k])
                         del self.counters[ids[k]]
+                        if dm is not None:
+                            dm.remove(ids[k])
         for i in out[out >= 0]:  # the new ones are seen once
             if int(i) in self.counters and int(i) not in ids:
                 self.counters[int(i)] += 1

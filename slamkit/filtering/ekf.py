@@ -155,6 +155,10 @@ class EKFConfig:
     assoc_accept_scale : float
         σ multiplier of R in the acceptance test only (the update and the new-landmark test keep
         R; :attr:`slamkit.association.AssociationConfig.accept_scale`).
+    assoc_descriptor_sigma : float or None
+        σ of the Log's measured descriptor (Victoria: trunk diameter [m]); set, NN also tests
+        each pair's descriptor against the landmark's mean so far
+        (:attr:`slamkit.association.AssociationConfig.descriptor_sigma`). ``None``: unused.
     assoc_prune : bool
         Montemerlo's counter pruning (needs a sensor range: ``assoc_max_range`` or the Log's
         ``meta["max_range"]``; without one nothing is pruned).
@@ -191,6 +195,7 @@ class EKFConfig:
     assoc_accept_prob: float = 0.999
     assoc_new_prob: float = 0.99999
     assoc_accept_scale: float = 1.0
+    assoc_descriptor_sigma: float | None = None
     assoc_prune: bool = True
     assoc_max_range: float | None = None
     assoc_fov: float = float(np.pi)
@@ -199,6 +204,9 @@ class EKFConfig:
         validate_association_options(
             self, EKF_ASSOCIATIONS, "per-particle 'ml' is for the FastSLAM family"
         )
+        if self.assoc_descriptor_sigma is not None:
+            da.check_descriptor_sigma(self.assoc_descriptor_sigma, self.association,
+                                      "EKFConfig.assoc_descriptor_sigma")  # fmt: skip
         if not self.range_scale > 0:
             raise EstimatorError(f"EKFConfig: range_scale must be > 0, got {self.range_scale}")
 
@@ -364,6 +372,8 @@ class EKFSlam:
         self.pruned = 0
         self.rows_rejected = 0
         self._assoc_gates = da.gates(2, config.assoc_accept_prob, config.assoc_new_prob)
+        self.descriptors = None if config.assoc_descriptor_sigma is None else (
+            da.DescriptorMeans(config.assoc_descriptor_sigma))  # fmt: skip
         self.config = config
         self.rng = rng
         self.range_sensor = RangeSensor(sensor_offset)
@@ -555,12 +565,14 @@ class EKFSlam:
         self.observe(ids, ranges, bearings, Rs)
 
     def observe(
-        self, ids: ArrayLike, ranges: ArrayLike, bearings: ArrayLike, Rs: ArrayLike
-    ) -> np.ndarray:
+        self, ids: ArrayLike, ranges: ArrayLike, bearings: ArrayLike, Rs: ArrayLike,
+        descriptors: ArrayLike | None = None,
+    ) -> np.ndarray:  # fmt: skip
         """Apply one scan; returns the landmark id each row went to (the given ids with
-        ``association="known"``, the filter's own with ``nn``/``jcbb``, −2 for rejected)."""
+        ``association="known"``, the filter's own with ``nn``/``jcbb``, −2 for rejected).
+        ``descriptors``: the rows' measured descriptors (needed with ``assoc_descriptor_sigma``)."""
         if self.config.association != "known":
-            return self.observe_unknown(ranges, bearings, Rs)
+            return self.observe_unknown(ranges, bearings, Rs, descriptors)
         ids = np.asarray(ids)
         for lid, r, brg, R in zip(
             ids, np.asarray(ranges), np.asarray(bearings), np.asarray(Rs), strict=True
@@ -580,8 +592,12 @@ class EKFSlam:
         Pxl = np.moveaxis(self.P[:3][:, c2], 0, 1)  # (L, 3, 2)
         return c2, self.x[c2], Pll, Pxl
 
-    def associate(self, z: FloatArray, R: FloatArray) -> tuple[np.ndarray, list[int], FloatArray]:
-        """Associate a scan ``z (M, 2)`` (R ``(M, 2, 2)``) with the landmarks in the state.
+    def associate(
+        self, z: FloatArray, R: FloatArray, descriptors: FloatArray | None = None
+    ) -> tuple[np.ndarray, list[int], FloatArray]:  # fmt: skip
+        """Associate a scan ``z (M, 2)`` (R ``(M, 2, 2)``) with the landmarks in the state; with
+        ``assoc_descriptor_sigma``, NN tests ``descriptors (M,)`` too (:func:`~slamkit.association
+        .descriptor_d2`).
 
         Returns the per-row result among the current landmarks (index into the returned id list,
         :data:`~slamkit.association.NEW` or :data:`~slamkit.association.REJECT`), that id list
@@ -603,6 +619,12 @@ class EKFSlam:
             seen = z_hat[None, :, 0] <= self.max_range + 5.0 * np.sqrt(R[:, None, 0, 0])
             D2, D2n = np.where(seen, D2, np.inf), np.where(seen, D2n, np.inf)
         if self.config.association == "nn":
+            if self.descriptors is not None:
+                Dd, both = da.descriptor_d2(descriptors, *self.descriptors.estimate(lids),
+                                            self.descriptors.sigma)  # fmt: skip
+                acc, new = da.descriptor_gates(both, self.config.assoc_accept_prob,
+                                               self.config.assoc_new_prob)  # fmt: skip
+                D2, D2n = D2 + Dd, D2n + Dd
             return da.nearest_neighbour(D2, acc, new, exclusive=True, D2_new=D2n), lids, z_hat
         cand = np.nonzero((new >= D2n).any(0))[0]  # the others are beyond every gate
         if len(cand) == 0:
@@ -622,12 +644,21 @@ class EKFSlam:
         # jcbb decided NEW from the candidates only; the others are beyond the new gate anyway
         return out.astype(np.int64), lids, z_hat
 
-    def observe_unknown(self, ranges: ArrayLike, bearings: ArrayLike, Rs: ArrayLike) -> np.ndarray:
+    def observe_unknown(
+        self, ranges: ArrayLike, bearings: ArrayLike, Rs: ArrayLike,
+        descriptors: ArrayLike | None = None,
+    ) -> np.ndarray:  # fmt: skip
         """One scan with unknown ids (``nn``/``jcbb``): associate, update with the paired rows in
-        order, enter the new landmarks, then update the pruning counters."""
+        order, enter the new landmarks, then update the pruning counters (and, with
+        ``assoc_descriptor_sigma``, the landmarks' descriptor means)."""
         r = np.asarray(ranges, dtype=float)
         b = np.asarray(bearings, dtype=float)
         R = np.asarray(Rs, dtype=float).reshape(len(r), 2, 2)
+        d = np.full(len(r), np.nan) if descriptors is None else (
+            np.asarray(descriptors, dtype=float).reshape(len(r)))  # fmt: skip
+        if self.descriptors is not None and descriptors is None:
+            raise EstimatorError("EKF-SLAM: assoc_descriptor_sigma is set but the scan has no "
+                                 "descriptors")  # fmt: skip
         if len(r) == 0:
             return np.zeros(0, np.int64)
         if np.isnan(b).any():
@@ -638,12 +669,12 @@ class EKFSlam:
         out = np.full(len(r), da.REJECT, np.int64)
         use = np.ones(len(r), bool) if self.max_range is None else r <= self.max_range
         if not use.all():  # beyond the association range: rejected (as the iSAM2 front end)
-            sub = self.observe_unknown(r[use], b[use], R[use])
+            sub = self.observe_unknown(r[use], b[use], R[use], d[use])
             out[use] = sub
             self.rows_rejected += int((~use).sum())
             return out
         z = np.column_stack([r, b])
-        local, lids, z_hat = self.associate(z, R)
+        local, lids, z_hat = self.associate(z, R, d)
         for i in np.nonzero(local >= 0)[0]:  # paired rows first, in order (Bailey's order)
             out[i] = lids[local[i]]
             self._update_bearing_range(int(out[i]), z[i], R[i])
@@ -653,6 +684,8 @@ class EKFSlam:
             self._update_bearing_range(self.next_id, z[i], R[i])
             self.next_id += 1
             self.created += 1
+        if self.descriptors is not None:
+            self.descriptors.add(out, d)
         self.rows_rejected += int((out == da.REJECT).sum())
         seen_ids = {int(i) for i in out if i >= 0}
         for lid in seen_ids:
@@ -677,6 +710,8 @@ class EKFSlam:
             if col > c:
                 self.index[i] = col - 2
         self.counters.pop(lid, None)
+        if self.descriptors is not None:
+            self.descriptors.remove(lid)
         self.pruned += 1
 
     # ---------------------------------------------------------------- read-out
@@ -709,10 +744,15 @@ def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None)
     dt = log.dt
 
     assoc = np.full(len(meas), da.REJECT, np.int64)
+    if config.assoc_descriptor_sigma is not None and meas.descriptor is None:
+        raise EstimatorError(f"EKF-SLAM on '{log.name}': assoc_descriptor_sigma is set but the "
+                             "Log's measurements have no descriptor")  # fmt: skip
+    desc = meas.descriptor if config.assoc_descriptor_sigma is not None else None
 
     def observe(k: int) -> None:
         sl = meas.at_pose(k)
-        assoc[sl] = f.observe(meas.landmark_id[sl], meas.range[sl], meas.bearing[sl], R[sl])
+        assoc[sl] = f.observe(meas.landmark_id[sl], meas.range[sl], meas.bearing[sl], R[sl],
+                              None if desc is None else desc[sl])  # fmt: skip
 
     observe(0)
     poses[0], covs[0] = f.x[:3], f.P[:3, :3]

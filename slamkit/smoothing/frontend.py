@@ -144,6 +144,9 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
         R_gate = _row_covariances(
             log, dataclasses.replace(config, meas_scale=config.assoc_meas_scale)
         )
+    if config.assoc_descriptor_sigma is not None and meas.descriptor is None:
+        raise EstimatorError(f"{log.name}: assoc_descriptor_sigma is set but the Log's "
+                             "measurements have no descriptor")  # fmt: skip
     use = np.ones(len(meas), bool)
     if config.assoc_max_range is not None:
         use &= meas.range <= config.assoc_max_range
@@ -163,6 +166,7 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
             exclusive=True,
             prune=config.assoc_prune,
             accept_scale=config.assoc_accept_scale,
+            descriptor_sigma=config.assoc_descriptor_sigma,
         ),
         max_range=max_range,
         fov=fov,
@@ -287,6 +291,7 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
                 np.array([lm_cov[j][0] for j in cand]).reshape(-1, 2, 2),
                 P_cross,
                 P_ll,
+                None if config.assoc_descriptor_sigma is None else meas.descriptor[sl],
             )
             for row, gid, zr in zip(sl, out, z, strict=True):
                 gid = int(gid)

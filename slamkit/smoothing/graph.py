@@ -53,7 +53,7 @@ import networkx as nx
 import numpy as np
 from gtsam.symbol_shorthand import B, L, P, X
 
-from slamkit.association import check_accept_scale, pass_index
+from slamkit.association import check_accept_scale, check_descriptor_sigma, pass_index
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, compose, rotation
 from slamkit.models import BearingRangeSensor, motion_model
@@ -167,6 +167,11 @@ class GraphOptions:
         a landmark. Measured: it cures the simulated Victoria (Gaussian or heavy-tailed errors)
         and breaks the real run (docs/design.md, "An acceptance gate at the fitted R"), so the
         default is 1.
+    assoc_descriptor_sigma
+        σ of the Log's measured descriptor (``Measurements.descriptor``; Victoria: trunk
+        diameter [m]); set, the NN front end tests each pair's descriptor against the landmark's
+        mean as well (:attr:`slamkit.association.AssociationConfig.descriptor_sigma`). ``None``
+        (default): descriptors unused.
     assoc_max_range
         Bearing-range rows farther than this [m] are not used when associating (``None``: all);
         also the range inside which a landmark is predicted visible for the pruning counter
@@ -224,6 +229,7 @@ class GraphOptions:
     assoc_max_range: float | None = None
     assoc_meas_scale: float | None = None
     assoc_accept_scale: float = 1.0
+    assoc_descriptor_sigma: float | None = None
     marginal_every: int = 1
     gate_margin: float = 5.0
     assoc_marginals: Literal["joint", "independent"] = "joint"
@@ -253,6 +259,11 @@ class GraphOptions:
                 f"assoc_meas_scale must be positive or None, got {self.assoc_meas_scale}"
             )
         check_accept_scale(self.assoc_accept_scale, "assoc_accept_scale")
+        if self.association != "known":
+            check_descriptor_sigma(self.assoc_descriptor_sigma, self.association,
+                                   "assoc_descriptor_sigma")  # fmt: skip
+        elif self.assoc_descriptor_sigma is not None:
+            raise EstimatorError("assoc_descriptor_sigma has no effect with association='known'")
         if not (math.isfinite(self.pass_offset_sigma) and self.pass_offset_sigma >= 0):
             raise EstimatorError(
                 f"pass_offset_sigma must be ≥ 0 [m] (0: off), got {self.pass_offset_sigma}"
