@@ -1,0 +1,198 @@
+"""Victoria Park: the trunk's diameter as an association cue (issue 7, session 12).
+
+The preprocessed detections give each trunk's diameter as well as its range and bearing. The
+front ends paired on range and bearing alone; with ``assoc_descriptor_sigma`` a pair's test
+also carries ``(d − d̄_j)² / (σ_d² + σ_d²/n_j)`` against the landmark's mean diameter so far,
+and its gates one more degree of freedom (:func:`slamkit.association.descriptor_d2`).
+
+The rule, fixed before any run with the cue: ``σ_d`` is the pooled within-landmark SD of the
+diameters on the ids of the loader-noise iSAM2-NN run (the reference; the joint laser
+calibration, ``bench_realworld``'s configuration), :func:`slamkit.association
+.descriptor_scatter`. No GPS is read to choose it. Each estimator then runs once without and
+once with the cue at that ``σ_d``, and is scored against the cleaned GPS (ATE after SE(2)
+alignment), over the whole run and over the top-of-map stretch 1285-1329 s that carries most of
+iSAM2's squared error (docs/design.md, "iSAM2's worst Victoria stretch"). The agreement of the
+two runs' ids is ``score_association`` of one against the other (the share of rows whose
+landmark corresponds under the best one-to-one matching).
+
+Also reported, to judge the cue: the within-landmark robust SD (1.4826 × MAD) over range bins,
+the SD between the landmarks' mean diameters, and the share of paired rows whose diameter lies
+beyond 3 σ_d of their landmark's mean (the cue's tail).
+
+Run: ``/work/venv/bin/python benchmarks/bench_victoria_descriptor.py [--methods isam2 ekf]
+[--cache PATH] [--tag T] [--quick]`` (``--cache``: the reference iSAM2 estimate pickled to / read from
+PATH; it takes minutes). Writes ``benchmarks/results/victoria-descriptor-<date>[-T].md/.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import pickle
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from slamkit.association import descriptor_scatter, score_association
+from slamkit.evaluation import evaluate
+from slamkit.experiments.runner import head_seconds
+from slamkit.filtering.ekf import EKFConfig, run_ekf
+from slamkit.smoothing import Isam2Config, isam2
+from slamkit.types import Estimate, Log
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_realworld as br
+import bench_realworld_filters as brf
+from _revision import run_record, write_result
+
+STRETCH = (1285.0, 1329.0)
+RANGE_BINS = (0.0, 10.0, 20.0, 30.0)
+#: the EKF as bench_realworld_filters runs it on Victoria (``ekf-nn``)
+EKF_VICTORIA = dict(brf.SETTINGS["victoria-park"]["ekf-nn"])
+
+
+def scatter_by_range(ids: np.ndarray, d: np.ndarray, r: np.ndarray) -> dict[str, Any]:
+    """Robust within-landmark SD per range bin, the SD between landmark means, and the tail."""
+    ok = (ids >= 0) & np.isfinite(d)
+    u, g, n = np.unique(ids[ok], return_inverse=True, return_counts=True)
+    mean = np.bincount(g, d[ok]) / n
+    dev = d[ok] - mean[g]
+    sigma, _ = descriptor_scatter(ids, d)
+    bins = []
+    for lo, hi in itertools.pairwise(RANGE_BINS):
+        sel = (r[ok] >= lo) & (r[ok] < hi)
+        mad = 1.4826 * float(np.median(np.abs(dev[sel]))) if sel.any() else float("nan")
+        bins.append({"range": [lo, hi], "rows": int(sel.sum()), "robust_sd": mad})
+    return {
+        "robust_sd": 1.4826 * float(np.median(np.abs(dev))),
+        "by_range": bins,
+        "between_sd": float(np.std(mean[n >= 5])),
+        "landmarks": len(u),
+        "beyond_3sigma": float(np.mean(np.abs(dev) > 3 * sigma)),
+    }
+
+
+def stretch_rmse(est: Estimate, log: Log) -> tuple[float, float | None]:
+    """ATE over the whole run and over :data:`STRETCH` (the same whole-run alignment; None when
+    the Log ends before it)."""
+    m = evaluate(est, log)
+    s = m.series
+    assert s is not None
+    sel = (s.times >= STRETCH[0]) & (s.times <= STRETCH[1])
+    return float(m.ate_rmse), float(np.sqrt(np.mean(s.ate[sel] ** 2))) if sel.any() else None
+
+
+def run(method: str, log: Log, sigma: float | None) -> tuple[Estimate, float]:
+    t0 = time.process_time()
+    if method == "isam2":
+        cfg = Isam2Config(**br.CONFIGS["victoria-park"], assoc_descriptor_sigma=sigma)
+        est = isam2(log, cfg)
+    else:
+        cfg_e = EKFConfig(**EKF_VICTORIA, assoc_descriptor_sigma=sigma)
+        est = run_ekf(log, np.random.default_rng(0), cfg_e)
+    return est, time.process_time() - t0
+
+
+def reference(log: Log, cache: Path | None) -> tuple[Estimate, float]:
+    if cache is not None and cache.exists():
+        with cache.open("rb") as f:
+            d = pickle.load(f)
+        return d["est"], float(d["cpu"])
+    est, cpu = run("isam2", log, None)
+    if cache is not None:
+        with cache.open("wb") as f:
+            pickle.dump({"est": est, "cpu": cpu}, f)
+    return est, cpu
+
+
+def summary(method: str, cue: str, est: Estimate, log: Log, cpu: float,
+            ref_ids: np.ndarray | None) -> dict[str, Any]:  # fmt: skip
+    ate, stretch = stretch_rmse(est, log)
+    ids = np.asarray(est.params["association_ids"])
+    out = {"method": method, "cue": cue, "ate_rmse": ate, "stretch_rmse": stretch,
+           "ate_max": float(evaluate(est, log).ate_max), "landmarks": len(est.landmarks),
+           "rows_paired": int((ids >= 0).sum()), "rows_rejected": int((ids == -2).sum()),
+           "cpu_s": cpu}  # fmt: skip
+    if ref_ids is not None:
+        both = (ids >= 0) & (ref_ids >= 0)
+        out["agreement_with_reference"] = score_association(ids[both], ref_ids[both]).accuracy
+    return out
+
+
+def fmt(x: float | None) -> str:
+    return "–" if x is None else f"{x:.3f}"
+
+
+def markdown(header: dict[str, Any], res: dict[str, Any]) -> str:
+    sc = res["scatter"]
+    lines = [f"# {header['title']}", "", f"Command: `{header['command']}`  ", f"Date: "
+             f"{header['date']}  ", f"Revision: {header['revision']}", "", header["note"], "",
+             "## The cue's σ (rule: pooled within-landmark SD on the reference's ids)", "",
+             f"- σ_d = **{res['sigma_d']:.4f} m** ({res['sigma_dof']} degrees of freedom, "
+             f"{sc['landmarks']} landmarks)",
+             f"- robust SD (1.4826 MAD) {sc['robust_sd']:.4f} m; by range: " + ", ".join(
+                 f"{b['range'][0]:g}-{b['range'][1]:g} m {b['robust_sd']:.3f} ({b['rows']} rows)"
+                 for b in sc["by_range"]),
+             f"- SD between the landmarks' mean diameters (≥ 5 rows): {sc['between_sd']:.3f} m",
+             f"- paired rows beyond 3 σ_d of their landmark's mean: "
+             f"{100 * sc['beyond_3sigma']:.2f} % (a Gaussian: 0.27 %)", "",
+             "## Runs", "",
+             "| method | cue | ATE [m] | stretch 1285-1329 s [m] | max [m] | landmarks | rows "
+             "paired | rows rejected | ids agree with reference | CPU [s] |",
+             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in res["runs"]:
+        agree = r.get("agreement_with_reference")
+        lines.append(
+            f"| {r['method']} | {r['cue']} | {r['ate_rmse']:.3f} | {fmt(r['stretch_rmse'])} | "
+            f"{r['ate_max']:.2f} | {r['landmarks']} | {r['rows_paired']} | {r['rows_rejected']} "
+            f"| {'–' if agree is None else f'{100 * agree:.2f} %'} | {r['cpu_s']:.0f} |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--methods", nargs="+", default=["isam2", "ekf"], choices=["isam2", "ekf"])
+    ap.add_argument("--cache", type=Path, default=None)
+    ap.add_argument("--tag", default="")
+    ap.add_argument("--quick", action="store_true", help="the first 300 s only (a smoke run)")
+    args = ap.parse_args()
+    path, header = run_record("victoria-descriptor", args.tag)
+    log = br.victoria_log("laser", "laser")
+    if args.quick:
+        log = head_seconds(log, 300.0)
+    header |= {
+        "title": "Victoria Park: the trunk diameter as an association cue",
+        "note": ("Method and rule: module docstring. Joint laser calibration; iSAM2 as "
+                 "bench_realworld (NN, 30 m, prune off), the EKF NN with a 30 m association "
+                 "range. ATE against the cleaned GPS after SE(2) alignment; the stretch's RMSE "
+                 "uses the whole run's alignment. " + br.steering_note(log)
+                 + (" QUICK: the first 300 s only." if args.quick else "")),
+    }  # fmt: skip
+    m = log.measurements
+    assert m.descriptor is not None
+    ref, ref_cpu = reference(log, args.cache)
+    ref_ids = np.asarray(ref.params["association_ids"])
+    sigma, dof = descriptor_scatter(ref_ids, m.descriptor)
+    res: dict[str, Any] = {"sigma_d": sigma, "sigma_dof": dof,
+                           "scatter": scatter_by_range(ref_ids, m.descriptor, m.range),
+                           "runs": []}  # fmt: skip
+    print(f"sigma_d {sigma:.4f} m", flush=True)
+    for method in args.methods:
+        for cue in (None, sigma):
+            if method == "isam2" and cue is None:
+                est, cpu = ref, ref_cpu
+            else:
+                est, cpu = run(method, log, cue)
+            label = "none" if cue is None else f"diameter, σ_d {cue:.4f} m"
+            row = summary(method, label, est, log, cpu, None if est is ref else ref_ids)
+            res["runs"].append(row)
+            print(row, flush=True)
+            write_result(path, markdown(header, res), {**header, **res})
+
+
+if __name__ == "__main__":
+    main()
