@@ -1,0 +1,233 @@
+"""A measured descriptor (Victoria's trunk diameter) as an association cue: closed forms, the cue
+switched off by NaN = no cue at all, a planted pair it must split, its σ from an association's
+ids, and a seeded twin-landmark world where it must remove wrong pairings."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from slamkit.association import (
+    AssociationConfig,
+    DescriptorMeans,
+    OnlineAssociator,
+    descriptor_d2,
+    descriptor_gates,
+    descriptor_scatter,
+    hide_associations,
+    score_association,
+)
+from slamkit.datasets.io import load_log, save_log
+from slamkit.errors import DatasetError, EstimatorError, EvaluationError
+from slamkit.experiments.runner import head_seconds
+from slamkit.filtering.ekf import EKFConfig, run_ekf
+from slamkit.models.sensors import BearingRangeSensor
+from slamkit.smoothing import Isam2Config, isam2
+from slamkit.types import Log, Measurements
+
+SENSOR = BearingRangeSensor()
+R_SMALL = np.diag([0.05**2, 0.005**2])
+
+# --------------------------------------------------------------------------------------------
+# closed forms
+
+
+def test_descriptor_d2_closed_form_and_nan_means_no_term():
+    d = np.array([0.30, np.nan, 0.50])
+    d_hat = np.array([0.20, 0.50, np.nan])
+    var = np.array([0.01, 0.02, np.inf])
+    D, both = descriptor_d2(d, d_hat, var, 0.1)
+    assert both.tolist() == [[True, True, False], [False, False, False], [True, True, False]]
+    assert D[0, 0] == pytest.approx(0.1**2 / (0.01 + 0.01))
+    assert D[0, 1] == pytest.approx(0.2**2 / (0.01 + 0.02))
+    assert D[2, 0] == pytest.approx(0.3**2 / 0.02)
+    assert D[2, 1] == pytest.approx(0.0)
+    assert (D[~both] == 0).all()
+
+
+def test_descriptor_gates_add_a_degree_of_freedom_where_the_pair_has_one():
+    both = np.array([[True, False]])
+    acc, new = descriptor_gates(both, 0.99, 0.999)
+    assert acc[0, 0] == pytest.approx(chi2.ppf(0.99, 3))
+    assert acc[0, 1] == pytest.approx(chi2.ppf(0.99, 2))
+    assert new[0, 0] == pytest.approx(chi2.ppf(0.999, 3))
+    assert new[0, 1] == pytest.approx(chi2.ppf(0.999, 2))
+
+
+def test_descriptor_means_is_the_mean_with_variance_sigma2_over_n():
+    m = DescriptorMeans(0.1)
+    m.add([3, 3, 5, -2, 3], [0.2, 0.4, 0.7, 9.0, np.nan])  # −2 (rejected) and NaN skipped
+    mean, var = m.estimate([3, 5, 8])
+    assert mean[:2] == pytest.approx([0.3, 0.7])
+    assert var[:2] == pytest.approx([0.01 / 2, 0.01])
+    assert np.isnan(mean[2]) and np.isinf(var[2])
+    m.remove(3)
+    assert np.isnan(m.estimate([3])[0][0])
+
+
+def test_descriptor_scatter_is_the_pooled_within_landmark_sd():
+    ids = np.array([0, 0, 0, 1, 1, -2, 2])
+    d = np.array([1.0, 2.0, 3.0, 5.0, 7.0, 100.0, 4.0])  # the rejected row and a singleton
+    sigma, dof = descriptor_scatter(ids, d)
+    assert dof == (3 - 1) + (2 - 1)
+    assert sigma == pytest.approx(np.sqrt((1 + 0 + 1 + 1 + 1) / 3))
+    with pytest.raises(EvaluationError, match="two descriptor values"):
+        descriptor_scatter([0, 1], [0.1, 0.2])
+    with pytest.raises(EvaluationError, match="3 ids for 2"):
+        descriptor_scatter([0, 0, 1], [0.1, 0.2])
+
+
+def test_descriptor_scatter_recovers_sigma_on_seeded_groups():
+    """200 landmarks of 2-30 rows each, σ 0.08: the pooled SD's sampling SD is σ/√(2 dof) (about
+    0.0009 here); the estimate must lie within 4 of them, on each of 20 seeds."""
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        n = rng.integers(2, 31, 200)
+        ids = np.repeat(np.arange(200), n)
+        d = rng.uniform(0.1, 1.0, 200)[ids] + rng.normal(0.0, 0.08, len(ids))
+        sigma, dof = descriptor_scatter(ids, d)
+        assert abs(sigma - 0.08) < 4 * 0.08 / np.sqrt(2 * dof)
+
+
+def test_config_checks_descriptor_sigma():
+    with pytest.raises(EstimatorError, match="finite positive"):
+        AssociationConfig("nn", descriptor_sigma=0.0)
+    with pytest.raises(EstimatorError, match="nearest neighbour only"):
+        AssociationConfig("jcbb", descriptor_sigma=0.1)
+    with pytest.raises(EstimatorError, match="nearest neighbour only"):
+        EKFConfig(association="jcbb", assoc_descriptor_sigma=0.1)
+    with pytest.raises(EstimatorError, match="no effect"):
+        Isam2Config(association="known", assoc_descriptor_sigma=0.1)
+    with pytest.raises(EstimatorError, match="finite positive"):
+        Isam2Config(association="nn", assoc_descriptor_sigma=float("nan"))
+
+
+# --------------------------------------------------------------------------------------------
+# the front end: a planted pair, and NaN = no cue
+
+
+def _front(sigma: float | None) -> OnlineAssociator:
+    return OnlineAssociator(SENSOR, R_SMALL, AssociationConfig("nn", prune=False,
+                                                               descriptor_sigma=sigma))  # fmt: skip
+
+
+def test_a_different_diameter_at_the_same_place_starts_a_new_landmark():
+    """One landmark seen five times with diameter 0.30; then a detection at the same place with
+    0.90. Range and bearing alone pair it; with σ_d 0.05 its descriptor term is 0.6² /
+    (0.05² (1 + 1/5)) = 120, beyond χ²₃(0.99999) ≈ 25.9, so it starts a new landmark, and a
+    detection with 0.32 still pairs."""
+    lm = np.array([[10.0, 2.0]])
+    pose, Pxx, Pl = np.zeros(3), np.diag([1e-4, 1e-4, 1e-6]), np.eye(2)[None] * 1e-3
+    z = SENSOR.h(pose, lm)
+    for sigma, want in ((None, [0, 0]), (0.05, [1, 0])):  # id 1: the new landmark
+        f = _front(sigma)
+        first, _ = f.associate(z, pose, Pxx, [], np.zeros((0, 2)), np.zeros((0, 2, 2)),
+                               descriptors=[0.30])  # fmt: skip
+        assert first.tolist() == [0]
+        for _ in range(4):
+            f.associate(z, pose, Pxx, [0], lm, Pl, descriptors=[0.30])
+        out = [int(f.associate(z, pose, Pxx, [0], lm, Pl, descriptors=[d])[0][0])
+               for d in (0.9, 0.32)]  # fmt: skip
+        assert out == want
+
+
+def test_the_front_end_needs_the_descriptors_when_the_cue_is_on():
+    with pytest.raises(EstimatorError, match="no descriptors"):
+        _front(0.1).associate(np.zeros((1, 2)) + 5, np.zeros(3), np.eye(3), [], np.zeros((0, 2)),
+                              np.zeros((0, 2, 2)))  # fmt: skip
+
+
+# --------------------------------------------------------------------------------------------
+# a twin-landmark world with diameters
+
+
+def _with_descriptors(log: Log, rng: np.random.Generator, sigma: float) -> Log:
+    """``log`` with a diameter per landmark (uniform 0.1-1.0 m) and per row (its true landmark's
+    plus N(0, σ²)); ids hidden, the true ones in ``truth.association``."""
+    assert log.truth is not None
+    true_ids = log.measurements.landmark_id
+    diam = rng.uniform(0.1, 1.0, true_ids.max() + 1)
+    m = dataclasses.replace(log.measurements,
+                            descriptor=diam[true_ids] + rng.normal(0.0, sigma, len(true_ids)))  # fmt: skip
+    return hide_associations(log.replace(measurements=m))
+
+
+def _twin_log(seed: int, inflation: float, sigma: float) -> Log:
+    """sim-large's world with a twin 2.5 m from each landmark (as test_filtering_association's
+    twin world), R stated ``inflation`` × too large in σ, and diameters measured with σ."""
+    from slamkit.datasets.simulator import simulate
+    from slamkit.datasets.worlds import large_world
+
+    rng = np.random.default_rng(seed)
+    w = large_world()
+    phi = rng.uniform(0.0, 2.0 * np.pi, len(w.landmarks))
+    twins = w.landmarks + 2.5 * np.column_stack([np.cos(phi), np.sin(phi)])
+    log = simulate(dataclasses.replace(w, landmarks=np.vstack([w.landmarks, twins])), rng)
+    log = log.replace(meas_cov=inflation**2 * log.meas_cov)
+    return _with_descriptors(log, rng, sigma)
+
+
+def test_measurements_carry_descriptors_through_select_save_and_load(tmp_path):
+    log = _twin_log(1, 1.0, 0.05)
+    m = log.measurements
+    assert m.descriptor is not None and m.descriptor.shape == (len(m),)
+    part = head_seconds(log, 20.0)
+    assert part.measurements.descriptor == pytest.approx(m.descriptor[: len(part.measurements)])
+    back = load_log(save_log(log, tmp_path / "twin"))
+    assert back.measurements.descriptor == pytest.approx(m.descriptor)
+    plain = load_log(save_log(log.replace(measurements=dataclasses.replace(m, descriptor=None)),
+                              tmp_path / "plain"))  # fmt: skip
+    assert plain.measurements.descriptor is None
+    with pytest.raises(DatasetError, match="descriptor"):
+        Measurements(m.pose_index, m.landmark_id, m.range, m.bearing, m.time,
+                     descriptor=m.descriptor[:-1])  # fmt: skip
+    with pytest.raises(DatasetError, match="descriptor"):
+        Measurements(m.pose_index[:1], m.landmark_id[:1], m.range[:1], m.bearing[:1],
+                     m.time[:1], descriptor=[np.inf])  # fmt: skip
+
+
+def test_nan_descriptors_give_the_plain_association_in_the_ekf_and_isam2():
+    """A descriptor term is only made where the row and the landmark both have one, so with every
+    row NaN the cue changes nothing: the same ids, row for row."""
+    log = head_seconds(_twin_log(1, 5.0, 0.05), 60.0)
+    m = log.measurements
+    blind = log.replace(measurements=dataclasses.replace(m, descriptor=np.full(len(m), np.nan)))
+    ekf = [run_ekf(lg, np.random.default_rng(0), EKFConfig(association="nn",
+                   assoc_descriptor_sigma=s)).params["association_ids"]
+           for lg, s in ((log, None), (blind, 0.05))]  # fmt: skip
+    assert ekf[0] == ekf[1]
+    sm = [isam2(lg, Isam2Config(association="nn", assoc_descriptor_sigma=s)).params[
+              "association_ids"] for lg, s in ((log, None), (blind, 0.05))]  # fmt: skip
+    assert list(sm[0]) == list(sm[1])
+
+
+def test_the_cue_needs_a_log_with_descriptors():
+    log = head_seconds(_twin_log(1, 1.0, 0.05), 5.0)
+    plain = log.replace(measurements=dataclasses.replace(log.measurements, descriptor=None))
+    with pytest.raises(EstimatorError, match="no descriptor"):
+        run_ekf(plain, np.random.default_rng(0),
+                EKFConfig(association="nn", assoc_descriptor_sigma=0.1))  # fmt: skip
+    with pytest.raises(EstimatorError, match="no descriptor"):
+        isam2(plain, Isam2Config(association="nn", assoc_descriptor_sigma=0.1))
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_ekf_nn_pairs_more_rows_right_with_the_diameter_cue(seed: int) -> None:
+    """The twin world's first 300 s with R stated 5× too large in σ: on range and bearing alone
+    nearest neighbour rejects the rows that fit a landmark and its twin 2.5 m away (4700-5000
+    of 27 400) and pairs some with the twin. With the diameter (σ_d = 0.05 m, the value the data
+    were drawn with, against 0.26 m between landmarks) the share of all rows paired with their
+    own landmark must rise by at least 5 points (measured 80.9 → 95.6 % and 82.6 → 95.8 % on
+    seeds 1, 2), the accepted rows stay ≥ 99.5 % right (measured 99.89 / 99.83 %; without the
+    cue 99.19 / 99.89 %) and the map gains no duplicates beyond 5 % of the true landmarks."""
+    log = head_seconds(_twin_log(seed, 5.0, 0.05), 300.0)
+    assert log.truth is not None and log.truth.association is not None
+    sc = {s: score_association(run_ekf(log, np.random.default_rng(0), EKFConfig(
+              association="nn", assoc_descriptor_sigma=s)).params["association_ids"],
+              log.truth.association) for s in (None, 0.05)}  # fmt: skip
+    assert sc[0.05].accuracy >= sc[None].accuracy + 0.05
+    assert sc[0.05].accuracy_accepted >= 0.995
+    assert sc[0.05].n_landmarks_estimated <= 1.05 * sc[0.05].n_landmarks_true
