@@ -15,12 +15,18 @@ iSAM2's squared error (docs/design.md, "iSAM2's worst Victoria stretch"). The ag
 two runs' ids is ``score_association`` of one against the other (the share of rows whose
 landmark corresponds under the best one-to-one matching).
 
+``--veto`` runs the cue in its second form, ``assoc_descriptor_new=False``: the diameter enters
+the acceptance test only, so a row whose diameter alone disagrees is rejected rather than made
+a new landmark. It was added after the first full run (session 12), whose iSAM2 made 397
+landmarks for the reference's 340 (a count read without the GPS); that run's GPS scores had
+been seen.
+
 Also reported, to judge the cue: the within-landmark robust SD (1.4826 × MAD) over range bins,
 the SD between the landmarks' mean diameters, and the share of paired rows whose diameter lies
 beyond 3 σ_d of their landmark's mean (the cue's tail).
 
 Run: ``/work/venv/bin/python benchmarks/bench_victoria_descriptor.py [--methods isam2 ekf]
-[--cache PATH] [--tag T] [--quick]`` (``--cache``: the reference iSAM2 estimate pickled to / read from
+[--cache PATH] [--tag T] [--quick] [--veto]`` (``--cache``: the reference iSAM2 estimate pickled to / read from
 PATH; it takes minutes). Writes ``benchmarks/results/victoria-descriptor-<date>[-T].md/.json``.
 """
 
@@ -85,14 +91,15 @@ def stretch_rmse(est: Estimate, log: Log) -> tuple[float, float | None]:
     return float(m.ate_rmse), float(np.sqrt(np.mean(s.ate[sel] ** 2))) if sel.any() else None
 
 
-def run(method: str, log: Log, sigma: float | None) -> tuple[Estimate, float]:
+def run(method: str, log: Log, sigma: float | None, new: bool = True) -> tuple[Estimate, float]:
+    """``method`` on ``log`` with the cue at ``sigma`` (None: off), ``new``: in the new-landmark
+    test too; process CPU seconds."""
     t0 = time.process_time()
+    cue = {"assoc_descriptor_sigma": sigma, "assoc_descriptor_new": new}
     if method == "isam2":
-        cfg = Isam2Config(**br.CONFIGS["victoria-park"], assoc_descriptor_sigma=sigma)
-        est = isam2(log, cfg)
+        est = isam2(log, Isam2Config(**br.CONFIGS["victoria-park"], **cue))
     else:
-        cfg_e = EKFConfig(**EKF_VICTORIA, assoc_descriptor_sigma=sigma)
-        est = run_ekf(log, np.random.default_rng(0), cfg_e)
+        est = run_ekf(log, np.random.default_rng(0), EKFConfig(**EKF_VICTORIA, **cue))
     return est, time.process_time() - t0
 
 
@@ -159,6 +166,11 @@ def main() -> None:
     ap.add_argument("--cache", type=Path, default=None)
     ap.add_argument("--tag", default="")
     ap.add_argument("--quick", action="store_true", help="the first 300 s only (a smoke run)")
+    ap.add_argument(
+        "--veto",
+        action="store_true",
+        help="the cue in the acceptance test only (assoc_descriptor_new=False)",
+    )
     args = ap.parse_args()
     path, header = run_record("victoria-descriptor", args.tag)
     log = br.victoria_log("laser", "laser")
@@ -186,8 +198,9 @@ def main() -> None:
             if method == "isam2" and cue is None:
                 est, cpu = ref, ref_cpu
             else:
-                est, cpu = run(method, log, cue)
-            label = "none" if cue is None else f"diameter, σ_d {cue:.4f} m"
+                est, cpu = run(method, log, cue, not args.veto)
+            form = ", acceptance test only" if args.veto else ""
+            label = "none" if cue is None else f"diameter, σ_d {cue:.4f} m{form}"
             row = summary(method, label, est, log, cpu, None if est is ref else ref_ids)
             res["runs"].append(row)
             print(row, flush=True)

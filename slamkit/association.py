@@ -96,6 +96,7 @@ __all__ = [
     "score_association",
     "trace_associations",
     "update_counters",
+    "with_descriptor",
 ]
 
 #: Start a new landmark with this measurement.
@@ -135,6 +136,11 @@ class AssociationConfig:
         σ of one measured descriptor (``Measurements.descriptor``; Victoria: the trunk diameter
         [m]). Set, a pair's ``D²`` gains :func:`descriptor_d2` and its gates a degree of freedom
         (:func:`descriptor_gates`); ``None`` (default) ignores descriptors. NN only.
+    descriptor_new : bool
+        With a descriptor: ``True`` (default) makes the new-landmark test with it too, so a row
+        whose descriptor alone disagrees with every landmark nearby starts a new one; ``False``
+        keeps that test on range and bearing alone, so such a row is rejected instead (the
+        descriptor can veto a pairing, not create a landmark).
     """
 
     method: AssociationMethod = "nn"
@@ -144,6 +150,7 @@ class AssociationConfig:
     prune: bool = True
     accept_scale: float = 1.0
     descriptor_sigma: float | None = None
+    descriptor_new: bool = True
 
     def __post_init__(self) -> None:
         if self.method not in ("known", "nn", "jcbb", "ml"):
@@ -305,6 +312,26 @@ def descriptor_gates(
     a2, n2 = gates(2, accept_prob, new_prob)
     a3, n3 = gates(3, accept_prob, new_prob)
     return np.where(both, a3, a2), np.where(both, n3, n2)
+
+
+def with_descriptor(
+    D2: FloatArray, D2_new: FloatArray | None, d: ArrayLike, means: DescriptorMeans,
+    ids: Sequence[int], accept_prob: float, new_prob: float, in_new_test: bool = True,
+) -> tuple[FloatArray, FloatArray, float | FloatArray, float | FloatArray]:  # fmt: skip
+    """The NN tests of one scan with the descriptor: ``(D2, D2_new, accept, new)`` for
+    :func:`nearest_neighbour`.
+
+    ``D2`` (M, L) the geometric acceptance test's, ``D2_new`` the new-landmark test's (``None``:
+    the same), ``d`` (M,) the rows' descriptors against ``means`` of landmarks ``ids``. The
+    acceptance test always gains :func:`descriptor_d2` and per-pair gates; the new-landmark test
+    only with ``in_new_test`` (otherwise it stays at two degrees of freedom).
+    """
+    Dd, both = descriptor_d2(d, *means.estimate(ids), means.sigma)
+    acc, new3 = descriptor_gates(both, accept_prob, new_prob)
+    geo_new = D2 if D2_new is None else D2_new
+    if in_new_test:
+        return D2 + Dd, geo_new + Dd, acc, new3
+    return D2 + Dd, geo_new, acc, gates(2, accept_prob, new_prob)[1]
 
 
 @dataclass
@@ -819,11 +846,10 @@ class OnlineAssociator:
                 acc_g: float | FloatArray = acc
                 new_g: float | FloatArray = new
                 if dm is not None:
-                    Dd, both = descriptor_d2(descriptors, *dm.estimate(ids), dm.sigma)
-                    acc_g, new_g = descriptor_gates(both, self.config.accept_prob,
-                                                    self.config.new_prob)  # fmt: skip
-                    D2 = D2 + Dd
-                    D2n = None if D2n is None else D2n + Dd
+                    D2, D2n, acc_g, new_g = with_descriptor(
+                        D2, D2n, descriptors, dm, ids, self.config.accept_prob,
+                        self.config.new_prob, self.config.descriptor_new,
+                    )  # fmt: skip
                 local = nearest_neighbour(D2, acc_g, new_g, self.config.exclusive, D2n)
             else:
                 Pxx = np.asarray(P_pose, dtype=float)

@@ -11,6 +11,7 @@ import pytest
 from scipy.stats import chi2
 
 from slamkit.association import (
+    REJECT,
     AssociationConfig,
     DescriptorMeans,
     OnlineAssociator,
@@ -109,21 +110,23 @@ def test_config_checks_descriptor_sigma():
 # the front end: a planted pair, and NaN = no cue
 
 
-def _front(sigma: float | None) -> OnlineAssociator:
-    return OnlineAssociator(SENSOR, R_SMALL, AssociationConfig("nn", prune=False,
-                                                               descriptor_sigma=sigma))  # fmt: skip
+def _front(sigma: float | None, new: bool = True) -> OnlineAssociator:
+    cfg = AssociationConfig("nn", prune=False, descriptor_sigma=sigma, descriptor_new=new)
+    return OnlineAssociator(SENSOR, R_SMALL, cfg)
 
 
 def test_a_different_diameter_at_the_same_place_starts_a_new_landmark():
     """One landmark seen five times with diameter 0.30; then a detection at the same place with
     0.90. Range and bearing alone pair it; with σ_d 0.05 its descriptor term is 0.6² /
     (0.05² (1 + 1/5)) = 120, beyond χ²₃(0.99999) ≈ 25.9, so it starts a new landmark, and a
-    detection with 0.32 still pairs."""
+    detection with 0.32 still pairs. With the new-landmark test on range and bearing alone
+    (``descriptor_new=False``) the 0.90 row is rejected instead."""
     lm = np.array([[10.0, 2.0]])
     pose, Pxx, Pl = np.zeros(3), np.diag([1e-4, 1e-4, 1e-6]), np.eye(2)[None] * 1e-3
     z = SENSOR.h(pose, lm)
-    for sigma, want in ((None, [0, 0]), (0.05, [1, 0])):  # id 1: the new landmark
-        f = _front(sigma)
+    for sigma, new, want in ((None, True, [0, 0]), (0.05, True, [1, 0]),  # 1: a new landmark
+                             (0.05, False, [REJECT, 0])):  # fmt: skip
+        f = _front(sigma, new)
         first, _ = f.associate(z, pose, Pxx, [], np.zeros((0, 2)), np.zeros((0, 2, 2)),
                                descriptors=[0.30])  # fmt: skip
         assert first.tolist() == [0]

@@ -159,6 +159,9 @@ class EKFConfig:
         σ of the Log's measured descriptor (Victoria: trunk diameter [m]); set, NN also tests
         each pair's descriptor against the landmark's mean so far
         (:attr:`slamkit.association.AssociationConfig.descriptor_sigma`). ``None``: unused.
+    assoc_descriptor_new : bool
+        Whether the descriptor enters the new-landmark test too
+        (:attr:`slamkit.association.AssociationConfig.descriptor_new`).
     assoc_prune : bool
         Montemerlo's counter pruning (needs a sensor range: ``assoc_max_range`` or the Log's
         ``meta["max_range"]``; without one nothing is pruned).
@@ -196,6 +199,7 @@ class EKFConfig:
     assoc_new_prob: float = 0.99999
     assoc_accept_scale: float = 1.0
     assoc_descriptor_sigma: float | None = None
+    assoc_descriptor_new: bool = True
     assoc_prune: bool = True
     assoc_max_range: float | None = None
     assoc_fov: float = float(np.pi)
@@ -620,11 +624,10 @@ class EKFSlam:
             D2, D2n = np.where(seen, D2, np.inf), np.where(seen, D2n, np.inf)
         if self.config.association == "nn":
             if self.descriptors is not None:
-                Dd, both = da.descriptor_d2(descriptors, *self.descriptors.estimate(lids),
-                                            self.descriptors.sigma)  # fmt: skip
-                acc, new = da.descriptor_gates(both, self.config.assoc_accept_prob,
-                                               self.config.assoc_new_prob)  # fmt: skip
-                D2, D2n = D2 + Dd, D2n + Dd
+                D2, D2n, acc, new = da.with_descriptor(
+                    D2, D2n, descriptors, self.descriptors, lids, self.config.assoc_accept_prob,
+                    self.config.assoc_new_prob, self.config.assoc_descriptor_new,
+                )  # fmt: skip
             return da.nearest_neighbour(D2, acc, new, exclusive=True, D2_new=D2n), lids, z_hat
         cand = np.nonzero((new >= D2n).any(0))[0]  # the others are beyond every gate
         if len(cand) == 0:

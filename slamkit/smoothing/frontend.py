@@ -167,6 +167,7 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
             prune=config.assoc_prune,
             accept_scale=config.assoc_accept_scale,
             descriptor_sigma=config.assoc_descriptor_sigma,
+            descriptor_new=config.assoc_descriptor_new,
         ),
         max_range=max_range,
         fov=fov,

@@ -172,6 +172,9 @@ class GraphOptions:
         diameter [m]); set, the NN front end tests each pair's descriptor against the landmark's
         mean as well (:attr:`slamkit.association.AssociationConfig.descriptor_sigma`). ``None``
         (default): descriptors unused.
+    assoc_descriptor_new
+        Whether the descriptor enters the new-landmark test too
+        (:attr:`slamkit.association.AssociationConfig.descriptor_new`).
     assoc_max_range
         Bearing-range rows farther than this [m] are not used when associating (``None``: all);
         also the range inside which a landmark is predicted visible for the pruning counter
@@ -230,6 +233,7 @@ class GraphOptions:
     assoc_meas_scale: float | None = None
     assoc_accept_scale: float = 1.0
     assoc_descriptor_sigma: float | None = None
+    assoc_descriptor_new: bool = True
     marginal_every: int = 1
     gate_margin: float = 5.0
     assoc_marginals: Literal["joint", "independent"] = "joint"
