@@ -144,6 +144,21 @@ STEERING_WALK_HELP = (
 )
 
 
+#: ``--descriptor-sigma`` of the filter benchmarks (:func:`descriptor_sigma`)
+DESCRIPTOR_SIGMA_HELP = (
+    "Victoria's ML filters also pair on the trunk diameter (assoc_descriptor_sigma): S [m], or a "
+    "bench_victoria_descriptor result FILE.json (its sigma_d, the rule's choice)"
+)
+
+
+def descriptor_sigma(spec: str) -> float:
+    """``--descriptor-sigma SPEC``: a σ in metres, or the ``sigma_d`` of a
+    ``bench_victoria_descriptor`` result file."""
+    if spec.endswith(".json"):
+        return float(json.loads(Path(spec).read_text())["sigma_d"])
+    return float(spec)
+
+
 def offset_columns(params: dict[str, Any]) -> dict[str, float]:
     """The steering offset a filter's particles carried (``params["control_bias_mean"]``, the
     weighted mean per step), in mrad: at the end, its least and its largest; {} without one."""

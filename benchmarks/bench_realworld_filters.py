@@ -55,8 +55,10 @@ from slamkit.types import Log
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_realworld import (
     DATA,
+    DESCRIPTOR_SIGMA_HELP,
     OUT,
     STEERING_WALK_HELP,
+    descriptor_sigma,
     offset_columns,
     revision,
     row,
@@ -177,6 +179,8 @@ def main() -> None:
                     "sampling filters")  # fmt: skip
     ap.add_argument("--steering-walk", default=None, metavar="SPEC",
                     help="Victoria's FastSLAM runs with " + STEERING_WALK_HELP)  # fmt: skip
+    ap.add_argument("--descriptor-sigma", default=None, metavar="S|FILE.json",
+                    help=DESCRIPTOR_SIGMA_HELP)  # fmt: skip
     ap.add_argument("--series", type=float, default=None, metavar="SECONDS",
                     help="also the ATE RMSE per window of this many seconds")  # fmt: skip
     ap.add_argument("--meas-scale", type=float, default=None, metavar="S",
@@ -238,6 +242,8 @@ def main() -> None:
                 from bench_victoria_steering_walk import chosen_walk
 
                 extra |= chosen_walk(args.steering_walk)
+            if args.descriptor_sigma and name == "victoria-park" and method.startswith("fastslam"):
+                extra["assoc_descriptor_sigma"] = descriptor_sigma(args.descriptor_sigma)
             if extra:
                 options = {**options, **extra}
                 if header["settings"] is SETTINGS:

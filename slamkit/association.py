@@ -72,6 +72,7 @@ __all__ = [
     "OnlineAssociator",
     "PairedLandmarks",
     "StepAssociation",
+    "add_particle_descriptors",
     "associate_known_poses",
     "check_accept_scale",
     "check_descriptor_sigma",
@@ -88,6 +89,7 @@ __all__ = [
     "ml_max_range",
     "ml_per_particle",
     "nearest_neighbour",
+    "particle_descriptors",
     "pass_index",
     "place_new_landmarks",
     "predict",
@@ -291,17 +293,40 @@ def descriptor_d2(
 ) -> tuple[FloatArray, NDArray[np.bool_]]:  # fmt: skip
     """The descriptor's share of the compatibility test, and where it applies.
 
-    ``d`` (M,) measured descriptors, ``d_hat`` (L,) the landmarks' and ``var_hat`` (L,) their
-    variances; ``sigma`` the σ of one measured value. Returns ``(M, L)``: ``(d_i − d̂_j)² /
-    (σ² + var_j)`` (the squared innovation over its variance, a χ²₁ term when the descriptor is
-    Gaussian and independent of range and bearing), 0 where ``d_i`` or ``d̂_j`` is NaN; and the
-    mask of the pairs that have both.
+    ``d`` (M,) measured descriptors, ``d_hat`` (..., L) the landmarks' and ``var_hat`` (..., L)
+    their variances (leading axes: particles); ``sigma`` the σ of one measured value. Returns
+    ``(..., M, L)``: ``(d_i − d̂_j)² / (σ² + var_j)`` (the squared innovation over its variance,
+    a χ²₁ term when the descriptor is Gaussian and independent of range and bearing), 0 where
+    ``d_i`` or ``d̂_j`` is NaN; and the mask of the pairs that have both.
     """
     d = np.asarray(d, dtype=float)
-    dh = np.asarray(d_hat, dtype=float)
-    both = np.isfinite(d)[:, None] & np.isfinite(dh)[None, :]
-    nu = np.where(both, d[:, None] - dh[None, :], 0.0)
-    return nu**2 / (sigma**2 + np.asarray(var_hat, dtype=float)[None, :]), both
+    dh = np.asarray(d_hat, dtype=float)[..., None, :]
+    both = np.isfinite(d)[:, None] & np.isfinite(dh)
+    nu = np.where(both, d[:, None] - np.where(np.isfinite(dh), dh, 0.0), 0.0)
+    return nu**2 / (sigma**2 + np.asarray(var_hat, dtype=float)[..., None, :]), both
+
+
+def particle_descriptors(
+    desc_sum: ArrayLike, desc_n: ArrayLike, sigma: float
+) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+    """Each particle's landmark descriptors from running sums: ``(d̂, var)`` ``(N, L)``, the mean
+    of the ``desc_n`` values paired with a slot and ``σ² / n`` (NaN and ∞ where ``n = 0``), as
+    :class:`DescriptorMeans` for one map."""
+    n = np.asarray(desc_n, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (np.where(n > 0, np.asarray(desc_sum, dtype=float) / n, np.nan),
+                np.where(n > 0, sigma**2 / n, np.inf))  # fmt: skip
+
+
+def add_particle_descriptors(
+    desc_sum: FloatArray, desc_n: IntArray, slots: IntArray, d: ArrayLike
+) -> None:  # fmt: skip
+    """Fold row ``m``'s descriptor ``d[m]`` into slot ``slots[n, m]`` of particle ``n`` (``(N, M)``;
+    negative slots and NaN values skipped), in place."""
+    d = np.asarray(d, dtype=float)
+    n_i, m_i = np.nonzero((slots >= 0) & np.isfinite(d)[None, :])
+    np.add.at(desc_sum, (n_i, slots[n_i, m_i]), d[m_i])
+    np.add.at(desc_n, (n_i, slots[n_i, m_i]), 1)
 
 
 def descriptor_gates(
@@ -454,8 +479,9 @@ def nearest_neighbour(
 
 
 def ml_per_particle(
-    D2: ArrayLike, logdet: ArrayLike, accept: float, new: float, exclusive: bool = True,
-    valid: ArrayLike | None = None, D2_accept: ArrayLike | None = None,
+    D2: ArrayLike, logdet: ArrayLike, accept: float | ArrayLike, new: float | ArrayLike,
+    exclusive: bool = True, valid: ArrayLike | None = None, D2_accept: ArrayLike | None = None,
+    D2_new: ArrayLike | None = None,
 ) -> tuple[IntArray, FloatArray]:  # fmt: skip
     """Per-particle maximum-likelihood association (Montemerlo 2003 §4.3), vectorised over
     particles.
@@ -466,7 +492,9 @@ def ml_per_particle(
     landmarks inside the acceptance gate (exclusive: greedy by likelihood). ``D2_accept``
     (same shape): the D² of the acceptance test when it is made at another R
     (:attr:`AssociationConfig.accept_scale`); the likelihoods and the new-landmark test keep
-    ``D2``.
+    ``D2``. ``D2_new``: the new-landmark test's, when it differs (a descriptor in the acceptance
+    test only, :attr:`AssociationConfig.descriptor_new`). ``accept`` and ``new`` are scalars or
+    broadcast against ``D2`` (per-pair gates, :func:`descriptor_gates`).
 
     Returns
     -------
@@ -477,13 +505,16 @@ def ml_per_particle(
     """
     D2 = np.asarray(D2, dtype=float)
     D2a = D2 if D2_accept is None else np.asarray(D2_accept, dtype=float)
-    if D2a.shape != D2.shape:
-        raise EstimatorError(f"ml_per_particle: D2_accept has shape {D2a.shape}, D2 {D2.shape}")
+    D2n = D2 if D2_new is None else np.asarray(D2_new, dtype=float)
+    if D2a.shape != D2.shape or D2n.shape != D2.shape:
+        raise EstimatorError(f"ml_per_particle: D2_accept has shape {D2a.shape}, D2_new "
+                             f"{D2n.shape}, D2 {D2.shape}")  # fmt: skip
     ll = -0.5 * (D2 + np.asarray(logdet, dtype=float))
     if valid is not None:
         v = np.asarray(valid, dtype=bool)[:, None, :]
         D2 = np.where(v, D2, np.inf)
         D2a = np.where(v, D2a, np.inf)
+        D2n = np.where(v, D2n, np.inf)
         ll = np.where(v, ll, -np.inf)
     allowed = accept >= D2a
     if exclusive:
@@ -493,7 +524,7 @@ def ml_per_particle(
     else:
         j = np.where(allowed, ll, -np.inf).argmax(-1)
         a = np.where(np.take_along_axis(allowed, j[..., None], -1)[..., 0], j, -1)
-    out = _decide(a, D2, new)
+    out = _decide(a, D2n, new)
     chosen = np.take_along_axis(ll, np.maximum(out, 0)[..., None], -1)[..., 0] if ll.shape[-1] else (
         np.zeros(out.shape)
     )  # fmt: skip

@@ -234,3 +234,27 @@ def test_ekf_nn_pairs_more_rows_right_with_the_diameter_cue(seed: int) -> None:
     assert sc[0.05].accuracy >= sc[None].accuracy + 0.05
     assert sc[0.05].accuracy_accepted >= 0.995
     assert sc[0.05].n_landmarks_estimated <= 1.05 * sc[0.05].n_landmarks_true
+
+
+@pytest.mark.parametrize("seed", [1, pytest.param(2, marks=pytest.mark.slow)])
+def test_fastslam2_ml_pairs_more_rows_right_with_the_diameter_cue(seed: int) -> None:
+    """The same twin world for FastSLAM 2.0 (30 particles, per-particle ML): with the diameter in
+    each particle's association and weights the share of rows paired right must rise by at
+    least 5 points (measured 76.7 → 93.7 % and 78.6 → 95.2 %, seeds 1, 2), the accepted rows be
+    no less often right (96.6 → 97.8 %, 97.2 → 99.3 %) and the trajectory no worse (ATE 5.64 →
+    3.78 m, 9.91 → 2.41 m)."""
+    from slamkit.evaluation import evaluate
+    from slamkit.filtering.fastslam import FastSLAMConfig, run_fastslam
+
+    log = head_seconds(_twin_log(seed, 5.0, 0.05), 300.0)
+    assert log.truth is not None and log.truth.association is not None
+    sc, ate = {}, {}
+    for s in (None, 0.05):
+        cfg = FastSLAMConfig(particles=30, variant="2.0", association="ml",
+                             assoc_descriptor_sigma=s)  # fmt: skip
+        est = run_fastslam(log, np.random.default_rng(0), cfg)
+        sc[s] = score_association(est.params["association_ids"], log.truth.association)
+        ate[s] = evaluate(est, log).ate_rmse
+    assert sc[0.05].accuracy >= sc[None].accuracy + 0.05
+    assert sc[0.05].accuracy_accepted >= sc[None].accuracy_accepted
+    assert ate[0.05] <= ate[None]

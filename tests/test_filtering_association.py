@@ -9,6 +9,7 @@ against ``Truth.association``; Montemerlo pruning of an injected spurious detect
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -128,9 +129,14 @@ def test_known_association_equals_the_pure_core_run_by_hand() -> None:
 # ------------------------------------------------------------------ ML step = reference loop
 
 
-def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new, motion_noise):  # type: ignore[no-untyped-def]
+def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new, motion_noise,  # type: ignore[no-untyped-def]
+                  desc=None, sigma_d=None):  # fmt: skip
     """Per-particle ML association written particle by particle and landmark by landmark, then
-    the particle's step by the known-id reference on its paired and new rows."""
+    the particle's step by the known-id reference on its paired and new rows. With descriptors
+    ``desc (M,)`` of σ ``sigma_d`` (``ps.desc_sum``/``desc_n`` the particles' sums), each pair's
+    test and likelihood gain the descriptor's scalar Gaussian, its gates a degree of freedom,
+    and a new row's p0 is at the 3-dof gate with σ_d² in the volume."""
+    acc3, new3 = da.gates(3)
     N, L = ps.seen.shape
     M = len(z)
     assoc = np.full((N, M), da.REJECT)
@@ -150,6 +156,8 @@ def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new, m
             Px = np.zeros((3, 3))
         ll = np.full((M, L), -np.inf)
         D2 = np.full((M, L), np.inf)
+        ll_d = np.zeros((M, L))
+        dof3 = np.zeros((M, L), bool)
         for j in range(L):
             if not ps.seen[i, j]:
                 continue
@@ -160,10 +168,18 @@ def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new, m
                 nu = sensor.residual(z[m], zh)
                 D2[m, j] = nu @ np.linalg.solve(S, nu)
                 ll[m, j] = -0.5 * (D2[m, j] + np.log(np.linalg.det(2 * np.pi * S)))
+                if sigma_d is not None and ps.desc_n[i, j] > 0 and np.isfinite(desc[m]):
+                    s2 = sigma_d**2 * (1 + 1 / ps.desc_n[i, j])
+                    q = (desc[m] - ps.desc_sum[i, j] / ps.desc_n[i, j]) ** 2 / s2
+                    D2[m, j] += q
+                    ll[m, j] += -0.5 * (q + np.log(2 * np.pi * s2))
+                    ll_d[m, j] = -0.5 * (q + np.log(2 * np.pi * s2))
+                    dof3[m, j] = True
         # greedy exclusive assignment by likelihood, inside the acceptance gate
         free_m, free_l = set(range(M)), set(range(L))
         while True:
-            pairs = [(ll[m, j], m, j) for m in free_m for j in free_l if D2[m, j] <= acc]
+            pairs = [(ll[m, j], m, j) for m in free_m for j in free_l
+                     if D2[m, j] <= (acc3 if dof3[m, j] else acc)]  # fmt: skip
             if not pairs:
                 break
             _, m, j = max(pairs)
@@ -171,7 +187,8 @@ def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new, m
             free_m.discard(m)
             free_l.discard(j)
         for m in free_m:
-            assoc[i, m] = da.NEW if (D2[m] > new).all() else da.REJECT
+            far = all(D2[m, j] > (new3 if dof3[m, j] else new) for j in range(L))
+            assoc[i, m] = da.NEW if far else da.REJECT
         # the particle's step: its landmarks gathered in row order, new rows as unseen slots
         rows = [m for m in range(M) if assoc[i, m] != da.REJECT]
         one = ParticleSet(
@@ -186,19 +203,28 @@ def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new, m
                             R[rows], variant, d, motion_noise)  # fmt: skip
         lw = float(r.log_w[0])
         for m in range(M):  # rows not paired: p0 for new, best candidate for rejected
-            if assoc[i, m] == da.NEW:
+            if assoc[i, m] == da.NEW and sigma_d is not None and np.isfinite(desc[m]):
+                lw += -0.5 * (new3 + np.log(np.linalg.det(2 * np.pi * R[m]))
+                              + np.log(2 * np.pi * sigma_d**2))  # fmt: skip
+            elif assoc[i, m] == da.NEW:
                 lw += -0.5 * (new + np.log(np.linalg.det(2 * np.pi * R[m])))
             elif assoc[i, m] == da.REJECT:
                 lw += ll[m].max()
+            else:  # paired: the descriptor's likelihood (0 without one)
+                lw += ll_d[m, assoc[i, m]]
         out.append((r.poses[0], dict(zip(rows, r.mu[0], strict=True)), lw))
     return assoc, out
 
 
+@pytest.mark.parametrize("cue", [False, True])
 @pytest.mark.parametrize("motion_noise", ["control", "pose"])
 @pytest.mark.parametrize("variant", ["1.0", "2.0"])
 def test_ml_step_equals_reference_loop(
-    variant: str, motion_noise: str, rng: np.random.Generator
+    variant: str, motion_noise: str, cue: bool, rng: np.random.Generator
 ) -> None:
+    """The vectorised ML step equals the per-particle loop, without and with a descriptor
+    (``cue``: each slot holds 0-4 descriptor values, one row has none, so pairs with and
+    without the descriptor term, and with 2 and 3 degrees of freedom, are all exercised)."""
     N, L = 7, 6
     model, sensor = UnicycleModel(), BearingRangeSensor()
     lm_true = rng.uniform(-8, 8, (L, 2))
@@ -218,10 +244,20 @@ def test_ml_step_equals_reference_loop(
     R = np.tile(np.diag([0.1**2, 0.02**2]), (len(z), 1, 1))
     draws = StepDraws.draw(rng, N, 2)
     acc, new = da.gates(2)
+    d = sigma_d = None
+    if cue:
+        sigma_d = 0.1
+        diam = rng.uniform(0.1, 1.0, L)
+        n_d = rng.integers(0, 5, (N, L))
+        ps = dataclasses.replace(
+            ps, desc_n=n_d, desc_sum=n_d * (diam + rng.normal(0, 0.05, (N, L)))
+        )
+        d = np.concatenate([diam[[0, 2, 3, 5]] + rng.normal(0, 0.1, 4), [0.4, np.nan]])
     res = fastslam_step_ml(ps, model, sensor, u, Q, dt, z, R, variant, draws,  # type: ignore[arg-type]
-                           next_id=1000, prune=False, motion_noise=motion_noise)  # type: ignore[arg-type]  # fmt: skip
+                           next_id=1000, prune=False, motion_noise=motion_noise,  # type: ignore[arg-type]
+                           descriptors=d, descriptor_sigma=sigma_d)  # fmt: skip
     assoc, ref = _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new,
-                               motion_noise)  # fmt: skip
+                               motion_noise, d, sigma_d)  # fmt: skip
     np.testing.assert_array_equal(res.assoc, assoc)
     assert (assoc >= 0).any() and (assoc == da.NEW).any()  # the test exercises both kinds
     out = res.particles
@@ -232,6 +268,13 @@ def test_ml_step_equals_reference_loop(
             slot = int(np.nonzero(out.ids[i] == res.rows[i, m])[0][0])  # type: ignore[index]
             np.testing.assert_allclose(out.mu[i, slot], mu_ref, rtol=1e-9, atol=1e-10)
             assert out.seen[i, slot]
+            if cue:  # the slot's descriptor sums took the row's value (a new slot: only it)
+                assert d is not None and out.desc_n is not None and out.desc_sum is not None
+                j = assoc[i, m]
+                n0, s0 = (ps.desc_n[i, j], ps.desc_sum[i, j]) if j >= 0 else (0, 0.0)  # type: ignore[index]
+                has = bool(np.isfinite(d[m]))
+                assert out.desc_n[i, slot] == n0 + has
+                assert out.desc_sum[i, slot] == pytest.approx(s0 + (d[m] if has else 0.0))
 
 
 # ------------------------------------------------------------------ in the loop on sim-large

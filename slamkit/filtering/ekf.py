@@ -68,6 +68,7 @@ from slamkit.filtering.beacon_pf import (
 )
 from slamkit.filtering.common import (
     ControlNoiseUnit,
+    descriptors_for,
     filter_noise,
     symmetrize,
     validate_association_options,
@@ -747,10 +748,7 @@ def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None)
     dt = log.dt
 
     assoc = np.full(len(meas), da.REJECT, np.int64)
-    if config.assoc_descriptor_sigma is not None and meas.descriptor is None:
-        raise EstimatorError(f"EKF-SLAM on '{log.name}': assoc_descriptor_sigma is set but the "
-                             "Log's measurements have no descriptor")  # fmt: skip
-    desc = meas.descriptor if config.assoc_descriptor_sigma is not None else None
+    desc = descriptors_for(config.assoc_descriptor_sigma, log, "EKF-SLAM")
 
     def observe(k: int) -> None:
         sl = meas.at_pose(k)

@@ -102,6 +102,7 @@ from slamkit.filtering.common import (
     LOG_2PI,
     ControlNoiseUnit,
     check_control_bias,
+    descriptors_for,
     filter_noise,
     gaussian_logpdf,
     initial_control_bias,
@@ -181,6 +182,14 @@ class FastSLAMConfig:
     assoc_accept_scale : float
         σ multiplier of R in the acceptance test only; the likelihoods, the new-landmark test and
         the updates keep R (:attr:`slamkit.association.AssociationConfig.accept_scale`).
+    assoc_descriptor_sigma : float or None
+        σ of the Log's measured descriptor (Victoria: trunk diameter [m]); set, each particle
+        keeps every landmark's mean descriptor, and its ML association and weights include the
+        descriptor's likelihood (:func:`fastslam_step_ml`). Not in the papers; None (default):
+        unused.
+    assoc_descriptor_new : bool
+        Whether the descriptor enters the new-landmark test too
+        (:attr:`slamkit.association.AssociationConfig.descriptor_new`).
     assoc_prune : bool
         Montemerlo's counter pruning (needs a sensor range: ``assoc_max_range`` or the Log's
         ``meta["max_range"]``; without one nothing is pruned).
@@ -219,12 +228,20 @@ class FastSLAMConfig:
     assoc_accept_prob: float = 0.999
     assoc_new_prob: float = 0.99999
     assoc_accept_scale: float = 1.0
+    assoc_descriptor_sigma: float | None = None
+    assoc_descriptor_new: bool = True
     assoc_prune: bool = True
     assoc_max_range: float | None = None
     assoc_fov: float = float(np.pi)
 
     def __post_init__(self) -> None:
         validate_association_options(self, FASTSLAM_ASSOCIATIONS, "nn/jcbb are the EKF's")
+        if self.assoc_descriptor_sigma is not None:
+            da.check_descriptor_sigma(self.assoc_descriptor_sigma, "nn",
+                                      "FastSLAMConfig.assoc_descriptor_sigma")  # fmt: skip
+            if self.association != "ml":
+                raise EstimatorError("FastSLAMConfig: assoc_descriptor_sigma needs "
+                                     "association='ml'")  # fmt: skip
         if self.motion_noise not in ("control", "pose"):
             raise EstimatorError(f"FastSLAMConfig: motion_noise must be 'control' or 'pose', "
                                  f"got {self.motion_noise!r}")  # fmt: skip
@@ -252,6 +269,10 @@ class ParticleSet:
     ids: np.ndarray | None = None
     #: ``control_bias_sigmas`` only: each particle's control offset (N, c)
     bias: FloatArray | None = None
+    #: ``assoc_descriptor_sigma`` only: per slot, the sum and the number of the descriptors
+    #: paired with it (N, L)
+    desc_sum: FloatArray | None = None
+    desc_n: np.ndarray | None = None
 
     @classmethod
     def initial(cls, pose: ArrayLike, n: int, n_landmarks: int) -> ParticleSet:
@@ -270,7 +291,9 @@ class ParticleSet:
                            np.full(n, -np.log(n)),
                            None if self.counts is None else self.counts[idx],
                            None if self.ids is None else self.ids[idx],
-                           None if self.bias is None else self.bias[idx])  # fmt: skip
+                           None if self.bias is None else self.bias[idx],
+                           None if self.desc_sum is None else self.desc_sum[idx],
+                           None if self.desc_n is None else self.desc_n[idx])  # fmt: skip
 
     def grow(self, capacity: int) -> ParticleSet:
         """The same particles with ``capacity`` landmark slots (new slots empty)."""
@@ -288,6 +311,8 @@ class ParticleSet:
             None if self.ids is None else np.pad(self.ids, ((0, 0), (0, extra)),
                                                  constant_values=-1),
             self.bias,
+            None if self.desc_sum is None else np.pad(self.desc_sum, ((0, 0), (0, extra))),
+            None if self.desc_n is None else np.pad(self.desc_n, ((0, 0), (0, extra))),
         )  # fmt: skip
 
 
@@ -720,12 +745,23 @@ def fastslam_step_ml(
     fov: float = float(np.pi),
     prune: bool = True,
     motion_noise: MotionNoise = "control",
+    descriptors: FloatArray | None = None,
+    descriptor_sigma: float | None = None,
+    descriptor_new: bool = True,
 ) -> MLStepResult:
     """One FastSLAM step with per-particle maximum-likelihood association (module docstring;
     Montemerlo 2003 §4.3), vectorised over particles: no resampling.
 
     ``ps`` must carry ``counts`` and ``ids`` (see :meth:`FastSLAM.create` with
     ``unknown=True``); ``z (M, 2)``, ``R (M, 2, 2)``.
+
+    With ``descriptor_sigma`` (``ps`` then carries ``desc_sum``/``desc_n``), ``descriptors (M,)``
+    are a third measured component, independent of range and bearing, of variance ``σ_d²``
+    about the landmark's value: each pair's ``D²`` gains :func:`~slamkit.association
+    .descriptor_d2` against the particle's mean of that landmark (variance ``σ_d² / n``), its
+    gates a degree of freedom, its likelihood the descriptor's density; a new landmark's
+    ``p₀`` is taken at the 3-dof gate with ``σ_d²`` in the volume, so paired and new rows weigh
+    in the same units. ``descriptor_new=False`` keeps the new-landmark test on range and bearing.
     """
     if ps.counts is None or ps.ids is None:
         raise EstimatorError("fastslam_step_ml: the particle set has no counters/ids")
@@ -736,7 +772,10 @@ def fastslam_step_ml(
         res = fastslam_step_ml(ps, model, sensor, u, Q, dt, z[use], R[use], variant, draws,
                                next_id=next_id, accept_prob=accept_prob, new_prob=new_prob,
                                accept_scale=accept_scale, max_range=max_range, fov=fov,
-                               prune=prune, motion_noise=motion_noise)  # fmt: skip
+                               prune=prune, motion_noise=motion_noise,
+                               descriptors=None if descriptors is None else descriptors[use],
+                               descriptor_sigma=descriptor_sigma,
+                               descriptor_new=descriptor_new)  # fmt: skip
         rows = np.full((N, len(z)), da.REJECT, np.int64)
         assoc = np.full((N, len(z)), da.REJECT, np.int64)
         rows[:, use], assoc[:, use] = res.rows, res.assoc
@@ -761,7 +800,34 @@ def fastslam_step_ml(
     D2, logdet = da.mahalanobis2(z, z_hat, C[:, None] + R[None, :, None])  # (N, M, L)
     D2a = None if accept_scale == 1.0 else (
         da.mahalanobis2(z, z_hat, C[:, None] + accept_scale**2 * R[None, :, None])[0])  # fmt: skip
-    assoc, _ = da.ml_per_particle(D2, logdet, acc, new, True, valid, D2a)
+    D2n = None
+    _, ld = np.linalg.slogdet(2.0 * np.pi * R)
+    log_p0 = -0.5 * (new + ld)  # (M,): p₀ of a new landmark, at the new-landmark gate
+    acc_g: float | FloatArray = acc
+    new_g: float | FloatArray = new
+    if descriptor_sigma is not None:
+        if descriptors is None or ps.desc_sum is None or ps.desc_n is None:
+            raise EstimatorError("fastslam_step_ml: descriptor_sigma needs descriptors and a "
+                                 "particle set with desc_sum/desc_n")  # fmt: skip
+        d_hat, var = da.particle_descriptors(ps.desc_sum, ps.desc_n, descriptor_sigma)
+        Dd, both = da.descriptor_d2(descriptors, d_hat, var, descriptor_sigma)  # (N, M, L)
+        acc_g, new3 = da.descriptor_gates(both, accept_prob, new_prob)
+        geo = D2
+        D2 = D2 + Dd
+        logdet_d = np.where(both, np.log(2.0 * np.pi * (descriptor_sigma**2 + var[:, None, :])),
+                            0.0)  # fmt: skip
+        logdet = logdet + logdet_d
+        ll_d = np.where(both, -0.5 * (Dd + logdet_d), 0.0)  # the descriptor's own likelihood
+        D2a = None if D2a is None else D2a + Dd
+        if descriptor_new:
+            new_g = new3
+        else:
+            D2n = geo
+        has = np.isfinite(descriptors)
+        _, new3_row = da.gates(3, accept_prob, new_prob)
+        log_p0 = np.where(has, -0.5 * (new3_row + ld + np.log(2.0 * np.pi * descriptor_sigma**2)),
+                          log_p0)  # fmt: skip
+    assoc, _ = da.ml_per_particle(D2, logdet, acc_g, new_g, True, valid, D2a, D2n)
     ll = np.where(valid[:, None, :], -0.5 * (D2 + logdet), -np.inf)
     # the paired rows, gathered per particle: row j of particle n is landmark assoc[n, j]
     mapped = assoc >= 0
@@ -781,17 +847,24 @@ def fastslam_step_ml(
         g = replace(g, poses=sampled)
     g = _update_landmarks(g, rows_j, z, R, sensor, weight=variant == "1.0")
     # rows not paired: p₀ for a new landmark, the best candidate's likelihood for a rejected one
-    _, ld = np.linalg.slogdet(2.0 * np.pi * R)
-    log_p0 = -0.5 * (new + ld)  # (M,)
     best = ll.max(-1) if L else np.full((N, M), -np.inf)
     extra = np.where(assoc == da.NEW, log_p0[None], np.where(assoc == da.REJECT, best, 0.0))
+    if descriptor_sigma is not None:  # a paired row's weight: its descriptor's likelihood too
+        extra = extra + np.where(mapped, np.take_along_axis(ll_d, cols[..., None], -1)[..., 0],
+                                 0.0)  # fmt: skip
     log_w = g.log_w + extra.sum(1)
     # scatter the updated landmark EKFs back, counters (Montemerlo 2003 §4.3.4)
     assert ps.counts is not None and ps.ids is not None
     pl = da.scatter_paired(ps.mu, ps.Sigma, ps.seen, ps.counts, ps.ids, assoc, g.mu, g.Sigma,
                            prune=prune, z_hat=z_hat, valid=valid, max_range=max_range, fov=fov)  # fmt: skip
     rows = pl.rows
-    out = ParticleSet(g.poses, pl.mu, pl.Sigma, pl.seen, log_w, pl.counts, pl.ids, ps.bias)
+    desc_sum, desc_n = ps.desc_sum, ps.desc_n
+    if descriptor_sigma is not None:
+        assert desc_sum is not None and desc_n is not None and descriptors is not None
+        desc_sum, desc_n = desc_sum.copy(), desc_n.copy()
+        da.add_particle_descriptors(desc_sum, desc_n, assoc, descriptors)
+    out = ParticleSet(g.poses, pl.mu, pl.Sigma, pl.seen, log_w, pl.counts, pl.ids, ps.bias,
+                      desc_sum, desc_n)  # fmt: skip
     # new landmarks into free slots (growing the capacity when a particle has too few)
     is_new = assoc == da.NEW
     short = int((is_new.sum(1) - (~pl.seen).sum(1)).max())
@@ -805,6 +878,10 @@ def fastslam_step_ml(
         _, Gz = sensor.inverse_jacobians(pose_n, z[m_i])
         out.mu[n_i, slot] = sensor.inverse(pose_n, z[m_i])
         out.Sigma[n_i, slot] = symmetrize(Gz @ R[m_i] @ np.swapaxes(Gz, -1, -2))
+        if out.desc_sum is not None and out.desc_n is not None and descriptors is not None:
+            d_new = descriptors[m_i]
+            out.desc_sum[n_i, slot] = np.where(np.isfinite(d_new), d_new, 0.0)
+            out.desc_n[n_i, slot] = np.isfinite(d_new)
     return MLStepResult(out, rows, assoc, next_id)
 
 
@@ -899,6 +976,9 @@ class FastSLAM:
         if unknown:
             ps = replace(ps, counts=np.zeros((n, capacity), np.int64),
                          ids=np.full((n, capacity), -1, np.int64))  # fmt: skip
+            if config.assoc_descriptor_sigma is not None:
+                ps = replace(ps, desc_sum=np.zeros((n, capacity)),
+                             desc_n=np.zeros((n, capacity), np.int64))  # fmt: skip
             return cls(motion, sensor, config, rng, ps)
         return cls(motion, sensor, config, rng, ps, {lid: i for i, lid in enumerate(ids)})
 
@@ -975,11 +1055,13 @@ class FastSLAM:
         return poses, log_w
 
     def step_unknown(
-        self, u: ArrayLike, Q: FloatArray, dt: float, z: FloatArray, R: FloatArray
-    ) -> tuple[FloatArray, FloatArray, np.ndarray]:
+        self, u: ArrayLike, Q: FloatArray, dt: float, z: FloatArray, R: FloatArray,
+        descriptors: FloatArray | None = None,
+    ) -> tuple[FloatArray, FloatArray, np.ndarray]:  # fmt: skip
         """:meth:`step` with per-particle ML association (:func:`fastslam_step_ml`); returns the
         pose estimate and the landmark id of every row in every particle ``(N, M)`` (before
-        resampling; :attr:`last_resample` maps the new particles to these rows)."""
+        resampling; :attr:`last_resample` maps the new particles to these rows).
+        ``descriptors (M,)``: the rows' descriptors, with ``assoc_descriptor_sigma``."""
         if not isinstance(self.sensor, BearingRangeSensor):
             raise EstimatorError("FastSLAM association='ml' needs bearing-range measurements")
         z = np.asarray(z, dtype=float).reshape(-1, 2)
@@ -991,7 +1073,8 @@ class FastSLAM:
             next_id=self.next_id, accept_prob=cfg.assoc_accept_prob,
             new_prob=cfg.assoc_new_prob, accept_scale=cfg.assoc_accept_scale,
             max_range=self.max_range, fov=cfg.assoc_fov,
-            prune=cfg.assoc_prune, motion_noise=cfg.motion_noise,
+            prune=cfg.assoc_prune, motion_noise=cfg.motion_noise, descriptors=descriptors,
+            descriptor_sigma=cfg.assoc_descriptor_sigma, descriptor_new=cfg.assoc_descriptor_new,
         )  # fmt: skip
         self.particles, self.next_id = res.particles, res.next_id
         mean, cov = self.finish()
@@ -1166,6 +1249,7 @@ def _run_fastslam_ml(log: Log, rng: np.random.Generator, config: FastSLAMConfig)
         )
     sensor = BearingRangeSensor(log.sensor_offset)
     zall, R = _geometric_ranges(config, np.column_stack([meas.range, meas.bearing]), R)
+    desc = descriptors_for(config.assoc_descriptor_sigma, log, "FastSLAM")
     f = FastSLAM.create(motion_model(log.motion), sensor, log.initial_pose, config, rng,
                         unknown=True)  # fmt: skip
     f.max_range = da.ml_max_range(config.assoc_max_range, log)
@@ -1187,7 +1271,9 @@ def _run_fastslam_ml(log: Log, rng: np.random.Generator, config: FastSLAMConfig)
             zall[sl], R[sl], "1.0", draws, next_id=0, accept_prob=config.assoc_accept_prob,
             new_prob=config.assoc_new_prob, accept_scale=config.assoc_accept_scale,
             max_range=f.max_range, fov=config.assoc_fov,
-            prune=config.assoc_prune,
+            prune=config.assoc_prune, descriptors=None if desc is None else desc[sl],
+            descriptor_sigma=config.assoc_descriptor_sigma,
+            descriptor_new=config.assoc_descriptor_new,
         )  # fmt: skip
         f.particles, f.next_id = res.particles, res.next_id
         poses[0], covs[0] = f.finish()
@@ -1198,7 +1284,7 @@ def _run_fastslam_ml(log: Log, rng: np.random.Generator, config: FastSLAMConfig)
         t0 = time.perf_counter()
         sl = meas.at_pose(k + 1)
         poses[k + 1], covs[k + 1], rows = f.step_unknown(
-            log.controls[k], Q[k], dt[k], zall[sl], R[sl]
+            log.controls[k], Q[k], dt[k], zall[sl], R[sl], None if desc is None else desc[sl]
         )
         if sl.stop > sl.start or f.last_resample is not None:
             history.append((sl, rows, f.last_resample))
