@@ -62,9 +62,11 @@ from slamkit.types import Log, Truth
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_realworld import (
     DATA,
+    DESCRIPTOR_SIGMA_HELP,
     OUT,
     ROOT,
     STEERING_WALK_HELP,
+    descriptor_sigma,
     offset_columns,
     revision,
     steering_note,
@@ -306,6 +308,8 @@ def main() -> None:
                     "jointly with --steering-offset laser")  # fmt: skip
     ap.add_argument("--steering-walk", default=None, metavar="SPEC",
                     help="every method with " + STEERING_WALK_HELP)  # fmt: skip
+    ap.add_argument("--descriptor-sigma", default=None, metavar="S|FILE.json",
+                    help=DESCRIPTOR_SIGMA_HELP)  # fmt: skip
     ap.add_argument("--baseline", default=None, help="git revision: same-seed equivalence run")
     ap.add_argument("--sign-canonical", action="store_true",
                     help="with --baseline: fix the clip root's column signs in pose sampling")  # fmt: skip
@@ -330,6 +334,8 @@ def main() -> None:
         from bench_victoria_steering_walk import chosen_walk
 
         extra |= chosen_walk(args.steering_walk)
+    if args.descriptor_sigma:
+        extra["assoc_descriptor_sigma"] = descriptor_sigma(args.descriptor_sigma)
     configs = {m: {**CONFIGS[m], **extra} for m in args.methods}
     rows: list[dict[str, Any]] = []
     for seed in args.seeds:

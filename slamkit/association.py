@@ -69,6 +69,7 @@ __all__ = [
     "AssociationMethod",
     "AssociationScore",
     "DescriptorMeans",
+    "MLDescriptorTests",
     "OnlineAssociator",
     "PairedLandmarks",
     "StepAssociation",
@@ -79,6 +80,7 @@ __all__ = [
     "descriptor_d2",
     "descriptor_gates",
     "descriptor_scatter",
+    "descriptors_after_step",
     "gates",
     "greedy_assign",
     "hide_associations",
@@ -88,9 +90,11 @@ __all__ = [
     "match_landmark_ids",
     "ml_max_range",
     "ml_per_particle",
+    "ml_with_descriptor",
     "nearest_neighbour",
     "particle_descriptors",
     "pass_index",
+    "place_new_descriptors",
     "place_new_landmarks",
     "predict",
     "predicted_visible",
@@ -329,6 +333,78 @@ def add_particle_descriptors(
     np.add.at(desc_n, (n_i, slots[n_i, m_i]), 1)
 
 
+@dataclass(frozen=True)
+class MLDescriptorTests:
+    """Per-particle ML association's inputs with a descriptor (:func:`ml_with_descriptor`)."""
+
+    D2: FloatArray  # (N, M, L) the likelihood's (and by default the new test's) D²
+    logdet: FloatArray  # (N, M, L)
+    D2_accept: FloatArray | None  # the acceptance test's, when it differs
+    D2_new: FloatArray | None  # the new-landmark test's, when it differs
+    accept: FloatArray  # (N, M, L) gates
+    new: float | FloatArray
+    log_p0: FloatArray  # (M,) a new landmark's density, per row
+    loglik: FloatArray  # (N, M, L) the descriptor's own log-likelihood (0 where no term)
+
+    def paired(self, assoc: IntArray) -> FloatArray:
+        """``(N, M)``: the descriptor's log-likelihood of each paired row (0 for the others), the
+        part of a paired row's weight the geometric update does not give."""
+        got = np.take_along_axis(self.loglik, np.maximum(assoc, 0)[..., None], -1)[..., 0]
+        return np.where(assoc >= 0, got, 0.0)
+
+
+def ml_with_descriptor(
+    D2: FloatArray, logdet: FloatArray, D2_accept: FloatArray | None, logdet_R: FloatArray,
+    d: ArrayLike, desc_sum: ArrayLike, desc_n: ArrayLike, sigma: float, accept_prob: float,
+    new_prob: float, in_new_test: bool = True,
+) -> MLDescriptorTests:  # fmt: skip
+    """Per-particle ML association's tests with a descriptor as a third measured component,
+    independent of range and bearing, of variance ``σ²`` about the landmark's value.
+
+    ``D2``, ``logdet`` (N, M, L) and ``D2_accept`` the geometric ones
+    (:func:`mahalanobis2`); ``logdet_R`` (M,) ``log det 2πR`` per row; ``d`` (M,) the rows'
+    descriptors; ``desc_sum``, ``desc_n`` (N, L) each particle's running sums
+    (:func:`particle_descriptors`). Each pair with both values gains :func:`descriptor_d2` in
+    its ``D²``, ``log 2π(σ² + σ²/n)`` in its ``logdet`` and a degree of freedom in its gates; a
+    row with a descriptor gets ``p₀`` at the 3-dof new-landmark gate with ``σ²`` in the volume
+    (``log p₀ = −½ (χ²₃ + log det 2πR + log 2πσ²)``), so paired and new rows weigh in the same
+    units. ``in_new_test=False`` keeps the new-landmark test on range and bearing.
+    """
+    d_hat, var = particle_descriptors(desc_sum, desc_n, sigma)
+    Dd, both = descriptor_d2(d, d_hat, var, sigma)
+    acc, new3 = descriptor_gates(both, accept_prob, new_prob)
+    logdet_d = np.where(both, np.log(2.0 * np.pi * (sigma**2 + var[:, None, :])), 0.0)
+    n2, n3 = gates(2, accept_prob, new_prob)[1], gates(3, accept_prob, new_prob)[1]
+    has = np.isfinite(np.asarray(d, dtype=float))
+    log_p0 = np.where(has, -0.5 * (n3 + logdet_R + np.log(2.0 * np.pi * sigma**2)),
+                      -0.5 * (n2 + logdet_R))  # fmt: skip
+    return MLDescriptorTests(
+        D2 + Dd, logdet + logdet_d, None if D2_accept is None else D2_accept + Dd,
+        None if in_new_test else D2, acc, new3 if in_new_test else n2, log_p0,
+        np.where(both, -0.5 * (Dd + logdet_d), 0.0),
+    )  # fmt: skip
+
+
+def descriptors_after_step(
+    desc_sum: FloatArray, desc_n: IntArray, assoc: IntArray, d: ArrayLike
+) -> tuple[FloatArray, IntArray]:  # fmt: skip
+    """Copies of a particle set's descriptor sums with each paired row ``assoc (N, M) ≥ 0``
+    folded in (:func:`add_particle_descriptors`)."""
+    s, n = desc_sum.copy(), desc_n.copy()
+    add_particle_descriptors(s, n, assoc, d)
+    return s, n
+
+
+def place_new_descriptors(
+    desc_sum: FloatArray, desc_n: IntArray, n_i: IntArray, slot: IntArray, values: ArrayLike
+) -> None:  # fmt: skip
+    """New landmarks' descriptor sums (from :func:`place_new_landmarks`' particles and slots):
+    the one value each was created from (none if NaN), in place."""
+    v = np.asarray(values, dtype=float)
+    desc_sum[n_i, slot] = np.where(np.isfinite(v), v, 0.0)
+    desc_n[n_i, slot] = np.isfinite(v)
+
+
 def descriptor_gates(
     both: NDArray[np.bool_], accept_prob: float, new_prob: float
 ) -> tuple[FloatArray, FloatArray]:  # fmt: skip
@@ -446,7 +522,7 @@ def greedy_assign(score: ArrayLike, allowed: ArrayLike) -> IntArray:
 def _decide(assigned: IntArray, D2: FloatArray, new_gate: float | ArrayLike) -> IntArray:
     """Unassigned measurements: NEW when beyond the new-landmark gate of every landmark, else
     REJECT."""
-    far = (new_gate < D2).all(-1) if D2.shape[-1] else np.ones(assigned.shape, bool)
+    far = (np.asarray(new_gate) < D2).all(-1) if D2.shape[-1] else np.ones(assigned.shape, bool)
     return np.where(assigned >= 0, assigned, np.where(far, NEW, REJECT)).astype(np.int64)
 
 
@@ -467,7 +543,7 @@ def nearest_neighbour(
     D2n = D2 if D2_new is None else np.asarray(D2_new, dtype=float)
     if D2n.shape != D2.shape:
         raise EstimatorError(f"nearest_neighbour: D2_new has shape {D2n.shape}, D2 {D2.shape}")
-    allowed = accept >= D2
+    allowed = np.asarray(accept) >= D2
     if exclusive:
         a = greedy_assign(D2, allowed)
     elif D2.shape[-1] == 0:
@@ -516,7 +592,7 @@ def ml_per_particle(
         D2a = np.where(v, D2a, np.inf)
         D2n = np.where(v, D2n, np.inf)
         ll = np.where(v, ll, -np.inf)
-    allowed = accept >= D2a
+    allowed = np.asarray(accept) >= D2a
     if exclusive:
         a = greedy_assign(-ll, allowed)
     elif D2.shape[-1] == 0:
@@ -856,11 +932,12 @@ class OnlineAssociator:
                 f"OnlineAssociator: method must be 'nn' or 'jcbb', got {self.config.method!r}"
             )
         dm = self.descriptor_means
+        desc = np.full(len(z), np.nan)
         if dm is not None:
             if descriptors is None:
                 raise EstimatorError("OnlineAssociator: descriptor_sigma is set but no descriptors "
                                      "were passed")  # fmt: skip
-            descriptors = np.asarray(descriptors, dtype=float).reshape(len(z))
+            desc = np.asarray(descriptors, dtype=float).reshape(len(z))
         acc, new = gates(2, self.config.accept_prob, self.config.new_prob)
         local: IntArray
         z_hat = np.zeros((0, 2))
@@ -878,7 +955,7 @@ class OnlineAssociator:
                 new_g: float | FloatArray = new
                 if dm is not None:
                     D2, D2n, acc_g, new_g = with_descriptor(
-                        D2, D2n, descriptors, dm, ids, self.config.accept_prob,
+                        D2, D2n, desc, dm, ids, self.config.accept_prob,
                         self.config.new_prob, self.config.descriptor_new,
                     )  # fmt: skip
                 local = nearest_neighbour(D2, acc_g, new_g, self.config.exclusive, D2n)
@@ -909,7 +986,7 @@ class OnlineAssociator:
                 self.counters[self.next_id] = 0  # raised to 1 below: seen once
                 self.next_id += 1
         if dm is not None:
-            dm.add(out, descriptors)
+            dm.add(out, desc)
         removed: list[int] = []
         if self.config.prune and self.counters and len(lm):
             tracked = [k for k, i in enumerate(ids) if i in self.counters]

@@ -5,6 +5,7 @@ ids, and a seeded twin-landmark world where it must remove wrong pairings."""
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 import pytest
@@ -258,3 +259,41 @@ def test_fastslam2_ml_pairs_more_rows_right_with_the_diameter_cue(seed: int) -> 
     assert sc[0.05].accuracy >= sc[None].accuracy + 0.05
     assert sc[0.05].accuracy_accepted >= sc[None].accuracy_accepted
     assert ate[0.05] <= ate[None]
+
+
+def _unscented_scores(method: str) -> dict[float | None, Any]:
+    """Association scores of UFastSLAM or Hf SLAM (30 particles, ML) on the twin world's first
+    120 s, seed 1, without and with the diameter (σ_d 0.05 m)."""
+    from slamkit.filtering.hfslam import HfSLAMConfig, run_hfslam
+    from slamkit.filtering.ufastslam import UFastSLAMConfig, run_ufastslam
+
+    log = head_seconds(_twin_log(1, 5.0, 0.05), 120.0)
+    assert log.truth is not None and log.truth.association is not None
+    sc = {}
+    for s in (None, 0.05):
+        if method == "ufastslam":
+            est = run_ufastslam(log, np.random.default_rng(0), UFastSLAMConfig(
+                particles=30, association="ml", assoc_descriptor_sigma=s))  # fmt: skip
+        else:
+            est = run_hfslam(log, np.random.default_rng(0), HfSLAMConfig(
+                particles=30, association="ml", assoc_descriptor_sigma=s))  # fmt: skip
+        sc[s] = score_association(est.params["association_ids"], log.truth.association)
+    return sc
+
+
+def test_ufastslam_ml_pairs_more_rows_right_with_the_diameter_cue() -> None:
+    """UFastSLAM on the twin world: the diameter must raise the share of rows paired right by at
+    least 5 points and not lower the accepted rows' (measured 73.3 → 92.4 %, accepted 97.9 →
+    99.7 %)."""
+    sc = _unscented_scores("ufastslam")
+    assert sc[0.05].accuracy >= sc[None].accuracy + 0.05
+    assert sc[0.05].accuracy_accepted >= sc[None].accuracy_accepted
+
+
+def test_hfslam_ml_keeps_its_association_with_the_diameter_cue() -> None:
+    """Hf SLAM on the same world: its IFLS shrinks the stated R, which already resolves the twins
+    (measured 99.64 % of rows right without the cue); with the cue the share must not fall by
+    more than 0.2 points (measured 99.68 %)."""
+    sc = _unscented_scores("hfslam")
+    assert sc[None].accuracy >= 0.99  # the premise: IFLS resolves them
+    assert sc[0.05].accuracy >= sc[None].accuracy - 0.002

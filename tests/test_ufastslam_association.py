@@ -43,9 +43,14 @@ from test_filtering_ekf import small_world
 # ------------------------------------------------------------------ the ML step, one particle at a time
 
 
-def _reference_ml(st, z, R, sensor, us, normal, acc, new):
+def _reference_ml(st, z, R, sensor, us, normal, acc, new, desc=None, sigma_d=None):
     """Per particle: linearised gate, greedy exclusive ML by explicit loops, then the unscented
-    correction on that particle's own map with its mapped rows only, eq. 36 for the new rows."""
+    correction on that particle's own map with its mapped rows only, eq. 36 for the new rows.
+    With descriptors ``desc`` of σ ``sigma_d`` (``st.desc_sum``/``desc_n``): each pair's test
+    and likelihood gain the descriptor's scalar Gaussian, its gates a degree of freedom, a new
+    row's p0 is at the 3-dof gate with σ_d² in the volume, a paired row's weight gains the
+    descriptor's likelihood."""
+    acc3, new3 = da.gates(3)
     N, L = st.seen.shape
     M = len(z)
     assoc = np.full((N, M), da.REJECT, np.int64)
@@ -53,6 +58,8 @@ def _reference_ml(st, z, R, sensor, us, normal, acc, new):
     for i in range(N):
         D2 = np.full((M, L), np.inf)
         ll = np.full((M, L), -np.inf)
+        ll_d = np.zeros((M, L))
+        dof3 = np.zeros((M, L), bool)
         for j in range(M):
             for c in range(L):
                 if not st.seen[i, c]:
@@ -64,9 +71,17 @@ def _reference_ml(st, z, R, sensor, us, normal, acc, new):
                 nu[1] = wrap(nu[1])
                 D2[j, c] = nu @ np.linalg.solve(S, nu)
                 ll[j, c] = -0.5 * (D2[j, c] + np.log(np.linalg.det(2 * np.pi * S)))
+                if sigma_d is not None and st.desc_n[i, c] > 0 and np.isfinite(desc[j]):
+                    s2 = sigma_d**2 * (1 + 1 / st.desc_n[i, c])
+                    q = (desc[j] - st.desc_sum[i, c] / st.desc_n[i, c]) ** 2 / s2
+                    D2[j, c] += q
+                    ll_d[j, c] = -0.5 * (q + np.log(2 * np.pi * s2))
+                    ll[j, c] += ll_d[j, c]
+                    dof3[j, c] = True
         free_r, free_l = set(range(M)), set(range(L))
         while True:  # greedy by likelihood inside the acceptance gate
-            cand = [(ll[j, c], j, c) for j in free_r for c in free_l if D2[j, c] <= acc]
+            cand = [(ll[j, c], j, c) for j in free_r for c in free_l
+                    if D2[j, c] <= (acc3 if dof3[j, c] else acc)]  # fmt: skip
             if not cand:
                 break
             _, j, c = max(cand)
@@ -74,7 +89,8 @@ def _reference_ml(st, z, R, sensor, us, normal, acc, new):
             free_r.discard(j)
             free_l.discard(c)
         for j in free_r:
-            assoc[i, j] = da.NEW if (D2[j] > new).all() else da.REJECT
+            far = all(D2[j, c] > (new3 if dof3[j, c] else new) for c in range(L))
+            assoc[i, j] = da.NEW if far else da.REJECT
         one = UParticles(st.x[i : i + 1], st.P[i : i + 1], st.mu[i : i + 1],
                          st.Sigma[i : i + 1], st.seen[i : i + 1], st.log_w[i : i + 1])  # fmt: skip
         rows = [j for j in range(M) if assoc[i, j] >= 0]
@@ -86,14 +102,23 @@ def _reference_ml(st, z, R, sensor, us, normal, acc, new):
             if assoc[i, j] == da.NEW:
                 m0, _ = init_landmarks(r.x, z[j : j + 1], R[j : j + 1], sensor, us)
                 lms[j] = m0[0, 0]
-                lw += -0.5 * (new + np.log(np.linalg.det(2 * np.pi * R[j])))
+                if sigma_d is not None and np.isfinite(desc[j]):
+                    lw += -0.5 * (new3 + np.log(np.linalg.det(2 * np.pi * R[j]))
+                                  + np.log(2 * np.pi * sigma_d**2))  # fmt: skip
+                else:
+                    lw += -0.5 * (new + np.log(np.linalg.det(2 * np.pi * R[j])))
             elif assoc[i, j] == da.REJECT:
                 lw += ll[j].max()
+            else:
+                lw += ll_d[j, assoc[i, j]]
         out.append((r.x[0], lms, lw))
     return assoc, out
 
 
-def test_ml_step_equals_reference_loop(rng: np.random.Generator) -> None:
+@pytest.mark.parametrize("cue", [False, True])
+def test_ml_step_equals_reference_loop(cue: bool, rng: np.random.Generator) -> None:
+    """The vectorised ML step equals the per-particle loop, without and with a descriptor
+    (``cue``: 0-4 values per slot and one row without one)."""
     N, L = 6, 6
     model, sensor = UnicycleModel(), BearingRangeSensor()
     us = UnscentedSet.create(2, 1.0, 2.0, 0.0, "clip")
@@ -115,10 +140,17 @@ def test_ml_step_equals_reference_loop(rng: np.random.Generator) -> None:
     R = np.tile(np.diag([0.1**2, 0.02**2]), (len(z), 1, 1))
     normal = rng.standard_normal((N, 3))
     acc, new = da.gates(2)
+    d = sigma_d = None
+    if cue:
+        sigma_d = 0.1
+        diam = rng.uniform(0.1, 1.0, L)
+        n_d = rng.integers(0, 5, (N, L))
+        st = replace(st, desc_n=n_d, desc_sum=n_d * (diam + rng.normal(0, 0.05, (N, L))))
+        d = np.concatenate([diam[[0, 2, 3, 5]] + rng.normal(0, 0.1, 4), [0.4, np.nan]])
     res = ml_step(st, z, R, sensor,
                   lambda g, c, zz, RR: ufastslam_correct(g, c, zz, RR, sensor, us, normal),
-                  next_id=1000, prune=False)  # fmt: skip
-    assoc, ref = _reference_ml(st, z, R, sensor, us, normal, acc, new)
+                  next_id=1000, prune=False, descriptors=d, descriptor_sigma=sigma_d)  # fmt: skip
+    assoc, ref = _reference_ml(st, z, R, sensor, us, normal, acc, new, d, sigma_d)
     np.testing.assert_array_equal(res.assoc, assoc)
     assert (assoc >= 0).any() and (assoc == da.NEW).any()  # both kinds exercised
     out = res.particles
@@ -130,6 +162,13 @@ def test_ml_step_equals_reference_loop(rng: np.random.Generator) -> None:
             slot = int(np.nonzero(out.ids[i] == res.rows[i, j])[0][0])
             np.testing.assert_allclose(out.mu[i, slot], mu_ref, rtol=1e-9, atol=1e-10)
             assert out.seen[i, slot]
+            if cue:  # the slot's descriptor sums took the row's value (a new slot: only it)
+                assert d is not None and out.desc_n is not None and out.desc_sum is not None
+                c = assoc[i, j]
+                n0, s0 = (st.desc_n[i, c], st.desc_sum[i, c]) if c >= 0 else (0, 0.0)  # type: ignore[index]
+                has = bool(np.isfinite(d[j]))
+                assert out.desc_n[i, slot] == n0 + has
+                assert out.desc_sum[i, slot] == pytest.approx(s0 + (d[j] if has else 0.0))
         # landmarks not paired keep their prior
         untouched = [c for c in range(L) if seen[i, c] and c not in assoc[i]]
         np.testing.assert_array_equal(out.mu[i, untouched], mu[i, untouched])

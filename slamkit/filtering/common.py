@@ -15,7 +15,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike
 
-from slamkit.association import check_accept_scale
+from slamkit.association import check_accept_scale, check_descriptor_sigma
 from slamkit.errors import EstimatorError, SlamkitError
 from slamkit.geometry import FloatArray, circular_mean, wrap
 from slamkit.types import Log
@@ -23,6 +23,7 @@ from slamkit.types import Log
 __all__ = [
     "ControlNoiseUnit",
     "KalmanUpdate",
+    "check_ml_descriptor",
     "control_noise_per_metre",
     "descriptors_for",
     "filter_noise",
@@ -54,6 +55,17 @@ def validate_association_options(config: Any, allowed: tuple[str, ...], hint: st
             f"{config.assoc_accept_prob}, {config.assoc_new_prob}"
         )
     check_accept_scale(config.assoc_accept_scale, f"{name}.assoc_accept_scale")
+
+
+def check_ml_descriptor(config: Any) -> None:
+    """A FastSLAM-family config's ``assoc_descriptor_sigma``: None, or a finite positive σ with
+    ``association="ml"``."""
+    name = type(config).__name__
+    if config.assoc_descriptor_sigma is None:
+        return
+    check_descriptor_sigma(config.assoc_descriptor_sigma, "nn", f"{name}.assoc_descriptor_sigma")
+    if config.association != "ml":
+        raise EstimatorError(f"{name}: assoc_descriptor_sigma needs association='ml'")
 
 
 def descriptors_for(sigma: float | None, log: Log, who: str) -> FloatArray | None:

@@ -598,7 +598,7 @@ class EKFSlam:
         return c2, self.x[c2], Pll, Pxl
 
     def associate(
-        self, z: FloatArray, R: FloatArray, descriptors: FloatArray | None = None
+        self, z: FloatArray, R: FloatArray, descriptors: FloatArray
     ) -> tuple[np.ndarray, list[int], FloatArray]:  # fmt: skip
         """Associate a scan ``z (M, 2)`` (R ``(M, 2, 2)``) with the landmarks in the state; with
         ``assoc_descriptor_sigma``, NN tests ``descriptors (M,)`` too (:func:`~slamkit.association
@@ -612,7 +612,8 @@ class EKFSlam:
         lids = list(self.index)
         if not lids:
             return np.full(M, da.NEW, np.int64), lids, np.zeros((0, 2))
-        acc, new = self._assoc_gates
+        acc: float | FloatArray = self._assoc_gates[0]
+        new: float | FloatArray = self._assoc_gates[1]
         c2, lm, Pll, Pxl = self._landmark_blocks(lids)
         pose, Pxx = self.x[:3], self.P[:3, :3]
         # C_j = H_j P H_jᵀ with the pose, landmark and cross blocks (Neira & Tardós eq. 9)

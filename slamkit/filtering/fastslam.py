@@ -102,6 +102,7 @@ from slamkit.filtering.common import (
     LOG_2PI,
     ControlNoiseUnit,
     check_control_bias,
+    check_ml_descriptor,
     descriptors_for,
     filter_noise,
     gaussian_logpdf,
@@ -236,12 +237,7 @@ class FastSLAMConfig:
 
     def __post_init__(self) -> None:
         validate_association_options(self, FASTSLAM_ASSOCIATIONS, "nn/jcbb are the EKF's")
-        if self.assoc_descriptor_sigma is not None:
-            da.check_descriptor_sigma(self.assoc_descriptor_sigma, "nn",
-                                      "FastSLAMConfig.assoc_descriptor_sigma")  # fmt: skip
-            if self.association != "ml":
-                raise EstimatorError("FastSLAMConfig: assoc_descriptor_sigma needs "
-                                     "association='ml'")  # fmt: skip
+        check_ml_descriptor(self)
         if self.motion_noise not in ("control", "pose"):
             raise EstimatorError(f"FastSLAMConfig: motion_noise must be 'control' or 'pose', "
                                  f"got {self.motion_noise!r}")  # fmt: skip
@@ -800,33 +796,20 @@ def fastslam_step_ml(
     D2, logdet = da.mahalanobis2(z, z_hat, C[:, None] + R[None, :, None])  # (N, M, L)
     D2a = None if accept_scale == 1.0 else (
         da.mahalanobis2(z, z_hat, C[:, None] + accept_scale**2 * R[None, :, None])[0])  # fmt: skip
-    D2n = None
     _, ld = np.linalg.slogdet(2.0 * np.pi * R)
     log_p0 = -0.5 * (new + ld)  # (M,): p₀ of a new landmark, at the new-landmark gate
+    D2n: FloatArray | None = None
     acc_g: float | FloatArray = acc
     new_g: float | FloatArray = new
+    cue: da.MLDescriptorTests | None = None
     if descriptor_sigma is not None:
         if descriptors is None or ps.desc_sum is None or ps.desc_n is None:
             raise EstimatorError("fastslam_step_ml: descriptor_sigma needs descriptors and a "
                                  "particle set with desc_sum/desc_n")  # fmt: skip
-        d_hat, var = da.particle_descriptors(ps.desc_sum, ps.desc_n, descriptor_sigma)
-        Dd, both = da.descriptor_d2(descriptors, d_hat, var, descriptor_sigma)  # (N, M, L)
-        acc_g, new3 = da.descriptor_gates(both, accept_prob, new_prob)
-        geo = D2
-        D2 = D2 + Dd
-        logdet_d = np.where(both, np.log(2.0 * np.pi * (descriptor_sigma**2 + var[:, None, :])),
-                            0.0)  # fmt: skip
-        logdet = logdet + logdet_d
-        ll_d = np.where(both, -0.5 * (Dd + logdet_d), 0.0)  # the descriptor's own likelihood
-        D2a = None if D2a is None else D2a + Dd
-        if descriptor_new:
-            new_g = new3
-        else:
-            D2n = geo
-        has = np.isfinite(descriptors)
-        _, new3_row = da.gates(3, accept_prob, new_prob)
-        log_p0 = np.where(has, -0.5 * (new3_row + ld + np.log(2.0 * np.pi * descriptor_sigma**2)),
-                          log_p0)  # fmt: skip
+        cue = da.ml_with_descriptor(D2, logdet, D2a, ld, descriptors, ps.desc_sum, ps.desc_n,
+                                    descriptor_sigma, accept_prob, new_prob, descriptor_new)  # fmt: skip
+        D2, logdet, D2a, D2n = cue.D2, cue.logdet, cue.D2_accept, cue.D2_new
+        acc_g, new_g, log_p0 = cue.accept, cue.new, cue.log_p0
     assoc, _ = da.ml_per_particle(D2, logdet, acc_g, new_g, True, valid, D2a, D2n)
     ll = np.where(valid[:, None, :], -0.5 * (D2 + logdet), -np.inf)
     # the paired rows, gathered per particle: row j of particle n is landmark assoc[n, j]
@@ -849,9 +832,8 @@ def fastslam_step_ml(
     # rows not paired: p₀ for a new landmark, the best candidate's likelihood for a rejected one
     best = ll.max(-1) if L else np.full((N, M), -np.inf)
     extra = np.where(assoc == da.NEW, log_p0[None], np.where(assoc == da.REJECT, best, 0.0))
-    if descriptor_sigma is not None:  # a paired row's weight: its descriptor's likelihood too
-        extra = extra + np.where(mapped, np.take_along_axis(ll_d, cols[..., None], -1)[..., 0],
-                                 0.0)  # fmt: skip
+    if cue is not None:  # a paired row's weight: its descriptor's likelihood too
+        extra = extra + cue.paired(assoc)
     log_w = g.log_w + extra.sum(1)
     # scatter the updated landmark EKFs back, counters (Montemerlo 2003 §4.3.4)
     assert ps.counts is not None and ps.ids is not None
@@ -859,10 +841,9 @@ def fastslam_step_ml(
                            prune=prune, z_hat=z_hat, valid=valid, max_range=max_range, fov=fov)  # fmt: skip
     rows = pl.rows
     desc_sum, desc_n = ps.desc_sum, ps.desc_n
-    if descriptor_sigma is not None:
+    if cue is not None:
         assert desc_sum is not None and desc_n is not None and descriptors is not None
-        desc_sum, desc_n = desc_sum.copy(), desc_n.copy()
-        da.add_particle_descriptors(desc_sum, desc_n, assoc, descriptors)
+        desc_sum, desc_n = da.descriptors_after_step(desc_sum, desc_n, assoc, descriptors)
     out = ParticleSet(g.poses, pl.mu, pl.Sigma, pl.seen, log_w, pl.counts, pl.ids, ps.bias,
                       desc_sum, desc_n)  # fmt: skip
     # new landmarks into free slots (growing the capacity when a particle has too few)
@@ -879,9 +860,7 @@ def fastslam_step_ml(
         out.mu[n_i, slot] = sensor.inverse(pose_n, z[m_i])
         out.Sigma[n_i, slot] = symmetrize(Gz @ R[m_i] @ np.swapaxes(Gz, -1, -2))
         if out.desc_sum is not None and out.desc_n is not None and descriptors is not None:
-            d_new = descriptors[m_i]
-            out.desc_sum[n_i, slot] = np.where(np.isfinite(d_new), d_new, 0.0)
-            out.desc_n[n_i, slot] = np.isfinite(d_new)
+            da.place_new_descriptors(out.desc_sum, out.desc_n, n_i, slot, descriptors[m_i])
     return MLStepResult(out, rows, assoc, next_id)
 
 

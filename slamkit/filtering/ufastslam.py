@@ -75,6 +75,8 @@ from slamkit.filtering.beacon_pf import (
 from slamkit.filtering.common import (
     LOG_2PI,
     check_control_bias,
+    check_ml_descriptor,
+    descriptors_for,
     gaussian_logpdf,
     initial_control_bias,
     inv2,
@@ -193,6 +195,10 @@ class UFastSLAMConfig:
     assoc_accept_scale : float
         σ multiplier of R in the acceptance test only; the likelihoods, the new-landmark test and
         the updates keep R (:attr:`slamkit.association.AssociationConfig.accept_scale`).
+    assoc_descriptor_sigma, assoc_descriptor_new
+        The measured descriptor (Victoria: trunk diameter [m]) as an association cue, as
+        :class:`~slamkit.filtering.fastslam.FastSLAMConfig`'s (:func:`ml_step`). Not in the
+        papers; None (default): unused.
     assoc_prune : bool
         Montemerlo's counter pruning (needs a sensor range: ``assoc_max_range`` or the Log's
         ``meta["max_range"]``; without one nothing is pruned).
@@ -235,6 +241,8 @@ class UFastSLAMConfig:
     assoc_accept_prob: float = 0.999
     assoc_new_prob: float = 0.99999
     assoc_accept_scale: float = 1.0
+    assoc_descriptor_sigma: float | None = None
+    assoc_descriptor_new: bool = True
     assoc_prune: bool = True
     assoc_max_range: float | None = None
     assoc_fov: float = float(np.pi)
@@ -242,6 +250,7 @@ class UFastSLAMConfig:
 
     def __post_init__(self) -> None:
         validate_association_options(self, U_ASSOCIATIONS, "nn/jcbb are the EKF's")
+        check_ml_descriptor(self)
         if self.backend not in BACKENDS:
             raise EstimatorError(
                 f"UFastSLAM: unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}"
@@ -269,6 +278,10 @@ class UParticles:
     ids: np.ndarray | None = None
     #: ``control_bias_sigmas`` only: each particle's control offset (N, c)
     bias: FloatArray | None = None
+    #: ``assoc_descriptor_sigma`` only: per slot, the sum and the number of the descriptors
+    #: paired with it (N, L)
+    desc_sum: FloatArray | None = None
+    desc_n: np.ndarray | None = None
 
     @classmethod
     def initial(
@@ -291,7 +304,9 @@ class UParticles:
                           self.seen[idx], np.full(n, -np.log(n)),
                           None if self.counts is None else self.counts[idx],
                           None if self.ids is None else self.ids[idx],
-                          None if self.bias is None else self.bias[idx])  # fmt: skip
+                          None if self.bias is None else self.bias[idx],
+                          None if self.desc_sum is None else self.desc_sum[idx],
+                          None if self.desc_n is None else self.desc_n[idx])  # fmt: skip
 
     def grow(self, extra: int) -> UParticles:
         """Add ``extra`` empty landmark slots."""
@@ -304,6 +319,9 @@ class UParticles:
             counts=None if self.counts is None else np.pad(self.counts, ((0, 0), (0, extra))),
             ids=None if self.ids is None else np.pad(self.ids, ((0, 0), (0, extra)),
                                                      constant_values=-1),
+            desc_sum=None if self.desc_sum is None else np.pad(self.desc_sum,
+                                                               ((0, 0), (0, extra))),
+            desc_n=None if self.desc_n is None else np.pad(self.desc_n, ((0, 0), (0, extra))),
         )  # fmt: skip
 
 
@@ -1162,9 +1180,17 @@ def ml_step(
     max_range: float | None = None,
     fov: float = float(np.pi),
     prune: bool = True,
+    descriptors: FloatArray | None = None,
+    descriptor_sigma: float | None = None,
+    descriptor_new: bool = True,
 ) -> MLStepResult:
     """The update half of a step with per-particle maximum-likelihood association (Montemerlo 2003
     §4.3; seed 000 §2.3 for the updates), vectorised over particles.
+
+    With ``descriptor_sigma`` (``st`` then carries ``desc_sum``/``desc_n``) the rows'
+    ``descriptors (M,)`` enter each pair's test, likelihood and weight, and a new row's ``p₀``,
+    as in :func:`slamkit.filtering.fastslam.fastslam_step_ml`
+    (:func:`~slamkit.association.ml_with_descriptor`).
 
     ``st`` are predicted particles (:func:`predict`) with ``counts`` and ``ids``. Per particle,
     each row ``z_j`` goes to ``argmax_l log N(z_j; ẑ_l, S_l)`` inside the acceptance gate
@@ -1187,7 +1213,21 @@ def ml_step(
     valid = st.seen
     acc, new = da.gates(2, accept_prob, new_prob)
     z_hat, D2, logdet, D2a = ml_gate(st, z, R, sensor, accept_scale)
-    assoc, _ = da.ml_per_particle(D2, logdet, acc, new, True, valid, D2a)
+    _, ld = np.linalg.slogdet(2.0 * np.pi * R)
+    log_p0 = -0.5 * (new + ld)  # (M,)
+    D2n: FloatArray | None = None
+    acc_g: float | FloatArray = acc
+    new_g: float | FloatArray = new
+    cue: da.MLDescriptorTests | None = None
+    if descriptor_sigma is not None:
+        if descriptors is None or st.desc_sum is None or st.desc_n is None:
+            raise EstimatorError("UFastSLAM ml_step: descriptor_sigma needs descriptors and a "
+                                 "particle set with desc_sum/desc_n")  # fmt: skip
+        cue = da.ml_with_descriptor(D2, logdet, D2a, ld, descriptors, st.desc_sum, st.desc_n,
+                                    descriptor_sigma, accept_prob, new_prob, descriptor_new)  # fmt: skip
+        D2, logdet, D2a, D2n = cue.D2, cue.logdet, cue.D2_accept, cue.D2_new
+        acc_g, new_g, log_p0 = cue.accept, cue.new, cue.log_p0
+    assoc, _ = da.ml_per_particle(D2, logdet, acc_g, new_g, True, valid, D2a, D2n)
     far = np.zeros(M, bool) if max_range is None else z[:, 0] > max_range
     assoc[:, far] = da.REJECT
     ll = np.where(valid[:, None, :], -0.5 * (D2 + logdet), -np.inf)
@@ -1200,17 +1240,22 @@ def ml_step(
     Sig_g = np.where(mapped[..., None, None], Sig_g, np.eye(2))
     g = UParticles(st.x, st.P, mu_g, Sig_g, mapped, st.log_w)
     g, inn = correct(g, np.arange(M), z, R)
-    _, ld = np.linalg.slogdet(2.0 * np.pi * R)
-    log_p0 = -0.5 * (new + ld)  # (M,)
     best = ll.max(-1)  # finite for every REJECT row that is not beyond max_range
     rej = (assoc == da.REJECT) & ~far[None]
     extra = np.where(assoc == da.NEW, log_p0[None], np.where(rej, best, 0.0))
+    if cue is not None:  # a paired row's weight: its descriptor's likelihood too
+        extra = extra + cue.paired(assoc)
     log_w = g.log_w + extra.sum(1)
     assert st.counts is not None and st.ids is not None
     pl = da.scatter_paired(st.mu, st.Sigma, st.seen, st.counts, st.ids, assoc, g.mu, g.Sigma,
                            prune=prune, z_hat=z_hat, valid=valid, max_range=max_range, fov=fov)  # fmt: skip
     rows = pl.rows
-    out = UParticles(g.x, g.P, pl.mu, pl.Sigma, pl.seen, log_w, pl.counts, pl.ids, st.bias)
+    desc_sum, desc_n = st.desc_sum, st.desc_n
+    if cue is not None:
+        assert desc_sum is not None and desc_n is not None and descriptors is not None
+        desc_sum, desc_n = da.descriptors_after_step(desc_sum, desc_n, assoc, descriptors)
+    out = UParticles(g.x, g.P, pl.mu, pl.Sigma, pl.seen, log_w, pl.counts, pl.ids, st.bias,
+                     desc_sum, desc_n)  # fmt: skip
     is_new = assoc == da.NEW
     short = int((is_new.sum(1) - (~pl.seen).sum(1)).max())
     if short > 0:
@@ -1221,6 +1266,8 @@ def ml_step(
     # eq. 36 at the sampled pose (in ``correct``)
     out.mu[n_i, slot] = g.mu[n_i, m_i]
     out.Sigma[n_i, slot] = g.Sigma[n_i, m_i]
+    if out.desc_sum is not None and out.desc_n is not None and descriptors is not None:
+        da.place_new_descriptors(out.desc_sum, out.desc_n, n_i, slot, descriptors[m_i])
     return MLStepResult(out, rows, assoc, next_id, inn)
 
 
@@ -1315,6 +1362,9 @@ class UFastSLAMRunner:
         if unknown:
             st = replace(st, counts=np.zeros((n, capacity), np.int64),
                          ids=np.full((n, capacity), -1, np.int64))  # fmt: skip
+            if config.assoc_descriptor_sigma is not None:
+                st = replace(st, desc_sum=np.zeros((n, capacity)),
+                             desc_n=np.zeros((n, capacity), np.int64))  # fmt: skip
             return cls(motion, sensor, config, rng, st, us)
         return cls(motion, sensor, config, rng, st, us, {lid: i for i, lid in enumerate(ids)})
 
@@ -1386,11 +1436,13 @@ class UFastSLAMRunner:
         )  # fmt: skip
 
     def step_unknown(
-        self, u: ArrayLike, Q_root: FloatArray, dt: float, z: FloatArray, R: FloatArray
-    ) -> tuple[FloatArray, FloatArray, np.ndarray]:
+        self, u: ArrayLike, Q_root: FloatArray, dt: float, z: FloatArray, R: FloatArray,
+        descriptors: FloatArray | None = None,
+    ) -> tuple[FloatArray, FloatArray, np.ndarray]:  # fmt: skip
         """:meth:`step` with per-particle ML association (:func:`ml_step`); returns the pose
         estimate and the landmark id of every row in every particle ``(N, M)`` (before
-        resampling; :attr:`last_resample` maps the new particles to these rows)."""
+        resampling; :attr:`last_resample` maps the new particles to these rows).
+        ``descriptors (M,)``: the rows' descriptors, with ``assoc_descriptor_sigma``."""
         self.k += 1
         cfg = self.config
         u = self.walk(u, dt)
@@ -1405,7 +1457,9 @@ class UFastSLAMRunner:
                     st, z, R, self.sensor, self.correct, next_id=self.next_id,
                     accept_prob=cfg.assoc_accept_prob, new_prob=cfg.assoc_new_prob,
                     accept_scale=cfg.assoc_accept_scale, max_range=self.max_range,
-                    fov=cfg.assoc_fov, prune=cfg.assoc_prune,
+                    fov=cfg.assoc_fov, prune=cfg.assoc_prune, descriptors=descriptors,
+                    descriptor_sigma=cfg.assoc_descriptor_sigma,
+                    descriptor_new=cfg.assoc_descriptor_new,
                 )  # fmt: skip
                 st, rows, self.next_id = res.particles, res.rows, res.next_id
         except EstimatorError as exc:
@@ -1592,6 +1646,7 @@ def run_filter_ml(
         )
     cfg = runner.config
     runner.max_range = da.ml_max_range(cfg.assoc_max_range, log)
+    desc = descriptors_for(cfg.assoc_descriptor_sigma, log, method)
     n = log.num_poses
     poses = np.empty((n, 3))
     covs = np.empty((n, 3, 3))
@@ -1606,7 +1661,8 @@ def run_filter_ml(
             lambda g, c, z, Rr: observe_landmarks(g, c, z, Rr, sensor, us, it_lm),
             next_id=0, accept_prob=cfg.assoc_accept_prob, new_prob=cfg.assoc_new_prob,
             accept_scale=cfg.assoc_accept_scale, max_range=runner.max_range, fov=cfg.assoc_fov,
-            prune=cfg.assoc_prune,
+            prune=cfg.assoc_prune, descriptors=None if desc is None else desc[sl],
+            descriptor_sigma=cfg.assoc_descriptor_sigma, descriptor_new=cfg.assoc_descriptor_new,
         )  # fmt: skip
         runner.particles, runner.next_id = res.particles, res.next_id
         poses[0], covs[0] = runner.finish(resample_now=False)
@@ -1617,7 +1673,12 @@ def run_filter_ml(
         t0 = time.perf_counter()
         sl = meas.at_pose(k + 1)
         poses[k + 1], covs[k + 1], rows = runner.step_unknown(
-            log.controls[k], Q_root[k], dt[k], zall[sl], R[sl]
+            log.controls[k],
+            Q_root[k],
+            dt[k],
+            zall[sl],
+            R[sl],
+            None if desc is None else desc[sl],
         )
         if sl.stop > sl.start or runner.last_resample is not None:
             history.append((sl, rows, runner.last_resample))

@@ -144,7 +144,8 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
         R_gate = _row_covariances(
             log, dataclasses.replace(config, meas_scale=config.assoc_meas_scale)
         )
-    if config.assoc_descriptor_sigma is not None and meas.descriptor is None:
+    desc = None if config.assoc_descriptor_sigma is None else meas.descriptor
+    if config.assoc_descriptor_sigma is not None and desc is None:
         raise EstimatorError(f"{log.name}: assoc_descriptor_sigma is set but the Log's "
                              "measurements have no descriptor")  # fmt: skip
     use = np.ones(len(meas), bool)
@@ -292,7 +293,7 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
                 np.array([lm_cov[j][0] for j in cand]).reshape(-1, 2, 2),
                 P_cross,
                 P_ll,
-                None if config.assoc_descriptor_sigma is None else meas.descriptor[sl],
+                None if desc is None else desc[sl],
             )
             for row, gid, zr in zip(sl, out, z, strict=True):
                 gid = int(gid)
