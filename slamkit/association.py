@@ -70,6 +70,7 @@ __all__ = [
     "AssociationScore",
     "DescriptorMeans",
     "MLDescriptorTests",
+    "MLScan",
     "OnlineAssociator",
     "PairedLandmarks",
     "StepAssociation",
@@ -90,6 +91,7 @@ __all__ = [
     "match_landmark_ids",
     "ml_max_range",
     "ml_per_particle",
+    "ml_scan",
     "ml_with_descriptor",
     "nearest_neighbour",
     "particle_descriptors",
@@ -605,6 +607,49 @@ def ml_per_particle(
         np.zeros(out.shape)
     )  # fmt: skip
     return out, np.where(out >= 0, chosen, np.nan)
+
+
+@dataclass(frozen=True)
+class MLScan:
+    """One scan's per-particle ML association (:func:`ml_scan`): the result and the quantities
+    the particles' weights are made of."""
+
+    assoc: IntArray  # (N, M) landmark slot, NEW or REJECT
+    D2: FloatArray  # (N, M, L) the likelihood's D² (with the descriptor, if any)
+    logdet: FloatArray  # (N, M, L)
+    log_p0: FloatArray  # (M,) a new landmark's density per row (Montemerlo's p₀)
+    cue: MLDescriptorTests | None  # the descriptor's terms, when used
+
+
+def ml_scan(
+    D2: FloatArray, logdet: FloatArray, D2_accept: FloatArray | None, R: FloatArray,
+    valid: ArrayLike, accept_prob: float, new_prob: float, *,
+    descriptors: ArrayLike | None = None, desc_sum: ArrayLike | None = None,
+    desc_n: ArrayLike | None = None, descriptor_sigma: float | None = None,
+    descriptor_new: bool = True, who: str = "ml_scan",
+) -> MLScan:  # fmt: skip
+    """Per-particle ML association of one scan from the geometric tests (:func:`mahalanobis2`'s
+    ``D2``, ``logdet`` (N, M, L), the acceptance test's ``D2_accept``), with Montemerlo's
+    ``log p₀ = −½ (χ²_new + log det 2πR)`` per row of ``R`` (M, 2, 2); with ``descriptor_sigma``
+    the particles' descriptors as well (:func:`ml_with_descriptor`). The FastSLAM family's steps
+    share it."""
+    acc, new = gates(2, accept_prob, new_prob)
+    _, ld = np.linalg.slogdet(2.0 * np.pi * R)
+    log_p0 = -0.5 * (new + ld)
+    D2n: FloatArray | None = None
+    acc_g: float | FloatArray = acc
+    new_g: float | FloatArray = new
+    cue: MLDescriptorTests | None = None
+    if descriptor_sigma is not None:
+        if descriptors is None or desc_sum is None or desc_n is None:
+            raise EstimatorError(f"{who}: descriptor_sigma needs descriptors and a particle set "
+                                 "with desc_sum/desc_n")  # fmt: skip
+        cue = ml_with_descriptor(D2, logdet, D2_accept, ld, descriptors, desc_sum, desc_n,
+                                 descriptor_sigma, accept_prob, new_prob, descriptor_new)  # fmt: skip
+        D2, logdet, D2_accept, D2n = cue.D2, cue.logdet, cue.D2_accept, cue.D2_new
+        acc_g, new_g, log_p0 = cue.accept, cue.new, cue.log_p0
+    assoc, _ = ml_per_particle(D2, logdet, acc_g, new_g, True, valid, D2_accept, D2n)
+    return MLScan(assoc, D2, logdet, log_p0, cue)
 
 
 def jcbb(

@@ -781,7 +781,6 @@ def fastslam_step_ml(
     if M == 0:
         empty = np.zeros((N, 0), np.int64)
         return MLStepResult(replace(ps, poses=sampled), empty, empty, next_id)
-    acc, new = da.gates(2, accept_prob, new_prob)
     Px: FloatArray | None
     if variant == "2.0":  # associate at the predicted pose with its uncertainty G Q Gᵀ
         pose_a = model.predict(ps.poses, u, dt)
@@ -796,21 +795,10 @@ def fastslam_step_ml(
     D2, logdet = da.mahalanobis2(z, z_hat, C[:, None] + R[None, :, None])  # (N, M, L)
     D2a = None if accept_scale == 1.0 else (
         da.mahalanobis2(z, z_hat, C[:, None] + accept_scale**2 * R[None, :, None])[0])  # fmt: skip
-    _, ld = np.linalg.slogdet(2.0 * np.pi * R)
-    log_p0 = -0.5 * (new + ld)  # (M,): p₀ of a new landmark, at the new-landmark gate
-    D2n: FloatArray | None = None
-    acc_g: float | FloatArray = acc
-    new_g: float | FloatArray = new
-    cue: da.MLDescriptorTests | None = None
-    if descriptor_sigma is not None:
-        if descriptors is None or ps.desc_sum is None or ps.desc_n is None:
-            raise EstimatorError("fastslam_step_ml: descriptor_sigma needs descriptors and a "
-                                 "particle set with desc_sum/desc_n")  # fmt: skip
-        cue = da.ml_with_descriptor(D2, logdet, D2a, ld, descriptors, ps.desc_sum, ps.desc_n,
-                                    descriptor_sigma, accept_prob, new_prob, descriptor_new)  # fmt: skip
-        D2, logdet, D2a, D2n = cue.D2, cue.logdet, cue.D2_accept, cue.D2_new
-        acc_g, new_g, log_p0 = cue.accept, cue.new, cue.log_p0
-    assoc, _ = da.ml_per_particle(D2, logdet, acc_g, new_g, True, valid, D2a, D2n)
+    scan = da.ml_scan(D2, logdet, D2a, R, valid, accept_prob, new_prob, descriptors=descriptors,
+                      desc_sum=ps.desc_sum, desc_n=ps.desc_n, descriptor_sigma=descriptor_sigma,
+                      descriptor_new=descriptor_new, who="fastslam_step_ml")  # fmt: skip
+    assoc, D2, logdet, log_p0, cue = scan.assoc, scan.D2, scan.logdet, scan.log_p0, scan.cue
     ll = np.where(valid[:, None, :], -0.5 * (D2 + logdet), -np.inf)
     # the paired rows, gathered per particle: row j of particle n is landmark assoc[n, j]
     mapped = assoc >= 0

@@ -1211,23 +1211,11 @@ def ml_step(
     L = st.seen.shape[1]
     M = len(z)
     valid = st.seen
-    acc, new = da.gates(2, accept_prob, new_prob)
     z_hat, D2, logdet, D2a = ml_gate(st, z, R, sensor, accept_scale)
-    _, ld = np.linalg.slogdet(2.0 * np.pi * R)
-    log_p0 = -0.5 * (new + ld)  # (M,)
-    D2n: FloatArray | None = None
-    acc_g: float | FloatArray = acc
-    new_g: float | FloatArray = new
-    cue: da.MLDescriptorTests | None = None
-    if descriptor_sigma is not None:
-        if descriptors is None or st.desc_sum is None or st.desc_n is None:
-            raise EstimatorError("UFastSLAM ml_step: descriptor_sigma needs descriptors and a "
-                                 "particle set with desc_sum/desc_n")  # fmt: skip
-        cue = da.ml_with_descriptor(D2, logdet, D2a, ld, descriptors, st.desc_sum, st.desc_n,
-                                    descriptor_sigma, accept_prob, new_prob, descriptor_new)  # fmt: skip
-        D2, logdet, D2a, D2n = cue.D2, cue.logdet, cue.D2_accept, cue.D2_new
-        acc_g, new_g, log_p0 = cue.accept, cue.new, cue.log_p0
-    assoc, _ = da.ml_per_particle(D2, logdet, acc_g, new_g, True, valid, D2a, D2n)
+    scan = da.ml_scan(D2, logdet, D2a, R, valid, accept_prob, new_prob, descriptors=descriptors,
+                      desc_sum=st.desc_sum, desc_n=st.desc_n, descriptor_sigma=descriptor_sigma,
+                      descriptor_new=descriptor_new, who="UFastSLAM ml_step")  # fmt: skip
+    assoc, D2, logdet, log_p0, cue = scan.assoc, scan.D2, scan.logdet, scan.log_p0, scan.cue
     far = np.zeros(M, bool) if max_range is None else z[:, 0] > max_range
     assoc[:, far] = da.REJECT
     ll = np.where(valid[:, None, :], -0.5 * (D2 + logdet), -np.inf)
