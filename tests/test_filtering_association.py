@@ -42,6 +42,7 @@ from slamkit.models import BearingRangeSensor, UnicycleModel
 from slamkit.types import Log, Measurements, Truth
 
 sys.path.insert(0, str(Path(__file__).parent))
+from test_association_descriptor import check_descriptor_sums, planted_descriptors
 from test_filtering_ekf import small_world
 from test_filtering_fastslam import _reference_step
 
@@ -247,12 +248,8 @@ def test_ml_step_equals_reference_loop(
     d = sigma_d = None
     if cue:
         sigma_d = 0.1
-        diam = rng.uniform(0.1, 1.0, L)
-        n_d = rng.integers(0, 5, (N, L))
-        ps = dataclasses.replace(
-            ps, desc_n=n_d, desc_sum=n_d * (diam + rng.normal(0, 0.05, (N, L)))
-        )
-        d = np.concatenate([diam[[0, 2, 3, 5]] + rng.normal(0, 0.1, 4), [0.4, np.nan]])
+        n_d, s_d, d = planted_descriptors(rng, N, L, [0, 2, 3, 5])
+        ps = dataclasses.replace(ps, desc_n=n_d, desc_sum=s_d)
     res = fastslam_step_ml(ps, model, sensor, u, Q, dt, z, R, variant, draws,  # type: ignore[arg-type]
                            next_id=1000, prune=False, motion_noise=motion_noise,  # type: ignore[arg-type]
                            descriptors=d, descriptor_sigma=sigma_d)  # fmt: skip
@@ -268,13 +265,9 @@ def test_ml_step_equals_reference_loop(
             slot = int(np.nonzero(out.ids[i] == res.rows[i, m])[0][0])  # type: ignore[index]
             np.testing.assert_allclose(out.mu[i, slot], mu_ref, rtol=1e-9, atol=1e-10)
             assert out.seen[i, slot]
-            if cue:  # the slot's descriptor sums took the row's value (a new slot: only it)
-                assert d is not None and out.desc_n is not None and out.desc_sum is not None
-                j = assoc[i, m]
-                n0, s0 = (ps.desc_n[i, j], ps.desc_sum[i, j]) if j >= 0 else (0, 0.0)  # type: ignore[index]
-                has = bool(np.isfinite(d[m]))
-                assert out.desc_n[i, slot] == n0 + has
-                assert out.desc_sum[i, slot] == pytest.approx(s0 + (d[m] if has else 0.0))
+            if cue:
+                assert d is not None
+                check_descriptor_sums(ps, out, i, int(assoc[i, m]), slot, float(d[m]))
 
 
 # ------------------------------------------------------------------ in the loop on sim-large

@@ -38,6 +38,7 @@ from slamkit.models import BearingRangeSensor, UnicycleModel
 from slamkit.types import Log, Measurements, Truth
 
 sys.path.insert(0, str(Path(__file__).parent))
+from test_association_descriptor import check_descriptor_sums, planted_descriptors
 from test_filtering_ekf import small_world
 
 # ------------------------------------------------------------------ the ML step, one particle at a time
@@ -143,10 +144,8 @@ def test_ml_step_equals_reference_loop(cue: bool, rng: np.random.Generator) -> N
     d = sigma_d = None
     if cue:
         sigma_d = 0.1
-        diam = rng.uniform(0.1, 1.0, L)
-        n_d = rng.integers(0, 5, (N, L))
-        st = replace(st, desc_n=n_d, desc_sum=n_d * (diam + rng.normal(0, 0.05, (N, L))))
-        d = np.concatenate([diam[[0, 2, 3, 5]] + rng.normal(0, 0.1, 4), [0.4, np.nan]])
+        n_d, s_d, d = planted_descriptors(rng, N, L, [0, 2, 3, 5])
+        st = replace(st, desc_n=n_d, desc_sum=s_d)
     res = ml_step(st, z, R, sensor,
                   lambda g, c, zz, RR: ufastslam_correct(g, c, zz, RR, sensor, us, normal),
                   next_id=1000, prune=False, descriptors=d, descriptor_sigma=sigma_d)  # fmt: skip
@@ -162,13 +161,9 @@ def test_ml_step_equals_reference_loop(cue: bool, rng: np.random.Generator) -> N
             slot = int(np.nonzero(out.ids[i] == res.rows[i, j])[0][0])
             np.testing.assert_allclose(out.mu[i, slot], mu_ref, rtol=1e-9, atol=1e-10)
             assert out.seen[i, slot]
-            if cue:  # the slot's descriptor sums took the row's value (a new slot: only it)
-                assert d is not None and out.desc_n is not None and out.desc_sum is not None
-                c = assoc[i, j]
-                n0, s0 = (st.desc_n[i, c], st.desc_sum[i, c]) if c >= 0 else (0, 0.0)  # type: ignore[index]
-                has = bool(np.isfinite(d[j]))
-                assert out.desc_n[i, slot] == n0 + has
-                assert out.desc_sum[i, slot] == pytest.approx(s0 + (d[j] if has else 0.0))
+            if cue:
+                assert d is not None
+                check_descriptor_sums(st, out, i, int(assoc[i, j]), slot, float(d[j]))
         # landmarks not paired keep their prior
         untouched = [c for c in range(L) if seen[i, c] and c not in assoc[i]]
         np.testing.assert_array_equal(out.mu[i, untouched], mu[i, untouched])
