@@ -181,17 +181,19 @@ def check_accept_scale(scale: float, name: str = "accept_scale") -> None:
 
 
 def check_descriptor_sigma(
-    sigma: float | None, method: str, name: str = "descriptor_sigma"
+    sigma: float | None, method: str, name: str = "descriptor_sigma",
+    allowed: tuple[str, ...] = ("nn",),
 ) -> None:  # fmt: skip
-    """``EstimatorError`` unless ``sigma`` is None or a finite positive σ, used with NN."""
+    """``EstimatorError`` unless ``sigma`` is None or a finite positive σ with an association
+    ``method`` among ``allowed`` (this module's NN; the filters' NN or per-particle ML)."""
     if sigma is None:
         return
     if not (np.isfinite(sigma) and sigma > 0):
         raise EstimatorError(f"association: {name} must be a finite positive σ or None, got "
                              f"{sigma}")  # fmt: skip
-    if method != "nn":
-        raise EstimatorError(f"association: {name} is used by nearest neighbour only, not "
-                             f"{method!r}")  # fmt: skip
+    if method not in allowed:
+        raise EstimatorError(f"association: {name} is used with association "
+                             f"{' or '.join(map(repr, allowed))} only, not {method!r}")  # fmt: skip
 
 
 def gates(dof: int, accept_prob: float = 0.999, new_prob: float = 0.99999) -> tuple[float, float]:

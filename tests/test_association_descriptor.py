@@ -26,6 +26,7 @@ from slamkit.datasets.io import load_log, save_log
 from slamkit.errors import DatasetError, EstimatorError, EvaluationError
 from slamkit.experiments.runner import head_seconds
 from slamkit.filtering.ekf import EKFConfig, run_ekf
+from slamkit.filtering.fastslam import FastSLAMConfig
 from slamkit.models.sensors import BearingRangeSensor
 from slamkit.smoothing import Isam2Config, isam2
 from slamkit.types import Log, Measurements
@@ -124,11 +125,13 @@ def test_descriptor_scatter_recovers_sigma_on_seeded_groups():
 def test_config_checks_descriptor_sigma():
     with pytest.raises(EstimatorError, match="finite positive"):
         AssociationConfig("nn", descriptor_sigma=0.0)
-    with pytest.raises(EstimatorError, match="nearest neighbour only"):
+    with pytest.raises(EstimatorError, match="'nn' only, not 'jcbb'"):
         AssociationConfig("jcbb", descriptor_sigma=0.1)
-    with pytest.raises(EstimatorError, match="nearest neighbour only"):
+    with pytest.raises(EstimatorError, match="'nn' or 'ml' only, not 'jcbb'"):
         EKFConfig(association="jcbb", assoc_descriptor_sigma=0.1)
-    with pytest.raises(EstimatorError, match="no effect"):
+    with pytest.raises(EstimatorError, match="'nn' or 'ml' only, not 'known'"):
+        FastSLAMConfig(association="known", assoc_descriptor_sigma=0.1)
+    with pytest.raises(EstimatorError, match="'nn' only, not 'known'"):
         Isam2Config(association="known", assoc_descriptor_sigma=0.1)
     with pytest.raises(EstimatorError, match="finite positive"):
         Isam2Config(association="nn", assoc_descriptor_sigma=float("nan"))

@@ -23,7 +23,6 @@ from slamkit.types import Log
 __all__ = [
     "ControlNoiseUnit",
     "KalmanUpdate",
-    "check_ml_descriptor",
     "control_noise_per_metre",
     "descriptors_for",
     "filter_noise",
@@ -43,7 +42,8 @@ LOG_2PI = float(np.log(2.0 * np.pi))
 
 def validate_association_options(config: Any, allowed: tuple[str, ...], hint: str) -> None:
     """Check a filter config's ``association`` (one of ``allowed``; ``hint`` says where the other
-    kinds live) and its gate probabilities ``0 < assoc_accept_prob ≤ assoc_new_prob < 1``."""
+    kinds live), its gate probabilities ``0 < assoc_accept_prob ≤ assoc_new_prob < 1``, and its
+    ``assoc_descriptor_sigma`` if it has one (None, or a σ with NN or ML association)."""
     name = type(config).__name__
     if config.association not in allowed:
         raise SlamkitError(
@@ -55,17 +55,8 @@ def validate_association_options(config: Any, allowed: tuple[str, ...], hint: st
             f"{config.assoc_accept_prob}, {config.assoc_new_prob}"
         )
     check_accept_scale(config.assoc_accept_scale, f"{name}.assoc_accept_scale")
-
-
-def check_ml_descriptor(config: Any) -> None:
-    """A FastSLAM-family config's ``assoc_descriptor_sigma``: None, or a finite positive σ with
-    ``association="ml"``."""
-    name = type(config).__name__
-    if config.assoc_descriptor_sigma is None:
-        return
-    check_descriptor_sigma(config.assoc_descriptor_sigma, "nn", f"{name}.assoc_descriptor_sigma")
-    if config.association != "ml":
-        raise EstimatorError(f"{name}: assoc_descriptor_sigma needs association='ml'")
+    check_descriptor_sigma(getattr(config, "assoc_descriptor_sigma", None), config.association,
+                           f"{name}.assoc_descriptor_sigma", ("nn", "ml"))  # fmt: skip
 
 
 def descriptors_for(sigma: float | None, log: Log, who: str) -> FloatArray | None:

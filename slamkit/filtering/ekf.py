@@ -209,9 +209,6 @@ class EKFConfig:
         validate_association_options(
             self, EKF_ASSOCIATIONS, "per-particle 'ml' is for the FastSLAM family"
         )
-        if self.assoc_descriptor_sigma is not None:
-            da.check_descriptor_sigma(self.assoc_descriptor_sigma, self.association,
-                                      "EKFConfig.assoc_descriptor_sigma")  # fmt: skip
         if not self.range_scale > 0:
             raise EstimatorError(f"EKFConfig: range_scale must be > 0, got {self.range_scale}")
 

@@ -102,7 +102,6 @@ from slamkit.filtering.common import (
     LOG_2PI,
     ControlNoiseUnit,
     check_control_bias,
-    check_ml_descriptor,
     descriptors_for,
     filter_noise,
     gaussian_logpdf,
@@ -237,7 +236,6 @@ class FastSLAMConfig:
 
     def __post_init__(self) -> None:
         validate_association_options(self, FASTSLAM_ASSOCIATIONS, "nn/jcbb are the EKF's")
-        check_ml_descriptor(self)
         if self.motion_noise not in ("control", "pose"):
             raise EstimatorError(f"FastSLAMConfig: motion_noise must be 'control' or 'pose', "
                                  f"got {self.motion_noise!r}")  # fmt: skip

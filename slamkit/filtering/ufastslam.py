@@ -75,7 +75,6 @@ from slamkit.filtering.beacon_pf import (
 from slamkit.filtering.common import (
     LOG_2PI,
     check_control_bias,
-    check_ml_descriptor,
     descriptors_for,
     gaussian_logpdf,
     initial_control_bias,
@@ -250,7 +249,6 @@ class UFastSLAMConfig:
 
     def __post_init__(self) -> None:
         validate_association_options(self, U_ASSOCIATIONS, "nn/jcbb are the EKF's")
-        check_ml_descriptor(self)
         if self.backend not in BACKENDS:
             raise EstimatorError(
                 f"UFastSLAM: unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}"

@@ -263,11 +263,8 @@ class GraphOptions:
                 f"assoc_meas_scale must be positive or None, got {self.assoc_meas_scale}"
             )
         check_accept_scale(self.assoc_accept_scale, "assoc_accept_scale")
-        if self.association != "known":
-            check_descriptor_sigma(self.assoc_descriptor_sigma, self.association,
-                                   "assoc_descriptor_sigma")  # fmt: skip
-        elif self.assoc_descriptor_sigma is not None:
-            raise EstimatorError("assoc_descriptor_sigma has no effect with association='known'")
+        check_descriptor_sigma(self.assoc_descriptor_sigma, self.association,
+                               "assoc_descriptor_sigma")  # fmt: skip
         if not (math.isfinite(self.pass_offset_sigma) and self.pass_offset_sigma >= 0):
             raise EstimatorError(
                 f"pass_offset_sigma must be ≥ 0 [m] (0: off), got {self.pass_offset_sigma}"
