@@ -348,6 +348,21 @@ LAG_ONE_WARN = 0.2
 TAIL_WARN = 0.01
 
 
+def _descriptor_scatter(log: Log) -> tuple[float, int] | None:
+    """The pooled within-landmark SD of the Log's descriptors on its ids
+    (:func:`slamkit.association.descriptor_scatter`), or None when it has none to pool."""
+    from slamkit.association import descriptor_scatter
+    from slamkit.errors import EvaluationError
+
+    m = log.measurements
+    if m.descriptor is None:
+        return None
+    try:
+        return descriptor_scatter(m.landmark_id, m.descriptor)
+    except EvaluationError:
+        return None
+
+
 def cmd_noise_fit(args: argparse.Namespace) -> int:
     from slamkit.experiments.methods import get_method, make_config
     from slamkit.smoothing.frontend import associations, with_associations
@@ -419,12 +434,18 @@ def cmd_noise_fit(args: argparse.Namespace) -> int:
                   "(assoc_accept_scale) would reject about that share of the right pairings")  # fmt: skip
     use = " ".join(f"--set {k}={v:.4g}" for k, v in fit.as_options().items())
     print(f"use: {use}" + (f" --set pass_gap={config.pass_gap:g}" if passes else ""))
+    scatter = _descriptor_scatter(log)
+    if scatter is not None:
+        what = log.meta.get("descriptor", "the measured descriptor")
+        print(f"{what}: pooled within-landmark SD {scatter[0]:.4g} ({scatter[1]} dof) on these "
+              f"ids; to pair on it too: --set assoc_descriptor_sigma={scatter[0]:.4g}")  # fmt: skip
     if args.out:
         out = Path(args.out)
         out.parent.mkdir(parents=True, exist_ok=True)
         record = {"dataset": log.name, "dataset_options": _dataset_options(args),
                   "options": options, "ids": args.ids, "wall_s": wall, "slamkit": __version__,
-                  **fit.to_dict()}  # fmt: skip
+                  **fit.to_dict(),
+                  "descriptor_sigma": None if scatter is None else scatter[0]}  # fmt: skip
         out.write_text(json.dumps(record, indent=2) + "\n")
         print(f"wrote {out}")
     return 0

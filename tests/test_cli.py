@@ -172,6 +172,30 @@ def test_noise_fit_fits_and_prints_the_pass_offsets(monkeypatch, capsys):
     assert "r_pass" in text.splitlines()[1]
 
 
+def test_noise_fit_prints_the_descriptor_sigma_its_ids_say(monkeypatch, tmp_path, capsys):
+    """On a Log with descriptors the subcommand also prints (and writes) the pooled
+    within-landmark SD on its ids, ``descriptor_scatter``'s value, as the option to pass."""
+    import dataclasses
+
+    import slamkit.cli as cli
+    from slamkit.association import descriptor_scatter
+    from slamkit.datasets import load
+
+    log = load("sim-floor", seed=3)
+    m = log.measurements
+    rng = np.random.default_rng(0)
+    d = rng.uniform(0.1, 1.0, m.landmark_id.max() + 1)[m.landmark_id] + rng.normal(0, 0.05, len(m))
+    log = log.replace(measurements=dataclasses.replace(m, descriptor=d))
+    monkeypatch.setattr(cli, "_load", lambda args: log)
+    out = tmp_path / "fit.json"
+    assert main(["noise-fit", "--dataset", "sim-floor", "--max-iterations", "2",
+                 "--out", str(out)]) == 0  # fmt: skip
+    sigma, dof = descriptor_scatter(m.landmark_id, d)
+    text = capsys.readouterr().out
+    assert f"--set assoc_descriptor_sigma={sigma:.4g}" in text and f"({dof} dof)" in text
+    assert json.loads(out.read_text())["descriptor_sigma"] == pytest.approx(sigma)
+
+
 def test_noise_fit_rejects_ids_of_another_run_and_data_without_ids(tmp_path, capsys):
     from slamkit.datasets import load
 
