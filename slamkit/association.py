@@ -82,6 +82,7 @@ __all__ = [
     "descriptor_gates",
     "descriptor_scatter",
     "descriptors_after_step",
+    "descriptors_for",
     "gates",
     "greedy_assign",
     "hide_associations",
@@ -466,6 +467,18 @@ class DescriptorMeans:
     def remove(self, i: int) -> None:
         self.sums.pop(i, None)
         self.counts.pop(i, None)
+
+
+def descriptors_for(sigma: float | None, log: Log, who: str) -> FloatArray | None:
+    """The Log's per-row descriptors when a filter's ``assoc_descriptor_sigma`` is set (None when
+    it is not); ``EstimatorError`` naming the filter when the Log has none."""
+    if sigma is None:
+        return None
+    d = log.measurements.descriptor
+    if d is None:
+        raise EstimatorError(f"{who} on '{log.name}': assoc_descriptor_sigma is set but the Log's "
+                             "measurements have no descriptor")  # fmt: skip
+    return np.asarray(d)
 
 
 def descriptor_scatter(ids: ArrayLike, descriptors: ArrayLike) -> tuple[float, int]:

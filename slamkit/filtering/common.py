@@ -24,7 +24,6 @@ __all__ = [
     "ControlNoiseUnit",
     "KalmanUpdate",
     "control_noise_per_metre",
-    "descriptors_for",
     "filter_noise",
     "gaussian_logpdf",
     "inv2",
@@ -57,18 +56,6 @@ def validate_association_options(config: Any, allowed: tuple[str, ...], hint: st
     check_accept_scale(config.assoc_accept_scale, f"{name}.assoc_accept_scale")
     check_descriptor_sigma(getattr(config, "assoc_descriptor_sigma", None), config.association,
                            f"{name}.assoc_descriptor_sigma", ("nn", "ml"))  # fmt: skip
-
-
-def descriptors_for(sigma: float | None, log: Log, who: str) -> FloatArray | None:
-    """The Log's per-row descriptors when a filter's ``assoc_descriptor_sigma`` is set (None when
-    it is not); ``EstimatorError`` naming the filter when the Log has none."""
-    if sigma is None:
-        return None
-    d = log.measurements.descriptor
-    if d is None:
-        raise EstimatorError(f"{who} on '{log.name}': assoc_descriptor_sigma is set but the Log's "
-                             "measurements have no descriptor")  # fmt: skip
-    return np.asarray(d)
 
 
 def inv2(S: FloatArray) -> FloatArray:

@@ -68,7 +68,6 @@ from slamkit.filtering.beacon_pf import (
 )
 from slamkit.filtering.common import (
     ControlNoiseUnit,
-    descriptors_for,
     filter_noise,
     symmetrize,
     validate_association_options,
@@ -746,7 +745,7 @@ def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None)
     dt = log.dt
 
     assoc = np.full(len(meas), da.REJECT, np.int64)
-    desc = descriptors_for(config.assoc_descriptor_sigma, log, "EKF-SLAM")
+    desc = da.descriptors_for(config.assoc_descriptor_sigma, log, "EKF-SLAM")
 
     def observe(k: int) -> None:
         sl = meas.at_pose(k)

@@ -102,7 +102,6 @@ from slamkit.filtering.common import (
     LOG_2PI,
     ControlNoiseUnit,
     check_control_bias,
-    descriptors_for,
     filter_noise,
     gaussian_logpdf,
     initial_control_bias,
@@ -1214,7 +1213,7 @@ def _run_fastslam_ml(log: Log, rng: np.random.Generator, config: FastSLAMConfig)
         )
     sensor = BearingRangeSensor(log.sensor_offset)
     zall, R = _geometric_ranges(config, np.column_stack([meas.range, meas.bearing]), R)
-    desc = descriptors_for(config.assoc_descriptor_sigma, log, "FastSLAM")
+    desc = da.descriptors_for(config.assoc_descriptor_sigma, log, "FastSLAM")
     f = FastSLAM.create(motion_model(log.motion), sensor, log.initial_pose, config, rng,
                         unknown=True)  # fmt: skip
     f.max_range = da.ml_max_range(config.assoc_max_range, log)

@@ -75,7 +75,6 @@ from slamkit.filtering.beacon_pf import (
 from slamkit.filtering.common import (
     LOG_2PI,
     check_control_bias,
-    descriptors_for,
     gaussian_logpdf,
     initial_control_bias,
     inv2,
@@ -1632,7 +1631,7 @@ def run_filter_ml(
         )
     cfg = runner.config
     runner.max_range = da.ml_max_range(cfg.assoc_max_range, log)
-    desc = descriptors_for(cfg.assoc_descriptor_sigma, log, method)
+    desc = da.descriptors_for(cfg.assoc_descriptor_sigma, log, method)
     n = log.num_poses
     poses = np.empty((n, 3))
     covs = np.empty((n, 3, 3))

@@ -55,7 +55,7 @@ import gtsam
 import numpy as np
 from gtsam.symbol_shorthand import L, P, X
 
-from slamkit.association import REJECT, AssociationConfig, OnlineAssociator
+from slamkit.association import REJECT, AssociationConfig, OnlineAssociator, descriptors_for
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, compose, rotation
 from slamkit.models import BearingRangeSensor
@@ -144,10 +144,7 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
         R_gate = _row_covariances(
             log, dataclasses.replace(config, meas_scale=config.assoc_meas_scale)
         )
-    desc = None if config.assoc_descriptor_sigma is None else meas.descriptor
-    if config.assoc_descriptor_sigma is not None and desc is None:
-        raise EstimatorError(f"{log.name}: assoc_descriptor_sigma is set but the Log's "
-                             "measurements have no descriptor")  # fmt: skip
+    desc = descriptors_for(config.assoc_descriptor_sigma, log, "iSAM2")
     use = np.ones(len(meas), bool)
     if config.assoc_max_range is not None:
         use &= meas.range <= config.assoc_max_range
