@@ -349,7 +349,7 @@ class MLDescriptorTests:
     accept: FloatArray  # (N, M, L) gates
     new: float | FloatArray
     log_p0: FloatArray  # (M,) a new landmark's density, per row
-    loglik: FloatArray  # (N, M, L) the descriptor's own log-likelihood (0 where no term)
+    loglik: FloatArray  # (N, M, L) the descriptor's own log-likelihood (0 for rows without one)
 
     def paired(self, assoc: IntArray) -> FloatArray:
         """``(N, M)``: the descriptor's log-likelihood of each paired row (0 for the others), the
@@ -373,20 +373,26 @@ def ml_with_descriptor(
     its ``D²``, ``log 2π(σ² + σ²/n)`` in its ``logdet`` and a degree of freedom in its gates; a
     row with a descriptor gets ``p₀`` at the 3-dof new-landmark gate with ``σ²`` in the volume
     (``log p₀ = −½ (χ²₃ + log det 2πR + log 2πσ²)``), so paired and new rows weigh in the same
-    units. ``in_new_test=False`` keeps the new-landmark test on range and bearing.
+    units. A row with a descriptor paired with a landmark that has none (created from a NaN row)
+    learns nothing from it, so its descriptor is weighed as a new landmark's would be: the
+    pair's ``logdet`` gains ``χ²₃ − χ²₂ + log 2πσ²``, the descriptor's share of ``p₀``, and its
+    gates stay at two degrees of freedom. Then every candidate of a row, and its ``p₀``, are
+    densities over the same three components. ``in_new_test=False`` keeps the new-landmark test
+    on range and bearing.
     """
     d_hat, var = particle_descriptors(desc_sum, desc_n, sigma)
     Dd, both = descriptor_d2(d, d_hat, var, sigma)
     acc, new3 = descriptor_gates(both, accept_prob, new_prob)
-    logdet_d = np.where(both, np.log(2.0 * np.pi * (sigma**2 + var[:, None, :])), 0.0)
     n2, n3 = gates(2, accept_prob, new_prob)[1], gates(3, accept_prob, new_prob)[1]
     has = np.isfinite(np.asarray(d, dtype=float))
-    log_p0 = np.where(has, -0.5 * (n3 + logdet_R + np.log(2.0 * np.pi * sigma**2)),
-                      -0.5 * (n2 + logdet_R))  # fmt: skip
+    as_new = n3 - n2 + np.log(2.0 * np.pi * sigma**2)  # the descriptor's share of −2 log p₀
+    logdet_d = np.where(both, np.log(2.0 * np.pi * (sigma**2 + var[:, None, :])),
+                        np.where(has[:, None], as_new, 0.0))  # fmt: skip
+    log_p0 = -0.5 * (n2 + logdet_R + np.where(has, as_new, 0.0))
     return MLDescriptorTests(
         D2 + Dd, logdet + logdet_d, None if D2_accept is None else D2_accept + Dd,
         None if in_new_test else D2, acc, new3 if in_new_test else n2, log_p0,
-        np.where(both, -0.5 * (Dd + logdet_d), 0.0),
+        -0.5 * (Dd + logdet_d),
     )  # fmt: skip
 
 

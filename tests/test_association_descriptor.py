@@ -20,6 +20,7 @@ from slamkit.association import (
     descriptor_gates,
     descriptor_scatter,
     hide_associations,
+    ml_with_descriptor,
     score_association,
 )
 from slamkit.datasets.io import load_log, save_log
@@ -85,6 +86,34 @@ def test_descriptor_gates_add_a_degree_of_freedom_where_the_pair_has_one():
     assert acc[0, 1] == pytest.approx(chi2.ppf(0.99, 2))
     assert new[0, 0] == pytest.approx(chi2.ppf(0.999, 3))
     assert new[0, 1] == pytest.approx(chi2.ppf(0.999, 2))
+
+
+def test_ml_weighs_every_candidate_of_a_row_and_its_p0_in_the_same_units():
+    """A row with a diameter: against a slot with one it gains the descriptor's Gaussian, against
+    a slot without one (n = 0) p₀'s descriptor share, so its likelihood over p₀ there is what it
+    is with no cue at all; a row without a diameter is untouched."""
+    rng = np.random.default_rng(3)
+    D2, logdet = rng.uniform(0, 6, (1, 2, 2)), rng.uniform(-4, 0, (1, 2, 2))
+    logdet_R = np.array([-3.0, -2.5])
+    d, sigma = np.array([0.45, np.nan]), 0.1
+    desc_sum, desc_n = np.array([[0.0, 3 * 0.40]]), np.array([[0, 3]])
+    cue = ml_with_descriptor(D2, logdet, None, logdet_R, d, desc_sum, desc_n, sigma, 0.99, 0.999)
+    n2, n3 = chi2.ppf(0.999, 2), chi2.ppf(0.999, 3)
+    p0_plain = -0.5 * (n2 + logdet_R)
+
+    def ll(D: np.ndarray, ld: np.ndarray) -> np.ndarray:
+        return -0.5 * (D + ld)
+
+    gain = ll(cue.D2, cue.logdet) - ll(D2, logdet)
+    share = cue.log_p0[0] - p0_plain[0]  # the descriptor's share of the row's p₀
+    assert share == pytest.approx(-0.5 * (n3 - n2 + np.log(2 * np.pi * sigma**2)))
+    assert gain[0, 0, 0] == pytest.approx(share)  # slot without a diameter: as a new value
+    assert cue.loglik[0, 0, 0] == pytest.approx(share)
+    s2 = sigma**2 * (1 + 1 / 3)
+    assert gain[0, 0, 1] == pytest.approx(-0.5 * (0.05**2 / s2 + np.log(2 * np.pi * s2)))
+    assert cue.accept[0, 0].tolist() == pytest.approx([chi2.ppf(0.99, 2), chi2.ppf(0.99, 3)])
+    assert (gain[0, 1] == 0).all() and (cue.loglik[0, 1] == 0).all()  # the NaN row
+    assert cue.log_p0[1] == pytest.approx(p0_plain[1])
 
 
 def test_descriptor_means_is_the_mean_with_variance_sigma2_over_n():

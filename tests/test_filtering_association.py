@@ -136,7 +136,8 @@ def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new, m
     the particle's step by the known-id reference on its paired and new rows. With descriptors
     ``desc (M,)`` of σ ``sigma_d`` (``ps.desc_sum``/``desc_n`` the particles' sums), each pair's
     test and likelihood gain the descriptor's scalar Gaussian, its gates a degree of freedom,
-    and a new row's p0 is at the 3-dof gate with σ_d² in the volume."""
+    and a new row's p0 is at the 3-dof gate with σ_d² in the volume; a row with one against a
+    slot without one gains p0's descriptor share (2 degrees of freedom)."""
     acc3, new3 = da.gates(3)
     N, L = ps.seen.shape
     M = len(z)
@@ -176,6 +177,9 @@ def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new, m
                     ll[m, j] += -0.5 * (q + np.log(2 * np.pi * s2))
                     ll_d[m, j] = -0.5 * (q + np.log(2 * np.pi * s2))
                     dof3[m, j] = True
+                elif sigma_d is not None and np.isfinite(desc[m]):  # a slot without one
+                    ll_d[m, j] = -0.5 * (new3 - new + np.log(2 * np.pi * sigma_d**2))
+                    ll[m, j] += ll_d[m, j]
         # greedy exclusive assignment by likelihood, inside the acceptance gate
         free_m, free_l = set(range(M)), set(range(L))
         while True:

@@ -50,7 +50,8 @@ def _reference_ml(st, z, R, sensor, us, normal, acc, new, desc=None, sigma_d=Non
     With descriptors ``desc`` of σ ``sigma_d`` (``st.desc_sum``/``desc_n``): each pair's test
     and likelihood gain the descriptor's scalar Gaussian, its gates a degree of freedom, a new
     row's p0 is at the 3-dof gate with σ_d² in the volume, a paired row's weight gains the
-    descriptor's likelihood."""
+    descriptor's likelihood; a row with one against a slot without one gains p0's descriptor
+    share instead (2 degrees of freedom)."""
     acc3, new3 = da.gates(3)
     N, L = st.seen.shape
     M = len(z)
@@ -79,6 +80,9 @@ def _reference_ml(st, z, R, sensor, us, normal, acc, new, desc=None, sigma_d=Non
                     ll_d[j, c] = -0.5 * (q + np.log(2 * np.pi * s2))
                     ll[j, c] += ll_d[j, c]
                     dof3[j, c] = True
+                elif sigma_d is not None and np.isfinite(desc[j]):  # a slot without one
+                    ll_d[j, c] = -0.5 * (new3 - new + np.log(2 * np.pi * sigma_d**2))
+                    ll[j, c] += ll_d[j, c]
         free_r, free_l = set(range(M)), set(range(L))
         while True:  # greedy by likelihood inside the acceptance gate
             cand = [(ll[j, c], j, c) for j in free_r for c in free_l
