@@ -25,6 +25,15 @@ Also reported, to judge the cue: the within-landmark robust SD (1.4826 × MAD) o
 the SD between the landmarks' mean diameters, and the share of paired rows whose diameter lies
 beyond 3 σ_d of their landmark's mean (the cue's tail).
 
+Also measured on the reference, no GPS (session 13): whether the range carries the diameter's
+error. The ACFR detector's range is to the trunk's centre, the nearest return plus the
+radius ρ = d/2 it estimates from the trunk's angular width; if so, a row's range residual (at
+the reference's smoothed poses and landmarks) rises with its ρ's deviation from its landmark's
+mean, with slope 1, and the cue's range and diameter are not independent. Reported: the
+within-landmark least-squares slope of the range residual on ρ, with the range as a covariate,
+overall and per range bin, its SE clustered by landmark, and the share of the within-landmark
+residual variance the ρ term explains.
+
 Run: ``/work/venv/bin/python benchmarks/bench_victoria_descriptor.py [--methods isam2 ekf]
 [--cache PATH] [--tag T] [--quick] [--veto]`` (``--cache``: the reference iSAM2 estimate pickled to / read from
 PATH; it takes minutes). Writes ``benchmarks/results/victoria-descriptor-<date>[-T].md/.json``.
@@ -46,6 +55,7 @@ from slamkit.association import descriptor_scatter, score_association
 from slamkit.evaluation import evaluate
 from slamkit.experiments.runner import head_seconds
 from slamkit.filtering.ekf import EKFConfig, run_ekf
+from slamkit.models.sensors import BearingRangeSensor
 from slamkit.smoothing import Isam2Config, isam2
 from slamkit.types import Estimate, Log
 
@@ -79,6 +89,46 @@ def scatter_by_range(ids: np.ndarray, d: np.ndarray, r: np.ndarray) -> dict[str,
         "landmarks": len(u),
         "beyond_3sigma": float(np.mean(np.abs(dev) > 3 * sigma)),
     }
+
+
+def range_on_radius(est: Estimate, log: Log) -> dict[str, Any]:
+    """The within-landmark regression of the range residual at ``est`` on the row's radius
+    ``ρ = d/2`` (module docstring): slope, clustered SE and explained share, overall (with the
+    range as a covariate) and per :data:`RANGE_BINS` bin (ρ alone)."""
+    m = log.measurements
+    assert m.descriptor is not None
+    ids = np.asarray(est.params["association_ids"])
+    ok = (ids >= 0) & np.isfinite(m.descriptor) & np.isin(ids, list(est.landmarks))
+    lm = np.array([est.landmarks[int(i)] for i in ids[ok]])
+    pose = np.asarray(est.poses)[m.pose_index[ok]]
+    res = m.range[ok] - BearingRangeSensor(log.sensor_offset).h(pose, lm)[:, 0]
+    _, g = np.unique(ids[ok], return_inverse=True)
+
+    def within(x: np.ndarray, sel: np.ndarray) -> np.ndarray:
+        n = np.bincount(g[sel], minlength=g.max() + 1)
+        mean = np.bincount(g[sel], x[sel], minlength=len(n)) / np.maximum(n, 1)
+        return x[sel] - mean[g[sel]]
+
+    def fit(sel: np.ndarray, covariate: bool) -> dict[str, Any]:
+        y = within(res, sel)
+        X = np.column_stack([within(m.descriptor[ok] / 2, sel)]
+                            + ([within(m.range[ok], sel)] if covariate else []))  # fmt: skip
+        beta, *_ = np.linalg.lstsq(X, y, rcond=None)
+        e = y - X @ beta
+        bread = np.linalg.inv(X.T @ X)
+        score = np.stack([np.bincount(g[sel], X[:, k] * e, minlength=g.max() + 1)
+                          for k in range(X.shape[1])], 1)  # fmt: skip
+        cov = bread @ (score.T @ score) @ bread  # clustered by landmark
+        rho = X[:, 0] * beta[0]
+        return {"rows": int(sel.sum()), "slope": float(beta[0]), "se": float(np.sqrt(cov[0, 0])),
+                "explained": float(rho @ rho / (y @ y)), "sd_residual": float(y.std()),
+                "sd_radius": float(X[:, 0].std())}  # fmt: skip
+
+    r = m.range[ok]
+    out = {"all": fit(np.ones(len(r), bool), True), "by_range": []}
+    for lo, hi in itertools.pairwise(RANGE_BINS):
+        out["by_range"].append({"range": [lo, hi], **fit((r >= lo) & (r < hi), False)})
+    return out
 
 
 def stretch_rmse(est: Estimate, log: Log) -> tuple[float, float | None]:
@@ -145,11 +195,25 @@ def markdown(header: dict[str, Any], res: dict[str, Any]) -> str:
                  for b in sc["by_range"]),
              f"- SD between the landmarks' mean diameters (≥ 5 rows): {sc['between_sd']:.3f} m",
              f"- paired rows beyond 3 σ_d of their landmark's mean: "
-             f"{100 * sc['beyond_3sigma']:.2f} % (a Gaussian: 0.27 %)", "",
-             "## Runs", "",
-             "| method | cue | ATE [m] | stretch 1285-1329 s [m] | max [m] | landmarks | rows "
-             "paired | rows rejected | ids agree with reference | CPU [s] |",
-             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+             f"{100 * sc['beyond_3sigma']:.2f} % (a Gaussian: 0.27 %)", ""]  # fmt: skip
+    rr = res.get("range_on_radius")
+    if rr is not None:
+        a = rr["all"]
+        lines += ["## Does the range carry the radius's error? (module docstring)", "",
+                  f"Within-landmark slope of the range residual on ρ = d/2, range as covariate: "
+                  f"**{a['slope']:.3f} ± {a['se']:.3f}** (SE clustered by landmark; {a['rows']} "
+                  f"rows); the ρ term explains {100 * a['explained']:.1f} % of the "
+                  f"within-landmark residual variance (SD {a['sd_residual']:.3f} m).", "",
+                  "| range [m] | rows | slope | SE | explained | SD residual [m] | SD ρ [m] |",
+                  "|---|---|---|---|---|---|---|"]  # fmt: skip
+        lines += [f"| {b['range'][0]:g}-{b['range'][1]:g} | {b['rows']} | {b['slope']:.3f} | "
+                  f"{b['se']:.3f} | {100 * b['explained']:.1f} % | {b['sd_residual']:.3f} | "
+                  f"{b['sd_radius']:.3f} |" for b in rr["by_range"]]  # fmt: skip
+        lines.append("")
+    lines += ["## Runs", "",
+              "| method | cue | ATE [m] | stretch 1285-1329 s [m] | max [m] | landmarks | rows "
+              "paired | rows rejected | ids agree with reference | CPU [s] |",
+              "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in res["runs"]:
         agree = r.get("agreement_with_reference")
         lines.append(
@@ -162,7 +226,13 @@ def markdown(header: dict[str, Any], res: dict[str, Any]) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--methods", nargs="+", default=["isam2", "ekf"], choices=["isam2", "ekf"])
+    ap.add_argument(
+        "--methods",
+        nargs="*",
+        default=["isam2", "ekf"],
+        choices=["isam2", "ekf"],
+        help="the runs (none: the σ and the range-radius regression only)",
+    )
     ap.add_argument("--cache", type=Path, default=None)
     ap.add_argument("--tag", default="")
     ap.add_argument("--quick", action="store_true", help="the first 300 s only (a smoke run)")
@@ -191,8 +261,9 @@ def main() -> None:
     sigma, dof = descriptor_scatter(ref_ids, m.descriptor)
     res: dict[str, Any] = {"sigma_d": sigma, "sigma_dof": dof,
                            "scatter": scatter_by_range(ref_ids, m.descriptor, m.range),
-                           "runs": []}  # fmt: skip
-    print(f"sigma_d {sigma:.4f} m", flush=True)
+                           "range_on_radius": range_on_radius(ref, log), "runs": []}  # fmt: skip
+    print(f"sigma_d {sigma:.4f} m; range on radius {res['range_on_radius']['all']}", flush=True)
+    write_result(path, markdown(header, res), {**header, **res})
     for method in args.methods:
         for cue in (None, sigma):
             if method == "isam2" and cue is None:
