@@ -275,26 +275,35 @@ def mahalanobis2(z: ArrayLike, z_hat: ArrayLike, S: ArrayLike) -> tuple[FloatArr
     D2 (..., M, L), logdet (..., M, L)
         ``νᵀ S⁻¹ ν`` and ``log det(2π S)``, by Cholesky (``EstimatorError`` naming the landmark
         when an S is not positive definite).
+
+    The Cholesky factor is written out for 2×2 (``l₀₀ = √s₀₀``, ``l₁₀ = s₁₀ / l₀₀`` as a
+    product with ``1 / l₀₀``, ``l₁₁ = √(s₁₁ − l₁₀²)``, the lower triangle read, as LAPACK's
+    unblocked factorisation does it) on the components, broadcast rather than materialised
+    over the measurements: ``np.linalg.cholesky`` on ``(N, M, L)`` stacks of 2×2 matrices spends
+    most of its time per matrix. Non-finite entries give non-finite results, as there.
     """
     nu = innovations(z, z_hat)
     S = np.asarray(S, dtype=float)
     if S.ndim == nu.ndim:  # (..., L, 2, 2): the same for every measurement
         S = S[..., None, :, :, :]
-    S = np.broadcast_to(S, (*nu.shape, 2))
-    try:
-        Lc = np.linalg.cholesky(S)
-    except np.linalg.LinAlgError:
-        eig = np.linalg.eigvalsh(S.reshape(-1, 2, 2)).min(-1)
-        bad = int(np.argmax(eig <= 0)) % S.shape[-3]
+    s00, s10, s11 = S[..., 0, 0], S[..., 1, 0], S[..., 1, 1]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        l00 = np.sqrt(s00)
+        l10 = s10 * (1.0 / l00)
+        d11 = s11 - l10 * l10
+        l11 = np.sqrt(d11)
+    bad = (s00 <= 0) | (d11 <= 0)  # NaN compares False: left to propagate
+    if bad.any():
+        j = int(np.nonzero(bad)[-1][0])  # the last axis is the landmarks'
         raise EstimatorError(
-            f"association: innovation covariance of landmark {bad} is not positive definite"
-        ) from None
+            f"association: innovation covariance of landmark {j} is not positive definite"
+        )
     # solve L y = ν for 2×2 lower-triangular L
-    y0 = nu[..., 0] / Lc[..., 0, 0]
-    y1 = (nu[..., 1] - Lc[..., 1, 0] * y0) / Lc[..., 1, 1]
+    y0 = nu[..., 0] / l00
+    y1 = (nu[..., 1] - l10 * y0) / l11
     D2 = y0**2 + y1**2
-    logdet = 2.0 * np.log(Lc[..., 0, 0] * Lc[..., 1, 1]) + 2.0 * np.log(2.0 * np.pi)
-    return D2, logdet
+    logdet = 2.0 * np.log(l00 * l11) + 2.0 * np.log(2.0 * np.pi)
+    return D2, np.broadcast_to(logdet, D2.shape).copy()
 
 
 def descriptor_d2(

@@ -142,6 +142,26 @@ def test_mahalanobis_equals_solve_loop(rng):
                 assert logdet[n, i, j] == pytest.approx(np.log(np.linalg.det(2 * np.pi * S[n, j])))
 
 
+def test_mahalanobis_per_row_covariances_equal_numpy_cholesky(rng):
+    """The written-out 2×2 factor equals ``np.linalg.cholesky``'s on per-row covariances
+    (N, M, L, 2, 2); a covariance that is not positive definite names its landmark."""
+    N, M, L = 4, 3, 6
+    z = np.column_stack([rng.uniform(1, 20, M), rng.uniform(-3, 3, M)])
+    z_hat = np.stack([rng.uniform(1, 20, (N, L)), rng.uniform(-3, 3, (N, L))], -1)
+    A = rng.normal(size=(N, M, L, 2, 2))
+    S = A @ np.swapaxes(A, -1, -2) + 1e-3 * np.eye(2)
+    D2, logdet = mahalanobis2(z, z_hat, S)
+    Lc = np.linalg.cholesky(S)
+    nu = z[:, None, :] - z_hat[:, None]
+    nu[..., 1] = (nu[..., 1] + np.pi) % (2 * np.pi) - np.pi
+    y = np.linalg.solve(Lc, nu[..., None])[..., 0]
+    np.testing.assert_allclose(D2, (y**2).sum(-1), rtol=1e-12)
+    np.testing.assert_allclose(logdet, np.linalg.slogdet(2 * np.pi * S)[1], rtol=1e-12)
+    S[1, 2, 4] = [[1.0, 2.0], [2.0, 1.0]]  # indefinite
+    with pytest.raises(EstimatorError, match="landmark 4 is not positive definite"):
+        mahalanobis2(z, z_hat, S)
+
+
 def test_ml_vectorised_equals_per_particle_loop(rng):
     N, M, L = 25, 5, 7
     lms = rng.uniform(-20, 20, (N, L, 2))
