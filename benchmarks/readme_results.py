@@ -62,15 +62,23 @@ def main(argv: list[str] | None = None) -> int:
          "method is stochastic).", *sections]
     )  # fmt: skip
     readme = ROOT / "README.md"
-    text = readme.read_text()
-    if BEGIN not in text or END not in text:
-        print("readme_results: README.md has no results markers", file=sys.stderr)
+    if not replace_block(readme, BEGIN, END, block, "readme_results"):
         return 1
-    head, rest = text.split(BEGIN, 1)
-    _, tail = rest.split(END, 1)
-    readme.write_text(f"{head}{BEGIN}\n{block}\n{END}{tail}")
     print(f"wrote the results of {', '.join(args.datasets)} into {readme}")
     return 0
+
+
+def replace_block(path: Path, begin: str, end: str, block: str, who: str) -> bool:
+    """Put ``block`` between the ``begin`` and ``end`` markers of ``path`` (what was there is
+    replaced, the rest kept); False, with a message, when the file lacks the markers."""
+    text = path.read_text()
+    if begin not in text or end not in text:
+        print(f"{who}: {path} has no {begin} ... {end} markers", file=sys.stderr)
+        return False
+    head, rest = text.split(begin, 1)
+    _, tail = rest.split(end, 1)
+    path.write_text(f"{head}{begin}\n{block}\n{end}{tail}")
+    return True
 
 
 if __name__ == "__main__":

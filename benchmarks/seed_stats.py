@@ -18,8 +18,10 @@ seed) found in more than one file must have the same value in each (the same cod
 reproduce), or the script stops; it is counted once.
 
 Run: ``/work/venv/bin/python benchmarks/seed_stats.py FILE.json[:LABEL]... [--compare A B]...
-[--column ate_rmse] [--tag TAG]``. Writes ``benchmarks/results/seed-stats-<date>[-TAG].md/json``
-with the command and the source files' revisions.
+[--column ate_rmse] [--tag TAG] [--readme README.md]``. Writes
+``benchmarks/results/seed-stats-<date>[-TAG].md/json`` with the command and the source files'
+revisions; ``--readme``: the summary table too, with the command and the date, between the
+``<!-- victoria:begin -->`` and ``<!-- victoria:end -->`` markers of that file.
 """
 
 from __future__ import annotations
@@ -39,6 +41,9 @@ from scipy import stats
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_realworld import OUT
 from bench_realworld_unscented import PAPER
+from readme_results import replace_block
+
+README_BEGIN, README_END = "<!-- victoria:begin -->", "<!-- victoria:end -->"
 
 Key = tuple[str, str]  # (dataset, method)
 
@@ -131,14 +136,9 @@ def seed_ranges(seeds: list[int]) -> str:
     return ", ".join(parts)
 
 
-def markdown(result: dict[str, Any], header: dict[str, Any]) -> str:
+def summary_table(result: dict[str, Any]) -> list[str]:
+    """The per-(dataset, method) table's lines."""
     lines = [
-        f"# {header['column']} over seeds", "",
-        f"Command: `{header['command']}`  ", f"Date: {header['date']}", "",
-        "Source files (their code revision):", "",
-        *(f"- `{name}` ({rev})" for name, rev in header["sources"]), "",
-        "Mean ± standard error, the 95 % Student-t interval of the mean, and the runs at or "
-        "below seed 000's Table 3 figure. Failed runs are listed and left out.", "",
         "| dataset | method | seeds | n | mean ± SE | 95 % interval | median | min-max | paper "
         "| at or below | failed |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
@@ -156,6 +156,19 @@ def markdown(result: dict[str, Any], header: dict[str, Any]) -> str:
             f"| {s['median']:.3f} | {s['min']:.3f}-{s['max']:.3f} | {paper} | {below} "
             f"| {seed_ranges(s['failed']) or '–'} |"
         )
+    return lines
+
+
+def markdown(result: dict[str, Any], header: dict[str, Any]) -> str:
+    lines = [
+        f"# {header['column']} over seeds", "",
+        f"Command: `{header['command']}`  ", f"Date: {header['date']}", "",
+        "Source files (their code revision):", "",
+        *(f"- `{name}` ({rev})" for name, rev in header["sources"]), "",
+        "Mean ± standard error, the 95 % Student-t interval of the mean, and the runs at or "
+        "below seed 000's Table 3 figure. Failed runs are listed and left out.", "",
+        *summary_table(result),
+    ]  # fmt: skip
     if result["comparisons"]:
         lines += ["", "Mann-Whitney U, two-sided (independent runs):", "",
                   "| dataset | A | B | n A / n B | mean A − mean B | p |", "|---|---|---|---|---|---|"]  # fmt: skip
@@ -172,6 +185,8 @@ def main(argv: list[str] | None = None) -> Path:
     parser.add_argument("--compare", nargs=2, action="append", default=[], metavar=("A", "B"))
     parser.add_argument("--tag", default="")
     parser.add_argument("--out", type=Path, default=OUT, help=argparse.SUPPRESS)
+    parser.add_argument("--readme", type=Path, default=None,
+                        help="also write the summary table into this file's victoria markers")  # fmt: skip
     args = parser.parse_args(argv)
     paths = [Path(f.rsplit(":", 1)[0] if f.count(":") else f) for f in args.files]
     labels = [f.rsplit(":", 1)[1] if f.count(":") else "" for f in args.files]
@@ -189,6 +204,12 @@ def main(argv: list[str] | None = None) -> Path:
     path.with_suffix(".json").write_text(json.dumps(header | result, indent=1) + "\n")
     path.with_suffix(".md").write_text(markdown(result, header))
     print(markdown(result, header))
+    if args.readme is not None:
+        shown = header["command"].replace("/work/venv/bin/python ", "python ")
+        block = "\n".join([f"Generated {date} by `{shown}` (from the result files named in "
+                            f"`benchmarks/results/{path.name}.md`).", "", *summary_table(result)])  # fmt: skip
+        if not replace_block(args.readme, README_BEGIN, README_END, block, "seed_stats"):
+            raise SystemExit(1)
     return path.with_suffix(".md")
 
 

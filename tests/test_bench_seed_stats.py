@@ -107,3 +107,27 @@ def test_a_label_keeps_a_configurations_runs_apart(seed_stats: ModuleType) -> No
     assert set(runs) == {("victoria-park", "fastslam2-ml"), ("victoria-park", "fastslam2-ml+walk")}
     assert seed_stats.paper_figure("fastslam2-ml+walk") == 6.523
     assert seed_stats.paper_figure("hfslam+walk") == 2.712
+
+
+def test_readme_block_is_replaced_between_its_markers_and_the_rest_kept(
+    seed_stats: ModuleType, tmp_path: Path
+) -> None:
+    """``--readme`` writes the summary table between the victoria markers, twice over the same
+    place; a file without the markers stops the script and is left as it was."""
+    rows = [{"dataset": "victoria-park", "method": "ufastslam", "seed": s, "ate_rmse": v}
+            for s, v in [(0, 3.0), (1, 5.0)]]  # fmt: skip
+    res = tmp_path / "r.json"
+    res.write_text(json.dumps({"revision": "abc1234", "rows": rows}))
+    readme = tmp_path / "README.md"
+    readme.write_text("intro\n<!-- victoria:begin -->\nold\n<!-- victoria:end -->\noutro\n")
+    for _ in range(2):
+        seed_stats.main([str(res), "--out", str(tmp_path), "--readme", str(readme)])
+    text = readme.read_text()
+    assert text.startswith("intro\n<!-- victoria:begin -->\nGenerated ")
+    assert text.endswith("<!-- victoria:end -->\noutro\n") and "old" not in text
+    assert text.count("| victoria-park | ufastslam | 0-1 | 2 | 4.000 ± 1.000 |") == 1
+    bare = tmp_path / "bare.md"
+    bare.write_text("no markers\n")
+    with pytest.raises(SystemExit):
+        seed_stats.main([str(res), "--out", str(tmp_path), "--readme", str(bare)])
+    assert bare.read_text() == "no markers\n"
