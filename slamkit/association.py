@@ -71,6 +71,7 @@ __all__ = [
     "DescriptorMeans",
     "MLDescriptorTests",
     "MLScan",
+    "NNTests",
     "OnlineAssociator",
     "PairedLandmarks",
     "StepAssociation",
@@ -435,24 +436,42 @@ def descriptor_gates(
     return np.where(both, a3, a2), np.where(both, n3, n2)
 
 
+@dataclass(frozen=True)
+class NNTests:
+    """One scan's NN tests with a descriptor (:func:`with_descriptor`), the arguments of
+    :func:`nearest_neighbour`."""
+
+    D2: FloatArray  # (M, L) the acceptance test's
+    D2_new: FloatArray  # (M, L) the new-landmark test's
+    accept: FloatArray  # (M, L) per-pair gates
+    new: float | FloatArray
+    score: FloatArray  # (M, L) the ranking: D², or −log P(χ²_k > D²) when k differs by pair
+
+
 def with_descriptor(
     D2: FloatArray, D2_new: FloatArray | None, d: ArrayLike, means: DescriptorMeans,
     ids: Sequence[int], accept_prob: float, new_prob: float, in_new_test: bool = True,
-) -> tuple[FloatArray, FloatArray, float | FloatArray, float | FloatArray]:  # fmt: skip
-    """The NN tests of one scan with the descriptor: ``(D2, D2_new, accept, new)`` for
-    :func:`nearest_neighbour`.
+) -> NNTests:  # fmt: skip
+    """The NN tests of one scan with the descriptor, for :func:`nearest_neighbour`.
 
     ``D2`` (M, L) the geometric acceptance test's, ``D2_new`` the new-landmark test's (``None``:
     the same), ``d`` (M,) the rows' descriptors against ``means`` of landmarks ``ids``. The
     acceptance test always gains :func:`descriptor_d2` and per-pair gates; the new-landmark test
-    only with ``in_new_test`` (otherwise it stays at two degrees of freedom).
+    only with ``in_new_test`` (otherwise it stays at two degrees of freedom). Where a scan's pairs
+    differ in degrees of freedom (a row or a landmark without a descriptor), D² values of two and
+    three components are not comparable, so the candidates are ranked by the χ² tail probability
+    of their D² instead; where they all have the same, by D² as without the cue.
     """
     Dd, both = descriptor_d2(d, *means.estimate(ids), means.sigma)
     acc, new3 = descriptor_gates(both, accept_prob, new_prob)
     geo_new = D2 if D2_new is None else D2_new
+    D2a = D2 + Dd
+    score = D2a
+    if both.any() and not both.all():
+        score = -chi2.logsf(D2a, np.where(both, 3, 2))
     if in_new_test:
-        return D2 + Dd, geo_new + Dd, acc, new3
-    return D2 + Dd, geo_new, acc, gates(2, accept_prob, new_prob)[1]
+        return NNTests(D2a, geo_new + Dd, acc, new3, score)
+    return NNTests(D2a, geo_new, acc, gates(2, accept_prob, new_prob)[1], score)
 
 
 @dataclass
@@ -560,7 +579,7 @@ def _decide(assigned: IntArray, D2: FloatArray, new_gate: float | ArrayLike) -> 
 
 def nearest_neighbour(
     D2: ArrayLike, accept: float | ArrayLike, new: float | ArrayLike, exclusive: bool = True,
-    D2_new: ArrayLike | None = None,
+    D2_new: ArrayLike | None = None, score: ArrayLike | None = None,
 ) -> IntArray:  # fmt: skip
     """Nearest neighbour with a Mahalanobis gate and new-landmark creation.
 
@@ -569,19 +588,23 @@ def nearest_neighbour(
     others fall back to their next candidate (greedy by D²). ``D2_new`` (same shape): the D²
     the new-landmark test uses, when it is made at another R than the pairing
     (:attr:`AssociationConfig.accept_scale`); ``None``: ``D2``. ``accept`` and ``new`` are
-    scalars or broadcast against ``D2`` (per-pair gates, :func:`descriptor_gates`).
+    scalars or broadcast against ``D2`` (per-pair gates, :func:`descriptor_gates`). ``score``
+    (same shape, lower is better): the ranking of the candidates inside the gate, when it is not
+    ``D2`` (:attr:`NNTests.score`).
     """
     D2 = np.asarray(D2, dtype=float)
     D2n = D2 if D2_new is None else np.asarray(D2_new, dtype=float)
-    if D2n.shape != D2.shape:
-        raise EstimatorError(f"nearest_neighbour: D2_new has shape {D2n.shape}, D2 {D2.shape}")
+    rank = D2 if score is None else np.asarray(score, dtype=float)
+    if D2n.shape != D2.shape or rank.shape != D2.shape:
+        raise EstimatorError(f"nearest_neighbour: D2_new has shape {D2n.shape}, score "
+                             f"{rank.shape}, D2 {D2.shape}")  # fmt: skip
     allowed = np.asarray(accept) >= D2
     if exclusive:
-        a = greedy_assign(D2, allowed)
+        a = greedy_assign(rank, allowed)
     elif D2.shape[-1] == 0:
         a = np.full(D2.shape[:-1], -1, np.int64)
     else:
-        j = D2.argmin(-1)
+        j = rank.argmin(-1)
         a = np.where(np.take_along_axis(allowed, j[..., None], -1)[..., 0], j, -1)
     return _decide(a, D2n, new)
 
@@ -1028,12 +1051,12 @@ class OnlineAssociator:
                     mahalanobis2(z, z_hat, Cd + self.R)[0])  # fmt: skip
                 acc_g: float | FloatArray = acc
                 new_g: float | FloatArray = new
+                rank: FloatArray | None = None
                 if dm is not None:
-                    D2, D2n, acc_g, new_g = with_descriptor(
-                        D2, D2n, desc, dm, ids, self.config.accept_prob,
-                        self.config.new_prob, self.config.descriptor_new,
-                    )  # fmt: skip
-                local = nearest_neighbour(D2, acc_g, new_g, self.config.exclusive, D2n)
+                    t = with_descriptor(D2, D2n, desc, dm, ids, self.config.accept_prob,
+                                        self.config.new_prob, self.config.descriptor_new)  # fmt: skip
+                    D2, D2n, acc_g, new_g, rank = t.D2, t.D2_new, t.accept, t.new, t.score
+                local = nearest_neighbour(D2, acc_g, new_g, self.config.exclusive, D2n, rank)
             else:
                 Pxx = np.asarray(P_pose, dtype=float)
                 n2 = 2 * len(lm)

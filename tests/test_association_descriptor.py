@@ -21,7 +21,9 @@ from slamkit.association import (
     descriptor_scatter,
     hide_associations,
     ml_with_descriptor,
+    nearest_neighbour,
     score_association,
+    with_descriptor,
 )
 from slamkit.datasets.io import load_log, save_log
 from slamkit.errors import DatasetError, EstimatorError, EvaluationError
@@ -114,6 +116,24 @@ def test_ml_weighs_every_candidate_of_a_row_and_its_p0_in_the_same_units():
     assert cue.accept[0, 0].tolist() == pytest.approx([chi2.ppf(0.99, 2), chi2.ppf(0.99, 3)])
     assert (gain[0, 1] == 0).all() and (cue.loglik[0, 1] == 0).all()  # the NaN row
     assert cue.log_p0[1] == pytest.approx(p0_plain[1])
+
+
+def test_nn_ranks_pairs_of_different_degrees_of_freedom_by_their_tail_probability():
+    """Row 0 has a diameter; landmark 0 has none (a 2-D test), landmark 1 one (3-D). With D²
+    4.0 against 4.5, plain D² would take landmark 0; P(χ²₂ > 4.0) = 0.135 < P(χ²₃ > 4.5) =
+    0.212, so NN takes landmark 1. With a diameter on both landmarks the ranking is D²'s."""
+    means = DescriptorMeans(0.1)
+    means.add([1], [0.30])
+    D2 = np.array([[4.0, 4.5 - 0.05**2 / (2 * 0.1**2)]])  # the term adds 0.05² / (σ² + σ²/1)
+    t = with_descriptor(D2, None, np.array([0.35]), means, [0, 1], 0.999, 0.99999)
+    assert t.D2[0].tolist() == pytest.approx([4.0, 4.5])
+    assert t.score[0].tolist() == pytest.approx([-chi2.logsf(4.0, 2), -chi2.logsf(4.5, 3)])
+    assert nearest_neighbour(t.D2, t.accept, t.new, True, t.D2_new, t.score).tolist() == [1]
+    assert nearest_neighbour(t.D2, t.accept, t.new, False, t.D2_new, t.score).tolist() == [1]
+    assert nearest_neighbour(t.D2, t.accept, t.new, True, t.D2_new).tolist() == [0]
+    means.add([0], [0.35])  # now both landmarks have one: same dof, D² ranks
+    u = with_descriptor(D2, None, np.array([0.35]), means, [0, 1], 0.999, 0.99999)
+    assert u.score is u.D2
 
 
 def test_descriptor_means_is_the_mean_with_variance_sigma2_over_n():

@@ -621,12 +621,14 @@ class EKFSlam:
             seen = z_hat[None, :, 0] <= self.max_range + 5.0 * np.sqrt(R[:, None, 0, 0])
             D2, D2n = np.where(seen, D2, np.inf), np.where(seen, D2n, np.inf)
         if self.config.association == "nn":
+            rank = None
             if self.descriptors is not None:
-                D2, D2n, acc, new = da.with_descriptor(
+                t = da.with_descriptor(
                     D2, D2n, descriptors, self.descriptors, lids, self.config.assoc_accept_prob,
                     self.config.assoc_new_prob, self.config.assoc_descriptor_new,
                 )  # fmt: skip
-            return da.nearest_neighbour(D2, acc, new, exclusive=True, D2_new=D2n), lids, z_hat
+                D2, D2n, acc, new, rank = t.D2, t.D2_new, t.accept, t.new, t.score
+            return da.nearest_neighbour(D2, acc, new, True, D2n, rank), lids, z_hat
         cand = np.nonzero((new >= D2n).any(0))[0]  # the others are beyond every gate
         if len(cand) == 0:
             return np.full(M, da.NEW, np.int64), lids, z_hat
