@@ -49,6 +49,7 @@ data association, §4.3.4 feature elimination). T. Bailey, SLAM simulator (``dat
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Literal
@@ -198,8 +199,10 @@ def check_descriptor_sigma(
                              f"{' or '.join(map(repr, allowed))} only, not {method!r}")  # fmt: skip
 
 
+@functools.lru_cache(maxsize=64)
 def gates(dof: int, accept_prob: float = 0.999, new_prob: float = 0.99999) -> tuple[float, float]:
-    """``(accept, new)`` χ² thresholds for a ``dof``-dimensional innovation."""
+    """``(accept, new)`` χ² thresholds for a ``dof``-dimensional innovation (cached: the front
+    ends ask once per scan, and ``chi2.ppf`` costs more than the rest of a small scan's test)."""
     return float(chi2.ppf(accept_prob, dof)), float(chi2.ppf(new_prob, dof))
 
 
