@@ -307,7 +307,9 @@ def mahalanobis2(z: ArrayLike, z_hat: ArrayLike, S: ArrayLike) -> tuple[FloatArr
     y1 = (nu[..., 1] - l10 * y0) / l11
     D2 = y0**2 + y1**2
     logdet = 2.0 * np.log(l00 * l11) + 2.0 * np.log(2.0 * np.pi)
-    return D2, np.broadcast_to(logdet, D2.shape).copy()
+    if logdet.shape != D2.shape:  # S per landmark: one value for all the measurements
+        logdet = np.broadcast_to(logdet, D2.shape).copy()
+    return D2, logdet
 
 
 def descriptor_d2(
