@@ -369,18 +369,28 @@ def fastslam_predict(
     dt: float,
     eps: FloatArray,
     motion_noise: MotionNoise = "control",
+    predicted: tuple[FloatArray, FloatArray] | None = None,
 ) -> FloatArray:
     """Draw from the motion model with standard normals ``eps (N, c)`` (``u`` one control
     ``(c,)`` or one per particle ``(N, c)``): ``"control"``:
     ``x^i = f(x^i, u + ε^i)``, ``ε^i = chol(Q) eps^i``; ``"pose"``: ``x^i = f(x^i, u) + A^i eps^i``,
-    ``A^i = G^i chol(Q)``, the additive Gaussian model ``N(f(x, u), G Q Gᵀ)`` (seed 002 §2)."""
+    ``A^i = G^i chol(Q)``, the additive Gaussian model ``N(f(x, u), G Q Gᵀ)`` (seed 002 §2).
+    ``predicted``: ``(f(x, u), G)`` when the step has them already (:func:`_predicted`)."""
     root = _control_sqrt(Q)
     if motion_noise == "control":
         return model.predict(poses, np.asarray(u, dtype=float) + eps @ root.T, dt)
-    _, G = model.jacobians(poses, u, dt)
-    out = model.predict(poses, u, dt) + (G @ root @ np.asarray(eps)[..., None])[..., 0]
+    x_hat, G = _predicted(poses, model, u, dt) if predicted is None else predicted
+    out = x_hat + (G @ root @ np.asarray(eps)[..., None])[..., 0]
     out[:, 2] = wrap(out[:, 2])
     return out
+
+
+def _predicted(
+    poses: FloatArray, model: MotionModel, u: ArrayLike, dt: float
+) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+    """``(f(x, u), G)``: the noise-free prediction of every particle and the motion model's
+    Jacobian in the control, which a step's motion draw, association and proposal share."""
+    return model.predict(poses, u, dt), model.jacobians(poses, u, dt)[1]
 
 
 def walk_bias(
@@ -525,10 +535,12 @@ def _proposal(
     R: FloatArray,
     sensor: SensorModel,
     normal: FloatArray,
+    predicted: tuple[FloatArray, FloatArray] | None = None,
 ) -> tuple[FloatArray, FloatArray, np.ndarray]:
     """FastSLAM 2.0 proposal (Montemerlo 2003 eqs. 11-13, 16) over the stacked observations of
     ``cols`` that each particle has mapped. Returns ``(drawn poses, log-weight increments,
-    particles with at least one mapped observation)``.
+    particles with at least one mapped observation)``. ``predicted``: ``(f(x, u), G)`` when the
+    step has them already (:func:`_predicted`).
 
     With ``P_x = A Aᵀ``, ``A = G chol(Q)`` ``(N, 3, c)``, the proposal covariance is
     ``Σ = P_x − K S Kᵀ = A M⁻¹ Aᵀ``, ``M = I + Bᵀ Q_z⁻¹ B``, ``B = H_x A`` (matrix inversion
@@ -538,8 +550,7 @@ def _proposal(
     N = len(ps.poses)
     J = len(cols)
     m = sensor.dim
-    x_hat = model.predict(ps.poses, u, dt)  # (N, 3)
-    _, G = model.jacobians(ps.poses, u, dt)
+    x_hat, G = _predicted(ps.poses, model, u, dt) if predicted is None else predicted  # (N, 3)
     A = G @ _control_sqrt(Q)  # (N, 3, c)
     c = A.shape[-1]
     pose = x_hat[:, None, :]
@@ -696,11 +707,13 @@ def fastslam_step(
         sampled = fastslam_predict(ps.poses, model, u, Q, dt, draws.motion, motion_noise)
         ps = replace(ps, poses=sampled)
         return fastslam_observe(ps, cols, z, R, sensor, weight=True)
-    drawn, dlogw, any_seen = _proposal(ps, model, u, Q, dt, cols, z, R, sensor, draws.proposal)
+    pred = _predicted(ps.poses, model, u, dt)
+    drawn, dlogw, any_seen = _proposal(ps, model, u, Q, dt, cols, z, R, sensor, draws.proposal,
+                                       pred)  # fmt: skip
     if any_seen.all():  # every particle drew from the proposal (the motion draws go unused)
         poses = drawn
     else:
-        sampled = fastslam_predict(ps.poses, model, u, Q, dt, draws.motion, motion_noise)
+        sampled = fastslam_predict(ps.poses, model, u, Q, dt, draws.motion, motion_noise, pred)
         poses = np.where(any_seen[:, None], drawn, sampled)
     ps = replace(ps, poses=poses, log_w=ps.log_w + dlogw)
     return fastslam_observe(ps, cols, z, R, sensor, weight=False)
@@ -774,14 +787,14 @@ def fastslam_step_ml(
         rows[:, use], assoc[:, use] = res.rows, res.assoc
         return MLStepResult(res.particles, rows, assoc, res.next_id)
     M = len(z)
-    sampled = fastslam_predict(ps.poses, model, u, Q, dt, draws.motion, motion_noise)
+    pred = _predicted(ps.poses, model, u, dt) if M and variant == "2.0" else None
+    sampled = fastslam_predict(ps.poses, model, u, Q, dt, draws.motion, motion_noise, pred)
     if M == 0:
         empty = np.zeros((N, 0), np.int64)
         return MLStepResult(replace(ps, poses=sampled), empty, empty, next_id)
     Px: FloatArray | None
-    if variant == "2.0":  # associate at the predicted pose with its uncertainty G Q Gᵀ
-        pose_a = model.predict(ps.poses, u, dt)
-        _, G = model.jacobians(ps.poses, u, dt)
+    if pred is not None:  # 2.0: associate at the predicted pose with its uncertainty G Q Gᵀ
+        pose_a, G = pred
         Px = symmetrize(G @ Q @ np.swapaxes(G, -1, -2))
     else:  # 1.0: at the sampled pose, which is exact for the particle
         pose_a, Px = sampled, None
@@ -809,7 +822,7 @@ def fastslam_step_ml(
     g = ParticleSet(ps.poses, mu_g, Sig_g, mapped, ps.log_w)
     if variant == "2.0":
         drawn, dlogw, any_seen = _proposal(g, model, u, Q, dt, rows_j, z, R, sensor,
-                                           draws.proposal)  # fmt: skip
+                                           draws.proposal, pred)  # fmt: skip
         g = replace(g, poses=np.where(any_seen[:, None], drawn, sampled), log_w=g.log_w + dlogw)
     else:
         g = replace(g, poses=sampled)
