@@ -100,17 +100,23 @@ def mann_whitney(a: np.ndarray, b: np.ndarray) -> float:
     return float(stats.mannwhitneyu(a, b, alternative="two-sided").pvalue)
 
 
+#: the columns seed 000's Table 3 figures are comparable with (an RMSE against the GPS)
+PAPER_COLUMNS = ("ate_rmse", "ate_rmse_raw")
+
+
 def analyse(
-    runs: dict[Key, dict[int, float | None]], pairs: list[tuple[str, str]]
-) -> dict[str, Any]:
-    """The per-method summaries and the requested comparisons (on every dataset both have)."""
+    runs: dict[Key, dict[int, float | None]], pairs: list[tuple[str, str]],
+    with_paper: bool = True,
+) -> dict[str, Any]:  # fmt: skip
+    """The per-method summaries and the requested comparisons (on every dataset both have);
+    ``with_paper=False``: no paper figure (a column that is not an RMSE, e.g. ``landmarks``)."""
     ok = {k: np.array([v for _, v in sorted(s.items()) if v is not None]) for k, s in runs.items()}
     summaries = []
     for (dataset, method), seeds in sorted(runs.items()):
         failed = sorted(s for s, v in seeds.items() if v is None)
         row = {"dataset": dataset, "method": method, "seeds": sorted(seeds), "failed": failed}
         if len(ok[(dataset, method)]):
-            row |= summarise(ok[(dataset, method)], paper_figure(method))
+            row |= summarise(ok[(dataset, method)], paper_figure(method) if with_paper else None)
         summaries.append(row)
     comparisons = []
     for a, b in pairs:
@@ -191,7 +197,8 @@ def main(argv: list[str] | None = None) -> Path:
     paths = [Path(f.rsplit(":", 1)[0] if f.count(":") else f) for f in args.files]
     labels = [f.rsplit(":", 1)[1] if f.count(":") else "" for f in args.files]
     files = [json.loads(p.read_text()) for p in paths]
-    result = analyse(collect(files, args.column, labels), [tuple(p) for p in args.compare])
+    result = analyse(collect(files, args.column, labels), [tuple(p) for p in args.compare],
+                     args.column in PAPER_COLUMNS)  # fmt: skip
     date = _dt.date.today().isoformat()
     header = {
         "command": "/work/venv/bin/python benchmarks/seed_stats.py "

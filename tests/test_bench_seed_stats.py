@@ -131,3 +131,13 @@ def test_readme_block_is_replaced_between_its_markers_and_the_rest_kept(
     with pytest.raises(SystemExit):
         seed_stats.main([str(res), "--out", str(tmp_path), "--readme", str(bare)])
     assert bare.read_text() == "no markers\n"
+
+
+def test_a_column_that_is_not_an_rmse_gets_no_paper_figure(seed_stats: ModuleType) -> None:
+    """Table 3's figures are RMSEs: a landmark count is not compared with them."""
+    rows = [{"method": "hfslam", "seed": 0, "ate_rmse": 2.0, "landmarks": 1000}]
+    by = {c: seed_stats.analyse(seed_stats.collect(files(rows), c), [], c in seed_stats.PAPER_COLUMNS)
+          for c in ("ate_rmse", "landmarks")}  # fmt: skip
+    assert by["ate_rmse"]["summaries"][0]["paper"] == 2.712
+    assert by["landmarks"]["summaries"][0]["paper"] is None
+    assert by["landmarks"]["summaries"][0]["at_or_below_paper"] is None
