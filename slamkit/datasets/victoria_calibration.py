@@ -278,7 +278,7 @@ def calibrate_steering(
     d0 = float(coarse[i])
     a, b = scan_pairs(log, dead_reckon_offsets(log, [d0])[0], dt, gate)
     n = round(fine_half_width / fine_step)
-    fine = np.round(d0 + fine_step * np.arange(-n, n + 1), 7)
+    fine = np.asarray(np.round(d0 + fine_step * np.arange(-n, n + 1), 7), dtype=np.float64)
     med, rms = placement_spread(log, a, b, fine)
     return SteeringCalibration(
         offset=float(fine[int(np.argmin(med))]), offsets=fine, median=med, rms=rms,
