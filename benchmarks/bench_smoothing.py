@@ -57,6 +57,7 @@ with a heading-rate (gyro) bias chosen by SAM's profile likelihood over ``HEADIN
 
 from __future__ import annotations
 
+import dataclasses
 import datetime as _dt
 import itertools
 import json
@@ -466,7 +467,8 @@ def speed(
     t_isam = time.perf_counter() - t0
     c_isam = time.process_time() - c0
     b_cpu: list[float] = []
-    b_isam = bare_isam2(updates, icfg, int(i.params.get("final_rounds", 0)), b_cpu)
+    used = dataclasses.replace(icfg, factorization=i.params["factorization_used"])  # not "auto"
+    b_isam = bare_isam2(updates, used, int(i.params.get("final_rounds", 0)), b_cpu)
     del updates
     out.update(
         {

@@ -188,3 +188,49 @@ def test_isam2_association_accuracy_on_full_sim_large() -> None:
     est = isam2(log, cfg)
     score = score_association(associations(est), _true_ids(log))
     assert score.accuracy >= 0.99
+
+
+# ------------------------------------------------------- Cholesky, then QR (factorization="auto")
+@pytest.fixture(scope="module")
+def victoria_head(shared_data: Any) -> Log:
+    """Victoria Park's first 2500 poses, undecimated: with pruning, Cholesky fails at pose 2470."""
+    return head(load("victoria-park", data_dir=shared_data), 2500)
+
+
+def test_auto_factorization_reruns_a_failed_cholesky_run_with_qr(victoria_head: Log) -> None:
+    """The real failure: Victoria undecimated (1-2 ms control steps) with pruning stops GTSAM's
+    Cholesky; ``auto`` reruns with QR, and its estimate is the QR run's, exactly."""
+    base = {"association": "nn", "covariances": "none"}
+    chol = isam2(victoria_head, Isam2Config(**base, factorization="cholesky"))
+    assert "Indeterminate" in chol.params["failure"]
+    auto = isam2(victoria_head, Isam2Config(**base))
+    qr = isam2(victoria_head, Isam2Config(**base, factorization="qr"))
+    assert "failure" not in auto.params and "failure" not in qr.params
+    assert auto.params["factorization_used"] == "qr"
+    assert auto.params["cholesky_failure"].endswith(chol.params["failure"].split(": ", 1)[1])
+    np.testing.assert_array_equal(auto.poses, qr.poses)
+    assert associations(auto).tolist() == associations(qr).tolist()
+
+
+def test_auto_factorization_is_cholesky_where_cholesky_runs(rng: np.random.Generator) -> None:
+    log = square_run(rng)
+    auto = isam2(log, Isam2Config(association="nn", covariances="none"))
+    chol = isam2(log, Isam2Config(association="nn", covariances="none", factorization="cholesky"))
+    assert auto.params["factorization_used"] == "cholesky" and "cholesky_failure" not in auto.params
+    np.testing.assert_array_equal(auto.poses, chol.poses)
+
+
+def test_sam_refuses_the_ids_of_a_failed_front_end(
+    victoria_head: Log, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A front end that stopped at pose 2470 has no ids after it: SAM on them scored 93 m on the
+    full run as if it were a result. Now SAM raises, naming the failure."""
+    import dataclasses
+
+    import slamkit.smoothing.frontend as frontend
+
+    real = frontend.isam2
+    monkeypatch.setattr(frontend, "isam2", lambda log, cfg: real(
+        log, dataclasses.replace(cfg, factorization="cholesky")))  # fmt: skip
+    with pytest.raises(EstimatorError, match="front end failed.*Indeterminate"):
+        sam(victoria_head, SamConfig(association="nn", covariances="none"))

@@ -75,6 +75,7 @@ from slamkit.smoothing.isam2 import (
     _compose_jacobian,
     _Online,
     finish,
+    isam2,
     isam2_params,
     propagate_pose_covariance,
 )
@@ -125,6 +126,8 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
     """
     from slamkit.types import Estimate
 
+    if config.factorization == "auto":  # Cholesky, then QR on a failure (isam2 decides)
+        return isam2(log, config)
     t_start = time.perf_counter()
     meas = log.measurements
     if meas.range_only.any():
@@ -443,13 +446,25 @@ def with_associations(log: Log, ids: IntArray) -> Log:
 def sam_unknown(log: Log, config: SamConfig) -> Any:
     """Batch SAM with unknown association: the iSAM2 front end (:func:`isam2_unknown`, same graph
     and association options) finds the ids, then the whole graph with those ids is solved in
-    batch by :func:`~slamkit.smoothing.sam.sam` (rejected rows left out)."""
+    batch by :func:`~slamkit.smoothing.sam.sam` (rejected rows left out).
+
+    Raises
+    ------
+    EstimatorError
+        When the front end fails (a numerical failure in its iSAM2): its ids stop there, and a
+        batch solve on them would score a run that was mostly not associated.
+    """
     from slamkit.smoothing.sam import sam
 
     t0 = time.perf_counter()
     fields = {f.name for f in dataclasses.fields(GraphOptions)}
     graph_opts = {n: getattr(config, n) for n in fields}
-    front = isam2_unknown(log, Isam2Config(**graph_opts, covariances="none"))
+    front = isam2(log, Isam2Config(**graph_opts, covariances="none"))
+    if front.params.get("failure"):  # ids up to the failure only: never solve on them
+        raise EstimatorError(
+            f"sam: the iSAM2 association front end failed, so there are no ids for the whole "
+            f"run: {front.params['failure']}"
+        )
     ids = associations(front)
     t_front = time.perf_counter() - t0
     est = sam(with_associations(log, ids), dataclasses.replace(config, association="known"))

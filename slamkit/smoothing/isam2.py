@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import gtsam
@@ -82,9 +82,14 @@ class Isam2Config(GraphOptions):
         estimate is ``calculateBestEstimate`` (full back-substitution; ``calculateEstimate`` stops
         propagating deltas under the wildfire threshold).
     factorization
-        ISAM2Params' elimination: ``cholesky`` (GTSAM's default, fastest) or ``qr``, which
+        ISAM2Params' elimination: ``cholesky`` (GTSAM's default, fastest), ``qr``, which
         factors the Jacobian instead of forming the information matrix and so survives worse
-        conditioning (Cholesky squares the condition number).
+        conditioning (Cholesky squares the condition number), or ``auto``: Cholesky, and if
+        GTSAM fails numerically the whole run again with QR (``params['factorization_used']``
+        says which gave the estimate, ``params['cholesky_failure']`` why Cholesky was left).
+        Where Cholesky runs through, ``auto`` is Cholesky exactly. Victoria Park undecimated
+        (every control step a pose, some steps 1-2 ms long) with pruning fails under Cholesky
+        at pose 2470 of 68 889; QR runs through.
     covariances, covariance_stride
         Marginals of the final estimate, as in :class:`~slamkit.smoothing.sam.SamConfig`.
     online_covariances
@@ -104,7 +109,7 @@ class Isam2Config(GraphOptions):
     final_iterations: int = 10
     final_force_relinearize: bool = True
     final_tolerance: float = 1e-7
-    factorization: Literal["cholesky", "qr"] = "cholesky"
+    factorization: Literal["auto", "cholesky", "qr"] = "auto"
     covariances: Covariances = "all"
     covariance_stride: int = 1
     online_covariances: bool = False
@@ -116,11 +121,31 @@ def isam2_params(config: Isam2Config) -> gtsam.ISAM2Params:
     params.setRelinearizeThreshold(config.relinearize_threshold)
     params.relinearizeSkip = int(config.relinearize_skip)
     if config.factorization not in ("cholesky", "qr"):
-        raise EstimatorError(
-            f"isam2: factorization must be 'cholesky' or 'qr', got {config.factorization!r}"
+        raise EstimatorError(  # "auto" is resolved by isam2() before a run starts
+            f"isam2: factorization must be 'auto', 'cholesky' or 'qr', got {config.factorization!r}"
         )
     params.setFactorization(config.factorization.upper())
     return params
+
+
+def _cholesky_then_qr(log: Log, config: Isam2Config, record: list[Update] | None) -> Estimate:
+    """``factorization="auto"`` (:class:`Isam2Config`): a Cholesky run, and on a numerical
+    failure in GTSAM a QR run from the start (iSAM2's state after a failed update is not usable).
+    An error that is not numerical (an unobservable variable, bad options) is raised as is."""
+    t0 = time.perf_counter()
+    try:
+        est = isam2(
+            log, replace(config, factorization="cholesky", on_failure="raise"), record=record
+        )
+        return replace(est, params={**est.params, "factorization_used": "cholesky"})
+    except EstimatorError as exc:
+        if not hasattr(exc, "partial"):
+            raise
+        failed = {"cholesky_failure": str(exc), "cholesky_seconds": time.perf_counter() - t0}
+    if record is not None:
+        record.clear()  # the replayable updates are the QR run's
+    est = isam2(log, replace(config, factorization="qr"), record=record)
+    return replace(est, params={**est.params, "factorization_used": "qr", **failed})
 
 
 def _compose_jacobian(pose: FloatArray, delta: FloatArray) -> FloatArray:
@@ -253,6 +278,8 @@ def isam2(
         ``on_failure="raise"`` on a numerical failure (``.partial`` holds the estimate so far).
     """
     config = config or Isam2Config()
+    if config.factorization == "auto":
+        return _cholesky_then_qr(log, config, record)
     if config.association != "known":
         from slamkit.smoothing.frontend import isam2_unknown
 
