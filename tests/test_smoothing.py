@@ -339,6 +339,47 @@ def test_weak_beacon_is_reported_by_name() -> None:
     assert 7 not in est.landmarks
 
 
+def _chain(link_sigma: float) -> tuple[gtsam.NonlinearFactorGraph, gtsam.Values]:
+    """Three poses: a prior on x0, a link of σ ``link_sigma`` to x1, a loose one to x2."""
+    graph, values = gtsam.NonlinearFactorGraph(), gtsam.Values()
+    unit = gtsam.noiseModel.Isotropic.Sigma(3, 1.0)
+    graph.add(gtsam.PriorFactorPose2(X(0), gtsam.Pose2(), unit))
+    tight = gtsam.noiseModel.Isotropic.Sigma(3, link_sigma)
+    graph.add(gtsam.BetweenFactorPose2(X(0), X(1), gtsam.Pose2(1.0, 0.0, 0.1), tight))
+    graph.add(gtsam.BetweenFactorPose2(X(1), X(2), gtsam.Pose2(1.0, 0.0, 0.1), unit))
+    for k in range(3):
+        values.insert(X(k), gtsam.Pose2(float(k), 0.0, 0.1 * k))
+    return graph, values
+
+
+def test_marginals_by_qr_where_cholesky_cannot_factor() -> None:
+    """A 1e-8 link squares to an information of 1e16 beside 1: ``gtsam.Marginals``' Cholesky
+    reports an indeterminate system. ``auto`` falls back to QR, whose marginals equal those of the
+    same chain with a 1e-4 link (Cholesky factors it) to 1e-6, and where Cholesky factors a
+    well-conditioned chain, QR gives its marginals to round-off."""
+    from types import SimpleNamespace
+
+    from slamkit.smoothing.sam import marginal_covariances
+
+    problem = SimpleNamespace(
+        landmark_ids=[], kept=np.arange(3), log=SimpleNamespace(num_poses=3, name="chain")
+    )
+    graph, values = _chain(1e-8)
+    with pytest.raises(EstimatorError, match="chain: marginals: .*Indeterminate"):
+        marginal_covariances(graph, values, problem, "poses", factorization="cholesky")  # type: ignore[arg-type]
+    cov, _, used = marginal_covariances(graph, values, problem, "poses")  # type: ignore[arg-type]
+    assert used == "qr"
+    ref, _, ref_used = marginal_covariances(
+        *_chain(1e-4), problem, "poses", factorization="cholesky"
+    )  # type: ignore[arg-type]
+    assert ref_used == "cholesky"
+    np.testing.assert_allclose(cov, ref, atol=1e-6)
+    well = _chain(0.1)
+    chol, _, _ = marginal_covariances(*well, problem, "poses", factorization="cholesky")  # type: ignore[arg-type]
+    qr, _, _ = marginal_covariances(*well, problem, "poses", factorization="qr")  # type: ignore[arg-type]
+    np.testing.assert_allclose(qr, chol, rtol=1e-12, atol=1e-13)  # equal where both factor
+
+
 def test_gtsam_failure_names_the_variable() -> None:
     """Without the check, GTSAM's IndeterminateSystem becomes an EstimatorError naming l7."""
     from slamkit.smoothing.sam import solve_batch

@@ -65,27 +65,18 @@ from slamkit.smoothing.graph import (
     _row_covariances,
     body_to_world,
     build_problem,
-    fill_skipped,
     insert_pose,
-    read_landmarks,
-    read_poses,
 )
 from slamkit.smoothing.isam2 import (
     Isam2Config,
     _compose_jacobian,
+    _conclude,
     _Online,
-    finish,
     isam2,
     isam2_params,
     propagate_pose_covariance,
 )
-from slamkit.smoothing.sam import (
-    SamConfig,
-    estimate_params,
-    gtsam_failure,
-    marginal_covariances,
-    total_error,
-)
+from slamkit.smoothing.sam import SamConfig, gtsam_failure
 from slamkit.types import IntArray, Log
 
 __all__ = [
@@ -124,7 +115,6 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
     EstimatorError
         For range-only rows, or with ``on_failure="raise"`` on a numerical failure in GTSAM.
     """
-    from slamkit.types import Estimate
 
     if config.factorization == "auto":  # Cholesky, then QR on a failure (isam2 decides)
         return isam2(log, config)
@@ -359,70 +349,22 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
             step_seconds[k - 1] += time.perf_counter() - t0
 
     assigned[np.isin(assigned, list(pruned))] = REJECT
-    online_poses, online_covs = online.poses(K1), online.covariances(K1)
     extra: dict[str, Any] = {
         "updates": n_updates,
         "association_ids": assigned.tolist(),
         "landmarks_created": int(assoc.next_id),
         "landmarks_pruned": len(pruned),
         "rows_rejected": int((assigned == REJECT).sum()),
+        "num_measurement_factors": int((assigned >= 0).sum()),
         "association_max_range": max_range,
         "association_fov": fov,
     }
     graph = gtsam.NonlinearFactorGraph()
     for fi in sorted(factors):
         graph.add(factors[fi])
-    final_rounds = 0
-    if failure is None:
-        t0 = time.perf_counter()
-        try:
-            result, final_rounds = finish(isam, graph, config)
-        except RuntimeError as exc:
-            failure = gtsam_failure(exc, f"{log.name}: isam2 final relinearisation")
-        if step_seconds.size:
-            step_seconds[-1] += time.perf_counter() - t0
     problem.landmark_init = dict(lm_pos)
-    if failure is not None:
-        est = Estimate(
-            times=log.times, poses=online_poses, method="isam2", online_poses=online_poses,
-            online_pose_covariances=online_covs, step_seconds=step_seconds,
-            params=estimate_params(config, problem, {**extra, "failure": str(failure)}),
-        )  # fmt: skip
-        if config.on_failure == "raise":
-            failure.partial = est  # type: ignore[attr-defined]
-            raise failure
-        return est
-    poses = fill_skipped(problem, read_poses(result, kept))
-    t0 = time.perf_counter()
-    pose_cov, lm_covs = marginal_covariances(
-        graph, result, problem, config.covariances, config.covariance_stride
-    )
-    extra.update(
-        {
-            "num_measurement_factors": int((assigned >= 0).sum()),
-            "final_error": total_error(graph, result),
-            "final_rounds": final_rounds,
-            "seconds": {
-                "setup": t_setup,
-                **seconds,
-                "updates": float(step_seconds.sum()),
-                "final_marginals": time.perf_counter() - t0,
-                "total": time.perf_counter() - t_start,
-            },
-        }
-    )
-    return Estimate(
-        times=log.times,
-        poses=poses,
-        method="isam2",
-        pose_covariances=pose_cov,
-        landmarks=read_landmarks(result, problem.landmark_ids),
-        landmark_covariances=lm_covs,
-        online_poses=online_poses,
-        online_pose_covariances=online_covs,
-        step_seconds=step_seconds,
-        params=estimate_params(config, problem, extra),
-    )
+    return _conclude(log, config, problem, isam, graph, online, step_seconds, failure, extra,
+                    {"setup": t_setup, **seconds}, t_start)  # fmt: skip
 
 
 def associations(estimate: Any) -> IntArray:

@@ -27,7 +27,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
-from typing import Literal
+from typing import Any, Literal
 
 import gtsam
 import numpy as np
@@ -395,57 +395,77 @@ def isam2(
         if k > 0:
             step_seconds[k - 1] += time.perf_counter() - t0
 
+    extra: dict[str, Any] = {"updates": n_updates, "pending_landmarks": sorted(pending)}
+    seconds = {"setup": t_setup}
+    return _conclude(log, config, problem, isam, all_factors, online, step_seconds, failure,
+                    extra, seconds, t_start)  # fmt: skip
+
+
+def _conclude(
+    log: Log,
+    config: Isam2Config,
+    problem: GraphProblem,
+    isam: gtsam.ISAM2,
+    graph: gtsam.NonlinearFactorGraph,
+    online: _Online,
+    step_seconds: FloatArray,
+    failure: EstimatorError | None,
+    extra: dict[str, Any],
+    seconds: dict[str, float],
+    t_start: float,
+) -> Estimate:
+    """The end of an iSAM2 run, shared by :func:`isam2` and the association front end: the final
+    relinearisation rounds (:func:`finish`; their time goes to the last step), then either the
+    estimate up to a failure (online poses, dead reckoning after; ``on_failure``) or the smoothed
+    one with its marginals. ``graph`` holds every factor in ``isam``; ``extra`` the run's own
+    params; ``seconds`` its timings so far (``setup``, the loop's parts), completed here with
+    ``updates``, ``final_marginals`` and ``total`` (from ``t_start``)."""
+    K1 = log.num_poses
     online_poses, online_covs = online.poses(K1), online.covariances(K1)
-    extra: dict[str, object] = {"updates": n_updates, "pending_landmarks": sorted(pending)}
     final_rounds = 0
     if failure is None:
         t0 = time.perf_counter()
         try:
-            result, final_rounds = finish(isam, all_factors, config)
+            result, final_rounds = finish(isam, graph, config)
         except RuntimeError as exc:
             failure = gtsam_failure(exc, f"{log.name}: isam2 final relinearisation")
         if step_seconds.size:
             step_seconds[-1] += time.perf_counter() - t0
     if failure is not None:
         est = Estimate(
-            times=log.times,
-            poses=online_poses,
-            method="isam2",
-            online_poses=online_poses,
-            online_pose_covariances=online_covs,
-            step_seconds=step_seconds,
+            times=log.times, poses=online_poses, method="isam2", online_poses=online_poses,
+            online_pose_covariances=online_covs, step_seconds=step_seconds,
             params=estimate_params(config, problem, {**extra, "failure": str(failure)}),
-        )
+        )  # fmt: skip
         if config.on_failure == "raise":
             failure.partial = est  # type: ignore[attr-defined]
             raise failure
         return est
-
-    poses = fill_skipped(problem, read_poses(result, kept))
+    poses = fill_skipped(problem, read_poses(result, problem.kept))
     t0 = time.perf_counter()
-    pose_cov, lm_cov = marginal_covariances(
-        all_factors, result, problem, config.covariances, config.covariance_stride
-    )
-    landmarks = read_landmarks(result, problem.landmark_ids)
-    extra.update(
-        {
-            "final_error": total_error(all_factors, result),
-            "final_rounds": final_rounds,
-            "range_bias_estimate": read_biases(result, problem.bias_keys),
-            "seconds": {
-                "setup": t_setup,
-                "updates": float(step_seconds.sum()),
-                "marginals": time.perf_counter() - t0,
-                "total": time.perf_counter() - t_start,
-            },
-        }
-    )
+    pose_cov, lm_cov, marg_used = marginal_covariances(
+        graph, result, problem, config.covariances, config.covariance_stride,
+        "qr" if config.factorization == "qr" else "auto",
+    )  # fmt: skip
+    extra = {
+        **extra,
+        "final_error": total_error(graph, result),
+        "final_rounds": final_rounds,
+        "range_bias_estimate": read_biases(result, problem.bias_keys),
+        "marginals_factorization": marg_used,
+        "seconds": {
+            **seconds,
+            "updates": float(step_seconds.sum()),
+            "final_marginals": time.perf_counter() - t0,
+            "total": time.perf_counter() - t_start,
+        },
+    }
     return Estimate(
         times=log.times,
         poses=poses,
         method="isam2",
         pose_covariances=pose_cov,
-        landmarks=landmarks,
+        landmarks=read_landmarks(result, problem.landmark_ids),
         landmark_covariances=lm_cov,
         online_poses=online_poses,
         online_pose_covariances=online_covs,

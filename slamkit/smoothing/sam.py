@@ -74,7 +74,8 @@ class SamConfig(GraphOptions):
     max_iterations, relative_tolerance
         Stopping rule of the optimiser.
     covariances, covariance_stride
-        Which marginals to compute (``gtsam.Marginals``), and every how many poses.
+        Which marginals to compute (``gtsam.Marginals``; by QR where its Cholesky fails,
+        ``params['marginals_factorization']``), and every how many poses.
     initial, initial_chunk
         Where the optimisation starts: ``dead_reckoning`` (seed 003 Alg. 3 lines 9-16) or
         ``incremental`` (:func:`incremental_initial`: growing prefixes of the graph, every
@@ -173,37 +174,72 @@ def solve_batch(
     return result, int(opt.iterations())
 
 
+class _QRMarginals:
+    """``gtsam.Marginals.marginalCovariance`` by QR: the graph linearised and eliminated by QR
+    into a Bayes tree, and each variable's marginal taken from it by QR too (the tree's own
+    ``marginalCovariance`` eliminates the shortcuts by Cholesky, and fails where
+    ``gtsam.Marginals`` did)."""
+
+    def __init__(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> None:
+        gfg = graph.linearize(values)
+        order = gtsam.Ordering.ColamdGaussianFactorGraph(gfg)
+        self.tree = gfg.eliminateMultifrontal(order, gtsam.EliminateQR)
+
+    def marginalCovariance(self, key: int) -> FloatArray:  # gtsam.Marginals' name
+        info = self.tree.marginalFactor(key, gtsam.EliminateQR).information()
+        return np.asarray(np.linalg.inv(info), dtype=float)
+
+
 def marginal_covariances(
     graph: gtsam.NonlinearFactorGraph,
     values: gtsam.Values,
     problem: GraphProblem,
     which: Covariances,
     stride: int = 1,
-) -> tuple[FloatArray | None, dict[int, FloatArray]]:
-    """World-frame pose covariances ``(K+1, 3, 3)`` (NaN where not computed) and landmark ones."""
+    factorization: Literal["auto", "cholesky", "qr"] = "auto",
+) -> tuple[FloatArray | None, dict[int, FloatArray], str | None]:
+    """World-frame pose covariances ``(K+1, 3, 3)`` (NaN where not computed), landmark ones, and
+    the elimination that gave them (``None`` with ``which="none"``).
+
+    ``factorization``: ``cholesky`` (``gtsam.Marginals``), ``qr`` (the graph linearised at
+    ``values`` and eliminated by QR into a Bayes tree, whose marginals are the same to round-off:
+    tested), or ``auto``, Cholesky and QR where Cholesky fails (an iSAM2 run that needed QR can
+    reach a final graph whose information matrix Cholesky cannot factor: Victoria Park
+    undecimated, near a landmark).
+    """
     if which == "none":
-        return None, {}
+        return None, {}, None
+
+    def read(marg: Any) -> tuple[FloatArray | None, dict[int, FloatArray]]:
+        lm_cov: dict[int, FloatArray] = {}
+        if which in ("landmarks", "all"):
+            for lid in problem.landmark_ids:
+                if not values.exists(L(lid)):  # never entered (incremental start)
+                    continue
+                lm_cov[lid] = np.asarray(marg.marginalCovariance(L(lid)))
+        pose_cov = None
+        if which in ("poses", "all"):
+            pose_cov = np.full((problem.log.num_poses, 3, 3), np.nan)
+            kept = problem.kept
+            sel = kept[:: max(int(stride), 1)]
+            if sel[-1] != kept[-1]:
+                sel = np.append(sel, kept[-1])
+            body = np.stack([np.asarray(marg.marginalCovariance(X(int(k)))) for k in sel])
+            theta = np.array([values.atPose2(X(int(k))).theta() for k in sel])
+            pose_cov[sel] = body_to_world(body, theta)
+        return pose_cov, lm_cov
+
+    where = f"{problem.log.name}: marginals"
+    if factorization != "qr":  # GTSAM eliminates lazily: a failure can come from any read
+        try:
+            return (*read(gtsam.Marginals(graph, values)), "cholesky")
+        except RuntimeError as exc:
+            if factorization != "auto":
+                raise gtsam_failure(exc, where) from None
     try:
-        marg = gtsam.Marginals(graph, values)
+        return (*read(_QRMarginals(graph, values)), "qr")
     except RuntimeError as exc:
-        raise gtsam_failure(exc, f"{problem.log.name}: marginals") from None
-    lm_cov: dict[int, FloatArray] = {}
-    if which in ("landmarks", "all"):
-        for lid in problem.landmark_ids:
-            if not values.exists(L(lid)):  # never entered (incremental start)
-                continue
-            lm_cov[lid] = np.asarray(marg.marginalCovariance(L(lid)))
-    pose_cov = None
-    if which in ("poses", "all"):
-        pose_cov = np.full((problem.log.num_poses, 3, 3), np.nan)
-        kept = problem.kept
-        sel = kept[:: max(int(stride), 1)]
-        if sel[-1] != kept[-1]:
-            sel = np.append(sel, kept[-1])
-        body = np.stack([np.asarray(marg.marginalCovariance(X(int(k)))) for k in sel])
-        theta = np.array([values.atPose2(X(int(k))).theta() for k in sel])
-        pose_cov[sel] = body_to_world(body, theta)
-    return pose_cov, lm_cov
+        raise gtsam_failure(exc, f"{where} (QR)") from None
 
 
 def total_error(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> float:
@@ -471,7 +507,7 @@ def sam(
     t_solve = time.perf_counter() - t0 - t_build
     poses = fill_skipped(problem, read_poses(result, problem.kept))
     t2 = time.perf_counter()
-    pose_cov, lm_cov = marginal_covariances(
+    pose_cov, lm_cov, marg_used = marginal_covariances(
         graph, result, problem, config.covariances, config.covariance_stride
     )
     t_marg = time.perf_counter() - t2
@@ -498,6 +534,7 @@ def sam(
         "initial_error": total_error(graph, initial),
         "final_error": err_result,
         "range_bias_estimate": read_biases(result, problem.bias_keys),
+        "marginals_factorization": marg_used,
         "seconds": seconds,
     }
     return Estimate(
