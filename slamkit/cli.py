@@ -225,6 +225,14 @@ def cmd_run(args: argparse.Namespace) -> int:
             f"{info.name} failed: {failure}; the estimate up to the failure (dead reckoning "
             f"after it) is in {out}, not scored"
         )
+    if est.params.get("cholesky_failure"):  # iSAM2's factorization="auto"
+        print(f"note: {est.params['cholesky_failure']}; the run was redone by QR "
+              f"(factorization=auto; --set factorization=qr skips the Cholesky attempt)")  # fmt: skip
+    if est.params.get("front_end_cholesky_failure"):  # SAM's association front end
+        print(f"note: {est.params['front_end_cholesky_failure']}; the association front end "
+              f"(iSAM2) was redone by QR")  # fmt: skip
+    if est.params.get("marginals_factorization") == "qr":
+        print("note: the marginal covariances were computed by QR (Cholesky could not factor)")
     print(f"wall time {wall:.2f} s; wrote {out / 'estimate.npz'}, {out / 'trajectory.tum'}")
     metrics = _evaluate(est, log, args.alignment)
     if metrics is None:

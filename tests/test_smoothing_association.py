@@ -234,3 +234,12 @@ def test_sam_refuses_the_ids_of_a_failed_front_end(
         log, dataclasses.replace(cfg, factorization="cholesky")))  # fmt: skip
     with pytest.raises(EstimatorError, match="front end failed.*Indeterminate"):
         sam(victoria_head, SamConfig(association="nn", covariances="none"))
+
+
+def test_sam_says_its_front_end_was_redone_by_qr(victoria_head: Log) -> None:
+    """SAM's front end is iSAM2 with ``auto`` too: its ids are the QR front end's, and it says so."""
+    s = sam(victoria_head, SamConfig(association="nn", covariances="none"))
+    assert s.params["front_end_factorization"] == "qr"
+    assert "Indeterminate" in s.params["front_end_cholesky_failure"]
+    qr = isam2(victoria_head, Isam2Config(association="nn", covariances="none", factorization="qr"))
+    assert associations(s).tolist() == associations(qr).tolist()

@@ -415,6 +415,9 @@ def sam_unknown(log: Log, config: SamConfig) -> Any:
         "association_ids": ids.tolist(),
         "association_source": "iSAM2 online front end (slamkit.smoothing.frontend)",
         "front_end_seconds": t_front,
+        "front_end_factorization": front.params["factorization_used"],
         "landmarks_pruned": front.params["landmarks_pruned"],
     }
+    if "cholesky_failure" in front.params:
+        params["front_end_cholesky_failure"] = front.params["cholesky_failure"]
     return dataclasses.replace(est, params=params)
