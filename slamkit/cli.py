@@ -193,7 +193,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     make_config(info, options)  # reject bad options before loading data
     log = _load(args)
     by_method, chosen = unknown_association_options(log, [info.name], {info.name: options})
-    if chosen:
+    if by_method.get(info.name, {}) != options:  # an association, or the dataset's settings
         options = by_method[info.name]
         print(describe_associations(log, chosen))
     if args.calibrate_on:
@@ -324,9 +324,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     log = load_first_log(base)
     methods = resolve_methods(base, log)
     options = _compare_options(args.set or [], args.particles, methods)
-    options, chosen = unknown_association_options(log, methods, options)
-    if chosen:
+    filled, chosen = unknown_association_options(log, methods, options)
+    if filled != options:  # an association, or the dataset's settings
         print(describe_associations(log, chosen), flush=True)
+    options = filled
     if args.calibrate_on:
         cal = _calibration(args, log)
         options, took = calibrated_options(cal, methods, options)

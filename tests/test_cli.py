@@ -245,6 +245,43 @@ def test_unknown_association_is_filled_in_only_where_ids_are_missing_and_unset()
                    "isam2": {"decimate_every": "5", "association": "nn"}}  # fmt: skip
 
 
+def test_a_datasets_association_settings_go_to_the_methods_that_have_them():
+    """``meta["association_defaults"]`` (Victoria's sensor span, half plane, no pruning): given
+    to each method with the option, never over the caller's value, never where ids are known."""
+    from slamkit.association import hide_associations
+    from slamkit.datasets import load
+    from slamkit.experiments.methods import describe_associations, unknown_association_options
+
+    log = load("sim-floor", seed=1)
+    given = {"assoc_max_range": 30.0, "assoc_fov": 1.5, "assoc_prune": False}
+    log = log.replace(meta={**log.meta, "association_defaults": given})
+    methods = ["dead-reckoning", "ekf", "isam2"]
+    user = {"ekf": {"assoc_prune": "true"}}
+    assert unknown_association_options(log, methods, user) == (user, {})  # ids known: as given
+    hidden = hide_associations(log)
+    out, chosen = unknown_association_options(hidden, methods, user)
+    assert out == {
+        "ekf": {
+            "assoc_prune": "true",
+            "association": "nn",
+            "assoc_max_range": 30.0,
+            "assoc_fov": 1.5,
+        },
+        "isam2": {"association": "nn", "assoc_max_range": 30.0, "assoc_prune": False},
+    }  # fmt: skip  (iSAM2 takes its field of view from the data: no assoc_fov)
+    line = describe_associations(hidden, chosen)
+    assert "assoc_max_range=30, assoc_fov=1.5, assoc_prune=False" in line
+
+
+def test_victoria_logs_carry_the_association_settings(shared_data):
+    from slamkit.datasets import load
+    from slamkit.datasets.victoria import ASSOCIATION_DEFAULTS
+
+    log = load("victoria-park", data_dir=shared_data)
+    assert log.meta["association_defaults"] == ASSOCIATION_DEFAULTS
+    assert ASSOCIATION_DEFAULTS["assoc_max_range"] == 30.0  # seed 000 §4's sensor span
+
+
 def test_compare_on_victoria_runs_each_method_with_an_association_it_can_use(
     shared_data, tmp_path, capsys
 ):
@@ -259,6 +296,8 @@ def test_compare_on_victoria_runs_each_method_with_an_association_it_can_use(
     for name in ("ekf", "isam2"):
         assert methods[name]["ok"] == 1 and methods[name]["failed"] == 0, methods[name]["errors"]
         assert methods[name]["config"]["association"] == "nn"
+        assert methods[name]["config"]["assoc_max_range"] == 30.0  # Victoria's own settings
+        assert methods[name]["config"]["assoc_prune"] is False
 
 
 def test_smoothers_refuse_known_association_on_a_log_without_ids():

@@ -114,6 +114,23 @@ MAX_STEERING_OFFSET = 0.1
 MAX_LASER_YAW = 0.2
 
 
+#: Association settings for Victoria's trunk detector, in ``meta["association_defaults"]``:
+#: ``slamkit run`` / ``compare`` give them to every method that has the option when they choose
+#: its association (:func:`slamkit.experiments.methods.unknown_association_options`; ``--set``
+#: overrides). The sensor span seed 000 gives for Victoria Park (§4: "limited ... to 30 m for
+#: large areas"); the laser's half plane (bearings 0..π in its frame); and no pruning counter:
+#: the detector misses trunks in range, so "predicted visible, not seen" is not evidence of a
+#: spurious landmark (Montemerlo's counter pruned 447 of 478 iSAM2 landmarks on the first 300 s,
+#: ``benchmarks/bench_realworld.py``; with iSAM2's defaults on the full run, 4829 of 4843, and
+#: 93 m of error, ``benchmarks/results/cli-victoria-defaults-2026-12-22.md``). The benchmarks
+#: set the range and, for iSAM2 and the unscented filters, the pruning themselves.
+ASSOCIATION_DEFAULTS: dict[str, Any] = {
+    "assoc_max_range": 30.0,
+    "assoc_fov": float(np.pi / 2),
+    "assoc_prune": False,
+}
+
+
 def _check_offset(value: object, where: str, name: str, limit: float) -> float | Literal["laser"]:
     if value == "laser" and isinstance(value, str):
         return "laser"
@@ -332,6 +349,7 @@ def load_victoria_preprocessed(
         "detections_thinner_dropped": int((~keep).sum()),
         "diameter_median": float(np.median(diam[keep])) if keep.any() else None,
         "descriptor": "trunk diameter [m]",
+        "association_defaults": dict(ASSOCIATION_DEFAULTS),
         "files": [str(measurements), str(inputs), str(gps)],
         **gps_meta,
     }
@@ -440,7 +458,8 @@ def load_victoria_acfr(
         f = detect_trees(ranges, delta=LASER_DELTA, **opts)
         det_t, det_r, det_b, det_d = t_scan[f.scan], f.range, f.bearing, f.diameter
         meta.update(scans=len(t_scan), detections=len(f), tree_options=opts,
-                    descriptor="trunk diameter [m]")  # fmt: skip
+                    descriptor="trunk diameter [m]",
+                    association_defaults=dict(ASSOCIATION_DEFAULTS))  # fmt: skip
     g_t = g_xy = None
     if gps is not None:
         g = read_mat(gps, ("timeGps", "La_m", "Lo_m"))

@@ -150,14 +150,24 @@ def unknown_association_options(
     """``options`` with each method's :attr:`MethodInfo.unknown_association` filled in where
     ``log`` has measurements without a landmark id (Victoria Park, the Car Park) and the caller
     set no ``association``: the known-id default would refuse such a Log (the filters) or leave
-    those rows out (the smoothers). Returns the options and ``{method: association chosen}``."""
+    those rows out (the smoothers). On such a Log the dataset's own association settings
+    (``log.meta["association_defaults"]``, e.g. Victoria's sensor span) are filled in too, for
+    each method that has the option and where the caller set none. Returns the options and
+    ``{method: association chosen}``."""
     out = {m: dict(options.get(m, {})) for m in methods}
     chosen: dict[str, str] = {}
     if (log.measurements.landmark_id < 0).any():
+        given = dict(log.meta.get("association_defaults") or {})
         for m in methods:
-            a = get_method(m).unknown_association
+            info = get_method(m)
+            a = info.unknown_association
             if a is not None and "association" not in out[m]:
                 out[m]["association"] = chosen[m] = a
+            if a is not None:
+                fields = {f.name for f in dataclasses.fields(info.config_type)}
+                for key, value in given.items():
+                    if key in fields and key not in out[m]:
+                        out[m][key] = value
     return {m: o for m, o in out.items() if o}, chosen
 
 
@@ -167,6 +177,12 @@ def describe_associations(log: Log, chosen: Mapping[str, str]) -> str:
     for m, a in chosen.items():
         by.setdefault(a, []).append(m)
     n = int((log.measurements.landmark_id < 0).sum())
+    parts = ["association " + "; ".join(f"{a} for {', '.join(ms)}" for a, ms in by.items())]
+    given = log.meta.get("association_defaults") or {}
+    if given:
+        shown = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
+                          for k, v in given.items())  # fmt: skip
+        parts.append(f"the dataset's association settings {shown} where a method has them")
     return (f"{log.name}: {n} of {len(log.measurements)} measurements have no landmark id; "
-            "association " + "; ".join(f"{a} for {', '.join(ms)}" for a, ms in by.items())
-            + " (override with --set [METHOD.]association=...)")  # fmt: skip
+            + "; ".join(parts[0 if by else 1:])
+            + " (override with --set [METHOD.]association=... / KEY=...)")  # fmt: skip
