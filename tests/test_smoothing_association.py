@@ -207,6 +207,7 @@ def test_auto_factorization_reruns_a_failed_cholesky_run_with_qr(victoria_head: 
     qr = isam2(victoria_head, Isam2Config(**base, factorization="qr"))
     assert "failure" not in auto.params and "failure" not in qr.params
     assert auto.params["factorization_used"] == "qr"
+    assert (auto.params["factorization"], auto.params["on_failure"]) == ("auto", "return")  # asked
     assert auto.params["cholesky_failure"].endswith(chol.params["failure"].split(": ", 1)[1])
     np.testing.assert_array_equal(auto.poses, qr.poses)
     assert associations(auto).tolist() == associations(qr).tolist()

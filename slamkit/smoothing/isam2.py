@@ -132,12 +132,13 @@ def _cholesky_then_qr(log: Log, config: Isam2Config, record: list[Update] | None
     """``factorization="auto"`` (:class:`Isam2Config`): a Cholesky run, and on a numerical
     failure in GTSAM a QR run from the start (iSAM2's state after a failed update is not usable).
     An error that is not numerical (an unobservable variable, bad options) is raised as is."""
+    asked = {"factorization": config.factorization, "on_failure": config.on_failure}
     t0 = time.perf_counter()
     try:
         est = isam2(
             log, replace(config, factorization="cholesky", on_failure="raise"), record=record
         )
-        return replace(est, params={**est.params, "factorization_used": "cholesky"})
+        return replace(est, params={**est.params, **asked, "factorization_used": "cholesky"})
     except EstimatorError as exc:
         if not hasattr(exc, "partial"):
             raise
@@ -145,7 +146,7 @@ def _cholesky_then_qr(log: Log, config: Isam2Config, record: list[Update] | None
     if record is not None:
         record.clear()  # the replayable updates are the QR run's
     est = isam2(log, replace(config, factorization="qr"), record=record)
-    return replace(est, params={**est.params, "factorization_used": "qr", **failed})
+    return replace(est, params={**est.params, **asked, "factorization_used": "qr", **failed})
 
 
 def _compose_jacobian(pose: FloatArray, delta: FloatArray) -> FloatArray:
