@@ -32,6 +32,7 @@ from slamkit import __version__
 from slamkit.errors import SlamkitError
 from slamkit.experiments.calibration import RangeCalibration, calibrated_options, range_calibration
 from slamkit.experiments.methods import describe_associations, unknown_association_options
+from slamkit.progress import reporting
 from slamkit.types import Estimate, Log
 
 __all__ = ["main"]
@@ -176,6 +177,38 @@ def _calibration(args: argparse.Namespace, evaluated: Log) -> RangeCalibration:
     return range_calibration(calibration, evaluated)
 
 
+class _StageBars:
+    """A progress bar on stderr for each stage an estimator reports (:mod:`slamkit.progress`):
+    a new bar when the stage changes or starts again (iSAM2 redone by QR)."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.bar: Any = None
+        self.stage = ""
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        if not self.enabled:
+            return
+        if self.bar is None or stage != self.stage or done <= self.bar.n:
+            from tqdm import tqdm
+
+            self.close()
+            self.bar = tqdm(total=total, desc=stage, unit="step", mininterval=0.5, disable=None)
+            self.stage = stage
+        self.bar.update(done - self.bar.n)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+    def __enter__(self) -> _StageBars:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
 def cmd_run(args: argparse.Namespace) -> int:
     from slamkit.datasets.io import write_tum
     from slamkit.experiments.methods import get_method, make_config
@@ -211,7 +244,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     from slamkit.experiments.methods import run_method
 
     t0 = time.perf_counter()
-    est = run_method(info.name, log, seed=args.seed, options=options)
+    with _StageBars(enabled=not args.no_progress) as bars, reporting(bars):
+        est = run_method(info.name, log, seed=args.seed, options=options)
     wall = time.perf_counter() - t0
     est.save(out / "estimate.npz")
     write_tum(out / "trajectory.tum", est.times, est.poses)
@@ -531,6 +565,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument(
         "--set", action="append", metavar="KEY=VALUE", help="a method option (repeatable)"
     )
+    sp.add_argument("--no-progress", action="store_true", help="no progress bar")
     alignment_arg(sp)
     sp.set_defaults(func=cmd_run)
 

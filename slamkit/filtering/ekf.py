@@ -75,6 +75,7 @@ from slamkit.filtering.common import (
 )
 from slamkit.geometry import FloatArray, wrap
 from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor, motion_model
+from slamkit.progress import steps
 from slamkit.types import Estimate, Log
 
 __all__ = [
@@ -756,7 +757,7 @@ def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None)
 
     observe(0)
     poses[0], covs[0] = f.x[:3], f.P[:3, :3]
-    for k in range(n - 1):  # recursion in time
+    for k in steps(n - 1, "ekf"):  # recursion in time
         t0 = time.perf_counter()
         f.predict(log.controls[k], Q[k], dt[k])
         observe(k + 1)

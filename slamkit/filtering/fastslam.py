@@ -122,6 +122,7 @@ from slamkit.filtering.resampling import (
 from slamkit.geometry import FloatArray, circular_mean, wrap
 from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor, motion_model
 from slamkit.models.sensors import SensorModel
+from slamkit.progress import steps
 from slamkit.types import Estimate, Log
 
 __all__ = [
@@ -1190,7 +1191,7 @@ def run_fastslam(
     P = np.empty((n, config.particles, 3))
     LW = np.empty((n, config.particles))
     P[0], LW[0] = f._finish_particles()
-    for k in range(n - 1):  # recursion in time
+    for k in steps(n - 1, f"fastslam{config.variant[0]}"):  # recursion in time
         t0 = time.perf_counter()
         sl = meas.at_pose(k + 1)
         f._advance(log.controls[k], Q[k], dt[k], meas.landmark_id[sl], zall[sl], Rall[sl])
@@ -1257,7 +1258,7 @@ def _run_fastslam_ml(log: Log, rng: np.random.Generator, config: FastSLAMConfig)
         history.append((sl, res.rows, f.last_resample))
     else:
         poses[0], covs[0] = f.finish()
-    for k in range(n - 1):  # recursion in time
+    for k in steps(n - 1, f"fastslam{config.variant[0]}"):  # recursion in time
         t0 = time.perf_counter()
         sl = meas.at_pose(k + 1)
         poses[k + 1], covs[k + 1], rows = f.step_unknown(

@@ -78,6 +78,7 @@ from slamkit.filtering.resampling import (
 )
 from slamkit.geometry import FloatArray
 from slamkit.models import MotionModel, RangeSensor, motion_model
+from slamkit.progress import steps
 from slamkit.types import Estimate, Log
 
 __all__ = [
@@ -394,7 +395,7 @@ def run_ro_fastslam(
 
     bp = observe(bp, 0)
     bp, poses[0], covs[0], _ = finish(bp)
-    for k in range(n - 1):  # recursion in time
+    for k in steps(n - 1, "ro-fastslam"):  # recursion in time
         t0 = time.perf_counter()
         eps = rng.standard_normal((config.particles, c))
         u: FloatArray = log.controls[k]

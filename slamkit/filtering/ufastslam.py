@@ -104,6 +104,7 @@ from slamkit.filtering.unscented import (
 from slamkit.geometry import FloatArray, circular_mean, compose, wrap
 from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor, motion_model
 from slamkit.models.sensors import SensorModel
+from slamkit.progress import steps
 from slamkit.types import Estimate, Log
 
 __all__ = [
@@ -1589,7 +1590,7 @@ def run_filter(
                                   runner.us, runner.iterations_landmark)  # fmt: skip
         runner.particles = st
     poses[0], covs[0] = runner.finish(resample_now=False)
-    for k in range(n - 1):  # recursion in time
+    for k in steps(n - 1, method):  # recursion in time
         t0 = time.perf_counter()
         sl = meas.at_pose(k + 1)
         poses[k + 1], covs[k + 1] = runner.step(
@@ -1654,7 +1655,7 @@ def run_filter_ml(
         history.append((sl, res.rows, None))
     else:
         poses[0], covs[0] = runner.finish(resample_now=False)
-    for k in range(n - 1):  # recursion in time
+    for k in steps(n - 1, method):  # recursion in time
         t0 = time.perf_counter()
         sl = meas.at_pose(k + 1)
         poses[k + 1], covs[k + 1], rows = runner.step_unknown(

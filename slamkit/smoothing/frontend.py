@@ -59,6 +59,7 @@ from slamkit.association import REJECT, AssociationConfig, OnlineAssociator, des
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, compose, rotation
 from slamkit.models import BearingRangeSensor
+from slamkit.progress import steps
 from slamkit.smoothing.graph import (
     FactorFactory,
     GraphOptions,
@@ -213,7 +214,7 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
     add(fac.prior()[0], -1)
     insert_pose(new_v, 0, guess[0])
     t_setup = time.perf_counter() - t_start
-    for i in range(len(kept)):
+    for i in steps(len(kept), f"isam2 association ({config.factorization})"):
         t0 = time.perf_counter()
         k = int(kept[i])
         if i > 0:

@@ -35,6 +35,7 @@ from gtsam.symbol_shorthand import L, P, X
 
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, between, compose, rotation
+from slamkit.progress import steps
 from slamkit.smoothing.graph import (
     FactorFactory,
     GraphOptions,
@@ -345,7 +346,7 @@ def isam2(
     t_setup = time.perf_counter() - t_start
     n_updates = 0
     P_pose = np.asarray(log.initial_cov, dtype=float)  # only with config.online_covariances
-    for i in range(len(kept)):
+    for i in steps(len(kept), f"isam2 ({config.factorization})"):
         t0 = time.perf_counter()
         k = int(kept[i])
         if i > 0:

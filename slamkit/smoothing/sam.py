@@ -27,6 +27,7 @@ from gtsam.symbol_shorthand import L, P, X
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, compose
 from slamkit.models.motion import cumulative_compose
+from slamkit.progress import steps
 from slamkit.smoothing.graph import (
     FactorFactory,
     GraphOptions,
@@ -313,7 +314,8 @@ def incremental_initial(
             graph.add(bias_prior[bk])
             values.insert(bk, float(config.bias_prior_mean))
 
-    for e in ends:
+    for step in steps(len(ends), "sam (prefix solves)"):
+        e = ends[step]
         stop_odo = int(np.searchsorted(kept, e, side="right")) - 1  # odometry factors up to x_e
         if stop_odo > n_odo:  # new poses: the last solved pose composed with the odometry
             new = kept[n_odo + 1 : stop_odo + 1]
@@ -340,7 +342,7 @@ def incremental_initial(
                 add(j)
             active.add(lid)
         if e == kept[-1]:
-            break
+            continue  # the whole graph: the caller solves it (the last step, reported as done)
         t0 = time.perf_counter()
         values, _ = solve_batch(
             graph, values, config, f"{problem.log.name}: sam prefix to x{e}", record
