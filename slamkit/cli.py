@@ -227,8 +227,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     log = _load(args)
     by_method, chosen = unknown_association_options(log, [info.name], {info.name: options})
     if by_method.get(info.name, {}) != options:  # an association, or the dataset's settings
+        print(describe_associations(log, chosen, {info.name: options}, by_method))
         options = by_method[info.name]
-        print(describe_associations(log, chosen))
     if args.calibrate_on:
         cal = _calibration(args, log)
         calibrated, took = calibrated_options(cal, [info.name], {info.name: options})
@@ -360,7 +360,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
     options = _compare_options(args.set or [], args.particles, methods)
     filled, chosen = unknown_association_options(log, methods, options)
     if filled != options:  # an association, or the dataset's settings
-        print(describe_associations(log, chosen), flush=True)
+        print(describe_associations(log, chosen, options, filled), flush=True)
     options = filled
     if args.calibrate_on:
         cal = _calibration(args, log)

@@ -271,6 +271,17 @@ def test_a_datasets_association_settings_go_to_the_methods_that_have_them():
     }  # fmt: skip  (iSAM2 takes its field of view from the data: no assoc_fov)
     line = describe_associations(hidden, chosen)
     assert "assoc_max_range=30, assoc_fov=1.5, assoc_prune=False" in line
+    # with what was asked and what was filled in, only the settings some method took
+    mine = {"ekf": {"assoc_fov": "1"}, "isam2": {"assoc_max_range": "none"}}
+    out, chosen = unknown_association_options(hidden, methods, mine)
+    line = describe_associations(hidden, chosen, mine, out)
+    assert "assoc_max_range=30" in line and "assoc_prune=False" in line  # the EKF took them
+    assert "assoc_fov" not in line
+    mine = {m: {"assoc_max_range": "none", "assoc_fov": "1", "assoc_prune": "true"}
+            for m in methods}  # fmt: skip
+    out, chosen = unknown_association_options(hidden, methods, mine)
+    line = describe_associations(hidden, chosen, mine, out)
+    assert "settings" not in line and "association nn for ekf, isam2" in line
 
 
 def test_victoria_logs_carry_the_association_settings(shared_data):

@@ -171,14 +171,24 @@ def unknown_association_options(
     return {m: o for m, o in out.items() if o}, chosen
 
 
-def describe_associations(log: Log, chosen: Mapping[str, str]) -> str:
-    """One line saying which association each method was given (``unknown_association_options``)."""
+def describe_associations(
+    log: Log,
+    chosen: Mapping[str, str],
+    options: Mapping[str, Mapping[str, Any]] | None = None,
+    filled: Mapping[str, Mapping[str, Any]] | None = None,
+) -> str:
+    """One line saying which association each method was given and which of the dataset's
+    association settings were filled in (``unknown_association_options``: ``options`` what the
+    caller set, ``filled`` what it returned; without them every setting of the dataset is named)."""
     by: dict[str, list[str]] = {}
     for m, a in chosen.items():
         by.setdefault(a, []).append(m)
     n = int((log.measurements.landmark_id < 0).sum())
     parts = ["association " + "; ".join(f"{a} for {', '.join(ms)}" for a, ms in by.items())]
-    given = log.meta.get("association_defaults") or {}
+    given = dict(log.meta.get("association_defaults") or {})
+    if options is not None and filled is not None:  # only those some method took
+        given = {k: v for k, v in given.items()
+                 if any(k in o and k not in options.get(m, {}) for m, o in filled.items())}  # fmt: skip
     if given:
         shown = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
                           for k, v in given.items())  # fmt: skip
