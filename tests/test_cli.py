@@ -246,7 +246,7 @@ def test_unknown_association_is_filled_in_only_where_ids_are_missing_and_unset()
 
 
 def test_a_datasets_association_settings_go_to_the_methods_that_have_them():
-    """``meta["association_defaults"]`` (Victoria's sensor span, half plane, no pruning): given
+    """``meta["method_defaults"]`` (Victoria's sensor span, half plane, no pruning): given
     to each method with the option, never over the caller's value, never where ids are known."""
     from slamkit.association import hide_associations
     from slamkit.datasets import load
@@ -254,7 +254,7 @@ def test_a_datasets_association_settings_go_to_the_methods_that_have_them():
 
     log = load("sim-floor", seed=1)
     given = {"assoc_max_range": 30.0, "assoc_fov": 1.5, "assoc_prune": False}
-    log = log.replace(meta={**log.meta, "association_defaults": given})
+    log = log.replace(meta={**log.meta, "method_defaults": given})
     methods = ["dead-reckoning", "ekf", "isam2"]
     user = {"ekf": {"assoc_prune": "true"}}
     assert unknown_association_options(log, methods, user) == (user, {})  # ids known: as given
@@ -284,13 +284,19 @@ def test_a_datasets_association_settings_go_to_the_methods_that_have_them():
     assert "settings" not in line and "association nn for ekf, isam2" in line
 
 
-def test_victoria_logs_carry_the_association_settings(shared_data):
+def test_victoria_logs_carry_the_settings_for_their_methods(shared_data):
+    import dataclasses
+
     from slamkit.datasets import load
-    from slamkit.datasets.victoria import ASSOCIATION_DEFAULTS
+    from slamkit.datasets.victoria import METHOD_DEFAULTS
+    from slamkit.smoothing import Isam2Config, SamConfig
 
     log = load("victoria-park", data_dir=shared_data)
-    assert log.meta["association_defaults"] == ASSOCIATION_DEFAULTS
-    assert ASSOCIATION_DEFAULTS["assoc_max_range"] == 30.0  # seed 000 §4's sensor span
+    assert log.meta["method_defaults"] == METHOD_DEFAULTS
+    assert METHOD_DEFAULTS["assoc_max_range"] == 30.0  # seed 000 §4's sensor span
+    for config in (Isam2Config, SamConfig):  # the smoothers take every setting but the FOV
+        fields = {f.name for f in dataclasses.fields(config)}
+        assert set(METHOD_DEFAULTS) - fields == {"assoc_fov"}, config
 
 
 def test_compare_on_victoria_runs_each_method_with_an_association_it_can_use(
@@ -309,6 +315,8 @@ def test_compare_on_victoria_runs_each_method_with_an_association_it_can_use(
         assert methods[name]["config"]["association"] == "nn"
         assert methods[name]["config"]["assoc_max_range"] == 30.0  # Victoria's own settings
         assert methods[name]["config"]["assoc_prune"] is False
+    assert methods["isam2"]["config"]["decimation"] == "measurements"  # the smoothers' graph
+    assert "decimation" not in methods["ekf"]["config"]
 
 
 def test_smoothers_refuse_known_association_on_a_log_without_ids():

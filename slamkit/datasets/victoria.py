@@ -114,21 +114,35 @@ MAX_STEERING_OFFSET = 0.1
 MAX_LASER_YAW = 0.2
 
 
-#: Association settings for Victoria's trunk detector, in ``meta["association_defaults"]``:
-#: ``slamkit run`` / ``compare`` give them to every method that has the option when they choose
-#: its association (:func:`slamkit.experiments.methods.unknown_association_options`; ``--set``
-#: overrides). The sensor span seed 000 gives for Victoria Park (§4: "limited ... to 30 m for
-#: large areas"); the laser's half plane (bearings 0..π in its frame); and no pruning counter:
-#: the detector misses trunks in range, so "predicted visible, not seen" is not evidence of a
-#: spurious landmark (Montemerlo's counter pruned 447 of 478 iSAM2 landmarks on the first 300 s,
-#: ``benchmarks/bench_realworld.py``; with iSAM2's defaults on the full run, 4829 of 4843, and
-#: 93 m of error, ``benchmarks/results/cli-victoria-defaults-2026-12-22.md``). The benchmarks
-#: set the range and, for iSAM2 and the unscented filters, the pruning themselves.
+#: Association settings for Victoria's trunk detector: the sensor span seed 000 gives for
+#: Victoria Park (§4: "limited ... to 30 m for large areas"); the laser's half plane (bearings
+#: 0..π in its frame); and no pruning counter: the detector misses trunks in range, so
+#: "predicted visible, not seen" is not evidence of a spurious landmark (Montemerlo's counter
+#: pruned 447 of 478 iSAM2 landmarks on the first 300 s, ``benchmarks/bench_realworld.py``; with
+#: iSAM2's defaults on the full run, 4829 of 4843, and 93 m of error,
+#: ``benchmarks/results/cli-victoria-defaults-2026-12-22.md``).
 ASSOCIATION_DEFAULTS: dict[str, Any] = {
     "assoc_max_range": 30.0,
     "assoc_fov": float(np.pi / 2),
     "assoc_prune": False,
 }
+
+#: The smoothers' graph on Victoria (SAM and iSAM2): a pose variable where a scan arrives and at
+#: every 40th control step (of 25 ms) between, and a 1 mm / 1 mrad floor on every odometry
+#: factor's σ. Every control step a pose (68 889) takes iSAM2 over an hour here, and its
+#: Cholesky stops at a 2 ms step (pose 2470; the floor avoids that). These are
+#: ``benchmarks/bench_realworld.py``'s choices, fixed there before its runs.
+SMOOTHER_DEFAULTS: dict[str, Any] = {
+    "decimation": "measurements",
+    "decimate_every": 40,
+    "odometry_floor_sigma": 1e-3,
+}
+
+#: What Victoria's Logs carry in ``meta["method_defaults"]``: ``slamkit run`` / ``compare`` give
+#: each setting to every method that has the option when they choose its association
+#: (:func:`slamkit.experiments.methods.unknown_association_options`; ``--set`` overrides). The
+#: benchmarks set them themselves.
+METHOD_DEFAULTS: dict[str, Any] = {**ASSOCIATION_DEFAULTS, **SMOOTHER_DEFAULTS}
 
 
 def _check_offset(value: object, where: str, name: str, limit: float) -> float | Literal["laser"]:
@@ -349,7 +363,7 @@ def load_victoria_preprocessed(
         "detections_thinner_dropped": int((~keep).sum()),
         "diameter_median": float(np.median(diam[keep])) if keep.any() else None,
         "descriptor": "trunk diameter [m]",
-        "association_defaults": dict(ASSOCIATION_DEFAULTS),
+        "method_defaults": dict(METHOD_DEFAULTS),
         "files": [str(measurements), str(inputs), str(gps)],
         **gps_meta,
     }
@@ -459,7 +473,7 @@ def load_victoria_acfr(
         det_t, det_r, det_b, det_d = t_scan[f.scan], f.range, f.bearing, f.diameter
         meta.update(scans=len(t_scan), detections=len(f), tree_options=opts,
                     descriptor="trunk diameter [m]",
-                    association_defaults=dict(ASSOCIATION_DEFAULTS))  # fmt: skip
+                    method_defaults=dict(METHOD_DEFAULTS))  # fmt: skip
     g_t = g_xy = None
     if gps is not None:
         g = read_mat(gps, ("timeGps", "La_m", "Lo_m"))

@@ -150,14 +150,14 @@ def unknown_association_options(
     """``options`` with each method's :attr:`MethodInfo.unknown_association` filled in where
     ``log`` has measurements without a landmark id (Victoria Park, the Car Park) and the caller
     set no ``association``: the known-id default would refuse such a Log (the filters) or leave
-    those rows out (the smoothers). On such a Log the dataset's own association settings
-    (``log.meta["association_defaults"]``, e.g. Victoria's sensor span) are filled in too, for
-    each method that has the option and where the caller set none. Returns the options and
+    those rows out (the smoothers). On such a Log the dataset's own settings for its methods
+    (``log.meta["method_defaults"]``, e.g. Victoria's sensor span and its smoothers' graph) are
+    filled in too, for each method that has the option and where the caller set none. Returns the options and
     ``{method: association chosen}``."""
     out = {m: dict(options.get(m, {})) for m in methods}
     chosen: dict[str, str] = {}
     if (log.measurements.landmark_id < 0).any():
-        given = dict(log.meta.get("association_defaults") or {})
+        given = dict(log.meta.get("method_defaults") or {})
         for m in methods:
             info = get_method(m)
             a = info.unknown_association
@@ -178,21 +178,21 @@ def describe_associations(
     filled: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> str:
     """One line saying which association each method was given and which of the dataset's
-    association settings were filled in (``unknown_association_options``: ``options`` what the
+    settings for its methods were filled in (``unknown_association_options``: ``options`` what the
     caller set, ``filled`` what it returned; without them every setting of the dataset is named)."""
     by: dict[str, list[str]] = {}
     for m, a in chosen.items():
         by.setdefault(a, []).append(m)
     n = int((log.measurements.landmark_id < 0).sum())
     parts = ["association " + "; ".join(f"{a} for {', '.join(ms)}" for a, ms in by.items())]
-    given = dict(log.meta.get("association_defaults") or {})
+    given = dict(log.meta.get("method_defaults") or {})
     if options is not None and filled is not None:  # only those some method took
         given = {k: v for k, v in given.items()
                  if any(k in o and k not in options.get(m, {}) for m, o in filled.items())}  # fmt: skip
     if given:
         shown = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
                           for k, v in given.items())  # fmt: skip
-        parts.append(f"the dataset's association settings {shown} where a method has them")
+        parts.append(f"the dataset's settings {shown} where a method has them")
     return (f"{log.name}: {n} of {len(log.measurements)} measurements have no landmark id; "
             + "; ".join(parts[0 if by else 1:])
             + " (override with --set [METHOD.]association=... / KEY=...)")  # fmt: skip
