@@ -294,9 +294,10 @@ def test_victoria_logs_carry_the_settings_for_their_methods(shared_data):
     log = load("victoria-park", data_dir=shared_data)
     assert log.meta["method_defaults"] == METHOD_DEFAULTS
     assert METHOD_DEFAULTS["assoc_max_range"] == 30.0  # seed 000 §4's sensor span
-    for config in (Isam2Config, SamConfig):  # the smoothers take every setting but the FOV
+    left = {Isam2Config: {"assoc_fov", "initial", "initial_chunk"}, SamConfig: {"assoc_fov"}}
+    for config, not_taken in left.items():  # the smoothers take every setting but these
         fields = {f.name for f in dataclasses.fields(config)}
-        assert set(METHOD_DEFAULTS) - fields == {"assoc_fov"}, config
+        assert set(METHOD_DEFAULTS) - fields == not_taken, config
 
 
 def test_compare_on_victoria_runs_each_method_with_an_association_it_can_use(

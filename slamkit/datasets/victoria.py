@@ -127,15 +127,19 @@ ASSOCIATION_DEFAULTS: dict[str, Any] = {
     "assoc_prune": False,
 }
 
-#: The smoothers' graph on Victoria (SAM and iSAM2): a pose variable where a scan arrives and at
-#: every 40th control step (of 25 ms) between, and a 1 mm / 1 mrad floor on every odometry
-#: factor's σ. Every control step a pose (68 889) takes iSAM2 over an hour here, and its
-#: Cholesky stops at a 2 ms step (pose 2470; the floor avoids that). These are
-#: ``benchmarks/bench_realworld.py``'s choices, fixed there before its runs.
+#: The smoothers on Victoria, ``benchmarks/bench_realworld.py``'s choices (fixed there before its
+#: runs): a pose variable where a scan arrives and at every 40th control step (of 25 ms) between,
+#: a 1 mm / 1 mrad floor on every odometry factor's σ, and SAM's batch solve started from
+#: growing prefixes of the graph (400 kept poses at a time) instead of dead reckoning. With a pose
+#: per control step (68 889) and no floor, ``run isam2`` took 56 min (its Cholesky stopped at
+#: pose 7107 and the run was redone by QR) for 2.081 m, with these 7 min for 2.168 m; SAM from
+#: dead reckoning stopped at 73.2 m (``benchmarks/results/cli-victoria-defaults-2026-12-22.md``).
 SMOOTHER_DEFAULTS: dict[str, Any] = {
     "decimation": "measurements",
     "decimate_every": 40,
     "odometry_floor_sigma": 1e-3,
+    "initial": "incremental",
+    "initial_chunk": 400,
 }
 
 #: What Victoria's Logs carry in ``meta["method_defaults"]``: ``slamkit run`` / ``compare`` give
