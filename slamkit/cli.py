@@ -265,6 +265,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     if est.params.get("front_end_cholesky_failure"):  # SAM's association front end
         print(f"note: {est.params['front_end_cholesky_failure']}; the association front end "
               f"(iSAM2) was redone by QR")  # fmt: skip
+    if est.params.get("start_warning"):  # SAM stuck above its front end's solution
+        print(f"warning: {est.params['start_warning']}")
     if est.params.get("marginals_factorization") == "qr":
         print("note: the marginal covariances were computed by QR (Cholesky could not factor)")
     print(f"wall time {wall:.2f} s; wrote {out / 'estimate.npz'}, {out / 'trajectory.tum'}")

@@ -15,7 +15,11 @@ from slamkit.experiments.runner import head
 from slamkit.geometry import compose, wrap
 from slamkit.models import BearingRangeSensor, motion_model
 from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
-from slamkit.smoothing.frontend import associations, propagate_pose_covariance
+from slamkit.smoothing.frontend import (
+    associations,
+    propagate_pose_covariance,
+    worse_than_front_end,
+)
 from slamkit.smoothing.graph import SmootherAssociation
 from slamkit.types import Log, Measurements, MotionSpec, Truth
 
@@ -140,6 +144,18 @@ def test_sam_with_unknown_association_uses_the_front_end_ids(rng: np.random.Gene
     ref = sam(log, SamConfig(covariances="none"))
     assert s.params["association_source"].startswith("iSAM2")
     assert np.abs(s.poses - ref.poses).max() < 1e-6
+    # the batch solve and its front end end at the same minimum of the same graph
+    front = s.params["front_end_final_error"]
+    assert abs(s.params["final_error"] - front) <= 1e-6 * front
+    assert "start_warning" not in s.params
+
+
+def test_sam_stuck_above_its_front_end_is_said() -> None:
+    assert worse_than_front_end(4510.2675, 4510.2677) is None  # converged: equal
+    assert worse_than_front_end(1.05 * 4510, 4510) is None  # within the margin
+    note = worse_than_front_end(1.64e6, 4510.27)  # Victoria from dead reckoning
+    assert note is not None and "1.64e+06" in note and "4510.27" in note
+    assert worse_than_front_end(float("nan"), 1.0) is None
 
 
 def test_isam2_acceptance_gate_at_its_own_r_rejects_rather_than_creating(

@@ -386,6 +386,22 @@ def with_associations(log: Log, ids: IntArray) -> Log:
     return log.replace(measurements=meas)
 
 
+#: SAM's batch solve counts as stuck when its total error exceeds its front end's on the same
+#: ids by this factor (the two solve the same graph, so they agree to ~1e-7 when both converge).
+WORSE_THAN_FRONT_END = 1.05
+
+
+def worse_than_front_end(sam_error: float, front_error: float) -> str | None:
+    """A warning when SAM's batch solve ended at a total error above ``WORSE_THAN_FRONT_END`` ×
+    its iSAM2 front end's on the same ids: a worse local minimum than one SAM had at hand (on
+    Victoria from dead reckoning: 1.64e6 against 4510, 73 m against 2.17 m of ATE)."""
+    if not sam_error > WORSE_THAN_FRONT_END * front_error:
+        return None
+    return (f"SAM's batch solve ended at total error {sam_error:.6g}, above its iSAM2 front "
+            f"end's {front_error:.6g} on the same ids: a worse local minimum (on a long run "
+            f"try --set initial=incremental)")  # fmt: skip
+
+
 def sam_unknown(log: Log, config: SamConfig) -> Any:
     """Batch SAM with unknown association: the iSAM2 front end (:func:`isam2_unknown`, same graph
     and association options) finds the ids, then the whole graph with those ids is solved in
@@ -417,8 +433,12 @@ def sam_unknown(log: Log, config: SamConfig) -> Any:
         "association_source": "iSAM2 online front end (slamkit.smoothing.frontend)",
         "front_end_seconds": t_front,
         "front_end_factorization": front.params["factorization_used"],
+        "front_end_final_error": front.params["final_error"],
         "landmarks_pruned": front.params["landmarks_pruned"],
     }
+    note = worse_than_front_end(est.params["final_error"], front.params["final_error"])
+    if note:
+        params["start_warning"] = note
     if "cholesky_failure" in front.params:
         params["front_end_cholesky_failure"] = front.params["cholesky_failure"]
     return dataclasses.replace(est, params=params)
