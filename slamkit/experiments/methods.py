@@ -152,8 +152,8 @@ def unknown_association_options(
     set no ``association``: the known-id default would refuse such a Log (the filters) or leave
     those rows out (the smoothers). On such a Log the dataset's own settings for its methods
     (``log.meta["method_defaults"]``, e.g. Victoria's sensor span and its smoothers' graph) are
-    filled in too, for each method that has the option and where the caller set none. Returns the options and
-    ``{method: association chosen}``."""
+    filled in too, for each method that has the option and where the caller set none. Returns
+    the options and ``{method: association chosen}``."""
     out = {m: dict(options.get(m, {})) for m in methods}
     chosen: dict[str, str] = {}
     if (log.measurements.landmark_id < 0).any():
