@@ -132,8 +132,9 @@ ASSOCIATION_DEFAULTS: dict[str, Any] = {
 #: a 1 mm / 1 mrad floor on every odometry factor's σ, and SAM's batch solve started from
 #: growing prefixes of the graph (400 kept poses at a time) instead of dead reckoning. With a pose
 #: per control step (68 889) and no floor, ``run isam2`` took 56 min (its Cholesky stopped at
-#: pose 7107 and the run was redone by QR) for 2.081 m, with these 7 min for 2.168 m; SAM from
-#: dead reckoning stopped at 73.2 m (``benchmarks/results/cli-victoria-defaults-2026-12-22.md``).
+#: pose 7107 and the run was redone by QR) for 2.081 m, with these 7 min for 2.168 m (with the
+#: laser calibration, a pose per step 2.367 m in 54 min, these 2.050 m); SAM from dead
+#: reckoning stopped at 73.2 m (``benchmarks/results/cli-victoria-defaults-2026-12-22.md``).
 SMOOTHER_DEFAULTS: dict[str, Any] = {
     "decimation": "measurements",
     "decimate_every": 40,
