@@ -116,7 +116,6 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
     EstimatorError
         For range-only rows, or with ``on_failure="raise"`` on a numerical failure in GTSAM.
     """
-
     if config.factorization == "auto":  # Cholesky, then QR on a failure (isam2 decides)
         return isam2(log, config)
     t_start = time.perf_counter()
@@ -387,7 +386,8 @@ def with_associations(log: Log, ids: IntArray) -> Log:
 
 
 #: SAM's batch solve counts as stuck when its total error exceeds its front end's on the same
-#: ids by this factor (the two solve the same graph, so they agree to ~1e-7 when both converge).
+#: ids by this factor (the two solve the same graph: within 1e-6 of each other when both
+#: converge, tested; 4e-8 on Victoria).
 WORSE_THAN_FRONT_END = 1.05
 
 
