@@ -138,7 +138,8 @@ def test_map_error_of_an_estimator_that_numbered_its_own_landmarks() -> None:
     """Equivalence: an estimate whose landmarks carry the estimator's own ids (unknown
     association, ``params['association_ids']``) scores the same map error as the same landmarks
     under their true ids, once matched through the rows; an extra id (a duplicate) counts as
-    extra. Without a true id per row the map error is unavailable, not an id-by-id comparison."""
+    extra. Without a true id per row the landmarks are paired by distance instead, never id by
+    id."""
     rng = np.random.default_rng(3)
     x = random_walk(rng)
     lm_true = {0: np.array([1.0, 2.0]), 1: np.array([10.0, -3.0]), 7: np.array([0.0, 9.0])}
@@ -157,7 +158,34 @@ def test_map_error_of_an_estimator_that_numbered_its_own_landmarks() -> None:
     assert got.map_n_extra == 1 and "matched" in got.reasons["map_mean"]
     blind = evaluate(make_estimate(x, landmarks=own, params={"association_ids": rows_own.tolist()}),
                      Truth(times, x, lm_true))  # fmt: skip
-    assert blind.map_mean is None and "own" in blind.reasons["map_mean"]
+    assert blind.map_matching == "distance" and "distance" in blind.reasons["map_mean"]
+    # the duplicate (5 m off) loses to landmark 0's own estimate (0.3 m off), so the pairing is
+    # the rows' one and the map error the same
+    assert blind.map_n == 3 and blind.map_mean == pytest.approx(ref.map_mean, abs=1e-12)
+    assert blind.map_n_extra == 1 and got.map_matching == "rows" and ref.map_matching == "ids"
+
+
+def test_map_error_by_distance_closed_form() -> None:
+    """Closed form of the distance pairing: the estimate moved by a rigid transform whose
+    trajectory alignment undoes it. Estimate 2 is nearest true landmark 10, but pairing 1 with 10
+    and 2 with 11 has the smaller sum, so the Hungarian pairing, not the greedy nearest, is the
+    one scored. Estimate 3, 7 m off, is paired and scored as 7 m; estimate 4, far from all, is
+    counted as extra, not scored."""
+    rng = np.random.default_rng(4)
+    x = random_walk(rng)
+    T = np.array([-2.0, 5.0, 0.4])
+    true = {10: np.array([0.0, 0.0]), 11: np.array([3.0, 0.0]), 12: np.array([20.0, 20.0])}
+    in_truth = {1: np.array([-1.0, 0.0]), 2: np.array([0.5, 0.0]), 3: np.array([20.0, 27.0]),
+                4: np.array([60.0, 60.0])}  # fmt: skip
+    est = {b: compose(T, np.r_[v, 0.0])[:2] for b, v in in_truth.items()}
+    rows = np.zeros(len(x) - 1, int)  # the estimator's own ids, no truth for them
+    m = evaluate(make_estimate(compose(T, x), landmarks=est,
+                               params={"association_ids": rows.tolist()}),
+                 Truth(np.arange(len(x), dtype=float), x, true))  # fmt: skip
+    assert m.map_matching == "distance" and m.map_n == 3 and m.map_n_extra == 1
+    # 1-10 (1.0) + 2-11 (2.5) = 3.5 against 2-10 (0.5) + 1-11 (4.0) = 4.5; 3-12 is 7 m off
+    assert m.map_mean == pytest.approx((1.0 + 2.5 + 7.0) / 3, abs=1e-9)
+    assert m.map_max == pytest.approx(7.0, abs=1e-9)
 
 
 def test_ate_statistics_closed_form() -> None:

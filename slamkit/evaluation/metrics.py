@@ -38,6 +38,7 @@ from slamkit.evaluation.trajectory import (
     align,
     error_stats,
     map_errors,
+    match_landmarks_by_distance,
     match_truth,
     relative_errors,
     resolve_truth,
@@ -86,7 +87,7 @@ FIELDS: tuple[str, ...] = (
     *(f"rel_dist_trans_{s}" for s in _STATS[1:]), *(f"rel_dist_rot_{s}" for s in _STATS[1:]),
     "rel_dist_eps",
     # map
-    *(f"map_{s}" for s in _STATS), "map_n_missing", "map_n_extra",
+    *(f"map_{s}" for s in _STATS), "map_n_missing", "map_n_extra", "map_matching",
     # consistency
     "nees_n", "nees_dof", "nees_mean", "nees_median", "nees_p90", "nees_frac_above",
     "nees_n_missing", "nees_n_singular", "nees_first_invalid",
@@ -225,32 +226,44 @@ def _nees_of(matched: Matched) -> NeesResult | None:
 
 
 def _landmarks_by_true_id(
-    estimate: Estimate, truth: Truth | Log, tr: Truth
-) -> tuple[dict[int, Any], int, str]:
-    """The estimate's landmarks keyed by true id, how many were left unmatched, and why.
+    estimate: Estimate, truth: Truth | Log, tr: Truth, T: SE2Alignment
+) -> tuple[dict[int, Any], int, str, str]:
+    """The estimate's landmarks keyed by true id, how many were left unmatched, how they were
+    matched (``map_matching``) and why.
 
-    An estimator that associated the rows itself (``params['association_ids']``) numbers its
-    landmarks in its own order, so comparing ids with the truth's is meaningless. With a true id
-    per row (``Truth.association``, or a Log's own ids) its ids are matched to the true ones by
-    the rows (:func:`~slamkit.association.match_landmark_ids`); without one no landmark is
-    matched and the map error is unavailable, with the reason."""
+    - ``"ids"``: the estimate uses the truth's ids (known association).
+    - ``"rows"``: an estimator that associated the rows itself (``params['association_ids']``)
+      numbers its landmarks in its own order, so comparing ids with the truth's is meaningless.
+      With a true id per row (``Truth.association``, or a Log's own ids) its ids are matched to
+      the true ones by the rows (:func:`~slamkit.association.match_landmark_ids`).
+    - ``"distance"``: without a true id per row (the Car Park's surveyed beacons) the landmarks,
+      moved by the trajectory's alignment ``T``, are matched one-to-one to the true ones by
+      distance (:func:`~slamkit.evaluation.trajectory.match_landmarks_by_distance`). This pairs
+      each true landmark with the nearest estimate it can have, so it is the kinder reading of a
+      map with duplicates; ``map_n_extra`` counts the estimates left over."""
     own = estimate.params.get("association_ids")
     if own is None:
-        return dict(estimate.landmarks), 0, ""
+        return dict(estimate.landmarks), 0, "ids", ""
     rows = tr.association
     if rows is None and isinstance(truth, Log):
         rows = truth.measurements.landmark_id
     if rows is None or len(rows) != len(own) or not (np.asarray(rows) >= 0).any():
-        return {}, len(estimate.landmarks), (
+        relabel = match_landmarks_by_distance(estimate.landmarks, tr.landmarks, T)
+        why = (
             "the estimate's landmark ids are its own (it associated the rows itself) and the "
-            "truth gives no true id per row to match them by"
+            "truth gives no true id per row, so its landmarks were matched one-to-one to the "
+            "true ones by distance after the trajectory's alignment (Hungarian)"
         )  # fmt: skip
-    relabel = match_landmark_ids(own, rows)
+        how = "distance"
+    else:
+        relabel = match_landmark_ids(own, rows)
+        why = (
+            "estimated landmarks matched to true ids through the rows' associations (one-to-one, "
+            "most agreeing rows)"
+        )  # fmt: skip
+        how = "rows"
     matched = {relabel[k]: v for k, v in estimate.landmarks.items() if k in relabel}
-    return matched, len(estimate.landmarks) - len(matched), (
-        "estimated landmarks matched to true ids through the rows' associations (one-to-one, "
-        "most agreeing rows)"
-    )  # fmt: skip
+    return matched, len(estimate.landmarks) - len(matched), how, why
 
 
 def evaluate(
@@ -295,7 +308,9 @@ def evaluate(
         median, p90, max, std); ``ate_abs_*`` the same unaligned. ``rel_*``: consecutive relations,
         ``rel_dist_*``: relations every ``delta_m`` metres of true path; translational
         ``‖t(δ⁻¹ ⊕ δ̂)‖`` [m] and rotational ``|wrap θ(δ⁻¹ ⊕ δ̂)|`` [rad] parts, and
-        ``rel_eps = (1/N) Σ trans² + rot²`` (seed 003 eq. 24). ``map_*``: ``‖T(m̂_b) − m_b‖``.
+        ``rel_eps = (1/N) Σ trans² + rot²`` (seed 003 eq. 24). ``map_*``: ``‖T(m̂_b) − m_b‖``
+        (``map_matching``: estimates paired with true landmarks by id, through the rows, or by
+        distance; see ``_landmarks_by_true_id``).
         ``nees_*`` (seed 003 eq. 25), ``ci_*`` (eq. 27); ``anees`` is the time mean of the
         per-step ANEES over the runs in the record (a single run: M = 1, so it equals
         ``nees_mean``; see :func:`evaluate_runs`). ``runtime_*`` [s] from ``step_seconds``.
@@ -367,9 +382,10 @@ def evaluate(
 
     # map error, after the trajectory's alignment
     map_names = _prefixed("map")
-    landmarks, unmatched, why = _landmarks_by_true_id(estimate, truth, tr)
+    landmarks, unmatched, how, why = _landmarks_by_true_id(estimate, truth, tr, T)
     m = map_errors(landmarks, tr.landmarks, T)
-    rec.update({"map_n_missing": len(m.missing), "map_n_extra": len(m.extra) + unmatched})
+    rec.update({"map_n_missing": len(m.missing), "map_n_extra": len(m.extra) + unmatched,
+                "map_matching": how})  # fmt: skip
     if why:
         rec.reasons["map_mean"] = why
     if not tr.landmarks:

@@ -39,6 +39,7 @@ __all__ = [
     "align",
     "error_stats",
     "map_errors",
+    "match_landmarks_by_distance",
     "match_truth",
     "pairs_by_distance",
     "pairs_consecutive",
@@ -497,3 +498,27 @@ def map_errors(
         m_hat = transform.apply_points(m_hat)
     d = m_hat - m
     return MapErrors(np.array(common), np.hypot(d[:, 0], d[:, 1]), missing, extra)
+
+
+def match_landmarks_by_distance(
+    landmarks: Mapping[int, ArrayLike],
+    true_landmarks: Mapping[int, ArrayLike],
+    transform: SE2Alignment | None = None,
+) -> dict[int, int]:
+    """The true id of each estimated landmark, for estimates whose ids mean nothing to the truth
+    and no row says which is which: the one-to-one pairing of ``T(m̂)`` with the true positions
+    that minimises the summed distance (Hungarian, ``scipy.optimize.linear_sum_assignment``).
+    With more estimates than true landmarks those the pairing leaves over are not in the dict,
+    with fewer some true landmarks stay unpaired. No distance gate: a far pair is scored as far."""
+    from scipy.optimize import linear_sum_assignment
+
+    est_ids, true_ids = list(landmarks), list(true_landmarks)
+    if not est_ids or not true_ids:
+        return {}
+    m_hat = np.array([np.asarray(landmarks[b], float) for b in est_ids]).reshape(-1, 2)
+    m = np.array([np.asarray(true_landmarks[b], float) for b in true_ids]).reshape(-1, 2)
+    if transform is not None:
+        m_hat = transform.apply_points(m_hat)
+    dist = np.linalg.norm(m_hat[:, None, :] - m[None, :, :], axis=-1)
+    r, c = linear_sum_assignment(dist)
+    return {int(est_ids[i]): int(true_ids[j]) for i, j in zip(r, c, strict=True)}
