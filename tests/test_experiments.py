@@ -168,6 +168,32 @@ def test_recorded_dataset_runs_deterministic_methods_once(plaza2):
     assert [s.run for s in specs if s.method == "dead-reckoning"] == [0]
     assert [s.run for s in specs if s.method == "ekf"] == [0, 1, 2, 3]
     assert {s.data_seed for s in specs} == {None}
+    # plaza2 is range-only: with its Log the EKF still runs four times (its beacon filters draw)
+    specs = plan(cfg, cfg.methods, plaza2)
+    assert [s.run for s in specs if s.method == "ekf"] == [0, 1, 2, 3]
+
+
+def test_ekf_on_bearing_range_data_draws_nothing_so_runs_once_on_recorded_data():
+    """The EKF's only random numbers start range-only beacons: on bearing-range rows it leaves
+    the generator untouched, so on a recorded bearing-range Log (here a simulated Log standing
+    in for one: only its rows matter to the plan) compare runs it once, not M identical times
+    whose ANEES bounds would count them as independent."""
+    from slamkit.datasets import load
+    from slamkit.experiments.methods import get_method
+    from slamkit.filtering.ekf import run_ekf
+
+    log = load("sim-floor", seed=1)
+    assert not log.measurements.range_only.any()
+    rng = np.random.default_rng(5)
+    before = rng.bit_generator.state
+    a = run_ekf(log, rng)
+    assert rng.bit_generator.state == before
+    b = run_ekf(log, np.random.default_rng(6))
+    np.testing.assert_array_equal(a.poses, b.poses)
+    info = get_method("ekf")
+    assert info.is_stochastic() and not info.is_stochastic(log)
+    cfg = CompareConfig(dataset="carpark", methods=("ekf",), runs=4)
+    assert [s.run for s in plan(cfg, cfg.methods, log)] == [0]
 
 
 # --------------------------------------------------------------------------------------------

@@ -5,9 +5,11 @@ executes the rest on the chosen backend (:func:`slamkit.experiments.runner.execu
 row to ``results.csv`` as it arrives, then writes ``summary.json`` and the figures and returns a
 :class:`CompareResult` whose :func:`summary_table` is what the command prints.
 
-Runs per method: a stochastic method (``MethodInfo.stochastic``) runs M times; a deterministic one
-runs M times on a simulated dataset (each run has its own data seed) but only once on a recorded
-dataset, where every repetition would give the same estimate (the summary says so).
+Runs per method: a method that draws random numbers on the Log (``MethodInfo.is_stochastic``)
+runs M times; a deterministic one runs M times on a simulated dataset (each run has its own data
+seed) but only once on a recorded dataset, where every repetition would give the same estimate
+and M copies of one run would pass for M independent ones in the ANEES bounds (the summary says
+so). The EKF is deterministic unless it starts range-only beacons.
 
 The summary over runs is the mean and the sample standard deviation (``ddof=1``) of each per-run
 metric of DESIGN §3; ``anees`` over M > 1 runs is the time mean of the per-step ANEES
@@ -178,18 +180,19 @@ def resolve_methods(cfg: CompareConfig, log: Log) -> list[str]:
     return names
 
 
-def _runs_of(cfg: CompareConfig, method: str) -> int:
+def _runs_of(cfg: CompareConfig, method: str, log: Log | None = None) -> int:
     from slamkit.experiments.methods import get_method
 
-    if get_method(method).stochastic or _simulated(cfg.dataset):
+    if get_method(method).is_stochastic(log) or _simulated(cfg.dataset):
         return cfg.runs
     return 1
 
 
-def plan(cfg: CompareConfig, methods: Sequence[str]) -> list[RunSpec]:
-    """Every run of the sweep, run index first (so run 0 of every method comes early)."""
+def plan(cfg: CompareConfig, methods: Sequence[str], log: Log | None = None) -> list[RunSpec]:
+    """Every run of the sweep, run index first (so run 0 of every method comes early). With the
+    dataset's ``log``, a method that draws no random numbers on it runs once on recorded data."""
     specs = []
-    counts = {m: _runs_of(cfg, m) for m in methods}
+    counts = {m: _runs_of(cfg, m, log) for m in methods}
     for run in range(cfg.runs):
         for m in methods:
             if run >= counts[m]:
@@ -400,7 +403,7 @@ def run_compare(
     store = ResultsStore(out)
     store.open(_manifest(cfg, methods))
     done = store.finished(cfg.retry_failed)
-    specs = plan(cfg, methods)
+    specs = plan(cfg, methods, log0)
     todo = [s for s in specs if s.key not in done]
     executed: list[tuple[str, int]] = []
 
@@ -442,7 +445,7 @@ def run_compare(
     note = None
     if log0.truth is None:
         note = f"{log0.name} has no truth: only runtimes are scored"
-    single = [m for m in methods if _runs_of(cfg, m) == 1 and cfg.runs > 1]
+    single = [m for m in methods if _runs_of(cfg, m, log0) == 1 and cfg.runs > 1]
     if single:
         note = (note + "; " if note else "") + (
             f"deterministic on recorded data, run once: {', '.join(single)}"

@@ -41,10 +41,18 @@ class MethodInfo:
     config_type: type
     run: Callable[[Log, np.random.Generator, Any], Estimate]
     applies: Callable[[Log], bool] = lambda log: True
-    stochastic: bool = False
+    #: whether a run draws random numbers; a function of the Log where that depends on the data
+    #: (the EKF draws only to start range-only beacons)
+    stochastic: bool | Callable[[Log], bool] = False
     #: the ``association`` option to use when a Log has rows without landmark ids (None: the
     #: method has no such option)
     unknown_association: str | None = None
+
+    def is_stochastic(self, log: Log | None = None) -> bool:
+        """Whether runs on ``log`` differ by seed (without a Log: whether they can)."""
+        if callable(self.stochastic):
+            return True if log is None else bool(self.stochastic(log))
+        return self.stochastic
 
 
 _METHODS: dict[str, MethodInfo] = {}

@@ -47,7 +47,7 @@ register_method(
         config_type=EKFConfig,
         run=lambda log, rng, cfg: run_ekf(log, rng, cfg),
         applies=_associable,
-        stochastic=True,
+        stochastic=lambda log: bool(log.measurements.range_only.any()),
         unknown_association="nn",
     )
 )
