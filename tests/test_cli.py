@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 
 import numpy as np
@@ -318,6 +319,37 @@ def test_compare_on_victoria_runs_each_method_with_an_association_it_can_use(
         assert methods[name]["config"]["assoc_prune"] is False
     assert methods["isam2"]["config"]["decimation"] == "measurements"  # the smoothers' graph
     assert "decimation" not in methods["ekf"]["config"]
+
+
+def test_compare_on_the_carpark_scores_every_map_against_the_surveyed_beacons(
+    shared_data, tmp_path, capsys
+):
+    """The whole Car Park through ``compare`` at its own settings: no pruning counter and the
+    smoothers' graph reach the methods, every map is scored against the 15 surveyed beacons
+    (paired by distance: the rows have no true ids), the smoothers beat dead reckoning, and the
+    EKF, which draws nothing on bearing-range data, runs once."""
+    from slamkit.datasets.carpark import METHOD_DEFAULTS
+
+    out = tmp_path / "cmp"
+    argv = ["compare", "--dataset", "carpark", "--data-dir", str(shared_data), "--methods",
+            "dead-reckoning,ekf,isam2,sam", "--runs", "2", "--workers", "1", "--no-figures",
+            "--no-progress", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    assert "run once: dead-reckoning, ekf, isam2, sam" in capsys.readouterr().out
+    assert METHOD_DEFAULTS["assoc_prune"] is False
+    methods = json.loads((out / "summary.json").read_text())["methods"]
+    for name in ("ekf", "isam2", "sam"):
+        m = methods[name]
+        assert m["ok"] == 1 and m["failed"] == 0, m["errors"]
+        assert m["config"]["assoc_prune"] is False
+    assert methods["isam2"]["config"]["decimation"] == "measurements"
+    assert methods["sam"]["config"]["initial"] == "incremental"
+    rows = {r["method"]: r for r in csv.DictReader((out / "results.csv").open())}
+    for name in ("ekf", "isam2", "sam"):
+        r = rows[name]
+        assert r["map_matching"] == "distance" and int(r["map_n"]) == 15, r
+        assert float(r["map_mean"]) < 1.0  # beacons found where they were surveyed
+        assert float(r["ate_rmse"]) < float(rows["dead-reckoning"]["ate_rmse"])
 
 
 def test_smoothers_refuse_known_association_on_a_log_without_ids():

@@ -29,14 +29,31 @@ import numpy as np
 
 from slamkit.datasets.matfile import read_mat
 from slamkit.datasets.scans import LASER_DELTA, detect_beacons
-from slamkit.datasets.vehicle_log import Frame, LaserTimes, VehicleGeometry, build_vehicle_log
+from slamkit.datasets.vehicle_log import (
+    SMOOTHER_DEFAULTS,
+    Frame,
+    LaserTimes,
+    VehicleGeometry,
+    build_vehicle_log,
+)
 from slamkit.errors import DatasetError
 from slamkit.geometry import FloatArray
 from slamkit.types import Log
 
-__all__ = ["CARPARK_VEHICLE", "load_carpark", "read_carpark_beacons"]
+__all__ = ["CARPARK_VEHICLE", "METHOD_DEFAULTS", "load_carpark", "read_carpark_beacons"]
 
 CARPARK_VEHICLE = VehicleGeometry(L=2.83, H=0.76, a=3.78, b=0.5)
+
+#: What the Car Park's Log carries in ``meta["method_defaults"]`` (``slamkit run`` / ``compare``
+#: give each to every method that has the option when they choose its association; ``--set``
+#: overrides): ``benchmarks/bench_realworld.py``'s settings for its smoothers, which
+#: ``bench_realworld_filters.py`` also gives the unscented filters: no pruning counter, and the
+#: smoothers' graph and start (:data:`~slamkit.datasets.vehicle_log.SMOOTHER_DEFAULTS`). With
+#: the counter, iSAM2 pruned 63 of the 70 landmarks it started on the 15 surveyed beacons and
+#: rejected 515 of the 961 rows (``benchmarks/results/realworld-2026-12-13-gpsclean.md``): the
+#: detector misses beacons in range, so "predicted visible, not seen" removes real ones. The
+#: EKF and FastSLAM get no counter either; there the benchmark kept it (and the EKF pruned none).
+METHOD_DEFAULTS: dict[str, Any] = {"assoc_prune": False, **SMOOTHER_DEFAULTS}
 
 _FIELDS = ("Velocity", "Steering", "Time_VS", "Laser", "Intensity", "TimeLaser", "GPSLat",
            "GPSLon", "TimeGPS")  # fmt: skip
@@ -102,6 +119,7 @@ def load_carpark(
         "beacon_options": opts,
         "surveyed_beacons": 0 if landmarks is None else len(landmarks),
         "files": [src, str(beacons)],
+        "method_defaults": dict(METHOD_DEFAULTS),
     }
     return build_vehicle_log(
         name=name,

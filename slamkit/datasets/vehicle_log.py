@@ -41,10 +41,31 @@ from slamkit.geometry import FloatArray, wrap
 from slamkit.models.motion import AckermannModel
 from slamkit.types import Log, Measurements, MotionSpec, Truth
 
-__all__ = ["Frame", "LaserTimes", "VehicleGeometry", "build_vehicle_log", "check_column"]
+__all__ = [
+    "SMOOTHER_DEFAULTS",
+    "Frame",
+    "LaserTimes",
+    "VehicleGeometry",
+    "build_vehicle_log",
+    "check_column",
+]
 
 LaserTimes = Literal["insert", "nearest"]
 Frame = Literal["gps", "origin"]
+
+#: The smoothers on the ACFR car's runs (Victoria Park, the Car Park), ``benchmarks/
+#: bench_realworld.py``'s choices (fixed there before its runs): a pose variable where a scan
+#: arrives and at every 40th control step (of 25 ms) between, a 1 mm / 1 mrad floor on every
+#: odometry factor's σ, and SAM's batch solve started from growing prefixes of the graph (400
+#: kept poses at a time) instead of dead reckoning. Their Logs carry them in
+#: ``meta["method_defaults"]`` (see :func:`slamkit.experiments.methods.unknown_association_options`).
+SMOOTHER_DEFAULTS: dict[str, Any] = {
+    "decimation": "measurements",
+    "decimate_every": 40,
+    "odometry_floor_sigma": 1e-3,
+    "initial": "incremental",
+    "initial_chunk": 400,
+}
 
 
 @dataclass(frozen=True)

@@ -66,6 +66,7 @@ import numpy as np
 from slamkit.datasets.matfile import read_mat
 from slamkit.datasets.scans import LASER_DELTA, detect_trees
 from slamkit.datasets.vehicle_log import (
+    SMOOTHER_DEFAULTS,
     Frame,
     LaserTimes,
     VehicleGeometry,
@@ -127,22 +128,11 @@ ASSOCIATION_DEFAULTS: dict[str, Any] = {
     "assoc_prune": False,
 }
 
-#: The smoothers on Victoria, ``benchmarks/bench_realworld.py``'s choices (fixed there before its
-#: runs): a pose variable where a scan arrives and at every 40th control step (of 25 ms) between,
-#: a 1 mm / 1 mrad floor on every odometry factor's σ, and SAM's batch solve started from
-#: growing prefixes of the graph (400 kept poses at a time) instead of dead reckoning. With a pose
-#: per control step (68 889) and no floor, ``run isam2`` took 56 min (its Cholesky stopped at
-#: pose 7107 and the run was redone by QR) for 2.081 m, with these 7 min for 2.168 m (with the
-#: laser calibration, a pose per step 2.367 m in 54 min, these 2.050 m); SAM from dead
-#: reckoning stopped at 73.2 m (``benchmarks/results/cli-victoria-defaults-2026-12-22.md``).
-SMOOTHER_DEFAULTS: dict[str, Any] = {
-    "decimation": "measurements",
-    "decimate_every": 40,
-    "odometry_floor_sigma": 1e-3,
-    "initial": "incremental",
-    "initial_chunk": 400,
-}
-
+#: The smoothers on Victoria: :data:`~slamkit.datasets.vehicle_log.SMOOTHER_DEFAULTS`. With a
+#: pose per control step (68 889) and no floor, ``run isam2`` took 56 min (its Cholesky stopped
+#: at pose 7107 and the run was redone by QR) for 2.081 m, with these 7 min for 2.168 m (with the
+#: laser calibration, a pose per step 2.367 m in 54 min, these 2.050 m); SAM from dead reckoning
+#: stopped at 73.2 m (``benchmarks/results/cli-victoria-defaults-2026-12-22.md``).
 #: What Victoria's Logs carry in ``meta["method_defaults"]``: ``slamkit run`` / ``compare`` give
 #: each setting to every method that has the option when they choose its association
 #: (:func:`slamkit.experiments.methods.unknown_association_options`; ``--set`` overrides). The
