@@ -24,7 +24,7 @@ import threading
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -34,6 +34,9 @@ from slamkit.experiments.calibration import RangeCalibration, calibrated_options
 from slamkit.experiments.methods import describe_associations, unknown_association_options
 from slamkit.progress import reporting
 from slamkit.types import Estimate, Log
+
+if TYPE_CHECKING:
+    from slamkit.evaluation import Metrics
 
 __all__ = ["main"]
 
@@ -163,11 +166,33 @@ def _evaluate(
     est: Estimate, log: Log, alignment: str = "se2", poses: str = "poses"
 ) -> dict[str, Any] | None:
     """Metrics of ``est`` against ``log``'s truth (None when the log has no truth)."""
+    record = _record(est, log, alignment, poses)
+    return None if record is None else record.to_dict()
+
+
+def _record(
+    est: Estimate, log: Log, alignment: str = "se2", poses: str = "poses"
+) -> Metrics | None:
+    """The evaluator's record of ``est`` against ``log``'s truth, with its per-row series (None
+    when the log has no truth)."""
     if log.truth is None:
         return None
     from slamkit.evaluation import evaluate
 
-    return evaluate(est, log, alignment, poses=poses, dataset=log.name).to_dict()  # type: ignore[arg-type]
+    return evaluate(est, log, alignment, poses=poses, dataset=log.name)  # type: ignore[arg-type]
+
+
+def _trajectory_figure(est: Estimate, log: Log, record: Metrics | None, path: Path) -> Path:
+    """``run``'s picture: the estimate and its map over the truth after the evaluator's
+    alignment, or in its own frame when the log has no truth."""
+    from slamkit import plotting
+
+    if record is None:
+        return plotting.save_figure(
+            plotting.plot_estimates([est], title=f"{log.name}: {est.method} (no truth)"), path
+        )
+    fig = plotting.plot_trajectories(record, labels=[est.method])
+    return plotting.save_figure(fig, path)
 
 
 def _calibration(args: argparse.Namespace, evaluated: Log) -> RangeCalibration:
@@ -270,13 +295,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     if est.params.get("marginals_factorization") == "qr":
         print("note: the marginal covariances were computed by QR (Cholesky could not factor)")
     print(f"wall time {wall:.2f} s; wrote {out / 'estimate.npz'}, {out / 'trajectory.tum'}")
-    metrics = _evaluate(est, log, args.alignment)
-    if metrics is None:
-        print(f"{log.name} has no truth: no metrics written")
+    record = _record(est, log, args.alignment)
+    figure = _trajectory_figure(est, log, record, out / "trajectory.png")
+    if record is None:
+        print(f"{log.name} has no truth: no metrics written; the estimate is drawn in {figure}")
     else:
+        metrics = record.to_dict()
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         _print_metrics(metrics)
-        print(f"wrote {out / 'metrics.json'}")
+        print(f"wrote {out / 'metrics.json'}, {figure}")
     return 0
 
 

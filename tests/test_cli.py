@@ -42,6 +42,22 @@ def test_run_writes_estimate_trajectory_and_config(tmp_path, capsys):
     np.testing.assert_allclose(poses[:, :2], est.poses[:, :2], atol=1e-6)
     config = json.loads((out / "config.json").read_text())
     assert config["method"] == "dead-reckoning" and config["dataset"] == "plaza2"
+    figure = out / "trajectory.png"
+    assert (
+        figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        and "trajectory.png" in capsys.readouterr().out
+    )
+
+
+def test_run_draws_an_estimate_without_truth_in_its_own_frame(plaza2, tmp_path):
+    from slamkit.cli import _record, _trajectory_figure
+    from slamkit.filtering.dead_reckoning import dead_reckoning
+
+    log = plaza2.replace(truth=None)
+    est = dead_reckoning(log)
+    assert _record(est, log) is None
+    path = _trajectory_figure(est, log, None, tmp_path / "t.png")
+    assert path.read_bytes()[:4] == b"\x89PNG"
 
 
 @pytest.mark.parametrize(
