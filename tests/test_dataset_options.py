@@ -114,3 +114,22 @@ def test_run_compare_in_python_fills_in_the_association_as_the_command_does(
         assert manifest["options"]["ekf"] == {"association": "jcbb"}
     finally:
         _REGISTRY.pop(info.name)
+
+
+def test_the_acfr_logs_take_their_noise_as_options(shared_data: Path) -> None:
+    """The Car Park's and Victoria's stated noise (hand-chosen in the loaders) can be given, e.g.
+    the σ a truth-free noise fit finds; a malformed value names the option and is refused."""
+    import numpy as np
+
+    base = load("carpark", data_dir=shared_data)
+    log = load("carpark", data_dir=shared_data,
+               options={"meas_sigmas": "0.04, 0.002", "control_sigmas": "0.6,0.06"})  # fmt: skip
+    np.testing.assert_allclose(log.R(0), np.diag([0.04**2, 0.002**2]))
+    np.testing.assert_allclose(log.Q(0), np.diag([0.6**2, 0.06**2]))
+    assert log.meta["meas_sigmas"] == [0.04, 0.002]
+    np.testing.assert_array_equal(log.measurements.range, base.measurements.range)
+    for bad in ("0.04", "0.04,0,1", "0.04,-1", "a,b", "0.04,nan"):
+        with pytest.raises(DatasetError, match="meas_sigmas"):
+            load("carpark", data_dir=shared_data, options={"meas_sigmas": bad})
+    with pytest.raises(DatasetError, match="control_sigmas"):
+        load("victoria-park", data_dir=shared_data, options={"control_sigmas": "1"})

@@ -6,6 +6,7 @@ from the laser intensity, :mod:`slamkit.datasets.carpark`). Both read from the s
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -13,7 +14,15 @@ from slamkit.datasets.registry import DatasetInfo, find_data_file, register
 from slamkit.errors import DatasetError
 from slamkit.types import Log
 
-__all__ = ["CARPARK_FILES", "VICTORIA_FILES", "VICTORIA_OPTIONS", "victoria_options"]
+__all__ = [
+    "CARPARK_FILES",
+    "CARPARK_OPTIONS",
+    "NOISE_OPTIONS",
+    "VICTORIA_FILES",
+    "VICTORIA_OPTIONS",
+    "noise_options",
+    "victoria_options",
+]
 
 VICTORIA_FILES = (
     "victoria_park_acfr/rfs_slam_preprocessed/measurements.dat",
@@ -33,9 +42,20 @@ _CARPARK_HOW = (
 )
 
 
+#: The noise every ACFR vehicle Log states (:func:`~slamkit.datasets.vehicle_log.build_vehicle_log`;
+#: the files carry none, the loaders' defaults are hand-chosen), e.g. the σ a truth-free
+#: ``slamkit noise-fit`` finds.
+NOISE_OPTIONS = {
+    "control_sigmas": "σ of speed [m/s] and steering [rad], as 'S,A' (default the loader's, "
+    "meta['control_sigmas'])",
+    "meas_sigmas": "σ of range [m] and bearing [rad], as 'R,B' (default the loader's, "
+    "meta['meas_sigmas'])",
+}
+
 #: ``victoria-park``'s loader options (``--dataset-option KEY=VALUE``), passed to
 #: :func:`~slamkit.datasets.victoria.load_victoria_preprocessed`.
 VICTORIA_OPTIONS = {
+    **NOISE_OPTIONS,
     "steering_offset": "added to every steering reading: 'laser' (calibrated from the run's own "
     "detections, no GPS) or radians (default 0: the raw data)",
     "laser_yaw": "added to every bearing [rad] (a rotated laser), or 'laser': calibrated jointly "
@@ -52,9 +72,29 @@ def _float_option(dataset: str, key: str, value: str) -> float:
         raise DatasetError(f"dataset {dataset!r}: option {key}={value!r} is not a number") from None
 
 
+#: ``carpark``'s loader options.
+CARPARK_OPTIONS = dict(NOISE_OPTIONS)
+
+
+def noise_options(dataset: str, options: dict[str, str]) -> dict[str, Any]:
+    """The string ``options`` of :data:`NOISE_OPTIONS` as the loader's keyword arguments: two
+    positive finite σ each."""
+    out: dict[str, Any] = {}
+    for key in NOISE_OPTIONS:
+        if key not in options:
+            continue
+        parts = options[key].split(",")
+        values = [_float_option(dataset, key, v.strip()) for v in parts]
+        if len(values) != 2 or not all(math.isfinite(v) and v > 0 for v in values):
+            raise DatasetError(f"dataset {dataset!r}: option {key} takes two positive σ as "
+                               f"'A,B', got {options[key]!r}")  # fmt: skip
+        out[key] = (values[0], values[1])
+    return out
+
+
 def victoria_options(dataset: str, options: dict[str, str]) -> dict[str, Any]:
     """The string ``options`` of :data:`VICTORIA_OPTIONS` as the loader's keyword arguments."""
-    out: dict[str, Any] = {}
+    out: dict[str, Any] = noise_options(dataset, options)
     if "steering_offset" in options:
         v = options["steering_offset"]
         out["steering_offset"] = v if v == "laser" else _float_option(dataset, "steering_offset", v)
@@ -93,14 +133,15 @@ def _victoria_steer(data_dir: Path | None, seed: int | None) -> Log:
                                       name="victoria-park-steer", steering_offset="laser")  # fmt: skip
 
 
-def _carpark(data_dir: Path | None, seed: int | None) -> Log:
+def _carpark(data_dir: Path | None, seed: int | None, **options: str) -> Log:
     from slamkit.datasets.carpark import load_carpark
 
+    kw = noise_options("carpark", options)
     d, b = (
         find_data_file(f, data_dir, dataset="carpark", how_to_get=_CARPARK_HOW)
         for f in CARPARK_FILES
     )
-    return load_carpark(d, b, name="carpark")
+    return load_carpark(d, b, name="carpark", **kw)
 
 
 register(
@@ -143,5 +184,6 @@ register(
         loader=_carpark,
         needs=CARPARK_FILES,
         how_to_get=_CARPARK_HOW,
+        options=CARPARK_OPTIONS,
     )
 )
