@@ -120,6 +120,13 @@ def cmd_methods(args: argparse.Namespace) -> int:
 def cmd_show(args: argparse.Namespace) -> int:
     from slamkit.filtering.dead_reckoning import DeadReckoningConfig, dead_reckoning
 
+    if args.name and args.dataset and args.name != args.dataset:
+        raise SlamkitError(f"show: two datasets named, {args.name!r} and {args.dataset!r}")
+    args.dataset = args.name or args.dataset
+    if not args.dataset:
+        raise SlamkitError(
+            "show: name a dataset (`slamkit show NAME`; `slamkit datasets` lists them)"
+        )
     log = _load(args)
     for key, value in summarise_log(log).items():
         print(f"{key:>22}: {value:.3f}" if isinstance(value, float) else f"{key:>22}: {value}")
@@ -556,7 +563,8 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(func=cmd_methods)
 
     sp = sub.add_parser("show", help="summary and a PNG of truth and dead reckoning")
-    sp.add_argument("dataset", metavar="NAME")
+    sp.add_argument("name", metavar="NAME", nargs="?", help="a name from `slamkit datasets`")
+    sp.add_argument("--dataset", default=None, help="the same, as `run` and `compare` take it")
     data_args(sp, dataset=False)
     sp.add_argument("--out", default=None, help="PNG to write (default NAME.png)")
     sp.set_defaults(func=cmd_show)

@@ -128,6 +128,13 @@ def test_show_prints_the_summary_and_writes_a_png(tmp_path, capsys):
     assert "poses: 4091" in out and "measurements: 1816" in out
     assert "meta.truth_heading_correction: 3.14159" in out
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    # --dataset, as run and compare take it, names the same dataset
+    assert main(["show", "--dataset", "plaza2", "--out", str(tmp_path / "b.png")]) == 0
+    assert "poses: 4091" in capsys.readouterr().out
+    assert main(["show", "plaza2", "--dataset", "plaza1"]) == 2
+    assert "two datasets named" in capsys.readouterr().err
+    assert main(["show"]) == 2
+    assert "name a dataset" in capsys.readouterr().err
 
 
 def test_hfslam_ablation_flags_reach_the_config(tmp_path):
