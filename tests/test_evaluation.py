@@ -186,6 +186,12 @@ def test_map_error_by_distance_closed_form() -> None:
     # 1-10 (1.0) + 2-11 (2.5) = 3.5 against 2-10 (0.5) + 1-11 (4.0) = 4.5; 3-12 is 7 m off
     assert m.map_mean == pytest.approx((1.0 + 2.5 + 7.0) / 3, abs=1e-9)
     assert m.map_max == pytest.approx(7.0, abs=1e-9)
+    # an estimate without a finite position is left out of the pairing, not paired as NaN
+    from slamkit.evaluation import match_landmarks_by_distance
+
+    est[5] = np.array([np.nan, 0.0])
+    relabel = match_landmarks_by_distance(est, true, None)
+    assert 5 not in relabel and sorted(relabel.values()) == [10, 11, 12]
 
 
 def test_ate_statistics_closed_form() -> None:

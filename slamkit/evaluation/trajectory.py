@@ -509,10 +509,12 @@ def match_landmarks_by_distance(
     and no row says which is which: the one-to-one pairing of ``T(m̂)`` with the true positions
     that minimises the summed distance (Hungarian, ``scipy.optimize.linear_sum_assignment``).
     With more estimates than true landmarks those the pairing leaves over are not in the dict,
-    with fewer some true landmarks stay unpaired. No distance gate: a far pair is scored as far."""
+    with fewer some true landmarks stay unpaired; an estimate with a non-finite position is not
+    paired. No distance gate: a far pair is scored as far."""
     from scipy.optimize import linear_sum_assignment
 
-    est_ids, true_ids = list(landmarks), list(true_landmarks)
+    est_ids = [b for b in landmarks if np.isfinite(np.asarray(landmarks[b], float)).all()]
+    true_ids = list(true_landmarks)
     if not est_ids or not true_ids:
         return {}
     m_hat = np.array([np.asarray(landmarks[b], float) for b in est_ids]).reshape(-1, 2)
