@@ -408,11 +408,12 @@ Two forms of the same ACFR run:
   *agreement*, not an error).
 - `victoria-park` — the ACFR originals (Ackermann inputs, preprocessed tree detections, GPS), in
   `shared/data`: GPS is the truth (positions only, with gaps), but the detections carry **no
-  association**, so only the methods that associate by themselves apply (`slamkit compare` lists
-  them); the filters here need known ids and are not run.
+  association**, so every method associates by itself (nearest neighbour for the EKF and the
+  smoothers, per-particle maximum likelihood for the FastSLAM family; `compare` says which, and
+  gives them the dataset's own settings: 30 m range, no pruning counter, the smoothers' graph).
 
 Small size: the first 800 steps of the GTSAM form, and the first 3000 steps of the ACFR form with
-dead reckoning only. Full: the whole runs and every applicable method.""",
+dead reckoning, the EKF and iSAM2. Full: the whole runs and every applicable method (hours).""",
     ),
     ("code", PARAMS),
     ("code", common(numpy=True, markdown=True)),
@@ -453,11 +454,132 @@ if not acfr.available(DATA_DIR):
                      "nothing scored against GPS."))
 else:
     cfg = CompareConfig(dataset="victoria-park", data_dir=DATA_DIR,
-                        methods=None if FULL else ("dead-reckoning",),
+                        methods=None if FULL else ("dead-reckoning", "ekf", "isam2"),
                         steps=None if FULL else 3000, workers=WORKERS)
     gps = run_compare(cfg, OUT / "nb5-acfr")
     print(summary_table(gps.summary, ("ate_mean", "ate_abs_mean", "ate_p90", "runtime_s")))
     show(gps.out / "figures" / "trajectories.png", 600)
+""",
+    ),
+]
+
+
+NOTEBOOKS["06_carpark_filter_vs_smoother.ipynb"] = [
+    (
+        "md",
+        """\
+# The Sydney Car Park: what the smoother buys over the filters, on real data
+
+The ACFR utility car drives loops in a car park with 15 reflective beacons whose positions were
+surveyed (`carpark`, in `shared/data`). The beacons are found in the laser's intensity returns
+and carry **no landmark id**, so every method associates by itself (nearest neighbour for the
+EKF and the smoothers, per-particle maximum likelihood for the FastSLAM family). Scored:
+
+- the trajectory against GPS (positions only) after the SE(2) alignment, `ate_*`;
+- the map against the surveyed beacons after the same alignment, `map_mean`: the estimators
+  number their own landmarks and no row says which beacon it saw, so the evaluator pairs the maps
+  by distance (Hungarian, `map_matching = "distance"`), the kindest reading of a map with
+  duplicates; `map_n_extra` counts what was left over;
+- the NEES against the GPS positions (2 dof; the GPS has its own error of a few cm).
+
+The loader's noise is hand-chosen. The second half fits it without the GPS (variance components
+on the smoother's own associations, `slamkit noise-fit`) and runs everything again at it.
+
+Small size: dead reckoning, the EKF, FastSLAM 2.0 (2 runs, 20 particles) and iSAM2. Full: every
+method, 10 runs of each stochastic one, default particles (a few minutes).""",
+    ),
+    ("code", PARAMS),
+    ("code", common(numpy=True, markdown=True)),
+    (
+        "code",
+        """\
+from slamkit.datasets import get
+
+AVAILABLE = get("carpark").available(DATA_DIR)
+METHODS = None if FULL else ("dead-reckoning", "ekf", "fastslam2", "isam2")
+RUNS = 10 if FULL else 2
+OPTIONS = {} if FULL else {"fastslam2": {"particles": "20"}}
+KEYS = ("ate_rmse", "ate_abs_mean", "map_mean", "nees_mean", "anees", "runtime_s")
+if not AVAILABLE:
+    display(Markdown("`carpark` is not available here (set `SLAMKIT_DATA` to shared/data)."))
+else:
+    cfg = CompareConfig(dataset="carpark", data_dir=DATA_DIR, methods=METHODS, runs=RUNS,
+                        options=OPTIONS, workers=WORKERS, seed=0)
+    loader = run_compare(cfg, OUT / "nb6-loader-noise")
+    print(summary_table(loader.summary, KEYS))
+    show(loader.out / "figures" / "trajectories.png", 600)
+""",
+    ),
+    (
+        "code",
+        """\
+# measured, not assumed: the smoother's trajectory and map error against each filter's
+def against_smoother(res, smoother="isam2"):
+    rows = []
+    for m in res.methods:
+        if m in (smoother, "dead-reckoning"):
+            continue
+        rows.append({
+            "filter": m,
+            "ATE RMSE filter / smoother": metric(res, m, "ate_rmse") / metric(res, smoother, "ate_rmse"),
+            "map filter / smoother": metric(res, m, "map_mean") / metric(res, smoother, "map_mean"),
+        })
+    return pd.DataFrame(rows).set_index("filter").round(2)
+
+
+if AVAILABLE:
+    display(against_smoother(loader))
+""",
+    ),
+    (
+        "md",
+        """\
+## The noise the data choose
+
+The smoother's associations give a graph whose residuals say how large the noise is; Förstner's
+variance-component iteration rescales Q and R until each group's whitened residuals match their
+redundancy (`slamkit.smoothing.noise_fit`). No GPS enters. The fit reports two warnings when they
+apply: correlated measurement residuals (lag-one) and heavier tails than a Gaussian; both mean
+the fitted scale is not necessarily the one that scores best.""",
+    ),
+    (
+        "code",
+        """\
+from slamkit.datasets import load
+from slamkit.experiments.methods import run_method, unknown_association_options
+from slamkit.smoothing import SamConfig
+from slamkit.smoothing.frontend import associations, with_associations
+from slamkit.smoothing.noise_fit import fit_noise_scales
+
+if AVAILABLE:
+    log = load("carpark", data_dir=DATA_DIR)
+    opts, _ = unknown_association_options(log, ["isam2"], {})
+    front = run_method("isam2", log, seed=0, options=opts["isam2"])
+    fit = fit_noise_scales(with_associations(log, associations(front)),
+                           SamConfig(covariances="none"), rng=np.random.default_rng(0))
+    print(f"control σ × {fit.control_scale:.3f}, measurement σ × {fit.meas_scale:.4f}")
+    q = [fit.control_scale * s for s in log.meta["control_sigmas"]]
+    r = [fit.meas_scale * s for s in log.meta["meas_sigmas"]]
+    print(f"speed, steering σ {q[0]:.3f} m/s, {q[1]:.4f} rad; range, bearing σ {r[0]:.4f} m, "
+          f"{np.degrees(r[1]):.3f}°")
+""",
+    ),
+    (
+        "code",
+        """\
+if AVAILABLE:
+    noise = {"control_sigmas": f"{q[0]},{q[1]}", "meas_sigmas": f"{r[0]},{r[1]}"}
+    cfg = CompareConfig(dataset="carpark", data_dir=DATA_DIR, methods=METHODS, runs=RUNS,
+                        options=OPTIONS, workers=WORKERS, seed=0, dataset_options=noise)
+    fitted = run_compare(cfg, OUT / "nb6-fitted-noise")
+    print(summary_table(fitted.summary, KEYS))
+    side = pd.DataFrame({
+        (which, key): {m: metric(res, m, key) for m in res.methods}
+        for which, res in (("loader", loader), ("fitted", fitted))
+        for key in ("ate_rmse", "map_mean", "nees_mean")
+    })
+    display(side.round(3))
+    display(against_smoother(fitted))
 """,
     ),
 ]
