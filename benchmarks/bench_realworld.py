@@ -40,9 +40,10 @@ import numpy as np
 
 import slamkit.datasets as ds
 from slamkit.association import score_association
-from slamkit.evaluation import evaluate
+from slamkit.evaluation import evaluate, map_errors, match_landmarks_by_distance
 from slamkit.experiments.runner import head_seconds
 from slamkit.filtering.dead_reckoning import dead_reckoning
+from slamkit.geometry import SE2Alignment
 from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
 from slamkit.types import Log, Truth
 
@@ -200,17 +201,14 @@ def row(name: str, method: str, est: Any, log: Log, seconds: float) -> dict[str,
 def map_error(est: Any, log: Log, d: dict[str, Any]) -> dict[str, Any]:
     """Map error when the estimated ids are the front end's own: the estimated landmarks, moved by
     the trajectory's SE(2) alignment, matched one-to-one to the surveyed ones (Hungarian on the
-    distances); mean distance of the matched pairs, and how many are matched within 5 m."""
-    from scipy.optimize import linear_sum_assignment
-
+    distances, :func:`slamkit.evaluation.match_landmarks_by_distance`, as ``evaluate`` pairs
+    them where no row has a true id); mean distance of the matched pairs, and how many are
+    matched within 5 m."""
     assert log.truth is not None
-    c, s = np.cos(d["align_theta"]), np.sin(d["align_theta"])
-    est_xy = np.array(list(est.landmarks.values()))
-    est_xy = est_xy @ np.array([[c, -s], [s, c]]).T + [d["align_tx"], d["align_ty"]]
-    true_xy = np.array(list(log.truth.landmarks.values()))
-    dist = np.linalg.norm(est_xy[:, None] - true_xy[None], axis=-1)
-    r, k = linear_sum_assignment(dist)
-    dd = dist[r, k]
+    T = SE2Alignment(d["align_theta"], (d["align_tx"], d["align_ty"]))
+    relabel = match_landmarks_by_distance(est.landmarks, log.truth.landmarks, T)
+    paired = {relabel[k]: v for k, v in est.landmarks.items() if k in relabel}
+    dd = map_errors(paired, log.truth.landmarks, T).errors
     return {"map_mean": float(dd.mean()), "map_n": len(dd), "map_within_5m": int((dd < 5).sum())}
 
 

@@ -128,15 +128,15 @@ ASSOCIATION_DEFAULTS: dict[str, Any] = {
     "assoc_prune": False,
 }
 
-#: The smoothers on Victoria: :data:`~slamkit.datasets.vehicle_log.SMOOTHER_DEFAULTS`. With a
-#: pose per control step (68 889) and no floor, ``run isam2`` took 56 min (its Cholesky stopped
-#: at pose 7107 and the run was redone by QR) for 2.081 m, with these 7 min for 2.168 m (with the
-#: laser calibration, a pose per step 2.367 m in 54 min, these 2.050 m); SAM from dead reckoning
-#: stopped at 73.2 m (``benchmarks/results/cli-victoria-defaults-2026-12-22.md``).
 #: What Victoria's Logs carry in ``meta["method_defaults"]``: ``slamkit run`` / ``compare`` give
 #: each setting to every method that has the option when they choose its association
 #: (:func:`slamkit.experiments.methods.unknown_association_options`; ``--set`` overrides). The
-#: benchmarks set them themselves.
+#: benchmarks set them themselves. The smoothers' part is
+#: :data:`~slamkit.datasets.vehicle_log.SMOOTHER_DEFAULTS`: with a pose per control step (68 889)
+#: and no floor, ``run isam2`` took 56 min (its Cholesky stopped at pose 7107 and the run was
+#: redone by QR) for 2.081 m, with these 7 min for 2.168 m (with the laser calibration, a pose
+#: per step 2.367 m in 54 min, these 2.050 m); SAM from dead reckoning stopped at 73.2 m
+#: (``benchmarks/results/cli-victoria-defaults-2026-12-22.md``).
 METHOD_DEFAULTS: dict[str, Any] = {**ASSOCIATION_DEFAULTS, **SMOOTHER_DEFAULTS}
 
 
