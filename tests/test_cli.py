@@ -358,7 +358,9 @@ def test_compare_on_the_carpark_scores_every_map_against_the_surveyed_beacons(
             "dead-reckoning,ekf,isam2,sam", "--runs", "2", "--workers", "1", "--no-figures",
             "--no-progress", "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
-    assert "run once: dead-reckoning, ekf, isam2, sam" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "run once: dead-reckoning, ekf, isam2, sam" in text
+    assert "map_mean of ekf, isam2, sam: landmarks paired with the true ones by distance" in text
     assert METHOD_DEFAULTS["assoc_prune"] is False
     methods = json.loads((out / "summary.json").read_text())["methods"]
     for name in ("ekf", "isam2", "sam"):

@@ -450,6 +450,12 @@ def run_compare(
         note = (note + "; " if note else "") + (
             f"deterministic on recorded data, run once: {', '.join(single)}"
         )
+    by_distance = sorted({r["method"] for r in rows if r.get("map_matching") == "distance"})
+    if by_distance:  # the evaluator's kindest reading of a map, so the table says it was used
+        note = (note + "; " if note else "") + (
+            f"map_mean of {', '.join(by_distance)}: landmarks paired with the true ones by "
+            "distance after alignment (no row carries a true id)"
+        )
     summary: dict[str, Any] = {
         "dataset": cfg.dataset, "dataset_options": dict(_dataset_options(cfg)),
         "base_seed": cfg.seed, "runs": cfg.runs, "steps": cfg.steps,
