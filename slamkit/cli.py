@@ -323,6 +323,8 @@ def _print_metrics(metrics: dict[str, Any]) -> None:
             text = f"- ({reasons.get(key, 'not computed')})"
         else:
             text = f"{value:.4f}" if isinstance(value, float) else str(value)
+            if key == "map_mean" and metrics.get("map_matching") == "distance":
+                text += " (paired with the true landmarks by distance: no row has a true id)"
         print(f"{key:>16}: {text}")
 
 
