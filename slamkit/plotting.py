@@ -108,6 +108,12 @@ def _error_values(s: Series, kind: str) -> tuple[np.ndarray, np.ndarray]:
     )
 
 
+def _marker_size(n: int) -> float:
+    """Landmark markers that stay legible from a beacon field (60 pt² up to 50) to a park of
+    trees (Victoria: ~1000, 14 pt²)."""
+    return float(60.0 * min(1.0, np.sqrt(50.0 / max(n, 1))))
+
+
 def plot_trajectories(
     results: Metrics | Sequence[Metrics],
     *,
@@ -136,8 +142,8 @@ def plot_trajectories(
         (line,) = ax.plot(p[:, 0], p[:, 1], lw=1.0, label=name)
         if s.landmarks and aligned:
             e = np.array(list(s.landmarks.values()))
-            ax.scatter(e[:, 0], e[:, 1], marker="x", s=60, color=line.get_color(),
-                       label=f"{name} landmarks", zorder=3)  # fmt: skip
+            ax.scatter(e[:, 0], e[:, 1], marker="x", s=_marker_size(len(e)),
+                       color=line.get_color(), label=f"{name} landmarks", zorder=3)  # fmt: skip
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="datalim")
