@@ -59,7 +59,7 @@ from slamkit.geometry import FloatArray, compose, rotation
 from slamkit.models import BearingRangeSensor, motion_model
 from slamkit.smoothing.init import RangeInit, init_range_landmark
 from slamkit.smoothing.odometry import OdometryFactors, odometry_factors
-from slamkit.types import IntArray, Log
+from slamkit.types import Estimate, IntArray, Log
 
 __all__ = [
     "SENSOR_BIAS_KEY",
@@ -77,6 +77,7 @@ __all__ = [
     "entry_position",
     "fit_range_model",
     "key_name",
+    "start_values",
 ]
 
 Robust = Literal["none", "huber", "cauchy", "tukey"]
@@ -1051,3 +1052,22 @@ def fill_skipped(problem: GraphProblem, kept_poses_est: FloatArray) -> FloatArra
 
 
 ErrorFunction = Callable[[gtsam.CustomFactor, gtsam.Values, Any], FloatArray]
+
+
+def start_values(initial: gtsam.Values, problem: GraphProblem, start: Estimate) -> gtsam.Values:
+    """``initial`` with every variable that ``start`` estimates set to its value: the kept poses,
+    the landmarks by id and each landmark pass at its landmark (a solve started from another
+    estimator's answer, e.g. SAM from its iSAM2 front end's or a noise fit from a front end's)."""
+    values = gtsam.Values(initial)
+    for k in problem.kept:
+        p = start.poses[int(k)]
+        values.update(X(int(k)), gtsam.Pose2(float(p[0]), float(p[1]), float(p[2])))
+    for lid in problem.landmark_ids:
+        m = start.landmarks.get(lid)
+        if m is not None:
+            values.update(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
+    for p, lid in enumerate(problem.pass_owners):  # a pass starts at its landmark
+        m = start.landmarks.get(lid)
+        if m is not None:
+            values.update(P(p), gtsam.Point2(float(m[0]), float(m[1])))
+    return values

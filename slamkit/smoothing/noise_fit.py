@@ -53,12 +53,11 @@ import gtsam
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-from gtsam.symbol_shorthand import L, P, X
 from scipy import stats
 
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray
-from slamkit.smoothing.graph import GraphProblem, build_graph, build_problem
+from slamkit.smoothing.graph import GraphProblem, build_graph, build_problem, start_values
 from slamkit.smoothing.sam import SamConfig, solve_batch
 from slamkit.types import Estimate, Log
 
@@ -237,22 +236,6 @@ def _pooled(a: FloatArray, b: FloatArray) -> float:
     return float((a * b).sum() / den) if den > 0 else float("nan")
 
 
-def _start_values(initial: gtsam.Values, problem: GraphProblem, start: Estimate) -> gtsam.Values:
-    values = gtsam.Values(initial)
-    for k in problem.kept:
-        p = start.poses[int(k)]
-        values.update(X(int(k)), gtsam.Pose2(float(p[0]), float(p[1]), float(p[2])))
-    for lid in problem.landmark_ids:
-        m = start.landmarks.get(lid)
-        if m is not None:
-            values.update(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
-    for p, lid in enumerate(problem.pass_owners):  # a pass starts at its landmark
-        m = start.landmarks.get(lid)
-        if m is not None:
-            values.update(P(p), gtsam.Point2(float(m[0]), float(m[1])))
-    return values
-
-
 def fit_noise_scales(
     log: Log,
     config: SamConfig | None = None,
@@ -301,7 +284,7 @@ def fit_noise_scales(
         problem = build_problem(log, cfg)
         graph, initial = build_graph(problem)
         if values is None and start is not None:
-            initial = _start_values(initial, problem, start)
+            initial = start_values(initial, problem, start)
         values, _ = solve_batch(
             graph, initial if values is None else values, cfg, f"{log.name}: noise fit {it + 1}"
         )
