@@ -3,6 +3,7 @@ equivalence with known ids, seeded accuracy on sim-large with stated false-alarm
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import numpy as np
@@ -148,6 +149,24 @@ def test_sam_with_unknown_association_uses_the_front_end_ids(rng: np.random.Gene
     front = s.params["front_end_final_error"]
     assert abs(s.params["final_error"] - front) <= 1e-6 * front
     assert "start_warning" not in s.params
+
+
+def test_sam_started_from_its_front_end_refines_that_minimum(rng: np.random.Generator) -> None:
+    """Equivalence: started from the iSAM2 front end's estimate (``initial="front_end"``) the
+    batch solve starts at the front end's error and ends no higher, at the minimum the dead
+    reckoning start also reaches on this run; with known ids there is no front end to start
+    from, and saying so beats silently starting from dead reckoning."""
+    hidden = hide_associations(square_run(rng))
+    base = SamConfig(association="nn", covariances="none")
+    s = sam(hidden, dataclasses.replace(base, initial="front_end"))
+    ref = sam(hidden, base)
+    front = s.params["front_end_final_error"]
+    assert abs(s.params["initial_error"] - front) <= 1e-9 * front  # it started there
+    assert s.params["final_error"] <= front * (1 + 1e-9)
+    assert np.abs(s.poses - ref.poses).max() < 1e-6
+    assert s.params["association_ids"] == ref.params["association_ids"]
+    with pytest.raises(EstimatorError, match="front_end"):
+        sam(square_run(np.random.default_rng(1)), SamConfig(initial="front_end"))
 
 
 def test_sam_stuck_above_its_front_end_is_said() -> None:

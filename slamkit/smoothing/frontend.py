@@ -398,8 +398,9 @@ def worse_than_front_end(sam_error: float, front_error: float) -> str | None:
     if not sam_error > WORSE_THAN_FRONT_END * front_error:
         return None
     return (f"SAM's batch solve ended at total error {sam_error:.6g}, above its iSAM2 front "
-            f"end's {front_error:.6g} on the same ids: a worse local minimum (on a long run "
-            f"try --set initial=incremental)")  # fmt: skip
+            f"end's {front_error:.6g} on the same ids: a worse local minimum (start it from "
+            f"the front end's estimate, --set initial=front_end, or from growing prefixes, "
+            f"--set initial=incremental)")  # fmt: skip
 
 
 def sam_unknown(log: Log, config: SamConfig) -> Any:
@@ -426,7 +427,8 @@ def sam_unknown(log: Log, config: SamConfig) -> Any:
         )
     ids = associations(front)
     t_front = time.perf_counter() - t0
-    est = sam(with_associations(log, ids), dataclasses.replace(config, association="known"))
+    est = sam(with_associations(log, ids), dataclasses.replace(config, association="known"),
+              start=front if config.initial == "front_end" else None)  # fmt: skip
     params = {
         **est.params,
         "association_ids": ids.tolist(),

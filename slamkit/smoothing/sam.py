@@ -42,6 +42,7 @@ from slamkit.smoothing.graph import (
     read_landmarks,
     read_poses,
     require_ids,
+    start_values,
 )
 from slamkit.smoothing.init import gauss_newton_range, grid_vote
 from slamkit.types import Estimate, Log
@@ -59,7 +60,7 @@ __all__ = [
 ]
 
 Covariances = Literal["none", "landmarks", "poses", "all"]
-Initial = Literal["dead_reckoning", "incremental"]
+Initial = Literal["dead_reckoning", "incremental", "front_end"]
 #: One optimiser run: the graph, the start values handed to GTSAM and the number of factors the
 #: graph held then (an incremental start keeps adding to the same graph; its first ``n`` factors
 #: are the prefix solved), see ``sam(record=...)``.
@@ -78,10 +79,12 @@ class SamConfig(GraphOptions):
         Which marginals to compute (``gtsam.Marginals``; by QR where its Cholesky fails,
         ``params['marginals_factorization']``), and every how many poses.
     initial, initial_chunk
-        Where the optimisation starts: ``dead_reckoning`` (seed 003 Alg. 3 lines 9-16) or
+        Where the optimisation starts: ``dead_reckoning`` (seed 003 Alg. 3 lines 9-16),
         ``incremental`` (:func:`incremental_initial`: growing prefixes of the graph, every
         ``initial_chunk`` kept poses, each solved by the same optimiser and extended by the
-        odometry). The final solve is always one batch solve of the whole graph.
+        odometry) or, with unknown association, ``front_end``: the estimate of the iSAM2 front
+        end that found the ids (the same graph, so the batch solve can only refine its
+        minimum). The final solve is always one batch solve of the whole graph.
     revote_rounds, revote_min_gain
         Escape from a wrong basin of a range-only beacon (:func:`revote_beacons`): after a
         solve, every beacon's grid vote is repeated on the *solved* sensor positions; where it
@@ -433,7 +436,11 @@ def profile_heading_bias(
 
 
 def sam(
-    log: Log, config: SamConfig | None = None, *, record: list[Solve] | None = None
+    log: Log,
+    config: SamConfig | None = None,
+    *,
+    record: list[Solve] | None = None,
+    start: Estimate | None = None,
 ) -> Estimate:
     """Batch SAM on ``log`` (seed 003 Alg. 3).
 
@@ -451,7 +458,8 @@ def sam(
     :func:`~slamkit.smoothing.graph.build_problem`: odometry covariances, observability), ``graph``
     (GTSAM factors and values), ``optimize`` (inside GTSAM's optimiser, prefix solves included),
     ``revote`` (the re-vote's grid votes and costs, outside GTSAM), ``marginals``, and
-    ``build`` / ``solve`` / ``total`` as before.
+    ``build`` / ``solve`` / ``total`` as before. ``start``: the estimate ``initial="front_end"``
+    starts from (given by the unknown-association path, :func:`~slamkit.smoothing.frontend.sam_unknown`).
 
     Raises
     ------
@@ -464,6 +472,12 @@ def sam(
 
         return sam_unknown(log, config)
     require_ids(log, "SAM")
+    if config.initial == "front_end" and start is None:
+        raise EstimatorError(
+            "sam: initial='front_end' starts from the iSAM2 front end of an unknown association "
+            "(association='nn' or 'jcbb'); with known ids there is none: use 'dead_reckoning' or "
+            "'incremental'"
+        )
     t0 = time.perf_counter()
     profile: list[dict[str, float]] = []
     if config.heading_bias_grid is not None:
@@ -479,6 +493,8 @@ def sam(
         graph, initial, solves = incremental_initial(problem, config, solve_log, prefix)
     else:
         graph, initial = build_graph(problem)
+        if config.initial == "front_end" and start is not None:
+            initial = start_values(initial, problem, start)
     t_build = time.perf_counter() - t0
     t_graph = time.perf_counter() - t1
     t_opt = prefix["prefix_optimize"]
@@ -494,11 +510,12 @@ def sam(
         t_revote += time.perf_counter() - t2
         if not new:
             break
-        start = gtsam.Values(result)
+        moved_start = gtsam.Values(result)
         for lid, m in new.items():
-            start.update(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
+            moved_start.update(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
         t2 = time.perf_counter()
-        cand, it = solve_batch(graph, start, config, f"{log.name}: sam re-vote {r + 1}", solve_log)
+        cand, it = solve_batch(graph, moved_start, config, f"{log.name}: sam re-vote {r + 1}",
+                               solve_log)  # fmt: skip
         t_opt += time.perf_counter() - t2
         err_cand = total_error(graph, cand)
         gain = err_result - err_cand
