@@ -442,20 +442,17 @@ def run_compare(
             if len(ok_runs) > 1:
                 anees_by[m] = _anees_over_runs(store, cfg, m, ok_runs)
     per_method = summarise(rows, methods, anees_by)
-    note = None
+    notes = []
     if log0.truth is None:
-        note = f"{log0.name} has no truth: only runtimes are scored"
+        notes.append(f"{log0.name} has no truth: only runtimes are scored")
     single = [m for m in methods if _runs_of(cfg, m, log0) == 1 and cfg.runs > 1]
     if single:
-        note = (note + "; " if note else "") + (
-            f"deterministic on recorded data, run once: {', '.join(single)}"
-        )
+        notes.append(f"deterministic on recorded data, run once: {', '.join(single)}")
     by_distance = sorted({r["method"] for r in rows if r.get("map_matching") == "distance"})
     if by_distance:  # the evaluator's kindest reading of a map, so the table says it was used
-        note = (note + "; " if note else "") + (
-            f"map_mean of {', '.join(by_distance)}: landmarks paired with the true ones by "
-            "distance after alignment (no row carries a true id)"
-        )
+        notes.append(f"map_mean of {', '.join(by_distance)}: landmarks paired with the true ones "
+                     "by distance after alignment (no row carries a true id)")  # fmt: skip
+    note = "; ".join(notes) or None
     summary: dict[str, Any] = {
         "dataset": cfg.dataset, "dataset_options": dict(_dataset_options(cfg)),
         "base_seed": cfg.seed, "runs": cfg.runs, "steps": cfg.steps,
