@@ -24,6 +24,10 @@ Parts (``--part``):
   ifls_victoria_sim.npz``.
 - ``eval``: Hf SLAM (30 particles, ML association as ``bench_realworld_unscented.py``) on the full
   real run with the trained file, the sim-floor file and no IFLS; ATE against the cleaned GPS.
+- ``calibration``: Hf SLAM on the full real run on the raw Log, with the joint laser fit's
+  steering offset alone, its laser yaw alone and both (``--calibrations``; ``--runs
+  hfslam/sim-floor hfslam/no-ifls``): ATE, map size, R's course and the bearing innovations'
+  signed mean, to find what the raw Log costs the IFLS.
 - ``--bounds LO HI`` (with ``--tag``, e.g. ``s3-bounded``, so no earlier result file is
   overwritten): ``simcheck`` adds a run with the trained file and
   ``HfSLAMConfig.ifls_bounds = (LO, HI)`` (R's diagonal clipped to ``[LO, HI] × R(0)``), and
@@ -565,10 +569,112 @@ def _write_eval(rows: list[dict[str, Any]], path: Path, tag: str = TAG) -> None:
     )
 
 
+# --------------------------------------------------------------------------------------------
+# calibration: what the raw Log costs Hf SLAM
+
+#: The Victoria Logs of ``--part calibration``: which of the joint laser fit's two offsets
+#: (steering δ, laser yaw ε; ``victoria_calibration.calibrate_steering_and_yaw``, no GPS) each
+#: carries.
+CALIBRATIONS: dict[str, tuple[bool, bool]] = {
+    "raw": (False, False), "steer": (True, False), "yaw": (False, True), "both": (True, True),
+}  # fmt: skip
+
+
+def _bias_summary(tr: HfSLAMTrace, R0: np.ndarray) -> dict[str, Any]:
+    """The steps' signed mean innovation per R element: its mean and RMS over the adaptations,
+    and the median of |mean| / √R (the adapted R of that step) and / √R(0)."""
+    out: dict[str, Any] = {}
+    if not len(tr.mean_innovation):
+        return out
+    R_at = tr.R_diag[np.minimum(tr.steps, len(tr.R_diag) - 1)]  # R in force at each adaptation
+    for i, comp in enumerate(COMPONENTS):
+        b = tr.mean_innovation[:, i]
+        out[comp] = {"mean": float(b.mean()), "rms": float(np.sqrt(np.mean(b**2))),
+                     "median_abs_over_sqrtR": float(np.median(np.abs(b) / np.sqrt(R_at[:, i]))),
+                     "median_abs_over_sqrtR0": float(np.median(np.abs(b) / np.sqrt(R0[i])))}
+    return out
+
+
+def part_calibration(args: argparse.Namespace) -> None:
+    """Hf SLAM on the full run on the raw Log, with the steering offset alone, with the laser
+    yaw alone and with both (the offsets of the joint laser fit): ATE, map size, R's course and
+    the bearing innovations' bias."""
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    from bench_realworld import victoria_log
+
+    fitted = victoria_log("laser", "laser").meta
+    delta, eps = float(fitted["steering_offset_rad"]), float(fitted["laser_yaw_rad"])
+    print(f"joint laser fit: steering {delta:+.4f} rad, laser yaw {eps:+.4f} rad", flush=True)
+    rows: list[dict[str, Any]] = []
+    for name in args.calibrations:
+        use_d, use_e = CALIBRATIONS[name]
+        log = victoria_log(str(delta if use_d else 0.0), str(eps if use_e else 0.0))
+        log = head_seconds(log, args.seconds)
+        R0 = np.diag(log.meas_cov)
+        for seed in args.seeds:
+            for run in args.runs:
+                cfg = HfSLAMConfig(particles=30, **ASSOC, **EVAL_RUNS[run])
+                t0, c0 = time.perf_counter(), time.process_time()
+                est, tr = run_hfslam_traced(log, np.random.default_rng(seed), cfg,
+                                            monitor_only=not cfg.ifls)  # fmt: skip
+                wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+                ev = evaluate(est, log).to_dict()
+                k = np.linspace(0, len(tr.R_diag) - 1, 6).astype(int)
+                row = {"calibration": name, "steering_offset_rad": delta if use_d else 0.0,
+                       "laser_yaw_rad": eps if use_e else 0.0, "run": run, "seed": seed,
+                       "ate_rmse": float(ev["ate_rmse"]), "ate_max": float(ev["ate_max"]),
+                       "landmarks": len(est.landmarks),
+                       "landmarks_created": est.params.get("landmarks_created"),
+                       "rows_rejected": est.params.get("rows_rejected"),
+                       "R_median_over_R0": [float(v) for v in np.median(tr.R_diag, 0) / R0],
+                       "R_over_R0_at": {f"{log.times[i + 1] - log.times[0]:.0f} s":
+                                        [float(v) for v in tr.R_diag[i] / R0] for i in k},
+                       "bias": _bias_summary(tr, R0), "wall_s": wall, "cpu_s": cpu,
+                       "code": _rev()}  # fmt: skip
+                rows.append(row)
+                print(json.dumps(row), flush=True)
+                _write_calibration(rows, delta, eps, args.tag)
+
+
+def _write_calibration(rows: list[dict[str, Any]], delta: float, eps: float, tag: str) -> None:
+    lines = [f"Hf SLAM (30 particles, cuckoo search on, ML association {json.dumps(ASSOC)}) on "
+             "the full Victoria run (ATE RMSE against the cleaned GPS after SE(2) alignment; "
+             f"seed 000 Table 3: Hf SLAM {PAPER_HFSLAM} m; full run unless the command gives "
+             f"--seconds), on Logs that carry none, one or both "
+             f"of the joint laser fit's offsets (steering δ = {delta:+.4f} rad, laser yaw "
+             f"ε = {eps:+.4f} rad; fitted on the run's own detections, no GPS). Runs: "
+             "`hfslam/sim-floor` = the shipped IFLS, `hfslam/no-ifls` = R fixed at the loader's "
+             "(the adaptation's inputs still recorded). Bearing bias: each adaptation step's "
+             "signed mean bearing innovation (weighted over the particles); |bias|/√R is its "
+             "median relative to the R in force, /√R0 to the loader's.", "",
+             "| calibration | run | seed | ATE RMSE [m] | ATE max [m] | landmarks | created | "
+             "rows rejected | R median / R0 (range / bearing) | bearing bias mean [mrad] | "
+             "bearing |bias|/√R | bearing |bias|/√R0 | range |bias|/√R | CPU s |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for r in rows:
+        b = r["bias"]
+        lines.append(
+            f"| {r['calibration']} | {r['run']} | {r['seed']} | {r['ate_rmse']:.3f} | "
+            f"{r['ate_max']:.2f} | {r['landmarks']} | {r['landmarks_created']} | "
+            f"{r['rows_rejected']} | {_fmt(r['R_median_over_R0'])} | "
+            f"{1e3 * b['bearing']['mean']:+.2f} | {b['bearing']['median_abs_over_sqrtR']:.2f} | "
+            f"{b['bearing']['median_abs_over_sqrtR0']:.3f} | "
+            f"{b['range']['median_abs_over_sqrtR']:.2f} | {r['cpu_s']:.0f} |"
+        )
+    lines += ["", "R / R0 (range / bearing) over the run:", "",
+              "| calibration | run | seed | " + " | ".join(rows[0]["R_over_R0_at"]) + " |",
+              "|---|---|---|" + "---|" * len(rows[0]["R_over_R0_at"])]  # fmt: skip
+    for r in rows:
+        lines.append(f"| {r['calibration']} | {r['run']} | {r['seed']} | "
+                     + " | ".join(_fmt(v) for v in r["R_over_R0_at"].values()) + " |")
+    _write("calibration", "Hf SLAM on Victoria: what the raw Log costs it", lines,
+           {"steering_offset_rad": delta, "laser_yaw_rad": eps, "rows": rows}, tag)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--part", choices=["diagnose", "build", "train", "simcheck", "gtsam", "eval"],
-                    required=True)  # fmt: skip
+    ap.add_argument("--part", required=True, choices=["diagnose", "build", "train", "simcheck",
+                                                      "gtsam", "eval", "calibration"])
     ap.add_argument("--seconds", type=float, default=None)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -583,10 +689,13 @@ def main() -> None:
     ap.add_argument("--bounds", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                     help="HfSLAMConfig.ifls_bounds for simcheck's extra run and eval's "
                     "hfslam/victoria-sim-bounded")  # fmt: skip
+    ap.add_argument("--calibrations", nargs="+", default=list(CALIBRATIONS),
+                    choices=list(CALIBRATIONS), help="--part calibration's Logs")
     ap.add_argument("--tag", default=TAG, help="result file tag (e.g. s3-bounded)")
     args = ap.parse_args()
     parts = {"diagnose": part_diagnose, "build": part_build, "train": part_train,
-             "simcheck": part_simcheck, "gtsam": part_gtsam, "eval": part_eval}  # fmt: skip
+             "simcheck": part_simcheck, "gtsam": part_gtsam, "eval": part_eval,
+             "calibration": part_calibration}  # fmt: skip
     parts[args.part](args)
 
 

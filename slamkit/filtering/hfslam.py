@@ -153,6 +153,7 @@ class _Adaptation:
     history: list[list[float]] = field(default_factory=list)
     samples: list[tuple[FloatArray, FloatArray]] = field(default_factory=list)
     sample_steps: list[int] = field(default_factory=list)  # len(history) at each sample
+    means: list[FloatArray] = field(default_factory=list)  # the step's mean signed innovation
 
 
 @dataclass
@@ -252,12 +253,13 @@ class HfSLAMRunner(UFastSLAMRunner):
         assert isinstance(cfg, HfSLAMConfig) and self.adapt is not None
         a = self.adapt
         w = np.exp(normalize_log_weights(st.log_w))  # (N,)
-        X_rows = []
+        X_rows, mean_rows = [], []
         for nu, S, had in zip(inn.nu, inn.S, inn.had, strict=True):
             wj = w[:, None] * had  # (N, J)
             wj = wj / np.maximum(wj.sum(0, keepdims=True), 1e-300)
             rr = np.einsum("nj,nji->ji", wj, nu**2)  # diag(r rᵀ) per row
             X_rows.append(np.einsum("nj,njii->ji", wj, S))
+            mean_rows.append(np.einsum("nj,nji->ji", wj, nu)[had.any(0)])
             for row in rr[had.any(0)]:
                 a.window.append(row)
         while len(a.window) > cfg.ifls_window:
@@ -273,6 +275,7 @@ class HfSLAMRunner(UFastSLAMRunner):
         inputs = np.stack([M / r, dM / r], -1)  # (m, 2), relative (see ifls module)
         a.samples.append((inputs, M / r))
         a.sample_steps.append(len(a.history))
+        a.means.append(np.concatenate(mean_rows, 0).mean(0))
         if not self.systems:
             return
         dR = np.array([r[i] * float(ifls_output(p, inputs[i])) for i, p in enumerate(self.systems)])
@@ -367,12 +370,17 @@ class HfSLAMTrace:
         ``M/R_ii`` (the training target ``e`` of :func:`train_hfslam_ifls`).
     steps : (A,)
         Index into ``R_diag`` of the step at which each adaptation happened.
+    mean_innovation : (A, m)
+        The step's innovations' signed mean (weighted over the particles, averaged over its
+        rows). Eq. 38's ``Ĉ`` is a second moment about zero, where a bias counts as spread; this
+        separates the two.
     """
 
     R_diag: FloatArray
     inputs: FloatArray
     mismatch: FloatArray
     steps: np.ndarray
+    mean_innovation: FloatArray
 
 
 def run_hfslam_traced(
@@ -403,6 +411,7 @@ def run_hfslam_traced(
         inputs=np.asarray([x for x, _ in a.samples] if a else [], dtype=float).reshape(-1, m, 2),
         mismatch=np.asarray([e for _, e in a.samples] if a else [], dtype=float).reshape(-1, m),
         steps=np.asarray(a.sample_steps if a else [], dtype=np.int64),
+        mean_innovation=np.asarray(a.means if a else [], dtype=float).reshape(-1, m),
     )
     return replace(est, params=params), trace
 
