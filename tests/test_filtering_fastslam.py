@@ -7,6 +7,7 @@ import sys
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -30,6 +31,7 @@ from slamkit.filtering.ro_fastslam import (
     ro_fastslam_observe,
     run_ro_fastslam,
 )
+from slamkit.filtering.ufastslam import UParticles
 from slamkit.geometry import wrap
 from slamkit.models import BearingRangeSensor, OdometryModel, RangeSensor, UnicycleModel
 from slamkit.models.motion import AckermannModel
@@ -478,3 +480,34 @@ def test_control_offset_options_are_checked() -> None:
                         FastSLAMConfig(particles=10, control_bias_sigmas=(0.0, 0.0)))  # fmt: skip
     np.testing.assert_array_equal(plain.poses, zero.poses)
     assert "control_bias_mean" not in zero.params
+
+
+@pytest.mark.parametrize("state", ["fastslam", "ufastslam"])
+def test_resampling_and_map_growth_keep_every_array_aligned(state: str) -> None:
+    """``take`` picks the same particles from every array and resets the weights; ``add_slots``
+    appends empty slots to exactly the landmark-axis arrays, leaving the old ones untouched."""
+    rng = np.random.default_rng(3)
+    N, L = 4, 3
+    if state == "fastslam":
+        ps: Any = ParticleSet.initial([0.0, 0.0, 0.0], N, L)
+    else:
+        ps = UParticles.initial([0.0, 0.0, 0.0], N, L, np.eye(3))
+    ps = replace(ps, mu=rng.normal(size=(N, L, 2)), seen=rng.random((N, L)) < 0.5,
+                 log_w=rng.normal(size=N), counts=rng.integers(0, 5, (N, L)),
+                 ids=rng.integers(0, 9, (N, L)), bias=rng.normal(size=(N, 2)))  # fmt: skip
+    idx = np.array([2, 2, 0, 3])
+    picked = ps.take(idx)
+    np.testing.assert_array_equal(picked.mu, ps.mu[idx])
+    np.testing.assert_array_equal(picked.ids, ps.ids[idx])
+    np.testing.assert_array_equal(picked.bias, ps.bias[idx])
+    np.testing.assert_allclose(picked.log_w, -np.log(N))
+    assert picked.desc_sum is None
+    grown = ps.add_slots(2)
+    assert grown.mu.shape == (N, L + 2, 2) and grown.Sigma.shape == (N, L + 2, 2, 2)
+    np.testing.assert_array_equal(grown.mu[:, :L], ps.mu)
+    np.testing.assert_array_equal(grown.Sigma[:, L:], np.broadcast_to(np.eye(2), (N, 2, 2, 2)))
+    assert not grown.seen[:, L:].any() and (grown.ids[:, L:] == -1).all()
+    assert (grown.counts[:, L:] == 0).all() and grown.ids.dtype == ps.ids.dtype
+    np.testing.assert_array_equal(grown.bias, ps.bias)  # no landmark axis: unchanged
+    np.testing.assert_array_equal(grown.log_w, ps.log_w)
+    assert ps.add_slots(0) is ps

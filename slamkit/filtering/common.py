@@ -9,8 +9,8 @@ Navigation*, Wiley 2001, §5.2 (Joseph form, eq. 5.2.3-18).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any, Literal
+from dataclasses import dataclass, fields, replace
+from typing import Any, ClassVar, Literal, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -21,8 +21,10 @@ from slamkit.geometry import FloatArray, circular_mean, wrap
 from slamkit.types import Log
 
 __all__ = [
+    "LANDMARK_SLOT_FILL",
     "ControlNoiseUnit",
     "KalmanUpdate",
+    "ParticleArrays",
     "control_noise_per_metre",
     "filter_noise",
     "gaussian_logpdf",
@@ -87,6 +89,44 @@ def symmetrize(P: ArrayLike) -> FloatArray:
     """``(P + Pᵀ) / 2`` over the last two axes."""
     P = np.asarray(P, dtype=float)
     return 0.5 * (P + np.swapaxes(P, -1, -2))
+
+
+_PA = TypeVar("_PA", bound="ParticleArrays")
+
+#: what a new landmark slot of the FastSLAM family holds: no mean, unit covariance, unseen,
+#: pruning counter 0, no id (-1), no descriptor
+LANDMARK_SLOT_FILL: dict[str, Any] = {"mu": 0.0, "Sigma": np.eye(2), "seen": False,
+                                      "counts": 0, "ids": -1, "desc_sum": 0.0, "desc_n": 0}  # fmt: skip
+
+
+class ParticleArrays:
+    """Resampling and map growth for a frozen dataclass of particle arrays: every field has a
+    leading particle axis ``N`` (or is ``None``, its option off), one is ``log_w``, and those
+    named in ``SLOT_FILL`` have a landmark-slot axis second, ``(N, L, ...)``."""
+
+    #: field → the contents of a new slot (broadcast over ``(N, extra, ...)``)
+    SLOT_FILL: ClassVar[dict[str, Any]] = {}
+
+    def take(self: _PA, idx: np.ndarray) -> _PA:
+        """The particles ``idx`` (resampling), with equal weights."""
+        n = len(idx)
+        state: Any = self  # a mixin: the subclass is the dataclass
+        rows = {f.name: v[idx] for f in fields(state) if (v := getattr(state, f.name)) is not None}
+        rows["log_w"] = np.full(n, -np.log(n))
+        return replace(state, **rows)
+
+    def add_slots(self: _PA, extra: int) -> _PA:
+        """The same particles with ``extra`` more landmark slots, filled per ``SLOT_FILL``."""
+        if extra <= 0:
+            return self
+        grown = {}
+        for name, fill in self.SLOT_FILL.items():
+            a = getattr(self, name)
+            if a is not None:
+                new = np.broadcast_to(np.asarray(fill, a.dtype), (a.shape[0], extra, *a.shape[2:]))
+                grown[name] = np.concatenate([a, new], axis=1)
+        state: Any = self
+        return replace(state, **grown)
 
 
 @dataclass(frozen=True)

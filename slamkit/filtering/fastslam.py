@@ -84,7 +84,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -99,8 +99,10 @@ from slamkit.filtering.beacon_pf import (
     update_ranges,
 )
 from slamkit.filtering.common import (
+    LANDMARK_SLOT_FILL,
     LOG_2PI,
     ControlNoiseUnit,
+    ParticleArrays,
     check_control_bias,
     filter_noise,
     gaussian_logpdf,
@@ -250,8 +252,10 @@ class FastSLAMConfig:
 
 
 @dataclass(frozen=True)
-class ParticleSet:
+class ParticleSet(ParticleArrays):
     """The particle state (arrays with a leading particle axis ``N``; ``L`` landmark slots)."""
+
+    SLOT_FILL: ClassVar[dict[str, Any]] = LANDMARK_SLOT_FILL
 
     poses: FloatArray  # (N, 3)
     mu: FloatArray  # (N, L, 2)
@@ -277,37 +281,6 @@ class ParticleSet:
             np.zeros((n, n_landmarks), dtype=bool),
             np.full(n, -np.log(n)),
         )
-
-    def take(self, idx: np.ndarray) -> ParticleSet:
-        """The particles ``idx`` (resampling), with equal weights."""
-        n = len(idx)
-        return ParticleSet(self.poses[idx], self.mu[idx], self.Sigma[idx], self.seen[idx],
-                           np.full(n, -np.log(n)),
-                           None if self.counts is None else self.counts[idx],
-                           None if self.ids is None else self.ids[idx],
-                           None if self.bias is None else self.bias[idx],
-                           None if self.desc_sum is None else self.desc_sum[idx],
-                           None if self.desc_n is None else self.desc_n[idx])  # fmt: skip
-
-    def grow(self, capacity: int) -> ParticleSet:
-        """The same particles with ``capacity`` landmark slots (new slots empty)."""
-        N, L = self.seen.shape
-        extra = capacity - L
-        if extra <= 0:
-            return self
-        return ParticleSet(
-            self.poses,
-            np.concatenate([self.mu, np.zeros((N, extra, 2))], 1),
-            np.concatenate([self.Sigma, np.tile(np.eye(2), (N, extra, 1, 1))], 1),
-            np.concatenate([self.seen, np.zeros((N, extra), bool)], 1),
-            self.log_w,
-            None if self.counts is None else np.pad(self.counts, ((0, 0), (0, extra))),
-            None if self.ids is None else np.pad(self.ids, ((0, 0), (0, extra)),
-                                                 constant_values=-1),
-            self.bias,
-            None if self.desc_sum is None else np.pad(self.desc_sum, ((0, 0), (0, extra))),
-            None if self.desc_n is None else np.pad(self.desc_n, ((0, 0), (0, extra))),
-        )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -849,7 +822,7 @@ def fastslam_step_ml(
     is_new = assoc == da.NEW
     short = int((is_new.sum(1) - (~pl.seen).sum(1)).max())
     if short > 0:
-        out = out.grow(max(2 * L, L + short))
+        out = out.add_slots(max(L, short))
     assert out.counts is not None and out.ids is not None
     n_i, m_i, slot, next_id = da.place_new_landmarks(out.seen, out.counts, out.ids, rows, is_new,
                                                      next_id)  # fmt: skip
@@ -980,7 +953,7 @@ class FastSLAM:
         if lid not in self.index:
             L = self.particles.mu.shape[1]
             if len(self.index) >= L:  # grow the landmark axis (doubling)
-                self.particles = self.particles.grow(2 * L)
+                self.particles = self.particles.add_slots(L)
             self.index[lid] = len(self.index)
         return self.index[lid]
 

@@ -64,6 +64,7 @@ from slamkit.filtering.beacon_pf import (
 )
 from slamkit.filtering.common import (
     ControlNoiseUnit,
+    ParticleArrays,
     filter_noise,
     symmetrize,
     weighted_mean_cov,
@@ -159,7 +160,7 @@ class ROFastSLAMConfig:
 
 
 @dataclass(frozen=True)
-class BeaconParticles:
+class BeaconParticles(ParticleArrays):
     """The particle state of range-only FastSLAM."""
 
     poses: FloatArray  # (N, 3)
@@ -182,12 +183,6 @@ class BeaconParticles:
             np.zeros((n, n_beacons), dtype=bool),
             np.zeros(n),
         )
-
-    def take(self, idx: np.ndarray) -> BeaconParticles:
-        n = len(idx)
-        hb = None if self.heading_bias is None else self.heading_bias[idx]
-        return BeaconParticles(self.poses[idx], np.full(n, -np.log(n)), self.points[idx],
-                               self.point_log_w[idx], self.seen[idx], self.bias[idx], hb)  # fmt: skip
 
 
 def ro_fastslam_observe(

@@ -58,7 +58,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -73,7 +73,9 @@ from slamkit.filtering.beacon_pf import (
     update_ranges,
 )
 from slamkit.filtering.common import (
+    LANDMARK_SLOT_FILL,
     LOG_2PI,
+    ParticleArrays,
     check_control_bias,
     gaussian_logpdf,
     initial_control_bias,
@@ -262,8 +264,10 @@ class UFastSLAMConfig:
 
 
 @dataclass(frozen=True)
-class UParticles:
+class UParticles(ParticleArrays):
     """The particle state (leading particle axis ``N``; ``L`` landmark slots)."""
+
+    SLOT_FILL: ClassVar[dict[str, Any]] = LANDMARK_SLOT_FILL
 
     x: FloatArray  # (N, 3) pose means
     P: FloatArray  # (N, 3, 3) pose covariances (0 right after sampling)
@@ -294,33 +298,6 @@ class UParticles:
             np.zeros((n, n_landmarks), dtype=bool),
             np.full(n, -np.log(n)),
         )
-
-    def take(self, idx: np.ndarray) -> UParticles:
-        """The particles ``idx`` (resampling), with equal weights."""
-        n = len(idx)
-        return UParticles(self.x[idx], self.P[idx], self.mu[idx], self.Sigma[idx],
-                          self.seen[idx], np.full(n, -np.log(n)),
-                          None if self.counts is None else self.counts[idx],
-                          None if self.ids is None else self.ids[idx],
-                          None if self.bias is None else self.bias[idx],
-                          None if self.desc_sum is None else self.desc_sum[idx],
-                          None if self.desc_n is None else self.desc_n[idx])  # fmt: skip
-
-    def grow(self, extra: int) -> UParticles:
-        """Add ``extra`` empty landmark slots."""
-        N = len(self.x)
-        return replace(
-            self,
-            mu=np.concatenate([self.mu, np.zeros((N, extra, 2))], 1),
-            Sigma=np.concatenate([self.Sigma, np.tile(np.eye(2), (N, extra, 1, 1))], 1),
-            seen=np.concatenate([self.seen, np.zeros((N, extra), bool)], 1),
-            counts=None if self.counts is None else np.pad(self.counts, ((0, 0), (0, extra))),
-            ids=None if self.ids is None else np.pad(self.ids, ((0, 0), (0, extra)),
-                                                     constant_values=-1),
-            desc_sum=None if self.desc_sum is None else np.pad(self.desc_sum,
-                                                               ((0, 0), (0, extra))),
-            desc_n=None if self.desc_n is None else np.pad(self.desc_n, ((0, 0), (0, extra))),
-        )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -1245,7 +1222,7 @@ def ml_step(
     is_new = assoc == da.NEW
     short = int((is_new.sum(1) - (~pl.seen).sum(1)).max())
     if short > 0:
-        out = out.grow(max(L, short))
+        out = out.add_slots(max(L, short))
     assert out.counts is not None and out.ids is not None
     n_i, m_i, slot, next_id = da.place_new_landmarks(out.seen, out.counts, out.ids, rows, is_new,
                                                      next_id)  # fmt: skip
@@ -1388,7 +1365,7 @@ class UFastSLAMRunner:
         if lid not in self.index:
             L = self.particles.mu.shape[1]
             if len(self.index) >= L:
-                self.particles = self.particles.grow(L)
+                self.particles = self.particles.add_slots(L)
             self.index[lid] = len(self.index)
         return self.index[lid]
 
