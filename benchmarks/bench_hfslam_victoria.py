@@ -645,11 +645,11 @@ def _write_calibration(rows: list[dict[str, Any]], delta: float, eps: float, tag
              f"ε = {eps:+.4f} rad; fitted on the run's own detections, no GPS). Runs: "
              "`hfslam/sim-floor` = the shipped IFLS, `hfslam/no-ifls` = R fixed at the loader's "
              "(the adaptation's inputs still recorded). Bearing bias: each adaptation step's "
-             "signed mean bearing innovation (weighted over the particles); |bias|/√R is its "
+             "signed mean bearing innovation (weighted over the particles); abs(bias)/√R is its "
              "median relative to the R in force, /√R0 to the loader's.", "",
              "| calibration | run | seed | ATE RMSE [m] | ATE max [m] | landmarks | created | "
              "rows rejected | R median / R0 (range / bearing) | bearing bias mean [mrad] | "
-             "bearing |bias|/√R | bearing |bias|/√R0 | range |bias|/√R | CPU s |",
+             "bearing abs(bias)/√R | bearing abs(bias)/√R0 | range abs(bias)/√R | CPU s |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for r in rows:
         b = r["bias"]

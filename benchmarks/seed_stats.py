@@ -13,6 +13,11 @@ A file given as ``FILE.json:LABEL`` has ``+LABEL`` appended to every method name
 one method under another configuration (``--steering-walk``: ``fastslam2-ml+walk``), which the
 result rows do not name.
 
+Rows of ``bench_hfslam_victoria.py --part calibration`` name no method: theirs is the run's
+(``hfslam/sim-floor`` → ``hfslam``, ``hfslam/no-ifls`` → ``hfslam-noifls``) labelled with the
+Log's calibration (``hfslam+yaw``), so a raw-Log file of ``bench_realworld_unscented.py`` given
+as ``FILE.json:raw`` meets the calibration runs' ``hfslam+raw`` (and must agree on shared seeds).
+
 A run with a ``failure`` is listed as failed and left out of the statistics. A (dataset, method,
 seed) found in more than one file must have the same value in each (the same code and seed
 reproduce), or the script stops; it is counted once.
@@ -47,6 +52,17 @@ README_BEGIN, README_END = "<!-- victoria:begin -->", "<!-- victoria:end -->"
 
 Key = tuple[str, str]  # (dataset, method)
 
+#: ``bench_hfslam_victoria.py --part calibration``'s runs by ``bench_realworld_unscented``'s names
+CALIBRATION_RUNS = {"hfslam/sim-floor": "hfslam", "hfslam/no-ifls": "hfslam-noifls"}
+
+
+def row_method(row: dict[str, Any]) -> str:
+    """A result row's method: its ``method``, or a calibration run's name with the Log's
+    calibration as its label (``hfslam+yaw``)."""
+    if "method" in row:
+        return str(row["method"])
+    return f"{CALIBRATION_RUNS[row['run']]}+{row['calibration']}"
+
 
 def paper_figure(method: str) -> float | None:
     """Seed 000's figure for ``method``: the longest key of ``PAPER`` that the method's name
@@ -69,7 +85,7 @@ def collect(
         for row in data["rows"]:
             if row.get("seed") in (None, ""):
                 continue
-            method = row["method"] + (f"+{label}" if label else "")
+            method = row_method(row) + (f"+{label}" if label else "")
             key = (row.get("dataset", "victoria-park"), method)
             value = None if row.get("failure") else float(row[column])
             seed = int(row["seed"])

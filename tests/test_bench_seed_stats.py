@@ -109,6 +109,23 @@ def test_a_label_keeps_a_configurations_runs_apart(seed_stats: ModuleType) -> No
     assert seed_stats.paper_figure("hfslam+walk") == 2.712
 
 
+def test_calibration_runs_meet_the_raw_logs_labelled_runs(seed_stats: ModuleType) -> None:
+    """A calibration row is its run's method labelled with its calibration: the raw-Log run of
+    another bench, labelled ``raw``, must reproduce it on the shared seed."""
+    raw = [
+        {"method": "hfslam", "seed": 0, "ate_rmse": 5.4},
+        {"method": "hfslam", "seed": 2, "ate_rmse": 7.8},
+    ]
+    cal = [{"calibration": "raw", "run": "hfslam/sim-floor", "seed": 0, "ate_rmse": 5.4},
+           {"calibration": "yaw", "run": "hfslam/no-ifls", "seed": 0, "ate_rmse": 3.0}]  # fmt: skip
+    runs = seed_stats.collect(files(raw, cal), "ate_rmse", ["raw", ""])
+    assert runs == {("victoria-park", "hfslam+raw"): {0: 5.4, 2: 7.8},
+                    ("victoria-park", "hfslam-noifls+yaw"): {0: 3.0}}  # fmt: skip
+    cal[0]["ate_rmse"] = 5.5
+    with pytest.raises(ValueError, match="seed 0"):
+        seed_stats.collect(files(raw, cal), "ate_rmse", ["raw", ""])
+
+
 def test_readme_block_is_replaced_between_its_markers_and_the_rest_kept(
     seed_stats: ModuleType, tmp_path: Path
 ) -> None:
