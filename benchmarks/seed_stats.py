@@ -172,9 +172,11 @@ def summary_table(result: dict[str, Any]) -> list[str]:
             continue
         paper = "–" if s["paper"] is None else f"{s['paper']:.3f}"
         below = "–" if s["paper"] is None else f"{s['at_or_below_paper']}/{s['n']}"
+        spread, interval = ((f"{s['mean']:.3f} ± {s['se']:.3f}", f"{s['ci_low']:.3f} to {s['ci_high']:.3f}")
+                            if s["n"] > 1 else (f"{s['mean']:.3f}", "–"))  # fmt: skip
         lines.append(
             f"| {s['dataset']} | {s['method']} | {seed_ranges(s['seeds'])} | {s['n']} "
-            f"| {s['mean']:.3f} ± {s['se']:.3f} | {s['ci_low']:.3f} to {s['ci_high']:.3f} "
+            f"| {spread} | {interval} "
             f"| {s['median']:.3f} | {s['min']:.3f}-{s['max']:.3f} | {paper} | {below} "
             f"| {seed_ranges(s['failed']) or '–'} |"
         )
@@ -220,7 +222,7 @@ def main(argv: list[str] | None = None) -> Path:
         "command": "/work/venv/bin/python benchmarks/seed_stats.py "
         + " ".join(sys.argv[1:] if argv is None else argv),
         "date": date, "column": args.column,
-        "sources": [(p.name + (f" (as +{lab})" if lab else ""), d.get("revision", "?"))
+        "sources": [(p.name + (f" (as +{lab})" if lab else ""), d.get("revision", d.get("code", "?")))
                     for p, lab, d in zip(paths, labels, files, strict=True)],
     }  # fmt: skip
     path = args.out / f"seed-stats-{date}{'-' + args.tag if args.tag else ''}"
