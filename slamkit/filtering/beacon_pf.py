@@ -45,6 +45,7 @@ from slamkit.filtering.resampling import (
 from slamkit.geometry import FloatArray
 
 __all__ = [
+    "BeaconInitOptions",
     "MardiaResult",
     "beacon_converged",
     "mardia_test",
@@ -54,6 +55,52 @@ __all__ = [
     "single_cluster",
     "update_ranges",
 ]
+
+
+@dataclass(frozen=True)
+class BeaconInitOptions:
+    """Options of the range-only beacon initialisation the EKF and FastSLAM share: a particle
+    filter per new beacon until its cloud is one cluster (Mardia's test), then the beacon enters
+    the map.
+
+    beacon_particles : int
+        Particles per beacon initialisation filter.
+    beacon_alpha : float
+        Level of Mardia's test; the beacon enters once neither statistic rejects at this level.
+    beacon_separation : float
+        One-cluster threshold of :func:`single_cluster`.
+    beacon_min_updates : int
+        Ranges a beacon filter must have seen before its convergence is tested.
+    beacon_confirm : int
+        Consecutive convergence tests that must pass before the beacon enters (one pass at
+        level α happens by chance on a cloud that is still moving along its ring).
+    beacon_resample_threshold : float
+        Resample a beacon filter when ``N_eff < threshold · B``.
+    beacon_jitter : float
+        Multiplier of the regularisation kernel's bandwidth after resampling.
+    beacon_min_jitter : float
+        Floor [m] of the kernel's spread (see :func:`resample_regularized`).
+    beacon_refine : bool
+        On convergence, refine the beacon (and the EKF's per-beacon bias) by Gauss-Newton on the
+        ranges the filter used, from the filter's mean (:func:`refine_beacon`), and enter that
+        estimate and covariance instead of the cloud's moments.
+    beacon_mirror_gap : float
+        With ``beacon_refine``: the beacon enters only once the fit from the mirror image of the
+        cloud's mean is worse by at least this much (twice the log-likelihood ratio; 13.8 is
+        χ²₂'s 0.999 quantile), so a cloud that collapsed onto the wrong one of two mirror modes
+        keeps waiting for ranges that tell them apart.
+    """
+
+    beacon_particles: int = 500
+    beacon_alpha: float = 0.05
+    beacon_separation: float = 8.0
+    beacon_min_updates: int = 10
+    beacon_confirm: int = 3
+    beacon_resample_threshold: float = 0.5
+    beacon_jitter: float = 1.0
+    beacon_min_jitter: float = 0.05
+    beacon_refine: bool = True
+    beacon_mirror_gap: float = 13.8
 
 
 def _logsumexp(lw: FloatArray) -> FloatArray:

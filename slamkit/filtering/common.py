@@ -22,7 +22,9 @@ from slamkit.types import Log
 
 __all__ = [
     "LANDMARK_SLOT_FILL",
+    "ControlBiasOptions",
     "ControlNoiseUnit",
+    "FilterAssociationOptions",
     "KalmanUpdate",
     "ParticleArrays",
     "control_noise_per_metre",
@@ -39,6 +41,67 @@ __all__ = [
 ]
 
 LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+@dataclass(frozen=True)
+class FilterAssociationOptions:
+    """The association options the EKF, FastSLAM and UFastSLAM configs share (each filter
+    documents its own ``association`` kinds and what ``assoc_descriptor_sigma`` does in it).
+
+    assoc_accept_prob, assoc_new_prob : float
+        χ² probabilities of the acceptance and new-landmark gates (2 dof).
+    assoc_accept_scale : float
+        σ multiplier of R in the acceptance test only; the likelihoods, the new-landmark test and
+        the updates keep R (:attr:`slamkit.association.AssociationConfig.accept_scale`).
+    assoc_descriptor_sigma : float or None
+        σ of the Log's measured descriptor (Victoria: trunk diameter [m]) as an association cue.
+        Not in the papers; None (default): unused.
+    assoc_descriptor_new : bool
+        Whether the descriptor enters the new-landmark test too
+        (:attr:`slamkit.association.AssociationConfig.descriptor_new`).
+    assoc_prune : bool
+        Montemerlo's counter pruning (needs a sensor range: ``assoc_max_range`` or the Log's
+        ``meta["max_range"]``; without one nothing is pruned).
+    assoc_max_range : float or None
+        Rows measured beyond it are rejected, and landmarks predicted beyond it are neither
+        candidates nor expected to be seen (default: the Log's ``meta["max_range"]`` if any,
+        else unlimited).
+    assoc_fov : float
+        Half-angle of the field of view for "expected to be seen" (π = all round).
+    """
+
+    association: str = "known"
+    assoc_accept_prob: float = 0.999
+    assoc_new_prob: float = 0.99999
+    assoc_accept_scale: float = 1.0
+    assoc_descriptor_sigma: float | None = None
+    assoc_descriptor_new: bool = True
+    assoc_prune: bool = True
+    assoc_max_range: float | None = None
+    assoc_fov: float = float(np.pi)
+
+
+@dataclass(frozen=True)
+class ControlBiasOptions:
+    """A control offset every particle carries and samples (FastSLAM's and UFastSLAM's; not in
+    seeds 000-002; :mod:`slamkit.filtering.fastslam`, "Control offset").
+
+    control_bias_sigmas : tuple of float, optional
+        Intensity per control component [unit/√s] of the offset ``b``; each step's prediction of
+        a particle uses ``u + b``. None (default) or all zeros: no offset, the papers' filters and
+        random numbers.
+    control_bias_tau : float, optional
+        The offset's correlation time [s]: None (default) a random walk, a value a first-order
+        Gauss-Markov process of the same intensity (:func:`walk_control_bias`).
+    """
+
+    control_bias_sigmas: tuple[float, ...] | None = None
+    control_bias_tau: float | None = None
+
+    @property
+    def walks_bias(self) -> bool:
+        """Whether the particles carry a control offset (``control_bias_sigmas`` not all 0)."""
+        return self.control_bias_sigmas is not None and any(self.control_bias_sigmas)
 
 
 def validate_association_options(config: Any, allowed: tuple[str, ...], hint: str) -> None:

@@ -60,6 +60,7 @@ from numpy.typing import ArrayLike
 from slamkit import association as da
 from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import (
+    BeaconInitOptions,
     beacon_converged,
     refine_beacon,
     resample_regularized,
@@ -68,6 +69,7 @@ from slamkit.filtering.beacon_pf import (
 )
 from slamkit.filtering.common import (
     ControlNoiseUnit,
+    FilterAssociationOptions,
     filter_noise,
     symmetrize,
     validate_association_options,
@@ -95,7 +97,7 @@ EKF_ASSOCIATIONS: tuple[str, ...] = ("known", "nn", "jcbb")
 
 
 @dataclass(frozen=True)
-class EKFConfig:
+class EKFConfig(FilterAssociationOptions, BeaconInitOptions):
     """Options of :func:`run_ekf`.
 
     control_sigmas, range_sigma, bearing_sigma : optional
@@ -116,33 +118,8 @@ class EKFConfig:
     gate : float or None
         Reject a measurement whose innovation's Mahalanobis distance² exceeds the χ² quantile
         of this probability (e.g. 0.999); ``None`` accepts everything.
-    beacon_particles : int
-        Particles per beacon initialisation filter (range-only).
-    beacon_alpha : float
-        Level of Mardia's test; the beacon enters once neither statistic rejects at this level.
-    beacon_separation : float
-        One-cluster threshold of :func:`~slamkit.filtering.beacon_pf.single_cluster`.
-    beacon_min_updates : int
-        Ranges a beacon filter must have seen before its convergence is tested.
-    beacon_confirm : int
-        Consecutive convergence tests that must pass before the beacon enters (one pass at
-        level α happens by chance on a cloud that is still moving along its ring).
-    beacon_resample_threshold : float
-        Resample a beacon filter when ``N_eff < threshold · B``.
-    beacon_jitter : float
-        Multiplier of the regularisation kernel's bandwidth after resampling.
-    beacon_min_jitter : float
-        Floor [m] of the kernel's spread (see :func:`~slamkit.filtering.beacon_pf.resample_regularized`).
-    beacon_refine : bool
-        On convergence, refine the beacon (and its bias, with ``range_bias="beacon"``) by
-        Gauss-Newton on the ranges the filter used, from the filter's mean
-        (:func:`~slamkit.filtering.beacon_pf.refine_beacon`), and enter that estimate and
-        covariance instead of the cloud's moments.
-    beacon_mirror_gap : float
-        With ``beacon_refine``: the beacon enters only once the fit from the mirror image of the
-        cloud's mean is worse by at least this much (twice the log-likelihood ratio; 13.8 is
-        χ²₂'s 0.999 quantile), so a cloud that collapsed onto the wrong one of two mirror modes
-        keeps waiting for ranges that tell them apart.
+    beacon_* : range-only beacon initialisation
+        (:class:`~slamkit.filtering.beacon_pf.BeaconInitOptions`).
     particles : int
         Unused by the EKF (kept so ``--particles`` can be passed to every filter).
     association : {"known", "nn", "jcbb"}
@@ -151,27 +128,12 @@ class EKFConfig:
         docstring). The ids of the estimate's landmarks are then the filter's own, in order of
         creation, and ``params["association_ids"]`` gives the id each measurement row went to
         (−2 rejected).
-    assoc_accept_prob, assoc_new_prob : float
-        χ² probabilities of the acceptance and new-landmark gates (2 dof).
-    assoc_accept_scale : float
-        σ multiplier of R in the acceptance test only (the update and the new-landmark test keep
-        R; :attr:`slamkit.association.AssociationConfig.accept_scale`).
     assoc_descriptor_sigma : float or None
         σ of the Log's measured descriptor (Victoria: trunk diameter [m]); set, NN also tests
         each pair's descriptor against the landmark's mean so far
         (:attr:`slamkit.association.AssociationConfig.descriptor_sigma`). ``None``: unused.
-    assoc_descriptor_new : bool
-        Whether the descriptor enters the new-landmark test too
-        (:attr:`slamkit.association.AssociationConfig.descriptor_new`).
-    assoc_prune : bool
-        Montemerlo's counter pruning (needs a sensor range: ``assoc_max_range`` or the Log's
-        ``meta["max_range"]``; without one nothing is pruned).
-    assoc_max_range : float or None
-        Rows measured beyond it are rejected, landmarks predicted beyond it are neither
-        candidates nor expected to be seen (default: the Log's ``meta["max_range"]`` if any,
-        else unlimited).
-    assoc_fov : float
-        Half-angle of the field of view for "expected to be seen" (π = all round).
+    assoc_* : the gates, pruning and sensor range of the association
+        (:class:`~slamkit.filtering.common.FilterAssociationOptions`).
     """
 
     control_sigmas: tuple[float, ...] | None = None
@@ -184,26 +146,8 @@ class EKFConfig:
     control_noise_unit: ControlNoiseUnit = "step"
     control_floor_sigmas: tuple[float, ...] | None = None
     gate: float | None = None
-    beacon_particles: int = 500
-    beacon_alpha: float = 0.05
-    beacon_separation: float = 8.0
-    beacon_min_updates: int = 10
-    beacon_confirm: int = 3
-    beacon_resample_threshold: float = 0.5
-    beacon_jitter: float = 1.0
-    beacon_min_jitter: float = 0.05
-    beacon_refine: bool = True
-    beacon_mirror_gap: float = 13.8
     particles: int = 0
     association: EKFAssociation = "known"
-    assoc_accept_prob: float = 0.999
-    assoc_new_prob: float = 0.99999
-    assoc_accept_scale: float = 1.0
-    assoc_descriptor_sigma: float | None = None
-    assoc_descriptor_new: bool = True
-    assoc_prune: bool = True
-    assoc_max_range: float | None = None
-    assoc_fov: float = float(np.pi)
 
     def __post_init__(self) -> None:
         validate_association_options(

@@ -92,6 +92,7 @@ from numpy.typing import ArrayLike
 from slamkit import association as da
 from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import (
+    BeaconInitOptions,
     beacon_converged,
     refine_beacon,
     resample_regularized,
@@ -101,7 +102,9 @@ from slamkit.filtering.beacon_pf import (
 from slamkit.filtering.common import (
     LANDMARK_SLOT_FILL,
     LOG_2PI,
+    ControlBiasOptions,
     ControlNoiseUnit,
+    FilterAssociationOptions,
     ParticleArrays,
     check_control_bias,
     filter_noise,
@@ -146,7 +149,7 @@ FASTSLAM_ASSOCIATIONS: tuple[str, ...] = ("known", "ml")
 
 
 @dataclass(frozen=True)
-class FastSLAMConfig:
+class FastSLAMConfig(FilterAssociationOptions, BeaconInitOptions, ControlBiasOptions):
     """Options of :func:`run_fastslam`.
 
     particles : int
@@ -165,41 +168,23 @@ class FastSLAMConfig:
         the EKF's options of these names; no online bias estimate): the filter uses the
         geometric range ``(r − b) / a`` with variance ``σ_r² / a²``, the same likelihood up to
         a factor common to all particles.
-    beacon_* : range-only beacon initialisation (see :class:`~slamkit.filtering.ekf.EKFConfig`).
+    beacon_* : range-only beacon initialisation
+        (:class:`~slamkit.filtering.beacon_pf.BeaconInitOptions`).
     motion_noise : {"control", "pose"}
         Where the motion model's noise is drawn (module docstring): on the control, through
         ``f`` (default), or additive in the pose with covariance ``G Q Gᵀ``.
-    control_bias_sigmas : tuple of float, optional
-        Intensity per control component [unit/√s] of a control offset that every
-        particle carries and samples (module docstring, "Control offset"). Not in the papers;
-        None (default) or all zeros: no offset, the papers' filters and random numbers.
-    control_bias_tau : float, optional
-        The offset's correlation time [s]: None (default) a random walk, a value a first-order
-        Gauss-Markov process of the same intensity (:func:`~slamkit.filtering.common.walk_control_bias`).
+    control_bias_* : a control offset every particle carries and samples (module docstring,
+        "Control offset"; :class:`~slamkit.filtering.common.ControlBiasOptions`).
     association : {"known", "ml"}
         ``known`` reads the Log's ids; ``ml`` is per-particle maximum likelihood (module
         docstring), for bearing-range data.
-    assoc_accept_prob, assoc_new_prob : float
-        χ² probabilities of the acceptance and new-landmark gates (2 dof).
-    assoc_accept_scale : float
-        σ multiplier of R in the acceptance test only; the likelihoods, the new-landmark test and
-        the updates keep R (:attr:`slamkit.association.AssociationConfig.accept_scale`).
     assoc_descriptor_sigma : float or None
         σ of the Log's measured descriptor (Victoria: trunk diameter [m]); set, each particle
         keeps every landmark's mean descriptor, and its ML association and weights include the
         descriptor's likelihood (:func:`fastslam_step_ml`). Not in the papers; None (default):
         unused.
-    assoc_descriptor_new : bool
-        Whether the descriptor enters the new-landmark test too
-        (:attr:`slamkit.association.AssociationConfig.descriptor_new`).
-    assoc_prune : bool
-        Montemerlo's counter pruning (needs a sensor range: ``assoc_max_range`` or the Log's
-        ``meta["max_range"]``; without one nothing is pruned).
-    assoc_max_range : float or None
-        Rows measured beyond it are rejected; the sensor range for "predicted visible"
-        (default: the Log's ``meta["max_range"]``).
-    assoc_fov : float
-        Half-angle of the field of view for "predicted visible".
+    assoc_* : the gates, pruning and sensor range of the association
+        (:class:`~slamkit.filtering.common.FilterAssociationOptions`).
     """
 
     particles: int = 100
@@ -212,29 +197,9 @@ class FastSLAMConfig:
     control_noise_unit: ControlNoiseUnit = "step"
     control_floor_sigmas: tuple[float, ...] | None = None
     motion_noise: MotionNoise = "control"
-    control_bias_sigmas: tuple[float, ...] | None = None
-    control_bias_tau: float | None = None
     range_scale: float = 1.0
     range_bias_mean: float = 0.0
-    beacon_particles: int = 500
-    beacon_alpha: float = 0.05
-    beacon_separation: float = 8.0
-    beacon_min_updates: int = 10
-    beacon_confirm: int = 3
-    beacon_resample_threshold: float = 0.5
-    beacon_jitter: float = 1.0
-    beacon_min_jitter: float = 0.05
-    beacon_refine: bool = True
-    beacon_mirror_gap: float = 13.8
     association: FastSLAMAssociation = "known"
-    assoc_accept_prob: float = 0.999
-    assoc_new_prob: float = 0.99999
-    assoc_accept_scale: float = 1.0
-    assoc_descriptor_sigma: float | None = None
-    assoc_descriptor_new: bool = True
-    assoc_prune: bool = True
-    assoc_max_range: float | None = None
-    assoc_fov: float = float(np.pi)
 
     def __post_init__(self) -> None:
         validate_association_options(self, FASTSLAM_ASSOCIATIONS, "nn/jcbb are the EKF's")
@@ -244,11 +209,6 @@ class FastSLAMConfig:
         if not self.range_scale > 0:
             raise EstimatorError(f"FastSLAMConfig: range_scale must be > 0, got {self.range_scale}")
         check_control_bias(self.control_bias_sigmas, "FastSLAMConfig", self.control_bias_tau)
-
-    @property
-    def walks_bias(self) -> bool:
-        """Whether the particles carry a control offset (``control_bias_sigmas`` not all 0)."""
-        return self.control_bias_sigmas is not None and any(self.control_bias_sigmas)
 
 
 @dataclass(frozen=True)

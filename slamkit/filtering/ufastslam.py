@@ -75,6 +75,8 @@ from slamkit.filtering.beacon_pf import (
 from slamkit.filtering.common import (
     LANDMARK_SLOT_FILL,
     LOG_2PI,
+    ControlBiasOptions,
+    FilterAssociationOptions,
     ParticleArrays,
     check_control_bias,
     gaussian_logpdf,
@@ -145,7 +147,7 @@ U_ASSOCIATIONS: tuple[str, ...] = ("known", "ml")
 
 
 @dataclass(frozen=True)
-class UFastSLAMConfig:
+class UFastSLAMConfig(FilterAssociationOptions, ControlBiasOptions):
     """Options of :func:`run_ufastslam`.
 
     particles : int
@@ -174,14 +176,8 @@ class UFastSLAMConfig:
         Scheme, and resample when ``N_eff < resample_threshold · N``.
     control_sigmas, range_sigma, bearing_sigma : optional
         Override the log's Q and R.
-    control_bias_sigmas : tuple of float, optional
-        Intensity per control component [unit/√s] of a control offset every particle
-        carries and samples, as FastSLAM's (:mod:`slamkit.filtering.fastslam`, "Control
-        offset"): each step's prediction of that particle uses ``u + b``. Not in seeds 000/001;
-        None (default) or all zeros: no offset, the papers' filters and random numbers.
-    control_bias_tau : float, optional
-        The offset's correlation time [s]: None (default) a random walk, a value a first-order
-        Gauss-Markov process of the same intensity (:func:`~slamkit.filtering.common.walk_control_bias`).
+    control_bias_* : a control offset every particle carries and samples, as FastSLAM's
+        (:class:`~slamkit.filtering.common.ControlBiasOptions`).
     meas_cov_scale : float
         Multiply R by this factor (misspecified-noise experiments).
     beacon_* : range-only beacon initialisation, as FastSLAM's (a shared 2D particle filter per
@@ -191,23 +187,12 @@ class UFastSLAMConfig:
     association : {"known", "ml"}
         ``known`` reads the Log's ids; ``ml`` is per-particle maximum-likelihood association
         (see :func:`ml_step`), bearing-range data only.
-    assoc_accept_prob, assoc_new_prob : float
-        χ² probabilities of the acceptance and new-landmark gates (2 dof).
-    assoc_accept_scale : float
-        σ multiplier of R in the acceptance test only; the likelihoods, the new-landmark test and
-        the updates keep R (:attr:`slamkit.association.AssociationConfig.accept_scale`).
     assoc_descriptor_sigma, assoc_descriptor_new
         The measured descriptor (Victoria: trunk diameter [m]) as an association cue, as
         :class:`~slamkit.filtering.fastslam.FastSLAMConfig`'s (:func:`ml_step`). Not in the
         papers; None (default): unused.
-    assoc_prune : bool
-        Montemerlo's counter pruning (needs a sensor range: ``assoc_max_range`` or the Log's
-        ``meta["max_range"]``; without one nothing is pruned).
-    assoc_max_range : float or None
-        Rows with a larger range are not associated (rejected), and the range of "predicted
-        visible" for pruning (default: the Log's ``meta["max_range"]``).
-    assoc_fov : float
-        Half-angle of the field of view for "predicted visible".
+    assoc_* : the gates, pruning and sensor range of the association
+        (:class:`~slamkit.filtering.common.FilterAssociationOptions`).
     backend : {"numba", "numpy"}
         The bearing-range sequential proposal and landmark update either in the compiled
         per-particle kernels of :mod:`slamkit.filtering._ukf_kernels` (default; used with
@@ -229,8 +214,6 @@ class UFastSLAMConfig:
     control_sigmas: tuple[float, ...] | None = None
     range_sigma: float | None = None
     bearing_sigma: float | None = None
-    control_bias_sigmas: tuple[float, ...] | None = None
-    control_bias_tau: float | None = None
     meas_cov_scale: float = 1.0
     beacon_particles: int = 500
     beacon_alpha: float = 0.05
@@ -239,14 +222,6 @@ class UFastSLAMConfig:
     beacon_resample_threshold: float = 0.5
     beacon_jitter: float = 1.0
     association: UAssociation = "known"
-    assoc_accept_prob: float = 0.999
-    assoc_new_prob: float = 0.99999
-    assoc_accept_scale: float = 1.0
-    assoc_descriptor_sigma: float | None = None
-    assoc_descriptor_new: bool = True
-    assoc_prune: bool = True
-    assoc_max_range: float | None = None
-    assoc_fov: float = float(np.pi)
     backend: Backend = "numba"
 
     def __post_init__(self) -> None:
@@ -256,11 +231,6 @@ class UFastSLAMConfig:
                 f"UFastSLAM: unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}"
             )
         check_control_bias(self.control_bias_sigmas, "UFastSLAMConfig", self.control_bias_tau)
-
-    @property
-    def walks_bias(self) -> bool:
-        """Whether the particles carry a control offset (``control_bias_sigmas`` not all 0)."""
-        return self.control_bias_sigmas is not None and any(self.control_bias_sigmas)
 
 
 @dataclass(frozen=True)
