@@ -25,6 +25,18 @@ def _shared_data_dir() -> Path | None:
 SHARED_DATA = _shared_data_dir()
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Under pytest-xdist (the README's ``-n 2``, one worker a core) each worker runs the BLAS on
+    one thread: two workers with two BLAS threads each would oversubscribe the two cores."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        from threadpoolctl import threadpool_limits
+
+        config.stash[_BLAS_LIMIT] = threadpool_limits(limits=1)
+
+
+_BLAS_LIMIT = pytest.StashKey[object]()
+
+
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     """Path of ``shared/data``; the test is skipped (with the reason) when it is absent."""
