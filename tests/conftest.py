@@ -25,16 +25,17 @@ def _shared_data_dir() -> Path | None:
 SHARED_DATA = _shared_data_dir()
 
 
+#: the BLAS thread limit of an xdist worker, kept for the session
+_BLAS_LIMIT = pytest.StashKey[object]()
+
+
 def pytest_configure(config: pytest.Config) -> None:
-    """Under pytest-xdist (the README's ``-n 2``, one worker a core) each worker runs the BLAS on
-    one thread: two workers with two BLAS threads each would oversubscribe the two cores."""
+    """Under pytest-xdist (the README's ``-n auto``, one worker a core) each worker runs the BLAS
+    on one thread: two workers with two BLAS threads each would oversubscribe two cores."""
     if os.environ.get("PYTEST_XDIST_WORKER"):
         from threadpoolctl import threadpool_limits
 
         config.stash[_BLAS_LIMIT] = threadpool_limits(limits=1)
-
-
-_BLAS_LIMIT = pytest.StashKey[object]()
 
 
 @pytest.fixture(scope="session")
