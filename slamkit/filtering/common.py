@@ -104,10 +104,12 @@ class ControlBiasOptions:
         return self.control_bias_sigmas is not None and any(self.control_bias_sigmas)
 
 
-def validate_association_options(config: Any, allowed: tuple[str, ...], hint: str) -> None:
+def validate_association_options(
+    config: FilterAssociationOptions, allowed: tuple[str, ...], hint: str
+) -> None:
     """Check a filter config's ``association`` (one of ``allowed``; ``hint`` says where the other
     kinds live), its gate probabilities ``0 < assoc_accept_prob ≤ assoc_new_prob < 1``, and its
-    ``assoc_descriptor_sigma`` if it has one (None, or a σ with NN or ML association)."""
+    ``assoc_descriptor_sigma`` (None, or a σ with NN or ML association)."""
     name = type(config).__name__
     if config.association not in allowed:
         raise SlamkitError(
@@ -119,7 +121,7 @@ def validate_association_options(config: Any, allowed: tuple[str, ...], hint: st
             f"{config.assoc_accept_prob}, {config.assoc_new_prob}"
         )
     check_accept_scale(config.assoc_accept_scale, f"{name}.assoc_accept_scale")
-    check_descriptor_sigma(getattr(config, "assoc_descriptor_sigma", None), config.association,
+    check_descriptor_sigma(config.assoc_descriptor_sigma, config.association,
                            f"{name}.assoc_descriptor_sigma", ("nn", "ml"))  # fmt: skip
 
 
