@@ -332,7 +332,6 @@ def evaluate(
         "n_poses": len(estimate.times), "n_truth": matched.n_truth, "n_matched": len(matched),
         "n_truth_outside": matched.n_outside, "n_truth_unknown": matched.n_unknown,
     })  # fmt: skip
-
     if estimate.seed is None:
         rec.reasons["seed"] = "the estimate records no seed (deterministic, or not given)"
 
@@ -343,51 +342,73 @@ def evaluate(
     ate_abs = absolute_errors(matched, None)
     rec.update(_stats_values("ate", ate))
     rec.update(_stats_values("ate_abs", ate_abs))
-    est_aligned = T.apply_poses(matched.est)
 
-    # relative error
+    rel_times, rel_trans, rel_rot = _relative_section(rec, matched, delta_m)
+    _map_section(rec, estimate, truth, tr, T)
+    nr, ci = _consistency_section(rec, matched, poses, alpha)
+    _runtime_section(rec, estimate.step_seconds)
+
+    est_lm = {b: T.apply_points(np.asarray(p)) for b, p in estimate.landmarks.items()}
+    series = Series(
+        times=matched.times, est=matched.est, est_aligned=T.apply_poses(matched.est),
+        true=matched.true, ate=ate, ate_abs=ate_abs,
+        nees=None if nr is None else nr.values, nees_dof=None if nr is None else nr.dof, ci=ci,
+        rel_times=rel_times, rel_trans=rel_trans, rel_rot=rel_rot,
+        landmarks=est_lm, true_landmarks={b: np.asarray(p) for b, p in tr.landmarks.items()},
+    )  # fmt: skip
+    return Metrics(rec.values, rec.reasons, series)
+
+
+def _relative_section(
+    rec: _Record, matched: Matched, delta_m: float
+) -> tuple[FloatArray | None, FloatArray | None, FloatArray | None]:
+    """The ``rel_*`` (consecutive) and ``rel_dist_*`` (every ``delta_m`` of true path) relations,
+    between the matched rows with a true heading; returns the consecutive relations' times and
+    translational and rotational errors (``None`` without two such rows)."""
     rel_names = ["rel_n", *_prefixed("rel_trans", _STATS[1:]), *_prefixed("rel_rot", _STATS[1:]),
                  "rel_eps"]  # fmt: skip
     dist_names = ["rel_dist_delta_m", "rel_dist_n", *_prefixed("rel_dist_trans", _STATS[1:]),
                   *_prefixed("rel_dist_rot", _STATS[1:]), "rel_dist_eps"]  # fmt: skip
     full = matched.has_headings
-    rel_times = rel_trans = rel_rot = None
     if full.sum() < 2:
         reason = "the truth has fewer than two poses with a known heading (positions only)"
         rec.unavailable(rel_names + dist_names, reason)
+        return None, None, None
+    if not full.all():
+        rec.reasons["rel_n"] = (
+            f"relations only between the {int(full.sum())} matched rows with a true heading"
+        )
+    est_f, true_f = matched.est[full], matched.true[full]
+    rel = relative_errors(est_f, true_f, "consecutive")
+    rec.set("rel_n", rel.n)
+    rec.update(_stats_values("rel_trans", rel.trans, _STATS[1:]))
+    rec.update(_stats_values("rel_rot", rel.rot, _STATS[1:]))
+    rec.set("rel_eps", rel.eps)
+    rec.set("rel_dist_delta_m", float(delta_m))
+    dist = relative_errors(est_f, true_f, "distance", delta=delta_m)
+    rec.set("rel_dist_n", dist.n)
+    if dist.n == 0:
+        rec.unavailable(
+            dist_names[2:], f"the true path never spans {delta_m} m between matched poses"
+        )
     else:
-        if not full.all():
-            rec.reasons["rel_n"] = (
-                f"relations only between the {int(full.sum())} matched rows with a true heading"
-            )
-        est_f, true_f = matched.est[full], matched.true[full]
-        rel = relative_errors(est_f, true_f, "consecutive")
-        rec.set("rel_n", rel.n)
-        rec.update(_stats_values("rel_trans", rel.trans, _STATS[1:]))
-        rec.update(_stats_values("rel_rot", rel.rot, _STATS[1:]))
-        rec.set("rel_eps", rel.eps)
-        rel_times, rel_trans, rel_rot = matched.times[full][rel.j], rel.trans, rel.rot
-        rec.set("rel_dist_delta_m", float(delta_m))
-        dist = relative_errors(est_f, true_f, "distance", delta=delta_m)
-        if dist.n == 0:
-            rec.set("rel_dist_n", 0)
-            rec.unavailable(
-                dist_names[2:], f"the true path never spans {delta_m} m between matched poses"
-            )
-        else:
-            rec.set("rel_dist_n", dist.n)
-            rec.update(_stats_values("rel_dist_trans", dist.trans, _STATS[1:]))
-            rec.update(_stats_values("rel_dist_rot", dist.rot, _STATS[1:]))
-            rec.set("rel_dist_eps", dist.eps)
+        rec.update(_stats_values("rel_dist_trans", dist.trans, _STATS[1:]))
+        rec.update(_stats_values("rel_dist_rot", dist.rot, _STATS[1:]))
+        rec.set("rel_dist_eps", dist.eps)
+    return matched.times[full][rel.j], rel.trans, rel.rot
 
-    # map error, after the trajectory's alignment
-    map_names = _prefixed("map")
+
+def _map_section(
+    rec: _Record, estimate: Estimate, truth: Truth | Log, tr: Truth, T: SE2Alignment
+) -> None:
+    """The ``map_*`` errors, after the trajectory's alignment ``T``."""
     landmarks, unmatched, how, why = _landmarks_by_true_id(estimate, truth, tr, T)
     m = map_errors(landmarks, tr.landmarks, T)
     rec.update({"map_n_missing": len(m.missing), "map_n_extra": len(m.extra) + unmatched,
                 "map_matching": how})  # fmt: skip
     if why:
         rec.reasons["map_mean"] = why
+    map_names = _prefixed("map")
     if not tr.landmarks:
         rec.unavailable(map_names, "the truth has no landmarks")
     elif not estimate.landmarks:
@@ -397,59 +418,67 @@ def evaluate(
     else:
         rec.update(_stats_values("map", m.errors))
 
-    # consistency (unaligned: the estimator's frame, anchored by the prior at the true pose)
-    nees_names = ["nees_n", "nees_dof", "nees_mean", "nees_median", "nees_p90",
-                  "nees_frac_above", "nees_n_missing", "nees_n_singular", "nees_first_invalid",
-                  "anees", "anees_runs", "anees_lo", "anees_hi", "anees_frac_inside",
-                  "ci_mean", "ci_median", "ci_max", "ci_frac_above_1"]  # fmt: skip
+
+_NEES_NAMES = ["nees_n", "nees_dof", "nees_mean", "nees_median", "nees_p90", "nees_frac_above",
+               "nees_n_missing", "nees_n_singular", "nees_first_invalid", "anees", "anees_runs",
+               "anees_lo", "anees_hi", "anees_frac_inside", "ci_mean", "ci_median", "ci_max",
+               "ci_frac_above_1"]  # fmt: skip
+
+
+def _consistency_section(
+    rec: _Record, matched: Matched, poses: str, alpha: float
+) -> tuple[NeesResult | None, FloatArray | None]:
+    """The ``nees_*``, ``anees*`` and ``ci_*`` values, unaligned (the estimator's frame, anchored
+    by the prior at the true pose); returns the per-row NEES and consistency index."""
     nr = _nees_of(matched)
-    ci = None
     if nr is None:
         what = "online pose covariances" if poses == "online" else "pose covariances"
-        rec.unavailable(nees_names, f"the estimate has no {what}")
+        rec.unavailable(_NEES_NAMES, f"the estimate has no {what}")
+        return None, None
+    dofs = sorted({int(d) for d in nr.dof})
+    rec.update({
+        "nees_dof": "/".join(map(str, dofs)), "nees_n_missing": nr.n_missing,
+        "nees_n_singular": nr.n_singular, "nees_first_invalid": nr.first_invalid,
+    })  # fmt: skip
+    if nr.first_invalid is None:
+        rec.reasons["nees_first_invalid"] = "every covariance is usable"
     else:
-        dofs = sorted({int(d) for d in nr.dof})
-        rec.update({
-            "nees_dof": "/".join(map(str, dofs)), "nees_n_missing": nr.n_missing,
-            "nees_n_singular": nr.n_singular, "nees_first_invalid": nr.first_invalid,
-        })  # fmt: skip
-        if nr.first_invalid is None:
-            rec.reasons["nees_first_invalid"] = "every covariance is usable"
-        else:
-            rec.reasons["nees_first_invalid"] = (
-                f"{nr.n_missing} missing and {nr.n_singular} singular covariances excluded; "
-                f"first at matched row {nr.first_invalid} (t={matched.times[nr.first_invalid]:.6g} s)"
-            )
-        ok = nr.valid
-        if not ok.any():
-            rec.set("nees_n", 0)
-            rec.unavailable(
-                [n for n in nees_names if n not in rec.values or rec.values[n] is None],
-                "no usable covariance (all missing or singular)",
-            )
-        else:
-            v, d = nr.values[ok], nr.dof[ok]
-            ci = consistency_index(nr.values, nr.dof, alpha)
-            table = {n: chi2_bounds(1, n, alpha) for n in dofs}
-            lo = np.array([table[int(n)][0] for n in d])
-            hi = np.array([table[int(n)][1] for n in d])
-            rec.update({
-                "nees_n": int(ok.sum()), "nees_mean": float(v.mean()),
-                "nees_median": float(np.median(v)), "nees_p90": float(np.percentile(v, 90)),
-                "nees_frac_above": float(np.mean(v > chi2_upper(d, alpha))),
-                "anees": float(v.mean()), "anees_runs": 1,
-                "anees_lo": float(lo.mean()), "anees_hi": float(hi.mean()),
-                "anees_frac_inside": float(np.mean((v >= lo) & (v <= hi))),
-                "ci_mean": float(ci[ok].mean()), "ci_median": float(np.median(ci[ok])),
-                "ci_max": float(ci[ok].max()), "ci_frac_above_1": float(np.mean(ci[ok] > 1)),
-            })  # fmt: skip
-            if len(dofs) > 1:
-                rec.reasons["anees_lo"] = "mean of the per-step bounds (mixed 2/3-dof rows)"
+        rec.reasons["nees_first_invalid"] = (
+            f"{nr.n_missing} missing and {nr.n_singular} singular covariances excluded; "
+            f"first at matched row {nr.first_invalid} (t={matched.times[nr.first_invalid]:.6g} s)"
+        )
+    ok = nr.valid
+    if not ok.any():
+        rec.set("nees_n", 0)
+        rec.unavailable(
+            [n for n in _NEES_NAMES if n not in rec.values or rec.values[n] is None],
+            "no usable covariance (all missing or singular)",
+        )
+        return nr, None
+    v, d = nr.values[ok], nr.dof[ok]
+    ci = consistency_index(nr.values, nr.dof, alpha)
+    table = {n: chi2_bounds(1, n, alpha) for n in dofs}
+    lo = np.array([table[int(n)][0] for n in d])
+    hi = np.array([table[int(n)][1] for n in d])
+    rec.update({
+        "nees_n": int(ok.sum()), "nees_mean": float(v.mean()),
+        "nees_median": float(np.median(v)), "nees_p90": float(np.percentile(v, 90)),
+        "nees_frac_above": float(np.mean(v > chi2_upper(d, alpha))),
+        "anees": float(v.mean()), "anees_runs": 1,
+        "anees_lo": float(lo.mean()), "anees_hi": float(hi.mean()),
+        "anees_frac_inside": float(np.mean((v >= lo) & (v <= hi))),
+        "ci_mean": float(ci[ok].mean()), "ci_median": float(np.median(ci[ok])),
+        "ci_max": float(ci[ok].max()), "ci_frac_above_1": float(np.mean(ci[ok] > 1)),
+    })  # fmt: skip
+    if len(dofs) > 1:
+        rec.reasons["anees_lo"] = "mean of the per-step bounds (mixed 2/3-dof rows)"
+    return nr, ci
 
-    # runtime
+
+def _runtime_section(rec: _Record, secs: FloatArray | None) -> None:
+    """The ``runtime_*`` values [s] from the estimate's ``step_seconds``."""
     rt_names = ["runtime_s", "runtime_step_mean", "runtime_step_median", "runtime_step_p90",
                 "runtime_step_max"]  # fmt: skip
-    secs = estimate.step_seconds
     if secs is None:
         rec.unavailable(rt_names, "the estimate has no step_seconds")
     elif secs.size == 0:
@@ -462,16 +491,6 @@ def evaluate(
             "runtime_step_p90": float(np.percentile(secs, 90)),
             "runtime_step_max": float(secs.max()),
         })  # fmt: skip
-
-    est_lm = {b: T.apply_points(np.asarray(p)) for b, p in estimate.landmarks.items()}
-    series = Series(
-        times=matched.times, est=matched.est, est_aligned=est_aligned, true=matched.true,
-        ate=ate, ate_abs=ate_abs,
-        nees=None if nr is None else nr.values, nees_dof=None if nr is None else nr.dof, ci=ci,
-        rel_times=rel_times, rel_trans=rel_trans, rel_rot=rel_rot,
-        landmarks=est_lm, true_landmarks={b: np.asarray(p) for b, p in tr.landmarks.items()},
-    )  # fmt: skip
-    return Metrics(rec.values, rec.reasons, series)
 
 
 def evaluate_runs(
