@@ -11,9 +11,11 @@ Each case runs ``--repeats`` times with the current function and with the baseli
 in, interleaved. Speed is the ratio of the medians of the process CPU time (this machine is
 shared: wall time is noisier).
 
-- ``sim-large``: the full simulated Victoria (seed 1), known association: 73 landmarks.
+- ``sim-large``: the full simulated Victoria (seed 1), known association: 73 landmarks, a state
+  of 149, where the per-row overhead weighs as much as the n² work.
 - ``victoria-park``: its first ``--seconds`` (joint laser calibration, as ``bench_realworld``),
-  nearest neighbour within 30 m; a few hundred landmarks, so the update dominates.
+  nearest neighbour within 30 m and no pruning (the Log's own settings): a few hundred
+  landmarks, so the update dominates.
 
 Run: ``/work/venv/bin/python benchmarks/bench_ekf_speed.py [--baseline REV] [--seconds S]
 [--repeats R] [--tag T]``; writes ``benchmarks/results/ekf-speed-<date>[-T].md/.json``.
@@ -43,9 +45,9 @@ from _revision import module_at_revision, run_record, write_result
 def cases(seconds: float) -> dict[str, tuple[Log, ekf.EKFConfig]]:
     return {
         "sim-large (known ids)": (load("sim-large", seed=1), ekf.EKFConfig()),
-        f"victoria-park {seconds:g} s (NN)": (
+        f"victoria-park {seconds:g} s (NN, no pruning)": (
             head_seconds(br.victoria_log("laser", "laser"), seconds),
-            ekf.EKFConfig(association="nn", assoc_max_range=30.0),
+            ekf.EKFConfig(association="nn", assoc_max_range=30.0, assoc_prune=False),
         ),
     }
 
@@ -82,7 +84,7 @@ def markdown(header: dict[str, Any], runs: list[dict[str, Any]]) -> str:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--baseline", default="9759a71", help="the revision to compare against")
-    ap.add_argument("--seconds", type=float, default=300.0)
+    ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--tag", default="")
     args = ap.parse_args()
