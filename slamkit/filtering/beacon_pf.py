@@ -43,6 +43,7 @@ from slamkit.filtering.resampling import (
     systematic_from_uniforms,
 )
 from slamkit.geometry import FloatArray
+from slamkit.validation import Bound
 
 __all__ = [
     "BeaconInitOptions",
@@ -101,6 +102,15 @@ class BeaconInitOptions:
     beacon_min_jitter: float = 0.05
     beacon_refine: bool = True
     beacon_mirror_gap: float = 13.8
+
+
+#: the bounds of :class:`BeaconInitOptions` (:func:`~slamkit.validation.check_bounds`)
+BEACON_INIT_BOUNDS: dict[str, Bound] = {
+    "beacon_particles": "count", "beacon_alpha": "probability", "beacon_separation": "positive",
+    "beacon_min_updates": "count0", "beacon_confirm": "count",
+    "beacon_resample_threshold": "fraction", "beacon_jitter": "nonnegative",
+    "beacon_min_jitter": "nonnegative", "beacon_mirror_gap": "nonnegative",
+}  # fmt: skip
 
 
 def _logsumexp(lw: FloatArray) -> FloatArray:

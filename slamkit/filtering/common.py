@@ -19,6 +19,7 @@ from slamkit.association import check_accept_scale, check_descriptor_sigma
 from slamkit.errors import EstimatorError, SlamkitError
 from slamkit.geometry import FloatArray, circular_mean, wrap
 from slamkit.types import Log
+from slamkit.validation import Bound
 
 __all__ = [
     "LANDMARK_SLOT_FILL",
@@ -79,6 +80,14 @@ class FilterAssociationOptions:
     assoc_prune: bool = True
     assoc_max_range: float | None = None
     assoc_fov: float = float(np.pi)
+
+
+#: the bounds of :class:`FilterAssociationOptions`' numeric options (the probabilities and the
+#: scale are checked by :func:`validate_association_options`)
+FILTER_ASSOCIATION_BOUNDS: dict[str, Bound] = {
+    "assoc_max_range": "positive",
+    "assoc_fov": "positive",
+}
 
 
 @dataclass(frozen=True)

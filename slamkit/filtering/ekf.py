@@ -60,6 +60,7 @@ from numpy.typing import ArrayLike
 from slamkit import association as da
 from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import (
+    BEACON_INIT_BOUNDS,
     BeaconInitOptions,
     beacon_converged,
     refine_beacon,
@@ -68,6 +69,7 @@ from slamkit.filtering.beacon_pf import (
     update_ranges,
 )
 from slamkit.filtering.common import (
+    FILTER_ASSOCIATION_BOUNDS,
     ControlNoiseUnit,
     FilterAssociationOptions,
     filter_noise,
@@ -79,6 +81,7 @@ from slamkit.geometry import FloatArray, wrap
 from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor, motion_model
 from slamkit.progress import steps
 from slamkit.types import Estimate, Log
+from slamkit.validation import check_bounds
 
 __all__ = [
     "EKFConfig",
@@ -155,6 +158,10 @@ class EKFConfig(FilterAssociationOptions, BeaconInitOptions):
         )
         if not self.range_scale > 0:
             raise EstimatorError(f"EKFConfig: range_scale must be > 0, got {self.range_scale}")
+        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **BEACON_INIT_BOUNDS,
+                            "gate": "probability", "range_bias_sigma": "nonnegative",
+                            "range_sigma": "positive", "bearing_sigma": "positive",
+                            "particles": "count0"})  # fmt: skip
 
 
 @dataclass

@@ -92,6 +92,7 @@ from numpy.typing import ArrayLike
 from slamkit import association as da
 from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import (
+    BEACON_INIT_BOUNDS,
     BeaconInitOptions,
     beacon_converged,
     refine_beacon,
@@ -100,6 +101,7 @@ from slamkit.filtering.beacon_pf import (
     update_ranges,
 )
 from slamkit.filtering.common import (
+    FILTER_ASSOCIATION_BOUNDS,
     LANDMARK_SLOT_FILL,
     LOG_2PI,
     ControlBiasOptions,
@@ -129,6 +131,7 @@ from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor, motion_
 from slamkit.models.sensors import SensorModel
 from slamkit.progress import steps
 from slamkit.types import Estimate, Log
+from slamkit.validation import check_bounds
 
 __all__ = [
     "FastSLAM",
@@ -209,6 +212,9 @@ class FastSLAMConfig(FilterAssociationOptions, BeaconInitOptions, ControlBiasOpt
         if not self.range_scale > 0:
             raise EstimatorError(f"FastSLAMConfig: range_scale must be > 0, got {self.range_scale}")
         check_control_bias(self.control_bias_sigmas, "FastSLAMConfig", self.control_bias_tau)
+        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **BEACON_INIT_BOUNDS,
+                            "particles": "count", "resample_threshold": "fraction",
+                            "range_sigma": "positive", "bearing_sigma": "positive"})  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -69,6 +69,7 @@ from slamkit.filtering.ufastslam import (
 from slamkit.geometry import FloatArray, compose
 from slamkit.models import BearingRangeSensor
 from slamkit.types import Estimate, Log
+from slamkit.validation import check_bounds
 
 __all__ = [
     "DEFAULT_IFLS_FILE",
@@ -127,6 +128,10 @@ class HfSLAMConfig(UFastSLAMConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        check_bounds(self, {"ifls_window": "count", "ifls_min_rows": "count",
+                            "ifls_floor": "positive", "cso_iterations": "count0",
+                            "cso_pa": "fraction", "cso_c1": "positive",
+                            "cso_levy_beta": "positive", "cso_threshold": "nonnegative"})  # fmt: skip
         b = self.ifls_bounds
         if b is None:
             return

@@ -81,6 +81,7 @@ from slamkit.geometry import FloatArray
 from slamkit.models import MotionModel, RangeSensor, motion_model
 from slamkit.progress import steps
 from slamkit.types import Estimate, Log
+from slamkit.validation import check_bounds
 
 __all__ = [
     "BeaconParticles",
@@ -157,6 +158,19 @@ class ROFastSLAMConfig:
     beacon_confirm: int = 3
     beacon_min_jitter: float = 0.05
     beacon_mirror_gap: float = 13.8
+
+    def __post_init__(self) -> None:
+        check_bounds(self, {
+            "particles": "count", "beacon_particles": "count", "resample_threshold": "fraction",
+            "beacon_resample_threshold": "fraction", "beacon_jitter": "nonnegative",
+            "range_sigma": "positive", "range_bias_sigma": "nonnegative",
+            "range_bias_walk": "nonnegative", "range_scale": "positive",
+            "heading_bias_sigma": "nonnegative", "heading_bias_walk": "nonnegative",
+            "beacon_init_particles": "count", "beacon_alpha": "probability",
+            "beacon_separation": "positive", "beacon_min_updates": "count0",
+            "beacon_confirm": "count", "beacon_min_jitter": "nonnegative",
+            "beacon_mirror_gap": "nonnegative",
+        })  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -67,12 +67,14 @@ from slamkit import association as da
 from slamkit.errors import EstimatorError
 from slamkit.filtering import _ukf_kernels as kern
 from slamkit.filtering.beacon_pf import (
+    BEACON_INIT_BOUNDS,
     beacon_converged,
     resample_regularized,
     ring_init,
     update_ranges,
 )
 from slamkit.filtering.common import (
+    FILTER_ASSOCIATION_BOUNDS,
     LANDMARK_SLOT_FILL,
     LOG_2PI,
     ControlBiasOptions,
@@ -110,6 +112,7 @@ from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor, motion_
 from slamkit.models.sensors import SensorModel
 from slamkit.progress import steps
 from slamkit.types import Estimate, Log
+from slamkit.validation import check_bounds
 
 __all__ = [
     "BACKENDS",
@@ -144,6 +147,11 @@ Backend = Literal["numba", "numpy"]
 BACKENDS: tuple[str, ...] = ("numba", "numpy")
 UAssociation = Literal["known", "ml"]
 U_ASSOCIATIONS: tuple[str, ...] = ("known", "ml")
+
+
+#: the beacon-initialisation options UFastSLAM has (a subset of BeaconInitOptions')
+_BEACON_OPTIONS = ("beacon_particles", "beacon_alpha", "beacon_separation",
+                   "beacon_min_updates", "beacon_resample_threshold", "beacon_jitter")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -231,6 +239,11 @@ class UFastSLAMConfig(FilterAssociationOptions, ControlBiasOptions):
                 f"UFastSLAM: unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}"
             )
         check_control_bias(self.control_bias_sigmas, "UFastSLAMConfig", self.control_bias_tau)
+        beacon = {k: BEACON_INIT_BOUNDS[k] for k in _BEACON_OPTIONS}
+        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **beacon, "particles": "count",
+                            "iterations": "count", "alpha": "positive",
+                            "resample_threshold": "fraction", "meas_cov_scale": "positive",
+                            "range_sigma": "positive", "bearing_sigma": "positive"})  # fmt: skip
 
 
 @dataclass(frozen=True)

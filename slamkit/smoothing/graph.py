@@ -60,6 +60,7 @@ from slamkit.models import BearingRangeSensor, motion_model
 from slamkit.smoothing.init import RangeInit, init_range_landmark
 from slamkit.smoothing.odometry import OdometryFactors, odometry_factors
 from slamkit.types import Estimate, IntArray, Log
+from slamkit.validation import check_bounds
 
 __all__ = [
     "SENSOR_BIAS_KEY",
@@ -295,6 +296,12 @@ class GraphOptions:
         if floor is not None:
             floor = tuple(float(v) for v in floor)
         object.__setattr__(self, "control_floor_sigmas", floor)
+        check_bounds(self, {
+            "decimate_every": "count", "init_window": "count0", "robust_k": "nonnegative",
+            "bias_prior_sigma": "positive", "range_sigma": "positive",
+            "odometry_floor_sigma": "nonnegative", "collinearity_tol": "nonnegative",
+            "assoc_max_range": "positive", "gate_margin": "nonnegative",
+        })  # fmt: skip
 
 
 def key_name(key: int) -> str:

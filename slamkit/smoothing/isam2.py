@@ -58,6 +58,7 @@ from slamkit.smoothing.sam import (
     total_error,
 )
 from slamkit.types import Estimate, Log
+from slamkit.validation import check_bounds
 
 __all__ = ["Isam2Config", "finish", "isam2", "isam2_params", "propagate_pose_covariance"]
 
@@ -115,6 +116,14 @@ class Isam2Config(GraphOptions):
     covariance_stride: int = 1
     online_covariances: bool = False
     on_failure: Literal["return", "raise"] = "return"
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_bounds(self, {
+            "update_every": "count", "relinearize_threshold": "nonnegative",
+            "relinearize_skip": "count", "final_iterations": "count0",
+            "final_tolerance": "nonnegative", "covariance_stride": "count",
+        })  # fmt: skip
 
 
 def isam2_params(config: Isam2Config) -> gtsam.ISAM2Params:

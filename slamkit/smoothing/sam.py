@@ -46,6 +46,7 @@ from slamkit.smoothing.graph import (
 )
 from slamkit.smoothing.init import gauss_newton_range, grid_vote
 from slamkit.types import Estimate, Log
+from slamkit.validation import check_bounds
 
 __all__ = [
     "Covariances",
@@ -125,6 +126,11 @@ class SamConfig(GraphOptions):
             if len(grid) < 3:
                 raise EstimatorError(f"heading_bias_grid needs ≥ 3 candidates, got {grid}")
         object.__setattr__(self, "heading_bias_grid", grid)
+        check_bounds(self, {
+            "max_iterations": "count", "relative_tolerance": "nonnegative",
+            "covariance_stride": "count", "initial_chunk": "count",
+            "revote_rounds": "count0", "revote_min_gain": "nonnegative",
+        })  # fmt: skip
 
 
 _SYMBOL = re.compile(r"\(Symbol: ([a-zA-Z]\d+)\)")

@@ -21,6 +21,7 @@ from slamkit.topological.localise import Decoder, localise
 from slamkit.topological.quantise import QuantiserKind
 from slamkit.topological.training import LabelSource, TopologicalModel, TrainingConfig, train
 from slamkit.types import Estimate, Log
+from slamkit.validation import check_bounds
 
 __all__ = ["HMMConfig", "applies", "run_hmm", "trained_home_model"]
 
@@ -50,6 +51,13 @@ class HMMConfig:
     decoder: Decoder = "forward"
     buffer: int = 20
     dual: bool = False
+
+    def __post_init__(self) -> None:
+        check_bounds(self, {
+            "n_states": "count", "n_symbols": "count", "theta_scale": "positive",
+            "n_training_runs": "count", "training_rooms": "count", "training_seed": "count0",
+            "buffer": "count",
+        })  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,51 @@
+"""Range checks of estimator options, shared by every config's ``__post_init__``.
+
+A config names the bound of each numeric option once (``{"particles": "count", ...}``);
+:func:`check_bounds` refuses a value outside it, and any float option that is NaN, with an
+:class:`~slamkit.errors.EstimatorError` naming the config, the option and the value, before a
+run starts. Without it a negative count or a NaN probability reached numpy or GTSAM and came
+back as a traceback, or was silently accepted (an EKF ``gate`` of −1 gave a NaN χ² threshold,
+so every measurement passed). ``None`` (an option left unset) is never checked.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import numbers
+from collections.abc import Callable, Mapping
+from typing import Any, Literal
+
+from slamkit.errors import EstimatorError
+
+__all__ = ["Bound", "check_bounds"]
+
+Bound = Literal["count", "count0", "positive", "nonnegative", "fraction", "probability"]
+
+#: the test each bound makes (NaN fails every one) and how its message reads
+_BOUNDS: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "count": (lambda v: v >= 1, "an integer ≥ 1"),
+    "count0": (lambda v: v >= 0, "an integer ≥ 0"),
+    "positive": (lambda v: v > 0, "> 0"),
+    "nonnegative": (lambda v: v >= 0, "≥ 0"),
+    "fraction": (lambda v: 0 <= v <= 1, "in [0, 1]"),
+    "probability": (lambda v: 0 < v < 1, "in (0, 1)"),
+}
+
+
+def check_bounds(config: Any, bounds: Mapping[str, Bound]) -> None:
+    """Raise :class:`EstimatorError` if an option of ``config`` named in ``bounds`` lies outside
+    its bound, or any float option of the dataclass ``config`` is NaN."""
+    name = type(config).__name__
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if isinstance(value, float) and math.isnan(value):
+            raise EstimatorError(f"{name}: {f.name} is NaN")
+    for option, bound in bounds.items():
+        value = getattr(config, option)
+        if value is None:
+            continue
+        ok, what = _BOUNDS[bound]
+        integral = isinstance(value, numbers.Integral) and not isinstance(value, bool)
+        if (bound.startswith("count") and not integral) or not ok(value):
+            raise EstimatorError(f"{name}: {option} must be {what}, got {value!r}")
