@@ -57,3 +57,24 @@ def write_result(out: Path | None, text: str, payload: dict[str, Any]) -> None:
         return
     out.with_suffix(".md").write_text(text)
     out.with_suffix(".json").write_text(json.dumps(payload, indent=1))
+
+
+def interleaved_cpu(
+    impls: dict[str, Any], run: Any, repeats: int
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Time ``run(impl)`` (which returns ``(cpu_seconds, output)``) for every implementation,
+    ``repeats`` rounds interleaved so that a slow spell of the shared machine hits all of them.
+    Returns the row a speed table needs (``current_s`` and ``baseline_s``, the medians, their
+    ``ratio`` and every time) and each implementation's last output."""
+    import numpy as np
+
+    cpu: dict[str, list[float]] = {name: [] for name in impls}
+    out: dict[str, Any] = {}
+    for _ in range(repeats):
+        for name, impl in impls.items():
+            seconds, out[name] = run(impl)
+            cpu[name].append(seconds)
+    cur, base = float(np.median(cpu["current"])), float(np.median(cpu["baseline"]))
+    row = {"current_s": cur, "baseline_s": base, "ratio": base / cur,
+           "cpu_current": cpu["current"], "cpu_baseline": cpu["baseline"]}  # fmt: skip
+    return row, out

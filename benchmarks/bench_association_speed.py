@@ -35,7 +35,7 @@ from slamkit.experiments.runner import head_seconds
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_realworld as br
-from _revision import module_at_revision, run_record, write_result
+from _revision import interleaved_cpu, module_at_revision, run_record, write_result
 
 ASSOC = {"association": "ml", "assoc_max_range": 30.0, "assoc_prune": False}
 METHODS: dict[str, dict[str, Any]] = {
@@ -121,16 +121,11 @@ def main() -> None:
                            "runs": []}  # fmt: skip
     print(res["micro"], flush=True)
     for method in args.methods:
-        t: dict[str, list[float]] = {"current": [], "baseline": []}
-        poses: dict[str, np.ndarray] = {}
-        for _ in range(args.repeats):
-            for name, f in impls.items():
-                cpu, poses[name] = timed_run(method, log, f)
-                t[name].append(cpu)
-        cur, bl = float(np.median(t["current"])), float(np.median(t["baseline"]))
-        row = {"method": method, "current_s": cur, "baseline_s": bl, "ratio": bl / cur,
-               "identical": bool(np.array_equal(poses["current"], poses["baseline"])),
-               "cpu_current": t["current"], "cpu_baseline": t["baseline"]}  # fmt: skip
+        speed, poses = interleaved_cpu(
+            impls, lambda f, m=method: timed_run(m, log, f), args.repeats
+        )
+        row = {"method": method, **speed,
+               "identical": bool(np.array_equal(poses["current"], poses["baseline"]))}  # fmt: skip
         res["runs"].append(row)
         print(row, flush=True)
         write_result(path, markdown(header, res), {**header, **res})

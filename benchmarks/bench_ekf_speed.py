@@ -39,7 +39,7 @@ from slamkit.types import Estimate, Log
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_realworld as br
-from _revision import module_at_revision, run_record, write_result
+from _revision import interleaved_cpu, module_at_revision, run_record, write_result
 
 
 def cases(seconds: float) -> dict[str, tuple[Log, ekf.EKFConfig]]:
@@ -101,17 +101,11 @@ def main() -> None:
     }  # fmt: skip
     runs: list[dict[str, Any]] = []
     for case, (log, cfg) in cases(args.seconds).items():
-        t: dict[str, list[float]] = {name: [] for name in impls}
-        est: dict[str, Estimate] = {}
-        for _ in range(args.repeats):
-            for name, f in impls.items():
-                cpu, est[name] = timed(log, cfg, f)
-                t[name].append(cpu)
-        cur, bl = float(np.median(t["current"])), float(np.median(t["baseline"]))
-        row = {"case": case, "landmarks": len(est["current"].landmarks), "current_s": cur,
-               "baseline_s": bl, "ratio": bl / cur,
-               "identical": same(est["current"], est["baseline"]),
-               "cpu_current": t["current"], "cpu_baseline": t["baseline"]}  # fmt: skip
+        speed, est = interleaved_cpu(
+            impls, lambda f, log=log, cfg=cfg: timed(log, cfg, f), args.repeats
+        )
+        row = {"case": case, "landmarks": len(est["current"].landmarks), **speed,
+               "identical": same(est["current"], est["baseline"])}  # fmt: skip
         runs.append(row)
         print(row, flush=True)
         write_result(path, markdown(header, runs), {**header, "runs": runs})
