@@ -1,21 +1,26 @@
-"""Speed of the EKF's measurement update (``slamkit.filtering.ekf.ekf_update``) against an
-earlier revision's, in the same process (session 18).
+"""Speed of the EKF's measurement update (``slamkit.filtering.ekf.ekf_update``) against another
+revision's, in the same process (session 18).
 
-The EKF's cost is the O(n²) covariance update per measurement row. Until session 18 it formed
-``P − KHP − (KHP)ᵀ + K S Kᵀ`` and then ``(P + Pᵀ) / 2`` as separate n × n temporaries; now the
-same operations run in place, in the same order. Both are the same arithmetic, so the
-estimates must be identical, not merely close: the ``identical`` column compares every pose and
-every entry of the final covariances of the two runs.
+The EKF's cost per measurement row is an O(n²) covariance update: ``P − KHP − (KHP)ᵀ + K S Kᵀ``
+and then ``(P + Pᵀ) / 2``, each a separate n × n temporary. Session 18 tried running the same
+operations in place, in the same order (ec790f4, with ``symmetrize`` halving in place too): the
+estimates were bit-identical, but this benchmark measured 0.92× on sim-large and 1.01× on
+Victoria's first 600 s (``results/ekf-speed-2026-12-23-s18.md``, run at 3520215, where
+"current" was the in-place form), so the change was reverted: at a few hundred landmarks the
+per-row overhead of the small arrays, not the n² arithmetic, sets the EKF's time. Run with
+``--baseline ec790f4`` to time that form against the current one. Both are the same arithmetic,
+so the estimates must be identical, not merely close: the ``identical`` column compares every
+pose and every entry of the pose covariances of the two runs.
 
 Each case runs ``--repeats`` times with the current function and with the baseline's patched
 in, interleaved. Speed is the ratio of the medians of the process CPU time (this machine is
 shared: wall time is noisier).
 
 - ``sim-large``: the full simulated Victoria (seed 1), known association: 73 landmarks, a state
-  of 149, where the per-row overhead weighs as much as the n² work.
+  of 149.
 - ``victoria-park``: its first ``--seconds`` (joint laser calibration, as ``bench_realworld``),
-  nearest neighbour within 30 m and no pruning (the Log's own settings): a few hundred
-  landmarks, so the update dominates.
+  nearest neighbour within 30 m and no pruning (the Log's own settings): 153 landmarks by
+  600 s, a state of about 300.
 
 Run: ``/work/venv/bin/python benchmarks/bench_ekf_speed.py [--baseline REV] [--seconds S]
 [--repeats R] [--tag T]``; writes ``benchmarks/results/ekf-speed-<date>[-T].md/.json``.
@@ -83,7 +88,7 @@ def markdown(header: dict[str, Any], runs: list[dict[str, Any]]) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--baseline", default="9759a71", help="the revision to compare against")
+    ap.add_argument("--baseline", default="ec790f4", help="the revision to compare against")
     ap.add_argument("--seconds", type=float, default=600.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--tag", default="")

@@ -162,9 +162,7 @@ def unique_batches(cols: np.ndarray) -> list[np.ndarray]:
 def symmetrize(P: ArrayLike) -> FloatArray:
     """``(P + Pᵀ) / 2`` over the last two axes."""
     P = np.asarray(P, dtype=float)
-    out = P + np.swapaxes(P, -1, -2)
-    out *= 0.5  # in place: the same numbers as 0.5 * (P + Pᵀ), one temporary fewer
-    return out
+    return 0.5 * (P + np.swapaxes(P, -1, -2))
 
 
 _PA = TypeVar("_PA", bound="ParticleArrays")

@@ -253,15 +253,8 @@ def ekf_update(
     except np.linalg.LinAlgError:
         raise EstimatorError("EKF update: innovation covariance is singular") from None
     KHP = K @ PHt.T
-    # in place, in the order of the expression, then (P + Pᵀ) / 2: the same numbers as
-    # symmetrize(P − KHP − (KHP)ᵀ + K S Kᵀ) with two n × n temporaries fewer (the EKF's cost)
-    P_new = P - KHP
-    P_new -= KHP.T
-    out = K @ S @ K.T
-    P_new += out
-    np.add(P_new, P_new.T, out=out)
-    out *= 0.5
-    return x + K @ nu, out, S
+    P_new = P - KHP - KHP.T + K @ S @ K.T
+    return x + K @ nu, symmetrize(P_new), S
 
 
 def augment_inverse(
