@@ -535,22 +535,6 @@ def cmd_noise_fit(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------- parser
 
 
-def _at_least(minimum: int) -> Any:
-    """An argparse ``type``: an integer ``≥ minimum``, refused at parse time (before any data
-    loads) with argparse's usage message."""
-
-    def parse(text: str) -> int:
-        try:
-            value = int(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-        if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be at least {minimum}, got {value}")
-        return value
-
-    return parse
-
-
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="slamkit", description=__doc__.split("\n\n")[0])
     p.add_argument("--version", action="version", version=f"slamkit {__version__}")
@@ -567,8 +551,7 @@ def build_parser() -> argparse.ArgumentParser:
             "--data-dir", default=None, help="folder with data files (else $SLAMKIT_DATA)"
         )
         dataset_option_arg(sp)
-        sp.add_argument("--seed", type=_at_least(0), default=None,
-                       help="seed of a simulated run / a method")  # fmt: skip
+        sp.add_argument("--seed", type=int, default=None, help="seed of a simulated run / a method")
 
     def alignment_arg(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--alignment", choices=["se2", "first", "none"], default="se2",
@@ -606,8 +589,7 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("method", help="a name from `slamkit methods`")
     data_args(sp)
     sp.add_argument("--out", default=None, help="output folder (default runs/DATASET-METHOD)")
-    sp.add_argument("--particles", type=_at_least(1), default=None,
-                    help="particle count (particle filters)")  # fmt: skip
+    sp.add_argument("--particles", type=int, default=None, help="particle count (particle filters)")
     sp.add_argument("--calibrate-on", metavar="DATASET", default=None,
                     help="fit the range model (scale, sigma) on this other run's truth and give it to every "
          "method with a range_scale option (never the run being scored)")  # fmt: skip
@@ -643,10 +625,10 @@ def build_parser() -> argparse.ArgumentParser:
     dataset_option_arg(sp)
     sp.add_argument("--methods", default=None,
                     help="comma-separated names (default: every method that applies)")  # fmt: skip
-    sp.add_argument("--runs", type=_at_least(1), default=1, help="Monte Carlo runs per method")
-    sp.add_argument("--seed", type=_at_least(0), default=0,
+    sp.add_argument("--runs", type=int, default=1, help="Monte Carlo runs per method")
+    sp.add_argument("--seed", type=int, default=0,
                     help="base seed; run i of method m is seeded from (seed, m, i)")  # fmt: skip
-    sp.add_argument("--workers", type=_at_least(1), default=None,
+    sp.add_argument("--workers", type=int, default=None,
                     help="worker processes (default: CPU count; 1 = in this process)")  # fmt: skip
     sp.add_argument("--backend", choices=["local", "dask"], default="local",
                     help="local process pool, or Dask (a LocalCluster on 127.0.0.1 of --workers "
@@ -660,9 +642,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--calibrate-on", metavar="DATASET", default=None,
                     help="fit the range model (scale, sigma) on this other run's truth and give it to every "
          "method with a range_scale option (never the run being scored)")  # fmt: skip
-    sp.add_argument("--particles", type=_at_least(1), default=None,
+    sp.add_argument("--particles", type=int, default=None,
                     help="particle count of every particle filter")  # fmt: skip
-    sp.add_argument("--steps", type=_at_least(1), default=None, help="use only the first N steps")
+    sp.add_argument("--steps", type=int, default=None, help="use only the first N steps")
     sp.add_argument("--keep-estimates", choices=["all", "first", "none"], default="all",
                     help="which runs' estimates to store (figures and ANEES need them)")  # fmt: skip
     sp.add_argument("--retry-failed", action="store_true", help="rerun runs recorded as failed")
@@ -682,8 +664,8 @@ def build_parser() -> argparse.ArgumentParser:
                     "whose per-row ids to fit on, for data without landmark ids")  # fmt: skip
     sp.add_argument("--set", action="append", metavar="KEY=VALUE",
                     help="a sam option (repeatable), e.g. the starting control_scale")  # fmt: skip
-    sp.add_argument("--max-iterations", type=_at_least(1), default=20, help="solves at most")
-    sp.add_argument("--probes", type=_at_least(1), default=100,
+    sp.add_argument("--max-iterations", type=int, default=20, help="solves at most")
+    sp.add_argument("--probes", type=int, default=100,
                     help="Hutchinson probes when the graph is too large for exact traces")  # fmt: skip
     sp.add_argument("--out", default=None, help="write the fit (every solve) as JSON here")
     sp.set_defaults(func=cmd_noise_fit)

@@ -16,9 +16,9 @@ import numbers
 from collections.abc import Callable, Mapping
 from typing import Any, Literal
 
-from slamkit.errors import EstimatorError
+from slamkit.errors import EstimatorError, SlamkitError
 
-__all__ = ["Bound", "check_bounds"]
+__all__ = ["Bound", "check_bounds", "check_seed"]
 
 Bound = Literal["count", "count0", "positive", "nonnegative", "fraction", "probability"]
 
@@ -49,3 +49,10 @@ def check_bounds(config: Any, bounds: Mapping[str, Bound]) -> None:
         integral = isinstance(value, numbers.Integral) and not isinstance(value, bool)
         if (bound.startswith("count") and not integral) or not ok(value):
             raise EstimatorError(f"{name}: {option} must be {what}, got {value!r}")
+
+
+def check_seed(seed: int | None, where: str, error: type[SlamkitError] = SlamkitError) -> None:
+    """Refuse a negative seed (``numpy.random.default_rng`` raises a bare ``ValueError`` deep in
+    a run) with ``error`` naming ``where``; ``None`` (no seed) passes."""
+    if seed is not None and seed < 0:
+        raise error(f"{where}: seed must be non-negative, got {seed}")

@@ -86,22 +86,20 @@ def test_user_errors_exit_2_with_one_line(argv, message, capsys):
     [
         (
             ["run", "ekf", "--dataset", "plaza1", "--seed", "-3"],
-            "--seed: must be at least 0, got -3",
+            "seed must be non-negative, got -3",
         ),
-        (["show", "sim-floor", "--seed", "x"], "--seed: not an integer: 'x'"),
-        (["run", "fastslam2", "--dataset", "sim-floor", "--particles", "0"], "--particles: must"),
-        (["compare", "--dataset", "plaza2", "--runs", "0"], "--runs: must be at least 1, got 0"),
-        (["noise-fit", "--dataset", "plaza2", "--probes", "-1"], "--probes: must be at least 1"),
+        (["show", "sim-floor", "--seed", "-1"], "dataset 'sim-floor': seed must be non-negative"),
+        (["run", "fastslam2", "--dataset", "sim-floor", "--particles", "0"], "particles must be"),
+        (["noise-fit", "--dataset", "plaza2", "--probes", "0"], "probes must be at least 1, got 0"),
+        (["noise-fit", "--dataset", "sim-floor", "--max-iterations", "0"], "max_iterations must"),
     ],
 )
-def test_bad_counts_are_refused_before_any_data_loads(argv, message, capsys, monkeypatch):
-    """A negative seed reached numpy as a traceback after the data had loaded; counts and seeds
-    are now checked by argparse (exit 2, its usage line and the message)."""
-    monkeypatch.setattr("slamkit.cli._load", lambda args: pytest.fail("data loaded"))
-    with pytest.raises(SystemExit) as exc:
-        main(argv)
-    assert exc.value.code == 2
-    assert message in capsys.readouterr().err
+def test_bad_seeds_and_counts_exit_2_with_one_line(argv, message, capsys):
+    """A negative seed reached numpy as a traceback; no probe or no iteration gave a wrong
+    message or an IndexError."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("slamkit: error: ") and message in err[0]
 
 
 def test_run_writes_metrics_with_every_field_valued_or_explained(tmp_path, capsys):

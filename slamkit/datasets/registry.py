@@ -19,6 +19,7 @@ from typing import Any, Literal
 
 from slamkit.errors import DataNotFoundError, DatasetError
 from slamkit.types import Log
+from slamkit.validation import check_seed
 
 __all__ = [
     "DatasetInfo",
@@ -157,8 +158,10 @@ def load(
     Raises
     ------
     DatasetError
-        For an unknown name, an option the dataset does not have, or a value its loader rejects.
+        For an unknown name, an option the dataset does not have, a value its loader rejects, or
+        a negative seed.
     """
+    check_seed(seed, f"dataset {name!r}", DatasetError)
     return get(name).load(data_dir, seed, options)
 
 

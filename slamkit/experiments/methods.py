@@ -18,6 +18,7 @@ import numpy as np
 
 from slamkit.errors import SlamkitError
 from slamkit.types import Estimate, Log
+from slamkit.validation import check_seed
 
 __all__ = [
     "MethodInfo",
@@ -142,6 +143,7 @@ def run_method(
     name: str, log: Log, seed: int | None = None, options: Mapping[str, Any] | None = None
 ) -> Estimate:
     """Run a registered method on ``log`` with a fresh ``default_rng(seed)``."""
+    check_seed(seed, f"method {name!r}")
     info = get_method(name)
     if not info.applies(log):
         raise SlamkitError(f"method {name!r} does not apply to dataset {log.name!r}")

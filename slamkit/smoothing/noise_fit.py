@@ -264,6 +264,11 @@ def fit_noise_scales(
         For unknown association, robust kernels, a group without redundancy, or a failed solve.
     """
     config = config or SamConfig(covariances="none")
+    for name, count in (("max_iterations", max_iterations), ("probes", probes)):
+        if count < 1:  # no solve (nothing to return), or a trace estimated from no probe
+            raise EstimatorError(f"fit_noise_scales: {name} must be at least 1, got {count}")
+    if not tol > 0:
+        raise EstimatorError(f"fit_noise_scales: tol must be > 0, got {tol}")
     if config.association != "known":
         raise EstimatorError(
             "fit_noise_scales needs landmark ids (association='known'); for unknown association "
