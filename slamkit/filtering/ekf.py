@@ -156,10 +156,9 @@ class EKFConfig(FilterAssociationOptions, BeaconInitOptions):
         validate_association_options(
             self, EKF_ASSOCIATIONS, "per-particle 'ml' is for the FastSLAM family"
         )
-        if not self.range_scale > 0:
-            raise EstimatorError(f"EKFConfig: range_scale must be > 0, got {self.range_scale}")
         check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **BEACON_INIT_BOUNDS,
-                            "gate": "probability", "range_bias_sigma": "nonnegative",
+                            "range_scale": "positive", "gate": "probability",
+                            "range_bias_sigma": "nonnegative",
                             "range_sigma": "positive", "bearing_sigma": "positive",
                             "particles": "count0"})  # fmt: skip
 

@@ -209,12 +209,11 @@ class FastSLAMConfig(FilterAssociationOptions, BeaconInitOptions, ControlBiasOpt
         if self.motion_noise not in ("control", "pose"):
             raise EstimatorError(f"FastSLAMConfig: motion_noise must be 'control' or 'pose', "
                                  f"got {self.motion_noise!r}")  # fmt: skip
-        if not self.range_scale > 0:
-            raise EstimatorError(f"FastSLAMConfig: range_scale must be > 0, got {self.range_scale}")
         check_control_bias(self.control_bias_sigmas, "FastSLAMConfig", self.control_bias_tau)
         check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **BEACON_INIT_BOUNDS,
                             "particles": "count", "resample_threshold": "fraction",
-                            "range_sigma": "positive", "bearing_sigma": "positive"})  # fmt: skip
+                            "range_scale": "positive", "range_sigma": "positive",
+                            "bearing_sigma": "positive"})  # fmt: skip
 
 
 @dataclass(frozen=True)

@@ -56,6 +56,7 @@ from scipy.special import logsumexp
 
 from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import (
+    BEACON_INIT_BOUNDS,
     beacon_converged,
     refine_beacon,
     resample_regularized,
@@ -94,6 +95,12 @@ __all__ = [
 
 
 BeaconInit = Literal["shared", "ring"]
+
+
+#: the beacon-initialisation options ro-fastslam names as BeaconInitOptions does (its own
+#: ``beacon_particles`` are the per-beacon filters', its init filter's ``beacon_init_particles``)
+_SHARED_INIT = ("beacon_alpha", "beacon_separation", "beacon_min_updates", "beacon_confirm",
+                "beacon_min_jitter", "beacon_mirror_gap")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -166,10 +173,7 @@ class ROFastSLAMConfig:
             "range_sigma": "positive", "range_bias_sigma": "nonnegative",
             "range_bias_walk": "nonnegative", "range_scale": "positive",
             "heading_bias_sigma": "nonnegative", "heading_bias_walk": "nonnegative",
-            "beacon_init_particles": "count", "beacon_alpha": "probability",
-            "beacon_separation": "positive", "beacon_min_updates": "count0",
-            "beacon_confirm": "count", "beacon_min_jitter": "nonnegative",
-            "beacon_mirror_gap": "nonnegative",
+            "beacon_init_particles": "count", **{k: BEACON_INIT_BOUNDS[k] for k in _SHARED_INIT},
         })  # fmt: skip
 
 

@@ -258,12 +258,6 @@ class GraphOptions:
                 "need 0 < assoc_accept_prob ≤ assoc_new_prob < 1, got "
                 f"{self.assoc_accept_prob}, {self.assoc_new_prob}"
             )
-        if not self.meas_scale > 0:
-            raise EstimatorError(f"meas_scale must be positive, got {self.meas_scale}")
-        if self.assoc_meas_scale is not None and not self.assoc_meas_scale > 0:
-            raise EstimatorError(
-                f"assoc_meas_scale must be positive or None, got {self.assoc_meas_scale}"
-            )
         check_accept_scale(self.assoc_accept_scale, "assoc_accept_scale")
         check_descriptor_sigma(self.assoc_descriptor_sigma, self.association,
                                "assoc_descriptor_sigma")  # fmt: skip
@@ -271,14 +265,6 @@ class GraphOptions:
             raise EstimatorError(
                 f"pass_offset_sigma must be ≥ 0 [m] (0: off), got {self.pass_offset_sigma}"
             )
-        if not self.pass_gap > 0:
-            raise EstimatorError(f"pass_gap must be positive [s], got {self.pass_gap}")
-        if not self.control_scale > 0:
-            raise EstimatorError(f"control_scale must be positive, got {self.control_scale}")
-        if not self.range_scale > 0:
-            raise EstimatorError(f"range_scale must be positive, got {self.range_scale}")
-        if self.marginal_every < 1:
-            raise EstimatorError(f"marginal_every must be ≥ 1, got {self.marginal_every}")
         sig = self.control_sigmas
         if isinstance(sig, str):  # from the command line: "0.01,0.01,0.001"
             try:
@@ -300,7 +286,9 @@ class GraphOptions:
             "decimate_every": "count", "init_window": "count0", "robust_k": "nonnegative",
             "bias_prior_sigma": "positive", "range_sigma": "positive",
             "odometry_floor_sigma": "nonnegative", "collinearity_tol": "nonnegative",
-            "assoc_max_range": "positive", "gate_margin": "nonnegative",
+            "assoc_max_range": "positive", "gate_margin": "nonnegative", "meas_scale": "positive",
+            "assoc_meas_scale": "positive", "pass_gap": "positive", "control_scale": "positive",
+            "range_scale": "positive", "marginal_every": "count",
         })  # fmt: skip
 
 
