@@ -258,11 +258,7 @@ class _FrontEnd:
             sl = self.rows[self.starts[i] : self.stops[i]]
             observed = self._scan(k, sl) if len(sl) else []
             self.since_update += 1
-            due = (
-                bool(len(sl))
-                or self.since_update >= max(config.update_every, 1)
-                or i == len(kept) - 1
-            )
+            due = bool(len(sl)) or self.since_update >= config.update_every or i == len(kept) - 1
             if due:
                 failure = self._update(k, observed)
                 if failure is not None:

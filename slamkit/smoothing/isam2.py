@@ -379,7 +379,7 @@ def isam2(
                 added_meas |= try_enter(lid)
         since_update += 1
         due = (
-            since_update >= max(config.update_every, 1)
+            since_update >= config.update_every
             or i == len(kept) - 1
             or (config.update_on_measurement and added_meas)
         )

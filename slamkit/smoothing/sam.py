@@ -298,7 +298,7 @@ def incremental_initial(
     odo, kept = problem.odometry, problem.kept
     meas = problem.log.measurements
     lids = meas.landmark_id[problem.rows]
-    chunk = max(int(config.initial_chunk), 1)
+    chunk = int(config.initial_chunk)
     ends = np.unique(np.append(kept[chunk::chunk], kept[-1]))
     guess = np.array(problem.dead_reckoning, copy=True)
     guess[0] = problem.log.initial_pose
