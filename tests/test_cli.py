@@ -339,7 +339,7 @@ def test_victoria_logs_carry_the_settings_for_their_methods(shared_data):
     log = load("victoria-park", data_dir=shared_data)
     assert log.meta["method_defaults"] == METHOD_DEFAULTS
     assert METHOD_DEFAULTS["assoc_max_range"] == 30.0  # seed 000 §4's sensor span
-    left = {Isam2Config: {"assoc_fov", "initial", "initial_chunk"}, SamConfig: {"assoc_fov"}}
+    left = {Isam2Config: {"assoc_fov"}, SamConfig: {"assoc_fov"}}
     for config, not_taken in left.items():  # the smoothers take every setting but these
         fields = {f.name for f in dataclasses.fields(config)}
         assert set(METHOD_DEFAULTS) - fields == not_taken, config
@@ -389,7 +389,7 @@ def test_compare_on_the_carpark_scores_every_map_against_the_surveyed_beacons(
         assert m["ok"] == 1 and m["failed"] == 0, m["errors"]
         assert m["config"]["assoc_prune"] is False
     assert methods["isam2"]["config"]["decimation"] == "measurements"
-    assert methods["sam"]["config"]["initial"] == "incremental"
+    assert methods["sam"]["config"]["initial"] == "front_end"  # SAM's own start here
     rows = {r["method"]: r for r in csv.DictReader((out / "results.csv").open())}
     for name in ("ekf", "isam2", "sam"):
         r = rows[name]

@@ -152,14 +152,16 @@ def test_sam_with_unknown_association_uses_the_front_end_ids(rng: np.random.Gene
 
 
 def test_sam_started_from_its_front_end_refines_that_minimum(rng: np.random.Generator) -> None:
-    """Equivalence: started from the iSAM2 front end's estimate (``initial="front_end"``) the
-    batch solve starts at the front end's error and ends no higher, at the minimum the dead
-    reckoning start also reaches on this run; with known ids there is no front end to start
-    from, and saying so beats silently starting from dead reckoning."""
+    """Equivalence: started from the iSAM2 front end's estimate (``initial="front_end"``, the
+    default with unknown association) the batch solve starts at the front end's error and ends
+    no higher, at the minimum the dead reckoning start also reaches on this run; with known ids
+    there is no front end to start from, and saying so beats silently starting from dead
+    reckoning."""
     hidden = hide_associations(square_run(rng))
     base = SamConfig(association="nn", covariances="none")
-    s = sam(hidden, dataclasses.replace(base, initial="front_end"))
-    ref = sam(hidden, base)
+    assert base.initial == "front_end"
+    s = sam(hidden, base)
+    ref = sam(hidden, dataclasses.replace(base, initial="dead_reckoning"))
     front = s.params["front_end_final_error"]
     assert abs(s.params["initial_error"] - front) <= 1e-9 * front  # it started there
     assert s.params["final_error"] <= front * (1 + 1e-9)
@@ -167,6 +169,15 @@ def test_sam_started_from_its_front_end_refines_that_minimum(rng: np.random.Gene
     assert s.params["association_ids"] == ref.params["association_ids"]
     with pytest.raises(EstimatorError, match="front_end"):
         sam(square_run(np.random.default_rng(1)), SamConfig(initial="front_end"))
+
+
+def test_sam_starts_where_its_association_has_an_estimate() -> None:
+    """``initial="auto"`` resolves in the config, so what ran is what the config records."""
+    assert SamConfig().initial == "dead_reckoning"
+    assert SamConfig(association="jcbb").initial == "front_end"
+    assert SamConfig(association="nn", initial="incremental").initial == "incremental"
+    known = dataclasses.replace(SamConfig(association="nn"), association="known")
+    assert known.initial == "front_end"  # resolved once, so sam_unknown's own replace keeps it
 
 
 def test_sam_stuck_above_its_front_end_is_said() -> None:

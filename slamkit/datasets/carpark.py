@@ -48,7 +48,7 @@ CARPARK_VEHICLE = VehicleGeometry(L=2.83, H=0.76, a=3.78, b=0.5)
 #: give each to every method that has the option when they choose its association; ``--set``
 #: overrides): ``benchmarks/bench_realworld.py``'s settings for its smoothers, which
 #: ``bench_realworld_filters.py`` also gives the unscented filters: no pruning counter, and the
-#: smoothers' graph and start (:data:`~slamkit.datasets.vehicle_log.SMOOTHER_DEFAULTS`). With
+#: smoothers' graph (:data:`~slamkit.datasets.vehicle_log.SMOOTHER_DEFAULTS`). With
 #: the counter, iSAM2 pruned 63 of the 70 landmarks it started on the 15 surveyed beacons and
 #: rejected 515 of the 961 rows (``benchmarks/results/realworld-2026-12-13-gpsclean.md``): the
 #: detector misses beacons in range, so "predicted visible, not seen" removes real ones. The

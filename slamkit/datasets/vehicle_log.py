@@ -55,16 +55,16 @@ Frame = Literal["gps", "origin"]
 
 #: The smoothers on the ACFR car's runs (Victoria Park, the Car Park), ``benchmarks/
 #: bench_realworld.py``'s choices (fixed there before its runs): a pose variable where a scan
-#: arrives and at every 40th control step (of 25 ms) between, a 1 mm / 1 mrad floor on every
-#: odometry factor's σ, and SAM's batch solve started from growing prefixes of the graph (400
-#: kept poses at a time) instead of dead reckoning. Their Logs carry them in
-#: ``meta["method_defaults"]`` (see :func:`slamkit.experiments.methods.unknown_association_options`).
+#: arrives and at every 40th control step (of 25 ms) between, and a 1 mm / 1 mrad floor on every
+#: odometry factor's σ. Their Logs carry them in ``meta["method_defaults"]`` (see
+#: :func:`slamkit.experiments.methods.unknown_association_options`). SAM's start is its own
+#: default, the estimate of the front end that found the ids (``SamConfig.initial``); the
+#: benchmark's growing prefixes reach the same minimum on both runs, later
+#: (``benchmarks/results/sam-start-2026-12-23-s19.md``).
 SMOOTHER_DEFAULTS: dict[str, Any] = {
     "decimation": "measurements",
     "decimate_every": 40,
     "odometry_floor_sigma": 1e-3,
-    "initial": "incremental",
-    "initial_chunk": 400,
 }
 
 

@@ -136,7 +136,8 @@ ASSOCIATION_DEFAULTS: dict[str, Any] = {
 #: and no floor, ``run isam2`` took 56 min (its Cholesky stopped at pose 7107 and the run was
 #: redone by QR) for 2.081 m, with these 7 min for 2.168 m (with the laser calibration, a pose
 #: per step 2.367 m in 54 min, these 2.050 m); SAM from dead reckoning stopped at 73.2 m
-#: (``benchmarks/results/cli-victoria-defaults-2026-12-22.md``).
+#: (``benchmarks/results/cli-victoria-defaults-2026-12-22.md``), so it starts from its front
+#: end's estimate (``SamConfig.initial``'s default with unknown association).
 METHOD_DEFAULTS: dict[str, Any] = {**ASSOCIATION_DEFAULTS, **SMOOTHER_DEFAULTS}
 
 

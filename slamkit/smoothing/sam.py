@@ -61,7 +61,7 @@ __all__ = [
 ]
 
 Covariances = Literal["none", "landmarks", "poses", "all"]
-Initial = Literal["dead_reckoning", "incremental", "front_end"]
+Initial = Literal["auto", "dead_reckoning", "incremental", "front_end"]
 #: One optimiser run: the graph, the start values handed to GTSAM and the number of factors the
 #: graph held then (an incremental start keeps adding to the same graph; its first ``n`` factors
 #: are the prefix solved), see ``sam(record=...)``.
@@ -85,7 +85,11 @@ class SamConfig(GraphOptions):
         ``initial_chunk`` kept poses, each solved by the same optimiser and extended by the
         odometry) or, with unknown association, ``front_end``: the estimate of the iSAM2 front
         end that found the ids (the same graph, so the batch solve can only refine its
-        minimum). The final solve is always one batch solve of the whole graph.
+        minimum). ``auto`` (the default) is ``front_end`` with unknown association, which has
+        that estimate anyway, and ``dead_reckoning`` with known ids; the config holds the one
+        chosen. From dead reckoning, Victoria Park's batch solve stopped at 364× its front end's
+        error (73 m against the GPS, ``benchmarks/results/cli-victoria-defaults-2026-12-22.md``).
+        The final solve is always one batch solve of the whole graph.
     revote_rounds, revote_min_gain
         Escape from a wrong basin of a range-only beacon (:func:`revote_beacons`): after a
         solve, every beacon's grid vote is repeated on the *solved* sensor positions; where it
@@ -107,7 +111,7 @@ class SamConfig(GraphOptions):
     relative_tolerance: float = 1e-7
     covariances: Covariances = "all"
     covariance_stride: int = 1
-    initial: Initial = "dead_reckoning"
+    initial: Initial = "auto"
     initial_chunk: int = 200
     revote_rounds: int = 0
     revote_min_gain: float = 10.0
@@ -126,6 +130,9 @@ class SamConfig(GraphOptions):
             if len(grid) < 3:
                 raise EstimatorError(f"heading_bias_grid needs ≥ 3 candidates, got {grid}")
         object.__setattr__(self, "heading_bias_grid", grid)
+        if self.initial == "auto":
+            start = "dead_reckoning" if self.association == "known" else "front_end"
+            object.__setattr__(self, "initial", start)
         check_bounds(self, {
             "max_iterations": "count", "relative_tolerance": "nonnegative",
             "covariance_stride": "count", "initial_chunk": "count",
