@@ -452,12 +452,14 @@ def cmd_noise_fit(args: argparse.Namespace) -> int:
     options = {"covariances": "none", **_parse_sets(args.set or []), "association": "known"}
     config = make_config(get_method("sam"), options)  # reject bad options before loading data
     log = _load(args)
-    if args.ids:
-        ids = associations(Estimate.load(args.ids))
-        if len(ids) != len(log.measurements):
+    front = Estimate.load(args.ids) if args.ids else None
+    if front is not None:
+        ids = associations(front)
+        if len(ids) != len(log.measurements) or len(front.poses) != log.num_poses:
             raise SlamkitError(
-                f"--ids {args.ids}: {len(ids)} per-row ids for {len(log.measurements)} "
-                f"measurements of {log.name}: not an estimate of this dataset"
+                f"--ids {args.ids}: {len(ids)} per-row ids and {len(front.poses)} poses for "
+                f"{len(log.measurements)} measurements and {log.num_poses} poses of {log.name}: "
+                "not an estimate of this dataset"
             )
         log = with_associations(log, ids)
     if not (log.measurements.landmark_id >= 0).any():
@@ -466,8 +468,10 @@ def cmd_noise_fit(args: argparse.Namespace) -> int:
             f"`slamkit run isam2 --dataset {args.dataset} --association nn` then "
             f"--ids runs/{log.name}-isam2/estimate.npz"
         )
+    start = f", from the estimate of {args.ids}" if front is not None else ""
     print(f"fitting the noise of {log.name} ({log.num_poses} poses, "
-          f"{int((log.measurements.landmark_id >= 0).sum())} associated measurements)", flush=True)  # fmt: skip
+          f"{int((log.measurements.landmark_id >= 0).sum())} associated measurements{start})",
+          flush=True)  # fmt: skip
     head = ["solve", "control_scale", "meas_scale", "s2_odometry", "s2_measurement",
             "r_odometry", "r_measurement"]  # fmt: skip
     passes = config.pass_offset_sigma > 0  # the third group: per-pass landmark offsets
@@ -489,7 +493,7 @@ def cmd_noise_fit(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     fit = fit_noise_scales(log, config, rng=np.random.default_rng(args.seed or 0),
                            max_iterations=args.max_iterations, probes=args.probes,
-                           progress=show)  # fmt: skip
+                           start=front, progress=show)  # fmt: skip
     wall = time.perf_counter() - t0
     state = "converged" if fit.converged else f"NOT converged in {args.max_iterations} solves"
     print(f"\n{state}: control_scale={fit.control_scale:.4g} meas_scale={fit.meas_scale:.4g} "
@@ -661,7 +665,8 @@ def build_parser() -> argparse.ArgumentParser:
     data_args(sp)
     sp.add_argument("--ids", default=None, metavar="ESTIMATE",
                     help="estimate.npz of a front end (e.g. `slamkit run isam2 --association nn`) "
-                    "whose per-row ids to fit on, for data without landmark ids")  # fmt: skip
+                    "whose per-row ids to fit on, for data without landmark ids; the first "
+                    "solve starts from its estimate")  # fmt: skip
     sp.add_argument("--set", action="append", metavar="KEY=VALUE",
                     help="a sam option (repeatable), e.g. the starting control_scale")  # fmt: skip
     sp.add_argument("--max-iterations", type=int, default=20, help="solves at most")

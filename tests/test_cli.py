@@ -244,16 +244,55 @@ def test_noise_fit_prints_the_descriptor_sigma_its_ids_say(monkeypatch, tmp_path
 def test_noise_fit_rejects_ids_of_another_run_and_data_without_ids(tmp_path, capsys):
     from slamkit.datasets import load
 
-    plaza2 = len(load("plaza2").measurements)
-    est = lambda ids: Estimate(np.array([0.0, 1.0]), np.zeros((2, 3)), "isam2",  # noqa: E731
-                               params={"association_ids": ids})  # fmt: skip
-    short, none = tmp_path / "short.npz", tmp_path / "none.npz"
-    est([0, 1, 2]).save(short)
-    est([-2] * plaza2).save(none)
-    for path, message in [(short, "3 per-row ids for"), (none, "has no landmark ids")]:
+    plaza2 = load("plaza2")
+    n, k = len(plaza2.measurements), plaza2.num_poses
+    est = lambda ids, k: Estimate(np.arange(k, dtype=float), np.zeros((k, 3)),  # noqa: E731
+                                  "isam2", params={"association_ids": ids})  # fmt: skip
+    short, poses, none = tmp_path / "short.npz", tmp_path / "poses.npz", tmp_path / "none.npz"
+    est([0, 1, 2], k).save(short)
+    est([0] * n, 2).save(poses)
+    est([-2] * n, k).save(none)
+    for path, message in [(short, "3 per-row ids and"), (poses, f"and 2 poses for {n}"),
+                          (none, "has no landmark ids")]:  # fmt: skip
         assert main(["noise-fit", "--dataset", "plaza2", "--ids", str(path)]) == 2
         err = capsys.readouterr().err
         assert err.startswith("slamkit: error: ") and message in err
+
+
+def test_noise_fit_starts_from_the_estimate_whose_ids_it_fits_on(monkeypatch, tmp_path, capsys):
+    """Equivalence: ``--ids`` is ``fit_noise_scales(start=that estimate)`` on its ids: the same
+    scales and the same first solve. With one LM iteration per solve the start shows: from the
+    front end's estimate the first solve is at the minimum, from dead reckoning it is above it
+    (on Victoria dead reckoning never gets there: the batch solve stops 364× above)."""
+    import slamkit.cli as cli
+    from slamkit.association import hide_associations
+    from slamkit.datasets import load
+    from slamkit.smoothing import Isam2Config, SamConfig, isam2
+    from slamkit.smoothing.frontend import associations, with_associations
+    from slamkit.smoothing.noise_fit import fit_noise_scales
+
+    hidden = hide_associations(load("sim-floor", seed=3))
+    front = isam2(hidden, Isam2Config(association="nn", covariances="none"))
+    path = tmp_path / "front.npz"
+    front.save(path)
+    monkeypatch.setattr(cli, "_load", lambda args: hidden)
+    out = tmp_path / "fit.json"
+    argv = ["noise-fit", "--dataset", "sim-floor", "--ids", str(path), "--max-iterations", "2",
+            "--set", "max_iterations=1", "--out", str(out)]  # fmt: skip
+    assert main(argv) == 0
+    assert f"from the estimate of {path}" in capsys.readouterr().out
+    record = json.loads(out.read_text())
+    log = with_associations(hidden, associations(front))
+    cfg = SamConfig(covariances="none", max_iterations=1)
+    fits = {start is None: fit_noise_scales(log, cfg, rng=np.random.default_rng(0),
+                                            max_iterations=2, start=start)
+            for start in (front, None)}  # fmt: skip
+    direct = fits[False]
+    assert record["control_scale"] == pytest.approx(direct.control_scale, rel=1e-9)
+    assert record["meas_scale"] == pytest.approx(direct.meas_scale, rel=1e-9)
+    chi2 = {start: sum(f.steps[0].chi2.values()) for start, f in fits.items()}
+    assert sum(record["steps"][0]["chi2"].values()) == pytest.approx(chi2[False], rel=1e-12)
+    assert chi2[True] > 1.01 * chi2[False]  # from dead reckoning: still above the minimum
 
 
 # ------------------------------------------------------------------ data without landmark ids
