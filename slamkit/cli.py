@@ -31,7 +31,11 @@ import numpy as np
 from slamkit import __version__
 from slamkit.errors import SlamkitError
 from slamkit.experiments.calibration import RangeCalibration, calibrated_options, range_calibration
-from slamkit.experiments.methods import describe_associations, unknown_association_options
+from slamkit.experiments.methods import (
+    describe_associations,
+    get_method,
+    unknown_association_options,
+)
 from slamkit.progress import reporting
 from slamkit.types import Estimate, Log
 
@@ -243,7 +247,7 @@ class _StageBars:
 
 def cmd_run(args: argparse.Namespace) -> int:
     from slamkit.datasets.io import write_tum
-    from slamkit.experiments.methods import get_method, make_config
+    from slamkit.experiments.methods import make_config
 
     info = get_method(args.method)
     options = _parse_sets(args.set or [])
@@ -347,8 +351,6 @@ def _compare_options(
 ) -> dict[str, dict[str, str]]:
     """``--set METHOD.KEY=VALUE`` for one method, ``--set KEY=VALUE`` for every method that has
     the option (at least one must), ``--particles`` for every method with a ``particles`` option."""
-    from slamkit.experiments.methods import get_method
-
     fields = {m: {f.name for f in dataclasses.fields(get_method(m).config_type)} for m in methods}
     out: dict[str, dict[str, str]] = {}
     for key, value in _parse_sets(pairs).items():
@@ -444,14 +446,32 @@ def _descriptor_scatter(log: Log) -> tuple[float, int] | None:
         return None
 
 
+def _dataset_graph(log: Log, options: dict[str, Any]) -> dict[str, Any]:
+    """The dataset's settings for its smoothers that SAM has and ``options`` does not set
+    (``log.meta["method_defaults"]``, which ``run`` and ``compare`` give a method on data
+    without ids), less the association's: with the ids given, no association runs."""
+    if not (log.measurements.landmark_id < 0).any():
+        return {}
+    fields = {f.name for f in dataclasses.fields(get_method("sam").config_type)}
+    given = dict(log.meta.get("method_defaults") or {})
+    return {k: v for k, v in given.items()
+            if k in fields and k not in options and not k.startswith("assoc_")}  # fmt: skip
+
+
 def cmd_noise_fit(args: argparse.Namespace) -> int:
-    from slamkit.experiments.methods import get_method, make_config
+    from slamkit.experiments.methods import make_config
     from slamkit.smoothing.frontend import associations, with_associations
     from slamkit.smoothing.noise_fit import NoiseFitStep, fit_noise_scales
 
     options = {"covariances": "none", **_parse_sets(args.set or []), "association": "known"}
     config = make_config(get_method("sam"), options)  # reject bad options before loading data
     log = _load(args)
+    graph = _dataset_graph(log, options)
+    if graph:  # the graph `run` gives the smoothers here, so the scales fit the runs they are for
+        shown = ", ".join(f"{k}={v}" for k, v in graph.items())
+        print(f"{log.name}: the dataset's settings {shown} (override with --set KEY=...)")
+        options = {**graph, **options}
+        config = make_config(get_method("sam"), options)
     front = Estimate.load(args.ids) if args.ids else None
     if front is not None:
         ids = associations(front)

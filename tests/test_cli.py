@@ -260,10 +260,12 @@ def test_noise_fit_rejects_ids_of_another_run_and_data_without_ids(tmp_path, cap
 
 
 def test_noise_fit_starts_from_the_estimate_whose_ids_it_fits_on(monkeypatch, tmp_path, capsys):
-    """Equivalence: ``--ids`` is ``fit_noise_scales(start=that estimate)`` on its ids: the same
-    scales and the same first solve. With one LM iteration per solve the start shows: from the
-    front end's estimate the first solve is at the minimum, from dead reckoning it is above it
-    (on Victoria dead reckoning never gets there: the batch solve stops 364× above)."""
+    """Equivalence: ``--ids`` is ``fit_noise_scales(start=that estimate)`` on its ids, on the
+    graph the dataset's settings give its smoothers (as ``run`` does; not its association
+    settings, and ``--set`` wins): the same scales and the same first solve. With one LM
+    iteration per solve the start shows: from the front end's estimate the first solve is at
+    the minimum, from dead reckoning it is above it (on Victoria dead reckoning never gets
+    there: the batch solve stops 364× above)."""
     import slamkit.cli as cli
     from slamkit.association import hide_associations
     from slamkit.datasets import load
@@ -272,18 +274,23 @@ def test_noise_fit_starts_from_the_estimate_whose_ids_it_fits_on(monkeypatch, tm
     from slamkit.smoothing.noise_fit import fit_noise_scales
 
     hidden = hide_associations(load("sim-floor", seed=3))
+    graph = {"decimation": "measurements", "decimate_every": 5, "odometry_floor_sigma": 1e-3}
+    defaults = {**graph, "decimate_every": 9, "assoc_prune": False}  # --set decimate_every=5 wins
+    hidden = hidden.replace(meta={**hidden.meta, "method_defaults": defaults})
     front = isam2(hidden, Isam2Config(association="nn", covariances="none"))
     path = tmp_path / "front.npz"
     front.save(path)
     monkeypatch.setattr(cli, "_load", lambda args: hidden)
     out = tmp_path / "fit.json"
     argv = ["noise-fit", "--dataset", "sim-floor", "--ids", str(path), "--max-iterations", "2",
-            "--set", "max_iterations=1", "--out", str(out)]  # fmt: skip
+            "--set", "max_iterations=1", "--set", "decimate_every=5", "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
-    assert f"from the estimate of {path}" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "the dataset's settings decimation=measurements, odometry_floor_sigma=0.001 " in text
+    assert f"from the estimate of {path}" in text
     record = json.loads(out.read_text())
     log = with_associations(hidden, associations(front))
-    cfg = SamConfig(covariances="none", max_iterations=1)
+    cfg = SamConfig(covariances="none", max_iterations=1, **graph)
     fits = {start is None: fit_noise_scales(log, cfg, rng=np.random.default_rng(0),
                                             max_iterations=2, start=start)
             for start in (front, None)}  # fmt: skip
