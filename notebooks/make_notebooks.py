@@ -538,15 +538,20 @@ if AVAILABLE:
 
 The smoother's associations give a graph whose residuals say how large the noise is; Förstner's
 variance-component iteration rescales Q and R until each group's whitened residuals match their
-redundancy (`slamkit.smoothing.noise_fit`). No GPS enters. The fit reports two warnings when they
-apply: correlated measurement residuals (lag-one) and heavier tails than a Gaussian; both mean
-the fitted scale is not necessarily the one that scores best.""",
+redundancy (`slamkit.smoothing.noise_fit`), on the graph the smoothers run on. No GPS enters.
+The fit reports two warnings when they apply: correlated measurement residuals (lag-one) and
+heavier tails than a Gaussian; both mean the fitted scale is not necessarily the one that
+scores best.""",
     ),
     (
         "code",
         """\
 from slamkit.datasets import load
-from slamkit.experiments.methods import run_method, unknown_association_options
+from slamkit.experiments.methods import (
+    run_method,
+    smoother_graph_options,
+    unknown_association_options,
+)
 from slamkit.smoothing import SamConfig
 from slamkit.smoothing.frontend import associations, with_associations
 from slamkit.smoothing.noise_fit import fit_noise_scales
@@ -555,8 +560,10 @@ if AVAILABLE:
     log = load("carpark", data_dir=DATA_DIR)
     opts, _ = unknown_association_options(log, ["isam2"], {})
     front = run_method("isam2", log, seed=0, options=opts["isam2"])
-    fit = fit_noise_scales(with_associations(log, associations(front)),
-                           SamConfig(covariances="none"), rng=np.random.default_rng(0))
+    # on the smoothers' graph here, from the front end's estimate (as `slamkit noise-fit --ids`)
+    config = SamConfig(covariances="none", **smoother_graph_options(log))
+    fit = fit_noise_scales(with_associations(log, associations(front)), config, start=front,
+                           rng=np.random.default_rng(0))
     print(f"control σ × {fit.control_scale:.3f}, measurement σ × {fit.meas_scale:.4f}")
     q = [fit.control_scale * s for s in log.meta["control_sigmas"]]
     r = [fit.meas_scale * s for s in log.meta["meas_sigmas"]]

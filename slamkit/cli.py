@@ -34,6 +34,7 @@ from slamkit.experiments.calibration import RangeCalibration, calibrated_options
 from slamkit.experiments.methods import (
     describe_associations,
     get_method,
+    smoother_graph_options,
     unknown_association_options,
 )
 from slamkit.progress import reporting
@@ -446,18 +447,6 @@ def _descriptor_scatter(log: Log) -> tuple[float, int] | None:
         return None
 
 
-def _dataset_graph(log: Log, options: dict[str, Any]) -> dict[str, Any]:
-    """The dataset's settings for its smoothers that SAM has and ``options`` does not set
-    (``log.meta["method_defaults"]``, which ``run`` and ``compare`` give a method on data
-    without ids), less the association's: with the ids given, no association runs."""
-    if not (log.measurements.landmark_id < 0).any():
-        return {}
-    fields = {f.name for f in dataclasses.fields(get_method("sam").config_type)}
-    given = dict(log.meta.get("method_defaults") or {})
-    return {k: v for k, v in given.items()
-            if k in fields and k not in options and not k.startswith("assoc_")}  # fmt: skip
-
-
 def cmd_noise_fit(args: argparse.Namespace) -> int:
     from slamkit.experiments.methods import make_config
     from slamkit.smoothing.frontend import associations, with_associations
@@ -466,7 +455,7 @@ def cmd_noise_fit(args: argparse.Namespace) -> int:
     options = {"covariances": "none", **_parse_sets(args.set or []), "association": "known"}
     config = make_config(get_method("sam"), options)  # reject bad options before loading data
     log = _load(args)
-    graph = _dataset_graph(log, options)
+    graph = {k: v for k, v in smoother_graph_options(log).items() if k not in options}
     if graph:  # the graph `run` gives the smoothers here, so the scales fit the runs they are for
         shown = ", ".join(f"{k}={v}" for k, v in graph.items())
         print(f"{log.name}: the dataset's settings {shown} (override with --set KEY=...)")

@@ -181,6 +181,18 @@ def unknown_association_options(
     return {m: o for m, o in out.items() if o}, chosen
 
 
+def smoother_graph_options(log: Log) -> dict[str, Any]:
+    """The settings of ``log.meta["method_defaults"]`` that shape SAM's graph, on data without
+    landmark ids (where ``run`` and ``compare`` give them, see
+    :func:`unknown_association_options`), less the association's: for a solve on ids a front end
+    found (``slamkit noise-fit --ids``), so it fits the graph the runs are made on."""
+    if not (log.measurements.landmark_id < 0).any():
+        return {}
+    fields = {f.name for f in dataclasses.fields(get_method("sam").config_type)}
+    given = dict(log.meta.get("method_defaults") or {})
+    return {k: v for k, v in given.items() if k in fields and not k.startswith("assoc_")}
+
+
 def describe_associations(
     log: Log,
     chosen: Mapping[str, str],
