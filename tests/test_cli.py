@@ -379,11 +379,14 @@ def test_victoria_logs_carry_the_settings_for_their_methods(shared_data):
     import dataclasses
 
     from slamkit.datasets import load
+    from slamkit.datasets.vehicle_log import SMOOTHER_DEFAULTS
     from slamkit.datasets.victoria import METHOD_DEFAULTS
+    from slamkit.experiments.methods import smoother_graph_options
     from slamkit.smoothing import Isam2Config, SamConfig
 
     log = load("victoria-park", data_dir=shared_data)
     assert log.meta["method_defaults"] == METHOD_DEFAULTS
+    assert smoother_graph_options(log) == SMOOTHER_DEFAULTS  # what noise-fit --ids takes
     assert METHOD_DEFAULTS["assoc_max_range"] == 30.0  # seed 000 §4's sensor span
     left = {Isam2Config: {"assoc_fov"}, SamConfig: {"assoc_fov"}}
     for config, not_taken in left.items():  # the smoothers take every setting but these
