@@ -5,7 +5,8 @@
 :class:`Metrics` record: absolute trajectory error aligned and unaligned, relative error
 (consecutive and by travelled distance), map error, NEES / ANEES / consistency index, runtime.
 Records go to JSON (:meth:`Metrics.to_json`), a DataFrame (:func:`records_to_frame`), CSV
-(:func:`records_to_csv`) and markdown (:func:`markdown_table`).
+(:func:`records_to_csv`) and markdown (:func:`markdown_table`). Scores over seeded runs are
+summarised and compared by :mod:`slamkit.evaluation.seeds`.
 """
 
 from __future__ import annotations
@@ -31,6 +32,13 @@ from slamkit.evaluation.metrics import (
     markdown_table,
     records_to_csv,
     records_to_frame,
+)
+from slamkit.evaluation.seeds import (
+    RunComparison,
+    RunSummary,
+    collect_runs,
+    compare_runs,
+    summarise_runs,
 )
 from slamkit.evaluation.trajectory import (
     ALIGNMENTS,
@@ -61,6 +69,8 @@ __all__ = [
     "Metrics",
     "NeesResult",
     "RelativeError",
+    "RunComparison",
+    "RunSummary",
     "Series",
     "absolute_errors",
     "align",
@@ -68,6 +78,8 @@ __all__ = [
     "body_to_world_covariance",
     "chi2_bounds",
     "chi2_upper",
+    "collect_runs",
+    "compare_runs",
     "consistency_index",
     "covariance_status",
     "error_stats",
@@ -83,5 +95,6 @@ __all__ = [
     "records_to_csv",
     "records_to_frame",
     "relative_errors",
+    "summarise_runs",
     "weighted_covariance",
 ]
