@@ -1,12 +1,14 @@
-"""Regenerate the README's results table from `slamkit compare` runs (never typed by hand).
+"""Regenerate the README's results table from ``slamkit compare`` runs (never typed by hand).
 
     python benchmarks/readme_results.py [--datasets plaza1 plaza2] [--runs 3] [--seed 0]
-        [--calibrate-on plaza1=plaza2 plaza2=plaza1]
+        [--calibrate-on plaza1=plaza2 plaza2=plaza1] [--workers W]
+        [--steps N --readme FILE --results DIR --runs-dir DIR]   (a smoke run elsewhere)
 
 For each dataset it runs ``slamkit compare --dataset NAME --calibrate-on OTHER --runs R --seed S``
 (the range model fitted on the *other* Plaza run, as the README's main command does) into
-``benchmarks/results/readme-NAME/`` (a rerun resumes: finished runs are not redone; delete the
-folder to start again), then writes the ``summary.md`` tables, with the command and the date,
+``runs/readme-NAME/`` (a rerun resumes: finished runs are not redone; delete the folder to
+start again), writes the ``summary.md`` table with the command, the date and the code revision
+to ``benchmarks/results/readme-NAME.md``, and puts the tables, with the command and the date,
 between the ``<!-- results:begin -->`` and ``<!-- results:end -->`` markers of README.md.
 """
 
@@ -14,54 +16,83 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
+import shlex
 import sys
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from slamkit.experiments.benchstamp import repository_root, stamp
+
+ROOT = repository_root()
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--datasets", nargs="+", default=["plaza1", "plaza2"])
     p.add_argument("--runs", type=int, default=3, help="Monte Carlo runs of stochastic methods")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=None)
-    p.add_argument("--calibrate-on", nargs="*", default=["plaza1=plaza2", "plaza2=plaza1"],
-                   metavar="DATASET=CALIBRATION",
-                   help="calibrate DATASET's range model on CALIBRATION (none: defaults)")  # fmt: skip
+    p.add_argument("--steps", type=int, default=None, help="only the first N steps (a smoke run)")
+    p.add_argument(
+        "--runs-dir", type=Path, default=ROOT / "runs", help="where compare's folders go"
+    )
+    p.add_argument("--results", type=Path, default=ROOT / "benchmarks" / "results")
+    p.add_argument("--readme", type=Path, default=ROOT / "README.md")
+    p.add_argument(
+        "--calibrate-on",
+        nargs="*",
+        default=["plaza1=plaza2", "plaza2=plaza1"],
+        metavar="DATASET=CALIBRATION",
+        help="calibrate DATASET's range model on CALIBRATION (none: defaults)",
+    )
     args = p.parse_args(argv)
     calibrate = dict(pair.split("=", 1) for pair in args.calibrate_on)
 
     from slamkit.cli import main as slamkit
 
+    shown_self = (
+        f"python benchmarks/readme_results.py --datasets {' '.join(args.datasets)} "
+        f"--runs {args.runs} --seed {args.seed} --calibrate-on {' '.join(args.calibrate_on)}"
+        + (f" --steps {args.steps}" if args.steps else "")
+    )
     sections = []
     for name in args.datasets:
-        out = ROOT / "benchmarks" / "results" / f"readme-{name}"
-        cmd = ["compare", "--dataset", name, "--runs", str(args.runs), "--seed", str(args.seed),
-               "--out", str(out), "--no-progress"]  # fmt: skip
+        options = ["--runs", str(args.runs), "--seed", str(args.seed)]
+        tail = ["--no-progress"]
         if args.workers:
-            cmd += ["--workers", str(args.workers)]
+            tail += ["--workers", str(args.workers)]
+        if args.steps:
+            tail += ["--steps", str(args.steps)]
         if name in calibrate:
-            cmd += ["--calibrate-on", calibrate[name]]
-        status = slamkit(cmd)
+            tail += ["--calibrate-on", calibrate[name]]
+        out = args.runs_dir / f"readme-{name}"
+        shown_out = out.relative_to(ROOT) if out.is_relative_to(ROOT) else out
+        cmd = ["compare", "--dataset", name, *options, "--out", str(shown_out), *tail]
+        run = stamp(["slamkit", *cmd], ROOT)
+        status = slamkit(["compare", "--dataset", name, *options, "--out", str(out), *tail])
         if status != 0:
-            print(f"readme_results: slamkit {' '.join(cmd)} failed ({status})", file=sys.stderr)
+            print(f"readme_results: slamkit {shlex.join(cmd)} failed ({status})", file=sys.stderr)
             return status
         table = (out / "summary.md").read_text().strip()
-        shown = " ".join(c if c != str(out) else f"benchmarks/results/readme-{name}" for c in cmd)
-        sections.append(f"**{name}** — `slamkit {shown}`\n\n{table}")
+        section = f"**{name}** — `slamkit {shlex.join(cmd)}`\n\n{table}"
+        record = args.results / f"readme-{name}.md"
+        record.write_text(
+            f"{run.header()}\n\nMade for the README by `{shown_self}`.\n\n{section}\n"
+        )
+        sections.append(section)
 
-    stamp = dt.datetime.now().strftime("%Y-%m-%d %H:%M")
+    when = dt.datetime.now().strftime("%Y-%m-%d %H:%M")
     block = "\n\n".join(
-        [f"Generated {stamp} by `python benchmarks/readme_results.py "
-         f"--datasets {' '.join(args.datasets)} --runs {args.runs} --seed {args.seed} "
-         f"--calibrate-on {' '.join(args.calibrate_on)}` (default configuration of every method "
-         "except the range model, fitted on the other run's truth for the methods with a "
-         "range_scale option; alignment se2; metres and radians; mean ± std over runs where a "
-         "method is stochastic).", *sections]
-    )  # fmt: skip
-    readme = ROOT / "README.md"
+        [
+            f"Generated {when} by `{shown_self}` (default configuration of every method "
+            "except the range model, fitted on the other run's truth for the methods with a "
+            "range_scale option; alignment se2; metres and radians; mean ± std over runs where "
+            "a method is stochastic).",
+            *sections,
+        ]
+    )
+    readme = args.readme
     if not replace_block(readme, BEGIN, END, block, "readme_results"):
         return 1
     print(f"wrote the results of {', '.join(args.datasets)} into {readme}")
