@@ -2,12 +2,8 @@
 
 from __future__ import annotations
 
-import importlib.util
 import os
-import sys
-from collections.abc import Callable
 from pathlib import Path
-from types import ModuleType
 
 import numpy as np
 import pytest
@@ -64,23 +60,3 @@ def plaza2():
     from slamkit.datasets import load
 
     return load("plaza2")
-
-
-@pytest.fixture(scope="session")
-def bench_module() -> Callable[[str], ModuleType]:
-    """``bench_module("bench_x")`` imports ``benchmarks/bench_x.py`` (its sibling imports
-    resolved from ``benchmarks/``), to test a benchmark's helpers."""
-    bench = Path(__file__).resolve().parents[1] / "benchmarks"
-
-    def load(name: str) -> ModuleType:
-        sys.path.insert(0, str(bench))
-        try:
-            spec = importlib.util.spec_from_file_location(name, bench / f"{name}.py")
-            assert spec is not None and spec.loader is not None
-            mod = importlib.util.module_from_spec(spec)
-            spec.loader.exec_module(mod)
-            return mod
-        finally:
-            sys.path.remove(str(bench))
-
-    return load
