@@ -18,6 +18,8 @@ def _repo(tmp_path: Path) -> Path:
     root = tmp_path / "repo"
     (root / "slamkit").mkdir(parents=True)
     (root / "slamkit" / "x.py").write_text("a = 1\n")
+    (root / "benchmarks" / "results").mkdir(parents=True)
+    (root / "benchmarks" / "results" / "r.md").write_text("old\n")
     for args in (
         ["init", "-q"],
         ["add", "."],
@@ -28,7 +30,7 @@ def _repo(tmp_path: Path) -> Path:
 
 
 @needs_git
-def test_revision_is_the_short_head_and_says_when_tracked_code_differs(
+def test_revision_is_the_short_head_and_says_when_tracked_code_differs_from_it(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     monkeypatch.delenv(REVISION_ENV, raising=False)
@@ -41,6 +43,7 @@ def test_revision_is_the_short_head_and_says_when_tracked_code_differs(
     ).stdout.strip()
     assert revision(root) == head
     (root / "notes.txt").write_text("untracked files do not count\n")
+    (root / "benchmarks" / "results" / "r.md").write_text("a result is not code\n")
     assert revision(root) == head
     (root / "slamkit" / "x.py").write_text("a = 2\n")
     assert revision(root) == head + "+dirty"

@@ -7,7 +7,7 @@ Every file a benchmark writes under ``benchmarks/results/`` starts with one head
 
 so a result says how to make it again and at which code. The revision is
 ``git rev-parse --short HEAD`` of the checkout slamkit is imported from, with ``+dirty`` when
-tracked files under ``slamkit/`` or ``benchmarks/`` differ from it; ``$SLAMKIT_REVISION``
+tracked files under ``slamkit/`` or ``benchmarks/`` (results aside) differ from it; ``$SLAMKIT_REVISION``
 overrides it (a run from a ``git archive`` export, which has no ``.git``), and outside a git
 checkout it is ``unknown``.
 """
@@ -49,7 +49,8 @@ def revision(root: Path | None = None) -> str:
         return "unknown"
     if head.returncode != 0:
         return "unknown"
-    dirty = _git(root, "diff", "--quiet", "HEAD", "--", "slamkit", "benchmarks").returncode != 0
+    code = ("slamkit", "benchmarks", ":(exclude)benchmarks/results")
+    dirty = _git(root, "diff", "--quiet", "HEAD", "--", *code).returncode != 0
     return head.stdout.strip() + ("+dirty" if dirty else "")
 
 
