@@ -65,6 +65,15 @@ TABLE3 = {"fastslam2": 6.523, "ufastslam": 4.418, "hfslam": 2.712}
 TABLE2 = {"fastslam2": 0.735, "ufastslam": 0.519, "hfslam": 0.198}
 #: The joint laser fit's values on Victoria Park (steering [rad], laser yaw [rad])
 JOINT_LASER = {"steering_offset": "0.0035", "laser_yaw": "-0.0200"}
+#: the calibration comparisons: each half against the raw Log and the other, both against each
+CALIBRATION_PAIRS = (
+    ("yaw", "raw"),
+    ("steer", "raw"),
+    ("steer", "yaw"),
+    ("both", "yaw"),
+    ("both", "steer"),
+    ("both", "raw"),
+)
 #: σ of one measured trunk diameter [m], by the rule fixed before any run with the cue
 DIAMETER = {"assoc_descriptor_sigma": "0.1215"}
 
@@ -204,7 +213,7 @@ RECIPES: dict[str, Recipe] = {
             comparisons=tuple(
                 (f"{v}+{a}", f"{v}+{b}")
                 for v in ("hfslam", "hfslam-noifls")
-                for a, b in (("yaw", "raw"), ("steer", "raw"), ("both", "yaw"), ("both", "raw"))
+                for a, b in CALIBRATION_PAIRS
             ),
         ),
         Recipe(
