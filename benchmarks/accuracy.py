@@ -276,7 +276,7 @@ def folder_rows(recipe: Recipe, root: Path) -> tuple[list[dict[str, Any]], list[
         path = root / recipe.name / s.name / "results.csv"
         if not path.exists():
             continue
-        read.append(str(path.relative_to(ROOT) if path.is_relative_to(ROOT) else path))
+        read.append(f"`{path.relative_to(ROOT) if path.is_relative_to(ROOT) else path}`")
         with path.open(newline="") as f:
             for row in csv.DictReader(f):
                 if row["method"] == s.method:
@@ -292,8 +292,8 @@ def saved_rows(paths: Sequence[Path]) -> tuple[list[dict[str, Any]], list[str]]:
     for p in paths:
         data = json.loads(p.read_text())
         rows += data["rows"]
-        read.append(str(p))
-        read += [f"{p.name} from {src}" for src in data.get("sources", [])]
+        read.append(f"`{p}`, whose runs were made by:")
+        read += [f"  - {src}" for src in data.get("sources", [])]
     return rows, read
 
 
@@ -391,7 +391,7 @@ def markdown(recipe: Recipe, result: dict[str, Any], header: str, sources: list[
         "",
         "Runs read:",
         "",
-        *(f"- `{s}`" for s in sources),
+        *(s if s.startswith("  - ") else f"- {s}" for s in sources),
         "",
         *summary_table(result),
     ]
