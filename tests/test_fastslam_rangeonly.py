@@ -97,7 +97,7 @@ def test_range_only_fastslam_on_plaza1_with_plaza2_range_model(variant: Variant)
     mean aligned ``ate_mean`` and ``map_mean`` beat the published FastSLAM row (seed 003 Table V:
     1.09 / 1.44 m).
 
-    Measured (benchmarks/results/fastslam-rangeonly-calibrated-2026-12-13.md, with
+    Measured (benchmarks/results/plaza-fastslam-range-only.md, with
     bench_filters' fit of the same model, 1.0697 / 0.004 / 0.566 m): 1.0 0.60 (0.34-
     0.99) / 0.35 m, 2.0 0.50 (0.35-0.68) / 0.28 m; the grid's other point (0.1, 0.1, 0.02) gives
     0.50 / 0.25 and 0.65 / 0.58 m, so the choice between them is not what passes. With a per-seed

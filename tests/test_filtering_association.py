@@ -320,7 +320,7 @@ def test_fastslam2_ml_association_accuracy_on_full_sim_large(sim_large: Log) -> 
     on), where the start's landmarks (true ids 0-2, 70-72) are re-created in every particle.
 
     Cause, measured (``benchmarks/bench_association.py --fastslam-closure``,
-    ``results/association-fastslam-closure-s3-2026-12-13.md``): at the first re-observation the
+    ``results/sim-large-fastslam-loop-closure.md``): at the first re-observation the
     best of the 30 particles has D² 72.7 to its own start landmark (new-landmark gate 23.0);
     the innovation is the range, −0.88 m against √S_rr = 0.105 m (σ_r = 0.100 m: the pose term
     G Q Gᵀ at the predicted pose, as in Montemerlo 2003, and the landmark's Σ add 0.03 m in

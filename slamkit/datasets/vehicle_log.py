@@ -60,7 +60,7 @@ Frame = Literal["gps", "origin"]
 #: :func:`slamkit.experiments.methods.unknown_association_options`). SAM's start is its own
 #: default, the estimate of the front end that found the ids (``SamConfig.initial``); the
 #: benchmark's growing prefixes reach the same minimum on both runs, later
-#: (``benchmarks/results/sam-start-2026-12-23-s19.md``).
+#: (``benchmarks/results/sam-start.md``).
 SMOOTHER_DEFAULTS: dict[str, Any] = {
     "decimation": "measurements",
     "decimate_every": 40,

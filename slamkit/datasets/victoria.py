@@ -121,7 +121,7 @@ MAX_LASER_YAW = 0.2
 #: "predicted visible, not seen" is not evidence of a spurious landmark (Montemerlo's counter
 #: pruned 447 of 478 iSAM2 landmarks on the first 300 s, ``benchmarks/bench_realworld.py``; with
 #: iSAM2's defaults on the full run, 4829 of 4843, and 93 m of error,
-#: ``benchmarks/results/cli-victoria-defaults-2026-12-22.md``).
+#: ``benchmarks/results/victoria-cli-defaults.md``).
 ASSOCIATION_DEFAULTS: dict[str, Any] = {
     "assoc_max_range": 30.0,
     "assoc_fov": float(np.pi / 2),
@@ -136,7 +136,7 @@ ASSOCIATION_DEFAULTS: dict[str, Any] = {
 #: and no floor, ``run isam2`` took 56 min (its Cholesky stopped at pose 7107 and the run was
 #: redone by QR) for 2.081 m, with these 7 min for 2.168 m (with the laser calibration, a pose
 #: per step 2.367 m in 54 min, these 2.050 m); SAM from dead reckoning stopped at 73.2 m
-#: (``benchmarks/results/cli-victoria-defaults-2026-12-22.md``), so it starts from its front
+#: (``benchmarks/results/victoria-cli-defaults.md``), so it starts from its front
 #: end's estimate (``SamConfig.initial``'s default with unknown association).
 METHOD_DEFAULTS: dict[str, Any] = {**ASSOCIATION_DEFAULTS, **SMOOTHER_DEFAULTS}
 

@@ -19,11 +19,11 @@ Only the speed/steering readings and the laser detections enter; the GPS is neve
 against the GPS (``benchmarks/bench_victoria_errors.py``, docs/design.md); the *value* does not
 use the GPS. A laser yaw offset ε (every bearing + ε) moves the placements in a similar way: on
 Victoria Park the median over a (δ, ε) grid has a long shallow valley (best +4 mrad / −20 mrad,
-``benchmarks/results/victoria-steering-calibration-2026-12-13.md``), so the two are only weakly
+``benchmarks/results/victoria-steering-calibration.md``), so the two are only weakly
 separable from this criterion. :func:`calibrate_steering` estimates δ alone with the laser's
 mounting taken as given; :func:`calibrate_steering_and_yaw` estimates both on a (δ, ε) grid, with
 the bearings rotated by ε before the placements. Measured on Victoria (docs/design.md,
-``benchmarks/results/*-s3-*``, ``victoria-innovations-*-s4*``): δ alone improves dead reckoning
+``benchmarks/results/victoria-calibration-likelihood.md``): δ alone improves dead reckoning
 and iSAM2 but makes every filter worse (EKF 2.50 → 5.92 m, monotone in δ); the joint optimum
 (δ, ε) = (+4, −20) mrad brings the EKF to 2.01 m, and it is also where the EKF's own likelihood of
 the detections (same pairing, no GPS) is highest on the grid tried — two GPS-free criteria agree.
