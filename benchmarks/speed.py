@@ -94,7 +94,7 @@ def cost_world(n_landmarks: int, steps: int, rng: np.random.Generator, k_obs: in
     )
     ids = np.concatenate([np.arange(n_landmarks), near.ravel()])
     z = sensor.h(truth[k], lm[ids]) + rng.standard_normal((len(k), 2)) * [sig_r, sig_b]
-    times = np.arange(steps + 1) * dt
+    times = (np.arange(steps + 1) * dt).astype(np.float64)
     return Log(
         name=f"cost-{n_landmarks}",
         times=times,

@@ -33,13 +33,15 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Hashable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike
 from scipy import stats
 
 from slamkit.errors import EvaluationError
+
+K = TypeVar("K", bound=Hashable)
 
 __all__ = [
     "RunComparison",
@@ -118,7 +120,7 @@ def summarise_runs(
 
 
 def compare_runs(
-    a: Mapping[Hashable, float | None], b: Mapping[Hashable, float | None], paired: bool = False
+    a: Mapping[K, float | None], b: Mapping[K, float | None], paired: bool = False
 ) -> RunComparison:
     """Setting ``a``'s runs against setting ``b``'s, each ``{run: score or None}`` (None: a
     failed run, left out).
@@ -159,7 +161,7 @@ def collect_runs(
     column: str,
     group: Sequence[str] | Callable[[Mapping[str, Any]], Hashable] = ("dataset", "method"),
     run: str = "run",
-) -> dict[Hashable, dict[int, float | None]]:
+) -> dict[Any, dict[int, float | None]]:
     """``{group: {run: score}}`` from result rows: ``group`` names the fields that tell the
     settings apart (or is a function of the row), ``run`` the field that numbers a setting's
     runs, ``column`` the score (None for a failed run, :func:`run_failed`). Rows without a run
@@ -174,7 +176,7 @@ def collect_runs(
         def key_of(row: Mapping[str, Any]) -> Hashable:
             return tuple(row.get(f) for f in fields)
 
-    out: dict[Hashable, dict[int, float | None]] = {}
+    out: dict[Any, dict[int, float | None]] = {}
     for row in rows:
         if row.get(run) in (None, ""):
             continue
