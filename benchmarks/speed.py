@@ -19,9 +19,9 @@ seconds do not.
 
 Groups:
 
-- ``ekf/landmarks``, ``fastslam2/landmarks``: cost against the map's size (Thrun et al. 2004's
-  comparison; the EKF's update touches the whole ``n × n`` covariance, O(n²) a step, FastSLAM
-  ``N`` copies of the map, O(N n) in this vectorised form);
+- ``ekf/landmarks``, ``fastslam2/landmarks``: cost against the map's size, as Herranz et al.
+  2016 (Fig. 7) compare them: the EKF's update touches the whole ``n × n`` covariance, O(n²) a
+  step, FastSLAM ``N`` copies of the map, O(N n) in this vectorised form;
 - ``fastslam1/particles``, ``fastslam2/particles``, ``ufastslam/particles``,
   ``hfslam/particles``: cost against the particle count;
 - ``association/ekf``, ``association/fastslam2``: the same world with its ids, and hidden
