@@ -92,6 +92,10 @@ class Setting:
 
 @dataclass(frozen=True)
 class Recipe:
+    """A table's runs: ``settings`` on ``dataset`` (with ``dataset_options``), ``runs`` each,
+    ``particles`` for every particle filter; ``comparisons`` are (A, B) pairs of setting names
+    and ``column`` the score summarised."""
+
     name: str
     dataset: str
     settings: tuple[Setting, ...]
@@ -103,28 +107,13 @@ class Recipe:
     paired: bool = False
     column: str = "ate_rmse"
 
-    def setting(self, name: str) -> Setting:
-        return next(s for s in self.settings if s.name == name)
-
     def compare_argv(
         self, s: Setting, out: Path, runs: int, steps: int | None, workers: int | None
     ) -> list[str]:
         """The ``slamkit compare`` arguments of setting ``s``."""
-        argv = [
-            "compare",
-            "--dataset",
-            self.dataset,
-            "--methods",
-            s.method,
-            "--runs",
-            str(runs),
-            "--out",
-            str(out),
-            "--no-progress",
-            "--no-figures",
-            "--keep-estimates",
-            "none",
-        ]
+        argv = ["compare", "--dataset", self.dataset, "--methods", s.method]
+        argv += ["--runs", str(runs), "--out", str(out)]
+        argv += ["--no-progress", "--no-figures", "--keep-estimates", "none"]
         for key, value in {**self.dataset_options, **s.dataset_options}.items():
             argv += ["--dataset-option", f"{key}={value}"]
         if self.particles is not None:
