@@ -7,6 +7,10 @@ runs. Each takes the input path(s) and keyword options and returns a :class:`~sl
 - ``victoria-acfr-laser``: the same with aa3_lsr2.mat (trees detected in the raw scans)
 - ``victoria-gtsam``: GTSAM's victoria_park.txt (odometry + bearing-range, ids given)
 - ``carpark``: Sydney Car Park: data_set.mat beac_juan3.mat
+- ``pyfg``: a 2-D PyFG file (PyFactorGraph / CORA), vertex values read as truth unless they are
+  the dead reckoning (:func:`slamkit.datasets.pyfg.read_pyfg`)
+- ``g2o``: a planar g2o file, vertex values taken as the initial estimate (no truth)
+  (:func:`slamkit.datasets.g2o.read_g2o`)
 """
 
 from __future__ import annotations
@@ -73,6 +77,20 @@ def _carpark(paths: list[Path], name: str | None) -> Log:
     return load_carpark(paths[0], paths[1] if len(paths) > 1 else None, name=name or "carpark")
 
 
+def _pyfg(paths: list[Path], name: str | None) -> Log:
+    from slamkit.datasets.pyfg import read_pyfg
+
+    _count("pyfg", paths, 1, 1, _INPUTS["pyfg"])
+    return read_pyfg(paths[0], name=name)
+
+
+def _g2o(paths: list[Path], name: str | None) -> Log:
+    from slamkit.datasets.g2o import read_g2o
+
+    _count("g2o", paths, 1, 1, _INPUTS["g2o"])
+    return read_g2o(paths[0], name=name)
+
+
 #: The files each converter takes, in order (``slamkit convert`` wants exactly these; the
 #: functions also accept the shorter forms their docstrings name).
 _INPUTS: dict[str, tuple[str, ...]] = {
@@ -81,6 +99,8 @@ _INPUTS: dict[str, tuple[str, ...]] = {
     "victoria-acfr-laser": ("aa3_dr.mat", "aa3_gpsx.mat", "aa3_lsr2.mat"),
     "victoria-gtsam": ("victoria_park.txt",),
     "carpark": ("data_set.mat", "beac_juan3.mat"),
+    "pyfg": ("FILE.pyfg",),
+    "g2o": ("FILE.g2o",),
 }
 
 CONVERTERS: dict[str, Converter] = {
@@ -119,5 +139,17 @@ CONVERTERS: dict[str, Converter] = {
         "Sydney Car Park: beacon detections from laser intensity, GPS, surveyed beacons",
         _INPUTS["carpark"],
         _carpark,
+    ),
+    "pyfg": Converter(
+        "pyfg",
+        "a 2-D PyFG file (PyFactorGraph, CORA): odometry, ranges, points; truth from the vertices",
+        _INPUTS["pyfg"],
+        _pyfg,
+    ),
+    "g2o": Converter(
+        "g2o",
+        "a planar g2o file: EDGE_SE2 odometry, EDGE_SE2_XY points (vertices: initial estimate)",
+        _INPUTS["g2o"],
+        _g2o,
     ),
 }
