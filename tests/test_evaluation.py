@@ -359,3 +359,55 @@ def test_record_round_trips(tmp_path) -> None:
     assert len(table) == 4 and "–" in table[2]  # map_mean unavailable
     with pytest.raises(EvaluationError, match="unknown columns"):
         markdown_table([m], columns=("nope",))
+
+
+# --------------------------------------------------------------------------------------------
+# a truth of landmarks only (beacons surveyed in their own frame, no pose truth)
+
+
+def landmark_truth(n_poses: int = 30) -> Truth:
+    t = np.arange(n_poses, dtype=float)
+    beacons = {0: [700.0, 430.0], 1: [635.0, 168.0], 2: [243.0, 364.0], 5: [900.0, 100.0]}
+    return Truth(t, np.full((n_poses, 3), np.nan), {b: np.array(p) for b, p in beacons.items()})
+
+
+def test_landmarks_only_truth_aligns_on_the_landmarks_and_scores_the_map(rng) -> None:
+    tr = landmark_truth()
+    motion = np.array([-40.0, 12.0, 2.1])  # the estimate's frame → the truth's is its inverse
+    est_lm = {b: compose(motion, np.r_[p, 0.0])[:2] for b, p in tr.landmarks.items()}
+    est = make_estimate(random_walk(rng, 30), landmarks=est_lm)
+    m = evaluate(est, tr)
+    assert m.map_n == 4 and m.map_mean < 1e-9
+    back = compose(np.array([m.align_tx, m.align_ty, m.align_theta]), np.r_[est_lm[5], 0.0])
+    np.testing.assert_allclose(back[:2], tr.landmarks[5], atol=1e-9)
+    for name in ("ate_mean", "ate_abs_mean", "rel_trans_mean", "nees_mean"):
+        assert m.values[name] is None and "landmark positions only" in m.reasons[name]
+    assert "degrees of freedom" in m.reasons["map_mean"]
+
+
+def test_landmarks_only_map_error_is_the_rigid_fit_residual(rng) -> None:
+    tr = landmark_truth()
+    true = np.array([tr.landmarks[b] for b in sorted(tr.landmarks)])
+    noisy = true + rng.normal(0, 2.0, true.shape)
+    est = make_estimate(
+        random_walk(rng, 30), landmarks=dict(zip(sorted(tr.landmarks), noisy, strict=True))
+    )
+    m = evaluate(est, tr)
+    # the residual of the least-squares rigid fit, by an independent closed form (Kabsch)
+    pc, qc = noisy - noisy.mean(0), true - true.mean(0)
+    U, _, Vt = np.linalg.svd(pc.T @ qc)
+    Rm = (U @ Vt).T
+    resid = np.linalg.norm(pc @ Rm.T - qc, axis=1)
+    assert m.map_rmse == pytest.approx(np.sqrt(np.mean(resid**2)), rel=1e-9)
+    unaligned = evaluate(est, tr, "none")
+    assert unaligned.map_mean == pytest.approx(np.linalg.norm(noisy - true, axis=1).mean())
+
+
+def test_landmarks_only_truth_refuses_first_alignment_and_needs_two_landmarks(rng) -> None:
+    tr = landmark_truth()
+    est = make_estimate(random_walk(rng, 30), landmarks={0: np.zeros(2)})
+    with pytest.raises(EvaluationError, match="'first' alignment needs a true pose"):
+        evaluate(est, tr, "first")
+    m = evaluate(est, tr)
+    assert m.map_mean is None and "a rigid fit needs two" in m.reasons["map_mean"]
+    assert m.map_n_missing == 3

@@ -43,7 +43,7 @@ from slamkit.evaluation.trajectory import (
     relative_errors,
     resolve_truth,
 )
-from slamkit.geometry import FloatArray, SE2Alignment, pose_residual
+from slamkit.geometry import FloatArray, SE2Alignment, align_se2, pose_residual
 from slamkit.types import Estimate, Log, Truth
 
 __all__ = [
@@ -319,13 +319,23 @@ def evaluate(
     ------
     EvaluationError
         Empty truth, mismatched lengths, no time overlap, wrong units (see ``match_truth``).
+
+    Notes
+    -----
+    A truth with landmark positions but no known pose (beacons surveyed in their own frame, no
+    record of where the vehicle was) scores only the map: ``se2`` then fits the rigid motion to
+    the estimated landmarks themselves (``align_*``), the ``map_*`` errors are what that fit leaves
+    (``2N − 3`` degrees of freedom for N landmarks, so lower than against an independent frame),
+    and every pose metric is ``None`` with its reason; ``first`` has no pose to align on.
     """
     if alignment not in ALIGNMENTS:
         raise EvaluationError(f"evaluate: unknown alignment {alignment!r}; use one of {ALIGNMENTS}")
     tr = resolve_truth(truth)
+    name = dataset or (truth.name if isinstance(truth, Log) else tr.source)
+    if not tr.known.any() and tr.landmarks:
+        return _evaluate_map_only(estimate, truth, tr, alignment, poses, alpha, name)
     matched = match_truth(estimate, tr, matching=matching, poses=poses, check_units=check_units)
     rec = _Record()
-    name = dataset or (truth.name if isinstance(truth, Log) else tr.source)
     rec.update({
         "method": estimate.method, "dataset": name, "seed": estimate.seed, "poses": poses,
         "alignment": alignment, "matching": matched.mode, "alpha": float(alpha),
@@ -356,6 +366,113 @@ def evaluate(
         rel_times=rel_times, rel_trans=rel_trans, rel_rot=rel_rot,
         landmarks=est_lm, true_landmarks={b: np.asarray(p) for b, p in tr.landmarks.items()},
     )  # fmt: skip
+    return Metrics(rec.values, rec.reasons, series)
+
+
+def _evaluate_map_only(
+    estimate: Estimate,
+    truth: Truth | Log,
+    tr: Truth,
+    alignment: Alignment,
+    poses: str,
+    alpha: float,
+    name: str,
+) -> Metrics:
+    """The record against a truth of landmarks only (see :func:`evaluate`, Notes)."""
+    if alignment == "first":
+        raise EvaluationError(
+            f"evaluate {estimate.method} against {tr.source}: 'first' alignment needs a true pose "
+            "and the truth has landmark positions only; use alignment='se2' or 'none'"
+        )
+    rec = _Record()
+    rec.update(
+        {
+            "method": estimate.method,
+            "dataset": name,
+            "seed": estimate.seed,
+            "poses": poses,
+            "alignment": alignment,
+            "matching": "landmarks",
+            "alpha": float(alpha),
+            "n_poses": len(estimate.times),
+            "n_truth": len(tr.times),
+            "n_matched": 0,
+            "n_truth_outside": 0,
+            "n_truth_unknown": len(tr.times),
+        }
+    )
+    if estimate.seed is None:
+        rec.reasons["seed"] = "the estimate records no seed (deterministic, or not given)"
+    no_pose = "the truth has no pose (landmark positions only)"
+    pose_fields = [f for f in FIELDS if f.startswith(("ate_", "rel_"))]
+    rec.unavailable(pose_fields, no_pose)
+    rec.unavailable(_NEES_NAMES, no_pose)
+    landmarks, unmatched, how, why = _landmarks_by_true_id(
+        estimate, truth, tr, SE2Alignment.identity()
+    )
+    if how == "distance":  # pairing by distance needs the frame the alignment would give
+        landmarks, unmatched = {}, len(estimate.landmarks)
+        why = (
+            "the estimate's landmark ids are its own and no row carries a true id; without a "
+            "true pose to align by, its landmarks cannot be paired with the true ones"
+        )
+    common = sorted(set(landmarks) & set(tr.landmarks))
+    counts = map_errors(landmarks, tr.landmarks)  # which ids pair up does not depend on T
+    rec.update(
+        {
+            "map_n_missing": len(counts.missing),
+            "map_n_extra": len(counts.extra) + unmatched,
+            "map_matching": how,
+        }
+    )
+    T = SE2Alignment.identity()
+    map_names = _prefixed("map")
+    if alignment == "se2" and len(common) < 2:
+        rec.unavailable(
+            ["align_theta", "align_tx", "align_ty", *map_names],
+            f"{len(common)} estimated landmark(s) with a true position: a rigid fit needs two",
+        )
+    else:
+        if alignment == "se2":
+            T = align_se2(
+                np.array([landmarks[b] for b in common]),
+                np.array([tr.landmarks[b] for b in common]),
+            )
+            rec.reasons["align_theta"] = (
+                f"fitted to the {len(common)} estimated landmarks with a "
+                "true position (the truth has no pose)"
+            )
+        rec.update({"align_theta": T.theta, "align_tx": T.t[0], "align_ty": T.t[1]})
+        m = map_errors(landmarks, tr.landmarks, T)
+        if m.ids.size == 0:
+            rec.unavailable(map_names, why or "no estimated landmark id has a true position")
+        else:
+            rec.update(_stats_values("map", m.errors))
+            rec.reasons["map_mean"] = (
+                f"after a rigid fit to these {m.ids.size} landmarks themselves "
+                f"({2 * m.ids.size - 3} degrees of freedom left)"
+                if alignment == "se2"
+                else "unaligned: the estimate's frame against the truth's"
+            ) + (f"; {why}" if why else "")
+    _runtime_section(rec, estimate.step_seconds)
+    n = len(estimate.times)
+    nan = np.full(n, np.nan)
+    series = Series(
+        times=estimate.times,
+        est=estimate.poses,
+        est_aligned=T.apply_poses(estimate.poses),
+        true=np.full((n, 3), np.nan),
+        ate=nan,
+        ate_abs=nan,
+        nees=None,
+        nees_dof=None,
+        ci=None,
+        rel_times=None,
+        rel_trans=None,
+        rel_rot=None,
+        landmarks={b: T.apply_points(np.asarray(p)) for b, p in estimate.landmarks.items()},
+        true_landmarks={b: np.asarray(p) for b, p in tr.landmarks.items()},
+    )
     return Metrics(rec.values, rec.reasons, series)
 
 
