@@ -53,3 +53,14 @@ def test_victoria_park_gtsam_loads(monkeypatch):
     log = load("victoria-park-gtsam")
     assert log.num_poses == 6969 and len(log.measurements.landmark_ids) == 151
     assert log.truth is None and not log.range_only
+
+
+@pytest.mark.parametrize(("name", "poses", "beacons"), [("goats15", 473, 3), ("goats16", 201, 4)])
+def test_goats_loads_with_beacon_truth_and_no_pose_truth(monkeypatch, name, poses, beacons):
+    monkeypatch.delenv("SLAMKIT_DATA", raising=False)
+    assert get(name).available()
+    log = load(name)
+    assert log.name == name and log.num_poses == poses and log.range_only
+    assert log.truth is not None and not log.truth.known.any()
+    assert sorted(log.truth.landmarks) == log.measurements.landmark_ids == list(range(beacons))
+    assert log.initial_pose.tolist() == [0.0, 0.0, 0.0]

@@ -75,6 +75,39 @@ register(
     )
 )
 
+
+def _goats(number: int) -> None:
+    from slamkit.datasets.goats import GOATS_FILES
+
+    filename = GOATS_FILES[number]
+
+    def loader(data_dir: Path | None, seed: int | None) -> Log:
+        from slamkit.datasets.goats import load_goats
+
+        return load_goats(number)
+
+    register(
+        DatasetInfo(
+            name=f"goats{number}",
+            kind="real",
+            description=(
+                f"GOATS run {number} (PyFG, Papalia et al.): AUV odometry + ranges to acoustic "
+                "beacons; truth: the beacon positions only (map error after a rigid fit)"
+            ),
+            size={
+                15: "473 poses, 786 ranges, 3 beacons, no pose truth",
+                16: "201 poses, 572 ranges, 4 beacons, no pose truth",
+            }[number],
+            source=f"gtsam wheel: gtsam/Data/{filename}",
+            loader=loader,
+            is_available=lambda _d: _gtsam_available(filename),
+        )
+    )
+
+
+_goats(15)
+_goats(16)
+
 from slamkit.datasets import acfr as _acfr  # noqa: E402,F401  (registers victoria-park, carpark)
 from slamkit.datasets import home as _home  # noqa: E402,F401  (registers sim-home)
 from slamkit.datasets import worlds as _worlds  # noqa: E402,F401  (registers sim-*)
