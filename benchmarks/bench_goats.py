@@ -1,0 +1,155 @@
+"""Does batch SAM reach a sensible minimum on GOATS from its default start (dead reckoning, beacons
+by grid vote)? The check beside ``slamkit compare --dataset goats15/16``.
+
+Per run: SAM from the default start, from the incremental start, with beacon re-votes, and, as a
+diagnostic only, from a start that puts the beacons at the given positions mapped into the
+odometry frame by the default solution's own landmark fit (the given beacons play no part in the
+other starts). For each: the final error ``F = Σ ½‖e‖²`` against its expectation (half the
+residual degrees of freedom, ``(m + 3K + 3 − 3(K+1) − 2B)/2``, if the stated noise is right), the
+range residuals in units of the stated σ, the map error after the rigid fit (the evaluator's
+``map_*``), and an anchored score of the trajectory: the RMS range residual [m] to the *given*
+beacons after the rigid motion (3 parameters, fitted on all ranges) that best puts the estimated
+trajectory in the beacons' frame; dead reckoning is scored the same way.
+
+Run: ``.venv/bin/python benchmarks/bench_goats.py``; prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from slamkit.datasets import load
+from slamkit.evaluation import evaluate
+from slamkit.geometry import SE2Alignment, inverse, transform_points
+from slamkit.models.motion import cumulative_compose
+from slamkit.smoothing import SamConfig, sam
+from slamkit.smoothing.graph import (
+    build_graph,
+    build_problem,
+    read_landmarks,
+    read_poses,
+    start_values,
+)
+from slamkit.smoothing.sam import solve_batch, total_error
+from slamkit.types import Estimate, Log
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _revision import revision
+
+
+def anchored_rms(log: Log, poses: np.ndarray) -> float:
+    """RMS range residual [m] of ``poses`` to the given beacons after the best rigid motion."""
+    m = log.measurements
+    assert log.truth is not None
+    b = np.array([log.truth.landmarks[int(i)] for i in m.landmark_id])
+    best = None
+    for th in np.linspace(-np.pi, np.pi, 24, endpoint=False):  # the fit is not convex in θ
+        c = b.mean(0) - transform_points([0, 0, th], poses[:, :2].mean(0))
+
+        def res(x: np.ndarray) -> np.ndarray:
+            p = transform_points(x, poses[m.pose_index, :2])
+            return np.hypot(*(p - b).T) - m.range
+
+        r = least_squares(res, [c[0], c[1], th])
+        if best is None or r.cost < best.cost:
+            best = r
+    assert best is not None
+    return float(np.sqrt(np.mean(best.fun**2)))
+
+
+def range_sigmas(log: Log, est: Estimate) -> float:
+    m = log.measurements
+    lm = np.array([est.landmarks[int(i)] for i in m.landmark_id])
+    d = np.hypot(*(lm - est.poses[m.pose_index, :2]).T) - m.range
+    return float(np.sqrt(np.mean(d**2)) / np.sqrt(log.R()[0, 0]))
+
+
+def row(log: Log, label: str, est: Estimate, seconds: float) -> dict[str, Any]:
+    K, B = log.num_steps, len(log.measurements.landmark_ids)
+    dof = len(log.measurements) + 3 * K + 3 - 3 * (K + 1) - 2 * B
+    F = est.params.get("final_error")
+    ev = evaluate(est, log)
+    return {
+        "run": log.name,
+        "start": label,
+        "final_error": F,
+        "2F/dof": None if F is None else 2 * F / dof,
+        "range_rms_sigma": range_sigmas(log, est) if est.landmarks else None,
+        "map_mean": ev.map_mean,
+        "map_n": ev.map_n,
+        "anchored_rms_m": anchored_rms(log, est.poses),
+        "seconds": seconds,
+    }
+
+
+def from_given_beacons(log: Log, default: Estimate) -> tuple[Estimate, float]:
+    """SAM started with the beacons at the given positions in the odometry frame (diagnostic)."""
+    assert log.truth is not None
+    ev = evaluate(default, log)
+    to_truth = SE2Alignment(float(ev.align_theta), (float(ev.align_tx), float(ev.align_ty)))
+    back = inverse(to_truth.as_pose)
+    lms = {b: transform_points(back, p) for b, p in log.truth.landmarks.items()}
+    config = SamConfig(covariances="none")
+    t0 = time.perf_counter()
+    problem = build_problem(log, config)
+    graph, initial = build_graph(problem)
+    dr = cumulative_compose(log.initial_pose, log.controls)
+    start = Estimate(times=log.times, poses=dr, method="start", landmarks=lms)
+    result, _ = solve_batch(graph, start_values(initial, problem, start), config, "diagnostic")
+    est = Estimate(
+        times=log.times,
+        poses=read_poses(result, problem.kept),
+        method="sam",
+        landmarks=read_landmarks(result, problem.landmark_ids),
+        params={"final_error": total_error(graph, result)},
+    )
+    return est, time.perf_counter() - t0
+
+
+def main() -> None:
+    rows: list[dict[str, Any]] = []
+    for name in ("goats15", "goats16"):
+        log = load(name)
+        dr = cumulative_compose(log.initial_pose, log.controls)
+        rows.append(
+            {
+                "run": name,
+                "start": "dead reckoning (no SAM)",
+                "anchored_rms_m": anchored_rms(log, dr),
+            }
+        )
+        base = SamConfig(covariances="none")
+        default = None
+        for label, cfg in (
+            ("default (dead reckoning + grid)", base),
+            ("initial=incremental", dataclasses.replace(base, initial="incremental")),
+            ("revote_rounds=3", dataclasses.replace(base, revote_rounds=3)),
+        ):
+            t0 = time.perf_counter()
+            est = sam(log, cfg)
+            rows.append(row(log, label, est, time.perf_counter() - t0))
+            default = default or est
+        assert default is not None
+        est, secs = from_given_beacons(log, default)
+        rows.append(row(log, "diagnostic: beacons from the given ones", est, secs))
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    print(f"revision {revision()}\n")
+    print("| " + " | ".join(keys) + " |")
+    print("|" + "---|" * len(keys))
+    for r in rows:
+        cells = []
+        for k in keys:
+            v = r.get(k)
+            cells.append("–" if v is None else f"{v:.4g}" if isinstance(v, float) else str(v))
+        print("| " + " | ".join(cells) + " |")
+
+
+if __name__ == "__main__":
+    main()
