@@ -77,14 +77,12 @@ register(
 
 
 def _goats(number: int) -> None:
-    from slamkit.datasets.goats import GOATS_FILES
+    from slamkit.datasets.goats import GOATS_FILES, load_goats
 
     filename = GOATS_FILES[number]
 
     def loader(data_dir: Path | None, seed: int | None) -> Log:
-        from slamkit.datasets.goats import load_goats
-
-        return load_goats(number)
+        return load_goats(gtsam_data_file(filename), number)
 
     register(
         DatasetInfo(

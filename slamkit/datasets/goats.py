@@ -25,6 +25,8 @@ estimator.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from slamkit.datasets.pyfg import read_pyfg
 from slamkit.types import Log
 
@@ -34,17 +36,15 @@ __all__ = ["GOATS_FILES", "load_goats"]
 GOATS_FILES = {15: "goats_15.pyfg", 16: "goats_16.pyfg"}
 
 
-def load_goats(number: int) -> Log:
-    """GOATS run ``number`` (15 or 16) from the gtsam wheel, as described in the module docstring.
+def load_goats(path: str | Path, number: int) -> Log:
+    """GOATS run ``number`` (15 or 16) read from ``path`` (the file in the gtsam wheel,
+    ``GOATS_FILES[number]``), as described in the module docstring.
 
     Raises
     ------
-    DataNotFoundError
-        If the gtsam wheel does not ship the file.
+    DatasetError
+        If the file is not a readable PyFG file.
     """
-    from slamkit.datasets.builtin import gtsam_data_file
-
-    path = gtsam_data_file(GOATS_FILES[number])
     log = read_pyfg(path, name=f"goats{number}", truth="landmarks")
     meta = dict(log.meta)
     meta.update(
