@@ -11,11 +11,19 @@ range residuals in units of the stated σ, the map error after the rigid fit (th
 beacons after the rigid motion (3 parameters, fitted on all ranges) that best puts the estimated
 trajectory in the beacons' frame; dead reckoning is scored the same way.
 
-Run: ``.venv/bin/python benchmarks/bench_goats.py``; prints a markdown table.
+With ``--compare DIR`` (the output of ``slamkit compare --dataset goats15 --out DIR``,
+repeatable) it instead breaks that sweep down per method: how many beacons each run mapped (a
+map error over 2 beacons has 1 degree of freedom left after the fit, so runs are comparable
+only at equal counts), the map error over the runs that mapped them all, and the anchored range
+RMS of every stored trajectory.
+
+Run: ``.venv/bin/python benchmarks/bench_goats.py [--compare DIR ...]``; prints markdown tables.
 """
 
 from __future__ import annotations
 
+import argparse
+import csv
 import dataclasses
 import sys
 import time
@@ -113,7 +121,48 @@ def from_given_beacons(log: Log, default: Estimate) -> tuple[Estimate, float]:
     return est, time.perf_counter() - t0
 
 
+def _mean_std(values: list[float]) -> str:
+    if not values:
+        return "–"
+    spread = f" ± {np.std(values, ddof=1):.2g}" if len(values) > 1 else ""
+    return f"{np.mean(values):.3g}{spread}"
+
+
+def compare_breakdown(out: Path) -> None:
+    """The per-method table of a ``slamkit compare`` folder on a GOATS run (see the docstring)."""
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    log = load(rows[0]["dataset"])
+    assert log.truth is not None
+    B = len(log.truth.landmarks)
+    print(f"\n{log.name} ({B} beacons), {out}\n")
+    print(
+        "| method | runs | beacons mapped: runs | map_mean, all runs [m] | map_mean, runs mapping "
+        "all beacons [m] | anchored range RMS [m] | runtime [s] |"
+    )
+    print("|---|---:|---|---:|---:|---:|---:|")
+    for m in dict.fromkeys(r["method"] for r in rows):
+        ok = [r for r in rows if r["method"] == m and r["status"] == "ok"]
+        n = [int(r["map_n"]) if r["map_n"] else 0 for r in ok]
+        err = [float(r["map_mean"]) for r in ok if r["map_mean"]]
+        full = [float(r["map_mean"]) for r, k in zip(ok, n, strict=True) if k == B]
+        stored = sorted((out / "estimates" / m).glob("*.npz"))
+        anchored = [anchored_rms(log, Estimate.load(f).poses) for f in stored]
+        counts = ", ".join(f"{k}: {n.count(k)}" for k in sorted(set(n), reverse=True))
+        print(
+            f"| {m} | {len(ok)} | {counts} | {_mean_std(err)} | {_mean_std(full)} ({len(full)}) "
+            f"| {_mean_std(anchored)} | {_mean_std([float(r['runtime_s']) for r in ok])} |"
+        )
+
+
 def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--compare", action="append", type=Path, default=[], metavar="DIR")
+    args = ap.parse_args()
+    if args.compare:
+        print(f"revision {revision()}")
+        for out in args.compare:
+            compare_breakdown(out)
+        return
     rows: list[dict[str, Any]] = []
     for name in ("goats15", "goats16"):
         log = load(name)
