@@ -30,6 +30,7 @@ __all__ = [
     "RESAMPLERS",
     "ResamplingScheme",
     "effective_sample_size",
+    "logsumexp",
     "multinomial",
     "multinomial_from_uniforms",
     "normalize_log_weights",
@@ -52,6 +53,18 @@ def _logsumexp(log_w: FloatArray) -> FloatArray:
     top = np.where(np.isfinite(top), top, 0.0)
     with np.errstate(divide="ignore"):
         out: FloatArray = np.log(np.exp(log_w - top).sum(-1)) + top[..., 0]
+    return out
+
+
+def logsumexp(log_w: ArrayLike, axis: int | None = None) -> FloatArray:
+    """``log Σ exp(log_w)`` over ``axis`` (all elements with ``None``), shifted by the maximum so
+    that it neither overflows nor underflows; ``−inf`` where every term is ``−inf`` (an all-zero
+    set of weights), not NaN. Plain numpy: scipy's costs more on the small arrays of a step."""
+    lw = np.asarray(log_w, dtype=float)
+    top = lw.max(axis=axis, keepdims=True)
+    top = np.where(np.isfinite(top), top, 0.0)
+    with np.errstate(divide="ignore"):
+        out: FloatArray = np.log(np.exp(lw - top).sum(axis=axis)) + np.squeeze(top, axis=axis)
     return out
 
 
