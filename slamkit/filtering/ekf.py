@@ -1,10 +1,10 @@
-"""EKF-SLAM with bearing-range or range-only measurements (seed 003 Alg. 1).
+"""EKF-SLAM with bearing-range or range-only measurements (Herranz et al. 2016, Alg. 1).
 
-The state is ``(x, y, θ, [b], m₁x, m₁y, …)``: the pose, optionally a global range bias ``b`` (the
-CMU ranges read ~2.8 m long, DESIGN §5; ``range_bias="global"`` estimates it instead of assuming
-0), and the landmarks in the order they entered. A range is modelled as
-``r = a ‖m − s‖ + b + ε`` with a known scale ``a`` (``range_scale``, 1 by default; the CMU ranges'
-excess is in fact ~7 % of the distance, see :mod:`slamkit.filtering.beacon_pf`). The filter
+The state is ``(x, y, θ, [b], m₁x, m₁y, …)``: the pose, optionally a global range bias ``b``
+(``range_bias="global"`` estimates it instead of assuming 0), and the landmarks in the order they
+entered. A range is modelled as ``r = a ‖m − s‖ + b + ε`` with a known scale ``a``
+(``range_scale``, 1 by default; the CMU Plaza ranges' excess, ~2.8 m at their typical range, is
+in fact ~7 % of the distance, see :mod:`slamkit.filtering.beacon_pf`). The filter
 core is pure functions that take and return ``(x, P)`` (:func:`ekf_predict`, :func:`ekf_update`,
 :func:`augment_inverse`, :func:`augment_anchored`); :class:`EKFSlam` is the thin stateful
 wrapper exposing :meth:`step`; :func:`run_ekf` runs a whole :class:`~slamkit.types.Log`.
@@ -13,16 +13,19 @@ Landmark initialisation:
 
 - **bearing-range**: the inverse observation model ``m = g(x, z)`` with
   ``P_mm = G_x P_xx G_xᵀ + G_z R G_zᵀ`` and ``P_m· = G_x P_x·`` (the standard augmentation).
-- **range-only** (seed 003 Alg. 1 lines 6-13): a 2D particle filter per new beacon
-  (:mod:`slamkit.filtering.beacon_pf`), ring-initialised from the first range round the predicted
-  sensor position and updated with each later range from the current predicted pose. When it is
-  one cluster and Mardia's test does not reject normality, the beacon enters the state. The
-  cross-covariance: the particle filter treated the poses as known, so its spread ``Σ_pf`` is the
-  uncertainty of the beacon *relative to the robot*. The beacon is entered anchored to the current
-  position, ``m = p + d`` with ``d = m̂_pf − p̂`` independent of the state and ``Cov d = Σ_pf``:
-  ``P_mm = P_pp + Σ_pf``, ``P_m· = P_p·``. This carries the pose uncertainty into the beacon and
-  correlates them as an inverse-model augmentation would; none of the ranges the particle filter
-  used is applied to the EKF again. A beacon whose filter never converges stays out.
+- **range-only** (Alg. 1 lines 6-13): the beacon start-up every filter shares
+  (:func:`~slamkit.filtering.beacon_pf.beacon_start_step`): a 2D particle filter per new beacon,
+  ring-initialised from the first range round the predicted sensor position and updated with each
+  later range from the current predicted pose, with the growth of ``P_pp`` since it started as
+  extra range noise. Once it has converged (one cluster, Mardia's test) ``beacon_confirm`` times
+  and its Gauss-Newton fit excludes the mirror image, the beacon enters the state. The
+  cross-covariance: the particle filter treated the poses as known, so its estimate's covariance
+  ``Σ_pf`` is the uncertainty of the beacon *relative to the robot*. The beacon is entered
+  anchored to the current position, ``m = p + d`` with ``d = m̂_pf − p̂`` independent of the
+  state and ``Cov d = Σ_pf``: ``P_mm = P_pp + Σ_pf``, ``P_m· = P_p·``. This carries the pose
+  uncertainty into the beacon and correlates them as an inverse-model augmentation would; none
+  of the ranges the particle filter used is applied to the EKF again. A beacon whose filter
+  never converges stays out.
 
 Unknown data association (``association="nn"`` or ``"jcbb"``, bearing-range data): each scan is
 associated as a whole against the landmarks in the state (:mod:`slamkit.association`). The
@@ -40,7 +43,8 @@ Q is the control noise covariance, R the measurement noise covariance (project c
 
 References
 ----------
-seed 003: "WiFi SLAM algorithms: an experimental comparison", Alg. 1 and eqs. 3-14.
+F. Herranz, A. Llamazares, E. Molinos, M. Ocaña, M. A. Sotelo, "WiFi SLAM algorithms: an
+experimental comparison", Robotica 34(4), 2016, Alg. 1 and eqs. 3-14.
 H. Durrant-Whyte, T. Bailey, "Simultaneous localization and mapping: part I", IEEE RAM 2006.
 J. Neira, J. D. Tardós, "Data association in stochastic mapping using the joint compatibility
 test", IEEE T-RA 17(6), 2001.
@@ -62,11 +66,8 @@ from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import (
     BEACON_INIT_BOUNDS,
     BeaconInitOptions,
-    beacon_converged,
-    refine_beacon,
-    resample_regularized,
-    ring_init,
-    update_ranges,
+    BeaconStart,
+    beacon_start_step,
 )
 from slamkit.filtering.common import (
     FILTER_ASSOCIATION_BOUNDS,
@@ -75,7 +76,6 @@ from slamkit.filtering.common import (
     filter_noise,
     symmetrize,
     validate_association_options,
-    weighted_mean_cov,
 )
 from slamkit.geometry import FloatArray, wrap
 from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor, motion_model
@@ -214,8 +214,9 @@ class InnovationStats:
 def ekf_predict(
     x: FloatArray, P: FloatArray, model: MotionModel, u: ArrayLike, Q: ArrayLike, dt: float
 ) -> tuple[FloatArray, FloatArray]:
-    """Prediction (seed 003 Alg. 1 lines 3-4): ``x⁻ = f(x, u)``, ``P⁻ = F P Fᵀ + G Q Gᵀ`` on the
-    pose block, ``P⁻_x· = F P_x·``; the map is static. Cost O(n)."""
+    """Prediction (Herranz et al. 2016 Alg. 1 lines 3-4): ``x⁻ = f(x, u)``,
+    ``P⁻ = F P Fᵀ + G Q Gᵀ`` on the pose block, ``P⁻_x· = F P_x·``; the map is static. Cost
+    O(n)."""
     pose = x[:3]
     F, G = model.jacobians(pose, u, dt)
     x_new = x.copy()
@@ -238,7 +239,7 @@ def ekf_update(
     """Measurement update whose Jacobian is non-zero only on the state columns ``cols``.
 
     ``H`` is ``Hc`` ``(m, len(cols))`` on ``cols`` and 0 elsewhere. ``S = H P Hᵀ + R``,
-    ``K = P Hᵀ S⁻¹`` (seed 003 Alg. 1 lines 15-16, 18-19) and the Joseph form
+    ``K = P Hᵀ S⁻¹`` (Herranz et al. 2016 Alg. 1 lines 15-16, 18-19) and the Joseph form
     ``P⁺ = (I − KH) P (I − KH)ᵀ + K R Kᵀ`` expanded as
     ``P − K (HP) − (HP)ᵀ Kᵀ + K (H P Hᵀ + R) Kᵀ`` so it costs O(n² m), not O(n³).
     Returns ``(x⁺, P⁺, S)``.
@@ -286,17 +287,6 @@ def augment_anchored(
 # ----------------------------------------------------------------------------- stateful wrapper
 
 
-@dataclass
-class _BeaconFilter:
-    points: FloatArray
-    log_w: FloatArray
-    updates: int
-    passes: int = 0
-    sensors: list[FloatArray] = field(default_factory=list)
-    ranges: list[float] = field(default_factory=list)
-    P_start: FloatArray = field(default_factory=lambda: np.zeros((2, 2)))
-
-
 class EKFSlam:
     """Online EKF-SLAM: call :meth:`predict` with each control and :meth:`update` with each
     measurement (or :meth:`step` for both). ``x``, ``P`` and ``index`` (landmark id → state
@@ -342,7 +332,7 @@ class EKFSlam:
         self.index: dict[int, int] = {}
         self.innovations = InnovationStats()
         self.bias_index: dict[int, int] = {}  # range_bias="beacon": beacon id → bias column
-        self.beacons: dict[int, _BeaconFilter] = {}
+        self.beacons: dict[int, BeaconStart] = {}  # start-up filters of beacons not in x
         self.rejected = 0
         if config.gate is not None:
             from scipy.stats import chi2
@@ -410,86 +400,50 @@ class EKFSlam:
         self._apply([0, 1, 2, c, c + 1], np.concatenate([Hx, Hm], 1), nu, R)
         self.x[2] = wrap(self.x[2])
 
-    def _update_range(self, lid: int, r: float, var: float) -> None:
-        pose = self.x[:3]
+    def _start_beacon(self, lid: int, r: float, var: float) -> bool:
+        """A range to a beacon not in the state (Herranz et al. 2016 Alg. 1 lines 6-13) goes to
+        its start-up filter (:func:`~slamkit.filtering.beacon_pf.beacon_start_step`, from the
+        predicted sensor position, with ``P_pp`` for the drift); once that enters, the beacon is
+        appended anchored to the current position (module docstring) and True returned: the
+        range is then the EKF's to apply. With ``range_bias="beacon"`` the bias prior is extra
+        range noise for the filter and the fit estimates the beacon's own bias."""
         cfg = self.config
-        a = cfg.range_scale  # range model r = a ‖m − s‖ + b + ε
-        per_beacon = cfg.range_bias == "beacon"
-        b, var_b = self._bias(lid)
-        if per_beacon and lid not in self.index:
-            b, var_b = cfg.range_bias_mean, cfg.range_bias_sigma**2  # the prior, as extra noise
-        if lid not in self.index:
-            bf = self.beacons.get(lid)
-            sensor_xy = self.range_sensor.sensor_pose(pose)[:2]
-            # The beacon filter treats the poses as known, so its range variance also carries
-            # the position uncertainty accrued since the filter started (largest eigenvalue of
-            # P_pp(now) − P_pp(start), a bound of uᵀ ΔP u): the uncertainty the robot had
-            # already is common to all the filter's ranges (it moves the whole cloud with the
-            # robot, which the anchored entry below accounts for), not noise between them.
-            P_start = self.P[:2, :2] if bf is None else bf.P_start
-            drift = max(float(np.linalg.eigvalsh(self.P[:2, :2] - P_start)[-1]), 0.0)
-            var_pf = var + var_b + a * a * drift  # a position variance is a² of range variance
-            r_geo = (r - b) / a  # the geometric distance the range implies
-            if bf is None:  # seed 003 Alg. 1 line 7
-                pts, lw = ring_init(
-                    sensor_xy, r, np.sqrt(var_pf), cfg.beacon_particles, self.rng, bias=b, scale=a
-                )
-                self.beacons[lid] = _BeaconFilter(
-                    pts, lw, 1, 0, [sensor_xy], [r_geo], self.P[:2, :2].copy()
-                )  # fmt: skip
-                return
-            ok = bf.updates >= cfg.beacon_min_updates and beacon_converged(
-                bf.points, bf.log_w, cfg.beacon_alpha, cfg.beacon_separation
-            )
-            bf.passes = bf.passes + 1 if ok else 0
-            fit = None
-            if bf.passes >= cfg.beacon_confirm and cfg.beacon_refine:
-                # the ranges' own noise, plus the pose uncertainty at entry (as above), in the
-                # units of the stored geometric distances (r − b) / a
-                var_gn = var / (a * a) + drift
-                mean, _ = weighted_mean_cov(bf.points, bf.log_w, axis=0)
-                fit = refine_beacon(
-                    np.array(bf.sensors), np.array(bf.ranges), var_gn, mean,
-                    cfg.range_bias_sigma / a if per_beacon else None,
-                )  # fmt: skip
-                if fit.gap < cfg.beacon_mirror_gap:  # the mirror image is not excluded yet
-                    bf.passes = 0
-            if bf.passes >= cfg.beacon_confirm:
-                # lines 9-10: hand the beacon to the EKF, then update with z_k below
-                if fit is not None:
-                    mean, cov = fit.state, fit.cov
-                else:
-                    mean, cov = weighted_mean_cov(bf.points, bf.log_w, axis=0)
-                self.index[lid] = len(self.x)
-                if per_beacon:
-                    if fit is None:  # no bias estimate from the cloud: the prior
-                        mean = np.append(mean, 0.0)
-                        cov = np.pad(cov, (0, 1))
-                        cov[2, 2] = (cfg.range_bias_sigma / a) ** 2
-                    # the fit's bias is in geometric units relative to b (ranges (r − b) / a)
-                    T = np.diag([1.0, 1.0, a])
-                    mean = T @ mean
-                    mean[2] += b
-                    cov = T @ cov @ T
-                    self.bias_index[lid] = len(self.x) + 2
-                    Gx = np.zeros((3, 3))
-                    Gx[0, 0] = Gx[1, 1] = 1.0
-                    self.x, self.P = augment_inverse(self.x, self.P, mean, Gx, np.eye(3), cov)
-                else:
-                    self.x, self.P = augment_anchored(self.x, self.P, mean[:2], cov[:2, :2])
-                del self.beacons[lid]
-                b, var_b = self._bias(lid)
-            else:  # line 12
-                lw, _ = update_ranges(bf.points, bf.log_w, sensor_xy, r, var_pf, b, scale=a)
-                pts, lw = resample_regularized(
-                    bf.points, lw, cfg.beacon_resample_threshold, cfg.beacon_jitter, self.rng,
-                    cfg.beacon_min_jitter,
-                )  # fmt: skip
-                self.beacons[lid] = _BeaconFilter(
-                    pts, lw, bf.updates + 1, bf.passes, [*bf.sensors, sensor_xy],
-                    [*bf.ranges, r_geo], bf.P_start,
-                )  # fmt: skip
-                return
+        own = cfg.range_bias == "beacon"
+        b, var_b = (cfg.range_bias_mean, 0.0) if own else self._bias()
+        step = beacon_start_step(
+            self.beacons.get(lid),
+            self.range_sensor.sensor_pose(self.x[:3])[:2],
+            r,
+            var,
+            cfg,
+            self.rng,
+            P_pos=self.P[:2, :2],
+            bias=b,
+            bias_var=var_b,
+            bias_sigma=cfg.range_bias_sigma if own else None,
+            scale=cfg.range_scale,
+        )
+        if step.decision != "entered":
+            self.beacons[lid] = step.state
+            return False
+        assert step.mean is not None and step.cov is not None
+        del self.beacons[lid]
+        self.index[lid] = len(self.x)
+        if own:  # (x, y, b): the beacon and its own bias, anchored to the position
+            self.bias_index[lid] = len(self.x) + 2
+            Gx = np.zeros((3, 3))
+            Gx[0, 0] = Gx[1, 1] = 1.0
+            self.x, self.P = augment_inverse(self.x, self.P, step.mean, Gx, np.eye(3), step.cov)
+        else:
+            self.x, self.P = augment_anchored(self.x, self.P, step.mean, step.cov)
+        return True
+
+    def _update_range(self, lid: int, r: float, var: float) -> None:
+        if lid not in self.index and not self._start_beacon(lid, r, var):
+            return
+        pose = self.x[:3]
+        a = self.config.range_scale  # range model r = a ‖m − s‖ + b + ε
+        b, _ = self._bias(lid)
         c = self.index[lid]
         m = self.x[c : c + 2]
         z_hat = a * float(self.range_sensor.h(pose, m)[0]) + b
@@ -677,7 +631,7 @@ class EKFSlam:
 
 
 def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None) -> Estimate:
-    """Run EKF-SLAM over a whole log (seed 003 Alg. 1); poses, covariances and landmarks."""
+    """Run EKF-SLAM (Herranz et al. 2016 Alg. 1) over a whole log: poses, covariances, landmarks."""
     config = config or EKFConfig()
     unknown = config.association != "known"
     if not unknown and (log.measurements.landmark_id < 0).any():
