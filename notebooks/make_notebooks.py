@@ -81,7 +81,7 @@ DATASETS = ["plaza1", "plaza2"] if FULL else ["plaza2"]
 STEPS = None if FULL else 1200
 RUNS = 5 if FULL else 1
 METHODS = ("ekf", "ro-fastslam", "sam", "isam2") if FULL else ("ekf", "ro-fastslam", "sam")
-OPTIONS = {} if FULL else {"ro-fastslam": {"particles": "20", "beacon_particles": "100"}}
+OPTIONS = {} if FULL else {"ro-fastslam": {"particles": "20", "beacon_points": "100"}}
 
 results = {}
 for name in DATASETS:
@@ -173,7 +173,7 @@ from slamkit.experiments.runner import head
 from slamkit.experiments.store import ResultsStore
 
 STEPS = None if FULL else 1500
-OPTIONS = {} if FULL else {"ro-fastslam": {"particles": "20", "beacon_particles": "100"}}
+OPTIONS = {} if FULL else {"ro-fastslam": {"particles": "20", "beacon_points": "100"}}
 cfg = CompareConfig(dataset="plaza2", methods=("ekf", "ro-fastslam", "sam"), runs=1, steps=STEPS,
                     options=OPTIONS, workers=WORKERS)
 plaza = run_compare(cfg, OUT / "nb2-plaza2")
@@ -265,7 +265,7 @@ PARTICLES = [10, 25, 50, 100, 200, 400] if FULL else [10, 40]
 STEPS = 2000 if FULL else 600
 # the beacon particle filters' sizes are fixed across the sweep (and small at the small size)
 BPF = "500" if FULL else "100"
-OPTS = {"ro-fastslam": {"particles": "50", "beacon_particles": BPF},
+OPTS = {"ro-fastslam": {"particles": "50", "beacon_points": BPF},
         "ekf": {"beacon_particles": BPF}}
 
 rows = []
@@ -294,7 +294,7 @@ log = head(simulate(beacon_field(16), np.random.default_rng(16)), STEPS)  # cost
 rows = []
 for p in PARTICLES:
     est = run_method("ro-fastslam", log, seed=1,
-                     options={"particles": str(p), "beacon_particles": BPF})
+                     options={"particles": str(p), "beacon_points": BPF})
     r = evaluate(est, log)
     rows.append({"particles": p, "step_ms": 1e3 * r.runtime_step_mean, "ate_mean": r.ate_mean})
 by_particles = pd.DataFrame(rows)

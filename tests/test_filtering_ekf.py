@@ -387,7 +387,7 @@ def test_ro_fastslam_range_scale_tracks_ranges_that_read_long() -> None:
     assert log.truth is not None
     mean_err = {}
     for a in (1.0, 1.07):
-        cfg = ROFastSLAMConfig(particles=50, beacon_particles=100, range_scale=a, range_sigma=0.107)
+        cfg = ROFastSLAMConfig(particles=50, beacon_points=100, range_scale=a, range_sigma=0.107)
         est = run_ro_fastslam(log, np.random.default_rng(1), cfg)
         mean_err[a] = float(
             np.linalg.norm(est.poses[:, :2] - log.truth.poses[:, :2], axis=1).mean()
@@ -417,7 +417,7 @@ def test_ro_fastslam_heading_bias_follows_a_gyro_drift() -> None:
     drifting = log.replace(controls=controls)
     err = {}
     for hb in (0.0, 0.1):
-        cfg = ROFastSLAMConfig(particles=50, beacon_particles=100, heading_bias_sigma=hb)
+        cfg = ROFastSLAMConfig(particles=50, beacon_points=100, heading_bias_sigma=hb)
         est = run_ro_fastslam(drifting, np.random.default_rng(1), cfg)
         err[hb] = float(np.linalg.norm(est.poses[:, :2] - log.truth.poses[:, :2], axis=1).mean())
         if hb > 0:

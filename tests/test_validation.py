@@ -29,7 +29,7 @@ from slamkit.validation import check_bounds
         ("hfslam", {"ifls_window": 0}, "ifls_window must be an integer ≥ 1"),
         ("iufastslam", {"meas_cov_scale": 0.0}, "meas_cov_scale must be > 0"),
         ("ro-fastslam", {"range_scale": -1.07}, "range_scale must be > 0"),
-        ("ro-fastslam", {"beacon_init_particles": 2.5}, "beacon_init_particles must be an integer"),
+        ("ro-fastslam", {"beacon_points": 2.5}, "beacon_points must be an integer"),
         ("isam2", {"relinearize_skip": 0}, "relinearize_skip must be an integer ≥ 1"),
         ("isam2", {"decimate_every": -3}, "decimate_every must be an integer ≥ 1"),
         ("sam", {"max_iterations": 0}, "max_iterations must be an integer ≥ 1"),

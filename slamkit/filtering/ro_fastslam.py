@@ -1,15 +1,20 @@
-"""Range-only FastSLAM with one particle filter per beacon per path particle (seed 003 Alg. 2).
+"""Range-only FastSLAM with one particle filter per beacon per path particle (Herranz et al.
+2016, Alg. 2).
 
 State, all with a leading path-particle axis ``N``: poses ``(N, 3)``, log-weights ``(N,)``, and
 for each of ``L`` beacons a 2D particle filter of ``B`` points ``(N, L, B, 2)`` with log-weights
-``(N, L, B)`` and a seen mask ``(N, L)`` ("NB + 1" filters, seed 003 §4.2).
+``(N, L, B)`` and a seen mask ``(N, L)`` ("NB + 1" filters, Herranz et al. 2016 §4.2).
 
-One step (seed 003 Alg. 2):
+One step (Alg. 2):
 
 - lines 5-8: sample every path particle from the motion model, ``x^j = f(x^j, u + ε^j)``;
 - lines 12-13: a beacon seen for the first time gets, in every path particle, a ring-initialised
-  filter round that particle's sensor position (:func:`~slamkit.filtering.beacon_pf.ring_init`);
-  the path weight does not change (the first range says nothing about the path);
+  filter round that particle's sensor position (:func:`~slamkit.filtering.beacon_pf.ring_init`;
+  ``beacon_init="ring"``, Alg. 2 as written), or (``"shared"``, the default) its ranges go to the
+  start-up every filter shares (:func:`~slamkit.filtering.beacon_pf.beacon_start_step`) until it
+  enters the beacon, and every particle's filter then starts from the entered estimate
+  (:class:`ROFastSLAMConfig`); the path weight does not change (a range to a beacon not in the
+  map says nothing about the path);
 - lines 15, 17: a beacon seen before is updated in every path particle with the range from that
   particle's pose, and the path weight is multiplied by the beacon filter's predictive
   likelihood ``p(r | x^j, m^j) = Σ_b w_b N(r; ‖m_b − s^j‖ + β, σ²)``;
@@ -40,25 +45,27 @@ filter's mean, covariance = the mixture covariance of all ``N × B`` points with
 
 References
 ----------
-seed 003, Alg. 2 and §4.2. J.-L. Blanco, J.-A. Fernández-Madrigal, J. González, "Efficient
-probabilistic range-only SLAM", IROS 2008 (ref. [11] of seed 003).
+F. Herranz, A. Llamazares, E. Molinos, M. Ocaña, M. A. Sotelo, "WiFi SLAM algorithms: an
+experimental comparison", Robotica 34(4), 2016, Alg. 2 and §4.2.
+J.-L. Blanco, J.-A. Fernández-Madrigal, J. González, "Efficient probabilistic range-only SLAM",
+IROS 2008 (ref. [11] of Herranz et al.).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.special import logsumexp
 
 from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import (
     BEACON_INIT_BOUNDS,
-    beacon_converged,
-    refine_beacon,
+    BeaconInitOptions,
+    BeaconStart,
+    beacon_start_step,
     resample_regularized,
     ring_init,
     update_ranges,
@@ -68,13 +75,13 @@ from slamkit.filtering.common import (
     ParticleArrays,
     filter_noise,
     symmetrize,
-    weighted_mean_cov,
     weighted_pose_mean_cov,
 )
 from slamkit.filtering.fastslam import fastslam_predict
 from slamkit.filtering.resampling import (
     ResamplingScheme,
     effective_sample_size,
+    logsumexp,
     normalize_log_weights,
     resample,
 )
@@ -82,12 +89,11 @@ from slamkit.geometry import FloatArray
 from slamkit.models import MotionModel, RangeSensor, motion_model
 from slamkit.progress import steps
 from slamkit.types import Estimate, Log
-from slamkit.validation import check_bounds
+from slamkit.validation import Bound, check_bounds
 
 __all__ = [
     "BeaconParticles",
     "ROFastSLAMConfig",
-    "SharedBeacon",
     "ro_fastslam_observe",
     "run_ro_fastslam",
     "shared_beacon_observe",
@@ -97,22 +103,15 @@ __all__ = [
 BeaconInit = Literal["shared", "ring"]
 
 
-#: the beacon-initialisation options ro-fastslam names as BeaconInitOptions does (its own
-#: ``beacon_particles`` are the per-beacon filters', its init filter's ``beacon_init_particles``)
-_SHARED_INIT = ("beacon_alpha", "beacon_separation", "beacon_min_updates", "beacon_confirm",
-                "beacon_min_jitter", "beacon_mirror_gap")  # fmt: skip
-
-
 @dataclass(frozen=True)
-class ROFastSLAMConfig:
+class ROFastSLAMConfig(BeaconInitOptions):
     """Options of :func:`run_ro_fastslam`.
 
     particles : int
         Path particles ``N`` (``--particles``).
-    beacon_particles : int
-        Points per beacon filter ``B``.
+    beacon_points : int
+        Points ``B`` of each beacon's filter in each path particle.
     resampling, resample_threshold : path-particle resampling (see FastSLAM).
-    beacon_resample_threshold, beacon_jitter : beacon-filter resampling and regularisation.
     control_sigmas, range_sigma : optional overrides of Q and R.
     control_noise_unit, control_floor_sigmas : ``"metre"``: ``control_sigmas`` are per metre
         travelled, plus the floor in quadrature (:func:`~slamkit.filtering.common.filter_noise`).
@@ -127,25 +126,25 @@ class ROFastSLAMConfig:
         Known scale ``a`` of the range model ``r = a ‖m − s‖ + β + ε`` (1 = ideal; the CMU
         Plaza ranges read ~7 % long, see :class:`~slamkit.filtering.ekf.EKFConfig`).
     beacon_init : {"shared", "ring"}
-        ``"ring"``: seed 003 Alg. 2 line 13 as written, a ring per beacon per path particle from
-        the first range. ``"shared"`` (default): one 2D filter per beacon on the weighted-mean
-        pose, as the EKF's (:class:`~slamkit.filtering.ekf.EKFConfig`): once it is one cluster,
-        passes Mardia's test ``beacon_confirm`` times, and its Gauss-Newton fit beats the fit
-        from the mirror image by ``beacon_mirror_gap``, every path particle's filter starts as
-        ``B`` draws from ``N(m̂ + (p^j − p̄), Σ̂)`` (anchored to that particle's position). The
-        ranges before entry do not weight the path particles. Independent per-particle rings
-        lock onto the wrong mirror arc in many particles at once (measured: 0.97 m mean pose
-        error on the range-only test circle, beacons 4-11 m off).
-    beacon_init_particles, beacon_alpha, beacon_separation, beacon_min_updates, beacon_confirm,
-    beacon_min_jitter, beacon_mirror_gap : the shared filter's options (as the EKF's).
+        ``"ring"``: Herranz et al. 2016 Alg. 2 line 13 as written, a ring per beacon per path
+        particle from the first range. ``"shared"`` (default): the start-up every filter uses
+        (:func:`~slamkit.filtering.beacon_pf.beacon_start_step`), one filter per beacon on the
+        weighted-mean pose with the particles' position spread for the drift; once it enters,
+        every path particle's filter starts as ``B`` draws from ``N(m̂ + (p^j − p̄), Σ̂)``
+        (anchored to that particle's position). The ranges before entry do not weight the path
+        particles. Independent per-particle rings lock onto the wrong mirror arc in many
+        particles at once (measured: 0.97 m mean pose error on the range-only test circle,
+        beacons 4-11 m off).
+    beacon_* : the shared start-up's options
+        (:class:`~slamkit.filtering.beacon_pf.BeaconInitOptions`; ``beacon_particles`` are its
+        filter's); ``beacon_resample_threshold`` and ``beacon_jitter`` also resample and
+        regularise the per-particle beacon filters.
     """
 
     particles: int = 100
-    beacon_particles: int = 200
+    beacon_points: int = 200
     resampling: ResamplingScheme = "systematic"
     resample_threshold: float = 0.5
-    beacon_resample_threshold: float = 0.5
-    beacon_jitter: float = 1.0
     control_sigmas: tuple[float, ...] | None = None
     range_sigma: float | None = None
     control_noise_unit: ControlNoiseUnit = "step"
@@ -158,23 +157,20 @@ class ROFastSLAMConfig:
     heading_bias_sigma: float = 0.0
     heading_bias_walk: float = 1e-5
     beacon_init: BeaconInit = "shared"
-    beacon_init_particles: int = 500
-    beacon_alpha: float = 0.05
-    beacon_separation: float = 8.0
-    beacon_min_updates: int = 10
-    beacon_confirm: int = 3
-    beacon_min_jitter: float = 0.05
-    beacon_mirror_gap: float = 13.8
 
     def __post_init__(self) -> None:
-        check_bounds(self, {
-            "particles": "count", "beacon_particles": "count", "resample_threshold": "fraction",
-            "beacon_resample_threshold": "fraction", "beacon_jitter": "nonnegative",
-            "range_sigma": "positive", "range_bias_sigma": "nonnegative",
-            "range_bias_walk": "nonnegative", "range_scale": "positive",
-            "heading_bias_sigma": "nonnegative", "heading_bias_walk": "nonnegative",
-            "beacon_init_particles": "count", **{k: BEACON_INIT_BOUNDS[k] for k in _SHARED_INIT},
-        })  # fmt: skip
+        bounds: dict[str, Bound] = {
+            "particles": "count",
+            "beacon_points": "count",
+            "resample_threshold": "fraction",
+            "range_sigma": "positive",
+            "range_bias_sigma": "nonnegative",
+            "range_bias_walk": "nonnegative",
+            "range_scale": "positive",
+            "heading_bias_sigma": "nonnegative",
+            "heading_bias_walk": "nonnegative",
+        }
+        check_bounds(self, {**BEACON_INIT_BOUNDS, **bounds})
 
 
 @dataclass(frozen=True)
@@ -212,7 +208,8 @@ def ro_fastslam_observe(
     config: ROFastSLAMConfig,
     rng: np.random.Generator,
 ) -> BeaconParticles:
-    """One range ``r`` to beacon slot ``col`` (seed 003 Alg. 2 lines 11-19), all particles at once."""
+    """One range ``r`` to beacon slot ``col`` (Herranz et al. 2016 Alg. 2 lines 11-19), all
+    particles at once."""
     s = sensor.sensor_pose(bp.poses)[:, :2]  # (N, 2)
     seen = bp.seen[:, col]  # (N,)
     points, plw = bp.points.copy(), bp.point_log_w.copy()
@@ -245,20 +242,6 @@ def ro_fastslam_observe(
     return replace(bp, log_w=log_w, points=points, point_log_w=plw, seen=new_seen, bias=bias)
 
 
-@dataclass
-class SharedBeacon:
-    """The shared start-up filter of one beacon (``beacon_init="shared"``): its cloud, the sensor
-    positions and (bias-corrected) ranges it used, and the position covariance at its start."""
-
-    points: FloatArray
-    log_w: FloatArray
-    updates: int
-    passes: int = 0
-    sensors: list[FloatArray] = field(default_factory=list)
-    ranges: list[float] = field(default_factory=list)
-    P_start: FloatArray = field(default_factory=lambda: np.zeros((2, 2)))
-
-
 def shared_beacon_observe(
     bp: BeaconParticles,
     col: int,
@@ -267,60 +250,48 @@ def shared_beacon_observe(
     sensor: RangeSensor,
     config: ROFastSLAMConfig,
     rng: np.random.Generator,
-    state: SharedBeacon | None,
-) -> tuple[BeaconParticles, SharedBeacon | None]:
+    state: BeaconStart | None,
+) -> tuple[BeaconParticles, BeaconStart | None]:
     """One range to a beacon not yet in the path particles (``beacon_init="shared"``).
 
-    Updates the beacon's shared filter on the weighted-mean pose, or, once it has converged and
-    the mirror image is excluded, starts every path particle's filter from the Gauss-Newton fit
-    anchored to that particle's position (see :class:`ROFastSLAMConfig`). Returns the particles
-    and the shared filter (``None`` once the beacon has entered; the caller then applies ``r``
-    with :func:`ro_fastslam_observe`). The path weights are not changed here."""
+    Takes the range into the beacon's start-up filter on the weighted-mean pose
+    (:func:`~slamkit.filtering.beacon_pf.beacon_start_step`, with the particles' position spread
+    for the drift and the spread of their range biases as extra noise), or, once that enters,
+    starts every path particle's filter from the entered estimate anchored to that particle's
+    position (see :class:`ROFastSLAMConfig`). Returns the particles and the start-up filter
+    (``None`` once the beacon has entered; the caller then applies ``r`` with
+    :func:`ro_fastslam_observe`). The path weights are not changed here."""
     cfg = config
     mean, cov = weighted_pose_mean_cov(bp.poses, bp.log_w)
-    s = sensor.sensor_pose(mean)[:2]
-    per_beacon = cfg.range_bias == "beacon"
+    own = cfg.range_bias == "beacon"
     w = np.exp(normalize_log_weights(bp.log_w))
-    b = cfg.range_bias_mean if per_beacon else float(w @ bp.bias)
-    var_b = cfg.range_bias_sigma**2 if per_beacon else float(w @ (bp.bias - b) ** 2)
-    # the filter treats the mean pose as known: the position spread accrued since it started
-    # is noise between its ranges (the EKF's rule, slamkit.filtering.ekf)
-    P_start = cov[:2, :2] if state is None else state.P_start
-    drift = max(float(np.linalg.eigvalsh(cov[:2, :2] - P_start)[-1]), 0.0)
-    a = cfg.range_scale
-    var_pf = var + var_b + a * a * drift  # a position variance is a² of range variance
-    r_geo = (r - b) / a  # the geometric distance the range implies
-    if state is None:
-        pts, lw = ring_init(s, r, np.sqrt(var_pf), cfg.beacon_init_particles, rng, bias=b,
-                            scale=a)  # fmt: skip
-        return bp, SharedBeacon(pts, lw, 1, 0, [s], [r_geo], cov[:2, :2].copy())
-    ok = state.updates >= cfg.beacon_min_updates and beacon_converged(
-        state.points, state.log_w, cfg.beacon_alpha, cfg.beacon_separation
+    b = cfg.range_bias_mean if own else float(w @ bp.bias)
+    var_b = 0.0 if own else float(w @ (bp.bias - b) ** 2)
+    step = beacon_start_step(
+        state,
+        sensor.sensor_pose(mean)[:2],
+        r,
+        var,
+        cfg,
+        rng,
+        P_pos=cov[:2, :2],
+        bias=b,
+        bias_var=var_b,
+        bias_sigma=cfg.range_bias_sigma if own else None,
+        scale=cfg.range_scale,
     )
-    passes = state.passes + 1 if ok else 0
-    if passes >= cfg.beacon_confirm:
-        m0, _ = weighted_mean_cov(state.points, state.log_w, axis=0)
-        fit = refine_beacon(np.array(state.sensors), np.array(state.ranges),
-                            var / (a * a) + drift, m0,
-                            cfg.range_bias_sigma / a if per_beacon else None)  # fmt: skip
-        if fit.gap >= cfg.beacon_mirror_gap:  # enter: per-particle clouds from the fit
-            N, _, B, D = bp.points.shape
-            L = np.linalg.cholesky(symmetrize(fit.cov) + 1e-12 * np.eye(D))
-            pts = fit.state + rng.standard_normal((N, B, D)) @ L.T
-            if per_beacon:  # the fit's bias: geometric units, relative to b (ranges (r − b) / a)
-                pts[..., 2] = b + a * pts[..., 2]
-            pts[..., :2] += (bp.poses[:, :2] - mean[:2])[:, None]
-            points, plw, seen = bp.points.copy(), bp.point_log_w.copy(), bp.seen.copy()
-            points[:, col] = pts
-            plw[:, col] = -np.log(B)
-            seen[:, col] = True
-            return replace(bp, points=points, point_log_w=plw, seen=seen), None
-        passes = 0
-    lw, _ = update_ranges(state.points, state.log_w, s, r, var_pf, b, scale=a)
-    pts, lw = resample_regularized(state.points, lw, cfg.beacon_resample_threshold,
-                                   cfg.beacon_jitter, rng, cfg.beacon_min_jitter)  # fmt: skip
-    return bp, SharedBeacon(pts, lw, state.updates + 1, passes, [*state.sensors, s],
-                            [*state.ranges, r_geo], state.P_start)  # fmt: skip
+    if step.decision != "entered":
+        return bp, step.state
+    assert step.mean is not None and step.cov is not None
+    N, _, B, D = bp.points.shape
+    L = np.linalg.cholesky(symmetrize(step.cov) + 1e-12 * np.eye(D))
+    pts = step.mean + rng.standard_normal((N, B, D)) @ L.T
+    pts[..., :2] += (bp.poses[:, :2] - mean[:2])[:, None]
+    points, plw, seen = bp.points.copy(), bp.point_log_w.copy(), bp.seen.copy()
+    points[:, col] = pts
+    plw[:, col] = -np.log(B)
+    seen[:, col] = True
+    return replace(bp, points=points, point_log_w=plw, seen=seen), None
 
 
 def beacon_estimates(bp: BeaconParticles) -> tuple[FloatArray, FloatArray, np.ndarray]:
@@ -330,7 +301,7 @@ def beacon_estimates(bp: BeaconParticles) -> tuple[FloatArray, FloatArray, np.nd
     N, L, B = bp.point_log_w.shape
     flat_lw = np.moveaxis(lw, 1, 0).reshape(L, N * B)
     flat_pts = np.moveaxis(bp.points[..., :2], 1, 0).reshape(L, N * B, 2)
-    w = np.exp(flat_lw - logsumexp(flat_lw, axis=-1, keepdims=True))
+    w = np.exp(flat_lw - logsumexp(flat_lw, axis=-1)[:, None])
     mean = np.einsum("lk,lkd->ld", w, flat_pts)
     d = flat_pts - mean[:, None]
     cov = np.einsum("lk,lki,lkj->lij", w, d, d)
@@ -340,7 +311,7 @@ def beacon_estimates(bp: BeaconParticles) -> tuple[FloatArray, FloatArray, np.nd
 def run_ro_fastslam(
     log: Log, rng: np.random.Generator, config: ROFastSLAMConfig | None = None
 ) -> Estimate:
-    """Run range-only FastSLAM (seed 003 Alg. 2) over a whole log of range measurements."""
+    """Run range-only FastSLAM (Herranz et al. 2016 Alg. 2) over a whole log of ranges."""
     config = config or ROFastSLAMConfig()
     meas = log.measurements
     if len(meas) and not meas.range_only.all():
@@ -350,8 +321,8 @@ def run_ro_fastslam(
         )
     if (meas.landmark_id < 0).any():
         raise EstimatorError("ro-fastslam needs known beacon ids (landmark id -1 found)")
-    if config.particles < 1 or config.beacon_particles < 2:
-        raise EstimatorError("ro-fastslam needs particles ≥ 1 and beacon_particles ≥ 2")
+    if config.particles < 1 or config.beacon_points < 2:
+        raise EstimatorError("ro-fastslam needs particles ≥ 1 and beacon_points ≥ 2")
     if config.heading_bias_sigma > 0 and log.motion.kind not in ("odometry", "velocity"):
         raise EstimatorError(
             f"ro-fastslam on '{log.name}': heading_bias_sigma needs the odometry or velocity "
@@ -367,8 +338,8 @@ def run_ro_fastslam(
     index = {lid: i for i, lid in enumerate(ids)}
     dim = 3 if config.range_bias == "beacon" else 2
     bp = BeaconParticles.initial(log.initial_pose, config.particles, max(len(ids), 1),
-                                 config.beacon_particles, dim)  # fmt: skip
-    shared: dict[int, SharedBeacon | None] = {}
+                                 config.beacon_points, dim)  # fmt: skip
+    shared: dict[int, BeaconStart | None] = {}
     if config.range_bias == "particle":
         bias = config.range_bias_mean + config.range_bias_sigma * rng.standard_normal(
             config.particles
