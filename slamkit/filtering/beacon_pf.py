@@ -59,7 +59,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -171,7 +171,7 @@ BEACON_INIT_BOUNDS: dict[str, Bound] = {
 #: Herranz et al. 2016 Alg. 1 line 9 as written: the beacon enters at its filter's first passed
 #: convergence test, with the cloud's mean and covariance (no confirmation, no Gauss-Newton fit,
 #: no mirror test); e.g. ``EKFConfig(**FIRST_CONVERGENCE)``
-FIRST_CONVERGENCE: dict[str, int | bool] = {"beacon_confirm": 1, "beacon_refine": False}
+FIRST_CONVERGENCE: dict[str, Any] = {"beacon_confirm": 1, "beacon_refine": False}
 
 
 def _normalized(lw: FloatArray) -> FloatArray:
