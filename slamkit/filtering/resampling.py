@@ -30,6 +30,7 @@ __all__ = [
     "RESAMPLERS",
     "ResamplingScheme",
     "effective_sample_size",
+    "logsumexp",
     "multinomial",
     "multinomial_from_uniforms",
     "normalize_log_weights",
@@ -46,8 +47,10 @@ ResamplingScheme = Literal["multinomial", "systematic", "stratified", "residual"
 RESAMPLING_SCHEMES: tuple[str, ...] = get_args(ResamplingScheme)
 
 
-def _logsumexp(log_w: FloatArray) -> FloatArray:
-    """``log Σ exp`` along the last axis (plain numpy; scipy's is slow on small arrays)."""
+def logsumexp(log_w: ArrayLike) -> FloatArray:
+    """``log Σ exp`` along the last axis (plain numpy; scipy's is slow on small arrays). A row
+    that is all ``−inf`` gives ``−inf`` (no NaN from ``−inf − (−inf)``)."""
+    log_w = np.asarray(log_w, dtype=float)
     top = log_w.max(-1, keepdims=True)
     top = np.where(np.isfinite(top), top, 0.0)
     with np.errstate(divide="ignore"):
@@ -58,7 +61,7 @@ def _logsumexp(log_w: FloatArray) -> FloatArray:
 def normalize_log_weights(log_w: ArrayLike) -> FloatArray:
     """Log-weights shifted so that ``logsumexp(log_w, axis=-1) == 0`` along the last axis."""
     log_w = np.asarray(log_w, dtype=float)
-    total = _logsumexp(log_w)
+    total = logsumexp(log_w)
     if not np.isfinite(total).all():
         raise EstimatorError(
             "normalize_log_weights: every weight of a filter is zero (or NaN); "
@@ -70,7 +73,7 @@ def normalize_log_weights(log_w: ArrayLike) -> FloatArray:
 def effective_sample_size(log_w: ArrayLike) -> FloatArray:
     """``N_eff = 1 / Σ w_i²`` of normalised weights, along the last axis (Liu & Chen 1998)."""
     lw = normalize_log_weights(log_w)
-    return np.exp(-_logsumexp(2.0 * lw))
+    return np.exp(-logsumexp(2.0 * lw))
 
 
 def _weights(weights: ArrayLike) -> FloatArray:
