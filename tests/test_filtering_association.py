@@ -37,6 +37,7 @@ from slamkit.filtering.fastslam import (
     psd_sqrt,
     run_fastslam,
 )
+from slamkit.filtering.particle_core import MLOptions
 from slamkit.geometry import wrap
 from slamkit.models import BearingRangeSensor, UnicycleModel
 from slamkit.types import Log, Measurements, Truth
@@ -198,11 +199,13 @@ def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new, m
         rows = [m for m in range(M) if assoc[i, m] != da.REJECT]
         one = ParticleSet(
             ps.poses[i : i + 1],
-            np.array([[ps.mu[i, assoc[i, m]] if assoc[i, m] >= 0 else [0.0, 0.0] for m in rows]]),
-            np.array([[ps.Sigma[i, assoc[i, m]] if assoc[i, m] >= 0 else np.eye(2) for m in rows]]),
-            np.array([[assoc[i, m] >= 0 for m in rows]]),
-            ps.log_w[i : i + 1],
-        )
+            mu=np.array([[ps.mu[i, assoc[i, m]] if assoc[i, m] >= 0 else [0.0, 0.0]
+                          for m in rows]]),
+            Sigma=np.array([[ps.Sigma[i, assoc[i, m]] if assoc[i, m] >= 0 else np.eye(2)
+                             for m in rows]]),
+            seen=np.array([[assoc[i, m] >= 0 for m in rows]]),
+            log_w=ps.log_w[i : i + 1],
+        )  # fmt: skip
         d = StepDraws(draws.motion[i : i + 1], draws.proposal[i : i + 1])
         r = _reference_step(one, model, sensor, u, Q, dt, np.arange(len(rows)), z[rows],
                             R[rows], variant, d, motion_noise)  # fmt: skip
@@ -239,8 +242,8 @@ def test_ml_step_equals_reference_loop(
     mu = lm_true[None] + rng.normal(0, 0.3, (N, L, 2))
     A = rng.normal(0, 0.2, (N, L, 2, 2))
     Sigma = A @ np.swapaxes(A, -1, -2) + 0.05 * np.eye(2)
-    ps = ParticleSet(poses, mu, Sigma, seen, rng.normal(0, 1, N),
-                     np.ones((N, L), np.int64), np.arange(N * L).reshape(N, L))  # fmt: skip
+    ps = ParticleSet(poses, mu=mu, Sigma=Sigma, seen=seen, log_w=rng.normal(0, 1, N),
+                     counts=np.ones((N, L), np.int64), ids=np.arange(N * L).reshape(N, L))  # fmt: skip
     u, dt = np.array([1.0, 0.1]), 0.5
     Q = np.diag([0.1**2, 0.05**2])
     x_true = model.predict(np.array([0.0, 0.0, 0.3]), u, dt)
@@ -255,8 +258,8 @@ def test_ml_step_equals_reference_loop(
         n_d, s_d, d = planted_descriptors(rng, N, L, [0, 2, 3, 5])
         ps = dataclasses.replace(ps, desc_n=n_d, desc_sum=s_d)
     res = fastslam_step_ml(ps, model, sensor, u, Q, dt, z, R, variant, draws,  # type: ignore[arg-type]
-                           next_id=1000, prune=False, motion_noise=motion_noise,  # type: ignore[arg-type]
-                           descriptors=d, descriptor_sigma=sigma_d)  # fmt: skip
+                           next_id=1000, options=MLOptions(prune=False, descriptor_sigma=sigma_d),
+                           motion_noise=motion_noise, descriptors=d)  # type: ignore[arg-type]  # fmt: skip
     assoc, ref = _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new,
                                motion_noise, d, sigma_d)  # fmt: skip
     np.testing.assert_array_equal(res.assoc, assoc)

@@ -114,7 +114,7 @@ def _reference_step(ps, model, sensor, u, Q, dt, cols, z, R, variant, draws, mot
                 )
             mu[i, c] = mu[i, c] + K @ nu
             Sig[i, c] = Sig[i, c] - K @ S @ K.T
-    return ParticleSet(poses, mu, Sig, seen, log_w)
+    return ParticleSet(poses, mu=mu, Sigma=Sig, seen=seen, log_w=log_w)
 
 
 @pytest.mark.parametrize("offset", [False, True])
@@ -136,8 +136,8 @@ def test_vectorised_step_equals_reference_loop(
     sensor = BearingRangeSensor(offset=(0.2, 0.05, 0.1))
     N, L = 40, 5
     ps = ParticleSet.initial([0.0, 0.0, 0.1], N, L)
-    ps = ParticleSet(ps.poses + 0.05 * rng.standard_normal((N, 3)), ps.mu, ps.Sigma, ps.seen,
-                     np.log(rng.random(N)))  # fmt: skip
+    ps = replace(ps, poses=ps.poses + 0.05 * rng.standard_normal((N, 3)),
+                 log_w=np.log(rng.random(N)))  # fmt: skip
     lm = np.array([[3.0, 1.0], [1.0, 4.0], [-2.0, 2.0], [4.0, -1.0], [0.0, 6.0]])
     Q = np.diag([0.1, 0.05] if c == 2 else [0.01, 0.005, 0.005]) ** 2
     ps = replace(ps, bias=0.05 * rng.standard_normal((N, c)))
@@ -309,8 +309,9 @@ def test_proposal_draw_has_the_proposal_mean_and_covariance(
     R = np.tile(np.diag([0.1, 0.03]) ** 2, (len(cols), 1, 1))
     truth = model.predict(x0, u, dt) + np.array([0.15, -0.1, 0.05])  # the observations disagree
     z = sensor.h(truth, lm[colsa]) + rng.standard_normal((len(cols), 2)) * [0.1, 0.03]
-    ps = ParticleSet(np.tile(x0, (n, 1)), np.tile(lm, (n, 1, 1)), np.tile(Sig_l, (n, 1, 1, 1)),
-                     np.ones((n, 3), bool), np.full(n, -np.log(n)))  # fmt: skip
+    ps = ParticleSet(np.tile(x0, (n, 1)), mu=np.tile(lm, (n, 1, 1)),
+                     Sigma=np.tile(Sig_l, (n, 1, 1, 1)), seen=np.ones((n, 3), bool),
+                     log_w=np.full(n, -np.log(n)))  # fmt: skip
     out = fastslam_step(ps, model, sensor, u, Q, dt, colsa, z, R, "2.0", StepDraws.draw(rng, n, c))
     mu, Sx, Px = _proposal_closed_form(x0, model, sensor, u, Q, dt, colsa, z, R, lm, Sig_l)
     assert np.trace(Sx) < 0.5 * np.trace(Px)  # informative
