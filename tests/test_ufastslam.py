@@ -148,7 +148,7 @@ def test_vectorised_step_equals_loop_reference(
     seen[:, 3] = False
     seen[2, 1] = False
     logw = np.log(rng.dirichlet(np.ones(N)))
-    st = UParticles(x, P, mu, Sig, seen, logw)
+    st = UParticles(x, P, mu=mu, Sigma=Sig, seen=seen, log_w=logw)
     u, dt = np.array([1.0, 0.1]), 0.1
     if per_particle:
         u = u + rng.normal(0.0, [0.1, 0.02], (N, 2))
@@ -175,7 +175,7 @@ def test_bearing_range_update_equals_the_general_code(
     carried as ``x_i = x + A y_i``) = the general stacked-sigma-point code with its
     pseudo-inverse, UKF and 3 IUKF iterations, pose-only and joint sigma points, on a singular
     (rank-2) pose covariance and headings near ±π."""
-    from slamkit.filtering.ufastslam import _pose_update_general
+    from slamkit.filtering.ufastslam_updates import _pose_update_general
 
     N = 7
     sensor = BearingRangeSensor(offset)
@@ -204,7 +204,7 @@ def test_bearing_range_landmark_update_equals_the_general_code(
 ) -> None:
     """The explicit-algebra landmark update (eqs. 31-35; iterated, seed 001 eq. 30, with the
     iterate carried as ``μ_i = μ + B y_i``) = the general code with ``Σ⁻¹``."""
-    from slamkit.filtering.ufastslam import _landmark_update_general, landmark_update
+    from slamkit.filtering.ufastslam_updates import _landmark_update_general, landmark_update
 
     N, J = 6, 4
     sensor = BearingRangeSensor(offset)
@@ -334,8 +334,9 @@ def test_joint_proposal_equals_sequential_on_linear_model(rng: np.random.Generat
     seen = np.ones((N, L), bool)
     seen[1, 2] = False
     st = UParticles(rng.normal(size=(N, 3)), B @ np.swapaxes(B, -1, -2) + 0.01 * np.eye(3),
-                    rng.normal(size=(N, L, 2)), C @ np.swapaxes(C, -1, -2) + 0.01 * np.eye(2),
-                    seen, np.zeros(N))  # fmt: skip
+                    mu=rng.normal(size=(N, L, 2)),
+                    Sigma=C @ np.swapaxes(C, -1, -2) + 0.01 * np.eye(2), seen=seen,
+                    log_w=np.zeros(N))  # fmt: skip
     cols = np.array([0, 2, 1])
     z = rng.normal(size=(3, 2))
     R = np.tile(np.diag([0.04, 0.09]), (3, 1, 1))
@@ -390,7 +391,7 @@ def test_fast_path_equals_general_code_with_ml_association(
     default backend (the compiled kernels with ``"cholesky-psd"``), the general run numpy."""
     import dataclasses
 
-    import slamkit.filtering.ufastslam as uf
+    import slamkit.filtering.ufastslam_updates as uf
 
     log = _lever_arm_world(rng)
     cfg = UFastSLAMConfig(particles=15, association="ml", iterations=iterations,

@@ -19,6 +19,7 @@ from slamkit.errors import EstimatorError, SlamkitError
 from slamkit.experiments.methods import run_method
 from slamkit.experiments.runner import head
 from slamkit.filtering.hfslam import HfSLAMConfig
+from slamkit.filtering.particle_core import MLOptions
 from slamkit.filtering.resampling import effective_sample_size, normalize_log_weights, resample
 from slamkit.filtering.ufastslam import (
     UFastSLAMConfig,
@@ -96,8 +97,9 @@ def _reference_ml(st, z, R, sensor, us, normal, acc, new, desc=None, sigma_d=Non
         for j in free_r:
             far = all(D2[j, c] > (new3 if dof3[j, c] else new) for c in range(L))
             assoc[i, j] = da.NEW if far else da.REJECT
-        one = UParticles(st.x[i : i + 1], st.P[i : i + 1], st.mu[i : i + 1],
-                         st.Sigma[i : i + 1], st.seen[i : i + 1], st.log_w[i : i + 1])  # fmt: skip
+        one = UParticles(st.x[i : i + 1], st.P[i : i + 1], mu=st.mu[i : i + 1],
+                         Sigma=st.Sigma[i : i + 1], seen=st.seen[i : i + 1],
+                         log_w=st.log_w[i : i + 1])  # fmt: skip
         rows = [j for j in range(M) if assoc[i, j] >= 0]
         cols = np.array([assoc[i, j] for j in rows], np.int64)
         r, _ = ufastslam_correct(one, cols, z[rows], R[rows], sensor, us, normal[i : i + 1])
@@ -134,8 +136,9 @@ def test_ml_step_equals_reference_loop(cue: bool, rng: np.random.Generator) -> N
     mu = lm_true[None] + rng.normal(0, 0.3, (N, L, 2))
     A = rng.normal(0, 0.2, (N, L, 2, 2))
     Sigma = A @ np.swapaxes(A, -1, -2) + 0.05 * np.eye(2)
-    st0 = UParticles(x, np.zeros((N, 3, 3)), mu, Sigma, seen, rng.normal(0, 1, N),
-                     np.ones((N, L), np.int64), np.arange(N * L).reshape(N, L))  # fmt: skip
+    st0 = UParticles(x, np.zeros((N, 3, 3)), mu=mu, Sigma=Sigma, seen=seen,
+                     log_w=rng.normal(0, 1, N), counts=np.ones((N, L), np.int64),
+                     ids=np.arange(N * L).reshape(N, L))  # fmt: skip
     u, dt = np.array([1.0, 0.1]), 0.5
     Qr = matrix_sqrt(np.diag([0.1**2, 0.05**2]), "clip")
     st = predict(st0, model, u, Qr, dt, us)  # a non-zero UKF pose covariance for the gate
@@ -152,7 +155,8 @@ def test_ml_step_equals_reference_loop(cue: bool, rng: np.random.Generator) -> N
         st = replace(st, desc_n=n_d, desc_sum=s_d)
     res = ml_step(st, z, R, sensor,
                   lambda g, c, zz, RR: ufastslam_correct(g, c, zz, RR, sensor, us, normal),
-                  next_id=1000, prune=False, descriptors=d, descriptor_sigma=sigma_d)  # fmt: skip
+                  next_id=1000, options=MLOptions(prune=False, descriptor_sigma=sigma_d),
+                  descriptors=d)  # fmt: skip
     assoc, ref = _reference_ml(st, z, R, sensor, us, normal, acc, new, d, sigma_d)
     np.testing.assert_array_equal(res.assoc, assoc)
     assert (assoc >= 0).any() and (assoc == da.NEW).any()  # both kinds exercised

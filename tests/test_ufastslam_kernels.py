@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 
 import slamkit.filtering.ufastslam as uf
+import slamkit.filtering.ufastslam_updates as ufu
 from slamkit.datasets import load
 from slamkit.datasets.simulator import SimConfig, simulate
 from slamkit.datasets.worlds import floor_world
@@ -30,6 +31,7 @@ from slamkit.experiments.runner import head
 from slamkit.filtering import _ukf_kernels as kern
 from slamkit.filtering.hfslam import DEFAULT_IFLS_FILE, HfSLAMConfig, HfSLAMRunner
 from slamkit.filtering.ifls import load_ifls
+from slamkit.filtering.particle_core import run_particle_filter
 from slamkit.filtering.resampling import normalize_log_weights
 from slamkit.filtering.unscented import (
     PSD_JITTER,
@@ -102,7 +104,7 @@ def test_non_finite_covariance_raises_in_both_paths(bad: float) -> None:
     with pytest.raises(EstimatorError, match=r"pose P: matrix at index \(3,\) has non-finite"):
         matrix_sqrt(S, "cholesky-psd", "pose P")
     with pytest.raises(EstimatorError, match=r"pose P: matrix at index \(3,\) has non-finite"):
-        uf._psd_roots(S, "pose P")
+        ufu._psd_roots(S, "pose P")
 
 
 # ------------------------------------------------------------------ one step
@@ -116,7 +118,8 @@ def _particles(rng: np.random.Generator, N: int, L: int, singular: bool) -> uf.U
     seen = rng.random((N, L)) < 0.7
     seen[:, 0] = True  # one landmark every particle has, one none has
     seen[:, 1] = False
-    return uf.UParticles(x, P, mu, Sigma, seen, np.log(rng.dirichlet(np.ones(N))))
+    return uf.UParticles(x, P, mu=mu, Sigma=Sigma, seen=seen,
+                         log_w=np.log(rng.dirichlet(np.ones(N))))  # fmt: skip
 
 
 def _obs(rng: np.random.Generator, st: uf.UParticles, cols: np.ndarray, sensor):
@@ -194,7 +197,7 @@ def _runner(log: Log, cfg: uf.UFastSLAMConfig, seed: int):
     runner = uf.make_runner(log, np.random.default_rng(seed), cfg, sensor)
     if isinstance(cfg, HfSLAMConfig):
         runner = HfSLAMRunner(runner.motion, runner.sensor, cfg, runner.rng, runner.particles,
-                              runner.us, runner.index, systems=load_ifls(DEFAULT_IFLS_FILE))  # fmt: skip
+                              runner.index, systems=load_ifls(DEFAULT_IFLS_FILE))  # fmt: skip
     return runner, Qr, zall, R
 
 
@@ -226,7 +229,7 @@ def test_whole_run_kernel_equals_numpy(floor_log: Log, name: str) -> None:
     for backend in ("numpy", "numba"):
         cfg = dataclasses.replace(CONFIGS[name], backend=backend)
         runner, Qr, zall, R = _runner(floor_log, cfg, 11)
-        est = uf.run_filter(floor_log, runner, zall, R, Qr, name, {})
+        est = run_particle_filter(floor_log, runner, zall, R, Qr, name, {})
         out[backend] = (est, runner)
     (ea, ra), (eb, rb) = out["numpy"], out["numba"]
     assert ra.resample_count > 3 and ra.resample_count == rb.resample_count
@@ -312,7 +315,7 @@ def test_kernels_import_and_run_where_no_cache_directory_is_writable(tmp_path) -
 def test_br_log_fitness_equals_the_numpy_expression(rng: np.random.Generator, offset) -> None:
     """The compiled cuckoo-search fitness = Hf SLAM's numpy expression (eq. 54), masks and a
     correlated R⁻¹ included."""
-    from slamkit.filtering.ufastslam import _wrap_residual
+    from slamkit.filtering.ufastslam_updates import _wrap_residual
     from slamkit.geometry import compose
 
     N, J = 17, 6

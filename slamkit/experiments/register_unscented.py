@@ -8,19 +8,10 @@ them). ``--association ml`` sets ``association`` (per-particle maximum likelihoo
 
 from __future__ import annotations
 
-import dataclasses
-
 from slamkit.experiments.methods import MethodInfo, register_method
 from slamkit.filtering.hfslam import HfSLAMConfig, run_hfslam
-from slamkit.filtering.ufastslam import UFastSLAMConfig, run_ufastslam
+from slamkit.filtering.ufastslam import IUFastSLAMConfig, UFastSLAMConfig, run_ufastslam
 from slamkit.types import Log
-
-
-@dataclasses.dataclass(frozen=True)
-class IUFastSLAMConfig(UFastSLAMConfig):
-    """IUFastSLAM options: UFastSLAM with 3 IUKF iterations (seed 001 §III.A)."""
-
-    iterations: int = 3
 
 
 def _applies(log: Log) -> bool:

@@ -320,7 +320,8 @@ class FastSLAM(ParticleFilter[ParticleSet, FastSLAMConfig]):
         self.particles, self.next_id = res.particles, res.next_id
         return res.rows, True
 
-    def observe_first(self, cols: np.ndarray, z: FloatArray, R: FloatArray) -> None:
+    def observe_first(self, ids: np.ndarray, z: FloatArray, R: FloatArray) -> None:
+        cols = np.array([self.slot(int(i)) for i in ids], dtype=np.int64)
         if isinstance(self.sensor, RangeSensor):  # into the beacons' start-up filters (no motion)
             self._range_only_init(cols, z, R, np.zeros(self.motion.control_dim), 0.0)
         else:

@@ -7,12 +7,8 @@ Particles are :class:`ParticleSet` arrays: poses ``(N, 3)`` and the landmark arr
 stage over all particles and all landmarks observed at that step; there is no Python loop over
 particles.
 
-References
-----------
-M. Montemerlo, S. Thrun, D. Koller, B. Wegbreit, "FastSLAM: a factored solution to the
-simultaneous localization and mapping problem", AAAI 2002.
-M. Montemerlo, S. Thrun, D. Koller, B. Wegbreit, "FastSLAM 2.0: an improved particle filtering
-algorithm for simultaneous localization and mapping that provably converges", IJCAI 2003.
+References: Montemerlo et al. 2002 (FastSLAM), 2003 (FastSLAM 2.0), in full in
+:mod:`slamkit.filtering.fastslam`.
 """
 
 from __future__ import annotations

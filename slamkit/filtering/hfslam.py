@@ -40,6 +40,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -48,22 +49,19 @@ from slamkit.errors import EstimatorError
 from slamkit.filtering import _ukf_kernels as kern
 from slamkit.filtering.cuckoo import CuckooConfig, cuckoo_search
 from slamkit.filtering.ifls import IFLSParams, ifls_output, load_ifls, train_ifls
+from slamkit.filtering.particle_core import run_particle_filter
 from slamkit.filtering.resampling import normalize_log_weights
-from slamkit.filtering.ufastslam import (
+from slamkit.filtering.ufastslam import UFastSLAMConfig, UFastSLAMRunner, make_runner, prepare
+from slamkit.filtering.ufastslam_updates import (
     Backend,
     StepInnovations,
-    UFastSLAMConfig,
-    UFastSLAMRunner,
     UParticles,
     _inv_small,
     _logpdf,
     _wrap_residual,
-    make_runner,
     observe_landmarks,
     predict,
-    prepare,
     proposal,
-    run_filter,
     sample_poses,
 )
 from slamkit.geometry import FloatArray, compose
@@ -164,6 +162,8 @@ class _Adaptation:
 @dataclass
 class HfSLAMRunner(UFastSLAMRunner):
     """Online Hf SLAM (see the module docstring)."""
+
+    NAME: ClassVar[str] = "Hf SLAM"
 
     systems: list[IFLSParams] = field(default_factory=list)
     adapt: _Adaptation | None = None
@@ -357,8 +357,8 @@ def _make_runner(
 ) -> tuple[HfSLAMRunner, FloatArray, FloatArray, FloatArray]:
     sensor, Qr, zall, R = prepare(log, config)
     base = make_runner(log, rng, config, sensor)
-    runner = HfSLAMRunner(base.motion, base.sensor, config, rng, base.particles, base.us,
-                          base.index, systems=systems)  # fmt: skip
+    runner = HfSLAMRunner(base.motion, base.sensor, config, rng, base.particles, base.index,
+                          systems=systems)  # fmt: skip
     return runner, Qr, zall, R
 
 
@@ -403,7 +403,7 @@ def run_hfslam_traced(
         config = replace(config, ifls=True)
     systems = [] if monitor_only else _systems(config, 2)
     runner, Qr, zall, R = _make_runner(log, rng, config, systems)
-    est = run_filter(log, runner, zall, R, Qr, "hfslam", dict(config.__dict__))
+    est = run_particle_filter(log, runner, zall, R, Qr, "hfslam", dict(config.__dict__))
     params = dict(est.params)
     a = runner.adapt
     if a is not None:
@@ -437,7 +437,7 @@ def collect_ifls_samples(
     for s in scales:
         cfg = replace(config, ifls=True, cso=False, meas_cov_scale=config.meas_cov_scale * s)
         runner, Qr, zall, R = _make_runner(log, rng, cfg, systems=[])
-        run_filter(log, runner, zall, R, Qr, "hfslam-train", {})
+        run_particle_filter(log, runner, zall, R, Qr, "hfslam-train", {})
         assert runner.adapt is not None
         for inputs, e in runner.adapt.samples:
             Xs.append(inputs)

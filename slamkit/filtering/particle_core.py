@@ -32,12 +32,9 @@ through :func:`ml_update`), :meth:`~ParticleFilter.observe_first` /
 :meth:`~ParticleFilter.observe_first_unknown` (the rows at the first pose, mapped without motion)
 and :meth:`~ParticleFilter.readout` (the pose estimate of weighted particles).
 
-References
-----------
-M. Montemerlo, S. Thrun, D. Koller, B. Wegbreit, "FastSLAM: a factored solution to the
-simultaneous localization and mapping problem", AAAI 2002.
-M. Montemerlo, S. Thrun, D. Koller, B. Wegbreit, "FastSLAM 2.0: an improved particle filtering
-algorithm for simultaneous localization and mapping that provably converges", IJCAI 2003.
+References: Montemerlo et al. 2002 (FastSLAM), 2003 (FastSLAM 2.0, §4.3 unknown association),
+in full in :mod:`slamkit.filtering.fastslam`; Liu & Chen 1998 (``N_eff``), in
+:mod:`slamkit.filtering.resampling`.
 """
 
 from __future__ import annotations
@@ -559,8 +556,9 @@ class ParticleFilter(Generic[S, C]):
         ids ``(N, M)`` and whether :meth:`finish` may resample."""
         raise NotImplementedError
 
-    def observe_first(self, cols: np.ndarray, z: FloatArray, R: FloatArray) -> None:
-        """Map the rows at the first pose (before any control) from the initial particles."""
+    def observe_first(self, ids: np.ndarray, z: FloatArray, R: FloatArray) -> None:
+        """Map the rows of landmarks ``ids`` at the first pose (before any control) from the
+        initial particles."""
         raise NotImplementedError
 
     def observe_first_unknown(
@@ -629,8 +627,7 @@ def run_particle_filter(
         if unknown:
             rows = filt.observe_first_unknown(zall[sl], R[sl], None if desc is None else desc[sl])
         else:
-            cols = np.array([filt.slot(int(i)) for i in meas.landmark_id[sl]], dtype=np.int64)
-            filt.observe_first(cols, zall[sl], R[sl])
+            filt.observe_first(meas.landmark_id[sl], zall[sl], R[sl])
     records = [filt.record(filt.finish(resample_now=filt.RESAMPLE_FIRST))]
     if rows is not None:
         history.append((sl, rows, filt.last_resample))
