@@ -128,16 +128,19 @@ def reference_step(x, P, mu, Sig, seen, logw, model, sensor, u, Qr, dt, cols, z,
 
 
 @pytest.mark.parametrize("per_particle", [False, True])
-@pytest.mark.parametrize("method", ["clip", "cholesky-psd"])
+@pytest.mark.parametrize(("method", "backend"),
+                         [("clip", "numpy"), ("cholesky-psd", "numpy"), ("cholesky-psd", "numba")])  # fmt: skip
 def test_vectorised_step_equals_loop_reference(
-    rng: np.random.Generator, method: str, per_particle: bool
+    rng: np.random.Generator, method: str, backend: str, per_particle: bool
 ) -> None:
-    """One step of 6 particles = the per-particle, per-sigma-point reference; with one control
-    for all, or (``per_particle``) each particle's own, as a control offset gives them."""
+    """One step of 6 particles = the per-particle, per-sigma-point reference, for the numpy
+    updates (two square roots) and the compiled ones; with one control for all, or
+    (``per_particle``) each particle's own, as a control offset gives them."""
     N, L = 6, 4
     model = AckermannModel(1.0)
     sensor = BearingRangeSensor((0.2, 0.1, 0.05))
-    us = UnscentedSet.create(2, 1.0, 2.0, 0.0, method)  # type: ignore[arg-type]
+    us = UnscentedSet.create(2, 1.0, 2.0, 0.0, method, backend)  # type: ignore[arg-type]
+    assert us.compiled == (backend == "numba")
     x = np.column_stack([rng.normal(0, 0.1, (N, 2)), rng.normal(0.3, 0.05, N)])
     B = rng.normal(0, 0.05, (N, 3, 3))
     P = B @ np.swapaxes(B, -1, -2)
@@ -166,49 +169,55 @@ def test_vectorised_step_equals_loop_reference(
         np.testing.assert_allclose(a, b, rtol=1e-8, atol=1e-10)
 
 
-@pytest.mark.parametrize("method", ["clip", "cholesky-psd"])
 @pytest.mark.parametrize("offset", [(0.0, 0.0, 0.0), (0.2, 0.1, 0.05)])
-def test_bearing_range_update_equals_the_general_code(
-    rng: np.random.Generator, method: str, offset: tuple[float, float, float]
+def test_compiled_bearing_range_pose_update_equals_the_numpy_one(
+    rng: np.random.Generator, offset: tuple[float, float, float]
 ) -> None:
-    """The explicit-algebra bearing-range pose update (reordered sigma points, the IUKF iterate
-    carried as ``x_i = x + A y_i``) = the general stacked-sigma-point code with its
+    """The compiled bearing-range pose update (explicit algebra, reordered sigma points, the IUKF
+    iterate carried as ``x_i = x + A y_i``) = the numpy stacked-sigma-point update with its
     pseudo-inverse, UKF and 3 IUKF iterations, pose-only and joint sigma points, on a singular
     (rank-2) pose covariance and headings near ±π."""
-    from slamkit.filtering.ufastslam_updates import _pose_update_general
+    import dataclasses
+
+    from slamkit.filtering.ufastslam_updates import proposal
 
     N = 7
     sensor = BearingRangeSensor(offset)
-    us = UnscentedSet.create(2, 1.0, 2.0, 0.0, method)  # type: ignore[arg-type]
+    us_np = UnscentedSet.create(2, 1.0, 2.0, 0.0, "cholesky-psd", "numpy")
+    us_nb = dataclasses.replace(us_np, backend="numba")
     x = np.column_stack([rng.normal(0, 0.1, (N, 2)), rng.normal(3.1, 0.05, N)])
     B = rng.normal(0, 0.05, (N, 3, 2))
-    P = B @ np.swapaxes(B, -1, -2)
-    mu = rng.uniform(2, 8, (N, 2))
-    C = rng.normal(0, 0.2, (N, 2, 2))
-    root = matrix_sqrt(C @ np.swapaxes(C, -1, -2) + 0.01 * np.eye(2), us.method)
-    z, R = np.array([5.0, 2.0]), np.diag([0.01, 0.0003])
+    C = rng.normal(0, 0.2, (N, 1, 2, 2))
+    st = UParticles(x, B @ np.swapaxes(B, -1, -2), mu=rng.uniform(2, 8, (N, 1, 2)),
+                    Sigma=C @ np.swapaxes(C, -1, -2) + 0.01 * np.eye(2),
+                    seen=np.ones((N, 1), bool), log_w=np.zeros(N))  # fmt: skip
+    z, R = np.array([[5.0, 2.0]]), np.diag([0.01, 0.0003])[None]
+    cols = np.zeros(1, np.int64)
     for it in (1, 3):
-        for lm_root in (None, root):
-            fast = pose_update(x, P, mu, R, z, sensor, us, it, lm_root)
-            ref = _pose_update_general(x, P, mu, R, z, sensor, us, it, lm_root)
+        for noise in ("R", "landmark"):
+            fast = proposal(st, cols, z, R, sensor, us_nb, it, noise)  # type: ignore[arg-type]
+            ref = proposal(st, cols, z, R, sensor, us_np, it, noise)  # type: ignore[arg-type]
             np.testing.assert_allclose(fast[0], ref[0], rtol=1e-10, atol=1e-12)
             np.testing.assert_allclose(fast[1], ref[1], rtol=1e-9, atol=1e-14)
             np.testing.assert_allclose(fast[2], ref[2], rtol=1e-10)
             assert not np.allclose(fast[0], x)  # the update moved the poses
 
 
-@pytest.mark.parametrize("method", ["clip", "cholesky-psd"])
 @pytest.mark.parametrize("offset", [(0.0, 0.0, 0.0), (0.2, 0.1, 0.05)])
-def test_bearing_range_landmark_update_equals_the_general_code(
-    rng: np.random.Generator, method: str, offset: tuple[float, float, float]
+def test_compiled_bearing_range_landmark_update_equals_the_numpy_one(
+    rng: np.random.Generator, offset: tuple[float, float, float]
 ) -> None:
-    """The explicit-algebra landmark update (eqs. 31-35; iterated, seed 001 eq. 30, with the
-    iterate carried as ``μ_i = μ + B y_i``) = the general code with ``Σ⁻¹``."""
-    from slamkit.filtering.ufastslam_updates import _landmark_update_general, landmark_update
+    """The compiled landmark update (eqs. 31-35; iterated, Yan et al. 2011 eq. 30, with the
+    iterate carried as ``μ_i = μ + B y_i``) = the numpy one with ``Σ⁻¹``, at headings near
+    ±π."""
+    import dataclasses
+
+    from slamkit.filtering.ufastslam_updates import landmark_update
 
     N, J = 6, 4
     sensor = BearingRangeSensor(offset)
-    us = UnscentedSet.create(2, 1.0, 2.0, 0.0, method)  # type: ignore[arg-type]
+    us_np = UnscentedSet.create(2, 1.0, 2.0, 0.0, "cholesky-psd", "numpy")
+    us_nb = dataclasses.replace(us_np, backend="numba")
     x = np.column_stack([rng.normal(0, 0.1, (N, 2)), rng.normal(3.1, 0.05, N)])
     mu = rng.uniform(2, 8, (N, J, 2))
     C = rng.normal(0, 0.2, (N, J, 2, 2))
@@ -216,10 +225,11 @@ def test_bearing_range_landmark_update_equals_the_general_code(
     z = np.column_stack([rng.uniform(3, 8, J), rng.uniform(-3, 3, J)])
     R = np.tile(np.diag([0.01, 0.0003]), (J, 1, 1))
     for it in (1, 3):
-        fast = landmark_update(x, mu, Sig, z, R, sensor, us, it)
-        ref = _landmark_update_general(x, mu, Sig, z, R, sensor, us, it)
+        fast = landmark_update(x, mu, Sig, z, R, sensor, us_nb, it)
+        ref = landmark_update(x, mu, Sig, z, R, sensor, us_np, it)
         for u, v in zip(fast, ref, strict=True):
             np.testing.assert_allclose(u, v, rtol=1e-9, atol=1e-12)
+        assert not np.allclose(fast[0], mu)  # the update moved the landmarks
 
 
 class LinearSensor(SensorModel):
@@ -379,30 +389,21 @@ def _lever_arm_world(rng: np.random.Generator, steps: int = 60) -> Log:
     )  # fmt: skip
 
 
-@pytest.mark.parametrize("method", ["clip", "cholesky-psd"])
 @pytest.mark.parametrize("iterations", [1, 3])
-def test_fast_path_equals_general_code_with_ml_association(
-    rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch, method: str, iterations: int
+def test_compiled_path_equals_numpy_code_with_ml_association(
+    rng: np.random.Generator, monkeypatch: pytest.MonkeyPatch, iterations: int
 ) -> None:
     """Whole runs with unknown association (``association="ml"``, per-particle maps that differ,
-    a sensor lever arm): the explicit-algebra bearing-range pose and landmark updates (the
-    speed-ups of 66f2c3a, 786de7e, 09e035b, 25f9587) give the trajectory, map and association
-    ids of the general stacked-sigma-point code on the same random numbers. The fast run uses the
-    default backend (the compiled kernels with ``"cholesky-psd"``), the general run numpy."""
+    a sensor lever arm): the compiled bearing-range pose and landmark updates (the default
+    backend) give the trajectory, map and association ids of the numpy stacked-sigma-point code
+    (``backend="numpy"``) on the same random numbers."""
     import dataclasses
 
     import slamkit.filtering.ufastslam_updates as uf
 
     log = _lever_arm_world(rng)
-    cfg = UFastSLAMConfig(particles=15, association="ml", iterations=iterations,
-                          sqrt_method=method)  # type: ignore[arg-type]  # fmt: skip
+    cfg = UFastSLAMConfig(particles=15, association="ml", iterations=iterations)
     fast = run_ufastslam(log, np.random.default_rng(3), cfg)
-
-    def pose_general(x, P, A, mu, dl, R, z, sensor, w, its):
-        us = UnscentedSet(w, w, w, w, method)  # type: ignore[arg-type]
-        root = None if dl is None else np.swapaxes(dl[:, :2] / w.gamma, -1, -2)
-        return uf._pose_update_general(x, P, mu, R, z, sensor, us, its, root)
-
     calls = {"pose": 0, "lm": 0}
 
     def count(name, f):
@@ -421,10 +422,10 @@ def test_fast_path_equals_general_code_with_ml_association(
         return proposal(st, cols, *a)
 
     monkeypatch.setattr(uf, "proposal", spy)
-    monkeypatch.setattr(uf, "_pose_update_br", count("pose", pose_general))
-    monkeypatch.setattr(uf, "_landmark_update_br", count("lm", uf._landmark_update_general))
+    monkeypatch.setattr(uf, "pose_update", count("pose", uf.pose_update))
+    monkeypatch.setattr(uf, "landmark_update", count("lm", uf.landmark_update))
     slow = run_ufastslam(log, np.random.default_rng(3), dataclasses.replace(cfg, backend="numpy"))
-    assert calls["pose"] > 50 and calls["lm"] > 50  # the general code did run
+    assert calls["pose"] > 50 and calls["lm"] > 50  # the numpy code did run
     assert sum(mixed) >= 5  # and on particle sets that disagree
     np.testing.assert_allclose(fast.poses, slow.poses, rtol=0, atol=1e-8)
     assert sorted(fast.landmarks) == sorted(slow.landmarks)

@@ -1,10 +1,11 @@
 """Compiled per-particle kernels of the unscented filters' bearing-range hot path (numba).
 
-The numpy code in :mod:`slamkit.filtering.ufastslam` (``_pose_update_br``,
-``_landmark_update_br``) is the reference; these kernels compute the same equations, with the
-same sigma points in the same order, one particle at a time inside compiled loops. The proposal is
-a chain of small dependent UKF updates (seed 000 eqs. 27-29 "repeated per observed landmark",
-about 17 per step on sim-floor): in numpy each costs a few dozen array operations on ``(N, 7..11)``
+The numpy code in :mod:`slamkit.filtering.ufastslam_updates` (``pose_update``,
+``landmark_update``, on stacked sigma points for any sensor) is the reference; these kernels
+compute the same equations for a bearing-range sensor in explicit algebra, one particle at a time
+inside compiled loops (equation numbers as in :mod:`slamkit.filtering.ufastslam`). The proposal
+is a chain of small dependent UKF updates (eqs. 27-29 "repeated per observed landmark", about 17
+per step on sim-floor): in numpy each costs a few dozen array operations on ``(N, 7..11)``
 arrays, ~200 µs of per-call overhead whatever ``N``; compiled, one update of one particle is a
 few hundred floating-point operations.
 
@@ -16,13 +17,13 @@ Kernels (all arrays float64 and C-contiguous, booleans as ``bool_``):
   semi-definite factor :func:`~slamkit.filtering.unscented.cholesky_psd` of every matrix; a
   matrix with a non-finite entry is reported (index ≥ 0) for the caller to raise.
 - :func:`proposal_br` — the sequential (iterated) UKF proposal over a step's observations
-  (seed 000 eqs. 27-29, 37; seed 001 eqs. 24-29), with the pose root taken before each update
+  (eqs. 27-29, 37; Yan et al. 2011, eqs. 24-29), with the pose root taken before each update
   over the whole particle batch, as the numpy path does.
 - :func:`landmark_update_br` — the (iterated) UKF landmark update of a batch of distinct
-  landmarks (seed 000 eqs. 31-35; seed 001 eq. 30).
+  landmarks (eqs. 31-35; Yan et al. 2011, eq. 30).
 
 The kernels never raise: they return the index of the first bad matrix (−1 when none), and the
-wrappers in :mod:`slamkit.filtering.ufastslam` turn it into an
+wrappers in :mod:`slamkit.filtering.ufastslam_updates` turn it into an
 :class:`~slamkit.errors.EstimatorError` naming the particle.
 
 ``cache=True``: the first call in a fresh environment compiles (measured 3-10 s on the shared
@@ -34,9 +35,10 @@ on-disk cache, once per process (:func:`_jit`).
 
 References
 ----------
-C. Kim, R. Sakthivel, W. K. Chung, "Unscented FastSLAM", IEEE T-RO 24(4), 2008 (seed 000 §2.3).
+C. Kim, R. Sakthivel, W. K. Chung, "Unscented FastSLAM", IEEE T-RO 24(4), 2008 (as restated in
+the Hf SLAM paper, §2.3).
 X. Yan, C. Zhao, J. Xiao, "A novel FastSLAM algorithm based on iterated unscented Kalman filter",
-ROBIO 2011 (seed 001).
+ROBIO 2011.
 """
 
 from __future__ import annotations
@@ -74,7 +76,7 @@ def _wrap(a: float) -> float:
 
 @_jit
 def _wrap_residual(a: float) -> float:
-    """``a − 2π rint(a / 2π)`` (``ufastslam._wrap_residual``)."""
+    """``a − 2π rint(a / 2π)`` (``ufastslam_updates._wrap_residual``)."""
     return a - _TWO_PI * np.rint(a * _INV_TWO_PI)
 
 
@@ -187,7 +189,7 @@ def _pose_update_one(
     work: np.ndarray,
 ) -> float:
     """One (iterated) UKF pose update of particle ``n`` by row ``j``, in place on ``x[n]``,
-    ``P[n]`` (``ufastslam._pose_update_br`` for a single particle); returns the log-weight
+    ``P[n]`` (``ufastslam_updates.pose_update`` for a single particle); returns the log-weight
     factor. ``A (N, 3, 3)`` the pose roots, ``lm_root (N, J, 2, 2)`` the landmark roots.
 
     Sigma points: centre, pose ± (``γ A`` columns), then with ``use_lm`` landmark ±
@@ -215,7 +217,7 @@ def _pose_update_one(
     logw = 0.0
     a = b = d = det = 1.0
     Gr0 = Gr1 = Gr2 = Gb0 = Gb1 = Gb2 = 0.0
-    for it in range(iterations):  # IUKF iterations (seed 001 eq. 29)
+    for it in range(iterations):  # IUKF iterations (Yan et al. 2011, eq. 29)
         if it > 0 and not use_offset:  # the points move rigidly by A y (no lever arm)
             s0 = a00 * y0 + a01 * y1 + a02 * y2
             s1 = a10 * y0 + a11 * y1 + a12 * y2
@@ -303,7 +305,7 @@ def _pose_update_one(
         Gb2 = gw * (work[7, 3] - work[7, 6])
         er = z[j, 0] - rh
         eb = _wrap_residual(z[j, 1] - bh)
-        if it > 0:  # ν + Gᵀ y (seed 001 eq. 29)
+        if it > 0:  # ν + Gᵀ y (Yan et al. 2011, eq. 29)
             er = er + (Gr0 * y0 + Gr1 * y1 + Gr2 * y2)
             eb = eb + (Gb0 * y0 + Gb1 * y1 + Gb2 * y2)
         sr = (d * er - b * eb) / det  # P_vv⁻¹ e
@@ -369,7 +371,7 @@ def proposal_br(
     tol: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, int, int]:
     """The sequential (iterated) UKF proposal of every particle over a step's observations
-    (``ufastslam.proposal`` with ``mode="sequential"`` for a bearing-range sensor).
+    (``ufastslam_updates.proposal`` with ``mode="sequential"`` for a bearing-range sensor).
 
     ``x (N, 3)``, ``P (N, 3, 3)``; per observation ``j`` in order: landmark means
     ``mu (N, J, 2)``, roots of their covariances ``lm_root (N, J, 2, 2)`` (joint points when
@@ -419,8 +421,8 @@ def landmark_update_br(
     tol: float,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
     """(Iterated) UKF update of landmarks ``N(μ, Σ)`` ``(N, J, 2)`` seen from poses ``x (N, 3)``
-    by ``z (J, 2)``, ``R (J, 2, 2)`` (``ufastslam._landmark_update_br``; seed 000 eqs. 31-35,
-    seed 001 eq. 30). ``wm``, ``wc``, ``gamma``: the 2-dimensional sigma weights. Returns
+    by ``z (J, 2)``, ``R (J, 2, 2)`` (``ufastslam_updates.landmark_update``; eqs. 31-35, Yan et
+    al. 2011, eq. 30). ``wm``, ``wc``, ``gamma``: the 2-dimensional sigma weights. Returns
     ``(μ⁺, Σ⁺, ν, S, bad)``: the innovation and its covariance at the prior mean, and −1 or the
     flat index ``n J + j`` of the first non-finite Σ."""
     N, J = mu.shape[0], mu.shape[1]
@@ -447,7 +449,7 @@ def landmark_update_br(
             y0 = y1 = 0.0
             a = b = d = det = 1.0
             Gr0 = Gr1 = Gb0 = Gb1 = 0.0
-            for it in range(iterations):  # IUKF iterations (seed 001 eq. 30)
+            for it in range(iterations):  # IUKF iterations (Yan et al. 2011, eq. 30)
                 mc0, mc1 = mu[n, j, 0], mu[n, j, 1]
                 if it > 0:
                     mc0 = mc0 + (Bs[nj, 0, 0] * y0 + Bs[nj, 0, 1] * y1)
@@ -497,7 +499,7 @@ def landmark_update_br(
                     S0[n, j, 1, 1] = d
                     S0[n, j, 0, 1] = b
                     S0[n, j, 1, 0] = b
-                else:  # ν + Gᵀ y (seed 001 eq. 30)
+                else:  # ν + Gᵀ y (Yan et al. 2011, eq. 30)
                     er = er + (Gr0 * y0 + Gr1 * y1)
                     eb = eb + (Gb0 * y0 + Gb1 * y1)
                 sr = (d * er - b * eb) / det
@@ -544,7 +546,7 @@ def br_log_fitness(
     offset: np.ndarray,
     use_offset: bool,
 ) -> np.ndarray:
-    """Hf SLAM's cuckoo-search log-fitness for a bearing-range sensor (seed 000 eq. 54):
+    """Hf SLAM's cuckoo-search log-fitness for a bearing-range sensor (the Hf SLAM paper, eq. 54):
     ``−½ Σ_j w_kj ν_kjᵀ R_j⁻¹ ν_kj`` of nest ``k`` at pose ``poses[k]`` against its particle's
     landmarks ``(mx, my) (N, J)`` (``w`` 1 where the particle has the landmark, else 0), with
     ``R_j⁻¹ = [[i00, i01/2], [i01/2, i11]]`` per row and ``ν = (z_r − r̂, wrap(z_b − b̂))``: the

@@ -1,6 +1,6 @@
-"""Hf SLAM (seed 000 §3, Algorithm 1): UFastSLAM with measurement-noise adaptation by interval
-type-2 intuitionistic fuzzy systems (:mod:`slamkit.filtering.ifls`) and cuckoo search moving the
-particles toward high likelihood before weighting (:mod:`slamkit.filtering.cuckoo`).
+"""Hf SLAM (the Hf SLAM paper, §3 and Algorithm 1): UFastSLAM with measurement-noise adaptation by
+interval type-2 intuitionistic fuzzy systems (:mod:`slamkit.filtering.ifls`) and cuckoo search
+moving the particles toward high likelihood before weighting (:mod:`slamkit.filtering.cuckoo`).
 
 One step (Algorithm 1):
 
@@ -22,7 +22,7 @@ One step (Algorithm 1):
    theoretical ``X`` = the particle-weighted innovation covariance ``S`` of the step (eq. 33),
    mismatch ``M = X − Ĉ`` (39), ``ΔM`` (40); one IFLS per diagonal element gives ``ΔR_ii``
    and ``R_ii ← max(R_ii + ΔR_ii, floor)`` (41) with ``floor = ifls_floor · R_ii(0)``.
-   With ``ifls_bounds = (lo, hi)`` (a design addition, not in seed 000, which only keeps R
+   With ``ifls_bounds = (lo, hi)`` (a design addition, not in the Hf SLAM paper, which only keeps R
    positive) ``R_ii`` is then clipped to ``[lo · R_ii(0), hi · R_ii(0)]``: inside a χ²-gated
    filter with unknown association covariance matching has no restoring force (R runs away
    upward or downward, ``docs/design.md``), and the trained systems only saw R in the span
@@ -104,8 +104,8 @@ class HfSLAMConfig(UFastSLAMConfig):
         R is kept ≥ ``ifls_floor`` times its initial value (positive).
     ifls_bounds : (float, float), optional
         ``(lo, hi)``: after each update (eq. 41) clip R's diagonal to ``[lo, hi]`` times its
-        initial value (not in seed 000; ``(0.25, 4.0)`` is the span the IFLS is trained on).
-        None: only the floor.
+        initial value (not in the Hf SLAM paper; ``(0.25, 4.0)`` is the span the IFLS is trained
+        on). None: only the floor.
     cso_iterations, cso_pa, cso_c1, cso_levy_beta : cuckoo search options (eqs. 11-16).
     cso_threshold : float, optional
         Stop when the best nest's ``Σ νᵀ R⁻¹ ν`` falls below this.

@@ -41,7 +41,7 @@ from slamkit.filtering.unscented import (
     sigma_weights,
     unscented_mean,
 )
-from slamkit.geometry import FloatArray, compose, wrap
+from slamkit.geometry import FloatArray, wrap
 from slamkit.models import BearingRangeSensor, MotionModel
 from slamkit.models.sensors import SensorModel
 
@@ -235,54 +235,20 @@ def pose_update(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """One (iterated) UKF update of pose means ``x (N, 3)``, covariances ``P (N, 3, 3)`` by one
     observation ``z (m,)`` of landmarks at ``mu (N, 2)`` with measurement covariance ``R (m, m)``
-    (eqs. 27-29; Yan et al. 2011, eqs. 24-29 when ``iterations > 1``).
+    (eqs. 27-29; Yan et al. 2011, eqs. 24-29 when ``iterations > 1``), for any sensor model, on
+    stacked sigma points.
 
     With ``lm_root (N, 2, 2)``, a square root of the landmark covariance Σ, the sigma points are
     drawn jointly over ``[pose; landmark]`` with covariance ``blockdiag(P, Σ)`` (``n = 5``), so
     ``P_vv`` holds the landmark's uncertainty as well (``proposal_noise="landmark"``, Yan et al.
     2011, eq. 23); without it, over the pose alone with the landmark at its mean (``"R"``).
 
-    Returns ``(x⁺, P⁺, log N(ν_0; 0, P_vv,0))``, the last being the weight factor (eq. 37).
-    A bearing-range sensor goes through :func:`_pose_update_br` (the same update in explicit
-    algebra); any other sensor through the general code below.
+    Returns ``(x⁺, P⁺, log N(ν_0; 0, P_vv,0))``, the last being the weight factor (eq. 37). The
+    compiled bearing-range proposal (:func:`~slamkit.filtering._ukf_kernels.proposal_br`) makes
+    the same updates in explicit algebra and is tested equal to this.
     """
-    if isinstance(sensor, BearingRangeSensor):
-        A = _root(P, us.method, "UFastSLAM proposal: pose covariance")
-        if lm_root is None:
-            return _pose_update_br(x, P, A, mu, None, R, z, sensor, us.pose, iterations)
-        lc = us.joint.gamma * np.swapaxes(lm_root, -1, -2)
-        dl = np.concatenate([lc, -lc], 1)
-        return _pose_update_br(x, P, A, mu, dl, R, z, sensor, us.joint, iterations)
-    return _pose_update_general(x, P, mu, R, z, sensor, us, iterations, lm_root)
-
-
-def _pose_update_general(
-    x: FloatArray,
-    P: FloatArray,
-    mu: FloatArray,
-    R: FloatArray,
-    z: FloatArray,
-    sensor: SensorModel,
-    us: UnscentedSet,
-    iterations: int = 1,
-    lm_root: FloatArray | None = None,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """:func:`pose_update` for any sensor model, on stacked sigma points (and the reference the
-    bearing-range path is tested against)."""
     N = len(x)
-    Pinv = None
-    if us.method == "clip":  # one eigen-decomposition gives the root and the pseudo-inverse
-        vals, vecs = np.linalg.eigh(symmetrize(P))
-        vals = np.clip(vals, 0.0, None)
-        A = vecs * np.sqrt(vals)[..., None, :]
-        if iterations > 1:
-            tol = 1e-12 * vals.max(-1, keepdims=True) + 1e-300
-            inv = np.where(vals > tol, 1.0 / np.where(vals > tol, vals, 1.0), 0.0)
-            Pinv = (vecs * inv[..., None, :]) @ np.swapaxes(vecs, -1, -2)
-    else:
-        A = matrix_sqrt(P, us.method, "UFastSLAM proposal: pose covariance")
-        if iterations > 1:  # P may be singular with "cholesky-psd"
-            Pinv = np.linalg.inv(P) if us.method == "cholesky" else np.linalg.pinv(P)
+    A = matrix_sqrt(P, us.method, "UFastSLAM proposal: pose covariance")
     if lm_root is None:
         w = us.pose
         cols = w.gamma * np.swapaxes(A, -1, -2)  # (N, 3, 3)
@@ -296,25 +262,37 @@ def _pose_update_general(
     m0 = mu[:, None, :]
     M = np.concatenate([m0, m0 + cols_m, m0 - cols_m], 1)
     dX = np.concatenate([np.zeros((N, 1, 3)), cols, -cols], 1)
-    xi = x
+    y: FloatArray | None = None  # the iterate x_i = x + A y
     logw = np.zeros(N)
     for it in range(iterations):  # IUKF iterations (a few), not a loop over particles
+        xi = x if y is None else x + (A @ y[..., None])[..., 0]
         X = xi[:, None, :] + dX  # eq. 22 around x_i
         zhat, dZ, Pzz = _z_stats(sensor.h(X, M), w, sensor)  # eq. 27
         Pxz = _wsum_outer(w.wc, dX, dZ)  # eq. 28
         Pvv = Pzz + R
         Pvv_inv = _inv_small(Pvv)
         K = Pxz @ Pvv_inv
-        nu = sensor.residual(z, zhat)
+        e = sensor.residual(z, zhat)
         if it == 0:
-            logw = _logpdf(nu, Pvv, Pvv_inv)
-        xi = _iukf_pose_mean(x, xi, K, nu, Pxz, Pinv, first=it == 0)
+            logw = _logpdf(e, Pvv, Pvv_inv)
+        if iterations > 1:  # Yan et al. 2011, eq. 29, with P_xz = A G and x_i = x + A y:
+            G = _root_gain(dZ, w, 3)  # ν − P_xzᵀ P⁻¹ (x − x_i) = ν + Gᵀ y, no inverse of P
+            if y is not None:
+                e = e + (np.swapaxes(G, -1, -2) @ y[..., None])[..., 0]
+            y = (G @ (Pvv_inv @ e[..., None]))[..., 0]
+    xi = x + (K @ e[..., None])[..., 0]  # = x + A y
     return (*_pose_posterior(xi, P, K, Pvv), logw)
 
 
-#: joint sigma points [centre, pose ± (6), landmark ± (4)]: the heading of each (the landmark
-#: points sit at the centre pose)
-_JOINT_HEADING = np.array([0, 1, 2, 3, 4, 5, 6, 0, 0, 0, 0])
+def _root_gain(dZ: FloatArray, w: SigmaWeights, k: int) -> FloatArray:
+    """``G (..., k, m)`` with ``P_xz = A G`` for the first ``k`` columns ``A_j`` of the root
+    whose sigma points ``x ± γ A_j`` gave the residuals ``dZ (..., 2n+1, m)`` (centre, ``+``,
+    ``−``; the other columns are the landmark's): ``G_j = γ w_c (Δζ_{+j} − Δζ_{−j})``. The IUKF
+    correction ``P_xzᵀ P⁻¹ (x − x_i)`` of an iterate ``x_i = x + A y`` is then ``−Gᵀ y``, with no
+    inverse of a possibly singular ``P`` (a zero column of ``A`` has a zero row of ``G``: the
+    pseudo-inverse's answer)."""
+    n = w.n
+    return w.gamma * float(w.wc[1]) * (dZ[..., 1 : 1 + k, :] - dZ[..., 1 + n : 1 + n + k, :])
 
 
 _TWO_PI = 2.0 * np.pi
@@ -333,92 +311,6 @@ def _root(P: FloatArray, method: SqrtMethod, where: str) -> FloatArray:
     if method == "cholesky-psd":
         return cholesky_psd_fast(P, where=where)
     return matrix_sqrt(P, method, where)
-
-
-def _pose_update_br(
-    x: FloatArray,
-    P: FloatArray,
-    A: FloatArray,
-    mu: FloatArray,
-    dl: FloatArray | None,
-    R: FloatArray,
-    z: FloatArray,
-    sensor: BearingRangeSensor,
-    w: SigmaWeights,
-    iterations: int,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """:func:`pose_update` for a bearing-range sensor in explicit small-matrix algebra: the same
-    sigma points (reordered: centre, pose ±, landmark ±) and the same equations, written on the
-    components of the 2 × 2 ``P_vv`` so that one update is a few dozen array operations.
-
-    ``A (N, 3, 3)`` is a square root of ``P``; ``dl (N, 4, 2)`` the landmark sigma offsets
-    ``±γ √Σ`` (joint points, ``w`` the 5-dimensional weights) or None (pose points only). With
-    ``P_xz = A G``, ``G = γ w_c (Δζ⁺ − Δζ⁻)`` (3 × 2, one row per column of ``A``), the IUKF
-    correction ``P_xzᵀ P⁻¹ (x − x_i)`` of Yan et al. 2011, eq. 29 is ``−Gᵀ y_i`` where ``x_i = x + A y_i``:
-    the iterate is carried as ``y`` and ``P`` is never inverted (equal to the pseudo-inverse form
-    when ``P`` is singular: a zero column of ``A`` has a zero row of ``G``).
-    """
-    N = len(x)
-    g, wm, wc = w.gamma, w.wm, w.wc
-    gw = g * float(wc[1])
-    C = g * np.swapaxes(A, -1, -2)  # row k: γ A_k
-    dX = np.empty((N, 7, 3))
-    dX[:, 0] = 0.0
-    dX[:, 1:4] = C
-    np.negative(C, out=dX[:, 4:7])
-    offset = sensor.offset if sensor.offset.any() else None
-    r00, r01, r11 = float(R[0, 0]), float(R[0, 1]), float(R[1, 1])
-    y: FloatArray | None = None
-    logw = np.zeros(N)
-    a = b = d = det = Gr = Gb = np.zeros(0)
-    Dx0 = Dy0 = th0 = np.zeros(0)
-    for it in range(iterations):  # IUKF iterations (a few), not a loop over particles
-        if y is not None and offset is None:  # the points moved rigidly by A y (no lever arm)
-            shift = (A @ y[..., None])[..., 0]
-            Dx, Dy = Dx0 - shift[:, 0:1], Dy0 - shift[:, 1:2]
-            th = th0 + shift[:, 2:]
-        else:
-            xc = x if y is None else x + (A @ y[..., None])[..., 0]
-            X = xc[:, None, :] + dX  # eq. 22 around x_i
-            if offset is not None:
-                X = compose(X, offset)  # sensor poses
-            Dx, Dy = mu[:, 0:1] - X[..., 0], mu[:, 1:2] - X[..., 1]  # landmark − sensor
-            th = X[..., 2]
-            if dl is not None:
-                Dx = np.concatenate([Dx, Dx[:, :1] + dl[..., 0]], 1)
-                Dy = np.concatenate([Dy, Dy[:, :1] + dl[..., 1]], 1)
-                th = th[:, _JOINT_HEADING]
-            Dx0, Dy0, th0 = Dx, Dy, th
-        r = np.hypot(Dx, Dy)  # eq. 27: ζ_i = h(χ_i)
-        br = np.arctan2(Dy, Dx) - th
-        rh = r @ wm
-        bh = np.arctan2(np.sin(br) @ wm, np.cos(br) @ wm)  # bearing mean on the circle
-        dr = r - rh[:, None]
-        db = _wrap_residual(br - bh[:, None])
-        a = (dr * dr) @ wc + r00  # P_vv = P_zz + R (eq. 27)
-        b = (dr * db) @ wc + r01
-        d = (db * db) @ wc + r11
-        det = a * d - b * b
-        Gr = gw * (dr[:, 1:4] - dr[:, 4:7])  # P_xz = A G (eq. 28)
-        Gb = gw * (db[:, 1:4] - db[:, 4:7])
-        er = z[0] - rh  # ν (+ Gᵀ y on later iterations, Yan et al. 2011, eq. 29)
-        eb = _wrap_residual(z[1] - bh)
-        if y is not None:
-            er = er + (Gr * y).sum(1)
-            eb = eb + (Gb * y).sum(1)
-        sr = (d * er - b * eb) / det  # P_vv⁻¹ e
-        sb = (a * eb - b * er) / det
-        if it == 0:
-            logw = -0.5 * (er * sr + eb * sb + np.log(det) + 2.0 * LOG_2PI)
-        y = Gr * sr[:, None] + Gb * sb[:, None]  # x_{i+1} = x + A y (eq. 29)
-    assert y is not None
-    xn = x + (A @ y[..., None])[..., 0]
-    xn[:, 2] = wrap(xn[:, 2])
-    Gir = (Gr * d[:, None] - Gb * b[:, None]) / det[:, None]  # G P_vv⁻¹
-    Gib = (Gb * a[:, None] - Gr * b[:, None]) / det[:, None]
-    H = Gir[:, :, None] * Gr[:, None, :] + Gib[:, :, None] * Gb[:, None, :]
-    Pn = P - A @ H @ np.swapaxes(A, -1, -2)  # P − K P_vv Kᵀ (eq. 29)
-    return xn, symmetrize(Pn), logw
 
 
 def _c(a: ArrayLike) -> FloatArray:
@@ -454,8 +346,8 @@ def _proposal_kernel(
     proposal_noise: ProposalNoise,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """:func:`proposal` (sequential, bearing-range) in the compiled kernel
-    :func:`~._ukf_kernels.proposal_br`: the same updates as :func:`_pose_update_br` in the same
-    order, one particle at a time."""
+    :func:`~._ukf_kernels.proposal_br`: the updates of :func:`pose_update` in the same order, one
+    particle at a time in explicit algebra."""
     N, J = len(st.x), len(cols)
     mu = _c(st.mu[:, cols])
     use_lm = proposal_noise == "landmark"
@@ -489,7 +381,8 @@ def _landmark_update_kernel(
     us: UnscentedSet,
     iterations: int = 1,
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """:func:`_landmark_update_br` in the compiled kernel :func:`~._ukf_kernels.landmark_update_br`."""
+    """:func:`landmark_update` (bearing-range) in the compiled kernel
+    :func:`~._ukf_kernels.landmark_update_br`."""
     w = us.lm
     offset = _w(sensor.offset)
     Sigma = _c(Sigma)
@@ -523,99 +416,20 @@ def landmark_update(
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """(Iterated) UKF update of landmarks ``N(μ, Σ)`` ``(N, J, 2)`` seen from poses ``x (N, 3)``
     by measurements ``z (J, m)`` with covariance ``R (J, m, m)`` (eqs. 31-35; Yan et al.
-    2011, eq. 30). Returns ``(μ⁺, Σ⁺, ν, S)``, the innovation and its covariance at the prior mean.
-    A bearing-range sensor goes through :func:`_landmark_update_br` (the same in explicit
-    algebra)."""
-    if isinstance(sensor, BearingRangeSensor):
-        if us.compiled:
-            return _landmark_update_kernel(x, mu, Sigma, z, R, sensor, us, iterations)
-        return _landmark_update_br(x, mu, Sigma, z, R, sensor, us, iterations)
-    return _landmark_update_general(x, mu, Sigma, z, R, sensor, us, iterations)
-
-
-def _landmark_update_br(
-    x: FloatArray,
-    mu: FloatArray,
-    Sigma: FloatArray,
-    z: FloatArray,
-    R: FloatArray,
-    sensor: BearingRangeSensor,
-    us: UnscentedSet,
-    iterations: int = 1,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """:func:`landmark_update` for a bearing-range sensor in explicit 2 × 2 algebra, as
-    :func:`_pose_update_br`: with ``P_mz = B G`` (``B`` the root of Σ), the iterate of Yan et al.
-    2011, eq. 30 is carried as ``μ_i = μ + B y_i`` and Σ is never inverted."""
+    2011, eq. 30), for any sensor model, on stacked sigma points. Returns ``(μ⁺, Σ⁺, ν, S)``, the
+    innovation and its covariance at the prior mean. With the compiled backend a bearing-range
+    sensor goes through :func:`~slamkit.filtering._ukf_kernels.landmark_update_br` (the same
+    update in explicit algebra, tested equal)."""
+    if isinstance(sensor, BearingRangeSensor) and us.compiled:
+        return _landmark_update_kernel(x, mu, Sigma, z, R, sensor, us, iterations)
     w = us.lm
-    wm, wc = w.wm, w.wc
-    gw = w.gamma * float(wc[1])
-    B = _root(Sigma, us.method, "landmark covariance")  # (N, J, 2, 2)
-    C = w.gamma * np.swapaxes(B, -1, -2)  # row k: γ B_k
-    dM = np.concatenate([C, -C], -2)  # (N, J, 4, 2): eq. 31 offsets
-    sp = x if not sensor.offset.any() else compose(x, sensor.offset)
-    s_xy, s_th = sp[:, None, :2], sp[:, None, None, 2]
-    r00, r01, r11 = R[:, 0, 0], R[:, 0, 1], R[:, 1, 1]
-    y: FloatArray | None = None
-    nu0 = S0 = None
-    a = b = d = det = Gr = Gb = np.zeros(0)
-    for it in range(iterations):  # IUKF iterations (a few)
-        mc = mu if y is None else mu + (B @ y[..., None])[..., 0]
-        D0 = (mc - s_xy)[..., None, :]  # (N, J, 1, 2)
-        D = np.concatenate([D0, D0 + dM], -2)  # (N, J, 5, 2)
-        r = np.hypot(D[..., 0], D[..., 1])  # eq. 32
-        br = np.arctan2(D[..., 1], D[..., 0]) - s_th
-        rh = r @ wm
-        bh = np.arctan2(np.sin(br) @ wm, np.cos(br) @ wm)
-        dr = r - rh[..., None]
-        db = _wrap_residual(br - bh[..., None])
-        a = (dr * dr) @ wc + r00  # S = P_zz + R (eq. 33)
-        b = (dr * db) @ wc + r01
-        d = (db * db) @ wc + r11
-        det = a * d - b * b
-        Gr = gw * (dr[..., 1:3] - dr[..., 3:5])  # P_mz = B G (eq. 33)
-        Gb = gw * (db[..., 1:3] - db[..., 3:5])
-        er = z[:, 0] - rh
-        eb = _wrap_residual(z[:, 1] - bh)
-        if it == 0:
-            nu0 = np.empty((*er.shape, 2))
-            nu0[..., 0], nu0[..., 1] = er, eb
-            S0 = np.empty((*er.shape, 2, 2))
-            S0[..., 0, 0], S0[..., 1, 1] = a, d
-            S0[..., 0, 1] = S0[..., 1, 0] = b
-        if y is not None:  # Yan et al. 2011, eq. 30: ν − P_mzᵀ Σ⁻¹ (μ − μ_i) = ν + Gᵀ y
-            er = er + (Gr * y).sum(-1)
-            eb = eb + (Gb * y).sum(-1)
-        sr = (d * er - b * eb) / det
-        sb = (a * eb - b * er) / det
-        y = Gr * sr[..., None] + Gb * sb[..., None]  # μ_{i+1} = μ + B y (eq. 34)
-    assert y is not None and nu0 is not None and S0 is not None
-    mu_new = mu + (B @ y[..., None])[..., 0]
-    Gir = (Gr * d[..., None] - Gb * b[..., None]) / det[..., None]  # G S⁻¹
-    Gib = (Gb * a[..., None] - Gr * b[..., None]) / det[..., None]
-    H = Gir[..., :, None] * Gr[..., None, :] + Gib[..., :, None] * Gb[..., None, :]
-    Sig_new = symmetrize(Sigma - B @ H @ np.swapaxes(B, -1, -2))  # eq. 35
-    return mu_new, Sig_new, nu0, S0
-
-
-def _landmark_update_general(
-    x: FloatArray,
-    mu: FloatArray,
-    Sigma: FloatArray,
-    z: FloatArray,
-    R: FloatArray,
-    sensor: SensorModel,
-    us: UnscentedSet,
-    iterations: int = 1,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """:func:`landmark_update` for any sensor model, on stacked sigma points."""
-    w = us.lm
-    cols = w.gamma * np.swapaxes(matrix_sqrt(Sigma, us.method, "landmark covariance"), -1, -2)
+    B = matrix_sqrt(Sigma, us.method, "landmark covariance")
+    cols = w.gamma * np.swapaxes(B, -1, -2)
     pose = x[:, None, None, :]
-    Sinv_prior = _inv_small(Sigma) if iterations > 1 else None
-    mi = mu
+    y: FloatArray | None = None  # the iterate μ_i = μ + B y
     nu0 = S0 = None
-    for it in range(iterations):
-        m0 = mi[..., None, :]
+    for it in range(iterations):  # IUKF iterations (a few)
+        m0 = (mu if y is None else mu + (B @ y[..., None])[..., 0])[..., None, :]
         chi = np.concatenate([m0, m0 + cols, m0 - cols], -2)  # eq. 31: (N, J, 5, 2)
         zhat, dZ, Pzz = _z_stats(sensor.h(pose, chi), w, sensor)  # eq. 32
         dM = np.concatenate([np.zeros_like(m0), cols, -cols], -2)
@@ -623,13 +437,15 @@ def _landmark_update_general(
         S = Pzz + R[None]
         S_inv = _inv_small(S)
         K = Pmz @ S_inv
-        nu = sensor.residual(z[None], zhat)
+        e = sensor.residual(z[None], zhat)
         if it == 0:
-            nu0, S0 = nu, S
-            mi = mu + (K @ nu[..., None])[..., 0]  # eq. 34
-        else:  # Yan et al. 2011, eq. 30
-            corr = np.swapaxes(Pmz, -1, -2) @ (Sinv_prior @ (mu - mi)[..., None])  # type: ignore[operator]
-            mi = mu + (K @ (nu[..., None] - corr))[..., 0]
+            nu0, S0 = e, S
+        if iterations > 1:  # Yan et al. 2011, eq. 30: ν − P_mzᵀ Σ⁻¹ (μ − μ_i) = ν + Gᵀ y
+            G = _root_gain(dZ, w, 2)
+            if y is not None:
+                e = e + (np.swapaxes(G, -1, -2) @ y[..., None])[..., 0]
+            y = (G @ (S_inv @ e[..., None]))[..., 0]
+    mi = mu + (K @ e[..., None])[..., 0]  # eq. 34 (= μ + B y)
     Sig_new = symmetrize(Sigma - K @ S @ np.swapaxes(K, -1, -2))  # eq. 35
     assert nu0 is not None and S0 is not None
     return mi, Sig_new, nu0, S0
@@ -758,35 +574,19 @@ def proposal(
             P = np.where(anyh[:, None, None], Pn, P)
             dlogw = dlogw + np.where(anyh, lw, 0.0)
         return x, P, dlogw
-    fast = isinstance(sensor, BearingRangeSensor)
-    if fast and us.compiled:
-        assert isinstance(sensor, BearingRangeSensor)
+    if isinstance(sensor, BearingRangeSensor) and us.compiled:
         return _proposal_kernel(st, cols, z, R, sensor, us, iterations, proposal_noise)
     roots = None
     if proposal_noise == "landmark":  # Σ does not change during the proposal: roots once
         roots = _root(st.Sigma[:, cols], us.method, "landmark covariance")
-    if fast and roots is not None:  # landmark sigma offsets ±γ √Σ of every row at once
-        lc = us.joint.gamma * np.swapaxes(roots, -1, -2)  # (N, J, 2, 2)
-        dl_all = np.concatenate([lc, -lc], 2)  # (N, J, 4, 2)
     seen = st.seen[:, cols]
     every = np.asarray(seen.all(0))
     for j, c in enumerate(cols.tolist()):  # the observations of one step, in order
         has = seen[:, j]
         if not every[j] and not has.any():
             continue
-        mu = st.mu[:, c]
-        if fast:
-            assert isinstance(sensor, BearingRangeSensor)
-            A = _root(P, us.method, "UFastSLAM proposal: pose covariance")
-            if roots is None:
-                xn, Pn, lw = _pose_update_br(x, P, A, mu, None, R[j], z[j], sensor, us.pose,
-                                             iterations)  # fmt: skip
-            else:
-                xn, Pn, lw = _pose_update_br(x, P, A, mu, dl_all[:, j], R[j], z[j], sensor,
-                                             us.joint, iterations)  # fmt: skip
-        else:
-            lm_root = None if roots is None else roots[:, j]
-            xn, Pn, lw = pose_update(x, P, mu, R[j], z[j], sensor, us, iterations, lm_root)
+        lm_root = None if roots is None else roots[:, j]
+        xn, Pn, lw = pose_update(x, P, st.mu[:, c], R[j], z[j], sensor, us, iterations, lm_root)
         if every[j]:  # every particle has the landmark: no masking
             x, P, dlogw = xn, Pn, dlogw + lw
         else:
