@@ -31,7 +31,7 @@ from slamkit.experiments.runner import head
 from slamkit.filtering import _ukf_kernels as kern
 from slamkit.filtering.hfslam import DEFAULT_IFLS_FILE, HfSLAMConfig, HfSLAMRunner
 from slamkit.filtering.ifls import load_ifls
-from slamkit.filtering.particle_core import run_particle_filter
+from slamkit.filtering.particle_filter import run_particle_filter
 from slamkit.filtering.resampling import normalize_log_weights
 from slamkit.filtering.unscented import (
     PSD_JITTER,

@@ -123,17 +123,15 @@ from slamkit.filtering.fastslam_updates import (
     fastslam_step_ml,
     psd_sqrt,
 )
-from slamkit.filtering.particle_core import (
-    MLStepResult,
+from slamkit.filtering.particle_core import MLStepResult, landmark_fields, walk_bias
+from slamkit.filtering.particle_filter import (
     ParticleFilter,
-    landmark_fields,
     measurement_rows,
     run_particle_filter,
-    walk_bias,
 )
 from slamkit.filtering.resampling import ResamplingScheme
 from slamkit.geometry import FloatArray, circular_mean, wrap
-from slamkit.models import MotionModel, RangeSensor, motion_model
+from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor, motion_model
 from slamkit.models.sensors import SensorModel
 from slamkit.types import Estimate, Log
 from slamkit.validation import check_bounds
@@ -291,32 +289,71 @@ class FastSLAM(ParticleFilter[ParticleSet, FastSLAMConfig]):
     def _draw_step(self, u: ArrayLike, dt: float) -> tuple[StepDraws, ArrayLike]:
         """The step's random numbers and the controls it uses: ``u``, or with a control offset
         ``u + b`` per particle after the offset's step (:func:`walk_bias`)."""
-        draws = StepDraws.draw(self.rng, len(self.particles.poses), self.motion.control_dim,
-                               bias=self.config.walks_bias)  # fmt: skip
+        draws = StepDraws.draw(
+            self.rng,
+            len(self.particles.poses),
+            self.motion.control_dim,
+            bias=self.config.walks_bias,
+        )
         return draws, self.walk(u, dt, draws.bias)
 
     def advance(
-        self, u: ArrayLike, Q: FloatArray, dt: float, cols: np.ndarray, z: FloatArray,
+        self,
+        u: ArrayLike,
+        Q: FloatArray,
+        dt: float,
+        cols: np.ndarray,
+        z: FloatArray,
         R: FloatArray,
-    ) -> bool:  # fmt: skip
+    ) -> bool:
         draws, u = self._draw_step(u, dt)
         if isinstance(self.sensor, RangeSensor):
             keep = self._range_only_init(cols, z, R, u, dt)
             cols, z, R = cols[keep], z[keep], R[keep]
-        self.particles = fastslam_step(self.particles, self.motion, self.sensor, u, Q, dt, cols,
-                                       z, R, self.config.variant, draws,
-                                       self.config.motion_noise)  # fmt: skip
+        self.particles = fastslam_step(
+            self.particles,
+            self.motion,
+            self.sensor,
+            u,
+            Q,
+            dt,
+            cols,
+            z,
+            R,
+            self.config.variant,
+            draws,
+            self.config.motion_noise,
+        )
         return True
 
     def advance_unknown(
-        self, u: ArrayLike, Q: FloatArray, dt: float, z: FloatArray, R: FloatArray,
+        self,
+        u: ArrayLike,
+        Q: FloatArray,
+        dt: float,
+        z: FloatArray,
+        R: FloatArray,
         descriptors: FloatArray | None,
-    ) -> tuple[np.ndarray, bool]:  # fmt: skip
+    ) -> tuple[np.ndarray, bool]:
         draws, u = self._draw_step(u, dt)
-        res = fastslam_step_ml(self.particles, self.motion, self.sensor, u, Q, dt, z, R,  # type: ignore[arg-type]
-                               self.config.variant, draws, next_id=self.next_id,
-                               options=self.ml_options, motion_noise=self.config.motion_noise,
-                               descriptors=descriptors)  # fmt: skip
+        assert isinstance(self.sensor, BearingRangeSensor)  # refused by _step_unknown otherwise
+        cfg = self.config
+        res = fastslam_step_ml(
+            self.particles,
+            self.motion,
+            self.sensor,
+            u,
+            Q,
+            dt,
+            z,
+            R,
+            cfg.variant,
+            draws,
+            next_id=self.next_id,
+            options=self.ml_options,
+            motion_noise=cfg.motion_noise,
+            descriptors=descriptors,
+        )
         self.particles, self.next_id = res.particles, res.next_id
         return res.rows, True
 
@@ -333,9 +370,22 @@ class FastSLAM(ParticleFilter[ParticleSet, FastSLAMConfig]):
         """The ML step with zero control over zero time (no motion)."""
         c, n = self.motion.control_dim, len(self.particles.poses)
         draws = StepDraws(np.zeros((n, c)), np.zeros((n, 3)))
-        res = fastslam_step_ml(self.particles, self.motion, self.sensor, np.zeros(c),  # type: ignore[arg-type]
-                               np.zeros((c, c)), 0.0, z, R, "1.0", draws, next_id=self.next_id,
-                               options=self.ml_options, descriptors=descriptors)  # fmt: skip
+        assert isinstance(self.sensor, BearingRangeSensor)  # refused by the run otherwise
+        res = fastslam_step_ml(
+            self.particles,
+            self.motion,
+            self.sensor,
+            np.zeros(c),
+            np.zeros((c, c)),
+            0.0,
+            z,
+            R,
+            "1.0",
+            draws,
+            next_id=self.next_id,
+            options=self.ml_options,
+            descriptors=descriptors,
+        )
         self.particles, self.next_id = res.particles, res.next_id
         return res.rows
 
@@ -348,14 +398,18 @@ class FastSLAM(ParticleFilter[ParticleSet, FastSLAMConfig]):
         return st.poses, st.log_w
 
     def pose_estimates(self, records: list[Any]) -> tuple[FloatArray, FloatArray]:
-        return _pose_mean_cov_batch(np.array([p for p, _ in records]),
-                                    np.array([w for _, w in records]))  # fmt: skip
+        return _pose_mean_cov_batch(
+            np.array([p for p, _ in records]), np.array([w for _, w in records])
+        )
 
     def run_params(self) -> dict[str, Any]:
         if self.unknown:
             return {}
-        return {"beacons_not_converged": sorted(lid for lid, c in self.index.items()
-                                                if c in self.beacons)}  # fmt: skip
+        return {
+            "beacons_not_converged": sorted(
+                lid for lid, c in self.index.items() if c in self.beacons
+            )
+        }
 
     def _range_only_init(
         self, cols: np.ndarray, z: FloatArray, R: FloatArray, u: ArrayLike, dt: float
@@ -455,11 +509,25 @@ def run_fastslam(
             f"FastSLAM on '{log.name}' with association='known' needs known data association; "
             "the log has landmark id -1 rows (use association='ml')"
         )
-    Q, R = filter_noise(log, config.control_sigmas, config.range_sigma, config.bearing_sigma,
-                        config.control_noise_unit, config.control_floor_sigmas)  # fmt: skip
+    Q, R = filter_noise(
+        log,
+        config.control_sigmas,
+        config.range_sigma,
+        config.bearing_sigma,
+        config.control_noise_unit,
+        config.control_floor_sigmas,
+    )
     sensor, zall, Rall = measurement_rows(log, R, "FastSLAM")
     zall, Rall = _geometric_ranges(config, zall, Rall)
-    f = FastSLAM.create(motion_model(log.motion), sensor, log.initial_pose, config, rng,
-                        log.measurements.landmark_ids, unknown=unknown)  # fmt: skip
-    return run_particle_filter(log, f, zall, Rall, Q, f"fastslam{config.variant[0]}",
-                               dict(config.__dict__))  # fmt: skip
+    f = FastSLAM.create(
+        motion_model(log.motion),
+        sensor,
+        log.initial_pose,
+        config,
+        rng,
+        log.measurements.landmark_ids,
+        unknown=unknown,
+    )
+    return run_particle_filter(
+        log, f, zall, Rall, Q, f"fastslam{config.variant[0]}", dict(config.__dict__)
+    )

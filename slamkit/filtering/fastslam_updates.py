@@ -65,8 +65,9 @@ class ParticleSet(LandmarkParticles):
     @classmethod
     def initial(cls, pose: ArrayLike, n: int, n_landmarks: int) -> ParticleSet:
         """``n`` particles at ``pose`` with ``n_landmarks`` empty slots and equal weights."""
-        return cls(np.tile(np.asarray(pose, dtype=float), (n, 1)),
-                   **landmark_fields(n, n_landmarks))  # fmt: skip
+        return cls(
+            np.tile(np.asarray(pose, dtype=float), (n, 1)), **landmark_fields(n, n_landmarks)
+        )
 
 
 @dataclass(frozen=True)
@@ -495,9 +496,22 @@ def fastslam_step_ml(
     options = options or MLOptions()
     if options.max_range is not None and (np.asarray(z)[:, 0] > options.max_range).any():
         use = np.asarray(z)[:, 0] <= options.max_range
-        res = fastslam_step_ml(ps, model, sensor, u, Q, dt, z[use], R[use], variant, draws,
-                               next_id=next_id, options=options, motion_noise=motion_noise,
-                               descriptors=None if descriptors is None else descriptors[use])  # fmt: skip
+        res = fastslam_step_ml(
+            ps,
+            model,
+            sensor,
+            u,
+            Q,
+            dt,
+            z[use],
+            R[use],
+            variant,
+            draws,
+            next_id=next_id,
+            options=options,
+            motion_noise=motion_noise,
+            descriptors=None if descriptors is None else descriptors[use],
+        )
         return res.widen(use)
     N, M = len(ps.poses), len(z)
     pred = _predicted(ps.poses, model, u, dt) if M and variant == "2.0" else None
@@ -514,10 +528,10 @@ def fastslam_step_ml(
 
     def correct(g: ParticleSet, rows: np.ndarray, z: FloatArray, R: FloatArray) -> ParticleSet:
         if variant == "2.0":
-            drawn, dlogw, any_seen = _proposal(g, model, u, Q, dt, rows, z, R, sensor,
-                                               draws.proposal, pred)  # fmt: skip
-            g = replace(g, poses=np.where(any_seen[:, None], drawn, sampled),
-                        log_w=g.log_w + dlogw)  # fmt: skip
+            drawn, dlogw, any_seen = _proposal(
+                g, model, u, Q, dt, rows, z, R, sensor, draws.proposal, pred
+            )
+            g = replace(g, poses=np.where(any_seen[:, None], drawn, sampled), log_w=g.log_w + dlogw)
         else:
             g = replace(g, poses=sampled)
         return _update_landmarks(g, rows, z, R, sensor, weight=variant == "1.0")
@@ -529,5 +543,17 @@ def fastslam_step_ml(
         _, Gz = sensor.inverse_jacobians(pose_n, z[m_i])
         return sensor.inverse(pose_n, z[m_i]), symmetrize(Gz @ R[m_i] @ np.swapaxes(Gz, -1, -2))
 
-    return ml_update(ps, z, R, sensor, pose_a, Px, correct, new_landmarks, next_id=next_id,
-                     options=options, descriptors=descriptors, who="fastslam_step_ml")  # fmt: skip
+    return ml_update(
+        ps,
+        z,
+        R,
+        sensor,
+        pose_a,
+        Px,
+        correct,
+        new_landmarks,
+        next_id=next_id,
+        options=options,
+        descriptors=descriptors,
+        who="fastslam_step_ml",
+    )

@@ -49,7 +49,7 @@ from slamkit.errors import EstimatorError
 from slamkit.filtering import _ukf_kernels as kern
 from slamkit.filtering.cuckoo import CuckooConfig, cuckoo_search
 from slamkit.filtering.ifls import IFLSParams, ifls_output, load_ifls, train_ifls
-from slamkit.filtering.particle_core import run_particle_filter
+from slamkit.filtering.particle_filter import run_particle_filter
 from slamkit.filtering.resampling import normalize_log_weights
 from slamkit.filtering.ufastslam import UFastSLAMConfig, UFastSLAMRunner, make_runner, prepare
 from slamkit.filtering.ufastslam_updates import (

@@ -21,16 +21,10 @@ hypothesis, one small Gaussian filter per landmark, and a weight. Here:
   capacity doubles when short), the counters that prune spurious landmarks, and the landmark id
   of every row in every particle, for tracing the chosen particle's association back through its
   resampling ancestry (:func:`~slamkit.association.trace_associations`).
-- **The filter over a run** (:class:`ParticleFilter`, :func:`run_particle_filter`): slots for
-  known landmark ids, the bookkeeping of resampling and of the control offset, the recursion in
-  time with the step times, and the :class:`~slamkit.types.Estimate` (the landmark mixture over
-  the particles with known ids, the most likely particle's map with unknown ones).
 
-A method subclasses :class:`ParticleFilter` and implements its hooks: :meth:`~ParticleFilter
-.advance` (a step with known ids), :meth:`~ParticleFilter.advance_unknown` (with ML association,
-through :func:`ml_update`), :meth:`~ParticleFilter.observe_first` /
-:meth:`~ParticleFilter.observe_first_unknown` (the rows at the first pose, mapped without motion)
-and :meth:`~ParticleFilter.readout` (the pose estimate of weighted particles).
+The filter over a run (slots for known ids, resampling bookkeeping, the recursion in time, the
+Estimate) is :mod:`slamkit.filtering.particle_filter`; a method of the family supplies its
+particle class, its steps and read-out there.
 
 References: Montemerlo et al. 2002 (FastSLAM), 2003 (FastSLAM 2.0, §4.3 unknown association),
 in full in :mod:`slamkit.filtering.fastslam`; Liu & Chen 1998 (``N_eff``), in
@@ -39,9 +33,8 @@ in full in :mod:`slamkit.filtering.fastslam`; Liu & Chen 1998 (``N_eff``), in
 
 from __future__ import annotations
 
-import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar, Generic, Protocol, TypeVar
 
 import numpy as np
@@ -63,24 +56,18 @@ from slamkit.filtering.resampling import (
     resample,
 )
 from slamkit.geometry import FloatArray
-from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor
-from slamkit.models.sensors import SensorModel
-from slamkit.progress import steps
-from slamkit.types import Estimate, Log
+from slamkit.models import BearingRangeSensor
 
 __all__ = [
     "LandmarkParticles",
     "MLOptions",
     "MLStepResult",
-    "ParticleFilter",
     "ParticleFilterOptions",
     "landmark_fields",
     "landmark_mixture",
     "maybe_resample",
-    "measurement_rows",
     "ml_gate",
     "ml_update",
-    "run_particle_filter",
     "walk_bias",
 ]
 
@@ -149,13 +136,14 @@ class ParticleFilterOptions(Protocol):
     def assoc_descriptor_new(self) -> bool: ...
 
 
-C = TypeVar("C", bound=ParticleFilterOptions)
-
-
 def landmark_fields(
-    n: int, n_landmarks: int, config: ParticleFilterOptions | None = None, control_dim: int = 0,
-    unknown: bool = False, who: str = "particle filter",
-) -> dict[str, Any]:  # fmt: skip
+    n: int,
+    n_landmarks: int,
+    config: ParticleFilterOptions | None = None,
+    control_dim: int = 0,
+    unknown: bool = False,
+    who: str = "particle filter",
+) -> dict[str, Any]:
     """The :class:`LandmarkParticles` fields of ``n`` particles with ``n_landmarks`` empty slots
     and equal weights; with ``config``, the arrays its options need (a zero control offset with
     ``control_bias_sigmas``; counters, ids and, with ``assoc_descriptor_sigma``, descriptor sums
@@ -180,9 +168,13 @@ def landmark_fields(
 
 
 def walk_bias(
-    st: S, u: ArrayLike, dt: float, sigmas: ArrayLike, normal: FloatArray,
+    st: S,
+    u: ArrayLike,
+    dt: float,
+    sigmas: ArrayLike,
+    normal: FloatArray,
     tau: float | None = None,
-) -> tuple[S, FloatArray]:  # fmt: skip
+) -> tuple[S, FloatArray]:
     """One step of the particles' control offsets (:func:`~slamkit.filtering.common
     .walk_control_bias`: a random walk, or Gauss-Markov with correlation time ``tau``), and the
     controls ``u + b (N, c)`` the step then uses in every motion draw, proposal and
@@ -217,24 +209,6 @@ def landmark_mixture(st: LandmarkParticles) -> tuple[FloatArray, FloatArray, np.
     return mean, symmetrize(cov), np.asarray(st.seen.any(0))
 
 
-def measurement_rows(
-    log: Log, R: FloatArray, who: str
-) -> tuple[SensorModel, FloatArray, FloatArray]:
-    """The sensor model of a log's measurements and their rows: range and bearing ``(M, 2)``
-    with ``R (M, 2, 2)``, or for range-only data the ranges ``(M, 1)`` with ``R[:, :1, :1]``
-    (a log that mixes the two is refused)."""
-    meas = log.measurements
-    ro = meas.range_only
-    if len(meas) and ro.any() and not ro.all():
-        raise EstimatorError(
-            f"{who} on '{log.name}': mixed range-only and bearing-range measurements are not "
-            "supported"
-        )
-    if len(meas) and ro.all():
-        return RangeSensor(log.sensor_offset), meas.range[:, None], R[:, :1, :1]
-    return BearingRangeSensor(log.sensor_offset), np.column_stack([meas.range, meas.bearing]), R
-
-
 # ----------------------------------------------------------------------------- unknown association
 
 
@@ -257,9 +231,16 @@ class MLOptions:
 
     @classmethod
     def of(cls, config: ParticleFilterOptions, max_range: float | None) -> MLOptions:
-        return cls(config.assoc_accept_prob, config.assoc_new_prob, config.assoc_accept_scale,
-                   max_range, config.assoc_fov, config.assoc_prune,
-                   config.assoc_descriptor_sigma, config.assoc_descriptor_new)  # fmt: skip
+        return cls(
+            config.assoc_accept_prob,
+            config.assoc_new_prob,
+            config.assoc_accept_scale,
+            max_range,
+            config.assoc_fov,
+            config.assoc_prune,
+            config.assoc_descriptor_sigma,
+            config.assoc_descriptor_new,
+        )
 
 
 @dataclass(frozen=True)
@@ -294,9 +275,14 @@ NewLandmarks = Callable[[S, S, np.ndarray, np.ndarray], tuple[FloatArray, FloatA
 
 
 def ml_gate(
-    st: LandmarkParticles, z: FloatArray, R: FloatArray, sensor: BearingRangeSensor,
-    pose: FloatArray, pose_cov: FloatArray | None, accept_scale: float = 1.0,
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]:  # fmt: skip
+    st: LandmarkParticles,
+    z: FloatArray,
+    R: FloatArray,
+    sensor: BearingRangeSensor,
+    pose: FloatArray,
+    pose_cov: FloatArray | None,
+    accept_scale: float = 1.0,
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray | None]:
     """Individual compatibility of rows ``z (M, 2)`` with every particle's landmarks, seen from
     ``pose (N, 3)`` with uncertainty ``pose_cov (N, 3, 3)`` (None: the pose is exact).
 
@@ -308,8 +294,11 @@ def ml_gate(
     lm = np.where(st.seen[..., None], st.mu, pose[:, None, :2] + np.array([1e6, 0.0]))
     z_hat, _, _, C = da.predict(sensor, pose, lm, pose_cov, st.Sigma)  # (N, L, 2), (N, L, 2, 2)
     D2, logdet = da.mahalanobis2(z, z_hat, C[:, None] + R[None, :, None])
-    D2a = None if accept_scale == 1.0 else (
-        da.mahalanobis2(z, z_hat, C[:, None] + accept_scale**2 * R[None, :, None])[0])  # fmt: skip
+    D2a = (
+        None
+        if accept_scale == 1.0
+        else (da.mahalanobis2(z, z_hat, C[:, None] + accept_scale**2 * R[None, :, None])[0])
+    )
     return z_hat, D2, logdet, D2a
 
 
@@ -350,8 +339,8 @@ def ml_update(
     variance ``σ_d²`` about the landmark's value: each pair's ``D²`` gains
     :func:`~slamkit.association.descriptor_d2` against the particle's mean of that landmark, its
     gates a degree of freedom, its likelihood the descriptor's density; a new landmark's ``p₀``
-    is taken at the 3-dof gate with ``σ_d²`` in the volume (:func:`~slamkit.association
-    .ml_with_descriptor`). ``descriptor_new=False`` keeps the new-landmark test on range and
+    is taken at the 3-dof gate with ``σ_d²`` in the volume
+    (:func:`~slamkit.association.ml_with_descriptor`). ``descriptor_new=False`` keeps the new-landmark test on range and
     bearing.
     """
     if st.counts is None or st.ids is None:
@@ -361,10 +350,21 @@ def ml_update(
     o = options
     valid = st.seen
     z_hat, D2, logdet, D2a = ml_gate(st, z, R, sensor, pose, pose_cov, o.accept_scale)
-    scan = da.ml_scan(D2, logdet, D2a, R, valid, o.accept_prob, o.new_prob,
-                      descriptors=descriptors, desc_sum=st.desc_sum, desc_n=st.desc_n,
-                      descriptor_sigma=o.descriptor_sigma, descriptor_new=o.descriptor_new,
-                      who=who)  # fmt: skip
+    scan = da.ml_scan(
+        D2,
+        logdet,
+        D2a,
+        R,
+        valid,
+        o.accept_prob,
+        o.new_prob,
+        descriptors=descriptors,
+        desc_sum=st.desc_sum,
+        desc_n=st.desc_n,
+        descriptor_sigma=o.descriptor_sigma,
+        descriptor_new=o.descriptor_new,
+        who=who,
+    )
     assoc, D2, logdet, log_p0, cue = scan.assoc, scan.D2, scan.logdet, scan.log_p0, scan.cue
     far = np.zeros(M, bool) if o.max_range is None else z[:, 0] > o.max_range
     assoc[:, far] = da.REJECT
@@ -377,8 +377,17 @@ def ml_update(
     filler = sensor.inverse(pose[:, None, :], z[None])  # finite stand-ins for unpaired rows
     mu_g = np.where(mapped[..., None], mu_g, filler)
     Sig_g = np.where(mapped[..., None, None], Sig_g, np.eye(2))
-    g = replace(st, mu=mu_g, Sigma=Sig_g, seen=mapped, counts=None, ids=None, bias=None,
-                desc_sum=None, desc_n=None)  # fmt: skip
+    g = replace(
+        st,
+        mu=mu_g,
+        Sigma=Sig_g,
+        seen=mapped,
+        counts=None,
+        ids=None,
+        bias=None,
+        desc_sum=None,
+        desc_n=None,
+    )
     g = correct(g, np.arange(M), z, R)
     # rows not paired: p₀ for a new landmark, the best candidate's likelihood for a rejected one
     best = ll.max(-1) if L else np.full((N, M), -np.inf)
@@ -388,292 +397,49 @@ def ml_update(
         extra = extra + cue.paired(assoc)
     log_w = g.log_w + extra.sum(1)
     # scatter the updated landmark filters back, counters (Montemerlo et al. 2003 §4.3.4)
-    pl = da.scatter_paired(st.mu, st.Sigma, st.seen, st.counts, st.ids, assoc, g.mu, g.Sigma,
-                           prune=o.prune, z_hat=z_hat, valid=valid, max_range=o.max_range,
-                           fov=o.fov)  # fmt: skip
+    pl = da.scatter_paired(
+        st.mu,
+        st.Sigma,
+        st.seen,
+        st.counts,
+        st.ids,
+        assoc,
+        g.mu,
+        g.Sigma,
+        prune=o.prune,
+        z_hat=z_hat,
+        valid=valid,
+        max_range=o.max_range,
+        fov=o.fov,
+    )
     rows = pl.rows
     desc_sum, desc_n = st.desc_sum, st.desc_n
     if cue is not None:
         assert desc_sum is not None and desc_n is not None and descriptors is not None
         desc_sum, desc_n = da.descriptors_after_step(desc_sum, desc_n, assoc, descriptors)
-    out = replace(g, mu=pl.mu, Sigma=pl.Sigma, seen=pl.seen, log_w=log_w, counts=pl.counts,
-                  ids=pl.ids, bias=st.bias, desc_sum=desc_sum, desc_n=desc_n)  # fmt: skip
+    out = replace(
+        g,
+        mu=pl.mu,
+        Sigma=pl.Sigma,
+        seen=pl.seen,
+        log_w=log_w,
+        counts=pl.counts,
+        ids=pl.ids,
+        bias=st.bias,
+        desc_sum=desc_sum,
+        desc_n=desc_n,
+    )
     # new landmarks into free slots (growing the capacity when a particle has too few)
     is_new = assoc == da.NEW
     short = int((is_new.sum(1) - (~pl.seen).sum(1)).max())
     if short > 0:
         out = out.add_slots(max(L, short))
     assert out.counts is not None and out.ids is not None
-    n_i, m_i, slot, next_id = da.place_new_landmarks(out.seen, out.counts, out.ids, rows, is_new,
-                                                     next_id)  # fmt: skip
+    n_i, m_i, slot, next_id = da.place_new_landmarks(
+        out.seen, out.counts, out.ids, rows, is_new, next_id
+    )
     if len(n_i):
         out.mu[n_i, slot], out.Sigma[n_i, slot] = new_landmarks(out, g, n_i, m_i)
         if out.desc_sum is not None and out.desc_n is not None and descriptors is not None:
             da.place_new_descriptors(out.desc_sum, out.desc_n, n_i, slot, descriptors[m_i])
     return MLStepResult(out, rows, assoc, next_id)
-
-
-# ----------------------------------------------------------------------------- the filter
-
-
-@dataclass
-class ParticleFilter(Generic[S, C]):
-    """A particle filter of the family over a run: the particles and the bookkeeping every
-    method shares; a method implements the hooks (module docstring).
-
-    ``Q`` in the steps is the control noise in the form the method takes it (FastSLAM the
-    covariance, the unscented filters a square root of it)."""
-
-    motion: MotionModel
-    sensor: SensorModel
-    config: C
-    rng: np.random.Generator
-    particles: S
-    #: known ids: landmark id → slot
-    index: dict[int, int] = field(default_factory=dict)
-    resample_count: int = 0
-    #: steps taken (for error messages)
-    k: int = 0
-    #: unknown association: next landmark id, sensor range (gating and pruning)
-    next_id: int = 0
-    max_range: float | None = None
-    #: resampling indices of the last :meth:`finish` (None: not resampled) and the normalised
-    #: log-weights it resampled from
-    last_resample: np.ndarray | None = None
-    last_log_w: FloatArray | None = None
-    #: with a control offset: its weighted mean over the particles at every :meth:`finish`
-    bias_means: list[FloatArray] = field(default_factory=list)
-
-    #: the method's name in messages
-    NAME: ClassVar[str] = "particle filter"
-    #: whether :meth:`finish` may resample after the rows of the first pose
-    RESAMPLE_FIRST: ClassVar[bool] = True
-
-    @property
-    def unknown(self) -> bool:
-        """Whether the particles associate the rows themselves (``association="ml"``)."""
-        return self.config.association == "ml"
-
-    @property
-    def ml_options(self) -> MLOptions:
-        return MLOptions.of(self.config, self.max_range)
-
-    def slot(self, lid: int) -> int:
-        """The landmark slot of a known id, allocating one (the capacity doubles when full)."""
-        if lid < 0:
-            raise EstimatorError(
-                f"{self.NAME} with association='known' needs known data association; got "
-                f"landmark id -1 at step {self.k} (set association='ml')"
-            )
-        if lid not in self.index:
-            L = self.particles.mu.shape[1]
-            if len(self.index) >= L:  # grow the landmark axis (doubling)
-                self.particles = self.particles.add_slots(L)
-            self.index[lid] = len(self.index)
-        return self.index[lid]
-
-    def walk(self, u: ArrayLike, dt: float, normal: FloatArray | None) -> ArrayLike:
-        """The controls of this step: ``u``, or with a control offset ``u + b`` per particle
-        after the offset's step with the standard normals ``normal (N, c)``."""
-        if normal is None:
-            return u
-        cfg = self.config
-        self.particles, u = walk_bias(self.particles, u, dt, cfg.control_bias_sigmas or (),
-                                      normal, cfg.control_bias_tau)  # fmt: skip
-        return u
-
-    def finish(self, resample_now: bool = True) -> S:
-        """Normalise the weights and, with ``resample_now``, resample if ``N_eff`` is low;
-        returns the weighted particles before resampling (the estimate is read off them)."""
-        st = replace(self.particles, log_w=normalize_log_weights(self.particles.log_w))
-        self.last_log_w = st.log_w
-        self.last_resample = None
-        if st.bias is not None:
-            self.bias_means.append(np.exp(st.log_w) @ st.bias)
-        out = st
-        if resample_now:
-            out, self.last_resample = maybe_resample(st, self.config.resampling,
-                                                     self.config.resample_threshold, self.rng)  # fmt: skip
-            self.resample_count += self.last_resample is not None
-        self.particles = out
-        return st
-
-    def step(
-        self, u: ArrayLike, Q: FloatArray, dt: float, ids: ArrayLike, z: FloatArray, R: FloatArray
-    ) -> tuple[FloatArray, FloatArray]:
-        """Predict, update with the measurements ``z (J, m)`` of landmarks ``ids`` and resample
-        if needed; returns the pose estimate (weighted mean, covariance) before resampling."""
-        return self.readout(self.finish(self._step(u, Q, dt, ids, z, R)))
-
-    def step_unknown(
-        self, u: ArrayLike, Q: FloatArray, dt: float, z: FloatArray, R: FloatArray,
-        descriptors: FloatArray | None = None,
-    ) -> tuple[FloatArray, FloatArray, np.ndarray]:  # fmt: skip
-        """:meth:`step` with per-particle ML association; returns the pose estimate and the
-        landmark id of every row in every particle ``(N, M)`` (before resampling;
-        :attr:`last_resample` maps the new particles to these rows). ``descriptors (M,)``: the
-        rows' descriptors, with ``assoc_descriptor_sigma``."""
-        rows, resample_now = self._step_unknown(u, Q, dt, z, R, descriptors)
-        return (*self.readout(self.finish(resample_now)), rows)
-
-    def _step(
-        self, u: ArrayLike, Q: FloatArray, dt: float, ids: ArrayLike, z: FloatArray, R: FloatArray
-    ) -> bool:
-        self.k += 1
-        ids = np.asarray(ids, dtype=np.int64)
-        m = self.sensor.dim
-        z = np.asarray(z, dtype=float).reshape(len(ids), m)
-        R = np.asarray(R, dtype=float).reshape(len(ids), m, m)
-        cols = np.array([self.slot(int(i)) for i in ids], dtype=np.int64)
-        return self.advance(u, Q, dt, cols, z, R)
-
-    def _step_unknown(
-        self, u: ArrayLike, Q: FloatArray, dt: float, z: FloatArray, R: FloatArray,
-        descriptors: FloatArray | None,
-    ) -> tuple[np.ndarray, bool]:  # fmt: skip
-        if not isinstance(self.sensor, BearingRangeSensor):
-            raise EstimatorError(f"{self.NAME} association='ml' needs bearing-range measurements")
-        self.k += 1
-        z = np.asarray(z, dtype=float).reshape(-1, 2)
-        R = np.asarray(R, dtype=float).reshape(len(z), 2, 2)
-        return self.advance_unknown(u, Q, dt, z, R, descriptors)
-
-    # --- the method's hooks
-
-    def advance(
-        self, u: ArrayLike, Q: FloatArray, dt: float, cols: np.ndarray, z: FloatArray,
-        R: FloatArray,
-    ) -> bool:  # fmt: skip
-        """One step without resampling on the rows of landmark slots ``cols``; returns whether
-        :meth:`finish` may resample after it."""
-        raise NotImplementedError
-
-    def advance_unknown(
-        self, u: ArrayLike, Q: FloatArray, dt: float, z: FloatArray, R: FloatArray,
-        descriptors: FloatArray | None,
-    ) -> tuple[np.ndarray, bool]:  # fmt: skip
-        """:meth:`advance` with ML association (:func:`ml_update`); returns the rows' landmark
-        ids ``(N, M)`` and whether :meth:`finish` may resample."""
-        raise NotImplementedError
-
-    def observe_first(self, ids: np.ndarray, z: FloatArray, R: FloatArray) -> None:
-        """Map the rows of landmarks ``ids`` at the first pose (before any control) from the
-        initial particles."""
-        raise NotImplementedError
-
-    def observe_first_unknown(
-        self, z: FloatArray, R: FloatArray, descriptors: FloatArray | None
-    ) -> np.ndarray:
-        """:meth:`observe_first` with ML association; returns the rows' landmark ids."""
-        raise NotImplementedError
-
-    def readout(self, st: S) -> tuple[FloatArray, FloatArray]:
-        """The pose estimate (mean, covariance) of weighted particles."""
-        raise NotImplementedError
-
-    def record(self, st: S) -> Any:
-        """What a run keeps of every step's weighted particles (default: :meth:`readout`)."""
-        return self.readout(st)
-
-    def pose_estimates(self, records: list[Any]) -> tuple[FloatArray, FloatArray]:
-        """The poses ``(K, 3)`` and covariances ``(K, 3, 3)`` of a run's :meth:`record` s."""
-        return np.array([m for m, _ in records]), np.array([c for _, c in records])
-
-    def run_params(self) -> dict[str, Any]:
-        """What the method adds to the Estimate's ``params`` at the end of a run."""
-        return {}
-
-
-def run_particle_filter(
-    log: Log,
-    filt: ParticleFilter[Any, Any],
-    zall: FloatArray,
-    R: FloatArray,
-    Q: FloatArray,
-    method: str,
-    params: dict[str, object],
-) -> Estimate:
-    """Run a filter over a whole log and package the :class:`~slamkit.types.Estimate`: ``zall
-    (M, m)``, ``R (M, m, m)`` every measurement row, ``Q`` the control noise per step as the
-    method takes it.
-
-    Known ids: the map is the weighted mixture of the particles' landmark filters
-    (:func:`landmark_mixture`). Unknown association (``filt.unknown``): the map is the most
-    likely particle's (by the last step's weights, through the last resampling), with ids unique
-    over the run, and ``params["association_ids"]`` that particle's association of every row,
-    traced back through its resampling ancestry. Every step's time includes its share of the
-    pose read-out at the end (:meth:`ParticleFilter.pose_estimates`)."""
-    meas = log.measurements
-    unknown = filt.unknown
-    desc = None
-    if unknown:
-        if not isinstance(filt.sensor, BearingRangeSensor):
-            raise EstimatorError(
-                f"{method} on '{log.name}': association='ml' needs bearing-range measurements "
-                "(range-only rows need known ids)"
-            )
-        cfg = filt.config
-        filt.max_range = da.ml_max_range(cfg.assoc_max_range, log)
-        desc = da.descriptors_for(cfg.assoc_descriptor_sigma, log, method)
-    n = log.num_poses
-    secs = np.empty(n - 1)
-    dt = log.dt
-    # per step: the rows' ids in every particle and the resampling that followed (for tracing
-    # the chosen particle's association back through its ancestry)
-    history: list[da.StepAssociation] = []
-    sl = meas.at_pose(0)
-    rows: np.ndarray | None = None
-    if sl.stop > sl.start:  # the rows at pose 0: mapped from the initial particles (no motion)
-        if unknown:
-            rows = filt.observe_first_unknown(zall[sl], R[sl], None if desc is None else desc[sl])
-        else:
-            filt.observe_first(meas.landmark_id[sl], zall[sl], R[sl])
-    records = [filt.record(filt.finish(resample_now=filt.RESAMPLE_FIRST))]
-    if rows is not None:
-        history.append((sl, rows, filt.last_resample))
-    for k in steps(n - 1, method):  # recursion in time
-        t0 = time.perf_counter()
-        sl = meas.at_pose(k + 1)
-        if unknown:
-            rows, resample_now = filt._step_unknown(log.controls[k], Q[k], dt[k], zall[sl], R[sl],
-                                                    None if desc is None else desc[sl])  # fmt: skip
-        else:
-            resample_now = filt._step(log.controls[k], Q[k], dt[k], meas.landmark_id[sl],
-                                      zall[sl], R[sl])  # fmt: skip
-        records.append(filt.record(filt.finish(resample_now)))
-        if unknown and (sl.stop > sl.start or filt.last_resample is not None):
-            assert rows is not None
-            history.append((sl, rows, filt.last_resample))
-        secs[k] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    poses, covs = filt.pose_estimates(records)
-    secs += (time.perf_counter() - t0) / max(n - 1, 1)  # the read-out's share of every step
-    params = dict(params)
-    params["resample_count"] = filt.resample_count
-    st = filt.particles
-    if unknown:
-        # the most likely particle: by the weights of the last step (through the last resampling)
-        assert filt.last_log_w is not None and st.ids is not None
-        lw = filt.last_log_w
-        best = int(np.argmax(lw if filt.last_resample is None else lw[filt.last_resample]))
-        assoc = da.trace_associations(history, len(meas), best)
-        keep = np.nonzero(st.seen[best])[0]
-        lms = {int(st.ids[best, j]): st.mu[best, j] for j in keep}
-        lcovs = {int(st.ids[best, j]): st.Sigma[best, j] for j in keep}
-        params.update(
-            association_ids=assoc.tolist(), landmarks_created=filt.next_id,
-            rows_rejected=int((assoc == da.REJECT).sum()), assoc_max_range_used=filt.max_range,
-            map="most likely particle",
-        )  # fmt: skip
-    else:
-        mean, cov, seen = landmark_mixture(st)
-        lms = {lid: mean[c] for lid, c in filt.index.items() if seen[c]}
-        lcovs = {lid: cov[c] for lid, c in filt.index.items() if seen[c]}
-    if filt.bias_means:
-        params["control_bias_mean"] = np.array(filt.bias_means).tolist()
-    params.update(filt.run_params())
-    return Estimate(
-        times=log.times, poses=poses, method=method, pose_covariances=covs, landmarks=lms,
-        landmark_covariances=lcovs, online_poses=poses, online_pose_covariances=covs,
-        step_seconds=secs, params=params,
-    )  # fmt: skip

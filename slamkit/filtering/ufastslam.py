@@ -87,13 +87,10 @@ from slamkit.filtering.common import (
     validate_association_options,
     weighted_mean_cov,
 )
-from slamkit.filtering.particle_core import (
-    MLOptions,
-    MLStepResult,
+from slamkit.filtering.particle_core import MLOptions, MLStepResult, landmark_fields, ml_update
+from slamkit.filtering.particle_filter import (
     ParticleFilter,
-    landmark_fields,
     measurement_rows,
-    ml_update,
     run_particle_filter,
 )
 from slamkit.filtering.resampling import ResamplingScheme, normalize_log_weights
@@ -269,8 +266,9 @@ class IUFastSLAMConfig(UFastSLAMConfig):
 #: The update half of a step on gathered particles, ``(st, cols, z, R) -> (st, innovations)``
 #: (UFastSLAM's :func:`ufastslam_correct`, Hf SLAM's :meth:`~slamkit.filtering.hfslam
 #: .HfSLAMRunner.correct`).
-Correct = Callable[[UParticles, np.ndarray, FloatArray, FloatArray],
-                   tuple[UParticles, StepInnovations]]  # fmt: skip
+Correct = Callable[
+    [UParticles, np.ndarray, FloatArray, FloatArray], tuple[UParticles, StepInnovations]
+]
 
 
 def ml_step(
@@ -297,10 +295,19 @@ def ml_step(
     beyond ``options.max_range`` takes part in the scan and is rejected after it.
     """
     return ml_update(
-        st, z, R, sensor, st.x, st.P, lambda g, c, zz, RR: correct(g, c, zz, RR)[0],
-        lambda out, g, n_i, m_i: (g.mu[n_i, m_i], g.Sigma[n_i, m_i]), next_id=next_id,
-        options=options or MLOptions(), descriptors=descriptors, who="UFastSLAM ml_step",
-    )  # fmt: skip
+        st,
+        z,
+        R,
+        sensor,
+        st.x,
+        st.P,
+        lambda g, c, zz, RR: correct(g, c, zz, RR)[0],
+        lambda out, g, n_i, m_i: (g.mu[n_i, m_i], g.Sigma[n_i, m_i]),
+        next_id=next_id,
+        options=options or MLOptions(),
+        descriptors=descriptors,
+        who="UFastSLAM ml_step",
+    )
 
 
 def pose_mean_cov(st: UParticles) -> tuple[FloatArray, FloatArray]:
@@ -344,8 +351,9 @@ class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
 
     def __post_init__(self) -> None:
         c = self.config
-        self.us = UnscentedSet.create(self.motion.control_dim, c.alpha, c.beta, c.kappa,
-                                      c.sqrt_method, c.backend)  # fmt: skip
+        self.us = UnscentedSet.create(
+            self.motion.control_dim, c.alpha, c.beta, c.kappa, c.sqrt_method, c.backend
+        )
 
     @classmethod
     def create(
@@ -372,8 +380,9 @@ class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
         L = capacity if unknown else max(len(ids), 1)
         P = np.zeros((3, 3)) if P0 is None else np.asarray(P0, dtype=float)
         fields = landmark_fields(n, L, config, motion.control_dim, unknown, "UFastSLAM")
-        st = UParticles(np.tile(np.asarray(x0, dtype=float), (n, 1)), np.tile(P, (n, 1, 1)),
-                        **fields)  # fmt: skip
+        st = UParticles(
+            np.tile(np.asarray(x0, dtype=float), (n, 1)), np.tile(P, (n, 1, 1)), **fields
+        )
         index = {} if unknown else {lid: i for i, lid in enumerate(ids)}
         return cls(motion, sensor, config, rng, st, index)
 
@@ -396,16 +405,33 @@ class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
         return self.walk(u, dt, self.rng.standard_normal(bias.shape))
 
     def update(
-        self, u: ArrayLike, Q_root: FloatArray, dt: float, cols: np.ndarray, z: FloatArray,
+        self,
+        u: ArrayLike,
+        Q_root: FloatArray,
+        dt: float,
+        cols: np.ndarray,
+        z: FloatArray,
         R: FloatArray,
-    ) -> UParticles:  # fmt: skip
+    ) -> UParticles:
         """The filter's step without resampling (UFastSLAM; Hf SLAM overrides)."""
         normal = self.rng.standard_normal((len(self.particles.x), 3))
         return ufastslam_step(
-            self.particles, self.motion, self.sensor, u, Q_root, dt, cols, z, R, self.us,
-            normal, self.iterations_path, self.iterations_landmark, self.config.proposal_noise,
+            self.particles,
+            self.motion,
+            self.sensor,
+            u,
+            Q_root,
+            dt,
+            cols,
+            z,
+            R,
+            self.us,
+            normal,
+            self.iterations_path,
+            self.iterations_landmark,
+            self.config.proposal_noise,
             self.config.proposal_mode,
-        )  # fmt: skip
+        )
 
     def prepare_R(self, R: FloatArray) -> FloatArray:
         """The measurement covariance the step uses (UFastSLAM: the log's; Hf SLAM: adapted)."""
@@ -420,14 +446,28 @@ class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
         """The update half of a step on predicted particles (:func:`ufastslam_correct`)."""
         normal = self.rng.standard_normal((len(st.x), 3))
         return ufastslam_correct(
-            st, cols, z, R, self.sensor, self.us, normal, self.iterations_path,
-            self.iterations_landmark, self.config.proposal_noise, self.config.proposal_mode,
-        )  # fmt: skip
+            st,
+            cols,
+            z,
+            R,
+            self.sensor,
+            self.us,
+            normal,
+            self.iterations_path,
+            self.iterations_landmark,
+            self.config.proposal_noise,
+            self.config.proposal_mode,
+        )
 
     def advance(
-        self, u: ArrayLike, Q: FloatArray, dt: float, cols: np.ndarray, z: FloatArray,
+        self,
+        u: ArrayLike,
+        Q: FloatArray,
+        dt: float,
+        cols: np.ndarray,
+        z: FloatArray,
         R: FloatArray,
-    ) -> bool:  # fmt: skip
+    ) -> bool:
         u = self._walk(u, dt)
         if isinstance(self.sensor, RangeSensor) and len(cols):
             keep = self._range_only_init(cols, z, R, u, dt)
@@ -439,9 +479,14 @@ class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
         return len(cols) > 0
 
     def advance_unknown(
-        self, u: ArrayLike, Q: FloatArray, dt: float, z: FloatArray, R: FloatArray,
+        self,
+        u: ArrayLike,
+        Q: FloatArray,
+        dt: float,
+        z: FloatArray,
+        R: FloatArray,
         descriptors: FloatArray | None,
-    ) -> tuple[np.ndarray, bool]:  # fmt: skip
+    ) -> tuple[np.ndarray, bool]:
         u = self._walk(u, dt)
         R = self.prepare_R(R)
         try:
@@ -449,8 +494,16 @@ class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
             rows = np.zeros((len(st.x), 0), np.int64)
             if len(z):
                 assert isinstance(self.sensor, BearingRangeSensor)
-                res = ml_step(st, z, R, self.sensor, self.correct, next_id=self.next_id,
-                              options=self.ml_options, descriptors=descriptors)  # fmt: skip
+                res = ml_step(
+                    st,
+                    z,
+                    R,
+                    self.sensor,
+                    self.correct,
+                    next_id=self.next_id,
+                    options=self.ml_options,
+                    descriptors=descriptors,
+                )
                 st, rows, self.next_id = res.particles, res.rows, res.next_id
         except EstimatorError as exc:
             raise EstimatorError(f"{type(self).__name__} at step {self.k}: {exc}") from None
@@ -463,8 +516,9 @@ class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
         first step's beacon start-up."""
         if isinstance(self.sensor, BearingRangeSensor):
             cols = np.array([self.slot(int(i)) for i in ids], dtype=np.int64)
-            self.particles, _ = observe_landmarks(self.particles, cols, z, R, self.sensor,
-                                                  self.us, self.iterations_landmark)  # fmt: skip
+            self.particles, _ = observe_landmarks(
+                self.particles, cols, z, R, self.sensor, self.us, self.iterations_landmark
+            )
 
     def observe_first_unknown(
         self, z: FloatArray, R: FloatArray, descriptors: FloatArray | None
@@ -474,10 +528,15 @@ class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
         sensor, us, it_lm = self.sensor, self.us, self.iterations_landmark
         assert isinstance(sensor, BearingRangeSensor)
         res = ml_step(
-            self.particles, z, R, sensor,
+            self.particles,
+            z,
+            R,
+            sensor,
             lambda g, c, zz, RR: observe_landmarks(g, c, zz, RR, sensor, us, it_lm),
-            next_id=self.next_id, options=self.ml_options, descriptors=descriptors,
-        )  # fmt: skip
+            next_id=self.next_id,
+            options=self.ml_options,
+            descriptors=descriptors,
+        )
         self.particles, self.next_id = res.particles, res.next_id
         return res.rows
 
@@ -545,9 +604,15 @@ def make_runner(
 ) -> UFastSLAMRunner:
     """The runner for a log: known ids from the log, or empty per-particle maps for ``ml``."""
     return UFastSLAMRunner.create(
-        motion_model(log.motion), sensor, log.initial_pose, config, rng,
-        log.measurements.landmark_ids, log.initial_cov, unknown=config.association == "ml",
-    )  # fmt: skip
+        motion_model(log.motion),
+        sensor,
+        log.initial_pose,
+        config,
+        rng,
+        log.measurements.landmark_ids,
+        log.initial_cov,
+        unknown=config.association == "ml",
+    )
 
 
 def run_ufastslam(

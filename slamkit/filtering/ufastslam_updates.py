@@ -88,8 +88,11 @@ class UParticles(LandmarkParticles):
         """``n`` particles at ``pose`` with covariance ``P0`` (default 0), ``n_landmarks`` empty
         slots and equal weights."""
         P = np.zeros((3, 3)) if P0 is None else np.asarray(P0, dtype=float)
-        return cls(np.tile(np.asarray(pose, dtype=float), (n, 1)), np.tile(P, (n, 1, 1)),
-                   **landmark_fields(n, n_landmarks))  # fmt: skip
+        return cls(
+            np.tile(np.asarray(pose, dtype=float), (n, 1)),
+            np.tile(P, (n, 1, 1)),
+            **landmark_fields(n, n_landmarks),
+        )
 
 
 @dataclass(frozen=True)
