@@ -5,8 +5,8 @@ Particles are arrays with a leading particle axis: poses ``(N, 3)``, landmark me
 (:class:`~slamkit.filtering.fastslam_updates.ParticleSet`). One step is one numpy expression per
 stage over all particles and all landmarks observed at that step; there is no Python loop over
 particles. The per-step maths is :mod:`slamkit.filtering.fastslam_updates`; what the filters of
-the family share (slots, resampling, the unknown-association step, the run) is
-:mod:`slamkit.filtering.particle_core`.
+the family share is :mod:`slamkit.filtering.particle_core` (state, resampling, the
+unknown-association step) and :mod:`slamkit.filtering.particle_filter` (slots, the run).
 
 - **FastSLAM 1.0**: sample the pose from the motion model (noise drawn on the control,
   ``u + ε``, ``ε ~ N(0, Q)``); update each observed landmark's EKF; weight
@@ -38,37 +38,37 @@ the family share (slots, resampling, the unknown-association step, the run) is
   (sampled from its random-walk prior, so the weights are unchanged; resampling selects the
   offsets that explain the observations). It models a slowly drifting calibration error, such as
   the steering offset whose turn drifts over the Victoria run, which white per-step noise
-  cannot represent. ``params["control_bias_mean"]`` holds its weighted mean at every step. With ``control_bias_tau`` set the offset is a first-order
-  Gauss-Markov process instead (it decorrelates within ``τ`` and stays within ``σ_b √(τ/2)``).
+  cannot represent. ``params["control_bias_mean"]`` holds its weighted mean at every step. With
+  ``control_bias_tau`` set the offset is a first-order Gauss-Markov process instead (it
+  decorrelates within ``τ`` and stays within ``σ_b √(τ/2)``).
 - New landmarks: bearing-range ones from the inverse model, ``Σ = G_z R G_zᵀ``; no weight change.
 - Resampling when ``N_eff < resample_threshold · N`` with the configured scheme.
 
-Range-only data: a landmark EKF needs a first estimate that one range cannot give. As Blanco et
-al. suggest (Herranz et al. 2016, §4.2), a 2D particle filter for the new beacon runs on the
-weighted-mean pose until it converges (one cluster, Mardia's test; :mod:`slamkit.filtering.beacon_pf`) on
-``beacon_confirm`` consecutive ranges and the Gauss-Newton fit of its ranges excludes the mirror
-image (the EKF's start-up rule, with the particle cloud's position covariance for the pose
-uncertainty), then every particle starts its EKF at its own position plus the estimate's offset
-from the mean position, ``μ^i = x̂^i + (m̂ − x̄)``, ``Σ^i = Σ_fit``. The full per-particle
-treatment is :mod:`slamkit.filtering.ro_fastslam`.
+Range-only data: a landmark EKF needs a first estimate that one range cannot give. As Blanco et al.
+suggest (Herranz et al. 2016, §4.2), a 2D particle filter for the new beacon runs on the
+weighted-mean pose until it converges (one cluster, Mardia's test;
+:mod:`slamkit.filtering.beacon_pf`) on ``beacon_confirm`` consecutive ranges and the Gauss-Newton
+fit of its ranges excludes the mirror image (the EKF's start-up rule, with the particle cloud's
+position covariance for the pose uncertainty), then every particle starts its EKF at its own
+position plus the estimate's offset from the mean position, ``μ^i = x̂^i + (m̂ − x̄)``, ``Σ^i =
+Σ_fit``. The full per-particle treatment is :mod:`slamkit.filtering.ro_fastslam`.
 
-Unknown data association (``association="ml"``, bearing-range data; Montemerlo et al. 2003
-§4.3):
-each particle associates on its own. Landmark arrays have a fixed capacity ``L`` with an existence
-mask (``seen``), so particles may hold different maps; the capacity doubles when a particle needs
-more slots. Per scan and per particle the predicted measurements of all its landmarks give
-``D²`` and ``log N(z; ẑ, S)`` with ``S = H_x P_x H_xᵀ + H_m Σ H_mᵀ + R`` (``P_x = G Q Gᵀ`` around
-the predicted pose for 2.0, 0 at the sampled pose for 1.0), and
-:func:`~slamkit.association.ml_per_particle` picks the most likely landmark inside the gate
-(exclusive within the scan). The paired rows then go through the same proposal and landmark
+Unknown data association (``association="ml"``, bearing-range data; Montemerlo et al. 2003 §4.3;
+:func:`~slamkit.filtering.particle_core.ml_update`): each particle associates on its own. Landmark
+arrays have a fixed capacity ``L`` with an existence mask (``seen``), so particles may hold
+different maps; the capacity doubles when a particle needs more slots. Per scan and per particle the
+predicted measurements of all its landmarks give ``D²`` and ``log N(z; ẑ, S)`` with ``S = H_x P_x
+H_xᵀ + H_m Σ H_mᵀ + R`` (``P_x = G Q Gᵀ`` around the predicted pose for 2.0, 0 at the sampled pose
+for 1.0), and :func:`~slamkit.association.ml_per_particle` picks the most likely landmark inside the
+gate (exclusive within the scan). The paired rows then go through the same proposal and landmark
 updates as with known ids, gathered per particle (``take_along_axis``); a row outside the
 new-landmark gate of every landmark starts a new landmark in a free slot and weighs the particle by
-Montemerlo's ``p₀``, here the density at the new-landmark gate, ``log p₀ = −½ (χ²_new +
-log det 2πR)``; a rejected (ambiguous) row weighs it by its best candidate's likelihood. A
-counter per landmark per particle (+1 seen, −1 predicted visible and not seen, removed below 0;
-Montemerlo et al. 2003 §4.3.4) prunes spurious landmarks. The estimate's map is that of the most likely
-particle, with ids unique over the run, and ``params["association_ids"]`` that particle's
-association of every row, traced back through its resampling ancestry.
+Montemerlo's ``p₀``, here the density at the new-landmark gate, ``log p₀ = −½ (χ²_new + log det
+2πR)``; a rejected (ambiguous) row weighs it by its best candidate's likelihood. A counter per
+landmark per particle (+1 seen, −1 predicted visible and not seen, removed below 0; Montemerlo et
+al. 2003 §4.3.4) prunes spurious landmarks. The estimate's map is that of the most likely particle,
+with ids unique over the run, and ``params["association_ids"]`` that particle's association of every
+row, traced back through its resampling ancestry.
 
 Estimate read-out: pose per step = weighted mean (heading circular) and weighted sample
 covariance of the particles *before* resampling; landmark = weighted mean over particles of the
@@ -123,9 +123,10 @@ from slamkit.filtering.fastslam_updates import (
     fastslam_step_ml,
     psd_sqrt,
 )
-from slamkit.filtering.particle_core import MLStepResult, landmark_fields, walk_bias
+from slamkit.filtering.particle_core import MLStepResult, option_fields, walk_bias
 from slamkit.filtering.particle_filter import (
     ParticleFilter,
+    StepInput,
     measurement_rows,
     run_particle_filter,
 )
@@ -257,7 +258,7 @@ class _SharedBeacon:
 @dataclass
 class FastSLAM(ParticleFilter[ParticleSet, FastSLAMConfig]):
     """Online FastSLAM: :meth:`step` per control with the measurements at the new pose (the
-    bookkeeping is :class:`~slamkit.filtering.particle_core.ParticleFilter`'s)."""
+    bookkeeping is :class:`~slamkit.filtering.particle_filter.ParticleFilter`'s)."""
 
     beacons: dict[int, _SharedBeacon] = field(default_factory=dict)
 
@@ -281,8 +282,8 @@ class FastSLAM(ParticleFilter[ParticleSet, FastSLAMConfig]):
         ids = list(landmark_ids or [])
         n = config.particles
         L = capacity if unknown else max(len(ids), 1)
-        fields = landmark_fields(n, L, config, motion.control_dim, unknown, "FastSLAM")
-        ps = ParticleSet(np.tile(np.asarray(x0, dtype=float), (n, 1)), **fields)
+        extra = option_fields(config, n, L, motion.control_dim, unknown, "FastSLAM")
+        ps = replace(ParticleSet.initial(x0, n, L), **extra)
         index = {} if unknown else {lid: i for i, lid in enumerate(ids)}
         return cls(motion, sensor, config, rng, ps, index)
 
@@ -297,45 +298,31 @@ class FastSLAM(ParticleFilter[ParticleSet, FastSLAMConfig]):
         )
         return draws, self.walk(u, dt, draws.bias)
 
-    def advance(
-        self,
-        u: ArrayLike,
-        Q: FloatArray,
-        dt: float,
-        cols: np.ndarray,
-        z: FloatArray,
-        R: FloatArray,
-    ) -> bool:
-        draws, u = self._draw_step(u, dt)
+    def advance(self, s: StepInput, cols: np.ndarray) -> bool:
+        draws, u = self._draw_step(s.u, s.dt)
+        z, R = s.z, s.R
         if isinstance(self.sensor, RangeSensor):
-            keep = self._range_only_init(cols, z, R, u, dt)
+            keep = self._range_only_init(cols, z, R, u, s.dt)
             cols, z, R = cols[keep], z[keep], R[keep]
+        cfg = self.config
         self.particles = fastslam_step(
             self.particles,
             self.motion,
             self.sensor,
             u,
-            Q,
-            dt,
+            s.Q,
+            s.dt,
             cols,
             z,
             R,
-            self.config.variant,
+            cfg.variant,
             draws,
-            self.config.motion_noise,
+            cfg.motion_noise,
         )
         return True
 
-    def advance_unknown(
-        self,
-        u: ArrayLike,
-        Q: FloatArray,
-        dt: float,
-        z: FloatArray,
-        R: FloatArray,
-        descriptors: FloatArray | None,
-    ) -> tuple[np.ndarray, bool]:
-        draws, u = self._draw_step(u, dt)
+    def advance_unknown(self, s: StepInput) -> tuple[np.ndarray, bool]:
+        draws, u = self._draw_step(s.u, s.dt)
         assert isinstance(self.sensor, BearingRangeSensor)  # refused by _step_unknown otherwise
         cfg = self.config
         res = fastslam_step_ml(
@@ -343,16 +330,16 @@ class FastSLAM(ParticleFilter[ParticleSet, FastSLAMConfig]):
             self.motion,
             self.sensor,
             u,
-            Q,
-            dt,
-            z,
-            R,
+            s.Q,
+            s.dt,
+            s.z,
+            s.R,
             cfg.variant,
             draws,
             next_id=self.next_id,
             options=self.ml_options,
             motion_noise=cfg.motion_noise,
-            descriptors=descriptors,
+            descriptors=s.descriptors,
         )
         self.particles, self.next_id = res.particles, res.next_id
         return res.rows, True
@@ -499,7 +486,7 @@ def run_fastslam(
     log: Log, rng: np.random.Generator, config: FastSLAMConfig | None = None
 ) -> Estimate:
     """Run FastSLAM 1.0 or 2.0 over a whole log, with known ids or (``association="ml"``)
-    per-particle ML association (:func:`~slamkit.filtering.particle_core.run_particle_filter`)."""
+    per-particle ML association (:func:`~slamkit.filtering.particle_filter.run_particle_filter`)."""
     config = config or FastSLAMConfig()
     if config.particles < 1:
         raise EstimatorError(f"FastSLAM needs at least one particle, got {config.particles}")

@@ -201,9 +201,9 @@ def _ekf_update2(
     mu: FloatArray, Sig: FloatArray, Hm: FloatArray, nu: FloatArray, R: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Landmark EKF update for 2-D measurements in explicit 2×2 algebra: ``S = H_m Σ H_mᵀ + R``,
-    ``K = Σ H_mᵀ S⁻¹``, ``μ⁺ = μ + K ν``, ``Σ⁺ = Σ − K (Σ H_mᵀ)ᵀ`` (Herranz et al.
-    2016, Alg. 1 lines 15-19; Montemerlo et al. 2002, eqs. 7-9). Returns ``(μ⁺, Σ⁺, log N(ν; 0, S))``; Σ⁺ is exactly
-    symmetric (one off-diagonal component)."""
+    ``K = Σ H_mᵀ S⁻¹``, ``μ⁺ = μ + K ν``, ``Σ⁺ = Σ − K (Σ H_mᵀ)ᵀ`` (Herranz et al. 2016,
+    Alg. 1 lines 15-19; Montemerlo et al. 2002, eqs. 7-9). Returns ``(μ⁺, Σ⁺, log N(ν; 0, S))``;
+    Σ⁺ is exactly symmetric (one off-diagonal component)."""
     (p00, p01, p10, p11), (S00, S01, S11) = _sandwich2(Hm, Sig, R)
     det = S00 * S11 - S01 * S01
     i00, i01, i11 = S11 / det, -S01 / det, S00 / det

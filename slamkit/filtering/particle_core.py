@@ -68,6 +68,7 @@ __all__ = [
     "maybe_resample",
     "ml_gate",
     "ml_update",
+    "option_fields",
     "walk_bias",
 ]
 
@@ -136,26 +137,29 @@ class ParticleFilterOptions(Protocol):
     def assoc_descriptor_new(self) -> bool: ...
 
 
-def landmark_fields(
-    n: int,
-    n_landmarks: int,
-    config: ParticleFilterOptions | None = None,
-    control_dim: int = 0,
-    unknown: bool = False,
-    who: str = "particle filter",
-) -> dict[str, Any]:
+def landmark_fields(n: int, n_landmarks: int) -> dict[str, Any]:
     """The :class:`LandmarkParticles` fields of ``n`` particles with ``n_landmarks`` empty slots
-    and equal weights; with ``config``, the arrays its options need (a zero control offset with
-    ``control_bias_sigmas``; counters, ids and, with ``assoc_descriptor_sigma``, descriptor sums
-    when ``unknown``)."""
-    out: dict[str, Any] = {
+    and equal weights (a method's ``initial`` particles)."""
+    return {
         "mu": np.zeros((n, n_landmarks, 2)),
         "Sigma": np.tile(np.eye(2), (n, n_landmarks, 1, 1)),
         "seen": np.zeros((n, n_landmarks), dtype=bool),
         "log_w": np.full(n, -np.log(n)),
     }
-    if config is None:
-        return out
+
+
+def option_fields(
+    config: ParticleFilterOptions,
+    n: int,
+    n_landmarks: int,
+    control_dim: int,
+    unknown: bool,
+    who: str,
+) -> dict[str, Any]:
+    """The arrays the options of ``config`` add to ``n`` particles with ``n_landmarks`` slots: a
+    zero control offset with ``control_bias_sigmas``; counters, ids and, with
+    ``assoc_descriptor_sigma``, descriptor sums when ``unknown``."""
+    out: dict[str, Any] = {}
     if config.walks_bias:
         out["bias"] = initial_control_bias(config.control_bias_sigmas, n, control_dim, who)
     if unknown:
@@ -274,6 +278,11 @@ Correct = Callable[[S, np.ndarray, FloatArray, FloatArray], S]
 NewLandmarks = Callable[[S, S, np.ndarray, np.ndarray], tuple[FloatArray, FloatArray]]
 
 
+#: the option arrays the gathered particles do without (the method's update only reads the pose,
+#: the landmark filters and the weights)
+_NOT_GATHERED: dict[str, Any] = dict.fromkeys(("counts", "ids", "bias", "desc_sum", "desc_n"))
+
+
 def ml_gate(
     st: LandmarkParticles,
     z: FloatArray,
@@ -340,8 +349,8 @@ def ml_update(
     :func:`~slamkit.association.descriptor_d2` against the particle's mean of that landmark, its
     gates a degree of freedom, its likelihood the descriptor's density; a new landmark's ``p₀``
     is taken at the 3-dof gate with ``σ_d²`` in the volume
-    (:func:`~slamkit.association.ml_with_descriptor`). ``descriptor_new=False`` keeps the new-landmark test on range and
-    bearing.
+    (:func:`~slamkit.association.ml_with_descriptor`). ``descriptor_new=False`` keeps the
+    new-landmark test on range and bearing.
     """
     if st.counts is None or st.ids is None:
         raise EstimatorError(f"{who}: the particle set has no counters/ids")
@@ -377,17 +386,7 @@ def ml_update(
     filler = sensor.inverse(pose[:, None, :], z[None])  # finite stand-ins for unpaired rows
     mu_g = np.where(mapped[..., None], mu_g, filler)
     Sig_g = np.where(mapped[..., None, None], Sig_g, np.eye(2))
-    g = replace(
-        st,
-        mu=mu_g,
-        Sigma=Sig_g,
-        seen=mapped,
-        counts=None,
-        ids=None,
-        bias=None,
-        desc_sum=None,
-        desc_n=None,
-    )
+    g = replace(st, mu=mu_g, Sigma=Sig_g, seen=mapped, **_NOT_GATHERED)
     g = correct(g, np.arange(M), z, R)
     # rows not paired: p₀ for a new landmark, the best candidate's likelihood for a rejected one
     best = ll.max(-1) if L else np.full((N, M), -np.inf)

@@ -51,7 +51,7 @@ from slamkit.models.sensors import SensorModel
 from slamkit.progress import steps
 from slamkit.types import Estimate, Log
 
-__all__ = ["ParticleFilter", "measurement_rows", "run_particle_filter"]
+__all__ = ["ParticleFilter", "StepInput", "measurement_rows", "run_particle_filter"]
 
 C = TypeVar("C", bound=ParticleFilterOptions)
 
@@ -72,6 +72,22 @@ def measurement_rows(
     if len(meas) and ro.all():
         return RangeSensor(log.sensor_offset), meas.range[:, None], R[:, :1, :1]
     return BearingRangeSensor(log.sensor_offset), np.column_stack([meas.range, meas.bearing]), R
+
+
+@dataclass(frozen=True)
+class StepInput:
+    """One step's inputs to a method's hooks: the control ``u`` (``(c,)``, or ``(N, c)`` with a
+    control offset) over ``dt`` with its noise ``Q`` in the form the method takes it (FastSLAM
+    the covariance, the unscented filters a square root of it), and the measurements at the new
+    pose, ``z (M, m)`` with ``R (M, m, m)`` and, with ``assoc_descriptor_sigma``, the rows'
+    ``descriptors (M,)``."""
+
+    u: ArrayLike
+    Q: FloatArray
+    dt: float
+    z: FloatArray
+    R: FloatArray
+    descriptors: FloatArray | None = None
 
 
 @dataclass
@@ -164,7 +180,9 @@ class ParticleFilter(Generic[S, C]):
     ) -> tuple[FloatArray, FloatArray]:
         """Predict, update with the measurements ``z (J, m)`` of landmarks ``ids`` and resample
         if needed; returns the pose estimate (weighted mean, covariance) before resampling."""
-        return self.readout(self.finish(self._step(u, Q, dt, ids, z, R)))
+        ids = np.asarray(ids, dtype=np.int64)
+        s = self._input(u, Q, dt, z, R, len(ids))
+        return self.readout(self.finish(self._step(s, ids)))
 
     def step_unknown(
         self,
@@ -179,60 +197,42 @@ class ParticleFilter(Generic[S, C]):
         landmark id of every row in every particle ``(N, M)`` (before resampling;
         :attr:`last_resample` maps the new particles to these rows). ``descriptors (M,)``: the
         rows' descriptors, with ``assoc_descriptor_sigma``."""
-        rows, resample_now = self._step_unknown(u, Q, dt, z, R, descriptors)
+        rows, resample_now = self._step_unknown(self._input(u, Q, dt, z, R, -1, descriptors))
         return (*self.readout(self.finish(resample_now)), rows)
 
-    def _step(
-        self, u: ArrayLike, Q: FloatArray, dt: float, ids: ArrayLike, z: FloatArray, R: FloatArray
-    ) -> bool:
-        self.k += 1
-        ids = np.asarray(ids, dtype=np.int64)
-        m = self.sensor.dim
-        z = np.asarray(z, dtype=float).reshape(len(ids), m)
-        R = np.asarray(R, dtype=float).reshape(len(ids), m, m)
-        cols = np.array([self.slot(int(i)) for i in ids], dtype=np.int64)
-        return self.advance(u, Q, dt, cols, z, R)
-
-    def _step_unknown(
+    def _input(
         self,
         u: ArrayLike,
         Q: FloatArray,
         dt: float,
         z: FloatArray,
         R: FloatArray,
-        descriptors: FloatArray | None,
-    ) -> tuple[np.ndarray, bool]:
+        n: int,
+        descriptors: FloatArray | None = None,
+    ) -> StepInput:
+        """The next step's :class:`StepInput` with its ``n`` rows (−1: as many as ``z`` has)."""
+        self.k += 1
+        m = self.sensor.dim
+        z = np.asarray(z, dtype=float).reshape(n, m)
+        R = np.asarray(R, dtype=float).reshape(len(z), m, m)
+        return StepInput(u, Q, dt, z, R, descriptors)
+
+    def _step(self, s: StepInput, ids: np.ndarray) -> bool:
+        return self.advance(s, np.array([self.slot(int(i)) for i in ids], dtype=np.int64))
+
+    def _step_unknown(self, s: StepInput) -> tuple[np.ndarray, bool]:
         if not isinstance(self.sensor, BearingRangeSensor):
             raise EstimatorError(f"{self.NAME} association='ml' needs bearing-range measurements")
-        self.k += 1
-        z = np.asarray(z, dtype=float).reshape(-1, 2)
-        R = np.asarray(R, dtype=float).reshape(len(z), 2, 2)
-        return self.advance_unknown(u, Q, dt, z, R, descriptors)
+        return self.advance_unknown(s)
 
     # --- the method's hooks
 
-    def advance(
-        self,
-        u: ArrayLike,
-        Q: FloatArray,
-        dt: float,
-        cols: np.ndarray,
-        z: FloatArray,
-        R: FloatArray,
-    ) -> bool:
-        """One step without resampling on the rows of landmark slots ``cols``; returns whether
+    def advance(self, s: StepInput, cols: np.ndarray) -> bool:
+        """One step without resampling on rows of landmark slots ``cols``; returns whether
         :meth:`finish` may resample after it."""
         raise NotImplementedError
 
-    def advance_unknown(
-        self,
-        u: ArrayLike,
-        Q: FloatArray,
-        dt: float,
-        z: FloatArray,
-        R: FloatArray,
-        descriptors: FloatArray | None,
-    ) -> tuple[np.ndarray, bool]:
+    def advance_unknown(self, s: StepInput) -> tuple[np.ndarray, bool]:
         """:meth:`advance` with ML association (:func:`ml_update`); returns the rows' landmark
         ids ``(N, M)`` and whether :meth:`finish` may resample."""
         raise NotImplementedError
@@ -315,14 +315,13 @@ def run_particle_filter(
     for k in steps(n - 1, method):  # recursion in time
         t0 = time.perf_counter()
         sl = meas.at_pose(k + 1)
+        u, z, Rk = log.controls[k], zall[sl], R[sl]
         if unknown:
-            rows, resample_now = filt._step_unknown(
-                log.controls[k], Q[k], dt[k], zall[sl], R[sl], None if desc is None else desc[sl]
-            )
+            d = None if desc is None else desc[sl]
+            rows, resample_now = filt._step_unknown(filt._input(u, Q[k], dt[k], z, Rk, -1, d))
         else:
-            resample_now = filt._step(
-                log.controls[k], Q[k], dt[k], meas.landmark_id[sl], zall[sl], R[sl]
-            )
+            ids = meas.landmark_id[sl]
+            resample_now = filt._step(filt._input(u, Q[k], dt[k], z, Rk, len(ids)), ids)
         records.append(filt.record(filt.finish(resample_now)))
         if unknown and (sl.stop > sl.start or filt.last_resample is not None):
             assert rows is not None

@@ -5,8 +5,9 @@ eqs. 18-37), Yan et al.'s where named.
 Every particle carries a pose mean ``x (N, 3)`` and covariance ``P (N, 3, 3)``, landmark means
 ``μ (N, L, 2)`` and covariances ``Σ (N, L, 2, 2)``, a seen mask ``(N, L)`` and a log-weight
 (:class:`~slamkit.filtering.ufastslam_updates.UParticles`). The per-step maths is
-:mod:`slamkit.filtering.ufastslam_updates`; what the filters of the FastSLAM family share (slots,
-resampling, the unknown-association step, the run) is :mod:`slamkit.filtering.particle_core`.
+:mod:`slamkit.filtering.ufastslam_updates`; what the filters of the FastSLAM family share is
+:mod:`slamkit.filtering.particle_core` (state, resampling, the unknown-association step) and
+:mod:`slamkit.filtering.particle_filter` (slots, the run).
 One step:
 
 1. **Prediction** (eqs. 21-25): augmented state ``[x; q]`` with covariance
@@ -87,9 +88,10 @@ from slamkit.filtering.common import (
     validate_association_options,
     weighted_mean_cov,
 )
-from slamkit.filtering.particle_core import MLOptions, MLStepResult, landmark_fields, ml_update
+from slamkit.filtering.particle_core import MLOptions, MLStepResult, ml_update, option_fields
 from slamkit.filtering.particle_filter import (
     ParticleFilter,
+    StepInput,
     measurement_rows,
     run_particle_filter,
 )
@@ -337,7 +339,7 @@ class _Beacon:
 @dataclass
 class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
     """Online UFastSLAM/IUFastSLAM: :meth:`step` per control with the measurements at the new
-    pose (the bookkeeping is :class:`~slamkit.filtering.particle_core.ParticleFilter`'s).
+    pose (the bookkeeping is :class:`~slamkit.filtering.particle_filter.ParticleFilter`'s).
     Subclasses (Hf SLAM) override :meth:`update`, :meth:`correct`, :meth:`prepare_R` and
     :meth:`after_step`."""
 
@@ -378,11 +380,8 @@ class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
         ids = list(landmark_ids or [])
         n = config.particles
         L = capacity if unknown else max(len(ids), 1)
-        P = np.zeros((3, 3)) if P0 is None else np.asarray(P0, dtype=float)
-        fields = landmark_fields(n, L, config, motion.control_dim, unknown, "UFastSLAM")
-        st = UParticles(
-            np.tile(np.asarray(x0, dtype=float), (n, 1)), np.tile(P, (n, 1, 1)), **fields
-        )
+        extra = option_fields(config, n, L, motion.control_dim, unknown, "UFastSLAM")
+        st = replace(UParticles.initial(x0, n, L, P0), **extra)
         index = {} if unknown else {lid: i for i, lid in enumerate(ids)}
         return cls(motion, sensor, config, rng, st, index)
 
@@ -413,25 +412,11 @@ class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
         z: FloatArray,
         R: FloatArray,
     ) -> UParticles:
-        """The filter's step without resampling (UFastSLAM; Hf SLAM overrides)."""
+        """The filter's step without resampling (UFastSLAM; Hf SLAM overrides): predict, and
+        with observations :meth:`correct` (the sampling normals drawn at every step)."""
         normal = self.rng.standard_normal((len(self.particles.x), 3))
-        return ufastslam_step(
-            self.particles,
-            self.motion,
-            self.sensor,
-            u,
-            Q_root,
-            dt,
-            cols,
-            z,
-            R,
-            self.us,
-            normal,
-            self.iterations_path,
-            self.iterations_landmark,
-            self.config.proposal_noise,
-            self.config.proposal_mode,
-        )
+        st = predict(self.particles, self.motion, u, Q_root, dt, self.us)
+        return self._correct(st, cols, z, R, normal)[0] if len(cols) else st
 
     def prepare_R(self, R: FloatArray) -> FloatArray:
         """The measurement covariance the step uses (UFastSLAM: the log's; Hf SLAM: adapted)."""
@@ -444,72 +429,53 @@ class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
         self, st: UParticles, cols: np.ndarray, z: FloatArray, R: FloatArray
     ) -> tuple[UParticles, StepInnovations]:
         """The update half of a step on predicted particles (:func:`ufastslam_correct`)."""
-        normal = self.rng.standard_normal((len(st.x), 3))
+        return self._correct(st, cols, z, R, self.rng.standard_normal((len(st.x), 3)))
+
+    def _correct(
+        self, st: UParticles, cols: np.ndarray, z: FloatArray, R: FloatArray, normal: FloatArray
+    ) -> tuple[UParticles, StepInnovations]:
+        c = self.config
+        its = self.iterations_path, self.iterations_landmark
         return ufastslam_correct(
-            st,
-            cols,
-            z,
-            R,
-            self.sensor,
-            self.us,
-            normal,
-            self.iterations_path,
-            self.iterations_landmark,
-            self.config.proposal_noise,
-            self.config.proposal_mode,
+            st, cols, z, R, self.sensor, self.us, normal, *its, c.proposal_noise, c.proposal_mode
         )
 
-    def advance(
-        self,
-        u: ArrayLike,
-        Q: FloatArray,
-        dt: float,
-        cols: np.ndarray,
-        z: FloatArray,
-        R: FloatArray,
-    ) -> bool:
-        u = self._walk(u, dt)
+    def advance(self, s: StepInput, cols: np.ndarray) -> bool:
+        u = self._walk(s.u, s.dt)
+        z, R = s.z, s.R
         if isinstance(self.sensor, RangeSensor) and len(cols):
-            keep = self._range_only_init(cols, z, R, u, dt)
+            keep = self._range_only_init(cols, z, R, u, s.dt)
             cols, z, R = cols[keep], z[keep], R[keep]
         try:
-            self.particles = self.update(u, Q, dt, cols, z, R)
+            self.particles = self.update(u, s.Q, s.dt, cols, z, R)
         except EstimatorError as exc:
             raise EstimatorError(f"{type(self).__name__} at step {self.k}: {exc}") from None
         return len(cols) > 0
 
-    def advance_unknown(
-        self,
-        u: ArrayLike,
-        Q: FloatArray,
-        dt: float,
-        z: FloatArray,
-        R: FloatArray,
-        descriptors: FloatArray | None,
-    ) -> tuple[np.ndarray, bool]:
-        u = self._walk(u, dt)
-        R = self.prepare_R(R)
+    def advance_unknown(self, s: StepInput) -> tuple[np.ndarray, bool]:
+        u = self._walk(s.u, s.dt)
+        R = self.prepare_R(s.R)
         try:
-            st = predict(self.particles, self.motion, u, Q, dt, self.us)
+            st = predict(self.particles, self.motion, u, s.Q, s.dt, self.us)
             rows = np.zeros((len(st.x), 0), np.int64)
-            if len(z):
+            if len(s.z):
                 assert isinstance(self.sensor, BearingRangeSensor)
                 res = ml_step(
                     st,
-                    z,
+                    s.z,
                     R,
                     self.sensor,
                     self.correct,
                     next_id=self.next_id,
                     options=self.ml_options,
-                    descriptors=descriptors,
+                    descriptors=s.descriptors,
                 )
                 st, rows, self.next_id = res.particles, res.rows, res.next_id
         except EstimatorError as exc:
             raise EstimatorError(f"{type(self).__name__} at step {self.k}: {exc}") from None
         self.particles = st
         self.after_step()
-        return rows, len(z) > 0
+        return rows, len(s.z) > 0
 
     def observe_first(self, ids: np.ndarray, z: FloatArray, R: FloatArray) -> None:
         """Map the bearing-range rows of the first pose (eq. 36); range-only rows wait for the
@@ -620,7 +586,7 @@ def run_ufastslam(
 ) -> Estimate:
     """Run UFastSLAM (``iterations = 1``) or IUFastSLAM (``iterations > 1``) over a whole log,
     with known ids or (``association="ml"``) per-particle ML association
-    (:func:`~slamkit.filtering.particle_core.run_particle_filter`)."""
+    (:func:`~slamkit.filtering.particle_filter.run_particle_filter`)."""
     config = config or UFastSLAMConfig()
     sensor, Qr, zall, R = prepare(log, config)
     runner = make_runner(log, rng, config, sensor)
