@@ -1,6 +1,6 @@
-"""Hf SLAM (seed 000 §3, Algorithm 1): UFastSLAM with measurement-noise adaptation by interval
-type-2 intuitionistic fuzzy systems (:mod:`slamkit.filtering.ifls`) and cuckoo search moving the
-particles toward high likelihood before weighting (:mod:`slamkit.filtering.cuckoo`).
+"""Hf SLAM (the Hf SLAM paper, §3 and Algorithm 1): UFastSLAM with measurement-noise adaptation by
+interval type-2 intuitionistic fuzzy systems (:mod:`slamkit.filtering.ifls`) and cuckoo search
+moving the particles toward high likelihood before weighting (:mod:`slamkit.filtering.cuckoo`).
 
 One step (Algorithm 1):
 
@@ -22,7 +22,7 @@ One step (Algorithm 1):
    theoretical ``X`` = the particle-weighted innovation covariance ``S`` of the step (eq. 33),
    mismatch ``M = X − Ĉ`` (39), ``ΔM`` (40); one IFLS per diagonal element gives ``ΔR_ii``
    and ``R_ii ← max(R_ii + ΔR_ii, floor)`` (41) with ``floor = ifls_floor · R_ii(0)``.
-   With ``ifls_bounds = (lo, hi)`` (a design addition, not in seed 000, which only keeps R
+   With ``ifls_bounds = (lo, hi)`` (a design addition, not in the Hf SLAM paper, which only keeps R
    positive) ``R_ii`` is then clipped to ``[lo · R_ii(0), hi · R_ii(0)]``: inside a χ²-gated
    filter with unknown association covariance matching has no restoring force (R runs away
    upward or downward, ``docs/design.md``), and the trained systems only saw R in the span
@@ -40,6 +40,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -48,22 +49,19 @@ from slamkit.errors import EstimatorError
 from slamkit.filtering import _ukf_kernels as kern
 from slamkit.filtering.cuckoo import CuckooConfig, cuckoo_search
 from slamkit.filtering.ifls import IFLSParams, ifls_output, load_ifls, train_ifls
+from slamkit.filtering.particle_filter import run_particle_filter
 from slamkit.filtering.resampling import normalize_log_weights
-from slamkit.filtering.ufastslam import (
+from slamkit.filtering.ufastslam import UFastSLAMConfig, UFastSLAMRunner, make_runner, prepare
+from slamkit.filtering.ufastslam_updates import (
     Backend,
     StepInnovations,
-    UFastSLAMConfig,
-    UFastSLAMRunner,
     UParticles,
     _inv_small,
     _logpdf,
     _wrap_residual,
-    make_runner,
     observe_landmarks,
     predict,
-    prepare,
     proposal,
-    run_filter,
     sample_poses,
 )
 from slamkit.geometry import FloatArray, compose
@@ -106,8 +104,8 @@ class HfSLAMConfig(UFastSLAMConfig):
         R is kept ≥ ``ifls_floor`` times its initial value (positive).
     ifls_bounds : (float, float), optional
         ``(lo, hi)``: after each update (eq. 41) clip R's diagonal to ``[lo, hi]`` times its
-        initial value (not in seed 000; ``(0.25, 4.0)`` is the span the IFLS is trained on).
-        None: only the floor.
+        initial value (not in the Hf SLAM paper; ``(0.25, 4.0)`` is the span the IFLS is trained
+        on). None: only the floor.
     cso_iterations, cso_pa, cso_c1, cso_levy_beta : cuckoo search options (eqs. 11-16).
     cso_threshold : float, optional
         Stop when the best nest's ``Σ νᵀ R⁻¹ ν`` falls below this.
@@ -164,6 +162,8 @@ class _Adaptation:
 @dataclass
 class HfSLAMRunner(UFastSLAMRunner):
     """Online Hf SLAM (see the module docstring)."""
+
+    NAME: ClassVar[str] = "Hf SLAM"
 
     systems: list[IFLSParams] = field(default_factory=list)
     adapt: _Adaptation | None = None
@@ -357,8 +357,8 @@ def _make_runner(
 ) -> tuple[HfSLAMRunner, FloatArray, FloatArray, FloatArray]:
     sensor, Qr, zall, R = prepare(log, config)
     base = make_runner(log, rng, config, sensor)
-    runner = HfSLAMRunner(base.motion, base.sensor, config, rng, base.particles, base.us,
-                          base.index, systems=systems)  # fmt: skip
+    runner = HfSLAMRunner(base.motion, base.sensor, config, rng, base.particles, base.index,
+                          systems=systems)  # fmt: skip
     return runner, Qr, zall, R
 
 
@@ -403,7 +403,7 @@ def run_hfslam_traced(
         config = replace(config, ifls=True)
     systems = [] if monitor_only else _systems(config, 2)
     runner, Qr, zall, R = _make_runner(log, rng, config, systems)
-    est = run_filter(log, runner, zall, R, Qr, "hfslam", dict(config.__dict__))
+    est = run_particle_filter(log, runner, zall, R, Qr, "hfslam", dict(config.__dict__))
     params = dict(est.params)
     a = runner.adapt
     if a is not None:
@@ -437,7 +437,7 @@ def collect_ifls_samples(
     for s in scales:
         cfg = replace(config, ifls=True, cso=False, meas_cov_scale=config.meas_cov_scale * s)
         runner, Qr, zall, R = _make_runner(log, rng, cfg, systems=[])
-        run_filter(log, runner, zall, R, Qr, "hfslam-train", {})
+        run_particle_filter(log, runner, zall, R, Qr, "hfslam-train", {})
         assert runner.adapt is not None
         for inputs, e in runner.adapt.samples:
             Xs.append(inputs)
