@@ -47,21 +47,11 @@ ResamplingScheme = Literal["multinomial", "systematic", "stratified", "residual"
 RESAMPLING_SCHEMES: tuple[str, ...] = get_args(ResamplingScheme)
 
 
-def logsumexp(log_w: ArrayLike) -> FloatArray:
-    """``log Σ exp`` along the last axis (plain numpy; scipy's is slow on small arrays). A row
-    that is all ``−inf`` gives ``−inf`` (no NaN from ``−inf − (−inf)``)."""
-    log_w = np.asarray(log_w, dtype=float)
-    top = log_w.max(-1, keepdims=True)
-    top = np.where(np.isfinite(top), top, 0.0)
-    with np.errstate(divide="ignore"):
-        out: FloatArray = np.log(np.exp(log_w - top).sum(-1)) + top[..., 0]
-    return out
-
-
-def logsumexp(log_w: ArrayLike, axis: int | None = None) -> FloatArray:
-    """``log Σ exp(log_w)`` over ``axis`` (all elements with ``None``), shifted by the maximum so
-    that it neither overflows nor underflows; ``−inf`` where every term is ``−inf`` (an all-zero
-    set of weights), not NaN. Plain numpy: scipy's costs more on the small arrays of a step."""
+def logsumexp(log_w: ArrayLike, axis: int | None = -1) -> FloatArray:
+    """``log Σ exp(log_w)`` over ``axis`` (the last by default; all elements with ``None``),
+    shifted by the maximum so that it neither overflows nor underflows; ``−inf`` where every term
+    is ``−inf`` (an all-zero set of weights), not NaN. Plain numpy: scipy's costs more on the
+    small arrays of a step."""
     lw = np.asarray(log_w, dtype=float)
     top = lw.max(axis=axis, keepdims=True)
     top = np.where(np.isfinite(top), top, 0.0)
