@@ -51,6 +51,7 @@ __all__ = [
     "MotionKind",
     "MotionSpec",
     "Truth",
+    "hide_associations",
 ]
 
 
@@ -422,6 +423,22 @@ class Log:
         from slamkit.datasets.io import load_log
 
         return load_log(path)
+
+
+def hide_associations(log: Log) -> Log:
+    """The Log with every landmark id set to −1 and the true ids kept in ``truth.association``
+    (a Log without truth gets one holding only them), for running and scoring an estimator with
+    unknown association; ``meta['associations_hidden']`` says so."""
+    meas = log.measurements
+    truth = log.truth
+    true_ids = meas.landmark_id.copy()
+    if truth is None:
+        truth = Truth(np.zeros(0), np.zeros((0, 3)), source=log.name, association=true_ids)
+    elif truth.association is None:
+        truth = dataclasses.replace(truth, association=true_ids)
+    hidden = dataclasses.replace(meas, landmark_id=np.full(len(meas), -1, np.int64))
+    meta = {**log.meta, "associations_hidden": True}
+    return log.replace(measurements=hidden, truth=truth, meta=meta)
 
 
 @dataclass(frozen=True, eq=False)

@@ -20,11 +20,11 @@ from slamkit.association import (
     ml_per_particle,
     nearest_neighbour,
     predict,
-    score_association,
     update_counters,
 )
 from slamkit.datasets import load
 from slamkit.errors import EstimatorError
+from slamkit.evaluation import score_association
 from slamkit.models.sensors import BearingRangeSensor
 
 SENSOR = BearingRangeSensor()

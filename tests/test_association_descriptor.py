@@ -22,11 +22,11 @@ from slamkit.association import (
     hide_associations,
     ml_with_descriptor,
     nearest_neighbour,
-    score_association,
     with_descriptor,
 )
 from slamkit.datasets.io import load_log, save_log
 from slamkit.errors import DatasetError, EstimatorError, EvaluationError
+from slamkit.evaluation import score_association
 from slamkit.experiments.runner import head_seconds
 from slamkit.filtering.ekf import EKFConfig, run_ekf
 from slamkit.filtering.fastslam import FastSLAMConfig

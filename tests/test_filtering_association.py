@@ -18,8 +18,9 @@ import pytest
 
 import slamkit.datasets as ds
 from slamkit import association as da
-from slamkit.association import hide_associations, score_association
+from slamkit.association import hide_associations
 from slamkit.errors import SlamkitError
+from slamkit.evaluation import score_association
 from slamkit.experiments.runner import head
 from slamkit.filtering.ekf import (
     EKFConfig,

@@ -9,9 +9,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from slamkit.association import hide_associations, score_association
+from slamkit.association import hide_associations
 from slamkit.datasets import load
 from slamkit.errors import EstimatorError
+from slamkit.evaluation import score_association
 from slamkit.experiments.runner import head
 from slamkit.geometry import compose, wrap
 from slamkit.models import BearingRangeSensor, motion_model

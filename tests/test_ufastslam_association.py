@@ -14,8 +14,9 @@ import pytest
 
 import slamkit.datasets as ds
 from slamkit import association as da
-from slamkit.association import hide_associations, score_association
+from slamkit.association import hide_associations
 from slamkit.errors import EstimatorError, SlamkitError
+from slamkit.evaluation import score_association
 from slamkit.experiments.methods import run_method
 from slamkit.experiments.runner import head
 from slamkit.filtering.hfslam import HfSLAMConfig

@@ -20,6 +20,10 @@ EKF's joint state, one particle's landmark EKFs, iSAM2's marginals). By concept:
 - :mod:`.frontend` — :class:`OnlineAssociator`, the front end of an estimator with one global
   landmark list (iSAM2, an EKF); :func:`associate_known_poses`; :func:`pass_index`.
 
+:func:`hide_associations` (of :mod:`slamkit.types`) hides a Log's ids for a run with unknown
+association; scoring an association against the true ids is evaluation
+(:mod:`slamkit.evaluation.association`).
+
 Conventions: measurement ``z = (range, bearing)``; R is the measurement noise covariance (the
 project's convention); the result of an association is, per measurement, the index of the
 landmark among the candidates passed in, :data:`NEW` or :data:`REJECT`.
@@ -71,19 +75,13 @@ from slamkit.association.ml import (
 )
 from slamkit.association.nearest import best_allowed, greedy_assign, jcbb, nearest_neighbour
 from slamkit.association.pruning import predicted_visible, update_counters
-from slamkit.association.scoring import (
-    AssociationScore,
-    hide_associations,
-    match_landmark_ids,
-    score_association,
-)
+from slamkit.types import hide_associations
 
 __all__ = [
     "NEW",
     "REJECT",
     "AssociationConfig",
     "AssociationMethod",
-    "AssociationScore",
     "DescriptorMeans",
     "MLDescriptorTests",
     "MLScan",
@@ -107,7 +105,6 @@ __all__ = [
     "innovations",
     "jcbb",
     "mahalanobis2",
-    "match_landmark_ids",
     "ml_max_range",
     "ml_per_particle",
     "ml_scan",
@@ -121,8 +118,20 @@ __all__ = [
     "predict",
     "predicted_visible",
     "scatter_paired",
-    "score_association",
     "trace_associations",
     "update_counters",
     "with_descriptor",
 ]
+
+
+#: Names that moved to :mod:`slamkit.evaluation.association`, still read here by scripts under
+#: benchmarks/ (import them from there).
+_MOVED = {"AssociationScore", "match_landmark_ids", "score_association"}
+
+
+def __getattr__(name: str) -> object:
+    if name in _MOVED:
+        from slamkit.evaluation import association
+
+        return getattr(association, name)
+    raise AttributeError(f"module 'slamkit.association' has no attribute {name!r}")

@@ -3,13 +3,19 @@
 :func:`evaluate` scores an :class:`~slamkit.types.Estimate` against a
 :class:`~slamkit.types.Truth` (or a :class:`~slamkit.types.Log` carrying one) into a
 :class:`Metrics` record: absolute trajectory error aligned and unaligned, relative error
-(consecutive and by travelled distance), map error, NEES / ANEES / consistency index, runtime.
+(consecutive and by travelled distance), map error, NEES / ANEES / consistency index, runtime;
+and an association against the true ids (:func:`score_association`).
 Records go to JSON (:meth:`Metrics.to_json`), a DataFrame (:func:`records_to_frame`), CSV
 (:func:`records_to_csv`) and markdown (:func:`markdown_table`).
 """
 
 from __future__ import annotations
 
+from slamkit.evaluation.association import (
+    AssociationScore,
+    match_landmark_ids,
+    score_association,
+)
 from slamkit.evaluation.consistency import (
     NeesResult,
     anees,
@@ -55,6 +61,7 @@ __all__ = [
     "FIELDS",
     "KEY_FIELDS",
     "Alignment",
+    "AssociationScore",
     "ErrorStats",
     "Matched",
     "Matching",
@@ -75,6 +82,7 @@ __all__ = [
     "evaluate_runs",
     "map_errors",
     "markdown_table",
+    "match_landmark_ids",
     "match_landmarks_by_distance",
     "match_truth",
     "nees",
@@ -83,5 +91,6 @@ __all__ = [
     "records_to_csv",
     "records_to_frame",
     "relative_errors",
+    "score_association",
     "weighted_covariance",
 ]

@@ -19,8 +19,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from slamkit.association import match_landmark_ids
 from slamkit.errors import EvaluationError
+from slamkit.evaluation.association import match_landmark_ids
 from slamkit.evaluation.consistency import (
     NeesResult,
     anees,
@@ -235,7 +235,7 @@ def _landmarks_by_true_id(
     - ``"rows"``: an estimator that associated the rows itself (``params['association_ids']``)
       numbers its landmarks in its own order, so comparing ids with the truth's is meaningless.
       With a true id per row (``Truth.association``, or a Log's own ids) its ids are matched to
-      the true ones by the rows (:func:`~slamkit.association.match_landmark_ids`).
+      the true ones by the rows (:func:`~slamkit.evaluation.association.match_landmark_ids`).
     - ``"distance"``: without a true id per row (the Car Park's surveyed beacons) the landmarks,
       moved by the trajectory's alignment ``T``, are matched one-to-one to the true ones by
       distance (:func:`~slamkit.evaluation.trajectory.match_landmarks_by_distance`). This pairs

@@ -1,31 +1,19 @@
-"""Hiding a Log's landmark ids and scoring an association against them."""
+"""How an association compares with the true ids: the estimated landmark ids of the rows matched
+one-to-one to the true ones (Hungarian algorithm on their contingency table), scored
+(:func:`score_association`) or used to relabel an estimate's landmarks for its map error
+(:func:`match_landmark_ids`)."""
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from slamkit.errors import EvaluationError
-from slamkit.types import IntArray, Log, Truth
+from slamkit.types import IntArray
 
-__all__ = ["AssociationScore", "hide_associations", "match_landmark_ids", "score_association"]
-
-
-def hide_associations(log: Log) -> Log:
-    """The Log with every landmark id set to −1 and the true ids kept in ``truth.association``."""
-    meas = log.measurements
-    truth = log.truth
-    true_ids = meas.landmark_id.copy()
-    if truth is None:
-        truth = Truth(np.zeros(0), np.zeros((0, 3)), source=log.name, association=true_ids)
-    elif truth.association is None:
-        truth = dataclasses.replace(truth, association=true_ids)
-    hidden = dataclasses.replace(meas, landmark_id=np.full(len(meas), -1, np.int64))
-    meta = {**log.meta, "associations_hidden": True}
-    return log.replace(measurements=hidden, truth=truth, meta=meta)
+__all__ = ["AssociationScore", "match_landmark_ids", "score_association"]
 
 
 @dataclass(frozen=True)
