@@ -17,12 +17,10 @@ from slamkit.experiments.runner import head
 from slamkit.geometry import compose, wrap
 from slamkit.models import BearingRangeSensor, motion_model
 from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
-from slamkit.smoothing.frontend import (
-    associations,
-    propagate_pose_covariance,
-    worse_than_front_end,
-)
+from slamkit.smoothing.frontend import associations
 from slamkit.smoothing.graph import SmootherAssociation
+from slamkit.smoothing.isam2 import propagate_pose_covariance
+from slamkit.smoothing.smoothers import worse_than_front_end
 from slamkit.types import Log, Measurements, MotionSpec, Truth
 
 LANDMARKS = np.array([[-6.0, -6.0], [26.0, -5.0], [25.0, 23.0], [-5.0, 24.0], [10.0, 9.0]])
@@ -275,10 +273,10 @@ def test_sam_refuses_the_ids_of_a_failed_front_end(
     full run as if it were a result. Now SAM raises, naming the failure."""
     import dataclasses
 
-    import slamkit.smoothing.frontend as frontend
+    import slamkit.smoothing.smoothers as smoothers
 
-    real = frontend.isam2
-    monkeypatch.setattr(frontend, "isam2", lambda log, cfg: real(
+    real = smoothers.isam2
+    monkeypatch.setattr(smoothers, "isam2", lambda log, cfg: real(
         log, dataclasses.replace(cfg, factorization="cholesky")))  # fmt: skip
     with pytest.raises(EstimatorError, match="front end failed.*Indeterminate"):
         sam(victoria_head, SamConfig(association="nn", covariances="none"))

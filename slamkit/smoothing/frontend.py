@@ -38,8 +38,9 @@ A bearing-range landmark seen once is determined by its one factor (two equation
 so a new landmark enters the graph at once, unlike a range-only beacon (range-only rows are
 refused: nearest neighbour on a scalar range cannot tell beacons apart).
 
-Batch SAM with unknown association (:func:`sam_unknown`) runs this front end (iSAM2 in the loop)
-for the associations, then solves the whole graph with those ids in batch.
+:func:`slamkit.smoothing.isam2` with unknown association returns this front end's estimate;
+:func:`slamkit.smoothing.sam` runs it for the ids (:func:`associations`), then solves the whole
+graph on them in batch (:func:`with_associations`, :mod:`slamkit.smoothing.smoothers`).
 
 References
 ----------
@@ -74,23 +75,16 @@ from slamkit.smoothing.graph import (
 )
 from slamkit.smoothing.isam2 import (
     Isam2Config,
-    _compose_jacobian,
-    _conclude,
-    _Online,
-    isam2,
+    OnlinePoses,
+    compose_jacobian,
+    conclude,
     isam2_params,
     propagate_pose_covariance,
 )
-from slamkit.smoothing.sam import SamConfig, gtsam_failure
-from slamkit.types import IntArray, Log
+from slamkit.smoothing.sam import gtsam_failure
+from slamkit.types import Estimate, IntArray, Log
 
-__all__ = [
-    "associations",
-    "isam2_unknown",
-    "propagate_pose_covariance",
-    "sam_unknown",
-    "with_associations",
-]
+__all__ = ["associations", "isam2_front_end", "with_associations"]
 
 
 def _hidden(log: Log) -> Log:
@@ -108,8 +102,10 @@ def _row_pose(kept: IntArray, pose_index: IntArray, options: GraphOptions) -> In
     return np.where(before, kept[j - 1], kept[j])
 
 
-def isam2_unknown(log: Log, config: Isam2Config) -> Any:
+def isam2_front_end(log: Log, config: Isam2Config) -> Estimate:
     """iSAM2 with the online association front end (module docstring); ids in the Log unused.
+    ``config.factorization`` is ``cholesky`` or ``qr`` (``auto`` is decided by
+    :func:`slamkit.smoothing.isam2`, which calls this with unknown association).
 
     The estimate's ``params['association_ids']`` holds, per measurement row, the landmark id it was
     given (ids in order of creation) or ``-2`` (rejected, beyond ``assoc_max_range``, or on a
@@ -120,8 +116,6 @@ def isam2_unknown(log: Log, config: Isam2Config) -> Any:
     EstimatorError
         For range-only rows, or with ``on_failure="raise"`` on a numerical failure in GTSAM.
     """
-    if config.factorization == "auto":  # Cholesky, then QR on a failure (isam2 decides)
-        return isam2(log, config)
     meas = log.measurements
     if meas.range_only.any():
         raise EstimatorError(
@@ -225,7 +219,7 @@ class _FrontEnd:
         self.stops = np.searchsorted(pos_in_kept, np.arange(len(kept)), side="right")
 
         self.isam = gtsam.ISAM2(isam2_params(config))
-        self.online = _Online(self.problem)
+        self.online = OnlinePoses(self.problem)
         self.guess = np.array(self.problem.dead_reckoning, copy=True)
         self.guess[0] = log.initial_pose
         self.P_pose = np.asarray(log.initial_cov, dtype=float)  # world frame, the newest pose
@@ -242,7 +236,7 @@ class _FrontEnd:
         self.n_updates = self.since_update = 0
         self.seconds = {"association": 0.0, "marginals": 0.0, "update": 0.0}
 
-    def run(self) -> Any:
+    def run(self) -> Estimate:
         config, kept = self.config, self.problem.kept
         self.batch.add(self.fac.prior()[0], -1)
         insert_pose(self.batch.values, 0, self.guess[0])
@@ -278,7 +272,7 @@ class _FrontEnd:
         self.P_pose = propagate_pose_covariance(
             self.P_pose, guess[prev], odo.delta[i - 1], odo.cov[i - 1]
         )
-        self.F_acc = _compose_jacobian(guess[prev], odo.delta[i - 1]) @ self.F_acc
+        self.F_acc = compose_jacobian(guess[prev], odo.delta[i - 1]) @ self.F_acc
         self.N_acc = propagate_pose_covariance(
             self.N_acc, guess[prev], odo.delta[i - 1], odo.cov[i - 1]
         )
@@ -432,7 +426,7 @@ class _FrontEnd:
 
     def _conclude(
         self, step_seconds: FloatArray, failure: EstimatorError | None, t_setup: float
-    ) -> Any:
+    ) -> Estimate:
         assigned = self.assigned
         assigned[np.isin(assigned, list(self.pruned))] = REJECT
         extra: dict[str, Any] = {
@@ -449,9 +443,20 @@ class _FrontEnd:
         for fi in sorted(self.factors):
             graph.add(self.factors[fi])
         self.problem.landmark_init = dict(self.lm_pos)
-        return _conclude(self.log, self.config, self.problem, self.isam, graph, self.online,
-                         step_seconds, failure, extra, {"setup": t_setup, **self.seconds},
-                         self.t_start)  # fmt: skip
+        seconds = {"setup": t_setup, **self.seconds}
+        return conclude(
+            self.log,
+            self.config,
+            self.problem,
+            self.isam,
+            graph,
+            self.online,
+            step_seconds,
+            failure,
+            extra,
+            seconds,
+            self.t_start,
+        )
 
 
 def associations(estimate: Any) -> IntArray:
@@ -470,64 +475,3 @@ def with_associations(log: Log, ids: IntArray) -> Log:
     ids = np.asarray(ids, dtype=np.int64)
     meas = dataclasses.replace(log.measurements, landmark_id=np.where(ids >= 0, ids, -1))
     return log.replace(measurements=meas)
-
-
-#: SAM's batch solve counts as stuck when its total error exceeds its front end's on the same
-#: ids by this factor (the two solve the same graph: within 1e-6 of each other when both
-#: converge, tested; 4e-8 on Victoria).
-WORSE_THAN_FRONT_END = 1.05
-
-
-def worse_than_front_end(sam_error: float, front_error: float) -> str | None:
-    """A warning when SAM's batch solve ended at a total error above ``WORSE_THAN_FRONT_END`` ×
-    its iSAM2 front end's on the same ids: a worse local minimum than one SAM had at hand (on
-    Victoria from dead reckoning: 1.64e6 against 4510, 73 m against 2.17 m of ATE)."""
-    if not sam_error > WORSE_THAN_FRONT_END * front_error:
-        return None
-    return (f"SAM's batch solve ended at total error {sam_error:.6g}, above its iSAM2 front "
-            f"end's {front_error:.6g} on the same ids: a worse local minimum (start it from "
-            f"the front end's estimate, --set initial=front_end, or from growing prefixes, "
-            f"--set initial=incremental)")  # fmt: skip
-
-
-def sam_unknown(log: Log, config: SamConfig) -> Any:
-    """Batch SAM with unknown association: the iSAM2 front end (:func:`isam2_unknown`, same graph
-    and association options) finds the ids, then the whole graph with those ids is solved in
-    batch by :func:`~slamkit.smoothing.sam.sam` (rejected rows left out).
-
-    Raises
-    ------
-    EstimatorError
-        When the front end fails (a numerical failure in its iSAM2): its ids stop there, and a
-        batch solve on them would score a run that was mostly not associated.
-    """
-    from slamkit.smoothing.sam import sam
-
-    t0 = time.perf_counter()
-    fields = {f.name for f in dataclasses.fields(GraphOptions)}
-    graph_opts = {n: getattr(config, n) for n in fields}
-    front = isam2(log, Isam2Config(**graph_opts, covariances="none"))
-    if front.params.get("failure"):  # ids up to the failure only: never solve on them
-        raise EstimatorError(
-            f"sam: the iSAM2 association front end failed, so there are no ids for the whole "
-            f"run: {front.params['failure']}"
-        )
-    ids = associations(front)
-    t_front = time.perf_counter() - t0
-    est = sam(with_associations(log, ids), dataclasses.replace(config, association="known"),
-              start=front if config.initial == "front_end" else None)  # fmt: skip
-    params = {
-        **est.params,
-        "association_ids": ids.tolist(),
-        "association_source": "iSAM2 online front end (slamkit.smoothing.frontend)",
-        "front_end_seconds": t_front,
-        "front_end_factorization": front.params["factorization_used"],
-        "front_end_final_error": front.params["final_error"],
-        "landmarks_pruned": front.params["landmarks_pruned"],
-    }
-    note = worse_than_front_end(est.params["final_error"], front.params["final_error"])
-    if note:
-        params["start_warning"] = note
-    if "cholesky_failure" in front.params:
-        params["front_end_cholesky_failure"] = front.params["cholesky_failure"]
-    return dataclasses.replace(est, params=params)

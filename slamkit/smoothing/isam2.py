@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
@@ -60,7 +61,18 @@ from slamkit.smoothing.sam import (
 from slamkit.types import Estimate, Log
 from slamkit.validation import check_bounds
 
-__all__ = ["Isam2Config", "finish", "isam2", "isam2_params", "propagate_pose_covariance"]
+__all__ = [
+    "Isam2Config",
+    "OnlinePoses",
+    "Update",
+    "cholesky_then_qr",
+    "compose_jacobian",
+    "conclude",
+    "finish",
+    "isam2_known",
+    "isam2_params",
+    "propagate_pose_covariance",
+]
 
 
 @dataclass(frozen=True)
@@ -138,16 +150,23 @@ def isam2_params(config: Isam2Config) -> gtsam.ISAM2Params:
     return params
 
 
-def _cholesky_then_qr(log: Log, config: Isam2Config, record: list[Update] | None) -> Estimate:
-    """``factorization="auto"`` (:class:`Isam2Config`): a Cholesky run, and on a numerical
-    failure in GTSAM a QR run from the start (iSAM2's state after a failed update is not usable).
-    An error that is not numerical (an unobservable variable, bad options) is raised as is."""
+#: One ``ISAM2.update``: the new factors, the new values and the kept pose it was made at.
+Update = tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int]
+#: One iSAM2 run with its factorization decided: ``(log, config, record) -> Estimate``.
+Run = Callable[[Log, Isam2Config, list[Update] | None], Estimate]
+
+
+def cholesky_then_qr(
+    run: Run, log: Log, config: Isam2Config, record: list[Update] | None
+) -> Estimate:
+    """``factorization="auto"`` (:class:`Isam2Config`) of ``run`` (known ids or the association
+    front end): a Cholesky run, and on a numerical failure in GTSAM a QR run from the start
+    (iSAM2's state after a failed update is not usable). An error that is not numerical (an
+    unobservable variable, bad options) is raised as is."""
     asked = {"factorization": config.factorization, "on_failure": config.on_failure}
     t0 = time.perf_counter()
     try:
-        est = isam2(
-            log, replace(config, factorization="cholesky", on_failure="raise"), record=record
-        )
+        est = run(log, replace(config, factorization="cholesky", on_failure="raise"), record)
         return replace(est, params={**est.params, **asked, "factorization_used": "cholesky"})
     except EstimatorError as exc:
         if not hasattr(exc, "partial"):
@@ -155,11 +174,11 @@ def _cholesky_then_qr(log: Log, config: Isam2Config, record: list[Update] | None
         failed = {"cholesky_failure": str(exc), "cholesky_seconds": time.perf_counter() - t0}
     if record is not None:
         record.clear()  # the replayable updates are the QR run's
-    est = isam2(log, replace(config, factorization="qr"), record=record)
+    est = run(log, replace(config, factorization="qr"), record)
     return replace(est, params={**est.params, **asked, "factorization_used": "qr", **failed})
 
 
-def _compose_jacobian(pose: FloatArray, delta: FloatArray) -> FloatArray:
+def compose_jacobian(pose: FloatArray, delta: FloatArray) -> FloatArray:
     """``∂(pose ⊕ delta)/∂pose`` in world coordinates."""
     c, s = np.cos(pose[2]), np.sin(pose[2])
     F = np.eye(3)
@@ -176,14 +195,14 @@ def propagate_pose_covariance(
     ``P`` (3, 3) world-frame ``(Δx, Δy, Δθ)`` of ``pose``; ``cov`` the between factor's covariance
     (noise in the frame at the end of the increment, :mod:`slamkit.smoothing.odometry`).
     """
-    F = _compose_jacobian(pose, delta)
+    F = compose_jacobian(pose, delta)
     W = np.eye(3)
     W[:2, :2] = rotation(pose[2] + delta[2])
     out = F @ P @ F.T + W @ cov @ W.T
     return 0.5 * (out + out.T)
 
 
-class _Online:
+class OnlinePoses:
     """Bookkeeping of what is known when: the updates' newest-pose estimates and, when the loop
     records them (:meth:`record_covariance`, once per kept pose), their covariances."""
 
@@ -236,9 +255,6 @@ class _Online:
         return out
 
 
-Update = tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int]
-
-
 def _compose1(a: FloatArray, b: FloatArray) -> tuple[float, float, float]:
     """:func:`slamkit.geometry.compose` of one pose pair in scalar ``math`` (the same formula and
     wrap; ~30x less overhead than numpy on 3-vectors, called once per pose)."""
@@ -273,10 +289,10 @@ def finish(
     return result, rounds
 
 
-def isam2(
-    log: Log, config: Isam2Config | None = None, *, record: list[Update] | None = None
-) -> Estimate:
-    """Incremental smoothing (iSAM2) over ``log``; see the module docstring.
+def isam2_known(log: Log, config: Isam2Config, record: list[Update] | None = None) -> Estimate:
+    """Incremental smoothing (iSAM2) over ``log`` on its landmark ids; see the module docstring.
+    ``config.factorization`` is ``cholesky`` or ``qr`` (``auto`` is decided by
+    :func:`slamkit.smoothing.isam2`, which calls this with known ids).
 
     ``record``, when given, receives every ``(new_factors, new_values, pose)`` handed to
     ``ISAM2.update`` in order, so the same updates can be replayed on a bare GTSAM loop
@@ -288,13 +304,11 @@ def isam2(
         When the graph cannot be built (unobservable variable, named), or with
         ``on_failure="raise"`` on a numerical failure (``.partial`` holds the estimate so far).
     """
-    config = config or Isam2Config()
-    if config.factorization == "auto":
-        return _cholesky_then_qr(log, config, record)
     if config.association != "known":
-        from slamkit.smoothing.frontend import isam2_unknown
-
-        return isam2_unknown(log, config)
+        raise EstimatorError(
+            f"isam2_known: association={config.association!r}; unknown ids go through "
+            "slamkit.smoothing.isam2, which runs the association front end"
+        )
     require_ids(log, "iSAM2")
     t_start = time.perf_counter()
     problem = build_problem(log, config)
@@ -306,7 +320,7 @@ def isam2(
 
     isam = gtsam.ISAM2(isam2_params(config))
     all_factors = gtsam.NonlinearFactorGraph()
-    online = _Online(problem)
+    online = OnlinePoses(problem)
     guess = np.array(problem.dead_reckoning, copy=True)  # latest known estimate of every pose
     rows_at: dict[int, list[int]] = {int(k): [] for k in kept}
     for j, k in enumerate(problem.row_pose):
@@ -408,24 +422,35 @@ def isam2(
 
     extra: dict[str, Any] = {"updates": n_updates, "pending_landmarks": sorted(pending)}
     seconds = {"setup": t_setup}
-    return _conclude(log, config, problem, isam, all_factors, online, step_seconds, failure,
-                    extra, seconds, t_start)  # fmt: skip
+    return conclude(
+        log,
+        config,
+        problem,
+        isam,
+        all_factors,
+        online,
+        step_seconds,
+        failure,
+        extra,
+        seconds,
+        t_start,
+    )
 
 
-def _conclude(
+def conclude(
     log: Log,
     config: Isam2Config,
     problem: GraphProblem,
     isam: gtsam.ISAM2,
     graph: gtsam.NonlinearFactorGraph,
-    online: _Online,
+    online: OnlinePoses,
     step_seconds: FloatArray,
     failure: EstimatorError | None,
     extra: dict[str, Any],
     seconds: dict[str, float],
     t_start: float,
 ) -> Estimate:
-    """The end of an iSAM2 run, shared by :func:`isam2` and the association front end: the final
+    """The end of an iSAM2 run, shared by :func:`isam2_known` and the association front end: the final
     relinearisation rounds (:func:`finish`; their time goes to the last step), then either the
     estimate up to a failure (online poses, dead reckoning after; ``on_failure``) or the smoothed
     one with its marginals. ``graph`` holds every factor in ``isam``; ``extra`` the run's own
@@ -483,18 +508,3 @@ def _conclude(
         step_seconds=step_seconds,
         params=estimate_params(config, problem, extra),
     )
-
-
-def failure_variable(est: Estimate) -> str | None:
-    """The variable named in an iSAM2 failure, if the estimate records one."""
-    msg = est.params.get("failure")
-    if not msg:
-        return None
-    import re
-
-    m = re.search(r"near variable (\w+)", str(msg))
-    return m.group(1) if m else None
-
-
-__all__ += ["failure_variable"]
-_ = EstimatorError

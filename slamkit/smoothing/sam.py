@@ -56,7 +56,7 @@ __all__ = [
     "marginal_covariances",
     "profile_heading_bias",
     "revote_beacons",
-    "sam",
+    "sam_known",
     "solve_batch",
 ]
 
@@ -150,11 +150,6 @@ def gtsam_failure(exc: Exception, where: str) -> EstimatorError:
     var = m.group(1) if m else "unknown variable"
     first = next((line for line in text.strip().splitlines() if line.strip()), type(exc).__name__)
     return EstimatorError(f"{where}: GTSAM failed near variable {var}: {first.strip()}")
-
-
-def failing_variable(err: EstimatorError) -> str | None:
-    m = re.search(r"near variable (\w+)", str(err))
-    return m.group(1) if m else None
 
 
 def solve_batch(
@@ -435,7 +430,7 @@ def profile_heading_bias(
     base = dataclasses.replace(config, heading_bias_grid=None, covariances="none")
     errors = []
     for b in grid:
-        est = sam(log, dataclasses.replace(base, heading_rate_bias=b), record=record)
+        est = sam_known(log, dataclasses.replace(base, heading_rate_bias=b), record=record)
         errors.append(float(est.params["final_error"]))
     i = int(np.argmin(errors))
     trace = [{"heading_rate_bias": b, "final_error": e} for b, e in zip(grid, errors, strict=True)]
@@ -448,18 +443,20 @@ def profile_heading_bias(
     return float(np.clip(vertex, x[0], x[2])), trace
 
 
-def sam(
+def sam_known(
     log: Log,
-    config: SamConfig | None = None,
+    config: SamConfig,
     *,
     record: list[Solve] | None = None,
     start: Estimate | None = None,
 ) -> Estimate:
-    """Batch SAM on ``log`` (seed 003 Alg. 3).
+    """Batch SAM on ``log``'s landmark ids (Herranz et al. 2016, Alg. 3), the back end of
+    :func:`slamkit.smoothing.sam` with known ids and of its unknown association on the ids its
+    front end found.
 
     Poses start from dead reckoning (lines 9-12), range-only beacons from
-    ``config.landmark_init`` (lines 13-16; the seed's own rule is ``first_seen``), then the graph is
-    optimised (lines 17-20). Skipped poses under decimation are composed from the nearest kept pose
+    ``config.landmark_init`` (lines 13-16; the paper's own rule is ``first_seen``), then the graph
+    is optimised (lines 17-20). Skipped poses under decimation are composed from the nearest kept pose
     with the odometry in between. ``step_seconds`` spreads the total wall time evenly over the steps
     (a batch method has no per-step cost).
 
@@ -472,18 +469,19 @@ def sam(
     (GTSAM factors and values), ``optimize`` (inside GTSAM's optimiser, prefix solves included),
     ``revote`` (the re-vote's grid votes and costs, outside GTSAM), ``marginals``, and
     ``build`` / ``solve`` / ``total`` as before. ``start``: the estimate ``initial="front_end"``
-    starts from (given by the unknown-association path, :func:`~slamkit.smoothing.frontend.sam_unknown`).
+    starts from (given by the unknown-association path,
+    :func:`~slamkit.smoothing.smoothers.sam_unknown`).
 
     Raises
     ------
     EstimatorError
         For an unobservable variable (named) or a numerical failure in GTSAM (the variable named).
     """
-    config = config or SamConfig()
     if config.association != "known":
-        from slamkit.smoothing.frontend import sam_unknown
-
-        return sam_unknown(log, config)
+        raise EstimatorError(
+            f"sam_known: association={config.association!r}; unknown ids go through "
+            "slamkit.smoothing.sam, which runs the association front end"
+        )
     require_ids(log, "SAM")
     if config.initial == "front_end" and start is None:
         raise EstimatorError(
