@@ -1,13 +1,13 @@
 """The data flowing between every part of slamkit: :class:`Log`, :class:`Truth`, :class:`Estimate`.
 
-Conventions (one for the whole project, DESIGN §2):
+Conventions (one for the whole project):
 
 - A pose is ``(x, y, theta)`` [m, m, rad]; pose ``k`` is the robot at ``times[k]``.
 - ``controls[k]`` is applied over ``[times[k], times[k+1]]`` and read by the motion model named in
   :class:`MotionSpec`.
 - **Q is the control (process) noise covariance, R the measurement noise covariance**, as in
-  seed 000 (Kim et al.'s UFastSLAM) and Bailey's simulator. (Thrun's *Probabilistic Robotics*,
-  PythonRobotics and filterpy swap the letters; slamkit does not.)
+  Kim et al. 2008 (UFastSLAM), the Hf SLAM paper and Bailey's simulator. (Thrun's
+  *Probabilistic Robotics*, PythonRobotics and filterpy swap the letters; slamkit does not.)
 - A measurement is one row: pose index, landmark id (``-1`` when association is unknown), range,
   bearing (NaN for a range-only measurement), and the time it was taken; optionally a
   *descriptor*, one scalar the sensor measures of the landmark itself (Victoria Park: the trunk's
@@ -15,6 +15,11 @@ Conventions (one for the whole project, DESIGN §2):
 
 Every container validates itself on construction and raises :class:`~slamkit.DatasetError` naming
 the source, the field and the first offending row. Arrays are copied and made read-only.
+
+A Log or an Estimate is one ``.npz`` (:func:`save_log`, :func:`load_log`, :func:`save_estimate`,
+:func:`load_estimate`): plain numeric arrays, one JSON string per mapping (``meta``, ``motion``,
+``params``) and a ``format`` tag, read with ``allow_pickle=False`` (:mod:`slamkit.npz`); a
+missing key or a field of the wrong shape raises a DatasetError naming the file and the field.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from slamkit.errors import DatasetError
+from slamkit.npz import NpzReader, landmarks_to_arrays, write_npz
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -52,6 +58,10 @@ __all__ = [
     "MotionSpec",
     "Truth",
     "hide_associations",
+    "load_estimate",
+    "load_log",
+    "save_estimate",
+    "save_log",
 ]
 
 
@@ -286,7 +296,7 @@ class Truth:
 
 @dataclass(frozen=True, eq=False)
 class Log:
-    """One run, independent of where it came from (DESIGN §2).
+    """One run, independent of where it came from.
 
     Parameters
     ----------
@@ -412,16 +422,12 @@ class Log:
         return self.replace(measurements=self.measurements.select(idx), meas_cov=cov, truth=truth)
 
     def save(self, path: str | Path) -> Path:
-        """Write to one ``.npz`` (no pickles); see :func:`slamkit.datasets.io.save_log`."""
-        from slamkit.datasets.io import save_log
-
+        """Write to one ``.npz`` (no pickles); see :func:`save_log`."""
         return save_log(self, path)
 
     @staticmethod
     def load(path: str | Path) -> Log:
         """Read a ``.npz`` written by :meth:`save`."""
-        from slamkit.datasets.io import load_log
-
         return load_log(path)
 
 
@@ -443,7 +449,7 @@ def hide_associations(log: Log) -> Log:
 
 @dataclass(frozen=True, eq=False)
 class Estimate:
-    """What every method returns (DESIGN §2).
+    """What every method returns.
 
     ``online_poses[k]`` is the estimate of pose k available at time k from data up to k: equal to
     ``poses`` for a filter, the estimate right after the update at k for iSAM2, ``None`` for batch
@@ -505,12 +511,144 @@ class Estimate:
         return None if self.step_seconds is None else float(self.step_seconds.sum())
 
     def save(self, path: str | Path) -> Path:
-        from slamkit.datasets.io import save_estimate
-
+        """Write to one ``.npz`` (no pickles); see :func:`save_estimate`."""
         return save_estimate(self, path)
 
     @staticmethod
     def load(path: str | Path) -> Estimate:
-        from slamkit.datasets.io import load_estimate
-
+        """Read a ``.npz`` written by :meth:`save`."""
         return load_estimate(path)
+
+
+# --------------------------------------------------------------------------------------------
+# files: one .npz per Log or Estimate (plain arrays and JSON strings, a format tag, no pickles)
+
+
+def save_log(log: Log, path: str | Path) -> Path:
+    """Write ``log`` to one ``.npz`` (the suffix is added if missing); returns the path written."""
+    m = log.measurements
+    arrays: dict[str, Any] = {
+        "format": np.array(LOG_FORMAT),
+        "name": np.array(log.name),
+        "times": log.times,
+        "controls": log.controls,
+        "motion": np.array(
+            json.dumps({"kind": log.motion.kind, "params": dict(log.motion.params)})
+        ),
+        "control_cov": log.control_cov,
+        "meas_pose_index": m.pose_index,
+        "meas_landmark_id": m.landmark_id,
+        "meas_range": m.range,
+        "meas_bearing": m.bearing,
+        "meas_time": m.time,
+        "meas_cov": log.meas_cov,
+        "initial_pose": log.initial_pose,
+        "initial_cov": log.initial_cov,
+        "sensor_offset": log.sensor_offset,
+        "meta": np.array(json.dumps(dict(log.meta))),
+    }
+    if m.descriptor is not None:
+        arrays["meas_descriptor"] = m.descriptor
+    if log.truth is not None:
+        ids, xy = landmarks_to_arrays(log.truth.landmarks, (2,))
+        arrays.update(
+            truth_times=log.truth.times,
+            truth_poses=log.truth.poses,
+            truth_landmark_ids=ids,
+            truth_landmarks=xy,
+        )
+        if log.truth.association is not None:
+            arrays["truth_association"] = log.truth.association
+    return write_npz(path, arrays)
+
+
+def load_log(path: str | Path) -> Log:
+    """Read a ``.npz`` written by :func:`save_log`; every field is validated again."""
+    f = NpzReader(path, LOG_FORMAT)
+    src = str(f.path)
+    motion = f.json("motion")
+    if not isinstance(motion, dict) or "kind" not in motion:
+        raise DatasetError(f"{src}: field 'motion' must be a JSON object with a 'kind'")
+    truth = None
+    if "truth_times" in f:
+        ids = f.array("truth_landmark_ids")
+        xy = f.array("truth_landmarks")
+        if len(ids) != len(xy):
+            raise DatasetError(
+                f"{src}: fields 'truth_landmark_ids' and 'truth_landmarks' differ in length"
+            )
+        truth = Truth(
+            f.array("truth_times"),
+            f.array("truth_poses"),
+            dict(zip(ids.tolist(), xy, strict=True)),
+            source=src,
+            association=f.optional("truth_association"),
+        )
+    meta = f.json("meta")
+    if not isinstance(meta, dict):
+        raise DatasetError(f"{src}: field 'meta' must be a JSON object")
+    meas = Measurements(
+        f.array("meas_pose_index"), f.array("meas_landmark_id"), f.array("meas_range"),
+        f.array("meas_bearing"), f.array("meas_time"), source=src,
+        descriptor=f.optional("meas_descriptor"),
+    )  # fmt: skip
+    return Log(
+        name=f.text("name"),
+        times=f.array("times"),
+        controls=f.array("controls"),
+        motion=MotionSpec(motion["kind"], motion.get("params", {})),
+        control_cov=f.array("control_cov"),
+        measurements=meas,
+        meas_cov=f.array("meas_cov"),
+        initial_pose=f.array("initial_pose"),
+        initial_cov=f.array("initial_cov"),
+        sensor_offset=f.array("sensor_offset"),
+        truth=truth,
+        meta={**meta, "source": meta.get("source", src)},
+    )
+
+
+def save_estimate(est: Estimate, path: str | Path) -> Path:
+    """Write ``est`` to one ``.npz``; returns the path written."""
+    ids, xy = landmarks_to_arrays(est.landmarks, (2,))
+    cov_ids, covs = landmarks_to_arrays(est.landmark_covariances, (2, 2))
+    arrays: dict[str, Any] = {
+        "format": np.array(ESTIMATE_FORMAT),
+        "method": np.array(est.method),
+        "times": est.times,
+        "poses": est.poses,
+        "landmark_ids": ids,
+        "landmarks": xy,
+        "landmark_cov_ids": cov_ids,
+        "landmark_covariances": covs,
+        "params": np.array(json.dumps(dict(est.params))),
+        "seed": np.array(-1 if est.seed is None else est.seed, dtype=np.int64),
+    }
+    for key in ("pose_covariances", "online_poses", "online_pose_covariances", "step_seconds"):
+        value = getattr(est, key)
+        if value is not None:
+            arrays[key] = value
+    return write_npz(path, arrays)
+
+
+def load_estimate(path: str | Path) -> Estimate:
+    """Read a ``.npz`` written by :func:`save_estimate`."""
+    f = NpzReader(path, ESTIMATE_FORMAT)
+    seed = int(f.array("seed"))
+    ids, xy = f.array("landmark_ids"), f.array("landmarks")
+    cov_ids, covs = f.array("landmark_cov_ids"), f.array("landmark_covariances")
+    if len(ids) != len(xy) or len(cov_ids) != len(covs):
+        raise DatasetError(f"{f.path}: landmark ids and values differ in length")
+    return Estimate(
+        times=f.array("times"),
+        poses=f.array("poses"),
+        method=f.text("method"),
+        pose_covariances=f.optional("pose_covariances"),
+        landmarks=dict(zip(ids.tolist(), xy, strict=True)),
+        landmark_covariances=dict(zip(cov_ids.tolist(), covs, strict=True)),
+        online_poses=f.optional("online_poses"),
+        online_pose_covariances=f.optional("online_pose_covariances"),
+        step_seconds=f.optional("step_seconds"),
+        params=f.json("params"),
+        seed=None if seed < 0 else seed,
+    )

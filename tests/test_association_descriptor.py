@@ -24,7 +24,6 @@ from slamkit.association import (
     nearest_neighbour,
     with_descriptor,
 )
-from slamkit.datasets.io import load_log, save_log
 from slamkit.errors import DatasetError, EstimatorError, EvaluationError
 from slamkit.evaluation import score_association
 from slamkit.experiments.runner import head_seconds
@@ -32,7 +31,7 @@ from slamkit.filtering.ekf import EKFConfig, run_ekf
 from slamkit.filtering.fastslam import FastSLAMConfig
 from slamkit.models.sensors import BearingRangeSensor
 from slamkit.smoothing import Isam2Config, isam2
-from slamkit.types import Log, Measurements
+from slamkit.types import Log, Measurements, load_log, save_log
 
 SENSOR = BearingRangeSensor()
 R_SMALL = np.diag([0.05**2, 0.005**2])

@@ -159,7 +159,7 @@ def test_show_prints_the_summary_and_writes_a_png(tmp_path, capsys):
 
 
 def test_hfslam_ablation_flags_reach_the_config(tmp_path):
-    from slamkit.datasets.io import load_estimate
+    from slamkit.types import load_estimate
 
     out = tmp_path / "hf"
     argv = ["run", "hfslam", "--dataset", "sim-pythonrobotics", "--particles", "5", "--no-ifls",

@@ -8,16 +8,19 @@ import dataclasses
 import numpy as np
 import pytest
 
-from slamkit.datasets.io import (
+from slamkit.datasets.io import read_tum, write_tum
+from slamkit.errors import DatasetError
+from slamkit.types import (
+    Estimate,
+    Log,
+    Measurements,
+    MotionSpec,
+    Truth,
     load_estimate,
     load_log,
-    read_tum,
     save_estimate,
     save_log,
-    write_tum,
 )
-from slamkit.errors import DatasetError
-from slamkit.types import Estimate, Log, Measurements, MotionSpec, Truth
 
 
 def small_log(**changes) -> Log:
