@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from slamkit.datasets.lidar import LidarSpec, cast_rays, scan, segment_blocked
+from slamkit.datasets.lidar import cast_rays, scan, segment_blocked
 from slamkit.errors import DatasetError
+from slamkit.scanlog import LidarSpec
 
 SQUARE = np.array([(0, 0, 4, 0), (4, 0, 4, 4), (4, 4, 0, 4), (0, 4, 0, 0)], dtype=float)
 

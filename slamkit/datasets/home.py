@@ -15,8 +15,9 @@ measurement noise (:func:`~slamkit.datasets.simulator.simulate`), the lidar nois
 
 The landmark sensor measures the door jambs (12 points) with line-of-sight occlusion by the walls,
 so the metric estimators can also run on ``sim-home``. The scans travel beside the Log in a
-:class:`ScanLog`; :func:`scans_for` regenerates them for a registered ``sim-home`` Log from its
-``meta`` (world, seed, route length), checking that the regenerated truth is the Log's.
+:class:`~slamkit.scanlog.ScanLog`; :func:`scans_for` regenerates them for a registered
+``sim-home`` Log from its ``meta`` (world, seed, route length), checking that the regenerated
+truth is the Log's.
 """
 
 from __future__ import annotations
@@ -29,11 +30,12 @@ from typing import Any
 import networkx as nx
 import numpy as np
 
-from slamkit.datasets.lidar import LidarSpec, scan, segment_blocked
+from slamkit.datasets.lidar import scan, segment_blocked
 from slamkit.datasets.registry import DatasetInfo, register
 from slamkit.datasets.simulator import SensorSpec, Vehicle, WaypointFollower, World, simulate
 from slamkit.errors import DatasetError
 from slamkit.geometry import FloatArray
+from slamkit.scanlog import LidarSpec, ScanLog
 from slamkit.types import Log
 
 __all__ = [
@@ -41,7 +43,6 @@ __all__ = [
     "HOME_PLACES",
     "HOME_ROOMS",
     "HOME_WALLS",
-    "ScanLog",
     "catastrophic_event",
     "home_graph",
     "home_lidar",
@@ -191,34 +192,6 @@ def home_world(route: Route) -> World:
         initial_sigmas=(0.05, 0.05, 0.02),
         source="slamkit home floor plan (seed 004 §5 setting: rooms, doors, 2D lidar)",
     )
-
-
-@dataclass(frozen=True, eq=False)
-class ScanLog:
-    """A Log with the lidar scans taken at its poses.
-
-    ``scans`` (K+1, B) ranges [m] at every pose (``max_range`` = no return), ``beam_angles`` (B,)
-    in the lidar frame, ``lidar`` the sensor, ``walls`` the segments the scans were cast against
-    and ``places`` the route's places.
-    """
-
-    log: Log
-    scans: FloatArray
-    beam_angles: FloatArray
-    lidar: LidarSpec
-    walls: FloatArray
-    places: tuple[str, ...] = ()
-
-    def __post_init__(self) -> None:
-        if self.scans.shape != (self.log.num_poses, len(self.beam_angles)):
-            raise DatasetError(
-                f"{self.log.name}: scans have shape {self.scans.shape}, expected "
-                f"({self.log.num_poses}, {len(self.beam_angles)})"
-            )
-
-    @property
-    def max_range(self) -> float:
-        return self.lidar.max_range
 
 
 def load_home(seed: int = 0, *, n_rooms: int = 6, start: str | None = None) -> ScanLog:

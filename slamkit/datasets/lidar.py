@@ -10,21 +10,20 @@ with ``t > 0`` and ``0 ≤ u ≤ 1``; the range is the smallest such ``t``. A be
 within ``max_range`` is a *no return* and reads ``max_range`` (as a Hokuyo reports its limit).
 Range noise ``N(0, σ²)`` is added to the returns only, then clipped to ``[0, max_range]``.
 
-Also here: :func:`segment_blocked`, the occlusion test used to hide landmarks behind walls.
+The scanner is a :class:`~slamkit.scanlog.LidarSpec`. Also here: :func:`segment_blocked`, the
+occlusion test used to hide landmarks behind walls.
 """
 
 from __future__ import annotations
-
-import math
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from slamkit.errors import DatasetError
 from slamkit.geometry import FloatArray, compose
+from slamkit.scanlog import LidarSpec
 
-__all__ = ["LidarSpec", "cast_rays", "scan", "segment_blocked"]
+__all__ = ["cast_rays", "scan", "segment_blocked"]
 
 _EPS = 1e-12
 
@@ -37,53 +36,6 @@ def _segments(walls: ArrayLike) -> FloatArray:
             f"shape {seg.shape}"
         )
     return seg
-
-
-@dataclass(frozen=True)
-class LidarSpec:
-    """A planar scanning range finder.
-
-    Parameters
-    ----------
-    n_beams : int
-        Beams per scan, evenly spread over ``[-fov/2, fov/2]`` (both ends included).
-    fov : float
-        Full field of view [rad] (a Hokuyo UTM-30LX covers 270°).
-    max_range : float
-        Range limit [m]; no return reads ``max_range``.
-    sigma : float
-        σ of the range noise of a return [m].
-    offset : (x, y, θ)
-        The lidar's pose in the body frame.
-    """
-
-    n_beams: int = 108
-    fov: float = 1.5 * math.pi
-    max_range: float = 6.0
-    sigma: float = 0.02
-    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
-
-    def __post_init__(self) -> None:
-        if self.n_beams < 1 or not (0 < self.fov <= 2 * math.pi):
-            raise DatasetError(
-                f"lidar: need n_beams ≥ 1 and 0 < fov ≤ 2π, got {self.n_beams!r}, {self.fov!r}"
-            )
-        if not self.max_range > 0 or self.sigma < 0:
-            raise DatasetError(
-                f"lidar: need max_range > 0 and sigma ≥ 0, got {self.max_range!r}, {self.sigma!r}"
-            )
-        object.__setattr__(self, "offset", tuple(float(v) for v in self.offset))
-
-    @property
-    def beam_angles(self) -> FloatArray:
-        """Beam directions in the sensor frame (B,) [rad]."""
-        if self.n_beams == 1:
-            return np.zeros(1)
-        if math.isclose(self.fov, 2 * math.pi):  # all round: do not repeat the first beam
-            return np.asarray(
-                -math.pi + np.arange(self.n_beams) * (2 * math.pi / self.n_beams), dtype=np.float64
-            )
-        return np.linspace(-self.fov / 2, self.fov / 2, self.n_beams)
 
 
 def cast_rays(

@@ -32,9 +32,9 @@ from typing import Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from slamkit.datasets.home import ScanLog
 from slamkit.errors import EstimatorError
 from slamkit.models import motion_model
+from slamkit.scanlog import ScanLog
 from slamkit.topological.hmm import HMM, SufficientStats
 from slamkit.topological.quantise import Codebook, QuantiserKind, fit_codebook, kmeans
 
