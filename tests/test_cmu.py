@@ -11,8 +11,8 @@ from hypothesis import strategies as st
 
 from slamkit.cli import main
 from slamkit.datasets import get, list_datasets, load
-from slamkit.datasets.builtin import gtsam_data_file
 from slamkit.datasets.cmu import heading_offset, load_cmu, load_cmu_arrays
+from slamkit.datasets.registry import gtsam_data_file
 from slamkit.errors import DatasetError
 from slamkit.geometry import wrap
 

@@ -1,7 +1,12 @@
-"""Datasets: the registry (``load("plaza1")``), loaders and converters per source, the simulator,
-and file I/O for :class:`~slamkit.types.Log` and :class:`~slamkit.types.Estimate`."""
+"""Datasets: the registry (``load("plaza1")``), loaders and converters per source, the simulator
+and its worlds, TUM trajectory files.
 
-from slamkit.datasets import builtin as _builtin  # noqa: F401  (registers the built-in datasets)
+Importing the package registers every built-in dataset: those in the gtsam wheel
+(:mod:`.builtin`), the ACFR recordings (:mod:`.acfr`), the simulated home (:mod:`.home`) and the
+simulated worlds (:mod:`.worlds`).
+"""
+
+from slamkit.datasets import acfr, builtin, home, worlds  # noqa: F401  (each registers its own)
 from slamkit.datasets.registry import (
     DatasetInfo,
     find_data_file,

@@ -1,27 +1,15 @@
-"""Registration of the built-in datasets (recorded ones here; simulated worlds in
-:mod:`slamkit.datasets.worlds`)."""
+"""Registration of the recorded datasets that ship in the gtsam wheel: ``plaza1``, ``plaza2``
+(CMU range-only) and ``victoria-park-gtsam``. The others register themselves in their own
+modules (:mod:`.acfr`, :mod:`.home`, :mod:`.worlds`), all imported by the package."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
 from slamkit.datasets.cmu import load_cmu
-from slamkit.datasets.registry import DatasetInfo, register
+from slamkit.datasets.registry import DatasetInfo, gtsam_data_file, register
 from slamkit.errors import DataNotFoundError
 from slamkit.types import Log
-
-
-def gtsam_data_file(filename: str) -> Path:
-    """A file shipped in the gtsam wheel's ``Data`` folder (``gtsam.findExampleDataFile``)."""
-    try:
-        import gtsam
-
-        return Path(gtsam.findExampleDataFile(filename))
-    except (ImportError, RuntimeError, ValueError) as exc:
-        raise DataNotFoundError(
-            f"'{filename}' ships with the gtsam wheel but was not found there ({exc}); "
-            "install gtsam 4.3 (pip install 'gtsam>=4.3a0,<4.4')"
-        ) from None
 
 
 def _gtsam_available(filename: str) -> bool:
@@ -74,7 +62,3 @@ register(
         is_available=lambda _d: _gtsam_available("victoria_park.txt"),
     )
 )
-
-from slamkit.datasets import acfr as _acfr  # noqa: E402,F401  (registers victoria-park, carpark)
-from slamkit.datasets import home as _home  # noqa: E402,F401  (registers sim-home)
-from slamkit.datasets import worlds as _worlds  # noqa: E402,F401  (registers sim-*)

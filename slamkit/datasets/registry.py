@@ -26,6 +26,7 @@ __all__ = [
     "check_options",
     "find_data_file",
     "get",
+    "gtsam_data_file",
     "list_datasets",
     "load",
     "parse_options",
@@ -198,3 +199,22 @@ def find_data_file(
         f"{what}file '{relative}'; looked in {looked}. Pass --data-dir DIR (or set SLAMKIT_DATA) "
         f"to a folder holding '{relative}'.{hint}"
     )
+
+
+def gtsam_data_file(filename: str) -> Path:
+    """A file shipped in the gtsam wheel's ``Data`` folder (``gtsam.findExampleDataFile``).
+
+    Raises
+    ------
+    DataNotFoundError
+        When gtsam is missing or does not ship the file.
+    """
+    try:
+        import gtsam
+
+        return Path(gtsam.findExampleDataFile(filename))
+    except (ImportError, RuntimeError, ValueError) as exc:
+        raise DataNotFoundError(
+            f"'{filename}' ships with the gtsam wheel but was not found there ({exc}); "
+            "install gtsam 4.3 (pip install 'gtsam>=4.3a0,<4.4')"
+        ) from None

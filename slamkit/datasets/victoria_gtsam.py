@@ -78,7 +78,7 @@ def load_victoria_gtsam(
         ``i → i+1`` from pose 0, or a sighting from a pose the odometry does not reach.
     """
     if path is None:
-        from slamkit.datasets.builtin import gtsam_data_file
+        from slamkit.datasets.registry import gtsam_data_file
 
         path = gtsam_data_file("victoria_park.txt")
     path = Path(path)
