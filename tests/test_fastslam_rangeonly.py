@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 import slamkit.datasets as ds
+from slamkit.calibration import fit_range_model
 from slamkit.evaluation import evaluate
 from slamkit.filtering.dead_reckoning import dead_reckoning
 from slamkit.filtering.fastslam import FastSLAMConfig, Variant, run_fastslam
-from slamkit.smoothing.graph import fit_range_model
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_filtering_ekf import small_world

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from gtsam.symbol_shorthand import L, X
 
+from slamkit.calibration import fit_range_model
 from slamkit.errors import EstimatorError
 from slamkit.experiments.runner import head
 from slamkit.geometry import between, compose, wrap
@@ -17,7 +18,6 @@ from slamkit.smoothing.graph import (
     bearing_range_offset_factor,
     build_graph,
     build_problem,
-    fit_range_model,
     range_scale_factor,
 )
 from slamkit.smoothing.init import grid_vote, init_range_landmark, multilaterate

@@ -2,7 +2,7 @@
 
 A method's noise options are hand-chosen defaults. What can be measured instead is the range
 sensor: on a run with truth, the ranges against the true distances give its scale and spread
-(:func:`slamkit.smoothing.graph.fit_range_model`; the CMU Plaza ranges read 7 % long, see
+(:func:`slamkit.calibration.fit_range_model`; the CMU Plaza ranges read 7 % long, see
 docs/design.md). Fitting that on the run being scored would tune on the truth it is scored
 against, so the calibration run must be a different one; this module refuses the same run.
 
@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from slamkit.calibration import fit_range_model
 from slamkit.errors import SlamkitError
 from slamkit.types import Log
 
@@ -52,8 +53,6 @@ def range_calibration(calibration: Log, evaluated: Log) -> RangeCalibration:
         If both are the same run (same name and the same ranges), or the calibration run has no truth, no surveyed beacons or no
         range-only rows to fit.
     """
-    from slamkit.smoothing.graph import fit_range_model
-
     same = calibration is evaluated or (
         calibration.name == evaluated.name
         and len(calibration.measurements) == len(evaluated.measurements)

@@ -20,9 +20,9 @@ least-squares problem of eq. 19.
 - **Robust kernels** (Huber, Cauchy, Tukey) wrap the measurement factors, never the odometry.
 - **Range bias**: one scalar offset per beacon or for the whole sensor, prior ``N(μ_b, σ_b²)``,
   or one relative scale error ``ε`` (``z = (1 + ε) d``, :func:`range_scale_factor`). The CMU
-  ranges read ~2.8 m long on average (DESIGN §5), but as a 7 % scale, not an offset; a known
-  scale (``range_scale``, calibrated by :func:`fit_range_model` on another run) divides it out
-  with GTSAM's own range factors.
+  ranges read ~2.8 m long on average, but as a 7 % scale, not an offset; a known scale
+  (``range_scale``, calibrated by :func:`slamkit.calibration.fit_range_model` on another run)
+  divides it out with GTSAM's own range factors.
 - **Heading drift**: ``heading_rate_bias`` [rad/s] is taken out of the controls (SAM can choose
   it by profile likelihood, ``SamConfig.heading_bias_grid``).
 - **Decimation**: keep every pose (``none``), the poses where a measurement arrives plus every
@@ -70,13 +70,11 @@ __all__ = [
     "GraphProblem",
     "ObservabilityReport",
     "RangeBias",
-    "RangeModelFit",
     "Robust",
     "build_graph",
     "build_problem",
     "check_observability",
     "entry_position",
-    "fit_range_model",
     "key_name",
     "start_values",
 ]
@@ -130,8 +128,8 @@ class GraphOptions:
         initialisation the same corrected ranges). 1: ranges as recorded. On CMU Plaza the ranges
         read ``1.070 d`` (a time-of-flight scale, not an offset: a fit ``z = a d + c`` on either
         run gives ``c`` < 0.04 m); the value is calibrated on the *other* run by
-        :func:`fit_range_model`. A bias variable then absorbs what an offset remains, in
-        corrected metres.
+        :func:`slamkit.calibration.fit_range_model`. A bias variable then absorbs what an offset
+        remains, in corrected metres.
     control_scale, control_sigmas
         Multiplies the control noise σ of the Log (1: as recorded); ``control_sigmas`` replaces
         it by a diagonal Q with these σ per step (one per control component; on the command
@@ -445,67 +443,6 @@ def _row_covariances(log: Log, options: GraphOptions) -> FloatArray:
     if options.meas_scale != 1.0:
         R *= options.meas_scale**2
     return R
-
-
-@dataclass(frozen=True)
-class RangeModelFit:
-    """Least-squares range model ``z = scale · d + offset + n`` of a Log against its truth.
-
-    ``scale_only`` is the fit through the origin (``z = s d``), ``sigma`` and ``sigma_scale_only``
-    the residual standard deviations of each fit, ``n`` the number of ranges used.
-    """
-
-    scale: float
-    offset: float
-    sigma: float
-    scale_only: float
-    sigma_scale_only: float
-    n: int
-
-
-def fit_range_model(log: Log) -> RangeModelFit:
-    """Fit the range model of a *calibration* run (never the evaluation run) against its truth.
-
-    The true distance of each range-only row is taken from the true sensor position at the
-    range's own timestamp (truth positions interpolated linearly in time, heading from the
-    nearest truth pose) to the surveyed beacon. Used to calibrate
-    :attr:`GraphOptions.range_scale` and ``range_sigma`` of one run on another run of the same
-    sensor.
-
-    Raises
-    ------
-    EstimatorError
-        If the Log has no truth, no surveyed landmarks or no range-only row with a known id.
-    """
-    truth = log.truth
-    meas = log.measurements
-    if truth is None or not truth.landmarks:
-        raise EstimatorError(f"{log.name}: fit_range_model needs truth poses and landmarks")
-    known = truth.known
-    tt, tp = truth.times[known], truth.poses[known]
-    sel = np.flatnonzero(np.isnan(meas.bearing) & np.isin(meas.landmark_id, list(truth.landmarks)))
-    if len(sel) == 0:
-        raise EstimatorError(f"{log.name}: no range-only row of a surveyed landmark to fit")
-    t = meas.time[sel]
-    near = np.clip(np.searchsorted(tt, t), 0, len(tt) - 1)
-    heading = tp[near, 2]
-    heading = np.where(np.isfinite(heading), heading, 0.0)
-    pose = np.column_stack([np.interp(t, tt, tp[:, 0]), np.interp(t, tt, tp[:, 1]), heading])
-    sensor = compose(pose, log.sensor_offset)
-    m = np.array([truth.landmarks[int(i)] for i in meas.landmark_id[sel]], dtype=float)
-    d = np.hypot(m[:, 0] - sensor[:, 0], m[:, 1] - sensor[:, 1])
-    z = meas.range[sel]
-    A = np.column_stack([d, np.ones_like(d)])
-    (a, c), *_ = np.linalg.lstsq(A, z, rcond=None)
-    s0 = float(d @ z / (d @ d))
-    return RangeModelFit(
-        scale=float(a),
-        offset=float(c),
-        sigma=float(np.std(z - A @ np.array([a, c]), ddof=2)),
-        scale_only=s0,
-        sigma_scale_only=float(np.std(z - s0 * d, ddof=1)),
-        n=len(sel),
-    )
 
 
 def _spread(points: FloatArray) -> float:
