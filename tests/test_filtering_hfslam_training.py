@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from slamkit.datasets import load
-from slamkit.datasets.simulator import reanchor_landmarks, simulate_replay
+from slamkit.datasets.replay import reanchor_landmarks, simulate_replay
 from slamkit.errors import DatasetError
 from slamkit.filtering.hfslam import (
     DEFAULT_IFLS_FILE,
