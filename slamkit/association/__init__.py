@@ -61,7 +61,14 @@ from slamkit.association.descriptors import (
     with_descriptor,
 )
 from slamkit.association.frontend import OnlineAssociator, associate_known_poses, pass_index
-from slamkit.association.gating import gates, innovations, mahalanobis2, new_or_reject, predict
+from slamkit.association.gating import (
+    gates,
+    innovations,
+    like_d2,
+    mahalanobis2,
+    new_or_reject,
+    predict,
+)
 from slamkit.association.ml import (
     MLScan,
     PairedLandmarks,
@@ -104,6 +111,7 @@ __all__ = [
     "hide_associations",
     "innovations",
     "jcbb",
+    "like_d2",
     "mahalanobis2",
     "ml_max_range",
     "ml_per_particle",
@@ -124,12 +132,12 @@ __all__ = [
 ]
 
 
-#: Names that moved to :mod:`slamkit.evaluation.association`, still read here by scripts under
-#: benchmarks/ (import them from there).
 _MOVED = {"AssociationScore", "match_landmark_ids", "score_association"}
 
 
 def __getattr__(name: str) -> object:
+    """The scoring names (:mod:`slamkit.evaluation.association`), which scripts under
+    benchmarks/ still read here: import them from there."""
     if name in _MOVED:
         from slamkit.evaluation import association
 

@@ -21,7 +21,7 @@ from slamkit.geometry import FloatArray, wrap
 from slamkit.models.sensors import BearingRangeSensor
 from slamkit.types import IntArray
 
-__all__ = ["gates", "innovations", "mahalanobis2", "new_or_reject", "predict"]
+__all__ = ["gates", "innovations", "like_d2", "mahalanobis2", "new_or_reject", "predict"]
 
 
 @functools.lru_cache(maxsize=64)
@@ -138,3 +138,16 @@ def new_or_reject(assigned: IntArray, D2: FloatArray, new_gate: float | ArrayLik
     of every landmark, else :data:`REJECT`; the assigned ones keep their landmark."""
     far = (np.asarray(new_gate) < D2).all(-1) if D2.shape[-1] else np.ones(assigned.shape, bool)
     return np.where(assigned >= 0, assigned, np.where(far, NEW, REJECT)).astype(np.int64)
+
+
+def like_d2(who: str, D2: FloatArray, **others: ArrayLike | None) -> list[FloatArray]:
+    """Each of ``others`` (a test's D² made at another R, a ranking) as a float array of
+    ``D2``'s shape, ``D2`` itself where it is None; ``EstimatorError`` naming one of another
+    shape."""
+    out = []
+    for name, value in others.items():
+        a = D2 if value is None else np.asarray(value, dtype=float)
+        if a.shape != D2.shape:
+            raise EstimatorError(f"{who}: {name} has shape {a.shape}, D2 {D2.shape}")
+        out.append(a)
+    return out

@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from slamkit.association.config import REJECT
 from slamkit.association.descriptors import MLDescriptorTests, ml_with_descriptor
-from slamkit.association.gating import gates, new_or_reject
+from slamkit.association.gating import gates, like_d2, new_or_reject
 from slamkit.association.nearest import best_allowed
 from slamkit.association.pruning import predicted_visible, update_counters
 from slamkit.errors import EstimatorError
@@ -65,11 +65,7 @@ def ml_per_particle(
         ``log N(z; ẑ, S)`` of the chosen landmark (NaN for NEW/REJECT), for the weights.
     """
     D2 = np.asarray(D2, dtype=float)
-    D2a = D2 if D2_accept is None else np.asarray(D2_accept, dtype=float)
-    D2n = D2 if D2_new is None else np.asarray(D2_new, dtype=float)
-    if D2a.shape != D2.shape or D2n.shape != D2.shape:
-        raise EstimatorError(f"ml_per_particle: D2_accept has shape {D2a.shape}, D2_new "
-                             f"{D2n.shape}, D2 {D2.shape}")  # fmt: skip
+    D2a, D2n = like_d2("ml_per_particle", D2, D2_accept=D2_accept, D2_new=D2_new)
     ll = -0.5 * (D2 + np.asarray(logdet, dtype=float))
     if valid is not None:
         v = np.asarray(valid, dtype=bool)[:, None, :]

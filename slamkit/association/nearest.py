@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.stats import chi2
 
-from slamkit.association.gating import gates, innovations, mahalanobis2, new_or_reject
+from slamkit.association.gating import gates, innovations, like_d2, mahalanobis2, new_or_reject
 from slamkit.errors import EstimatorError
 from slamkit.types import IntArray
 
@@ -93,11 +93,7 @@ def nearest_neighbour(
     ``D2`` (:attr:`NNTests.score`).
     """
     D2 = np.asarray(D2, dtype=float)
-    D2n = D2 if D2_new is None else np.asarray(D2_new, dtype=float)
-    rank = D2 if score is None else np.asarray(score, dtype=float)
-    if D2n.shape != D2.shape or rank.shape != D2.shape:
-        raise EstimatorError(f"nearest_neighbour: D2_new has shape {D2n.shape}, score "
-                             f"{rank.shape}, D2 {D2.shape}")  # fmt: skip
+    D2n, rank = like_d2("nearest_neighbour", D2, D2_new=D2_new, score=score)
     allowed = np.asarray(accept) >= D2
     return new_or_reject(best_allowed(rank, allowed, exclusive), D2n, new)
 
