@@ -42,7 +42,7 @@ def fit_range_model(log: Log) -> RangeModelFit:
     range's own timestamp (truth positions interpolated linearly in time, heading from the
     nearest truth pose) to the surveyed beacon. Used to calibrate the smoothers' and the filters'
     ``range_scale`` and ``range_sigma``
-    (:attr:`slamkit.smoothing.graph.GraphOptions.range_scale`) of one run on another run of the
+    (:attr:`slamkit.smoothing.options.GraphOptions.range_scale`) of one run on another run of the
     same sensor.
 
     Raises

@@ -13,15 +13,12 @@ from slamkit.experiments.runner import head
 from slamkit.geometry import between, compose, wrap
 from slamkit.models import BearingRangeSensor, motion_model
 from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
-from slamkit.smoothing.graph import (
-    GraphOptions,
-    bearing_range_offset_factor,
-    build_graph,
-    build_problem,
-    range_scale_factor,
-)
+from slamkit.smoothing.factors import bearing_range_offset_factor, range_scale_factor
+from slamkit.smoothing.graph import build_graph
 from slamkit.smoothing.init import grid_vote, init_range_landmark, multilaterate
 from slamkit.smoothing.odometry import compose_covariance, odometry_factors
+from slamkit.smoothing.options import GraphOptions
+from slamkit.smoothing.problem import build_problem
 from slamkit.smoothing.sam import solve_batch
 from slamkit.types import Log, Measurements, MotionSpec, Truth
 
@@ -359,7 +356,7 @@ def test_marginals_by_qr_where_cholesky_cannot_factor() -> None:
     well-conditioned chain, QR gives its marginals to round-off."""
     from types import SimpleNamespace
 
-    from slamkit.smoothing.sam import marginal_covariances
+    from slamkit.smoothing.solution import marginal_covariances
 
     problem = SimpleNamespace(
         landmark_ids=[], kept=np.arange(3), log=SimpleNamespace(num_poses=3, name="chain")
@@ -684,7 +681,7 @@ def test_cumulative_dead_reckoning_equals_the_stepwise_recursion(
 def test_read_poses_in_one_call_equals_pose_by_pose() -> None:
     """``read_poses`` reads every pose with GTSAM's ``extractPose2`` when the Values hold exactly
     the kept poses, and pose by pose otherwise; both give the same array."""
-    from slamkit.smoothing.graph import read_poses
+    from slamkit.smoothing.solution import read_poses
 
     values = gtsam.Values()
     kept = np.array([0, 3, 4, 10, 11])
@@ -756,7 +753,7 @@ def test_measurement_decimation_leaves_out_a_grid_pose_a_fraction_of_a_step_away
     """A scan stamped 1 ms after the control step on the grid (Victoria Park's laser times): the
     grid pose goes, the measurement pose stays, and no two kept poses are closer than half the
     median step; grid poses elsewhere, 0 and K stay."""
-    from slamkit.smoothing.graph import kept_poses
+    from slamkit.smoothing.problem import kept_poses
 
     log = simulate(np.random.default_rng(3), steps=200, range_only=False, every=200)
     t = np.arange(201, dtype=float)

@@ -18,8 +18,8 @@ from slamkit.geometry import compose, wrap
 from slamkit.models import BearingRangeSensor, motion_model
 from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
 from slamkit.smoothing.frontend import associations
-from slamkit.smoothing.graph import SmootherAssociation
 from slamkit.smoothing.isam2 import propagate_pose_covariance
+from slamkit.smoothing.options import SmootherAssociation
 from slamkit.smoothing.smoothers import worse_than_front_end
 from slamkit.types import Log, Measurements, MotionSpec, Truth
 

@@ -65,14 +65,8 @@ from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, compose, rotation
 from slamkit.models import BearingRangeSensor
 from slamkit.progress import steps
-from slamkit.smoothing.graph import (
-    FactorFactory,
-    GraphOptions,
-    _row_covariances,
-    body_to_world,
-    build_problem,
-    insert_pose,
-)
+from slamkit.smoothing.factors import FactorFactory
+from slamkit.smoothing.graph import insert_pose
 from slamkit.smoothing.isam2 import (
     Isam2Config,
     OnlinePoses,
@@ -81,7 +75,9 @@ from slamkit.smoothing.isam2 import (
     isam2_params,
     propagate_pose_covariance,
 )
-from slamkit.smoothing.sam import gtsam_failure
+from slamkit.smoothing.options import GraphOptions
+from slamkit.smoothing.problem import build_problem, row_covariances
+from slamkit.smoothing.solution import body_to_world, gtsam_failure
 from slamkit.types import Estimate, IntArray, Log
 
 __all__ = ["associations", "isam2_front_end", "with_associations"]
@@ -179,10 +175,10 @@ class _FrontEnd:
         self.problem = build_problem(_hidden(log), config)
         self.fac = FactorFactory(self.problem)
         self.sensor = BearingRangeSensor(log.sensor_offset)
-        self.R_rows = _row_covariances(log, config)
+        self.R_rows = row_covariances(log, config)
         self.R_gate = self.R_rows  # the gates' R: the factors' unless assoc_meas_scale says
         if config.assoc_meas_scale is not None:
-            self.R_gate = _row_covariances(
+            self.R_gate = row_covariances(
                 log, dataclasses.replace(config, meas_scale=config.assoc_meas_scale)
             )
         self.desc = descriptors_for(config.assoc_descriptor_sigma, log, "iSAM2")

@@ -2,7 +2,7 @@
 
 At kept pose ``k`` the odometry factor into ``x_k`` and the measurements taken at ``k`` are added;
 ``x_k`` starts at the current estimate of the previous pose composed with the odometry. A landmark
-enters only once it is constrained (the rule of :func:`~slamkit.smoothing.graph.weak_landmarks`,
+enters only once it is constrained (the rule of :func:`~slamkit.smoothing.problem.weak_landmarks`,
 evaluated on the online pose estimates): until then its measurements wait, and when it enters it
 is initialised (``landmark_init``, on the online estimates of the observation poses) and every
 waiting factor is added with it. GTSAM's ISAM2 (Bayes tree, fluid relinearisation) does the rest.
@@ -37,25 +37,16 @@ from gtsam.symbol_shorthand import L, P, X
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, between, compose, rotation
 from slamkit.progress import steps
-from slamkit.smoothing.graph import (
-    FactorFactory,
-    GraphOptions,
-    GraphProblem,
-    body_to_world,
-    build_problem,
-    entry_position,
-    fill_skipped,
-    insert_pose,
-    read_biases,
-    read_landmarks,
-    read_poses,
-    require_ids,
-)
-from slamkit.smoothing.sam import (
+from slamkit.smoothing.factors import FactorFactory
+from slamkit.smoothing.graph import insert_pose
+from slamkit.smoothing.options import GraphOptions
+from slamkit.smoothing.problem import GraphProblem, build_problem, entry_position, require_ids
+from slamkit.smoothing.solution import (
     Covariances,
+    body_to_world,
     estimate_params,
     gtsam_failure,
-    marginal_covariances,
+    read_solution,
     total_error,
 )
 from slamkit.types import Estimate, Log
@@ -77,7 +68,8 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Isam2Config(GraphOptions):
-    """Options of :func:`isam2` (graph options: :class:`~slamkit.smoothing.graph.GraphOptions`).
+    """Options of :func:`slamkit.smoothing.isam2` (graph options:
+    :class:`~slamkit.smoothing.options.GraphOptions`).
 
     update_every
         Update after every this many kept poses (1: per pose); the last pose always updates.
@@ -477,9 +469,7 @@ def conclude(
             failure.partial = est  # type: ignore[attr-defined]
             raise failure
         return est
-    poses = fill_skipped(problem, read_poses(result, problem.kept))
-    t0 = time.perf_counter()
-    pose_cov, lm_cov, marg_used = marginal_covariances(
+    sol = read_solution(
         graph, result, problem, config.covariances, config.covariance_stride,
         "qr" if config.factorization == "qr" else "auto",
     )  # fmt: skip
@@ -487,24 +477,14 @@ def conclude(
         **extra,
         "final_error": total_error(graph, result),
         "final_rounds": final_rounds,
-        "range_bias_estimate": read_biases(result, problem.bias_keys),
-        "marginals_factorization": marg_used,
+        "range_bias_estimate": sol.biases,
+        "marginals_factorization": sol.marginals_factorization,
         "seconds": {
             **seconds,
             "updates": float(step_seconds.sum()),
-            "final_marginals": time.perf_counter() - t0,
+            "final_marginals": sol.marginals_seconds,
             "total": time.perf_counter() - t_start,
         },
     }
-    return Estimate(
-        times=log.times,
-        poses=poses,
-        method="isam2",
-        pose_covariances=pose_cov,
-        landmarks=read_landmarks(result, problem.landmark_ids),
-        landmark_covariances=lm_cov,
-        online_poses=online_poses,
-        online_pose_covariances=online_covs,
-        step_seconds=step_seconds,
-        params=estimate_params(config, problem, extra),
-    )
+    params = estimate_params(config, problem, extra)
+    return sol.estimate(log.times, "isam2", step_seconds, params, online_poses, online_covs)

@@ -18,7 +18,7 @@ scales settle; for a linear Gauss-Markov model its fixed point is the REML estim
 variance components (Koch 1999 §3.6). Here the graph is re-linearised at every solution.
 
 With ``pass_offset_sigma > 0`` the graph has per-pass landmark variables
-(:attr:`~slamkit.smoothing.graph.GraphOptions.pass_offset_sigma`) and a third group, ``pass``:
+(:attr:`~slamkit.smoothing.options.GraphOptions.pass_offset_sigma`) and a third group, ``pass``:
 the links ``o_p − l ~ N(0, σ_p² I)``, whose σ_p is fitted the same way (a variance component of
 a random effect, as in a one-way ANOVA with unequal group sizes: the measurement group is then
 the within-pass scatter, the pass group the between-pass one).
@@ -57,7 +57,8 @@ from scipy import stats
 
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray
-from slamkit.smoothing.graph import GraphProblem, build_graph, build_problem, start_values
+from slamkit.smoothing.graph import build_graph, start_values
+from slamkit.smoothing.problem import GraphProblem, build_problem
 from slamkit.smoothing.sam import SamConfig, solve_batch
 from slamkit.types import Estimate, Log
 
@@ -101,7 +102,7 @@ class NoiseFit:
     pass_offset_sigma: float = 0.0
 
     def as_options(self) -> dict[str, float]:
-        """The scales as :class:`~slamkit.smoothing.graph.GraphOptions` fields."""
+        """The scales as :class:`~slamkit.smoothing.options.GraphOptions` fields."""
         out = {"control_scale": self.control_scale, "meas_scale": self.meas_scale}
         if self.pass_offset_sigma > 0:
             out["pass_offset_sigma"] = self.pass_offset_sigma

@@ -1,10 +1,11 @@
-"""SAM: batch smoothing and mapping on GTSAM (seed 003 §4.3, Alg. 3).
+"""SAM: batch smoothing and mapping on GTSAM (Herranz et al. 2016 §4.3, Alg. 3), on known ids.
 
 The whole graph (:mod:`slamkit.smoothing.graph`) is solved at once: the MAP estimate of eq. 18 as
 the nonlinear least-squares problem of eq. 19/20, linearised (eq. 21) and solved by
 Levenberg-Marquardt or Gauss-Newton with a COLAMD ordering (Alg. 3 lines 17-20). Marginal
-covariances come from ``gtsam.Marginals`` (the inverse of the Hessian, seed 003 eq. 25) and are
-returned in the world frame ``(Δx, Δy, Δθ)`` that the NEES of DESIGN §3 reads.
+covariances come from ``gtsam.Marginals`` in the world frame
+(:func:`~slamkit.smoothing.solution.marginal_covariances`). With unknown association,
+:func:`slamkit.smoothing.sam` solves this on the ids its iSAM2 front end found.
 
 References
 ----------
@@ -15,52 +16,45 @@ information smoothing", IJRR 25(12), 2006.
 from __future__ import annotations
 
 import dataclasses
-import re
 import time
 from dataclasses import dataclass
 from typing import Any, Literal
 
 import gtsam
 import numpy as np
-from gtsam.symbol_shorthand import L, P, X
+from gtsam.symbol_shorthand import L, P
 
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, compose
 from slamkit.models.motion import cumulative_compose
 from slamkit.progress import steps
-from slamkit.smoothing.graph import (
-    FactorFactory,
-    GraphOptions,
-    GraphProblem,
-    body_to_world,
-    build_graph,
-    build_problem,
-    entry_position,
-    fill_skipped,
-    insert_pose,
-    read_biases,
-    read_landmarks,
-    read_poses,
-    require_ids,
-    start_values,
-)
+from slamkit.smoothing.factors import FactorFactory
+from slamkit.smoothing.graph import build_graph, insert_pose, start_values
 from slamkit.smoothing.init import gauss_newton_range, grid_vote
+from slamkit.smoothing.options import GraphOptions
+from slamkit.smoothing.problem import GraphProblem, build_problem, entry_position, require_ids
+from slamkit.smoothing.solution import (
+    Covariances,
+    estimate_params,
+    gtsam_failure,
+    read_poses,
+    read_solution,
+    total_error,
+)
 from slamkit.types import Estimate, Log
 from slamkit.validation import check_bounds
 
 __all__ = [
-    "Covariances",
     "Initial",
     "SamConfig",
+    "Solve",
     "incremental_initial",
-    "marginal_covariances",
     "profile_heading_bias",
     "revote_beacons",
     "sam_known",
     "solve_batch",
 ]
 
-Covariances = Literal["none", "landmarks", "poses", "all"]
 Initial = Literal["auto", "dead_reckoning", "incremental", "front_end"]
 #: One optimiser run: the graph, the start values handed to GTSAM and the number of factors the
 #: graph held then (an incremental start keeps adding to the same graph; its first ``n`` factors
@@ -70,7 +64,8 @@ Solve = tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int]
 
 @dataclass(frozen=True)
 class SamConfig(GraphOptions):
-    """Options of :func:`sam` (graph options: :class:`~slamkit.smoothing.graph.GraphOptions`).
+    """Options of :func:`slamkit.smoothing.sam` (graph options:
+    :class:`~slamkit.smoothing.options.GraphOptions`).
 
     optimizer
         ``lm`` (Levenberg-Marquardt) or ``gn`` (Gauss-Newton); COLAMD ordering either way.
@@ -80,7 +75,7 @@ class SamConfig(GraphOptions):
         Which marginals to compute (``gtsam.Marginals``; by QR where its Cholesky fails,
         ``params['marginals_factorization']``), and every how many poses.
     initial, initial_chunk
-        Where the optimisation starts: ``dead_reckoning`` (seed 003 Alg. 3 lines 9-16),
+        Where the optimisation starts: ``dead_reckoning`` (Herranz et al. 2016, Alg. 3 lines 9-16),
         ``incremental`` (:func:`incremental_initial`: growing prefixes of the graph, every
         ``initial_chunk`` kept poses, each solved by the same optimiser and extended by the
         odometry) or, with unknown association, ``front_end``: the estimate of the iSAM2 front
@@ -140,18 +135,6 @@ class SamConfig(GraphOptions):
         })  # fmt: skip
 
 
-_SYMBOL = re.compile(r"\(Symbol: ([a-zA-Z]\d+)\)")
-
-
-def gtsam_failure(exc: Exception, where: str) -> EstimatorError:
-    """An :class:`EstimatorError` naming the variable GTSAM complained about."""
-    text = str(exc)
-    m = _SYMBOL.search(text)
-    var = m.group(1) if m else "unknown variable"
-    first = next((line for line in text.strip().splitlines() if line.strip()), type(exc).__name__)
-    return EstimatorError(f"{where}: GTSAM failed near variable {var}: {first.strip()}")
-
-
 def solve_batch(
     graph: gtsam.NonlinearFactorGraph,
     initial: gtsam.Values,
@@ -186,94 +169,6 @@ def solve_batch(
     return result, int(opt.iterations())
 
 
-class _QRMarginals:
-    """``gtsam.Marginals.marginalCovariance`` by QR: the graph linearised and eliminated by QR
-    into a Bayes tree, and each variable's marginal taken from it by QR too (the tree's own
-    ``marginalCovariance`` eliminates the shortcuts by Cholesky, and fails where
-    ``gtsam.Marginals`` did)."""
-
-    def __init__(self, graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> None:
-        gfg = graph.linearize(values)
-        order = gtsam.Ordering.ColamdGaussianFactorGraph(gfg)
-        self.tree = gfg.eliminateMultifrontal(order, gtsam.EliminateQR)
-
-    def marginalCovariance(self, key: int) -> FloatArray:  # gtsam.Marginals' name
-        info = self.tree.marginalFactor(key, gtsam.EliminateQR).information()
-        return np.asarray(np.linalg.inv(info), dtype=float)
-
-
-def marginal_covariances(
-    graph: gtsam.NonlinearFactorGraph,
-    values: gtsam.Values,
-    problem: GraphProblem,
-    which: Covariances,
-    stride: int = 1,
-    factorization: Literal["auto", "cholesky", "qr"] = "auto",
-) -> tuple[FloatArray | None, dict[int, FloatArray], str | None]:
-    """World-frame pose covariances ``(K+1, 3, 3)`` (NaN where not computed), landmark ones, and
-    the elimination that gave them (``None`` with ``which="none"``).
-
-    ``factorization``: ``cholesky`` (``gtsam.Marginals``), ``qr`` (the graph linearised at
-    ``values`` and eliminated by QR into a Bayes tree, whose marginals are the same to round-off:
-    tested), or ``auto``, Cholesky and QR where Cholesky fails (an iSAM2 run that needed QR can
-    reach a final graph whose information matrix Cholesky cannot factor: Victoria Park
-    undecimated, near a landmark).
-    """
-    if which == "none":
-        return None, {}, None
-
-    def read(marg: Any) -> tuple[FloatArray | None, dict[int, FloatArray]]:
-        lm_cov: dict[int, FloatArray] = {}
-        if which in ("landmarks", "all"):
-            for lid in problem.landmark_ids:
-                if not values.exists(L(lid)):  # never entered (incremental start)
-                    continue
-                lm_cov[lid] = np.asarray(marg.marginalCovariance(L(lid)))
-        pose_cov = None
-        if which in ("poses", "all"):
-            pose_cov = np.full((problem.log.num_poses, 3, 3), np.nan)
-            kept = problem.kept
-            sel = kept[:: max(int(stride), 1)]
-            if sel[-1] != kept[-1]:
-                sel = np.append(sel, kept[-1])
-            body = np.stack([np.asarray(marg.marginalCovariance(X(int(k)))) for k in sel])
-            theta = np.array([values.atPose2(X(int(k))).theta() for k in sel])
-            pose_cov[sel] = body_to_world(body, theta)
-        return pose_cov, lm_cov
-
-    where = f"{problem.log.name}: marginals"
-    if factorization != "qr":  # GTSAM eliminates lazily: a failure can come from any read
-        try:
-            return (*read(gtsam.Marginals(graph, values)), "cholesky")
-        except RuntimeError as exc:
-            if factorization != "auto":
-                raise gtsam_failure(exc, where) from None
-    try:
-        return (*read(_QRMarginals(graph, values)), "qr")
-    except RuntimeError as exc:
-        raise gtsam_failure(exc, f"{where} (QR)") from None
-
-
-def total_error(graph: gtsam.NonlinearFactorGraph, values: gtsam.Values) -> float:
-    """``Σ ½‖e‖²_Σ`` (robust-weighted where kernels are set), GTSAM's ``graph.error``."""
-    return float(graph.error(values))
-
-
-def estimate_params(config: Any, problem: GraphProblem, extra: dict[str, Any]) -> dict[str, Any]:
-    params: dict[str, Any] = dataclasses.asdict(config)
-    params.update(
-        {
-            "num_pose_variables": len(problem.kept),
-            "num_measurement_factors": len(problem.rows),
-            "landmarks": problem.landmark_ids,
-            "observability": problem.report.as_params(),
-            "range_time_attachment": "nearest pose (Measurements.time keeps the true time)",
-        }
-    )
-    params.update(extra)
-    return params
-
-
 def incremental_initial(
     problem: GraphProblem,
     config: SamConfig,
@@ -285,7 +180,7 @@ def incremental_initial(
     Dead reckoning over a long run can start LM in the wrong basin (on Victoria Park it stops at a
     total error ~40× iSAM2's). Here the graph grows by ``initial_chunk`` kept poses at a time: new
     poses are composed from the last solved pose with the odometry, a landmark enters by
-    :func:`~slamkit.smoothing.graph.entry_position` (iSAM2's rule, on the current estimate), and
+    :func:`~slamkit.smoothing.problem.entry_position` (iSAM2's rule, on the current estimate), and
     the prefix is solved by ``config.optimizer``. The last prefix is the whole graph; its start is
     returned (the caller solves it once more, as the batch solve). ``record`` receives the prefix
     solves (:func:`solve_batch`), ``seconds["prefix_optimize"]`` their time inside GTSAM.
@@ -465,7 +360,7 @@ def sam_known(
     bias grid, those of every candidate), so a bare GTSAM loop can replay the same work
     (``benchmarks/bench_smoothing.py``). ``params['seconds']`` splits the wall time:
     ``dead_reckoning``, ``landmark_init`` (beacon grid votes), ``problem`` (the rest of
-    :func:`~slamkit.smoothing.graph.build_problem`: odometry covariances, observability), ``graph``
+    :func:`~slamkit.smoothing.problem.build_problem`: odometry covariances, observability), ``graph``
     (GTSAM factors and values), ``optimize`` (inside GTSAM's optimiser, prefix solves included),
     ``revote`` (the re-vote's grid votes and costs, outside GTSAM), ``marginals``, and
     ``build`` / ``solve`` / ``total`` as before. ``start``: the estimate ``initial="front_end"``
@@ -535,12 +430,7 @@ def sam_known(
             break
         result, iterations, err_result = cand, iterations + it, err_cand
     t_solve = time.perf_counter() - t0 - t_build
-    poses = fill_skipped(problem, read_poses(result, problem.kept))
-    t2 = time.perf_counter()
-    pose_cov, lm_cov, marg_used = marginal_covariances(
-        graph, result, problem, config.covariances, config.covariance_stride
-    )
-    t_marg = time.perf_counter() - t2
+    sol = read_solution(graph, result, problem, config.covariances, config.covariance_stride)
     total = time.perf_counter() - t0
     if record is not None:
         record.extend(solve_log)
@@ -551,7 +441,7 @@ def sam_known(
         "graph": t_graph - prefix["prefix_optimize"],
         "optimize": t_opt,
         "revote": t_revote,
-        "marginals": t_marg,
+        "marginals": sol.marginals_seconds,
         "build": t_build,
         "solve": t_solve,
         "total": total,
@@ -563,18 +453,9 @@ def sam_known(
         "heading_bias_profile": profile,
         "initial_error": total_error(graph, initial),
         "final_error": err_result,
-        "range_bias_estimate": read_biases(result, problem.bias_keys),
-        "marginals_factorization": marg_used,
+        "range_bias_estimate": sol.biases,
+        "marginals_factorization": sol.marginals_factorization,
         "seconds": seconds,
     }
-    return Estimate(
-        times=log.times,
-        poses=poses,
-        method="sam",
-        pose_covariances=pose_cov,
-        landmarks=read_landmarks(result, problem.landmark_ids),
-        landmark_covariances=lm_cov,
-        online_poses=None,
-        step_seconds=np.full(K, total / max(K, 1)),
-        params=estimate_params(config, problem, extra),
-    )
+    params = estimate_params(config, problem, extra)
+    return sol.estimate(log.times, "sam", np.full(K, total / max(K, 1)), params)

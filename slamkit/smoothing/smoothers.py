@@ -25,8 +25,8 @@ import time
 
 from slamkit.errors import EstimatorError
 from slamkit.smoothing.frontend import associations, isam2_front_end, with_associations
-from slamkit.smoothing.graph import GraphOptions
 from slamkit.smoothing.isam2 import Isam2Config, Update, cholesky_then_qr, isam2_known
+from slamkit.smoothing.options import GraphOptions
 from slamkit.smoothing.sam import SamConfig, Solve, sam_known
 from slamkit.types import Estimate, Log
 
