@@ -579,3 +579,16 @@ def simulate(
         ),
         meta=meta,
     )
+
+
+_MOVED = {"reanchor_landmarks", "simulate_replay"}
+
+
+def __getattr__(name: str) -> object:
+    """The replay (:mod:`slamkit.datasets.replay`), which scripts under benchmarks/ still read
+    here: import it from there."""
+    if name in _MOVED:
+        import slamkit.datasets.replay as replay
+
+        return getattr(replay, name)
+    raise AttributeError(f"module 'slamkit.datasets.simulator' has no attribute {name!r}")
