@@ -35,21 +35,17 @@ from scipy.optimize import least_squares
 
 from slamkit.datasets import load
 from slamkit.evaluation import evaluate
+from slamkit.experiments.benchstamp import stamp
 from slamkit.geometry import SE2Alignment, inverse, transform_points
 from slamkit.models.motion import cumulative_compose
 from slamkit.smoothing import SamConfig, sam
-from slamkit.smoothing.graph import (
-    build_graph,
-    build_problem,
-    read_landmarks,
-    read_poses,
-    start_values,
-)
-from slamkit.smoothing.sam import solve_batch, total_error
+from slamkit.smoothing.graph import build_graph, start_values
+from slamkit.smoothing.problem import build_problem
+from slamkit.smoothing.sam import solve_batch
+from slamkit.smoothing.solution import read_landmarks, read_poses, total_error
 from slamkit.types import Estimate, Log
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _revision import revision
 
 
 def anchored_rms(log: Log, poses: np.ndarray) -> float:
@@ -159,7 +155,7 @@ def main() -> None:
     ap.add_argument("--compare", action="append", type=Path, default=[], metavar="DIR")
     args = ap.parse_args()
     if args.compare:
-        print(f"revision {revision()}")
+        print(stamp(sys.argv).header())
         for out in args.compare:
             compare_breakdown(out)
         return
@@ -189,7 +185,7 @@ def main() -> None:
         est, secs = from_given_beacons(log, default)
         rows.append(row(log, "diagnostic: beacons from the given ones", est, secs))
     keys = list(dict.fromkeys(k for r in rows for k in r))
-    print(f"revision {revision()}\n")
+    print(stamp(sys.argv).header() + "\n")
     print("| " + " | ".join(keys) + " |")
     print("|" + "---|" * len(keys))
     for r in rows:

@@ -10,9 +10,9 @@ from _graph_logs import assert_same_log, small_log
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from slamkit.datasets.builtin import gtsam_data_file
 from slamkit.datasets.g2o import read_g2o, write_g2o
 from slamkit.datasets.graph_text import right_perturbation_jacobian
+from slamkit.datasets.registry import gtsam_data_file
 from slamkit.datasets.victoria_gtsam import load_victoria_gtsam
 from slamkit.errors import DatasetError
 from slamkit.geometry import wrap

@@ -11,13 +11,13 @@ from _graph_logs import assert_same_log, small_log
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from slamkit.datasets.builtin import gtsam_data_file
 from slamkit.datasets.graph_text import (
     point_to_range_bearing,
     range_bearing_to_point,
     right_perturbation_jacobian,
 )
 from slamkit.datasets.pyfg import read_pyfg, write_pyfg
+from slamkit.datasets.registry import gtsam_data_file
 from slamkit.errors import DatasetError
 from slamkit.geometry import between, compose, wrap
 from slamkit.models import motion_model

@@ -2,7 +2,7 @@
 
 At kept pose ``k`` the odometry factor into ``x_k`` and the measurements taken at ``k`` are added;
 ``x_k`` starts at the current estimate of the previous pose composed with the odometry. A landmark
-enters only once it is constrained (the rule of :func:`~slamkit.smoothing.graph.weak_landmarks`,
+enters only once it is constrained (the rule of :func:`~slamkit.smoothing.problem.weak_landmarks`,
 evaluated on the online pose estimates): until then its measurements wait, and when it enters it
 is initialised (``landmark_init``, on the online estimates of the observation poses) and every
 waiting factor is added with it. GTSAM's ISAM2 (Bayes tree, fluid relinearisation) does the rest.
@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
@@ -36,36 +37,39 @@ from gtsam.symbol_shorthand import L, P, X
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, between, compose, rotation
 from slamkit.progress import steps
-from slamkit.smoothing.graph import (
-    FactorFactory,
-    GraphOptions,
-    GraphProblem,
-    body_to_world,
-    build_problem,
-    entry_position,
-    fill_skipped,
-    insert_pose,
-    read_biases,
-    read_landmarks,
-    read_poses,
-    require_ids,
-)
-from slamkit.smoothing.sam import (
+from slamkit.smoothing.factors import FactorFactory
+from slamkit.smoothing.graph import insert_pose
+from slamkit.smoothing.options import GraphOptions
+from slamkit.smoothing.problem import GraphProblem, build_problem, entry_position, require_ids
+from slamkit.smoothing.solution import (
     Covariances,
+    body_to_world,
     estimate_params,
     gtsam_failure,
-    marginal_covariances,
+    read_solution,
     total_error,
 )
 from slamkit.types import Estimate, Log
 from slamkit.validation import check_bounds
 
-__all__ = ["Isam2Config", "finish", "isam2", "isam2_params", "propagate_pose_covariance"]
+__all__ = [
+    "Isam2Config",
+    "OnlinePoses",
+    "Update",
+    "cholesky_then_qr",
+    "compose_jacobian",
+    "conclude",
+    "finish",
+    "isam2_known",
+    "isam2_params",
+    "propagate_pose_covariance",
+]
 
 
 @dataclass(frozen=True)
 class Isam2Config(GraphOptions):
-    """Options of :func:`isam2` (graph options: :class:`~slamkit.smoothing.graph.GraphOptions`).
+    """Options of :func:`slamkit.smoothing.isam2` (graph options:
+    :class:`~slamkit.smoothing.options.GraphOptions`).
 
     update_every
         Update after every this many kept poses (1: per pose); the last pose always updates.
@@ -138,16 +142,23 @@ def isam2_params(config: Isam2Config) -> gtsam.ISAM2Params:
     return params
 
 
-def _cholesky_then_qr(log: Log, config: Isam2Config, record: list[Update] | None) -> Estimate:
-    """``factorization="auto"`` (:class:`Isam2Config`): a Cholesky run, and on a numerical
-    failure in GTSAM a QR run from the start (iSAM2's state after a failed update is not usable).
-    An error that is not numerical (an unobservable variable, bad options) is raised as is."""
+#: One ``ISAM2.update``: the new factors, the new values and the kept pose it was made at.
+Update = tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int]
+#: One iSAM2 run with its factorization decided: ``(log, config, record) -> Estimate``.
+Run = Callable[[Log, Isam2Config, list[Update] | None], Estimate]
+
+
+def cholesky_then_qr(
+    run: Run, log: Log, config: Isam2Config, record: list[Update] | None
+) -> Estimate:
+    """``factorization="auto"`` (:class:`Isam2Config`) of ``run`` (known ids or the association
+    front end): a Cholesky run, and on a numerical failure in GTSAM a QR run from the start
+    (iSAM2's state after a failed update is not usable). An error that is not numerical (an
+    unobservable variable, bad options) is raised as is."""
     asked = {"factorization": config.factorization, "on_failure": config.on_failure}
     t0 = time.perf_counter()
     try:
-        est = isam2(
-            log, replace(config, factorization="cholesky", on_failure="raise"), record=record
-        )
+        est = run(log, replace(config, factorization="cholesky", on_failure="raise"), record)
         return replace(est, params={**est.params, **asked, "factorization_used": "cholesky"})
     except EstimatorError as exc:
         if not hasattr(exc, "partial"):
@@ -155,11 +166,11 @@ def _cholesky_then_qr(log: Log, config: Isam2Config, record: list[Update] | None
         failed = {"cholesky_failure": str(exc), "cholesky_seconds": time.perf_counter() - t0}
     if record is not None:
         record.clear()  # the replayable updates are the QR run's
-    est = isam2(log, replace(config, factorization="qr"), record=record)
+    est = run(log, replace(config, factorization="qr"), record)
     return replace(est, params={**est.params, **asked, "factorization_used": "qr", **failed})
 
 
-def _compose_jacobian(pose: FloatArray, delta: FloatArray) -> FloatArray:
+def compose_jacobian(pose: FloatArray, delta: FloatArray) -> FloatArray:
     """``∂(pose ⊕ delta)/∂pose`` in world coordinates."""
     c, s = np.cos(pose[2]), np.sin(pose[2])
     F = np.eye(3)
@@ -176,14 +187,14 @@ def propagate_pose_covariance(
     ``P`` (3, 3) world-frame ``(Δx, Δy, Δθ)`` of ``pose``; ``cov`` the between factor's covariance
     (noise in the frame at the end of the increment, :mod:`slamkit.smoothing.odometry`).
     """
-    F = _compose_jacobian(pose, delta)
+    F = compose_jacobian(pose, delta)
     W = np.eye(3)
     W[:2, :2] = rotation(pose[2] + delta[2])
     out = F @ P @ F.T + W @ cov @ W.T
     return 0.5 * (out + out.T)
 
 
-class _Online:
+class OnlinePoses:
     """Bookkeeping of what is known when: the updates' newest-pose estimates and, when the loop
     records them (:meth:`record_covariance`, once per kept pose), their covariances."""
 
@@ -236,9 +247,6 @@ class _Online:
         return out
 
 
-Update = tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int]
-
-
 def _compose1(a: FloatArray, b: FloatArray) -> tuple[float, float, float]:
     """:func:`slamkit.geometry.compose` of one pose pair in scalar ``math`` (the same formula and
     wrap; ~30x less overhead than numpy on 3-vectors, called once per pose)."""
@@ -273,10 +281,10 @@ def finish(
     return result, rounds
 
 
-def isam2(
-    log: Log, config: Isam2Config | None = None, *, record: list[Update] | None = None
-) -> Estimate:
-    """Incremental smoothing (iSAM2) over ``log``; see the module docstring.
+def isam2_known(log: Log, config: Isam2Config, record: list[Update] | None = None) -> Estimate:
+    """Incremental smoothing (iSAM2) over ``log`` on its landmark ids; see the module docstring.
+    ``config.factorization`` is ``cholesky`` or ``qr`` (``auto`` is decided by
+    :func:`slamkit.smoothing.isam2`, which calls this with known ids).
 
     ``record``, when given, receives every ``(new_factors, new_values, pose)`` handed to
     ``ISAM2.update`` in order, so the same updates can be replayed on a bare GTSAM loop
@@ -288,13 +296,11 @@ def isam2(
         When the graph cannot be built (unobservable variable, named), or with
         ``on_failure="raise"`` on a numerical failure (``.partial`` holds the estimate so far).
     """
-    config = config or Isam2Config()
-    if config.factorization == "auto":
-        return _cholesky_then_qr(log, config, record)
     if config.association != "known":
-        from slamkit.smoothing.frontend import isam2_unknown
-
-        return isam2_unknown(log, config)
+        raise EstimatorError(
+            f"isam2_known: association={config.association!r}; unknown ids go through "
+            "slamkit.smoothing.isam2, which runs the association front end"
+        )
     require_ids(log, "iSAM2")
     t_start = time.perf_counter()
     problem = build_problem(log, config)
@@ -306,7 +312,7 @@ def isam2(
 
     isam = gtsam.ISAM2(isam2_params(config))
     all_factors = gtsam.NonlinearFactorGraph()
-    online = _Online(problem)
+    online = OnlinePoses(problem)
     guess = np.array(problem.dead_reckoning, copy=True)  # latest known estimate of every pose
     rows_at: dict[int, list[int]] = {int(k): [] for k in kept}
     for j, k in enumerate(problem.row_pose):
@@ -408,24 +414,35 @@ def isam2(
 
     extra: dict[str, Any] = {"updates": n_updates, "pending_landmarks": sorted(pending)}
     seconds = {"setup": t_setup}
-    return _conclude(log, config, problem, isam, all_factors, online, step_seconds, failure,
-                    extra, seconds, t_start)  # fmt: skip
+    return conclude(
+        log,
+        config,
+        problem,
+        isam,
+        all_factors,
+        online,
+        step_seconds,
+        failure,
+        extra,
+        seconds,
+        t_start,
+    )
 
 
-def _conclude(
+def conclude(
     log: Log,
     config: Isam2Config,
     problem: GraphProblem,
     isam: gtsam.ISAM2,
     graph: gtsam.NonlinearFactorGraph,
-    online: _Online,
+    online: OnlinePoses,
     step_seconds: FloatArray,
     failure: EstimatorError | None,
     extra: dict[str, Any],
     seconds: dict[str, float],
     t_start: float,
 ) -> Estimate:
-    """The end of an iSAM2 run, shared by :func:`isam2` and the association front end: the final
+    """The end of an iSAM2 run, shared by :func:`isam2_known` and the association front end: the final
     relinearisation rounds (:func:`finish`; their time goes to the last step), then either the
     estimate up to a failure (online poses, dead reckoning after; ``on_failure``) or the smoothed
     one with its marginals. ``graph`` holds every factor in ``isam``; ``extra`` the run's own
@@ -452,9 +469,7 @@ def _conclude(
             failure.partial = est  # type: ignore[attr-defined]
             raise failure
         return est
-    poses = fill_skipped(problem, read_poses(result, problem.kept))
-    t0 = time.perf_counter()
-    pose_cov, lm_cov, marg_used = marginal_covariances(
+    sol = read_solution(
         graph, result, problem, config.covariances, config.covariance_stride,
         "qr" if config.factorization == "qr" else "auto",
     )  # fmt: skip
@@ -462,39 +477,14 @@ def _conclude(
         **extra,
         "final_error": total_error(graph, result),
         "final_rounds": final_rounds,
-        "range_bias_estimate": read_biases(result, problem.bias_keys),
-        "marginals_factorization": marg_used,
+        "range_bias_estimate": sol.biases,
+        "marginals_factorization": sol.marginals_factorization,
         "seconds": {
             **seconds,
             "updates": float(step_seconds.sum()),
-            "final_marginals": time.perf_counter() - t0,
+            "final_marginals": sol.marginals_seconds,
             "total": time.perf_counter() - t_start,
         },
     }
-    return Estimate(
-        times=log.times,
-        poses=poses,
-        method="isam2",
-        pose_covariances=pose_cov,
-        landmarks=read_landmarks(result, problem.landmark_ids),
-        landmark_covariances=lm_cov,
-        online_poses=online_poses,
-        online_pose_covariances=online_covs,
-        step_seconds=step_seconds,
-        params=estimate_params(config, problem, extra),
-    )
-
-
-def failure_variable(est: Estimate) -> str | None:
-    """The variable named in an iSAM2 failure, if the estimate records one."""
-    msg = est.params.get("failure")
-    if not msg:
-        return None
-    import re
-
-    m = re.search(r"near variable (\w+)", str(msg))
-    return m.group(1) if m else None
-
-
-__all__ += ["failure_variable"]
-_ = EstimatorError
+    params = estimate_params(config, problem, extra)
+    return sol.estimate(log.times, "isam2", step_seconds, params, online_poses, online_covs)
