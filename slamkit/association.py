@@ -56,10 +56,10 @@ from typing import Literal
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.stats import chi2
 
 from slamkit.errors import EstimatorError, EvaluationError
 from slamkit.geometry import FloatArray, wrap
+from slamkit.lazy import chi2  # scipy.stats.chi2, imported at first use
 from slamkit.models.sensors import BearingRangeSensor
 from slamkit.types import IntArray, Log, Truth
 

@@ -20,8 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.special import logsumexp
-from scipy.stats import chi2
+from scipy.special import gammaincinv, logsumexp
 
 from slamkit.errors import EvaluationError
 from slamkit.geometry import FloatArray, circular_mean, wrap
@@ -31,6 +30,7 @@ __all__ = [
     "anees",
     "body_to_world_covariance",
     "chi2_bounds",
+    "chi2_quantile",
     "chi2_upper",
     "consistency_index",
     "covariance_status",
@@ -53,12 +53,24 @@ def chi2_bounds(runs: int, dof: int, alpha: float = 0.05) -> tuple[float, float]
     if not 0 < alpha < 1:
         raise EvaluationError(f"chi2_bounds: alpha must be in (0, 1), got {alpha}")
     k = runs * dof
-    return float(chi2.ppf(alpha / 2, k) / runs), float(chi2.ppf(1 - alpha / 2, k) / runs)
+    return float(chi2_quantile(alpha / 2, k) / runs), float(chi2_quantile(1 - alpha / 2, k) / runs)
 
 
 def chi2_upper(dof: ArrayLike, alpha: float = 0.05) -> FloatArray:
-    """``χ²_{r,1−α}``, the one-sided threshold of seed 003 eq. 26, per entry of ``dof``."""
-    return np.asarray(chi2.ppf(1 - alpha, np.asarray(dof)), dtype=float)
+    """``χ²_{r,1−α}``, the one-sided threshold of the NEES test (Herranz et al. 2016, eq. 26), per
+    entry of ``dof``."""
+    return chi2_quantile(1 - alpha, dof)
+
+
+def chi2_quantile(p: ArrayLike, dof: ArrayLike) -> FloatArray:
+    """The ``p`` quantile of χ² with ``dof`` degrees of freedom, ``2 P⁻¹(dof/2, p)`` with ``P``
+    the regularised lower incomplete gamma function: ``scipy.stats.chi2.ppf`` to the bit, without
+    importing :mod:`scipy.stats` (a third of a second, most of what scoring one run would
+    otherwise cost). NaN where ``dof ≤ 0`` or ``p`` is outside ``[0, 1]``."""
+    p, dof = np.asarray(p, dtype=float), np.asarray(dof)
+    valid = (dof > 0) & (p >= 0) & (p <= 1)
+    out = np.where(valid, 2 * gammaincinv(np.where(valid, dof, 1) / 2, p), np.nan)
+    return np.asarray(out, dtype=float)
 
 
 def covariance_status(cov: ArrayLike) -> np.ndarray:

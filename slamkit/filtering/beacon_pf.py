@@ -34,7 +34,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import stats
 
 from slamkit.errors import EstimatorError
 from slamkit.filtering.common import LOG_2PI, weighted_mean_cov
@@ -43,6 +42,7 @@ from slamkit.filtering.resampling import (
     systematic_from_uniforms,
 )
 from slamkit.geometry import FloatArray
+from slamkit.lazy import stats  # scipy.stats, imported at first use
 from slamkit.validation import Bound
 
 __all__ = [
