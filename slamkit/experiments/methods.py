@@ -4,21 +4,29 @@ A method is a name, a family (``baseline``, ``filter``, ``smoother``, ``topologi
 dataclass whose fields are its options (the command line sets them with ``--set key=value``, and a
 few common ones by their own flags, e.g. ``--particles``), and the function that runs it. Methods
 never touch global random state: all randomness comes from the ``numpy.random.Generator`` passed in.
+
+A method may name its config by where it is (``"module:Class"``) and defer the estimator's import
+to its ``run``: the built-in methods do (:mod:`slamkit.experiments.builtin`), so listing them, or
+running one, imports no other estimator's module (GTSAM, numba and their kernels load only for
+the methods that use them).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import typing
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Literal
-
-import numpy as np
+from typing import TYPE_CHECKING, Any, Literal
 
 from slamkit.errors import SlamkitError
-from slamkit.types import Estimate, Log
 from slamkit.validation import check_seed
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from slamkit.types import Estimate, Log
 
 __all__ = [
     "MethodInfo",
@@ -34,12 +42,16 @@ Family = Literal["baseline", "filter", "smoother", "topological"]
 
 @dataclass(frozen=True)
 class MethodInfo:
-    """A registered estimator."""
+    """A registered estimator.
+
+    ``config`` is the config dataclass, or where it is as ``"module:Class"``, imported at the
+    first use of :attr:`config_type`.
+    """
 
     name: str
     family: Family
     description: str
-    config_type: type
+    config: type | str
     run: Callable[[Log, np.random.Generator, Any], Estimate]
     applies: Callable[[Log], bool] = lambda log: True
     #: whether a run draws random numbers; a function of the Log where that depends on the data
@@ -48,6 +60,19 @@ class MethodInfo:
     #: the ``association`` option to use when a Log has rows without landmark ids (None: the
     #: method has no such option)
     unknown_association: str | None = None
+
+    @property
+    def config_type(self) -> type:
+        """The config dataclass (imported here when :attr:`config` names where it is)."""
+        if not isinstance(self.config, str):
+            return self.config
+        module, _, qualname = self.config.partition(":")
+        target: Any = importlib.import_module(module)
+        for part in qualname.split("."):
+            target = getattr(target, part)
+        if not (isinstance(target, type) and dataclasses.is_dataclass(target)):
+            raise TypeError(f"method {self.name!r}: config {self.config!r} is not a dataclass")
+        return target
 
     def is_stochastic(self, log: Log | None = None) -> bool:
         """Whether runs on ``log`` differ by seed (without a Log: whether they can)."""
@@ -60,16 +85,25 @@ _METHODS: dict[str, MethodInfo] = {}
 
 
 def register_method(info: MethodInfo) -> MethodInfo:
+    """Add a method to the registry (its name must be new). A config given as a class must be a
+    dataclass; one given as ``"module:Class"`` is checked when first imported."""
+    _load_builtin()
     if info.name in _METHODS:
         raise ValueError(f"method {info.name!r} is already registered")
-    if not dataclasses.is_dataclass(info.config_type):
+    if not isinstance(info.config, str) and not dataclasses.is_dataclass(info.config):
         raise TypeError(f"method {info.name!r}: config_type must be a dataclass")
     _METHODS[info.name] = info
     return info
 
 
+_BUILTIN_LOADED = False
+
+
 def _load_builtin() -> None:
-    from slamkit.experiments import builtin  # noqa: F401  (registers the built-in methods)
+    global _BUILTIN_LOADED
+    if not _BUILTIN_LOADED:
+        _BUILTIN_LOADED = True  # before the import: its registrations come back here
+        from slamkit.experiments import builtin  # noqa: F401  (registers the built-in methods)
 
 
 def list_methods() -> list[MethodInfo]:
@@ -147,6 +181,8 @@ def run_method(
     info = get_method(name)
     if not info.applies(log):
         raise SlamkitError(f"method {name!r} does not apply to dataset {log.name!r}")
+    import numpy as np
+
     config = make_config(info, options)
     est = info.run(log, np.random.default_rng(seed), config)
     if seed is not None and est.seed is None:
