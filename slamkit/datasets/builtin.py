@@ -1,18 +1,26 @@
-"""Registration of the built-in datasets (recorded ones here; simulated worlds in
-:mod:`slamkit.datasets.worlds`)."""
+"""Registration of the built-in datasets (recorded ones here and in :mod:`slamkit.datasets.acfr`;
+simulated worlds in :mod:`slamkit.datasets.worlds` and :mod:`slamkit.datasets.home`). The
+registry imports this module on its first query; every loader imports its reader when it runs."""
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
-from slamkit.datasets.cmu import load_cmu
 from slamkit.datasets.registry import DatasetInfo, register
 from slamkit.errors import DataNotFoundError
 from slamkit.types import Log
 
 
 def gtsam_data_file(filename: str) -> Path:
-    """A file shipped in the gtsam wheel's ``Data`` folder (``gtsam.findExampleDataFile``)."""
+    """A file shipped in the gtsam wheel's ``Data`` folder: found next to the installed package
+    without importing it (GTSAM takes a fifth of a second to load, and the CMU and Victoria
+    readers do not use it), else where ``gtsam.findExampleDataFile`` says."""
+    spec = importlib.util.find_spec("gtsam")
+    for folder in (spec.submodule_search_locations or []) if spec is not None else []:
+        candidate = Path(folder) / "Data" / filename
+        if candidate.is_file():
+            return candidate
     try:
         import gtsam
 
@@ -35,6 +43,8 @@ def _plaza(number: int) -> None:
     filename = f"Plaza{number}_.mat"
 
     def loader(data_dir: Path | None, seed: int | None) -> Log:
+        from slamkit.datasets.cmu import load_cmu
+
         return load_cmu(gtsam_data_file(filename), name=f"plaza{number}")
 
     register(

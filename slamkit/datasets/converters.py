@@ -7,6 +7,9 @@ runs. Each takes the input path(s) and keyword options and returns a :class:`~sl
 - ``victoria-acfr-laser``: the same with aa3_lsr2.mat (trees detected in the raw scans)
 - ``victoria-gtsam``: GTSAM's victoria_park.txt (odometry + bearing-range, ids given)
 - ``carpark``: Sydney Car Park: data_set.mat beac_juan3.mat
+
+:func:`convert` runs one and writes the Log (``Log.save``); each reader is imported when its
+converter runs.
 """
 
 from __future__ import annotations
@@ -14,12 +17,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from slamkit.datasets.cmu import load_cmu
 from slamkit.errors import DatasetError
-from slamkit.types import Log
 
-__all__ = ["CONVERTERS", "Converter"]
+if TYPE_CHECKING:
+    from slamkit.types import Log
+
+__all__ = ["CONVERTERS", "Converter", "convert"]
 
 
 @dataclass(frozen=True)
@@ -39,6 +44,12 @@ def _count(source: str, paths: list[Path], lo: int, hi: int, inputs: tuple[str, 
             f"convert {source}: expected {lo}..{hi} input file(s) ({' '.join(inputs)}), "
             f"got {len(paths)}"
         )
+
+
+def _cmu(paths: list[Path], name: str | None) -> Log:
+    from slamkit.datasets.cmu import load_cmu
+
+    return load_cmu(paths[0], name=name)
 
 
 def _victoria_pre(paths: list[Path], name: str | None) -> Log:
@@ -88,7 +99,7 @@ CONVERTERS: dict[str, Converter] = {
         "cmu",
         "Djugash-layout .mat (CMU Plaza, Gesling1-3, UAH WiFi with DR_PROC)",
         ("FILE.mat",),
-        lambda paths, name: load_cmu(paths[0], name=name),
+        _cmu,
     ),
     "victoria-pre": Converter(
         "victoria-pre",
@@ -121,3 +132,26 @@ CONVERTERS: dict[str, Converter] = {
         _carpark,
     ),
 }
+
+
+def convert(
+    source: str, paths: list[str | Path], output: str | Path, name: str | None = None
+) -> tuple[Log, Path]:
+    """Convert the input files ``paths`` (those :attr:`Converter.inputs` names, in that order)
+    of the recorded ``source`` to a Log, write it to ``output`` and return both.
+
+    Raises
+    ------
+    DatasetError
+        For an unknown source, or a number of inputs other than the converter takes (and
+        whatever its reader raises for a missing or malformed file).
+    """
+    conv = CONVERTERS.get(source)
+    if conv is None:
+        raise DatasetError(f"convert: unknown source {source!r}; sources: {', '.join(CONVERTERS)}")
+    if len(paths) != len(conv.inputs):
+        raise DatasetError(
+            f"convert {conv.name} takes {len(conv.inputs)} input(s): {' '.join(conv.inputs)}"
+        )
+    log = conv.run([Path(p) for p in paths], name)
+    return log, log.save(output)

@@ -24,9 +24,8 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import networkx as nx
 import numpy as np
 
 from slamkit.datasets.lidar import LidarSpec, scan, segment_blocked
@@ -35,6 +34,9 @@ from slamkit.datasets.simulator import SensorSpec, Vehicle, WaypointFollower, Wo
 from slamkit.errors import DatasetError
 from slamkit.geometry import FloatArray
 from slamkit.types import Log
+
+if TYPE_CHECKING:
+    import networkx as nx
 
 __all__ = [
     "HOME_DOORS",
@@ -115,6 +117,8 @@ def home_graph() -> nx.Graph:
     """The route graph: places as nodes (attribute ``pos``), straight free legs as edges weighted
     by their length. Every edge is checked against :data:`HOME_WALLS` (a leg that crossed a wall
     would be a bug in the plan)."""
+    import networkx as nx  # at first use: a tenth of a second, for the route planning only
+
     g = nx.Graph()
     for name, pos in HOME_PLACES.items():
         g.add_node(name, pos=np.asarray(pos))
@@ -153,6 +157,8 @@ def random_route(rng: np.random.Generator, n_rooms: int, start: str | None = Non
     """
     if n_rooms < 1:
         raise DatasetError(f"{WORLD_NAME}: a route needs n_rooms ≥ 1, got {n_rooms}")
+    import networkx as nx
+
     g = home_graph()
     names = list(HOME_PLACES)
     first = int(rng.integers(len(names)))
@@ -314,8 +320,8 @@ register(
     DatasetInfo(
         name=WORLD_NAME,
         kind="simulated",
-        description="home with rooms, doors and a 270° lidar (seed 004 §5); random route, "
-        "door-jamb landmarks; scans via slamkit.datasets.home.scans_for(log)",
+        description="home with rooms, doors and a 270° lidar (Fuentes et al.'s setting); random "
+        "route, door-jamb landmarks; scans via slamkit.datasets.home.scans_for(log)",
         size="12 × 9 m, 5 rooms + corridor, 12 door-jamb landmarks, ~6 rooms per route",
         source="simulated (slamkit floor plan)",
         loader=_loader,

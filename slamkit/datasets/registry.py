@@ -7,6 +7,8 @@ read from files look in ``data_dir``, then in ``$SLAMKIT_DATA``; a missing file 
 options (``DatasetInfo.options``: name → what it means); ``load(name, options={...})`` and the
 command line's ``--dataset-option KEY=VALUE`` pass them as strings, which the loader parses, and
 an option the dataset does not declare is a :class:`~slamkit.DatasetError` naming those it does.
+
+The built-in datasets (:mod:`slamkit.datasets.builtin`) register on the registry's first query.
 """
 
 from __future__ import annotations
@@ -15,11 +17,13 @@ import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from slamkit.errors import DataNotFoundError, DatasetError
-from slamkit.types import Log
 from slamkit.validation import check_seed
+
+if TYPE_CHECKING:
+    from slamkit.types import Log
 
 __all__ = [
     "DatasetInfo",
@@ -32,7 +36,7 @@ __all__ = [
     "register",
 ]
 
-Loader = Callable[..., Log]  # (data_dir, seed, **options) -> Log
+Loader = Callable[..., "Log"]  # (data_dir, seed, **options) -> Log
 
 
 @dataclass(frozen=True)
@@ -113,8 +117,19 @@ def _as_path(p: str | Path | None) -> Path | None:
     return None if p is None else Path(p)
 
 
+_BUILTIN_LOADED = False
+
+
+def _load_builtin() -> None:
+    global _BUILTIN_LOADED
+    if not _BUILTIN_LOADED:
+        _BUILTIN_LOADED = True  # before the import: its registrations come back here
+        from slamkit.datasets import builtin  # noqa: F401  (registers the built-in datasets)
+
+
 def register(info: DatasetInfo) -> DatasetInfo:
     """Add a dataset to the registry (its name must be new)."""
+    _load_builtin()
     if info.name in _REGISTRY:
         raise ValueError(f"dataset {info.name!r} is already registered")
     _REGISTRY[info.name] = info
@@ -123,11 +138,13 @@ def register(info: DatasetInfo) -> DatasetInfo:
 
 def list_datasets() -> list[DatasetInfo]:
     """Every registered dataset, real ones first, then by name."""
+    _load_builtin()
     return sorted(_REGISTRY.values(), key=lambda d: (d.kind != "real", d.name))
 
 
 def get(name: str) -> DatasetInfo:
     """The registered dataset ``name``; :class:`DatasetError` listing the known names otherwise."""
+    _load_builtin()
     try:
         return _REGISTRY[name]
     except KeyError:

@@ -468,8 +468,8 @@ def _register_all() -> None:
         DatasetInfo(
             name="sim-floor",
             kind="simulated",
-            description="seed 000 floor: Ackermann car on an 18-waypoint tour, range-bearing "
-            "sensor (15 m), seed 000 §4 noise",
+            description="the Hf SLAM paper's floor: Ackermann car on an 18-waypoint tour, "
+            "range-bearing sensor (15 m), the paper's noise",
             size="17 features, 18 waypoints, 16 × 17 m, 399 poses (dt 0.1 s)",
             source=simulated,
             loader=lambda data_dir, seed: _seeded(floor_world(), seed),
@@ -479,8 +479,8 @@ def _register_all() -> None:
         DatasetInfo(
             name="sim-large",
             kind="simulated",
-            description="seed 000 large area ('Victoria Park' simulation): Ackermann car, "
-            "range-bearing sensor (30 m), seed 000 §4 noise",
+            description="the Hf SLAM paper's large area ('Victoria Park' simulation): Ackermann "
+            "car, range-bearing sensor (30 m), the paper's noise",
             size="73 features, 79 waypoints, 250 × 300 m, 2548 poses (dt 0.1 s)",
             source=simulated,
             loader=lambda data_dir, seed: _seeded(large_world(), seed),
