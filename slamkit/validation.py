@@ -6,6 +6,9 @@ A config names the bound of each numeric option once (``{"particles": "count", .
 run starts. Without it a negative count or a NaN probability reached numpy or GTSAM and came
 back as a traceback, or was silently accepted (an EKF ``gate`` of −1 gave a NaN χ² threshold,
 so every measurement passed). ``None`` (an option left unset) is never checked.
+
+:func:`declared_bounds` reads the bounds a config declares back (``slamkit methods NAME`` prints
+them), by making its default instance and recording what its checks name.
 """
 
 from __future__ import annotations
@@ -14,11 +17,12 @@ import dataclasses
 import math
 import numbers
 from collections.abc import Callable, Mapping
+from contextvars import ContextVar
 from typing import Any, Literal
 
 from slamkit.errors import EstimatorError, SlamkitError
 
-__all__ = ["Bound", "check_bounds", "check_seed"]
+__all__ = ["Bound", "bound_text", "check_bounds", "check_seed", "declared_bounds"]
 
 Bound = Literal["count", "count0", "positive", "nonnegative", "fraction", "probability"]
 
@@ -33,9 +37,18 @@ _BOUNDS: dict[str, tuple[Callable[[Any], bool], str]] = {
 }
 
 
+#: while :func:`declared_bounds` runs: the (config, bounds) of every :func:`check_bounds` call
+_RECORDED: ContextVar[list[tuple[Any, Mapping[str, Bound]]] | None] = ContextVar(
+    "slamkit_declared_bounds", default=None
+)
+
+
 def check_bounds(config: Any, bounds: Mapping[str, Bound]) -> None:
     """Raise :class:`EstimatorError` if an option of ``config`` named in ``bounds`` lies outside
     its bound, or any float option of the dataclass ``config`` is NaN."""
+    recorded = _RECORDED.get()
+    if recorded is not None:
+        recorded.append((config, bounds))
     name = type(config).__name__
     for f in dataclasses.fields(config):
         value = getattr(config, f.name)
@@ -49,6 +62,35 @@ def check_bounds(config: Any, bounds: Mapping[str, Bound]) -> None:
         integral = isinstance(value, numbers.Integral) and not isinstance(value, bool)
         if (bound.startswith("count") and not integral) or not ok(value):
             raise EstimatorError(f"{name}: {option} must be {what}, got {value!r}")
+
+
+def bound_text(bound: Bound) -> str:
+    """How a bound reads: ``"an integer ≥ 1"``, ``"> 0"``, ``"in [0, 1]"``, ..."""
+    return _BOUNDS[bound][1]
+
+
+def declared_bounds(config_type: type) -> dict[str, Bound]:
+    """The bound of each option the dataclass ``config_type`` checks with :func:`check_bounds`
+    (its default instance is made to find them: every config's defaults are valid).
+
+    Raises
+    ------
+    SlamkitError
+        If the default instance cannot be made (a config without defaults for every field).
+    """
+    recorded: list[tuple[Any, Mapping[str, Bound]]] = []
+    token = _RECORDED.set(recorded)
+    try:
+        instance = config_type()
+    except TypeError as exc:
+        raise SlamkitError(f"{config_type.__name__}: no default instance ({exc})") from None
+    finally:
+        _RECORDED.reset(token)
+    out: dict[str, Bound] = {}
+    for config, bounds in recorded:
+        if config is instance:  # not a nested config's checks
+            out.update(bounds)
+    return out
 
 
 def check_seed(seed: int | None, where: str, error: type[SlamkitError] = SlamkitError) -> None:

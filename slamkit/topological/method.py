@@ -36,7 +36,9 @@ class HMMConfig:
     training_seed : int
         Seed of the first training run and of the training's own generator.
     decoder : {"forward", "viterbi-buffer"}
-        Online decoder; ``buffer`` its Viterbi buffer length.
+        Online decoder: the forward filter, or Viterbi over a sliding buffer.
+    buffer : int
+        Length (steps) of the ``viterbi-buffer`` decoder's buffer.
     dual : bool
         Use the dual HMM (k-means + affinity propagation); set by the method name.
     """
