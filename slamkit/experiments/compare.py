@@ -23,10 +23,11 @@ import dataclasses
 import datetime as _dt
 import json
 import os
+import time as _time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -46,13 +47,18 @@ from slamkit.experiments.runner import (
 from slamkit.experiments.store import ResultsStore
 from slamkit.types import Log
 
+if TYPE_CHECKING:
+    from slamkit.experiments.calibration import RangeCalibration
+
 __all__ = [
     "CompareConfig",
     "CompareResult",
     "KeepEstimates",
+    "compare_methods",
     "load_first_log",
     "plan",
     "resolve_methods",
+    "route_options",
     "run_compare",
     "summarise",
     "summary_table",
@@ -518,3 +524,83 @@ def _write_figures(
 def default_workers() -> int:
     """Worker processes by default: the CPU count."""
     return max(1, os.cpu_count() or 1)
+
+
+def route_options(
+    sets: Mapping[str, str], particles: int | None, methods: Sequence[str]
+) -> dict[str, dict[str, str]]:
+    """Options per method from ``slamkit compare``'s ``--set``: ``METHOD.KEY`` (the method's
+    name with ``_`` for ``-``) for that method, a bare ``KEY`` for every method that has the
+    option (at least one must); ``particles`` for every method with a ``particles`` option.
+
+    Raises
+    ------
+    SlamkitError
+        For a ``METHOD.KEY`` of a method not compared, or a ``KEY`` none of them has.
+    """
+    from slamkit.experiments.methods import get_method
+
+    fields = {m: {f.name for f in dataclasses.fields(get_method(m).config_type)} for m in methods}
+    out: dict[str, dict[str, str]] = {}
+    for key, value in sets.items():
+        method, dot, opt = key.rpartition(".")
+        if dot:
+            method = method.replace("_", "-")
+            if method not in fields:
+                raise SlamkitError(f"--set {key}: {method!r} is not among the methods compared")
+            out.setdefault(method, {})[opt] = value
+            continue
+        having = [m for m in methods if key in fields[m]]
+        if not having:
+            raise SlamkitError(f"--set {key}: none of the methods compared has this option")
+        for m in having:
+            out.setdefault(m, {})[key] = value
+    if particles is not None:
+        for m in methods:
+            if "particles" in fields[m]:
+                out.setdefault(m, {})["particles"] = str(particles)
+    return out
+
+
+def compare_methods(
+    base: CompareConfig,
+    log: Log,
+    out: str | Path | None = None,
+    *,
+    sets: Mapping[str, str] | None = None,
+    particles: int | None = None,
+    calibration: RangeCalibration | None = None,
+    progress: bool = False,
+    say: Callable[[str], None] = print,
+) -> CompareResult:
+    """``slamkit compare``: the methods of ``base`` (every one that applies to ``log``, its
+    first run's Log, when it names none) with ``sets`` routed to them (:func:`route_options`),
+    the dataset's association and settings filled in where ``log`` has rows without ids, and a
+    range ``calibration`` given to every method with a ``range_scale`` option; run into ``out``
+    (default ``runs/compare-LOG``), saying what was chosen, the table and the files written."""
+    from slamkit.experiments.calibration import calibrated_options
+    from slamkit.experiments.methods import describe_associations, unknown_association_options
+
+    methods = resolve_methods(base, log)
+    options = route_options(sets or {}, particles, methods)
+    filled, chosen = unknown_association_options(log, methods, options)
+    if filled != options:  # an association, or the dataset's settings
+        say(describe_associations(log, chosen, options, filled))
+    options = filled
+    if calibration is not None:
+        options, took = calibrated_options(calibration, methods, options)
+        say(f"{calibration.describe()}; taken by {', '.join(took) or 'no method'}")
+    cfg = dataclasses.replace(base, methods=tuple(methods), options=options)
+    folder = Path(out) if out is not None else Path("runs") / f"compare-{log.name}"
+    where = cfg.scheduler or (f"{cfg.workers} worker(s)" if cfg.backend == "local" else
+                              f"a local Dask cluster of {cfg.workers} worker(s)")  # fmt: skip
+    say(f"comparing {', '.join(methods)} on {log.name} ({log.num_poses} poses, "
+        f"{len(log.measurements)} measurements), {cfg.runs} run(s), seed {cfg.seed}, on {where}")  # fmt: skip
+    t0 = _time.perf_counter()
+    res = run_compare(cfg, folder, progress=progress)
+    wall = _time.perf_counter() - t0
+    say(summary_table(res.summary))
+    say(f"\n{len(res.executed)} run(s) executed, {res.skipped} already in {folder}; {wall:.1f} s")
+    say(f"wrote {folder / 'results.csv'}, {folder / 'summary.json'}"
+        + (f", {len(res.figures)} figures in {folder / 'figures'}" if res.figures else ""))  # fmt: skip
+    return res
