@@ -8,6 +8,10 @@ options (``DatasetInfo.options``: name → what it means); ``load(name, options=
 command line's ``--dataset-option KEY=VALUE`` pass them as strings, which the loader parses, and
 an option the dataset does not declare is a :class:`~slamkit.DatasetError` naming those it does.
 
+Wherever a dataset name is taken, a Log file is one too: a name that is not registered but is the
+path of a ``.npz`` written by :meth:`Log.save <slamkit.types.Log.save>` (``slamkit convert``
+writes them), or of a folder holding exactly one, loads that Log (:func:`log_file`).
+
 The built-in datasets (:mod:`slamkit.datasets.builtin`) register on the registry's first query.
 """
 
@@ -32,6 +36,7 @@ __all__ = [
     "get",
     "list_datasets",
     "load",
+    "log_file",
     "parse_options",
     "register",
 ]
@@ -143,13 +148,58 @@ def list_datasets() -> list[DatasetInfo]:
 
 
 def get(name: str) -> DatasetInfo:
-    """The registered dataset ``name``; :class:`DatasetError` listing the known names otherwise."""
+    """The registered dataset ``name``, or the Log file at the path ``name`` (:func:`log_file`);
+    :class:`DatasetError` listing the known names otherwise."""
     _load_builtin()
-    try:
-        return _REGISTRY[name]
-    except KeyError:
-        known = ", ".join(sorted(_REGISTRY))
-        raise DatasetError(f"unknown dataset {name!r}; known datasets: {known}") from None
+    info = _REGISTRY.get(name)
+    if info is not None:
+        return info
+    if _looks_like_a_path(name):
+        return log_file(name)
+    known = ", ".join(sorted(_REGISTRY))
+    raise DatasetError(f"unknown dataset {name!r}; known datasets: {known}")
+
+
+def _looks_like_a_path(name: str) -> bool:
+    return Path(name).exists() or name.endswith(".npz") or os.sep in name or "/" in name
+
+
+def log_file(path: str | Path) -> DatasetInfo:
+    """The Log ``.npz`` at ``path``, or the one ``.npz`` in the folder ``path``, as a dataset
+    (loader options: none; ``seed`` is ignored, as by every recorded dataset).
+
+    Raises
+    ------
+    DatasetError
+        For a path that does not exist, or a folder holding no ``.npz`` or several.
+    """
+    where = Path(path)
+    if where.is_dir():
+        found = sorted(where.glob("*.npz"))
+        if len(found) != 1:
+            listed = ", ".join(f.name for f in found[:5]) + (", ..." if len(found) > 5 else "")
+            what = "no .npz" if not found else f"{len(found)} .npz files ({listed}): name one"
+            raise DatasetError(f"dataset {str(path)!r}: the folder holds {what}")
+        where = found[0]
+    elif not where.is_file():
+        raise DatasetError(
+            f"dataset {str(path)!r}: no such file or folder (a dataset is a name from "
+            "`slamkit datasets` or the path of a Log .npz)"
+        )
+
+    def loader(data_dir: Path | None, seed: int | None) -> Log:
+        from slamkit.types import Log
+
+        return Log.load(where)
+
+    return DatasetInfo(
+        name=str(path),
+        kind="real",
+        description="a Log file (slamkit convert, Log.save)",
+        size="-",
+        source=str(where),
+        loader=loader,
+    )
 
 
 def load(
@@ -163,7 +213,8 @@ def load(
     Parameters
     ----------
     name : str
-        A name from :func:`list_datasets` (``slamkit datasets`` lists them).
+        A name from :func:`list_datasets` (``slamkit datasets`` lists them), or the path of a
+        Log ``.npz`` or of a folder holding one (:func:`log_file`).
     data_dir : path, optional
         Where file-based datasets look first; then ``$SLAMKIT_DATA``.
     seed : int, optional
@@ -175,8 +226,8 @@ def load(
     Raises
     ------
     DatasetError
-        For an unknown name, an option the dataset does not have, a value its loader rejects, or
-        a negative seed.
+        For an unknown name, a path without a Log, an option the dataset does not have, a value
+        its loader rejects, or a negative seed.
     """
     check_seed(seed, f"dataset {name!r}", DatasetError)
     return get(name).load(data_dir, seed, options)
