@@ -78,8 +78,14 @@ def test_an_option_takes_the_nearest_entry_and_a_glob_only_where_none_names_it()
     assert docs["variant"].startswith("The pose proposal")  # the variant's own config
 
 
-_OUTSIDE = {"count": 0, "count0": -1, "positive": 0.0, "nonnegative": -1.0,
-            "fraction": 1.5, "probability": 1.0}  # fmt: skip
+_OUTSIDE = {
+    "count": 0,
+    "count0": -1,
+    "positive": 0.0,
+    "nonnegative": -1.0,
+    "fraction": 1.5,
+    "probability": 1.0,
+}
 
 
 @pytest.mark.parametrize("name", [m.name for m in list_methods()])

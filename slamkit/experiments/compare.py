@@ -592,15 +592,22 @@ def compare_methods(
         say(f"{calibration.describe()}; taken by {', '.join(took) or 'no method'}")
     cfg = dataclasses.replace(base, methods=tuple(methods), options=options)
     folder = Path(out) if out is not None else Path("runs") / f"compare-{log.name}"
-    where = cfg.scheduler or (f"{cfg.workers} worker(s)" if cfg.backend == "local" else
-                              f"a local Dask cluster of {cfg.workers} worker(s)")  # fmt: skip
-    say(f"comparing {', '.join(methods)} on {log.name} ({log.num_poses} poses, "
-        f"{len(log.measurements)} measurements), {cfg.runs} run(s), seed {cfg.seed}, on {where}")  # fmt: skip
+    where = cfg.scheduler or (
+        f"{cfg.workers} worker(s)"
+        if cfg.backend == "local"
+        else f"a local Dask cluster of {cfg.workers} worker(s)"
+    )
+    say(
+        f"comparing {', '.join(methods)} on {log.name} ({log.num_poses} poses, "
+        f"{len(log.measurements)} measurements), {cfg.runs} run(s), seed {cfg.seed}, on {where}"
+    )
     t0 = _time.perf_counter()
     res = run_compare(cfg, folder, progress=progress)
     wall = _time.perf_counter() - t0
     say(summary_table(res.summary))
     say(f"\n{len(res.executed)} run(s) executed, {res.skipped} already in {folder}; {wall:.1f} s")
-    say(f"wrote {folder / 'results.csv'}, {folder / 'summary.json'}"
-        + (f", {len(res.figures)} figures in {folder / 'figures'}" if res.figures else ""))  # fmt: skip
+    say(
+        f"wrote {folder / 'results.csv'}, {folder / 'summary.json'}"
+        + (f", {len(res.figures)} figures in {folder / 'figures'}" if res.figures else "")
+    )
     return res

@@ -66,10 +66,16 @@ class DatasetNoiseFit:
         """The record ``slamkit noise-fit --out`` writes (every solve of the fit included)."""
         from slamkit import __version__
 
-        return {"dataset": self.log_name, "dataset_options": dict(self.dataset_options or {}),
-                "options": self.options, "ids": self.ids, "wall_s": self.wall_s,
-                "slamkit": __version__, **self.fit.to_dict(),
-                "descriptor_sigma": None if self.descriptor is None else self.descriptor[0]}  # fmt: skip
+        return {
+            "dataset": self.log_name,
+            "dataset_options": dict(self.dataset_options or {}),
+            "options": self.options,
+            "ids": self.ids,
+            "wall_s": self.wall_s,
+            "slamkit": __version__,
+            **self.fit.to_dict(),
+            "descriptor_sigma": None if self.descriptor is None else self.descriptor[0],
+        }
 
 
 def noise_fit_config(sets: Mapping[str, str] | None = None) -> tuple[dict[str, Any], Any]:
@@ -100,51 +106,76 @@ def interpret(result: DatasetNoiseFit, config: Any, max_iterations: int) -> list
     fit = result.fit
     passes = config.pass_offset_sigma > 0
     state = "converged" if fit.converged else f"NOT converged in {max_iterations} solves"
-    lines = ["", f"{state}: control_scale={fit.control_scale:.4g} meas_scale={fit.meas_scale:.4g} "
-             f"(σ multipliers of the Log's Q and R; {result.wall_s:.1f} s)"]  # fmt: skip
+    lines = [
+        "",
+        f"{state}: control_scale={fit.control_scale:.4g} meas_scale={fit.meas_scale:.4g} "
+        f"(σ multipliers of the Log's Q and R; {result.wall_s:.1f} s)",
+    ]
     if passes:
-        lines.append(f"pass_offset_sigma={fit.pass_offset_sigma:.4g} m: a landmark's offset from "
-                     f"pass to pass (passes split at gaps > {config.pass_gap:g} s); meas_scale is "
-                     "then the scatter within a pass")  # fmt: skip
+        lines.append(
+            f"pass_offset_sigma={fit.pass_offset_sigma:.4g} m: a landmark's offset from "
+            f"pass to pass (passes split at gaps > {config.pass_gap:g} s); meas_scale is "
+            "then the scatter within a pass"
+        )
     lag = fit.steps[-1].lag_one.get("measurement")
     if lag is not None:
         lines.append(f"lag-one correlation of the measurement residuals: {lag:+.3f}")
         if abs(lag) > LAG_ONE_WARN:
-            lines.append(f"warning: |lag-one| > {LAG_ONE_WARN}: the errors persist from one "
-                         "observation to the next, which the fit's white-noise model does not "
-                         "describe; the scales are then not the noise that scores best "
-                         "(docs/design.md, 'Noise levels the data choose')")  # fmt: skip
+            lines.append(
+                f"warning: |lag-one| > {LAG_ONE_WARN}: the errors persist from one "
+                "observation to the next, which the fit's white-noise model does not "
+                "describe; the scales are then not the noise that scores best "
+                "(docs/design.md, 'Noise levels the data choose')"
+            )
     tail = fit.steps[-1].tail.get("measurement")
     if tail is not None:
-        lines.append(f"measurement rows beyond the χ²(0.999) gate: {100 * tail:.2f} % "
-                     "(Gaussian ≤ 0.1 %)")  # fmt: skip
+        lines.append(
+            f"measurement rows beyond the χ²(0.999) gate: {100 * tail:.2f} % (Gaussian ≤ 0.1 %)"
+        )
         if tail > TAIL_WARN:
-            lines.append(f"warning: more than {100 * TAIL_WARN:g} %: the errors have heavier tails "
-                         "than the fit's Gaussian model; an association gate at the fitted R "
-                         "(assoc_accept_scale) would reject about that share of the right "
-                         "pairings")  # fmt: skip
+            lines.append(
+                f"warning: more than {100 * TAIL_WARN:g} %: the errors have heavier tails "
+                "than the fit's Gaussian model; an association gate at the fitted R "
+                "(assoc_accept_scale) would reject about that share of the right "
+                "pairings"
+            )
     use = " ".join(f"--set {k}={v:.4g}" for k, v in fit.as_options().items())
     lines.append(f"use: {use}" + (f" --set pass_gap={config.pass_gap:g}" if passes else ""))
     if result.descriptor is not None:
         sigma, dof = result.descriptor
-        lines.append(f"{result.descriptor_name}: pooled within-landmark SD {sigma:.4g} ({dof} dof) on these ids; "
-                     f"to pair on it too: --set assoc_descriptor_sigma={sigma:.4g}")  # fmt: skip
+        lines.append(
+            f"{result.descriptor_name}: pooled within-landmark SD {sigma:.4g} ({dof} dof) on these ids; "
+            f"to pair on it too: --set assoc_descriptor_sigma={sigma:.4g}"
+        )
     return lines
 
 
 def _progress_table(passes: bool, say: Callable[[str], None]) -> Callable[[NoiseFitStep], None]:
     """Print the table's header; return the function printing one solve's row."""
-    head = ["solve", "control_scale", "meas_scale", "s2_odometry", "s2_measurement",
-            "r_odometry", "r_measurement"]  # fmt: skip
+    head = [
+        "solve",
+        "control_scale",
+        "meas_scale",
+        "s2_odometry",
+        "s2_measurement",
+        "r_odometry",
+        "r_measurement",
+    ]
     if passes:  # the third group: per-pass landmark offsets
         head += ["pass_offset_sigma", "s2_pass", "r_pass"]
     say("  ".join(head))
     solves = itertools.count(1)
 
     def row(step: NoiseFitStep) -> None:
-        cells = [next(solves), step.control_scale, step.meas_scale,
-                 step.variance_factor("odometry"), step.variance_factor("measurement"),
-                 step.redundancy["odometry"], step.redundancy["measurement"]]  # fmt: skip
+        cells = [
+            next(solves),
+            step.control_scale,
+            step.meas_scale,
+            step.variance_factor("odometry"),
+            step.variance_factor("measurement"),
+            step.redundancy["odometry"],
+            step.redundancy["measurement"],
+        ]
         if passes:
             cells += [step.pass_offset_sigma, step.variance_factor("pass"), step.redundancy["pass"]]
         say("  ".join(f"{c:.4g}".ljust(len(h)) for c, h in zip(cells, head, strict=True)))
@@ -221,19 +252,31 @@ def fit_dataset_noise(
             f"--ids runs/{log.name}-isam2/estimate.npz"
         )
     start = f", from the estimate of {ids}" if front is not None else ""
-    say(f"fitting the noise of {log.name} ({log.num_poses} poses, "
-        f"{int((log.measurements.landmark_id >= 0).sum())} associated measurements{start})")  # fmt: skip
+    say(
+        f"fitting the noise of {log.name} ({log.num_poses} poses, "
+        f"{int((log.measurements.landmark_id >= 0).sum())} associated measurements{start})"
+    )
     row = _progress_table(config.pass_offset_sigma > 0, say)
     t0 = time.perf_counter()
-    fit = fit_noise_scales(log, config, rng=np.random.default_rng(seed or 0),
-                           max_iterations=max_iterations, probes=probes, start=front,
-                           progress=row)  # fmt: skip
+    fit = fit_noise_scales(
+        log,
+        config,
+        rng=np.random.default_rng(seed or 0),
+        max_iterations=max_iterations,
+        probes=probes,
+        start=front,
+        progress=row,
+    )
     result = DatasetNoiseFit(
-        log_name=log.name, fit=fit, options=options, ids=None if ids is None else str(ids),
-        wall_s=time.perf_counter() - t0, descriptor=descriptor_scatter_of(log),
+        log_name=log.name,
+        fit=fit,
+        options=options,
+        ids=None if ids is None else str(ids),
+        wall_s=time.perf_counter() - t0,
+        descriptor=descriptor_scatter_of(log),
         descriptor_name=str(log.meta.get("descriptor", "the measured descriptor")),
         dataset_options=dataset_options,
-    )  # fmt: skip
+    )
     for line in interpret(result, config, max_iterations):
         say(line)
     if out is not None:

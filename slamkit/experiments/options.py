@@ -41,10 +41,29 @@ class OptionDoc:
 
 
 _NAME = r"[A-Za-z_][A-Za-z0-9_]*\*?"
-_HEADER = re.compile(rf"^(?P<names>{_NAME}(?:\s*,\s*{_NAME})*)(?P<more>\s*,)?(?:\s+:\s*(?P<rest>.*))?$")
+_HEADER = re.compile(
+    rf"^(?P<names>{_NAME}(?:\s*,\s*{_NAME})*)(?P<more>\s*,)?(?:\s+:\s*(?P<rest>.*))?$"
+)
 #: words of a numpydoc type: ``float or None``, ``tuple of float, optional``, ``(float, float)``
-_TYPE_WORDS = {"int", "float", "bool", "str", "none", "or", "optional", "tuple", "of", "list",
-               "path", "dict", "mapping", "sequence", "array", "ndarray", "callable"}  # fmt: skip
+_TYPE_WORDS = {
+    "int",
+    "float",
+    "bool",
+    "str",
+    "none",
+    "or",
+    "optional",
+    "tuple",
+    "of",
+    "list",
+    "path",
+    "dict",
+    "mapping",
+    "sequence",
+    "array",
+    "ndarray",
+    "callable",
+}
 
 
 def _is_type(text: str) -> bool:
@@ -100,10 +119,16 @@ _ABBREVIATIONS = ("e.g", "i.e", "eq", "eqs", "Alg", "cf", "vs", "al", "approx", 
 def one_line(text: str) -> str:
     """``text``'s first sentence with its reST markup read out (``:func:`~a.b``` → ``b()``,
     ````x```` → ``x``)."""
-    text = re.sub(r":(?:class|mod|attr|data|meth|obj|exc):`~?([^`]+)`",
-                  lambda m: m[1].rsplit(".", 1)[-1] if m[0].find("~") >= 0 else m[1], text)  # fmt: skip
-    text = re.sub(r":func:`~?([^`]+)`",
-                  lambda m: (m[1].rsplit(".", 1)[-1] if "~" in m[0] else m[1]) + "()", text)  # fmt: skip
+    text = re.sub(
+        r":(?:class|mod|attr|data|meth|obj|exc):`~?([^`]+)`",
+        lambda m: m[1].rsplit(".", 1)[-1] if m[0].find("~") >= 0 else m[1],
+        text,
+    )
+    text = re.sub(
+        r":func:`~?([^`]+)`",
+        lambda m: (m[1].rsplit(".", 1)[-1] if "~" in m[0] else m[1]) + "()",
+        text,
+    )
     text = text.replace("``", "")
     text = re.sub(r"\s+", " ", text).strip()
     depth = 0
@@ -137,10 +162,14 @@ def _meaning(option: str, config_type: type, depth: int = 0) -> str:
     found = next(((c, e[option]) for c, e in parsed if e.get(option)), None)
     if found is None:
         found = next(
-            ((c, text) for c, e in parsed for key, text in e.items()
-             if "*" in key and text and fnmatch.fnmatchcase(option, key)),
+            (
+                (c, text)
+                for c, e in parsed
+                for key, text in e.items()
+                if "*" in key and text and fnmatch.fnmatchcase(option, key)
+            ),
             None,
-        )  # fmt: skip
+        )
     if found is None:
         return ""
     owner, text = found

@@ -43,8 +43,18 @@ __all__ = [
 ]
 
 #: the metrics ``slamkit run`` and ``slamkit evaluate`` print, in order
-METRIC_KEYS = ("ate_mean", "ate_rmse", "ate_p90", "ate_abs_mean", "rel_trans_mean",
-               "rel_rot_mean", "map_mean", "nees_mean", "ci_mean", "runtime_s")  # fmt: skip
+METRIC_KEYS = (
+    "ate_mean",
+    "ate_rmse",
+    "ate_p90",
+    "ate_abs_mean",
+    "rel_trans_mean",
+    "rel_rot_mean",
+    "map_mean",
+    "nees_mean",
+    "ci_mean",
+    "runtime_s",
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,7 +69,9 @@ class SingleRun:
     figure: Path
 
 
-def evaluation_record(est: Estimate, log: Log, alignment: str = "se2", poses: str = "poses") -> Metrics | None:
+def evaluation_record(
+    est: Estimate, log: Log, alignment: str = "se2", poses: str = "poses"
+) -> Metrics | None:
     """The evaluator's record of ``est`` against ``log``'s truth, with its per-row series (None
     when the log has no truth)."""
     if log.truth is None:
@@ -120,15 +132,21 @@ def _notes(est: Estimate) -> list[str]:
     p = est.params
     notes = []
     if p.get("cholesky_failure"):  # iSAM2's factorization="auto"
-        notes.append(f"note: {p['cholesky_failure']}; the run was redone by QR "
-                     "(factorization=auto; --set factorization=qr skips the Cholesky attempt)")  # fmt: skip
+        notes.append(
+            f"note: {p['cholesky_failure']}; the run was redone by QR "
+            "(factorization=auto; --set factorization=qr skips the Cholesky attempt)"
+        )
     if p.get("front_end_cholesky_failure"):  # SAM's association front end
-        notes.append(f"note: {p['front_end_cholesky_failure']}; the association front end "
-                     "(iSAM2) was redone by QR")  # fmt: skip
+        notes.append(
+            f"note: {p['front_end_cholesky_failure']}; the association front end "
+            "(iSAM2) was redone by QR"
+        )
     if p.get("start_warning"):  # SAM stuck above its front end's solution
         notes.append(f"warning: {p['start_warning']}")
     if p.get("marginals_factorization") == "qr":
-        notes.append("note: the marginal covariances were computed by QR (Cholesky could not factor)")
+        notes.append(
+            "note: the marginal covariances were computed by QR (Cholesky could not factor)"
+        )
     return notes
 
 
@@ -189,8 +207,10 @@ def run_single(
         say(calibration.describe())
     folder = Path(out) if out is not None else Path("runs") / f"{log.name}-{info.name}"
     folder.mkdir(parents=True, exist_ok=True)
-    say(f"running {info.name} on {log.name} ({log.num_poses} poses, "
-        f"{len(log.measurements)} measurements)")  # fmt: skip
+    say(
+        f"running {info.name} on {log.name} ({log.num_poses} poses, "
+        f"{len(log.measurements)} measurements)"
+    )
     t0 = time.perf_counter()
     if progress is None:
         est = run_method(info.name, log, seed=seed, options=opts)
@@ -202,9 +222,15 @@ def run_single(
 
     est.save(folder / "estimate.npz")
     write_tum(folder / "trajectory.tum", est.times, est.poses)
-    config = {"method": info.name, "dataset": log.name,
-              "dataset_options": dict(dataset_options or {}), "seed": seed,
-              "params": dict(est.params), "wall_s": wall, "slamkit": __version__}  # fmt: skip
+    config = {
+        "method": info.name,
+        "dataset": log.name,
+        "dataset_options": dict(dataset_options or {}),
+        "seed": seed,
+        "params": dict(est.params),
+        "wall_s": wall,
+        "slamkit": __version__,
+    }
     (folder / "config.json").write_text(json.dumps(config, indent=2) + "\n")
     failure = est.params.get("failure")
     if failure:  # the estimate up to a numerical failure: kept for a look, not scored
