@@ -12,6 +12,9 @@ from slamkit.experiments.methods import get_method, list_methods
 from slamkit.experiments.options import describe_options, docstring_entries, one_line
 from slamkit.validation import declared_bounds
 
+#: the built-in methods (other tests register their own, without docstrings)
+BUILTIN = [m for m in list_methods() if m.run.__module__ == "slamkit.experiments.builtin"]
+
 #: methods whose config docstring, in a module this test does not own, still lacks entries
 UNDOCUMENTED = {
     "ekf": "slamkit/filtering/ekf.py: range_bias_sigma, range_bias_mean",
@@ -60,7 +63,7 @@ def test_one_line_is_the_first_sentence_with_the_markup_read_out():
             if m.name in UNDOCUMENTED
             else (),
         )
-        for m in list_methods()
+        for m in BUILTIN
     ],
 )
 def test_every_option_of_the_method_has_a_meaning(name):
@@ -88,7 +91,7 @@ _OUTSIDE = {
 }
 
 
-@pytest.mark.parametrize("name", [m.name for m in list_methods()])
+@pytest.mark.parametrize("name", [m.name for m in BUILTIN])
 def test_every_declared_bound_is_the_one_the_config_enforces(name):
     """Equivalence: the bound ``methods NAME`` prints for an option is the one making the config
     with a value just outside it refuses."""
