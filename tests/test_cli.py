@@ -50,13 +50,13 @@ def test_run_writes_estimate_trajectory_and_config(tmp_path, capsys):
 
 
 def test_run_draws_an_estimate_without_truth_in_its_own_frame(plaza2, tmp_path):
-    from slamkit.cli import _record, _trajectory_figure
+    from slamkit.experiments.single import evaluation_record, trajectory_figure
     from slamkit.filtering.dead_reckoning import dead_reckoning
 
     log = plaza2.replace(truth=None)
     est = dead_reckoning(log)
-    assert _record(est, log) is None
-    path = _trajectory_figure(est, log, None, tmp_path / "t.png")
+    assert evaluation_record(est, log) is None
+    path = trajectory_figure(est, log, None, tmp_path / "t.png")
     assert path.read_bytes()[:4] == b"\x89PNG"
 
 
@@ -195,18 +195,17 @@ def test_noise_fit_prints_and_writes_what_fit_noise_scales_finds(tmp_path, capsy
     assert len([ln for ln in text.splitlines() if ln[:1].isdigit()]) == len(direct.steps)
 
 
-def test_noise_fit_fits_and_prints_the_pass_offsets(monkeypatch, capsys):
+def test_noise_fit_fits_and_prints_the_pass_offsets(tmp_path, capsys):
     """With ``--set pass_offset_sigma`` the fit has the pass group; the σ it prints is the fit's
     and the ``use:`` line carries it with the gap."""
     from test_smoothing_passes import GAP, pass_world
 
-    import slamkit.cli as cli
     from slamkit.smoothing import SamConfig
     from slamkit.smoothing.noise_fit import fit_noise_scales
 
     log = pass_world(np.random.default_rng(7), laps=6, sigma_p=0.3)
-    monkeypatch.setattr(cli, "_load", lambda args: log)
-    argv = ["noise-fit", "--dataset", "sim-floor", "--seed", "2", "--set", "pass_offset_sigma=0.1",
+    path = log.save(tmp_path / "passes.npz")  # a Log file is a dataset
+    argv = ["noise-fit", "--dataset", str(path), "--seed", "2", "--set", "pass_offset_sigma=0.1",
             "--set", f"pass_gap={GAP}", "--max-iterations", "4"]  # fmt: skip
     assert main(argv) == 0
     text = capsys.readouterr().out
@@ -217,12 +216,11 @@ def test_noise_fit_fits_and_prints_the_pass_offsets(monkeypatch, capsys):
     assert "r_pass" in text.splitlines()[1]
 
 
-def test_noise_fit_prints_the_descriptor_sigma_its_ids_say(monkeypatch, tmp_path, capsys):
+def test_noise_fit_prints_the_descriptor_sigma_its_ids_say(tmp_path, capsys):
     """On a Log with descriptors the subcommand also prints (and writes) the pooled
     within-landmark SD on its ids, ``descriptor_scatter``'s value, as the option to pass."""
     import dataclasses
 
-    import slamkit.cli as cli
     from slamkit.association import descriptor_scatter
     from slamkit.datasets import load
 
@@ -231,9 +229,9 @@ def test_noise_fit_prints_the_descriptor_sigma_its_ids_say(monkeypatch, tmp_path
     rng = np.random.default_rng(0)
     d = rng.uniform(0.1, 1.0, m.landmark_id.max() + 1)[m.landmark_id] + rng.normal(0, 0.05, len(m))
     log = log.replace(measurements=dataclasses.replace(m, descriptor=d))
-    monkeypatch.setattr(cli, "_load", lambda args: log)
+    path = log.save(tmp_path / "described.npz")
     out = tmp_path / "fit.json"
-    assert main(["noise-fit", "--dataset", "sim-floor", "--max-iterations", "2",
+    assert main(["noise-fit", "--dataset", str(path), "--max-iterations", "2",
                  "--out", str(out)]) == 0  # fmt: skip
     sigma, dof = descriptor_scatter(m.landmark_id, d)
     text = capsys.readouterr().out
@@ -259,14 +257,13 @@ def test_noise_fit_rejects_ids_of_another_run_and_data_without_ids(tmp_path, cap
         assert err.startswith("slamkit: error: ") and message in err
 
 
-def test_noise_fit_starts_from_the_estimate_whose_ids_it_fits_on(monkeypatch, tmp_path, capsys):
+def test_noise_fit_starts_from_the_estimate_whose_ids_it_fits_on(tmp_path, capsys):
     """Equivalence: ``--ids`` is ``fit_noise_scales(start=that estimate)`` on its ids, on the
     graph the dataset's settings give its smoothers (as ``run`` does; not its association
     settings, and ``--set`` wins): the same scales and the same first solve. With one LM
     iteration per solve the start shows: from the front end's estimate the first solve is at
     the minimum, from dead reckoning it is above it (on Victoria dead reckoning never gets
     there: the batch solve stops 364× above)."""
-    import slamkit.cli as cli
     from slamkit.association import hide_associations
     from slamkit.datasets import load
     from slamkit.smoothing import Isam2Config, SamConfig, isam2
@@ -280,9 +277,9 @@ def test_noise_fit_starts_from_the_estimate_whose_ids_it_fits_on(monkeypatch, tm
     front = isam2(hidden, Isam2Config(association="nn", covariances="none"))
     path = tmp_path / "front.npz"
     front.save(path)
-    monkeypatch.setattr(cli, "_load", lambda args: hidden)
+    dataset = hidden.save(tmp_path / "hidden.npz")
     out = tmp_path / "fit.json"
-    argv = ["noise-fit", "--dataset", "sim-floor", "--ids", str(path), "--max-iterations", "2",
+    argv = ["noise-fit", "--dataset", str(dataset), "--ids", str(path), "--max-iterations", "2",
             "--set", "max_iterations=1", "--set", "decimate_every=5", "--out", str(out)]  # fmt: skip
     assert main(argv) == 0
     text = capsys.readouterr().out

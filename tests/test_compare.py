@@ -8,8 +8,10 @@ import json
 
 import pytest
 
-from slamkit.cli import _compare_options, main
+from slamkit.cli import main
+from slamkit.cli.arguments import parse_sets
 from slamkit.errors import SlamkitError
+from slamkit.experiments.compare import route_options
 from slamkit.experiments.store import COLUMNS
 
 
@@ -47,17 +49,17 @@ def test_compare_prints_the_table_and_writes_the_files(tmp_path, capsys):
 
 
 def test_set_routes_options_to_the_methods_that_have_them():
-    opts = _compare_options(["covariance=false", "fastslam2.resampling=multinomial"], None,
-                            ["dead-reckoning", "sam", "fastslam2"])  # fmt: skip
+    opts = route_options(parse_sets(["covariance=false", "fastslam2.resampling=multinomial"]),
+                         None, ["dead-reckoning", "sam", "fastslam2"])  # fmt: skip
     assert opts == {"dead-reckoning": {"covariance": "false"},
                     "fastslam2": {"resampling": "multinomial"}}  # fmt: skip
-    assert _compare_options([], 9, ["dead-reckoning", "fastslam1"]) == {
+    assert route_options({}, 9, ["dead-reckoning", "fastslam1"]) == {
         "fastslam1": {"particles": "9"}
     }
     with pytest.raises(SlamkitError, match="none of the methods"):
-        _compare_options(["bogus=1"], None, ["ekf"])
+        route_options({"bogus": "1"}, None, ["ekf"])
     with pytest.raises(SlamkitError, match="not among the methods"):
-        _compare_options(["sam.decimation=none"], None, ["ekf"])
+        route_options({"sam.decimation": "none"}, None, ["ekf"])
 
 
 def test_dataset_without_truth_scores_runtime_only(tmp_path, capsys):

@@ -1,0 +1,7 @@
+"""``python -m slamkit.cli``: the ``slamkit`` command."""
+
+import sys
+
+from slamkit.cli import main
+
+sys.exit(main())
