@@ -35,3 +35,14 @@ def test_chi2_quantile_is_scipy_stats_to_the_bit(dof):
 def test_chi2_bounds_of_50_runs_of_a_3_state_are_the_printed_interval():
     lo, hi = chi2_bounds(50, 3)
     assert round(lo, 3) == 2.360 and round(hi, 3) == 3.716
+
+
+def test_the_tabulated_chi2_quantiles_are_scipy_s_to_the_bit():
+    from scipy.stats import chi2
+
+    from slamkit.evaluation.consistency import _TABULATED
+
+    for (p, dof), value in _TABULATED.items():
+        assert value == chi2.ppf(p, dof), (p, dof)
+        assert chi2_quantile(p, np.array([dof, dof])).tolist() == [value, value]
+    assert chi2_bounds(1, 3) == (_TABULATED[0.025, 3], _TABULATED[0.975, 3])

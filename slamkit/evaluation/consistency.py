@@ -20,7 +20,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.special import gammaincinv, logsumexp
 
 from slamkit.errors import EvaluationError
 from slamkit.geometry import FloatArray, circular_mean, wrap
@@ -62,12 +61,39 @@ def chi2_upper(dof: ArrayLike, alpha: float = 0.05) -> FloatArray:
     return chi2_quantile(1 - alpha, dof)
 
 
+#: The quantiles scoring any one run asks for at the default α = 0.05 — the two-sided NEES
+#: bounds and the one-sided threshold of a 1-, 2- or 3-dimensional state — as
+#: :func:`chi2_quantile` computes them (``tests/test_lazy.py`` checks each against
+#: ``scipy.stats.chi2.ppf`` to the bit): with them a run is scored without importing
+#: :mod:`scipy.special`, a tenth of a second and more than the scoring itself.
+_TABULATED: dict[tuple[float, int], float] = {
+    (0.05 / 2, 1): 0.0009820691171752555,
+    (0.05 / 2, 2): 0.05063561596857975,
+    (0.05 / 2, 3): 0.21579528262389785,
+    (1 - 0.05 / 2, 1): 5.023886187314888,
+    (1 - 0.05 / 2, 2): 7.377758908227871,
+    (1 - 0.05 / 2, 3): 9.348403604496148,
+    (1 - 0.05, 1): 3.841458820694124,
+    (1 - 0.05, 2): 5.991464547107979,
+    (1 - 0.05, 3): 7.814727903251179,
+}
+
+
 def chi2_quantile(p: ArrayLike, dof: ArrayLike) -> FloatArray:
     """The ``p`` quantile of χ² with ``dof`` degrees of freedom, ``2 P⁻¹(dof/2, p)`` with ``P``
     the regularised lower incomplete gamma function: ``scipy.stats.chi2.ppf`` to the bit, without
-    importing :mod:`scipy.stats` (a third of a second, most of what scoring one run would
-    otherwise cost). NaN where ``dof ≤ 0`` or ``p`` is outside ``[0, 1]``."""
+    importing :mod:`scipy.stats` (a third of a second); the quantiles every run's scoring needs
+    are tabulated (:data:`_TABULATED`). NaN where ``dof ≤ 0`` or ``p`` is outside ``[0, 1]``."""
     p, dof = np.asarray(p, dtype=float), np.asarray(dof)
+    if p.ndim == 0 and dof.size and np.all(dof == np.round(dof)):
+        keys = {int(k): (float(p), int(k)) for k in np.unique(dof)}
+        if all(key in _TABULATED for key in keys.values()):
+            out = np.empty(dof.shape)
+            for k, key in keys.items():
+                out[dof == k] = _TABULATED[key]
+            return out
+    from scipy.special import gammaincinv
+
     valid = (dof > 0) & (p >= 0) & (p <= 1)
     out = np.where(valid, 2 * gammaincinv(np.where(valid, dof, 1) / 2, p), np.nan)
     return np.asarray(out, dtype=float)
@@ -202,6 +228,8 @@ def weighted_covariance(
         )
     if not np.isfinite(x).all() or np.isnan(lw).any() or not np.isfinite(lw).any():
         raise EvaluationError("weighted_covariance: non-finite particles or no finite log weight")
+    from scipy.special import logsumexp
+
     w = np.exp(lw - logsumexp(lw))
     mean = w @ x
     r = x - mean
