@@ -60,3 +60,22 @@ def test_a_filter_run_imports_no_smoother_kernel_or_table_library(tmp_path):
     assert (tmp_path / "out" / "metrics.json").exists()  # it ran, scored and drew
     assert {"numpy", "matplotlib"} <= imported
     assert not imported & {"gtsam", "numba", "pandas", "scipy.stats", "networkx"}
+
+
+def test_a_run_without_its_figure_imports_no_matplotlib(tmp_path):
+    argv = [
+        "run",
+        "fastslam1",
+        "--dataset",
+        "sim-pythonrobotics",
+        "--particles",
+        "10",
+        "--no-progress",
+        "--no-figure",
+        "--out",
+        "out",
+    ]
+    imported = _imported_after(argv, tmp_path)
+    assert (tmp_path / "out" / "metrics.json").exists()
+    assert not (tmp_path / "out" / "trajectory.png").exists()
+    assert "matplotlib" not in imported and "numpy" in imported

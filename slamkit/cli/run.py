@@ -39,6 +39,11 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         "--set", action="append", metavar="KEY=VALUE", help="a method option (repeatable)"
     )
     sp.add_argument("--no-progress", action="store_true", help="no progress bar")
+    sp.add_argument(
+        "--no-figure",
+        action="store_true",
+        help="no trajectory.png (saves importing matplotlib: ~0.4 s)",
+    )
     add_alignment(sp)
     sp.set_defaults(func=main)
 
@@ -109,6 +114,7 @@ def main(args: argparse.Namespace) -> int:
             calibration=cal,
             dataset_options=dataset_options(args),
             progress=None if args.no_progress else bars,
+            figure=not args.no_figure,
             say=say,
         )
     return 0

@@ -60,13 +60,13 @@ METRIC_KEYS = (
 @dataclass(frozen=True, eq=False)
 class SingleRun:
     """What :func:`run_single` wrote: the folder, the estimate, its wall time, its metrics (None
-    without truth) and its figure."""
+    without truth) and its figure (None when not drawn)."""
 
     out: Path
     estimate: Estimate
     wall_s: float
     metrics: dict[str, Any] | None
-    figure: Path
+    figure: Path | None
 
 
 def evaluation_record(
@@ -161,6 +161,7 @@ def run_single(
     calibration: RangeCalibration | None = None,
     dataset_options: Mapping[str, str] | None = None,
     progress: Reporter | None = None,
+    figure: bool = True,
     say: Callable[[str], None] = print,
 ) -> SingleRun:
     """Run ``method`` on ``log`` into the folder ``out`` (default ``runs/LOG-METHOD``).
@@ -182,6 +183,9 @@ def run_single(
         The loader options ``log`` was made with, recorded in ``config.json``.
     progress : callable, optional
         A :data:`~slamkit.progress.Reporter` for the estimator's loops.
+    figure : bool
+        Draw ``trajectory.png`` (matplotlib's import and the drawing take about 0.4 s, half of
+        a short filter run's whole process).
     say : callable
         Where the lines saying what happens go.
 
@@ -242,13 +246,14 @@ def run_single(
         say(note)
     say(f"wall time {wall:.2f} s; wrote {folder / 'estimate.npz'}, {folder / 'trajectory.tum'}")
     record = evaluation_record(est, log, alignment)
-    figure = trajectory_figure(est, log, record, folder / "trajectory.png")
+    drawn = trajectory_figure(est, log, record, folder / "trajectory.png") if figure else None
     if record is None:
-        say(f"{log.name} has no truth: no metrics written; the estimate is drawn in {figure}")
-        return SingleRun(folder, est, wall, None, figure)
+        where = f"; the estimate is drawn in {drawn}" if drawn is not None else ""
+        say(f"{log.name} has no truth: no metrics written{where}")
+        return SingleRun(folder, est, wall, None, drawn)
     metrics = record.to_dict()
     (folder / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
     for line in metric_lines(metrics):
         say(line)
-    say(f"wrote {folder / 'metrics.json'}, {figure}")
-    return SingleRun(folder, est, wall, metrics, figure)
+    say(f"wrote {folder / 'metrics.json'}" + (f", {drawn}" if drawn is not None else ""))
+    return SingleRun(folder, est, wall, metrics, drawn)
