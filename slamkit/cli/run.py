@@ -4,6 +4,7 @@ its picture and, where the dataset has truth, its metrics (:func:`slamkit.experi
 from __future__ import annotations
 
 import argparse
+import sys
 from typing import Any
 
 from slamkit.cli.arguments import (
@@ -103,7 +104,9 @@ def main(args: argparse.Namespace) -> int:
     make_config(get_method(args.method), options)  # reject bad options before loading data
     log = load_log(args)
     cal = calibration(args, log) if args.calibrate_on else None
-    with StageBars(enabled=not args.no_progress) as bars:
+    # tqdm draws nothing where stderr is not a terminal (disable=None): then no reporter at all
+    bars_wanted = not args.no_progress and sys.stderr.isatty()
+    with StageBars(enabled=bars_wanted) as bars:
         run_single(
             args.method,
             log,
@@ -113,7 +116,7 @@ def main(args: argparse.Namespace) -> int:
             alignment=args.alignment,
             calibration=cal,
             dataset_options=dataset_options(args),
-            progress=None if args.no_progress else bars,
+            progress=bars if bars_wanted else None,
             figure=not args.no_figure,
             say=say,
         )
