@@ -16,11 +16,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.stats import chi2
 
 from slamkit.association.gating import gates
 from slamkit.errors import EstimatorError, EvaluationError
 from slamkit.geometry import FloatArray
+from slamkit.lazy import chi2  # scipy.stats.chi2, imported at first use
 from slamkit.types import IntArray, Log
 
 __all__ = [

@@ -13,11 +13,11 @@ import functools
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.stats import chi2
 
 from slamkit.association.config import NEW, REJECT
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, wrap
+from slamkit.lazy import chi2  # scipy.stats.chi2, imported at first use
 from slamkit.models.sensors import BearingRangeSensor
 from slamkit.types import IntArray
 

@@ -25,10 +25,10 @@ from collections.abc import Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy.stats import chi2
 
 from slamkit.association.gating import gates, innovations, like_d2, mahalanobis2, new_or_reject
 from slamkit.errors import EstimatorError
+from slamkit.lazy import chi2  # scipy.stats.chi2, imported at first use
 from slamkit.types import IntArray
 
 __all__ = ["best_allowed", "greedy_assign", "jcbb", "nearest_neighbour"]

@@ -1,12 +1,14 @@
-"""Registration of the recorded datasets that ship in the gtsam wheel: ``plaza1``, ``plaza2``
-(CMU range-only) and ``victoria-park-gtsam``. The others register themselves in their own
-modules (:mod:`.acfr`, :mod:`.home`, :mod:`.worlds`), all imported by the package."""
+"""Registration of the built-in datasets: here those that ship in the gtsam wheel (``plaza1``,
+``plaza2``, ``victoria-park-gtsam``, ``goats15``, ``goats16``); the ACFR recordings register in
+:mod:`slamkit.datasets.acfr`, the simulated worlds in :mod:`slamkit.datasets.worlds` and
+:mod:`slamkit.datasets.home`. The registry imports these modules on its first query
+(:data:`slamkit.datasets.registry.BUILTIN_MODULES`); every loader imports its reader when it
+runs."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from slamkit.datasets.cmu import load_cmu
 from slamkit.datasets.registry import DatasetInfo, gtsam_data_file, register
 from slamkit.errors import DataNotFoundError
 from slamkit.types import Log
@@ -23,6 +25,8 @@ def _plaza(number: int) -> None:
     filename = f"Plaza{number}_.mat"
 
     def loader(data_dir: Path | None, seed: int | None) -> Log:
+        from slamkit.datasets.cmu import load_cmu
+
         return load_cmu(gtsam_data_file(filename), name=f"plaza{number}")
 
     register(
@@ -62,7 +66,6 @@ register(
         is_available=lambda _d: _gtsam_available("victoria_park.txt"),
     )
 )
-
 
 def _goats(number: int) -> None:
     from slamkit.datasets.goats import GOATS_FILES, load_goats

@@ -11,6 +11,9 @@ runs. Each takes the input path(s) and keyword options and returns a :class:`~sl
   the dead reckoning (:func:`slamkit.datasets.pyfg.read_pyfg`)
 - ``g2o``: a planar g2o file, vertex values taken as the initial estimate (no truth)
   (:func:`slamkit.datasets.g2o.read_g2o`)
+
+:func:`convert` runs one and writes the Log (``Log.save``); each reader is imported when its
+converter runs.
 """
 
 from __future__ import annotations
@@ -18,12 +21,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from slamkit.datasets.cmu import load_cmu
 from slamkit.errors import DatasetError
-from slamkit.types import Log
 
-__all__ = ["CONVERTERS", "Converter"]
+if TYPE_CHECKING:
+    from slamkit.types import Log
+
+__all__ = ["CONVERTERS", "Converter", "convert"]
 
 
 @dataclass(frozen=True)
@@ -43,6 +48,12 @@ def _count(source: str, paths: list[Path], lo: int, hi: int, inputs: tuple[str, 
             f"convert {source}: expected {lo}..{hi} input file(s) ({' '.join(inputs)}), "
             f"got {len(paths)}"
         )
+
+
+def _cmu(paths: list[Path], name: str | None) -> Log:
+    from slamkit.datasets.cmu import load_cmu
+
+    return load_cmu(paths[0], name=name)
 
 
 def _victoria_pre(paths: list[Path], name: str | None) -> Log:
@@ -108,7 +119,7 @@ CONVERTERS: dict[str, Converter] = {
         "cmu",
         "Djugash-layout .mat (CMU Plaza, Gesling1-3, UAH WiFi with DR_PROC)",
         ("FILE.mat",),
-        lambda paths, name: load_cmu(paths[0], name=name),
+        _cmu,
     ),
     "victoria-pre": Converter(
         "victoria-pre",
@@ -153,3 +164,26 @@ CONVERTERS: dict[str, Converter] = {
         _g2o,
     ),
 }
+
+
+def convert(
+    source: str, paths: list[str | Path], output: str | Path, name: str | None = None
+) -> tuple[Log, Path]:
+    """Convert the input files ``paths`` (those :attr:`Converter.inputs` names, in that order)
+    of the recorded ``source`` to a Log, write it to ``output`` and return both.
+
+    Raises
+    ------
+    DatasetError
+        For an unknown source, or a number of inputs other than the converter takes (and
+        whatever its reader raises for a missing or malformed file).
+    """
+    conv = CONVERTERS.get(source)
+    if conv is None:
+        raise DatasetError(f"convert: unknown source {source!r}; sources: {', '.join(CONVERTERS)}")
+    if len(paths) != len(conv.inputs):
+        raise DatasetError(
+            f"convert {conv.name} takes {len(conv.inputs)} input(s): {' '.join(conv.inputs)}"
+        )
+    log = conv.run([Path(p) for p in paths], name)
+    return log, log.save(output)

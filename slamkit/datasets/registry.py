@@ -7,19 +7,29 @@ read from files look in ``data_dir``, then in ``$SLAMKIT_DATA``; a missing file 
 options (``DatasetInfo.options``: name → what it means); ``load(name, options={...})`` and the
 command line's ``--dataset-option KEY=VALUE`` pass them as strings, which the loader parses, and
 an option the dataset does not declare is a :class:`~slamkit.DatasetError` naming those it does.
+
+Wherever a dataset name is taken, a Log file is one too: a name that is not registered but is the
+path of a ``.npz`` written by :meth:`Log.save <slamkit.types.Log.save>` (``slamkit convert``
+writes them), or of a folder holding exactly one, loads that Log (:func:`log_file`).
+
+The built-in datasets (:mod:`slamkit.datasets.builtin`) register on the registry's first query.
 """
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from slamkit.errors import DataNotFoundError, DatasetError
-from slamkit.types import Log
 from slamkit.validation import check_seed
+
+if TYPE_CHECKING:
+    from slamkit.types import Log
 
 __all__ = [
     "DatasetInfo",
@@ -29,11 +39,12 @@ __all__ = [
     "gtsam_data_file",
     "list_datasets",
     "load",
+    "log_file",
     "parse_options",
     "register",
 ]
 
-Loader = Callable[..., Log]  # (data_dir, seed, **options) -> Log
+Loader = Callable[..., "Log"]  # (data_dir, seed, **options) -> Log
 
 
 @dataclass(frozen=True)
@@ -114,8 +125,28 @@ def _as_path(p: str | Path | None) -> Path | None:
     return None if p is None else Path(p)
 
 
+#: the modules that register the built-in datasets, imported by name on the registry's first
+#: query (plugins: the registry itself depends on none of them)
+BUILTIN_MODULES = (
+    "slamkit.datasets.builtin",  # in the gtsam wheel: plaza1/2, victoria-park-gtsam, goats15/16
+    "slamkit.datasets.acfr",  # victoria-park, carpark
+    "slamkit.datasets.home",  # sim-home
+    "slamkit.datasets.worlds",  # sim-*
+)
+_BUILTIN_LOADED = False
+
+
+def _load_builtin() -> None:
+    global _BUILTIN_LOADED
+    if not _BUILTIN_LOADED:
+        _BUILTIN_LOADED = True  # before the imports: their registrations come back here
+        for module in BUILTIN_MODULES:
+            importlib.import_module(module)
+
+
 def register(info: DatasetInfo) -> DatasetInfo:
     """Add a dataset to the registry (its name must be new)."""
+    _load_builtin()
     if info.name in _REGISTRY:
         raise ValueError(f"dataset {info.name!r} is already registered")
     _REGISTRY[info.name] = info
@@ -124,16 +155,63 @@ def register(info: DatasetInfo) -> DatasetInfo:
 
 def list_datasets() -> list[DatasetInfo]:
     """Every registered dataset, real ones first, then by name."""
+    _load_builtin()
     return sorted(_REGISTRY.values(), key=lambda d: (d.kind != "real", d.name))
 
 
 def get(name: str) -> DatasetInfo:
-    """The registered dataset ``name``; :class:`DatasetError` listing the known names otherwise."""
-    try:
-        return _REGISTRY[name]
-    except KeyError:
-        known = ", ".join(sorted(_REGISTRY))
-        raise DatasetError(f"unknown dataset {name!r}; known datasets: {known}") from None
+    """The registered dataset ``name``, or the Log file at the path ``name`` (:func:`log_file`);
+    :class:`DatasetError` listing the known names otherwise."""
+    _load_builtin()
+    info = _REGISTRY.get(name)
+    if info is not None:
+        return info
+    if _looks_like_a_path(name):
+        return log_file(name)
+    known = ", ".join(sorted(_REGISTRY))
+    raise DatasetError(f"unknown dataset {name!r}; known datasets: {known}")
+
+
+def _looks_like_a_path(name: str) -> bool:
+    return Path(name).exists() or name.endswith(".npz") or os.sep in name or "/" in name
+
+
+def log_file(path: str | Path) -> DatasetInfo:
+    """The Log ``.npz`` at ``path``, or the one ``.npz`` in the folder ``path``, as a dataset
+    (loader options: none; ``seed`` is ignored, as by every recorded dataset).
+
+    Raises
+    ------
+    DatasetError
+        For a path that does not exist, or a folder holding no ``.npz`` or several.
+    """
+    where = Path(path)
+    if where.is_dir():
+        found = sorted(where.glob("*.npz"))
+        if len(found) != 1:
+            listed = ", ".join(f.name for f in found[:5]) + (", ..." if len(found) > 5 else "")
+            what = "no .npz" if not found else f"{len(found)} .npz files ({listed}): name one"
+            raise DatasetError(f"dataset {str(path)!r}: the folder holds {what}")
+        where = found[0]
+    elif not where.is_file():
+        raise DatasetError(
+            f"dataset {str(path)!r}: no such file or folder (a dataset is a name from "
+            "`slamkit datasets` or the path of a Log .npz)"
+        )
+
+    def loader(data_dir: Path | None, seed: int | None) -> Log:
+        from slamkit.types import Log
+
+        return Log.load(where)
+
+    return DatasetInfo(
+        name=str(path),
+        kind="real",
+        description="a Log file (slamkit convert, Log.save)",
+        size="-",
+        source=str(where),
+        loader=loader,
+    )
 
 
 def load(
@@ -147,7 +225,8 @@ def load(
     Parameters
     ----------
     name : str
-        A name from :func:`list_datasets` (``slamkit datasets`` lists them).
+        A name from :func:`list_datasets` (``slamkit datasets`` lists them), or the path of a
+        Log ``.npz`` or of a folder holding one (:func:`log_file`).
     data_dir : path, optional
         Where file-based datasets look first; then ``$SLAMKIT_DATA``.
     seed : int, optional
@@ -159,8 +238,8 @@ def load(
     Raises
     ------
     DatasetError
-        For an unknown name, an option the dataset does not have, a value its loader rejects, or
-        a negative seed.
+        For an unknown name, a path without a Log, an option the dataset does not have, a value
+        its loader rejects, or a negative seed.
     """
     check_seed(seed, f"dataset {name!r}", DatasetError)
     return get(name).load(data_dir, seed, options)
@@ -202,13 +281,20 @@ def find_data_file(
 
 
 def gtsam_data_file(filename: str) -> Path:
-    """A file shipped in the gtsam wheel's ``Data`` folder (``gtsam.findExampleDataFile``).
+    """A file shipped in the gtsam wheel's ``Data`` folder: found next to the installed package
+    without importing it (GTSAM takes a fifth of a second to load, and the CMU and Victoria
+    readers do not use it), else where ``gtsam.findExampleDataFile`` says.
 
     Raises
     ------
     DataNotFoundError
         When gtsam is missing or does not ship the file.
     """
+    spec = importlib.util.find_spec("gtsam")
+    for folder in (spec.submodule_search_locations or []) if spec is not None else []:
+        candidate = Path(folder) / "Data" / filename
+        if candidate.is_file():
+            return candidate
     try:
         import gtsam
 

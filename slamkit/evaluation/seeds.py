@@ -37,9 +37,9 @@ from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import stats
 
 from slamkit.errors import EvaluationError
+from slamkit.lazy import stats  # scipy.stats, imported at first use
 
 K = TypeVar("K", bound=Hashable)
 

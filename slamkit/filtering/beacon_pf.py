@@ -63,7 +63,6 @@ from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import stats
 
 from slamkit.errors import EstimatorError
 from slamkit.filtering.common import (
@@ -78,6 +77,7 @@ from slamkit.filtering.resampling import (
     systematic_from_uniforms,
 )
 from slamkit.geometry import FloatArray
+from slamkit.lazy import stats  # scipy.stats, imported at first use
 from slamkit.models import RangeSensor
 from slamkit.validation import Bound, check_bounds
 

@@ -108,8 +108,13 @@ class EKFConfig(FilterAssociationOptions, BeaconInitOptions):
     range_bias : {"none", "global", "beacon"}
         Range-only data: ``"global"`` estimates one additive range bias ``b`` in the state,
         ``"beacon"`` one per beacon (entered with the beacon, see ``beacon_refine``); prior
-        ``N(range_bias_mean, range_bias_sigma²)`` (mean 0 unless calibrated on another run). With ``"beacon"`` the initialisation filter, which cannot
-        carry the bias, treats it as extra range noise of variance ``range_bias_sigma²``.
+        ``N(range_bias_mean, range_bias_sigma²)`` (mean 0 unless calibrated on another run).
+        With ``"beacon"`` the start-up filter, which cannot carry the bias, treats it as extra
+        range noise of variance ``range_bias_sigma²``.
+    range_bias_sigma : float
+        Prior σ of the range bias [m] (``range_bias`` other than ``"none"``).
+    range_bias_mean : float
+        Prior mean of the range bias [m] (0 unless calibrated on another run).
     range_scale : float
         Range-only data: the known scale ``a`` of the range model ``r = a ‖m − s‖ + b + ε``
         (1 = ideal). The CMU Plaza ranges read ~7 % long (``a ≈ 1.07``, offset ≈ 0, residual σ

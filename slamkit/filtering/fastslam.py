@@ -163,6 +163,7 @@ class FastSLAMConfig(FilterAssociationOptions, BeaconInitOptions, ControlBiasOpt
         Number of path particles ``N`` (``--particles``).
     variant : {"1.0", "2.0"}
     resampling : {"multinomial", "systematic", "stratified", "residual"}
+        The resampling scheme (:func:`~slamkit.filtering.resampling.resample`).
     resample_threshold : float
         Resample when ``N_eff < resample_threshold · N`` (1 = every step, 0 = never).
     control_sigmas, range_sigma, bearing_sigma : optional

@@ -119,6 +119,13 @@ class ROFastSLAMConfig(BeaconInitOptions):
         ``"particle"``: one bias per path particle (prior ``N(0, range_bias_sigma²)``, jittered
         by ``range_bias_walk`` per update); ``"beacon"``: every beacon point carries its own
         bias, ``(x, y, b)`` (points ``(N, L, B, 3)``), with the same prior.
+    range_bias_sigma : float
+        Prior σ of the range bias [m] (``range_bias`` other than ``"none"``).
+    range_bias_mean : float
+        Prior mean of the range bias [m].
+    range_bias_walk : float
+        σ of the bias's jitter per update [m] (a static parameter in a particle filter needs a
+        little diffusion to be estimated).
     heading_bias_sigma, heading_bias_walk : float
         Prior σ [rad/s] of the per-particle heading-rate bias (0 = none) and its random walk
         [rad/s per step] (see the module docstring).

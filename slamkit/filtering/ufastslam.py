@@ -257,7 +257,11 @@ class UFastSLAMConfig(FilterAssociationOptions, ControlBiasOptions):
 
 @dataclass(frozen=True)
 class IUFastSLAMConfig(UFastSLAMConfig):
-    """IUFastSLAM options: UFastSLAM with 3 IUKF iterations (Yan et al. 2011 §III.A)."""
+    """IUFastSLAM options: UFastSLAM with 3 IUKF iterations (Yan, Zhao & Xiao 2011, §III.A).
+
+    iterations : int
+        Iterations of the iterated UKF path and landmark updates (1 = UFastSLAM).
+    """
 
     iterations: int = 3
 
