@@ -1,21 +1,24 @@
-"""Discrete hidden Markov models in log space: forward, backward, forward-backward, Viterbi,
-Baum-Welch (batch and online).
+"""Discrete hidden Markov models: forward, backward, forward-backward and Viterbi in log space;
+Baum-Welch (batch and online) in scaled probabilities over a batch of sequences.
 
-A model ``λ = (A, B, π)`` (seed 004 §3.1) over N hidden states and K observation symbols is kept
-as logarithms: ``log_A[i, j] = log P(S_t = j | S_{t−1} = i)``, ``log_B[j, k] = log P(O_t = k |
-S_t = j)``, ``log_pi[i] = log P(S_1 = i)``. Zero probabilities are ``−inf`` and handled exactly
-(a ``logsumexp`` over all ``−inf`` is ``−inf``, never a NaN).
+A model ``λ = (A, B, π)`` (Fuentes, Savage & Contreras, §3.1) over N hidden states and K
+observation symbols is kept as logarithms: ``log_A[i, j] = log P(S_t = j | S_{t−1} = i)``,
+``log_B[j, k] = log P(O_t = k | S_t = j)``, ``log_pi[i] = log P(S_1 = i)``. Zero probabilities
+are ``−inf`` and handled exactly (a ``logsumexp`` over all ``−inf`` is ``−inf``, never a NaN).
 
-A recursion in time is a Python loop over t with one ``(N, N)`` numpy expression per step; the
-sums over t of the Baum-Welch statistics are matrix products.
+A recursion in time is a Python loop over t with one numpy expression per step: ``(N, N)`` for
+the log-space decoders, ``(E, N) @ (N, N)`` for the Baum-Welch E-step over E sequences at once
+(:func:`scaled_forward_backward`); the sums over t of the statistics are matrix products.
+Several HMMs that share the states, A and π and each see their own symbol stream (the dual HMM)
+are trained together (:func:`baum_welch`): given the state, the streams are independent.
 
 References
 ----------
-O. Fuentes, J. Savage, L. Contreras, "A SLAM system based on Hidden Markov Models" (seed 004),
-§3.1 eqs. 1-4 (forward, backward, likelihood), §4.1 (ξ, γ and the Baum-Welch re-estimates),
-§4.3 (Viterbi).
+O. Fuentes, J. Savage, L. Contreras, "A SLAM system based on Hidden Markov Models", §3.1
+eqs. 1-4 (forward, backward, likelihood), §4.1 (ξ, γ and the Baum-Welch re-estimates), §4.3
+(Viterbi).
 L. R. Rabiner, "A tutorial on hidden Markov models and selected applications in speech
-recognition", Proc. IEEE 77(2), 1989 (seed 004's ref. [15]).
+recognition", Proc. IEEE 77(2), 1989 (their ref. [15]; §V.A the scaled recursions).
 O. Cappé, E. Moulines, "On-line expectation-maximization algorithm for latent data models",
 J. R. Stat. Soc. B 71(3), 2009 (the stepwise update used by :func:`online_update`).
 """
@@ -32,9 +35,14 @@ from slamkit.errors import EstimatorError
 
 __all__ = [
     "HMM",
+    "BatchPosteriors",
+    "BaumWelchFit",
+    "DirichletPrior",
     "Posteriors",
+    "SharedStats",
     "SufficientStats",
     "backward",
+    "baum_welch",
     "baum_welch_step",
     "expected_counts",
     "forward",
@@ -42,6 +50,9 @@ __all__ = [
     "logsumexp",
     "m_step",
     "online_update",
+    "scaled_forward_backward",
+    "shared_expected_counts",
+    "shared_m_step",
     "viterbi",
 ]
 
@@ -67,7 +78,7 @@ def _log(p: ArrayLike) -> FloatArray:
 
 @dataclass(frozen=True, eq=False)
 class HMM:
-    """A discrete HMM ``λ = (A, B, π)`` held as log probabilities (seed 004 §3.1).
+    """A discrete HMM ``λ = (A, B, π)`` held as log probabilities (Fuentes et al. §3.1).
 
     Build one from probabilities with :meth:`from_probs`. Rows of ``A`` and ``B`` and ``π`` must
     sum to one (checked to 1e-9).
@@ -124,7 +135,7 @@ class HMM:
 
     def with_pi(self, pi: ArrayLike | None) -> HMM:
         """The same model with initial distribution ``pi`` (``None``: uniform, the kidnapped
-        robot's "no initial conditions", seed 004 §5.2)."""
+        robot's "no initial conditions", Fuentes et al. §5.2)."""
         if pi is None:
             pi = np.full(self.n_states, 1.0 / self.n_states)
         return HMM(self.log_A, self.log_B, _log(pi))
@@ -144,7 +155,7 @@ class HMM:
 
 
 def forward(hmm: HMM, obs: ArrayLike) -> tuple[FloatArray, float]:
-    """Forward algorithm (seed 004 eq. 2): ``log α_t(j)`` (T, N) and ``log P(O | λ)``.
+    """Forward algorithm (Fuentes et al. eq. 2): ``log α_t(j)`` (T, N) and ``log P(O | λ)``.
 
     ``α_1(j) = π_j b_j(o_1)``, ``α_{t+1}(j) = [Σ_i α_t(i) a_ij] b_j(o_{t+1})``;
     ``P(O | λ) = Σ_j α_T(j)``.
@@ -160,7 +171,7 @@ def forward(hmm: HMM, obs: ArrayLike) -> tuple[FloatArray, float]:
 
 
 def backward(hmm: HMM, obs: ArrayLike) -> FloatArray:
-    """Backward algorithm (seed 004 eq. 3): ``log β_t(i)`` (T, N), ``β_T = 1``,
+    """Backward algorithm (Fuentes et al. eq. 3): ``log β_t(i)`` (T, N), ``β_T = 1``,
     ``β_t(i) = Σ_j a_ij b_j(o_{t+1}) β_{t+1}(j)``."""
     o = hmm.check_obs(obs)
     T, N = len(o), hmm.n_states
@@ -184,7 +195,8 @@ class Posteriors:
 
 
 def forward_backward(hmm: HMM, obs: ArrayLike) -> Posteriors:
-    """Smoothed state posteriors ``γ_t(i) = α_t(i) β_t(i) / P(O | λ)`` (seed 004 eq. 4 and §4.1)."""
+    """Smoothed state posteriors ``γ_t(i) = α_t(i) β_t(i) / P(O | λ)`` (Fuentes et al. eq. 4,
+    §4.1)."""
     log_alpha, loglik = forward(hmm, obs)
     log_beta = backward(hmm, obs)
     gamma = np.exp(log_alpha + log_beta - loglik)
@@ -192,7 +204,7 @@ def forward_backward(hmm: HMM, obs: ArrayLike) -> Posteriors:
 
 
 def viterbi(hmm: HMM, obs: ArrayLike) -> tuple[IntArray, float]:
-    """Most probable state sequence (seed 004 §4.3): ``P_1(i) = π_i b_i(o_1)``,
+    """Most probable state sequence (Fuentes et al. §4.3): ``P_1(i) = π_i b_i(o_1)``,
     ``P_t(j) = max_i [P_{t−1}(i) a_ij] b_j(o_t)``, back-pointers ``S_t(j) = argmax_i``.
 
     Returns the path (T,) and ``log max_S P(S, O | λ)``.
@@ -237,36 +249,169 @@ class SufficientStats:
         )
 
 
-def expected_counts(hmm: HMM, sequences: Sequence[ArrayLike]) -> SufficientStats:
-    """E-step of Baum-Welch (seed 004 §4.1) summed over ``sequences``.
+@dataclass(frozen=True, eq=False)
+class BatchPosteriors:
+    """Scaled forward-backward over a batch of E sequences padded to the longest, T.
 
-    ``ξ_t(i, j) = α_t(i) a_ij b_j(o_{t+1}) β_{t+1}(j) / P(O | λ)``; its sum over t is computed as
-    ``A ⊙ (Uᵀ diag(w) V)`` with ``U_t = exp(log α_t − m_t)``, ``V_t = exp(b(o_{t+1}) + log β_{t+1}
-    − n_t)`` and ``w_t = exp(m_t + n_t − log P)``, shifts ``m_t, n_t`` the row maxima, so nothing
-    overflows and no (T, N, N) array is formed.
+    ``gamma`` (E, T, N) is ``P(S_t = i | O, λ)`` (zero past each sequence's end), ``trans``
+    (N, N) is ``Σ_e Σ_t ξ_t(i, j)``, ``loglik`` (E,) the log likelihood of each sequence and
+    ``lengths`` (E,) their lengths.
     """
-    N, K = hmm.n_states, hmm.n_symbols
-    total: SufficientStats | None = None
-    for seq in sequences:  # sequences are independent given λ
-        o = hmm.check_obs(seq)
-        post = forward_backward(hmm, o)
-        trans = np.zeros((N, N))
-        if len(o) > 1:
-            la = post.log_alpha[:-1]
-            lb = hmm.log_B[:, o[1:]].T + post.log_beta[1:]
-            m = la.max(axis=1, keepdims=True)
-            n = lb.max(axis=1, keepdims=True)
-            w = np.exp(m + n - post.loglik)[:, 0]
-            U = np.exp(la - m)
-            V = np.exp(lb - n)
-            trans = hmm.A * ((U * w[:, None]).T @ V)
-        obs_counts = np.zeros((N, K))
-        np.add.at(obs_counts.T, o, post.gamma)  # Σ_t γ_t(j) 1[o_t = k]
-        s = SufficientStats(post.gamma[0].copy(), trans, obs_counts, post.loglik, len(o))
-        total = s if total is None else total + s
-    if total is None:
+
+    gamma: FloatArray
+    trans: FloatArray
+    loglik: FloatArray
+    lengths: IntArray
+
+
+def scaled_forward_backward(
+    log_A: ArrayLike, log_pi: ArrayLike, log_b: Sequence[ArrayLike]
+) -> BatchPosteriors:
+    """The E-step of Baum-Welch for a batch of sequences at once, in scaled probabilities.
+
+    ``log_b[e]`` (T_e, N) holds ``log b_j(o_t)`` of sequence e (for several code books sharing
+    the states, the sum of their emission logs). The recursions are Rabiner's (1989, §V.A)
+    scaled ones, one ``(E, N) @ (N, N)`` product per time step for the whole batch:
+    ``α̂_t = (α̂_{t−1} A) ⊙ b_t / c_t`` with ``c_t`` making ``α̂_t`` sum to one,
+    ``β̂_t = A (b_{t+1} ⊙ β̂_{t+1}) / c_{t+1}``; then ``γ_t = α̂_t ⊙ β̂_t``,
+    ``ξ_t(i, j) = α̂_t(i) a_ij b_j(o_{t+1}) β̂_{t+1}(j) / c_{t+1}`` and
+    ``log P(O | λ) = Σ_t log c_t`` (Fuentes, Savage & Contreras, §4.1). Each ``b_t`` is divided
+    by its largest entry first (the shift goes into ``log P``), so nothing underflows however
+    long the sequence. A sequence is padded past its end with ``b = 1``, which leaves its
+    ``β̂ = 1`` and ``c = 1`` there; the padded steps are masked out of γ and ξ.
+
+    Raises
+    ------
+    EstimatorError
+        When a sequence has probability zero under the model.
+    """
+    A = np.exp(np.asarray(log_A, dtype=float))
+    pi = np.exp(np.asarray(log_pi, dtype=float))
+    seqs = [np.asarray(b, dtype=float) for b in log_b]
+    if not seqs or any(b.ndim != 2 or len(b) == 0 or b.shape[1] != len(pi) for b in seqs):
+        raise EstimatorError(
+            f"Baum-Welch: need one or more non-empty (T, {len(pi)}) emission-log arrays"
+        )
+    lengths = np.array([len(b) for b in seqs], dtype=np.int64)
+    E, T, N = len(seqs), int(lengths.max()), len(pi)
+    valid = np.arange(T)[None, :] < lengths[:, None]  # (E, T)
+    lb = np.zeros((E, T, N))
+    for e, b in enumerate(seqs):
+        lb[e, : len(b)] = b
+    shift = lb.max(axis=2)
+    if not np.isfinite(shift).all():
+        raise EstimatorError("Baum-Welch: an observation has probability zero in every state")
+    b = np.exp(lb - shift[..., None])
+    alpha = np.empty((E, T, N))
+    c = np.empty((E, T))
+    a = pi[None, :] * b[:, 0]
+    for t in range(T):  # recursion in time, vectorised over the batch
+        if t > 0:
+            a = (alpha[:, t - 1] @ A) * b[:, t]
+        c[:, t] = a.sum(axis=1)
+        if not (c[:, t] > 0).all():
+            e = int(np.argmin(c[:, t]))
+            raise EstimatorError(f"Baum-Welch: sequence {e} has probability zero at step {t}")
+        alpha[:, t] = a / c[:, t, None]
+    beta = np.empty((E, T, N))
+    beta[:, -1] = 1.0
+    bb = b * 0.0
+    for t in range(T - 2, -1, -1):  # recursion in time, vectorised over the batch
+        bb[:, t + 1] = b[:, t + 1] * beta[:, t + 1] / c[:, t + 1, None]
+        beta[:, t] = bb[:, t + 1] @ A.T
+    gamma = np.where(valid[..., None], alpha * beta, 0.0)
+    pair = valid[:, 1:]  # ξ_t needs t + 1 inside the sequence
+    U = np.where(pair[..., None], alpha[:, :-1], 0.0).reshape(-1, N)
+    V = bb[:, 1:].reshape(-1, N)
+    trans = A * (U.T @ V)
+    loglik = np.where(valid, np.log(c) + shift, 0.0).sum(axis=1)
+    return BatchPosteriors(gamma, trans, loglik, lengths)
+
+
+def _emission_logs(hmms: Sequence[HMM], sequence: Sequence[ArrayLike]) -> FloatArray:
+    """``Σ_q log b^q_j(o^q_t)`` (T, N) of one sequence observed in every HMM's code book."""
+    if len(sequence) != len(hmms):
+        raise EstimatorError(
+            f"Baum-Welch: a sequence has {len(sequence)} symbol streams, expected {len(hmms)}"
+        )
+    obs = [h.check_obs(o) for h, o in zip(hmms, sequence, strict=True)]
+    if len({len(o) for o in obs}) != 1:
+        raise EstimatorError("Baum-Welch: the symbol streams of a sequence differ in length")
+    return np.sum([h.log_B[:, o].T for h, o in zip(hmms, obs, strict=True)], axis=0)
+
+
+def _check_shared(hmms: Sequence[HMM]) -> None:
+    if not hmms:
+        raise EstimatorError("Baum-Welch: no HMM given")
+    h0 = hmms[0]
+    for h in hmms[1:]:
+        if not (np.array_equal(h.log_A, h0.log_A) and np.array_equal(h.log_pi, h0.log_pi)):
+            raise EstimatorError("Baum-Welch: the HMMs must share one transition matrix and π")
+
+
+@dataclass(frozen=True, eq=False)
+class SharedStats:
+    """Expected counts of the E-step for HMMs that share states, transition matrix and π and
+    each observe their own symbol stream (the dual HMM): ``start`` (N,) = Σ γ_1, ``trans``
+    (N, N) = Σ_t ξ_t, ``obs[q]`` (N, K_q) = Σ_t γ_t 1[o^q_t = k], the total log likelihood and
+    the number of time steps."""
+
+    start: FloatArray
+    trans: FloatArray
+    obs: tuple[FloatArray, ...]
+    loglik: float
+    n_steps: int
+
+    def blend(self, other: SharedStats, step_size: float) -> SharedStats:
+        """``(1 − η) s + η s'`` of the per-step statistics, scaled to this one's step count."""
+        w_self = (1.0 - step_size) / max(self.n_steps, 1) * self.n_steps
+        w_other = step_size / max(other.n_steps, 1) * self.n_steps
+        return SharedStats(
+            w_self * self.start + w_other * other.start,
+            w_self * self.trans + w_other * other.trans,
+            tuple(w_self * a + w_other * b for a, b in zip(self.obs, other.obs, strict=True)),
+            other.loglik,
+            self.n_steps,
+        )
+
+
+def shared_expected_counts(
+    hmms: Sequence[HMM], sequences: Sequence[Sequence[ArrayLike]]
+) -> SharedStats:
+    """E-step for HMMs sharing A and π over ``sequences[e][q]`` (sequence e in code book q).
+
+    Given the state, the streams are independent: ``b_j(o_t) = Π_q b^q_j(o^q_t)``. All the
+    sequences go through :func:`scaled_forward_backward` as one batch.
+    """
+    _check_shared(hmms)
+    if not sequences:
         raise EstimatorError("Baum-Welch: no sequences given")
-    return total
+    symbols = [[h.check_obs(o) for h, o in zip(hmms, seq, strict=True)] for seq in sequences]
+    post = scaled_forward_backward(
+        hmms[0].log_A, hmms[0].log_pi, [_emission_logs(hmms, s) for s in sequences]
+    )
+    obs = []
+    for q, h in enumerate(hmms):
+        counts = np.zeros((h.n_states, h.n_symbols))
+        for e, s in enumerate(symbols):  # Σ_t γ_t(j) 1[o_t = k], per sequence
+            np.add.at(counts.T, s[q], post.gamma[e, : len(s[q])])
+        obs.append(counts)
+    return SharedStats(
+        post.gamma[:, 0].sum(axis=0),
+        post.trans,
+        tuple(obs),
+        float(post.loglik.sum()),
+        int(post.lengths.sum()),
+    )
+
+
+def expected_counts(hmm: HMM, sequences: Sequence[ArrayLike]) -> SufficientStats:
+    """E-step of Baum-Welch (Fuentes, Savage & Contreras, §4.1) summed over ``sequences``:
+    ``ξ_t(i, j) = α_t(i) a_ij b_j(o_{t+1}) β_{t+1}(j) / P(O | λ)``,
+    ``γ_t(i) = Σ_j ξ_t(i, j)``, all the sequences in one batch
+    (:func:`scaled_forward_backward`)."""
+    s = shared_expected_counts([hmm], [[o] for o in sequences])
+    return SufficientStats(s.start, s.trans, s.obs[0], s.loglik, s.n_steps)
 
 
 def _normalise_rows(counts: FloatArray, fallback: FloatArray, what: str) -> FloatArray:
@@ -287,8 +432,8 @@ def m_step(
     update: str = "ste",
     pseudocount: float = 0.0,
 ) -> HMM:
-    """M-step (seed 004 §4.1): ``π̂ = γ_1 / Σ``, ``â_ij = Σ_t ξ_t(i, j) / Σ_t Σ_j ξ_t(i, j)``,
-    ``b̂_j(k) = Σ_t 1[o_t = k] γ_t(j) / Σ_t γ_t(j)``.
+    """M-step (Fuentes et al. §4.1): ``π̂ = γ_1 / Σ``,
+    ``â_ij = Σ_t ξ_t(i, j) / Σ_t Σ_j ξ_t(i, j)``, ``b̂_j(k) = Σ_t 1[o_t = k] γ_t(j) / Σ_t γ_t(j)``.
 
     ``update`` names what is re-estimated (``s`` start, ``t`` transitions, ``e`` emissions), as
     hmmlearn's ``params``. ``pseudocount`` is added to every count that is possible under the old
@@ -323,15 +468,16 @@ def online_update(
     update: str = "te",
     pseudocount: float = 0.0,
 ) -> tuple[HMM, SufficientStats]:
-    """Stepwise (online) EM on a new mini-batch (seed 004 §4.1: "a mini-batch approach can also be
-    used to re-estimate the model every time a batch buffer is filled"; Cappé & Moulines 2009).
+    """Stepwise (online) EM on a new mini-batch (Fuentes et al. §4.1: "a mini-batch approach can
+    also be used to re-estimate the model every time a batch buffer is filled"; Cappé & Moulines
+    2009).
 
     The running statistics, per time step, are blended with the batch's:
     ``s ← (1 − η) s + η s_batch``, each normalised by its number of steps, then scaled back to the
     running count, and the model re-estimated from ``s`` (:func:`m_step`). ``η = step_size`` in
     ``(0, 1]``; ``η = 1`` forgets the past, small η changes the model a little per batch. Only
-    the rows and columns of the states the batch visits change materially (seed 004 §4.1 on
-    eqs. 5-6).
+    the rows and columns of the states the batch visits change materially
+    (Fuentes et al. §4.1 on eqs. 5-6).
     """
     if not 0 < step_size <= 1:
         raise EstimatorError(f"online Baum-Welch: step_size must be in (0, 1], got {step_size!r}")
@@ -343,3 +489,95 @@ def online_update(
         a.start + b.start, a.trans + b.trans, a.obs + b.obs, new.loglik, running.n_steps
     ).scaled(float(n_run))
     return m_step(hmm, blended, update=update, pseudocount=pseudocount), blended
+
+
+@dataclass(frozen=True, eq=False)
+class DirichletPrior:
+    """Pseudo-counts added to the expected counts in the M-step: ``trans`` (N, N) and one
+    ``obs`` (N, K_q) per code book. They are a Dirichlet prior with parameters ``1 + count``, so
+    EM with them maximises the posterior ``log P(O | λ) + Σ count · log p`` (zero counts: the
+    maximum-likelihood step)."""
+
+    trans: FloatArray
+    obs: tuple[FloatArray, ...]
+
+    def log_density(self, hmms: Sequence[HMM]) -> float:
+        """``Σ count · log p`` over A and every B (terms with a zero count left out)."""
+        terms = [(self.trans, hmms[0].log_A), *zip(self.obs, [h.log_B for h in hmms], strict=True)]
+        return float(sum(np.sum(np.where(c > 0, c * lp, 0.0)) for c, lp in terms))
+
+
+def shared_m_step(
+    hmms: Sequence[HMM],
+    stats: SharedStats,
+    prior: DirichletPrior | None = None,
+    *,
+    update: str = "te",
+) -> tuple[HMM, ...]:
+    """M-step for HMMs sharing A and π: ``â_ij ∝ Σ_t ξ_t(i, j) + prior``, ``b̂^q_j(k) ∝
+    Σ_t γ_t(j) 1[o^q_t = k] + prior`` (Fuentes, Savage & Contreras, §4.1), ``π̂ ∝ γ_1``.
+
+    ``update`` names what is re-estimated (``s`` start, ``t`` transitions, ``e`` emissions). A
+    row with no counts at all (a state never visited, no prior) keeps its old values.
+    """
+    _check_shared(hmms)
+    h0 = hmms[0]
+    pi, A = h0.pi, h0.A
+    if "s" in update:
+        pi = _normalise_rows(stats.start[None, :], pi[None, :], "π")[0]
+    if "t" in update:
+        A = _normalise_rows(stats.trans + (0.0 if prior is None else prior.trans), A, "A")
+    out = []
+    for q, h in enumerate(hmms):
+        B = h.B
+        if "e" in update:
+            B = _normalise_rows(stats.obs[q] + (0.0 if prior is None else prior.obs[q]), B, "B")
+        out.append(HMM.from_probs(A, B, pi))
+    return tuple(out)
+
+
+@dataclass(frozen=True, eq=False)
+class BaumWelchFit:
+    """The result of :func:`baum_welch`: the fitted HMMs, the log likelihood and the objective
+    (log likelihood plus the prior's log density) of the model *entering* each iteration, the
+    E-step statistics of the last iteration, and whether the tolerance was met."""
+
+    hmms: tuple[HMM, ...]
+    loglik: FloatArray
+    objective: FloatArray
+    stats: SharedStats
+    converged: bool
+
+
+def baum_welch(
+    hmms: Sequence[HMM],
+    sequences: Sequence[Sequence[ArrayLike]],
+    *,
+    prior: DirichletPrior | None = None,
+    n_iter: int = 100,
+    tol: float = 1e-5,
+    update: str = "te",
+) -> BaumWelchFit:
+    """Baum-Welch (EM) for HMMs sharing A and π, each with its own code book (Fuentes, Savage &
+    Contreras, §4.1; Rabiner 1989, §III.C).
+
+    Iterates :func:`shared_expected_counts` and :func:`shared_m_step` until the objective (the
+    log likelihood, plus the prior's log density when a prior is given) rises by less than
+    ``tol`` per time step, or ``n_iter`` iterations. EM never lowers the objective.
+    """
+    if n_iter < 1 or tol < 0:
+        raise EstimatorError(f"Baum-Welch: need n_iter ≥ 1 and tol ≥ 0, got {n_iter}, {tol}")
+    current = tuple(hmms)
+    ll: list[float] = []
+    obj: list[float] = []
+    converged = False
+    stats = shared_expected_counts(current, sequences)
+    for _ in range(n_iter):
+        ll.append(stats.loglik)
+        obj.append(stats.loglik + (0.0 if prior is None else prior.log_density(current)))
+        if len(obj) > 1 and obj[-1] - obj[-2] < tol * stats.n_steps:
+            converged = True
+            break
+        current = shared_m_step(current, stats, prior, update=update)
+        stats = shared_expected_counts(current, sequences)
+    return BaumWelchFit(current, np.array(ll), np.array(obj), stats, converged)
