@@ -44,6 +44,7 @@ __all__ = [
     "backward",
     "baum_welch",
     "baum_welch_step",
+    "emission_logs",
     "expected_counts",
     "forward",
     "forward_backward",
@@ -53,6 +54,8 @@ __all__ = [
     "scaled_forward_backward",
     "shared_expected_counts",
     "shared_m_step",
+    "shared_stats_of",
+    "symbol_counts",
     "viterbi",
 ]
 
@@ -328,7 +331,7 @@ def scaled_forward_backward(
     return BatchPosteriors(gamma, trans, loglik, lengths)
 
 
-def _emission_logs(hmms: Sequence[HMM], sequence: Sequence[ArrayLike]) -> FloatArray:
+def emission_logs(hmms: Sequence[HMM], sequence: Sequence[ArrayLike]) -> FloatArray:
     """``Σ_q log b^q_j(o^q_t)`` (T, N) of one sequence observed in every HMM's code book."""
     if len(sequence) != len(hmms):
         raise EstimatorError(
@@ -362,17 +365,47 @@ class SharedStats:
     loglik: float
     n_steps: int
 
-    def blend(self, other: SharedStats, step_size: float) -> SharedStats:
-        """``(1 − η) s + η s'`` of the per-step statistics, scaled to this one's step count."""
-        w_self = (1.0 - step_size) / max(self.n_steps, 1) * self.n_steps
-        w_other = step_size / max(other.n_steps, 1) * self.n_steps
+    def __add__(self, other: SharedStats) -> SharedStats:
         return SharedStats(
-            w_self * self.start + w_other * other.start,
-            w_self * self.trans + w_other * other.trans,
-            tuple(w_self * a + w_other * b for a, b in zip(self.obs, other.obs, strict=True)),
-            other.loglik,
-            self.n_steps,
+            self.start + other.start,
+            self.trans + other.trans,
+            tuple(a + b for a, b in zip(self.obs, other.obs, strict=True)),
+            self.loglik + other.loglik,
+            self.n_steps + other.n_steps,
         )
+
+    def scaled(self, w: float) -> SharedStats:
+        """The counts times ``w``, standing for ``w`` times as many steps."""
+        obs = tuple(w * a for a in self.obs)
+        steps = round(w * self.n_steps)
+        return SharedStats(w * self.start, w * self.trans, obs, self.loglik, steps)
+
+
+def symbol_counts(gamma: ArrayLike, symbols: ArrayLike, n_symbols: int) -> FloatArray:
+    """``Σ_t γ_t(j) 1[o_t = k]`` (N, K) of one sequence's posteriors (T, N) and symbols (T,)."""
+    g = np.asarray(gamma, dtype=float)
+    o = np.asarray(symbols, dtype=np.int64)
+    return g.T @ (o[:, None] == np.arange(n_symbols)[None, :])
+
+
+def shared_stats_of(
+    hmms: Sequence[HMM], symbols: Sequence[Sequence[IntArray]], post: BatchPosteriors
+) -> SharedStats:
+    """The expected counts of :class:`SharedStats` from a batch's posteriors, ``symbols[e][q]``
+    the symbols of sequence e in code book q."""
+    obs = []
+    for q, h in enumerate(hmms):
+        counts = np.zeros((h.n_states, h.n_symbols))
+        for e, s in enumerate(symbols):
+            counts += symbol_counts(post.gamma[e, : len(s[q])], s[q], h.n_symbols)
+        obs.append(counts)
+    return SharedStats(
+        post.gamma[:, 0].sum(axis=0),
+        post.trans,
+        tuple(obs),
+        float(post.loglik.sum()),
+        int(post.lengths.sum()),
+    )
 
 
 def shared_expected_counts(
@@ -386,23 +419,16 @@ def shared_expected_counts(
     _check_shared(hmms)
     if not sequences:
         raise EstimatorError("Baum-Welch: no sequences given")
+    for seq in sequences:
+        if len(seq) != len(hmms):
+            raise EstimatorError(
+                f"Baum-Welch: a sequence has {len(seq)} symbol streams, expected {len(hmms)}"
+            )
     symbols = [[h.check_obs(o) for h, o in zip(hmms, seq, strict=True)] for seq in sequences]
     post = scaled_forward_backward(
-        hmms[0].log_A, hmms[0].log_pi, [_emission_logs(hmms, s) for s in sequences]
+        hmms[0].log_A, hmms[0].log_pi, [emission_logs(hmms, s) for s in symbols]
     )
-    obs = []
-    for q, h in enumerate(hmms):
-        counts = np.zeros((h.n_states, h.n_symbols))
-        for e, s in enumerate(symbols):  # Σ_t γ_t(j) 1[o_t = k], per sequence
-            np.add.at(counts.T, s[q], post.gamma[e, : len(s[q])])
-        obs.append(counts)
-    return SharedStats(
-        post.gamma[:, 0].sum(axis=0),
-        post.trans,
-        tuple(obs),
-        float(post.loglik.sum()),
-        int(post.lengths.sum()),
-    )
+    return shared_stats_of(hmms, symbols, post)
 
 
 def expected_counts(hmm: HMM, sequences: Sequence[ArrayLike]) -> SufficientStats:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import asdict, dataclass
+from typing import Literal
 
 import numpy as np
 
@@ -19,18 +20,36 @@ from slamkit.datasets.home import WORLD_NAME, load_home, scans_for
 from slamkit.errors import EstimatorError
 from slamkit.topological.localise import Decoder, localise
 from slamkit.topological.quantise import QuantiserKind
-from slamkit.topological.training import LabelSource, TopologicalModel, TrainingConfig, train
+from slamkit.topological.training import (
+    FitKind,
+    LabelSource,
+    TopologicalModel,
+    TrainingConfig,
+    train,
+)
 from slamkit.types import Estimate, Log
 from slamkit.validation import check_bounds
 
-__all__ = ["HMMConfig", "applies", "run_hmm", "trained_home_model"]
+__all__ = ["HMMConfig", "TrainingKind", "applies", "run_hmm", "trained_home_model"]
+
+#: How the model is trained: ``"truth"`` counts on the simulator's true poses (simulation only);
+#: ``"odometry"`` counts on each training run's odometry from its known start; ``"baum-welch"``
+#: those odometry counts as the start of Baum-Welch on the runs' symbols (Fuentes et al. §4.1).
+TrainingKind = Literal["truth", "odometry", "baum-welch"]
+_TRAINING: dict[str, tuple[LabelSource, FitKind]] = {
+    "truth": ("truth", "counts"),
+    "odometry": ("odometry", "counts"),
+    "baum-welch": ("odometry", "baum-welch"),
+}
 
 
 @dataclass(frozen=True)
 class HMMConfig:
     """Options of the ``hmm`` / ``dual-hmm`` methods.
 
-    n_states, n_symbols, theta_scale, labels : see :class:`TrainingConfig`.
+    n_states, n_symbols, theta_scale : see :class:`TrainingConfig`.
+    training : {"truth", "odometry", "baum-welch"}
+        See :data:`TrainingKind`; only ``"truth"`` needs the training runs' true poses.
     n_training_runs, training_rooms : exploration runs (random routes of ``training_rooms``
         destinations) used for training.
     training_seed : int
@@ -44,7 +63,7 @@ class HMMConfig:
     n_states: int = 40
     n_symbols: int = 32
     theta_scale: float = 1.0
-    labels: LabelSource = "truth"
+    training: TrainingKind = "truth"
     n_training_runs: int = 5
     training_rooms: int = 15
     training_seed: int = 10_000
@@ -58,6 +77,15 @@ class HMMConfig:
             "n_training_runs": "count", "training_rooms": "count", "training_seed": "count0",
             "buffer": "count",
         })  # fmt: skip
+        if self.training not in _TRAINING:
+            raise EstimatorError(
+                f"unknown training {self.training!r}; use one of {', '.join(_TRAINING)}"
+            )
+
+    @property
+    def labels(self) -> LabelSource:
+        """The pose labels the training uses (``"truth"`` or ``"odometry"``)."""
+        return _TRAINING[self.training][0]
 
 
 @dataclass(frozen=True)
@@ -97,6 +125,7 @@ def run_hmm(log: Log, rng: np.random.Generator, config: HMMConfig) -> Estimate:
         theta_scale=config.theta_scale,
         quantisers=quantisers,
         labels=config.labels,
+        fit=_TRAINING[config.training][1],
     )
     skip = (
         seed

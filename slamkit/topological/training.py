@@ -1,7 +1,8 @@
-"""Training a topological map and its (dual) HMM from exploration runs (seed 004 §3, §4.1, §5.2).
+"""Training a topological map and its (dual) HMM from exploration runs (Fuentes, Savage &
+Contreras, §3, §4.1, §5.2).
 
-1. **States** (seed 004 §3.1: "each node or state is the centroid of the free region surrounding
-   it; orientation is also accounted for with a scaling factor"): k-means on the labelled poses
+1. **States** (§3.1: "each node or state is the centroid of the free region surrounding it;
+   orientation is also accounted for with a scaling factor"): k-means on the labelled poses
    embedded as ``(x, y, s cos θ, s sin θ)`` (the heading enters through its unit vector scaled by
    ``theta_scale`` s [m], so headings near ±π are close); a centroid's heading is the angle of
    its mean unit vector.
@@ -15,18 +16,26 @@
 5. **Emissions**: ``b_j(k)`` = share of the training scans in state j encoded as symbol k, with
    ``pseudocount`` added to every symbol. One emission matrix per code book, all sharing the
    transition matrix — the dual HMM (§4.2.1 "Dual-HMM", §5.3).
+6. **Baum-Welch** (``fit="baum-welch"``, §4.1: the counts "serve as an initial estimation"):
+   EM on the training runs' symbol streams from the counted model, all code books sharing A
+   (:func:`~slamkit.topological.hmm.baum_welch`), with the smoothing of steps 2 and 5 as a
+   Dirichlet prior (MAP-EM, so the smoothing of the counted model is kept). The states'
+   centroids and transition points stay those of the labelled poses.
+7. **Online refinement** (:func:`refine_online`, §4.1, §5.4): the model re-estimated as new runs
+   arrive, from their symbols alone (no pose labels): stepwise EM on running statistics.
 
-Labels: seed 004 §5.2 labels the training scans with wheel odometry of short episodes that restart
-at known places ("this serves as ground truth"). ``labels="truth"`` uses the simulator's true
-poses for the training runs (the ideal of that episodic odometry); ``labels="odometry"`` integrates
-each training run's recorded controls from its known start. The evaluation run never enters
-training.
+Labels: Fuentes et al. (§4.1, §5.2) label the training scans with the wheel odometry of short
+episodes that restart at known places ("this serves as ground truth"). ``labels="odometry"``
+does that: each training run is one episode, its recorded controls integrated from its known
+start pose (``log.initial_pose``), so nothing but what a robot records is used.
+``labels="truth"`` uses the simulator's true poses instead (the ideal of that odometry, only
+available in simulation). The evaluation run never enters training.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -35,20 +44,35 @@ from numpy.typing import ArrayLike, NDArray
 from slamkit.datasets.home import ScanLog
 from slamkit.errors import EstimatorError
 from slamkit.models import motion_model
-from slamkit.topological.hmm import HMM, SufficientStats
+from slamkit.topological.hmm import (
+    HMM,
+    DirichletPrior,
+    SharedStats,
+    SufficientStats,
+    emission_logs,
+    scaled_forward_backward,
+    shared_expected_counts,
+    shared_m_step,
+    shared_stats_of,
+)
 from slamkit.topological.quantise import Codebook, QuantiserKind, fit_codebook, kmeans
+from slamkit.validation import check_bounds
 
 __all__ = [
+    "FitKind",
     "LabelSource",
     "TopologicalModel",
     "TrainingConfig",
     "add_states",
     "assign_states",
     "emission_counts",
+    "fit_baum_welch",
     "fit_states",
     "labelled_poses",
     "mean_transition_points",
     "pose_features",
+    "pose_log_likelihood",
+    "refine_online",
     "train",
     "transition_counts",
     "transition_points",
@@ -57,6 +81,7 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 LabelSource = Literal["truth", "odometry"]
+FitKind = Literal["counts", "baum-welch"]
 
 
 @dataclass(frozen=True)
@@ -79,6 +104,13 @@ class TrainingConfig:
         Pose labels of the training scans (see the module docstring).
     ap_max_samples : int
         Subsample size for affinity propagation.
+    fit : {"counts", "baum-welch"}
+        A and B from the labelled counts, or Baum-Welch started from them.
+    n_iter, tol : int, float
+        Baum-Welch's iteration cap and its tolerance on the objective's rise per time step.
+    pose_sigma : float
+        Standard deviation [m] of a labelled pose about its state's centre in Baum-Welch
+        (:func:`fit_baum_welch`).
     """
 
     n_states: int = 40
@@ -89,6 +121,21 @@ class TrainingConfig:
     floor: float = 1e-3
     labels: LabelSource = "truth"
     ap_max_samples: int = 800
+    fit: FitKind = "counts"
+    n_iter: int = 100
+    tol: float = 1e-5
+    pose_sigma: float = 0.25
+
+    def __post_init__(self) -> None:
+        if self.fit not in ("counts", "baum-welch"):
+            raise EstimatorError(f"unknown fit {self.fit!r}; use 'counts' or 'baum-welch'")
+        if self.labels not in ("truth", "odometry"):
+            raise EstimatorError(f"unknown label source {self.labels!r}; use 'truth' or 'odometry'")
+        check_bounds(self, {
+            "n_states": "count", "n_symbols": "count", "theta_scale": "nonnegative",
+            "pseudocount": "nonnegative", "floor": "nonnegative", "ap_max_samples": "count",
+            "n_iter": "count", "tol": "nonnegative", "pose_sigma": "positive",
+        })  # fmt: skip
 
 
 def pose_features(poses: ArrayLike, theta_scale: float) -> FloatArray:
@@ -172,10 +219,12 @@ class TopologicalModel:
     """A trained topological map and its HMMs.
 
     ``centroids`` (N, 3) the states' poses; ``hmms`` one per code book, all with the same
-    ``log_A`` (the dual HMM shares one transition matrix, seed 004 §5.2) and uniform π;
-    ``trans_counts`` (N, N) and ``emission_counts`` (per code book, (N, K)) the raw counts the
-    matrices came from (kept for adding states); ``tp_sums`` (N, N, 4) / ``tp_counts`` (N, N)
-    the transition-point sums (:func:`transition_points`); ``tpoints`` their means.
+    ``log_A`` (the dual HMM shares one transition matrix, Fuentes et al. §5.2) and uniform π;
+    ``trans_counts`` (N, N) and ``emission_counts`` (per code book, (N, K)) the counts the
+    matrices came from (labelled counts, or Baum-Welch's expected counts), and ``prior`` the
+    smoothing added to them (``A ∝ trans_counts + prior.trans``, ``B_q ∝ emission_counts[q] +
+    prior.obs[q]``); ``tp_sums`` (N, N, 4) / ``tp_counts`` (N, N) the transition-point sums
+    (:func:`transition_points`); ``tpoints`` their means.
     """
 
     centroids: FloatArray
@@ -186,6 +235,7 @@ class TopologicalModel:
     emission_counts: tuple[FloatArray, ...]
     tp_sums: FloatArray
     tp_counts: FloatArray
+    prior: DirichletPrior
     config: TrainingConfig = field(default_factory=TrainingConfig)
 
     @property
@@ -201,17 +251,22 @@ class TopologicalModel:
         """The smoothed counts HMM ``q`` was built from, as Baum-Welch sufficient statistics, so
         :func:`~slamkit.topological.hmm.m_step` of them gives the model back and
         :func:`~slamkit.topological.hmm.online_update` refines it from the training counts."""
-        cfg = self.config
         n = self.n_states
-        trans = self.trans_counts + cfg.pseudocount * (
-            (self.trans_counts > 0) | np.eye(n, dtype=bool)
-        )
         return SufficientStats(
             start=np.full(n, 1.0 / n),
-            trans=trans + cfg.floor,
-            obs=self.emission_counts[q] + cfg.pseudocount,
+            trans=self.trans_counts + self.prior.trans,
+            obs=self.emission_counts[q] + self.prior.obs[q],
             loglik=float("nan"),
-            n_steps=int(self.trans_counts.sum()),
+            n_steps=round(float(self.trans_counts.sum())),
+        )
+
+    def shared_stats(self) -> SharedStats:
+        """The counts of all code books (without the prior) as running statistics of
+        :func:`refine_online`."""
+        n = self.n_states
+        steps = round(float(self.trans_counts.sum()))
+        return SharedStats(
+            np.full(n, 1.0 / n), self.trans_counts, self.emission_counts, float("nan"), steps
         )
 
     def encode(self, scans: ArrayLike) -> tuple[IntArray, ...]:
@@ -222,14 +277,8 @@ class TopologicalModel:
         return assign_states(poses, self.centroids, self.theta_scale)
 
 
-def _transition_matrix(counts: FloatArray, pseudocount: float, floor: float) -> FloatArray:
-    c = counts + pseudocount * ((counts > 0) | np.eye(len(counts), dtype=bool)) + floor
-    return c / c.sum(axis=1, keepdims=True)
-
-
-def _emission_matrix(counts: FloatArray, pseudocount: float) -> FloatArray:
-    c = counts + pseudocount
-    return c / c.sum(axis=1, keepdims=True)
+def _normalised(counts: FloatArray) -> FloatArray:
+    return counts / counts.sum(axis=1, keepdims=True)
 
 
 def labelled_poses(run: ScanLog, labels: LabelSource) -> FloatArray:
@@ -261,16 +310,22 @@ def _build(
         for q, cb in enumerate(codebooks)
     ]
     tp_sums, tp_counts = transition_points(poses, states, n)
-    if prior is not None:  # keep the old counts; only add the new runs' (seed 004 §5.4)
+    pattern = (trans > 0) | np.eye(n, dtype=bool)  # pairs that get the pseudocount
+    if prior is not None:  # keep the old counts; only add the new runs' (Fuentes et al. §5.4)
         m = prior.n_states
+        pattern[:m, :m] |= prior.prior.trans > prior.config.floor
         trans[:m, :m] += prior.trans_counts
         for q in range(len(emis)):
             emis[q][:m] += prior.emission_counts[q]
         tp_sums[:m, :m] += prior.tp_sums
         tp_counts[:m, :m] += prior.tp_counts
-    A = _transition_matrix(trans, config.pseudocount, config.floor)
+    smoothing = DirichletPrior(
+        config.pseudocount * pattern + config.floor,
+        tuple(np.full(e.shape, float(config.pseudocount)) for e in emis),
+    )
+    A = _normalised(trans + config.pseudocount * pattern + config.floor)
     pi = np.full(n, 1.0 / n)
-    hmms = tuple(HMM.from_probs(A, _emission_matrix(e, config.pseudocount), pi) for e in emis)
+    hmms = tuple(HMM.from_probs(A, _normalised(e + config.pseudocount), pi) for e in emis)
     return TopologicalModel(
         centroids=centroids,
         theta_scale=config.theta_scale,
@@ -280,14 +335,147 @@ def _build(
         emission_counts=tuple(emis),
         tp_sums=tp_sums,
         tp_counts=tp_counts,
+        prior=smoothing,
         config=config,
     )
+
+
+def _with_counts(
+    model: TopologicalModel, hmms: tuple[HMM, ...], stats: SharedStats
+) -> TopologicalModel:
+    """``model`` with new HMMs and the expected counts they were re-estimated from."""
+    return replace(model, hmms=hmms, trans_counts=stats.trans, emission_counts=stats.obs)
+
+
+def pose_log_likelihood(
+    features: FloatArray, centres: FloatArray, variance: ArrayLike
+) -> FloatArray:
+    """``log N(f_t; c_j, v_t I)`` (T, N) of the 4-D embedded poses ``features`` (T, 4) about
+    the centres (N, 4), ``variance`` v_t (T,) or scalar: the labelled pose of a training step
+    as an observation of its state (:func:`fit_baum_welch`)."""
+    from slamkit.topological.quantise import sq_distances
+
+    v = np.broadcast_to(np.asarray(variance, dtype=float), (len(features),))[:, None]
+    return -0.5 * sq_distances(features, centres) / v - 2.0 * np.log(v)
+
+
+def odometry_variance(run: ScanLog) -> FloatArray:
+    """Position variance [m²] (K+1,) of dead reckoning from the run's known start: the mean of
+    the x and y variances of ``P_{k+1} = F P_k Fᵀ + G Q Gᵀ`` (``Q = log.control_cov``) along the
+    odometry (zero at the start)."""
+    log = run.log
+    model = motion_model(log.motion)
+    poses = model.integrate(log.initial_pose, log.controls, log.dt)
+    F, G = model.jacobians(poses[:-1], log.controls, log.dt)
+    GQG = G @ np.asarray(log.control_cov, dtype=float) @ np.swapaxes(G, -1, -2)
+    P = np.zeros((3, 3))
+    out = np.zeros(len(poses))
+    for k in range(len(F)):  # recursion in time
+        P = F[k] @ P @ F[k].T + GQG[k]
+        out[k + 1] = 0.5 * (P[0, 0] + P[1, 1])
+    return out
+
+
+def fit_baum_welch(model: TopologicalModel, runs: Sequence[ScanLog]) -> TopologicalModel:
+    """Baum-Welch on the labelled training runs, from the counted ``model`` (Fuentes et al.
+    §4.1: the training set pairs each scan with "an odometry-based pose vector or hidden state";
+    the counts "serve as an initial estimation").
+
+    A training step's observation is its symbol in every code book *and* its labelled pose:
+    ``b_j(o_t, x_t) = Π_q b^q_j(o^q_t) · N(f(x_t); c_j, σ² I)``, f the state embedding
+    (:func:`pose_features`), c_j state j's centre there, ``σ = config.pose_sigma`` [m]. EM then
+    re-estimates A and every B (with ``model.prior``, MAP-EM) and the centres (the γ-weighted
+    means of the labelled poses, as a Gaussian mixture's M-step), and stops when the objective
+    (log likelihood plus the prior's log density) rises by less than ``config.tol`` per step,
+    or after ``config.n_iter`` iterations. As σ → 0 the posteriors become the nearest-centroid
+    labels and the counted model is the fixed point; as σ grows the pose labels weigh less and
+    the fit approaches plain Baum-Welch on the symbols, which is free to give a state a
+    meaning other than its place. π stays uniform; the transition points are re-taken at the
+    crossings of the fitted model's most probable states (argmax γ) along the labelled poses.
+    ``trans_counts`` / ``emission_counts`` become the expected counts.
+    """
+    cfg = model.config
+    symbols = [model.encode(r.scans) for r in runs]
+    poses = [labelled_poses(r, cfg.labels) for r in runs]
+    feats = [pose_features(p, cfg.theta_scale) for p in poses]
+    var = [
+        cfg.pose_sigma**2 + (odometry_variance(r) if cfg.labels == "odometry" else np.zeros(len(p)))
+        for r, p in zip(runs, poses, strict=True)
+    ]
+    centres = pose_features(model.centroids, cfg.theta_scale)
+    hmms = model.hmms
+    last = -np.inf
+    for _ in range(cfg.n_iter):
+        log_b = [
+            emission_logs(hmms, s) + pose_log_likelihood(f, centres, v)
+            for s, f, v in zip(symbols, feats, var, strict=True)
+        ]
+        post = scaled_forward_backward(hmms[0].log_A, hmms[0].log_pi, log_b)
+        stats = shared_stats_of(hmms, symbols, post)
+        objective = stats.loglik + model.prior.log_density(hmms)
+        if objective - last < cfg.tol * stats.n_steps:
+            break
+        last, fit_stats = objective, stats
+        hmms = shared_m_step(hmms, stats, model.prior, update="te")
+        # centres: the γ / v_t-weighted means of the labelled poses (the Gaussian M-step)
+        w = np.vstack(
+            [
+                post.gamma[e, : len(f)] / v[:, None]
+                for e, (f, v) in enumerate(zip(feats, var, strict=True))
+            ]
+        )  # (ΣT, N)
+        mass = w.sum(axis=0)
+        new = (w.T @ np.vstack(feats)) / np.where(mass > 0, mass, 1.0)[:, None]
+        centres = np.where(mass[:, None] > 0, new, centres)
+    states = [np.argmax(post.gamma[e, : len(p)], axis=1) for e, p in enumerate(poses)]
+    tp_sums, tp_counts = transition_points(poses, states, model.n_states)
+    fitted = replace(
+        model, centroids=_features_to_poses(centres), tp_sums=tp_sums, tp_counts=tp_counts
+    )
+    return _with_counts(fitted, hmms, fit_stats)  # the counts hmms were estimated from
+
+
+def refine_online(
+    model: TopologicalModel,
+    sequences: Sequence[Sequence[ArrayLike]],
+    *,
+    memory: float = float("inf"),
+) -> TopologicalModel:
+    """Re-estimate A and every B as new runs arrive, from their symbols alone (Fuentes et al.
+    §4.1: "a mini-batch approach can also be used to re-estimate the model every time a batch
+    buffer is filled"; §5.4 "online improvement").
+
+    ``sequences[e][q]`` is new run e in code book q, in order of arrival. Each run is one
+    mini-batch of stepwise EM (Cappé & Moulines 2009): its expected counts under the current
+    model (uniform π: the run's start is unknown), ``s_b``, are blended into the running counts
+    ``s`` (the model's own, :meth:`TopologicalModel.shared_stats`, standing for T_s steps) as
+    ``s ← s · min(1, memory / T_s) + s_b``, and A and B re-estimated from ``s`` plus the model's
+    prior: the batch's weight is ``η = T_b / (min(T_s, memory) + T_b)``. With ``memory = ∞``
+    this is incremental EM, every step ever seen weighing the same; a finite ``memory`` [steps]
+    forgets the past at that rate, for a world that changes.
+
+    Fuentes et al. name a gradient-descent Baum-Welch (their eqs. 5-6) and mini-batches but
+    give no step size, batch size or way of keeping the rows stochastic; this stepwise EM is
+    the mini-batch form, whose steps keep every row a distribution by construction. The
+    centroids and transition points are left alone: a run of unknown start has no pose labels.
+    """
+    if not memory > 0:
+        raise EstimatorError(f"online refinement: memory must be > 0, got {memory!r}")
+    hmms = model.hmms
+    running = model.shared_stats()
+    for seq in sequences:  # one mini-batch per run, in order of arrival
+        batch = shared_expected_counts(hmms, [seq])
+        running = running.scaled(min(1.0, memory / max(running.n_steps, 1))) + batch
+        hmms = shared_m_step(hmms, running, model.prior, update="te")
+    return _with_counts(model, hmms, running)
 
 
 def train(
     runs: Sequence[ScanLog], config: TrainingConfig, rng: np.random.Generator
 ) -> TopologicalModel:
-    """Train states, transitions, code books and emissions from exploration runs.
+    """Train states, transitions, code books and emissions from exploration runs; with
+    ``config.fit == "baum-welch"`` the counted model is then the start of Baum-Welch
+    (:func:`fit_baum_welch`) on the same runs.
 
     Draws from ``rng``: the state k-means, then each quantiser in ``config.quantisers`` order.
     """
@@ -302,7 +490,8 @@ def train(
         fit_codebook(scans, q, config.n_symbols, rng, max_samples=config.ap_max_samples)
         for q in config.quantisers
     )
-    return _build(centroids, codebooks, runs, config, None)
+    model = _build(centroids, codebooks, runs, config, None)
+    return fit_baum_welch(model, runs) if config.fit == "baum-welch" else model
 
 
 def add_states(
