@@ -308,14 +308,15 @@ def scaled_forward_backward(
     alpha = np.empty((E, T, N))
     c = np.empty((E, T))
     a = pi[None, :] * b[:, 0]
-    for t in range(T):  # recursion in time, vectorised over the batch
-        if t > 0:
-            a = (alpha[:, t - 1] @ A) * b[:, t]
-        c[:, t] = a.sum(axis=1)
-        if not (c[:, t] > 0).all():
-            e = int(np.argmin(c[:, t]))
-            raise EstimatorError(f"Baum-Welch: sequence {e} has probability zero at step {t}")
-        alpha[:, t] = a / c[:, t, None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        for t in range(T):  # recursion in time, vectorised over the batch
+            if t > 0:
+                a = (alpha[:, t - 1] @ A) * b[:, t]
+            c[:, t] = a.sum(axis=1)
+            alpha[:, t] = a / c[:, t, None]
+    if not (c > 0).all():  # a zero stays zero (or NaN) to the end: report the first
+        e, t = np.argwhere(~(c > 0))[0]
+        raise EstimatorError(f"Baum-Welch: sequence {e} has probability zero at step {t}")
     beta = np.empty((E, T, N))
     beta[:, -1] = 1.0
     bb = b * 0.0
