@@ -17,7 +17,14 @@ from slamkit.datasets.home import (
     scans_for,
 )
 from slamkit.errors import DatasetError, EstimatorError
-from slamkit.topological.hmm import HMM, expected_counts, m_step, online_update
+from slamkit.topological.hmm import (
+    HMM,
+    expected_counts,
+    m_step,
+    online_update,
+    shared_expected_counts,
+    shared_m_step,
+)
 from slamkit.topological.localise import correct_odometry, decode_online, localise, select_model
 from slamkit.topological.planning import plan_route, transition_graph
 from slamkit.topological.quantise import affinity_propagation, fit_codebook, kmeans
@@ -25,6 +32,10 @@ from slamkit.topological.training import (
     TrainingConfig,
     add_states,
     emission_counts,
+    labelled_poses,
+    odometry_variance,
+    pose_features,
+    refine_online,
     train,
     transition_counts,
     transition_points,
@@ -189,6 +200,79 @@ def test_add_states_keeps_the_old_model(model) -> None:
     )
 
 
+def test_baum_welch_with_exact_pose_labels_is_counting(training_runs) -> None:
+    """With truth labels and σ → 0 the posteriors are the nearest-centroid labels: the fitted
+    model's expected counts are the hard counts of its own states along the labelled poses, and
+    its centroids the means of their poses (hard EM, as k-means)."""
+    cfg = dataclasses.replace(SMALL, quantisers=("kmeans",), fit="baum-welch", pose_sigma=1e-3)
+    fitted = train(training_runs, cfg, np.random.default_rng(5))
+    poses = [r.log.truth.poses for r in training_runs]
+    states = [fitted.states_of(p) for p in poses]
+    counts = transition_counts(states, fitted.n_states)
+    np.testing.assert_allclose(fitted.trans_counts, counts, atol=1e-6)
+    f = pose_features(np.vstack(poses), 1.0)
+    s = np.concatenate(states)
+    for j in np.unique(s).tolist():
+        mean = f[s == j].mean(axis=0)
+        mean[2:] /= np.hypot(*mean[2:])  # the heading part on its unit circle
+        np.testing.assert_allclose(pose_features(fitted.centroids[j], 1.0)[0], mean, atol=1e-6)
+
+
+def test_the_odometry_pipeline_needs_no_truth(training_runs) -> None:
+    """Odometry labels and Baum-Welch read only what a robot records: the runs with their truth
+    removed train the same model; truth labels then refuse with a clear error."""
+    blind = [dataclasses.replace(r, log=r.log.replace(truth=None)) for r in training_runs]
+    cfg = dataclasses.replace(
+        SMALL, quantisers=("kmeans",), labels="odometry", fit="baum-welch", n_iter=3
+    )
+    a = train(training_runs, cfg, np.random.default_rng(5))
+    b = train(blind, cfg, np.random.default_rng(5))
+    np.testing.assert_array_equal(a.hmms[0].log_A, b.hmms[0].log_A)
+    np.testing.assert_array_equal(a.centroids, b.centroids)
+    with pytest.raises(EstimatorError, match="needs a training run with truth"):
+        train(blind, dataclasses.replace(cfg, labels="truth"), np.random.default_rng(5))
+    # the odometry labels start at the known start and their variance grows from zero there
+    run = blind[0]
+    np.testing.assert_array_equal(labelled_poses(run, "odometry")[0], run.log.initial_pose)
+    v = odometry_variance(run)
+    assert v[0] == 0 and v[-1] > v[len(v) // 2] > v[1] > 0
+
+
+def test_refinement_is_incremental_em_and_memory_forgets(model) -> None:
+    """With unbounded memory one refinement step is the M-step of the old counts plus the new
+    run's expected counts. In a changed world (the k-means book's emission rows permuted among
+    the states) refining on its runs raises the likelihood of further runs from it, more with a
+    short memory than with none."""
+    rng = np.random.default_rng(3)
+    seq = model.encode(load_home(7, n_rooms=1).scans)
+    once = refine_online(model, [seq])
+    expect = shared_m_step(
+        model.hmms, model.shared_stats() + shared_expected_counts(model.hmms, [seq]), model.prior
+    )
+    np.testing.assert_allclose(once.hmms[1].B, expect[1].B, atol=1e-12)
+    np.testing.assert_allclose(once.hmms[0].A, expect[0].A, atol=1e-12)
+    perm = rng.permutation(model.n_states)
+    A, B1, B2 = model.hmms[0].A, model.hmms[0].B[perm], model.hmms[1].B
+
+    def run_of(T: int) -> tuple[np.ndarray, np.ndarray]:
+        s = int(rng.integers(model.n_states))
+        o = np.empty((2, T), dtype=np.int64)
+        for t in range(T):
+            o[:, t] = rng.choice(B1.shape[1], p=B1[s]), rng.choice(B2.shape[1], p=B2[s])
+            s = int(rng.choice(model.n_states, p=A[s]))
+        return o[0], o[1]
+
+    runs = [run_of(150) for _ in range(8)]
+    held_out = [run_of(150) for _ in range(4)]
+    short = refine_online(model, runs, memory=300.0)
+    forever = refine_online(model, runs)
+    models = {"none": model, "short": short, "inf": forever}
+    ll = {k: shared_expected_counts(m.hmms, held_out).loglik for k, m in models.items()}
+    assert ll["short"] > ll["inf"] > ll["none"]
+    with pytest.raises(EstimatorError, match="memory"):
+        refine_online(model, runs, memory=0.0)
+
+
 # ------------------------------------------------------------------------ localisation
 
 
@@ -205,6 +289,74 @@ def test_kidnapped_localisation_beats_chance(model) -> None:
         hits += int((loc.online_states[0][ok] == truth[ok]).sum())
         trusted += int(ok.sum())
     assert trusted > 0 and hits / trusted > 0.4
+
+
+#: Seeds of the paired claims below; none is a training run, none is used by another test.
+CLAIM_SEEDS = range(300, 330)
+
+
+@pytest.fixture(scope="module")
+def kidnapped(model) -> list[dict[str, float]]:
+    """Per run of :data:`CLAIM_SEEDS` (2 rooms, unknown start): the single HMM's online state
+    accuracy, the dual HMM's trusted precision, and position errors of the dual HMM's corrected
+    online poses against odometry — with no initial information (started at the centre of the
+    flat; errors over the second half of the run), and from the true start through a
+    catastrophic odometry event at a third of the run (ω +1.5 rad/s, v × 0.5 for 2 s; errors
+    over the last third)."""
+    from slamkit.models import motion_model
+
+    out = []
+    for seed in CLAIM_SEEDS:
+        run = load_home(seed, n_rooms=2)
+        log, xy = run.log, run.log.truth.poses[:, :2]
+        truth = model.states_of(run.log.truth.poses)
+        loc = localise(log, run.scans, model, n_hmms=2)
+        right = loc.online_states[0] == truth
+        half, last = slice(log.num_poses // 2, None), slice(2 * log.num_poses // 3, None)
+        odo = motion_model(log.motion).integrate([6.0, 4.5, 0.0], log.controls, log.dt)
+        bad = catastrophic_event(log, log.num_steps // 3, 8, 1.5, 0.5)
+        loc_bad = localise(bad, run.scans, model, n_hmms=2)
+        odo_bad = motion_model(bad.motion).integrate(log.truth.poses[0], bad.controls, bad.dt)
+
+        def err(p: np.ndarray, sl: slice) -> float:
+            return float(np.hypot(*(p[sl, :2] - xy[sl]).T).mean())
+
+        row = {"single_acc": float(right.mean())}
+        row["dual_precision"] = float(right[loc.online_trusted].mean())
+        row["hmm_kidnapped"] = err(loc.online_poses, half)
+        row["odometry_kidnapped"] = err(odo, half)
+        row["hmm_event"] = err(loc_bad.online_poses, last)
+        row["odometry_event"] = err(odo_bad, last)
+        out.append(row)
+    return out
+
+
+def _sign_test(wins: int, n: int) -> float:
+    """One-sided sign-test p-value: P(≥ wins of n | each run a fair coin)."""
+    from scipy.stats import binomtest
+
+    return float(binomtest(wins, n, 0.5, alternative="greater").pvalue)
+
+
+def test_a_trusted_dual_state_is_right_more_often_than_a_single_hmm_state(kidnapped) -> None:
+    """Fuentes et al. §4.2.1, §5.3: trusting only where the k-means and affinity-propagation
+    HMMs agree makes the estimates more often right. Paired over 30 runs, a sign test of
+    "trusted dual precision > single accuracy" at false-alarm rate α = 0.01 (the chance of
+    passing if the dual HMM were no better). On 40 other seeds the dual HMM won 83% of the runs,
+    which passes this test with probability ≈ 0.93."""
+    wins = sum(r["dual_precision"] > r["single_acc"] for r in kidnapped)
+    assert _sign_test(wins, len(kidnapped)) < 0.01, f"{wins} wins of {len(kidnapped)}"
+
+
+@pytest.mark.parametrize("failure", ["kidnapped", "event"])
+def test_the_correction_beats_odometry_after_a_failure(kidnapped, failure: str) -> None:
+    """Fuentes et al. §5.5.1-5.5.2: after a kidnapping (no initial pose) or a catastrophic
+    odometry event, odometry never recovers while the dual HMM's corrected poses reset at
+    trusted transitions. Paired over 30 runs, sign test of "HMM error < odometry error" at
+    α = 0.01; on 40 other seeds the HMM won 88% of the runs in both cases (passing probability
+    ≈ 0.99)."""
+    wins = sum(r[f"hmm_{failure}"] < r[f"odometry_{failure}"] for r in kidnapped)
+    assert _sign_test(wins, len(kidnapped)) < 0.01, f"{wins} wins of {len(kidnapped)}"
 
 
 def test_online_decoding_uses_only_the_past(model) -> None:

@@ -1,4 +1,4 @@
-"""Registration of the topological methods (``hmm``, ``dual-hmm``; seed 004)."""
+"""Registration of the topological methods (``hmm``, ``dual-hmm``; Fuentes, Savage & Contreras)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,8 @@ register_method(
     MethodInfo(
         name="hmm",
         family="topological",
-        description="topological HMM (seed 004): pose-centroid states, k-means lidar symbols, "
+        description="topological HMM (Fuentes et al.): pose-centroid states, k-means lidar "
+        "symbols, trained by Baum-Welch from odometry-labelled runs (or counts, option training), "
         "forward filter / Viterbi smoother from an unknown start, odometry reset at transitions",
         config_type=HMMConfig,
         run=lambda log, rng, cfg: run_hmm(log, rng, cfg),
@@ -20,8 +21,8 @@ register_method(
     MethodInfo(
         name="dual-hmm",
         family="topological",
-        description="dual HMM (seed 004 §5.3): k-means and affinity-propagation symbols share "
-        "one transition matrix; odometry corrected only where both agree",
+        description="dual HMM (Fuentes et al. §5.3): k-means and affinity-propagation symbols "
+        "share one transition matrix; odometry corrected only where both agree",
         config_type=DualHMMConfig,
         run=lambda log, rng, cfg: run_hmm(log, rng, cfg),
         applies=applies,

@@ -17,10 +17,11 @@ Contreras, §3, §4.1, §5.2).
    ``pseudocount`` added to every symbol. One emission matrix per code book, all sharing the
    transition matrix — the dual HMM (§4.2.1 "Dual-HMM", §5.3).
 6. **Baum-Welch** (``fit="baum-welch"``, §4.1: the counts "serve as an initial estimation"):
-   EM on the training runs' symbol streams from the counted model, all code books sharing A
-   (:func:`~slamkit.topological.hmm.baum_welch`), with the smoothing of steps 2 and 5 as a
-   Dirichlet prior (MAP-EM, so the smoothing of the counted model is kept). The states'
-   centroids and transition points stay those of the labelled poses.
+   EM from the counted model on the training runs, each step observed through its symbols in
+   every code book (all sharing A) and its labelled pose, whose spread grows with the
+   dead-reckoning variance since the run's known start (:func:`fit_baum_welch`); the smoothing
+   of steps 2 and 5 is the Dirichlet prior (MAP-EM). EM re-estimates A, the B's and the
+   centroids, then the transition points are re-taken.
 7. **Online refinement** (:func:`refine_online`, §4.1, §5.4): the model re-estimated as new runs
    arrive, from their symbols alone (no pose labels): stepwise EM on running statistics.
 
@@ -56,7 +57,6 @@ from slamkit.topological.hmm import (
     shared_stats_of,
 )
 from slamkit.topological.quantise import Codebook, QuantiserKind, fit_codebook, kmeans
-from slamkit.validation import check_bounds
 
 __all__ = [
     "FitKind",
@@ -89,7 +89,8 @@ class TrainingConfig:
     """Options of :func:`train`.
 
     n_states : int
-        Number of hidden states (pose centroids); seed 004 §3.1 calls it a scale hyperparameter.
+        Number of hidden states (pose centroids); Fuentes et al. §3.1 call it a scale
+        hyperparameter.
     n_symbols : int
         Code-book size K of each quantiser.
     theta_scale : float
@@ -127,6 +128,8 @@ class TrainingConfig:
     pose_sigma: float = 0.25
 
     def __post_init__(self) -> None:
+        from slamkit.validation import check_bounds
+
         if self.fit not in ("counts", "baum-welch"):
             raise EstimatorError(f"unknown fit {self.fit!r}; use 'counts' or 'baum-welch'")
         if self.labels not in ("truth", "odometry"):
@@ -153,7 +156,7 @@ def _features_to_poses(f: FloatArray) -> FloatArray:
 def fit_states(
     poses: ArrayLike, n_states: int, theta_scale: float, rng: np.random.Generator
 ) -> FloatArray:
-    """State centroids (N, 3) by k-means on :func:`pose_features` (seed 004 §3.1)."""
+    """State centroids (N, 3) by k-means on :func:`pose_features` (Fuentes et al. §3.1)."""
     centres, _ = kmeans(pose_features(poses, theta_scale), n_states, rng)
     return _features_to_poses(centres)
 
@@ -168,7 +171,7 @@ def assign_states(poses: ArrayLike, centroids: ArrayLike, theta_scale: float) ->
 
 
 def transition_counts(sequences: Sequence[ArrayLike], n_states: int) -> FloatArray:
-    """Counts ``S_ij`` of ``i → j`` between consecutive entries (seed 004 §4.1)."""
+    """Counts ``S_ij`` of ``i → j`` between consecutive entries (Fuentes et al. §4.1)."""
     counts = np.zeros((n_states, n_states))
     for s in sequences:
         s = np.asarray(s, dtype=np.int64)
@@ -384,11 +387,13 @@ def fit_baum_welch(model: TopologicalModel, runs: Sequence[ScanLog]) -> Topologi
     A training step's observation is its symbol in every code book *and* its labelled pose:
     ``b_j(o_t, x_t) = Π_q b^q_j(o^q_t) · N(f(x_t); c_j, σ² I)``, f the state embedding
     (:func:`pose_features`), c_j state j's centre there, ``σ = config.pose_sigma`` [m]. EM then
-    re-estimates A and every B (with ``model.prior``, MAP-EM) and the centres (the γ-weighted
-    means of the labelled poses, as a Gaussian mixture's M-step), and stops when the objective
+    re-estimates A and every B (with ``model.prior``, MAP-EM) and the centres (the γ / v_t
+    weighted means of the labelled poses, the heading part put back on its circle: the
+    Gaussian M-step on the states' poses), and stops when the objective
     (log likelihood plus the prior's log density) rises by less than ``config.tol`` per step,
     or after ``config.n_iter`` iterations. As σ → 0 the posteriors become the nearest-centroid
-    labels and the counted model is the fixed point; as σ grows the pose labels weigh less and
+    labels and EM becomes counting (hard EM: the counts at those labels, the centres the means
+    of their poses, alternately, as k-means); as σ grows the pose labels weigh less and
     the fit approaches plain Baum-Welch on the symbols, which is free to give a state a
     meaning other than its place. π stays uniform; the transition points are re-taken at the
     crossings of the fitted model's most probable states (argmax γ) along the labelled poses.
@@ -426,7 +431,10 @@ def fit_baum_welch(model: TopologicalModel, runs: Sequence[ScanLog]) -> Topologi
         )  # (ΣT, N)
         mass = w.sum(axis=0)
         new = (w.T @ np.vstack(feats)) / np.where(mass > 0, mass, 1.0)[:, None]
-        centres = np.where(mass[:, None] > 0, new, centres)
+        # a state is a pose: its heading part back onto the circle of radius theta_scale
+        centres = pose_features(
+            _features_to_poses(np.where(mass[:, None] > 0, new, centres)), cfg.theta_scale
+        )
     states = [np.argmax(post.gamma[e, : len(p)], axis=1) for e, p in enumerate(poses)]
     tp_sums, tp_counts = transition_points(poses, states, model.n_states)
     fitted = replace(
@@ -503,8 +511,8 @@ def add_states(
     novelty: float | None = None,
 ) -> TopologicalModel:
     """Grow the map with ``n_new`` states for a newly explored area, keeping the old states,
-    code books and counts (seed 004 §5.4: "new graphs (or states) can be added after an initial
-    HMM was found ... there is no need to retrain the whole model").
+    code books and counts (Fuentes et al. §5.4: "new graphs (or states) can be added after an
+    initial HMM was found ... there is no need to retrain the whole model").
 
     The new centroids are k-means centres of the new runs' poses that are farther than
     ``novelty`` (in the state embedding; default: twice the median distance of the new poses to
