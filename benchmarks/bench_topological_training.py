@@ -12,8 +12,8 @@ dual HMM (k-means and affinity propagation sharing A):
   labelled by truth, by each run's odometry from its known start, or by that odometry and then
   Baum-Welch on the runs' symbols;
 - ``baum-welch + online``: the ``baum-welch`` model refined online
-  (:func:`~slamkit.topological.training.refine_online`) after each evaluation run with that run's
-  symbols (each run is localised before its own symbols enter the model).
+  (:func:`~slamkit.topological.training.refine_online`) on 25 new episodes of 3 rooms (seeds
+  10025..10049, odometry labels), one at a time.
 
 Every evaluation run (seeds ``first_seed..first_seed + runs − 1``, 3 random rooms, random start
 place and heading) is localised with no initial state (uniform π) by the online forward decoder.
@@ -103,7 +103,6 @@ def score_run(model: TopologicalModel, seed: int, rooms: int, dual: bool) -> dic
         "smoothed_trusted_precision": float((sm & ok_sm).sum() / max(ok_sm.sum(), 1)),
         "pose_err": float(err.mean()),
         "odometry_err": float(odo_err.mean()),
-        "symbols": model.encode(run.scans)[: 2 if dual else 1],
     }
 
 
@@ -153,6 +152,10 @@ def main() -> None:
     base = TrainingConfig(n_states=40, n_symbols=32)
     long_runs = [load_home(10_000 + i, n_rooms=15) for i in range(5)]
     episodes = [load_home(10_000 + i, n_rooms=args.episode_rooms) for i in range(args.episodes)]
+    first_new = 10_000 + args.episodes
+    new_episodes = [
+        load_home(first_new + i, n_rooms=args.episode_rooms) for i in range(args.episodes)
+    ]
     trainings = {
         "truth 5x15": (long_runs, replace(base, labels="truth")),
         "truth": (episodes, replace(base, labels="truth")),
@@ -171,18 +174,15 @@ def main() -> None:
             model = train(runs, replace(cfg, quantisers=q), np.random.default_rng(10_000))
             train_s[label] = time.perf_counter() - t0
             per_run[label] = [score_run(model, s, args.rooms, dual) for s in seeds]
-            if name == "baum-welch":  # the same model refined after every evaluation run
-                online_label = f"baum-welch + online {'dual' if dual else 'single'}"
-                rows = []
-                for s in seeds:
-                    row = score_run(model, s, args.rooms, dual)
-                    model = refine_online(model, [row["symbols"]])
-                    rows.append(row)
-                per_run[online_label] = rows
             print(label, f"{train_s[label]:.1f} s", flush=True)
+            if name == "baum-welch":  # the same model refined on new episodes, one at a time
+                online_label = f"baum-welch + online {'dual' if dual else 'single'}"
+                t0 = time.perf_counter()
+                refined = refine_online(model, new_episodes)
+                train_s[online_label] = time.perf_counter() - t0
+                per_run[online_label] = [score_run(refined, s, args.rooms, dual) for s in seeds]
+                print(online_label, f"{train_s[online_label]:.1f} s", flush=True)
     for label, rows in per_run.items():
-        for r in rows:
-            r.pop("symbols", None)
         results[label] = summarise(rows)
     paired = {}
     for kind in ("single", "dual"):
@@ -223,7 +223,9 @@ def render(doc: dict[str, Any], args: argparse.Namespace) -> str:
         f"{args.first_seed + args.runs - 1}, {args.rooms} random rooms each, unknown start "
         "(uniform π), online forward decoder. 40 states, 32 symbols per code book. "
         f"Training sets: 5 runs × 15 rooms (seeds 10000..10004) and {args.episodes} runs × "
-        f"{args.episode_rooms} rooms (seeds 10000..{10_000 + args.episodes - 1}).",
+        f"{args.episode_rooms} rooms (seeds 10000..{10_000 + args.episodes - 1}); online "
+        f"refinement on {args.episodes} new ones (seeds {10_000 + args.episodes}.."
+        f"{10_000 + 2 * args.episodes - 1}).",
         "",
         "Relocalised: correct (dual: trusted and correct) for 10 consecutive steps; rate with "
         "Clopper-Pearson 95% interval; steps: median [IQR] over the relocalised runs. "

@@ -22,8 +22,6 @@ from slamkit.topological.hmm import (
     expected_counts,
     m_step,
     online_update,
-    shared_expected_counts,
-    shared_m_step,
 )
 from slamkit.topological.localise import correct_odometry, decode_online, localise, select_model
 from slamkit.topological.planning import plan_route, transition_graph
@@ -238,39 +236,31 @@ def test_the_odometry_pipeline_needs_no_truth(training_runs) -> None:
     assert v[0] == 0 and v[-1] > v[len(v) // 2] > v[1] > 0
 
 
-def test_refinement_is_incremental_em_and_memory_forgets(model) -> None:
-    """With unbounded memory one refinement step is the M-step of the old counts plus the new
-    run's expected counts. In a changed world (the k-means book's emission rows permuted among
-    the states) refining on its runs raises the likelihood of further runs from it, more with a
-    short memory than with none."""
-    rng = np.random.default_rng(3)
-    seq = model.encode(load_home(7, n_rooms=1).scans)
-    once = refine_online(model, [seq])
-    expect = shared_m_step(
-        model.hmms, model.shared_stats() + shared_expected_counts(model.hmms, [seq]), model.prior
+def test_refinement_adds_each_episodes_counts(model) -> None:
+    """Online refinement with exact pose labels (truth, σ → 0) adds each new episode's hard counts
+    of transitions and symbols to the running counts, and A and B follow them (incremental EM,
+    memory = ∞); a finite memory caps the running counts at that many steps plus the last
+    episode's. The centroids stay, the transition points gain the new crossings."""
+    exact = dataclasses.replace(model, config=dataclasses.replace(model.config, pose_sigma=1e-3))
+    new = [load_home(40_000 + i, n_rooms=3) for i in range(2)]
+    refined = refine_online(exact, new)
+    states = [model.states_of(r.log.truth.poses) for r in new]
+    added = transition_counts(states, model.n_states)
+    np.testing.assert_allclose(refined.trans_counts - model.trans_counts, added, atol=1e-6)
+    symbols = [model.codebooks[1].encode(r.scans) for r in new]
+    seen = emission_counts(states, symbols, model.n_states, model.codebooks[1].n_symbols)
+    np.testing.assert_allclose(
+        refined.emission_counts[1] - model.emission_counts[1], seen, atol=1e-6
     )
-    np.testing.assert_allclose(once.hmms[1].B, expect[1].B, atol=1e-12)
-    np.testing.assert_allclose(once.hmms[0].A, expect[0].A, atol=1e-12)
-    perm = rng.permutation(model.n_states)
-    A, B1, B2 = model.hmms[0].A, model.hmms[0].B[perm], model.hmms[1].B
-
-    def run_of(T: int) -> tuple[np.ndarray, np.ndarray]:
-        s = int(rng.integers(model.n_states))
-        o = np.empty((2, T), dtype=np.int64)
-        for t in range(T):
-            o[:, t] = rng.choice(B1.shape[1], p=B1[s]), rng.choice(B2.shape[1], p=B2[s])
-            s = int(rng.choice(model.n_states, p=A[s]))
-        return o[0], o[1]
-
-    runs = [run_of(150) for _ in range(8)]
-    held_out = [run_of(150) for _ in range(4)]
-    short = refine_online(model, runs, memory=300.0)
-    forever = refine_online(model, runs)
-    models = {"none": model, "short": short, "inf": forever}
-    ll = {k: shared_expected_counts(m.hmms, held_out).loglik for k, m in models.items()}
-    assert ll["short"] > ll["inf"] > ll["none"]
+    A = refined.trans_counts + model.prior.trans
+    np.testing.assert_allclose(refined.hmms[0].A, A / A.sum(axis=1, keepdims=True), atol=1e-12)
+    np.testing.assert_array_equal(refined.hmms[0].log_A, refined.hmms[1].log_A)
+    np.testing.assert_array_equal(refined.centroids, model.centroids)
+    assert refined.tp_counts.sum() > model.tp_counts.sum()
+    short = refine_online(exact, new, memory=200.0)
+    assert short.trans_counts.sum() <= 200 + new[-1].log.num_poses
     with pytest.raises(EstimatorError, match="memory"):
-        refine_online(model, runs, memory=0.0)
+        refine_online(model, new, memory=0.0)
 
 
 # ------------------------------------------------------------------------ localisation
@@ -427,3 +417,17 @@ def test_registered_methods_return_estimates() -> None:
     assert not get_method("hmm").applies(load("sim-floor"))
     cfg = dataclasses.replace(get_method("hmm").config_type(), n_states=5)
     assert cfg.n_states == 5
+
+
+def test_the_training_option_names_labels_and_fit() -> None:
+    from slamkit.topological.method import HMMConfig
+
+    assert HMMConfig(training="truth").labels == "truth"
+    assert HMMConfig(training="odometry").labels == "odometry"
+    assert HMMConfig(training="baum-welch").labels == "odometry"
+    with pytest.raises(EstimatorError, match="unknown training 'em'"):
+        HMMConfig(training="em")  # type: ignore[arg-type]
+    with pytest.raises(EstimatorError, match="pose_sigma"):
+        TrainingConfig(pose_sigma=0.0)
+    with pytest.raises(EstimatorError, match="unknown fit"):
+        TrainingConfig(fit="viterbi")  # type: ignore[arg-type]
