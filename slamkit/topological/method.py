@@ -49,9 +49,13 @@ class HMMConfig:
 
     n_states, n_symbols, theta_scale : see :class:`TrainingConfig`.
     training : {"truth", "odometry", "baum-welch"}
-        See :data:`TrainingKind`; only ``"truth"`` needs the training runs' true poses.
-    n_training_runs, training_rooms : exploration runs (random routes of ``training_rooms``
-        destinations) used for training.
+        See :data:`TrainingKind`; only ``"truth"`` needs the training runs' true poses. The
+        default is Baum-Welch, Fuentes et al.'s own pipeline, which runs on what a robot
+        records; on held-out sim-home runs it localises better than the odometry counts it
+        starts from (see ``benchmarks/bench_topological_training.py``).
+    n_training_runs, training_rooms : exploration episodes (random routes of ``training_rooms``
+        destinations from a random known start) used for training: short, so that their
+        odometry labels stay reliable.
     training_seed : int
         Seed of the first training run and of the training's own generator.
     decoder : {"forward", "viterbi-buffer"}
@@ -63,9 +67,9 @@ class HMMConfig:
     n_states: int = 40
     n_symbols: int = 32
     theta_scale: float = 1.0
-    training: TrainingKind = "truth"
-    n_training_runs: int = 5
-    training_rooms: int = 15
+    training: TrainingKind = "baum-welch"
+    n_training_runs: int = 25
+    training_rooms: int = 3
     training_seed: int = 10_000
     decoder: Decoder = "forward"
     buffer: int = 20
