@@ -204,7 +204,7 @@ for _info in (
     MethodInfo(
         name="hmm",
         family="topological",
-        description="topological HMM (Fuentes et al.): pose-centroid states, lidar symbols",
+        description="topological HMM (Fuentes et al.): place states, lidar symbols, Baum-Welch",
         config="slamkit.topological.method:HMMConfig",
         run=_hmm,
         applies=_hmm_applies,
