@@ -33,3 +33,10 @@ class EstimatorError(SlamkitError, RuntimeError):
 
 class SlamkitWarning(UserWarning):
     """Warnings slamkit issues itself (the test suite turns them into errors)."""
+
+
+class OutputError(SlamkitError, OSError):
+    """An output cannot be written (its folder is a file, is not writable, the disk is full).
+
+    The message names the path and the reason and, where a result was kept elsewhere, where.
+    """

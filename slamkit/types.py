@@ -455,7 +455,9 @@ class Estimate:
     ``poses`` for a filter, the estimate right after the update at k for iSAM2, ``None`` for batch
     SAM. ``online_pose_covariances[k]`` is its world-frame ``(x, y, θ)`` covariance as known at
     time k (a filter's ``pose_covariances``; NaN rows where the estimator computed none).
-    ``step_seconds[k]`` is the wall time spent on step k.
+    ``step_seconds[k]`` is the wall time spent on step k. ``provenance`` says which data the
+    estimate came from (the dataset, its loader options and seed, a fingerprint of the Log's
+    arrays; :mod:`slamkit.provenance`), ``None`` where unknown.
     """
 
     times: FloatArray
@@ -469,6 +471,7 @@ class Estimate:
     params: Mapping[str, Any] = field(default_factory=dict)
     seed: int | None = None
     online_pose_covariances: FloatArray | None = None
+    provenance: Mapping[str, Any] | None = None
 
     def __post_init__(self) -> None:
         s = f"estimate of {self.method}"
@@ -504,6 +507,8 @@ class Estimate:
         object.__setattr__(self, "params", _json_safe(s, "params", self.params))
         if self.seed is not None:
             object.__setattr__(self, "seed", int(self.seed))
+        if self.provenance is not None:
+            object.__setattr__(self, "provenance", _json_safe(s, "provenance", self.provenance))
 
     @property
     def runtime_s(self) -> float | None:
@@ -624,6 +629,8 @@ def save_estimate(est: Estimate, path: str | Path) -> Path:
         "params": np.array(json.dumps(dict(est.params))),
         "seed": np.array(-1 if est.seed is None else est.seed, dtype=np.int64),
     }
+    if est.provenance is not None:
+        arrays["provenance"] = np.array(json.dumps(dict(est.provenance)))
     for key in ("pose_covariances", "online_poses", "online_pose_covariances", "step_seconds"):
         value = getattr(est, key)
         if value is not None:
@@ -651,4 +658,5 @@ def load_estimate(path: str | Path) -> Estimate:
         step_seconds=f.optional("step_seconds"),
         params=f.json("params"),
         seed=None if seed < 0 else seed,
+        provenance=f.json("provenance") if "provenance" in f else None,
     )

@@ -22,7 +22,15 @@ from typing import Any, Literal
 
 from slamkit.errors import EstimatorError, SlamkitError
 
-__all__ = ["Bound", "bound_text", "check_bounds", "check_seed", "declared_bounds"]
+__all__ = [
+    "SEED_LIMIT",
+    "Bound",
+    "bound_text",
+    "check_bounds",
+    "check_seed",
+    "declared_bounds",
+    "draw_seed",
+]
 
 Bound = Literal["count", "count0", "positive", "nonnegative", "fraction", "probability"]
 
@@ -93,8 +101,30 @@ def declared_bounds(config_type: type) -> dict[str, Bound]:
     return out
 
 
+#: Seeds are integers in ``[0, SEED_LIMIT)``: what a NumPy ``int64`` holds (an Estimate's file
+#: stores its seed so) and JSON writes exactly.
+SEED_LIMIT = 2**63
+
+
 def check_seed(seed: int | None, where: str, error: type[SlamkitError] = SlamkitError) -> None:
-    """Refuse a negative seed (``numpy.random.default_rng`` raises a bare ``ValueError`` deep in
-    a run) with ``error`` naming ``where``; ``None`` (no seed) passes."""
-    if seed is not None and seed < 0:
+    """Refuse a seed that is not an integer in ``[0, SEED_LIMIT)`` with ``error`` naming
+    ``where`` (a negative one made ``numpy.random.default_rng`` raise a bare ``ValueError`` deep
+    in a run, a huge one failed when the estimate was saved); ``None`` (no seed) passes."""
+    if seed is None:
+        return
+    if not isinstance(seed, numbers.Integral) or isinstance(seed, bool):
+        raise error(f"{where}: seed must be an integer, got {seed!r}")
+    if seed < 0:
         raise error(f"{where}: seed must be non-negative, got {seed}")
+    if seed >= SEED_LIMIT:
+        raise error(f"{where}: seed must be below 2**63, got {seed}")
+
+
+def draw_seed() -> int:
+    """A fresh seed from the operating system's entropy (``SeedSequence().entropy``) reduced
+    below :data:`SEED_LIMIT`, for a run given none: recorded, it repeats the run."""
+    import numpy as np
+
+    entropy = np.random.SeedSequence().entropy  # an int when none was given
+    assert isinstance(entropy, int)
+    return entropy % SEED_LIMIT

@@ -235,14 +235,27 @@ def load(
         Loader options as strings (``DatasetInfo.options`` lists a dataset's), e.g.
         ``{"steering_offset": "laser"}`` for ``victoria-park``.
 
+    The Log's ``meta["provenance"]`` records the name, the options and the seed of a simulated
+    dataset (``None`` for a recorded one), which every estimate made on it carries on
+    (:mod:`slamkit.provenance`); a Log file that records one keeps its own.
+
     Raises
     ------
     DatasetError
         For an unknown name, a path without a Log, an option the dataset does not have, a value
-        its loader rejects, or a negative seed.
+        its loader rejects, or a seed numpy cannot take.
     """
     check_seed(seed, f"dataset {name!r}", DatasetError)
-    return get(name).load(data_dir, seed, options)
+    info = get(name)
+    log = info.load(data_dir, seed, options)
+    from slamkit.provenance import loaded_as
+
+    if isinstance(log.meta.get("provenance"), Mapping):  # a Log file says where it came from
+        return log
+    given = seed if seed is not None else log.meta.get("seed")  # a simulator's default seed
+    used = given if info.kind == "simulated" else None
+    where = loaded_as(name, check_options(info, options), used)
+    return log.replace(meta={**log.meta, "provenance": where})
 
 
 def find_data_file(

@@ -23,6 +23,8 @@ import dataclasses
 import datetime as _dt
 import json
 import os
+import shlex
+import sys
 import time as _time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -45,7 +47,9 @@ from slamkit.experiments.runner import (
     run_seed,
 )
 from slamkit.experiments.store import ResultsStore
+from slamkit.files import atomic_write
 from slamkit.types import Log
+from slamkit.validation import check_seed
 
 if TYPE_CHECKING:
     from slamkit.experiments.calibration import RangeCalibration
@@ -54,6 +58,7 @@ __all__ = [
     "CompareConfig",
     "CompareResult",
     "KeepEstimates",
+    "RunsFailedError",
     "compare_methods",
     "load_first_log",
     "plan",
@@ -124,6 +129,7 @@ class CompareConfig:
             raise SlamkitError(f"compare: --workers must be at least 1, got {self.workers}")
         if self.seed < 0:
             raise SlamkitError(f"compare: --seed must be non-negative, got {self.seed}")
+        check_seed(self.seed, "compare: --seed")
         if self.keep_estimates not in ("all", "first", "none"):
             raise SlamkitError(f"compare: keep_estimates {self.keep_estimates!r} unknown")
 
@@ -139,6 +145,25 @@ class CompareResult:
     executed: list[tuple[str, int]]
     skipped: int
     figures: list[Path]
+
+    @property
+    def failures(self) -> list[tuple[str, int, str]]:
+        """The failed runs in the folder as (method, run, the error's one line)."""
+        return [
+            (str(r["method"]), int(r["run"]), " ".join(str(r.get("error") or "").split()))
+            for r in self.rows
+            if r["status"] != "ok"
+        ]
+
+    def raise_for_failures(self) -> None:
+        """Raise :class:`RunsFailedError` listing the failed runs, one line each, if any."""
+        failures = self.failures
+        if not failures:
+            return
+        lines = [f"{len(failures)} of {len(self.rows)} runs in {self.out} failed "
+                 "(--retry-failed runs them again):"]  # fmt: skip
+        lines += [f"  {m} run {r}: {e}" for m, r, e in failures]
+        raise RunsFailedError("\n".join(lines), failures)
 
 
 def _simulated(dataset: str) -> bool:
@@ -383,35 +408,97 @@ def summary_table(
 # the command
 
 
+def _say_stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def _command_line(command: str | Sequence[str] | None) -> str:
+    """What ``summary.json`` and the lock record as the command: ``command`` as given (a list
+    is quoted for a shell), else this process's, with the program's path cut to its name."""
+    if isinstance(command, str):
+        return command
+    argv = list(sys.argv if command is None else command)
+    if argv:
+        argv[0] = os.path.basename(argv[0]) or argv[0]
+    return shlex.join(argv)
+
+
+class RunsFailedError(SlamkitError):
+    """Some runs of a sweep failed; ``failures`` lists them as (method, run, error)."""
+
+    def __init__(self, message: str, failures: list[tuple[str, int, str]]) -> None:
+        super().__init__(message)
+        self.failures = failures
+
+
 def run_compare(
     cfg: CompareConfig,
     out: str | Path,
     *,
     progress: bool = False,
     on_result: Callable[[RunResult], None] | None = None,
+    say: Callable[[str], None] | None = None,
+    command: str | Sequence[str] | None = None,
 ) -> CompareResult:
     """Run the sweep into ``out`` (resuming what is there), then summarise and draw it.
 
-    Writes ``out/results.csv``, ``out/summary.json``, ``out/figures/*.png`` (see
-    :mod:`slamkit.experiments.store` for the layout). ``on_result`` is called in this process
-    after each run is stored. On a Log with measurements that carry no landmark id, a method
-    given no ``association`` gets its unknown-association default
+    Writes ``out/results.csv``, ``out/summary.json``, ``out/summary.md``, ``out/figures/*.png``
+    (see :mod:`slamkit.experiments.store` for the layout), each whole and in place at once.
+    The folder is locked for the sweep (:class:`~slamkit.experiments.lock.FolderLock`): a second
+    sweep on it raises :class:`~slamkit.experiments.lock.LockHeldError` naming this one; a lock
+    left by a dead process is taken over, and ``say`` (default: stderr) is told. The summary
+    and the figures describe every row of ``results.csv``, those of earlier sweeps into the
+    folder included, and the summary is rewritten after every stored run. ``command`` is what
+    the folder records as the command (default: this process's command line). ``on_result`` is
+    called in this process after each run is stored. On a Log with measurements that carry no
+    landmark id, a method given no ``association`` gets its unknown-association default
     (:func:`~slamkit.experiments.methods.unknown_association_options`, as ``slamkit compare``
     does), recorded in the sweep's options (``sweep.json``).
+
+    Failed runs do not raise: :attr:`CompareResult.failures` lists them and
+    :meth:`CompareResult.raise_for_failures` raises :class:`RunsFailedError`.
+
+    Raises
+    ------
+    OutputError
+        When ``out`` is a file, cannot be written or fills up (what was stored stays).
+    LockHeldError
+        When another live sweep holds ``out``.
     """
+    from slamkit.experiments.lock import FolderLock
+    from slamkit.files import clean_temporaries, output_dir
+
     out = Path(out)
+    say = _say_stderr if say is None else say
     log0 = load_first_log(cfg)
     methods = resolve_methods(cfg, log0)
     from slamkit.experiments.methods import unknown_association_options
 
     options, _ = unknown_association_options(log0, methods, cfg.options)
     cfg = dataclasses.replace(cfg, options={**cfg.options, **options})
-    store = ResultsStore(out)
-    store.open(_manifest(cfg, methods))
+    cmd = _command_line(command)
+    output_dir(out, "compare: --out")
+    with FolderLock(out, command=cmd, say=say):
+        clean_temporaries(out)
+        store = ResultsStore(out)
+        store.open({**_manifest(cfg, methods), "commands": [cmd]})
+        return _run_locked(cfg, store, methods, log0, cmd, progress, on_result)
+
+
+def _run_locked(
+    cfg: CompareConfig,
+    store: ResultsStore,
+    methods: list[str],
+    log0: Log,
+    cmd: str,
+    progress: bool,
+    on_result: Callable[[RunResult], None] | None,
+) -> CompareResult:
     done = store.finished(cfg.retry_failed)
     specs = plan(cfg, methods, log0)
     todo = [s for s in specs if s.key not in done]
     executed: list[tuple[str, int]] = []
+    context = _context(cfg, log0, cmd)
 
     from tqdm import tqdm
 
@@ -425,6 +512,7 @@ def run_compare(
             cfg.keep_estimates == "first" and result.spec.run == 0
         )
         store.append(result, keep_estimate=keep)
+        _write_summary(store, cfg, log0, context, complete=False)
         executed.append(result.spec.key)
         failed += 0 if result.ok else 1
         bar.set_postfix_str(f"last {result.spec.method} #{result.spec.run}, failed {failed}")
@@ -437,41 +525,91 @@ def run_compare(
                 scheduler=cfg.scheduler)  # fmt: skip
     finally:
         bar.close()
-    rows = store.finalise(methods)
-    rows = [r for r in rows if r["method"] in methods]
+    store.finalise()
+    summary, rows, every, anees_by = _write_summary(store, cfg, log0, context, complete=True)
+    figures: list[Path] = []
+    if cfg.figures:
+        figures = _write_figures(store, cfg, every, rows, anees_by, log0)
+    return CompareResult(store.root, tuple(every), rows, summary, executed,
+                         len(specs) - len(todo), figures)  # fmt: skip
+
+
+def _context(cfg: CompareConfig, log0: Log, cmd: str) -> dict[str, Any]:
+    """What the summary records about how the sweep was made: the command, the versions, the
+    code revision, the dataset's provenance (run 0's Log)."""
+    from slamkit.experiments.benchstamp import revision
+    from slamkit.experiments.report import versions
+    from slamkit.provenance import log_provenance
+
+    return {
+        "command": cmd, "versions": versions(), "revision": revision(),
+        "provenance": {**log_provenance(log0), "source": log0.meta.get("source")},
+    }  # fmt: skip
+
+
+def _methods_in(store: ResultsStore, rows: Sequence[Mapping[str, Any]]) -> list[str]:
+    """The methods with rows in the folder, in the sweep's order."""
+    present = {str(r["method"]) for r in rows}
+    order = [m for m in store.manifest().get("methods", []) if m in present]
+    return order + sorted(present - set(order))
+
+
+def _write_summary(
+    store: ResultsStore,
+    cfg: CompareConfig,
+    log0: Log,
+    context: Mapping[str, Any],
+    *,
+    complete: bool,
+) -> tuple[dict[str, Any], list[dict[str, Any]], list[str], dict[str, dict[str, Any]]]:
+    """Rebuild ``summary.json`` and ``summary.md`` from the rows of ``results.csv`` (all of
+    them, earlier sweeps' included); the ANEES over runs only when ``complete`` (it reads every
+    stored estimate again). Returns the summary, the rows, their methods and the ANEES."""
+    rows = store.ordered()
+    every = _methods_in(store, rows)
     anees_by: dict[str, dict[str, Any]] = {}
-    if log0.truth is not None:
-        for m in methods:
+    if complete and log0.truth is not None:
+        for m in every:
             ok_runs = sorted(
                 int(r["run"]) for r in rows if r["method"] == m and r["status"] == "ok"
             )
             if len(ok_runs) > 1:
                 anees_by[m] = _anees_over_runs(store, cfg, m, ok_runs)
-    per_method = summarise(rows, methods, anees_by)
+    per_method = summarise(rows, every, anees_by)
     notes = []
     if log0.truth is None:
         notes.append(f"{log0.name} has no truth: only runtimes are scored")
-    single = [m for m in methods if _runs_of(cfg, m, log0) == 1 and cfg.runs > 1]
+    single = [m for m in every if cfg.runs > 1 and _runs_once(cfg, m, log0)]
     if single:
         notes.append(f"deterministic on recorded data, run once: {', '.join(single)}")
     by_distance = sorted({r["method"] for r in rows if r.get("map_matching") == "distance"})
     if by_distance:  # the evaluator's kindest reading of a map, so the table says it was used
         notes.append(f"map_mean of {', '.join(by_distance)}: landmarks paired with the true ones "
                      "by distance after alignment (no row carries a true id)")  # fmt: skip
-    note = "; ".join(notes) or None
+    if not complete:
+        notes.append("the sweep is running: the ANEES over runs comes when it ends")
+    manifest = store.manifest()
     summary: dict[str, Any] = {
         "dataset": cfg.dataset, "dataset_options": dict(_dataset_options(cfg)),
-        "base_seed": cfg.seed, "runs": cfg.runs, "steps": cfg.steps,
+        "base_seed": cfg.seed, "runs": int(manifest.get("runs", cfg.runs)), "steps": cfg.steps,
         "alignment": cfg.alignment, "date": _dt.datetime.now().isoformat(timespec="seconds"),
-        "backend": cfg.backend, "workers": cfg.workers, "methods": per_method, "note": note,
+        "backend": cfg.backend, "workers": cfg.workers, "methods": per_method,
+        "note": "; ".join(notes) or None, "complete": complete,
+        "results": {"rows": len(rows), "sha256": store.results_sha256},
+        **context, "commands": manifest.get("commands", []),
     }  # fmt: skip
-    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=False) + "\n")
-    (out / "summary.md").write_text(summary_table(summary, markdown=True) + "\n")
-    figures: list[Path] = []
-    if cfg.figures:
-        figures = _write_figures(store, cfg, methods, rows, anees_by, log0)
-    return CompareResult(out, tuple(methods), rows, summary, executed, len(specs) - len(todo),
-                         figures)  # fmt: skip
+    atomic_write(store.root / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
+    atomic_write(store.root / "summary.md", summary_table(summary, markdown=True) + "\n")
+    return summary, rows, every, anees_by
+
+
+def _runs_once(cfg: CompareConfig, method: str, log0: Log) -> bool:
+    """Whether ``method`` runs once here (deterministic on recorded data); False for a method
+    of an earlier sweep that is not registered in this process."""
+    try:
+        return _runs_of(cfg, method, log0) == 1
+    except SlamkitError:
+        return False
 
 
 def _write_figures(
@@ -484,20 +622,24 @@ def _write_figures(
 ) -> list[Path]:
     from slamkit import plotting
     from slamkit import plotting as figs
+    from slamkit.files import atomic_path
 
     d = store.root / "figures"
-    d.mkdir(exist_ok=True)
     written: list[Path] = []
+
+    def draw(name: str, plot: Callable[[Path], object]) -> None:
+        with atomic_path(d / name) as tmp:
+            plot(tmp)
+        written.append(d / name)
+
     ok0 = [m for m in methods
            if any(r["method"] == m and r["run"] == 0 and r["status"] == "ok" for r in rows)]  # fmt: skip
-    figs.plot_runtime_bars(summarise(rows, methods), path=d / "runtime.png")
-    written.append(d / "runtime.png")
+    draw("runtime.png", lambda p: figs.plot_runtime_bars(summarise(rows, methods), path=p))
     if log0.truth is None:
         ests = [e for e in (store.load_estimate(m, 0) for m in ok0) if e is not None]
         if ests:
-            figs.plot_estimates(ests, title=f"{log0.name}: estimates (no truth)",
-                                path=d / "trajectories.png")  # fmt: skip
-            written.append(d / "trajectories.png")
+            title = f"{log0.name}: estimates (no truth)"
+            draw("trajectories.png", lambda p: figs.plot_estimates(ests, title=title, path=p))
         return written
     records = [(m, _stored_metrics(store, cfg, m, 0)) for m in ok0]
     recs = [(m, r) for m, r in records if r is not None]
@@ -505,19 +647,17 @@ def _write_figures(
         return written
     names = [m for m, _ in recs]
     ms = [r for _, r in recs]
-    plotting.plot_trajectories(ms, labels=names, path=d / "trajectories.png")
-    plotting.plot_error_over_time(ms, "ate", labels=names, path=d / "error-time.png")
-    plotting.plot_error_cdf(ms, "ate", labels=names, path=d / "error-cdf.png")
-    written += [d / "trajectories.png", d / "error-time.png", d / "error-cdf.png"]
+    draw("trajectories.png", lambda p: plotting.plot_trajectories(ms, labels=names, path=p))
+    draw("error-time.png",
+         lambda p: plotting.plot_error_over_time(ms, "ate", labels=names, path=p))  # fmt: skip
+    draw("error-cdf.png", lambda p: plotting.plot_error_cdf(ms, "ate", labels=names, path=p))
     with_cov = [(m, r) for m, r in recs if r.series is not None and r.series.nees is not None]
     if with_cov:
-        plotting.plot_nees([r for _, r in with_cov], labels=[m for m, _ in with_cov],
-                           path=d / "nees.png")  # fmt: skip
-        written.append(d / "nees.png")
+        draw("nees.png", lambda p: plotting.plot_nees([r for _, r in with_cov],
+                                                      labels=[m for m, _ in with_cov], path=p))  # fmt: skip
     curves = {m: a for m, a in anees_by.items() if "value" in a}
     if curves:
-        figs.plot_anees_panels(curves, path=d / "anees.png")
-        written.append(d / "anees.png")
+        draw("anees.png", lambda p: figs.plot_anees_panels(curves, path=p))
     return written
 
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
 from slamkit.errors import SlamkitError
-from slamkit.validation import check_seed
+from slamkit.validation import check_seed, draw_seed
 
 if TYPE_CHECKING:
     import numpy as np
@@ -180,7 +180,14 @@ def make_config(info: MethodInfo, options: Mapping[str, Any] | None = None) -> A
 def run_method(
     name: str, log: Log, seed: int | None = None, options: Mapping[str, Any] | None = None
 ) -> Estimate:
-    """Run a registered method on ``log`` with a fresh ``default_rng(seed)``."""
+    """Run a registered method on ``log`` with a fresh ``default_rng(seed)``.
+
+    Without a seed one is drawn (:func:`~slamkit.validation.draw_seed`): the estimate records
+    the seed its generator had, so running again with it repeats the run bit for bit. The
+    estimate also records which data it came from (:func:`slamkit.provenance.estimate_provenance`).
+    """
+    from slamkit.provenance import estimate_provenance
+
     check_seed(seed, f"method {name!r}")
     info = get_method(name)
     if not info.applies(log):
@@ -188,10 +195,14 @@ def run_method(
     import numpy as np
 
     config = make_config(info, options)
+    if seed is None:
+        seed = draw_seed()
     est = info.run(log, np.random.default_rng(seed), config)
-    if seed is not None and est.seed is None:
-        est = dataclasses.replace(est, seed=seed)
-    return est
+    return dataclasses.replace(
+        est,
+        seed=seed if est.seed is None else est.seed,
+        provenance=estimate_provenance(est, log),
+    )
 
 
 def unknown_association_options(

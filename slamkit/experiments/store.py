@@ -1,7 +1,8 @@
-"""The results store of a sweep: one folder, appended to as each run finishes.
+"""The results store of a sweep: one folder, one writer at a time, every file whole.
 
 ::
 
+    OUT/.lock                        who is running the sweep (:mod:`slamkit.experiments.lock`)
     OUT/sweep.json                   what the sweep is (dataset, base seed, alignment, steps,
                                      each method's options); a rerun must agree with it
     OUT/results.csv                  one row per (method, run): identity, status, error, the
@@ -9,28 +10,33 @@
     OUT/estimates/METHOD/run-NNNN.npz   the estimates (for figures and ANEES), when kept
     OUT/errors/METHOD-run-NNNN.txt   the traceback of a failed run
 
-Rows are written one line at a time (flushed and fsync'ed) so an interrupted sweep leaves every
-finished run on disk; a torn last line (the process killed mid-write) is dropped when the file is
-read again. Floats are written with ``repr`` so they read back bit for bit, and empty cells mean
-"not available" (the ``unavailable`` column says why).
+Every file is written whole under a unique temporary name and moved into place
+(:mod:`slamkit.files`): a sweep killed at any moment leaves each file as it was before the write or
+after it. A run's row is merged into the rows already there (one row per (method, run), the
+last one stored wins) and ``results.csv`` rewritten with all of them, sorted by the sweep's
+method order and run, after each run: an interrupted sweep leaves every finished run on disk
+exactly once. An unterminated last line (a file written by an older slamkit that was killed
+mid-append) is dropped when the file is read. Floats are written with ``repr`` so they read back
+bit for bit, and empty cells mean "not available" (the ``unavailable`` column says why).
 """
 
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
-import os
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from slamkit.errors import SlamkitError
+from slamkit.errors import OutputError, SlamkitError
 from slamkit.evaluation import FIELDS
 from slamkit.experiments.runner import ONLINE_FIELDS, RunResult
+from slamkit.files import atomic_write, os_reason
 from slamkit.types import Estimate
 
 __all__ = [
@@ -96,6 +102,9 @@ class ResultsStore:
         self.root = Path(root)
         self.results_path = self.root / "results.csv"
         self.manifest_path = self.root / "sweep.json"
+        self._rows: dict[tuple[str, int], dict[str, Any]] | None = None
+        #: sha256 of ``results.csv`` as this store last wrote or read it
+        self.results_sha256: str | None = None
 
     # ------------------------------------------------------------------ manifest
 
@@ -106,7 +115,12 @@ class ResultsStore:
         must have the same options and the same resolved configuration (so a change of the
         method's defaults in the code is caught too); new methods and more runs extend it.
         """
-        self.root.mkdir(parents=True, exist_ok=True)
+        if self.root.exists() and not self.root.is_dir():
+            raise OutputError(f"{self.root}: is a file, not a folder")
+        try:
+            self.root.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise OutputError(f"{self.root}: cannot create it ({os_reason(exc)})") from None
         new = json.loads(json.dumps(dict(manifest)))
         if self.manifest_path.exists():
             try:
@@ -147,8 +161,9 @@ class ResultsStore:
             merged["methods"] = list(dict.fromkeys([*old.get("methods", []),
                                                     *new.get("methods", [])]))  # fmt: skip
             merged["runs"] = max(int(old.get("runs", 0)), int(new.get("runs", 0)))
+            merged["commands"] = [*old.get("commands", []), *new.get("commands", [])]
             new = merged
-        self._write_atomic(self.manifest_path, json.dumps(new, indent=2) + "\n")
+        atomic_write(self.manifest_path, json.dumps(new, indent=2) + "\n")
 
     def manifest(self) -> dict[str, Any]:
         if not self.manifest_path.exists():
@@ -158,40 +173,37 @@ class ResultsStore:
 
     # ------------------------------------------------------------------ rows
 
-    def _repair(self) -> None:
-        """Drop a torn last line (no trailing newline) left by a killed process."""
+    def _read(self) -> dict[tuple[str, int], dict[str, Any]]:
+        """The rows on disk by (method, run), the last of a pair recorded twice (a retried
+        failure, or an append-only file of an older slamkit) winning."""
         p = self.results_path
+        latest: dict[tuple[str, int], dict[str, Any]] = {}
         if not p.exists():
-            return
+            return latest
         data = p.read_bytes()
-        if data and not data.endswith(b"\n"):
-            cut = data.rfind(b"\n") + 1
-            with p.open("r+b") as f:
-                f.truncate(cut)
+        self.results_sha256 = hashlib.sha256(data).hexdigest()
+        if data and not data.endswith(b"\n"):  # torn by a kill mid-append (older slamkit)
+            data = data[: data.rfind(b"\n") + 1]
+        reader = csv.reader(io.StringIO(data.decode("utf-8"), newline=""))
+        header = next(reader, None)
+        if header is None:
+            return latest
+        if tuple(header) != COLUMNS:
+            raise SlamkitError(
+                f"{p} was written with other columns (another slamkit version?): use another --out"
+            )
+        for i, cells in enumerate(reader, start=2):
+            if len(cells) != len(COLUMNS):
+                raise SlamkitError(f"{p}: line {i} has {len(cells)} cells, not {len(COLUMNS)}")
+            row = {c: parse_cell(c, t) for c, t in zip(COLUMNS, cells, strict=True)}
+            latest[(str(row["method"]), int(row["run"]))] = row
+        return latest
 
     def rows(self) -> list[dict[str, Any]]:
-        """Every row, parsed; for a (method, run) recorded twice (a retried failure) the last."""
-        self._repair()
-        p = self.results_path
-        if not p.exists() or p.stat().st_size == 0:
-            return []
-        with p.open(newline="") as f:
-            reader = csv.reader(f)
-            header = next(reader, None)
-            if header is None:
-                return []
-            if tuple(header) != COLUMNS:
-                raise SlamkitError(
-                    f"{p} was written with other columns (another slamkit version?): use "
-                    "another --out"
-                )
-            latest: dict[tuple[str, int], dict[str, Any]] = {}
-            for i, cells in enumerate(reader, start=2):
-                if len(cells) != len(COLUMNS):
-                    raise SlamkitError(f"{p}: line {i} has {len(cells)} cells, not {len(COLUMNS)}")
-                row = {c: parse_cell(c, t) for c, t in zip(COLUMNS, cells, strict=True)}
-                latest[(str(row["method"]), int(row["run"]))] = row
-        return list(latest.values())
+        """Every row, one per (method, run), in the file's order (see :meth:`ordered`)."""
+        if self._rows is None:
+            self._rows = self._read()
+        return list(self._rows.values())
 
     def finished(self, retry_failed: bool = False) -> set[tuple[str, int]]:
         """The (method, run) pairs not to run again: every recorded one, or only the successful
@@ -212,35 +224,51 @@ class ResultsStore:
         return buf.getvalue()
 
     def append(self, result: RunResult, keep_estimate: bool = True) -> None:
-        """Store one finished run: its estimate and traceback first, then its row (so a row on
-        disk always has its files)."""
+        """Store one finished run: its estimate and traceback first, then its row, merged into
+        the others and ``results.csv`` rewritten whole (so a row on disk always has its files).
+
+        Raises
+        ------
+        OutputError
+            When a file cannot be written (the disk is full, say); what was stored before stays.
+        """
         spec = result.spec
         if result.estimate is not None and keep_estimate:
-            self.estimate_path(spec.method, spec.run).parent.mkdir(parents=True, exist_ok=True)
-            result.estimate.save(self.estimate_path(spec.method, spec.run))
+            atomic_write(self.estimate_path(spec.method, spec.run), result.estimate.save)
         if result.traceback:
             err = self.root / "errors" / f"{spec.method}-run-{spec.run:04d}.txt"
-            err.parent.mkdir(parents=True, exist_ok=True)
-            err.write_text(result.traceback)
-        self._repair()
-        new_file = not self.results_path.exists() or self.results_path.stat().st_size == 0
-        with self.results_path.open("a", newline="") as f:
-            if new_file:
-                f.write(",".join(COLUMNS) + "\n")
-            f.write(self._line(result.row))
-            f.flush()
-            os.fsync(f.fileno())
+            atomic_write(err, result.traceback)
+        self._line(result.row)  # unknown columns are refused before anything changes
+        self.rows()
+        assert self._rows is not None
+        # the row as it reads back from the file, so rows in memory and on disk are alike
+        row = {c: parse_cell(c, format_cell(result.row.get(c))) for c in COLUMNS}
+        self._rows[(spec.method, spec.run)] = row
+        self._write_rows()
 
-    def finalise(self, method_order: Sequence[str]) -> list[dict[str, Any]]:
-        """Rewrite ``results.csv`` sorted by (method order, run), one row per pair; returns the
-        rows. Completion order depends on the backend; this order does not."""
-        rows = self.rows()
+    def ordered(self, method_order: Sequence[str] | None = None) -> list[dict[str, Any]]:
+        """The rows sorted by (method order, run): by default the sweep's own method order
+        (``sweep.json``). Completion order depends on the backend; this order does not."""
+        if method_order is None:
+            method_order = self.manifest().get("methods", []) if self.manifest_path.exists() else []
         rank = {m: i for i, m in enumerate(method_order)}
-        rows.sort(key=lambda r: (rank.get(str(r["method"]), len(rank)), str(r["method"]),
-                                 int(r["run"])))  # fmt: skip
-        header = ",".join(COLUMNS) + "\n"
-        self._write_atomic(self.results_path, header + "".join(self._line(r) for r in rows))
+        return sorted(
+            self.rows(),
+            key=lambda r: (rank.get(str(r["method"]), len(rank)), str(r["method"]), int(r["run"])),
+        )
+
+    def _write_rows(self, method_order: Sequence[str] | None = None) -> list[dict[str, Any]]:
+        rows = self.ordered(method_order)
+        text = ",".join(COLUMNS) + "\n" + "".join(self._line(r) for r in rows)
+        data = text.encode("utf-8")
+        atomic_write(self.results_path, data)
+        self.results_sha256 = hashlib.sha256(data).hexdigest()
         return rows
+
+    def finalise(self, method_order: Sequence[str] | None = None) -> list[dict[str, Any]]:
+        """Rewrite ``results.csv`` sorted by (method order, run), one row per pair; returns the
+        rows."""
+        return self._write_rows(method_order)
 
     # ------------------------------------------------------------------ estimates
 
@@ -250,12 +278,6 @@ class ResultsStore:
     def load_estimate(self, method: str, run: int) -> Estimate | None:
         p = self.estimate_path(method, run)
         return Estimate.load(p) if p.exists() else None
-
-    @staticmethod
-    def _write_atomic(path: Path, text: str) -> None:
-        tmp = path.with_name(path.name + ".tmp")
-        tmp.write_text(text)
-        os.replace(tmp, path)
 
 
 def comparable(rows: Iterable[Mapping[str, Any]]) -> list[tuple[Any, ...]]:
