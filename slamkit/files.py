@@ -35,6 +35,23 @@ __all__ = [
 TEMP_PREFIX = ".slamkit-"
 
 
+def _umask() -> int:
+    try:  # Linux says it without changing it
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError):
+        pass
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+#: The mode a new file gets (``tempfile`` makes its files private: 0600).
+_FILE_MODE = 0o666 & ~_umask()
+
+
 def os_reason(exc: OSError) -> str:
     """An ``OSError`` as a short phrase: ``no space left on the device``, ``permission denied``."""
     known = {
@@ -104,6 +121,11 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
             prefix=f"{TEMP_PREFIX}{target.stem}.", suffix=target.suffix, dir=target.parent
         )
         os.close(fd)
+        try:
+            mode = target.stat().st_mode & 0o7777
+        except OSError:
+            mode = _FILE_MODE
+        os.chmod(name, mode)
     except OSError as exc:
         raise OutputError(f"cannot write {target} ({os_reason(exc)})") from None
     tmp = Path(name)

@@ -160,8 +160,10 @@ class CompareResult:
         failures = self.failures
         if not failures:
             return
-        lines = [f"{len(failures)} of {len(self.rows)} runs in {self.out} failed "
-                 "(--retry-failed runs them again):"]  # fmt: skip
+        lines = [
+            f"{len(failures)} of {len(self.rows)} runs in {self.out} failed "
+            "(--retry-failed runs them again):"
+        ]
         lines += [f"  {m} run {r}: {e}" for m, r, e in failures]
         raise RunsFailedError("\n".join(lines), failures)
 
@@ -502,8 +504,14 @@ def _run_locked(
 
     from tqdm import tqdm
 
-    bar = tqdm(total=len(todo), desc=f"compare {cfg.dataset}", unit="run", disable=not progress,
-               file=None, dynamic_ncols=True)  # fmt: skip
+    bar = tqdm(
+        total=len(todo),
+        desc=f"compare {cfg.dataset}",
+        unit="run",
+        disable=not progress,
+        file=None,
+        dynamic_ncols=True,
+    )
     failed = 0
 
     def store_one(result: RunResult) -> None:
@@ -521,8 +529,7 @@ def _run_locked(
             on_result(result)
 
     try:
-        execute(todo, store_one, backend=cfg.backend, workers=cfg.workers,
-                scheduler=cfg.scheduler)  # fmt: skip
+        execute(todo, store_one, backend=cfg.backend, workers=cfg.workers, scheduler=cfg.scheduler)
     finally:
         bar.close()
     store.finalise()
@@ -530,8 +537,9 @@ def _run_locked(
     figures: list[Path] = []
     if cfg.figures:
         figures = _write_figures(store, cfg, every, rows, anees_by, log0)
-    return CompareResult(store.root, tuple(every), rows, summary, executed,
-                         len(specs) - len(todo), figures)  # fmt: skip
+    return CompareResult(
+        store.root, tuple(every), rows, summary, executed, len(specs) - len(todo), figures
+    )
 
 
 def _context(cfg: CompareConfig, log0: Log, cmd: str) -> dict[str, Any]:
@@ -542,9 +550,11 @@ def _context(cfg: CompareConfig, log0: Log, cmd: str) -> dict[str, Any]:
     from slamkit.provenance import log_provenance
 
     return {
-        "command": cmd, "versions": versions(), "revision": revision(),
+        "command": cmd,
+        "versions": versions(),
+        "revision": revision(),
         "provenance": {**log_provenance(log0), "source": log0.meta.get("source")},
-    }  # fmt: skip
+    }
 
 
 def _methods_in(store: ResultsStore, rows: Sequence[Mapping[str, Any]]) -> list[str]:
@@ -584,20 +594,30 @@ def _write_summary(
         notes.append(f"deterministic on recorded data, run once: {', '.join(single)}")
     by_distance = sorted({r["method"] for r in rows if r.get("map_matching") == "distance"})
     if by_distance:  # the evaluator's kindest reading of a map, so the table says it was used
-        notes.append(f"map_mean of {', '.join(by_distance)}: landmarks paired with the true ones "
-                     "by distance after alignment (no row carries a true id)")  # fmt: skip
+        notes.append(
+            f"map_mean of {', '.join(by_distance)}: landmarks paired with the true ones "
+            "by distance after alignment (no row carries a true id)"
+        )
     if not complete:
         notes.append("the sweep is running: the ANEES over runs comes when it ends")
     manifest = store.manifest()
     summary: dict[str, Any] = {
-        "dataset": cfg.dataset, "dataset_options": dict(_dataset_options(cfg)),
-        "base_seed": cfg.seed, "runs": int(manifest.get("runs", cfg.runs)), "steps": cfg.steps,
-        "alignment": cfg.alignment, "date": _dt.datetime.now().isoformat(timespec="seconds"),
-        "backend": cfg.backend, "workers": cfg.workers, "methods": per_method,
-        "note": "; ".join(notes) or None, "complete": complete,
+        "dataset": cfg.dataset,
+        "dataset_options": dict(_dataset_options(cfg)),
+        "base_seed": cfg.seed,
+        "runs": int(manifest.get("runs", cfg.runs)),
+        "steps": cfg.steps,
+        "alignment": cfg.alignment,
+        "date": _dt.datetime.now().isoformat(timespec="seconds"),
+        "backend": cfg.backend,
+        "workers": cfg.workers,
+        "methods": per_method,
+        "note": "; ".join(notes) or None,
+        "complete": complete,
         "results": {"rows": len(rows), "sha256": store.results_sha256},
-        **context, "commands": manifest.get("commands", []),
-    }  # fmt: skip
+        **context,
+        "commands": manifest.get("commands", []),
+    }
     atomic_write(store.root / "summary.json", json.dumps(summary, indent=2, allow_nan=False) + "\n")
     atomic_write(store.root / "summary.md", summary_table(summary, markdown=True) + "\n")
     return summary, rows, every, anees_by
@@ -632,8 +652,11 @@ def _write_figures(
             plot(tmp)
         written.append(d / name)
 
-    ok0 = [m for m in methods
-           if any(r["method"] == m and r["run"] == 0 and r["status"] == "ok" for r in rows)]  # fmt: skip
+    ok0 = [
+        m
+        for m in methods
+        if any(r["method"] == m and r["run"] == 0 and r["status"] == "ok" for r in rows)
+    ]
     draw("runtime.png", lambda p: figs.plot_runtime_bars(summarise(rows, methods), path=p))
     if log0.truth is None:
         ests = [e for e in (store.load_estimate(m, 0) for m in ok0) if e is not None]
@@ -648,13 +671,16 @@ def _write_figures(
     names = [m for m, _ in recs]
     ms = [r for _, r in recs]
     draw("trajectories.png", lambda p: plotting.plot_trajectories(ms, labels=names, path=p))
-    draw("error-time.png",
-         lambda p: plotting.plot_error_over_time(ms, "ate", labels=names, path=p))  # fmt: skip
+    draw("error-time.png", lambda p: plotting.plot_error_over_time(ms, "ate", labels=names, path=p))
     draw("error-cdf.png", lambda p: plotting.plot_error_cdf(ms, "ate", labels=names, path=p))
     with_cov = [(m, r) for m, r in recs if r.series is not None and r.series.nees is not None]
     if with_cov:
-        draw("nees.png", lambda p: plotting.plot_nees([r for _, r in with_cov],
-                                                      labels=[m for m, _ in with_cov], path=p))  # fmt: skip
+        draw(
+            "nees.png",
+            lambda p: plotting.plot_nees(
+                [r for _, r in with_cov], labels=[m for m, _ in with_cov], path=p
+            ),
+        )
     curves = {m: a for m, a in anees_by.items() if "value" in a}
     if curves:
         draw("anees.png", lambda p: figs.plot_anees_panels(curves, path=p))

@@ -36,6 +36,8 @@ body { font: 14px/1.45 system-ui, -apple-system, "Segoe UI", sans-serif; margin:
 h1 { font-size: 1.6em; margin-bottom: 0.2em; }
 h2 { font-size: 1.2em; margin-top: 1.8em; border-bottom: 1px solid #ddd; }
 table { border-collapse: collapse; margin: 0.5em 0; }
+.wide { overflow-x: auto; }
+#metrics td { white-space: nowrap; }
 th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: right; }
 th { background: #f2f2f2; }
 td:first-child, th:first-child { text-align: left; }
@@ -111,17 +113,21 @@ def _metric_cell(entry: Mapping[str, Any], key: str) -> str:
 
 
 def _table(summary: Mapping[str, Any], fields: Sequence[str]) -> str:
-    head = "".join(f"<th>{_esc(f)}</th>" for f in ["method", "runs ok", *fields])
-    body = []
-    for name, entry in summary.get("methods", {}).items():
-        runs = f"{entry.get('ok', 0)}/{entry.get('runs', 0)}"
-        cls = ' class="failed"' if entry.get("failed") else ""
-        cells = "".join(_metric_cell(entry, k) for k in fields)
-        body.append(
-            f'<tr data-method="{_esc(name)}"><td>{_esc(name)}</td><td{cls}>{runs}</td>{cells}</tr>'
-        )
+    """Metrics down, methods across (a sweep has fewer methods than metrics)."""
+    methods = summary.get("methods", {})
+    head = "<th>metric</th>" + "".join(f"<th>{_esc(m)}</th>" for m in methods)
+    runs = "".join(
+        ('<td class="failed">' if e.get("failed") else "<td>")
+        + f"{e.get('ok', 0)}/{e.get('runs', 0)}</td>"
+        for e in methods.values()
+    )
+    body = [f'<tr data-metric="runs ok"><td>runs ok</td>{runs}</tr>']
+    for key in fields:
+        cells = "".join(_metric_cell(e, key) for e in methods.values())
+        body.append(f'<tr data-metric="{_esc(key)}"><td>{_esc(key)}</td>{cells}</tr>')
     return (
-        f'<table id="metrics"><thead><tr>{head}</tr></thead><tbody>{"".join(body)}</tbody></table>'
+        f'<div class="wide"><table id="metrics"><thead><tr>{head}</tr></thead>'
+        f"<tbody>{''.join(body)}</tbody></table></div>"
     )
 
 
