@@ -98,7 +98,8 @@ def output_dir(path: str | Path, what: str = "output folder") -> Path:
         folder.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(prefix=TEMP_PREFIX, suffix=".probe", dir=folder)
         os.close(fd)
-        os.unlink(probe)
+        with contextlib.suppress(FileNotFoundError):  # a sweep cleaning the folder took it
+            os.unlink(probe)
     except OSError as exc:
         raise OutputError(f"{what} {folder}: cannot write there ({os_reason(exc)})") from None
     return folder

@@ -58,6 +58,9 @@ def _try_lock(fd: int) -> bool:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         return False
+    except OSError as exc:  # a file system without locks
+        os.close(fd)
+        raise OutputError(f"cannot lock {LOCK_NAME} there ({os_reason(exc)})") from None
     return True
 
 
