@@ -1,9 +1,11 @@
 """``slamkit compare``: every applicable method on one dataset, M seeded runs each, one table.
 
-:func:`run_compare` plans the runs (:func:`plan`), skips those already in the output folder,
-executes the rest on the chosen backend (:func:`slamkit.experiments.runner.execute`), appends each
-row to ``results.csv`` as it arrives, then writes ``summary.json`` and the figures and returns a
-:class:`CompareResult` whose :func:`summary_table` is what the command prints.
+:func:`run_compare` locks the output folder, plans the runs (:func:`plan`), skips those already
+in it, executes the rest on the chosen backend (:func:`slamkit.experiments.runner.execute`),
+merges each row into ``results.csv`` as it arrives and rebuilds ``summary.json`` from all the
+rows, then draws the figures and returns a :class:`CompareResult` whose :func:`summary_table` is
+what the command prints and whose :meth:`CompareResult.raise_for_failures` makes a sweep with
+failed runs fail.
 
 Runs per method: a method that draws random numbers on the Log (``MethodInfo.is_stochastic``)
 runs M times; a deterministic one runs M times on a simulated dataset (each run has its own data
