@@ -219,3 +219,68 @@ def test_an_estimate_on_a_full_disk_is_kept_in_the_temp_folder(tmp_path, monkeyp
     finally:
         kept.unlink()
     assert not list((tmp_path / "run").iterdir())  # no half file left behind
+
+
+# --------------------------------------------------------------------------------------------
+# the same through the command
+
+
+def _run(argv, capsys):
+    from slamkit.cli import main
+
+    rc = main(argv)
+    captured = capsys.readouterr()
+    return rc, captured.out, captured.err.strip().splitlines()
+
+
+def test_slamkit_run_without_a_seed_records_the_one_that_repeats_it(small, tmp_path, capsys):
+    import json
+
+    data = small.save(tmp_path / "data.npz")  # recorded data: the seed is the method's alone
+    base = ["run", "fastslam1", "--dataset", str(data), "--no-progress", "--particles", "10"]
+    rc, out, _ = _run([*base, "--out", str(tmp_path / "a")], capsys)
+    assert rc == 0
+    seed = json.loads((tmp_path / "a" / "config.json").read_text())["seed"]
+    assert isinstance(seed, int) and f"seed {seed} (drawn" in out
+    rc, _, _ = _run([*base, "--seed", str(seed), "--out", str(tmp_path / "b")], capsys)
+    assert rc == 0
+    a, b = (Estimate.load(tmp_path / d / "estimate.npz") for d in "ab")
+    assert a.seed == b.seed == seed
+    np.testing.assert_array_equal(a.poses, b.poses)
+    np.testing.assert_array_equal(a.pose_covariances, b.pose_covariances)
+    assert a.provenance == b.provenance
+    assert a.provenance["fingerprint"] == log_fingerprint(small)
+
+
+def test_slamkit_run_into_a_file_is_refused_before_the_run(tmp_path, capsys):
+    (tmp_path / "file").write_text("")
+    argv = ["run", "dead-reckoning", "--dataset", "sim-pythonrobotics", "--no-progress"]
+    rc, out, err = _run([*argv, "--out", str(tmp_path / "file")], capsys)
+    assert rc == 2 and len(err) == 1 and "is a file" in err[0]
+    assert "running" not in out
+
+
+def test_slamkit_run_on_a_full_disk_says_where_the_estimate_is(tmp_path, capsys, monkeypatch):
+    def full(src, dst):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(os, "replace", full)
+    argv = ["run", "dead-reckoning", "--dataset", "sim-pythonrobotics", "--no-progress"]
+    rc, _, err = _run([*argv, "--seed", "3", "--out", str(tmp_path / "run")], capsys)
+    assert rc == 2 and len(err) == 1 and "no space left" in err[0]
+    kept = _kept(err[0])
+    try:
+        assert Estimate.load(kept).seed == 3
+    finally:
+        kept.unlink()
+
+
+def test_slamkit_evaluate_refuses_an_estimate_of_other_data(tmp_path, capsys):
+    argv = ["run", "dead-reckoning", "--dataset", "sim-floor", "--no-progress", "--seed", "0"]
+    rc, _, _ = _run([*argv, "--out", str(tmp_path)], capsys)
+    assert rc == 0
+    est = str(tmp_path / "estimate.npz")
+    rc, _, err = _run(["evaluate", est, "--dataset", "sim-large"], capsys)
+    assert rc == 2 and len(err) == 1 and "sim-floor" in err[0] and "sim-large" in err[0]
+    rc, out, _ = _run(["evaluate", est, "--dataset", "sim-floor", "--seed", "0"], capsys)
+    assert rc == 0 and "ate_mean" in out

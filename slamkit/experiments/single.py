@@ -112,15 +112,22 @@ def metric_lines(metrics: Mapping[str, Any]) -> list[str]:
 
 
 def score_estimate(
-    est: Estimate, log: Log, alignment: str = "se2", poses: str = "poses"
+    est: Estimate, log: Log, alignment: str = "se2", poses: str = "poses", *, force: bool = False
 ) -> dict[str, Any]:
-    """The metrics of ``est`` against ``log``'s truth (``slamkit evaluate``).
+    """The metrics of ``est`` against ``log``'s truth (``slamkit evaluate``), once its
+    provenance says it was made on ``log``'s data (:func:`slamkit.provenance.check_estimate_matches`).
 
     Raises
     ------
+    EvaluationError
+        If ``est`` records other data than ``log``'s, unless ``force``: one line naming both.
     SlamkitError
         If ``log`` has no truth.
     """
+    from slamkit.provenance import check_estimate_matches
+
+    if log.truth is not None:
+        check_estimate_matches(est, log, force=force)
     record = evaluation_record(est, log, alignment, poses)
     if record is None:
         raise SlamkitError(f"dataset {log.name!r} has no truth to evaluate against")
@@ -173,7 +180,8 @@ def run_single(
         association and settings are added where the Log has rows without ids and the caller
         set none.
     seed : int, optional
-        Seed of the method's generator.
+        Seed of the method's generator; without one a seed is drawn, said, and recorded in
+        ``config.json`` and the estimate, so that giving it repeats the run.
     alignment : {"se2", "first", "none"}
         How the estimate is aligned to the truth for the metrics and the figure.
     calibration : RangeCalibration, optional
@@ -189,13 +197,21 @@ def run_single(
     say : callable
         Where the lines saying what happens go.
 
+    Every file is written whole (:mod:`slamkit.files`); the folder is checked before the run.
+
     Raises
     ------
+    OutputError
+        When ``out`` is a file or cannot be written (before the run), or a file cannot be
+        written after it; the estimate is then kept in the system's temporary folder and the
+        message says where (:func:`~slamkit.experiments.outputs.keep_estimate`).
     SlamkitError
         For an unknown method or option, a calibration the method cannot take, or an estimate
         that records a numerical failure (written, not scored).
     """
     from slamkit import __version__
+    from slamkit.experiments.outputs import keep_estimate
+    from slamkit.files import atomic_path, atomic_write, output_dir
 
     info = get_method(method)
     opts: dict[str, Any] = dict(options or {})
@@ -210,7 +226,7 @@ def run_single(
         opts = calibrated[info.name]
         say(calibration.describe())
     folder = Path(out) if out is not None else Path("runs") / f"{log.name}-{info.name}"
-    folder.mkdir(parents=True, exist_ok=True)
+    output_dir(folder, "--out")
     say(
         f"running {info.name} on {log.name} ({log.num_poses} poses, "
         f"{len(log.measurements)} measurements)"
@@ -224,18 +240,21 @@ def run_single(
     wall = time.perf_counter() - t0
     from slamkit.datasets.io import write_tum
 
-    est.save(folder / "estimate.npz")
-    write_tum(folder / "trajectory.tum", est.times, est.poses)
+    keep_estimate(est, folder)
+    if seed is None:
+        say(f"seed {est.seed} (drawn; --seed {est.seed} repeats the run)")
+    atomic_write(folder / "trajectory.tum", lambda p: write_tum(p, est.times, est.poses))
     config = {
         "method": info.name,
         "dataset": log.name,
         "dataset_options": dict(dataset_options or {}),
-        "seed": seed,
+        "seed": est.seed,
+        "provenance": est.provenance,
         "params": dict(est.params),
         "wall_s": wall,
         "slamkit": __version__,
     }
-    (folder / "config.json").write_text(json.dumps(config, indent=2) + "\n")
+    atomic_write(folder / "config.json", json.dumps(config, indent=2) + "\n")
     failure = est.params.get("failure")
     if failure:  # the estimate up to a numerical failure: kept for a look, not scored
         raise SlamkitError(
@@ -246,13 +265,17 @@ def run_single(
         say(note)
     say(f"wall time {wall:.2f} s; wrote {folder / 'estimate.npz'}, {folder / 'trajectory.tum'}")
     record = evaluation_record(est, log, alignment)
-    drawn = trajectory_figure(est, log, record, folder / "trajectory.png") if figure else None
+    drawn = None
+    if figure:
+        with atomic_path(folder / "trajectory.png") as tmp:
+            trajectory_figure(est, log, record, tmp)
+        drawn = folder / "trajectory.png"
     if record is None:
         where = f"; the estimate is drawn in {drawn}" if drawn is not None else ""
         say(f"{log.name} has no truth: no metrics written{where}")
         return SingleRun(folder, est, wall, None, drawn)
     metrics = record.to_dict()
-    (folder / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    atomic_write(folder / "metrics.json", json.dumps(metrics, indent=2) + "\n")
     for line in metric_lines(metrics):
         say(line)
     say(f"wrote {folder / 'metrics.json'}" + (f", {drawn}" if drawn is not None else ""))
