@@ -40,3 +40,12 @@ class OutputError(SlamkitError, OSError):
 
     The message names the path and the reason and, where a result was kept elsewhere, where.
     """
+
+
+class RunsFailedError(SlamkitError):
+    """A sweep ran, and some of its runs failed; ``failures`` lists them as (method, run, error).
+    The command line lists them and exits with status 1 (not 2: the other runs are kept)."""
+
+    def __init__(self, message: str, failures: list[tuple[str, int, str]]) -> None:
+        super().__init__(message)
+        self.failures = failures

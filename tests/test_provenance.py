@@ -284,3 +284,32 @@ def test_slamkit_evaluate_refuses_an_estimate_of_other_data(tmp_path, capsys):
     assert rc == 2 and len(err) == 1 and "sim-floor" in err[0] and "sim-large" in err[0]
     rc, out, _ = _run(["evaluate", est, "--dataset", "sim-floor", "--seed", "0"], capsys)
     assert rc == 0 and "ate_mean" in out
+
+
+def test_slamkit_evaluate_force_scores_an_estimate_of_other_data(tmp_path, capsys):
+    argv = ["run", "dead-reckoning", "--dataset", "sim-floor", "--no-progress", "--seed", "0"]
+    rc, _, _ = _run([*argv, "--out", str(tmp_path)], capsys)
+    assert rc == 0
+    est = str(tmp_path / "estimate.npz")
+    out_json = tmp_path / "m.json"
+    argv = ["evaluate", est, "--dataset", "sim-large", "--force", "--out", str(out_json)]
+    rc, out, _ = _run(argv, capsys)
+    assert rc == 0 and "ate_mean" in out and out_json.is_file()
+
+
+def test_slamkit_run_on_simulated_data_without_a_seed_is_repeated_by_the_drawn_one(
+    tmp_path, capsys
+):
+    """The drawn seed seeds the simulated world and the method alike."""
+    import json
+
+    base = ["run", "fastslam1", "--dataset", "sim-pythonrobotics", "--no-progress"]
+    base += ["--particles", "10"]
+    rc, _, _ = _run([*base, "--out", str(tmp_path / "a")], capsys)
+    assert rc == 0
+    cfg = json.loads((tmp_path / "a" / "config.json").read_text())
+    rc, _, _ = _run([*base, "--seed", str(cfg["seed"]), "--out", str(tmp_path / "b")], capsys)
+    assert rc == 0
+    a, b = (Estimate.load(tmp_path / d / "estimate.npz") for d in "ab")
+    np.testing.assert_array_equal(a.poses, b.poses)
+    assert a.provenance == b.provenance

@@ -379,3 +379,26 @@ def test_failed_runs_are_listed_and_raise(tmp_path):
     assert isinstance(info.value, SlamkitError) and info.value.failures == failed
     ok = run_compare(_cfg(runs=1), tmp_path / "ok")
     ok.raise_for_failures()  # nothing failed: no error
+
+
+def test_slamkit_compare_exits_1_and_lists_the_failed_runs(tmp_path, capsys):
+    from slamkit.cli import main
+
+    argv = ["compare", "--dataset", "sim-pythonrobotics", "--methods", "test-broken,dead-reckoning"]
+    argv += ["--runs", "6", "--steps", "30", "--workers", "1", "--no-figures", "--no-progress"]
+    rc = main([*argv, "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1
+    assert err[0].startswith("slamkit: ") and "runs in" in err[0] and "failed" in err[0]
+    assert err[1:] and all(line.startswith("  test-broken run ") for line in err[1:])
+    assert (tmp_path / "results.csv").is_file()  # the runs that worked are kept
+
+
+def test_slamkit_report_writes_the_page_of_a_compare_folder(tmp_path, capsys):
+    from slamkit.cli import main
+
+    run_compare(_cfg(runs=1), tmp_path)
+    assert main(["report", str(tmp_path)]) == 0
+    page = tmp_path / "report.html"
+    assert f"wrote {page}" in capsys.readouterr().out
+    assert "<table" in page.read_text()

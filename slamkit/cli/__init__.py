@@ -8,12 +8,14 @@
 ``slamkit evaluate ESTIMATE --dataset NAME``  score a saved Estimate against a dataset's truth
 ``slamkit compare --dataset NAME``  every applicable method × seeded runs: table, CSV, JSON, figures
 ``slamkit noise-fit --dataset NAME``  truth-free σ multipliers of Q and R from the batch graph
+``slamkit report DIR``           one self-contained HTML page of a compare folder
 
 A dataset is a registered name or a Log ``.npz`` (``slamkit convert`` writes them). Each command
 is one module here that parses its arguments and calls one library function; a module imports
 what its command uses when it runs, so ``slamkit --help`` loads no numerical library.
 
-Errors a user can cause print one line (``slamkit: error: ...``) and exit with status 2.
+Errors a user can cause print one line (``slamkit: error: ...``) and exit with status 2; a sweep
+in which some runs failed lists them and exits with status 1.
 """
 
 from __future__ import annotations
@@ -25,13 +27,23 @@ import threading
 from collections.abc import Sequence
 
 from slamkit import __version__
-from slamkit.cli import compare, convert, datasets, evaluate, methods, noise_fit, run, show
-from slamkit.errors import SlamkitError
+from slamkit.cli import (
+    compare,
+    convert,
+    datasets,
+    evaluate,
+    methods,
+    noise_fit,
+    report,
+    run,
+    show,
+)
+from slamkit.errors import RunsFailedError, SlamkitError
 
 __all__ = ["build_parser", "main"]
 
 #: the subcommands, in the order ``--help`` lists them
-COMMANDS = (datasets, methods, show, convert, run, evaluate, compare, noise_fit)
+COMMANDS = (datasets, methods, show, convert, run, evaluate, compare, report, noise_fit)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -55,6 +67,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     previous = signal.signal(signal.SIGTERM, _terminated) if in_main_thread else None
     try:
         return int(args.func(args))
+    except RunsFailedError as exc:  # the sweep ran; the runs that failed are listed
+        print(f"slamkit: {exc}", file=sys.stderr)
+        return 1
     except SlamkitError as exc:
         print(f"slamkit: error: {exc}", file=sys.stderr)
         return 2

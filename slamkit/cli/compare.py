@@ -133,5 +133,5 @@ def main(args: argparse.Namespace) -> int:
         calibration=cal,
         progress=not args.no_progress,
         say=say,
-    )
+    ).raise_for_failures()
     return 0

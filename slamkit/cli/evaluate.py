@@ -24,18 +24,24 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
         default="poses",
         help="score the final (smoothed) poses or the online ones",
     )
+    sp.add_argument(
+        "--force",
+        action="store_true",
+        help="score even an estimate whose provenance says it was made on other data",
+    )
     sp.set_defaults(func=main)
 
 
 def main(args: argparse.Namespace) -> int:
     from slamkit.experiments.single import metric_lines, score_estimate
+    from slamkit.files import atomic_write
     from slamkit.types import Estimate
 
     est = Estimate.load(args.estimate)
-    metrics = score_estimate(est, load_log(args), args.alignment, args.poses)
+    metrics = score_estimate(est, load_log(args), args.alignment, args.poses, force=args.force)
     for line in metric_lines(metrics):
         print(line)
     if args.out:
-        Path(args.out).write_text(json.dumps(metrics, indent=2) + "\n")
+        atomic_write(Path(args.out), json.dumps(metrics, indent=2) + "\n")
         print(f"wrote {args.out}")
     return 0

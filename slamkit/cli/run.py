@@ -102,6 +102,11 @@ def main(args: argparse.Namespace) -> int:
 
     options = method_options(args)
     make_config(get_method(args.method), options)  # reject bad options before loading data
+    if args.seed is None:  # drawn here, so that it seeds a simulated dataset and the method alike
+        from slamkit.validation import draw_seed
+
+        args.seed = draw_seed()
+        say(f"seed {args.seed} (drawn; --seed {args.seed} repeats this run)")
     log = load_log(args)
     cal = calibration(args, log) if args.calibrate_on else None
     # tqdm draws nothing where stderr is not a terminal (disable=None): then no reporter at all

@@ -35,7 +35,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from slamkit.errors import SlamkitError
+from slamkit.errors import RunsFailedError, SlamkitError
 from slamkit.evaluation import KEY_FIELDS, Metrics, anees, chi2_bounds, evaluate
 from slamkit.experiments.runner import (
     Backend,
@@ -425,14 +425,6 @@ def _command_line(command: str | Sequence[str] | None) -> str:
     if argv:
         argv[0] = os.path.basename(argv[0]) or argv[0]
     return shlex.join(argv)
-
-
-class RunsFailedError(SlamkitError):
-    """Some runs of a sweep failed; ``failures`` lists them as (method, run, error)."""
-
-    def __init__(self, message: str, failures: list[tuple[str, int, str]]) -> None:
-        super().__init__(message)
-        self.failures = failures
 
 
 def run_compare(
