@@ -84,22 +84,14 @@ algorithm for simultaneous localization and mapping that provably converges", IJ
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any, ClassVar, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from slamkit.errors import EstimatorError
-from slamkit.filtering.beacon_pf import (
-    BEACON_INIT_BOUNDS,
-    BeaconInitOptions,
-    beacon_converged,
-    refine_beacon,
-    resample_regularized,
-    ring_init,
-    update_ranges,
-)
+from slamkit.filtering.beacon_pf import BEACON_INIT_BOUNDS, BeaconInitOptions
 from slamkit.filtering.common import (
     FILTER_ASSOCIATION_BOUNDS,
     ControlBiasOptions,
@@ -109,7 +101,6 @@ from slamkit.filtering.common import (
     filter_noise,
     symmetrize,
     validate_association_options,
-    weighted_mean_cov,
     weighted_pose_mean_cov,
 )
 from slamkit.filtering.fastslam_updates import (
@@ -237,31 +228,10 @@ def _pose_mean_cov_batch(poses: FloatArray, log_w: FloatArray) -> tuple[FloatArr
     return mean, symmetrize(cov)
 
 
-
-
-@dataclass
-class _SharedBeacon:
-    """The shared start-up filter of one range-only beacon: its cloud, how many ranges it used,
-    consecutive passed convergence tests, the sensor positions and ranges (for the Gauss-Newton
-    refinement) and the position covariance of the particles when it started."""
-
-    points: FloatArray
-    log_w: FloatArray
-    updates: int
-    passes: int = 0
-    sensors: list[FloatArray] = field(default_factory=list)
-    ranges: list[float] = field(default_factory=list)
-    P_start: FloatArray = field(default_factory=lambda: np.zeros((2, 2)))
-
-
-
-
 @dataclass
 class FastSLAM(ParticleFilter[ParticleSet, FastSLAMConfig]):
     """Online FastSLAM: :meth:`step` per control with the measurements at the new pose (the
     bookkeeping is :class:`~slamkit.filtering.particle_filter.ParticleFilter`'s)."""
-
-    beacons: dict[int, _SharedBeacon] = field(default_factory=dict)
 
     NAME: ClassVar[str] = "FastSLAM"
 
@@ -402,69 +372,11 @@ class FastSLAM(ParticleFilter[ParticleSet, FastSLAMConfig]):
     def _range_only_init(
         self, cols: np.ndarray, z: FloatArray, R: FloatArray, u: ArrayLike, dt: float
     ) -> np.ndarray:
-        """Shared beacon filters for range-only data (see the module docstring): the seam of the
-        beacon start-up. Takes a step's rows (slots ``cols``, ranges ``z``, ``R``, the step's
-        controls ``u`` over ``dt``), installs the beacons whose filters converged in every
-        particle, and returns which rows the landmark EKFs should process.
-
-        The same start-up as the EKF's and ro-fastslam's ``beacon_init="shared"`` (Herranz et
-        al. 2016, §4.1-4.2): the filter treats the particles' weighted-mean pose as known, so its
-        range variance also carries the position uncertainty accrued since it started (largest
-        eigenvalue of the particle cloud's ``P_pp(now) − P_pp(start)``); the beacon enters after
-        ``beacon_confirm`` consecutive passed convergence tests, and with ``beacon_refine`` only
-        once the Gauss-Newton fit of its ranges excludes the mirror image by
-        ``beacon_mirror_gap`` (:func:`~slamkit.filtering.beacon_pf.refine_beacon`). Every
-        particle then starts its EKF at its own predicted position plus the estimate's offset
-        from the mean, ``μ^i = x̂^i + (m̂ − x̄)``, ``Σ^i = Σ_fit`` (the beacon relative to the
-        robot)."""
-        cfg = self.config
-        ps = self.particles
-        keep = np.ones(len(cols), dtype=bool)
-        pred = self.motion.predict(ps.poses, u, dt)
-        mean_pose, cov = weighted_pose_mean_cov(pred, ps.log_w)  # the predicted mean pose
-        s = self.sensor.sensor_pose(mean_pose)[:2]
-        for j, c in enumerate(cols.tolist()):  # a few measurements per step
-            if ps.seen[:, c].all():
-                continue
-            keep[j] = False
-            r, var = float(z[j, 0]), float(R[j, 0, 0])
-            bf = self.beacons.get(c)
-            P_start = cov[:2, :2] if bf is None else bf.P_start
-            drift = max(float(np.linalg.eigvalsh(cov[:2, :2] - P_start)[-1]), 0.0)
-            var_pf = var + drift
-            if bf is None:  # Herranz et al. 2016, Alg. 1 line 7
-                pts, lw = ring_init(s, r, np.sqrt(var_pf), cfg.beacon_particles, self.rng)
-                self.beacons[c] = _SharedBeacon(pts, lw, 1, 0, [s], [r], cov[:2, :2].copy())
-                continue
-            ok = bf.updates >= cfg.beacon_min_updates and beacon_converged(
-                bf.points, bf.log_w, cfg.beacon_alpha, cfg.beacon_separation
-            )
-            passes = bf.passes + 1 if ok else 0
-            if passes >= cfg.beacon_confirm:
-                m, Sig0 = weighted_mean_cov(bf.points, bf.log_w, axis=0)
-                if cfg.beacon_refine:
-                    fit = refine_beacon(np.array(bf.sensors), np.array(bf.ranges), var_pf, m)
-                    m, Sig0 = fit.state[:2], fit.cov[:2, :2]
-                    if fit.gap < cfg.beacon_mirror_gap:  # the mirror image is not excluded yet
-                        passes = 0
-                if passes:  # enter (lines 9-10), then update with this range
-                    mu, Sig, seen = ps.mu.copy(), ps.Sigma.copy(), ps.seen.copy()
-                    mu[:, c] = pred[:, :2] + (m - mean_pose[:2])
-                    Sig[:, c] = symmetrize(Sig0)
-                    seen[:, c] = True
-                    ps = replace(ps, mu=mu, Sigma=Sig, seen=seen)
-                    self.particles = ps
-                    del self.beacons[c]
-                    keep[j] = True
-                    continue
-            lw, _ = update_ranges(bf.points, bf.log_w, s, r, var_pf)  # line 12
-            pts, lw = resample_regularized(bf.points, lw, cfg.beacon_resample_threshold,
-                                           cfg.beacon_jitter, self.rng, cfg.beacon_min_jitter)  # fmt: skip
-            self.beacons[c] = _SharedBeacon(pts, lw, bf.updates + 1, passes, [*bf.sensors, s],
-                                            [*bf.ranges, r], bf.P_start)  # fmt: skip
-        return keep
-
-
+        """The seam of the range-only beacon start-up (module docstring): a step's rows (slots
+        ``cols``, ranges ``z``, ``R``) go to :meth:`start_beacons` from the particles' poses
+        predicted with the step's controls ``u`` over ``dt``; returns which rows the landmark
+        EKFs process."""
+        return self.start_beacons(cols, z, R, self.motion.predict(self.particles.poses, u, dt))
 
 
 def _geometric_ranges(

@@ -21,8 +21,11 @@ the sensor range. A method subclasses it and implements its hooks:
 
 Range-only data (a landmark filter needs a first estimate that one range cannot give) go through
 the method's ``_range_only_init(cols, z, R, u, dt) -> rows to keep``, which its
-:meth:`~ParticleFilter.advance` calls before the landmark filters: it runs the beacons' start-up
-filters on the step's ranges and installs the converged beacons in every particle.
+:meth:`~ParticleFilter.advance` calls before the landmark filters (and its
+:meth:`~ParticleFilter.observe_first` with no motion): it predicts the particles' poses to the
+ranges and hands them to :meth:`~ParticleFilter.start_beacons`, the beacons' one start-up
+(:func:`~slamkit.filtering.beacon_pf.shared_beacon_start`), which installs the beacons it enters
+in every particle.
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from numpy.typing import ArrayLike
 
 from slamkit import association as da
 from slamkit.errors import EstimatorError
+from slamkit.filtering.beacon_pf import BeaconInitOptions, BeaconStart, shared_beacon_start
 from slamkit.filtering.particle_core import (
     MLOptions,
     ParticleFilterOptions,
@@ -117,6 +121,8 @@ class ParticleFilter(Generic[S, C]):
     last_log_w: FloatArray | None = None
     #: with a control offset: its weighted mean over the particles at every :meth:`finish`
     bias_means: list[FloatArray] = field(default_factory=list)
+    #: range-only data: the start-up filters of the beacons not yet in the map, by slot
+    beacons: dict[int, BeaconStart] = field(default_factory=dict)
 
     #: the method's name in messages
     NAME: ClassVar[str] = "particle filter"
@@ -156,6 +162,41 @@ class ParticleFilter(Generic[S, C]):
             self.particles, u, dt, cfg.control_bias_sigmas or (), normal, cfg.control_bias_tau
         )
         return u
+
+    def start_beacons(
+        self,
+        cols: np.ndarray,
+        z: FloatArray,
+        R: FloatArray,
+        poses: FloatArray,
+        pose_covs: FloatArray | None = None,
+    ) -> np.ndarray:
+        """Range-only rows (slots ``cols (J,)``, ranges ``z (J, 1)``, ``R (J, 1, 1)``) through
+        the beacons' start-up (:func:`~slamkit.filtering.beacon_pf.shared_beacon_start`) from
+        the particles' poses at the ranges ``poses (N, 3)``, with their covariances
+        ``pose_covs (N, 3, 3)`` where the particles carry them; the beacons it enters are
+        installed in every particle. Returns which rows the landmark filters process."""
+        assert isinstance(self.sensor, RangeSensor), "the beacon start-up takes ranges only"
+        assert isinstance(self.config, BeaconInitOptions), f"{self.NAME}: no beacon options"
+        st = self.particles
+        res = shared_beacon_start(
+            self.beacons,
+            cols,
+            z[:, 0],
+            R[:, 0, 0],
+            poses,
+            st.log_w,
+            st.mu,
+            st.Sigma,
+            st.seen,
+            self.sensor,
+            self.config,
+            self.rng,
+            pose_covs=pose_covs,
+        )
+        self.particles = replace(st, mu=res.mu, Sigma=res.Sigma, seen=res.seen)
+        self.beacons = res.starts
+        return res.keep
 
     def finish(self, resample_now: bool = True) -> S:
         """Normalise the weights and, with ``resample_now``, resample if ``N_eff`` is low;
