@@ -3,9 +3,9 @@
 Tiers: closed forms of the rule (an entry from the cloud's moments or the bias prior, the drift
 added to the range variance, the confirmation count, the installation into particles); a beacon
 seen from a circle of sensor positions enters at its true position, and from a straight line
-never (the mirror image cannot be excluded); the particle filters' shared start-up equals
-FastSLAM's own; seeded Monte Carlo on sim-beacons and the range-only circle comparing the
-default start-up with Herranz et al. 2016's as written.
+never (the mirror image cannot be excluded); the particle filters start beacons through the
+shared start-up from their poses at the ranges; seeded Monte Carlo on sim-beacons and the
+range-only circle comparing the default start-up with Herranz et al. 2016's as written.
 """
 
 from __future__ import annotations
@@ -20,10 +20,13 @@ import pytest
 import slamkit.datasets as ds
 from slamkit.evaluation import evaluate
 from slamkit.filtering import fastslam as fs
+from slamkit.filtering import particle_filter
+from slamkit.filtering import ufastslam as ufs
 from slamkit.filtering.beacon_pf import (
     FIRST_CONVERGENCE,
     BeaconInitOptions,
     BeaconStart,
+    SharedStart,
     beacon_converged,
     beacon_start_step,
     shared_beacon_start,
@@ -31,9 +34,10 @@ from slamkit.filtering.beacon_pf import (
 )
 from slamkit.filtering.common import symmetrize, weighted_mean_cov, weighted_pose_mean_cov
 from slamkit.filtering.ekf import EKFConfig, run_ekf
+from slamkit.filtering.particle_filter import ParticleFilter
 from slamkit.filtering.ro_fastslam import ROFastSLAMConfig, run_ro_fastslam
 from slamkit.geometry import FloatArray
-from slamkit.models import RangeSensor
+from slamkit.models import RangeSensor, UnicycleModel
 
 sys.path.insert(0, str(Path(__file__).parent))
 from test_filtering_ekf import small_world
@@ -240,41 +244,56 @@ def test_shared_start_installs_the_beacon_in_every_particle_relative_to_its_pose
     assert not seen[:, 1].any() and (Sigma == np.eye(2)).all()  # the inputs are untouched
 
 
-def test_shared_start_is_fastslams_own_start_up(monkeypatch: pytest.MonkeyPatch) -> None:
-    """FastSLAM with :func:`shared_beacon_start` in place of its own start-up gives the same
-    estimate, bit for bit, on sim-beacons (2.0, 20 particles)."""
-    log = ds.load("sim-beacons", seed=0)
-    cfg = fs.FastSLAMConfig(particles=20, variant="2.0")
-    ref = fs.run_fastslam(log, np.random.default_rng(3), cfg)
+@pytest.mark.parametrize("method", ["fastslam", "ufastslam"])
+def test_the_particle_filters_start_beacons_from_their_poses_at_the_ranges(
+    monkeypatch: pytest.MonkeyPatch, method: str
+) -> None:
+    """FastSLAM and UFastSLAM start range-only beacons through :func:`shared_beacon_start`
+    (range-only circle, 5 beacons, 100 steps, 30 particles): at every step from the particles'
+    poses predicted with the step's control (the poses the ranges were taken from, not the
+    previous step's), UFastSLAM adding its particles' pose covariances; the start-up filters it
+    returns become the filter's, a beacon still starting is in no particle's map, and a beacon
+    it enters is in every particle's from that step on."""
+    calls: list[tuple[FloatArray, FloatArray | None, SharedStart]] = []
 
-    def start(self, cols, z, R, u, Q, dt):  # type: ignore[no-untyped-def]
-        ps = self.particles
-        pred = self.motion.predict(ps.poses, u, dt)
-        res = shared_beacon_start(
-            self.beacons,
-            cols,
-            z[:, 0],
-            R[:, 0, 0],
-            pred,
-            ps.log_w,
-            ps.mu,
-            ps.Sigma,
-            ps.seen,
-            self.sensor,
-            self.config,
-            self.rng,
+    def spy(*args, **kwargs):  # type: ignore[no-untyped-def]
+        res = shared_beacon_start(*args, **kwargs)
+        calls.append((args[4], kwargs.get("pose_covs"), res))
+        return res
+
+    monkeypatch.setattr(particle_filter, "shared_beacon_start", spy)
+    log = small_world(np.random.default_rng(300), steps=100, range_only=True)
+    model, sensor, ids = UnicycleModel(), RangeSensor(), log.measurements.landmark_ids
+    rng = np.random.default_rng(4)
+    if method == "fastslam":
+        filt: ParticleFilter = fs.FastSLAM.create(  # type: ignore[type-arg]
+            model, sensor, log.initial_pose, fs.FastSLAMConfig(particles=30), rng, ids
         )
-        self.particles = dataclasses.replace(ps, mu=res.mu, Sigma=res.Sigma, seen=res.seen)
-        self.beacons = res.starts
-        return res.keep
-
-    monkeypatch.setattr(fs.FastSLAM, "_range_only_init", start)
-    est = fs.run_fastslam(log, np.random.default_rng(3), cfg)
-    assert len(ref.landmarks) >= 3  # the start-up did enter beacons
-    np.testing.assert_array_equal(est.poses, ref.poses)
-    assert sorted(est.landmarks) == sorted(ref.landmarks)
-    for i, m in ref.landmarks.items():
-        np.testing.assert_array_equal(est.landmarks[i], m)
+        Q = log.control_cov
+    else:
+        filt = ufs.UFastSLAMRunner.create(
+            model, sensor, log.initial_pose, ufs.UFastSLAMConfig(particles=30), rng, ids
+        )
+        Q = np.linalg.cholesky(log.control_cov)
+    meas, entered = log.measurements, set()
+    for k in range(len(log.controls)):
+        st = filt.particles
+        x, P = (st.poses, None) if method == "fastslam" else (st.x, st.P)
+        sl = meas.at_pose(k + 1)
+        z = meas.range[sl, None]
+        R = np.broadcast_to(log.meas_cov[:1, :1], (len(z), 1, 1))
+        filt.step(log.controls[k], Q, log.dt[k], meas.landmark_id[sl], z, R)
+        poses, covs, res = calls[-1]
+        np.testing.assert_array_equal(poses, model.predict(x, log.controls[k], log.dt[k]))
+        if P is None:
+            assert covs is None
+        else:
+            np.testing.assert_array_equal(covs, P)
+        assert filt.beacons is res.starts
+        entered |= set(res.entered)
+        seen = filt.particles.seen
+        assert seen[:, sorted(entered)].all() and not seen[:, sorted(res.starts)].any()
+    assert len(calls) == len(log.controls) and entered  # the start-up did enter beacons
 
 
 # ------------------------------------------------------------------ the variants on whole runs

@@ -75,6 +75,30 @@ def test_an_option_takes_the_nearest_entry_and_a_glob_only_where_none_names_it()
     assert docs["variant"].startswith("The pose proposal")  # the variant's own config
 
 
+#: the methods that start range-only beacons (:mod:`slamkit.filtering.beacon_pf`)
+BEACON_METHODS = ["ekf", "fastslam1", "fastslam2", "ro-fastslam", "ufastslam", "iufastslam",
+                  "hfslam"]  # fmt: skip
+
+
+@pytest.mark.parametrize("name", BEACON_METHODS)
+def test_every_filter_starting_beacons_has_the_one_set_of_beacon_options(name):
+    """The beacon options of every method that starts beacons from ranges are those of
+    :class:`~slamkit.filtering.beacon_pf.BeaconInitOptions`: the same names, defaults and
+    meanings (``slamkit methods NAME``), none of its own."""
+    from slamkit.filtering.beacon_pf import BeaconInitOptions
+
+    config = get_method(name).config_type
+    assert issubclass(config, BeaconInitOptions)
+    base = {f.name: f.default for f in dataclasses.fields(BeaconInitOptions)}
+    own = {f.name: f.default for f in dataclasses.fields(config) if f.name.startswith("beacon_")}
+    shared = {o.name: o.meaning for o in describe_options(BeaconInitOptions)}
+    shown = {o.name: o.meaning for o in describe_options(config) if o.name in base}
+    assert {k: own[k] for k in base} == base
+    assert shown == shared and all(shown.values())
+    if name != "ro-fastslam":  # its own beacon_init and beacon_points choose its per-particle rings
+        assert set(own) == set(base)
+
+
 _OUTSIDE = {
     "count": 0,
     "count0": -1,

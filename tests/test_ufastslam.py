@@ -1,8 +1,12 @@
 """UFastSLAM / IUFastSLAM: vectorised step = per-particle loop reference on the same random
 numbers; the UKF pose update on a linear sensor = the Kalman filter, and iterating it changes
-nothing there; seeded runs on sim-floor beat dead reckoning; clear failures."""
+nothing there; seeded runs on sim-floor beat dead reckoning, and on range-only data map every
+beacon; clear failures."""
 
 from __future__ import annotations
+
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +25,9 @@ from slamkit.geometry import wrap
 from slamkit.models import AckermannModel, BearingRangeSensor
 from slamkit.models.sensors import SensorModel
 from slamkit.types import Estimate, Log, Measurements, MotionSpec, Truth
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_filtering_ekf import small_world
 
 # ------------------------------------------------------------------ a per-particle reference
 
@@ -330,6 +337,26 @@ def test_unknown_association_is_refused(floor_logs) -> None:
     with pytest.raises(EstimatorError, match="known data association"):
         run_ufastslam(log.replace(measurements=hidden, truth=None), np.random.default_rng(0),
                       UFastSLAMConfig(particles=3))  # fmt: skip
+
+
+def test_range_only_ufastslam_maps_every_beacon_of_a_small_world() -> None:
+    """Range-only circle (300 steps, σ_r 0.1 m, 5 beacons seen at every step), 30 particles,
+    3 seeds: the beacons start in the shared start-up (:mod:`slamkit.filtering.beacon_pf`),
+    every one enters and ends within 0.3 m of the truth, mean pose error below 0.2 m.
+
+    Measured: beacons within 0.03-0.08 m, mean pose error 0.05-0.07 m. A start-up that enters
+    a beacon after 3 ranges without the mirror test, placed from the particles' poses of the
+    step before the range, fails: 2-4 of the 5 beacons entered, up to 3.8 m off, mean pose
+    error up to 0.79 m."""
+    for seed in range(3):
+        log = small_world(np.random.default_rng(300 + seed), steps=300, range_only=True)
+        est = run_ufastslam(log, np.random.default_rng(seed), UFastSLAMConfig(particles=30))
+        assert log.truth is not None
+        assert sorted(est.landmarks) == sorted(log.truth.landmarks)
+        for i, m in est.landmarks.items():
+            assert np.linalg.norm(m - log.truth.landmarks[i]) < 0.3
+        err = np.linalg.norm(est.poses[:, :2] - log.truth.poses[:, :2], axis=1)
+        assert err.mean() < 0.2
 
 
 def test_joint_proposal_equals_sequential_on_linear_model(rng: np.random.Generator) -> None:

@@ -2,9 +2,9 @@
 one rule by which a beacon enters a filter's map.
 
 A beacon filter is a cloud of ``B`` points ``(..., B, 2)`` with log-weights ``(..., B)``. The EKF
-(Herranz et al. 2016, Alg. 1 lines 6-13) and FastSLAM with landmark EKFs keep one per beacon not
-yet in their map; range-only FastSLAM (Herranz et al. 2016, Alg. 2 lines 12-17) keeps one per
-beacon per path particle, ``(N, L, B, 2)``.
+(Herranz et al. 2016, Alg. 1 lines 6-13) and the particle filters with landmark EKFs (FastSLAM,
+UFastSLAM) keep one per beacon not yet in their map; range-only FastSLAM (Herranz et al. 2016,
+Alg. 2 lines 12-17) keeps one per beacon per path particle, ``(N, L, B, 2)``.
 
 - **Range model** ``r = a ‖m − s‖ + b + ε``, ``ε ~ N(0, σ²)``: ``b`` a known range bias and ``a``
   a known range scale (both default to the ideal 0 and 1). The CMU Plaza ranges follow
@@ -108,8 +108,9 @@ __all__ = [
 class BeaconInitOptions:
     """Options of the range-only beacon start-up (:func:`beacon_start_step`), one set with one
     set of defaults for every filter that starts beacons from ranges (the EKF, FastSLAM,
-    range-only FastSLAM's shared start-up): a particle filter per new beacon until its cloud is
-    one cluster (Mardia's test), then the beacon enters the map.
+    UFastSLAM and the filters built on it, range-only FastSLAM's shared start-up): a particle
+    filter per new beacon until its cloud is one cluster (Mardia's test), then the beacon enters
+    the map.
 
     beacon_particles : int
         Particles per beacon start-up filter.

@@ -71,13 +71,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from slamkit.errors import EstimatorError
-from slamkit.filtering.beacon_pf import (
-    BEACON_INIT_BOUNDS,
-    beacon_converged,
-    resample_regularized,
-    ring_init,
-    update_ranges,
-)
+from slamkit.filtering.beacon_pf import BEACON_INIT_BOUNDS, BeaconInitOptions
 from slamkit.filtering.common import (
     FILTER_ASSOCIATION_BOUNDS,
     ControlBiasOptions,
@@ -86,7 +80,6 @@ from slamkit.filtering.common import (
     noise_overrides,
     symmetrize,
     validate_association_options,
-    weighted_mean_cov,
 )
 from slamkit.filtering.particle_core import MLOptions, MLStepResult, ml_update, option_fields
 from slamkit.filtering.particle_filter import (
@@ -158,13 +151,8 @@ UAssociation = Literal["known", "ml"]
 U_ASSOCIATIONS: tuple[str, ...] = ("known", "ml")
 
 
-#: the beacon-initialisation options UFastSLAM has (a subset of BeaconInitOptions')
-_BEACON_OPTIONS = ("beacon_particles", "beacon_alpha", "beacon_separation",
-                   "beacon_min_updates", "beacon_resample_threshold", "beacon_jitter")  # fmt: skip
-
-
 @dataclass(frozen=True)
-class UFastSLAMConfig(FilterAssociationOptions, ControlBiasOptions):
+class UFastSLAMConfig(FilterAssociationOptions, BeaconInitOptions, ControlBiasOptions):
     """Options of :func:`run_ufastslam`.
 
     particles : int
@@ -197,10 +185,9 @@ class UFastSLAMConfig(FilterAssociationOptions, ControlBiasOptions):
         (:class:`~slamkit.filtering.common.ControlBiasOptions`).
     meas_cov_scale : float
         Multiply R by this factor (misspecified-noise experiments).
-    beacon_* : range-only beacon initialisation, as FastSLAM's (a shared 2D particle filter per
-        new beacon on the weighted-mean pose until it converges, then every particle's landmark
-        starts at its own position plus the filter's offset; see
-        :mod:`slamkit.filtering.fastslam`): eq. 36 needs a bearing.
+    beacon_* : range-only beacon initialisation, FastSLAM's
+        (:class:`~slamkit.filtering.beacon_pf.BeaconInitOptions`,
+        :func:`~slamkit.filtering.beacon_pf.shared_beacon_start`): eq. 36 needs a bearing.
     association : {"known", "ml"}
         ``known`` reads the Log's ids; ``ml`` is per-particle maximum-likelihood association
         (see :func:`ml_step`), bearing-range data only.
@@ -232,12 +219,6 @@ class UFastSLAMConfig(FilterAssociationOptions, ControlBiasOptions):
     range_sigma: float | None = None
     bearing_sigma: float | None = None
     meas_cov_scale: float = 1.0
-    beacon_particles: int = 500
-    beacon_alpha: float = 0.05
-    beacon_separation: float = 8.0
-    beacon_min_updates: int = 3
-    beacon_resample_threshold: float = 0.5
-    beacon_jitter: float = 1.0
     association: UAssociation = "known"
     backend: Backend = "numba"
 
@@ -248,9 +229,8 @@ class UFastSLAMConfig(FilterAssociationOptions, ControlBiasOptions):
                 f"UFastSLAM: unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}"
             )
         check_control_bias(self.control_bias_sigmas, "UFastSLAMConfig", self.control_bias_tau)
-        beacon = {k: BEACON_INIT_BOUNDS[k] for k in _BEACON_OPTIONS}
-        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **beacon, "particles": "count",
-                            "iterations": "count", "alpha": "positive",
+        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **BEACON_INIT_BOUNDS,
+                            "particles": "count", "iterations": "count", "alpha": "positive",
                             "resample_threshold": "fraction", "meas_cov_scale": "positive",
                             "range_sigma": "positive", "bearing_sigma": "positive"})  # fmt: skip
 
@@ -334,20 +314,12 @@ def pose_mean_cov(st: UParticles) -> tuple[FloatArray, FloatArray]:
 
 
 @dataclass
-class _Beacon:
-    points: FloatArray
-    log_w: FloatArray
-    updates: int
-
-
-@dataclass
 class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
     """Online UFastSLAM/IUFastSLAM: :meth:`step` per control with the measurements at the new
     pose (the bookkeeping is :class:`~slamkit.filtering.particle_filter.ParticleFilter`'s).
     Subclasses (Hf SLAM) override :meth:`update`, :meth:`correct`, :meth:`prepare_R` and
     :meth:`after_step`."""
 
-    beacons: dict[int, _Beacon] = field(default_factory=dict)
     #: the sigma-point weights (from the config)
     us: UnscentedSet = field(init=False)
 
@@ -482,10 +454,12 @@ class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
         return rows, len(s.z) > 0
 
     def observe_first(self, ids: np.ndarray, z: FloatArray, R: FloatArray) -> None:
-        """Map the bearing-range rows of the first pose (eq. 36); range-only rows wait for the
-        first step's beacon start-up."""
-        if isinstance(self.sensor, BearingRangeSensor):
-            cols = np.array([self.slot(int(i)) for i in ids], dtype=np.int64)
+        """Map the bearing-range rows of the first pose (eq. 36); range-only rows go into the
+        beacons' start-up filters (no motion), as FastSLAM's."""
+        cols = np.array([self.slot(int(i)) for i in ids], dtype=np.int64)
+        if isinstance(self.sensor, RangeSensor):
+            self._range_only_init(cols, z, R, np.zeros(self.motion.control_dim), 0.0)
+        elif isinstance(self.sensor, BearingRangeSensor):
             self.particles, _ = observe_landmarks(
                 self.particles, cols, z, R, self.sensor, self.us, self.iterations_landmark
             )
@@ -516,42 +490,12 @@ class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
     def _range_only_init(
         self, cols: np.ndarray, z: FloatArray, R: FloatArray, u: ArrayLike, dt: float
     ) -> np.ndarray:
-        """Shared beacon filters for range-only data (as FastSLAM's); returns the rows the
-        landmark filters process."""
-        cfg = self.config
+        """The seam of the range-only beacon start-up, FastSLAM's: a step's rows (slots
+        ``cols``, ranges ``z``, ``R``) go to :meth:`start_beacons` from the particles' pose
+        means predicted with the step's controls ``u`` over ``dt``, their covariances ``P``
+        adding to the cloud's spread; returns which rows the landmark filters process."""
         st = self.particles
-        keep = np.ones(len(cols), dtype=bool)
-        mean_pose, _ = pose_mean_cov(replace(st, x=self.motion.predict(st.x, u, dt)))
-        s = self.sensor.sensor_pose(mean_pose)[:2]
-        for j, c in enumerate(cols.tolist()):  # a few measurements per step
-            if st.seen[:, c].all():
-                continue
-            keep[j] = False
-            r, var = float(z[j, 0]), float(R[j, 0, 0])
-            bf = self.beacons.get(c)
-            if bf is None:
-                pts, lw = ring_init(s, r, np.sqrt(var), cfg.beacon_particles, self.rng)
-                self.beacons[c] = _Beacon(pts, lw, 1)
-                continue
-            if bf.updates >= cfg.beacon_min_updates and beacon_converged(
-                bf.points, bf.log_w, cfg.beacon_alpha, cfg.beacon_separation
-            ):
-                m, cov = weighted_mean_cov(bf.points, bf.log_w, axis=0)
-                mu, Sig, seen = st.mu.copy(), st.Sigma.copy(), st.seen.copy()
-                mu[:, c] = st.x[:, :2] + (m - mean_pose[:2])
-                Sig[:, c] = cov
-                seen[:, c] = True
-                st = replace(st, mu=mu, Sigma=Sig, seen=seen)
-                self.particles = st
-                del self.beacons[c]
-                keep[j] = True
-                continue
-            lw, _ = update_ranges(bf.points, bf.log_w, s, r, var)
-            pts, lw = resample_regularized(
-                bf.points, lw, cfg.beacon_resample_threshold, cfg.beacon_jitter, self.rng
-            )
-            self.beacons[c] = _Beacon(pts, lw, bf.updates + 1)
-        return keep
+        return self.start_beacons(cols, z, R, self.motion.predict(st.x, u, dt), st.P)
 
 
 def prepare(
