@@ -9,7 +9,6 @@ from slamkit.errors import EstimatorError
 from slamkit.filtering.resampling import (
     RESAMPLERS,
     effective_sample_size,
-    logsumexp,
     multinomial_from_uniforms,
     normalize_log_weights,
     resample,
@@ -98,17 +97,3 @@ def test_log_weights_and_effective_sample_size() -> None:
         normalize_log_weights(np.full(3, -np.inf))
     with pytest.raises(EstimatorError, match="unknown resampling"):
         resample("bogus", np.ones(3), np.random.default_rng(0))  # type: ignore[arg-type]
-
-
-def test_logsumexp_is_the_log_of_the_sum_and_minus_inf_for_an_all_zero_row() -> None:
-    """Rows of an ``(R, N)`` array: ``log Σ exp`` equals scipy's at magnitudes where the plain
-    sum overflows, and a row of ``−inf`` weights gives ``−inf`` without a warning (the guard: the
-    shift by the row's maximum would compute ``−inf − (−inf)`` = NaN)."""
-    from scipy.special import logsumexp as scipy_logsumexp
-
-    lw = np.array([[1e4, 1e4 + np.log(3.0), -np.inf], [-5.0, 2.0, 0.5], [-np.inf] * 3])
-    with np.errstate(all="raise"):
-        out = logsumexp(lw)
-    np.testing.assert_allclose(out[:2], scipy_logsumexp(lw[:2], axis=-1), rtol=1e-15)
-    np.testing.assert_allclose(out[0], 1e4 + np.log(4.0), rtol=1e-15)
-    assert out[2] == -np.inf

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from slamkit.errors import EstimatorError
+from slamkit.numerics import logsumexp
 from slamkit.topological.hmm import (
     HMM,
     DirichletPrior,
@@ -17,7 +18,6 @@ from slamkit.topological.hmm import (
     expected_counts,
     forward,
     forward_backward,
-    logsumexp,
     online_update,
     scaled_forward_backward,
     shared_expected_counts,
@@ -51,12 +51,6 @@ def brute_force(hmm: HMM, obs: np.ndarray) -> tuple[float, tuple[int, ...], floa
 
 
 # ------------------------------------------------------------------------ closed forms
-
-
-def test_logsumexp_handles_minus_infinity() -> None:
-    assert logsumexp(np.array([-np.inf, -np.inf])) == -np.inf
-    assert np.isclose(logsumexp(np.array([0.0, -np.inf])), 0.0)
-    assert np.isclose(logsumexp(np.log([0.25, 0.75])), 0.0)
 
 
 @pytest.mark.parametrize("zeros", [False, True])

@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike
 
 from slamkit.errors import EvaluationError
 from slamkit.geometry import FloatArray, circular_mean, wrap
+from slamkit.numerics import logsumexp
 
 __all__ = [
     "NeesResult",
@@ -228,8 +229,6 @@ def weighted_covariance(
         )
     if not np.isfinite(x).all() or np.isnan(lw).any() or not np.isfinite(lw).any():
         raise EvaluationError("weighted_covariance: non-finite particles or no finite log weight")
-    from scipy.special import logsumexp
-
     w = np.exp(lw - logsumexp(lw))
     mean = w @ x
     r = x - mean

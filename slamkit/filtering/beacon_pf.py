@@ -71,14 +71,11 @@ from slamkit.filtering.common import (
     weighted_mean_cov,
     weighted_pose_mean_cov,
 )
-from slamkit.filtering.resampling import (
-    logsumexp,
-    normalize_log_weights,
-    systematic_from_uniforms,
-)
+from slamkit.filtering.resampling import normalize_log_weights, systematic_from_uniforms
 from slamkit.geometry import FloatArray
 from slamkit.lazy import stats  # scipy.stats, imported at first use
 from slamkit.models import RangeSensor
+from slamkit.numerics import logsumexp
 from slamkit.validation import Bound, check_bounds
 
 __all__ = [

@@ -25,6 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray
+from slamkit.numerics import logsumexp  # re-exported, and used by the log-weight helpers
 
 __all__ = [
     "RESAMPLERS",
@@ -45,19 +46,6 @@ __all__ = [
 IntArray = NDArray[np.int64]
 ResamplingScheme = Literal["multinomial", "systematic", "stratified", "residual"]
 RESAMPLING_SCHEMES: tuple[str, ...] = get_args(ResamplingScheme)
-
-
-def logsumexp(log_w: ArrayLike, axis: int | None = -1) -> FloatArray:
-    """``log Σ exp(log_w)`` over ``axis`` (the last by default; all elements with ``None``),
-    shifted by the maximum so that it neither overflows nor underflows; ``−inf`` where every term
-    is ``−inf`` (an all-zero set of weights), not NaN. Plain numpy: scipy's costs more on the
-    small arrays of a step."""
-    lw = np.asarray(log_w, dtype=float)
-    top = lw.max(axis=axis, keepdims=True)
-    top = np.where(np.isfinite(top), top, 0.0)
-    with np.errstate(divide="ignore"):
-        out: FloatArray = np.log(np.exp(lw - top).sum(axis=axis)) + np.squeeze(top, axis=axis)
-    return out
 
 
 def normalize_log_weights(log_w: ArrayLike) -> FloatArray:

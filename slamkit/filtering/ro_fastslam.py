@@ -81,12 +81,12 @@ from slamkit.filtering.fastslam import fastslam_predict
 from slamkit.filtering.resampling import (
     ResamplingScheme,
     effective_sample_size,
-    logsumexp,
     normalize_log_weights,
     resample,
 )
 from slamkit.geometry import FloatArray
 from slamkit.models import MotionModel, RangeSensor, motion_model
+from slamkit.numerics import logsumexp
 from slamkit.progress import steps
 from slamkit.types import Estimate, Log
 from slamkit.validation import Bound, check_bounds

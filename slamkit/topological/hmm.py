@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from slamkit.errors import EstimatorError
+from slamkit.numerics import logsumexp  # re-exported, and used by the recursions
 
 __all__ = [
     "HMM",
@@ -61,17 +62,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
-
-
-def logsumexp(a: ArrayLike, axis: int | None = None) -> FloatArray:
-    """``log Σ exp(a)`` along ``axis``, exact for entries of ``−inf`` (all ``−inf`` gives
-    ``−inf``)."""
-    x = np.asarray(a, dtype=float)
-    m = np.max(x, axis=axis, keepdims=True)
-    m = np.where(np.isfinite(m), m, 0.0)
-    with np.errstate(divide="ignore"):
-        out = np.log(np.sum(np.exp(x - m), axis=axis, keepdims=True)) + m
-    return np.asarray(np.squeeze(out, axis=axis) if axis is not None else out.reshape(()))
 
 
 def _log(p: ArrayLike) -> FloatArray:
