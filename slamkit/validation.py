@@ -1,14 +1,23 @@
-"""Range checks of estimator options, shared by every config's ``__post_init__``.
+"""Range checks of estimator options, shared by every config's ``__post_init__``, and of seeds.
 
 A config names the bound of each numeric option once (``{"particles": "count", ...}``);
-:func:`check_bounds` refuses a value outside it, and any float option that is NaN, with an
+:func:`check_bounds` refuses a value outside it (for a tuple option, any element outside it),
+and any float option, or float in a tuple option, that is NaN or infinite, with an
 :class:`~slamkit.errors.EstimatorError` naming the config, the option and the value, before a
 run starts. Without it a negative count or a NaN probability reached numpy or GTSAM and came
 back as a traceback, or was silently accepted (an EKF ``gate`` of −1 gave a NaN χ² threshold,
-so every measurement passed). ``None`` (an option left unset) is never checked.
+so every measurement passed; a negative σ was squared into a valid variance). ``None`` (an
+option left unset) is never checked.
+
+The ``sigma`` bound is for a standard deviation or a multiplier of one: its square (a variance)
+and the square's inverse (an information weight) are what the estimators use, so both must be
+finite floats; ``1e-150 ≤ σ ≤ 1e150`` keeps them so with room for the products they enter
+(``σ = 1e308`` overflowed to an infinite variance, ``σ = 1e-200`` to a zero one).
 
 :func:`declared_bounds` reads the bounds a config declares back (``slamkit methods NAME`` prints
 them), by making its default instance and recording what its checks name.
+
+:func:`check_seed` bounds a seed to what a run can store (an Estimate keeps it as int64).
 """
 
 from __future__ import annotations
@@ -22,9 +31,41 @@ from typing import Any, Literal
 
 from slamkit.errors import EstimatorError, SlamkitError
 
-__all__ = ["Bound", "bound_text", "check_bounds", "check_seed", "declared_bounds"]
+__all__ = [
+    "SEED_MAX",
+    "SIGMA_MAX",
+    "SIGMA_MIN",
+    "Bound",
+    "bound_text",
+    "check_bounds",
+    "check_seed",
+    "check_value",
+    "declared_bounds",
+]
 
-Bound = Literal["count", "count0", "positive", "nonnegative", "fraction", "probability"]
+Bound = Literal[
+    "count",
+    "count0",
+    "positive",
+    "nonnegative",
+    "fraction",
+    "probability",
+    "unit",
+    "sigma",
+    "sigma0",
+    "seed",
+]
+
+#: the range of a ``sigma`` bound: σ² and 1/σ² finite, with room for the products they enter
+SIGMA_MIN = 1e-150
+SIGMA_MAX = 1e150
+#: the largest seed: an Estimate stores its seed as a 64-bit signed integer
+SEED_MAX = 2**63 - 1
+
+
+def _sigma(v: Any) -> bool:
+    return bool(SIGMA_MIN <= v <= SIGMA_MAX)
+
 
 #: the test each bound makes (NaN fails every one) and how its message reads
 _BOUNDS: dict[str, tuple[Callable[[Any], bool], str]] = {
@@ -34,6 +75,18 @@ _BOUNDS: dict[str, tuple[Callable[[Any], bool], str]] = {
     "nonnegative": (lambda v: v >= 0, "≥ 0"),
     "fraction": (lambda v: 0 <= v <= 1, "in [0, 1]"),
     "probability": (lambda v: 0 < v < 1, "in (0, 1)"),
+    "unit": (lambda v: 0 < v <= 1, "in (0, 1]"),
+    "sigma": (_sigma, "in [1e-150, 1e150]"),
+    "sigma0": (lambda v: v == 0 or _sigma(v), "0 or in [1e-150, 1e150]"),
+    "seed": (lambda v: 0 <= v <= SEED_MAX, "an integer in [0, 2⁶³ − 1]"),
+}
+#: bounds whose values must be integers
+_INTEGRAL = ("count", "count0", "seed")
+#: why a bound is what it is, added to its refusal
+_WHY = {
+    "sigma": " (a σ or σ multiplier: σ² and 1/σ² must be finite)",
+    "sigma0": " (a σ: σ² must be finite, 1/σ² too unless σ is 0)",
+    "seed": " (it is stored as a 64-bit integer)",
 }
 
 
@@ -43,25 +96,47 @@ _RECORDED: ContextVar[list[tuple[Any, Mapping[str, Bound]]] | None] = ContextVar
 )
 
 
+def _floats(value: Any) -> list[float]:
+    """The floats of an option: itself, or the elements of a tuple."""
+    items = value if isinstance(value, tuple) else (value,)
+    return [v for v in items if isinstance(v, float)]
+
+
+def check_value(value: Any, bound: Bound) -> str | None:
+    """Why ``value`` (a number, or a tuple of numbers checked element by element) lies outside
+    ``bound`` (``"must be > 0"``), or None when it is inside; NaN and ±inf are outside every
+    bound."""
+    ok, what = _BOUNDS[bound]
+    for v in value if isinstance(value, tuple) else (value,):
+        integral = isinstance(v, numbers.Integral) and not isinstance(v, bool)
+        real = integral or (isinstance(v, numbers.Real) and not isinstance(v, bool))
+        if not real or (bound in _INTEGRAL and not integral) or not math.isfinite(v) or not ok(v):
+            return f"must be {what}{_WHY.get(bound, '')}"
+    return None
+
+
 def check_bounds(config: Any, bounds: Mapping[str, Bound]) -> None:
     """Raise :class:`EstimatorError` if an option of ``config`` named in ``bounds`` lies outside
-    its bound, or any float option of the dataclass ``config`` is NaN."""
+    its bound, or any float option of the dataclass ``config`` (or float in a tuple option) is
+    NaN or infinite."""
     recorded = _RECORDED.get()
     if recorded is not None:
         recorded.append((config, bounds))
     name = type(config).__name__
     for f in dataclasses.fields(config):
         value = getattr(config, f.name)
-        if isinstance(value, float) and math.isnan(value):
-            raise EstimatorError(f"{name}: {f.name} is NaN")
+        for v in _floats(value):
+            if math.isnan(v):
+                raise EstimatorError(f"{name}: {f.name} is NaN")
+            if math.isinf(v):
+                raise EstimatorError(f"{name}: {f.name} must be finite, got {value!r}")
     for option, bound in bounds.items():
         value = getattr(config, option)
         if value is None:
             continue
-        ok, what = _BOUNDS[bound]
-        integral = isinstance(value, numbers.Integral) and not isinstance(value, bool)
-        if (bound.startswith("count") and not integral) or not ok(value):
-            raise EstimatorError(f"{name}: {option} must be {what}, got {value!r}")
+        why = check_value(value, bound)
+        if why is not None:
+            raise EstimatorError(f"{name}: {option} {why}, got {value!r}")
 
 
 def bound_text(bound: Bound) -> str:
@@ -94,7 +169,12 @@ def declared_bounds(config_type: type) -> dict[str, Bound]:
 
 
 def check_seed(seed: int | None, where: str, error: type[SlamkitError] = SlamkitError) -> None:
-    """Refuse a negative seed (``numpy.random.default_rng`` raises a bare ``ValueError`` deep in
-    a run) with ``error`` naming ``where``; ``None`` (no seed) passes."""
-    if seed is not None and seed < 0:
-        raise error(f"{where}: seed must be non-negative, got {seed}")
+    """Refuse a seed that is not an integer in ``[0, 2⁶³ − 1]`` (``numpy.random.default_rng``
+    raises a bare ``ValueError`` on a negative one deep in a run, and a larger one ran and then
+    failed to be stored with the Estimate) with ``error`` naming ``where``; ``None`` (no seed)
+    passes."""
+    if seed is None:
+        return
+    why = check_value(seed, "seed")
+    if why is not None:
+        raise error(f"{where}: seed {why}, got {seed!r}")

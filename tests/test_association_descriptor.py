@@ -181,7 +181,7 @@ def test_config_checks_descriptor_sigma():
         FastSLAMConfig(association="known", assoc_descriptor_sigma=0.1)
     with pytest.raises(EstimatorError, match="'nn' only, not 'known'"):
         Isam2Config(association="known", assoc_descriptor_sigma=0.1)
-    with pytest.raises(EstimatorError, match="finite positive"):
+    with pytest.raises(EstimatorError, match="assoc_descriptor_sigma is NaN"):
         Isam2Config(association="nn", assoc_descriptor_sigma=float("nan"))
 
 

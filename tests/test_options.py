@@ -4,6 +4,7 @@ bounds, the one-line meanings."""
 from __future__ import annotations
 
 import dataclasses
+import typing
 
 import pytest
 
@@ -82,6 +83,10 @@ _OUTSIDE = {
     "nonnegative": -1.0,
     "fraction": 1.5,
     "probability": 1.0,
+    "unit": 1.5,
+    "sigma": 1e308,  # its square overflows
+    "sigma0": -1.0,
+    "seed": 2**63,
 }
 
 
@@ -91,11 +96,14 @@ def test_every_declared_bound_is_the_one_the_config_enforces(name):
     with a value just outside it refuses."""
     config = get_method(name).config_type
     bounds = declared_bounds(config)
+    hints = typing.get_type_hints(config)
     for option, bound in bounds.items():
         default = next(f for f in dataclasses.fields(config) if f.name == option).default
-        value = _OUTSIDE[bound]
+        value: object = _OUTSIDE[bound]
         if isinstance(default, int) and not isinstance(default, bool):
-            value = int(value)
+            value = int(value)  # type: ignore[call-overload]
+        if "tuple" in str(hints[option]):  # a tuple option: one element outside
+            value = (1.0, value)
         with pytest.raises(EstimatorError, match=option):
             config(**{option: value})
     shown = {o.name: o.bound for o in describe_options(config)}

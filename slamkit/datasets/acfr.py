@@ -13,6 +13,7 @@ from typing import Any
 from slamkit.datasets.registry import DatasetInfo, find_data_file, register
 from slamkit.errors import DatasetError
 from slamkit.types import Log
+from slamkit.validation import bound_text, check_value
 
 __all__ = [
     "CARPARK_FILES",
@@ -67,9 +68,12 @@ VICTORIA_OPTIONS = {
 
 def _float_option(dataset: str, key: str, value: str) -> float:
     try:
-        return float(value)
+        out = float(value)
     except ValueError:
         raise DatasetError(f"dataset {dataset!r}: option {key}={value!r} is not a number") from None
+    if not math.isfinite(out):
+        raise DatasetError(f"dataset {dataset!r}: option {key}={value!r} is not finite")
+    return out
 
 
 #: ``carpark``'s loader options.
@@ -78,17 +82,21 @@ CARPARK_OPTIONS = dict(NOISE_OPTIONS)
 
 def noise_options(dataset: str, options: dict[str, str]) -> dict[str, Any]:
     """The string ``options`` of :data:`NOISE_OPTIONS` as the loader's keyword arguments: two
-    positive finite σ each."""
+    σ each, within the ``sigma`` bound (:func:`~slamkit.validation.check_value`: squared into
+    the Log's covariances, they must stay finite)."""
     out: dict[str, Any] = {}
     for key in NOISE_OPTIONS:
         if key not in options:
             continue
         parts = options[key].split(",")
-        values = [_float_option(dataset, key, v.strip()) for v in parts]
-        if len(values) != 2 or not all(math.isfinite(v) and v > 0 for v in values):
-            raise DatasetError(f"dataset {dataset!r}: option {key} takes two positive σ as "
-                               f"'A,B', got {options[key]!r}")  # fmt: skip
-        out[key] = (values[0], values[1])
+        values = tuple(_float_option(dataset, key, v.strip()) for v in parts)
+        why = check_value(values, "sigma")
+        if len(values) != 2 or why is not None:
+            raise DatasetError(
+                f"dataset {dataset!r}: option {key} takes two σ as 'A,B', each "
+                f"{bound_text('sigma')}, got {options[key]!r}"
+            )
+        out[key] = values
     return out
 
 
@@ -103,6 +111,11 @@ def victoria_options(dataset: str, options: dict[str, str]) -> dict[str, Any]:
         out["laser_yaw"] = v if v == "laser" else _float_option(dataset, "laser_yaw", v)
     if "min_diameter" in options:
         out["min_diameter"] = _float_option(dataset, "min_diameter", options["min_diameter"])
+        if out["min_diameter"] < 0:
+            raise DatasetError(
+                f"dataset {dataset!r}: option min_diameter must be ≥ 0 [m], got "
+                f"{options['min_diameter']!r}"
+            )
     if "gps_outliers" in options:
         if options["gps_outliers"] not in ("drop", "keep"):
             raise DatasetError(f"dataset {dataset!r}: option gps_outliers must be 'drop' or "

@@ -40,6 +40,7 @@ from slamkit.errors import DatasetError
 from slamkit.geometry import FloatArray, wrap
 from slamkit.models.motion import AckermannModel
 from slamkit.types import Log, Measurements, MotionSpec, Truth
+from slamkit.validation import check_value
 
 __all__ = [
     "SMOOTHER_DEFAULTS",
@@ -140,6 +141,15 @@ def build_vehicle_log(
     """
     if frame not in ("gps", "origin"):
         raise DatasetError(f"{source}: frame must be 'gps' or 'origin', got {frame!r}")
+    noise = {
+        "control_sigmas": control_sigmas,
+        "meas_sigmas": meas_sigmas,
+        "initial_sigmas": initial_sigmas,
+    }
+    for what, sigmas in noise.items():
+        why = check_value(tuple(sigmas), "sigma")
+        if why is not None:
+            raise DatasetError(f"{source}: {what} {why}, got {tuple(sigmas)}")
     src = {"input": source, "laser": source, "gps": source, **(sources or {})}
     t_in = check_column(src["input"], "input time", input_time)
     v = check_column(src["input"], "speed", speed)

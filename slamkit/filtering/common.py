@@ -16,7 +16,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from slamkit.association import check_accept_scale, check_descriptor_sigma
-from slamkit.errors import EstimatorError, SlamkitError
+from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, circular_mean, wrap
 from slamkit.types import Log
 from slamkit.validation import Bound
@@ -82,9 +82,14 @@ class FilterAssociationOptions:
     assoc_fov: float = float(np.pi)
 
 
-#: the bounds of :class:`FilterAssociationOptions`' numeric options (the probabilities and the
-#: scale are checked by :func:`validate_association_options`)
+#: the bounds of :class:`FilterAssociationOptions`' numeric options (the order of the two gate
+#: probabilities and the descriptor's association are checked by
+#: :func:`validate_association_options`)
 FILTER_ASSOCIATION_BOUNDS: dict[str, Bound] = {
+    "assoc_accept_prob": "probability",
+    "assoc_new_prob": "probability",
+    "assoc_accept_scale": "sigma",
+    "assoc_descriptor_sigma": "sigma",
     "assoc_max_range": "positive",
     "assoc_fov": "positive",
 }
@@ -113,6 +118,13 @@ class ControlBiasOptions:
         return self.control_bias_sigmas is not None and any(self.control_bias_sigmas)
 
 
+#: the bounds of :class:`ControlBiasOptions` (σ of 0: no offset in that component)
+CONTROL_BIAS_BOUNDS: dict[str, Bound] = {
+    "control_bias_sigmas": "sigma0",
+    "control_bias_tau": "positive",
+}
+
+
 def validate_association_options(
     config: FilterAssociationOptions, allowed: tuple[str, ...], hint: str
 ) -> None:
@@ -121,11 +133,11 @@ def validate_association_options(
     ``assoc_descriptor_sigma`` (None, or a σ with NN or ML association)."""
     name = type(config).__name__
     if config.association not in allowed:
-        raise SlamkitError(
+        raise EstimatorError(
             f"{name}: association must be one of {allowed}, got {config.association!r} ({hint})"
         )
     if not 0 < config.assoc_accept_prob <= config.assoc_new_prob < 1:
-        raise SlamkitError(
+        raise EstimatorError(
             f"{name}: need 0 < assoc_accept_prob ≤ assoc_new_prob < 1, got "
             f"{config.assoc_accept_prob}, {config.assoc_new_prob}"
         )

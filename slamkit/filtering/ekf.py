@@ -158,14 +158,15 @@ class EKFConfig(FilterAssociationOptions, BeaconInitOptions):
     association: EKFAssociation = "known"
 
     def __post_init__(self) -> None:
+        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **BEACON_INIT_BOUNDS,
+                            "range_scale": "sigma", "gate": "probability",
+                            "range_bias_sigma": "sigma0", "control_sigmas": "sigma",
+                            "control_floor_sigmas": "sigma0",
+                            "range_sigma": "sigma", "bearing_sigma": "sigma",
+                            "particles": "count0"})  # fmt: skip
         validate_association_options(
             self, EKF_ASSOCIATIONS, "per-particle 'ml' is for the FastSLAM family"
         )
-        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **BEACON_INIT_BOUNDS,
-                            "range_scale": "positive", "gate": "probability",
-                            "range_bias_sigma": "nonnegative",
-                            "range_sigma": "positive", "bearing_sigma": "positive",
-                            "particles": "count0"})  # fmt: skip
 
 
 @dataclass

@@ -101,6 +101,7 @@ from slamkit.filtering.beacon_pf import (
     update_ranges,
 )
 from slamkit.filtering.common import (
+    CONTROL_BIAS_BOUNDS,
     FILTER_ASSOCIATION_BOUNDS,
     ControlBiasOptions,
     ControlNoiseUnit,
@@ -210,15 +211,17 @@ class FastSLAMConfig(FilterAssociationOptions, BeaconInitOptions, ControlBiasOpt
     association: FastSLAMAssociation = "known"
 
     def __post_init__(self) -> None:
+        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **BEACON_INIT_BOUNDS,
+                            **CONTROL_BIAS_BOUNDS, "particles": "count",
+                            "resample_threshold": "fraction", "range_scale": "sigma",
+                            "range_sigma": "sigma", "bearing_sigma": "sigma",
+                            "control_sigmas": "sigma",
+                            "control_floor_sigmas": "sigma0"})  # fmt: skip
         validate_association_options(self, FASTSLAM_ASSOCIATIONS, "nn/jcbb are the EKF's")
         if self.motion_noise not in ("control", "pose"):
             raise EstimatorError(f"FastSLAMConfig: motion_noise must be 'control' or 'pose', "
                                  f"got {self.motion_noise!r}")  # fmt: skip
         check_control_bias(self.control_bias_sigmas, "FastSLAMConfig", self.control_bias_tau)
-        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **BEACON_INIT_BOUNDS,
-                            "particles": "count", "resample_threshold": "fraction",
-                            "range_scale": "positive", "range_sigma": "positive",
-                            "bearing_sigma": "positive"})  # fmt: skip
 
 
 

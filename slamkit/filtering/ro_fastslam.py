@@ -170,12 +170,14 @@ class ROFastSLAMConfig(BeaconInitOptions):
             "particles": "count",
             "beacon_points": "count",
             "resample_threshold": "fraction",
-            "range_sigma": "positive",
-            "range_bias_sigma": "nonnegative",
-            "range_bias_walk": "nonnegative",
-            "range_scale": "positive",
-            "heading_bias_sigma": "nonnegative",
-            "heading_bias_walk": "nonnegative",
+            "control_sigmas": "sigma",
+            "control_floor_sigmas": "sigma0",
+            "range_sigma": "sigma",
+            "range_bias_sigma": "sigma0",
+            "range_bias_walk": "sigma0",
+            "range_scale": "sigma",
+            "heading_bias_sigma": "sigma0",
+            "heading_bias_walk": "sigma0",
         }
         check_bounds(self, {**BEACON_INIT_BOUNDS, **bounds})
 

@@ -79,6 +79,7 @@ from slamkit.filtering.beacon_pf import (
     update_ranges,
 )
 from slamkit.filtering.common import (
+    CONTROL_BIAS_BOUNDS,
     FILTER_ASSOCIATION_BOUNDS,
     ControlBiasOptions,
     FilterAssociationOptions,
@@ -242,17 +243,18 @@ class UFastSLAMConfig(FilterAssociationOptions, ControlBiasOptions):
     backend: Backend = "numba"
 
     def __post_init__(self) -> None:
+        beacon = {k: BEACON_INIT_BOUNDS[k] for k in _BEACON_OPTIONS}
+        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **beacon, **CONTROL_BIAS_BOUNDS,
+                            "particles": "count", "iterations": "count", "alpha": "unit",
+                            "resample_threshold": "fraction", "meas_cov_scale": "sigma",
+                            "range_sigma": "sigma", "bearing_sigma": "sigma",
+                            "control_sigmas": "sigma"})  # fmt: skip
         validate_association_options(self, U_ASSOCIATIONS, "nn/jcbb are the EKF's")
         if self.backend not in BACKENDS:
             raise EstimatorError(
                 f"UFastSLAM: unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}"
             )
         check_control_bias(self.control_bias_sigmas, "UFastSLAMConfig", self.control_bias_tau)
-        beacon = {k: BEACON_INIT_BOUNDS[k] for k in _BEACON_OPTIONS}
-        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **beacon, "particles": "count",
-                            "iterations": "count", "alpha": "positive",
-                            "resample_threshold": "fraction", "meas_cov_scale": "positive",
-                            "range_sigma": "positive", "bearing_sigma": "positive"})  # fmt: skip
 
 
 @dataclass(frozen=True)

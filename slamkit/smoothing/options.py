@@ -4,16 +4,16 @@ scales, the association front end's gates, per-pass landmark variables), and the
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 from slamkit.association import check_accept_scale, check_descriptor_sigma
 from slamkit.errors import EstimatorError
 from slamkit.smoothing.init import RangeInit
-from slamkit.validation import check_bounds
+from slamkit.validation import Bound, check_bounds
 
 __all__ = [
+    "GRAPH_BOUNDS",
     "Decimation",
     "GraphOptions",
     "RangeBias",
@@ -186,7 +186,10 @@ class GraphOptions:
                 f"association must be 'known', 'nn' or 'jcbb' for a smoother, got "
                 f"{self.association!r}"
             )
-        if not 0 < self.assoc_accept_prob <= self.assoc_new_prob < 1:
+        for name in ("control_sigmas", "control_floor_sigmas"):
+            object.__setattr__(self, name, _floats(name, getattr(self, name)))
+        check_bounds(self, GRAPH_BOUNDS)
+        if not self.assoc_accept_prob <= self.assoc_new_prob:
             raise EstimatorError(
                 "need 0 < assoc_accept_prob ≤ assoc_new_prob < 1, got "
                 f"{self.assoc_accept_prob}, {self.assoc_new_prob}"
@@ -194,32 +197,44 @@ class GraphOptions:
         check_accept_scale(self.assoc_accept_scale, "assoc_accept_scale")
         check_descriptor_sigma(self.assoc_descriptor_sigma, self.association,
                                "assoc_descriptor_sigma")  # fmt: skip
-        if not (math.isfinite(self.pass_offset_sigma) and self.pass_offset_sigma >= 0):
-            raise EstimatorError(
-                f"pass_offset_sigma must be ≥ 0 [m] (0: off), got {self.pass_offset_sigma}"
-            )
-        sig = self.control_sigmas
-        if isinstance(sig, str):  # from the command line: "0.01,0.01,0.001"
-            try:
-                sig = tuple(float(v) for v in sig.split(",") if v.strip())
-            except ValueError:
-                raise EstimatorError(f"control_sigmas: cannot read {sig!r} as numbers") from None
-        if sig is not None:
-            sig = tuple(float(v) for v in sig)
-            if any(v <= 0 for v in sig):
-                raise EstimatorError(f"control_sigmas must be positive, got {sig}")
-        object.__setattr__(self, "control_sigmas", sig)
-        floor = self.control_floor_sigmas
-        if isinstance(floor, str):
-            floor = tuple(float(v) for v in floor.split(",") if v.strip())
-        if floor is not None:
-            floor = tuple(float(v) for v in floor)
-        object.__setattr__(self, "control_floor_sigmas", floor)
-        check_bounds(self, {
-            "decimate_every": "count", "init_window": "count0", "robust_k": "nonnegative",
-            "bias_prior_sigma": "positive", "range_sigma": "positive",
-            "odometry_floor_sigma": "nonnegative", "collinearity_tol": "nonnegative",
-            "assoc_max_range": "positive", "gate_margin": "nonnegative", "meas_scale": "positive",
-            "assoc_meas_scale": "positive", "pass_gap": "positive", "control_scale": "positive",
-            "range_scale": "positive", "marginal_every": "count",
-        })  # fmt: skip
+
+
+#: the bounds of :class:`GraphOptions` (:func:`~slamkit.validation.check_bounds`); the order of
+#: the two gate probabilities and the descriptor's association are checked apart
+GRAPH_BOUNDS: dict[str, Bound] = {
+    "decimate_every": "count",
+    "init_window": "count0",
+    "robust_k": "nonnegative",
+    "bias_prior_sigma": "sigma",
+    "range_sigma": "sigma",
+    "meas_scale": "sigma",
+    "range_scale": "sigma",
+    "control_scale": "sigma",
+    "control_sigmas": "sigma",
+    "control_floor_sigmas": "sigma0",
+    "odometry_floor_sigma": "sigma0",
+    "collinearity_tol": "nonnegative",
+    "assoc_accept_prob": "probability",
+    "assoc_new_prob": "probability",
+    "assoc_max_range": "positive",
+    "assoc_meas_scale": "sigma",
+    "assoc_accept_scale": "sigma",
+    "assoc_descriptor_sigma": "sigma",
+    "marginal_every": "count",
+    "gate_margin": "nonnegative",
+    "pass_offset_sigma": "sigma0",
+    "pass_gap": "positive",
+}
+
+
+def _floats(name: str, value: Any) -> tuple[float, ...] | None:
+    """A tuple option as floats: from a sequence, or ``"0.01,0.01,0.001"`` (a string, as the
+    command line gives it)."""
+    if value is None:
+        return None
+    try:
+        if isinstance(value, str):
+            return tuple(float(v) for v in value.split(",") if v.strip())
+        return tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise EstimatorError(f"{name}: cannot read {value!r} as numbers") from None

@@ -80,7 +80,7 @@ class HMMConfig:
     def __post_init__(self) -> None:
         check_bounds(self, {
             "n_states": "count", "n_symbols": "count", "theta_scale": "positive",
-            "n_training_runs": "count", "training_rooms": "count", "training_seed": "count0",
+            "n_training_runs": "count", "training_rooms": "count", "training_seed": "seed",
             "buffer": "count",
         })  # fmt: skip
         if self.training not in _TRAINING:
