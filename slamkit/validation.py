@@ -1,4 +1,5 @@
-"""Range checks of estimator options, shared by every config's ``__post_init__``, and of seeds.
+"""Range checks of estimator options, shared by every config's ``__post_init__``, and the checks
+a run makes before it allocates or stores anything (seeds, memory).
 
 A config names the bound of each numeric option once (``{"particles": "count", ...}``);
 :func:`check_bounds` refuses a value outside it (for a tuple option, any element outside it),
@@ -17,7 +18,9 @@ finite floats; ``1e-150 ≤ σ ≤ 1e150`` keeps them so with room for the produ
 :func:`declared_bounds` reads the bounds a config declares back (``slamkit methods NAME`` prints
 them), by making its default instance and recording what its checks name.
 
-:func:`check_seed` bounds a seed to what a run can store (an Estimate keeps it as int64).
+:func:`check_seed` bounds a seed to what a run can store (an Estimate keeps it as int64), and
+:func:`check_memory` refuses a run whose arrays would not fit in the machine's available memory
+before they are allocated (:func:`available_memory`).
 """
 
 from __future__ import annotations
@@ -25,8 +28,10 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
+import os
 from collections.abc import Callable, Mapping
 from contextvars import ContextVar
+from pathlib import Path
 from typing import Any, Literal
 
 from slamkit.errors import EstimatorError, SlamkitError
@@ -36,8 +41,10 @@ __all__ = [
     "SIGMA_MAX",
     "SIGMA_MIN",
     "Bound",
+    "available_memory",
     "bound_text",
     "check_bounds",
+    "check_memory",
     "check_seed",
     "check_value",
     "declared_bounds",
@@ -178,3 +185,46 @@ def check_seed(seed: int | None, where: str, error: type[SlamkitError] = Slamkit
     why = check_value(seed, "seed")
     if why is not None:
         raise error(f"{where}: seed {why}, got {seed!r}")
+
+
+def available_memory() -> tuple[int, str] | None:
+    """The memory [bytes] a new allocation can take without swapping, and what that figure is:
+    ``MemAvailable`` of ``/proc/meminfo`` (Linux, ``"available"``), else the free physical pages
+    (``os.sysconf('SC_AVPHYS_PAGES')``, ``"free"``), else all of them (``SC_PHYS_PAGES``,
+    ``"of physical memory"``); None where none of these exists."""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024, "available"
+    except (OSError, ValueError, IndexError):
+        pass
+    for key, what in (("SC_AVPHYS_PAGES", "free"), ("SC_PHYS_PAGES", "of physical memory")):
+        try:
+            pages, size = os.sysconf(key), os.sysconf("SC_PAGE_SIZE")
+        except (AttributeError, OSError, ValueError):
+            continue
+        if pages > 0 and size > 0:
+            return pages * size, what
+    return None
+
+
+def _gib(nbytes: float) -> str:
+    gib = nbytes / 2.0**30
+    return f"{gib:.3g} GiB" if gib < 1000 else f"{gib:,.0f} GiB"
+
+
+def check_memory(
+    nbytes: float, what: str, hint: str = "", error: type[SlamkitError] = EstimatorError
+) -> None:
+    """Refuse, with ``error``, to allocate about ``nbytes`` for ``what`` (``"FastSLAM with 10⁹
+    particles × 8 landmark slots"``) when that exceeds the machine's available memory
+    (:func:`available_memory`; no check where it is unknown). One line with both figures and
+    ``hint`` (what to lower), before the allocation: numpy would otherwise raise a bare
+    ``MemoryError``, or the system kill the process as it fills the arrays."""
+    free = available_memory()
+    if free is None or nbytes <= free[0]:
+        return
+    raise error(
+        f"{what}: about {_gib(nbytes)} of memory, more than the {_gib(free[0])} {free[1]} on "
+        "this machine" + (f" ({hint})" if hint else "")
+    )

@@ -18,6 +18,7 @@ from slamkit.validation import (
     SIGMA_MAX,
     SIGMA_MIN,
     check_bounds,
+    check_memory,
     check_seed,
     check_value,
     declared_bounds,
@@ -208,3 +209,76 @@ def test_a_seed_out_of_bounds_given_to_the_library_is_refused_before_the_run():
         run_method("dead-reckoning", log, seed=2**70)
     with pytest.raises(DatasetError, match="dataset 'sim-floor': seed must be an integer"):
         load("sim-floor", seed=-1)
+
+
+# --------------------------------------------------------------------------------------------
+# memory
+
+
+def test_a_run_that_cannot_fit_in_memory_is_refused_with_both_figures(monkeypatch):
+    import slamkit.validation as v
+
+    monkeypatch.setattr(v, "available_memory", lambda: (2**30, "available"))
+    check_memory(2**29, "small")
+    with pytest.raises(EstimatorError) as exc:
+        check_memory(3 * 2**30, "big", "fewer of them")
+    assert str(exc.value) == (
+        "big: about 3 GiB of memory, more than the 1 GiB available on this machine (fewer of them)"
+    )
+    monkeypatch.setattr(v, "available_memory", lambda: None)  # unknown: no check
+    check_memory(1e30, "anything")
+
+
+def test_the_machine_reports_its_available_memory():
+    from slamkit.validation import available_memory
+
+    free = available_memory()
+    assert free is not None and free[0] > 2**20 and free[1]
+
+
+@pytest.mark.parametrize(
+    ("method", "dataset", "extra", "message"),
+    [
+        ("fastslam1", "sim-floor", ["--particles", "1000000000"], "FastSLAM with 1000000000"),
+        (
+            "fastslam2",
+            "sim-floor",
+            ["--particles", "1000000000", "--association", "ml"],
+            "FastSLAM with 1000000000 particles × 16 landmark slots",
+        ),
+        ("ufastslam", "sim-floor", ["--particles", "1000000000"], "UFastSLAM with 1000000000"),
+        ("ro-fastslam", "plaza2", ["--particles", "100000000"], "range-only FastSLAM with"),
+        ("ekf", "plaza2", ["--set", "beacon_particles=100000000000"], "EKF-SLAM with a state"),
+    ],
+)
+def test_absurd_sizes_are_refused_before_allocating(
+    capsys, tmp_path, method, dataset, extra, message
+):
+    """The estimate is made before any array of that size exists (the run would otherwise be
+    killed by the system as it fills them, or end in a MemoryError traceback)."""
+    argv = ["run", method, "--dataset", dataset, "--out", str(tmp_path / "o"), *extra]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"slamkit: error: {message}")
+    assert "GiB of memory, more than the" in err[0]
+
+
+def test_growing_a_particle_map_past_the_memory_is_refused(monkeypatch):
+    """With unknown association the map grows by doubling; a doubling that cannot fit stops
+    with one line instead of a traceback (or the system's kill)."""
+    import slamkit.filtering.common as common
+    from slamkit.filtering.fastslam_updates import ParticleSet
+
+    ps = ParticleSet.initial(np.zeros(3), 10, 4)
+    assert ps.add_slots(4).mu.shape == (10, 8, 2)
+    monkeypatch.setattr(common, "check_memory", _refuse_above(ps.nbytes * 3))
+    with pytest.raises(EstimatorError, match="10 particles × 8 landmark slots"):
+        ps.add_slots(4)
+
+
+def _refuse_above(limit: float) -> typing.Callable[..., None]:
+    def check(nbytes: float, what: str, hint: str = "") -> None:
+        if nbytes > limit:
+            raise EstimatorError(f"{what}: {nbytes} > {limit}")
+
+    return check

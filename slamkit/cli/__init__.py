@@ -58,6 +58,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SlamkitError as exc:
         print(f"slamkit: error: {exc}", file=sys.stderr)
         return 2
+    except MemoryError as exc:  # an allocation no estimate foresaw: one line, not a traceback
+        print(
+            f"slamkit: error: out of memory ({exc or 'an allocation failed'}); ask for fewer "
+            "particles, points or landmarks",
+            file=sys.stderr,
+        )
+        return 2
     except KeyboardInterrupt:
         print("slamkit: interrupted; finished runs are kept (rerun to resume)", file=sys.stderr)
         return 130

@@ -83,6 +83,7 @@ from slamkit.validation import Bound, check_bounds
 
 __all__ = [
     "BEACON_INIT_BOUNDS",
+    "BEACON_START_BYTES",
     "FIRST_CONVERGENCE",
     "BeaconFit",
     "BeaconInitOptions",
@@ -167,6 +168,10 @@ BEACON_INIT_BOUNDS: dict[str, Bound] = {
     "beacon_min_jitter": "nonnegative",
     "beacon_mirror_gap": "nonnegative",
 }
+
+#: the memory one particle of a beacon's start-up filter takes [bytes]: position and log-weight,
+#: twice over (its resampling holds the old cloud and the new)
+BEACON_START_BYTES = 2 * 3 * 8
 
 #: Herranz et al. 2016 Alg. 1 line 9 as written: the beacon enters at its filter's first passed
 #: convergence test, with the cloud's mean and covariance (no confirmation, no Gauss-Newton fit,

@@ -19,15 +19,18 @@ from slamkit.association import check_accept_scale, check_descriptor_sigma
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, circular_mean, wrap
 from slamkit.types import Log
-from slamkit.validation import Bound
+from slamkit.validation import Bound, check_memory
 
 __all__ = [
+    "CONTROL_BIAS_BOUNDS",
+    "FILTER_ASSOCIATION_BOUNDS",
     "LANDMARK_SLOT_FILL",
     "ControlBiasOptions",
     "ControlNoiseUnit",
     "FilterAssociationOptions",
     "KalmanUpdate",
     "ParticleArrays",
+    "check_particle_memory",
     "control_noise_per_metre",
     "filter_noise",
     "gaussian_logpdf",
@@ -201,10 +204,27 @@ class ParticleArrays:
         rows["log_w"] = np.full(n, -np.log(n))
         return replace(state, **rows)
 
+    @property
+    def nbytes(self) -> int:
+        """The bytes the particles' arrays hold."""
+        state: Any = self
+        arrays = [getattr(state, f.name) for f in fields(state)]
+        return sum(a.nbytes for a in arrays if isinstance(a, np.ndarray))
+
     def add_slots(self: _PA, extra: int) -> _PA:
-        """The same particles with ``extra`` more landmark slots, filled per ``SLOT_FILL``."""
+        """The same particles with ``extra`` more landmark slots, filled per ``SLOT_FILL``
+        (refused with one line when the grown arrays would not fit in the available memory)."""
         if extra <= 0:
             return self
+        slots = [a for name in self.SLOT_FILL if (a := getattr(self, name)) is not None]
+        if slots:
+            n, L = slots[0].shape[:2]
+            per_slot = sum(a.nbytes for a in slots) / max(L, 1)
+            check_memory(
+                2.0 * (self.nbytes + per_slot * extra),
+                f"a particle filter with {n} particles × {L + extra} landmark slots",
+                "fewer particles, or stricter association gates",
+            )
         grown = {}
         for name, fill in self.SLOT_FILL.items():
             a = getattr(self, name)
@@ -213,6 +233,17 @@ class ParticleArrays:
                 grown[name] = np.concatenate([a, new], axis=1)
         state: Any = self
         return replace(state, **grown)
+
+
+def check_particle_memory(
+    one: ParticleArrays, n: int, what: str, per_particle: int = 0, shared: float = 0.0
+) -> None:
+    """Refuse ``n`` particles shaped like ``one`` (the arrays of a single particle, plus
+    ``per_particle`` bytes of a step's work, e.g. sigma points, and ``shared`` bytes besides)
+    when they would not fit in the available memory, before they are allocated
+    (:func:`~slamkit.validation.check_memory`, naming ``what``). The estimate counts the
+    particles twice: resampling holds the old set and the new one."""
+    check_memory(2.0 * n * (one.nbytes + per_particle) + shared, what, "fewer particles")
 
 
 @dataclass(frozen=True)

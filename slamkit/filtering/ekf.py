@@ -65,6 +65,7 @@ from slamkit import association as da
 from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import (
     BEACON_INIT_BOUNDS,
+    BEACON_START_BYTES,
     BeaconInitOptions,
     BeaconStart,
     beacon_start_step,
@@ -81,7 +82,7 @@ from slamkit.geometry import FloatArray, wrap
 from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor, motion_model
 from slamkit.progress import steps
 from slamkit.types import Estimate, Log
-from slamkit.validation import check_bounds
+from slamkit.validation import check_bounds, check_memory
 
 __all__ = [
     "EKFConfig",
@@ -636,6 +637,26 @@ class EKFSlam:
         return means, covs
 
 
+def _check_state_memory(log: Log, config: EKFConfig) -> None:
+    """Refuse, before the run, a Log whose full EKF state would not fit in the available memory
+    (:func:`~slamkit.validation.check_memory`): with known ids its ``L`` landmarks make a state
+    of ``n = 3 + 2L`` (plus the range biases), an update holds about four ``n × n`` matrices
+    (``P``, ``K H P``, the sums and the result), and each range-only beacon a start-up filter
+    of ``beacon_particles`` points."""
+    meas = log.measurements
+    L = len(meas.landmark_ids)
+    range_only = bool(meas.range_only.any())
+    n = 3 + (config.range_bias == "global") + L * (
+        3 if config.range_bias == "beacon" and range_only else 2
+    )
+    starts = f" and {L} beacon start-ups of {config.beacon_particles} particles"
+    check_memory(
+        32.0 * n * n + BEACON_START_BYTES * L * config.beacon_particles * range_only,
+        f"EKF-SLAM with a state of {n} ({L} landmarks){starts if range_only else ''}",
+        "the covariance is n × n, a start-up filter holds beacon_particles points",
+    )
+
+
 def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None) -> Estimate:
     """Run EKF-SLAM (Herranz et al. 2016 Alg. 1) over a whole log: poses, covariances, landmarks."""
     config = config or EKFConfig()
@@ -645,6 +666,8 @@ def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None)
             f"EKF-SLAM on '{log.name}' with association='known' needs known data association; "
             "the log has landmark id -1 rows (use association='nn' or 'jcbb')"
         )
+    if not unknown:
+        _check_state_memory(log, config)
     Q, R = filter_noise(log, config.control_sigmas, config.range_sigma, config.bearing_sigma,
                         config.control_noise_unit, config.control_floor_sigmas)  # fmt: skip
     meta_range = log.meta.get("max_range")

@@ -93,6 +93,7 @@ from numpy.typing import ArrayLike
 from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import (
     BEACON_INIT_BOUNDS,
+    BEACON_START_BYTES,
     BeaconInitOptions,
     beacon_converged,
     refine_beacon,
@@ -107,6 +108,7 @@ from slamkit.filtering.common import (
     ControlNoiseUnit,
     FilterAssociationOptions,
     check_control_bias,
+    check_particle_memory,
     filter_noise,
     symmetrize,
     validate_association_options,
@@ -286,6 +288,13 @@ class FastSLAM(ParticleFilter[ParticleSet, FastSLAMConfig]):
         ids = list(landmark_ids or [])
         n = config.particles
         L = capacity if unknown else max(len(ids), 1)
+        one = replace(
+            ParticleSet.initial(x0, 1, L),
+            **option_fields(config, 1, L, motion.control_dim, unknown, "FastSLAM"),
+        )
+        starts = len(ids) * config.beacon_particles if isinstance(sensor, RangeSensor) else 0
+        what = f"FastSLAM with {n} particles × {L} landmark slots"
+        check_particle_memory(one, n, what, shared=BEACON_START_BYTES * starts)
         extra = option_fields(config, n, L, motion.control_dim, unknown, "FastSLAM")
         ps = replace(ParticleSet.initial(x0, n, L), **extra)
         index = {} if unknown else {lid: i for i, lid in enumerate(ids)}

@@ -63,6 +63,7 @@ from numpy.typing import ArrayLike
 from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import (
     BEACON_INIT_BOUNDS,
+    BEACON_START_BYTES,
     BeaconInitOptions,
     BeaconStart,
     beacon_start_step,
@@ -73,6 +74,7 @@ from slamkit.filtering.beacon_pf import (
 from slamkit.filtering.common import (
     ControlNoiseUnit,
     ParticleArrays,
+    check_particle_memory,
     filter_noise,
     symmetrize,
     weighted_pose_mean_cov,
@@ -346,8 +348,15 @@ def run_ro_fastslam(
     ids = meas.landmark_ids
     index = {lid: i for i, lid in enumerate(ids)}
     dim = 3 if config.range_bias == "beacon" else 2
-    bp = BeaconParticles.initial(log.initial_pose, config.particles, max(len(ids), 1),
-                                 config.beacon_points, dim)  # fmt: skip
+    L, B = max(len(ids), 1), config.beacon_points
+    one = BeaconParticles.initial(log.initial_pose, 1, L, B, dim)
+    check_particle_memory(
+        one,
+        config.particles,
+        f"range-only FastSLAM with {config.particles} particles × {L} beacons × {B} beacon_points",
+        shared=BEACON_START_BYTES * L * config.beacon_particles,
+    )
+    bp = BeaconParticles.initial(log.initial_pose, config.particles, L, B, dim)
     shared: dict[int, BeaconStart | None] = {}
     if config.range_bias == "particle":
         bias = config.range_bias_mean + config.range_bias_sigma * rng.standard_normal(

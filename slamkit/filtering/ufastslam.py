@@ -73,6 +73,7 @@ from numpy.typing import ArrayLike
 from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import (
     BEACON_INIT_BOUNDS,
+    BEACON_START_BYTES,
     beacon_converged,
     resample_regularized,
     ring_init,
@@ -84,6 +85,7 @@ from slamkit.filtering.common import (
     ControlBiasOptions,
     FilterAssociationOptions,
     check_control_bias,
+    check_particle_memory,
     noise_overrides,
     symmetrize,
     validate_association_options,
@@ -386,7 +388,15 @@ class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
         ids = list(landmark_ids or [])
         n = config.particles
         L = capacity if unknown else max(len(ids), 1)
-        extra = option_fields(config, n, L, motion.control_dim, unknown, "UFastSLAM")
+        c = motion.control_dim
+        one = replace(
+            UParticles.initial(x0, 1, L, P0), **option_fields(config, 1, L, c, unknown, "UFastSLAM")
+        )
+        sigma_points = 8 * (2 * (3 + c) + 1) * (3 + c + 3)  # the prediction's, and propagated
+        starts = len(ids) * config.beacon_particles if isinstance(sensor, RangeSensor) else 0
+        what = f"UFastSLAM with {n} particles × {L} landmark slots"
+        check_particle_memory(one, n, what, sigma_points, BEACON_START_BYTES * starts)
+        extra = option_fields(config, n, L, c, unknown, "UFastSLAM")
         st = replace(UParticles.initial(x0, n, L, P0), **extra)
         index = {} if unknown else {lid: i for i, lid in enumerate(ids)}
         return cls(motion, sensor, config, rng, st, index)
