@@ -84,19 +84,14 @@ def test_user_errors_exit_2_with_one_line(argv, message, capsys):
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (
-            ["run", "ekf", "--dataset", "plaza1", "--seed", "-3"],
-            "seed must be non-negative, got -3",
-        ),
-        (["show", "sim-floor", "--seed", "-1"], "dataset 'sim-floor': seed must be non-negative"),
         (["run", "fastslam2", "--dataset", "sim-floor", "--particles", "0"], "particles must be"),
         (["noise-fit", "--dataset", "plaza2", "--probes", "0"], "probes must be at least 1, got 0"),
         (["noise-fit", "--dataset", "sim-floor", "--max-iterations", "0"], "max_iterations must"),
     ],
 )
-def test_bad_seeds_and_counts_exit_2_with_one_line(argv, message, capsys):
-    """A negative seed reached numpy as a traceback; no probe or no iteration gave a wrong
-    message or an IndexError."""
+def test_bad_counts_exit_2_with_one_line(argv, message, capsys):
+    """No particle, no probe or no iteration gave a wrong message or an IndexError (bad seeds:
+    tests/test_validation.py)."""
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("slamkit: error: ") and message in err[0]

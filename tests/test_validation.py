@@ -199,6 +199,26 @@ def test_a_seed_is_an_integer_an_estimate_can_store():
             check_seed(bad, "x")  # type: ignore[arg-type]
 
 
+@pytest.mark.parametrize("seed", ["99999999999999999999999", "-3", "1e3"])
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["run", "ekf", "--dataset", "plaza2"],
+        ["compare", "--dataset", "plaza2"],
+        ["show", "sim-floor"],
+        ["datasets", "sim-floor"],
+    ],
+)
+def test_a_seed_out_of_bounds_is_one_line_from_the_command_line(capsys, command, seed):
+    """``--seed 99999999999999999999999`` ran and then failed to store the Estimate."""
+    with pytest.raises(SystemExit) as exc:
+        main([*command, "--seed", seed])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"slamkit {command[0]}: error: argument --seed: ")
+    assert "must be an integer in [0, 2⁶³ − 1]" in err[0] or "not an integer" in err[0]
+
+
 def test_a_seed_out_of_bounds_given_to_the_library_is_refused_before_the_run():
     from slamkit.datasets import load
     from slamkit.errors import DatasetError

@@ -23,6 +23,7 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
+from typing import NoReturn
 
 from slamkit import __version__
 from slamkit.cli import compare, convert, datasets, evaluate, methods, noise_fit, run, show
@@ -34,8 +35,15 @@ __all__ = ["build_parser", "main"]
 COMMANDS = (datasets, methods, show, convert, run, evaluate, compare, noise_fit)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse whose errors are one line, as slamkit's own are (the usage is ``--help``)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="slamkit", description=(__doc__ or "").split("\n\n")[0])
+    p = _Parser(prog="slamkit", description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--version", action="version", version=f"slamkit {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in COMMANDS:

@@ -26,6 +26,7 @@ __all__ = [
     "clip",
     "dataset_options",
     "load_log",
+    "parse_seed",
     "parse_sets",
     "say",
     "table",
@@ -35,6 +36,21 @@ __all__ = [
 WIDTH = 100
 
 DATASET_HELP = "a name from `slamkit datasets`, or a Log .npz (or a folder holding one)"
+
+
+def parse_seed(text: str) -> int:
+    """The ``type`` of a ``--seed`` argument: an integer that
+    :func:`~slamkit.validation.check_seed` accepts (argparse says why it is not, in one line)."""
+    from slamkit.validation import check_value
+
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    why = check_value(value, "seed")
+    if why is not None:
+        raise argparse.ArgumentTypeError(f"{why}, got {value}")
+    return value
 
 
 def add_dataset_option(sp: argparse.ArgumentParser) -> None:
@@ -53,7 +69,9 @@ def add_data(sp: argparse.ArgumentParser, dataset: bool = True) -> None:
         sp.add_argument("--dataset", required=True, help=DATASET_HELP)
     sp.add_argument("--data-dir", default=None, help="folder with data files (else $SLAMKIT_DATA)")
     add_dataset_option(sp)
-    sp.add_argument("--seed", type=int, default=None, help="seed of a simulated run / a method")
+    sp.add_argument(
+        "--seed", type=parse_seed, default=None, help="seed of a simulated run / a method"
+    )
 
 
 def add_alignment(sp: argparse.ArgumentParser) -> None:

@@ -13,6 +13,7 @@ from slamkit.cli.arguments import (
     add_dataset_option,
     calibration,
     dataset_options,
+    parse_seed,
     parse_sets,
     say,
 )
@@ -33,7 +34,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     sp.add_argument("--runs", type=int, default=1, help="Monte Carlo runs per method")
     sp.add_argument(
         "--seed",
-        type=int,
+        type=parse_seed,
         default=0,
         help="base seed; run i of method m is seeded from (seed, m, i)",
     )
