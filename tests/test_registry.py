@@ -6,7 +6,7 @@ from __future__ import annotations
 import pytest
 
 from slamkit.datasets import find_data_file, get, list_datasets, load
-from slamkit.errors import DataNotFoundError
+from slamkit.errors import DataNotFoundError, DatasetError
 
 
 def test_embedded_datasets_need_no_data_dir(monkeypatch):
@@ -23,12 +23,28 @@ def test_real_datasets_are_listed_first():
 
 def test_missing_file_message_says_where_it_looked(monkeypatch, tmp_path):
     monkeypatch.setenv("SLAMKIT_DATA", str(tmp_path / "env"))
+    (tmp_path / "dir").mkdir()
     with pytest.raises(DataNotFoundError) as info:
         find_data_file("x/y.mat", tmp_path / "dir", dataset="demo", how_to_get="Get it from Z.")
     msg = str(info.value)
     assert "dataset 'demo' needs file 'x/y.mat'" in msg
     assert str(tmp_path / "dir" / "x/y.mat") in msg and str(tmp_path / "env" / "x/y.mat") in msg
     assert msg.endswith("Get it from Z.")
+
+
+def test_a_data_dir_that_is_not_a_folder_is_an_error_not_a_fall_back(monkeypatch, tmp_path):
+    """The environment holds the file, but a ``data_dir`` that does not exist is refused rather
+    than silently passed over (the user meant that folder)."""
+    (tmp_path / "env").mkdir()
+    (tmp_path / "env" / "f.txt").write_text("env")
+    monkeypatch.setenv("SLAMKIT_DATA", str(tmp_path / "env"))
+    for bad in (tmp_path / "missing", tmp_path / "env" / "f.txt", ""):
+        with pytest.raises(DatasetError, match="is not a folder|is empty"):
+            find_data_file("f.txt", bad)
+    with pytest.raises(DatasetError, match="'/nonexistent' is not a folder"):
+        load("plaza2", data_dir="/nonexistent")  # a dataset that needs no data_dir at all
+    with pytest.raises(DatasetError, match="is not a folder"):
+        get("sim-floor").available(tmp_path / "missing")
 
 
 def test_data_dir_comes_before_the_environment(monkeypatch, tmp_path):

@@ -70,12 +70,14 @@ class DatasetInfo:
     options: Mapping[str, str] = field(default_factory=dict, compare=False)
 
     def available(self, data_dir: str | Path | None = None) -> bool:
-        """Whether :meth:`load` can run without raising DataNotFoundError."""
+        """Whether :meth:`load` can run without raising DataNotFoundError (a ``data_dir`` that
+        is not a folder raises DatasetError)."""
+        root = _as_path(data_dir)
         if self.is_available is not None:
-            return self.is_available(_as_path(data_dir))
+            return self.is_available(root)
         try:
             for rel in self.needs:
-                find_data_file(rel, data_dir, dataset=self.name, how_to_get=self.how_to_get)
+                find_data_file(rel, root, dataset=self.name, how_to_get=self.how_to_get)
         except DataNotFoundError:
             return False
         return True
@@ -122,7 +124,16 @@ _REGISTRY: dict[str, DatasetInfo] = {}
 
 
 def _as_path(p: str | Path | None) -> Path | None:
-    return None if p is None else Path(p)
+    """``data_dir`` as a Path, or None; a folder that is not there is an error, not a silent
+    fall-back on ``$SLAMKIT_DATA``."""
+    if p is None:
+        return None
+    if not str(p) or not Path(p).is_dir():
+        what = "is empty" if not str(p) else "is not a folder"
+        raise DatasetError(
+            f"data_dir {str(p)!r} {what} (--data-dir names the folder that holds the data files)"
+        )
+    return Path(p)
 
 
 #: the modules that register the built-in datasets, imported by name on the registry's first
@@ -238,10 +249,12 @@ def load(
     Raises
     ------
     DatasetError
-        For an unknown name, a path without a Log, an option the dataset does not have, a value
-        its loader rejects, or a negative seed.
+        For an unknown name, a path without a Log, a ``data_dir`` that is not a folder, an option
+        the dataset does not have, a value its loader rejects, or a seed outside
+        :func:`~slamkit.validation.check_seed`'s bounds.
     """
     check_seed(seed, f"dataset {name!r}", DatasetError)
+    _as_path(data_dir)
     return get(name).load(data_dir, seed, options)
 
 
@@ -258,10 +271,13 @@ def find_data_file(
     ------
     DataNotFoundError
         Naming every place looked in and, when given, how to obtain the file.
+    DatasetError
+        When ``data_dir`` is not a folder.
     """
     roots: list[Path] = []
-    if data_dir is not None:
-        roots.append(Path(data_dir))
+    root = _as_path(data_dir)
+    if root is not None:
+        roots.append(root)
     env = os.environ.get("SLAMKIT_DATA")
     if env:
         roots.extend(Path(p) for p in env.split(os.pathsep) if p)
