@@ -3,7 +3,9 @@
 ``slamkit datasets [NAME]``      what data there is, and whether it is here; NAME: one in full
 ``slamkit methods [NAME]``       the estimators; NAME: its options
 ``slamkit show NAME``            a dataset's summary and a picture of its truth and dead reckoning
-``slamkit convert SOURCE PATH... -o OUT.npz``   a recorded dataset (e.g. cmu: a Djugash .mat) to a Log
+``slamkit convert SOURCE PATH... -o OUT``   a recorded dataset (e.g. cmu: a Djugash .mat) or a
+                                 graph file to a Log .npz, or to PyFG or g2o (by OUT's suffix)
+``slamkit export NAME -o OUT``   a dataset or a Log file as a Log .npz, a PyFG or a g2o file
 ``slamkit run METHOD --dataset NAME``     run an estimator; writes the Estimate and its metrics
 ``slamkit evaluate ESTIMATE --dataset NAME``  score a saved Estimate against a dataset's truth
 ``slamkit compare --dataset NAME``  every applicable method × seeded runs: table, CSV, JSON, figures
@@ -26,13 +28,23 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from slamkit import __version__
-from slamkit.cli import compare, convert, datasets, evaluate, methods, noise_fit, run, show
+from slamkit.cli import (
+    compare,
+    convert,
+    datasets,
+    evaluate,
+    export,
+    methods,
+    noise_fit,
+    run,
+    show,
+)
 from slamkit.errors import SlamkitError
 
 __all__ = ["build_parser", "main"]
 
 #: the subcommands, in the order ``--help`` lists them
-COMMANDS = (datasets, methods, show, convert, run, evaluate, compare, noise_fit)
+COMMANDS = (datasets, methods, show, convert, export, run, evaluate, compare, noise_fit)
 
 
 class _Parser(argparse.ArgumentParser):

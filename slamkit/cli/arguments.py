@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import sys
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 from slamkit.errors import SlamkitError
 
 if TYPE_CHECKING:
+    from slamkit.datasets.converters import Dropped
     from slamkit.experiments.calibration import RangeCalibration
     from slamkit.types import Log
 
@@ -22,6 +24,7 @@ __all__ = [
     "add_alignment",
     "add_data",
     "add_dataset_option",
+    "add_file_output",
     "calibration",
     "clip",
     "dataset_options",
@@ -30,6 +33,7 @@ __all__ = [
     "parse_sets",
     "say",
     "table",
+    "warn_dropped",
 ]
 
 #: the width of ``slamkit methods`` / ``slamkit datasets`` listings (at most the terminal's)
@@ -72,6 +76,40 @@ def add_data(sp: argparse.ArgumentParser, dataset: bool = True) -> None:
     sp.add_argument(
         "--seed", type=parse_seed, default=None, help="seed of a simulated run / a method"
     )
+
+
+def add_file_output(sp: argparse.ArgumentParser) -> None:
+    """``-o``, ``--to``, ``--vertices``, ``--floor-sigma``: the file written and, for a graph
+    file, its vertex values and odometry floor."""
+    from slamkit.datasets.converters import FORMATS, VERTICES
+
+    sp.add_argument(
+        "-o", "--output", required=True, help="the file to write: .npz (a Log), .pyfg or .g2o"
+    )
+    sp.add_argument(
+        "--to", choices=FORMATS, default=None, help="the format, whatever the suffix of -o"
+    )
+    sp.add_argument(
+        "--vertices",
+        choices=VERTICES,
+        default="auto",
+        help="graph files: the vertex values (auto: the truth where every pose has one, else "
+        "the dead reckoning)",
+    )
+    sp.add_argument(
+        "--floor-sigma",
+        type=float,
+        default=1e-4,
+        metavar="SIGMA",
+        help="graph files: σ added to the odometry where the motion model's covariance is "
+        "rank-deficient (default 1e-4)",
+    )
+
+
+def warn_dropped(dropped: list[Dropped]) -> None:
+    """One line on stderr per kind of row the reader left out."""
+    for d in dropped:
+        print(f"slamkit: warning: left out {d}", file=sys.stderr)
 
 
 def add_alignment(sp: argparse.ArgumentParser) -> None:
