@@ -85,6 +85,13 @@ def test_arrays_are_read_only_and_copied():
             r"'control_cov' is not symmetric",
         ),
         ({"control_cov": -np.eye(3)}, r"'control_cov' is not positive semi-definite"),
+        (
+            {"control_cov": np.stack([np.eye(3)] * 2 + [-np.eye(3)] + [np.eye(3)] * 2)},
+            r"'control_cov' is not positive semi-definite \(row 2\)",
+        ),
+        ({"meas_cov": np.diag([np.inf, 1.0])}, r"'meas_cov' has a non-finite value in row 0"),
+        ({"meas_cov": np.diag([1.0, -1e-3])}, r"'meas_cov' is not positive semi-definite"),
+        ({"initial_cov": np.diag([1.0, np.nan, 1.0])}, r"'initial_cov' has a non-finite value"),
         ({"initial_pose": np.zeros(2)}, r"'initial_pose' has shape \(2,\), expected \(3\)"),
         ({"meta": {"x": object()}}, r"'meta' must be JSON-serialisable"),
     ],

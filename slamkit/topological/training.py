@@ -136,7 +136,7 @@ class TrainingConfig:
         check_bounds(self, {
             "n_states": "count", "n_symbols": "count", "theta_scale": "nonnegative",
             "pseudocount": "nonnegative", "floor": "nonnegative", "ap_max_samples": "count",
-            "n_iter": "count", "tol": "nonnegative", "pose_sigma": "positive",
+            "n_iter": "count", "tol": "nonnegative", "pose_sigma": "sigma",
         })  # fmt: skip
 
 
