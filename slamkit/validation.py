@@ -117,7 +117,8 @@ def check_value(value: Any, bound: Bound) -> str | None:
     for v in value if isinstance(value, tuple) else (value,):
         integral = isinstance(v, numbers.Integral) and not isinstance(v, bool)
         real = integral or (isinstance(v, numbers.Real) and not isinstance(v, bool))
-        if not real or (bound in _INTEGRAL and not integral) or not math.isfinite(v) or not ok(v):
+        finite = integral or (real and math.isfinite(v))  # (an int may be too large for a float)
+        if not finite or (bound in _INTEGRAL and not integral) or not ok(v):
             return f"must be {what}{_WHY.get(bound, '')}"
     return None
 
@@ -209,8 +210,8 @@ def available_memory() -> tuple[int, str] | None:
 
 
 def _gib(nbytes: float) -> str:
-    gib = nbytes / 2.0**30
-    return f"{gib:.3g} GiB" if gib < 1000 else f"{gib:,.0f} GiB"
+    gib = float(min(nbytes, 1e300)) / 2.0**30  # (an estimate may be an int too large to divide)
+    return f"{gib:,.0f} GiB" if 1000 <= gib < 1e9 else f"{gib:.3g} GiB"
 
 
 def check_memory(

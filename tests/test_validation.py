@@ -194,7 +194,7 @@ def test_a_seed_is_an_integer_an_estimate_can_store():
         np.array(SEED_MAX + 1, dtype=np.int64)
     check_seed(SEED_MAX, "x")
     check_seed(None, "x")
-    for bad in (SEED_MAX + 1, -1, 1.5, True):
+    for bad in (SEED_MAX + 1, 10**400, -1, 1.5, True):
         with pytest.raises(SlamkitError, match="x: seed must be an integer in"):
             check_seed(bad, "x")  # type: ignore[arg-type]
 

@@ -236,14 +236,14 @@ class ParticleArrays:
 
 
 def check_particle_memory(
-    one: ParticleArrays, n: int, what: str, per_particle: int = 0, shared: float = 0.0
+    one: ParticleArrays, n: int, what: str, per_particle: int = 0, shared: int = 0
 ) -> None:
     """Refuse ``n`` particles shaped like ``one`` (the arrays of a single particle, plus
     ``per_particle`` bytes of a step's work, e.g. sigma points, and ``shared`` bytes besides)
     when they would not fit in the available memory, before they are allocated
     (:func:`~slamkit.validation.check_memory`, naming ``what``). The estimate counts the
     particles twice: resampling holds the old set and the new one."""
-    check_memory(2.0 * n * (one.nbytes + per_particle) + shared, what, "fewer particles")
+    check_memory(2 * n * (one.nbytes + per_particle) + shared, what, "fewer particles")
 
 
 @dataclass(frozen=True)

@@ -651,7 +651,7 @@ def _check_state_memory(log: Log, config: EKFConfig) -> None:
     )
     starts = f" and {L} beacon start-ups of {config.beacon_particles} particles"
     check_memory(
-        32.0 * n * n + BEACON_START_BYTES * L * config.beacon_particles * range_only,
+        32 * n * n + BEACON_START_BYTES * L * config.beacon_particles * range_only,
         f"EKF-SLAM with a state of {n} ({L} landmarks){starts if range_only else ''}",
         "the covariance is n × n, a start-up filter holds beacon_particles points",
     )
