@@ -3,7 +3,9 @@
 ``slamkit datasets [NAME]``      what data there is, and whether it is here; NAME: one in full
 ``slamkit methods [NAME]``       the estimators; NAME: its options
 ``slamkit show NAME``            a dataset's summary and a picture of its truth and dead reckoning
-``slamkit convert SOURCE PATH... -o OUT.npz``   a recorded dataset (e.g. cmu: a Djugash .mat) to a Log
+``slamkit convert SOURCE PATH... -o OUT``   a recorded dataset (e.g. cmu: a Djugash .mat) or a
+                                 graph file to a Log .npz, or to PyFG or g2o (by OUT's suffix)
+``slamkit export NAME -o OUT``   a dataset or a Log file as a Log .npz, a PyFG or a g2o file
 ``slamkit run METHOD --dataset NAME``     run an estimator; writes the Estimate and its metrics
 ``slamkit evaluate ESTIMATE --dataset NAME``  score a saved Estimate against a dataset's truth
 ``slamkit compare --dataset NAME``  every applicable method × seeded runs: table, CSV, JSON, figures
@@ -25,6 +27,7 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
+from typing import NoReturn
 
 from slamkit import __version__
 from slamkit.cli import (
@@ -32,6 +35,7 @@ from slamkit.cli import (
     convert,
     datasets,
     evaluate,
+    export,
     methods,
     noise_fit,
     report,
@@ -43,11 +47,20 @@ from slamkit.errors import RunsFailedError, SlamkitError
 __all__ = ["build_parser", "main"]
 
 #: the subcommands, in the order ``--help`` lists them
-COMMANDS = (datasets, methods, show, convert, run, evaluate, compare, report, noise_fit)
+COMMANDS = (
+    datasets, methods, show, convert, export, run, evaluate, compare, report, noise_fit
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse whose errors are one line, as slamkit's own are (the usage is ``--help``)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="slamkit", description=(__doc__ or "").split("\n\n")[0])
+    p = _Parser(prog="slamkit", description=(__doc__ or "").split("\n\n")[0])
     p.add_argument("--version", action="version", version=f"slamkit {__version__}")
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for command in COMMANDS:
@@ -72,6 +85,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 1
     except SlamkitError as exc:
         print(f"slamkit: error: {exc}", file=sys.stderr)
+        return 2
+    except MemoryError as exc:  # an allocation no estimate foresaw: one line, not a traceback
+        print(
+            f"slamkit: error: out of memory ({exc or 'an allocation failed'}); ask for fewer "
+            "particles, points or landmarks",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:
         print("slamkit: interrupted; finished runs are kept (rerun to resume)", file=sys.stderr)

@@ -91,13 +91,15 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from slamkit.errors import EstimatorError
-from slamkit.filtering.beacon_pf import BEACON_INIT_BOUNDS, BeaconInitOptions
+from slamkit.filtering.beacon_pf import BEACON_INIT_BOUNDS, BEACON_START_BYTES, BeaconInitOptions
 from slamkit.filtering.common import (
+    CONTROL_BIAS_BOUNDS,
     FILTER_ASSOCIATION_BOUNDS,
     ControlBiasOptions,
     ControlNoiseUnit,
     FilterAssociationOptions,
     check_control_bias,
+    check_particle_memory,
     filter_noise,
     symmetrize,
     validate_association_options,
@@ -201,15 +203,17 @@ class FastSLAMConfig(FilterAssociationOptions, BeaconInitOptions, ControlBiasOpt
     association: FastSLAMAssociation = "known"
 
     def __post_init__(self) -> None:
+        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **BEACON_INIT_BOUNDS,
+                            **CONTROL_BIAS_BOUNDS, "particles": "count",
+                            "resample_threshold": "fraction", "range_scale": "sigma",
+                            "range_sigma": "sigma", "bearing_sigma": "sigma",
+                            "control_sigmas": "sigma",
+                            "control_floor_sigmas": "sigma0"})  # fmt: skip
         validate_association_options(self, FASTSLAM_ASSOCIATIONS, "nn/jcbb are the EKF's")
         if self.motion_noise not in ("control", "pose"):
             raise EstimatorError(f"FastSLAMConfig: motion_noise must be 'control' or 'pose', "
                                  f"got {self.motion_noise!r}")  # fmt: skip
         check_control_bias(self.control_bias_sigmas, "FastSLAMConfig", self.control_bias_tau)
-        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **BEACON_INIT_BOUNDS,
-                            "particles": "count", "resample_threshold": "fraction",
-                            "range_scale": "positive", "range_sigma": "positive",
-                            "bearing_sigma": "positive"})  # fmt: skip
 
 
 
@@ -253,6 +257,13 @@ class FastSLAM(ParticleFilter[ParticleSet, FastSLAMConfig]):
         ids = list(landmark_ids or [])
         n = config.particles
         L = capacity if unknown else max(len(ids), 1)
+        one = replace(
+            ParticleSet.initial(x0, 1, L),
+            **option_fields(config, 1, L, motion.control_dim, unknown, "FastSLAM"),
+        )
+        starts = len(ids) * config.beacon_particles if isinstance(sensor, RangeSensor) else 0
+        what = f"FastSLAM with {n} particles × {L} landmark slots"
+        check_particle_memory(one, n, what, shared=BEACON_START_BYTES * starts)
         extra = option_fields(config, n, L, motion.control_dim, unknown, "FastSLAM")
         ps = replace(ParticleSet.initial(x0, n, L), **extra)
         index = {} if unknown else {lid: i for i, lid in enumerate(ids)}

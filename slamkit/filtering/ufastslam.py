@@ -71,12 +71,14 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from slamkit.errors import EstimatorError
-from slamkit.filtering.beacon_pf import BEACON_INIT_BOUNDS, BeaconInitOptions
+from slamkit.filtering.beacon_pf import BEACON_INIT_BOUNDS, BEACON_START_BYTES, BeaconInitOptions
 from slamkit.filtering.common import (
+    CONTROL_BIAS_BOUNDS,
     FILTER_ASSOCIATION_BOUNDS,
     ControlBiasOptions,
     FilterAssociationOptions,
     check_control_bias,
+    check_particle_memory,
     noise_overrides,
     symmetrize,
     validate_association_options,
@@ -223,16 +225,17 @@ class UFastSLAMConfig(FilterAssociationOptions, BeaconInitOptions, ControlBiasOp
     backend: Backend = "numba"
 
     def __post_init__(self) -> None:
+        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **BEACON_INIT_BOUNDS, **CONTROL_BIAS_BOUNDS,
+                            "particles": "count", "iterations": "count", "alpha": "unit",
+                            "resample_threshold": "fraction", "meas_cov_scale": "sigma",
+                            "range_sigma": "sigma", "bearing_sigma": "sigma",
+                            "control_sigmas": "sigma"})  # fmt: skip
         validate_association_options(self, U_ASSOCIATIONS, "nn/jcbb are the EKF's")
         if self.backend not in BACKENDS:
             raise EstimatorError(
                 f"UFastSLAM: unknown backend {self.backend!r}; known: {', '.join(BACKENDS)}"
             )
         check_control_bias(self.control_bias_sigmas, "UFastSLAMConfig", self.control_bias_tau)
-        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **BEACON_INIT_BOUNDS,
-                            "particles": "count", "iterations": "count", "alpha": "positive",
-                            "resample_threshold": "fraction", "meas_cov_scale": "positive",
-                            "range_sigma": "positive", "bearing_sigma": "positive"})  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -356,7 +359,15 @@ class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
         ids = list(landmark_ids or [])
         n = config.particles
         L = capacity if unknown else max(len(ids), 1)
-        extra = option_fields(config, n, L, motion.control_dim, unknown, "UFastSLAM")
+        c = motion.control_dim
+        one = replace(
+            UParticles.initial(x0, 1, L, P0), **option_fields(config, 1, L, c, unknown, "UFastSLAM")
+        )
+        sigma_points = 8 * (2 * (3 + c) + 1) * (3 + c + 3)  # the prediction's, and propagated
+        starts = len(ids) * config.beacon_particles if isinstance(sensor, RangeSensor) else 0
+        what = f"UFastSLAM with {n} particles × {L} landmark slots"
+        check_particle_memory(one, n, what, sigma_points, BEACON_START_BYTES * starts)
+        extra = option_fields(config, n, L, c, unknown, "UFastSLAM")
         st = replace(UParticles.initial(x0, n, L, P0), **extra)
         index = {} if unknown else {lid: i for i, lid in enumerate(ids)}
         return cls(motion, sensor, config, rng, st, index)
