@@ -80,7 +80,7 @@ def _hfslam(log: Log, rng: np.random.Generator, cfg: Any) -> Estimate:
 def _sam(log: Log, rng: np.random.Generator, cfg: Any) -> Estimate:
     from slamkit.smoothing.smoothers import sam
 
-    return sam(log, cfg)
+    return sam(log, cfg, rng=rng)
 
 
 def _isam2(log: Log, rng: np.random.Generator, cfg: Any) -> Estimate:
@@ -101,9 +101,14 @@ def _hmm_applies(log: Log) -> bool:
     return applies(log)
 
 
-def _ekf_draws(log: Log) -> bool:
+def _ekf_draws(log: Log, cfg: Any) -> bool:
     """The EKF draws random numbers only to start range-only beacons."""
     return bool(log.measurements.range_only.any())
+
+
+def _sam_draws(log: Log, cfg: Any) -> bool:
+    """SAM draws random numbers only for a random start or the global strategy's draws."""
+    return bool(cfg.draws_random)
 
 
 _FILTERS = "slamkit.experiments.fastslam_configs"
@@ -191,6 +196,7 @@ for _info in (
         description="batch SAM on GTSAM (Dellaert & Kaess 2006): LM/GN, COLAMD, marginals",
         config="slamkit.smoothing.sam:SamConfig",
         run=_sam,
+        stochastic=_sam_draws,
         unknown_association="nn",
     ),
     MethodInfo(

@@ -216,9 +216,11 @@ def resolve_methods(cfg: CompareConfig, log: Log) -> list[str]:
 
 
 def _runs_of(cfg: CompareConfig, method: str, log: Log | None = None) -> int:
-    from slamkit.experiments.methods import get_method
+    from slamkit.experiments.methods import get_method, make_config
 
-    if get_method(method).is_stochastic(log) or _simulated(cfg.dataset):
+    info = get_method(method)
+    config = make_config(info, cfg.options.get(method, {})) if log is not None else None
+    if info.is_stochastic(log, config) or _simulated(cfg.dataset):
         return cfg.runs
     return 1
 

@@ -54,9 +54,10 @@ class MethodInfo:
     config: type | str
     run: Callable[[Log, np.random.Generator, Any], Estimate]
     applies: Callable[[Log], bool] = lambda log: True
-    #: whether a run draws random numbers; a function of the Log where that depends on the data
-    #: (the EKF draws only to start range-only beacons)
-    stochastic: bool | Callable[[Log], bool] = False
+    #: whether a run draws random numbers; a function of the Log and the config where that
+    #: depends on them (the EKF draws only to start range-only beacons, SAM only for a random
+    #: start or the global strategy's draws)
+    stochastic: bool | Callable[[Log, Any], bool] = False
     #: the ``association`` option to use when a Log has rows without landmark ids (None: the
     #: method has no such option)
     unknown_association: str | None = None
@@ -74,10 +75,13 @@ class MethodInfo:
             raise TypeError(f"method {self.name!r}: config {self.config!r} is not a dataclass")
         return target
 
-    def is_stochastic(self, log: Log | None = None) -> bool:
-        """Whether runs on ``log`` differ by seed (without a Log: whether they can)."""
+    def is_stochastic(self, log: Log | None = None, config: Any = None) -> bool:
+        """Whether runs on ``log`` with ``config`` (default: the default config) differ by seed
+        (without a Log: whether they can)."""
         if callable(self.stochastic):
-            return True if log is None else bool(self.stochastic(log))
+            if log is None:
+                return True
+            return bool(self.stochastic(log, self.config_type() if config is None else config))
         return self.stochastic
 
 

@@ -29,6 +29,7 @@ from slamkit.geometry import FloatArray, compose
 from slamkit.models.motion import cumulative_compose
 from slamkit.progress import steps
 from slamkit.smoothing.factors import FactorFactory
+from slamkit.smoothing.global_start import random_values, solve_global
 from slamkit.smoothing.graph import build_graph, insert_pose, start_values
 from slamkit.smoothing.init import gauss_newton_range, grid_vote
 from slamkit.smoothing.options import GraphOptions
@@ -55,7 +56,7 @@ __all__ = [
     "solve_batch",
 ]
 
-Initial = Literal["auto", "dead_reckoning", "incremental", "front_end"]
+Initial = Literal["auto", "dead_reckoning", "incremental", "front_end", "random", "global"]
 #: One optimiser run: the graph, the start values handed to GTSAM and the number of factors the
 #: graph held then (an incremental start keeps adding to the same graph; its first ``n`` factors
 #: are the prefix solved), see ``sam(record=...)``.
@@ -84,6 +85,11 @@ class SamConfig(GraphOptions):
         that estimate anyway, and ``dead_reckoning`` with known ids; the config holds the one
         chosen. From dead reckoning, Victoria Park's batch solve stopped at 364× its front end's
         error (73 m against the GPS, ``benchmarks/results/cli-victoria-defaults-2026-12-22.md``).
+        ``random``: every pose and landmark uniform over the site, headings uniform
+        (:func:`~slamkit.smoothing.global_start.random_values`, from the run's generator), the test
+        of the basin. ``global``: the global strategy of :mod:`slamkit.smoothing.global_start`,
+        the dead-reckoning start plus ``global_draws`` starts with random landmarks (and the front
+        end's estimate with unknown association), each solved, the lowest total error kept.
         The final solve is always one batch solve of the whole graph.
     revote_rounds, revote_min_gain
         Escape from a wrong basin of a range-only beacon (:func:`revote_beacons`): after a
@@ -92,6 +98,10 @@ class SamConfig(GraphOptions):
         ``Σ r²/σ²``), the beacon is moved there and the graph solved again, at most
         ``revote_rounds`` times (0: off, the seed's single solve). A re-solve is kept only if
         it lowers the total error.
+    global_draws
+        With ``initial="global"``: how many starts with the landmarks drawn uniformly over the
+        site are solved besides the grid-voted one (0: that one only; the draws use the run's
+        generator).
     heading_bias_grid
         Candidate heading-rate biases [rad/s] (``GraphOptions.heading_rate_bias``) for a profile
         likelihood: SAM is solved once per candidate, the one with the lowest total error (the
@@ -110,7 +120,14 @@ class SamConfig(GraphOptions):
     initial_chunk: int = 200
     revote_rounds: int = 0
     revote_min_gain: float = 10.0
+    global_draws: int = 2
     heading_bias_grid: tuple[float, ...] | None = None
+
+    @property
+    def draws_random(self) -> bool:
+        """Whether a solve draws random numbers (a random start, or the global strategy's
+        random-landmark starts): the run's generator then matters."""
+        return self.initial == "random" or (self.initial == "global" and self.global_draws > 0)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -132,6 +149,7 @@ class SamConfig(GraphOptions):
             "max_iterations": "count", "relative_tolerance": "nonnegative",
             "covariance_stride": "count", "initial_chunk": "count",
             "revote_rounds": "count0", "revote_min_gain": "nonnegative",
+            "global_draws": "count0",
         })  # fmt: skip
 
 
@@ -315,8 +333,50 @@ def revote_beacons(
     return out
 
 
+def _solve_revote(
+    problem: GraphProblem,
+    graph: gtsam.NonlinearFactorGraph,
+    initial: gtsam.Values,
+    config: SamConfig,
+    where: str,
+    solve_log: list[Solve],
+    timing: dict[str, float],
+) -> tuple[gtsam.Values, float, int, dict[str, Any]]:
+    """One start solved as SAM solves: the optimiser, then up to ``config.revote_rounds`` beacon
+    re-votes (:func:`revote_beacons`), each kept only if it lowers the total error. Returns the
+    result, its total error, the iterations and ``{"revotes": [...]}``; adds the time inside GTSAM
+    to ``timing["optimize"]`` and the re-votes' own to ``timing["revote"]``."""
+    t2 = time.perf_counter()
+    result, iterations = solve_batch(graph, initial, config, where, solve_log)
+    timing["optimize"] += time.perf_counter() - t2
+    moved: list[dict[str, Any]] = []
+    err_result = total_error(graph, result)
+    for r in range(max(int(config.revote_rounds), 0)):
+        t2 = time.perf_counter()
+        new = revote_beacons(problem, result, config.revote_min_gain)
+        timing["revote"] += time.perf_counter() - t2
+        if not new:
+            break
+        moved_start = gtsam.Values(result)
+        for lid, m in new.items():
+            moved_start.update(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
+        t2 = time.perf_counter()
+        cand, it = solve_batch(graph, moved_start, config, f"{where} re-vote {r + 1}", solve_log)
+        timing["optimize"] += time.perf_counter() - t2
+        err_cand = total_error(graph, cand)
+        gain = err_result - err_cand
+        moved.append({"round": r + 1, "beacons": sorted(new), "error_gain": gain})
+        if gain <= 0:
+            break
+        result, iterations, err_result = cand, iterations + it, err_cand
+    return result, err_result, iterations, {"revotes": moved}
+
+
 def profile_heading_bias(
-    log: Log, config: SamConfig, record: list[Solve] | None = None
+    log: Log,
+    config: SamConfig,
+    record: list[Solve] | None = None,
+    rng: np.random.Generator | None = None,
 ) -> tuple[float, list[dict[str, float]]]:
     """The heading-rate bias of ``config.heading_bias_grid`` that SAM's total error prefers, refined
     by a parabola through the best candidate and its neighbours (see :class:`SamConfig`)."""
@@ -325,7 +385,7 @@ def profile_heading_bias(
     base = dataclasses.replace(config, heading_bias_grid=None, covariances="none")
     errors = []
     for b in grid:
-        est = sam_known(log, dataclasses.replace(base, heading_rate_bias=b), record=record)
+        est = sam_known(log, dataclasses.replace(base, heading_rate_bias=b), record=record, rng=rng)
         errors.append(float(est.params["final_error"]))
     i = int(np.argmin(errors))
     trace = [{"heading_rate_bias": b, "final_error": e} for b, e in zip(grid, errors, strict=True)]
@@ -344,6 +404,7 @@ def sam_known(
     *,
     record: list[Solve] | None = None,
     start: Estimate | None = None,
+    rng: np.random.Generator | None = None,
 ) -> Estimate:
     """Batch SAM on ``log``'s landmark ids (Herranz et al. 2016, Alg. 3), the back end of
     :func:`slamkit.smoothing.sam` with known ids and of its unknown association on the ids its
@@ -364,8 +425,11 @@ def sam_known(
     (GTSAM factors and values), ``optimize`` (inside GTSAM's optimiser, prefix solves included),
     ``revote`` (the re-vote's grid votes and costs, outside GTSAM), ``marginals``, and
     ``build`` / ``solve`` / ``total`` as before. ``start``: the estimate ``initial="front_end"``
-    starts from (given by the unknown-association path,
-    :func:`~slamkit.smoothing.smoothers.sam_unknown`).
+    starts from, and one more candidate start of ``initial="global"`` (given by the
+    unknown-association path, :func:`~slamkit.smoothing.smoothers.sam_unknown`). ``rng``: the
+    generator of ``initial="random"`` and of the global strategy's draws (required by those;
+    otherwise unread). With ``initial="global"``, ``params['global_candidates']`` lists every
+    start's final error and ``params['global_start']`` names the one kept.
 
     Raises
     ------
@@ -384,10 +448,15 @@ def sam_known(
             "(association='nn' or 'jcbb'); with known ids there is none: use 'dead_reckoning' or "
             "'incremental'"
         )
+    if config.draws_random and rng is None:
+        raise EstimatorError(
+            f"sam: initial={config.initial!r} draws random starts: pass rng= (a "
+            "numpy.random.Generator; the method registry passes the run's)"
+        )
     t0 = time.perf_counter()
     profile: list[dict[str, float]] = []
     if config.heading_bias_grid is not None:
-        b, profile = profile_heading_bias(log, config, record)
+        b, profile = profile_heading_bias(log, config, record, rng)
         config = dataclasses.replace(config, heading_rate_bias=b)
     t_profile = time.perf_counter() - t0
     problem = build_problem(log, config)
@@ -395,40 +464,38 @@ def sam_known(
     solve_log: list[Solve] = []  # every optimiser run of this call
     prefix: dict[str, float] = {"prefix_optimize": 0.0}
     t1 = time.perf_counter()
+    given: gtsam.Values | None = None
     if config.initial == "incremental":
         graph, initial, solves = incremental_initial(problem, config, solve_log, prefix)
     else:
         graph, initial = build_graph(problem)
-        if config.initial == "front_end" and start is not None:
-            initial = start_values(initial, problem, start)
+        if start is not None and config.initial in ("front_end", "global"):
+            given = start_values(initial, problem, start)
+            if config.initial == "front_end":
+                initial = given
+        elif config.initial == "random":
+            assert rng is not None
+            initial = random_values(problem, initial, rng)
     t_build = time.perf_counter() - t0
     t_graph = time.perf_counter() - t1
-    t_opt = prefix["prefix_optimize"]
-    t_revote = 0.0
-    t2 = time.perf_counter()
-    result, iterations = solve_batch(graph, initial, config, f"{log.name}: sam", solve_log)
-    t_opt += time.perf_counter() - t2
-    moved: list[dict[str, Any]] = []
-    err_result = total_error(graph, result)
-    for r in range(max(int(config.revote_rounds), 0)):
-        t2 = time.perf_counter()
-        new = revote_beacons(problem, result, config.revote_min_gain)
-        t_revote += time.perf_counter() - t2
-        if not new:
-            break
-        moved_start = gtsam.Values(result)
-        for lid, m in new.items():
-            moved_start.update(L(lid), gtsam.Point2(float(m[0]), float(m[1])))
-        t2 = time.perf_counter()
-        cand, it = solve_batch(graph, moved_start, config, f"{log.name}: sam re-vote {r + 1}",
-                               solve_log)  # fmt: skip
-        t_opt += time.perf_counter() - t2
-        err_cand = total_error(graph, cand)
-        gain = err_result - err_cand
-        moved.append({"round": r + 1, "beacons": sorted(new), "error_gain": gain})
-        if gain <= 0:
-            break
-        result, iterations, err_result = cand, iterations + it, err_cand
+    timing = {"optimize": prefix["prefix_optimize"], "revote": 0.0}
+
+    def solve(begin: gtsam.Values, name: str) -> tuple[gtsam.Values, float, int, dict[str, Any]]:
+        where = f"{log.name}: sam" + (f" ({name} start)" if name else "")
+        return _solve_revote(problem, graph, begin, config, where, solve_log, timing)
+
+    candidates: list[dict[str, Any]] = []
+    if config.initial == "global":
+        best, cands = solve_global(problem, initial, solve, config.global_draws, rng, given)
+        result, err_result, iterations = best.result, best.error, best.iterations
+        details = {**best.details, "start": best.name}
+        candidates = [
+            {"start": c.name, "final_error": c.error, "iterations": c.iterations} for c in cands
+        ]
+    else:
+        result, err_result, iterations, details = solve(initial, "")
+    moved = details["revotes"]
+    t_opt, t_revote = timing["optimize"], timing["revote"]
     t_solve = time.perf_counter() - t0 - t_build
     sol = read_solution(graph, result, problem, config.covariances, config.covariance_stride)
     total = time.perf_counter() - t0
@@ -452,6 +519,8 @@ def sam_known(
         "revotes": moved,
         "heading_bias_profile": profile,
         "initial_error": total_error(graph, initial),
+        "global_candidates": candidates,
+        "global_start": details.get("start"),
         "final_error": err_result,
         "range_bias_estimate": sol.biases,
         "marginals_factorization": sol.marginals_factorization,

@@ -23,6 +23,8 @@ from __future__ import annotations
 import dataclasses
 import time
 
+import numpy as np
+
 from slamkit.errors import EstimatorError
 from slamkit.smoothing.frontend import associations, isam2_front_end, with_associations
 from slamkit.smoothing.isam2 import Isam2Config, Update, cholesky_then_qr, isam2_known
@@ -70,10 +72,11 @@ def sam(
     *,
     record: list[Solve] | None = None,
     start: Estimate | None = None,
+    rng: np.random.Generator | None = None,
 ) -> Estimate:
     """Batch SAM on ``log`` (:func:`~slamkit.smoothing.sam.sam_known`, whose docstring gives the
-    solve, ``record`` and ``start``); with unknown association on the ids its iSAM2 front end
-    found (:func:`sam_unknown`; ``record`` and ``start`` are then unused).
+    solve, ``record``, ``start`` and ``rng``); with unknown association on the ids its iSAM2 front
+    end found (:func:`sam_unknown`; ``record`` and ``start`` are then unused).
 
     Raises
     ------
@@ -83,8 +86,8 @@ def sam(
     """
     config = config or SamConfig()
     if config.association == "known":
-        return sam_known(log, config, record=record, start=start)
-    return sam_unknown(log, config)
+        return sam_known(log, config, record=record, start=start, rng=rng)
+    return sam_unknown(log, config, rng)
 
 
 #: SAM's batch solve counts as stuck when its total error exceeds its front end's on the same
@@ -105,10 +108,11 @@ def worse_than_front_end(sam_error: float, front_error: float) -> str | None:
             f"--set initial=incremental)")  # fmt: skip
 
 
-def sam_unknown(log: Log, config: SamConfig) -> Estimate:
+def sam_unknown(log: Log, config: SamConfig, rng: np.random.Generator | None = None) -> Estimate:
     """Batch SAM with unknown association: the iSAM2 front end (:func:`isam2` with the same
     graph and association options) finds the ids, then the whole graph with those ids is solved
-    in batch by :func:`~slamkit.smoothing.sam.sam_known` (rejected rows left out).
+    in batch by :func:`~slamkit.smoothing.sam.sam_known` (rejected rows left out), from the front
+    end's estimate (``initial="front_end"``) or with it as one candidate (``"global"``).
 
     Raises
     ------
@@ -130,7 +134,8 @@ def sam_unknown(log: Log, config: SamConfig) -> Estimate:
     est = sam_known(
         with_associations(log, ids),
         dataclasses.replace(config, association="known"),
-        start=front if config.initial == "front_end" else None,
+        start=front if config.initial in ("front_end", "global") else None,
+        rng=rng,
     )
     params = {
         **est.params,
