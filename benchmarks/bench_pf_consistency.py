@@ -28,7 +28,7 @@ parts separate that from the covariance read-out and from model error:
 
 Results are cached per part under ``runs/pf-consistency/`` and written to
 ``benchmarks/results/pf-consistency.md`` and ``.png``. Run under ``nice -n 10``: the full set
-takes about 40 minutes of CPU.
+takes about 20 minutes of CPU.
 """
 
 from __future__ import annotations
@@ -295,7 +295,7 @@ def diag_summary(
 
 def part_diag(args: argparse.Namespace) -> dict[str, Any]:
     res: dict[str, Any] = {"sim": {}, "plaza": {}}
-    plan = [(100, args.runs_diag), (1000, args.runs_diag), (10000, 3)]
+    plan = [(100, args.runs_diag), (1000, args.runs_diag)]
     if args.quick:
         plan = [(100, 3), (1000, 3)]
     for meth, variant in FS.items():
@@ -316,7 +316,7 @@ def part_diag(args: argparse.Namespace) -> dict[str, Any]:
     marks = [float(f * (log.times[-1] - log.times[0])) for f in (0.25, 0.5, 0.75, 0.99)]
     for noise, opts in (("loader", {}), ("calibrated", cal)):
         for meth, variant in FS.items():
-            for N, M in ((100, 3), (1000, 1)) if not args.quick else ((100, 1),):
+            for N, M in ((100, 2), (1000, 1)) if not args.quick else ((100, 1),):
                 runs = []
                 for m in range(M):
                     d = diag_run(log, N, variant, m, opts)
@@ -422,6 +422,23 @@ def kalman(world: LinearWorld, u: FloatArray, obs: list[Any]) -> tuple[FloatArra
     return np.array(means), np.array(covs)
 
 
+def localisation(world: LinearWorld, obs: list[Any]) -> FloatArray:
+    """The position variance per step [m², each axis] of a filter that treats its landmark
+    estimates as independent of its pose: landmark ``j`` seen ``n_j`` times before is a fixed
+    point with variance ``r²/n_j`` (its variance given the path), so a sighting weighs as
+    noise ``r² (1 + 1/n_j)``. This is FastSLAM once every particle descends from one ancestor
+    (all share one path and so one map, and no particle's pose moves its map)."""
+    P, n, out = 0.0, np.zeros(world.n_landmarks), []
+    for ids, _ in obs:
+        info = 1.0 / (P + world.q**2)
+        seen = n[ids] > 0
+        info += (1.0 / (world.r**2 * (1.0 + 1.0 / n[ids][seen]))).sum()
+        n[ids] += 1
+        P = 1.0 / info
+        out.append(P)
+    return np.array(out)
+
+
 def fastslam_linear(
     world: LinearWorld, u: FloatArray, obs: list[Any], N: int, variant: str, seed: int
 ) -> tuple[FloatArray, FloatArray]:
@@ -456,7 +473,7 @@ def part_linear(args: argparse.Namespace) -> dict[str, Any]:
     for meth, variant in FS.items():
         for N, M in plan:
             t0 = time.process_time()
-            pf3, kf3, ratio, gap = [], [], [], []
+            pf3, kf3, ratio, gap, limit = [], [], [], [], []
             for m in range(M):
                 truth, u, obs = world.draw(np.random.default_rng(m))
                 km, kc = kalman(world, u, obs)
@@ -464,8 +481,9 @@ def part_linear(args: argparse.Namespace) -> dict[str, Any]:
                 pf3.append(nees(pm - truth[1:], pc).values)
                 kf3.append(nees(km - truth[1:], kc).values)
                 ratio.append(np.trace(pc, axis1=1, axis2=2) / np.trace(kc, axis1=1, axis2=2))
+                limit.append(2.0 * localisation(world, obs) / np.trace(kc, axis1=1, axis2=2))
                 gap.append(nees(pm - km, kc).values)  # the particles' mean against the exact one
-            pf, kf, rt, gp = (np.stack(v) for v in (pf3, kf3, ratio, gap))
+            pf, kf, rt, gp, lim = (np.stack(v) for v in (pf3, kf3, ratio, gap, limit))
             w = windows(t)
             lo, hi = chi2_bounds(M, 2)
             a = pf.mean(0)
@@ -479,6 +497,7 @@ def part_linear(args: argparse.Namespace) -> dict[str, Any]:
                 "window_anees_kalman": [float(kf.mean(0)[s].mean()) for s in w],
                 "window_trace_ratio": [float(np.median(rt[:, s])) for s in w],
                 "window_mean_gap": [float(gp[:, s].mean()) for s in w],
+                "window_limit_ratio": [float(np.median(lim[:, s])) for s in w],
                 "t_end": float(t[-1]),
                 "cpu_per_run": (time.process_time() - t0) / M,
             }
@@ -505,11 +524,11 @@ def part_plaza(args: argparse.Namespace) -> dict[str, Any]:
         if args.quick:
             return 2 if N == 100 else 1
         if meth == "ro-fastslam":
-            return {100: 10, 1000: 3}.get(N, 0)
-        return {100: 10, 1000: 5, 10000: 2}[N]
+            return {100: 10, 1000: 2}.get(N, 0)
+        return {100: 10, 1000: 5, 10000: 1}[N]
 
     def runs_cal(meth: str, N: int) -> int:
-        return runs_for(meth, N) if N < 10000 else (0 if args.quick else 1)
+        return min(runs_for(meth, N), 3) if N == 1000 else runs_for(meth, N) * (N < 10000)
 
     out: dict[str, Any] = {"calibration": cal.describe()}
     print("  plaza1, the loader's noise", flush=True)
@@ -594,8 +613,18 @@ def report(parts: dict[str, Any]) -> str:
         )
         lines += ["", "ANEES per time window (window centre, step):", ""]
         lines += _table(_window_head(r), _window_rows(r))
-        lines += ["", "tr(P_particles) / tr(P_Kalman) per time window:", ""]
-        lines += _table(_window_head(r), _window_rows(r, "window_trace_ratio"))
+        lines += [
+            "",
+            "tr(P_particles) / tr(P_Kalman) per time window; the last row is the ratio a filter "
+            "reaches once all its particles descend from one ancestor (`localisation`: its "
+            "landmarks act as fixed points with their variance given the path, r²/n_j):",
+            "",
+        ]
+        rows = _window_rows(r, "window_trace_ratio")
+        first = next(iter(r.values()))
+        if "window_limit_ratio" in first:
+            rows.append(["one ancestor", str(first["runs"]), *map(_g, first["window_limit_ratio"])])
+        lines += _table(_window_head(r), rows)
         lines.append("")
     for name, title in (
         ("sim", "`sim-pythonrobotics` as registered (`sim`)"),
@@ -603,12 +632,13 @@ def report(parts: dict[str, Any]) -> str:
     ):
         if name in parts:
             r = parts[name]["results"]
-            lo, hi = chi2_bounds(50, 3)
+            M0 = next(iter(r.values()))["runs"]
+            lo, hi = chi2_bounds(M0, 3)
             lines += [
                 f"## {title}",
                 "",
                 "Pose NEES (3 dof) unless said; ANEES = mean over the 500 steps of the "
-                f"per-step mean over M simulated runs (95 % band for M = 50: "
+                f"per-step mean over M simulated runs (95 % band for M = {M0}: "
                 f"{lo:.2f}-{hi:.2f}).",
                 "",
             ]
@@ -827,9 +857,9 @@ def _jsonable(x: Any) -> Any:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--parts", default=",".join(PARTS), help=f"comma-separated, of {PARTS}")
-    ap.add_argument("--runs", type=int, default=50, help="runs at 100 and 1000 particles")
-    ap.add_argument("--runs-large", type=int, default=20, help="runs at 10000 particles (sim)")
-    ap.add_argument("--runs-diag", type=int, default=20, help="runs of the diag part")
+    ap.add_argument("--runs", type=int, default=30, help="runs at 100 and 1000 particles")
+    ap.add_argument("--runs-large", type=int, default=10, help="runs at 10000 particles (sim)")
+    ap.add_argument("--runs-diag", type=int, default=10, help="runs of the diag part")
     ap.add_argument("--quick", action="store_true", help="a few runs of each, for a check")
     ap.add_argument("--report-only", action="store_true", help="write the results from the cache")
     args = ap.parse_args(argv)
