@@ -319,6 +319,11 @@ class Log:
         The prior's covariance.
     sensor_offset : (3,) array
         Pose of the range/bearing sensor in the body frame.
+    range_scale : float
+        The sensor's range model ``r = range_scale · d + n`` (1: ideal). A calibration the
+        dataset states (the CMU Plaza radios read ~7 % long); every method's range model reads
+        it where the method's own ``range_scale`` option is unset, and ``R[0, 0]`` is the
+        variance about the scaled range.
     truth : Truth, optional
     meta : mapping
         JSON-serialisable facts a converter learned (source file, units, corrections applied).
@@ -336,6 +341,7 @@ class Log:
     sensor_offset: FloatArray = field(default_factory=lambda: np.zeros(3))
     truth: Truth | None = None
     meta: Mapping[str, Any] = field(default_factory=dict)
+    range_scale: float = 1.0
 
     def __post_init__(self) -> None:
         s = str(self.meta.get("source", self.name)) if isinstance(self.meta, Mapping) else self.name
@@ -363,6 +369,10 @@ class Log:
         x0 = _array(s, "initial_pose", self.initial_pose, (3,))
         P0 = _covariance(s, "initial_cov", self.initial_cov, 3, None)
         off = _array(s, "sensor_offset", self.sensor_offset, (3,))
+        scale = self.range_scale
+        if not (isinstance(scale, (int, float)) and np.isfinite(scale) and scale > 0):
+            raise _fail(s, f"field 'range_scale' must be positive and finite, got {scale!r}")
+        object.__setattr__(self, "range_scale", float(scale))
         if self.truth is not None and not isinstance(self.truth, Truth):
             raise _fail(s, "field 'truth' must be a Truth or None")
         assoc = None if self.truth is None else self.truth.association
@@ -547,6 +557,8 @@ def save_log(log: Log, path: str | Path) -> Path:
         "sensor_offset": log.sensor_offset,
         "meta": np.array(json.dumps(dict(log.meta))),
     }
+    if log.range_scale != 1.0:
+        arrays["range_scale"] = np.array(log.range_scale)
     if m.descriptor is not None:
         arrays["meas_descriptor"] = m.descriptor
     if log.truth is not None:
@@ -605,6 +617,7 @@ def load_log(path: str | Path) -> Log:
         sensor_offset=f.array("sensor_offset"),
         truth=truth,
         meta={**meta, "source": meta.get("source", src)},
+        range_scale=float(scale) if (scale := f.optional("range_scale")) is not None else 1.0,
     )
 
 

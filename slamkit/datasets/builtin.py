@@ -26,14 +26,19 @@ def _plaza(number: int) -> None:
 
     def loader(data_dir: Path | None, seed: int | None) -> Log:
         from slamkit.datasets.cmu import load_cmu
+        from slamkit.datasets.plaza_calibration import plaza_noise
 
-        return load_cmu(gtsam_data_file(filename), name=f"plaza{number}")
+        name = f"plaza{number}"
+        return load_cmu(gtsam_data_file(filename), name=name, noise=plaza_noise(name))
 
     register(
         DatasetInfo(
             name=f"plaza{number}",
             kind="real",
-            description=f"CMU range-only Plaza{number} (Djugash et al.): odometry + UWB ranges",
+            description=(
+                f"CMU range-only Plaza{number} (Djugash et al.): odometry + UWB ranges; noise "
+                f"model calibrated on Plaza{3 - number}"
+            ),
             size={
                 1: "9658 poses, 3529 ranges, 4 beacons, 1933 s",
                 2: "4091 poses, 1816 ranges, 4 beacons, 410 s",

@@ -29,12 +29,13 @@ What the loader does with it, and why:
   the shortest step (Plaza's first GT row is 0.02 s early), truth is put on the pose times.
 - Which end of ``TD`` is the beacon: the column whose ids are all in ``TL``.
 
-Noise: the files carry none. ``control_sigmas`` (per-step σ of Δd, lateral slip, Δθ) and
-``range_sigma`` are configuration defaults chosen by hand, not fitted to the ground truth. The
-ranges read about 7 % long (``r ≈ 1.07 d``, σ ≈ 0.55 m about that, on both runs and every
-beacon; the "2.8 m bias" of DESIGN §5 is this scale at the runs' mean distance): methods take a
-``range_scale`` fitted on the *other* run (``slamkit run/compare --calibrate-on plaza2``) or
-estimate it (SAM's ``range_bias="scale"``). See docs/design.md.
+Noise: the files carry none. The Log's noise model is a :class:`~slamkit.noise.DatasetNoise`
+given to :func:`load_cmu_arrays` (``noise``): for Plaza1 and Plaza2 the calibration measured on the
+other run (:mod:`slamkit.datasets.plaza_calibration`: the ranges read ~7 % long, ``r ≈ 1.07 d``
+with σ ≈ 0.55 m about that, and the odometry's noise grows with the distance travelled); for any
+other file of this layout hand-chosen defaults (``DEFAULT_NOISE``: per-step σ, an ideal range
+scale), which ``--calibrate-on`` replaces by a fit on a run of the user's own. The Log records
+the model and its provenance in ``meta["noise_model"]``.
 """
 
 from __future__ import annotations
@@ -47,12 +48,30 @@ import numpy as np
 from slamkit.datasets.matfile import check_time, load_mat
 from slamkit.errors import DatasetError
 from slamkit.geometry import FloatArray, circular_mean, wrap
+from slamkit.noise import DatasetNoise
 from slamkit.types import Log, Measurements, MotionSpec, Truth
 
-__all__ = ["DEFAULT_CONTROL_SIGMAS", "DEFAULT_RANGE_SIGMA", "load_cmu", "load_cmu_arrays"]
+__all__ = [
+    "DEFAULT_CONTROL_SIGMAS",
+    "DEFAULT_NOISE",
+    "DEFAULT_RANGE_SIGMA",
+    "load_cmu",
+    "load_cmu_arrays",
+]
 
 DEFAULT_CONTROL_SIGMAS = (0.05, 0.01, 0.02)
 DEFAULT_RANGE_SIGMA = 1.5
+#: the noise model of a Djugash-layout file with no calibration of its own
+DEFAULT_NOISE = DatasetNoise(
+    range_scale=1.0,
+    range_sigma=DEFAULT_RANGE_SIGMA,
+    control_sigmas=DEFAULT_CONTROL_SIGMAS,
+    provenance={
+        "all": "hand-chosen defaults of the Djugash layout, not fitted (per-step σ of Δd, "
+        "lateral slip, Δθ; an ideal range scale): calibrate on a run with truth "
+        "(--calibrate-on)"
+    },
+)
 #: Prior on the first pose (σ of x, y [m], θ [rad]): the estimators' frame is anchored there.
 INITIAL_SIGMAS = (0.01, 0.01, 0.01)
 
@@ -115,10 +134,17 @@ def load_cmu_arrays(
     source: str,
     name: str | None = None,
     *,
-    control_sigmas: tuple[float, float, float] = DEFAULT_CONTROL_SIGMAS,
-    range_sigma: float = DEFAULT_RANGE_SIGMA,
+    noise: DatasetNoise = DEFAULT_NOISE,
 ) -> Log:
-    """Build a :class:`Log` from the arrays of a Djugash-layout file (see the module docstring)."""
+    """Build a :class:`Log` from the arrays of a Djugash-layout file (see the module docstring)
+    with the noise model ``noise``.
+
+    Raises
+    ------
+    DatasetError
+        Also for a noise option that is not positive and finite (naming it).
+    """
+    noise.check(f"{source}: noise model")
     dr = _field(mat, source, ("DR",), 3)
     gt = _field(mat, source, ("GT",), 4, required=False)
     drp = _field(mat, source, ("DRp", "DR_PROC"), 4, required=False)
@@ -210,20 +236,21 @@ def load_cmu_arrays(
         times=times,
         controls=controls,
         motion=MotionSpec("odometry"),
-        control_cov=np.diag(np.square(control_sigmas)),
+        control_cov=noise.control_cov(controls, "odometry", np.diff(times)),
         measurements=meas,
-        meas_cov=np.diag([range_sigma**2, 1.0]),
+        meas_cov=np.diag([noise.range_sigma**2, 1.0]),
         initial_pose=x0,
         initial_cov=np.diag(np.square(INITIAL_SIGMAS)),
         truth=truth,
-        meta=meta,
+        meta={**meta, "noise_model": noise.meta()},
+        range_scale=noise.range_scale,
     )
 
 
 def load_cmu(path: str | Path, name: str | None = None, **kwargs: Any) -> Log:
     """Load a Djugash-layout ``.mat`` file (Plaza, Gesling, UAH) as a range-only :class:`Log`.
 
-    Keyword arguments are passed to :func:`load_cmu_arrays` (``control_sigmas``, ``range_sigma``).
+    Keyword arguments are passed to :func:`load_cmu_arrays` (``noise``).
 
     Raises
     ------

@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike
 from slamkit.association import check_accept_scale, check_descriptor_sigma
 from slamkit.errors import EstimatorError, SlamkitError
 from slamkit.geometry import FloatArray, circular_mean, wrap
+from slamkit.noise import per_metre_control_cov
 from slamkit.types import Log
 from slamkit.validation import Bound
 
@@ -39,6 +40,7 @@ __all__ = [
     "validate_association_options",
     "weighted_mean_cov",
     "weighted_pose_mean_cov",
+    "with_log_range_scale",
 ]
 
 LOG_2PI = float(np.log(2.0 * np.pi))
@@ -335,6 +337,19 @@ def noise_overrides(
     return Q, R
 
 
+_C = TypeVar("_C")
+
+
+def with_log_range_scale(config: _C, log: Log) -> _C:
+    """``config`` with its ``range_scale`` option, where unset (None), taken from the Log's
+    calibrated range model (:attr:`slamkit.types.Log.range_scale`): the one place a filter's
+    range model reads the dataset's scale."""
+    if getattr(config, "range_scale", 1.0) is not None:
+        return config
+    out: _C = replace(config, range_scale=log.range_scale)  # type: ignore[type-var]
+    return out
+
+
 ControlNoiseUnit = Literal["step", "metre"]
 
 
@@ -355,12 +370,9 @@ def control_noise_per_metre(
             f"control_sigmas has {len(control_sigmas)} values but the {log.motion.kind} "
             f"model of '{log.name}' has {c} control components"
         )
-    u = np.asarray(log.controls, dtype=float)
-    dist = np.hypot(u[:, 0], u[:, 1]) if log.motion.kind == "odometry" else np.abs(u[:, 0]) * log.dt
-    floor = np.zeros(c) if floor_sigmas is None else np.asarray(floor_sigmas, dtype=float)
-    var = (np.asarray(control_sigmas, dtype=float) * dist[:, None]) ** 2 + floor**2
-    out: FloatArray = var[:, :, None] * np.eye(c)[None]
-    return out
+    return per_metre_control_cov(
+        log.controls, log.motion.kind, log.dt, control_sigmas, floor_sigmas
+    )
 
 
 def filter_noise(

@@ -76,9 +76,11 @@ from slamkit.filtering.common import (
     filter_noise,
     symmetrize,
     validate_association_options,
+    with_log_range_scale,
 )
 from slamkit.geometry import FloatArray, wrap
 from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor, motion_model
+from slamkit.noise import known_scale
 from slamkit.progress import steps
 from slamkit.types import Estimate, Log
 from slamkit.validation import check_bounds
@@ -115,9 +117,10 @@ class EKFConfig(FilterAssociationOptions, BeaconInitOptions):
         Prior σ of the range bias [m] (``range_bias`` other than ``"none"``).
     range_bias_mean : float
         Prior mean of the range bias [m] (0 unless calibrated on another run).
-    range_scale : float
+    range_scale : float or None
         Range-only data: the known scale ``a`` of the range model ``r = a ‖m − s‖ + b + ε``
-        (1 = ideal). The CMU Plaza ranges read ~7 % long (``a ≈ 1.07``, offset ≈ 0, residual σ
+        (1 = ideal; None, the default: the Log's calibrated
+        :attr:`~slamkit.types.Log.range_scale`). The CMU Plaza ranges read ~7 % long (``a ≈ 1.07``, offset ≈ 0, residual σ
         ≈ 0.55 m on both runs; the constant "2.8 m bias" is this scale at the typical 30-40 m
         range), so a scale calibrated on one run serves the other.
     control_noise_unit, control_floor_sigmas : ``"metre"``: ``control_sigmas`` are per metre
@@ -150,7 +153,7 @@ class EKFConfig(FilterAssociationOptions, BeaconInitOptions):
     range_bias: RangeBias = "none"
     range_bias_sigma: float = 3.0
     range_bias_mean: float = 0.0
-    range_scale: float = 1.0
+    range_scale: float | None = None
     control_noise_unit: ControlNoiseUnit = "step"
     control_floor_sigmas: tuple[float, ...] | None = None
     gate: float | None = None
@@ -426,7 +429,7 @@ class EKFSlam:
             bias=b,
             bias_var=var_b,
             bias_sigma=cfg.range_bias_sigma if own else None,
-            scale=cfg.range_scale,
+            scale=known_scale(cfg.range_scale),
         )
         if step.decision != "entered":
             self.beacons[lid] = step.state
@@ -447,7 +450,7 @@ class EKFSlam:
         if lid not in self.index and not self._start_beacon(lid, r, var):
             return
         pose = self.x[:3]
-        a = self.config.range_scale  # range model r = a ‖m − s‖ + b + ε
+        a = known_scale(self.config.range_scale)  # range model r = a ‖m − s‖ + b + ε
         b, _ = self._bias(lid)
         c = self.index[lid]
         m = self.x[c : c + 2]
@@ -637,7 +640,7 @@ class EKFSlam:
 
 def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None) -> Estimate:
     """Run EKF-SLAM (Herranz et al. 2016 Alg. 1) over a whole log: poses, covariances, landmarks."""
-    config = config or EKFConfig()
+    config = with_log_range_scale(config or EKFConfig(), log)
     unknown = config.association != "known"
     if not unknown and (log.measurements.landmark_id < 0).any():
         raise EstimatorError(

@@ -111,6 +111,7 @@ from slamkit.filtering.common import (
     validate_association_options,
     weighted_mean_cov,
     weighted_pose_mean_cov,
+    with_log_range_scale,
 )
 from slamkit.filtering.fastslam_updates import (
     MotionNoise,
@@ -134,6 +135,7 @@ from slamkit.filtering.resampling import ResamplingScheme
 from slamkit.geometry import FloatArray, circular_mean, wrap
 from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor, motion_model
 from slamkit.models.sensors import SensorModel
+from slamkit.noise import known_scale
 from slamkit.types import Estimate, Log
 from slamkit.validation import check_bounds
 
@@ -175,7 +177,8 @@ class FastSLAMConfig(FilterAssociationOptions, BeaconInitOptions, ControlBiasOpt
         A known range model ``r = a ‖m − s‖ + b + ε`` (a calibration, e.g. from another run, as
         the EKF's options of these names; no online bias estimate): the filter uses the
         geometric range ``(r − b) / a`` with variance ``σ_r² / a²``, the same likelihood up to
-        a factor common to all particles.
+        a factor common to all particles. ``range_scale`` None (default): the Log's
+        :attr:`~slamkit.types.Log.range_scale`.
     beacon_* : range-only beacon initialisation
         (:class:`~slamkit.filtering.beacon_pf.BeaconInitOptions`).
     motion_noise : {"control", "pose"}
@@ -205,7 +208,7 @@ class FastSLAMConfig(FilterAssociationOptions, BeaconInitOptions, ControlBiasOpt
     control_noise_unit: ControlNoiseUnit = "step"
     control_floor_sigmas: tuple[float, ...] | None = None
     motion_noise: MotionNoise = "control"
-    range_scale: float = 1.0
+    range_scale: float | None = None
     range_bias_mean: float = 0.0
     association: FastSLAMAssociation = "known"
 
@@ -472,7 +475,7 @@ def _geometric_ranges(
 ) -> tuple[FloatArray, FloatArray]:
     """Measurements ``z (M, m)`` (range first) and ``R (M, m, m)`` with the known range model
     undone: ``r' = (r − b) / a``, ``R' = T R T``, ``T = diag(1/a, 1, …)``."""
-    a, b = config.range_scale, config.range_bias_mean
+    a, b = known_scale(config.range_scale), config.range_bias_mean
     if a == 1.0 and b == 0.0:
         return z, R
     z = z.copy()
@@ -488,7 +491,7 @@ def run_fastslam(
 ) -> Estimate:
     """Run FastSLAM 1.0 or 2.0 over a whole log, with known ids or (``association="ml"``)
     per-particle ML association (:func:`~slamkit.filtering.particle_filter.run_particle_filter`)."""
-    config = config or FastSLAMConfig()
+    config = with_log_range_scale(config or FastSLAMConfig(), log)
     if config.particles < 1:
         raise EstimatorError(f"FastSLAM needs at least one particle, got {config.particles}")
     unknown = config.association == "ml"

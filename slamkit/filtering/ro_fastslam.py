@@ -76,6 +76,7 @@ from slamkit.filtering.common import (
     filter_noise,
     symmetrize,
     weighted_pose_mean_cov,
+    with_log_range_scale,
 )
 from slamkit.filtering.fastslam import fastslam_predict
 from slamkit.filtering.resampling import (
@@ -87,6 +88,7 @@ from slamkit.filtering.resampling import (
 )
 from slamkit.geometry import FloatArray
 from slamkit.models import MotionModel, RangeSensor, motion_model
+from slamkit.noise import known_scale
 from slamkit.progress import steps
 from slamkit.types import Estimate, Log
 from slamkit.validation import Bound, check_bounds
@@ -129,8 +131,9 @@ class ROFastSLAMConfig(BeaconInitOptions):
     heading_bias_sigma, heading_bias_walk : float
         Prior σ [rad/s] of the per-particle heading-rate bias (0 = none) and its random walk
         [rad/s per step] (see the module docstring).
-    range_scale : float
-        Known scale ``a`` of the range model ``r = a ‖m − s‖ + β + ε`` (1 = ideal; the CMU
+    range_scale : float or None
+        Known scale ``a`` of the range model ``r = a ‖m − s‖ + β + ε`` (None, the default: the
+        Log's :attr:`~slamkit.types.Log.range_scale`; 1 = ideal; the CMU
         Plaza ranges read ~7 % long, see :class:`~slamkit.filtering.ekf.EKFConfig`).
     beacon_init : {"shared", "ring"}
         ``"ring"``: Herranz et al. 2016 Alg. 2 line 13 as written, a ring per beacon per path
@@ -160,7 +163,7 @@ class ROFastSLAMConfig(BeaconInitOptions):
     range_bias_sigma: float = 3.0
     range_bias_mean: float = 0.0
     range_bias_walk: float = 0.01
-    range_scale: float = 1.0
+    range_scale: float | None = None
     heading_bias_sigma: float = 0.0
     heading_bias_walk: float = 1e-5
     beacon_init: BeaconInit = "shared"
@@ -225,14 +228,15 @@ def ro_fastslam_observe(
         per_beacon = config.range_bias == "beacon"
         bias_sigma = config.range_bias_sigma if per_beacon else None
         b0 = config.range_bias_mean if per_beacon else bp.bias[~seen]
+        scale = known_scale(config.range_scale)
         new_pts, new_lw = ring_init(s[~seen], r, np.sqrt(var), plw.shape[-1], rng,
-                                    bias=b0, bias_sigma=bias_sigma, scale=config.range_scale)  # fmt: skip
+                                    bias=b0, bias_sigma=bias_sigma, scale=scale)  # fmt: skip
         points[~seen, col] = new_pts
         plw[~seen, col] = new_lw
     if seen.any():  # lines 15, 17: update the beacon filters and weight the path particles
         lw_new, pred_ll = update_ranges(bp.points[seen, col], bp.point_log_w[seen, col], s[seen],
                                         r, np.full(int(seen.sum()), var), bp.bias[seen],
-                                        scale=config.range_scale)  # fmt: skip
+                                        scale=known_scale(config.range_scale))  # fmt: skip
         pts_new, lw_new = resample_regularized(
             bp.points[seen, col], lw_new, config.beacon_resample_threshold, config.beacon_jitter,
             rng,
@@ -285,7 +289,7 @@ def shared_beacon_observe(
         bias=b,
         bias_var=var_b,
         bias_sigma=cfg.range_bias_sigma if own else None,
-        scale=cfg.range_scale,
+        scale=known_scale(cfg.range_scale),
     )
     if step.decision != "entered":
         return bp, step.state
@@ -319,7 +323,7 @@ def run_ro_fastslam(
     log: Log, rng: np.random.Generator, config: ROFastSLAMConfig | None = None
 ) -> Estimate:
     """Run range-only FastSLAM (Herranz et al. 2016 Alg. 2) over a whole log of ranges."""
-    config = config or ROFastSLAMConfig()
+    config = with_log_range_scale(config or ROFastSLAMConfig(), log)
     meas = log.measurements
     if len(meas) and not meas.range_only.all():
         raise EstimatorError(
@@ -335,8 +339,6 @@ def run_ro_fastslam(
             f"ro-fastslam on '{log.name}': heading_bias_sigma needs the odometry or velocity "
             f"model (the log's is {log.motion.kind!r})"
         )
-    if not config.range_scale > 0:
-        raise EstimatorError(f"ro-fastslam: range_scale must be > 0, got {config.range_scale}")
     Q, R = filter_noise(log, config.control_sigmas, config.range_sigma, None,
                         config.control_noise_unit, config.control_floor_sigmas)  # fmt: skip
     model: MotionModel = motion_model(log.motion)

@@ -28,6 +28,7 @@ from gtsam.symbol_shorthand import L, P, X
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, rotation
 from slamkit.models import BearingRangeSensor
+from slamkit.noise import known_scale
 from slamkit.smoothing.options import GraphOptions
 from slamkit.smoothing.problem import X_TAG, GraphProblem
 
@@ -243,7 +244,7 @@ class FactorFactory:
         z = float(meas.range[row])
         if range_only:
             # a calibrated scale s: z / s = d + n / s (see GraphOptions.range_scale)
-            s = float(p.options.range_scale)
+            s = known_scale(p.options.range_scale)
             z /= s
             sigma = float(np.sqrt(R[0, 0])) / s
             noise = self._range_noise(sigma)

@@ -60,7 +60,8 @@ class GraphOptions:
     range_scale
         Known multiplicative calibration of the ranger: a range reads ``z = s·d + n`` with ``d``
         the true distance, so each range factor uses ``z / s`` with σ ``σ_z / s`` (and landmark
-        initialisation the same corrected ranges). 1: ranges as recorded. On CMU Plaza the ranges
+        initialisation the same corrected ranges). 1: ranges as recorded; None (default): the
+        Log's :attr:`~slamkit.types.Log.range_scale`. On CMU Plaza the ranges
         read ``1.070 d`` (a time-of-flight scale, not an offset: a fit ``z = a d + c`` on either
         run gives ``c`` < 0.04 m); the value is calibrated on the *other* run by
         :func:`slamkit.calibration.fit_range_model`. A bias variable then absorbs what an offset
@@ -151,7 +152,7 @@ class GraphOptions:
     bias_prior_mean: float = 0.0
     range_sigma: float | None = None
     meas_scale: float = 1.0
-    range_scale: float = 1.0
+    range_scale: float | None = None
     control_scale: float = 1.0
     control_sigmas: tuple[float, ...] | None = None
     control_noise_unit: Literal["step", "metre"] = "step"

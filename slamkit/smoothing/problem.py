@@ -23,6 +23,7 @@ GTSAM's ``IndeterminateSystem`` in the middle of an optimisation.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -36,6 +37,7 @@ from slamkit.association import pass_index
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, compose
 from slamkit.models import BearingRangeSensor, motion_model
+from slamkit.noise import known_scale
 from slamkit.smoothing.init import init_range_landmark
 from slamkit.smoothing.odometry import OdometryFactors, odometry_factors
 from slamkit.smoothing.options import GraphOptions
@@ -283,7 +285,7 @@ def entry_position(
         return init_range_landmark(
             options.landmark_init,
             sensor[use, :2],
-            meas.range[problem.rows[js[use]]] / options.range_scale,
+            meas.range[problem.rows[js[use]]] / known_scale(options.range_scale),
             float(sensor[0, 2]),
         )
     first = js[~ro][0]
@@ -345,6 +347,8 @@ def build_problem(log: Log, options: GraphOptions | None = None) -> GraphProblem
         variable is not connected to the prior; the message names the variables.
     """
     options = options or GraphOptions()
+    if options.range_scale is None:  # the Log's calibrated range model
+        options = dataclasses.replace(options, range_scale=log.range_scale)
     t_start = time.perf_counter()
     log = _debiased(log, options)
     slog = _scaled_log(log, options)
@@ -391,7 +395,7 @@ def build_problem(log: Log, options: GraphOptions | None = None) -> GraphProblem
             init[int(lid)] = init_range_landmark(
                 options.landmark_init,
                 sensor[use, :2],
-                meas.range[rows[use]] / options.range_scale,
+                meas.range[rows[use]] / known_scale(options.range_scale),
                 float(sensor[use[0], 2]),
             )
         else:

@@ -27,6 +27,7 @@ from gtsam.symbol_shorthand import L, P
 from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, compose
 from slamkit.models.motion import cumulative_compose
+from slamkit.noise import known_scale
 from slamkit.progress import steps
 from slamkit.smoothing.factors import FactorFactory
 from slamkit.smoothing.graph import build_graph, insert_pose, start_values
@@ -273,8 +274,8 @@ def _range_rows(problem: GraphProblem, values: gtsam.Values) -> dict[int, tuple[
     ro = np.flatnonzero(problem.range_only)
     sensor = compose(poses[pos_of[problem.row_pose[ro]]], log.sensor_offset)[:, :2]
     lids = meas.landmark_id[problem.rows[ro]]
-    z = meas.range[problem.rows[ro]] / options.range_scale
-    sigma = np.sqrt(problem.R[ro, 0, 0]) / options.range_scale
+    z = meas.range[problem.rows[ro]] / known_scale(options.range_scale)
+    sigma = np.sqrt(problem.R[ro, 0, 0]) / known_scale(options.range_scale)
     out: dict[int, tuple[Any, Any, float]] = {}
     for lid in np.unique(lids):
         sel = lids == lid
