@@ -22,7 +22,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
 
 def main(args: argparse.Namespace) -> int:
     from slamkit import plotting
-    from slamkit.datasets.describe import summarise_log
+    from slamkit.datasets.describe import noise_model, summarise_log
     from slamkit.filtering.dead_reckoning import DeadReckoningConfig, dead_reckoning
 
     if args.name and args.dataset and args.name != args.dataset:
@@ -35,8 +35,13 @@ def main(args: argparse.Namespace) -> int:
     log = load_log(args)
     for key, value in summarise_log(log).items():
         print(f"{key:>22}: {value:.3f}" if isinstance(value, float) else f"{key:>22}: {value}")
+    shown = {"noise_model", "method_defaults", "method_defaults_provenance"}
     for key, value in log.meta.items():
-        print(f"{'meta.' + key:>22}: {value}")
+        if key not in shown:
+            print(f"{'meta.' + key:>22}: {value}")
+    print("noise model and the dataset's method settings, with their provenance:")
+    for key, value in noise_model(log):
+        print(f"  {key}: {value}")
     out = Path(args.out) if args.out else Path(f"{log.name}.png")
     dr = dead_reckoning(log, DeadReckoningConfig(covariance=False))
     plotting.save_dataset_overview(log, dr, out)

@@ -64,9 +64,11 @@ def _sigmas(cov: np.ndarray) -> str:
 
 
 def noise_model(log: Log) -> list[tuple[str, str]]:
-    """The Log's noise model as ``(what, value)`` pairs: the σ of Q per control component and
-    of R (range, bearing), then every ``meta`` entry that records the noise's provenance (the
-    loader's defaults, the simulation's true noise, what the filter is told)."""
+    """The Log's noise model as ``(what, value)`` pairs: the σ of Q per control component, of R
+    (range, bearing) and the range scale, then where each comes from (the loader's
+    ``meta["noise_model"]`` provenance, or every ``meta`` entry that speaks of noise: the
+    loader's defaults, the simulation's true noise, what the filter is told), and the dataset's
+    own settings for its methods (``meta["method_defaults"]``) with theirs."""
     names = CONTROL_NAMES.get(log.motion.kind)
     q_dim = log.control_cov.shape[-1]
     what = ", ".join(names) if names is not None and len(names) == q_dim else f"{q_dim} components"
@@ -76,10 +78,23 @@ def noise_model(log: Log) -> list[tuple[str, str]]:
     ]
     if log.range_only:
         out[-1] = ("R: σ of range [m] (range-only)", _sigmas(log.meas_cov).split(",")[0])
+    out.append(("range scale (r = s d)", f"{log.range_scale:.6g}"))
+    model = log.meta.get("noise_model")
+    if isinstance(model, dict):
+        for key, value in model.items():
+            if key != "provenance":
+                out.append((f"noise_model.{key}", str(value)))
+        for key, value in dict(model.get("provenance") or {}).items():
+            out.append((f"provenance of {key}", str(value)))
     for key, value in log.meta.items():
-        if any(w in key for w in _NOISE_WORDS):
+        if key != "noise_model" and any(w in key for w in _NOISE_WORDS):
             out.append((f"meta.{key}", str(value)))
-    if len(out) == 2:
+    settings = log.meta.get("method_defaults")
+    if settings:
+        out.append(("dataset's method settings", ", ".join(f"{k}={v}" for k, v in settings.items())))
+        for key, value in dict(log.meta.get("method_defaults_provenance") or {}).items():
+            out.append((f"provenance of {key}", str(value)))
+    if len(out) == 3:
         out.append(("provenance", "not recorded in the Log's meta"))
     return out
 

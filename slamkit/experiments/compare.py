@@ -318,8 +318,41 @@ def summarise(
             a = {k: v for k, v in anees_by_method[m].items()
                  if k not in ("times", "per_step", "dof")}  # fmt: skip
             entry["anees_over_runs"] = a
+        entry["anees_bounds"] = anees_verdict(entry, ok)
         out[m] = entry
     return out
+
+
+#: the ANEES cell's marker: inside, above or below its two-sided 95 % χ² bounds
+ANEES_MARKS = {"inside": "✓", "above": "▲", "below": "▼"}
+#: the line that explains the markers under every table that shows them
+ANEES_LEGEND = (
+    "ANEES vs its 95 % χ² bounds [χ²_Mn(0.025)/M, χ²_Mn(0.975)/M] (M runs, n dof): "
+    "✓ inside, ▲ above (covariance too small for the error: overconfident), "
+    "▼ below (too large: pessimistic)"
+)
+
+
+def anees_verdict(
+    entry: Mapping[str, Any], ok_rows: Sequence[Mapping[str, Any]]
+) -> dict[str, Any] | None:
+    """The method's ANEES against its two-sided 95 % χ² bounds (Bar-Shalom et al. 2001 §5.4;
+    :func:`slamkit.evaluation.chi2_bounds`): over the runs when there are several
+    (``anees_over_runs``), else the one run's own (its row's ``anees``, ``anees_lo``,
+    ``anees_hi``, M = 1). ``{"value", "lo", "hi", "runs", "mark"}`` with ``mark`` one of
+    ``inside``, ``above``, ``below``; None where the method has no ANEES."""
+    over = entry.get("anees_over_runs") or {}
+    if "value" in over:
+        value, lo, hi, runs = over["value"], over["lo"], over["hi"], over["runs"]
+    elif len(ok_rows) == 1 and all(
+        ok_rows[0].get(k) not in (None, "") for k in ("anees", "anees_lo", "anees_hi")
+    ):
+        row = ok_rows[0]
+        value, lo, hi, runs = float(row["anees"]), float(row["anees_lo"]), float(row["anees_hi"]), 1
+    else:
+        return None
+    mark = "above" if value > hi else "below" if value < lo else "inside"
+    return {"value": value, "lo": lo, "hi": hi, "runs": runs, "mark": mark}
 
 
 def _fmt(x: float, digits: int = 3) -> str:
@@ -346,6 +379,11 @@ def summary_table(
         cells = [name, f"{entry['ok']}/{entry['runs']}"]
         for key in fields:
             over = entry.get("anees_over_runs", {})
+            verdict = entry.get("anees_bounds")
+            if key == "anees" and verdict is not None:
+                runs = f" (M={verdict['runs']})" if "value" in over else ""
+                cells.append(f"{_fmt(verdict['value'])}{runs} {ANEES_MARKS[verdict['mark']]}")
+                continue
             if key == "anees" and "value" in over:
                 cells.append(f"{_fmt(over['value'])} (M={over['runs']})")
                 continue
@@ -361,12 +399,16 @@ def summary_table(
         rule = "|" + "|".join("---" if i == 0 else "---:" for i in range(len(header))) + "|"
         md = ["| " + " | ".join(header) + " |", rule]
         md += ["| " + " | ".join(r) + " |" for r in body]
+        if "anees" in fields and any(e.get("anees_bounds") for e in methods.values()):
+            md += ["", ANEES_LEGEND]
         return "\n".join(md)
     widths = [max(len(r[i]) for r in [header, *body]) for i in range(len(header))]
     lines = ["  ".join(h.ljust(w) for h, w in zip(header, widths, strict=True))]
     lines.append("  ".join("-" * w for w in widths))
     lines += ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)) for r in body]
     notes = []
+    if "anees" in fields and any(e.get("anees_bounds") for e in methods.values()):
+        notes.append(ANEES_LEGEND)
     for name, entry in methods.items():
         over = entry.get("anees_over_runs", {})
         if "value" in over:

@@ -30,6 +30,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "MethodInfo",
+    "dataset_settings",
     "get_method",
     "list_methods",
     "make_config",
@@ -194,30 +195,41 @@ def run_method(
     return est
 
 
+def dataset_settings(log: Log, method: str) -> dict[str, Any]:
+    """The dataset's own settings for ``method`` (``log.meta["method_defaults"]``): a bare
+    ``KEY`` for every method that has the option, ``METHOD.KEY`` for that method alone (and
+    over a bare ``KEY``), each kept only where the method's config has the option."""
+    fields = {f.name for f in dataclasses.fields(get_method(method).config_type)}
+    given = dict(log.meta.get("method_defaults") or {})
+    out = {k: v for k, v in given.items() if "." not in k and k in fields}
+    for key, value in given.items():
+        who, dot, opt = key.rpartition(".")
+        if dot and who == method and opt in fields:
+            out[opt] = value
+    return out
+
+
 def unknown_association_options(
     log: Log, methods: Sequence[str], options: Mapping[str, Mapping[str, Any]]
 ) -> tuple[dict[str, dict[str, Any]], dict[str, str]]:
-    """``options`` with each method's :attr:`MethodInfo.unknown_association` filled in where
-    ``log`` has measurements without a landmark id (Victoria Park, the Car Park) and the caller
-    set no ``association``: the known-id default would refuse such a Log (the filters) or leave
-    those rows out (the smoothers). On such a Log the dataset's own settings for its methods
-    (``log.meta["method_defaults"]``, e.g. Victoria's sensor span and its smoothers' graph) are
-    filled in too, for each method that has the option and where the caller set none. Returns
-    the options and ``{method: association chosen}``."""
+    """``options`` with the dataset's settings for each method filled in where the caller set
+    none (:func:`dataset_settings`: ``log.meta["method_defaults"]``, e.g. Victoria's sensor span
+    and its smoothers' graph, Plaza's particle filters' settings), and each method's
+    :attr:`MethodInfo.unknown_association` where ``log`` has measurements without a landmark id
+    (Victoria Park, the Car Park) and the caller set no ``association``: the known-id default
+    would refuse such a Log (the filters) or leave those rows out (the smoothers). Returns the
+    options and ``{method: association chosen}``."""
     out = {m: dict(options.get(m, {})) for m in methods}
     chosen: dict[str, str] = {}
-    if (log.measurements.landmark_id < 0).any():
-        given = dict(log.meta.get("method_defaults") or {})
-        for m in methods:
-            info = get_method(m)
-            a = info.unknown_association
-            if a is not None and "association" not in out[m]:
-                out[m]["association"] = chosen[m] = a
-            if a is not None:
-                fields = {f.name for f in dataclasses.fields(info.config_type)}
-                for key, value in given.items():
-                    if key in fields and key not in out[m]:
-                        out[m][key] = value
+    unknown = bool((log.measurements.landmark_id < 0).any())
+    for m in methods:
+        a = get_method(m).unknown_association
+        if unknown and a is not None and "association" not in out[m]:
+            out[m]["association"] = chosen[m] = a
+        if unknown and a is None:
+            continue  # a method that cannot associate takes none of the dataset's settings
+        for key, value in dataset_settings(log, m).items():
+            out[m].setdefault(key, value)
     return {m: o for m, o in out.items() if o}, chosen
 
 
@@ -249,12 +261,24 @@ def describe_associations(
     parts = ["association " + "; ".join(f"{a} for {', '.join(ms)}" for a, ms in by.items())]
     given = dict(log.meta.get("method_defaults") or {})
     if options is not None and filled is not None:  # only those some method took
-        given = {k: v for k, v in given.items()
-                 if any(k in o and k not in options.get(m, {}) for m, o in filled.items())}  # fmt: skip
+
+        def took(key: str) -> bool:
+            who, dot, opt = key.rpartition(".")
+            return any(
+                opt in o and opt not in options.get(m, {}) and (not dot or m == who)
+                for m, o in filled.items()
+            )
+
+        given = {k: v for k, v in given.items() if took(k)}
     if given:
-        shown = ", ".join(f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}"
-                          for k, v in given.items())  # fmt: skip
+        shown = ", ".join(
+            f"{k}={v:g}" if isinstance(v, float) else f"{k}={v}" for k, v in given.items()
+        )
         parts.append(f"the dataset's settings {shown} where a method has them")
-    return (f"{log.name}: {n} of {len(log.measurements)} measurements have no landmark id; "
-            + "; ".join(parts[0 if by else 1:])
-            + " (override with --set [METHOD.]association=... / KEY=...)")  # fmt: skip
+    said = "; ".join(parts[0 if by else 1 :])
+    head = (
+        f"{log.name}: {n} of {len(log.measurements)} measurements have no landmark id; "
+        if n
+        else f"{log.name}: "
+    )
+    return head + said + " (override with --set [METHOD.]association=... / KEY=...)"
