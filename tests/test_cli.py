@@ -326,7 +326,13 @@ def test_unknown_association_is_filled_in_only_where_ids_are_missing_and_unset()
     log = load("sim-floor", seed=1)
     methods = ["dead-reckoning", "ekf", "fastslam2", "isam2"]
     user = {"ekf": {"association": "jcbb"}, "isam2": {"decimate_every": "5"}}
-    assert unknown_association_options(log, methods, user) == (user, {})  # ids known: as given
+    known, chosen = unknown_association_options(log, methods, user)
+    assert chosen == {} and "association" not in known["ekf"]
+    assert known["ekf"] == {"assoc_prune": "true", "assoc_max_range": 30.0, "assoc_fov": 1.5}
+    one = log.replace(meta={**log.meta, "method_defaults": {"ekf.gate": 0.99, "assoc_fov": 1.0}})
+    assert unknown_association_options(one, methods, {})[0] == {
+        "ekf": {"gate": 0.99, "assoc_fov": 1.0}
+    }
     out, chosen = unknown_association_options(hide_associations(log), methods, user)
     assert chosen == {"fastslam2": "ml", "isam2": "nn"}  # the user's jcbb stays
     assert out == {"ekf": {"association": "jcbb"}, "fastslam2": {"association": "ml"},
@@ -335,7 +341,8 @@ def test_unknown_association_is_filled_in_only_where_ids_are_missing_and_unset()
 
 def test_a_datasets_association_settings_go_to_the_methods_that_have_them():
     """``meta["method_defaults"]`` (Victoria's sensor span, half plane, no pruning): given
-    to each method with the option, never over the caller's value, never where ids are known."""
+    to each method with the option, never over the caller's value, with ids known too (but
+    then no association is chosen); ``METHOD.KEY`` to that method alone."""
     from slamkit.association import hide_associations
     from slamkit.datasets import load
     from slamkit.experiments.methods import describe_associations, unknown_association_options
@@ -345,7 +352,13 @@ def test_a_datasets_association_settings_go_to_the_methods_that_have_them():
     log = log.replace(meta={**log.meta, "method_defaults": given})
     methods = ["dead-reckoning", "ekf", "isam2"]
     user = {"ekf": {"assoc_prune": "true"}}
-    assert unknown_association_options(log, methods, user) == (user, {})  # ids known: as given
+    known, chosen = unknown_association_options(log, methods, user)
+    assert chosen == {} and "association" not in known["ekf"]
+    assert known["ekf"] == {"assoc_prune": "true", "assoc_max_range": 30.0, "assoc_fov": 1.5}
+    one = log.replace(meta={**log.meta, "method_defaults": {"ekf.gate": 0.99, "assoc_fov": 1.0}})
+    assert unknown_association_options(one, methods, {})[0] == {
+        "ekf": {"gate": 0.99, "assoc_fov": 1.0}
+    }
     hidden = hide_associations(log)
     out, chosen = unknown_association_options(hidden, methods, user)
     assert out == {
