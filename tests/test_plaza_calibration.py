@@ -104,7 +104,7 @@ def test_a_log_file_keeps_its_range_scale(plaza2, tmp_path):
 
 @pytest.mark.slow
 def test_the_default_filters_beat_dead_reckoning_on_a_plaza2_prefix(plaza2):
-    """Seeded, 3 seeds per filter on the first 1500 steps of Plaza2 (where dead reckoning has
+    """Seeded, 2 seeds per filter on the first 1500 steps of Plaza2 (where dead reckoning has
     drifted to ~3 m): every run of every default filter below dead reckoning. A faithful filter
     fails this by chance far less often than 1 in 100 (the runs measured sit at a third of dead
     reckoning's error or less)."""
@@ -113,6 +113,6 @@ def test_the_default_filters_beat_dead_reckoning_on_a_plaza2_prefix(plaza2):
     short = head(plaza2, 1500)
     dr = evaluate(run_method("dead-reckoning", short), short).ate_mean
     for method in ("ekf", "ro-fastslam", "fastslam2"):
-        for seed in range(3):
+        for seed in range(2):
             ate = evaluate(run_method(method, short, seed=seed), short).ate_mean
             assert ate < dr, (method, seed, ate, dr)

@@ -26,10 +26,11 @@ def _plaza(number: int) -> None:
 
     def loader(data_dir: Path | None, seed: int | None) -> Log:
         from slamkit.datasets.cmu import load_cmu
-        from slamkit.datasets.plaza_calibration import plaza_noise
+        from slamkit.datasets.plaza_calibration import plaza_noise, with_plaza_settings
 
         name = f"plaza{number}"
-        return load_cmu(gtsam_data_file(filename), name=name, noise=plaza_noise(name))
+        log = load_cmu(gtsam_data_file(filename), name=name, noise=plaza_noise(name))
+        return with_plaza_settings(log)
 
     register(
         DatasetInfo(

@@ -91,7 +91,9 @@ def noise_model(log: Log) -> list[tuple[str, str]]:
             out.append((f"meta.{key}", str(value)))
     settings = log.meta.get("method_defaults")
     if settings:
-        out.append(("dataset's method settings", ", ".join(f"{k}={v}" for k, v in settings.items())))
+        out.append(
+            ("dataset's method settings", ", ".join(f"{k}={v}" for k, v in settings.items()))
+        )
         for key, value in dict(log.meta.get("method_defaults_provenance") or {}).items():
             out.append((f"provenance of {key}", str(value)))
     if len(out) == 3:

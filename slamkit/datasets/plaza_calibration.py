@@ -25,8 +25,17 @@ measured against this calibration; see :data:`SELF_CALIBRATION_NOTE`.
 from __future__ import annotations
 
 from slamkit.noise import DatasetNoise
+from slamkit.types import Log
 
-__all__ = ["CONTROL_FLOOR_SIGMAS", "CONTROL_GRID", "PLAZA_NOISE", "plaza_noise"]
+__all__ = [
+    "CALIBRATED_ON",
+    "CONTROL_FLOOR_SIGMAS",
+    "CONTROL_GRID",
+    "PLAZA_METHOD_SETTINGS",
+    "PLAZA_NOISE",
+    "plaza_noise",
+    "with_plaza_settings",
+]
 
 #: the per-metre σ (distance, lateral, heading) the control-noise choice is made among
 CONTROL_GRID: tuple[tuple[float, float, float], ...] = (
@@ -80,3 +89,37 @@ CALIBRATED_ON = {"plaza1": "plaza2", "plaza2": "plaza1"}
 def plaza_noise(name: str) -> DatasetNoise:
     """The noise model of Plaza run ``name`` (``"plaza1"`` or ``"plaza2"``)."""
     return PLAZA_NOISE[name]
+
+
+#: the Plaza runs' own settings for their particle filters (``meta["method_defaults"]``,
+#: ``METHOD.KEY``), each chosen on the other run, with where it comes from
+PLAZA_METHOD_SETTINGS: dict[str, dict[str, object]] = {
+    "plaza1": {
+        "fastslam1.particles": 300,
+        "fastslam2.particles": 300,
+        "ro-fastslam.particles": 300,
+    },
+    "plaza2": {
+        "fastslam1.particles": 300,
+        "fastslam2.particles": 300,
+        "ro-fastslam.particles": 300,
+    },
+}
+PLAZA_METHOD_SETTINGS_PROVENANCE: dict[str, dict[str, str]] = {
+    run: {
+        "particles": f"chosen on {other} (100 against 300 path particles, mean ATE over 2-3 "
+        f"seeds at the calibrated noise model; benchmarks/bench_plaza_defaults.py; {_DATE})"
+    }
+    for run, other in (("plaza1", "plaza2"), ("plaza2", "plaza1"))
+}
+
+
+def with_plaza_settings(log: Log) -> Log:
+    """The Plaza Log with its particle filters' settings (:data:`PLAZA_METHOD_SETTINGS`) and
+    their provenance in ``meta``."""
+    meta = {
+        **log.meta,
+        "method_defaults": dict(PLAZA_METHOD_SETTINGS[log.name]),
+        "method_defaults_provenance": dict(PLAZA_METHOD_SETTINGS_PROVENANCE[log.name]),
+    }
+    return log.replace(meta=meta)
