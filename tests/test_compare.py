@@ -95,3 +95,22 @@ def test_user_errors_exit_2_with_one_line(tmp_path, capsys, monkeypatch, argv, m
     assert main(full) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and message in err[0]
+
+
+def test_the_anees_marker_says_inside_above_or_below_its_chi2_bounds():
+    """Over M runs the bounds are χ²_{Mn}(0.025)/M and χ²_{Mn}(0.975)/M; one run uses its row's."""
+    from slamkit.evaluation import chi2_bounds
+    from slamkit.experiments.compare import ANEES_LEGEND, anees_verdict, summary_table
+
+    lo, hi = chi2_bounds(10, 3)
+    for value, mark in ((0.5 * lo, "below"), (0.5 * (lo + hi), "inside"), (2 * hi, "above")):
+        over = {"value": value, "runs": 10, "lo": lo, "hi": hi, "frac_inside": 1.0}
+        verdict = anees_verdict({"anees_over_runs": over}, [])
+        assert verdict is not None and verdict["mark"] == mark
+    row = {"anees": "20.0", "anees_lo": "0.216", "anees_hi": "9.35"}
+    assert anees_verdict({}, [row])["mark"] == "above"  # type: ignore[index]
+    assert anees_verdict({}, [{"anees": ""}]) is None
+    entry = {"ok": 1, "runs": 1, "errors": [], "metrics": {"anees": None},
+             "anees_bounds": anees_verdict({}, [row])}  # fmt: skip
+    table = summary_table({"methods": {"ekf": entry}}, ("anees",))
+    assert "20 ▲" in table and ANEES_LEGEND in table
