@@ -72,7 +72,7 @@ def add_calibrate_on(sp: argparse.ArgumentParser) -> None:
         default=None,
         help="fit the range model (scale, sigma) on this other run's truth and give "
         "it to every method with a range_scale option (never the run being "
-        "scored)",
+        "scored), over the dataset's own (Plaza's comes calibrated on the other run)",
     )
 
 

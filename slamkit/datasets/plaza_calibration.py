@@ -18,8 +18,13 @@ the one measured on Plaza1, so no value a method is given on a run comes from th
   mean ATE + map error of the EKF and range-only FastSLAM on the other run
   (``benchmarks/bench_plaza_defaults.py`` runs the grid and prints the choice).
 
-Online self-calibration (a range-scale variable in SAM's graph, ``range_bias="scale"``) was
-measured against this calibration; see :data:`SELF_CALIBRATION_NOTE`.
+Online self-calibration instead (the ranges as recorded and a scale variable ``1 + ε`` in
+SAM's graph, ``range_bias="scale"``) was measured against this calibration: it finds
+``1 + ε`` = 1.065 / 1.067 on Plaza1 / Plaza2 but ends at 0.263 / 0.176 m ATE and 0.215 /
+0.107 m map error, in 7-8× SAM's time, against 0.176 / 0.155 m and 0.056 / 0.032 m with the
+other run's calibration (``benchmarks/results/plaza-smoothers.md``, ``defaults.md``); the
+filters have no scale in their state. So the Plaza Logs state the other run's calibration, and
+the scale variable stays an option for a sensor without a calibration run.
 """
 
 from __future__ import annotations
@@ -46,6 +51,11 @@ CONTROL_GRID: tuple[tuple[float, float, float], ...] = (
 CONTROL_FLOOR_SIGMAS = (0.001, 0.001, 0.0001)
 
 _DATE = "2026-12-24"
+_CHOICE = (
+    "the range scale is a calibration from the other run, not a variable estimated online: "
+    "SAM with a scale variable in its graph measured worse (0.263 / 0.176 m ATE on Plaza1 / "
+    "Plaza2 against 0.176 / 0.155 m; slamkit.datasets.plaza_calibration)"
+)
 _RANGE_FIT = "slamkit.calibration.fit_range_model: least squares through the origin, r = s d"
 
 #: what each run is given, fitted on the other run (see the module docstring)
@@ -63,6 +73,7 @@ PLAZA_NOISE: dict[str, DatasetNoise] = {
             f"FastSLAM ATE + map error over CONTROL_GRID; {_DATE})",
             "control_floor_sigmas": "per step, in quadrature (a robot standing still does not "
             "diffuse)",
+            "calibration, not self-calibration": _CHOICE,
         },
     ),
     "plaza2": DatasetNoise(
@@ -78,6 +89,7 @@ PLAZA_NOISE: dict[str, DatasetNoise] = {
             f"FastSLAM ATE + map error over CONTROL_GRID; {_DATE})",
             "control_floor_sigmas": "per step, in quadrature (a robot standing still does not "
             "diffuse)",
+            "calibration, not self-calibration": _CHOICE,
         },
     ),
 }
