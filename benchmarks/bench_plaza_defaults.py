@@ -1,6 +1,6 @@
 """How the Plaza runs' control noise and particle counts were chosen: each on the *other* run.
 
-    python benchmarks/bench_plaza_defaults.py [--runs M] [--work DIR] [--out FILE]
+    python benchmarks/bench_plaza_defaults.py [--runs M] [--on RUN...] [--work DIR] [--out FILE]
 
 For each Plaza run C (the *calibration* run) and the run T it calibrates, with the range model
 fitted on C (what T is given, from C's truth), every filter (EKF, FastSLAM 1.0 / 2.0,
@@ -45,12 +45,13 @@ def _scores(folder: Path) -> dict[str, tuple[float, float]]:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=2)
+    ap.add_argument("--on", nargs="+", default=["plaza2", "plaza1"], help="calibration runs")
     ap.add_argument("--work", default=str(ROOT / "runs" / "plaza-defaults"))
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "plaza-defaults.md"))
     args = ap.parse_args(argv)
     lines = [stamp(["python", "benchmarks/bench_plaza_defaults.py", *sys.argv[1:]]).header(), ""]
     lines += ["# Plaza: control noise and particle counts, each chosen on the other run", ""]
-    for cal in ("plaza2", "plaza1"):
+    for cal in args.on:
         target = CALIBRATED_ON[cal]  # the run the choice is for
         noise = PLAZA_NOISE[target]
         base = {"range_scale": repr(noise.range_scale), "range_sigma": repr(noise.range_sigma)}
