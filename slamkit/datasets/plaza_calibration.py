@@ -106,11 +106,10 @@ def plaza_noise(name: str) -> DatasetNoise:
 #: the Plaza runs' own settings for their particle filters (``meta["method_defaults"]``,
 #: ``METHOD.KEY``), each chosen on the other run, with where it comes from
 PLAZA_METHOD_SETTINGS: dict[str, dict[str, object]] = {
-    "plaza1": {
-        "fastslam1.particles": 300,
-        "fastslam2.particles": 300,
-        "ro-fastslam.particles": 300,
-    },
+    # on plaza2 (2 seeds, ATE / map [m]): FastSLAM 1.0 100 → 300 particles 0.811 / 0.403 →
+    # 0.689 / 0.196, range-only FastSLAM 0.736 / 0.410 → 0.666 / 0.244, FastSLAM 2.0
+    # 0.935 / 0.458 → 1.225 / 0.703 (keeps its default 100)
+    "plaza1": {"fastslam1.particles": 300, "ro-fastslam.particles": 300},
     "plaza2": {
         "fastslam1.particles": 300,
         "fastslam2.particles": 300,
@@ -119,8 +118,9 @@ PLAZA_METHOD_SETTINGS: dict[str, dict[str, object]] = {
 }
 PLAZA_METHOD_SETTINGS_PROVENANCE: dict[str, dict[str, str]] = {
     run: {
-        "particles": f"chosen on {other} (100 against 300 path particles, mean ATE over 2-3 "
-        f"seeds at the calibrated noise model; benchmarks/bench_plaza_defaults.py; {_DATE})"
+        "particles": f"chosen on {other}, per particle filter (100 against 300 path particles, "
+        f"mean ATE + map error over 2 seeds at the calibrated noise model; "
+        f"benchmarks/bench_plaza_defaults.py; {_DATE})"
     }
     for run, other in (("plaza1", "plaza2"), ("plaza2", "plaza1"))
 }
