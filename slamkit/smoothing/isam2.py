@@ -60,7 +60,14 @@ from slamkit.smoothing.sam import (
 from slamkit.types import Estimate, Log
 from slamkit.validation import check_bounds
 
-__all__ = ["Isam2Config", "finish", "isam2", "isam2_params", "propagate_pose_covariance"]
+__all__ = [
+    "Isam2Config",
+    "finish",
+    "isam2",
+    "isam2_params",
+    "newest_pose",
+    "propagate_pose_covariance",
+]
 
 
 @dataclass(frozen=True)
@@ -249,6 +256,25 @@ def _compose1(a: FloatArray, b: FloatArray) -> tuple[float, float, float]:
     return x + c * bx - s * by, y + s * bx + c * by, th
 
 
+def newest_pose(isam: gtsam.ISAM2, key: int, theta: gtsam.Pose2) -> tuple[float, float, float]:
+    """The estimate of pose ``key`` right after the update that added it, ``theta`` the value it
+    was inserted with.
+
+    A variable enters with a zero delta, so no relinearisation moves its linearisation point in
+    the update that adds it: the estimate is ``theta`` retracted by the mean of the variable's
+    marginal on the Bayes tree (``ISAM2.marginalFactor``: one small conditional for the newest
+    variables; ~50 µs). That is the full back-substitution's value (to 1e-10 on Plaza1).
+    ``calculateEstimatePose2(key)`` reads the same variable from ``ISAM2::updateDelta``, which
+    first back-substitutes every clique the update replaced (and stops where a change is under
+    the wildfire threshold: up to 2 mm off on Plaza1). GTSAM runs that only every
+    ``relinearizeSkip`` updates; read after every update, it was half of a Plaza1 run's time
+    at ``relinearize_skip=10`` (15 of 31 CPU s).
+    """
+    d = isam.marginalFactor(key).solve(gtsam.VectorValues()).at(key)
+    p = theta.retract(d)
+    return p.x(), p.y(), p.theta()
+
+
 def finish(
     isam: gtsam.ISAM2, graph: gtsam.NonlinearFactorGraph, config: Isam2Config
 ) -> tuple[gtsam.Values, int]:
@@ -392,10 +418,9 @@ def isam2(
                 failure = gtsam_failure(exc, f"{log.name}: isam2 update at pose {k}")
                 break
             all_factors.push_back(new_f)
+            guess[k] = newest_pose(isam, X(k), new_v.atPose2(X(k)))
             new_f = gtsam.NonlinearFactorGraph()
             new_v = gtsam.Values()
-            p = isam.calculateEstimatePose2(X(k))
-            guess[k] = (p.x(), p.y(), p.theta())
             online.record(k, guess[k].copy())
             if config.online_covariances:
                 P_pose = body_to_world(np.asarray(isam.marginalCovariance(X(k))), guess[k][2])
