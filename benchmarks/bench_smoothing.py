@@ -334,6 +334,7 @@ def bare_isam2(
         if cfg.final_force_relinearize:
             up = gtsam.ISAM2UpdateParams()
             up.force_relinearize = True
+            up.forceFullSolve = True
             isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), up)
         else:
             isam.update()

@@ -86,8 +86,10 @@ class Isam2Config(GraphOptions):
         variable whose delta stays under ``relinearize_threshold``, so the threshold alone can
         stop short of the batch minimum (Victoria Park: total error 2386 against SAM's 2334);
         with ``final_force_relinearize`` each round relinearises every variable (one Gauss-Newton
-        step on the whole Bayes tree, ``ISAM2UpdateParams.force_relinearize``), and the rounds stop
-        once the total error changes by less than ``final_tolerance`` (relative). The final
+        step on the whole Bayes tree: ``ISAM2UpdateParams.force_relinearize`` with
+        ``forceFullSolve``; ``force_relinearize`` alone only forces the threshold check, and
+        relinearises nothing whose delta is under the threshold), and the rounds stop once the
+        total error changes by less than ``final_tolerance`` (relative). The final
         estimate is ``calculateBestEstimate`` (full back-substitution; ``calculateEstimate`` stops
         propagating deltas under the wildfire threshold).
     factorization
@@ -287,8 +289,11 @@ def finish(
     for _ in range(config.final_iterations):
         rounds += 1
         if config.final_force_relinearize:
+            # force_relinearize alone only forces the threshold check; forceFullSolve makes
+            # the threshold 0 and back-substitutes the whole tree (GTSAM's ISAM2 UpdateImpl)
             up = gtsam.ISAM2UpdateParams()
             up.force_relinearize = True
+            up.forceFullSolve = True
             isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), up)
         else:
             isam.update()
