@@ -271,6 +271,37 @@ def test_isam2_equals_batch_sam_on_simulated_run() -> None:
     assert np.linalg.norm(i.online_poses[:, :2] - i.poses[:, :2], axis=1).max() > 1e-3
 
 
+def test_isam2_final_rounds_reach_batch_sam_with_no_relinearisation_before() -> None:
+    """A threshold above every delta: no variable is relinearised during the updates, so the
+    final forced rounds alone (each relinearising every variable) must carry the estimate from
+    the first linearisation to batch SAM's minimum (every pose within 1 cm)."""
+    log = simulate(np.random.default_rng(5), range_only=True, bias=1.0)
+    opts = dict(covariances="none", range_bias="sensor")
+    s = sam(log, SamConfig(**opts))
+    i = isam2(log, Isam2Config(relinearize_threshold=1e3, **opts))
+    assert "failure" not in i.params and i.params["final_rounds"] >= 2
+    assert np.linalg.norm(s.poses[:, :2] - i.poses[:, :2], axis=1).max() < 0.01
+
+
+def test_isam2_online_pose_is_the_full_back_substitution_after_each_update() -> None:
+    """The online estimate of the newest pose (its marginal's mean) equals what a full
+    back-substitution of the Bayes tree gives for it (``calculateBestEstimate``), after every
+    update of a replay of the run's own updates."""
+    from slamkit.smoothing.isam2 import isam2_params, newest_pose
+
+    log = simulate(np.random.default_rng(6), range_only=False, steps=120)
+    cfg = Isam2Config(covariances="none", factorization="cholesky")
+    updates: list = []
+    est = isam2(log, cfg, record=updates)
+    replay = gtsam.ISAM2(isam2_params(cfg))
+    for graph, values, k in updates:
+        replay.update(graph, values)
+        online = np.array(newest_pose(replay, X(k), values.atPose2(X(k))))
+        best = replay.calculateBestEstimate().atPose2(X(k))
+        assert np.abs(online - [best.x(), best.y(), best.theta()]).max() < 1e-9, k
+        assert np.abs(online - est.online_poses[k]).max() < 1e-12, k
+
+
 def test_isam2_batched_updates_equal_batch() -> None:
     log = simulate(np.random.default_rng(6), range_only=False)
     s = sam(log, SamConfig(covariances="none"))

@@ -80,7 +80,12 @@ class Isam2Config(GraphOptions):
         Also update at every pose where a measurement factor was added.
     relinearize_threshold, relinearize_skip
         ISAM2Params: relinearise a variable whose delta exceeds the threshold, check every
-        ``relinearize_skip`` updates.
+        ``relinearize_skip`` updates. GTSAM's own defaults, 0.1 and 10, chosen on a grid
+        (threshold 0.1 / 0.05 / 0.01 × skip 10 / 1, ``benchmarks/bench_isam2_gtsam.py``): the
+        final rounds bring every setting to the batch minimum (Plaza1 and Plaza2 within
+        0.3 mm), the online estimate is as good (online ATE Plaza1 1.333 m against 1.332 m at
+        (0.01, 1), Plaza2 1.747 m against 1.754 m), and the run takes about the bare GTSAM
+        loop's time instead of 6.4x it (Plaza1).
     final_iterations, final_force_relinearize, final_tolerance
         Extra ``update()`` rounds after the last pose. Fluid relinearisation never relinearises a
         variable whose delta stays under ``relinearize_threshold``, so the threshold alone can
@@ -115,8 +120,8 @@ class Isam2Config(GraphOptions):
 
     update_every: int = 1
     update_on_measurement: bool = False
-    relinearize_threshold: float = 0.01
-    relinearize_skip: int = 1
+    relinearize_threshold: float = 0.1
+    relinearize_skip: int = 10
     final_iterations: int = 10
     final_force_relinearize: bool = True
     final_tolerance: float = 1e-7
