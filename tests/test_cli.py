@@ -321,12 +321,20 @@ def test_unknown_association_is_filled_in_only_where_ids_are_missing_and_unset()
     log = load("sim-floor", seed=1)
     methods = ["dead-reckoning", "ekf", "fastslam2", "isam2"]
     user = {"ekf": {"association": "jcbb"}, "isam2": {"decimate_every": "5"}}
-    known, chosen = unknown_association_options(log, methods, user)
-    assert chosen == {} and "association" not in known["ekf"]
-    assert known["ekf"] == {"assoc_prune": "true", "assoc_max_range": 30.0, "assoc_fov": 1.5}
+    assert unknown_association_options(log, methods, user) == (user, {})  # ids known: as given
+    site = {"assoc_prune": "true", "assoc_max_range": 30.0, "assoc_fov": 1.5}
+    with_site = log.replace(meta={**log.meta, "method_defaults": site})
+    known, chosen = unknown_association_options(with_site, methods, user)
+    assert chosen == {}  # ids known: no association is chosen, the user's stays
+    assert known["ekf"] == {"association": "jcbb", **site}  # the dataset's settings with ids too
+    out, chosen = unknown_association_options(hide_associations(log), methods, user)
+    assert chosen == {"fastslam2": "ml", "isam2": "nn"}  # the user's jcbb stays
+    assert out["ekf"]["association"] == "jcbb" and out["fastslam2"]["association"] == "ml"
+    assert out["isam2"]["decimate_every"] == "5" and out["isam2"]["association"] == "nn"
     one = log.replace(meta={**log.meta, "method_defaults": {"ekf.gate": 0.99, "assoc_fov": 1.0}})
     assert unknown_association_options(one, methods, {})[0] == {
-        "ekf": {"gate": 0.99, "assoc_fov": 1.0}
+        "ekf": {"gate": 0.99, "assoc_fov": 1.0},  # METHOD.KEY for that method alone
+        "fastslam2": {"assoc_fov": 1.0},  # a bare KEY for every method that has the option
     }
     out, chosen = unknown_association_options(hide_associations(log), methods, user)
     assert chosen == {"fastslam2": "ml", "isam2": "nn"}  # the user's jcbb stays
@@ -347,12 +355,20 @@ def test_a_datasets_association_settings_go_to_the_methods_that_have_them():
     log = log.replace(meta={**log.meta, "method_defaults": given})
     methods = ["dead-reckoning", "ekf", "isam2"]
     user = {"ekf": {"assoc_prune": "true"}}
-    known, chosen = unknown_association_options(log, methods, user)
-    assert chosen == {} and "association" not in known["ekf"]
-    assert known["ekf"] == {"assoc_prune": "true", "assoc_max_range": 30.0, "assoc_fov": 1.5}
+    assert unknown_association_options(log, methods, user) == (user, {})  # ids known: as given
+    site = {"assoc_prune": "true", "assoc_max_range": 30.0, "assoc_fov": 1.5}
+    with_site = log.replace(meta={**log.meta, "method_defaults": site})
+    known, chosen = unknown_association_options(with_site, methods, user)
+    assert chosen == {}  # ids known: no association is chosen, the user's stays
+    assert known["ekf"] == {"association": "jcbb", **site}  # the dataset's settings with ids too
+    out, chosen = unknown_association_options(hide_associations(log), methods, user)
+    assert chosen == {"fastslam2": "ml", "isam2": "nn"}  # the user's jcbb stays
+    assert out["ekf"]["association"] == "jcbb" and out["fastslam2"]["association"] == "ml"
+    assert out["isam2"]["decimate_every"] == "5" and out["isam2"]["association"] == "nn"
     one = log.replace(meta={**log.meta, "method_defaults": {"ekf.gate": 0.99, "assoc_fov": 1.0}})
     assert unknown_association_options(one, methods, {})[0] == {
-        "ekf": {"gate": 0.99, "assoc_fov": 1.0}
+        "ekf": {"gate": 0.99, "assoc_fov": 1.0},  # METHOD.KEY for that method alone
+        "fastslam2": {"assoc_fov": 1.0},  # a bare KEY for every method that has the option
     }
     hidden = hide_associations(log)
     out, chosen = unknown_association_options(hidden, methods, user)

@@ -40,7 +40,9 @@ def test_compare_prints_the_table_and_writes_the_files(tmp_path, capsys):
     assert set(summary["methods"]) == {"dead-reckoning", "sam"}
     assert summary["methods"]["sam"]["metrics"]["ate_mean"]["n"] == 2
     md = (out / "summary.md").read_text().splitlines()
-    assert md[0].startswith("| method | runs | ate_mean") and len(md) == 4
+    table = [line for line in md if line.startswith("|")]
+    assert table[0].startswith("| method | runs | ate_mean") and len(table) == 4
+    assert any("inside" in line and "above" in line for line in md[4:])  # the ANEES markers
     for name in ("trajectories", "error-time", "error-cdf", "nees", "runtime", "anees"):
         assert (out / "figures" / f"{name}.png").stat().st_size > 1000
     # the same command again finds everything done
