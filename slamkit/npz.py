@@ -9,7 +9,9 @@ file's ``format`` tag, turning a missing or malformed field into a
 from __future__ import annotations
 
 import json
+import tokenize
 import zipfile
+import zlib
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -39,6 +41,16 @@ def write_npz(path: str | Path, arrays: dict[str, Any]) -> Path:
     return path
 
 
+#: what numpy and zipfile raise on a damaged file: a bad CRC, a truncated member, bad compressed
+#: data, an array header numpy cannot parse (its literal goes through Python's tokenizer), a
+#: header declaring an impossible size (zipfile reads members lazily: these come as a field is
+#: read too)
+_DAMAGED = (
+    OSError, ValueError, EOFError, SyntaxError, MemoryError, zipfile.BadZipFile, zlib.error,
+    tokenize.TokenError,
+)  # fmt: skip
+
+
 class NpzReader:
     """Reads fields from an ``.npz``, turning absent keys into DatasetError naming file and key."""
 
@@ -48,7 +60,7 @@ class NpzReader:
             self._data = np.load(self.path, allow_pickle=False)
         except FileNotFoundError:
             raise DatasetError(f"{self.path}: no such file") from None
-        except (OSError, ValueError, zipfile.BadZipFile) as exc:
+        except _DAMAGED as exc:
             raise DatasetError(f"{self.path}: not a readable .npz file ({exc})") from None
         found = self.text("format")
         if found != fmt:
@@ -62,7 +74,7 @@ class NpzReader:
             raise DatasetError(f"{self.path}: missing field '{key}'")
         try:
             return self._data[key]
-        except ValueError as exc:  # e.g. an object array, refused without pickles
+        except _DAMAGED as exc:  # an object array (refused without pickles), damaged bytes
             raise DatasetError(f"{self.path}: field '{key}' cannot be read ({exc})") from None
 
     def text(self, key: str) -> str:

@@ -26,16 +26,18 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Literal, get_args
+from typing import Any, Literal, TypeVar, get_args
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from slamkit.errors import DatasetError
 from slamkit.npz import NpzReader, landmarks_to_arrays, write_npz
+
+T = TypeVar("T")
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
@@ -579,9 +581,30 @@ def save_log(log: Log, path: str | Path) -> Path:
     return write_npz(path, arrays)
 
 
+def _from_file(path: str | Path, fmt: str, read: Callable[[NpzReader], T]) -> T:
+    """``read`` the fields of the ``.npz`` at ``path`` (format tag ``fmt``), every failure one
+    :class:`DatasetError` naming the file: a damaged container (:class:`NpzReader`), a field
+    the object's own checks refuse (their message names the data the file says it holds; the
+    file's path goes in front), or a field of the wrong kind for the reader itself (a 0-d
+    array where ids are listed, text where a number is stored)."""
+    f = NpzReader(path, fmt)
+    try:
+        return read(f)
+    except DatasetError as exc:
+        if str(f.path) in str(exc):
+            raise
+        raise DatasetError(f"{f.path}: {exc}") from None
+    except (TypeError, ValueError, IndexError, KeyError, OverflowError, AttributeError) as exc:
+        raise DatasetError(f"{f.path}: malformed field ({exc})") from None
+
+
 def load_log(path: str | Path) -> Log:
-    """Read a ``.npz`` written by :func:`save_log`; every field is validated again."""
-    f = NpzReader(path, LOG_FORMAT)
+    """Read a ``.npz`` written by :func:`save_log`; every field is validated again, and every
+    failure is one :class:`DatasetError` naming the file."""
+    return _from_file(path, LOG_FORMAT, _read_log)
+
+
+def _read_log(f: NpzReader) -> Log:
     src = str(f.path)
     motion = f.json("motion")
     if not isinstance(motion, dict) or "kind" not in motion:
@@ -652,8 +675,12 @@ def save_estimate(est: Estimate, path: str | Path) -> Path:
 
 
 def load_estimate(path: str | Path) -> Estimate:
-    """Read a ``.npz`` written by :func:`save_estimate`."""
-    f = NpzReader(path, ESTIMATE_FORMAT)
+    """Read a ``.npz`` written by :func:`save_estimate`; every failure is one
+    :class:`DatasetError` naming the file."""
+    return _from_file(path, ESTIMATE_FORMAT, _read_estimate)
+
+
+def _read_estimate(f: NpzReader) -> Estimate:
     seed = int(f.array("seed"))
     ids, xy = f.array("landmark_ids"), f.array("landmarks")
     cov_ids, covs = f.array("landmark_cov_ids"), f.array("landmark_covariances")
