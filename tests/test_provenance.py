@@ -161,9 +161,10 @@ def test_a_huge_seed_is_refused_at_the_door(tmp_path, capsys, command):
         else ["compare", "--methods", "dead-reckoning", "--no-progress", "--workers", "1"]
     )
     huge = "99999999999999999999999"
-    rc = main([*argv, "--dataset", "sim-pythonrobotics", "--seed", huge, "--out", str(out)])
+    with pytest.raises(SystemExit) as exit_:  # an argparse error, before anything runs
+        main([*argv, "--dataset", "sim-pythonrobotics", "--seed", huge, "--out", str(out)])
     err = capsys.readouterr().err.strip().splitlines()
-    assert rc == 2 and len(err) == 1 and "seed" in err[0]
+    assert exit_.value.code == 2 and len(err) == 1 and "seed" in err[0]
     assert not out.exists()  # nothing ran
 
 

@@ -96,7 +96,11 @@ def _is_numeric(annotation: object) -> bool:
     return False
 
 
-@pytest.mark.parametrize("name", [m.name for m in list_methods()])
+#: the methods slamkit ships (other test modules register toy methods of their own)
+SHIPPED = [m.name for m in list_methods() if m.run.__module__.startswith("slamkit.")]
+
+
+@pytest.mark.parametrize("name", SHIPPED)
 def test_every_numeric_option_of_every_method_has_a_bound_or_a_reason(name):
     """Every σ, scale, count, probability ... of a registered method's config is checked when the
     config is made; the few free ones (means, biases, the UT's β and κ) are listed with why."""
@@ -112,7 +116,7 @@ def test_every_numeric_option_of_every_method_has_a_bound_or_a_reason(name):
     assert not set(FREE) & set(bounds), "an option listed free declares a bound"
 
 
-@pytest.mark.parametrize("name", [m.name for m in list_methods() if m.name != "dead-reckoning"])
+@pytest.mark.parametrize("name", [m for m in SHIPPED if m != "dead-reckoning"])
 def test_an_infinite_value_of_any_float_option_is_refused(name):
     """Free options too: no config takes ±inf (e.g. ``kappa=inf`` or ``range_bias_mean=-inf``)."""
     config = get_method(name).config_type
