@@ -3,7 +3,7 @@
 Times, each as its own process and interleaved round by round (so a busy spell of a shared
 machine falls on all of them): ``slamkit --help``, ``slamkit methods``, ``slamkit run fastslam1
 --dataset sim-pythonrobotics`` (100 particles, 500 steps of 0.1 s, 8 landmarks; it also scores
-the run and draws its figure), the same with ``--no-figure``, and PythonRobotics'
+the run), the same with ``--plot`` (which draws its figure), and PythonRobotics'
 ``SLAM/FastSLAM1/fast_slam1.py`` (the same scenario: N_PARTICLE = 100, SIM_TIME = 50 s at
 DT = 0.1 s), run headless (``show_animation`` False, ``MPLBACKEND=Agg``).
 
@@ -121,7 +121,7 @@ def main() -> None:
         "slamkit --help": ([*slamkit, "--help"], env),
         "slamkit methods": ([*slamkit, "methods"], env),
         run: ([*slamkit, *run_args], env),
-        f"{run} --no-figure": ([*slamkit, *run_args, "--no-figure"], env),
+        f"{run} --plot": ([*slamkit, *run_args, "--plot"], env),
         pr: ([sys.executable, "-c", PR_DRIVER, str(script)], pr_env),
     }
     scenario = ""

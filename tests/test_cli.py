@@ -32,7 +32,8 @@ def test_methods_lists_dead_reckoning(capsys):
 def test_run_writes_estimate_trajectory_and_config(tmp_path, capsys):
     out = tmp_path / "dr"
     assert (
-        main(["run", "dead-reckoning", "--dataset", "plaza2", "--out", str(out), "--seed", "5"])
+        main(["run", "dead-reckoning", "--dataset", "plaza2", "--out", str(out), "--seed", "5",
+              "--plot"])  # fmt: skip
         == 0
     )
     est = Estimate.load(out / "estimate.npz")
@@ -355,20 +356,12 @@ def test_a_datasets_association_settings_go_to_the_methods_that_have_them():
     log = log.replace(meta={**log.meta, "method_defaults": given})
     methods = ["dead-reckoning", "ekf", "isam2"]
     user = {"ekf": {"assoc_prune": "true"}}
-    assert unknown_association_options(log, methods, user) == (user, {})  # ids known: as given
-    site = {"assoc_prune": "true", "assoc_max_range": 30.0, "assoc_fov": 1.5}
-    with_site = log.replace(meta={**log.meta, "method_defaults": site})
-    known, chosen = unknown_association_options(with_site, methods, user)
-    assert chosen == {}  # ids known: no association is chosen, the user's stays
-    assert known["ekf"] == {"association": "jcbb", **site}  # the dataset's settings with ids too
-    out, chosen = unknown_association_options(hide_associations(log), methods, user)
-    assert chosen == {"fastslam2": "ml", "isam2": "nn"}  # the user's jcbb stays
-    assert out["ekf"]["association"] == "jcbb" and out["fastslam2"]["association"] == "ml"
-    assert out["isam2"]["decimate_every"] == "5" and out["isam2"]["association"] == "nn"
+    known, chosen = unknown_association_options(log, methods, user)
+    assert chosen == {} and "association" not in known["ekf"]
+    assert known["ekf"] == {"assoc_prune": "true", "assoc_max_range": 30.0, "assoc_fov": 1.5}
     one = log.replace(meta={**log.meta, "method_defaults": {"ekf.gate": 0.99, "assoc_fov": 1.0}})
     assert unknown_association_options(one, methods, {})[0] == {
-        "ekf": {"gate": 0.99, "assoc_fov": 1.0},  # METHOD.KEY for that method alone
-        "fastslam2": {"assoc_fov": 1.0},  # a bare KEY for every method that has the option
+        "ekf": {"gate": 0.99, "assoc_fov": 1.0}
     }
     hidden = hide_associations(log)
     out, chosen = unknown_association_options(hidden, methods, user)

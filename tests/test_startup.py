@@ -53,6 +53,7 @@ def test_a_filter_run_imports_no_smoother_kernel_or_table_library(tmp_path):
         "--particles",
         "10",
         "--no-progress",
+        "--plot",
         "--out",
         "out",
     ]
@@ -62,7 +63,7 @@ def test_a_filter_run_imports_no_smoother_kernel_or_table_library(tmp_path):
     assert not imported & {"gtsam", "numba", "pandas", "scipy.stats", "networkx"}
 
 
-def test_a_run_without_its_figure_imports_no_matplotlib(tmp_path):
+def test_a_run_without_plot_imports_no_matplotlib(tmp_path):
     argv = [
         "run",
         "fastslam1",
@@ -71,7 +72,6 @@ def test_a_run_without_its_figure_imports_no_matplotlib(tmp_path):
         "--particles",
         "10",
         "--no-progress",
-        "--no-figure",
         "--out",
         "out",
     ]

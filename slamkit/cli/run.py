@@ -41,9 +41,10 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     )
     sp.add_argument("--no-progress", action="store_true", help="no progress bar")
     sp.add_argument(
-        "--no-figure",
+        "--plot",
         action="store_true",
-        help="no trajectory.png (saves importing matplotlib: ~0.4 s)",
+        help="also draw trajectory.png, the estimate against the truth (imports matplotlib: "
+        "about 0.4 s, more than a short filter run takes)",
     )
     add_alignment(sp)
     sp.set_defaults(func=main)
@@ -122,7 +123,7 @@ def main(args: argparse.Namespace) -> int:
             calibration=cal,
             dataset_options=dataset_options(args),
             progress=bars if bars_wanted else None,
-            figure=not args.no_figure,
+            figure=args.plot,
             say=say,
         )
     return 0

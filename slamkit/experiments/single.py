@@ -168,7 +168,7 @@ def run_single(
     calibration: RangeCalibration | None = None,
     dataset_options: Mapping[str, str] | None = None,
     progress: Reporter | None = None,
-    figure: bool = True,
+    figure: bool = False,
     say: Callable[[str], None] = print,
 ) -> SingleRun:
     """Run ``method`` on ``log`` into the folder ``out`` (default ``runs/LOG-METHOD``).
@@ -192,8 +192,8 @@ def run_single(
     progress : callable, optional
         A :data:`~slamkit.progress.Reporter` for the estimator's loops.
     figure : bool
-        Draw ``trajectory.png`` (matplotlib's import and the drawing take about 0.4 s, half of
-        a short filter run's whole process).
+        Also draw ``trajectory.png`` (off by default: matplotlib's import and the drawing take
+        about 0.4 s, more than a short filter run's whole process; ``slamkit run --plot``).
     say : callable
         Where the lines saying what happens go.
 
