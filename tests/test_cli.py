@@ -31,11 +31,8 @@ def test_methods_lists_dead_reckoning(capsys):
 
 def test_run_writes_estimate_trajectory_and_config(tmp_path, capsys):
     out = tmp_path / "dr"
-    assert (
-        main(["run", "dead-reckoning", "--dataset", "plaza2", "--out", str(out), "--seed", "5",
-              "--plot"])  # fmt: skip
-        == 0
-    )
+    argv = ["run", "dead-reckoning", "--dataset", "plaza2", "--out", str(out), "--seed", "5"]
+    assert main([*argv, "--plot"]) == 0
     est = Estimate.load(out / "estimate.npz")
     assert est.poses.shape == (4091, 3) and est.seed == 5
     times, poses = read_tum(out / "trajectory.tum")
