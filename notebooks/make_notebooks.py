@@ -58,13 +58,13 @@ NOTEBOOKS["01_filter_vs_smoother_plaza.ipynb"] = [
     (
         "md",
         """\
-# Filter against smoother on CMU Plaza1 and Plaza2, beside seed 003 Table V
+# Filter against smoother on CMU Plaza1 and Plaza2, beside Table V of Herranz et al. 2016
 
 Range-only SLAM with four UWB beacons (Djugash et al.; `plaza1`, `plaza2` ship in the gtsam
-wheel). The paper (seed 003, *WiFi SLAM algorithms: an experimental comparison*, Table V) reports
-the **global error** (eq. 23, mean position error) and the **map error** of EKF, range-only
-FastSLAM and SAM. Here the same three families run through `slamkit compare`: `ekf`
-(seed 003 Alg. 1), `ro-fastslam` (Alg. 2), `sam` (Alg. 3) and `isam2`, with their default
+wheel). Herranz et al. 2016 (*WiFi SLAM algorithms: an experimental comparison*, Table V)
+report the **global error** (eq. 23, mean position error) and the **map error** of EKF,
+range-only FastSLAM and SAM. Here the same three families run through `slamkit compare`: `ekf`
+(their Alg. 1), `ro-fastslam` (Alg. 2), `sam` (Alg. 3) and `isam2`, with their default
 options (the CMU loader's noise values are hand-chosen, not fitted, and no option is tuned on the
 truth of these runs).
 
@@ -97,14 +97,15 @@ for name in DATASETS:
         """\
 ## Beside Table V
 
-Paper values are copied from seed 003 Table V (global error, map error, metres). *ours, aligned*
-is `ate_mean` after the least-squares SE(2) alignment; *ours, unaligned* is `ate_abs_mean`, in
-the estimator's frame anchored at the true initial pose (closer to how the paper scores).""",
+Paper values are copied from Table V of Herranz et al. 2016 (global error, map error, metres).
+*ours, aligned* is `ate_mean` after the least-squares SE(2) alignment; *ours, unaligned* is
+`ate_abs_mean`, in the estimator's frame anchored at the true initial pose (closer to how the
+paper scores).""",
     ),
     (
         "code",
         """\
-TABLE_V = {  # seed 003 Table V: (global error, map error) [m]
+TABLE_V = {  # Herranz et al. 2016, Table V: (global error, map error) [m]
     "plaza1": {"EKF": (1.53, 1.56), "FastSLAM": (1.09, 1.44), "SAM": (0.51, 0.78)},
     "plaza2": {"EKF": (1.52, 2.02), "FastSLAM": (1.36, 1.62), "SAM": (0.56, 0.45)},
 }
@@ -151,12 +152,13 @@ NOTEBOOKS["02_consistency_nees.ipynb"] = [
     (
         "md",
         """\
-# Consistency: NEES and the consistency index over time (seed 003 Fig. 8)
+# Consistency: NEES and the consistency index over time (Herranz et al. 2016, Fig. 8)
 
-NEES ε_k = e_kᵀ P_k⁻¹ e_k (seed 003 eq. 25) and the consistency index CI = ε / χ²_{n,1−α}
-(eq. 27; CI > 1 optimistic) for EKF, FastSLAM and SAM, one run on Plaza2 (as in the paper's
+NEES ε_k = e_kᵀ P_k⁻¹ e_k (Herranz et al. 2016, eq. 25) and the consistency index
+CI = ε / χ²_{n,1−α} (eq. 27; CI > 1 optimistic) for EKF, FastSLAM and SAM, one run on Plaza2 (as in the paper's
 figure), and the ANEES over M Monte Carlo runs on the simulated floor with its two-sided χ²
-bounds (DESIGN §3), where the truth is exact and the noise is what the filters assume.
+bounds (see docs/evaluation.md), where the truth is exact and the noise is what the filters
+assume.
 
 Small size: Plaza2's first 1500 steps; 5 runs of the first 200 steps of `sim-floor`. Full: the
 whole of Plaza2 and 50 runs of the whole floor.""",
@@ -236,10 +238,10 @@ NOTEBOOKS["03_cost_against_size.ipynb"] = [
     (
         "md",
         """\
-# Cost against size: step time against beacons and particles (seed 003 Fig. 7)
+# Cost against size: step time against beacons and particles (Herranz et al. 2016, Fig. 7)
 
-Seed 003 finds the EKF's cost growing fastest with the number of beacons (beyond ~40 beacons the
-most expensive), range-only FastSLAM growing with N·B (particles × beacons) and SAM roughly linear.
+Herranz et al. 2016 find the EKF's cost growing fastest with the number of beacons (beyond ~40
+beacons the most expensive), range-only FastSLAM growing with N·B (particles × beacons) and SAM roughly linear.
 Here: range-only beacon fields (`slamkit.datasets.beacon_field(n)`, constant beacon density),
 the mean wall time per step (`runtime_step_mean`) of `ekf`, `ro-fastslam` and `sam` over the
 whole lawn-mower tour of each field (the tour, hence the run, grows with the field: every beacon is
@@ -340,9 +342,9 @@ NOTEBOOKS["04_hfslam_vs_ufastslam.ipynb"] = [
     (
         "md",
         """\
-# Hf SLAM against UFastSLAM and FastSLAM on the simulated floor and large worlds (seed 000)
+# Hf SLAM against UFastSLAM and FastSLAM on the simulated floor and large worlds (the Hf SLAM paper)
 
-Seed 000 claims Hf SLAM (UFastSLAM + interval type-2 intuitionistic fuzzy adaptation of R +
+The Hf SLAM paper claims Hf SLAM (UFastSLAM + interval type-2 intuitionistic fuzzy adaptation of R +
 cuckoo search) has lower error than UFastSLAM and FastSLAM, with fewer particles and less time.
 This notebook measures that with the registered implementations at their default options
 (`slamkit methods` lists them; Hf SLAM's fuzzy parameters were trained on other seeds of the floor

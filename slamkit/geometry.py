@@ -86,7 +86,7 @@ def transform_points(pose: ArrayLike, points: ArrayLike) -> FloatArray:
 def pose_residual(a: ArrayLike, b: ArrayLike) -> FloatArray:
     """Component-wise difference ``a - b`` of poses with the heading wrapped.
 
-    This is the error vector ``e = (Δx, Δy, wrap Δθ)`` of the NEES (DESIGN §3), not the
+    This is the error vector ``e = (Δx, Δy, wrap Δθ)`` of the NEES (see docs/evaluation.md), not the
     group-theoretic ``between``.
     """
     d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)

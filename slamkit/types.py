@@ -161,8 +161,8 @@ class MotionSpec:
     ``odometry``: body-frame increments ``(dx, dy, dθ)`` per step.
     ``velocity``: unicycle ``(v, ω)`` held over the step.
     ``ackermann``: car ``(v, α)`` (speed, steering angle) with ``wheelbase`` L and, for the
-    encoder and sensor geometry of seed 000 eqs. 60-61, ``H`` (encoder offset from the centre
-    line; ``0`` means the speed is already the rear-axle centre's).
+    encoder and sensor geometry of the Hf SLAM paper, eqs. 60-61, ``H`` (encoder offset from the
+    centre line; ``0`` means the speed is already the rear-axle centre's).
     """
 
     kind: MotionKind

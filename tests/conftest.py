@@ -21,7 +21,7 @@ def _shared_data_dir() -> Path | None:
 SHARED_DATA = _shared_data_dir()
 
 
-#: the BLAS thread limit of an xdist worker, kept for the session
+#: the BLAS thread limit of an xdist worker, kept for the whole test run
 _BLAS_LIMIT = pytest.StashKey[object]()
 
 

@@ -309,8 +309,8 @@ def sim_large():
 
 @pytest.mark.parametrize("method", ["nn", "jcbb", "ml"])
 def test_sim_large_accuracy_from_true_poses(sim_large, method):
-    """≥ 99 % of all rows (rejections count as errors) with seed 000's standard noise. With the
-    default gates a correct pairing is rejected with probability 1e-3 and a spurious landmark is
+    """≥ 99 % of all rows (rejections count as errors) with the Hf SLAM paper's standard noise. With
+    the default gates a correct pairing is rejected with probability 1e-3 and a spurious landmark is
     started with probability 1e-5 per row: the expected accuracy is ≈ 99.9 %, so a 99 % bound is
     missed by chance with probability far below 1e-6 (binomial tail over 13 718 rows)."""
     log = sim_large

@@ -379,7 +379,7 @@ def test_victoria_logs_carry_the_settings_for_their_methods(shared_data):
     log = load("victoria-park", data_dir=shared_data)
     assert log.meta["method_defaults"] == METHOD_DEFAULTS
     assert smoother_graph_options(log) == SMOOTHER_DEFAULTS  # what noise-fit --ids takes
-    assert METHOD_DEFAULTS["assoc_max_range"] == 30.0  # seed 000 §4's sensor span
+    assert METHOD_DEFAULTS["assoc_max_range"] == 30.0  # the Hf SLAM paper §4's sensor span
     left = {Isam2Config: {"assoc_fov"}, SamConfig: {"assoc_fov"}}
     for config, not_taken in left.items():  # the smoothers take every setting but these
         fields = {f.name for f in dataclasses.fields(config)}

@@ -1,4 +1,4 @@
-"""Closed-form tests of the evaluator (DESIGN §3) and its error handling."""
+"""Closed-form tests of the evaluator (see docs/evaluation.md) and its error handling."""
 
 from __future__ import annotations
 
@@ -45,7 +45,7 @@ def make_estimate(poses: np.ndarray, times: np.ndarray | None = None, **kw) -> E
 
 
 # --------------------------------------------------------------------------------------------
-# seed 003 Fig. 3: one heading error at step k
+# Herranz et al. 2016, Fig. 3: one heading error at step k
 
 
 @pytest.mark.parametrize("k", [1, 5, 17, 30, 48])

@@ -1,5 +1,5 @@
 """NEES, ANEES, consistency index and particle covariances: closed forms, equivalences and seeded
-Monte Carlo with stated false-alarm rates (DESIGN §3, seed 003 eqs. 25-27)."""
+Monte Carlo with stated false-alarm rates (docs/evaluation.md, Herranz et al. 2016, eqs. 25-27)."""
 
 from __future__ import annotations
 
@@ -130,7 +130,7 @@ def test_optimistic_covariance_is_detected() -> None:
     lo, hi = chi2_mean_interval(20 * 60, 3)
     assert 4 * lo < summary.anees < 4 * hi  # ANEES ≈ 12, far above the [2.2, 3.9] band
     assert summary.anees_frac_inside < 0.2
-    assert summary.ci_mean > 1.0  # optimistic by seed 003 eq. 27 (mean NEES 12 / 7.81 ≈ 1.5)
+    assert summary.ci_mean > 1.0  # optimistic (Herranz et al. 2016, eq. 27): 12 / 7.81 ≈ 1.5
 
 
 def test_anees_refuses_missing_values() -> None:

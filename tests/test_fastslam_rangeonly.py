@@ -1,4 +1,4 @@
-"""Range-only data through FastSLAM 1.0 / 2.0 (issue 5): the shared beacon start-up (seed 003
+"""Range-only data through FastSLAM 1.0 / 2.0: the shared beacon start-up (Herranz et al. 2016
 §4.1-4.2, the EKF's rule) hands every beacon to the per-particle landmark EKFs, and the filter
 then tracks the path and maps the beacons."""
 
@@ -94,8 +94,8 @@ def test_range_only_fastslam_on_plaza1_with_plaza2_range_model(variant: Variant)
     """Plaza1 (real ranges, 4 beacons), 100 particles, seeds 0-2, with the range model fitted on
     *Plaza2*'s truth (``fit_range_model``: scale 1.070, σ 0.56 m) and the control noise per metre
     travelled (benchmarks/bench_filters.py's grid point σ = (0.05, 0.05, 0.01) per metre): the
-    mean aligned ``ate_mean`` and ``map_mean`` beat the published FastSLAM row (seed 003 Table V:
-    1.09 / 1.44 m).
+    mean aligned ``ate_mean`` and ``map_mean`` beat the published FastSLAM row (Herranz et al. 2016,
+    Table V: 1.09 / 1.44 m).
 
     Measured (benchmarks/results/plaza-fastslam-range-only.md, with
     bench_filters' fit of the same model, 1.0697 / 0.004 / 0.566 m): 1.0 0.60 (0.34-

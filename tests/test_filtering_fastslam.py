@@ -168,8 +168,8 @@ def test_vectorised_step_equals_reference_loop(
 
 
 def test_ro_fastslam_update_equals_reference_loop() -> None:
-    """The vectorised beacon-filter update and path weight (seed 003 Alg. 2 lines 15, 17) equal a
-    loop over path particles and beacon points (no resampling: threshold 0)."""
+    """The vectorised beacon-filter update and path weight (Herranz et al. 2016, Alg. 2 lines 15,
+    17) equal a loop over path particles and beacon points (no resampling: threshold 0)."""
     rng = np.random.default_rng(12)
     N, L, B = 30, 3, 50
     sensor = RangeSensor(offset=(0.1, 0.0, 0.0))
@@ -222,7 +222,8 @@ def test_ro_fastslam_tracks_a_small_world() -> None:
     """Range-only circle (300 steps, σ_r 0.1 m) with 50 path particles × 200 beacon points:
     mean pose error below 0.5 m and every beacon within 1 m, over 2 seeds. (Measured with the
     shared, mirror-tested start-up: 0.03 / 0.10 m mean pose error, beacons within 0.13 m; with
-    ``beacon_init="ring"``, seed 003 Alg. 2 as written, 0.97 / 0.58 m and beacons 4-11 m off.)"""
+    ``beacon_init="ring"``, Herranz et al. 2016, Alg. 2 as written, 0.97 / 0.58 m and beacons 4-11 m
+    off.)"""
     for seed in range(2):
         log = small_world(np.random.default_rng(300 + seed), steps=300, range_only=True)
         est = run_ro_fastslam(log, np.random.default_rng(seed), ROFastSLAMConfig(particles=50))

@@ -1,6 +1,6 @@
 """Motion and sensor models: every Jacobian against numerical derivatives, vectorised = per item,
-inverse models invert the forward ones, and the Ackermann model's closed forms (seed 000 eqs.
-60-61)."""
+inverse models invert the forward ones, and the Ackermann model's closed forms (the Hf SLAM paper,
+eqs. 60-61)."""
 
 from __future__ import annotations
 

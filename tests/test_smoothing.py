@@ -205,8 +205,9 @@ def test_range_bias_estimated_in_graph() -> None:
 @pytest.mark.slow
 def test_anees_of_sam_on_simulated_range_only_world() -> None:
     """ANEES of the SAM pose marginals over 50 seeded runs, against the two-sided χ² bounds for
-    M=50, n=3, α=0.05: [2.360, 3.716] (DESIGN §3). Checked at every 20th pose; a run-averaged
-    NEES outside the bounds at more than 20 % of them fails (expected ~5 % when consistent)."""
+    M=50, n=3, α=0.05: [2.360, 3.716] (see docs/evaluation.md). Checked at every 20th pose; a
+    run-averaged NEES outside the bounds at more than 20 % of them fails (expected ~5 % when
+    consistent)."""
     from slamkit.geometry import pose_residual
 
     runs = 50
@@ -636,9 +637,9 @@ def test_isam2_equals_sam_with_the_range_scale_variable() -> None:
 def test_sam_meets_the_plaza_goals_calibrated_on_the_other_run(
     run: str, other: str, sigmas: tuple[float, float, float], goal: tuple[float, float]
 ) -> None:
-    """Issue 4's goals (ate_mean, map_mean) with the range model fitted on the *other* run's truth
-    and the per-metre control σ that ``benchmarks/bench_smoothing.py`` chose on that run (its
-    grid); measured 0.259 / 0.065 m (Plaza1) and 0.163 / 0.040 m (Plaza2)."""
+    """Accuracy bounds on Plaza (ate_mean, map_mean) with the range model fitted on the *other*
+    run's truth and the per-metre control σ that ``benchmarks/bench_smoothing.py`` chose on that
+    run (its grid); measured 0.259 / 0.065 m (Plaza1) and 0.163 / 0.040 m (Plaza2)."""
     import slamkit.datasets as ds
     from slamkit.evaluation import evaluate
 
@@ -653,7 +654,7 @@ def test_sam_meets_the_plaza_goals_calibrated_on_the_other_run(
     assert m.ate_mean <= goal[0] and m.map_mean <= goal[1], (m.ate_mean, m.map_mean)
 
 
-# ------------------------------------------------------- speed paths equal their reference (issue 4)
+# ------------------------------------------------------- speed paths equal their reference
 
 
 @pytest.mark.parametrize("kind", ["odometry", "velocity", "ackermann"])

@@ -227,7 +227,7 @@ def test_isam2_association_accuracy_on_sim_large_prefix(method: SmootherAssociat
 
 @pytest.mark.slow
 def test_isam2_association_accuracy_on_full_sim_large() -> None:
-    """The issue's bound on the whole run (13 718 rows, ~50 s); same false-alarm argument."""
+    """The same bound on the whole run (13 718 rows, ~50 s); same false-alarm argument."""
     log = hide_associations(load("sim-large"))
     cfg = Isam2Config(association="nn", covariances="none", odometry_floor_sigma=1e-3)
     est = isam2(log, cfg)

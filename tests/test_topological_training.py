@@ -377,8 +377,8 @@ def test_correction_resets_to_transition_points(model) -> None:
 
 def test_online_refinement_moves_the_visited_rows(model) -> None:
     """The training counts as sufficient statistics give the model back; stepwise EM on a short
-    batch (seed 004 §4.1 on eqs. 5-6: "changes only happen on the row and column related to the
-    reading") moves the rows of the states the batch visits far more than the others."""
+    batch (Fuentes et al. §4.1 on eqs. 5-6: "changes only happen on the row and column related to
+    the reading") moves the rows of the states the batch visits far more than the others."""
     h = model.hmms[0]
     same = m_step(h, model.stats(0), update="te")
     np.testing.assert_allclose(same.A, h.A, atol=1e-12)

@@ -51,8 +51,8 @@ def _res(a, b):
 
 
 def reference_step(x, P, mu, Sig, seen, logw, model, sensor, u, Qr, dt, cols, z, R, us, normal):
-    """One UFastSLAM step, one particle and one sigma point at a time (seed 000 eqs. 21-36);
-    ``u`` one control, or one per particle (a control offset)."""
+    """One UFastSLAM step, one particle and one sigma point at a time (the Hf SLAM paper,
+    eqs. 21-36); ``u`` one control, or one per particle (a control offset)."""
     N = len(x)
     U = np.broadcast_to(np.asarray(u, dtype=float), (N, np.shape(u)[-1]))
     x, P, mu, Sig, seen, logw = x.copy(), P.copy(), mu.copy(), Sig.copy(), seen.copy(), logw.copy()

@@ -54,7 +54,7 @@ class AssociationConfig:
         :mod:`slamkit.smoothing.noise_fit`) without creating more landmarks: the measurements
         in between are rejected. It also rejects the right pairings in the errors' tails (the
         noise fit's ``tail`` share); on the real Victoria run it breaks the loop closures
-        (docs/design.md, "An acceptance gate at the fitted R").
+        (docs/findings.md, "An acceptance gate at the fitted R").
     descriptor_sigma : float or None
         σ of one measured descriptor (``Measurements.descriptor``; Victoria: the trunk diameter
         [m]). Set, a pair's ``D²`` gains :func:`descriptor_d2` and its gates a degree of freedom

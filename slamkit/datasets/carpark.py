@@ -1,6 +1,6 @@
 """The ACFR Sydney Car Park run (Nebot; the utility car with a SICK laser, reflective beacons, GPS).
 
-Files (``shared/data/sydney_carpark``, DESIGN §5):
+Files (``shared/data/sydney_carpark``, docs/datasets.md):
 
 - ``data_set.mat``: ``Velocity``, ``Steering`` [m/s, rad] at ``Time_VS`` (40 Hz, s); ``Laser``
   (586 × 361, m; 81.91 = no return) and ``Intensity`` (non-zero on the reflective beacons) at

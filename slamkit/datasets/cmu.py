@@ -1,7 +1,7 @@
 """Range-only datasets in the Djugash ``.mat`` layout: CMU Plaza1/2 (in the gtsam wheel), CMU
 Gesling1-3 and the UAH WiFi logs (same layout, ``DR_PROC`` for the processed dead reckoning).
 
-Layout (Djugash et al.; DESIGN §5):
+Layout (Djugash et al.; docs/datasets.md):
 
 - ``GT``  [t, x, y, θ]  ground-truth pose per step (GPS/total station)
 - ``DR``  [t, Δd, Δθ]  odometry: distance travelled and heading change since the previous pose
@@ -32,9 +32,9 @@ What the loader does with it, and why:
 Noise: the files carry none. ``control_sigmas`` (per-step σ of Δd, lateral slip, Δθ) and
 ``range_sigma`` are configuration defaults chosen by hand, not fitted to the ground truth. The
 ranges read about 7 % long (``r ≈ 1.07 d``, σ ≈ 0.55 m about that, on both runs and every
-beacon; the "2.8 m bias" of DESIGN §5 is this scale at the runs' mean distance): methods take a
-``range_scale`` fitted on the *other* run (``slamkit run/compare --calibrate-on plaza2``) or
-estimate it (SAM's ``range_bias="scale"``). See docs/design.md.
+beacon; the "2.8 m bias" in docs/datasets.md is this scale at the runs' mean distance): methods take
+a ``range_scale`` fitted on the *other* run (``slamkit run/compare --calibrate-on plaza2``) or
+estimate it (SAM's ``range_bias="scale"``). See docs/findings.md.
 """
 
 from __future__ import annotations

@@ -1,12 +1,12 @@
-"""The simulated home with walls and a 2D lidar (``sim-home``), for topological SLAM (seed 004).
+"""The simulated home with walls and a 2D lidar (``sim-home``), for topological SLAM.
 
-Seed 004 (§5) trains and tests its HMMs in a Gazebo home: rooms joined by doors, a service robot
-with wheel odometry and a Hokuyo lidar. This module builds a comparable world of our own (seed 004
-prints no floor plan): a 12 × 9 m flat with five rooms (living room A, kitchen B, bedroom C,
-bathroom D, study E) off a 1.5 m corridor, 1 m doors, some furniture against the walls, a unicycle
-robot and a 270° lidar (:mod:`slamkit.datasets.lidar`).
+Fuentes et al. (§5) train and test their HMMs in a Gazebo home: rooms joined by doors, a service
+robot with wheel odometry and a Hokuyo lidar. This module builds a comparable world of our own
+(Fuentes et al. print no floor plan): a 12 × 9 m flat with five rooms (living room A, kitchen B,
+bedroom C, bathroom D, study E) off a 1.5 m corridor, 1 m doors, some furniture against the walls, a
+unicycle robot and a 270° lidar (:mod:`slamkit.datasets.lidar`).
 
-Routes are random walks over the rooms (seed 004 §5.2: "around 100 sample runs ... with no
+Routes are random walks over the rooms (Fuentes et al. §5.2: "around 100 sample runs ... with no
 initial information and random routes"): the robot starts at a random place with a random heading
 and drives the shortest path through the place graph (door approach points, door centres and
 corridor points, so every leg is a straight line in free space) to a random next room, and so on.
@@ -136,7 +136,7 @@ def home_graph() -> nx.Graph:
 
 def home_lidar() -> LidarSpec:
     """The lidar of ``sim-home``: 108 beams over 270°, 6 m range, σ 2 cm (a Hokuyo-like sensor;
-    seed 004 uses a Hokuyo with 720 readings, we use fewer to keep the simulation light)."""
+    Fuentes et al. use a Hokuyo with 720 readings, we use fewer to keep the simulation light)."""
     return LidarSpec(n_beams=108, fov=1.5 * math.pi, max_range=6.0, sigma=0.02)
 
 
@@ -196,7 +196,7 @@ def home_world(route: Route) -> World:
         dt=0.25,
         initial_pose=route.start,
         initial_sigmas=(0.05, 0.05, 0.02),
-        source="slamkit home floor plan (seed 004 §5 setting: rooms, doors, 2D lidar)",
+        source="slamkit home floor plan (Fuentes et al. §5 setting: rooms, doors, 2D lidar)",
     )
 
 
@@ -266,8 +266,8 @@ def catastrophic_event(
     log: Log, start_step: int, n_steps: int, omega_error: float, speed_factor: float = 1.0
 ) -> Log:
     """The Log with its recorded odometry corrupted over ``n_steps`` steps from ``start_step``
-    (seed 004 §5.5.2, a catastrophic odometry event): ``ω`` reads ``omega_error`` [rad/s] too high
-    and ``v`` reads ``speed_factor ×`` the recorded speed (a wheel slipping). The truth is
+    (Fuentes et al. §5.5.2, a catastrophic odometry event): ``ω`` reads ``omega_error`` [rad/s] too
+    high and ``v`` reads ``speed_factor ×`` the recorded speed (a wheel slipping). The truth is
     unchanged; the event is recorded in ``meta["odometry_event"]``."""
     if log.motion.kind != "velocity":
         raise DatasetError(f"{log.name}: catastrophic_event needs (v, ω) controls")

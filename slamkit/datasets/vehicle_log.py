@@ -3,11 +3,11 @@ clock, laser detections on another, GPS fixes on a third (Victoria Park, Sydney 
 
 What every ACFR loader shares, and why:
 
-- **Motion**: ``MotionSpec("ackermann", {wheelbase: L, H, a, b})`` (seed 000 eqs. 60-61, see
-  :class:`~slamkit.models.motion.AckermannModel`). The pose tracked is the **laser's** position
-  (``a`` forward of the rear axle, ``b`` to its left) with the vehicle's heading, as in seed 000
-  §4.2 ("the laser range finder and GPS are installed at the front of the vehicle"), so the sensor
-  offset is zero and the pose is directly comparable with the GPS.
+- **Motion**: ``MotionSpec("ackermann", {wheelbase: L, H, a, b})`` (the Hf SLAM paper, eqs. 60-61,
+  see :class:`~slamkit.models.motion.AckermannModel`). The pose tracked is the **laser's** position
+  (``a`` forward of the rear axle, ``b`` to its left) with the vehicle's heading, as in the
+  Hf SLAM paper §4.2 ("the laser range finder and GPS are installed at the front of the vehicle"),
+  so the sensor offset is zero and the pose is directly comparable with the GPS.
 - **Clocks**: the speed/steering samples are held constant until the next sample (zero-order
   hold). With ``laser_times="insert"`` (default) every scan time becomes a pose, so each
   detection is taken exactly at its pose (no time mismatch); ``"nearest"`` keeps only the input
@@ -71,8 +71,8 @@ SMOOTHER_DEFAULTS: dict[str, Any] = {
 
 @dataclass(frozen=True)
 class VehicleGeometry:
-    """The ACFR utility car (seed 000 Fig. 7b): wheelbase ``L``, encoder offset ``H`` from the
-    centre line, and the laser at ``a`` forward of the rear axle and ``b`` to its left [m]."""
+    """The ACFR utility car (the Hf SLAM paper, Fig. 7b): wheelbase ``L``, encoder offset ``H`` from
+    the centre line, and the laser at ``a`` forward of the rear axle and ``b`` to its left [m]."""
 
     L: float
     H: float
@@ -185,7 +185,7 @@ def build_vehicle_log(
     out_meta: dict[str, Any] = {
         "source": source,
         "units": "m, rad, s",
-        "motion": "ackermann, seed 000 eqs. 60-61; pose = laser position, vehicle heading",
+        "motion": "ackermann (Hf SLAM paper, eqs. 60-61); pose = laser position, vehicle heading",
         "vehicle": {"L": geometry.L, "H": geometry.H, "a": geometry.a, "b": geometry.b},
         "bearings": "body frame (laser bearing - pi/2)",
         "laser_times": laser_times,

@@ -1,6 +1,6 @@
 """Victoria Park (ACFR, Guivant & Nebot): the preprocessed tree detections and the ACFR originals.
 
-Two sources (DESIGN §5; ``shared/data/victoria_park_acfr``):
+Two sources (docs/datasets.md; ``shared/data/victoria_park_acfr``):
 
 - **Preprocessed** (``rfs_slam_preprocessed/``, from kykleung/RFS-SLAM): ``inputs.dat``
   (t [s], speed [m/s], steering [rad]), ``measurements.dat`` (t [s], range [m], bearing [rad] in
@@ -28,8 +28,8 @@ within 3 cm of (3.78, 0.5), so the data fix the side and the order of magnitude,
 value. On the Car Park the same check gives 0.03/0.07/0.19 m at (3.78, 0.5) against
 0.17/0.52/1.30 m at (0.95, 0.5) and 0.07/0.21/0.53 m at (3.78, −0.5).
 ``tests/test_acfr.py`` re-runs that
-comparison. The rear-axle speed correction of seed 000 eq. 61 uses H (the encoder is on the left
-rear wheel), done by the motion model.
+comparison. The rear-axle speed correction of the Hf SLAM paper, eq. 61 uses H (the encoder is on
+the left rear wheel), done by the motion model.
 
 **GPS jumps** (:func:`gps_jumps`, ``gps_outliers="drop"``, the default of both loaders). The GPS
 (4466 fixes, 5 Hz when it has a fix) contains one fix that no vehicle could have produced: at
@@ -49,7 +49,7 @@ raw fixes, and the Log's meta records what was found and dropped (``gps_jumps_fo
 (the default) keeps the raw steering readings; a float adds that many radians to every reading;
 ``"laser"`` calibrates the offset from the run's own laser detections and odometry (no GPS: the
 same trunk seen 2 s apart must land at the same world place through dead reckoning). On the full
-run it gives +5.5 mrad. The idea came from iSAM2's error against the GPS (docs/design.md); the
+run it gives +5.5 mrad. The idea came from iSAM2's error against the GPS (docs/findings.md); the
 value is laser-only. The Log's meta records what was applied (``steering_offset``: ``"none"``,
 ``"given"`` or ``"laser"``; ``steering_offset_rad``; for ``"laser"`` the calibration table in
 ``steering_calibration``).
@@ -115,7 +115,7 @@ MAX_STEERING_OFFSET = 0.1
 MAX_LASER_YAW = 0.2
 
 
-#: Association settings for Victoria's trunk detector: the sensor span seed 000 gives for
+#: Association settings for Victoria's trunk detector: the sensor span the Hf SLAM paper gives for
 #: Victoria Park (§4: "limited ... to 30 m for large areas"); the laser's half plane (bearings
 #: 0..π in its frame); and no pruning counter: the detector misses trunks in range, so
 #: "predicted visible, not seen" is not evidence of a spurious landmark (Montemerlo's counter

@@ -1,8 +1,8 @@
 """Steering-encoder offset of an ACFR car, calibrated from its own laser (no GPS).
 
 A constant offset δ of the steering reading turns the dead-reckoned heading by ``v tan(α + δ)/L``
-instead of ``v tan(α)/L`` per second (seed 000 eq. 60, the heading row), so the same trunk seen
-in two scans ``dt`` seconds apart is placed at two different world points when the laser
+instead of ``v tan(α)/L`` per second (the Hf SLAM paper, eq. 60, the heading row), so the same trunk
+seen in two scans ``dt`` seconds apart is placed at two different world points when the laser
 detections are put into the world through dead reckoning. The calibration chooses the δ that
 makes those two placements agree best:
 
@@ -16,13 +16,13 @@ makes those two placements agree best:
 
 Only the speed/steering readings and the laser detections enter; the GPS is never read. The
 *idea* (that the steering reading of Victoria Park is biased) came from looking at iSAM2's error
-against the GPS (``benchmarks/bench_victoria_errors.py``, docs/design.md); the *value* does not
+against the GPS (``benchmarks/bench_victoria_errors.py``, docs/findings.md); the *value* does not
 use the GPS. A laser yaw offset ε (every bearing + ε) moves the placements in a similar way: on
 Victoria Park the median over a (δ, ε) grid has a long shallow valley (best +4 mrad / −20 mrad,
 ``benchmarks/results/victoria-steering-calibration.md``), so the two are only weakly
 separable from this criterion. :func:`calibrate_steering` estimates δ alone with the laser's
 mounting taken as given; :func:`calibrate_steering_and_yaw` estimates both on a (δ, ε) grid, with
-the bearings rotated by ε before the placements. Measured on Victoria (docs/design.md,
+the bearings rotated by ε before the placements. Measured on Victoria (docs/findings.md,
 ``benchmarks/results/victoria-calibration-likelihood.md``): δ alone improves dead reckoning
 and iSAM2 but makes every filter worse (EKF 2.50 → 5.92 m, monotone in δ); the joint optimum
 (δ, ε) = (+4, −20) mrad brings the EKF to 2.01 m, and it is also where the EKF's own likelihood of
@@ -31,7 +31,8 @@ the detections (same pairing, no GPS) is highest on the grid tried — two GPS-f
 References
 ----------
 J. Guivant, E. Nebot, "Optimization of the simultaneous localization and map-building algorithm
-for real-time implementation", IEEE T-RA 17(3), 2001 (seed 000; the vehicle model, eqs. 60-61).
+for real-time implementation", IEEE T-RA 17(3), 2001 (the Hf SLAM paper; the vehicle model,
+eqs. 60-61).
 """
 
 from __future__ import annotations
@@ -77,10 +78,11 @@ def with_steering_offset(log: Log, offset: float) -> Log:
 def dead_reckon_offsets(log: Log, offsets: ArrayLike) -> FloatArray:
     """Dead-reckoned poses of an Ackermann ``log`` for each steering offset, all at once.
 
-    The Euler recursion of seed 000 eq. 60 (as :class:`~slamkit.models.motion.AckermannModel`
-    and :func:`~slamkit.filtering.dead_reckoning.dead_reckoning` apply it) has an explicit
-    solution: ``θ_k = θ_0 + Σ_{j<k} dt_j ω_j`` and the positions are cumulative sums of terms in
-    ``cos θ_k, sin θ_k``. So the G offsets and the K steps are one vectorised expression.
+    The Euler recursion of the Hf SLAM paper, eq. 60 (as
+    :class:`~slamkit.models.motion.AckermannModel` and
+    :func:`~slamkit.filtering.dead_reckoning.dead_reckoning` apply it) has an explicit solution:
+    ``θ_k = θ_0 + Σ_{j<k} dt_j ω_j`` and the positions are cumulative sums of terms in ``cos θ_k,
+    sin θ_k``. So the G offsets and the K steps are one vectorised expression.
 
     Parameters
     ----------

@@ -1,9 +1,9 @@
 """The built-in simulated worlds, registered as ``sim-*`` datasets.
 
 ========================  ======================================================================
-``sim-floor``             seed 000 §4 / Table 1 "floor": 17 features, 18 waypoints, 16 × 17 m,
-                          Ackermann car, range-bearing sensor with 15 m range.
-``sim-large``             seed 000 §4 / Table 1 "Victoria Park" simulation: 73 features,
+``sim-floor``             the Hf SLAM paper §4 / Table 1 "floor": 17 features, 18 waypoints,
+                          16 × 17 m, Ackermann car, range-bearing sensor with 15 m range.
+``sim-large``             the Hf SLAM paper §4 / Table 1 "Victoria Park" simulation: 73 features,
                           79 waypoints, 250 × 300 m, 30 m range.
 ``sim-pythonrobotics``    PythonRobotics' FastSLAM set-up: 8 landmarks, unicycle circle,
                           DT 0.1 s, 500 steps, 20 m range (``shared/data/pythonrobotics_sim``).
@@ -13,8 +13,8 @@
                           beacons for cost-against-size studies; 16 registered).
 ========================  ======================================================================
 
-Seed 000 does not print its maps: the floor and large layouts here are **ours**, built by a fixed
-construction (no random draw, nothing depends on the run's seed): a closed tour of waypoints
+The Hf SLAM paper does not print its maps: the floor and large layouts here are **ours**, built by a
+fixed construction (no random draw, nothing depends on the run's seed): a closed tour of waypoints
 evenly spaced along a smooth closed curve through the area, the vehicle starting on the last
 waypoint and heading for the first, so the tour closes a loop; features placed evenly along the
 tour, alternately left and right of it at a few fixed lateral offsets, so the vehicle sees several
@@ -119,31 +119,33 @@ def _lobed(lobes: int, amplitude: float, size: tuple[float, float], margin: floa
 
 
 # --------------------------------------------------------------------------------------------
-# seed 000 §4: the floor and the large area
+# the Hf SLAM paper §4: the floor and the large area
 
-#: Seed 000 §4: σ_v = 0.2 m/s, σ_steer = 3° (control); σ_r = 0.1 m, σ_b = 1° (sensor); max steer
-#: 25°, max steer rate 15°/s (the text's units are garbled; read so); wheelbase 1 m (the text's
-#: "wheel diameter of 1 m", read as the wheelbase).
+#: The Hf SLAM paper §4: σ_v = 0.2 m/s, σ_steer = 3° (control); σ_r = 0.1 m, σ_b = 1° (sensor); max
+#: steer 25°, max steer rate 15°/s (the text's units are garbled; read so); wheelbase 1 m (the
+#: text's "wheel diameter of 1 m", read as the wheelbase).
 SEED000_CONTROL_SIGMAS = (0.2, 3.0 * DEG)
 SEED000_RANGE_SIGMA = 0.1
 SEED000_BEARING_SIGMA = 1.0 * DEG
 SEED000_MAX_STEER = 25.0 * DEG
 SEED000_MAX_STEER_RATE = 15.0 * DEG
 SEED000_WHEELBASE = 1.0
-#: Seed 000's experiments ran on PythonRobotics' code: its control period, one observation a step.
+#: The Hf SLAM paper's experiments ran on PythonRobotics' code: its control period, one observation
+#: a step.
 SEED000_DT = 0.1
 
 
 def floor_world(speed: float = 1.0) -> World:
-    """``sim-floor``: seed 000 Table 1 "floor" — 17 features, 18 waypoints, 16 × 17 m, 15 m range.
+    """``sim-floor``: the Hf SLAM paper, Table 1 "floor" — 17 features, 18 waypoints, 16 × 17 m,
+    15 m range.
 
     Layout (ours, fixed): the waypoints lie evenly along a rounded rectangle (superellipse,
     p = 4, semi-axes 5.5 × 6 m about (8, 8.5)) inside the 16 × 17 m area ``[0, 16] × [0, 17]``;
-    the features beside it at 1-2 m, alternately left and right. Seed 000's noise and steering
-    limits; all-round field of view (PythonRobotics' sensor).
+    the features beside it at 1-2 m, alternately left and right. The Hf SLAM paper's noise and
+    steering limits; all-round field of view (PythonRobotics' sensor).
 
-    ``speed`` is 1 m/s, below seed 000's 3 m/s maximum: a car steering at 15°/s cannot follow
-    waypoints 2.2 m apart that fast. Measured with :func:`drive`: at 3 m/s it overshoots the
+    ``speed`` is 1 m/s, below the Hf SLAM paper's 3 m/s maximum: a car steering at 15°/s cannot
+    follow waypoints 2.2 m apart that fast. Measured with :func:`drive`: at 3 m/s it overshoots the
     corners and circles back, leaving the area by 4 m (x from −4.3 to 18.4 m); at 2 m/s it orbits
     waypoint 9 for ever; at 1.5 and 1 m/s it follows the tour (270 and 398 steps).
     """
@@ -166,18 +168,18 @@ def floor_world(speed: float = 1.0) -> World:
         control_sigmas=SEED000_CONTROL_SIGMAS,
         dt=SEED000_DT,
         initial_pose=start,
-        source="seed 000 §4 / Table 1 floor (noise and limits); layout by slamkit",
+        source="the Hf SLAM paper §4 / Table 1 floor (noise and limits); layout by slamkit",
     )
 
 
 def large_world(speed: float = 3.0) -> World:
-    """``sim-large``: seed 000 Table 1 "Victoria Park" simulation — 73 features, 79 waypoints,
-    250 × 300 m, 30 m range.
+    """``sim-large``: the Hf SLAM paper, Table 1 "Victoria Park" simulation — 73 features, 79
+    waypoints, 250 × 300 m, 30 m range.
 
     Layout (ours, fixed): the waypoints lie evenly (≈ 9.7 m apart, a 765 m tour) along a
     three-lobed curve ``r = 1 + 0.3 cos 3φ`` stretched over ``[20, 230] × [20, 280]``; the
     features beside it at 6-15 m, alternately left and right, inside ``[0, 250] × [0, 300]``.
-    Seed 000's noise and limits, its 3 m/s speed, all-round field of view.
+    The Hf SLAM paper's noise and limits, its 3 m/s speed, all-round field of view.
     """
     wp, features, start = _tour_world_layout(
         _lobed(3, 0.3, (250.0, 300.0), 20.0), 79, 73, (8.0, 12.0, 6.0, 15.0)
@@ -198,7 +200,7 @@ def large_world(speed: float = 3.0) -> World:
         control_sigmas=SEED000_CONTROL_SIGMAS,
         dt=SEED000_DT,
         initial_pose=start,
-        source="seed 000 §4 / Table 1 large area (noise and limits); layout by slamkit",
+        source="the Hf SLAM paper §4 / Table 1 large area (noise and limits); layout by slamkit",
     )
 
 

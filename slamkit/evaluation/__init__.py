@@ -1,4 +1,4 @@
-"""slamkit.evaluation: one evaluator for filters and smoothers (DESIGN §3).
+"""slamkit.evaluation: one evaluator for filters and smoothers (see docs/evaluation.md).
 
 :func:`evaluate` scores an :class:`~slamkit.types.Estimate` against a
 :class:`~slamkit.types.Truth` (or a :class:`~slamkit.types.Log` carrying one) into a

@@ -1,5 +1,5 @@
 """Consistency: NEES per pose, ANEES over Monte Carlo runs with χ² bounds, the consistency index,
-and the covariance of a weighted particle set (DESIGN §3).
+and the covariance of a weighted particle set (see docs/evaluation.md).
 
 Covariances come from every family: an EKF's ``P``, the weighted sample covariance of particles
 (:func:`weighted_covariance`), GTSAM marginals. A singular or missing covariance is not turned into
@@ -8,8 +8,9 @@ and names the first.
 
 References
 ----------
-.. [003] seed 003, eqs. 25-27 (NEES ``D² = (x − x̂)ᵀ P⁻¹ (x − x̂)``, the χ² test
-   ``D² ≤ χ²_{r,1−α}`` and the consistency index ``CI = D² / χ²_{r,1−α}``).
+.. [H16] F. Herranz, A. Llamazares, E. Molinos, M. Ocaña, M. A. Sotelo, "WiFi SLAM algorithms: an
+   experimental comparison", Robotica 34(4), 2016, eqs. 25-27 (NEES ``D² = (x − x̂)ᵀ P⁻¹ (x − x̂)``,
+   the χ² test ``D² ≤ χ²_{r,1−α}`` and the consistency index ``CI = D² / χ²_{r,1−α}``).
 .. [BS01] Y. Bar-Shalom, X. R. Li, T. Kirubarajan, *Estimation with Applications to Tracking and
    Navigation*, Wiley 2001, §5.4 (ANEES over M runs and its two-sided χ²_{Mn} interval).
 """
@@ -46,7 +47,7 @@ def chi2_bounds(runs: int, dof: int, alpha: float = 0.05) -> tuple[float, float]
     """Two-sided ``1 − α`` interval of the ANEES over ``runs`` Monte Carlo runs of a
     ``dof``-dimensional state: ``(χ²_{Mn}(α/2) / M, χ²_{Mn}(1 − α/2) / M)`` ([BS01] §5.4).
 
-    ``chi2_bounds(50, 3)`` is ``(2.360, 3.716)`` to the printed precision (DESIGN §3).
+    ``chi2_bounds(50, 3)`` is ``(2.360, 3.716)`` to the printed precision (see docs/evaluation.md).
     """
     if runs < 1 or dof < 1:
         raise EvaluationError(f"chi2_bounds: need runs ≥ 1 and dof ≥ 1, got {runs}, {dof}")
@@ -145,7 +146,8 @@ class NeesResult:
 
 
 def nees(errors: ArrayLike, covariances: ArrayLike) -> NeesResult:
-    """NEES ``ε_k = e_kᵀ P_k⁻¹ e_k`` (seed 003 eq. 25) for a stack of errors and covariances.
+    """NEES ``ε_k = e_kᵀ P_k⁻¹ e_k`` (Herranz et al. 2016, eq. 25) for a stack of errors and
+    covariances.
 
     Parameters
     ----------
@@ -173,7 +175,8 @@ def nees(errors: ArrayLike, covariances: ArrayLike) -> NeesResult:
 
 
 def consistency_index(nees_values: ArrayLike, dof: ArrayLike, alpha: float = 0.05) -> FloatArray:
-    """``CI = D² / χ²_{r,1−α}`` per pose (seed 003 eq. 27): < 1 consistent, > 1 optimistic."""
+    """``CI = D² / χ²_{r,1−α}`` per pose (Herranz et al. 2016, eq. 27): < 1 consistent, > 1
+    optimistic."""
     return np.asarray(nees_values, dtype=float) / chi2_upper(dof, alpha)
 
 

@@ -1,7 +1,7 @@
 """One evaluator for filters and smoothers: :func:`evaluate` an :class:`~slamkit.types.Estimate`
 against a :class:`~slamkit.types.Truth` (or a :class:`~slamkit.types.Log` that carries one) into a
-:class:`Metrics` record with the machine-readable names of DESIGN §3; many records to a pandas
-DataFrame, CSV or a markdown table.
+:class:`Metrics` record with the machine-readable names in docs/evaluation.md; many records to a
+pandas DataFrame, CSV or a markdown table.
 
 A metric that cannot be computed (no landmarks in the truth, no covariance, no true headings for
 the relative error) is ``None`` in the record and :attr:`Metrics.reasons` says why; never a NaN
@@ -60,7 +60,7 @@ __all__ = [
 
 Value = float | int | str | None
 
-#: The names of DESIGN §3, used everywhere (JSON keys, CSV columns).
+#: The names in docs/evaluation.md, used everywhere (JSON keys, CSV columns).
 KEY_FIELDS: tuple[str, ...] = (
     "ate_mean", "ate_rmse", "ate_p90", "ate_abs_mean", "rel_trans_mean", "rel_trans_p90",
     "rel_rot_mean", "rel_rot_p90", "map_mean", "nees_mean", "anees", "ci_mean", "runtime_s",
@@ -278,7 +278,7 @@ def evaluate(
     dataset: str | None = None,
     check_units: bool = True,
 ) -> Metrics:
-    """Score one estimate against its truth (DESIGN §3).
+    """Score one estimate against its truth (see docs/evaluation.md).
 
     Parameters
     ----------
@@ -304,15 +304,15 @@ def evaluate(
     Returns
     -------
     Metrics
-        ``ate_*``: ``e_k = ‖T(p̂_k) − p_k‖`` after alignment ``T`` (seed 003 eq. 23; mean, RMSE,
-        median, p90, max, std); ``ate_abs_*`` the same unaligned. ``rel_*``: consecutive relations,
-        ``rel_dist_*``: relations every ``delta_m`` metres of true path; translational
+        ``ate_*``: ``e_k = ‖T(p̂_k) − p_k‖`` after alignment ``T`` (Herranz et al. 2016, eq. 23;
+        mean, RMSE, median, p90, max, std); ``ate_abs_*`` the same unaligned. ``rel_*``: consecutive
+        relations, ``rel_dist_*``: relations every ``delta_m`` metres of true path; translational
         ``‖t(δ⁻¹ ⊕ δ̂)‖`` [m] and rotational ``|wrap θ(δ⁻¹ ⊕ δ̂)|`` [rad] parts, and
-        ``rel_eps = (1/N) Σ trans² + rot²`` (seed 003 eq. 24). ``map_*``: ``‖T(m̂_b) − m_b‖``
-        (``map_matching``: estimates paired with true landmarks by id, through the rows, or by
-        distance; see ``_landmarks_by_true_id``).
-        ``nees_*`` (seed 003 eq. 25), ``ci_*`` (eq. 27); ``anees`` is the time mean of the
-        per-step ANEES over the runs in the record (a single run: M = 1, so it equals
+        ``rel_eps = (1/N) Σ trans² + rot²`` (Herranz et al. 2016, eq. 24). ``map_*``: ``‖T(m̂_b) −
+        m_b‖`` (``map_matching``: estimates paired with true landmarks by id, through the rows, or
+        by distance; see ``_landmarks_by_true_id``).
+        ``nees_*`` (Herranz et al. 2016, eq. 25), ``ci_*`` (eq. 27); ``anees`` is the time mean of
+        the per-step ANEES over the runs in the record (a single run: M = 1, so it equals
         ``nees_mean``; see :func:`evaluate_runs`). ``runtime_*`` [s] from ``step_seconds``.
 
     Raises

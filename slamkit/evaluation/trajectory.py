@@ -1,11 +1,12 @@
 """Trajectory and map errors: matching an estimate to its truth, alignment, absolute trajectory
-error, relative (Burgard/Kümmerle) error and map error (DESIGN §3).
+error, relative (Burgard/Kümmerle) error and map error (see docs/evaluation.md).
 
 Everything here is pure numpy on arrays shaped ``(N, ...)``; nothing prints or plots.
 
 References
 ----------
-.. [003] seed 003, "WiFi SLAM algorithms: an experimental comparison", eqs. 23-24 and Fig. 3.
+.. [H16] F. Herranz, A. Llamazares, E. Molinos, M. Ocaña, M. A. Sotelo, "WiFi SLAM algorithms: an
+   experimental comparison", Robotica 34(4), 2016, eqs. 23-24 and Fig. 3.
 .. [B09] W. Burgard et al., "A comparison of SLAM algorithms based on a graph of relations",
    IROS 2009; R. Kümmerle et al., "On measuring the accuracy of SLAM algorithms", Autonomous
    Robots 27(4), 2009.
@@ -328,7 +329,7 @@ def match_truth(
 
 
 def align(matched: Matched, alignment: Alignment = "se2") -> SE2Alignment:
-    """The rigid motion that maps the estimate onto the truth (DESIGN §3).
+    """The rigid motion that maps the estimate onto the truth (see docs/evaluation.md).
 
     ``none``: identity. ``se2``: least-squares rotation and translation of the estimated positions
     onto the true ones, no scale ([U91] eqs. 34-42 via :func:`slamkit.geometry.align_se2`).
@@ -361,7 +362,8 @@ def align(matched: Matched, alignment: Alignment = "se2") -> SE2Alignment:
 
 
 def absolute_errors(matched: Matched, transform: SE2Alignment | None = None) -> FloatArray:
-    """Per-row position errors ``e_k = ‖T(p̂_k) − p_k‖`` (seed 003 eq. 23 before the mean)."""
+    """Per-row position errors ``e_k = ‖T(p̂_k) − p_k‖`` (Herranz et al. 2016, eq. 23 before the
+    mean)."""
     est = matched.est[:, :2] if transform is None else transform.apply_points(matched.est[:, :2])
     d = est - matched.true[:, :2]
     return np.hypot(d[:, 0], d[:, 1])
@@ -405,7 +407,7 @@ def pairs_by_distance(positions: ArrayLike, delta: float) -> tuple[np.ndarray, n
 
 @dataclass(frozen=True, eq=False)
 class RelativeError:
-    """Relative errors of relations ``(i, j)`` (seed 003 eq. 24, [B09]).
+    """Relative errors of relations ``(i, j)`` (Herranz et al. 2016, eq. 24, [B09]).
 
     ``trans`` and ``rot`` are ``‖t(E)‖`` and ``|wrap θ(E)|`` per relation with
     ``E = δ_ij⁻¹ ⊕ δ̂_ij``; ``eps`` the squared form ``(1/N) Σ (trans² + rot²)``.
@@ -436,7 +438,8 @@ def relative_errors(
     """Relative pose errors of an estimated trajectory against the true one.
 
     For each relation ``(i, j)``: ``δ_ij = x_i⁻¹ ⊕ x_j`` from the truth, ``δ̂_ij`` likewise from
-    the estimate, ``E = δ_ij⁻¹ ⊕ δ̂_ij`` (seed 003 eq. 24; [B09]). Independent of the global frame.
+    the estimate, ``E = δ_ij⁻¹ ⊕ δ̂_ij`` (Herranz et al. 2016, eq. 24; [B09]). Independent of the
+    global frame.
 
     Parameters
     ----------
@@ -486,7 +489,7 @@ def map_errors(
     transform: SE2Alignment | None = None,
 ) -> MapErrors:
     """``‖T(m̂_b) − m_b‖`` for every landmark id with both an estimate and a truth, after the
-    trajectory's alignment ``T`` (DESIGN §3)."""
+    trajectory's alignment ``T`` (see docs/evaluation.md)."""
     common = sorted(set(landmarks) & set(true_landmarks))
     missing = tuple(sorted(set(true_landmarks) - set(landmarks)))
     extra = tuple(sorted(set(landmarks) - set(true_landmarks)))

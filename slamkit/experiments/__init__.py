@@ -1,1 +1,1 @@
-"""slamkit.experiments (see DESIGN §1)."""
+"""slamkit.experiments (see docs/architecture.md)."""

@@ -14,9 +14,9 @@ and M copies of one run would pass for M independent ones in the ANEES bounds (t
 so). The EKF is deterministic unless it starts range-only beacons.
 
 The summary over runs is the mean and the sample standard deviation (``ddof=1``) of each per-run
-metric of DESIGN §3; ``anees`` over M > 1 runs is the time mean of the per-step ANEES
-(``(1/M) Σ_i ε_ik``, seed 003 eq. 26) with the two-sided bounds ``χ²_{Mn}(α/2)/M``,
-``χ²_{Mn}(1−α/2)/M`` (DESIGN §3), computed from the stored estimates.
+metric in docs/evaluation.md; ``anees`` over M > 1 runs is the time mean of the per-step ANEES
+(``(1/M) Σ_i ε_ik``, Herranz et al. 2016, eq. 26) with the two-sided bounds ``χ²_{Mn}(α/2)/M``,
+``χ²_{Mn}(1−α/2)/M`` (see docs/evaluation.md), computed from the stored estimates.
 """
 
 from __future__ import annotations
@@ -286,7 +286,8 @@ def _stored_metrics(
 def _anees_over_runs(
     store: ResultsStore, cfg: CompareConfig, method: str, runs: list[int], alpha: float = 0.05
 ) -> dict[str, Any]:
-    """ANEES over the stored runs of one method (DESIGN §3), or the reason it is unavailable."""
+    """ANEES over the stored runs of one method (see docs/evaluation.md), or the reason it is
+    unavailable."""
     if len(runs) < 2:
         return {"reason": "fewer than two successful runs"}
     series = []
@@ -323,7 +324,7 @@ def summarise(
     methods: Sequence[str],
     anees_by_method: Mapping[str, Mapping[str, Any]] | None = None,
 ) -> dict[str, dict[str, Any]]:
-    """Per method: runs, failures, the configuration, and for each DESIGN §3 metric
+    """Per method: runs, failures, the configuration, and for each metric of docs/evaluation.md
     ``{n, mean, std, min, max}`` over the successful runs (``None`` where no run has it)."""
     out: dict[str, dict[str, Any]] = {}
     for m in methods:

@@ -125,7 +125,7 @@ def interpret(result: DatasetNoiseFit, config: Any, max_iterations: int) -> list
                 f"warning: |lag-one| > {LAG_ONE_WARN}: the errors persist from one "
                 "observation to the next, which the fit's white-noise model does not "
                 "describe; the scales are then not the noise that scores best "
-                "(docs/design.md, 'Noise levels the data choose')"
+                "(docs/methods/smoothers.md, 'Noise levels the data choose')"
             )
     tail = fit.steps[-1].tail.get("measurement")
     if tail is not None:

@@ -1,1 +1,1 @@
-"""slamkit.filtering (see DESIGN §1)."""
+"""slamkit.filtering (see docs/architecture.md)."""

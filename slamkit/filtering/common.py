@@ -263,8 +263,8 @@ def joseph_update(
     """Kalman measurement update with the covariance in Joseph form, vectorised.
 
     ``S = H P Hᵀ + R``, ``K = P Hᵀ S⁻¹``, ``x⁺ = x + K ν``,
-    ``P⁺ = (I − K H) P (I − K H)ᵀ + K R Kᵀ`` (Bar-Shalom et al. eq. 5.2.3-18; seed 003 Alg. 1
-    lines 15-19 with line 17 replaced by the Joseph form, which keeps P symmetric positive
+    ``P⁺ = (I − K H) P (I − K H)ᵀ + K R Kᵀ`` (Bar-Shalom et al. eq. 5.2.3-18; Herranz et al. 2016,
+    Alg. 1 lines 15-19 with line 17 replaced by the Joseph form, which keeps P symmetric positive
     semi-definite under rounding), then symmetrised.
 
     Shapes: ``x (..., n)``, ``P (..., n, n)``, ``H (..., m, n)``, ``R (..., m, m)``,

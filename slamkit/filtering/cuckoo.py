@@ -1,5 +1,5 @@
-"""Cuckoo search (Yang & Deb 2009) over a population of nests, vectorised (seed 000 §2.2 and §3.2,
-eqs. 10-17, 54-55).
+"""Cuckoo search (Yang & Deb 2009) over a population of nests, vectorised (the Hf SLAM paper §2.2
+and §3.2, eqs. 10-17, 54-55).
 
 Each iteration, for nests ``x (P, d)`` maximising a log-fitness ``ℓ(x) (P,)``:
 
@@ -13,7 +13,8 @@ Each iteration, for nests ``x (P, d)`` maximising a log-fitness ``ℓ(x) (P,)``:
 3. **Bounds** (eq. 17): components clipped to ``[X_min, X_max]``.
 4. A new position replaces a nest only when its fitness is higher (greedy, as in Yang & Deb).
 
-Stops after ``iterations`` or once the best log-fitness reaches ``threshold`` (seed 000 §3.2).
+Stops after ``iterations`` or once the best log-fitness reaches ``threshold`` (the Hf SLAM paper
+§3.2).
 
 References
 ----------
@@ -60,7 +61,7 @@ class CuckooResult:
 
 @functools.lru_cache(maxsize=8)
 def mantegna_sigma(beta: float) -> float:
-    """``σ_u`` of Mantegna's method (seed 000 eq. 12)."""
+    """``σ_u`` of Mantegna's method (the Hf SLAM paper, eq. 12)."""
     if not 0.0 < beta <= 2.0:
         raise EstimatorError(f"Lévy exponent β must be in (0, 2], got {beta}")
     num = math.gamma(1 + beta) * math.sin(math.pi * beta / 2)
@@ -69,7 +70,7 @@ def mantegna_sigma(beta: float) -> float:
 
 
 def mantegna_steps(rng: np.random.Generator, shape: tuple[int, ...], beta: float) -> FloatArray:
-    """Lévy-stable step lengths ``u / |v|^{1/β}`` (seed 000 eq. 11)."""
+    """Lévy-stable step lengths ``u / |v|^{1/β}`` (the Hf SLAM paper, eq. 11)."""
     u = rng.normal(0.0, mantegna_sigma(beta), shape)
     v = rng.standard_normal(shape)
     return u / np.abs(v) ** (1.0 / beta)

@@ -1,5 +1,5 @@
 """Interval type-2 intuitionistic fuzzy logic system (IT2-IFLS) for measurement-noise adaptation,
-with analytic gradients and offline gradient-descent training (seed 000 §3.1, eqs. 38-53).
+with analytic gradients and offline gradient-descent training (the Hf SLAM paper §3.1, eqs. 38-53).
 
 One system has two inputs ``x = (M_t, ΔM_t)`` (mismatch, eq. 39, and its change, eq. 40) and one
 output ``ΔR`` (eq. 41); Hf SLAM uses one per diagonal element of R. ``K`` rules (eq. 42-44), each

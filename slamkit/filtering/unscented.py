@@ -1,11 +1,11 @@
 """The scaled unscented transform, vectorised over leading axes (particles).
 
-Sigma points of a Gaussian ``N(x, P)`` in ``n`` dimensions (seed 000 eq. 22; Julier 2002):
+Sigma points of a Gaussian ``N(x, P)`` in ``n`` dimensions (the Hf SLAM paper, eq. 22; Julier 2002):
 
 ``χ_0 = x``, ``χ_i = x + (γ A)_i``, ``χ_{n+i} = x − (γ A)_i`` with ``A Aᵀ = P``,
 ``γ = √(n + λ)``, ``λ = α² (n + κ) − n``,
 
-and the weights of seed 000 eq. 26:
+and the weights of the Hf SLAM paper, eq. 26:
 
 ``w_m^0 = λ / (n + λ)``, ``w_c^0 = λ / (n + λ) + (1 − α² + β)``,
 ``w_m^i = w_c^i = 1 / (2 (n + λ))``.
@@ -74,7 +74,8 @@ PSD_JITTER = 1e-12
 
 @dataclass(frozen=True)
 class SigmaWeights:
-    """Weights and spread of a scaled sigma-point set in ``n`` dimensions (seed 000 eq. 26)."""
+    """Weights and spread of a scaled sigma-point set in ``n`` dimensions (the Hf SLAM paper,
+    eq. 26)."""
 
     n: int
     lam: float
@@ -86,7 +87,7 @@ class SigmaWeights:
 def sigma_weights(
     n: int, alpha: float = 1.0, beta: float = 2.0, kappa: float = 0.0
 ) -> SigmaWeights:
-    """The scaled-UT weights of seed 000 eq. 26 for an ``n``-dimensional state.
+    """The scaled-UT weights of the Hf SLAM paper, eq. 26 for an ``n``-dimensional state.
 
     ``λ = α² (n + κ) − n``; ``n + λ`` must be positive.
     """
@@ -226,7 +227,7 @@ def sigma_points(
     root: ArrayLike | None = None,
     where: str = "",
 ) -> FloatArray:
-    """Sigma points ``(..., 2n+1, n)`` of ``N(x, P)`` (seed 000 eq. 22).
+    """Sigma points ``(..., 2n+1, n)`` of ``N(x, P)`` (the Hf SLAM paper, eq. 22).
 
     ``x (..., n)``; ``P (..., n, n)``, or pass its square root ``root`` directly (then ``P`` is
     ignored; a zero root gives ``2n+1`` copies of ``x``). Angles are left unwrapped: the models
@@ -273,7 +274,7 @@ def unscented_transform(
     method: SqrtMethod = "cholesky",
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Mean ``(..., d)``, covariance ``(..., d, d)`` and cross-covariance ``(..., n, d)`` of
-    ``y = f(x)`` for ``x ~ N(x, P)`` (seed 000 eqs. 22-28 without the additive noise).
+    ``y = f(x)`` for ``x ~ N(x, P)`` (the Hf SLAM paper, eqs. 22-28 without the additive noise).
 
     ``f`` maps sigma points ``(..., 2n+1, n)`` to ``(..., 2n+1, d)``.
     """

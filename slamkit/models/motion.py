@@ -183,14 +183,15 @@ class UnicycleModel(MotionModel):
 
 
 class AckermannModel(MotionModel):
-    """Car-like vehicle ``u = (v_e, α)``: measured speed and steering angle (seed 000 eqs. 59-61).
+    """Car-like vehicle ``u = (v_e, α)``: measured speed and steering angle (the Hf SLAM paper,
+    eqs. 59-61).
 
     The tracked point is at ``(a, b)`` in the body frame (``a`` forward of the rear axle, ``b`` to
     the left), e.g. the laser of the Victoria Park and Car Park vehicles. With ``ω = v tan α / L``,
 
     ``x += dt (v cos θ − ω (a sin θ + b cos θ))``,
     ``y += dt (v sin θ + ω (a cos θ − b sin θ))``,
-    ``θ += dt ω``  (seed 000 eq. 60),
+    ``θ += dt ω``  (the Hf SLAM paper, eq. 60),
 
     where the rear-axle-centre speed ``v = v_e / (1 − (H/L) tan α)`` corrects a speed measured on a
     wheel ``H`` to the side of the centre line (eq. 61; ``H = 0`` means ``v = v_e``).

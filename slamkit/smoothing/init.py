@@ -2,8 +2,8 @@
 
 Range-only beacons need a first guess before the graph can be linearised; the truth is never used.
 
-- ``first_seen`` — seed 003 Alg. 3 lines 13-15: the robot position where the beacon was first
-  seen. The point is nudged 1 mm along the robot's heading, because the range Jacobian
+- ``first_seen`` — Herranz et al. 2016, Alg. 3 lines 13-15: the robot position where the beacon was
+  first seen. The point is nudged 1 mm along the robot's heading, because the range Jacobian
   ``(m − p)/‖m − p‖`` is undefined at zero distance.
 - ``multilateration`` — nonlinear least squares over the first ``window`` observations, from the
   positions the caller passes (dead reckoning for SAM, the online estimate for iSAM2). Started from

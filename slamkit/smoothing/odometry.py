@@ -6,7 +6,8 @@ Every motion model in :mod:`slamkit.models` is invariant to where it starts,
 steps ``k..j`` (one factor when poses are decimated) is the composition of its increments. Its
 covariance is propagated like dead reckoning from the identity,
 
-``P ← F P Fᵀ + G Q_k Gᵀ`` with ``(F, G)`` the model's Jacobians at the running pose (DESIGN §2),
+``P ← F P Fᵀ + G Q_k Gᵀ`` with ``(F, G)`` the model's Jacobians at the running pose (see
+docs/architecture.md),
 
 which gives the covariance of the composed increment in the frame of pose ``k`` (additive in
 ``(x, y, θ)``). GTSAM's ``BetweenFactor<Pose2>`` puts the noise on the right,

@@ -100,7 +100,7 @@ class GraphOptions:
         fit's ``meas_scale`` here and the factors at the stated R, a measurement pairs only
         within the fitted gate, and one between the two gates is rejected rather than starting
         a landmark. Measured: it cures the simulated Victoria (Gaussian or heavy-tailed errors)
-        and breaks the real run (docs/design.md, "An acceptance gate at the fitted R"), so the
+        and breaks the real run (docs/findings.md, "An acceptance gate at the fitted R"), so the
         default is 1.
     assoc_descriptor_sigma
         σ of the Log's measured descriptor (``Measurements.descriptor``; Victoria: trunk
@@ -136,8 +136,8 @@ class GraphOptions:
         re-observation on a later pass is expected to be off by ``σ`` more. The landmark's
         position is ``l``, the mean over its passes. Bearing-range rows only. A truth-free σ:
         :func:`slamkit.smoothing.noise_fit.fit_noise_scales` (its third group). ``0`` is the
-        plain graph, factor for factor. Measured on Victoria: docs/design.md, "Per-pass landmark
-        offsets" (the fit finds σ_p 0.45 m; no better trajectory than the loader's R).
+        plain graph, factor for factor. Measured on Victoria: docs/methods/smoothers.md, "Per-pass
+        landmark offsets" (the fit finds σ_p 0.45 m; no better trajectory than the loader's R).
     """
 
     decimation: Decimation = "none"

@@ -2,18 +2,19 @@
 
 - **Online decoding** (the filter): at step t, the state estimate uses symbols up to t only —
   either the forward algorithm's most probable state ``argmax_i α_t(i)`` from a uniform π (the
-  kidnapped robot, seed 004 §5.2: "no initial conditions information is used"), or the last state
-  of a Viterbi path over a buffer of the last M symbols (seed 004 §4.3, "the Viterbi buffer").
-- **Smoothing**: one Viterbi path over the whole run (seed 004 §4.3).
-- **Dual HMM** (seed 004 §4.2.1, §5.2): the k-means and affinity-propagation HMMs decode
+  kidnapped robot, Fuentes et al. §5.2: "no initial conditions information is used"), or the last
+  state of a Viterbi path over a buffer of the last M symbols (Fuentes et al. §4.3, "the Viterbi
+  buffer").
+- **Smoothing**: one Viterbi path over the whole run (Fuentes et al. §4.3).
+- **Dual HMM** (Fuentes et al. §4.2.1, §5.2): the k-means and affinity-propagation HMMs decode
   independently; an estimate is *trusted* where they agree.
-- **Odometry correction** (seed 004 §4.4, §5.5): wheel odometry is reset to the mean crossing pose
-  of ``i → j`` (the "transition point") when a trusted transition ``i → j`` is decoded (both HMMs
-  agree at t−1 and at t, on different states, and the crossing was seen in training); between
+- **Odometry correction** (Fuentes et al. §4.4, §5.5): wheel odometry is reset to the mean crossing
+  pose of ``i → j`` (the "transition point") when a trusted transition ``i → j`` is decoded (both
+  HMMs agree at t−1 and at t, on different states, and the crossing was seen in training); between
   resets the odometry increments are applied to the last reset. Before the first reset the
   estimate is the centroid of the decoded state (the "quantisation error" of the first kidnapped
-  estimates, seed 004 §5.5).
-- **Model selection** (seed 004 §3.1): the forward log likelihood of each HMM on a window.
+  estimates, Fuentes et al. §5.5).
+- **Model selection** (Fuentes et al. §3.1): the forward log likelihood of each HMM on a window.
 """
 
 from __future__ import annotations
@@ -67,7 +68,7 @@ def decode_online(
 
 def select_model(hmms: Sequence[HMM], obs: Sequence[ArrayLike]) -> tuple[int, FloatArray]:
     """Index of the HMM with the largest forward log likelihood of its own symbols, and the
-    log likelihoods (seed 004 §3.1: "used as a metric to decide which model to use")."""
+    log likelihoods (Fuentes et al. §3.1: "used as a metric to decide which model to use")."""
     ll = np.array([forward(h, o)[1] for h, o in zip(hmms, obs, strict=True)])
     return int(np.argmax(ll)), ll
 
@@ -80,7 +81,7 @@ def correct_odometry(
     *,
     min_crossings: int = 1,
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
-    """Poses (K+1, 3) from wheel odometry reset at trusted transitions (seed 004 §4.4).
+    """Poses (K+1, 3) from wheel odometry reset at trusted transitions (Fuentes et al. §4.4).
 
     Returns the poses and a mask of the steps at which a reset happened.
     """

@@ -1,4 +1,4 @@
-"""Planning on the topological map: Dijkstra over the transition graph (seed 004 §4.5: "the
+"""Planning on the topological map: Dijkstra over the transition graph (Fuentes et al. §4.5: "the
 topological map used by the Dijkstra algorithm is a version of the HMM's transition matrix ...
 Dijkstra route will be then a path containing the sequence of centroids to visit").
 

@@ -1,7 +1,7 @@
 """Scan quantisers: code books of K symbols from k-means and from affinity propagation.
 
-Seed 004 §4.2.1 represents each lidar reading by one symbol of a finite code book, built by two
-clustering methods whose errors differ: k-means ("works well when a large amount of data is used
+Fuentes et al. §4.2.1 represents each lidar reading by one symbol of a finite code book, built by
+two clustering methods whose errors differ: k-means ("works well when a large amount of data is used
 ... highly repeated values will skew the means") and affinity propagation ("based on their
 similarity rather than their frequency of appearance"; exemplars are real readings). A reading is
 encoded as its nearest centre (Euclidean distance; for affinity propagation the similarity is the
@@ -16,11 +16,11 @@ Both are implemented here in numpy (scikit-learn is not a dependency):
   ``a(i,k) ← min(0, r(k,k) + Σ_{i'∉{i,k}} max(0, r(i',k)))``, ``a(k,k) ← Σ_{i'≠k} max(0, r(i',k))``.
   The number of exemplars follows from the *preference* (the diagonal of s); :func:`fit_codebook`
   bisects the preference to get close to the requested K, on a random subsample (affinity
-  propagation is O(n²) in memory, the "lack of scalability" seed 004 notes).
+  propagation is O(n²) in memory, the "lack of scalability" Fuentes et al. note).
 
 References
 ----------
-Seed 004 §4.2.1, Figs. 4-6. B. J. Frey, D. Dueck, "Clustering by passing messages between data
+Fuentes et al. §4.2.1, Figs. 4-6. B. J. Frey, D. Dueck, "Clustering by passing messages between data
 points", Science 315, 2007. D. Arthur, S. Vassilvitskii, "k-means++: the advantages of careful
 seeding", SODA 2007.
 """
