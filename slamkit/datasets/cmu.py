@@ -1,7 +1,7 @@
 """Range-only datasets in the Djugash ``.mat`` layout: CMU Plaza1/2 (in the gtsam wheel), CMU
 Gesling1-3 and the UAH WiFi logs (same layout, ``DR_PROC`` for the processed dead reckoning).
 
-Layout (Djugash et al.; DESIGN §5):
+Layout (Djugash et al.; docs/datasets.md):
 
 - ``GT``  [t, x, y, θ]  ground-truth pose per step (GPS/total station)
 - ``DR``  [t, Δd, Δθ]  odometry: distance travelled and heading change since the previous pose
