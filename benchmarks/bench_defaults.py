@@ -24,7 +24,8 @@ from typing import Any
 
 from slamkit.datasets.registry import get
 from slamkit.experiments.benchstamp import repository_root, stamp
-from slamkit.experiments.compare import ANEES_LEGEND, ANEES_MARKS, CompareConfig, run_compare
+from slamkit.experiments.compare import CompareConfig, run_compare
+from slamkit.experiments.summary import ANEES_LEGEND, ANEES_MARKS
 
 ROOT = repository_root()
 DATASETS = (

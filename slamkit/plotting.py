@@ -362,7 +362,7 @@ def plot_runtime_bars(
     method records no step times) with the standard deviation over runs as error bars, log scale.
 
     ``per_method`` is the ``methods`` part of a compare summary
-    (:func:`slamkit.experiments.compare.summarise`).
+    (:func:`slamkit.experiments.summary.summarise`).
     """
     names, means, stds, which = [], [], [], []
     for name, entry in per_method.items():

@@ -102,7 +102,7 @@ def test_user_errors_exit_2_with_one_line(tmp_path, capsys, monkeypatch, argv, m
 def test_the_anees_marker_says_inside_above_or_below_its_chi2_bounds():
     """Over M runs the bounds are χ²_{Mn}(0.025)/M and χ²_{Mn}(0.975)/M; one run uses its row's."""
     from slamkit.evaluation import chi2_bounds
-    from slamkit.experiments.compare import ANEES_LEGEND, anees_verdict, summary_table
+    from slamkit.experiments.summary import ANEES_LEGEND, anees_verdict, summary_table
 
     lo, hi = chi2_bounds(10, 3)
     for value, mark in ((0.5 * lo, "below"), (0.5 * (lo + hi), "inside"), (2 * hi, "above")):
