@@ -114,11 +114,15 @@ def test_perfect_association_gives_the_known_id_solution(
     got = sorted(map(tuple, np.round(list(est.landmarks.values()), 5)))
     want = sorted(map(tuple, np.round(list(ref.landmarks.values()), 5)))
     np.testing.assert_allclose(got, want, atol=1e-4)
-    # the front end records the pose covariance it gates with: the known-id run's online one
+    # the front end records the pose covariance it gates with: the known-id run's online one, to
+    # first order in how far the two runs' linearisation points part online: the landmarks'
+    # keys differ, so do the Bayes trees, and iSAM2's partial back-substitution (it stops where a
+    # change is under the wildfire threshold, 1e-3) leaves each run's deltas, and the variables
+    # relinearised every 10 updates past the 0.1 threshold, up to ~1e-3 apart
     assert est.online_pose_covariances is not None and ref.online_pose_covariances is not None
     scale = np.abs(ref.online_pose_covariances).max(axis=(1, 2), keepdims=True)
     diff = np.abs(est.online_pose_covariances - ref.online_pose_covariances)
-    assert (diff / scale).max() < 1e-6
+    assert (diff / scale).max() < 1e-3
 
 
 def test_spurious_detections_are_pruned(rng: np.random.Generator) -> None:

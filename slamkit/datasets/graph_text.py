@@ -27,6 +27,7 @@ model of CORA (Papalia et al. 2024), ``t_j = t_i + R_i t_ij + ε``, which is the
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Hashable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -563,7 +564,9 @@ def export_graph(
     requires them. Controls of a velocity or Ackermann model become their body-frame increments
     ``f(0, u, dt)`` with covariance ``G Q Gᵀ + floor_sigma² I`` (rank-deficient without the floor).
     The sensor offset is folded into the points (exact); a range-only row needs a sensor at the
-    body origin.
+    body origin. A Log whose ranges read ``r = s·d`` (``range_scale`` s, e.g. Plaza's calibrated
+    1.07) is written as the ranges ``r / s`` with σ / s, which neither format can scale: the
+    same factors, so a solver reading the file solves the graph slamkit's smoothers do.
     """
     fail = error or (lambda what: DatasetError(f"{where}: {what}"))
     K = log.num_steps
@@ -596,6 +599,8 @@ def export_graph(
     use_truth = dense and vertices != "dead-reckoning"
     poses = np.array(tr.poses) if use_truth and tr is not None else dr
     meas = log.measurements
+    if log.range_scale != 1.0:  # r = s·d + v is the range r/s = d + v/s the formats hold
+        meas = dataclasses.replace(meas, range=meas.range / log.range_scale)
     off = log.sensor_offset
     ro = np.asarray(meas.range_only, dtype=bool)
     if ro.any() and np.hypot(off[0], off[1]) > 0:
@@ -604,6 +609,9 @@ def export_graph(
             "cannot be written as pose-landmark ranges"
         )
     R = np.broadcast_to(log.meas_cov, (len(meas), 2, 2))
+    if log.range_scale != 1.0:
+        unscale = np.diag([1.0 / log.range_scale, 1.0])
+        R = unscale @ R @ unscale
     point = np.full((len(meas), 2), np.nan)
     point_cov = np.full((len(meas), 2, 2), np.nan)
     if (~ro).any():
