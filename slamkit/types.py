@@ -35,6 +35,14 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from slamkit.errors import DatasetError
+from slamkit.fields import (
+    check_array,
+    check_covariance,
+    check_increasing,
+    field_error,
+    json_safe,
+    landmark_map,
+)
 from slamkit.npz import NpzReader, landmarks_to_arrays, write_npz
 
 T = TypeVar("T")
@@ -65,91 +73,6 @@ __all__ = [
     "save_estimate",
     "save_log",
 ]
-
-
-# --------------------------------------------------------------------------------------------
-# validation helpers
-
-
-def _fail(source: str, what: str) -> DatasetError:
-    return DatasetError(f"{source}: {what}")
-
-
-def _array(
-    source: str,
-    name: str,
-    value: ArrayLike,
-    shape: tuple[int | None, ...],
-    dtype: type = np.float64,
-    *,
-    allow_nan: bool = False,
-) -> NDArray[Any]:
-    """Copy ``value`` into a read-only array of ``dtype`` and check its shape and finiteness.
-
-    ``None`` in ``shape`` matches any length.
-    """
-    try:
-        arr: NDArray[Any] = np.array(value, dtype=dtype, copy=True)
-    except (TypeError, ValueError, OverflowError) as exc:
-        raise _fail(source, f"field '{name}' is not a numeric array ({exc})") from None
-    mismatch = arr.ndim != len(shape) or any(
-        s is not None and s != a for s, a in zip(shape, arr.shape, strict=True)
-    )
-    if mismatch:
-        want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
-        raise _fail(source, f"field '{name}' has shape {arr.shape}, expected {want}")
-    if arr.dtype.kind == "f":
-        bad = ~np.isfinite(arr) if not allow_nan else np.isinf(arr)
-        if bad.any():
-            row = int(np.argwhere(bad)[0][0])
-            raise _fail(source, f"field '{name}' has a non-finite value in row {row}: {arr[row]}")
-    arr.flags.writeable = False
-    return arr
-
-
-def _increasing(source: str, name: str, t: FloatArray) -> None:
-    d = np.diff(t)
-    if (d <= 0).any():
-        row = int(np.argmax(d <= 0)) + 1
-        raise _fail(
-            source,
-            f"field '{name}' must be strictly increasing; row {row} has t={t[row]!r} "
-            f"after t={t[row - 1]!r}",
-        )
-
-
-def _covariance(source: str, name: str, value: ArrayLike, n: int, count: int | None) -> FloatArray:
-    """A covariance ``(n, n)`` or a stack ``(count, n, n)``, symmetric positive semi-definite."""
-    arr = np.asarray(value, dtype=float)
-    shape: tuple[int | None, ...] = (n, n) if arr.ndim == 2 else (count, n, n)
-    arr = _array(source, name, arr, shape)
-    stack = arr.reshape(-1, n, n)
-    asym = np.abs(stack - np.swapaxes(stack, -1, -2)).max(axis=(-1, -2))
-    scale = np.abs(stack).max(axis=(-1, -2)) + 1e-300
-    if (asym > 1e-9 * scale).any():
-        row = int(np.argmax(asym > 1e-9 * scale))
-        raise _fail(source, f"field '{name}' is not symmetric (row {row})")
-    eig_min = np.linalg.eigvalsh(stack).min(axis=-1)
-    if (eig_min < -1e-9 * scale).any():
-        row = int(np.argmax(eig_min < -1e-9 * scale))
-        raise _fail(source, f"field '{name}' is not positive semi-definite (row {row})")
-    return arr
-
-
-def _json_safe(source: str, name: str, value: Mapping[str, Any]) -> dict[str, Any]:
-    try:
-        out: dict[str, Any] = json.loads(json.dumps(dict(value)))
-    except (TypeError, ValueError) as exc:
-        raise _fail(source, f"field '{name}' must be JSON-serialisable ({exc})") from None
-    return out
-
-
-def _landmark_map(
-    source: str, name: str, value: Mapping[int, ArrayLike], shape: tuple[int, ...]
-) -> dict[int, Any]:
-    """Landmark id → read-only array of ``shape``, sorted by id."""
-    out = {int(key): _array(source, f"{name}[{key}]", v, shape) for key, v in value.items()}
-    return dict(sorted(out.items()))
 
 
 # --------------------------------------------------------------------------------------------
@@ -197,31 +120,31 @@ class Measurements:
 
     def __post_init__(self) -> None:
         s = self.source
-        pi = _array(s, "pose_index", self.pose_index, (None,), np.int64)
+        pi = check_array(s, "pose_index", self.pose_index, (None,), np.int64)
         m = len(pi)
-        lid = _array(s, "landmark_id", self.landmark_id, (m,), np.int64)
-        rng = _array(s, "range", self.range, (m,))
-        brg = _array(s, "bearing", self.bearing, (m,), allow_nan=True)
-        t = _array(s, "time", self.time, (m,))
+        lid = check_array(s, "landmark_id", self.landmark_id, (m,), np.int64)
+        rng = check_array(s, "range", self.range, (m,))
+        brg = check_array(s, "bearing", self.bearing, (m,), allow_nan=True)
+        t = check_array(s, "time", self.time, (m,))
         if (rng < 0).any():
             row = int(np.argmax(rng < 0))
-            raise _fail(s, f"field 'range' is negative in row {row}: {rng[row]}")
+            raise field_error(s, f"field 'range' is negative in row {row}: {rng[row]}")
         if (lid < -1).any():
             row = int(np.argmax(lid < -1))
-            raise _fail(
+            raise field_error(
                 s, f"field 'landmark_id' must be ≥ -1 (−1 = unknown); row {row}: {lid[row]}"
             )
         if (pi < 0).any():
             row = int(np.argmax(pi < 0))
-            raise _fail(s, f"field 'pose_index' is negative in row {row}: {pi[row]}")
+            raise field_error(s, f"field 'pose_index' is negative in row {row}: {pi[row]}")
         if m > 1 and (np.diff(pi) < 0).any():
             row = int(np.argmax(np.diff(pi) < 0)) + 1
-            raise _fail(s, f"measurements must be sorted by pose index; row {row} goes back")
+            raise field_error(s, f"measurements must be sorted by pose index; row {row} goes back")
         for name, arr in [("pose_index", pi), ("landmark_id", lid), ("range", rng),
                           ("bearing", brg), ("time", t)]:  # fmt: skip
             object.__setattr__(self, name, arr)
         if self.descriptor is not None:
-            d = _array(s, "descriptor", self.descriptor, (m,), allow_nan=True)
+            d = check_array(s, "descriptor", self.descriptor, (m,), allow_nan=True)
             object.__setattr__(self, "descriptor", d)
 
     def __len__(self) -> int:
@@ -273,16 +196,16 @@ class Truth:
 
     def __post_init__(self) -> None:
         s = self.source
-        t = _array(s, "truth.times", self.times, (None,))
-        p = _array(s, "truth.poses", self.poses, (len(t), 3), allow_nan=True)
-        _increasing(s, "truth.times", t)
+        t = check_array(s, "truth.times", self.times, (None,))
+        p = check_array(s, "truth.poses", self.poses, (len(t), 3), allow_nan=True)
+        check_increasing(s, "truth.times", t)
         object.__setattr__(self, "times", t)
         object.__setattr__(self, "poses", p)
         object.__setattr__(
-            self, "landmarks", _landmark_map(s, "truth.landmarks", self.landmarks, (2,))
+            self, "landmarks", landmark_map(s, "truth.landmarks", self.landmarks, (2,))
         )
         if self.association is not None:
-            assoc = _array(s, "truth.association", self.association, (None,), np.int64)
+            assoc = check_array(s, "truth.association", self.association, (None,), np.int64)
             object.__setattr__(self, "association", assoc)
 
     @property
@@ -348,38 +271,38 @@ class Log:
     def __post_init__(self) -> None:
         s = str(self.meta.get("source", self.name)) if isinstance(self.meta, Mapping) else self.name
         if not isinstance(self.motion, MotionSpec):
-            raise _fail(s, f"field 'motion' must be a MotionSpec, got {type(self.motion).__name__}")
-        t = _array(s, "times", self.times, (None,))
+            raise field_error(s, f"field 'motion' must be a MotionSpec, got {type(self.motion).__name__}")
+        t = check_array(s, "times", self.times, (None,))
         if len(t) < 1:
-            raise _fail(s, "field 'times' is empty: a log needs at least one pose")
-        _increasing(s, "times", t)
+            raise field_error(s, "field 'times' is empty: a log needs at least one pose")
+        check_increasing(s, "times", t)
         k = len(t) - 1
         c = self.motion.control_dim
         controls = self.controls if np.size(self.controls) else np.zeros((0, c))
-        u = _array(s, "controls", controls, (k, c))
-        Q = _covariance(s, "control_cov", self.control_cov, c, k)
+        u = check_array(s, "controls", controls, (k, c))
+        Q = check_covariance(s, "control_cov", self.control_cov, c, k)
         meas = self.measurements
         if not isinstance(meas, Measurements):
-            raise _fail(s, "field 'measurements' must be a Measurements")
+            raise field_error(s, "field 'measurements' must be a Measurements")
         if len(meas) and meas.pose_index.max() > k:
             row = int(np.argmax(meas.pose_index > k))
-            raise _fail(
+            raise field_error(
                 s, f"measurement row {row} refers to pose {meas.pose_index[row]} but the log has "
                 f"poses 0..{k}",
             )  # fmt: skip
-        R = _covariance(s, "meas_cov", self.meas_cov, 2, len(meas))
-        x0 = _array(s, "initial_pose", self.initial_pose, (3,))
-        P0 = _covariance(s, "initial_cov", self.initial_cov, 3, None)
-        off = _array(s, "sensor_offset", self.sensor_offset, (3,))
+        R = check_covariance(s, "meas_cov", self.meas_cov, 2, len(meas))
+        x0 = check_array(s, "initial_pose", self.initial_pose, (3,))
+        P0 = check_covariance(s, "initial_cov", self.initial_cov, 3, None)
+        off = check_array(s, "sensor_offset", self.sensor_offset, (3,))
         scale = self.range_scale
         if not (isinstance(scale, (int, float)) and np.isfinite(scale) and scale > 0):
-            raise _fail(s, f"field 'range_scale' must be positive and finite, got {scale!r}")
+            raise field_error(s, f"field 'range_scale' must be positive and finite, got {scale!r}")
         object.__setattr__(self, "range_scale", float(scale))
         if self.truth is not None and not isinstance(self.truth, Truth):
-            raise _fail(s, "field 'truth' must be a Truth or None")
+            raise field_error(s, "field 'truth' must be a Truth or None")
         assoc = None if self.truth is None else self.truth.association
         if assoc is not None and len(assoc) != len(meas):
-            raise _fail(
+            raise field_error(
                 s, f"field 'truth.association' has {len(assoc)} rows but there are {len(meas)} "
                 "measurements",
             )  # fmt: skip
@@ -387,7 +310,7 @@ class Log:
                    "initial_pose": x0, "initial_cov": P0, "sensor_offset": off}  # fmt: skip
         for name, val in checked.items():
             object.__setattr__(self, name, val)
-        object.__setattr__(self, "meta", _json_safe(s, "meta", self.meta))
+        object.__setattr__(self, "meta", json_safe(s, "meta", self.meta))
 
     # ------------------------------------------------------------------ conveniences
 
@@ -487,22 +410,22 @@ class Estimate:
 
     def __post_init__(self) -> None:
         s = f"estimate of {self.method}"
-        t = _array(s, "times", self.times, (None,))
-        _increasing(s, "times", t)
+        t = check_array(s, "times", self.times, (None,))
+        check_increasing(s, "times", t)
         n = len(t)
         object.__setattr__(self, "times", t)
-        object.__setattr__(self, "poses", _array(s, "poses", self.poses, (n, 3)))
+        object.__setattr__(self, "poses", check_array(s, "poses", self.poses, (n, 3)))
         if self.pose_covariances is not None:
-            cov = _array(s, "pose_covariances", self.pose_covariances, (n, 3, 3), allow_nan=True)
+            cov = check_array(s, "pose_covariances", self.pose_covariances, (n, 3, 3), allow_nan=True)
             object.__setattr__(self, "pose_covariances", cov)
         if self.online_poses is not None:
             object.__setattr__(
-                self, "online_poses", _array(s, "online_poses", self.online_poses, (n, 3))
+                self, "online_poses", check_array(s, "online_poses", self.online_poses, (n, 3))
             )
         if self.online_pose_covariances is not None:
             if self.online_poses is None:
                 raise DatasetError(f"{s}: online_pose_covariances given without online_poses")
-            oc = _array(
+            oc = check_array(
                 s,
                 "online_pose_covariances",
                 self.online_pose_covariances,
@@ -511,16 +434,16 @@ class Estimate:
             )
             object.__setattr__(self, "online_pose_covariances", oc)
         if self.step_seconds is not None:
-            secs = _array(s, "step_seconds", self.step_seconds, (max(n - 1, 0),))
+            secs = check_array(s, "step_seconds", self.step_seconds, (max(n - 1, 0),))
             object.__setattr__(self, "step_seconds", secs)
-        object.__setattr__(self, "landmarks", _landmark_map(s, "landmarks", self.landmarks, (2,)))
-        covs = _landmark_map(s, "landmark_covariances", self.landmark_covariances, (2, 2))
+        object.__setattr__(self, "landmarks", landmark_map(s, "landmarks", self.landmarks, (2,)))
+        covs = landmark_map(s, "landmark_covariances", self.landmark_covariances, (2, 2))
         object.__setattr__(self, "landmark_covariances", covs)
-        object.__setattr__(self, "params", _json_safe(s, "params", self.params))
+        object.__setattr__(self, "params", json_safe(s, "params", self.params))
         if self.seed is not None:
             object.__setattr__(self, "seed", int(self.seed))
         if self.provenance is not None:
-            object.__setattr__(self, "provenance", _json_safe(s, "provenance", self.provenance))
+            object.__setattr__(self, "provenance", json_safe(s, "provenance", self.provenance))
 
     @property
     def runtime_s(self) -> float | None:
