@@ -25,12 +25,14 @@ from slamkit.filtering import ufastslam as ufs
 from slamkit.filtering.beacon_pf import (
     FIRST_CONVERGENCE,
     BeaconInitOptions,
+    beacon_converged,
+    update_ranges,
+)
+from slamkit.filtering.beacon_start import (
     BeaconStart,
     SharedStart,
-    beacon_converged,
     beacon_start_step,
     shared_beacon_start,
-    update_ranges,
 )
 from slamkit.filtering.common import symmetrize, weighted_mean_cov, weighted_pose_mean_cov
 from slamkit.filtering.ekf import EKFConfig, run_ekf

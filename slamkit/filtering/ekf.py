@@ -14,7 +14,7 @@ Landmark initialisation:
 - **bearing-range**: the inverse observation model ``m = g(x, z)`` with
   ``P_mm = G_x P_xx G_xᵀ + G_z R G_zᵀ`` and ``P_m· = G_x P_x·`` (the standard augmentation).
 - **range-only** (Alg. 1 lines 6-13): the beacon start-up every filter shares
-  (:func:`~slamkit.filtering.beacon_pf.beacon_start_step`): a 2D particle filter per new beacon,
+  (:func:`~slamkit.filtering.beacon_start.beacon_start_step`): a 2D particle filter per new beacon,
   ring-initialised from the first range round the predicted sensor position and updated with each
   later range from the current predicted pose, with the growth of ``P_pp`` since it started as
   extra range noise. Once it has converged (one cluster, Mardia's test) ``beacon_confirm`` times
@@ -63,13 +63,8 @@ from numpy.typing import ArrayLike
 
 from slamkit import association as da
 from slamkit.errors import EstimatorError
-from slamkit.filtering.beacon_pf import (
-    BEACON_INIT_BOUNDS,
-    BEACON_START_BYTES,
-    BeaconInitOptions,
-    BeaconStart,
-    beacon_start_step,
-)
+from slamkit.filtering.beacon_pf import BEACON_INIT_BOUNDS, BEACON_START_BYTES, BeaconInitOptions
+from slamkit.filtering.beacon_start import BeaconStart, beacon_start_step
 from slamkit.filtering.common import (
     FILTER_ASSOCIATION_BOUNDS,
     ControlNoiseUnit,
@@ -412,7 +407,7 @@ class EKFSlam:
 
     def _start_beacon(self, lid: int, r: float, var: float) -> bool:
         """A range to a beacon not in the state (Herranz et al. 2016 Alg. 1 lines 6-13) goes to
-        its start-up filter (:func:`~slamkit.filtering.beacon_pf.beacon_start_step`, from the
+        its start-up filter (:func:`~slamkit.filtering.beacon_start.beacon_start_step`, from the
         predicted sensor position, with ``P_pp`` for the drift); once that enters, the beacon is
         appended anchored to the current position (module docstring) and True returned: the
         range is then the EKF's to apply. With ``range_bias="beacon"`` the bias prior is extra

@@ -24,7 +24,7 @@ the method's ``_range_only_init(cols, z, R, u, dt) -> rows to keep``, which its
 :meth:`~ParticleFilter.advance` calls before the landmark filters (and its
 :meth:`~ParticleFilter.observe_first` with no motion): it predicts the particles' poses to the
 ranges and hands them to :meth:`~ParticleFilter.start_beacons`, the beacons' one start-up
-(:func:`~slamkit.filtering.beacon_pf.shared_beacon_start`), which installs the beacons it enters
+(:func:`~slamkit.filtering.beacon_start.shared_beacon_start`), which installs the beacons it enters
 in every particle.
 """
 
@@ -39,7 +39,8 @@ from numpy.typing import ArrayLike
 
 from slamkit import association as da
 from slamkit.errors import EstimatorError
-from slamkit.filtering.beacon_pf import BeaconInitOptions, BeaconStart, shared_beacon_start
+from slamkit.filtering.beacon_pf import BeaconInitOptions
+from slamkit.filtering.beacon_start import BeaconStart, shared_beacon_start
 from slamkit.filtering.particle_core import (
     MLOptions,
     ParticleFilterOptions,
@@ -172,7 +173,7 @@ class ParticleFilter(Generic[S, C]):
         pose_covs: FloatArray | None = None,
     ) -> np.ndarray:
         """Range-only rows (slots ``cols (J,)``, ranges ``z (J, 1)``, ``R (J, 1, 1)``) through
-        the beacons' start-up (:func:`~slamkit.filtering.beacon_pf.shared_beacon_start`) from
+        the beacons' start-up (:func:`~slamkit.filtering.beacon_start.shared_beacon_start`) from
         the particles' poses at the ranges ``poses (N, 3)``, with their covariances
         ``pose_covs (N, 3, 3)`` where the particles carry them; the beacons it enters are
         installed in every particle. Returns which rows the landmark filters process."""

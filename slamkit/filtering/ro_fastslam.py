@@ -11,7 +11,7 @@ One step (Alg. 2):
 - lines 12-13: a beacon seen for the first time gets, in every path particle, a ring-initialised
   filter round that particle's sensor position (:func:`~slamkit.filtering.beacon_pf.ring_init`;
   ``beacon_init="ring"``, Alg. 2 as written), or (``"shared"``, the default) its ranges go to the
-  start-up every filter shares (:func:`~slamkit.filtering.beacon_pf.beacon_start_step`) until it
+  start-up every filter shares (:func:`~slamkit.filtering.beacon_start.beacon_start_step`) until it
   enters the beacon, and every particle's filter then starts from the entered estimate
   (:class:`ROFastSLAMConfig`); the path weight does not change (a range to a beacon not in the
   map says nothing about the path);
@@ -65,12 +65,11 @@ from slamkit.filtering.beacon_pf import (
     BEACON_INIT_BOUNDS,
     BEACON_START_BYTES,
     BeaconInitOptions,
-    BeaconStart,
-    beacon_start_step,
     resample_regularized,
     ring_init,
     update_ranges,
 )
+from slamkit.filtering.beacon_start import BeaconStart, beacon_start_step
 from slamkit.filtering.common import (
     ControlNoiseUnit,
     ParticleArrays,
@@ -140,7 +139,7 @@ class ROFastSLAMConfig(BeaconInitOptions):
     beacon_init : {"shared", "ring"}
         ``"ring"``: Herranz et al. 2016 Alg. 2 line 13 as written, a ring per beacon per path
         particle from the first range. ``"shared"`` (default): the start-up every filter uses
-        (:func:`~slamkit.filtering.beacon_pf.beacon_start_step`), one filter per beacon on the
+        (:func:`~slamkit.filtering.beacon_start.beacon_start_step`), one filter per beacon on the
         weighted-mean pose with the particles' position spread for the drift; once it enters,
         every path particle's filter starts as ``B`` draws from ``N(m̂ + (p^j − p̄), Σ̂)``
         (anchored to that particle's position). The ranges before entry do not weight the path
@@ -270,7 +269,7 @@ def shared_beacon_observe(
     """One range to a beacon not yet in the path particles (``beacon_init="shared"``).
 
     Takes the range into the beacon's start-up filter on the weighted-mean pose
-    (:func:`~slamkit.filtering.beacon_pf.beacon_start_step`, with the particles' position spread
+    (:func:`~slamkit.filtering.beacon_start.beacon_start_step`, with the particles' position spread
     for the drift and the spread of their range biases as extra noise), or, once that enters,
     starts every path particle's filter from the entered estimate anchored to that particle's
     position (see :class:`ROFastSLAMConfig`). Returns the particles and the start-up filter

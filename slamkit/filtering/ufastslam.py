@@ -189,7 +189,7 @@ class UFastSLAMConfig(FilterAssociationOptions, BeaconInitOptions, ControlBiasOp
         Multiply R by this factor (misspecified-noise experiments).
     beacon_* : range-only beacon initialisation, FastSLAM's
         (:class:`~slamkit.filtering.beacon_pf.BeaconInitOptions`,
-        :func:`~slamkit.filtering.beacon_pf.shared_beacon_start`): eq. 36 needs a bearing.
+        :func:`~slamkit.filtering.beacon_start.shared_beacon_start`): eq. 36 needs a bearing.
     association : {"known", "ml"}
         ``known`` reads the Log's ids; ``ml`` is per-particle maximum-likelihood association
         (see :func:`ml_step`), bearing-range data only.
