@@ -246,6 +246,8 @@ def load(
         Loader options as strings (``DatasetInfo.options`` lists a dataset's), e.g.
         ``{"steering_offset": "laser"}`` for ``victoria-park``.
 
+    Notes
+    -----
     The Log's ``meta["provenance"]`` records the name, the options and the seed of a simulated
     dataset (``None`` for a recorded one), which every estimate made on it carries on
     (:mod:`slamkit.provenance`); a Log file that records one keeps its own.

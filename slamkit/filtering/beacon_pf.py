@@ -575,6 +575,8 @@ def beacon_start_step(
     scale : float
         The range model's known scale ``a``.
 
+    Notes
+    -----
     Cost: ``O(B)`` per range for the cloud, plus ``O(n)`` for the fit when it is tried.
     """
     s = np.asarray(sensor_xy, dtype=float)
