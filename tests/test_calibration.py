@@ -59,7 +59,7 @@ def test_compare_on_plaza1_calibrated_on_plaza2_records_the_fit(tmp_path, capsys
 
     manifest = json.loads((tmp_path / "sweep.json").read_text())
     scale = float(manifest["options"]["ekf"]["range_scale"])
-    assert 1.05 < scale < 1.09  # docs/findings.md: the Plaza ranges read ~7 % long
+    assert 1.05 < scale < 1.09  # docs/datasets.md: the Plaza ranges read ~7 % long
     assert manifest["configs"]["ekf"]["range_scale"] == scale
 
 

@@ -34,7 +34,7 @@ Noise: the files carry none. ``control_sigmas`` (per-step σ of Δd, lateral sli
 ranges read about 7 % long (``r ≈ 1.07 d``, σ ≈ 0.55 m about that, on both runs and every
 beacon; the "2.8 m bias" in docs/datasets.md is this scale at the runs' mean distance): methods take
 a ``range_scale`` fitted on the *other* run (``slamkit run/compare --calibrate-on plaza2``) or
-estimate it (SAM's ``range_bias="scale"``). See docs/findings.md.
+estimate it (SAM's ``range_bias="scale"``).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 A method's noise options are hand-chosen defaults. What can be measured instead is the range
 sensor: on a run with truth, the ranges against the true distances give its scale and spread
 (:func:`slamkit.calibration.fit_range_model`; the CMU Plaza ranges read 7 % long, see
-docs/findings.md). Fitting that on the run being scored would tune on the truth it is scored
+docs/datasets.md). Fitting that on the run being scored would tune on the truth it is scored
 against, so the calibration run must be a different one; this module refuses the same run.
 
 Only methods whose configuration has a ``range_scale`` option take the fit (their

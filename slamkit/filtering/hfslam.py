@@ -25,7 +25,7 @@ One step (Algorithm 1):
    With ``ifls_bounds = (lo, hi)`` (a design addition, not in the Hf SLAM paper, which only keeps R
    positive) ``R_ii`` is then clipped to ``[lo · R_ii(0), hi · R_ii(0)]``: inside a χ²-gated
    filter with unknown association covariance matching has no restoring force (R runs away
-   upward or downward, ``docs/findings.md``), and the trained systems only saw R in the span
+   upward or downward, ``docs/methods/hfslam.md``), and the trained systems only saw R in the span
    they were trained on (``collect_ifls_samples``' scales, 0.25-4 × R(0)).
 
 The IFLS parameters are trained offline (:func:`collect_ifls_samples`, :func:`train_hfslam_ifls`)

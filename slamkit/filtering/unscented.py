@@ -11,9 +11,9 @@ and the weights of the Hf SLAM paper, eq. 26:
 ``w_m^i = w_c^i = 1 / (2 (n + λ))``.
 
 Angles are not vectors: the dimensions listed in ``angle_dims`` are averaged on the circle
-(``atan2(Σ w sin, Σ w cos)``) and their residuals wrapped (CONVENTIONS §6). With negative
-``w_m^0`` (α < 1) the circular mean is still well defined as long as the points are not spread
-over half a turn.
+(``atan2(Σ w sin, Σ w cos)``) and their residuals wrapped (docs/architecture.md, Conventions). With
+negative ``w_m^0`` (α < 1) the circular mean is still well defined as long as the points are not
+spread over half a turn.
 
 Square roots (:func:`matrix_sqrt`): Cholesky. A matrix that is not positive definite either
 raises :class:`~slamkit.errors.EstimatorError` naming the first offending leading index
