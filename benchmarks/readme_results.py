@@ -9,13 +9,20 @@ For each dataset it runs ``slamkit compare --dataset NAME --calibrate-on OTHER -
 ``runs/readme-NAME/`` (a rerun resumes: finished runs are not redone; delete the folder to
 start again), writes the ``summary.md`` table with the command, the date and the code revision
 to ``benchmarks/results/readme-NAME.md``, and puts the tables, with the command and the date,
-between the ``<!-- results:begin -->`` and ``<!-- results:end -->`` markers of README.md.
+between the ``<!-- results:begin -->`` and ``<!-- results:end -->`` markers of README.md: the
+key columns (:data:`README_COLUMNS`) there, every column in the results file.
+
+    python benchmarks/readme_results.py --from-results [--datasets plaza1 plaza2]
+
+rebuilds the README's block from the results files as they stand (no run), e.g. after the
+README's layout changed or a results file was regenerated elsewhere.
 """
 
 from __future__ import annotations
 
 import argparse
 import datetime as dt
+import re
 import shlex
 import sys
 from pathlib import Path
@@ -24,6 +31,13 @@ from slamkit.experiments.benchstamp import repository_root, stamp
 
 ROOT = repository_root()
 BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
+#: the columns of compare's summary table the README shows (the results files keep them all)
+README_COLUMNS = ("method", "runs", "ate_mean", "ate_rmse", "map_mean", "anees", "runtime_s")
+NOTE = (
+    "default configuration of every method except the range model, fitted on the other run's "
+    "truth for the methods with a range_scale option; alignment se2; metres and radians; mean "
+    "± std over runs where a method is stochastic; every column in "
+)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -40,6 +54,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--results", type=Path, default=ROOT / "benchmarks" / "results")
     p.add_argument("--readme", type=Path, default=ROOT / "README.md")
     p.add_argument(
+        "--from-results",
+        action="store_true",
+        help="rebuild the README's block from the results files as they stand (no run)",
+    )
+    p.add_argument(
         "--calibrate-on",
         nargs="*",
         default=["plaza1=plaza2", "plaza2=plaza1"],
@@ -49,6 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     calibrate = dict(pair.split("=", 1) for pair in args.calibrate_on)
 
+    if args.from_results:
+        return write_readme(args.readme, args.results, args.datasets)
+
     from slamkit.cli import main as slamkit
 
     shown_self = (
@@ -56,7 +78,6 @@ def main(argv: list[str] | None = None) -> int:
         f"--runs {args.runs} --seed {args.seed} --calibrate-on {' '.join(args.calibrate_on)}"
         + (f" --steps {args.steps}" if args.steps else "")
     )
-    sections = []
     for name in args.datasets:
         options = ["--runs", str(args.runs), "--seed", str(args.seed)]
         tail = ["--no-progress"]
@@ -80,22 +101,67 @@ def main(argv: list[str] | None = None) -> int:
         record.write_text(
             f"{run.header()}\n\nMade for the README by `{shown_self}`.\n\n{section}\n"
         )
-        sections.append(section)
+    return write_readme(args.readme, args.results, args.datasets)
 
-    when = dt.datetime.now().strftime("%Y-%m-%d %H:%M")
-    block = "\n\n".join(
-        [
-            f"Generated {when} by `{shown_self}` (default configuration of every method "
-            "except the range model, fitted on the other run's truth for the methods with a "
-            "range_scale option; alignment se2; metres and radians; mean ± std over runs where "
-            "a method is stochastic).",
-            *sections,
-        ]
+
+def key_columns(table: str, columns: tuple[str, ...] = README_COLUMNS) -> str:
+    """The markdown ``table`` with only ``columns`` (those it has), in their order."""
+    rows = [line for line in table.strip().splitlines() if line.startswith("|")]
+    cells = [[c.strip() for c in line.strip().strip("|").split("|")] for line in rows]
+    keep = [cells[0].index(c) for c in columns if c in cells[0]]
+    return "\n".join("| " + " | ".join(row[i] for i in keep) + " |" for row in cells)
+
+
+def read_record(path: Path, name: str) -> tuple[str, str, str, str]:
+    """From a results file this script wrote: the section's heading line, its table, the date of
+    the run and the command that made it."""
+    text = path.read_text()
+    lines = text.splitlines()
+    start = next((i for i, line in enumerate(lines) if line.startswith(f"**{name}** —")), None)
+    if start is None:
+        raise ValueError(f"{path}: no section for {name}")
+    table = []
+    for line in lines[start + 1 :]:
+        if line.startswith("|"):
+            table.append(line)
+        elif table:
+            break
+    date = re.search(r"date: ([0-9][0-9T:\-]*)", text)
+    made = re.search(r"Made for the README by `([^`]+)`", text)
+    return (
+        lines[start],
+        "\n".join(table),
+        date.group(1) if date else "",
+        made.group(1) if made else "python benchmarks/readme_results.py",
     )
-    readme = args.readme
+
+
+def _shown(path: Path) -> Path:
+    """``path`` relative to the repository where it is inside it."""
+    return path.relative_to(ROOT) if path.is_relative_to(ROOT) else path
+
+
+def write_readme(readme: Path, results: Path, datasets: list[str]) -> int:
+    """Put the key columns of each dataset's results file between the README's markers."""
+    sections, dates, made = [], [], []
+    for name in datasets:
+        record = results / f"readme-{name}.md"
+        if not record.is_file():
+            print(
+                f"readme_results: {record} is missing; run without --from-results first",
+                file=sys.stderr,
+            )
+            return 1
+        heading, table, date, command = read_record(record, name)
+        sections.append(f"{heading}\n\n{key_columns(table)}")
+        dates.append(date)
+        made.append(command)
+    when = (max(dates) or dt.datetime.now().isoformat()).replace("T", " ")[:16]
+    files = ", ".join(f"`{_shown(results / f'readme-{n}.md')}`" for n in datasets)
+    block = "\n\n".join([f"Generated {when} by `{made[0]}` ({NOTE}{files}).", *sections])
     if not replace_block(readme, BEGIN, END, block, "readme_results"):
         return 1
-    print(f"wrote the results of {', '.join(args.datasets)} into {readme}")
+    print(f"wrote the results of {', '.join(datasets)} into {readme}")
     return 0
 
 
