@@ -19,7 +19,7 @@ rows, ``{"rows": [{"dataset", "method", "run", COLUMN, "failure"}...]}``) instea
 
 The Plaza table of the README is ``benchmarks/readme_results.py``'s. Recipes:
 
-- ``victoria-filters``: the README's Victoria Park table. The Hf SLAM paper's Table 3 filters
+- ``victoria-filters``: the Victoria Park table of ``docs/findings.md``. The Hf SLAM paper's Table 3 filters
   (FastSLAM 2.0, UFastSLAM, Hf SLAM; 30 particles, per-particle maximum-likelihood
   association), FastSLAM 2.0 also with its motion noise drawn in the pose and Hf SLAM also
   without its noise adaptation, each with and without the trunk diameter as an association cue
