@@ -55,3 +55,16 @@ def test_every_page_is_in_the_navigation() -> None:
     nav = (ROOT / "mkdocs.yml").read_text(encoding="utf-8")
     for page in PAGES:
         assert page.relative_to(DOCS).as_posix() in nav, f"{page} is not in mkdocs.yml's nav"
+
+
+def test_the_own_data_example_of_getting_started_writes_a_log_the_registry_loads(
+    tmp_path: Path, monkeypatch
+) -> None:
+    from slamkit.datasets import load
+
+    text = (DOCS / "getting-started.md").read_text(encoding="utf-8")
+    (example,) = [b for b in re.findall(r"```python\n(.*?)```", text, flags=re.S) if "Log(" in b]
+    monkeypatch.chdir(tmp_path)
+    exec(compile(example, "getting-started.md", "exec"), {"__name__": "docs_example"})
+    log = load(str(tmp_path / "corridor.npz"))
+    assert log.name == "corridor" and len(log.times) == 101 and log.range_only
