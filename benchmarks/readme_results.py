@@ -1,11 +1,12 @@
 """Regenerate the README's results table from ``slamkit compare`` runs (never typed by hand).
 
-    python benchmarks/readme_results.py [--datasets plaza1 plaza2] [--runs 3] [--seed 0]
-        [--calibrate-on plaza1=plaza2 plaza2=plaza1] [--workers W]
+    python benchmarks/readme_results.py [--datasets plaza1 plaza2] [--runs 10] [--seed 0]
+        [--calibrate-on DATASET=CALIBRATION ...] [--workers W]
         [--steps N --readme FILE --results DIR --runs-dir DIR]   (a smoke run elsewhere)
 
-For each dataset it runs ``slamkit compare --dataset NAME --calibrate-on OTHER --runs R --seed S``
-(the range model fitted on the *other* Plaza run, as the README's main command does) into
+For each dataset it runs ``slamkit compare --dataset NAME --runs R --seed S`` (every method at
+its defaults, as the README's main command runs them: Plaza's noise model, calibrated on the
+other run, comes with the dataset) into
 ``runs/readme-NAME/`` (a rerun resumes: finished runs are not redone; delete the folder to
 start again), writes the ``summary.md`` table with the command, the date and the code revision
 to ``benchmarks/results/readme-NAME.md``, and puts the tables, with the command and the date,
@@ -34,9 +35,9 @@ BEGIN, END = "<!-- results:begin -->", "<!-- results:end -->"
 #: the columns of compare's summary table the README shows (the results files keep them all)
 README_COLUMNS = ("method", "runs", "ate_mean", "ate_rmse", "map_mean", "anees", "runtime_s")
 NOTE = (
-    "default configuration of every method except the range model, fitted on the other run's "
-    "truth for the methods with a range_scale option; alignment se2; metres and radians; mean "
-    "± std over runs where a method is stochastic; every column in "
+    "every method at its defaults (Plaza's noise model, calibrated on the other run, comes with "
+    "the dataset); alignment se2; metres and radians; mean ± std over runs where a method is "
+    "stochastic; every column in "
 )
 
 
@@ -44,7 +45,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--datasets", nargs="+", default=["plaza1", "plaza2"])
-    p.add_argument("--runs", type=int, default=3, help="Monte Carlo runs of stochastic methods")
+    p.add_argument("--runs", type=int, default=10, help="Monte Carlo runs of stochastic methods")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--workers", type=int, default=None)
     p.add_argument("--steps", type=int, default=None, help="only the first N steps (a smoke run)")
@@ -61,9 +62,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--calibrate-on",
         nargs="*",
-        default=["plaza1=plaza2", "plaza2=plaza1"],
+        default=[],
         metavar="DATASET=CALIBRATION",
-        help="calibrate DATASET's range model on CALIBRATION (none: defaults)",
+        help="calibrate DATASET's range model on CALIBRATION (default: none, the dataset's own)",
     )
     args = p.parse_args(argv)
     calibrate = dict(pair.split("=", 1) for pair in args.calibrate_on)
@@ -75,7 +76,8 @@ def main(argv: list[str] | None = None) -> int:
 
     shown_self = (
         f"python benchmarks/readme_results.py --datasets {' '.join(args.datasets)} "
-        f"--runs {args.runs} --seed {args.seed} --calibrate-on {' '.join(args.calibrate_on)}"
+        f"--runs {args.runs} --seed {args.seed}"
+        + (f" --calibrate-on {' '.join(args.calibrate_on)}" if args.calibrate_on else "")
         + (f" --steps {args.steps}" if args.steps else "")
     )
     for name in args.datasets:
