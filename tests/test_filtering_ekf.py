@@ -19,7 +19,8 @@ from slamkit.filtering.beacon_pf import (
     update_ranges,
 )
 from slamkit.filtering.common import gaussian_logpdf, joseph_update
-from slamkit.filtering.ekf import EKFConfig, ekf_predict, ekf_update, run_ekf
+from slamkit.filtering.ekf import EKFConfig, run_ekf
+from slamkit.filtering.ekf_core import ekf_predict, ekf_update
 from slamkit.geometry import FloatArray, pose_residual
 from slamkit.models import BearingRangeSensor, MotionModel, UnicycleModel
 from slamkit.types import Log, Measurements, MotionSpec, Truth

@@ -35,9 +35,6 @@ from slamkit.evaluation.metrics import (
     Series,
     evaluate,
     evaluate_runs,
-    markdown_table,
-    records_to_csv,
-    records_to_frame,
 )
 from slamkit.evaluation.seeds import (
     RunComparison,
@@ -46,6 +43,7 @@ from slamkit.evaluation.seeds import (
     compare_runs,
     summarise_runs,
 )
+from slamkit.evaluation.tables import markdown_table, records_to_csv, records_to_frame
 from slamkit.evaluation.trajectory import (
     ALIGNMENTS,
     Alignment,
