@@ -49,7 +49,6 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import gtsam
 import numpy as np
 
 import slamkit.datasets as ds
@@ -60,7 +59,7 @@ from slamkit.experiments.runner import head
 from slamkit.geometry import align_se2, rotation
 from slamkit.smoothing import Isam2Config, SamConfig, isam2, sam
 from slamkit.smoothing.frontend import associations, with_associations
-from slamkit.smoothing.isam2 import Update
+from slamkit.smoothing.isam2 import Update, replay_bare
 from slamkit.types import Estimate, Log
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -111,14 +110,6 @@ def timed(fn: Callable[..., Any], *args: Any, **kwargs: Any) -> tuple[float, flo
     c0, t0 = time.process_time(), time.perf_counter()
     out = fn(*args, **kwargs)
     return time.process_time() - c0, time.perf_counter() - t0, out
-
-
-def bare_loop(updates: list[Update]) -> gtsam.Values:
-    """GTSAM alone: the recorded batches on an ISAM2 with GTSAM's default parameters."""
-    isam = gtsam.ISAM2(gtsam.ISAM2Params())
-    for factors, values, _ in updates:
-        isam.update(factors, values)
-    return isam.calculateEstimate()
 
 
 def ours(fn: Isam2Fn, log: Log, cfg: Any) -> tuple[float, float, Estimate, list[Update]]:
@@ -186,7 +177,7 @@ def speed(log: Log, repeats: int, baseline: tuple[str, Isam2Fn, type] | None) ->
         cpu["slamkit"].append(c)
         wall["slamkit"].append(w)
         pieces.append(est.params["seconds"])
-        c, w, _ = timed(bare_loop, updates)
+        c, w, _ = timed(replay_bare, updates)
         cpu["bare"].append(c)
         wall["bare"].append(w)
         n_updates = len(updates)
@@ -229,7 +220,7 @@ def grid(log: Log, repeats: int) -> list[dict[str, Any]]:
             c, w, ests[thr, skip], updates = ours(isam2, log, cfg)
             rec["cpu"].append(c)
             rec["wall"].append(w)
-            c, w, _ = timed(bare_loop, updates)
+            c, w, _ = timed(replay_bare, updates)
             rec["bare_cpu"].append(c)
             rec["bare_wall"].append(w)
             del updates

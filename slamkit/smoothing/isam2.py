@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
@@ -64,6 +64,7 @@ __all__ = [
     "isam2_params",
     "newest_pose",
     "propagate_pose_covariance",
+    "replay_bare",
 ]
 
 
@@ -154,6 +155,17 @@ def isam2_params(config: Isam2Config) -> gtsam.ISAM2Params:
 Update = tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int]
 #: One iSAM2 run with its factorization decided: ``(log, config, record) -> Estimate``.
 Run = Callable[[Log, Isam2Config, list[Update] | None], Estimate]
+
+
+def replay_bare(updates: Sequence[Update]) -> gtsam.Values:
+    """GTSAM alone on a run's recorded updates (``isam2(..., record=updates)``): one
+    ``ISAM2.update`` per batch on an ISAM2 with GTSAM's default parameters, then
+    ``calculateEstimate``; no online pose read, no final rounds. The reference loop that
+    slamkit's iSAM2 is timed against (``benchmarks/speed_ratios.py``)."""
+    isam = gtsam.ISAM2(gtsam.ISAM2Params())
+    for factors, values, _ in updates:
+        isam.update(factors, values)
+    return isam.calculateEstimate()
 
 
 def cholesky_then_qr(
