@@ -7,12 +7,12 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_filtering_ekf import small_world
 
 from slamkit.association import hide_associations
 from slamkit.experiments.methods import run_method
 from slamkit.progress import reporting, steps
 from slamkit.types import Log
+from tests.helpers.worlds import small_world
 
 _LOG = small_world(np.random.default_rng(1), steps=30)
 _RANGE_ONLY = small_world(np.random.default_rng(1), steps=30, range_only=True)

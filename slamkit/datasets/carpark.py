@@ -17,7 +17,7 @@ landmarks (ids 0..14 in file order), so a method's map can be scored after match
 Vehicle: L = 2.83, H = 0.76, a = 3.78, b = 0.5 m: the laser 3.78 m ahead of the rear axle, 0.5 m to
 the left — the same car as Victoria Park (whose ``info.txt`` measures a = 0.95 from the front
 axle; 2.83 + 0.95 = 3.78). The data agree: :func:`~slamkit.datasets.scans.detection_spread` is
-smallest near (3.78, 0.5) here too (``tests/test_acfr.py``).
+smallest near (3.78, 0.5) here too (``tests/datasets/test_acfr.py``).
 """
 
 from __future__ import annotations

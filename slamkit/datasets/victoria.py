@@ -27,7 +27,7 @@ laser forward of the axle by 3.5-4 m — median spread at 0.5/1/2 s lags 0.15/0.
 within 3 cm of (3.78, 0.5), so the data fix the side and the order of magnitude, the drawing the
 value. On the Car Park the same check gives 0.03/0.07/0.19 m at (3.78, 0.5) against
 0.17/0.52/1.30 m at (0.95, 0.5) and 0.07/0.21/0.53 m at (3.78, −0.5).
-``tests/test_acfr.py`` re-runs that
+``tests/datasets/test_acfr.py`` re-runs that
 comparison. The rear-axle speed correction of seed 000 eq. 61 uses H (the encoder is on the left
 rear wheel), done by the motion model.
 

@@ -11,8 +11,6 @@ range-only circle comparing the default start-up with Herranz et al. 2016's as w
 from __future__ import annotations
 
 import dataclasses
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -38,9 +36,7 @@ from slamkit.filtering.particle_filter import ParticleFilter
 from slamkit.filtering.ro_fastslam import ROFastSLAMConfig, run_ro_fastslam
 from slamkit.geometry import FloatArray
 from slamkit.models import RangeSensor, UnicycleModel
-
-sys.path.insert(0, str(Path(__file__).parent))
-from test_filtering_ekf import small_world
+from tests.helpers.worlds import small_world
 
 
 def _run(

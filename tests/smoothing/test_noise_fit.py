@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_filtering_ekf import small_world
 
 from slamkit.errors import EstimatorError
 from slamkit.smoothing import SamConfig, build_graph, build_problem
@@ -18,6 +17,7 @@ from slamkit.smoothing.noise_fit import (
 )
 from slamkit.smoothing.sam import solve_batch
 from slamkit.types import Log
+from tests.helpers.worlds import small_world
 
 CFG = SamConfig(covariances="none")
 

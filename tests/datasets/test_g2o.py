@@ -6,7 +6,6 @@ from __future__ import annotations
 import gtsam
 import numpy as np
 import pytest
-from _graph_logs import assert_same_log, small_log
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -17,6 +16,7 @@ from slamkit.datasets.victoria_gtsam import load_victoria_gtsam
 from slamkit.errors import DatasetError
 from slamkit.geometry import wrap
 from slamkit.types import Measurements
+from tests.helpers.graph_logs import assert_same_log, small_log
 
 
 @pytest.fixture(scope="module")

@@ -6,42 +6,15 @@ import dataclasses
 
 import numpy as np
 import pytest
-from test_filtering_ekf import small_world
 
-from slamkit.association import pass_index
 from slamkit.errors import EstimatorError
-from slamkit.models import BearingRangeSensor
 from slamkit.smoothing import Isam2Config, SamConfig, build_graph, build_problem, isam2, sam
 from slamkit.smoothing.frontend import associations, with_associations
 from slamkit.smoothing.noise_fit import fit_noise_scales, group_rows
-from slamkit.types import Log, Measurements
+from slamkit.types import Log
+from tests.helpers.worlds import GAP, RING, pass_world, small_world
 
 CFG = SamConfig(covariances="none")
-LAP = 251  # small_world: ω = 0.25 rad/s, dt 0.1 s → one lap in 25.1 s
-GAP = 3.0  # seconds between passes: a landmark leaves the field of view for most of a lap
-FOV = 0.8  # rad
-#: six landmarks on a ring of 9 m round the circle's centre (0, 4): each comes into the field of
-#: view once a lap
-_A = np.deg2rad(np.arange(0, 360, 60) + 15)
-RING = np.column_stack([9 * np.cos(_A), 4 + 9 * np.sin(_A)])
-
-
-def pass_world(rng: np.random.Generator, laps: int = 4, sigma_p: float = 0.0) -> Log:
-    """``small_world`` with the ``RING`` landmarks, driven for ``laps`` laps, each landmark seen
-    within ``FOV`` of the heading only, so once per lap (one *pass*), and measured, on each pass, at its position plus an
-    offset ``N(0, sigma_p² I)`` drawn for that pass (then the white noise, as ``small_world``)."""
-    log = small_world(rng, steps=LAP * laps, landmarks=RING)
-    m, truth = log.measurements, log.truth
-    sensor = BearingRangeSensor()
-    lm = np.array([truth.landmarks[i] for i in sorted(truth.landmarks)])
-    seen = np.abs(sensor.h(truth.poses[m.pose_index], lm[m.landmark_id])[:, 1]) <= FOV
-    k, ids, t = m.pose_index[seen], m.landmark_id[seen], m.time[seen]
-    passes, n = pass_index(ids, t, GAP)
-    offset = rng.standard_normal((n, 2)) * sigma_p
-    sr, sb = np.sqrt(np.diag(log.meas_cov))
-    z = sensor.h(truth.poses[k], lm[ids] + offset[passes])
-    z += rng.standard_normal(z.shape) * [sr, sb]
-    return log.replace(name="pass-world", measurements=Measurements(k, ids, z[:, 0], z[:, 1], t))
 
 
 # ------------------------------------------------------------------ closed forms

@@ -10,8 +10,6 @@ against ``Truth.association``; Montemerlo pruning of an injected spurious detect
 from __future__ import annotations
 
 import dataclasses
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -42,11 +40,9 @@ from slamkit.filtering.particle_core import MLOptions
 from slamkit.geometry import wrap
 from slamkit.models import BearingRangeSensor, UnicycleModel
 from slamkit.types import Log, Measurements, Truth
-
-sys.path.insert(0, str(Path(__file__).parent))
-from test_association_descriptor import check_descriptor_sums, planted_descriptors
-from test_filtering_ekf import small_world
-from test_filtering_fastslam import _reference_step
+from tests.helpers.descriptors import check_descriptor_sums, planted_descriptors
+from tests.helpers.fastslam import reference_step
+from tests.helpers.worlds import small_world
 
 
 def test_configs_reject_association_values_they_do_not_have() -> None:
@@ -208,7 +204,7 @@ def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new, m
             log_w=ps.log_w[i : i + 1],
         )  # fmt: skip
         d = StepDraws(draws.motion[i : i + 1], draws.proposal[i : i + 1])
-        r = _reference_step(one, model, sensor, u, Q, dt, np.arange(len(rows)), z[rows],
+        r = reference_step(one, model, sensor, u, Q, dt, np.arange(len(rows)), z[rows],
                             R[rows], variant, d, motion_noise)  # fmt: skip
         lw = float(r.log_w[0])
         for m in range(M):  # rows not paired: p0 for new, best candidate for rejected

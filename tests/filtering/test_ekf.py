@@ -21,55 +21,9 @@ from slamkit.filtering.beacon_pf import (
 from slamkit.filtering.common import gaussian_logpdf, joseph_update
 from slamkit.filtering.ekf import EKFConfig, ekf_predict, ekf_update, run_ekf
 from slamkit.geometry import FloatArray, pose_residual
-from slamkit.models import BearingRangeSensor, MotionModel, UnicycleModel
-from slamkit.types import Log, Measurements, MotionSpec, Truth
-
-# ------------------------------------------------------------------ a small simulated world
-
-
-def small_world(
-    rng: np.random.Generator,
-    steps: int = 150,
-    range_only: bool = False,
-    landmarks: FloatArray | None = None,
-    sigma_v: float = 0.05,
-    sigma_w: float = 0.02,
-    sigma_r: float = 0.1,
-    sigma_b: float = 0.02,
-) -> Log:
-    """A unicycle on a circle (v = 1 m/s, ω = 0.25 rad/s, dt 0.1 s) observing every landmark at
-    every step; controls and measurements corrupted by the stated noise through the models."""
-    lm = (
-        np.array([[3.5, 0.5], [0.5, 5.0], [-2.0, 3.5], [4.0, 6.0], [1.0, 2.5]])
-        if landmarks is None
-        else landmarks
-    )
-    model = UnicycleModel()
-    sensor = BearingRangeSensor()
-    dt = 0.1
-    u_true = np.tile([1.0, 0.25], (steps, 1))
-    Q = np.diag([sigma_v**2, sigma_w**2])
-    u_meas = u_true + rng.standard_normal((steps, 2)) * [sigma_v, sigma_w]
-    x0 = np.array([0.0, 0.0, 0.0])
-    truth = model.integrate(x0, u_true, dt)
-    k = np.repeat(np.arange(1, steps + 1), len(lm))
-    ids = np.tile(np.arange(len(lm)), steps)
-    z = sensor.h(truth[k], lm[ids]) + rng.standard_normal((len(k), 2)) * [sigma_r, sigma_b]
-    bearing = np.full(len(k), np.nan) if range_only else z[:, 1]
-    times = np.arange(steps + 1) * dt
-    return Log(
-        name="small-world",
-        times=times,
-        controls=u_meas,
-        motion=MotionSpec("velocity"),
-        control_cov=Q,
-        measurements=Measurements(k, ids, z[:, 0], bearing, times[k]),
-        meas_cov=np.diag([sigma_r**2, sigma_b**2]),
-        initial_pose=x0,
-        initial_cov=np.eye(3) * 1e-12,
-        truth=Truth(times, truth, {i: lm[i] for i in range(len(lm))}),
-    )
-
+from slamkit.models import MotionModel
+from slamkit.types import Log, Measurements
+from tests.helpers.worlds import small_world
 
 # ------------------------------------------------------------------ closed forms
 

@@ -391,7 +391,7 @@ def test_killing_a_sweep_ends_its_pool_workers(tmp_path, how):
         f"'--import', '{THIS}', '--set', 'test-sleepy.pid_dir={pids}', '--out', "
         f"'{tmp_path / 'out'}']))"
     )
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parent)}
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2])}  # tests.…
     parent = subprocess.Popen([sys.executable, "-c", code], env=env, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
     while len(list(pids.iterdir())) < 2:

@@ -5,9 +5,7 @@ prefix with the ids hidden; clear refusals."""
 
 from __future__ import annotations
 
-import sys
 from dataclasses import replace
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -38,10 +36,8 @@ from slamkit.filtering.ufastslam import (
 from slamkit.geometry import wrap
 from slamkit.models import BearingRangeSensor, UnicycleModel
 from slamkit.types import Log, Measurements, Truth
-
-sys.path.insert(0, str(Path(__file__).parent))
-from test_association_descriptor import check_descriptor_sums, planted_descriptors
-from test_filtering_ekf import small_world
+from tests.helpers.descriptors import check_descriptor_sums, planted_descriptors
+from tests.helpers.worlds import small_world
 
 # ------------------------------------------------------------------ the ML step, one particle at a time
 

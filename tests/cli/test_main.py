@@ -193,10 +193,9 @@ def test_noise_fit_prints_and_writes_what_fit_noise_scales_finds(tmp_path, capsy
 def test_noise_fit_fits_and_prints_the_pass_offsets(tmp_path, capsys):
     """With ``--set pass_offset_sigma`` the fit has the pass group; the σ it prints is the fit's
     and the ``use:`` line carries it with the gap."""
-    from test_smoothing_passes import GAP, pass_world
-
     from slamkit.smoothing import SamConfig
     from slamkit.smoothing.noise_fit import fit_noise_scales
+    from tests.helpers.worlds import GAP, pass_world
 
     log = pass_world(np.random.default_rng(7), laps=6, sigma_p=0.3)
     path = log.save(tmp_path / "passes.npz")  # a Log file is a dataset

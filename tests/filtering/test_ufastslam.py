@@ -5,9 +5,6 @@ beacon; clear failures."""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -25,9 +22,7 @@ from slamkit.geometry import wrap
 from slamkit.models import AckermannModel, BearingRangeSensor
 from slamkit.models.sensors import SensorModel
 from slamkit.types import Estimate, Log, Measurements, MotionSpec, Truth
-
-sys.path.insert(0, str(Path(__file__).parent))
-from test_filtering_ekf import small_world
+from tests.helpers.worlds import small_world
 
 # ------------------------------------------------------------------ a per-particle reference
 
@@ -467,13 +462,8 @@ def test_control_offset_learns_an_unmodelled_yaw_rate_offset(method: str, associ
     """FastSLAM's planted-offset test (``check_learns_a_yaw_rate_offset``) for UFastSLAM (known
     ids and ML) and Hf SLAM. Measured when written (known ids): without the offset a pose RMSE
     of 0.57-0.96 m, with it the offset 0.000-0.004 rad/s off and the RMSE 0.02-0.14 m."""
-    import sys
-    from pathlib import Path
-
     from slamkit.filtering.hfslam import HfSLAMConfig, run_hfslam
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    from test_filtering_fastslam import check_learns_a_yaw_rate_offset
+    from tests.helpers.fastslam import check_learns_a_yaw_rate_offset
 
     run, config = (run_ufastslam, UFastSLAMConfig) if method == "ufastslam" else (
         run_hfslam, HfSLAMConfig)  # fmt: skip

@@ -7,7 +7,6 @@ import re
 
 import numpy as np
 import pytest
-from _graph_logs import assert_same_log, small_log
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -23,6 +22,7 @@ from slamkit.geometry import between, compose, wrap
 from slamkit.models import motion_model
 from slamkit.models.motion import cumulative_compose
 from slamkit.types import Log, Measurements, MotionSpec
+from tests.helpers.graph_logs import assert_same_log, small_log
 
 GOATS = {15: (473, 3, 786), 16: (201, 4, 572)}
 

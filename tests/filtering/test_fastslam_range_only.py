@@ -5,8 +5,6 @@ then tracks the path and maps the beacons."""
 from __future__ import annotations
 
 import dataclasses
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,9 +14,7 @@ from slamkit.calibration import fit_range_model
 from slamkit.evaluation import evaluate
 from slamkit.filtering.dead_reckoning import dead_reckoning
 from slamkit.filtering.fastslam import FastSLAMConfig, Variant, run_fastslam
-
-sys.path.insert(0, str(Path(__file__).parent))
-from test_filtering_ekf import small_world
+from tests.helpers.worlds import small_world
 
 
 @pytest.mark.parametrize("variant", ["1.0", "2.0"])
