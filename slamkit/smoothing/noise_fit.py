@@ -30,8 +30,8 @@ they are refused.
 
 **Traces.** ``tr(A_g N⁻¹ A_gᵀ)`` is computed exactly (dense ``N⁻¹``) up to ``exact_max``
 variables; above, by Hutchinson's estimator ``E[vᵀ A_g N⁻¹ A_gᵀ v]`` over Rademacher probes ``v``
-(a seeded :class:`numpy.random.Generator`), with one sparse LU of ``N`` (SciPy) solving all
-probes at once. Its standard error is reported per group.
+(a seeded :class:`numpy.random.Generator`), with one sparse LU of ``N`` (SciPy, in a symmetric
+order) solving all probes at once. Its standard error is reported per group.
 
 References
 ----------
@@ -160,13 +160,20 @@ def group_traces(
     N = (A.T @ A).tocsc()
     n = N.shape[0]
     if n <= exact_max:
-        Ad = A.toarray()
-        H = np.linalg.solve(N.toarray(), Ad.T).T  # A N⁻¹
-        lev = np.einsum("ij,ij->i", H, Ad)
-        return ({g: float(lev[s].sum()) for g, s in groups.items()},
-                dict.fromkeys(groups, 0.0), True)  # fmt: skip
+        # tr(A_g N⁻¹ A_gᵀ) = Σ_ij (N⁻¹)_ij (A_gᵀ A_g)_ij: one dense n × n inverse, and no dense
+        # m × n array (A N⁻¹ took 5× the time on sim-floor, and two m × n arrays)
+        inv = np.linalg.inv(N.toarray())
+        exact = {}
+        for g, s in groups.items():
+            Ng = (A[s].T @ A[s]).tocoo()
+            exact[g] = float(inv[Ng.row, Ng.col] @ Ng.data)
+        return exact, dict.fromkeys(groups, 0.0), True
     try:
-        lu = spla.splu(N, permc_spec="COLAMD")
+        # N is symmetric positive (semi)definite: a symmetric fill-reducing order on the diagonal
+        # (no pivoting) keeps the factors a third of COLAMD's, and the probes' solves in step
+        lu = spla.splu(
+            N, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}
+        )
     except RuntimeError as exc:  # singular normal matrix
         raise EstimatorError(f"noise fit: the normal matrix cannot be factorised ({exc})") from None
     tr: dict[str, float] = {}

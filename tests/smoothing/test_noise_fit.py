@@ -66,6 +66,25 @@ def test_meas_scale_multiplies_every_measurement_sigma() -> None:
 # ------------------------------------------------------------------ equivalence
 
 
+def test_traces_equal_the_dense_leverages_and_dense_probe_solves() -> None:
+    """Exact traces = the sums of the rows' leverages ``a_iᵀ N⁻¹ a_i`` from a dense solve; the
+    probed ones = the same probes (same seed) through a dense solve of ``N``."""
+    problem, graph, values = _solved(small_world(np.random.default_rng(4), steps=60))
+    A, _ = whitened_system(graph, values)
+    rows = group_rows(problem)
+    Ad = A.toarray()
+    N = Ad.T @ Ad
+    lev = np.einsum("ij,ij->i", np.linalg.solve(N, Ad.T).T, Ad)
+    exact, _, _ = group_traces(A, rows, np.random.default_rng(0))
+    probed, _, _ = group_traces(A, rows, np.random.default_rng(5), probes=7, exact_max=0)
+    rng = np.random.default_rng(5)
+    for g, s in rows.items():
+        assert exact[g] == pytest.approx(lev[s].sum(), rel=1e-9)
+        Y = Ad[s].T @ rng.choice(np.array([-1.0, 1.0]), size=(s.stop - s.start, 7))
+        ref = np.einsum("ij,ij->j", Y, np.linalg.solve(N, Y)).mean()
+        assert probed[g] == pytest.approx(ref, rel=1e-9)
+
+
 def test_hutchinson_traces_match_the_exact_ones() -> None:
     problem, graph, values = _solved(small_world(np.random.default_rng(3)))
     A, _ = whitened_system(graph, values)
