@@ -8,7 +8,7 @@ the one measured on Plaza1, so no value a method is given on a run comes from th
 - **Range model** ``r = s · d + n``: :func:`slamkit.calibration.fit_range_model` on the other
   run, the fit through the origin (``scale_only``, ``sigma_scale_only``). The ranges read about
   7 % long on both runs and every beacon (1.068-1.071), with a Gaussian scatter of ~0.55 m about
-  the scaled range: a scale, not an offset. ``tests/test_plaza_calibration.py`` fits it again
+  the scaled range: a scale, not an offset. ``tests/datasets/test_plaza_calibration.py`` fits it again
   from the other run's data and checks the constants below.
 - **Control noise per metre travelled** (:func:`slamkit.noise.per_metre_control_cov`): σ of the
   odometry's distance, lateral slip and heading per metre, with a floor so that a robot standing
