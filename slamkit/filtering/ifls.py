@@ -1,5 +1,6 @@
 """Interval type-2 intuitionistic fuzzy logic system (IT2-IFLS) for measurement-noise adaptation,
-with analytic gradients and offline gradient-descent training (seed 000 §3.1, eqs. 38-53).
+with analytic gradients and offline gradient-descent training (the Hf SLAM paper, §3.1, eqs.
+38-53).
 
 One system has two inputs ``x = (M_t, ΔM_t)`` (mismatch, eq. 39, and its change, eq. 40) and one
 output ``ΔR`` (eq. 41); Hf SLAM uses one per diagonal element of R. ``K`` rules (eq. 42-44), each
@@ -42,6 +43,7 @@ from slamkit.geometry import FloatArray
 
 __all__ = [
     "IFLSParams",
+    "IFLSStack",
     "TrainResult",
     "ifls_gradients",
     "ifls_output",
@@ -92,6 +94,18 @@ class IFLSParams:
         z = np.zeros((K, n))
         return cls(m, s_up, s_lo, m.copy(), s_lo.copy(), s_up.copy(), z, np.zeros(K), z.copy(),
                    np.zeros(K), beta, pi)  # fmt: skip
+
+    @classmethod
+    def covariance_matching(cls, gain: float = 1.0, **grid: object) -> IFLSParams:
+        """The untrained system of Hf SLAM's default: the rules of :meth:`grid` with every
+        consequent ``F_k^μ = F_k^ν = −gain · x₁`` (eqs. 43-44 with ``w = (−gain, 0)``, ``b = 0``),
+        so that the output (eq. 48), a weighted mean of equal consequents, is ``−gain · x₁``
+        whatever the memberships: ``ΔR = −gain · M`` (covariance matching). Training by eqs.
+        49-53 converges toward ``gain = 1`` (the cost ``½ (e + F)²`` with ``e = x₁``)."""
+        p = cls.grid(**grid)  # type: ignore[arg-type]
+        w = np.zeros_like(p.w_mu)
+        w[:, 0] = -float(gain)
+        return replace(p, w_mu=w, w_nu=w.copy())
 
     @property
     def size(self) -> int:
@@ -150,6 +164,62 @@ def ifls_output(p: IFLSParams, X: ArrayLike) -> FloatArray:
     one = X.ndim == 1
     out = _forward(p, np.atleast_2d(X))["out"]
     return out[0] if one else out
+
+
+class IFLSStack:
+    """One IFLS per diagonal element of R, evaluated together: :meth:`output` maps the inputs
+    ``X (m, n)`` (row ``i`` for system ``i``) to ``F (m,)`` (eq. 48), one numpy expression over
+    the stacked rules when every system has the same rules' shape (the case for systems made by
+    :meth:`IFLSParams.grid`, trained or not), else system by system."""
+
+    def __init__(self, systems: list[IFLSParams]) -> None:
+        if not systems:
+            raise EstimatorError("IFLSStack needs at least one system")
+        self.systems = list(systems)
+        shapes = {np.shape(p.m_mu) for p in systems}
+        self._stacked: dict[str, FloatArray] | None = None
+        if len(shapes) == 1:
+            st = {
+                a: np.stack([np.asarray(getattr(p, a), dtype=float) for p in systems])
+                for a in _ARRAYS
+            }
+            st["beta"] = np.array([p.beta for p in systems])
+            st["h"] = np.array([1.0 - p.pi for p in systems])
+            self._stacked = st
+
+    def __len__(self) -> int:
+        return len(self.systems)
+
+    @property
+    def stacked(self) -> tuple[FloatArray, ...]:
+        """The stacked rules ``(m, K, n)`` / ``(m, K)`` in :data:`_ARRAYS` order, then ``β`` and
+        ``h = 1 − π`` per system (what a compiled evaluation takes); systems of different
+        shapes are stacked after padding with rules that never fire."""
+        st = self._stacked
+        if st is None:
+            raise EstimatorError("IFLSStack: the systems have different numbers of rules")
+        return (*(st[a] for a in _ARRAYS), st["beta"], st["h"])
+
+    def output(self, X: ArrayLike) -> FloatArray:
+        """``F_i(X_i)`` for every system ``i`` (eq. 48), ``X (m, n)``."""
+        X = np.asarray(X, dtype=float)
+        st = self._stacked
+        if st is None:
+            return np.array([float(ifls_output(p, X[i])) for i, p in enumerate(self.systems)])
+        x = X[:, None, :]  # (m, 1, n)
+        h = st["h"][:, None]
+        g = np.exp(-0.5 * ((x - st["m_mu"]) / st["s_mu_up"]) ** 2).prod(-1)  # (m, K)
+        a_mu = h ** x.shape[-1] * (
+            g + np.exp(-0.5 * ((x - st["m_mu"]) / st["s_mu_lo"]) ** 2).prod(-1)
+        )
+        nu_up = (1.0 - np.exp(-0.5 * ((x - st["m_nu"]) / st["s_nu_up"]) ** 2)).prod(-1)
+        nu_lo = (1.0 - np.exp(-0.5 * ((x - st["m_nu"]) / st["s_nu_lo"]) ** 2)).prod(-1)
+        a_nu = h ** x.shape[-1] * (nu_up + nu_lo)
+        F_mu = (st["w_mu"] * x).sum(-1) + st["b_mu"]  # eqs. 43-44: (m, K)
+        F_nu = (st["w_nu"] * x).sum(-1) + st["b_nu"]
+        Y_mu = (a_mu * F_mu).sum(-1) / (a_mu.sum(-1) + 1e-300)
+        Y_nu = (a_nu * F_nu).sum(-1) / (a_nu.sum(-1) + 1e-300)
+        return np.asarray((1.0 - st["beta"]) * Y_mu + st["beta"] * Y_nu)  # eq. 48
 
 
 def _prod_except(v: FloatArray) -> FloatArray:

@@ -344,8 +344,8 @@ class _Beacon:
 class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
     """Online UFastSLAM/IUFastSLAM: :meth:`step` per control with the measurements at the new
     pose (the bookkeeping is :class:`~slamkit.filtering.particle_filter.ParticleFilter`'s).
-    Subclasses (Hf SLAM) override :meth:`update`, :meth:`correct`, :meth:`prepare_R` and
-    :meth:`after_step`."""
+    Subclasses (Hf SLAM) override :meth:`update`, :meth:`correct`, :meth:`prepare_R`,
+    :meth:`after_step` and :meth:`associated`."""
 
     beacons: dict[int, _Beacon] = field(default_factory=dict)
     #: the sigma-point weights (from the config)
@@ -429,6 +429,10 @@ class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
     def after_step(self) -> None:
         """Hook at the end of every step (Hf SLAM records its R)."""
 
+    def associated(self, st: UParticles, rows: np.ndarray) -> None:
+        """Hook after the update of an ML step: the particles and each row's landmark id per
+        particle ``(N, M)`` (Hf SLAM adapts R on the step's innovations here)."""
+
     def correct(
         self, st: UParticles, cols: np.ndarray, z: FloatArray, R: FloatArray
     ) -> tuple[UParticles, StepInnovations]:
@@ -475,6 +479,7 @@ class UFastSLAMRunner(ParticleFilter[UParticles, UFastSLAMConfig]):
                     descriptors=s.descriptors,
                 )
                 st, rows, self.next_id = res.particles, res.rows, res.next_id
+                self.associated(st, rows)
         except EstimatorError as exc:
             raise EstimatorError(f"{type(self).__name__} at step {self.k}: {exc}") from None
         self.particles = st
