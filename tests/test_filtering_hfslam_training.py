@@ -1,5 +1,5 @@
 """Training runs for Hf SLAM's IFLS: the replay simulator (a recorded run's controls through a
-landmark map; ``benchmarks/bench_hfslam_victoria.py`` builds a simulated Victoria with it), the
+landmark map, e.g. a simulated Victoria Park to train on), the
 landmark re-anchoring it uses, and the traced Hf SLAM run (= the plain run; monitor-only keeps R).
 
 Statistical tests: bounds at ±5 σ of the statistic's sampling distribution (false-alarm rate
@@ -14,13 +14,12 @@ from slamkit.datasets import load
 from slamkit.datasets.replay import reanchor_landmarks, simulate_replay
 from slamkit.errors import DatasetError
 from slamkit.filtering.hfslam import (
-    DEFAULT_IFLS_FILE,
-    VICTORIA_SIM_IFLS_FILE,
     HfSLAMConfig,
     run_hfslam,
     run_hfslam_traced,
+    train_hfslam_ifls,
 )
-from slamkit.filtering.ifls import ifls_output, load_ifls
+from slamkit.filtering.ifls import ifls_output, save_ifls
 from slamkit.geometry import compose, wrap
 from slamkit.models import BearingRangeSensor
 from slamkit.models.motion import motion_model
@@ -226,23 +225,39 @@ def test_replay_match_range_follows_the_recordings_range_histogram(
     assert log.meta["detection_rule"] == "match-range" and log.meta["detection_probability"] < 1
 
 
-@pytest.mark.parametrize("path", [DEFAULT_IFLS_FILE, VICTORIA_SIM_IFLS_FILE])
-def test_shipped_ifls_files_lower_the_training_cost(path) -> None:
-    """Each shipped file holds one system per diagonal of R whose eq. 49 cost on inputs in the
-    span its training saw (M/R in [−2, 0.7], ΔM/R in [−0.3, 0.3]) is below the untrained
-    system's (F = 0): ½ mean (x₁ + F(x))² < ½ mean x₁²."""
-    systems = load_ifls(path)
+def test_trained_ifls_file_lowers_the_cost_and_is_read_by_the_config(tmp_path) -> None:
+    """Systems trained (eqs. 49-53) on a training run's samples lower eq. 49's cost on them below
+    the untrained grid's (F = 0: ½ mean e²), move toward covariance matching (F ≈ −x₁, what the
+    cost is minimised by) on the span they saw, and Hf SLAM reads the written file through
+    ``ifls_params``."""
+    train = load("sim-floor", seed=1001)
+    train = train.replace(
+        times=train.times[:121],
+        controls=train.controls[:120],
+        truth=None,
+        measurements=train.measurements.select(train.measurements.pose_index <= 120),
+    )
+    cfg = HfSLAMConfig(particles=6, cso=False)
+    systems, costs = train_hfslam_ifls(
+        [train], np.random.default_rng(5), cfg, scales=(0.5, 2.0), epochs=60
+    )
     assert len(systems) == 2
-    g = np.stack(np.meshgrid(np.linspace(-2, 0.7, 28), np.linspace(-0.3, 0.3, 7)), -1)
+    g = np.stack(np.meshgrid(np.linspace(-0.5, 0.5, 11), np.linspace(-0.1, 0.1, 5)), -1)
     X = g.reshape(-1, 2)
-    for p in systems:
+    for p, c in zip(systems, costs, strict=True):
+        assert c[-1] < c[0]
         F = ifls_output(p, X)
         assert np.isfinite(F).all()
-        assert np.mean((X[:, 0] + F) ** 2) < 0.5 * np.mean(X[:, 0] ** 2)
-    # and Hf SLAM reads it through the config option
+        assert np.mean((X[:, 0] + F) ** 2) < np.mean(X[:, 0] ** 2)
+    path = save_ifls(systems, tmp_path / "ifls.npz")
     log = load("sim-floor", seed=21)
-    log = log.replace(times=log.times[:41], controls=log.controls[:40], truth=None,
-                      measurements=log.measurements.select(log.measurements.pose_index <= 40))  # fmt: skip
-    est = run_hfslam(log, np.random.default_rng(0),
-                     HfSLAMConfig(particles=5, cso=False, ifls_params=str(path)))  # fmt: skip
+    log = log.replace(
+        times=log.times[:41],
+        controls=log.controls[:40],
+        truth=None,
+        measurements=log.measurements.select(log.measurements.pose_index <= 40),
+    )
+    est = run_hfslam(
+        log, np.random.default_rng(0), HfSLAMConfig(particles=5, cso=False, ifls_params=str(path))
+    )
     assert est.params["ifls_params"] == str(path) and np.isfinite(est.poses).all()

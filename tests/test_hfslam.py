@@ -1,6 +1,8 @@
 """Hf SLAM pieces: the IT2 intuitionistic fuzzy system (output, gradients = finite differences,
 training, file round trip), cuckoo search (finds a known optimum, bounds, stopping), and Hf SLAM
-itself (both switches off = UFastSLAM bit for bit; R converges toward the truth from 4× and ¼)."""
+itself (both switches off = UFastSLAM bit for bit; R converges toward the truth from 4× and ¼).
+
+Seeded Monte Carlo bounds are argued in each test's docstring from measured spreads."""
 
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ import pytest
 
 from slamkit.errors import EstimatorError
 from slamkit.filtering.cuckoo import CuckooConfig, cuckoo_search, mantegna_sigma, mantegna_steps
-from slamkit.filtering.hfslam import DEFAULT_IFLS_FILE, HfSLAMConfig, run_hfslam
+from slamkit.filtering.hfslam import HfSLAMConfig, run_hfslam
 from slamkit.filtering.ifls import (
     IFLSParams,
     ifls_gradients,
@@ -168,19 +170,46 @@ def test_both_switches_off_equals_ufastslam(floor_log) -> None:
     np.testing.assert_array_equal(a.pose_covariances, b.pose_covariances)
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(not DEFAULT_IFLS_FILE.exists(), reason="no trained IFLS file")
 @pytest.mark.parametrize("scale", [4.0, 0.25])
 def test_R_converges_toward_truth(floor_log, scale: float) -> None:
-    """Started with R × 4 or R / 4 on an evaluation seed (21; training used 1000-1001), the
-    adapted diagonal ends within a factor 1.5 of the true R (measured: within ~5 %)."""
-    est = run_hfslam(floor_log, np.random.default_rng(0),
-                     HfSLAMConfig(particles=10, cso=False, meas_cov_scale=scale))  # fmt: skip
+    """Started with R × 4 or R / 4, the adapted diagonal (the untrained covariance-matching
+    systems, cuckoo search on) ends within [0.5, 2] × the true R, and its first value is the
+    start. (Measured over 60 runs of three simulations: 0.63-1.26; see the slow test.)"""
+    cfg = HfSLAMConfig(particles=30, meas_cov_scale=scale)
+    est = run_hfslam(floor_log, np.random.default_rng(0), cfg)
     true = np.diag(floor_log.meas_cov)
     ratio = np.asarray(est.params["R_final"]) / true
-    assert (ratio > 1 / 1.5).all() and (ratio < 1.5).all()
+    assert (ratio > 0.5).all() and (ratio < 2.0).all()
     start = np.asarray(est.params["R_diag_history"][0]) / true
     assert np.allclose(start, scale)
+    m = est.params["metrics"]
+    np.testing.assert_allclose([m["r_scale_final_range"], m["r_scale_final_bearing"]], ratio)
+
+
+R_SEEDS = range(10)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dataset", ["sim-floor", "sim-large", "sim-webmap"])
+def test_R_final_within_a_factor_two_over_ten_seeds(dataset: str, request) -> None:
+    """Ten seeds × starts of ×0.25 and ×4 of the Log's R (30 particles, the defaults): every
+    final diagonal within [0.5, 2] × the true R. Measured over these 60 runs (120 values):
+    log-scale mean −0.15, sd 0.135, range 0.63-1.26; a bound at ln 0.5 = 4 sd below the mean
+    (ln 2: 6 sd above) fails by chance with probability < 3·10⁻⁵ per value under a normal
+    approximation, < 5·10⁻³ over the 120."""
+    from slamkit.datasets import load
+
+    data_dir = request.getfixturevalue("shared_data") if dataset == "sim-webmap" else None
+    worst = []
+    for seed in R_SEEDS:
+        log = load(dataset, seed=seed, data_dir=data_dir)
+        true = np.diag(log.meas_cov)
+        for scale in (0.25, 4.0):
+            cfg = HfSLAMConfig(particles=30, meas_cov_scale=scale)
+            est = run_hfslam(log, np.random.default_rng(1000 + seed), cfg)
+            worst.append(np.asarray(est.params["R_final"]) / true)
+    ratio = np.array(worst)
+    assert (ratio > 0.5).all() and (ratio < 2.0).all(), ratio
 
 
 def test_plot_noise_adaptation_draws_every_diagonal_and_the_truth(rng: np.random.Generator) -> None:
@@ -208,7 +237,6 @@ def _floor_prefix(log, n: int):
                        measurements=log.measurements.select(log.measurements.pose_index <= n))  # fmt: skip
 
 
-@pytest.mark.skipif(not DEFAULT_IFLS_FILE.exists(), reason="no trained IFLS file")
 @pytest.mark.parametrize("scale", [4.0, 0.25])
 def test_ifls_bounds_hold_where_the_unbounded_R_leaves_them(floor_log, scale: float) -> None:
     """Started at R × 4 (or ¼) the unbounded adaptation moves R toward the truth, i.e. below
@@ -250,11 +278,12 @@ def test_ifls_bounds_from_the_registry_and_command_line() -> None:
 
 
 @pytest.mark.parametrize("offset", [(0.0, 0.0, 0.0), (0.4, -0.2, 0.1)])
-def test_cuckoo_fitness_numba_equals_numpy(rng: np.random.Generator, offset) -> None:
-    """Eq. 54's bearing-range log-fitness: the compiled kernel (backend "numba") = the numpy
-    expression on non-contiguous views (as ``_cuckoo`` passes them), masks and a correlated
-    R⁻¹ included; and it is eq. 54 itself, −½ Σ νᵀ R⁻¹ ν, by a per-row loop."""
-    from slamkit.filtering.hfslam import _br_log_fitness
+def test_cuckoo_fitness_is_eq54(rng: np.random.Generator, offset) -> None:
+    """Eq. 54's bearing-range log-fitness: the numpy expression on non-contiguous views (as
+    ``_cuckoo`` passes them), masks and a correlated R⁻¹ included, is −½ Σ νᵀ R⁻¹ ν by a per-row
+    loop, and the compiled one-nest fitness equals it."""
+    from slamkit.filtering import _hfslam_kernels as hk
+    from slamkit.filtering.hfslam import _br_arrays, br_log_fitness_numpy
     from slamkit.geometry import compose, wrap
 
     N, L, J = 13, 9, 5
@@ -267,8 +296,9 @@ def test_cuckoo_fitness_numba_equals_numpy(rng: np.random.Generator, offset) -> 
     Rinv = np.linalg.inv(R)
     off = np.asarray(offset)
     poses = np.column_stack([rng.normal(0, 2, (N, 2)), rng.uniform(-np.pi, np.pi, N)])
-    a = _br_log_fitness(mu, seen, Rinv, z, off, "numpy")(poses)
-    b = _br_log_fitness(mu, seen, Rinv, z, off, "numba")(poses)
+    a = br_log_fitness_numpy(mu, seen, Rinv, z, off)(poses)
+    lm, rinv, zc = _br_arrays(mu, seen, Rinv, z)
+    b = [hk._fitness(*poses[k], k, lm, rinv, zc, off, bool(off.any())) for k in range(N)]
     np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12)
     sp = compose(poses, off)
     want = np.zeros(N)

@@ -273,17 +273,34 @@ def test_a_spurious_detection_is_pruned(method: str) -> None:
 @pytest.mark.parametrize("method", ["ufastslam", "hfslam"])
 def test_acceptance_gate_at_a_small_r_rejects_rather_than_creating(method: str) -> None:
     """``assoc_accept_scale`` reaches the unscented filters' ML gate (as FastSLAM's test): far
-    more rows rejected (measured 0 → 242 / 244 of 400). A row between the gates is rejected, not
+    more rows rejected (measured 0 → 242 / 236 of 400). A row between the gates is rejected, not
     made a landmark, but with fewer updates the maps differ, so a later row can still start a
-    duplicate (measured 5 → 5 landmarks UFastSLAM, 5 → 6 Hf SLAM, whose fuzzy adaptation also
-    moves R); the bound is one."""
+    duplicate (measured 5 → 5 landmarks); the bound is one. Hf SLAM runs with R held
+    (``ifls=False``): its adaptation sees only the rows the gate accepted, whose spread a gate at
+    0.1 σ truncates, so R shrinks (measured to 0.28 / 0.19 × R), more rows fail the gate and
+    start landmarks (5 → 13); :func:`test_hfslam_adaptation_follows_a_strict_acceptance_gate`."""
     log = hide_associations(small_world(np.random.default_rng(4), steps=80))
     got = {}
     for scale in (1.0, 0.1):
         cfg = {"particles": 20, "association": "ml", "assoc_accept_scale": scale}
+        if method == "hfslam":
+            cfg["ifls"] = False
         est = run_method(method, log, 0, cfg)
         got[scale] = (est.params["rows_rejected"], len(est.landmarks))
     assert got[0.1][0] > got[1.0][0] + 100 and got[0.1][1] <= got[1.0][1] + 1, got
+
+
+def test_hfslam_adaptation_follows_a_strict_acceptance_gate() -> None:
+    """The interaction the test above avoids, pinned: with the acceptance gate at 0.1 σ Hf SLAM's
+    adapted R ends below half the Log's (measured 0.28 / 0.19), with the default gate within
+    [0.5, 2] (measured 0.97 / 0.82)."""
+    log = hide_associations(small_world(np.random.default_rng(4), steps=80))
+    got = {}
+    for scale in (1.0, 0.1):
+        cfg = {"particles": 20, "association": "ml", "assoc_accept_scale": scale}
+        m = run_method("hfslam", log, 0, cfg).params["metrics"]
+        got[scale] = np.array([m["r_scale_final_range"], m["r_scale_final_bearing"]])
+    assert ((got[1.0] > 0.5) & (got[1.0] < 2.0)).all() and (got[0.1] < 0.5).all(), got
 
 
 @pytest.mark.slow

@@ -29,8 +29,7 @@ from slamkit.errors import EstimatorError
 from slamkit.experiments.methods import run_method
 from slamkit.experiments.runner import head
 from slamkit.filtering import _ukf_kernels as kern
-from slamkit.filtering.hfslam import DEFAULT_IFLS_FILE, HfSLAMConfig, HfSLAMRunner
-from slamkit.filtering.ifls import load_ifls
+from slamkit.filtering.hfslam import HfSLAMConfig, HfSLAMRunner, _systems
 from slamkit.filtering.particle_filter import run_particle_filter
 from slamkit.filtering.resampling import normalize_log_weights
 from slamkit.filtering.unscented import (
@@ -197,7 +196,7 @@ def _runner(log: Log, cfg: uf.UFastSLAMConfig, seed: int):
     runner = uf.make_runner(log, np.random.default_rng(seed), cfg, sensor)
     if isinstance(cfg, HfSLAMConfig):
         runner = HfSLAMRunner(runner.motion, runner.sensor, cfg, runner.rng, runner.particles,
-                              runner.index, systems=load_ifls(DEFAULT_IFLS_FILE))  # fmt: skip
+                              runner.index, systems=_systems(cfg, 2))  # fmt: skip
     return runner, Qr, zall, R
 
 
@@ -241,7 +240,7 @@ def test_whole_run_kernel_equals_numpy(floor_log: Log, name: str) -> None:
     if isinstance(ra, HfSLAMRunner):
         assert ra.adapt is not None and rb.adapt is not None
         assert len(ra.adapt.samples) > 50  # the adaptation ran
-        np.testing.assert_allclose(rb.adapt.R, ra.adapt.R, rtol=1e-9, atol=0)
+        np.testing.assert_allclose(rb.adapt.r, ra.adapt.r, rtol=1e-9, atol=0)
 
 
 @pytest.mark.slow
@@ -261,6 +260,8 @@ def test_hfslam_with_cuckoo_search_kernel_equals_numpy_step_by_step(floor_log: L
     for k in range(floor_log.num_poses - 1):
         twin = copy.deepcopy(runner)
         twin.us = dataclasses.replace(twin.us, backend="numba")
+        if twin.adapt is not None:
+            twin.adapt.compiled = True
         sl = meas.at_pose(k + 1)
         args = (floor_log.controls[k], Qr[k], floor_log.dt[k], meas.landmark_id[sl], zall[sl],
                 R[sl])  # fmt: skip
@@ -270,7 +271,7 @@ def test_hfslam_with_cuckoo_search_kernel_equals_numpy_step_by_step(floor_log: L
                                                               twin.last_resample)  # fmt: skip
         worst = max(worst, _max_diff(runner.particles, twin.particles), np.abs(ma - mb).max())
         assert runner.adapt is not None and twin.adapt is not None
-        np.testing.assert_allclose(twin.adapt.R, runner.adapt.R, rtol=1e-9, atol=0)
+        np.testing.assert_allclose(twin.adapt.r, runner.adapt.r, rtol=1e-9, atol=0)
     assert runner.cso_iterations_run > 1000 and runner.resample_count > 3
     assert worst < 1e-9
 
@@ -309,30 +310,3 @@ def test_kernels_import_and_run_where_no_cache_directory_is_writable(tmp_path) -
     L = np.array(json.loads(res.stdout))
     np.testing.assert_allclose(L[0], np.linalg.cholesky(np.array([[4.0, 2.0], [2.0, 5.0]])),
                                rtol=1e-12)  # fmt: skip
-
-
-@pytest.mark.parametrize("offset", [(0.0, 0.0, 0.0), OFFSET])
-def test_br_log_fitness_equals_the_numpy_expression(rng: np.random.Generator, offset) -> None:
-    """The compiled cuckoo-search fitness = Hf SLAM's numpy expression (eq. 54), masks and a
-    correlated R⁻¹ included."""
-    from slamkit.filtering.ufastslam_updates import _wrap_residual
-    from slamkit.geometry import compose
-
-    N, J = 17, 6
-    poses = np.column_stack([rng.normal(0, 2, (N, 2)), rng.uniform(-np.pi, np.pi, N)])
-    mu = rng.uniform(-8, 8, (N, J, 2))
-    w = (rng.random((N, J)) < 0.7).astype(float)
-    z = np.column_stack([rng.uniform(1, 9, J), rng.uniform(-np.pi, np.pi, J)])
-    Rinv = np.linalg.inv(
-        np.tile([[0.04, 0.001], [0.001, 0.0025]], (J, 1, 1)) * rng.uniform(0.5, 2, (J, 1, 1))
-    )
-    i00, i01, i11 = Rinv[:, 0, 0], Rinv[:, 0, 1] + Rinv[:, 1, 0], Rinv[:, 1, 1]
-    sp = poses if not any(offset) else compose(poses, np.asarray(offset))
-    dx, dy = mu[..., 0] - sp[:, None, 0], mu[..., 1] - sp[:, None, 1]
-    nr = z[:, 0] - np.hypot(dx, dy)
-    nb = _wrap_residual(z[:, 1] - np.arctan2(dy, dx) + sp[:, None, 2])
-    ref = -0.5 * ((nr * nr * i00 + nr * nb * i01 + nb * nb * i11) * w).sum(-1)
-    got = kern.br_log_fitness(poses, np.ascontiguousarray(mu[..., 0]), np.ascontiguousarray(mu[..., 1]), w,
-                              i00, i01, i11, z[:, 0].copy(), z[:, 1].copy(), np.asarray(offset, float), any(offset))  # fmt: skip
-    assert np.ptp(ref) > 1.0
-    np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-12)

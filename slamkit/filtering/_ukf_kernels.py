@@ -50,7 +50,7 @@ from typing import Any
 import numba
 import numpy as np
 
-__all__ = ["br_log_fitness", "landmark_update_br", "proposal_br", "psd_roots"]
+__all__ = ["landmark_update_br", "proposal_br", "psd_roots"]
 
 
 def _jit(f: Callable[..., Any]) -> Any:
@@ -530,40 +530,3 @@ def landmark_update_br(
             Sig_new[n, j, 0, 1] = 0.5 * (n01 + n10)
             Sig_new[n, j, 1, 0] = 0.5 * (n10 + n01)
     return mu_new, Sig_new, nu0, S0, -1
-
-
-@_jit
-def br_log_fitness(
-    poses: np.ndarray,
-    mx: np.ndarray,
-    my: np.ndarray,
-    w: np.ndarray,
-    i00: np.ndarray,
-    i01: np.ndarray,
-    i11: np.ndarray,
-    zr: np.ndarray,
-    zb: np.ndarray,
-    offset: np.ndarray,
-    use_offset: bool,
-) -> np.ndarray:
-    """Hf SLAM's cuckoo-search log-fitness for a bearing-range sensor (the Hf SLAM paper, eq. 54):
-    ``−½ Σ_j w_kj ν_kjᵀ R_j⁻¹ ν_kj`` of nest ``k`` at pose ``poses[k]`` against its particle's
-    landmarks ``(mx, my) (N, J)`` (``w`` 1 where the particle has the landmark, else 0), with
-    ``R_j⁻¹ = [[i00, i01/2], [i01/2, i11]]`` per row and ``ν = (z_r − r̂, wrap(z_b − b̂))``: the
-    bearing-range fitness of ``hfslam.HfSLAMRunner._cuckoo``, compiled (``hfslam._br_log_fitness``
-    calls it when the backend is ``"numba"``)."""
-    P = poses.shape[0]
-    J = mx.shape[1]
-    out = np.empty(P)
-    for k in range(P):
-        s0, s1, s2 = poses[k, 0], poses[k, 1], poses[k, 2]
-        if use_offset:
-            s0, s1, s2 = _sensor_pose(s0, s1, s2, offset[0], offset[1], offset[2])
-        acc = 0.0
-        for j in range(J):
-            dx, dy = mx[k, j] - s0, my[k, j] - s1
-            nr = zr[j] - math.hypot(dx, dy)
-            nb = _wrap_residual(zb[j] - math.atan2(dy, dx) + s2)
-            acc += (nr * nr * i00[j] + nr * nb * i01[j] + nb * nb * i11[j]) * w[k, j]
-        out[k] = -0.5 * acc
-    return out

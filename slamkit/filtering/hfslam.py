@@ -9,51 +9,116 @@ One step (Algorithm 1):
 2. **Cuckoo search** (``cso``, eqs. 54-55): the sampled poses are the nests; fitness
    ``exp(−½ Σ_j ν_jᵀ R⁻¹ ν_j)`` (eq. 54 over the step's observations of mapped landmarks, each
    particle with its own map); bounds (eq. 17) the box spanned by the sampled poses; stop after
-   ``cso_iterations`` or when the best ``−2 log f`` is below ``cso_threshold``. With
-   ``backend="numba"`` the bearing-range fitness is the compiled
-   :func:`~slamkit.filtering._ukf_kernels.br_log_fitness` (tested equal to the numpy one).
+   ``cso_iterations`` or when the best ``−2 log f`` is below ``cso_threshold``. Headings are
+   moved in a chart around their circular mean (differences of headings wrapped), so nests on
+   either side of ±π are not 2π apart. With ``backend="numba"`` the bearing-range search is the
+   compiled :func:`~slamkit.filtering._hfslam_kernels.cuckoo_br` (tested equal to the numpy one).
 3. Landmark update and initialisation at the (moved) poses (eqs. 31-36).
-4. **Weight**: with ``cso`` the weight is ``w_{t−1} p(z | x)`` (eq. 56) with ``p(z | x)`` the
-   landmark-marginalised likelihood ``Π_j N(ν_j; 0, S_j)`` of the landmark update (``S_j`` is eq.
-   33's innovation covariance); eq. 56's cancellation of ``p(x | x_{t−1}) / q`` is the paper's. Without
-   ``cso``, UFastSLAM's weight. Normalise (57), resample.
-5. **Noise adaptation** (``ifls``, eqs. 38-41): over a moving window of the last ``ifls_window``
-   landmark-update innovations ``r`` (weighted over particles), ``Ĉ = mean(r rᵀ)`` (eq. 38), the
-   theoretical ``X`` = the particle-weighted innovation covariance ``S`` of the step (eq. 33),
-   mismatch ``M = X − Ĉ`` (39), ``ΔM`` (40); one IFLS per diagonal element gives ``ΔR_ii``
-   and ``R_ii ← max(R_ii + ΔR_ii, floor)`` (41) with ``floor = ifls_floor · R_ii(0)``.
-   With ``ifls_bounds = (lo, hi)`` (a design addition, not in the Hf SLAM paper, which only keeps R
-   positive) ``R_ii`` is then clipped to ``[lo · R_ii(0), hi · R_ii(0)]``: inside a χ²-gated
-   filter with unknown association covariance matching has no restoring force (R runs away
-   upward or downward, ``docs/design.md``), and the trained systems only saw R in the span
-   they were trained on (``collect_ifls_samples``' scales, 0.25-4 × R(0)).
+4. **Weight** (``cso_weight``). Without ``cso``, UFastSLAM's weight (eq. 37). With it:
 
-The IFLS parameters are trained offline (:func:`collect_ifls_samples`, :func:`train_hfslam_ifls`)
-on a run that is not the evaluation run and read from a ``.npz`` (``ifls_params``; default the
-file shipped in ``slamkit/filtering/data``, written by ``benchmarks/bench_unscented.py
---train-ifls``).
+   - ``"paper"``: eq. 56 as printed, ``w_{t−1} p(z | x')`` at the moved pose ``x'``, with
+     ``p(z | x') = Π_j N(ν_j; 0, S_j)`` the landmark-marginalised likelihood of the landmark
+     update (``S_j`` eq. 33's innovation covariance). Eq. 56 cancels ``p(x' | x_{t−1}) / q(x')``,
+     which holds for the bootstrap proposal ``q = p(x | x_{t−1})`` but not for UFastSLAM's, whose
+     ``q`` already contains ``z``: the observation is counted twice.
+   - ``"corrected"``: ``w_{t−1} p(z | x') p(x' | x_{t−1}) / q(x')`` with ``p(x' | x_{t−1}) =
+     N(x̄⁻, P⁻)`` the particle's predicted pose (eq. 25) and ``q(x') = N(x̂⁺, P⁺)`` its UKF proposal
+     (eqs. 27-29), both evaluated at the moved pose (:func:`log_prior_over_proposal`). The
+     density of a nest after the search is not computable: greedy acceptance (a move is kept
+     only where it raises the fitness) and the moves toward the best nest and between random
+     pairs of nests make each nest's end point depend on every other nest and on ``z``, and
+     its density a sum over the 2^(2 × iterations) accept/reject branches. The approximation
+     used is the density of the Gaussian the particle was drawn from, at the point where it
+     ended: exact for a nest the search did not move, close for the many moves of a few
+     percent of the population's spread (``c₁ = 0.01``), and, for a linear-Gaussian model, it
+     makes the weight the marginal likelihood ``N(ν⁻; 0, L)`` of eq. 37 wherever the nest moved,
+     so the search moves particles without also rewarding the move. ``P⁻`` is singular right
+     after a sampled pose (a 2-D control noise moves a 3-D pose on a surface): both densities
+     are taken on ``P⁻``'s range, which contains ``P⁺``'s.
+
+   Normalise (57), resample.
+5. **Noise adaptation** (``ifls``, eqs. 38-41), on the landmark-update innovations of the step
+   (:func:`innovation_rows`). Each row some particle had mapped gives, weighted over those
+   particles by their weights, the second moment ``ν²`` and ``a = (diag S − R) / R`` (the part
+   of eq. 33's innovation covariance that is not R, in units of R); rows of landmarks no
+   particle had mapped carry no innovation and are left out (counting them as zero rows biased
+   the theoretical covariance low and pushed R up). Over a moving window of the last
+   ``ifls_window`` rows, each weighted by ``ω = (κ / (a + κ))²`` (rows whose spread is mostly R
+   say most about R): ``Ĉ`` the weighted mean second moment (eq. 38) and ``X = R (ā + κ)``
+   (eq. 39's theoretical covariance of the same rows, at the R the next step uses; ``S``'s
+   other part is taken proportional to R, the landmarks' covariances being made from R),
+   ``M = X − Ĉ``, ``ΔM`` (eq. 40); one IFLS per diagonal element, on the relative inputs
+   ``(M/X, ΔM/X)``, gives ``F`` and ``R_ii ← max(R_ii (1 + F_i), floor)`` (41) with
+   ``floor = ifls_floor · R_ii(0)``.
+
+   **Differenced innovations** (``ifls_innovations="differenced"``, ours, the default): a row is
+   the difference of a particle's innovation of a landmark and its previous one of the same
+   landmark at most ``ifls_pair_gap`` seconds before (``κ = 2``: the difference holds R twice;
+   ``S`` is the sum of the two, a consistent filter's innovations being white). In a particle
+   filter ``S`` holds no pose uncertainty: each particle's pose error is a bias common to its
+   innovations of consecutive steps, which eq. 38 as printed (``"plain"``, ``κ = 1``) counts as
+   sensor noise; the difference cancels it.
+
+   **Gate** (``ifls_gate``, ours): a particle's row enters only where its normalised innovation
+   ``νᵀ S⁻¹ ν`` is inside the χ²_m quantile ``ifls_gate``, and ``Ĉ`` is divided by the
+   truncated-Gaussian factor ``c = P(χ²_{m+2} ≤ g) / P(χ²_m ≤ g)`` (``E[ν νᵀ | νᵀS⁻¹ν ≤ g] =
+   c S``), so a consistent filter still gives ``E[M] = 0``. Covariance matching blames R for
+   every innovation larger than S predicts; a loop closure, where a particle's old map meets its
+   drifted pose, gives innovations tens of σ out that say nothing about the sensor and drove R
+   up 50-2000 × (sim-large). With the gate those rows are left out, while an R too small still
+   shows (its rows' spread inside the gate is still above S) and one too large too.
+   ``ifls_bounds = (lo, hi)`` (ours) clips R's diagonal to ``[lo · R_ii(0), hi · R_ii(0)]``.
+
+**The IFLS parameters** (``ifls_params``): default (None) the untrained covariance-matching
+systems :meth:`~slamkit.filtering.ifls.IFLSParams.covariance_matching` (every rule's consequent
+``F = −M/X``, so ``R ← R Ĉ / X``: the R at which the window's theoretical covariance equals its
+sample one, Mehra's covariance matching), which is what training by eqs. 49-53 converges to
+(``e⁺ = e + F`` is minimised by ``F = −e``). Measured over 10 seeds each of sim-floor,
+sim-large and sim-webmap from R × 0.25 and × 4 (30 particles): final R 0.63-1.26 × the true
+one. The Hf SLAM paper trains its systems offline; a trained file (``.npz``, written by
+:func:`~slamkit.filtering.ifls.save_ifls` from :func:`train_hfslam_ifls` on runs from the
+environment the filter will run in, not the evaluation run) is read through ``ifls_params``.
+
+**Algorithm 1's "Add new particles to X_t"** is the last line of the resampling, as in the
+FastSLAM pseudo-code it follows (Thrun, Burgard & Fox 2005, Table 13.1: ``Y_t = ∅``; draw ``M``
+times ``k ∝ w^[k]``; add particle ``k`` to ``Y_t``): Algorithm 1 starts from ``X_t = φ``, the
+resampling draws the particles and the new set is made of the copies drawn. It injects no
+particles from elsewhere: the paper gives no distribution, number or weight for any, and its
+only source of new positions is the cuckoo search's abandonment step (eq. 16), which is step 2.
+
+References
+----------
+The Hf SLAM paper ("A Novel Approach for the Navigation Issues using Soft Computing"), §3.
+R. K. Mehra, "On the identification of variances and adaptive Kalman filtering", IEEE TAC 15(2),
+1970 (covariance matching).
+S. Thrun, W. Burgard, D. Fox, "Probabilistic Robotics", MIT Press, 2005, Table 13.1.
 """
 
 from __future__ import annotations
 
-from collections import deque
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from slamkit.errors import EstimatorError
-from slamkit.filtering import _ukf_kernels as kern
-from slamkit.filtering.cuckoo import CuckooConfig, cuckoo_search
-from slamkit.filtering.ifls import IFLSParams, ifls_output, load_ifls, train_ifls
+from slamkit.filtering.common import noise_overrides
+from slamkit.filtering.cuckoo import (
+    CuckooConfig,
+    cuckoo_draws_from,
+    cuckoo_search,
+    mantegna_sigma,
+    raw_cuckoo_draws,
+)
+from slamkit.filtering.ifls import IFLSParams, IFLSStack, load_ifls, train_ifls
 from slamkit.filtering.particle_filter import run_particle_filter
 from slamkit.filtering.resampling import normalize_log_weights
 from slamkit.filtering.ufastslam import UFastSLAMConfig, UFastSLAMRunner, make_runner, prepare
 from slamkit.filtering.ufastslam_updates import (
-    Backend,
     StepInnovations,
     UParticles,
     _inv_small,
@@ -64,28 +129,33 @@ from slamkit.filtering.ufastslam_updates import (
     proposal,
     sample_poses,
 )
-from slamkit.geometry import FloatArray, compose
+from slamkit.geometry import FloatArray, circular_mean, compose, wrap
 from slamkit.models import BearingRangeSensor
 from slamkit.types import Estimate, Log
 from slamkit.validation import check_bounds
 
 __all__ = [
-    "DEFAULT_IFLS_FILE",
-    "VICTORIA_SIM_IFLS_FILE",
+    "CSO_WEIGHTS",
+    "IFLS_INNOVATIONS",
+    "CSOWeight",
     "HfSLAMConfig",
     "HfSLAMRunner",
     "HfSLAMTrace",
+    "IFLSInnovations",
+    "br_log_fitness_numpy",
     "collect_ifls_samples",
+    "gate_factor",
+    "innovation_rows",
+    "log_prior_over_proposal",
     "run_hfslam",
     "run_hfslam_traced",
     "train_hfslam_ifls",
 ]
 
-DEFAULT_IFLS_FILE = Path(__file__).parent / "data" / "ifls_sim_floor.npz"
-#: Trained on a simulated Victoria Park (the real run's controls through a tree map from a
-#: truth-free UFastSLAM run on its detections; ``benchmarks/bench_hfslam_victoria.py --part
-#: train``); pass as ``ifls_params``.
-VICTORIA_SIM_IFLS_FILE = Path(__file__).parent / "data" / "ifls_victoria_sim.npz"
+CSOWeight = Literal["paper", "corrected"]
+CSO_WEIGHTS: tuple[str, ...] = ("paper", "corrected")
+IFLSInnovations = Literal["differenced", "plain"]
+IFLS_INNOVATIONS: tuple[str, ...] = ("differenced", "plain")
 
 
 @dataclass(frozen=True)
@@ -95,17 +165,31 @@ class HfSLAMConfig(UFastSLAMConfig):
     ifls, cso : bool
         Switch the noise adaptation and the cuckoo search (ablation).
     ifls_params : str, optional
-        ``.npz`` of trained IFLS parameters (default :data:`DEFAULT_IFLS_FILE`).
+        ``.npz`` of trained IFLS parameters (:func:`train_hfslam_ifls`, written by
+        :func:`~slamkit.filtering.ifls.save_ifls`); None: the untrained covariance-matching
+        systems (module docstring).
     ifls_window : int
-        Innovations in the moving window of eq. 38.
+        Innovation rows in the moving window of eq. 38.
     ifls_min_rows : int
-        Innovations needed before the first adaptation.
+        Rows needed before the first adaptation.
+    ifls_innovations : {"differenced", "plain"}
+        What eq. 38 averages: the difference of consecutive innovations of the same landmark by
+        the same particle (default; its white part, module docstring), or the innovations
+        themselves (eq. 38 as printed).
+    ifls_pair_gap : float
+        ``"differenced"``: two observations of a landmark pair when at most this many seconds
+        apart.
+    ifls_gate : float, optional
+        χ²_m probability of the gate on a particle's normalised innovation for its row to enter
+        the window (module docstring); None: every row enters and ``Ĉ`` is not rescaled.
     ifls_floor : float
         R is kept ≥ ``ifls_floor`` times its initial value (positive).
     ifls_bounds : (float, float), optional
         ``(lo, hi)``: after each update (eq. 41) clip R's diagonal to ``[lo, hi]`` times its
-        initial value (not in the Hf SLAM paper; ``(0.25, 4.0)`` is the span the IFLS is trained
-        on). None: only the floor.
+        initial value (not in the Hf SLAM paper). None: only the floor.
+    cso_weight : {"paper", "corrected"}
+        The weight after the cuckoo search: eq. 56 as printed, or the importance weight of the
+        moved particle (module docstring).
     cso_iterations, cso_pa, cso_c1, cso_levy_beta : cuckoo search options (eqs. 11-16).
     cso_threshold : float, optional
         Stop when the best nest's ``Σ νᵀ R⁻¹ ν`` falls below this.
@@ -114,10 +198,14 @@ class HfSLAMConfig(UFastSLAMConfig):
     ifls: bool = True
     cso: bool = True
     ifls_params: str | None = None
-    ifls_window: int = 100
+    ifls_window: int = 200
     ifls_min_rows: int = 20
+    ifls_innovations: IFLSInnovations = "differenced"
+    ifls_pair_gap: float = 1.0
+    ifls_gate: float | None = 0.999
     ifls_floor: float = 1e-3
     ifls_bounds: tuple[float, float] | None = None
+    cso_weight: CSOWeight = "paper"
     cso_iterations: int = 10
     cso_pa: float = 0.25
     cso_c1: float = 0.01
@@ -126,10 +214,30 @@ class HfSLAMConfig(UFastSLAMConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        check_bounds(self, {"ifls_window": "count", "ifls_min_rows": "count",
-                            "ifls_floor": "positive", "cso_iterations": "count0",
-                            "cso_pa": "fraction", "cso_c1": "positive",
-                            "cso_levy_beta": "positive", "cso_threshold": "nonnegative"})  # fmt: skip
+        check_bounds(
+            self,
+            {
+                "ifls_window": "count",
+                "ifls_min_rows": "count",
+                "ifls_gate": "probability",
+                "ifls_floor": "positive",
+                "ifls_pair_gap": "positive",
+                "cso_iterations": "count0",
+                "cso_pa": "fraction",
+                "cso_c1": "positive",
+                "cso_levy_beta": "positive",
+                "cso_threshold": "nonnegative",
+            },
+        )
+        if self.ifls_innovations not in IFLS_INNOVATIONS:
+            raise EstimatorError(
+                f"Hf SLAM: unknown ifls_innovations {self.ifls_innovations!r}; known: "
+                f"{', '.join(IFLS_INNOVATIONS)}"
+            )
+        if self.cso_weight not in CSO_WEIGHTS:
+            raise EstimatorError(
+                f"Hf SLAM: unknown cso_weight {self.cso_weight!r}; known: {', '.join(CSO_WEIGHTS)}"
+            )
         b = self.ifls_bounds
         if b is None:
             return
@@ -145,18 +253,271 @@ class HfSLAMConfig(UFastSLAMConfig):
         object.__setattr__(self, "ifls_bounds", (lo, hi))
 
 
+# ----------------------------------------------------------------------------- the adaptation
+
+
+def _chi2_cdf(x: float, k: int) -> float:
+    """``P(χ²_k ≤ x)`` for ``k`` in 1-4 (closed forms)."""
+    if x <= 0.0:
+        return 0.0
+    if k % 2 == 0:  # 1 − e^{−x/2} Σ_{i<k/2} (x/2)^i / i!
+        h = 0.5 * x
+        return 1.0 - math.exp(-h) * sum(h**i / math.factorial(i) for i in range(k // 2))
+    p = math.erf(math.sqrt(0.5 * x))
+    if k == 3:
+        p -= math.sqrt(2.0 * x / math.pi) * math.exp(-0.5 * x)
+    elif k != 1:
+        raise EstimatorError(f"χ² CDF with {k} degrees of freedom is not needed here")
+    return p
+
+
+def _chi2_quantile(p: float, k: int) -> float:
+    """The χ²_k quantile ``p`` by bisection on :func:`_chi2_cdf` (k ≤ 2)."""
+    if k == 2:
+        return -2.0 * math.log1p(-p)
+    lo, hi = 0.0, 200.0
+    for _ in range(200):  # bisection to machine precision
+        mid = 0.5 * (lo + hi)
+        if _chi2_cdf(mid, k) < p:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def gate_factor(p: float, m: int) -> tuple[float, float]:
+    """The χ²_m quantile ``g`` of ``p`` and the truncated-Gaussian factor
+    ``c = P(χ²_{m+2} ≤ g) / P(χ²_m ≤ g)``: for ``ν ~ N(0, S)`` in ``m`` dimensions,
+    ``E[ν νᵀ | νᵀ S⁻¹ ν ≤ g] = c S``."""
+    g = _chi2_quantile(p, m)
+    return g, _chi2_cdf(g, m + 2) / _chi2_cdf(g, m)
+
+
+def innovation_rows(
+    nu: FloatArray,
+    S: FloatArray,
+    had: np.ndarray,
+    w: FloatArray,
+    a: FloatArray,
+    gate: float | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """The rows a batch of landmark updates adds to the adaptation's window.
+
+    ``nu (N, J, m)`` and ``S (N, J, m, m)`` are the particles' innovations and their covariances
+    (eq. 33; or their differences and the covariance of the difference), ``had (N, J)`` which
+    particles have the row, ``w (N,)`` the particles' normalised weights, ``a (N, J, m)`` the part
+    of ``diag S`` that is not R, in units of R. A row counts where some particle has it and,
+    with ``gate``, that particle's ``νᵀ S⁻¹ ν ≤ gate``; its particles are weighted by ``w``
+    renormalised over those that count. Returns, per row that counts, ``ν²`` (the diagonal of
+    eq. 38's ``r rᵀ``) and ``a``, both ``(J', m)``.
+    """
+    ok = np.asarray(had, dtype=bool)
+    if gate is not None:
+        d2 = np.einsum("nji,njik,njk->nj", nu, _inv_small(S), nu)
+        ok = ok & (d2 <= gate)
+    wj = w[:, None] * ok  # (N, J)
+    tot = wj.sum(0)
+    keep = tot > 0
+    wj = wj[:, keep] / tot[keep]
+    rr = np.einsum("nj,nji->ji", wj, nu[:, keep] ** 2)
+    return rr, np.einsum("nj,nji->ji", wj, a[:, keep])
+
+
+def _relative(S: FloatArray, r: ArrayLike) -> FloatArray:
+    """``(diag S − r) / r``: the part of eq. 33's innovation covariance that is not R, in units
+    of the R it was made with."""
+    r = np.asarray(r, dtype=float)
+    return np.asarray((np.diagonal(S, axis1=-2, axis2=-1) - r) / r)
+
+
+@dataclass
+class _Pairs:
+    """Each particle's last innovation of each landmark slot, for ``"differenced"``: ``ν (N, L,
+    m)``, its covariance ``S (N, L, m, m)`` and the R it was made with ``(N, L, m)``, its time
+    ``(N, L)`` (−∞: none) and the slot's landmark id then ``(N, L)`` (a slot can be reused)."""
+
+    nu: FloatArray
+    S: FloatArray
+    r: FloatArray
+    t: FloatArray
+    ident: np.ndarray
+
+    @classmethod
+    def empty(cls, N: int, L: int, m: int) -> _Pairs:
+        return cls(
+            np.zeros((N, L, m)),
+            np.tile(np.eye(m), (N, L, 1, 1)),
+            np.ones((N, L, m)),
+            np.full((N, L), -np.inf),
+            np.full((N, L), -1, np.int64),
+        )
+
+    def ensure(self, L: int) -> None:
+        """At least ``L`` slots."""
+        have = self.t.shape[1]
+        if have >= L:
+            return
+        N, _, m = self.nu.shape
+        more = _Pairs.empty(N, max(L, 2 * have) - have, m)
+        for name in ("nu", "S", "r", "t", "ident"):
+            setattr(self, name, np.concatenate([getattr(self, name), getattr(more, name)], 1))
+
+    def take(self, idx: np.ndarray) -> None:
+        """Follow a resampling: particle ``i`` becomes a copy of ``idx[i]``."""
+        for name in ("nu", "S", "r", "t", "ident"):
+            setattr(self, name, getattr(self, name)[idx])
+
+
 @dataclass
 class _Adaptation:
-    """State of the noise adaptation: R's diagonal, the innovation window and the last M."""
+    """State of the noise adaptation: R's diagonal, the window of rows (a ring buffer of ``ν²``,
+    their theoretical covariance without R in units of R, and their weights), ``κ`` (how many R
+    a row's theoretical covariance holds: 1, or 2 for a difference of two innovations) and the
+    last M."""
 
-    R: FloatArray  # (m, m) the adapted R
-    R0: FloatArray
-    window: deque[FloatArray] = field(default_factory=deque)
+    r: FloatArray  # (m,) the adapted diagonal of R
+    r0: FloatArray
+    rr: FloatArray  # (W, m) the rows' ν²
+    a: FloatArray  # (W, m) the rows' theoretical covariance without R, in units of R
+    omega: FloatArray  # (W, m) the rows' weights (R / their variance)²
+    kappa: float
+    gate: float | None
+    scale: float  # 1 / the gate's truncation factor
+    compiled: bool  # the rows by :func:`~slamkit.filtering._hfslam_kernels.adapt_rows`
+    size: int = 0
+    pos: int = 0
     M_prev: FloatArray | None = None
-    history: list[list[float]] = field(default_factory=list)
+    pairs: _Pairs | None = None
+    history: list[FloatArray] = field(default_factory=list)
     samples: list[tuple[FloatArray, FloatArray]] = field(default_factory=list)
     sample_steps: list[int] = field(default_factory=list)  # len(history) at each sample
-    means: list[FloatArray] = field(default_factory=list)  # the step's mean signed innovation
+    moments: list[FloatArray] = field(default_factory=list)  # (Ĉ, X) at each sample
+
+    @classmethod
+    def start(
+        cls, r0: FloatArray, config: HfSLAMConfig, N: int, L: int, compiled: bool
+    ) -> _Adaptation:
+        m = len(r0)
+        gate = config.ifls_gate
+        g, c = gate_factor(gate, m) if gate is not None else (None, 1.0)
+        diff = config.ifls_innovations == "differenced"
+        W = config.ifls_window
+        return cls(
+            r0.copy(),
+            r0.copy(),
+            np.zeros((W, m)),
+            np.zeros((W, m)),
+            np.zeros((W, m)),
+            2.0 if diff else 1.0,
+            g,
+            1.0 / c,
+            compiled,
+            pairs=_Pairs.empty(N, L, m) if diff else None,
+        )
+
+    def push(self, rr: FloatArray, a: FloatArray) -> None:
+        """Append rows ``(J, m)``, dropping the oldest beyond the window."""
+        if self.compiled:
+            from slamkit.filtering import _hfslam_kernels as hk
+
+            self.pos, self.size = hk.window_push(
+                self.rr, self.a, self.omega, self.pos, self.size, self.kappa, rr, a, len(rr)
+            )
+            return
+        W = len(self.rr)
+        n = min(len(rr), W)
+        idx = (self.pos + np.arange(n)) % W
+        self.rr[idx] = rr[len(rr) - n :]
+        self.a[idx] = a[len(rr) - n :]
+        self.omega[idx] = (self.kappa / (self.a[idx] + self.kappa)) ** 2
+        self.pos = (self.pos + n) % W
+        self.size = min(self.size + n, W)
+
+    def moments_now(self) -> tuple[FloatArray, FloatArray]:
+        """``Ĉ`` (eq. 38, rescaled by the gate) and ``X`` (eq. 39) over the window, the rows
+        weighted by ``ω`` and ``X`` at the current R (it is proportional to R)."""
+        n = self.size
+        if self.compiled:
+            from slamkit.filtering import _hfslam_kernels as hk
+
+            C, X = hk.window_moments(self.rr, self.a, self.omega, n, self.scale, self.r, self.kappa)
+            return C, X
+        w = self.omega[:n] / self.omega[:n].sum(0)
+        C_hat = (w * self.rr[:n]).sum(0) * self.scale
+        return C_hat, self.r * ((w * self.a[:n]).sum(0) + self.kappa)
+
+    def rows(
+        self,
+        nu: FloatArray,
+        S: FloatArray,
+        had: np.ndarray,
+        w: FloatArray,
+        slot: np.ndarray,
+        ident: np.ndarray,
+        t: float,
+        gap: float,
+    ) -> tuple[FloatArray, FloatArray]:
+        """A batch's rows (:func:`innovation_rows`): the innovations themselves, or with
+        :attr:`pairs` the differences from each particle's last innovation of the same landmark
+        within ``gap`` seconds (whose covariance is the sum, with R twice), recording the new
+        ones. ``slot, ident (N, J)``: each row's landmark slot and id per particle."""
+        p = self.pairs
+        if self.compiled:
+            return self._rows_compiled(nu, S, had, w, slot, ident, t, gap)
+        a = _relative(S, self.r)
+        if p is None:
+            return innovation_rows(nu, S, had, w, a, self.gate)
+        n = np.arange(len(nu))[:, None]
+        p.ensure(int(slot.max()) + 1)
+        ok = had & (p.t[n, slot] >= t - gap) & (p.ident[n, slot] == ident)
+        a_prev = _relative(p.S[n, slot], p.r[n, slot])
+        out = innovation_rows(nu - p.nu[n, slot], S + p.S[n, slot], ok, w, a + a_prev, self.gate)
+        sel = np.asarray(had, dtype=bool)
+        ns, ss = np.broadcast_to(n, slot.shape)[sel], slot[sel]
+        p.nu[ns, ss], p.S[ns, ss], p.r[ns, ss] = nu[sel], S[sel], self.r
+        p.t[ns, ss], p.ident[ns, ss] = t, ident[sel]
+        return out
+
+    def _rows_compiled(
+        self,
+        nu: FloatArray,
+        S: FloatArray,
+        had: np.ndarray,
+        w: FloatArray,
+        slot: np.ndarray,
+        ident: np.ndarray,
+        t: float,
+        gap: float,
+    ) -> tuple[FloatArray, FloatArray]:
+        from slamkit.filtering import _hfslam_kernels as hk
+
+        p = self.pairs
+        c = np.ascontiguousarray
+        if p is None:  # the kernel's pair arrays go unused
+            N, m = len(nu), nu.shape[-1]
+            p = _Pairs.empty(N, 1, m)
+            slot = ident = np.zeros((N, nu.shape[1]), np.int64)
+        else:
+            p.ensure(int(slot.max()) + 1)
+        rr, a, n = hk.adapt_rows(
+            c(nu),
+            c(S),
+            c(had),
+            c(w),
+            self.r,
+            np.inf if self.gate is None else self.gate,
+            self.pairs is not None,
+            c(slot, dtype=np.int64),
+            c(ident, dtype=np.int64),
+            t,
+            gap,
+            p.nu,
+            p.S,
+            p.r,
+            p.t,
+            p.ident,
+        )
+        return rr[:n], a[:n]
 
 
 @dataclass
@@ -165,25 +526,51 @@ class HfSLAMRunner(UFastSLAMRunner):
 
     NAME: ClassVar[str] = "Hf SLAM"
 
-    systems: list[IFLSParams] = field(default_factory=list)
+    systems: IFLSStack | None = None
     adapt: _Adaptation | None = None
     cso_iterations_run: int = 0
+    #: the Log's pose times (the pairing of ``"differenced"`` innovations)
+    times: FloatArray | None = None
+    #: with ML association: the step's innovations, adapted on once the rows' ids are known
+    pending: StepInnovations | None = None
 
     def _R_rows(self, R: FloatArray) -> FloatArray:
         cfg = self.config
         assert isinstance(cfg, HfSLAMConfig)
         if not cfg.ifls or self.adapt is None:
             return R
-        return np.broadcast_to(self.adapt.R, R.shape)
+        return np.broadcast_to(np.diag(self.adapt.r), R.shape)
 
     def prepare_R(self, R: FloatArray) -> FloatArray:
         """Start the adaptation from the first rows' R; the adapted R for every row."""
-        if self.adapt is None and len(R):
-            self.adapt = _Adaptation(np.diag(np.diag(R[0])).copy(), np.diag(np.diag(R[0])).copy())
+        cfg = self.config
+        assert isinstance(cfg, HfSLAMConfig)
+        if self.adapt is None and len(R) and cfg.ifls:
+            N, L = self.particles.seen.shape
+            compiled = self.us.backend == "numba"
+            self.adapt = _Adaptation.start(np.diag(R[0]).copy(), cfg, N, L, compiled)
         return self._R_rows(R)
 
     def after_step(self) -> None:
         self._record()
+
+    def finish(self, resample_now: bool = True) -> UParticles:
+        out = super().finish(resample_now)
+        a = self.adapt
+        if a is not None and a.pairs is not None and self.last_resample is not None:
+            a.pairs.take(self.last_resample)
+        return out
+
+    def associated(self, st: UParticles, rows: np.ndarray) -> None:
+        """After an ML step: adapt on the step's innovations, each row's landmark being the id
+        the particle gave it (``rows (N, M)``) in the slot that holds it now."""
+        inn, self.pending = self.pending, None
+        if inn is None or self.adapt is None:
+            return
+        assert st.ids is not None
+        ident = np.where(rows >= 0, rows, -2)
+        slot = np.argmax(st.ids[:, None, :] == ident[:, :, None], axis=-1)  # (N, M)
+        self._adapt(np.exp(normalize_log_weights(st.log_w)), inn, slot, ident)
 
     def update(
         self, u: ArrayLike, Q_root: FloatArray, dt: float, cols: np.ndarray, z: FloatArray,
@@ -200,9 +587,10 @@ class HfSLAMRunner(UFastSLAMRunner):
         self, st: UParticles, cols: np.ndarray, z: FloatArray, R: FloatArray
     ) -> tuple[UParticles, StepInnovations]:
         """Algorithm 1 after the prediction: proposal, sampling, cuckoo search, landmark
-        update, weight (eq. 56 with ``cso``), noise adaptation (eqs. 38-41)."""
+        update, weight (``cso_weight``), noise adaptation (eqs. 38-41)."""
         cfg = self.config
         assert isinstance(cfg, HfSLAMConfig)
+        prior = st
         x, P, dlogw = proposal(st, cols, z, R, self.sensor, self.us, self.iterations_path,
                                cfg.proposal_noise, cfg.proposal_mode)  # fmt: skip
         normal = self.rng.standard_normal((len(x), 3))
@@ -214,31 +602,76 @@ class HfSLAMRunner(UFastSLAMRunner):
             st = replace(st, x=xs, P=np.zeros_like(P), log_w=st.log_w + dlogw)
         st, inn = observe_landmarks(st, cols, z, R, self.sensor, self.us,
                                     self.iterations_landmark)  # fmt: skip
-        if cfg.cso:  # eq. 56 with the landmark-marginalised likelihood
-            st = replace(st, log_w=st.log_w + _likelihood(inn, len(st.x)))
+        if cfg.cso:
+            inc = _likelihood(inn, len(st.x), self.us.backend)  # eq. 56: p(z | x')
+            if cfg.cso_weight == "corrected":  # × p(x' | x_{t−1}) / q(x')
+                inc = inc + log_prior_over_proposal(xs, prior.x, prior.P, x, P)
+            st = replace(st, log_w=st.log_w + inc)
         if self.adapt is not None and inn.rows:
-            self._adapt(st, inn)
+            if self.unknown:  # the rows' landmarks are known once the association is done
+                self.pending = inn
+            else:
+                N = len(st.x)
+                slot = np.broadcast_to(cols, (N, len(cols)))
+                self._adapt(np.exp(normalize_log_weights(st.log_w)), inn, slot, slot)
         return st, inn
 
     def _record(self) -> None:
         if self.adapt is not None:
-            self.adapt.history.append([float(v) for v in np.diag(self.adapt.R)])
+            self.adapt.history.append(self.adapt.r.copy())
 
     def _cuckoo(
         self, st: UParticles, xs: FloatArray, cols: np.ndarray, z: FloatArray, R: FloatArray
     ) -> FloatArray:
-        """Cuckoo search over the sampled poses with the fitness of eq. 54."""
+        """Cuckoo search over the sampled poses with the fitness of eq. 54, in a chart where
+        the headings are unwrapped around their circular mean (bearing-range with the numba
+        backend: :func:`~slamkit.filtering._hfslam_kernels.cuckoo_step_br`)."""
         cfg = self.config
         assert isinstance(cfg, HfSLAMConfig)
+        thr = None if cfg.cso_threshold is None else -0.5 * cfg.cso_threshold
+        cc = CuckooConfig(cfg.cso_iterations, cfg.cso_pa, cfg.cso_c1, cfg.cso_levy_beta, thr)
+        N = len(xs)
+        sensor = self.sensor
+        if isinstance(sensor, BearingRangeSensor) and self.us.backend == "numba":
+            from slamkit.filtering import _hfslam_kernels as hk
+
+            if not st.seen[:, cols].any():
+                return xs
+            g, u = raw_cuckoo_draws(self.rng, cc.iterations, N, 3)
+            off = np.ascontiguousarray(sensor.offset, dtype=float)
+            nests, done = hk.cuckoo_step_br(
+                np.ascontiguousarray(xs),
+                st.mu,
+                st.seen,
+                np.ascontiguousarray(cols, np.int64),
+                np.ascontiguousarray(z, dtype=float),
+                np.ascontiguousarray(R, dtype=float),
+                g,
+                u,
+                float(cc.pa),
+                mantegna_sigma(cc.levy_beta),
+                1.0 / cc.levy_beta,
+                float(cc.c1),
+                -np.inf if thr is None else float(thr),
+                thr is not None,
+                off,
+                bool(off.any()),
+            )
+            self.cso_iterations_run += done
+            return np.asarray(nests)
         seen = st.seen[:, cols]  # (N, J)
         if not seen.any():
             return xs
+        nests = xs.copy()
+        ref = float(circular_mean(xs[:, 2]))
+        nests[:, 2] = ref + wrap(xs[:, 2] - ref)
+        lo, hi = nests.min(0), nests.max(0)
+        draws = cuckoo_draws_from(*raw_cuckoo_draws(self.rng, cc.iterations, N, 3), cc)
         mu = st.mu[:, cols]  # (N, J, 2)
         Rinv = _inv_small(R)  # (J, m, m)
-        sensor = self.sensor
         log_f: Callable[[FloatArray], FloatArray]
         if isinstance(sensor, BearingRangeSensor):
-            log_f = _br_log_fitness(mu, seen, Rinv, z, sensor.offset, cfg.backend)
+            log_f = br_log_fitness_numpy(mu, seen, Rinv, z, sensor.offset)
         else:
 
             def log_f(poses: FloatArray) -> FloatArray:
@@ -246,82 +679,114 @@ class HfSLAMRunner(UFastSLAMRunner):
                 q = np.einsum("nji,jik,njk->nj", nu, Rinv, nu)
                 return -0.5 * np.where(seen, q, 0.0).sum(-1)
 
-        thr = None if cfg.cso_threshold is None else -0.5 * cfg.cso_threshold
-        cc = CuckooConfig(cfg.cso_iterations, cfg.cso_pa, cfg.cso_c1, cfg.cso_levy_beta, thr)
-        res = cuckoo_search(log_f, xs, self.rng, cc, xs.min(0), xs.max(0))
+        res = cuckoo_search(log_f, nests, self.rng, cc, lo, hi, draws)
         self.cso_iterations_run += res.iterations
-        return res.nests
+        out = res.nests
+        out[:, 2] = wrap(out[:, 2])
+        return out
 
-    def _adapt(self, st: UParticles, inn: StepInnovations) -> None:
-        """Eqs. 38-41 on the step's innovations (weighted over the particles)."""
+    def _adapt(
+        self, w: FloatArray, inn: StepInnovations, slot: np.ndarray, ident: np.ndarray
+    ) -> None:
+        """Eqs. 38-41 on the step's innovations (:meth:`_Adaptation.rows`; ``w`` the particles'
+        weights after the step, ``slot, ident (N, J)`` each row's landmark per particle)."""
         cfg = self.config
         assert isinstance(cfg, HfSLAMConfig) and self.adapt is not None
         a = self.adapt
-        w = np.exp(normalize_log_weights(st.log_w))  # (N,)
-        X_rows, mean_rows = [], []
-        for nu, S, had in zip(inn.nu, inn.S, inn.had, strict=True):
-            wj = w[:, None] * had  # (N, J)
-            wj = wj / np.maximum(wj.sum(0, keepdims=True), 1e-300)
-            rr = np.einsum("nj,nji->ji", wj, nu**2)  # diag(r rᵀ) per row
-            X_rows.append(np.einsum("nj,njii->ji", wj, S))
-            mean_rows.append(np.einsum("nj,nji->ji", wj, nu)[had.any(0)])
-            for row in rr[had.any(0)]:
-                a.window.append(row)
-        while len(a.window) > cfg.ifls_window:
-            a.window.popleft()
-        if len(a.window) < cfg.ifls_min_rows:
+        t = float(self.times[self.k]) if self.times is not None else float(self.k)
+        for b, nu, S, had in zip(inn.rows, inn.nu, inn.S, inn.had, strict=True):
+            rr, A = a.rows(nu, S, had, w, slot[:, b], ident[:, b], t, cfg.ifls_pair_gap)
+            a.push(rr, A)
+        if a.size < cfg.ifls_min_rows:
             return
-        C_hat = np.mean(np.asarray(a.window), 0)  # eq. 38 (diagonal)
-        X = np.concatenate(X_rows, 0).mean(0)  # theoretical innovation covariance (diagonal)
+        C_hat, X = a.moments_now()
         M = X - C_hat  # eq. 39
         dM = np.zeros_like(M) if a.M_prev is None else M - a.M_prev  # eq. 40
         a.M_prev = M
-        r = np.diag(a.R).copy()
-        inputs = np.stack([M / r, dM / r], -1)  # (m, 2), relative (see ifls module)
-        a.samples.append((inputs, M / r))
+        inputs = np.stack([M / X, dM / X], -1)  # (m, 2), relative (see the ifls module)
+        a.samples.append((inputs, M / X))
         a.sample_steps.append(len(a.history))
-        a.means.append(np.concatenate(mean_rows, 0).mean(0))
-        if not self.systems:
+        a.moments.append(np.stack([C_hat, X]))
+        if self.systems is None:
             return
-        dR = np.array([r[i] * float(ifls_output(p, inputs[i])) for i, p in enumerate(self.systems)])
-        r0 = np.diag(a.R0)
-        r_new = np.maximum(r + dR, cfg.ifls_floor * r0)  # eq. 41, kept positive
-        if cfg.ifls_bounds is not None:  # ours: stay in the span the systems were trained on
-            r_new = np.clip(r_new, cfg.ifls_bounds[0] * r0, cfg.ifls_bounds[1] * r0)
-        a.R = np.diag(r_new)
+        r = a.r
+        if a.compiled:
+            from slamkit.filtering import _hfslam_kernels as hk
+
+            F = hk.ifls_output_stacked(inputs, *self.systems.stacked)
+        else:
+            F = self.systems.output(inputs)
+        r_new = np.maximum(r + r * F, cfg.ifls_floor * a.r0)  # eq. 41
+        if cfg.ifls_bounds is not None:  # ours: a band around the start
+            r_new = np.clip(r_new, cfg.ifls_bounds[0] * a.r0, cfg.ifls_bounds[1] * a.r0)
+        a.r = r_new
 
 
-def _br_log_fitness(
+def log_prior_over_proposal(
+    x: FloatArray, x_prior: FloatArray, P_prior: FloatArray, x_prop: FloatArray, P_prop: FloatArray
+) -> FloatArray:
+    """``log N(x; x̄⁻, P⁻) − log N(x; x̂⁺, P⁺)`` per particle ``(N,)`` for poses ``x (N, 3)``,
+    the predicted Gaussians ``(x̄⁻, P⁻)`` and the proposals ``(x̂⁺, P⁺)`` (headings wrapped in
+    the differences).
+
+    Both densities are taken on the range of ``P⁻`` (which contains ``P⁺``'s: an update only
+    shrinks ``P⁻``): whitened by ``P⁻ = V Λ Vᵀ`` on its eigenvalues above ``10⁻⁹`` of the largest,
+    ``y = Λ^{−½} Vᵀ (x − x̄⁻)``, ``ŷ = Λ^{−½} Vᵀ (x̂⁺ − x̄⁻)``, ``C = Λ^{−½} Vᵀ P⁺ V Λ^{−½}``, the
+    ratio is ``−½ |y|² + ½ (y − ŷ)ᵀ C⁻¹ (y − ŷ) + ½ log det C`` (the pseudo-determinants'
+    ``log pdet P⁺ − log pdet P⁻ = log det C``). Zero where the proposal is the prediction."""
+    d = x - x_prior
+    d[:, 2] = _wrap_residual(d[:, 2])
+    e = x_prop - x_prior
+    e[:, 2] = _wrap_residual(e[:, 2])
+    vals, vecs = np.linalg.eigh(0.5 * (P_prior + np.swapaxes(P_prior, -1, -2)))
+    keep = vals > 1e-9 * np.maximum(vals[:, -1:], 1e-300)
+    s = np.where(keep, 1.0 / np.sqrt(np.where(keep, vals, 1.0)), 0.0)  # (N, 3)
+    Vt = np.swapaxes(vecs, -1, -2)
+    y = s * (Vt @ d[..., None])[..., 0]
+    yh = s * (Vt @ e[..., None])[..., 0]
+    C = s[:, :, None] * (Vt @ P_prop @ vecs) * s[:, None, :]
+    C = np.where(keep[:, :, None] & keep[:, None, :], C, 0.0) + np.eye(3) * ~keep[:, None, :]
+    L = np.linalg.cholesky(0.5 * (C + np.swapaxes(C, -1, -2)))
+    v = np.linalg.solve(L, (y - yh)[..., None])[..., 0]
+    logdet = 2.0 * np.log(np.diagonal(L, axis1=-2, axis2=-1)).sum(-1)
+    return np.asarray(-0.5 * (y * y).sum(-1) + 0.5 * (v * v).sum(-1) + 0.5 * logdet)
+
+
+def _br_arrays(
+    mu: FloatArray, seen: np.ndarray, Rinv: FloatArray, z: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Eq. 54's bearing-range fitness data, contiguous: ``(P, J, 3)`` each particle's landmark
+    ``(x, y)`` and 1 where it has it, ``(J, 3)`` the entries ``(00, 01 + 10, 11)`` of R⁻¹, and
+    the measurements ``(J, 2)``."""
+    lm = np.empty((*seen.shape, 3))
+    lm[..., :2] = mu
+    lm[..., 2] = seen
+    rinv = np.stack([Rinv[:, 0, 0], Rinv[:, 0, 1] + Rinv[:, 1, 0], Rinv[:, 1, 1]], -1)
+    return lm, rinv, np.ascontiguousarray(z, dtype=float)
+
+
+def br_log_fitness_numpy(
     mu: FloatArray,
     seen: np.ndarray,
     Rinv: FloatArray,
     z: FloatArray,
     offset: FloatArray,
-    backend: Backend,
 ) -> Callable[[FloatArray], FloatArray]:
     """Eq. 54's log-fitness ``−½ Σ_j ν_jᵀ R_j⁻¹ ν_j`` of nests ``(N, 3)`` (nest ``k`` against
     particle ``k``'s landmarks ``mu (N, J, 2)`` where ``seen``) for a bearing-range sensor, in
-    explicit 2 × 2 algebra: the numpy expression, or for ``backend="numba"`` the compiled
-    :func:`~._ukf_kernels.br_log_fitness` (tested equal)."""
-    mx, my, w = mu[..., 0], mu[..., 1], seen.astype(float)
-    i00, i01, i11 = Rinv[:, 0, 0], Rinv[:, 0, 1] + Rinv[:, 1, 0], Rinv[:, 1, 1]
-    zr, zb = z[:, 0], z[:, 1]
-    if backend == "numba":
-        c = [np.ascontiguousarray(v, dtype=float) for v in (mx, my, w, i00, i01, i11, zr, zb)]
-        off = np.ascontiguousarray(offset, dtype=float)
-        use_offset = bool(off.any())
-
-        def log_f_compiled(poses: FloatArray) -> FloatArray:
-            p = np.ascontiguousarray(poses, dtype=float)
-            return np.asarray(kern.br_log_fitness(p, *c, off, use_offset))
-
-        return log_f_compiled
+    explicit 2 × 2 algebra (the reference of the compiled
+    :func:`~slamkit.filtering._hfslam_kernels.cuckoo_br` and
+    :func:`~slamkit.filtering._ukf_kernels.br_log_fitness`)."""
+    lm, rinv, zc = _br_arrays(mu, seen, Rinv, z)
+    mx, my, w = lm[..., 0], lm[..., 1], lm[..., 2]
+    i00, i01, i11 = rinv.T
+    zr, zb = zc.T
     off_or_none = offset if np.any(offset) else None
 
     def log_f(poses: FloatArray) -> FloatArray:
         sp = poses if off_or_none is None else compose(poses, off_or_none)
         dx, dy = mx - sp[:, None, 0], my - sp[:, None, 1]
-        nr = zr - np.hypot(dx, dy)
+        nr = zr - np.sqrt(dx * dx + dy * dy)
         nb = _wrap_residual(zb - np.arctan2(dy, dx) + sp[:, None, 2])
         q = nr * nr * i00 + nr * nb * i01 + nb * nb * i11
         return -0.5 * (q * w).sum(-1)
@@ -329,36 +794,55 @@ def _br_log_fitness(
     return log_f
 
 
-def _likelihood(inn: StepInnovations, n: int) -> FloatArray:
-    """``Σ_j log N(ν_j; 0, S_j)`` per particle over the landmark updates of a step."""
+def _likelihood(inn: StepInnovations, n: int, backend: str = "numpy") -> FloatArray:
+    """``Σ_j log N(ν_j; 0, S_j)`` per particle over the landmark updates of a step (with
+    ``backend="numba"`` by :func:`~slamkit.filtering._hfslam_kernels.rows_loglik`)."""
     out = np.zeros(n)
     for nu, S, had in zip(inn.nu, inn.S, inn.had, strict=True):
-        out = out + np.where(had, _logpdf(nu, S, _inv_small(S)), 0.0).sum(-1)
+        if backend == "numba" and nu.shape[-1] <= 2:
+            from slamkit.filtering import _hfslam_kernels as hk
+
+            c = np.ascontiguousarray
+            out = out + hk.rows_loglik(c(nu), c(S), c(had))
+        else:
+            out = out + np.where(had, _logpdf(nu, S, _inv_small(S)), 0.0).sum(-1)
     return out
 
 
-def _systems(config: HfSLAMConfig, m: int) -> list[IFLSParams]:
+def _systems(config: HfSLAMConfig, m: int) -> IFLSStack | None:
+    """The IFLS of each diagonal of R: the file's, or the untrained covariance-matching ones."""
     if not config.ifls:
-        return []
-    path = Path(config.ifls_params) if config.ifls_params else DEFAULT_IFLS_FILE
+        return None
+    if not config.ifls_params:
+        return IFLSStack([IFLSParams.covariance_matching() for _ in range(m)])
+    path = Path(config.ifls_params)
     if not path.exists():
         raise EstimatorError(
-            f"Hf SLAM: IFLS parameter file {path} not found; train one with "
-            "'python benchmarks/bench_unscented.py --train-ifls' or set ifls_params"
+            f"Hf SLAM: IFLS parameter file {path} not found; write one with "
+            "slamkit.filtering.ifls.save_ifls(train_hfslam_ifls(...)[0], path) or leave "
+            "ifls_params unset (the untrained covariance-matching systems)"
         )
     systems = load_ifls(path)
     if len(systems) != m:
         raise EstimatorError(f"{path}: {len(systems)} IFLS systems for an R with {m} diagonals")
-    return systems
+    return IFLSStack(systems)
 
 
 def _make_runner(
-    log: Log, rng: np.random.Generator, config: HfSLAMConfig, systems: list[IFLSParams]
+    log: Log, rng: np.random.Generator, config: HfSLAMConfig, systems: IFLSStack | None
 ) -> tuple[HfSLAMRunner, FloatArray, FloatArray, FloatArray]:
     sensor, Qr, zall, R = prepare(log, config)
     base = make_runner(log, rng, config, sensor)
-    runner = HfSLAMRunner(base.motion, base.sensor, config, rng, base.particles, base.index,
-                          systems=systems)  # fmt: skip
+    runner = HfSLAMRunner(
+        base.motion,
+        base.sensor,
+        config,
+        rng,
+        base.particles,
+        base.index,
+        systems=systems,
+        times=np.asarray(log.times, dtype=float),
+    )
     return runner, Qr, zall, R
 
 
@@ -375,17 +859,23 @@ class HfSLAMTrace:
         ``M/R_ii`` (the training target ``e`` of :func:`train_hfslam_ifls`).
     steps : (A,)
         Index into ``R_diag`` of the step at which each adaptation happened.
-    mean_innovation : (A, m)
-        The step's innovations' signed mean (weighted over the particles, averaged over its
-        rows). Eq. 38's ``Ĉ`` is a second moment about zero, where a bias counts as spread; this
-        separates the two.
+    moments : (A, 2, m)
+        ``Ĉ`` (eq. 38, rescaled by the gate) and ``X`` (eq. 39) at each adaptation step.
     """
 
     R_diag: FloatArray
     inputs: FloatArray
     mismatch: FloatArray
     steps: np.ndarray
-    mean_innovation: FloatArray
+    moments: FloatArray
+
+
+def _log_R_diag(log: Log, m: int) -> FloatArray:
+    """The diagonal of the Log's own R (its first row's; before the method's overrides)."""
+    _, R = noise_overrides(log, None, None, None)
+    if not len(R):
+        return np.ones(m)
+    return np.diag(R[0])[:m].copy()
 
 
 def run_hfslam_traced(
@@ -401,42 +891,51 @@ def run_hfslam_traced(
     config = config or HfSLAMConfig()
     if monitor_only:
         config = replace(config, ifls=True)
-    systems = [] if monitor_only else _systems(config, 2)
+    sensor, _, _, _ = prepare(log, config)
+    m = sensor.dim
+    systems = None if monitor_only else _systems(config, m)
     runner, Qr, zall, R = _make_runner(log, rng, config, systems)
     est = run_particle_filter(log, runner, zall, R, Qr, "hfslam", dict(config.__dict__))
     params = dict(est.params)
     a = runner.adapt
     if a is not None:
-        params["R_final"] = [float(v) for v in np.diag(a.R)]
-        params["R_diag_history"] = a.history
+        r_log = _log_R_diag(log, m)
+        scale = a.r / r_log
+        params["R_final"] = [float(v) for v in a.r]
+        params["R_diag_history"] = np.asarray(a.history).tolist()
+        metrics = {"r_scale_final_range": float(scale[0])}
+        if m > 1:
+            metrics["r_scale_final_bearing"] = float(scale[1])
+        params["metrics"] = {**params.get("metrics", {}), **metrics}
     params["cso_iterations_run"] = runner.cso_iterations_run
-    m = 2
     trace = HfSLAMTrace(
         R_diag=np.asarray(a.history if a is not None else [], dtype=float).reshape(-1, m),
         inputs=np.asarray([x for x, _ in a.samples] if a else [], dtype=float).reshape(-1, m, 2),
         mismatch=np.asarray([e for _, e in a.samples] if a else [], dtype=float).reshape(-1, m),
         steps=np.asarray(a.sample_steps if a else [], dtype=np.int64),
-        mean_innovation=np.asarray(a.means if a else [], dtype=float).reshape(-1, m),
+        moments=np.asarray(a.moments if a else [], dtype=float).reshape(-1, 2, m),
     )
     return replace(est, params=params), trace
 
 
 def run_hfslam(log: Log, rng: np.random.Generator, config: HfSLAMConfig | None = None) -> Estimate:
-    """Run Hf SLAM over a whole log; ``params`` carry ``R_diag_history`` (per step) and
-    ``R_final``."""
+    """Run Hf SLAM over a whole log; ``params`` carry ``R_diag_history`` (per step), ``R_final``
+    and, in ``params["metrics"]``, ``r_scale_final_range`` and ``r_scale_final_bearing`` (the
+    final R over the Log's own R)."""
     return run_hfslam_traced(log, rng, config)[0]
 
 
 def collect_ifls_samples(
     log: Log, rng: np.random.Generator, config: HfSLAMConfig, scales: tuple[float, ...]
 ) -> tuple[FloatArray, FloatArray]:
-    """Training data for the IFLS from a (training) log: UFastSLAM with R scaled by each of
-    ``scales`` (no adaptation), recording the relative inputs ``(M/R, ΔM/R)`` and mismatches
-    ``e = M/R`` per adaptation step and diagonal element. Returns ``X (B, m, 2)``, ``e (B, m)``."""
+    """Training data for the IFLS from a (training) log: Hf SLAM with R scaled by each of
+    ``scales`` and no adaptation (cuckoo search as ``config`` has it), recording the relative
+    inputs ``(M/R, ΔM/R)`` and mismatches ``e = M/R`` per adaptation step and diagonal element.
+    Returns ``X (B, m, 2)``, ``e (B, m)``."""
     Xs, es = [], []
     for s in scales:
-        cfg = replace(config, ifls=True, cso=False, meas_cov_scale=config.meas_cov_scale * s)
-        runner, Qr, zall, R = _make_runner(log, rng, cfg, systems=[])
+        cfg = replace(config, ifls=True, meas_cov_scale=config.meas_cov_scale * s)
+        runner, Qr, zall, R = _make_runner(log, rng, cfg, systems=None)
         run_particle_filter(log, runner, zall, R, Qr, "hfslam-train", {})
         assert runner.adapt is not None
         for inputs, e in runner.adapt.samples:
@@ -455,8 +954,10 @@ def train_hfslam_ifls(
     epochs: int = 500,
     eta: float = 0.05,
 ) -> tuple[list[IFLSParams], list[FloatArray]]:
-    """Train one IFLS per diagonal of R on training logs (eqs. 49-53); returns the systems and
-    their cost per epoch."""
+    """Train one IFLS per diagonal of R on training logs (eqs. 49-53), from the untrained grid
+    (:meth:`~slamkit.filtering.ifls.IFLSParams.grid`); returns the systems and their cost per
+    epoch. The logs must come from the environment the filter will run in, and not be the run
+    it is evaluated on."""
     config = config or HfSLAMConfig()
     X_all, e_all = [], []
     for log in logs:
