@@ -33,3 +33,19 @@ class EstimatorError(SlamkitError, RuntimeError):
 
 class SlamkitWarning(UserWarning):
     """Warnings slamkit issues itself (the test suite turns them into errors)."""
+
+
+class OutputError(SlamkitError, OSError):
+    """An output cannot be written (its folder is a file, is not writable, the disk is full).
+
+    The message names the path and the reason and, where a result was kept elsewhere, where.
+    """
+
+
+class RunsFailedError(SlamkitError):
+    """A sweep ran, and some of its runs failed; ``failures`` lists them as (method, run, error).
+    The command line lists them and exits with status 1 (not 2: the other runs are kept)."""
+
+    def __init__(self, message: str, failures: list[tuple[str, int, str]]) -> None:
+        super().__init__(message)
+        self.failures = failures

@@ -2,9 +2,9 @@
 one rule by which a beacon enters a filter's map.
 
 A beacon filter is a cloud of ``B`` points ``(..., B, 2)`` with log-weights ``(..., B)``. The EKF
-(Herranz et al. 2016, Alg. 1 lines 6-13) and FastSLAM with landmark EKFs keep one per beacon not
-yet in their map; range-only FastSLAM (Herranz et al. 2016, Alg. 2 lines 12-17) keeps one per
-beacon per path particle, ``(N, L, B, 2)``.
+(Herranz et al. 2016, Alg. 1 lines 6-13) and the particle filters with landmark EKFs (FastSLAM,
+UFastSLAM) keep one per beacon not yet in their map; range-only FastSLAM (Herranz et al. 2016,
+Alg. 2 lines 12-17) keeps one per beacon per path particle, ``(N, L, B, 2)``.
 
 - **Range model** ``r = a ‖m − s‖ + b + ε``, ``ε ~ N(0, σ²)``: ``b`` a known range bias and ``a``
   a known range scale (both default to the ideal 0 and 1). The CMU Plaza ranges follow
@@ -71,18 +71,16 @@ from slamkit.filtering.common import (
     weighted_mean_cov,
     weighted_pose_mean_cov,
 )
-from slamkit.filtering.resampling import (
-    logsumexp,
-    normalize_log_weights,
-    systematic_from_uniforms,
-)
+from slamkit.filtering.resampling import normalize_log_weights, systematic_from_uniforms
 from slamkit.geometry import FloatArray
 from slamkit.lazy import stats  # scipy.stats, imported at first use
 from slamkit.models import RangeSensor
+from slamkit.numerics import logsumexp
 from slamkit.validation import Bound, check_bounds
 
 __all__ = [
     "BEACON_INIT_BOUNDS",
+    "BEACON_START_BYTES",
     "FIRST_CONVERGENCE",
     "BeaconFit",
     "BeaconInitOptions",
@@ -108,8 +106,9 @@ __all__ = [
 class BeaconInitOptions:
     """Options of the range-only beacon start-up (:func:`beacon_start_step`), one set with one
     set of defaults for every filter that starts beacons from ranges (the EKF, FastSLAM,
-    range-only FastSLAM's shared start-up): a particle filter per new beacon until its cloud is
-    one cluster (Mardia's test), then the beacon enters the map.
+    UFastSLAM and the filters built on it, range-only FastSLAM's shared start-up): a particle
+    filter per new beacon until its cloud is one cluster (Mardia's test), then the beacon enters
+    the map.
 
     beacon_particles : int
         Particles per beacon start-up filter.
@@ -167,6 +166,10 @@ BEACON_INIT_BOUNDS: dict[str, Bound] = {
     "beacon_min_jitter": "nonnegative",
     "beacon_mirror_gap": "nonnegative",
 }
+
+#: the memory one particle of a beacon's start-up filter takes [bytes]: position and log-weight,
+#: twice over (its resampling holds the old cloud and the new)
+BEACON_START_BYTES = 2 * 3 * 8
 
 #: Herranz et al. 2016 Alg. 1 line 9 as written: the beacon enters at its filter's first passed
 #: convergence test, with the cloud's mean and covariance (no confirmation, no Gauss-Newton fit,

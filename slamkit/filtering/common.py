@@ -16,18 +16,21 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from slamkit.association import check_accept_scale, check_descriptor_sigma
-from slamkit.errors import EstimatorError, SlamkitError
+from slamkit.errors import EstimatorError
 from slamkit.geometry import FloatArray, circular_mean, wrap
 from slamkit.types import Log
-from slamkit.validation import Bound
+from slamkit.validation import Bound, check_memory
 
 __all__ = [
+    "CONTROL_BIAS_BOUNDS",
+    "FILTER_ASSOCIATION_BOUNDS",
     "LANDMARK_SLOT_FILL",
     "ControlBiasOptions",
     "ControlNoiseUnit",
     "FilterAssociationOptions",
     "KalmanUpdate",
     "ParticleArrays",
+    "check_particle_memory",
     "control_noise_per_metre",
     "filter_noise",
     "gaussian_logpdf",
@@ -82,9 +85,14 @@ class FilterAssociationOptions:
     assoc_fov: float = float(np.pi)
 
 
-#: the bounds of :class:`FilterAssociationOptions`' numeric options (the probabilities and the
-#: scale are checked by :func:`validate_association_options`)
+#: the bounds of :class:`FilterAssociationOptions`' numeric options (the order of the two gate
+#: probabilities and the descriptor's association are checked by
+#: :func:`validate_association_options`)
 FILTER_ASSOCIATION_BOUNDS: dict[str, Bound] = {
+    "assoc_accept_prob": "probability",
+    "assoc_new_prob": "probability",
+    "assoc_accept_scale": "sigma",
+    "assoc_descriptor_sigma": "sigma",
     "assoc_max_range": "positive",
     "assoc_fov": "positive",
 }
@@ -113,6 +121,13 @@ class ControlBiasOptions:
         return self.control_bias_sigmas is not None and any(self.control_bias_sigmas)
 
 
+#: the bounds of :class:`ControlBiasOptions` (σ of 0: no offset in that component)
+CONTROL_BIAS_BOUNDS: dict[str, Bound] = {
+    "control_bias_sigmas": "sigma0",
+    "control_bias_tau": "positive",
+}
+
+
 def validate_association_options(
     config: FilterAssociationOptions, allowed: tuple[str, ...], hint: str
 ) -> None:
@@ -121,11 +136,11 @@ def validate_association_options(
     ``assoc_descriptor_sigma`` (None, or a σ with NN or ML association)."""
     name = type(config).__name__
     if config.association not in allowed:
-        raise SlamkitError(
+        raise EstimatorError(
             f"{name}: association must be one of {allowed}, got {config.association!r} ({hint})"
         )
     if not 0 < config.assoc_accept_prob <= config.assoc_new_prob < 1:
-        raise SlamkitError(
+        raise EstimatorError(
             f"{name}: need 0 < assoc_accept_prob ≤ assoc_new_prob < 1, got "
             f"{config.assoc_accept_prob}, {config.assoc_new_prob}"
         )
@@ -189,10 +204,27 @@ class ParticleArrays:
         rows["log_w"] = np.full(n, -np.log(n))
         return replace(state, **rows)
 
+    @property
+    def nbytes(self) -> int:
+        """The bytes the particles' arrays hold."""
+        state: Any = self
+        arrays = [getattr(state, f.name) for f in fields(state)]
+        return sum(a.nbytes for a in arrays if isinstance(a, np.ndarray))
+
     def add_slots(self: _PA, extra: int) -> _PA:
-        """The same particles with ``extra`` more landmark slots, filled per ``SLOT_FILL``."""
+        """The same particles with ``extra`` more landmark slots, filled per ``SLOT_FILL``
+        (refused with one line when the grown arrays would not fit in the available memory)."""
         if extra <= 0:
             return self
+        slots = [a for name in self.SLOT_FILL if (a := getattr(self, name)) is not None]
+        if slots:
+            n, L = slots[0].shape[:2]
+            per_slot = sum(a.nbytes for a in slots) / max(L, 1)
+            check_memory(
+                2.0 * (self.nbytes + per_slot * extra),
+                f"a particle filter with {n} particles × {L + extra} landmark slots",
+                "fewer particles, or stricter association gates",
+            )
         grown = {}
         for name, fill in self.SLOT_FILL.items():
             a = getattr(self, name)
@@ -201,6 +233,17 @@ class ParticleArrays:
                 grown[name] = np.concatenate([a, new], axis=1)
         state: Any = self
         return replace(state, **grown)
+
+
+def check_particle_memory(
+    one: ParticleArrays, n: int, what: str, per_particle: int = 0, shared: int = 0
+) -> None:
+    """Refuse ``n`` particles shaped like ``one`` (the arrays of a single particle, plus
+    ``per_particle`` bytes of a step's work, e.g. sigma points, and ``shared`` bytes besides)
+    when they would not fit in the available memory, before they are allocated
+    (:func:`~slamkit.validation.check_memory`, naming ``what``). The estimate counts the
+    particles twice: resampling holds the old set and the new one."""
+    check_memory(2 * n * (one.nbytes + per_particle) + shared, what, "fewer particles")
 
 
 @dataclass(frozen=True)

@@ -63,6 +63,7 @@ from numpy.typing import ArrayLike
 from slamkit.errors import EstimatorError
 from slamkit.filtering.beacon_pf import (
     BEACON_INIT_BOUNDS,
+    BEACON_START_BYTES,
     BeaconInitOptions,
     BeaconStart,
     beacon_start_step,
@@ -73,6 +74,7 @@ from slamkit.filtering.beacon_pf import (
 from slamkit.filtering.common import (
     ControlNoiseUnit,
     ParticleArrays,
+    check_particle_memory,
     filter_noise,
     symmetrize,
     weighted_pose_mean_cov,
@@ -81,12 +83,12 @@ from slamkit.filtering.fastslam import fastslam_predict
 from slamkit.filtering.resampling import (
     ResamplingScheme,
     effective_sample_size,
-    logsumexp,
     normalize_log_weights,
     resample,
 )
 from slamkit.geometry import FloatArray
 from slamkit.models import MotionModel, RangeSensor, motion_model
+from slamkit.numerics import logsumexp
 from slamkit.progress import steps
 from slamkit.types import Estimate, Log
 from slamkit.validation import Bound, check_bounds
@@ -170,12 +172,14 @@ class ROFastSLAMConfig(BeaconInitOptions):
             "particles": "count",
             "beacon_points": "count",
             "resample_threshold": "fraction",
-            "range_sigma": "positive",
-            "range_bias_sigma": "nonnegative",
-            "range_bias_walk": "nonnegative",
-            "range_scale": "positive",
-            "heading_bias_sigma": "nonnegative",
-            "heading_bias_walk": "nonnegative",
+            "control_sigmas": "sigma",
+            "control_floor_sigmas": "sigma0",
+            "range_sigma": "sigma",
+            "range_bias_sigma": "sigma0",
+            "range_bias_walk": "sigma0",
+            "range_scale": "sigma",
+            "heading_bias_sigma": "sigma0",
+            "heading_bias_walk": "sigma0",
         }
         check_bounds(self, {**BEACON_INIT_BOUNDS, **bounds})
 
@@ -344,8 +348,15 @@ def run_ro_fastslam(
     ids = meas.landmark_ids
     index = {lid: i for i, lid in enumerate(ids)}
     dim = 3 if config.range_bias == "beacon" else 2
-    bp = BeaconParticles.initial(log.initial_pose, config.particles, max(len(ids), 1),
-                                 config.beacon_points, dim)  # fmt: skip
+    L, B = max(len(ids), 1), config.beacon_points
+    one = BeaconParticles.initial(log.initial_pose, 1, L, B, dim)
+    check_particle_memory(
+        one,
+        config.particles,
+        f"range-only FastSLAM with {config.particles} particles × {L} beacons × {B} beacon_points",
+        shared=BEACON_START_BYTES * L * config.beacon_particles,
+    )
+    bp = BeaconParticles.initial(log.initial_pose, config.particles, L, B, dim)
     shared: dict[int, BeaconStart | None] = {}
     if config.range_bias == "particle":
         bias = config.range_bias_mean + config.range_bias_sigma * rng.standard_normal(
