@@ -241,7 +241,7 @@ def _floor_prefix(log, n: int):
 def test_ifls_bounds_hold_where_the_unbounded_R_leaves_them(floor_log, scale: float) -> None:
     """Started at R × 4 (or ¼) the unbounded adaptation moves R toward the truth, i.e. below
     ½ (above 2) × its start; with ``ifls_bounds=(0.5, 2)`` every step's R stays in
-    [0.5, 2] × R(0) and reaches the bound it was heading for; bounds (0, ∞) change nothing
+    [0.5, 2] × R(0) and reaches the bound it was heading for; bounds (0, 10¹²) change nothing
     (the floor alone, bit for bit)."""
     log = _floor_prefix(floor_log, 150)
     R0 = scale * np.diag(log.meas_cov)
@@ -257,7 +257,7 @@ def test_ifls_bounds_hold_where_the_unbounded_R_leaves_them(floor_log, scale: fl
     _, h = run((0.5, 2.0))
     assert (h >= 0.5 - 1e-12).all() and (h <= 2.0 + 1e-12).all()
     np.testing.assert_allclose(h[-1], 0.5 if scale > 1 else 2.0)
-    same, h_same = run((0.0, float("inf")))
+    same, h_same = run((0.0, 1e12))
     np.testing.assert_array_equal(h_same, h_free)
     np.testing.assert_array_equal(same.poses, free.poses)
 
