@@ -311,3 +311,30 @@ def test_cuckoo_fitness_is_eq54(rng: np.random.Generator, offset) -> None:
                 want[k] -= 0.5 * nu @ Rinv[j] @ nu
     assert np.ptp(want) > 1.0
     np.testing.assert_allclose(a, want, rtol=1e-10, atol=1e-10)
+
+
+def test_r_scales_reach_metrics_json(floor_log, tmp_path: Path) -> None:
+    """``slamkit run``'s metrics.json carries Hf SLAM's final R over the Log's R (the run's
+    ``params["metrics"]``), and reading the file back keeps them."""
+    import json
+
+    from slamkit.evaluation import Metrics
+    from slamkit.experiments.runner import head
+    from slamkit.experiments.single import run_single
+
+    log = head(floor_log, 80)
+    res = run_single(
+        "hfslam",
+        log,
+        tmp_path / "run",
+        options={"particles": 5},
+        seed=3,
+        figure=False,
+        say=lambda s: None,
+    )
+    data = json.loads((res.out / "metrics.json").read_text())
+    scale = np.asarray(res.estimate.params["R_final"]) / np.diag(log.meas_cov)
+    np.testing.assert_allclose([data["r_scale_final_range"], data["r_scale_final_bearing"]], scale)
+    back = Metrics.from_dict(data)
+    assert back["r_scale_final_range"] == data["r_scale_final_range"]
+    assert back.to_dict() == data

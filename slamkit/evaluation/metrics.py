@@ -126,24 +126,33 @@ class Metrics:
     ``values`` maps every name of :data:`FIELDS` to a number, a string or ``None``; for each
     ``None`` of a metric, ``reasons`` says why it could not be computed. Fields read as attributes
     too (``m.ate_mean``). ``series`` holds the per-row arrays for plots (not serialised).
+    ``extras``: figures the estimator reports about its own run (``Estimate.params["metrics"]``,
+    e.g. Hf SLAM's ``r_scale_final_range``), serialised beside the fields.
     """
 
     values: Mapping[str, Value]
     reasons: Mapping[str, str] = field(default_factory=dict)
     series: Series | None = None
+    extras: Mapping[str, Value] = field(default_factory=dict)
 
     def __getattr__(self, name: str) -> Value:
         values = self.__dict__.get("values", {})
         if name in values:
             return values[name]
+        extras = self.__dict__.get("extras", {})
+        if name in extras:
+            return extras[name]
         raise AttributeError(name)
 
     def __getitem__(self, name: str) -> Value:
+        if name not in self.values and name in self.extras:
+            return self.extras[name]
         return self.values[name]
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready: every field (``None`` where not computable) plus ``reasons``."""
+        """JSON-ready: every field (``None`` where not computable), the extras, ``reasons``."""
         out: dict[str, Any] = {k: self.values.get(k) for k in FIELDS}
+        out.update({k: v for k, v in self.extras.items() if k not in out and k != "reasons"})
         out["reasons"] = dict(self.reasons)
         return out
 
@@ -157,7 +166,8 @@ class Metrics:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> Metrics:
         reasons = dict(data.get("reasons", {}))
-        return cls({k: data.get(k) for k in FIELDS}, reasons)
+        extras = {k: v for k, v in data.items() if k not in FIELDS and k != "reasons"}
+        return cls({k: data.get(k) for k in FIELDS}, reasons, extras=extras)
 
     @classmethod
     def from_json(cls, path: str | Path) -> Metrics:
@@ -366,7 +376,20 @@ def evaluate(
         rel_times=rel_times, rel_trans=rel_trans, rel_rot=rel_rot,
         landmarks=est_lm, true_landmarks={b: np.asarray(p) for b, p in tr.landmarks.items()},
     )  # fmt: skip
-    return Metrics(rec.values, rec.reasons, series)
+    return Metrics(rec.values, rec.reasons, series, _extras(estimate))
+
+
+def _extras(estimate: Estimate) -> dict[str, Value]:
+    """The estimator's own figures (``params["metrics"]``: name → number or string)."""
+    given = estimate.params.get("metrics") or {}
+    if not isinstance(given, Mapping):
+        raise EvaluationError(f"{estimate.method}: params['metrics'] must be a mapping")
+    out: dict[str, Value] = {}
+    for k, v in given.items():
+        if k in FIELDS or k == "reasons":
+            raise EvaluationError(f"{estimate.method}: params['metrics'] names the field {k!r}")
+        out[str(k)] = v if v is None or isinstance(v, str) else float(v)
+    return out
 
 
 def _evaluate_map_only(
@@ -473,7 +496,7 @@ def _evaluate_map_only(
         landmarks={b: T.apply_points(np.asarray(p)) for b, p in estimate.landmarks.items()},
         true_landmarks={b: np.asarray(p) for b, p in tr.landmarks.items()},
     )
-    return Metrics(rec.values, rec.reasons, series)
+    return Metrics(rec.values, rec.reasons, series, _extras(estimate))
 
 
 def _relative_section(
