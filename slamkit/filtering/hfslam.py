@@ -36,6 +36,9 @@ One step (Algorithm 1):
      after a sampled pose (a 2-D control noise moves a 3-D pose on a surface): both densities
      are taken on ``P⁻``'s range, which contains ``P⁺``'s.
 
+   The default is ``"corrected"``: measured on sim-floor (10 seeds, 30 particles) the two give
+   the same ATE RMSE and the corrected one a lower ANEES (92 against 128).
+
    Normalise (57), resample.
 5. **Noise adaptation** (``ifls``, eqs. 38-41), on the landmark-update innovations of the step
    (:func:`innovation_rows`). Each row some particle had mapped gives, weighted over those
@@ -189,7 +192,9 @@ class HfSLAMConfig(UFastSLAMConfig):
         initial value (not in the Hf SLAM paper). None: only the floor.
     cso_weight : {"paper", "corrected"}
         The weight after the cuckoo search: eq. 56 as printed, or the importance weight of the
-        moved particle (module docstring).
+        moved particle (default; module docstring). Measured on sim-floor over 10 seeds (30
+        particles): the same ATE RMSE (0.0200 m both), ANEES 92 against 128 (lower on 7 of 10
+        seeds; both filters are overconfident there).
     cso_iterations, cso_pa, cso_c1, cso_levy_beta : cuckoo search options (eqs. 11-16).
     cso_threshold : float, optional
         Stop when the best nest's ``Σ νᵀ R⁻¹ ν`` falls below this.
@@ -205,7 +210,7 @@ class HfSLAMConfig(UFastSLAMConfig):
     ifls_gate: float | None = 0.999
     ifls_floor: float = 1e-3
     ifls_bounds: tuple[float, float] | None = None
-    cso_weight: CSOWeight = "paper"
+    cso_weight: CSOWeight = "corrected"
     cso_iterations: int = 10
     cso_pa: float = 0.25
     cso_c1: float = 0.01
