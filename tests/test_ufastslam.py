@@ -281,6 +281,35 @@ def test_ukf_pose_update_is_kalman_on_linear_model_and_iterations_change_nothing
     np.testing.assert_allclose(lw, ll, atol=1e-10)
 
 
+def test_iterated_pose_update_beats_the_single_one_on_a_nonlinear_model(
+    rng: np.random.Generator,
+) -> None:
+    """A bearing-range observation (σ 5 cm, 0.01 rad) of a landmark 3 m off a pose prior with
+    σ = 1 m, 1 m, 0.5 rad: the single UKF update linearises over a spread where atan2 and the
+    range are far from linear, the iterated one (3 iterations, Yan et al. 2011) relinearises at
+    its iterate. 2000 independent problems (true pose drawn from the prior, the landmark where a
+    noisy measurement z puts it): the iterated update's mean squared position error to the true
+    pose is lower. Measured over three seeds: the paired difference 6.5-6.7 standard errors
+    above 0; the bound is 3 (a chance failure ≈ 10⁻⁴ under a normal approximation). With a
+    small prior (σ 0.3 m, 0.1 rad) the two agree (difference 1-2 standard errors, 0.4 %)."""
+    from slamkit.models import BearingRangeSensor
+
+    N = 2000
+    us = UnscentedSet.create(2, 1.0, 2.0, 0.0, "clip")
+    sensor = BearingRangeSensor()
+    P0 = np.diag([1.0, 1.0, 0.25])
+    R = np.diag([0.05**2, 0.01**2])
+    z = np.array([3.0, 0.3])
+    p = rng.multivariate_normal(np.zeros(3), P0, N)
+    mu = np.asarray(sensor.inverse(p, z[None] - rng.multivariate_normal(np.zeros(2), R, N)))
+    err = {}
+    for it in (1, 3):
+        xu, _, _ = pose_update(np.zeros((N, 3)), np.tile(P0, (N, 1, 1)), mu, R, z, sensor, us, it)
+        err[it] = ((xu[:, :2] - p[:, :2]) ** 2).sum(1)
+    d = err[1] - err[3]
+    assert d.mean() > 3 * d.std(ddof=1) / np.sqrt(N), (err[1].mean(), err[3].mean())
+
+
 @pytest.fixture(scope="module")
 def floor_logs():
     from slamkit.datasets import load
