@@ -201,3 +201,37 @@ def test_whole_run_numba_equals_numpy(floor_log) -> None:
     assert len(ta.steps) > 50
     np.testing.assert_allclose(tb.R_diag, ta.R_diag, rtol=1e-6)
     assert np.ptp(ta.R_diag[:, 0]) > 0  # R was adapted
+
+
+@pytest.mark.parametrize("rank", [3, 2])
+def test_log_prior_over_proposal_numba_equals_numpy_and_the_densities(
+    rng: np.random.Generator, rank: int
+) -> None:
+    """The corrected weight's ratio: compiled = numpy, on a full-rank and a rank-2 predicted
+    covariance (a 2-D control noise right after a sampled pose); full rank: the two Gaussian
+    log-densities themselves; zero where the proposal is the prediction."""
+    from scipy.stats import multivariate_normal
+
+    from slamkit.filtering.hfslam import log_prior_over_proposal as ref
+
+    N = 12
+    G = rng.normal(0, 0.3, (N, 3, rank))
+    P_prior = G @ np.swapaxes(G, -1, -2) + (1e-4 * np.eye(3) if rank == 3 else 0.0)
+    K = rng.uniform(0.2, 0.8, (N, 1, 1))
+    P_prop = K * P_prior  # inside the prior's range
+    x_prior = rng.normal(0, 1, (N, 3))
+    x_prop = x_prior + (G @ rng.normal(0, 0.3, (N, rank, 1)))[..., 0]
+    x = x_prop + (G @ rng.normal(0, 0.3, (N, rank, 1)))[..., 0]
+    a = ref(x.copy(), x_prior, P_prior, x_prop, P_prop)
+    b = hk.log_prior_over_proposal(x, x_prior, P_prior, x_prop, P_prop)
+    np.testing.assert_allclose(b, a, rtol=1e-8, atol=1e-8)
+    assert np.ptp(a) > 0.1
+    if rank == 3:
+        want = [
+            multivariate_normal(x_prior[n], P_prior[n]).logpdf(x[n])
+            - multivariate_normal(x_prop[n], P_prop[n]).logpdf(x[n])
+            for n in range(N)
+        ]
+        np.testing.assert_allclose(a, want, rtol=1e-8, atol=1e-8)
+    same = hk.log_prior_over_proposal(x, x_prior, P_prior, x_prior.copy(), P_prior)
+    np.testing.assert_allclose(same, 0.0, atol=1e-9)

@@ -1,7 +1,8 @@
 """Compiled kernels of Hf SLAM's hot path (numba): the cuckoo search over a step's nests with the
 bearing-range fitness of eq. 54 (the Hf SLAM paper) in one compiled call (:func:`cuckoo_br`),
-the noise adaptation's rows of a step (:func:`adapt_rows`) and eq. 56's likelihood
-(:func:`rows_loglik`).
+the noise adaptation's rows of a step (:func:`adapt_rows`), eq. 56's likelihood
+(:func:`rows_loglik`) and the corrected weight's prior-over-proposal ratio
+(:func:`log_prior_over_proposal`).
 
 The numpy :func:`slamkit.filtering.cuckoo.cuckoo_search` with
 :func:`slamkit.filtering.hfslam.br_log_fitness_numpy` is the reference: :func:`cuckoo_br` makes the
@@ -30,6 +31,7 @@ __all__ = [
     "cuckoo_br",
     "cuckoo_step_br",
     "ifls_output_stacked",
+    "log_prior_over_proposal",
     "rows_loglik",
     "window_moments",
     "window_push",
@@ -448,3 +450,124 @@ def window_moments(
         C[i] = sc / tw * scale
         X[i] = r[i] * (sa / tw + kappa)
     return C, X
+
+
+@_jit
+def _jacobi_eigh3(A: np.ndarray, vals: np.ndarray, V: np.ndarray) -> None:
+    """Eigenvalues ``vals (3,)`` and eigenvectors (the columns of ``V``) of the symmetric 3 × 3
+    ``A`` by cyclic Jacobi rotations (``A`` is overwritten)."""
+    for i in range(3):
+        for j in range(3):
+            V[i, j] = 1.0 if i == j else 0.0
+    for _ in range(50):
+        off = abs(A[0, 1]) + abs(A[0, 2]) + abs(A[1, 2])
+        scale = abs(A[0, 0]) + abs(A[1, 1]) + abs(A[2, 2])
+        if off <= 1e-18 * scale or off == 0.0:
+            break
+        for p in range(2):
+            for q in range(p + 1, 3):
+                apq = A[p, q]
+                if apq == 0.0:
+                    continue
+                theta = (A[q, q] - A[p, p]) / (2.0 * apq)
+                t = (1.0 if theta >= 0.0 else -1.0) / (abs(theta) + math.sqrt(theta * theta + 1.0))
+                c = 1.0 / math.sqrt(t * t + 1.0)
+                s = t * c
+                for k in range(3):  # A ← Jᵀ A J
+                    akp, akq = A[k, p], A[k, q]
+                    A[k, p] = c * akp - s * akq
+                    A[k, q] = s * akp + c * akq
+                for k in range(3):
+                    apk, aqk = A[p, k], A[q, k]
+                    A[p, k] = c * apk - s * aqk
+                    A[q, k] = s * apk + c * aqk
+                for k in range(3):
+                    vkp, vkq = V[k, p], V[k, q]
+                    V[k, p] = c * vkp - s * vkq
+                    V[k, q] = s * vkp + c * vkq
+    for i in range(3):
+        vals[i] = A[i, i]
+
+
+@_jit
+def log_prior_over_proposal(
+    x: np.ndarray, x_prior: np.ndarray, P_prior: np.ndarray, x_prop: np.ndarray, P_prop: np.ndarray
+) -> np.ndarray:
+    """``hfslam.log_prior_over_proposal`` compiled: ``log N(x; x̄⁻, P⁻) − log N(x; x̂⁺, P⁺)`` per
+    particle on the range of ``P⁻`` (its eigenvalues above ``10⁻⁹`` of the largest), the
+    eigendecomposition by Jacobi rotations instead of LAPACK's."""
+    N = x.shape[0]
+    out = np.empty(N)
+    A = np.empty((3, 3))
+    V = np.empty((3, 3))
+    vals = np.empty(3)
+    s = np.empty(3)
+    y = np.empty(3)
+    r = np.empty(3)
+    C = np.empty((3, 3))
+    W = np.empty((3, 3))
+    L = np.zeros((3, 3))
+    d = np.empty(3)
+    e = np.empty(3)
+    for n in range(N):
+        for i in range(3):
+            d[i] = x[n, i] - x_prior[n, i]
+            e[i] = x_prop[n, i] - x_prior[n, i]
+            for j in range(3):
+                A[i, j] = 0.5 * (P_prior[n, i, j] + P_prior[n, j, i])
+        d[2] = _wrap_residual(d[2])
+        e[2] = _wrap_residual(e[2])
+        _jacobi_eigh3(A, vals, V)
+        top = max(vals[0], vals[1], vals[2])
+        thr = 1e-9 * max(top, 1e-300)
+        for i in range(3):
+            s[i] = 1.0 / math.sqrt(vals[i]) if vals[i] > thr else 0.0
+        for i in range(3):  # y = s Vᵀ d, r = y − s Vᵀ e
+            vd = ve = 0.0
+            for k in range(3):
+                vd += V[k, i] * d[k]
+                ve += V[k, i] * e[k]
+            y[i] = s[i] * vd
+            r[i] = y[i] - s[i] * ve
+        for i in range(3):  # W = P⁺ V
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += P_prop[n, i, k] * V[k, j]
+                W[i, j] = acc
+        for i in range(3):  # C = s Vᵀ P⁺ V s on the kept block, 1 on the others' diagonal
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += V[k, i] * W[k, j]
+                C[i, j] = s[i] * acc * s[j]
+        for i in range(3):
+            for j in range(3):
+                if s[i] == 0.0 or s[j] == 0.0:
+                    C[i, j] = 1.0 if i == j else 0.0
+        for i in range(3):  # symmetrise
+            for j in range(i + 1, 3):
+                m = 0.5 * (C[i, j] + C[j, i])
+                C[i, j] = C[j, i] = m
+        logdet = 0.0
+        for j in range(3):  # Cholesky
+            acc = C[j, j]
+            for k in range(j):
+                acc -= L[j, k] * L[j, k]
+            L[j, j] = math.sqrt(acc)
+            logdet += 2.0 * math.log(L[j, j])
+            for i in range(j + 1, 3):
+                acc = C[i, j]
+                for k in range(j):
+                    acc -= L[i, k] * L[j, k]
+                L[i, j] = acc / L[j, j]
+        vv = yy = 0.0
+        for i in range(3):  # v = L⁻¹ r
+            acc = r[i]
+            for k in range(i):
+                acc -= L[i, k] * r[k]
+            r[i] = acc / L[i, i]
+            vv += r[i] * r[i]
+            yy += y[i] * y[i]
+        out[n] = -0.5 * yy + 0.5 * vv + 0.5 * logdet
+    return out

@@ -610,7 +610,13 @@ class HfSLAMRunner(UFastSLAMRunner):
         if cfg.cso:
             inc = _likelihood(inn, len(st.x), self.us.backend)  # eq. 56: p(z | x')
             if cfg.cso_weight == "corrected":  # × p(x' | x_{t−1}) / q(x')
-                inc = inc + log_prior_over_proposal(xs, prior.x, prior.P, x, P)
+                ratio = log_prior_over_proposal
+                if self.us.backend == "numba":
+                    from slamkit.filtering import _hfslam_kernels as hk
+
+                    ratio = hk.log_prior_over_proposal
+                c = np.ascontiguousarray
+                inc = inc + ratio(c(xs), c(prior.x), c(prior.P), c(x), c(P))
             st = replace(st, log_w=st.log_w + inc)
         if self.adapt is not None and inn.rows:
             if self.unknown:  # the rows' landmarks are known once the association is done
