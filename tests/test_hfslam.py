@@ -174,7 +174,7 @@ def test_both_switches_off_equals_ufastslam(floor_log) -> None:
 def test_R_converges_toward_truth(floor_log, scale: float) -> None:
     """Started with R × 4 or R / 4, the adapted diagonal (the untrained covariance-matching
     systems, cuckoo search on) ends within [0.5, 2] × the true R, and its first value is the
-    start. (Measured over 60 runs of three simulations: 0.63-1.26; see the slow test.)"""
+    start. (Measured over 60 runs of three simulations: 0.72-1.28; see the slow test.)"""
     cfg = HfSLAMConfig(particles=30, meas_cov_scale=scale)
     est = run_hfslam(floor_log, np.random.default_rng(0), cfg)
     true = np.diag(floor_log.meas_cov)
@@ -194,9 +194,9 @@ R_SEEDS = range(10)
 def test_R_final_within_a_factor_two_over_ten_seeds(dataset: str, request) -> None:
     """Ten seeds × starts of ×0.25 and ×4 of the Log's R (30 particles, the defaults): every
     final diagonal within [0.5, 2] × the true R. Measured over these 60 runs (120 values):
-    log-scale mean −0.15, sd 0.135, range 0.63-1.26; a bound at ln 0.5 = 4 sd below the mean
-    (ln 2: 6 sd above) fails by chance with probability < 3·10⁻⁵ per value under a normal
-    approximation, < 5·10⁻³ over the 120."""
+    log-scale mean −0.095, sd 0.122, range 0.72-1.28; a bound at ln 0.5 = 4.9 sd below the mean
+    (ln 2: 6.5 sd above) fails by chance with probability < 10⁻⁶ per value under a normal
+    approximation, < 10⁻⁴ over the 120."""
     from slamkit.datasets import load
 
     data_dir = request.getfixturevalue("shared_data") if dataset == "sim-webmap" else None

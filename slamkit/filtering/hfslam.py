@@ -77,7 +77,7 @@ systems :meth:`~slamkit.filtering.ifls.IFLSParams.covariance_matching` (every ru
 ``F = −M/X``, so ``R ← R Ĉ / X``: the R at which the window's theoretical covariance equals its
 sample one, Mehra's covariance matching), which is what training by eqs. 49-53 converges to
 (``e⁺ = e + F`` is minimised by ``F = −e``). Measured over 10 seeds each of sim-floor,
-sim-large and sim-webmap from R × 0.25 and × 4 (30 particles): final R 0.63-1.26 × the true
+sim-large and sim-webmap from R × 0.25 and × 4 (30 particles): final R 0.72-1.28 × the true
 one. The Hf SLAM paper trains its systems offline; a trained file (``.npz``, written by
 :func:`~slamkit.filtering.ifls.save_ifls` from :func:`train_hfslam_ifls` on runs from the
 environment the filter will run in, not the evaluation run) is read through ``ifls_params``.
