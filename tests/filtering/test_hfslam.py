@@ -1,6 +1,8 @@
 """Hf SLAM pieces: the IT2 intuitionistic fuzzy system (output, gradients = finite differences,
 training, file round trip), cuckoo search (finds a known optimum, bounds, stopping), and Hf SLAM
-itself (both switches off = UFastSLAM bit for bit; R converges toward the truth from 4× and ¼)."""
+itself (both switches off = UFastSLAM bit for bit; R converges toward the truth from 4× and ¼).
+
+Seeded Monte Carlo bounds are argued in each test's docstring from measured spreads."""
 
 from __future__ import annotations
 
@@ -12,7 +14,7 @@ import pytest
 
 from slamkit.errors import EstimatorError
 from slamkit.filtering.cuckoo import CuckooConfig, cuckoo_search, mantegna_sigma, mantegna_steps
-from slamkit.filtering.hfslam import DEFAULT_IFLS_FILE, HfSLAMConfig, run_hfslam
+from slamkit.filtering.hfslam import HfSLAMConfig, run_hfslam
 from slamkit.filtering.ifls import (
     IFLSParams,
     ifls_gradients,
@@ -168,19 +170,47 @@ def test_both_switches_off_equals_ufastslam(floor_log) -> None:
     np.testing.assert_array_equal(a.pose_covariances, b.pose_covariances)
 
 
-@pytest.mark.slow
-@pytest.mark.skipif(not DEFAULT_IFLS_FILE.exists(), reason="no trained IFLS file")
 @pytest.mark.parametrize("scale", [4.0, 0.25])
 def test_R_converges_toward_truth(floor_log, scale: float) -> None:
-    """Started with R × 4 or R / 4 on an evaluation seed (21; training used 1000-1001), the
-    adapted diagonal ends within a factor 1.5 of the true R (measured: within ~5 %)."""
-    est = run_hfslam(floor_log, np.random.default_rng(0),
-                     HfSLAMConfig(particles=10, cso=False, meas_cov_scale=scale))  # fmt: skip
+    """Started with R × 4 or R / 4, the adapted diagonal (the untrained covariance-matching
+    systems, cuckoo search on) ends within [0.5, 2] × the true R, and its first value is the
+    start. (Measured over 60 runs of three simulations: 0.72-1.28; see the slow test.)"""
+    cfg = HfSLAMConfig(particles=30, meas_cov_scale=scale)
+    est = run_hfslam(floor_log, np.random.default_rng(0), cfg)
     true = np.diag(floor_log.meas_cov)
     ratio = np.asarray(est.params["R_final"]) / true
-    assert (ratio > 1 / 1.5).all() and (ratio < 1.5).all()
+    assert (ratio > 0.5).all() and (ratio < 2.0).all()
     start = np.asarray(est.params["R_diag_history"][0]) / true
     assert np.allclose(start, scale)
+    m = est.params["metrics"]
+    np.testing.assert_allclose([m["r_scale_final_range"], m["r_scale_final_bearing"]], ratio)
+
+
+#: two seeds here; benchmarks/bench_hfslam.py runs ten (benchmarks/results/hfslam-r-scales.md)
+R_SEEDS = range(2)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dataset", ["sim-floor", "sim-large", "sim-webmap"])
+def test_R_final_within_a_factor_two_from_either_start(dataset: str, request) -> None:
+    """Two seeds × starts of ×0.25 and ×4 of the Log's R (30 particles, the defaults): every
+    final diagonal within [0.5, 2] × the true R. Measured over ten seeds (120 values):
+    log-scale mean −0.095, sd 0.122, range 0.72-1.28; a bound at ln 0.5 = 4.9 sd below the mean
+    (ln 2: 6.5 sd above) fails by chance with probability < 10⁻⁶ per value under a normal
+    approximation, < 10⁻⁵ over the 24 values here."""
+    from slamkit.datasets import load
+
+    data_dir = request.getfixturevalue("shared_data") if dataset == "sim-webmap" else None
+    worst = []
+    for seed in R_SEEDS:
+        log = load(dataset, seed=seed, data_dir=data_dir)
+        true = np.diag(log.meas_cov)
+        for scale in (0.25, 4.0):
+            cfg = HfSLAMConfig(particles=30, meas_cov_scale=scale)
+            est = run_hfslam(log, np.random.default_rng(1000 + seed), cfg)
+            worst.append(np.asarray(est.params["R_final"]) / true)
+    ratio = np.array(worst)
+    assert (ratio > 0.5).all() and (ratio < 2.0).all(), ratio
 
 
 def test_plot_noise_adaptation_draws_every_diagonal_and_the_truth(rng: np.random.Generator) -> None:
@@ -208,7 +238,6 @@ def _floor_prefix(log, n: int):
                        measurements=log.measurements.select(log.measurements.pose_index <= n))  # fmt: skip
 
 
-@pytest.mark.skipif(not DEFAULT_IFLS_FILE.exists(), reason="no trained IFLS file")
 @pytest.mark.parametrize("scale", [4.0, 0.25])
 def test_ifls_bounds_hold_where_the_unbounded_R_leaves_them(floor_log, scale: float) -> None:
     """Started at R × 4 (or ¼) the unbounded adaptation moves R toward the truth, i.e. below
@@ -250,11 +279,12 @@ def test_ifls_bounds_from_the_registry_and_command_line() -> None:
 
 
 @pytest.mark.parametrize("offset", [(0.0, 0.0, 0.0), (0.4, -0.2, 0.1)])
-def test_cuckoo_fitness_numba_equals_numpy(rng: np.random.Generator, offset) -> None:
-    """Eq. 54's bearing-range log-fitness: the compiled kernel (backend "numba") = the numpy
-    expression on non-contiguous views (as ``_cuckoo`` passes them), masks and a correlated
-    R⁻¹ included; and it is eq. 54 itself, −½ Σ νᵀ R⁻¹ ν, by a per-row loop."""
-    from slamkit.filtering.hfslam import _br_log_fitness
+def test_cuckoo_fitness_is_eq54(rng: np.random.Generator, offset) -> None:
+    """Eq. 54's bearing-range log-fitness: the numpy expression on non-contiguous views (as
+    ``_cuckoo`` passes them), masks and a correlated R⁻¹ included, is −½ Σ νᵀ R⁻¹ ν by a per-row
+    loop, and the compiled one-nest fitness equals it."""
+    from slamkit.filtering import _hfslam_kernels as hk
+    from slamkit.filtering.hfslam import _br_arrays, br_log_fitness_numpy
     from slamkit.geometry import compose, wrap
 
     N, L, J = 13, 9, 5
@@ -267,8 +297,9 @@ def test_cuckoo_fitness_numba_equals_numpy(rng: np.random.Generator, offset) -> 
     Rinv = np.linalg.inv(R)
     off = np.asarray(offset)
     poses = np.column_stack([rng.normal(0, 2, (N, 2)), rng.uniform(-np.pi, np.pi, N)])
-    a = _br_log_fitness(mu, seen, Rinv, z, off, "numpy")(poses)
-    b = _br_log_fitness(mu, seen, Rinv, z, off, "numba")(poses)
+    a = br_log_fitness_numpy(mu, seen, Rinv, z, off)(poses)
+    lm, rinv, zc = _br_arrays(mu, seen, Rinv, z)
+    b = [hk._fitness(*poses[k], k, lm, rinv, zc, off, bool(off.any())) for k in range(N)]
     np.testing.assert_allclose(b, a, rtol=1e-12, atol=1e-12)
     sp = compose(poses, off)
     want = np.zeros(N)
@@ -281,3 +312,30 @@ def test_cuckoo_fitness_numba_equals_numpy(rng: np.random.Generator, offset) -> 
                 want[k] -= 0.5 * nu @ Rinv[j] @ nu
     assert np.ptp(want) > 1.0
     np.testing.assert_allclose(a, want, rtol=1e-10, atol=1e-10)
+
+
+def test_r_scales_reach_metrics_json(floor_log, tmp_path: Path) -> None:
+    """``slamkit run``'s metrics.json carries Hf SLAM's final R over the Log's R (the run's
+    ``params["metrics"]``), and reading the file back keeps them."""
+    import json
+
+    from slamkit.evaluation import Metrics
+    from slamkit.experiments.runner import head
+    from slamkit.experiments.single import run_single
+
+    log = head(floor_log, 80)
+    res = run_single(
+        "hfslam",
+        log,
+        tmp_path / "run",
+        options={"particles": 5},
+        seed=3,
+        figure=False,
+        say=lambda s: None,
+    )
+    data = json.loads((res.out / "metrics.json").read_text())
+    scale = np.asarray(res.estimate.params["R_final"]) / np.diag(log.meas_cov)
+    np.testing.assert_allclose([data["r_scale_final_range"], data["r_scale_final_bearing"]], scale)
+    back = Metrics.from_dict(data)
+    assert back["r_scale_final_range"] == data["r_scale_final_range"]
+    assert back.to_dict() == data
