@@ -11,6 +11,8 @@ EKF ignores it), ``--association`` sets ``association`` where the config has it,
 
 from __future__ import annotations
 
+import importlib
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from slamkit.experiments.methods import MethodInfo, register_method
@@ -41,64 +43,26 @@ def _bearing_range(log: Log) -> bool:
     return not log.measurements.range_only.any()
 
 
+def _lazy(target: str) -> Callable[..., Any]:
+    """The function ``"module:name"``, its module imported when it is first called."""
+    module, _, name = target.partition(":")
+
+    def call(*args: Any, **kwargs: Any) -> Any:
+        return getattr(importlib.import_module(module), name)(*args, **kwargs)
+
+    return call
+
+
 def _dead_reckoning(log: Log, rng: np.random.Generator, cfg: Any) -> Estimate:
-    from slamkit.filtering.dead_reckoning import dead_reckoning
-
-    return dead_reckoning(log, cfg)
-
-
-def _ekf(log: Log, rng: np.random.Generator, cfg: Any) -> Estimate:
-    from slamkit.filtering.ekf import run_ekf
-
-    return run_ekf(log, rng, cfg)
-
-
-def _fastslam(log: Log, rng: np.random.Generator, cfg: Any) -> Estimate:
-    from slamkit.filtering.fastslam import run_fastslam
-
-    return run_fastslam(log, rng, cfg)
-
-
-def _ro_fastslam(log: Log, rng: np.random.Generator, cfg: Any) -> Estimate:
-    from slamkit.filtering.ro_fastslam import run_ro_fastslam
-
-    return run_ro_fastslam(log, rng, cfg)
-
-
-def _ufastslam(log: Log, rng: np.random.Generator, cfg: Any) -> Estimate:
-    from slamkit.filtering.ufastslam import run_ufastslam
-
-    return run_ufastslam(log, rng, cfg)
-
-
-def _hfslam(log: Log, rng: np.random.Generator, cfg: Any) -> Estimate:
-    from slamkit.filtering.hfslam import run_hfslam
-
-    return run_hfslam(log, rng, cfg)
+    return _lazy("slamkit.filtering.dead_reckoning:dead_reckoning")(log, cfg)
 
 
 def _sam(log: Log, rng: np.random.Generator, cfg: Any) -> Estimate:
-    from slamkit.smoothing.smoothers import sam
-
-    return sam(log, cfg, rng=rng)
+    return _lazy("slamkit.smoothing.smoothers:sam")(log, cfg, rng=rng)
 
 
 def _isam2(log: Log, rng: np.random.Generator, cfg: Any) -> Estimate:
-    from slamkit.smoothing.smoothers import isam2
-
-    return isam2(log, cfg)
-
-
-def _hmm(log: Log, rng: np.random.Generator, cfg: Any) -> Estimate:
-    from slamkit.topological.method import run_hmm
-
-    return run_hmm(log, rng, cfg)
-
-
-def _hmm_applies(log: Log) -> bool:
-    from slamkit.topological.method import applies
-
-    return applies(log)
+    return _lazy("slamkit.smoothing.smoothers:isam2")(log, cfg)
 
 
 def _ekf_draws(log: Log, cfg: Any) -> bool:
@@ -126,7 +90,7 @@ for _info in (
         family="filter",
         description="EKF-SLAM; range-only beacons start in a particle filter (Herranz 2016)",
         config="slamkit.filtering.ekf:EKFConfig",
-        run=_ekf,
+        run=_lazy("slamkit.filtering.ekf:run_ekf"),
         applies=_associable,
         stochastic=_ekf_draws,
         unknown_association="nn",
@@ -136,7 +100,7 @@ for _info in (
         family="filter",
         description="FastSLAM 1.0 (Montemerlo et al. 2002), vectorised over particles",
         config=f"{_FILTERS}:FastSLAM1Config",
-        run=_fastslam,
+        run=_lazy("slamkit.filtering.fastslam:run_fastslam"),
         applies=_associable,
         stochastic=True,
         unknown_association="ml",
@@ -146,7 +110,7 @@ for _info in (
         family="filter",
         description="FastSLAM 2.0 (Montemerlo et al. 2003): observation-informed proposal",
         config=f"{_FILTERS}:FastSLAM2Config",
-        run=_fastslam,
+        run=_lazy("slamkit.filtering.fastslam:run_fastslam"),
         applies=_associable,
         stochastic=True,
         unknown_association="ml",
@@ -156,7 +120,7 @@ for _info in (
         family="filter",
         description="range-only FastSLAM, beacon filters per path particle (Herranz 2016)",
         config="slamkit.filtering.ro_fastslam:ROFastSLAMConfig",
-        run=_ro_fastslam,
+        run=_lazy("slamkit.filtering.ro_fastslam:run_ro_fastslam"),
         applies=lambda log: log.range_only and _has_known_ids(log),
         stochastic=True,
     ),
@@ -165,7 +129,7 @@ for _info in (
         family="filter",
         description="UFastSLAM (Kim et al. 2008): UKF proposal and landmark updates",
         config="slamkit.filtering.ufastslam:UFastSLAMConfig",
-        run=_ufastslam,
+        run=_lazy("slamkit.filtering.ufastslam:run_ufastslam"),
         applies=_bearing_range,
         stochastic=True,
         unknown_association="ml",
@@ -175,7 +139,7 @@ for _info in (
         family="filter",
         description="IUFastSLAM (Yan, Zhao & Xiao 2011): UFastSLAM, iterated UKF updates",
         config="slamkit.filtering.ufastslam:IUFastSLAMConfig",
-        run=_ufastslam,
+        run=_lazy("slamkit.filtering.ufastslam:run_ufastslam"),
         applies=_bearing_range,
         stochastic=True,
         unknown_association="ml",
@@ -185,7 +149,7 @@ for _info in (
         family="filter",
         description="Hf SLAM: UFastSLAM + fuzzy R adaptation (ifls) + cuckoo search (cso)",
         config="slamkit.filtering.hfslam:HfSLAMConfig",
-        run=_hfslam,
+        run=_lazy("slamkit.filtering.hfslam:run_hfslam"),
         applies=_bearing_range,
         stochastic=True,
         unknown_association="ml",
@@ -212,16 +176,16 @@ for _info in (
         family="topological",
         description="topological HMM (Fuentes et al.): place states, lidar symbols, Baum-Welch",
         config="slamkit.topological.method:HMMConfig",
-        run=_hmm,
-        applies=_hmm_applies,
+        run=_lazy("slamkit.topological.method:run_hmm"),
+        applies=_lazy("slamkit.topological.method:applies"),
     ),
     MethodInfo(
         name="dual-hmm",
         family="topological",
         description="dual HMM (Fuentes et al.): two symbol sets share one transition matrix",
         config="slamkit.topological.method:DualHMMConfig",
-        run=_hmm,
-        applies=_hmm_applies,
+        run=_lazy("slamkit.topological.method:run_hmm"),
+        applies=_lazy("slamkit.topological.method:applies"),
     ),
 ):
     register_method(_info)
