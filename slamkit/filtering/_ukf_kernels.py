@@ -89,14 +89,21 @@ def _sensor_pose(p0: float, p1: float, p2: float, o0: float, o1: float, o2: floa
 
 
 @_jit
+def _max_diagonal(S: np.ndarray) -> float:
+    """``max_i S_ii`` of a square matrix (the scale of the jitter and of the pivot floor)."""
+    mx = S[0, 0]
+    for i in range(1, S.shape[0]):
+        if S[i, i] > mx:
+            mx = S[i, i]
+    return mx
+
+
+@_jit
 def _chol_jitter(S: np.ndarray, jitter: float, L: np.ndarray) -> bool:
     """Cholesky factor of ``S + jitter · max_i S_ii · I`` into ``L``; False where a pivot is not
     positive (LAPACK's failure)."""
     n = S.shape[0]
-    mx = S[0, 0]
-    for i in range(1, n):
-        if S[i, i] > mx:
-            mx = S[i, i]
+    mx = _max_diagonal(S)
     scale = jitter * mx
     for j in range(n):
         d = S[j, j] + scale
@@ -121,10 +128,7 @@ def _chol_semidefinite(S: np.ndarray, tol: float, L: np.ndarray) -> None:
     """``unscented.cholesky_psd`` of one matrix: pivots at or below ``tol · max_i S_ii`` and their
     columns set to zero."""
     n = S.shape[0]
-    mx = S[0, 0]
-    for i in range(1, n):
-        if S[i, i] > mx:
-            mx = S[i, i]
+    mx = _max_diagonal(S)
     floor = tol * mx
     for i in range(n):
         for k in range(n):
