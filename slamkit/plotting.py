@@ -88,6 +88,24 @@ def _figure(ax: Axes | None, size: tuple[float, float]) -> tuple[Figure, Axes]:
     return fig, fig.subplots()
 
 
+def _finish(
+    fig: Figure,
+    ax: Axes,
+    title: str,
+    path: str | Path | None,
+    *,
+    legend: Literal["best", "lower right"] = "best",
+    grid: Literal["major", "both"] = "major",
+) -> Figure:
+    """Grid, legend and title on ``ax``; ``fig`` saved to ``path`` when one is given."""
+    ax.grid(True, alpha=0.3, which=grid)
+    ax.legend(loc=legend, fontsize="small")
+    ax.set_title(title)
+    if path is not None:
+        save_figure(fig, path)
+    return fig
+
+
 def _error_label(results: list[Metrics], kind: str) -> str:
     """Axis label; for ``ate`` it names the records' alignment (``none`` makes it unaligned)."""
     if kind != "ate":
@@ -147,13 +165,10 @@ def plot_trajectories(
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize="small")
     align = str(rs[0].values.get("alignment")) if aligned else "none"
-    ax.set_title(title or f"{rs[0].values.get('dataset')}: trajectories (alignment: {align})")
-    if path is not None:
-        save_figure(fig, path)
-    return fig
+    return _finish(
+        fig, ax, title or f"{rs[0].values.get('dataset')}: trajectories (alignment: {align})", path
+    )
 
 
 def plot_error_over_time(
@@ -174,12 +189,8 @@ def plot_error_over_time(
         ax.plot(t - t[0] if len(t) else t, e, lw=1.0, label=name)
     ax.set_xlabel("time since the first matched pose [s]")
     ax.set_ylabel(_error_label(rs, kind))
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize="small")
-    ax.set_title(title or f"{rs[0].values.get('dataset')}: {_ERROR_LABELS[kind].split(' [')[0]}")
-    if path is not None:
-        save_figure(fig, path)
-    return fig
+    error = _ERROR_LABELS[kind].split(" [")[0]
+    return _finish(fig, ax, title or f"{rs[0].values.get('dataset')}: {error}", path)
 
 
 def _bounds_per_row(dof: np.ndarray, runs: int, alpha: float) -> tuple[np.ndarray, np.ndarray]:
@@ -221,12 +232,7 @@ def plot_anees(
         ax.set_yscale("log")
     ax.set_xlabel("time since the first matched pose [s]")
     ax.set_ylabel("NEES [-]" if runs == 1 else f"ANEES over {runs} runs [-]")
-    ax.grid(True, alpha=0.3, which="both")
-    ax.legend(loc="best", fontsize="small")
-    ax.set_title(title or "consistency: NEES against time")
-    if path is not None:
-        save_figure(fig, path)
-    return fig
+    return _finish(fig, ax, title or "consistency: NEES against time", path, grid="both")
 
 
 def plot_nees(
@@ -261,12 +267,9 @@ def plot_nees(
         ax.set_yscale("log")
     ax.set_xlabel("time since the first matched pose [s]")
     ax.set_ylabel("NEES [-]")
-    ax.grid(True, alpha=0.3, which="both")
-    ax.legend(loc="best", fontsize="small")
-    ax.set_title(title or f"{rs[0].values.get('dataset')}: NEES against time")
-    if path is not None:
-        save_figure(fig, path)
-    return fig
+    return _finish(
+        fig, ax, title or f"{rs[0].values.get('dataset')}: NEES against time", path, grid="both"
+    )
 
 
 def plot_error_cdf(
@@ -289,12 +292,9 @@ def plot_error_cdf(
     ax.set_xlabel(_error_label(rs, kind))
     ax.set_ylabel("fraction of poses with a smaller error")
     ax.set_ylim(0, 1.02)
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="lower right", fontsize="small")
-    ax.set_title(title or f"{rs[0].values.get('dataset')}: error CDF")
-    if path is not None:
-        save_figure(fig, path)
-    return fig
+    return _finish(
+        fig, ax, title or f"{rs[0].values.get('dataset')}: error CDF", path, legend="lower right"
+    )
 
 
 def plot_dataset_overview(log: Log, dead_reckoning: Estimate) -> Figure:
@@ -435,12 +435,7 @@ def plot_estimates(
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.grid(True, alpha=0.3)
-    ax.legend(loc="best", fontsize="small")
-    ax.set_title(title)
-    if path is not None:
-        save_figure(fig, path)
-    return fig
+    return _finish(fig, ax, title, path)
 
 
 def plot_noise_adaptation(
