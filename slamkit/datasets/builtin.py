@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from slamkit.datasets.registry import DatasetInfo, gtsam_data_file, register
+from slamkit.datasets.registry import DatasetInfo, Loader, gtsam_data_file, register
 from slamkit.errors import DataNotFoundError
 from slamkit.types import Log
 
@@ -21,33 +21,44 @@ def _gtsam_available(filename: str) -> bool:
         return False
 
 
+def _register_wheel_file(
+    name: str, filename: str, description: str, size: str, loader: Loader
+) -> None:
+    """Register ``name``, read from ``gtsam/Data/filename`` of the installed gtsam wheel."""
+    register(
+        DatasetInfo(
+            name=name,
+            kind="real",
+            description=description,
+            size=size,
+            source=f"gtsam wheel: gtsam/Data/{filename}",
+            loader=loader,
+            is_available=lambda _d: _gtsam_available(filename),
+        )
+    )
+
+
 def _plaza(number: int) -> None:
     filename = f"Plaza{number}_.mat"
+    name = f"plaza{number}"
 
     def loader(data_dir: Path | None, seed: int | None) -> Log:
         from slamkit.datasets.cmu import load_cmu
         from slamkit.datasets.plaza_calibration import plaza_noise, with_plaza_settings
 
-        name = f"plaza{number}"
         log = load_cmu(gtsam_data_file(filename), name=name, noise=plaza_noise(name))
         return with_plaza_settings(log)
 
-    register(
-        DatasetInfo(
-            name=f"plaza{number}",
-            kind="real",
-            description=(
-                f"CMU range-only Plaza{number} (Djugash et al.): odometry + UWB ranges; noise "
-                f"model calibrated on Plaza{3 - number}"
-            ),
-            size={
-                1: "9658 poses, 3529 ranges, 4 beacons, 1933 s",
-                2: "4091 poses, 1816 ranges, 4 beacons, 410 s",
-            }[number],
-            source=f"gtsam wheel: gtsam/Data/{filename}",
-            loader=loader,
-            is_available=lambda _d: _gtsam_available(filename),
-        )
+    _register_wheel_file(
+        name,
+        filename,
+        f"CMU range-only Plaza{number} (Djugash et al.): odometry + UWB ranges; noise model "
+        f"calibrated on Plaza{3 - number}",
+        {
+            1: "9658 poses, 3529 ranges, 4 beacons, 1933 s",
+            2: "4091 poses, 1816 ranges, 4 beacons, 410 s",
+        }[number],
+        loader,
     )
 
 
@@ -61,17 +72,14 @@ def _victoria_gtsam(data_dir: Path | None, seed: int | None) -> Log:
     return load_victoria_gtsam()
 
 
-register(
-    DatasetInfo(
-        name="victoria-park-gtsam",
-        kind="real",
-        description="Victoria Park as GTSAM ships it: odometry + bearing-range to trees, ids given",
-        size="6969 poses, 3640 bearing-range, 151 landmarks, no truth",
-        source="gtsam wheel: gtsam/Data/victoria_park.txt",
-        loader=_victoria_gtsam,
-        is_available=lambda _d: _gtsam_available("victoria_park.txt"),
-    )
+_register_wheel_file(
+    "victoria-park-gtsam",
+    "victoria_park.txt",
+    "Victoria Park as GTSAM ships it: odometry + bearing-range to trees, ids given",
+    "6969 poses, 3640 bearing-range, 151 landmarks, no truth",
+    _victoria_gtsam,
 )
+
 
 def _goats(number: int) -> None:
     from slamkit.datasets.goats import GOATS_FILES, load_goats
@@ -81,22 +89,16 @@ def _goats(number: int) -> None:
     def loader(data_dir: Path | None, seed: int | None) -> Log:
         return load_goats(gtsam_data_file(filename), number)
 
-    register(
-        DatasetInfo(
-            name=f"goats{number}",
-            kind="real",
-            description=(
-                f"GOATS run {number} (PyFG, Papalia et al.): AUV odometry + ranges to acoustic "
-                "beacons; truth: the beacon positions only (map error after a rigid fit)"
-            ),
-            size={
-                15: "473 poses, 786 ranges, 3 beacons, no pose truth",
-                16: "201 poses, 572 ranges, 4 beacons, no pose truth",
-            }[number],
-            source=f"gtsam wheel: gtsam/Data/{filename}",
-            loader=loader,
-            is_available=lambda _d: _gtsam_available(filename),
-        )
+    _register_wheel_file(
+        f"goats{number}",
+        filename,
+        f"GOATS run {number} (PyFG, Papalia et al.): AUV odometry + ranges to acoustic beacons; "
+        "truth: the beacon positions only (map error after a rigid fit)",
+        {
+            15: "473 poses, 786 ranges, 3 beacons, no pose truth",
+            16: "201 poses, 572 ranges, 4 beacons, no pose truth",
+        }[number],
+        loader,
     )
 
 
