@@ -58,40 +58,32 @@ _CHOICE = (
 )
 _RANGE_FIT = "slamkit.calibration.fit_range_model: least squares through the origin, r = s d"
 
+
+def _fitted_on(other: str, ranges: int, range_scale: float, range_sigma: float) -> DatasetNoise:
+    """What a Plaza run is given: the range model fitted on the ``other`` run (its ``ranges``
+    ranges against its truth) and the per-metre control noise chosen there."""
+    return DatasetNoise(
+        range_scale=range_scale,
+        range_sigma=range_sigma,
+        control_sigmas=(0.05, 0.05, 0.01),
+        control_floor_sigmas=CONTROL_FLOOR_SIGMAS,
+        control_unit="metre",
+        provenance={
+            "range_scale, range_sigma": f"fitted on {other} ({_RANGE_FIT}; {ranges} ranges against "
+            f"{other}'s truth; {_DATE})",
+            "control_sigmas": f"per metre travelled, chosen on {other} (lowest EKF and range-only "
+            f"FastSLAM ATE + map error over CONTROL_GRID; {_DATE})",
+            "control_floor_sigmas": "per step, in quadrature (a robot standing still does not "
+            "diffuse)",
+            "calibration, not self-calibration": _CHOICE,
+        },
+    )
+
+
 #: what each run is given, fitted on the other run (see the module docstring)
 PLAZA_NOISE: dict[str, DatasetNoise] = {
-    "plaza1": DatasetNoise(
-        range_scale=1.0697356968744027,
-        range_sigma=0.5610827387911573,
-        control_sigmas=(0.05, 0.05, 0.01),
-        control_floor_sigmas=CONTROL_FLOOR_SIGMAS,
-        control_unit="metre",
-        provenance={
-            "range_scale, range_sigma": f"fitted on plaza2 ({_RANGE_FIT}; 1816 ranges against "
-            f"plaza2's truth; {_DATE})",
-            "control_sigmas": "per metre travelled, chosen on plaza2 (lowest EKF and range-only "
-            f"FastSLAM ATE + map error over CONTROL_GRID; {_DATE})",
-            "control_floor_sigmas": "per step, in quadrature (a robot standing still does not "
-            "diffuse)",
-            "calibration, not self-calibration": _CHOICE,
-        },
-    ),
-    "plaza2": DatasetNoise(
-        range_scale=1.0701050237287886,
-        range_sigma=0.5406577691986346,
-        control_sigmas=(0.05, 0.05, 0.01),
-        control_floor_sigmas=CONTROL_FLOOR_SIGMAS,
-        control_unit="metre",
-        provenance={
-            "range_scale, range_sigma": f"fitted on plaza1 ({_RANGE_FIT}; 3529 ranges against "
-            f"plaza1's truth; {_DATE})",
-            "control_sigmas": "per metre travelled, chosen on plaza1 (lowest EKF and range-only "
-            f"FastSLAM ATE + map error over CONTROL_GRID; {_DATE})",
-            "control_floor_sigmas": "per step, in quadrature (a robot standing still does not "
-            "diffuse)",
-            "calibration, not self-calibration": _CHOICE,
-        },
-    ),
+    "plaza1": _fitted_on("plaza2", 1816, 1.0697356968744027, 0.5610827387911573),
+    "plaza2": _fitted_on("plaza1", 3529, 1.0701050237287886, 0.5406577691986346),
 }
 
 #: the other run each Plaza run is calibrated on
