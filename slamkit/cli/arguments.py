@@ -66,16 +66,19 @@ def add_dataset_option(sp: argparse.ArgumentParser) -> None:
     )
 
 
-def add_data(sp: argparse.ArgumentParser, dataset: bool = True) -> None:
+def add_data(
+    sp: argparse.ArgumentParser,
+    dataset: bool = True,
+    seed: str | None = "seed of a simulated run / a method",
+) -> None:
     """``--dataset`` (required unless ``dataset`` is False), ``--data-dir``,
-    ``--dataset-option``, ``--seed``."""
+    ``--dataset-option``, ``--seed`` (its help ``seed``; none where ``seed`` is None)."""
     if dataset:
         sp.add_argument("--dataset", required=True, help=DATASET_HELP)
     sp.add_argument("--data-dir", default=None, help="folder with data files (else $SLAMKIT_DATA)")
     add_dataset_option(sp)
-    sp.add_argument(
-        "--seed", type=parse_seed, default=None, help="seed of a simulated run / a method"
-    )
+    if seed is not None:
+        sp.add_argument("--seed", type=parse_seed, default=None, help=seed)
 
 
 def add_file_output(sp: argparse.ArgumentParser) -> None:

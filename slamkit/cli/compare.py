@@ -7,10 +7,9 @@ from __future__ import annotations
 import argparse
 
 from slamkit.cli.arguments import (
-    DATASET_HELP,
     add_alignment,
     add_calibrate_on,
-    add_dataset_option,
+    add_data,
     calibration,
     dataset_options,
     parse_seed,
@@ -25,9 +24,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     sp = sub.add_parser(
         "compare", help="run many methods × seeded runs on one dataset; table, CSV, figures"
     )
-    sp.add_argument("--dataset", required=True, help=DATASET_HELP)
-    sp.add_argument("--data-dir", default=None, help="folder with data files (else $SLAMKIT_DATA)")
-    add_dataset_option(sp)
+    add_data(sp, seed=None)  # compare's --seed below is the base of every run's seed
     sp.add_argument(
         "--methods", default=None, help="comma-separated names (default: every method that applies)"
     )

@@ -5,14 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from slamkit.cli.arguments import (
-    WIDTH,
-    add_dataset_option,
-    clip,
-    dataset_options,
-    parse_seed,
-    table,
-)
+from slamkit.cli.arguments import WIDTH, add_data, clip, dataset_options, table
 
 __all__ = ["add_parser", "main"]
 
@@ -24,9 +17,7 @@ def add_parser(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None
     sp.add_argument(
         "name", metavar="NAME", nargs="?", help="a dataset (or a Log .npz) to describe in full"
     )
-    sp.add_argument("--data-dir", default=None, help="folder with data files (else $SLAMKIT_DATA)")
-    sp.add_argument("--seed", type=parse_seed, default=None, help="seed of a simulated run")
-    add_dataset_option(sp)
+    add_data(sp, dataset=False, seed="seed of a simulated run")
     sp.set_defaults(func=main)
 
 
