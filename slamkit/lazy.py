@@ -12,7 +12,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
-__all__ = ["LazyImport", "chi2", "stats"]
+__all__ = ["LazyImport", "PluginModules", "chi2", "import_object", "stats"]
 
 
 class LazyImport:
@@ -41,6 +41,31 @@ class LazyImport:
         where = self._module + (f".{self._attribute}" if self._attribute else "")
         state = "imported" if self._target is not None else "not imported yet"
         return f"<lazy {where}, {state}>"
+
+
+def import_object(target: str) -> Any:
+    """The object at ``"module:qualname"`` (``qualname`` may be dotted: ``"m:Class.attr"``)."""
+    module, _, qualname = target.partition(":")
+    obj: Any = importlib.import_module(module)
+    for part in qualname.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+class PluginModules:
+    """The modules that fill a registry with its built-in entries, imported by name on the
+    registry's first query (so the registry itself depends on none of them)."""
+
+    def __init__(self, modules: tuple[str, ...]) -> None:
+        self.modules = modules
+        self._loaded = False
+
+    def load(self) -> None:
+        """Import the modules, once."""
+        if not self._loaded:
+            self._loaded = True  # before the imports: their registrations come back here
+            for module in self.modules:
+                importlib.import_module(module)
 
 
 #: :mod:`scipy.stats`, imported at first use

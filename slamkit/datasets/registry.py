@@ -17,7 +17,6 @@ The built-in datasets (:mod:`slamkit.datasets.builtin`) register on the registry
 
 from __future__ import annotations
 
-import importlib
 import importlib.util
 import os
 from collections.abc import Callable, Mapping
@@ -26,6 +25,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
 from slamkit.errors import DataNotFoundError, DatasetError
+from slamkit.lazy import PluginModules
 from slamkit.validation import check_seed
 
 if TYPE_CHECKING:
@@ -144,20 +144,12 @@ BUILTIN_MODULES = (
     "slamkit.datasets.home",  # sim-home
     "slamkit.datasets.worlds",  # sim-*
 )
-_BUILTIN_LOADED = False
-
-
-def _load_builtin() -> None:
-    global _BUILTIN_LOADED
-    if not _BUILTIN_LOADED:
-        _BUILTIN_LOADED = True  # before the imports: their registrations come back here
-        for module in BUILTIN_MODULES:
-            importlib.import_module(module)
+_BUILTIN = PluginModules(BUILTIN_MODULES)
 
 
 def register(info: DatasetInfo) -> DatasetInfo:
     """Add a dataset to the registry (its name must be new)."""
-    _load_builtin()
+    _BUILTIN.load()
     if info.name in _REGISTRY:
         raise ValueError(f"dataset {info.name!r} is already registered")
     _REGISTRY[info.name] = info
@@ -166,14 +158,14 @@ def register(info: DatasetInfo) -> DatasetInfo:
 
 def list_datasets() -> list[DatasetInfo]:
     """Every registered dataset, real ones first, then by name."""
-    _load_builtin()
+    _BUILTIN.load()
     return sorted(_REGISTRY.values(), key=lambda d: (d.kind != "real", d.name))
 
 
 def get(name: str) -> DatasetInfo:
     """The registered dataset ``name``, or the Log file at the path ``name`` (:func:`log_file`);
     :class:`DatasetError` listing the known names otherwise."""
-    _load_builtin()
+    _BUILTIN.load()
     info = _REGISTRY.get(name)
     if info is not None:
         return info

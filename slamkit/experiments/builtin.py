@@ -11,11 +11,11 @@ EKF ignores it), ``--association`` sets ``association`` where the config has it,
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from slamkit.experiments.methods import MethodInfo, register_method
+from slamkit.lazy import import_object
 
 if TYPE_CHECKING:
     import numpy as np
@@ -45,10 +45,9 @@ def _bearing_range(log: Log) -> bool:
 
 def _lazy(target: str) -> Callable[..., Any]:
     """The function ``"module:name"``, its module imported when it is first called."""
-    module, _, name = target.partition(":")
 
     def call(*args: Any, **kwargs: Any) -> Any:
-        return getattr(importlib.import_module(module), name)(*args, **kwargs)
+        return import_object(target)(*args, **kwargs)
 
     return call
 

@@ -14,13 +14,13 @@ the methods that use them).
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import typing
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal
 
 from slamkit.errors import SlamkitError
+from slamkit.lazy import PluginModules, import_object
 from slamkit.validation import check_seed, draw_seed
 
 if TYPE_CHECKING:
@@ -68,10 +68,7 @@ class MethodInfo:
         """The config dataclass (imported here when :attr:`config` names where it is)."""
         if not isinstance(self.config, str):
             return self.config
-        module, _, qualname = self.config.partition(":")
-        target: Any = importlib.import_module(module)
-        for part in qualname.split("."):
-            target = getattr(target, part)
+        target = import_object(self.config)
         if not (isinstance(target, type) and dataclasses.is_dataclass(target)):
             raise TypeError(f"method {self.name!r}: config {self.config!r} is not a dataclass")
         return target
@@ -92,7 +89,7 @@ _METHODS: dict[str, MethodInfo] = {}
 def register_method(info: MethodInfo) -> MethodInfo:
     """Add a method to the registry (its name must be new). A config given as a class must be a
     dataclass; one given as ``"module:Class"`` is checked when first imported."""
-    _load_builtin()
+    _BUILTIN.load()
     if info.name in _METHODS:
         raise ValueError(f"method {info.name!r} is already registered")
     if not isinstance(info.config, str) and not dataclasses.is_dataclass(info.config):
@@ -104,25 +101,17 @@ def register_method(info: MethodInfo) -> MethodInfo:
 #: the module that registers the built-in methods, imported by name on the registry's first
 #: query (a plugin: the registry itself depends on none of the estimators)
 BUILTIN_MODULES = ("slamkit.experiments.builtin",)
-_BUILTIN_LOADED = False
-
-
-def _load_builtin() -> None:
-    global _BUILTIN_LOADED
-    if not _BUILTIN_LOADED:
-        _BUILTIN_LOADED = True  # before the imports: their registrations come back here
-        for module in BUILTIN_MODULES:
-            importlib.import_module(module)
+_BUILTIN = PluginModules(BUILTIN_MODULES)
 
 
 def list_methods() -> list[MethodInfo]:
-    _load_builtin()
+    _BUILTIN.load()
     order = {"baseline": 0, "filter": 1, "smoother": 2, "topological": 3}
     return sorted(_METHODS.values(), key=lambda m: (order[m.family], m.name))
 
 
 def get_method(name: str) -> MethodInfo:
-    _load_builtin()
+    _BUILTIN.load()
     try:
         return _METHODS[name]
     except KeyError:
