@@ -337,7 +337,7 @@ def single_cluster(points: ArrayLike, log_w: ArrayLike, separation: float = 8.0)
     _, vecs = np.linalg.eigh(cov)
     t = (p - mean) @ vecs[:, -1]
     split = 0.0
-    for _ in range(10):  # 1D Lloyd iterations
+    for _ in range(11):  # 10 1D Lloyd iterations, then the two means at the split they reach
         left = t < split
         wl, wr = w[left].sum(), w[~left].sum()
         if wl <= 0 or wr <= 0:
@@ -345,12 +345,6 @@ def single_cluster(points: ArrayLike, log_w: ArrayLike, separation: float = 8.0)
         c1 = (w[left] @ t[left]) / wl
         c2 = (w[~left] @ t[~left]) / wr
         split = 0.5 * (c1 + c2)
-    left = t < split
-    wl, wr = w[left].sum(), w[~left].sum()
-    if wl <= 0 or wr <= 0:
-        return True
-    c1 = (w[left] @ t[left]) / wl
-    c2 = (w[~left] @ t[~left]) / wr
     v1 = (w[left] @ (t[left] - c1) ** 2) / wl
     v2 = (w[~left] @ (t[~left] - c2) ** 2) / wr
     stat = (c1 - c2) ** 2 / max(v1 + v2, 1e-300)
