@@ -27,7 +27,7 @@ A registered loader takes ``(data_dir, seed)``; ``seed=None`` means 0, and the r
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -459,69 +459,75 @@ def beacon_field(
 DEFAULT_BEACONS = 16
 
 
-def _seeded(world: World, seed: int | None) -> Log:
-    s = 0 if seed is None else int(seed)
-    return simulate(world, np.random.default_rng(s), SimConfig(), seed=s)
+def _register_world(
+    name: str,
+    description: str,
+    size: str,
+    world: Callable[[Path | None], World],
+    *,
+    source: str = "simulated (seeded; bit-identical for the same seed)",
+    needs: tuple[str, ...] = (),
+    how_to_get: str = "",
+) -> None:
+    """Register ``name``: ``world(data_dir)`` simulated with ``default_rng(seed)`` (seed 0 when
+    none is given)."""
+
+    def loader(data_dir: Path | None, seed: int | None) -> Log:
+        s = 0 if seed is None else int(seed)
+        return simulate(world(data_dir), np.random.default_rng(s), SimConfig(), seed=s)
+
+    register(
+        DatasetInfo(
+            name=name,
+            kind="simulated",
+            description=description,
+            size=size,
+            source=source,
+            loader=loader,
+            needs=needs,
+            how_to_get=how_to_get,
+        )
+    )
 
 
 def _register_all() -> None:
-    simulated = "simulated (seeded; bit-identical for the same seed)"
-    register(
-        DatasetInfo(
-            name="sim-floor",
-            kind="simulated",
-            description="the Hf SLAM paper's floor: Ackermann car on an 18-waypoint tour, "
-            "range-bearing sensor (15 m), the paper's noise",
-            size="17 features, 18 waypoints, 16 × 17 m, 399 poses (dt 0.1 s)",
-            source=simulated,
-            loader=lambda data_dir, seed: _seeded(floor_world(), seed),
-        )
+    _register_world(
+        "sim-floor",
+        "the Hf SLAM paper's floor: Ackermann car on an 18-waypoint tour, range-bearing sensor "
+        "(15 m), the paper's noise",
+        "17 features, 18 waypoints, 16 × 17 m, 399 poses (dt 0.1 s)",
+        lambda _d: floor_world(),
     )
-    register(
-        DatasetInfo(
-            name="sim-large",
-            kind="simulated",
-            description="the Hf SLAM paper's large area ('Victoria Park' simulation): Ackermann "
-            "car, range-bearing sensor (30 m), the paper's noise",
-            size="73 features, 79 waypoints, 250 × 300 m, 2548 poses (dt 0.1 s)",
-            source=simulated,
-            loader=lambda data_dir, seed: _seeded(large_world(), seed),
-        )
+    _register_world(
+        "sim-large",
+        "the Hf SLAM paper's large area ('Victoria Park' simulation): Ackermann car, "
+        "range-bearing sensor (30 m), the paper's noise",
+        "73 features, 79 waypoints, 250 × 300 m, 2548 poses (dt 0.1 s)",
+        lambda _d: large_world(),
     )
-    register(
-        DatasetInfo(
-            name="sim-pythonrobotics",
-            kind="simulated",
-            description="PythonRobotics FastSLAM set-up: unicycle circle, 8 landmarks, "
-            "range-bearing (20 m); control_cov/meas_cov hold the true noise, meta the filter's",
-            size="8 landmarks, 501 poses (dt 0.1 s)",
-            source=simulated,
-            loader=lambda data_dir, seed: _seeded(pythonrobotics_world(), seed),
-        )
+    _register_world(
+        "sim-pythonrobotics",
+        "PythonRobotics FastSLAM set-up: unicycle circle, 8 landmarks, range-bearing (20 m); "
+        "control_cov/meas_cov hold the true noise, meta the filter's",
+        "8 landmarks, 501 poses (dt 0.1 s)",
+        lambda _d: pythonrobotics_world(),
     )
-    register(
-        DatasetInfo(
-            name="sim-webmap",
-            kind="simulated",
-            description="Tim Bailey's simulator on his example_webmap (2 loops, 30 m "
-            "semicircular range-bearing sensor)",
-            size="35 landmarks, 17 waypoints, ~18000 poses (dt 0.025 s)",
-            source=f"simulated on DATA_DIR/{BAILEY_WEBMAP_FILE}",
-            loader=lambda data_dir, seed: _seeded(webmap_world(data_dir), seed),
-            needs=(BAILEY_WEBMAP_FILE,),
-            how_to_get=_BAILEY_HOW_TO_GET,
-        )
+    _register_world(
+        "sim-webmap",
+        "Tim Bailey's simulator on his example_webmap (2 loops, 30 m semicircular range-bearing "
+        "sensor)",
+        "35 landmarks, 17 waypoints, ~18000 poses (dt 0.025 s)",
+        webmap_world,
+        source=f"simulated on DATA_DIR/{BAILEY_WEBMAP_FILE}",
+        needs=(BAILEY_WEBMAP_FILE,),
+        how_to_get=_BAILEY_HOW_TO_GET,
     )
-    register(
-        DatasetInfo(
-            name="sim-beacons",
-            kind="simulated",
-            description="range-only beacon field, unicycle lawn-mower tour (beacon_field(n) "
-            "builds one of any size)",
-            size=f"{DEFAULT_BEACONS} beacons, 60 × 60 m, 30 m range",
-            source=simulated,
-            loader=lambda data_dir, seed: _seeded(beacon_field(DEFAULT_BEACONS), seed),
-        )
+    _register_world(
+        "sim-beacons",
+        "range-only beacon field, unicycle lawn-mower tour (beacon_field(n) builds one of any "
+        "size)",
+        f"{DEFAULT_BEACONS} beacons, 60 × 60 m, 30 m range",
+        lambda _d: beacon_field(DEFAULT_BEACONS),
     )
 
 
