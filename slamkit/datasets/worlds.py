@@ -135,6 +135,37 @@ SEED000_WHEELBASE = 1.0
 SEED000_DT = 0.1
 
 
+def _paper_car_world(
+    name: str,
+    wp: FloatArray,
+    features: FloatArray,
+    start: tuple[float, float, float],
+    speed: float,
+    max_range: float,
+    area: str,
+) -> World:
+    """A tour of the Hf SLAM paper's simulations: its Ackermann car (steering limits, noise, dt)
+    and bearing-range sensor to ``max_range`` on our layout ``wp``, ``features``, ``start``."""
+    return World(
+        name=name,
+        landmarks=features,
+        waypoints=wp,
+        vehicle=Vehicle(
+            "ackermann",
+            speed,
+            SEED000_MAX_STEER,
+            SEED000_MAX_STEER_RATE,
+            wheelbase=SEED000_WHEELBASE,
+        ),
+        controller=WaypointFollower(at_waypoint=1.0, n_loops=1),
+        sensor=SensorSpec("bearing-range", max_range, SEED000_RANGE_SIGMA, SEED000_BEARING_SIGMA),
+        control_sigmas=SEED000_CONTROL_SIGMAS,
+        dt=SEED000_DT,
+        initial_pose=start,
+        source=f"the Hf SLAM paper §4 / Table 1 {area} (noise and limits); layout by slamkit",
+    )
+
+
 def floor_world(speed: float = 1.0) -> World:
     """``sim-floor``: the Hf SLAM paper, Table 1 "floor" — 17 features, 18 waypoints, 16 × 17 m,
     15 m range.
@@ -152,24 +183,7 @@ def floor_world(speed: float = 1.0) -> World:
     wp, features, start = _tour_world_layout(
         _superellipse((8.0, 8.5), 5.5, 6.0, 4.0), 18, 17, (1.5, 2.0, 1.0)
     )
-    return World(
-        name="sim-floor",
-        landmarks=features,
-        waypoints=wp,
-        vehicle=Vehicle(
-            "ackermann",
-            speed,
-            SEED000_MAX_STEER,
-            SEED000_MAX_STEER_RATE,
-            wheelbase=SEED000_WHEELBASE,
-        ),
-        controller=WaypointFollower(at_waypoint=1.0, n_loops=1),
-        sensor=SensorSpec("bearing-range", 15.0, SEED000_RANGE_SIGMA, SEED000_BEARING_SIGMA),
-        control_sigmas=SEED000_CONTROL_SIGMAS,
-        dt=SEED000_DT,
-        initial_pose=start,
-        source="the Hf SLAM paper §4 / Table 1 floor (noise and limits); layout by slamkit",
-    )
+    return _paper_car_world("sim-floor", wp, features, start, speed, 15.0, "floor")
 
 
 def large_world(speed: float = 3.0) -> World:
@@ -184,24 +198,7 @@ def large_world(speed: float = 3.0) -> World:
     wp, features, start = _tour_world_layout(
         _lobed(3, 0.3, (250.0, 300.0), 20.0), 79, 73, (8.0, 12.0, 6.0, 15.0)
     )
-    return World(
-        name="sim-large",
-        landmarks=features,
-        waypoints=wp,
-        vehicle=Vehicle(
-            "ackermann",
-            speed,
-            SEED000_MAX_STEER,
-            SEED000_MAX_STEER_RATE,
-            wheelbase=SEED000_WHEELBASE,
-        ),
-        controller=WaypointFollower(at_waypoint=1.0, n_loops=1),
-        sensor=SensorSpec("bearing-range", 30.0, SEED000_RANGE_SIGMA, SEED000_BEARING_SIGMA),
-        control_sigmas=SEED000_CONTROL_SIGMAS,
-        dt=SEED000_DT,
-        initial_pose=start,
-        source="the Hf SLAM paper §4 / Table 1 large area (noise and limits); layout by slamkit",
-    )
+    return _paper_car_world("sim-large", wp, features, start, speed, 30.0, "large area")
 
 
 # --------------------------------------------------------------------------------------------
