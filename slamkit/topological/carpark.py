@@ -28,10 +28,10 @@ from slamkit.topological.training import (
     fit_states,
     transition_counts,
 )
+from slamkit.types import FloatArray
 
 __all__ = ["CarparkCheck", "carpark_check", "load_carpark_scans"]
 
-FloatArray = NDArray[np.float64]
 NO_RETURN = 81.91
 
 

@@ -29,10 +29,11 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from slamkit.errors import EstimatorError
 from slamkit.numerics import logsumexp  # re-exported, and used by the recursions
+from slamkit.types import FloatArray, IntArray
 
 __all__ = [
     "HMM",
@@ -59,9 +60,6 @@ __all__ = [
     "symbol_counts",
     "viterbi",
 ]
-
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 
 def _log(p: ArrayLike) -> FloatArray:

@@ -31,7 +31,7 @@ from slamkit.geometry import between, compose
 from slamkit.models import motion_model
 from slamkit.topological.hmm import HMM, forward, viterbi
 from slamkit.topological.training import TopologicalModel
-from slamkit.types import Log
+from slamkit.types import FloatArray, IntArray, Log
 
 __all__ = [
     "Decoder",
@@ -42,8 +42,6 @@ __all__ = [
     "select_model",
 ]
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 Decoder = Literal["forward", "viterbi-buffer"]
 
 

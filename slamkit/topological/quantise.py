@@ -31,9 +31,10 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from slamkit.errors import EstimatorError
+from slamkit.types import FloatArray, IntArray
 
 __all__ = [
     "Codebook",
@@ -44,8 +45,6 @@ __all__ = [
     "sq_distances",
 ]
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 QuantiserKind = Literal["kmeans", "affinity"]
 
 

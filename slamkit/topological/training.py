@@ -40,7 +40,7 @@ from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from slamkit.errors import EstimatorError
 from slamkit.models import motion_model
@@ -56,6 +56,7 @@ from slamkit.topological.hmm import (
     shared_stats_of,
 )
 from slamkit.topological.quantise import Codebook, QuantiserKind, fit_codebook, kmeans
+from slamkit.types import FloatArray, IntArray
 
 __all__ = [
     "FitKind",
@@ -77,8 +78,6 @@ __all__ = [
     "transition_points",
 ]
 
-FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 LabelSource = Literal["truth", "odometry"]
 FitKind = Literal["counts", "baum-welch"]
 
