@@ -52,16 +52,17 @@ def _lazy(target: str) -> Callable[..., Any]:
     return call
 
 
+# the estimators whose signature is not run(log, rng, config)
 def _dead_reckoning(log: Log, rng: np.random.Generator, cfg: Any) -> Estimate:
-    return _lazy("slamkit.filtering.dead_reckoning:dead_reckoning")(log, cfg)
+    return import_object("slamkit.filtering.dead_reckoning:dead_reckoning")(log, cfg)
 
 
 def _sam(log: Log, rng: np.random.Generator, cfg: Any) -> Estimate:
-    return _lazy("slamkit.smoothing.smoothers:sam")(log, cfg, rng=rng)
+    return import_object("slamkit.smoothing.smoothers:sam")(log, cfg, rng=rng)
 
 
 def _isam2(log: Log, rng: np.random.Generator, cfg: Any) -> Estimate:
-    return _lazy("slamkit.smoothing.smoothers:isam2")(log, cfg)
+    return import_object("slamkit.smoothing.smoothers:isam2")(log, cfg)
 
 
 def _ekf_draws(log: Log, cfg: Any) -> bool:
