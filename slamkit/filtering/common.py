@@ -26,6 +26,7 @@ __all__ = [
     "CONTROL_BIAS_BOUNDS",
     "FILTER_ASSOCIATION_BOUNDS",
     "LANDMARK_SLOT_FILL",
+    "NOISE_OVERRIDE_BOUNDS",
     "ControlBiasOptions",
     "ControlNoiseUnit",
     "FilterAssociationOptions",
@@ -127,6 +128,17 @@ class ControlBiasOptions:
 CONTROL_BIAS_BOUNDS: dict[str, Bound] = {
     "control_bias_sigmas": "sigma0",
     "control_bias_tau": "positive",
+}
+
+
+#: the bounds of the noise options the EKF's and FastSLAM's configs share: overrides of the
+#: Log's Q and R, the per-metre model's floor, a known range scale
+NOISE_OVERRIDE_BOUNDS: dict[str, Bound] = {
+    "control_sigmas": "sigma",
+    "control_floor_sigmas": "sigma0",
+    "range_sigma": "sigma",
+    "bearing_sigma": "sigma",
+    "range_scale": "sigma",
 }
 
 

@@ -67,6 +67,7 @@ from slamkit.filtering.beacon_pf import BEACON_INIT_BOUNDS, BEACON_START_BYTES, 
 from slamkit.filtering.beacon_start import BeaconStart, beacon_start_step
 from slamkit.filtering.common import (
     FILTER_ASSOCIATION_BOUNDS,
+    NOISE_OVERRIDE_BOUNDS,
     ControlNoiseUnit,
     FilterAssociationOptions,
     filter_noise,
@@ -154,12 +155,17 @@ class EKFConfig(FilterAssociationOptions, BeaconInitOptions):
     association: EKFAssociation = "known"
 
     def __post_init__(self) -> None:
-        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **BEACON_INIT_BOUNDS,
-                            "range_scale": "sigma", "gate": "probability",
-                            "range_bias_sigma": "sigma0", "control_sigmas": "sigma",
-                            "control_floor_sigmas": "sigma0",
-                            "range_sigma": "sigma", "bearing_sigma": "sigma",
-                            "particles": "count0"})  # fmt: skip
+        check_bounds(
+            self,
+            {
+                **FILTER_ASSOCIATION_BOUNDS,
+                **BEACON_INIT_BOUNDS,
+                **NOISE_OVERRIDE_BOUNDS,
+                "gate": "probability",
+                "range_bias_sigma": "sigma0",
+                "particles": "count0",
+            },
+        )
         validate_association_options(
             self, EKF_ASSOCIATIONS, "per-particle 'ml' is for the FastSLAM family"
         )

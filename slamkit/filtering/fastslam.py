@@ -95,6 +95,7 @@ from slamkit.filtering.beacon_pf import BEACON_INIT_BOUNDS, BEACON_START_BYTES, 
 from slamkit.filtering.common import (
     CONTROL_BIAS_BOUNDS,
     FILTER_ASSOCIATION_BOUNDS,
+    NOISE_OVERRIDE_BOUNDS,
     ControlBiasOptions,
     ControlNoiseUnit,
     FilterAssociationOptions,
@@ -206,12 +207,17 @@ class FastSLAMConfig(FilterAssociationOptions, BeaconInitOptions, ControlBiasOpt
     association: FastSLAMAssociation = "known"
 
     def __post_init__(self) -> None:
-        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **BEACON_INIT_BOUNDS,
-                            **CONTROL_BIAS_BOUNDS, "particles": "count",
-                            "resample_threshold": "fraction", "range_scale": "sigma",
-                            "range_sigma": "sigma", "bearing_sigma": "sigma",
-                            "control_sigmas": "sigma",
-                            "control_floor_sigmas": "sigma0"})  # fmt: skip
+        check_bounds(
+            self,
+            {
+                **FILTER_ASSOCIATION_BOUNDS,
+                **BEACON_INIT_BOUNDS,
+                **CONTROL_BIAS_BOUNDS,
+                **NOISE_OVERRIDE_BOUNDS,
+                "particles": "count",
+                "resample_threshold": "fraction",
+            },
+        )
         validate_association_options(self, FASTSLAM_ASSOCIATIONS, "nn/jcbb are the EKF's")
         if self.motion_noise not in ("control", "pose"):
             raise EstimatorError(f"FastSLAMConfig: motion_noise must be 'control' or 'pose', "
