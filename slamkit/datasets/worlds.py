@@ -27,7 +27,7 @@ A registered loader takes ``(data_dir, seed)``; ``seed=None`` means 0, and the r
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -135,6 +135,37 @@ SEED000_WHEELBASE = 1.0
 SEED000_DT = 0.1
 
 
+def _paper_car_world(
+    name: str,
+    wp: FloatArray,
+    features: FloatArray,
+    start: tuple[float, float, float],
+    speed: float,
+    max_range: float,
+    area: str,
+) -> World:
+    """A tour of the Hf SLAM paper's simulations: its Ackermann car (steering limits, noise, dt)
+    and bearing-range sensor to ``max_range`` on our layout ``wp``, ``features``, ``start``."""
+    return World(
+        name=name,
+        landmarks=features,
+        waypoints=wp,
+        vehicle=Vehicle(
+            "ackermann",
+            speed,
+            SEED000_MAX_STEER,
+            SEED000_MAX_STEER_RATE,
+            wheelbase=SEED000_WHEELBASE,
+        ),
+        controller=WaypointFollower(at_waypoint=1.0, n_loops=1),
+        sensor=SensorSpec("bearing-range", max_range, SEED000_RANGE_SIGMA, SEED000_BEARING_SIGMA),
+        control_sigmas=SEED000_CONTROL_SIGMAS,
+        dt=SEED000_DT,
+        initial_pose=start,
+        source=f"the Hf SLAM paper §4 / Table 1 {area} (noise and limits); layout by slamkit",
+    )
+
+
 def floor_world(speed: float = 1.0) -> World:
     """``sim-floor``: the Hf SLAM paper, Table 1 "floor" — 17 features, 18 waypoints, 16 × 17 m,
     15 m range.
@@ -152,24 +183,7 @@ def floor_world(speed: float = 1.0) -> World:
     wp, features, start = _tour_world_layout(
         _superellipse((8.0, 8.5), 5.5, 6.0, 4.0), 18, 17, (1.5, 2.0, 1.0)
     )
-    return World(
-        name="sim-floor",
-        landmarks=features,
-        waypoints=wp,
-        vehicle=Vehicle(
-            "ackermann",
-            speed,
-            SEED000_MAX_STEER,
-            SEED000_MAX_STEER_RATE,
-            wheelbase=SEED000_WHEELBASE,
-        ),
-        controller=WaypointFollower(at_waypoint=1.0, n_loops=1),
-        sensor=SensorSpec("bearing-range", 15.0, SEED000_RANGE_SIGMA, SEED000_BEARING_SIGMA),
-        control_sigmas=SEED000_CONTROL_SIGMAS,
-        dt=SEED000_DT,
-        initial_pose=start,
-        source="the Hf SLAM paper §4 / Table 1 floor (noise and limits); layout by slamkit",
-    )
+    return _paper_car_world("sim-floor", wp, features, start, speed, 15.0, "floor")
 
 
 def large_world(speed: float = 3.0) -> World:
@@ -184,24 +198,7 @@ def large_world(speed: float = 3.0) -> World:
     wp, features, start = _tour_world_layout(
         _lobed(3, 0.3, (250.0, 300.0), 20.0), 79, 73, (8.0, 12.0, 6.0, 15.0)
     )
-    return World(
-        name="sim-large",
-        landmarks=features,
-        waypoints=wp,
-        vehicle=Vehicle(
-            "ackermann",
-            speed,
-            SEED000_MAX_STEER,
-            SEED000_MAX_STEER_RATE,
-            wheelbase=SEED000_WHEELBASE,
-        ),
-        controller=WaypointFollower(at_waypoint=1.0, n_loops=1),
-        sensor=SensorSpec("bearing-range", 30.0, SEED000_RANGE_SIGMA, SEED000_BEARING_SIGMA),
-        control_sigmas=SEED000_CONTROL_SIGMAS,
-        dt=SEED000_DT,
-        initial_pose=start,
-        source="the Hf SLAM paper §4 / Table 1 large area (noise and limits); layout by slamkit",
-    )
+    return _paper_car_world("sim-large", wp, features, start, speed, 30.0, "large area")
 
 
 # --------------------------------------------------------------------------------------------
@@ -459,69 +456,75 @@ def beacon_field(
 DEFAULT_BEACONS = 16
 
 
-def _seeded(world: World, seed: int | None) -> Log:
-    s = 0 if seed is None else int(seed)
-    return simulate(world, np.random.default_rng(s), SimConfig(), seed=s)
+def _register_world(
+    name: str,
+    description: str,
+    size: str,
+    world: Callable[[Path | None], World],
+    *,
+    source: str = "simulated (seeded; bit-identical for the same seed)",
+    needs: tuple[str, ...] = (),
+    how_to_get: str = "",
+) -> None:
+    """Register ``name``: ``world(data_dir)`` simulated with ``default_rng(seed)`` (seed 0 when
+    none is given)."""
+
+    def loader(data_dir: Path | None, seed: int | None) -> Log:
+        s = 0 if seed is None else int(seed)
+        return simulate(world(data_dir), np.random.default_rng(s), SimConfig(), seed=s)
+
+    register(
+        DatasetInfo(
+            name=name,
+            kind="simulated",
+            description=description,
+            size=size,
+            source=source,
+            loader=loader,
+            needs=needs,
+            how_to_get=how_to_get,
+        )
+    )
 
 
 def _register_all() -> None:
-    simulated = "simulated (seeded; bit-identical for the same seed)"
-    register(
-        DatasetInfo(
-            name="sim-floor",
-            kind="simulated",
-            description="the Hf SLAM paper's floor: Ackermann car on an 18-waypoint tour, "
-            "range-bearing sensor (15 m), the paper's noise",
-            size="17 features, 18 waypoints, 16 × 17 m, 399 poses (dt 0.1 s)",
-            source=simulated,
-            loader=lambda data_dir, seed: _seeded(floor_world(), seed),
-        )
+    _register_world(
+        "sim-floor",
+        "the Hf SLAM paper's floor: Ackermann car on an 18-waypoint tour, range-bearing sensor "
+        "(15 m), the paper's noise",
+        "17 features, 18 waypoints, 16 × 17 m, 399 poses (dt 0.1 s)",
+        lambda _d: floor_world(),
     )
-    register(
-        DatasetInfo(
-            name="sim-large",
-            kind="simulated",
-            description="the Hf SLAM paper's large area ('Victoria Park' simulation): Ackermann "
-            "car, range-bearing sensor (30 m), the paper's noise",
-            size="73 features, 79 waypoints, 250 × 300 m, 2548 poses (dt 0.1 s)",
-            source=simulated,
-            loader=lambda data_dir, seed: _seeded(large_world(), seed),
-        )
+    _register_world(
+        "sim-large",
+        "the Hf SLAM paper's large area ('Victoria Park' simulation): Ackermann car, "
+        "range-bearing sensor (30 m), the paper's noise",
+        "73 features, 79 waypoints, 250 × 300 m, 2548 poses (dt 0.1 s)",
+        lambda _d: large_world(),
     )
-    register(
-        DatasetInfo(
-            name="sim-pythonrobotics",
-            kind="simulated",
-            description="PythonRobotics FastSLAM set-up: unicycle circle, 8 landmarks, "
-            "range-bearing (20 m); control_cov/meas_cov hold the true noise, meta the filter's",
-            size="8 landmarks, 501 poses (dt 0.1 s)",
-            source=simulated,
-            loader=lambda data_dir, seed: _seeded(pythonrobotics_world(), seed),
-        )
+    _register_world(
+        "sim-pythonrobotics",
+        "PythonRobotics FastSLAM set-up: unicycle circle, 8 landmarks, range-bearing (20 m); "
+        "control_cov/meas_cov hold the true noise, meta the filter's",
+        "8 landmarks, 501 poses (dt 0.1 s)",
+        lambda _d: pythonrobotics_world(),
     )
-    register(
-        DatasetInfo(
-            name="sim-webmap",
-            kind="simulated",
-            description="Tim Bailey's simulator on his example_webmap (2 loops, 30 m "
-            "semicircular range-bearing sensor)",
-            size="35 landmarks, 17 waypoints, ~18000 poses (dt 0.025 s)",
-            source=f"simulated on DATA_DIR/{BAILEY_WEBMAP_FILE}",
-            loader=lambda data_dir, seed: _seeded(webmap_world(data_dir), seed),
-            needs=(BAILEY_WEBMAP_FILE,),
-            how_to_get=_BAILEY_HOW_TO_GET,
-        )
+    _register_world(
+        "sim-webmap",
+        "Tim Bailey's simulator on his example_webmap (2 loops, 30 m semicircular range-bearing "
+        "sensor)",
+        "35 landmarks, 17 waypoints, ~18000 poses (dt 0.025 s)",
+        webmap_world,
+        source=f"simulated on DATA_DIR/{BAILEY_WEBMAP_FILE}",
+        needs=(BAILEY_WEBMAP_FILE,),
+        how_to_get=_BAILEY_HOW_TO_GET,
     )
-    register(
-        DatasetInfo(
-            name="sim-beacons",
-            kind="simulated",
-            description="range-only beacon field, unicycle lawn-mower tour (beacon_field(n) "
-            "builds one of any size)",
-            size=f"{DEFAULT_BEACONS} beacons, 60 × 60 m, 30 m range",
-            source=simulated,
-            loader=lambda data_dir, seed: _seeded(beacon_field(DEFAULT_BEACONS), seed),
-        )
+    _register_world(
+        "sim-beacons",
+        "range-only beacon field, unicycle lawn-mower tour (beacon_field(n) builds one of any "
+        "size)",
+        f"{DEFAULT_BEACONS} beacons, 60 × 60 m, 30 m range",
+        lambda _d: beacon_field(DEFAULT_BEACONS),
     )
 
 
