@@ -124,15 +124,15 @@ def _lobed(lobes: int, amplitude: float, size: tuple[float, float], margin: floa
 #: The Hf SLAM paper §4: σ_v = 0.2 m/s, σ_steer = 3° (control); σ_r = 0.1 m, σ_b = 1° (sensor); max
 #: steer 25°, max steer rate 15°/s (the text's units are garbled; read so); wheelbase 1 m (the
 #: text's "wheel diameter of 1 m", read as the wheelbase).
-SEED000_CONTROL_SIGMAS = (0.2, 3.0 * DEG)
-SEED000_RANGE_SIGMA = 0.1
-SEED000_BEARING_SIGMA = 1.0 * DEG
-SEED000_MAX_STEER = 25.0 * DEG
-SEED000_MAX_STEER_RATE = 15.0 * DEG
-SEED000_WHEELBASE = 1.0
+HF_PAPER_CONTROL_SIGMAS = (0.2, 3.0 * DEG)
+HF_PAPER_RANGE_SIGMA = 0.1
+HF_PAPER_BEARING_SIGMA = 1.0 * DEG
+HF_PAPER_MAX_STEER = 25.0 * DEG
+HF_PAPER_MAX_STEER_RATE = 15.0 * DEG
+HF_PAPER_WHEELBASE = 1.0
 #: The Hf SLAM paper's experiments ran on PythonRobotics' code: its control period, one observation
 #: a step.
-SEED000_DT = 0.1
+HF_PAPER_DT = 0.1
 
 
 def _paper_car_world(
@@ -153,14 +153,14 @@ def _paper_car_world(
         vehicle=Vehicle(
             "ackermann",
             speed,
-            SEED000_MAX_STEER,
-            SEED000_MAX_STEER_RATE,
-            wheelbase=SEED000_WHEELBASE,
+            HF_PAPER_MAX_STEER,
+            HF_PAPER_MAX_STEER_RATE,
+            wheelbase=HF_PAPER_WHEELBASE,
         ),
         controller=WaypointFollower(at_waypoint=1.0, n_loops=1),
-        sensor=SensorSpec("bearing-range", max_range, SEED000_RANGE_SIGMA, SEED000_BEARING_SIGMA),
-        control_sigmas=SEED000_CONTROL_SIGMAS,
-        dt=SEED000_DT,
+        sensor=SensorSpec("bearing-range", max_range, HF_PAPER_RANGE_SIGMA, HF_PAPER_BEARING_SIGMA),
+        control_sigmas=HF_PAPER_CONTROL_SIGMAS,
+        dt=HF_PAPER_DT,
         initial_pose=start,
         source=f"the Hf SLAM paper §4 / Table 1 {area} (noise and limits); layout by slamkit",
     )

@@ -103,8 +103,8 @@ FILTER_ASSOCIATION_BOUNDS: dict[str, Bound] = {
 
 @dataclass(frozen=True)
 class ControlBiasOptions:
-    """A control offset every particle carries and samples (FastSLAM's and UFastSLAM's; not in
-    seeds 000-002; :mod:`slamkit.filtering.fastslam`, "Control offset").
+    """A control offset every particle carries and samples (FastSLAM's and UFastSLAM's; in none of
+    the papers they follow; :mod:`slamkit.filtering.fastslam`, "Control offset").
 
     control_bias_sigmas : tuple of float, optional
         Intensity per control component [unit/√s] of the offset ``b``; each step's prediction of
