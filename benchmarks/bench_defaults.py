@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
     runs_of = {k: int(v) for k, _, v in (s.partition("=") for s in args.runs_of)}
     header = stamp(["python", "benchmarks/bench_defaults.py", *sys.argv[1:]]).header()
     summaries: dict[str, dict[str, Any]] = {}
-    per_run: dict[str, dict[str, list[float]]] = {}
+    per_run: dict[str, dict[str, dict[int, float]]] = {}
     missing = []
     for name in args.datasets:
         if not get(name).available():
@@ -74,11 +74,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"== {name}: {runs} run(s)", flush=True)
         res = run_compare(cfg, Path(args.work) / name)
         summaries[name] = res.summary
-        ates: dict[str, list[float]] = {}
+        ates: dict[str, dict[int, float]] = {}
         with open(res.out / "results.csv", newline="") as f:
             for row in csv.DictReader(f):
                 if row["status"] == "ok" and row.get("ate_mean"):
-                    ates.setdefault(row["method"], []).append(float(row["ate_mean"]))
+                    ates.setdefault(row["method"], {})[int(row["run"])] = float(row["ate_mean"])
         per_run[name] = ates
     names = list(summaries)
     methods: list[str] = ["dead-reckoning"]
@@ -108,7 +108,11 @@ def main(argv: list[str] | None = None) -> int:
             dr_ate = (dr.get("ate_mean") or {}).get("mean")
             cells.append("" if entry is None else _cell(entry, dr_ate))
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
-    lines += ["", "Runs whose ATE is below dead reckoning's (of the runs made):", ""]
+    lines += [
+        "",
+        "Runs whose ATE is below dead reckoning's on the same data (of the runs made):",
+        "",
+    ]
     lines.append("| method | " + " | ".join(names) + " |")
     lines.append("|---|" + "---|" * len(names))
     for m in methods[1:]:
@@ -119,7 +123,10 @@ def main(argv: list[str] | None = None) -> int:
             if not mine or not dr_runs:
                 cells.append("")
                 continue
-            cells.append(f"{sum(a < min(dr_runs) for a in mine)}/{len(mine)}")
+            # run i against dead reckoning's run i (a simulated world draws new data per run),
+            # or against its one run (recorded data: dead reckoning runs once)
+            below = sum(a < dr_runs.get(i, dr_runs[min(dr_runs)]) for i, a in mine.items())
+            cells.append(f"{below}/{len(mine)}")
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     notes = [f"- {n}: {s['note']}" for n, s in summaries.items() if s.get("note")]
     if notes:
