@@ -17,7 +17,7 @@ map error over 2 beacons has 1 degree of freedom left after the fit, so runs are
 only at equal counts), the map error over the runs that mapped them all, and the anchored range
 RMS of every stored trajectory.
 
-Run: ``.venv/bin/python benchmarks/bench_goats.py [--compare DIR ...]``; prints markdown tables.
+Run: ``python benchmarks/bench_goats.py [--compare DIR ...]``; prints markdown tables.
 """
 
 from __future__ import annotations
@@ -44,8 +44,6 @@ from slamkit.smoothing.problem import build_problem
 from slamkit.smoothing.sam import solve_batch
 from slamkit.smoothing.solution import read_landmarks, read_poses, total_error
 from slamkit.types import Estimate, Log
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 
 def anchored_rms(log: Log, poses: np.ndarray) -> float:

@@ -1,7 +1,7 @@
 """Hf SLAM's measured claims: where its noise adaptation takes R, which weight after the cuckoo
 search, its cost against UFastSLAM's, and Victoria Park.
 
-Run: ``.venv/bin/python benchmarks/bench_hfslam.py --part PART [--seeds 0 1 ...]``, one part a
+Run: ``python benchmarks/bench_hfslam.py --part PART [--seeds 0 1 ...]``, one part a
 call, each writing ``benchmarks/results/hfslam-PART.md`` (``--out`` another file):
 
 - ``r-scales``: the final R over the Log's R (the ``r_scale_final_*`` metrics) on sim-floor,

@@ -1,6 +1,6 @@
 """slamkit's iSAM2 against a bare GTSAM iSAM2 loop over exactly its factors and update schedule.
 
-Run: ``.venv/bin/python benchmarks/bench_isam2_gtsam.py [--datasets plaza1,plaza2]
+Run: ``python benchmarks/bench_isam2_gtsam.py [--datasets plaza1,plaza2]
 [--parts speed,grid,check,profile] [--repeats N] [--grid-repeats N] [--baseline REV] [--out PATH]``;
 writes ``benchmarks/results/isam2-gtsam.md`` and ``.json`` (``--out``), each section with the
 command, the date and the git revision that made it: a run of some parts or datasets replaces
@@ -411,7 +411,7 @@ def main() -> None:
     args = ap.parse_args()
     parts = set(args.parts.split(","))
     run = {
-        "command": ".venv/bin/python benchmarks/bench_isam2_gtsam.py " + " ".join(sys.argv[1:]),
+        "command": "python benchmarks/bench_isam2_gtsam.py " + " ".join(sys.argv[1:]),
         "date": _dt.datetime.now().isoformat(timespec="seconds"),
         "revision": revision(),
     }

@@ -29,7 +29,7 @@ Every run is stored in ``--cache`` as it finishes (one ``.npz`` per run) and a r
 is not repeated, so an interrupted sweep resumes; runs go seed by seed across the datasets, and
 ``--report`` writes the table from whatever the cache holds (the counts say how many).
 
-Run: ``nice -n 10 .venv/bin/python benchmarks/bench_sam_basin.py [--starts 50] [--plain-starts
+Run: ``nice -n 10 python benchmarks/bench_sam_basin.py [--starts 50] [--plain-starts
 plaza1=N,...] [--datasets plaza1,...] [--jobs 2] [--cache DIR] [--report]
 > benchmarks/results/sam-basin.md``.
 """

@@ -43,7 +43,7 @@ script prints that sum per beacon next to the inertia of ``S``.
 Checks run before any figure is printed: the surrogate is below SAM's total error at SAM's
 solution and at random starts, and ``tr(Q XᵀX)`` equals it.
 
-Run: ``nice -n 10 .venv/bin/python benchmarks/bench_sam_certificate.py [--datasets ...]
+Run: ``nice -n 10 python benchmarks/bench_sam_certificate.py [--datasets ...]
 > benchmarks/results/sam-certificate.md``.
 """
 

@@ -1,6 +1,6 @@
 """How the topological HMM is trained, compared over kidnapped-robot runs on sim-home.
 
-Run: ``.venv/bin/python benchmarks/bench_topological_training.py [--runs 100] [--first-seed 0]
+Run: ``python benchmarks/bench_topological_training.py [--runs 100] [--first-seed 0]
 [--out benchmarks/results/topological-training.md]``.
 
 Trainings (Fuentes, Savage & Contreras, §4.1, §5.2), each for the single k-means HMM and the
@@ -148,7 +148,7 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=None, help="write .md and .json here")
     args = ap.parse_args()
     started = _dt.datetime.now().isoformat(timespec="seconds")
-    command = " ".join([".venv/bin/python", "benchmarks/" + Path(sys.argv[0]).name, *sys.argv[1:]])
+    command = " ".join(["python", "benchmarks/" + Path(sys.argv[0]).name, *sys.argv[1:]])
     base = TrainingConfig(n_states=40, n_symbols=32)
     long_runs = [load_home(10_000 + i, n_rooms=15) for i in range(5)]
     episodes = [load_home(10_000 + i, n_rooms=args.episode_rooms) for i in range(args.episodes)]

@@ -5,11 +5,11 @@ the noise adaptation's rows of a step (:func:`adapt_rows`), eq. 56's likelihood
 (:func:`log_prior_over_proposal`).
 
 The numpy :func:`slamkit.filtering.cuckoo.cuckoo_search` with
-:func:`slamkit.filtering.hfslam.br_log_fitness_numpy` is the reference: :func:`cuckoo_br` makes the
+:func:`slamkit.filtering.hfslam_weights.br_log_fitness_numpy` is the reference: :func:`cuckoo_br` makes the
 same moves from the same random numbers (:class:`~slamkit.filtering.cuckoo.CuckooDraws`, drawn in
 numpy before the call), nest by nest in compiled loops, and is tested equal to it; likewise
-:func:`adapt_rows` and ``hfslam._Adaptation.rows`` (numpy), :func:`rows_loglik` and
-``hfslam._likelihood``. In numpy a
+:func:`adapt_rows` and ``hfslam_adaptation.NoiseAdaptation.rows`` (numpy), :func:`rows_loglik` and
+``hfslam_weights.step_likelihood``. In numpy a
 search of 10 iterations costs about forty array expressions on ``(P, J)`` arrays per iteration
 (≈ 2 ms a step whatever ``P``); compiled, one fitness evaluation of one nest is ``J`` ``atan2``
 and ``hypot``.
@@ -192,7 +192,7 @@ def adapt_rows(
     p_t: np.ndarray,
     p_id: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, int]:
-    """``hfslam._Adaptation.rows`` compiled: the rows of a batch of landmark updates (``ν (N, J,
+    """``hfslam_adaptation.NoiseAdaptation.rows`` compiled: the rows of a batch of landmark updates (``ν (N, J,
     m)``, ``S (N, J, m, m)``, ``had (N, J)``; weights ``w (N,)``, R's diagonal ``r (m,)``, the
     gate ``gate`` (``inf``: none)). ``paired``: the differences from each particle's last
     innovation of the same landmark (slot ``slot``, id ``ident`` ``(N, J)``) within ``gap`` of
@@ -411,7 +411,7 @@ def window_push(
     new_a: np.ndarray,
     n_new: int,
 ) -> tuple[int, int]:
-    """``hfslam._Adaptation.push`` compiled: the first ``n_new`` rows of ``new_rr, new_a`` into
+    """``hfslam_adaptation.NoiseAdaptation.push`` compiled: the first ``n_new`` rows of ``new_rr, new_a`` into
     the ring buffers ``rr, a, omega (W, m)`` (weights ``(κ / (a + κ))²``); returns the new
     position and size."""
     W, m = rr.shape
@@ -436,7 +436,7 @@ def window_moments(
     r: np.ndarray,
     kappa: float,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """``hfslam._Adaptation.moments_now`` compiled: ``Ĉ`` and ``X`` over the first ``size`` rows
+    """``hfslam_adaptation.NoiseAdaptation.moments_now`` compiled: ``Ĉ`` and ``X`` over the first ``size`` rows
     of the window."""
     m = rr.shape[1]
     C = np.zeros(m)
@@ -493,7 +493,7 @@ def _jacobi_eigh3(A: np.ndarray, vals: np.ndarray, V: np.ndarray) -> None:
 def log_prior_over_proposal(
     x: np.ndarray, x_prior: np.ndarray, P_prior: np.ndarray, x_prop: np.ndarray, P_prop: np.ndarray
 ) -> np.ndarray:
-    """``hfslam.log_prior_over_proposal`` compiled: ``log N(x; x̄⁻, P⁻) − log N(x; x̂⁺, P⁺)`` per
+    """``hfslam_weights.log_prior_over_proposal`` compiled: ``log N(x; x̄⁻, P⁻) − log N(x; x̂⁺, P⁺)`` per
     particle on the range of ``P⁻`` (its eigenvalues above ``10⁻⁹`` of the largest), the
     eigendecomposition by Jacobi rotations instead of LAPACK's."""
     N = x.shape[0]

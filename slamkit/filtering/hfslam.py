@@ -23,7 +23,7 @@ One step (Algorithm 1):
      ``q`` already contains ``z``: the observation is counted twice.
    - ``"corrected"``: ``w_{t−1} p(z | x') p(x' | x_{t−1}) / q(x')`` with ``p(x' | x_{t−1}) =
      N(x̄⁻, P⁻)`` the particle's predicted pose (eq. 25) and ``q(x') = N(x̂⁺, P⁺)`` its UKF proposal
-     (eqs. 27-29), both evaluated at the moved pose (:func:`log_prior_over_proposal`). The
+     (eqs. 27-29), both evaluated at the moved pose (:func:`~slamkit.filtering.hfslam_weights.log_prior_over_proposal`). The
      density of a nest after the search is not computable: greedy acceptance (a move is kept
      only where it raises the fitness) and the moves toward the best nest and between random
      pairs of nests make each nest's end point depend on every other nest and on ``z``, and
@@ -41,7 +41,7 @@ One step (Algorithm 1):
 
    Normalise (57), resample.
 5. **Noise adaptation** (``ifls``, eqs. 38-41), on the landmark-update innovations of the step
-   (:func:`innovation_rows`). Each row some particle had mapped gives, weighted over those
+   (:func:`~slamkit.filtering.hfslam_adaptation.innovation_rows`). Each row some particle had mapped gives, weighted over those
    particles by their weights, the second moment ``ν²`` and ``a = (diag S − R) / R`` (the part
    of eq. 33's innovation covariance that is not R, in units of R); rows of landmarks no
    particle had mapped carry no innovation and are left out (counting them as zero rows biased
@@ -99,9 +99,8 @@ S. Thrun, W. Burgard, D. Fox, "Probabilistic Robotics", MIT Press, 2005, Table 1
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import ClassVar, Literal
 
@@ -117,6 +116,12 @@ from slamkit.filtering.cuckoo import (
     mantegna_sigma,
     raw_cuckoo_draws,
 )
+from slamkit.filtering.hfslam_adaptation import NoiseAdaptation
+from slamkit.filtering.hfslam_weights import (
+    br_log_fitness_numpy,
+    log_prior_over_proposal,
+    step_likelihood,
+)
 from slamkit.filtering.ifls import IFLSParams, IFLSStack, load_ifls, train_ifls
 from slamkit.filtering.particle_filter import run_particle_filter
 from slamkit.filtering.resampling import normalize_log_weights
@@ -125,14 +130,12 @@ from slamkit.filtering.ufastslam_updates import (
     StepInnovations,
     UParticles,
     _inv_small,
-    _logpdf,
-    _wrap_residual,
     observe_landmarks,
     predict,
     proposal,
     sample_poses,
 )
-from slamkit.geometry import FloatArray, circular_mean, compose, wrap
+from slamkit.geometry import FloatArray, circular_mean, wrap
 from slamkit.models import BearingRangeSensor
 from slamkit.types import Estimate, Log
 from slamkit.validation import check_bounds
@@ -145,11 +148,7 @@ __all__ = [
     "HfSLAMRunner",
     "HfSLAMTrace",
     "IFLSInnovations",
-    "br_log_fitness_numpy",
     "collect_ifls_samples",
-    "gate_factor",
-    "innovation_rows",
-    "log_prior_over_proposal",
     "run_hfslam",
     "run_hfslam_traced",
     "train_hfslam_ifls",
@@ -258,273 +257,6 @@ class HfSLAMConfig(UFastSLAMConfig):
         object.__setattr__(self, "ifls_bounds", (lo, hi))
 
 
-# ----------------------------------------------------------------------------- the adaptation
-
-
-def _chi2_cdf(x: float, k: int) -> float:
-    """``P(χ²_k ≤ x)`` for ``k`` in 1-4 (closed forms)."""
-    if x <= 0.0:
-        return 0.0
-    if k % 2 == 0:  # 1 − e^{−x/2} Σ_{i<k/2} (x/2)^i / i!
-        h = 0.5 * x
-        return 1.0 - math.exp(-h) * sum(h**i / math.factorial(i) for i in range(k // 2))
-    p = math.erf(math.sqrt(0.5 * x))
-    if k == 3:
-        p -= math.sqrt(2.0 * x / math.pi) * math.exp(-0.5 * x)
-    elif k != 1:
-        raise EstimatorError(f"χ² CDF with {k} degrees of freedom is not needed here")
-    return p
-
-
-def _chi2_quantile(p: float, k: int) -> float:
-    """The χ²_k quantile ``p`` by bisection on :func:`_chi2_cdf` (k ≤ 2)."""
-    if k == 2:
-        return -2.0 * math.log1p(-p)
-    lo, hi = 0.0, 200.0
-    for _ in range(200):  # bisection to machine precision
-        mid = 0.5 * (lo + hi)
-        if _chi2_cdf(mid, k) < p:
-            lo = mid
-        else:
-            hi = mid
-    return 0.5 * (lo + hi)
-
-
-def gate_factor(p: float, m: int) -> tuple[float, float]:
-    """The χ²_m quantile ``g`` of ``p`` and the truncated-Gaussian factor
-    ``c = P(χ²_{m+2} ≤ g) / P(χ²_m ≤ g)``: for ``ν ~ N(0, S)`` in ``m`` dimensions,
-    ``E[ν νᵀ | νᵀ S⁻¹ ν ≤ g] = c S``."""
-    g = _chi2_quantile(p, m)
-    return g, _chi2_cdf(g, m + 2) / _chi2_cdf(g, m)
-
-
-def innovation_rows(
-    nu: FloatArray,
-    S: FloatArray,
-    had: np.ndarray,
-    w: FloatArray,
-    a: FloatArray,
-    gate: float | None = None,
-) -> tuple[FloatArray, FloatArray]:
-    """The rows a batch of landmark updates adds to the adaptation's window.
-
-    ``nu (N, J, m)`` and ``S (N, J, m, m)`` are the particles' innovations and their covariances
-    (eq. 33; or their differences and the covariance of the difference), ``had (N, J)`` which
-    particles have the row, ``w (N,)`` the particles' normalised weights, ``a (N, J, m)`` the part
-    of ``diag S`` that is not R, in units of R. A row counts where some particle has it and,
-    with ``gate``, that particle's ``νᵀ S⁻¹ ν ≤ gate``; its particles are weighted by ``w``
-    renormalised over those that count. Returns, per row that counts, ``ν²`` (the diagonal of
-    eq. 38's ``r rᵀ``) and ``a``, both ``(J', m)``.
-    """
-    ok = np.asarray(had, dtype=bool)
-    if gate is not None:
-        d2 = np.einsum("nji,njik,njk->nj", nu, _inv_small(S), nu)
-        ok = ok & (d2 <= gate)
-    wj = w[:, None] * ok  # (N, J)
-    tot = wj.sum(0)
-    keep = tot > 0
-    wj = wj[:, keep] / tot[keep]
-    rr = np.einsum("nj,nji->ji", wj, nu[:, keep] ** 2)
-    return rr, np.einsum("nj,nji->ji", wj, a[:, keep])
-
-
-def _relative(S: FloatArray, r: ArrayLike) -> FloatArray:
-    """``(diag S − r) / r``: the part of eq. 33's innovation covariance that is not R, in units
-    of the R it was made with."""
-    r = np.asarray(r, dtype=float)
-    return np.asarray((np.diagonal(S, axis1=-2, axis2=-1) - r) / r)
-
-
-@dataclass
-class _Pairs:
-    """Each particle's last innovation of each landmark slot, for ``"differenced"``: ``ν (N, L,
-    m)``, its covariance ``S (N, L, m, m)`` and the R it was made with ``(N, L, m)``, its time
-    ``(N, L)`` (−∞: none) and the slot's landmark id then ``(N, L)`` (a slot can be reused)."""
-
-    nu: FloatArray
-    S: FloatArray
-    r: FloatArray
-    t: FloatArray
-    ident: np.ndarray
-
-    @classmethod
-    def empty(cls, N: int, L: int, m: int) -> _Pairs:
-        return cls(
-            np.zeros((N, L, m)),
-            np.tile(np.eye(m), (N, L, 1, 1)),
-            np.ones((N, L, m)),
-            np.full((N, L), -np.inf),
-            np.full((N, L), -1, np.int64),
-        )
-
-    def ensure(self, L: int) -> None:
-        """At least ``L`` slots."""
-        have = self.t.shape[1]
-        if have >= L:
-            return
-        N, _, m = self.nu.shape
-        more = _Pairs.empty(N, max(L, 2 * have) - have, m)
-        for name in ("nu", "S", "r", "t", "ident"):
-            setattr(self, name, np.concatenate([getattr(self, name), getattr(more, name)], 1))
-
-    def take(self, idx: np.ndarray) -> None:
-        """Follow a resampling: particle ``i`` becomes a copy of ``idx[i]``."""
-        for name in ("nu", "S", "r", "t", "ident"):
-            setattr(self, name, getattr(self, name)[idx])
-
-
-@dataclass
-class _Adaptation:
-    """State of the noise adaptation: R's diagonal, the window of rows (a ring buffer of ``ν²``,
-    their theoretical covariance without R in units of R, and their weights), ``κ`` (how many R
-    a row's theoretical covariance holds: 1, or 2 for a difference of two innovations) and the
-    last M."""
-
-    r: FloatArray  # (m,) the adapted diagonal of R
-    r0: FloatArray
-    rr: FloatArray  # (W, m) the rows' ν²
-    a: FloatArray  # (W, m) the rows' theoretical covariance without R, in units of R
-    omega: FloatArray  # (W, m) the rows' weights (R / their variance)²
-    kappa: float
-    gate: float | None
-    scale: float  # 1 / the gate's truncation factor
-    compiled: bool  # the rows by :func:`~slamkit.filtering._hfslam_kernels.adapt_rows`
-    size: int = 0
-    pos: int = 0
-    M_prev: FloatArray | None = None
-    pairs: _Pairs | None = None
-    history: list[FloatArray] = field(default_factory=list)
-    samples: list[tuple[FloatArray, FloatArray]] = field(default_factory=list)
-    sample_steps: list[int] = field(default_factory=list)  # len(history) at each sample
-    moments: list[FloatArray] = field(default_factory=list)  # (Ĉ, X) at each sample
-
-    @classmethod
-    def start(
-        cls, r0: FloatArray, config: HfSLAMConfig, N: int, L: int, compiled: bool
-    ) -> _Adaptation:
-        m = len(r0)
-        gate = config.ifls_gate
-        g, c = gate_factor(gate, m) if gate is not None else (None, 1.0)
-        diff = config.ifls_innovations == "differenced"
-        W = config.ifls_window
-        return cls(
-            r0.copy(),
-            r0.copy(),
-            np.zeros((W, m)),
-            np.zeros((W, m)),
-            np.zeros((W, m)),
-            2.0 if diff else 1.0,
-            g,
-            1.0 / c,
-            compiled,
-            pairs=_Pairs.empty(N, L, m) if diff else None,
-        )
-
-    def push(self, rr: FloatArray, a: FloatArray) -> None:
-        """Append rows ``(J, m)``, dropping the oldest beyond the window."""
-        if self.compiled:
-            from slamkit.filtering import _hfslam_kernels as hk
-
-            self.pos, self.size = hk.window_push(
-                self.rr, self.a, self.omega, self.pos, self.size, self.kappa, rr, a, len(rr)
-            )
-            return
-        W = len(self.rr)
-        n = min(len(rr), W)
-        idx = (self.pos + np.arange(n)) % W
-        self.rr[idx] = rr[len(rr) - n :]
-        self.a[idx] = a[len(rr) - n :]
-        self.omega[idx] = (self.kappa / (self.a[idx] + self.kappa)) ** 2
-        self.pos = (self.pos + n) % W
-        self.size = min(self.size + n, W)
-
-    def moments_now(self) -> tuple[FloatArray, FloatArray]:
-        """``Ĉ`` (eq. 38, rescaled by the gate) and ``X`` (eq. 39) over the window, the rows
-        weighted by ``ω`` and ``X`` at the current R (it is proportional to R)."""
-        n = self.size
-        if self.compiled:
-            from slamkit.filtering import _hfslam_kernels as hk
-
-            C, X = hk.window_moments(self.rr, self.a, self.omega, n, self.scale, self.r, self.kappa)
-            return C, X
-        w = self.omega[:n] / self.omega[:n].sum(0)
-        C_hat = (w * self.rr[:n]).sum(0) * self.scale
-        return C_hat, self.r * ((w * self.a[:n]).sum(0) + self.kappa)
-
-    def rows(
-        self,
-        nu: FloatArray,
-        S: FloatArray,
-        had: np.ndarray,
-        w: FloatArray,
-        slot: np.ndarray,
-        ident: np.ndarray,
-        t: float,
-        gap: float,
-    ) -> tuple[FloatArray, FloatArray]:
-        """A batch's rows (:func:`innovation_rows`): the innovations themselves, or with
-        :attr:`pairs` the differences from each particle's last innovation of the same landmark
-        within ``gap`` seconds (whose covariance is the sum, with R twice), recording the new
-        ones. ``slot, ident (N, J)``: each row's landmark slot and id per particle."""
-        p = self.pairs
-        if self.compiled:
-            return self._rows_compiled(nu, S, had, w, slot, ident, t, gap)
-        a = _relative(S, self.r)
-        if p is None:
-            return innovation_rows(nu, S, had, w, a, self.gate)
-        n = np.arange(len(nu))[:, None]
-        p.ensure(int(slot.max()) + 1)
-        ok = had & (p.t[n, slot] >= t - gap) & (p.ident[n, slot] == ident)
-        a_prev = _relative(p.S[n, slot], p.r[n, slot])
-        out = innovation_rows(nu - p.nu[n, slot], S + p.S[n, slot], ok, w, a + a_prev, self.gate)
-        sel = np.asarray(had, dtype=bool)
-        ns, ss = np.broadcast_to(n, slot.shape)[sel], slot[sel]
-        p.nu[ns, ss], p.S[ns, ss], p.r[ns, ss] = nu[sel], S[sel], self.r
-        p.t[ns, ss], p.ident[ns, ss] = t, ident[sel]
-        return out
-
-    def _rows_compiled(
-        self,
-        nu: FloatArray,
-        S: FloatArray,
-        had: np.ndarray,
-        w: FloatArray,
-        slot: np.ndarray,
-        ident: np.ndarray,
-        t: float,
-        gap: float,
-    ) -> tuple[FloatArray, FloatArray]:
-        from slamkit.filtering import _hfslam_kernels as hk
-
-        p = self.pairs
-        c = np.ascontiguousarray
-        if p is None:  # the kernel's pair arrays go unused
-            N, m = len(nu), nu.shape[-1]
-            p = _Pairs.empty(N, 1, m)
-            slot = ident = np.zeros((N, nu.shape[1]), np.int64)
-        else:
-            p.ensure(int(slot.max()) + 1)
-        rr, a, n = hk.adapt_rows(
-            c(nu),
-            c(S),
-            c(had),
-            c(w),
-            self.r,
-            np.inf if self.gate is None else self.gate,
-            self.pairs is not None,
-            c(slot, dtype=np.int64),
-            c(ident, dtype=np.int64),
-            t,
-            gap,
-            p.nu,
-            p.S,
-            p.r,
-            p.t,
-            p.ident,
-        )
-        return rr[:n], a[:n]
-
-
 @dataclass
 class HfSLAMRunner(UFastSLAMRunner):
     """Online Hf SLAM (see the module docstring)."""
@@ -532,7 +264,7 @@ class HfSLAMRunner(UFastSLAMRunner):
     NAME: ClassVar[str] = "Hf SLAM"
 
     systems: IFLSStack | None = None
-    adapt: _Adaptation | None = None
+    adapt: NoiseAdaptation | None = None
     cso_iterations_run: int = 0
     #: the Log's pose times (the pairing of ``"differenced"`` innovations)
     times: FloatArray | None = None
@@ -553,7 +285,7 @@ class HfSLAMRunner(UFastSLAMRunner):
         if self.adapt is None and len(R) and cfg.ifls:
             N, L = self.particles.seen.shape
             compiled = self.us.backend == "numba"
-            self.adapt = _Adaptation.start(np.diag(R[0]).copy(), cfg, N, L, compiled)
+            self.adapt = NoiseAdaptation.start(np.diag(R[0]).copy(), cfg, N, L, compiled)
         return self._R_rows(R)
 
     def after_step(self) -> None:
@@ -608,7 +340,7 @@ class HfSLAMRunner(UFastSLAMRunner):
         st, inn = observe_landmarks(st, cols, z, R, self.sensor, self.us,
                                     self.iterations_landmark)  # fmt: skip
         if cfg.cso:
-            inc = _likelihood(inn, len(st.x), self.us.backend)  # eq. 56: p(z | x')
+            inc = step_likelihood(inn, len(st.x), self.us.backend)  # eq. 56: p(z | x')
             if cfg.cso_weight == "corrected":  # × p(x' | x_{t−1}) / q(x')
                 ratio = log_prior_over_proposal
                 if self.us.backend == "numba":
@@ -699,7 +431,7 @@ class HfSLAMRunner(UFastSLAMRunner):
     def _adapt(
         self, w: FloatArray, inn: StepInnovations, slot: np.ndarray, ident: np.ndarray
     ) -> None:
-        """Eqs. 38-41 on the step's innovations (:meth:`_Adaptation.rows`; ``w`` the particles'
+        """Eqs. 38-41 on the step's innovations (:meth:`NoiseAdaptation.rows`; ``w`` the particles'
         weights after the step, ``slot, ident (N, J)`` each row's landmark per particle)."""
         cfg = self.config
         assert isinstance(cfg, HfSLAMConfig) and self.adapt is not None
@@ -731,93 +463,6 @@ class HfSLAMRunner(UFastSLAMRunner):
         if cfg.ifls_bounds is not None:  # ours: a band around the start
             r_new = np.clip(r_new, cfg.ifls_bounds[0] * a.r0, cfg.ifls_bounds[1] * a.r0)
         a.r = r_new
-
-
-def log_prior_over_proposal(
-    x: FloatArray, x_prior: FloatArray, P_prior: FloatArray, x_prop: FloatArray, P_prop: FloatArray
-) -> FloatArray:
-    """``log N(x; x̄⁻, P⁻) − log N(x; x̂⁺, P⁺)`` per particle ``(N,)`` for poses ``x (N, 3)``,
-    the predicted Gaussians ``(x̄⁻, P⁻)`` and the proposals ``(x̂⁺, P⁺)`` (headings wrapped in
-    the differences).
-
-    Both densities are taken on the range of ``P⁻`` (which contains ``P⁺``'s: an update only
-    shrinks ``P⁻``): whitened by ``P⁻ = V Λ Vᵀ`` on its eigenvalues above ``10⁻⁹`` of the largest,
-    ``y = Λ^{−½} Vᵀ (x − x̄⁻)``, ``ŷ = Λ^{−½} Vᵀ (x̂⁺ − x̄⁻)``, ``C = Λ^{−½} Vᵀ P⁺ V Λ^{−½}``, the
-    ratio is ``−½ |y|² + ½ (y − ŷ)ᵀ C⁻¹ (y − ŷ) + ½ log det C`` (the pseudo-determinants'
-    ``log pdet P⁺ − log pdet P⁻ = log det C``). Zero where the proposal is the prediction."""
-    d = x - x_prior
-    d[:, 2] = _wrap_residual(d[:, 2])
-    e = x_prop - x_prior
-    e[:, 2] = _wrap_residual(e[:, 2])
-    vals, vecs = np.linalg.eigh(0.5 * (P_prior + np.swapaxes(P_prior, -1, -2)))
-    keep = vals > 1e-9 * np.maximum(vals[:, -1:], 1e-300)
-    s = np.where(keep, 1.0 / np.sqrt(np.where(keep, vals, 1.0)), 0.0)  # (N, 3)
-    Vt = np.swapaxes(vecs, -1, -2)
-    y = s * (Vt @ d[..., None])[..., 0]
-    yh = s * (Vt @ e[..., None])[..., 0]
-    C = s[:, :, None] * (Vt @ P_prop @ vecs) * s[:, None, :]
-    C = np.where(keep[:, :, None] & keep[:, None, :], C, 0.0) + np.eye(3) * ~keep[:, None, :]
-    L = np.linalg.cholesky(0.5 * (C + np.swapaxes(C, -1, -2)))
-    v = np.linalg.solve(L, (y - yh)[..., None])[..., 0]
-    logdet = 2.0 * np.log(np.diagonal(L, axis1=-2, axis2=-1)).sum(-1)
-    return np.asarray(-0.5 * (y * y).sum(-1) + 0.5 * (v * v).sum(-1) + 0.5 * logdet)
-
-
-def _br_arrays(
-    mu: FloatArray, seen: np.ndarray, Rinv: FloatArray, z: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Eq. 54's bearing-range fitness data, contiguous: ``(P, J, 3)`` each particle's landmark
-    ``(x, y)`` and 1 where it has it, ``(J, 3)`` the entries ``(00, 01 + 10, 11)`` of R⁻¹, and
-    the measurements ``(J, 2)``."""
-    lm = np.empty((*seen.shape, 3))
-    lm[..., :2] = mu
-    lm[..., 2] = seen
-    rinv = np.stack([Rinv[:, 0, 0], Rinv[:, 0, 1] + Rinv[:, 1, 0], Rinv[:, 1, 1]], -1)
-    return lm, rinv, np.ascontiguousarray(z, dtype=float)
-
-
-def br_log_fitness_numpy(
-    mu: FloatArray,
-    seen: np.ndarray,
-    Rinv: FloatArray,
-    z: FloatArray,
-    offset: FloatArray,
-) -> Callable[[FloatArray], FloatArray]:
-    """Eq. 54's log-fitness ``−½ Σ_j ν_jᵀ R_j⁻¹ ν_j`` of nests ``(N, 3)`` (nest ``k`` against
-    particle ``k``'s landmarks ``mu (N, J, 2)`` where ``seen``) for a bearing-range sensor, in
-    explicit 2 × 2 algebra (the reference of the compiled
-    :func:`~slamkit.filtering._hfslam_kernels.cuckoo_br` and
-    :func:`~slamkit.filtering._ukf_kernels.br_log_fitness`)."""
-    lm, rinv, zc = _br_arrays(mu, seen, Rinv, z)
-    mx, my, w = lm[..., 0], lm[..., 1], lm[..., 2]
-    i00, i01, i11 = rinv.T
-    zr, zb = zc.T
-    off_or_none = offset if np.any(offset) else None
-
-    def log_f(poses: FloatArray) -> FloatArray:
-        sp = poses if off_or_none is None else compose(poses, off_or_none)
-        dx, dy = mx - sp[:, None, 0], my - sp[:, None, 1]
-        nr = zr - np.sqrt(dx * dx + dy * dy)
-        nb = _wrap_residual(zb - np.arctan2(dy, dx) + sp[:, None, 2])
-        q = nr * nr * i00 + nr * nb * i01 + nb * nb * i11
-        return -0.5 * (q * w).sum(-1)
-
-    return log_f
-
-
-def _likelihood(inn: StepInnovations, n: int, backend: str = "numpy") -> FloatArray:
-    """``Σ_j log N(ν_j; 0, S_j)`` per particle over the landmark updates of a step (with
-    ``backend="numba"`` by :func:`~slamkit.filtering._hfslam_kernels.rows_loglik`)."""
-    out = np.zeros(n)
-    for nu, S, had in zip(inn.nu, inn.S, inn.had, strict=True):
-        if backend == "numba" and nu.shape[-1] <= 2:
-            from slamkit.filtering import _hfslam_kernels as hk
-
-            c = np.ascontiguousarray
-            out = out + hk.rows_loglik(c(nu), c(S), c(had))
-        else:
-            out = out + np.where(had, _logpdf(nu, S, _inv_small(S)), 0.0).sum(-1)
-    return out
 
 
 def _systems(config: HfSLAMConfig, m: int) -> IFLSStack | None:

@@ -284,7 +284,7 @@ def test_cuckoo_fitness_is_eq54(rng: np.random.Generator, offset) -> None:
     ``_cuckoo`` passes them), masks and a correlated R⁻¹ included, is −½ Σ νᵀ R⁻¹ ν by a per-row
     loop, and the compiled one-nest fitness equals it."""
     from slamkit.filtering import _hfslam_kernels as hk
-    from slamkit.filtering.hfslam import _br_arrays, br_log_fitness_numpy
+    from slamkit.filtering.hfslam_weights import _br_arrays, br_log_fitness_numpy
     from slamkit.geometry import compose, wrap
 
     N, L, J = 13, 9, 5

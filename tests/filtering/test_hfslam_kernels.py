@@ -12,12 +12,9 @@ import pytest
 
 from slamkit.datasets import load
 from slamkit.filtering import _hfslam_kernels as hk
-from slamkit.filtering.hfslam import (
-    HfSLAMConfig,
-    _Adaptation,
-    _likelihood,
-    _make_runner,
-)
+from slamkit.filtering.hfslam import HfSLAMConfig, _make_runner
+from slamkit.filtering.hfslam_adaptation import NoiseAdaptation
+from slamkit.filtering.hfslam_weights import step_likelihood
 from slamkit.filtering.ifls import IFLSParams, IFLSStack, ifls_output
 from slamkit.filtering.ufastslam_updates import StepInnovations, UParticles
 from slamkit.models import BearingRangeSensor
@@ -94,13 +91,13 @@ def _batch(rng, N, J, m, p_had=0.7):
 def test_adaptation_rows_numba_equal_numpy(
     rng: np.random.Generator, innovations: str, gate: float | None, m: int
 ) -> None:
-    """Three batches through ``_Adaptation.rows`` and ``push`` (a window of 7 rows, overflowed),
+    """Three batches through ``NoiseAdaptation.rows`` and ``push`` (a window of 7 rows, overflowed),
     compiled and numpy: the same rows, the same pair memory, the same ``Ĉ`` and ``X``; a row no
     particle has never enters."""
     N, J, L = 9, 6, 8
     cfg = HfSLAMConfig(ifls_window=7, ifls_gate=gate, ifls_innovations=innovations)  # type: ignore[arg-type]
     r0 = np.array([0.01, 3e-4])[:m]
-    ad = {c: _Adaptation.start(r0, cfg, N, L, c) for c in (False, True)}
+    ad = {c: NoiseAdaptation.start(r0, cfg, N, L, c) for c in (False, True)}
     w = rng.dirichlet(np.ones(N))
     slot = np.tile(rng.permutation(L)[:J], (N, 1))
     ident = slot + 100
@@ -133,8 +130,8 @@ def test_rows_loglik_equals_numpy(rng: np.random.Generator, m: int) -> None:
         inn.nu.append(nu)
         inn.S.append(S)
         inn.had.append(had)
-    a = _likelihood(inn, N, "numpy")
-    b = _likelihood(inn, N, "numba")
+    a = step_likelihood(inn, N, "numpy")
+    b = step_likelihood(inn, N, "numba")
     np.testing.assert_allclose(b, a, rtol=1e-12)
     # eq. 56's p(z | x) by hand for particle 0
     want = 0.0
@@ -212,7 +209,7 @@ def test_log_prior_over_proposal_numba_equals_numpy_and_the_densities(
     log-densities themselves; zero where the proposal is the prediction."""
     from scipy.stats import multivariate_normal
 
-    from slamkit.filtering.hfslam import log_prior_over_proposal as ref
+    from slamkit.filtering.hfslam_weights import log_prior_over_proposal as ref
 
     N = 12
     G = rng.normal(0, 0.3, (N, 3, rank))
