@@ -220,7 +220,7 @@ def diag_run(
     mean, pre, post = np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 3, 3))
     neff = np.full(n, float(N))
     parent = np.tile(np.arange(N), (n, 1))
-    mean[0], pre[0] = f.finish()
+    mean[0], pre[0] = f.readout(f.finish())
     for k in range(n - 1):
         sl = meas.at_pose(k + 1)
         mean[k + 1], pre[k + 1] = f.step(
