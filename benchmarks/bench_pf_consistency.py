@@ -208,7 +208,8 @@ def diag_run(
     sensor: BearingRangeSensor | RangeSensor
     if log.range_only:  # the geometric range (r / a, σ_r / a) of a known range scale a
         sensor = RangeSensor(log.sensor_offset)
-        z, R = meas.range[:, None] / cfg.range_scale, R[:, :1, :1] / cfg.range_scale**2
+        a = cfg.range_scale if cfg.range_scale is not None else log.range_scale
+        z, R = meas.range[:, None] / a, R[:, :1, :1] / a**2
     else:
         sensor = BearingRangeSensor(log.sensor_offset)
         z = np.column_stack([meas.range, meas.bearing])
