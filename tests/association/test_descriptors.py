@@ -19,7 +19,6 @@ from slamkit.association import (
     descriptor_d2,
     descriptor_gates,
     descriptor_scatter,
-    hide_associations,
     ml_with_descriptor,
     nearest_neighbour,
     with_descriptor,
@@ -31,7 +30,8 @@ from slamkit.filtering.ekf import EKFConfig, run_ekf
 from slamkit.filtering.fastslam import FastSLAMConfig
 from slamkit.models.sensors import BearingRangeSensor
 from slamkit.smoothing import Isam2Config, isam2
-from slamkit.types import Log, Measurements, load_log, save_log
+from slamkit.types import Measurements, load_log, save_log
+from tests.helpers.twin import twin_world, twin_world_ekf
 
 SENSOR = BearingRangeSensor()
 R_SMALL = np.diag([0.05**2, 0.005**2])
@@ -203,34 +203,8 @@ def test_the_front_end_needs_the_descriptors_when_the_cue_is_on():
 # a twin-landmark world with diameters
 
 
-def _with_descriptors(log: Log, rng: np.random.Generator, sigma: float) -> Log:
-    """``log`` with a diameter per landmark (uniform 0.1-1.0 m) and per row (its true landmark's
-    plus N(0, σ²)); ids hidden, the true ones in ``truth.association``."""
-    assert log.truth is not None
-    true_ids = log.measurements.landmark_id
-    diam = rng.uniform(0.1, 1.0, true_ids.max() + 1)
-    m = dataclasses.replace(log.measurements,
-                            descriptor=diam[true_ids] + rng.normal(0.0, sigma, len(true_ids)))  # fmt: skip
-    return hide_associations(log.replace(measurements=m))
-
-
-def _twin_log(seed: int, inflation: float, sigma: float) -> Log:
-    """sim-large's world with a twin 2.5 m from each landmark (as test_filtering_association's
-    twin world), R stated ``inflation`` × too large in σ, and diameters measured with σ."""
-    from slamkit.datasets.simulator import simulate
-    from slamkit.datasets.worlds import large_world
-
-    rng = np.random.default_rng(seed)
-    w = large_world()
-    phi = rng.uniform(0.0, 2.0 * np.pi, len(w.landmarks))
-    twins = w.landmarks + 2.5 * np.column_stack([np.cos(phi), np.sin(phi)])
-    log = simulate(dataclasses.replace(w, landmarks=np.vstack([w.landmarks, twins])), rng)
-    log = log.replace(meas_cov=inflation**2 * log.meas_cov)
-    return _with_descriptors(log, rng, sigma)
-
-
 def test_measurements_carry_descriptors_through_select_save_and_load(tmp_path):
-    log = _twin_log(1, 1.0, 0.05)
+    log = twin_world(1, 1.0, 0.05)
     m = log.measurements
     assert m.descriptor is not None and m.descriptor.shape == (len(m),)
     part = head_seconds(log, 20.0)
@@ -251,7 +225,7 @@ def test_measurements_carry_descriptors_through_select_save_and_load(tmp_path):
 def test_nan_descriptors_give_the_plain_association_in_the_ekf_and_isam2():
     """A descriptor term is only made where the row and the landmark both have one, so with every
     row NaN the cue changes nothing: the same ids, row for row."""
-    log = head_seconds(_twin_log(1, 5.0, 0.05), 60.0)
+    log = head_seconds(twin_world(1, 5.0, 0.05), 60.0)
     m = log.measurements
     blind = log.replace(measurements=dataclasses.replace(m, descriptor=np.full(len(m), np.nan)))
     ekf = [run_ekf(lg, np.random.default_rng(0), EKFConfig(association="nn",
@@ -264,7 +238,7 @@ def test_nan_descriptors_give_the_plain_association_in_the_ekf_and_isam2():
 
 
 def test_the_cue_needs_a_log_with_descriptors():
-    log = head_seconds(_twin_log(1, 1.0, 0.05), 5.0)
+    log = head_seconds(twin_world(1, 1.0, 0.05), 5.0)
     plain = log.replace(measurements=dataclasses.replace(log.measurements, descriptor=None))
     with pytest.raises(EstimatorError, match="no descriptor"):
         run_ekf(plain, np.random.default_rng(0),
@@ -273,20 +247,20 @@ def test_the_cue_needs_a_log_with_descriptors():
         isam2(plain, Isam2Config(association="nn", assoc_descriptor_sigma=0.1))
 
 
+@pytest.mark.xdist_group("twin-world-ekf")  # its runs without the cue are test_association's
 @pytest.mark.parametrize("seed", [1, 2])
 def test_ekf_nn_pairs_more_rows_right_with_the_diameter_cue(seed: int) -> None:
-    """The twin world's first 300 s with R stated 5× too large in σ: on range and bearing alone
+    """The whole twin world (2548 poses, 255 s) with R stated 5× too large in σ: on range and bearing alone
     nearest neighbour rejects the rows that fit a landmark and its twin 2.5 m away (4700-5000
     of 27 400) and pairs some with the twin. With the diameter (σ_d = 0.05 m, the value the data
     were drawn with, against 0.26 m between landmarks) the share of all rows paired with their
     own landmark must rise by at least 5 points (measured 80.9 → 95.6 % and 82.6 → 95.8 % on
     seeds 1, 2), the accepted rows stay ≥ 99.5 % right (measured 99.89 / 99.83 %; without the
     cue 99.19 / 99.89 %) and the map gains no duplicates beyond 5 % of the true landmarks."""
-    log = head_seconds(_twin_log(seed, 5.0, 0.05), 300.0)
+    log = twin_world(seed, 5.0, 0.05)
     assert log.truth is not None and log.truth.association is not None
-    sc = {s: score_association(run_ekf(log, np.random.default_rng(0), EKFConfig(
-              association="nn", assoc_descriptor_sigma=s)).params["association_ids"],
-              log.truth.association) for s in (None, 0.05)}  # fmt: skip
+    sc = {s: score_association(twin_world_ekf(seed, descriptor_sigma=s).params["association_ids"],
+                               log.truth.association) for s in (None, 0.05)}  # fmt: skip
     assert sc[0.05].accuracy >= sc[None].accuracy + 0.05
     assert sc[0.05].accuracy_accepted >= 0.995
     assert sc[0.05].n_landmarks_estimated <= 1.05 * sc[0.05].n_landmarks_true
@@ -302,7 +276,7 @@ def test_fastslam2_ml_pairs_more_rows_right_with_the_diameter_cue(seed: int) -> 
     from slamkit.evaluation import evaluate
     from slamkit.filtering.fastslam import FastSLAMConfig, run_fastslam
 
-    log = head_seconds(_twin_log(seed, 5.0, 0.05), 300.0)
+    log = twin_world(seed, 5.0, 0.05)
     assert log.truth is not None and log.truth.association is not None
     sc, ate = {}, {}
     for s in (None, 0.05):
@@ -322,7 +296,7 @@ def _unscented_scores(method: str) -> dict[float | None, Any]:
     from slamkit.filtering.hfslam import HfSLAMConfig, run_hfslam
     from slamkit.filtering.ufastslam import UFastSLAMConfig, run_ufastslam
 
-    log = head_seconds(_twin_log(1, 5.0, 0.05), 120.0)
+    log = head_seconds(twin_world(1, 5.0, 0.05), 120.0)
     assert log.truth is not None and log.truth.association is not None
     sc = {}
     for s in (None, 0.05):

@@ -42,6 +42,7 @@ from slamkit.models import BearingRangeSensor, UnicycleModel
 from slamkit.types import Log, Measurements, Truth
 from tests.helpers.descriptors import check_descriptor_sums, planted_descriptors
 from tests.helpers.fastslam import reference_step
+from tests.helpers.twin import twin_world, twin_world_ekf
 from tests.helpers.worlds import small_world
 
 
@@ -339,37 +340,21 @@ def test_fastslam2_ml_association_accuracy_on_full_sim_large(sim_large: Log) -> 
     assert score_association(est.params["association_ids"], log.truth.association).accuracy >= 0.99
 
 
-def _twin_world_log(seed: int, inflation: float) -> Log:
-    """sim-large's world with a second landmark 2.5 m from each one (random direction), run with
-    its standard noise; the filter is told R × ``inflation``² (a stated R larger than the data's,
-    as the Victoria loader's is: ×3-6 in σ by the noise fits), ids hidden."""
-    import dataclasses
-
-    from slamkit.datasets.simulator import simulate
-    from slamkit.datasets.worlds import large_world
-
-    rng = np.random.default_rng(seed)
-    w = large_world()
-    phi = rng.uniform(0.0, 2.0 * np.pi, len(w.landmarks))
-    twins = w.landmarks + 2.5 * np.column_stack([np.cos(phi), np.sin(phi)])
-    log = simulate(dataclasses.replace(w, landmarks=np.vstack([w.landmarks, twins])), rng)
-    return hide_associations(log.replace(meas_cov=inflation**2 * log.meas_cov))
-
-
 @pytest.mark.slow
+@pytest.mark.xdist_group("twin-world-ekf")  # its runs at scale 1 are test_descriptors' without the cue
 @pytest.mark.parametrize("seed", [1, 2])
 def test_ekf_nn_pairs_fewer_wrong_rows_with_the_acceptance_gate_at_the_true_r(seed: int) -> None:
     """With R stated 5× too large in σ, nearest neighbour accepts the twin of a landmark
     (measured 183 and 25 wrong accepted rows of ~22 400 on seeds 1, 2); with the acceptance test
     at the true R (``assoc_accept_scale = 1/5``) and the update and new-landmark test at the
     stated one, 18 and 9. The bound, at most half the wrong rows and no more landmarks, leaves
-    the measured margin of 2.7-10×."""
-    log = _twin_world_log(seed, 5.0)
+    the measured margin of 2.7-10×. (The twin world's Log carries diameters; these runs do not
+    use them.)"""
+    log = twin_world(seed, 5.0, 0.05)
     assert log.truth is not None and log.truth.association is not None
     wrong, made = {}, {}
     for scale in (1.0, 0.2):
-        cfg = EKFConfig(association="nn", assoc_accept_scale=scale)
-        est = run_ekf(log, np.random.default_rng(0), cfg)
+        est = twin_world_ekf(seed, accept_scale=scale)
         sc = score_association(est.params["association_ids"], log.truth.association)
         wrong[scale] = (sc.n - sc.n_rejected) - sc.n_correct
         made[scale] = sc.n_landmarks_estimated
