@@ -21,7 +21,7 @@ from slamkit.smoothing.frontend import associations
 from slamkit.smoothing.isam2 import propagate_pose_covariance
 from slamkit.smoothing.options import SmootherAssociation
 from slamkit.smoothing.smoothers import worse_than_front_end
-from slamkit.types import Log, Measurements, MotionSpec, Truth
+from slamkit.types import Estimate, Log, Measurements, MotionSpec, Truth
 
 LANDMARKS = np.array([[-6.0, -6.0], [26.0, -5.0], [25.0, 23.0], [-5.0, 24.0], [10.0, 9.0]])
 
@@ -242,14 +242,24 @@ def victoria_head(shared_data: Any) -> Log:
     return head(load("victoria-park", data_dir=shared_data), 2500)
 
 
-def test_auto_factorization_reruns_a_failed_cholesky_run_with_qr(victoria_head: Log) -> None:
+@pytest.fixture(scope="module")
+def victoria_front_ends(victoria_head: Log) -> dict[str, Estimate]:
+    """iSAM2's nearest-neighbour front end on ``victoria_head`` with each factorization
+    (``cholesky``, ``qr``): the runs the tests below compare with (each made once)."""
+    return {f: isam2(victoria_head, Isam2Config(association="nn", covariances="none",
+                                                factorization=f))  # type: ignore[arg-type]
+            for f in ("cholesky", "qr")}  # fmt: skip
+
+
+@pytest.mark.xdist_group("victoria-front-ends")
+def test_auto_factorization_reruns_a_failed_cholesky_run_with_qr(
+    victoria_head: Log, victoria_front_ends: dict[str, Estimate]
+) -> None:
     """The real failure: Victoria undecimated (1-2 ms control steps) with pruning stops GTSAM's
     Cholesky; ``auto`` reruns with QR, and its estimate is the QR run's, exactly."""
-    base = {"association": "nn", "covariances": "none"}
-    chol = isam2(victoria_head, Isam2Config(**base, factorization="cholesky"))
+    chol, qr = victoria_front_ends["cholesky"], victoria_front_ends["qr"]
     assert "Indeterminate" in chol.params["failure"]
-    auto = isam2(victoria_head, Isam2Config(**base))
-    qr = isam2(victoria_head, Isam2Config(**base, factorization="qr"))
+    auto = isam2(victoria_head, Isam2Config(association="nn", covariances="none"))
     assert "failure" not in auto.params and "failure" not in qr.params
     assert auto.params["factorization_used"] == "qr"
     assert (auto.params["factorization"], auto.params["on_failure"]) == ("auto", "return")  # asked
@@ -266,26 +276,34 @@ def test_auto_factorization_is_cholesky_where_cholesky_runs(rng: np.random.Gener
     np.testing.assert_array_equal(auto.poses, chol.poses)
 
 
+@pytest.mark.xdist_group("victoria-front-ends")
 def test_sam_refuses_the_ids_of_a_failed_front_end(
-    victoria_head: Log, monkeypatch: pytest.MonkeyPatch
+    victoria_head: Log, victoria_front_ends: dict[str, Estimate], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """A front end that stopped at pose 2470 has no ids after it: SAM on them scored 93 m on the
-    full run as if it were a result. Now SAM raises, naming the failure."""
+    full run as if it were a result. Now SAM raises, naming the failure. (Its front end is the
+    fixture's Cholesky run, which is SAM's own iSAM2 with ``cholesky``: not made again.)"""
     import dataclasses
 
     import slamkit.smoothing.smoothers as smoothers
 
-    real = smoothers.isam2
-    monkeypatch.setattr(smoothers, "isam2", lambda log, cfg: real(
-        log, dataclasses.replace(cfg, factorization="cholesky")))  # fmt: skip
+    def front_end(log: Log, cfg: Isam2Config) -> Estimate:
+        assert log is victoria_head
+        assert dataclasses.replace(cfg, factorization="cholesky") == Isam2Config(
+            association="nn", covariances="none", factorization="cholesky")  # fmt: skip
+        return victoria_front_ends["cholesky"]
+
+    monkeypatch.setattr(smoothers, "isam2", front_end)
     with pytest.raises(EstimatorError, match="front end failed.*Indeterminate"):
         sam(victoria_head, SamConfig(association="nn", covariances="none"))
 
 
-def test_sam_says_its_front_end_was_redone_by_qr(victoria_head: Log) -> None:
+@pytest.mark.xdist_group("victoria-front-ends")
+def test_sam_says_its_front_end_was_redone_by_qr(
+    victoria_head: Log, victoria_front_ends: dict[str, Estimate]
+) -> None:
     """SAM's front end is iSAM2 with ``auto`` too: its ids are the QR front end's, and it says so."""
     s = sam(victoria_head, SamConfig(association="nn", covariances="none"))
     assert s.params["front_end_factorization"] == "qr"
     assert "Indeterminate" in s.params["front_end_cholesky_failure"]
-    qr = isam2(victoria_head, Isam2Config(association="nn", covariances="none", factorization="qr"))
-    assert associations(s).tolist() == associations(qr).tolist()
+    assert associations(s).tolist() == associations(victoria_front_ends["qr"]).tolist()
