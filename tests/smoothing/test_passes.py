@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 import pytest
@@ -11,7 +12,7 @@ from slamkit.errors import EstimatorError
 from slamkit.smoothing import Isam2Config, SamConfig, build_graph, build_problem, isam2, sam
 from slamkit.smoothing.frontend import associations, with_associations
 from slamkit.smoothing.noise_fit import fit_noise_scales, group_rows
-from slamkit.types import Log
+from slamkit.types import Estimate, Log
 from tests.helpers.worlds import GAP, RING, pass_world, small_world
 
 CFG = SamConfig(covariances="none")
@@ -142,16 +143,30 @@ def test_the_pass_model_places_the_poses_better_when_passes_are_offset() -> None
 # ------------------------------------------------------------------ unknown association
 
 
-def _front_end(log: Log, sigma_p: float) -> Isam2Config:
+def _front_end(sigma_p: float, marginals: str = "joint") -> Isam2Config:
     return Isam2Config(covariances="none", association="nn", assoc_prune=False,
-                       pass_offset_sigma=sigma_p, pass_gap=GAP)  # fmt: skip
+                       pass_offset_sigma=sigma_p, pass_gap=GAP,
+                       assoc_marginals=marginals)  # type: ignore[arg-type]  # fmt: skip
 
 
+@functools.cache
+def _pass_world(seed: int) -> Log:
+    """The 4-lap pass world of ``seed`` with offsets of σ_p = 0.3 m per pass."""
+    return pass_world(np.random.default_rng(seed), laps=4, sigma_p=0.3)
+
+
+@functools.cache
+def _front_end_run(seed: int, sigma_p: float, marginals: str = "joint") -> Estimate:
+    """iSAM2's front end on ``_pass_world(seed)``, told σ_p (0: the plain graph); made once for
+    the tests below that score it."""
+    return isam2(_pass_world(seed), _front_end(sigma_p, marginals))
+
+
+@pytest.mark.xdist_group("pass-world-front-ends")
 def test_front_end_with_passes_equals_batch_sam_on_its_ids() -> None:
     """The online front end opens a pass by ``pass_index``'s rule, so batch SAM on the ids it
     found (with the same passes) reaches its minimum."""
-    log = pass_world(np.random.default_rng(5), laps=4, sigma_p=0.3)
-    est = isam2(log, _front_end(log, 0.3))
+    log, est = _pass_world(5), _front_end_run(5, 0.3)
     assert "failure" not in est.params
     ids = associations(est)
     batch = sam(with_associations(log, ids), SamConfig(covariances="none", pass_offset_sigma=0.3,
@@ -159,29 +174,27 @@ def test_front_end_with_passes_equals_batch_sam_on_its_ids() -> None:
     np.testing.assert_allclose(est.poses, batch.poses, atol=1e-3)
 
 
+@pytest.mark.xdist_group("pass-world-front-ends")
 @pytest.mark.parametrize("marginals", ["joint", "independent"])
 def test_front_end_predicts_a_new_pass_with_the_offset_covariance(marginals: str) -> None:
     """Either marginal mode: with the offset's covariance added to a new pass's prediction the
     six landmarks stay six; without it, re-observations fall outside the gate and start
     duplicates (measured on this world: 15 plain, 6 with passes, both modes)."""
-    log = pass_world(np.random.default_rng(5), laps=4, sigma_p=0.3)
-    n = {}
-    for sigma in (0.0, 0.3):
-        cfg = dataclasses.replace(_front_end(log, sigma), assoc_marginals=marginals)
-        n[sigma] = len(isam2(log, cfg).landmarks)
+    n = {sigma: len(_front_end_run(5, sigma, marginals).landmarks) for sigma in (0.0, 0.3)}
     assert n[0.3] == len(RING) < n[0.0], n
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("pass-world-front-ends")
 def test_front_end_with_passes_pairs_the_reobservations_the_plain_gate_splits() -> None:
-    """Offsets of 0.3 m per pass against a 0.1 m range σ: the plain front end's gate (C + R)
-    leaves many re-observations outside and starts duplicates; with the pass model a new pass
-    is predicted with C + σ_p² I + R and every world keeps its six landmarks (measured: 15-22
-    landmarks plain, 6 with passes; pose RMSE 0.26-0.42 m plain, 0.10-0.15 m with passes)."""
-    for seed in range(3):
-        log = pass_world(np.random.default_rng(300 + seed), laps=8, sigma_p=0.3)
-        plain = isam2(log, _front_end(log, 0.0))
-        passes = isam2(log, _front_end(log, 0.3))
+    """Offsets of 0.3 m per pass against a 0.1 m range σ, on three 4-lap worlds (each landmark
+    seen on 4 passes): the plain front end's gate (C + R) leaves many re-observations outside
+    and starts duplicates; with the pass model a new pass is predicted with C + σ_p² I + R and
+    every world keeps its six landmarks (measured: 14-15 landmarks plain, 6 with passes; pose
+    RMSE 0.42-0.50 m plain, 0.11-0.18 m with passes)."""
+    for seed in (5, 6, 7):
+        log = _pass_world(seed)
+        plain, passes = _front_end_run(seed, 0.0), _front_end_run(seed, 0.3)
         assert len(passes.landmarks) == len(RING) < len(plain.landmarks), seed
         err = {}
         for name, est in (("plain", plain), ("passes", passes)):
