@@ -34,6 +34,15 @@ def pytest_configure(config: pytest.Config) -> None:
         config.stash[_BLAS_LIMIT] = threadpool_limits(limits=1)
 
 
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under ``-n N`` (pyproject's ``--dist loadgroup``) a module's tests run on one worker, so
+    its module fixtures and cached runs are made once, not once per worker; a test marked
+    ``xdist_group(NAME)`` joins the tests of other modules that share its runs instead."""
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::", 1)[0]))
+
+
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
     """Path of ``shared/data``; the test is skipped (with the reason) when it is absent."""
