@@ -421,9 +421,12 @@ def test_victoria_malformed_line_names_file_and_line(tmp_path) -> None:
 
 @pytest.mark.slow
 def test_isam2_equals_sam_on_plaza2() -> None:
+    """Real ranges with a sensor bias: on Plaza2's first 2000 steps (half the run; the whole run
+    took 4x the CPU for the same agreement) iSAM2 updating every 5th pose ends at batch SAM's
+    poses, within 1 cm (measured 1.2 mm; 0.6 mm on the whole run)."""
     import slamkit.datasets as ds
 
-    log = ds.load("plaza2")
+    log = head(ds.load("plaza2"), 2000)
     opts = dict(covariances="none", range_bias="sensor", control_sigmas=(0.01, 0.01, 0.001))
     s = sam(log, SamConfig(**opts))
     i = isam2(log, Isam2Config(update_every=5, **opts))
