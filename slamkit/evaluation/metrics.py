@@ -1,7 +1,7 @@
 """One evaluator for filters and smoothers: :func:`evaluate` an :class:`~slamkit.types.Estimate`
 against a :class:`~slamkit.types.Truth` (or a :class:`~slamkit.types.Log` that carries one) into a
-:class:`Metrics` record with the machine-readable names of DESIGN §3; many records to a pandas
-DataFrame, CSV or a markdown table.
+:class:`Metrics` record with the machine-readable names in docs/evaluation.md; many records to a
+pandas DataFrame, CSV or a markdown table.
 
 A metric that cannot be computed (no landmarks in the truth, no covariance, no true headings for
 the relative error) is ``None`` in the record and :attr:`Metrics.reasons` says why; never a NaN
@@ -53,14 +53,11 @@ __all__ = [
     "Series",
     "evaluate",
     "evaluate_runs",
-    "markdown_table",
-    "records_to_csv",
-    "records_to_frame",
 ]
 
 Value = float | int | str | None
 
-#: The names of DESIGN §3, used everywhere (JSON keys, CSV columns).
+#: The names in docs/evaluation.md, used everywhere (JSON keys, CSV columns).
 KEY_FIELDS: tuple[str, ...] = (
     "ate_mean", "ate_rmse", "ate_p90", "ate_abs_mean", "rel_trans_mean", "rel_trans_p90",
     "rel_rot_mean", "rel_rot_p90", "map_mean", "nees_mean", "anees", "ci_mean", "runtime_s",
@@ -278,7 +275,7 @@ def evaluate(
     dataset: str | None = None,
     check_units: bool = True,
 ) -> Metrics:
-    """Score one estimate against its truth (DESIGN §3).
+    """Score one estimate against its truth (see docs/evaluation.md).
 
     Parameters
     ----------
@@ -304,15 +301,15 @@ def evaluate(
     Returns
     -------
     Metrics
-        ``ate_*``: ``e_k = ‖T(p̂_k) − p_k‖`` after alignment ``T`` (seed 003 eq. 23; mean, RMSE,
-        median, p90, max, std); ``ate_abs_*`` the same unaligned. ``rel_*``: consecutive relations,
-        ``rel_dist_*``: relations every ``delta_m`` metres of true path; translational
+        ``ate_*``: ``e_k = ‖T(p̂_k) − p_k‖`` after alignment ``T`` (Herranz et al. 2016, eq. 23;
+        mean, RMSE, median, p90, max, std); ``ate_abs_*`` the same unaligned. ``rel_*``: consecutive
+        relations, ``rel_dist_*``: relations every ``delta_m`` metres of true path; translational
         ``‖t(δ⁻¹ ⊕ δ̂)‖`` [m] and rotational ``|wrap θ(δ⁻¹ ⊕ δ̂)|`` [rad] parts, and
-        ``rel_eps = (1/N) Σ trans² + rot²`` (seed 003 eq. 24). ``map_*``: ``‖T(m̂_b) − m_b‖``
-        (``map_matching``: estimates paired with true landmarks by id, through the rows, or by
-        distance; see ``_landmarks_by_true_id``).
-        ``nees_*`` (seed 003 eq. 25), ``ci_*`` (eq. 27); ``anees`` is the time mean of the
-        per-step ANEES over the runs in the record (a single run: M = 1, so it equals
+        ``rel_eps = (1/N) Σ trans² + rot²`` (Herranz et al. 2016, eq. 24). ``map_*``: ``‖T(m̂_b) −
+        m_b‖`` (``map_matching``: estimates paired with true landmarks by id, through the rows, or
+        by distance; see ``_landmarks_by_true_id``).
+        ``nees_*`` (Herranz et al. 2016, eq. 25), ``ci_*`` (eq. 27); ``anees`` is the time mean of
+        the per-step ANEES over the runs in the record (a single run: M = 1, so it equals
         ``nees_mean``; see :func:`evaluate_runs`). ``runtime_*`` [s] from ``step_seconds``.
 
     Raises
@@ -676,58 +673,3 @@ def evaluate_runs(
                     f"{int((~ok).sum())} steps without a usable covariance in some run excluded"
                 )
     return Metrics(rec.values, rec.reasons, None), runs
-
-
-# --------------------------------------------------------------------------------------------
-# many records
-
-
-def _as_dict(r: Metrics | Mapping[str, Any]) -> dict[str, Any]:
-    return r.to_dict() if isinstance(r, Metrics) else dict(r)
-
-
-def records_to_frame(records: Iterable[Metrics | Mapping[str, Any]]) -> Any:
-    """A pandas DataFrame, one row per record, columns :data:`FIELDS` plus ``unavailable``
-    (``"field: reason; ..."`` for the fields that could not be computed)."""
-    import pandas as pd
-
-    rows = []
-    for r in records:
-        d = _as_dict(r)
-        reasons = d.pop("reasons", {}) or {}
-        row = {k: d.get(k) for k in FIELDS}
-        row["unavailable"] = "; ".join(f"{k}: {v}" for k, v in reasons.items() if d.get(k) is None)
-        rows.append(row)
-    return pd.DataFrame(rows, columns=[*FIELDS, "unavailable"])
-
-
-def records_to_csv(records: Iterable[Metrics | Mapping[str, Any]], path: str | Path) -> Path:
-    """Write :func:`records_to_frame` as CSV (empty cells where a metric is unavailable)."""
-    path = Path(path)
-    records_to_frame(records).to_csv(path, index=False)
-    return path
-
-
-def _fmt(v: Any) -> str:
-    if v is None:
-        return "–"
-    if isinstance(v, float):
-        if v == 0 or 1e-3 <= abs(v) < 1e5:
-            return f"{v:.3f}"
-        return f"{v:.3g}"
-    return str(v)
-
-
-def markdown_table(
-    records: Iterable[Metrics | Mapping[str, Any]],
-    columns: Sequence[str] = ("method", "dataset", *KEY_FIELDS),
-) -> str:
-    """A GitHub-flavoured markdown table of ``columns`` (``–`` where unavailable)."""
-    unknown = [c for c in columns if c not in FIELDS]
-    if unknown:
-        raise EvaluationError(f"markdown_table: unknown columns {unknown}")
-    rows = [_as_dict(r) for r in records]
-    head = "| " + " | ".join(columns) + " |"
-    rule = "|" + "|".join("---" if c in ("method", "dataset") else "---:" for c in columns) + "|"
-    body = ["| " + " | ".join(_fmt(r.get(c)) for c in columns) + " |" for r in rows]
-    return "\n".join([head, rule, *body])

@@ -14,7 +14,7 @@ Landmark initialisation:
 - **bearing-range**: the inverse observation model ``m = g(x, z)`` with
   ``P_mm = G_x P_xx G_xᵀ + G_z R G_zᵀ`` and ``P_m· = G_x P_x·`` (the standard augmentation).
 - **range-only** (Alg. 1 lines 6-13): the beacon start-up every filter shares
-  (:func:`~slamkit.filtering.beacon_pf.beacon_start_step`): a 2D particle filter per new beacon,
+  (:func:`~slamkit.filtering.beacon_start.beacon_start_step`): a 2D particle filter per new beacon,
   ring-initialised from the first range round the predicted sensor position and updated with each
   later range from the current predicted pose, with the growth of ``P_pp`` since it started as
   extra range noise. Once it has converged (one cluster, Mardia's test) ``beacon_confirm`` times
@@ -63,13 +63,8 @@ from numpy.typing import ArrayLike
 
 from slamkit import association as da
 from slamkit.errors import EstimatorError
-from slamkit.filtering.beacon_pf import (
-    BEACON_INIT_BOUNDS,
-    BEACON_START_BYTES,
-    BeaconInitOptions,
-    BeaconStart,
-    beacon_start_step,
-)
+from slamkit.filtering.beacon_pf import BEACON_INIT_BOUNDS, BEACON_START_BYTES, BeaconInitOptions
+from slamkit.filtering.beacon_start import BeaconStart, beacon_start_step
 from slamkit.filtering.common import (
     FILTER_ASSOCIATION_BOUNDS,
     ControlNoiseUnit,
@@ -77,9 +72,12 @@ from slamkit.filtering.common import (
     filter_noise,
     symmetrize,
     validate_association_options,
+    with_log_range_scale,
 )
+from slamkit.filtering.ekf_core import augment_anchored, augment_inverse, ekf_update
 from slamkit.geometry import FloatArray, wrap
 from slamkit.models import BearingRangeSensor, MotionModel, RangeSensor, motion_model
+from slamkit.noise import known_scale
 from slamkit.progress import steps
 from slamkit.types import Estimate, Log
 from slamkit.validation import check_bounds, check_memory
@@ -88,10 +86,6 @@ __all__ = [
     "EKFConfig",
     "EKFSlam",
     "InnovationStats",
-    "augment_anchored",
-    "augment_inverse",
-    "ekf_predict",
-    "ekf_update",
     "run_ekf",
 ]
 
@@ -116,9 +110,10 @@ class EKFConfig(FilterAssociationOptions, BeaconInitOptions):
         Prior σ of the range bias [m] (``range_bias`` other than ``"none"``).
     range_bias_mean : float
         Prior mean of the range bias [m] (0 unless calibrated on another run).
-    range_scale : float
+    range_scale : float or None
         Range-only data: the known scale ``a`` of the range model ``r = a ‖m − s‖ + b + ε``
-        (1 = ideal). The CMU Plaza ranges read ~7 % long (``a ≈ 1.07``, offset ≈ 0, residual σ
+        (1 = ideal; None, the default: the Log's calibrated
+        :attr:`~slamkit.types.Log.range_scale`). The CMU Plaza ranges read ~7 % long (``a ≈ 1.07``, offset ≈ 0, residual σ
         ≈ 0.55 m on both runs; the constant "2.8 m bias" is this scale at the typical 30-40 m
         range), so a scale calibrated on one run serves the other.
     control_noise_unit, control_floor_sigmas : ``"metre"``: ``control_sigmas`` are per metre
@@ -151,7 +146,7 @@ class EKFConfig(FilterAssociationOptions, BeaconInitOptions):
     range_bias: RangeBias = "none"
     range_bias_sigma: float = 3.0
     range_bias_mean: float = 0.0
-    range_scale: float = 1.0
+    range_scale: float | None = None
     control_noise_unit: ControlNoiseUnit = "step"
     control_floor_sigmas: tuple[float, ...] | None = None
     gate: float | None = None
@@ -215,83 +210,7 @@ class InnovationStats:
         }
 
 
-# ----------------------------------------------------------------------------- pure core
-
-
-def ekf_predict(
-    x: FloatArray, P: FloatArray, model: MotionModel, u: ArrayLike, Q: ArrayLike, dt: float
-) -> tuple[FloatArray, FloatArray]:
-    """Prediction (Herranz et al. 2016 Alg. 1 lines 3-4): ``x⁻ = f(x, u)``,
-    ``P⁻ = F P Fᵀ + G Q Gᵀ`` on the pose block, ``P⁻_x· = F P_x·``; the map is static. Cost
-    O(n)."""
-    pose = x[:3]
-    F, G = model.jacobians(pose, u, dt)
-    x_new = x.copy()
-    x_new[:3] = model.predict(pose, u, dt)
-    P_new = P.copy()
-    P_new[:3, :] = F @ P[:3, :]
-    P_new[:, :3] = P_new[:, :3] @ F.T
-    P_new[:3, :3] += G @ np.asarray(Q, dtype=float) @ G.T
-    return x_new, symmetrize(P_new)
-
-
-def ekf_update(
-    x: FloatArray,
-    P: FloatArray,
-    cols: ArrayLike,
-    Hc: FloatArray,
-    nu: FloatArray,
-    R: FloatArray,
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Measurement update whose Jacobian is non-zero only on the state columns ``cols``.
-
-    ``H`` is ``Hc`` ``(m, len(cols))`` on ``cols`` and 0 elsewhere. ``S = H P Hᵀ + R``,
-    ``K = P Hᵀ S⁻¹`` (Herranz et al. 2016 Alg. 1 lines 15-16, 18-19) and the Joseph form
-    ``P⁺ = (I − KH) P (I − KH)ᵀ + K R Kᵀ`` expanded as
-    ``P − K (HP) − (HP)ᵀ Kᵀ + K (H P Hᵀ + R) Kᵀ`` so it costs O(n² m), not O(n³).
-    Returns ``(x⁺, P⁺, S)``.
-    """
-    cols = np.asarray(cols)
-    PHt = P[:, cols] @ Hc.T  # (n, m)
-    HPHt = Hc @ PHt[cols, :]
-    S = symmetrize(HPHt + R)
-    try:
-        K = np.linalg.solve(S, PHt.T).T  # (n, m)
-    except np.linalg.LinAlgError:
-        raise EstimatorError("EKF update: innovation covariance is singular") from None
-    KHP = K @ PHt.T
-    P_new = P - KHP - KHP.T + K @ S @ K.T
-    return x + K @ nu, symmetrize(P_new), S
-
-
-def augment_inverse(
-    x: FloatArray, P: FloatArray, m: FloatArray, Gx: FloatArray, Gz: FloatArray, R: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Append a landmark ``m = g(pose, z)``: ``P_mm = Gx P_pp Gxᵀ + Gz R Gzᵀ``,
-    ``P_m· = Gx P_p·`` (``Gx (k, 3)`` by the pose, ``Gz (k, k)`` by the measurement; k = 2, or
-    3 for a beacon entered with its own range bias)."""
-    n = len(x)
-    k = len(m)  # 2, or 3 for a beacon with its own range bias
-    P_new = np.zeros((n + k, n + k))
-    P_new[:n, :n] = P
-    cross = Gx @ P[:3, :]
-    P_new[n:, :n] = cross
-    P_new[:n, n:] = cross.T
-    P_new[n:, n:] = Gx @ P[:3, :3] @ Gx.T + Gz @ R @ Gz.T
-    return np.concatenate([x, m]), symmetrize(P_new)
-
-
-def augment_anchored(
-    x: FloatArray, P: FloatArray, m: FloatArray, sigma_rel: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Append a beacon anchored to the current position: ``m = p + d``, ``Cov d = sigma_rel``
-    independent of the state, so ``P_mm = P_pp + sigma_rel`` and ``P_m· = P_p·``."""
-    Gx = np.zeros((2, 3))
-    Gx[0, 0] = Gx[1, 1] = 1.0
-    return augment_inverse(x, P, m, Gx, np.eye(2), sigma_rel)
-
-
-# ----------------------------------------------------------------------------- stateful wrapper
+# ----------------------------------------------------------------------------- the filter
 
 
 class EKFSlam:
@@ -409,7 +328,7 @@ class EKFSlam:
 
     def _start_beacon(self, lid: int, r: float, var: float) -> bool:
         """A range to a beacon not in the state (Herranz et al. 2016 Alg. 1 lines 6-13) goes to
-        its start-up filter (:func:`~slamkit.filtering.beacon_pf.beacon_start_step`, from the
+        its start-up filter (:func:`~slamkit.filtering.beacon_start.beacon_start_step`, from the
         predicted sensor position, with ``P_pp`` for the drift); once that enters, the beacon is
         appended anchored to the current position (module docstring) and True returned: the
         range is then the EKF's to apply. With ``range_bias="beacon"`` the bias prior is extra
@@ -428,7 +347,7 @@ class EKFSlam:
             bias=b,
             bias_var=var_b,
             bias_sigma=cfg.range_bias_sigma if own else None,
-            scale=cfg.range_scale,
+            scale=known_scale(cfg.range_scale),
         )
         if step.decision != "entered":
             self.beacons[lid] = step.state
@@ -449,7 +368,7 @@ class EKFSlam:
         if lid not in self.index and not self._start_beacon(lid, r, var):
             return
         pose = self.x[:3]
-        a = self.config.range_scale  # range model r = a ‖m − s‖ + b + ε
+        a = known_scale(self.config.range_scale)  # range model r = a ‖m − s‖ + b + ε
         b, _ = self._bias(lid)
         c = self.index[lid]
         m = self.x[c : c + 2]
@@ -659,7 +578,7 @@ def _check_state_memory(log: Log, config: EKFConfig) -> None:
 
 def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None) -> Estimate:
     """Run EKF-SLAM (Herranz et al. 2016 Alg. 1) over a whole log: poses, covariances, landmarks."""
-    config = config or EKFConfig()
+    config = with_log_range_scale(config or EKFConfig(), log)
     unknown = config.association != "known"
     if not unknown and (log.measurements.landmark_id < 0).any():
         raise EstimatorError(

@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
 from typing import Any, Literal
 
@@ -62,7 +62,9 @@ __all__ = [
     "finish",
     "isam2_known",
     "isam2_params",
+    "newest_pose",
     "propagate_pose_covariance",
+    "replay_bare",
 ]
 
 
@@ -77,14 +79,21 @@ class Isam2Config(GraphOptions):
         Also update at every pose where a measurement factor was added.
     relinearize_threshold, relinearize_skip
         ISAM2Params: relinearise a variable whose delta exceeds the threshold, check every
-        ``relinearize_skip`` updates.
+        ``relinearize_skip`` updates. GTSAM's own defaults, 0.1 and 10, chosen on a grid
+        (threshold 0.1 / 0.05 / 0.01 × skip 10 / 1, ``benchmarks/bench_isam2_gtsam.py``): the
+        final rounds bring every setting to the batch minimum (Plaza1 and Plaza2 within
+        0.3 mm), the online estimate is as good (online ATE Plaza1 1.333 m against 1.332 m at
+        (0.01, 1), Plaza2 1.747 m against 1.754 m), and the run takes about the bare GTSAM
+        loop's time instead of 6.4x it (Plaza1).
     final_iterations, final_force_relinearize, final_tolerance
         Extra ``update()`` rounds after the last pose. Fluid relinearisation never relinearises a
         variable whose delta stays under ``relinearize_threshold``, so the threshold alone can
         stop short of the batch minimum (Victoria Park: total error 2386 against SAM's 2334);
         with ``final_force_relinearize`` each round relinearises every variable (one Gauss-Newton
-        step on the whole Bayes tree, ``ISAM2UpdateParams.force_relinearize``), and the rounds stop
-        once the total error changes by less than ``final_tolerance`` (relative). The final
+        step on the whole Bayes tree: ``ISAM2UpdateParams.force_relinearize`` with
+        ``forceFullSolve``; ``force_relinearize`` alone only forces the threshold check, and
+        relinearises nothing whose delta is under the threshold), and the rounds stop once the
+        total error changes by less than ``final_tolerance`` (relative). The final
         estimate is ``calculateBestEstimate`` (full back-substitution; ``calculateEstimate`` stops
         propagating deltas under the wildfire threshold).
     factorization
@@ -110,8 +119,8 @@ class Isam2Config(GraphOptions):
 
     update_every: int = 1
     update_on_measurement: bool = False
-    relinearize_threshold: float = 0.01
-    relinearize_skip: int = 1
+    relinearize_threshold: float = 0.1
+    relinearize_skip: int = 10
     final_iterations: int = 10
     final_force_relinearize: bool = True
     final_tolerance: float = 1e-7
@@ -146,6 +155,17 @@ def isam2_params(config: Isam2Config) -> gtsam.ISAM2Params:
 Update = tuple[gtsam.NonlinearFactorGraph, gtsam.Values, int]
 #: One iSAM2 run with its factorization decided: ``(log, config, record) -> Estimate``.
 Run = Callable[[Log, Isam2Config, list[Update] | None], Estimate]
+
+
+def replay_bare(updates: Sequence[Update]) -> gtsam.Values:
+    """GTSAM alone on a run's recorded updates (``isam2(..., record=updates)``): one
+    ``ISAM2.update`` per batch on an ISAM2 with GTSAM's default parameters, then
+    ``calculateEstimate``; no online pose read, no final rounds. The reference loop that
+    slamkit's iSAM2 is timed against (``benchmarks/speed_ratios.py``)."""
+    isam = gtsam.ISAM2(gtsam.ISAM2Params())
+    for factors, values, _ in updates:
+        isam.update(factors, values)
+    return isam.calculateEstimate()
 
 
 def cholesky_then_qr(
@@ -257,6 +277,25 @@ def _compose1(a: FloatArray, b: FloatArray) -> tuple[float, float, float]:
     return x + c * bx - s * by, y + s * bx + c * by, th
 
 
+def newest_pose(isam: gtsam.ISAM2, key: int, theta: gtsam.Pose2) -> tuple[float, float, float]:
+    """The estimate of pose ``key`` right after the update that added it, ``theta`` the value it
+    was inserted with.
+
+    A variable enters with a zero delta, so no relinearisation moves its linearisation point in
+    the update that adds it: the estimate is ``theta`` retracted by the mean of the variable's
+    marginal on the Bayes tree (``ISAM2.marginalFactor``: one small conditional for the newest
+    variables; ~50 µs). That is the full back-substitution's value (to 1e-10 on Plaza1).
+    ``calculateEstimatePose2(key)`` reads the same variable from ``ISAM2::updateDelta``, which
+    first back-substitutes every clique the update replaced (and stops where a change is under
+    the wildfire threshold: up to 2 mm off on Plaza1). GTSAM runs that only every
+    ``relinearizeSkip`` updates; read after every update, it was half of a Plaza1 run's time
+    at ``relinearize_skip=10`` (15 of 31 CPU s).
+    """
+    d = isam.marginalFactor(key).solve(gtsam.VectorValues()).at(key)
+    p = theta.retract(d)
+    return p.x(), p.y(), p.theta()
+
+
 def finish(
     isam: gtsam.ISAM2, graph: gtsam.NonlinearFactorGraph, config: Isam2Config
 ) -> tuple[gtsam.Values, int]:
@@ -269,8 +308,11 @@ def finish(
     for _ in range(config.final_iterations):
         rounds += 1
         if config.final_force_relinearize:
+            # force_relinearize alone only forces the threshold check; forceFullSolve makes
+            # the threshold 0 and back-substitutes the whole tree (GTSAM's ISAM2 UpdateImpl)
             up = gtsam.ISAM2UpdateParams()
             up.force_relinearize = True
+            up.forceFullSolve = True
             isam.update(gtsam.NonlinearFactorGraph(), gtsam.Values(), up)
         else:
             isam.update()
@@ -398,10 +440,9 @@ def isam2_known(log: Log, config: Isam2Config, record: list[Update] | None = Non
                 failure = gtsam_failure(exc, f"{log.name}: isam2 update at pose {k}")
                 break
             all_factors.push_back(new_f)
+            guess[k] = newest_pose(isam, X(k), new_v.atPose2(X(k)))
             new_f = gtsam.NonlinearFactorGraph()
             new_v = gtsam.Values()
-            p = isam.calculateEstimatePose2(X(k))
-            guess[k] = (p.x(), p.y(), p.theta())
             online.record(k, guess[k].copy())
             if config.online_covariances:
                 P_pose = body_to_world(np.asarray(isam.marginalCovariance(X(k))), guess[k][2])

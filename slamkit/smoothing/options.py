@@ -60,7 +60,8 @@ class GraphOptions:
     range_scale
         Known multiplicative calibration of the ranger: a range reads ``z = s·d + n`` with ``d``
         the true distance, so each range factor uses ``z / s`` with σ ``σ_z / s`` (and landmark
-        initialisation the same corrected ranges). 1: ranges as recorded. On CMU Plaza the ranges
+        initialisation the same corrected ranges). 1: ranges as recorded; None (default): the
+        Log's :attr:`~slamkit.types.Log.range_scale`. On CMU Plaza the ranges
         read ``1.070 d`` (a time-of-flight scale, not an offset: a fit ``z = a d + c`` on either
         run gives ``c`` < 0.04 m); the value is calibrated on the *other* run by
         :func:`slamkit.calibration.fit_range_model`. A bias variable then absorbs what an offset
@@ -100,7 +101,7 @@ class GraphOptions:
         fit's ``meas_scale`` here and the factors at the stated R, a measurement pairs only
         within the fitted gate, and one between the two gates is rejected rather than starting
         a landmark. Measured: it cures the simulated Victoria (Gaussian or heavy-tailed errors)
-        and breaks the real run (docs/design.md, "An acceptance gate at the fitted R"), so the
+        and breaks the real run (docs/findings.md, "An acceptance gate at the fitted R"), so the
         default is 1.
     assoc_descriptor_sigma
         σ of the Log's measured descriptor (``Measurements.descriptor``; Victoria: trunk
@@ -136,8 +137,8 @@ class GraphOptions:
         re-observation on a later pass is expected to be off by ``σ`` more. The landmark's
         position is ``l``, the mean over its passes. Bearing-range rows only. A truth-free σ:
         :func:`slamkit.smoothing.noise_fit.fit_noise_scales` (its third group). ``0`` is the
-        plain graph, factor for factor. Measured on Victoria: docs/design.md, "Per-pass landmark
-        offsets" (the fit finds σ_p 0.45 m; no better trajectory than the loader's R).
+        plain graph, factor for factor. Measured on Victoria: docs/methods/smoothers.md, "Per-pass
+        landmark offsets" (the fit finds σ_p 0.45 m; no better trajectory than the loader's R).
     """
 
     decimation: Decimation = "none"
@@ -151,7 +152,7 @@ class GraphOptions:
     bias_prior_mean: float = 0.0
     range_sigma: float | None = None
     meas_scale: float = 1.0
-    range_scale: float = 1.0
+    range_scale: float | None = None
     control_scale: float = 1.0
     control_sigmas: tuple[float, ...] | None = None
     control_noise_unit: Literal["step", "metre"] = "step"

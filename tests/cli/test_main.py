@@ -31,10 +31,8 @@ def test_methods_lists_dead_reckoning(capsys):
 
 def test_run_writes_estimate_trajectory_and_config(tmp_path, capsys):
     out = tmp_path / "dr"
-    assert (
-        main(["run", "dead-reckoning", "--dataset", "plaza2", "--out", str(out), "--seed", "5"])
-        == 0
-    )
+    argv = ["run", "dead-reckoning", "--dataset", "plaza2", "--out", str(out), "--seed", "5"]
+    assert main([*argv, "--plot"]) == 0
     est = Estimate.load(out / "estimate.npz")
     assert est.poses.shape == (4091, 3) and est.seed == 5
     times, poses = read_tum(out / "trajectory.tum")
@@ -321,6 +319,20 @@ def test_unknown_association_is_filled_in_only_where_ids_are_missing_and_unset()
     methods = ["dead-reckoning", "ekf", "fastslam2", "isam2"]
     user = {"ekf": {"association": "jcbb"}, "isam2": {"decimate_every": "5"}}
     assert unknown_association_options(log, methods, user) == (user, {})  # ids known: as given
+    site = {"assoc_prune": "true", "assoc_max_range": 30.0, "assoc_fov": 1.5}
+    with_site = log.replace(meta={**log.meta, "method_defaults": site})
+    known, chosen = unknown_association_options(with_site, methods, user)
+    assert chosen == {}  # ids known: no association is chosen, the user's stays
+    assert known["ekf"] == {"association": "jcbb", **site}  # the dataset's settings with ids too
+    out, chosen = unknown_association_options(hide_associations(log), methods, user)
+    assert chosen == {"fastslam2": "ml", "isam2": "nn"}  # the user's jcbb stays
+    assert out["ekf"]["association"] == "jcbb" and out["fastslam2"]["association"] == "ml"
+    assert out["isam2"]["decimate_every"] == "5" and out["isam2"]["association"] == "nn"
+    one = log.replace(meta={**log.meta, "method_defaults": {"ekf.gate": 0.99, "assoc_fov": 1.0}})
+    assert unknown_association_options(one, methods, {})[0] == {
+        "ekf": {"gate": 0.99, "assoc_fov": 1.0},  # METHOD.KEY for that method alone
+        "fastslam2": {"assoc_fov": 1.0},  # a bare KEY for every method that has the option
+    }
     out, chosen = unknown_association_options(hide_associations(log), methods, user)
     assert chosen == {"fastslam2": "ml", "isam2": "nn"}  # the user's jcbb stays
     assert out == {"ekf": {"association": "jcbb"}, "fastslam2": {"association": "ml"},
@@ -329,7 +341,8 @@ def test_unknown_association_is_filled_in_only_where_ids_are_missing_and_unset()
 
 def test_a_datasets_association_settings_go_to_the_methods_that_have_them():
     """``meta["method_defaults"]`` (Victoria's sensor span, half plane, no pruning): given
-    to each method with the option, never over the caller's value, never where ids are known."""
+    to each method with the option, never over the caller's value, with ids known too (but
+    then no association is chosen); ``METHOD.KEY`` to that method alone."""
     from slamkit.association import hide_associations
     from slamkit.datasets import load
     from slamkit.experiments.methods import describe_associations, unknown_association_options
@@ -339,7 +352,13 @@ def test_a_datasets_association_settings_go_to_the_methods_that_have_them():
     log = log.replace(meta={**log.meta, "method_defaults": given})
     methods = ["dead-reckoning", "ekf", "isam2"]
     user = {"ekf": {"assoc_prune": "true"}}
-    assert unknown_association_options(log, methods, user) == (user, {})  # ids known: as given
+    known, chosen = unknown_association_options(log, methods, user)
+    assert chosen == {} and "association" not in known["ekf"]
+    assert known["ekf"] == {"assoc_prune": "true", "assoc_max_range": 30.0, "assoc_fov": 1.5}
+    one = log.replace(meta={**log.meta, "method_defaults": {"ekf.gate": 0.99, "assoc_fov": 1.0}})
+    assert unknown_association_options(one, methods, {})[0] == {
+        "ekf": {"gate": 0.99, "assoc_fov": 1.0}
+    }
     hidden = hide_associations(log)
     out, chosen = unknown_association_options(hidden, methods, user)
     assert out == {
@@ -378,7 +397,7 @@ def test_victoria_logs_carry_the_settings_for_their_methods(shared_data):
     log = load("victoria-park", data_dir=shared_data)
     assert log.meta["method_defaults"] == METHOD_DEFAULTS
     assert smoother_graph_options(log) == SMOOTHER_DEFAULTS  # what noise-fit --ids takes
-    assert METHOD_DEFAULTS["assoc_max_range"] == 30.0  # seed 000 §4's sensor span
+    assert METHOD_DEFAULTS["assoc_max_range"] == 30.0  # the Hf SLAM paper §4's sensor span
     left = {Isam2Config: {"assoc_fov"}, SamConfig: {"assoc_fov"}}
     for config, not_taken in left.items():  # the smoothers take every setting but these
         fields = {f.name for f in dataclasses.fields(config)}

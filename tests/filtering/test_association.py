@@ -23,11 +23,9 @@ from slamkit.experiments.runner import head
 from slamkit.filtering.ekf import (
     EKFConfig,
     EKFSlam,
-    augment_inverse,
-    ekf_predict,
-    ekf_update,
     run_ekf,
 )
+from slamkit.filtering.ekf_core import augment_inverse, ekf_predict, ekf_update
 from slamkit.filtering.fastslam import (
     FastSLAMConfig,
     ParticleSet,

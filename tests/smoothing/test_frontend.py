@@ -114,11 +114,15 @@ def test_perfect_association_gives_the_known_id_solution(
     got = sorted(map(tuple, np.round(list(est.landmarks.values()), 5)))
     want = sorted(map(tuple, np.round(list(ref.landmarks.values()), 5)))
     np.testing.assert_allclose(got, want, atol=1e-4)
-    # the front end records the pose covariance it gates with: the known-id run's online one
+    # the front end records the pose covariance it gates with: the known-id run's online one, to
+    # first order in how far the two runs' linearisation points part online: the landmarks'
+    # keys differ, so do the Bayes trees, and iSAM2's partial back-substitution (it stops where a
+    # change is under the wildfire threshold, 1e-3) leaves each run's deltas, and the variables
+    # relinearised every 10 updates past the 0.1 threshold, up to ~1e-3 apart
     assert est.online_pose_covariances is not None and ref.online_pose_covariances is not None
     scale = np.abs(ref.online_pose_covariances).max(axis=(1, 2), keepdims=True)
     diff = np.abs(est.online_pose_covariances - ref.online_pose_covariances)
-    assert (diff / scale).max() < 1e-6
+    assert (diff / scale).max() < 1e-3
 
 
 def test_spurious_detections_are_pruned(rng: np.random.Generator) -> None:
@@ -227,7 +231,7 @@ def test_isam2_association_accuracy_on_sim_large_prefix(method: SmootherAssociat
 
 @pytest.mark.slow
 def test_isam2_association_accuracy_on_full_sim_large() -> None:
-    """The issue's bound on the whole run (13 718 rows, ~50 s); same false-alarm argument."""
+    """The same bound on the whole run (13 718 rows, ~50 s); same false-alarm argument."""
     log = hide_associations(load("sim-large"))
     cfg = Isam2Config(association="nn", covariances="none", odometry_floor_sigma=1e-3)
     est = isam2(log, cfg)

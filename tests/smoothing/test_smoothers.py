@@ -205,8 +205,9 @@ def test_range_bias_estimated_in_graph() -> None:
 @pytest.mark.slow
 def test_anees_of_sam_on_simulated_range_only_world() -> None:
     """ANEES of the SAM pose marginals over 50 seeded runs, against the two-sided χ² bounds for
-    M=50, n=3, α=0.05: [2.360, 3.716] (DESIGN §3). Checked at every 20th pose; a run-averaged
-    NEES outside the bounds at more than 20 % of them fails (expected ~5 % when consistent)."""
+    M=50, n=3, α=0.05: [2.360, 3.716] (see docs/evaluation.md). Checked at every 20th pose; a
+    run-averaged NEES outside the bounds at more than 20 % of them fails (expected ~5 % when
+    consistent)."""
     from slamkit.geometry import pose_residual
 
     runs = 50
@@ -266,6 +267,37 @@ def test_isam2_equals_batch_sam_on_simulated_run() -> None:
     assert i.online_poses is not None
     # the online estimate at k uses only data up to k: it differs from the smoothed one
     assert np.linalg.norm(i.online_poses[:, :2] - i.poses[:, :2], axis=1).max() > 1e-3
+
+
+def test_isam2_final_rounds_reach_batch_sam_with_no_relinearisation_before() -> None:
+    """A threshold above every delta: no variable is relinearised during the updates, so the
+    final forced rounds alone (each relinearising every variable) must carry the estimate from
+    the first linearisation to batch SAM's minimum (every pose within 1 cm)."""
+    log = simulate(np.random.default_rng(5), range_only=True, bias=1.0)
+    opts = dict(covariances="none", range_bias="sensor")
+    s = sam(log, SamConfig(**opts))
+    i = isam2(log, Isam2Config(relinearize_threshold=1e3, **opts))
+    assert "failure" not in i.params and i.params["final_rounds"] >= 2
+    assert np.linalg.norm(s.poses[:, :2] - i.poses[:, :2], axis=1).max() < 0.01
+
+
+def test_isam2_online_pose_is_the_full_back_substitution_after_each_update() -> None:
+    """The online estimate of the newest pose (its marginal's mean) equals what a full
+    back-substitution of the Bayes tree gives for it (``calculateBestEstimate``), after every
+    update of a replay of the run's own updates."""
+    from slamkit.smoothing.isam2 import isam2_params, newest_pose
+
+    log = simulate(np.random.default_rng(6), range_only=False, steps=120)
+    cfg = Isam2Config(covariances="none", factorization="cholesky")
+    updates: list = []
+    est = isam2(log, cfg, record=updates)
+    replay = gtsam.ISAM2(isam2_params(cfg))
+    for graph, values, k in updates:
+        replay.update(graph, values)
+        online = np.array(newest_pose(replay, X(k), values.atPose2(X(k))))
+        best = replay.calculateBestEstimate().atPose2(X(k))
+        assert np.abs(online - [best.x(), best.y(), best.theta()]).max() < 1e-9, k
+        assert np.abs(online - est.online_poses[k]).max() < 1e-12, k
 
 
 def test_isam2_batched_updates_equal_batch() -> None:
@@ -639,9 +671,9 @@ def test_isam2_equals_sam_with_the_range_scale_variable() -> None:
 def test_sam_meets_the_plaza_goals_calibrated_on_the_other_run(
     run: str, other: str, sigmas: tuple[float, float, float], goal: tuple[float, float]
 ) -> None:
-    """Issue 4's goals (ate_mean, map_mean) with the range model fitted on the *other* run's truth
-    and the per-metre control σ that ``benchmarks/bench_smoothing.py`` chose on that run (its
-    grid); measured 0.259 / 0.065 m (Plaza1) and 0.163 / 0.040 m (Plaza2)."""
+    """Accuracy bounds on Plaza (ate_mean, map_mean) with the range model fitted on the *other*
+    run's truth and the per-metre control σ that ``benchmarks/bench_smoothing.py`` chose on that
+    run (its grid); measured 0.259 / 0.065 m (Plaza1) and 0.163 / 0.040 m (Plaza2)."""
     import slamkit.datasets as ds
     from slamkit.evaluation import evaluate
 
@@ -656,7 +688,7 @@ def test_sam_meets_the_plaza_goals_calibrated_on_the_other_run(
     assert m.ate_mean <= goal[0] and m.map_mean <= goal[1], (m.ate_mean, m.map_mean)
 
 
-# ------------------------------------------------------- speed paths equal their reference (issue 4)
+# ------------------------------------------------------- speed paths equal their reference
 
 
 @pytest.mark.parametrize("kind", ["odometry", "velocity", "ackermann"])
