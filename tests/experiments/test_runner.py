@@ -9,6 +9,9 @@ import json
 import subprocess
 import sys
 import zlib
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -113,6 +116,21 @@ def _cfg(**kw) -> CompareConfig:
                 figures=False, imports=(THIS,))  # fmt: skip
     base.update(kw)
     return CompareConfig(**base)
+
+
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory: pytest.TempPathFactory) -> Callable[[int], tuple[Any, Path]]:
+    """``sweep(workers)``: the result and folder of ``_cfg(workers=workers)``'s sweep, made once
+    for the tests that compare with it (they only read its folder)."""
+    made: dict[int, tuple[Any, Path]] = {}
+
+    def get(workers: int) -> tuple[Any, Path]:
+        if workers not in made:
+            out = tmp_path_factory.mktemp(f"sweep-{workers}")
+            made[workers] = (run_compare(_cfg(workers=workers), out), out)
+        return made[workers]
+
+    return get
 
 
 # --------------------------------------------------------------------------------------------
@@ -237,15 +255,15 @@ def test_head_seconds_is_head_by_time():
 # one run alone, and the same rows from every backend
 
 
-def test_a_run_repeated_alone_gives_its_row(tmp_path):
-    res = run_compare(_cfg(), tmp_path / "sweep")
+def test_a_run_repeated_alone_gives_its_row(sweep):
+    res, folder = sweep(1)
     spec = next(s for s in plan(_cfg(), CHEAP) if s.method == "ekf" and s.run == 2)
     alone = execute_run(spec)
     assert alone.ok, alone.row.get("error")
     row = next(r for r in res.rows if r["method"] == "ekf" and r["run"] == 2)
     assert comparable([alone.row]) == comparable([row])
     assert alone.estimate is not None
-    stored = ResultsStore(tmp_path / "sweep").load_estimate("ekf", 2)
+    stored = ResultsStore(folder).load_estimate("ekf", 2)
     assert stored is not None
     np.testing.assert_array_equal(stored.poses, alone.estimate.poses)
 
@@ -258,14 +276,13 @@ def test_an_estimate_that_says_it_failed_is_a_failed_run_not_a_score():
     assert "ate_rmse" not in res.row
 
 
-def test_pool_of_two_workers_gives_the_in_process_rows(tmp_path):
-    one = run_compare(_cfg(workers=1), tmp_path / "one")
-    two = run_compare(_cfg(workers=2), tmp_path / "two")
+def test_pool_of_two_workers_gives_the_in_process_rows(sweep):
+    (one, one_dir), (two, two_dir) = sweep(1), sweep(2)
     assert len(one.rows) == len(two.rows) == 9
     assert all(r["status"] == "ok" for r in one.rows)
     assert comparable(one.rows) == comparable(two.rows)
     # the finalised files are the same line for line once the timing cells are blanked
-    assert _untimed_lines(tmp_path / "one") == _untimed_lines(tmp_path / "two")
+    assert _untimed_lines(one_dir) == _untimed_lines(two_dir)
 
 
 def _untimed_lines(root):
@@ -278,12 +295,12 @@ def _untimed_lines(root):
 
 
 @pytest.mark.slow
-def test_dask_local_cluster_gives_the_local_pool_rows(tmp_path):
+def test_dask_local_cluster_gives_the_local_pool_rows(tmp_path, sweep):
     pytest.importorskip("distributed")
-    pool = run_compare(_cfg(workers=2), tmp_path / "pool")
+    pool, pool_dir = sweep(2)
     dask = run_compare(_cfg(workers=2, backend="dask"), tmp_path / "dask")
     assert comparable(pool.rows) == comparable(dask.rows)
-    assert _untimed_lines(tmp_path / "pool") == _untimed_lines(tmp_path / "dask")
+    assert _untimed_lines(pool_dir) == _untimed_lines(tmp_path / "dask")
 
 
 def test_scheduler_needs_the_dask_backend():
@@ -309,7 +326,7 @@ class _Interrupt:
 
 
 @pytest.mark.parametrize("workers", [1, pytest.param(2, marks=pytest.mark.slow)])
-def test_an_interrupted_sweep_resumes_with_only_the_missing_runs(tmp_path, workers):
+def test_an_interrupted_sweep_resumes_with_only_the_missing_runs(tmp_path, workers, sweep):
     cfg = _cfg(workers=workers)
     stop = _Interrupt(4)
     with pytest.raises(KeyboardInterrupt):
@@ -326,7 +343,7 @@ def test_an_interrupted_sweep_resumes_with_only_the_missing_runs(tmp_path, worke
     assert set(after) == all_keys
     for key, row in before.items():  # untouched, timing included: they were not run again
         assert format_cell(after[key]["wall_s"]) == format_cell(row["wall_s"])
-    fresh = run_compare(dataclasses.replace(cfg, workers=1), tmp_path / "fresh")
+    fresh, _ = sweep(1)  # the same sweep uninterrupted, in one process
     assert comparable(fresh.rows) == comparable(res.rows)
 
 
