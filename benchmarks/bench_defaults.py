@@ -29,9 +29,18 @@ from slamkit.experiments.summary import ANEES_LEGEND, ANEES_MARKS
 
 ROOT = repository_root()
 DATASETS = (
-    "plaza1", "plaza2", "goats15", "goats16", "carpark", "sim-beacons", "sim-floor",
-    "sim-pythonrobotics", "sim-webmap", "sim-large", "victoria-park",
-)  # fmt: skip
+    "plaza1",
+    "plaza2",
+    "goats15",
+    "goats16",
+    "carpark",
+    "sim-beacons",
+    "sim-floor",
+    "sim-pythonrobotics",
+    "sim-webmap",
+    "sim-large",
+    "victoria-park",
+)
 
 
 def _cell(entry: dict[str, Any], dr_ate: float | None) -> str:
@@ -54,8 +63,12 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--datasets", nargs="+", default=list(DATASETS))
     ap.add_argument("--runs", type=int, default=3)
-    ap.add_argument("--runs-of", nargs="*", default=["victoria-park=1", "sim-large=1"],
-                    help="NAME=M: another number of runs for one dataset")  # fmt: skip
+    ap.add_argument(
+        "--runs-of",
+        nargs="*",
+        default=["victoria-park=1", "sim-large=1"],
+        help="NAME=M: another number of runs for one dataset",
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--work", default=str(ROOT / "runs" / "defaults"))
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "defaults.md"))

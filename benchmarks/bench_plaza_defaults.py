@@ -37,8 +37,9 @@ def _scores(folder: Path) -> dict[str, tuple[float, float]]:
     with open(folder / "results.csv", newline="") as f:
         for r in csv.DictReader(f):
             if r["status"] == "ok":
-                rows.setdefault(r["method"], []).append((float(r["ate_mean"]),
-                                                         float(r["map_mean"])))  # fmt: skip
+                rows.setdefault(r["method"], []).append(
+                    (float(r["ate_mean"]), float(r["map_mean"]))
+                )
     return {m: tuple(np.mean(v, axis=0)) for m, v in rows.items()}  # type: ignore[misc]
 
 
@@ -59,38 +60,62 @@ def main(argv: list[str] | None = None) -> int:
         lines += ["| control σ per metre | " + " | ".join(FILTERS) + " |", "|---|" + "---|" * 4]
         scores = {}
         for sig in CONTROL_GRID:
-            opts = {**base, "control_noise_unit": "metre",
-                    "control_sigmas": ",".join(map(str, sig)),
-                    "control_floor_sigmas": ",".join(map(str, noise.control_floor_sigmas or ()))}  # fmt: skip
-            cfg = CompareConfig(dataset=cal, methods=FILTERS, runs=args.runs, figures=False,
-                                options={m: {**opts, **({"particles": "100"} if m != "ekf" else {})}
-                                         for m in FILTERS})  # fmt: skip
+            opts = {
+                **base,
+                "control_noise_unit": "metre",
+                "control_sigmas": ",".join(map(str, sig)),
+                "control_floor_sigmas": ",".join(map(str, noise.control_floor_sigmas or ())),
+            }
+            cfg = CompareConfig(
+                dataset=cal,
+                methods=FILTERS,
+                runs=args.runs,
+                figures=False,
+                options={
+                    m: {**opts, **({"particles": "100"} if m != "ekf" else {})} for m in FILTERS
+                },
+            )
             folder = Path(args.work) / f"{cal}-{'-'.join(map(str, sig))}"
             run_compare(cfg, folder)
             scores[sig] = s = _scores(folder)
-            lines.append(f"| {sig} | " + " | ".join(f"{s[m][0]:.3f} / {s[m][1]:.3f}"
-                                                  for m in FILTERS) + " |")  # fmt: skip
+            lines.append(
+                f"| {sig} | " + " | ".join(f"{s[m][0]:.3f} / {s[m][1]:.3f}" for m in FILTERS) + " |"
+            )
         log_sig = min(scores, key=lambda g: sum(sum(scores[g][m]) for m in ("ekf", "ro-fastslam")))
         own = {m: min(scores, key=lambda g, m=m: sum(scores[g][m])) for m in PARTICLE_FILTERS}
-        lines += ["", f"The Log's control noise for {target}: {log_sig} per metre; each particle "
-                  f"filter's own: {own}.", ""]  # fmt: skip
+        lines += [
+            "",
+            f"The Log's control noise for {target}: {log_sig} per metre; each particle "
+            f"filter's own: {own}.",
+            "",
+        ]
         counts = {100: {m: scores[own[m]][m] for m in PARTICLE_FILTERS}}
         big: dict[str, tuple[float, float]] = {}
         for m in PARTICLE_FILTERS:
-            opts = {**base, "control_noise_unit": "metre", "particles": "300",
-                    "control_sigmas": ",".join(map(str, own[m])),
-                    "control_floor_sigmas": ",".join(map(str, noise.control_floor_sigmas or ()))}  # fmt: skip
-            cfg = CompareConfig(dataset=cal, methods=(m,), runs=args.runs, figures=False,
-                                options={m: opts})  # fmt: skip
+            opts = {
+                **base,
+                "control_noise_unit": "metre",
+                "particles": "300",
+                "control_sigmas": ",".join(map(str, own[m])),
+                "control_floor_sigmas": ",".join(map(str, noise.control_floor_sigmas or ())),
+            }
+            cfg = CompareConfig(
+                dataset=cal, methods=(m,), runs=args.runs, figures=False, options={m: opts}
+            )
             folder = Path(args.work) / f"{cal}-{m}-300"
             run_compare(cfg, folder)
             big[m] = _scores(folder)[m]
         counts[300] = big
-        lines += ["| particles (at each filter's own noise) | " + " | ".join(PARTICLE_FILTERS)
-                  + " |", "|---|---|---|---|"]  # fmt: skip
+        lines += [
+            "| particles (at each filter's own noise) | " + " | ".join(PARTICLE_FILTERS) + " |",
+            "|---|---|---|---|",
+        ]
         for n, sc in counts.items():
-            lines.append(f"| {n} | " + " | ".join(f"{sc[m][0]:.3f} / {sc[m][1]:.3f}"
-                                                 for m in PARTICLE_FILTERS) + " |")  # fmt: skip
+            lines.append(
+                f"| {n} | "
+                + " | ".join(f"{sc[m][0]:.3f} / {sc[m][1]:.3f}" for m in PARTICLE_FILTERS)
+                + " |"
+            )
         chosen = {m: min(counts, key=lambda n, m=m: sum(counts[n][m])) for m in PARTICLE_FILTERS}
         lines += ["", f"Particles for {target}: {chosen}.", ""]
     Path(args.out).write_text("\n".join(lines) + "\n")

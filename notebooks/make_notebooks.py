@@ -30,8 +30,11 @@ DATA_DIR = os.environ.get("SLAMKIT_DATA")  # shared/data, for the ACFR and webma
 def common(*, numpy: bool = False, markdown: bool = False, compare: bool = True) -> str:
     """The set-up cell every notebook shares, importing only what that notebook uses."""
     display = "Image, Markdown, display" if markdown else "Image, display"
-    names = "CompareConfig, default_workers, run_compare, summary_table" if compare else (
-        "default_workers")  # fmt: skip
+    names = (
+        "CompareConfig, default_workers, run_compare, summary_table"
+        if compare
+        else ("default_workers")
+    )
     head = "import numpy as np\n" if numpy else ""
     return f"""\
 {head}import pandas as pd
@@ -596,8 +599,11 @@ if AVAILABLE:
 
 def build(name: str, cells: list[tuple[str, str]]) -> nbformat.NotebookNode:
     nb = nbformat.v4.new_notebook()
-    nb.metadata["kernelspec"] = {"name": "python3", "display_name": "Python 3",
-                                 "language": "python"}  # fmt: skip
+    nb.metadata["kernelspec"] = {
+        "name": "python3",
+        "display_name": "Python 3",
+        "language": "python",
+    }
     for kind, src in cells:
         cell = (
             nbformat.v4.new_markdown_cell(src) if kind == "md" else nbformat.v4.new_code_cell(src)

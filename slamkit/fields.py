@@ -57,7 +57,9 @@ def check_array(
         bad = ~np.isfinite(arr) if not allow_nan else np.isinf(arr)
         if bad.any():
             row = int(np.argwhere(bad)[0][0])
-            raise field_error(source, f"field '{name}' has a non-finite value in row {row}: {arr[row]}")
+            raise field_error(
+                source, f"field '{name}' has a non-finite value in row {row}: {arr[row]}"
+            )
     arr.flags.writeable = False
     return arr
 
@@ -73,7 +75,9 @@ def check_increasing(source: str, name: str, t: FloatArray) -> None:
         )
 
 
-def check_covariance(source: str, name: str, value: ArrayLike, n: int, count: int | None) -> FloatArray:
+def check_covariance(
+    source: str, name: str, value: ArrayLike, n: int, count: int | None
+) -> FloatArray:
     """A covariance ``(n, n)`` or a stack ``(count, n, n)``, symmetric positive semi-definite."""
     arr = np.asarray(value, dtype=float)
     shape: tuple[int | None, ...] = (n, n) if arr.ndim == 2 else (count, n, n)

@@ -46,9 +46,15 @@ def write_npz(path: str | Path, arrays: dict[str, Any]) -> Path:
 #: header declaring an impossible size (zipfile reads members lazily: these come as a field is
 #: read too)
 _DAMAGED = (
-    OSError, ValueError, EOFError, SyntaxError, MemoryError, zipfile.BadZipFile, zlib.error,
+    OSError,
+    ValueError,
+    EOFError,
+    SyntaxError,
+    MemoryError,
+    zipfile.BadZipFile,
+    zlib.error,
     tokenize.TokenError,
-)  # fmt: skip
+)
 
 
 class NpzReader:

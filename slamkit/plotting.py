@@ -152,16 +152,24 @@ def plot_trajectories(
     ax.plot(s0.true[:, 0], s0.true[:, 1], color="black", lw=1.5, label="truth")
     if s0.true_landmarks:
         lm = np.array(list(s0.true_landmarks.values()))
-        ax.scatter(lm[:, 0], lm[:, 1], marker="*", s=140, color="black", label="true landmarks",
-                   zorder=3)  # fmt: skip
+        ax.scatter(
+            lm[:, 0], lm[:, 1], marker="*", s=140, color="black", label="true landmarks", zorder=3
+        )
     for m, name in zip(rs, names, strict=True):
         s = _series(m)
         p = s.est_aligned if aligned else s.est
         (line,) = ax.plot(p[:, 0], p[:, 1], lw=1.0, label=name)
         if s.landmarks and aligned:
             e = np.array(list(s.landmarks.values()))
-            ax.scatter(e[:, 0], e[:, 1], marker="x", s=_marker_size(len(e)),
-                       color=line.get_color(), label=f"{name} landmarks", zorder=3)  # fmt: skip
+            ax.scatter(
+                e[:, 0],
+                e[:, 1],
+                marker="x",
+                s=_marker_size(len(e)),
+                color=line.get_color(),
+                label=f"{name} landmarks",
+                zorder=3,
+            )
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_aspect("equal", adjustable="datalim")
@@ -312,8 +320,9 @@ def plot_dataset_overview(log: Log, dead_reckoning: Estimate) -> Figure:
     if truth is not None and truth.landmarks:
         ids = list(truth.landmarks)
         lm = np.array([truth.landmarks[i] for i in ids])
-        ax_map.scatter(lm[:, 0], lm[:, 1], marker="*", s=120, color="black", zorder=3,
-                       label="true landmarks")  # fmt: skip
+        ax_map.scatter(
+            lm[:, 0], lm[:, 1], marker="*", s=120, color="black", zorder=3, label="true landmarks"
+        )
         if len(ids) <= 30:
             for i, (x, y) in zip(ids, lm, strict=True):
                 ax_map.annotate(str(i), (x, y), textcoords="offset points", xytext=(5, 5))
@@ -330,8 +339,13 @@ def plot_dataset_overview(log: Log, dead_reckoning: Estimate) -> Figure:
         if len(seen) <= 20:
             for i in seen:
                 sel = m.landmark_id == i
-                ax_rng.plot(m.time[sel] - t0, m.range[sel], ".", ms=2,
-                            label="unknown id" if i < 0 else f"landmark {i}")  # fmt: skip
+                ax_rng.plot(
+                    m.time[sel] - t0,
+                    m.range[sel],
+                    ".",
+                    ms=2,
+                    label="unknown id" if i < 0 else f"landmark {i}",
+                )
             ax_rng.legend(loc="best", fontsize="small", markerscale=4)
         else:
             ax_rng.scatter(m.time - t0, m.range, c=m.landmark_id, s=1, cmap="tab20")
@@ -379,8 +393,14 @@ def plot_runtime_bars(
     x = np.arange(len(names))
     ax.bar(x, means, yerr=stds, capsize=4, color="tab:blue", alpha=0.8)
     for xi, m, w in zip(x, means, which, strict=True):
-        ax.annotate(f"{m:.3g} s" + ("*" if w == "wall_s" else ""), (xi, m),
-                    textcoords="offset points", xytext=(0, 4), ha="center", fontsize="small")  # fmt: skip
+        ax.annotate(
+            f"{m:.3g} s" + ("*" if w == "wall_s" else ""),
+            (xi, m),
+            textcoords="offset points",
+            xytext=(0, 4),
+            ha="center",
+            fontsize="small",
+        )
     ax.set_xticks(x, names, rotation=30, ha="right")
     if means and min(means) > 0:
         ax.set_yscale("log")
@@ -408,9 +428,16 @@ def plot_anees_panels(
     fig = Figure(figsize=(8.0, 2.6 * n))
     axes = np.atleast_1d(fig.subplots(n, 1, squeeze=False)[:, 0])
     for ax, (name, c) in zip(axes, curves.items(), strict=True):
-        plot_anees(np.asarray(c["times"]), np.asarray(c["per_step"]), runs=int(c["runs"]),
-                   dof=np.asarray(c["dof"]), alpha=alpha, label=name, ax=ax,
-                   title=f"{name}: ANEES over {c['runs']} runs")  # fmt: skip
+        plot_anees(
+            np.asarray(c["times"]),
+            np.asarray(c["per_step"]),
+            runs=int(c["runs"]),
+            dof=np.asarray(c["dof"]),
+            alpha=alpha,
+            label=name,
+            ax=ax,
+            title=f"{name}: ANEES over {c['runs']} runs",
+        )
     fig.tight_layout()
     if path is not None:
         save_figure(fig, path)

@@ -140,8 +140,13 @@ class Measurements:
         if m > 1 and (np.diff(pi) < 0).any():
             row = int(np.argmax(np.diff(pi) < 0)) + 1
             raise field_error(s, f"measurements must be sorted by pose index; row {row} goes back")
-        for name, arr in [("pose_index", pi), ("landmark_id", lid), ("range", rng),
-                          ("bearing", brg), ("time", t)]:  # fmt: skip
+        for name, arr in [
+            ("pose_index", pi),
+            ("landmark_id", lid),
+            ("range", rng),
+            ("bearing", brg),
+            ("time", t),
+        ]:
             object.__setattr__(self, name, arr)
         if self.descriptor is not None:
             d = check_array(s, "descriptor", self.descriptor, (m,), allow_nan=True)
@@ -175,10 +180,14 @@ class Measurements:
         """The rows where ``mask`` is true (or the rows indexed by ``mask``)."""
         idx = np.asarray(mask)
         return Measurements(
-            self.pose_index[idx], self.landmark_id[idx], self.range[idx], self.bearing[idx],
-            self.time[idx], self.source,
+            self.pose_index[idx],
+            self.landmark_id[idx],
+            self.range[idx],
+            self.bearing[idx],
+            self.time[idx],
+            self.source,
             None if self.descriptor is None else self.descriptor[idx],
-        )  # fmt: skip
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -271,7 +280,9 @@ class Log:
     def __post_init__(self) -> None:
         s = str(self.meta.get("source", self.name)) if isinstance(self.meta, Mapping) else self.name
         if not isinstance(self.motion, MotionSpec):
-            raise field_error(s, f"field 'motion' must be a MotionSpec, got {type(self.motion).__name__}")
+            raise field_error(
+                s, f"field 'motion' must be a MotionSpec, got {type(self.motion).__name__}"
+            )
         t = check_array(s, "times", self.times, (None,))
         if len(t) < 1:
             raise field_error(s, "field 'times' is empty: a log needs at least one pose")
@@ -287,9 +298,10 @@ class Log:
         if len(meas) and meas.pose_index.max() > k:
             row = int(np.argmax(meas.pose_index > k))
             raise field_error(
-                s, f"measurement row {row} refers to pose {meas.pose_index[row]} but the log has "
+                s,
+                f"measurement row {row} refers to pose {meas.pose_index[row]} but the log has "
                 f"poses 0..{k}",
-            )  # fmt: skip
+            )
         R = check_covariance(s, "meas_cov", self.meas_cov, 2, len(meas))
         x0 = check_array(s, "initial_pose", self.initial_pose, (3,))
         P0 = check_covariance(s, "initial_cov", self.initial_cov, 3, None)
@@ -303,11 +315,19 @@ class Log:
         assoc = None if self.truth is None else self.truth.association
         if assoc is not None and len(assoc) != len(meas):
             raise field_error(
-                s, f"field 'truth.association' has {len(assoc)} rows but there are {len(meas)} "
+                s,
+                f"field 'truth.association' has {len(assoc)} rows but there are {len(meas)} "
                 "measurements",
-            )  # fmt: skip
-        checked = {"times": t, "controls": u, "control_cov": Q, "meas_cov": R,
-                   "initial_pose": x0, "initial_cov": P0, "sensor_offset": off}  # fmt: skip
+            )
+        checked = {
+            "times": t,
+            "controls": u,
+            "control_cov": Q,
+            "meas_cov": R,
+            "initial_pose": x0,
+            "initial_cov": P0,
+            "sensor_offset": off,
+        }
         for name, val in checked.items():
             object.__setattr__(self, name, val)
         object.__setattr__(self, "meta", json_safe(s, "meta", self.meta))
@@ -416,7 +436,9 @@ class Estimate:
         object.__setattr__(self, "times", t)
         object.__setattr__(self, "poses", check_array(s, "poses", self.poses, (n, 3)))
         if self.pose_covariances is not None:
-            cov = check_array(s, "pose_covariances", self.pose_covariances, (n, 3, 3), allow_nan=True)
+            cov = check_array(
+                s, "pose_covariances", self.pose_covariances, (n, 3, 3), allow_nan=True
+            )
             object.__setattr__(self, "pose_covariances", cov)
         if self.online_poses is not None:
             object.__setattr__(
@@ -551,10 +573,14 @@ def _read_log(f: NpzReader) -> Log:
     if not isinstance(meta, dict):
         raise DatasetError(f"{src}: field 'meta' must be a JSON object")
     meas = Measurements(
-        f.array("meas_pose_index"), f.array("meas_landmark_id"), f.array("meas_range"),
-        f.array("meas_bearing"), f.array("meas_time"), source=src,
+        f.array("meas_pose_index"),
+        f.array("meas_landmark_id"),
+        f.array("meas_range"),
+        f.array("meas_bearing"),
+        f.array("meas_time"),
+        source=src,
         descriptor=f.optional("meas_descriptor"),
-    )  # fmt: skip
+    )
     return Log(
         name=f.text("name"),
         times=f.array("times"),

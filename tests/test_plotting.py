@@ -38,8 +38,13 @@ def results() -> list[Metrics]:
     for name, scale in [("good", 0.1), ("bad", 0.5)]:
         est = true + rng.normal(0, scale, true.shape)
         est_lm = {b: p + rng.normal(0, scale, 2) for b, p in lm.items()}
-        out.append(evaluate(Estimate(truth.times, est, name, pose_covariances=covs,
-                                     landmarks=est_lm), truth, dataset="loop"))  # fmt: skip
+        out.append(
+            evaluate(
+                Estimate(truth.times, est, name, pose_covariances=covs, landmarks=est_lm),
+                truth,
+                dataset="loop",
+            )
+        )
     return out
 
 

@@ -61,8 +61,11 @@ CASES: list[tuple[str, Log, dict[str, Any], dict[str, int]]] = [
 ]
 
 
-@pytest.mark.parametrize(("method", "log", "options", "expected"), CASES,
-                         ids=[f"{c[0]}-{i}" for i, c in enumerate(CASES)])  # fmt: skip
+@pytest.mark.parametrize(
+    ("method", "log", "options", "expected"),
+    CASES,
+    ids=[f"{c[0]}-{i}" for i, c in enumerate(CASES)],
+)
 def test_each_loop_reports_every_step_and_computes_the_same(
     method: str, log: Log, options: dict[str, Any], expected: dict[str, int]
 ) -> None:

@@ -164,8 +164,13 @@ def test_estimate_validation():
     with pytest.raises(DatasetError, match="online_pose_covariances given without online_poses"):
         Estimate(np.arange(3.0), np.zeros((3, 3)), "x", online_pose_covariances=cov)
     with pytest.raises(DatasetError, match=r"'online_pose_covariances' has shape"):
-        Estimate(np.arange(3.0), np.zeros((3, 3)), "x", online_poses=np.zeros((3, 3)),
-                 online_pose_covariances=cov[:2])  # fmt: skip
+        Estimate(
+            np.arange(3.0),
+            np.zeros((3, 3)),
+            "x",
+            online_poses=np.zeros((3, 3)),
+            online_pose_covariances=cov[:2],
+        )
 
 
 def test_log_npz_round_trip(tmp_path):

@@ -96,16 +96,21 @@ def check_accept_scale(scale: float, name: str = "accept_scale") -> None:
 
 
 def check_descriptor_sigma(
-    sigma: float | None, method: str, name: str = "descriptor_sigma",
+    sigma: float | None,
+    method: str,
+    name: str = "descriptor_sigma",
     allowed: tuple[str, ...] = ("nn",),
-) -> None:  # fmt: skip
+) -> None:
     """``EstimatorError`` unless ``sigma`` is None or a finite positive σ with an association
     ``method`` among ``allowed`` (the online front end's NN; the filters' NN or per-particle ML)."""
     if sigma is None:
         return
     if not (np.isfinite(sigma) and sigma > 0):
-        raise EstimatorError(f"association: {name} must be a finite positive σ or None, got "
-                             f"{sigma}")  # fmt: skip
+        raise EstimatorError(
+            f"association: {name} must be a finite positive σ or None, got {sigma}"
+        )
     if method not in allowed:
-        raise EstimatorError(f"association: {name} is used with association "
-                             f"{' or '.join(map(repr, allowed))} only, not {method!r}")  # fmt: skip
+        raise EstimatorError(
+            f"association: {name} is used with association "
+            f"{' or '.join(map(repr, allowed))} only, not {method!r}"
+        )

@@ -42,7 +42,7 @@ __all__ = [
 
 def descriptor_d2(
     d: ArrayLike, d_hat: ArrayLike, var_hat: ArrayLike, sigma: float
-) -> tuple[FloatArray, NDArray[np.bool_]]:  # fmt: skip
+) -> tuple[FloatArray, NDArray[np.bool_]]:
     """The descriptor's share of the compatibility test, and where it applies.
 
     ``d`` (M,) measured descriptors, ``d_hat`` (..., L) the landmarks' and ``var_hat`` (..., L)
@@ -60,19 +60,21 @@ def descriptor_d2(
 
 def particle_descriptors(
     desc_sum: ArrayLike, desc_n: ArrayLike, sigma: float
-) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+) -> tuple[FloatArray, FloatArray]:
     """Each particle's landmark descriptors from running sums: ``(d̂, var)`` ``(N, L)``, the mean
     of the ``desc_n`` values paired with a slot and ``σ² / n`` (NaN and ∞ where ``n = 0``), as
     :class:`DescriptorMeans` for one map."""
     n = np.asarray(desc_n, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
-        return (np.where(n > 0, np.asarray(desc_sum, dtype=float) / n, np.nan),
-                np.where(n > 0, sigma**2 / n, np.inf))  # fmt: skip
+        return (
+            np.where(n > 0, np.asarray(desc_sum, dtype=float) / n, np.nan),
+            np.where(n > 0, sigma**2 / n, np.inf),
+        )
 
 
 def add_particle_descriptors(
     desc_sum: FloatArray, desc_n: IntArray, slots: IntArray, d: ArrayLike
-) -> None:  # fmt: skip
+) -> None:
     """Fold row ``m``'s descriptor ``d[m]`` into slot ``slots[n, m]`` of particle ``n`` (``(N, M)``;
     negative slots and NaN values skipped), in place."""
     d = np.asarray(d, dtype=float)
@@ -102,10 +104,18 @@ class MLDescriptorTests:
 
 
 def ml_with_descriptor(
-    D2: FloatArray, logdet: FloatArray, D2_accept: FloatArray | None, logdet_R: FloatArray,
-    d: ArrayLike, desc_sum: ArrayLike, desc_n: ArrayLike, sigma: float, accept_prob: float,
-    new_prob: float, in_new_test: bool = True,
-) -> MLDescriptorTests:  # fmt: skip
+    D2: FloatArray,
+    logdet: FloatArray,
+    D2_accept: FloatArray | None,
+    logdet_R: FloatArray,
+    d: ArrayLike,
+    desc_sum: ArrayLike,
+    desc_n: ArrayLike,
+    sigma: float,
+    accept_prob: float,
+    new_prob: float,
+    in_new_test: bool = True,
+) -> MLDescriptorTests:
     """Per-particle ML association's tests with a descriptor as a third measured component,
     independent of range and bearing, of variance ``σ²`` about the landmark's value.
 
@@ -129,19 +139,27 @@ def ml_with_descriptor(
     n2, n3 = gates(2, accept_prob, new_prob)[1], gates(3, accept_prob, new_prob)[1]
     has = np.isfinite(np.asarray(d, dtype=float))
     as_new = n3 - n2 + np.log(2.0 * np.pi * sigma**2)  # the descriptor's share of −2 log p₀
-    logdet_d = np.where(both, np.log(2.0 * np.pi * (sigma**2 + var[:, None, :])),
-                        np.where(has[:, None], as_new, 0.0))  # fmt: skip
+    logdet_d = np.where(
+        both,
+        np.log(2.0 * np.pi * (sigma**2 + var[:, None, :])),
+        np.where(has[:, None], as_new, 0.0),
+    )
     log_p0 = -0.5 * (n2 + logdet_R + np.where(has, as_new, 0.0))
     return MLDescriptorTests(
-        D2 + Dd, logdet + logdet_d, None if D2_accept is None else D2_accept + Dd,
-        None if in_new_test else D2, acc, new3 if in_new_test else n2, log_p0,
+        D2 + Dd,
+        logdet + logdet_d,
+        None if D2_accept is None else D2_accept + Dd,
+        None if in_new_test else D2,
+        acc,
+        new3 if in_new_test else n2,
+        log_p0,
         -0.5 * (Dd + logdet_d),
-    )  # fmt: skip
+    )
 
 
 def descriptors_after_step(
     desc_sum: FloatArray, desc_n: IntArray, assoc: IntArray, d: ArrayLike
-) -> tuple[FloatArray, IntArray]:  # fmt: skip
+) -> tuple[FloatArray, IntArray]:
     """Copies of a particle set's descriptor sums with each paired row ``assoc (N, M) ≥ 0``
     folded in (:func:`add_particle_descriptors`)."""
     s, n = desc_sum.copy(), desc_n.copy()
@@ -151,7 +169,7 @@ def descriptors_after_step(
 
 def place_new_descriptors(
     desc_sum: FloatArray, desc_n: IntArray, n_i: IntArray, slot: IntArray, values: ArrayLike
-) -> None:  # fmt: skip
+) -> None:
     """New landmarks' descriptor sums (from :func:`place_new_landmarks`' particles and slots):
     the one value each was created from (none if NaN), in place."""
     v = np.asarray(values, dtype=float)
@@ -161,7 +179,7 @@ def place_new_descriptors(
 
 def descriptor_gates(
     both: NDArray[np.bool_], accept_prob: float, new_prob: float
-) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+) -> tuple[FloatArray, FloatArray]:
     """``(accept, new)`` χ² thresholds per pair ``(M, L)``: three degrees of freedom where the pair
     has a descriptor term (``both``, from :func:`descriptor_d2`), two where it has not."""
     a2, n2 = gates(2, accept_prob, new_prob)
@@ -182,9 +200,15 @@ class NNTests:
 
 
 def with_descriptor(
-    D2: FloatArray, D2_new: FloatArray | None, d: ArrayLike, means: DescriptorMeans,
-    ids: Sequence[int], accept_prob: float, new_prob: float, in_new_test: bool = True,
-) -> NNTests:  # fmt: skip
+    D2: FloatArray,
+    D2_new: FloatArray | None,
+    d: ArrayLike,
+    means: DescriptorMeans,
+    ids: Sequence[int],
+    accept_prob: float,
+    new_prob: float,
+    in_new_test: bool = True,
+) -> NNTests:
     """The NN tests of one scan with the descriptor, for :func:`nearest_neighbour`.
 
     ``D2`` (M, L) the geometric acceptance test's, ``D2_new`` the new-landmark test's (``None``:
@@ -225,8 +249,9 @@ class DescriptorMeans:
 
     def add(self, ids: ArrayLike, values: ArrayLike) -> None:
         """Pair measured ``values`` with landmark ``ids`` (negative ids and NaN values skipped)."""
-        for i, v in zip(np.asarray(ids).tolist(), np.asarray(values, dtype=float).tolist(),
-                        strict=True):  # fmt: skip
+        for i, v in zip(
+            np.asarray(ids).tolist(), np.asarray(values, dtype=float).tolist(), strict=True
+        ):
             if i >= 0 and np.isfinite(v):
                 self.sums[i] = self.sums.get(i, 0.0) + v
                 self.counts[i] = self.counts.get(i, 0) + 1
@@ -243,8 +268,10 @@ def descriptors_for(sigma: float | None, log: Log, who: str) -> FloatArray | Non
         return None
     d = log.measurements.descriptor
     if d is None:
-        raise EstimatorError(f"{who} on '{log.name}': assoc_descriptor_sigma is set but the Log's "
-                             "measurements have no descriptor")  # fmt: skip
+        raise EstimatorError(
+            f"{who} on '{log.name}': assoc_descriptor_sigma is set but the Log's "
+            "measurements have no descriptor"
+        )
     return np.asarray(d)
 
 

@@ -107,8 +107,9 @@ class OnlineAssociator:
         desc = np.full(len(z), np.nan)
         if dm is not None:
             if descriptors is None:
-                raise EstimatorError("OnlineAssociator: descriptor_sigma is set but no descriptors "
-                                     "were passed")  # fmt: skip
+                raise EstimatorError(
+                    "OnlineAssociator: descriptor_sigma is set but no descriptors were passed"
+                )
             desc = np.asarray(descriptors, dtype=float).reshape(len(z))
         acc, new = gates(2, self.config.accept_prob, self.config.new_prob)
         local: IntArray
@@ -121,14 +122,25 @@ class OnlineAssociator:
             R_acc = self.config.accept_scale**2 * self.R
             if self.config.method == "nn":
                 D2, _ = mahalanobis2(z, z_hat, Cd + R_acc)
-                D2n = None if self.config.accept_scale == 1.0 else (
-                    mahalanobis2(z, z_hat, Cd + self.R)[0])  # fmt: skip
+                D2n = (
+                    None
+                    if self.config.accept_scale == 1.0
+                    else (mahalanobis2(z, z_hat, Cd + self.R)[0])
+                )
                 acc_g: float | FloatArray = acc
                 new_g: float | FloatArray = new
                 rank: FloatArray | None = None
                 if dm is not None:
-                    t = with_descriptor(D2, D2n, desc, dm, ids, self.config.accept_prob,
-                                        self.config.new_prob, self.config.descriptor_new)  # fmt: skip
+                    t = with_descriptor(
+                        D2,
+                        D2n,
+                        desc,
+                        dm,
+                        ids,
+                        self.config.accept_prob,
+                        self.config.new_prob,
+                        self.config.descriptor_new,
+                    )
                     D2, D2n, acc_g, new_g, rank = t.D2, t.D2_new, t.accept, t.new, t.score
                 local = nearest_neighbour(D2, acc_g, new_g, self.config.exclusive, D2n, rank)
             else:
@@ -147,8 +159,15 @@ class OnlineAssociator:
                     Cj = Cj.reshape(n2, n2)
                     for j in range(len(lm)):  # diagonal blocks: the full marginal prediction
                         Cj[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = Cd[j]
-                local = jcbb(z, z_hat, Cj, R_acc, self.config.accept_prob, self.config.new_prob,
-                             R_new=None if self.config.accept_scale == 1.0 else self.R)  # fmt: skip
+                local = jcbb(
+                    z,
+                    z_hat,
+                    Cj,
+                    R_acc,
+                    self.config.accept_prob,
+                    self.config.new_prob,
+                    R_new=None if self.config.accept_scale == 1.0 else self.R,
+                )
         out = np.full(len(z), REJECT, np.int64)
         for i, a in enumerate(local):  # per measurement of one scan
             if a >= 0:
@@ -238,8 +257,11 @@ def associate_known_poses(
             s2 = config.accept_scale**2
             D2, logdet = mahalanobis2(z, z_hat, C + Rk)  # the new test and likelihoods: R
             D2 = np.where(valid[:, None, :], D2, np.inf)
-            D2a = None if s2 == 1.0 else np.where(
-                valid[:, None, :], mahalanobis2(z, z_hat, C + s2 * Rk)[0], np.inf)  # fmt: skip
+            D2a = (
+                None
+                if s2 == 1.0
+                else np.where(valid[:, None, :], mahalanobis2(z, z_hat, C + s2 * Rk)[0], np.inf)
+            )
             if config.method == "nn":
                 a = nearest_neighbour(D2 if D2a is None else D2a, acc, new, config.exclusive, D2)
             elif config.method == "ml":
@@ -251,8 +273,15 @@ def associate_known_poses(
                     Cj = np.einsum("jab,bc,kdc->jakd", Hx, Pp, Hx).reshape(2 * L, 2 * L)
                 for j in range(L):
                     Cj[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] = C[0, j]
-                a = jcbb(z, z_hat[0], Cj, s2 * Rk, config.accept_prob, config.new_prob,
-                         R_new=None if s2 == 1.0 else Rk)[None, :]  # fmt: skip
+                a = jcbb(
+                    z,
+                    z_hat[0],
+                    Cj,
+                    s2 * Rk,
+                    config.accept_prob,
+                    config.new_prob,
+                    R_new=None if s2 == 1.0 else Rk,
+                )[None, :]
         else:
             a = np.full((N, len(z)), NEW, np.int64)
         # EKF update of the paired landmarks, vectorised over (particle, measurement)

@@ -40,10 +40,15 @@ __all__ = [
 
 
 def ml_per_particle(
-    D2: ArrayLike, logdet: ArrayLike, accept: float | ArrayLike, new: float | ArrayLike,
-    exclusive: bool = True, valid: ArrayLike | None = None, D2_accept: ArrayLike | None = None,
+    D2: ArrayLike,
+    logdet: ArrayLike,
+    accept: float | ArrayLike,
+    new: float | ArrayLike,
+    exclusive: bool = True,
+    valid: ArrayLike | None = None,
+    D2_accept: ArrayLike | None = None,
     D2_new: ArrayLike | None = None,
-) -> tuple[IntArray, FloatArray]:  # fmt: skip
+) -> tuple[IntArray, FloatArray]:
     """Per-particle maximum-likelihood association (Montemerlo 2003 §4.3), vectorised over
     particles.
 
@@ -76,9 +81,11 @@ def ml_per_particle(
     allowed = np.asarray(accept) >= D2a
     a = best_allowed(np.where(allowed, -ll, np.inf), allowed, exclusive)  # most likely first
     out = new_or_reject(a, D2n, new)
-    chosen = np.take_along_axis(ll, np.maximum(out, 0)[..., None], -1)[..., 0] if ll.shape[-1] else (
-        np.zeros(out.shape)
-    )  # fmt: skip
+    chosen = (
+        np.take_along_axis(ll, np.maximum(out, 0)[..., None], -1)[..., 0]
+        if ll.shape[-1]
+        else (np.zeros(out.shape))
+    )
     return out, np.where(out >= 0, chosen, np.nan)
 
 
@@ -95,12 +102,21 @@ class MLScan:
 
 
 def ml_scan(
-    D2: FloatArray, logdet: FloatArray, D2_accept: FloatArray | None, R: FloatArray,
-    valid: ArrayLike, accept_prob: float, new_prob: float, *,
-    descriptors: ArrayLike | None = None, desc_sum: ArrayLike | None = None,
-    desc_n: ArrayLike | None = None, descriptor_sigma: float | None = None,
-    descriptor_new: bool = True, who: str = "ml_scan",
-) -> MLScan:  # fmt: skip
+    D2: FloatArray,
+    logdet: FloatArray,
+    D2_accept: FloatArray | None,
+    R: FloatArray,
+    valid: ArrayLike,
+    accept_prob: float,
+    new_prob: float,
+    *,
+    descriptors: ArrayLike | None = None,
+    desc_sum: ArrayLike | None = None,
+    desc_n: ArrayLike | None = None,
+    descriptor_sigma: float | None = None,
+    descriptor_new: bool = True,
+    who: str = "ml_scan",
+) -> MLScan:
     """Per-particle ML association of one scan from the geometric tests (:func:`mahalanobis2`'s
     ``D2``, ``logdet`` (N, M, L), the acceptance test's ``D2_accept``), with Montemerlo's
     ``log p₀ = −½ (χ²_new + log det 2πR)`` per row of ``R`` (M, 2, 2); with ``descriptor_sigma``
@@ -115,10 +131,22 @@ def ml_scan(
     cue: MLDescriptorTests | None = None
     if descriptor_sigma is not None:
         if descriptors is None or desc_sum is None or desc_n is None:
-            raise EstimatorError(f"{who}: descriptor_sigma needs descriptors and a particle set "
-                                 "with desc_sum/desc_n")  # fmt: skip
-        cue = ml_with_descriptor(D2, logdet, D2_accept, ld, descriptors, desc_sum, desc_n,
-                                 descriptor_sigma, accept_prob, new_prob, descriptor_new)  # fmt: skip
+            raise EstimatorError(
+                f"{who}: descriptor_sigma needs descriptors and a particle set with desc_sum/desc_n"
+            )
+        cue = ml_with_descriptor(
+            D2,
+            logdet,
+            D2_accept,
+            ld,
+            descriptors,
+            desc_sum,
+            desc_n,
+            descriptor_sigma,
+            accept_prob,
+            new_prob,
+            descriptor_new,
+        )
         D2, logdet, D2_accept, D2n = cue.D2, cue.logdet, cue.D2_accept, cue.D2_new
         acc_g, new_g, log_p0 = cue.accept, cue.new, cue.log_p0
     assoc, _ = ml_per_particle(D2, logdet, acc_g, new_g, True, valid, D2_accept, D2n)

@@ -78,9 +78,13 @@ def best_allowed(score: ArrayLike, allowed: ArrayLike, exclusive: bool) -> IntAr
 
 
 def nearest_neighbour(
-    D2: ArrayLike, accept: float | ArrayLike, new: float | ArrayLike, exclusive: bool = True,
-    D2_new: ArrayLike | None = None, score: ArrayLike | None = None,
-) -> IntArray:  # fmt: skip
+    D2: ArrayLike,
+    accept: float | ArrayLike,
+    new: float | ArrayLike,
+    exclusive: bool = True,
+    D2_new: ArrayLike | None = None,
+    score: ArrayLike | None = None,
+) -> IntArray:
     """Nearest neighbour with a Mahalanobis gate and new-landmark creation.
 
     ``D2`` (..., M, L) from :func:`mahalanobis2`. Returns (..., M): landmark index, :data:`NEW`
@@ -144,9 +148,11 @@ def jcbb(
         raise EstimatorError(f"jcbb: C_joint has shape {C.shape}, expected {(2 * L, 2 * L)}")
     if M == 0:
         return np.zeros(0, np.int64)
-    diag = np.stack([C[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] for j in range(L)]) if L else (
-        np.zeros((0, 2, 2))
-    )  # fmt: skip
+    diag = (
+        np.stack([C[2 * j : 2 * j + 2, 2 * j : 2 * j + 2] for j in range(L)])
+        if L
+        else (np.zeros((0, 2, 2)))
+    )
     S_ind = diag[None, :, :, :] + Rm[:, None, :, :]  # (M, L, 2, 2)
     D2, _ = mahalanobis2(z, zh, S_ind) if L else (np.zeros((M, 0)), None)
     acc1, new1 = gates(2, accept_prob, new_prob)

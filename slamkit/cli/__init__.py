@@ -47,9 +47,7 @@ from slamkit.errors import RunsFailedError, SlamkitError
 __all__ = ["build_parser", "main"]
 
 #: the subcommands, in the order ``--help`` lists them
-COMMANDS = (
-    datasets, methods, show, convert, export, run, evaluate, compare, report, noise_fit
-)
+COMMANDS = (datasets, methods, show, convert, export, run, evaluate, compare, report, noise_fit)
 
 
 class _Parser(argparse.ArgumentParser):

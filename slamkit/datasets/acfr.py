@@ -118,23 +118,28 @@ def victoria_options(dataset: str, options: dict[str, str]) -> dict[str, Any]:
             )
     if "gps_outliers" in options:
         if options["gps_outliers"] not in ("drop", "keep"):
-            raise DatasetError(f"dataset {dataset!r}: option gps_outliers must be 'drop' or "
-                               f"'keep', got {options['gps_outliers']!r}")  # fmt: skip
+            raise DatasetError(
+                f"dataset {dataset!r}: option gps_outliers must be 'drop' or "
+                f"'keep', got {options['gps_outliers']!r}"
+            )
         out["gps_outliers"] = options["gps_outliers"]
     return out
 
 
 def _victoria_files(dataset: str, data_dir: Path | None) -> list[Path]:
-    return [find_data_file(f, data_dir, dataset=dataset, how_to_get=_VICTORIA_HOW)
-            for f in VICTORIA_FILES]  # fmt: skip
+    return [
+        find_data_file(f, data_dir, dataset=dataset, how_to_get=_VICTORIA_HOW)
+        for f in VICTORIA_FILES
+    ]
 
 
 def _victoria(data_dir: Path | None, seed: int | None, **options: str) -> Log:
     from slamkit.datasets.victoria import load_victoria_preprocessed
 
     kw = victoria_options("victoria-park", options)
-    return load_victoria_preprocessed(*_victoria_files("victoria-park", data_dir),
-                                      name="victoria-park", **kw)  # fmt: skip
+    return load_victoria_preprocessed(
+        *_victoria_files("victoria-park", data_dir), name="victoria-park", **kw
+    )
 
 
 def _victoria_steer(data_dir: Path | None, seed: int | None) -> Log:
@@ -142,8 +147,11 @@ def _victoria_steer(data_dir: Path | None, seed: int | None) -> Log:
     that predate the dataset options)."""
     from slamkit.datasets.victoria import load_victoria_preprocessed
 
-    return load_victoria_preprocessed(*_victoria_files("victoria-park-steer", data_dir),
-                                      name="victoria-park-steer", steering_offset="laser")  # fmt: skip
+    return load_victoria_preprocessed(
+        *_victoria_files("victoria-park-steer", data_dir),
+        name="victoria-park-steer",
+        steering_offset="laser",
+    )
 
 
 def _carpark(data_dir: Path | None, seed: int | None, **options: str) -> Log:

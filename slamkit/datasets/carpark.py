@@ -55,8 +55,17 @@ CARPARK_VEHICLE = VehicleGeometry(L=2.83, H=0.76, a=3.78, b=0.5)
 #: EKF and FastSLAM get no counter either; there the benchmark kept it (and the EKF pruned none).
 METHOD_DEFAULTS: dict[str, Any] = {"assoc_prune": False, **SMOOTHER_DEFAULTS}
 
-_FIELDS = ("Velocity", "Steering", "Time_VS", "Laser", "Intensity", "TimeLaser", "GPSLat",
-           "GPSLon", "TimeGPS")  # fmt: skip
+_FIELDS = (
+    "Velocity",
+    "Steering",
+    "Time_VS",
+    "Laser",
+    "Intensity",
+    "TimeLaser",
+    "GPSLat",
+    "GPSLon",
+    "TimeGPS",
+)
 
 
 def read_carpark_beacons(path: str | Path) -> dict[int, FloatArray]:
@@ -126,16 +135,23 @@ def load_carpark(
         source=src,
         geometry=CARPARK_VEHICLE,
         input_time=np.asarray(d["Time_VS"], dtype=float).ravel(),
-        speed=d["Velocity"], steering=d["Steering"],
+        speed=d["Velocity"],
+        steering=d["Steering"],
         det_time=t_scan[f.scan] if len(f) else np.zeros(0),
-        det_range=f.range, det_bearing_laser=f.bearing,
+        det_range=f.range,
+        det_bearing_laser=f.bearing,
         gps_time=np.asarray(d["TimeGPS"], dtype=float).ravel(),
-        gps_xy=np.column_stack([np.asarray(d["GPSLon"], float).ravel(),
-                                np.asarray(d["GPSLat"], float).ravel()])
-        if np.size(d["GPSLon"]) == np.size(d["GPSLat"]) else _mismatch(src),
-        landmarks=landmarks, laser_times=laser_times, frame=frame, meta=meta,
+        gps_xy=np.column_stack(
+            [np.asarray(d["GPSLon"], float).ravel(), np.asarray(d["GPSLat"], float).ravel()]
+        )
+        if np.size(d["GPSLon"]) == np.size(d["GPSLat"])
+        else _mismatch(src),
+        landmarks=landmarks,
+        laser_times=laser_times,
+        frame=frame,
+        meta=meta,
         **options,
-    )  # fmt: skip
+    )
 
 
 def _mismatch(src: str) -> FloatArray:

@@ -76,8 +76,9 @@ DEFAULT_NOISE = DatasetNoise(
 INITIAL_SIGMAS = (0.01, 0.01, 0.01)
 
 
-def _field(mat: dict[str, Any], source: str, names: tuple[str, ...], cols: int,
-           required: bool = True) -> FloatArray | None:  # fmt: skip
+def _field(
+    mat: dict[str, Any], source: str, names: tuple[str, ...], cols: int, required: bool = True
+) -> FloatArray | None:
     """The first key of ``names`` present (exact, then case-insensitive), as an (N, cols) array."""
     keys = [k for k in mat if not k.startswith("__")]
     found = next((k for n in names for k in keys if k == n), None)
@@ -106,8 +107,9 @@ def _field(mat: dict[str, Any], source: str, names: tuple[str, ...], cols: int,
     return arr
 
 
-def heading_offset(poses: FloatArray, forward: FloatArray | None = None,
-                   min_step: float = 0.05) -> tuple[float, float]:  # fmt: skip
+def heading_offset(
+    poses: FloatArray, forward: FloatArray | None = None, min_step: float = 0.05
+) -> tuple[float, float]:
     """Circular mean and resultant length of (heading − direction of travel) over moving steps.
 
     ``forward`` (K,) marks steps driven forwards (+1) or backwards (−1); default all forwards.
@@ -199,9 +201,13 @@ def load_cmu_arrays(
     )
     order = np.argsort(pose_index, kind="stable")
     meas = Measurements(
-        pose_index[order], td[keep, bcol][order].astype(np.int64), td[keep, 3][order],
-        np.full(int(keep.sum()), np.nan), t_meas[order], source=source,
-    )  # fmt: skip
+        pose_index[order],
+        td[keep, bcol][order].astype(np.int64),
+        td[keep, 3][order],
+        np.full(int(keep.sum()), np.nan),
+        t_meas[order],
+        source=source,
+    )
 
     # truth
     truth = None
@@ -225,8 +231,13 @@ def load_cmu_arrays(
         meta["truth_heading_correction"] = correction
         truth = Truth(gt_t, gt_p, beacons, source=source)
         # the prior sits at the true first pose (interpolated if truth starts elsewhere)
-        x0 = np.array([np.interp(times[0], gt_t, gt_p[:, 0]), np.interp(times[0], gt_t, gt_p[:, 1]),
-                       gt_p[0, 2]])  # fmt: skip
+        x0 = np.array(
+            [
+                np.interp(times[0], gt_t, gt_p[:, 0]),
+                np.interp(times[0], gt_t, gt_p[:, 1]),
+                gt_p[0, 2],
+            ]
+        )
     assert x0 is not None
     if drp is not None:
         meta["dead_reckoning_field"] = "DRp" if "DRp" in mat else "DR_PROC"

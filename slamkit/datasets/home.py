@@ -65,53 +65,130 @@ def _box(x0: float, y0: float, x1: float, y1: float) -> list[tuple[float, float,
 HOME_WALLS: FloatArray = np.array(
     [
         # outer walls, 12 x 9 m
-        (0.0, 0.0, 12.0, 0.0), (12.0, 0.0, 12.0, 9.0), (12.0, 9.0, 0.0, 9.0), (0.0, 9.0, 0.0, 0.0),
+        (0.0, 0.0, 12.0, 0.0),
+        (12.0, 0.0, 12.0, 9.0),
+        (12.0, 9.0, 0.0, 9.0),
+        (0.0, 9.0, 0.0, 0.0),
         # y = 4: A and B to the corridor (doors x 3-4 and 8.5-9.5)
-        (0.0, 4.0, 3.0, 4.0), (4.0, 4.0, 8.5, 4.0), (9.5, 4.0, 12.0, 4.0),
+        (0.0, 4.0, 3.0, 4.0),
+        (4.0, 4.0, 8.5, 4.0),
+        (9.5, 4.0, 12.0, 4.0),
         # x = 6: between A and B (door y 1.5-2.5)
-        (6.0, 0.0, 6.0, 1.5), (6.0, 2.5, 6.0, 4.0),
+        (6.0, 0.0, 6.0, 1.5),
+        (6.0, 2.5, 6.0, 4.0),
         # y = 5.5: corridor to C, D, E (doors x 1-2, 6-7, 10-11)
-        (0.0, 5.5, 1.0, 5.5), (2.0, 5.5, 6.0, 5.5), (7.0, 5.5, 10.0, 5.5), (11.0, 5.5, 12.0, 5.5),
+        (0.0, 5.5, 1.0, 5.5),
+        (2.0, 5.5, 6.0, 5.5),
+        (7.0, 5.5, 10.0, 5.5),
+        (11.0, 5.5, 12.0, 5.5),
         # x = 5 (C | D) and x = 8 (D | E)
-        (5.0, 5.5, 5.0, 9.0), (8.0, 5.5, 8.0, 9.0),
+        (5.0, 5.5, 5.0, 9.0),
+        (8.0, 5.5, 8.0, 9.0),
         # furniture: sofa and shelf in A, counter and fridge in B, bed in C, bath in D, desk in E
-        *_box(0.0, 0.6, 0.8, 2.6), *_box(3.5, 0.0, 5.0, 0.4),
-        *_box(9.0, 0.0, 12.0, 0.6), *_box(11.3, 3.0, 12.0, 4.0),
-        *_box(0.0, 7.2, 2.0, 9.0), *_box(5.0, 8.2, 6.8, 9.0), *_box(11.2, 6.5, 12.0, 8.5),
+        *_box(0.0, 0.6, 0.8, 2.6),
+        *_box(3.5, 0.0, 5.0, 0.4),
+        *_box(9.0, 0.0, 12.0, 0.6),
+        *_box(11.3, 3.0, 12.0, 4.0),
+        *_box(0.0, 7.2, 2.0, 9.0),
+        *_box(5.0, 8.2, 6.8, 9.0),
+        *_box(11.2, 6.5, 12.0, 8.5),
     ],
     dtype=float,
-)  # fmt: skip
+)
 
 #: The door jambs (landmark ``i`` is row ``i``).
 HOME_DOORS: FloatArray = np.array(
-    [(3.0, 4.0), (4.0, 4.0), (8.5, 4.0), (9.5, 4.0), (6.0, 1.5), (6.0, 2.5),
-     (1.0, 5.5), (2.0, 5.5), (6.0, 5.5), (7.0, 5.5), (10.0, 5.5), (11.0, 5.5)],
+    [
+        (3.0, 4.0),
+        (4.0, 4.0),
+        (8.5, 4.0),
+        (9.5, 4.0),
+        (6.0, 1.5),
+        (6.0, 2.5),
+        (1.0, 5.5),
+        (2.0, 5.5),
+        (6.0, 5.5),
+        (7.0, 5.5),
+        (10.0, 5.5),
+        (11.0, 5.5),
+    ],
     dtype=float,
-)  # fmt: skip
+)
 
 #: Places of the route graph: name → (x, y), and the room each belongs to.
 HOME_PLACES: dict[str, tuple[float, float]] = {
-    "A": (2.5, 2.0), "A-sw": (1.6, 1.0), "A-se": (4.5, 1.3), "A-door": (3.5, 3.3),
-    "AB-a": (5.3, 2.0), "AB-b": (6.7, 2.0),
-    "B": (9.0, 2.0), "B-sw": (7.5, 1.1), "B-e": (10.5, 2.2), "B-door": (9.0, 3.3),
-    "c-w": (0.6, 4.75), "c1": (1.5, 4.75), "c2": (3.5, 4.75), "c3": (6.5, 4.75),
-    "c4": (9.0, 4.75), "c5": (10.5, 4.75), "c-e": (11.4, 4.75),
-    "C-door": (1.5, 6.2), "C": (3.2, 7.0), "C-ne": (4.2, 8.3),
-    "D-door": (6.5, 6.2), "D": (6.5, 7.3),
-    "E-door": (10.5, 6.2), "E": (10.0, 7.3), "E-nw": (9.0, 8.3),
-}  # fmt: skip
+    "A": (2.5, 2.0),
+    "A-sw": (1.6, 1.0),
+    "A-se": (4.5, 1.3),
+    "A-door": (3.5, 3.3),
+    "AB-a": (5.3, 2.0),
+    "AB-b": (6.7, 2.0),
+    "B": (9.0, 2.0),
+    "B-sw": (7.5, 1.1),
+    "B-e": (10.5, 2.2),
+    "B-door": (9.0, 3.3),
+    "c-w": (0.6, 4.75),
+    "c1": (1.5, 4.75),
+    "c2": (3.5, 4.75),
+    "c3": (6.5, 4.75),
+    "c4": (9.0, 4.75),
+    "c5": (10.5, 4.75),
+    "c-e": (11.4, 4.75),
+    "C-door": (1.5, 6.2),
+    "C": (3.2, 7.0),
+    "C-ne": (4.2, 8.3),
+    "D-door": (6.5, 6.2),
+    "D": (6.5, 7.3),
+    "E-door": (10.5, 6.2),
+    "E": (10.0, 7.3),
+    "E-nw": (9.0, 8.3),
+}
 _EDGES = [
-    ("A", "A-sw"), ("A", "A-se"), ("A", "A-door"), ("A", "AB-a"), ("A-se", "AB-a"),
-    ("AB-a", "AB-b"), ("AB-b", "B"), ("AB-b", "B-sw"), ("B", "B-sw"), ("B", "B-e"),
-    ("B", "B-door"), ("A-door", "c2"), ("B-door", "c4"),
-    ("c-w", "c1"), ("c1", "c2"), ("c2", "c3"), ("c3", "c4"), ("c4", "c5"), ("c5", "c-e"),
-    ("c1", "C-door"), ("C-door", "C"), ("C", "C-ne"), ("c3", "D-door"), ("D-door", "D"),
-    ("c5", "E-door"), ("E-door", "E"), ("E", "E-nw"),
-]  # fmt: skip
+    ("A", "A-sw"),
+    ("A", "A-se"),
+    ("A", "A-door"),
+    ("A", "AB-a"),
+    ("A-se", "AB-a"),
+    ("AB-a", "AB-b"),
+    ("AB-b", "B"),
+    ("AB-b", "B-sw"),
+    ("B", "B-sw"),
+    ("B", "B-e"),
+    ("B", "B-door"),
+    ("A-door", "c2"),
+    ("B-door", "c4"),
+    ("c-w", "c1"),
+    ("c1", "c2"),
+    ("c2", "c3"),
+    ("c3", "c4"),
+    ("c4", "c5"),
+    ("c5", "c-e"),
+    ("c1", "C-door"),
+    ("C-door", "C"),
+    ("C", "C-ne"),
+    ("c3", "D-door"),
+    ("D-door", "D"),
+    ("c5", "E-door"),
+    ("E-door", "E"),
+    ("E", "E-nw"),
+]
 #: Room destinations of a random route (interior places of the five rooms and the corridor).
 HOME_ROOMS: tuple[str, ...] = (
-    "A", "A-sw", "A-se", "B", "B-sw", "B-e", "C", "C-ne", "D", "E", "E-nw", "c-w", "c3", "c-e",
-)  # fmt: skip
+    "A",
+    "A-sw",
+    "A-se",
+    "B",
+    "B-sw",
+    "B-e",
+    "C",
+    "C-ne",
+    "D",
+    "E",
+    "E-nw",
+    "c-w",
+    "c3",
+    "c-e",
+)
 
 
 def home_graph() -> nx.Graph:
@@ -223,10 +300,14 @@ def load_home(seed: int = 0, *, n_rooms: int = 6, start: str | None = None) -> S
         n_rooms=n_rooms,
         start_place=start,
         route=list(route.places),
-        lidar={"n_beams": lidar.n_beams, "fov": lidar.fov, "max_range": lidar.max_range,
-               "sigma": lidar.sigma},
+        lidar={
+            "n_beams": lidar.n_beams,
+            "fov": lidar.fov,
+            "max_range": lidar.max_range,
+            "sigma": lidar.sigma,
+        },
         scans="regenerate with slamkit.datasets.home.scans_for(log)",
-    )  # fmt: skip
+    )
     log = log.replace(measurements=meas.select(visible), meta=meta)
     return ScanLog(log, scans, lidar.beam_angles, lidar, HOME_WALLS, route.places)
 
@@ -280,8 +361,12 @@ def catastrophic_event(
     u[sl, 1] += omega_error
     u[sl, 0] *= speed_factor
     meta = dict(log.meta)
-    meta["odometry_event"] = {"start_step": start_step, "n_steps": n_steps,
-                              "omega_error": omega_error, "speed_factor": speed_factor}  # fmt: skip
+    meta["odometry_event"] = {
+        "start_step": start_step,
+        "n_steps": n_steps,
+        "omega_error": omega_error,
+        "speed_factor": speed_factor,
+    }
     return log.replace(controls=u, meta=meta)
 
 

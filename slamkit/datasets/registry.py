@@ -98,8 +98,10 @@ def check_options(info: DatasetInfo, options: Mapping[str, Any] | None) -> dict[
     unknown = sorted(set(opts) - set(info.options))
     if unknown:
         known = ", ".join(sorted(info.options)) or "none"
-        raise DatasetError(f"dataset {info.name!r} has no option {', '.join(map(repr, unknown))}; "
-                           f"its options: {known}")  # fmt: skip
+        raise DatasetError(
+            f"dataset {info.name!r} has no option {', '.join(map(repr, unknown))}; "
+            f"its options: {known}"
+        )
     return opts
 
 

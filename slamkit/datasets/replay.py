@@ -85,13 +85,16 @@ def simulate_replay(
     if not np.isfinite(lm).all():
         raise DatasetError(f"{where}: landmarks must be finite")
     if not (max_range > min_range >= 0) or not (0 < fov <= math.pi):
-        raise DatasetError(f"{where}: need max_range > min_range ≥ 0 and 0 < fov ≤ π, got "
-                           f"{max_range!r}, {min_range!r}, {fov!r}")  # fmt: skip
+        raise DatasetError(
+            f"{where}: need max_range > min_range ≥ 0 and 0 < fov ≤ π, got "
+            f"{max_range!r}, {min_range!r}, {fov!r}"
+        )
     if detection_probability not in ("match", "match-range") and not (
         0.0 < float(detection_probability) <= 1.0
     ):
-        raise DatasetError(f"{where}: detection_probability must be in (0, 1], got "
-                           f"{detection_probability!r}")  # fmt: skip
+        raise DatasetError(
+            f"{where}: detection_probability must be in (0, 1], got {detection_probability!r}"
+        )
     R = np.asarray(log.meas_cov, dtype=float)
     if R.shape != (2, 2):
         raise DatasetError(f"{where}: needs one (2, 2) meas_cov, got shape {R.shape}")
@@ -139,11 +142,15 @@ def simulate_replay(
     keep = rng.random(len(r)) < p_row
     p_i, l_i, r, b = p_i[keep], l_i[keep], r[keep], b[keep]
     if not (pass_offset_sigma >= 0 and pass_gap > 0):
-        raise DatasetError(f"{where}: need pass_offset_sigma ≥ 0 and pass_gap > 0, got "
-                           f"{pass_offset_sigma!r}, {pass_gap!r}")  # fmt: skip
+        raise DatasetError(
+            f"{where}: need pass_offset_sigma ≥ 0 and pass_gap > 0, got "
+            f"{pass_offset_sigma!r}, {pass_gap!r}"
+        )
     if not (0.0 <= outlier_fraction < 1.0 and outlier_scale > 0):
-        raise DatasetError(f"{where}: need 0 ≤ outlier_fraction < 1 and outlier_scale > 0, got "
-                           f"{outlier_fraction!r}, {outlier_scale!r}")  # fmt: skip
+        raise DatasetError(
+            f"{where}: need 0 ≤ outlier_fraction < 1 and outlier_scale > 0, got "
+            f"{outlier_fraction!r}, {outlier_scale!r}"
+        )
     e = rng.standard_normal((len(r), 2)) @ np.linalg.cholesky(R).T
     outliers = np.zeros(len(r), bool)
     if outlier_fraction > 0:
@@ -159,8 +166,9 @@ def simulate_replay(
     ok = r >= 0
     p_i, l_i, r, b, outliers = p_i[ok], l_i[ok], r[ok], b[ok], outliers[ok]
     label = name or f"{log.name}-replay"
-    meas = Measurements(p_i.astype(np.int64), l_i.astype(np.int64), r, b, log.times[p_i],
-                        source=label)  # fmt: skip
+    meas = Measurements(
+        p_i.astype(np.int64), l_i.astype(np.int64), r, b, log.times[p_i], source=label
+    )
     meta: dict[str, Any] = {
         "source": f"simulated: replay of {log.name!r} controls through {len(lm)} landmarks",
         "replayed": log.name,
@@ -218,8 +226,10 @@ def reanchor_landmarks(
     a = np.asarray(from_poses, dtype=float)[::stride]
     b = np.asarray(to_poses, dtype=float)[::stride]
     if a.shape != b.shape or a.ndim != 2 or a.shape[1] != 3 or len(a) == 0:
-        raise DatasetError(f"reanchor_landmarks: need two (K, 3) trajectories of one length, got "
-                           f"{np.shape(from_poses)} and {np.shape(to_poses)}")  # fmt: skip
+        raise DatasetError(
+            f"reanchor_landmarks: need two (K, 3) trajectories of one length, got "
+            f"{np.shape(from_poses)} and {np.shape(to_poses)}"
+        )
     k = np.empty(len(lm), dtype=np.int64)
     chunk = max(1, 2_000_000 // len(a))
     for lo in range(0, len(lm), chunk):  # bound the (L, K) distance array

@@ -70,9 +70,9 @@ class ScanFeatures:
         return len(self.scan)
 
 
-def runs(mask: ArrayLike, values: ArrayLike | None = None, jump: float = np.inf) -> tuple[
-    IntArray, IntArray
-]:  # fmt: skip
+def runs(
+    mask: ArrayLike, values: ArrayLike | None = None, jump: float = np.inf
+) -> tuple[IntArray, IntArray]:
     """Maximal runs of consecutive true beams in each row of ``mask`` (N, B).
 
     A run also breaks where ``|values[j] − values[j−1]| > jump``. Returns flat (row-major) indices

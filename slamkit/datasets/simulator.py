@@ -516,8 +516,9 @@ def simulate(
         if world.filter_meas_sigmas is not None:
             R = np.diag(np.square(world.filter_meas_sigmas))
     elif config.declared_noise != "true":
-        raise DatasetError(f"simulate: declared_noise must be 'true' or 'filter', got "
-                           f"{config.declared_noise!r}")  # fmt: skip
+        raise DatasetError(
+            f"simulate: declared_noise must be 'true' or 'filter', got {config.declared_noise!r}"
+        )
     spec = world.sensor
     meta: dict[str, Any] = {
         "source": f"simulated: {world.source or world.name}",

@@ -160,8 +160,10 @@ def build_vehicle_log(
         raise DatasetError(f"{src['input']}: needs at least two speed/steering samples")
     if (np.abs(alpha) >= np.pi / 2).any():
         row = int(np.argmax(np.abs(alpha) >= np.pi / 2))
-        raise DatasetError(f"{src['input']}: field 'steering' row {row} is {alpha[row]!r} rad, "
-                           "outside (-π/2, π/2): not radians?")  # fmt: skip
+        raise DatasetError(
+            f"{src['input']}: field 'steering' row {row} is {alpha[row]!r} rad, "
+            "outside (-π/2, π/2): not radians?"
+        )
 
     if np.size(det_time):
         t_d = check_column(src["laser"], "detection time", det_time)
@@ -214,10 +216,14 @@ def build_vehicle_log(
         )
     order = np.argsort(pose_index, kind="stable")
     meas = Measurements(
-        pose_index[order].astype(np.int64), np.full(len(t_d), -1, np.int64), r_d[order],
-        wrap(b_d[order] - np.pi / 2), t_d[order], source=src["laser"],
+        pose_index[order].astype(np.int64),
+        np.full(len(t_d), -1, np.int64),
+        r_d[order],
+        wrap(b_d[order] - np.pi / 2),
+        t_d[order],
+        source=src["laser"],
         descriptor=None if descriptor is None else descriptor[order],
-    )  # fmt: skip
+    )
 
     truth = None
     motion = geometry.motion()
@@ -286,8 +292,12 @@ def _gps_initial_pose(
         return np.array([p0[0], p0[1], 0.0])
     j = int(np.argmax(far))
     k = int(np.clip(np.searchsorted(times, t_g[j]), 1, len(times) - 1))
-    model = AckermannModel(motion.params["wheelbase"], motion.params.get("H", 0.0),
-                           motion.params.get("a", 0.0), motion.params.get("b", 0.0))  # fmt: skip
+    model = AckermannModel(
+        motion.params["wheelbase"],
+        motion.params.get("H", 0.0),
+        motion.params.get("a", 0.0),
+        motion.params.get("b", 0.0),
+    )
     dr = model.integrate(np.zeros(3), controls[:k], np.diff(times[: k + 1]))
     chord_dr = np.arctan2(dr[-1, 1], dr[-1, 0])
     chord_gps = np.arctan2(gy[j] - p0[1], gx[j] - p0[0])

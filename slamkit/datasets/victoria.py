@@ -146,7 +146,7 @@ def _check_offset(value: object, where: str, name: str, limit: float) -> float |
         return "laser"
     if isinstance(value, (int, float, np.floating, np.integer)) and not isinstance(
         value, (bool, np.bool_)
-    ):  # fmt: skip
+    ):
         x = float(value)
         if np.isfinite(x) and abs(x) <= limit:
             return x
@@ -161,13 +161,16 @@ def check_steering_offset(value: object, where: str) -> float | Literal["laser"]
     return _check_offset(value, where, "steering_offset", MAX_STEERING_OFFSET)
 
 
-def check_laser_yaw(value: object, steer: float | Literal["laser"], where: str
-                    ) -> float | Literal["laser"]:  # fmt: skip
+def check_laser_yaw(
+    value: object, steer: float | Literal["laser"], where: str
+) -> float | Literal["laser"]:
     """``value`` as a laser yaw (``"laser"`` only together with ``steering_offset="laser"``)."""
     yaw = _check_offset(value, where, "laser_yaw", MAX_LASER_YAW)
     if yaw == "laser" and steer != "laser":
-        raise DatasetError(f"{where}: laser_yaw='laser' is calibrated jointly with the steering "
-                           "offset; pass steering_offset='laser' too")  # fmt: skip
+        raise DatasetError(
+            f"{where}: laser_yaw='laser' is calibrated jointly with the steering "
+            "offset; pass steering_offset='laser' too"
+        )
     return yaw
 
 
@@ -281,8 +284,14 @@ def read_table(path: str | Path, columns: int, what: str = "") -> FloatArray:
 
 
 def _noise(kwargs: dict[str, Any]) -> dict[str, Any]:
-    allowed = {"control_sigmas", "meas_sigmas", "laser_times", "frame", "heading_distance",
-               "initial_sigmas"}  # fmt: skip
+    allowed = {
+        "control_sigmas",
+        "meas_sigmas",
+        "laser_times",
+        "frame",
+        "heading_distance",
+        "initial_sigmas",
+    }
     extra = set(kwargs) - allowed
     if extra:
         raise DatasetError(f"victoria: unknown option(s) {sorted(extra)}; known: {sorted(allowed)}")
@@ -340,16 +349,21 @@ def load_victoria_preprocessed(
     u = read_table(inputs, 3, "t, speed, steering")
     g = read_table(gps, 3, "t, x, y") if gps is not None else None
     g_t, g_xy, gps_meta = _clean_gps(
-        None if g is None else g[:, 0], None if g is None else g[:, 1:3], u[:, 1],
-        gps_outliers, gps_jump_tolerance, str(gps),
-    )  # fmt: skip
+        None if g is None else g[:, 0],
+        None if g is None else g[:, 1:3],
+        u[:, 1],
+        gps_outliers,
+        gps_jump_tolerance,
+        str(gps),
+    )
     ms = str(measurements)
     diam = check_column(ms, "diameter", m[:, 3])
     b = check_column(ms, "bearing", m[:, 2])
     if ((b < -1e-6) | (b > np.pi + 1e-6)).any():
         row = int(np.argmax((b < -1e-6) | (b > np.pi + 1e-6)))
-        raise DatasetError(f"{ms}: field 'bearing' row {row} is {b[row]!r}, outside the laser's "
-                           "0..π")  # fmt: skip
+        raise DatasetError(
+            f"{ms}: field 'bearing' row {row} is {b[row]!r}, outside the laser's 0..π"
+        )
     keep = diam >= min_diameter
     meta = {
         "layout": "rfs-slam preprocessed (measurements.dat, inputs.dat, gps.dat)",
@@ -370,14 +384,21 @@ def load_victoria_preprocessed(
             name=name,
             source=str(Path(measurements).parent),
             geometry=VICTORIA_VEHICLE,
-            input_time=u[:, 0], speed=u[:, 1], steering=u[:, 2] + offset,
-            det_time=m[keep, 0], det_range=m[keep, 1], det_bearing_laser=m[keep, 2] + eps,
+            input_time=u[:, 0],
+            speed=u[:, 1],
+            steering=u[:, 2] + offset,
+            det_time=m[keep, 0],
+            det_range=m[keep, 1],
+            det_bearing_laser=m[keep, 2] + eps,
             det_descriptor=diam[keep],
-            gps_time=g_t if with_gps else None, gps_xy=g_xy if with_gps else None,
-            laser_times=laser_times, frame=frame, meta={**meta, **extra},
+            gps_time=g_t if with_gps else None,
+            gps_xy=g_xy if with_gps else None,
+            laser_times=laser_times,
+            frame=frame,
+            meta={**meta, **extra},
             sources={"input": str(inputs), "laser": ms, "gps": str(gps)},
             **opts,
-        )  # fmt: skip
+        )
 
     return _steered(steer, yaw, build)
 
@@ -391,8 +412,11 @@ def _steered(steer: float | Literal["laser"], yaw: float | Literal["laser"], bui
     if steer == "laser" and yaw == "laser":
         joint = calibrate_steering_and_yaw(build(0.0, 0.0, False, {}))  # no GPS passed
         offset, eps = joint.offset, joint.yaw
-        extra = {"steering_offset": "laser", "laser_yaw": "laser",
-                 "steering_calibration": joint.to_meta()}  # fmt: skip
+        extra = {
+            "steering_offset": "laser",
+            "laser_yaw": "laser",
+            "steering_calibration": joint.to_meta(),
+        }
     else:
         eps = float(yaw)  # "laser" alone was refused by check_laser_yaw
         extra = {"laser_yaw": "given" if eps != 0.0 else "none"}
@@ -454,34 +478,51 @@ def load_victoria_acfr(
     steer = check_steering_offset(steering_offset, str(dr))
     yaw = check_laser_yaw(laser_yaw, steer, str(dr))
     if steer == "laser" and laser is None:
-        raise DatasetError(f"{dr}: steering_offset='laser' calibrates from the laser's trunks; "
-                           "pass the laser file (aa3_lsr2.mat)")  # fmt: skip
+        raise DatasetError(
+            f"{dr}: steering_offset='laser' calibrates from the laser's trunks; "
+            "pass the laser file (aa3_lsr2.mat)"
+        )
     d = read_mat(dr, ("speed", "steering", "time"))
     t_in = check_column(str(dr), "time", d["time"]) / 1000.0
     det_t = det_r = det_b = np.zeros(0)
     det_d: FloatArray | None = None
-    meta: dict[str, Any] = {"layout": "ACFR originals (aa3_dr, aa3_gpsx, aa3_lsr2)",
-                            "clock": "ms / 1000", "laser": "none" if laser is None else str(laser)}  # fmt: skip
+    meta: dict[str, Any] = {
+        "layout": "ACFR originals (aa3_dr, aa3_gpsx, aa3_lsr2)",
+        "clock": "ms / 1000",
+        "laser": "none" if laser is None else str(laser),
+    }
     if laser is not None:
         t_scan, ranges = read_victoria_laser(laser)
         opts = {"max_range": 80.0, **(tree_options or {})}
         f = detect_trees(ranges, delta=LASER_DELTA, **opts)
         det_t, det_r, det_b, det_d = t_scan[f.scan], f.range, f.bearing, f.diameter
-        meta.update(scans=len(t_scan), detections=len(f), tree_options=opts,
-                    descriptor="trunk diameter [m]",
-                    method_defaults=dict(METHOD_DEFAULTS))  # fmt: skip
+        meta.update(
+            scans=len(t_scan),
+            detections=len(f),
+            tree_options=opts,
+            descriptor="trunk diameter [m]",
+            method_defaults=dict(METHOD_DEFAULTS),
+        )
     g_t = g_xy = None
     if gps is not None:
         g = read_mat(gps, ("timeGps", "La_m", "Lo_m"))
         g_t = check_column(str(gps), "timeGps", g["timeGps"]) / 1000.0
-        g_xy = np.column_stack([
-            check_column(str(gps), "Lo_m", g["Lo_m"], allow_nan=True),
-            check_column(str(gps), "La_m", g["La_m"], allow_nan=True),
-        ])  # fmt: skip
+        g_xy = np.column_stack(
+            [
+                check_column(str(gps), "Lo_m", g["Lo_m"], allow_nan=True),
+                check_column(str(gps), "La_m", g["La_m"], allow_nan=True),
+            ]
+        )
         if len(g_xy) != len(g_t):
             raise DatasetError(f"{gps}: 'timeGps' has {len(g_t)} rows but 'Lo_m' has {len(g_xy)}")
-        g_t, g_xy, gps_meta = _clean_gps(g_t, g_xy, np.asarray(d["speed"], dtype=float).ravel(),
-                                         gps_outliers, gps_jump_tolerance, str(gps))  # fmt: skip
+        g_t, g_xy, gps_meta = _clean_gps(
+            g_t,
+            g_xy,
+            np.asarray(d["speed"], dtype=float).ravel(),
+            gps_outliers,
+            gps_jump_tolerance,
+            str(gps),
+        )
         meta.update(gps_meta)
     noise = _noise(options)
     steering = check_column(str(dr), "steering", d["steering"])
@@ -491,12 +532,20 @@ def load_victoria_acfr(
             name=name,
             source=str(dr),
             geometry=VICTORIA_VEHICLE,
-            input_time=t_in, speed=d["speed"], steering=steering + offset,
-            det_time=det_t, det_range=det_r, det_bearing_laser=det_b + eps, det_descriptor=det_d,
-            gps_time=g_t if with_gps else None, gps_xy=g_xy if with_gps else None,
-            laser_times=laser_times, frame=frame, meta={**meta, **extra},
+            input_time=t_in,
+            speed=d["speed"],
+            steering=steering + offset,
+            det_time=det_t,
+            det_range=det_r,
+            det_bearing_laser=det_b + eps,
+            det_descriptor=det_d,
+            gps_time=g_t if with_gps else None,
+            gps_xy=g_xy if with_gps else None,
+            laser_times=laser_times,
+            frame=frame,
+            meta={**meta, **extra},
             sources={"input": str(dr), "laser": str(laser), "gps": str(gps)},
             **noise,
-        )  # fmt: skip
+        )
 
     return _steered(steer, yaw, build)

@@ -68,8 +68,9 @@ COARSE_GRID = np.round(np.arange(-0.01, 0.01501, 0.0025), 5)
 def with_steering_offset(log: Log, offset: float) -> Log:
     """A copy of an Ackermann ``log`` with every steering reading shifted by ``offset`` [rad]."""
     if log.motion.kind != "ackermann":
-        raise DatasetError(f"{log.name}: a steering offset needs Ackermann controls, "
-                           f"not {log.motion.kind!r}")  # fmt: skip
+        raise DatasetError(
+            f"{log.name}: a steering offset needs Ackermann controls, not {log.motion.kind!r}"
+        )
     c = np.array(log.controls, dtype=float)
     c[:, 1] += offset
     return log.replace(controls=c)
@@ -185,27 +186,34 @@ def placement_spread(
 
 
 def _rule(dt: float, gate: float, over: str) -> str:
-    return ("laser only, no GPS: median distance between the dead-reckoned world placements of "
-            f"the same trunk seen {dt:g} s apart (mutual nearest neighbours within {gate:g} m), "
-            f"minimised over {over}")  # fmt: skip
+    return (
+        "laser only, no GPS: median distance between the dead-reckoned world placements of "
+        f"the same trunk seen {dt:g} s apart (mutual nearest neighbours within {gate:g} m), "
+        f"minimised over {over}"
+    )
 
 
-def _start(log: Log, grids: list[ArrayLike], dt: float, gate: float
-           ) -> tuple[list[FloatArray], tuple[np.ndarray, np.ndarray]]:  # fmt: skip
+def _start(
+    log: Log, grids: list[ArrayLike], dt: float, gate: float
+) -> tuple[list[FloatArray], tuple[np.ndarray, np.ndarray]]:
     """Checks shared by the calibrations, the grids as arrays, and the trunk pairs formed through
     the raw dead reckoning."""
     if log.motion.kind != "ackermann":
-        raise DatasetError(f"{log.name}: steering calibration needs Ackermann controls, "
-                           f"not {log.motion.kind!r}")  # fmt: skip
+        raise DatasetError(
+            f"{log.name}: steering calibration needs Ackermann controls, not {log.motion.kind!r}"
+        )
     out = [np.asarray(g, dtype=float) for g in grids]
     for g in out:
         if g.ndim != 1 or len(g) < 3 or (np.diff(g) <= 0).any():
-            raise DatasetError(f"{log.name}: steering calibration grid must be ≥ 3 increasing "
-                               "values")  # fmt: skip
+            raise DatasetError(
+                f"{log.name}: steering calibration grid must be ≥ 3 increasing values"
+            )
     a, b = scan_pairs(log, dead_reckon_offsets(log, [0.0])[0], dt, gate)
     if len(a) == 0:
-        raise DatasetError(f"{log.name}: steering calibration found no trunk seen twice "
-                           f"{dt:g} s apart within {gate:g} m")  # fmt: skip
+        raise DatasetError(
+            f"{log.name}: steering calibration found no trunk seen twice "
+            f"{dt:g} s apart within {gate:g} m"
+        )
     return out, (a, b)
 
 
@@ -283,9 +291,16 @@ def calibrate_steering(
     fine = np.asarray(np.round(d0 + fine_step * np.arange(-n, n + 1), 7), dtype=np.float64)
     med, rms = placement_spread(log, a, b, fine)
     return SteeringCalibration(
-        offset=float(fine[int(np.argmin(med))]), offsets=fine, median=med, rms=rms,
-        coarse_offsets=coarse, coarse_median=cmed, pairs=len(a), dt=dt, gate=gate,
-    )  # fmt: skip
+        offset=float(fine[int(np.argmin(med))]),
+        offsets=fine,
+        median=med,
+        rms=rms,
+        coarse_offsets=coarse,
+        coarse_median=cmed,
+        pairs=len(a),
+        dt=dt,
+        gate=gate,
+    )
 
 
 #: The coarse grid of laser yaw offsets [rad] for :func:`calibrate_steering_and_yaw`:
@@ -319,8 +334,9 @@ class JointCalibration:
         }
 
 
-def _grid_median(log: Log, a: np.ndarray, b: np.ndarray, offsets: FloatArray,
-                 yaws: FloatArray) -> FloatArray:  # fmt: skip
+def _grid_median(
+    log: Log, a: np.ndarray, b: np.ndarray, offsets: FloatArray, yaws: FloatArray
+) -> FloatArray:
     """Median placement distance on the grid, ``(len(offsets), len(yaws))``."""
     return np.array([placement_spread(log, a, b, offsets, float(e))[0] for e in yaws]).T
 
@@ -360,13 +376,24 @@ def calibrate_steering_and_yaw(
     a, b = scan_pairs(rotated, dead_reckon_offsets(log, [d0])[0], dt, gate)
     hd = np.diff(d_grid).max()
     he = np.diff(e_grid).max()
-    fine_d = np.round(d0 + fine_step * np.arange(-round(2 * hd / fine_step),
-                                                 round(2 * hd / fine_step) + 1), 7)  # fmt: skip
-    fine_e = np.round(e0 + fine_yaw_step * np.arange(-round(2 * he / fine_yaw_step),
-                                                     round(2 * he / fine_yaw_step) + 1), 7)  # fmt: skip
+    fine_d = np.round(
+        d0 + fine_step * np.arange(-round(2 * hd / fine_step), round(2 * hd / fine_step) + 1), 7
+    )
+    fine_e = np.round(
+        e0
+        + fine_yaw_step
+        * np.arange(-round(2 * he / fine_yaw_step), round(2 * he / fine_yaw_step) + 1),
+        7,
+    )
     med = _grid_median(log, a, b, fine_d, fine_e)
     i, j = np.unravel_index(int(np.argmin(med)), med.shape)
     return JointCalibration(
-        offset=float(fine_d[i]), yaw=float(fine_e[j]), offsets=fine_d, yaws=fine_e, median=med,
-        pairs=len(a), dt=dt, gate=gate,
-    )  # fmt: skip
+        offset=float(fine_d[i]),
+        yaw=float(fine_e[j]),
+        offsets=fine_d,
+        yaws=fine_e,
+        median=med,
+        pairs=len(a),
+        dt=dt,
+        gate=gate,
+    )

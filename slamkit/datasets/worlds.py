@@ -95,8 +95,9 @@ def _tour_world_layout(
     return wp, features, (float(start[0]), float(start[1]), heading)
 
 
-def _superellipse(centre: tuple[float, float], a: float, b: float, p: float,
-                  n: int = 2000) -> FloatArray:  # fmt: skip
+def _superellipse(
+    centre: tuple[float, float], a: float, b: float, p: float, n: int = 2000
+) -> FloatArray:
     """``|x/a|^p + |y/b|^p = 1`` about ``centre`` (a rounded rectangle for p = 4)."""
     t = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
     c, s = np.cos(t), np.sin(t)
@@ -108,8 +109,9 @@ def _superellipse(centre: tuple[float, float], a: float, b: float, p: float,
     )
 
 
-def _lobed(lobes: int, amplitude: float, size: tuple[float, float], margin: float,
-           n: int = 4000) -> FloatArray:  # fmt: skip
+def _lobed(
+    lobes: int, amplitude: float, size: tuple[float, float], margin: float, n: int = 4000
+) -> FloatArray:
     """``r(φ) = 1 + amplitude cos(lobes φ)``, stretched to fill ``size`` less ``margin``."""
     phi = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
     r = 1.0 + amplitude * np.cos(lobes * phi)
@@ -207,9 +209,15 @@ def large_world(speed: float = 3.0) -> World:
 
 #: PythonRobotics FastSLAM 1.0/2.0 landmarks (shared/data/pythonrobotics_sim/PARAMS.md).
 PYTHONROBOTICS_LANDMARKS = (
-    (10.0, -2.0), (15.0, 10.0), (15.0, 15.0), (10.0, 20.0),
-    (3.0, 15.0), (-5.0, 20.0), (-5.0, 5.0), (-10.0, 15.0),
-)  # fmt: skip
+    (10.0, -2.0),
+    (15.0, 10.0),
+    (15.0, 15.0),
+    (10.0, 20.0),
+    (3.0, 15.0),
+    (-5.0, 20.0),
+    (-5.0, 5.0),
+    (-10.0, 15.0),
+)
 
 
 def pythonrobotics_world() -> World:
@@ -342,8 +350,12 @@ def write_bailey_map(path: str | Path, landmarks: ArrayLike, waypoints: ArrayLik
     return path
 
 
-def bailey_world(landmarks: ArrayLike, waypoints: ArrayLike, name: str = "sim-webmap",
-                 source: str = "Tim Bailey's simulator") -> World:  # fmt: skip
+def bailey_world(
+    landmarks: ArrayLike,
+    waypoints: ArrayLike,
+    name: str = "sim-webmap",
+    source: str = "Tim Bailey's simulator",
+) -> World:
     """A world with Tim Bailey's simulator configuration (``CONFIG_VALUES.md``).
 
     V = 3 m/s, MAXG = 30°, RATEG = 20°/s, wheelbase 4 m, DT_CONTROLS = 0.025 s, observations every

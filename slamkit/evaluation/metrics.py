@@ -59,41 +59,88 @@ Value = float | int | str | None
 
 #: The names in docs/evaluation.md, used everywhere (JSON keys, CSV columns).
 KEY_FIELDS: tuple[str, ...] = (
-    "ate_mean", "ate_rmse", "ate_p90", "ate_abs_mean", "rel_trans_mean", "rel_trans_p90",
-    "rel_rot_mean", "rel_rot_p90", "map_mean", "nees_mean", "anees", "ci_mean", "runtime_s",
-)  # fmt: skip
+    "ate_mean",
+    "ate_rmse",
+    "ate_p90",
+    "ate_abs_mean",
+    "rel_trans_mean",
+    "rel_trans_p90",
+    "rel_rot_mean",
+    "rel_rot_p90",
+    "map_mean",
+    "nees_mean",
+    "anees",
+    "ci_mean",
+    "runtime_s",
+)
 
 _STATS = ("n", "mean", "rmse", "median", "p90", "max", "std")
 
 #: Every field of a record, in order.
 FIELDS: tuple[str, ...] = (
     # identity
-    "method", "dataset", "seed", "poses", "alignment", "matching", "alpha",
+    "method",
+    "dataset",
+    "seed",
+    "poses",
+    "alignment",
+    "matching",
+    "alpha",
     # matching
-    "n_poses", "n_truth", "n_matched", "n_truth_outside", "n_truth_unknown",
+    "n_poses",
+    "n_truth",
+    "n_matched",
+    "n_truth_outside",
+    "n_truth_unknown",
     # alignment used
-    "align_theta", "align_tx", "align_ty",
+    "align_theta",
+    "align_tx",
+    "align_ty",
     # absolute trajectory error (aligned, then unaligned)
     *(f"ate_{s}" for s in _STATS),
     *(f"ate_abs_{s}" for s in _STATS),
     # relative error, consecutive relations
-    "rel_n", *(f"rel_trans_{s}" for s in _STATS[1:]), *(f"rel_rot_{s}" for s in _STATS[1:]),
+    "rel_n",
+    *(f"rel_trans_{s}" for s in _STATS[1:]),
+    *(f"rel_rot_{s}" for s in _STATS[1:]),
     "rel_eps",
     # relative error by travelled distance
-    "rel_dist_delta_m", "rel_dist_n",
-    *(f"rel_dist_trans_{s}" for s in _STATS[1:]), *(f"rel_dist_rot_{s}" for s in _STATS[1:]),
+    "rel_dist_delta_m",
+    "rel_dist_n",
+    *(f"rel_dist_trans_{s}" for s in _STATS[1:]),
+    *(f"rel_dist_rot_{s}" for s in _STATS[1:]),
     "rel_dist_eps",
     # map
-    *(f"map_{s}" for s in _STATS), "map_n_missing", "map_n_extra", "map_matching",
+    *(f"map_{s}" for s in _STATS),
+    "map_n_missing",
+    "map_n_extra",
+    "map_matching",
     # consistency
-    "nees_n", "nees_dof", "nees_mean", "nees_median", "nees_p90", "nees_frac_above",
-    "nees_n_missing", "nees_n_singular", "nees_first_invalid",
-    "anees", "anees_runs", "anees_lo", "anees_hi", "anees_frac_inside",
-    "ci_mean", "ci_median", "ci_max", "ci_frac_above_1",
+    "nees_n",
+    "nees_dof",
+    "nees_mean",
+    "nees_median",
+    "nees_p90",
+    "nees_frac_above",
+    "nees_n_missing",
+    "nees_n_singular",
+    "nees_first_invalid",
+    "anees",
+    "anees_runs",
+    "anees_lo",
+    "anees_hi",
+    "anees_frac_inside",
+    "ci_mean",
+    "ci_median",
+    "ci_max",
+    "ci_frac_above_1",
     # runtime
-    "runtime_s", "runtime_step_mean", "runtime_step_median", "runtime_step_p90",
+    "runtime_s",
+    "runtime_step_mean",
+    "runtime_step_median",
+    "runtime_step_p90",
     "runtime_step_max",
-)  # fmt: skip
+)
 
 
 @dataclass(frozen=True, eq=False)
@@ -260,14 +307,14 @@ def _landmarks_by_true_id(
             "the estimate's landmark ids are its own (it associated the rows itself) and the "
             "truth gives no true id per row, so its landmarks were matched one-to-one to the "
             "true ones by distance after the trajectory's alignment (Hungarian)"
-        )  # fmt: skip
+        )
         how = "distance"
     else:
         relabel = match_landmark_ids(own, rows)
         why = (
             "estimated landmarks matched to true ids through the rows' associations (one-to-one, "
             "most agreeing rows)"
-        )  # fmt: skip
+        )
         how = "rows"
     matched = {relabel[k]: v for k, v in estimate.landmarks.items() if k in relabel}
     return matched, len(estimate.landmarks) - len(matched), how, why
@@ -343,12 +390,22 @@ def evaluate(
         return _evaluate_map_only(estimate, truth, tr, alignment, poses, alpha, name)
     matched = match_truth(estimate, tr, matching=matching, poses=poses, check_units=check_units)
     rec = _Record()
-    rec.update({
-        "method": estimate.method, "dataset": name, "seed": estimate.seed, "poses": poses,
-        "alignment": alignment, "matching": matched.mode, "alpha": float(alpha),
-        "n_poses": len(estimate.times), "n_truth": matched.n_truth, "n_matched": len(matched),
-        "n_truth_outside": matched.n_outside, "n_truth_unknown": matched.n_unknown,
-    })  # fmt: skip
+    rec.update(
+        {
+            "method": estimate.method,
+            "dataset": name,
+            "seed": estimate.seed,
+            "poses": poses,
+            "alignment": alignment,
+            "matching": matched.mode,
+            "alpha": float(alpha),
+            "n_poses": len(estimate.times),
+            "n_truth": matched.n_truth,
+            "n_matched": len(matched),
+            "n_truth_outside": matched.n_outside,
+            "n_truth_unknown": matched.n_unknown,
+        }
+    )
     if estimate.seed is None:
         rec.reasons["seed"] = "the estimate records no seed (deterministic, or not given)"
 
@@ -367,12 +424,21 @@ def evaluate(
 
     est_lm = {b: T.apply_points(np.asarray(p)) for b, p in estimate.landmarks.items()}
     series = Series(
-        times=matched.times, est=matched.est, est_aligned=T.apply_poses(matched.est),
-        true=matched.true, ate=ate, ate_abs=ate_abs,
-        nees=None if nr is None else nr.values, nees_dof=None if nr is None else nr.dof, ci=ci,
-        rel_times=rel_times, rel_trans=rel_trans, rel_rot=rel_rot,
-        landmarks=est_lm, true_landmarks={b: np.asarray(p) for b, p in tr.landmarks.items()},
-    )  # fmt: skip
+        times=matched.times,
+        est=matched.est,
+        est_aligned=T.apply_poses(matched.est),
+        true=matched.true,
+        ate=ate,
+        ate_abs=ate_abs,
+        nees=None if nr is None else nr.values,
+        nees_dof=None if nr is None else nr.dof,
+        ci=ci,
+        rel_times=rel_times,
+        rel_trans=rel_trans,
+        rel_rot=rel_rot,
+        landmarks=est_lm,
+        true_landmarks={b: np.asarray(p) for b, p in tr.landmarks.items()},
+    )
     return Metrics(rec.values, rec.reasons, series, _extras(estimate))
 
 
@@ -502,10 +568,19 @@ def _relative_section(
     """The ``rel_*`` (consecutive) and ``rel_dist_*`` (every ``delta_m`` of true path) relations,
     between the matched rows with a true heading; returns the consecutive relations' times and
     translational and rotational errors (``None`` without two such rows)."""
-    rel_names = ["rel_n", *_prefixed("rel_trans", _STATS[1:]), *_prefixed("rel_rot", _STATS[1:]),
-                 "rel_eps"]  # fmt: skip
-    dist_names = ["rel_dist_delta_m", "rel_dist_n", *_prefixed("rel_dist_trans", _STATS[1:]),
-                  *_prefixed("rel_dist_rot", _STATS[1:]), "rel_dist_eps"]  # fmt: skip
+    rel_names = [
+        "rel_n",
+        *_prefixed("rel_trans", _STATS[1:]),
+        *_prefixed("rel_rot", _STATS[1:]),
+        "rel_eps",
+    ]
+    dist_names = [
+        "rel_dist_delta_m",
+        "rel_dist_n",
+        *_prefixed("rel_dist_trans", _STATS[1:]),
+        *_prefixed("rel_dist_rot", _STATS[1:]),
+        "rel_dist_eps",
+    ]
     full = matched.has_headings
     if full.sum() < 2:
         reason = "the truth has fewer than two poses with a known heading (positions only)"
@@ -541,8 +616,13 @@ def _map_section(
     """The ``map_*`` errors, after the trajectory's alignment ``T``."""
     landmarks, unmatched, how, why = _landmarks_by_true_id(estimate, truth, tr, T)
     m = map_errors(landmarks, tr.landmarks, T)
-    rec.update({"map_n_missing": len(m.missing), "map_n_extra": len(m.extra) + unmatched,
-                "map_matching": how})  # fmt: skip
+    rec.update(
+        {
+            "map_n_missing": len(m.missing),
+            "map_n_extra": len(m.extra) + unmatched,
+            "map_matching": how,
+        }
+    )
     if why:
         rec.reasons["map_mean"] = why
     map_names = _prefixed("map")
@@ -556,10 +636,26 @@ def _map_section(
         rec.update(_stats_values("map", m.errors))
 
 
-_NEES_NAMES = ["nees_n", "nees_dof", "nees_mean", "nees_median", "nees_p90", "nees_frac_above",
-               "nees_n_missing", "nees_n_singular", "nees_first_invalid", "anees", "anees_runs",
-               "anees_lo", "anees_hi", "anees_frac_inside", "ci_mean", "ci_median", "ci_max",
-               "ci_frac_above_1"]  # fmt: skip
+_NEES_NAMES = [
+    "nees_n",
+    "nees_dof",
+    "nees_mean",
+    "nees_median",
+    "nees_p90",
+    "nees_frac_above",
+    "nees_n_missing",
+    "nees_n_singular",
+    "nees_first_invalid",
+    "anees",
+    "anees_runs",
+    "anees_lo",
+    "anees_hi",
+    "anees_frac_inside",
+    "ci_mean",
+    "ci_median",
+    "ci_max",
+    "ci_frac_above_1",
+]
 
 
 def _consistency_section(
@@ -573,10 +669,14 @@ def _consistency_section(
         rec.unavailable(_NEES_NAMES, f"the estimate has no {what}")
         return None, None
     dofs = sorted({int(d) for d in nr.dof})
-    rec.update({
-        "nees_dof": "/".join(map(str, dofs)), "nees_n_missing": nr.n_missing,
-        "nees_n_singular": nr.n_singular, "nees_first_invalid": nr.first_invalid,
-    })  # fmt: skip
+    rec.update(
+        {
+            "nees_dof": "/".join(map(str, dofs)),
+            "nees_n_missing": nr.n_missing,
+            "nees_n_singular": nr.n_singular,
+            "nees_first_invalid": nr.first_invalid,
+        }
+    )
     if nr.first_invalid is None:
         rec.reasons["nees_first_invalid"] = "every covariance is usable"
     else:
@@ -597,16 +697,24 @@ def _consistency_section(
     table = {n: chi2_bounds(1, n, alpha) for n in dofs}
     lo = np.array([table[int(n)][0] for n in d])
     hi = np.array([table[int(n)][1] for n in d])
-    rec.update({
-        "nees_n": int(ok.sum()), "nees_mean": float(v.mean()),
-        "nees_median": float(np.median(v)), "nees_p90": float(np.percentile(v, 90)),
-        "nees_frac_above": float(np.mean(v > chi2_upper(d, alpha))),
-        "anees": float(v.mean()), "anees_runs": 1,
-        "anees_lo": float(lo.mean()), "anees_hi": float(hi.mean()),
-        "anees_frac_inside": float(np.mean((v >= lo) & (v <= hi))),
-        "ci_mean": float(ci[ok].mean()), "ci_median": float(np.median(ci[ok])),
-        "ci_max": float(ci[ok].max()), "ci_frac_above_1": float(np.mean(ci[ok] > 1)),
-    })  # fmt: skip
+    rec.update(
+        {
+            "nees_n": int(ok.sum()),
+            "nees_mean": float(v.mean()),
+            "nees_median": float(np.median(v)),
+            "nees_p90": float(np.percentile(v, 90)),
+            "nees_frac_above": float(np.mean(v > chi2_upper(d, alpha))),
+            "anees": float(v.mean()),
+            "anees_runs": 1,
+            "anees_lo": float(lo.mean()),
+            "anees_hi": float(hi.mean()),
+            "anees_frac_inside": float(np.mean((v >= lo) & (v <= hi))),
+            "ci_mean": float(ci[ok].mean()),
+            "ci_median": float(np.median(ci[ok])),
+            "ci_max": float(ci[ok].max()),
+            "ci_frac_above_1": float(np.mean(ci[ok] > 1)),
+        }
+    )
     if len(dofs) > 1:
         rec.reasons["anees_lo"] = "mean of the per-step bounds (mixed 2/3-dof rows)"
     return nr, ci
@@ -614,20 +722,28 @@ def _consistency_section(
 
 def _runtime_section(rec: _Record, secs: FloatArray | None) -> None:
     """The ``runtime_*`` values [s] from the estimate's ``step_seconds``."""
-    rt_names = ["runtime_s", "runtime_step_mean", "runtime_step_median", "runtime_step_p90",
-                "runtime_step_max"]  # fmt: skip
+    rt_names = [
+        "runtime_s",
+        "runtime_step_mean",
+        "runtime_step_median",
+        "runtime_step_p90",
+        "runtime_step_max",
+    ]
     if secs is None:
         rec.unavailable(rt_names, "the estimate has no step_seconds")
     elif secs.size == 0:
         rec.set("runtime_s", 0.0)
         rec.unavailable(rt_names[1:], "the estimate has no steps")
     else:
-        rec.update({
-            "runtime_s": float(secs.sum()), "runtime_step_mean": float(secs.mean()),
-            "runtime_step_median": float(np.median(secs)),
-            "runtime_step_p90": float(np.percentile(secs, 90)),
-            "runtime_step_max": float(secs.max()),
-        })  # fmt: skip
+        rec.update(
+            {
+                "runtime_s": float(secs.sum()),
+                "runtime_step_mean": float(secs.mean()),
+                "runtime_step_median": float(np.median(secs)),
+                "runtime_step_p90": float(np.percentile(secs, 90)),
+                "runtime_step_max": float(secs.max()),
+            }
+        )
 
 
 def evaluate_runs(
@@ -666,8 +782,10 @@ def evaluate_runs(
     M = len(runs)
     series = [r.series for r in runs]
     if any(s is None or s.nees is None for s in series):
-        rec.unavailable(["anees", "anees_lo", "anees_hi", "anees_frac_inside"],
-                        "some runs have no pose covariances")  # fmt: skip
+        rec.unavailable(
+            ["anees", "anees_lo", "anees_hi", "anees_frac_inside"],
+            "some runs have no pose covariances",
+        )
     else:
         lengths = {len(s.nees) for s in series if s is not None and s.nees is not None}
         if len(lengths) != 1:
@@ -679,18 +797,24 @@ def evaluate_runs(
         assert dof is not None
         ok = np.isfinite(stack).all(axis=0)
         if not ok.any():
-            rec.unavailable(["anees", "anees_lo", "anees_hi", "anees_frac_inside"],
-                            "no step has a usable covariance in every run")  # fmt: skip
+            rec.unavailable(
+                ["anees", "anees_lo", "anees_hi", "anees_frac_inside"],
+                "no step has a usable covariance in every run",
+            )
         else:
             a = anees(stack[:, ok])
             alpha = float(kwargs.get("alpha", 0.05))
             table = {int(n): chi2_bounds(M, int(n), alpha) for n in np.unique(dof[ok])}
             bounds = np.array([table[int(n)] for n in dof[ok]])
-            rec.update({
-                "anees": float(a.mean()), "anees_runs": M,
-                "anees_lo": float(bounds[:, 0].mean()), "anees_hi": float(bounds[:, 1].mean()),
-                "anees_frac_inside": float(np.mean((a >= bounds[:, 0]) & (a <= bounds[:, 1]))),
-            })  # fmt: skip
+            rec.update(
+                {
+                    "anees": float(a.mean()),
+                    "anees_runs": M,
+                    "anees_lo": float(bounds[:, 0].mean()),
+                    "anees_hi": float(bounds[:, 1].mean()),
+                    "anees_frac_inside": float(np.mean((a >= bounds[:, 0]) & (a <= bounds[:, 1]))),
+                }
+            )
             if not ok.all():
                 rec.reasons["anees"] = (
                     f"{int((~ok).sum())} steps without a usable covariance in some run excluded"

@@ -40,8 +40,10 @@ class RangeCalibration:
         return {"range_scale": repr(self.scale), "range_sigma": repr(self.sigma)}
 
     def describe(self) -> str:
-        return (f"range model from {self.source} ({self.n} ranges against its truth): "
-                f"r = {self.scale:.4f} d, sigma {self.sigma:.3f} m")  # fmt: skip
+        return (
+            f"range model from {self.source} ({self.n} ranges against its truth): "
+            f"r = {self.scale:.4f} d, sigma {self.sigma:.3f} m"
+        )
 
 
 def range_calibration(calibration: Log, evaluated: Log) -> RangeCalibration:

@@ -184,8 +184,16 @@ def _dataset_options(cfg: CompareConfig) -> tuple[tuple[str, str], ...]:
 
 
 def _log_of(cfg: CompareConfig, method: str, run: int) -> Log:
-    spec = RunSpec(cfg.dataset, method, run, 0, _data_seed(cfg, run), data_dir=cfg.data_dir,
-                   steps=cfg.steps, dataset_options=_dataset_options(cfg))  # fmt: skip
+    spec = RunSpec(
+        cfg.dataset,
+        method,
+        run,
+        0,
+        _data_seed(cfg, run),
+        data_dir=cfg.data_dir,
+        steps=cfg.steps,
+        dataset_options=_dataset_options(cfg),
+    )
     return load_run_log(spec)
 
 
@@ -234,12 +242,21 @@ def plan(cfg: CompareConfig, methods: Sequence[str], log: Log | None = None) -> 
             if run >= counts[m]:
                 continue
             opts = tuple(sorted((k, str(v)) for k, v in cfg.options.get(m, {}).items()))
-            specs.append(RunSpec(
-                dataset=cfg.dataset, method=m, run=run, seed=run_seed(cfg.seed, m, run),
-                data_seed=_data_seed(cfg, run), options=opts, data_dir=cfg.data_dir,
-                alignment=cfg.alignment, steps=cfg.steps, imports=tuple(cfg.imports),
-                dataset_options=_dataset_options(cfg),
-            ))  # fmt: skip
+            specs.append(
+                RunSpec(
+                    dataset=cfg.dataset,
+                    method=m,
+                    run=run,
+                    seed=run_seed(cfg.seed, m, run),
+                    data_seed=_data_seed(cfg, run),
+                    options=opts,
+                    data_dir=cfg.data_dir,
+                    alignment=cfg.alignment,
+                    steps=cfg.steps,
+                    imports=tuple(cfg.imports),
+                    dataset_options=_dataset_options(cfg),
+                )
+            )
     return specs
 
 
@@ -247,15 +264,19 @@ def _manifest(cfg: CompareConfig, methods: Sequence[str]) -> dict[str, Any]:
     from slamkit import __version__
 
     return {
-        "dataset": cfg.dataset, "base_seed": cfg.seed, "alignment": cfg.alignment,
-        "steps": cfg.steps, "runs": cfg.runs, "methods": list(methods),
+        "dataset": cfg.dataset,
+        "base_seed": cfg.seed,
+        "alignment": cfg.alignment,
+        "steps": cfg.steps,
+        "runs": cfg.runs,
+        "methods": list(methods),
         "dataset_options": dict(_dataset_options(cfg)),
         "options": {m: dict(sorted(cfg.options.get(m, {}).items())) for m in methods},
         # the resolved configurations (defaults included): a resume after the code's defaults
         # changed would otherwise mix rows of two configurations under one method name
         "configs": {m: json.loads(config_json(m, cfg.options.get(m, {}))) for m in methods},
         "slamkit": __version__,
-    }  # fmt: skip
+    }
 
 
 # --------------------------------------------------------------------------------------------

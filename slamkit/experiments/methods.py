@@ -138,8 +138,9 @@ def _coerce(name: str, text: Any, annotation: Any) -> Any:
         try:
             return tuple(kind(v) for v in text.split(","))
         except ValueError:
-            raise SlamkitError(f"option {name}: cannot read {text!r} as comma-separated "
-                               f"{kind.__name__} values") from None  # fmt: skip
+            raise SlamkitError(
+                f"option {name}: cannot read {text!r} as comma-separated {kind.__name__} values"
+            ) from None
     try:
         if annotation is bool:
             if text.lower() in ("1", "true", "yes", "on"):

@@ -156,13 +156,17 @@ def head(log: Log, steps: int) -> Log:
     truth = log.truth
     if truth is not None:
         rows = truth.times <= log.times[steps]
-        truth = Truth(truth.times[rows], truth.poses[rows], truth.landmarks, truth.source,
-                      truth.association)  # fmt: skip
+        truth = Truth(
+            truth.times[rows], truth.poses[rows], truth.landmarks, truth.source, truth.association
+        )
     meta = {**log.meta, "head_steps": steps}
     return log.replace(
-        times=log.times[:n], controls=log.controls[:steps], control_cov=cov_q, truth=truth,
+        times=log.times[:n],
+        controls=log.controls[:steps],
+        control_cov=cov_q,
+        truth=truth,
         meta=meta,
-    )  # fmt: skip
+    )
 
 
 def head_seconds(log: Log, seconds: float | None) -> Log:
@@ -191,8 +195,9 @@ def _load_cached(
 def load_run_log(spec: RunSpec) -> Log:
     """The Log run ``spec`` reads (cached per process: consecutive runs on one recorded dataset
     load it once)."""
-    return _load_cached(spec.dataset, spec.data_dir, spec.data_seed, spec.steps,
-                        spec.dataset_options)  # fmt: skip
+    return _load_cached(
+        spec.dataset, spec.data_dir, spec.data_seed, spec.steps, spec.dataset_options
+    )
 
 
 def import_modules(modules: Iterable[str]) -> None:
@@ -226,8 +231,13 @@ def _metric_values(est: Estimate, log: Log, alignment: str) -> dict[str, Any]:
     reasons = {k: v for k, v in m.reasons.items() if m.values.get(k) is None}
     if est.online_poses is not None:
         on = evaluate(est, log, alignment, poses="online", dataset=log.name)  # type: ignore[arg-type]
-        out.update({"online_ate_mean": on.ate_mean, "online_ate_rmse": on.ate_rmse,
-                    "online_ate_p90": on.ate_p90})  # fmt: skip
+        out.update(
+            {
+                "online_ate_mean": on.ate_mean,
+                "online_ate_rmse": on.ate_rmse,
+                "online_ate_p90": on.ate_p90,
+            }
+        )
     else:
         reasons["online_ate_mean"] = "the method has no online poses"
     out["unavailable"] = "; ".join(f"{k}: {v}" for k, v in sorted(reasons.items()))
@@ -245,10 +255,17 @@ def execute_run(spec: RunSpec) -> RunResult:
     from slamkit.experiments.methods import get_method, run_method
 
     row: dict[str, Any] = {
-        "dataset": spec.dataset, "method": spec.method, "run": spec.run, "seed": spec.seed,
-        "data_seed": spec.data_seed, "status": "error", "error": None, "family": None,
-        "config": None, "steps": spec.steps,
-    }  # fmt: skip
+        "dataset": spec.dataset,
+        "method": spec.method,
+        "run": spec.run,
+        "seed": spec.seed,
+        "data_seed": spec.data_seed,
+        "status": "error",
+        "error": None,
+        "family": None,
+        "config": None,
+        "steps": spec.steps,
+    }
     try:
         import_modules(spec.imports)
         info = get_method(spec.method)
@@ -316,9 +333,11 @@ def _local(specs: Sequence[RunSpec], workers: int, on_result: Callable[[RunResul
     # spawn: a clean interpreter per worker (no forked locks or BLAS threads), as on macOS/Windows
     ctx = multiprocessing.get_context("spawn")
     pool = ProcessPoolExecutor(
-        max_workers=workers, mp_context=ctx, initializer=_exit_with_parent,
+        max_workers=workers,
+        mp_context=ctx,
+        initializer=_exit_with_parent,
         initargs=(os.getpid(),),
-    )  # fmt: skip
+    )
     pending: dict[Future[RunResult], RunSpec] = {}
     try:
         for spec in specs:
@@ -361,9 +380,13 @@ def _dask(
     cluster = None
     if scheduler is None:
         cluster = LocalCluster(
-            n_workers=max(workers, 1), threads_per_worker=1, processes=True, host="127.0.0.1",
-            dashboard_address=None, silence_logs=logging.ERROR,
-        )  # fmt: skip
+            n_workers=max(workers, 1),
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address=None,
+            silence_logs=logging.ERROR,
+        )
         client = Client(cluster)
     else:
         try:
@@ -380,10 +403,16 @@ def _dask(
             try:
                 result = fut.result()
             except Exception as exc:  # the worker died (KilledWorker) or could not unpickle
-                row = {"dataset": spec.dataset, "method": spec.method, "run": spec.run,
-                       "seed": spec.seed, "data_seed": spec.data_seed, "status": "error",
-                       "steps": spec.steps,
-                       "error": f"{type(exc).__name__} on the Dask cluster: {exc}"}  # fmt: skip
+                row = {
+                    "dataset": spec.dataset,
+                    "method": spec.method,
+                    "run": spec.run,
+                    "seed": spec.seed,
+                    "data_seed": spec.data_seed,
+                    "status": "error",
+                    "steps": spec.steps,
+                    "error": f"{type(exc).__name__} on the Dask cluster: {exc}",
+                }
                 result = RunResult(spec, row, None, traceback.format_exc())
             on_result(result)
             fut.release()

@@ -51,8 +51,17 @@ __all__ = [
 
 #: Identity and outcome of a run.
 ID_COLUMNS: tuple[str, ...] = (
-    "dataset", "method", "family", "run", "seed", "data_seed", "steps", "status", "error", "config",
-)  # fmt: skip
+    "dataset",
+    "method",
+    "family",
+    "run",
+    "seed",
+    "data_seed",
+    "steps",
+    "status",
+    "error",
+    "config",
+)
 #: Every column of ``results.csv``, in order.
 COLUMNS: tuple[str, ...] = (
     *ID_COLUMNS,
@@ -63,9 +72,13 @@ COLUMNS: tuple[str, ...] = (
 )
 #: Columns that measure time: they differ between repetitions of the same run, nothing else does.
 TIMING_COLUMNS: tuple[str, ...] = (
-    "runtime_s", "runtime_step_mean", "runtime_step_median", "runtime_step_p90",
-    "runtime_step_max", "wall_s",
-)  # fmt: skip
+    "runtime_s",
+    "runtime_step_mean",
+    "runtime_step_median",
+    "runtime_step_p90",
+    "runtime_step_max",
+    "wall_s",
+)
 
 _INT_COLUMNS = {"run", "seed", "data_seed", "steps"}
 
@@ -158,8 +171,9 @@ class ResultsStore:
             merged = dict(old)
             merged["options"] = {**old.get("options", {}), **new.get("options", {})}
             merged["configs"] = {**old.get("configs", {}), **new.get("configs", {})}
-            merged["methods"] = list(dict.fromkeys([*old.get("methods", []),
-                                                    *new.get("methods", [])]))  # fmt: skip
+            merged["methods"] = list(
+                dict.fromkeys([*old.get("methods", []), *new.get("methods", [])])
+            )
             merged["runs"] = max(int(old.get("runs", 0)), int(new.get("runs", 0)))
             merged["commands"] = [*old.get("commands", []), *new.get("commands", [])]
             new = merged

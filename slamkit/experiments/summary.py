@@ -32,10 +32,12 @@ __all__ = [
 def _stats(values: list[float]) -> dict[str, Any]:
     a = np.asarray(values, dtype=float)
     return {
-        "n": len(a), "mean": float(a.mean()),
+        "n": len(a),
+        "mean": float(a.mean()),
         "std": float(a.std(ddof=1)) if len(a) > 1 else 0.0,
-        "min": float(a.min()), "max": float(a.max()),
-    }  # fmt: skip
+        "min": float(a.min()),
+        "max": float(a.max()),
+    }
 
 
 def anees_of_series(series: Sequence[Series], alpha: float = 0.05) -> dict[str, Any]:
@@ -57,13 +59,16 @@ def anees_of_series(series: Sequence[Series], alpha: float = 0.05) -> dict[str, 
     table = {int(n): chi2_bounds(M, int(n), alpha) for n in np.unique(dof[ok])}
     b = np.array([table[int(n)] for n in dof[ok]])
     return {
-        "value": float(a.mean()), "runs": M, "lo": float(b[:, 0].mean()),
-        "hi": float(b[:, 1].mean()), "frac_inside": float(np.mean((a >= b[:, 0]) & (a <= b[:, 1]))),
+        "value": float(a.mean()),
+        "runs": M,
+        "lo": float(b[:, 0].mean()),
+        "hi": float(b[:, 1].mean()),
+        "frac_inside": float(np.mean((a >= b[:, 0]) & (a <= b[:, 1]))),
         "steps_excluded": int((~ok).sum()),
-        "times": series[0].times[ok].tolist(), "per_step": a.tolist(), "dof": dof[ok].tolist(),
-    }  # fmt: skip
-
-
+        "times": series[0].times[ok].tolist(),
+        "per_step": a.tolist(),
+        "dof": dof[ok].tolist(),
+    }
 
 
 def summarise(
@@ -86,14 +91,17 @@ def summarise(
             metrics[key] = _stats(vals) if vals else None
         entry: dict[str, Any] = {
             "family": next((r["family"] for r in mine if r.get("family")), None),
-            "runs": len(mine), "ok": len(ok), "failed": len(mine) - len(ok),
+            "runs": len(mine),
+            "ok": len(ok),
+            "failed": len(mine) - len(ok),
             "errors": [f"run {r['run']}: {r['error']}" for r in mine if r["status"] != "ok"][:5],
             "config": json.loads(ok[0]["config"]) if ok and ok[0].get("config") else None,
             "metrics": metrics,
-        }  # fmt: skip
+        }
         if anees_by_method and m in anees_by_method:
-            a = {k: v for k, v in anees_by_method[m].items()
-                 if k not in ("times", "per_step", "dof")}  # fmt: skip
+            a = {
+                k: v for k, v in anees_by_method[m].items() if k not in ("times", "per_step", "dof")
+            }
             entry["anees_over_runs"] = a
         entry["anees_bounds"] = anees_verdict(entry, ok)
         out[m] = entry
@@ -189,8 +197,10 @@ def summary_table(
     for name, entry in methods.items():
         over = entry.get("anees_over_runs", {})
         if "value" in over:
-            notes.append(f"{name}: ANEES {over['value']:.3f}, 95 % bounds [{over['lo']:.3f}, "
-                         f"{over['hi']:.3f}], inside at {100 * over['frac_inside']:.0f} % of steps")  # fmt: skip
+            notes.append(
+                f"{name}: ANEES {over['value']:.3f}, 95 % bounds [{over['lo']:.3f}, "
+                f"{over['hi']:.3f}], inside at {100 * over['frac_inside']:.0f} % of steps"
+            )
         for err in entry["errors"]:
             notes.append(f"{name} failed: {err}")
     if summary.get("note"):

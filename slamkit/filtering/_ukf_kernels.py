@@ -81,8 +81,9 @@ def _wrap_residual(a: float) -> float:
 
 
 @_jit
-def _sensor_pose(p0: float, p1: float, p2: float, o0: float, o1: float, o2: float
-                 ) -> tuple[float, float, float]:  # fmt: skip
+def _sensor_pose(
+    p0: float, p1: float, p2: float, o0: float, o1: float, o2: float
+) -> tuple[float, float, float]:
     """The sensor's pose ``(p0, p1, p2) ⊕ (o0, o1, o2)`` (``geometry.compose``)."""
     c, sn = math.cos(p2), math.sin(p2)
     return p0 + c * o0 - sn * o1, p1 + sn * o0 + c * o1, _wrap(p2 + o2)
@@ -402,9 +403,24 @@ def proposal_br(
         for n in range(N):  # particles, compiled
             if has[n, j]:
                 dlogw[n] += _pose_update_one(
-                    x, P, A, mu, lm_root, n, j, use_lm, z, R, offset, use_offset, wm, wc,
-                    gamma, iterations, work,
-                )  # fmt: skip
+                    x,
+                    P,
+                    A,
+                    mu,
+                    lm_root,
+                    n,
+                    j,
+                    use_lm,
+                    z,
+                    R,
+                    offset,
+                    use_offset,
+                    wm,
+                    wc,
+                    gamma,
+                    iterations,
+                    work,
+                )
     return x, P, dlogw, -1, -1
 
 

@@ -375,9 +375,13 @@ class BeaconFit:
 
 
 def _gauss_newton(
-    s: FloatArray, r: FloatArray, w: FloatArray, x0: FloatArray, bias_sigma: float | None,
+    s: FloatArray,
+    r: FloatArray,
+    w: FloatArray,
+    x0: FloatArray,
+    bias_sigma: float | None,
     iterations: int,
-) -> tuple[FloatArray, FloatArray, float]:  # fmt: skip
+) -> tuple[FloatArray, FloatArray, float]:
     with_bias = bias_sigma is not None
     n = 3 if with_bias else 2
     x = np.zeros(n)

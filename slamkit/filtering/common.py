@@ -159,8 +159,12 @@ def validate_association_options(
             f"{config.assoc_accept_prob}, {config.assoc_new_prob}"
         )
     check_accept_scale(config.assoc_accept_scale, f"{name}.assoc_accept_scale")
-    check_descriptor_sigma(config.assoc_descriptor_sigma, config.association,
-                           f"{name}.assoc_descriptor_sigma", ("nn", "ml"))  # fmt: skip
+    check_descriptor_sigma(
+        config.assoc_descriptor_sigma,
+        config.association,
+        f"{name}.assoc_descriptor_sigma",
+        ("nn", "ml"),
+    )
 
 
 def inv2(S: FloatArray) -> FloatArray:
@@ -198,8 +202,15 @@ _PA = TypeVar("_PA", bound="ParticleArrays")
 
 #: what a new landmark slot of the FastSLAM family holds: no mean, unit covariance, unseen,
 #: pruning counter 0, no id (-1), no descriptor
-LANDMARK_SLOT_FILL: dict[str, Any] = {"mu": 0.0, "Sigma": np.eye(2), "seen": False,
-                                      "counts": 0, "ids": -1, "desc_sum": 0.0, "desc_n": 0}  # fmt: skip
+LANDMARK_SLOT_FILL: dict[str, Any] = {
+    "mu": 0.0,
+    "Sigma": np.eye(2),
+    "seen": False,
+    "counts": 0,
+    "ids": -1,
+    "desc_sum": 0.0,
+    "desc_n": 0,
+}
 
 
 class ParticleArrays:
@@ -465,15 +476,20 @@ def initial_control_bias(sigmas: tuple[float, ...] | None, n: int, c: int, who: 
     """The particles' control offsets at the start, zero ``(n, c)``; ``sigmas`` must have one
     intensity per control."""
     if sigmas is None or len(sigmas) != c:
-        raise EstimatorError(f"{who}: control_bias_sigmas has {len(sigmas or ())} values for {c} "
-                             "controls")  # fmt: skip
+        raise EstimatorError(
+            f"{who}: control_bias_sigmas has {len(sigmas or ())} values for {c} controls"
+        )
     return np.zeros((n, c))
 
 
 def walk_control_bias(
-    bias: FloatArray, u: ArrayLike, dt: float, sigmas: ArrayLike, normal: FloatArray,
+    bias: FloatArray,
+    u: ArrayLike,
+    dt: float,
+    sigmas: ArrayLike,
+    normal: FloatArray,
     tau: float | None = None,
-) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+) -> tuple[FloatArray, FloatArray]:
     """One step of the particles' control offsets (``normal`` the step's ``(N, c)`` standard
     normals), and the controls ``u + b (N, c)`` the step then uses (a control offset per
     particle: FastSLAM's and UFastSLAM's ``control_bias_sigmas``). With ``tau`` None a random

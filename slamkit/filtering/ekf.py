@@ -237,17 +237,20 @@ class EKFSlam:
     ) -> None:
         self.motion = motion
         #: sensor range for association candidates' visibility (pruning); None = unlimited
-        self.max_range = config.assoc_max_range if config.assoc_max_range is not None else (
-            max_range
-        )  # fmt: skip
+        self.max_range = (
+            config.assoc_max_range if config.assoc_max_range is not None else (max_range)
+        )
         self.next_id = 0  # unknown association: the filter's own landmark ids
         self.counters: dict[int, int] = {}
         self.created = 0
         self.pruned = 0
         self.rows_rejected = 0
         self._assoc_gates = da.gates(2, config.assoc_accept_prob, config.assoc_new_prob)
-        self.descriptors = None if config.assoc_descriptor_sigma is None else (
-            da.DescriptorMeans(config.assoc_descriptor_sigma))  # fmt: skip
+        self.descriptors = (
+            None
+            if config.assoc_descriptor_sigma is None
+            else (da.DescriptorMeans(config.assoc_descriptor_sigma))
+        )
         self.config = config
         self.rng = rng
         self.range_sensor = RangeSensor(sensor_offset)
@@ -403,9 +406,13 @@ class EKFSlam:
         self.observe(ids, ranges, bearings, Rs)
 
     def observe(
-        self, ids: ArrayLike, ranges: ArrayLike, bearings: ArrayLike, Rs: ArrayLike,
+        self,
+        ids: ArrayLike,
+        ranges: ArrayLike,
+        bearings: ArrayLike,
+        Rs: ArrayLike,
         descriptors: ArrayLike | None = None,
-    ) -> np.ndarray:  # fmt: skip
+    ) -> np.ndarray:
         """Apply one scan; returns the landmark id each row went to (the given ids with
         ``association="known"``, the filter's own with ``nn``/``jcbb``, −2 for rejected).
         ``descriptors``: the rows' measured descriptors (needed with ``assoc_descriptor_sigma``)."""
@@ -432,7 +439,7 @@ class EKFSlam:
 
     def associate(
         self, z: FloatArray, R: FloatArray, descriptors: FloatArray
-    ) -> tuple[np.ndarray, list[int], FloatArray]:  # fmt: skip
+    ) -> tuple[np.ndarray, list[int], FloatArray]:
         """Associate a scan ``z (M, 2)`` (R ``(M, 2, 2)``) with the landmarks in the state; with
         ``assoc_descriptor_sigma``, NN tests ``descriptors (M,)`` too (:func:`~slamkit.association
         .descriptor_d2`).
@@ -461,9 +468,15 @@ class EKFSlam:
             rank = None
             if self.descriptors is not None:
                 t = da.with_descriptor(
-                    D2, D2n, descriptors, self.descriptors, lids, self.config.assoc_accept_prob,
-                    self.config.assoc_new_prob, self.config.assoc_descriptor_new,
-                )  # fmt: skip
+                    D2,
+                    D2n,
+                    descriptors,
+                    self.descriptors,
+                    lids,
+                    self.config.assoc_accept_prob,
+                    self.config.assoc_new_prob,
+                    self.config.assoc_descriptor_new,
+                )
                 D2, D2n, acc, new, rank = t.D2, t.D2_new, t.accept, t.new, t.score
             return da.nearest_neighbour(D2, acc, new, True, D2n, rank), lids, z_hat
         cand = np.nonzero((new >= D2n).any(0))[0]  # the others are beyond every gate
@@ -478,27 +491,41 @@ class EKFSlam:
             H[2 * k : 2 * k + 2, :3] = Hx[j]
             H[2 * k : 2 * k + 2, 3 + 2 * k : 5 + 2 * k] = Hm[j]
         Cj = symmetrize(H @ self.P[np.ix_(sub, sub)] @ H.T)
-        local = da.jcbb(z, z_hat[cand], Cj, s2 * R, self.config.assoc_accept_prob,
-                        self.config.assoc_new_prob, R_new=None if s2 == 1.0 else R)  # fmt: skip
+        local = da.jcbb(
+            z,
+            z_hat[cand],
+            Cj,
+            s2 * R,
+            self.config.assoc_accept_prob,
+            self.config.assoc_new_prob,
+            R_new=None if s2 == 1.0 else R,
+        )
         out = np.where(local >= 0, cand[np.maximum(local, 0)], local)
         # jcbb decided NEW from the candidates only; the others are beyond the new gate anyway
         return out.astype(np.int64), lids, z_hat
 
     def observe_unknown(
-        self, ranges: ArrayLike, bearings: ArrayLike, Rs: ArrayLike,
+        self,
+        ranges: ArrayLike,
+        bearings: ArrayLike,
+        Rs: ArrayLike,
         descriptors: ArrayLike | None = None,
-    ) -> np.ndarray:  # fmt: skip
+    ) -> np.ndarray:
         """One scan with unknown ids (``nn``/``jcbb``): associate, update with the paired rows in
         order, enter the new landmarks, then update the pruning counters (and, with
         ``assoc_descriptor_sigma``, the landmarks' descriptor means)."""
         r = np.asarray(ranges, dtype=float)
         b = np.asarray(bearings, dtype=float)
         R = np.asarray(Rs, dtype=float).reshape(len(r), 2, 2)
-        d = np.full(len(r), np.nan) if descriptors is None else (
-            np.asarray(descriptors, dtype=float).reshape(len(r)))  # fmt: skip
+        d = (
+            np.full(len(r), np.nan)
+            if descriptors is None
+            else (np.asarray(descriptors, dtype=float).reshape(len(r)))
+        )
         if self.descriptors is not None and descriptors is None:
-            raise EstimatorError("EKF-SLAM: assoc_descriptor_sigma is set but the scan has no "
-                                 "descriptors")  # fmt: skip
+            raise EstimatorError(
+                "EKF-SLAM: assoc_descriptor_sigma is set but the scan has no descriptors"
+            )
         if len(r) == 0:
             return np.zeros(0, np.int64)
         if np.isnan(b).any():
@@ -571,8 +598,10 @@ def _check_state_memory(log: Log, config: EKFConfig) -> None:
     meas = log.measurements
     L = len(meas.landmark_ids)
     range_only = bool(meas.range_only.any())
-    n = 3 + (config.range_bias == "global") + L * (
-        3 if config.range_bias == "beacon" and range_only else 2
+    n = (
+        3
+        + (config.range_bias == "global")
+        + L * (3 if config.range_bias == "beacon" and range_only else 2)
     )
     starts = f" and {L} beacon start-ups of {config.beacon_particles} particles"
     check_memory(
@@ -593,11 +622,24 @@ def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None)
         )
     if not unknown:
         _check_state_memory(log, config)
-    Q, R = filter_noise(log, config.control_sigmas, config.range_sigma, config.bearing_sigma,
-                        config.control_noise_unit, config.control_floor_sigmas)  # fmt: skip
+    Q, R = filter_noise(
+        log,
+        config.control_sigmas,
+        config.range_sigma,
+        config.bearing_sigma,
+        config.control_noise_unit,
+        config.control_floor_sigmas,
+    )
     meta_range = log.meta.get("max_range")
-    f = EKFSlam(motion_model(log.motion), log.sensor_offset, log.initial_pose, log.initial_cov,
-                config, rng, max_range=None if meta_range is None else float(meta_range))  # fmt: skip
+    f = EKFSlam(
+        motion_model(log.motion),
+        log.sensor_offset,
+        log.initial_pose,
+        log.initial_cov,
+        config,
+        rng,
+        max_range=None if meta_range is None else float(meta_range),
+    )
     meas = log.measurements
     n = log.num_poses
     poses = np.empty((n, 3))
@@ -610,8 +652,13 @@ def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None)
 
     def observe(k: int) -> None:
         sl = meas.at_pose(k)
-        assoc[sl] = f.observe(meas.landmark_id[sl], meas.range[sl], meas.bearing[sl], R[sl],
-                              None if desc is None else desc[sl])  # fmt: skip
+        assoc[sl] = f.observe(
+            meas.landmark_id[sl],
+            meas.range[sl],
+            meas.bearing[sl],
+            R[sl],
+            None if desc is None else desc[sl],
+        )
 
     observe(0)
     poses[0], covs[0] = f.x[:3], f.P[:3, :3]
@@ -635,7 +682,14 @@ def run_ekf(log: Log, rng: np.random.Generator, config: EKFConfig | None = None)
         params["rows_rejected"] = f.rows_rejected
         params["assoc_max_range_used"] = f.max_range
     return Estimate(
-        times=log.times, poses=poses, method="ekf", pose_covariances=covs,
-        landmarks=lms, landmark_covariances=lcovs, online_poses=poses,
-        online_pose_covariances=covs, step_seconds=secs, params=params,
-    )  # fmt: skip
+        times=log.times,
+        poses=poses,
+        method="ekf",
+        pose_covariances=covs,
+        landmarks=lms,
+        landmark_covariances=lcovs,
+        online_poses=poses,
+        online_pose_covariances=covs,
+        step_seconds=secs,
+        params=params,
+    )

@@ -151,6 +151,7 @@ __all__ = [
 FastSLAMAssociation = Literal["known", "ml"]
 FASTSLAM_ASSOCIATIONS: tuple[str, ...] = ("known", "ml")
 
+
 @dataclass(frozen=True)
 class FastSLAMConfig(FilterAssociationOptions, BeaconInitOptions, ControlBiasOptions):
     """Options of :func:`run_fastslam`.
@@ -220,11 +221,11 @@ class FastSLAMConfig(FilterAssociationOptions, BeaconInitOptions, ControlBiasOpt
         )
         validate_association_options(self, FASTSLAM_ASSOCIATIONS, "nn/jcbb are the EKF's")
         if self.motion_noise not in ("control", "pose"):
-            raise EstimatorError(f"FastSLAMConfig: motion_noise must be 'control' or 'pose', "
-                                 f"got {self.motion_noise!r}")  # fmt: skip
+            raise EstimatorError(
+                f"FastSLAMConfig: motion_noise must be 'control' or 'pose', "
+                f"got {self.motion_noise!r}"
+            )
         check_control_bias(self.control_bias_sigmas, "FastSLAMConfig", self.control_bias_tau)
-
-
 
 
 def _pose_mean_cov_batch(poses: FloatArray, log_w: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -412,7 +413,6 @@ def _geometric_ranges(
     t = np.ones(z.shape[1])
     t[0] = 1.0 / a
     return z, R * t[None, :, None] * t[None, None, :]
-
 
 
 def run_fastslam(

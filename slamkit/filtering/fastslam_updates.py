@@ -145,12 +145,10 @@ def fastslam_predict(
 
 def _predicted(
     poses: FloatArray, model: MotionModel, u: ArrayLike, dt: float
-) -> tuple[FloatArray, FloatArray]:  # fmt: skip
+) -> tuple[FloatArray, FloatArray]:
     """``(f(x, u), G)``: the noise-free prediction of every particle and the motion model's
     Jacobian in the control, which a step's motion draw, association and proposal share."""
     return model.predict(poses, u, dt), model.jacobians(poses, u, dt)[1]
-
-
 
 
 def _init_landmarks(
@@ -189,9 +187,13 @@ def _sandwich2(
 
 
 def _logpdf2(
-    n0: FloatArray, n1: FloatArray, S00: FloatArray, S01: FloatArray, S11: FloatArray,
+    n0: FloatArray,
+    n1: FloatArray,
+    S00: FloatArray,
+    S01: FloatArray,
+    S11: FloatArray,
     det: FloatArray,
-) -> FloatArray:  # fmt: skip
+) -> FloatArray:
     """``log N(ν; 0, S)`` of 2-vectors from components (``det = det S``)."""
     q = (S11 * n0 * n0 - 2.0 * S01 * n0 * n1 + S00 * n1 * n1) / det
     return -0.5 * (q + np.log(det)) - LOG_2PI
@@ -389,10 +391,14 @@ def _proposal_2x2(
     if not all_seen:  # rows of unmapped landmarks contribute nothing
         hx = [[np.where(seen, h, 0.0) for h in row] for row in hx]
     # B_j = H_x,j A, W_j = D_j⁻¹ B_j
-    B = [[hx[i][0] * a[0][k] + hx[i][1] * a[1][k] + hx[i][2] * a[2][k] for k in range(2)]
-         for i in range(2)]  # fmt: skip
-    W = [[i00 * B[0][k] + i01 * B[1][k] for k in range(2)],
-         [i01 * B[0][k] + i11 * B[1][k] for k in range(2)]]  # fmt: skip
+    B = [
+        [hx[i][0] * a[0][k] + hx[i][1] * a[1][k] + hx[i][2] * a[2][k] for k in range(2)]
+        for i in range(2)
+    ]
+    W = [
+        [i00 * B[0][k] + i01 * B[1][k] for k in range(2)],
+        [i01 * B[0][k] + i11 * B[1][k] for k in range(2)],
+    ]
     n0, n1 = nu[..., 0], nu[..., 1]
     M00 = 1.0 + (B[0][0] * W[0][0] + B[1][0] * W[1][0]).sum(1)  # M = I + Σ_j B_jᵀ D_j⁻¹ B_j
     M01 = (B[0][0] * W[0][1] + B[1][0] * W[1][1]).sum(1)
@@ -455,8 +461,9 @@ def fastslam_step(
         ps = replace(ps, poses=sampled)
         return fastslam_observe(ps, cols, z, R, sensor, weight=True)
     pred = _predicted(ps.poses, model, u, dt)
-    drawn, dlogw, any_seen = _proposal(ps, model, u, Q, dt, cols, z, R, sensor, draws.proposal,
-                                       pred)  # fmt: skip
+    drawn, dlogw, any_seen = _proposal(
+        ps, model, u, Q, dt, cols, z, R, sensor, draws.proposal, pred
+    )
     if any_seen.all():  # every particle drew from the proposal (the motion draws go unused)
         poses = drawn
     else:

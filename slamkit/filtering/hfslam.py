@@ -310,9 +310,14 @@ class HfSLAMRunner(UFastSLAMRunner):
         self._adapt(np.exp(normalize_log_weights(st.log_w)), inn, slot, ident)
 
     def update(
-        self, u: ArrayLike, Q_root: FloatArray, dt: float, cols: np.ndarray, z: FloatArray,
+        self,
+        u: ArrayLike,
+        Q_root: FloatArray,
+        dt: float,
+        cols: np.ndarray,
+        z: FloatArray,
         R: FloatArray,
-    ) -> UParticles:  # fmt: skip
+    ) -> UParticles:
         R = self.prepare_R(R)
         st = predict(self.particles, self.motion, u, Q_root, dt, self.us)
         if len(cols):
@@ -328,8 +333,17 @@ class HfSLAMRunner(UFastSLAMRunner):
         cfg = self.config
         assert isinstance(cfg, HfSLAMConfig)
         prior = st
-        x, P, dlogw = proposal(st, cols, z, R, self.sensor, self.us, self.iterations_path,
-                               cfg.proposal_noise, cfg.proposal_mode)  # fmt: skip
+        x, P, dlogw = proposal(
+            st,
+            cols,
+            z,
+            R,
+            self.sensor,
+            self.us,
+            self.iterations_path,
+            cfg.proposal_noise,
+            cfg.proposal_mode,
+        )
         normal = self.rng.standard_normal((len(x), 3))
         xs = sample_poses(x, P, normal, self.us)
         if cfg.cso:
@@ -337,8 +351,7 @@ class HfSLAMRunner(UFastSLAMRunner):
             st = replace(st, x=xs, P=np.zeros_like(P))
         else:
             st = replace(st, x=xs, P=np.zeros_like(P), log_w=st.log_w + dlogw)
-        st, inn = observe_landmarks(st, cols, z, R, self.sensor, self.us,
-                                    self.iterations_landmark)  # fmt: skip
+        st, inn = observe_landmarks(st, cols, z, R, self.sensor, self.us, self.iterations_landmark)
         if cfg.cso:
             inc = step_likelihood(inn, len(st.x), self.us.backend)  # eq. 56: p(z | x')
             if cfg.cso_weight == "corrected":  # × p(x' | x_{t−1}) / q(x')

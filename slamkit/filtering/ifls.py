@@ -53,8 +53,18 @@ __all__ = [
 ]
 
 IFLS_FORMAT = "slamkit-ifls-1"
-_ARRAYS = ("m_mu", "s_mu_up", "s_mu_lo", "m_nu", "s_nu_up", "s_nu_lo", "w_mu", "b_mu", "w_nu",
-           "b_nu")  # fmt: skip
+_ARRAYS = (
+    "m_mu",
+    "s_mu_up",
+    "s_mu_lo",
+    "m_nu",
+    "s_nu_up",
+    "s_nu_lo",
+    "w_mu",
+    "b_mu",
+    "w_nu",
+    "b_nu",
+)
 
 
 @dataclass(frozen=True)
@@ -92,8 +102,20 @@ class IFLSParams:
         s_lo = np.full((K, n), float(width))
         s_up = spread * s_lo
         z = np.zeros((K, n))
-        return cls(m, s_up, s_lo, m.copy(), s_lo.copy(), s_up.copy(), z, np.zeros(K), z.copy(),
-                   np.zeros(K), beta, pi)  # fmt: skip
+        return cls(
+            m,
+            s_up,
+            s_lo,
+            m.copy(),
+            s_lo.copy(),
+            s_up.copy(),
+            z,
+            np.zeros(K),
+            z.copy(),
+            np.zeros(K),
+            beta,
+            pi,
+        )
 
     @classmethod
     def covariance_matching(cls, gain: float = 1.0, **grid: object) -> IFLSParams:
@@ -141,9 +163,11 @@ def _forward(p: IFLSParams, X: FloatArray) -> dict[str, FloatArray]:
     mu_up, mu_lo = h * g_mu_up, h * g_mu_lo
     nu_up, nu_lo = h * (1.0 - g_nu_up), h * (1.0 - g_nu_lo)
     f = {  # eqs. 45-46: product t-norm over the inputs
-        "fu_mu": mu_up.prod(-1), "fl_mu": mu_lo.prod(-1),
-        "fu_nu": nu_up.prod(-1), "fl_nu": nu_lo.prod(-1),
-    }  # fmt: skip
+        "fu_mu": mu_up.prod(-1),
+        "fl_mu": mu_lo.prod(-1),
+        "fu_nu": nu_up.prod(-1),
+        "fl_nu": nu_lo.prod(-1),
+    }
     F_mu = (p.w_mu[None] * X[:, None, :]).sum(-1) + p.b_mu  # eq. 43: (B, K)
     F_nu = (p.w_nu[None] * X[:, None, :]).sum(-1) + p.b_nu  # eq. 44
     a_mu = f["fl_mu"] + f["fu_mu"]
@@ -153,9 +177,24 @@ def _forward(p: IFLSParams, X: FloatArray) -> dict[str, FloatArray]:
     Y_mu = (a_mu * F_mu).sum(-1) / A_mu
     Y_nu = (a_nu * F_nu).sum(-1) / A_nu
     out = (1.0 - p.beta) * Y_mu + p.beta * Y_nu  # eq. 48
-    return dict(f, mu_up=mu_up, mu_lo=mu_lo, nu_up=nu_up, nu_lo=nu_lo, g_nu_up=g_nu_up,
-                g_nu_lo=g_nu_lo, F_mu=F_mu, F_nu=F_nu, a_mu=a_mu, a_nu=a_nu, A_mu=A_mu,
-                A_nu=A_nu, Y_mu=Y_mu, Y_nu=Y_nu, out=out)  # fmt: skip
+    return dict(
+        f,
+        mu_up=mu_up,
+        mu_lo=mu_lo,
+        nu_up=nu_up,
+        nu_lo=nu_lo,
+        g_nu_up=g_nu_up,
+        g_nu_lo=g_nu_lo,
+        F_mu=F_mu,
+        F_nu=F_nu,
+        a_mu=a_mu,
+        a_nu=a_nu,
+        A_mu=A_mu,
+        A_nu=A_nu,
+        Y_mu=Y_mu,
+        Y_nu=Y_nu,
+        out=out,
+    )
 
 
 def ifls_output(p: IFLSParams, X: ArrayLike) -> FloatArray:
@@ -245,8 +284,11 @@ def ifls_gradients(p: IFLSParams, X: ArrayLike) -> tuple[FloatArray, FloatArray]
     c_mu = (1.0 - p.beta) * q["a_mu"] / q["A_mu"][:, None]  # ∂F/∂F_k^μ  (B, K)
     c_nu = p.beta * q["a_nu"] / q["A_nu"][:, None]
     grads: dict[str, FloatArray] = {
-        "w_mu": c_mu[..., None] * x, "b_mu": c_mu, "w_nu": c_nu[..., None] * x, "b_nu": c_nu,
-    }  # fmt: skip
+        "w_mu": c_mu[..., None] * x,
+        "b_mu": c_mu,
+        "w_nu": c_nu[..., None] * x,
+        "b_nu": c_nu,
+    }
     # Membership: ∂f/∂(m, σ) of each Gaussian factor times the product of the other inputs.
     for up, s_name in ((True, "s_mu_up"), (False, "s_mu_lo")):
         mf = q["mu_up"] if up else q["mu_lo"]

@@ -232,18 +232,35 @@ def ro_fastslam_observe(
         bias_sigma = config.range_bias_sigma if per_beacon else None
         b0 = config.range_bias_mean if per_beacon else bp.bias[~seen]
         scale = known_scale(config.range_scale)
-        new_pts, new_lw = ring_init(s[~seen], r, np.sqrt(var), plw.shape[-1], rng,
-                                    bias=b0, bias_sigma=bias_sigma, scale=scale)  # fmt: skip
+        new_pts, new_lw = ring_init(
+            s[~seen],
+            r,
+            np.sqrt(var),
+            plw.shape[-1],
+            rng,
+            bias=b0,
+            bias_sigma=bias_sigma,
+            scale=scale,
+        )
         points[~seen, col] = new_pts
         plw[~seen, col] = new_lw
     if seen.any():  # lines 15, 17: update the beacon filters and weight the path particles
-        lw_new, pred_ll = update_ranges(bp.points[seen, col], bp.point_log_w[seen, col], s[seen],
-                                        r, np.full(int(seen.sum()), var), bp.bias[seen],
-                                        scale=known_scale(config.range_scale))  # fmt: skip
+        lw_new, pred_ll = update_ranges(
+            bp.points[seen, col],
+            bp.point_log_w[seen, col],
+            s[seen],
+            r,
+            np.full(int(seen.sum()), var),
+            bp.bias[seen],
+            scale=known_scale(config.range_scale),
+        )
         pts_new, lw_new = resample_regularized(
-            bp.points[seen, col], lw_new, config.beacon_resample_threshold, config.beacon_jitter,
+            bp.points[seen, col],
+            lw_new,
+            config.beacon_resample_threshold,
+            config.beacon_jitter,
             rng,
-        )  # fmt: skip
+        )
         points[seen, col] = pts_new
         plw[seen, col] = lw_new
         log_w = log_w.copy()
@@ -342,8 +359,14 @@ def run_ro_fastslam(
             f"ro-fastslam on '{log.name}': heading_bias_sigma needs the odometry or velocity "
             f"model (the log's is {log.motion.kind!r})"
         )
-    Q, R = filter_noise(log, config.control_sigmas, config.range_sigma, None,
-                        config.control_noise_unit, config.control_floor_sigmas)  # fmt: skip
+    Q, R = filter_noise(
+        log,
+        config.control_sigmas,
+        config.range_sigma,
+        None,
+        config.control_noise_unit,
+        config.control_floor_sigmas,
+    )
     model: MotionModel = motion_model(log.motion)
     sensor = RangeSensor(log.sensor_offset)
     ids = meas.landmark_ids
@@ -382,8 +405,9 @@ def run_ro_fastslam(
         for j in range(sl.start, sl.stop):  # a few ranges per step, in order
             col, r, var = index[int(meas.landmark_id[j])], float(meas.range[j]), float(R[j, 0, 0])
             if config.beacon_init == "shared" and not bp.seen[:, col].all():
-                bp, shared[col] = shared_beacon_observe(bp, col, r, var, sensor, config, rng,
-                                                        shared.get(col))  # fmt: skip
+                bp, shared[col] = shared_beacon_observe(
+                    bp, col, r, var, sensor, config, rng, shared.get(col)
+                )
                 if shared[col] is not None:
                     continue
             bp = ro_fastslam_observe(bp, col, r, var, sensor, config, rng)
@@ -424,11 +448,19 @@ def run_ro_fastslam(
     if dim == 3:
         pw = np.exp(normalize_log_weights(bp.log_w)[:, None, None] + bp.point_log_w)
         bias_l = np.einsum("nlb,nlb->l", pw, bp.points[..., 2])
-        params["beacon_bias_estimates"] = {str(lid): float(bias_l[i]) for lid, i in index.items()
-                                           if seen[i]}  # fmt: skip
+        params["beacon_bias_estimates"] = {
+            str(lid): float(bias_l[i]) for lid, i in index.items() if seen[i]
+        }
     params["beacons_not_converged"] = sorted(lid for lid, i in index.items() if not seen[i])
     return Estimate(
-        times=log.times, poses=poses, method="ro-fastslam", pose_covariances=covs,
-        landmarks=lms, landmark_covariances=lcovs, online_poses=poses,
-        online_pose_covariances=covs, step_seconds=secs, params=params,
-    )  # fmt: skip
+        times=log.times,
+        poses=poses,
+        method="ro-fastslam",
+        pose_covariances=covs,
+        landmarks=lms,
+        landmark_covariances=lcovs,
+        online_poses=poses,
+        online_pose_covariances=covs,
+        step_seconds=secs,
+        params=params,
+    )

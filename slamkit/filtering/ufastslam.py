@@ -225,11 +225,22 @@ class UFastSLAMConfig(FilterAssociationOptions, BeaconInitOptions, ControlBiasOp
     backend: Backend = "numba"
 
     def __post_init__(self) -> None:
-        check_bounds(self, {**FILTER_ASSOCIATION_BOUNDS, **BEACON_INIT_BOUNDS, **CONTROL_BIAS_BOUNDS,
-                            "particles": "count", "iterations": "count", "alpha": "unit",
-                            "resample_threshold": "fraction", "meas_cov_scale": "sigma",
-                            "range_sigma": "sigma", "bearing_sigma": "sigma",
-                            "control_sigmas": "sigma"})  # fmt: skip
+        check_bounds(
+            self,
+            {
+                **FILTER_ASSOCIATION_BOUNDS,
+                **BEACON_INIT_BOUNDS,
+                **CONTROL_BIAS_BOUNDS,
+                "particles": "count",
+                "iterations": "count",
+                "alpha": "unit",
+                "resample_threshold": "fraction",
+                "meas_cov_scale": "sigma",
+                "range_sigma": "sigma",
+                "bearing_sigma": "sigma",
+                "control_sigmas": "sigma",
+            },
+        )
         validate_association_options(self, U_ASSOCIATIONS, "nn/jcbb are the EKF's")
         if self.backend not in BACKENDS:
             raise EstimatorError(

@@ -108,9 +108,14 @@ class UnscentedSet:
 
     @classmethod
     def create(
-        cls, c: int, alpha: float, beta: float, kappa: float, method: SqrtMethod,
+        cls,
+        c: int,
+        alpha: float,
+        beta: float,
+        kappa: float,
+        method: SqrtMethod,
         backend: Backend = "numba",
-    ) -> UnscentedSet:  # fmt: skip
+    ) -> UnscentedSet:
         return cls(
             sigma_weights(3 + c, alpha, beta, kappa),
             sigma_weights(3, alpha, beta, kappa),
@@ -362,10 +367,23 @@ def _proposal_kernel(
         w = us.pose
     offset = _w(sensor.offset)
     x, P, dlogw, bad, row = kern.proposal_br(
-        _c(st.x), _c(st.P), mu, roots, use_lm, np.ascontiguousarray(st.seen[:, cols]), _c(z),
-        _c(R), offset, bool(offset.any()), _w(w.wm), _w(w.wc), float(w.gamma), int(iterations),
-        PSD_JITTER, PSD_PIVOT_TOL,
-    )  # fmt: skip
+        _c(st.x),
+        _c(st.P),
+        mu,
+        roots,
+        use_lm,
+        np.ascontiguousarray(st.seen[:, cols]),
+        _c(z),
+        _c(R),
+        offset,
+        bool(offset.any()),
+        _w(w.wm),
+        _w(w.wc),
+        float(w.gamma),
+        int(iterations),
+        PSD_JITTER,
+        PSD_PIVOT_TOL,
+    )
     if bad >= 0:
         raise EstimatorError(
             f"UFastSLAM proposal: pose covariance of particle {bad} has non-finite entries "
@@ -390,9 +408,20 @@ def _landmark_update_kernel(
     offset = _w(sensor.offset)
     Sigma = _c(Sigma)
     mu_new, Sig_new, nu0, S0, bad = kern.landmark_update_br(
-        _c(x), _c(mu), Sigma, _c(z), _c(R), offset, bool(offset.any()), _w(w.wm), _w(w.wc),
-        float(w.gamma), int(iterations), PSD_JITTER, PSD_PIVOT_TOL,
-    )  # fmt: skip
+        _c(x),
+        _c(mu),
+        Sigma,
+        _c(z),
+        _c(R),
+        offset,
+        bool(offset.any()),
+        _w(w.wm),
+        _w(w.wc),
+        float(w.gamma),
+        int(iterations),
+        PSD_JITTER,
+        PSD_PIVOT_TOL,
+    )
     if bad >= 0:
         idx = tuple(int(i) for i in np.unravel_index(bad, Sigma.shape[:2]))
         raise EstimatorError(f"landmark covariance: matrix at index {idx} has non-finite entries")
@@ -570,8 +599,19 @@ def proposal(
             has = st.seen[:, c]
             if not has.any():
                 continue
-            xn, Pn, lw = pose_update_joint(x, P, st.mu[:, c], st.Sigma[:, c], has, z[b], R[b],
-                                           sensor, us, iterations, proposal_noise)  # fmt: skip
+            xn, Pn, lw = pose_update_joint(
+                x,
+                P,
+                st.mu[:, c],
+                st.Sigma[:, c],
+                has,
+                z[b],
+                R[b],
+                sensor,
+                us,
+                iterations,
+                proposal_noise,
+            )
             anyh = np.asarray(has.any(1))
             x = np.where(anyh[:, None], xn, x)
             P = np.where(anyh[:, None, None], Pn, P)
@@ -662,8 +702,19 @@ def ufastslam_step(
     st = predict(st, model, u, Q_root, dt, us)
     if len(cols) == 0:
         return st
-    st, _ = ufastslam_correct(st, cols, z, R, sensor, us, normal, iterations_path,
-                              iterations_landmark, proposal_noise, proposal_mode)  # fmt: skip
+    st, _ = ufastslam_correct(
+        st,
+        cols,
+        z,
+        R,
+        sensor,
+        us,
+        normal,
+        iterations_path,
+        iterations_landmark,
+        proposal_noise,
+        proposal_mode,
+    )
     return st
 
 
@@ -683,9 +734,9 @@ def ufastslam_correct(
     """The update half of a step on predicted particles: UKF proposal over the mapped landmarks
     ``cols`` (eqs. 27-29), sampling (eq. 30, ``normal (N, 3)``), weight (eq. 37), landmark update
     and initialisation (eqs. 31-36)."""
-    x, P, dlogw = proposal(st, cols, z, R, sensor, us, iterations_path, proposal_noise,
-                           proposal_mode)  # fmt: skip
+    x, P, dlogw = proposal(
+        st, cols, z, R, sensor, us, iterations_path, proposal_noise, proposal_mode
+    )
     xs = sample_poses(x, P, normal, us)
     st = replace(st, x=xs, P=np.zeros_like(P), log_w=st.log_w + dlogw)
     return observe_landmarks(st, cols, z, R, sensor, us, iterations_landmark)
-

@@ -66,9 +66,13 @@ def _body_jacobian(H_world: FloatArray, theta: float) -> FloatArray:
 
 
 def bearing_range_offset_factor(
-    pose_key: int, point_key: int, z: FloatArray, R: FloatArray, offset: FloatArray,
+    pose_key: int,
+    point_key: int,
+    z: FloatArray,
+    R: FloatArray,
+    offset: FloatArray,
     noise: gtsam.noiseModel.Base,
-) -> gtsam.CustomFactor:  # fmt: skip
+) -> gtsam.CustomFactor:
     """Bearing-range factor measured from ``pose ⊕ offset`` (error ``z_hat − z``, range first)."""
     sensor = BearingRangeSensor(offset)
     z = np.asarray(z, dtype=float)
@@ -93,9 +97,13 @@ def bearing_range_offset_factor(
 
 
 def range_scale_factor(
-    pose_key: int, point_key: int, scale_key: int, z: float, offset: FloatArray,
+    pose_key: int,
+    point_key: int,
+    scale_key: int,
+    z: float,
+    offset: FloatArray,
     noise: gtsam.noiseModel.Base,
-) -> gtsam.CustomFactor:  # fmt: skip
+) -> gtsam.CustomFactor:
     """Range with a scale-error variable: error ``(1 + ε)·‖m − s(x)‖ − z``, ``s = x ⊕ offset``.
 
     Analytic Jacobians for GTSAM's body-frame pose perturbation: with ``u = (m − s)/‖m − s‖``,

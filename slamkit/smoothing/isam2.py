@@ -132,11 +132,17 @@ class Isam2Config(GraphOptions):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        check_bounds(self, {
-            "update_every": "count", "relinearize_threshold": "nonnegative",
-            "relinearize_skip": "count", "final_iterations": "count0",
-            "final_tolerance": "nonnegative", "covariance_stride": "count",
-        })  # fmt: skip
+        check_bounds(
+            self,
+            {
+                "update_every": "count",
+                "relinearize_threshold": "nonnegative",
+                "relinearize_skip": "count",
+                "final_iterations": "count0",
+                "final_tolerance": "nonnegative",
+                "covariance_stride": "count",
+            },
+        )
 
 
 def isam2_params(config: Isam2Config) -> gtsam.ISAM2Params:
@@ -502,18 +508,26 @@ def conclude(
             step_seconds[-1] += time.perf_counter() - t0
     if failure is not None:
         est = Estimate(
-            times=log.times, poses=online_poses, method="isam2", online_poses=online_poses,
-            online_pose_covariances=online_covs, step_seconds=step_seconds,
+            times=log.times,
+            poses=online_poses,
+            method="isam2",
+            online_poses=online_poses,
+            online_pose_covariances=online_covs,
+            step_seconds=step_seconds,
             params=estimate_params(config, problem, {**extra, "failure": str(failure)}),
-        )  # fmt: skip
+        )
         if config.on_failure == "raise":
             failure.partial = est  # type: ignore[attr-defined]
             raise failure
         return est
     sol = read_solution(
-        graph, result, problem, config.covariances, config.covariance_stride,
+        graph,
+        result,
+        problem,
+        config.covariances,
+        config.covariance_stride,
         "qr" if config.factorization == "qr" else "auto",
-    )  # fmt: skip
+    )
     extra = {
         **extra,
         "final_error": total_error(graph, result),

@@ -62,8 +62,16 @@ from slamkit.smoothing.problem import GraphProblem, build_problem
 from slamkit.smoothing.sam import SamConfig, solve_batch
 from slamkit.types import Estimate, Log
 
-__all__ = ["NoiseFit", "NoiseFitStep", "fit_noise_scales", "group_rows",
-           "group_traces", "lag_one_correlation", "tail_fraction", "whitened_system"]  # fmt: skip
+__all__ = [
+    "NoiseFit",
+    "NoiseFitStep",
+    "fit_noise_scales",
+    "group_rows",
+    "group_traces",
+    "lag_one_correlation",
+    "tail_fraction",
+    "whitened_system",
+]
 
 
 @dataclass(frozen=True)
@@ -323,16 +331,28 @@ def fit_noise_scales(
                     f"{cfg.pass_gap:g} s)"
                 )
             raise EstimatorError(f"noise fit: no redundancy in group(s) {bad} (m_g = {m}){hint}")
-        step = NoiseFitStep(c_o, c_m, m, chi2, red, se, lag_one_correlation(b, problem),
-                            tail_fraction(b, problem), c_p)  # fmt: skip
+        step = NoiseFitStep(
+            c_o,
+            c_m,
+            m,
+            chi2,
+            red,
+            se,
+            lag_one_correlation(b, problem),
+            tail_fraction(b, problem),
+            c_p,
+        )
         steps.append(step)
         if progress is not None:
             progress(step)
         new_o = c_o * math.sqrt(step.variance_factor("odometry"))
         new_m = c_m * math.sqrt(step.variance_factor("measurement"))
         new_p = c_p * math.sqrt(step.variance_factor("pass")) if "pass" in rows else c_p
-        moved = max(abs(new_o / c_o - 1.0), abs(new_m / c_m - 1.0),
-                    abs(new_p / c_p - 1.0) if c_p > 0 else 0.0)  # fmt: skip
+        moved = max(
+            abs(new_o / c_o - 1.0),
+            abs(new_m / c_m - 1.0),
+            abs(new_p / c_p - 1.0) if c_p > 0 else 0.0,
+        )
         c_o, c_m, c_p = new_o, new_m, new_p
         if moved <= tol:
             return NoiseFit(c_o, c_m, True, steps, exact, c_p)

@@ -196,8 +196,9 @@ class GraphOptions:
                 f"{self.assoc_accept_prob}, {self.assoc_new_prob}"
             )
         check_accept_scale(self.assoc_accept_scale, "assoc_accept_scale")
-        check_descriptor_sigma(self.assoc_descriptor_sigma, self.association,
-                               "assoc_descriptor_sigma")  # fmt: skip
+        check_descriptor_sigma(
+            self.assoc_descriptor_sigma, self.association, "assoc_descriptor_sigma"
+        )
 
 
 #: the bounds of :class:`GraphOptions` (:func:`~slamkit.validation.check_bounds`); the order of

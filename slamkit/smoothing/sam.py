@@ -146,12 +146,18 @@ class SamConfig(GraphOptions):
         if self.initial == "auto":
             start = "dead_reckoning" if self.association == "known" else "front_end"
             object.__setattr__(self, "initial", start)
-        check_bounds(self, {
-            "max_iterations": "count", "relative_tolerance": "nonnegative",
-            "covariance_stride": "count", "initial_chunk": "count",
-            "revote_rounds": "count0", "revote_min_gain": "nonnegative",
-            "global_draws": "count0",
-        })  # fmt: skip
+        check_bounds(
+            self,
+            {
+                "max_iterations": "count",
+                "relative_tolerance": "nonnegative",
+                "covariance_stride": "count",
+                "initial_chunk": "count",
+                "revote_rounds": "count0",
+                "revote_min_gain": "nonnegative",
+                "global_draws": "count0",
+            },
+        )
 
 
 def solve_batch(

@@ -102,10 +102,12 @@ def worse_than_front_end(sam_error: float, front_error: float) -> str | None:
     Victoria from dead reckoning: 1.64e6 against 4510, 73 m against 2.17 m of ATE)."""
     if not sam_error > WORSE_THAN_FRONT_END * front_error:
         return None
-    return (f"SAM's batch solve ended at total error {sam_error:.6g}, above its iSAM2 front "
-            f"end's {front_error:.6g} on the same ids: a worse local minimum (start it from "
-            f"the front end's estimate, --set initial=front_end, or from growing prefixes, "
-            f"--set initial=incremental)")  # fmt: skip
+    return (
+        f"SAM's batch solve ended at total error {sam_error:.6g}, above its iSAM2 front "
+        f"end's {front_error:.6g} on the same ids: a worse local minimum (start it from "
+        f"the front end's estimate, --set initial=front_end, or from growing prefixes, "
+        f"--set initial=incremental)"
+    )
 
 
 def sam_unknown(log: Log, config: SamConfig, rng: np.random.Generator | None = None) -> Estimate:

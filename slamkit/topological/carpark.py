@@ -115,5 +115,6 @@ def carpark_check(
     trusted = np.all([v == online[quantisers[0]] for v in online.values()], axis=0)
     prec = float((online[quantisers[0]] == truth)[trusted].mean()) if trusted.any() else 0.0
     chance = float(np.bincount(truth, minlength=n_states).max() / len(truth))
-    return CarparkCheck(acc_on, acc_vi, float(trusted.mean()), prec, chance, n_tr,
-                        len(truth), sizes)  # fmt: skip
+    return CarparkCheck(
+        acc_on, acc_vi, float(trusted.mean()), prec, chance, n_tr, len(truth), sizes
+    )

@@ -230,9 +230,12 @@ class SufficientStats:
 
     def __add__(self, other: SufficientStats) -> SufficientStats:
         return SufficientStats(
-            self.start + other.start, self.trans + other.trans, self.obs + other.obs,
-            self.loglik + other.loglik, self.n_steps + other.n_steps,
-        )  # fmt: skip
+            self.start + other.start,
+            self.trans + other.trans,
+            self.obs + other.obs,
+            self.loglik + other.loglik,
+            self.n_steps + other.n_steps,
+        )
 
     def scaled(self, w: float) -> SufficientStats:
         return SufficientStats(

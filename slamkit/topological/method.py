@@ -78,11 +78,18 @@ class HMMConfig:
     dual: bool = False
 
     def __post_init__(self) -> None:
-        check_bounds(self, {
-            "n_states": "count", "n_symbols": "count", "theta_scale": "positive",
-            "n_training_runs": "count", "training_rooms": "count", "training_seed": "seed",
-            "buffer": "count",
-        })  # fmt: skip
+        check_bounds(
+            self,
+            {
+                "n_states": "count",
+                "n_symbols": "count",
+                "theta_scale": "positive",
+                "n_training_runs": "count",
+                "training_rooms": "count",
+                "training_seed": "seed",
+                "buffer": "count",
+            },
+        )
         if self.training not in _TRAINING:
             raise EstimatorError(
                 f"unknown training {self.training!r}; use one of {', '.join(_TRAINING)}"
@@ -142,9 +149,13 @@ def run_hmm(log: Log, rng: np.random.Generator, config: HMMConfig) -> Estimate:
         tcfg, config.n_training_runs, config.training_rooms, config.training_seed, skip
     )
     loc = localise(
-        log, run.scans, model, n_hmms=2 if config.dual else 1, decoder=config.decoder,
+        log,
+        run.scans,
+        model,
+        n_hmms=2 if config.dual else 1,
+        decoder=config.decoder,
         buffer=config.buffer,
-    )  # fmt: skip
+    )
     name = "dual-hmm" if config.dual else "hmm"
     return Estimate(
         times=log.times,

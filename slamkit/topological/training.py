@@ -132,11 +132,20 @@ class TrainingConfig:
             raise EstimatorError(f"unknown fit {self.fit!r}; use 'counts' or 'baum-welch'")
         if self.labels not in ("truth", "odometry"):
             raise EstimatorError(f"unknown label source {self.labels!r}; use 'truth' or 'odometry'")
-        check_bounds(self, {
-            "n_states": "count", "n_symbols": "count", "theta_scale": "nonnegative",
-            "pseudocount": "nonnegative", "floor": "nonnegative", "ap_max_samples": "count",
-            "n_iter": "count", "tol": "nonnegative", "pose_sigma": "sigma",
-        })  # fmt: skip
+        check_bounds(
+            self,
+            {
+                "n_states": "count",
+                "n_symbols": "count",
+                "theta_scale": "nonnegative",
+                "pseudocount": "nonnegative",
+                "floor": "nonnegative",
+                "ap_max_samples": "count",
+                "n_iter": "count",
+                "tol": "nonnegative",
+                "pose_sigma": "sigma",
+            },
+        )
 
 
 def pose_features(poses: ArrayLike, theta_scale: float) -> FloatArray:

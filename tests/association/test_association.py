@@ -247,8 +247,9 @@ def test_accept_scale_rejects_a_near_miss_instead_of_pairing_or_creating(method)
     near, far = z_hat + np.array([3 * sr, 0.0]), z_hat + np.array([6 * sr, 0.0])
     got = {}
     for scale in (1.0, 0.5):
-        front = OnlineAssociator(SENSOR, R_SMALL, AssociationConfig(method, accept_scale=scale),
-                                 next_id=1)  # fmt: skip
+        front = OnlineAssociator(
+            SENSOR, R_SMALL, AssociationConfig(method, accept_scale=scale), next_id=1
+        )
         got[scale] = [front.associate(z, pose, Pxx, [0], lm, Pl)[0].tolist() for z in (near, far)]
     assert got[1.0] == [[0], [1]]
     assert got[0.5] == [[REJECT], [1]]
@@ -316,8 +317,9 @@ def test_sim_large_accuracy_from_true_poses(sim_large, method):
     log = sim_large
     kw = {}
     if method == "ml":
-        kw = dict(n_particles=10, pose_cov=np.diag([0.05, 0.05, 0.005]) ** 2,
-                  rng=np.random.default_rng(5))  # fmt: skip
+        kw = dict(
+            n_particles=10, pose_cov=np.diag([0.05, 0.05, 0.005]) ** 2, rng=np.random.default_rng(5)
+        )
     a = associate_known_poses(log, log.truth.poses, AssociationConfig(method), **kw)
     s = score_association(a, log.truth.association)
     assert s.accuracy >= 0.99, s

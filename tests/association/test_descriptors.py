@@ -180,23 +180,29 @@ def test_a_different_diameter_at_the_same_place_starts_a_new_landmark():
     lm = np.array([[10.0, 2.0]])
     pose, Pxx, Pl = np.zeros(3), np.diag([1e-4, 1e-4, 1e-6]), np.eye(2)[None] * 1e-3
     z = SENSOR.h(pose, lm)
-    for sigma, new, want in ((None, True, [0, 0]), (0.05, True, [1, 0]),  # 1: a new landmark
-                             (0.05, False, [REJECT, 0])):  # fmt: skip
+    for sigma, new, want in (
+        (None, True, [0, 0]),
+        (0.05, True, [1, 0]),  # 1: a new landmark
+        (0.05, False, [REJECT, 0]),
+    ):
         f = _front(sigma, new)
-        first, _ = f.associate(z, pose, Pxx, [], np.zeros((0, 2)), np.zeros((0, 2, 2)),
-                               descriptors=[0.30])  # fmt: skip
+        first, _ = f.associate(
+            z, pose, Pxx, [], np.zeros((0, 2)), np.zeros((0, 2, 2)), descriptors=[0.30]
+        )
         assert first.tolist() == [0]
         for _ in range(4):
             f.associate(z, pose, Pxx, [0], lm, Pl, descriptors=[0.30])
-        out = [int(f.associate(z, pose, Pxx, [0], lm, Pl, descriptors=[d])[0][0])
-               for d in (0.9, 0.32)]  # fmt: skip
+        out = [
+            int(f.associate(z, pose, Pxx, [0], lm, Pl, descriptors=[d])[0][0]) for d in (0.9, 0.32)
+        ]
         assert out == want
 
 
 def test_the_front_end_needs_the_descriptors_when_the_cue_is_on():
     with pytest.raises(EstimatorError, match="no descriptors"):
-        _front(0.1).associate(np.zeros((1, 2)) + 5, np.zeros(3), np.eye(3), [], np.zeros((0, 2)),
-                              np.zeros((0, 2, 2)))  # fmt: skip
+        _front(0.1).associate(
+            np.zeros((1, 2)) + 5, np.zeros(3), np.eye(3), [], np.zeros((0, 2)), np.zeros((0, 2, 2))
+        )
 
 
 # --------------------------------------------------------------------------------------------
@@ -211,15 +217,25 @@ def test_measurements_carry_descriptors_through_select_save_and_load(tmp_path):
     assert part.measurements.descriptor == pytest.approx(m.descriptor[: len(part.measurements)])
     back = load_log(save_log(log, tmp_path / "twin"))
     assert back.measurements.descriptor == pytest.approx(m.descriptor)
-    plain = load_log(save_log(log.replace(measurements=dataclasses.replace(m, descriptor=None)),
-                              tmp_path / "plain"))  # fmt: skip
+    plain = load_log(
+        save_log(
+            log.replace(measurements=dataclasses.replace(m, descriptor=None)), tmp_path / "plain"
+        )
+    )
     assert plain.measurements.descriptor is None
     with pytest.raises(DatasetError, match="descriptor"):
-        Measurements(m.pose_index, m.landmark_id, m.range, m.bearing, m.time,
-                     descriptor=m.descriptor[:-1])  # fmt: skip
+        Measurements(
+            m.pose_index, m.landmark_id, m.range, m.bearing, m.time, descriptor=m.descriptor[:-1]
+        )
     with pytest.raises(DatasetError, match="descriptor"):
-        Measurements(m.pose_index[:1], m.landmark_id[:1], m.range[:1], m.bearing[:1],
-                     m.time[:1], descriptor=[np.inf])  # fmt: skip
+        Measurements(
+            m.pose_index[:1],
+            m.landmark_id[:1],
+            m.range[:1],
+            m.bearing[:1],
+            m.time[:1],
+            descriptor=[np.inf],
+        )
 
 
 def test_nan_descriptors_give_the_plain_association_in_the_ekf_and_isam2():
@@ -228,12 +244,17 @@ def test_nan_descriptors_give_the_plain_association_in_the_ekf_and_isam2():
     log = head_seconds(twin_world(1, 5.0, 0.05), 60.0)
     m = log.measurements
     blind = log.replace(measurements=dataclasses.replace(m, descriptor=np.full(len(m), np.nan)))
-    ekf = [run_ekf(lg, np.random.default_rng(0), EKFConfig(association="nn",
-                   assoc_descriptor_sigma=s)).params["association_ids"]
-           for lg, s in ((log, None), (blind, 0.05))]  # fmt: skip
+    ekf = [
+        run_ekf(
+            lg, np.random.default_rng(0), EKFConfig(association="nn", assoc_descriptor_sigma=s)
+        ).params["association_ids"]
+        for lg, s in ((log, None), (blind, 0.05))
+    ]
     assert ekf[0] == ekf[1]
-    sm = [isam2(lg, Isam2Config(association="nn", assoc_descriptor_sigma=s)).params[
-              "association_ids"] for lg, s in ((log, None), (blind, 0.05))]  # fmt: skip
+    sm = [
+        isam2(lg, Isam2Config(association="nn", assoc_descriptor_sigma=s)).params["association_ids"]
+        for lg, s in ((log, None), (blind, 0.05))
+    ]
     assert list(sm[0]) == list(sm[1])
 
 
@@ -241,8 +262,9 @@ def test_the_cue_needs_a_log_with_descriptors():
     log = head_seconds(twin_world(1, 1.0, 0.05), 5.0)
     plain = log.replace(measurements=dataclasses.replace(log.measurements, descriptor=None))
     with pytest.raises(EstimatorError, match="no descriptor"):
-        run_ekf(plain, np.random.default_rng(0),
-                EKFConfig(association="nn", assoc_descriptor_sigma=0.1))  # fmt: skip
+        run_ekf(
+            plain, np.random.default_rng(0), EKFConfig(association="nn", assoc_descriptor_sigma=0.1)
+        )
     with pytest.raises(EstimatorError, match="no descriptor"):
         isam2(plain, Isam2Config(association="nn", assoc_descriptor_sigma=0.1))
 
@@ -259,8 +281,13 @@ def test_ekf_nn_pairs_more_rows_right_with_the_diameter_cue(seed: int) -> None:
     cue 99.19 / 99.89 %) and the map gains no duplicates beyond 5 % of the true landmarks."""
     log = twin_world(seed, 5.0, 0.05)
     assert log.truth is not None and log.truth.association is not None
-    sc = {s: score_association(twin_world_ekf(seed, descriptor_sigma=s).params["association_ids"],
-                               log.truth.association) for s in (None, 0.05)}  # fmt: skip
+    sc = {
+        s: score_association(
+            twin_world_ekf(seed, descriptor_sigma=s).params["association_ids"],
+            log.truth.association,
+        )
+        for s in (None, 0.05)
+    }
     assert sc[0.05].accuracy >= sc[None].accuracy + 0.05
     assert sc[0.05].accuracy_accepted >= 0.995
     assert sc[0.05].n_landmarks_estimated <= 1.05 * sc[0.05].n_landmarks_true
@@ -280,8 +307,9 @@ def test_fastslam2_ml_pairs_more_rows_right_with_the_diameter_cue(seed: int) -> 
     assert log.truth is not None and log.truth.association is not None
     sc, ate = {}, {}
     for s in (None, 0.05):
-        cfg = FastSLAMConfig(particles=30, variant="2.0", association="ml",
-                             assoc_descriptor_sigma=s)  # fmt: skip
+        cfg = FastSLAMConfig(
+            particles=30, variant="2.0", association="ml", assoc_descriptor_sigma=s
+        )
         est = run_fastslam(log, np.random.default_rng(0), cfg)
         sc[s] = score_association(est.params["association_ids"], log.truth.association)
         ate[s] = evaluate(est, log).ate_rmse
@@ -301,11 +329,17 @@ def _unscented_scores(method: str) -> dict[float | None, Any]:
     sc = {}
     for s in (None, 0.05):
         if method == "ufastslam":
-            est = run_ufastslam(log, np.random.default_rng(0), UFastSLAMConfig(
-                particles=30, association="ml", assoc_descriptor_sigma=s))  # fmt: skip
+            est = run_ufastslam(
+                log,
+                np.random.default_rng(0),
+                UFastSLAMConfig(particles=30, association="ml", assoc_descriptor_sigma=s),
+            )
         else:
-            est = run_hfslam(log, np.random.default_rng(0), HfSLAMConfig(
-                particles=30, association="ml", assoc_descriptor_sigma=s))  # fmt: skip
+            est = run_hfslam(
+                log,
+                np.random.default_rng(0),
+                HfSLAMConfig(particles=30, association="ml", assoc_descriptor_sigma=s),
+            )
         sc[s] = score_association(est.params["association_ids"], log.truth.association)
     return sc
 

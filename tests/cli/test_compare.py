@@ -17,8 +17,22 @@ from slamkit.experiments.store import COLUMNS
 
 def test_compare_prints_the_table_and_writes_the_files(tmp_path, capsys):
     out = tmp_path / "cmp"
-    argv = ["compare", "--dataset", "sim-floor", "--methods", "dead-reckoning,sam", "--runs", "2",
-            "--workers", "1", "--steps", "100", "--out", str(out), "--no-progress"]  # fmt: skip
+    argv = [
+        "compare",
+        "--dataset",
+        "sim-floor",
+        "--methods",
+        "dead-reckoning,sam",
+        "--runs",
+        "2",
+        "--workers",
+        "1",
+        "--steps",
+        "100",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
     assert main(argv) == 0
     text = capsys.readouterr().out
     lines = text.splitlines()
@@ -32,8 +46,11 @@ def test_compare_prints_the_table_and_writes_the_files(tmp_path, capsys):
         rows = list(csv.DictReader(f))
     assert tuple(rows[0]) == COLUMNS
     assert [(r["method"], r["run"]) for r in rows] == [
-        ("dead-reckoning", "0"), ("dead-reckoning", "1"), ("sam", "0"), ("sam", "1"),
-    ]  # fmt: skip
+        ("dead-reckoning", "0"),
+        ("dead-reckoning", "1"),
+        ("sam", "0"),
+        ("sam", "1"),
+    ]
     assert all(r["status"] == "ok" and r["seed"] and r["data_seed"] for r in rows)
     assert json.loads(rows[2]["config"])["landmark_init"]  # the method's configuration
     summary = json.loads((out / "summary.json").read_text())
@@ -51,10 +68,15 @@ def test_compare_prints_the_table_and_writes_the_files(tmp_path, capsys):
 
 
 def test_set_routes_options_to_the_methods_that_have_them():
-    opts = route_options(parse_sets(["covariance=false", "fastslam2.resampling=multinomial"]),
-                         None, ["dead-reckoning", "sam", "fastslam2"])  # fmt: skip
-    assert opts == {"dead-reckoning": {"covariance": "false"},
-                    "fastslam2": {"resampling": "multinomial"}}  # fmt: skip
+    opts = route_options(
+        parse_sets(["covariance=false", "fastslam2.resampling=multinomial"]),
+        None,
+        ["dead-reckoning", "sam", "fastslam2"],
+    )
+    assert opts == {
+        "dead-reckoning": {"covariance": "false"},
+        "fastslam2": {"resampling": "multinomial"},
+    }
     assert route_options({}, 9, ["dead-reckoning", "fastslam1"]) == {
         "fastslam1": {"particles": "9"}
     }
@@ -66,8 +88,20 @@ def test_set_routes_options_to_the_methods_that_have_them():
 
 def test_dataset_without_truth_scores_runtime_only(tmp_path, capsys):
     out = tmp_path / "vp"
-    argv = ["compare", "--dataset", "victoria-park-gtsam", "--methods", "dead-reckoning",
-            "--workers", "1", "--steps", "200", "--out", str(out), "--no-progress"]  # fmt: skip
+    argv = [
+        "compare",
+        "--dataset",
+        "victoria-park-gtsam",
+        "--methods",
+        "dead-reckoning",
+        "--workers",
+        "1",
+        "--steps",
+        "200",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "has no truth: only runtimes are scored" in text
@@ -84,14 +118,23 @@ def test_dataset_without_truth_scores_runtime_only(tmp_path, capsys):
         (["--methods", "ro-fastslam"], "does not apply"),  # sim-floor is bearing-range
         (["--runs", "0"], "--runs must be at least 1"),
         (["--set", "bogus=1", "--methods", "dead-reckoning"], "none of the methods"),
-        (["--scheduler", "tcp://127.0.0.1:1", "--methods", "dead-reckoning", "--steps", "5"],
-         "cannot connect"),
+        (
+            ["--scheduler", "tcp://127.0.0.1:1", "--methods", "dead-reckoning", "--steps", "5"],
+            "cannot connect",
+        ),
     ],
-)  # fmt: skip
+)
 def test_user_errors_exit_2_with_one_line(tmp_path, capsys, monkeypatch, argv, message):
     monkeypatch.setattr("slamkit.experiments.runner.DASK_CONNECT_TIMEOUT_S", 1.0)
-    full = ["compare", "--dataset", "sim-floor", "--out", str(tmp_path / "x"), "--no-progress",
-            *argv]  # fmt: skip
+    full = [
+        "compare",
+        "--dataset",
+        "sim-floor",
+        "--out",
+        str(tmp_path / "x"),
+        "--no-progress",
+        *argv,
+    ]
     if "distributed" in message or "--scheduler" in argv:
         pytest.importorskip("distributed")
     assert main(full) == 2
@@ -112,7 +155,12 @@ def test_the_anees_marker_says_inside_above_or_below_its_chi2_bounds():
     row = {"anees": "20.0", "anees_lo": "0.216", "anees_hi": "9.35"}
     assert anees_verdict({}, [row])["mark"] == "above"  # type: ignore[index]
     assert anees_verdict({}, [{"anees": ""}]) is None
-    entry = {"ok": 1, "runs": 1, "errors": [], "metrics": {"anees": None},
-             "anees_bounds": anees_verdict({}, [row])}  # fmt: skip
+    entry = {
+        "ok": 1,
+        "runs": 1,
+        "errors": [],
+        "metrics": {"anees": None},
+        "anees_bounds": anees_verdict({}, [row]),
+    }
     table = summary_table({"methods": {"ekf": entry}}, ("anees",))
     assert "20 ▲" in table and ANEES_LEGEND in table

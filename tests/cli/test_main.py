@@ -99,8 +99,21 @@ def test_run_writes_metrics_with_every_field_valued_or_explained(tmp_path, capsy
     out = tmp_path / "dr1"
     assert main(["run", "dead-reckoning", "--dataset", "plaza1", "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
-    names = ["ate_mean", "ate_rmse", "ate_p90", "ate_abs_mean", "rel_trans_mean", "rel_trans_p90",
-             "rel_rot_mean", "rel_rot_p90", "map_mean", "nees_mean", "anees", "ci_mean", "runtime_s"]  # fmt: skip
+    names = [
+        "ate_mean",
+        "ate_rmse",
+        "ate_p90",
+        "ate_abs_mean",
+        "rel_trans_mean",
+        "rel_trans_p90",
+        "rel_rot_mean",
+        "rel_rot_p90",
+        "map_mean",
+        "nees_mean",
+        "anees",
+        "ci_mean",
+        "runtime_s",
+    ]
     for name in names:
         assert metrics[name] is not None or name in metrics["reasons"], name
     assert metrics["map_mean"] is None  # dead reckoning makes no map, and says so
@@ -155,8 +168,18 @@ def test_hfslam_ablation_flags_reach_the_config(tmp_path):
     from slamkit.types import load_estimate
 
     out = tmp_path / "hf"
-    argv = ["run", "hfslam", "--dataset", "sim-pythonrobotics", "--particles", "5", "--no-ifls",
-            "--no-cso", "--out", str(out)]  # fmt: skip
+    argv = [
+        "run",
+        "hfslam",
+        "--dataset",
+        "sim-pythonrobotics",
+        "--particles",
+        "5",
+        "--no-ifls",
+        "--no-cso",
+        "--out",
+        str(out),
+    ]
     assert main(argv) == 0
     params = load_estimate(out / "estimate.npz").params
     assert params["ifls"] is False and params["cso"] is False and params["particles"] == 5
@@ -172,8 +195,19 @@ def test_noise_fit_prints_and_writes_what_fit_noise_scales_finds(tmp_path, capsy
     from slamkit.smoothing.noise_fit import fit_noise_scales
 
     out = tmp_path / "fit.json"
-    argv = ["noise-fit", "--dataset", "sim-floor", "--seed", "3", "--set", "control_scale=2",
-            "--max-iterations", "3", "--out", str(out)]  # fmt: skip
+    argv = [
+        "noise-fit",
+        "--dataset",
+        "sim-floor",
+        "--seed",
+        "3",
+        "--set",
+        "control_scale=2",
+        "--max-iterations",
+        "3",
+        "--out",
+        str(out),
+    ]
     assert main(argv) == 0
     text = capsys.readouterr().out
     record = json.loads(out.read_text())
@@ -197,8 +231,19 @@ def test_noise_fit_fits_and_prints_the_pass_offsets(tmp_path, capsys):
 
     log = pass_world(np.random.default_rng(7), laps=6, sigma_p=0.3)
     path = log.save(tmp_path / "passes.npz")  # a Log file is a dataset
-    argv = ["noise-fit", "--dataset", str(path), "--seed", "2", "--set", "pass_offset_sigma=0.1",
-            "--set", f"pass_gap={GAP}", "--max-iterations", "4"]  # fmt: skip
+    argv = [
+        "noise-fit",
+        "--dataset",
+        str(path),
+        "--seed",
+        "2",
+        "--set",
+        "pass_offset_sigma=0.1",
+        "--set",
+        f"pass_gap={GAP}",
+        "--max-iterations",
+        "4",
+    ]
     assert main(argv) == 0
     text = capsys.readouterr().out
     cfg = SamConfig(covariances="none", pass_offset_sigma=0.1, pass_gap=GAP)
@@ -223,8 +268,9 @@ def test_noise_fit_prints_the_descriptor_sigma_its_ids_say(tmp_path, capsys):
     log = log.replace(measurements=dataclasses.replace(m, descriptor=d))
     path = log.save(tmp_path / "described.npz")
     out = tmp_path / "fit.json"
-    assert main(["noise-fit", "--dataset", str(path), "--max-iterations", "2",
-                 "--out", str(out)]) == 0  # fmt: skip
+    assert (
+        main(["noise-fit", "--dataset", str(path), "--max-iterations", "2", "--out", str(out)]) == 0
+    )
     sigma, dof = descriptor_scatter(m.landmark_id, d)
     text = capsys.readouterr().out
     assert f"--set assoc_descriptor_sigma={sigma:.4g}" in text and f"({dof} dof)" in text
@@ -236,14 +282,21 @@ def test_noise_fit_rejects_ids_of_another_run_and_data_without_ids(tmp_path, cap
 
     plaza2 = load("plaza2")
     n, k = len(plaza2.measurements), plaza2.num_poses
-    est = lambda ids, k: Estimate(np.arange(k, dtype=float), np.zeros((k, 3)),  # noqa: E731
-                                  "isam2", params={"association_ids": ids})  # fmt: skip
+
+    def est(ids, k):
+        return Estimate(
+            np.arange(k, dtype=float), np.zeros((k, 3)), "isam2", params={"association_ids": ids}
+        )
+
     short, poses, none = tmp_path / "short.npz", tmp_path / "poses.npz", tmp_path / "none.npz"
     est([0, 1, 2], k).save(short)
     est([0] * n, 2).save(poses)
     est([-2] * n, k).save(none)
-    for path, message in [(short, "3 per-row ids and"), (poses, f"and 2 poses for {n}"),
-                          (none, "has no landmark ids")]:  # fmt: skip
+    for path, message in [
+        (short, "3 per-row ids and"),
+        (poses, f"and 2 poses for {n}"),
+        (none, "has no landmark ids"),
+    ]:
         assert main(["noise-fit", "--dataset", "plaza2", "--ids", str(path)]) == 2
         err = capsys.readouterr().err
         assert err.startswith("slamkit: error: ") and message in err
@@ -271,8 +324,21 @@ def test_noise_fit_starts_from_the_estimate_whose_ids_it_fits_on(tmp_path, capsy
     front.save(path)
     dataset = hidden.save(tmp_path / "hidden.npz")
     out = tmp_path / "fit.json"
-    argv = ["noise-fit", "--dataset", str(dataset), "--ids", str(path), "--max-iterations", "2",
-            "--set", "max_iterations=1", "--set", "decimate_every=5", "--out", str(out)]  # fmt: skip
+    argv = [
+        "noise-fit",
+        "--dataset",
+        str(dataset),
+        "--ids",
+        str(path),
+        "--max-iterations",
+        "2",
+        "--set",
+        "max_iterations=1",
+        "--set",
+        "decimate_every=5",
+        "--out",
+        str(out),
+    ]
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "the dataset's settings decimation=measurements, odometry_floor_sigma=0.001 " in text
@@ -280,9 +346,12 @@ def test_noise_fit_starts_from_the_estimate_whose_ids_it_fits_on(tmp_path, capsy
     record = json.loads(out.read_text())
     log = with_associations(hidden, associations(front))
     cfg = SamConfig(covariances="none", max_iterations=1, **graph)
-    fits = {start is None: fit_noise_scales(log, cfg, rng=np.random.default_rng(0),
-                                            max_iterations=2, start=start)
-            for start in (front, None)}  # fmt: skip
+    fits = {
+        start is None: fit_noise_scales(
+            log, cfg, rng=np.random.default_rng(0), max_iterations=2, start=start
+        )
+        for start in (front, None)
+    }
     direct = fits[False]
     assert record["control_scale"] == pytest.approx(direct.control_scale, rel=1e-9)
     assert record["meas_scale"] == pytest.approx(direct.meas_scale, rel=1e-9)
@@ -335,8 +404,11 @@ def test_unknown_association_is_filled_in_only_where_ids_are_missing_and_unset()
     }
     out, chosen = unknown_association_options(hide_associations(log), methods, user)
     assert chosen == {"fastslam2": "ml", "isam2": "nn"}  # the user's jcbb stays
-    assert out == {"ekf": {"association": "jcbb"}, "fastslam2": {"association": "ml"},
-                   "isam2": {"decimate_every": "5", "association": "nn"}}  # fmt: skip
+    assert out == {
+        "ekf": {"association": "jcbb"},
+        "fastslam2": {"association": "ml"},
+        "isam2": {"decimate_every": "5", "association": "nn"},
+    }
 
 
 def test_a_datasets_association_settings_go_to_the_methods_that_have_them():
@@ -369,7 +441,7 @@ def test_a_datasets_association_settings_go_to_the_methods_that_have_them():
             "assoc_fov": 1.5,
         },
         "isam2": {"association": "nn", "assoc_max_range": 30.0, "assoc_prune": False},
-    }  # fmt: skip  (iSAM2 takes its field of view from the data: no assoc_fov)
+    }  # (iSAM2 takes its field of view from the data: no assoc_fov)
     line = describe_associations(hidden, chosen)
     assert "assoc_max_range=30, assoc_fov=1.5, assoc_prune=False" in line
     # with what was asked and what was filled in, only the settings some method took
@@ -378,8 +450,9 @@ def test_a_datasets_association_settings_go_to_the_methods_that_have_them():
     line = describe_associations(hidden, chosen, mine, out)
     assert "assoc_max_range=30" in line and "assoc_prune=False" in line  # the EKF took them
     assert "assoc_fov" not in line
-    mine = {m: {"assoc_max_range": "none", "assoc_fov": "1", "assoc_prune": "true"}
-            for m in methods}  # fmt: skip
+    mine = {
+        m: {"assoc_max_range": "none", "assoc_fov": "1", "assoc_prune": "true"} for m in methods
+    }
     out, chosen = unknown_association_options(hidden, methods, mine)
     line = describe_associations(hidden, chosen, mine, out)
     assert "settings" not in line and "association nn for ekf, isam2" in line
@@ -408,9 +481,23 @@ def test_compare_on_victoria_runs_each_method_with_an_association_it_can_use(
     shared_data, tmp_path, capsys
 ):
     out = tmp_path / "cmp"
-    argv = ["compare", "--dataset", "victoria-park", "--data-dir", str(shared_data),
-            "--methods", "ekf,isam2", "--steps", "300", "--workers", "1", "--no-figures",
-            "--no-progress", "--out", str(out)]  # fmt: skip
+    argv = [
+        "compare",
+        "--dataset",
+        "victoria-park",
+        "--data-dir",
+        str(shared_data),
+        "--methods",
+        "ekf,isam2",
+        "--steps",
+        "300",
+        "--workers",
+        "1",
+        "--no-figures",
+        "--no-progress",
+        "--out",
+        str(out),
+    ]
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "association nn for ekf, isam2" in text
@@ -434,9 +521,23 @@ def test_compare_on_the_carpark_scores_every_map_against_the_surveyed_beacons(
     from slamkit.datasets.carpark import METHOD_DEFAULTS
 
     out = tmp_path / "cmp"
-    argv = ["compare", "--dataset", "carpark", "--data-dir", str(shared_data), "--methods",
-            "dead-reckoning,ekf,isam2,sam", "--runs", "2", "--workers", "1", "--no-figures",
-            "--no-progress", "--out", str(out)]  # fmt: skip
+    argv = [
+        "compare",
+        "--dataset",
+        "carpark",
+        "--data-dir",
+        str(shared_data),
+        "--methods",
+        "dead-reckoning,ekf,isam2,sam",
+        "--runs",
+        "2",
+        "--workers",
+        "1",
+        "--no-figures",
+        "--no-progress",
+        "--out",
+        str(out),
+    ]
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "run once: dead-reckoning, ekf, isam2, sam" in text
@@ -481,8 +582,11 @@ def test_run_of_an_estimate_that_says_it_failed_keeps_it_but_scores_nothing(tmp_
         return dataclasses.replace(est, params={**est.params, "failure": "injected at pose 3"})
 
     with contextlib.suppress(ValueError):
-        register_method(MethodInfo("test-cli-stops-early", "baseline", "fails",
-                                   DeadReckoningConfig, stops_early))  # fmt: skip
+        register_method(
+            MethodInfo(
+                "test-cli-stops-early", "baseline", "fails", DeadReckoningConfig, stops_early
+            )
+        )
     out = tmp_path / "run"
     assert main(["run", "test-cli-stops-early", "--dataset", "plaza2", "--out", str(out)]) == 2
     err = capsys.readouterr().err

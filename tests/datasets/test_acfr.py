@@ -317,8 +317,9 @@ def test_time_backwards_and_text_named(victoria_copy):
 
 def test_wrong_keys_and_truncated_mat(shared_data, tmp_path):
     d = scipy.io.loadmat(shared_data / "victoria_park_acfr/aa3_dr.mat")
-    scipy.io.savemat(tmp_path / "dr.mat", {"Speed": d["speed"], "steering": d["steering"],
-                                           "time": d["time"]})  # fmt: skip
+    scipy.io.savemat(
+        tmp_path / "dr.mat", {"Speed": d["speed"], "steering": d["steering"], "time": d["time"]}
+    )
     with pytest.raises(DatasetError, match=r"dr\.mat: missing field 'speed' \(file has: Speed"):
         load_victoria_acfr(tmp_path / "dr.mat")
     raw = (shared_data / "victoria_park_acfr/aa3_dr.mat").read_bytes()
@@ -327,15 +328,19 @@ def test_wrong_keys_and_truncated_mat(shared_data, tmp_path):
         load_victoria_acfr(tmp_path / "cut.mat")
     steer = d["steering"].copy()
     steer[77] = np.nan
-    scipy.io.savemat(tmp_path / "nan.mat", {"speed": d["speed"], "steering": steer,
-                                            "time": d["time"]})  # fmt: skip
+    scipy.io.savemat(
+        tmp_path / "nan.mat", {"speed": d["speed"], "steering": steer, "time": d["time"]}
+    )
     with pytest.raises(DatasetError, match=r"nan\.mat: field 'steering' .* row 77"):
         load_victoria_acfr(tmp_path / "nan.mat")
 
 
 def test_carpark_malformed(shared_data, tmp_path):
-    d = {k: v for k, v in scipy.io.loadmat(shared_data / CARPARK_FILES[0]).items()
-         if not k.startswith("__")}  # fmt: skip
+    d = {
+        k: v
+        for k, v in scipy.io.loadmat(shared_data / CARPARK_FILES[0]).items()
+        if not k.startswith("__")
+    }
     bad = dict(d)
     del bad["Intensity"]
     scipy.io.savemat(tmp_path / "a.mat", bad)
@@ -369,8 +374,9 @@ def _synthetic_acfr(tmp_path, rng, steering_error: float = 0.0):
     model = AckermannModel(2.83, 0.76, 3.78, 0.5)
     x0 = np.array([0.0, 0.0, 0.3])
     truth = model.integrate(x0, np.column_stack([speed, steer])[:-1], dt)
-    trees = np.column_stack([rng.uniform(-20, 110, 40), rng.uniform(-20, 70, 40),
-                             rng.uniform(0.2, 0.6, 40)])  # fmt: skip
+    trees = np.column_stack(
+        [rng.uniform(-20, 110, 40), rng.uniform(-20, 70, 40), rng.uniform(0.2, 0.6, 40)]
+    )
     scan_idx = np.arange(0, n, 8)  # 5 Hz
     scans = []
     for k in scan_idx:  # a recursion over scans, each vectorised over beams and trees
@@ -382,11 +388,19 @@ def _synthetic_acfr(tmp_path, rng, steering_error: float = 0.0):
         scans.append(ray_trace(np.column_stack([-left, fwd, trees[:, 2]])))
     laser = np.round(np.array(scans) * 100).astype(np.uint16)
     laser[laser > 8000] = 8191
-    scipy.io.savemat(tmp_path / "aa3_dr.mat", {"speed": speed[:, None],
-                     "steering": steer[:, None] + steering_error, "time": t_ms[:, None]})  # fmt: skip
+    scipy.io.savemat(
+        tmp_path / "aa3_dr.mat",
+        {
+            "speed": speed[:, None],
+            "steering": steer[:, None] + steering_error,
+            "time": t_ms[:, None],
+        },
+    )
     g_ms = t_ms[::8]
-    scipy.io.savemat(tmp_path / "aa3_gpsx.mat", {"timeGps": g_ms[:, None] - 3,
-                     "Lo_m": truth[::8, :1], "La_m": truth[::8, 1:2]})  # fmt: skip
+    scipy.io.savemat(
+        tmp_path / "aa3_gpsx.mat",
+        {"timeGps": g_ms[:, None] - 3, "Lo_m": truth[::8, :1], "La_m": truth[::8, 1:2]},
+    )
     scipy.io.savemat(tmp_path / "aa3_lsr2.mat", {"LASER": laser, "TLsr": t_ms[scan_idx, None] + 5})
     return trees, [tmp_path / f for f in ("aa3_dr.mat", "aa3_gpsx.mat", "aa3_lsr2.mat")]
 
@@ -417,8 +431,9 @@ def test_victoria_acfr_steering_offset_from_the_laser(tmp_path, rng):
     cal = load_victoria_acfr(dr, gps, lsr, steering_offset="laser")
     assert cal.meta["steering_offset"] == "laser"
     assert cal.meta["steering_offset_rad"] == pytest.approx(0.004, abs=0.001)
-    np.testing.assert_allclose(cal.controls[:, 1] - raw.controls[:, 1],
-                               cal.meta["steering_offset_rad"], atol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        cal.controls[:, 1] - raw.controls[:, 1], cal.meta["steering_offset_rad"], atol=1e-12
+    )
     given = load_victoria_acfr(dr, gps, lsr, steering_offset=0.002)
     np.testing.assert_allclose(given.controls[:, 1] - raw.controls[:, 1], 0.002, atol=1e-12)
     with pytest.raises(DatasetError, match="pass the laser file"):

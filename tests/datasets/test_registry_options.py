@@ -25,10 +25,17 @@ def _loader(data_dir: Path | None, seed: int | None, **options: str) -> Log:
 
 @pytest.fixture
 def opts_dataset():
-    info = register(DatasetInfo(
-        name="test-options", kind="simulated", description="sim-floor, optionally cut",
-        size="-", source="test", loader=_loader, options={"steps": "keep the first N steps"},
-    ))  # fmt: skip
+    info = register(
+        DatasetInfo(
+            name="test-options",
+            kind="simulated",
+            description="sim-floor, optionally cut",
+            size="-",
+            source="test",
+            loader=_loader,
+            options={"steps": "keep the first N steps"},
+        )
+    )
     yield info.name
     _REGISTRY.pop(info.name)
 
@@ -58,9 +65,21 @@ def test_compare_records_the_options_and_refuses_a_resume_with_others(
     opts_dataset: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "cmp"
-    argv = ["compare", "--dataset", opts_dataset, "--dataset-option", "steps=30", "--methods",
-            "dead-reckoning", "--workers", "1", "--out", str(out), "--no-progress",
-            "--no-figures"]  # fmt: skip
+    argv = [
+        "compare",
+        "--dataset",
+        opts_dataset,
+        "--dataset-option",
+        "steps=30",
+        "--methods",
+        "dead-reckoning",
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+        "--no-progress",
+        "--no-figures",
+    ]
     assert main(argv) == 0
     assert _summary(out)["dataset_options"] == {"steps": "30"}
     assert json.loads((out / "sweep.json").read_text())["dataset_options"] == {"steps": "30"}
@@ -76,8 +95,16 @@ def test_run_writes_the_options_into_its_config(
     opts_dataset: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     out = tmp_path / "run"
-    argv = ["run", "dead-reckoning", "--dataset", opts_dataset, "--dataset-option", "steps=12",
-            "--out", str(out)]  # fmt: skip
+    argv = [
+        "run",
+        "dead-reckoning",
+        "--dataset",
+        opts_dataset,
+        "--dataset-option",
+        "steps=12",
+        "--out",
+        str(out),
+    ]
     assert main(argv) == 0
     config = json.loads((out / "config.json").read_text())
     assert config["dataset_options"] == {"steps": "12"}
@@ -98,17 +125,32 @@ def test_run_compare_in_python_fills_in_the_association_as_the_command_does(
     def hidden(data_dir: Path | None, seed: int | None, **options: str) -> Log:
         return hide_associations(head(load("sim-floor", seed=seed), 60))
 
-    info = register(DatasetInfo(name="test-hidden-ids", kind="simulated",
-                                description="sim-floor, ids hidden", size="-", source="test",
-                                loader=hidden))  # fmt: skip
+    info = register(
+        DatasetInfo(
+            name="test-hidden-ids",
+            kind="simulated",
+            description="sim-floor, ids hidden",
+            size="-",
+            source="test",
+            loader=hidden,
+        )
+    )
     try:
-        res = run_compare(CompareConfig(dataset=info.name, methods=("ekf",), runs=1, seed=0,
-                                        figures=False), tmp_path / "a")  # fmt: skip
+        res = run_compare(
+            CompareConfig(dataset=info.name, methods=("ekf",), runs=1, seed=0, figures=False),
+            tmp_path / "a",
+        )
         assert res.summary["methods"]["ekf"]["ok"] == 1
         manifest = json.loads((tmp_path / "a" / "sweep.json").read_text())
         assert manifest["options"]["ekf"] == {"association": "nn"}
-        cfg = CompareConfig(dataset=info.name, methods=("ekf",), runs=1, seed=0, figures=False,
-                            options={"ekf": {"association": "jcbb"}})  # fmt: skip
+        cfg = CompareConfig(
+            dataset=info.name,
+            methods=("ekf",),
+            runs=1,
+            seed=0,
+            figures=False,
+            options={"ekf": {"association": "jcbb"}},
+        )
         run_compare(cfg, tmp_path / "b")
         manifest = json.loads((tmp_path / "b" / "sweep.json").read_text())
         assert manifest["options"]["ekf"] == {"association": "jcbb"}
@@ -122,8 +164,11 @@ def test_the_acfr_logs_take_their_noise_as_options(shared_data: Path) -> None:
     import numpy as np
 
     base = load("carpark", data_dir=shared_data)
-    log = load("carpark", data_dir=shared_data,
-               options={"meas_sigmas": "0.04, 0.002", "control_sigmas": "0.6,0.06"})  # fmt: skip
+    log = load(
+        "carpark",
+        data_dir=shared_data,
+        options={"meas_sigmas": "0.04, 0.002", "control_sigmas": "0.6,0.06"},
+    )
     np.testing.assert_allclose(log.R(0), np.diag([0.04**2, 0.002**2]))
     np.testing.assert_allclose(log.Q(0), np.diag([0.6**2, 0.06**2]))
     assert log.meta["meas_sigmas"] == [0.04, 0.002]

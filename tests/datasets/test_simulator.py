@@ -75,15 +75,28 @@ def small_beacons() -> World:
 def offset_fov_world() -> World:
     w = floor_world()
     sensor = SensorSpec(
-        "bearing-range", 6.0, 0.1, 1 * DEG, fov=50 * DEG, min_range=0.5, observe_every=3,
+        "bearing-range",
+        6.0,
+        0.1,
+        1 * DEG,
+        fov=50 * DEG,
+        min_range=0.5,
+        observe_every=3,
         offset=(0.4, -0.2, 0.3),
-    )  # fmt: skip
+    )
     return dataclasses.replace(w, name="floor-offset-fov", sensor=sensor)
 
 
 def assert_logs_equal(a: Log, b: Log) -> None:
-    for name in ("times", "controls", "control_cov", "meas_cov", "initial_pose", "initial_cov",
-                 "sensor_offset"):  # fmt: skip
+    for name in (
+        "times",
+        "controls",
+        "control_cov",
+        "meas_cov",
+        "initial_pose",
+        "initial_cov",
+        "sensor_offset",
+    ):
         np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
     for name in ("pose_index", "landmark_id", "range", "bearing", "time"):
         np.testing.assert_array_equal(
@@ -284,8 +297,13 @@ def bailey_reference(world: World, poses: np.ndarray) -> np.ndarray:
             iwp = (iwp + 1) % len(world.waypoints)
         wx, wy = world.waypoints[iwp]
         err = math.remainder(math.atan2(wy - y, wx - x) - th, 2 * math.pi)
-        delta = float(np.clip(v.steer_gain * err - steer, -v.max_steer_rate * world.dt,
-                              v.max_steer_rate * world.dt))  # fmt: skip
+        delta = float(
+            np.clip(
+                v.steer_gain * err - steer,
+                -v.max_steer_rate * world.dt,
+                v.max_steer_rate * world.dt,
+            )
+        )
         steer = float(np.clip(steer + delta, -v.max_steer, v.max_steer))
         out.append(steer)
     return np.array(out)
@@ -326,12 +344,15 @@ def test_waypoint_controller_on_bailey_webmap(shared_data):
 def test_unreachable_waypoint_raises_a_clear_error():
     # a waypoint inside the turning circle (radius L / tan 30° ≈ 6.9 m) is orbited for ever
     world = World(
-        name="orbit", landmarks=np.zeros((0, 2)), waypoints=np.array([[0.0, 3.0]]),
+        name="orbit",
+        landmarks=np.zeros((0, 2)),
+        waypoints=np.array([[0.0, 3.0]]),
         vehicle=Vehicle("ackermann", 3.0, 30 * DEG, 20 * DEG, wheelbase=4.0),
         controller=WaypointFollower(max_steps=3000),
-        sensor=SensorSpec("bearing-range", 30.0, 0.1, DEG), control_sigmas=(0.3, 3 * DEG),
+        sensor=SensorSpec("bearing-range", 30.0, 0.1, DEG),
+        control_sigmas=(0.3, 3 * DEG),
         dt=0.025,
-    )  # fmt: skip
+    )
     with pytest.raises(DatasetError, match=r"orbit.*did not reach waypoint 0"):
         drive(world)
 

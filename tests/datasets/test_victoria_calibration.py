@@ -38,10 +38,19 @@ def _true_track(T: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarra
     v = 3.0 + 0.5 * np.sin(2 * np.pi * t / 60.0)
     alpha = 0.05 + 0.12 * np.sin(2 * np.pi * t / 45.0)
     log = build_vehicle_log(
-        name="truth", source="synthetic", geometry=VICTORIA_VEHICLE, input_time=t, speed=v,
-        steering=alpha, det_time=[], det_range=[], det_bearing_laser=[], gps_time=None,
-        gps_xy=None, frame="origin",
-    )  # fmt: skip
+        name="truth",
+        source="synthetic",
+        geometry=VICTORIA_VEHICLE,
+        input_time=t,
+        speed=v,
+        steering=alpha,
+        det_time=[],
+        det_range=[],
+        det_bearing_laser=[],
+        gps_time=None,
+        gps_xy=None,
+        frame="origin",
+    )
     return t, v, alpha, dead_reckon_offsets(log, [0.0])[0]
 
 
@@ -148,8 +157,9 @@ def test_loader_recovers_a_planted_steering_offset_and_laser_yaw(
     one fine step (0.5 mrad) and ε̂ within one fine step (2.5 mrad) of the planted values; the
     bearings are the recorded ones + ε̂."""
     mp, ip = _synthetic_files(tmp_path, delta, rng, yaw_error=yaw_error)
-    log = load_victoria_preprocessed(mp, ip, steering_offset="laser", laser_yaw="laser",
-                                     frame="origin")  # fmt: skip
+    log = load_victoria_preprocessed(
+        mp, ip, steering_offset="laser", laser_yaw="laser", frame="origin"
+    )
     assert log.meta["steering_offset"] == "laser" and log.meta["laser_yaw"] == "laser"
     assert abs(log.meta["steering_offset_rad"] - delta) <= 0.0005 + 1e-9
     assert abs(log.meta["laser_yaw_rad"] + yaw_error) <= 0.0025 + 1e-9

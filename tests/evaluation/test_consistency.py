@@ -186,8 +186,11 @@ def test_gtsam_marginals_rotated_to_the_world_frame() -> None:
     theta = 1.1
     sig = np.array([0.3, 0.02, 0.01])
     graph = gtsam.NonlinearFactorGraph()
-    graph.add(gtsam.PriorFactorPose2(0, gtsam.Pose2(4.0, 5.0, theta),
-                                     gtsam.noiseModel.Diagonal.Sigmas(sig)))  # fmt: skip
+    graph.add(
+        gtsam.PriorFactorPose2(
+            0, gtsam.Pose2(4.0, 5.0, theta), gtsam.noiseModel.Diagonal.Sigmas(sig)
+        )
+    )
     values = gtsam.Values()
     values.insert(0, gtsam.Pose2(4.0, 5.0, theta))
     body = gtsam.Marginals(graph, values).marginalCovariance(0)

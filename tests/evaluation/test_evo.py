@@ -58,8 +58,13 @@ def test_aligned_ate_equals_evo_ape(plaza1) -> None:
     assert (m.align_tx, m.align_ty) == pytest.approx((t[0], t[1]), abs=1e-9)
     assert m.series is not None
     np.testing.assert_allclose(m.series.ate, ape.error, rtol=0, atol=1e-9)
-    for ours, theirs in [("ate_mean", "mean"), ("ate_rmse", "rmse"), ("ate_median", "median"),
-                         ("ate_max", "max"), ("ate_std", "std")]:  # fmt: skip
+    for ours, theirs in [
+        ("ate_mean", "mean"),
+        ("ate_rmse", "rmse"),
+        ("ate_median", "median"),
+        ("ate_max", "max"),
+        ("ate_std", "std"),
+    ]:
         assert m[ours] == pytest.approx(s[theirs], abs=1e-9), ours
     # and unaligned: evo's APE on the raw trajectories
     ape_raw = evo_metrics.APE(PoseRelation.translation_part)
@@ -71,8 +76,10 @@ def test_aligned_ate_equals_evo_ape(plaza1) -> None:
 def test_consecutive_relative_error_equals_evo_rpe(plaza1) -> None:
     log, est, ref, traj = plaza1
     m = evaluate(est, log)
-    for relation, prefix in [(PoseRelation.translation_part, "rel_trans"),
-                             (PoseRelation.rotation_angle_rad, "rel_rot")]:  # fmt: skip
+    for relation, prefix in [
+        (PoseRelation.translation_part, "rel_trans"),
+        (PoseRelation.rotation_angle_rad, "rel_rot"),
+    ]:
         rpe = evo_metrics.RPE(relation, delta=1, delta_unit=Unit.frames, all_pairs=False)
         rpe.process_data((ref, traj))
         s = stats(rpe)
@@ -84,16 +91,23 @@ def test_consecutive_relative_error_equals_evo_rpe(plaza1) -> None:
 @pytest.mark.parametrize("delta", [5.0, 25.0])
 def test_distance_relations_equal_evo_rpe_in_metres(plaza1, delta: float) -> None:
     log, est, ref, traj = plaza1
-    rpe = evo_metrics.RPE(PoseRelation.translation_part, delta=delta, delta_unit=Unit.meters,
-                          all_pairs=False, pairs_from_reference=True)  # fmt: skip
+    rpe = evo_metrics.RPE(
+        PoseRelation.translation_part,
+        delta=delta,
+        delta_unit=Unit.meters,
+        all_pairs=False,
+        pairs_from_reference=True,
+    )
     rpe.process_data((ref, traj))
     rel = relative_errors(est.poses, log.truth.poses, "distance", delta=delta)
     assert rel.j.tolist() == rpe.delta_ids
     np.testing.assert_allclose(rel.trans, rpe.error, rtol=0, atol=1e-9)
     # evo's default takes the pairs from the estimate's path
-    rpe_est = evo_metrics.RPE(PoseRelation.translation_part, delta=delta, delta_unit=Unit.meters,
-                              all_pairs=False)  # fmt: skip
+    rpe_est = evo_metrics.RPE(
+        PoseRelation.translation_part, delta=delta, delta_unit=Unit.meters, all_pairs=False
+    )
     rpe_est.process_data((ref, traj))
-    rel_est = relative_errors(est.poses, log.truth.poses, "distance", delta=delta,
-                              pairs_from="estimate")  # fmt: skip
+    rel_est = relative_errors(
+        est.poses, log.truth.poses, "distance", delta=delta, pairs_from="estimate"
+    )
     np.testing.assert_allclose(rel_est.trans, rpe_est.error, rtol=0, atol=1e-9)

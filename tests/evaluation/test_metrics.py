@@ -34,8 +34,9 @@ def integrate(increments: np.ndarray, start: np.ndarray | None = None) -> np.nda
 
 
 def random_walk(rng: np.random.Generator, n: int = 200) -> np.ndarray:
-    inc = np.column_stack([rng.uniform(0.5, 1.5, n - 1), rng.normal(0, 0.05, n - 1),
-                           rng.normal(0, 0.2, n - 1)])  # fmt: skip
+    inc = np.column_stack(
+        [rng.uniform(0.5, 1.5, n - 1), rng.normal(0, 0.05, n - 1), rng.normal(0, 0.2, n - 1)]
+    )
     return integrate(inc)
 
 
@@ -152,12 +153,15 @@ def test_map_error_of_an_estimator_that_numbered_its_own_landmarks() -> None:
     times = np.arange(len(x), dtype=float)
     ref = evaluate(make_estimate(x, landmarks=lm_est), Truth(times, x, lm_true))
     truth = Truth(times, x, lm_true, association=rows_true)
-    got = evaluate(make_estimate(x, landmarks=own, params={"association_ids": rows_own.tolist()}),
-                   truth)  # fmt: skip
+    got = evaluate(
+        make_estimate(x, landmarks=own, params={"association_ids": rows_own.tolist()}), truth
+    )
     assert got.map_n == 3 and got.map_mean == pytest.approx(ref.map_mean, abs=1e-12)
     assert got.map_n_extra == 1 and "matched" in got.reasons["map_mean"]
-    blind = evaluate(make_estimate(x, landmarks=own, params={"association_ids": rows_own.tolist()}),
-                     Truth(times, x, lm_true))  # fmt: skip
+    blind = evaluate(
+        make_estimate(x, landmarks=own, params={"association_ids": rows_own.tolist()}),
+        Truth(times, x, lm_true),
+    )
     assert blind.map_matching == "distance" and "distance" in blind.reasons["map_mean"]
     # the duplicate (5 m off) loses to landmark 0's own estimate (0.3 m off), so the pairing is
     # the rows' one and the map error the same
@@ -175,13 +179,18 @@ def test_map_error_by_distance_closed_form() -> None:
     x = random_walk(rng)
     T = np.array([-2.0, 5.0, 0.4])
     true = {10: np.array([0.0, 0.0]), 11: np.array([3.0, 0.0]), 12: np.array([20.0, 20.0])}
-    in_truth = {1: np.array([-1.0, 0.0]), 2: np.array([0.5, 0.0]), 3: np.array([20.0, 27.0]),
-                4: np.array([60.0, 60.0])}  # fmt: skip
+    in_truth = {
+        1: np.array([-1.0, 0.0]),
+        2: np.array([0.5, 0.0]),
+        3: np.array([20.0, 27.0]),
+        4: np.array([60.0, 60.0]),
+    }
     est = {b: compose(T, np.r_[v, 0.0])[:2] for b, v in in_truth.items()}
     rows = np.zeros(len(x) - 1, int)  # the estimator's own ids, no truth for them
-    m = evaluate(make_estimate(compose(T, x), landmarks=est,
-                               params={"association_ids": rows.tolist()}),
-                 Truth(np.arange(len(x), dtype=float), x, true))  # fmt: skip
+    m = evaluate(
+        make_estimate(compose(T, x), landmarks=est, params={"association_ids": rows.tolist()}),
+        Truth(np.arange(len(x), dtype=float), x, true),
+    )
     assert m.map_matching == "distance" and m.map_n == 3 and m.map_n_extra == 1
     # 1-10 (1.0) + 2-11 (2.5) = 3.5 against 2-10 (0.5) + 1-11 (4.0) = 4.5; 3-12 is 7 m off
     assert m.map_mean == pytest.approx((1.0 + 2.5 + 7.0) / 3, abs=1e-9)
@@ -273,15 +282,17 @@ def test_online_nees_uses_the_online_covariances() -> None:
     truth = Truth(np.arange(40.0), x)
     err = x + rng.normal(0, 0.1, x.shape)
     covs = np.tile(np.diag([0.01, 0.01, 0.01]), (40, 1, 1))
-    est = make_estimate(x, pose_covariances=covs, online_poses=err,
-                        online_pose_covariances=4 * covs)  # fmt: skip
+    est = make_estimate(
+        x, pose_covariances=covs, online_poses=err, online_pose_covariances=4 * covs
+    )
     smoothed = make_estimate(err, pose_covariances=covs)
     on, ref = evaluate(est, truth, poses="online"), evaluate(smoothed, truth)
     assert on.series is not None and ref.series is not None
     np.testing.assert_allclose(on.series.nees, ref.series.nees / 4, rtol=1e-12)
     assert evaluate(est, truth)["nees_mean"] == 0.0  # the smoothed poses are exact here
-    no_online = evaluate(make_estimate(x, pose_covariances=covs, online_poses=err), truth,
-                         poses="online")  # fmt: skip
+    no_online = evaluate(
+        make_estimate(x, pose_covariances=covs, online_poses=err), truth, poses="online"
+    )
     assert no_online["nees_mean"] is None
     assert "online pose covariances" in no_online.reasons["nees_mean"]
 
@@ -325,8 +336,12 @@ def test_record_round_trips(tmp_path) -> None:
     rng = np.random.default_rng(5)
     x = random_walk(rng, 80)
     covs = np.tile(np.eye(3) * 0.05, (80, 1, 1))
-    est = make_estimate(x + rng.normal(0, 0.1, x.shape), pose_covariances=covs,
-                        step_seconds=np.full(79, 0.001), seed=7)  # fmt: skip
+    est = make_estimate(
+        x + rng.normal(0, 0.1, x.shape),
+        pose_covariances=covs,
+        step_seconds=np.full(79, 0.001),
+        seed=7,
+    )
     m = evaluate(est, Truth(np.arange(80.0), x), dataset="walk")
     d = m.to_dict()
     assert list(d)[:-1] == list(FIELDS) and set(KEY_FIELDS) <= set(d)

@@ -50,9 +50,23 @@ def test_only_methods_with_a_range_scale_take_it_and_hand_set_options_win():
 
 @pytest.mark.slow
 def test_compare_on_plaza1_calibrated_on_plaza2_records_the_fit(tmp_path, capsys):
-    status = main(["compare", "--dataset", "plaza1", "--methods", "ekf", "--calibrate-on",
-                   "plaza2", "--steps", "2000", "--no-progress", "--no-figures",
-                   "--out", str(tmp_path)])  # fmt: skip
+    status = main(
+        [
+            "compare",
+            "--dataset",
+            "plaza1",
+            "--methods",
+            "ekf",
+            "--calibrate-on",
+            "plaza2",
+            "--steps",
+            "2000",
+            "--no-progress",
+            "--no-figures",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert status == 0
     assert "range model from plaza2" in capsys.readouterr().out
     import json

@@ -77,8 +77,15 @@ def test_an_option_takes_the_nearest_entry_and_a_glob_only_where_none_names_it()
 
 
 #: the methods that start range-only beacons (:mod:`slamkit.filtering.beacon_pf`)
-BEACON_METHODS = ["ekf", "fastslam1", "fastslam2", "ro-fastslam", "ufastslam", "iufastslam",
-                  "hfslam"]  # fmt: skip
+BEACON_METHODS = [
+    "ekf",
+    "fastslam1",
+    "fastslam2",
+    "ro-fastslam",
+    "ufastslam",
+    "iufastslam",
+    "hfslam",
+]
 
 
 @pytest.mark.parametrize("name", BEACON_METHODS)

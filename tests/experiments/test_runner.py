@@ -68,9 +68,10 @@ def _flaky(log, rng, cfg):
 
 with contextlib.suppress(ValueError):  # already registered (imported twice under two names)
     register_method(
-        MethodInfo("test-flaky", "baseline", "fails on some seeds", FlakyConfig, _flaky,
-                   stochastic=True)
-    )  # fmt: skip
+        MethodInfo(
+            "test-flaky", "baseline", "fails on some seeds", FlakyConfig, _flaky, stochastic=True
+        )
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -104,16 +105,29 @@ def _stops_early(log, rng, cfg):
 
 with contextlib.suppress(ValueError):
     register_method(
-        MethodInfo("test-stops-early", "baseline", "returns a failed estimate",
-                   DeadReckoningConfig, _stops_early)
-    )  # fmt: skip
+        MethodInfo(
+            "test-stops-early",
+            "baseline",
+            "returns a failed estimate",
+            DeadReckoningConfig,
+            _stops_early,
+        )
+    )
 
 CHEAP = ("dead-reckoning", "sam", "ekf")
 
 
 def _cfg(**kw) -> CompareConfig:
-    base = dict(dataset="sim-floor", methods=CHEAP, runs=3, seed=7, steps=120, workers=1,
-                figures=False, imports=(THIS,))  # fmt: skip
+    base = dict(
+        dataset="sim-floor",
+        methods=CHEAP,
+        runs=3,
+        seed=7,
+        steps=120,
+        workers=1,
+        figures=False,
+        imports=(THIS,),
+    )
     base.update(kw)
     return CompareConfig(**base)
 
@@ -156,9 +170,12 @@ def test_seeds_are_the_same_in_another_interpreter():
         "print(run_seed(3, 'fastslam2', 9), data_seed(3, 9))"
     )
     out = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, check=True,
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
         env={"PYTHONHASHSEED": "12345", "PATH": ""},
-    )  # fmt: skip
+    )
     assert out.stdout.split() == [str(run_seed(3, "fastslam2", 9)), str(data_seed(3, 9))]
 
 
@@ -466,11 +483,28 @@ def test_unknown_method_is_an_error_before_anything_runs(tmp_path):
 
 def test_summary_is_mean_and_sample_std_of_the_ok_runs():
     rows = [
-        {"method": "m", "run": i, "status": "ok", "family": "filter", "config": "{}",
-         "error": None, "ate_mean": v, "runtime_s": 1.0}
+        {
+            "method": "m",
+            "run": i,
+            "status": "ok",
+            "family": "filter",
+            "config": "{}",
+            "error": None,
+            "ate_mean": v,
+            "runtime_s": 1.0,
+        }
         for i, v in enumerate([1.0, 2.0, 4.0])
-    ] + [{"method": "m", "run": 3, "status": "error", "family": "filter", "config": None,
-          "error": "boom", "ate_mean": None}]  # fmt: skip
+    ] + [
+        {
+            "method": "m",
+            "run": 3,
+            "status": "error",
+            "family": "filter",
+            "config": None,
+            "error": "boom",
+            "ate_mean": None,
+        }
+    ]
     s = summarise(rows, ["m"])["m"]
     assert (s["runs"], s["ok"], s["failed"]) == (4, 3, 1)
     a = s["metrics"]["ate_mean"]
@@ -485,8 +519,9 @@ def test_anees_over_runs_matches_evaluate_runs_on_one_recorded_log(tmp_path):
     evaluation.evaluate_runs on the same estimates."""
     from slamkit.evaluation import evaluate_runs
 
-    cfg = CompareConfig(dataset="plaza2", methods=("ekf",), runs=3, steps=200, seed=1,
-                        figures=False)  # fmt: skip
+    cfg = CompareConfig(
+        dataset="plaza2", methods=("ekf",), runs=3, steps=200, seed=1, figures=False
+    )
     res = run_compare(cfg, tmp_path)
     over = res.summary["methods"]["ekf"]["anees_over_runs"]
     store = ResultsStore(tmp_path)

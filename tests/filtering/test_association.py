@@ -62,8 +62,14 @@ def _two_landmark_ekf(association: str) -> tuple[EKFSlam, np.ndarray]:
     nearer L₁ (0.04) than L₂ (0.06) individually, while only the correct pairing has innovations
     that agree as the shared heading error predicts."""
     cfg = EKFConfig(association=association, assoc_prune=False)  # type: ignore[arg-type]
-    f = EKFSlam(UnicycleModel(), np.zeros(3), np.zeros(3), np.diag([1e-8, 1e-8, 0.05**2]),
-                cfg, np.random.default_rng(0))  # fmt: skip
+    f = EKFSlam(
+        UnicycleModel(),
+        np.zeros(3),
+        np.zeros(3),
+        np.diag([1e-8, 1e-8, 0.05**2]),
+        cfg,
+        np.random.default_rng(0),
+    )
     sensor = BearingRangeSensor()
     lm = np.array(
         [[10 * np.cos(-0.05), 10 * np.sin(-0.05)], [10 * np.cos(0.05), 10 * np.sin(0.05)]]
@@ -127,8 +133,23 @@ def test_known_association_equals_the_pure_core_run_by_hand() -> None:
 # ------------------------------------------------------------------ ML step = reference loop
 
 
-def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new, motion_noise,  # type: ignore[no-untyped-def]
-                  desc=None, sigma_d=None):  # fmt: skip
+def _ml_reference(
+    ps,
+    model,
+    sensor,
+    u,
+    Q,
+    dt,
+    z,
+    R,
+    variant,
+    draws,
+    acc,
+    new,
+    motion_noise,  # type: ignore[no-untyped-def]
+    desc=None,
+    sigma_d=None,
+):
     """Per-particle ML association written particle by particle and landmark by landmark, then
     the particle's step by the known-id reference on its paired and new rows. With descriptors
     ``desc (M,)`` of σ ``sigma_d`` (``ps.desc_sum``/``desc_n`` the particles' sums), each pair's
@@ -180,8 +201,12 @@ def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new, m
         # greedy exclusive assignment by likelihood, inside the acceptance gate
         free_m, free_l = set(range(M)), set(range(L))
         while True:
-            pairs = [(ll[m, j], m, j) for m in free_m for j in free_l
-                     if D2[m, j] <= (acc3 if dof3[m, j] else acc)]  # fmt: skip
+            pairs = [
+                (ll[m, j], m, j)
+                for m in free_m
+                for j in free_l
+                if D2[m, j] <= (acc3 if dof3[m, j] else acc)
+            ]
             if not pairs:
                 break
             _, m, j = max(pairs)
@@ -195,21 +220,36 @@ def _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new, m
         rows = [m for m in range(M) if assoc[i, m] != da.REJECT]
         one = ParticleSet(
             ps.poses[i : i + 1],
-            mu=np.array([[ps.mu[i, assoc[i, m]] if assoc[i, m] >= 0 else [0.0, 0.0]
-                          for m in rows]]),
-            Sigma=np.array([[ps.Sigma[i, assoc[i, m]] if assoc[i, m] >= 0 else np.eye(2)
-                             for m in rows]]),
+            mu=np.array(
+                [[ps.mu[i, assoc[i, m]] if assoc[i, m] >= 0 else [0.0, 0.0] for m in rows]]
+            ),
+            Sigma=np.array(
+                [[ps.Sigma[i, assoc[i, m]] if assoc[i, m] >= 0 else np.eye(2) for m in rows]]
+            ),
             seen=np.array([[assoc[i, m] >= 0 for m in rows]]),
             log_w=ps.log_w[i : i + 1],
-        )  # fmt: skip
+        )
         d = StepDraws(draws.motion[i : i + 1], draws.proposal[i : i + 1])
-        r = reference_step(one, model, sensor, u, Q, dt, np.arange(len(rows)), z[rows],
-                            R[rows], variant, d, motion_noise)  # fmt: skip
+        r = reference_step(
+            one,
+            model,
+            sensor,
+            u,
+            Q,
+            dt,
+            np.arange(len(rows)),
+            z[rows],
+            R[rows],
+            variant,
+            d,
+            motion_noise,
+        )
         lw = float(r.log_w[0])
         for m in range(M):  # rows not paired: p0 for new, best candidate for rejected
             if assoc[i, m] == da.NEW and sigma_d is not None and np.isfinite(desc[m]):
-                lw += -0.5 * (new3 + np.log(np.linalg.det(2 * np.pi * R[m]))
-                              + np.log(2 * np.pi * sigma_d**2))  # fmt: skip
+                lw += -0.5 * (
+                    new3 + np.log(np.linalg.det(2 * np.pi * R[m])) + np.log(2 * np.pi * sigma_d**2)
+                )
             elif assoc[i, m] == da.NEW:
                 lw += -0.5 * (new + np.log(np.linalg.det(2 * np.pi * R[m])))
             elif assoc[i, m] == da.REJECT:
@@ -238,8 +278,15 @@ def test_ml_step_equals_reference_loop(
     mu = lm_true[None] + rng.normal(0, 0.3, (N, L, 2))
     A = rng.normal(0, 0.2, (N, L, 2, 2))
     Sigma = A @ np.swapaxes(A, -1, -2) + 0.05 * np.eye(2)
-    ps = ParticleSet(poses, mu=mu, Sigma=Sigma, seen=seen, log_w=rng.normal(0, 1, N),
-                     counts=np.ones((N, L), np.int64), ids=np.arange(N * L).reshape(N, L))  # fmt: skip
+    ps = ParticleSet(
+        poses,
+        mu=mu,
+        Sigma=Sigma,
+        seen=seen,
+        log_w=rng.normal(0, 1, N),
+        counts=np.ones((N, L), np.int64),
+        ids=np.arange(N * L).reshape(N, L),
+    )
     u, dt = np.array([1.0, 0.1]), 0.5
     Q = np.diag([0.1**2, 0.05**2])
     x_true = model.predict(np.array([0.0, 0.0, 0.3]), u, dt)
@@ -253,11 +300,25 @@ def test_ml_step_equals_reference_loop(
         sigma_d = 0.1
         n_d, s_d, d = planted_descriptors(rng, N, L, [0, 2, 3, 5])
         ps = dataclasses.replace(ps, desc_n=n_d, desc_sum=s_d)
-    res = fastslam_step_ml(ps, model, sensor, u, Q, dt, z, R, variant, draws,  # type: ignore[arg-type]
-                           next_id=1000, options=MLOptions(prune=False, descriptor_sigma=sigma_d),
-                           motion_noise=motion_noise, descriptors=d)  # type: ignore[arg-type]  # fmt: skip
-    assoc, ref = _ml_reference(ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new,
-                               motion_noise, d, sigma_d)  # fmt: skip
+    res = fastslam_step_ml(
+        ps,
+        model,
+        sensor,
+        u,
+        Q,
+        dt,
+        z,
+        R,
+        variant,
+        draws,  # type: ignore[arg-type]
+        next_id=1000,
+        options=MLOptions(prune=False, descriptor_sigma=sigma_d),
+        motion_noise=motion_noise,
+        descriptors=d,
+    )  # type: ignore[arg-type]
+    assoc, ref = _ml_reference(
+        ps, model, sensor, u, Q, dt, z, R, variant, draws, acc, new, motion_noise, d, sigma_d
+    )
     np.testing.assert_array_equal(res.assoc, assoc)
     assert (assoc >= 0).any() and (assoc == da.NEW).any()  # the test exercises both kinds
     out = res.particles
@@ -310,9 +371,12 @@ def test_fastslam2_ml_association_accuracy_on_sim_large_prefix(sim_large: Log) -
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="FastSLAM 2.0 (30 particles) does not close sim-large's "
-                   "loop by ML association: path degeneracy leaves one ancestor path whose drift "
-                   "against the start's landmarks is 0.8-3.3 m, and they are re-created (97.9%)")  # fmt: skip
+@pytest.mark.xfail(
+    strict=True,
+    reason="FastSLAM 2.0 (30 particles) does not close sim-large's "
+    "loop by ML association: path degeneracy leaves one ancestor path whose drift "
+    "against the start's landmarks is 0.8-3.3 m, and they are re-created (97.9%)",
+)
 def test_fastslam2_ml_association_accuracy_on_full_sim_large(sim_large: Log) -> None:
     """The issue's requirement at its configuration (30 particles, rng seed 0): 97.89% measured,
     79 landmarks for 73; every wrong row but the rejected ones is at the loop closure (pose 2359
@@ -339,7 +403,9 @@ def test_fastslam2_ml_association_accuracy_on_full_sim_large(sim_large: Log) -> 
 
 
 @pytest.mark.slow
-@pytest.mark.xdist_group("twin-world-ekf")  # its runs at scale 1 are test_descriptors' without the cue
+@pytest.mark.xdist_group(
+    "twin-world-ekf"
+)  # its runs at scale 1 are test_descriptors' without the cue
 @pytest.mark.parametrize("seed", [1, 2])
 def test_ekf_nn_pairs_fewer_wrong_rows_with_the_acceptance_gate_at_the_true_r(seed: int) -> None:
     """With R stated 5× too large in σ, nearest neighbour accepts the twin of a landmark
@@ -369,8 +435,12 @@ def test_fastslam_acceptance_gate_at_a_small_r_rejects_rather_than_creating(vari
     log = hide_associations(small_world(np.random.default_rng(4), steps=80))
     got = {}
     for scale in (1.0, 0.1):
-        cfg = FastSLAMConfig(particles=20, variant=variant, association="ml",  # type: ignore[arg-type]
-                             assoc_accept_scale=scale)  # fmt: skip
+        cfg = FastSLAMConfig(
+            particles=20,
+            variant=variant,
+            association="ml",  # type: ignore[arg-type]
+            assoc_accept_scale=scale,
+        )
         est = run_fastslam(log, np.random.default_rng(0), cfg)
         got[scale] = (est.params["rows_rejected"], len(est.landmarks))
     assert got[0.1][0] > got[1.0][0] + 10 and got[0.1][1] <= got[1.0][1], got
@@ -391,8 +461,13 @@ def _with_spurious(log: Log, at_pose: int, point: tuple[float, float]) -> Log:
     z = BearingRangeSensor().h(log.truth.poses[at_pose], np.asarray(point))
     i = int(np.searchsorted(m.pose_index, at_pose, side="right"))
     ins = lambda a, v: np.insert(a, i, v)  # noqa: E731
-    meas = Measurements(ins(m.pose_index, at_pose), ins(m.landmark_id, -1), ins(m.range, z[0]),
-                        ins(m.bearing, z[1]), ins(m.time, log.times[at_pose]))  # fmt: skip
+    meas = Measurements(
+        ins(m.pose_index, at_pose),
+        ins(m.landmark_id, -1),
+        ins(m.range, z[0]),
+        ins(m.bearing, z[1]),
+        ins(m.time, log.times[at_pose]),
+    )
     t = log.truth
     assert t.association is not None
     truth = Truth(t.times, t.poses, t.landmarks, association=ins(t.association, 99))

@@ -55,8 +55,9 @@ def test_vectorised_step_equals_reference_loop(
     sensor = BearingRangeSensor(offset=(0.2, 0.05, 0.1))
     N, L = 40, 5
     ps = ParticleSet.initial([0.0, 0.0, 0.1], N, L)
-    ps = replace(ps, poses=ps.poses + 0.05 * rng.standard_normal((N, 3)),
-                 log_w=np.log(rng.random(N)))  # fmt: skip
+    ps = replace(
+        ps, poses=ps.poses + 0.05 * rng.standard_normal((N, 3)), log_w=np.log(rng.random(N))
+    )
     lm = np.array([[3.0, 1.0], [1.0, 4.0], [-2.0, 2.0], [4.0, -1.0], [0.0, 6.0]])
     Q = np.diag([0.1, 0.05] if c == 2 else [0.01, 0.005, 0.005]) ** 2
     ps = replace(ps, bias=0.05 * rng.standard_normal((N, c)))
@@ -77,8 +78,9 @@ def test_vectorised_step_equals_reference_loop(
         if k == 5:  # a step without observations: every particle draws from the motion model
             cols, z, R = cols[:0], z[:0], R[:0]
         ps = fastslam_step(ps, model, sensor, u, Q, 0.1, cols, z, R, variant, draws, motion_noise)  # type: ignore[arg-type]
-        ref = reference_step(ref, model, sensor, u, Q, 0.1, cols, z, R, variant, draws,
-                              motion_noise)  # fmt: skip
+        ref = reference_step(
+            ref, model, sensor, u, Q, 0.1, cols, z, R, variant, draws, motion_noise
+        )
         np.testing.assert_allclose(ps.poses, ref.poses, atol=1e-9)
         np.testing.assert_allclose(ps.mu, ref.mu, atol=1e-9)
         np.testing.assert_allclose(ps.Sigma, ref.Sigma, atol=1e-9)
@@ -222,16 +224,22 @@ def test_proposal_draw_has_the_proposal_mean_and_covariance(
     n, dt = 20000, 0.5
     x0 = np.array([0.3, -0.2, 0.4])
     lm = np.array([[3.0, 1.0], [1.0, 4.0], [-2.0, 2.0]])
-    Sig_l = np.array([[[4e-4, 1e-4], [1e-4, 3e-4]], [[2e-4, 0.0], [0.0, 5e-4]], [[3e-4, -1e-4], [-1e-4, 4e-4]]])  # fmt: skip
+    Sig_l = np.array(
+        [[[4e-4, 1e-4], [1e-4, 3e-4]], [[2e-4, 0.0], [0.0, 5e-4]], [[3e-4, -1e-4], [-1e-4, 4e-4]]]
+    )
     Q = (np.array([[0.5, 0.1], [0.1, 0.3]]) if c == 2 else np.diag([0.3, 0.2, 0.1])) ** 2
     u = np.array([1.0, 0.3] if c == 2 else [0.4, 0.1, 0.15])
     colsa = np.array(cols, dtype=np.int64)
     R = np.tile(np.diag([0.1, 0.03]) ** 2, (len(cols), 1, 1))
     truth = model.predict(x0, u, dt) + np.array([0.15, -0.1, 0.05])  # the observations disagree
     z = sensor.h(truth, lm[colsa]) + rng.standard_normal((len(cols), 2)) * [0.1, 0.03]
-    ps = ParticleSet(np.tile(x0, (n, 1)), mu=np.tile(lm, (n, 1, 1)),
-                     Sigma=np.tile(Sig_l, (n, 1, 1, 1)), seen=np.ones((n, 3), bool),
-                     log_w=np.full(n, -np.log(n)))  # fmt: skip
+    ps = ParticleSet(
+        np.tile(x0, (n, 1)),
+        mu=np.tile(lm, (n, 1, 1)),
+        Sigma=np.tile(Sig_l, (n, 1, 1, 1)),
+        seen=np.ones((n, 3), bool),
+        log_w=np.full(n, -np.log(n)),
+    )
     out = fastslam_step(ps, model, sensor, u, Q, dt, colsa, z, R, "2.0", StepDraws.draw(rng, n, c))
     mu, Sx, Px = _proposal_closed_form(x0, model, sensor, u, Q, dt, colsa, z, R, lm, Sig_l)
     assert np.trace(Sx) < 0.5 * np.trace(Px)  # informative
@@ -275,8 +283,13 @@ def _ackermann_step() -> tuple[AckermannModel, np.ndarray, np.ndarray, np.ndarra
     """A Victoria-like Ackermann step (the laser 3.78 m ahead and 0.5 m left of the rear axle,
     the speed read on a wheel 0.76 m to the side), turning: model, pose, control, Q, dt."""
     model = AckermannModel(wheelbase=2.83, H=0.76, a=3.78, b=0.5)
-    return (model, np.array([1.0, -2.0, 0.3]), np.array([3.0, 0.25]),
-            np.diag([0.5, 0.08]) ** 2, 0.5)  # fmt: skip
+    return (
+        model,
+        np.array([1.0, -2.0, 0.3]),
+        np.array([3.0, 0.25]),
+        np.diag([0.5, 0.08]) ** 2,
+        0.5,
+    )
 
 
 def test_pose_motion_noise_draws_the_linearised_gaussian(rng: np.random.Generator) -> None:
@@ -291,8 +304,12 @@ def test_pose_motion_noise_draws_the_linearised_gaussian(rng: np.random.Generato
     poses = np.tile(x0, (n, 1))
     eps = rng.standard_normal((n, 2))
     _, G = model.jacobians(x0, u, dt)
-    mean_test = _assert_draws_follow(fastslam_predict(poses, model, u, Q, dt, eps, "pose"),
-                                     model.predict(x0, u, dt), G @ Q @ G.T, rank=2)  # fmt: skip
+    mean_test = _assert_draws_follow(
+        fastslam_predict(poses, model, u, Q, dt, eps, "pose"),
+        model.predict(x0, u, dt),
+        G @ Q @ G.T,
+        rank=2,
+    )
     x_hat = model.predict(x0, u, dt)
     off = fastslam_predict(poses, model, u, Q, dt, eps) - x_hat
     off[:, 2] = wrap(off[:, 2])
@@ -340,8 +357,19 @@ def test_control_offset_walks_with_its_stated_intensity(tau: float | None) -> No
         draws = StepDraws.draw(rng, N, 2, bias=True)
         assert draws.bias is not None
         ps, u = walk_bias(ps, [1.0, 0.1], dt, sig, draws.bias, tau)
-        ps = fastslam_step(ps, model, sensor, u, np.diag([0.01, 0.001]), dt, empty,
-                           np.zeros((0, 2)), np.zeros((0, 2, 2)), "2.0", draws)  # fmt: skip
+        ps = fastslam_step(
+            ps,
+            model,
+            sensor,
+            u,
+            np.diag([0.01, 0.001]),
+            dt,
+            empty,
+            np.zeros((0, 2)),
+            np.zeros((0, 2, 2)),
+            "2.0",
+            draws,
+        )
     assert ps.bias is not None
     expected = sig**2 * (K * dt if tau is None else tau / 2 * -np.expm1(-2 * K * dt / tau))
     ratio = ps.bias.var(axis=0, ddof=1) / expected
@@ -357,8 +385,9 @@ def test_control_offset_learns_an_unmodelled_yaw_rate_offset(association: str) -
     it the offset was 0.001-0.003 rad/s off and the RMSE 0.04-0.11 m."""
 
     def run(log: Log, rng: np.random.Generator, sigmas: tuple[float, ...] | None) -> Estimate:
-        cfg = FastSLAMConfig(particles=50, variant="2.0", control_bias_sigmas=sigmas,
-                             association=association)  # type: ignore[arg-type]  # fmt: skip
+        cfg = FastSLAMConfig(
+            particles=50, variant="2.0", control_bias_sigmas=sigmas, association=association
+        )  # type: ignore[arg-type]
         return run_fastslam(log, rng, cfg)
 
     check_learns_a_yaw_rate_offset(run)
@@ -374,8 +403,9 @@ def test_control_offset_options_are_checked() -> None:
         run_fastslam(log, np.random.default_rng(0), FastSLAMConfig(control_bias_sigmas=(0, 0, 1)))
     # all zeros is no offset: the plain filter's random numbers and estimate
     plain = run_fastslam(log, np.random.default_rng(0), FastSLAMConfig(particles=10))
-    zero = run_fastslam(log, np.random.default_rng(0),
-                        FastSLAMConfig(particles=10, control_bias_sigmas=(0.0, 0.0)))  # fmt: skip
+    zero = run_fastslam(
+        log, np.random.default_rng(0), FastSLAMConfig(particles=10, control_bias_sigmas=(0.0, 0.0))
+    )
     np.testing.assert_array_equal(plain.poses, zero.poses)
     assert "control_bias_mean" not in zero.params
 
@@ -390,9 +420,15 @@ def test_resampling_and_map_growth_keep_every_array_aligned(state: str) -> None:
         ps: Any = ParticleSet.initial([0.0, 0.0, 0.0], N, L)
     else:
         ps = UParticles.initial([0.0, 0.0, 0.0], N, L, np.eye(3))
-    ps = replace(ps, mu=rng.normal(size=(N, L, 2)), seen=rng.random((N, L)) < 0.5,
-                 log_w=rng.normal(size=N), counts=rng.integers(0, 5, (N, L)),
-                 ids=rng.integers(0, 9, (N, L)), bias=rng.normal(size=(N, 2)))  # fmt: skip
+    ps = replace(
+        ps,
+        mu=rng.normal(size=(N, L, 2)),
+        seen=rng.random((N, L)) < 0.5,
+        log_w=rng.normal(size=N),
+        counts=rng.integers(0, 5, (N, L)),
+        ids=rng.integers(0, 9, (N, L)),
+        bias=rng.normal(size=(N, 2)),
+    )
     idx = np.array([2, 2, 0, 3])
     picked = ps.take(idx)
     np.testing.assert_array_equal(picked.mu, ps.mu[idx])

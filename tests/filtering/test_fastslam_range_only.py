@@ -25,8 +25,9 @@ def test_range_only_fastslam_maps_every_beacon_of_a_small_world(variant: Variant
     start-up before 2026-12-13 (3 ranges, no mirror test) put seed 1's beacons 3-6 m off."""
     for seed in range(3):
         log = small_world(np.random.default_rng(300 + seed), steps=300, range_only=True)
-        est = run_fastslam(log, np.random.default_rng(seed),
-                           FastSLAMConfig(particles=50, variant=variant))  # fmt: skip
+        est = run_fastslam(
+            log, np.random.default_rng(seed), FastSLAMConfig(particles=50, variant=variant)
+        )
         assert log.truth is not None
         assert sorted(est.landmarks) == sorted(log.truth.landmarks)
         assert est.params["beacons_not_converged"] == []
@@ -55,8 +56,9 @@ def test_range_only_fastslam_beats_dead_reckoning_on_sim_beacons(variant: Varian
     dr_ate = float(evaluate(dead_reckoning(log), log).to_dict()["ate_mean"])
     ate = []
     for seed in range(4):
-        est = run_fastslam(log, np.random.default_rng(seed),
-                           FastSLAMConfig(particles=100, variant=variant))  # fmt: skip
+        est = run_fastslam(
+            log, np.random.default_rng(seed), FastSLAMConfig(particles=100, variant=variant)
+        )
         ate.append(float(evaluate(est, log).to_dict()["ate_mean"]))
         assert len(est.landmarks) >= 5
     assert np.mean(ate) < dr_ate
@@ -76,8 +78,9 @@ def test_range_model_equals_geometric_ranges(variant: Variant) -> None:
     )
     cfg = FastSLAMConfig(particles=20, variant=variant, beacon_particles=200)
     ref = run_fastslam(geo, np.random.default_rng(3), cfg)
-    est = run_fastslam(raw, np.random.default_rng(3),
-                       dataclasses.replace(cfg, range_scale=a, range_bias_mean=b))  # fmt: skip
+    est = run_fastslam(
+        raw, np.random.default_rng(3), dataclasses.replace(cfg, range_scale=a, range_bias_mean=b)
+    )
     np.testing.assert_allclose(est.poses, ref.poses, atol=1e-9)
     assert sorted(est.landmarks) == sorted(ref.landmarks) and len(ref.landmarks) > 0
     for i in ref.landmarks:
@@ -103,10 +106,15 @@ def test_range_only_fastslam_on_plaza1_with_plaza2_range_model(variant: Variant)
     cal = fit_range_model(ds.load("plaza2", seed=0))
     log = ds.load("plaza1", seed=0)
     cfg = FastSLAMConfig(
-        particles=100, variant=variant, range_scale=cal.scale, range_bias_mean=cal.offset,
-        range_sigma=cal.sigma, control_noise_unit="metre", control_sigmas=(0.05, 0.05, 0.01),
+        particles=100,
+        variant=variant,
+        range_scale=cal.scale,
+        range_bias_mean=cal.offset,
+        range_sigma=cal.sigma,
+        control_noise_unit="metre",
+        control_sigmas=(0.05, 0.05, 0.01),
         control_floor_sigmas=(0.001, 0.001, 0.0001),
-    )  # fmt: skip
+    )
     ate, mp = [], []
     for seed in range(3):
         m = evaluate(run_fastslam(log, np.random.default_rng(seed), cfg), log).to_dict()

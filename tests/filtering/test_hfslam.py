@@ -33,9 +33,11 @@ def _random_params(rng: np.random.Generator) -> IFLSParams:
     p = p.from_vector(v)
     return dataclasses.replace(
         p,
-        s_mu_up=np.abs(p.s_mu_up) + 0.5, s_mu_lo=np.abs(p.s_mu_lo) + 0.3,
-        s_nu_up=np.abs(p.s_nu_up) + 0.3, s_nu_lo=np.abs(p.s_nu_lo) + 0.5,
-    )  # fmt: skip
+        s_mu_up=np.abs(p.s_mu_up) + 0.5,
+        s_mu_lo=np.abs(p.s_mu_lo) + 0.3,
+        s_nu_up=np.abs(p.s_nu_up) + 0.3,
+        s_nu_lo=np.abs(p.s_nu_lo) + 0.5,
+    )
 
 
 def test_output_is_eq48_by_hand(rng: np.random.Generator) -> None:
@@ -136,8 +138,9 @@ def test_cuckoo_finds_a_known_optimum(rng: np.random.Generator) -> None:
     inside the bounds."""
     c = np.array([1.3, -2.1])
     nests = rng.uniform(-5, 5, (25, 2))
-    res = cuckoo_search(lambda x: -((x - c) ** 2).sum(-1), nests, rng,
-                        CuckooConfig(iterations=300), -5.0, 5.0)  # fmt: skip
+    res = cuckoo_search(
+        lambda x: -((x - c) ** 2).sum(-1), nests, rng, CuckooConfig(iterations=300), -5.0, 5.0
+    )
     best = res.nests[np.argmax(res.log_fitness)]
     assert np.linalg.norm(best - c) < 1e-2
     assert (res.nests >= -5).all() and (res.nests <= 5).all()
@@ -146,8 +149,9 @@ def test_cuckoo_finds_a_known_optimum(rng: np.random.Generator) -> None:
 
 def test_cuckoo_stops_at_threshold(rng: np.random.Generator) -> None:
     nests = rng.uniform(-5, 5, (25, 2))
-    res = cuckoo_search(lambda x: -(x**2).sum(-1), nests, rng,
-                        CuckooConfig(iterations=500, threshold=-0.5))  # fmt: skip
+    res = cuckoo_search(
+        lambda x: -(x**2).sum(-1), nests, rng, CuckooConfig(iterations=500, threshold=-0.5)
+    )
     assert res.iterations < 500 and res.log_fitness.max() >= -0.5
 
 
@@ -160,10 +164,11 @@ def floor_log():
 
 def test_both_switches_off_equals_ufastslam(floor_log) -> None:
     log = floor_log.replace(
-        times=floor_log.times[:61], controls=floor_log.controls[:60],
+        times=floor_log.times[:61],
+        controls=floor_log.controls[:60],
         measurements=floor_log.measurements.select(floor_log.measurements.pose_index <= 60),
         truth=None,
-    )  # fmt: skip
+    )
     a = run_ufastslam(log, np.random.default_rng(3), UFastSLAMConfig(particles=8))
     b = run_hfslam(log, np.random.default_rng(3), HfSLAMConfig(particles=8, ifls=False, cso=False))
     np.testing.assert_array_equal(a.poses, b.poses)
@@ -234,8 +239,12 @@ def test_plot_noise_adaptation_draws_every_diagonal_and_the_truth(rng: np.random
 
 
 def _floor_prefix(log, n: int):
-    return log.replace(times=log.times[: n + 1], controls=log.controls[:n], truth=None,
-                       measurements=log.measurements.select(log.measurements.pose_index <= n))  # fmt: skip
+    return log.replace(
+        times=log.times[: n + 1],
+        controls=log.controls[:n],
+        truth=None,
+        measurements=log.measurements.select(log.measurements.pose_index <= n),
+    )
 
 
 @pytest.mark.parametrize("scale", [4.0, 0.25])

@@ -39,8 +39,15 @@ def trees(recording: Log) -> np.ndarray:
 
 
 def _replay(rec: Log, trees: np.ndarray, seed: int, p_d: float | str = 1.0) -> Log:
-    return simulate_replay(rec, trees, np.random.default_rng(seed), max_range=25.0,
-                           min_range=2.0, fov=np.pi / 2, detection_probability=p_d)  # fmt: skip
+    return simulate_replay(
+        rec,
+        trees,
+        np.random.default_rng(seed),
+        max_range=25.0,
+        min_range=2.0,
+        fov=np.pi / 2,
+        detection_probability=p_d,
+    )
 
 
 def test_replay_is_deterministic_for_a_seed(recording: Log, trees: np.ndarray) -> None:
@@ -56,8 +63,9 @@ def test_replay_is_deterministic_for_a_seed(recording: Log, trees: np.ndarray) -
 
 def test_replay_truth_is_the_recordings_dead_reckoning(recording: Log, trees: np.ndarray) -> None:
     log = _replay(recording, trees, 1)
-    dr = motion_model(recording.motion).integrate(recording.initial_pose, recording.controls,
-                                                  recording.dt)  # fmt: skip
+    dr = motion_model(recording.motion).integrate(
+        recording.initial_pose, recording.controls, recording.dt
+    )
     np.testing.assert_array_equal(log.truth.poses, dr)
     np.testing.assert_array_equal(log.times, recording.times)
     assert set(np.unique(log.measurements.pose_index)) <= set(
@@ -95,8 +103,9 @@ def test_replay_detection_probability(recording: Log, trees: np.ndarray) -> None
     assert abs(kept / n - 0.6) < 5 * np.sqrt(0.6 * 0.4 / n)
     # the recording (sim-large, 30 m all round) sees more than this sensor: "match" gives p_d 1
     assert _replay(recording, trees, 3, "match").meta["detection_probability"] == 1.0
-    thin = recording.replace(measurements=recording.measurements.select(
-        np.arange(len(recording.measurements)) % 8 == 0))  # fmt: skip
+    thin = recording.replace(
+        measurements=recording.measurements.select(np.arange(len(recording.measurements)) % 8 == 0)
+    )
     log = _replay(thin, trees, 4, "match")
     p = log.meta["detection_probability"]
     assert p < 1.0
@@ -110,8 +119,9 @@ def test_replay_outliers_are_a_contaminated_gaussian(recording: Log, trees: np.n
     it for a binomial(f) share (±5 σ)."""
     kw = dict(max_range=25.0, min_range=8.0, fov=np.pi / 2)  # 8 σ of an outlier's range error
     plain = simulate_replay(recording, trees, np.random.default_rng(8), **kw)
-    heavy = simulate_replay(recording, trees, np.random.default_rng(8), outlier_fraction=0.05,
-                            outlier_scale=10.0, **kw)  # fmt: skip
+    heavy = simulate_replay(
+        recording, trees, np.random.default_rng(8), outlier_fraction=0.05, outlier_scale=10.0, **kw
+    )
     pm, hm = plain.measurements, heavy.measurements
     m = len(pm)
     assert len(hm) == m and heavy.meta["outlier_rows"] > 0  # no range went negative
@@ -135,8 +145,9 @@ def test_replay_pass_offsets_persist_within_a_pass(recording: Log, trees: np.nda
     (consecutive rows ≤ ``pass_gap`` apart), and the offsets are N(0, σ² I) (variance ±5 SD)."""
     kw = dict(max_range=25.0, min_range=8.0, fov=np.pi / 2)
     plain = simulate_replay(recording, trees, np.random.default_rng(9), **kw)
-    moved = simulate_replay(recording, trees, np.random.default_rng(9), pass_offset_sigma=0.5,
-                            pass_gap=5.0, **kw)  # fmt: skip
+    moved = simulate_replay(
+        recording, trees, np.random.default_rng(9), pass_offset_sigma=0.5, pass_gap=5.0, **kw
+    )
     pm, mm = plain.measurements, moved.measurements
     assert len(mm) == len(pm) and np.array_equal(mm.landmark_id, pm.landmark_id)
     sp = compose(plain.truth.poses[pm.pose_index], recording.sensor_offset)
@@ -166,15 +177,26 @@ def test_replay_refuses_bad_options(recording: Log, trees: np.ndarray) -> None:
     with pytest.raises(DatasetError, match="max_range"):
         simulate_replay(recording, trees, np.random.default_rng(0), max_range=1.0, min_range=2.0)
     with pytest.raises(DatasetError, match="meas_cov"):
-        simulate_replay(recording.replace(meas_cov=np.tile(recording.meas_cov, (len(
-            recording.measurements), 1, 1))), trees, np.random.default_rng(0), max_range=5.0)  # fmt: skip
+        simulate_replay(
+            recording.replace(
+                meas_cov=np.tile(recording.meas_cov, (len(recording.measurements), 1, 1))
+            ),
+            trees,
+            np.random.default_rng(0),
+            max_range=5.0,
+        )
 
 
 def test_reanchor_closed_forms(rng: np.random.Generator) -> None:
     """Identity for the same trajectory; a rigid motion of the whole trajectory moves the
     landmarks by the same motion (to rounding)."""
-    poses = np.column_stack([np.cumsum(rng.normal(1, 0.1, 300)), np.cumsum(rng.normal(0, 1, 300)),
-                             wrap(np.cumsum(rng.normal(0, 0.05, 300)))])  # fmt: skip
+    poses = np.column_stack(
+        [
+            np.cumsum(rng.normal(1, 0.1, 300)),
+            np.cumsum(rng.normal(0, 1, 300)),
+            wrap(np.cumsum(rng.normal(0, 0.05, 300))),
+        ]
+    )
     lm = poses[rng.integers(0, 300, 40), :2] + rng.normal(0, 5, (40, 2))
     np.testing.assert_allclose(reanchor_landmarks(lm, poses, poses), lm, atol=1e-9)
     T = np.array([10.0, -4.0, 0.7])
@@ -188,10 +210,12 @@ def test_reanchor_closed_forms(rng: np.random.Generator) -> None:
 
 def test_traced_run_equals_the_plain_run_and_monitor_keeps_R(recording: Log) -> None:
     log = recording.replace(
-        times=recording.times[:151], controls=recording.controls[:150],
+        times=recording.times[:151],
+        controls=recording.controls[:150],
         measurements=recording.measurements.select(recording.measurements.pose_index <= 150),
-        truth=None, sensor_offset=np.zeros(3),
-    )  # fmt: skip
+        truth=None,
+        sensor_offset=np.zeros(3),
+    )
     cfg = HfSLAMConfig(particles=6, cso=False)
     plain = run_hfslam(log, np.random.default_rng(1), cfg)
     est, tr = run_hfslam_traced(log, np.random.default_rng(1), cfg)
@@ -200,8 +224,9 @@ def test_traced_run_equals_the_plain_run_and_monitor_keeps_R(recording: Log) -> 
     assert len(tr.inputs) == len(tr.mismatch) == len(tr.steps) > 0
     np.testing.assert_array_equal(tr.inputs[:, :, 0], tr.mismatch)
     _, mon = run_hfslam_traced(log, np.random.default_rng(1), cfg, monitor_only=True)
-    np.testing.assert_array_equal(mon.R_diag, np.broadcast_to(np.diag(log.meas_cov),
-                                                              mon.R_diag.shape))  # fmt: skip
+    np.testing.assert_array_equal(
+        mon.R_diag, np.broadcast_to(np.diag(log.meas_cov), mon.R_diag.shape)
+    )
     assert len(mon.inputs) > 0
 
 

@@ -34,8 +34,10 @@ def _ut_points(x, A, gamma):
 
 def _zmean(Z, wm):
     z = sum(w * zi for w, zi in zip(wm, Z, strict=True))
-    z[1] = np.arctan2(sum(w * np.sin(zi[1]) for w, zi in zip(wm, Z, strict=True)),
-                      sum(w * np.cos(zi[1]) for w, zi in zip(wm, Z, strict=True)))  # fmt: skip
+    z[1] = np.arctan2(
+        sum(w * np.sin(zi[1]) for w, zi in zip(wm, Z, strict=True)),
+        sum(w * np.cos(zi[1]) for w, zi in zip(wm, Z, strict=True)),
+    )
     return z
 
 
@@ -61,8 +63,10 @@ def reference_step(x, P, mu, Sig, seen, logw, model, sensor, u, Qr, dt, cols, z,
         pts = _ut_points(np.concatenate([x[p], np.zeros(c)]), A, wa.gamma)
         Xp = [model.predict(s[:3], U[p] + s[3:], dt) for s in pts]
         xm = sum(w * s for w, s in zip(wa.wm, Xp, strict=True))
-        xm[2] = np.arctan2(sum(w * np.sin(s[2]) for w, s in zip(wa.wm, Xp, strict=True)),
-                           sum(w * np.cos(s[2]) for w, s in zip(wa.wm, Xp, strict=True)))  # fmt: skip
+        xm[2] = np.arctan2(
+            sum(w * np.sin(s[2]) for w, s in zip(wa.wm, Xp, strict=True)),
+            sum(w * np.cos(s[2]) for w, s in zip(wa.wm, Xp, strict=True)),
+        )
         Pm = np.zeros((3, 3))
         for w, s in zip(wa.wc, Xp, strict=True):
             d = s - xm
@@ -85,8 +89,10 @@ def reference_step(x, P, mu, Sig, seen, logw, model, sensor, u, Qr, dt, cols, z,
             Pzz = sum(
                 w * np.outer(_res(zi, zh), _res(zi, zh)) for w, zi in zip(wj.wc, Z, strict=True)
             )
-            Pxz = sum(w * np.outer(s[:3] - x[p], _res(zi, zh))
-                      for w, s, zi in zip(wj.wc, pts, Z, strict=True))  # fmt: skip
+            Pxz = sum(
+                w * np.outer(s[:3] - x[p], _res(zi, zh))
+                for w, s, zi in zip(wj.wc, pts, Z, strict=True)
+            )
             Pvv = Pzz + R[j]
             K = Pxz @ np.linalg.inv(Pvv)
             nu = _res(z[j], zh)
@@ -114,8 +120,10 @@ def reference_step(x, P, mu, Sig, seen, logw, model, sensor, u, Qr, dt, cols, z,
                     )
                     + R[j]
                 )
-                Pmz = sum(w * np.outer(s - mu[p, col], _res(zi, zh))
-                          for w, s, zi in zip(wl.wc, pts, Z, strict=True))  # fmt: skip
+                Pmz = sum(
+                    w * np.outer(s - mu[p, col], _res(zi, zh))
+                    for w, s, zi in zip(wl.wc, pts, Z, strict=True)
+                )
                 K = Pmz @ np.linalg.inv(S)
                 mu[p, col] = mu[p, col] + K @ _res(z[j], zh)
                 Sig[p, col] = Sig[p, col] - K @ S @ K.T
@@ -130,8 +138,9 @@ def reference_step(x, P, mu, Sig, seen, logw, model, sensor, u, Qr, dt, cols, z,
 
 
 @pytest.mark.parametrize("per_particle", [False, True])
-@pytest.mark.parametrize(("method", "backend"),
-                         [("clip", "numpy"), ("cholesky-psd", "numpy"), ("cholesky-psd", "numba")])  # fmt: skip
+@pytest.mark.parametrize(
+    ("method", "backend"), [("clip", "numpy"), ("cholesky-psd", "numpy"), ("cholesky-psd", "numba")]
+)
 def test_vectorised_step_equals_loop_reference(
     rng: np.random.Generator, method: str, backend: str, per_particle: bool
 ) -> None:
@@ -190,9 +199,14 @@ def test_compiled_bearing_range_pose_update_equals_the_numpy_one(
     x = np.column_stack([rng.normal(0, 0.1, (N, 2)), rng.normal(3.1, 0.05, N)])
     B = rng.normal(0, 0.05, (N, 3, 2))
     C = rng.normal(0, 0.2, (N, 1, 2, 2))
-    st = UParticles(x, B @ np.swapaxes(B, -1, -2), mu=rng.uniform(2, 8, (N, 1, 2)),
-                    Sigma=C @ np.swapaxes(C, -1, -2) + 0.01 * np.eye(2),
-                    seen=np.ones((N, 1), bool), log_w=np.zeros(N))  # fmt: skip
+    st = UParticles(
+        x,
+        B @ np.swapaxes(B, -1, -2),
+        mu=rng.uniform(2, 8, (N, 1, 2)),
+        Sigma=C @ np.swapaxes(C, -1, -2) + 0.01 * np.eye(2),
+        seen=np.ones((N, 1), bool),
+        log_w=np.zeros(N),
+    )
     z, R = np.array([[5.0, 2.0]]), np.diag([0.01, 0.0003])[None]
     cols = np.zeros(1, np.int64)
     for it in (1, 3):
@@ -332,16 +346,22 @@ def test_strict_cholesky_names_the_step(floor_logs) -> None:
     """A two-input motion model makes the predicted pose covariance from a sampled pose
     (rank 2 + curvature) lose definiteness: sqrt_method='cholesky' says where."""
     with pytest.raises(EstimatorError, match=r"step \d+: .*not positive definite"):
-        run_ufastslam(floor_logs[0], np.random.default_rng(0),
-                      UFastSLAMConfig(particles=5, sqrt_method="cholesky"))  # fmt: skip
+        run_ufastslam(
+            floor_logs[0],
+            np.random.default_rng(0),
+            UFastSLAMConfig(particles=5, sqrt_method="cholesky"),
+        )
 
 
 def test_registered_methods(floor_logs) -> None:
     from slamkit.experiments.methods import get_method, run_method
 
-    log = floor_logs[0].replace(times=floor_logs[0].times[:41], controls=floor_logs[0].controls[:40],
-                                measurements=floor_logs[0].measurements.select(floor_logs[0].measurements.pose_index <= 40),
-                                truth=None)  # fmt: skip
+    log = floor_logs[0].replace(
+        times=floor_logs[0].times[:41],
+        controls=floor_logs[0].controls[:40],
+        measurements=floor_logs[0].measurements.select(floor_logs[0].measurements.pose_index <= 40),
+        truth=None,
+    )
     est = run_method("iufastslam", log, seed=1, options={"particles": "7"})
     assert (
         est.method == "iufastslam"
@@ -359,8 +379,11 @@ def test_unknown_association_is_refused(floor_logs) -> None:
         meas.pose_index, np.full(len(meas), -1), meas.range, meas.bearing, meas.time
     )
     with pytest.raises(EstimatorError, match="known data association"):
-        run_ufastslam(log.replace(measurements=hidden, truth=None), np.random.default_rng(0),
-                      UFastSLAMConfig(particles=3))  # fmt: skip
+        run_ufastslam(
+            log.replace(measurements=hidden, truth=None),
+            np.random.default_rng(0),
+            UFastSLAMConfig(particles=3),
+        )
 
 
 def test_range_only_ufastslam_maps_every_beacon_of_a_small_world() -> None:
@@ -394,10 +417,14 @@ def test_joint_proposal_equals_sequential_on_linear_model(rng: np.random.Generat
     C = rng.normal(0, 0.3, (N, L, 2, 2))
     seen = np.ones((N, L), bool)
     seen[1, 2] = False
-    st = UParticles(rng.normal(size=(N, 3)), B @ np.swapaxes(B, -1, -2) + 0.01 * np.eye(3),
-                    mu=rng.normal(size=(N, L, 2)),
-                    Sigma=C @ np.swapaxes(C, -1, -2) + 0.01 * np.eye(2), seen=seen,
-                    log_w=np.zeros(N))  # fmt: skip
+    st = UParticles(
+        rng.normal(size=(N, 3)),
+        B @ np.swapaxes(B, -1, -2) + 0.01 * np.eye(3),
+        mu=rng.normal(size=(N, L, 2)),
+        Sigma=C @ np.swapaxes(C, -1, -2) + 0.01 * np.eye(2),
+        seen=seen,
+        log_w=np.zeros(N),
+    )
     cols = np.array([0, 2, 1])
     z = rng.normal(size=(3, 2))
     R = np.tile(np.diag([0.04, 0.09]), (3, 1, 1))
@@ -419,8 +446,9 @@ def _lever_arm_world(rng: np.random.Generator, steps: int = 60) -> Log:
     often."""
     from slamkit.models import UnicycleModel
 
-    lm = np.array([[3.5, 0.5], [0.5, 5.0], [-2.0, 3.5], [4.0, 6.0], [1.0, 2.5], [1.8, 2.5],
-                   [-1.0, 0.5]])  # fmt: skip
+    lm = np.array(
+        [[3.5, 0.5], [0.5, 5.0], [-2.0, 3.5], [4.0, 6.0], [1.0, 2.5], [1.8, 2.5], [-1.0, 0.5]]
+    )
     offset = (0.4, 0.2, 0.0)
     sensor, model, dt = BearingRangeSensor(offset), UnicycleModel(), 0.1
     sv, sw, sr, sb = 0.1, 0.05, 0.3, 0.05
@@ -431,13 +459,18 @@ def _lever_arm_world(rng: np.random.Generator, steps: int = 60) -> Log:
     z = sensor.h(truth[k], lm[ids]) + rng.standard_normal((len(k), 2)) * [sr, sb]
     times = np.arange(steps + 1) * dt
     return Log(
-        name="lever-arm-world", times=times, controls=u, motion=MotionSpec("velocity"),
+        name="lever-arm-world",
+        times=times,
+        controls=u,
+        motion=MotionSpec("velocity"),
         control_cov=np.diag([sv**2, sw**2]),
         measurements=Measurements(k, np.full(len(k), -1), z[:, 0], z[:, 1], times[k]),
-        meas_cov=np.diag([(sr / 2) ** 2, (sb / 2) ** 2]), initial_pose=np.zeros(3),
-        initial_cov=np.eye(3) * 1e-12, sensor_offset=np.asarray(offset),
+        meas_cov=np.diag([(sr / 2) ** 2, (sb / 2) ** 2]),
+        initial_pose=np.zeros(3),
+        initial_cov=np.eye(3) * 1e-12,
+        sensor_offset=np.asarray(offset),
         truth=Truth(times, truth, {i: lm[i] for i in range(len(lm))}),
-    )  # fmt: skip
+    )
 
 
 @pytest.mark.parametrize("iterations", [1, 3])
@@ -485,8 +518,9 @@ def test_compiled_path_equals_numpy_code_with_ml_association(
     np.testing.assert_array_equal(fast.params["association_ids"], slow.params["association_ids"])
 
 
-@pytest.mark.parametrize(("method", "association"),
-                         [("ufastslam", "known"), ("ufastslam", "ml"), ("hfslam", "known")])  # fmt: skip
+@pytest.mark.parametrize(
+    ("method", "association"), [("ufastslam", "known"), ("ufastslam", "ml"), ("hfslam", "known")]
+)
 def test_control_offset_learns_an_unmodelled_yaw_rate_offset(method: str, association: str) -> None:
     """FastSLAM's planted-offset test (``check_learns_a_yaw_rate_offset``) for UFastSLAM (known
     ids and ML) and Hf SLAM. Measured when written (known ids): without the offset a pose RMSE
@@ -494,8 +528,9 @@ def test_control_offset_learns_an_unmodelled_yaw_rate_offset(method: str, associ
     from slamkit.filtering.hfslam import HfSLAMConfig, run_hfslam
     from tests.helpers.fastslam import check_learns_a_yaw_rate_offset
 
-    run, config = (run_ufastslam, UFastSLAMConfig) if method == "ufastslam" else (
-        run_hfslam, HfSLAMConfig)  # fmt: skip
+    run, config = (
+        (run_ufastslam, UFastSLAMConfig) if method == "ufastslam" else (run_hfslam, HfSLAMConfig)
+    )
 
     def run_with(log: Log, rng: np.random.Generator, sigmas: tuple[float, ...] | None) -> Estimate:
         cfg = config(particles=50, control_bias_sigmas=sigmas, association=association)  # type: ignore[arg-type]

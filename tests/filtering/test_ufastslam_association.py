@@ -83,8 +83,12 @@ def _reference_ml(st, z, R, sensor, us, normal, acc, new, desc=None, sigma_d=Non
                     ll[j, c] += ll_d[j, c]
         free_r, free_l = set(range(M)), set(range(L))
         while True:  # greedy by likelihood inside the acceptance gate
-            cand = [(ll[j, c], j, c) for j in free_r for c in free_l
-                    if D2[j, c] <= (acc3 if dof3[j, c] else acc)]  # fmt: skip
+            cand = [
+                (ll[j, c], j, c)
+                for j in free_r
+                for c in free_l
+                if D2[j, c] <= (acc3 if dof3[j, c] else acc)
+            ]
             if not cand:
                 break
             _, j, c = max(cand)
@@ -94,9 +98,14 @@ def _reference_ml(st, z, R, sensor, us, normal, acc, new, desc=None, sigma_d=Non
         for j in free_r:
             far = all(D2[j, c] > (new3 if dof3[j, c] else new) for c in range(L))
             assoc[i, j] = da.NEW if far else da.REJECT
-        one = UParticles(st.x[i : i + 1], st.P[i : i + 1], mu=st.mu[i : i + 1],
-                         Sigma=st.Sigma[i : i + 1], seen=st.seen[i : i + 1],
-                         log_w=st.log_w[i : i + 1])  # fmt: skip
+        one = UParticles(
+            st.x[i : i + 1],
+            st.P[i : i + 1],
+            mu=st.mu[i : i + 1],
+            Sigma=st.Sigma[i : i + 1],
+            seen=st.seen[i : i + 1],
+            log_w=st.log_w[i : i + 1],
+        )
         rows = [j for j in range(M) if assoc[i, j] >= 0]
         cols = np.array([assoc[i, j] for j in rows], np.int64)
         r, _ = ufastslam_correct(one, cols, z[rows], R[rows], sensor, us, normal[i : i + 1])
@@ -107,8 +116,11 @@ def _reference_ml(st, z, R, sensor, us, normal, acc, new, desc=None, sigma_d=Non
                 m0, _ = init_landmarks(r.x, z[j : j + 1], R[j : j + 1], sensor, us)
                 lms[j] = m0[0, 0]
                 if sigma_d is not None and np.isfinite(desc[j]):
-                    lw += -0.5 * (new3 + np.log(np.linalg.det(2 * np.pi * R[j]))
-                                  + np.log(2 * np.pi * sigma_d**2))  # fmt: skip
+                    lw += -0.5 * (
+                        new3
+                        + np.log(np.linalg.det(2 * np.pi * R[j]))
+                        + np.log(2 * np.pi * sigma_d**2)
+                    )
                 else:
                     lw += -0.5 * (new + np.log(np.linalg.det(2 * np.pi * R[j])))
             elif assoc[i, j] == da.REJECT:
@@ -133,9 +145,16 @@ def test_ml_step_equals_reference_loop(cue: bool, rng: np.random.Generator) -> N
     mu = lm_true[None] + rng.normal(0, 0.3, (N, L, 2))
     A = rng.normal(0, 0.2, (N, L, 2, 2))
     Sigma = A @ np.swapaxes(A, -1, -2) + 0.05 * np.eye(2)
-    st0 = UParticles(x, np.zeros((N, 3, 3)), mu=mu, Sigma=Sigma, seen=seen,
-                     log_w=rng.normal(0, 1, N), counts=np.ones((N, L), np.int64),
-                     ids=np.arange(N * L).reshape(N, L))  # fmt: skip
+    st0 = UParticles(
+        x,
+        np.zeros((N, 3, 3)),
+        mu=mu,
+        Sigma=Sigma,
+        seen=seen,
+        log_w=rng.normal(0, 1, N),
+        counts=np.ones((N, L), np.int64),
+        ids=np.arange(N * L).reshape(N, L),
+    )
     u, dt = np.array([1.0, 0.1]), 0.5
     Qr = matrix_sqrt(np.diag([0.1**2, 0.05**2]), "clip")
     st = predict(st0, model, u, Qr, dt, us)  # a non-zero UKF pose covariance for the gate
@@ -150,10 +169,16 @@ def test_ml_step_equals_reference_loop(cue: bool, rng: np.random.Generator) -> N
         sigma_d = 0.1
         n_d, s_d, d = planted_descriptors(rng, N, L, [0, 2, 3, 5])
         st = replace(st, desc_n=n_d, desc_sum=s_d)
-    res = ml_step(st, z, R, sensor,
-                  lambda g, c, zz, RR: ufastslam_correct(g, c, zz, RR, sensor, us, normal),
-                  next_id=1000, options=MLOptions(prune=False, descriptor_sigma=sigma_d),
-                  descriptors=d)  # fmt: skip
+    res = ml_step(
+        st,
+        z,
+        R,
+        sensor,
+        lambda g, c, zz, RR: ufastslam_correct(g, c, zz, RR, sensor, us, normal),
+        next_id=1000,
+        options=MLOptions(prune=False, descriptor_sigma=sigma_d),
+        descriptors=d,
+    )
     assoc, ref = _reference_ml(st, z, R, sensor, us, normal, acc, new, d, sigma_d)
     np.testing.assert_array_equal(res.assoc, assoc)
     assert (assoc >= 0).any() and (assoc == da.NEW).any()  # both kinds exercised
@@ -192,8 +217,19 @@ def test_known_association_equals_the_pure_core_run_by_hand() -> None:
         sl = m.at_pose(k + 1)
         z = np.column_stack([m.range[sl], m.bearing[sl]])
         normal = rng.standard_normal((8, 3))
-        st = ufastslam_step(st, model, sensor, log.controls[k], Qr, log.dt[k],
-                            m.landmark_id[sl], z, R[: len(z)], us, normal)  # fmt: skip
+        st = ufastslam_step(
+            st,
+            model,
+            sensor,
+            log.controls[k],
+            Qr,
+            log.dt[k],
+            m.landmark_id[sl],
+            z,
+            R[: len(z)],
+            us,
+            normal,
+        )
         st = replace(st, log_w=normalize_log_weights(st.log_w))
         mean, _ = pose_mean_cov(st)
         assert np.array_equal(est.poses[k + 1], mean)
@@ -242,8 +278,13 @@ def _with_spurious(log: Log, at_pose: int, point: tuple[float, float]) -> Log:
     z = BearingRangeSensor().h(log.truth.poses[at_pose], np.asarray(point))
     i = int(np.searchsorted(m.pose_index, at_pose, side="right"))
     ins = lambda a, v: np.insert(a, i, v)  # noqa: E731
-    meas = Measurements(ins(m.pose_index, at_pose), ins(m.landmark_id, -1), ins(m.range, z[0]),
-                        ins(m.bearing, z[1]), ins(m.time, log.times[at_pose]))  # fmt: skip
+    meas = Measurements(
+        ins(m.pose_index, at_pose),
+        ins(m.landmark_id, -1),
+        ins(m.range, z[0]),
+        ins(m.bearing, z[1]),
+        ins(m.time, log.times[at_pose]),
+    )
     t = log.truth
     assert t.association is not None
     truth = Truth(t.times, t.poses, t.landmarks, association=ins(t.association, 99))

@@ -117,8 +117,9 @@ def _particles(rng: np.random.Generator, N: int, L: int, singular: bool) -> uf.U
     seen = rng.random((N, L)) < 0.7
     seen[:, 0] = True  # one landmark every particle has, one none has
     seen[:, 1] = False
-    return uf.UParticles(x, P, mu=mu, Sigma=Sigma, seen=seen,
-                         log_w=np.log(rng.dirichlet(np.ones(N))))  # fmt: skip
+    return uf.UParticles(
+        x, P, mu=mu, Sigma=Sigma, seen=seen, log_w=np.log(rng.dirichlet(np.ones(N)))
+    )
 
 
 def _obs(rng: np.random.Generator, st: uf.UParticles, cols: np.ndarray, sensor):
@@ -195,8 +196,15 @@ def _runner(log: Log, cfg: uf.UFastSLAMConfig, seed: int):
     sensor, Qr, zall, R = uf.prepare(log, cfg)
     runner = uf.make_runner(log, np.random.default_rng(seed), cfg, sensor)
     if isinstance(cfg, HfSLAMConfig):
-        runner = HfSLAMRunner(runner.motion, runner.sensor, cfg, runner.rng, runner.particles,
-                              runner.index, systems=_systems(cfg, 2))  # fmt: skip
+        runner = HfSLAMRunner(
+            runner.motion,
+            runner.sensor,
+            cfg,
+            runner.rng,
+            runner.particles,
+            runner.index,
+            systems=_systems(cfg, 2),
+        )
     return runner, Qr, zall, R
 
 
@@ -207,8 +215,10 @@ def _max_diff(a: uf.UParticles, b: uf.UParticles) -> float:
     (measured 7·10⁻¹⁰ at most)."""
     np.testing.assert_allclose(b.log_w, a.log_w, rtol=0, atol=1e-8)
     w = [np.exp(normalize_log_weights(p.log_w)) for p in (a, b)]
-    return max([float(np.abs(getattr(a, f) - getattr(b, f)).max())
-                for f in ("x", "P", "mu", "Sigma")] + [float(np.abs(w[0] - w[1]).max())])  # fmt: skip
+    return max(
+        [float(np.abs(getattr(a, f) - getattr(b, f)).max()) for f in ("x", "P", "mu", "Sigma")]
+        + [float(np.abs(w[0] - w[1]).max())]
+    )
 
 
 CONFIGS = {
@@ -253,8 +263,9 @@ def test_hfslam_with_cuckoo_search_kernel_equals_numpy_step_by_step(floor_log: L
     meas = floor_log.measurements
     sl = meas.at_pose(0)
     cols = np.array([runner.slot(int(i)) for i in meas.landmark_id[sl]], dtype=np.int64)
-    runner.particles, _ = uf.observe_landmarks(runner.particles, cols, zall[sl], R[sl],
-                                               runner.sensor, runner.us, 1)  # fmt: skip
+    runner.particles, _ = uf.observe_landmarks(
+        runner.particles, cols, zall[sl], R[sl], runner.sensor, runner.us, 1
+    )
     runner.finish(resample_now=False)
     worst = 0.0
     for k in range(floor_log.num_poses - 1):
@@ -263,12 +274,19 @@ def test_hfslam_with_cuckoo_search_kernel_equals_numpy_step_by_step(floor_log: L
         if twin.adapt is not None:
             twin.adapt.compiled = True
         sl = meas.at_pose(k + 1)
-        args = (floor_log.controls[k], Qr[k], floor_log.dt[k], meas.landmark_id[sl], zall[sl],
-                R[sl])  # fmt: skip
+        args = (
+            floor_log.controls[k],
+            Qr[k],
+            floor_log.dt[k],
+            meas.landmark_id[sl],
+            zall[sl],
+            R[sl],
+        )
         ma, _ = runner.step(*args)
         mb, _ = twin.step(*args)
-        assert runner.last_resample is None or np.array_equal(runner.last_resample,
-                                                              twin.last_resample)  # fmt: skip
+        assert runner.last_resample is None or np.array_equal(
+            runner.last_resample, twin.last_resample
+        )
         worst = max(worst, _max_diff(runner.particles, twin.particles), np.abs(ma - mb).max())
         assert runner.adapt is not None and twin.adapt is not None
         np.testing.assert_allclose(twin.adapt.r, runner.adapt.r, rtol=1e-9, atol=0)
@@ -302,11 +320,21 @@ def test_kernels_import_and_run_where_no_cache_directory_is_writable(tmp_path) -
         "assert k.psd_roots(S, out, 1e-12, 1e-12) == -1\n"
         "print(json.dumps(out.tolist()))\n"
     )
-    env = dict(os.environ, NUMBA_CACHE_DIR="/proc/slamkit-no-cache",
-               NUMBA_CACHE_LOCATOR_CLASSES="UserProvidedCacheLocator")  # fmt: skip
-    res = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
-                         cwd=tmp_path, timeout=300)  # fmt: skip
+    env = dict(
+        os.environ,
+        NUMBA_CACHE_DIR="/proc/slamkit-no-cache",
+        NUMBA_CACHE_LOCATOR_CLASSES="UserProvidedCacheLocator",
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code],
+        env=env,
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+    )
     assert res.returncode == 0, res.stderr
     L = np.array(json.loads(res.stdout))
-    np.testing.assert_allclose(L[0], np.linalg.cholesky(np.array([[4.0, 2.0], [2.0, 5.0]])),
-                               rtol=1e-12)  # fmt: skip
+    np.testing.assert_allclose(
+        L[0], np.linalg.cholesky(np.array([[4.0, 2.0], [2.0, 5.0]])), rtol=1e-12
+    )

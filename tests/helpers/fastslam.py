@@ -14,7 +14,7 @@ from slamkit.types import Estimate, Log
 from .worlds import small_world
 
 
-def reference_step(ps, model, sensor, u, Q, dt, cols, z, R, variant, draws, motion_noise="control"):  # type: ignore[no-untyped-def]  # fmt: skip
+def reference_step(ps, model, sensor, u, Q, dt, cols, z, R, variant, draws, motion_noise="control"):  # type: ignore[no-untyped-def]
     """FastSLAM 1.0 / 2.0 written particle by particle, observation by observation."""
     N = len(ps.poses)
     poses, mu, Sig = ps.poses.copy(), ps.mu.copy(), ps.Sigma.copy()

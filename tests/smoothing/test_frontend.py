@@ -45,21 +45,34 @@ def square_run(rng: np.random.Generator, steps: int = 200, clutter: int = 0) -> 
         for lid, m in enumerate(LANDMARKS):
             z = sensor.h(truth[k], m)
             if z[0] <= 25.0:
-                rows.append((k, lid, z[0] + 0.1 * rng.standard_normal(),
-                             wrap(z[1] + 0.01 * rng.standard_normal())))  # fmt: skip
+                rows.append(
+                    (
+                        k,
+                        lid,
+                        z[0] + 0.1 * rng.standard_normal(),
+                        wrap(z[1] + 0.01 * rng.standard_normal()),
+                    )
+                )
         if k in clutter_at:
             rows.append((k, 99 + k, rng.uniform(2, 20), rng.uniform(-np.pi, np.pi)))
     a = np.array(rows)
-    meas = Measurements(a[:, 0].astype(np.int64), a[:, 1].astype(np.int64), a[:, 2], a[:, 3],
-                        a[:, 0].astype(float))  # fmt: skip
+    meas = Measurements(
+        a[:, 0].astype(np.int64), a[:, 1].astype(np.int64), a[:, 2], a[:, 3], a[:, 0].astype(float)
+    )
     return Log(
-        name="square", times=np.arange(steps + 1, dtype=float), controls=u,
-        motion=MotionSpec("odometry"), control_cov=np.diag(sig**2), measurements=meas,
-        meas_cov=np.diag([0.1**2, 0.01**2]), initial_pose=np.zeros(3),
+        name="square",
+        times=np.arange(steps + 1, dtype=float),
+        controls=u,
+        motion=MotionSpec("odometry"),
+        control_cov=np.diag(sig**2),
+        measurements=meas,
+        meas_cov=np.diag([0.1**2, 0.01**2]),
+        initial_pose=np.zeros(3),
         initial_cov=np.diag([1e-6, 1e-6, 1e-8]),
-        truth=Truth(np.arange(steps + 1, dtype=float), truth,
-                    {i: m for i, m in enumerate(LANDMARKS)}),
-    )  # fmt: skip
+        truth=Truth(
+            np.arange(steps + 1, dtype=float), truth, {i: m for i, m in enumerate(LANDMARKS)}
+        ),
+    )
 
 
 def _true_ids(log: Log) -> np.ndarray:
@@ -201,8 +214,9 @@ def test_isam2_acceptance_gate_at_its_own_r_rejects_rather_than_creating(
     rows on this seed, none at scale 1); the bound is 5 %."""
     hidden = hide_associations(square_run(rng))
     base = isam2(hidden, Isam2Config(association="nn", covariances="none"))
-    tight = isam2(hidden, Isam2Config(association="nn", covariances="none",
-                                      assoc_accept_scale=0.25))  # fmt: skip
+    tight = isam2(
+        hidden, Isam2Config(association="nn", covariances="none", assoc_accept_scale=0.25)
+    )
     true = _true_ids(hidden)
     s0 = score_association(associations(base), true)
     s1 = score_association(associations(tight), true)
@@ -250,9 +264,10 @@ def victoria_head(shared_data: Any) -> Log:
 def victoria_front_ends(victoria_head: Log) -> dict[str, Estimate]:
     """iSAM2's nearest-neighbour front end on ``victoria_head`` with each factorization
     (``cholesky``, ``qr``): the runs the tests below compare with (each made once)."""
-    return {f: isam2(victoria_head, Isam2Config(association="nn", covariances="none",
-                                                factorization=f))  # type: ignore[arg-type]
-            for f in ("cholesky", "qr")}  # fmt: skip
+    return {
+        f: isam2(victoria_head, Isam2Config(association="nn", covariances="none", factorization=f))  # type: ignore[arg-type]
+        for f in ("cholesky", "qr")
+    }
 
 
 @pytest.mark.xdist_group("victoria-front-ends")
@@ -294,7 +309,8 @@ def test_sam_refuses_the_ids_of_a_failed_front_end(
     def front_end(log: Log, cfg: Isam2Config) -> Estimate:
         assert log is victoria_head
         assert dataclasses.replace(cfg, factorization="cholesky") == Isam2Config(
-            association="nn", covariances="none", factorization="cholesky")  # fmt: skip
+            association="nn", covariances="none", factorization="cholesky"
+        )
         return victoria_front_ends["cholesky"]
 
     monkeypatch.setattr(smoothers, "isam2", front_end)

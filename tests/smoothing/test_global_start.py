@@ -110,4 +110,3 @@ def test_global_strategy_reaches_the_minimum_where_plain_lm_from_random_starts_d
         ref = np.array([reference.landmarks[i] for i in sorted(reference.landmarks)])
         assert np.abs(lm - ref).max() < 0.05
     assert plain_hits <= 2
-

@@ -150,10 +150,11 @@ def test_gates_follow_the_factors_unless_told_otherwise() -> None:
     wide = isam2(hidden, dataclasses.replace(base, assoc_meas_scale=1.0))
     known = with_associations(log, associations(wide))
     gap = {
-        s: float(np.abs(sam(known, SamConfig(covariances="none", meas_scale=s)).poses
-                        - wide.poses).max())
+        s: float(
+            np.abs(sam(known, SamConfig(covariances="none", meas_scale=s)).poses - wide.poses).max()
+        )
         for s in (0.8, 1.0)
-    }  # fmt: skip
+    }
     assert gap[0.8] < 1e-3 and gap[1.0] > 10.0 * gap[0.8], gap
     with pytest.raises(EstimatorError, match="assoc_meas_scale"):
         Isam2Config(assoc_meas_scale=-1.0)
@@ -207,8 +208,11 @@ def test_tail_fraction_tells_heavy_tails_from_gaussian_errors() -> None:
         hit = rng.random(len(m)) < 0.05
         sr = np.sqrt(log.meas_cov[0, 0])
         bad = m.range + np.where(hit, 10.0 * sr, 0.0)  # long, so no range goes negative
-        fit = fit_noise_scales(log.replace(measurements=dataclasses.replace(m, range=bad)), CFG,
-                               rng=np.random.default_rng(0))  # fmt: skip
+        fit = fit_noise_scales(
+            log.replace(measurements=dataclasses.replace(m, range=bad)),
+            CFG,
+            rng=np.random.default_rng(0),
+        )
         assert fit.steps[-1].tail["measurement"] >= 0.025, (seed, fit.steps[-1].tail, hit.mean())
 
 

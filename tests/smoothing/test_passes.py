@@ -107,8 +107,11 @@ def test_fit_recovers_the_within_and_between_pass_noise() -> None:
     sd_p = 0.0
     for seed in range(6):
         log = pass_world(np.random.default_rng(100 + seed), laps=8, sigma_p=0.3)
-        fit = fit_noise_scales(log, dataclasses.replace(CFG, pass_offset_sigma=0.1, pass_gap=GAP),
-                               rng=np.random.default_rng(seed))  # fmt: skip
+        fit = fit_noise_scales(
+            log,
+            dataclasses.replace(CFG, pass_offset_sigma=0.1, pass_gap=GAP),
+            rng=np.random.default_rng(seed),
+        )
         assert fit.converged
         red = fit.steps[-1].redundancy
         sd_p = float(np.sqrt(2 / red["pass"]))
@@ -130,9 +133,10 @@ def test_the_pass_model_places_the_poses_better_when_passes_are_offset() -> None
     for seed in range(5):
         log = pass_world(np.random.default_rng(200 + seed), laps=8, sigma_p=0.3)
         err = {}
-        for name, cfg in (("plain", CFG),
-                          ("passes", dataclasses.replace(CFG, pass_offset_sigma=0.3,
-                                                         pass_gap=GAP))):  # fmt: skip
+        for name, cfg in (
+            ("plain", CFG),
+            ("passes", dataclasses.replace(CFG, pass_offset_sigma=0.3, pass_gap=GAP)),
+        ):
             est = sam(log, cfg)
             d = est.poses[:, :2] - log.truth.poses[:, :2]
             err[name] = float(np.sqrt(np.mean(np.sum(d**2, axis=1))))
@@ -144,9 +148,14 @@ def test_the_pass_model_places_the_poses_better_when_passes_are_offset() -> None
 
 
 def _front_end(sigma_p: float, marginals: str = "joint") -> Isam2Config:
-    return Isam2Config(covariances="none", association="nn", assoc_prune=False,
-                       pass_offset_sigma=sigma_p, pass_gap=GAP,
-                       assoc_marginals=marginals)  # type: ignore[arg-type]  # fmt: skip
+    return Isam2Config(
+        covariances="none",
+        association="nn",
+        assoc_prune=False,
+        pass_offset_sigma=sigma_p,
+        pass_gap=GAP,
+        assoc_marginals=marginals,
+    )  # type: ignore[arg-type]
 
 
 @functools.cache
@@ -169,8 +178,10 @@ def test_front_end_with_passes_equals_batch_sam_on_its_ids() -> None:
     log, est = _pass_world(5), _front_end_run(5, 0.3)
     assert "failure" not in est.params
     ids = associations(est)
-    batch = sam(with_associations(log, ids), SamConfig(covariances="none", pass_offset_sigma=0.3,
-                                                      pass_gap=GAP))  # fmt: skip
+    batch = sam(
+        with_associations(log, ids),
+        SamConfig(covariances="none", pass_offset_sigma=0.3, pass_gap=GAP),
+    )
     np.testing.assert_allclose(est.poses, batch.poses, atol=1e-3)
 
 

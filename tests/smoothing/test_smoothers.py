@@ -57,9 +57,12 @@ def simulate(
             rows.append((k, lid, r, b))
     rows_a = np.array(rows)
     meas = Measurements(
-        rows_a[:, 0].astype(np.int64), rows_a[:, 1].astype(np.int64), rows_a[:, 2], rows_a[:, 3],
+        rows_a[:, 0].astype(np.int64),
+        rows_a[:, 1].astype(np.int64),
+        rows_a[:, 2],
+        rows_a[:, 3],
         rows_a[:, 0].astype(float),
-    )  # fmt: skip
+    )
     return Log(
         name="sim-square",
         times=np.arange(steps + 1, dtype=float),
@@ -80,10 +83,16 @@ def simulate(
 def _unicycle_log(rng: np.random.Generator, steps: int = 30) -> Log:
     u = np.column_stack([np.full(steps, 1.0), 0.2 * np.sin(np.arange(steps) / 3.0)])
     return Log(
-        name="uni", times=np.arange(steps + 1) * 0.5, controls=u, motion=MotionSpec("velocity"),
-        control_cov=np.diag([0.05**2, 0.02**2]), measurements=Measurements.empty(),
-        meas_cov=np.eye(2), initial_pose=np.zeros(3), initial_cov=np.eye(3) * 1e-6,
-    )  # fmt: skip
+        name="uni",
+        times=np.arange(steps + 1) * 0.5,
+        controls=u,
+        motion=MotionSpec("velocity"),
+        control_cov=np.diag([0.05**2, 0.02**2]),
+        measurements=Measurements.empty(),
+        meas_cov=np.eye(2),
+        initial_pose=np.zeros(3),
+        initial_cov=np.eye(3) * 1e-6,
+    )
 
 
 # ------------------------------------------------------------------------------------ closed forms
@@ -124,8 +133,14 @@ def test_noise_free_offset_sensor_recovers_truth() -> None:
     """Sensor offset handled: with (almost) noise-free data SAM returns the true poses and map."""
     rng = np.random.default_rng(2)
     for range_only in (True, False):
-        log = simulate(rng, steps=120, range_only=range_only, offset=(0.5, 0.2, 0.3),
-                       sigmas=(1e-4, 1e-4, 1e-5), range_sigma=1e-3)  # fmt: skip
+        log = simulate(
+            rng,
+            steps=120,
+            range_only=range_only,
+            offset=(0.5, 0.2, 0.3),
+            sigmas=(1e-4, 1e-4, 1e-5),
+            range_sigma=1e-3,
+        )
         est = sam(log, SamConfig(covariances="none", landmark_init="multilateration"))
         assert np.abs(est.poses[:, :2] - log.truth.poses[:, :2]).max() < 0.01
         for lid, m in BEACONS.items():
@@ -197,8 +212,10 @@ def test_range_bias_estimated_in_graph() -> None:
     with_bias = sam(log, SamConfig(covariances="none", range_bias="sensor"))
     without = sam(log, SamConfig(covariances="none"))
     assert abs(with_bias.params["range_bias_estimate"]["c0"] - 2.0) < 0.15
-    err = [np.linalg.norm(e.poses[:, :2] - log.truth.poses[:, :2], axis=1).mean()
-           for e in (with_bias, without)]  # fmt: skip
+    err = [
+        np.linalg.norm(e.poses[:, :2] - log.truth.poses[:, :2], axis=1).mean()
+        for e in (with_bias, without)
+    ]
     assert err[0] < 0.5 * err[1]
 
 
@@ -354,8 +371,13 @@ def _with_weak_beacon(log: Log) -> Log:
     pi = np.concatenate([m.pose_index[keep], extra_k])
     order = np.argsort(pi, kind="stable")
     cat = lambda a, b: np.concatenate([a, b])[order]  # noqa: E731
-    meas = Measurements(pi[order], cat(m.landmark_id, [7, 7]), cat(m.range, [5.0, 5.1]),
-                        cat(m.bearing, [np.nan, np.nan]), cat(m.time, extra_k.astype(float)))  # fmt: skip
+    meas = Measurements(
+        pi[order],
+        cat(m.landmark_id, [7, 7]),
+        cat(m.range, [5.0, 5.1]),
+        cat(m.bearing, [np.nan, np.nan]),
+        cat(m.time, extra_k.astype(float)),
+    )
     return log.replace(measurements=meas, meas_cov=log.meas_cov)
 
 
@@ -495,8 +517,9 @@ def test_online_covariance_is_the_batch_marginal_of_the_data_so_far() -> None:
         s = sam(head(log, k), SamConfig(covariances="poses"))
         P = s.pose_covariances[k]
         assert np.abs(oc[k] - P).max() <= 0.01 * np.abs(P).max(), k
-    dec = isam2(log, Isam2Config(covariances="none", online_covariances=True,
-                                 decimation="measurements"))  # fmt: skip
+    dec = isam2(
+        log, Isam2Config(covariances="none", online_covariances=True, decimation="measurements")
+    )
     assert dec.params["updates"] < 0.6 * e.params["updates"]
     d = np.abs(dec.online_pose_covariances - oc).max(axis=(1, 2))
     assert (d <= 0.03 * np.abs(oc).max(axis=(1, 2))).all()
@@ -510,8 +533,12 @@ def test_control_noise_per_metre_is_proportional_to_distance() -> None:
     u = np.array(log.controls)
     u[5] = 0.0  # standing still
     log = log.replace(controls=u)
-    opts = GraphOptions(control_sigmas=(0.05, 0.05, 0.01), control_noise_unit="metre",
-                        control_floor_sigmas=(1e-3, 1e-3, 1e-4), odometry_floor_sigma=0.0)  # fmt: skip
+    opts = GraphOptions(
+        control_sigmas=(0.05, 0.05, 0.01),
+        control_noise_unit="metre",
+        control_floor_sigmas=(1e-3, 1e-3, 1e-4),
+        odometry_floor_sigma=0.0,
+    )
     p = build_problem(log, opts)
     np.testing.assert_allclose(np.diag(p.odometry.cov[5]), [1e-6, 1e-6, 1e-8], rtol=1e-9)
     d = np.hypot(*u[3, :2])
@@ -547,8 +574,9 @@ def test_range_scale_equals_the_unscaled_problem() -> None:
     log = simulate(np.random.default_rng(22), steps=120)
     s = 1.07
     a = sam(log, SamConfig(covariances="none", range_sigma=0.3))
-    b = sam(_scaled_ranges(log, s), SamConfig(covariances="none", range_sigma=0.3 * s,
-                                              range_scale=s))  # fmt: skip
+    b = sam(
+        _scaled_ranges(log, s), SamConfig(covariances="none", range_sigma=0.3 * s, range_scale=s)
+    )
     np.testing.assert_allclose(a.poses, b.poses, atol=1e-7)
     for lid, m in a.landmarks.items():
         np.testing.assert_allclose(m, b.landmarks[lid], atol=1e-7)
@@ -618,12 +646,16 @@ def test_range_scale_variable_estimated_in_graph() -> None:
     (false alarm ~0.3 % per seed; this seed gives 0.064), and the mean pose error improves
     2.5-10x on every one of those seeds (the bound asks for 2x)."""
     log = _scaled_ranges(simulate(np.random.default_rng(23), range_sigma=0.3), 1.07)
-    with_scale = sam(log, SamConfig(covariances="none", range_bias="scale", bias_prior_sigma=0.2,
-                                    revote_rounds=3))  # fmt: skip
+    with_scale = sam(
+        log,
+        SamConfig(covariances="none", range_bias="scale", bias_prior_sigma=0.2, revote_rounds=3),
+    )
     without = sam(log, SamConfig(covariances="none", revote_rounds=3))
     assert abs(with_scale.params["range_bias_estimate"]["s0"] - 0.07) < 0.02
-    err = [np.linalg.norm(e.poses[:, :2] - log.truth.poses[:, :2], axis=1).mean()
-           for e in (with_scale, without)]  # fmt: skip
+    err = [
+        np.linalg.norm(e.poses[:, :2] - log.truth.poses[:, :2], axis=1).mean()
+        for e in (with_scale, without)
+    ]
     assert err[0] < 0.5 * err[1]
 
 
@@ -642,8 +674,9 @@ def test_heading_bias_profile_finds_a_gyro_drift() -> None:
     b = est.params["heading_rate_bias"]
     assert abs(b - (-0.002)) < 0.0005, b
     assert len(est.params["heading_bias_profile"]) == len(grid)
-    err = [np.linalg.norm(e.poses[:, :2] - log.truth.poses[:, :2], axis=1).mean()
-           for e in (est, plain)]  # fmt: skip
+    err = [
+        np.linalg.norm(e.poses[:, :2] - log.truth.poses[:, :2], axis=1).mean() for e in (est, plain)
+    ]
     assert err[0] < err[1]
     with pytest.raises(EstimatorError, match="heading_bias_grid"):
         SamConfig(heading_bias_grid=(0.0, 0.1))
@@ -680,10 +713,14 @@ def test_sam_meets_the_plaza_goals_calibrated_on_the_other_run(
     fit = fit_range_model(ds.load(other))
     log = ds.load(run)
     cfg = SamConfig(
-        covariances="none", control_sigmas=sigmas, control_noise_unit="metre",
-        control_floor_sigmas=(0.001, 0.001, 0.0001), range_scale=fit.scale_only,
-        range_sigma=fit.sigma_scale_only, revote_rounds=3,
-    )  # fmt: skip
+        covariances="none",
+        control_sigmas=sigmas,
+        control_noise_unit="metre",
+        control_floor_sigmas=(0.001, 0.001, 0.0001),
+        range_scale=fit.scale_only,
+        range_sigma=fit.sigma_scale_only,
+        revote_rounds=3,
+    )
     m = evaluate(sam(log, cfg), log, alignment="se2")
     assert m.ate_mean <= goal[0] and m.map_mean <= goal[1], (m.ate_mean, m.map_mean)
 
@@ -795,8 +832,9 @@ def test_measurement_decimation_leaves_out_a_grid_pose_a_fraction_of_a_step_away
     t[41:] += 0.001 - 1.0  # pose 41 is 1 ms after pose 40 (a grid pose of decimate_every=20)
     t[42:] += 1.0 - 0.001
     meas = log.measurements
-    rows = Measurements(np.full(2, 41), np.array([0, 1]), meas.range[:2], meas.bearing[:2],
-                        np.full(2, t[41]))  # fmt: skip
+    rows = Measurements(
+        np.full(2, 41), np.array([0, 1]), meas.range[:2], meas.bearing[:2], np.full(2, t[41])
+    )
     tiny = log.replace(times=t, measurements=rows, meas_cov=log.meas_cov, truth=None)
     k = kept_poses(tiny, GraphOptions(decimation="measurements", decimate_every=20))
     assert 41 in k and 40 not in k

@@ -101,9 +101,10 @@ def test_occluded_door_jambs_are_dropped() -> None:
     log = load("sim-home", seed=1)
     m = log.measurements
     blocked = segment_blocked(
-        log.truth.poses[m.pose_index, :2], [log.truth.landmarks[i] for i in m.landmark_id],
+        log.truth.poses[m.pose_index, :2],
+        [log.truth.landmarks[i] for i in m.landmark_id],
         HOME_WALLS,
-    )  # fmt: skip
+    )
     assert len(m) > 0 and not blocked.any()
     assert log.meta["occluded_measurements"] > 0
 
@@ -156,8 +157,10 @@ def test_counts_closed_form() -> None:
     np.testing.assert_array_equal(c, expected)
     e = emission_counts(s, [np.array([1, 1, 0, 0, 1]), np.array([0, 0])], 3, 2)
     np.testing.assert_array_equal(e, [[0, 2], [3, 0], [1, 1]])
-    poses = [np.array([[0, 0, 0], [1, 0, 0], [2, 0, np.pi / 2], [3, 0, 0], [4, 0, 0.0]]),
-             np.zeros((2, 3))]  # fmt: skip
+    poses = [
+        np.array([[0, 0, 0], [1, 0, 0], [2, 0, np.pi / 2], [3, 0, 0], [4, 0, 0.0]]),
+        np.zeros((2, 3)),
+    ]
     sums, counts = transition_points(poses, s, 3)
     assert counts[0, 1] == 1 and counts[1, 2] == 1
     np.testing.assert_allclose(sums[0, 1], [1.5, 0, np.cos(np.pi / 4), np.sin(np.pi / 4)])
