@@ -44,7 +44,16 @@ def check_array(
     ``None`` in ``shape`` matches any length.
     """
     try:
-        arr: NDArray[Any] = np.array(value, dtype=dtype, copy=True)
+        given = np.asarray(value)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise field_error(source, f"field '{name}' is not a numeric array ({exc})") from None
+    if np.issubdtype(dtype, np.integer) and given.dtype.kind == "f":
+        whole = np.isfinite(given) & (given == np.round(given))
+        if not whole.all():  # a cast would turn NaN or 2.5 into some integer
+            row = int(np.argwhere(~whole)[0][0]) if given.ndim else 0
+            raise field_error(source, f"field '{name}' must hold integers (row {row})")
+    try:
+        arr: NDArray[Any] = np.array(given, dtype=dtype, copy=True)
     except (TypeError, ValueError, OverflowError) as exc:
         raise field_error(source, f"field '{name}' is not a numeric array ({exc})") from None
     mismatch = arr.ndim != len(shape) or any(

@@ -278,3 +278,13 @@ def test_select_measurements_keeps_each_rows_r_and_true_id_with_it():
         np.testing.assert_array_equal(sub.truth.association, rows)
         assert sub.num_poses == log.num_poses
         np.testing.assert_array_equal(sub.truth.poses, t.poses)
+
+
+@pytest.mark.parametrize("bad", [np.nan, 2.5, np.inf])
+def test_an_integer_field_given_a_non_integral_float_is_refused(bad: float) -> None:
+    """A cast would turn NaN, inf or 2.5 into some integer (with only a RuntimeWarning)."""
+    from slamkit.fields import check_array
+
+    with pytest.raises(DatasetError, match="field 'ids' must hold integers \\(row 1\\)"):
+        check_array("here", "ids", np.array([1.0, bad]), (None,), np.int64)
+    np.testing.assert_array_equal(check_array("here", "ids", [1.0, 2.0], (None,), np.int64), [1, 2])
