@@ -636,26 +636,8 @@ def _map_section(
         rec.update(_stats_values("map", m.errors))
 
 
-_NEES_NAMES = [
-    "nees_n",
-    "nees_dof",
-    "nees_mean",
-    "nees_median",
-    "nees_p90",
-    "nees_frac_above",
-    "nees_n_missing",
-    "nees_n_singular",
-    "nees_first_invalid",
-    "anees",
-    "anees_runs",
-    "anees_lo",
-    "anees_hi",
-    "anees_frac_inside",
-    "ci_mean",
-    "ci_median",
-    "ci_max",
-    "ci_frac_above_1",
-]
+#: the consistency section of :data:`FIELDS` (NEES, ANEES, consistency index)
+_NEES_NAMES = list(FIELDS[FIELDS.index("nees_n") : FIELDS.index("ci_frac_above_1") + 1])
 
 
 def _consistency_section(
