@@ -84,7 +84,9 @@ class SamConfig(GraphOptions):
         end that found the ids (the same graph, so the batch solve can only refine its
         minimum). ``auto`` (the default) is ``front_end`` with unknown association, which has
         that estimate anyway, and ``dead_reckoning`` with known ids; the config holds the one
-        chosen. From dead reckoning, Victoria Park's batch solve stopped at 364× its front end's
+        chosen. Where the optimiser cannot take a single step from dead reckoning (zero
+        iterations: the estimate would be the start), the incremental start is solved too and
+        the lower error kept (``params["initial_fallback"]``). From dead reckoning, Victoria Park's batch solve stopped at 364× its front end's
         error (73 m against the GPS, ``benchmarks/results/cli-victoria-defaults-2026-12-22.md``).
         ``random``: every pose and landmark uniform over the site, headings uniform
         (:func:`~slamkit.smoothing.global_start.random_values`, from the run's generator), the test
@@ -501,6 +503,19 @@ def sam_known(
         ]
     else:
         result, err_result, iterations, details = solve(initial, "")
+    fallback = None
+    if config.initial == "dead_reckoning" and iterations == 0 and len(problem.kept) > 1:
+        # the optimiser could not take one step from dead reckoning (every trial step raised the
+        # error: sim-pythonrobotics' unmodelled yaw-rate offset can do it), so the estimate would
+        # be the start itself: the incremental start is solved too and the lower error kept
+        kept_graph, kept_initial = graph, initial
+        graph, initial, n_prefix = incremental_initial(problem, config, solve_log, prefix)
+        cand = solve(initial, "incremental")
+        if cand[1] < err_result:
+            result, err_result, iterations, details = cand
+            solves, fallback = n_prefix, "incremental"
+        else:
+            graph, initial = kept_graph, kept_initial
     moved = details["revotes"]
     t_opt, t_revote = timing["optimize"], timing["revote"]
     t_solve = time.perf_counter() - t0 - t_build
@@ -528,6 +543,7 @@ def sam_known(
         "initial_error": total_error(graph, initial),
         "global_candidates": candidates,
         "global_start": details.get("start"),
+        "initial_fallback": fallback,
         "final_error": err_result,
         "range_bias_estimate": sol.biases,
         "marginals_factorization": sol.marginals_factorization,

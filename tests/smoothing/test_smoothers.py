@@ -840,3 +840,21 @@ def test_measurement_decimation_leaves_out_a_grid_pose_a_fraction_of_a_step_away
     assert 41 in k and 40 not in k
     assert {0, 20, 60, 200} <= set(k.tolist())
     assert np.diff(t[k]).min() >= 0.5
+
+
+def test_sam_from_dead_reckoning_that_cannot_step_solves_the_incremental_start_too() -> None:
+    """On this sim-pythonrobotics world (its unmodelled yaw-rate offset drawn large) the
+    optimiser takes no step from dead reckoning: SAM at its defaults then solves the incremental
+    start too and reaches iSAM2's minimum (every pose within 1 cm); where the first solve moves,
+    nothing else is tried."""
+    from slamkit.datasets import load
+
+    log = load("sim-pythonrobotics", seed=8365476538346940116)
+    plain = sam(log, SamConfig(covariances="none", initial="incremental"))
+    est = sam(log, SamConfig(covariances="none"))
+    assert est.params["initial_fallback"] == "incremental"
+    ref = isam2(log, Isam2Config(covariances="none"))
+    assert np.linalg.norm(est.poses[:, :2] - ref.poses[:, :2], axis=1).max() < 0.01
+    np.testing.assert_allclose(est.poses, plain.poses, atol=1e-9)
+    ordinary = sam(load("sim-pythonrobotics", seed=0), SamConfig(covariances="none"))
+    assert ordinary.params["initial_fallback"] is None and ordinary.params["iterations"] > 0
