@@ -47,6 +47,12 @@ from matplotlib.figure import Figure
 from numpy.typing import NDArray
 
 from slamkit.datasets import load
+from slamkit.datasets.linear_world import (
+    LinearWorld,
+    fastslam_linear,
+    kalman_posterior,
+    one_ancestor_variance,
+)
 from slamkit.datasets.simulator import SimConfig, simulate
 from slamkit.datasets.worlds import pythonrobotics_world
 from slamkit.evaluation import align, chi2_bounds, match_truth, nees
@@ -57,7 +63,7 @@ from slamkit.filtering.common import filter_noise, weighted_pose_mean_cov
 from slamkit.filtering.fastslam import FastSLAM, FastSLAMConfig
 from slamkit.filtering.resampling import effective_sample_size
 from slamkit.geometry import circular_mean, pose_residual
-from slamkit.models import BearingRangeSensor, OdometryModel, RangeSensor, motion_model
+from slamkit.models import BearingRangeSensor, RangeSensor, motion_model
 from slamkit.plotting import save_figure
 from slamkit.types import Estimate, Log
 
@@ -334,136 +340,6 @@ def part_diag(args: argparse.Namespace) -> dict[str, Any]:
 # ----------------------------------------------------------------------------- linear world
 
 
-class RelativePositionSensor(BearingRangeSensor):
-    """``z = m − p``: the landmark's position relative to the robot's, in the world frame (the
-    robot's heading stays 0), with ``H_x = [−I 0]``, ``H_m = I``. A subclass of the bearing-range
-    sensor only so that FastSLAM starts landmarks from it (inverse model ``m = p + z``)."""
-
-    def h(self, pose: Any, landmark: Any) -> FloatArray:
-        return np.asarray(landmark, dtype=float) - np.asarray(pose, dtype=float)[..., :2]
-
-    def jacobians(self, pose: Any, landmark: Any) -> tuple[FloatArray, FloatArray]:
-        lead = np.broadcast_shapes(np.shape(pose)[:-1], np.shape(landmark)[:-1])
-        Hx = np.zeros((*lead, 2, 3))
-        Hx[..., 0, 0] = Hx[..., 1, 1] = -1.0
-        return Hx, np.broadcast_to(np.eye(2), (*lead, 2, 2)).copy()
-
-    def h_and_jacobians(
-        self, pose: Any, landmark: Any
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        return (self.h(pose, landmark), *self.jacobians(pose, landmark))
-
-    def residual(self, z: Any, z_hat: Any) -> FloatArray:
-        return np.asarray(z, dtype=float) - np.asarray(z_hat, dtype=float)
-
-    def inverse(self, pose: Any, z: Any) -> FloatArray:
-        return np.asarray(pose, dtype=float)[..., :2] + np.asarray(z, dtype=float)
-
-    def inverse_jacobians(self, pose: Any, z: Any) -> tuple[FloatArray, FloatArray]:
-        Hx, Hm = self.jacobians(pose, z)
-        return -Hx, Hm
-
-
-@dataclasses.dataclass(frozen=True)
-class LinearWorld:
-    """A robot driven round a circle by world-frame position increments with white noise ``q``
-    [m per step, each axis], landmarks on both sides of it seen within ``r_max`` as relative
-    positions with noise ``r`` [m, each axis]."""
-
-    steps: int = 400
-    loops: int = 4
-    radius: float = 10.0
-    n_landmarks: int = 12
-    r_max: float = 7.0
-    q: float = 0.05
-    r: float = 0.2
-
-    def draw(self, rng: np.random.Generator) -> tuple[FloatArray, FloatArray, list[Any]]:
-        """True positions ``(K+1, 2)`` from the origin, recorded increments ``(K, 2)``, observations per step."""
-        a = np.linspace(0.0, 2 * np.pi * self.loops, self.steps + 1)
-        centre = np.array([-self.radius, 0.0])  # the robot starts at the origin
-        truth = centre + self.radius * np.column_stack([np.cos(a), np.sin(a)])
-        b = np.linspace(0.0, 2 * np.pi, self.n_landmarks, endpoint=False)
-        rad = self.radius + 2.0 * (-1.0) ** np.arange(self.n_landmarks)
-        lms = centre + np.column_stack([rad * np.cos(b), rad * np.sin(b)])
-        u = np.diff(truth, axis=0) + self.q * rng.standard_normal((self.steps, 2))
-        obs = []
-        for k in range(1, self.steps + 1):
-            ids = np.flatnonzero(np.hypot(*(lms - truth[k]).T) < self.r_max)
-            obs.append((ids, lms[ids] - truth[k] + self.r * rng.standard_normal((len(ids), 2))))
-        return truth, u, obs
-
-
-def kalman(world: LinearWorld, u: FloatArray, obs: list[Any]) -> tuple[FloatArray, FloatArray]:
-    """The exact posterior of the position per step: the Kalman filter of ``[p; m_1 … m_L]`` (a
-    landmark enters at its first sighting as ``m = p + z``, the diffuse-prior limit)."""
-    L = world.n_landmarks
-    x, P = np.zeros(2 + 2 * L), np.zeros((2 + 2 * L, 2 + 2 * L))
-    seen = np.zeros(L, dtype=bool)
-    means, covs = [], []
-    for k in range(len(u)):
-        x[:2] += u[k]
-        P[:2, :2] += world.q**2 * np.eye(2)
-        for j, zj in zip(*obs[k], strict=True):
-            s = slice(2 + 2 * j, 4 + 2 * j)
-            if not seen[j]:
-                x[s] = x[:2] + zj
-                P[s, :], P[:, s] = P[:2, :], P[:, :2]
-                P[s, s] = P[:2, :2] + world.r**2 * np.eye(2)
-                seen[j] = True
-                continue
-            H = np.zeros((2, len(x)))
-            H[:, :2], H[:, s] = -np.eye(2), np.eye(2)
-            S = H @ P @ H.T + world.r**2 * np.eye(2)
-            K = np.linalg.solve(S, H @ P).T
-            x, P = x + K @ (zj - H @ x), P - K @ S @ K.T
-            P = 0.5 * (P + P.T)
-        means.append(x[:2].copy())
-        covs.append(P[:2, :2].copy())
-    return np.array(means), np.array(covs)
-
-
-def localisation(world: LinearWorld, obs: list[Any]) -> FloatArray:
-    """The position variance per step [m², each axis] of a filter that treats its landmark
-    estimates as independent of its pose: landmark ``j`` seen ``n_j`` times before is a fixed
-    point with variance ``r²/n_j`` (its variance given the path), so a sighting weighs as
-    noise ``r² (1 + 1/n_j)``. This is FastSLAM once every particle descends from one ancestor
-    (all share one path and so one map, and no particle's pose moves its map)."""
-    P, n, out = 0.0, np.zeros(world.n_landmarks), []
-    for ids, _ in obs:
-        info = 1.0 / (P + world.q**2)
-        seen = n[ids] > 0
-        info += (1.0 / (world.r**2 * (1.0 + 1.0 / n[ids][seen]))).sum()
-        n[ids] += 1
-        P = 1.0 / info
-        out.append(P)
-    return np.array(out)
-
-
-def fastslam_linear(
-    world: LinearWorld, u: FloatArray, obs: list[Any], N: int, variant: str, seed: int
-) -> tuple[FloatArray, FloatArray]:
-    """FastSLAM's position mean and covariance per step on the linear world."""
-    cfg = FastSLAMConfig(particles=N, variant=variant)  # type: ignore[arg-type]
-    f = FastSLAM.create(
-        OdometryModel(),
-        RelativePositionSensor(),
-        np.zeros(3),
-        cfg,
-        np.random.default_rng(seed),
-        list(range(world.n_landmarks)),
-    )
-    Q = np.diag([world.q**2, world.q**2, 0.0])  # the heading stays 0: the motion is linear
-    means, covs = [], []
-    for k in range(len(u)):
-        ids, z = obs[k]
-        R = np.broadcast_to(world.r**2 * np.eye(2), (len(ids), 2, 2))
-        m, P = f.step(np.array([u[k, 0], u[k, 1], 0.0]), Q, 1.0, ids, z, R)
-        means.append(m[:2])
-        covs.append(P[:2, :2])
-    return np.array(means), np.array(covs)
-
-
 def part_linear(args: argparse.Namespace) -> dict[str, Any]:
     world = LinearWorld()
     plan = [(100, args.runs), (1000, args.runs), (10000, 5)]
@@ -477,12 +353,14 @@ def part_linear(args: argparse.Namespace) -> dict[str, Any]:
             pf3, kf3, ratio, gap, limit = [], [], [], [], []
             for m in range(M):
                 truth, u, obs = world.draw(np.random.default_rng(m))
-                km, kc = kalman(world, u, obs)
+                km, kc = kalman_posterior(world, u, obs)
                 pm, pc = fastslam_linear(world, u, obs, N, variant, m)
                 pf3.append(nees(pm - truth[1:], pc).values)
                 kf3.append(nees(km - truth[1:], kc).values)
                 ratio.append(np.trace(pc, axis1=1, axis2=2) / np.trace(kc, axis1=1, axis2=2))
-                limit.append(2.0 * localisation(world, obs) / np.trace(kc, axis1=1, axis2=2))
+                limit.append(
+                    2.0 * one_ancestor_variance(world, obs) / np.trace(kc, axis1=1, axis2=2)
+                )
                 gap.append(nees(pm - km, kc).values)  # the particles' mean against the exact one
             pf, kf, rt, gp, lim = (np.stack(v) for v in (pf3, kf3, ratio, gap, limit))
             w = windows(t)
@@ -617,7 +495,7 @@ def report(parts: dict[str, Any]) -> str:
         lines += [
             "",
             "tr(P_particles) / tr(P_Kalman) per time window; the last row is the ratio a filter "
-            "reaches once all its particles descend from one ancestor (`localisation`: its "
+            "reaches once all its particles descend from one ancestor (`one_ancestor_variance`: its "
             "landmarks act as fixed points with their variance given the path, r²/n_j):",
             "",
         ]
